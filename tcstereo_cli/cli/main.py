@@ -1,0 +1,44 @@
+"""The ``tcstereo`` command group.
+
+Commands are imported only when invoked, so ``tcstereo --help`` and light
+commands start quickly without importing torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+from tcstereo_cli import __version__
+
+# command name -> "module:attribute" of a click.Command
+COMMANDS: dict[str, str] = {
+    "run": "tcstereo_cli.cli.run:command",
+    "eval": "tcstereo_cli.cli.eval:command",
+    "export-video": "tcstereo_cli.cli.export_video:command",
+    "info": "tcstereo_cli.cli.info:command",
+    "synth": "tcstereo_cli.cli.synth:command",
+    "train": "tcstereo_cli.cli.train:command",
+    "bench": "tcstereo_cli.cli.bench:command",
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose sub-commands live in their own modules, loaded on use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        target = COMMANDS.get(cmd_name)
+        if target is None:
+            return None
+        module_name, attr = target.split(":")
+        return getattr(importlib.import_module(module_name), attr)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="tcstereo")
+def cli() -> None:
+    """Temporally consistent disparity and depth from rectified stereo video."""
