@@ -1,0 +1,477 @@
+"""Per-frame accuracy and temporal-consistency metrics of disparity maps (pure numpy, no I/O).
+
+Conventions (see ``geometry/camera.py``): disparity in pixels of the left view,
+positive, ``0`` = invalid; pixel centres at integer coordinates; poses are
+``T_world_cam`` 4x4 float64.
+
+Accuracy (per frame, over valid ground-truth pixels ``gt`` finite, ``> 0``,
+``< max_disp`` when given, and inside ``mask``):
+
+* ``epe``   mean absolute error ``|d - g|``, px;
+* ``bad1``  % of pixels with error ``> 1`` px;
+* ``bad3``  % of pixels with error ``> 3`` px;
+* ``d1``    KITTI D1: % of pixels with error ``> 3`` px **and** ``> 5 %`` of ``g``;
+* ``density`` % of those pixels with a prediction (finite and ``> 0``);
+* ``n_valid`` number of pixels counted.
+
+A missing prediction (``0``, negative or non-finite) is scored as ``0``, so it
+counts with its full error ``g``.
+
+Temporal consistency between frames ``t`` and ``t+1`` (paper Sec. 4.3, and the
+reference's ``temporal_consistency_eval`` branch, SPEC section 9):
+
+1. the prediction of ``t+1`` is lifted to 3-D in camera ``t+1``
+   (``z = B fx / max(d, 1e-3)``), moved into camera ``t`` and turned back into
+   a disparity *value* ``B fx / z`` -- still on the ``t+1`` pixel grid;
+2. for every pixel ``p`` of frame ``t`` its position in frame ``t+1`` is
+   found: ``p + flow(p)`` with ground-truth flow, else by the static-scene
+   projection of ``p`` with the ground-truth disparity of ``t`` and the poses;
+3. the map of step 1 is sampled there bilinearly, giving ``d~(t+1)``.
+
+Then ``|Δd| = |d~(t+1) - d(t)|`` and ``Δe = |d~(t+1) - g(t)| - |d(t) - g(t)|``,
+``ReLU(Δe) = max(Δe, 0)``.
+
+Pooling over frames (:func:`aggregate`), as the reference does (SPEC 4 and 9):
+
+* ``epe``: the mean of the per-frame means (frames without valid pixels skipped);
+* rates (``bad1``, ``bad3``, ``d1``, ``density``): pixel-weighted, i.e. bad
+  pixels over valid pixels pooled over all frames;
+* temporal quantities (means and rates): the mean over all valid pixels of all
+  frame pairs (each pair weighted by its number of valid pixels).
+
+All rates are percentages in ``[0, 100]``; a quantity with no valid pixel is NaN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+import numpy as np
+
+from tcstereo_cli.geometry.camera import StereoCalibration, project, unproject
+from tcstereo_cli.geometry.pose import relative_pose, transform_points
+
+__all__ = [
+    "DISPARITY_KEYS",
+    "TEMPORAL_KEYS",
+    "aggregate",
+    "align_next_to_current",
+    "bilinear_sample",
+    "disparity_metrics",
+    "region_metrics",
+    "self_consistency",
+    "temporal_metrics",
+    "valid_disparity",
+]
+
+#: keys of :func:`disparity_metrics` besides ``n_valid``
+DISPARITY_KEYS: tuple[str, ...] = ("epe", "bad1", "bad3", "d1", "density")
+#: keys of one region of :func:`temporal_metrics` besides ``n_valid``
+TEMPORAL_KEYS: tuple[str, ...] = ("abs_dd", "abs_dd_gt1", "abs_dd_gt3", "relu_de", "de_gt1", "de_gt3", "de_gt5")
+#: keys of :func:`self_consistency` besides ``n_valid``
+SELF_CONSISTENCY_KEYS: tuple[str, ...] = ("abs_dd", "abs_dd_gt1", "abs_dd_gt3")
+
+# Smallest disparity used when lifting a prediction to depth (as the reference).
+_MIN_DISP = 1e-3
+# Bilinear taps whose weight is at most this do not contribute (so a position on
+# the last row/column, or one off an integer by rounding noise, still counts).
+_TAP_EPS = 1e-6
+
+
+def _check_map(name: str, a: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
+    a = np.asarray(a)
+    if a.ndim != 2:
+        raise ValueError(f"{name}: expected shape [H, W], got {list(a.shape)}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name}: expected shape {list(shape)}, got {list(a.shape)}")
+    return a
+
+
+def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name}: expected shape [4, 4], got {list(T.shape)}")
+    return T
+
+
+def valid_disparity(disp: np.ndarray, max_disp: float | None = None) -> np.ndarray:
+    """Pixels holding a usable disparity: finite, ``> 0`` and ``< max_disp`` when given.
+
+    Args:
+        disp: ``[H, W]`` disparity, px.
+        max_disp: exclusive upper bound, px, or ``None``.
+    Returns:
+        ``[H, W]`` bool.
+    """
+    d = np.asarray(disp, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(d) & (d > 0)
+        if max_disp is not None:
+            ok &= d < max_disp
+    return ok
+
+
+def _pct(mask: np.ndarray, n: int) -> float:
+    return 100.0 * float(np.count_nonzero(mask)) / n if n else float("nan")
+
+
+def _mean(x: np.ndarray) -> float:
+    return float(x.mean()) if x.size else float("nan")
+
+
+def disparity_metrics(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    mask: np.ndarray | None = None,
+    max_disp: float | None = None,
+) -> dict[str, float]:
+    """Accuracy of one disparity map against ground truth.
+
+    Args:
+        pred: ``[H, W]`` predicted disparity, px (``<= 0`` / non-finite = no prediction, scored as 0).
+        gt: ``[H, W]`` ground-truth disparity, px (``0`` / non-finite = invalid).
+        mask: optional ``[H, W]`` bool, pixels to score (e.g. non-occluded).
+        max_disp: optional exclusive upper bound on ``gt``, px.
+    Returns:
+        ``{"epe", "bad1", "bad3", "d1", "density", "n_valid"}`` (px, %, %, %, %, count);
+        NaN for every quantity when no pixel is valid.
+
+    Example:
+        >>> r = disparity_metrics(np.array([[10.0, 104.0]]), np.array([[10.5, 100.0]]))
+        >>> r["epe"], r["bad3"], r["d1"]
+        (2.25, 50.0, 0.0)
+    """
+    gt = _check_map("disparity_metrics gt", gt)
+    pred = _check_map("disparity_metrics pred", pred, gt.shape)
+    valid = valid_disparity(gt, max_disp)
+    if mask is not None:
+        valid &= _check_map("disparity_metrics mask", mask, gt.shape).astype(bool)
+    g = gt[valid].astype(np.float64)
+    p = pred[valid].astype(np.float64)
+    has_pred = np.isfinite(p) & (p > 0)
+    p = np.where(has_pred, p, 0.0)
+    err = np.abs(p - g)
+    n = int(g.size)
+    return {
+        "epe": _mean(err),
+        "bad1": _pct(err > 1.0, n),
+        "bad3": _pct(err > 3.0, n),
+        "d1": _pct((err > 3.0) & (err > 0.05 * g), n),
+        "density": _pct(has_pred, n),
+        "n_valid": n,
+    }
+
+
+def region_metrics(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    occ: np.ndarray | None = None,
+    max_disp: float | None = None,
+) -> dict[str, dict[str, float]]:
+    """:func:`disparity_metrics` over all pixels and, with an occlusion mask, non-occluded / occluded ones.
+
+    Args:
+        pred, gt: ``[H, W]`` disparity, px.
+        occ: optional ``[H, W]`` bool, ``True`` = occluded in the right view.
+    Returns:
+        ``{"all": {...}}``, plus ``"noc"`` and ``"occ"`` when ``occ`` is given.
+    """
+    out = {"all": disparity_metrics(pred, gt, max_disp=max_disp)}
+    if occ is not None:
+        occ = _check_map("region_metrics occ", occ, np.shape(gt)).astype(bool)
+        out["noc"] = disparity_metrics(pred, gt, mask=~occ, max_disp=max_disp)
+        out["occ"] = disparity_metrics(pred, gt, mask=occ, max_disp=max_disp)
+    return out
+
+
+def bilinear_sample(
+    image: np.ndarray,
+    valid: np.ndarray,
+    xy: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample ``image`` bilinearly at sub-pixel positions (pixel centres at integers).
+
+    A sample is valid when its position is finite and every tap with a non-zero
+    weight (``> 1e-6``) lies inside the image and is valid -- the same as the
+    reference's "bilinearly sampled validity equals exactly 1" with
+    ``align_corners=True``.
+
+    Args:
+        image: ``[H, W]`` values.
+        valid: ``[H, W]`` bool.
+        xy: ``[..., 2]`` positions ``(x, y)`` in pixels.
+    Returns:
+        ``(values [...] float64, ok [...] bool)``; ``values`` is 0 where not ok.
+    """
+    image = _check_map("bilinear_sample image", image)
+    valid = _check_map("bilinear_sample valid", valid, image.shape).astype(bool)
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim < 1 or xy.shape[-1] != 2:
+        raise ValueError(f"bilinear_sample xy: expected shape [..., 2], got {list(xy.shape)}")
+    h, w = image.shape
+    x, y = xy[..., 0], xy[..., 1]
+    ok = np.isfinite(x) & np.isfinite(y)
+    x = np.where(ok, x, -10.0)
+    y = np.where(ok, y, -10.0)
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    ax = x - x0
+    ay = y - y0
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    values = np.zeros(x.shape, dtype=np.float64)
+    total = np.zeros(x.shape, dtype=np.float64)
+    img = image.astype(np.float64)
+    for dx, dy, wt in (
+        (0, 0, (1 - ax) * (1 - ay)),
+        (1, 0, ax * (1 - ay)),
+        (0, 1, (1 - ax) * ay),
+        (1, 1, ax * ay),
+    ):
+        xi = x0 + dx
+        yi = y0 + dy
+        used = wt > _TAP_EPS
+        inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+        xc = np.clip(xi, 0, w - 1)
+        yc = np.clip(yi, 0, h - 1)
+        tap_ok = inside & valid[yc, xc]
+        ok &= ~used | tap_ok
+        wt = np.where(used & tap_ok, wt, 0.0)
+        values += wt * img[yc, xc]
+        total += wt
+    values = np.where(ok, values / np.where(total > 0, total, 1.0), 0.0)
+    return values, ok
+
+
+def _pixel_grid(h: int, w: int) -> np.ndarray:
+    x, y = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    return np.stack([x, y], axis=-1)
+
+
+def align_next_to_current(
+    pred_next: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    gt_disp_t: np.ndarray | None = None,
+    flow_t_to_next: np.ndarray | None = None,
+    flow_valid: np.ndarray | None = None,
+    max_disp: float | None = None,
+    valid_next: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bring the disparity of frame ``t+1`` onto the pixels and into the camera of frame ``t``.
+
+    Order as in the reference (SPEC section 9): first the whole ``t+1`` map is
+    converted into disparity values of camera ``t`` (on the ``t+1`` grid), then
+    that map is sampled at each ``t`` pixel's position in ``t+1``.
+
+    Positions: ``p + flow_t_to_next(p)`` when flow is given (follows moving
+    objects), else the static-scene projection of ``p`` with ``gt_disp_t``
+    (depth ``B fx / g``, moved by ``T_next_t``, projected with ``K``).
+
+    Args:
+        pred_next: ``[H, W]`` predicted disparity of frame ``t+1``, px.
+        T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses of the left camera.
+        calib: intrinsics and baseline (both frames).
+        gt_disp_t: ``[H, W]`` ground-truth (or, for self-consistency, predicted)
+            disparity of frame ``t``, px; needed without flow; when given, its
+            invalid pixels are invalid in the output.
+        flow_t_to_next: optional ``[H, W, 2]`` optical flow ``(dx, dy)`` from ``t`` to ``t+1``, px.
+        flow_valid: optional ``[H, W]`` bool, ``True`` where the flow is valid.
+        max_disp: optional exclusive upper bound on valid ``gt_disp_t``, px.
+        valid_next: optional ``[H, W]`` bool on the ``t+1`` grid (e.g. valid GT of
+            ``t+1``): only such source pixels may contribute.
+    Returns:
+        ``(aligned [H, W] float32 px, valid [H, W] bool)``; ``aligned`` is 0 where not valid.
+        Valid: the position is in view with every contributing tap valid (prediction
+        positive, converted depth positive), and ``gt_disp_t`` valid when given.
+    Raises:
+        ValueError: bad shapes, or neither ``gt_disp_t`` nor ``flow_t_to_next`` given.
+    """
+    pred_next = _check_map("align_next_to_current pred_next", pred_next)
+    shape = pred_next.shape
+    h, w = shape
+    T_t = _check_pose("align_next_to_current T_world_cam_t", T_world_cam_t)
+    T_n = _check_pose("align_next_to_current T_world_cam_next", T_world_cam_next)
+    K = calib.K
+    fb = calib.fx * calib.baseline_m
+
+    # 1. t+1 prediction -> 3-D in camera t+1 -> camera t -> disparity value, on the t+1 grid.
+    d_src = pred_next.astype(np.float64)
+    src_ok = valid_disparity(d_src)
+    if valid_next is not None:
+        src_ok &= _check_map("align_next_to_current valid_next", valid_next, shape).astype(bool)
+    z_src = fb / np.maximum(np.where(src_ok, d_src, 1.0), _MIN_DISP)
+    pts_t = transform_points(relative_pose(T_n, T_t), unproject(z_src, K))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_conv = fb / pts_t[..., 2]
+    src_ok &= np.isfinite(d_conv) & (d_conv > 0)
+    d_conv = np.where(src_ok, d_conv, 0.0)
+
+    # 2. Where each pixel of frame t lies in frame t+1.
+    target_ok = np.ones(shape, dtype=bool)
+    if gt_disp_t is not None:
+        g = _check_map("align_next_to_current gt_disp_t", gt_disp_t, shape).astype(np.float64)
+        target_ok &= valid_disparity(g, max_disp)
+    if flow_t_to_next is not None:
+        flow = np.asarray(flow_t_to_next, dtype=np.float64)
+        if flow.shape != (h, w, 2):
+            raise ValueError(f"align_next_to_current flow_t_to_next: expected shape [{h}, {w}, 2], got {list(flow.shape)}")
+        xy = _pixel_grid(h, w) + flow
+        if flow_valid is not None:
+            target_ok &= _check_map("align_next_to_current flow_valid", flow_valid, shape).astype(bool)
+    elif gt_disp_t is not None:
+        z_t = fb / np.where(target_ok, g, 1.0)
+        pts_next = transform_points(relative_pose(T_t, T_n), unproject(z_t, K))
+        xy, z_next = project(pts_next, K)
+        target_ok &= z_next > 0
+    else:
+        raise ValueError("align_next_to_current: give gt_disp_t (static-scene projection) or flow_t_to_next")
+
+    # 3. Sample the converted map there.
+    aligned, ok = bilinear_sample(d_conv, src_ok, xy)
+    ok &= target_ok
+    return np.where(ok, aligned, 0.0).astype(np.float32), ok
+
+
+def _temporal_stats(dd: np.ndarray, de: np.ndarray) -> dict[str, float]:
+    n = int(dd.size)
+    return {
+        "abs_dd": _mean(dd),
+        "abs_dd_gt1": _pct(dd > 1.0, n),
+        "abs_dd_gt3": _pct(dd > 3.0, n),
+        "relu_de": _mean(np.maximum(de, 0.0)),
+        "de_gt1": _pct(de > 1.0, n),
+        "de_gt3": _pct(de > 3.0, n),
+        "de_gt5": _pct(de > 5.0, n),
+        "n_valid": n,
+    }
+
+
+def temporal_metrics(
+    pred_t: np.ndarray,
+    pred_next: np.ndarray,
+    gt_t: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    gt_next: np.ndarray | None = None,
+    flow_t_to_next: np.ndarray | None = None,
+    flow_valid: np.ndarray | None = None,
+    occ: np.ndarray | None = None,
+    max_disp: float | None = None,
+) -> dict[str, dict[str, float]]:
+    """Temporal consistency of the predictions of frames ``t`` and ``t+1`` (paper's ``|Δd|`` and ``ReLU(Δe)``).
+
+    Args:
+        pred_t, pred_next: ``[H, W]`` predicted disparity of ``t`` and ``t+1``, px.
+        gt_t: ``[H, W]`` ground-truth disparity of ``t``, px (0 = invalid).
+        T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses.
+        calib: intrinsics and baseline.
+        gt_next: optional ``[H, W]`` ground truth of ``t+1``: when given, only
+            pixels whose match in ``t+1`` also has valid ground truth count
+            ("valid in both frames").
+        flow_t_to_next, flow_valid: optional ground-truth flow ``[H, W, 2]`` and its
+            validity ``[H, W]`` bool; without flow the static-scene projection is used.
+        occ: optional ``[H, W]`` bool, ``True`` = occluded pixel of frame ``t``.
+        max_disp: optional exclusive upper bound on valid ground truth, px.
+    Returns:
+        ``{"all": stats}`` plus ``{"occ": stats}`` when ``occ`` is given, with
+        ``stats = {"abs_dd" (px), "abs_dd_gt1", "abs_dd_gt3" (%), "relu_de" (px),
+        "de_gt1", "de_gt3", "de_gt5" (%), "n_valid"}`` over pixels valid in the
+        alignment with a positive prediction at ``t``.
+    """
+    gt_t = _check_map("temporal_metrics gt_t", gt_t)
+    pred_t = _check_map("temporal_metrics pred_t", pred_t, gt_t.shape)
+    _check_map("temporal_metrics pred_next", pred_next, gt_t.shape)
+    valid_next = None
+    if gt_next is not None:
+        valid_next = valid_disparity(_check_map("temporal_metrics gt_next", gt_next, gt_t.shape), max_disp)
+    aligned, valid = align_next_to_current(
+        pred_next, T_world_cam_t, T_world_cam_next, calib,
+        gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid,
+        max_disp=max_disp, valid_next=valid_next,
+    )
+    valid &= valid_disparity(pred_t)
+    a = aligned.astype(np.float64)
+    d = pred_t.astype(np.float64)
+    g = gt_t.astype(np.float64)
+
+    def stats(m: np.ndarray) -> dict[str, float]:
+        dd = np.abs(a[m] - d[m])
+        de = np.abs(a[m] - g[m]) - np.abs(d[m] - g[m])
+        return _temporal_stats(dd, de)
+
+    out = {"all": stats(valid)}
+    if occ is not None:
+        occ = _check_map("temporal_metrics occ", occ, gt_t.shape).astype(bool)
+        out["occ"] = stats(valid & occ)
+    return out
+
+
+def self_consistency(
+    pred_t: np.ndarray,
+    pred_next: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    max_disp: float | None = None,
+) -> dict[str, float]:
+    """``|Δd|`` without ground truth: the alignment uses the *predicted* disparity of frame ``t``.
+
+    Args:
+        pred_t, pred_next: ``[H, W]`` predicted disparity of ``t`` and ``t+1``, px.
+        T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses.
+        calib: intrinsics and baseline.
+        max_disp: optional exclusive upper bound on ``pred_t``, px.
+    Returns:
+        ``{"abs_dd" (px), "abs_dd_gt1", "abs_dd_gt3" (%), "n_valid"}``.
+    """
+    pred_t = _check_map("self_consistency pred_t", pred_t)
+    _check_map("self_consistency pred_next", pred_next, pred_t.shape)
+    aligned, valid = align_next_to_current(
+        pred_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t=pred_t, max_disp=max_disp
+    )
+    dd = np.abs(aligned[valid].astype(np.float64) - pred_t[valid].astype(np.float64))
+    n = int(dd.size)
+    return {"abs_dd": _mean(dd), "abs_dd_gt1": _pct(dd > 1.0, n), "abs_dd_gt3": _pct(dd > 3.0, n), "n_valid": n}
+
+
+def aggregate(
+    stats: Sequence[Mapping[str, float]],
+    kind: Literal["disparity", "temporal"] = "disparity",
+) -> dict[str, float]:
+    """Pool per-frame (or per-pair) statistics over a sequence.
+
+    Rule (SPEC sections 4 and 9): for ``kind="disparity"`` the ``epe`` is the
+    mean of the per-frame means over frames with at least one valid pixel, and
+    every other quantity is pixel-weighted (``Σ value·n / Σ n``); for
+    ``kind="temporal"`` every quantity is pixel-weighted, i.e. the mean over all
+    valid pixels of all pairs. ``n_valid`` is summed; ``n_frames`` counts the
+    entries with valid pixels.
+
+    Args:
+        stats: dicts as returned by :func:`disparity_metrics` (one region),
+            :func:`temporal_metrics` (one region) or :func:`self_consistency`.
+    Returns:
+        a dict with the same keys, plus ``n_frames``; NaN where nothing was valid.
+    """
+    if kind not in ("disparity", "temporal"):
+        raise ValueError(f"aggregate: kind must be 'disparity' or 'temporal', got {kind!r}")
+    used = [s for s in stats if int(s.get("n_valid", 0)) > 0]
+    keys: list[str] = []
+    for s in stats:
+        keys.extend(k for k in s if k != "n_valid" and k not in keys)
+    n_total = sum(int(s["n_valid"]) for s in used)
+    out: dict[str, float] = {}
+    for k in keys:
+        if not used:
+            out[k] = float("nan")
+        elif kind == "disparity" and k == "epe":
+            out[k] = float(np.mean([float(s[k]) for s in used]))
+        else:
+            out[k] = float(sum(float(s[k]) * int(s["n_valid"]) for s in used) / n_total)
+    out["n_valid"] = n_total
+    out["n_frames"] = len(used)
+    return out
