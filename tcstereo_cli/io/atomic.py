@@ -1,0 +1,164 @@
+"""Atomic file writes: a reader never sees a half-written output.
+
+Every output of the project goes through this module. The data is written to a
+hidden temporary file in the *same directory* as the target (so the final
+``os.replace`` is a rename within one file system, hence atomic), flushed and
+``fsync``-ed, then renamed onto the target. If anything fails, the temporary
+file is removed and the target is left as it was (absent, or the old version).
+
+Temporary names start with ``.`` (``.<stem>.tmp-<random><suffix>``) so folder
+listings that skip hidden files never pick them up.
+
+Operating-system faults (full disk, no permission, read-only file system, ...)
+surface as :class:`tcstereo_cli.errors.OutputError` with the message
+``cannot write <path>: <reason>``.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+from tcstereo_cli.errors import OutputError
+
+__all__ = ["atomic_path", "atomic_save", "atomic_write"]
+
+
+def _reason(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Persist the rename itself; best effort (not every platform allows opening a directory)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _remove_quietly(path: Path) -> None:
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+    except OSError:
+        pass
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success rename it onto ``path``.
+
+    The caller (or a library it calls) creates the file at the yielded path.
+    On a normal exit the file is ``fsync``-ed and renamed onto ``path``; on an
+    exception it is deleted and the exception propagates (``OSError`` turned
+    into :class:`OutputError`). Missing parent directories are created.
+
+    Args:
+        path: the final file path.
+        suffix: suffix of the temporary file (default: the suffix of ``path``),
+            for libraries that choose the format from the file name.
+
+    Raises:
+        OutputError: the directory cannot be created, the writer did not create
+            the file, or the rename/fsync failed.
+    """
+    target = Path(path)
+    suffix = target.suffix if suffix is None else suffix
+    stem = target.name[: len(target.name) - len(suffix)] if suffix and target.name.endswith(suffix) else target.name
+    tmp = target.parent / f".{stem}.tmp-{secrets.token_hex(4)}{suffix}"
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise OutputError(f"cannot write {target}: the writer produced no file")
+        _fsync_file(tmp)
+        os.replace(tmp, target)
+    except OSError as err:
+        _remove_quietly(tmp)
+        raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+    _fsync_dir(target.parent)
+
+
+@contextmanager
+def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
+    """Open ``path`` for writing atomically; yields the open file object.
+
+    Args:
+        path: the final file path.
+        mode: ``"wb"`` (bytes) or ``"w"`` (UTF-8 text, ``\\n`` line endings).
+
+    Example:
+        >>> with atomic_write(tmp_dir / "run.json", "w") as f:  # doctest: +SKIP
+        ...     f.write("{}")
+
+    Raises:
+        ValueError: ``mode`` is not ``"w"`` or ``"wb"``.
+        OutputError: the file cannot be created, written or renamed.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        try:
+            # O_EXCL: never clobber a stranger's file; 0o666 lets the umask decide the permissions.
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except OSError as err:
+            raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+        if mode == "w":
+            f: IO[Any] = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        else:
+            f = os.fdopen(fd, "wb")
+        with f:  # closed (hence flushed) before atomic_path fsyncs and renames it
+            yield f
+
+
+def atomic_save(
+    path: str | os.PathLike[str],
+    write_fn: Callable[[Path], Any],
+    suffix: str | None = None,
+) -> Path:
+    """Call ``write_fn(tmp_path)`` and rename the result onto ``path`` atomically.
+
+    For libraries that insist on a file name (``cv2.imwrite``, ``np.save``).
+    ``write_fn`` may return ``False`` to report failure (as ``cv2.imwrite`` does).
+
+    Args:
+        path: the final file path.
+        write_fn: writes the file at the path it is given.
+        suffix: suffix of the temporary file (default: that of ``path``).
+    Returns:
+        ``Path(path)``.
+    Raises:
+        OutputError: ``write_fn`` returned ``False``, created no file, or an
+            ``OSError`` occurred.
+    """
+    target = Path(path)
+    with atomic_path(target, suffix) as tmp:
+        if write_fn(tmp) is False:
+            raise OutputError(f"cannot write {target}: the encoder reported failure")
+    return target

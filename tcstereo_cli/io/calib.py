@@ -1,0 +1,248 @@
+"""Read stereo calibration files into :class:`StereoCalibration`.
+
+Formats, detected automatically by :func:`read_calibration`:
+
+* **JSON / YAML** mapping ``{fx, fy, cx, cy, baseline}`` (baseline in metres;
+  the key ``baseline_m`` is accepted too). This is what ``tcstereo synth``
+  writes (:func:`write_calibration_json`).
+* **KITTI odometry** ``calib.txt``: rows ``P0 .. P3`` of 12 numbers each
+  (row-major 3x4 projection matrices), with or without ``P0:`` labels.
+  The left camera is ``P0``, the right ``P1``;
+  ``baseline = -(P1[0,3] - P0[0,3]) / P1[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
+* **KITTI raw** ``calib_cam_to_cam.txt``: ``P_rect_02`` (left colour camera) and
+  ``P_rect_03`` (right); ``baseline = -(P3[0,3] - P2[0,3]) / P3[0,0]``.
+* **Middlebury** ``calib.txt``: ``cam0=[fx 0 cx; 0 fy cy; 0 0 1]``, ``cam1=...``,
+  ``doffs=...``, ``baseline=...`` in millimetres (converted to metres).
+  Middlebury disparities are offset: ``depth = fx * baseline / (d + doffs)``.
+  :class:`StereoCalibration` has no ``doffs``; callers that need it read it with
+  :func:`read_middlebury_doffs` and handle it themselves.
+
+Faults (missing file, unreadable text, missing key, malformed number) raise
+:class:`InputError` naming the file and, where there is one, the line.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.atomic import atomic_write
+
+__all__ = ["read_calibration", "read_middlebury_doffs", "write_calibration_json"]
+
+_KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
+_LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*)$")
+
+
+def _read_text(path: Path) -> str:
+    if not path.exists():
+        raise InputError(f"{path}: calibration file not found")
+    if not path.is_file():
+        raise InputError(f"{path}: calibration path is not a file")
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: calibration file is not text ({err.reason})") from err
+    except OSError as err:
+        raise InputError(f"{path}: cannot read calibration file ({err.strerror or err})") from err
+
+
+def _parse_number(token: str, path: Path, lineno: int | None, what: str) -> float:
+    where = f"{path} line {lineno}" if lineno is not None else str(path)
+    try:
+        value = float(token)
+    except ValueError:
+        raise InputError(f"{where}: {what}: malformed number {token!r}") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: {what}: number must be finite, got {token!r}")
+    return value
+
+
+def _parse_row(text: str, path: Path, lineno: int, what: str, count: int) -> np.ndarray:
+    tokens = text.split()
+    values = [_parse_number(tok, path, lineno, what) for tok in tokens]
+    if len(values) != count:
+        raise InputError(f"{path} line {lineno}: {what}: expected {count} numbers, got {len(values)}")
+    return np.array(values, dtype=np.float64)
+
+
+def _labelled_lines(text: str) -> dict[str, tuple[int, str]]:
+    """``label -> (line number, rest of the line)`` for lines ``label: ...`` / ``label=...``."""
+    out: dict[str, tuple[int, str]] = {}
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        m = _LABEL.match(line)
+        if m and m.group(1) not in out:
+            out[m.group(1)] = (lineno, m.group(2).strip())
+    return out
+
+
+def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path) -> StereoCalibration:
+    """Rectified calibration from two 3x4 projection matrices ``K [I | -C]``."""
+    fx = float(P_right[0, 0])
+    if fx <= 0:
+        raise InputError(f"{path}: right projection matrix has non-positive focal length {fx}")
+    baseline = -(float(P_right[0, 3]) - float(P_left[0, 3])) / fx
+    return _make(path, fx=P_left[0, 0], fy=P_left[1, 1], cx=P_left[0, 2], cy=P_left[1, 2], baseline_m=baseline)
+
+
+def _make(path: Path, **values: float) -> StereoCalibration:
+    try:
+        return StereoCalibration(**{k: float(v) for k, v in values.items()})
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
+
+
+def _read_kitti_odometry(text: str, path: Path) -> StereoCalibration:
+    labels = _labelled_lines(text)
+    rows: dict[str, np.ndarray] = {}
+    if "P0" in labels or "P1" in labels:
+        for name in ("P0", "P1"):
+            if name not in labels:
+                raise InputError(f"{path}: KITTI calibration has no row {name}")
+            lineno, rest = labels[name]
+            rows[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4)
+    else:
+        data = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip() and not line.lstrip().startswith("#")]
+        if len(data) < 2:
+            raise InputError(f"{path}: KITTI calibration needs rows P0 and P1, found {len(data)} row(s)")
+        for i, (lineno, line) in enumerate(data):
+            row = _parse_row(line, path, lineno, f"P{i}", 12)
+            if i < 2:
+                rows[f"P{i}"] = row.reshape(3, 4)
+    return _calib_from_projections(rows["P0"], rows["P1"], path)
+
+
+def _read_kitti_raw(text: str, path: Path) -> StereoCalibration:
+    labels = _labelled_lines(text)
+    mats = {}
+    for name in (_KITTI_RAW_LEFT, _KITTI_RAW_RIGHT):
+        if name not in labels:
+            raise InputError(f"{path}: KITTI raw calibration has no {name} line")
+        lineno, rest = labels[name]
+        mats[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4)
+    return _calib_from_projections(mats[_KITTI_RAW_LEFT], mats[_KITTI_RAW_RIGHT], path)
+
+
+def _middlebury_matrix(labels: dict[str, tuple[int, str]], name: str, path: Path) -> np.ndarray:
+    if name not in labels:
+        raise InputError(f"{path}: Middlebury calibration has no {name}= line")
+    lineno, rest = labels[name]
+    body = rest.strip()
+    if not (body.startswith("[") and body.endswith("]")):
+        raise InputError(f"{path} line {lineno}: {name}: expected [fx 0 cx; 0 fy cy; 0 0 1], got {body!r}")
+    rows = [r for r in body[1:-1].split(";")]
+    if len(rows) != 3:
+        raise InputError(f"{path} line {lineno}: {name}: expected 3 rows separated by ';', got {len(rows)}")
+    return np.stack([_parse_row(r, path, lineno, name, 3) for r in rows])
+
+
+def _middlebury_scalar(labels: dict[str, tuple[int, str]], name: str, path: Path) -> float:
+    if name not in labels:
+        raise InputError(f"{path}: Middlebury calibration has no {name}= line")
+    lineno, rest = labels[name]
+    return _parse_number(rest.strip(), path, lineno, name)
+
+
+def _read_middlebury(text: str, path: Path) -> StereoCalibration:
+    labels = _labelled_lines(text)
+    K0 = _middlebury_matrix(labels, "cam0", path)
+    baseline_mm = _middlebury_scalar(labels, "baseline", path)
+    return _make(path, fx=K0[0, 0], fy=K0[1, 1], cx=K0[0, 2], cy=K0[1, 2], baseline_m=baseline_mm / 1000.0)
+
+
+def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration:
+    if kind == "json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise InputError(f"{path} line {err.lineno}: invalid JSON ({err.msg})") from None
+    else:
+        import yaml
+
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            where = f"{path} line {mark.line + 1}" if mark is not None else str(path)
+            problem = getattr(err, "problem", None) or "syntax error"
+            raise InputError(f"{where}: invalid YAML ({problem})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
+    values: dict[str, float] = {}
+    for key in ("fx", "fy", "cx", "cy", "baseline"):
+        names = ("baseline", "baseline_m") if key == "baseline" else (key,)
+        found = [n for n in names if n in data]
+        if not found:
+            raise InputError(f"{path}: calibration has no key {key!r}")
+        value = data[found[0]]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{path}: key {found[0]!r} must be a number, got {value!r}")
+        values["baseline_m" if key == "baseline" else key] = float(value)
+    return _make(path, **values)
+
+
+def _detect(text: str, path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        return "json"
+    if suffix in (".yaml", ".yml"):
+        return "yaml"
+    labels = _labelled_lines(text)
+    if "cam0" in labels and "baseline" in labels:
+        return "middlebury"
+    if _KITTI_RAW_LEFT in labels or _KITTI_RAW_RIGHT in labels:
+        return "kitti_raw"
+    if "P0" in labels or "P1" in labels:
+        return "kitti_odometry"
+    stripped = text.lstrip()
+    if stripped.startswith("{"):
+        return "json"
+    if "fx" in labels:
+        return "yaml"
+    return "kitti_odometry"  # unlabelled rows of numbers; errors name the offending line
+
+
+def read_calibration(path: str | Path) -> StereoCalibration:
+    """Read a calibration file of any supported format (see the module docstring).
+
+    Args:
+        path: calibration file.
+    Returns:
+        :class:`StereoCalibration` of the rectified left camera, baseline in metres.
+    Raises:
+        InputError: missing/unreadable file, unknown layout, missing key or row,
+            malformed number (the message names the file and line).
+    """
+    p = Path(path)
+    text = _read_text(p)
+    kind = _detect(text, p)
+    if kind in ("json", "yaml"):
+        return _read_mapping(text, p, kind)
+    if kind == "middlebury":
+        return _read_middlebury(text, p)
+    if kind == "kitti_raw":
+        return _read_kitti_raw(text, p)
+    return _read_kitti_odometry(text, p)
+
+
+def read_middlebury_doffs(path: str | Path) -> float:
+    """The ``doffs`` (x-difference of the principal points, pixels) of a Middlebury ``calib.txt``.
+
+    Middlebury depth is ``fx * baseline / (d + doffs)``; the caller applies it.
+    """
+    p = Path(path)
+    return _middlebury_scalar(_labelled_lines(_read_text(p)), "doffs", p)
+
+
+def write_calibration_json(path: str | Path, calib: StereoCalibration) -> None:
+    """Write ``{"fx", "fy", "cx", "cy", "baseline"}`` (baseline in metres) atomically."""
+    data = {"fx": calib.fx, "fy": calib.fy, "cx": calib.cx, "cy": calib.cy, "baseline": calib.baseline_m}
+    with atomic_write(path, "w") as f:
+        json.dump({k: float(v) for k, v in data.items()}, f, indent=2)
+        f.write("\n")

@@ -1,0 +1,278 @@
+"""Input frames, streamed one at a time, from a video file, an image folder or a glob.
+
+:func:`open_frames` returns a :class:`FrameSource`; its :meth:`~FrameSource.iter_frames`
+yields ``(index, image)`` with ``image`` an ``[H, W, 3]`` uint8 RGB array, whatever
+the file held: grayscale is replicated to three channels, alpha is dropped and
+16-bit images are scaled to 8 bits (``round(v * 255 / 65535)``). Nothing is
+loaded ahead: a sequence of any length needs the memory of one frame.
+
+Image folders (and glob matches) are ordered by natural sort (``2.png`` before
+``10.png``); hidden files (names starting with ``.``) are skipped.
+"""
+
+from __future__ import annotations
+
+import glob as globlib
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "FrameSource",
+    "ImageFilesSource",
+    "VideoFileSource",
+    "check_stereo_pair",
+    "open_frames",
+    "read_rgb",
+]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+_GLOB_CHARS = set("*?[")
+
+
+def _as_rgb_uint8(img: np.ndarray, where: str) -> np.ndarray:
+    """``[H, W, 3]`` uint8 RGB from an image as OpenCV decodes it (BGR / BGRA / gray, 8 or 16 bit)."""
+    import cv2
+
+    if img.dtype == np.uint16:
+        img = ((img.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise InputError(f"{where}: unsupported pixel type {img.dtype} (expected 8- or 16-bit)")
+    if img.ndim == 2:
+        return np.repeat(img[:, :, None], 3, axis=2)
+    channels = img.shape[2]
+    if channels == 1:
+        return np.repeat(img, 3, axis=2)
+    if channels == 2:  # gray + alpha
+        return np.repeat(img[:, :, :1], 3, axis=2)
+    if channels == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    if channels == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
+    raise InputError(f"{where}: unsupported number of channels {channels}")
+
+
+def read_rgb(path: str | Path, frame: int | None = None) -> np.ndarray:
+    """Decode one image file to ``[H, W, 3]`` uint8 RGB.
+
+    Args:
+        path: image file.
+        frame: frame index, quoted in error messages.
+    Raises:
+        InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``.
+    """
+    import cv2
+
+    p = Path(path)
+    tag = f" (frame {frame})" if frame is not None else ""
+    try:
+        data = np.fromfile(p, dtype=np.uint8)
+    except OSError as err:
+        raise InputError(f"{p}: cannot read image{tag}: {err.strerror or err}") from None
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if img is None:
+        raise InputError(f"{p}: cannot decode image{tag}")
+    return _as_rgb_uint8(img, f"{p}{tag}")
+
+
+class FrameSource(ABC):
+    """A finite sequence of RGB frames, read lazily.
+
+    Attributes:
+        path: the folder, glob pattern or video file it reads.
+    """
+
+    path: Path
+
+    @abstractmethod
+    def __len__(self) -> int:
+        """Number of frames."""
+
+    @property
+    @abstractmethod
+    def size(self) -> tuple[int, int]:
+        """``(H, W)`` of every frame, pixels."""
+
+    @abstractmethod
+    def name(self, i: int) -> str:
+        """A short human-readable label of frame ``i`` (file name, or video name and index)."""
+
+    @property
+    @abstractmethod
+    def timestamps(self) -> np.ndarray | None:
+        """``[N]`` float64 seconds (video: ``i / fps``), or ``None`` for images."""
+
+    @abstractmethod
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        """The frames of ``range(start, stop, stride)``, arguments already checked."""
+
+    def iter_frames(self, start: int = 0, stop: int | None = None, stride: int = 1) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield ``(i, frame)`` for ``i`` in ``range(start, min(stop, len), stride)``.
+
+        ``frame`` is ``[H, W, 3]`` uint8 RGB.
+
+        Raises:
+            ValueError: negative ``start`` or non-positive ``stride``.
+            InputError: an undecodable frame, a size change, a truncated video.
+        """
+        if start < 0 or stride < 1:
+            raise ValueError(f"iter_frames: need start >= 0 and stride >= 1, got start={start}, stride={stride}")
+        n = len(self)
+        stop = n if stop is None else min(stop, n)
+        return self._frames(start, stop, stride)
+
+    def __repr__(self) -> str:
+        h, w = self.size
+        return f"{type(self).__name__}({str(self.path)!r}, {len(self)} frames, {h}x{w})"
+
+
+class ImageFilesSource(FrameSource):
+    """Frames from a list of image files (a folder or glob matches, already sorted)."""
+
+    def __init__(self, path: Path, files: list[Path]) -> None:
+        if not files:
+            raise ValueError("ImageFilesSource: needs at least one file")
+        self.path = path
+        self.files = list(files)
+        self._size: tuple[int, int] | None = None
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        if self._size is None:
+            h, w = read_rgb(self.files[0], 0).shape[:2]
+            self._size = (h, w)
+        return self._size
+
+    def name(self, i: int) -> str:
+        return self.files[i].name
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        return None
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        for i in range(start, stop, stride):
+            img = read_rgb(self.files[i], i)
+            if img.shape[:2] != self.size:
+                h, w = img.shape[:2]
+                raise InputError(
+                    f"{self.files[i]}: image is {h}x{w} but the first frame is "
+                    f"{self.size[0]}x{self.size[1]} (frame {i})"
+                )
+            yield i, img
+
+
+class VideoFileSource(FrameSource):
+    """Frames decoded from a video file by ffmpeg, one at a time.
+
+    The frame count is exact (counted by decoding once at open). A file that
+    decodes to clearly fewer frames than its header announces (more than
+    ``max(2, 1%)`` short) is rejected as truncated.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.info = probe_video(path)
+        announced = self.info.announced_frames
+        if announced is not None and self.info.n_frames < announced - max(2, announced // 100):
+            raise InputError(
+                f"{path}: video is truncated: the header announces {announced} frames "
+                f"but decoding stops at frame {self.info.n_frames}"
+            )
+
+    def __len__(self) -> int:
+        return self.info.n_frames
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.info.size
+
+    def name(self, i: int) -> str:
+        return f"{self.path.name} frame {i}"
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        if self.info.fps <= 0:
+            return None
+        return np.arange(len(self), dtype=np.float64) / self.info.fps
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        if start >= stop:
+            return
+        frames = read_video_frames(self.path)
+        i = -1
+        try:
+            for i, frame in enumerate(frames):
+                if i >= stop:
+                    return
+                if i >= start and (i - start) % stride == 0:
+                    yield i, frame
+        finally:
+            frames.close()
+        if i + 1 < stop:
+            raise InputError(f"{self.path}: video ended at frame {i + 1}, expected {len(self)} frames (truncated or corrupt)")
+
+
+def _is_image(p: Path) -> bool:
+    return p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".") and p.is_file()
+
+
+def _natural(paths: list[Path]) -> list[Path]:
+    import natsort
+
+    return natsort.natsorted(paths, key=str, alg=natsort.ns.PATH)
+
+
+def open_frames(path: str | Path) -> FrameSource:
+    """Open a video file, an image folder, a single image or a glob pattern.
+
+    Args:
+        path: ``.mp4 .avi .mkv .mov`` file; folder of ``.png .jpg .jpeg .bmp .tif``
+            images; one image; or a pattern such as ``"left/*.png"``.
+    Returns:
+        A :class:`FrameSource`.
+    Raises:
+        InputError: missing path, empty folder, no glob match, unsupported file type,
+            unreadable or truncated video.
+    """
+    text = str(path)
+    p = Path(path)
+    if not p.exists() and _GLOB_CHARS & set(text):
+        files = _natural([Path(m) for m in globlib.glob(text, recursive=True) if _is_image(Path(m))])
+        if not files:
+            raise InputError(f"{text}: the pattern matches no image files ({' '.join(IMAGE_SUFFIXES)})")
+        return ImageFilesSource(p, files)
+    if not p.exists():
+        raise InputError(f"{p}: no such file or folder")
+    if p.is_dir():
+        files = _natural([c for c in p.iterdir() if _is_image(c)])
+        if not files:
+            raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)})")
+        return ImageFilesSource(p, files)
+    suffix = p.suffix.lower()
+    if suffix in VIDEO_SUFFIXES:
+        return VideoFileSource(p)
+    if suffix in IMAGE_SUFFIXES:
+        return ImageFilesSource(p, [p])
+    raise InputError(
+        f"{p}: unsupported file type {p.suffix!r} (expected a video {' '.join(VIDEO_SUFFIXES)}, "
+        "an image folder or a glob pattern)"
+    )
+
+
+def check_stereo_pair(left: FrameSource, right: FrameSource) -> None:
+    """Raise :class:`InputError` unless both views have the same frame count and size."""
+    if len(left) != len(right):
+        raise InputError(f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)}")
+    if left.size != right.size:
+        (lh, lw), (rh, rw) = left.size, right.size
+        raise InputError(f"left {left.path} frames are {lh}x{lw} but right {right.path} frames are {rh}x{rw}")

@@ -1,0 +1,214 @@
+"""Camera trajectories: TUM and KITTI pose files, and matching poses to frames.
+
+Both formats hold ``T_world_cam`` (camera-to-world) of the left camera:
+
+* **TUM**: ``timestamp tx ty tz qx qy qz qw`` per line (8 numbers; quaternion scalar last).
+* **KITTI**: 12 numbers per line, the row-major top 3x4 block of ``T_world_cam``;
+  no timestamps (one line per frame).
+
+Lines that are blank or start with ``#`` are skipped. Every pose read is
+validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, quat_to_matrix
+from tcstereo_cli.io.atomic import atomic_write
+
+__all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "write_kitti", "write_tum"]
+
+PoseFormat = Literal["tum", "kitti"]
+_COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
+_NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI"}
+_QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sequence of camera poses.
+
+    Attributes:
+        T_world_cam: ``[N, 4, 4]`` float64 camera-to-world poses.
+        timestamps: ``[N]`` float64 seconds, or ``None`` (KITTI files have none).
+    """
+
+    T_world_cam: np.ndarray
+    timestamps: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        T = np.asarray(self.T_world_cam, dtype=np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4):
+            raise ValueError(f"Trajectory: T_world_cam must be [N, 4, 4], got {list(T.shape)}")
+        object.__setattr__(self, "T_world_cam", T)
+        if self.timestamps is not None:
+            ts = np.asarray(self.timestamps, dtype=np.float64)
+            if ts.shape != (T.shape[0],):
+                raise ValueError(f"Trajectory: timestamps must be [{T.shape[0]}], got {list(ts.shape)}")
+            object.__setattr__(self, "timestamps", ts)
+
+    def __len__(self) -> int:
+        return int(self.T_world_cam.shape[0])
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        """The ``[4, 4]`` pose of frame ``i``."""
+        return self.T_world_cam[i]
+
+
+def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
+    """``(line number, tokens)`` of every non-blank, non-comment line."""
+    if not path.exists():
+        raise InputError(f"{path}: pose file not found")
+    if not path.is_file():
+        raise InputError(f"{path}: pose path is not a file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: pose file is not text") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read pose file ({err.strerror or err})") from err
+    lines = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if stripped and not stripped.startswith("#"):
+            lines.append((lineno, stripped.split()))
+    if not lines:
+        raise InputError(f"{path}: pose file contains no poses")
+    return lines
+
+
+def detect_pose_format(path: str | Path) -> PoseFormat:
+    """``"tum"`` if the first pose line has 8 numbers, ``"kitti"`` if it has 12."""
+    p = Path(path)
+    lineno, tokens = _data_lines(p)[0]
+    for fmt, count in _COUNTS.items():
+        if len(tokens) == count:
+            return fmt  # type: ignore[return-value]
+    raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}")
+
+
+def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
+    """Read a TUM or KITTI pose file.
+
+    Args:
+        path: the pose file.
+        fmt: ``"tum"``, ``"kitti"`` or ``None`` to detect from the first line.
+    Returns:
+        :class:`Trajectory` with ``T_world_cam [N, 4, 4]`` and timestamps (TUM) or ``None`` (KITTI).
+    Raises:
+        InputError: e.g. ``"poses.txt line 7: expected 8 numbers (TUM), got 5"``,
+            a malformed number, a zero quaternion or an invalid rotation.
+    """
+    p = Path(path)
+    if fmt is None:
+        fmt = detect_pose_format(p)
+    if fmt not in _COUNTS:
+        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti' or None, got {fmt!r}")
+    count = _COUNTS[fmt]
+    poses, stamps = [], []
+    for lineno, tokens in _data_lines(p):
+        where = f"{p} line {lineno}"
+        if len(tokens) != count:
+            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}")
+        try:
+            v = np.array([float(tok) for tok in tokens], dtype=np.float64)
+        except ValueError:
+            bad = next(tok for tok in tokens if not _is_float(tok))
+            raise InputError(f"{where}: malformed number {bad!r}") from None
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{where}: pose contains NaN or infinite values")
+        if fmt == "tum":
+            q = v[4:8]
+            norm = float(np.linalg.norm(q))
+            if abs(norm - 1.0) > _QUAT_NORM_TOL:
+                raise InputError(f"{where}: quaternion (qx qy qz qw) has norm {norm:.4g}, expected 1")
+            T = make_pose(quat_to_matrix(q), v[1:4])
+            stamps.append(v[0])
+        else:
+            T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
+        check_pose(T, where)
+        poses.append(T)
+    return Trajectory(np.stack(poses), np.array(stamps) if fmt == "tum" else None)
+
+
+def _is_float(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _fmt(x: float) -> str:
+    return "%.17g" % x
+
+
+def write_tum(path: str | Path, traj: Trajectory) -> None:
+    """Write ``timestamp tx ty tz qx qy qz qw`` lines atomically, full float64 precision.
+
+    A trajectory without timestamps gets the frame index as its timestamp.
+    """
+    stamps = traj.timestamps if traj.timestamps is not None else np.arange(len(traj), dtype=np.float64)
+    with atomic_write(path, "w") as f:
+        f.write("# timestamp tx ty tz qx qy qz qw  (T_world_cam)\n")
+        for t, T in zip(stamps, traj.T_world_cam):
+            values = [t, *T[:3, 3], *matrix_to_quat(T[:3, :3])]
+            f.write(" ".join(_fmt(x) for x in values) + "\n")
+
+
+def write_kitti(path: str | Path, traj: Trajectory) -> None:
+    """Write the row-major 3x4 block of each ``T_world_cam``, one line per frame, atomically."""
+    with atomic_write(path, "w") as f:
+        for T in traj.T_world_cam:
+            f.write(" ".join(_fmt(x) for x in T[:3].reshape(-1)) + "\n")
+
+
+def select_poses(
+    traj: Trajectory,
+    n_frames: int,
+    frame_timestamps: np.ndarray | None = None,
+    max_dt: float | None = None,
+) -> Trajectory:
+    """The pose of each of ``n_frames`` frames.
+
+    Without ``frame_timestamps`` pose ``i`` belongs to frame ``i`` (extra poses
+    at the end are dropped). With ``frame_timestamps`` (``[n_frames]`` seconds)
+    each frame gets the pose with the nearest timestamp; ``max_dt`` (seconds)
+    bounds the allowed gap.
+
+    Returns:
+        :class:`Trajectory` of length ``n_frames`` (timestamps: those of the chosen poses).
+    Raises:
+        InputError: fewer poses than frames; timestamps needed but absent;
+            a frame farther than ``max_dt`` from every pose.
+    """
+    if frame_timestamps is None:
+        if len(traj) < n_frames:
+            raise InputError(f"poses: {len(traj)} poses for {n_frames} frames (need one pose per frame)")
+        ts = None if traj.timestamps is None else traj.timestamps[:n_frames]
+        return Trajectory(traj.T_world_cam[:n_frames], ts)
+    ft = np.asarray(frame_timestamps, dtype=np.float64)
+    if ft.shape != (n_frames,):
+        raise ValueError(f"select_poses: frame_timestamps must be [{n_frames}], got {list(ft.shape)}")
+    if traj.timestamps is None:
+        raise InputError("poses: matching poses to frames by time needs timestamps (TUM poses); these have none")
+    order = np.argsort(traj.timestamps, kind="stable")
+    sorted_ts = traj.timestamps[order]
+    pos = np.clip(np.searchsorted(sorted_ts, ft), 1, len(sorted_ts) - 1) if len(sorted_ts) > 1 else np.zeros(n_frames, int)
+    if len(sorted_ts) > 1:
+        left_closer = np.abs(ft - sorted_ts[pos - 1]) <= np.abs(sorted_ts[pos] - ft)
+        pos = np.where(left_closer, pos - 1, pos)
+    idx = order[pos]
+    dt = np.abs(traj.timestamps[idx] - ft)
+    if max_dt is not None and n_frames and float(dt.max()) > max_dt:
+        i = int(np.argmax(dt))
+        raise InputError(
+            f"poses: frame {i} (t={ft[i]:.6f} s) is {dt[i]:.6f} s from the nearest pose, more than max_dt={max_dt} s"
+        )
+    return Trajectory(traj.T_world_cam[idx], traj.timestamps[idx])

@@ -1,0 +1,226 @@
+"""Video files through the ffmpeg binary shipped with ``imageio-ffmpeg``.
+
+* :class:`VideoWriter` writes RGB uint8 frames to an H.264 mp4 (``libx264``,
+  ``yuv420p``), atomically: a hidden temporary file is renamed onto the target
+  when the writer closes without error.
+* :func:`probe_video` and :func:`read_video_frames` read a video, one frame at a
+  time (a video is never loaded whole); :mod:`tcstereo_cli.io.frames` builds
+  its video :class:`FrameSource` on them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.io.atomic import atomic_path
+
+__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "probe_video", "read_video_frames"]
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+
+
+def _one_line(err: BaseException) -> str:
+    """First line of an error (imageio-ffmpeg puts ffmpeg's whole stderr after it)."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    return lines[0] if lines else type(err).__name__
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What a video file announces and holds.
+
+    Attributes:
+        n_frames: number of decodable frames (counted by ffmpeg).
+        fps: frames per second.
+        size: ``(H, W)`` of the decoded frames.
+        announced_frames: ``round(duration * fps)`` from the container header,
+            or ``None`` when it gives no duration.
+    """
+
+    n_frames: int
+    fps: float
+    size: tuple[int, int]
+    announced_frames: int | None
+
+
+def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
+    import imageio_ffmpeg
+
+    if not path.is_file():
+        raise InputError(f"{path}: video file not found")
+    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    try:
+        meta = next(gen)
+    except (OSError, RuntimeError, StopIteration) as err:
+        gen.close()
+        raise InputError(f"{path}: cannot read video ({_one_line(err)})") from None
+    return gen, meta
+
+
+def probe_video(path: str | Path) -> VideoInfo:
+    """Frame count, rate and size of a video (decodes it once to count frames exactly).
+
+    Raises:
+        InputError: missing or unreadable file, or a video with no frames.
+    """
+    import imageio_ffmpeg
+
+    p = Path(path)
+    gen, meta = _open_reader(p)
+    gen.close()
+    try:
+        n_frames, _ = imageio_ffmpeg.count_frames_and_secs(str(p))
+    except (OSError, RuntimeError, ValueError) as err:
+        raise InputError(f"{p}: cannot count video frames ({_one_line(err)})") from None
+    fps = float(meta.get("fps") or 0.0)
+    w, h = meta["size"]
+    duration = meta.get("duration")
+    announced = int(round(float(duration) * fps)) if duration and fps > 0 else None
+    if n_frames <= 0:
+        raise InputError(f"{p}: video contains no frames")
+    return VideoInfo(n_frames=int(n_frames), fps=fps, size=(int(h), int(w)), announced_frames=announced)
+
+
+def read_video_frames(path: str | Path) -> Iterator[np.ndarray]:
+    """Yield the frames of a video one at a time, ``[H, W, 3]`` uint8 RGB.
+
+    The ffmpeg process is stopped when the generator is closed or dropped.
+
+    Raises:
+        InputError: missing or unreadable file, or a decoding failure.
+    """
+    p = Path(path)
+    gen, meta = _open_reader(p)
+    w, h = meta["size"]
+    try:
+        for buf in gen:
+            if len(buf) != w * h * 3:
+                raise InputError(f"{p}: incomplete frame from ffmpeg ({len(buf)} of {w * h * 3} bytes)")
+            yield np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3).copy()
+    except (OSError, RuntimeError) as err:
+        raise InputError(f"{p}: cannot decode video ({_one_line(err)})") from None
+    finally:
+        gen.close()
+
+
+class VideoWriter:
+    """Write RGB uint8 frames to an mp4 file (H.264, yuv420p), atomically.
+
+    The frame size is fixed by the first frame. yuv420p needs even sizes, so
+    frames with an odd height or width get one black row / column appended at
+    the bottom / right. Nothing appears at ``path`` until :meth:`close` (or the
+    end of the ``with`` block) succeeds; on an exception the partial file is
+    removed. A writer given no frames writes no file.
+
+    Example:
+        >>> with VideoWriter(out_dir / "disparity.mp4", fps=10) as vw:  # doctest: +SKIP
+        ...     for frame in frames:
+        ...         vw.write(frame)
+
+    Args:
+        path: target ``.mp4`` file.
+        fps: frame rate.
+        quality: libx264 quality on imageio-ffmpeg's 0 (worst) .. 10 (best) scale.
+    """
+
+    def __init__(self, path: str | Path, fps: float = 10, quality: float = 8) -> None:
+        if fps <= 0:
+            raise ValueError(f"VideoWriter: fps must be positive, got {fps}")
+        if not 0 <= quality <= 10:
+            raise ValueError(f"VideoWriter: quality must be in [0, 10], got {quality}")
+        self.path = Path(path)
+        self.fps = float(fps)
+        self.quality = float(quality)
+        self.n_written = 0
+        self._size: tuple[int, int] | None = None  # (H, W) of the frames given
+        self._stack = contextlib.ExitStack()
+        self._gen: Any = None
+        self._closed = False
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self._abort(exc_type, exc, tb)
+
+    def _start(self, h: int, w: int) -> None:
+        import imageio_ffmpeg
+
+        tmp = self._stack.enter_context(atomic_path(self.path, ".mp4"))
+        pad_h, pad_w = h + h % 2, w + w % 2
+        try:
+            self._gen = imageio_ffmpeg.write_frames(
+                str(tmp),
+                (pad_w, pad_h),
+                pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p",
+                fps=self.fps,
+                quality=self.quality,
+                codec="libx264",
+                macro_block_size=1,
+            )
+            self._gen.send(None)  # start ffmpeg
+        except (OSError, RuntimeError) as err:
+            self._gen = None
+            self._abort(type(err), err, err.__traceback__)
+            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+
+    def write(self, frame: np.ndarray) -> None:
+        """Append one frame, ``[H, W, 3]`` uint8 RGB (same size as the first frame)."""
+        if self._closed:
+            raise ValueError(f"VideoWriter: {self.path} is already closed")
+        f = np.asarray(frame)
+        if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8:
+            raise ValueError(f"VideoWriter: expected an [H, W, 3] uint8 frame, got {list(f.shape)} {f.dtype}")
+        h, w = f.shape[:2]
+        if self._size is None:
+            self._size = (h, w)
+            self._start(h, w)
+        elif self._size != (h, w):
+            raise ValueError(f"VideoWriter: frame {self.n_written} is {h}x{w}, the first frame was {self._size[0]}x{self._size[1]}")
+        if h % 2 or w % 2:
+            f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)))
+        try:
+            self._gen.send(np.ascontiguousarray(f))
+        except (OSError, RuntimeError) as err:
+            self._abort(type(err), err, err.__traceback__)
+            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+        self.n_written += 1
+
+    def close(self) -> None:
+        """Finish the file and move it into place (no file if no frame was written)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._gen is not None:
+                self._gen.close()  # ffmpeg flushes and exits
+        except (OSError, RuntimeError) as err:
+            self._stack.__exit__(type(err), err, err.__traceback__)
+            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+        self._stack.close()
+
+    def _abort(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        """Stop ffmpeg and delete the temporary file; the target is not touched."""
+        self._closed = True
+        if self._gen is not None:
+            with contextlib.suppress(Exception):
+                self._gen.close()
+            self._gen = None
+        with contextlib.suppress(Exception):
+            self._stack.__exit__(exc_type, exc, tb)
