@@ -15,6 +15,7 @@ Conventions, stated once for the whole project:
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -41,8 +42,10 @@ class StereoCalibration:
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "cx", "cy", "baseline_m"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
+            # numbers.Real also admits numpy scalars (np.float32 is no subclass of float); bool is no number here.
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
                 raise InputError(f"calibration: {name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
         if self.fx <= 0 or self.fy <= 0:
             raise InputError(f"calibration: focal length must be positive, got fx={self.fx}, fy={self.fy}")
         if self.baseline_m <= 0:
