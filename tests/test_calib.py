@@ -1,0 +1,138 @@
+"""io/calib.py: every supported calibration layout, hand-worked baselines, error messages."""
+
+import json
+
+import pytest
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.calib import read_calibration, read_middlebury_doffs, write_calibration_json
+
+P0 = "7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 0.000000000000e+00 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
+P1 = "7.188560000000e+02 0 6.071928000000e+02 -3.861448000000e+02 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
+P2 = "7.188560000000e+02 0 6.071928000000e+02 4.538225000000e+01 0 7.188560000000e+02 1.852157000000e+02 -1.130887e-01 0 0 1 3.779761e-03"
+P3 = "7.188560000000e+02 0 6.071928000000e+02 -3.372877000000e+02 0 7.188560000000e+02 1.852157000000e+02 2.369057e+00 0 0 1 4.915215e-03"
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _assert_kitti_odometry(c: StereoCalibration):
+    assert (c.fx, c.fy, c.cx, c.cy) == (718.856, 718.856, 607.1928, 185.2157)
+    # 386.1448 / 718.856 = 0.53716572 m
+    assert c.baseline_m == pytest.approx(0.5371657, abs=1e-7)
+    assert c.baseline_m == pytest.approx(386.1448 / 718.856, rel=1e-12)
+
+
+def test_kitti_odometry_with_labels(tmp_path):
+    text = f"P0: {P0}\nP1: {P1}\nP2: {P2}\nP3: {P3}\nTr: 1 0 0 0 0 1 0 0 0 0 1 0\n"
+    _assert_kitti_odometry(read_calibration(_write(tmp_path, "calib.txt", text)))
+
+
+def test_kitti_odometry_without_labels(tmp_path):
+    text = f"{P0}\n{P1}\n{P2}\n{P3}\n"
+    _assert_kitti_odometry(read_calibration(_write(tmp_path, "calib.txt", text)))
+
+
+def test_kitti_odometry_malformed_number_names_line(tmp_path):
+    bad = P1.replace("-3.861448000000e+02", "-3.86x1448")
+    p = _write(tmp_path, "calib.txt", f"P0: {P0}\nP1: {bad}\n")
+    with pytest.raises(InputError, match=r"calib\.txt line 2: P1: malformed number '-3\.86x1448'"):
+        read_calibration(p)
+
+
+def test_kitti_odometry_short_unlabelled_row_names_line(tmp_path):
+    short = " ".join(P1.split()[:11])
+    p = _write(tmp_path, "calib.txt", f"{P0}\n\n{short}\n")
+    with pytest.raises(InputError, match=r"calib\.txt line 3: P1: expected 12 numbers, got 11"):
+        read_calibration(p)
+
+
+def test_kitti_odometry_missing_row(tmp_path):
+    with pytest.raises(InputError, match="no row P1"):
+        read_calibration(_write(tmp_path, "calib.txt", f"P0: {P0}\nP2: {P2}\n"))
+
+
+def test_kitti_raw_cam_to_cam_relative_to_cam2(tmp_path):
+    text = (
+        "calib_time: 09-Jan-2012 13:57:47\n"
+        "corner_dist: 9.950000e-02\n"
+        "S_02: 1.392000e+03 5.120000e+02\n"
+        "P_rect_00: 7.215377e+02 0 6.095593e+02 0 0 7.215377e+02 1.728540e+02 0 0 0 1 0\n"
+        "P_rect_02: 7.215377e+02 0.000000e+00 6.095593e+02 4.485728e+01 0 7.215377e+02 1.728540e+02 2.163791e-01 0 0 1 2.745884e-03\n"
+        "P_rect_03: 7.215377e+02 0 6.095593e+02 -3.395242e+02 0 7.215377e+02 1.728540e+02 2.199936e+00 0 0 1 2.729905e-03\n"
+    )
+    c = read_calibration(_write(tmp_path, "calib_cam_to_cam.txt", text))
+    assert (c.fx, c.fy, c.cx, c.cy) == (721.5377, 721.5377, 609.5593, 172.854)
+    # -(P3[0,3] - P2[0,3]) / fx = (339.5242 + 44.85728) / 721.5377 = 384.38148 / 721.5377 = 0.5327254 m
+    assert c.baseline_m == pytest.approx(384.38148 / 721.5377, rel=1e-12)
+    assert c.baseline_m == pytest.approx(0.5327254, abs=1e-7)
+
+
+def test_kitti_raw_malformed_line(tmp_path):
+    text = "calib_time: 09-Jan-2012\nP_rect_02: 1 0 1 0 0 1 1 0 0 0 1\nP_rect_03: 1 0 1 -1 0 1 1 0 0 0 1 0\n"
+    with pytest.raises(InputError, match=r"line 2: P_rect_02: expected 12 numbers, got 11"):
+        read_calibration(_write(tmp_path, "calib_cam_to_cam.txt", text))
+
+
+MIDDLEBURY = (
+    "cam0=[3997.684 0 1176.728; 0 3997.684 1011.728; 0 0 1]\n"
+    "cam1=[3997.684 0 1307.839; 0 3997.684 1011.728; 0 0 1]\n"
+    "doffs=131.111\n"
+    "baseline=193.001\n"
+    "width=2964\nheight=1988\nndisp=280\nisint=0\nvmin=31\nvmax=257\n"
+)
+
+
+def test_middlebury_baseline_mm_and_doffs(tmp_path):
+    p = _write(tmp_path, "calib.txt", MIDDLEBURY)
+    c = read_calibration(p)
+    assert (c.fx, c.fy, c.cx, c.cy) == (3997.684, 3997.684, 1176.728, 1011.728)
+    assert c.baseline_m == pytest.approx(0.193001, rel=1e-12)
+    assert read_middlebury_doffs(p) == 131.111
+
+
+def test_middlebury_malformed_matrix_names_line(tmp_path):
+    p = _write(tmp_path, "calib.txt", MIDDLEBURY.replace("0 3997.684 1011.728; 0 0 1]\ncam1", "0 3997.684; 0 0 1]\ncam1"))
+    with pytest.raises(InputError, match=r"calib\.txt line 1: cam0: expected 3 numbers, got 2"):
+        read_calibration(p)
+
+
+def test_json_and_yaml(tmp_path):
+    d = {"fx": 500.0, "fy": 501.0, "cx": 320.0, "cy": 240.0, "baseline": 0.12}
+    cj = read_calibration(_write(tmp_path, "calib.json", json.dumps(d)))
+    assert cj == StereoCalibration(500.0, 501.0, 320.0, 240.0, 0.12)
+    cy = read_calibration(_write(tmp_path, "calib.yaml", "fx: 500\nfy: 501\ncx: 320\ncy: 240\nbaseline_m: 0.12\n"))
+    assert cy == cj
+    # no suffix: sniffed
+    assert read_calibration(_write(tmp_path, "calibration", json.dumps(d))) == cj
+
+
+def test_json_missing_key_and_bad_value(tmp_path):
+    with pytest.raises(InputError, match=r"c\.json: calibration has no key 'baseline'"):
+        read_calibration(_write(tmp_path, "c.json", '{"fx": 1, "fy": 1, "cx": 0, "cy": 0}'))
+    with pytest.raises(InputError, match=r"key 'fy' must be a number, got 'abc'"):
+        read_calibration(_write(tmp_path, "c.json", '{"fx": 1, "fy": "abc", "cx": 0, "cy": 0, "baseline": 1}'))
+    with pytest.raises(InputError, match=r"c\.json line 3: invalid JSON"):
+        read_calibration(_write(tmp_path, "c.json", '{"fx": 1,\n "fy": 1,\n "cx" 0}'))
+    with pytest.raises(InputError, match=r"c\.yaml line 2: invalid YAML"):
+        read_calibration(_write(tmp_path, "c.yaml", "fx: 1\n\tfy: 1\ncx: 2\n"))
+    with pytest.raises(InputError, match="baseline must be positive"):
+        read_calibration(_write(tmp_path, "c.json", '{"fx": 1, "fy": 1, "cx": 0, "cy": 0, "baseline": -1}'))
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match=r"nope\.txt: calibration file not found"):
+        read_calibration(tmp_path / "nope.txt")
+
+
+def test_write_calibration_json_round_trip(tmp_path):
+    c = StereoCalibration(718.856, 718.856, 607.1928, 185.2157, 386.1448 / 718.856)
+    p = tmp_path / "out" / "calib.json"
+    write_calibration_json(p, c)
+    assert json.loads(p.read_text()) == {"fx": 718.856, "fy": 718.856, "cx": 607.1928, "cy": 185.2157, "baseline": c.baseline_m}
+    assert read_calibration(p) == c
+    assert [f.name for f in p.parent.iterdir()] == ["calib.json"]
