@@ -1,0 +1,135 @@
+"""io/poses.py: TUM / KITTI reading, writing, detection and frame matching."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.pose import make_pose
+from tcstereo_cli.io.poses import Trajectory, detect_pose_format, read_poses, select_poses, write_kitti, write_tum
+
+S = 0.7071067811865476  # sqrt(0.5)
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _random_traj(n, seed, stamps=True):
+    rng = np.random.default_rng(seed)
+    Rs = Rotation.random(n, random_state=seed).as_matrix()
+    T = np.stack([make_pose(R, rng.normal(size=3) * 10) for R in Rs])
+    return Trajectory(T, np.sort(rng.uniform(0, 100, n)) if stamps else None)
+
+
+def test_tum_line_90_degrees_about_z(tmp_path):
+    p = _write(tmp_path, "poses.txt", f"# timestamp tx ty tz qx qy qz qw\n\n1.5 1 2 3 0 0 {S} {S}\n")
+    traj = read_poses(p)
+    assert len(traj) == 1
+    np.testing.assert_array_equal(traj.timestamps, [1.5])
+    expected = np.array([[0, -1, 0, 1], [1, 0, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]], dtype=np.float64)
+    np.testing.assert_allclose(traj[0], expected, atol=1e-15)
+    assert traj.T_world_cam.dtype == np.float64 and traj.T_world_cam.shape == (1, 4, 4)
+
+
+def test_kitti_line(tmp_path):
+    p = _write(tmp_path, "poses.txt", "1 0 0 0.5 0 1 0 -0.25 0 0 1 2\n0 -1 0 1 1 0 0 2 0 0 1 3\n")
+    traj = read_poses(p)
+    assert traj.timestamps is None and len(traj) == 2
+    np.testing.assert_array_equal(traj[0], [[1, 0, 0, 0.5], [0, 1, 0, -0.25], [0, 0, 1, 2], [0, 0, 0, 1]])
+    np.testing.assert_array_equal(traj[1][:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+
+
+def test_detect_pose_format(tmp_path):
+    assert detect_pose_format(_write(tmp_path, "a.txt", "# c\n0 0 0 0 0 0 0 1\n")) == "tum"
+    assert detect_pose_format(_write(tmp_path, "b.txt", "\n1 0 0 0 0 1 0 0 0 0 1 0\n")) == "kitti"
+    with pytest.raises(InputError, match=r"c\.txt line 2: expected 8 numbers \(TUM\) or 12 \(KITTI\), got 7"):
+        detect_pose_format(_write(tmp_path, "c.txt", "#\n0 0 0 0 0 0 1\n"))
+    with pytest.raises(InputError, match="no poses"):
+        detect_pose_format(_write(tmp_path, "d.txt", "# only a comment\n\n"))
+
+
+def test_malformed_line_reports_its_number(tmp_path):
+    good = "0 0 0 0 0 0 0 1\n"
+    p = _write(tmp_path, "poses.txt", "# header\n" + good * 5 + "6 1 2 3 4\n")
+    with pytest.raises(InputError, match=r"poses\.txt line 7: expected 8 numbers \(TUM\), got 5$"):
+        read_poses(p)
+    p = _write(tmp_path, "poses.txt", good + "1 0 0 x 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"poses\.txt line 2: malformed number 'x'"):
+        read_poses(p)
+    p = _write(tmp_path, "poses.txt", good + "1 0 0 0 0 0 0 0\n")
+    with pytest.raises(InputError, match=r"line 2: quaternion .* norm 0"):
+        read_poses(p)
+    p = _write(tmp_path, "poses.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 -1 0\n")
+    with pytest.raises(InputError, match=r"poses\.txt line 2: rotation has determinant -1"):
+        read_poses(p)
+    p = _write(tmp_path, "poses.txt", "1 0 0 0 0 1 0 0 0 0 1 nan\n")
+    with pytest.raises(InputError, match=r"line 1: pose contains NaN"):
+        read_poses(p)
+    with pytest.raises(InputError, match="not found"):
+        read_poses(tmp_path / "missing.txt")
+
+
+def test_explicit_format_mismatch(tmp_path):
+    p = _write(tmp_path, "poses.txt", "0 0 0 0 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"line 1: expected 12 numbers \(KITTI\), got 8"):
+        read_poses(p, "kitti")
+
+
+def test_kitti_write_read_round_trip_is_exact(tmp_path):
+    traj = _random_traj(6, seed=1, stamps=False)
+    p = tmp_path / "poses_kitti.txt"
+    write_kitti(p, traj)
+    back = read_poses(p)
+    np.testing.assert_array_equal(back.T_world_cam, traj.T_world_cam)
+    assert back.timestamps is None
+    assert len(p.read_text().splitlines()) == 6
+
+
+def test_tum_write_read_round_trip(tmp_path):
+    traj = _random_traj(6, seed=2)
+    p = tmp_path / "poses_tum.txt"
+    write_tum(p, traj)
+    back = read_poses(p)
+    np.testing.assert_array_equal(back.timestamps, traj.timestamps)  # %.17g keeps float64 exactly
+    np.testing.assert_allclose(back.T_world_cam, traj.T_world_cam, atol=1e-14)
+    np.testing.assert_array_equal(back.T_world_cam[:, :3, 3], traj.T_world_cam[:, :3, 3])
+    # a second write of what was read gives the same quaternions to the last bits
+    write_tum(tmp_path / "again.txt", back)
+    np.testing.assert_allclose(read_poses(tmp_path / "again.txt").T_world_cam, back.T_world_cam, atol=1e-15)
+
+
+def test_write_tum_without_timestamps_uses_index(tmp_path):
+    traj = Trajectory(np.stack([np.eye(4)] * 3))
+    write_tum(tmp_path / "p.txt", traj)
+    np.testing.assert_array_equal(read_poses(tmp_path / "p.txt").timestamps, [0.0, 1.0, 2.0])
+
+
+def test_trajectory_shape_checks():
+    with pytest.raises(ValueError, match=r"\[N, 4, 4\], got \[4, 4\]"):
+        Trajectory(np.eye(4))
+    with pytest.raises(ValueError, match=r"timestamps must be \[2\], got \[3\]"):
+        Trajectory(np.stack([np.eye(4)] * 2), np.zeros(3))
+
+
+def test_select_poses_by_index():
+    traj = _random_traj(5, seed=3)
+    sel = select_poses(traj, 3)
+    assert len(sel) == 3
+    np.testing.assert_array_equal(sel.T_world_cam, traj.T_world_cam[:3])
+    with pytest.raises(InputError, match="5 poses for 7 frames"):
+        select_poses(traj, 7)
+
+
+def test_select_poses_by_nearest_timestamp():
+    T = np.stack([make_pose(np.eye(3), np.array([float(i), 0, 0])) for i in range(4)])
+    traj = Trajectory(T[[2, 0, 3, 1]], np.array([2.0, 0.0, 3.0, 1.0]))  # unsorted on purpose
+    sel = select_poses(traj, 5, frame_timestamps=np.array([0.1, 0.9, 1.6, 2.4, 5.0]))
+    np.testing.assert_array_equal(sel.T_world_cam[:, 0, 3], [0.0, 1.0, 2.0, 2.0, 3.0])
+    np.testing.assert_array_equal(sel.timestamps, [0.0, 1.0, 2.0, 2.0, 3.0])
+    with pytest.raises(InputError, match=r"frame 4 \(t=5\.000000 s\) is 2\.000000 s from the nearest pose"):
+        select_poses(traj, 5, frame_timestamps=np.array([0.1, 0.9, 1.6, 2.4, 5.0]), max_dt=0.5)
+    with pytest.raises(InputError, match="needs timestamps"):
+        select_poses(Trajectory(T), 2, frame_timestamps=np.array([0.0, 1.0]))
