@@ -1,23 +1,38 @@
-"""Convex upsampling (RAFT): each fine pixel is a softmax-weighted mix of the 3x3 coarse
-neighbours of its parent pixel."""
+"""Convex upsampling (RAFT): every fine pixel is a softmax-weighted mix of the 3x3 coarse
+neighbours of its parent pixel. Runs in float32 with autocast off."""
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 __all__ = ["convex_upsample"]
 
 
 def convex_upsample(x: Tensor, mask: Tensor, factor: int = 4) -> Tensor:
-    """Upsample ``x [B, 1, h, w]`` by ``factor`` with the learned convex ``mask``.
+    """Upsample ``x`` by ``factor`` with a learned convex combination.
 
     Args:
-        x: ``[B, 1, h, w]`` coarse field (flow or disparity in coarse pixels); it is
-            multiplied by ``factor`` here (coarse -> fine pixel units).
+        x: ``[B, D, h, w]`` coarse field (``D = 1`` for flow / disparity) in coarse pixels;
+            it is multiplied by ``factor`` here (coarse -> fine pixel units).
         mask: ``[B, 9 * factor**2, h, w]`` logits; channel ``k * factor**2 + factor * sy + sx``
-            weighs neighbour ``k`` (3x3, row-major, zero padding) for sub-pixel ``(sx, sy)``.
+            weighs neighbour ``k`` (3x3 row-major, ``k = 4`` is the centre; zero padding
+            outside the image) for the fine pixel ``(factor * x + sx, factor * y + sy)``.
+
     Returns:
-        ``[B, 1, factor * h, factor * w]``.
+        ``[B, D, factor * h, factor * w]`` float32.
     """
-    raise NotImplementedError
+    if x.dim() != 4 or mask.dim() != 4:
+        raise ValueError(f"x and mask must be 4-D, got {tuple(x.shape)} and {tuple(mask.shape)}")
+    b, d, h, w = x.shape
+    if mask.shape != (b, 9 * factor * factor, h, w):
+        raise ValueError(
+            f"mask: expected shape {(b, 9 * factor * factor, h, w)} for x {tuple(x.shape)}, got {tuple(mask.shape)}"
+        )
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        dtype = torch.float64 if x.dtype == torch.float64 else torch.float32
+        weights = torch.softmax(mask.to(dtype).view(b, 1, 9, factor, factor, h, w), dim=2)
+        neighbours = F.unfold(factor * x.to(dtype), kernel_size=3, padding=1).view(b, d, 9, 1, 1, h, w)
+        up = (weights * neighbours).sum(dim=2)  # [B, D, f(sy), f(sx), h, w]
+        return up.permute(0, 1, 4, 2, 5, 3).reshape(b, d, factor * h, factor * w)
