@@ -1,0 +1,91 @@
+"""io/atomic.py: nothing partial is ever left at the target path."""
+
+import errno
+import os
+
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import OutputError
+from tcstereo_cli.io import atomic
+from tcstereo_cli.io.atomic import atomic_save, atomic_write
+
+
+def test_atomic_write_text_and_bytes(tmp_path):
+    with atomic_write(tmp_path / "sub" / "a.txt", "w") as f:
+        f.write("héllo\n")
+    assert (tmp_path / "sub" / "a.txt").read_bytes() == "héllo\n".encode("utf-8")
+    with atomic_write(tmp_path / "b.bin") as f:
+        f.write(b"\x00\x01")
+    assert (tmp_path / "b.bin").read_bytes() == b"\x00\x01"
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a.txt", "b.bin", "sub"]
+
+
+def test_writer_exception_leaves_no_file_and_keeps_old_version(tmp_path):
+    target = tmp_path / "out.txt"
+    with pytest.raises(RuntimeError, match="boom"):
+        with atomic_write(target, "w") as f:
+            f.write("partial")
+            raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+    target.write_text("old")
+    with pytest.raises(RuntimeError):
+        with atomic_write(target, "w") as f:
+            f.write("new but broken")
+            raise RuntimeError("boom")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_atomic_save_uses_suffix_and_renames(tmp_path):
+    seen = []
+
+    def write(tmp):
+        seen.append(tmp)
+        assert tmp.parent == tmp_path and tmp.name.startswith(".")
+        np.save(tmp, np.arange(3))  # np.save would append .npy to a name without it
+
+    out = atomic_save(tmp_path / "x.npy", write)
+    assert out == tmp_path / "x.npy" and seen[0].suffix == ".npy"
+    np.testing.assert_array_equal(np.load(out), [0, 1, 2])
+    assert [p.name for p in tmp_path.iterdir()] == ["x.npy"]
+
+
+def test_atomic_save_failure_reported_and_cleaned(tmp_path):
+    def half_then_fail(tmp):
+        tmp.write_bytes(b"half")
+        raise ValueError("encoder crashed")
+
+    with pytest.raises(ValueError, match="encoder crashed"):
+        atomic_save(tmp_path / "y.png", half_then_fail)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(OutputError, match=r"cannot write .*z\.png: the encoder reported failure"):
+        atomic_save(tmp_path / "z.png", lambda tmp: False)
+    with pytest.raises(OutputError, match="produced no file"):
+        atomic_save(tmp_path / "z.png", lambda tmp: None)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_os_errors_become_output_error(tmp_path, monkeypatch):
+    def no_space(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic.os, "replace", no_space)
+    with pytest.raises(OutputError, match=r"cannot write .*full\.txt: No space left on device"):
+        with atomic_write(tmp_path / "full.txt", "w") as f:
+            f.write("data")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(OutputError, match=r"cannot write .*file/x\.txt: "):
+        with atomic_write(blocker / "x.txt", "w") as f:
+            f.write("x")
+
+
+def test_bad_mode():
+    with pytest.raises(ValueError, match="mode must be"):
+        with atomic_write("x", "a"):
+            pass
