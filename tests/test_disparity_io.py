@@ -1,0 +1,145 @@
+"""io/disparity.py: KITTI PNG, PFM, NPY, depth PNG, PLY and folder listing."""
+
+import struct
+
+import cv2
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.disparity import (
+    list_frame_files,
+    read_disparity,
+    read_disparity_png,
+    read_pfm,
+    write_depth,
+    write_disparity,
+    write_disparity_png,
+    write_pfm,
+    write_ply,
+)
+
+
+def test_kitti_png_exact_for_multiples_of_1_256(tmp_path):
+    d = np.array([[0.0, 1.0 / 256, 10.5], [100.25, 255.99609375, 37.0]], dtype=np.float32)  # all k / 256
+    p = write_disparity_png(tmp_path / "d.png", d)
+    raw = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    assert raw.dtype == np.uint16
+    np.testing.assert_array_equal(raw, [[0, 1, 2688], [25664, 65535, 9472]])
+    back = read_disparity_png(p)
+    assert back.dtype == np.float32
+    np.testing.assert_array_equal(back, d)
+
+
+def test_kitti_png_rounding_invalid_and_clipping(tmp_path):
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.1, 200, size=(6, 8)).astype(np.float32)
+    d[0, :4] = [0.0, -2.0, np.nan, np.inf]
+    d[1, 0] = 300.0  # above 65535 / 256
+    d[1, 1] = 1e-4  # tiny but valid: must not become 0
+    back = read_disparity_png(write_disparity_png(tmp_path / "d.png", d))
+    np.testing.assert_array_equal(back[0, :4], 0.0)
+    assert back[1, 0] == np.float32(65535 / 256)
+    assert back[1, 1] == np.float32(1 / 256)
+    rest = np.ones_like(d, dtype=bool)
+    rest[0, :4] = rest[1, :2] = False
+    assert np.max(np.abs(back[rest] - d[rest])) <= 0.5 / 256 + 1e-6
+
+
+def test_read_disparity_png_rejects_8bit(tmp_path):
+    cv2.imwrite(str(tmp_path / "x.png"), np.zeros((2, 2), np.uint8))
+    with pytest.raises(InputError, match="16-bit single channel, got uint8"):
+        read_disparity_png(tmp_path / "x.png")
+
+
+def test_pfm_round_trip_and_layout(tmp_path):
+    d = np.arange(6, dtype=np.float32).reshape(2, 3) + 0.5
+    p = write_pfm(tmp_path / "d.pfm", d)
+    raw = p.read_bytes()
+    assert raw.startswith(b"Pf\n3 2\n-1.0\n")
+    body = np.frombuffer(raw[len(b"Pf\n3 2\n-1.0\n"):], dtype="<f4")
+    np.testing.assert_array_equal(body, [3.5, 4.5, 5.5, 0.5, 1.5, 2.5])  # bottom row first
+    np.testing.assert_array_equal(read_pfm(p), d)
+    rgb = np.random.default_rng(1).normal(size=(3, 4, 3)).astype(np.float32)
+    np.testing.assert_array_equal(read_pfm(write_pfm(tmp_path / "c.pfm", rgb)), rgb)
+
+
+def test_pfm_big_endian_read(tmp_path):
+    d = np.array([[1.0, 2.0], [3.0, np.inf]], dtype=np.float32)
+    data = b"Pf\n2 2\n1.0\n" + np.flipud(d).astype(">f4").tobytes()
+    (tmp_path / "be.pfm").write_bytes(data)
+    np.testing.assert_array_equal(read_pfm(tmp_path / "be.pfm"), d)
+    # read_disparity maps inf (Middlebury's invalid) to 0
+    np.testing.assert_array_equal(read_disparity(tmp_path / "be.pfm"), [[1.0, 2.0], [3.0, 0.0]])
+
+
+def test_pfm_errors(tmp_path):
+    (tmp_path / "t.pfm").write_bytes(b"Pf\n4 4\n-1.0\n" + b"\x00" * 10)
+    with pytest.raises(InputError, match=r"truncated PFM data \(10 bytes, expected 64\)"):
+        read_pfm(tmp_path / "t.pfm")
+    (tmp_path / "n.pfm").write_bytes(b"P6\n4 4\n255\n")
+    with pytest.raises(InputError, match="not a PFM file"):
+        read_pfm(tmp_path / "n.pfm")
+
+
+def test_write_disparity_all_formats_agree(tmp_path):
+    d = np.array([[1.25, 0.0], [np.nan, 64.5]], dtype=np.float32)
+    paths = write_disparity(tmp_path / "disp" / "000012", d, ["png", "npy", "pfm"])
+    assert [p.name for p in paths] == ["000012.png", "000012.npy", "000012.pfm"]
+    expected = np.array([[1.25, 0.0], [0.0, 64.5]], dtype=np.float32)
+    for p in paths:
+        np.testing.assert_array_equal(read_disparity(p), expected)
+    assert np.load(paths[1]).dtype == np.float32
+    with pytest.raises(ValueError, match="unknown format"):
+        write_disparity(tmp_path / "x", d, ["exr"])
+    with pytest.raises(ValueError, match=r"\[H, W\] array, got shape \[2, 2, 1\]"):
+        write_disparity(tmp_path / "x", d[..., None], ["png"])
+
+
+def test_write_depth_npy_and_millimetre_png(tmp_path):
+    z = np.array([[1.2345, 0.0, -1.0], [70.0, np.nan, 0.0004]], dtype=np.float32)
+    npy, png = write_depth(tmp_path / "000003", z)
+    np.testing.assert_array_equal(np.load(npy), np.array([[1.2345, 0, 0], [70.0, 0, 0.0004]], dtype=np.float32))
+    mm = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+    assert mm.dtype == np.uint16
+    # 1.2345 m -> 1234 or 1235 mm (float32 of 1.2345 is 1.23450005), 70 m clipped, 0.4 mm stays valid as 1
+    np.testing.assert_array_equal(mm, [[1235, 0, 0], [65535, 0, 1]])
+
+
+def test_write_ply_binary_layout(tmp_path):
+    pts = np.array([[0.0, 1.0, 2.0], [-1.5, 0.25, 3.0]])
+    cols = np.array([[255, 0, 10], [1, 2, 3]], dtype=np.uint8)
+    raw = write_ply(tmp_path / "c.ply", pts, cols).read_bytes()
+    header_end = raw.index(b"end_header\n") + len(b"end_header\n")
+    header = raw[:header_end].decode("ascii")
+    assert "format binary_little_endian 1.0\nelement vertex 2\n" in header
+    assert header.endswith("property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
+    body = raw[header_end:]
+    assert len(body) == 2 * 15
+    assert struct.unpack("<fffBBB", body[:15]) == (0.0, 1.0, 2.0, 255, 0, 10)
+    assert struct.unpack("<fffBBB", body[15:]) == (-1.5, 0.25, 3.0, 1, 2, 3)
+    raw_nc = write_ply(tmp_path / "n.ply", pts).read_bytes()
+    assert b"red" not in raw_nc and len(raw_nc[raw_nc.index(b"end_header\n") + 11:]) == 2 * 12
+    with pytest.raises(ValueError, match=r"colors \[2, 3\] uint8"):
+        write_ply(tmp_path / "bad.ply", pts, cols.astype(np.float32))
+
+
+def test_list_frame_files_keys_and_preference(tmp_path):
+    for name in ["000012.png", "000012.npy", "000002.png", "000002.pfm", "000010.pfm", "frame_7.png", "notes.txt", "readme.png", ".000001.tmp-ab.png"]:
+        (tmp_path / name).write_bytes(b"")
+    files = list_frame_files(tmp_path)
+    assert list(files) == [2, 7, 10, 12]
+    assert {k: v.name for k, v in files.items()} == {2: "000002.pfm", 7: "frame_7.png", 10: "000010.pfm", 12: "000012.npy"}
+    assert {k: v.name for k, v in list_frame_files(tmp_path, (".png",)).items()} == {2: "000002.png", 7: "frame_7.png", 12: "000012.png"}
+    with pytest.raises(InputError, match="folder not found"):
+        list_frame_files(tmp_path / "missing")
+
+
+def test_read_disparity_errors(tmp_path):
+    with pytest.raises(InputError, match="unsupported disparity file type '.exr'"):
+        read_disparity(tmp_path / "a.exr")
+    np.save(tmp_path / "a.npy", np.zeros((2, 2, 2), np.float32))
+    with pytest.raises(InputError, match=r"single-channel \[H, W\] map, got shape \[2, 2, 2\]"):
+        read_disparity(tmp_path / "a.npy")
+    with pytest.raises(InputError, match="not found"):
+        read_disparity(tmp_path / "b.png")
