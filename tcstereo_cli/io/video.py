@@ -115,8 +115,9 @@ class VideoWriter:
     """Write RGB uint8 frames to an mp4 file (H.264, yuv420p), atomically.
 
     The frame size is fixed by the first frame. yuv420p needs even sizes, so
-    frames with an odd height or width get one black row / column appended at
-    the bottom / right. Nothing appears at ``path`` until :meth:`close` (or the
+    frames with an odd height or width get their last row / column repeated
+    once at the bottom / right (a copy, not black, so chroma subsampling does
+    not bleed a dark edge into the picture). Nothing appears at ``path`` until :meth:`close` (or the
     end of the ``with`` block) succeeds; on an exception the partial file is
     removed. A writer given no frames writes no file.
 
@@ -192,7 +193,7 @@ class VideoWriter:
         elif self._size != (h, w):
             raise ValueError(f"VideoWriter: frame {self.n_written} is {h}x{w}, the first frame was {self._size[0]}x{self._size[1]}")
         if h % 2 or w % 2:
-            f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)))
+            f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
         try:
             self._gen.send(np.ascontiguousarray(f))
         except (OSError, RuntimeError) as err:

@@ -1,0 +1,196 @@
+"""io/frames.py and io/video.py: image folders, globs, videos, and their faults."""
+
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.frames import check_stereo_pair, open_frames, read_rgb
+from tcstereo_cli.io.video import VideoWriter, probe_video, read_video_frames
+
+H, W = 32, 48
+
+
+def _rgb(seed: int, h: int = H, w: int = W) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(h, w, 3), dtype=np.uint8)
+
+
+def _save_rgb(path, rgb):
+    assert cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+
+def _smooth(i: int, h: int = H, w: int = W) -> np.ndarray:
+    """A smooth frame that survives H.264 well: gradients plus a per-frame offset."""
+    y, x = np.mgrid[0:h, 0:w]
+    return np.stack([x * 4 + 20, y * 5 + 30, np.full_like(x, 60 + 40 * i)], axis=-1).astype(np.uint8)
+
+
+def test_folder_natural_order_and_rgb_conversion(tmp_path):
+    a, b = _rgb(0), _rgb(1)
+    _save_rgb(tmp_path / "10.png", a)
+    _save_rgb(tmp_path / "2.png", b)
+    gray = np.arange(H * W, dtype=np.uint8).reshape(H, W)
+    cv2.imwrite(str(tmp_path / "1.png"), gray)
+    (tmp_path / "notes.txt").write_text("not an image")
+    src = open_frames(tmp_path)
+    assert len(src) == 3 and src.size == (H, W) and src.timestamps is None
+    assert [src.name(i) for i in range(3)] == ["1.png", "2.png", "10.png"]
+    frames = list(src.iter_frames())
+    assert [i for i, _ in frames] == [0, 1, 2]
+    assert all(f.dtype == np.uint8 and f.shape == (H, W, 3) for _, f in frames)
+    np.testing.assert_array_equal(frames[0][1], np.repeat(gray[:, :, None], 3, axis=2))
+    np.testing.assert_array_equal(frames[1][1], b)
+    np.testing.assert_array_equal(frames[2][1], a)
+    assert [i for i, _ in src.iter_frames(start=1, stride=2)] == [1]
+    assert [i for i, _ in src.iter_frames(stop=2)] == [0, 1]
+
+
+def test_rgba_and_16bit_images(tmp_path):
+    rgb = _rgb(2, 4, 5)
+    bgra = np.concatenate([cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), np.full((4, 5, 1), 7, np.uint8)], axis=2)
+    cv2.imwrite(str(tmp_path / "a.png"), bgra)
+    np.testing.assert_array_equal(read_rgb(tmp_path / "a.png"), rgb)
+    g16 = np.array([[0, 257, 65535, 32896]], dtype=np.uint16)  # -> 0, 1, 255, 128
+    cv2.imwrite(str(tmp_path / "b.png"), g16)
+    out = read_rgb(tmp_path / "b.png")
+    np.testing.assert_array_equal(out[..., 0], [[0, 1, 255, 128]])
+    np.testing.assert_array_equal(out[..., 2], out[..., 0])
+
+
+def test_glob_pattern(tmp_path):
+    for i in (3, 1, 20):
+        _save_rgb(tmp_path / f"f{i}.png", _rgb(i))
+    _save_rgb(tmp_path / "other.jpg", _rgb(9))
+    src = open_frames(str(tmp_path / "f*.png"))
+    assert [src.name(i) for i in range(len(src))] == ["f1.png", "f3.png", "f20.png"]
+    np.testing.assert_array_equal(next(src.iter_frames(start=2))[1], _rgb(20))
+    with pytest.raises(InputError, match="pattern matches no image files"):
+        open_frames(str(tmp_path / "g*.png"))
+
+
+def test_corrupt_image_names_file_and_frame(tmp_path):
+    left = tmp_path / "left"
+    left.mkdir()
+    for i in range(3):
+        _save_rgb(left / f"{i:06d}.png", _rgb(i))
+    (left / "000002.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    src = open_frames(left)
+    it = src.iter_frames()
+    assert next(it)[0] == 0 and next(it)[0] == 1
+    with pytest.raises(InputError, match=r"left/000002\.png: cannot decode image \(frame 2\)$"):
+        next(it)
+
+
+def test_size_change_mid_sequence(tmp_path):
+    _save_rgb(tmp_path / "0.png", _rgb(0))
+    _save_rgb(tmp_path / "1.png", _rgb(1, H, W + 2))
+    with pytest.raises(InputError, match=r"1\.png: image is 32x50 but the first frame is 32x48 \(frame 1\)"):
+        list(open_frames(tmp_path).iter_frames())
+
+
+def test_missing_and_empty_and_unsupported(tmp_path):
+    with pytest.raises(InputError, match="no such file or folder"):
+        open_frames(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match=r"empty: folder contains no images \(\.png"):
+        open_frames(tmp_path / "empty")
+    (tmp_path / "x.csv").write_text("1,2")
+    with pytest.raises(InputError, match="unsupported file type '.csv'"):
+        open_frames(tmp_path / "x.csv")
+
+
+def test_check_stereo_pair(tmp_path):
+    for side, n, w in (("l", 2, W), ("r", 3, W), ("s", 2, W + 2)):
+        (tmp_path / side).mkdir()
+        for i in range(n):
+            _save_rgb(tmp_path / side / f"{i}.png", _rgb(i, H, w))
+    left, right, small = (open_frames(tmp_path / s) for s in "lrs")
+    check_stereo_pair(left, left)
+    with pytest.raises(InputError, match=r"left .*/l has 2 frames but right .*/r has 3"):
+        check_stereo_pair(left, right)
+    with pytest.raises(InputError, match=r"left .*/l frames are 32x48 but right .*/s frames are 32x50"):
+        check_stereo_pair(left, small)
+
+
+def test_video_write_then_read(tmp_path):
+    frames = [_smooth(i) for i in range(4)]
+    path = tmp_path / "clip.mp4"
+    with VideoWriter(path, fps=5) as vw:
+        for f in frames:
+            vw.write(f)
+    assert [p.name for p in tmp_path.iterdir()] == ["clip.mp4"]
+    src = open_frames(path)
+    assert len(src) == 4 and src.size == (H, W)
+    np.testing.assert_allclose(src.timestamps, [0.0, 0.2, 0.4, 0.6])
+    got = list(src.iter_frames())
+    assert [i for i, _ in got] == [0, 1, 2, 3]
+    for (_, g), f in zip(got, frames):
+        assert g.dtype == np.uint8 and g.shape == (H, W, 3)
+        assert np.abs(g.astype(int) - f).mean() < 3.0
+    # the per-frame blue level (60 + 40 i) identifies the frame
+    assert [int(round(g[..., 2].mean())) for _, g in got] == pytest.approx([60, 100, 140, 180], abs=3)
+    assert [i for i, _ in src.iter_frames(start=1, stride=2)] == [1, 3]
+    assert [i for i, _ in src.iter_frames(stop=2)] == [0, 1]
+
+
+def test_video_writer_pads_odd_size_and_is_atomic(tmp_path):
+    path = tmp_path / "odd.mp4"
+    with VideoWriter(path, fps=10) as vw:
+        vw.write(_smooth(0, 31, 47))
+        with pytest.raises(ValueError, match="frame 1 is 32x48, the first frame was 31x47"):
+            vw.write(_smooth(1))
+    info = probe_video(path)
+    assert (info.n_frames, info.size, info.fps) == (1, (32, 48), 10.0)
+    first = next(read_video_frames(path))
+    assert np.abs(first[:31, :47].astype(int) - _smooth(0, 31, 47)).mean() < 3.0
+    # padding repeats the last row / column
+    assert np.abs(first[31].astype(int) - first[30]).mean() < 3.0
+    assert np.abs(first[:, 47].astype(int) - first[:, 46]).mean() < 3.0
+
+    broken = tmp_path / "broken.mp4"
+    with pytest.raises(RuntimeError, match="stop"):
+        with VideoWriter(broken) as vw:
+            vw.write(_smooth(0))
+            raise RuntimeError("stop")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["odd.mp4"]
+
+
+def test_truncated_video_is_rejected(tmp_path):
+    import imageio_ffmpeg
+
+    rng = np.random.default_rng(0)
+    src = tmp_path / "noise.mp4"
+    with VideoWriter(src, fps=10) as vw:
+        for _ in range(20):
+            vw.write(rng.integers(0, 256, size=(H, W, 3), dtype=np.uint8))
+    mkv = tmp_path / "noise.mkv"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(src), "-c", "copy", str(mkv)], check=True)
+    data = mkv.read_bytes()
+    cut = tmp_path / "cut.mkv"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match=r"cut\.mkv: video is truncated: the header announces 20 frames but decoding stops at frame \d+"):
+        open_frames(cut)
+    garbage = tmp_path / "garbage.mp4"
+    garbage.write_bytes(b"\x00" * 100)
+    with pytest.raises(InputError, match=r"garbage\.mp4: cannot read video"):
+        open_frames(garbage)
+
+
+def test_video_stream_shorter_than_count_names_frame(tmp_path, monkeypatch):
+    path = tmp_path / "clip.mp4"
+    with VideoWriter(path, fps=5) as vw:
+        for i in range(4):
+            vw.write(_smooth(i))
+    src = open_frames(path)
+    from tcstereo_cli.io import frames as frames_module
+
+    def two_frames(p):
+        yield from (f for _, f in zip(range(2), read_video_frames(p)))
+
+    monkeypatch.setattr(frames_module, "read_video_frames", lambda p: (f for f in two_frames(p)))
+    it = src.iter_frames()
+    assert [next(it)[0], next(it)[0]] == [0, 1]
+    with pytest.raises(InputError, match=r"clip\.mp4: video ended at frame 2, expected 4 frames"):
+        next(it)
