@@ -133,3 +133,11 @@ def test_select_poses_by_nearest_timestamp():
         select_poses(traj, 5, frame_timestamps=np.array([0.1, 0.9, 1.6, 2.4, 5.0]), max_dt=0.5)
     with pytest.raises(InputError, match="needs timestamps"):
         select_poses(Trajectory(T), 2, frame_timestamps=np.array([0.0, 1.0]))
+
+
+def test_select_poses_single_pose_trajectory():
+    traj = Trajectory(np.eye(4)[None], np.array([10.0]))
+    sel = select_poses(traj, 3, frame_timestamps=np.array([9.0, 10.0, 11.5]))
+    np.testing.assert_array_equal(sel.timestamps, [10.0, 10.0, 10.0])
+    with pytest.raises(InputError, match=r"frame 2 \(t=11\.500000 s\) is 1\.500000 s"):
+        select_poses(traj, 3, frame_timestamps=np.array([9.0, 10.0, 11.5]), max_dt=1.0)

@@ -108,7 +108,11 @@ def _read_kitti_odometry(text: str, path: Path) -> StereoCalibration:
             lineno, rest = labels[name]
             rows[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4)
     else:
-        data = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip() and not line.lstrip().startswith("#")]
+        data = [
+            (n, line)
+            for n, line in enumerate(text.splitlines(), start=1)
+            if line.strip() and not line.lstrip().startswith("#")
+        ]
         if len(data) < 2:
             raise InputError(f"{path}: KITTI calibration needs rows P0 and P1, found {len(data)} row(s)")
         for i, (lineno, line) in enumerate(data):

@@ -72,7 +72,9 @@ def _read_uint16_png(path: Path, what: str) -> np.ndarray:
         raise InputError(f"{path}: cannot decode {what} PNG")
     if img.dtype != np.uint16 or img.ndim != 2:
         channels = 1 if img.ndim == 2 else img.shape[2]
-        raise InputError(f"{path}: {what} PNG must be 16-bit single channel, got {img.dtype} with {channels} channel(s)")
+        raise InputError(
+            f"{path}: {what} PNG must be 16-bit single channel, got {img.dtype} with {channels} channel(s)"
+        )
     return img
 
 

@@ -219,7 +219,9 @@ class VideoFileSource(FrameSource):
         finally:
             frames.close()
         if i + 1 < stop:
-            raise InputError(f"{self.path}: video ended at frame {i + 1}, expected {len(self)} frames (truncated or corrupt)")
+            raise InputError(
+                f"{self.path}: video ended at frame {i + 1}, expected {len(self)} frames (truncated or corrupt)"
+            )
 
 
 def _is_image(p: Path) -> bool:

@@ -200,11 +200,10 @@ def select_poses(
         raise InputError("poses: matching poses to frames by time needs timestamps (TUM poses); these have none")
     order = np.argsort(traj.timestamps, kind="stable")
     sorted_ts = traj.timestamps[order]
-    pos = np.clip(np.searchsorted(sorted_ts, ft), 1, len(sorted_ts) - 1) if len(sorted_ts) > 1 else np.zeros(n_frames, int)
-    if len(sorted_ts) > 1:
-        left_closer = np.abs(ft - sorted_ts[pos - 1]) <= np.abs(sorted_ts[pos] - ft)
-        pos = np.where(left_closer, pos - 1, pos)
-    idx = order[pos]
+    # the nearest pose is one of the two sorted neighbours of each frame time
+    after = np.clip(np.searchsorted(sorted_ts, ft), 0, len(sorted_ts) - 1)
+    before = np.clip(after - 1, 0, len(sorted_ts) - 1)
+    idx = order[np.where(np.abs(ft - sorted_ts[before]) <= np.abs(sorted_ts[after] - ft), before, after)]
     dt = np.abs(traj.timestamps[idx] - ft)
     if max_dt is not None and n_frames and float(dt.max()) > max_dt:
         i = int(np.argmax(dt))

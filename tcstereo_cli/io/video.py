@@ -191,7 +191,9 @@ class VideoWriter:
             self._size = (h, w)
             self._start(h, w)
         elif self._size != (h, w):
-            raise ValueError(f"VideoWriter: frame {self.n_written} is {h}x{w}, the first frame was {self._size[0]}x{self._size[1]}")
+            raise ValueError(
+                f"VideoWriter: frame {self.n_written} is {h}x{w}, the first frame was {self._size[0]}x{self._size[1]}"
+            )
         if h % 2 or w % 2:
             f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
         try:
