@@ -1,0 +1,103 @@
+"""``tcstereo export-video``: a colourised disparity video from a folder of disparity files.
+
+Parses options, calls :func:`tcstereo_cli.pipeline.render_disparity_video`, reports.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+
+from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.options import progress_reporter, quiet_option
+
+
+def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected MIN,MAX (two numbers), got {value!r}") from None
+    if not hi > lo:
+        raise click.BadParameter(f"MAX must be greater than MIN, got {value!r}")
+    return lo, hi
+
+
+def _run_info(disp_dir: Path) -> tuple[Path, dict[str, Any] | None]:
+    """The disparity folder and the run.json of a ``tcstereo run`` output folder, if it is one."""
+    run_json = disp_dir / "run.json"
+    if (disp_dir / "disp").is_dir() and run_json.is_file():
+        try:
+            return disp_dir / "disp", json.loads(run_json.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return disp_dir / "disp", None
+    return disp_dir, None
+
+
+@click.command("export-video")
+@click.argument("disp_dir", type=click.Path(path_type=Path))
+@click.option("--left", "left_path", default=None,
+              help="Left frames (video, folder or glob) shown beside the disparity "
+              "(default for a `tcstereo run` folder: its left input).")
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Output .mp4 file.")
+@click.option("--colormap", default="turbo", show_default=True,
+              type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]))
+@click.option("--range", "value_range", default=None, callback=_parse_range,
+              help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
+@click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True)
+@click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
+              help="side: left | disparity; stack: left above disparity; disp: disparity only "
+              "(default: side with --left, else disp).")
+@click.option("--gt", "gt_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Ground-truth disparity folder: adds an error panel (|pred - gt|, log colour scale).")
+@quiet_option
+@handle_errors
+def command(
+    disp_dir: Path,
+    left_path: str | None,
+    out_path: Path,
+    colormap: str,
+    value_range: tuple[float, float] | None,
+    fps: float,
+    layout: str | None,
+    gt_dir: Path | None,
+    quiet: bool,
+) -> None:
+    """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
+    folder) as a video with one colour range for all frames and a colour bar."""
+    from tcstereo_cli.io.disparity import list_frame_files
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.pipeline import render_disparity_video
+
+    folder, run = _run_info(disp_dir)
+    files = list_frame_files(folder)
+    if not files:
+        raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
+    if left_path is None and run is not None:
+        recorded = run.get("settings", {}).get("inputs", {}).get("left", {}).get("path")
+        if recorded and Path(recorded).exists():
+            left_path = recorded
+    if layout is None:
+        layout = "side" if left_path is not None else "disp"
+    if layout != "disp" and left_path is None:
+        raise click.UsageError(f"--layout {layout} needs --left")
+    left = open_frames(left_path) if left_path is not None and layout != "disp" else None
+    gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
+    with progress_reporter(quiet) as progress:
+        video = render_disparity_video(
+            files,
+            out_path,
+            fps=fps,
+            left=left,
+            colormap=colormap,
+            value_range=value_range,
+            layout=layout,
+            gt_files=gt_files,
+            progress=progress,
+        )
+    click.echo(f"{video.path}: {video.n_frames} frames, range {video.vmin:.2f}..{video.vmax:.2f} px, {colormap}")

@@ -1,0 +1,89 @@
+"""``tcstereo info``: versions, compute device, stereo methods and weights available."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import click
+
+from tcstereo_cli.cli.errors import handle_errors
+
+
+def _device_info() -> dict[str, Any]:
+    """Torch version and devices; ``{"torch": None}`` when torch is not installed."""
+    try:
+        import torch
+    except ImportError:
+        return {"torch": None, "cuda": False}
+    info: dict[str, Any] = {"torch": torch.__version__, "cuda": bool(torch.cuda.is_available())}
+    if info["cuda"]:
+        info["cuda_version"] = torch.version.cuda
+        info["gpus"] = [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())]
+        info["bf16"] = bool(torch.cuda.is_bf16_supported())
+    info["device"] = "cuda" if info["cuda"] else "cpu"
+    info["cpu_threads"] = torch.get_num_threads()
+    return info
+
+
+def _weights_info() -> dict[str, Any] | None:
+    """The shipped default weights, or ``None`` when none are shipped or the network is absent."""
+    try:
+        from tcstereo_cli.methods import tcstereo
+    except ImportError:
+        return None
+    try:
+        return tcstereo.describe_default_weights()
+    except (NotImplementedError, OSError, ImportError):
+        return None
+
+
+def gather_info() -> dict[str, Any]:
+    """Everything ``tcstereo info`` reports, as JSON-serialisable values."""
+    from tcstereo_cli.methods.registry import available_methods, default_method, method_available
+    from tcstereo_cli.pipeline import software_versions
+
+    versions = software_versions()
+    device = _device_info()
+    versions["torch"] = device.pop("torch")
+    methods = {
+        name: {"help": help_text, "available": method_available(name)} for name, help_text in available_methods().items()
+    }
+    return {
+        "versions": versions,
+        "device": device,
+        "methods": methods,
+        "default_method": default_method(),
+        "default_weights": _weights_info(),
+    }
+
+
+@click.command("info")
+@click.option("--json", "as_json", is_flag=True, help="Print the information as JSON.")
+@handle_errors
+def command(as_json: bool) -> None:
+    """Show versions, the compute device, stereo methods and the default weights."""
+    info = gather_info()
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+        return
+    v, d = info["versions"], info["device"]
+    click.echo(f"tcstereo {v['tcstereo']} (python {v['python']})")
+    click.echo(f"numpy {v['numpy']}, opencv {v['opencv']}, torch {v['torch'] or 'not installed'}")
+    if d.get("cuda"):
+        bf16 = "yes" if d.get("bf16") else "no"
+        click.echo(f"device: cuda {d.get('cuda_version')} ({', '.join(d['gpus'])}; bf16: {bf16})")
+    else:
+        threads = f", {d['cpu_threads']} threads" if "cpu_threads" in d else ""
+        click.echo(f"device: cpu{threads} (no CUDA device)")
+    click.echo("methods:")
+    for name, m in info["methods"].items():
+        mark = "" if m["available"] else " [not available]"
+        default = " (default)" if name == info["default_method"] else ""
+        click.echo(f"  {name}{default}: {m['help']}{mark}")
+    w = info["default_weights"]
+    if w:
+        details = ", ".join(f"{k}={val}" for k, val in w.items())
+        click.echo(f"default weights: {details}")
+    else:
+        click.echo("default weights: none shipped (the tcstereo method needs --weights)")

@@ -1,0 +1,175 @@
+"""Options shared by several commands, and their resolution into library objects.
+
+The decorators only declare click options; the ``resolve_*`` functions turn the
+parsed values into library objects inside the command body (where
+:func:`tcstereo_cli.cli.errors.handle_errors` reports faults as one line).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from tcstereo_cli.errors import InputError
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+__all__ = [
+    "calibration_options",
+    "device_option",
+    "pose_options",
+    "progress_reporter",
+    "quiet_option",
+    "resolve_calibration",
+    "resolve_poses",
+]
+
+_CALIB_FLAGS = ("fx", "fy", "cx", "cy", "baseline")
+
+
+def device_option(f: F) -> F:
+    """``--device auto|cpu|cuda`` (``None`` when not given, meaning auto)."""
+    return click.option(
+        "--device",
+        type=click.Choice(["auto", "cpu", "cuda"]),
+        default=None,
+        help="Where the network runs (default: auto = cuda when available).",
+    )(f)
+
+
+def quiet_option(f: F) -> F:
+    """``--quiet / -q``: no progress bar, only errors and the summary."""
+    return click.option("--quiet", "-q", is_flag=True, help="No progress bar.")(f)
+
+
+def calibration_options(f: F) -> F:
+    """``--calib FILE`` or all five of ``--fx --fy --cx --cy --baseline``."""
+    f = click.option("--baseline", type=float, default=None, help="Stereo baseline, metres (with --fx ...).")(f)
+    f = click.option("--cy", type=float, default=None, help="Principal point y, pixels (with --fx ...).")(f)
+    f = click.option("--cx", type=float, default=None, help="Principal point x, pixels (with --fx ...).")(f)
+    f = click.option("--fy", type=float, default=None, help="Focal length y, pixels (with --fx ...).")(f)
+    f = click.option("--fx", type=float, default=None, help="Focal length x, pixels; needs --fy --cx --cy --baseline.")(f)
+    f = click.option(
+        "--calib",
+        "calib_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / "
+        "calib_cam_to_cam.txt, or Middlebury calib.txt.",
+    )(f)
+    return f
+
+
+def resolve_calibration(
+    calib_path: Path | None,
+    fx: float | None = None,
+    fy: float | None = None,
+    cx: float | None = None,
+    cy: float | None = None,
+    baseline: float | None = None,
+) -> tuple[Any, str | None]:
+    """``(StereoCalibration or None, source)`` from ``--calib`` or the five flags.
+
+    ``source`` is the absolute file path or ``"flags"`` (``None`` without calibration).
+
+    Raises:
+        click.UsageError: both ``--calib`` and flags, or only some of the flags.
+        click.BadParameter: a non-positive focal length or baseline given as a flag.
+        InputError: the calibration file is missing or malformed.
+    """
+    from tcstereo_cli.geometry.camera import StereoCalibration
+
+    values = dict(zip(_CALIB_FLAGS, (fx, fy, cx, cy, baseline)))
+    given = [k for k, v in values.items() if v is not None]
+    if calib_path is not None:
+        if given:
+            raise click.UsageError(f"give either --calib or --{' --'.join(_CALIB_FLAGS)}, not both")
+        from tcstereo_cli.io.calib import read_calibration
+
+        return read_calibration(calib_path), str(calib_path.resolve())
+    if not given:
+        return None, None
+    missing = [k for k in _CALIB_FLAGS if values[k] is None]
+    if missing:
+        raise click.UsageError(f"calibration flags need all of --{' --'.join(_CALIB_FLAGS)}; missing --{' --'.join(missing)}")
+    try:
+        calib = StereoCalibration(fx=fx, fy=fy, cx=cx, cy=cy, baseline_m=baseline)  # type: ignore[arg-type]
+    except InputError as err:
+        hint = "--baseline" if "baseline" in str(err) else "--fx/--fy"
+        raise click.BadParameter(str(err), param_hint=hint) from None
+    return calib, "flags"
+
+
+def pose_options(f: F) -> F:
+    """``--poses FILE`` and ``--pose-format tum|kitti`` (auto-detected when not given)."""
+    f = click.option(
+        "--pose-format",
+        type=click.Choice(["tum", "kitti"]),
+        default=None,
+        help="Format of --poses (default: detected from the first line).",
+    )(f)
+    f = click.option(
+        "--poses",
+        "poses_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).",
+    )(f)
+    return f
+
+
+def resolve_poses(poses_path: Path | None, pose_format: str | None) -> tuple[Any, str | None]:
+    """``(Trajectory or None, format)``; the format is detected when not given.
+
+    Raises:
+        InputError: missing file, malformed line (with its number), NaN, bad rotation.
+    """
+    if poses_path is None:
+        if pose_format is not None:
+            raise click.UsageError("--pose-format needs --poses")
+        return None, None
+    from tcstereo_cli.io.poses import detect_pose_format, read_poses
+
+    fmt = pose_format or detect_pose_format(poses_path)
+    return read_poses(poses_path, fmt), fmt  # type: ignore[arg-type]
+
+
+_PHASES = {"frames": "frames", "replay": "replaying", "video": "video"}
+
+
+@contextmanager
+def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] | None]:
+    """A ``progress(phase, done, total)`` callback drawing a rich bar on stderr
+    (frames/s and ETA), one task per phase; ``None`` when ``quiet``."""
+    if quiet:
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn("{task.description:>9}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=False,
+    )
+    tasks: dict[str, Any] = {}
+
+    def update(phase: str, done: int, total: int) -> None:
+        if phase not in tasks:
+            tasks[phase] = bar.add_task(_PHASES.get(phase, phase), total=total, rate="")
+        task_id = tasks[phase]
+        bar.update(task_id, completed=done, total=total)
+        speed = next(t.speed for t in bar.tasks if t.id == task_id)
+        bar.update(task_id, rate=f"{speed:.1f} frames/s" if speed else "")
+
+    with bar:
+        yield update

@@ -1,0 +1,172 @@
+"""``tcstereo run``: disparity (and depth, point clouds, a preview video) for a stereo sequence.
+
+Parses options, calls :func:`tcstereo_cli.pipeline.run_sequence`, prints a summary.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.options import (
+    calibration_options,
+    device_option,
+    pose_options,
+    progress_reporter,
+    quiet_option,
+    resolve_calibration,
+    resolve_poses,
+)
+
+_FORMATS = ("png", "npy", "pfm")
+
+
+def _parse_formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    items = [v.strip().lower() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in _FORMATS]
+    if bad or not items:
+        raise click.BadParameter(f"expected a comma-separated subset of {','.join(_FORMATS)}, got {value!r}")
+    return tuple(dict.fromkeys(items))
+
+
+def _check_method(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    if value is None:
+        return None
+    from tcstereo_cli.methods.registry import available_methods
+
+    names = available_methods()
+    if value not in names:
+        raise click.BadParameter(f"unknown method {value!r}; choose from {', '.join(names)}")
+    return value
+
+
+@click.command("run")
+@click.argument("left")
+@click.argument("right")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
+              show_default=True, help="Output folder.")
+@calibration_options
+@pose_options
+@click.option("--method", default=None, callback=_check_method,
+              help="Stereo method: sgbm or tcstereo (default: tcstereo when its weights are installed, else sgbm).")
+@click.option("--start", type=click.IntRange(min=0), default=0, show_default=True, help="First frame index.")
+@click.option("--end", type=click.IntRange(min=1), default=None, help="Stop before this frame index (default: all).")
+@click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Use every N-th frame.")
+@click.option("--scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Resize frames (and intrinsics) by this factor; outputs are at the resized size.")
+@click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Largest disparity searched, pixels of the input frames (sgbm; default 128).")
+@click.option("--format", "formats", default="png", show_default=True, callback=_parse_formats,
+              help="Disparity files: comma-separated png (KITTI uint16), npy (float32), pfm.")
+@click.option("--depth", is_flag=True, help="Also write depth (float32 .npy metres, uint16 .png millimetres).")
+@click.option("--ply", is_flag=True, help="Also write coloured point clouds (.ply).")
+@click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
+@click.option("--colormap", default="turbo", show_default=True,
+              type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]),
+              help="Colour map of the preview video.")
+@click.option("--fill", is_flag=True, help="sgbm: fill invalid pixels from the background side of each row.")
+@device_option
+@click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="tcstereo: checkpoint file (default: the shipped weights).")
+@click.option("--preset", default=None, help="tcstereo: model preset name.")
+@click.option("--iters", type=click.IntRange(min=1), default=None, help="tcstereo: refinement iterations (default 5).")
+@click.option("--single-frame", is_flag=True, help="tcstereo: no temporal state (each frame on its own).")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default=None,
+              help="tcstereo: arithmetic precision (default auto).")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
+@quiet_option
+@handle_errors
+def command(
+    left: str,
+    right: str,
+    out_dir: Path,
+    calib_path: Path | None,
+    fx: float | None,
+    fy: float | None,
+    cx: float | None,
+    cy: float | None,
+    baseline: float | None,
+    poses_path: Path | None,
+    pose_format: str | None,
+    method: str | None,
+    start: int,
+    end: int | None,
+    stride: int,
+    scale: float,
+    max_disp: float | None,
+    formats: tuple[str, ...],
+    depth: bool,
+    ply: bool,
+    no_video: bool,
+    colormap: str,
+    fill: bool,
+    device: str | None,
+    weights: Path | None,
+    preset: str | None,
+    iters: int | None,
+    single_frame: bool,
+    precision: str | None,
+    resume: bool,
+    quiet: bool,
+) -> None:
+    """Compute disparity for the stereo sequence LEFT / RIGHT.
+
+    LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
+    images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
+    Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
+    invalid), optional depth/ and ply/, disparity.mp4 and run.json.
+    """
+    from tcstereo_cli.methods.registry import default_method
+    from tcstereo_cli.pipeline import RunConfig, run_sequence
+
+    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline)
+    trajectory, fmt = resolve_poses(poses_path, pose_format)
+    method_name = method or default_method()
+    candidates: dict[str, Any] = {
+        "fill": fill or None,
+        "device": device,
+        "weights": weights.resolve() if weights is not None else None,
+        "preset": preset,
+        "iters": iters,
+        "single_frame": single_frame or None,
+        "precision": precision,
+    }
+    config = RunConfig(
+        left=Path(left),
+        right=Path(right),
+        out_dir=out_dir,
+        calib=calib,
+        calib_source=calib_source,
+        trajectory=trajectory,
+        poses_path=poses_path,
+        pose_format=fmt,
+        method=method_name,
+        method_options={k: v for k, v in candidates.items() if v is not None},
+        start=start,
+        end=end,
+        stride=stride,
+        scale=scale,
+        max_disp=max_disp,
+        formats=formats,
+        depth=depth,
+        ply=ply,
+        video=not no_video,
+        colormap=colormap,
+        resume=resume,
+    )
+    with progress_reporter(quiet) as progress:
+        result = run_sequence(config, progress=progress)
+    n = len(result.indices)
+    resumed = f", {len(result.written)} written now" if resume else ""
+    click.echo(f"{n} frames{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
+    click.echo(f"disparity: {out_dir / 'disp'} ({','.join(formats)})")
+    if depth:
+        click.echo(f"depth:     {out_dir / 'depth'}")
+    if ply:
+        click.echo(f"ply:       {out_dir / 'ply'}")
+    if result.video is not None:
+        click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
+    click.echo(f"run.json:  {result.run_json}")

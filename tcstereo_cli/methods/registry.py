@@ -1,0 +1,239 @@
+"""Stereo methods by name: the :class:`StereoMethod` protocol and the method registry.
+
+A *method* turns a rectified stereo pair into a disparity map, one frame at a
+time. Temporal methods carry a state from frame to frame; the state is a value
+returned by :meth:`StereoMethod.step` (the method object itself is not
+mutated), so a stream can be replayed or two streams can share one method.
+
+Methods are registered by name with a factory. A factory may be a callable or
+a ``"module:attribute"`` string that is imported only when the method is
+created, so e.g. torch is imported only when ``--method tcstereo`` is used::
+
+    register_method("sgbm", "tcstereo_cli.methods.sgbm:create", "OpenCV semi-global matching",
+                    options=("max_disp", "fill"))
+    method = create_method("sgbm", max_disp=64)
+    state = method.init_state()
+    out, state = method.step(left, right, state, calib, None)
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+
+__all__ = [
+    "MethodEntry",
+    "MethodOutput",
+    "StereoMethod",
+    "available_methods",
+    "create_method",
+    "default_method",
+    "get_method_entry",
+    "method_available",
+    "register_method",
+    "unregister_method",
+]
+
+
+@dataclass
+class MethodOutput:
+    """What a method returns for one frame.
+
+    Attributes:
+        disparity: ``[H, W]`` float32 disparity of the left view in pixels
+            (left ``x`` matches right ``x - d``); ``0`` = invalid.
+        info: JSON-serialisable per-frame facts (e.g. ``{"fallback": True}``),
+            recorded in ``run.json``.
+    """
+
+    disparity: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class StereoMethod(Protocol):
+    """A stereo matcher driven frame by frame.
+
+    Attributes:
+        name: the registry name (``"sgbm"``, ``"tcstereo"``).
+        temporal: ``True`` when the state carries information from one frame
+            to the next (the pipeline then replays earlier frames on
+            ``--resume``); ``False`` for per-frame methods. A method without
+            this attribute is treated as temporal.
+    """
+
+    name: str
+
+    def init_state(self) -> Any:
+        """The state before the first frame of a stream."""
+
+    def step(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        state: Any,
+        calib: StereoCalibration | None,
+        T_world_cam: np.ndarray | None,
+    ) -> tuple[MethodOutput, Any]:
+        """Disparity of one frame.
+
+        Args:
+            left, right: ``[H, W, 3]`` uint8 RGB rectified images of the same size.
+            state: the state returned by the previous call (or :meth:`init_state`).
+            calib: calibration of these images (already rescaled), or ``None``
+                when the user gave none.
+            T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left
+                camera at this frame, or ``None`` without poses.
+        Returns:
+            ``(output, new_state)``; ``output.disparity`` is ``[H, W]`` float32.
+        """
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-serialisable description for ``run.json`` / ``tcstereo info``:
+        method name, settings, weights path and hash, preset, ..."""
+
+
+Factory = Callable[..., StereoMethod]
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A registered method.
+
+    Attributes:
+        name: registry name.
+        factory: callable ``factory(**options) -> StereoMethod`` or a
+            ``"module:attribute"`` string naming one (imported on first use).
+        help: one-line description for ``--help`` and ``tcstereo info``.
+        options: names of the keyword options the factory accepts; others are
+            refused with a one-line message.
+    """
+
+    name: str
+    factory: Factory | str
+    help: str
+    options: tuple[str, ...] = ()
+
+    def load_factory(self) -> Factory:
+        """The factory callable (imports its module if given as a string).
+
+        Raises:
+            InputError: the module cannot be imported (e.g. a missing dependency).
+        """
+        if callable(self.factory):
+            return self.factory
+        module_name, _, attr = self.factory.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as err:
+            raise InputError(f"method {self.name!r} is not available: {err}") from err
+        try:
+            return getattr(module, attr or "create")
+        except AttributeError:
+            raise InputError(f"method {self.name!r} is not available: {module_name} has no {attr!r}") from None
+
+
+_REGISTRY: dict[str, MethodEntry] = {}
+
+
+def register_method(
+    name: str,
+    factory: Factory | str,
+    help: str,
+    options: tuple[str, ...] | list[str] = (),
+    replace: bool = False,
+) -> None:
+    """Register a method under ``name``.
+
+    Args:
+        name: registry name, used by ``--method``.
+        factory: ``factory(**options) -> StereoMethod`` or ``"module:attribute"``.
+        help: one-line description.
+        options: keyword options the factory accepts.
+        replace: allow replacing an existing entry (tests, plug-ins).
+    Raises:
+        ValueError: ``name`` is already registered and ``replace`` is false.
+    """
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"register_method: method {name!r} is already registered")
+    _REGISTRY[name] = MethodEntry(name, factory, help, tuple(options))
+
+
+def unregister_method(name: str) -> None:
+    """Remove a registered method (no error when absent)."""
+    _REGISTRY.pop(name, None)
+
+
+def available_methods() -> dict[str, str]:
+    """Registered method names (sorted) with their one-line help."""
+    return {name: _REGISTRY[name].help for name in sorted(_REGISTRY)}
+
+
+def get_method_entry(name: str) -> MethodEntry:
+    """The registry entry of ``name``.
+
+    Raises:
+        InputError: no method of that name.
+    """
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise InputError(f"unknown method {name!r}; available: {', '.join(sorted(_REGISTRY))}") from None
+
+
+def method_available(name: str) -> bool:
+    """True when ``name`` is registered and its factory can be imported."""
+    try:
+        get_method_entry(name).load_factory()
+    except InputError:
+        return False
+    return True
+
+
+def create_method(name: str, **options: Any) -> StereoMethod:
+    """Build the method ``name`` with keyword ``options``.
+
+    Raises:
+        InputError: unknown method, an option the method does not take, or a
+            method whose module cannot be imported.
+    """
+    entry = get_method_entry(name)
+    unknown = sorted(set(options) - set(entry.options))
+    if unknown:
+        flags = ", ".join("--" + k.replace("_", "-") for k in unknown)
+        accepted = ", ".join("--" + k.replace("_", "-") for k in entry.options) or "none"
+        raise InputError(f"method {name!r} does not take {flags} (it takes: {accepted})")
+    return entry.load_factory()(**options)
+
+
+def default_method() -> str:
+    """``"tcstereo"`` when the network and its default weights are installed, else ``"sgbm"``."""
+    try:
+        from tcstereo_cli.methods import tcstereo
+    except ImportError:
+        return "sgbm"
+    try:
+        return "tcstereo" if tcstereo.has_default_weights() else "sgbm"
+    except (NotImplementedError, OSError, ImportError):
+        return "sgbm"
+
+
+register_method(
+    "sgbm",
+    "tcstereo_cli.methods.sgbm:create",
+    "OpenCV semi-global block matching (classical, CPU, per frame)",
+    options=("max_disp", "fill", "block_size"),
+)
+register_method(
+    "tcstereo",
+    "tcstereo_cli.methods.tcstereo:create",
+    "TC-Stereo network (temporally consistent, uses poses when given)",
+    options=("weights", "preset", "iters", "single_frame", "precision", "device"),
+)

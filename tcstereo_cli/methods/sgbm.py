@@ -1,0 +1,177 @@
+"""``--method sgbm``: OpenCV semi-global block matching as a :class:`StereoMethod`.
+
+Defaults follow the usual OpenCV recipe for colour images:
+
+* ``numDisparities`` = ``max_disp`` rounded up to a multiple of 16 (OpenCV's
+  requirement), ``minDisparity`` = 0;
+* ``blockSize`` = 5, smoothness penalties ``P1 = 8 * 3 * blockSize**2`` and
+  ``P2 = 32 * 3 * blockSize**2`` (3 = colour channels);
+* ``MODE_SGBM_3WAY`` (the fast 3-direction variant);
+* ``uniquenessRatio`` 10, ``speckleWindowSize`` 100 with ``speckleRange`` 2,
+  ``disp12MaxDiff`` 1 (left-right check), ``preFilterCap`` 63.
+
+OpenCV returns fixed-point disparities (x16) with ``(minDisparity - 1) * 16``
+for pixels without a match; they become float32 pixels with ``0`` = invalid.
+The band of ``numDisparities`` columns at the left border, whose matches would
+fall outside the right image, has no disparity. ``fill=True`` fills every
+invalid pixel from its row neighbours (see :func:`fill_invalid_rows`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.methods.registry import MethodOutput
+
+__all__ = ["SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+
+
+def num_disparities_for(max_disp: float, width: int) -> int:
+    """OpenCV's ``numDisparities``: ``max_disp`` rounded up to a multiple of 16,
+    capped at the largest multiple of 16 below the image width (at least 16)."""
+    n = max(16, int(math.ceil(max_disp / 16.0)) * 16)
+    cap = max(16, ((width - 1) // 16) * 16)
+    return min(n, cap)
+
+
+def fill_invalid_rows(disparity: np.ndarray) -> np.ndarray:
+    """Fill invalid pixels (``<= 0``) along each row from the background side.
+
+    Each invalid pixel takes the smaller disparity (the farther surface) of the
+    nearest valid pixels to its left and to its right in the same row; where
+    only one side has a valid pixel (image borders), that one is used. Rows
+    without any valid pixel stay 0. This is the row interpolation used for
+    KITTI-style evaluation of sparse results: holes are mostly occlusions, and
+    occluded pixels belong to the background.
+
+    Args:
+        disparity: ``[H, W]`` float disparity, pixels, ``<= 0`` = invalid.
+    Returns:
+        ``[H, W]`` float32, filled.
+    """
+    d = np.asarray(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise ValueError(f"fill_invalid_rows: expected [H, W], got {list(d.shape)}")
+    h, w = d.shape
+    valid = d > 0
+    cols = np.broadcast_to(np.arange(w), (h, w))
+    # index of the nearest valid pixel at or left of x (-1: none), and at or right of x (w: none)
+    left_idx = np.maximum.accumulate(np.where(valid, cols, -1), axis=1)
+    right_idx = np.minimum.accumulate(np.where(valid, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(h)[:, None]
+    padded = np.concatenate([d, np.zeros((h, 1), np.float32)], axis=1)  # column w reads as 0
+    left_val = np.where(left_idx >= 0, padded[rows, np.clip(left_idx, 0, w)], np.inf)
+    right_val = np.where(right_idx < w, padded[rows, right_idx], np.inf)
+    fill = np.minimum(left_val, right_val)
+    fill[~np.isfinite(fill)] = 0.0
+    return np.where(valid, d, fill).astype(np.float32)
+
+
+class SGBMMethod:
+    """OpenCV StereoSGBM, one frame at a time (no temporal state).
+
+    Args:
+        max_disp: largest disparity searched, pixels of the images given to
+            :meth:`step` (rounded up to a multiple of 16; capped below the width).
+        block_size: matching block size (odd, >= 1).
+        fill: fill invalid pixels with :func:`fill_invalid_rows`.
+    """
+
+    name = "sgbm"
+    temporal = False
+
+    def __init__(self, max_disp: float = 128, block_size: int = 5, fill: bool = False) -> None:
+        if not max_disp > 0:
+            raise ValueError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
+        if block_size < 1 or block_size % 2 == 0:
+            raise ValueError(f"SGBMMethod: block_size must be odd and >= 1, got {block_size}")
+        self.max_disp = float(max_disp)
+        self.block_size = int(block_size)
+        self.fill = bool(fill)
+        self._matchers: dict[int, Any] = {}
+
+    def _matcher(self, num_disparities: int) -> Any:
+        m = self._matchers.get(num_disparities)
+        if m is None:
+            bs = self.block_size
+            m = cv2.StereoSGBM_create(
+                minDisparity=0,
+                numDisparities=num_disparities,
+                blockSize=bs,
+                P1=8 * 3 * bs * bs,
+                P2=32 * 3 * bs * bs,
+                disp12MaxDiff=1,
+                preFilterCap=63,
+                uniquenessRatio=10,
+                speckleWindowSize=100,
+                speckleRange=2,
+                mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+            )
+            self._matchers[num_disparities] = m
+        return m
+
+    def init_state(self) -> None:
+        return None
+
+    def step(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        state: None,
+        calib: StereoCalibration | None = None,
+        T_world_cam: np.ndarray | None = None,
+    ) -> tuple[MethodOutput, None]:
+        """Disparity of one rectified pair.
+
+        Args:
+            left, right: ``[H, W, 3]`` uint8 RGB, same size.
+            state, calib, T_world_cam: unused (SGBM is per frame).
+        Returns:
+            ``(MethodOutput(disparity [H, W] float32, info), None)``; info holds
+            ``valid_fraction`` (before filling) and ``num_disparities``.
+        """
+        for label, img in (("left", left), ("right", right)):
+            if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+                raise ValueError(f"SGBMMethod.step: {label} must be [H, W, 3] uint8, got {list(img.shape)} {img.dtype}")
+        if left.shape != right.shape:
+            raise ValueError(f"SGBMMethod.step: left {list(left.shape)} and right {list(right.shape)} differ")
+        n = num_disparities_for(self.max_disp, left.shape[1])
+        raw = self._matcher(n).compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
+        disp = raw.astype(np.float32) / 16.0
+        disp[raw <= 0] = 0.0  # (minDisparity - 1) * 16 = -16 marks "no match"; 0 is invalid by convention
+        valid_fraction = float(np.count_nonzero(disp)) / disp.size
+        if self.fill:
+            disp = fill_invalid_rows(disp)
+        info = {"valid_fraction": round(valid_fraction, 6), "num_disparities": n}
+        return MethodOutput(disparity=disp, info=info), None
+
+    def describe(self) -> dict[str, Any]:
+        bs = self.block_size
+        return {
+            "name": self.name,
+            "opencv": cv2.__version__,
+            "max_disp": self.max_disp,
+            "block_size": bs,
+            "P1": 8 * 3 * bs * bs,
+            "P2": 32 * 3 * bs * bs,
+            "mode": "SGBM_3WAY",
+            "uniqueness_ratio": 10,
+            "speckle_window": 100,
+            "speckle_range": 2,
+            "disp12_max_diff": 1,
+            "fill": self.fill,
+        }
+
+
+def create(max_disp: float | None = None, block_size: int | None = None, fill: bool = False) -> SGBMMethod:
+    """Registry factory: ``None`` options take the defaults (128 px, block 5)."""
+    return SGBMMethod(
+        max_disp=128 if max_disp is None else max_disp,
+        block_size=5 if block_size is None else block_size,
+        fill=fill,
+    )

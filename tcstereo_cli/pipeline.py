@@ -1,0 +1,590 @@
+"""Run a stereo method over a whole sequence: frames in, disparity/depth/point clouds/video out.
+
+:func:`run_sequence` streams the two views frame by frame (memory does not grow
+with the sequence length), optionally resizes them (``scale``; the calibration
+is rescaled with :meth:`StereoCalibration.scaled`), calls the method once per
+frame with that frame's pose, and writes into ``out_dir``::
+
+    disp/000012.png (.npy, .pfm)   disparity of input frame 12 at the processed size
+    depth/000012.npy, .png         depth in metres / uint16 millimetres   (depth=True)
+    ply/000012.ply                 coloured points of the valid pixels    (ply=True)
+    disparity.mp4                  left frame beside the colourised disparity (video=True)
+    run.json                       what was run, on what, with which versions; per-frame times
+
+Robustness: every file is written atomically, and ``run.json`` is rewritten
+(atomically) after each frame with the list of finished frames and
+``"complete": false``; it becomes ``true`` only after the video. An interrupted
+run therefore leaves whole files only and says how far it got.
+
+Resume (``resume=True``): the settings recorded in ``run.json`` must match the
+new ones (inputs, frame range, scale, calibration, poses, method, options,
+output formats), else :class:`InputError`. Finished frames are not written
+again. For a *temporal* method the state at the resume point depends on every
+earlier frame, so the method is **replayed from the first frame** without
+writing anything: this is exact for a deterministic method (the resumed
+outputs are the files an uninterrupted run writes) at the cost of one method
+step per finished frame. Storing the state instead would need every method to
+serialise its (possibly GPU) state exactly; the replay needs nothing. A
+per-frame method (``temporal = False``, e.g. SGBM) skips the finished frames.
+
+The preview video gets one colour range for the whole sequence (robust
+percentiles of all disparities), so it is rendered at the end from the written
+disparity files; a resumed run renders the same video.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tcstereo_cli import __version__
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
+from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
+from tcstereo_cli.io.frames import FrameSource, check_stereo_pair, open_frames
+from tcstereo_cli.io.poses import Trajectory, select_poses
+from tcstereo_cli.io.video import VideoWriter
+from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
+from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
+
+__all__ = [
+    "ProgressCallback",
+    "RunConfig",
+    "RunResult",
+    "VideoResult",
+    "render_disparity_video",
+    "run_sequence",
+    "software_versions",
+]
+
+ProgressCallback = Callable[[str, int, int], None]
+"""``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
+
+RUN_JSON = "run.json"
+PLY_MAX_POINTS = 100_000  # a regular pixel grid keeps a point cloud about this small
+DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
+
+
+@dataclass
+class RunConfig:
+    """Everything :func:`run_sequence` needs.
+
+    Attributes:
+        left, right: video file, image folder or glob of each view.
+        out_dir: output folder (created).
+        calib: calibration of the *input* frames, or ``None`` (then no poses,
+            depth or point clouds).
+        calib_source: where ``calib`` came from (file path or ``"flags"``), for run.json.
+        trajectory: poses (``T_world_cam``) read from ``poses_path``, or ``None``.
+        poses_path, pose_format: the pose file and its format, for run.json.
+        method: registry name; method_options: its keyword options.
+        start, end, stride: frames ``range(start, end, stride)`` of the input
+            (``end`` exclusive, ``None`` = all).
+        scale: resize factor of the frames (``> 0``).
+        max_disp: largest disparity, pixels of the *input* frames (scaled with
+            ``scale``); passed to methods that take ``max_disp``.
+        formats: disparity files to write, subset of ``("png", "npy", "pfm")``.
+        depth, ply, video: optional outputs.
+        colormap: colour map of the preview video.
+        resume: continue the run recorded in ``out_dir/run.json``.
+    """
+
+    left: Path
+    right: Path
+    out_dir: Path
+    calib: StereoCalibration | None = None
+    calib_source: str | None = None
+    trajectory: Trajectory | None = None
+    poses_path: Path | None = None
+    pose_format: str | None = None
+    method: str = "sgbm"
+    method_options: dict[str, Any] = field(default_factory=dict)
+    start: int = 0
+    end: int | None = None
+    stride: int = 1
+    scale: float = 1.0
+    max_disp: float | None = None
+    formats: tuple[str, ...] = ("png",)
+    depth: bool = False
+    ply: bool = False
+    video: bool = True
+    colormap: str = "turbo"
+    resume: bool = False
+
+
+@dataclass
+class VideoResult:
+    """A rendered preview: ``path``, ``n_frames``, and the colour range ``(vmin, vmax)`` used."""
+
+    path: Path
+    n_frames: int
+    vmin: float
+    vmax: float
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run_sequence`.
+
+    Attributes:
+        out_dir, run_json: output folder and its run.json.
+        indices: input frame indices of the run (all of them, resumed or not).
+        written: indices whose outputs this call wrote (fewer on resume).
+        ms_per_frame: method time per frame of the run, milliseconds, index order.
+        video: the preview, or ``None``.
+    """
+
+    out_dir: Path
+    run_json: Path
+    indices: list[int]
+    written: list[int]
+    ms_per_frame: list[float]
+    video: VideoResult | None
+
+    @property
+    def median_ms(self) -> float:
+        return float(statistics.median(self.ms_per_frame)) if self.ms_per_frame else 0.0
+
+
+def software_versions() -> dict[str, str | None]:
+    """Versions of Python, tcstereo, numpy, OpenCV and torch (torch is not imported)."""
+    try:
+        torch_version: str | None = metadata.version("torch")
+    except metadata.PackageNotFoundError:
+        torch_version = None
+    return {
+        "tcstereo": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "torch": torch_version,
+    }
+
+
+def _jsonable(value: Any) -> Any:
+    """Options as JSON values (paths absolute strings, tuples lists)."""
+    if isinstance(value, Path):
+        return str(value.resolve())
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _scaled_size(size_hw: tuple[int, int], scale: float) -> tuple[int, int]:
+    h, w = size_hw
+    return max(1, int(round(h * scale))), max(1, int(round(w * scale)))
+
+
+def _resize(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
+    """Resize ``[H, W, 3]`` to ``size_hw``: area averaging to shrink, bilinear to enlarge."""
+    h, w = size_hw
+    if img.shape[:2] == (h, w):
+        return img
+    interp = cv2.INTER_AREA if h * w < img.shape[0] * img.shape[1] else cv2.INTER_LINEAR
+    return cv2.resize(img, (w, h), interpolation=interp)
+
+
+def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
+    """``[N, 4, 4]`` pose of every input frame (index = frame index), or ``None``.
+
+    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per
+    frame. Otherwise, when both the frames (video) and the poses (TUM) carry
+    timestamps over overlapping spans, each frame takes the nearest pose in
+    time (at most one frame or pose interval away).
+    """
+    traj = config.trajectory
+    if traj is None:
+        return None
+    where = config.poses_path if config.poses_path is not None else "poses"
+    if config.calib is None:
+        raise InputError(f"{where}: poses given without calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
+    n = len(left)
+    if len(traj) == n:
+        return traj.T_world_cam
+    ft, pt = left.timestamps, traj.timestamps
+    if ft is not None and pt is not None and n > 1 and len(pt) > 1 and pt.min() <= ft.max() and pt.max() >= ft.min():
+        max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
+        return select_poses(traj, n, ft, max_dt=max_dt).T_world_cam
+    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame)")
+
+
+def _prepare_out_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` and make sure a file can be created in it."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {out_dir}: {err.strerror or err}") from None
+    if not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: output path exists and is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as err:
+        raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
+
+
+def _check_config(config: RunConfig) -> None:
+    if config.start < 0:
+        raise InputError(f"--start must be >= 0, got {config.start}")
+    if config.stride < 1:
+        raise InputError(f"--stride must be >= 1, got {config.stride}")
+    if config.end is not None and config.end <= config.start:
+        raise InputError(f"--end ({config.end}) must be greater than --start ({config.start})")
+    if not (math.isfinite(config.scale) and config.scale > 0):
+        raise InputError(f"--scale must be a positive number, got {config.scale}")
+    if config.max_disp is not None and not config.max_disp > 0:
+        raise InputError(f"--max-disp must be positive, got {config.max_disp}")
+    unknown = [f for f in config.formats if f not in DISPARITY_FORMATS]
+    if unknown or not config.formats:
+        raise InputError(f"--format: expected some of {','.join(DISPARITY_FORMATS)}, got {','.join(config.formats) or 'nothing'}")
+    if (config.depth or config.ply) and config.calib is None:
+        flag = "--depth" if config.depth else "--ply"
+        raise InputError(f"{flag} needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
+
+
+def _method_options(config: RunConfig) -> dict[str, Any]:
+    """The method's options with ``max_disp`` converted to processed pixels."""
+    options = dict(config.method_options)
+    if config.max_disp is not None:
+        if "max_disp" not in get_method_entry(config.method).options:
+            raise InputError(f"--max-disp is not used by method {config.method!r}")
+        options["max_disp"] = config.max_disp * config.scale
+    return options
+
+
+def _read_run_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise InputError(f"--resume: {path} not found (nothing to resume)")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"--resume: cannot read {path} ({err})") from None
+    if not isinstance(doc, dict) or "settings" not in doc:
+        raise InputError(f"--resume: {path} is not a tcstereo run.json")
+    return doc
+
+
+def _first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
+    """Dotted name of the first differing entry of two JSON values, or ``None``."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new)):
+            diff = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
+            if diff is not None:
+                return diff
+        return None
+    return None if old == new else prefix.rstrip(".") or "settings"
+
+
+def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
+    doc["timing"]["updated"] = _now()
+    with atomic_write(path, "w") as f:
+        json.dump(doc, f, indent=2, allow_nan=False)
+        f.write("\n")
+
+
+def _stem(out_dir: Path, sub: str, index: int) -> Path:
+    return out_dir / sub / f"{index:06d}"
+
+
+def _ply_points(disp: np.ndarray, rgb: np.ndarray, calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """``(points [N, 3] float32 metres, colours [N, 3] uint8)`` of the valid pixels on a
+    regular grid with about :data:`PLY_MAX_POINTS` pixels."""
+    h, w = disp.shape
+    step = max(1, math.ceil(math.sqrt(h * w / PLY_MAX_POINTS)))
+    depth = depth_from_disparity(disp, calib)
+    pts = unproject(depth, calib.K)[::step, ::step]
+    cols = rgb[::step, ::step]
+    valid = depth[::step, ::step] > 0
+    return pts[valid].astype(np.float32), np.ascontiguousarray(cols[valid])
+
+
+def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int, disp: np.ndarray, rgb: np.ndarray) -> None:
+    out = config.out_dir
+    write_disparity(_stem(out, "disp", index), disp, config.formats)
+    if config.depth and calib is not None:
+        write_depth(_stem(out, "depth", index), depth_from_disparity(disp, calib))
+    if config.ply and calib is not None:
+        pts, cols = _ply_points(disp, rgb, calib)
+        write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
+
+
+def _disp_file(out_dir: Path, index: int, formats: Sequence[str]) -> Path:
+    """The most precise disparity file written for a frame (npy > pfm > png)."""
+    for fmt in ("npy", "pfm", "png"):
+        if fmt in formats:
+            return _stem(out_dir, "disp", index).with_suffix("." + fmt)
+    raise ValueError(f"no disparity format in {formats}")
+
+
+def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
+    d = np.asarray(disp)
+    if d.shape != size_hw:
+        raise ValueError(f"method {method!r} returned disparity of shape {list(d.shape)} for frame {index}, expected {list(size_hw)}")
+    d = d.astype(np.float32, copy=False)
+    return np.where(np.isfinite(d) & (d > 0), d, np.float32(0))
+
+
+def _source_fps(source: FrameSource, stride: int) -> float:
+    ts = source.timestamps
+    if ts is not None and len(ts) > 1:
+        dt = float(np.median(np.diff(ts)))
+        if dt > 0:
+            return 1.0 / (dt * stride)
+    return DEFAULT_FPS
+
+
+def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
+    """``(start, stop, stride)`` of a ``range`` covering sorted ``indices``."""
+    if len(indices) == 1:
+        return indices[0], indices[0] + 1, 1
+    steps = np.diff(indices)
+    stride = int(np.gcd.reduce(steps))
+    return indices[0], indices[-1] + 1, max(1, stride)
+
+
+def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+    """The frames of ``indices`` (sorted) from ``left``, streamed."""
+    if indices[-1] >= len(left):
+        raise InputError(f"{left.path} has {len(left)} frames but there is disparity for frame {indices[-1]}")
+    wanted = set(indices)
+    start, stop, stride = _progression(indices)
+    for i, img in left.iter_frames(start, stop, stride):
+        if i in wanted:
+            yield i, img
+
+
+def render_disparity_video(
+    disp_files: Mapping[int, Path],
+    out_path: Path,
+    fps: float = DEFAULT_FPS,
+    left: FrameSource | None = None,
+    colormap: str = "turbo",
+    value_range: tuple[float, float] | None = None,
+    layout: str = "side",
+    gt_files: Mapping[int, Path] | None = None,
+    progress: ProgressCallback | None = None,
+) -> VideoResult:
+    """Render a preview video from disparity files with one colour range for all frames.
+
+    Args:
+        disp_files: ``{frame index: disparity file}`` (png/npy/pfm).
+        out_path: the ``.mp4`` to write (atomically).
+        fps: frame rate.
+        left: the left frames (indexed like ``disp_files``; resized to the
+            disparity size), or ``None`` (then ``layout`` must be ``"disp"``).
+        colormap: a name from :data:`tcstereo_cli.viz.COLORMAPS`.
+        value_range: ``(vmin, vmax)`` pixels, or ``None`` for the 1st / 99th
+            percentiles of the whole sequence (read in a first pass).
+        layout: ``"side"``, ``"stack"`` or ``"disp"`` (see :func:`compose_panel`).
+        gt_files: ``{frame index: ground-truth disparity}``; adds an error panel
+            (frames without ground truth get a black one).
+    Returns:
+        :class:`VideoResult`.
+    Raises:
+        InputError: no disparity files, unreadable files, too few left frames,
+            ground truth of another size.
+    """
+    indices = sorted(disp_files)
+    if not indices:
+        raise InputError("no disparity files to render")
+    if layout != "disp" and left is None:
+        raise InputError(f"layout {layout!r} needs the left frames (--left)")
+    if value_range is None:
+        vmin, vmax = robust_range(read_disparity(disp_files[i]) for i in indices)
+    else:
+        vmin, vmax = (float(v) for v in value_range)
+        if not vmax > vmin:
+            raise InputError(f"colour range: need MAX > MIN, got {vmin},{vmax}")
+    scale = ColourScale(vmin, vmax, colormap)
+    lefts = _left_frames(left, indices) if layout != "disp" and left is not None else None
+    with VideoWriter(out_path, fps=fps) as writer:
+        for k, i in enumerate(indices):
+            disp = read_disparity(disp_files[i])
+            rgb = None
+            if lefts is not None:
+                j, img = next(lefts)
+                rgb = _resize(img, disp.shape)
+            extra = []
+            if gt_files is not None:
+                if i in gt_files:
+                    gt = read_disparity(gt_files[i])
+                    if gt.shape != disp.shape:
+                        raise InputError(
+                            f"{gt_files[i]}: ground truth is {gt.shape[0]}x{gt.shape[1]} but the disparity "
+                            f"{disp_files[i]} is {disp.shape[0]}x{disp.shape[1]}"
+                        )
+                    extra.append(error_map(disp, gt))
+                else:
+                    extra.append(np.zeros((*disp.shape, 3), np.uint8))
+            panel = compose_panel(rgb, colorize_disparity(disp, vmin, vmax, colormap), layout, bar=scale, extra=extra)
+            writer.write(panel)
+            if progress is not None:
+                progress("video", k + 1, len(indices))
+    return VideoResult(Path(out_path), len(indices), vmin, vmax)
+
+
+def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) -> RunResult:
+    """Run ``config.method`` over the sequence and write the outputs (see the module docstring).
+
+    Args:
+        config: what to run.
+        progress: called as ``progress(phase, done, total)`` after each frame.
+    Returns:
+        :class:`RunResult`.
+    Raises:
+        InputError: inconsistent inputs (frame counts or sizes, poses, calibration,
+            options, a ``--resume`` that does not match the recorded run).
+        OutputError: the output folder or a file cannot be written.
+        KeyboardInterrupt: passed on after run.json records the interruption.
+    """
+    _check_config(config)
+    left = open_frames(config.left)
+    right = open_frames(config.right)
+    check_stereo_pair(left, right)
+    n_input = len(left)
+    if config.start >= n_input:
+        raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
+    stop = n_input if config.end is None else min(config.end, n_input)
+    indices = list(range(config.start, stop, config.stride))
+    poses = _frame_poses(config, left)
+    in_size = left.size
+    size = _scaled_size(in_size, config.scale)
+    calib = None
+    if config.calib is not None:
+        calib = config.calib.scaled(size[1] / in_size[1], size[0] / in_size[0])
+    options = _method_options(config)
+    _prepare_out_dir(config.out_dir)
+
+    def source(s: FrameSource) -> dict[str, Any]:
+        return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
+
+    settings: dict[str, Any] = {
+        "inputs": {"left": source(left), "right": source(right)},
+        "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
+        "scale": config.scale,
+        "size": list(size),
+        "calibration": None if calib is None else calib.to_dict(),
+        "calibration_input": None if config.calib is None else config.calib.to_dict(),
+        "calibration_source": _jsonable(config.calib_source),
+        "poses": None
+        if poses is None
+        else {
+            "path": None if config.poses_path is None else str(Path(config.poses_path).resolve()),
+            "format": config.pose_format,
+            "count": len(config.trajectory) if config.trajectory is not None else None,
+        },
+        "max_disp": config.max_disp,
+        "method": {"name": config.method, "options": _jsonable(options)},
+        "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply},
+    }
+    run_json = config.out_dir / RUN_JSON
+    previous = _read_run_json(run_json) if config.resume else None
+    method: StereoMethod = create_method(config.method, **options)
+    settings["method"]["description"] = _jsonable(method.describe())
+
+    per_frame: dict[int, dict[str, Any]] = {}
+    if previous is not None:
+        diff = _first_difference(previous["settings"], settings)
+        if diff is not None:
+            raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
+        for rec in previous.get("per_frame", []):
+            i = int(rec["index"])
+            if i in indices and _disp_file(config.out_dir, i, config.formats).is_file():
+                per_frame[i] = rec
+    doc: dict[str, Any] = {
+        "tool": "tcstereo",
+        "complete": False,
+        "settings": settings,
+        "versions": software_versions(),
+        "timing": {"started": _now() if previous is None else previous["timing"]["started"], "updated": None, "finished": None},
+        "frames_done": sorted(per_frame),
+        "per_frame": [per_frame[i] for i in sorted(per_frame)],
+        "video": None,
+        "error": None,
+    }
+    _write_run_json(run_json, doc)
+
+    temporal = bool(getattr(method, "temporal", True))
+    todo = [i for i in indices if i not in per_frame]
+    written: list[int] = []
+    try:
+        if todo:
+            # a temporal method starts at the first frame (replaying finished ones); others at the first missing one
+            first = indices[0] if temporal else todo[0]
+            state = method.init_state()
+            pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
+            for (i, img_l), (_, img_r) in pairs:
+                if not temporal and i in per_frame:
+                    continue
+                img_l, img_r = _resize(img_l, size), _resize(img_r, size)
+                pose = None if poses is None else poses[i]
+                t0 = time.perf_counter()
+                out, state = method.step(img_l, img_r, state, calib, pose)
+                ms = (time.perf_counter() - t0) * 1000.0
+                if i in per_frame:  # replayed only to rebuild the state
+                    if progress is not None:
+                        progress("replay", indices.index(i) + 1, len(indices))
+                    continue
+                disp = _checked_disparity(out.disparity, size, config.method, i)
+                _write_frame(config, calib, i, disp, img_l)
+                per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info)}
+                written.append(i)
+                doc["frames_done"] = sorted(per_frame)
+                doc["per_frame"] = [per_frame[k] for k in sorted(per_frame)]
+                _write_run_json(run_json, doc)
+                if progress is not None:
+                    progress("frames", len(per_frame), len(indices))
+        video = None
+        if config.video:
+            files = {i: _disp_file(config.out_dir, i, config.formats) for i in indices}
+            video = render_disparity_video(
+                files,
+                config.out_dir / "disparity.mp4",
+                fps=_source_fps(left, config.stride),
+                left=left,
+                colormap=config.colormap,
+                layout="side",
+                progress=progress,
+            )
+            doc["video"] = {"path": "disparity.mp4", "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
+    except BaseException as err:
+        doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
+        try:
+            _write_run_json(run_json, doc)
+        except OutputError:
+            pass  # the original fault (e.g. a full disk) matters more
+        raise
+    doc["complete"] = True
+    doc["timing"]["finished"] = _now()
+    _write_run_json(run_json, doc)
+    return RunResult(
+        out_dir=config.out_dir,
+        run_json=run_json,
+        indices=indices,
+        written=written,
+        ms_per_frame=[float(per_frame[i]["ms"]) for i in indices],
+        video=video,
+    )

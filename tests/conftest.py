@@ -1,0 +1,125 @@
+"""Shared test fixtures: a tiny synthetic stereo sequence with exactly known disparity.
+
+Fixtures:
+
+* ``make_sequence(root, n_frames=4, height=48, width=64, disparity=5, seed=0)``
+  -- a factory: writes a sequence under ``root`` and returns a
+  :class:`StereoSequence`. Use it for variants (other sizes, counts).
+* ``stereo_sequence`` -- the default sequence in ``tmp_path / "seq"``.
+
+The scene is a fronto-parallel textured plane (random RGB noise) at depth
+``fx * baseline / disparity`` = 1 m, seen by a rig that translates along its
+``+x`` axis by 2 px worth (0.04 m) per frame:
+
+* ``left_t(y, x)  = T(y, x + 2 t)`` and ``right_t(y, x) = T(y, x + 2 t + d)``,
+  so the left pixel ``x`` matches the right pixel ``x - d`` (``d`` = disparity)
+  everywhere (the texture is ``d + 2 (n - 1)`` columns wider than the frames);
+* calibration ``fx = fy = 50``, ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``,
+  baseline 0.1 m;
+* poses ``T_world_cam(t)`` = identity rotation, translation ``(0.04 t, 0, 0)``
+  (TUM with timestamps ``0.1 t``, and KITTI).
+
+Files (the layout of docs/architecture.md): ``left/000000.png ...``,
+``right/...``, ``calib.json``, ``poses_tum.txt``, ``poses_kitti.txt``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+FX = 50.0
+BASELINE_M = 0.1
+SHIFT_PER_FRAME_PX = 2
+
+
+@dataclass(frozen=True)
+class StereoSequence:
+    """A written synthetic sequence (see the module docstring).
+
+    Attributes:
+        root: its folder; left, right: the image folders.
+        calib: ``calib.json``; poses_tum, poses_kitti: pose files.
+        n_frames, height, width: frames and their size.
+        disparity: the true disparity of every pixel, pixels.
+        depth_m: the true depth of every pixel, metres.
+        fx, cx, cy, baseline_m: the calibration.
+    """
+
+    root: Path
+    left: Path
+    right: Path
+    calib: Path
+    poses_tum: Path
+    poses_kitti: Path
+    n_frames: int
+    height: int
+    width: int
+    disparity: int
+    depth_m: float
+    fx: float
+    cx: float
+    cy: float
+    baseline_m: float
+
+
+def _write_sequence(root: Path, n_frames: int = 4, height: int = 48, width: int = 64, disparity: int = 5,
+                    seed: int = 0) -> StereoSequence:
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.io.calib import write_calibration_json
+    from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(0, 256, (height, width + disparity + SHIFT_PER_FRAME_PX * (n_frames - 1), 3), dtype=np.uint8)
+    left_dir, right_dir = root / "left", root / "right"
+    left_dir.mkdir(parents=True)
+    right_dir.mkdir(parents=True)
+    for t in range(n_frames):
+        o = SHIFT_PER_FRAME_PX * t
+        left = texture[:, o : o + width]
+        right = texture[:, o + disparity : o + disparity + width]
+        cv2.imwrite(str(left_dir / f"{t:06d}.png"), cv2.cvtColor(np.ascontiguousarray(left), cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(right_dir / f"{t:06d}.png"), cv2.cvtColor(np.ascontiguousarray(right), cv2.COLOR_RGB2BGR))
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    calib = StereoCalibration(FX, FX, cx, cy, BASELINE_M)
+    write_calibration_json(root / "calib.json", calib)
+    depth = FX * BASELINE_M / disparity
+    T = np.tile(np.eye(4), (n_frames, 1, 1))
+    T[:, 0, 3] = np.arange(n_frames) * SHIFT_PER_FRAME_PX * depth / FX
+    traj = Trajectory(T, np.arange(n_frames) * 0.1)
+    write_tum(root / "poses_tum.txt", traj)
+    write_kitti(root / "poses_kitti.txt", traj)
+    return StereoSequence(
+        root=root,
+        left=left_dir,
+        right=right_dir,
+        calib=root / "calib.json",
+        poses_tum=root / "poses_tum.txt",
+        poses_kitti=root / "poses_kitti.txt",
+        n_frames=n_frames,
+        height=height,
+        width=width,
+        disparity=disparity,
+        depth_m=depth,
+        fx=FX,
+        cx=cx,
+        cy=cy,
+        baseline_m=BASELINE_M,
+    )
+
+
+@pytest.fixture
+def make_sequence() -> Callable[..., StereoSequence]:
+    """Factory ``make_sequence(root, n_frames=4, height=48, width=64, disparity=5, seed=0)``."""
+    return _write_sequence
+
+
+@pytest.fixture
+def stereo_sequence(tmp_path: Path) -> StereoSequence:
+    """The default 4-frame 48x64 sequence (disparity 5 px, depth 1 m) in ``tmp_path / "seq"``."""
+    return _write_sequence(tmp_path / "seq")
