@@ -1,0 +1,535 @@
+"""Online camera motion from the stereo stream: frame-to-frame PnP on tracked features.
+
+What ``--poses auto`` uses when no pose file is given. For each new frame the
+previous left image, the previous frame's predicted disparity and the current
+left image give the rigid motion ``T_cur_prev`` (maps points in the previous
+camera frame to the current camera frame, see ``geometry/pose.py``):
+
+1. **Track** corners from the previous to the current left image: Shi-Tomasi
+   corners tracked by pyramidal Lucas-Kanade, kept only when the backward track
+   returns within ``fb_max_px`` of the start (forward-backward check). ORB
+   with a ratio test and a mutual check is the alternative (``tracker="orb"``);
+   LK is the default because on the generated sequences it is both more accurate
+   (sub-pixel matches, no descriptor quantisation) and faster (see
+   ``docs/poses_auto.md``).
+2. **Lift** the previous points to 3-D with the previous disparity (bilinear),
+   keeping a point only where the whole 3x3 neighbourhood is valid
+   (``> min_disparity_px``) and smooth (spread ``<= max(discontinuity_abs_px,
+   discontinuity_rel * d)``), so points on depth edges, where the interpolated
+   depth is a blend of fore- and background, are dropped.
+3. **Solve** ``cv2.solvePnPRansac`` (AP3P minimal solver, reprojection threshold
+   ``ransac_reproj_px``, confidence ``ransac_confidence``), then refine on the
+   inliers with ``cv2.solvePnPRefineLM``, re-select inliers with the refined
+   pose and refine once more. Independently moving objects and bad tracks are
+   RANSAC outliers.
+4. **Check**: too few inliers (absolute or as a fraction of the lifted matches),
+   inliers bunched in a small part of the image (ill-conditioned), a non-finite
+   solution, points behind the camera, a large residual, or an implausible jump
+   (rotation above ``max_rotation_deg`` or translation above
+   ``max_translation_baselines`` stereo baselines per frame) give
+   ``ok=False`` with a one-line ``reason``; ``T_cur_prev`` is then the identity.
+
+:class:`VisualOdometry` holds only its configuration: ``estimate`` is a pure
+function of its arguments, so one instance can serve several streams.
+:class:`OnlineTrajectory` is the small stateful part that chains the relative
+motions into camera-to-world poses ``T_world_cam``.
+
+Conventions: pixels and camera frame as in ``geometry/camera.py`` (``x`` right,
+``y`` down, ``z`` forward, pixel centres at integers, metres); disparity in
+pixels of the left image, ``0`` = invalid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
+from tcstereo_cli.geometry.pose import invert_pose, make_pose
+from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+
+__all__ = [
+    "OnlineTrajectory",
+    "PoseEstimate",
+    "VOConfig",
+    "VisualOdometry",
+    "lift_to_3d",
+    "rotation_angle_deg",
+]
+
+
+@dataclass(frozen=True)
+class VOConfig:
+    """Options of :class:`VisualOdometry`; defaults suit 320-1280 px wide images.
+
+    Attributes:
+        tracker: ``"lk"`` (Shi-Tomasi + pyramidal Lucas-Kanade, forward-backward
+            checked) or ``"orb"`` (ORB descriptors, Hamming ratio test + mutual check).
+        max_features: corners / keypoints detected in the previous image.
+        min_corner_distance_px: minimum distance between detected corners (LK).
+        corner_quality: Shi-Tomasi quality level relative to the best corner (LK).
+        lk_window_px: LK window side, pixels; ``0`` = automatic, about 1/40 of the
+            image width (odd, 9..31: 17 at 640 px). A window much larger than that
+            loses accuracy under forward motion (the patch changes scale inside it)
+            and near depth edges. lk_levels: pyramid levels above the base.
+        fb_max_px: largest forward-backward round-trip error of a kept LK track, pixels.
+        orb_ratio: Lowe ratio of the best to the second-best Hamming distance (ORB).
+        min_disparity_px: disparities at or below this are invalid for lifting.
+        discontinuity_abs_px, discontinuity_rel: a point is dropped when the
+            disparity spread (max - min) in its 3x3 neighbourhood exceeds
+            ``max(discontinuity_abs_px, discontinuity_rel * d)``.
+        ransac_reproj_px: RANSAC / final inlier threshold, pixels.
+        ransac_confidence: RANSAC confidence; ransac_iterations: iteration cap.
+        refine_residual_factor: the refinement keeps matches whose residual is at
+            most this times the median inlier residual (capped at ``ransac_reproj_px``).
+        min_inliers: fewest inliers accepted; min_inlier_ratio: fewest inliers
+            as a fraction of the lifted matches.
+        min_spread: inliers' standard deviation in x and in y, as a fraction of
+            the image width / height, below which the solution is called degenerate.
+        max_rmse_px: largest accepted inlier reprojection RMSE, pixels.
+        max_rotation_deg: largest plausible rotation per frame, degrees.
+        max_translation_baselines: largest plausible translation per frame, in
+            stereo baselines.
+    """
+
+    tracker: Literal["lk", "orb"] = "lk"
+    max_features: int = 1000
+    min_corner_distance_px: float = 7.0
+    corner_quality: float = 0.005
+    lk_window_px: int = 0
+    lk_levels: int = 3
+    fb_max_px: float = 0.5
+    orb_ratio: float = 0.8
+    min_disparity_px: float = 1.0
+    discontinuity_abs_px: float = 1.0
+    discontinuity_rel: float = 0.1
+    ransac_reproj_px: float = 1.5
+    ransac_confidence: float = 0.999
+    ransac_iterations: int = 500
+    refine_residual_factor: float = 2.5
+    min_inliers: int = 20
+    min_inlier_ratio: float = 0.25
+    min_spread: float = 0.05
+    max_rmse_px: float = 1.5
+    max_rotation_deg: float = 15.0
+    max_translation_baselines: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.tracker not in ("lk", "orb"):
+            raise ValueError(f"VOConfig.tracker must be 'lk' or 'orb', got {self.tracker!r}")
+        if self.lk_window_px < 0 or (self.lk_window_px and self.lk_window_px < 3):
+            raise ValueError(f"VOConfig.lk_window_px must be 0 (automatic) or >= 3, got {self.lk_window_px}")
+        if self.max_features < 4 or self.min_inliers < 4:
+            raise ValueError(
+                f"VOConfig: max_features and min_inliers must be >= 4, got {self.max_features} and {self.min_inliers}"
+            )
+        if not 0.0 <= self.min_inlier_ratio <= 1.0:
+            raise ValueError(f"VOConfig.min_inlier_ratio must be in [0, 1], got {self.min_inlier_ratio}")
+        if self.ransac_reproj_px <= 0 or self.max_rotation_deg <= 0 or self.max_translation_baselines <= 0:
+            raise ValueError(
+                "VOConfig: ransac_reproj_px, max_rotation_deg and max_translation_baselines must be positive, got "
+                f"{self.ransac_reproj_px}, {self.max_rotation_deg}, {self.max_translation_baselines}"
+            )
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """Result of one frame-to-frame motion estimate.
+
+    Attributes:
+        T_cur_prev: ``[4, 4]`` float64 rigid transform mapping points in the
+            previous camera frame to the current camera frame (metres); the
+            identity when ``ok`` is False.
+        n_matches: feature matches between the two images.
+        n_lifted: matches whose previous point has a valid, smooth disparity.
+        n_inliers: final PnP inliers.
+        reprojection_rmse_px: RMSE of the inliers' reprojection error, pixels
+            (NaN when no pose was solved).
+        ok: whether the estimate passed every check.
+        reason: ``""`` when ``ok``; otherwise one line saying which check failed.
+    """
+
+    T_cur_prev: np.ndarray
+    n_matches: int
+    n_lifted: int
+    n_inliers: int
+    reprojection_rmse_px: float
+    ok: bool
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready summary (without the matrix), e.g. for ``run.json``."""
+        return {
+            "ok": self.ok,
+            "reason": self.reason,
+            "n_matches": self.n_matches,
+            "n_lifted": self.n_lifted,
+            "n_inliers": self.n_inliers,
+            "reprojection_rmse_px": None if not np.isfinite(self.reprojection_rmse_px) else self.reprojection_rmse_px,
+        }
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle of a rotation matrix ``[3, 3]`` in degrees, in ``[0, 180]``."""
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def _to_gray(image: np.ndarray, name: str) -> np.ndarray:
+    """``[H, W]`` uint8 grey from ``[H, W]`` or ``[H, W, 3]`` RGB uint8 (or float in [0, 255])."""
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 3:
+        a = cv2.cvtColor(np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+    elif a.ndim != 2:
+        raise ValueError(f"{name}: expected an image [H, W] or [H, W, 3], got {list(a.shape)}")
+    return np.clip(a, 0, 255).astype(np.uint8) if a.dtype != np.uint8 else a
+
+
+def lift_to_3d(
+    points_xy: np.ndarray,
+    disparity: np.ndarray,
+    calib: StereoCalibration,
+    min_disparity_px: float = 1.0,
+    discontinuity_abs_px: float = 1.0,
+    discontinuity_rel: float = 0.1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """3-D camera-frame points of left-image pixels from a disparity map.
+
+    The disparity is sampled bilinearly at each point. A point is valid when it
+    lies inside the image, every disparity of the 3x3 neighbourhood of its
+    nearest pixel is ``> min_disparity_px`` and finite, and the neighbourhood's
+    spread (max - min) is ``<= max(discontinuity_abs_px, discontinuity_rel * d)``
+    (no depth edge nearby).
+
+    Args:
+        points_xy: ``[N, 2]`` pixel coordinates ``(x, y)`` in the left image.
+        disparity: ``[H, W]`` disparity, pixels (0 = invalid).
+        calib: the rig's calibration (intrinsics of this image, baseline).
+    Returns:
+        ``(xyz [N, 3] float64 metres, valid [N] bool)``; rows with ``valid``
+        False hold zeros.
+
+    Example:
+        >>> cal = StereoCalibration(fx=100.0, fy=100.0, cx=1.0, cy=1.0, baseline_m=0.1)
+        >>> xyz, ok = lift_to_3d(np.array([[2.0, 1.0]]), np.full((3, 4), 4.0), cal)
+        >>> xyz.round(4).tolist(), ok.tolist()
+        ([[0.025, 0.0, 2.5]], [True])
+    """
+    pts = np.asarray(points_xy, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"lift_to_3d: expected points [N, 2], got {list(pts.shape)}")
+    disp = np.asarray(disparity, dtype=np.float32)
+    if disp.ndim != 2:
+        raise ValueError(f"lift_to_3d: expected disparity [H, W], got {list(disp.shape)}")
+    h, w = disp.shape
+    disp = np.where(np.isfinite(disp), disp, 0.0).astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    # Borders replicate, so a pixel on the image edge is judged on its in-image neighbours.
+    d_min = cv2.erode(disp, kernel, borderType=cv2.BORDER_REPLICATE)
+    d_max = cv2.dilate(disp, kernel, borderType=cv2.BORDER_REPLICATE)
+
+    x, y = pts[:, 0], pts[:, 1]
+    inside = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
+    xi = np.clip(np.rint(np.where(inside, x, 0)), 0, w - 1).astype(np.int64)
+    yi = np.clip(np.rint(np.where(inside, y, 0)), 0, h - 1).astype(np.int64)
+    d = cv2.remap(
+        disp,
+        np.where(inside, x, 0).astype(np.float32).reshape(1, -1),
+        np.where(inside, y, 0).astype(np.float32).reshape(1, -1),
+        interpolation=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).reshape(-1).astype(np.float64)
+    lo, hi = d_min[yi, xi].astype(np.float64), d_max[yi, xi].astype(np.float64)
+    smooth = (hi - lo) <= np.maximum(discontinuity_abs_px, discontinuity_rel * d)
+    valid = inside & (lo > min_disparity_px) & smooth
+
+    z = depth_from_disparity(np.where(valid, d, 0.0), calib).astype(np.float64)
+    xyz = np.stack([(x - calib.cx) / calib.fx * z, (y - calib.cy) / calib.fy * z, z], axis=-1)
+    xyz[~valid] = 0.0
+    return xyz, valid
+
+
+class VisualOdometry:
+    """Frame-to-frame stereo visual odometry (tracking + depth lifting + PnP RANSAC).
+
+    Stateless apart from its :class:`VOConfig`: :meth:`estimate` is a pure
+    function of its arguments.
+
+    Example:
+        >>> vo = VisualOdometry()
+        >>> est = vo.estimate(prev_left, prev_disparity, cur_left, calib)  # doctest: +SKIP
+        >>> est.ok, est.T_cur_prev.shape  # doctest: +SKIP
+        (True, (4, 4))
+    """
+
+    def __init__(self, config: VOConfig | None = None) -> None:
+        self.config = config or VOConfig()
+
+    # -- matching -----------------------------------------------------------------------------
+    def _match_lk(self, prev: np.ndarray, cur: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        p0 = cv2.goodFeaturesToTrack(
+            prev, maxCorners=cfg.max_features, qualityLevel=cfg.corner_quality,
+            minDistance=cfg.min_corner_distance_px, blockSize=5,
+        )
+        if p0 is None or len(p0) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        p0 = p0.astype(np.float32)
+        win = cfg.lk_window_px or int(np.clip(round(prev.shape[1] / 40) | 1, 9, 31))
+        params = dict(
+            winSize=(win, win), maxLevel=cfg.lk_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+        )
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, **params)
+        p0b, st0, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **params)
+        h, w = prev.shape
+        fb = np.linalg.norm((p0 - p0b).reshape(-1, 2), axis=1)
+        q = p1.reshape(-1, 2)
+        keep = (
+            (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1) & (fb <= cfg.fb_max_px)
+            & (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] <= h - 1)
+        )
+        return p0.reshape(-1, 2)[keep].astype(np.float64), q[keep].astype(np.float64)
+
+    def _match_orb(self, prev: np.ndarray, cur: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        orb = cv2.ORB_create(nfeatures=cfg.max_features, edgeThreshold=15, patchSize=15, fastThreshold=5)
+        k0, d0 = orb.detectAndCompute(prev, None)
+        k1, d1 = orb.detectAndCompute(cur, None)
+        if d0 is None or d1 is None or len(k0) < 2 or len(k1) < 2:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+        fwd = bf.knnMatch(d0, d1, k=2)
+        best_back = {m.queryIdx: m.trainIdx for m in bf.match(d1, d0)}
+        pairs = [
+            (m.queryIdx, m.trainIdx)
+            for m, n in (p for p in fwd if len(p) == 2)
+            if m.distance < cfg.orb_ratio * n.distance and best_back.get(m.trainIdx) == m.queryIdx
+        ]
+        if not pairs:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        a = np.array([k0[i].pt for i, _ in pairs], dtype=np.float64)
+        b = np.array([k1[j].pt for _, j in pairs], dtype=np.float64)
+        return a, b
+
+    # -- estimation ---------------------------------------------------------------------------
+    def estimate(
+        self,
+        prev_left: np.ndarray,
+        prev_disparity: np.ndarray,
+        cur_left: np.ndarray,
+        calib: StereoCalibration,
+    ) -> PoseEstimate:
+        """Rigid motion of the left camera from the previous frame to the current one.
+
+        Args:
+            prev_left: ``[H, W, 3]`` uint8 RGB (or ``[H, W]`` grey) previous left image.
+            prev_disparity: ``[H, W]`` float disparity of the previous left image,
+                pixels, 0 = invalid (the previous prediction, or ground truth).
+            cur_left: current left image, same shape as ``prev_left``.
+            calib: calibration of these images (``fx, fy, cx, cy`` in pixels, ``baseline_m``).
+        Returns:
+            :class:`PoseEstimate`; ``T_cur_prev`` maps previous-camera points to
+            the current camera frame. Never raises on hard content (flat images,
+            too few tracks): that is ``ok=False`` with a reason.
+        Raises:
+            ValueError: images or disparity of mismatching / wrong shapes.
+        """
+        prev = _to_gray(prev_left, "estimate: prev_left")
+        cur = _to_gray(cur_left, "estimate: cur_left")
+        disp = np.asarray(prev_disparity)
+        if cur.shape != prev.shape or disp.shape != prev.shape:
+            raise ValueError(
+                "estimate: prev_left, cur_left and prev_disparity must share [H, W], got "
+                f"{list(np.shape(prev_left))}, {list(np.shape(cur_left))} and {list(disp.shape)}"
+            )
+        cfg = self.config
+        identity = np.eye(4)
+
+        def fail(reason: str, n_m: int, n_l: int = 0, n_i: int = 0, rmse: float = float("nan")) -> PoseEstimate:
+            return PoseEstimate(identity, n_m, n_l, n_i, rmse, False, reason)
+
+        p_prev, p_cur = self._match_lk(prev, cur) if cfg.tracker == "lk" else self._match_orb(prev, cur)
+        n_matches = len(p_prev)
+        if n_matches < cfg.min_inliers:
+            return fail(f"too few feature matches ({n_matches} < {cfg.min_inliers}): too little texture?", n_matches)
+
+        xyz, valid = lift_to_3d(
+            p_prev, disp, calib, cfg.min_disparity_px, cfg.discontinuity_abs_px, cfg.discontinuity_rel
+        )
+        obj, img = xyz[valid], p_cur[valid]
+        n_lifted = len(obj)
+        if n_lifted < cfg.min_inliers:
+            return fail(f"too few matches with valid depth ({n_lifted} < {cfg.min_inliers})", n_matches, n_lifted)
+
+        K = calib.K
+        try:
+            found, rvec, tvec, idx = cv2.solvePnPRansac(
+                obj, img, K, None, iterationsCount=cfg.ransac_iterations,
+                reprojectionError=cfg.ransac_reproj_px, confidence=cfg.ransac_confidence,
+                flags=cv2.SOLVEPNP_AP3P,
+            )
+        except cv2.error as exc:  # degenerate configurations can make the minimal solver throw
+            return fail(f"PnP failed: {str(exc).splitlines()[0]}", n_matches, n_lifted)
+        if not found or idx is None or len(idx) < 4:
+            return fail("PnP RANSAC found no solution", n_matches, n_lifted)
+
+        inl = idx.reshape(-1)
+        # Refine on the inliers, then re-select them with the refined pose. The threshold shrinks
+        # to ``refine_residual_factor`` x the median inlier residual (never above the RANSAC one):
+        # tracks biased by a tenth of a pixel (windows straddling a depth edge) are gross for the
+        # pose although within the RANSAC threshold.
+        for _ in range(3):
+            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+            err = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
+            thr = min(cfg.ransac_reproj_px, cfg.refine_residual_factor * float(np.median(err[inl])))
+            new_inl = np.flatnonzero(err <= thr)
+            if len(new_inl) < max(4, cfg.min_inliers):
+                break
+            inl = new_inl
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+        err = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
+        inl = np.flatnonzero(err <= cfg.ransac_reproj_px)  # the reported inliers: final pose, fixed threshold
+        n_inl = len(inl)
+        rmse = float(np.sqrt(np.mean(err[inl] ** 2))) if n_inl else float("nan")
+        R, _ = cv2.Rodrigues(rvec)
+        t = tvec.reshape(3)
+
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            return fail("degenerate PnP solution (non-finite pose)", n_matches, n_lifted, n_inl, rmse)
+        needed = max(cfg.min_inliers, int(np.ceil(cfg.min_inlier_ratio * n_lifted)))
+        if n_inl < needed:
+            return fail(
+                f"too few PnP inliers ({n_inl} of {n_lifted} lifted matches, need {needed})",
+                n_matches, n_lifted, n_inl, rmse,
+            )
+        h, w = prev.shape
+        spread = img[inl].std(axis=0) / np.array([w, h])
+        if np.any(spread < cfg.min_spread):
+            return fail(
+                f"degenerate: inliers bunched in a small image region (spread {spread[0]:.3f} x {spread[1]:.3f})",
+                n_matches, n_lifted, n_inl, rmse,
+            )
+        z_cur = obj[inl] @ R[2] + t[2]
+        if np.mean(z_cur > 0) < 0.99:
+            return fail("degenerate PnP solution (inlier points behind the camera)", n_matches, n_lifted, n_inl, rmse)
+        if rmse > cfg.max_rmse_px:
+            return fail(f"inlier reprojection RMSE {rmse:.2f} px > {cfg.max_rmse_px} px", n_matches, n_lifted, n_inl, rmse)
+        angle = rotation_angle_deg(R)
+        if angle > cfg.max_rotation_deg:
+            return fail(
+                f"implausible jump: rotation {angle:.1f} deg > {cfg.max_rotation_deg} deg per frame",
+                n_matches, n_lifted, n_inl, rmse,
+            )
+        # The camera's displacement is |R^T t| = |t|.
+        dist = float(np.linalg.norm(t))
+        limit = cfg.max_translation_baselines * calib.baseline_m
+        if dist > limit:
+            return fail(
+                f"implausible jump: translation {dist:.3f} m > {cfg.max_translation_baselines} baselines "
+                f"({limit:.3f} m) per frame",
+                n_matches, n_lifted, n_inl, rmse,
+            )
+        return PoseEstimate(make_pose(R, t), n_matches, n_lifted, n_inl, rmse, True, "")
+
+
+@dataclass
+class OnlineTrajectory:
+    """Chains frame-to-frame motions into camera-to-world poses ``T_world_cam``.
+
+    The world frame is the first frame's left camera. Each :meth:`update`
+    appends the pose of one frame:
+
+    * the first frame (``estimate=None``): the identity, returned;
+    * a good estimate: ``T_world_cur = T_world_prev @ inv(T_cur_prev)``, returned;
+    * a failed estimate (``ok=False``): the frame gets the previous pose
+      (the last good pose composed with the identity, i.e. "no motion"), the
+      failure is recorded in :attr:`failures`, and ``None`` is returned so the
+      caller runs that frame in single-frame mode. The next frame's estimate is
+      measured against this frame's images and is chained onto the held pose, so
+      the trajectory keeps going; it only misses the motion of the failed frame.
+
+    Holding the pose rather than extrapolating a constant velocity is the
+    conservative choice: a static or slowly moving camera, the common case for a
+    failure caused by lost texture, is then exact, and no guessed motion is fed
+    into later poses.
+
+    Call :meth:`reset` to start a new stream.
+    """
+
+    poses: list[np.ndarray] = field(default_factory=list)
+    frame_indices: list[int] = field(default_factory=list)
+    failures: list[dict[str, object]] = field(default_factory=list)
+
+    def reset(self) -> None:
+        """Forget every pose: the next :meth:`update` is a first frame again."""
+        self.poses.clear()
+        self.frame_indices.clear()
+        self.failures.clear()
+
+    def update(self, estimate: PoseEstimate | None, frame_index: int | None = None) -> np.ndarray | None:
+        """Append the pose of the next frame.
+
+        Args:
+            estimate: ``None`` for the first frame, else the frame's :class:`PoseEstimate`.
+            frame_index: the input frame index recorded with the pose (default:
+                one more than the last, starting at 0).
+        Returns:
+            ``[4, 4]`` float64 ``T_world_cam`` of this frame, or ``None`` when the
+            estimate failed (the caller then runs this frame without a pose).
+        Raises:
+            ValueError: ``estimate=None`` after the first frame, or a first frame
+                given an estimate (there is no previous frame to move from).
+        """
+        index = (self.frame_indices[-1] + 1 if self.frame_indices else 0) if frame_index is None else int(frame_index)
+        if not self.poses:
+            if estimate is not None:
+                raise ValueError("OnlineTrajectory.update: the first frame takes estimate=None (no previous frame)")
+            pose: np.ndarray | None = np.eye(4)
+            held = np.eye(4)
+        elif estimate is None:
+            raise ValueError("OnlineTrajectory.update: estimate=None is only valid for the first frame")
+        elif estimate.ok:
+            T = np.asarray(estimate.T_cur_prev, dtype=np.float64)
+            if T.shape != (4, 4):
+                raise ValueError(f"OnlineTrajectory.update: T_cur_prev must be [4, 4], got {list(T.shape)}")
+            pose = self.poses[-1] @ invert_pose(T)
+            held = pose
+        else:
+            pose = None
+            held = self.poses[-1].copy()
+            self.failures.append({"frame": index, **estimate.to_dict()})
+        self.poses.append(held)
+        self.frame_indices.append(index)
+        return None if pose is None else pose.copy()
+
+    def as_array(self) -> np.ndarray:
+        """All poses so far, ``[N, 4, 4]`` float64 ``T_world_cam``."""
+        return np.stack(self.poses) if self.poses else np.zeros((0, 4, 4))
+
+    def as_trajectory(self, fps: float = 1.0) -> Trajectory:
+        """The poses as an ``io.poses.Trajectory`` with timestamps ``frame_index / fps`` seconds."""
+        if not fps > 0:
+            raise ValueError(f"OnlineTrajectory: fps must be positive, got {fps!r}")
+        return Trajectory(self.as_array(), np.asarray(self.frame_indices, dtype=np.float64) / float(fps))
+
+    def write(self, out_dir: str | Path, fps: float = 1.0) -> tuple[Path, Path]:
+        """Write ``out_dir/poses_tum.txt`` and ``out_dir/poses_kitti.txt``.
+
+        TUM timestamps are ``frame_index / fps`` seconds. Files are written by
+        ``io/poses.py`` (atomic writes).
+        Returns:
+            the two paths written.
+        """
+        out = Path(out_dir)
+        tum, kitti = out / "poses_tum.txt", out / "poses_kitti.txt"
+        traj = self.as_trajectory(fps)
+        write_tum(tum, traj)
+        write_kitti(kitti, traj)
+        return tum, kitti
