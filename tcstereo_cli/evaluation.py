@@ -1,0 +1,575 @@
+"""Evaluate a folder of predicted disparity maps: accuracy, temporal consistency, trajectory.
+
+Inputs are matched by frame index (the integer at the end of each file stem,
+see :func:`tcstereo_cli.io.disparity.list_frame_files`):
+
+* ``pred_dir``: a folder of ``.png`` (KITTI), ``.npy`` or ``.pfm`` disparity
+  maps, or a ``tcstereo run`` output folder (its ``disp/`` is used, and its
+  ``poses_tum.txt`` as the estimated trajectory when a reference is given);
+* ``gt``: a sequence root as written by ``tcstereo synth`` (its ``disp/``;
+  ``occ/``, ``flow/``, ``flow_valid/``, ``calib.json`` and ``poses_tum.txt``
+  are picked up when not given) or directly a folder of disparity maps.
+
+Per frame it computes :func:`tcstereo_cli.metrics.region_metrics` (all /
+non-occluded / occluded pixels); per consecutive pair of frames, with poses and
+calibration, :func:`tcstereo_cli.metrics.temporal_metrics` (aligned with the
+ground-truth flow when the pair is adjacent and a flow file exists, else by
+static-scene projection) and :func:`tcstereo_cli.metrics.self_consistency`.
+The pooling rule is that of :func:`tcstereo_cli.metrics.aggregate`. Only two
+frames are held in memory at a time.
+
+:func:`write_report` writes ``metrics.json``, ``report.md`` and PNG plots, each atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.calib import read_calibration
+from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+from tcstereo_cli.io.poses import Trajectory, read_poses
+from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
+from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
+
+__all__ = ["EvalResult", "evaluate", "write_report"]
+
+#: error histogram bin edges, px (errors beyond the last edge are counted in ``overflow``)
+HIST_EDGES = np.linspace(0.0, 20.0, 81)
+
+PoseInput = str | Path | Trajectory | np.ndarray
+CalibInput = str | Path | StereoCalibration
+
+
+@dataclass
+class EvalResult:
+    """Everything :func:`evaluate` measured.
+
+    Attributes:
+        frames: one row per evaluated frame: ``{"frame", "pred", "gt", "all", ["noc", "occ"]}``
+            with :func:`~tcstereo_cli.metrics.disparity_metrics` dicts per region.
+        pairs: one row per consecutive frame pair with temporal metrics:
+            ``{"frame", "next", "alignment" ("flow" | "projection"), "all", ["occ"]}``.
+        self_pairs: one row per pair with self-consistency: ``{"frame", "next", **stats}``.
+        summary: pooled ``{"accuracy": {region: ...}, "temporal": {region: ...} | None,
+            "self_consistency": {...} | None}``.
+        trajectory: ``{"ate_se3", "ate_sim3", "rpe", "est", "ref"}`` or ``None``.
+        histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
+        inputs: the paths and settings used.
+        notes: why a part was skipped, in words.
+    """
+
+    frames: list[dict[str, Any]] = field(default_factory=list)
+    pairs: list[dict[str, Any]] = field(default_factory=list)
+    self_pairs: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    trajectory: dict[str, Any] | None = None
+    histogram: dict[str, Any] | None = None
+    inputs: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (NaN -> ``None``)."""
+        return _jsonable(
+            {
+                "inputs": self.inputs,
+                "summary": self.summary,
+                "trajectory": self.trajectory,
+                "frames": self.frames,
+                "pairs": self.pairs,
+                "self_consistency_pairs": self.self_pairs,
+                "histogram": self.histogram,
+                "notes": self.notes,
+            }
+        )
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return None if not math.isfinite(float(obj)) else float(obj)
+    return obj
+
+
+# ----------------------------------------------------------------------------- inputs
+
+@dataclass(frozen=True)
+class _Inputs:
+    pred_dir: Path
+    pred_root: Path | None
+    gt_dir: Path | None
+    occ_dir: Path | None
+    flow_dir: Path | None
+    flow_valid_dir: Path | None
+    poses: Trajectory | None
+    poses_src: str | None
+    calib: StereoCalibration | None
+    calib_src: str | None
+
+
+def _existing(path: Path) -> Path | None:
+    return path if path.exists() else None
+
+
+def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, str]:
+    if isinstance(poses, Trajectory):
+        return poses, "<Trajectory>"
+    if isinstance(poses, np.ndarray):
+        return Trajectory(poses), "<array>"
+    return read_poses(poses, pose_format), str(poses)  # type: ignore[arg-type]
+
+
+def _resolve(
+    pred_dir: str | Path,
+    gt: str | Path | None,
+    occ_dir: str | Path | None,
+    flow_dir: str | Path | None,
+    poses: PoseInput | None,
+    pose_format: str | None,
+    calib: CalibInput | None,
+) -> _Inputs:
+    pred = Path(pred_dir)
+    if not pred.is_dir():
+        raise InputError(f"{pred}: prediction folder not found")
+    pred_root = None
+    if (pred / "disp").is_dir():
+        pred_root, pred = pred, pred / "disp"
+
+    gt_dir = None
+    auto_poses = auto_calib = None
+    occ = Path(occ_dir) if occ_dir is not None else None
+    flow = Path(flow_dir) if flow_dir is not None else None
+    if gt is not None:
+        gt_path = Path(gt)
+        if not gt_path.is_dir():
+            raise InputError(f"{gt_path}: ground-truth folder not found")
+        if (gt_path / "disp").is_dir():  # a sequence root
+            gt_dir = gt_path / "disp"
+            occ = occ if occ is not None else _existing(gt_path / "occ")
+            flow = flow if flow is not None else _existing(gt_path / "flow")
+            auto_calib = _existing(gt_path / "calib.json")
+            auto_poses = _existing(gt_path / "poses_tum.txt") or _existing(gt_path / "poses_kitti.txt")
+        else:
+            gt_dir = gt_path
+    for name, d in (("occlusion", occ), ("flow", flow)):
+        if d is not None and not d.is_dir():
+            raise InputError(f"{d}: {name} folder not found")
+    flow_valid = _existing(flow.parent / "flow_valid") if flow is not None else None
+
+    traj = poses_src = None
+    if poses is not None:
+        traj, poses_src = _load_poses(poses, pose_format)
+    elif auto_poses is not None:
+        traj, poses_src = _load_poses(auto_poses, None)
+
+    cal = calib_src = None
+    if isinstance(calib, StereoCalibration):
+        cal, calib_src = calib, "<StereoCalibration>"
+    elif calib is not None:
+        cal, calib_src = read_calibration(calib), str(calib)
+    elif auto_calib is not None:
+        cal, calib_src = read_calibration(auto_calib), str(auto_calib)
+    if poses is not None and cal is None:
+        raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
+    return _Inputs(pred, pred_root, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
+
+
+def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
+    """A uint8 PNG mask (255 = set) as bool ``[H, W]``."""
+    import cv2
+
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise InputError(f"{path}: cannot read {what} mask")
+    if m.ndim == 3:
+        m = m[..., 0]
+    if m.shape != shape:
+        raise InputError(f"{path}: {what} mask is {m.shape[1]}x{m.shape[0]}, the disparity maps are {shape[1]}x{shape[0]}")
+    return m > 127
+
+
+def _read_flow(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    try:
+        f = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as err:
+        raise InputError(f"{path}: cannot read flow .npy ({err})") from None
+    if f.shape != (*shape, 2):
+        raise InputError(f"{path}: flow must be [{shape[0]}, {shape[1]}, 2], got {list(f.shape)}")
+    return f.astype(np.float64)
+
+
+def _frame_mask(files: dict[int, Path] | None, idx: int, shape: tuple[int, int], what: str, folder: Path | None) -> np.ndarray | None:
+    if files is None:
+        return None
+    if idx not in files:
+        raise InputError(f"frame {idx}: no {what} mask in {folder}")
+    return _read_mask(files[idx], shape, what)
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+@dataclass
+class _Frame:
+    index: int
+    pred: np.ndarray
+    gt: np.ndarray | None
+    occ: np.ndarray | None
+    pred_path: Path
+
+
+def _pose_of(traj: Trajectory, idx: int, src: str | None) -> np.ndarray:
+    if idx >= len(traj):
+        raise InputError(f"{src}: {len(traj)} poses, but frame {idx} needs pose {idx} (one pose per frame, by index)")
+    return traj[idx]
+
+
+def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None) -> dict[str, Any]:
+    est, est_name = _load_poses(est_src, pose_format)
+    ref, ref_name = _load_poses(ref_src, None)
+    if len(est) != len(ref):
+        raise InputError(f"trajectory: {est_name} has {len(est)} poses, {ref_name} has {len(ref)}; they must match frame by frame")
+    if len(est) < 2:
+        raise InputError(f"trajectory: {est_name} has {len(est)} pose; need at least 2")
+    out: dict[str, Any] = {"est": est_name, "ref": ref_name}
+    out["ate_se3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "se3")
+    try:
+        out["ate_sim3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "sim3")
+    except ValueError:  # a static estimate: no scale to fit
+        out["ate_sim3"] = None
+    out["rpe"] = relative_pose_error(est.T_world_cam, ref.T_world_cam)
+    return out
+
+
+def evaluate(
+    pred_dir: str | Path,
+    gt: str | Path | None = None,
+    occ_dir: str | Path | None = None,
+    poses: PoseInput | None = None,
+    calib: CalibInput | None = None,
+    max_disp: float | None = None,
+    flow_dir: str | Path | None = None,
+    pose_format: str | None = None,
+    est_poses: PoseInput | None = None,
+    ref_poses: PoseInput | None = None,
+) -> EvalResult:
+    """Evaluate predicted disparity maps (see the module docstring for the inputs).
+
+    Args:
+        pred_dir: folder of predictions, or a ``tcstereo run`` output folder.
+        gt: sequence root or ground-truth disparity folder; ``None`` for
+            self-consistency / trajectory only.
+        occ_dir: folder of occlusion PNGs (255 = occluded), by frame index.
+        poses: ``T_world_cam`` of the left camera, one per frame by index (file,
+            :class:`Trajectory` or ``[N, 4, 4]`` array).
+        calib: calibration file or :class:`StereoCalibration`.
+        max_disp: exclusive upper bound on valid ground truth, px.
+        flow_dir: folder of ground-truth flow ``.npy`` ``[H, W, 2]`` from frame ``t`` to ``t+1``;
+            a sibling ``flow_valid/`` folder of PNG masks is used when present.
+        pose_format: ``"tum"`` / ``"kitti"`` for ``poses`` and ``est_poses`` (``None``: detect).
+        est_poses, ref_poses: trajectories to compare (ATE, RPE). With only
+            ``ref_poses``, ``PRED/poses_tum.txt`` of a run folder is the estimate.
+    Returns:
+        :class:`EvalResult`.
+    Raises:
+        InputError: missing folders or files, a ground-truth frame without a
+            prediction, mismatched shapes (naming both files), too few poses,
+            poses without calibration, or nothing to evaluate.
+    """
+    if max_disp is not None and not max_disp > 0:
+        raise ValueError(f"evaluate: max_disp must be positive, got {max_disp}")
+    inp = _resolve(pred_dir, gt, occ_dir, flow_dir, poses, pose_format, calib)
+    result = EvalResult()
+    result.inputs = {
+        "pred": inp.pred_dir, "gt": inp.gt_dir, "occ": inp.occ_dir, "flow": inp.flow_dir,
+        "flow_valid": inp.flow_valid_dir, "poses": inp.poses_src, "calib": inp.calib_src,
+        "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
+    }
+
+    if ref_poses is not None and est_poses is None and inp.pred_root is not None:
+        est_poses = _existing(inp.pred_root / "poses_tum.txt")
+    if (est_poses is None) != (ref_poses is None):
+        raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
+
+    pred_files = list_frame_files(inp.pred_dir)
+    if not pred_files:
+        raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
+    gt_files = list_frame_files(inp.gt_dir) if inp.gt_dir is not None else None
+    if gt_files is not None and not gt_files:
+        raise InputError(f"{inp.gt_dir}: no ground-truth disparity files (.png, .npy, .pfm)")
+    temporal_ok = inp.poses is not None and inp.calib is not None
+    if gt_files is None and not temporal_ok and est_poses is None:
+        raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
+                         "or trajectories (--est-poses, --ref-poses)")
+
+    if gt_files is not None:
+        for idx, gpath in gt_files.items():
+            if idx not in pred_files:
+                raise InputError(f"frame {idx}: no prediction in {inp.pred_dir} for ground truth {gpath}")
+        indices = list(gt_files)
+        extra = sorted(set(pred_files) - set(gt_files))
+        if extra:
+            result.notes.append(f"{len(extra)} prediction(s) without ground truth ignored (first: frame {extra[0]})")
+    else:
+        indices = list(pred_files)
+    occ_files = list_frame_files(inp.occ_dir, (".png",)) if inp.occ_dir is not None and gt_files is not None else None
+    flow_files = list_frame_files(inp.flow_dir, (".npy",)) if inp.flow_dir is not None else None
+    fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
+
+    if not temporal_ok:
+        result.notes.append("temporal metrics skipped: they need poses and a calibration")
+    elif len(indices) < 2:
+        result.notes.append("temporal metrics skipped: they need at least two frames")
+
+    hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
+    overflow = 0
+    prev: _Frame | None = None
+    for idx in indices:
+        ppath = pred_files[idx]
+        pred = read_disparity(ppath)
+        g = occ = None
+        if gt_files is not None:
+            gpath = gt_files[idx]
+            g = read_disparity(gpath)
+            if g.shape != pred.shape:
+                raise InputError(f"frame {idx}: prediction {ppath} is {pred.shape[1]}x{pred.shape[0]}, "
+                                 f"ground truth {gpath} is {g.shape[1]}x{g.shape[0]}")
+            occ = _frame_mask(occ_files, idx, g.shape, "occlusion", inp.occ_dir)
+            regions = region_metrics(pred, g, occ=occ, max_disp=max_disp)
+            result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
+            valid = valid_disparity(g, max_disp)
+            err = np.abs(pred[valid].astype(np.float64) - g[valid])
+            hist += np.histogram(err, bins=HIST_EDGES)[0]
+            overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
+        cur = _Frame(idx, pred, g, occ, ppath)
+        if prev is not None and temporal_ok:
+            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp)
+        prev = cur
+
+    summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
+    if result.frames:
+        regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
+        summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
+        result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
+    if result.pairs:
+        regions = [r for r in ("all", "occ") if r in result.pairs[0]]
+        summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}
+    if result.self_pairs:
+        summary["self_consistency"] = aggregate(
+            [{k: v for k, v in p.items() if k not in ("frame", "next")} for p in result.self_pairs], "temporal"
+        )
+    result.summary = summary
+    if est_poses is not None and ref_poses is not None:
+        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format)
+    return result
+
+
+def _pair_metrics(
+    result: EvalResult,
+    prev: _Frame,
+    cur: _Frame,
+    inp: _Inputs,
+    flow_files: dict[int, Path] | None,
+    fvalid_files: dict[int, Path] | None,
+    max_disp: float | None,
+) -> None:
+    """Temporal metrics (with ground truth) and self-consistency of the pair ``prev -> cur``."""
+    assert inp.poses is not None and inp.calib is not None
+    if prev.pred.shape != cur.pred.shape:
+        raise InputError(f"frames {prev.index} and {cur.index}: predictions {prev.pred_path} and {cur.pred_path} "
+                         f"differ in size ({prev.pred.shape[1]}x{prev.pred.shape[0]} vs {cur.pred.shape[1]}x{cur.pred.shape[0]})")
+    T_t = _pose_of(inp.poses, prev.index, inp.poses_src)
+    T_n = _pose_of(inp.poses, cur.index, inp.poses_src)
+    shape = prev.pred.shape
+    if prev.gt is not None:
+        flow = flow_valid = None
+        if flow_files is not None and cur.index == prev.index + 1 and prev.index in flow_files:
+            flow = _read_flow(flow_files[prev.index], shape)
+            if fvalid_files is not None and prev.index in fvalid_files:
+                flow_valid = _read_mask(fvalid_files[prev.index], shape, "flow validity")
+        t = temporal_metrics(
+            prev.pred, cur.pred, prev.gt, T_t, T_n, inp.calib, gt_next=cur.gt,
+            flow_t_to_next=flow, flow_valid=flow_valid, occ=prev.occ, max_disp=max_disp,
+        )
+        result.pairs.append({"frame": prev.index, "next": cur.index,
+                             "alignment": "flow" if flow is not None else "projection", **t})
+    s = self_consistency(prev.pred, cur.pred, T_t, T_n, inp.calib, max_disp=max_disp)
+    result.self_pairs.append({"frame": prev.index, "next": cur.index, **s})
+
+
+# ----------------------------------------------------------------------------- report
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    v = float(v)
+    return "–" if not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+    return [line(header), "|" + "|".join("---" for _ in header) + "|", *(line(r) for r in rows), ""]
+
+
+ACCURACY_COLUMNS = (("epe", "EPE (px)"), ("bad1", ">1px (%)"), ("bad3", ">3px (%)"), ("d1", "D1 (%)"), ("density", "density (%)"), ("n_valid", "pixels"))
+TEMPORAL_COLUMNS = (("abs_dd", "|Δd| (px)"), ("abs_dd_gt1", "|Δd|>1px (%)"), ("abs_dd_gt3", "|Δd|>3px (%)"),
+                    ("relu_de", "ReLU(Δe) (px)"), ("de_gt1", "Δe>1px (%)"), ("de_gt3", "Δe>3px (%)"), ("n_valid", "pixels"))
+SELF_COLUMNS = (("abs_dd", "|Δd| (px)"), ("abs_dd_gt1", "|Δd|>1px (%)"), ("abs_dd_gt3", "|Δd|>3px (%)"), ("n_valid", "pixels"))
+
+
+def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The summary as ``(title, header, rows)`` tables of formatted strings (for report.md and the CLI)."""
+    tables = []
+    s = result.summary
+    if s.get("accuracy"):
+        rows = [[region] + [_fmt(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
+        tables.append(("Accuracy", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
+    if s.get("temporal"):
+        rows = [[region] + [_fmt(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
+        tables.append(("Temporal consistency (aligned with ground truth)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
+    if s.get("self_consistency"):
+        sc = s["self_consistency"]
+        tables.append(("Self-consistency (aligned with the prediction)", [h for _, h in SELF_COLUMNS],
+                       [[_fmt(sc[k]) for k, _ in SELF_COLUMNS]]))
+    tr = result.trajectory
+    if tr:
+        rows = []
+        for name in ("ate_se3", "ate_sim3"):
+            a = tr.get(name)
+            if a:
+                rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {_fmt(a['rmse'], 4)}, mean {_fmt(a['mean'], 4)}, "
+                             f"median {_fmt(a['median'], 4)}, max {_fmt(a['max'], 4)}, scale {_fmt(a['scale'], 4)}"])
+        r = tr["rpe"]
+        rows.append(["RPE translation", f"{_fmt(r['trans_pct'])} % of {_fmt(r['distance_m'])} m travelled, "
+                     f"mean {_fmt(r['trans_mean_m'], 4)} m per step"])
+        rows.append(["RPE rotation", f"{_fmt(r['rot_deg_per_m'])} deg/m, mean {_fmt(r['rot_mean_deg'], 4)} deg per step"])
+        tables.append(("Trajectory", ["metric", "value"], rows))
+    return tables
+
+
+def _plot_files(result: EvalResult, out: Path) -> list[Path]:
+    from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
+    from matplotlib.ticker import MaxNLocator
+
+    written = []
+
+    def save(fig: Figure, name: str) -> None:
+        fig.tight_layout()
+        written.append(atomic_save(out / name, lambda p: fig.savefig(p, format="png", dpi=100)))
+
+    if result.frames:
+        fig = Figure(figsize=(7, 3.5))
+        ax = fig.add_subplot()
+        idx = [f["frame"] for f in result.frames]
+        for region in ("all", "noc", "occ"):
+            if region in result.frames[0]:
+                ax.plot(idx, [f[region]["epe"] for f in result.frames], marker=".", label=region)
+        ax.set_xlabel("frame")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel("EPE (px)")
+        ax.set_title("End-point error per frame")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, "per_frame_epe.png")
+    if result.pairs or result.self_pairs:
+        fig = Figure(figsize=(7, 3.5))
+        ax = fig.add_subplot()
+        if result.pairs:
+            ax.plot([p["frame"] for p in result.pairs], [p["all"]["abs_dd"] for p in result.pairs], marker=".", label="|Δd| (GT alignment)")
+            ax.plot([p["frame"] for p in result.pairs], [p["all"]["relu_de"] for p in result.pairs], marker=".", label="ReLU(Δe)")
+        if result.self_pairs:
+            ax.plot([p["frame"] for p in result.self_pairs], [p["abs_dd"] for p in result.self_pairs], marker=".", ls="--", label="|Δd| self-consistency")
+        ax.set_xlabel("frame t (pair t, t+1)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel("px")
+        ax.set_title("Temporal consistency per frame pair")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, "per_frame_temporal.png")
+    if result.histogram is not None:
+        edges = np.asarray(result.histogram["edges"])
+        counts = np.asarray(result.histogram["counts"], dtype=np.float64)
+        fig = Figure(figsize=(7, 3.5))
+        ax = fig.add_subplot()
+        ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge")
+        if counts.any():
+            ax.set_yscale("log")
+        ax.set_xlabel("|d - d_gt| (px)")
+        ax.set_ylabel("pixels")
+        ax.set_title(f"Error histogram (all frames; {result.histogram['overflow']} pixels > {edges[-1]:g} px)")
+        ax.grid(alpha=0.3)
+        save(fig, "error_hist.png")
+    return written
+
+
+def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
+    lines = ["# tcstereo evaluation", ""]
+    inputs = result.inputs
+    for key in ("pred", "gt", "occ", "flow", "poses", "calib", "max_disp"):
+        if inputs.get(key) is not None:
+            lines.append(f"- {key}: `{inputs[key]}`")
+    lines += [f"- frames: {result.summary.get('n_frames', 0)}", ""]
+    lines += ["Pooling: EPE is the mean of per-frame means; rates are pixel-weighted over all frames; "
+              "temporal metrics are means over all valid pixels of all consecutive pairs.", ""]
+    for title, header, rows in summary_tables(result):
+        lines += [f"## {title}", ""] + _md_table(header, rows)
+    for note in result.notes:
+        lines.append(f"> {note}")
+    if result.notes:
+        lines.append("")
+    if plots:
+        lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
+    if result.frames:
+        temporal = {p["frame"]: p for p in result.pairs}
+        header = ["frame", "EPE", ">1px %", ">3px %", "D1 %"] + (["|Δd|", "ReLU(Δe)"] if temporal else [])
+        rows = []
+        for f in result.frames:
+            a = f["all"]
+            row = [str(f["frame"]), _fmt(a["epe"]), _fmt(a["bad1"], 2), _fmt(a["bad3"], 2), _fmt(a["d1"], 2)]
+            if temporal:
+                p = temporal.get(f["frame"])
+                row += [_fmt(p["all"]["abs_dd"]), _fmt(p["all"]["relu_de"])] if p else ["–", "–"]
+            rows.append(row)
+        lines += ["## Per frame (all pixels)", ""] + _md_table(header, rows)
+    return "\n".join(lines)
+
+
+def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
+    """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, each atomically.
+
+    Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
+    (with pairs), ``error_hist.png`` (with ground truth).
+
+    Returns:
+        the written paths.
+    Raises:
+        OutputError: the folder or a file cannot be written.
+    """
+    out = Path(out_dir)
+    written = _plot_files(result, out)
+    metrics_path = out / "metrics.json"
+    with atomic_write(metrics_path, "w") as f:
+        json.dump(result.to_dict(), f, indent=2, ensure_ascii=False)
+        f.write("\n")
+    report_path = out / "report.md"
+    with atomic_write(report_path, "w") as f:
+        f.write(_report_markdown(result, written))
+    return [metrics_path, report_path, *written]

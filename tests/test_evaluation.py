@@ -1,0 +1,202 @@
+"""evaluate() / write_report() on a tiny constructed sequence with known errors.
+
+The sequence: a fronto-parallel plane 5 m ahead, the camera moving 0.2 m forward
+per frame (fx = 100, baseline 0.5 m, so d = 50 / depth): ground truth
+d_k = 50 / (5 - 0.2 k). Predictions:
+
+* frame 0: gt + 0.5 everywhere            -> EPE 0.5, nothing above 1 px
+* frame 1: gt                               -> EPE 0
+* frame 2: gt, plus 4 px on a 4x6 block     -> EPE 96/1536 = 0.0625, >3px = D1 = 24/1536
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.evaluation import evaluate, write_report
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.poses import Trajectory, write_tum
+from tcstereo_cli.metrics import temporal_metrics
+
+H, W = 32, 48
+CALIB = StereoCalibration(fx=100.0, fy=100.0, cx=23.5, cy=15.5, baseline_m=0.5)
+Z0, STEP = 5.0, 0.2
+N = 3
+BLOCK = (slice(10, 14), slice(20, 26))  # 24 pixels of frame 2
+
+
+def gt_disp(k: int) -> np.ndarray:
+    return np.full((H, W), 50.0 / (Z0 - STEP * k), dtype=np.float32)
+
+
+def poses(n: int = N, scale: float = 1.0) -> np.ndarray:
+    T = np.stack([np.eye(4)] * n)
+    T[:, 2, 3] = scale * STEP * np.arange(n)
+    return T
+
+
+def predictions() -> list[np.ndarray]:
+    p = [gt_disp(0) + 0.5, gt_disp(1), gt_disp(2)]
+    p[2][BLOCK] += 4.0
+    return p
+
+
+def make_sequence(root: Path, with_flow: bool = False) -> tuple[Path, Path]:
+    """Write SEQ (ground truth, synth layout) and PRED (npy predictions) under ``root``."""
+    seq, pred = root / "seq", root / "pred"
+    for d in ("disp", "occ"):
+        (seq / d).mkdir(parents=True)
+    pred.mkdir()
+    occ = np.zeros((H, W), np.uint8)
+    occ[:, :12] = 255
+    for k, p in enumerate(predictions()):
+        np.save(seq / "disp" / f"{k:06d}.npy", gt_disp(k))
+        cv2.imwrite(str(seq / "occ" / f"{k:06d}.png"), occ)
+        np.save(pred / f"{k:06d}.npy", p)
+    (seq / "calib.json").write_text(json.dumps({"fx": 100.0, "fy": 100.0, "cx": 23.5, "cy": 15.5, "baseline": 0.5}))
+    write_tum(seq / "poses_tum.txt", Trajectory(poses(), np.arange(N, dtype=np.float64)))
+    if with_flow:
+        (seq / "flow").mkdir()
+        (seq / "flow_valid").mkdir()
+        y, x = np.mgrid[0:H, 0:W].astype(np.float64)
+        for k in range(N - 1):
+            s = (Z0 - STEP * k) / (Z0 - STEP * (k + 1)) - 1.0  # radial zoom about the principal point
+            flow = np.stack([(x - 23.5) * s, (y - 15.5) * s], axis=-1).astype(np.float32)
+            np.save(seq / "flow" / f"{k:06d}.npy", flow)
+            cv2.imwrite(str(seq / "flow_valid" / f"{k:06d}.png"), np.full((H, W), 255, np.uint8))
+    return seq, pred
+
+
+def test_accuracy_per_frame_and_pooled(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    r = evaluate(pred, seq)
+    assert [f["frame"] for f in r.frames] == [0, 1, 2]
+    assert r.frames[0]["all"]["epe"] == pytest.approx(0.5, abs=1e-5)
+    assert r.frames[1]["all"]["epe"] == pytest.approx(0.0, abs=1e-5)
+    assert r.frames[2]["all"]["epe"] == pytest.approx(96 / 1536, abs=1e-5)
+    assert r.frames[2]["all"]["bad3"] == pytest.approx(100 * 24 / 1536)
+    acc = r.summary["accuracy"]
+    assert set(acc) == {"all", "noc", "occ"}  # occ/ picked up from the sequence root
+    assert acc["all"]["epe"] == pytest.approx((0.5 + 0 + 0.0625) / 3, abs=1e-5)  # mean of frame means
+    assert acc["all"]["bad3"] == pytest.approx(100 * 24 / (3 * 1536))  # pixel-weighted
+    assert acc["all"]["d1"] == pytest.approx(acc["all"]["bad3"])
+    assert acc["occ"]["n_valid"] == 3 * 12 * H
+    assert r.frames[0]["occ"]["epe"] == pytest.approx(0.5, abs=1e-5)
+    assert r.frames[2]["occ"]["bad3"] == 0.0  # the block is in the non-occluded part
+    assert sum(r.histogram["counts"]) + r.histogram["overflow"] == 3 * H * W
+
+
+def test_temporal_pairs_with_poses_from_the_sequence(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    r = evaluate(pred, seq)
+    assert [(p["frame"], p["next"], p["alignment"]) for p in r.pairs] == [(0, 1, "projection"), (1, 2, "projection")]
+    # pair (0, 1): frame 1 is perfect, so d~ = g0 and |Δd| = 0.5 exactly, Δe = -0.5 -> ReLU 0
+    p01 = r.pairs[0]["all"]
+    assert p01["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+    assert p01["relu_de"] == pytest.approx(0.0, abs=1e-4)
+    # pair (1, 2): the same numbers as temporal_metrics on the arrays, with the poses of frames 1 and 2
+    pr, T = predictions(), poses()
+    direct = temporal_metrics(pr[1], pr[2], gt_disp(1), T[1], T[2], CALIB, gt_next=gt_disp(2),
+                              occ=np.arange(W)[None, :].repeat(H, 0) < 12)
+    assert r.pairs[1]["all"]["abs_dd"] == pytest.approx(direct["all"]["abs_dd"])
+    assert r.pairs[1]["all"]["relu_de"] > 0  # the block raises the error at t+1
+    assert r.pairs[1]["occ"]["abs_dd"] == pytest.approx(0.0, abs=1e-4)
+    n01, n12 = p01["n_valid"], r.pairs[1]["all"]["n_valid"]
+    pooled = r.summary["temporal"]["all"]["abs_dd"]
+    assert pooled == pytest.approx((0.5 * n01 + r.pairs[1]["all"]["abs_dd"] * n12) / (n01 + n12), abs=1e-4)
+    # self-consistency of pair (0, 1): aligned with the prediction itself, still 0.5
+    assert r.self_pairs[0]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+
+
+def test_flow_alignment_matches_projection_on_static_scene(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path, with_flow=True)
+    r_flow = evaluate(pred, seq)
+    assert [p["alignment"] for p in r_flow.pairs] == ["flow", "flow"]
+    assert r_flow.inputs["flow_valid"] == seq / "flow_valid"
+    seq2, pred2 = make_sequence(tmp_path / "b")
+    r_proj = evaluate(pred2, seq2)
+    for a, b in zip(r_flow.pairs, r_proj.pairs):
+        assert a["all"]["n_valid"] == b["all"]["n_valid"]
+        assert a["all"]["abs_dd"] == pytest.approx(b["all"]["abs_dd"], abs=1e-4)
+
+
+def test_gt_as_plain_disparity_folder_and_max_disp(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    r = evaluate(pred, seq / "disp", max_disp=10.3)  # drops frames 1 and 2 (10.42, 10.87 px)
+    assert set(r.summary["accuracy"]) == {"all"}  # no occ/ without the sequence root
+    assert r.summary["temporal"] is None and any("poses" in n for n in r.notes)
+    assert [f["all"]["n_valid"] for f in r.frames] == [H * W, 0, 0]
+    assert r.summary["accuracy"]["all"]["epe"] == pytest.approx(0.5, abs=1e-5)
+
+
+def test_self_consistency_without_ground_truth(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    r = evaluate(pred, poses=seq / "poses_tum.txt", calib=seq / "calib.json")
+    assert r.frames == [] and r.pairs == []
+    assert len(r.self_pairs) == 2
+    assert r.self_pairs[0]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+    assert r.summary["self_consistency"]["n_valid"] == sum(p["n_valid"] for p in r.self_pairs)
+
+
+def test_missing_prediction_names_the_frame(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    (pred / "000001.npy").unlink()
+    with pytest.raises(InputError, match=r"frame 1: no prediction in .*pred for ground truth .*000001\.npy"):
+        evaluate(pred, seq)
+
+
+def test_shape_mismatch_names_both_files(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    np.save(pred / "000002.npy", np.ones((H, W + 2), np.float32))
+    with pytest.raises(InputError, match=r"pred/000002\.npy is 50x32, ground truth .*seq/disp/000002\.npy is 48x32"):
+        evaluate(pred, seq)
+
+
+def test_bad_pose_and_calibration_inputs(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    with pytest.raises(InputError, match="without a calibration"):
+        evaluate(pred, seq / "disp", poses=seq / "poses_tum.txt")
+    short = tmp_path / "short.txt"
+    write_tum(short, Trajectory(poses(2), np.arange(2.0)))
+    with pytest.raises(InputError, match="2 poses, but frame 2 needs pose 2"):
+        evaluate(pred, seq, poses=short)
+    with pytest.raises(InputError, match="nothing to evaluate"):
+        evaluate(pred)
+    with pytest.raises(InputError, match="folder not found"):
+        evaluate(tmp_path / "nope", seq)
+
+
+def test_trajectory_section(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    est = tmp_path / "est.txt"
+    write_tum(est, Trajectory(poses(scale=1.01), np.arange(N, dtype=np.float64)))
+    r = evaluate(pred, seq, est_poses=est, ref_poses=seq / "poses_tum.txt")
+    assert r.trajectory["rpe"]["trans_pct"] == pytest.approx(1.0, abs=1e-6)
+    assert r.trajectory["ate_sim3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert r.trajectory["ate_se3"]["rmse"] > 0
+    write_tum(est, Trajectory(poses(2), np.arange(2.0)))
+    with pytest.raises(InputError, match="has 2 poses, .* has 3"):
+        evaluate(pred, seq, est_poses=est, ref_poses=seq / "poses_tum.txt")
+
+
+def test_write_report_files(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    r = evaluate(pred, seq, max_disp=10.5)  # frame 2 has no valid pixel: NaN must become null
+    out = tmp_path / "report"
+    written = write_report(r, out)
+    names = sorted(p.name for p in written)
+    assert names == ["error_hist.png", "metrics.json", "per_frame_epe.png", "per_frame_temporal.png", "report.md"]
+    data = json.loads((out / "metrics.json").read_text())
+    assert data["summary"]["accuracy"]["all"]["epe"] == pytest.approx(0.25, abs=1e-5)
+    assert data["frames"][2]["all"]["epe"] is None
+    for png in ("error_hist.png", "per_frame_epe.png", "per_frame_temporal.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    assert "| all | 0.250 |" in md and "Temporal consistency" in md
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
