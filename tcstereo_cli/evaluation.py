@@ -429,10 +429,11 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
     return [line(header), "|" + "|".join("---" for _ in header) + "|", *(line(r) for r in rows), ""]
 
 
-ACCURACY_COLUMNS = (("epe", "EPE (px)"), ("bad1", ">1px (%)"), ("bad3", ">3px (%)"), ("d1", "D1 (%)"), ("density", "density (%)"), ("n_valid", "pixels"))
-TEMPORAL_COLUMNS = (("abs_dd", "|Δd| (px)"), ("abs_dd_gt1", "|Δd|>1px (%)"), ("abs_dd_gt3", "|Δd|>3px (%)"),
-                    ("relu_de", "ReLU(Δe) (px)"), ("de_gt1", "Δe>1px (%)"), ("de_gt3", "Δe>3px (%)"), ("n_valid", "pixels"))
-SELF_COLUMNS = (("abs_dd", "|Δd| (px)"), ("abs_dd_gt1", "|Δd|>1px (%)"), ("abs_dd_gt3", "|Δd|>3px (%)"), ("n_valid", "pixels"))
+# (key, column header); units are in the table titles
+ACCURACY_COLUMNS = (("epe", "EPE"), ("bad1", ">1px"), ("bad3", ">3px"), ("d1", "D1"), ("density", "density"), ("n_valid", "pixels"))
+TEMPORAL_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"),
+                    ("relu_de", "ReLU(Δe)"), ("de_gt1", "Δe>1px"), ("de_gt3", "Δe>3px"), ("n_valid", "pixels"))
+SELF_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"), ("n_valid", "pixels"))
 
 
 def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[str]]]]:
@@ -441,13 +442,13 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
     s = result.summary
     if s.get("accuracy"):
         rows = [[region] + [_fmt(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
-        tables.append(("Accuracy", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
+        tables.append(("Accuracy (EPE in px, rates in %)", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
     if s.get("temporal"):
         rows = [[region] + [_fmt(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
-        tables.append(("Temporal consistency (aligned with ground truth)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
+        tables.append(("Temporal consistency, aligned with ground truth (px, rates in %)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
     if s.get("self_consistency"):
         sc = s["self_consistency"]
-        tables.append(("Self-consistency (aligned with the prediction)", [h for _, h in SELF_COLUMNS],
+        tables.append(("Self-consistency, aligned with the prediction (px, rates in %)", [h for _, h in SELF_COLUMNS],
                        [[_fmt(sc[k]) for k, _ in SELF_COLUMNS]]))
     tr = result.trajectory
     if tr:

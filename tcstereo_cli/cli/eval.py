@@ -1,0 +1,90 @@
+"""``tcstereo eval``: accuracy, temporal consistency and trajectory error of a prediction folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+if TYPE_CHECKING:
+    from tcstereo_cli.evaluation import EvalResult
+
+_PATH = click.Path(path_type=Path)
+
+
+@click.command("eval")
+@click.argument("pred", type=_PATH)
+@click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt) or a disparity folder.")
+@click.option("--poses", type=_PATH, help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).")
+@click.option("--pose-format", type=click.Choice(["tum", "kitti"]), default=None, help="Format of --poses and --est-poses (default: detect).")
+@click.option("--calib", type=_PATH, help="Calibration file (JSON/YAML, KITTI, Middlebury).")
+@click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index.")
+@click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2]) for the temporal alignment.")
+@click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None, help="Ignore ground truth at or above this disparity (px).")
+@click.option("-o", "--output", "report_dir", type=_PATH, default=None, help="Write metrics.json, report.md and plots here.")
+@click.option("--est-poses", type=_PATH, help="Estimated trajectory to score (default with --ref-poses: PRED/poses_tum.txt).")
+@click.option("--ref-poses", type=_PATH, help="Reference trajectory for ATE / RPE.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON instead of tables.")
+def command(
+    pred: Path,
+    gt: Path | None,
+    poses: Path | None,
+    pose_format: str | None,
+    calib: Path | None,
+    occ_dir: Path | None,
+    flow_dir: Path | None,
+    max_disp: float | None,
+    report_dir: Path | None,
+    est_poses: Path | None,
+    ref_poses: Path | None,
+    as_json: bool,
+) -> None:
+    """Evaluate the disparity maps in PRED (a folder, or a `tcstereo run` output).
+
+    With --gt: EPE, >1px, >3px and D1 per frame and overall (all, non-occluded
+    and occluded pixels), and with poses and calibration the temporal
+    consistency |Δd| and ReLU(Δe) of consecutive frames. Without --gt but with
+    --poses and --calib: the self-consistency |Δd| of the predictions.
+    """
+    from tcstereo_cli.errors import TcstereoError
+    from tcstereo_cli.evaluation import evaluate, write_report
+
+    if gt is None and (poses is None or calib is None) and ref_poses is None:
+        raise click.UsageError("nothing to evaluate: give --gt, or --poses with --calib, or --ref-poses")
+    try:
+        result = evaluate(
+            pred, gt=gt, occ_dir=occ_dir, poses=poses, calib=calib, max_disp=max_disp,
+            flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
+        )
+        written = write_report(result, report_dir) if report_dir is not None else []
+    except TcstereoError as err:
+        raise click.ClickException(str(err)) from None
+
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2, ensure_ascii=False))
+        return
+    _print_tables(result)
+    if written:
+        click.echo(f"report written to {report_dir} ({', '.join(p.name for p in written)})")
+
+
+def _print_tables(result: EvalResult) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from tcstereo_cli.evaluation import summary_tables
+
+    console = Console()
+    console.print(f"{result.summary.get('n_frames', 0)} frames evaluated in {result.inputs['pred']}")
+    for title, header, rows in summary_tables(result):
+        table = Table(title=title, title_justify="left")
+        for i, h in enumerate(header):
+            text_column = (i == 0 and h in ("region", "metric")) or len(header) == 2
+            table.add_column(h, justify="left" if text_column else "right")
+        for row in rows:
+            table.add_row(*row)
+        console.print(table)
+    for note in result.notes:
+        console.print(f"[dim]note: {note}[/dim]")

@@ -1,0 +1,89 @@
+"""``tcstereo eval`` end to end with CliRunner on the tiny sequence of test_evaluation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from test_evaluation import H, W, make_sequence
+
+
+def run(*args: object) -> object:
+    return CliRunner().invoke(cli, ["eval", *map(str, args)])
+
+
+def test_eval_writes_report_with_expected_values(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    out = tmp_path / "report"
+    res = run(pred, "--gt", seq, "-o", out)
+    assert res.exit_code == 0, res.output
+    assert "Accuracy" in res.output and "Temporal consistency" in res.output
+    assert "report written to" in res.output
+    data = json.loads((out / "metrics.json").read_text())
+    acc = data["summary"]["accuracy"]["all"]
+    assert acc["epe"] == pytest.approx((0.5 + 0.0625) / 3, abs=1e-5)
+    assert acc["bad3"] == pytest.approx(100 * 24 / (3 * H * W))
+    assert acc["n_valid"] == 3 * H * W
+    assert data["pairs"][0]["all"]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+    assert (out / "report.md").is_file() and (out / "per_frame_epe.png").is_file()
+
+
+def test_eval_json_output_and_max_disp(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    res = run(pred, "--gt", seq / "disp", "--max-disp", 10.3, "--json")
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert data["summary"]["accuracy"]["all"]["epe"] == pytest.approx(0.5, abs=1e-5)
+    assert data["summary"]["accuracy"]["all"]["n_valid"] == H * W
+
+
+def test_eval_self_consistency_without_gt(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    res = run(pred, "--poses", seq / "poses_tum.txt", "--calib", seq / "calib.json", "--json")
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert data["summary"]["accuracy"] is None
+    assert data["self_consistency_pairs"][0]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+    res = run(pred, "--poses", seq / "poses_tum.txt", "--calib", seq / "calib.json")
+    assert res.exit_code == 0 and "Self-consistency" in res.output
+
+
+def test_eval_missing_frame_is_one_line_error(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    (pred / "000002.npy").unlink()
+    res = run(pred, "--gt", seq)
+    assert res.exit_code == 1
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: frame 2: no prediction in")
+    assert "Traceback" not in res.output
+
+
+def test_eval_bad_inputs_exit_codes(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    res = run(pred)  # nothing to compare with
+    assert res.exit_code == 2 and "nothing to evaluate" in res.output
+    res = run(pred, "--gt", seq, "--max-disp", -1)
+    assert res.exit_code == 2
+    np.save(pred / "000001.npy", np.ones((H + 1, W), np.float32))
+    res = run(pred, "--gt", seq)
+    assert res.exit_code == 1 and "000001.npy is 48x33" in res.output
+    bad = tmp_path / "bad_poses.txt"
+    bad.write_text("0 0 0 0 0 0 0 1\n1 0 0 oops 0 0 0 1\n")
+    res = run(tmp_path / "pred", "--gt", seq / "disp", "--poses", bad, "--calib", seq / "calib.json")
+    assert res.exit_code == 1 and "line 2" in res.output
+
+
+def test_eval_trajectory_metrics(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    res = run(pred, "--gt", seq, "--est-poses", seq / "poses_tum.txt", "--ref-poses", seq / "poses_tum.txt", "--json")
+    assert res.exit_code == 0, res.output
+    tr = json.loads(res.output)["trajectory"]
+    assert tr["rpe"]["trans_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert tr["ate_se3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    res = run(pred, "--gt", seq, "--ref-poses", seq / "poses_tum.txt")  # a plain folder has no estimate
+    assert res.exit_code == 1 and "--est-poses" in res.output
