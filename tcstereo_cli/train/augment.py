@@ -29,6 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from tcstereo_cli.geometry.camera import StereoCalibration
+
 __all__ = [
     "AugmentConfig",
     "ColorParams",
@@ -177,6 +179,16 @@ def _sample_boxes(rng: np.random.Generator, cfg: AugmentConfig, H: int, W: int) 
     return boxes
 
 
+def _calibration(K: Tensor) -> StereoCalibration:
+    """``K [3, 3]`` as a calibration (the baseline does not matter here)."""
+    k = K.detach().cpu().double()
+    return StereoCalibration(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]), 1.0)
+
+
+def _k_tensor(calib: StereoCalibration, like: Tensor) -> Tensor:
+    return torch.from_numpy(calib.K).to(device=like.device, dtype=torch.float64)
+
+
 def _resize(x: Tensor, size: tuple[int, int], mode: str) -> Tensor:
     if mode == "bilinear":
         return F.interpolate(x.float(), size=size, mode="bilinear", align_corners=False, antialias=True)
@@ -188,7 +200,8 @@ def rescale_clip(clip: Clip, size: tuple[int, int]) -> Clip:
 
     Images: bilinear (antialiased when shrinking). Disparity, ``valid`` and ``occ``:
     nearest (no values mixed across depth edges); disparity times ``W'/W``.
-    ``fx *= W'/W``, ``cx = (cx + 0.5)·W'/W − 0.5`` (same for y with ``H'/H``).
+    ``fx *= W'/W``, ``cx = (cx + 0.5)·W'/W − 0.5`` (same for y with ``H'/H``), by
+    :meth:`StereoCalibration.scaled`.
     """
     _check_images("rescale_clip", clip["left"])
     H, W = clip["left"].shape[-2:]
@@ -201,13 +214,7 @@ def rescale_clip(clip: Clip, size: tuple[int, int]) -> Clip:
     out["valid"] = _resize(clip["valid"], size, "nearest") > 0.5
     if "occ" in clip:
         out["occ"] = _resize(clip["occ"], size, "nearest") > 0.5
-    K = clip["K"].clone().to(torch.float64)
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 1] *= sy
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    out["K"] = K
+    out["K"] = _k_tensor(_calibration(clip["K"]).scaled(sx, sy), clip["K"])
     return out
 
 
@@ -221,10 +228,7 @@ def crop_clip(clip: Clip, y0: int, x0: int, h: int, w: int) -> Clip:
     for key in ("left", "right", "disp", "valid", "occ"):
         if key in clip:
             out[key] = clip[key][..., y0 : y0 + h, x0 : x0 + w]
-    K = clip["K"].clone().to(torch.float64)
-    K[0, 2] -= x0
-    K[1, 2] -= y0
-    out["K"] = K
+    out["K"] = _k_tensor(_calibration(clip["K"]).shifted(-x0, -y0), clip["K"])
     return out
 
 

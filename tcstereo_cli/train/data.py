@@ -1,0 +1,517 @@
+"""Training data: clips of ``T`` consecutive stereo frames from several sources, mixed by weight.
+
+Sources (:func:`parse_data_spec` reads them from ``--data``):
+
+* ``synth[:W]`` -- clips rendered on the fly by :func:`tcstereo_cli.synth.make_clip_batch`
+  at the crop size (CPU or CUDA), then colour-jittered and erased (no spatial change);
+* ``DIR[:W]`` -- sequence folders in our layout (``left/ right/ disp/*.npy calib.json
+  poses_tum.txt``, see docs/architecture.md): ``DIR`` itself or every sequence below it;
+* ``tartanair:DIR[:W]`` -- the TartanAir layout (``image_left/ image_right/
+  depth_left/*_left_depth.npy pose_left.txt``) anywhere below ``DIR``.
+
+Folder sources draw a random sequence (weighted by its number of clips) and a random
+start, and get the full stereo augmentation (:mod:`tcstereo_cli.train.augment`).
+
+A *batch* is a dict: ``left``, ``right`` ``[B, T, 3, H, W]`` float32 in ``[0, 255]``;
+``disp`` ``[B, T, 1, H, W]`` float32 positive pixels; ``valid`` ``[B, T, 1, H, W]`` bool;
+``T_world_cam`` ``[B, T, 4, 4]`` float64; ``K`` ``[B, 3, 3]`` float64; ``baseline``
+``[B]`` float64 metres.
+
+Determinism: the batch of optimiser step ``s`` on rank ``r`` depends only on
+``(seed, s, r)`` (:meth:`ClipStream.batch_at`), so resuming at step ``s`` replays the
+exact stream without saving any iterator state. Generator seeds used for training are
+always ``>= 2**31`` (:data:`TRAIN_SEED_MIN`); held-out validation sequences use seeds
+below it (:data:`VALIDATION_SEED_BASE`), so they are never trained on.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.pose import make_pose, quat_to_matrix
+from tcstereo_cli.train.augment import AugmentConfig, augment_clip
+
+__all__ = [
+    "TARTANAIR_BASELINE_M",
+    "TARTANAIR_K",
+    "TARTANAIR_TEST_KEYWORDS",
+    "TRAIN_SEED_MIN",
+    "VALIDATION_SEED_BASE",
+    "ClipSource",
+    "ClipStream",
+    "DataSpec",
+    "SequenceFolderSource",
+    "SynthSource",
+    "TartanAirSource",
+    "build_sources",
+    "make_validation_clips",
+    "ned_to_camera_pose",
+    "parse_data_spec",
+    "read_tartanair_poses",
+]
+
+#: smallest generator seed of a training clip; validation seeds lie below it
+TRAIN_SEED_MIN = 2**31
+#: first generator seed of the held-out validation clips
+VALIDATION_SEED_BASE = 900_000
+
+#: TartanAir intrinsics (640x480 images) and baseline, as the reference uses them (SPEC 3.10)
+TARTANAIR_K = np.array([[320.0, 0.0, 320.0], [0.0, 320.0, 240.0], [0.0, 0.0, 1.0]])
+TARTANAIR_BASELINE_M = 0.25
+#: the reference's TartanAir test split (``scene/{Easy,Hard}/part``, SPEC 3.10), left out by default
+TARTANAIR_TEST_KEYWORDS: tuple[str, ...] = tuple(
+    f"{scene}/{level}/{part}"
+    for scene, part in [
+        ("abandonedfactory", "P002"), ("amusement", "P007"), ("carwelding", "P003"),
+        ("endofworld", "P006"), ("gascola", "P001"), ("hospital", "P042"), ("office", "P006"),
+        ("office2", "P004"), ("oldtown", "P006"), ("soulcity", "P008"),
+    ]
+    for level in ("Easy", "Hard")
+)
+
+# Camera axes in NED body axes: camera x = body y (right), y = body z (down), z = body x (forward).
+_NED_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+
+Batch = dict[str, Tensor]
+
+
+# ----------------------------------------------------------------------------- specs
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """One ``--data`` entry: ``kind`` in ``synth | folder | tartanair``, its path, its weight."""
+
+    kind: str
+    path: Path | None = None
+    weight: float = 1.0
+
+
+def _split_weight(text: str) -> tuple[str, float]:
+    head, sep, tail = text.rpartition(":")
+    if sep and head:
+        try:
+            w = float(tail)
+        except ValueError:
+            return text, 1.0
+        if not math.isfinite(w) or w <= 0:
+            raise ValueError(f"data source {text!r}: the weight must be a positive number, got {tail!r}")
+        return head, w
+    return text, 1.0
+
+
+def parse_data_spec(text: str) -> list[DataSpec]:
+    """Parse ``"synth[:W],DIR[:W],tartanair:DIR[:W]"`` (comma-separated).
+
+    A trailing ``:number`` is the weight (default 1). Paths are not checked here.
+
+    Raises:
+        ValueError: empty entry, a non-positive weight.
+
+    Example:
+        >>> parse_data_spec("synth:3,tartanair:/d/tartan:0.5")
+        [DataSpec(kind='synth', path=None, weight=3.0), DataSpec(kind='tartanair', path=PosixPath('/d/tartan'), weight=0.5)]
+    """
+    specs = []
+    for raw in text.split(","):
+        item = raw.strip()
+        if not item:
+            raise ValueError(f"--data {text!r}: empty source between commas")
+        body, weight = _split_weight(item)
+        if body == "synth":
+            specs.append(DataSpec("synth", None, weight))
+        elif body.startswith("tartanair:"):
+            specs.append(DataSpec("tartanair", Path(body[len("tartanair:"):]), weight))
+        elif body == "tartanair":
+            raise ValueError("--data: 'tartanair' needs a folder, e.g. tartanair:/data/tartanair")
+        else:
+            specs.append(DataSpec("folder", Path(body), weight))
+    return specs
+
+
+# ----------------------------------------------------------------------------- TartanAir poses
+
+
+def ned_to_camera_pose(t_xyz: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """Our ``T_world_cam`` from one TartanAir ``pose_left.txt`` entry.
+
+    TartanAir gives the body-to-world pose in NED axes (body x forward, y right, z down):
+    ``p_world = R p_body + t``. The camera axes are a permutation of the body axes
+    (camera x = body y, camera y = body z, camera z = body x: the matrix ``P`` with
+    ``p_cam = P p_body``), so ``T_world_cam = [R Pᵀ | t]``; the world frame stays NED
+    (only relative motion matters). The reference builds the inverse of the same thing
+    (``P · [Rᵀ | −Rᵀ t]``, SPEC 3.10).
+
+    Args:
+        t_xyz: ``[3]`` position, metres. q_xyzw: ``[4]`` quaternion, scalar last.
+    Returns:
+        ``[4, 4]`` float64 camera-to-world pose.
+    """
+    R = quat_to_matrix(np.asarray(q_xyzw, dtype=np.float64))
+    return make_pose(R @ _NED_TO_CAM.T, np.asarray(t_xyz, dtype=np.float64))
+
+
+def read_tartanair_poses(path: Path) -> np.ndarray:
+    """``[N, 4, 4]`` float64 ``T_world_cam`` from a ``pose_left.txt`` (``tx ty tz qx qy qz qw`` lines).
+
+    Raises:
+        InputError: unreadable file, or a line without 7 numbers (names the line).
+    """
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise InputError(f"{path}: cannot read poses: {err.strerror or err}") from None
+    poses = []
+    for lineno, line in enumerate(lines, start=1):
+        tokens = line.split()
+        if not tokens or tokens[0].startswith("#"):
+            continue
+        try:
+            v = np.array([float(tok) for tok in tokens], dtype=np.float64)
+        except ValueError:
+            raise InputError(f"{path} line {lineno}: malformed number in {line.strip()!r}") from None
+        if v.shape != (7,) or not np.all(np.isfinite(v)):
+            raise InputError(f"{path} line {lineno}: expected 7 finite numbers (tx ty tz qx qy qz qw), got {len(v)}")
+        try:
+            poses.append(ned_to_camera_pose(v[:3], v[3:]))
+        except ValueError as err:
+            raise InputError(f"{path} line {lineno}: {err}") from None
+    if not poses:
+        raise InputError(f"{path}: no poses")
+    return np.stack(poses)
+
+
+# ----------------------------------------------------------------------------- sources
+
+
+class ClipSource(ABC):
+    """A supply of training clips."""
+
+    name: str
+
+    @abstractmethod
+    def sample(self, n: int, rng: np.random.Generator) -> Batch:
+        """``n`` clips as a batch (see the module docstring), on the source's device."""
+
+
+class SynthSource(ClipSource):
+    """Clips rendered on the fly by the synthetic generator, at the crop size.
+
+    Args:
+        frames: ``T``. crop: ``(H, W)``. preset: ``easy``, ``hard`` or ``mix`` (each
+            call picks one of the two at random). device: where to render.
+        augment: photometric augmentation (its spatial part is switched off).
+    """
+
+    def __init__(
+        self,
+        frames: int,
+        crop: tuple[int, int],
+        preset: str = "mix",
+        device: str | torch.device = "cpu",
+        augment: AugmentConfig | None = None,
+    ) -> None:
+        if preset not in ("easy", "hard", "mix"):
+            raise ValueError(f"SynthSource: preset must be easy, hard or mix, got {preset!r}")
+        self.name = f"synth:{preset}"
+        self.frames, self.crop, self.preset, self.device = frames, crop, preset, device
+        self.augment = replace(augment or AugmentConfig(), spatial=False, crop=None)
+
+    def sample(self, n: int, rng: np.random.Generator) -> Batch:
+        from tcstereo_cli.synth import make_clip_batch
+
+        preset = self.preset if self.preset != "mix" else ("easy", "hard")[int(rng.integers(0, 2))]
+        seed = int(rng.integers(TRAIN_SEED_MIN, 2**32))
+        raw = make_clip_batch(n, self.frames, self.crop, seed, preset, self.device)
+        return _augment_batch(_normalise_batch(raw), rng, self.augment)
+
+
+@dataclass(frozen=True)
+class _Sequence:
+    left: list[Path]
+    right: list[Path]
+    disp: list[Path]
+    K: np.ndarray
+    baseline_m: float
+    T_world_cam: np.ndarray
+    depth: bool  # files hold depth (TartanAir), not disparity
+
+
+class _FolderSource(ClipSource):
+    """Random clips from a list of sequences on disk, fully augmented."""
+
+    def __init__(self, name: str, sequences: list[_Sequence], frames: int, augment: AugmentConfig) -> None:
+        self.name = name
+        self.frames = frames
+        self.augment = augment
+        self.sequences = [s for s in sequences if len(s.left) >= frames]
+        if not self.sequences:
+            raise InputError(f"{name}: no sequence has at least {frames} frames")
+        counts = np.array([len(s.left) - frames + 1 for s in self.sequences], dtype=np.float64)
+        self._p = counts / counts.sum()
+
+    def _load(self, seq: _Sequence, start: int) -> dict[str, Tensor]:
+        from tcstereo_cli.io.disparity import read_disparity
+        from tcstereo_cli.io.frames import read_rgb
+
+        lefts, rights, disps = [], [], []
+        for i in range(start, start + self.frames):
+            lefts.append(read_rgb(seq.left[i], i))
+            rights.append(read_rgb(seq.right[i], i))
+            if seq.depth:
+                disps.append(_depth_to_disparity(seq.disp[i], seq.K[0, 0] * seq.baseline_m))
+            else:
+                disps.append(read_disparity(seq.disp[i]))
+            if lefts[-1].shape != rights[-1].shape or lefts[-1].shape[:2] != disps[-1].shape:
+                raise InputError(
+                    f"{seq.left[i]}: left {list(lefts[-1].shape)}, right {list(rights[-1].shape)} and "
+                    f"ground truth {list(disps[-1].shape)} sizes differ (frame {i})"
+                )
+        img = lambda a: torch.from_numpy(np.stack(a)).permute(0, 3, 1, 2).float()  # noqa: E731
+        disp = torch.from_numpy(np.stack(disps)).float()[:, None]
+        return {
+            "left": img(lefts),
+            "right": img(rights),
+            "disp": disp,
+            "valid": disp > 0,
+            "K": torch.from_numpy(seq.K.copy()),
+            "T_world_cam": torch.from_numpy(seq.T_world_cam[start : start + self.frames].copy()),
+            "baseline": torch.tensor(seq.baseline_m, dtype=torch.float64),
+        }
+
+    def sample(self, n: int, rng: np.random.Generator) -> Batch:
+        clips = []
+        for _ in range(n):
+            seq = self.sequences[int(rng.choice(len(self.sequences), p=self._p))]
+            start = int(rng.integers(0, len(seq.left) - self.frames + 1))
+            clips.append(augment_clip(self._load(seq, start), rng, self.augment))
+        return _stack_clips(clips)
+
+
+def _depth_to_disparity(path: Path, fx_b: float) -> np.ndarray:
+    try:
+        depth = np.load(path, allow_pickle=False).astype(np.float64)
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: cannot read depth .npy ({err})") from None
+    if depth.ndim != 2:
+        raise InputError(f"{path}: depth must be [H, W], got shape {list(depth.shape)}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disp = np.where(np.isfinite(depth) & (depth > 0), fx_b / depth, 0.0)
+    return disp.astype(np.float32)
+
+
+def _is_our_sequence(d: Path) -> bool:
+    return (d / "left").is_dir() and (d / "right").is_dir() and (d / "disp").is_dir() and (d / "calib.json").is_file()
+
+
+def _read_our_sequence(d: Path) -> _Sequence:
+    from tcstereo_cli.io.calib import read_calibration
+    from tcstereo_cli.io.disparity import list_frame_files
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.poses import read_poses
+
+    left = open_frames(d / "left")
+    right = open_frames(d / "right")
+    disp = list(list_frame_files(d / "disp", suffixes=(".npy", ".pfm", ".png")).values())
+    pose_file = d / "poses_tum.txt"
+    if not pose_file.is_file():
+        raise InputError(f"{pose_file}: missing (training on a sequence needs its poses)")
+    traj = read_poses(pose_file)
+    calib = read_calibration(d / "calib.json")
+    n = len(left)
+    if not (len(right) == len(disp) == len(traj) == n):
+        raise InputError(
+            f"{d}: {n} left, {len(right)} right, {len(disp)} disparity files and {len(traj)} poses; they must match"
+        )
+    return _Sequence(
+        list(left.files), list(right.files), disp, calib.K.astype(np.float64), float(calib.baseline_m),
+        traj.T_world_cam, depth=False,
+    )
+
+
+class SequenceFolderSource(_FolderSource):
+    """Sequence folders in our layout: ``root`` itself, or every sequence folder below it."""
+
+    def __init__(self, root: Path, frames: int, augment: AugmentConfig) -> None:
+        root = Path(root)
+        if not root.is_dir():
+            raise InputError(f"{root}: training data folder not found")
+        dirs = [root] if _is_our_sequence(root) else sorted(p.parent for p in root.rglob("calib.json") if _is_our_sequence(p.parent))
+        if not dirs:
+            raise InputError(f"{root}: no sequence folder (left/ right/ disp/ calib.json) found")
+        super().__init__(str(root), [_read_our_sequence(d) for d in dirs], frames, augment)
+
+
+def _sorted_files(d: Path, pattern: str) -> list[Path]:
+    import natsort
+
+    return natsort.natsorted(d.glob(pattern), key=str)
+
+
+class TartanAirSource(_FolderSource):
+    """Every TartanAir trajectory folder (one holding ``pose_left.txt``) below ``root``.
+
+    Disparity is ``fx·B / depth = 80 / depth``; intrinsics and baseline are the
+    dataset's fixed ones (:data:`TARTANAIR_K`). Trajectories whose path contains one of
+    ``exclude`` (default: the reference's test split) are skipped.
+    """
+
+    def __init__(
+        self,
+        root: Path,
+        frames: int,
+        augment: AugmentConfig,
+        exclude: Sequence[str] = TARTANAIR_TEST_KEYWORDS,
+    ) -> None:
+        root = Path(root)
+        if not root.is_dir():
+            raise InputError(f"{root}: TartanAir folder not found")
+        seqs = []
+        for pose_file in sorted(root.rglob("pose_left.txt")):
+            d = pose_file.parent
+            rel = f"/{d.resolve().as_posix().lower()}/"
+            if any(f"/{k.lower().strip('/')}/" in rel for k in exclude):
+                continue
+            left = _sorted_files(d / "image_left", "*.png")
+            right = _sorted_files(d / "image_right", "*.png")
+            depth = _sorted_files(d / "depth_left", "*.npy")
+            poses = read_tartanair_poses(pose_file)
+            if not (len(left) == len(right) == len(depth) == len(poses)) or not left:
+                raise InputError(
+                    f"{d}: {len(left)} left, {len(right)} right, {len(depth)} depth files and {len(poses)} poses; "
+                    "they must match"
+                )
+            seqs.append(_Sequence(left, right, depth, TARTANAIR_K.copy(), TARTANAIR_BASELINE_M, poses, depth=True))
+        if not seqs:
+            raise InputError(f"{root}: no TartanAir trajectory (image_left/ image_right/ depth_left/ pose_left.txt) found")
+        super().__init__(f"tartanair:{root}", seqs, frames, augment)
+
+
+def build_sources(
+    specs: Sequence[DataSpec],
+    frames: int,
+    crop: tuple[int, int],
+    synth_preset: str = "mix",
+    synth_device: str | torch.device = "cpu",
+    augment: AugmentConfig | None = None,
+) -> list[ClipSource]:
+    """The :class:`ClipSource` of every spec (folders are scanned now; errors name them)."""
+    aug = replace(augment or AugmentConfig(), crop=crop, spatial=True)
+    out: list[ClipSource] = []
+    for spec in specs:
+        if spec.kind == "synth":
+            out.append(SynthSource(frames, crop, synth_preset, synth_device, aug))
+        elif spec.kind == "tartanair":
+            out.append(TartanAirSource(spec.path, frames, aug))
+        elif spec.kind == "folder":
+            out.append(SequenceFolderSource(spec.path, frames, aug))
+        else:
+            raise ValueError(f"build_sources: unknown kind {spec.kind!r}")
+    return out
+
+
+# ----------------------------------------------------------------------------- batches
+
+
+def _normalise_batch(raw: dict) -> Batch:
+    """Dtypes of the module docstring; drops keys the trainer does not use."""
+    out = {
+        "left": raw["left"].float(),
+        "right": raw["right"].float(),
+        "disp": raw["disp"].float(),
+        "valid": raw["valid"] > 0.5 if raw["valid"].dtype != torch.bool else raw["valid"],
+        "T_world_cam": raw["T_world_cam"].to(torch.float64),
+        "K": raw["K"].to(torch.float64),
+        "baseline": torch.as_tensor(raw["baseline"]).to(torch.float64).reshape(-1),
+    }
+    B, T = out["left"].shape[:2]
+    for key, shape in (("disp", (B, T, 1)), ("valid", (B, T, 1)), ("T_world_cam", (B, T, 4, 4)), ("K", (B, 3, 3))):
+        if tuple(out[key].shape[: len(shape)]) != shape:
+            raise ValueError(f"clip batch: {key} must start with {list(shape)}, got {list(out[key].shape)}")
+    if out["baseline"].shape != (B,):
+        raise ValueError(f"clip batch: baseline must be [{B}], got {list(out['baseline'].shape)}")
+    return out
+
+
+def _stack_clips(clips: list[dict[str, Tensor]]) -> Batch:
+    keys = ("left", "right", "disp", "valid", "T_world_cam", "K", "baseline")
+    return {k: torch.stack([c[k] for c in clips]) for k in keys}
+
+
+def _augment_batch(batch: Batch, rng: np.random.Generator, cfg: AugmentConfig) -> Batch:
+    n = batch["left"].shape[0]
+    clips = [augment_clip({k: v[i] for k, v in batch.items()}, rng, cfg) for i in range(n)]
+    return _stack_clips(clips)
+
+
+class ClipStream:
+    """Batches of clips drawn from weighted sources, a pure function of ``(seed, step, rank)``.
+
+    Every batch item picks its source at random by weight; items of one source are
+    drawn together. Items are ordered by source.
+
+    Args:
+        sources: clip sources. weights: one positive weight per source.
+        batch: clips per batch (per rank). seed: stream seed. rank: process rank (DDP).
+        device: where batches are delivered.
+    """
+
+    def __init__(
+        self,
+        sources: Sequence[ClipSource],
+        weights: Sequence[float],
+        batch: int,
+        seed: int,
+        rank: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if len(sources) != len(weights) or not sources:
+            raise ValueError(f"ClipStream: {len(sources)} sources but {len(weights)} weights")
+        w = np.asarray(weights, dtype=np.float64)
+        if np.any(w <= 0):
+            raise ValueError(f"ClipStream: weights must be positive, got {list(weights)}")
+        self.sources = list(sources)
+        self.p = w / w.sum()
+        self.batch, self.seed, self.rank, self.device = batch, seed, rank, torch.device(device)
+
+    def batch_at(self, step: int) -> Batch:
+        """The batch of optimiser step ``step`` (0-based) on this rank."""
+        rng = np.random.default_rng([self.seed, step, self.rank])
+        picks = rng.choice(len(self.sources), size=self.batch, p=self.p)
+        parts = []
+        for s, source in enumerate(self.sources):
+            n = int(np.count_nonzero(picks == s))
+            if n:
+                sub = np.random.default_rng(rng.integers(0, 2**63))
+                parts.append({k: v.to(self.device) for k, v in source.sample(n, sub).items()})
+        return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+
+def make_validation_clips(
+    presets: Sequence[str] = ("easy", "hard"),
+    clips_per_preset: int = 2,
+    frames: int = 4,
+    size: tuple[int, int] = (256, 320),
+    device: str | torch.device = "cpu",
+) -> dict[str, Batch]:
+    """Held-out generated clips: ``{preset: batch}``, seeds ``VALIDATION_SEED_BASE + k``.
+
+    No augmentation. The seeds are fixed, so every run validates on the same clips,
+    and lie below :data:`TRAIN_SEED_MIN`, so no training clip shares them.
+    """
+    from tcstereo_cli.synth import make_clip_batch
+
+    out = {}
+    for k, preset in enumerate(presets):
+        raw = make_clip_batch(clips_per_preset, frames, size, VALIDATION_SEED_BASE + k, preset, device)
+        out[preset] = _normalise_batch(raw)
+    return out

@@ -1,0 +1,169 @@
+"""Training data: --data parsing, TartanAir NED poses, folder sources, deterministic mixing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.pose import relative_pose, transform_points
+from tcstereo_cli.train.augment import AugmentConfig
+from tcstereo_cli.train.data import (
+    ClipSource,
+    ClipStream,
+    DataSpec,
+    SequenceFolderSource,
+    TartanAirSource,
+    ned_to_camera_pose,
+    parse_data_spec,
+    read_tartanair_poses,
+)
+
+NO_AUG = AugmentConfig(crop=(32, 48), rescale_prob=0.0, brightness=0.0, contrast=0.0, saturation=(1.0, 1.0),
+                       hue=0.0, eraser_prob=0.0)
+
+
+def test_parse_data_spec() -> None:
+    specs = parse_data_spec("synth:3, /data/seqs ,tartanair:/d/tartan:0.5,/x:y/z")
+    assert specs == [
+        DataSpec("synth", None, 3.0),
+        DataSpec("folder", Path("/data/seqs"), 1.0),
+        DataSpec("tartanair", Path("/d/tartan"), 0.5),
+        DataSpec("folder", Path("/x:y/z"), 1.0),
+    ]
+    with pytest.raises(ValueError, match="positive"):
+        parse_data_spec("synth:0")
+    with pytest.raises(ValueError, match="empty"):
+        parse_data_spec("synth,,x")
+
+
+def test_ned_pose_identity_and_forward_motion() -> None:
+    # Camera at the origin looking north (body x): a point 5 m north is 5 m ahead (camera z);
+    # a point 3 m up (NED z = -3) is 3 m up in the camera (y = -3, y points down).
+    T0 = ned_to_camera_pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    assert np.allclose(transform_points(np.linalg.inv(T0), np.array([5.0, 0.0, 0.0])), [0, 0, 5])
+    assert np.allclose(transform_points(np.linalg.inv(T0), np.array([0.0, 0.0, -3.0])), [0, -3, 0])
+    assert np.allclose(transform_points(np.linalg.inv(T0), np.array([0.0, 2.0, 0.0])), [2, 0, 0])  # east = right
+    # Move 1 m north: a point 5 m ahead of camera 0 is 4 m ahead of camera 1.
+    T1 = ned_to_camera_pose(np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    assert np.allclose(transform_points(relative_pose(T0, T1), np.array([0.0, 0.0, 5.0])), [0, 0, 4])
+
+
+def test_ned_pose_yaw_turns_the_camera_east() -> None:
+    s = np.sqrt(0.5)
+    T = ned_to_camera_pose(np.zeros(3), np.array([0.0, 0.0, s, s]))  # +90 deg about NED z (down): north -> east
+    assert np.allclose(transform_points(np.linalg.inv(T), np.array([0.0, 5.0, 0.0])), [0, 0, 5])  # east is ahead
+    assert np.allclose(transform_points(np.linalg.inv(T), np.array([5.0, 0.0, 0.0])), [-5, 0, 0])  # north is left
+
+
+def test_read_tartanair_poses_names_the_bad_line(tmp_path: Path) -> None:
+    f = tmp_path / "pose_left.txt"
+    f.write_text("0 0 0 0 0 0 1\n1 0 0 0 0 0 1 9\n")
+    with pytest.raises(InputError, match="pose_left.txt line 2: expected 7"):
+        read_tartanair_poses(f)
+    f.write_text("0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n")
+    poses = read_tartanair_poses(f)
+    assert poses.shape == (2, 4, 4) and np.allclose(poses[1][:3, 3], [1, 0, 0])
+
+
+def _write_rgb(path: Path, img: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+
+def _fake_tartanair(root: Path, name: str, n: int, depth_m: float) -> None:
+    d = root / name
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        img = rng.integers(0, 255, (40, 56, 3), dtype=np.uint8)
+        _write_rgb(d / "image_left" / f"{i:06d}_left.png", img)
+        _write_rgb(d / "image_right" / f"{i:06d}_right.png", img)
+        (d / "depth_left").mkdir(parents=True, exist_ok=True)
+        np.save(d / "depth_left" / f"{i:06d}_left_depth.npy", np.full((40, 56), depth_m, dtype=np.float32))
+    (d / "pose_left.txt").write_text("".join(f"{0.5 * i} 0 0 0 0 0 1\n" for i in range(n)))
+
+
+def test_tartanair_source_disparity_poses_and_test_split(tmp_path: Path) -> None:
+    _fake_tartanair(tmp_path, "office/Easy/P001", 3, depth_m=4.0)
+    _fake_tartanair(tmp_path, "office/Easy/P006", 3, depth_m=8.0)  # test split: excluded
+    src = TartanAirSource(tmp_path, frames=2, augment=NO_AUG)
+    assert len(src.sequences) == 1
+    batch = src.sample(2, np.random.default_rng(0))
+    assert batch["left"].shape == (2, 2, 3, 32, 48)
+    assert torch.allclose(batch["disp"], torch.full_like(batch["disp"], 80.0 / 4.0))  # 320 * 0.25 / 4 m
+    assert bool(batch["valid"].all())
+    T01 = relative_pose(batch["T_world_cam"][0, 0].numpy(), batch["T_world_cam"][0, 1].numpy())
+    assert np.allclose(T01[:3, 3], [0, 0, -0.5])  # moved 0.5 m forward: points come 0.5 m closer
+    assert batch["K"][0, 0, 0] == 320.0 and batch["baseline"].tolist() == [0.25, 0.25]
+    with pytest.raises(InputError, match="no TartanAir trajectory"):
+        TartanAirSource(tmp_path / "office" / "Easy" / "P006", frames=2, augment=NO_AUG)
+
+
+def _fake_sequence(d: Path, n: int) -> None:
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.io.calib import write_calibration_json
+    from tcstereo_cli.io.poses import Trajectory, write_tum
+
+    rng = np.random.default_rng(1)
+    for i in range(n):
+        img = rng.integers(0, 255, (36, 50, 3), dtype=np.uint8)
+        _write_rgb(d / "left" / f"{i:06d}.png", img)
+        _write_rgb(d / "right" / f"{i:06d}.png", img)
+        (d / "disp").mkdir(parents=True, exist_ok=True)
+        np.save(d / "disp" / f"{i:06d}.npy", np.full((36, 50), 3.0 + i, dtype=np.float32))
+    write_calibration_json(d / "calib.json", StereoCalibration(40.0, 40.0, 24.5, 17.5, 0.1))
+    T = np.repeat(np.eye(4)[None], n, axis=0)
+    T[:, 2, 3] = np.arange(n) * 0.1
+    write_tum(d / "poses_tum.txt", Trajectory(T))
+
+
+def test_sequence_folder_source_reads_clips_and_shifts_k(tmp_path: Path) -> None:
+    _fake_sequence(tmp_path / "a", 4)
+    src = SequenceFolderSource(tmp_path, frames=3, augment=NO_AUG)
+    batch = src.sample(3, np.random.default_rng(5))
+    assert batch["left"].shape == (3, 3, 3, 32, 48)
+    for b in range(3):  # consecutive frames: disparity 3+i for frame i, poses follow
+        d = batch["disp"][b, :, 0, 0, 0]
+        start = int(d[0]) - 3
+        assert d.tolist() == [3.0 + start, 4.0 + start, 5.0 + start]
+        assert np.allclose(batch["T_world_cam"][b, :, 2, 3].numpy(), 0.1 * np.arange(start, start + 3))
+        K = batch["K"][b]
+        # the 32x48 crop of a 36x50 image: cx, cy shifted by the crop offset (at most 2 and 4)
+        assert 24.5 - 2 <= float(K[0, 2]) <= 24.5 and 17.5 - 4 <= float(K[1, 2]) <= 17.5
+    with pytest.raises(InputError, match="at least 5 frames"):
+        SequenceFolderSource(tmp_path / "a", frames=5, augment=NO_AUG)
+
+
+class _ConstSource(ClipSource):
+    def __init__(self, value: float) -> None:
+        self.name = f"const{value}"
+        self.value = value
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict:
+        noise = float(rng.random())
+        return {
+            "left": torch.full((n, 2, 3, 4, 4), self.value + noise),
+            "right": torch.zeros(n, 2, 3, 4, 4),
+            "disp": torch.ones(n, 2, 1, 4, 4),
+            "valid": torch.ones(n, 2, 1, 4, 4, dtype=torch.bool),
+            "T_world_cam": torch.eye(4, dtype=torch.float64).repeat(n, 2, 1, 1),
+            "K": torch.eye(3, dtype=torch.float64).repeat(n, 1, 1),
+            "baseline": torch.ones(n, dtype=torch.float64),
+        }
+
+
+def test_clip_stream_is_a_function_of_step_and_mixes_by_weight() -> None:
+    stream = ClipStream([_ConstSource(0.0), _ConstSource(100.0)], [1.0, 3.0], batch=8, seed=11)
+    a, b, c = stream.batch_at(5), stream.batch_at(5), stream.batch_at(6)
+    assert torch.equal(a["left"], b["left"]) and not torch.equal(a["left"], c["left"])
+    other_rank = ClipStream([_ConstSource(0.0), _ConstSource(100.0)], [1.0, 3.0], batch=8, seed=11, rank=1)
+    assert not torch.equal(other_rank.batch_at(5)["left"], a["left"])
+    from_second = sum(int((stream.batch_at(s)["left"][:, 0, 0, 0, 0] >= 100).sum()) for s in range(50))
+    assert 0.65 < from_second / 400 < 0.85  # weight 3 of 4
+    with pytest.raises(ValueError, match="positive"):
+        ClipStream([_ConstSource(0.0)], [0.0], batch=1, seed=0)
