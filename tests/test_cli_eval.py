@@ -49,8 +49,11 @@ def test_eval_self_consistency_without_gt(tmp_path: Path) -> None:
     data = json.loads(res.output)
     assert data["summary"]["accuracy"] is None
     assert data["self_consistency_pairs"][0]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
-    res = run(pred, "--poses", seq / "poses_tum.txt", "--calib", seq / "calib.json")
+    flags = ["--fx", 100, "--fy", 100, "--cx", 23.5, "--cy", 15.5, "--baseline", 0.5]
+    res = run(pred, "--poses", seq / "poses_tum.txt", *flags)
     assert res.exit_code == 0 and "Self-consistency" in res.output
+    res = run(pred, "--poses", seq / "poses_tum.txt", "--fx", 100)
+    assert res.exit_code == 2 and "missing --fy" in res.output
 
 
 def test_eval_missing_frame_is_one_line_error(tmp_path: Path) -> None:

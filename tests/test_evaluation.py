@@ -185,6 +185,20 @@ def test_trajectory_section(tmp_path: Path) -> None:
         evaluate(pred, seq, est_poses=est, ref_poses=seq / "poses_tum.txt")
 
 
+def test_run_output_folder_layout(tmp_path: Path) -> None:
+    # a `tcstereo run` folder: predictions in OUT/disp, estimated trajectory in OUT/poses_tum.txt
+    seq, pred = make_sequence(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    pred.rename(out / "disp")
+    write_tum(out / "poses_tum.txt", Trajectory(poses(scale=1.02), np.arange(N, dtype=np.float64)))
+    r = evaluate(out, seq, ref_poses=seq / "poses_tum.txt")
+    assert r.inputs["pred"] == out / "disp"
+    assert r.trajectory["est"] == str(out / "poses_tum.txt")
+    assert r.trajectory["rpe"]["trans_pct"] == pytest.approx(2.0, abs=1e-6)
+    assert r.frames[0]["all"]["epe"] == pytest.approx(0.5, abs=1e-5)
+
+
 def test_write_report_files(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     r = evaluate(pred, seq, max_disp=10.5)  # frame 2 has no valid pixel: NaN must become null

@@ -8,6 +8,9 @@ from typing import TYPE_CHECKING
 
 import click
 
+from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.options import calibration_options, pose_options, resolve_calibration
+
 if TYPE_CHECKING:
     from tcstereo_cli.evaluation import EvalResult
 
@@ -17,9 +20,8 @@ _PATH = click.Path(path_type=Path)
 @click.command("eval")
 @click.argument("pred", type=_PATH)
 @click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt) or a disparity folder.")
-@click.option("--poses", type=_PATH, help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).")
-@click.option("--pose-format", type=click.Choice(["tum", "kitti"]), default=None, help="Format of --poses and --est-poses (default: detect).")
-@click.option("--calib", type=_PATH, help="Calibration file (JSON/YAML, KITTI, Middlebury).")
+@pose_options
+@calibration_options
 @click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index.")
 @click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2]) for the temporal alignment.")
 @click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None, help="Ignore ground truth at or above this disparity (px).")
@@ -27,12 +29,18 @@ _PATH = click.Path(path_type=Path)
 @click.option("--est-poses", type=_PATH, help="Estimated trajectory to score (default with --ref-poses: PRED/poses_tum.txt).")
 @click.option("--ref-poses", type=_PATH, help="Reference trajectory for ATE / RPE.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON instead of tables.")
+@handle_errors
 def command(
     pred: Path,
     gt: Path | None,
-    poses: Path | None,
+    poses_path: Path | None,
     pose_format: str | None,
-    calib: Path | None,
+    calib_path: Path | None,
+    fx: float | None,
+    fy: float | None,
+    cx: float | None,
+    cy: float | None,
+    baseline: float | None,
     occ_dir: Path | None,
     flow_dir: Path | None,
     max_disp: float | None,
@@ -46,21 +54,22 @@ def command(
     With --gt: EPE, >1px, >3px and D1 per frame and overall (all, non-occluded
     and occluded pixels), and with poses and calibration the temporal
     consistency |Δd| and ReLU(Δe) of consecutive frames. Without --gt but with
-    --poses and --calib: the self-consistency |Δd| of the predictions.
+    --poses and a calibration: the self-consistency |Δd| of the predictions.
+    With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
     """
-    from tcstereo_cli.errors import TcstereoError
     from tcstereo_cli.evaluation import evaluate, write_report
 
-    if gt is None and (poses is None or calib is None) and ref_poses is None:
-        raise click.UsageError("nothing to evaluate: give --gt, or --poses with --calib, or --ref-poses")
-    try:
-        result = evaluate(
-            pred, gt=gt, occ_dir=occ_dir, poses=poses, calib=calib, max_disp=max_disp,
-            flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
-        )
-        written = write_report(result, report_dir) if report_dir is not None else []
-    except TcstereoError as err:
-        raise click.ClickException(str(err)) from None
+    # a file is passed on as a path so that error messages can name it
+    calib = calib_path if calib_path is not None else resolve_calibration(None, fx, fy, cx, cy, baseline)[0]
+    if gt is None and (poses_path is None or calib is None) and ref_poses is None:
+        raise click.UsageError("nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses")
+    if pose_format is not None and poses_path is None and est_poses is None:
+        raise click.UsageError("--pose-format needs --poses or --est-poses")
+    result = evaluate(
+        pred, gt=gt, occ_dir=occ_dir, poses=poses_path, calib=calib, max_disp=max_disp,
+        flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
+    )
+    written = write_report(result, report_dir) if report_dir is not None else []
 
     if as_json:
         click.echo(json.dumps(result.to_dict(), indent=2, ensure_ascii=False))
