@@ -1,0 +1,282 @@
+"""run_sequence: outputs, geometry of the outputs, validation, interruption and resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.calib import read_calibration
+from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.io.poses import Trajectory, read_poses
+from tcstereo_cli.methods import registry
+from tcstereo_cli.methods.registry import MethodOutput, register_method
+from tcstereo_cli.pipeline import RunConfig, render_disparity_video, run_sequence
+
+
+class CountingMethod:
+    """A temporal test method: frame k (counted from the stream start) gets disparity
+    ``k + 1`` everywhere, plus ``x``-position / 64 so frames differ spatially; raises
+    KeyboardInterrupt at the ``interrupt_at``-th step when set."""
+
+    name = "counting"
+    temporal = True
+
+    def __init__(self, interrupt_at: int | None = None) -> None:
+        self.interrupt_at = interrupt_at
+        self.steps = 0
+        self.poses: list[Any] = []
+
+    def init_state(self) -> int:
+        return 0
+
+    def step(self, left, right, state, calib, T_world_cam):
+        if self.interrupt_at is not None and self.steps == self.interrupt_at:
+            raise KeyboardInterrupt
+        self.steps += 1
+        self.poses.append(None if T_world_cam is None else T_world_cam.copy())
+        h, w = left.shape[:2]
+        disp = np.full((h, w), state + 1, np.float32) + np.arange(w, dtype=np.float32) / 64
+        return MethodOutput(disp, {"state": state}), state + 1
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+@pytest.fixture
+def counting(monkeypatch):
+    """Registers ``counting`` (see :class:`CountingMethod`); yields the list of created instances."""
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    made: list[CountingMethod] = []
+
+    def factory(interrupt_at: int | None = None) -> CountingMethod:
+        m = CountingMethod(interrupt_at)
+        made.append(m)
+        return m
+
+    register_method("counting", factory, "test method", options=("interrupt_at",))
+    return made
+
+
+def _config(seq, out: Path, **kw) -> RunConfig:
+    base = dict(left=seq.left, right=seq.right, out_dir=out, calib=read_calibration(seq.calib), method="sgbm",
+                max_disp=16, video=False)
+    base.update(kw)
+    return RunConfig(**base)
+
+
+def test_run_writes_disparity_depth_and_run_json(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    result = run_sequence(_config(seq, out, formats=("png", "npy"), depth=True))
+    assert result.indices == [0, 1, 2, 3] and result.written == [0, 1, 2, 3]
+    for i in range(4):
+        d = np.load(out / "disp" / f"{i:06d}.npy")
+        assert abs(float(np.median(d[d > 0])) - seq.disparity) <= 1.0
+        png = read_disparity(out / "disp" / f"{i:06d}.png")
+        np.testing.assert_allclose(png, d, atol=1 / 256)
+        depth = np.load(out / "depth" / f"{i:06d}.npy")
+        valid = d > 0
+        np.testing.assert_allclose(depth[valid], seq.fx * seq.baseline_m / d[valid], rtol=1e-6)
+        assert np.all(depth[~valid] == 0)
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["complete"] is True and doc["frames_done"] == [0, 1, 2, 3]
+    assert doc["settings"]["inputs"]["left"] == {"path": str(seq.left.resolve()), "frames": 4, "size": [48, 64]}
+    assert doc["settings"]["method"]["options"] == {"max_disp": 16}
+    assert doc["settings"]["method"]["description"]["name"] == "sgbm"
+    assert [r["index"] for r in doc["per_frame"]] == [0, 1, 2, 3]
+    assert all(r["ms"] >= 0 and "valid_fraction" in r["info"] for r in doc["per_frame"])
+    assert set(doc["versions"]) >= {"tcstereo", "python", "numpy", "opencv", "torch"}
+
+
+def test_scale_resizes_frames_and_calibration_and_max_disp(stereo_sequence, tmp_path, counting):
+    out = tmp_path / "out"
+    run_sequence(_config(stereo_sequence, out, scale=0.5, method="sgbm", max_disp=32))
+    d = read_disparity(out / "disp" / "000000.png")
+    assert d.shape == (24, 32)
+    doc = json.loads((out / "run.json").read_text())
+    # fx 50 -> 25; cx 31.5 -> (31.5 + 0.5) * 0.5 - 0.5 = 15.5; the search range halves with the frames
+    assert doc["settings"]["calibration"] == {"fx": 25.0, "fy": 25.0, "cx": 15.5, "cy": 11.5, "baseline_m": 0.1}
+    assert doc["settings"]["method"]["options"] == {"max_disp": 16.0}
+    # half-size frames have half the disparity
+    assert abs(float(np.median(d[d > 0])) - stereo_sequence.disparity / 2) <= 1.0
+
+
+def test_start_end_stride_keep_the_input_frame_index(stereo_sequence, tmp_path):
+    out = tmp_path / "out"
+    result = run_sequence(_config(stereo_sequence, out, start=1, end=4, stride=2))
+    assert result.indices == [1, 3]
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000001.png", "000003.png"]
+
+
+def test_poses_reach_the_method_by_frame_index(stereo_sequence, tmp_path, counting):
+    traj = read_poses(stereo_sequence.poses_kitti)
+    run_sequence(_config(stereo_sequence, tmp_path / "o", method="counting", max_disp=None, trajectory=traj,
+                         poses_path=stereo_sequence.poses_kitti, pose_format="kitti", start=1, stride=2))
+    got = counting[0].poses
+    assert len(got) == 2
+    np.testing.assert_allclose(got[0], traj[1])
+    np.testing.assert_allclose(got[1], traj[3])
+    assert got[1][0, 3] == pytest.approx(3 * 0.04)
+
+
+def test_ply_holds_the_valid_pixels_at_the_true_depth(stereo_sequence, tmp_path):
+    out = tmp_path / "out"
+    run_sequence(_config(stereo_sequence, out, ply=True, formats=("npy",)))
+    d = np.load(out / "disp" / "000000.npy")
+    raw = (out / "ply" / "000000.ply").read_bytes()
+    header, body = raw.split(b"end_header\n", 1)
+    n = int(header.split(b"element vertex ")[1].split()[0])
+    assert n == int((d > 0).sum())  # 48x64 is below the subsampling threshold: every valid pixel
+    rec = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+    assert len(rec) == n
+    np.testing.assert_allclose(np.median(rec["z"]), stereo_sequence.depth_m, rtol=0.2)
+    # the first valid pixel in raster order: X = (x - cx) * Z / fx
+    ys, xs = np.nonzero(d > 0)
+    z0 = 50.0 * 0.1 / d[ys[0], xs[0]]
+    assert rec["x"][0] == pytest.approx((xs[0] - stereo_sequence.cx) * z0 / 50.0, rel=1e-5)
+
+
+def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
+    seq = stereo_sequence
+    with pytest.raises(InputError, match="poses given without calibration"):
+        run_sequence(_config(seq, tmp_path / "a", calib=None, trajectory=read_poses(seq.poses_tum)))
+    short = Trajectory(np.tile(np.eye(4), (3, 1, 1)))
+    with pytest.raises(InputError, match="3 poses for 4 frames"):
+        run_sequence(_config(seq, tmp_path / "b", trajectory=short, poses_path=Path("p.txt")))
+    with pytest.raises(InputError, match="--depth needs a calibration"):
+        run_sequence(_config(seq, tmp_path / "c", calib=None, depth=True))
+    with pytest.raises(InputError, match="--start 9 is past the last frame"):
+        run_sequence(_config(seq, tmp_path / "d", start=9))
+    other = make_sequence(tmp_path / "other", n_frames=3)
+    with pytest.raises(InputError, match="has 4 frames but right .* has 3"):
+        run_sequence(_config(seq, tmp_path / "e", right=other.right))
+    with pytest.raises(InputError, match="--format"):
+        run_sequence(_config(seq, tmp_path / "f", formats=("jpg",)))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="cannot create output folder"):
+        run_sequence(_config(seq, tmp_path / "file" / "out"))
+
+
+def test_max_disp_is_refused_by_a_method_without_it(stereo_sequence, tmp_path, counting):
+    with pytest.raises(InputError, match="--max-disp is not used by method 'counting'"):
+        run_sequence(_config(stereo_sequence, tmp_path / "o", method="counting", max_disp=32))
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "run.json"}
+
+
+def _without_timing(doc: dict[str, Any]) -> dict[str, Any]:
+    doc = json.loads(json.dumps(doc))
+    doc.pop("timing")
+    for rec in doc["per_frame"]:
+        rec.pop("ms")
+    return doc
+
+
+def test_interrupted_then_resumed_temporal_run_equals_an_uninterrupted_one(stereo_sequence, tmp_path, counting):
+    seq = stereo_sequence
+    ref = tmp_path / "ref"
+    run_sequence(_config(seq, ref, method="counting", max_disp=None, video=True, formats=("png", "npy")))
+
+    out = tmp_path / "out"
+    cfg = _config(seq, out, method="counting", max_disp=None, video=True, formats=("png", "npy"),
+                  method_options={})
+    # interrupt the 3rd step (frame 2): frames 0 and 1 are finished and recorded
+    registry._REGISTRY["counting"] = registry.MethodEntry(
+        "counting", lambda: CountingMethod(interrupt_at=2), "test", ()
+    )
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(cfg)
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["complete"] is False and doc["frames_done"] == [0, 1] and doc["error"] == "interrupted"
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.npy", "000000.png", "000001.npy", "000001.png"]
+    assert not (out / "disparity.mp4").exists()
+
+    resumed: list[CountingMethod] = []
+
+    def factory() -> CountingMethod:
+        resumed.append(CountingMethod())
+        return resumed[-1]
+
+    registry._REGISTRY["counting"] = registry.MethodEntry("counting", factory, "test", ())
+    cfg.resume = True
+    result = run_sequence(cfg)
+    assert result.written == [2, 3]
+    assert resumed[0].steps == 4  # frames 0, 1 replayed to rebuild the state, then 2, 3
+    np.testing.assert_allclose(np.load(out / "disp" / "000003.npy")[0, 0], 4.0)  # state after 3 frames + 1
+    assert _files(out) == _files(ref)  # every output byte-identical, the video included
+    assert _without_timing(json.loads((out / "run.json").read_text())) == _without_timing(
+        json.loads((ref / "run.json").read_text())
+    )
+
+
+def test_resumed_sgbm_run_skips_finished_frames(stereo_sequence, tmp_path, monkeypatch):
+    from tcstereo_cli.methods import sgbm
+
+    seq = stereo_sequence
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    run_sequence(_config(seq, ref))
+    real_step = sgbm.SGBMMethod.step
+    calls: list[int] = []
+
+    def failing_step(self, left, right, state, calib=None, T_world_cam=None):
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_step(self, left, right, state, calib, T_world_cam)
+
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", failing_step)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out))
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    result = run_sequence(_config(seq, out, resume=True))
+    assert result.written == [3]  # a per-frame method does not replay
+    assert _files(out) == _files(ref)
+
+
+def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match="nothing to resume"):
+        run_sequence(_config(stereo_sequence, out, resume=True))
+    run_sequence(_config(stereo_sequence, out))
+    with pytest.raises(InputError, match=r"different settings \(method.options.max_disp differs\)"):
+        run_sequence(_config(stereo_sequence, out, max_disp=32, resume=True))
+    with pytest.raises(InputError, match=r"different settings \(frames.stride differs\)"):
+        run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
+
+
+def test_render_video_has_one_frame_per_disparity_file(stereo_sequence, tmp_path):
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.video import probe_video
+
+    out = tmp_path / "out"
+    run_sequence(_config(stereo_sequence, out, stride=2, formats=("pfm",)))
+    files = {i: out / "disp" / f"{i:06d}.pfm" for i in (0, 2)}
+    video = render_disparity_video(files, tmp_path / "v.mp4", fps=5, left=open_frames(stereo_sequence.left),
+                                   layout="stack", value_range=(0, 10))
+    info = probe_video(tmp_path / "v.mp4")
+    assert info.n_frames == 2 and video.n_frames == 2 and (video.vmin, video.vmax) == (0, 10)
+    assert info.size[0] == 2 * 48  # stacked: left above disparity
+    with pytest.raises(InputError, match="needs the left frames"):
+        render_disparity_video(files, tmp_path / "w.mp4", layout="side")
+    assert not (tmp_path / "w.mp4").exists()
+
+
+def test_calibration_scaled_is_what_the_method_sees(stereo_sequence, tmp_path, counting):
+    seen: list[StereoCalibration] = []
+
+    class Spy(CountingMethod):
+        def step(self, left, right, state, calib, T_world_cam):
+            seen.append(calib)
+            return super().step(left, right, state, calib, T_world_cam)
+
+    registry._REGISTRY["counting"] = registry.MethodEntry("counting", lambda: Spy(), "test", ())
+    run_sequence(_config(stereo_sequence, tmp_path / "o", method="counting", max_disp=None, scale=2.0, end=1))
+    assert seen[0] == StereoCalibration(100.0, 100.0, 63.5, 47.5, 0.1)
