@@ -53,8 +53,6 @@ from tcstereo_cli.geometry.camera import StereoCalibration, project, unproject
 from tcstereo_cli.geometry.pose import relative_pose, transform_points
 
 __all__ = [
-    "DISPARITY_KEYS",
-    "TEMPORAL_KEYS",
     "aggregate",
     "align_next_to_current",
     "bilinear_sample",
@@ -64,13 +62,6 @@ __all__ = [
     "temporal_metrics",
     "valid_disparity",
 ]
-
-#: keys of :func:`disparity_metrics` besides ``n_valid``
-DISPARITY_KEYS: tuple[str, ...] = ("epe", "bad1", "bad3", "d1", "density")
-#: keys of one region of :func:`temporal_metrics` besides ``n_valid``
-TEMPORAL_KEYS: tuple[str, ...] = ("abs_dd", "abs_dd_gt1", "abs_dd_gt3", "relu_de", "de_gt1", "de_gt3", "de_gt5")
-#: keys of :func:`self_consistency` besides ``n_valid``
-SELF_CONSISTENCY_KEYS: tuple[str, ...] = ("abs_dd", "abs_dd_gt1", "abs_dd_gt3")
 
 # Smallest disparity used when lifting a prediction to depth (as the reference).
 _MIN_DISP = 1e-3
