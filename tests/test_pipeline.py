@@ -246,7 +246,7 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
     with pytest.raises(InputError, match="nothing to resume"):
         run_sequence(_config(stereo_sequence, out, resume=True))
     run_sequence(_config(stereo_sequence, out))
-    with pytest.raises(InputError, match=r"different settings \(method.options.max_disp differs\)"):
+    with pytest.raises(InputError, match=r"different settings \(max_disp differs\)"):
         run_sequence(_config(stereo_sequence, out, max_disp=32, resume=True))
     with pytest.raises(InputError, match=r"different settings \(frames.stride differs\)"):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
