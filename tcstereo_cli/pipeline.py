@@ -290,7 +290,7 @@ def _read_run_json(path: Path) -> dict[str, Any]:
 def _first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
     """Dotted name of the first differing entry of two JSON values, or ``None``."""
     if isinstance(old, dict) and isinstance(new, dict):
-        for key in sorted(set(old) | set(new)):
+        for key in [*new, *(k for k in old if k not in new)]:  # in the order the settings are built
             diff = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
             if diff is not None:
                 return diff
