@@ -1,26 +1,217 @@
-"""``--method tcstereo``: adapter from the network predictor to the run pipeline's StereoMethod.
+"""``--method tcstereo``: the TC-Stereo network as a :class:`StereoMethod` of the run pipeline.
 
-Stub (signatures first).
+The adapter only converts at the boundary -- numpy ``[H, W, 3]`` uint8 RGB frames,
+:class:`StereoCalibration` and ``T_world_cam [4, 4]`` (camera-to-world, float64) in;
+``[H, W]`` float32 disparity out -- and delegates everything else to
+:class:`~tcstereo_cli.model.predictor.Predictor`. The stream state is the predictor's
+immutable :class:`~tcstereo_cli.model.predictor.StreamState`.
+
+Weights (``--weights PATH``):
+
+* our checkpoint format (``model/weights.py: save_checkpoint``): the preset stored in the
+  file is used (``--preset``, if given, must describe the same network);
+* anything else is read as a reference ``.pth`` (``{'model': state_dict}`` or a bare
+  state_dict, ``module.`` prefix optional) into the ``--preset`` network (default
+  ``official``); keys are mapped and checked strictly.
+* no ``--weights``: the shipped default, :data:`DEFAULT_WEIGHTS`
+  (``tcstereo_cli/weights/default.pt``, our format), when present.
+
+A frame without a calibration or without a pose runs in single-frame mode (a pose
+without a calibration cannot be used to warp).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
-__all__ = ["create", "has_default_weights", "describe_default_weights"]
+import numpy as np
+
+from tcstereo_cli.errors import CheckpointError, InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.methods.registry import MethodOutput
+
+__all__ = ["DEFAULT_WEIGHTS", "TCStereoMethod", "create", "describe_default_weights", "has_default_weights"]
+
+#: Where shipped weights live (our checkpoint format).
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
+_CHECKPOINT_FORMAT = "tcstereo-checkpoint"
 
 
 def has_default_weights() -> bool:
-    """True when shipped weights exist in ``tcstereo_cli/weights/``."""
-    raise NotImplementedError
+    """True when shipped weights exist at :data:`DEFAULT_WEIGHTS`."""
+    return DEFAULT_WEIGHTS.is_file()
+
+
+def _peek(path: Path) -> Any:
+    """The checkpoint object, memory-mapped (cheap), or None when it cannot be read this way."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # noqa: BLE001 - the strict loader reports the fault in one line
+        return None
 
 
 def describe_default_weights() -> dict[str, Any] | None:
-    """Description of the shipped weights (path, preset, sha256) or None when absent."""
-    raise NotImplementedError
+    """``{"path", "preset", "sha256", "size_bytes"}`` of the shipped weights, or None when absent."""
+    if not has_default_weights():
+        return None
+    obj = _peek(DEFAULT_WEIGHTS)
+    meta = obj if isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT else {}
+    return {
+        "path": str(DEFAULT_WEIGHTS),
+        "preset": meta.get("preset"),
+        "sha256": meta.get("sha256"),
+        "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
+    }
 
 
-def create(**options: Any) -> Any:
-    """Build the TC-Stereo StereoMethod from CLI options (weights, preset, iters,
-    single_frame, precision, device)."""
-    raise NotImplementedError
+def _config_for(preset: str) -> Any:
+    from tcstereo_cli.model.registry import available_presets, get_config
+
+    try:
+        return get_config(preset)
+    except (KeyError, ValueError):
+        raise InputError(f"--preset: unknown preset {preset!r}; available: {', '.join(available_presets())}") from None
+
+
+def _load_model(weights: Path, preset: str | None) -> tuple[Any, dict[str, Any]]:
+    """``(model in eval mode, weights description)`` from a checkpoint of either format."""
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import load_checkpoint, load_weights
+
+    weights = Path(weights)
+    if not weights.is_file():
+        raise CheckpointError(f"{weights}: checkpoint file not found")
+    obj = _peek(weights)
+    ours = isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT
+    if ours:
+        model, meta = load_checkpoint(weights)
+        if preset is not None and _config_for(preset) != model.config:
+            raise CheckpointError(
+                f"{weights}: checkpoint holds preset {meta['preset']!r}, which differs from --preset {preset!r}"
+            )
+        info = {"format": _CHECKPOINT_FORMAT, "preset": meta["preset"], "sha256": meta["sha256"]}
+    else:
+        preset = preset or "official"
+        model = TCStereo(_config_for(preset))
+        info = load_weights(model, weights)
+        info["preset"] = preset
+    info["path"] = str(weights)
+    model.eval()
+    return model, info
+
+
+class TCStereoMethod:
+    """StereoMethod over a :class:`~tcstereo_cli.model.predictor.Predictor`.
+
+    Args:
+        predictor: the configured predictor (holds the network).
+        weights_info: description of the loaded weights (path, format, preset, sha256).
+    """
+
+    name = "tcstereo"
+
+    def __init__(self, predictor: Any, weights_info: dict[str, Any]) -> None:
+        self.predictor = predictor
+        self.weights_info = dict(weights_info)
+        self.temporal = not predictor.single_frame
+
+    def init_state(self) -> Any:
+        return self.predictor.init_state()
+
+    def step(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        state: Any,
+        calib: StereoCalibration | None,
+        T_world_cam: np.ndarray | None,
+    ) -> tuple[MethodOutput, Any]:
+        """One frame: ``left, right [H, W, 3] uint8`` RGB, ``T_world_cam [4, 4]`` or None ->
+        ``MethodOutput(disparity [H, W] float32 pixels, info)``."""
+        import torch
+
+        for name, img in (("left", left), ("right", right)):
+            if img.ndim != 3 or img.shape[2] != 3:
+                raise ValueError(f"tcstereo: {name} image must be [H, W, 3], got {list(img.shape)}")
+        if left.shape != right.shape:
+            raise ValueError(f"tcstereo: left {list(left.shape)} and right {list(right.shape)} differ in size")
+
+        def to_tensor(img: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
+
+        K = baseline = pose = None
+        if calib is not None:
+            K = torch.from_numpy(calib.K).float()[None]
+            baseline = torch.tensor([calib.baseline_m], dtype=torch.float32)
+            if T_world_cam is not None:
+                T = np.asarray(T_world_cam, dtype=np.float64)
+                if T.shape != (4, 4):
+                    raise ValueError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
+                pose = torch.from_numpy(T)[None]
+        prediction, state = self.predictor.step(to_tensor(left), to_tensor(right), state, K, baseline, pose)
+        disparity = prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32)
+        info = {
+            "temporal": bool(prediction.temporal),
+            "fallback": bool(prediction.fell_back),
+            "coverage": None if prediction.coverage is None else round(float(prediction.coverage), 4),
+        }
+        return MethodOutput(disparity=disparity, info=info), state
+
+    def describe(self) -> dict[str, Any]:
+        n_params = sum(p.numel() for p in self.predictor.model.parameters())
+        return {
+            "name": self.name,
+            "weights": self.weights_info,
+            "parameters": int(n_params),
+            **self.predictor.describe(),
+        }
+
+
+def create(
+    weights: str | Path | None = None,
+    preset: str | None = None,
+    iters: int | None = None,
+    single_frame: bool | None = None,
+    precision: str | None = None,
+    device: str | None = None,
+    min_coverage: float = 0.2,
+) -> TCStereoMethod:
+    """Build the TC-Stereo method from CLI options.
+
+    Args:
+        weights: checkpoint path (official ``.pth`` or ours); default the shipped weights.
+        preset: model preset for official checkpoints (default ``official``).
+        iters: refinement iterations (default 5).
+        single_frame: ignore the previous frame.
+        precision: ``auto`` (default), ``fp32``, ``bf16`` or ``fp16``.
+        device: ``auto`` (default), ``cpu``, ``cuda``, ...
+        min_coverage: warp coverage below which a frame falls back to frame-0 initialisation.
+
+    Raises:
+        CheckpointError: no weights given and none shipped, or a checkpoint that does not fit.
+        InputError: unknown preset, precision or device.
+    """
+    from tcstereo_cli.model.predictor import Predictor
+
+    if weights is None:
+        if not has_default_weights():
+            raise CheckpointError(
+                "tcstereo: no weights installed; pass --weights PATH (official .pth or tcstereo checkpoint) or use --method sgbm"
+            )
+        weights = DEFAULT_WEIGHTS
+    model, info = _load_model(Path(weights), preset)
+    try:
+        predictor = Predictor(
+            model,
+            iters=5 if iters is None else int(iters),
+            precision=precision or "auto",
+            device=device or "auto",
+            min_coverage=min_coverage,
+            single_frame=bool(single_frame),
+        )
+    except ValueError as err:
+        raise InputError(f"tcstereo: {err}") from None
+    return TCStereoMethod(predictor, info)

@@ -1,28 +1,83 @@
-"""Online TC-Stereo predictor: one frame in, one disparity out, state as an explicit value.
+"""Online TC-Stereo predictor: one stereo frame in, one disparity out, state as a value.
 
-Stub (signatures first); see the implementation commit for details.
+The predictor wraps a :class:`~tcstereo_cli.model.tcstereo.TCStereo` network and does
+what the reference's evaluation loop does around it:
+
+* pads the images to a multiple of ``divis_by`` (replicate, :class:`InputPadder`) and
+  shifts the principal point by the padding; crops the disparity back;
+* turns the two camera-to-world poses into the relative motion the network wants,
+  ``T_cur_prev = inv(T_world_cur) @ T_world_prev`` (maps previous-camera points to the
+  current camera; computed in float64 with :func:`~tcstereo_cli.geometry.warp.invert_rigid`,
+  the project's one torch pose inverse);
+* carries the previous refined disparity, hidden states, left features and pose in an
+  immutable :class:`StreamState` that :meth:`Predictor.step` returns (the predictor
+  itself is never mutated, so several streams can share one predictor);
+* runs in ``torch.inference_mode`` (or with autograd when ``grad=True``, for training),
+  channels_last, under autocast for the chosen precision.
+
+Modes per frame:
+
+* **temporal** -- the previous frame had a pose and this one has one: the network
+  forward-warps the previous state;
+* **single-frame** -- no pose now or before (or ``single_frame=True``): frame-0
+  initialisation (WTA), like the first frame of a stream;
+* **fallback** -- temporal, but the forward-warped mask covers less than
+  ``min_coverage`` of the feature-resolution frame (scene cut, pose jump, very large
+  motion): the network re-initialises from WTA and ``Prediction.fell_back`` is True.
+
+Precision: ``"fp32"``, ``"bf16"``, ``"fp16"`` or ``"auto"`` (CUDA: bf16 where supported,
+else fp16; CPU: bf16 when the CPU has AMX or AVX-512-BF16 units, else fp32). Autocast
+covers the network's convolutions; the cost volume, its lookup, WTA, the warps,
+gradient-space candidates and convex upsampling switch autocast off and run in fp32
+(see ``model/cost_volume.py``, ``geometry/warp.py``, ``model/disparity_gradients.py``,
+``model/upsample.py``), as in the reference.
+
+Example:
+    >>> predictor = Predictor(model, iters=5, precision="fp32", device="cpu")  # doctest: +SKIP
+    >>> state = predictor.init_state()                                       # doctest: +SKIP
+    >>> for left, right, T in frames:                                        # doctest: +SKIP
+    ...     pred, state = predictor.step(left, right, state, K, baseline, T)
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+import torch
 from torch import Tensor, nn
 
-__all__ = ["StreamState", "Prediction", "Predictor"]
+from tcstereo_cli.geometry.warp import invert_rigid
+from tcstereo_cli.model.padding import InputPadder
+
+__all__ = [
+    "PRECISIONS",
+    "FrameInput",
+    "Prediction",
+    "Predictor",
+    "StreamState",
+    "cpu_has_fast_bf16",
+    "resolve_device",
+    "resolve_precision",
+]
+
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+_AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
 
 
 @dataclass(frozen=True)
 class StreamState:
-    """What one stream carries from frame to frame (immutable; tensors are detached).
+    """What one stream carries from frame to frame (immutable; tensors are detached fp32).
 
     Attributes:
         frame_index: number of frames this stream has seen.
-        disp_q: ``[B, 1, h, w]`` previous refined disparity, positive feature-res pixels
-            (padded image coordinates) or ``None`` before the first frame.
+        disp_q: ``[B, 1, h, w]`` previous refined disparity, positive pixels at feature
+            resolution, padded-image coordinates; ``None`` before the first frame.
         net_list: previous hidden states, one ``[B, C_l, h_l, w_l]`` per GRU level.
-        fmap1: ``[B, C, h, w]`` previous left matching features (float32).
+        fmap1: ``[B, C, h, w]`` previous left matching features.
         T_world_cam: ``[B, 4, 4]`` float64 camera-to-world pose of the previous frame, or
             ``None`` when that frame had no pose.
         fallbacks: how many frames of this stream fell back to frame-0 initialisation.
@@ -43,48 +98,264 @@ class Prediction:
     """Output of one :meth:`Predictor.step`.
 
     Attributes:
-        disparity: ``[B, 1, H, W]`` float32 positive full-resolution pixels (unpadded).
+        disparity: ``[B, 1, H, W]`` float32 disparity of the left view, positive
+            full-resolution pixels, unpadded.
         disp_q: ``[B, 1, h, w]`` refined feature-resolution disparity (padded coordinates).
-        fell_back: True if a pose was given but the warp covered too little of the frame,
-            so the frame was initialised from scratch (WTA).
-        coverage: fraction of the feature-res frame covered by the forward warp, or None
-            when no warp was made.
-        aux: the model's intermediates (``ModelOutput.aux``).
+        fell_back: True when a pose was given but the warp covered less than
+            ``min_coverage``, so the frame was initialised from scratch (WTA).
+        temporal: True when the previous frame's state was used (and did not fall back).
+        coverage: mean fraction of the feature-resolution frame covered by the forward
+            warp, or None when no warp was made.
+        aux: the network's intermediates (``ModelOutput.aux``), for tests and losses.
     """
 
     disparity: Tensor
     disp_q: Tensor
     fell_back: bool
     coverage: float | None
+    temporal: bool = False
     aux: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class FrameInput:
+    """One frame for :meth:`Predictor.run` (the arguments of :meth:`Predictor.step`)."""
+
+    left: Tensor
+    right: Tensor
+    K: Tensor | None = None
+    baseline: Tensor | None = None
+    T_world_cam: Tensor | None = None
+
+
+def cpu_has_fast_bf16() -> bool:
+    """True when this CPU has AMX tiles or AVX-512-BF16 (where bf16 autocast pays off)."""
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    for name in probes:
+        probe = getattr(torch.cpu, name, None)
+        if probe is not None:
+            try:
+                if probe():
+                    return True
+            except RuntimeError:
+                pass
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    flags = set(text.split())
+    return bool(flags & {"amx_bf16", "avx512_bf16"})
+
+
+def resolve_device(device: str | torch.device = "auto") -> torch.device:
+    """``"auto"`` -> CUDA when available, else CPU; anything else is passed to ``torch.device``."""
+    if str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(device)
+    except RuntimeError as err:
+        raise ValueError(f"device: {err}") from None
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """Concrete precision (``"fp32"``, ``"bf16"`` or ``"fp16"``) for ``device``.
+
+    ``"auto"``: CUDA -> bf16 if supported, else fp16; CPU -> bf16 if
+    :func:`cpu_has_fast_bf16`, else fp32. Explicit values are returned unchanged.
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision != "auto":
+        return precision
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    if device.type == "cpu":
+        return "bf16" if cpu_has_fast_bf16() else "fp32"
+    return "fp32"
+
+
+def _check(name: str, x: Any, shape: tuple[int | None, ...]) -> None:
+    ok = isinstance(x, Tensor) and x.dim() == len(shape) and all(s is None or s == d for s, d in zip(shape, x.shape))
+    if not ok:
+        want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"{name}: expected a tensor of shape {want}, got {got}")
+
+
 class Predictor:
-    """Runs a :class:`~tcstereo_cli.model.tcstereo.TCStereo` frame by frame."""
+    """Runs a TC-Stereo network frame by frame with explicit stream state.
+
+    Args:
+        model: a ``TCStereo`` (moved to ``device`` and channels_last here; its
+            train/eval mode is left to the caller).
+        iters: refinement iterations per frame.
+        precision: ``"auto"``, ``"fp32"``, ``"bf16"`` or ``"fp16"`` (see the module).
+        device: ``"auto"``, ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...
+        min_coverage: fall back to frame-0 initialisation when the forward-warped mask
+            covers less than this fraction of the feature-resolution frame.
+        single_frame: never use the previous frame (every frame like frame 0).
+        divis_by: padding multiple (32 as the reference).
+        channels_last: run convolutions in channels_last memory format.
+    """
 
     def __init__(
         self,
         model: nn.Module,
         iters: int = 5,
         precision: str = "auto",
-        device: str = "auto",
+        device: str | torch.device = "auto",
         min_coverage: float = 0.2,
+        single_frame: bool = False,
+        divis_by: int = 32,
+        channels_last: bool = True,
     ) -> None:
-        raise NotImplementedError
+        if iters < 1:
+            raise ValueError(f"iters must be >= 1, got {iters}")
+        if not 0.0 <= min_coverage <= 1.0:
+            raise ValueError(f"min_coverage must be in [0, 1], got {min_coverage}")
+        self.device = resolve_device(device)
+        self.precision = resolve_precision(precision, self.device)
+        self.iters = int(iters)
+        self.min_coverage = float(min_coverage)
+        self.single_frame = bool(single_frame)
+        self.divis_by = int(divis_by)
+        self.channels_last = bool(channels_last)
+        self.model = model.to(self.device)
+        if self.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-serialisable settings."""
+        return {
+            "iters": self.iters,
+            "precision": self.precision,
+            "device": str(self.device),
+            "min_coverage": self.min_coverage,
+            "single_frame": self.single_frame,
+            "divis_by": self.divis_by,
+        }
 
     def init_state(self) -> StreamState:
         """State of a stream that has seen no frame."""
         return StreamState()
+
+    # ------------------------------------------------------------------ helpers
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        if self.precision == "fp32":
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=_AUTOCAST_DTYPES[self.precision])
+
+    def _image(self, x: Tensor) -> Tensor:
+        x = x.to(self.device, torch.float32)
+        return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
+
+    def _temporal_input(
+        self, state: StreamState, K: Tensor | None, baseline: Tensor | None, T_world_cam: Tensor | None,
+        padder: InputPadder, batch: int,
+    ) -> Any:
+        if self.single_frame or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
+            return None
+        if K is None or baseline is None:
+            raise ValueError("step: a pose needs K and baseline (pass them, or no pose)")
+        from tcstereo_cli.model.tcstereo import TemporalInput
+
+        _check("K", K, (batch, 3, 3))
+        _check("baseline", baseline, (batch,))
+        K_pad = K.to(self.device, torch.float32).clone()
+        left, top = padder.shift
+        K_pad[:, 0, 2] += left
+        K_pad[:, 1, 2] += top
+        T_cur = T_world_cam.to(self.device, torch.float64)
+        T_cur_prev = invert_rigid(T_cur) @ state.T_world_cam.to(self.device, torch.float64)
+        return TemporalInput(
+            disp_q=state.disp_q,
+            net_list=list(state.net_list or ()),
+            fmap1=state.fmap1,
+            T_cur_prev=T_cur_prev.to(torch.float32),
+            K=K_pad,
+            baseline=baseline.to(self.device, torch.float32),
+        )
+
+    # ------------------------------------------------------------------ API
 
     def step(
         self,
         left: Tensor,
         right: Tensor,
         state: StreamState,
-        K: Tensor,
-        baseline: Tensor,
+        K: Tensor | None = None,
+        baseline: Tensor | None = None,
         T_world_cam: Tensor | None = None,
         grad: bool = False,
     ) -> tuple[Prediction, StreamState]:
-        """Predict one frame; see the module docstring."""
-        raise NotImplementedError
+        """Predict one frame of a stream.
+
+        Args:
+            left, right: ``[B, 3, H, W]`` float RGB in ``[0, 255]`` (unpadded).
+            state: the state returned for the previous frame (or :meth:`init_state`).
+            K: ``[B, 3, 3]`` intrinsics of these (unpadded) images, pixels; needed with a pose.
+            baseline: ``[B]`` stereo baseline, metres; needed with a pose.
+            T_world_cam: ``[B, 4, 4]`` camera-to-world pose of the left camera (any float
+                dtype; used in float64), or ``None`` (single-frame mode for this frame,
+                and the next frame cannot use this one).
+            grad: run with autograd (training); default ``torch.inference_mode``.
+
+        Returns:
+            ``(prediction, new_state)``; ``state`` is not modified.
+
+        Raises:
+            ValueError: bad shapes, or an image size different from the stream's.
+        """
+        _check("left", left, (None, 3, None, None))
+        b, _, h, w = left.shape
+        _check("right", right, (b, 3, h, w))
+        if state.image_size is not None and state.image_size != (h, w):
+            raise ValueError(
+                f"step: image size {(h, w)} differs from this stream's {state.image_size}; start a new stream"
+            )
+        if T_world_cam is not None:
+            _check("T_world_cam", T_world_cam, (b, 4, 4))
+        padder = InputPadder(left.shape, self.divis_by)
+        left_p, right_p = padder.pad(self._image(left), self._image(right))
+        temporal = self._temporal_input(state, K, baseline, T_world_cam, padder, b)
+
+        grad_mode = contextlib.nullcontext() if grad else torch.inference_mode()
+        with grad_mode, self._autocast():
+            out = self.model(
+                left_p, right_p, temporal=temporal, iters=self.iters,
+                min_coverage=self.min_coverage if temporal is not None else 0.0,
+            )
+        disparity = padder.unpad(out.disp).float()
+        fell_back = bool(out.fell_back) and temporal is not None
+        coverage = None if out.coverage is None else float(out.coverage.float().mean())
+        prediction = Prediction(
+            disparity=disparity.contiguous(),
+            disp_q=out.disp_q.float(),
+            fell_back=fell_back,
+            coverage=coverage,
+            temporal=temporal is not None and not fell_back,
+            aux=out.aux,
+        )
+        new_state = StreamState(
+            frame_index=state.frame_index + 1,
+            disp_q=out.disp_q.detach().float(),
+            net_list=tuple(n.detach().float() for n in out.net_list),
+            fmap1=out.fmap1.detach().float(),
+            T_world_cam=None if T_world_cam is None else T_world_cam.detach().to(self.device, torch.float64).clone(),
+            fallbacks=state.fallbacks + int(fell_back),
+            image_size=(h, w),
+        )
+        return prediction, new_state
+
+    def run(
+        self, frames: Iterable[FrameInput], state: StreamState | None = None, grad: bool = False
+    ) -> Iterator[tuple[Prediction, StreamState]]:
+        """:meth:`step` over ``frames`` in order, starting from ``state`` (default a new stream);
+        yields ``(prediction, state_after_this_frame)``."""
+        state = self.init_state() if state is None else state
+        for frame in frames:
+            prediction, state = self.step(
+                frame.left, frame.right, state, frame.K, frame.baseline, frame.T_world_cam, grad=grad
+            )
+            yield prediction, state
