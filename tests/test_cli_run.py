@@ -1,0 +1,249 @@
+"""``tcstereo run`` end to end with click's CliRunner: outputs, values, and each bad input's one-line error."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.io.disparity import read_disparity
+
+
+def _run(*args: str):
+    return CliRunner().invoke(cli, ["run", *map(str, args)])
+
+
+def _base(seq, out: Path, *extra: str) -> list[str]:
+    return [seq.left, seq.right, "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16", "-q", *extra]
+
+
+def _assert_one_line_error(result, *fragments: str, code: int = 1) -> str:
+    """Non-zero exit through SystemExit, no traceback, one ``Error:`` line holding every fragment."""
+    assert result.exit_code == code, result.output
+    assert isinstance(result.exception, SystemExit)
+    assert "Traceback" not in result.output
+    errors = [ln for ln in result.output.splitlines() if ln.startswith("Error")]
+    assert len(errors) == 1, result.output
+    for fragment in fragments:
+        assert fragment in errors[0], errors[0]
+    return errors[0]
+
+
+def test_run_end_to_end(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    result = _run(*_base(seq, out, "--format", "png,npy", "--depth", "--poses", seq.poses_tum))
+    assert result.exit_code == 0, result.output
+    assert "4 frames with sgbm" in result.output and "ms/frame" in result.output
+    assert sorted(p.name for p in (out / "disp").iterdir()) == [
+        f"{i:06d}.{ext}" for i in range(4) for ext in ("npy", "png")
+    ]
+    for i in range(4):
+        npy = np.load(out / "disp" / f"{i:06d}.npy")
+        png = read_disparity(out / "disp" / f"{i:06d}.png")
+        np.testing.assert_allclose(png, npy, atol=1 / 256 + 1e-7)
+        valid = npy > 0
+        assert abs(float(np.median(npy[valid])) - seq.disparity) <= 1.0
+        depth = np.load(out / "depth" / f"{i:06d}.npy")
+        np.testing.assert_allclose(depth[valid], 50.0 * 0.1 / npy[valid], rtol=1e-6)
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["complete"] is True
+    assert doc["settings"]["poses"] == {"path": str(seq.poses_tum.resolve()), "format": "tum", "count": 4}
+    assert doc["settings"]["calibration_source"] == str(seq.calib.resolve())
+    assert (out / "disparity.mp4").stat().st_size > 0
+
+
+def test_run_without_video_with_flags_calibration_and_progress(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    result = _run(seq.left, seq.right, "-o", out, "--method", "sgbm", "--max-disp", "16", "--no-video", "--fill",
+                  "--fx", "50", "--fy", "50", "--cx", "31.5", "--cy", "23.5", "--baseline", "0.1", "--ply")
+    assert result.exit_code == 0, result.output
+    assert "frames/s" in result.output  # the progress bar (stderr)
+    assert not (out / "disparity.mp4").exists()
+    assert (out / "ply" / "000003.ply").is_file()
+    d = read_disparity(out / "disp" / "000000.png")
+    assert np.all(d > 0)  # --fill reached the method
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["calibration_source"] == "flags"
+    assert doc["settings"]["method"]["options"] == {"fill": True, "max_disp": 16.0}
+
+
+def test_default_method_is_sgbm_without_network_weights(stereo_sequence, tmp_path, monkeypatch):
+    from tcstereo_cli.methods import tcstereo
+
+    monkeypatch.setattr(tcstereo, "has_default_weights", lambda: False)
+    seq = stereo_sequence
+    result = _run(seq.left, seq.right, "-o", tmp_path / "o", "--max-disp", "16", "--no-video", "-q")
+    assert result.exit_code == 0, result.output
+    assert "with sgbm" in result.output
+
+
+def test_missing_input(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    result = _run(tmp_path / "nowhere", seq.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
+    _assert_one_line_error(result, "nowhere", "no such file")
+
+
+def test_frame_counts_differ(stereo_sequence, make_sequence, tmp_path):
+    other = make_sequence(tmp_path / "other", n_frames=3)
+    result = _run(stereo_sequence.left, other.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
+    _assert_one_line_error(result, "has 4 frames", "has 3")
+
+
+def test_frame_sizes_differ(stereo_sequence, make_sequence, tmp_path):
+    other = make_sequence(tmp_path / "other", width=48)
+    result = _run(stereo_sequence.left, other.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
+    _assert_one_line_error(result, "48x64", "48x48")
+
+
+def test_empty_folder(stereo_sequence, tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = _run(tmp_path / "empty", stereo_sequence.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
+    _assert_one_line_error(result, "empty", "contains no images")
+
+
+def _tum_lines(n: int) -> list[str]:
+    return [f"{0.1 * t:.1f} {0.04 * t} 0 0 0 0 0 1" for t in range(n)]
+
+
+@pytest.mark.parametrize(
+    "lines, fragments",
+    [
+        (_tum_lines(2) + ["0.2 0.08 0 0 1"] + _tum_lines(4)[3:], ["line 3", "expected 8 numbers"]),
+        (_tum_lines(3), ["3 poses for 4 frames"]),
+        (_tum_lines(2) + ["0.2 nan 0 0 0 0 0 1", "0.3 0 0 0 0 0 0 1"], ["line 3", "NaN"]),
+        (["# comment", "1 0 0 0 0 2 0 0 0 0 1 0"] + ["1 0 0 0 0 1 0 0 0 0 1 0"] * 3, ["line 2"]),
+    ],
+    ids=["malformed-line", "wrong-count", "nan", "not-orthonormal"],
+)
+def test_bad_pose_files(stereo_sequence, tmp_path, lines, fragments):
+    poses = tmp_path / "poses.txt"
+    poses.write_text("\n".join(lines) + "\n")
+    result = _run(*_base(stereo_sequence, tmp_path / "o", "--poses", poses))
+    _assert_one_line_error(result, str(poses), *fragments)
+    assert not (tmp_path / "o" / "disp").exists()  # nothing written before the inputs are checked
+
+
+def test_poses_without_calibration(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    result = _run(seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q", "--poses", seq.poses_kitti)
+    _assert_one_line_error(result, "poses given without calibration")
+
+
+@pytest.mark.parametrize("flag, value", [("--baseline", "0"), ("--fx", "-5")])
+def test_non_positive_calibration_flags(stereo_sequence, tmp_path, flag, value):
+    seq = stereo_sequence
+    values = {"--fx": "50", "--fy": "50", "--cx": "31.5", "--cy": "23.5", "--baseline": "0.1", flag: value}
+    args = [seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q"]
+    for k, v in values.items():
+        args += [k, v]
+    line = _assert_one_line_error(_run(*args), "must be positive", code=2)
+    assert flag.lstrip("-") in line or "focal" in line
+
+
+def test_non_positive_baseline_in_calibration_file(stereo_sequence, tmp_path):
+    calib = tmp_path / "calib.json"
+    calib.write_text(json.dumps({"fx": 50, "fy": 50, "cx": 31.5, "cy": 23.5, "baseline": -0.1}))
+    seq = stereo_sequence
+    result = _run(seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q", "--calib", calib)
+    _assert_one_line_error(result, "baseline")
+
+
+def test_incomplete_calibration_flags_are_a_usage_error(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    result = _run(seq.left, seq.right, "-o", tmp_path / "o", "-q", "--fx", "50", "--baseline", "0.1")
+    _assert_one_line_error(result, "missing --fy --cx --cy", code=2)
+
+
+def test_network_option_with_sgbm_is_refused(stereo_sequence, tmp_path):
+    result = _run(*_base(stereo_sequence, tmp_path / "o", "--weights", tmp_path / "w.pt"))
+    _assert_one_line_error(result, "method 'sgbm' does not take --weights")
+
+
+def test_unknown_method_and_bad_format_are_usage_errors(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    _assert_one_line_error(_run(seq.left, seq.right, "--method", "magic"), "unknown method 'magic'", code=2)
+    _assert_one_line_error(_run(*_base(seq, tmp_path / "o", "--format", "png,jpg")), "png,npy,pfm", code=2)
+
+
+def test_unwritable_output_folder(stereo_sequence, tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):
+            pytest.skip("running with privileges that ignore directory permissions (root)")
+        result = _run(*_base(stereo_sequence, locked / "out"))
+        _assert_one_line_error(result, str(locked / "out"))
+        result = _run(*_base(stereo_sequence, locked))
+        _assert_one_line_error(result, "not writable")
+    finally:
+        locked.chmod(0o700)
+
+
+def test_interrupt_exits_130_and_resume_completes_the_same_outputs(stereo_sequence, tmp_path, monkeypatch):
+    from tcstereo_cli.methods import sgbm
+
+    seq = stereo_sequence
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    assert _run(*_base(seq, ref, "--format", "png,npy")).exit_code == 0
+    real_step = sgbm.SGBMMethod.step
+    calls = []
+
+    def interrupted(self, *args, **kwargs):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", interrupted)
+    result = _run(*_base(seq, out, "--format", "png,npy"))
+    assert result.exit_code == 130 and "interrupted" in result.output and "Traceback" not in result.output
+    assert json.loads((out / "run.json").read_text())["complete"] is False
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    result = _run(*_base(seq, out, "--format", "png,npy", "--resume"))
+    assert result.exit_code == 0, result.output
+    assert "2 written now" in result.output
+    for p in sorted(ref.rglob("*")):
+        if p.is_file() and p.name != "run.json":
+            assert (out / p.relative_to(ref)).read_bytes() == p.read_bytes(), p.name
+    # resuming with other options is refused with one line
+    result = _run(*_base(seq, out, "--format", "png", "--resume"))
+    _assert_one_line_error(result, "different settings", "outputs.formats")
+
+
+def test_output_folder_refusing_files_is_reported(stereo_sequence, tmp_path, monkeypatch):
+    """The same check as above, simulated so that it also runs as root."""
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    result = _run(*_base(stereo_sequence, tmp_path / "o"))
+    _assert_one_line_error(result, f"output folder {tmp_path / 'o'} is not writable: Permission denied")
+
+
+def test_disk_full_keeps_finished_frames_and_marks_the_run_incomplete(stereo_sequence, tmp_path, monkeypatch):
+    real_save = np.save
+    calls = []
+
+    def save(file, arr, *args, **kwargs):
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        calls.append(1)
+        return real_save(file, arr, *args, **kwargs)
+
+    monkeypatch.setattr(np, "save", save)
+    out = tmp_path / "o"
+    result = _run(*_base(stereo_sequence, out, "--format", "npy"))
+    _assert_one_line_error(result, "cannot write", "000002.npy", "No space left on device")
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.npy", "000001.npy"]  # no partial file
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["complete"] is False and doc["frames_done"] == [0, 1] and "No space left" in doc["error"]
