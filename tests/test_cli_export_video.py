@@ -1,0 +1,94 @@
+"""``tcstereo export-video``: frame count, layouts, fixed range, ground-truth error panel, bad options."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.io.disparity import write_disparity
+from tcstereo_cli.io.video import probe_video, read_video_frames
+from tcstereo_cli.viz import colormap_lut
+
+
+@pytest.fixture
+def disp_dir(tmp_path):
+    """Three 32x48 disparity maps: frame k is k + 10 on the left half, 0 (invalid) on the right half."""
+    d = tmp_path / "disp"
+    for k in range(3):
+        disp = np.zeros((32, 48), np.float32)
+        disp[:, :24] = k + 10
+        write_disparity(d / f"{k:06d}", disp, ["npy"])
+    return d
+
+
+def _export(*args):
+    return CliRunner().invoke(cli, ["export-video", *map(str, args)])
+
+
+def test_export_disp_only_with_fixed_range(disp_dir, tmp_path):
+    out = tmp_path / "v.mp4"
+    result = _export(disp_dir, "-o", out, "--range", "10,12", "--fps", "5", "--colormap", "viridis", "-q")
+    assert result.exit_code == 0, result.output
+    assert "3 frames, range 10.00..12.00 px" in result.output
+    info = probe_video(out)
+    assert info.n_frames == 3 and info.size[0] == 32 and info.fps == pytest.approx(5)
+    frames = list(read_video_frames(out))
+    lut = colormap_lut("viridis").astype(int)
+    # frame k shows value 10 + k on the left half: entries 0, 128, 255 of the table (lossy video: tolerance)
+    for k, entry in enumerate((0, 128, 255)):
+        np.testing.assert_allclose(frames[k][16, 8].astype(int), lut[entry], atol=12)
+        assert frames[k][16, 36].max() < 20  # invalid half stays black
+
+
+def test_export_side_by_side_from_a_run_folder_with_gt(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    run_out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(run_out), "--method", "sgbm",
+                                 "--max-disp", "16", "--no-video", "-q", "--stride", "2"])
+    assert r.exit_code == 0, r.output
+    gt = tmp_path / "gt"
+    for i in range(4):
+        write_disparity(gt / f"{i:06d}", np.full((48, 64), float(seq.disparity), np.float32), ["png"])
+    out = tmp_path / "side.mp4"
+    result = _export(run_out, "-o", out, "--gt", gt, "-q")  # --left defaults to the run's left input
+    assert result.exit_code == 0, result.output
+    info = probe_video(out)
+    assert info.n_frames == 2  # frames 0 and 2 of the run
+    assert info.size[0] == 48 and info.size[1] > 3 * 64  # left | disparity | error | bar
+    stacked = tmp_path / "stack.mp4"
+    result = _export(run_out / "disp", "--left", seq.left, "-o", stacked, "--layout", "stack", "-q")
+    assert result.exit_code == 0, result.output
+    assert probe_video(stacked).size[0] == 96
+
+
+@pytest.mark.parametrize(
+    "extra, code, fragment",
+    [
+        (["--range", "5"], 2, "MIN,MAX"),
+        (["--range", "9,3"], 2, "MAX must be greater"),
+        (["--layout", "side"], 2, "--layout side needs --left"),
+        (["--colormap", "rainbow"], 2, "rainbow"),
+    ],
+)
+def test_export_bad_options(disp_dir, tmp_path, extra, code, fragment):
+    result = _export(disp_dir, "-o", tmp_path / "v.mp4", *extra)
+    assert result.exit_code == code and isinstance(result.exception, SystemExit)
+    assert fragment in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def test_export_empty_or_missing_folder(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = _export(tmp_path / "empty", "-o", tmp_path / "v.mp4")
+    assert result.exit_code == 1 and "no disparity files" in result.output
+    result = _export(tmp_path / "missing", "-o", tmp_path / "v.mp4")
+    assert result.exit_code == 1 and "folder not found" in result.output and "Traceback" not in result.output
+
+
+def test_export_left_with_too_few_frames(disp_dir, make_sequence, tmp_path):
+    seq = make_sequence(tmp_path / "short", n_frames=2, height=32, width=48)
+    result = _export(disp_dir, "--left", seq.left, "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 1 and "has 2 frames but there is disparity for frame 2" in result.output
+    assert not (tmp_path / "v.mp4").exists()

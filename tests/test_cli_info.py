@@ -1,0 +1,54 @@
+"""``tcstereo info`` and the help text of every command."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli import __version__
+from tcstereo_cli.cli.main import COMMANDS, cli
+
+
+def test_info_lists_versions_device_and_methods():
+    result = CliRunner().invoke(cli, ["info"])
+    assert result.exit_code == 0, result.output
+    assert f"tcstereo {__version__}" in result.output
+    assert "opencv" in result.output and "torch" in result.output
+    assert "device: " in result.output
+    assert "  sgbm" in result.output and "  tcstereo" in result.output
+    assert "default weights:" in result.output
+
+
+def test_info_json_is_machine_readable():
+    result = CliRunner().invoke(cli, ["info", "--json"])
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.output)
+    assert info["versions"]["tcstereo"] == __version__
+    assert info["methods"]["sgbm"]["available"] is True
+    assert info["default_method"] in info["methods"]
+    assert info["device"]["device"] in ("cpu", "cuda")
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_command_has_help_text(name):
+    module = COMMANDS[name].split(":")[0]
+    if importlib.util.find_spec(module) is None:
+        pytest.skip(f"{module} is not written yet")
+    result = CliRunner().invoke(cli, [name, "--help"])
+    assert result.exit_code == 0, result.output
+    assert f"Usage: cli {name}" in result.output or f"Usage: tcstereo {name}" in result.output
+    body = result.output.split("Options:")[0]
+    assert len(body.strip().splitlines()) >= 2  # a description besides the usage line
+
+
+def test_group_help_lists_the_commands():
+    missing = [m for m in (t.split(":")[0] for t in COMMANDS.values()) if importlib.util.find_spec(m) is None]
+    if missing:
+        pytest.skip(f"the group help loads every command module; not written yet: {', '.join(missing)}")
+    result = CliRunner().invoke(cli, ["--help"])
+    assert result.exit_code == 0
+    for name in ("run", "export-video", "info"):
+        assert name in result.output
