@@ -519,7 +519,11 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "complete": False,
         "settings": settings,
         "versions": software_versions(),
-        "timing": {"started": _now() if previous is None else previous["timing"]["started"], "updated": None, "finished": None},
+        "timing": {
+            "started": (previous or {}).get("timing", {}).get("started") or _now(),
+            "updated": None,
+            "finished": None,
+        },
         "frames_done": sorted(per_frame),
         "per_frame": [per_frame[i] for i in sorted(per_frame)],
         "video": None,
@@ -530,6 +534,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     temporal = bool(getattr(method, "temporal", True))
     todo = [i for i in indices if i not in per_frame]
     written: list[int] = []
+    replayed = 0
     try:
         if todo:
             # a temporal method starts at the first frame (replaying finished ones); others at the first missing one
@@ -545,8 +550,9 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 out, state = method.step(img_l, img_r, state, calib, pose)
                 ms = (time.perf_counter() - t0) * 1000.0
                 if i in per_frame:  # replayed only to rebuild the state
+                    replayed += 1
                     if progress is not None:
-                        progress("replay", indices.index(i) + 1, len(indices))
+                        progress("replay", replayed, len(per_frame))
                     continue
                 disp = _checked_disparity(out.disparity, size, config.method, i)
                 _write_frame(config, calib, i, disp, img_l)

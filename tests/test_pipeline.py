@@ -280,3 +280,21 @@ def test_calibration_scaled_is_what_the_method_sees(stereo_sequence, tmp_path, c
     registry._REGISTRY["counting"] = registry.MethodEntry("counting", lambda: Spy(), "test", ())
     run_sequence(_config(stereo_sequence, tmp_path / "o", method="counting", max_disp=None, scale=2.0, end=1))
     assert seen[0] == StereoCalibration(100.0, 100.0, 63.5, 47.5, 0.1)
+
+
+def test_video_frames_take_the_nearest_tum_pose_in_time(stereo_sequence, tmp_path, counting):
+    """4 frames of a 10 fps video and 8 TUM poses at 20 Hz: frame t (t / 10 s) gets pose 2 t."""
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.video import VideoWriter
+
+    for view in ("left", "right"):
+        with VideoWriter(tmp_path / f"{view}.mp4", fps=10) as vw:
+            for _, img in open_frames(getattr(stereo_sequence, view)).iter_frames():
+                vw.write(img)
+    T = np.tile(np.eye(4), (8, 1, 1))
+    T[:, 1, 3] = np.arange(8)  # pose k sits at y = k
+    traj = Trajectory(T, np.arange(8) * 0.05)
+    cfg = _config(stereo_sequence, tmp_path / "o", left=tmp_path / "left.mp4", right=tmp_path / "right.mp4",
+                  method="counting", max_disp=None, trajectory=traj)
+    run_sequence(cfg)
+    assert [float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, 6.0]
