@@ -1,0 +1,83 @@
+"""``tcstereo synth``: render a synthetic stereo sequence with exact ground truth."""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import click
+
+_SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
+
+
+def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    m = _SIZE.match(value)
+    if not m:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 640x480, got {value!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if w < 8 or h < 8 or w > 8192 or h > 8192:
+        raise click.BadParameter(f"width and height must be in 8..8192, got {w}x{h}")
+    return w, h
+
+
+@click.command("synth")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--frames", type=click.IntRange(min=1), default=60, show_default=True, help="Number of frames.")
+@click.option("--size", "size", default="640x480", show_default=True, callback=_parse_size, help="Image size WIDTHxHEIGHT.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files).")
+@click.option("--preset", type=click.Choice(["easy", "hard"]), default="easy", show_default=True,
+              help="easy: slow, static scene, no sensor effects; hard: fast, moving objects, sensor effects.")
+@click.option("--baseline", type=click.FloatRange(min=0.001, max=10.0), default=0.2, show_default=True,
+              help="Stereo baseline, metres.")
+@click.option("--fov", type=click.FloatRange(min=10.0, max=150.0), default=70.0, show_default=True,
+              help="Horizontal field of view, degrees.")
+@click.option("--fps", type=click.FloatRange(min=0.1, max=1000.0), default=10.0, show_default=True, help="Frame rate.")
+@click.option("--dynamic/--static", default=None, help="Force independently moving objects on/off (default: the preset's).")
+@click.option("--no-video", is_flag=True, help="Do not write left.mp4 / right.mp4.")
+@click.option("--device", default="cpu", show_default=True, help="Torch device of the renderer (cpu, cuda, cuda:1, ...).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress output.")
+def command(
+    out: Path, frames: int, size: tuple[int, int], seed: int, preset: str, baseline: float, fov: float, fps: float,
+    dynamic: bool | None, no_video: bool, device: str, quiet: bool,
+) -> None:
+    """Render a synthetic stereo sequence with exact ground truth into OUT.
+
+    Writes left/ right/ (PNG), disp/ (KITTI PNG + float .npy), depth/, occ/,
+    oov/, dynamic/, flow/, flow_valid/, calib.json, poses_tum.txt,
+    poses_kitti.txt and left.mp4 / right.mp4 (see docs/architecture.md).
+    """
+    import torch
+
+    from tcstereo_cli.errors import TcstereoError
+    from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise click.BadParameter(f"unknown torch device {device!r}", param_hint="--device") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
+    if out.exists() and not out.is_dir():
+        raise click.BadParameter(f"{out} exists and is not a folder", param_hint="OUT")
+    width, height = size
+    config = SequenceConfig(
+        frames=frames, width=width, height=height, seed=seed, preset=preset, baseline_m=baseline, hfov_deg=fov,
+        dynamic=dynamic, fps=fps, device=str(dev),
+    )
+    start = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        if not quiet:
+            click.echo(f"\rrendered {done}/{total} frames", nl=done == total, err=True)
+
+    try:
+        seq = write_sequence(out, config, video=not no_video, progress=progress)
+    except TcstereoError as err:
+        raise click.ClickException(str(err)) from None
+    if not quiet:
+        c = seq.calibration
+        click.echo(
+            f"wrote {frames} frames {width}x{height} to {out} in {time.perf_counter() - start:.1f} s "
+            f"(fx={c.fx:.2f} px, baseline={c.baseline_m:g} m, {seq.scene.num_objects} objects, preset {preset})"
+        )

@@ -1,0 +1,258 @@
+"""Generate a synthetic stereo sequence and write it in the project's sequence layout.
+
+Layout written by :func:`write_sequence` (see ``docs/architecture.md``)::
+
+    SEQ/left/000000.png right/000000.png      RGB uint8 (after sensor effects)
+        disp/000000.png (KITTI uint16) disp/000000.npy (float32 pixels)
+        depth/000000.npy                      float32 metres
+        occ/ oov/ dynamic/ 000000.png         uint8 masks, 255 = set
+        flow/000000.npy flow_valid/000000.png flow to the next frame (none for the last frame)
+        calib.json poses_tum.txt poses_kitti.txt left.mp4 right.mp4
+
+Everything is a function of the :class:`SequenceConfig`: the same config gives
+the same bytes (on the same device type).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.synth.effects import ViewEffects, apply_effects, sample_effects
+from tcstereo_cli.synth.presets import Preset, get_preset
+from tcstereo_cli.synth.scene import SceneBatch, SceneSpec, sample_scene
+from tcstereo_cli.synth.stereo import render_stereo, scene_flow
+from tcstereo_cli.synth.textures import texture_bank
+from tcstereo_cli.synth.trajectory import sample_trajectory
+
+__all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "focal_from_fov", "write_sequence"]
+
+
+def focal_from_fov(width: int, hfov_deg: float) -> float:
+    """Focal length in pixels of an image ``width`` pixels wide with horizontal field of view ``hfov_deg``."""
+    if not 1.0 <= hfov_deg <= 170.0:
+        raise ValueError(f"horizontal field of view must be in [1, 170] degrees, got {hfov_deg}")
+    return (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+
+
+@dataclass(frozen=True)
+class SequenceConfig:
+    """What to generate.
+
+    Attributes:
+        frames: number of frames (>= 1). width, height: pixels.
+        seed: random seed of the whole sequence.
+        preset: ``easy`` or ``hard``.
+        baseline_m: stereo baseline, metres. hfov_deg: horizontal field of view, degrees.
+        dynamic: independently moving objects (``None``: the preset's choice).
+        fps: frame rate (timestamps ``i / fps``).
+        device: torch device of the renderer.
+        antialias: edge-adaptive supersampling.
+        texture_ids: restrict the texture bank (tests); ``None`` = all.
+    """
+
+    frames: int = 60
+    width: int = 640
+    height: int = 480
+    seed: int = 0
+    preset: str = "easy"
+    baseline_m: float = 0.2
+    hfov_deg: float = 70.0
+    dynamic: bool | None = None
+    fps: float = 10.0
+    device: str = "cpu"
+    antialias: bool = True
+    texture_ids: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"image size must be at least 8x8, got {self.width}x{self.height}")
+        if not self.baseline_m > 0:
+            raise ValueError(f"baseline must be positive (metres), got {self.baseline_m}")
+        if self.fps <= 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        get_preset(self.preset)
+        focal_from_fov(self.width, self.hfov_deg)
+
+
+@dataclass
+class SequenceFrame:
+    """One frame's outputs, numpy, ``H x W``.
+
+    Attributes:
+        index: frame index. left, right: ``[H, W, 3]`` uint8 RGB (after effects).
+        left_linear, right_linear: ``[H, W, 3]`` float32 colour before effects and quantisation.
+        disp, depth, right_disp: ``[H, W]`` float32. occ, oov, dynamic: ``[H, W]`` bool.
+        obj, right_obj: ``[H, W]`` int64 surface owner. flow: ``[H, W, 2]`` float32 or ``None``
+        (last frame). flow_valid: ``[H, W]`` bool or ``None``.
+    """
+
+    index: int
+    left: np.ndarray
+    right: np.ndarray
+    left_linear: np.ndarray
+    right_linear: np.ndarray
+    disp: np.ndarray
+    depth: np.ndarray
+    right_disp: np.ndarray
+    occ: np.ndarray
+    oov: np.ndarray
+    dynamic: np.ndarray
+    obj: np.ndarray
+    right_obj: np.ndarray
+    flow: np.ndarray | None
+    flow_valid: np.ndarray | None
+
+
+class SyntheticSequence:
+    """A sampled sequence: path, scene, calibration, effects; frames rendered on demand.
+
+    Attributes:
+        config: the :class:`SequenceConfig`.
+        preset: the resolved :class:`Preset` (with ``dynamic`` applied).
+        calibration: :class:`StereoCalibration` of the rig.
+        T_world_cam: ``[F, 4, 4]`` float64 left-camera poses. timestamps: ``[F]`` seconds.
+        scene: the :class:`SceneSpec`. effects: ``(left, right)`` :class:`ViewEffects`.
+    """
+
+    def __init__(self, config: SequenceConfig) -> None:
+        self.config = config
+        self.preset: Preset = get_preset(config.preset).with_dynamic(config.dynamic)
+        self.bank = texture_bank(config.device)
+        rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x5EC]))
+        self.T_world_cam = sample_trajectory(rng, config.frames, config.fps, self.preset.motion)
+        self.timestamps = np.arange(config.frames, dtype=np.float64) / config.fps
+        fx = focal_from_fov(config.width, config.hfov_deg)
+        self.calibration = StereoCalibration(
+            fx=fx, fy=fx, cx=(config.width - 1) / 2.0, cy=(config.height - 1) / 2.0, baseline_m=float(config.baseline_m)
+        )
+        ids = None if config.texture_ids is None else np.asarray(config.texture_ids)
+        self.scene: SceneSpec = sample_scene(
+            rng, self.T_world_cam, config.baseline_m, config.hfov_deg, self.preset, self.bank, texture_ids=ids
+        )
+        self.effects: tuple[ViewEffects, ViewEffects] = sample_effects(rng, self.preset.effects)
+
+    def __len__(self) -> int:
+        return self.config.frames
+
+    def frames(self, chunk: int = 4) -> Iterator[SequenceFrame]:
+        """Render every frame in order, ``chunk`` frames per renderer batch."""
+        cfg = self.config
+        dev = torch.device(cfg.device)
+        n = cfg.frames
+        K1 = torch.as_tensor(self.calibration.K, dtype=torch.float64, device=dev)
+        for start in range(0, n, chunk):
+            idx = list(range(start, min(n, start + chunk)))
+            b = len(idx)
+            scene = SceneBatch.stack([self.scene] * b, dev)
+            T = torch.as_tensor(self.T_world_cam[idx], device=dev)
+            K = K1.expand(b, 3, 3).contiguous()
+            t = torch.as_tensor(self.timestamps[idx], device=dev)
+            base = torch.full((b,), self.calibration.baseline_m, dtype=torch.float64, device=dev)
+            fr = render_stereo(scene, T, K, base, t, cfg.height, cfg.width, self.bank, antialias=cfg.antialias)
+            nxt = [min(i + 1, n - 1) for i in idx]
+            flow, fvalid = scene_flow(
+                scene, fr.hits, t, torch.as_tensor(self.timestamps[nxt], device=dev),
+                torch.as_tensor(self.T_world_cam[nxt], device=dev), K, cfg.height, cfg.width,
+            )
+            views = []
+            for view, rgb in enumerate((fr.left, fr.right)):
+                out = []
+                for k, i in enumerate(idx):
+                    gen = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.seed, i, view]).generate_state(1)[0]))
+                    out.append(apply_effects(rgb[k : k + 1], self.effects[view], gen))
+                views.append(torch.cat(out, 0))
+
+            def np_(x: torch.Tensor) -> np.ndarray:
+                return x.detach().cpu().numpy()
+
+            for k, i in enumerate(idx):
+                last = i == n - 1
+                yield SequenceFrame(
+                    index=i,
+                    left=np_(views[0][k].round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0)).copy(),
+                    right=np_(views[1][k].round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0)).copy(),
+                    left_linear=np_(fr.left[k].permute(1, 2, 0)).copy(),
+                    right_linear=np_(fr.right[k].permute(1, 2, 0)).copy(),
+                    disp=np_(fr.disp[k]).astype(np.float32),
+                    depth=np_(fr.depth[k]).astype(np.float32),
+                    right_disp=np_(fr.right_disp[k]).astype(np.float32),
+                    occ=np_(fr.occ[k]), oov=np_(fr.oov[k]), dynamic=np_(fr.dynamic[k]),
+                    obj=np_(fr.obj[k]), right_obj=np_(fr.right_obj[k]),
+                    flow=None if last else np_(flow[k]).astype(np.float32),
+                    flow_valid=None if last else np_(fvalid[k]),
+                )
+
+
+def _mask_png(mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, 255, 0).astype(np.uint8)
+
+
+def write_sequence(
+    out_dir: str | Path,
+    config: SequenceConfig,
+    video: bool = True,
+    save_depth: bool = True,
+    save_flow: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> SyntheticSequence:
+    """Render ``config`` and write the sequence layout under ``out_dir`` (every file atomically).
+
+    Args:
+        out_dir: target folder (created).
+        config: what to render.
+        video: also write ``left.mp4`` and ``right.mp4``.
+        save_depth: write ``depth/*.npy`` (``False`` only to save space, e.g. for shipped samples).
+        save_flow: write ``flow/*.npy`` (``flow_valid/`` is always written).
+        progress: called as ``progress(frames_done, frames_total)``.
+    Returns:
+        the :class:`SyntheticSequence` (calibration, poses, scene).
+    """
+    from tcstereo_cli.io.calib import write_calibration_json
+    from tcstereo_cli.io.disparity import write_disparity, write_npy, write_png
+    from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+    from tcstereo_cli.io.video import VideoWriter
+
+    out = Path(out_dir)
+    seq = SyntheticSequence(config)
+    writers = []
+    if video:
+        writers = [VideoWriter(out / "left.mp4", fps=config.fps), VideoWriter(out / "right.mp4", fps=config.fps)]
+    try:
+        for fr in seq.frames():
+            name = f"{fr.index:06d}"
+            write_png(out / "left" / f"{name}.png", fr.left)
+            write_png(out / "right" / f"{name}.png", fr.right)
+            write_disparity(out / "disp" / name, fr.disp, formats=("png", "npy"))
+            if save_depth:
+                write_npy(out / "depth" / f"{name}.npy", fr.depth)
+            write_png(out / "occ" / f"{name}.png", _mask_png(fr.occ))
+            write_png(out / "oov" / f"{name}.png", _mask_png(fr.oov))
+            write_png(out / "dynamic" / f"{name}.png", _mask_png(fr.dynamic))
+            if fr.flow is not None and fr.flow_valid is not None:
+                if save_flow:
+                    write_npy(out / "flow" / f"{name}.npy", fr.flow)
+                write_png(out / "flow_valid" / f"{name}.png", _mask_png(fr.flow_valid))
+            for w, img in zip(writers, (fr.left, fr.right)):
+                w.write(img)
+            if progress is not None:
+                progress(fr.index + 1, config.frames)
+        for w in writers:
+            w.close()
+    except BaseException:
+        for w in writers:
+            w.__exit__(RuntimeError, RuntimeError("aborted"), None)
+        raise
+    write_calibration_json(out / "calib.json", seq.calibration)
+    traj = Trajectory(seq.T_world_cam, seq.timestamps)
+    write_tum(out / "poses_tum.txt", traj)
+    write_kitti(out / "poses_kitti.txt", traj)
+    return seq
