@@ -1,0 +1,932 @@
+"""``tcstereo bench``: every method on the same held-out sequences, measured in one run.
+
+What is measured, and how:
+
+* **Sequences.** Synthetic ``easy`` and ``hard`` sequences (seeds
+  :data:`SYNTH_SEEDS`, 9001 and 9002, reserved for evaluation and never used
+  for training) generated with :func:`tcstereo_cli.synth.sequence.write_sequence`
+  and cached under ``OUT/data/`` (reused when the same preset, seed, size and
+  frame count were generated before), plus any sequence folders the user gives
+  (layout of ``docs/architecture.md``; the first ``frames`` frames are used).
+* **Methods** (:data:`METHOD_KEYS`): TC-Stereo in temporal mode with the
+  sequence's true poses; the same weights in single-frame mode; the all-off
+  ``raft_baseline`` network at N = 5 and N = 32 iterations (its shipped weights
+  when present, else a seeded random initialisation, reported as
+  ``untrained``: its accuracy means nothing, its speed does); OpenCV SGBM with
+  holes filled. A method whose weights are missing is *skipped* with the
+  reason; one that fails is reported as *failed* with the error line.
+* **Isolation.** Each (method, sequence) runs in a fresh child process
+  (:func:`tcstereo_cli.perf.run_measured` starting :func:`worker_main`) which
+  calls :func:`tcstereo_cli.pipeline.run_sequence`, so peak memories do not
+  mix and every method pays its own start-up.
+* **Accuracy and temporal consistency**: :func:`tcstereo_cli.evaluation.evaluate`
+  of the written disparity folder against the ground truth (EPE, >1px, >3px,
+  D1 over all / occluded pixels; |Δd| and ReLU(Δe) over all / occluded pixels).
+* **Speed**: the pipeline's per-frame method time; ``ms_per_frame`` is the
+  median over the frames after :data:`WARMUP_FRAMES` warm-up frames (all
+  frames when there are no more than that), ``fps = 1000 / ms_per_frame``.
+* **Peak memory**: the child's resident-set high-water mark right after the
+  run (``VmHWM``), and on CUDA ``torch.cuda.max_memory_allocated``.
+* **Compute efficiency**: the FLOP of one steady-state frame (frame
+  :data:`FLOP_FRAME`, after the temporal state exists) counted by
+  :func:`tcstereo_cli.perf.count_flops` around one ``method.step``, divided by
+  ``ms_per_frame``, as a fraction of the sustained matrix-multiply rate
+  measured at the start of the same run on the same device
+  (:func:`tcstereo_cli.perf.matmul_rate`) in the precision the method ran in
+  (bf16 autocast -> the bf16 rate, else fp32).
+
+Outputs in ``OUT``: ``results.json``, ``results.md``, ``plots/accuracy_vs_time.png``,
+``plots/temporal_dd.png``, and per run ``runs/<sequence>/<method>/`` (the
+``tcstereo run`` output folder: ``disp/*.npy``, ``run.json``) with the
+worker's ``bench_job.json`` / ``bench_result.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import statistics
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.errors import CheckpointError, InputError
+from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+
+__all__ = [
+    "BenchConfig",
+    "BenchResult",
+    "BenchSequence",
+    "METHOD_KEYS",
+    "MethodSpec",
+    "SYNTH_SEEDS",
+    "plan_methods",
+    "prepare_sequences",
+    "result_notes",
+    "run_bench",
+    "summary_tables",
+    "worker_main",
+    "write_outputs",
+]
+
+#: held-out synthetic sequences: preset -> seed (never used for training)
+SYNTH_SEEDS: dict[str, int] = {"easy": 9001, "hard": 9002}
+#: method keys in table order
+METHOD_KEYS: tuple[str, ...] = ("tcstereo", "tcstereo-single", "raft-n5", "raft-n32", "sgbm")
+WARMUP_FRAMES = 2
+#: the frame whose FLOP are counted (index 1: the first with a temporal state)
+FLOP_FRAME = 1
+#: seed of the untrained raft_baseline initialisation
+UNTRAINED_SEED = 0
+DEFAULT_SIZE = (640, 480)
+DEFAULT_FRAMES = 20
+QUICK_SIZE = (160, 120)
+QUICK_FRAMES = 6
+_GT_FOLDERS = ("disp", "occ", "flow", "flow_valid")
+
+Progress = Callable[[str], None]
+
+
+# ----------------------------------------------------------------------------- configuration
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Settings of one benchmark run.
+
+    Attributes:
+        out_dir: output folder (created).
+        methods: method keys to run, a subset of :data:`METHOD_KEYS`.
+        synth: synthetic presets to generate (subset of :data:`SYNTH_SEEDS`).
+        data: extra sequence folders.
+        frames: frames per sequence (>= 1).
+        size: ``(width, height)`` of the synthetic sequences, pixels.
+        device: ``"auto"``, ``"cpu"`` or ``"cuda"`` for the networks and the GEMM yardstick.
+        precision: ``"auto"``, ``"fp32"``, ``"bf16"`` or ``"fp16"`` for the networks.
+        weights: TC-Stereo checkpoint (``None``: the shipped default weights).
+        raft_weights: raft_baseline checkpoint (``None``: shipped one, else untrained).
+        raft_iters: the two iteration counts of the baseline.
+        quick: the reduced run (smaller GEMMs for the yardstick).
+        timeout_s: limit per (method, sequence) child process, seconds (``None``: none).
+    """
+
+    out_dir: Path
+    methods: tuple[str, ...] = METHOD_KEYS
+    synth: tuple[str, ...] = ("easy", "hard")
+    data: tuple[Path, ...] = ()
+    frames: int = DEFAULT_FRAMES
+    size: tuple[int, int] = DEFAULT_SIZE
+    device: str = "auto"
+    precision: str = "auto"
+    weights: Path | None = None
+    raft_weights: Path | None = None
+    raft_iters: tuple[int, int] = (5, 32)
+    quick: bool = False
+    timeout_s: float | None = None
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.methods if m not in METHOD_KEYS]
+        if bad or not self.methods:
+            raise InputError(f"--methods: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(METHOD_KEYS)}")
+        bad = [s for s in self.synth if s not in SYNTH_SEEDS]
+        if bad:
+            raise InputError(f"unknown synthetic preset(s) {', '.join(bad)}; choose from {', '.join(SYNTH_SEEDS)}")
+        if self.frames < 1:
+            raise InputError(f"--frames must be >= 1, got {self.frames}")
+        if min(self.size) < 8:
+            raise InputError(f"--size must be at least 8x8, got {self.size[0]}x{self.size[1]}")
+        if not self.synth and not self.data:
+            raise InputError("no sequences: give --data folders or keep the synthetic ones")
+
+    @classmethod
+    def quick_defaults(cls, out_dir: Path, **overrides: Any) -> "BenchConfig":
+        """The ``--quick`` settings (160x120, 6 frames, small GEMMs) with ``overrides``."""
+        settings: dict[str, Any] = {"size": QUICK_SIZE, "frames": QUICK_FRAMES, "quick": True}
+        settings.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(out_dir=out_dir, **settings)
+
+
+@dataclass(frozen=True)
+class BenchSequence:
+    """A sequence the methods run on.
+
+    Attributes:
+        name: short name used in tables and folder names.
+        root: the sequence folder (images, calib.json, poses).
+        left, right: the image folders or videos.
+        frames: frames used (the first ``frames`` of the sequence).
+        size: ``(width, height)``.
+        gt: folder to evaluate against (the root, or a view with only the used
+            frames' ground truth), or ``None`` without ground truth.
+        calib: ``calib.json`` or ``None``; poses: ``poses_tum.txt`` / ``poses_kitti.txt`` or ``None``.
+        source: ``"synth"`` or ``"data"``; preset, seed: of a synthetic sequence.
+    """
+
+    name: str
+    root: Path
+    left: Path
+    right: Path
+    frames: int
+    size: tuple[int, int]
+    gt: Path | None
+    calib: Path | None
+    poses: Path | None
+    source: str
+    preset: str | None = None
+    seed: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name, "root": str(self.root), "left": str(self.left), "right": str(self.right),
+            "frames": self.frames, "size": list(self.size), "gt": None if self.gt is None else str(self.gt),
+            "calib": None if self.calib is None else str(self.calib),
+            "poses": None if self.poses is None else str(self.poses),
+            "source": self.source, "preset": self.preset, "seed": self.seed,
+        }
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One benchmarked method.
+
+    Attributes:
+        key: entry of :data:`METHOD_KEYS`.
+        label: what the tables call it.
+        method: registry name (``tcstereo`` / ``sgbm``).
+        options: registry options (``sgbm``'s ``max_disp`` is set per sequence).
+        uses_poses: the run gets the sequence's poses.
+        network: a torch network (FLOP are counted, the GEMM yardstick applies).
+        skip: why it is not run, or ``None``.
+        notes: facts the tables should show (e.g. ``untrained``).
+    """
+
+    key: str
+    label: str
+    method: str
+    options: dict[str, Any] = field(default_factory=dict)
+    uses_poses: bool = False
+    network: bool = False
+    skip: str | None = None
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"key": self.key, "label": self.label, "method": self.method, "options": _jsonable(self.options),
+                "uses_poses": self.uses_poses, "network": self.network, "skip": self.skip, "notes": list(self.notes)}
+
+
+@dataclass
+class BenchResult:
+    """Everything one benchmark run measured (``to_dict`` is ``results.json``)."""
+
+    config: BenchConfig
+    sequences: list[BenchSequence]
+    methods: list[MethodSpec]
+    rows: list[dict[str, Any]]
+    matmul: dict[str, dict[str, Any]]
+    machine: dict[str, Any]
+    started: str
+    finished: str | None = None
+    command: list[str] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        c = self.config
+        return _jsonable({
+            "tool": "tcstereo bench",
+            "command": self.command,
+            "started": self.started,
+            "finished": self.finished,
+            "settings": {
+                "quick": c.quick, "frames": c.frames, "size": list(c.size), "device": c.device,
+                "precision": c.precision, "methods": list(c.methods), "synth": list(c.synth),
+                "synth_seeds": {p: SYNTH_SEEDS[p] for p in c.synth}, "data": [str(d) for d in c.data],
+                "weights": c.weights, "raft_weights": c.raft_weights, "raft_iters": list(c.raft_iters),
+                "warmup_frames": WARMUP_FRAMES, "flop_frame": FLOP_FRAME,
+            },
+            "machine": self.machine,
+            "matmul": self.matmul,
+            "sequences": [s.to_dict() for s in self.sequences],
+            "methods": [m.to_dict() for m in self.methods],
+            "results": self.rows,
+        })
+
+
+def _jsonable(obj: Any) -> Any:
+    """JSON values: paths as strings, numpy scalars as Python numbers, NaN/inf as ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _say(progress: Progress | None, message: str) -> None:
+    if progress is not None:
+        progress(message)
+
+
+# ----------------------------------------------------------------------------- sequences
+
+def _synth_sequence(config: BenchConfig, preset: str, progress: Progress | None) -> BenchSequence:
+    """Generate (or reuse) ``OUT/data/synth-<preset>-s<seed>-<W>x<H>-n<frames>/``.
+
+    The folder is written under a temporary name and renamed when complete, so
+    a folder with the final name is always a whole sequence.
+    """
+    seed = SYNTH_SEEDS[preset]
+    w, h = config.size
+    name = f"synth-{preset}"
+    root = config.out_dir / "data" / f"{name}-s{seed}-{w}x{h}-n{config.frames}"
+    if not (root / "calib.json").is_file():
+        from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
+
+        _say(progress, f"generating {name} (seed {seed}, {w}x{h}, {config.frames} frames)")
+        tmp = root.with_name("." + root.name + ".partial")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        write_sequence(tmp, SequenceConfig(frames=config.frames, width=w, height=h, seed=seed, preset=preset), video=False)
+        if root.exists():
+            shutil.rmtree(root)
+        tmp.rename(root)
+    else:
+        _say(progress, f"reusing {root}")
+    return BenchSequence(name=name, root=root, left=root / "left", right=root / "right", frames=config.frames,
+                         size=(w, h), gt=root, calib=root / "calib.json", poses=root / "poses_tum.txt",
+                         source="synth", preset=preset, seed=seed)
+
+
+def _first_existing(*paths: Path) -> Path | None:
+    return next((p for p in paths if p.exists()), None)
+
+
+def _gt_view(root: Path, frames: int, dest: Path) -> Path:
+    """A folder holding only frames ``< frames`` of ``root``'s ground truth (links, or copies
+    where links fail) plus its calib.json and poses, for :func:`evaluate` on a prefix."""
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    for sub in _GT_FOLDERS:
+        src = root / sub
+        if not src.is_dir():
+            continue
+        idx = list_frame_files(src, (".png", ".npy", ".pfm"))
+        (dest / sub).mkdir(parents=True)
+        for i, f in idx.items():
+            if i >= frames:
+                continue
+            for g in src.glob(f.stem + ".*"):  # every format of that frame
+                target = dest / sub / g.name
+                try:
+                    target.symlink_to(g.resolve())
+                except OSError:
+                    shutil.copy2(g, target)
+    for name in ("calib.json", "poses_tum.txt", "poses_kitti.txt"):
+        if (root / name).is_file():
+            shutil.copy2(root / name, dest / name)
+    return dest
+
+
+def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
+    """A user-given sequence folder (left/ right/ or left.mp4 right.mp4; ground truth optional)."""
+    from tcstereo_cli.io.frames import check_stereo_pair, open_frames
+
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"--data {root}: folder not found")
+    left = _first_existing(root / "left", root / "left.mp4")
+    right = _first_existing(root / "right", root / "right.mp4")
+    if left is None or right is None:
+        raise InputError(f"--data {root}: no left/ and right/ image folders (or left.mp4 and right.mp4)")
+    ls, rs = open_frames(left), open_frames(right)
+    check_stereo_pair(ls, rs)
+    n = min(len(ls), config.frames)
+    h, w = ls.size
+    calib = _first_existing(root / "calib.json")
+    poses = _first_existing(root / "poses_tum.txt", root / "poses_kitti.txt")
+    gt: Path | None = None
+    if (root / "disp").is_dir():
+        gt_files = list_frame_files(root / "disp")
+        gt = root if max(gt_files, default=-1) < n else _gt_view(root, n, config.out_dir / "data" / f"gt-{root.name}-n{n}")
+    return BenchSequence(name=root.name, root=root, left=left, right=right, frames=n, size=(w, h), gt=gt,
+                         calib=calib, poses=poses, source="data")
+
+
+def prepare_sequences(config: BenchConfig, progress: Progress | None = None) -> list[BenchSequence]:
+    """The synthetic sequences (generated or reused) then the ``--data`` ones, in that order.
+
+    Raises:
+        InputError: a ``--data`` folder is missing, has no stereo frames, or two
+            sequences share a name.
+    """
+    seqs = [_synth_sequence(config, p, progress) for p in config.synth]
+    seqs += [_data_sequence(config, d) for d in config.data]
+    names = [s.name for s in seqs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--data: two sequences are named {dup[0]!r}; rename one folder")
+    return seqs
+
+
+def sgbm_max_disp(seq: BenchSequence) -> float:
+    """SGBM's search range for ``seq``, pixels: 1.1 x the largest ground-truth disparity of its
+    used frames (the range a user sets for the rig), else ``128 * width / 640`` without
+    ground truth; at least 16."""
+    if seq.gt is not None:
+        files = list_frame_files(seq.gt / "disp")
+        peak = max((float(np.max(read_disparity(f))) for i, f in files.items() if i < seq.frames), default=0.0)
+        if peak > 0:
+            return float(max(16.0, math.ceil(1.1 * peak)))
+    return float(max(16.0, 128.0 * seq.size[0] / 640.0))
+
+
+# ----------------------------------------------------------------------------- methods
+
+def _weights_folder() -> Path:
+    return Path(__file__).resolve().parent / "weights"
+
+
+def _shipped_raft_weights() -> Path | None:
+    """A shipped raft_baseline checkpoint: ``tcstereo_cli/weights/raft_baseline*.pt[h]``, if any."""
+    folder = _weights_folder()
+    if not folder.is_dir():
+        return None
+    found = sorted(p for p in folder.iterdir() if p.name.startswith("raft_baseline") and p.suffix in (".pt", ".pth"))
+    return found[0] if found else None
+
+
+def _tcstereo_weights_problem(weights: Path | None) -> str | None:
+    """Why TC-Stereo cannot run with ``weights`` (``None``: it can)."""
+    if weights is not None:
+        return None if Path(weights).is_file() else f"weights file {weights} not found"
+    try:
+        from tcstereo_cli.methods import tcstereo
+        if tcstereo.has_default_weights():
+            return None
+    except (ImportError, NotImplementedError) as err:
+        return f"TC-Stereo adapter not available ({type(err).__name__}: {err})".replace(" ()", "")
+    return "no shipped TC-Stereo weights (tcstereo_cli/weights/); pass --weights FILE"
+
+
+def _untrained_raft_checkpoint(out_dir: Path) -> Path:
+    """A seeded random initialisation of the ``raft_baseline`` preset, saved in our checkpoint
+    format under ``OUT/data/`` (built once), so the method adapter loads it like any weights."""
+    path = out_dir / "data" / f"raft_baseline-untrained-seed{UNTRAINED_SEED}.pt"
+    if path.is_file():
+        return path
+    import torch
+
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import save_checkpoint
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(UNTRAINED_SEED)
+        model = TCStereo(get_config("raft_baseline"))
+    save_checkpoint(path, model, "raft_baseline", extra={"untrained": True, "seed": UNTRAINED_SEED})
+    return path
+
+
+def plan_methods(config: BenchConfig) -> list[MethodSpec]:
+    """The requested methods, in :data:`METHOD_KEYS` order, each with its options or the reason it is skipped."""
+    net_common: dict[str, Any] = {}
+    if config.device != "auto":
+        net_common["device"] = config.device
+    if config.precision != "auto":
+        net_common["precision"] = config.precision
+    specs: list[MethodSpec] = []
+    tc_problem = None
+    if {"tcstereo", "tcstereo-single"} & set(config.methods):
+        tc_problem = _tcstereo_weights_problem(config.weights)
+    tc_opts = dict(net_common)
+    if config.weights is not None:
+        tc_opts["weights"] = Path(config.weights).resolve()
+
+    raft_path: Path | None = None
+    raft_notes: tuple[str, ...] = ()
+    raft_problem = None
+    if {"raft-n5", "raft-n32"} & set(config.methods):
+        raft_path = config.raft_weights or _shipped_raft_weights()
+        if raft_path is not None and not Path(raft_path).is_file():
+            raft_problem = f"raft_baseline weights file {raft_path} not found"
+        elif raft_path is None:
+            try:
+                raft_path = _untrained_raft_checkpoint(config.out_dir)
+                raft_notes = ("untrained (no raft_baseline weights; speed only)",)
+            except (ImportError, AttributeError, NotImplementedError, ValueError, CheckpointError) as err:
+                raft_problem = f"raft_baseline model not available ({type(err).__name__}: {err})"
+    short, long_ = config.raft_iters
+    for key in config_order(config.methods):
+        if key == "tcstereo":
+            specs.append(MethodSpec(key, "TC-Stereo (temporal, true poses)", "tcstereo", dict(tc_opts),
+                                    uses_poses=True, network=True, skip=tc_problem))
+        elif key == "tcstereo-single":
+            specs.append(MethodSpec(key, "TC-Stereo (single-frame)", "tcstereo", {**tc_opts, "single_frame": True},
+                                    network=True, skip=tc_problem))
+        elif key in ("raft-n5", "raft-n32"):
+            iters = short if key == "raft-n5" else long_
+            opts = {**net_common, "iters": iters, "single_frame": True}
+            if raft_path is not None:
+                opts["weights"] = Path(raft_path).resolve()
+            specs.append(MethodSpec(key, f"RAFT-Stereo baseline (N={iters})", "tcstereo", opts, network=True,
+                                    skip=raft_problem, notes=raft_notes))
+        elif key == "sgbm":
+            specs.append(MethodSpec(key, "OpenCV SGBM (filled)", "sgbm", {"fill": True}))
+    return specs
+
+
+def config_order(methods: Sequence[str]) -> list[str]:
+    """``methods`` in :data:`METHOD_KEYS` order, without repeats."""
+    return [k for k in METHOD_KEYS if k in set(methods)]
+
+
+# ----------------------------------------------------------------------------- the child process
+
+def _method_precision(describe: dict[str, Any], requested: str | None, device: str | None) -> str:
+    """The precision a network ran in: its ``describe()['precision']`` when concrete, else the
+    predictor's resolution of the requested one."""
+    p = describe.get("precision")
+    if p in ("fp32", "bf16", "fp16"):
+        return str(p)
+    from tcstereo_cli.model.predictor import resolve_device, resolve_precision
+
+    return resolve_precision(requested or "auto", resolve_device(device or "auto"))
+
+
+def worker_main(job_path: str | Path) -> int:
+    """Body of a benchmark child process: run one method on one sequence.
+
+    Reads ``bench_job.json`` (written by :func:`run_bench`), runs
+    :func:`tcstereo_cli.pipeline.run_sequence` into the job's ``out_dir``,
+    records the process's peak memory, then (network methods) counts the FLOP
+    of frame :data:`FLOP_FRAME` with a fresh method instance. Writes
+    ``bench_result.json``: ``{"status": "ok", "ms": [...], "peak_rss_bytes",
+    "cuda_peak_bytes", "flop": {...} | None, "describe", "precision",
+    "fallback_frames"}`` or ``{"status": "error", "type", "message", "traceback"}``.
+
+    Returns:
+        the process exit status (0 ok, 1 error).
+    """
+    job = json.loads(Path(job_path).read_text(encoding="utf-8"))
+    result_path = Path(job["result"])
+    try:
+        out = _worker_run(job)
+        code = 0
+    except BaseException as err:  # noqa: BLE001 - reported to the parent, which decides
+        out = {"status": "error", "type": type(err).__name__, "message": " ".join(str(err).split()),
+               "traceback": traceback.format_exc()}
+        code = 1
+    with atomic_write(result_path, "w") as f:
+        json.dump(_jsonable(out), f, indent=2)
+    return code
+
+
+def _worker_run(job: dict[str, Any]) -> dict[str, Any]:
+    from tcstereo_cli.io.calib import read_calibration
+    from tcstereo_cli.io.poses import read_poses
+    from tcstereo_cli.perf import cuda_peak_bytes, peak_rss_bytes
+    from tcstereo_cli.pipeline import RunConfig, run_sequence
+
+    calib = read_calibration(job["calib"]) if job.get("calib") else None
+    traj = read_poses(job["poses"]) if job.get("poses") else None
+    options = dict(job["options"])
+    network = bool(job["network"])
+    device = options.get("device")
+    if network:
+        import torch
+
+        if torch.cuda.is_available() and (device or "auto") != "cpu":
+            torch.cuda.reset_peak_memory_stats()
+    config = RunConfig(left=Path(job["left"]), right=Path(job["right"]), out_dir=Path(job["out_dir"]), calib=calib,
+                       calib_source=job.get("calib"), trajectory=traj, poses_path=Path(job["poses"]) if traj else None,
+                       method=job["method"], method_options=options, end=int(job["frames"]), formats=("npy",),
+                       video=False)
+    run = run_sequence(config)
+    peak = peak_rss_bytes()
+    cuda_peak = cuda_peak_bytes("cuda") if network and (device or "auto") != "cpu" else None
+    doc = json.loads(run.run_json.read_text(encoding="utf-8"))
+    describe = doc["settings"]["method"].get("description") or {}
+    fallbacks = [r["index"] for r in doc.get("per_frame", []) if (r.get("info") or {}).get("fell_back")
+                 or (r.get("info") or {}).get("fallback")]
+    flop = None
+    precision = None
+    if network:
+        precision = _method_precision(describe, options.get("precision"), device)
+        if len(run.indices) > FLOP_FRAME:
+            flop = _count_frame_flops(job, calib, traj)
+    return {"status": "ok", "ms": run.ms_per_frame, "indices": run.indices, "peak_rss_bytes": peak,
+            "cuda_peak_bytes": cuda_peak, "flop": flop, "describe": describe, "precision": precision,
+            "fallback_frames": fallbacks}
+
+
+def _count_frame_flops(job: dict[str, Any], calib: Any, traj: Any) -> dict[str, Any]:
+    """FLOP of frame :data:`FLOP_FRAME` (the frames before it are stepped normally)."""
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.methods.registry import create_method
+    from tcstereo_cli.perf import count_flops
+
+    method = create_method(job["method"], **job["options"])
+    state = method.init_state()
+    pairs = zip(open_frames(job["left"]).iter_frames(0, FLOP_FRAME + 1), open_frames(job["right"]).iter_frames(0, FLOP_FRAME + 1))
+    counted = None
+    for (i, left), (_, right) in pairs:
+        pose = traj[i] if traj is not None else None
+        if i < FLOP_FRAME:
+            _, state = method.step(left, right, state, calib, pose)
+        else:
+            (_, state), counted = count_flops(method.step, left, right, state, calib, pose)
+    assert counted is not None
+    return {"frame": FLOP_FRAME, **counted.to_dict()}
+
+
+# ----------------------------------------------------------------------------- the parent
+
+def _rate_dtypes(config: BenchConfig, device: str) -> tuple[str, ...]:
+    extra = ("fp16",) if device.startswith("cuda") and config.precision in ("fp16", "auto") else ()
+    return ("fp32", "bf16", *extra)
+
+
+def _measure_matmul(config: BenchConfig, device: str, progress: Progress | None) -> dict[str, dict[str, Any]]:
+    from tcstereo_cli.perf import matmul_rate
+
+    rates = {}
+    for dtype in _rate_dtypes(config, device):
+        if device.startswith("cuda"):
+            n = 4096 if config.quick else 8192
+        else:
+            n = (1024 if dtype == "fp32" else 2048) if config.quick else (2048 if dtype == "fp32" else 4096)
+        _say(progress, f"measuring the {dtype} matrix-multiply rate on {device} (n={n})")
+        r = matmul_rate(device, dtype, n=n, repeats=3 if config.quick else 5, sample_s=0.1 if config.quick else 0.3)
+        rates[dtype] = r.to_dict()
+    return rates
+
+
+def _median_ms(ms: Sequence[float]) -> tuple[float | None, int]:
+    """Median over the frames after the warm-up (all frames when too few) and how many were used."""
+    timed = list(ms[WARMUP_FRAMES:]) if len(ms) > WARMUP_FRAMES else list(ms)
+    return (float(statistics.median(timed)) if timed else None), len(timed)
+
+
+def _pick(stats: dict[str, Any] | None, keys: Sequence[str]) -> dict[str, Any] | None:
+    return None if stats is None else {k: stats.get(k) for k in (*keys, "n_valid")}
+
+
+def _evaluation(run_dir: Path, seq: BenchSequence) -> tuple[dict[str, Any] | None, dict[str, Any] | None, list[dict[str, Any]], list[str]]:
+    """``(accuracy, temporal, per_pair, notes)`` of a run folder against ``seq``'s ground truth."""
+    from tcstereo_cli.evaluation import evaluate
+
+    if seq.gt is None:
+        return None, None, [], ["no ground truth: accuracy and temporal metrics skipped"]
+    ev = evaluate(run_dir, gt=seq.gt)
+    s = ev.summary
+    acc = None
+    if s.get("accuracy"):
+        acc = {r: _pick(v, ("epe", "bad1", "bad3", "d1")) for r, v in s["accuracy"].items()}
+    temp = None
+    if s.get("temporal"):
+        temp = {r: _pick(v, ("abs_dd", "relu_de")) for r, v in s["temporal"].items()}
+    pairs = [{"frame": p["frame"], "next": p["next"], "abs_dd": p["all"]["abs_dd"], "relu_de": p["all"]["relu_de"],
+              **({"abs_dd_occ": p["occ"]["abs_dd"], "relu_de_occ": p["occ"]["relu_de"]} if "occ" in p else {})}
+             for p in ev.pairs]
+    return acc, temp, pairs, list(ev.notes)
+
+
+def _row_base(spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
+    return {"method": spec.key, "label": spec.label, "sequence": seq.name, "status": "ok", "reason": None,
+            "notes": list(spec.notes), "accuracy": None, "temporal": None, "per_pair": [], "speed": None,
+            "memory": None, "compute": None, "run_dir": None, "describe": None, "fallback_frames": []}
+
+
+def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence, matmul: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Run ``spec`` on ``seq`` in a child process and turn what it reports into a result row."""
+    from tcstereo_cli.perf import compute_efficiency, run_measured
+
+    row = _row_base(spec, seq)
+    if spec.skip is not None:
+        row.update(status="skipped", reason=spec.skip)
+        return row
+    if spec.uses_poses and (seq.poses is None or seq.calib is None):
+        row.update(status="skipped", reason="needs poses and calib.json in the sequence folder")
+        return row
+    run_dir = config.out_dir / "runs" / seq.name / spec.key
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    options = dict(spec.options)
+    if spec.method == "sgbm":
+        options["max_disp"] = sgbm_max_disp(seq)
+    job = {
+        "method": spec.method, "options": _jsonable(options), "network": spec.network,
+        "left": str(seq.left), "right": str(seq.right), "frames": seq.frames,
+        "calib": None if seq.calib is None else str(seq.calib),
+        "poses": None if not spec.uses_poses or seq.poses is None else str(seq.poses),
+        "out_dir": str(run_dir), "result": str(run_dir / "bench_result.json"),
+    }
+    job_path = run_dir / "bench_job.json"
+    with atomic_write(job_path, "w") as f:
+        json.dump(job, f, indent=2)
+    cmd = [sys.executable, "-c", "import sys; from tcstereo_cli.bench import worker_main; sys.exit(worker_main(sys.argv[1]))",
+           str(job_path)]
+    child = run_measured(cmd, timeout_s=config.timeout_s, env=dict(os.environ))
+    row["run_dir"] = str(run_dir)
+    result_file = run_dir / "bench_result.json"
+    if child.timed_out:
+        row.update(status="failed", reason=f"timed out after {config.timeout_s:g} s")
+        return row
+    if not result_file.is_file():
+        tail = " ".join(child.stderr.strip().splitlines()[-1:]) or f"exit status {child.returncode}"
+        row.update(status="failed", reason=f"child process died: {tail}")
+        return row
+    res = json.loads(result_file.read_text(encoding="utf-8"))
+    if res["status"] != "ok":
+        status = "skipped" if res["type"] == "CheckpointError" else "failed"
+        row.update(status=status, reason=f"{res['type']}: {res['message']}")
+        return row
+
+    ms_med, n_timed = _median_ms(res["ms"])
+    row["speed"] = {
+        "ms_per_frame": ms_med, "fps": None if not ms_med else 1000.0 / ms_med, "frames_timed": n_timed,
+        "warmup_frames": min(WARMUP_FRAMES, len(res["ms"])) if len(res["ms"]) > WARMUP_FRAMES else 0,
+        "ms_all": res["ms"], "process_wall_s": child.wall_s,
+    }
+    if len(res["ms"]) <= WARMUP_FRAMES:
+        row["notes"].append(f"only {len(res['ms'])} frame(s): median over all frames, no warm-up excluded")
+    row["memory"] = {"peak_rss_bytes": res["peak_rss_bytes"], "process_peak_rss_bytes": child.peak_rss_bytes,
+                     "cuda_peak_bytes": res["cuda_peak_bytes"]}
+    row["describe"] = res["describe"]
+    row["fallback_frames"] = res["fallback_frames"]
+    if spec.network:
+        flop = res["flop"]
+        precision = res["precision"] or "fp32"
+        rate_dtype = precision if precision in matmul else "fp32"
+        rate = matmul[rate_dtype]["flop_per_s"]
+        total = flop["total"] if flop else None
+        s_per_frame = None if ms_med is None else ms_med / 1000.0
+        row["compute"] = {
+            "flop_per_frame": total, "flop_frame": None if flop is None else flop["frame"],
+            "by_operator": None if flop is None else flop["by_operator"], "precision": precision,
+            "rate_dtype": rate_dtype, "rate_flop_per_s": rate,
+            "achieved_flop_per_s": None if not (total and s_per_frame) else total / s_per_frame,
+            "efficiency": compute_efficiency(total, s_per_frame, rate),
+        }
+        if flop is None:
+            row["notes"].append(f"FLOP not counted: needs more than {FLOP_FRAME} frame(s)")
+    acc, temp, pairs, notes = _evaluation(run_dir, seq)
+    row.update(accuracy=acc, temporal=temp, per_pair=pairs)
+    row["notes"].extend(notes)
+    return row
+
+
+def run_bench(config: BenchConfig, progress: Progress | None = None, command: list[str] | None = None) -> BenchResult:
+    """Run the whole benchmark (see the module docstring) and write its outputs.
+
+    Args:
+        config: what to run.
+        progress: called with one line per step (``None``: silent).
+        command: the command line, recorded in results.json.
+    Returns:
+        :class:`BenchResult` (also written to ``OUT/results.json`` etc. by :func:`write_outputs`).
+    Raises:
+        InputError: bad settings or ``--data`` folders.
+    """
+    from tcstereo_cli.model.predictor import resolve_device
+    from tcstereo_cli.perf import machine_info
+    from tcstereo_cli.pipeline import software_versions
+
+    started = _now()
+    config.out_dir.mkdir(parents=True, exist_ok=True)
+    device = str(resolve_device(config.device))
+    seqs = prepare_sequences(config, progress)
+    specs = plan_methods(config)
+    machine = {**machine_info(device), "device": device, "versions": software_versions()}
+    matmul = _measure_matmul(config, device, progress) if any(s.network and s.skip is None for s in specs) else {}
+    rows = []
+    for seq in seqs:
+        for spec in specs:
+            _say(progress, f"{spec.label} on {seq.name}" + (f": skipped ({spec.skip})" if spec.skip else ""))
+            row = _run_one(config, spec, seq, matmul)
+            if row["status"] == "failed":
+                _say(progress, f"  failed: {row['reason']}")
+            rows.append(row)
+    result = BenchResult(config, seqs, specs, rows, matmul, machine, started, _now(), command)
+    write_outputs(result)
+    return result
+
+
+# ----------------------------------------------------------------------------- tables and files
+
+def _f(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "–"
+    return f"{float(v):.{digits}f}"
+
+
+def _mib(n_bytes: int | None) -> float | None:
+    return None if n_bytes is None else n_bytes / 2**20
+
+
+def _metric(row: dict[str, Any], section: str, region: str, key: str) -> Any:
+    block = row.get(section) or {}
+    return (block.get(region) or {}).get(key)
+
+
+def _status_cell(row: dict[str, Any]) -> str:
+    if row["status"] == "ok" and any(n.startswith("untrained") for n in row["notes"]):
+        return "untrained"
+    return str(row["status"])
+
+
+def result_notes(result: BenchResult | dict[str, Any]) -> list[str]:
+    """One line per (method, sequence) that was skipped, failed or carries notes:
+    ``"<label> on <sequence>: <status>: <reason or notes>"``."""
+    doc = result.to_dict() if isinstance(result, BenchResult) else result
+    lines = []
+    for r in doc["results"]:
+        parts = ([r["reason"]] if r.get("reason") else []) + list(r.get("notes") or [])
+        if r["status"] != "ok" or parts:
+            lines.append(f"{r['label']} on {r['sequence']}: {r['status']}" + (f": {'; '.join(parts)}" if parts else ""))
+    return lines
+
+
+def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The two result tables as ``(title, header, rows)`` of formatted strings (results.md and the CLI).
+
+    Table 1: accuracy (all / occluded pixels) and temporal consistency; table 2:
+    speed, peak memory and compute efficiency.
+    """
+    doc = result.to_dict() if isinstance(result, BenchResult) else result
+    rows = doc["results"]
+    acc_header = ["method", "sequence", "EPE", ">1px %", ">3px %", "D1 %", "EPE occ", ">1px occ", ">3px occ", "D1 occ",
+                  "|Δd|", "ReLU(Δe)", "|Δd| occ", "ReLU(Δe) occ", "status"]
+    acc_rows = []
+    for r in rows:
+        cells = [r["label"], r["sequence"]]
+        for region in ("all", "occ"):
+            cells += [_f(_metric(r, "accuracy", region, k), 3 if k == "epe" else 2) for k in ("epe", "bad1", "bad3", "d1")]
+        for region in ("all", "occ"):
+            cells += [_f(_metric(r, "temporal", region, k)) for k in ("abs_dd", "relu_de")]
+        acc_rows.append([*cells, _status_cell(r)])
+    perf_header = ["method", "sequence", "ms/frame", "frames/s", "peak RSS MiB", "CUDA peak MiB", "GFLOP/frame",
+                   "achieved GFLOP/s", "rate used", "efficiency %"]
+    perf_rows = []
+    for r in rows:
+        sp, mem, comp = r.get("speed") or {}, r.get("memory") or {}, r.get("compute") or {}
+        rate = comp.get("rate_flop_per_s")
+        perf_rows.append([
+            r["label"], r["sequence"], _f(sp.get("ms_per_frame"), 1), _f(sp.get("fps"), 2),
+            _f(_mib(mem.get("peak_rss_bytes")), 0), _f(_mib(mem.get("cuda_peak_bytes")), 0),
+            _f(None if comp.get("flop_per_frame") is None else comp["flop_per_frame"] / 1e9, 1),
+            _f(None if comp.get("achieved_flop_per_s") is None else comp["achieved_flop_per_s"] / 1e9, 1),
+            "–" if rate is None else f"{comp['rate_dtype']} {rate / 1e9:.0f} GFLOP/s",
+            _f(None if comp.get("efficiency") is None else 100.0 * comp["efficiency"], 1),
+        ])
+    return [
+        ("Accuracy (px, %) and temporal consistency (px)", acc_header, acc_rows),
+        ("Speed, memory and compute efficiency", perf_header, perf_rows),
+    ]
+
+
+def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
+    from tcstereo_cli.evaluation import _md_table  # one markdown-table writer in the project
+
+    m, s = doc["machine"], doc["settings"]
+    lines = ["# tcstereo bench", ""]
+    if doc.get("command"):
+        lines += [f"Command: `{' '.join(doc['command'])}`", ""]
+    gpu = f", GPU {m['gpu']['name']}" if m.get("gpu") else ""
+    lines += [f"- machine: {m['cpu']} ({m['cpu_cores']} cores{gpu}), device `{m['device']}`, torch {m['torch']} "
+              f"({m['torch_threads']} threads)",
+              f"- settings: {s['size'][0]}x{s['size'][1]}, {s['frames']} frames per sequence, median time after "
+              f"{s['warmup_frames']} warm-up frames{', quick run' if s['quick'] else ''}"]
+    for dtype, r in doc["matmul"].items():
+        lines.append(f"- sustained {dtype} matrix-multiply rate: {r['flop_per_s'] / 1e9:.0f} GFLOP/s "
+                     f"(n={r['n']}, median of {len(r['samples'])})")
+    for seq in doc["sequences"]:
+        what = f"synthetic `{seq['preset']}`, seed {seq['seed']}" if seq["source"] == "synth" else f"`{seq['root']}`"
+        lines.append(f"- sequence {seq['name']}: {what}, {seq['size'][0]}x{seq['size'][1]}, {seq['frames']} frames")
+    lines.append("")
+    for title, header, rows in summary_tables(doc):
+        lines += [f"## {title}", "", *_md_table(header, rows)]
+    notes = result_notes(doc)
+    if notes:
+        lines += ["## Notes", "", *(f"- {n}" for n in notes), ""]
+    lines += ["Efficiency = counted FLOP per frame / time per frame / the matrix-multiply rate of the precision "
+              "the method ran in (FlopCounterMode counts matmul, convolution and attention only).", ""]
+    for p in plots:
+        lines += [f"![{p.stem}](plots/{p.name})", ""]
+    return "\n".join(lines)
+
+
+def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
+    from matplotlib.figure import Figure
+
+    written: list[Path] = []
+    ok = [r for r in doc["results"] if r["status"] == "ok"]
+    seq_names = [s["name"] for s in doc["sequences"]]
+    if not ok or not seq_names:
+        return written
+
+    def save(fig: Figure, name: str) -> None:
+        fig.tight_layout()
+        written.append(atomic_save(out / name, lambda p: fig.savefig(p, format="png", dpi=100)))
+
+    fig = Figure(figsize=(5 * len(seq_names), 4))
+    for k, name in enumerate(seq_names):
+        ax = fig.add_subplot(1, len(seq_names), k + 1)
+        for r in (r for r in ok if r["sequence"] == name):
+            ms, epe = (r.get("speed") or {}).get("ms_per_frame"), _metric(r, "accuracy", "all", "epe")
+            if ms and epe is not None:
+                ax.scatter([ms], [epe], s=40)
+                ax.annotate(r["label"], (ms, epe), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        ax.set_xscale("log")
+        ax.set_xlabel("ms / frame (log)")
+        ax.set_ylabel("EPE (px)")
+        ax.set_title(f"Accuracy vs time: {name}")
+        ax.grid(alpha=0.3)
+    save(fig, "accuracy_vs_time.png")
+
+    fig = Figure(figsize=(5 * len(seq_names), 4))
+    for k, name in enumerate(seq_names):
+        ax = fig.add_subplot(1, len(seq_names), k + 1)
+        for r in (r for r in ok if r["sequence"] == name and r["per_pair"]):
+            ax.plot([p["frame"] for p in r["per_pair"]], [p["abs_dd"] for p in r["per_pair"]], marker=".", label=r["label"])
+        ax.set_xlabel("frame t (pair t, t+1)")
+        ax.set_ylabel("|Δd| (px)")
+        ax.set_title(f"Temporal consistency: {name}")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    save(fig, "temporal_dd.png")
+    return written
+
+
+def write_outputs(result: BenchResult) -> list[Path]:
+    """Write ``results.json``, ``plots/*.png`` and ``results.md`` into ``result.config.out_dir``
+    (each atomically); returns the written paths."""
+    out = result.config.out_dir
+    doc = result.to_dict()
+    with atomic_write(out / "results.json", "w") as f:
+        json.dump(doc, f, indent=2, allow_nan=False)
+        f.write("\n")
+    plots = _plots(doc, out / "plots")
+    with atomic_write(out / "results.md", "w") as f:
+        f.write(_markdown(doc, plots))
+    return [out / "results.json", *plots, out / "results.md"]

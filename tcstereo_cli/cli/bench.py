@@ -1,0 +1,120 @@
+"""``tcstereo bench``: every method side by side on held-out sequences.
+
+Parses options, calls :func:`tcstereo_cli.bench.run_bench`, prints the tables.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import click
+
+from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
+from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.options import device_option, quiet_option
+
+
+def _parse_methods(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
+    if value is None:
+        return None
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in _METHOD_KEYS]
+    if bad or not items:
+        raise click.BadParameter(f"expected a comma-separated subset of {','.join(_METHOD_KEYS)}, got {value!r}")
+    return tuple(dict.fromkeys(items))
+
+
+def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
+    if m is None or min(int(m.group(1)), int(m.group(2))) < 8:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT of at least 8x8, e.g. 640x480, got {value!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+@click.command("bench")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Output folder: results.json, results.md, plots/, runs/, data/ (cached sequences).")
+@click.option("--quick", is_flag=True, help="Small run for checks: 160x120, 6 frames, small GEMMs (minutes on 2 cores).")
+@click.option("--methods", default=None, callback=_parse_methods,
+              help=f"Comma-separated subset of {','.join(_METHOD_KEYS)} (default: all).")
+@click.option("--data", "data", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Extra sequence folder (left/ right/, calib.json, poses_tum.txt, disp/ occ/ ground truth); repeatable.")
+@click.option("--no-synth", is_flag=True, help="Skip the synthetic easy/hard sequences (only --data).")
+@click.option("--frames", type=click.IntRange(min=1), default=None,
+              help="Frames per sequence (default 20, quick 6; --data sequences use their first N).")
+@click.option("--size", default=None, callback=_parse_size,
+              help="Size of the synthetic sequences, WIDTHxHEIGHT (default 640x480, quick 160x120).")
+@device_option
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
+              help="Arithmetic precision of the networks.")
+@click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="TC-Stereo checkpoint (default: the shipped weights).")
+@click.option("--raft-weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="raft_baseline checkpoint (default: shipped, else an untrained initialisation, speed only).")
+@click.option("--timeout", "timeout_s", type=click.FloatRange(min=1), default=None,
+              help="Limit per method and sequence, seconds.")
+@quiet_option
+@handle_errors
+def command(
+    out_dir: Path,
+    quick: bool,
+    methods: tuple[str, ...] | None,
+    data: tuple[Path, ...],
+    no_synth: bool,
+    frames: int | None,
+    size: tuple[int, int] | None,
+    device: str | None,
+    precision: str,
+    weights: Path | None,
+    raft_weights: Path | None,
+    timeout_s: float | None,
+    quiet: bool,
+) -> None:
+    """Measure accuracy, temporal consistency, speed, memory and compute efficiency
+    of every method on the same held-out sequences.
+
+    Methods: tcstereo (temporal, true poses), tcstereo-single (same weights,
+    single frame), raft-n5 / raft-n32 (the all-off RAFT-Stereo-style baseline at
+    5 and 32 iterations), sgbm (OpenCV, holes filled). Each runs in its own
+    process; methods without weights are reported as skipped.
+    """
+    from rich.console import Console
+
+    from tcstereo_cli.bench import BenchConfig, run_bench
+
+    settings = {
+        "methods": methods, "data": tuple(data), "synth": () if no_synth else None, "frames": frames, "size": size,
+        "device": device or "auto", "precision": precision, "weights": weights, "raft_weights": raft_weights,
+        "timeout_s": timeout_s,
+    }
+    given = {k: v for k, v in settings.items() if v is not None}
+    config = BenchConfig.quick_defaults(out_dir, **given) if quick else BenchConfig(out_dir=out_dir, **given)
+    err = Console(stderr=True)
+    progress = None if quiet else (lambda line: err.print(f"[dim]bench:[/dim] {line}", highlight=False))
+    result = run_bench(config, progress=progress, command=["tcstereo", *sys.argv[1:]])
+    _print_tables(result)
+    click.echo(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}")
+
+
+def _print_tables(result: object) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from tcstereo_cli.bench import result_notes, summary_tables
+
+    console = Console()
+    if not console.is_terminal:  # a log or a pipe: do not squeeze the columns into 80
+        console = Console(width=200)
+    for title, header, rows in summary_tables(result):  # type: ignore[arg-type]
+        table = Table(title=title)
+        for i, h in enumerate(header):
+            table.add_column(h, justify="left" if i < 2 or h == "status" else "right")
+        for r in rows:
+            table.add_row(*r)
+        console.print(table)
+    for line in result_notes(result):  # type: ignore[arg-type]
+        console.print(f"- {line}", highlight=False)
