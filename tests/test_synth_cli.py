@@ -1,0 +1,53 @@
+"""``tcstereo synth`` end to end and the training-clip API (tiny sizes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.synth.clips import SynthClipStream, make_clip_batch
+
+
+def test_synth_command_writes_the_layout(tmp_path: Path) -> None:
+    out = tmp_path / "seq"
+    res = CliRunner().invoke(cli, ["synth", str(out), "--frames", "2", "--size", "40x32", "--seed", "3",
+                                   "--preset", "hard", "--static", "--no-video", "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (out / "left").iterdir()) == ["000000.png", "000001.png"]
+    assert (out / "flow" / "000000.npy").exists() and not (out / "flow" / "000001.npy").exists()
+    assert not (out / "left.mp4").exists()
+    dyn = [np.load(out / "disp" / "000000.npy")]
+    assert dyn[0].shape == (32, 40) and dyn[0].min() > 0
+
+
+def test_synth_command_rejects_bad_options(tmp_path: Path) -> None:
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "x"), "--size", "64by48"])
+    assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "x"), "--preset", "medium"])
+    assert res.exit_code == 2 and "medium" in res.output
+    res = CliRunner().invoke(cli, ["synth", "--help"])
+    assert res.exit_code == 0 and "--baseline" in res.output
+
+
+def test_clip_batch_shapes_and_determinism() -> None:
+    a = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=5, preset="hard")
+    assert a["left"].shape == (2, 2, 3, 24, 32) and a["disp"].shape == (2, 2, 1, 24, 32)
+    assert a["T_world_cam"].shape == (2, 2, 4, 4) and a["K"].shape == (2, 3, 3) and a["baseline"].shape == (2,)
+    assert a["valid"].dtype == torch.bool and float(a["valid"].float().mean()) > 0.5
+    assert 0.0 <= float(a["left"].min()) and float(a["left"].max()) <= 255.0
+    # disparity = fx * baseline / depth with the clip's own K and baseline
+    assert float(a["disp"][a["valid"]].min()) > 0
+    b = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=5, preset="hard")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    c = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=6, preset="hard")
+    assert not torch.equal(a["disp"], c["disp"])
+    stream = SynthClipStream(seed=1, batch=1, frames=1, size=(16, 16), preset="easy")
+    first, second = next(stream), next(stream)
+    assert not torch.equal(first["left"], second["left"])
+    assert torch.equal(next(SynthClipStream(seed=1, batch=1, frames=1, size=(16, 16), preset="easy", start=1))["left"],
+                       second["left"])
