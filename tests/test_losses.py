@@ -182,3 +182,16 @@ def test_frame_loss_perfect_prediction_then_one_pixel_off() -> None:
     del aux["cost_volume"]
     with pytest.raises(KeyError, match="cost_volume"):
         frame_loss(aux, gt, valid)
+
+
+def test_frame_loss_without_dual_space_supervises_the_final_maps_only() -> None:
+    gt = torch.full((1, 1, 16, 16), 4.0)
+    aux = _perfect_aux(2, 8, 8, 2.0)
+    aux["grad_iters"] = []
+    aux["refined_iters"][-1] = aux["refined_iters"][-1] + 1.0
+    aux["disp_mono"] = torch.full((1, 1, 8, 8), 1.0)  # with TDC: L_dc = L1(init) + L1(mono) = 0 + 2
+    loss, parts = frame_loss(aux, gt, torch.ones_like(gt, dtype=torch.bool))
+    assert parts["dsr"] == pytest.approx(2.0)  # the refined map, weight 1 at the last iteration
+    assert parts["gdp"] == 0.0 and parts["gsr"] == 0.0 and parts["gdp_grad"] == 0.0
+    assert parts["dc"] == pytest.approx(0.1 * 2.0)
+    assert float(loss) == pytest.approx(2.2)

@@ -269,7 +269,7 @@ def cost_volume_loss(
 def disparity_loss(
     disp_gt: Tensor,
     valid: Tensor,
-    disp_init: Tensor,
+    disp_init: Tensor | None,
     dsr_iters: Sequence[Tensor],
     gdp_iters: Sequence[Tensor],
     disp_mono: Tensor | None = None,
@@ -285,28 +285,37 @@ def disparity_loss(
     Args:
         disp_gt: ``[B, 1, H, W]`` full-resolution positive ground truth.
         valid: ``[B, 1, H, W]`` boolean.
-        disp_init: ``[B, 1, H, W]`` completion output, already upsampled to full resolution.
+        disp_init: ``[B, 1, H, W]`` completion output, already upsampled to full resolution,
+            or None (no completion module: no ``L_dc``).
         dsr_iters: N maps ``[B, 1, H, W]``: the GRU-updated disparity of each iteration.
-        gdp_iters: N maps ``[B, 1, H, W]``: the propagated (refined) disparity.
+        gdp_iters: N maps ``[B, 1, H, W]``: the propagated (refined) disparity, or none
+            (no dual-space refinement: no ``L_gdp``).
         disp_mono: optional ``[B, 1, H, W]`` monocular head of the completion.
         gamma, lambda_dc, lambda_gdp: see :class:`LossConfig`.
     Returns:
         ``(loss, parts)`` with parts ``dc``, ``dsr``, ``gdp`` (weighted sums, detached).
     """
     _check_map("disparity_loss (disp_gt)", disp_gt, 1)
-    if len(dsr_iters) != len(gdp_iters) or not dsr_iters:
-        raise ValueError(f"disparity_loss: need N >= 1 maps of each kind, got {len(dsr_iters)} and {len(gdp_iters)}")
-    for name, t in [("disp_init", disp_init), *(("dsr", t) for t in dsr_iters), *(("gdp", t) for t in gdp_iters)]:
+    if not dsr_iters or (gdp_iters and len(gdp_iters) != len(dsr_iters)):
+        raise ValueError(f"disparity_loss: need N >= 1 dsr maps and N or 0 gdp maps, got {len(dsr_iters)} and {len(gdp_iters)}")
+    maps = [*(("dsr", t) for t in dsr_iters), *(("gdp", t) for t in gdp_iters)]
+    if disp_init is not None:
+        maps.append(("disp_init", disp_init))
+    for name, t in maps:
         if t.shape != disp_gt.shape:
             raise ValueError(f"disparity_loss: {name} must match disp_gt {list(disp_gt.shape)}, got {list(t.shape)}")
-    l_dc = masked_l1(disp_init, disp_gt, valid)
+    l_dc = torch.zeros((), device=disp_gt.device)
+    if disp_init is not None:
+        l_dc = masked_l1(disp_init, disp_gt, valid)
     if disp_mono is not None:
         l_dc = l_dc + masked_l1(disp_mono, disp_gt, valid)
     l_dsr = torch.zeros((), device=disp_gt.device)
     l_gdp = torch.zeros((), device=disp_gt.device)
-    for wgt, dsr, gdp in zip(iteration_weights(len(dsr_iters), gamma), dsr_iters, gdp_iters):
+    weights = iteration_weights(len(dsr_iters), gamma)
+    for i, (wgt, dsr) in enumerate(zip(weights, dsr_iters)):
         l_dsr = l_dsr + wgt * masked_l1(dsr, disp_gt, valid)
-        l_gdp = l_gdp + wgt * lambda_gdp * masked_l1(gdp, disp_gt, valid)
+        if gdp_iters:
+            l_gdp = l_gdp + wgt * lambda_gdp * masked_l1(gdp_iters[i], disp_gt, valid)
     total = lambda_dc * l_dc + l_dsr + l_gdp
     return total, {"dc": (lambda_dc * l_dc).detach(), "dsr": l_dsr.detach(), "gdp": l_gdp.detach()}
 
@@ -361,11 +370,13 @@ def frame_loss(
     """Total loss of one frame from the model's training intermediates.
 
     Reads from ``aux`` (``ModelOutput.aux``): ``cost_volume [B, W2, h, w]``,
-    ``disp_init [B, 1, h, w]``, optional ``disp_mono``, ``disp_q_iters`` and
-    ``refined_iters`` (N maps ``[B, 1, h, w]``), their full-resolution versions
-    ``disp_up_iters`` / ``refined_up_iters`` (N maps ``[B, 1, H, W]``; upsampled here
-    bilinearly when absent) and ``grad_iters`` (N maps ``[B, 2, h, w]``). The coarse
-    factor is ``H / h``. Ground truth is valid where ``valid``, ``0 < d < max_disp``.
+    ``disp_init [B, 1, h, w]`` and ``disp_mono`` (with the completion module; ``L_dc``
+    only then), ``disp_q_iters`` and ``refined_iters`` (N maps ``[B, 1, h, w]``), their
+    full-resolution versions ``disp_up_iters`` / ``refined_up_iters`` (N maps
+    ``[B, 1, H, W]``; upsampled here bilinearly when absent) and ``grad_iters`` (N maps
+    ``[B, 2, h, w]``; empty without dual-space refinement, which drops ``L_gdp`` and
+    ``L_grad`` and supervises ``refined_up_iters`` as ``L_dsr``). The coarse factor is
+    ``H / h``. Ground truth is valid where ``valid`` and ``0 < d < max_disp``.
 
     Args:
         aux: the model intermediates (unpadded: images must be multiples of 32).
@@ -397,15 +408,18 @@ def frame_loss(
         got = aux.get(key)
         return list(got) if got is not None else [upsample_disparity(d, f) for d in coarse]
 
-    dsr_up = full("disp_up_iters", disp_q_iters)
+    grad_iters = list(aux.get("grad_iters") or [])
+    dual = bool(grad_iters)
     gdp_up = full("refined_up_iters", refined_iters)
+    # Without dual-space refinement the GRU output is the final one (its upsampling carries the mask's gradient).
+    dsr_up = full("disp_up_iters", disp_q_iters) if dual else gdp_up
     mono = aux.get("disp_mono")
     l_disp, p_disp = disparity_loss(
         gt,
         ok,
-        upsample_disparity(_aux(aux, "disp_init"), f),
+        upsample_disparity(_aux(aux, "disp_init"), f) if mono is not None else None,
         dsr_up,
-        gdp_up,
+        gdp_up if dual else [],
         disp_mono=None if mono is None else upsample_disparity(mono, f),
         gamma=config.gamma,
         lambda_dc=config.lambda_dc,
@@ -413,8 +427,12 @@ def frame_loss(
     )
     gt_q, ok_q = downsample_ground_truth(gt, ok, f)
     l_cv = cost_volume_loss(_aux(aux, "cost_volume"), gt_q, ok_q, config.margin, config.top_k, config.window)
-    g_gt, ok_g = gradient_targets(gt, ok, f, config.max_grad)
-    l_grad, p_grad = gradient_loss(list(_aux(aux, "grad_iters")), refined_iters, g_gt, ok_g, config.gamma)
+    if dual:
+        g_gt, ok_g = gradient_targets(gt, ok, f, config.max_grad)
+        l_grad, p_grad = gradient_loss(grad_iters, refined_iters, g_gt, ok_g, config.gamma)
+    else:
+        l_grad = torch.zeros((), device=gt.device)
+        p_grad = {"gsr": l_grad, "gdp_grad": l_grad}
     total = config.lambda_cv * l_cv + l_disp + config.lambda_grad * l_grad
     with torch.no_grad():
         epe = masked_l1(gdp_up[-1], gt, ok)
