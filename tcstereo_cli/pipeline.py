@@ -27,6 +27,9 @@ step per finished frame. Storing the state instead would need every method to
 serialise its (possibly GPU) state exactly; the replay needs nothing. A
 per-frame method (``temporal = False``, e.g. SGBM) skips the finished frames.
 
+Without ``resume`` the run starts afresh in ``out_dir``: files of the same
+names are replaced, other files are left alone.
+
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
 disparity files; a resumed run renders the same video.
