@@ -31,7 +31,7 @@ What is measured, and how:
   :data:`FLOP_FRAME`, after the temporal state exists) counted by
   :func:`tcstereo_cli.perf.count_flops` around one ``method.step``, divided by
   ``ms_per_frame``, as a fraction of the sustained matrix-multiply rate
-  measured at the start of the same run on the same device
+  measured after the methods (only when a network ran) in the same run on the same device
   (:func:`tcstereo_cli.perf.matmul_rate`) in the precision the method ran in
   (bf16 autocast -> the bf16 rate, else fp32).
 
@@ -653,9 +653,22 @@ def _row_base(spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
             "memory": None, "compute": None, "run_dir": None, "describe": None, "fallback_frames": []}
 
 
-def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence, matmul: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _add_efficiency(row: dict[str, Any], matmul: dict[str, dict[str, Any]]) -> None:
+    """Fill ``row["compute"]``'s yardstick: the GEMM rate of the precision the method ran in
+    (fp32 when that precision was not measured) and the efficiency against it."""
+    from tcstereo_cli.perf import compute_efficiency
+
+    comp = row["compute"]
+    dtype = comp["precision"] if comp["precision"] in matmul else "fp32"
+    rate = matmul[dtype]["flop_per_s"]
+    ms = (row["speed"] or {}).get("ms_per_frame")
+    comp.update(rate_dtype=dtype, rate_flop_per_s=rate,
+                efficiency=compute_efficiency(comp["flop_per_frame"], None if ms is None else ms / 1000.0, rate))
+
+
+def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
     """Run ``spec`` on ``seq`` in a child process and turn what it reports into a result row."""
-    from tcstereo_cli.perf import compute_efficiency, run_measured
+    from tcstereo_cli.perf import run_measured
 
     row = _row_base(spec, seq)
     if spec.skip is not None:
@@ -713,17 +726,13 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence, matmul: 
     row["fallback_frames"] = res["fallback_frames"]
     if spec.network:
         flop = res["flop"]
-        precision = res["precision"] or "fp32"
-        rate_dtype = precision if precision in matmul else "fp32"
-        rate = matmul[rate_dtype]["flop_per_s"]
+        ms_ok = ms_med is not None and ms_med > 0
         total = flop["total"] if flop else None
-        s_per_frame = None if ms_med is None else ms_med / 1000.0
         row["compute"] = {
             "flop_per_frame": total, "flop_frame": None if flop is None else flop["frame"],
-            "by_operator": None if flop is None else flop["by_operator"], "precision": precision,
-            "rate_dtype": rate_dtype, "rate_flop_per_s": rate,
-            "achieved_flop_per_s": None if not (total and s_per_frame) else total / s_per_frame,
-            "efficiency": compute_efficiency(total, s_per_frame, rate),
+            "by_operator": None if flop is None else flop["by_operator"], "precision": res["precision"] or "fp32",
+            "achieved_flop_per_s": total / (ms_med / 1000.0) if total and ms_ok else None,
+            "rate_dtype": None, "rate_flop_per_s": None, "efficiency": None,  # filled by _add_efficiency
         }
         if flop is None:
             row["notes"].append(f"FLOP not counted: needs more than {FLOP_FRAME} frame(s)")
@@ -755,15 +764,19 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     seqs = prepare_sequences(config, progress)
     specs = plan_methods(config)
     machine = {**machine_info(device), "device": device, "versions": software_versions()}
-    matmul = _measure_matmul(config, device, progress) if any(s.network and s.skip is None for s in specs) else {}
     rows = []
     for seq in seqs:
         for spec in specs:
-            _say(progress, f"{spec.label} on {seq.name}" + (f": skipped ({spec.skip})" if spec.skip else ""))
-            row = _run_one(config, spec, seq, matmul)
-            if row["status"] == "failed":
-                _say(progress, f"  failed: {row['reason']}")
+            _say(progress, f"{spec.label} on {seq.name}")
+            row = _run_one(config, spec, seq)
+            if row["status"] != "ok":
+                _say(progress, f"  {row['status']}: {row['reason']}")
             rows.append(row)
+    # the yardstick, on the same device in the same run (after the methods, only when a network ran)
+    measured = [r for r in rows if r["compute"] is not None]
+    matmul = _measure_matmul(config, device, progress) if measured else {}
+    for row in measured:
+        _add_efficiency(row, matmul)
     result = BenchResult(config, seqs, specs, rows, matmul, machine, started, _now(), command)
     write_outputs(result)
     return result

@@ -1,0 +1,249 @@
+"""``tcstereo bench`` on tiny sequences: results.json structure and values re-derived independently."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.bench import (
+    FLOP_FRAME,
+    METHOD_KEYS,
+    SYNTH_SEEDS,
+    BenchConfig,
+    BenchSequence,
+    _median_ms,
+    plan_methods,
+    prepare_sequences,
+    run_bench,
+    sgbm_max_disp,
+    summary_tables,
+)
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.evaluation import evaluate
+
+OCC_COLS = 5  # left columns marked occluded in the test ground truth
+
+
+def _with_ground_truth(seq) -> Path:  # noqa: ANN001 - conftest's StereoSequence
+    """Add disp/*.npy (the constant true disparity) and occ/*.png (the first columns) to a conftest sequence."""
+    (seq.root / "disp").mkdir()
+    (seq.root / "occ").mkdir()
+    occ = np.zeros((seq.height, seq.width), np.uint8)
+    occ[:, :OCC_COLS] = 255
+    for t in range(seq.n_frames):
+        np.save(seq.root / "disp" / f"{t:06d}.npy", np.full((seq.height, seq.width), seq.disparity, np.float32))
+        cv2.imwrite(str(seq.root / "occ" / f"{t:06d}.png"), occ)
+    return seq.root
+
+
+@pytest.fixture(scope="module")
+def sgbm_bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]:
+    """One sgbm bench run on the first 3 of 4 frames of a 64x48 sequence: (sequence root, out dir, results.json)."""
+    from conftest import _write_sequence
+
+    root = tmp_path_factory.mktemp("bench")
+    seq_root = _with_ground_truth(_write_sequence(root / "plane", n_frames=4, height=48, width=64, disparity=5))
+    out = root / "out"
+    run_bench(BenchConfig(out_dir=out, methods=("sgbm",), synth=(), data=(seq_root,), frames=3))
+    return seq_root, out, json.loads((out / "results.json").read_text())
+
+
+def test_results_json_structure(sgbm_bench: tuple[Path, Path, dict]) -> None:
+    _, out, doc = sgbm_bench
+    assert doc["tool"] == "tcstereo bench"
+    assert doc["settings"]["frames"] == 3 and doc["settings"]["warmup_frames"] == 2
+    assert [s["name"] for s in doc["sequences"]] == ["plane"]
+    assert doc["sequences"][0]["frames"] == 3
+    assert doc["matmul"] == {}  # no network ran: no yardstick needed
+    (row,) = doc["results"]
+    assert (row["method"], row["sequence"], row["status"], row["reason"]) == ("sgbm", "plane", "ok", None)
+    assert set(row["accuracy"]) == {"all", "noc", "occ"}
+    assert set(row["accuracy"]["all"]) == {"epe", "bad1", "bad3", "d1", "n_valid"}
+    assert set(row["temporal"]) == {"all", "occ"}
+    assert set(row["temporal"]["all"]) == {"abs_dd", "relu_de", "n_valid"}
+    assert row["compute"] is None  # OpenCV: no counted torch work
+    assert row["describe"]["name"] == "sgbm" and row["describe"]["fill"] is True
+    assert row["describe"]["max_disp"] == 16.0  # 1.1 x 5 px ground truth, at least 16
+    assert [p["frame"] for p in row["per_pair"]] == [0, 1]
+    for name in ("results.md", "plots/accuracy_vs_time.png", "plots/temporal_dd.png"):
+        assert (out / name).is_file(), name
+
+
+def test_accuracy_equals_evaluation_of_the_same_folder(sgbm_bench: tuple[Path, Path, dict]) -> None:
+    seq_root, out, doc = sgbm_bench
+    (row,) = doc["results"]
+    run_dir = Path(row["run_dir"])
+    assert sorted(p.name for p in (run_dir / "disp").iterdir()) == ["000000.npy", "000001.npy", "000002.npy"]
+    # independent: evaluate the three written maps against the first three ground-truth maps directly
+    gt = seq_root / "disp"
+    preds = [np.load(run_dir / "disp" / f"{t:06d}.npy") for t in range(3)]
+    occ = np.zeros((48, 64), bool)
+    occ[:, :OCC_COLS] = True
+    epe_all = np.mean([np.abs(p - np.load(gt / f"{t:06d}.npy")).mean() for t, p in enumerate(preds)])
+    epe_occ = np.mean([np.abs(p - 5.0)[occ].mean() for p in preds])
+    assert row["accuracy"]["all"]["epe"] == pytest.approx(epe_all, rel=1e-9)
+    assert row["accuracy"]["occ"]["epe"] == pytest.approx(epe_occ, rel=1e-9)
+    assert row["accuracy"]["all"]["n_valid"] == 3 * 48 * 64
+    # and the evaluation module on the bench's ground-truth view gives the same numbers
+    ev = evaluate(run_dir, gt=doc["sequences"][0]["gt"])
+    assert row["accuracy"]["all"]["epe"] == ev.summary["accuracy"]["all"]["epe"]
+    assert row["temporal"]["all"]["abs_dd"] == ev.summary["temporal"]["all"]["abs_dd"]
+    assert row["temporal"]["occ"]["relu_de"] == ev.summary["temporal"]["occ"]["relu_de"]
+
+
+def test_speed_and_memory_come_from_the_run(sgbm_bench: tuple[Path, Path, dict]) -> None:
+    _, _, doc = sgbm_bench
+    (row,) = doc["results"]
+    run_json = json.loads((Path(row["run_dir"]) / "run.json").read_text())
+    ms = [r["ms"] for r in run_json["per_frame"]]
+    assert row["speed"]["ms_all"] == ms
+    assert row["speed"]["ms_per_frame"] == statistics.median(ms[2:]) == ms[2]  # 3 frames, 2 warm-up
+    assert row["speed"]["fps"] == pytest.approx(1000.0 / ms[2])
+    assert row["speed"]["frames_timed"] == 1
+    mem = row["memory"]
+    assert 10 * 2**20 < mem["peak_rss_bytes"] <= mem["process_peak_rss_bytes"]
+    assert mem["cuda_peak_bytes"] is None
+
+
+def test_markdown_table_shows_the_values(sgbm_bench: tuple[Path, Path, dict]) -> None:
+    _, out, doc = sgbm_bench
+    (row,) = doc["results"]
+    md = (out / "results.md").read_text()
+    assert f"| OpenCV SGBM (filled) | plane | {row['accuracy']['all']['epe']:.3f} |" in md
+    (title1, head1, rows1), (title2, head2, rows2) = summary_tables(doc)
+    assert head1[2:4] == ["EPE", ">1px %"] and rows1[0][-1] == "ok"
+    assert rows2[0][2] == f"{row['speed']['ms_per_frame']:.1f}"
+
+
+def test_median_after_warmup() -> None:
+    assert _median_ms([10.0, 20.0, 5.0, 7.0, 9.0]) == (7.0, 3)
+    assert _median_ms([3.0, 4.0]) == (3.5, 2)  # too few frames: all of them
+    assert _median_ms([]) == (None, 0)
+
+
+def test_sgbm_range_without_ground_truth_scales_with_width(tmp_path: Path) -> None:
+    seq = BenchSequence("x", tmp_path, tmp_path, tmp_path, 3, (1280, 720), None, None, None, "data")
+    assert sgbm_max_disp(seq) == 256.0
+    assert sgbm_max_disp(BenchSequence("y", tmp_path, tmp_path, tmp_path, 3, (64, 48), None, None, None, "data")) == 16.0
+
+
+def test_config_validation(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="--methods: unknown bogus"):
+        BenchConfig(out_dir=tmp_path, methods=("bogus",))
+    with pytest.raises(InputError, match="no sequences"):
+        BenchConfig(out_dir=tmp_path, synth=())
+    with pytest.raises(InputError, match="--frames"):
+        BenchConfig(out_dir=tmp_path, frames=0)
+    q = BenchConfig.quick_defaults(tmp_path, frames=4)
+    assert (q.size, q.frames, q.quick) == ((160, 120), 4, True)
+    assert SYNTH_SEEDS == {"easy": 9001, "hard": 9002}
+
+
+def test_missing_weights_are_skipped_with_reason(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    config = BenchConfig(out_dir=tmp_path / "out", methods=("sgbm", "tcstereo"), synth=(), data=(stereo_sequence.root,),
+                         weights=tmp_path / "nope.pt", frames=2)
+    specs = plan_methods(config)
+    assert [s.key for s in specs] == ["tcstereo", "sgbm"]  # table order, whatever the request order
+    assert specs[0].skip == f"weights file {tmp_path / 'nope.pt'} not found" and specs[1].skip is None
+    result = run_bench(config)
+    rows = {r["method"]: r for r in result.rows}
+    assert rows["tcstereo"]["status"] == "skipped" and "nope.pt" in rows["tcstereo"]["reason"]
+    assert rows["sgbm"]["status"] == "ok"
+    assert rows["sgbm"]["accuracy"] is None  # no ground truth in this sequence
+    assert any("no ground truth" in n for n in rows["sgbm"]["notes"])
+
+
+def test_unreadable_checkpoint_in_the_child_is_reported_not_raised(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    bad = tmp_path / "garbage.pt"
+    bad.write_bytes(b"not a checkpoint")
+    config = BenchConfig(out_dir=tmp_path / "out", methods=("tcstereo-single",), synth=(), data=(stereo_sequence.root,),
+                         weights=bad, frames=2, quick=True)
+    (row,) = run_bench(config).rows
+    error_type = row["reason"].split(":", 1)[0]
+    assert error_type.endswith("Error"), row["reason"]  # "<exception type>: <its one line>" from the child
+    assert row["status"] == ("skipped" if error_type == "CheckpointError" else "failed")
+    assert row["speed"] is None and row["accuracy"] is None
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())["results"][0]
+    assert (saved["status"], saved["reason"]) == (row["status"], row["reason"])
+
+
+def test_data_folder_errors(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="folder not found"):
+        prepare_sequences(BenchConfig(out_dir=tmp_path, synth=(), data=(tmp_path / "missing",)))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no left/ and right/"):
+        prepare_sequences(BenchConfig(out_dir=tmp_path, synth=(), data=(tmp_path / "empty",)))
+
+
+def test_cli_end_to_end_and_bad_options(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    runner = CliRunner()
+    out = tmp_path / "out"
+    res = runner.invoke(cli, ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--methods", "sgbm",
+                              "--frames", "2", "-q", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "OpenCV SGBM (filled)" in res.output and "results.json" in res.output
+    assert json.loads((out / "results.json").read_text())["results"][0]["status"] == "ok"
+    res = runner.invoke(cli, ["bench", "--methods", "sgbm,foo", "-o", str(out)])
+    assert res.exit_code == 2 and "foo" in res.output
+    res = runner.invoke(cli, ["bench", "--size", "640by480", "-o", str(out)])
+    assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output
+    res = runner.invoke(cli, ["bench", "--no-synth", "-o", str(out)])
+    assert res.exit_code == 1 and "no sequences" in res.output
+    assert set(METHOD_KEYS) <= set(runner.invoke(cli, ["bench", "--help"]).output.replace(",", " ").split())
+
+
+def _model_available() -> bool:
+    try:
+        from tcstereo_cli.model.registry import get_config  # noqa: F401
+        from tcstereo_cli.model.tcstereo import TCStereo  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _model_available(), reason="model registry / network not in the tree yet")
+def test_network_flops_and_efficiency_are_consistent(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
+    import torch
+
+    from tcstereo_cli.io.calib import read_calibration
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.poses import read_poses
+    from tcstereo_cli.methods.registry import create_method
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import save_checkpoint
+    from tcstereo_cli.perf import count_flops
+
+    seq = make_sequence(tmp_path / "seq", n_frames=3, height=48, width=64)
+    torch.manual_seed(0)
+    ckpt = tmp_path / "fast.pt"
+    save_checkpoint(ckpt, TCStereo(get_config("fast")), "fast")
+    config = BenchConfig(out_dir=tmp_path / "out", methods=("tcstereo",), synth=(), data=(seq.root,), weights=ckpt,
+                         frames=3, quick=True, device="cpu", precision="fp32")
+    result = run_bench(config)
+    (row,) = result.rows
+    assert row["status"] == "ok", row["reason"]
+    comp = row["compute"]
+    assert comp["precision"] == "fp32" and comp["rate_dtype"] == "fp32"
+    assert comp["rate_flop_per_s"] == result.matmul["fp32"]["flop_per_s"]
+    s = row["speed"]["ms_per_frame"] / 1000.0
+    assert comp["achieved_flop_per_s"] == pytest.approx(comp["flop_per_frame"] / s)
+    assert comp["efficiency"] == pytest.approx(comp["flop_per_frame"] / s / comp["rate_flop_per_s"])
+    # independent count: the same method stepped here, frame FLOP_FRAME counted
+    method = create_method("tcstereo", weights=ckpt, device="cpu", precision="fp32")
+    calib, traj = read_calibration(seq.calib), read_poses(seq.poses_tum)
+    state = method.init_state()
+    frames = zip(open_frames(seq.left).iter_frames(0, FLOP_FRAME + 1), open_frames(seq.right).iter_frames(0, FLOP_FRAME + 1))
+    for (i, left), (_, right) in frames:
+        if i < FLOP_FRAME:
+            _, state = method.step(left, right, state, calib, traj[i])
+        else:
+            _, counted = count_flops(method.step, left, right, state, calib, traj[i])
+    assert comp["flop_per_frame"] == counted.total > 0
