@@ -98,3 +98,14 @@ def test_shape_errors_name_the_shape():
     pyramid = CorrPyramid1D(torch.zeros(1, 2, 3, 8))
     with pytest.raises(ValueError, match="coords_x"):
         pyramid(torch.zeros(1, 1, 2, 4))
+
+
+def test_lookup_far_outside_and_at_the_borders_is_zero_padded():
+    corr = torch.tensor([1.0, 2.0, 3.0, 4.0]).view(1, 1, 1, 4)
+    pyramid = CorrPyramid1D(corr, num_levels=2, radius=1)
+    far = pyramid(torch.tensor([[[[-500.0]]]]))
+    assert torch.equal(far, torch.zeros(1, 6, 1, 1))
+    # At x = 3.5 (between the last sample and the zero beyond it): level 0 samples
+    # 2.5, 3.5, 4.5 -> 3.5, 2.0, 0.0; level 1 ([1.5, 3.5]) at 0.75, 1.75, 2.75 -> 3.0, 0.875, 0.
+    edge = pyramid(torch.tensor([[[[3.5]]]]))[0, :, 0, 0]
+    assert torch.allclose(edge, torch.tensor([3.5, 2.0, 0.0, 3.0, 0.875, 0.0]))

@@ -50,20 +50,6 @@ def cosine_correlation(fmap1: Tensor, fmap2: Tensor) -> Tensor:
         return torch.einsum("bchi,bchj->bhij", n1, n2)
 
 
-def _linear_sample_1d(values: Tensor, x: Tensor) -> Tensor:
-    """Linear interpolation of ``values [N, L]`` at positions ``x [N, S]`` (0 outside [0, L-1])."""
-    length = values.shape[-1]
-    x0 = torch.floor(x)
-    frac = x - x0
-    x0 = x0.long()
-    out = torch.zeros_like(x)
-    for idx, weight in ((x0, 1.0 - frac), (x0 + 1, frac)):
-        inside = (idx >= 0) & (idx < length)
-        picked = torch.gather(values, 1, idx.clamp(0, length - 1))
-        out = out + torch.where(inside, picked * weight, torch.zeros_like(picked))
-    return out
-
-
 class CorrPyramid1D:
     """Correlation pyramid along ``x2`` with a radius lookup (RAFT-Stereo style).
 
@@ -93,10 +79,17 @@ class CorrPyramid1D:
         b, h, w1, w2 = corr.shape
         with torch.autocast(device_type=corr.device.type, enabled=False):
             level = _full_precision(corr).reshape(b * h * w1, 1, w2)
-            self.levels: list[Tensor] = [level.reshape(b * h * w1, w2)]
+            levels = [level]
             for _ in range(1, num_levels):
                 level = F.avg_pool1d(level, kernel_size=2, stride=2)
-                self.levels.append(level.reshape(b * h * w1, -1))
+                levels.append(level)
+            # All levels side by side, each with one zero on both sides, so that a lookup is
+            # a single gather: an index outside a level is clamped onto one of its zeros.
+            self._table = torch.cat([F.pad(lv, [1, 1]) for lv in levels], dim=2)[:, 0]  # [B*H*W1, sum(L_i + 2)]
+            lengths = [lv.shape[-1] for lv in levels]
+            starts = [sum(n + 2 for n in lengths[:i]) for i in range(num_levels)]
+            self._lengths = torch.tensor(lengths, device=corr.device).view(1, -1, 1)
+            self._starts = torch.tensor(starts, device=corr.device).view(1, -1, 1)
 
     @property
     def channels(self) -> int:
@@ -118,13 +111,20 @@ class CorrPyramid1D:
         if coords_x.shape != (b, 1, h, w1):
             raise ValueError(f"coords_x: expected shape {(b, 1, h, w1)}, got {tuple(coords_x.shape)}")
         with torch.autocast(device_type=coords_x.device.type, enabled=False):
-            levels = self.levels
-            c = coords_x.to(levels[0].dtype).permute(0, 2, 3, 1).reshape(b * h * w1, 1)
-            offsets = torch.arange(-self.radius, self.radius + 1, device=c.device, dtype=c.dtype)
-            samples = [
-                _linear_sample_1d(level, c / 2**i + offsets[None, :]) for i, level in enumerate(levels)
-            ]
-            out = torch.cat(samples, dim=1)  # [B*H*W1, channels]
+            table = self._table
+            c = coords_x.to(table.dtype).permute(0, 2, 3, 1).reshape(b * h * w1, 1)
+            r = self.radius
+            # Samples c/2^i + k (k = -r..r) share the fraction of c/2^i: gather the 2r+2
+            # integer neighbours v[x0-r .. x0+r+1] once and blend consecutive pairs.
+            scale = torch.tensor([2.0**-i for i in range(self.num_levels)], dtype=c.dtype, device=c.device)
+            pos = c * scale  # [N, levels], exact (powers of two)
+            x0 = torch.floor(pos)
+            frac = (pos - x0).unsqueeze(-1)  # [N, levels, 1]
+            steps = torch.arange(-r, r + 2, device=c.device)
+            idx = x0.long().unsqueeze(-1) + steps  # [N, levels, 2r+2], level-local in [-1, L] after clamping
+            idx = torch.minimum(idx.clamp(min=-1), self._lengths) + 1 + self._starts
+            values = torch.gather(table, 1, idx.reshape(idx.shape[0], -1)).view(idx.shape)
+            out = (1 - frac) * values[..., :-1] + frac * values[..., 1:]  # [N, levels, 2r+1]
             return out.reshape(b, h, w1, -1).permute(0, 3, 1, 2).contiguous()
 
 
