@@ -140,19 +140,21 @@ def softsplat(features: Tensor, flow: Tensor, metric: Tensor, valid: Tensor) -> 
         qy = torch.where(finite, qy, torch.zeros_like(qy))
         x0 = torch.floor(qx)
         y0 = torch.floor(qy)
-        batch = torch.arange(b, device=flow.device).view(b, 1, 1, 1).expand(b, 1, h, w)
-        flat_values = values.permute(0, 2, 3, 1).reshape(b * h * w, c + 1)
-
-        indices, sources = [], []
+        batch = torch.arange(b, device=flow.device).view(b, 1, 1, 1)
+        # Channel-first [C+1, B*H*W] so one multiply and one index_add do all four corners;
+        # dropped corners get weight 0 at a clamped (in-image) index.
+        flat_values = values.transpose(0, 1).reshape(c + 1, b * h * w)
+        indices, weights = [], []
         for cx, cy in ((x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)):
             bilinear = (1 - (qx - cx).abs()) * (1 - (qy - cy).abs())
-            keep = (finite & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)).reshape(-1)
+            keep = finite & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
+            weights.append(torch.where(keep, bilinear, torch.zeros_like(bilinear)).reshape(-1))
             target = (batch * h + cy.long().clamp(0, h - 1)) * w + cx.long().clamp(0, w - 1)
-            indices.append(target.reshape(-1)[keep])
-            sources.append(flat_values[keep] * bilinear.reshape(-1, 1)[keep])
-        acc = torch.zeros(b * h * w, c + 1, dtype=dtype, device=flow.device)
-        acc = acc.index_add(0, torch.cat(indices), torch.cat(sources))
-        acc = acc.reshape(b, h, w, c + 1).permute(0, 3, 1, 2)
+            indices.append(target.reshape(-1))
+        sources = (flat_values.unsqueeze(1) * torch.stack(weights).unsqueeze(0)).reshape(c + 1, -1)
+        acc = torch.zeros(c + 1, b * h * w, dtype=dtype, device=flow.device)
+        acc = acc.index_add(1, torch.cat(indices), sources)
+        acc = acc.reshape(c + 1, b, h, w).transpose(0, 1)
         total = acc[:, c:]
         mask = (total != 0).to(dtype)
         out = acc[:, :c] / total.clamp(min=_SOFTSPLAT_EPS)
