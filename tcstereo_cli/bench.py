@@ -890,6 +890,7 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
 
 def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     written: list[Path] = []
     ok = [r for r in doc["results"] if r["status"] == "ok"]
@@ -922,6 +923,7 @@ def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
         for r in (r for r in ok if r["sequence"] == name and r["per_pair"]):
             ax.plot([p["frame"] for p in r["per_pair"]], [p["abs_dd"] for p in r["per_pair"]], marker=".", label=r["label"])
         ax.set_xlabel("frame t (pair t, t+1)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel("|Δd| (px)")
         ax.set_title(f"Temporal consistency: {name}")
         ax.grid(alpha=0.3)
