@@ -167,3 +167,13 @@ def test_clip_stream_is_a_function_of_step_and_mixes_by_weight() -> None:
     assert 0.65 < from_second / 400 < 0.85  # weight 3 of 4
     with pytest.raises(ValueError, match="positive"):
         ClipStream([_ConstSource(0.0)], [0.0], batch=1, seed=0)
+
+
+def test_synth_source_renders_clips_at_the_crop_size() -> None:
+    from tcstereo_cli.train.data import SynthSource
+
+    batch = SynthSource(frames=2, crop=(32, 48), preset="easy").sample(1, np.random.default_rng(0))
+    assert batch["left"].shape == (1, 2, 3, 32, 48) and batch["left"].dtype == torch.float32
+    assert batch["K"].dtype == torch.float64 and batch["T_world_cam"].shape == (1, 2, 4, 4)
+    assert float(batch["left"].min()) >= 0 and float(batch["left"].max()) <= 255
+    assert bool(batch["valid"].any()) and bool((batch["disp"][batch["valid"]] > 0).all())

@@ -227,11 +227,11 @@ class SynthSource(ClipSource):
         self.augment = replace(augment or AugmentConfig(), spatial=False, crop=None)
 
     def sample(self, n: int, rng: np.random.Generator) -> Batch:
-        from tcstereo_cli.synth import make_clip_batch
+        from tcstereo_cli.synth.clips import make_clip_batch
 
         preset = self.preset if self.preset != "mix" else ("easy", "hard")[int(rng.integers(0, 2))]
         seed = int(rng.integers(TRAIN_SEED_MIN, 2**32))
-        raw = make_clip_batch(n, self.frames, self.crop, seed, preset, self.device)
+        raw = make_clip_batch(n, self.frames, self.crop, seed, preset, self.device, occlusion=False)
         return _augment_batch(_normalise_batch(raw), rng, self.augment)
 
 
@@ -508,7 +508,7 @@ def make_validation_clips(
     No augmentation. The seeds are fixed, so every run validates on the same clips,
     and lie below :data:`TRAIN_SEED_MIN`, so no training clip shares them.
     """
-    from tcstereo_cli.synth import make_clip_batch
+    from tcstereo_cli.synth.clips import make_clip_batch
 
     out = {}
     for k, preset in enumerate(presets):

@@ -1,0 +1,143 @@
+"""``tcstereo train``: train or fine-tune a TC-Stereo model; see docs/training.md.
+
+Parses options into a :class:`tcstereo_cli.train.loop.TrainConfig`, calls
+:func:`tcstereo_cli.train.loop.train` and prints a summary. With ``--resume`` the run's
+saved settings are used; only ``--steps``, ``--val-every``, ``--ckpt-every``,
+``--device`` and ``--quiet`` may be given anew.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, handle_errors
+from tcstereo_cli.cli.options import device_option, quiet_option
+
+# click parameter name -> TrainConfig field
+_FIELDS = {
+    "preset": "preset", "data": "data", "steps": "steps", "batch": "batch", "frames": "frames",
+    "crop": "crop", "lr": "lr", "iters": "iters", "val_every": "val_every", "ckpt_every": "ckpt_every",
+    "seed": "seed", "synth_preset": "synth_preset", "precision": "precision", "init_weights": "init_weights",
+    "val_clips": "val_clips", "val_frames": "val_frames", "val_size": "val_size", "val_presets": "val_presets",
+}
+
+
+def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected HxW, e.g. 256x320, got {value!r}") from None
+    if h <= 0 or w <= 0 or h % 32 or w % 32:
+        raise click.BadParameter(f"height and width must be positive multiples of 32, got {h}x{w}")
+    return h, w
+
+
+def _preset(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    from tcstereo_cli.model.registry import available_presets
+
+    names = list(available_presets())
+    if value not in names:
+        raise click.BadParameter(f"unknown preset {value!r}; choose from {', '.join(names)}")
+    return value
+
+
+def _val_presets(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if items == ["none"]:
+        return ()
+    bad = [v for v in items if v not in ("easy", "hard")]
+    if bad or not items:
+        raise click.BadParameter(f"expected 'none' or a comma-separated subset of easy,hard, got {value!r}")
+    return tuple(dict.fromkeys(items))
+
+
+def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    from tcstereo_cli.train.data import parse_data_spec
+
+    try:
+        parse_data_spec(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from None
+    return value
+
+
+@click.command("train")
+@click.option("--preset", default="fast", show_default=True, callback=_preset,
+              help="Model preset (fast, official, raft_baseline, ablations).")
+@click.option("--data", default="synth", show_default=True, callback=_data,
+              help="Comma-separated sources with optional weights: synth[:W], DIR[:W] (our sequence "
+                   "folders), tartanair:DIR[:W].")
+@click.option("--steps", type=click.IntRange(min=1), default=None,
+              help="Optimiser steps in total (required for a new run).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Run folder: checkpoints, logs, curves, final weights.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@device_option
+@click.option("--batch", type=click.IntRange(min=1), default=4, show_default=True, help="Clips per step (per process).")
+@click.option("--frames", type=click.IntRange(min=1, max=8), default=2, show_default=True, help="Frames per clip.")
+@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32).")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=2e-4, show_default=True,
+              help="Peak learning rate of the one-cycle schedule.")
+@click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
+@click.option("--val-every", type=click.IntRange(min=0), default=500, show_default=True,
+              help="Validate every K steps (0: only at the end).")
+@click.option("--ckpt-every", type=click.IntRange(min=0), default=250, show_default=True,
+              help="Checkpoint every K steps (0: only on stop and at the end).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the initialisation and the data stream.")
+@click.option("--synth-preset", type=click.Choice(["easy", "hard", "mix"]), default="mix", show_default=True,
+              help="Generator preset of synthetic clips.")
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
+              help="auto: bf16 on CPUs with fast bf16 and on CUDA where supported, else fp16 (CUDA) / fp32.")
+@click.option("--init", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Start from these weights (fine-tuning).")
+@click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Held-out generated clips per validation preset.")
+@click.option("--val-frames", type=click.IntRange(min=1), default=4, show_default=True, help="Frames per validation clip.")
+@click.option("--val-size", default="256x320", show_default=True, callback=_size, help="Validation size HxW.")
+@click.option("--val-presets", default="easy,hard", show_default=True, callback=_val_presets,
+              help="Generator presets of the held-out validation clips, or 'none' (no validation).")
+@quiet_option
+@click.pass_context
+@handle_errors
+def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None, quiet: bool, **options: Any) -> None:
+    """Train a TC-Stereo model on generated clips, sequence folders or TartanAir.
+
+    Writes OUT/checkpoints/last.pt (every --ckpt-every steps and on Ctrl-C), train.csv,
+    val.csv, log.jsonl, curves.png, and at the end model.pt and model_fp16.pt (the fp16
+    copy, with its preset, recipe, step count and sha256, is the one to ship).
+    """
+    from dataclasses import replace
+
+    from tcstereo_cli.train.loop import TrainConfig, load_run_config, train
+
+    values = {_FIELDS[k]: v for k, v in options.items()}
+    if values["init_weights"] is not None:
+        values["init_weights"] = str(Path(values["init_weights"]).resolve())
+    if resume:
+        given = {_FIELDS[k]: values[_FIELDS[k]] for k in options
+                 if ctx.get_parameter_source(k) == click.core.ParameterSource.COMMANDLINE}
+        config = replace(load_run_config(out_dir), **given)
+    else:
+        if values["steps"] is None:
+            raise click.UsageError("--steps is required for a new run")
+        try:
+            config = TrainConfig(**values)
+        except ValueError as err:
+            raise click.UsageError(str(err)) from None
+    command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line)
+    speed = result.steps_per_s
+    pace = f"{speed:.2f} steps/s" if speed >= 1 else f"{1 / speed:.1f} s/step" if speed > 0 else "-"
+    click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {result.last_train.get('loss', float('nan')):.4f}")
+    if result.last_val:
+        click.echo("validation: " + "  ".join(f"{k} {v:.3f}" for k, v in result.last_val.items()))
+    if result.interrupted:
+        click.echo(f"stopped; checkpoint {out_dir / 'checkpoints' / 'last.pt'}; continue with --resume", err=True)
+        raise click.exceptions.Exit(EXIT_INTERRUPTED)
+    for name, path in result.weights.items():
+        click.echo(f"{name}: {path}")

@@ -1,0 +1,87 @@
+"""Multi-process training with ``torch.distributed`` (DistributedDataParallel).
+
+Launch with torchrun, one process per GPU (or several CPU processes with gloo)::
+
+    torchrun --nproc_per_node 2 -m tcstereo_cli train --preset fast --data synth --steps 1000 --out runs/a
+
+torchrun sets ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``, ``MASTER_ADDR`` and
+``MASTER_PORT``; without them training runs as a single process. The backend is NCCL
+when the process owns a CUDA device, gloo otherwise. ``--batch`` is per process, so
+the effective batch is ``batch x world_size``; DDP averages the gradients.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+__all__ = ["DistInfo", "any_true", "barrier", "init_distributed", "process_device", "shutdown_distributed"]
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    """Where this process stands: ``rank`` of ``world_size``, ``local_rank`` on its node."""
+
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        """True when more than one process trains together."""
+        return self.world_size > 1
+
+    @property
+    def is_main(self) -> bool:
+        """Rank 0 writes logs, checkpoints and plots and runs validation."""
+        return self.rank == 0
+
+
+def init_distributed(device: torch.device) -> DistInfo:
+    """Join the process group described by torchrun's environment variables.
+
+    Args:
+        device: the device this process trains on (selects NCCL for CUDA, gloo otherwise).
+    Returns:
+        :class:`DistInfo`; ``DistInfo()`` (single process) when ``WORLD_SIZE`` is unset or 1.
+    """
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo()
+    rank = int(os.environ["RANK"])
+    local = int(os.environ.get("LOCAL_RANK", rank))
+    if not dist.is_initialized():
+        backend = "nccl" if device.type == "cuda" else "gloo"
+        dist.init_process_group(backend=backend, rank=rank, world_size=world)
+    return DistInfo(rank=rank, world_size=world, local_rank=local)
+
+
+def process_device(device: torch.device, info: DistInfo) -> torch.device:
+    """The device of this rank: ``cuda:local_rank`` for CUDA runs, ``device`` otherwise."""
+    if device.type == "cuda" and info.enabled:
+        return torch.device("cuda", info.local_rank)
+    return device
+
+
+def any_true(flag: bool, info: DistInfo, device: torch.device) -> bool:
+    """``flag`` OR-ed over all ranks (every rank gets the same answer)."""
+    if not info.enabled:
+        return flag
+    t = torch.tensor([1.0 if flag else 0.0], device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return bool(t.item() > 0)
+
+
+def barrier(info: DistInfo) -> None:
+    """Wait for every rank (no-op for one process)."""
+    if info.enabled:
+        dist.barrier()
+
+
+def shutdown_distributed(info: DistInfo) -> None:
+    """Leave the process group (no-op for one process)."""
+    if info.enabled and dist.is_initialized():
+        dist.destroy_process_group()

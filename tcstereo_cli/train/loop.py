@@ -1,0 +1,749 @@
+"""The training loop: clips through the inference ``Predictor.step``, AdamW + one-cycle,
+mixed precision, gradient clipping, checkpoints, exact resume, logs, validation, plots.
+
+One optimiser step per batch of clips (SPEC section 5): frame 0 of every clip starts
+from an empty stream (WTA initialisation), later frames use the state the predictor
+returns (detached, so no back-propagation through time). Each frame's loss
+(:func:`~tcstereo_cli.train.losses.frame_loss`) divided by ``T`` is back-propagated at
+once, so only one frame's graph is alive at a time; under DDP the gradients are
+averaged across ranks on the last frame only. Gradient-norm clipping (1.0), then
+AdamW (eps 1e-8, weight decay 1e-5) and the one-cycle learning rate
+(:func:`one_cycle_factor`).
+
+Precision: ``auto`` is bf16 autocast on a CPU with fast bf16 units, bf16 on CUDA where
+supported, else fp16 with a ``GradScaler``; ``fp32`` turns autocast off.
+
+Output folder ``OUT``:
+
+* ``checkpoints/last.pt`` -- the training state (model, optimiser, scheduler, scaler,
+  RNG states, step, config), written atomically every ``ckpt_every`` steps, on Ctrl-C /
+  SIGTERM and at the end; ``--resume`` continues from it exactly (the data stream is a
+  pure function of the step, see :class:`~tcstereo_cli.train.data.ClipStream`);
+* ``train.csv``, ``val.csv`` and ``log.jsonl`` -- one record per step / validation,
+  appended as training goes (on resume, records past the checkpoint are dropped);
+* ``curves.png`` -- training loss and validation EPE / ``|Δd|`` against the step;
+* ``config.json`` -- the configuration and the command (the recipe);
+* ``model.pt`` and ``model_fp16.pt`` (+ ``model_fp16.json``) -- final weights in our
+  checkpoint format (:func:`tcstereo_cli.model.weights.save_checkpoint`) with preset,
+  recipe, step count and sha256; the fp16 copy is the one to ship.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import random
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.train.data import Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec
+from tcstereo_cli.train.distributed import DistInfo, any_true, barrier, init_distributed, process_device
+from tcstereo_cli.train.losses import LossConfig, frame_loss
+
+__all__ = [
+    "StopFlag",
+    "TrainConfig",
+    "TrainResult",
+    "load_run_config",
+    "one_cycle_factor",
+    "plot_curves",
+    "train",
+    "train_step",
+    "validate",
+]
+
+STATE_FORMAT = "tcstereo-train-state"
+STATE_VERSION = 1
+#: options that may change when a run is resumed; all others must match the saved run
+RESUMABLE_OVERRIDES = ("steps", "val_every", "ckpt_every")
+
+_TRAIN_FIELDS = ("step", "time_s", "lr", "loss", "cv", "dc", "dsr", "gdp", "gsr", "gdp_grad", "epe",
+                 "grad_norm", "skipped", "steps_per_s")
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that determines a training run (saved with it; the recipe).
+
+    Attributes:
+        preset: model preset (:func:`tcstereo_cli.model.registry.get_config`).
+        data: ``--data`` spec (:func:`~tcstereo_cli.train.data.parse_data_spec`).
+        steps: optimiser steps in total.
+        batch: clips per step and process. frames: ``T``, frames per clip.
+        crop: ``(H, W)`` training size, multiples of 32.
+        lr: peak learning rate. weight_decay: AdamW decay. pct_start: warm-up fraction.
+        iters: refinement iterations (None: the preset's).
+        grad_clip: gradient-norm clip.
+        seed: seed of the model initialisation and of the data stream.
+        synth_preset: ``easy``, ``hard`` or ``mix`` for generated clips.
+        precision: ``auto``, ``fp32``, ``bf16`` or ``fp16``.
+        val_every, ckpt_every: periods in steps (0: only at the end).
+        val_clips, val_frames, val_size, val_presets: the held-out validation clips
+            (no preset: no validation at all).
+        init_weights: checkpoint to start from (fine-tuning), or None.
+        model_config: overrides of the preset's ``ModelConfig`` fields (e.g. for tiny tests).
+        loss: overrides of :class:`LossConfig` fields.
+    """
+
+    preset: str = "fast"
+    data: str = "synth"
+    steps: int = 1000
+    batch: int = 4
+    frames: int = 2
+    crop: tuple[int, int] = (256, 320)
+    lr: float = 2e-4
+    weight_decay: float = 1e-5
+    pct_start: float = 0.01
+    iters: int | None = None
+    grad_clip: float = 1.0
+    seed: int = 0
+    synth_preset: str = "mix"
+    precision: str = "auto"
+    val_every: int = 500
+    ckpt_every: int = 250
+    val_clips: int = 2
+    val_frames: int = 4
+    val_size: tuple[int, int] = (256, 320)
+    val_presets: tuple[str, ...] = ("easy", "hard")
+    init_weights: str | None = None
+    model_config: dict[str, Any] = field(default_factory=dict)
+    loss: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("crop", "val_size", "val_presets"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        for name, lo in (("steps", 1), ("batch", 1), ("frames", 1), ("val_every", 0), ("ckpt_every", 0),
+                         ("val_clips", 1), ("val_frames", 1)):
+            if int(getattr(self, name)) < lo:
+                raise ValueError(f"TrainConfig: {name} must be >= {lo}, got {getattr(self, name)}")
+        for name in ("crop", "val_size"):
+            h, w = getattr(self, name)
+            if h <= 0 or w <= 0 or h % 32 or w % 32:
+                raise ValueError(f"TrainConfig: {name} must be positive multiples of 32, got {h}x{w}")
+        if not (self.lr > 0 and self.grad_clip > 0 and 0 < self.pct_start < 1):
+            raise ValueError(f"TrainConfig: need lr > 0, grad_clip > 0, 0 < pct_start < 1 (got {self.lr}, "
+                             f"{self.grad_clip}, {self.pct_start})")
+        if self.synth_preset not in ("easy", "hard", "mix"):
+            raise ValueError(f"TrainConfig: synth_preset must be easy, hard or mix, got {self.synth_preset!r}")
+        LossConfig(**self.loss)  # unknown loss fields fail here
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict (tuples become lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields: {unknown}")
+        return cls(**data)
+
+    def model_config_object(self) -> Any:
+        """The ``ModelConfig`` of the preset with :attr:`model_config` applied."""
+        from tcstereo_cli.model.config import ModelConfig
+        from tcstereo_cli.model.registry import get_config
+
+        base = get_config(self.preset).to_dict()
+        unknown = sorted(set(self.model_config) - set(base))
+        if unknown:
+            raise ValueError(f"TrainConfig.model_config: unknown ModelConfig fields {unknown}")
+        return ModelConfig.from_dict({**base, **self.model_config})
+
+
+def one_cycle_factor(step: int, total: int, pct_start: float = 0.01, div: float = 25.0,
+                     final_div: float = 1e4) -> float:
+    """Learning-rate multiplier of the linear one-cycle schedule at ``step`` (0-based).
+
+    Rises linearly from ``1/div`` to 1 over the first ``pct_start·(total-1)`` steps, then
+    falls linearly to ``1/(div·final_div)`` at ``total - 1`` -- torch's ``OneCycleLR`` with
+    ``anneal_strategy='linear'``, written as a pure function of the step so the schedule
+    can be recomputed for a longer run on resume. The reference uses ``total = steps + 100``.
+    """
+    up_end = float(pct_start * total) - 1.0
+    down_end = float(total) - 1.0
+    lo, hi, end = 1.0 / div, 1.0, 1.0 / (div * final_div)
+    if step <= up_end:
+        return lo + (hi - lo) * (step / up_end if up_end > 0 else 1.0)
+    frac = min((step - up_end) / max(down_end - up_end, 1e-12), 1.0)
+    return hi + (end - hi) * frac
+
+
+# ----------------------------------------------------------------------------- stop requests
+
+
+class StopFlag:
+    """Set by Ctrl-C / SIGTERM (or a caller) to stop after the current step, with a checkpoint."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def request(self) -> None:
+        """Ask the loop to save and stop after the step in progress."""
+        self.requested = True
+
+
+@contextlib.contextmanager
+def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
+    """First SIGINT / SIGTERM sets ``flag``; a second SIGINT raises ``KeyboardInterrupt``."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        flag.request()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+# ----------------------------------------------------------------------------- state files
+
+
+def _rng_state() -> dict[str, Any]:
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    py = random.getstate()
+    out: dict[str, Any] = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached": float(cached)},
+        "python": [py[0], list(py[1]), py[2]],
+    }
+    if torch.cuda.is_available():
+        out["cuda"] = torch.cuda.get_rng_state_all()
+    return out
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    n = state["numpy"]
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+    py = state["python"]
+    random.setstate((py[0], tuple(py[1]), py[2]))
+    if "cuda" in state and torch.cuda.is_available() and len(state["cuda"]) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _state_path(out_dir: Path) -> Path:
+    return out_dir / "checkpoints" / "last.pt"
+
+
+def _read_state(out_dir: Path) -> dict[str, Any]:
+    path = _state_path(out_dir)
+    if not path.is_file():
+        raise InputError(f"{path}: no training state to resume (run without --resume first)")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unpickling fault means a bad file
+        raise InputError(f"{path}: cannot read the training state ({type(err).__name__}: {err})") from None
+    if not isinstance(obj, dict) or obj.get("format") != STATE_FORMAT or obj.get("version") != STATE_VERSION:
+        raise InputError(f"{path}: not a tcstereo training state (format {STATE_FORMAT} v{STATE_VERSION})")
+    return obj
+
+
+def load_run_config(out_dir: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` saved in a run folder's training state (for ``--resume``)."""
+    obj = _read_state(Path(out_dir))
+    try:
+        return TrainConfig.from_dict(obj["config"])
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{_state_path(Path(out_dir))}: bad saved config ({err})") from None
+
+
+# ----------------------------------------------------------------------------- logs
+
+
+class _Logs:
+    """Append-only CSV and JSON-lines logs (rank 0); truncated to the resumed step."""
+
+    def __init__(self, out_dir: Path, start_step: int) -> None:
+        self.train_csv = out_dir / "train.csv"
+        self.val_csv = out_dir / "val.csv"
+        self.jsonl = out_dir / "log.jsonl"
+        self.train_rows: list[dict[str, Any]] = []
+        self.val_rows: list[dict[str, Any]] = []
+        self._val_fields: list[str] | None = None
+        if start_step == 0:
+            self.val_csv.unlink(missing_ok=True)
+            self._rewrite(self.jsonl, "")
+        if start_step > 0:
+            self.train_rows = [r for r in self._read_csv(self.train_csv) if int(float(r["step"])) <= start_step]
+            self.val_rows = [r for r in self._read_csv(self.val_csv) if int(float(r["step"])) <= start_step]
+            records = []
+            if self.jsonl.is_file():
+                for line in self.jsonl.read_text().splitlines():
+                    with contextlib.suppress(ValueError):
+                        rec = json.loads(line)
+                        if int(rec.get("step", 0)) <= start_step:
+                            records.append(line)
+            self._rewrite(self.jsonl, "\n".join(records) + ("\n" if records else ""))
+        self._rewrite_csv(self.train_csv, list(_TRAIN_FIELDS), self.train_rows)
+        if self.val_rows:
+            self._val_fields = list(self.val_rows[0].keys())
+            self._rewrite_csv(self.val_csv, self._val_fields, self.val_rows)
+
+    @staticmethod
+    def _read_csv(path: Path) -> list[dict[str, Any]]:
+        if not path.is_file():
+            return []
+        with path.open(newline="") as f:
+            return [dict(r) for r in csv.DictReader(f)]
+
+    @staticmethod
+    def _rewrite(path: Path, text: str) -> None:
+        with atomic_write(path, "w") as f:
+            f.write(text)
+
+    def _rewrite_csv(self, path: Path, names: list[str], rows: list[dict[str, Any]]) -> None:
+        with atomic_write(path, "w") as f:
+            w = csv.DictWriter(f, fieldnames=names, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+
+    def _append(self, path: Path, names: list[str], row: dict[str, Any]) -> None:
+        try:
+            with path.open("a", newline="") as f:
+                csv.DictWriter(f, fieldnames=names, extrasaction="ignore").writerow(row)
+            with self.jsonl.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+        except OSError as err:
+            raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
+
+    def train(self, row: dict[str, Any]) -> None:
+        self.train_rows.append(row)
+        self._append(self.train_csv, list(_TRAIN_FIELDS), {"kind": "train", **row})
+
+    def val(self, row: dict[str, Any]) -> None:
+        self.val_rows.append(row)
+        if self._val_fields is None:
+            self._val_fields = list(row.keys())
+            self._rewrite_csv(self.val_csv, self._val_fields, [])
+        self._append(self.val_csv, self._val_fields, {"kind": "val", **row})
+
+
+def plot_curves(train_rows: list[dict[str, Any]], val_rows: list[dict[str, Any]], path: Path) -> Path:
+    """Training loss (raw and smoothed) and validation EPE / ``|Δd|`` against the step, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    steps = np.array([float(r["step"]) for r in train_rows])
+    loss = np.array([float(r["loss"]) for r in train_rows])
+    if steps.size:
+        ax1.plot(steps, loss, color="0.75", lw=0.8, label="loss")
+        k = max(1, min(50, steps.size // 10))
+        if k > 1:
+            smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+            ax1.plot(steps[k - 1:], smooth, color="C0", lw=1.5, label=f"mean of {k}")
+        ax1.set_yscale("log")
+    ax1.set_xlabel("step")
+    ax1.set_title("training loss")
+    ax1.legend(loc="upper right")
+    if val_rows:
+        vsteps = [float(r["step"]) for r in val_rows]
+        keys = [k for k in val_rows[0] if k.endswith("/epe") or k.endswith("/abs_dd")]
+        for i, key in enumerate(keys):
+            ax2.plot(vsteps, [float(r[key]) for r in val_rows], marker="o", ms=3,
+                     ls="-" if key.endswith("/epe") else "--", color=f"C{i // 2}", label=key)
+        ax2.legend(loc="upper right")
+    ax2.set_xlabel("step")
+    ax2.set_ylabel("px")
+    ax2.set_title("validation (held-out generated clips)")
+    fig.tight_layout()
+    try:
+        atomic_save(path, lambda p: fig.savefig(p, dpi=110))
+    finally:
+        plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- steps
+
+
+def train_step(
+    model: nn.Module,
+    predictor: Any,
+    batch: Batch,
+    optimizer: torch.optim.Optimizer,
+    scaler: torch.amp.GradScaler,
+    loss_config: LossConfig,
+    grad_clip: float,
+    ddp: bool = False,
+) -> dict[str, float]:
+    """One optimiser step on a batch of clips (see the module docstring).
+
+    Args:
+        model: the network being trained (DDP-wrapped when ``ddp``), in train mode.
+        predictor: a :class:`~tcstereo_cli.model.predictor.Predictor` around ``model``.
+        batch: clips (:mod:`tcstereo_cli.train.data`), on the predictor's device.
+        optimizer, scaler: AdamW and the (possibly disabled) gradient scaler.
+        loss_config: loss weights. grad_clip: max gradient norm.
+        ddp: synchronise gradients on the last frame only.
+    Returns:
+        the loss parts averaged over the frames, plus ``grad_norm`` and ``skipped``
+        (1.0 when a non-finite gradient skipped the update).
+    """
+    T = batch["left"].shape[1]
+    optimizer.zero_grad(set_to_none=True)
+    state = predictor.init_state()
+    sums: dict[str, float] = {}
+    for t in range(T):
+        sync = contextlib.nullcontext() if (not ddp or t == T - 1) else model.no_sync()  # type: ignore[operator]
+        with sync:
+            pred, state = predictor.step(
+                batch["left"][:, t], batch["right"][:, t], state,
+                K=batch["K"], baseline=batch["baseline"], T_world_cam=batch["T_world_cam"][:, t], grad=True,
+            )
+            loss, parts = frame_loss(pred.aux, batch["disp"][:, t], batch["valid"][:, t], loss_config)
+            scaler.scale(loss / T).backward()
+        for k, v in parts.items():
+            sums[k] = sums.get(k, 0.0) + v / T
+    scaler.unscale_(optimizer)
+    params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+    norm = torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    finite = bool(torch.isfinite(norm))
+    if scaler.is_enabled():
+        scaler.step(optimizer)  # skips the update itself when gradients are not finite
+    elif finite:
+        optimizer.step()
+    scaler.update()
+    sums["grad_norm"] = float(norm)
+    sums["skipped"] = 0.0 if finite else 1.0
+    return sums
+
+
+def validate(
+    model: nn.Module,
+    clips: dict[str, Batch],
+    iters: int,
+    precision: str,
+    device: torch.device,
+) -> dict[str, float]:
+    """EPE, >3px and ``|Δd|`` of the temporal model (true poses) on held-out clips.
+
+    Each clip is streamed from its first frame as at inference; accuracy pools frames
+    and temporal consistency pools consecutive pairs with :func:`tcstereo_cli.metrics.aggregate`
+    (alignment by the ground-truth disparity and poses, i.e. static-scene projection).
+
+    Returns:
+        ``{"<preset>/epe", "<preset>/bad3", "<preset>/abs_dd"}`` for every preset in ``clips``.
+    """
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.metrics import aggregate, disparity_metrics, temporal_metrics
+    from tcstereo_cli.model.predictor import Predictor
+
+    was_training = model.training
+    model.eval()
+    predictor = Predictor(model, iters=iters, precision=precision, device=device)
+    out: dict[str, float] = {}
+    try:
+        for preset, b in clips.items():
+            B, T = b["left"].shape[:2]
+            state = predictor.init_state()
+            preds = []
+            for t in range(T):
+                p, state = predictor.step(b["left"][:, t].to(device), b["right"][:, t].to(device), state,
+                                          K=b["K"], baseline=b["baseline"], T_world_cam=b["T_world_cam"][:, t])
+                preds.append(p.disparity[:, 0].float().cpu().numpy())
+            gt = b["disp"][:, :, 0].cpu().numpy() * b["valid"][:, :, 0].cpu().numpy()
+            poses = b["T_world_cam"].cpu().numpy()
+            acc, tmp = [], []
+            for i in range(B):
+                K = b["K"][i].cpu().double().numpy()
+                calib = StereoCalibration(K[0, 0], K[1, 1], K[0, 2], K[1, 2], float(b["baseline"][i]))
+                for t in range(T):
+                    acc.append(disparity_metrics(preds[t][i], gt[i, t]))
+                    if t + 1 < T:
+                        tmp.append(temporal_metrics(preds[t][i], preds[t + 1][i], gt[i, t], poses[i, t],
+                                                    poses[i, t + 1], calib, gt_next=gt[i, t + 1])["all"])
+            a = aggregate(acc)
+            out[f"{preset}/epe"] = a["epe"]
+            out[f"{preset}/bad3"] = a["bad3"]
+            out[f"{preset}/abs_dd"] = aggregate(tmp, "temporal")["abs_dd"] if tmp else float("nan")
+    finally:
+        model.train(was_training)
+    return out
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did.
+
+    Attributes:
+        step: completed optimiser steps (in total, over all sessions).
+        interrupted: stopped early by a stop request (a checkpoint was written).
+        steps_per_s: training steps per second of this session (validation excluded).
+        last_train: the last training record. last_val: the last validation, or None.
+        weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``), empty
+            when interrupted or not rank 0.
+        model: the trained network (unwrapped).
+    """
+
+    step: int
+    interrupted: bool
+    steps_per_s: float
+    last_train: dict[str, float]
+    last_val: dict[str, float] | None
+    weights: dict[str, Path]
+    model: nn.Module
+
+
+def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
+    diff = [f.name for f in fields(TrainConfig)
+            if f.name not in RESUMABLE_OVERRIDES and getattr(saved, f.name) != getattr(given, f.name)]
+    if diff:
+        name = diff[0]
+        raise InputError(
+            f"--resume: {name} is {getattr(given, name)!r} but the saved run used {getattr(saved, name)!r} "
+            f"(only {', '.join(RESUMABLE_OVERRIDES)} may change)"
+        )
+    return replace(saved, **{k: getattr(given, k) for k in RESUMABLE_OVERRIDES})
+
+
+def _progress(enabled: bool, total: int, start: int) -> Any:
+    if not enabled:
+        return None
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn("train"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]}  epe {task.fields[epe]}  {task.fields[speed]}"),
+        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+        console=Console(stderr=True),
+    )
+    bar.add_task("train", total=total, completed=start, loss="-", epe="-", speed="")
+    return bar
+
+
+def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: int, command: str | None,
+                    last_val: dict[str, float] | None) -> dict[str, Path]:
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import save_checkpoint
+
+    # A fresh copy in the default memory format: channels_last 1x1 kernels have no unit stride.
+    export = TCStereo(model.config)
+    export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
+                            for k, v in model.state_dict().items()})
+    extra = {
+        "recipe": {"command": command, "config": config.to_dict()},
+        "steps": step,
+        "validation": last_val,
+        "trained_with": "tcstereo train",
+    }
+    full = out_dir / "model.pt"
+    half = out_dir / "model_fp16.pt"
+    save_checkpoint(full, export, config.preset, extra)
+    digest = save_checkpoint(half, export, config.preset, extra, half=True)
+    meta = {"file": half.name, "preset": config.preset, "steps": step, "sha256": digest,
+            "bytes": half.stat().st_size, **extra}
+    with atomic_write(out_dir / "model_fp16.json", "w") as f:
+        json.dump(meta, f, indent=2)
+        f.write("\n")
+    return {"model": full, "model_fp16": half}
+
+
+def train(
+    config: TrainConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    device: str | torch.device = "auto",
+    quiet: bool = False,
+    command: str | None = None,
+    stop: StopFlag | None = None,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train (or resume training) a TC-Stereo model; see the module docstring.
+
+    Args:
+        config: the run's settings. On resume they must equal the saved ones except
+            :data:`RESUMABLE_OVERRIDES`.
+        out_dir: run folder (created). A folder holding a run needs ``resume=True``.
+        resume: continue from ``OUT/checkpoints/last.pt``.
+        device: ``auto``, ``cpu``, ``cuda`` (DDP ranks use ``cuda:LOCAL_RANK``).
+        quiet: no progress bar.
+        command: the command line, stored as the recipe.
+        stop: a :class:`StopFlag` (Ctrl-C and SIGTERM also set it).
+        on_step: called after every step with ``(steps_done, record)``.
+    Returns:
+        :class:`TrainResult`.
+    Raises:
+        InputError: resume without a state, or with changed settings; bad data folders.
+        OutputError: an existing run without ``resume``; unwritable output.
+    """
+    from tcstereo_cli.model.predictor import Predictor, resolve_device, resolve_precision
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    out = Path(out_dir)
+    base_device = resolve_device(device)
+    dist = init_distributed(base_device)
+    dev = process_device(base_device, dist)
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+    saved = None
+    if resume:
+        saved = _read_state(out)
+        config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
+    elif _state_path(out).exists():
+        raise OutputError(f"{out}: already holds a training run; pass --resume to continue it or choose another --out")
+    loss_config = LossConfig(**config.loss)
+    precision = resolve_precision(config.precision, dev)
+
+    torch.manual_seed(config.seed)
+    model = TCStereo(config.model_config_object())
+    if config.init_weights and saved is None:
+        from tcstereo_cli.model.weights import load_weights
+
+        load_weights(model, config.init_weights)
+    iters = config.iters or model.config.iters
+    model.to(dev).to(memory_format=torch.channels_last)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, eps=1e-8)
+    total = config.steps + 100
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: one_cycle_factor(s, total, config.pct_start)
+    )
+    scaler = torch.amp.GradScaler(dev.type, enabled=precision == "fp16")
+    start = 0
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        scaler.load_state_dict(saved["scaler"])
+        _set_rng_state(saved["rng"])
+        start = int(saved["step"])
+    model.train()
+    net: nn.Module = model
+    if dist.enabled:
+        # Some modules serve only ablation settings (e.g. the plain mask head), hence unused parameters.
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[dev.index] if dev.type == "cuda" else None, find_unused_parameters=True
+        )
+    predictor = Predictor(net, iters=iters, precision=precision, device=dev)
+
+    specs = parse_data_spec(config.data)
+    sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
+    stream = ClipStream(sources, [s.weight for s in specs], config.batch, config.seed, dist.rank, dev)
+
+    logs = _Logs(out, start) if dist.is_main else None
+    if dist.is_main:
+        with atomic_write(out / "config.json", "w") as f:
+            json.dump({"command": command, "config": config.to_dict(), "world_size": dist.world_size,
+                       "device": str(dev), "precision": precision}, f, indent=2)
+            f.write("\n")
+    val_clips: dict[str, Batch] | None = None
+    last_val: dict[str, float] | None = None
+    if logs is not None and logs.val_rows:
+        last_val = {k: float(v) for k, v in logs.val_rows[-1].items() if k != "step"}
+    elapsed0 = float(saved.get("elapsed_s", 0.0)) if saved is not None else 0.0
+    t_session = time.perf_counter()
+    train_time = 0.0
+    steps_here = 0
+    speed_ema: float | None = None
+    record: dict[str, float] = {}
+    flag = stop or StopFlag()
+
+    def save_state(step: int) -> None:
+        if not dist.is_main:
+            return
+        obj = {
+            "format": STATE_FORMAT, "version": STATE_VERSION, "step": step, "config": config.to_dict(),
+            "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+            "scaler": scaler.state_dict(), "rng": _rng_state(),
+            "elapsed_s": elapsed0 + time.perf_counter() - t_session,
+        }
+        atomic_save(_state_path(out), lambda p: torch.save(obj, p))
+
+    def run_validation(step: int) -> None:
+        nonlocal val_clips, last_val
+        if not dist.is_main or logs is None:
+            return
+        if val_clips is None:
+            val_clips = make_validation_clips(config.val_presets, config.val_clips, config.val_frames,
+                                              config.val_size, dev)
+        last_val = validate(model, val_clips, iters, precision, dev)
+        logs.val({"step": step, **last_val})
+        plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
+
+    bar = _progress(dist.is_main and not quiet, config.steps, start)
+    interrupted = False
+    step = start
+    with _stop_on_signals(flag), (bar if bar is not None else contextlib.nullcontext()):
+        while step < config.steps:
+            t0 = time.perf_counter()
+            batch = stream.batch_at(step)
+            lr = optimizer.param_groups[0]["lr"]
+            parts = train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled)
+            scheduler.step()
+            step += 1
+            dt = time.perf_counter() - t0
+            train_time += dt
+            steps_here += 1
+            speed_ema = 1.0 / dt if speed_ema is None else 0.9 * speed_ema + 0.1 / dt
+            record = {"step": step, "time_s": round(elapsed0 + time.perf_counter() - t_session, 3), "lr": lr,
+                      "loss": parts["total"], **{k: parts[k] for k in _TRAIN_FIELDS if k in parts},
+                      "steps_per_s": speed_ema}
+            if logs is not None:
+                logs.train(record)
+            if bar is not None:
+                bar.update(bar.task_ids[0], completed=step, loss=f"{parts['total']:.3f}", epe=f"{parts['epe']:.2f}",
+                           speed=f"{speed_ema:.2f} steps/s" if speed_ema >= 1 else f"{1 / speed_ema:.1f} s/step")
+            if on_step is not None:
+                on_step(step, record)
+            stopping = any_true(flag.requested, dist, dev)
+            if config.ckpt_every and step % config.ckpt_every == 0 or stopping or step == config.steps:
+                save_state(step)
+            if config.val_presets and config.val_every and step % config.val_every == 0 and step < config.steps:
+                run_validation(step)
+            if stopping and step < config.steps:
+                interrupted = True
+                break
+    weights: dict[str, Path] = {}
+    if not interrupted:
+        if config.val_presets and (not logs or not logs.val_rows or int(float(logs.val_rows[-1]["step"])) != step):
+            run_validation(step)
+        if dist.is_main:
+            weights = _export_weights(model, config, out, step, command, last_val)
+            if logs is not None:
+                plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
+    elif dist.is_main and logs is not None:
+        plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
+    barrier(dist)
+    if dist.is_main:
+        summary = {"step": step, "interrupted": interrupted, "steps_per_s": steps_here / train_time if train_time else 0.0,
+                   "session_train_s": train_time, "last_train": record, "last_val": last_val,
+                   "weights": {k: str(v) for k, v in weights.items()}}
+        with atomic_write(out / "summary.json", "w") as f:
+            json.dump(summary, f, indent=2, default=float)
+            f.write("\n")
+    return TrainResult(
+        step=step, interrupted=interrupted,
+        steps_per_s=steps_here / train_time if train_time else 0.0,
+        last_train=record, last_val=last_val, weights=weights, model=model,
+    )

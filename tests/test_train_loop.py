@@ -1,0 +1,160 @@
+"""Training loop: schedule, exact resume after a stop, outputs, validation, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from test_train_data import _fake_sequence
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.train.loop import StopFlag, TrainConfig, one_cycle_factor, train, validate
+
+#: a network small enough to train a few steps in seconds
+TINY_MODEL = {
+    "hidden_dims": [16, 16], "n_gru_layers": 2, "n_downsample": 3, "encoder_dims": [16, 16, 24],
+    "feature_dim": 32, "motion_dim": 16, "grad_context_dim": 8, "completion_dim": 16,
+    "corr_levels": 2, "corr_radius": 2, "iters": 1,
+}
+
+
+def _config(data: Path, **kw) -> TrainConfig:
+    base = dict(preset="fast", data=str(data), steps=4, batch=1, frames=2, crop=(32, 64), iters=1,
+                precision="fp32", val_every=0, ckpt_every=0, val_presets=(), model_config=TINY_MODEL, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def seq_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("seqs") / "s0"
+    _fake_sequence(d, 4)
+    return d
+
+
+def test_one_cycle_factor_matches_torch_onecycle() -> None:
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.SGD([p], lr=1.0)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=1.0, total_steps=200, pct_start=0.05,
+                                                anneal_strategy="linear", cycle_momentum=False)
+    for step in range(199):
+        assert one_cycle_factor(step, 200, 0.05) == pytest.approx(opt.param_groups[0]["lr"], rel=1e-9, abs=1e-12)
+        opt.step()
+        sched.step()
+    assert one_cycle_factor(0, 200, 0.05) == pytest.approx(1 / 25)
+    assert one_cycle_factor(9, 200, 0.05) == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory: pytest.TempPathFactory, seq_dir: Path) -> tuple[Path, object]:
+    out = tmp_path_factory.mktemp("runs") / "a"
+    return out, train(_config(seq_dir), out, quiet=True, command="tcstereo train ...")
+
+
+def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: Path, straight_run) -> None:
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    cfg = _config(seq_dir)
+    out_a, straight = straight_run
+    assert straight.step == 4 and not straight.interrupted
+
+    flag = StopFlag()
+    first = train(cfg, tmp_path / "b", quiet=True, stop=flag,
+                  on_step=lambda step, rec: flag.request() if step == 2 else None)
+    assert first.interrupted and first.step == 2 and first.weights == {}
+    assert (tmp_path / "b" / "checkpoints" / "last.pt").is_file()
+    resumed = train(cfg, tmp_path / "b", resume=True, quiet=True)
+    assert resumed.step == 4 and not resumed.interrupted
+
+    a, b = straight.model.state_dict(), resumed.model.state_dict()
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    torch.manual_seed(cfg.seed)
+    init = TCStereo(cfg.model_config_object()).state_dict()
+    assert not all(torch.equal(a[k], init[k]) for k in a)  # training moved the weights
+
+    rows_a = (out_a / "train.csv").read_text().splitlines()
+    rows_b = (tmp_path / "b" / "train.csv").read_text().splitlines()
+    assert len(rows_a) == 5  # header + 4 steps
+    col = rows_a[0].split(",").index("loss")
+    assert [r.split(",")[col] for r in rows_a[1:]] == [r.split(",")[col] for r in rows_b[1:]]
+    assert len((tmp_path / "b" / "log.jsonl").read_text().splitlines()) == 4
+    assert (tmp_path / "b" / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq_dir: Path, straight_run) -> None:
+    from tcstereo_cli.model.weights import load_checkpoint
+
+    out, result = straight_run
+    meta = json.loads((out / "model_fp16.json").read_text())
+    model, ck = load_checkpoint(result.weights["model_fp16"])
+    assert ck["preset"] == "fast" and ck["sha256"] == meta["sha256"] and meta["steps"] == 4
+    assert ck["extra"]["steps"] == 4 and ck["extra"]["recipe"]["command"] == "tcstereo train ..."
+    assert ck["extra"]["recipe"]["config"]["crop"] == [32, 64]
+    stored = torch.load(result.weights["model_fp16"], weights_only=True)["state_dict"]
+    assert {v.dtype for v in stored.values() if v.is_floating_point()} == {torch.float16}
+    trained = result.model.state_dict()
+    for k, v in model.state_dict().items():  # fp16 copy = the trained weights rounded
+        assert torch.allclose(v.float(), trained[k].float(), rtol=1e-3, atol=1e-3)
+    with pytest.raises(OutputError, match="already holds a training run"):
+        train(_config(seq_dir), out, quiet=True)
+    with pytest.raises(InputError, match="batch is 2 but the saved run used 1"):
+        train(_config(seq_dir, batch=2), out, resume=True, quiet=True)
+    with pytest.raises(InputError, match="no training state"):
+        train(_config(seq_dir), tmp_path / "empty", resume=True, quiet=True)
+
+
+class _ConstantModel(torch.nn.Module):
+    """Predicts the same disparity everywhere (a stand-in for TCStereo with known outputs)."""
+
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = value
+        self.p = torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, left, right, temporal=None, iters=1, min_coverage=0.0):  # noqa: ANN001, ANN201
+        from tcstereo_cli.model.tcstereo import ModelOutput
+
+        b, _, H, W = left.shape
+        disp = torch.full((b, 1, H, W), self.value)
+        return ModelOutput(disp=disp, disp_q=disp[:, :, ::8, ::8] / 8, net_list=[], fmap1=torch.zeros(b, 1, H // 8, W // 8))
+
+
+def test_validate_hand_values_with_a_constant_prediction(seq_dir: Path) -> None:
+    from tcstereo_cli.train.augment import AugmentConfig
+    from tcstereo_cli.train.data import SequenceFolderSource
+
+    src = SequenceFolderSource(seq_dir, frames=2, augment=AugmentConfig(crop=(32, 64), rescale_prob=0.0,
+                                                                        eraser_prob=0.0))
+    clips = src.sample(1, np.random.default_rng(0))
+    g0, g1 = float(clips["disp"][0, 0, 0, 0, 0]), float(clips["disp"][0, 1, 0, 0, 0])  # constant GT per frame
+    out = validate(_ConstantModel(3.0), {"easy": clips}, iters=1, precision="fp32", device=torch.device("cpu"))
+    assert out["easy/epe"] == pytest.approx((abs(3 - g0) + abs(3 - g1)) / 2, rel=1e-5)
+    assert out["easy/bad3"] == pytest.approx(50.0 * ((abs(3 - g0) > 3) + (abs(3 - g1) > 3)))
+    # Camera t+1 is 0.1 m ahead of camera t: its constant 3 px (z = fx*B/3) seen from camera t
+    # lies at z + 0.1 m, i.e. fx*B / (z + 0.1) px; |Δd| = 3 - that.
+    fb = float(clips["K"][0, 0, 0] * clips["baseline"][0])
+    assert out["easy/abs_dd"] == pytest.approx(3.0 - fb / (fb / 3.0 + 0.1), rel=1e-4)
+
+
+def test_cli_trains_one_step_and_rejects_bad_options(tmp_path: Path, seq_dir: Path) -> None:
+    from tcstereo_cli.cli.main import cli
+
+    runner = CliRunner()
+    out = tmp_path / "cli"
+    res = runner.invoke(cli, ["train", "--data", str(seq_dir), "--steps", "1", "--out", str(out), "--batch", "1",
+                              "--frames", "1", "--crop", "32x64", "--iters", "1", "--val-presets", "none",
+                              "--precision", "fp32", "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert "step 1/1" in res.output and (out / "model_fp16.pt").is_file()
+    assert json.loads((out / "config.json").read_text())["command"].startswith("tcstereo ")
+    bad = runner.invoke(cli, ["train", "--steps", "1", "--out", str(tmp_path / "x"), "--crop", "30x64"])
+    assert bad.exit_code == 2 and "multiples of 32" in bad.output
+    missing = runner.invoke(cli, ["train", "--out", str(tmp_path / "y")])
+    assert missing.exit_code == 2 and "--steps is required" in missing.output
+    nothing = runner.invoke(cli, ["train", "--out", str(tmp_path / "z"), "--resume"])
+    assert nothing.exit_code == 1 and "no training state" in nothing.output
