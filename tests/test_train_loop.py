@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ from click.testing import CliRunner
 
 from test_train_data import _fake_sequence
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.train.loop import StopFlag, TrainConfig, one_cycle_factor, train, validate
+from tcstereo_cli.train.loop import TrainConfig, one_cycle_factor, train, validate
 
 #: a network small enough to train a few steps in seconds
 TINY_MODEL = {
@@ -62,9 +64,9 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: P
     out_a, straight = straight_run
     assert straight.step == 4 and not straight.interrupted
 
-    flag = StopFlag()
-    first = train(cfg, tmp_path / "b", quiet=True, stop=flag,
-                  on_step=lambda step, rec: flag.request() if step == 2 else None)
+    # Ctrl-C during step 2: the loop finishes that step, writes the checkpoint and stops.
+    first = train(cfg, tmp_path / "b", quiet=True,
+                  on_step=lambda step, rec: os.kill(os.getpid(), signal.SIGINT) if step == 2 else None)
     assert first.interrupted and first.step == 2 and first.weights == {}
     assert (tmp_path / "b" / "checkpoints" / "last.pt").is_file()
     resumed = train(cfg, tmp_path / "b", resume=True, quiet=True)
