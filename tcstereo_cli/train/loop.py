@@ -20,7 +20,8 @@ Output folder ``OUT``:
   SIGTERM and at the end; ``--resume`` continues from it exactly (the data stream is a
   pure function of the step, see :class:`~tcstereo_cli.train.data.ClipStream`);
 * ``train.csv``, ``val.csv`` and ``log.jsonl`` -- one record per step / validation,
-  appended as training goes (on resume, records past the checkpoint are dropped);
+  appended as training goes (on resume, records past the checkpoint are dropped); a
+  step record splits its time into ``data_s`` (making the batch) and ``compute_s``;
 * ``curves.png`` -- training loss and validation EPE / ``|Δd|`` against the step;
 * ``config.json`` -- the configuration and the command (the recipe);
 * ``model.pt`` and ``model_fp16.pt`` (+ ``model_fp16.json``) -- final weights in our
@@ -70,7 +71,7 @@ STATE_VERSION = 1
 RESUMABLE_OVERRIDES = ("steps", "val_every", "ckpt_every")
 
 _TRAIN_FIELDS = ("step", "time_s", "lr", "loss", "cv", "dc", "dsr", "gdp", "gsr", "gdp_grad", "epe",
-                 "grad_norm", "skipped", "steps_per_s")
+                 "grad_norm", "skipped", "data_s", "compute_s", "steps_per_s")
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -698,11 +699,13 @@ def train(
         while step < config.steps:
             t0 = time.perf_counter()
             batch = stream.batch_at(step)
+            t1 = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             parts = train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled)
             scheduler.step()
             step += 1
             dt = time.perf_counter() - t0
+            parts.update(data_s=t1 - t0, compute_s=dt - (t1 - t0))
             train_time += dt
             steps_here += 1
             speed_ema = 1.0 / dt if speed_ema is None else 0.9 * speed_ema + 0.1 / dt
