@@ -201,14 +201,19 @@ def test_cli_end_to_end_and_bad_options(tmp_path: Path, stereo_sequence) -> None
 
 def _model_available() -> bool:
     try:
-        from tcstereo_cli.model.registry import get_config  # noqa: F401
+        from tcstereo_cli.model.config import ModelConfig  # noqa: F401
         from tcstereo_cli.model.tcstereo import TCStereo  # noqa: F401
     except ImportError:
         return False
     return True
 
 
-@pytest.mark.skipif(not _model_available(), reason="model registry / network not in the tree yet")
+#: a narrow network so the test stays small (the official architecture: fewer channels, 1 GRU level, 1/8 resolution)
+TINY = {"hidden_dims": (16,), "n_gru_layers": 1, "encoder_dims": (8, 8, 16), "feature_dim": 16, "motion_dim": 16,
+        "grad_context_dim": 8, "completion_dim": 8, "n_downsample": 3, "corr_levels": 2}
+
+
+@pytest.mark.skipif(not _model_available(), reason="the network (model/tcstereo.py) is not in the tree yet")
 def test_network_flops_and_efficiency_are_consistent(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
     import torch
 
@@ -216,34 +221,39 @@ def test_network_flops_and_efficiency_are_consistent(tmp_path: Path, make_sequen
     from tcstereo_cli.io.frames import open_frames
     from tcstereo_cli.io.poses import read_poses
     from tcstereo_cli.methods.registry import create_method
-    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.config import ModelConfig
     from tcstereo_cli.model.tcstereo import TCStereo
     from tcstereo_cli.model.weights import save_checkpoint
     from tcstereo_cli.perf import count_flops
 
-    seq = make_sequence(tmp_path / "seq", n_frames=3, height=48, width=64)
+    seq = make_sequence(tmp_path / "seq", n_frames=2, height=48, width=64)
     torch.manual_seed(0)
-    ckpt = tmp_path / "fast.pt"
-    save_checkpoint(ckpt, TCStereo(get_config("fast")), "fast")
+    ckpt = tmp_path / "tiny.pt"
+    save_checkpoint(ckpt, TCStereo(ModelConfig(**TINY)), "tiny")
     config = BenchConfig(out_dir=tmp_path / "out", methods=("tcstereo",), synth=(), data=(seq.root,), weights=ckpt,
-                         frames=3, quick=True, device="cpu", precision="fp32")
+                         frames=2, quick=True, device="cpu", precision="fp32")
     result = run_bench(config)
     (row,) = result.rows
     assert row["status"] == "ok", row["reason"]
+    assert row["describe"]["precision"] == "fp32" and row["describe"]["single_frame"] is False
     comp = row["compute"]
-    assert comp["precision"] == "fp32" and comp["rate_dtype"] == "fp32"
+    assert comp["precision"] == "fp32" and comp["rate_dtype"] == "fp32" and comp["flop_frame"] == FLOP_FRAME
     assert comp["rate_flop_per_s"] == result.matmul["fp32"]["flop_per_s"]
+    assert set(result.matmul) == {"fp32", "bf16"}
     s = row["speed"]["ms_per_frame"] / 1000.0
+    assert row["speed"]["ms_per_frame"] == statistics.median(row["speed"]["ms_all"])  # 2 frames: no warm-up left out
     assert comp["achieved_flop_per_s"] == pytest.approx(comp["flop_per_frame"] / s)
     assert comp["efficiency"] == pytest.approx(comp["flop_per_frame"] / s / comp["rate_flop_per_s"])
+    assert sum(comp["by_operator"].values()) == comp["flop_per_frame"]
     # independent count: the same method stepped here, frame FLOP_FRAME counted
     method = create_method("tcstereo", weights=ckpt, device="cpu", precision="fp32")
     calib, traj = read_calibration(seq.calib), read_poses(seq.poses_tum)
     state = method.init_state()
-    frames = zip(open_frames(seq.left).iter_frames(0, FLOP_FRAME + 1), open_frames(seq.right).iter_frames(0, FLOP_FRAME + 1))
+    frames = zip(open_frames(seq.left).iter_frames(0, 2), open_frames(seq.right).iter_frames(0, 2))
     for (i, left), (_, right) in frames:
         if i < FLOP_FRAME:
             _, state = method.step(left, right, state, calib, traj[i])
         else:
             _, counted = count_flops(method.step, left, right, state, calib, traj[i])
     assert comp["flop_per_frame"] == counted.total > 0
+    assert row["accuracy"] is None and row["memory"]["peak_rss_bytes"] > 0
