@@ -161,7 +161,10 @@ class TrainConfig:
         from tcstereo_cli.model.config import ModelConfig
         from tcstereo_cli.model.registry import get_config
 
-        base = get_config(self.preset).to_dict()
+        try:
+            base = get_config(self.preset).to_dict()
+        except KeyError as err:
+            raise ValueError(str(err).strip("'\"")) from None
         unknown = sorted(set(self.model_config) - set(base))
         if unknown:
             raise ValueError(f"TrainConfig.model_config: unknown ModelConfig fields {unknown}")
