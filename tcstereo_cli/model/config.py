@@ -46,6 +46,7 @@ class ModelConfig:
             disparity channel).
         grad_context_dim: channels of the per-level context of the gradient predictor.
         completion_dim: channels of the completion encoder-decoder.
+        refine_dim: base width of the gradient encoder-decoder and the propagation net.
         iters: default number of refinement iterations.
         temporal, state_fusion, tdc, dual_space: method switches (see module docstring).
         wta_threshold: top-1 minus top-2 cosine margin of the frame-0 WTA (0.3).
@@ -61,6 +62,7 @@ class ModelConfig:
     motion_dim: int = 128
     grad_context_dim: int = 64
     completion_dim: int = 64
+    refine_dim: int = 64
     iters: int = 5
     temporal: bool = True
     state_fusion: bool = True

@@ -185,37 +185,39 @@ def _two_convs(in_dim: int, mid: int, out_dim: int, kernel: int, last_kernel: in
 class GradientRefiner(nn.Module):
     """Gradient-space encoder-decoder (reference ``DispGradPredictor``).
 
-    Inputs: ``5 g`` (forward-difference gradients of ``disp_q``) through a stem (2 -> 32),
-    the 16 plane-fit candidates (channels ``component * 16 + k``, unscaled) through a stem
-    (32 -> 64), and the three levels of gradient context. Encoder (conv3x3 + ReLU):
-    ``x4 = [grad ‖ cand ‖ gctx0] -> 64``; ``x8 = [s2(x4) ‖ gctx1] -> 96``;
-    ``x16 = [s2(x8) ‖ gctx2] -> 128``; decoder :class:`UpsampleBlock` (no second norm)
-    back to 1/1 of the feature grid; heads: ``residual`` (2 ch) and a context
-    (conv3x3 + ReLU, 64 ch).
+    Widths are multiples of ``dim`` = c (64 in the reference). Inputs: ``5 g``
+    (forward-difference gradients of ``disp_q``) through a stem (2 -> c/2), the 16
+    plane-fit candidates (channels ``component * 16 + k``, unscaled) through a stem
+    (32 -> c), and the three levels of gradient context. Encoder (conv3x3 + ReLU):
+    ``x4 = [grad ‖ cand ‖ gctx0] -> c``; ``x8 = [s2(x4) ‖ gctx1] -> 1.5c``;
+    ``x16 = [s2(x8) ‖ gctx2] -> 2c``; decoder :class:`UpsampleBlock` (no second norm)
+    back to the feature grid; heads: ``residual`` (2 ch) and a context (conv3x3 + ReLU,
+    c ch).
 
     Returns ``(g + residual / 5, context)``.
     """
 
-    def __init__(self, grad_context_dim: int = 64, context_out: int = 64) -> None:
+    def __init__(self, grad_context_dim: int = 64, dim: int = 64) -> None:
         super().__init__()
-        gc = grad_context_dim
-        self.conv_grad_stem = _two_convs(2, 32, 32, 3)
-        self.conv_grad_candidate_stem = _two_convs(32, 64, 64, 3)
-        self.conv_4_4 = _conv_relu(32 + 64 + gc, 64)
-        self.conv_4_8 = _conv_relu(64, 96, stride=2)
-        self.conv_8_8 = _conv_relu(96 + gc, 96)
-        self.conv_8_16 = _conv_relu(96, 128, stride=2)
-        self.conv_16_16 = _conv_relu(128 + gc, 128)
-        self.conv_16_8 = UpsampleBlock(128, 96, second_norm=False)
-        self.conv_8_4 = UpsampleBlock(96, 64, second_norm=False)
-        self.residual_head = _two_convs(64, 128, 2, 3)
-        self.conv_out = _conv_relu(64, context_out)
+        gc, c = grad_context_dim, dim
+        c2, c3, c4 = c // 2, 3 * c // 2, 2 * c
+        self.conv_grad_stem = _two_convs(2, c2, c2, 3)
+        self.conv_grad_candidate_stem = _two_convs(32, c, c, 3)
+        self.conv_4_4 = _conv_relu(c2 + c + gc, c)
+        self.conv_4_8 = _conv_relu(c, c3, stride=2)
+        self.conv_8_8 = _conv_relu(c3 + gc, c3)
+        self.conv_8_16 = _conv_relu(c3, c4, stride=2)
+        self.conv_16_16 = _conv_relu(c4 + gc, c4)
+        self.conv_16_8 = UpsampleBlock(c4, c3, second_norm=False)
+        self.conv_8_4 = UpsampleBlock(c3, c, second_norm=False)
+        self.residual_head = _two_convs(c, c4, 2, 3)
+        self.conv_out = _conv_relu(c, c)
 
     def forward(self, disp: Tensor, grad_context: list[Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         """``disp [B, 1, h, w]`` positive px, ``grad_context`` 3 levels ``[B, gc, h/2**l, w/2**l]``.
 
         Returns:
-            ``(refined_grad [B, 2, h, w], context [B, 64, h, w], grad [B, 2, h, w])`` where
+            ``(refined_grad [B, 2, h, w], context [B, c, h, w], grad [B, 2, h, w])`` where
             ``grad`` is the unrefined forward difference (d/dx, d/dy) in px per px.
         """
         grad = forward_gradients(disp)
@@ -234,19 +236,21 @@ class GradientRefiner(nn.Module):
 class Propagation(nn.Module):
     """Gradient-guided propagation (reference ``DispRefine``) and the convex-upsampling mask.
 
-    ``ctx = compress([net0 ‖ grad_context])`` (3x3, 96 ch), ``feat = stem([cands ‖ |dg|])``
-    (1x1, 96 ch), ``fused = fuse([feat ‖ ctx])`` (3x3 + ReLU, 128 ch), weights
+    With c = ``dim`` (64 in the reference): ``ctx = compress([net0 ‖ grad_context])``
+    (3x3, 1.5c ch), ``feat = stem([cands ‖ |dg|])`` (1x1, 1.5c ch),
+    ``fused = fuse([feat ‖ ctx])`` (3x3 + ReLU, 2c ch), weights
     ``softmax(w_head(fused))`` over the 9 candidates, ``refined = sum(w * cands)``;
     mask ``0.25 * mask_head(fused)`` with ``9 * factor**2`` channels.
     """
 
-    def __init__(self, hidden_dim: int, context_dim: int = 64, factor: int = 4) -> None:
+    def __init__(self, hidden_dim: int, dim: int = 64, factor: int = 4) -> None:
         super().__init__()
-        self.context_compress = _two_convs(hidden_dim + context_dim, 96, 96, 3)
-        self.disp_f_stem = _two_convs(27, 96, 96, 1)
-        self.conv_fuse = _two_convs(192, 128, 128, 3, tail=True)
-        self.w_head = _two_convs(128, 128, 9, 3, last_kernel=1)
-        self.mask = _two_convs(128, 256, 9 * factor * factor, 3, last_kernel=1)
+        c3, c4 = 3 * dim // 2, 2 * dim
+        self.context_compress = _two_convs(hidden_dim + dim, c3, c3, 3)
+        self.disp_f_stem = _two_convs(27, c3, c3, 1)
+        self.conv_fuse = _two_convs(2 * c3, c4, c4, 3, tail=True)
+        self.w_head = _two_convs(c4, c4, 9, 3, last_kernel=1)
+        self.mask = _two_convs(c4, 2 * c4, 9 * factor * factor, 3, last_kernel=1)
 
     def forward(
         self, disp: Tensor, grad: Tensor, net0: Tensor, context: Tensor, with_mask: bool
@@ -257,7 +261,7 @@ class Propagation(nn.Module):
             disp: ``[B, 1, h, w]`` current disparity ``disp_q`` (positive px).
             grad: ``[B, 2, h, w]`` refined gradients.
             net0: ``[B, C, h, w]`` finest hidden state after the GRU.
-            context: ``[B, 64, h, w]`` gradient-predictor context.
+            context: ``[B, c, h, w]`` gradient-predictor context.
             with_mask: also compute the up-sampling mask.
         Returns:
             ``(refined [B, 1, h, w], mask [B, 9 f^2, h, w] | None, weights [B, 9, h, w])``.

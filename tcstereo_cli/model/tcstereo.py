@@ -150,8 +150,8 @@ class TCStereo(nn.Module):
             self.state_fusion = nn.ModuleList(StateFusion(hd[l]) for l in range(n))
         if cfg.dual_space:
             self.context_grad_convs = nn.ModuleList(nn.Conv2d(cd[l], cfg.grad_context_dim, 3, padding=1) for l in range(3))
-            self.gradient_refiner = GradientRefiner(cfg.grad_context_dim)
-            self.propagation = Propagation(hd[0], 64, cfg.factor)
+            self.gradient_refiner = GradientRefiner(cfg.grad_context_dim, cfg.refine_dim)
+            self.propagation = Propagation(hd[0], cfg.refine_dim, cfg.factor)
             self.state_updater = HiddenStateUpdater(hd[0])
         else:
             self.mask_head = MaskHead(hd[0], cfg.factor)
