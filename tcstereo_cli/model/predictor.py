@@ -13,7 +13,7 @@ what the reference's evaluation loop does around it:
   immutable :class:`StreamState` that :meth:`Predictor.step` returns (the predictor
   itself is never mutated, so several streams can share one predictor);
 * runs in ``torch.inference_mode`` (or with autograd when ``grad=True``, for training),
-  channels_last, under autocast for the chosen precision.
+  channels_last where it pays (autocast, CUDA), under autocast for the chosen precision.
 
 Modes per frame:
 
@@ -186,7 +186,7 @@ class Predictor:
     """Runs a TC-Stereo network frame by frame with explicit stream state.
 
     Args:
-        model: a ``TCStereo`` (moved to ``device`` and channels_last here; its
+        model: a ``TCStereo`` (moved to ``device`` and its memory format set here; its
             train/eval mode is left to the caller).
         iters: refinement iterations per frame.
         precision: ``"auto"``, ``"fp32"``, ``"bf16"`` or ``"fp16"`` (see the module).
@@ -195,7 +195,12 @@ class Predictor:
             covers less than this fraction of the feature-resolution frame.
         single_frame: never use the previous frame (every frame like frame 0).
         divis_by: padding multiple (32 as the reference).
-        channels_last: run convolutions in channels_last memory format.
+        channels_last: run convolutions in channels_last memory format; ``None`` (default)
+            means on for autocast (bf16 / fp16, where oneDNN / cuDNN are much faster with
+            it) and on CUDA, off for fp32 on CPU, whose contiguous kernels reproduce the
+            reference numbers (in the badly conditioned frame 2 of the compat vector
+            channels_last alone moves p99 from 0.023 to 0.061 px). The model's memory
+            format is set accordingly here.
     """
 
     def __init__(
@@ -207,7 +212,7 @@ class Predictor:
         min_coverage: float = 0.2,
         single_frame: bool = False,
         divis_by: int = 32,
-        channels_last: bool = True,
+        channels_last: bool | None = None,
     ) -> None:
         if iters < 1:
             raise ValueError(f"iters must be >= 1, got {iters}")
@@ -219,10 +224,11 @@ class Predictor:
         self.min_coverage = float(min_coverage)
         self.single_frame = bool(single_frame)
         self.divis_by = int(divis_by)
+        if channels_last is None:
+            channels_last = self.precision != "fp32" or self.device.type == "cuda"
         self.channels_last = bool(channels_last)
-        self.model = model.to(self.device)
-        if self.channels_last:
-            self.model = self.model.to(memory_format=torch.channels_last)
+        memory_format = torch.channels_last if self.channels_last else torch.contiguous_format
+        self.model = model.to(self.device).to(memory_format=memory_format)
 
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable settings."""
@@ -233,6 +239,7 @@ class Predictor:
             "min_coverage": self.min_coverage,
             "single_frame": self.single_frame,
             "divis_by": self.divis_by,
+            "channels_last": self.channels_last,
         }
 
     def init_state(self) -> StreamState:

@@ -1,0 +1,241 @@
+"""The full compat test vector through our predictor and through ``tcstereo run``.
+
+The official network (preset ``official``, weights by SPEC section 7's rule) runs the
+vector's three frames; outputs are compared with SPEC section 7's tolerances. The
+vector's poses are world->camera; our code takes camera->world, so they are inverted.
+The vector was made with 2 intra-op threads, so the comparisons run with 2 threads.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+VECTOR = Path(__file__).resolve().parents[2] / "shared" / "compat" / "tcstereo_vector.pt"
+
+
+@pytest.fixture(scope="module")
+def vector() -> dict:
+    if not VECTOR.exists():
+        pytest.skip(f"compat test vector not found at {VECTOR}")
+    return torch.load(VECTOR, weights_only=True)
+
+
+@pytest.fixture()
+def two_threads():
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def official_state(vector) -> dict:
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import official_init_state_dict
+
+    return official_init_state_dict(TCStereo(get_config("official")))
+
+
+def _poses_T_world_cam(vector) -> torch.Tensor:
+    """``[3, 1, 4, 4]`` float64 camera->world from the vector's world->camera poses."""
+    return torch.linalg.inv(vector["input/T_world_to_cam"].double())
+
+
+def _check_frame(k: int, disp: torch.Tensor, ref: torch.Tensor) -> None:
+    err = (disp - ref).abs()
+    if k < 2:
+        assert err.max().item() <= 1e-3, f"frame {k}: disp max |d| {err.max().item():.3g}"
+    else:
+        assert torch.quantile(err.flatten(), 0.99).item() <= 0.05, f"frame {k}: disp p99 too large"
+        assert (err / (1 + ref.abs())).max().item() <= 1e-2, f"frame {k}: relative error too large"
+
+
+def test_vector_through_predictor(vector, official_state, two_threads):
+    from tcstereo_cli.model.predictor import Predictor
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    model = TCStereo(get_config("official"))
+    model.load_state_dict(official_state)
+    model.eval()
+    predictor = Predictor(model, iters=5, precision="fp32", device="cpu")
+    poses = _poses_T_world_cam(vector)
+    state = predictor.init_state()
+    for k in range(vector["n_frames"]):
+        pred, state = predictor.step(
+            vector["input/left"][k], vector["input/right"][k], state,
+            vector["input/K"], vector["input/baseline"], poses[k],
+        )
+        ref = f"frame{k}/"
+        assert pred.disparity.shape == (1, 1, 96, 160)
+        assert pred.temporal == (k > 0) and not pred.fell_back
+        _check_frame(k, pred.disparity, vector[ref + "disp"])
+        if k < 2:
+            assert (pred.disp_q + vector[ref + "flow_q"]).abs().max().item() <= 5e-4
+            assert (state.fmap1 - vector[ref + "fmap1"]).abs().max().item() <= 1e-4
+            for level in range(3):
+                diff = (state.net_list[level] - vector[f"{ref}net_list/{level}"]).abs().max().item()
+                assert diff <= 2e-4, f"frame {k} hidden state {level}: {diff:.3g}"
+        if k > 0:
+            assert pred.coverage == pytest.approx(vector[ref + "warped_mask"].mean().item(), abs=1e-6)
+    assert state.frame_index == 3 and state.fallbacks == 0
+
+
+def test_vector_through_the_cli(vector, official_state, tmp_path, two_threads):
+    import imageio.v3 as iio
+    from click.testing import CliRunner
+
+    from tcstereo_cli.cli.main import cli
+    from tcstereo_cli.io.poses import Trajectory, write_kitti
+    from tcstereo_cli.model.weights import ours_to_official
+
+    n = vector["n_frames"]
+    for side in ("left", "right"):
+        folder = tmp_path / side
+        folder.mkdir()
+        for k in range(n):
+            img = vector[f"input/{side}"][k, 0].permute(1, 2, 0).numpy()
+            assert np.array_equal(img, np.round(img)) and img.min() >= 0 and img.max() <= 255
+            iio.imwrite(folder / f"{k:06d}.png", img.astype(np.uint8))
+    write_kitti(tmp_path / "poses.txt", Trajectory(_poses_T_world_cam(vector)[:, 0].numpy()))
+    K = vector["input/K"][0].double()
+    calib = {"fx": K[0, 0].item(), "fy": K[1, 1].item(), "cx": K[0, 2].item(), "cy": K[1, 2].item(),
+             "baseline": vector["input/baseline"][0].item()}
+    (tmp_path / "calib.json").write_text(json.dumps(calib))
+    weights = tmp_path / "tcstereo_official.pth"
+    torch.save({"model": {ours_to_official(k): v for k, v in official_state.items()}}, weights)
+
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, [
+        "run", str(tmp_path / "left"), str(tmp_path / "right"), "-o", str(out),
+        "--calib", str(tmp_path / "calib.json"), "--poses", str(tmp_path / "poses.txt"),
+        "--method", "tcstereo", "--weights", str(weights), "--preset", "official",
+        "--precision", "fp32", "--format", "npy", "--no-video", "--quiet",
+    ])
+    assert result.exit_code == 0, result.output
+    for k in range(n):
+        disp = torch.from_numpy(np.load(out / "disp" / f"{k:06d}.npy"))
+        assert disp.shape == (96, 160) and disp.dtype == torch.float32
+        _check_frame(k, disp, vector[f"frame{k}/disp"][0, 0])
+    run = json.loads((out / "run.json").read_text())
+    assert run["complete"] is True
+    assert [rec["info"]["temporal"] for rec in run["per_frame"]] == [False, True, True]
+
+
+def test_create_without_weights_says_what_to_do(monkeypatch, tmp_path):
+    from tcstereo_cli.errors import CheckpointError
+    from tcstereo_cli.methods import tcstereo
+
+    monkeypatch.setattr(tcstereo, "DEFAULT_WEIGHTS", tmp_path / "absent.pt")
+    assert tcstereo.has_default_weights() is False
+    assert tcstereo.describe_default_weights() is None
+    with pytest.raises(CheckpointError, match="--weights.*--method sgbm"):
+        tcstereo.create()
+    with pytest.raises(CheckpointError, match="not found"):
+        tcstereo.create(weights=tmp_path / "missing.pth")
+
+
+# ---------------------------------------------------------------- adapter on a tiny network
+
+TINY_CONFIG = dict(
+    hidden_dims=(16, 16, 16), encoder_dims=(16, 16, 16), feature_dim=32,
+    motion_dim=16, grad_context_dim=8, completion_dim=8,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory) -> tuple[Path, str]:
+    from tcstereo_cli.model.config import ModelConfig
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import save_checkpoint
+
+    torch.manual_seed(0)
+    model = TCStereo(ModelConfig(**TINY_CONFIG))
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    digest = save_checkpoint(path, model, preset="tiny-test")
+    return path, digest
+
+
+def _frames(n: int = 2) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 256, size=(32, 48 + 2 * n, 3), dtype=np.uint8)
+    out = []
+    for k in range(n):
+        left = np.ascontiguousarray(base[:, 2 * k : 2 * k + 48])
+        right = np.roll(left, -3, axis=1)
+        T = np.eye(4)
+        T[0, 3] = 0.01 * k
+        out.append((left, right, T))
+    return out
+
+
+def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.methods.registry import MethodOutput
+    from tcstereo_cli.methods.tcstereo import create
+
+    path, digest = tiny_checkpoint
+    method = create(weights=path, iters=1, precision="fp32", device="cpu")
+    desc = method.describe()
+    assert desc["name"] == "tcstereo" and desc["weights"]["sha256"] == digest
+    assert desc["weights"]["preset"] == "tiny-test" and desc["iters"] == 1 and desc["precision"] == "fp32"
+    assert method.temporal is True
+    calib = StereoCalibration(40.0, 40.0, 23.5, 15.5, 0.2)
+
+    state = method.init_state()
+    p_state = method.predictor.init_state()
+    for k, (left, right, T) in enumerate(_frames()):
+        out, state = method.step(left, right, state, calib, T)
+        assert isinstance(out, MethodOutput)
+        assert out.disparity.shape == (32, 48) and out.disparity.dtype == np.float32
+        assert out.info["temporal"] == (k > 0) and out.info["fallback"] is False
+        # Same numbers as the predictor driven with tensors directly.
+        to_t = lambda a: torch.from_numpy(a).permute(2, 0, 1)[None].float()  # noqa: E731
+        pred, p_state = method.predictor.step(
+            to_t(left), to_t(right), p_state, torch.from_numpy(calib.K).float()[None],
+            torch.tensor([0.2]), torch.from_numpy(T)[None],
+        )
+        assert np.array_equal(out.disparity, pred.disparity[0, 0].numpy())
+
+
+def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):
+    from tcstereo_cli.methods.tcstereo import create
+
+    method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", single_frame=False)
+    state = method.init_state()
+    for left, right, T in _frames():
+        out, state = method.step(left, right, state, None, T)
+        assert out.info == {"temporal": False, "fallback": False, "coverage": None}
+    single = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", single_frame=True)
+    assert single.temporal is False
+
+
+def test_default_weights_are_found_and_described(tiny_checkpoint, monkeypatch):
+    from tcstereo_cli.methods import tcstereo
+
+    path, digest = tiny_checkpoint
+    monkeypatch.setattr(tcstereo, "DEFAULT_WEIGHTS", path)
+    assert tcstereo.has_default_weights() is True
+    info = tcstereo.describe_default_weights()
+    assert info["preset"] == "tiny-test" and info["sha256"] == digest and info["size_bytes"] > 0
+    method = tcstereo.create(iters=1, precision="fp32", device="cpu")
+    assert method.describe()["weights"]["path"] == str(path)
+
+
+def test_bad_options_are_one_line_errors(tiny_checkpoint, tmp_path):
+    from tcstereo_cli.errors import CheckpointError, InputError
+    from tcstereo_cli.methods.tcstereo import create
+
+    with pytest.raises(InputError, match="precision"):
+        create(weights=tiny_checkpoint[0], precision="fp8")
+    garbage = tmp_path / "garbage.pth"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError) as err:
+        create(weights=garbage, preset="official")
+    assert "garbage.pth" in str(err.value) and "\n" not in str(err.value)
