@@ -147,20 +147,24 @@ def _read(path: str | Path) -> Any:
         raise CheckpointError(f"{p}: cannot read checkpoint ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
 
 
-def load_official_state_dict(model: torch.nn.Module, checkpoint: str | Path | dict[str, Any]) -> None:
+def load_official_state_dict(
+    model: torch.nn.Module, checkpoint: str | Path | dict[str, Any], source: str | None = None
+) -> None:
     """Load a reference checkpoint (path or already-loaded object) into ``model``, strictly.
 
     Accepts ``{'model': sd}`` / ``{'state_dict': sd}`` / ``sd``, with or without ``module.``.
+    ``source`` names the checkpoint in error messages (default: the path).
     Raises:
         CheckpointError: unreadable file, or missing / unexpected / mis-shaped keys.
     """
-    source = str(checkpoint) if isinstance(checkpoint, (str, Path)) else "checkpoint"
+    if source is None:
+        source = str(checkpoint) if isinstance(checkpoint, (str, Path)) else "checkpoint"
     obj = _read(checkpoint) if isinstance(checkpoint, (str, Path)) else checkpoint
     if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
         obj = obj["model"]
     elif isinstance(obj, dict) and isinstance(obj.get("state_dict"), dict):
         obj = obj["state_dict"]
-    if not isinstance(obj, dict) or not all(isinstance(v, Tensor) for v in obj.values()):
+    if not isinstance(obj, dict) or not obj or not all(isinstance(v, Tensor) for v in obj.values()):
         raise CheckpointError(f"{source}: not a state_dict (expected a dict of tensors)")
     state = {}
     for k, v in obj.items():
@@ -248,5 +252,5 @@ def load_weights(model: "TCStereo", path: str | Path) -> dict[str, Any]:
             raise CheckpointError(f"{path}: checkpoint preset {meta['preset']!r} has a different model config")
         model.load_state_dict(loaded.state_dict())
         return {"format": FORMAT_NAME, "preset": meta["preset"], "sha256": meta["sha256"]}
-    load_official_state_dict(model, obj if isinstance(obj, dict) else path)
+    load_official_state_dict(model, obj, source=str(path))
     return {"format": "official", "sha256": state_dict_sha256(model.state_dict())}
