@@ -234,6 +234,14 @@ def test_bad_options_are_one_line_errors(tiny_checkpoint, tmp_path):
 
     with pytest.raises(InputError, match="precision"):
         create(weights=tiny_checkpoint[0], precision="fp8")
+    with pytest.raises(InputError, match="unknown preset 'nope'"):
+        create(weights=tiny_checkpoint[0], preset="nope")
+    with pytest.raises(CheckpointError, match="differs from --preset 'official'"):
+        create(weights=tiny_checkpoint[0], preset="official")
+    partial = tmp_path / "partial.pth"
+    torch.save({"model": {"cnet.conv1.weight": torch.zeros(64, 3, 7, 7)}}, partial)
+    with pytest.raises(CheckpointError, match="missing"):
+        create(weights=partial, preset="official")
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError) as err:

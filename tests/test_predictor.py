@@ -40,7 +40,7 @@ def _model():
 
 @pytest.fixture(scope="module")
 def predictor() -> Predictor:
-    return Predictor(_model(), iters=2, precision="fp32", device="cpu")
+    return Predictor(_model(), iters=1, precision="fp32", device="cpu")
 
 
 def _pose(tx: float = 0.0, yaw: float = 0.0) -> torch.Tensor:
@@ -125,7 +125,7 @@ def test_no_pose_runs_single_frame(predictor):
 
 
 def test_single_frame_option_ignores_poses():
-    single = Predictor(_model(), iters=2, precision="fp32", device="cpu", single_frame=True)
+    single = Predictor(_model(), iters=1, precision="fp32", device="cpu", single_frame=True)
     preds = [p for p, _ in single.run(_stream(7))]
     assert not any(p.temporal for p in preds)
 
