@@ -245,8 +245,8 @@ def cost_volume_loss(
     for name, t in (("disp_gt", disp_gt), ("valid", valid)):
         if tuple(t.shape) != (B, 1, h, w):
             raise ValueError(f"cost_volume_loss: {name} must be [{B}, 1, {h}, {w}], got {list(t.shape)}")
-    if W2 < 2 * window + top_k + 1:
-        raise ValueError(f"cost_volume_loss: {W2} candidates are too few for top_k={top_k}, window={window}")
+    if W2 < top_k:
+        raise ValueError(f"cost_volume_loss: {W2} candidates are fewer than top_k={top_k}")
     cv = cost_volume.float()
     x1 = torch.arange(w, device=cv.device, dtype=torch.float32).view(1, 1, 1, w)
     pos = x1 - disp_gt.float()
