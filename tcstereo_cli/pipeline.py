@@ -27,6 +27,23 @@ step per finished frame. Storing the state instead would need every method to
 serialise its (possibly GPU) state exactly; the replay needs nothing. A
 per-frame method (``temporal = False``, e.g. SGBM) skips the finished frames.
 
+Poses estimated online (``auto_poses=True``, ``--poses auto``): for every
+frame after the first, :class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`
+estimates ``T_cur_prev`` from the previous processed left image, the method's
+own disparity for it and the current left image (all at the processed size,
+with the rescaled calibration); :class:`~tcstereo_cli.geometry.visual_odometry.OnlineTrajectory`
+chains it into ``T_world_cam``, which the method gets exactly like a pose read
+from a file. A failed estimate gives ``T_world_cam=None`` for that frame
+(single-frame mode; the next frame is estimated against this one). Each
+fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
+"fallbacks": [...]}``), the time of each estimate as the per-frame
+``"pose_ms"``, and the trajectory (one pose per processed frame, fallback
+frames holding the last pose) is written at the end to ``poses_tum.txt`` and
+``poses_kitti.txt`` (atomically; TUM timestamps are input frame index / input
+frame rate). The estimate needs every earlier disparity, so with auto poses
+*every* method, temporal or not, is replayed from the first frame on resume;
+the resumed trajectory and outputs are those of an uninterrupted run.
+
 Without ``resume`` the run starts afresh in ``out_dir``: files of the same
 names are replaced, other files are left alone.
 
@@ -45,7 +62,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -57,6 +74,7 @@ import numpy as np
 from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
 from tcstereo_cli.io.frames import FrameSource, check_stereo_pair, open_frames
@@ -95,6 +113,8 @@ class RunConfig:
         calib_source: where ``calib`` came from (file path or ``"flags"``), for run.json.
         trajectory: poses (``T_world_cam``) read from ``poses_path``, or ``None``.
         poses_path, pose_format: the pose file and its format, for run.json.
+        auto_poses: estimate the poses online from the stream (``--poses auto``);
+            needs ``calib``, excludes ``trajectory``.
         method: registry name; method_options: its keyword options.
         start, end, stride: frames ``range(start, end, stride)`` of the input
             (``end`` exclusive, ``None`` = all).
@@ -115,6 +135,7 @@ class RunConfig:
     trajectory: Trajectory | None = None
     poses_path: Path | None = None
     pose_format: str | None = None
+    auto_poses: bool = False
     method: str = "sgbm"
     method_options: dict[str, Any] = field(default_factory=dict)
     start: int = 0
@@ -150,6 +171,12 @@ class RunResult:
         written: indices whose outputs this call wrote (fewer on resume).
         ms_per_frame: method time per frame of the run, milliseconds, index order.
         video: the preview, or ``None``.
+        pose_ms_per_frame: with auto poses, the pose-estimation time per frame,
+            milliseconds, index order (the first frame's is ~0: nothing to estimate);
+            empty otherwise.
+        pose_fallbacks: with auto poses, the frames run without a pose
+            (``{"frame", "reason", "n_matches", "n_lifted", "n_inliers", "reprojection_rmse_px"}``).
+        pose_files: with auto poses, the written ``poses_tum.txt`` and ``poses_kitti.txt``.
     """
 
     out_dir: Path
@@ -158,6 +185,9 @@ class RunResult:
     written: list[int]
     ms_per_frame: list[float]
     video: VideoResult | None
+    pose_ms_per_frame: list[float] = field(default_factory=list)
+    pose_fallbacks: list[dict[str, Any]] = field(default_factory=list)
+    pose_files: tuple[Path, Path] | None = None
 
     @property
     def median_ms(self) -> float:
@@ -263,9 +293,62 @@ def _check_config(config: RunConfig) -> None:
     unknown = [f for f in config.formats if f not in DISPARITY_FORMATS]
     if unknown or not config.formats:
         raise InputError(f"--format: expected some of {','.join(DISPARITY_FORMATS)}, got {','.join(config.formats) or 'nothing'}")
+    if config.auto_poses and config.trajectory is not None:
+        raise InputError("--poses auto estimates the poses; it cannot be combined with a pose file")
+    if config.auto_poses and config.calib is None:
+        raise InputError("--poses auto needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
     if (config.depth or config.ply) and config.calib is None:
         flag = "--depth" if config.depth else "--ply"
         raise InputError(f"{flag} needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
+
+
+class _OnlinePoses:
+    """``--poses auto`` inside the frame loop: one visual-odometry estimate per frame, chained.
+
+    Call :meth:`pose` before the method's step of a frame and :meth:`observe`
+    with the method's disparity after it; the next :meth:`pose` measures the
+    motion from that frame.
+    """
+
+    def __init__(self, calib: StereoCalibration) -> None:
+        self.calib = calib
+        self.vo = VisualOdometry()
+        self.trajectory = OnlineTrajectory()
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+
+    def pose(self, index: int, left: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """``(T_world_cam [4, 4] float64 or None on a fallback, milliseconds spent)`` of frame ``index``.
+
+        ``left`` is the ``[H, W, 3]`` uint8 processed left image.
+        """
+        t0 = time.perf_counter()
+        if self._prev is None:
+            pose = self.trajectory.update(None, index)
+        else:
+            prev_left, prev_disp = self._prev
+            pose = self.trajectory.update(self.vo.estimate(prev_left, prev_disp, left, self.calib), index)
+        return pose, (time.perf_counter() - t0) * 1000.0
+
+    def observe(self, left: np.ndarray, disparity: np.ndarray) -> None:
+        """The processed ``[H, W, 3]`` left image and ``[H, W]`` float32 disparity of the frame just run."""
+        self._prev = (left, disparity)
+
+    def fallbacks(self) -> list[dict[str, Any]]:
+        """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""
+        return [_jsonable({k: v for k, v in f.items() if k != "ok"}) for f in self.trajectory.failures]
+
+
+def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
+    """The ``settings.poses`` entry of run.json: the pose file, or the online estimator's options."""
+    if config.auto_poses:
+        return {"source": "auto", "estimator": asdict(VisualOdometry().config)}
+    if not from_file:
+        return None
+    return {
+        "path": None if config.poses_path is None else str(Path(config.poses_path).resolve()),
+        "format": config.pose_format,
+        "count": len(config.trajectory) if config.trajectory is not None else None,
+    }
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
@@ -492,13 +575,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "calibration": None if calib is None else calib.to_dict(),
         "calibration_input": None if config.calib is None else config.calib.to_dict(),
         "calibration_source": _jsonable(config.calib_source),
-        "poses": None
-        if poses is None
-        else {
-            "path": None if config.poses_path is None else str(Path(config.poses_path).resolve()),
-            "format": config.pose_format,
-            "count": len(config.trajectory) if config.trajectory is not None else None,
-        },
+        "poses": _pose_settings(config, poses is not None),
         "max_disp": config.max_disp,
         "method": {"name": config.method, "options": _jsonable(options)},
         "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply},
@@ -532,40 +609,65 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "video": None,
         "error": None,
     }
+    online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
+    if online is not None:
+        before = (previous or {}).get("poses") or {}
+        doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", [])}
     _write_run_json(run_json, doc)
 
     temporal = bool(getattr(method, "temporal", True))
+    # auto poses need every earlier disparity, so every method then replays from the first frame
+    replay_all = temporal or online is not None
     todo = [i for i in indices if i not in per_frame]
+    need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
     written: list[int] = []
     replayed = 0
+    pose_files: tuple[Path, Path] | None = None
     try:
-        if todo:
-            # a temporal method starts at the first frame (replaying finished ones); others at the first missing one
-            first = indices[0] if temporal else todo[0]
+        if todo or need_poses:
+            # replaying methods start at the first frame (rebuilding their state); others at the first missing one
+            first = indices[0] if replay_all else todo[0]
             state = method.init_state()
             pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
             for (i, img_l), (_, img_r) in pairs:
-                if not temporal and i in per_frame:
+                if not replay_all and i in per_frame:
                     continue
                 img_l, img_r = _resize(img_l, size), _resize(img_r, size)
-                pose = None if poses is None else poses[i]
+                pose_ms = 0.0
+                if online is not None:
+                    pose, pose_ms = online.pose(i, img_l)
+                else:
+                    pose = None if poses is None else poses[i]
                 t0 = time.perf_counter()
                 out, state = method.step(img_l, img_r, state, calib, pose)
                 ms = (time.perf_counter() - t0) * 1000.0
+                disp = _checked_disparity(out.disparity, size, config.method, i)
+                if online is not None:
+                    online.observe(img_l, disp)
                 if i in per_frame:  # replayed only to rebuild the state
                     replayed += 1
                     if progress is not None:
                         progress("replay", replayed, len(per_frame))
                     continue
-                disp = _checked_disparity(out.disparity, size, config.method, i)
                 _write_frame(config, calib, i, disp, img_l)
                 per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info)}
+                if online is not None:
+                    per_frame[i]["pose_ms"] = round(pose_ms, 3)
+                    doc["poses"]["fallbacks"] = online.fallbacks()
                 written.append(i)
                 doc["frames_done"] = sorted(per_frame)
                 doc["per_frame"] = [per_frame[k] for k in sorted(per_frame)]
                 _write_run_json(run_json, doc)
                 if progress is not None:
                     progress("frames", len(per_frame), len(indices))
+            if online is not None:
+                doc["poses"]["fallbacks"] = online.fallbacks()
+                pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1))
+                doc["poses"]["files"] = [p.name for p in pose_files]
+                _write_run_json(run_json, doc)
+        elif online is not None:
+            tum, kitti = doc["poses"]["files"]
+            pose_files = (config.out_dir / tum, config.out_dir / kitti)
         video = None
         if config.video:
             files = {i: _disp_file(config.out_dir, i, config.formats) for i in indices}
@@ -596,4 +698,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         written=written,
         ms_per_frame=[float(per_frame[i]["ms"]) for i in indices],
         video=video,
+        pose_ms_per_frame=[float(per_frame[i].get("pose_ms", 0.0)) for i in indices] if online is not None else [],
+        pose_fallbacks=list(doc["poses"]["fallbacks"]) if online is not None else [],
+        pose_files=pose_files,
     )
