@@ -19,6 +19,7 @@ from tcstereo_cli.errors import InputError
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = [
+    "POSES_AUTO",
     "calibration_options",
     "device_option",
     "pose_options",
@@ -29,6 +30,9 @@ __all__ = [
 ]
 
 _CALIB_FLAGS = ("fx", "fy", "cx", "cy", "baseline")
+
+POSES_AUTO = "auto"
+"""The ``--poses`` value that asks for poses estimated from the stream (commands declared with ``auto=True``)."""
 
 
 def device_option(f: F) -> F:
@@ -104,34 +108,69 @@ def resolve_calibration(
     return calib, "flags"
 
 
-def pose_options(f: F) -> F:
-    """``--poses FILE`` and ``--pose-format tum|kitti`` (auto-detected when not given)."""
-    f = click.option(
-        "--pose-format",
-        type=click.Choice(["tum", "kitti"]),
-        default=None,
-        help="Format of --poses (default: detected from the first line).",
-    )(f)
-    f = click.option(
-        "--poses",
-        "poses_path",
-        type=click.Path(dir_okay=False, path_type=Path),
-        default=None,
-        help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).",
-    )(f)
-    return f
+def _pose_path_or_auto(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | str | None:
+    """``--poses`` of a command that can estimate poses: the literal ``auto`` stays the
+    string :data:`POSES_AUTO`, anything else is a file path (a file named ``auto``: ``./auto``)."""
+    if value is None or value == POSES_AUTO:
+        return value
+    return Path(value)
 
 
-def resolve_poses(poses_path: Path | None, pose_format: str | None) -> tuple[Any, str | None]:
+def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
+    """``--poses FILE`` and ``--pose-format tum|kitti`` (auto-detected when not given).
+
+    Use as ``@pose_options``, or ``@pose_options(auto=True)`` for a command that
+    also takes ``--poses auto`` (poses estimated from the stream); the parameter
+    ``poses_path`` is then a ``Path``, the string :data:`POSES_AUTO` or ``None``.
+    """
+
+    def decorate(g: F) -> F:
+        g = click.option(
+            "--pose-format",
+            type=click.Choice(["tum", "kitti"]),
+            default=None,
+            help="Format of --poses (default: detected from the first line).",
+        )(g)
+        if auto:
+            return click.option(
+                "--poses",
+                "poses_path",
+                metavar="FILE|auto",
+                default=None,
+                callback=_pose_path_or_auto,
+                help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI), or 'auto' to "
+                "estimate them from the stream (visual odometry; needs a calibration; writes "
+                "OUT/poses_tum.txt and OUT/poses_kitti.txt).",
+            )(g)
+        return click.option(
+            "--poses",
+            "poses_path",
+            type=click.Path(dir_okay=False, path_type=Path),
+            default=None,
+            help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).",
+        )(g)
+
+    return decorate(f) if f is not None else decorate
+
+
+def resolve_poses(poses_path: Path | str | None, pose_format: str | None) -> tuple[Any, str | None]:
     """``(Trajectory or None, format)``; the format is detected when not given.
 
+    ``poses_path`` may be :data:`POSES_AUTO` (no file to read: ``(None, None)``).
+
     Raises:
+        click.UsageError: ``--pose-format`` without a pose file.
         InputError: missing file, malformed line (with its number), NaN, bad rotation.
     """
+    if poses_path == POSES_AUTO:
+        if pose_format is not None:
+            raise click.UsageError("--pose-format is for a pose file, not --poses auto")
+        return None, None
     if poses_path is None:
         if pose_format is not None:
             raise click.UsageError("--pose-format needs --poses")
         return None, None
+    poses_path = Path(poses_path)
     from tcstereo_cli.io.poses import detect_pose_format, read_poses
 
     fmt = pose_format or detect_pose_format(poses_path)

@@ -5,6 +5,7 @@ Parses options, calls :func:`tcstereo_cli.pipeline.run_sequence`, prints a summa
 
 from __future__ import annotations
 
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import (
+    POSES_AUTO,
     calibration_options,
     device_option,
     pose_options,
@@ -49,7 +51,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
               show_default=True, help="Output folder.")
 @calibration_options
-@pose_options
+@pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,
               help="Stereo method: sgbm or tcstereo (default: tcstereo when its weights are installed, else sgbm).")
 @click.option("--start", type=click.IntRange(min=0), default=0, show_default=True, help="First frame index.")
@@ -89,7 +91,7 @@ def command(
     cx: float | None,
     cy: float | None,
     baseline: float | None,
-    poses_path: Path | None,
+    poses_path: Path | str | None,
     pose_format: str | None,
     method: str | None,
     start: int,
@@ -117,13 +119,16 @@ def command(
     LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
     images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
     Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
-    invalid), optional depth/ and ply/, disparity.mp4 and run.json.
+    invalid), optional depth/ and ply/, disparity.mp4 and run.json. With
+    --poses auto the camera motion is estimated from the stream and written to
+    OUT/poses_tum.txt and OUT/poses_kitti.txt.
     """
     from tcstereo_cli.methods.registry import default_method
     from tcstereo_cli.pipeline import RunConfig, run_sequence
 
     calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
+    auto_poses = poses_path == POSES_AUTO
     method_name = method or default_method()
     candidates: dict[str, Any] = {
         "fill": fill or None,
@@ -141,8 +146,9 @@ def command(
         calib=calib,
         calib_source=calib_source,
         trajectory=trajectory,
-        poses_path=poses_path,
+        poses_path=poses_path if isinstance(poses_path, Path) else None,
         pose_format=fmt,
+        auto_poses=auto_poses,
         method=method_name,
         method_options={k: v for k, v in candidates.items() if v is not None},
         start=start,
@@ -167,6 +173,13 @@ def command(
         click.echo(f"depth:     {out_dir / 'depth'}")
     if ply:
         click.echo(f"ply:       {out_dir / 'ply'}")
+    if result.pose_files is not None:
+        estimated = result.pose_ms_per_frame[1:]  # the first frame has nothing to estimate
+        cost = f", {statistics.median(estimated):.1f} ms/frame" if estimated else ""
+        click.echo(
+            f"poses:     {result.pose_files[0]}, {result.pose_files[1].name} "
+            f"(auto, {len(result.pose_fallbacks)} single-frame fallbacks{cost})"
+        )
     if result.video is not None:
         click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
     click.echo(f"run.json:  {result.run_json}")
