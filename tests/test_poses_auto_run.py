@@ -1,0 +1,329 @@
+"""``run_sequence(auto_poses=True)`` and ``tcstereo run --poses auto``: online poses inside the pipeline.
+
+Scenes:
+
+* the conftest sequence (fronto-parallel noise plane, rig moving 2 px worth
+  along ``+x`` per frame) and a static copy of it (every frame = frame 0);
+* the three-plane scene of ``tests/test_visual_odometry.py`` (wall, ground,
+  card; 320x240, exact depth by ray casting) seen along a known camera path,
+  with a test method that returns its exact disparity;
+* a flat grey sequence (nothing to track).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
+from tcstereo_cli.geometry.pose import make_pose
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, rotation_angle_deg
+from tcstereo_cli.io.calib import read_calibration, write_calibration_json
+from tcstereo_cli.io.poses import read_poses
+from tcstereo_cli.methods import registry
+from tcstereo_cli.methods.registry import MethodOutput, register_method
+from tcstereo_cli.pipeline import RunConfig, run_sequence
+
+
+class RecordingMethod:
+    """A temporal test method: the ``k``-th frame of a stream gets ``disparities[k]``
+    (or ``constant`` everywhere); records the pose of every step; raises
+    KeyboardInterrupt at the ``interrupt_at``-th step when set."""
+
+    name = "recording"
+    temporal = True
+
+    def __init__(self, disparities: list[np.ndarray] | None = None, constant: float = 5.0,
+                 interrupt_at: int | None = None) -> None:
+        self.disparities, self.constant, self.interrupt_at = disparities, constant, interrupt_at
+        self.poses: list[np.ndarray | None] = []
+
+    def init_state(self) -> int:
+        return 0
+
+    def step(self, left, right, state, calib, T_world_cam):
+        if self.interrupt_at is not None and len(self.poses) == self.interrupt_at:
+            raise KeyboardInterrupt
+        self.poses.append(None if T_world_cam is None else T_world_cam.copy())
+        if self.disparities is not None:
+            disp = self.disparities[state]
+        else:
+            disp = np.full(left.shape[:2], self.constant, np.float32)
+        return MethodOutput(disp, {"k": state}), state + 1
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+@pytest.fixture
+def recording(monkeypatch):
+    """``recording(**kwargs)`` registers ``recording`` built with those arguments; returns the made instances."""
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    made: list[RecordingMethod] = []
+
+    def use(**kwargs: Any) -> list[RecordingMethod]:
+        def factory() -> RecordingMethod:
+            made.append(RecordingMethod(**kwargs))
+            return made[-1]
+
+        register_method("recording", factory, "test method", replace=True)
+        return made
+
+    return use
+
+
+def _config(seq, out: Path, **kw) -> RunConfig:
+    base = dict(left=seq.left, right=seq.right, out_dir=out, calib=read_calibration(seq.calib), method="sgbm",
+                max_disp=16, video=False, auto_poses=True)
+    base.update(kw)
+    return RunConfig(**base)
+
+
+def _static(seq):
+    """Make every frame of ``seq`` a copy of frame 0 (a camera that does not move)."""
+    for view in (seq.left, seq.right):
+        for t in range(1, seq.n_frames):
+            shutil.copy(view / "000000.png", view / f"{t:06d}.png")
+    return seq
+
+
+def _write_rgb(path: Path, img: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rgb = img if img.ndim == 3 else np.repeat(img[..., None], 3, axis=2)
+    assert cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
+
+
+def test_static_camera_gives_identity_poses_and_writes_both_files(stereo_sequence, tmp_path):
+    seq = _static(stereo_sequence)
+    out = tmp_path / "out"
+    result = run_sequence(_config(seq, out))
+    tum, kitti = read_poses(out / "poses_tum.txt", "tum"), read_poses(out / "poses_kitti.txt", "kitti")
+    assert result.pose_files == (out / "poses_tum.txt", out / "poses_kitti.txt")
+    assert len(tum) == len(kitti) == 4
+    np.testing.assert_allclose(tum.T_world_cam, np.tile(np.eye(4), (4, 1, 1)), atol=1e-6)
+    np.testing.assert_allclose(kitti.T_world_cam, tum.T_world_cam, atol=1e-12)
+    np.testing.assert_allclose(tum.timestamps, [0.0, 0.1, 0.2, 0.3])  # image folders: 10 fps
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["poses"]["source"] == "auto"
+    assert doc["settings"]["poses"]["estimator"]["tracker"] == "lk"
+    assert doc["poses"] == {"source": "auto", "files": ["poses_tum.txt", "poses_kitti.txt"], "fallbacks": []}
+    assert [r["index"] for r in doc["per_frame"]] == [0, 1, 2, 3]
+    assert all(r["pose_ms"] >= 0 for r in doc["per_frame"])
+    assert result.pose_ms_per_frame == [r["pose_ms"] for r in doc["per_frame"]]
+    assert result.pose_fallbacks == []
+
+
+def test_half_scale_recovers_the_rig_translation(make_sequence, tmp_path):
+    """96x128 input at --scale 0.5: the estimate runs at 48x64 on the method's own (sgbm)
+    disparity with the halved intrinsics, and still gives metres: 2 px of a 10 px
+    disparity at fx 50 is 2 * 0.5 m / 50 = 0.02 m per frame along x."""
+    seq = make_sequence(tmp_path / "seq", height=96, width=128, disparity=10)
+    out = tmp_path / "out"
+    result = run_sequence(_config(seq, out, scale=0.5, max_disp=32))
+    assert result.pose_fallbacks == []
+    T = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
+    np.testing.assert_allclose(T[:, :3, 3], [[0.02 * t, 0, 0] for t in range(4)], atol=1e-3)
+    assert max(rotation_angle_deg(R) for R in T[:, :3, :3]) < 0.1
+
+
+def _three_plane_sequence(root: Path, n: int = 4):
+    """The wall / ground / card scene of test_visual_odometry seen from ``T_world_cam(k) = step^k``
+    (per frame 1 deg yaw, -0.5 deg pitch, 8.6 cm); returns ``(left dir, right dir, calib file,
+    exact disparities, true poses)``."""
+    from test_visual_odometry import CALIB, SCENE, render, rot
+
+    step = make_pose(rot("y", 1.0) @ rot("x", -0.5), np.array([0.03, -0.01, 0.08]))
+    poses = np.stack([np.linalg.matrix_power(step, k) for k in range(n)])
+    to_right = make_pose(np.eye(3), np.array([CALIB.baseline_m, 0.0, 0.0]))
+    disps = []
+    for k in range(n):
+        left, depth = render(SCENE, poses[k])
+        right, _ = render(SCENE, poses[k] @ to_right)
+        _write_rgb(root / "left" / f"{k:06d}.png", left)
+        _write_rgb(root / "right" / f"{k:06d}.png", right)
+        disps.append(disparity_from_depth(depth, CALIB).astype(np.float32))
+    write_calibration_json(root / "calib.json", CALIB)
+    return root / "left", root / "right", root / "calib.json", disps, poses
+
+
+def test_known_motion_is_recovered_and_fed_to_the_method(tmp_path, recording):
+    left, right, calib, disps, truth = _three_plane_sequence(tmp_path / "seq")
+    made = recording(disparities=disps)
+    out = tmp_path / "out"
+    result = run_sequence(RunConfig(left=left, right=right, out_dir=out, calib=read_calibration(calib),
+                                    method="recording", video=False, auto_poses=True))
+    assert result.pose_fallbacks == []
+    est = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
+    # the method got exactly the written poses, the first frame the identity (the world frame)
+    fed = made[0].poses
+    np.testing.assert_array_equal(fed[0], np.eye(4))
+    for k in range(4):
+        np.testing.assert_allclose(fed[k], est[k], atol=1e-12)
+    # bound: position within 1 % of the path travelled so far, orientation within 0.05 deg
+    # (measured: 0.25 % and 0.009 deg after 3 frames of 8.6 cm and 1.1 deg each)
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1))])
+    for k in range(1, 4):
+        assert np.linalg.norm(est[k, :3, 3] - truth[k, :3, 3]) <= 0.01 * path[k], k
+        assert rotation_angle_deg(truth[k, :3, :3].T @ est[k, :3, :3]) <= 0.05, k
+
+
+def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_path, recording):
+    root = tmp_path / "grey"
+    for k in range(3):
+        for view in ("left", "right"):
+            _write_rgb(root / view / f"{k:06d}.png", np.full((48, 64, 3), 128, np.uint8))
+    made = recording(constant=5.0)
+    out = tmp_path / "out"
+    result = run_sequence(RunConfig(left=root / "left", right=root / "right", out_dir=out,
+                                    calib=StereoCalibration(50.0, 50.0, 31.5, 23.5, 0.1),
+                                    method="recording", video=False, auto_poses=True))
+    doc = json.loads((out / "run.json").read_text())
+    falls = doc["poses"]["fallbacks"]
+    assert [f["frame"] for f in falls] == [1, 2]
+    for f in falls:
+        assert f["reason"].startswith("too few feature matches (0 < 20)")
+        assert f["n_inliers"] == 0 and f["n_matches"] == 0 and f["reprojection_rmse_px"] is None
+        assert "ok" not in f
+    assert result.pose_fallbacks == falls
+    # single-frame mode on the fallback frames; the trajectory holds the last good pose
+    assert made[0].poses[0] is not None and made[0].poses[1:] == [None, None]
+    T = read_poses(out / "poses_tum.txt", "tum").T_world_cam
+    np.testing.assert_array_equal(T, np.tile(np.eye(4), (3, 1, 1)))
+
+
+def _outputs(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "run.json"}
+
+
+def _without_timing(path: Path) -> dict[str, Any]:
+    doc = json.loads(path.read_text())
+    doc.pop("timing")
+    for rec in doc["per_frame"]:
+        rec.pop("ms")
+        rec.pop("pose_ms")
+    return doc
+
+
+@pytest.mark.parametrize("method", ["recording", "sgbm"])
+def test_resume_with_auto_poses_equals_an_uninterrupted_run(stereo_sequence, tmp_path, recording, monkeypatch, method):
+    """Interrupted at frame 2 and resumed: the estimates are replayed from frame 0, so the
+    trajectory, the poses fed to the method and every output equal an uninterrupted run
+    (for sgbm too, although a per-frame method is otherwise not replayed)."""
+    from tcstereo_cli.methods import sgbm
+
+    seq = stereo_sequence
+    kw = dict(method=method, formats=("png", "npy"), video=True)
+    if method == "recording":
+        kw["max_disp"] = None
+    ref_made = recording()
+    ref = tmp_path / "ref"
+    run_sequence(_config(seq, ref, **kw))
+
+    out = tmp_path / "out"
+    real_step = sgbm.SGBMMethod.step
+    if method == "recording":
+        recording(interrupt_at=2)
+    else:
+        calls: list[int] = []
+
+        def failing(self, *args, **kwargs):
+            if len(calls) == 2:
+                raise KeyboardInterrupt
+            calls.append(1)
+            return real_step(self, *args, **kwargs)
+
+        monkeypatch.setattr(sgbm.SGBMMethod, "step", failing)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out, **kw))
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["frames_done"] == [0, 1] and doc["poses"]["files"] is None
+    assert not (out / "poses_tum.txt").exists()
+
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    made = recording()
+    result = run_sequence(_config(seq, out, resume=True, **kw))
+    assert result.written == [2, 3]
+    assert _outputs(out) == _outputs(ref)  # disparities, video and both pose files, byte for byte
+    assert _without_timing(out / "run.json") == _without_timing(ref / "run.json")
+    T = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
+    np.testing.assert_allclose(T[:, 0, 3], [0.0, 0.04, 0.08, 0.12], atol=1e-3)  # the rig's 4 cm steps
+    if method == "recording":
+        assert len(made[-1].poses) == 4  # frames 0, 1 replayed, then 2, 3
+        for got, want in zip(made[-1].poses, ref_made[0].poses):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_resume_after_the_frames_but_before_the_trajectory_writes_it(stereo_sequence, tmp_path, monkeypatch):
+    seq = _static(stereo_sequence)
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    run_sequence(_config(seq, ref))
+    real_write = OnlineTrajectory.write
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(OnlineTrajectory, "write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out))
+    assert json.loads((out / "run.json").read_text())["frames_done"] == [0, 1, 2, 3]
+    monkeypatch.setattr(OnlineTrajectory, "write", real_write)
+    result = run_sequence(_config(seq, out, resume=True))
+    assert result.written == []
+    assert _outputs(out) == _outputs(ref)
+    # resuming a finished run replays nothing and reports the files
+    assert run_sequence(_config(seq, out, resume=True)).pose_files == (out / "poses_tum.txt", out / "poses_kitti.txt")
+
+
+def test_auto_poses_need_a_calibration_and_no_pose_file(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    with pytest.raises(InputError, match=r"^--poses auto needs a calibration; pass --calib"):
+        run_sequence(_config(seq, tmp_path / "a", calib=None))
+    with pytest.raises(InputError, match="cannot be combined with a pose file"):
+        run_sequence(_config(seq, tmp_path / "b", trajectory=read_poses(seq.poses_tum)))
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def _run(*args: Any):
+    return CliRunner().invoke(cli, ["run", *map(str, args)])
+
+
+def _one_error_line(result, code: int) -> str:
+    assert result.exit_code == code, result.output
+    assert "Traceback" not in result.output
+    errors = [ln for ln in result.output.splitlines() if ln.startswith("Error")]
+    assert len(errors) == 1, result.output
+    return errors[0]
+
+
+def test_cli_poses_auto(stereo_sequence, tmp_path):
+    seq = _static(stereo_sequence)
+    out = tmp_path / "out"
+    result = _run(seq.left, seq.right, "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
+                  "--no-video", "-q", "--poses", "auto")
+    assert result.exit_code == 0, result.output
+    assert f"poses:     {out / 'poses_tum.txt'}, poses_kitti.txt (auto, 0 single-frame fallbacks, " in result.output
+    np.testing.assert_allclose(read_poses(out / "poses_tum.txt").T_world_cam, np.tile(np.eye(4), (4, 1, 1)), atol=1e-6)
+    assert json.loads((out / "run.json").read_text())["settings"]["poses"]["source"] == "auto"
+
+
+def test_cli_poses_auto_errors(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    line = _one_error_line(_run(seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q",
+                                "--poses", "auto"), code=1)
+    assert line == "Error: --poses auto needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline"
+    line = _one_error_line(_run(seq.left, seq.right, "-o", tmp_path / "o", "--calib", seq.calib, "-q",
+                                "--poses", "auto", "--pose-format", "tum"), code=2)
+    assert "--pose-format is for a pose file, not --poses auto" in line
+    # a file called auto is still a file: ./auto
+    line = _one_error_line(_run(seq.left, seq.right, "-o", tmp_path / "o", "--calib", seq.calib, "--method", "sgbm",
+                                "-q", "--poses", "./auto"), code=1)
+    assert "auto" in line and "--poses auto needs" not in line
