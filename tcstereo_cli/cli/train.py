@@ -70,7 +70,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @click.option("--preset", default="fast", show_default=True, callback=_preset,
               help="Model preset (fast, official, raft_baseline, ablations).")
 @click.option("--data", default="synth", show_default=True, callback=_data,
-              help="Comma-separated sources with optional weights: synth[:W], DIR[:W] (our sequence "
+              help="Comma-separated sources with optional weights: synth[:W], pool:DIR[:W] (pre-rendered clips, see tcstereo_cli.train.pool), DIR[:W] (our sequence "
                    "folders), tartanair:DIR[:W].")
 @click.option("--steps", type=click.IntRange(min=1), default=None,
               help="Optimiser steps in total (required for a new run).")

@@ -4,6 +4,8 @@ Sources (:func:`parse_data_spec` reads them from ``--data``):
 
 * ``synth[:W]`` -- clips rendered on the fly by :func:`tcstereo_cli.synth.make_clip_batch`
   at the crop size (CPU or CUDA), then colour-jittered and erased (no spatial change);
+* ``pool:DIR[:W]`` -- clips pre-rendered by the same generator into a folder of shards
+  (:mod:`tcstereo_cli.train.pool`), fully augmented when drawn (CPU training);
 * ``DIR[:W]`` -- sequence folders in our layout (``left/ right/ disp/*.npy calib.json
   poses_tum.txt``, see docs/architecture.md): ``DIR`` itself or every sequence below it;
 * ``tartanair:DIR[:W]`` -- the TartanAir layout (``image_left/ image_right/
@@ -89,7 +91,7 @@ Batch = dict[str, Tensor]
 
 @dataclass(frozen=True)
 class DataSpec:
-    """One ``--data`` entry: ``kind`` in ``synth | folder | tartanair``, its path, its weight."""
+    """One ``--data`` entry: ``kind`` in ``synth | pool | folder | tartanair``, its path, its weight."""
 
     kind: str
     path: Path | None = None
@@ -110,7 +112,7 @@ def _split_weight(text: str) -> tuple[str, float]:
 
 
 def parse_data_spec(text: str) -> list[DataSpec]:
-    """Parse ``"synth[:W],DIR[:W],tartanair:DIR[:W]"`` (comma-separated).
+    """Parse ``"synth[:W],pool:DIR[:W],DIR[:W],tartanair:DIR[:W]"`` (comma-separated).
 
     A trailing ``:number`` is the weight (default 1). Paths are not checked here.
 
@@ -131,8 +133,10 @@ def parse_data_spec(text: str) -> list[DataSpec]:
             specs.append(DataSpec("synth", None, weight))
         elif body.startswith("tartanair:"):
             specs.append(DataSpec("tartanair", Path(body[len("tartanair:"):]), weight))
-        elif body == "tartanair":
-            raise ValueError("--data: 'tartanair' needs a folder, e.g. tartanair:/data/tartanair")
+        elif body.startswith("pool:"):
+            specs.append(DataSpec("pool", Path(body[len("pool:"):]), weight))
+        elif body in ("tartanair", "pool"):
+            raise ValueError(f"--data: '{body}' needs a folder, e.g. {body}:/data/{body}")
         else:
             specs.append(DataSpec("folder", Path(body), weight))
     return specs
@@ -410,6 +414,10 @@ def build_sources(
     for spec in specs:
         if spec.kind == "synth":
             out.append(SynthSource(frames, crop, synth_preset, synth_device, aug))
+        elif spec.kind == "pool":
+            from tcstereo_cli.train.pool import PoolSource
+
+            out.append(PoolSource(spec.path, frames, crop, aug))
         elif spec.kind == "tartanair":
             out.append(TartanAirSource(spec.path, frames, aug))
         elif spec.kind == "folder":

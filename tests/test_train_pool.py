@@ -1,0 +1,80 @@
+"""The pre-rendered clip pool: shards hold what the generator renders; sampling and specs."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.synth.clips import make_clip_batch
+from tcstereo_cli.train.augment import AugmentConfig
+from tcstereo_cli.train.data import TRAIN_SEED_MIN, build_sources, parse_data_spec
+from tcstereo_cli.train.pool import PoolSource, render_pool, shard_seed
+
+NO_AUG = AugmentConfig(
+    brightness=0.0, contrast=0.0, saturation=(1.0, 1.0), hue=0.0, asymmetric_prob=0.0, eraser_prob=0.0
+)
+
+
+@pytest.fixture(scope="module")
+def pool(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("pool")
+    render_pool(root, shards=2, clips=2, frames=3, size=(32, 48), seed=1)
+    return root
+
+
+def test_shards_hold_the_generator_output(pool: Path) -> None:
+    shard = torch.load(pool / "pool-0001.pt", weights_only=True)
+    assert shard["meta"] == {"seed": shard_seed(1, 1), "preset": "hard", "size": [32, 48], "frames": 3}
+    assert shard_seed(1, 1) >= TRAIN_SEED_MIN
+    raw = make_clip_batch(2, 3, (32, 48), shard_seed(1, 1), "hard", "cpu", occlusion=False)
+    assert shard["left"].dtype == torch.uint8 and shard["left"].shape == (2, 3, 3, 32, 48)
+    assert torch.equal(shard["left"], raw["left"].round().clamp(0, 255).to(torch.uint8))
+    assert torch.equal(shard["disp"], raw["disp"].float())
+    assert torch.allclose(shard["T_world_cam"], raw["T_world_cam"].double())
+
+
+def test_render_pool_keeps_existing_shards(pool: Path) -> None:
+    before = (pool / "pool-0000.pt").stat().st_mtime_ns
+    render_pool(pool, shards=2, clips=2, frames=3, size=(32, 48), seed=1)
+    assert (pool / "pool-0000.pt").stat().st_mtime_ns == before
+
+
+def test_sample_without_augmentation_returns_stored_windows(pool: Path) -> None:
+    source = PoolSource(pool, frames=2, crop=(32, 48), augment=NO_AUG)
+    assert len(source) == 4
+    batch = source.sample(3, np.random.default_rng(0))
+    assert batch["left"].shape == (3, 2, 3, 32, 48) and batch["left"].dtype == torch.float32
+    assert batch["K"].shape == (3, 3, 3) and batch["baseline"].shape == (3,)
+    shards = [torch.load(pool / f"pool-{k:04d}.pt", weights_only=True) for k in range(2)]
+    # every sampled clip is a 2-frame window of a stored clip, frames kept in order
+    for b in range(3):
+        found = any(
+            torch.equal(batch["left"][b], s["left"][i, t : t + 2].float())
+            and torch.equal(batch["disp"][b], s["disp"][i, t : t + 2])
+            for s in shards for i in range(2) for t in range(2)
+        )
+        assert found, f"clip {b} is not a window of the pool"
+
+
+def test_larger_pool_clips_are_cropped_to_the_training_size(pool: Path) -> None:
+    source = PoolSource(pool, frames=2, crop=(32, 32))
+    batch = source.sample(2, np.random.default_rng(1))
+    assert batch["left"].shape == (2, 2, 3, 32, 32)
+    assert batch["disp"].shape == (2, 2, 1, 32, 32)
+
+
+def test_pool_spec_and_errors(pool: Path, tmp_path: Path) -> None:
+    specs = parse_data_spec(f"pool:{pool}:2,synth")
+    assert (specs[0].kind, specs[0].path, specs[0].weight) == ("pool", pool, 2.0)
+    sources = build_sources(specs[:1], frames=2, crop=(32, 48))
+    assert isinstance(sources[0], PoolSource)
+    with pytest.raises(ValueError, match="needs a folder"):
+        parse_data_spec("pool")
+    with pytest.raises(InputError, match="no pool shards"):
+        PoolSource(tmp_path, frames=2, crop=(32, 48))
+    with pytest.raises(InputError, match="4 frames requested|pool clips have 3 frames"):
+        PoolSource(pool, frames=4, crop=(32, 48))
+    with pytest.raises(InputError, match="smaller than the crop"):
+        PoolSource(pool, frames=2, crop=(64, 64))
