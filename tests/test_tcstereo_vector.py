@@ -1,4 +1,10 @@
-"""The full official model on the compat vector's 3-frame sequence (SPEC section 7)."""
+"""The full official model on the compat vector's 3-frame sequence (SPEC section 7).
+
+The vector was generated with 2 intra-op threads; the run here uses 2 as well. Frame 1 is
+ill-conditioned (the forward warp amplifies frame-0 rounding ~35x): with 1 thread our
+frame-1 disparity is 1.5e-3 px from the reference (1.5e-3 from its fp64 run, whose own
+fp32 run is 4.6e-4 away), with 2 threads 4.8e-4.
+"""
 
 from pathlib import Path
 
@@ -18,6 +24,15 @@ def run():
     if not path.is_file():
         pytest.skip(f"compat vector not found at {path}")
     v = torch.load(path, weights_only=True)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        return v, _run_sequence(v)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_sequence(v):
     model = TCStereo()
     model.load_state_dict(official_init_state_dict(model))
     model.eval()
@@ -32,7 +47,7 @@ def run():
             prev = model(v["input/left"][k], v["input/right"][k], temporal, iters=5)
         prev_T = T
         outs.append(prev)
-    return v, outs
+    return outs
 
 
 def maxdiff(a, b):
