@@ -21,6 +21,17 @@ The scene is a fronto-parallel textured plane (random RGB noise) at depth
 
 Files (the layout of docs/architecture.md): ``left/000000.png ...``,
 ``right/...``, ``calib.json``, ``poses_tum.txt``, ``poses_kitti.txt``.
+
+Compat data (``../shared/compat`` relative to the repo root, SPEC section 7):
+
+* ``compat_file(name)`` -- the path of a compat file; skips the calling test with a
+  message naming the path when it is absent.
+* ``compat_vector`` -- the reference test vector ``tcstereo_vector.pt`` (a dict of
+  tensors), loaded once per session.
+* ``official_state`` -- our-named state_dict of the ``official`` preset initialised by
+  SPEC section 7's rule (built once per session; do not modify its tensors).
+* ``official_model`` -- a :class:`TCStereo` (``official`` preset) holding those weights,
+  in eval mode, shared by the whole session: use it read-only under ``torch.no_grad()``.
 """
 
 from __future__ import annotations
@@ -32,6 +43,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
+COMPAT_DIR = Path(__file__).resolve().parents[2] / "shared" / "compat"
 
 FX = 50.0
 BASELINE_M = 0.1
@@ -123,3 +136,40 @@ def make_sequence() -> Callable[..., StereoSequence]:
 def stereo_sequence(tmp_path: Path) -> StereoSequence:
     """The default 4-frame 48x64 sequence (disparity 5 px, depth 1 m) in ``tmp_path / "seq"``."""
     return _write_sequence(tmp_path / "seq")
+
+
+def compat_file(name: str) -> Path:
+    """``COMPAT_DIR / name``; skips the calling test (with the path) when that file is absent."""
+    path = COMPAT_DIR / name
+    if not path.is_file():
+        pytest.skip(f"compat file not found at {path}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def compat_vector() -> dict:
+    """The compat test vector (``name -> tensor``), loaded once; skips when it is absent."""
+    import torch
+
+    return torch.load(compat_file("tcstereo_vector.pt"), weights_only=True)
+
+
+@pytest.fixture(scope="session")
+def official_state() -> dict:
+    """Our-named state_dict of the ``official`` preset with SPEC section 7's initial weights."""
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import official_init_state_dict
+
+    return official_init_state_dict(TCStereo(get_config("official")))
+
+
+@pytest.fixture(scope="session")
+def official_model(official_state: dict):
+    """The ``official`` :class:`TCStereo` holding ``official_state``, in eval mode (read-only)."""
+    from tcstereo_cli.model.registry import get_config
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    model = TCStereo(get_config("official"))
+    model.load_state_dict(official_state)
+    return model.eval()

@@ -1,47 +1,26 @@
 """Temporal disparity completion against the compat vector, plus the blend rule."""
 
-from pathlib import Path
-
 import pytest
 import torch
 
 from tcstereo_cli.model.completion import TemporalDisparityCompletion, UpsampleBlock
-from tcstereo_cli.model.tcstereo import TCStereo
-from tcstereo_cli.model.weights import official_init_state_dict
-
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
-
-
-@pytest.fixture(scope="module")
-def vector():
-    path = COMPAT / "tcstereo_vector.pt"
-    if not path.is_file():
-        pytest.skip(f"compat vector not found at {path}")
-    return torch.load(path, weights_only=True)
-
-
-@pytest.fixture(scope="module")
-def model():
-    m = TCStereo()
-    m.load_state_dict(official_init_state_dict(m))
-    return m.eval()
 
 
 @pytest.mark.parametrize("frame", [0, 1])
-def test_completion_matches_vector(vector, model, frame):
+def test_completion_matches_vector(compat_vector, official_model, frame):
     p = f"frame{frame}/"
     with torch.no_grad():
-        out = model.completion(
-            vector[p + "sparse_disp"], vector[p + "cost"], vector[p + "sparse_mask"],
-            [vector[p + f"cnet_net/{l}"] for l in range(3)],
+        out = official_model.completion(
+            compat_vector[p + "sparse_disp"], compat_vector[p + "cost"], compat_vector[p + "sparse_mask"],
+            [compat_vector[p + f"cnet_net/{l}"] for l in range(3)],
         )
-    assert (out.disp_init - vector[p + "disp_init"]).abs().max() < 1e-4
-    assert (out.disp_mono - vector[p + "disp_mono"]).abs().max() < 1e-4
-    assert (out.w - vector[p + "w"]).abs().max() < 1e-5
+    assert (out.disp_init - compat_vector[p + "disp_init"]).abs().max() < 1e-4
+    assert (out.disp_mono - compat_vector[p + "disp_mono"]).abs().max() < 1e-4
+    assert (out.w - compat_vector[p + "w"]).abs().max() < 1e-5
     for l in range(3):
-        assert (out.states[l] - vector[p + f"completor_net/{l}"]).abs().max() < 1e-4
+        assert (out.states[l] - compat_vector[p + f"completor_net/{l}"]).abs().max() < 1e-4
     # the weight multiplies the semi-dense input (SPEC 3.6)
-    blend = out.w * vector[p + "sparse_disp"] + (1 - out.w) * out.disp_mono
+    blend = out.w * compat_vector[p + "sparse_disp"] + (1 - out.w) * out.disp_mono
     assert torch.allclose(out.disp_init, blend, atol=1e-5)
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 import torch
 
@@ -14,33 +12,24 @@ from tcstereo_cli.model.cost_volume import (
     wta_disparity,
 )
 
-VECTOR = Path(__file__).resolve().parents[2] / "shared" / "compat" / "tcstereo_vector.pt"
 
-
-@pytest.fixture(scope="module")
-def vector() -> dict:
-    if not VECTOR.exists():
-        pytest.skip(f"compat test vector not found at {VECTOR}")
-    return torch.load(VECTOR, weights_only=True)
-
-
-def test_wta_matches_reference_vector(vector):
-    corr = cosine_correlation(vector["unit/wta/fmap1"], vector["unit/wta/fmap2"])
+def test_wta_matches_reference_vector(compat_vector):
+    corr = cosine_correlation(compat_vector["unit/wta/fmap1"], compat_vector["unit/wta/fmap2"])
     cv = masked_cost_volume(corr)
-    assert (cv - vector["unit/wta/cost_volume_masked"]).abs().max() <= 1e-5
+    assert (cv - compat_vector["unit/wta/cost_volume_masked"]).abs().max() <= 1e-5
     sparse, cost, mask = wta_disparity(cv, threshold=0.3)
-    assert torch.equal(mask, vector["unit/wta/mask"])
-    assert (sparse - vector["unit/wta/sparse_disp"]).abs().max() <= 1e-5
-    assert (cost - vector["unit/wta/main_cost"]).abs().max() <= 1e-5
+    assert torch.equal(mask, compat_vector["unit/wta/mask"])
+    assert (sparse - compat_vector["unit/wta/sparse_disp"]).abs().max() <= 1e-5
+    assert (cost - compat_vector["unit/wta/main_cost"]).abs().max() <= 1e-5
     assert 0.4 < mask.mean().item() < 0.6  # the vector's 52 % pass rate
 
 
-def test_lookup_matches_reference_vector(vector):
-    corr = cosine_correlation(vector["unit/wta/fmap1"], vector["unit/wta/fmap2"])
+def test_lookup_matches_reference_vector(compat_vector):
+    corr = cosine_correlation(compat_vector["unit/wta/fmap1"], compat_vector["unit/wta/fmap2"])
     pyramid = CorrPyramid1D(corr, num_levels=4, radius=4)
-    out = pyramid(vector["unit/corr/coords1"])
+    out = pyramid(compat_vector["unit/corr/coords1"])
     assert out.shape == (1, 36, 8, 24) and pyramid.channels == 36
-    assert (out - vector["unit/corr/lookup"]).abs().max() <= 1e-5
+    assert (out - compat_vector["unit/corr/lookup"]).abs().max() <= 1e-5
 
 
 def test_cosine_correlation_hand_case():

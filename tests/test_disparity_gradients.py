@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 import torch
 
@@ -15,32 +13,23 @@ from tcstereo_cli.model.disparity_gradients import (
     propagation_candidates,
 )
 
-VECTOR = Path(__file__).resolve().parents[2] / "shared" / "compat" / "tcstereo_vector.pt"
-
-
-@pytest.fixture(scope="module")
-def vector() -> dict:
-    if not VECTOR.exists():
-        pytest.skip(f"compat test vector not found at {VECTOR}")
-    return torch.load(VECTOR, weights_only=True)
-
 
 def _plane(h: int, w: int, a: float, b: float, c: float) -> torch.Tensor:
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij")
     return (a + b * xs + c * ys).view(1, 1, h, w)
 
 
-def test_reference_vectors(vector):
+def test_reference_vectors(compat_vector):
     p = "unit/grad/"
-    grad = forward_gradients(vector[p + "disp"])
-    assert (grad - vector[p + "grad_xy"]).abs().max() <= 1e-5
-    assert torch.equal(gradient_edge_mask(grad).float(), vector[p + "edge_mask"])
-    cands = plane_gradient_candidates(vector[p + "disp"], levels=2)
+    grad = forward_gradients(compat_vector[p + "disp"])
+    assert (grad - compat_vector[p + "grad_xy"]).abs().max() <= 1e-5
+    assert torch.equal(gradient_edge_mask(grad).float(), compat_vector[p + "edge_mask"])
+    cands = plane_gradient_candidates(compat_vector[p + "disp"], levels=2)
     assert cands.shape == (1, 2, 16, 6, 10)
-    assert (cands - vector[p + "grad_candidates_level2"]).abs().max() <= 1e-5
-    prop, diff = propagation_candidates(vector[p + "disp"], vector[p + "prop_grad_in"])
-    assert (prop - vector[p + "propagated"]).abs().max() <= 1e-5
-    assert (diff - vector[p + "grad_diff_abs"]).abs().max() <= 1e-5
+    assert (cands - compat_vector[p + "grad_candidates_level2"]).abs().max() <= 1e-5
+    prop, diff = propagation_candidates(compat_vector[p + "disp"], compat_vector[p + "prop_grad_in"])
+    assert (prop - compat_vector[p + "propagated"]).abs().max() <= 1e-5
+    assert (diff - compat_vector[p + "grad_diff_abs"]).abs().max() <= 1e-5
 
 
 def test_forward_gradients_of_a_plane():

@@ -1,30 +1,9 @@
 """Shared-backbone encoder against the compat vector, plus shapes and normalisation."""
 
-from pathlib import Path
-
 import pytest
 import torch
 
 from tcstereo_cli.model.encoder import ContextEncoder, FeatureHead, ResidualBlock, normalize_images
-from tcstereo_cli.model.tcstereo import TCStereo
-from tcstereo_cli.model.weights import official_init_state_dict
-
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
-
-
-@pytest.fixture(scope="module")
-def vector():
-    path = COMPAT / "tcstereo_vector.pt"
-    if not path.is_file():
-        pytest.skip(f"compat vector not found at {path}")
-    return torch.load(path, weights_only=True)
-
-
-@pytest.fixture(scope="module")
-def model():
-    m = TCStereo()
-    m.load_state_dict(official_init_state_dict(m))
-    return m.eval()
 
 
 def test_normalize_images_maps_0_255_to_minus1_1():
@@ -32,17 +11,17 @@ def test_normalize_images_maps_0_255_to_minus1_1():
     assert normalize_images(x).flatten().tolist() == [-1.0, 0.0, 1.0]
 
 
-def test_encoder_matches_vector(vector, model):
-    images = normalize_images(torch.cat([vector["input/left"][1], vector["input/right"][1]]))
+def test_encoder_matches_vector(compat_vector, official_model):
+    images = normalize_images(torch.cat([compat_vector["input/left"][1], compat_vector["input/right"][1]]))
     with torch.no_grad():
-        levels, trunk = model.context_encoder(images)
-        fmap1, fmap2 = model.feature_head(trunk)
+        levels, trunk = official_model.context_encoder(images)
+        fmap1, fmap2 = official_model.feature_head(trunk)
     assert fmap1.dtype == torch.float32 and fmap1.shape == (1, 256, 24, 40)
-    assert (fmap1 - vector["frame1/fmap1"]).abs().max() < 1e-4
-    assert (fmap2 - vector["frame1/fmap2"]).abs().max() < 1e-4
+    assert (fmap1 - compat_vector["frame1/fmap1"]).abs().max() < 1e-4
+    assert (fmap2 - compat_vector["frame1/fmap2"]).abs().max() < 1e-4
     for level, (net, inp) in enumerate(levels):
-        assert (net - vector[f"frame1/cnet_net/{level}"]).abs().max() < 1e-4
-        assert (inp - vector[f"frame1/cnet_inp/{level}"]).abs().max() < 1e-4
+        assert (net - compat_vector[f"frame1/cnet_net/{level}"]).abs().max() < 1e-4
+        assert (inp - compat_vector[f"frame1/cnet_inp/{level}"]).abs().max() < 1e-4
 
 
 def test_shapes_at_one_eighth_and_bad_input():

@@ -1,40 +1,19 @@
 """Lightfuse state fusion: compat vector and a hand-worked case."""
 
-from pathlib import Path
-
 import pytest
 import torch
 
 from tcstereo_cli.model.fusion import StateFusion
-from tcstereo_cli.model.tcstereo import TCStereo
-from tcstereo_cli.model.weights import official_init_state_dict
-
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
 
 
-@pytest.fixture(scope="module")
-def vector():
-    path = COMPAT / "tcstereo_vector.pt"
-    if not path.is_file():
-        pytest.skip(f"compat vector not found at {path}")
-    return torch.load(path, weights_only=True)
-
-
-@pytest.fixture(scope="module")
-def model():
-    m = TCStereo()
-    m.load_state_dict(official_init_state_dict(m))
-    return m.eval()
-
-
-def test_fusion_matches_vector(vector, model):
+def test_fusion_matches_vector(compat_vector, official_model):
     for frame in (0, 1):
         for l in range(3):
-            h = torch.tanh(vector[f"frame{frame}/completor_net/{l}"])
-            prev = vector["frame1/warped_net/" + str(l)] if frame == 1 else torch.zeros_like(h)
+            h = torch.tanh(compat_vector[f"frame{frame}/completor_net/{l}"])
+            prev = compat_vector["frame1/warped_net/" + str(l)] if frame == 1 else torch.zeros_like(h)
             with torch.no_grad():
-                out = model.state_fusion[l](h, prev)
-            assert (out - vector[f"frame{frame}/fused_net/{l}"]).abs().max() < 1e-5
+                out = official_model.state_fusion[l](h, prev)
+            assert (out - compat_vector[f"frame{frame}/fused_net/{l}"]).abs().max() < 1e-5
 
 
 def test_zero_weights_give_half_the_current_state():

@@ -15,15 +15,6 @@ import numpy as np
 import pytest
 import torch
 
-VECTOR = Path(__file__).resolve().parents[2] / "shared" / "compat" / "tcstereo_vector.pt"
-
-
-@pytest.fixture(scope="module")
-def vector() -> dict:
-    if not VECTOR.exists():
-        pytest.skip(f"compat test vector not found at {VECTOR}")
-    return torch.load(VECTOR, weights_only=True)
-
 
 @pytest.fixture()
 def two_threads():
@@ -33,16 +24,7 @@ def two_threads():
     torch.set_num_threads(before)
 
 
-@pytest.fixture(scope="module")
-def official_state(vector) -> dict:
-    from tcstereo_cli.model.registry import get_config
-    from tcstereo_cli.model.tcstereo import TCStereo
-    from tcstereo_cli.model.weights import official_init_state_dict
-
-    return official_init_state_dict(TCStereo(get_config("official")))
-
-
-def _poses_T_world_cam(vector) -> torch.Tensor:
+def _poses_T_world_cam(vector: dict) -> torch.Tensor:
     """``[3, 1, 4, 4]`` float64 camera->world from the vector's world->camera poses."""
     return torch.linalg.inv(vector["input/T_world_to_cam"].double())
 
@@ -56,7 +38,7 @@ def _check_frame(k: int, disp: torch.Tensor, ref: torch.Tensor) -> None:
         assert (err / (1 + ref.abs())).max().item() <= 1e-2, f"frame {k}: relative error too large"
 
 
-def test_vector_through_predictor(vector, official_state, two_threads):
+def test_vector_through_predictor(compat_vector, official_state, two_threads):
     from tcstereo_cli.model.predictor import Predictor
     from tcstereo_cli.model.registry import get_config
     from tcstereo_cli.model.tcstereo import TCStereo
@@ -65,29 +47,29 @@ def test_vector_through_predictor(vector, official_state, two_threads):
     model.load_state_dict(official_state)
     model.eval()
     predictor = Predictor(model, iters=5, precision="fp32", device="cpu")
-    poses = _poses_T_world_cam(vector)
+    poses = _poses_T_world_cam(compat_vector)
     state = predictor.init_state()
-    for k in range(vector["n_frames"]):
+    for k in range(compat_vector["n_frames"]):
         pred, state = predictor.step(
-            vector["input/left"][k], vector["input/right"][k], state,
-            vector["input/K"], vector["input/baseline"], poses[k],
+            compat_vector["input/left"][k], compat_vector["input/right"][k], state,
+            compat_vector["input/K"], compat_vector["input/baseline"], poses[k],
         )
         ref = f"frame{k}/"
         assert pred.disparity.shape == (1, 1, 96, 160)
         assert pred.temporal == (k > 0) and not pred.fell_back
-        _check_frame(k, pred.disparity, vector[ref + "disp"])
+        _check_frame(k, pred.disparity, compat_vector[ref + "disp"])
         if k < 2:
-            assert (pred.disp_q + vector[ref + "flow_q"]).abs().max().item() <= 5e-4
-            assert (state.fmap1 - vector[ref + "fmap1"]).abs().max().item() <= 1e-4
+            assert (pred.disp_q + compat_vector[ref + "flow_q"]).abs().max().item() <= 5e-4
+            assert (state.fmap1 - compat_vector[ref + "fmap1"]).abs().max().item() <= 1e-4
             for level in range(3):
-                diff = (state.net_list[level] - vector[f"{ref}net_list/{level}"]).abs().max().item()
+                diff = (state.net_list[level] - compat_vector[f"{ref}net_list/{level}"]).abs().max().item()
                 assert diff <= 2e-4, f"frame {k} hidden state {level}: {diff:.3g}"
         if k > 0:
-            assert pred.coverage == pytest.approx(vector[ref + "warped_mask"].mean().item(), abs=1e-6)
+            assert pred.coverage == pytest.approx(compat_vector[ref + "warped_mask"].mean().item(), abs=1e-6)
     assert state.frame_index == 3 and state.fallbacks == 0
 
 
-def test_vector_through_the_cli(vector, official_state, tmp_path, two_threads):
+def test_vector_through_the_cli(compat_vector, official_state, tmp_path, two_threads):
     import imageio.v3 as iio
     from click.testing import CliRunner
 
@@ -95,18 +77,18 @@ def test_vector_through_the_cli(vector, official_state, tmp_path, two_threads):
     from tcstereo_cli.io.poses import Trajectory, write_kitti
     from tcstereo_cli.model.weights import ours_to_official
 
-    n = vector["n_frames"]
+    n = compat_vector["n_frames"]
     for side in ("left", "right"):
         folder = tmp_path / side
         folder.mkdir()
         for k in range(n):
-            img = vector[f"input/{side}"][k, 0].permute(1, 2, 0).numpy()
+            img = compat_vector[f"input/{side}"][k, 0].permute(1, 2, 0).numpy()
             assert np.array_equal(img, np.round(img)) and img.min() >= 0 and img.max() <= 255
             iio.imwrite(folder / f"{k:06d}.png", img.astype(np.uint8))
-    write_kitti(tmp_path / "poses.txt", Trajectory(_poses_T_world_cam(vector)[:, 0].numpy()))
-    K = vector["input/K"][0].double()
+    write_kitti(tmp_path / "poses.txt", Trajectory(_poses_T_world_cam(compat_vector)[:, 0].numpy()))
+    K = compat_vector["input/K"][0].double()
     calib = {"fx": K[0, 0].item(), "fy": K[1, 1].item(), "cx": K[0, 2].item(), "cy": K[1, 2].item(),
-             "baseline": vector["input/baseline"][0].item()}
+             "baseline": compat_vector["input/baseline"][0].item()}
     (tmp_path / "calib.json").write_text(json.dumps(calib))
     weights = tmp_path / "tcstereo_official.pth"
     torch.save({"model": {ours_to_official(k): v for k, v in official_state.items()}}, weights)
@@ -122,7 +104,7 @@ def test_vector_through_the_cli(vector, official_state, tmp_path, two_threads):
     for k in range(n):
         disp = torch.from_numpy(np.load(out / "disp" / f"{k:06d}.npy"))
         assert disp.shape == (96, 160) and disp.dtype == torch.float32
-        _check_frame(k, disp, vector[f"frame{k}/disp"][0, 0])
+        _check_frame(k, disp, compat_vector[f"frame{k}/disp"][0, 0])
     run = json.loads((out / "run.json").read_text())
     assert run["complete"] is True
     assert [rec["info"]["temporal"] for rec in run["per_frame"]] == [False, True, True]

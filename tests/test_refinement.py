@@ -1,56 +1,35 @@
 """Refinement parts against the compat vector (first iterations of frame 1) and by hand."""
 
-from pathlib import Path
-
 import pytest
 import torch
 
 from tcstereo_cli.model.cost_volume import CorrPyramid1D, cosine_correlation
 from tcstereo_cli.model.refinement import ConvGRU, HiddenStateUpdater, Propagation, pool2x, resize_to
-from tcstereo_cli.model.tcstereo import TCStereo
-from tcstereo_cli.model.weights import official_init_state_dict
-
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
 
 
-@pytest.fixture(scope="module")
-def vector():
-    path = COMPAT / "tcstereo_vector.pt"
-    if not path.is_file():
-        pytest.skip(f"compat vector not found at {path}")
-    return torch.load(path, weights_only=True)
-
-
-@pytest.fixture(scope="module")
-def model():
-    m = TCStereo()
-    m.load_state_dict(official_init_state_dict(m))
-    return m.eval()
-
-
-def test_two_iterations_match_vector(vector, model):
+def test_two_iterations_match_vector(compat_vector, official_model):
     """From the vector's fused states and disp_init: GRU update, gradient refinement,
     propagation and hidden-state update reproduce disp_q / refined / delta of iterations 0-1."""
     p = "frame1/"
-    pyramid = CorrPyramid1D(cosine_correlation(vector[p + "fmap1"], vector[p + "fmap2"]), 4, 4)
-    inp = [torch.relu(vector[p + f"cnet_inp/{l}"]) for l in range(3)]
-    net = [vector[p + f"fused_net/{l}"] for l in range(3)]
+    pyramid = CorrPyramid1D(cosine_correlation(compat_vector[p + "fmap1"], compat_vector[p + "fmap2"]), 4, 4)
+    inp = [torch.relu(compat_vector[p + f"cnet_inp/{l}"]) for l in range(3)]
+    net = [compat_vector[p + f"fused_net/{l}"] for l in range(3)]
     coords0 = torch.arange(40.0).view(1, 1, 1, 40).expand(1, 1, 24, 40)
-    flow = -vector[p + "disp_init"]
+    flow = -compat_vector[p + "disp_init"]
     with torch.no_grad():
-        gru_ctx = [list(model.context_gru_convs[l](inp[l]).split(128, dim=1)) for l in range(3)]
-        grad_ctx = [model.context_grad_convs[l](inp[l]) for l in range(3)]
+        gru_ctx = [list(official_model.context_gru_convs[l](inp[l]).split(128, dim=1)) for l in range(3)]
+        grad_ctx = [official_model.context_grad_convs[l](inp[l]) for l in range(3)]
         for i in range(2):
-            net, delta = model.update_block(net, gru_ctx, pyramid(coords0 + flow), flow)
-            assert (delta - vector[p + "delta_flow_iters"][i]).abs().max() < 1e-4
+            net, delta = official_model.update_block(net, gru_ctx, pyramid(coords0 + flow), flow)
+            assert (delta - compat_vector[p + "delta_flow_iters"][i]).abs().max() < 1e-4
             disp_q = -(flow + delta)
-            assert (disp_q - vector[p + "disp_q_iters"][i]).abs().max() < 1e-4
-            g_ref, g_ctx, _ = model.gradient_refiner(disp_q, grad_ctx)
-            refined, mask, weights = model.propagation(disp_q, g_ref, net[0], g_ctx, with_mask=True)
-            assert (refined - vector[p + "refined_iters"][i]).abs().max() < 2e-4
+            assert (disp_q - compat_vector[p + "disp_q_iters"][i]).abs().max() < 1e-4
+            g_ref, g_ctx, _ = official_model.gradient_refiner(disp_q, grad_ctx)
+            refined, mask, weights = official_model.propagation(disp_q, g_ref, net[0], g_ctx, with_mask=True)
+            assert (refined - compat_vector[p + "refined_iters"][i]).abs().max() < 2e-4
             assert mask.shape == (1, 144, 24, 40)
             assert torch.allclose(weights.sum(dim=1), torch.ones(1, 24, 40), atol=1e-5)
-            net[0] = model.state_updater(net[0], refined - disp_q)
+            net[0] = official_model.state_updater(net[0], refined - disp_q)
             flow = -refined
 
 

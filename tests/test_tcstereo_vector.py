@@ -6,36 +6,24 @@ frame-1 disparity is 1.5e-3 px from the reference (1.5e-3 from its fp64 run, who
 fp32 run is 4.6e-4 away), with 2 threads 4.8e-4.
 """
 
-from pathlib import Path
-
 import pytest
 import torch
 
 from tcstereo_cli.geometry.warp import invert_rigid
-from tcstereo_cli.model.tcstereo import TCStereo, TemporalInput
-from tcstereo_cli.model.weights import official_init_state_dict
-
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
+from tcstereo_cli.model.tcstereo import TemporalInput
 
 
 @pytest.fixture(scope="module")
-def run():
-    path = COMPAT / "tcstereo_vector.pt"
-    if not path.is_file():
-        pytest.skip(f"compat vector not found at {path}")
-    v = torch.load(path, weights_only=True)
+def run(compat_vector, official_model):
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        return v, _run_sequence(v)
+        return compat_vector, _run_sequence(compat_vector, official_model)
     finally:
         torch.set_num_threads(threads)
 
 
-def _run_sequence(v):
-    model = TCStereo()
-    model.load_state_dict(official_init_state_dict(model))
-    model.eval()
+def _run_sequence(v, model):
     outs, prev, prev_T = [], None, None
     for k in range(3):
         T = v["input/T_world_to_cam"][k]

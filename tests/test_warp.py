@@ -7,7 +7,6 @@ hand-worked splatting cases.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 import torch
@@ -20,15 +19,6 @@ from tcstereo_cli.geometry.warp import (
     softsplat,
     warp_hidden_states,
 )
-
-VECTOR = Path(__file__).resolve().parents[2] / "shared" / "compat" / "tcstereo_vector.pt"
-
-
-@pytest.fixture(scope="module")
-def vector() -> dict:
-    if not VECTOR.exists():
-        pytest.skip(f"compat test vector not found at {VECTOR}")
-    return torch.load(VECTOR, weights_only=True)
 
 
 def _K(fx: float, cx: float, cy: float, dtype=torch.float32) -> torch.Tensor:
@@ -43,42 +33,42 @@ def _rot_y(a: float) -> torch.Tensor:
 # ---------------------------------------------------------------- reference vectors
 
 
-def test_softsplat_matches_reference(vector):
+def test_softsplat_matches_reference(compat_vector):
     out, mask = softsplat(
-        vector["unit/softsplat/in"],
-        vector["unit/softsplat/flow"],
-        vector["unit/softsplat/metric"],
-        vector["unit/softsplat/valid"],
+        compat_vector["unit/softsplat/in"],
+        compat_vector["unit/softsplat/flow"],
+        compat_vector["unit/softsplat/metric"],
+        compat_vector["unit/softsplat/valid"],
     )
-    assert torch.equal(mask, vector["unit/softsplat/mask"])
-    assert (out - vector["unit/softsplat/out"]).abs().max() <= 1e-5
+    assert torch.equal(mask, compat_vector["unit/softsplat/mask"])
+    assert (out - compat_vector["unit/softsplat/out"]).abs().max() <= 1e-5
 
 
-def test_forward_warp_matches_reference(vector):
+def test_forward_warp_matches_reference(compat_vector):
     p = "unit/warp/"
-    assert torch.allclose(vector[p + "T_cur"] @ invert_rigid(vector[p + "T_prev"]), vector[p + "relative_T"])
+    assert torch.allclose(compat_vector[p + "T_cur"] @ invert_rigid(compat_vector[p + "T_prev"]), compat_vector[p + "relative_T"])
     disp, feats, mask = forward_warp(
-        vector[p + "disp_prev"], vector[p + "fmap_prev"], vector[p + "relative_T"], vector[p + "K_scaled"], vector[p + "baseline"]
+        compat_vector[p + "disp_prev"], compat_vector[p + "fmap_prev"], compat_vector[p + "relative_T"], compat_vector[p + "K_scaled"], compat_vector[p + "baseline"]
     )
-    assert torch.equal(mask, vector[p + "warped_mask"])
+    assert torch.equal(mask, compat_vector[p + "warped_mask"])
     assert mask.mean().item() == pytest.approx(0.875)
-    assert (disp - vector[p + "warped_disp"]).abs().max() <= 1e-5
-    assert (feats - vector[p + "warped_fmap"]).abs().max() <= 1e-5
+    assert (disp - compat_vector[p + "warped_disp"]).abs().max() <= 1e-5
+    assert (feats - compat_vector[p + "warped_fmap"]).abs().max() <= 1e-5
 
 
-def test_backward_grid_and_hidden_warp_match_reference(vector):
+def test_backward_grid_and_hidden_warp_match_reference(compat_vector):
     grids = backward_grids(
-        vector["unit/bgrid/disp_cur"],
-        vector["unit/bgrid/relative_T_cur_to_prev"],
-        vector["unit/warp/K_scaled"],
-        vector["unit/warp/baseline"],
+        compat_vector["unit/bgrid/disp_cur"],
+        compat_vector["unit/bgrid/relative_T_cur_to_prev"],
+        compat_vector["unit/warp/K_scaled"],
+        compat_vector["unit/warp/baseline"],
         levels=3,
     )
     assert [tuple(g.shape) for g in grids] == [(1, 2, 24, 40), (1, 2, 12, 20), (1, 2, 6, 10)]
-    assert (grids[0] - vector["unit/bgrid/grid"]).abs().max() <= 1e-5
-    warped = warp_hidden_states([vector[f"unit/bgrid/net_prev/{l}"] for l in range(3)], grids)
+    assert (grids[0] - compat_vector["unit/bgrid/grid"]).abs().max() <= 1e-5
+    warped = warp_hidden_states([compat_vector[f"unit/bgrid/net_prev/{l}"] for l in range(3)], grids)
     for level in range(3):
-        assert (warped[level] - vector[f"unit/bgrid/net_warped/{level}"]).abs().max() <= 1e-5
+        assert (warped[level] - compat_vector[f"unit/bgrid/net_warped/{level}"]).abs().max() <= 1e-5
 
 
 # ---------------------------------------------------------------- hand-worked splatting

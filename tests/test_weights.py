@@ -2,7 +2,6 @@
 
 import math
 import zlib
-from pathlib import Path
 
 import pytest
 import torch
@@ -14,20 +13,17 @@ from tcstereo_cli.model.weights import (
     load_checkpoint,
     load_official_state_dict,
     load_weights,
-    official_init_state_dict,
     official_to_ours,
     ours_to_official,
     save_checkpoint,
 )
 
-COMPAT = Path(__file__).resolve().parents[2] / "shared" / "compat"
-
 
 @pytest.fixture(scope="module")
 def official_keys():
-    path = COMPAT / "official_keys.txt"
-    if not path.is_file():
-        pytest.skip(f"official key list not found at {path}")
+    from conftest import compat_file
+
+    path = compat_file("official_keys.txt")
     keys = {}
     for line in path.read_text().splitlines():
         if line.strip():
@@ -42,10 +38,9 @@ def model():
 
 
 @pytest.fixture(scope="module")
-def official_sd(official_keys, model):
+def official_sd(official_keys, official_state):
     """A reference-named state_dict built from our init (what a real .pth holds)."""
-    ours = official_init_state_dict(model)
-    return {ours_to_official(k): v for k, v in ours.items()}
+    return {ours_to_official(k): v for k, v in official_state.items()}
 
 
 def test_key_map_is_a_bijection_onto_the_official_names(official_keys, model):
