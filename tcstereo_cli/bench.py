@@ -61,6 +61,7 @@ import numpy as np
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+from tcstereo_cli.io.json_values import jsonable
 
 __all__ = [
     "BenchConfig",
@@ -218,7 +219,7 @@ class MethodSpec:
     notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        return {"key": self.key, "label": self.label, "method": self.method, "options": _jsonable(self.options),
+        return {"key": self.key, "label": self.label, "method": self.method, "options": jsonable(self.options),
                 "uses_poses": self.uses_poses, "network": self.network, "skip": self.skip, "notes": list(self.notes)}
 
 
@@ -238,7 +239,7 @@ class BenchResult:
 
     def to_dict(self) -> dict[str, Any]:
         c = self.config
-        return _jsonable({
+        return jsonable({
             "tool": "tcstereo bench",
             "command": self.command,
             "started": self.started,
@@ -256,21 +257,6 @@ class BenchResult:
             "methods": [m.to_dict() for m in self.methods],
             "results": self.rows,
         })
-
-
-def _jsonable(obj: Any) -> Any:
-    """JSON values: paths as strings, numpy scalars as Python numbers, NaN/inf as ``None``."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _now() -> str:
@@ -533,7 +519,7 @@ def worker_main(job_path: str | Path) -> int:
                "traceback": traceback.format_exc()}
         code = 1
     with atomic_write(result_path, "w") as f:
-        json.dump(_jsonable(out), f, indent=2)
+        json.dump(jsonable(out), f, indent=2)
     return code
 
 
@@ -685,7 +671,7 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
     if spec.method == "sgbm":
         options["max_disp"] = sgbm_max_disp(seq)
     job = {
-        "method": spec.method, "options": _jsonable(options), "network": spec.network,
+        "method": spec.method, "options": jsonable(options), "network": spec.network,
         "left": str(seq.left), "right": str(seq.right), "frames": seq.frames,
         "calib": None if seq.calib is None else str(seq.calib),
         "poses": None if not spec.uses_poses or seq.poses is None else str(seq.poses),
@@ -858,7 +844,7 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
 
 
 def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
-    from tcstereo_cli.evaluation import _md_table  # one markdown-table writer in the project
+    from tcstereo_cli.evaluation import markdown_table  # one markdown-table writer in the project
 
     m, s = doc["machine"], doc["settings"]
     lines = ["# tcstereo bench", ""]
@@ -877,7 +863,7 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
         lines.append(f"- sequence {seq['name']}: {what}, {seq['size'][0]}x{seq['size'][1]}, {seq['frames']} frames")
     lines.append("")
     for title, header, rows in summary_tables(doc):
-        lines += [f"## {title}", "", *_md_table(header, rows)]
+        lines += [f"## {title}", "", *markdown_table(header, rows)]
     notes = result_notes(doc)
     if notes:
         lines += ["## Notes", "", *(f"- {n}" for n in notes), ""]

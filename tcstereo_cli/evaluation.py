@@ -36,6 +36,7 @@ from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
@@ -78,7 +79,7 @@ class EvalResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (NaN -> ``None``)."""
-        return _jsonable(
+        return jsonable(
             {
                 "inputs": self.inputs,
                 "summary": self.summary,
@@ -90,20 +91,6 @@ class EvalResult:
                 "notes": self.notes,
             }
         )
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return None if not math.isfinite(float(obj)) else float(obj)
-    return obj
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -422,7 +409,9 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return "–" if not math.isfinite(v) else f"{v:.{digits}f}"
 
 
-def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
+def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """A GitHub markdown table as lines (``|`` in cells escaped), followed by one blank line."""
+
     def line(cells: list[str]) -> str:
         return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
@@ -531,7 +520,7 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
     lines += ["Pooling: EPE is the mean of per-frame means; rates are pixel-weighted over all frames; "
               "temporal metrics are means over all valid pixels of all consecutive pairs.", ""]
     for title, header, rows in summary_tables(result):
-        lines += [f"## {title}", ""] + _md_table(header, rows)
+        lines += [f"## {title}", ""] + markdown_table(header, rows)
     for note in result.notes:
         lines.append(f"> {note}")
     if result.notes:
@@ -549,7 +538,7 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
                 p = temporal.get(f["frame"])
                 row += [_fmt(p["all"]["abs_dd"]), _fmt(p["all"]["relu_de"])] if p else ["–", "–"]
             rows.append(row)
-        lines += ["## Per frame (all pixels)", ""] + _md_table(header, rows)
+        lines += ["## Per frame (all pixels)", ""] + markdown_table(header, rows)
     return "\n".join(lines)
 
 
