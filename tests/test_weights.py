@@ -1,6 +1,8 @@
 """Key map, test-vector initialisation, strict reference loading and our checkpoint format."""
 
+import hashlib
 import math
+import struct
 import zlib
 
 import pytest
@@ -16,6 +18,7 @@ from tcstereo_cli.model.weights import (
     official_to_ours,
     ours_to_official,
     save_checkpoint,
+    state_dict_sha256,
 )
 
 
@@ -135,3 +138,22 @@ def test_own_checkpoint_into_a_different_config_is_refused(tmp_path):
     save_checkpoint(path, TCStereo(get_config("fast")), "fast")
     with pytest.raises(CheckpointError, match="different model config"):
         load_weights(TCStereo(get_config("raft_baseline")), path)
+
+
+def test_channels_last_model_hashes_like_the_contiguous_one(tmp_path):
+    torch.manual_seed(0)
+    model = TCStereo(get_config("fast"))
+    digest = state_dict_sha256(model.state_dict())
+    model.to(memory_format=torch.channels_last)
+    state = model.state_dict()
+    # a 1x1 conv weight in channels_last: "contiguous" by torch, yet its last stride is not 1
+    pointwise = [v for v in state.values() if v.dim() == 4 and v.shape[2:] == (1, 1) and v.shape[1] > 1]
+    assert pointwise and pointwise[0].is_contiguous() and pointwise[0].stride(-1) != 1
+    assert state_dict_sha256(state) == digest
+    # a 0-dim tensor hashes too: name|dtype|shape| then its 4 little-endian float32 bytes
+    expected = hashlib.sha256(b"s|torch.float32|[]|" + struct.pack("<f", 1.5)).hexdigest()
+    assert state_dict_sha256({"s": torch.tensor(1.5)}) == expected
+    path = tmp_path / "sub" / "cl.pt"
+    assert save_checkpoint(path, model, "fast") == digest
+    assert [p.name for p in path.parent.iterdir()] == ["cl.pt"]  # written atomically: no temporary left
+    assert load_checkpoint(path)[1]["sha256"] == digest

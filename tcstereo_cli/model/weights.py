@@ -26,6 +26,7 @@ import torch
 from torch import Tensor
 
 from tcstereo_cli.errors import CheckpointError
+from tcstereo_cli.io.atomic import atomic_save
 from tcstereo_cli.model.config import ModelConfig
 
 if TYPE_CHECKING:
@@ -174,12 +175,18 @@ def load_official_state_dict(
 
 
 def state_dict_sha256(state: dict[str, Tensor]) -> str:
-    """sha256 over sorted names, dtypes, shapes and the raw bytes of each tensor."""
+    """sha256 over sorted names, dtypes, shapes and the raw bytes of each tensor.
+
+    The bytes are those of a row-major copy, so the hash does not depend on the
+    memory format (a ``channels_last`` model hashes like its contiguous twin).
+    """
     h = hashlib.sha256()
     for k in sorted(state):
-        t = state[k].detach().cpu().contiguous()
+        # a clone with standard strides: .contiguous() keeps e.g. channels_last [O, I, 1, 1]
+        # weights as they are (already "contiguous"), whose last stride is not 1
+        t = state[k].detach().cpu().clone(memory_format=torch.contiguous_format)
         h.update(f"{k}|{t.dtype}|{list(t.shape)}|".encode())
-        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
     return h.hexdigest()
 
 
@@ -203,11 +210,7 @@ def save_checkpoint(
         "sha256": digest,
         "extra": dict(extra or {}),
     }
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    torch.save(obj, tmp)
-    tmp.replace(p)
+    atomic_save(path, lambda tmp: torch.save(obj, tmp))  # creates the folder; no half-written file
     return digest
 
 
