@@ -140,7 +140,8 @@ def tiny_checkpoint(tmp_path_factory) -> tuple[Path, str]:
     torch.manual_seed(0)
     model = TCStereo(ModelConfig(**TINY_CONFIG))
     path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    digest = save_checkpoint(path, model, preset="tiny-test")
+    extra = {"steps": 7, "recipe": {"command": "tcstereo train --preset tiny-test --steps 7"}}
+    digest = save_checkpoint(path, model, preset="tiny-test", extra=extra)
     return path, digest
 
 
@@ -206,6 +207,7 @@ def test_default_weights_are_found_and_described(tiny_checkpoint, monkeypatch):
     assert tcstereo.has_default_weights() is True
     info = tcstereo.describe_default_weights()
     assert info["preset"] == "tiny-test" and info["sha256"] == digest and info["size_bytes"] > 0
+    assert info["steps"] == 7 and info["recipe"] == "tcstereo train --preset tiny-test --steps 7"
     method = tcstereo.create(iters=1, precision="fp32", device="cpu")
     assert method.describe()["weights"]["path"] == str(path)
 

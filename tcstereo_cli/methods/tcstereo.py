@@ -54,16 +54,25 @@ def _peek(path: Path) -> Any:
 
 
 def describe_default_weights() -> dict[str, Any] | None:
-    """``{"path", "preset", "sha256", "size_bytes"}`` of the shipped weights, or None when absent."""
+    """What the shipped weights are, or None when absent.
+
+    Returns:
+        ``{"path", "preset", "sha256", "size_bytes", "steps", "recipe"}``; ``steps`` and
+        ``recipe`` (the ``tcstereo train`` command that made them) come from the
+        checkpoint's ``extra`` and are None when it does not record them.
+    """
     if not has_default_weights():
         return None
     obj = _peek(DEFAULT_WEIGHTS)
     meta = obj if isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT else {}
+    extra = meta.get("extra") or {}
     return {
         "path": str(DEFAULT_WEIGHTS),
         "preset": meta.get("preset"),
         "sha256": meta.get("sha256"),
         "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
+        "steps": extra.get("steps"),
+        "recipe": (extra.get("recipe") or {}).get("command"),
     }
 
 
