@@ -1,0 +1,77 @@
+"""Accuracy and temporal consistency of the shipped weights on held-out generated sequences.
+
+Generates (once) an ``easy`` and a ``hard`` sequence with seeds that training never
+uses, runs ``tcstereo run`` in several modes and scores each with ``tcstereo eval``,
+then prints one markdown table. Every figure comes from the CLI as a user runs it.
+
+    python scripts/heldout_table.py --out runs/heldout --frames 20 --size 320x240
+
+Modes: the network with the true poses (temporal), with ``--poses auto``, in
+single-frame mode, with the true poses in fp32 (the cost of bf16), and OpenCV SGBM
+with holes filled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+SEEDS = {"easy": 9101, "hard": 9102}  # below the training seed range, never rendered for training
+
+MODES: dict[str, list[str]] = {
+    "tcstereo (true poses)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt"],
+    "tcstereo (--poses auto)": ["--method", "tcstereo", "--poses", "auto"],
+    "tcstereo (single frame)": ["--method", "tcstereo", "--single-frame"],
+    "tcstereo (true poses, fp32)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--precision", "fp32"],
+    "sgbm (filled)": ["--method", "sgbm", "--fill", "--max-disp", "{max_disp}"],
+}
+
+
+def tcstereo(*args: str) -> None:
+    subprocess.run([sys.executable, "-m", "tcstereo_cli", *args], check=True)
+
+
+def max_gt_disparity(seq: Path) -> float:
+    import numpy as np
+
+    return max(float(np.load(p).max()) for p in sorted((seq / "disp").glob("*.npy")))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/heldout"))
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--size", default="320x240")
+    parser.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of the mode names")
+    args = parser.parse_args()
+    rows = []
+    for preset, seed in SEEDS.items():
+        seq = args.out / preset
+        if not (seq / "calib.json").exists():
+            tcstereo("synth", str(seq), "--frames", str(args.frames), "--size", args.size,
+                     "--seed", str(seed), "--preset", preset, "--no-video", "-q")
+        max_disp = f"{1.1 * max_gt_disparity(seq):.0f}"
+        for mode in args.modes.split(","):
+            out = args.out / "runs" / preset / mode.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+            extra = [a.format(seq=seq, max_disp=max_disp) for a in MODES[mode]]
+            tcstereo("run", str(seq / "left"), str(seq / "right"), "--calib", str(seq / "calib.json"),
+                     "--format", "npy", "--no-video", "-q", "-o", str(out), *extra)
+            report = out / "eval"
+            tcstereo("eval", str(out), "--gt", str(seq), "-o", str(report), "--json")
+            m = json.loads((report / "metrics.json").read_text())["summary"]
+            run = json.loads((out / "run.json").read_text())
+            ms = statistics.median(f["ms"] for f in run["per_frame"][1:])
+            acc, tmp = m["accuracy"]["all"], m["temporal"]["all"]
+            rows.append((preset, mode, acc["epe"], acc["bad3"], acc["d1"], tmp["abs_dd"], tmp["relu_de"], ms))
+    print("| sequence | mode | EPE px | >3px % | D1 % | abs(Δd) px | ReLU(Δe) px | ms/frame |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]:.3f} | {r[3]:.2f} | {r[4]:.2f} | {r[5]:.3f} | {r[6]:.3f} | {r[7]:.0f} |")
+
+
+if __name__ == "__main__":
+    main()

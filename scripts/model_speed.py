@@ -1,0 +1,72 @@
+"""Inference speed of the network presets through the online predictor, side by side.
+
+Runs each (preset, precision, size) on a short synthetic-noise stream with a pose
+per frame (so frames after the first take the temporal path) and prints the
+median ms/frame over the frames after the first, the ratio to the first row of the
+same size, the parameter count and the process's peak RSS so far.
+
+    python scripts/model_speed.py --presets official,fast,ablation_B --precisions fp32,bf16 \
+        --sizes 640x480,1242x375 --frames 4
+
+Weights are random: speed does not depend on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+
+import torch
+
+from tcstereo_cli.model.predictor import Predictor
+from tcstereo_cli.model.registry import get_config
+from tcstereo_cli.model.tcstereo import TCStereo
+
+
+def measure(preset: str, precision: str, width: int, height: int, frames: int) -> dict[str, float]:
+    torch.manual_seed(0)
+    model = TCStereo(get_config(preset)).eval()
+    predictor = Predictor(model, iters=get_config(preset).iters, precision=precision, device="cpu")
+    left = torch.rand(1, 3, height, width) * 255
+    right = torch.roll(left, shifts=-8, dims=-1)
+    K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
+    baseline = torch.tensor([0.2])
+    state = predictor.init_state()
+    times = []
+    for i in range(frames):
+        T = torch.eye(4, dtype=torch.float64)[None].clone()
+        T[0, 2, 3] = 0.02 * i  # 2 cm forward per frame
+        start = time.perf_counter()
+        _, state = predictor.step(left, right, state, K, baseline, T)
+        times.append(time.perf_counter() - start)
+    return {
+        "ms": 1000 * statistics.median(times[1:]),
+        "params": sum(p.numel() for p in model.parameters()),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", default="official,fast,ablation_B")
+    parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--sizes", default="640x480")
+    parser.add_argument("--frames", type=int, default=4, help="frames per stream (the first is not timed)")
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'size':>9} {'preset':>12} {'precision':>9} {'ms/frame':>9} {'ratio':>7} {'params':>11} {'peak RSS MB':>11}")
+    for size in args.sizes.split(","):
+        width, height = (int(v) for v in size.lower().split("x"))
+        first = None
+        for preset in args.presets.split(","):
+            for precision in args.precisions.split(","):
+                r = measure(preset, precision, width, height, args.frames)
+                first = first or r["ms"]
+                print(f"{size:>9} {preset:>12} {precision:>9} {r['ms']:9.0f} {r['ms'] / first:7.3f} "
+                      f"{r['params']:11,d} {r['peak_rss_mb']:11.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
