@@ -26,13 +26,14 @@ MODES: dict[str, list[str]] = {
     "tcstereo (true poses)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt"],
     "tcstereo (--poses auto)": ["--method", "tcstereo", "--poses", "auto"],
     "tcstereo (single frame)": ["--method", "tcstereo", "--single-frame"],
-    "tcstereo (true poses, fp32)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--precision", "fp32"],
+    "tcstereo (true poses; fp32)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--precision", "fp32"],
     "sgbm (filled)": ["--method", "sgbm", "--fill", "--max-disp", "{max_disp}"],
 }
 
 
 def tcstereo(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "tcstereo_cli", *args], check=True)
+    """Run one CLI command; its own output goes to stderr so stdout holds only the table."""
+    subprocess.run([sys.executable, "-m", "tcstereo_cli", *args], check=True, stdout=sys.stderr)
 
 
 def max_gt_disparity(seq: Path) -> float:
@@ -56,7 +57,7 @@ def main() -> None:
                      "--seed", str(seed), "--preset", preset, "--no-video", "-q")
         max_disp = f"{1.1 * max_gt_disparity(seq):.0f}"
         for mode in args.modes.split(","):
-            out = args.out / "runs" / preset / mode.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+            out = args.out / "runs" / preset / mode.replace(" ", "_").replace("(", "").replace(")", "").replace(";", "")
             extra = [a.format(seq=seq, max_disp=max_disp) for a in MODES[mode]]
             tcstereo("run", str(seq / "left"), str(seq / "right"), "--calib", str(seq / "calib.json"),
                      "--format", "npy", "--no-video", "-q", "-o", str(out), *extra)
