@@ -272,7 +272,7 @@ class _FolderSource(ClipSource):
             lefts.append(read_rgb(seq.left[i], i))
             rights.append(read_rgb(seq.right[i], i))
             if seq.depth:
-                disps.append(_depth_to_disparity(seq.disp[i], seq.K[0, 0] * seq.baseline_m))
+                disps.append(_read_depth_as_disparity(seq.disp[i], seq.K, seq.baseline_m))
             else:
                 disps.append(read_disparity(seq.disp[i]))
             if lefts[-1].shape != rights[-1].shape or lefts[-1].shape[:2] != disps[-1].shape:
@@ -301,16 +301,18 @@ class _FolderSource(ClipSource):
         return _stack_clips(clips)
 
 
-def _depth_to_disparity(path: Path, fx_b: float) -> np.ndarray:
+def _read_depth_as_disparity(path: Path, K: np.ndarray, baseline_m: float) -> np.ndarray:
+    """Disparity ``[H, W]`` float32 from a depth ``.npy`` (metres); invalid depth -> 0."""
+    from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
+
     try:
         depth = np.load(path, allow_pickle=False).astype(np.float64)
     except (OSError, ValueError) as err:
         raise InputError(f"{path}: cannot read depth .npy ({err})") from None
     if depth.ndim != 2:
         raise InputError(f"{path}: depth must be [H, W], got shape {list(depth.shape)}")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disp = np.where(np.isfinite(depth) & (depth > 0), fx_b / depth, 0.0)
-    return disp.astype(np.float32)
+    calib = StereoCalibration(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(baseline_m))
+    return disparity_from_depth(depth, calib)
 
 
 def _is_our_sequence(d: Path) -> bool:
