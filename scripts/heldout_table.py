@@ -7,8 +7,8 @@ then prints one markdown table. Every figure comes from the CLI as a user runs i
     python scripts/heldout_table.py --out runs/heldout --frames 20 --size 320x240
 
 Modes: the network with the true poses (temporal), with ``--poses auto``, in
-single-frame mode, with the true poses in fp32 (the cost of bf16), and OpenCV SGBM
-with holes filled.
+single-frame mode, with the true poses in fp32 (the cost of bf16) and compiled with
+``torch.compile`` (the cost of compiling), and OpenCV SGBM with holes filled.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ MODES: dict[str, list[str]] = {
     "tcstereo (--poses auto)": ["--method", "tcstereo", "--poses", "auto"],
     "tcstereo (single frame)": ["--method", "tcstereo", "--single-frame"],
     "tcstereo (true poses; fp32)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--precision", "fp32"],
+    "tcstereo (true poses; compiled)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--compile"],
     "sgbm (filled)": ["--method", "sgbm", "--fill", "--max-disp", "{max_disp}"],
 }
 

@@ -1,12 +1,14 @@
 """Inference speed of the network presets through the online predictor, side by side.
 
-Runs each (preset, precision, size) on a short synthetic-noise stream with a pose
-per frame (so frames after the first take the temporal path) and prints the
-median ms/frame over the frames after the first, the ratio to the first row of the
-same size, the parameter count and the process's peak RSS so far.
+Runs each (preset, precision, mode, size) on a short synthetic-noise stream with a
+pose per frame (so frames after the first take the temporal path) and prints the
+median ms/frame over the frames after the first (for ``compiled``, the first one
+compiles), the ratio to the first row of the same size, the seconds the first
+frame took, the parameter count and the process's peak RSS so far.
 
     python scripts/model_speed.py --presets official,fast,ablation_B --precisions fp32,bf16 \
         --sizes 640x480,1242x375 --frames 4
+    python scripts/model_speed.py --presets official,fast --precisions bf16 --modes eager,compiled --frames 5
 
 Weights are random: speed does not depend on them.
 """
@@ -25,10 +27,11 @@ from tcstereo_cli.model.registry import get_config
 from tcstereo_cli.model.tcstereo import TCStereo
 
 
-def measure(preset: str, precision: str, width: int, height: int, frames: int) -> dict[str, float]:
+def measure(preset: str, precision: str, mode: str, width: int, height: int, frames: int) -> dict[str, float]:
     torch.manual_seed(0)
     model = TCStereo(get_config(preset)).eval()
-    predictor = Predictor(model, iters=get_config(preset).iters, precision=precision, device="cpu")
+    predictor = Predictor(model, iters=get_config(preset).iters, precision=precision, device="cpu",
+                          compile=mode == "compiled")
     left = torch.rand(1, 3, height, width) * 255
     right = torch.roll(left, shifts=-8, dims=-1)
     K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
@@ -43,6 +46,7 @@ def measure(preset: str, precision: str, width: int, height: int, frames: int) -
         times.append(time.perf_counter() - start)
     return {
         "ms": 1000 * statistics.median(times[1:]),
+        "first_s": times[0],
         "params": sum(p.numel() for p in model.parameters()),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -52,20 +56,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", default="official,fast,ablation_B")
     parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--modes", default="eager", help="eager and/or compiled (torch.compile)")
     parser.add_argument("--sizes", default="640x480")
     parser.add_argument("--frames", type=int, default=4, help="frames per stream (the first is not timed)")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'size':>9} {'preset':>12} {'precision':>9} {'ms/frame':>9} {'ratio':>7} {'params':>11} {'peak RSS MB':>11}")
+    print(f"{'size':>9} {'preset':>12} {'precision':>9} {'mode':>8} {'ms/frame':>9} {'ratio':>7} "
+          f"{'first s':>7} {'params':>11} {'peak RSS MB':>11}")
     for size in args.sizes.split(","):
         width, height = (int(v) for v in size.lower().split("x"))
         first = None
         for preset in args.presets.split(","):
             for precision in args.precisions.split(","):
-                r = measure(preset, precision, width, height, args.frames)
-                first = first or r["ms"]
-                print(f"{size:>9} {preset:>12} {precision:>9} {r['ms']:9.0f} {r['ms'] / first:7.3f} "
-                      f"{r['params']:11,d} {r['peak_rss_mb']:11.0f}", flush=True)
+                for mode in args.modes.split(","):
+                    r = measure(preset, precision, mode, width, height, args.frames)
+                    first = first or r["ms"]
+                    print(f"{size:>9} {preset:>12} {precision:>9} {mode:>8} {r['ms']:9.0f} {r['ms'] / first:7.3f} "
+                          f"{r['first_s']:7.1f} {r['params']:11,d} {r['peak_rss_mb']:11.0f}", flush=True)
 
 
 if __name__ == "__main__":

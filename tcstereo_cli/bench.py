@@ -112,6 +112,8 @@ class BenchConfig:
         size: ``(width, height)`` of the synthetic sequences, pixels.
         device: ``"auto"``, ``"cpu"`` or ``"cuda"`` for the networks and the GEMM yardstick.
         precision: ``"auto"``, ``"fp32"``, ``"bf16"`` or ``"fp16"`` for the networks.
+        compile: run the networks through ``torch.compile`` (the compilation falls in
+            the warm-up frame).
         weights: TC-Stereo checkpoint (``None``: the shipped default weights).
         raft_weights: raft_baseline checkpoint (``None``: shipped one, else untrained).
         raft_iters: the two iteration counts of the baseline.
@@ -127,6 +129,7 @@ class BenchConfig:
     size: tuple[int, int] = DEFAULT_SIZE
     device: str = "auto"
     precision: str = "auto"
+    compile: bool = False
     weights: Path | None = None
     raft_weights: Path | None = None
     raft_iters: tuple[int, int] = (5, 32)
@@ -246,7 +249,7 @@ class BenchResult:
             "finished": self.finished,
             "settings": {
                 "quick": c.quick, "frames": c.frames, "size": list(c.size), "device": c.device,
-                "precision": c.precision, "methods": list(c.methods), "synth": list(c.synth),
+                "precision": c.precision, "compile": c.compile, "methods": list(c.methods), "synth": list(c.synth),
                 "synth_seeds": {p: SYNTH_SEEDS[p] for p in c.synth}, "data": [str(d) for d in c.data],
                 "weights": c.weights, "raft_weights": c.raft_weights, "raft_iters": list(c.raft_iters),
                 "warmup_frames": WARMUP_FRAMES, "flop_frame": FLOP_FRAME,
@@ -436,6 +439,8 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
         net_common["device"] = config.device
     if config.precision != "auto":
         net_common["precision"] = config.precision
+    if config.compile:
+        net_common["compile"] = True
     specs: list[MethodSpec] = []
     tc_problem = None
     if {"tcstereo", "tcstereo-single"} & set(config.methods):
@@ -567,7 +572,9 @@ def _count_frame_flops(job: dict[str, Any], calib: Any, traj: Any) -> dict[str, 
     from tcstereo_cli.methods.registry import create_method
     from tcstereo_cli.perf import count_flops
 
-    method = create_method(job["method"], **job["options"])
+    # The same network uncompiled: the work is the same and FlopCounterMode sees every op.
+    options = {k: v for k, v in job["options"].items() if k != "compile"}
+    method = create_method(job["method"], **options)
     state = method.init_state()
     pairs = zip(open_frames(job["left"]).iter_frames(0, FLOP_FRAME + 1), open_frames(job["right"]).iter_frames(0, FLOP_FRAME + 1))
     counted = None

@@ -211,3 +211,40 @@ def test_bad_inputs_raise(predictor):
         predictor.step(f.left[..., :32], f.right[..., :32], s1)
     with pytest.raises(ValueError, match="needs K and baseline"):
         predictor.step(f.left, f.right, s1, None, None, f.T_world_cam)
+
+
+def _has_cxx() -> bool:
+    import shutil
+
+    return any(shutil.which(c) for c in ("c++", "g++", "clang++"))
+
+
+@pytest.mark.skipif(not _has_cxx(), reason="torch.compile (inductor) needs a C++ compiler")
+def test_compiled_predictor_matches_eager():
+    """Both paths (frame 0 WTA, then temporal) through the compiled parts agree with eager in fp32."""
+    frames = _stream(5, n=2)
+    eager = Predictor(_model(), iters=2, precision="fp32", device="cpu")
+    compiled = Predictor(_model(), iters=2, precision="fp32", device="cpu", compile=True)
+    assert compiled.describe()["compile"] is True and eager.describe()["compile"] is False
+    for (a, _), (b, _) in zip(eager.run(frames), compiled.run(frames)):
+        assert a.temporal == b.temporal
+        torch.testing.assert_close(b.disparity, a.disparity, atol=1e-3, rtol=1e-4)
+    with pytest.raises(ValueError, match="inference"):
+        compiled.step(frames[0].left, frames[0].right, compiled.init_state(), grad=True)
+
+
+def test_compile_failure_is_one_line():
+    import torch._dynamo.exc as dynamo_exc
+
+    from tcstereo_cli.errors import TcstereoError
+    from tcstereo_cli.model.predictor import _compile_errors
+
+    with pytest.raises(TcstereoError) as info:
+        with _compile_errors(True):
+            raise dynamo_exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found\nlong trace")
+    assert str(info.value) == (
+        "tcstereo: --compile failed (InvalidCxxCompiler: No working C++ compiler found); run without --compile"
+    )
+    with pytest.raises(KeyError):  # other errors pass through untouched
+        with _compile_errors(True):
+            raise KeyError("x")

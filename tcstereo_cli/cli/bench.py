@@ -51,6 +51,8 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
 @device_option
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
               help="Arithmetic precision of the networks.")
+@click.option("--compile", "compile_", is_flag=True,
+              help="torch.compile the networks (the compilation falls in the warm-up frame).")
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="TC-Stereo checkpoint (default: the shipped weights).")
 @click.option("--raft-weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -69,6 +71,7 @@ def command(
     size: tuple[int, int] | None,
     device: str | None,
     precision: str,
+    compile_: bool,
     weights: Path | None,
     raft_weights: Path | None,
     timeout_s: float | None,
@@ -88,8 +91,8 @@ def command(
 
     settings = {
         "methods": methods, "data": tuple(data), "synth": () if no_synth else None, "frames": frames, "size": size,
-        "device": device or "auto", "precision": precision, "weights": weights, "raft_weights": raft_weights,
-        "timeout_s": timeout_s,
+        "device": device or "auto", "precision": precision, "compile": compile_ or None, "weights": weights,
+        "raft_weights": raft_weights, "timeout_s": timeout_s,
     }
     given = {k: v for k, v in settings.items() if v is not None}
     config = BenchConfig.quick_defaults(out_dir, **given) if quick else BenchConfig(out_dir=out_dir, **given)

@@ -78,6 +78,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--single-frame", is_flag=True, help="tcstereo: no temporal state (each frame on its own).")
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default=None,
               help="tcstereo: arithmetic precision (default auto).")
+@click.option("--compile", "compile_", is_flag=True,
+              help="tcstereo: torch.compile the network (needs a C++ compiler; the first frame "
+                   "compiles for about a minute, later frames run faster).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
 @quiet_option
 @handle_errors
@@ -111,6 +114,7 @@ def command(
     iters: int | None,
     single_frame: bool,
     precision: str | None,
+    compile_: bool,
     resume: bool,
     quiet: bool,
 ) -> None:
@@ -138,6 +142,7 @@ def command(
         "iters": iters,
         "single_frame": single_frame or None,
         "precision": precision,
+        "compile": compile_ or None,
     }
     config = RunConfig(
         left=Path(left),

@@ -187,6 +187,7 @@ def create(
     precision: str | None = None,
     device: str | None = None,
     min_coverage: float = 0.2,
+    compile: bool | None = None,
 ) -> TCStereoMethod:
     """Build the TC-Stereo method from CLI options.
 
@@ -198,6 +199,7 @@ def create(
         precision: ``auto`` (default), ``fp32``, ``bf16`` or ``fp16``.
         device: ``auto`` (default), ``cpu``, ``cuda``, ...
         min_coverage: warp coverage below which a frame falls back to frame-0 initialisation.
+        compile: run the network through ``torch.compile`` (slow first frame, faster after).
 
     Raises:
         CheckpointError: no weights given and none shipped, or a checkpoint that does not fit.
@@ -220,6 +222,7 @@ def create(
             device=device or "auto",
             min_coverage=min_coverage,
             single_frame=bool(single_frame),
+            compile=bool(compile),
         )
     except ValueError as err:
         raise InputError(f"tcstereo: {err}") from None

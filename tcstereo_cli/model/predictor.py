@@ -13,7 +13,13 @@ what the reference's evaluation loop does around it:
   immutable :class:`StreamState` that :meth:`Predictor.step` returns (the predictor
   itself is never mutated, so several streams can share one predictor);
 * runs in ``torch.inference_mode`` (or with autograd when ``grad=True``, for training),
-  channels_last where it pays (autocast, CUDA), under autocast for the chosen precision.
+  channels_last where it pays (autocast, CUDA), under autocast for the chosen precision;
+* optionally (``compile=True``) runs each part of the network through ``torch.compile``
+  (inductor, weights frozen into the graph so convolutions fuse with their activations
+  and residual sums): the first frame of each image size pays the compilation (about a
+  minute on 2 CPU cores), later frames are faster. Inference only; it needs the C++
+  compiler inductor uses, and a failure to compile is a one-line
+  :class:`~tcstereo_cli.errors.TcstereoError`.
 
 Modes per frame:
 
@@ -50,6 +56,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from tcstereo_cli.errors import TcstereoError
 from tcstereo_cli.geometry.warp import invert_rigid
 from tcstereo_cli.model.padding import InputPadder
 
@@ -59,6 +66,7 @@ __all__ = [
     "Prediction",
     "Predictor",
     "StreamState",
+    "compile_parts",
     "cpu_has_fast_bf16",
     "resolve_device",
     "resolve_precision",
@@ -182,6 +190,33 @@ def _check(name: str, x: Any, shape: tuple[int | None, ...]) -> None:
         raise ValueError(f"{name}: expected a tensor of shape {want}, got {got}")
 
 
+def compile_parts(model: nn.Module) -> None:
+    """``torch.compile`` each top-level part of ``model`` in place (its forward is replaced,
+    parameter names and ``state_dict`` keys stay as they are).
+
+    Inductor's freezing is on: under ``inference_mode`` the weights become constants of
+    the graph, so convolutions are pre-packed and fused with the activations and sums
+    that follow them. Compilation happens at the first call for each input shape.
+    """
+    for part in model.children():
+        part.compile(dynamic=False, options={"freezing": True})
+
+
+@contextlib.contextmanager
+def _compile_errors(enabled: bool) -> Iterator[None]:
+    """Turn a failed ``torch.compile`` (no C++ compiler, unsupported op, ...) into one line."""
+    if not enabled:
+        yield
+        return
+    import torch._dynamo.exc as dynamo_exc
+
+    try:
+        yield
+    except dynamo_exc.TorchDynamoException as err:
+        first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+        raise TcstereoError(f"tcstereo: --compile failed ({first[:200]}); run without --compile") from None
+
+
 class Predictor:
     """Runs a TC-Stereo network frame by frame with explicit stream state.
 
@@ -201,6 +236,8 @@ class Predictor:
             reference numbers (in the badly conditioned frame 2 of the compat vector
             channels_last alone moves p99 from 0.023 to 0.061 px). The model's memory
             format is set accordingly here.
+        compile: compile the network's parts with ``torch.compile`` (see the module);
+            inference only.
     """
 
     def __init__(
@@ -213,6 +250,7 @@ class Predictor:
         single_frame: bool = False,
         divis_by: int = 32,
         channels_last: bool | None = None,
+        compile: bool = False,
     ) -> None:
         if iters < 1:
             raise ValueError(f"iters must be >= 1, got {iters}")
@@ -229,6 +267,9 @@ class Predictor:
         self.channels_last = bool(channels_last)
         memory_format = torch.channels_last if self.channels_last else torch.contiguous_format
         self.model = model.to(self.device).to(memory_format=memory_format)
+        self.compile = bool(compile)
+        if self.compile:
+            compile_parts(self.model)
 
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable settings."""
@@ -240,6 +281,7 @@ class Predictor:
             "single_frame": self.single_frame,
             "divis_by": self.divis_by,
             "channels_last": self.channels_last,
+            "compile": self.compile,
         }
 
     def init_state(self) -> StreamState:
@@ -327,8 +369,10 @@ class Predictor:
         left_p, right_p = padder.pad(self._image(left), self._image(right))
         temporal = self._temporal_input(state, K, baseline, T_world_cam, padder, b)
 
+        if grad and self.compile:
+            raise ValueError("step: a compiled predictor is for inference; build one with compile=False to train")
         grad_mode = contextlib.nullcontext() if grad else torch.inference_mode()
-        with grad_mode, self._autocast():
+        with grad_mode, self._autocast(), _compile_errors(self.compile):
             out = self.model(
                 left_p, right_p, temporal=temporal, iters=self.iters,
                 min_coverage=self.min_coverage if temporal is not None else 0.0,
