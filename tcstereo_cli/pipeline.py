@@ -314,7 +314,7 @@ class _OnlinePoses:
         self.calib = calib
         self.vo = VisualOdometry()
         self.trajectory = OnlineTrajectory()
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def pose(self, index: int, left: np.ndarray) -> tuple[np.ndarray | None, float]:
         """``(T_world_cam [4, 4] float64 or None on a fallback, milliseconds spent)`` of frame ``index``.
@@ -325,13 +325,15 @@ class _OnlinePoses:
         if self._prev is None:
             pose = self.trajectory.update(None, index)
         else:
-            prev_left, prev_disp = self._prev
-            pose = self.trajectory.update(self.vo.estimate(prev_left, prev_disp, left, self.calib), index)
+            prev_left, prev_right, prev_disp = self._prev
+            estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right)
+            pose = self.trajectory.update(estimate, index)
         return pose, (time.perf_counter() - t0) * 1000.0
 
-    def observe(self, left: np.ndarray, disparity: np.ndarray) -> None:
-        """The processed ``[H, W, 3]`` left image and ``[H, W]`` float32 disparity of the frame just run."""
-        self._prev = (left, disparity)
+    def observe(self, left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> None:
+        """The processed ``[H, W, 3]`` uint8 left and right images and ``[H, W]`` float32 disparity
+        of the frame just run."""
+        self._prev = (left, right, disparity)
 
     def fallbacks(self) -> list[dict[str, Any]]:
         """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""
@@ -643,7 +645,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 ms = (time.perf_counter() - t0) * 1000.0
                 disp = _checked_disparity(out.disparity, size, config.method, i)
                 if online is not None:
-                    online.observe(img_l, disp)
+                    online.observe(img_l, img_r, disp)
                 if i in per_frame:  # replayed only to rebuild the state
                     replayed += 1
                     if progress is not None:

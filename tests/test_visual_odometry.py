@@ -24,6 +24,8 @@ from tcstereo_cli.geometry.visual_odometry import (
     VisualOdometry,
     VOConfig,
     lift_to_3d,
+    refine_disparity_at_points,
+    sample_disparity,
     rotation_angle_deg,
 )
 
@@ -318,3 +320,54 @@ def test_two_step_sequence_matches_ground_truth():
         assert pose is not None, est.reason
         assert np.linalg.norm(pose[:3, 3] - gt[k][:3, 3]) < 0.01 * np.linalg.norm(gt[k][:3, 3])
         assert rotation_angle_deg(pose[:3, :3].T @ gt[k][:3, :3]) < 0.1
+
+
+def _right_of(T_world_cam: np.ndarray) -> np.ndarray:
+    """The right view of a rectified rig whose left camera is at ``T_world_cam``."""
+    return render(SCENE, T_world_cam @ make_pose(np.eye(3), [CALIB.baseline_m, 0.0, 0.0]))[0]
+
+
+def test_right_view_is_the_rectified_partner():
+    """Independent check of the right view: a wall pixel at disparity d shows up d columns to the left."""
+    left, depth = render([WALL], np.eye(4))
+    right = render([WALL], make_pose(np.eye(3), [CALIB.baseline_m, 0.0, 0.0]))[0]
+    d = CALIB.fx * CALIB.baseline_m / 4.0  # 6 px
+    assert d == 6.0 and np.allclose(depth, 4.0)
+    assert np.abs(right[:, 10:300].astype(int) - left[:, 16:306].astype(int)).max() <= 1
+
+
+def test_refine_disparity_at_points_recovers_exact_disparity():
+    left, depth = render(SCENE, np.eye(4))
+    right = _right_of(np.eye(4))
+    exact = disparity_from_depth(depth, CALIB)
+    pts = cv2.goodFeaturesToTrack(left, 300, 0.01, 7).reshape(-1, 2).astype(np.float64)
+    true_d, valid = sample_disparity(pts, exact)
+    pts, true_d = pts[valid], true_d[valid]
+    guess = 0.93 * true_d + 0.4  # a biased prediction, as an under-trained network gives
+    d, ok = refine_disparity_at_points(left, right, pts, guess)
+    assert ok.mean() > 0.8
+    err = np.abs(d[ok] - true_d[ok])
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.1  # measured 0.0002 / 0.06 px
+    assert (err > 0.5).mean() < 0.02  # a corner whose window straddles the card's edge
+    np.testing.assert_array_equal(d[~ok], guess[~ok])
+    # A guess far off (beyond max(3 px, 25 %)) is not accepted even when LK lands somewhere.
+    _, ok_far = refine_disparity_at_points(left, right, pts, true_d + 12.0)
+    assert ok_far.mean() < 0.2
+
+
+def test_stereo_refinement_removes_the_scale_bias_of_a_biased_disparity():
+    """With a disparity 6 % too small the translation comes out ~6 % too long; the right image fixes it."""
+    t = np.array([0.03, 0.0, 0.12])
+    T_world_cur = make_pose(np.eye(3), t)
+    prev, disp, cur = _pair(T_world_cur)
+    biased = 0.94 * disp
+    exp = _expected(T_world_cur)[:3, 3]
+    plain = VisualOdometry().estimate(prev, biased, cur, CALIB)
+    refined = VisualOdometry().estimate(prev, biased, cur, CALIB, prev_right=_right_of(np.eye(4)))
+    off = VisualOdometry(VOConfig(stereo_refine=False)).estimate(prev, biased, cur, CALIB, prev_right=_right_of(np.eye(4)))
+    assert plain.ok and refined.ok and off.ok
+    err_plain = np.linalg.norm(plain.T_cur_prev[:3, 3] - exp) / np.linalg.norm(t)
+    err_refined = np.linalg.norm(refined.T_cur_prev[:3, 3] - exp) / np.linalg.norm(t)
+    assert err_plain > 0.04
+    assert err_refined < 0.01
+    np.testing.assert_allclose(off.T_cur_prev, plain.T_cur_prev)

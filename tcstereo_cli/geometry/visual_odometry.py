@@ -16,7 +16,13 @@ camera frame to the current camera frame, see ``geometry/pose.py``):
    keeping a point only where the whole 3x3 neighbourhood is valid
    (``> min_disparity_px``) and smooth (spread ``<= max(discontinuity_abs_px,
    discontinuity_rel * d)``), so points on depth edges, where the interpolated
-   depth is a blend of fore- and background, are dropped.
+   depth is a blend of fore- and background, are dropped. When the previous
+   **right** image is given, each point's disparity is then re-measured where it
+   matters, at the corner itself: Lucas-Kanade from the left to the right image,
+   started at the predicted match ``x - d``, checked forward-backward, on the same
+   row (``|dy| <= stereo_max_dy_px``) and near the prediction
+   (:func:`refine_disparity_at_points`). A predicted disparity a few per cent off
+   scales the whole translation by as much; the corner match is sub-pixel.
 3. **Solve** ``cv2.solvePnPRansac`` (AP3P minimal solver, reprojection threshold
    ``ransac_reproj_px``, confidence ``ransac_confidence``), then refine on the
    inliers with ``cv2.solvePnPRefineLM``, re-select inliers with the refined
@@ -57,8 +63,11 @@ __all__ = [
     "PoseEstimate",
     "VOConfig",
     "VisualOdometry",
+    "backproject",
     "lift_to_3d",
+    "refine_disparity_at_points",
     "rotation_angle_deg",
+    "sample_disparity",
 ]
 
 
@@ -94,6 +103,11 @@ class VOConfig:
         max_rotation_deg: largest plausible rotation per frame, degrees.
         max_translation_baselines: largest plausible translation per frame, in
             stereo baselines.
+        stereo_refine: re-measure the lifted points' disparity by left-right matching
+            when the previous right image is given.
+        stereo_max_dy_px: largest vertical offset of a left-right match (rectified rig).
+        stereo_max_change_abs_px, stereo_max_change_rel: a re-measured disparity is kept
+            when it is within ``max(abs, rel * d)`` of the predicted ``d``.
     """
 
     tracker: Literal["lk", "orb"] = "lk"
@@ -117,6 +131,10 @@ class VOConfig:
     max_rmse_px: float = 1.5
     max_rotation_deg: float = 15.0
     max_translation_baselines: float = 5.0
+    stereo_refine: bool = True
+    stereo_max_dy_px: float = 0.5
+    stereo_max_change_abs_px: float = 3.0
+    stereo_max_change_rel: float = 0.25
 
     def __post_init__(self) -> None:
         if self.tracker not in ("lk", "orb"):
@@ -189,15 +207,14 @@ def _to_gray(image: np.ndarray, name: str) -> np.ndarray:
     return np.clip(a, 0, 255).astype(np.uint8) if a.dtype != np.uint8 else a
 
 
-def lift_to_3d(
+def sample_disparity(
     points_xy: np.ndarray,
     disparity: np.ndarray,
-    calib: StereoCalibration,
     min_disparity_px: float = 1.0,
     discontinuity_abs_px: float = 1.0,
     discontinuity_rel: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """3-D camera-frame points of left-image pixels from a disparity map.
+    """Disparity of a map at left-image points, and whether it is usable there.
 
     The disparity is sampled bilinearly at each point. A point is valid when it
     lies inside the image, every disparity of the 3x3 neighbourhood of its
@@ -208,23 +225,15 @@ def lift_to_3d(
     Args:
         points_xy: ``[N, 2]`` pixel coordinates ``(x, y)`` in the left image.
         disparity: ``[H, W]`` disparity, pixels (0 = invalid).
-        calib: the rig's calibration (intrinsics of this image, baseline).
     Returns:
-        ``(xyz [N, 3] float64 metres, valid [N] bool)``; rows with ``valid``
-        False hold zeros.
-
-    Example:
-        >>> cal = StereoCalibration(fx=100.0, fy=100.0, cx=1.0, cy=1.0, baseline_m=0.1)
-        >>> xyz, ok = lift_to_3d(np.array([[2.0, 1.0]]), np.full((3, 4), 4.0), cal)
-        >>> xyz.round(4).tolist(), ok.tolist()
-        ([[0.025, 0.0, 2.5]], [True])
+        ``(d [N] float64 pixels, valid [N] bool)``; ``d`` is 0 where not valid.
     """
     pts = np.asarray(points_xy, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"lift_to_3d: expected points [N, 2], got {list(pts.shape)}")
+        raise ValueError(f"sample_disparity: expected points [N, 2], got {list(pts.shape)}")
     disp = np.asarray(disparity, dtype=np.float32)
     if disp.ndim != 2:
-        raise ValueError(f"lift_to_3d: expected disparity [H, W], got {list(disp.shape)}")
+        raise ValueError(f"sample_disparity: expected disparity [H, W], got {list(disp.shape)}")
     h, w = disp.shape
     disp = np.where(np.isfinite(disp), disp, 0.0).astype(np.float32)
     kernel = np.ones((3, 3), np.uint8)
@@ -246,11 +255,122 @@ def lift_to_3d(
     lo, hi = d_min[yi, xi].astype(np.float64), d_max[yi, xi].astype(np.float64)
     smooth = (hi - lo) <= np.maximum(discontinuity_abs_px, discontinuity_rel * d)
     valid = inside & (lo > min_disparity_px) & smooth
+    return np.where(valid, d, 0.0), valid
 
-    z = depth_from_disparity(np.where(valid, d, 0.0), calib).astype(np.float64)
-    xyz = np.stack([(x - calib.cx) / calib.fx * z, (y - calib.cy) / calib.fy * z, z], axis=-1)
+
+def backproject(points_xy: np.ndarray, d: np.ndarray, calib: StereoCalibration) -> np.ndarray:
+    """``[N, 3]`` camera-frame points (metres) of left-image pixels ``[N, 2]`` with disparities
+    ``[N]`` (pixels, > 0): ``z = fx B / d``, ``X = (x - cx) / fx z``, ``Y = (y - cy) / fy z``."""
+    pts = np.asarray(points_xy, dtype=np.float64)
+    z = depth_from_disparity(np.asarray(d, dtype=np.float64), calib).astype(np.float64)
+    return np.stack([(pts[:, 0] - calib.cx) / calib.fx * z, (pts[:, 1] - calib.cy) / calib.fy * z, z], axis=-1)
+
+
+def lift_to_3d(
+    points_xy: np.ndarray,
+    disparity: np.ndarray,
+    calib: StereoCalibration,
+    min_disparity_px: float = 1.0,
+    discontinuity_abs_px: float = 1.0,
+    discontinuity_rel: float = 0.1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """3-D camera-frame points of left-image pixels from a disparity map:
+    :func:`sample_disparity` then :func:`backproject`.
+
+    Args:
+        points_xy: ``[N, 2]`` pixel coordinates ``(x, y)`` in the left image.
+        disparity: ``[H, W]`` disparity, pixels (0 = invalid).
+        calib: the rig's calibration (intrinsics of this image, baseline).
+    Returns:
+        ``(xyz [N, 3] float64 metres, valid [N] bool)``; rows with ``valid``
+        False hold zeros.
+
+    Example:
+        >>> cal = StereoCalibration(fx=100.0, fy=100.0, cx=1.0, cy=1.0, baseline_m=0.1)
+        >>> xyz, ok = lift_to_3d(np.array([[2.0, 1.0]]), np.full((3, 4), 4.0), cal)
+        >>> xyz.round(4).tolist(), ok.tolist()
+        ([[0.025, 0.0, 2.5]], [True])
+    """
+    d, valid = sample_disparity(points_xy, disparity, min_disparity_px, discontinuity_abs_px, discontinuity_rel)
+    xyz = backproject(points_xy, d, calib)
     xyz[~valid] = 0.0
     return xyz, valid
+
+
+def _lk_params(width: int, config: VOConfig) -> dict[str, object]:
+    """Pyramidal LK settings; the window is ``config.lk_window_px`` or about 1/40 of ``width``."""
+    win = config.lk_window_px or int(np.clip(round(width / 40) | 1, 9, 31))
+    return dict(
+        winSize=(win, win), maxLevel=config.lk_levels,
+        criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+    )
+
+
+def _local_contrast(gray: np.ndarray, window: int) -> np.ndarray:
+    """``[H, W]`` uint8 with each pixel's local mean removed and local standard deviation divided
+    out (box window ``window``), mapped to ``128 + 32 z``: left and right views whose gain and
+    offset differ (cameras never match exactly) look alike to Lucas-Kanade after it."""
+    g = gray.astype(np.float32)
+    mean = cv2.blur(g, (window, window), borderType=cv2.BORDER_REFLECT)
+    var = cv2.blur(g * g, (window, window), borderType=cv2.BORDER_REFLECT) - mean * mean
+    z = (g - mean) / np.sqrt(np.maximum(var, 0.0) + 1.0)
+    return np.clip(128.0 + 32.0 * z, 0, 255).astype(np.uint8)
+
+
+def refine_disparity_at_points(
+    left: np.ndarray,
+    right: np.ndarray,
+    points_xy: np.ndarray,
+    d_guess: np.ndarray,
+    config: VOConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Re-measure the disparity of left-image points by matching them in the right image.
+
+    Each point ``(x, y)`` is tracked by pyramidal Lucas-Kanade from the left into the
+    right image, starting at ``(x - d_guess, y)``, and back again, both images first
+    normalised for local contrast (the views' gain and offset differ). A match counts when
+    both tracks succeed, the round trip returns within ``fb_max_px``, the match lies on
+    the same row (``|y_r - y| <= stereo_max_dy_px``) and ``d = x - x_r`` is within
+    ``max(stereo_max_change_abs_px, stereo_max_change_rel * d_guess)`` of the guess and
+    above ``min_disparity_px``.
+
+    Args:
+        left, right: ``[H, W]`` uint8 grey (or ``[H, W, 3]`` RGB) rectified pair.
+        points_xy: ``[N, 2]`` left-image points.
+        d_guess: ``[N]`` predicted disparities, pixels (> 0).
+        config: thresholds (default :class:`VOConfig`).
+    Returns:
+        ``(d [N] float64, ok [N] bool)``; ``d`` is ``d_guess`` where not ``ok``.
+    """
+    cfg = config or VOConfig()
+    lg, rg = _to_gray(left, "refine_disparity_at_points: left"), _to_gray(right, "refine_disparity_at_points: right")
+    if lg.shape != rg.shape:
+        raise ValueError(f"refine_disparity_at_points: left {list(lg.shape)} and right {list(rg.shape)} differ")
+    pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    guess = np.asarray(d_guess, dtype=np.float64).reshape(-1)
+    if len(guess) != len(pts):
+        raise ValueError(f"refine_disparity_at_points: {len(pts)} points but {len(guess)} disparities")
+    if len(pts) == 0:
+        return guess.copy(), np.zeros(0, dtype=bool)
+    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
+    start = np.stack([pts[:, 0] - guess, pts[:, 1]], axis=-1).astype(np.float32).reshape(-1, 1, 2)
+    params = _lk_params(lg.shape[1], cfg)
+    window = int(params["winSize"][0])  # type: ignore[index]
+    lg, rg = _local_contrast(lg, window), _local_contrast(rg, window)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(lg, rg, p0, start.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
+    back, st0, _ = cv2.calcOpticalFlowPyrLK(rg, lg, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
+    p1, back = p1.reshape(-1, 2).astype(np.float64), back.reshape(-1, 2).astype(np.float64)
+    d = pts[:, 0] - p1[:, 0]
+    h, w = lg.shape
+    ok = (
+        (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1)
+        & (np.linalg.norm(back - pts, axis=1) <= cfg.fb_max_px)
+        & (np.abs(p1[:, 1] - pts[:, 1]) <= cfg.stereo_max_dy_px)
+        & (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1)
+        & (np.abs(d - guess) <= np.maximum(cfg.stereo_max_change_abs_px, cfg.stereo_max_change_rel * guess))
+        & (d > cfg.min_disparity_px)
+    )
+    return np.where(ok, d, guess), ok
 
 
 class VisualOdometry:
@@ -279,11 +399,7 @@ class VisualOdometry:
         if p0 is None or len(p0) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2))
         p0 = p0.astype(np.float32)
-        win = cfg.lk_window_px or int(np.clip(round(prev.shape[1] / 40) | 1, 9, 31))
-        params = dict(
-            winSize=(win, win), maxLevel=cfg.lk_levels,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
-        )
+        params = _lk_params(prev.shape[1], cfg)
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, **params)
         p0b, st0, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **params)
         h, w = prev.shape
@@ -323,6 +439,7 @@ class VisualOdometry:
         prev_disparity: np.ndarray,
         cur_left: np.ndarray,
         calib: StereoCalibration,
+        prev_right: np.ndarray | None = None,
     ) -> PoseEstimate:
         """Rigid motion of the left camera from the previous frame to the current one.
 
@@ -332,6 +449,11 @@ class VisualOdometry:
                 pixels, 0 = invalid (the previous prediction, or ground truth).
             cur_left: current left image, same shape as ``prev_left``.
             calib: calibration of these images (``fx, fy, cx, cy`` in pixels, ``baseline_m``).
+            prev_right: the previous right image (same shape), or None. With it (and
+                ``stereo_refine``) the lifted points' disparities are re-measured by
+                left-right matching (:func:`refine_disparity_at_points`); points that do
+                not match are dropped, unless fewer than ``min_inliers`` match, when the
+                predicted disparities are used as they are.
         Returns:
             :class:`PoseEstimate`; ``T_cur_prev`` maps previous-camera points to
             the current camera frame. Never raises on hard content (flat images,
@@ -358,10 +480,17 @@ class VisualOdometry:
         if n_matches < cfg.min_inliers:
             return fail(f"too few feature matches ({n_matches} < {cfg.min_inliers}): too little texture?", n_matches)
 
-        xyz, valid = lift_to_3d(
-            p_prev, disp, calib, cfg.min_disparity_px, cfg.discontinuity_abs_px, cfg.discontinuity_rel
-        )
-        obj, img = xyz[valid], p_cur[valid]
+        d, valid = sample_disparity(p_prev, disp, cfg.min_disparity_px, cfg.discontinuity_abs_px, cfg.discontinuity_rel)
+        if prev_right is not None and cfg.stereo_refine:
+            if np.shape(prev_right)[:2] != prev.shape:
+                raise ValueError(
+                    f"estimate: prev_right must be {list(prev.shape)}, got {list(np.shape(prev_right))}"
+                )
+            d_ref, matched = refine_disparity_at_points(prev, prev_right, p_prev[valid], d[valid], cfg)
+            if matched.sum() >= cfg.min_inliers:
+                d[valid] = d_ref
+                valid[np.flatnonzero(valid)[~matched]] = False
+        obj, img = backproject(p_prev[valid], d[valid], calib), p_cur[valid]
         n_lifted = len(obj)
         if n_lifted < cfg.min_inliers:
             return fail(f"too few matches with valid depth ({n_lifted} < {cfg.min_inliers})", n_matches, n_lifted)
