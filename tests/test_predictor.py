@@ -237,14 +237,14 @@ def test_compile_failure_is_one_line():
     import torch._dynamo.exc as dynamo_exc
 
     from tcstereo_cli.errors import TcstereoError
-    from tcstereo_cli.model.predictor import _compile_errors
+    from tcstereo_cli.model.predictor import _compiled_calls
 
     with pytest.raises(TcstereoError) as info:
-        with _compile_errors(True):
+        with _compiled_calls(True):
             raise dynamo_exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found\nlong trace")
     assert str(info.value) == (
         "tcstereo: --compile failed (InvalidCxxCompiler: No working C++ compiler found); run without --compile"
     )
     with pytest.raises(KeyError):  # other errors pass through untouched
-        with _compile_errors(True):
+        with _compiled_calls(True):
             raise KeyError("x")
