@@ -110,6 +110,22 @@ def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq
         train(_config(seq_dir), tmp_path / "empty", resume=True, quiet=True)
 
 
+def test_fine_tuning_records_what_it_started_from(tmp_path: Path, seq_dir: Path, straight_run) -> None:
+    """A run with init_weights exports the init's hash and steps, also across a stop and resume."""
+    out_a, _ = straight_run
+    parent = json.loads((out_a / "model_fp16.json").read_text())
+    assert parent["total_steps"] == 4 and parent["init"] is None
+    cfg = _config(seq_dir, steps=3, init_weights=str(out_a / "model_fp16.pt"))
+    first = train(cfg, tmp_path / "ft", quiet=True,
+                  on_step=lambda step, rec: os.kill(os.getpid(), signal.SIGINT) if step == 1 else None)
+    assert first.interrupted
+    done = train(cfg, tmp_path / "ft", resume=True, quiet=True)
+    meta = json.loads((tmp_path / "ft" / "model_fp16.json").read_text())
+    assert done.step == 3 and meta["steps"] == 3 and meta["total_steps"] == 3 + 4
+    assert meta["init"]["sha256"] == parent["sha256"] and meta["init"]["steps"] == 4
+    assert meta["init"]["path"] == str(out_a / "model_fp16.pt")
+
+
 class _ConstantModel(torch.nn.Module):
     """Predicts the same disparity everywhere (a stand-in for TCStereo with known outputs)."""
 

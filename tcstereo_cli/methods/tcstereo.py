@@ -57,9 +57,11 @@ def describe_default_weights() -> dict[str, Any] | None:
     """What the shipped weights are, or None when absent.
 
     Returns:
-        ``{"path", "preset", "sha256", "size_bytes", "steps", "recipe"}``; ``steps`` and
-        ``recipe`` (the ``tcstereo train`` command that made them) come from the
-        checkpoint's ``extra`` and are None when it does not record them.
+        ``{"path", "preset", "sha256", "size_bytes", "steps", "total_steps", "init", "recipe"}``;
+        ``steps`` (of the last training run), ``total_steps`` (fine-tuning included),
+        ``init`` (the weights that run started from) and ``recipe`` (the ``tcstereo
+        train`` command that made them) come from the checkpoint's ``extra`` and are None
+        when it does not record them.
     """
     if not has_default_weights():
         return None
@@ -72,6 +74,8 @@ def describe_default_weights() -> dict[str, Any] | None:
         "sha256": meta.get("sha256"),
         "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
         "steps": extra.get("steps"),
+        "total_steps": extra.get("total_steps", extra.get("steps")),
+        "init": extra.get("init"),
         "recipe": (extra.get("recipe") or {}).get("command"),
     }
 

@@ -246,6 +246,8 @@ def load_checkpoint(path: str | Path) -> tuple["TCStereo", dict[str, Any]]:
 def load_weights(model: "TCStereo", path: str | Path) -> dict[str, Any]:
     """Load either format into an existing ``model``; returns ``{'format', 'sha256', ...}``.
 
+    For our format also ``preset`` and ``steps``: the training steps behind the weights,
+    fine-tuning included (``extra['total_steps']``, else ``extra['steps']``, else None).
     Our format must have the same config as ``model`` (else CheckpointError).
     """
     obj = _read(path)
@@ -254,6 +256,9 @@ def load_weights(model: "TCStereo", path: str | Path) -> dict[str, Any]:
         if loaded.config != model.config:
             raise CheckpointError(f"{path}: checkpoint preset {meta['preset']!r} has a different model config")
         model.load_state_dict(loaded.state_dict())
-        return {"format": FORMAT_NAME, "preset": meta["preset"], "sha256": meta["sha256"]}
+        extra = meta["extra"] or {}
+        steps = extra.get("total_steps", extra.get("steps"))
+        return {"format": FORMAT_NAME, "preset": meta["preset"], "sha256": meta["sha256"],
+                "steps": None if steps is None else int(steps)}
     load_official_state_dict(model, obj, source=str(path))
     return {"format": "official", "sha256": state_dict_sha256(model.state_dict())}

@@ -547,8 +547,22 @@ def _progress(enabled: bool, total: int, start: int) -> Any:
     return bar
 
 
+def _init_lineage(config: TrainConfig, recorded: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What a fine-tuning run started from: ``{"path", "format", "sha256", "steps", ...}``.
+
+    Recorded in the training state when the run starts; a state written before that was
+    recorded falls back to reading the ``init_weights`` file's description at export.
+    """
+    if recorded is not None or not config.init_weights:
+        return recorded
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import load_weights
+
+    return {"path": str(config.init_weights), **load_weights(TCStereo(config.model_config_object()), config.init_weights)}
+
+
 def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: int, command: str | None,
-                    last_val: dict[str, float] | None) -> dict[str, Path]:
+                    last_val: dict[str, float] | None, init: dict[str, Any] | None = None) -> dict[str, Path]:
     from tcstereo_cli.model.tcstereo import TCStereo
     from tcstereo_cli.model.weights import save_checkpoint
 
@@ -556,9 +570,13 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
     export = TCStereo(model.config)
     export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
                             for k, v in model.state_dict().items()})
+    init = _init_lineage(config, init)
+    init_steps = (init or {}).get("steps") or 0
     extra = {
         "recipe": {"command": command, "config": config.to_dict()},
         "steps": step,
+        "total_steps": step + int(init_steps),
+        "init": init,
         "validation": last_val,
         "trained_with": "tcstereo train",
     }
@@ -622,10 +640,11 @@ def train(
 
     torch.manual_seed(config.seed)
     model = TCStereo(config.model_config_object())
+    init: dict[str, Any] | None = saved.get("init") if saved is not None else None
     if config.init_weights and saved is None:
         from tcstereo_cli.model.weights import load_weights
 
-        load_weights(model, config.init_weights)
+        init = {"path": str(config.init_weights), **load_weights(model, config.init_weights)}
     iters = config.iters or model.config.iters
     model.to(dev).to(memory_format=torch.channels_last)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, eps=1e-8)
@@ -680,7 +699,7 @@ def train(
             "format": STATE_FORMAT, "version": STATE_VERSION, "step": step, "config": config.to_dict(),
             "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
             "scaler": scaler.state_dict(), "rng": _rng_state(),
-            "elapsed_s": elapsed0 + time.perf_counter() - t_session,
+            "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
         }
         atomic_save(_state_path(out), lambda p: torch.save(obj, p))
 
@@ -735,7 +754,7 @@ def train(
         if config.val_presets and (not logs or not logs.val_rows or int(float(logs.val_rows[-1]["step"])) != step):
             run_validation(step)
         if dist.is_main:
-            weights = _export_weights(model, config, out, step, command, last_val)
+            weights = _export_weights(model, config, out, step, command, last_val, init)
             if logs is not None:
                 plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
     elif dist.is_main and logs is not None:
