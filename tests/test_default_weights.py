@@ -22,7 +22,9 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     info = tcstereo.describe_default_weights()
     assert info["preset"] == sidecar["preset"] == "fast"
     assert info["sha256"] == sidecar["sha256"]
-    assert info["steps"] == sidecar["steps"] == 1800
+    assert info["steps"] == sidecar["steps"] == 3600  # the fine-tuning run
+    assert info["total_steps"] == sidecar["total_steps"] == 5400
+    assert info["init"]["sha256"] == sidecar["init"]["sha256"]  # the stage-1 weights it started from
     model, meta = load_checkpoint(tcstereo.DEFAULT_WEIGHTS)  # raises on a hash mismatch
     assert meta["sha256"] == info["sha256"] and meta["preset"] == "fast"
     assert default_method() == "tcstereo"
@@ -49,8 +51,8 @@ def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:
 
 
 def test_default_weights_beat_sgbm_on_the_sample_sequence() -> None:
-    # Measured when the weights were shipped, first 3 frames: EPE 2.26, 2.33, 2.47 px
-    # (fp32, temporal); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.62).
+    # Measured when the weights were shipped, first 3 frames: EPE 2.16, 2.19, 2.23 px
+    # (fp32, temporal); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.58).
     net = _sample_epe("tcstereo", precision="fp32", device="cpu")
     sgbm = _sample_epe("sgbm", fill=True)
     assert max(net) < 3.0, net
