@@ -306,6 +306,35 @@ def _lk_params(width: int, config: VOConfig) -> dict[str, object]:
     )
 
 
+def _track_forward_backward(
+    a: np.ndarray, b: np.ndarray, pts: np.ndarray, config: VOConfig, guess: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pyramidal LK of ``pts [N, 2]`` from image ``a`` into ``b`` and back.
+
+    With ``guess [N, 2]`` the forward track starts there and the backward one at ``pts``
+    (``OPTFLOW_USE_INITIAL_FLOW``); without, each starts where its input points are.
+    Returns ``(tracked [N, 2] float64, ok [N] bool)``: both tracks succeeded, the round
+    trip returns within ``config.fb_max_px`` and the tracked point lies inside ``b``.
+    """
+    params = _lk_params(a.shape[1], config)
+    p0 = np.asarray(pts, dtype=np.float32).reshape(-1, 1, 2)
+    if guess is None:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, **params)
+        back, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **params)
+    else:
+        init = np.asarray(guess, dtype=np.float32).reshape(-1, 1, 2)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, init, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
+        back, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
+    q = p1.reshape(-1, 2).astype(np.float64)
+    h, w = b.shape[:2]
+    ok = (
+        (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1)
+        & (np.linalg.norm((back - p0).reshape(-1, 2), axis=1) <= config.fb_max_px)
+        & (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] <= h - 1)
+    )
+    return q, ok
+
+
 def _local_contrast(gray: np.ndarray, window: int) -> np.ndarray:
     """``[H, W]`` uint8 with each pixel's local mean removed and local standard deviation divided
     out (box window ``window``), mapped to ``128 + 32 z``: left and right views whose gain and
@@ -352,21 +381,14 @@ def refine_disparity_at_points(
         raise ValueError(f"refine_disparity_at_points: {len(pts)} points but {len(guess)} disparities")
     if len(pts) == 0:
         return guess.copy(), np.zeros(0, dtype=bool)
-    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
-    start = np.stack([pts[:, 0] - guess, pts[:, 1]], axis=-1).astype(np.float32).reshape(-1, 1, 2)
-    params = _lk_params(lg.shape[1], cfg)
-    window = int(params["winSize"][0])  # type: ignore[index]
+    window = int(_lk_params(lg.shape[1], cfg)["winSize"][0])  # type: ignore[index]
     lg, rg = _local_contrast(lg, window), _local_contrast(rg, window)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(lg, rg, p0, start.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
-    back, st0, _ = cv2.calcOpticalFlowPyrLK(rg, lg, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **params)
-    p1, back = p1.reshape(-1, 2).astype(np.float64), back.reshape(-1, 2).astype(np.float64)
+    start = np.stack([pts[:, 0] - guess, pts[:, 1]], axis=-1)
+    p1, tracked = _track_forward_backward(lg, rg, pts, cfg, guess=start)
     d = pts[:, 0] - p1[:, 0]
-    h, w = lg.shape
     ok = (
-        (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1)
-        & (np.linalg.norm(back - pts, axis=1) <= cfg.fb_max_px)
+        tracked
         & (np.abs(p1[:, 1] - pts[:, 1]) <= cfg.stereo_max_dy_px)
-        & (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1)
         & (np.abs(d - guess) <= np.maximum(cfg.stereo_max_change_abs_px, cfg.stereo_max_change_rel * guess))
         & (d > cfg.min_disparity_px)
     )
@@ -398,18 +420,9 @@ class VisualOdometry:
         )
         if p0 is None or len(p0) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        p0 = p0.astype(np.float32)
-        params = _lk_params(prev.shape[1], cfg)
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, **params)
-        p0b, st0, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **params)
-        h, w = prev.shape
-        fb = np.linalg.norm((p0 - p0b).reshape(-1, 2), axis=1)
-        q = p1.reshape(-1, 2)
-        keep = (
-            (st1.reshape(-1) == 1) & (st0.reshape(-1) == 1) & (fb <= cfg.fb_max_px)
-            & (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] <= h - 1)
-        )
-        return p0.reshape(-1, 2)[keep].astype(np.float64), q[keep].astype(np.float64)
+        p0 = p0.reshape(-1, 2).astype(np.float32)
+        q, keep = _track_forward_backward(prev, cur, p0, cfg)
+        return p0[keep].astype(np.float64), q[keep]
 
     def _match_orb(self, prev: np.ndarray, cur: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
