@@ -268,7 +268,7 @@ def _ok(T: np.ndarray) -> PoseEstimate:
     return PoseEstimate(T, 100, 90, 80, 0.2, True, "")
 
 
-def test_online_trajectory_chains_and_holds_on_failure():
+def test_online_trajectory_chains_and_extrapolates_on_failure():
     traj = OnlineTrajectory()
     np.testing.assert_array_equal(traj.update(None), np.eye(4))
     # The camera moves 1 m forward: points move 1 m towards it, T_cur_prev translation (0, 0, -1).
@@ -280,23 +280,47 @@ def test_online_trajectory_chains_and_holds_on_failure():
     p2 = traj.update(_ok(T_cur_prev))
     np.testing.assert_allclose(p2[:3, 3], [1.0, 0.0, 1.0], atol=1e-12)  # own z = world +x after the turn
     np.testing.assert_allclose(p2[:3, :3], rot("y", 90.0), atol=1e-12)
-    # A failure returns None, holds the pose and records why.
+    # A failure returns None and records why; the written pose repeats the last motion:
+    # another 90 deg turn about y (180 deg in all, own z = world -z), then 1 m along own z:
+    # from (1, 0, 1) to (1, 0, 0).
     bad = PoseEstimate(np.eye(4), 3, 0, 0, float("nan"), False, "too few feature matches")
     assert traj.update(bad) is None
-    np.testing.assert_allclose(traj.poses[-1], p2)
+    np.testing.assert_allclose(traj.poses[-1][:3, 3], [1.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(traj.poses[-1][:3, :3], rot("y", 180.0), atol=1e-12)
     assert traj.failures == [
         {"frame": 3, "ok": False, "reason": "too few feature matches", "n_matches": 3, "n_lifted": 0,
-         "n_inliers": 0, "reprojection_rmse_px": None}
+         "n_inliers": 0, "reprojection_rmse_px": None, "pose": "constant velocity"}
     ]
-    # The next good estimate chains onto the held pose.
+    # The next good estimate chains onto the extrapolated pose: 1 m along own z = world -z.
     p4 = traj.update(_ok(step))
-    np.testing.assert_allclose(p4[:3, 3], [2.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(p4[:3, 3], [1.0, 0.0, -1.0], atol=1e-12)
     assert traj.frame_indices == [0, 1, 2, 3, 4]
     assert traj.as_array().shape == (5, 4, 4)
     traj.reset()
     assert traj.as_array().shape == (0, 4, 4) and traj.failures == []
     np.testing.assert_array_equal(traj.update(None, frame_index=7), np.eye(4))
     assert traj.frame_indices == [7]
+
+
+def test_online_trajectory_holds_without_a_motion_and_after_too_many_failures():
+    bad = PoseEstimate(np.eye(4), 3, 0, 0, float("nan"), False, "too few feature matches")
+    traj = OnlineTrajectory(max_extrapolated=2)
+    traj.update(None)
+    # No motion accepted yet: nothing to extrapolate, the identity is held.
+    assert traj.update(bad) is None
+    np.testing.assert_array_equal(traj.poses[-1], np.eye(4))
+    # 0.5 m forward per frame, then four failures: two extrapolated, then held.
+    traj.update(_ok(make_pose(np.eye(3), np.array([0.0, 0.0, -0.5]))))
+    for _ in range(4):
+        assert traj.update(bad) is None
+    np.testing.assert_allclose([p[2, 3] for p in traj.poses], [0.0, 0.0, 0.5, 1.0, 1.5, 1.5, 1.5], atol=1e-12)
+    assert [f["pose"] for f in traj.failures] == ["held", "constant velocity", "constant velocity", "held", "held"]
+    # A static camera stays exact through a failure: the last motion is the identity.
+    static = OnlineTrajectory()
+    static.update(None)
+    static.update(_ok(np.eye(4)))
+    static.update(bad)
+    np.testing.assert_array_equal(static.poses[-1], np.eye(4))
 
 
 def test_online_trajectory_rejects_misuse():
@@ -371,3 +395,32 @@ def test_stereo_refinement_removes_the_scale_bias_of_a_biased_disparity():
     assert err_plain > 0.04
     assert err_refined < 0.01
     np.testing.assert_allclose(off.T_cur_prev, plain.T_cur_prev)
+
+
+def test_right_view_without_matches_keeps_the_predicted_disparity():
+    """A right image that matches nowhere (flat grey) must not cost points: the estimate is the one
+    without a right image."""
+    t = np.array([0.03, 0.0, 0.12])
+    prev, disp, cur = _pair(make_pose(np.eye(3), t))
+    plain = VisualOdometry().estimate(prev, disp, cur, CALIB)
+    blank = VisualOdometry().estimate(prev, disp, cur, CALIB, prev_right=np.full((H, W, 3), 128, np.uint8))
+    assert plain.ok and blank.ok
+    assert blank.n_lifted == plain.n_lifted
+    np.testing.assert_allclose(blank.T_cur_prev, plain.T_cur_prev)
+
+
+def test_pose_explaining_only_a_minority_of_tracks_is_rejected():
+    """Depth scrambled (a random factor per 20x20 block) on the left 70 % of the image: the motion
+    that fits the rest explains a minority of the tracks. The 0.5 inlier ratio rejects it; a
+    permissive ratio would accept it."""
+    t = np.array([0.1, 0.0, 0.1])
+    prev, disp, cur = _pair(make_pose(np.eye(3), t))
+    factors = np.random.default_rng(0).uniform(0.3, 3.0, size=(H // 20 + 1, W // 20 + 1))
+    scramble = np.kron(factors, np.ones((20, 20)))[:H, :W]
+    wrong = disp.copy()
+    wrong[:, : int(0.7 * W)] *= scramble[:, : int(0.7 * W)]
+    loose = VisualOdometry(VOConfig(min_inlier_ratio=0.1)).estimate(prev, wrong, cur, CALIB)
+    strict = VisualOdometry().estimate(prev, wrong, cur, CALIB)
+    assert loose.ok, loose.reason
+    assert loose.n_inliers < 0.5 * loose.n_lifted
+    assert not strict.ok and strict.reason.startswith("too few PnP inliers")

@@ -96,7 +96,10 @@ class VOConfig:
         refine_residual_factor: the refinement keeps matches whose residual is at
             most this times the median inlier residual (capped at ``ransac_reproj_px``).
         min_inliers: fewest inliers accepted; min_inlier_ratio: fewest inliers
-            as a fraction of the lifted matches.
+            as a fraction of the lifted matches. A true motion explains nearly every
+            static track (0.83-1.0 measured on generated sequences); a pose that
+            explains only a minority was fitted to noise (0.17-0.31 on a texture-less
+            wall, 0.2 m off).
         min_spread: inliers' standard deviation in x and in y, as a fraction of
             the image width / height, below which the solution is called degenerate.
         max_rmse_px: largest accepted inlier reprojection RMSE, pixels.
@@ -126,7 +129,7 @@ class VOConfig:
     ransac_iterations: int = 500
     refine_residual_factor: float = 2.5
     min_inliers: int = 20
-    min_inlier_ratio: float = 0.25
+    min_inlier_ratio: float = 0.5
     min_spread: float = 0.05
     max_rmse_px: float = 1.5
     max_rotation_deg: float = 15.0
@@ -465,8 +468,8 @@ class VisualOdometry:
             prev_right: the previous right image (same shape), or None. With it (and
                 ``stereo_refine``) the lifted points' disparities are re-measured by
                 left-right matching (:func:`refine_disparity_at_points`); points that do
-                not match are dropped, unless fewer than ``min_inliers`` match, when the
-                predicted disparities are used as they are.
+                not match are dropped when at least half of them match, and keep their
+                predicted disparity otherwise.
         Returns:
             :class:`PoseEstimate`; ``T_cur_prev`` maps previous-camera points to
             the current camera frame. Never raises on hard content (flat images,
@@ -500,8 +503,12 @@ class VisualOdometry:
                     f"estimate: prev_right must be {list(prev.shape)}, got {list(np.shape(prev_right))}"
                 )
             d_ref, matched = refine_disparity_at_points(prev, prev_right, p_prev[valid], d[valid], cfg)
-            if matched.sum() >= cfg.min_inliers:
-                d[valid] = d_ref
+            d[valid] = d_ref
+            if matched.mean() >= 0.5:
+                # Most points re-matched: the few that did not are suspect (occluded in the
+                # right view, or on a repetitive texture) and are dropped. When most fail, the
+                # view pair itself is hard (low texture, blur) and the predicted disparity is
+                # kept for them rather than losing most of the points.
                 valid[np.flatnonzero(valid)[~matched]] = False
         obj, img = backproject(p_prev[valid], d[valid], calib), p_cur[valid]
         n_lifted = len(obj)
@@ -590,30 +597,36 @@ class OnlineTrajectory:
 
     * the first frame (``estimate=None``): the identity, returned;
     * a good estimate: ``T_world_cur = T_world_prev @ inv(T_cur_prev)``, returned;
-    * a failed estimate (``ok=False``): the frame gets the previous pose
-      (the last good pose composed with the identity, i.e. "no motion"), the
-      failure is recorded in :attr:`failures`, and ``None`` is returned so the
-      caller runs that frame in single-frame mode. The next frame's estimate is
-      measured against this frame's images and is chained onto the held pose, so
-      the trajectory keeps going; it only misses the motion of the failed frame.
+    * a failed estimate (``ok=False``): the failure is recorded in :attr:`failures`
+      and ``None`` is returned, so the caller runs that frame in single-frame mode.
+      The trajectory still gets a pose for the frame: the last accepted motion
+      repeated (constant velocity), for at most ``max_extrapolated`` failures in a
+      row; after that, and when no motion has been accepted yet, the pose is held.
+      The next frame's estimate is measured against this frame's images and chained
+      onto that pose.
 
-    Holding the pose rather than extrapolating a constant velocity is the
-    conservative choice: a static or slowly moving camera, the common case for a
-    failure caused by lost texture, is then exact, and no guessed motion is fed
-    into later poses.
+    A camera rarely stops or turns within the one frame its texture is lost, so the
+    constant-velocity guess costs a fraction of a step where holding the pose costs a
+    whole step of error; a static camera (last motion the identity) stays exact.
+    A long run of failures is not extrapolated further: the guess would drift without
+    bound.
 
     Call :meth:`reset` to start a new stream.
     """
 
+    max_extrapolated: int = 5
     poses: list[np.ndarray] = field(default_factory=list)
     frame_indices: list[int] = field(default_factory=list)
     failures: list[dict[str, object]] = field(default_factory=list)
+    _velocity: np.ndarray | None = field(default=None, repr=False)
+    _failed_in_row: int = field(default=0, repr=False)
 
     def reset(self) -> None:
         """Forget every pose: the next :meth:`update` is a first frame again."""
         self.poses.clear()
         self.frame_indices.clear()
         self.failures.clear()
+        self._velocity, self._failed_in_row = None, 0
 
     def update(self, estimate: PoseEstimate | None, frame_index: int | None = None) -> np.ndarray | None:
         """Append the pose of the next frame.
@@ -634,7 +647,7 @@ class OnlineTrajectory:
             if estimate is not None:
                 raise ValueError("OnlineTrajectory.update: the first frame takes estimate=None (no previous frame)")
             pose: np.ndarray | None = np.eye(4)
-            held = np.eye(4)
+            written = np.eye(4)
         elif estimate is None:
             raise ValueError("OnlineTrajectory.update: estimate=None is only valid for the first frame")
         elif estimate.ok:
@@ -642,12 +655,17 @@ class OnlineTrajectory:
             if T.shape != (4, 4):
                 raise ValueError(f"OnlineTrajectory.update: T_cur_prev must be [4, 4], got {list(T.shape)}")
             pose = self.poses[-1] @ invert_pose(T)
-            held = pose
+            written = pose
+            self._velocity, self._failed_in_row = T.copy(), 0
         else:
             pose = None
-            held = self.poses[-1].copy()
-            self.failures.append({"frame": index, **estimate.to_dict()})
-        self.poses.append(held)
+            self._failed_in_row += 1
+            velocity = self._velocity if self._failed_in_row <= self.max_extrapolated else None
+            written = self.poses[-1].copy() if velocity is None else self.poses[-1] @ invert_pose(velocity)
+            self.failures.append(
+                {"frame": index, **estimate.to_dict(), "pose": "held" if velocity is None else "constant velocity"}
+            )
+        self.poses.append(written)
         self.frame_indices.append(index)
         return None if pose is None else pose.copy()
 
