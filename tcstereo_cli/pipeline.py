@@ -33,12 +33,13 @@ estimates ``T_cur_prev`` from the previous processed left image, the method's
 own disparity for it and the current left image (all at the processed size,
 with the rescaled calibration); :class:`~tcstereo_cli.geometry.visual_odometry.OnlineTrajectory`
 chains it into ``T_world_cam``, which the method gets exactly like a pose read
-from a file. A failed estimate gives ``T_world_cam=None`` for that frame
-(single-frame mode; the next frame is estimated against this one). Each
+from a file. A failed estimate restarts the method's stream at that frame
+(a fresh state: single-frame mode, nothing warped from the frame before) with
+the pose the trajectory writes for it (the last motion repeated); the next
+frame's motion is measured from this one, so it is temporal again. Each
 fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
 "fallbacks": [...]}``), the time of each estimate as the per-frame
-``"pose_ms"``, and the trajectory (one pose per processed frame, fallback
-frames holding the last pose) is written at the end to ``poses_tum.txt`` and
+``"pose_ms"``, and the trajectory (one pose per processed frame) is written at the end to ``poses_tum.txt`` and
 ``poses_kitti.txt`` (atomically; TUM timestamps are input frame index / input
 frame rate). The estimate needs every earlier disparity, so with auto poses
 *every* method, temporal or not, is replayed from the first frame on resume;
@@ -316,10 +317,14 @@ class _OnlinePoses:
         self.trajectory = OnlineTrajectory()
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def pose(self, index: int, left: np.ndarray) -> tuple[np.ndarray | None, float]:
-        """``(T_world_cam [4, 4] float64 or None on a fallback, milliseconds spent)`` of frame ``index``.
+    def pose(self, index: int, left: np.ndarray) -> tuple[np.ndarray, bool, float]:
+        """``(T_world_cam [4, 4] float64, restart, milliseconds spent)`` of frame ``index``.
 
-        ``left`` is the ``[H, W, 3]`` uint8 processed left image.
+        ``left`` is the ``[H, W, 3]`` uint8 processed left image. ``restart`` is True when
+        the estimate failed: the caller runs this frame from a fresh method state (the
+        single-frame fallback, nothing is warped from the previous frame) and gives it the
+        pose written to the trajectory for it, so the next frame, whose motion is measured
+        from this one, can be temporal again.
         """
         t0 = time.perf_counter()
         if self._prev is None:
@@ -328,7 +333,10 @@ class _OnlinePoses:
             prev_left, prev_right, prev_disp = self._prev
             estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right)
             pose = self.trajectory.update(estimate, index)
-        return pose, (time.perf_counter() - t0) * 1000.0
+        ms = (time.perf_counter() - t0) * 1000.0
+        if pose is None:
+            return self.trajectory.poses[-1].copy(), True, ms
+        return pose, False, ms
 
     def observe(self, left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> None:
         """The processed ``[H, W, 3]`` uint8 left and right images and ``[H, W]`` float32 disparity
@@ -637,7 +645,9 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 img_l, img_r = _resize(img_l, size), _resize(img_r, size)
                 pose_ms = 0.0
                 if online is not None:
-                    pose, pose_ms = online.pose(i, img_l)
+                    pose, restart, pose_ms = online.pose(i, img_l)
+                    if restart:
+                        state = method.init_state()
                 else:
                     pose = None if poses is None else poses[i]
                 t0 = time.perf_counter()

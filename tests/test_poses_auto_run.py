@@ -194,8 +194,10 @@ def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_pat
         assert f["n_inliers"] == 0 and f["n_matches"] == 0 and f["reprojection_rmse_px"] is None
         assert "ok" not in f
     assert result.pose_fallbacks == falls
-    # single-frame mode on the fallback frames; the trajectory holds the last good pose
-    assert made[0].poses[0] is not None and made[0].poses[1:] == [None, None]
+    # Each fallback frame restarts the stream (fresh state: the recorded frame counter is 0
+    # again) with the pose written for it; no motion was ever accepted, so that is the identity.
+    assert [rec["info"]["k"] for rec in doc["per_frame"]] == [0, 0, 0]
+    np.testing.assert_array_equal(np.stack(made[0].poses), np.tile(np.eye(4), (3, 1, 1)))
     T = read_poses(out / "poses_tum.txt", "tum").T_world_cam
     np.testing.assert_array_equal(T, np.tile(np.eye(4), (3, 1, 1)))
 
