@@ -410,17 +410,18 @@ def test_right_view_without_matches_keeps_the_predicted_disparity():
 
 
 def test_pose_explaining_only_a_minority_of_tracks_is_rejected():
-    """Depth scrambled (a random factor per 20x20 block) on the left 70 % of the image: the motion
-    that fits the rest explains a minority of the tracks. The 0.5 inlier ratio rejects it; a
-    permissive ratio would accept it."""
-    t = np.array([0.1, 0.0, 0.1])
+    """Depth scrambled (a factor far from 1 per 20x20 block) on the left 90 % of the image: the
+    best RANSAC pose explains a minority of the tracks and is wrong. The default inlier ratio
+    (0.4) rejects it; a permissive one accepts it."""
+    t = np.array([0.2, 0.0, 0.1])
     prev, disp, cur = _pair(make_pose(np.eye(3), t))
-    factors = np.random.default_rng(0).uniform(0.3, 3.0, size=(H // 20 + 1, W // 20 + 1))
+    factors = np.random.default_rng(1).choice([0.25, 0.4, 2.5, 4.0], size=(H // 20 + 1, W // 20 + 1))
     scramble = np.kron(factors, np.ones((20, 20)))[:H, :W]
     wrong = disp.copy()
-    wrong[:, : int(0.7 * W)] *= scramble[:, : int(0.7 * W)]
+    wrong[:, : int(0.9 * W)] *= scramble[:, : int(0.9 * W)]
     loose = VisualOdometry(VOConfig(min_inlier_ratio=0.1)).estimate(prev, wrong, cur, CALIB)
     strict = VisualOdometry().estimate(prev, wrong, cur, CALIB)
     assert loose.ok, loose.reason
-    assert loose.n_inliers < 0.5 * loose.n_lifted
+    assert loose.n_inliers < 0.4 * loose.n_lifted  # measured 0.30
+    assert np.linalg.norm(loose.T_cur_prev[:3, 3] + t) > 0.1  # and it is wrong: 0.22 m off
     assert not strict.ok and strict.reason.startswith("too few PnP inliers")

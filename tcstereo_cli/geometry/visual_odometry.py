@@ -96,9 +96,9 @@ class VOConfig:
         refine_residual_factor: the refinement keeps matches whose residual is at
             most this times the median inlier residual (capped at ``ransac_reproj_px``).
         min_inliers: fewest inliers accepted; min_inlier_ratio: fewest inliers
-            as a fraction of the lifted matches. A true motion explains nearly every
-            static track (0.83-1.0 measured on generated sequences); a pose that
-            explains only a minority was fitted to noise (0.17-0.31 on a texture-less
+            as a fraction of the lifted matches. A true motion explains most tracks
+            (0.46-1.0 measured on generated sequences, the lowest with large moving
+            objects); a pose fitted to noise explains few (0.17-0.32 on a texture-less
             wall, 0.2 m off).
         min_spread: inliers' standard deviation in x and in y, as a fraction of
             the image width / height, below which the solution is called degenerate.
@@ -129,7 +129,7 @@ class VOConfig:
     ransac_iterations: int = 500
     refine_residual_factor: float = 2.5
     min_inliers: int = 20
-    min_inlier_ratio: float = 0.5
+    min_inlier_ratio: float = 0.4
     min_spread: float = 0.05
     max_rmse_px: float = 1.5
     max_rotation_deg: float = 15.0
