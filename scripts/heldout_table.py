@@ -5,6 +5,8 @@ uses, runs ``tcstereo run`` in several modes and scores each with ``tcstereo eva
 then prints one markdown table. Every figure comes from the CLI as a user runs it.
 
     python scripts/heldout_table.py --out runs/heldout --frames 20 --size 320x240
+    python scripts/heldout_table.py --out runs/heldout --weights runs/ft3/model_fp16.pt \
+        --modes "tcstereo (true poses),tcstereo (single frame)"    # a candidate checkpoint
 
 Modes: the network with the true poses (temporal), with ``--poses auto``, in
 single-frame mode, with the true poses in fp32 (the cost of bf16) and compiled with
@@ -49,8 +51,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--size", default="320x240")
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of the mode names")
+    parser.add_argument("--weights", type=Path, help="TC-Stereo checkpoint (default: the shipped weights)")
     args = parser.parse_args()
     rows = []
+    # runs of another checkpoint go to their own folder: a run folder belongs to one set of weights
+    runs = args.out / ("runs" if args.weights is None else f"runs-{args.weights.parent.name}-{args.weights.stem}")
     for preset, seed in SEEDS.items():
         seq = args.out / preset
         if not (seq / "calib.json").exists():
@@ -58,8 +63,10 @@ def main() -> None:
                      "--seed", str(seed), "--preset", preset, "--no-video", "-q")
         max_disp = f"{1.1 * max_gt_disparity(seq):.0f}"
         for mode in args.modes.split(","):
-            out = args.out / "runs" / preset / mode.replace(" ", "_").replace("(", "").replace(")", "").replace(";", "")
+            out = runs / preset / mode.replace(" ", "_").replace("(", "").replace(")", "").replace(";", "")
             extra = [a.format(seq=seq, max_disp=max_disp) for a in MODES[mode]]
+            if args.weights is not None and "tcstereo" in extra:
+                extra += ["--weights", str(args.weights)]
             tcstereo("run", str(seq / "left"), str(seq / "right"), "--calib", str(seq / "calib.json"),
                      "--format", "npy", "--no-video", "-q", "-o", str(out), *extra)
             report = out / "eval"
