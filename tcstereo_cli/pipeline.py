@@ -175,8 +175,9 @@ class RunResult:
         pose_ms_per_frame: with auto poses, the pose-estimation time per frame,
             milliseconds, index order (the first frame's is ~0: nothing to estimate);
             empty otherwise.
-        pose_fallbacks: with auto poses, the frames run without a pose
-            (``{"frame", "reason", "n_matches", "n_lifted", "n_inliers", "reprojection_rmse_px"}``).
+        pose_fallbacks: with auto poses, the frames whose estimate failed and that restarted
+            the stream (``{"frame", "reason", "n_matches", "n_lifted", "n_inliers",
+            "reprojection_rmse_px", "pose"}``, ``"pose"`` saying how the written pose was made).
         pose_files: with auto poses, the written ``poses_tum.txt`` and ``poses_kitti.txt``.
     """
 
