@@ -637,7 +637,8 @@ class OnlineTrajectory:
                 one more than the last, starting at 0).
         Returns:
             ``[4, 4]`` float64 ``T_world_cam`` of this frame, or ``None`` when the
-            estimate failed (the caller then runs this frame without a pose).
+            estimate failed (the caller then runs this frame single-frame; the pose
+            written for it is ``poses[-1]``).
         Raises:
             ValueError: ``estimate=None`` after the first frame, or a first frame
                 given an estimate (there is no previous frame to move from).
