@@ -618,7 +618,7 @@ class OnlineTrajectory:
     poses: list[np.ndarray] = field(default_factory=list)
     frame_indices: list[int] = field(default_factory=list)
     failures: list[dict[str, object]] = field(default_factory=list)
-    _velocity: np.ndarray | None = field(default=None, repr=False)
+    _step: np.ndarray | None = field(default=None, repr=False)  # last accepted motion, T_prev_cur
     _failed_in_row: int = field(default=0, repr=False)
 
     def reset(self) -> None:
@@ -626,7 +626,7 @@ class OnlineTrajectory:
         self.poses.clear()
         self.frame_indices.clear()
         self.failures.clear()
-        self._velocity, self._failed_in_row = None, 0
+        self._step, self._failed_in_row = None, 0
 
     def update(self, estimate: PoseEstimate | None, frame_index: int | None = None) -> np.ndarray | None:
         """Append the pose of the next frame.
@@ -655,16 +655,16 @@ class OnlineTrajectory:
             T = np.asarray(estimate.T_cur_prev, dtype=np.float64)
             if T.shape != (4, 4):
                 raise ValueError(f"OnlineTrajectory.update: T_cur_prev must be [4, 4], got {list(T.shape)}")
-            pose = self.poses[-1] @ invert_pose(T)
+            self._step, self._failed_in_row = invert_pose(T), 0
+            pose = self.poses[-1] @ self._step
             written = pose
-            self._velocity, self._failed_in_row = T.copy(), 0
         else:
             pose = None
             self._failed_in_row += 1
-            velocity = self._velocity if self._failed_in_row <= self.max_extrapolated else None
-            written = self.poses[-1].copy() if velocity is None else self.poses[-1] @ invert_pose(velocity)
+            step = self._step if self._failed_in_row <= self.max_extrapolated else None
+            written = self.poses[-1].copy() if step is None else self.poses[-1] @ step
             self.failures.append(
-                {"frame": index, **estimate.to_dict(), "pose": "held" if velocity is None else "constant velocity"}
+                {"frame": index, **estimate.to_dict(), "pose": "held" if step is None else "constant velocity"}
             )
         self.poses.append(written)
         self.frame_indices.append(index)
