@@ -41,9 +41,10 @@ fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
 "fallbacks": [...]}``), the time of each estimate as the per-frame
 ``"pose_ms"``, and the trajectory (one pose per processed frame) is written
 at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically; TUM
-timestamps are input frame index / input frame rate). The estimate needs every earlier disparity, so with auto poses
-*every* method, temporal or not, is replayed from the first frame on resume;
-the resumed trajectory and outputs are those of an uninterrupted run.
+timestamps are input frame index / input frame rate). The estimate needs every
+earlier disparity, so with auto poses *every* method, temporal or not, is
+replayed from the first frame on resume; the resumed trajectory and outputs are
+those of an uninterrupted run.
 
 Without ``resume`` the run starts afresh in ``out_dir``: files of the same
 names are replaced, other files are left alone.
