@@ -31,7 +31,9 @@ Poses estimated online (``auto_poses=True``, ``--poses auto``): for every
 frame after the first, :class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`
 estimates ``T_cur_prev`` from the previous processed left image, the method's
 own disparity for it and the current left image (all at the processed size,
-with the rescaled calibration); :class:`~tcstereo_cli.geometry.visual_odometry.OnlineTrajectory`
+with the rescaled calibration; the current right image serves the direct
+alignment tried when feature tracking fails, and the frames it rescued are listed
+in ``run.json`` as ``"poses": {"direct": [...]}``); :class:`~tcstereo_cli.geometry.visual_odometry.OnlineTrajectory`
 chains it into ``T_world_cam``, which the method gets exactly like a pose read
 from a file. A failed estimate restarts the method's stream at that frame
 (a fresh state: single-frame mode, nothing warped from the frame before) with
@@ -319,10 +321,10 @@ class _OnlinePoses:
         self.trajectory = OnlineTrajectory()
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def pose(self, index: int, left: np.ndarray) -> tuple[np.ndarray, bool, float]:
+    def pose(self, index: int, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, bool, float]:
         """``(T_world_cam [4, 4] float64, restart, milliseconds spent)`` of frame ``index``.
 
-        ``left`` is the ``[H, W, 3]`` uint8 processed left image. ``restart`` is True when
+        ``left`` and ``right`` are the ``[H, W, 3]`` uint8 processed images. ``restart`` is True when
         the estimate failed: the caller runs this frame from a fresh method state (the
         single-frame fallback, nothing is warped from the previous frame) and gives it the
         pose written to the trajectory for it, so the next frame, whose motion is measured
@@ -333,7 +335,7 @@ class _OnlinePoses:
             pose = self.trajectory.update(None, index)
         else:
             prev_left, prev_right, prev_disp = self._prev
-            estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right)
+            estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right, cur_right=right)
             pose = self.trajectory.update(estimate, index)
         ms = (time.perf_counter() - t0) * 1000.0
         if pose is None:
@@ -348,6 +350,10 @@ class _OnlinePoses:
     def fallbacks(self) -> list[dict[str, Any]]:
         """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""
         return [_jsonable({k: v for k, v in f.items() if k != "ok"}) for f in self.trajectory.failures]
+
+    def direct_frames(self) -> list[dict[str, Any]]:
+        """The frames whose motion came from the direct alignment (PnP failed), JSON-ready."""
+        return [_jsonable(dict(f)) for f in self.trajectory.direct_frames]
 
 
 def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
@@ -624,7 +630,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
     if online is not None:
         before = (previous or {}).get("poses") or {}
-        doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", [])}
+        doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
+                        "direct": before.get("direct", [])}
     _write_run_json(run_json, doc)
 
     temporal = bool(getattr(method, "temporal", True))
@@ -647,7 +654,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 img_l, img_r = _resize(img_l, size), _resize(img_r, size)
                 pose_ms = 0.0
                 if online is not None:
-                    pose, restart, pose_ms = online.pose(i, img_l)
+                    pose, restart, pose_ms = online.pose(i, img_l, img_r)
                     if restart:
                         state = method.init_state()
                 else:
@@ -668,6 +675,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 if online is not None:
                     per_frame[i]["pose_ms"] = round(pose_ms, 3)
                     doc["poses"]["fallbacks"] = online.fallbacks()
+                    doc["poses"]["direct"] = online.direct_frames()
                 written.append(i)
                 doc["frames_done"] = sorted(per_frame)
                 doc["per_frame"] = [per_frame[k] for k in sorted(per_frame)]
@@ -676,6 +684,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                     progress("frames", len(per_frame), len(indices))
             if online is not None:
                 doc["poses"]["fallbacks"] = online.fallbacks()
+                doc["poses"]["direct"] = online.direct_frames()
                 pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1))
                 doc["poses"]["files"] = [p.name for p in pose_files]
                 _write_run_json(run_json, doc)

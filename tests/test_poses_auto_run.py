@@ -26,7 +26,7 @@ from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
 from tcstereo_cli.geometry.pose import make_pose
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, rotation_angle_deg
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig, rotation_angle_deg
 from tcstereo_cli.io.calib import read_calibration, write_calibration_json
 from tcstereo_cli.io.poses import read_poses
 from tcstereo_cli.methods import registry
@@ -115,7 +115,7 @@ def test_static_camera_gives_identity_poses_and_writes_both_files(stereo_sequenc
     doc = json.loads((out / "run.json").read_text())
     assert doc["settings"]["poses"]["source"] == "auto"
     assert doc["settings"]["poses"]["estimator"]["tracker"] == "lk"
-    assert doc["poses"] == {"source": "auto", "files": ["poses_tum.txt", "poses_kitti.txt"], "fallbacks": []}
+    assert doc["poses"] == {"source": "auto", "files": ["poses_tum.txt", "poses_kitti.txt"], "fallbacks": [], "direct": []}
     assert [r["index"] for r in doc["per_frame"]] == [0, 1, 2, 3]
     assert all(r["pose_ms"] >= 0 for r in doc["per_frame"])
     assert result.pose_ms_per_frame == [r["pose_ms"] for r in doc["per_frame"]]
@@ -173,6 +173,31 @@ def test_known_motion_is_recovered_and_fed_to_the_method(tmp_path, recording):
     path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1))])
     for k in range(1, 4):
         assert np.linalg.norm(est[k, :3, 3] - truth[k, :3, 3]) <= 0.01 * path[k], k
+        assert rotation_angle_deg(truth[k, :3, :3].T @ est[k, :3, :3]) <= 0.05, k
+
+
+def test_frames_rescued_by_direct_alignment_stay_temporal_and_are_recorded(tmp_path, recording, monkeypatch):
+    """PnP starved of corners (10 detected, 20 needed) on every frame: the direct alignment, given
+    both current views, carries the whole run; run.json lists each rescued frame, none restarts."""
+    import tcstereo_cli.pipeline as pipeline
+
+    left, right, calib, disps, truth = _three_plane_sequence(tmp_path / "seq")
+    monkeypatch.setattr(pipeline, "VisualOdometry", lambda: VisualOdometry(VOConfig(max_features=10, min_inliers=20)))
+    made = recording(disparities=disps)
+    out = tmp_path / "out"
+    result = run_sequence(RunConfig(left=left, right=right, out_dir=out, calib=read_calibration(calib),
+                                    method="recording", video=False, auto_poses=True))
+    assert result.pose_fallbacks == []
+    assert [rec["info"]["k"] for rec in json.loads((out / "run.json").read_text())["per_frame"]] == [0, 1, 2, 3]
+    direct = json.loads((out / "run.json").read_text())["poses"]["direct"]
+    assert [d["frame"] for d in direct] == [1, 2, 3]
+    assert all(d["pnp_reason"].startswith("too few feature matches") for d in direct)
+    est = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
+    for k in range(1, 4):
+        np.testing.assert_allclose(made[0].poses[k], est[k], atol=1e-12)
+        # the same bounds as PnP's run above: 1 % of the path, 0.05 deg
+        path = np.sum(np.linalg.norm(np.diff(truth[: k + 1, :3, 3], axis=0), axis=1))
+        assert np.linalg.norm(est[k, :3, 3] - truth[k, :3, 3]) <= 0.01 * path, k
         assert rotation_angle_deg(truth[k, :3, :3].T @ est[k, :3, :3]) <= 0.05, k
 
 

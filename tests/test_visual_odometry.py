@@ -43,6 +43,7 @@ class Plane:
     v_axis: tuple[float, float, float]
     bounds: tuple[float, float, float, float] | None = None  # umin, umax, vmin, vmax (metres)
     tex_offset: tuple[float, float] = (1024.0, 1024.0)
+    shade: float | None = None  # a constant grey level instead of the texture
 
 
 def _texture(seed: int = 0) -> np.ndarray:
@@ -67,15 +68,19 @@ WALL = Plane((0.0, 0.0, 4.0), (1, 0, 0), (0, 1, 0), None, (1024.0, 1024.0))
 GROUND = Plane((0.0, 1.0, 0.0), (1, 0, 0), (0, 0, 1), None, (1024.0, 200.0))
 
 
-def render(planes: list[Plane], T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def render(
+    planes: list[Plane], T_world_cam: np.ndarray, calib: StereoCalibration = CALIB, size: tuple[int, int] = (H, W)
+) -> tuple[np.ndarray, np.ndarray]:
     """Grey image ``[H, W]`` uint8 and depth ``[H, W]`` float64 (0 = no hit) of the planes."""
-    x, y = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    rays_c = np.stack([(x - CALIB.cx) / CALIB.fx, (y - CALIB.cy) / CALIB.fy, np.ones_like(x)], -1)
+    h, w = size
+    x, y = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    rays_c = np.stack([(x - calib.cx) / calib.fx, (y - calib.cy) / calib.fy, np.ones_like(x)], -1)
     R, C = T_world_cam[:3, :3], T_world_cam[:3, 3]
     rays_w = rays_c @ R.T
-    best = np.full((H, W), np.inf)
-    tex_u = np.zeros((H, W), np.float32)
-    tex_v = np.zeros((H, W), np.float32)
+    best = np.full((h, w), np.inf)
+    tex_u = np.zeros((h, w), np.float32)
+    tex_v = np.zeros((h, w), np.float32)
+    shade = np.full((h, w), np.nan, np.float32)
     for p in planes:
         o, a, b = (np.asarray(v, dtype=np.float64) for v in (p.origin, p.u_axis, p.v_axis))
         n = np.cross(a, b)
@@ -92,7 +97,9 @@ def render(planes: list[Plane], T_world_cam: np.ndarray) -> tuple[np.ndarray, np
         best[closer] = s[closer]
         tex_u[closer] = (u[closer] * TEXELS_PER_M + p.tex_offset[0]).astype(np.float32)
         tex_v[closer] = (v[closer] * TEXELS_PER_M + p.tex_offset[1]).astype(np.float32)
+        shade[closer] = np.nan if p.shade is None else p.shade
     img = cv2.remap(TEXTURE, tex_u, tex_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    img = np.where(np.isnan(shade), img, shade)
     depth = np.where(np.isfinite(best), best, 0.0)
     img[depth == 0] = 0.0
     return np.clip(np.rint(img), 0, 255).astype(np.uint8), depth

@@ -34,6 +34,13 @@ camera frame to the current camera frame, see ``geometry/pose.py``):
    (rotation above ``max_rotation_deg`` or translation above
    ``max_translation_baselines`` stereo baselines per frame) give
    ``ok=False`` with a one-line ``reason``; ``T_cur_prev`` is then the identity.
+5. **Fall back to direct alignment** (``direct_fallback``): when PnP fails, the
+   photometric alignment of ``geometry/direct_alignment.py`` (high-gradient pixels
+   of the previous image, both current views) gets a chance, with its own
+   self-check and the same plausibility limits. On frames facing an almost
+   texture-less wall, where corners are too few for PnP, the remaining edges fix
+   the motion, if less precisely (``docs/poses_auto.md``). Its estimates carry
+   ``method="direct"``.
 
 :class:`VisualOdometry` holds only its configuration: ``estimate`` is a pure
 function of its arguments, so one instance can serve several streams.
@@ -47,7 +54,7 @@ pixels of the left image, ``0`` = invalid.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -55,6 +62,7 @@ import cv2
 import numpy as np
 
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
+from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
 from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
 
@@ -111,6 +119,9 @@ class VOConfig:
         stereo_max_dy_px: largest vertical offset of a left-right match (rectified rig).
         stereo_max_change_abs_px, stereo_max_change_rel: a re-measured disparity is kept
             when it is within ``max(abs, rel * d)`` of the predicted ``d``.
+        direct_fallback: when tracking and PnP fail, try the photometric alignment of
+            ``geometry/direct_alignment.py`` before giving up on the frame.
+        direct: its options.
     """
 
     tracker: Literal["lk", "orb"] = "lk"
@@ -138,6 +149,8 @@ class VOConfig:
     stereo_max_dy_px: float = 0.5
     stereo_max_change_abs_px: float = 3.0
     stereo_max_change_rel: float = 0.25
+    direct_fallback: bool = True
+    direct: DirectConfig = field(default_factory=DirectConfig)
 
     def __post_init__(self) -> None:
         if self.tracker not in ("lk", "orb"):
@@ -172,6 +185,9 @@ class PoseEstimate:
             (NaN when no pose was solved).
         ok: whether the estimate passed every check.
         reason: ``""`` when ``ok``; otherwise one line saying which check failed.
+        method: ``"pnp"`` (features and PnP) or ``"direct"`` (PnP failed and the
+            photometric alignment gave the motion).
+        pnp_reason: with ``method="direct"``, why PnP failed.
     """
 
     T_cur_prev: np.ndarray
@@ -181,10 +197,12 @@ class PoseEstimate:
     reprojection_rmse_px: float
     ok: bool
     reason: str = ""
+    method: Literal["pnp", "direct"] = "pnp"
+    pnp_reason: str = ""
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary (without the matrix), e.g. for ``run.json``."""
-        return {
+        out: dict[str, object] = {
             "ok": self.ok,
             "reason": self.reason,
             "n_matches": self.n_matches,
@@ -192,6 +210,9 @@ class PoseEstimate:
             "n_inliers": self.n_inliers,
             "reprojection_rmse_px": None if not np.isfinite(self.reprojection_rmse_px) else self.reprojection_rmse_px,
         }
+        if self.method == "direct":
+            out.update(method=self.method, pnp_reason=self.pnp_reason)
+        return out
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:
@@ -456,8 +477,13 @@ class VisualOdometry:
         cur_left: np.ndarray,
         calib: StereoCalibration,
         prev_right: np.ndarray | None = None,
+        cur_right: np.ndarray | None = None,
     ) -> PoseEstimate:
         """Rigid motion of the left camera from the previous frame to the current one.
+
+        Features and PnP first; when they fail and ``direct_fallback`` is on, the
+        photometric alignment of :func:`~tcstereo_cli.geometry.direct_alignment.align_direct`
+        (``method="direct"`` in the result, PnP's reason in ``pnp_reason``).
 
         Args:
             prev_left: ``[H, W, 3]`` uint8 RGB (or ``[H, W]`` grey) previous left image.
@@ -470,6 +496,8 @@ class VisualOdometry:
                 left-right matching (:func:`refine_disparity_at_points`); points that do
                 not match are dropped when at least half of them match, and keep their
                 predicted disparity otherwise.
+            cur_right: the current right image (same shape), or None; the direct
+                alignment uses it as a second view.
         Returns:
             :class:`PoseEstimate`; ``T_cur_prev`` maps previous-camera points to
             the current camera frame. Never raises on hard content (flat images,
@@ -485,6 +513,28 @@ class VisualOdometry:
                 "estimate: prev_left, cur_left and prev_disparity must share [H, W], got "
                 f"{list(np.shape(prev_left))}, {list(np.shape(cur_left))} and {list(disp.shape)}"
             )
+        for name, img in (("prev_right", prev_right), ("cur_right", cur_right)):
+            if img is not None and np.shape(img)[:2] != prev.shape:
+                raise ValueError(f"estimate: {name} must be {list(prev.shape)}, got {list(np.shape(img))}")
+        est = self._estimate_pnp(prev, disp, cur, calib, prev_right)
+        if est.ok or not self.config.direct_fallback:
+            return est
+        right, prev_r = (None if img is None else _to_gray(img, "estimate: right") for img in (cur_right, prev_right))
+        direct = align_direct(prev, disp, cur, calib, right, prev_r, config=self.config.direct)
+        problem = direct.reason if not direct.ok else _implausible(direct.T_cur_prev, calib, self.config)
+        if problem:
+            return replace(est, reason=f"{est.reason}; {problem}")
+        return replace(est, T_cur_prev=direct.T_cur_prev, ok=True, reason="", method="direct", pnp_reason=est.reason)
+
+    def _estimate_pnp(
+        self,
+        prev: np.ndarray,
+        disp: np.ndarray,
+        cur: np.ndarray,
+        calib: StereoCalibration,
+        prev_right: np.ndarray | None,
+    ) -> PoseEstimate:
+        """Features, lifting and PnP on ``[H, W]`` uint8 grey images (see :meth:`estimate`)."""
         cfg = self.config
         identity = np.eye(4)
 
@@ -498,10 +548,6 @@ class VisualOdometry:
 
         d, valid = sample_disparity(p_prev, disp, cfg.min_disparity_px, cfg.discontinuity_abs_px, cfg.discontinuity_rel)
         if prev_right is not None and cfg.stereo_refine:
-            if np.shape(prev_right)[:2] != prev.shape:
-                raise ValueError(
-                    f"estimate: prev_right must be {list(prev.shape)}, got {list(np.shape(prev_right))}"
-                )
             d_ref, matched = refine_disparity_at_points(prev, prev_right, p_prev[valid], d[valid], cfg)
             d[valid] = d_ref
             if matched.mean() >= 0.5:
@@ -570,22 +616,24 @@ class VisualOdometry:
             return fail("degenerate PnP solution (inlier points behind the camera)", n_matches, n_lifted, n_inl, rmse)
         if rmse > cfg.max_rmse_px:
             return fail(f"inlier reprojection RMSE {rmse:.2f} px > {cfg.max_rmse_px} px", n_matches, n_lifted, n_inl, rmse)
-        angle = rotation_angle_deg(R)
-        if angle > cfg.max_rotation_deg:
-            return fail(
-                f"implausible jump: rotation {angle:.1f} deg > {cfg.max_rotation_deg} deg per frame",
-                n_matches, n_lifted, n_inl, rmse,
-            )
-        # The camera's displacement is |R^T t| = |t|.
-        dist = float(np.linalg.norm(t))
-        limit = cfg.max_translation_baselines * calib.baseline_m
-        if dist > limit:
-            return fail(
-                f"implausible jump: translation {dist:.3f} m > {cfg.max_translation_baselines} baselines "
-                f"({limit:.3f} m) per frame",
-                n_matches, n_lifted, n_inl, rmse,
-            )
+        problem = _implausible(make_pose(R, t), calib, cfg)
+        if problem:
+            return fail(problem, n_matches, n_lifted, n_inl, rmse)
         return PoseEstimate(make_pose(R, t), n_matches, n_lifted, n_inl, rmse, True, "")
+
+
+def _implausible(T_cur_prev: np.ndarray, calib: StereoCalibration, cfg: VOConfig) -> str:
+    """``""``, or why a motion ``[4, 4]`` is an implausible jump for one frame."""
+    angle = rotation_angle_deg(T_cur_prev[:3, :3])
+    if angle > cfg.max_rotation_deg:
+        return f"implausible jump: rotation {angle:.1f} deg > {cfg.max_rotation_deg} deg per frame"
+    # The camera's displacement is |R^T t| = |t|.
+    dist = float(np.linalg.norm(T_cur_prev[:3, 3]))
+    limit = cfg.max_translation_baselines * calib.baseline_m
+    if dist > limit:
+        return (f"implausible jump: translation {dist:.3f} m > {cfg.max_translation_baselines} baselines "
+                f"({limit:.3f} m) per frame")
+    return ""
 
 
 @dataclass
@@ -596,7 +644,8 @@ class OnlineTrajectory:
     appends the pose of one frame:
 
     * the first frame (``estimate=None``): the identity, returned;
-    * a good estimate: ``T_world_cur = T_world_prev @ inv(T_cur_prev)``, returned;
+    * a good estimate: ``T_world_cur = T_world_prev @ inv(T_cur_prev)``, returned; one
+      made by the direct alignment is also recorded in :attr:`direct_frames`;
     * a failed estimate (``ok=False``): the failure is recorded in :attr:`failures`
       and ``None`` is returned, so the caller runs that frame in single-frame mode.
       The trajectory still gets a pose for the frame: the last accepted motion
@@ -618,6 +667,7 @@ class OnlineTrajectory:
     poses: list[np.ndarray] = field(default_factory=list)
     frame_indices: list[int] = field(default_factory=list)
     failures: list[dict[str, object]] = field(default_factory=list)
+    direct_frames: list[dict[str, object]] = field(default_factory=list)
     _step: np.ndarray | None = field(default=None, repr=False)  # last accepted motion, T_prev_cur
     _failed_in_row: int = field(default=0, repr=False)
 
@@ -626,6 +676,7 @@ class OnlineTrajectory:
         self.poses.clear()
         self.frame_indices.clear()
         self.failures.clear()
+        self.direct_frames.clear()
         self._step, self._failed_in_row = None, 0
 
     def update(self, estimate: PoseEstimate | None, frame_index: int | None = None) -> np.ndarray | None:
@@ -656,6 +707,8 @@ class OnlineTrajectory:
             if T.shape != (4, 4):
                 raise ValueError(f"OnlineTrajectory.update: T_cur_prev must be [4, 4], got {list(T.shape)}")
             self._step, self._failed_in_row = invert_pose(T), 0
+            if estimate.method == "direct":
+                self.direct_frames.append({"frame": index, "pnp_reason": estimate.pnp_reason})
             pose = self.poses[-1] @ self._step
             written = pose
         else:
