@@ -181,6 +181,8 @@ class RunResult:
         pose_fallbacks: with auto poses, the frames whose estimate failed and that restarted
             the stream (``{"frame", "reason", "n_matches", "n_lifted", "n_inliers",
             "reprojection_rmse_px", "pose"}``, ``"pose"`` saying how the written pose was made).
+        pose_direct: with auto poses, the frames whose motion came from the direct alignment
+            because PnP failed (``{"frame", "pnp_reason"}``); they stayed temporal.
         pose_files: with auto poses, the written ``poses_tum.txt`` and ``poses_kitti.txt``.
     """
 
@@ -192,6 +194,7 @@ class RunResult:
     video: VideoResult | None
     pose_ms_per_frame: list[float] = field(default_factory=list)
     pose_fallbacks: list[dict[str, Any]] = field(default_factory=list)
+    pose_direct: list[dict[str, Any]] = field(default_factory=list)
     pose_files: tuple[Path, Path] | None = None
 
     @property
@@ -723,5 +726,6 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         video=video,
         pose_ms_per_frame=[float(per_frame[i].get("pose_ms", 0.0)) for i in indices] if online is not None else [],
         pose_fallbacks=list(doc["poses"]["fallbacks"]) if online is not None else [],
+        pose_direct=list(doc["poses"]["direct"]) if online is not None else [],
         pose_files=pose_files,
     )

@@ -190,7 +190,7 @@ def test_frames_rescued_by_direct_alignment_stay_temporal_and_are_recorded(tmp_p
     assert result.pose_fallbacks == []
     assert [rec["info"]["k"] for rec in json.loads((out / "run.json").read_text())["per_frame"]] == [0, 1, 2, 3]
     direct = json.loads((out / "run.json").read_text())["poses"]["direct"]
-    assert [d["frame"] for d in direct] == [1, 2, 3]
+    assert [d["frame"] for d in direct] == [1, 2, 3] and result.pose_direct == direct
     assert all(d["pnp_reason"].startswith("too few feature matches") for d in direct)
     est = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
     for k in range(1, 4):
@@ -337,7 +337,7 @@ def test_cli_poses_auto(stereo_sequence, tmp_path):
     result = _run(seq.left, seq.right, "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
                   "--no-video", "-q", "--poses", "auto")
     assert result.exit_code == 0, result.output
-    assert f"poses:     {out / 'poses_tum.txt'}, poses_kitti.txt (auto, 0 single-frame fallbacks, " in result.output
+    assert f"poses:     {out / 'poses_tum.txt'}, poses_kitti.txt (auto, 0 single-frame fallbacks, 0 by direct alignment, " in result.output
     np.testing.assert_allclose(read_poses(out / "poses_tum.txt").T_world_cam, np.tile(np.eye(4), (4, 1, 1)), atol=1e-6)
     assert json.loads((out / "run.json").read_text())["settings"]["poses"]["source"] == "auto"
 

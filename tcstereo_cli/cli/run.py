@@ -183,7 +183,8 @@ def command(
         cost = f", {statistics.median(estimated):.1f} ms/frame" if estimated else ""
         click.echo(
             f"poses:     {result.pose_files[0]}, {result.pose_files[1].name} "
-            f"(auto, {len(result.pose_fallbacks)} single-frame fallbacks{cost})"
+            f"(auto, {len(result.pose_fallbacks)} single-frame fallbacks, {len(result.pose_direct)} by direct "
+            f"alignment{cost})"
         )
     if result.video is not None:
         click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
