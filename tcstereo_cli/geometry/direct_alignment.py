@@ -249,8 +249,9 @@ def _robust_sigma(r: np.ndarray) -> float:
 def _solve_level(level: _Level, T: np.ndarray, b: float, config: DirectConfig) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt on one pyramid level from ``(T, b)``; returns the refined pair."""
     lam = 1e-3
+    current = level.residuals(T, b)  # the accepted trial's evaluation is reused by the next iteration
     for _ in range(config.iterations):
-        r, inside, cam, uv = level.residuals(T, b)
+        r, inside, cam, uv = current
         if inside.sum() < 20:
             break
         r = r[inside]
@@ -264,12 +265,13 @@ def _solve_level(level: _Level, T: np.ndarray, b: float, config: DirectConfig) -
         while lam < 1e6:
             step = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), g)
             T_new, b_new = _se3_exp(step[:6]) @ T, b + step[6]
-            r2, inside2, _, _ = level.residuals(T_new, b_new)
+            trial = level.residuals(T_new, b_new)
+            r2, inside2 = trial[0], trial[1]
             if inside2.sum() >= 20:
                 r2 = r2[inside2]
                 w2 = np.minimum(1.0, k / np.maximum(np.abs(r2), 1e-12))
                 if float(np.sum(w2 * r2**2)) / len(r2) < cost:
-                    T, b, lam, improved = T_new, b_new, max(lam / 10.0, 1e-7), True
+                    T, b, current, lam, improved = T_new, b_new, trial, max(lam / 10.0, 1e-7), True
                     break
             lam *= 10.0
         if not improved or np.linalg.norm(step[:6]) < 1e-7:
