@@ -31,17 +31,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tcstereo_cli.geometry.camera import StereoCalibration, unproject
-from tcstereo_cli.geometry.direct_alignment import align_direct
+from tcstereo_cli.geometry.direct_alignment import _se3_exp, align_direct  # the same se(3) step as the fit
 from tcstereo_cli.geometry.pose import invert_pose, relative_pose
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.poses import read_poses
-
-
-def _se3_exp(xi: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(xi[:3]).as_matrix()
-    T[:3, 3] = xi[3:]
-    return T
 
 
 def _normals(P: np.ndarray) -> np.ndarray:
