@@ -30,8 +30,8 @@ import imageio.v3 as iio
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tcstereo_cli.geometry.camera import StereoCalibration, unproject
-from tcstereo_cli.geometry.direct_alignment import _se3_exp, align_direct  # the same se(3) step as the fit
+from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
+from tcstereo_cli.geometry.direct_alignment import MIN_DISPARITY_PX, _se3_exp, align_direct
 from tcstereo_cli.geometry.pose import invert_pose, relative_pose
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.poses import read_poses
@@ -53,10 +53,11 @@ def depth_icp(
     """``T_cur_prev`` ``[4, 4]`` refined from ``T`` by point-to-plane ICP of two ``[H, W]``
     disparity maps (pixels, 0 = invalid)."""
     K = calib.K
-    depth = lambda d: np.where(d > 1.0, calib.fx * calib.baseline_m / np.maximum(d, 1e-6), 0.0)
-    P_prev, P_cur = unproject(depth(disp_prev), K), unproject(depth(disp_cur), K)
+    ok_prev, ok_cur = disp_prev > MIN_DISPARITY_PX, disp_cur > MIN_DISPARITY_PX
+    P_prev = unproject(depth_from_disparity(np.where(ok_prev, disp_prev, 0.0), calib), K)
+    P_cur = unproject(depth_from_disparity(np.where(ok_cur, disp_cur, 0.0), calib), K)
     N_cur = _normals(P_cur)
-    src = P_prev[::stride, ::stride][disp_prev[::stride, ::stride] > 1.0]
+    src = P_prev[::stride, ::stride][ok_prev[::stride, ::stride]]
     h, w = disp_cur.shape
     for _ in range(iterations):
         q = src @ T[:3, :3].T + T[:3, 3]
@@ -64,7 +65,7 @@ def depth_icp(
         u = np.round(q[:, 0] / z * K[0, 0] + K[0, 2]).astype(int)
         v = np.round(q[:, 1] / z * K[1, 1] + K[1, 2]).astype(int)
         ok = (q[:, 2] > 0.1) & (u >= 1) & (u < w - 1) & (v >= 1) & (v < h - 1)
-        ok[ok] &= disp_cur[v[ok], u[ok]] > 1.0
+        ok[ok] &= ok_cur[v[ok], u[ok]]
         q, u, v = q[ok], u[ok], v[ok]
         target, n = P_cur[v, u], N_cur[v, u]
         r = np.sum((q - target) * n, axis=1)
