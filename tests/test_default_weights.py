@@ -22,11 +22,11 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     info = tcstereo.describe_default_weights()
     assert info["preset"] == sidecar["preset"] == "fast"
     assert info["sha256"] == sidecar["sha256"]
-    assert info["steps"] == sidecar["steps"] == 2000  # the stage-5 fine-tuning run
-    assert info["total_steps"] == sidecar["total_steps"] == 11200
-    # the stage-3 weights it started from (9200 steps themselves)
+    assert info["steps"] == sidecar["steps"] == 1200  # the stage-6 fine-tuning run (3-frame clips)
+    assert info["total_steps"] == sidecar["total_steps"] == 12400
+    # the stage-5 weights it started from (11200 steps themselves)
     assert info["init"]["sha256"] == sidecar["init"]["sha256"]
-    assert sidecar["init"]["sha256"].startswith("6db81ada") and sidecar["init"]["steps"] == 9200
+    assert sidecar["init"]["sha256"].startswith("79aca32b") and sidecar["init"]["steps"] == 11200
     model, meta = load_checkpoint(tcstereo.DEFAULT_WEIGHTS)  # raises on a hash mismatch
     assert meta["sha256"] == info["sha256"] and meta["preset"] == "fast"
     assert default_method() == "tcstereo"
@@ -53,8 +53,8 @@ def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:
 
 
 def test_default_weights_beat_sgbm_on_the_sample_sequence() -> None:
-    # Measured when the weights were shipped, first 3 frames: EPE 1.83, 1.82, 1.84 px
-    # (fp32, temporal); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.49).
+    # Measured when the weights were shipped, first 3 frames: EPE 1.72, 1.71, 1.74 px
+    # (fp32, temporal); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.46).
     net = _sample_epe("tcstereo", precision="fp32", device="cpu")
     sgbm = _sample_epe("sgbm", fill=True)
     assert max(net) < 3.0, net
