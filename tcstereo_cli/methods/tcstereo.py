@@ -57,11 +57,12 @@ def describe_default_weights() -> dict[str, Any] | None:
     """What the shipped weights are, or None when absent.
 
     Returns:
-        ``{"path", "preset", "sha256", "size_bytes", "steps", "total_steps", "init", "recipe"}``;
-        ``steps`` (of the last training run), ``total_steps`` (fine-tuning included),
-        ``init`` (the weights that run started from) and ``recipe`` (the ``tcstereo
-        train`` command that made them) come from the checkpoint's ``extra`` and are None
-        when it does not record them.
+        ``{"path", "preset", "sha256", "size_bytes", "steps", "total_steps", "init",
+        "averaged", "recipe"}``; ``steps`` (of the last training run), ``total_steps``
+        (fine-tuning included), ``init`` (the weights that run started from),
+        ``averaged`` (for a weight average: its sources' sha256, steps and weights, see
+        :mod:`tcstereo_cli.train.average`) and ``recipe`` (the command that made them)
+        come from the checkpoint's ``extra`` and are None when it does not record them.
     """
     if not has_default_weights():
         return None
@@ -76,6 +77,7 @@ def describe_default_weights() -> dict[str, Any] | None:
         "steps": extra.get("steps"),
         "total_steps": extra.get("total_steps", extra.get("steps")),
         "init": extra.get("init"),
+        "averaged": extra.get("averaged"),
         "recipe": (extra.get("recipe") or {}).get("command"),
     }
 

@@ -17,6 +17,7 @@ stored tensors and is checked on load.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import zlib
 from pathlib import Path
@@ -26,7 +27,7 @@ import torch
 from torch import Tensor
 
 from tcstereo_cli.errors import CheckpointError
-from tcstereo_cli.io.atomic import atomic_save
+from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.model.config import ModelConfig
 
 if TYPE_CHECKING:
@@ -39,6 +40,7 @@ __all__ = [
     "official_init_state_dict",
     "load_official_state_dict",
     "save_checkpoint",
+    "export_weights",
     "load_checkpoint",
     "load_weights",
     "state_dict_sha256",
@@ -212,6 +214,34 @@ def save_checkpoint(
     }
     atomic_save(path, lambda tmp: torch.save(obj, tmp))  # creates the folder; no half-written file
     return digest
+
+
+def export_weights(out_dir: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any]) -> dict[str, Path]:
+    """Write the release files of ``model`` into ``out_dir``.
+
+    ``model.pt`` (fp32), ``model_fp16.pt`` (the copy to ship) and ``model_fp16.json``
+    (``{"file", "preset", "steps", "sha256", "bytes", **extra}``), each written atomically.
+    The model is copied into the default memory format first (a ``channels_last``
+    1x1 kernel has no unit stride).
+
+    Returns:
+        ``{"model": path, "model_fp16": path}``.
+    """
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    out = Path(out_dir)
+    export = TCStereo(model.config)
+    export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
+                            for k, v in model.state_dict().items()})
+    full, half = out / "model.pt", out / "model_fp16.pt"
+    save_checkpoint(full, export, preset, extra)
+    digest = save_checkpoint(half, export, preset, extra, half=True)
+    meta = {"file": half.name, "preset": preset, "steps": extra.get("steps"), "sha256": digest,
+            "bytes": half.stat().st_size, **extra}
+    with atomic_write(out / "model_fp16.json", "w") as f:
+        json.dump(meta, f, indent=2)
+        f.write("\n")
+    return {"model": full, "model_fp16": half}
 
 
 def load_checkpoint(path: str | Path) -> tuple["TCStereo", dict[str, Any]]:

@@ -563,13 +563,8 @@ def _init_lineage(config: TrainConfig, recorded: dict[str, Any] | None) -> dict[
 
 def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: int, command: str | None,
                     last_val: dict[str, float] | None, init: dict[str, Any] | None = None) -> dict[str, Path]:
-    from tcstereo_cli.model.tcstereo import TCStereo
-    from tcstereo_cli.model.weights import save_checkpoint
+    from tcstereo_cli.model.weights import export_weights
 
-    # A fresh copy in the default memory format: channels_last 1x1 kernels have no unit stride.
-    export = TCStereo(model.config)
-    export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
-                            for k, v in model.state_dict().items()})
     init = _init_lineage(config, init)
     init_steps = (init or {}).get("steps") or 0
     extra = {
@@ -580,16 +575,7 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
         "validation": last_val,
         "trained_with": "tcstereo train",
     }
-    full = out_dir / "model.pt"
-    half = out_dir / "model_fp16.pt"
-    save_checkpoint(full, export, config.preset, extra)
-    digest = save_checkpoint(half, export, config.preset, extra, half=True)
-    meta = {"file": half.name, "preset": config.preset, "steps": step, "sha256": digest,
-            "bytes": half.stat().st_size, **extra}
-    with atomic_write(out_dir / "model_fp16.json", "w") as f:
-        json.dump(meta, f, indent=2)
-        f.write("\n")
-    return {"model": full, "model_fp16": half}
+    return export_weights(out_dir, model, config.preset, extra)
 
 
 def train(
