@@ -22,11 +22,12 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     info = tcstereo.describe_default_weights()
     assert info["preset"] == sidecar["preset"] == "fast"
     assert info["sha256"] == sidecar["sha256"]
-    assert info["steps"] == sidecar["steps"] == 1200  # the stage-6 fine-tuning run (3-frame clips)
-    assert info["total_steps"] == sidecar["total_steps"] == 12400
-    # the stage-5 weights it started from (11200 steps themselves)
-    assert info["init"]["sha256"] == sidecar["init"]["sha256"]
-    assert sidecar["init"]["sha256"].startswith("79aca32b") and sidecar["init"]["steps"] == 11200
+    # stage 8: the parameter mean of stages 6 and 7 (no training steps of its own)
+    assert info["steps"] == sidecar["steps"] == 0 and sidecar["trained_with"] == "average"
+    assert info["total_steps"] == sidecar["total_steps"] == 13500  # stage 7's count; it contains stage 6's
+    assert info["averaged"] == sidecar["averaged"]
+    sources = {e["sha256"][:8]: (e["total_steps"], e["weight"]) for e in sidecar["averaged"]}
+    assert sources == {"0d67963b": (12400, 0.5), "fc07f511": (13500, 0.5)}  # stage 6, stage 7 (fp32 files)
     model, meta = load_checkpoint(tcstereo.DEFAULT_WEIGHTS)  # raises on a hash mismatch
     assert meta["sha256"] == info["sha256"] and meta["preset"] == "fast"
     assert default_method() == "tcstereo"
@@ -53,8 +54,9 @@ def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:
 
 
 def test_default_weights_beat_sgbm_on_the_sample_sequence() -> None:
-    # Measured when the weights were shipped, first 3 frames: EPE 1.72, 1.71, 1.74 px
-    # (fp32, temporal); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.46).
+    # Measured when the weights were shipped, first 3 frames: EPE 1.77, 1.74, 1.76 px
+    # (fp32, temporal; stage 6 had 1.72, 1.71, 1.74); SGBM with holes filled: 3.68, 3.77,
+    # 3.84 px (ratio 0.47).
     net = _sample_epe("tcstereo", precision="fp32", device="cpu")
     sgbm = _sample_epe("sgbm", fill=True)
     assert max(net) < 3.0, net
