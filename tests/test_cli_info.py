@@ -52,3 +52,13 @@ def test_group_help_lists_the_commands():
     assert result.exit_code == 0
     for name in ("run", "export-video", "info"):
         assert name in result.output
+
+
+def test_info_writes_weight_lineage_by_hash_prefix_and_steps():
+    from tcstereo_cli.cli.info import _weights_field
+
+    averaged = [{"path": "a.pt", "sha256": "0d67963b" + "0" * 56, "total_steps": 12400, "weight": 0.5},
+                {"path": "b.pt", "sha256": "fc07f511" + "1" * 56, "total_steps": 13500, "weight": 0.5}]
+    assert _weights_field("averaged", averaged) == "0.5 x 0d67963b (12400 steps) + 0.5 x fc07f511 (13500 steps)"
+    assert _weights_field("init", {"sha256": "79aca32b" + "2" * 56, "steps": 11200}) == "79aca32b (11200 steps)"
+    assert _weights_field("init", None) is None and _weights_field("steps", 7) == 7
