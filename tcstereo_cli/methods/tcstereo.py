@@ -64,6 +64,8 @@ def describe_default_weights() -> dict[str, Any] | None:
         :mod:`tcstereo_cli.train.average`) and ``recipe`` (the command that made them)
         come from the checkpoint's ``extra`` and are None when it does not record them.
     """
+    from tcstereo_cli.model.weights import recorded_steps
+
     if not has_default_weights():
         return None
     obj = _peek(DEFAULT_WEIGHTS)
@@ -75,7 +77,7 @@ def describe_default_weights() -> dict[str, Any] | None:
         "sha256": meta.get("sha256"),
         "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
         "steps": extra.get("steps"),
-        "total_steps": extra.get("total_steps", extra.get("steps")),
+        "total_steps": recorded_steps(extra),
         "init": extra.get("init"),
         "averaged": extra.get("averaged"),
         "recipe": (extra.get("recipe") or {}).get("command"),

@@ -41,6 +41,7 @@ __all__ = [
     "load_official_state_dict",
     "save_checkpoint",
     "export_weights",
+    "recorded_steps",
     "load_checkpoint",
     "load_weights",
     "state_dict_sha256",
@@ -216,7 +217,9 @@ def save_checkpoint(
     return digest
 
 
-def export_weights(out_dir: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any]) -> dict[str, Path]:
+def export_weights(
+    out_dir: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any]
+) -> tuple[dict[str, Path], str]:
     """Write the release files of ``model`` into ``out_dir``.
 
     ``model.pt`` (fp32), ``model_fp16.pt`` (the copy to ship) and ``model_fp16.json``
@@ -225,7 +228,7 @@ def export_weights(out_dir: str | Path, model: "TCStereo", preset: str, extra: d
     1x1 kernel has no unit stride).
 
     Returns:
-        ``{"model": path, "model_fp16": path}``.
+        ``({"model": path, "model_fp16": path}, sha256 of the fp16 tensors)``.
     """
     from tcstereo_cli.model.tcstereo import TCStereo
 
@@ -241,7 +244,17 @@ def export_weights(out_dir: str | Path, model: "TCStereo", preset: str, extra: d
     with atomic_write(out / "model_fp16.json", "w") as f:
         json.dump(meta, f, indent=2)
         f.write("\n")
-    return {"model": full, "model_fp16": half}
+    return {"model": full, "model_fp16": half}, digest
+
+
+def recorded_steps(extra: dict[str, Any] | None) -> int | None:
+    """Training steps behind a checkpoint, fine-tuning included, from its ``extra``.
+
+    ``extra['total_steps']``, else ``extra['steps']``, else None.
+    """
+    extra = extra or {}
+    steps = extra.get("total_steps", extra.get("steps"))
+    return None if steps is None else int(steps)
 
 
 def load_checkpoint(path: str | Path) -> tuple["TCStereo", dict[str, Any]]:
@@ -286,9 +299,7 @@ def load_weights(model: "TCStereo", path: str | Path) -> dict[str, Any]:
         if loaded.config != model.config:
             raise CheckpointError(f"{path}: checkpoint preset {meta['preset']!r} has a different model config")
         model.load_state_dict(loaded.state_dict())
-        extra = meta["extra"] or {}
-        steps = extra.get("total_steps", extra.get("steps"))
         return {"format": FORMAT_NAME, "preset": meta["preset"], "sha256": meta["sha256"],
-                "steps": None if steps is None else int(steps)}
+                "steps": recorded_steps(meta["extra"])}
     load_official_state_dict(model, obj, source=str(path))
     return {"format": "official", "sha256": state_dict_sha256(model.state_dict())}

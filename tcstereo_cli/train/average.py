@@ -24,7 +24,6 @@ Average two checkpoints::
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from collections.abc import Sequence
@@ -85,7 +84,7 @@ def average_checkpoints(
     Raises:
         CheckpointError: unreadable checkpoint, different presets or model configs.
     """
-    from tcstereo_cli.model.weights import export_weights, load_checkpoint
+    from tcstereo_cli.model.weights import export_weights, load_checkpoint, recorded_steps
 
     if weights is None:
         weights = [1.0 / len(paths)] * len(paths)
@@ -98,8 +97,7 @@ def average_checkpoints(
     model0.load_state_dict(state)
 
     def steps(meta: dict[str, Any]) -> int:
-        extra = meta["extra"] or {}
-        return int(extra.get("total_steps", extra.get("steps")) or 0)
+        return recorded_steps(meta["extra"]) or 0
 
     extra = {
         "recipe": {"command": command},
@@ -110,8 +108,7 @@ def average_checkpoints(
         "init": None,
         "trained_with": "average",
     }
-    files = export_weights(out_dir, model0, meta0["preset"], extra)
-    digest = json.loads((Path(out_dir) / "model_fp16.json").read_text())["sha256"]
+    files, digest = export_weights(out_dir, model0, meta0["preset"], extra)
     return {"files": files, "sha256": digest, "extra": extra}
 
 

@@ -575,7 +575,8 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
         "validation": last_val,
         "trained_with": "tcstereo train",
     }
-    return export_weights(out_dir, model, config.preset, extra)
+    files, _ = export_weights(out_dir, model, config.preset, extra)
+    return files
 
 
 def train(
