@@ -180,6 +180,23 @@ def test_baseline_translation_shifts_by_disparity():
     assert wf[0, 0, :, :2].abs().max().item() == 0.0
 
 
+@pytest.mark.parametrize("metric_scale", [1.0, 0.5, 0.0])
+def test_metric_scale_sets_how_much_the_nearer_source_wins(metric_scale):
+    # Pure x translation keeps depth, and moves each pixel by its disparity times
+    # t_x / baseline = 1: the d = 2 pixel at x = 0 and the d = 1 pixel at x = 1 both land
+    # exactly on x = 2, weighted exp(scale * d) (the mean of d' cancels in the ratio).
+    disp = torch.tensor([[[[2.0, 1.0, 1.0, 1.0]]]], dtype=torch.float64)  # the others land on x = 3, 4
+    T = torch.eye(4, dtype=torch.float64)[None].clone()
+    T[0, 0, 3] = 0.5
+    wd, _, mask = forward_warp(
+        disp, torch.zeros(1, 1, 1, 4, dtype=torch.float64), T, _K(4.0, 1.5, 0.0, torch.float64),
+        torch.tensor([0.5], dtype=torch.float64), metric_scale=metric_scale,
+    )
+    w2, w1 = math.exp(2.0 * metric_scale), math.exp(1.0 * metric_scale)
+    assert mask[0, 0, 0, 2].item() == 1.0
+    assert wd[0, 0, 0, 2].item() == pytest.approx((2.0 * w2 + 1.0 * w1) / (w2 + w1), rel=1e-9)
+
+
 def test_forward_warp_disparity_is_reprojected():
     # Moving forward by half the depth doubles the disparity; the centre pixel stays.
     disp = torch.full((1, 1, 5, 5), 1.0)  # depth = 0.5 * 2 / 1 = 1 m

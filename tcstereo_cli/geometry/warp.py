@@ -184,7 +184,7 @@ def _project(K_s: Tensor, points: Tensor) -> Tensor:
 
 
 def forward_warp(
-    disp: Tensor, feats: Tensor, T_cur_prev: Tensor, K_s: Tensor, baseline: Tensor
+    disp: Tensor, feats: Tensor, T_cur_prev: Tensor, K_s: Tensor, baseline: Tensor, metric_scale: float = 1.0
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Forward-warp the previous disparity and features into the current camera.
 
@@ -195,12 +195,20 @@ def forward_warp(
     over the whole tensor (all batch items and pixels); :func:`softsplat` of
     ``[d', feats] * valid``.
 
+    ``metric_scale`` multiplies the metric before the clamp. The reference (and the
+    network) use 1; smaller values soften the "nearer wins" rule, 0 gives a plain bilinear
+    average. Only ``scripts/warp_bias.py`` passes another value: with 1, at a depth edge
+    the foreground's splats outweigh the background's own by ``exp(disparity step)``, so
+    the warp widens near objects (measured in docs/training.md, "Error growth over long
+    streams").
+
     Args:
         disp: ``[B, 1, h, w]`` previous disparity, positive pixels at this resolution.
         feats: ``[B, C, h, w]`` previous features (e.g. ``fmap1``).
         T_cur_prev: ``[B, 4, 4]`` maps previous-camera points to the current camera.
         K_s: ``[B, 3, 3]`` intrinsics at this resolution (:func:`scale_intrinsics`).
         baseline: ``[B]`` metres.
+        metric_scale: factor of the splatting metric (1 = the reference).
 
     Returns:
         ``(warped_disp [B, 1, h, w], warped_feats [B, C, h, w], mask [B, 1, h, w])``,
@@ -226,7 +234,7 @@ def forward_warp(
         target = _project(K_s, moved).reshape(b, 2, h, w)
         gx, gy = _pixel_grid(b, h, w, disp)
         flow = target - torch.cat([gx, gy], dim=1)
-        metric = (new_disp - new_disp.mean()).clamp(-_METRIC_CLAMP, _METRIC_CLAMP)
+        metric = (metric_scale * (new_disp - new_disp.mean())).clamp(-_METRIC_CLAMP, _METRIC_CLAMP)
         stacked = torch.cat([new_disp, feats], dim=1) * valid
         out, mask = softsplat(stacked, flow, metric, valid)
         return out[:, :1], out[:, 1:], mask

@@ -1,0 +1,119 @@
+"""How much the forward warp of the temporal mode biases disparity, on a generated sequence.
+
+Two measurements, both against the sequence's ground truth:
+
+* ``--gt`` (default): the warp alone. Frame ``t-1``'s true disparity, averaged over each
+  ``f x f`` block (``f`` = the shipped model's feature factor), is forward-warped with the
+  true motion into frame ``t`` and compared with frame ``t``'s block-averaged truth, over
+  the pixels the warp covers: signed mean and mean absolute error in full-resolution
+  pixels, split into depth-edge cells (the true disparity spans more than half a feature
+  pixel within 3x3 cells) and the rest.
+* ``--network``: the shipped weights (or ``--weights``) in temporal mode with the true
+  poses; per-frame EPE and signed error over all valid pixels, with the warp's metric
+  scaled as given (the network was trained with 1).
+
+    python scripts/warp_bias.py SEQ --frames 8 --scales 1,0.5,0.25,0
+    python scripts/warp_bias.py SEQ --frames 40 --scales 1,0.5 --network
+
+``SEQ`` is a folder written by ``tcstereo synth``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+import tcstereo_cli.model.tcstereo as network_module
+from tcstereo_cli.geometry.warp import forward_warp, invert_rigid, scale_intrinsics
+from tcstereo_cli.io.calib import read_calibration
+from tcstereo_cli.io.frames import read_rgb
+from tcstereo_cli.io.poses import read_poses
+from tcstereo_cli.model.predictor import Predictor
+from tcstereo_cli.model.weights import load_checkpoint
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "tcstereo_cli" / "weights" / "default.pt"
+
+
+def block_mean(disp: np.ndarray, f: int) -> np.ndarray:
+    """``[H, W]`` full-resolution disparity -> ``[H/f, W/f]`` feature-resolution disparity."""
+    h, w = disp.shape
+    return disp.reshape(h // f, f, w // f, f).mean(axis=(1, 3)) / f
+
+
+def warp_alone(seq: Path, frames: int, scale: float, f: int) -> dict[str, float]:
+    """Mean over frames 1..frames-1 of the bias / error of warping the truth (full-res px)."""
+    calib = read_calibration(seq / "calib.json")
+    T_world = torch.from_numpy(read_poses(seq / "poses_tum.txt").T_world_cam)
+    K_s = scale_intrinsics(torch.from_numpy(calib.K)[None].double(), 1.0 / f)
+    baseline = torch.tensor([calib.baseline_m], dtype=torch.float64)
+    sums: dict[str, list[float]] = {"bias": [], "mae": [], "edge_share": [], "edge_bias": [], "rest_bias": []}
+    for t in range(1, frames):
+        prev = block_mean(np.load(seq / "disp" / f"{t - 1:06d}.npy").astype(np.float64), f)
+        cur = block_mean(np.load(seq / "disp" / f"{t:06d}.npy").astype(np.float64), f)
+        T_cur_prev = invert_rigid(T_world[t : t + 1]) @ T_world[t - 1 : t]
+        warped, _, mask = forward_warp(
+            torch.from_numpy(prev)[None, None], torch.zeros(1, 1, *prev.shape, dtype=torch.float64),
+            T_cur_prev, K_s, baseline, metric_scale=scale,
+        )
+        warped, covered = warped[0, 0].numpy(), mask[0, 0].numpy() > 0
+        kernel = np.ones((3, 3), np.uint8)
+        edge = (cv2.dilate(cur, kernel) - cv2.erode(cur, kernel)) > 0.5
+        err = (warped - cur) * f
+        sums["bias"].append(err[covered].mean())
+        sums["mae"].append(np.abs(err[covered]).mean())
+        sums["edge_share"].append((covered & edge).mean())
+        sums["edge_bias"].append(err[covered & edge].mean())
+        sums["rest_bias"].append(err[covered & ~edge].mean())
+    return {k: float(np.mean(v)) for k, v in sums.items()}
+
+
+def network_run(seq: Path, frames: int, scale: float, weights: Path) -> tuple[list[float], list[float]]:
+    """Per-frame EPE and signed error of the network in temporal mode with the true poses."""
+    network_module.forward_warp = functools.partial(forward_warp, metric_scale=scale)
+    model, _ = load_checkpoint(weights)
+    predictor = Predictor(model.eval(), precision="auto", device="cpu")
+    calib = read_calibration(seq / "calib.json")
+    T_world = torch.from_numpy(read_poses(seq / "poses_tum.txt").T_world_cam)
+    K = torch.from_numpy(calib.K)[None].float()
+    baseline = torch.tensor([calib.baseline_m])
+    state = predictor.init_state()
+    epe, bias = [], []
+    for t in range(frames):
+        left, right = (torch.from_numpy(read_rgb(seq / side / f"{t:06d}.png")).permute(2, 0, 1)[None].float()
+                       for side in ("left", "right"))
+        pred, state = predictor.step(left, right, state, K, baseline, T_world[t : t + 1])
+        gt = np.load(seq / "disp" / f"{t:06d}.npy")
+        valid = np.isfinite(gt) & (gt > 0)
+        err = pred.disparity[0, 0].numpy() - gt
+        epe.append(float(np.abs(err[valid]).mean()))
+        bias.append(float(err[valid].mean()))
+    return epe, bias
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("seq", type=Path)
+    parser.add_argument("--frames", type=int, default=8)
+    parser.add_argument("--scales", default="1,0.5,0.25,0", help="comma-separated metric scales")
+    parser.add_argument("--network", action="store_true", help="run the network instead of warping the truth")
+    parser.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    args = parser.parse_args()
+    factor = load_checkpoint(args.weights)[0].config.factor
+    for scale in (float(s) for s in args.scales.split(",")):
+        if args.network:
+            epe, bias = network_run(args.seq, args.frames, scale, args.weights)
+            print(f"metric scale {scale:g}: EPE {np.mean(epe):.3f} px, signed {np.mean(bias):+.3f} px; per frame "
+                  + " ".join(f"{e:.2f}" for e in epe))
+        else:
+            r = warp_alone(args.seq, args.frames, scale, factor)
+            print(f"metric scale {scale:g}: signed {r['bias']:+.3f} px, |error| {r['mae']:.3f} px; depth-edge cells "
+                  f"({100 * r['edge_share']:.1f} %) {r['edge_bias']:+.3f} px, others {r['rest_bias']:+.3f} px")
+
+
+if __name__ == "__main__":
+    main()
