@@ -107,8 +107,9 @@ def main() -> None:
     for scale in (float(s) for s in args.scales.split(",")):
         if args.network:
             epe, bias = network_run(args.seq, args.frames, scale, args.weights)
-            print(f"metric scale {scale:g}: EPE {np.mean(epe):.3f} px, signed {np.mean(bias):+.3f} px; per frame "
-                  + " ".join(f"{e:.2f}" for e in epe))
+            print(f"metric scale {scale:g}: EPE {np.mean(epe):.3f} px, signed {np.mean(bias):+.3f} px")
+            print("  per-frame EPE    " + " ".join(f"{e:5.2f}" for e in epe))
+            print("  per-frame signed " + " ".join(f"{b:+5.2f}" for b in bias))
         else:
             r = warp_alone(args.seq, args.frames, scale, factor)
             print(f"metric scale {scale:g}: signed {r['bias']:+.3f} px, |error| {r['mae']:.3f} px; depth-edge cells "
