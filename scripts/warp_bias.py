@@ -33,10 +33,9 @@ from tcstereo_cli.geometry.warp import forward_warp, invert_rigid, scale_intrins
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.frames import read_rgb
 from tcstereo_cli.io.poses import read_poses
-from tcstereo_cli.model.predictor import Predictor
+from tcstereo_cli.methods.registry import create_method
+from tcstereo_cli.methods.tcstereo import DEFAULT_WEIGHTS
 from tcstereo_cli.model.weights import load_checkpoint
-
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "tcstereo_cli" / "weights" / "default.pt"
 
 
 def block_mean(disp: np.ndarray, f: int) -> np.ndarray:
@@ -73,23 +72,20 @@ def warp_alone(seq: Path, frames: int, scale: float, f: int) -> dict[str, float]
 
 
 def network_run(seq: Path, frames: int, scale: float, weights: Path) -> tuple[list[float], list[float]]:
-    """Per-frame EPE and signed error of the network in temporal mode with the true poses."""
+    """Per-frame EPE and signed error of the network in temporal mode with the true poses,
+    through the same method object as ``tcstereo run``."""
     network_module.forward_warp = functools.partial(forward_warp, metric_scale=scale)
-    model, _ = load_checkpoint(weights)
-    predictor = Predictor(model.eval(), precision="auto", device="cpu")
+    method = create_method("tcstereo", weights=weights)
     calib = read_calibration(seq / "calib.json")
-    T_world = torch.from_numpy(read_poses(seq / "poses_tum.txt").T_world_cam)
-    K = torch.from_numpy(calib.K)[None].float()
-    baseline = torch.tensor([calib.baseline_m])
-    state = predictor.init_state()
+    T_world = read_poses(seq / "poses_tum.txt").T_world_cam
+    state = method.init_state()
     epe, bias = [], []
     for t in range(frames):
-        left, right = (torch.from_numpy(read_rgb(seq / side / f"{t:06d}.png")).permute(2, 0, 1)[None].float()
-                       for side in ("left", "right"))
-        pred, state = predictor.step(left, right, state, K, baseline, T_world[t : t + 1])
+        left, right = (read_rgb(seq / side / f"{t:06d}.png") for side in ("left", "right"))
+        out, state = method.step(left, right, state, calib, T_world[t])
         gt = np.load(seq / "disp" / f"{t:06d}.npy")
         valid = np.isfinite(gt) & (gt > 0)
-        err = pred.disparity[0, 0].numpy() - gt
+        err = out.disparity - gt
         epe.append(float(np.abs(err[valid]).mean()))
         bias.append(float(err[valid].mean()))
     return epe, bias
