@@ -2,7 +2,7 @@
 
 Two measurements, both against the sequence's ground truth:
 
-* ``--gt`` (default): the warp alone. Frame ``t-1``'s true disparity, averaged over each
+* default: the warp alone. Frame ``t-1``'s true disparity, averaged over each
   ``f x f`` block (``f`` = the shipped model's feature factor), is forward-warped with the
   true motion into frame ``t`` and compared with frame ``t``'s block-averaged truth, over
   the pixels the warp covers: signed mean and mean absolute error in full-resolution
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import functools
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -51,9 +52,9 @@ def warp_alone(seq: Path, frames: int, scale: float, f: int) -> dict[str, float]
     K_s = scale_intrinsics(torch.from_numpy(calib.K)[None].double(), 1.0 / f)
     baseline = torch.tensor([calib.baseline_m], dtype=torch.float64)
     sums: dict[str, list[float]] = {"bias": [], "mae": [], "edge_share": [], "edge_bias": [], "rest_bias": []}
+    cur = block_mean(np.load(seq / "disp" / "000000.npy").astype(np.float64), f)
     for t in range(1, frames):
-        prev = block_mean(np.load(seq / "disp" / f"{t - 1:06d}.npy").astype(np.float64), f)
-        cur = block_mean(np.load(seq / "disp" / f"{t:06d}.npy").astype(np.float64), f)
+        prev, cur = cur, block_mean(np.load(seq / "disp" / f"{t:06d}.npy").astype(np.float64), f)
         T_cur_prev = invert_rigid(T_world[t : t + 1]) @ T_world[t - 1 : t]
         warped, _, mask = forward_warp(
             torch.from_numpy(prev)[None, None], torch.zeros(1, 1, *prev.shape, dtype=torch.float64),
@@ -71,11 +72,10 @@ def warp_alone(seq: Path, frames: int, scale: float, f: int) -> dict[str, float]
     return {k: float(np.mean(v)) for k, v in sums.items()}
 
 
-def network_run(seq: Path, frames: int, scale: float, weights: Path) -> tuple[list[float], list[float]]:
-    """Per-frame EPE and signed error of the network in temporal mode with the true poses,
-    through the same method object as ``tcstereo run``."""
-    network_module.forward_warp = functools.partial(forward_warp, metric_scale=scale)
-    method = create_method("tcstereo", weights=weights)
+def network_run(seq: Path, frames: int, scale: float, method: Any) -> tuple[list[float], list[float]]:
+    """Per-frame EPE and signed error of ``method`` (``create_method("tcstereo", ...)``, the
+    object ``tcstereo run`` uses) in temporal mode with the true poses."""
+    network_module.forward_warp = functools.partial(forward_warp, metric_scale=scale)  # looked up per call
     calib = read_calibration(seq / "calib.json")
     T_world = read_poses(seq / "poses_tum.txt").T_world_cam
     state = method.init_state()
@@ -99,10 +99,13 @@ def main() -> None:
     parser.add_argument("--network", action="store_true", help="run the network instead of warping the truth")
     parser.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
     args = parser.parse_args()
-    factor = load_checkpoint(args.weights)[0].config.factor
+    if args.network:
+        method = create_method("tcstereo", weights=args.weights)
+    else:
+        factor = load_checkpoint(args.weights)[0].config.factor
     for scale in (float(s) for s in args.scales.split(",")):
         if args.network:
-            epe, bias = network_run(args.seq, args.frames, scale, args.weights)
+            epe, bias = network_run(args.seq, args.frames, scale, method)
             print(f"metric scale {scale:g}: EPE {np.mean(epe):.3f} px, signed {np.mean(bias):+.3f} px")
             print("  per-frame EPE    " + " ".join(f"{e:5.2f}" for e in epe))
             print("  per-frame signed " + " ".join(f"{b:+5.2f}" for b in bias))
