@@ -85,6 +85,7 @@ from tcstereo_cli.io.frames import FrameSource, check_stereo_pair, open_frames
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
+from tcstereo_cli.resize import resize_image, scaled_size
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = [
@@ -232,20 +233,6 @@ def _jsonable(value: Any) -> Any:
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def _scaled_size(size_hw: tuple[int, int], scale: float) -> tuple[int, int]:
-    h, w = size_hw
-    return max(1, int(round(h * scale))), max(1, int(round(w * scale)))
-
-
-def _resize(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    """Resize ``[H, W, 3]`` to ``size_hw``: area averaging to shrink, bilinear to enlarge."""
-    h, w = size_hw
-    if img.shape[:2] == (h, w):
-        return img
-    interp = cv2.INTER_AREA if h * w < img.shape[0] * img.shape[1] else cv2.INTER_LINEAR
-    return cv2.resize(img, (w, h), interpolation=interp)
 
 
 def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
@@ -533,7 +520,7 @@ def render_disparity_video(
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
-                rgb = _resize(img, disp.shape)
+                rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:
                 if i in gt_files:
@@ -578,7 +565,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     indices = list(range(config.start, stop, config.stride))
     poses = _frame_poses(config, left)
     in_size = left.size
-    size = _scaled_size(in_size, config.scale)
+    size = scaled_size(in_size, config.scale)
     calib = None
     if config.calib is not None:
         calib = config.calib.scaled(size[1] / in_size[1], size[0] / in_size[0])
@@ -654,7 +641,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
             for (i, img_l), (_, img_r) in pairs:
                 if not replay_all and i in per_frame:
                     continue
-                img_l, img_r = _resize(img_l, size), _resize(img_r, size)
+                img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
                 pose_ms = 0.0
                 if online is not None:
                     pose, restart, pose_ms = online.pose(i, img_l, img_r)
