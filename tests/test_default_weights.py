@@ -54,9 +54,9 @@ def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:
 
 
 def test_default_weights_beat_sgbm_on_the_sample_sequence() -> None:
-    # Measured when the weights were shipped, first 3 frames: EPE 1.77, 1.74, 1.76 px
-    # (fp32, temporal; stage 6 had 1.72, 1.71, 1.74); SGBM with holes filled: 3.68, 3.77,
-    # 3.84 px (ratio 0.47).
+    # First 3 frames, fp32, temporal, the default --net-scale auto (2x at 320x240): EPE
+    # 1.64, 1.74, 1.87 px (1.77, 1.74, 1.76 at net scale 1, as measured when the weights were
+    # shipped); SGBM with holes filled: 3.68, 3.77, 3.84 px (ratio 0.46).
     net = _sample_epe("tcstereo", precision="fp32", device="cpu")
     sgbm = _sample_epe("sgbm", fill=True)
     assert max(net) < 3.0, net

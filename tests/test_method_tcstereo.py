@@ -99,6 +99,7 @@ def test_vector_through_the_cli(compat_vector, official_state, tmp_path, two_thr
         "--calib", str(tmp_path / "calib.json"), "--poses", str(tmp_path / "poses.txt"),
         "--method", "tcstereo", "--weights", str(weights), "--preset", "official",
         "--precision", "fp32", "--format", "npy", "--no-video", "--quiet",
+        "--net-scale", "1",  # the reference runs at the input size; auto would upscale 160 px to 320
     ])
     assert result.exit_code == 0, result.output
     for k in range(n):
@@ -164,7 +165,7 @@ def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
     from tcstereo_cli.methods.tcstereo import create
 
     path, digest = tiny_checkpoint
-    method = create(weights=path, iters=1, precision="fp32", device="cpu")
+    method = create(weights=path, iters=1, precision="fp32", device="cpu", net_scale=1)
     desc = method.describe()
     assert desc["name"] == "tcstereo" and desc["weights"]["sha256"] == digest
     assert desc["weights"]["preset"] == "tiny-test" and desc["iters"] == 1 and desc["precision"] == "fp32"
@@ -185,6 +186,64 @@ def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
             torch.tensor([0.2]), torch.from_numpy(T)[None],
         )
         assert np.array_equal(out.disparity, pred.disparity[0, 0].numpy())
+
+
+def test_adapter_runs_the_network_at_net_scale_and_returns_frame_pixels(tiny_checkpoint):
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.methods.tcstereo import create
+    from tcstereo_cli.resize import resize_disparity, resize_image
+
+    method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", net_scale=2)
+    assert method.describe()["net_scale"] == 2.0
+    calib = StereoCalibration(40.0, 40.0, 23.5, 15.5, 0.2)
+    # Images doubled to 96x64; pixel centres map x -> 2x + 0.5, so cx -> 47.5, fx -> 80.
+    big = StereoCalibration(80.0, 80.0, 47.5, 31.5, 0.2)
+    assert calib.scaled(2.0) == big
+    state, p_state = method.init_state(), method.predictor.init_state()
+    to_t = lambda a: torch.from_numpy(a).permute(2, 0, 1)[None].float()  # noqa: E731
+    for k, (left, right, T) in enumerate(_frames()):
+        out, state = method.step(left, right, state, calib, T)
+        assert out.disparity.shape == (32, 48) and out.info["temporal"] == (k > 0)
+        pred, p_state = method.predictor.step(
+            to_t(resize_image(left, (64, 96))), to_t(resize_image(right, (64, 96))), p_state,
+            torch.from_numpy(big.K).float()[None], torch.tensor([0.2]), torch.from_numpy(T)[None],
+        )
+        assert pred.disparity.shape == (1, 1, 64, 96)
+        # Back at the frame size, in its pixels: the 2x2 mean of the network's map, halved.
+        d = pred.disparity[0, 0].numpy()
+        assert np.allclose(out.disparity, resize_disparity(d, (32, 48)), atol=1e-5)
+        assert np.allclose(out.disparity, d.reshape(32, 2, 48, 2).mean(axis=(1, 3)) / 2, atol=1e-5)
+
+
+def test_auto_net_scale_targets_a_feature_grid_80_cells_wide():
+    from tcstereo_cli.methods.tcstereo import network_scale
+
+    assert network_scale("auto", 320, 8) == 2.0  # fast at 320 px: 40 cells -> 640 px
+    assert network_scale("auto", 480, 8) == pytest.approx(4 / 3)
+    assert network_scale("auto", 64, 8) == 2.0  # at most 2x
+    assert network_scale("auto", 640, 8) == 1.0 and network_scale("auto", 1242, 8) == 1.0
+    assert network_scale("auto", 320, 4) == 1.0 and network_scale("auto", 160, 4) == 2.0  # official: 1/4 grid
+    assert network_scale(0.5, 1242, 8) == 0.5  # an explicit factor is used as it is, also to shrink
+
+
+def test_bad_net_scale_is_a_one_line_error(tiny_checkpoint, stereo_sequence, tmp_path):
+    from click.testing import CliRunner
+
+    from tcstereo_cli.cli.main import cli
+    from tcstereo_cli.errors import InputError
+    from tcstereo_cli.methods.tcstereo import create
+
+    for bad in (0, -1, "x", float("inf"), float("nan")):
+        with pytest.raises(InputError, match="--net-scale: expected 'auto' or a factor > 0"):
+            create(weights=tiny_checkpoint[0], net_scale=bad)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, [
+        "run", str(stereo_sequence.left), str(stereo_sequence.right), "-o", str(out),
+        "--method", "tcstereo", "--weights", str(tiny_checkpoint[0]), "--net-scale", "zero", "--quiet",
+    ])
+    assert result.exit_code == 1
+    assert result.output.strip() == "Error: --net-scale: expected 'auto' or a factor > 0, got 'zero'"
+    assert not (out / "disp").exists()
 
 
 def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):

@@ -81,6 +81,10 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--compile", "compile_", is_flag=True,
               help="tcstereo: torch.compile the network (needs a C++ compiler; the first frame "
                    "compiles for about a minute, later frames run faster).")
+@click.option("--net-scale", default=None, metavar="auto|FACTOR",
+              help="tcstereo: resize factor of the frames the network sees; the disparity comes back at "
+                   "the frame size (default auto: frames whose feature grid is under 80 cells wide, i.e. "
+                   "under 640 px for the fast preset, are upscaled towards it, at most 2x).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
 @quiet_option
 @handle_errors
@@ -115,6 +119,7 @@ def command(
     single_frame: bool,
     precision: str | None,
     compile_: bool,
+    net_scale: str | None,
     resume: bool,
     quiet: bool,
 ) -> None:
@@ -143,6 +148,7 @@ def command(
         "single_frame": single_frame or None,
         "precision": precision,
         "compile": compile_ or None,
+        "net_scale": net_scale,
     }
     config = RunConfig(
         left=Path(left),

@@ -235,5 +235,5 @@ register_method(
     "tcstereo",
     "tcstereo_cli.methods.tcstereo:create",
     "TC-Stereo network (temporally consistent, uses poses when given)",
-    options=("weights", "preset", "iters", "single_frame", "precision", "device", "compile"),
+    options=("weights", "preset", "iters", "single_frame", "precision", "device", "compile", "net_scale"),
 )

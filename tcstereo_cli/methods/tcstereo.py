@@ -18,6 +18,18 @@ Weights (``--weights PATH``):
 
 A frame without a calibration or without a pose runs in single-frame mode (a pose
 without a calibration cannot be used to warp).
+
+Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
+(with the calibration scaled to match) and its disparity is resized back to the frame
+size and divided by ``s``. ``"auto"`` (the default) upscales frames whose feature grid
+would be narrower than :data:`AUTO_GRID_WIDTH` (80) cells towards that width, by at most
+:data:`AUTO_MAX_SCALE` (2x), and leaves wider frames as they are: 640 px for the ``fast``
+preset's grid of 1/8 of the input, 320 px for ``official``'s 1/4. At 320x240 the
+``fast`` grid is 40x30 cells, too coarse for thin structures and depth edges; on the
+held-out 320x240 sequences 2x lowers the shipped weights' temporal EPE by a quarter
+(``easy``) and nearly a half (``hard``), at 4x the compute (figures and commands in
+``docs/training.md``, "Network scale"). At 640x480 upscaling makes them worse. The
+``official`` case was not measured (there are no trained ``official`` weights here).
 """
 
 from __future__ import annotations
@@ -30,12 +42,55 @@ import numpy as np
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.methods.registry import MethodOutput
+from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
-__all__ = ["DEFAULT_WEIGHTS", "TCStereoMethod", "create", "describe_default_weights", "has_default_weights"]
+__all__ = [
+    "AUTO_GRID_WIDTH",
+    "AUTO_MAX_SCALE",
+    "DEFAULT_WEIGHTS",
+    "TCStereoMethod",
+    "create",
+    "describe_default_weights",
+    "has_default_weights",
+    "network_scale",
+]
 
 #: Where shipped weights live (our checkpoint format).
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
 _CHECKPOINT_FORMAT = "tcstereo-checkpoint"
+#: ``net_scale="auto"`` upscales frames whose feature grid is narrower than this many cells ...
+AUTO_GRID_WIDTH = 80
+#: ... by at most this factor.
+AUTO_MAX_SCALE = 2.0
+
+
+def network_scale(net_scale: float | str, width: int, factor: int) -> float:
+    """The factor frames ``width`` pixels wide are resized by for the network.
+
+    Args:
+        net_scale: ``"auto"`` or a factor ``> 0`` (returned as it is).
+        width: frame width, pixels.
+        factor: the network's feature stride (8 for ``fast``, 4 for ``official``).
+    Returns:
+        for ``"auto"``: ``min(80 * factor / width, 2)`` when ``width < 80 * factor``, else 1.
+    """
+    if net_scale == "auto":
+        target = AUTO_GRID_WIDTH * factor
+        return min(target / width, AUTO_MAX_SCALE) if width < target else 1.0
+    return float(net_scale)
+
+
+def _check_net_scale(net_scale: float | str) -> float | str:
+    """``"auto"`` or the factor as a float; anything else is an :class:`InputError`."""
+    if isinstance(net_scale, str) and net_scale.strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(net_scale)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise InputError(f"--net-scale: expected 'auto' or a factor > 0, got {net_scale!r}")
+    return value
 
 
 def has_default_weights() -> bool:
@@ -126,14 +181,17 @@ class TCStereoMethod:
     Args:
         predictor: the configured predictor (holds the network).
         weights_info: description of the loaded weights (path, format, preset, sha256).
+        net_scale: ``"auto"`` or the factor the frames are resized by for the network
+            (see the module docstring and :func:`network_scale`).
     """
 
     name = "tcstereo"
 
-    def __init__(self, predictor: Any, weights_info: dict[str, Any]) -> None:
+    def __init__(self, predictor: Any, weights_info: dict[str, Any], net_scale: float | str = "auto") -> None:
         self.predictor = predictor
         self.weights_info = dict(weights_info)
         self.temporal = not predictor.single_frame
+        self.net_scale = _check_net_scale(net_scale)
 
     def init_state(self) -> Any:
         return self.predictor.init_state()
@@ -159,6 +217,12 @@ class TCStereoMethod:
         def to_tensor(img: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
 
+        size = left.shape[:2]
+        net_size = scaled_size(size, network_scale(self.net_scale, size[1], self.predictor.model.config.factor))
+        if net_size != size:
+            left, right = resize_image(left, net_size), resize_image(right, net_size)
+            if calib is not None:
+                calib = calib.scaled(net_size[1] / size[1], net_size[0] / size[0])
         K = baseline = pose = None
         if calib is not None:
             K = torch.from_numpy(calib.K).float()[None]
@@ -169,7 +233,7 @@ class TCStereoMethod:
                     raise ValueError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
                 pose = torch.from_numpy(T)[None]
         prediction, state = self.predictor.step(to_tensor(left), to_tensor(right), state, K, baseline, pose)
-        disparity = prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32)
+        disparity = resize_disparity(prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32), size)
         info = {
             "temporal": bool(prediction.temporal),
             "fallback": bool(prediction.fell_back),
@@ -183,6 +247,7 @@ class TCStereoMethod:
             "name": self.name,
             "weights": self.weights_info,
             "parameters": int(n_params),
+            "net_scale": self.net_scale,
             **self.predictor.describe(),
         }
 
@@ -196,6 +261,7 @@ def create(
     device: str | None = None,
     min_coverage: float = 0.2,
     compile: bool | None = None,
+    net_scale: float | str | None = None,
 ) -> TCStereoMethod:
     """Build the TC-Stereo method from CLI options.
 
@@ -208,6 +274,7 @@ def create(
         device: ``auto`` (default), ``cpu``, ``cuda``, ...
         min_coverage: warp coverage below which a frame falls back to frame-0 initialisation.
         compile: run the network through ``torch.compile`` (slow first frame, faster after).
+        net_scale: ``"auto"`` (default) or the factor frames are resized by for the network.
 
     Raises:
         CheckpointError: no weights given and none shipped, or a checkpoint that does not fit.
@@ -215,6 +282,7 @@ def create(
     """
     from tcstereo_cli.model.predictor import Predictor
 
+    net_scale = _check_net_scale("auto" if net_scale is None else net_scale)
     if weights is None:
         if not has_default_weights():
             raise CheckpointError(
@@ -234,4 +302,4 @@ def create(
         )
     except ValueError as err:
         raise InputError(f"tcstereo: {err}") from None
-    return TCStereoMethod(predictor, info)
+    return TCStereoMethod(predictor, info, net_scale)
