@@ -10,7 +10,9 @@ then prints one markdown table. Every figure comes from the CLI as a user runs i
 
 Modes: the network with the true poses (temporal), with ``--poses auto``, in
 single-frame mode, with the true poses in fp32 (the cost of bf16) and compiled with
-``torch.compile`` (the cost of compiling), and OpenCV SGBM with holes filled.
+``torch.compile`` (the cost of compiling), with the frames at their own size
+(``--net-scale 1``; the default upscales 320 px frames 2x for the network), and OpenCV SGBM
+with holes filled.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ MODES: dict[str, list[str]] = {
     "tcstereo (single frame)": ["--method", "tcstereo", "--single-frame"],
     "tcstereo (true poses; fp32)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--precision", "fp32"],
     "tcstereo (true poses; compiled)": ["--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--compile"],
+    "tcstereo (true poses; net scale 1)": [
+        "--method", "tcstereo", "--poses", "{seq}/poses_tum.txt", "--net-scale", "1"
+    ],
+    "tcstereo (single frame; net scale 1)": ["--method", "tcstereo", "--single-frame", "--net-scale", "1"],
     "sgbm (filled)": ["--method", "sgbm", "--fill", "--max-disp", "{max_disp}"],
 }
 

@@ -1,0 +1,95 @@
+"""Accuracy of the TC-Stereo method at several network scales (``--net-scale``), side by side.
+
+For each sequence written by ``tcstereo synth`` and each scale, runs the method the way
+``tcstereo run`` does (``create_method``, temporal mode with the true poses, or
+``--single-frame``) and prints the EPE and >3px of the disparity at the frame size.
+
+    python scripts/net_scale.py runs/val320/easy-9501 runs/val320/hard-9502 --scales 1,1.5,2,auto
+    python scripts/net_scale.py SEQ --scales 1,auto --weights runs/ft12/model_fp16.pt --single-frame
+    python scripts/net_scale.py SEQ --scales 1,2 --sgbm-max-disp 60   # SGBM on resized frames
+
+With ``--sgbm-max-disp D`` the method is OpenCV SGBM (holes filled, search range ``D``
+pixels of the frame, times the factor), and this script resizes the frames and brings
+the disparity back itself, the way the TC-Stereo method does it for ``--net-scale``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from tcstereo_cli.io.calib import read_calibration
+from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.io.frames import read_rgb
+from tcstereo_cli.io.poses import read_poses
+from tcstereo_cli.methods.registry import MethodOutput, create_method
+from tcstereo_cli.methods.tcstereo import network_scale
+from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
+
+
+class ResizedSGBM:
+    """SGBM on frames resized by ``scale``, its disparity brought back to the frame size."""
+
+    def __init__(self, scale: float, max_disp: float) -> None:
+        self.scale = scale
+        self.sgbm = create_method("sgbm", fill=True, max_disp=max_disp * scale)
+
+    def init_state(self) -> None:
+        return None
+
+    def step(
+        self, left: np.ndarray, right: np.ndarray, state: None, calib: object, T: object
+    ) -> tuple[MethodOutput, None]:
+        size = left.shape[:2]
+        net = scaled_size(size, self.scale)
+        out, _ = self.sgbm.step(resize_image(left, net), resize_image(right, net), None, None, None)
+        return MethodOutput(disparity=resize_disparity(out.disparity, size), info={}), None
+
+
+def score(seq: Path, frames: int, method: object) -> tuple[float, float]:
+    """``(EPE px, >3px %)`` over all valid pixels of the first ``frames`` frames of ``seq``."""
+    calib = read_calibration(seq / "calib.json")
+    T_world = read_poses(seq / "poses_tum.txt").T_world_cam
+    state = method.init_state()
+    abs_err = []
+    for t in range(frames):
+        left, right = (read_rgb(seq / side / f"{t:06d}.png") for side in ("left", "right"))
+        out, state = method.step(left, right, state, calib, T_world[t])
+        npy = seq / "disp" / f"{t:06d}.npy"
+        gt = np.load(npy) if npy.exists() else read_disparity(npy.with_suffix(".png"))  # sample_data keeps PNGs only
+        valid = np.isfinite(gt) & (gt > 0)
+        abs_err.append(np.abs(out.disparity[valid].astype(np.float64) - gt[valid]))
+    err = np.concatenate(abs_err)
+    return float(err.mean()), float(100.0 * (err > 3.0).mean())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("seqs", nargs="+", type=Path)
+    parser.add_argument("--scales", default="1,auto", help="comma-separated factors and/or 'auto'")
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--weights", type=Path, help="checkpoint (default: the shipped weights)")
+    parser.add_argument("--single-frame", action="store_true")
+    parser.add_argument("--sgbm-max-disp", type=float, help="score SGBM with this search range instead")
+    args = parser.parse_args()
+    scales = args.scales.split(",")
+    print("| sequence | size | " + " | ".join(f"net scale {s}: EPE / >3px %" for s in scales) + " |")
+    print("|---|---|" + "---|" * len(scales))
+    for seq in args.seqs:
+        frames = min(args.frames, len(list((seq / "left").glob("*.png"))))
+        h, w = read_rgb(seq / "left" / "000000.png").shape[:2]
+        cells = []
+        for s in scales:
+            if args.sgbm_max_disp is not None:
+                method = ResizedSGBM(network_scale(s, w, 8), args.sgbm_max_disp)  # auto as for the fast preset
+            else:
+                method = create_method("tcstereo", weights=args.weights, single_frame=args.single_frame, net_scale=s)
+            epe, bad3 = score(seq, frames, method)
+            cells.append(f"{epe:.3f} / {bad3:.2f}")
+        print(f"| {seq.name} | {w}x{h} | " + " | ".join(cells) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
