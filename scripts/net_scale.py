@@ -72,6 +72,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--weights", type=Path, help="checkpoint (default: the shipped weights)")
     parser.add_argument("--single-frame", action="store_true")
+    parser.add_argument("--iters", type=int, help="refinement iterations (default 5)")
     parser.add_argument("--sgbm-max-disp", type=float, help="score SGBM with this search range instead")
     args = parser.parse_args()
     scales = args.scales.split(",")
@@ -85,7 +86,8 @@ def main() -> None:
             if args.sgbm_max_disp is not None:
                 method = ResizedSGBM(network_scale(s, w, 8), args.sgbm_max_disp)  # auto as for the fast preset
             else:
-                method = create_method("tcstereo", weights=args.weights, single_frame=args.single_frame, net_scale=s)
+                method = create_method("tcstereo", weights=args.weights, single_frame=args.single_frame,
+                                       iters=args.iters, net_scale=s)
             epe, bad3 = score(seq, frames, method)
             cells.append(f"{epe:.3f} / {bad3:.2f}")
         print(f"| {seq.name} | {w}x{h} | " + " | ".join(cells) + " |", flush=True)

@@ -31,6 +31,7 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     model, meta = load_checkpoint(tcstereo.DEFAULT_WEIGHTS)  # raises on a hash mismatch
     assert meta["sha256"] == info["sha256"] and meta["preset"] == "fast"
     assert default_method() == "tcstereo"
+    assert create_method("tcstereo").describe()["net_width"] == 640  # what --net-scale auto aims at
 
 
 def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:

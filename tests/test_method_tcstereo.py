@@ -99,7 +99,7 @@ def test_vector_through_the_cli(compat_vector, official_state, tmp_path, two_thr
         "--calib", str(tmp_path / "calib.json"), "--poses", str(tmp_path / "poses.txt"),
         "--method", "tcstereo", "--weights", str(weights), "--preset", "official",
         "--precision", "fp32", "--format", "npy", "--no-video", "--quiet",
-        "--net-scale", "1",  # the reference runs at the input size; auto would upscale 160 px to 320
+        "--net-scale", "1",  # the reference runs at the input size (auto does too for official)
     ])
     assert result.exit_code == 0, result.output
     for k in range(n):
@@ -215,15 +215,19 @@ def test_adapter_runs_the_network_at_net_scale_and_returns_frame_pixels(tiny_che
         assert np.allclose(out.disparity, d.reshape(32, 2, 48, 2).mean(axis=(1, 3)) / 2, atol=1e-5)
 
 
-def test_auto_net_scale_targets_a_feature_grid_80_cells_wide():
+def test_auto_net_scale_resizes_towards_the_presets_width():
+    from tcstereo_cli.methods import tcstereo
     from tcstereo_cli.methods.tcstereo import network_scale
 
-    assert network_scale("auto", 320, 8) == 2.0  # fast at 320 px: 40 cells -> 640 px
-    assert network_scale("auto", 480, 8) == pytest.approx(4 / 3)
-    assert network_scale("auto", 64, 8) == 2.0  # at most 2x
-    assert network_scale("auto", 640, 8) == 1.0 and network_scale("auto", 1242, 8) == 1.0
-    assert network_scale("auto", 320, 4) == 1.0 and network_scale("auto", 160, 4) == 2.0  # official: 1/4 grid
-    assert network_scale(0.5, 1242, 8) == 0.5  # an explicit factor is used as it is, also to shrink
+    assert network_scale("auto", 320, 640) == 2.0  # fast at 320 px: 40 grid cells -> 80
+    assert network_scale("auto", 480, 640) == pytest.approx(4 / 3)
+    assert network_scale("auto", 640, 640) == 1.0
+    assert network_scale("auto", 1280, 640) == 0.5 and network_scale("auto", 960, 640) == pytest.approx(2 / 3)
+    assert network_scale("auto", 64, 640) == 2.0 and network_scale("auto", 1920, 640) == 0.5  # clipped
+    assert network_scale("auto", 320, None) == 1.0  # a preset without a measured width runs as it is
+    assert network_scale(0.5, 320, 640) == 0.5 and network_scale(3.0, 320, None) == 3.0  # explicit: as given
+    assert tcstereo._preset_net_width("fast") == 640
+    assert tcstereo._preset_net_width("official") is None and tcstereo._preset_net_width("tiny-test") is None
 
 
 def test_bad_net_scale_is_a_one_line_error(tiny_checkpoint, stereo_sequence, tmp_path):
@@ -266,6 +270,7 @@ def test_default_weights_are_found_and_described(tiny_checkpoint, monkeypatch):
     assert tcstereo.has_default_weights() is True
     info = tcstereo.describe_default_weights()
     assert info["preset"] == "tiny-test" and info["sha256"] == digest and info["size_bytes"] > 0
+    assert info["net_width"] is None  # not a registered preset: --net-scale auto leaves frames as they are
     assert info["steps"] == 7 and info["recipe"] == "tcstereo train --preset tiny-test --steps 7"
     method = tcstereo.create(iters=1, precision="fp32", device="cpu")
     assert method.describe()["weights"]["path"] == str(path)

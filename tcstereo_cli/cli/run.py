@@ -83,8 +83,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
                    "compiles for about a minute, later frames run faster).")
 @click.option("--net-scale", default=None, metavar="auto|FACTOR",
               help="tcstereo: resize factor of the frames the network sees; the disparity comes back at "
-                   "the frame size (default auto: frames whose feature grid is under 80 cells wide, i.e. "
-                   "under 640 px for the fast preset, are upscaled towards it, at most 2x).")
+                   "the frame size (default auto: towards the width the preset works best at, 640 px "
+                   "for fast, by 0.5x to 2x; presets without one run at the frames' size).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
 @quiet_option
 @handle_errors

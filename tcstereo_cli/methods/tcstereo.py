@@ -21,15 +21,16 @@ without a calibration cannot be used to warp).
 
 Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
 (with the calibration scaled to match) and its disparity is resized back to the frame
-size and divided by ``s``. ``"auto"`` (the default) upscales frames whose feature grid
-would be narrower than :data:`AUTO_GRID_WIDTH` (80) cells towards that width, by at most
-:data:`AUTO_MAX_SCALE` (2x), and leaves wider frames as they are: 640 px for the ``fast``
-preset's grid of 1/8 of the input, 320 px for ``official``'s 1/4. At 320x240 the
-``fast`` grid is 40x30 cells, too coarse for thin structures and depth edges; on the
-held-out 320x240 sequences 2x lowers the shipped weights' temporal EPE by a quarter
-(``easy``) and nearly a half (``hard``), at 4x the compute (figures and commands in
-``docs/training.md``, "Network scale"). At 640x480 upscaling makes them worse. The
-``official`` case was not measured (there are no trained ``official`` weights here).
+size and divided by ``s``. ``"auto"`` (the default) resizes frames towards the width
+the weights' preset works best at (:attr:`Preset.net_width`: 640 px for ``fast``), by
+a factor between :data:`AUTO_MIN_SCALE` and :data:`AUTO_MAX_SCALE`, and leaves the frames
+as they are for presets without one (``official``, whose reference weights run at the
+input size). The ``fast`` grid is 1/8 of the input: at 320x240 it is 40x30 cells, too
+coarse for thin structures and depth edges, while at 1280x960 disparities reach twice
+the range the weights were trained on. Measured on generated validation sequences
+(``docs/training.md``, "Network scale"): 320 and 480 px frames gain 20-30 % at 2x and
+1.33x, 960 to 1920 px frames 20-80 % at 0.67x and 0.5x, and 640 px frames lose when
+enlarged.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ from tcstereo_cli.methods.registry import MethodOutput
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
 __all__ = [
-    "AUTO_GRID_WIDTH",
     "AUTO_MAX_SCALE",
+    "AUTO_MIN_SCALE",
     "DEFAULT_WEIGHTS",
     "TCStereoMethod",
     "create",
@@ -58,26 +59,28 @@ __all__ = [
 #: Where shipped weights live (our checkpoint format).
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pt"
 _CHECKPOINT_FORMAT = "tcstereo-checkpoint"
-#: ``net_scale="auto"`` upscales frames whose feature grid is narrower than this many cells ...
-AUTO_GRID_WIDTH = 80
-#: ... by at most this factor.
+#: ``net_scale="auto"`` resizes frames towards the preset's ``net_width`` by a factor of at
+#: least this ...
+AUTO_MIN_SCALE = 0.5
+#: ... and at most this.
 AUTO_MAX_SCALE = 2.0
 
 
-def network_scale(net_scale: float | str, width: int, factor: int) -> float:
+def network_scale(net_scale: float | str, width: int, net_width: int | None) -> float:
     """The factor frames ``width`` pixels wide are resized by for the network.
 
     Args:
         net_scale: ``"auto"`` or a factor ``> 0`` (returned as it is).
         width: frame width, pixels.
-        factor: the network's feature stride (8 for ``fast``, 4 for ``official``).
+        net_width: the width the weights work best at (:attr:`Preset.net_width`), or None.
     Returns:
-        for ``"auto"``: ``min(80 * factor / width, 2)`` when ``width < 80 * factor``, else 1.
+        for ``"auto"``: ``net_width / width`` clipped to ``[0.5, 2]``, or 1 without ``net_width``.
     """
-    if net_scale == "auto":
-        target = AUTO_GRID_WIDTH * factor
-        return min(target / width, AUTO_MAX_SCALE) if width < target else 1.0
-    return float(net_scale)
+    if net_scale != "auto":
+        return float(net_scale)
+    if net_width is None:
+        return 1.0
+    return min(max(net_width / width, AUTO_MIN_SCALE), AUTO_MAX_SCALE)
 
 
 def _check_net_scale(net_scale: float | str) -> float | str:
@@ -112,8 +115,9 @@ def describe_default_weights() -> dict[str, Any] | None:
     """What the shipped weights are, or None when absent.
 
     Returns:
-        ``{"path", "preset", "sha256", "size_bytes", "steps", "total_steps", "init",
-        "averaged", "recipe"}``; ``steps`` (of the last training run), ``total_steps``
+        ``{"path", "preset", "net_width", "sha256", "size_bytes", "steps", "total_steps",
+        "init", "averaged", "recipe"}``; ``net_width`` is the width ``--net-scale auto`` aims
+        at (None: frames run at their size); ``steps`` (of the last training run), ``total_steps``
         (fine-tuning included), ``init`` (the weights that run started from),
         ``averaged`` (for a weight average: its sources' sha256, steps and weights, see
         :mod:`tcstereo_cli.train.average`) and ``recipe`` (the command that made them)
@@ -129,6 +133,7 @@ def describe_default_weights() -> dict[str, Any] | None:
     return {
         "path": str(DEFAULT_WEIGHTS),
         "preset": meta.get("preset"),
+        "net_width": _preset_net_width(meta.get("preset")),
         "sha256": meta.get("sha256"),
         "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
         "steps": extra.get("steps"),
@@ -137,6 +142,13 @@ def describe_default_weights() -> dict[str, Any] | None:
         "averaged": extra.get("averaged"),
         "recipe": (extra.get("recipe") or {}).get("command"),
     }
+
+
+def _preset_net_width(preset: str | None) -> int | None:
+    """:attr:`Preset.net_width` of a registered preset; None for others (e.g. test presets)."""
+    from tcstereo_cli.model.registry import PRESETS
+
+    return PRESETS[preset].net_width if preset in PRESETS else None
 
 
 def _config_for(preset: str) -> Any:
@@ -192,6 +204,7 @@ class TCStereoMethod:
         self.weights_info = dict(weights_info)
         self.temporal = not predictor.single_frame
         self.net_scale = _check_net_scale(net_scale)
+        self.net_width = _preset_net_width(self.weights_info.get("preset"))
 
     def init_state(self) -> Any:
         return self.predictor.init_state()
@@ -218,7 +231,7 @@ class TCStereoMethod:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
 
         size = left.shape[:2]
-        net_size = scaled_size(size, network_scale(self.net_scale, size[1], self.predictor.model.config.factor))
+        net_size = scaled_size(size, network_scale(self.net_scale, size[1], self.net_width))
         if net_size != size:
             left, right = resize_image(left, net_size), resize_image(right, net_size)
             if calib is not None:
@@ -248,6 +261,7 @@ class TCStereoMethod:
             "weights": self.weights_info,
             "parameters": int(n_params),
             "net_scale": self.net_scale,
+            "net_width": self.net_width,
             **self.predictor.describe(),
         }
 

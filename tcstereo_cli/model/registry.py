@@ -31,12 +31,16 @@ class Preset:
         config: the model configuration (``config.iters`` is the default iteration count).
         train_clip_length: frames per training clip used for this setting.
         description: one line for ``--help`` / ``describe()``.
+        net_width: the frame width, pixels, that weights of this preset were measured to
+            work best at; ``--net-scale auto`` resizes frames towards it (see
+            ``methods/tcstereo.py``). ``None``: frames run at their own size.
     """
 
     name: str
     config: ModelConfig
     train_clip_length: int
     description: str
+    net_width: int | None = None
 
 
 _OFFICIAL = ModelConfig()
@@ -66,7 +70,8 @@ PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
         Preset("official", _OFFICIAL, 4, "reference configuration (1/4 features, 3 GRU levels, 5 iterations)"),
-        Preset("fast", _FAST, 4, "CPU-friendly: 1/8 features, narrow channels, 2 GRU levels, all components"),
+        Preset("fast", _FAST, 4, "CPU-friendly: 1/8 features, narrow channels, 2 GRU levels, all components",
+               net_width=640),
         Preset("raft_baseline", replace(_OFFICIAL, **_OFF), 2, "all switches off (RAFT-Stereo-style baseline)"),
         _ablation("A", 5, 2, "no components"),
         _ablation("B", 32, 2, "no components"),
