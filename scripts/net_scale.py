@@ -10,7 +10,8 @@ For each sequence written by ``tcstereo synth`` and each scale, runs the method 
 
 With ``--sgbm-max-disp D`` the method is OpenCV SGBM (holes filled, search range ``D``
 pixels of the frame, times the factor), and this script resizes the frames and brings
-the disparity back itself, the way the TC-Stereo method does it for ``--net-scale``.
+the disparity back itself, the way the TC-Stereo method does it for ``--net-scale``
+(``auto``: as for the ``fast`` preset).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from tcstereo_cli.io.frames import read_rgb
 from tcstereo_cli.io.poses import read_poses
 from tcstereo_cli.methods.registry import MethodOutput, create_method
 from tcstereo_cli.methods.tcstereo import network_scale
+from tcstereo_cli.model.registry import get_preset
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
 
@@ -73,6 +75,7 @@ def main() -> None:
     parser.add_argument("--weights", type=Path, help="checkpoint (default: the shipped weights)")
     parser.add_argument("--single-frame", action="store_true")
     parser.add_argument("--iters", type=int, help="refinement iterations (default 5)")
+    parser.add_argument("--precision", help="auto (default), fp32, bf16 or fp16")
     parser.add_argument("--sgbm-max-disp", type=float, help="score SGBM with this search range instead")
     args = parser.parse_args()
     scales = args.scales.split(",")
@@ -84,10 +87,10 @@ def main() -> None:
         cells = []
         for s in scales:
             if args.sgbm_max_disp is not None:
-                method = ResizedSGBM(network_scale(s, w, 8), args.sgbm_max_disp)  # auto as for the fast preset
+                method = ResizedSGBM(network_scale(s, w, get_preset("fast").net_width), args.sgbm_max_disp)
             else:
                 method = create_method("tcstereo", weights=args.weights, single_frame=args.single_frame,
-                                       iters=args.iters, net_scale=s)
+                                       iters=args.iters, precision=args.precision, net_scale=s)
             epe, bad3 = score(seq, frames, method)
             cells.append(f"{epe:.3f} / {bad3:.2f}")
         print(f"| {seq.name} | {w}x{h} | " + " | ".join(cells) + " |", flush=True)
