@@ -570,6 +570,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     if config.calib is not None:
         calib = config.calib.scaled(size[1] / in_size[1], size[0] / in_size[0])
     options = _method_options(config)
+    # Built before the output folder is made: bad method options or weights leave nothing behind.
+    method: StereoMethod = create_method(config.method, **options)
     _prepare_out_dir(config.out_dir)
 
     def source(s: FrameSource) -> dict[str, Any]:
@@ -590,7 +592,6 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     }
     run_json = config.out_dir / RUN_JSON
     previous = _read_run_json(run_json) if config.resume else None
-    method: StereoMethod = create_method(config.method, **options)
     settings["method"]["description"] = _jsonable(method.describe())
 
     per_frame: dict[int, dict[str, Any]] = {}

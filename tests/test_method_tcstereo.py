@@ -247,7 +247,7 @@ def test_bad_net_scale_is_a_one_line_error(tiny_checkpoint, stereo_sequence, tmp
     ])
     assert result.exit_code == 1
     assert result.output.strip() == "Error: --net-scale: expected 'auto' or a factor > 0, got 'zero'"
-    assert not (out / "disp").exists()
+    assert not out.exists()  # the method is built before the output folder is made
 
 
 def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):

@@ -296,7 +296,6 @@ def create(
     """
     from tcstereo_cli.model.predictor import Predictor
 
-    net_scale = _check_net_scale("auto" if net_scale is None else net_scale)
     if weights is None:
         if not has_default_weights():
             raise CheckpointError(
@@ -316,4 +315,4 @@ def create(
         )
     except ValueError as err:
         raise InputError(f"tcstereo: {err}") from None
-    return TCStereoMethod(predictor, info, net_scale)
+    return TCStereoMethod(predictor, info, "auto" if net_scale is None else net_scale)
