@@ -185,6 +185,9 @@ class RunResult:
         pose_direct: with auto poses, the frames whose motion came from the direct alignment
             because PnP failed (``{"frame", "pnp_reason"}``); they stayed temporal.
         pose_files: with auto poses, the written ``poses_tum.txt`` and ``poses_kitti.txt``.
+        size: ``(H, W)`` of the processed frames and the outputs (after ``scale``).
+        network_size: ``(H, W)`` the method resizes the frames to for its network
+            (``TCStereoMethod.network_size``), or ``None`` for a method without one.
     """
 
     out_dir: Path
@@ -197,6 +200,8 @@ class RunResult:
     pose_fallbacks: list[dict[str, Any]] = field(default_factory=list)
     pose_direct: list[dict[str, Any]] = field(default_factory=list)
     pose_files: tuple[Path, Path] | None = None
+    size: tuple[int, int] | None = None
+    network_size: tuple[int, int] | None = None
 
     @property
     def median_ms(self) -> float:
@@ -593,6 +598,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     run_json = config.out_dir / RUN_JSON
     previous = _read_run_json(run_json) if config.resume else None
     settings["method"]["description"] = _jsonable(method.describe())
+    network_size = method.network_size(size) if hasattr(method, "network_size") else None
+    settings["method"]["network_size"] = None if network_size is None else list(network_size)
 
     per_frame: dict[int, dict[str, Any]] = {}
     if previous is not None:
@@ -716,4 +723,6 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         pose_fallbacks=list(doc["poses"]["fallbacks"]) if online is not None else [],
         pose_direct=list(doc["poses"]["direct"]) if online is not None else [],
         pose_files=pose_files,
+        size=size,
+        network_size=network_size,
     )

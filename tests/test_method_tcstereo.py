@@ -250,6 +250,30 @@ def test_bad_net_scale_is_a_one_line_error(tiny_checkpoint, stereo_sequence, tmp
     assert not out.exists()  # the method is built before the output folder is made
 
 
+def test_run_reports_the_network_size(tiny_checkpoint, stereo_sequence, tmp_path):
+    from click.testing import CliRunner
+
+    from tcstereo_cli.cli.main import cli
+
+    seq = stereo_sequence  # 64x48 frames
+    for factor, size, line in (("2", [96, 128], "network:   128x96 (frames 64x48 resized by --net-scale"),
+                               ("1", [48, 64], None)):
+        out = tmp_path / f"out{factor}"
+        result = CliRunner().invoke(cli, [
+            "run", str(seq.left), str(seq.right), "-o", str(out), "--calib", str(seq.calib), "--poses",
+            str(seq.poses_tum), "--method", "tcstereo", "--weights", str(tiny_checkpoint[0]), "--iters", "1",
+            "--net-scale", factor, "--format", "npy", "--no-video", "--quiet",
+        ])
+        assert result.exit_code == 0, result.output
+        run = json.loads((out / "run.json").read_text())
+        assert run["settings"]["method"]["network_size"] == size
+        assert np.load(out / "disp" / "000000.npy").shape == (48, 64)  # outputs stay at the frame size
+        if line is None:
+            assert "network:" not in result.output
+        else:
+            assert line in result.output
+
+
 def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):
     from tcstereo_cli.methods.tcstereo import create
 

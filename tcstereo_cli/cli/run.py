@@ -179,6 +179,9 @@ def command(
     n = len(result.indices)
     resumed = f", {len(result.written)} written now" if resume else ""
     click.echo(f"{n} frames{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
+    if result.network_size is not None and result.network_size != result.size:
+        (h, w), (fh, fw) = result.network_size, result.size
+        click.echo(f"network:   {w}x{h} (frames {fw}x{fh} resized by --net-scale; outputs at the frame size)")
     click.echo(f"disparity: {out_dir / 'disp'} ({','.join(formats)})")
     if depth:
         click.echo(f"depth:     {out_dir / 'depth'}")

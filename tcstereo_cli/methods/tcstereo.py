@@ -209,6 +209,10 @@ class TCStereoMethod:
     def init_state(self) -> Any:
         return self.predictor.init_state()
 
+    def network_size(self, size_hw: tuple[int, int]) -> tuple[int, int]:
+        """``(H, W)`` of what the network sees for frames of ``size_hw`` (see ``net_scale``)."""
+        return scaled_size(size_hw, network_scale(self.net_scale, size_hw[1], self.net_width))
+
     def step(
         self,
         left: np.ndarray,
@@ -231,7 +235,7 @@ class TCStereoMethod:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
 
         size = left.shape[:2]
-        net_size = scaled_size(size, network_scale(self.net_scale, size[1], self.net_width))
+        net_size = self.network_size(size)
         if net_size != size:
             left, right = resize_image(left, net_size), resize_image(right, net_size)
             if calib is not None:
