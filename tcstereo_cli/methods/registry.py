@@ -67,6 +67,10 @@ class StereoMethod(Protocol):
             to the next (the pipeline then replays earlier frames on
             ``--resume``); ``False`` for per-frame methods. A method without
             this attribute is treated as temporal.
+
+    Optional: ``network_size(size_hw) -> (H, W)``, the size a method resizes frames of
+    ``size_hw`` to before matching (``tcstereo``'s ``--net-scale``); the pipeline records it
+    in ``run.json`` and the run summary. A method without it matches at the frame size.
     """
 
     name: str
