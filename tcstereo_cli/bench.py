@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from tcstereo_cli.allocator import keep_freed_memory
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
@@ -514,6 +515,7 @@ def worker_main(job_path: str | Path) -> int:
     Returns:
         the process exit status (0 ok, 1 error).
     """
+    keep_freed_memory()  # as the commands do, so the child times what `tcstereo run` runs
     job = json.loads(Path(job_path).read_text(encoding="utf-8"))
     result_path = Path(job["result"])
     try:

@@ -11,6 +11,7 @@ import importlib
 import click
 
 from tcstereo_cli import __version__
+from tcstereo_cli.allocator import keep_freed_memory
 
 # command name -> "module:attribute" of a click.Command
 COMMANDS: dict[str, str] = {
@@ -42,3 +43,4 @@ class LazyGroup(click.Group):
 @click.version_option(__version__, prog_name="tcstereo")
 def cli() -> None:
     """Temporally consistent disparity and depth from rectified stereo video."""
+    keep_freed_memory()  # every frame reuses the memory the last one freed (glibc; TCSTEREO_MALLOC=system: off)
