@@ -54,3 +54,33 @@ def test_sub_pixel_channel_layout():
 def test_bad_mask_shape_raises():
     with pytest.raises(ValueError, match=r"\(1, 9, 2, 2\)"):
         convex_upsample(torch.zeros(1, 1, 2, 2), torch.zeros(1, 9, 2, 2))
+
+
+def _loop_upsample(x: torch.Tensor, mask: torch.Tensor, f: int) -> torch.Tensor:
+    """Independent re-derivation, one fine pixel at a time, straight from the docstring."""
+    b, d, h, w = x.shape
+    out = torch.zeros(b, d, f * h, f * w, dtype=torch.float64)
+    xp = torch.nn.functional.pad(x.double() * f, (1, 1, 1, 1))
+    m = mask.double()
+    for yy in range(h):
+        for xx in range(w):
+            for sy in range(f):
+                for sx in range(f):
+                    logits = torch.stack([m[:, k * f * f + f * sy + sx, yy, xx] for k in range(9)], dim=1)  # [B, 9]
+                    wts = torch.softmax(logits, dim=1)
+                    nb = torch.stack([xp[:, :, yy + k // 3, xx + k % 3] for k in range(9)], dim=2)  # [B, D, 9]
+                    out[:, :, f * yy + sy, f * xx + sx] = (wts[:, None] * nb).sum(dim=2)
+    return out
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_matches_a_per_pixel_loop_in_either_memory_layout(channels_last: bool) -> None:
+    """The autocast path hands in channels_last masks; the layout must not change the result."""
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 2, 3, 4, generator=g) * 5
+    mask = torch.randn(2, 9 * 9, 3, 4, generator=g) * 3
+    if channels_last:
+        mask = mask.contiguous(memory_format=torch.channels_last)
+    out = convex_upsample(x, mask, factor=3)
+    assert out.shape == (2, 2, 9, 12) and out.dtype == torch.float32
+    assert torch.allclose(out.double(), _loop_upsample(x, mask, 3), atol=1e-5)

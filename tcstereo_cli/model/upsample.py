@@ -32,7 +32,12 @@ def convex_upsample(x: Tensor, mask: Tensor, factor: int = 4) -> Tensor:
         )
     with torch.autocast(device_type=x.device.type, enabled=False):
         dtype = torch.float64 if x.dtype == torch.float64 else torch.float32
-        weights = torch.softmax(mask.to(dtype).view(b, 1, 9, factor, factor, h, w), dim=2)
-        neighbours = F.unfold(factor * x.to(dtype), kernel_size=3, padding=1).view(b, d, 9, 1, 1, h, w)
-        up = (weights * neighbours).sum(dim=2)  # [B, D, f(sy), f(sx), h, w]
-        return up.permute(0, 1, 4, 2, 5, 3).reshape(b, d, factor * h, factor * w)
+        # Pixel-major [B, h, w, 9, f*f]: free for the channels_last masks of autocast runs, where
+        # the channel-major view made the softmax and the sum stride across the whole map
+        # (3x slower per frame on a CPU); a contiguous mask pays one transposing copy.
+        logits = mask.permute(0, 2, 3, 1).to(dtype).reshape(b, h, w, 1, 9, factor * factor)
+        weights = torch.softmax(logits, dim=4)
+        neighbours = F.unfold(factor * x.to(dtype), kernel_size=3, padding=1).view(b, d, 9, h, w)
+        up = (weights * neighbours.permute(0, 3, 4, 1, 2)[..., None]).sum(dim=4)  # [B, h, w, D, f*f]
+        up = up.view(b, h, w, d, factor, factor)  # [B, h, w, D, f(sy), f(sx)]
+        return up.permute(0, 3, 1, 4, 2, 5).reshape(b, d, factor * h, factor * w)

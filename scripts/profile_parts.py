@@ -1,0 +1,108 @@
+"""Where a frame's time goes: median ms per frame of each part of the network, side by side.
+
+Runs the online predictor on a synthetic-noise stream with a pose per frame (as
+``scripts/model_speed.py`` does; weights are random, speed does not depend on them) and
+times every top-level module of :class:`~tcstereo_cli.model.tcstereo.TCStereo` (forward
+hooks) and the free functions ``forward`` calls (correlation, lookup, warps, convex
+upsampling). Parts do not nest, except that ``semi_dense_from_previous`` contains the
+forward warp. ``rest`` is the frame time no part accounts for (padding, the update loop's
+arithmetic, autocast casts between parts).
+
+    python scripts/profile_parts.py --preset fast --precision bf16 --size 640x480 --frames 6
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import functools
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import nn
+
+import tcstereo_cli.model.tcstereo as network
+from tcstereo_cli.allocator import keep_freed_memory
+from tcstereo_cli.model.predictor import Predictor
+from tcstereo_cli.model.registry import get_config
+
+FUNCTIONS = ("cosine_correlation", "masked_cost_volume", "wta_disparity", "convex_upsample", "backward_grids",
+             "warp_hidden_states", "normalize_images")
+
+seconds: dict[str, float] = collections.defaultdict(float)
+
+
+def timed(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            seconds[name] += time.perf_counter() - start
+    return run
+
+
+def hook_module(name: str, module: nn.Module) -> None:
+    starts: list[float] = []
+    module.register_forward_pre_hook(lambda m, a: starts.append(time.perf_counter()))
+    module.register_forward_hook(lambda m, a, o: seconds.__setitem__(name, seconds[name] + time.perf_counter()
+                                                                     - starts.pop()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="fast")
+    parser.add_argument("--precision", default="bf16")
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--frames", type=int, default=6, help="timed frames, after 2 untimed ones")
+    parser.add_argument("--allocator", choices=("tuned", "system"), default="tuned")
+    args = parser.parse_args()
+    if args.allocator == "tuned":
+        keep_freed_memory()
+    for name in FUNCTIONS:
+        setattr(network, name, timed(name, getattr(network, name)))
+    network.CorrPyramid1D.__init__ = timed("pyramid_build", network.CorrPyramid1D.__init__)
+    network.CorrPyramid1D.__call__ = timed("pyramid_lookup", network.CorrPyramid1D.__call__)
+    network.TCStereo._semi_dense_from_previous = timed("semi_dense_from_previous",
+                                                       network.TCStereo._semi_dense_from_previous)
+
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    torch.manual_seed(0)
+    config = get_config(args.preset)
+    model = network.TCStereo(config).eval()
+    for name, child in model.named_children():
+        for part in child if isinstance(child, nn.ModuleList) else [child]:
+            hook_module(name, part)
+    predictor = Predictor(model, iters=config.iters, precision=args.precision, device="cpu")
+    left = torch.rand(1, 3, height, width) * 255
+    right = torch.roll(left, shifts=-8, dims=-1)
+    K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
+    baseline = torch.tensor([0.2])
+    state = predictor.init_state()
+    per_frame: dict[str, list[float]] = collections.defaultdict(list)
+    for i in range(2 + args.frames):
+        T = torch.eye(4, dtype=torch.float64)[None].clone()
+        T[0, 2, 3] = 0.02 * i  # 2 cm forward per frame
+        seconds.clear()
+        start = time.perf_counter()
+        _, state = predictor.step(left, right, state, K, baseline, T)
+        total = time.perf_counter() - start
+        if i >= 2:
+            per_frame["frame"].append(total)
+            for name, s in seconds.items():
+                per_frame[name].append(s)
+            per_frame["rest"].append(total - sum(seconds.values()))
+    frame_ms = 1000 * statistics.median(per_frame.pop("frame"))
+    print(f"{args.preset} {args.precision} {args.size}, {torch.get_num_threads()} threads, allocator {args.allocator}: "
+          f"median {frame_ms:.1f} ms/frame over {args.frames} temporal frames")
+    rows = sorted(((1000 * statistics.median(v), k) for k, v in per_frame.items()), reverse=True)
+    for ms, name in rows:
+        print(f"  {name:26s} {ms:8.1f} ms {100 * ms / frame_ms:6.1f} %")
+
+
+if __name__ == "__main__":
+    main()
