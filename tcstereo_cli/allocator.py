@@ -18,8 +18,8 @@ the user tuned glibc already through its ``MALLOC_*_`` variables.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
+import sys
 
 __all__ = ["keep_freed_memory", "OPT_OUT_ENV"]
 
@@ -45,13 +45,12 @@ def keep_freed_memory() -> bool:
         return False
     if any(name in os.environ for name in _USER_TUNABLES):
         return False
-    libc_name = ctypes.util.find_library("c")
-    if libc_name is None:
+    if not sys.platform.startswith("linux"):
         return False
     try:
-        libc = ctypes.CDLL(libc_name)
+        libc = ctypes.CDLL(None)  # the symbols the process already has, libc's among them
         mallopt = libc.mallopt
-        libc.gnu_get_libc_version  # noqa: B018 - only glibc has it; musl and macOS raise here
+        libc.gnu_get_libc_version  # noqa: B018 - only glibc has it; musl raises here
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
