@@ -8,7 +8,13 @@ upsampling). Parts do not nest, except that ``semi_dense_from_previous`` contain
 forward warp. ``rest`` is the frame time no part accounts for (padding, the update loop's
 arithmetic, autocast casts between parts).
 
+With ``--compile`` the modules run through ``torch.compile`` (as ``tcstereo run --compile``)
+and are not timed one by one (a hook inside a compiled module would break its graph):
+``rest`` is then the compiled modules together with what no part accounts for, and the
+free functions, which run eagerly, keep their own rows.
+
     python scripts/profile_parts.py --preset fast --precision bf16 --size 640x480 --frames 6
+    python scripts/profile_parts.py --preset official --frames 4 --compile
 """
 
 from __future__ import annotations
@@ -60,6 +66,7 @@ def main() -> None:
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--frames", type=int, default=6, help="timed frames, after 2 untimed ones")
     parser.add_argument("--allocator", choices=("tuned", "system"), default="tuned")
+    parser.add_argument("--compile", action="store_true", help="compile the modules (the first frames compile)")
     args = parser.parse_args()
     if args.allocator == "tuned":
         keep_freed_memory()
@@ -74,10 +81,11 @@ def main() -> None:
     torch.manual_seed(0)
     config = get_config(args.preset)
     model = network.TCStereo(config).eval()
-    for name, child in model.named_children():
-        for part in child if isinstance(child, nn.ModuleList) else [child]:
-            hook_module(name, part)
-    predictor = Predictor(model, iters=config.iters, precision=args.precision, device="cpu")
+    if not args.compile:
+        for name, child in model.named_children():
+            for part in child if isinstance(child, nn.ModuleList) else [child]:
+                hook_module(name, part)
+    predictor = Predictor(model, iters=config.iters, precision=args.precision, device="cpu", compile=args.compile)
     left = torch.rand(1, 3, height, width) * 255
     right = torch.roll(left, shifts=-8, dims=-1)
     K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
@@ -95,9 +103,11 @@ def main() -> None:
             per_frame["frame"].append(total)
             for name, s in seconds.items():
                 per_frame[name].append(s)
-            per_frame["rest"].append(total - sum(seconds.values()))
+            per_frame["compiled modules + rest" if args.compile else "rest"].append(total - sum(seconds.values()))
     frame_ms = 1000 * statistics.median(per_frame.pop("frame"))
-    print(f"{args.preset} {args.precision} {args.size}, {torch.get_num_threads()} threads, allocator {args.allocator}: "
+    mode = " compiled" if args.compile else ""
+    print(f"{args.preset} {args.precision} {args.size}{mode}, {torch.get_num_threads()} threads, "
+          f"allocator {args.allocator}: "
           f"median {frame_ms:.1f} ms/frame over {args.frames} temporal frames")
     rows = sorted(((1000 * statistics.median(v), k) for k, v in per_frame.items()), reverse=True)
     for ms, name in rows:

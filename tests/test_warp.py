@@ -148,6 +148,28 @@ def test_softsplat_gradcheck_float64():
     assert torch.autograd.gradcheck(lambda f, fl, m: softsplat(f, fl, m, valid)[0], (feats, flow, metric))
 
 
+def test_memory_layout_does_not_change_the_splat():
+    """Autocast runs hand in channels_last features; the result must equal the contiguous one."""
+    gen = torch.Generator().manual_seed(5)
+    b, c, h, w = 2, 5, 6, 7
+    feats = torch.randn(b, c, h, w, generator=gen)
+    flow = 2.0 * torch.randn(b, 2, h, w, generator=gen)
+    metric = torch.randn(b, 1, h, w, generator=gen)
+    valid = (torch.rand(b, 1, h, w, generator=gen) > 0.2).float()
+    out, mask = softsplat(feats, flow, metric, valid)
+    out_cl, mask_cl = softsplat(feats.contiguous(memory_format=torch.channels_last), flow, metric, valid)
+    assert torch.equal(out, out_cl) and torch.equal(mask, mask_cl)
+    disp = 1.0 + 3.0 * torch.rand(b, 1, h, w, generator=gen)
+    T = torch.eye(4).repeat(b, 1, 1)
+    T[:, 0, 3] = 0.05
+    K = _K(6.0, 3.0, 2.5).repeat(b, 1, 1)
+    base = torch.full((b,), 0.2)
+    ref = forward_warp(disp, feats, T, K, base)
+    got = forward_warp(disp, feats.contiguous(memory_format=torch.channels_last), T, K, base)
+    for r, g in zip(ref, got):
+        assert torch.equal(r, g)
+
+
 # ---------------------------------------------------------------- forward warp
 
 

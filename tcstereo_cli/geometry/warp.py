@@ -133,7 +133,6 @@ def softsplat(features: Tensor, flow: Tensor, metric: Tensor, valid: Tensor) -> 
         qx = gx + flow[:, 0:1]
         qy = gy + flow[:, 1:2]
         weight = valid * torch.exp(metric)  # a_p
-        values = torch.cat([features * weight, weight], dim=1)  # [B, C+1, H, W]
 
         finite = torch.isfinite(qx) & torch.isfinite(qy)
         qx = torch.where(finite, qx, torch.zeros_like(qx))
@@ -141,20 +140,19 @@ def softsplat(features: Tensor, flow: Tensor, metric: Tensor, valid: Tensor) -> 
         x0 = torch.floor(qx)
         y0 = torch.floor(qy)
         batch = torch.arange(b, device=flow.device).view(b, 1, 1, 1)
-        # Channel-first [C+1, B*H*W] so one multiply and one index_add do all four corners;
-        # dropped corners get weight 0 at a clamped (in-image) index.
-        flat_values = values.transpose(0, 1).reshape(c + 1, b * h * w)
-        indices, weights = [], []
+        # Pixel-major rows [B*H*W, C+1] of (a_p F_p, a_p), so every corner adds whole contiguous rows (index_add
+        # along dim 0); the channels_last features of autocast runs are pixel-major already.
+        # Dropped corners get weight 0 at a clamped (in-image) index.
+        weight_pm = weight.permute(0, 2, 3, 1)
+        rows = torch.cat([features.permute(0, 2, 3, 1) * weight_pm, weight_pm], dim=3).reshape(b * h * w, c + 1)
+        acc = torch.zeros(b * h * w, c + 1, dtype=dtype, device=flow.device)
         for cx, cy in ((x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)):
             bilinear = (1 - (qx - cx).abs()) * (1 - (qy - cy).abs())
             keep = finite & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-            weights.append(torch.where(keep, bilinear, torch.zeros_like(bilinear)).reshape(-1))
+            corner_weight = torch.where(keep, bilinear, torch.zeros_like(bilinear)).reshape(-1, 1)
             target = (batch * h + cy.long().clamp(0, h - 1)) * w + cx.long().clamp(0, w - 1)
-            indices.append(target.reshape(-1))
-        sources = (flat_values.unsqueeze(1) * torch.stack(weights).unsqueeze(0)).reshape(c + 1, -1)
-        acc = torch.zeros(c + 1, b * h * w, dtype=dtype, device=flow.device)
-        acc = acc.index_add(1, torch.cat(indices), sources)
-        acc = acc.reshape(c + 1, b, h, w).transpose(0, 1)
+            acc.index_add_(0, target.reshape(-1), rows * corner_weight)
+        acc = acc.view(b, h, w, c + 1).permute(0, 3, 1, 2)
         total = acc[:, c:]
         mask = (total != 0).to(dtype)
         out = acc[:, :c] / total.clamp(min=_SOFTSPLAT_EPS)
@@ -235,7 +233,9 @@ def forward_warp(
         gx, gy = _pixel_grid(b, h, w, disp)
         flow = target - torch.cat([gx, gy], dim=1)
         metric = (metric_scale * (new_disp - new_disp.mean())).clamp(-_METRIC_CLAMP, _METRIC_CLAMP)
-        stacked = torch.cat([new_disp, feats], dim=1) * valid
+        # Stacked pixel-major (channels_last strides), the layout softsplat works in.
+        stacked = torch.cat([new_disp.permute(0, 2, 3, 1), feats.permute(0, 2, 3, 1)], dim=3)
+        stacked = stacked.permute(0, 3, 1, 2) * valid
         out, mask = softsplat(stacked, flow, metric, valid)
         return out[:, :1], out[:, 1:], mask
 
