@@ -79,6 +79,16 @@ def test_pyramid_interpolation_and_pooling_by_hand():
     assert torch.allclose(out, torch.tensor([2.5, 12.5, 22.5, 3.125, 17.5, 9.375]))
 
 
+def test_pyramid_drops_the_odd_tail_when_pooling():
+    # W2 = 5: corr 0, 10, 20, 30, 40 -> level 1 = [5, 25] (40 dropped) -> level 2 = [15].
+    corr = torch.tensor([0.0, 10.0, 20.0, 30.0, 40.0]).view(1, 1, 1, 5)
+    pyramid = CorrPyramid1D(corr, num_levels=3, radius=0)
+    # Samples at c / 2^i: level 0 at 4 -> 40; level 1 at 2 -> outside [0, 1] -> 0; level 2 at 1 -> 0.
+    assert pyramid(torch.tensor([4.0]).view(1, 1, 1, 1))[0, :, 0, 0].tolist() == [40.0, 0.0, 0.0]
+    # At 1: level 0 -> 10, level 1 at 0.5 -> (5 + 25) / 2 = 15, level 2 at 0.25 -> 15 * 0.75 = 11.25.
+    assert pyramid(torch.tensor([1.0]).view(1, 1, 1, 1))[0, :, 0, 0].tolist() == [10.0, 15.0, 11.25]
+
+
 def test_shape_errors_name_the_shape():
     with pytest.raises(ValueError, match=r"\(1, 2, 3\)"):
         cosine_correlation(torch.zeros(1, 2, 3), torch.zeros(1, 2, 3))

@@ -78,16 +78,16 @@ class CorrPyramid1D:
         self.shape = tuple(corr.shape)
         b, h, w1, w2 = corr.shape
         with torch.autocast(device_type=corr.device.type, enabled=False):
-            level = _full_precision(corr).reshape(b * h * w1, 1, w2)
-            levels = [level]
-            for _ in range(1, num_levels):
-                level = F.avg_pool1d(level, kernel_size=2, stride=2)
-                levels.append(level)
+            level = _full_precision(corr).reshape(b * h * w1, w2)
+            lengths = [w2 // 2**i for i in range(num_levels)]
+            starts = [sum(n + 2 for n in lengths[:i]) for i in range(num_levels)]
             # All levels side by side, each with one zero on both sides, so that a lookup is
             # a single gather: an index outside a level is clamped onto one of its zeros.
-            self._table = torch.cat([F.pad(lv, [1, 1]) for lv in levels], dim=2)[:, 0]  # [B*H*W1, sum(L_i + 2)]
-            lengths = [lv.shape[-1] for lv in levels]
-            starts = [sum(n + 2 for n in lengths[:i]) for i in range(num_levels)]
+            self._table = level.new_zeros(b * h * w1, starts[-1] + lengths[-1] + 2)  # [B*H*W1, sum(L_i + 2)]
+            for i, (start, n) in enumerate(zip(starts, lengths)):
+                if i:  # the mean of pairs, as avg_pool1d(kernel 2, stride 2) computes it, odd tail dropped
+                    level = (level[:, 0 : 2 * n : 2] + level[:, 1 : 2 * n : 2]) / 2
+                self._table[:, start + 1 : start + 1 + n] = level
             self._lengths = torch.tensor(lengths, device=corr.device).view(1, -1, 1)
             self._starts = torch.tensor(starts, device=corr.device).view(1, -1, 1)
 
