@@ -3,7 +3,7 @@
 glibc serves every request above its mmap threshold (128 KiB, raised on the fly up to
 32 MiB) with a fresh ``mmap`` and unmaps it on ``free``. A network frame allocates and
 frees the same large activations every time (a 640x480 frame of the ``fast`` preset:
-about 19 000 fresh 4 KiB pages, i.e. ~75 MiB that the kernel must fault in and zero),
+about 17 600 fresh 4 KiB pages, i.e. ~70 MiB that the kernel must fault in and zero),
 so part of each frame is spent in the kernel. :func:`keep_freed_memory` switches
 ``mmap`` off for the heap and lets freed memory stay (``mallopt``), so later frames reuse
 what the first one touched; the process's peak memory is unchanged, it is just not

@@ -112,7 +112,8 @@ def softsplat(features: Tensor, flow: Tensor, metric: Tensor, valid: Tensor) -> 
         valid: ``[B, 1, H, W]`` source validity in {0, 1}.
 
     Returns:
-        ``(out [B, C, H, W], mask [B, 1, H, W])``, float32 (float64 for float64 features).
+        ``(out [B, C, H, W], mask [B, 1, H, W])``, float32 (float64 for float64 features);
+        ``out`` is a view with channels_last strides (pixel-major memory).
 
     Example:
         >>> f = torch.ones(1, 1, 1, 3); fl = torch.zeros(1, 2, 1, 3); fl[0, 0, 0, 0] = 0.25

@@ -32,7 +32,7 @@ def convex_upsample(x: Tensor, mask: Tensor, factor: int = 4) -> Tensor:
         )
     with torch.autocast(device_type=x.device.type, enabled=False):
         dtype = torch.float64 if x.dtype == torch.float64 else torch.float32
-        # Pixel-major [B, h, w, 9, f*f]: free for the channels_last masks of autocast runs, where
+        # Pixel-major [B, h, w, 1, 9, f*f]: free for the channels_last masks of autocast runs, where
         # the channel-major view made the softmax and the sum stride across the whole map
         # (3x slower per frame on a CPU); a contiguous mask pays one transposing copy.
         logits = mask.permute(0, 2, 3, 1).to(dtype).reshape(b, h, w, 1, 9, factor * factor)
