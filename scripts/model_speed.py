@@ -35,6 +35,23 @@ from tcstereo_cli.model.tcstereo import TCStereo
 THREADS = torch.get_num_threads()  # of this process; the spawned children use the same
 
 
+def noise_frame(width: int, height: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(left, right [1, 3, H, W] in [0, 255], K [1, 3, 3], baseline [1])``: uniform noise, the
+    right image the left one shifted 8 px; speed does not depend on the content."""
+    left = torch.rand(1, 3, height, width) * 255
+    right = torch.roll(left, shifts=-8, dims=-1)
+    K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
+    return left, right, K, torch.tensor([0.2])
+
+
+def forward_pose(i: int) -> torch.Tensor:
+    """``T_world_cam [1, 4, 4]`` of frame ``i``: 2 cm forward per frame, so every frame after the
+    first takes the temporal path."""
+    T = torch.eye(4, dtype=torch.float64)[None].clone()
+    T[0, 2, 3] = 0.02 * i
+    return T
+
+
 def measure(
     preset: str, precision: str, mode: str, width: int, height: int, frames: int, allocator: str
 ) -> dict[str, float]:
@@ -45,15 +62,11 @@ def measure(
     model = TCStereo(get_config(preset)).eval()
     predictor = Predictor(model, iters=get_config(preset).iters, precision=precision, device="cpu",
                           compile=mode == "compiled")
-    left = torch.rand(1, 3, height, width) * 255
-    right = torch.roll(left, shifts=-8, dims=-1)
-    K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
-    baseline = torch.tensor([0.2])
+    left, right, K, baseline = noise_frame(width, height)
     state = predictor.init_state()
     times, faults = [], []
     for i in range(frames):
-        T = torch.eye(4, dtype=torch.float64)[None].clone()
-        T[0, 2, 3] = 0.02 * i  # 2 cm forward per frame
+        T = forward_pose(i)
         faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         start = time.perf_counter()
         _, state = predictor.step(left, right, state, K, baseline, T)

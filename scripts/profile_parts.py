@@ -1,7 +1,7 @@
 """Where a frame's time goes: median ms per frame of each part of the network, side by side.
 
-Runs the online predictor on a synthetic-noise stream with a pose per frame (as
-``scripts/model_speed.py`` does; weights are random, speed does not depend on them) and
+Runs the online predictor on the synthetic-noise stream of ``scripts/model_speed.py``
+(a pose per frame; weights are random, speed does not depend on them) and
 times every top-level module of :class:`~tcstereo_cli.model.tcstereo.TCStereo` (forward
 hooks) and the free functions ``forward`` calls (correlation, lookup, warps, convex
 upsampling). Parts do not nest, except that ``semi_dense_from_previous`` contains the
@@ -34,6 +34,8 @@ import tcstereo_cli.model.tcstereo as network
 from tcstereo_cli.allocator import keep_freed_memory
 from tcstereo_cli.model.predictor import Predictor
 from tcstereo_cli.model.registry import get_config
+
+from model_speed import forward_pose, noise_frame  # scripts/model_speed.py: the same stream
 
 FUNCTIONS = ("cosine_correlation", "masked_cost_volume", "wta_disparity", "convex_upsample", "backward_grids",
              "warp_hidden_states", "normalize_images")
@@ -86,18 +88,13 @@ def main() -> None:
             for part in child if isinstance(child, nn.ModuleList) else [child]:
                 hook_module(name, part)
     predictor = Predictor(model, iters=config.iters, precision=args.precision, device="cpu", compile=args.compile)
-    left = torch.rand(1, 3, height, width) * 255
-    right = torch.roll(left, shifts=-8, dims=-1)
-    K = torch.tensor([[[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]]])
-    baseline = torch.tensor([0.2])
+    left, right, K, baseline = noise_frame(width, height)
     state = predictor.init_state()
     per_frame: dict[str, list[float]] = collections.defaultdict(list)
     for i in range(2 + args.frames):
-        T = torch.eye(4, dtype=torch.float64)[None].clone()
-        T[0, 2, 3] = 0.02 * i  # 2 cm forward per frame
         seconds.clear()
         start = time.perf_counter()
-        _, state = predictor.step(left, right, state, K, baseline, T)
+        _, state = predictor.step(left, right, state, K, baseline, forward_pose(i))
         total = time.perf_counter() - start
         if i >= 2:
             per_frame["frame"].append(total)
