@@ -41,6 +41,10 @@ def test_clip_batch_shapes_and_determinism() -> None:
     assert 0.0 <= float(a["left"].min()) and float(a["left"].max()) <= 255.0
     # disparity = fx * baseline / depth with the clip's own K and baseline
     assert float(a["disp"][a["valid"]].min()) > 0
+    # every pixel with ground truth is supervised, also where its match leaves the right image
+    assert torch.equal(a["valid"], torch.isfinite(a["disp"]) & (a["disp"] > 0))
+    outside = (torch.arange(32.0) - a["disp"] < -0.5) & (a["disp"] > 0)
+    assert outside.any() and bool(a["valid"][outside].all())
     b = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=5, preset="hard")
     for k in a:
         assert torch.equal(a[k], b[k]), k

@@ -10,7 +10,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.synth.clips import make_clip_batch
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import TRAIN_SEED_MIN, build_sources, parse_data_spec
-from tcstereo_cli.train.pool import PoolSource, render_pool, shard_seed
+from tcstereo_cli.train.pool import PoolSource, ground_truth_valid, render_pool, shard_seed
 
 NO_AUG = AugmentConfig(
     brightness=0.0, contrast=0.0, saturation=(1.0, 1.0), hue=0.0, asymmetric_prob=0.0, eraser_prob=0.0
@@ -56,6 +56,32 @@ def test_sample_without_augmentation_returns_stored_windows(pool: Path) -> None:
             for s in shards for i in range(2) for t in range(2)
         )
         assert found, f"clip {b} is not a window of the pool"
+
+
+def test_ground_truth_valid_by_hand() -> None:
+    disp = torch.tensor([[0.5, 0.0, -2.0], [float("nan"), float("inf"), 40.0]])
+    want = torch.tensor([[True, False, False], [False, False, True]])
+    assert torch.equal(ground_truth_valid(disp), want)
+
+
+def test_sampled_clips_are_supervised_where_the_match_leaves_the_right_image(pool: Path, tmp_path: Path) -> None:
+    """A pool written by an older version stored ``valid`` without the left-border pixels whose
+    match falls outside the right image; sampling supervises every pixel with ground truth."""
+    old = tmp_path / "old"
+    old.mkdir()
+    for k in range(2):
+        shard = torch.load(pool / f"pool-{k:04d}.pt", weights_only=True)
+        x = torch.arange(shard["disp"].shape[-1], dtype=torch.float32)
+        outside = (x - shard["disp"] < -0.5) & (shard["disp"] > 0)
+        assert outside.any(), "the test needs clips with left-border pixels whose match is outside"
+        shard["valid"] = shard["valid"] & ~outside
+        torch.save(shard, old / f"pool-{k:04d}.pt")
+    batch = PoolSource(old, frames=3, crop=(32, 48), augment=NO_AUG).sample(4, np.random.default_rng(0))
+    x = torch.arange(48, dtype=torch.float32)
+    outside = (x - batch["disp"] < -0.5) & (batch["disp"] > 0)
+    assert outside.any()
+    assert torch.equal(batch["valid"], torch.isfinite(batch["disp"]) & (batch["disp"] > 0))
+    assert bool(batch["valid"][outside].all())
 
 
 def test_larger_pool_clips_are_cropped_to_the_training_size(pool: Path) -> None:

@@ -58,7 +58,8 @@ def make_clip_batch(
         dict of tensors on ``device``:
         ``left``, ``right``: ``[B, T, 3, H, W]`` float32 in ``[0, 255]`` (sensor effects applied);
         ``disp``: ``[B, T, 1, H, W]`` float32 pixels; ``valid``: ``[B, T, 1, H, W]`` bool
-        (finite positive disparity, match inside the right image);
+        (finite positive disparity; pixels whose match falls outside the right image
+        count too, as in the reference's training data and in ``tcstereo eval``);
         ``occ``, ``dynamic``: ``[B, T, 1, H, W]`` bool;
         ``T_world_cam``: ``[B, T, 4, 4]`` float64 left-camera poses; ``K``: ``[B, 3, 3]`` float32;
         ``baseline``: ``[B]`` float32 metres.
@@ -108,7 +109,7 @@ def make_clip_batch(
         return x.reshape((batch, frames) + tuple(x.shape[1:]))
 
     disp = fr.disp.unsqueeze(1)
-    valid = torch.isfinite(disp) & (disp > 0) & ~fr.oov.unsqueeze(1)
+    valid = torch.isfinite(disp) & (disp > 0)
     return {
         "left": clip(left),
         "right": clip(right),

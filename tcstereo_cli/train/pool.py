@@ -7,7 +7,9 @@ clip is drawn. The pool is a folder of shards ``pool-XXXX.pt``, each a dict of
 one :func:`tcstereo_cli.synth.make_clip_batch` call:
 
 * ``left``, ``right``: ``[N, T, 3, H, W]`` uint8;
-* ``disp``: ``[N, T, 1, H, W]`` float32 pixels; ``valid``: ``[N, T, 1, H, W]`` bool;
+* ``disp``: ``[N, T, 1, H, W]`` float32 pixels; ``valid``: ``[N, T, 1, H, W]`` bool
+  (stored, not read back: a clip's supervision is where its disparity is finite and
+  positive, see :class:`PoolSource`);
 * ``T_world_cam``: ``[N, T, 4, 4]`` float64; ``K``: ``[N, 3, 3]`` float64;
   ``baseline``: ``[N]`` float64 metres;
 * ``meta``: ``{"seed", "preset", "size", "frames"}``.
@@ -33,7 +35,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import TRAIN_SEED_MIN, Batch, ClipSource, _augment_batch, _normalise_batch
 
-__all__ = ["PoolSource", "render_pool"]
+__all__ = ["PoolSource", "ground_truth_valid", "render_pool"]
 
 
 def shard_seed(seed: int, index: int) -> int:
@@ -82,6 +84,17 @@ def render_pool(
     return paths
 
 
+def ground_truth_valid(disp: torch.Tensor) -> torch.Tensor:
+    """Where a pool clip is supervised: ``disp`` (any shape) finite and positive.
+
+    Pixels whose match lies outside the right image count, as they do in the reference's
+    training data and in ``tcstereo eval``. Pools rendered before that rule stored a
+    ``valid`` that left them out (4-9 % of the pixels at the left border), so it is
+    recomputed here rather than read.
+    """
+    return torch.isfinite(disp) & (disp > 0)
+
+
 class PoolSource(ClipSource):
     """Random clips of ``frames`` consecutive frames from a rendered pool, augmented when drawn.
 
@@ -127,7 +140,7 @@ class PoolSource(ClipSource):
                 "left": shard["left"][i, window],
                 "right": shard["right"][i, window],
                 "disp": shard["disp"][i, window],
-                "valid": shard["valid"][i, window],
+                "valid": ground_truth_valid(shard["disp"][i, window]),
                 "T_world_cam": shard["T_world_cam"][i, window],
                 "K": shard["K"][i],
                 "baseline": shard["baseline"][i],
