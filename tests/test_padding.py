@@ -48,3 +48,12 @@ def test_wrong_shapes_raise():
         p.pad(torch.zeros(1, 3, 9, 10))
     with pytest.raises(ValueError, match="unpad"):
         p.unpad(torch.zeros(1, 1, 10, 10))
+
+
+def test_nothing_to_pad_returns_the_tensors_themselves() -> None:
+    t = torch.rand(1, 3, 64, 96)
+    padder = InputPadder(t.shape, 32)
+    (out,) = padder.pad(t)
+    assert out is t and padder.shift == (0, 0)
+    (wide,) = InputPadder((1, 3, 64, 90), 32).pad(t[..., :90])
+    assert wide.shape == (1, 3, 64, 96) and torch.equal(wide[..., 3:93], t[..., :90])

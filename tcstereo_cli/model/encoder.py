@@ -26,8 +26,9 @@ __all__ = ["ResidualBlock", "ContextEncoder", "FeatureHead", "normalize_images"]
 
 
 def normalize_images(images: Tensor) -> Tensor:
-    """``[B, 3, H, W]`` RGB in ``[0, 255]`` -> ``[-1, 1]`` (``2 x / 255 - 1``)."""
-    return 2.0 * (images / 255.0) - 1.0
+    """``[B, 3, H, W]`` RGB in ``[0, 255]`` -> ``[-1, 1]`` (``2 x / 255 - 1``, in that order of
+    operations), a new tensor in the memory format of ``images``."""
+    return torch.div(images, 255.0).mul_(2.0).sub_(1.0)
 
 
 class ResidualBlock(nn.Module):

@@ -46,14 +46,18 @@ class InputPadder:
         return self.height + self.top + self.bottom, self.width + self.left + self.right
 
     def pad(self, *tensors: Tensor) -> list[Tensor]:
-        """Replicate-pad each ``[B, C, H, W]`` tensor to ``[B, C, H_pad, W_pad]``."""
+        """Replicate-pad each ``[B, C, H, W]`` tensor to ``[B, C, H_pad, W_pad]``.
+
+        Where nothing needs padding the tensors themselves are returned (no copy).
+        """
         out = []
+        sides = [self.left, self.right, self.top, self.bottom]
         for t in tensors:
             if t.dim() != 4 or tuple(t.shape[-2:]) != (self.height, self.width):
                 raise ValueError(
                     f"InputPadder.pad: expected [B, C, {self.height}, {self.width}], got {tuple(t.shape)}"
                 )
-            out.append(F.pad(t, [self.left, self.right, self.top, self.bottom], mode="replicate"))
+            out.append(F.pad(t, sides, mode="replicate") if any(sides) else t)
         return out
 
     def unpad(self, x: Tensor) -> Tensor:

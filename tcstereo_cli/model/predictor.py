@@ -303,8 +303,8 @@ class Predictor:
         return torch.autocast(device_type=self.device.type, dtype=_AUTOCAST_DTYPES[self.precision])
 
     def _image(self, x: Tensor) -> Tensor:
-        x = x.to(self.device, torch.float32)
-        return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
+        # The network brings the stacked pair into its weights' memory format itself.
+        return x.to(self.device, torch.float32)
 
     def _temporal_input(
         self, state: StreamState, K: Tensor | None, baseline: Tensor | None, T_world_cam: Tensor | None,

@@ -220,9 +220,10 @@ class TCStereo(nn.Module):
         grad_enabled = torch.is_grad_enabled()
         aux: dict = {}
 
-        images = normalize_images(torch.cat([left, right], dim=0).float())
+        images = torch.cat([left, right], dim=0).float()
         if self.context_encoder.stem.weight.is_contiguous(memory_format=torch.channels_last):
             images = images.contiguous(memory_format=torch.channels_last)
+        images = normalize_images(images)
         levels, trunk = self.context_encoder(images)
         fmap1, fmap2 = self.feature_head(trunk)
         net_heads = [lv[0] for lv in levels]
