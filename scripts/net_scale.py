@@ -7,6 +7,11 @@ For each sequence written by ``tcstereo synth`` and each scale, runs the method 
     python scripts/net_scale.py runs/val320/easy-9501 runs/val320/hard-9502 --scales 1,1.5,2,auto
     python scripts/net_scale.py SEQ --scales 1,auto --weights runs/ft12/model_fp16.pt --single-frame
     python scripts/net_scale.py SEQ --scales 1,2 --sgbm-max-disp 60   # SGBM on resized frames
+    python scripts/net_scale.py SEQ... --scales auto --out-of-view    # where the error sits
+
+``--out-of-view`` adds two figures to each cell: the EPE on the pixels whose match lies
+outside the right image (``x - d_gt < -0.5``, the left border; their share of the valid
+pixels in brackets) and the EPE on the others.
 
 With ``--sgbm-max-disp D`` the method is OpenCV SGBM (holes filled, search range ``D``
 pixels of the frame, times the factor), and this script resizes the frames and brings
@@ -50,12 +55,13 @@ class ResizedSGBM:
         return MethodOutput(disparity=resize_disparity(out.disparity, size), info={}), None
 
 
-def score(seq: Path, frames: int, method: object) -> tuple[float, float]:
-    """``(EPE px, >3px %)`` over all valid pixels of the first ``frames`` frames of ``seq``."""
+def score(seq: Path, frames: int, method: object) -> dict[str, float]:
+    """EPE and >3px % over all valid pixels of the first ``frames`` frames of ``seq``, and the
+    EPE split by whether the pixel's match lies outside the right image (see the module docstring)."""
     calib = read_calibration(seq / "calib.json")
     T_world = read_poses(seq / "poses_tum.txt").T_world_cam
     state = method.init_state()
-    abs_err = []
+    abs_err, outside = [], []
     for t in range(frames):
         left, right = (read_rgb(seq / side / f"{t:06d}.png") for side in ("left", "right"))
         out, state = method.step(left, right, state, calib, T_world[t])
@@ -63,8 +69,15 @@ def score(seq: Path, frames: int, method: object) -> tuple[float, float]:
         gt = np.load(npy) if npy.exists() else read_disparity(npy.with_suffix(".png"))  # sample_data keeps PNGs only
         valid = np.isfinite(gt) & (gt > 0)
         abs_err.append(np.abs(out.disparity[valid].astype(np.float64) - gt[valid]))
-    err = np.concatenate(abs_err)
-    return float(err.mean()), float(100.0 * (err > 3.0).mean())
+        outside.append((np.arange(gt.shape[1])[None] - gt < -0.5)[valid])
+    err, out_of_view = np.concatenate(abs_err), np.concatenate(outside)
+    return {
+        "epe": float(err.mean()),
+        "bad3": float(100.0 * (err > 3.0).mean()),
+        "oov_share": float(100.0 * out_of_view.mean()),
+        "oov_epe": float(err[out_of_view].mean()) if out_of_view.any() else float("nan"),
+        "inview_epe": float(err[~out_of_view].mean()),
+    }
 
 
 def main() -> None:
@@ -77,9 +90,12 @@ def main() -> None:
     parser.add_argument("--iters", type=int, help="refinement iterations (default 5)")
     parser.add_argument("--precision", help="auto (default), fp32, bf16 or fp16")
     parser.add_argument("--sgbm-max-disp", type=float, help="score SGBM with this search range instead")
+    parser.add_argument("--out-of-view", action="store_true",
+                        help="also the EPE where the match leaves the right image, and elsewhere")
     args = parser.parse_args()
     scales = args.scales.split(",")
-    print("| sequence | size | " + " | ".join(f"net scale {s}: EPE / >3px %" for s in scales) + " |")
+    what = "EPE / >3px % / out-of-view EPE (share %) / in-view EPE" if args.out_of_view else "EPE / >3px %"
+    print("| sequence | size | " + " | ".join(f"net scale {s}: {what}" for s in scales) + " |")
     print("|---|---|" + "---|" * len(scales))
     for seq in args.seqs:
         frames = min(args.frames, len(list((seq / "left").glob("*.png"))))
@@ -91,8 +107,11 @@ def main() -> None:
             else:
                 method = create_method("tcstereo", weights=args.weights, single_frame=args.single_frame,
                                        iters=args.iters, precision=args.precision, net_scale=s)
-            epe, bad3 = score(seq, frames, method)
-            cells.append(f"{epe:.3f} / {bad3:.2f}")
+            r = score(seq, frames, method)
+            cell = f"{r['epe']:.3f} / {r['bad3']:.2f}"
+            if args.out_of_view:
+                cell += f" / {r['oov_epe']:.2f} ({r['oov_share']:.1f}) / {r['inview_epe']:.3f}"
+            cells.append(cell)
         print(f"| {seq.name} | {w}x{h} | " + " | ".join(cells) + " |", flush=True)
 
 

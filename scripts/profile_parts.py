@@ -15,6 +15,13 @@ free functions, which run eagerly, keep their own rows.
 
     python scripts/profile_parts.py --preset fast --precision bf16 --size 640x480 --frames 6
     python scripts/profile_parts.py --preset official --frames 4 --compile
+    python scripts/profile_parts.py --preset fast --frames 6 --compile --convolutions
+
+With ``--convolutions`` two more frames run under ``torch.profiler`` and the script prints
+the time per frame of the convolution operators (eager ATen or inductor's oneDNN calls),
+the convolution work per frame (``tcstereo_cli.perf.count_flops`` on an uncompiled copy
+of the network) and the rate they run at, next to the bf16 matrix-multiply rate of
+``tcstereo_cli.perf.matmul_rate``.
 """
 
 from __future__ import annotations
@@ -69,6 +76,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=6, help="timed frames, after 2 untimed ones")
     parser.add_argument("--allocator", choices=("tuned", "system"), default="tuned")
     parser.add_argument("--compile", action="store_true", help="compile the modules (the first frames compile)")
+    parser.add_argument("--convolutions", action="store_true",
+                        help="also measure the convolutions' share and rate (torch.profiler, two more frames)")
     args = parser.parse_args()
     if args.allocator == "tuned":
         keep_freed_memory()
@@ -109,6 +118,35 @@ def main() -> None:
     rows = sorted(((1000 * statistics.median(v), k) for k, v in per_frame.items()), reverse=True)
     for ms, name in rows:
         print(f"  {name:26s} {ms:8.1f} ms {100 * ms / frame_ms:6.1f} %")
+    if args.convolutions:
+        convolution_rate(predictor, state, config, args.precision, (left, right, K, baseline), 2 + args.frames)
+
+
+def convolution_rate(
+    predictor: Predictor, state: Any, config: Any, precision: str, frame: tuple[torch.Tensor, ...], first: int
+) -> None:
+    """Print the convolutions' ms per frame, GFLOP per frame and rate (see the module docstring)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from tcstereo_cli.perf import count_flops, matmul_rate
+
+    left, right, K, baseline = frame
+    frames = 2
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for i in range(first, first + frames):
+            _, state = predictor.step(left, right, state, K, baseline, forward_pose(i))
+    conv_us = sum(e.self_cpu_time_total for e in prof.key_averages() if "convolution" in e.key)
+    conv_ms = conv_us / 1000 / frames
+    eager = Predictor(network.TCStereo(config).eval(), iters=config.iters, precision=precision, device="cpu")
+    eager_state = eager.init_state()
+    _, eager_state = eager.step(left, right, eager_state, K, baseline, forward_pose(0))
+    _, flops = count_flops(eager.step, left, right, eager_state, K, baseline, forward_pose(1))
+    conv_flop = sum(v for k, v in flops.by_operator.items() if "convolution" in k)
+    rate = matmul_rate("cpu", "bf16", n=4096, sample_s=0.3).flop_per_s  # as `tcstereo bench` measures it
+    achieved = conv_flop / (conv_ms / 1000)
+    print(f"  convolutions: {conv_ms:.1f} ms/frame, {conv_flop / 1e9:.1f} GFLOP/frame "
+          f"({100 * conv_flop / max(flops.total, 1):.1f} % of the network's), {achieved / 1e9:.0f} GFLOP/s = "
+          f"{100 * achieved / rate:.0f} % of the bf16 matrix-multiply rate ({rate / 1e9:.0f} GFLOP/s)")
 
 
 if __name__ == "__main__":
