@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.synth.clips import make_clip_batch
+from tcstereo_cli.synth.clips import ground_truth_valid, make_clip_batch
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import TRAIN_SEED_MIN, build_sources, parse_data_spec
-from tcstereo_cli.train.pool import PoolSource, ground_truth_valid, render_pool, shard_seed
+from tcstereo_cli.train.pool import PoolSource, render_pool, shard_seed
 
 NO_AUG = AugmentConfig(
     brightness=0.0, contrast=0.0, saturation=(1.0, 1.0), hue=0.0, asymmetric_prob=0.0, eraser_prob=0.0

@@ -27,7 +27,14 @@ from tcstereo_cli.synth.stereo import render_stereo
 from tcstereo_cli.synth.textures import texture_bank
 from tcstereo_cli.synth.trajectory import sample_trajectory
 
-__all__ = ["SynthClipStream", "make_clip_batch"]
+__all__ = ["SynthClipStream", "ground_truth_valid", "make_clip_batch"]
+
+
+def ground_truth_valid(disp: torch.Tensor) -> torch.Tensor:
+    """Where a clip is supervised: ``disp`` (any shape) finite and positive, also where the
+    match lies outside the right image, as in the reference's training data and in
+    ``tcstereo eval``."""
+    return torch.isfinite(disp) & (disp > 0)
 
 
 def make_clip_batch(
@@ -109,7 +116,7 @@ def make_clip_batch(
         return x.reshape((batch, frames) + tuple(x.shape[1:]))
 
     disp = fr.disp.unsqueeze(1)
-    valid = torch.isfinite(disp) & (disp > 0)
+    valid = ground_truth_valid(disp)
     return {
         "left": clip(left),
         "right": clip(right),

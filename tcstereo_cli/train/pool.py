@@ -8,8 +8,10 @@ one :func:`tcstereo_cli.synth.make_clip_batch` call:
 
 * ``left``, ``right``: ``[N, T, 3, H, W]`` uint8;
 * ``disp``: ``[N, T, 1, H, W]`` float32 pixels; ``valid``: ``[N, T, 1, H, W]`` bool
-  (stored, not read back: a clip's supervision is where its disparity is finite and
-  positive, see :class:`PoolSource`);
+  (stored, not read back: sampling recomputes it with
+  :func:`tcstereo_cli.synth.clips.ground_truth_valid`, because pools rendered before
+  the pixels whose match leaves the right image were supervised (4-9 % of the pixels,
+  at the left border) stored a mask without them);
 * ``T_world_cam``: ``[N, T, 4, 4]`` float64; ``K``: ``[N, 3, 3]`` float64;
   ``baseline``: ``[N]`` float64 metres;
 * ``meta``: ``{"seed", "preset", "size", "frames"}``.
@@ -32,10 +34,11 @@ import numpy as np
 import torch
 
 from tcstereo_cli.errors import InputError
+from tcstereo_cli.synth.clips import ground_truth_valid
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import TRAIN_SEED_MIN, Batch, ClipSource, _augment_batch, _normalise_batch
 
-__all__ = ["PoolSource", "ground_truth_valid", "render_pool"]
+__all__ = ["PoolSource", "render_pool"]
 
 
 def shard_seed(seed: int, index: int) -> int:
@@ -82,17 +85,6 @@ def render_pool(
         atomic_save(path, lambda p: torch.save(shard, p), suffix=".pt")
         print(f"{path.name}: {preset} {clips} clips x {frames} frames {size[0]}x{size[1]}", flush=True)
     return paths
-
-
-def ground_truth_valid(disp: torch.Tensor) -> torch.Tensor:
-    """Where a pool clip is supervised: ``disp`` (any shape) finite and positive.
-
-    Pixels whose match lies outside the right image count, as they do in the reference's
-    training data and in ``tcstereo eval``. Pools rendered before that rule stored a
-    ``valid`` that left them out (4-9 % of the pixels at the left border), so it is
-    recomputed here rather than read.
-    """
-    return torch.isfinite(disp) & (disp > 0)
 
 
 class PoolSource(ClipSource):
