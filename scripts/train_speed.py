@@ -8,6 +8,7 @@ prints every step and the median over the steps after the third (the first compi
 
     python scripts/train_speed.py runs/pool4 --mode eager --steps 8
     python scripts/train_speed.py runs/pool4 --mode compiled --steps 10
+    python scripts/train_speed.py runs/pool4 --steps 4 --profile    # + the operators of two more steps
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3, help="frames per clip")
     parser.add_argument("--batch", type=int, default=2)
     parser.add_argument("--crop", default="256x320", help="HxW")
+    parser.add_argument("--profile", action="store_true", help="then profile two more steps (torch.profiler)")
     args = parser.parse_args()
     keep_freed_memory()
     torch.manual_seed(0)
@@ -61,6 +63,13 @@ def main() -> None:
         print(f"{args.preset} {args.mode}, batch {args.batch} x {args.frames} frames at {args.crop}, "
               f"{torch.get_num_threads()} threads: median {statistics.median(seconds[3:]):.3f} s/step "
               f"(steps 3-{args.steps - 1}), first step {seconds[0]:.1f} s")
+    if args.profile:
+        from torch.profiler import ProfilerActivity, profile
+
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for step in range(args.steps, args.steps + 2):
+                train_step(model, predictor, stream.batch_at(step), optimizer, scaler, LossConfig(), 1.0)
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12, max_name_column_width=50))
 
 
 if __name__ == "__main__":
