@@ -10,8 +10,9 @@ For each sequence written by ``tcstereo synth`` and each scale, runs the method 
     python scripts/net_scale.py SEQ... --scales auto --out-of-view    # where the error sits
 
 ``--out-of-view`` adds two figures to each cell: the EPE on the pixels whose match lies
-outside the right image (``x - d_gt < -0.5``, the left border; their share of the valid
-pixels in brackets) and the EPE on the others.
+outside the right image (the generator's ``oov`` rule,
+:func:`tcstereo_cli.synth.stereo.match_outside_right`, on the true disparity: the left
+border; their share of the valid pixels in brackets) and the EPE on the others.
 
 With ``--sgbm-max-disp D`` the method is OpenCV SGBM (holes filled, search range ``D``
 pixels of the frame, times the factor), and this script resizes the frames and brings
@@ -25,6 +26,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.disparity import read_disparity
@@ -34,6 +36,7 @@ from tcstereo_cli.methods.registry import MethodOutput, create_method
 from tcstereo_cli.methods.tcstereo import network_scale
 from tcstereo_cli.model.registry import get_preset
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
+from tcstereo_cli.synth.stereo import match_outside_right
 
 
 class ResizedSGBM:
@@ -69,7 +72,7 @@ def score(seq: Path, frames: int, method: object) -> dict[str, float]:
         gt = np.load(npy) if npy.exists() else read_disparity(npy.with_suffix(".png"))  # sample_data keeps PNGs only
         valid = np.isfinite(gt) & (gt > 0)
         abs_err.append(np.abs(out.disparity[valid].astype(np.float64) - gt[valid]))
-        outside.append((np.arange(gt.shape[1])[None] - gt < -0.5)[valid])
+        outside.append(match_outside_right(torch.from_numpy(gt)).numpy()[valid])
     err, out_of_view = np.concatenate(abs_err), np.concatenate(outside)
     return {
         "epe": float(err.mean()),

@@ -27,7 +27,7 @@ from tcstereo_cli.synth.renderer import Hits, render_view, visibility
 from tcstereo_cli.synth.scene import SceneBatch
 from tcstereo_cli.synth.textures import TextureBank
 
-__all__ = ["StereoFrame", "render_stereo", "right_camera", "scene_flow"]
+__all__ = ["StereoFrame", "match_outside_right", "render_stereo", "right_camera", "scene_flow"]
 
 
 @dataclass
@@ -61,6 +61,20 @@ def right_camera(T_world_left: torch.Tensor, baseline_m: torch.Tensor) -> torch.
     off = torch.eye(4, dtype=torch.float64, device=T_world_left.device).repeat(T_world_left.shape[0], 1, 1)
     off[:, 0, 3] = baseline_m.to(torch.float64)
     return T_world_left @ off
+
+
+def match_outside_right(disp: torch.Tensor) -> torch.Tensor:
+    """Where the left pixel's match ``x - d`` falls outside the right image (same rows: the rig
+    is rectified), i.e. the ``oov`` mask.
+
+    Args:
+        disp: ``[..., W]`` left disparity, pixels.
+    Returns:
+        bool tensor of the same shape.
+    """
+    width = disp.shape[-1]
+    xs = torch.arange(width, device=disp.device, dtype=disp.dtype)
+    return (xs - disp < -0.5) | (xs - disp >= width - 0.5)
 
 
 def render_stereo(
@@ -100,9 +114,7 @@ def render_stereo(
     depth = hits.depth.view(B, height, width)
     disp = fb[:, None, None] / depth
     right_disp = fb[:, None, None] / hits_r.depth.view(B, height, width)
-    # match position x - d inside the right image (same rows: the rig is rectified)
-    xs = torch.arange(width, device=depth.device, dtype=torch.float32).view(1, 1, -1)
-    oov = (xs - disp < -0.5) | (xs - disp >= width - 0.5)
+    oov = match_outside_right(disp)
     if occlusion:
         _, in_view, visible = visibility(scene, T_right, K, time_s, height, width, hits.bidx, hits.world)
         occ = (in_view & ~visible).view(B, height, width) & ~oov
