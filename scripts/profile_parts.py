@@ -142,7 +142,7 @@ def convolution_rate(
     _, eager_state = eager.step(left, right, eager_state, K, baseline, forward_pose(0))
     _, flops = count_flops(eager.step, left, right, eager_state, K, baseline, forward_pose(1))
     conv_flop = sum(v for k, v in flops.by_operator.items() if "convolution" in k)
-    rate = matmul_rate("cpu", "bf16", n=4096, sample_s=0.3).flop_per_s  # as `tcstereo bench` measures it
+    rate = matmul_rate("cpu", "bf16", max_n=4096, sample_s=0.3).flop_per_s  # as `tcstereo bench` measures it
     achieved = conv_flop / (conv_ms / 1000)
     print(f"  convolutions: {conv_ms:.1f} ms/frame, {conv_flop / 1e9:.1f} GFLOP/frame "
           f"({100 * conv_flop / max(flops.total, 1):.1f} % of the network's), {achieved / 1e9:.0f} GFLOP/s = "

@@ -603,11 +603,12 @@ def _measure_matmul(config: BenchConfig, device: str, progress: Progress | None)
     rates = {}
     for dtype in _rate_dtypes(config, device):
         if device.startswith("cuda"):
-            n = 4096 if config.quick else 8192
+            max_n = 4096 if config.quick else 8192
         else:
-            n = (1024 if dtype == "fp32" else 2048) if config.quick else (2048 if dtype == "fp32" else 4096)
-        _say(progress, f"measuring the {dtype} matrix-multiply rate on {device} (n={n})")
-        r = matmul_rate(device, dtype, n=n, repeats=3 if config.quick else 5, sample_s=0.1 if config.quick else 0.3)
+            max_n = (1024 if dtype == "fp32" else 2048) if config.quick else (2048 if dtype == "fp32" else 4096)
+        _say(progress, f"measuring the {dtype} matrix-multiply rate on {device} (n up to {max_n})")
+        r = matmul_rate(device, dtype, max_n=max_n, repeats=3 if config.quick else 5,
+                        sample_s=0.1 if config.quick else 0.3)
         rates[dtype] = r.to_dict()
     return rates
 

@@ -103,6 +103,7 @@ def matmul_rate(
     repeats: int = 5,
     sample_s: float = 0.2,
     seed: int = 0,
+    max_n: int | None = None,
 ) -> MatmulRate:
     """Measure the sustained rate of large square matrix products.
 
@@ -114,14 +115,19 @@ def matmul_rate(
     Args:
         device: where to measure (``"cpu"``, ``"cuda"``, a ``torch.device``).
         dtype: ``"fp32"``, ``"bf16"`` or ``"fp16"``.
-        n: matrix side; default 2048 on CPU, 8192 on CUDA.
+        n: matrix side; ``None`` (default) picks it: starting at 256 the side doubles
+            while one product takes under a tenth of ``sample_s``, up to ``max_n``. So a
+            device without fast kernels for ``dtype`` is measured in about a second, not
+            minutes (bf16 on a CPU without AVX-512-BF16 or AMX: 1-2 GFLOP/s, where one
+            2048-side product takes 10-30 s).
         repeats: timed samples (>= 1).
         sample_s: target duration of one sample, seconds (> 0).
         seed: seed of the random operands.
+        max_n: largest side ``n=None`` may pick; default 2048 on CPU, 8192 on CUDA.
     Returns:
         :class:`MatmulRate`.
     Raises:
-        ValueError: unknown ``dtype``, ``n < 1``, ``repeats < 1`` or ``sample_s <= 0``.
+        ValueError: unknown ``dtype``, ``n < 1``, ``max_n < 1``, ``repeats < 1`` or ``sample_s <= 0``.
     """
     import torch
 
@@ -130,23 +136,28 @@ def matmul_rate(
     if repeats < 1 or not sample_s > 0:
         raise ValueError(f"matmul_rate: need repeats >= 1 and sample_s > 0, got {repeats} and {sample_s}")
     dev = torch.device(device)
-    if n is None:
-        n = 8192 if dev.type == "cuda" else 2048
-    if n < 1:
-        raise ValueError(f"matmul_rate: n must be >= 1, got {n}")
+    if max_n is None:
+        max_n = 8192 if dev.type == "cuda" else 2048
+    if (n is not None and n < 1) or max_n < 1:
+        raise ValueError(f"matmul_rate: n and max_n must be >= 1, got {n} and {max_n}")
     tdtype = getattr(torch, _DTYPES[dtype])
-    gen = torch.Generator(device="cpu").manual_seed(seed)
-    a = torch.randn(n, n, generator=gen).to(device=dev, dtype=tdtype)
-    b = torch.randn(n, n, generator=gen).to(device=dev, dtype=tdtype)
-    out = torch.empty(n, n, device=dev, dtype=tdtype)
-    flop = 2.0 * n**3
+    side = n if n is not None else min(256, max_n)
     with torch.inference_mode():
-        torch.mm(a, b, out=out)  # warm-up: kernels selected, caches and clocks settled
-        _sync(dev)
-        t0 = time.perf_counter()
-        torch.mm(a, b, out=out)
-        _sync(dev)
-        one = max(time.perf_counter() - t0, 1e-9)
+        while True:
+            gen = torch.Generator(device="cpu").manual_seed(seed)
+            a = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
+            b = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
+            out = torch.empty(side, side, device=dev, dtype=tdtype)
+            torch.mm(a, b, out=out)  # warm-up: kernels selected, caches and clocks settled
+            _sync(dev)
+            t0 = time.perf_counter()
+            torch.mm(a, b, out=out)
+            _sync(dev)
+            one = max(time.perf_counter() - t0, 1e-9)
+            if n is not None or one >= sample_s / 10 or 2 * side > max_n:
+                break
+            side *= 2
+        flop = 2.0 * side**3
         inner = max(1, int(math.ceil(sample_s / one)))
         samples = []
         for _ in range(repeats):
@@ -156,7 +167,7 @@ def matmul_rate(
                 torch.mm(a, b, out=out)
             _sync(dev)
             samples.append(flop * inner / max(time.perf_counter() - t0, 1e-12))
-    return MatmulRate(str(dev), dtype, n, float(statistics.median(samples)), tuple(samples), inner)
+    return MatmulRate(str(dev), dtype, side, float(statistics.median(samples)), tuple(samples), inner)
 
 
 # ----------------------------------------------------------------------------- FLOP counting

@@ -54,6 +54,17 @@ def test_compute_efficiency_is_flop_over_time_over_rate() -> None:
         assert compute_efficiency(*bad) is None
 
 
+def test_matmul_rate_picks_the_side_from_the_time_of_one_product() -> None:
+    # a sample of 0.5 s: a 256-side product (~2 ms) is under a tenth of it, so the side doubles, up to max_n
+    assert matmul_rate("cpu", "fp32", max_n=512, repeats=1, sample_s=0.5).n == 512
+    # any product takes longer than a tenth of 1 ns: the side stays at its start
+    assert matmul_rate("cpu", "fp32", max_n=2048, repeats=1, sample_s=1e-9).n == 256
+    assert matmul_rate("cpu", "fp32", max_n=100, repeats=1, sample_s=1e-9).n == 100
+    assert matmul_rate("cpu", "fp32", n=64, max_n=32, repeats=1, sample_s=1e-9).n == 64  # an explicit n wins
+    with pytest.raises(ValueError, match="max_n"):
+        matmul_rate("cpu", "fp32", max_n=0)
+
+
 def test_matmul_rate_reports_median_of_its_samples() -> None:
     r = matmul_rate("cpu", "fp32", n=64, repeats=3, sample_s=0.005)
     assert (r.device, r.dtype, r.n) == ("cpu", "fp32", 64)
