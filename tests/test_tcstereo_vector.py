@@ -1,9 +1,16 @@
 """The full official model on the compat vector's 3-frame sequence (SPEC section 7).
 
-The vector was generated with 2 intra-op threads; the run here uses 2 as well. Frame 1 is
-ill-conditioned (the forward warp amplifies frame-0 rounding ~35x): with 1 thread our
-frame-1 disparity is 1.5e-3 px from the reference (1.5e-3 from its fp64 run, whose own
-fp32 run is 4.6e-4 away), with 2 threads 4.8e-4.
+Each frame is checked on its own: frames 1 and 2 start from the *reference's* state of
+the frame before (its ``flow_q``, hidden states and ``fmap1``), not from ours. Chained,
+the forward warp amplifies the rounding of the frame before (~35x into frame 1, more into
+the badly conditioned frame 2), and two fp32 implementations on CPUs with different
+kernels round differently: chained on an AVX2-only CPU (oneDNN's AVX2 convolutions) our
+frame-1 disparity was 1.2e-3 px from the reference's and frame 2's worst relative error
+1.7e-2 from its fp64 run, while the same code from the reference's state is 4.4e-4 px and
+3.0e-3 off; on an AVX-512 CPU the chained frame 1 was 4.8e-4 px off with 2 threads and
+1.5e-3 with 1. That a stream hands its own state on as the reference does is checked
+in ``test_method_tcstereo.py`` (the predictor and ``tcstereo run`` against this model).
+The vector was generated with 2 intra-op threads; the runs here use 2 as well.
 """
 
 import pytest
@@ -18,23 +25,23 @@ def run(compat_vector, official_model):
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        return compat_vector, _run_sequence(compat_vector, official_model)
+        return compat_vector, _run_from_reference_states(compat_vector, official_model)
     finally:
         torch.set_num_threads(threads)
 
 
-def _run_sequence(v, model):
-    outs, prev, prev_T = [], None, None
+def _run_from_reference_states(v, model):
+    """Frame 0 from scratch; frame ``k > 0`` from the reference's outputs of frame ``k - 1``."""
+    outs = []
     for k in range(3):
-        T = v["input/T_world_to_cam"][k]
         temporal = None
-        if prev is not None:
-            temporal = TemporalInput(prev.disp_q, prev.net_list, prev.fmap1, T @ invert_rigid(prev_T),
-                                     v["input/K"], v["input/baseline"])
+        if k > 0:
+            p = f"frame{k - 1}/"
+            T, T_prev = v["input/T_world_to_cam"][k], v["input/T_world_to_cam"][k - 1]
+            temporal = TemporalInput(-v[p + "flow_q"], [v[f"{p}net_list/{l}"] for l in range(3)], v[p + "fmap1"],
+                                     T @ invert_rigid(T_prev), v["input/K"], v["input/baseline"])
         with torch.no_grad():
-            prev = model(v["input/left"][k], v["input/right"][k], temporal, iters=5)
-        prev_T = T
-        outs.append(prev)
+            outs.append(model(v["input/left"][k], v["input/right"][k], temporal, iters=5))
     return outs
 
 
@@ -73,7 +80,6 @@ def test_frame1_temporal_intermediates(run):
     assert outs[1].fell_back is False
     assert torch.equal(a["warped_mask"], v["frame1/warped_mask"])
     assert outs[1].coverage.item() == pytest.approx(v["frame1/warped_mask"].mean().item())
-    # frame 0 carries ~4e-5 px of rounding into the warp
     assert maxdiff(a["warped_disp"], v["frame1/warped_disp"]) <= 5e-4
     assert maxdiff(a["warped_fmap1"], v["frame1/warped_fmap1"]) <= 5e-4
     assert maxdiff(a["backward_grid"], v["frame1/backward_grid"]) <= 1e-3

@@ -44,16 +44,26 @@ def test_softsplat_matches_reference(compat_vector):
     assert (out - compat_vector["unit/softsplat/out"]).abs().max() <= 1e-5
 
 
-def test_forward_warp_matches_reference(compat_vector):
+# The warp vectors are fp32 results, and where the splatting's normaliser is small the
+# rounding shows: the reference's warped features are up to 3.5e-5 and its warped disparity
+# up to 6.9e-5 from the fp64 result of the same inputs (our warp run in float64). Agreement
+# closer than that is agreement in rounding: on an AVX-512 CPU our fp32 warp came within
+# 1e-5, on an AVX2-only one 3.1e-5 (features) and 1.8e-5 (hidden states). So these vectors
+# are held to 1e-4, in fp32 and in fp64; the masks stay exact.
+WARP_TOL = 1e-4
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_forward_warp_matches_reference(compat_vector, dtype):
     p = "unit/warp/"
     assert torch.allclose(compat_vector[p + "T_cur"] @ invert_rigid(compat_vector[p + "T_prev"]), compat_vector[p + "relative_T"])
     disp, feats, mask = forward_warp(
-        compat_vector[p + "disp_prev"], compat_vector[p + "fmap_prev"], compat_vector[p + "relative_T"], compat_vector[p + "K_scaled"], compat_vector[p + "baseline"]
+        *(compat_vector[p + k].to(dtype) for k in ("disp_prev", "fmap_prev", "relative_T", "K_scaled", "baseline"))
     )
-    assert torch.equal(mask, compat_vector[p + "warped_mask"])
-    assert mask.mean().item() == pytest.approx(0.875)
-    assert (disp - compat_vector[p + "warped_disp"]).abs().max() <= 1e-5
-    assert (feats - compat_vector[p + "warped_fmap"]).abs().max() <= 1e-5
+    assert torch.equal(mask.float(), compat_vector[p + "warped_mask"])
+    assert mask.float().mean().item() == pytest.approx(0.875)
+    assert (disp - compat_vector[p + "warped_disp"]).abs().max() <= WARP_TOL
+    assert (feats - compat_vector[p + "warped_fmap"]).abs().max() <= WARP_TOL
 
 
 def test_backward_grid_and_hidden_warp_match_reference(compat_vector):
@@ -68,7 +78,7 @@ def test_backward_grid_and_hidden_warp_match_reference(compat_vector):
     assert (grids[0] - compat_vector["unit/bgrid/grid"]).abs().max() <= 1e-5
     warped = warp_hidden_states([compat_vector[f"unit/bgrid/net_prev/{l}"] for l in range(3)], grids)
     for level in range(3):
-        assert (warped[level] - compat_vector[f"unit/bgrid/net_warped/{level}"]).abs().max() <= 1e-5
+        assert (warped[level] - compat_vector[f"unit/bgrid/net_warped/{level}"]).abs().max() <= WARP_TOL
 
 
 # ---------------------------------------------------------------- hand-worked splatting
