@@ -8,11 +8,15 @@ For each sequence written by ``tcstereo synth`` and each scale, runs the method 
     python scripts/net_scale.py SEQ --scales 1,auto --weights runs/ft12/model_fp16.pt --single-frame
     python scripts/net_scale.py SEQ --scales 1,2 --sgbm-max-disp 60   # SGBM on resized frames
     python scripts/net_scale.py SEQ... --scales auto --out-of-view    # where the error sits
+    python scripts/net_scale.py SEQ... --scales auto --regions        # ... and how much near depth edges
 
 ``--out-of-view`` adds two figures to each cell: the EPE on the pixels whose match lies
 outside the right image (the generator's ``oov`` rule,
 :func:`tcstereo_cli.synth.stereo.match_outside_right`, on the true disparity: the left
 border; their share of the valid pixels in brackets) and the EPE on the others.
+``--regions`` splits the others once more: the pixels near a depth edge of the true
+disparity (:func:`tcstereo_cli.metrics.depth_edges`: within 3 px of a step of more than
+1 px) and the rest, each with its EPE, share and >3px %.
 
 With ``--sgbm-max-disp D`` the method is OpenCV SGBM (holes filled, search range ``D``
 pixels of the frame, times the factor), and this script resizes the frames and brings
@@ -34,6 +38,7 @@ from tcstereo_cli.io.frames import read_rgb
 from tcstereo_cli.io.poses import read_poses
 from tcstereo_cli.methods.registry import MethodOutput, create_method
 from tcstereo_cli.methods.tcstereo import network_scale
+from tcstereo_cli.metrics import depth_edges
 from tcstereo_cli.model.registry import get_preset
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 from tcstereo_cli.synth.stereo import match_outside_right
@@ -64,7 +69,7 @@ def score(seq: Path, frames: int, method: object) -> dict[str, float]:
     calib = read_calibration(seq / "calib.json")
     T_world = read_poses(seq / "poses_tum.txt").T_world_cam
     state = method.init_state()
-    abs_err, outside = [], []
+    abs_err, outside, edges = [], [], []
     for t in range(frames):
         left, right = (read_rgb(seq / side / f"{t:06d}.png") for side in ("left", "right"))
         out, state = method.step(left, right, state, calib, T_world[t])
@@ -73,14 +78,16 @@ def score(seq: Path, frames: int, method: object) -> dict[str, float]:
         valid = np.isfinite(gt) & (gt > 0)
         abs_err.append(np.abs(out.disparity[valid].astype(np.float64) - gt[valid]))
         outside.append(match_outside_right(torch.from_numpy(gt)).numpy()[valid])
+        edges.append(depth_edges(gt)[valid])
     err, out_of_view = np.concatenate(abs_err), np.concatenate(outside)
-    return {
-        "epe": float(err.mean()),
-        "bad3": float(100.0 * (err > 3.0).mean()),
-        "oov_share": float(100.0 * out_of_view.mean()),
-        "oov_epe": float(err[out_of_view].mean()) if out_of_view.any() else float("nan"),
-        "inview_epe": float(err[~out_of_view].mean()),
-    }
+    near_edge = np.concatenate(edges) & ~out_of_view
+    rest = ~out_of_view & ~near_edge
+    r = {"epe": float(err.mean()), "bad3": float(100.0 * (err > 3.0).mean())}
+    for name, region in (("oov", out_of_view), ("inview", ~out_of_view), ("edge", near_edge), ("rest", rest)):
+        r[f"{name}_share"] = float(100.0 * region.mean())
+        r[f"{name}_epe"] = float(err[region].mean()) if region.any() else float("nan")
+        r[f"{name}_bad3"] = float(100.0 * (err[region] > 3.0).mean()) if region.any() else float("nan")
+    return r
 
 
 def main() -> None:
@@ -95,9 +102,15 @@ def main() -> None:
     parser.add_argument("--sgbm-max-disp", type=float, help="score SGBM with this search range instead")
     parser.add_argument("--out-of-view", action="store_true",
                         help="also the EPE where the match leaves the right image, and elsewhere")
+    parser.add_argument("--regions", action="store_true",
+                        help="the EPE, share and >3px %% out of view, near depth edges and in the rest")
     args = parser.parse_args()
     scales = args.scales.split(",")
-    what = "EPE / >3px % / out-of-view EPE (share %) / in-view EPE" if args.out_of_view else "EPE / >3px %"
+    what = "EPE / >3px %"
+    if args.regions:
+        what += " / out-of-view, near edges, rest: EPE (share %, >3px %)"
+    elif args.out_of_view:
+        what += " / out-of-view EPE (share %) / in-view EPE"
     print("| sequence | size | " + " | ".join(f"net scale {s}: {what}" for s in scales) + " |")
     print("|---|---|" + "---|" * len(scales))
     for seq in args.seqs:
@@ -112,7 +125,10 @@ def main() -> None:
                                        iters=args.iters, precision=args.precision, net_scale=s)
             r = score(seq, frames, method)
             cell = f"{r['epe']:.3f} / {r['bad3']:.2f}"
-            if args.out_of_view:
+            if args.regions:
+                cell += " / " + ", ".join(f"{r[k + '_epe']:.2f} ({r[k + '_share']:.1f}, {r[k + '_bad3']:.2f})"
+                                          for k in ("oov", "edge", "rest"))
+            elif args.out_of_view:
                 cell += f" / {r['oov_epe']:.2f} ({r['oov_share']:.1f}) / {r['inview_epe']:.3f}"
             cells.append(cell)
         print(f"| {seq.name} | {w}x{h} | " + " | ".join(cells) + " |", flush=True)

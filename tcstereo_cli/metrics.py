@@ -56,6 +56,7 @@ __all__ = [
     "aggregate",
     "align_next_to_current",
     "bilinear_sample",
+    "depth_edges",
     "disparity_metrics",
     "region_metrics",
     "self_consistency",
@@ -174,6 +175,35 @@ def region_metrics(
         out["noc"] = disparity_metrics(pred, gt, mask=~occ, max_disp=max_disp)
         out["occ"] = disparity_metrics(pred, gt, mask=occ, max_disp=max_disp)
     return out
+
+
+def depth_edges(gt: np.ndarray, jump: float = 1.0, radius: int = 3) -> np.ndarray:
+    """Valid ground-truth pixels near a depth edge: within ``radius`` px (a square of side
+    ``2 radius + 1``) of a pixel that has a valid 4-neighbour whose disparity differs by more
+    than ``jump`` px. Both pixels of such a pair are edge pixels.
+
+    Args:
+        gt: ``[H, W]`` ground-truth disparity, px (invalid as in :func:`valid_disparity`).
+        jump: disparity step, px, that makes an edge.
+        radius: how far, px, the edge region reaches from the edge.
+    Returns:
+        ``[H, W]`` bool, ``False`` wherever ``gt`` is invalid.
+    """
+    g = _check_map("depth_edges gt", gt).astype(np.float64)
+    ok = valid_disparity(g)
+    g0 = np.where(ok, g, 0.0)
+    cut_x = ok[:, 1:] & ok[:, :-1] & (np.abs(g0[:, 1:] - g0[:, :-1]) > jump)  # between x and x+1
+    cut_y = ok[1:, :] & ok[:-1, :] & (np.abs(g0[1:, :] - g0[:-1, :]) > jump)  # between y and y+1
+    edge = np.zeros(g.shape, dtype=bool)
+    edge[:, 1:] |= cut_x
+    edge[:, :-1] |= cut_x
+    edge[1:, :] |= cut_y
+    edge[:-1, :] |= cut_y
+    if radius > 0:
+        from scipy.ndimage import maximum_filter
+
+        edge = maximum_filter(edge, size=2 * radius + 1, mode="constant", cval=False)
+    return edge & ok
 
 
 def bilinear_sample(

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from tcstereo_cli.metrics import aggregate, bilinear_sample, disparity_metrics, region_metrics, valid_disparity
+from tcstereo_cli.metrics import (
+    aggregate,
+    bilinear_sample,
+    depth_edges,
+    disparity_metrics,
+    region_metrics,
+    valid_disparity,
+)
 
 # 2x3 case worked by hand:
 #   gt   = [[1,   2,   0 ], [10, 100, 50]]   (0 = invalid -> 5 valid pixels)
@@ -84,6 +91,26 @@ def test_region_metrics_split_occluded() -> None:
     assert r["occ"]["epe"] == pytest.approx(27.0)
     assert r["all"]["n_valid"] == r["noc"]["n_valid"] + r["occ"]["n_valid"]
     assert set(region_metrics(PRED, GT)) == {"all"}
+
+
+def test_depth_edges_hand_worked() -> None:
+    # a 5 px step between columns 2 and 3; 0.5 px steps elsewhere; one invalid pixel
+    gt = np.array([[10.0, 10.5, 11.0, 16.0, 16.5, 17.0]] * 3)
+    gt[2, 5] = 0.0
+    at_step = np.zeros(gt.shape, dtype=bool)
+    at_step[:, 2:4] = True  # both sides of the step, every row
+    np.testing.assert_array_equal(depth_edges(gt, jump=1.0, radius=0), at_step)
+    # radius 1 reaches one more column each side, radius 2 every column; the invalid pixel never counts
+    near = np.zeros(gt.shape, dtype=bool)
+    near[:, 1:5] = True
+    np.testing.assert_array_equal(depth_edges(gt, jump=1.0, radius=1), near)
+    wide = np.ones(gt.shape, dtype=bool)
+    wide[2, 5] = False
+    np.testing.assert_array_equal(depth_edges(gt, jump=1.0, radius=2), wide)
+    # the step is no edge under a 6 px threshold; a valid pixel next to an invalid one is none either
+    assert not depth_edges(gt, jump=6.0, radius=2).any()
+    # a step between rows works the same way
+    np.testing.assert_array_equal(depth_edges(gt.T, jump=1.0, radius=0), at_step.T)
 
 
 def test_bilinear_sample_values_and_validity() -> None:
