@@ -35,9 +35,19 @@ def _poses_T_world_cam(vector: dict) -> torch.Tensor:
     return torch.linalg.inv(vector["input/T_world_to_cam"].double())
 
 
-def _chained_model_run(vector: dict, state_dict: dict) -> list[torch.Tensor]:
+@pytest.fixture(scope="module")
+def chained(compat_vector, official_state) -> list[torch.Tensor]:
     """``[1, 1, 96, 160]`` disparity of each frame: the network called directly, frame
-    ``k > 0`` with its own outputs of frame ``k - 1`` (as a stream runs it)."""
+    ``k > 0`` with its own outputs of frame ``k - 1`` (as a stream runs it), 2 threads."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        return _chained_model_run(compat_vector, official_state)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _chained_model_run(vector: dict, state_dict: dict) -> list[torch.Tensor]:
     from tcstereo_cli.geometry.warp import invert_rigid
     from tcstereo_cli.model.registry import get_config
     from tcstereo_cli.model.tcstereo import TCStereo, TemporalInput
@@ -67,7 +77,7 @@ def _check_frame(k: int, disp: torch.Tensor, vector: dict, chained: list[torch.T
     assert err <= 1e-4, f"frame {k}: disp max |d| from the chained network {err:.3g}"
 
 
-def test_vector_through_predictor(compat_vector, official_state, two_threads):
+def test_vector_through_predictor(compat_vector, official_state, chained, two_threads):
     from tcstereo_cli.model.predictor import Predictor
     from tcstereo_cli.model.registry import get_config
     from tcstereo_cli.model.tcstereo import TCStereo
@@ -77,7 +87,6 @@ def test_vector_through_predictor(compat_vector, official_state, two_threads):
     model.eval()
     predictor = Predictor(model, iters=5, precision="fp32", device="cpu")
     poses = _poses_T_world_cam(compat_vector)
-    chained = _chained_model_run(compat_vector, official_state)
     state = predictor.init_state()
     for k in range(compat_vector["n_frames"]):
         pred, state = predictor.step(
@@ -99,7 +108,7 @@ def test_vector_through_predictor(compat_vector, official_state, two_threads):
     assert state.frame_index == 3 and state.fallbacks == 0
 
 
-def test_vector_through_the_cli(compat_vector, official_state, tmp_path, two_threads):
+def test_vector_through_the_cli(compat_vector, official_state, chained, tmp_path, two_threads):
     import imageio.v3 as iio
     from click.testing import CliRunner
 
@@ -132,7 +141,6 @@ def test_vector_through_the_cli(compat_vector, official_state, tmp_path, two_thr
         "--net-scale", "1",  # the reference runs at the input size (auto does too for official)
     ])
     assert result.exit_code == 0, result.output
-    chained = _chained_model_run(compat_vector, official_state)
     for k in range(n):
         disp = torch.from_numpy(np.load(out / "disp" / f"{k:06d}.npy"))
         assert disp.shape == (96, 160) and disp.dtype == torch.float32
