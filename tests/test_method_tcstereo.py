@@ -36,36 +36,29 @@ def _poses_T_world_cam(vector: dict) -> torch.Tensor:
 
 
 @pytest.fixture(scope="module")
-def chained(compat_vector, official_state) -> list[torch.Tensor]:
+def chained(compat_vector, official_model) -> list[torch.Tensor]:
     """``[1, 1, 96, 160]`` disparity of each frame: the network called directly, frame
     ``k > 0`` with its own outputs of frame ``k - 1`` (as a stream runs it), 2 threads."""
+    from tcstereo_cli.geometry.warp import invert_rigid
+    from tcstereo_cli.model.tcstereo import TemporalInput
+
     before = torch.get_num_threads()
     torch.set_num_threads(2)
+    T_world_cam = _poses_T_world_cam(compat_vector)
+    disps, prev = [], None
     try:
-        return _chained_model_run(compat_vector, official_state)
+        for k in range(compat_vector["n_frames"]):
+            temporal = None
+            if prev is not None:  # the relative pose as the predictor makes it (float64, then float32)
+                T_cur_prev = (invert_rigid(T_world_cam[k]) @ T_world_cam[k - 1]).float()
+                temporal = TemporalInput(prev.disp_q, prev.net_list, prev.fmap1, T_cur_prev,
+                                         compat_vector["input/K"], compat_vector["input/baseline"])
+            left, right = compat_vector["input/left"][k], compat_vector["input/right"][k]
+            with torch.no_grad():
+                prev = official_model(left, right, temporal, iters=5)
+            disps.append(prev.disp)
     finally:
         torch.set_num_threads(before)
-
-
-def _chained_model_run(vector: dict, state_dict: dict) -> list[torch.Tensor]:
-    from tcstereo_cli.geometry.warp import invert_rigid
-    from tcstereo_cli.model.registry import get_config
-    from tcstereo_cli.model.tcstereo import TCStereo, TemporalInput
-
-    model = TCStereo(get_config("official"))
-    model.load_state_dict(state_dict)
-    model.eval()
-    T_world_cam = _poses_T_world_cam(vector)
-    disps, prev = [], None
-    for k in range(vector["n_frames"]):
-        temporal = None
-        if prev is not None:  # the relative pose as the predictor makes it (float64, then float32)
-            T_cur_prev = (invert_rigid(T_world_cam[k]) @ T_world_cam[k - 1]).float()
-            temporal = TemporalInput(prev.disp_q, prev.net_list, prev.fmap1, T_cur_prev,
-                                     vector["input/K"], vector["input/baseline"])
-        with torch.no_grad():
-            prev = model(vector["input/left"][k], vector["input/right"][k], temporal, iters=5)
-        disps.append(prev.disp)
     return disps
 
 
