@@ -1,7 +1,7 @@
 """Seconds per training step of a preset on a clip pool, eager or with its parts compiled.
 
-Runs ``train_step`` (the step of ``tcstereo train``: bf16 autocast, AdamW, gradient
-clipping) on batches of a pool rendered by ``python -m tcstereo_cli.train.pool`` and
+Runs ``train_step`` (the step of ``tcstereo train``: autocast as ``--precision`` picks it,
+AdamW, gradient clipping) on batches of a pool rendered by ``python -m tcstereo_cli.train.pool`` and
 prints every step and the median over the steps after the third (the first compiles).
 ``compiled`` runs each top-level part of the network through ``torch.compile``, as
 ``tcstereo run --compile`` does for inference, here with autograd (no weight freezing).
@@ -9,6 +9,7 @@ prints every step and the median over the steps after the third (the first compi
     python scripts/train_speed.py runs/pool4 --mode eager --steps 8
     python scripts/train_speed.py runs/pool4 --mode compiled --steps 10
     python scripts/train_speed.py runs/pool4 --steps 4 --profile    # + the operators of two more steps
+    python scripts/train_speed.py runs/pool4 --precision fp32       # default auto, as tcstereo train
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 import torch
 
 from tcstereo_cli.allocator import keep_freed_memory
-from tcstereo_cli.model.predictor import Predictor, compile_parts
+from tcstereo_cli.model.predictor import Predictor, compile_parts, resolve_precision
 from tcstereo_cli.model.registry import get_config
 from tcstereo_cli.model.tcstereo import TCStereo
 from tcstereo_cli.train.data import ClipStream, build_sources, parse_data_spec
@@ -38,6 +39,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3, help="frames per clip")
     parser.add_argument("--batch", type=int, default=2)
     parser.add_argument("--crop", default="256x320", help="HxW")
+    parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                        help="auto: bf16 on a CPU with fast bf16 units, else fp32 (as tcstereo train)")
     parser.add_argument("--profile", action="store_true", help="then profile two more steps (torch.profiler)")
     args = parser.parse_args()
     keep_freed_memory()
@@ -48,7 +51,8 @@ def main() -> None:
         compile_parts(model)
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-5)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
-    predictor = Predictor(model, iters=model.config.iters, precision="bf16", device="cpu")
+    precision = resolve_precision(args.precision, torch.device("cpu"))
+    predictor = Predictor(model, iters=model.config.iters, precision=precision, device="cpu")
     sources = build_sources(parse_data_spec(f"pool:{args.pool}"), args.frames, crop, "easy", torch.device("cpu"))
     stream = ClipStream(sources, [1.0], args.batch, seed=0)
     seconds = []
@@ -60,7 +64,7 @@ def main() -> None:
         print(f"step {step}: {seconds[-1]:.2f} s, batch EPE {record['epe']:.3f}, grad norm {record['grad_norm']:.1f}",
               flush=True)
     if len(seconds) > 3:
-        print(f"{args.preset} {args.mode}, batch {args.batch} x {args.frames} frames at {args.crop}, "
+        print(f"{args.preset} {args.mode} {precision}, batch {args.batch} x {args.frames} frames at {args.crop}, "
               f"{torch.get_num_threads()} threads: median {statistics.median(seconds[3:]):.3f} s/step "
               f"(steps 3-{args.steps - 1}), first step {seconds[0]:.1f} s")
     if args.profile:
