@@ -260,7 +260,7 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
     ft, pt = left.timestamps, traj.timestamps
     if ft is not None and pt is not None and n > 1 and len(pt) > 1 and pt.min() <= ft.max() and pt.max() >= ft.min():
         max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
-        return select_poses(traj, n, ft, max_dt=max_dt).T_world_cam
+        return select_poses(traj, n, ft, max_dt=max_dt, where=str(where)).T_world_cam
     raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame)")
 
 

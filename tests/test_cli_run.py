@@ -130,6 +130,20 @@ def test_bad_pose_files(stereo_sequence, tmp_path, lines, fragments):
     assert not (tmp_path / "o" / "disp").exists()  # nothing written before the inputs are checked
 
 
+def test_video_with_too_few_timed_poses(tmp_path):
+    """Video frames take the TUM pose nearest in time; a file that ends early is named with the
+    first frame it leaves without a pose (the sample video runs at 10 frames/s; frame 4, 0.1 s
+    after the last pose, is within reach although 0.4 - 0.3 > 0.1 in binary)."""
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    poses = tmp_path / "short.txt"
+    poses.write_text("".join(line + "\n" for line in (sample / "poses_tum.txt").read_text().splitlines()[:5]))
+    result = _run(sample / "left.mp4", sample / "right.mp4", "--calib", sample / "calib.json", "--poses", poses,
+                  "--method", "sgbm", "-o", tmp_path / "o", "-q")
+    _assert_one_line_error(result, str(poses), "19 of 24 frames have no pose within 0.1 s", "the first: frame 5",
+                           "t=0.000000-0.300000 s")
+    assert not (tmp_path / "o" / "disp").exists()
+
+
 def test_poses_without_calibration(stereo_sequence, tmp_path):
     seq = stereo_sequence
     result = _run(seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q", "--poses", seq.poses_kitti)

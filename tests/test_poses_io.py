@@ -129,8 +129,12 @@ def test_select_poses_by_nearest_timestamp():
     sel = select_poses(traj, 5, frame_timestamps=np.array([0.1, 0.9, 1.6, 2.4, 5.0]))
     np.testing.assert_array_equal(sel.T_world_cam[:, 0, 3], [0.0, 1.0, 2.0, 2.0, 3.0])
     np.testing.assert_array_equal(sel.timestamps, [0.0, 1.0, 2.0, 2.0, 3.0])
-    with pytest.raises(InputError, match=r"frame 4 \(t=5\.000000 s\) is 2\.000000 s from the nearest pose"):
+    with pytest.raises(InputError, match=r"^poses: 1 of 5 frames have no pose within 0\.5 s \(the first: frame 4, "
+                       r"t=5\.000000 s, 2\.000000 s from the nearest pose\); the poses span t=0\.000000-3\.000000 s$"):
         select_poses(traj, 5, frame_timestamps=np.array([0.1, 0.9, 1.6, 2.4, 5.0]), max_dt=0.5)
+    # the first frame out of reach is named, not the farthest, and the file starts the message
+    with pytest.raises(InputError, match=r"^p\.txt: 2 of 5 frames .* \(the first: frame 3, t=3\.800000 s, 0\.800000 s "):
+        select_poses(traj, 5, frame_timestamps=np.array([0.0, 1.0, 2.0, 3.8, 6.0]), max_dt=0.5, where="p.txt")
     with pytest.raises(InputError, match="needs timestamps"):
         select_poses(Trajectory(T), 2, frame_timestamps=np.array([0.0, 1.0]))
 
@@ -139,5 +143,5 @@ def test_select_poses_single_pose_trajectory():
     traj = Trajectory(np.eye(4)[None], np.array([10.0]))
     sel = select_poses(traj, 3, frame_timestamps=np.array([9.0, 10.0, 11.5]))
     np.testing.assert_array_equal(sel.timestamps, [10.0, 10.0, 10.0])
-    with pytest.raises(InputError, match=r"frame 2 \(t=11\.500000 s\) is 1\.500000 s"):
+    with pytest.raises(InputError, match=r"1 of 3 frames .* \(the first: frame 2, t=11\.500000 s, 1\.500000 s .* span t=10\.000000-10\.000000 s"):
         select_poses(traj, 3, frame_timestamps=np.array([9.0, 10.0, 11.5]), max_dt=1.0)

@@ -174,13 +174,14 @@ def select_poses(
     n_frames: int,
     frame_timestamps: np.ndarray | None = None,
     max_dt: float | None = None,
+    where: str = "poses",
 ) -> Trajectory:
     """The pose of each of ``n_frames`` frames.
 
     Without ``frame_timestamps`` pose ``i`` belongs to frame ``i`` (extra poses
     at the end are dropped). With ``frame_timestamps`` (``[n_frames]`` seconds)
     each frame gets the pose with the nearest timestamp; ``max_dt`` (seconds)
-    bounds the allowed gap.
+    bounds the allowed gap. ``where`` (the pose file) starts each error message.
 
     Returns:
         :class:`Trajectory` of length ``n_frames`` (timestamps: those of the chosen poses).
@@ -190,14 +191,14 @@ def select_poses(
     """
     if frame_timestamps is None:
         if len(traj) < n_frames:
-            raise InputError(f"poses: {len(traj)} poses for {n_frames} frames (need one pose per frame)")
+            raise InputError(f"{where}: {len(traj)} poses for {n_frames} frames (need one pose per frame)")
         ts = None if traj.timestamps is None else traj.timestamps[:n_frames]
         return Trajectory(traj.T_world_cam[:n_frames], ts)
     ft = np.asarray(frame_timestamps, dtype=np.float64)
     if ft.shape != (n_frames,):
         raise ValueError(f"select_poses: frame_timestamps must be [{n_frames}], got {list(ft.shape)}")
     if traj.timestamps is None:
-        raise InputError("poses: matching poses to frames by time needs timestamps (TUM poses); these have none")
+        raise InputError(f"{where}: matching poses to frames by time needs timestamps (TUM poses); these have none")
     order = np.argsort(traj.timestamps, kind="stable")
     sorted_ts = traj.timestamps[order]
     # the nearest pose is one of the two sorted neighbours of each frame time
@@ -205,9 +206,13 @@ def select_poses(
     before = np.clip(after - 1, 0, len(sorted_ts) - 1)
     idx = order[np.where(np.abs(ft - sorted_ts[before]) <= np.abs(sorted_ts[after] - ft), before, after)]
     dt = np.abs(traj.timestamps[idx] - ft)
-    if max_dt is not None and n_frames and float(dt.max()) > max_dt:
-        i = int(np.argmax(dt))
+    # times written as decimals are not exact in binary (0.4 - 0.3 > 0.1): allow that much
+    far = np.flatnonzero(dt > max_dt * (1 + 1e-9)) if max_dt is not None else np.zeros(0, dtype=np.int64)
+    if far.size:
+        i = int(far[0])
         raise InputError(
-            f"poses: frame {i} (t={ft[i]:.6f} s) is {dt[i]:.6f} s from the nearest pose, more than max_dt={max_dt} s"
+            f"{where}: {far.size} of {n_frames} frames have no pose within {max_dt:g} s (the first: frame {i}, "
+            f"t={ft[i]:.6f} s, {dt[i]:.6f} s from the nearest pose); the poses span "
+            f"t={sorted_ts[0]:.6f}-{sorted_ts[-1]:.6f} s"
         )
     return Trajectory(traj.T_world_cam[idx], traj.timestamps[idx])
