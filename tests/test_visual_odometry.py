@@ -10,6 +10,7 @@ disparity is exact.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -199,9 +200,15 @@ def test_flat_grey_image_fails_with_reason():
     assert est.n_inliers == 0 and np.isnan(est.reprojection_rmse_px)
 
 
-def test_no_valid_disparity_fails_with_reason():
+@pytest.mark.parametrize("with_right", [False, True], ids=["left-only", "stereo-refined"])
+def test_no_valid_disparity_fails_with_reason(with_right):
+    """No point to lift (as when the two views are the same image): a reason, and no numpy
+    warning from averaging an empty selection on the way."""
     prev, _, cur = _pair(np.eye(4))
-    est = VisualOdometry().estimate(prev, np.zeros((H, W), np.float32), cur, CALIB)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est = VisualOdometry().estimate(prev, np.zeros((H, W), np.float32), cur, CALIB,
+                                        prev_right=prev if with_right else None)
     assert not est.ok and "valid depth" in est.reason and est.n_lifted == 0
 
 

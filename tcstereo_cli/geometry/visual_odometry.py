@@ -550,7 +550,7 @@ class VisualOdometry:
         if prev_right is not None and cfg.stereo_refine:
             d_ref, matched = refine_disparity_at_points(prev, prev_right, p_prev[valid], d[valid], cfg)
             d[valid] = d_ref
-            if matched.mean() >= 0.5:
+            if matched.size and matched.mean() >= 0.5:
                 # Most points re-matched: the few that did not are suspect (occluded in the
                 # right view, or on a repetitive texture) and are dropped. When most fail, the
                 # view pair itself is hard (low texture, blur) and the predicted disparity is
