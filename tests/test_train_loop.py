@@ -54,13 +54,13 @@ def test_one_cycle_factor_matches_torch_onecycle() -> None:
 @pytest.fixture(scope="module")
 def straight_run(tmp_path_factory: pytest.TempPathFactory, seq_dir: Path) -> tuple[Path, object]:
     out = tmp_path_factory.mktemp("runs") / "a"
-    return out, train(_config(seq_dir), out, quiet=True, command="tcstereo train ...")
+    return out, train(_config(seq_dir, ema=0.5), out, quiet=True, command="tcstereo train ...")
 
 
 def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: Path, straight_run) -> None:
     from tcstereo_cli.model.tcstereo import TCStereo
 
-    cfg = _config(seq_dir)
+    cfg = _config(seq_dir, ema=0.5)
     out_a, straight = straight_run
     assert straight.step == 4 and not straight.interrupted
 
@@ -79,6 +79,18 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: P
     init = TCStereo(cfg.model_config_object()).state_dict()
     assert not all(torch.equal(a[k], init[k]) for k in a)  # training moved the weights
 
+    # the moving average resumes exactly too, and lies between the start and the end
+    from tcstereo_cli.model.weights import load_checkpoint
+
+    ema_a = load_checkpoint(out_a / "ema" / "model.pt")[0].state_dict()
+    ema_b = load_checkpoint(tmp_path / "b" / "ema" / "model.pt")[0].state_dict()
+    assert all(torch.equal(ema_a[k], ema_b[k]) for k in ema_a)
+    moved = [k for k in a if a[k].is_floating_point() and not torch.equal(a[k], init[k])]
+    start_gap = sum(float((ema_a[k] - init[k]).abs().sum()) for k in moved)
+    end_gap = sum(float((ema_a[k] - a[k]).abs().sum()) for k in moved)
+    total = sum(float((a[k] - init[k]).abs().sum()) for k in moved)
+    assert 0 < start_gap < total and 0 < end_gap < total
+
     rows_a = (out_a / "train.csv").read_text().splitlines()
     rows_b = (tmp_path / "b" / "train.csv").read_text().splitlines()
     assert len(rows_a) == 5  # header + 4 steps
@@ -96,7 +108,10 @@ def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq
     model, ck = load_checkpoint(result.weights["model_fp16"])
     assert ck["preset"] == "fast" and ck["sha256"] == meta["sha256"] and meta["steps"] == 4
     assert ck["extra"]["steps"] == 4 and ck["extra"]["recipe"]["command"] == "tcstereo train ..."
-    assert ck["extra"]["recipe"]["config"]["crop"] == [32, 64]
+    assert ck["extra"]["recipe"]["config"]["crop"] == [32, 64] and "ema_decay" not in ck["extra"]
+    ema_meta = json.loads((out / "ema" / "model_fp16.json").read_text())
+    assert ema_meta["ema_decay"] == 0.5 and ema_meta["steps"] == 4 and ema_meta["sha256"] != meta["sha256"]
+    assert result.weights["ema_model_fp16"] == out / "ema" / "model_fp16.pt"
     stored = torch.load(result.weights["model_fp16"], weights_only=True)["state_dict"]
     assert {v.dtype for v in stored.values() if v.is_floating_point()} == {torch.float16}
     trained = result.model.state_dict()
@@ -166,13 +181,27 @@ def test_cli_trains_one_step_and_rejects_bad_options(tmp_path: Path, seq_dir: Pa
     out = tmp_path / "cli"
     res = runner.invoke(cli, ["train", "--data", str(seq_dir), "--steps", "1", "--out", str(out), "--batch", "1",
                               "--frames", "1", "--crop", "32x64", "--iters", "1", "--val-presets", "none",
-                              "--precision", "fp32", "--quiet"])
+                              "--precision", "fp32", "--ema", "0.9", "--quiet"])
     assert res.exit_code == 0, res.output
-    assert "step 1/1" in res.output and (out / "model_fp16.pt").is_file()
+    assert "step 1/1" in res.output and (out / "model_fp16.pt").is_file() and (out / "ema" / "model_fp16.pt").is_file()
+    assert json.loads((out / "config.json").read_text())["config"]["ema"] == 0.9
     assert json.loads((out / "config.json").read_text())["command"].startswith("tcstereo ")
     bad = runner.invoke(cli, ["train", "--steps", "1", "--out", str(tmp_path / "x"), "--crop", "30x64"])
     assert bad.exit_code == 2 and "multiples of 32" in bad.output
     missing = runner.invoke(cli, ["train", "--out", str(tmp_path / "y")])
     assert missing.exit_code == 2 and "--steps is required" in missing.output
+    bad_ema = runner.invoke(cli, ["train", "--steps", "1", "--out", str(tmp_path / "e"), "--ema", "1"])
+    assert bad_ema.exit_code == 2 and "--ema" in bad_ema.output
     nothing = runner.invoke(cli, ["train", "--out", str(tmp_path / "z"), "--resume"])
     assert nothing.exit_code == 1 and "no training state" in nothing.output
+
+
+def test_validation_scores_the_moving_average_too(tmp_path: Path, seq_dir: Path) -> None:
+    """With ema, val.csv has ema/ columns: the same metrics of the averaged weights, which
+    after two steps at decay 0.5 are not the trained ones."""
+    cfg = _config(seq_dir, steps=2, ema=0.5, val_presets=("easy",), val_clips=1, val_frames=2, val_size=(64, 64))
+    result = train(cfg, tmp_path / "v", quiet=True)
+    header = (tmp_path / "v" / "val.csv").read_text().splitlines()[0].split(",")
+    assert {"easy/epe", "ema/easy/epe", "ema/easy/bad3", "ema/easy/abs_dd"} <= set(header)
+    val = result.last_val
+    assert np.isfinite(val["ema/easy/epe"]) and val["ema/easy/epe"] != val["easy/epe"]

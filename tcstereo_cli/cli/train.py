@@ -23,6 +23,7 @@ _FIELDS = {
     "preset": "preset", "data": "data", "steps": "steps", "batch": "batch", "frames": "frames",
     "crop": "crop", "lr": "lr", "iters": "iters", "val_every": "val_every", "ckpt_every": "ckpt_every",
     "seed": "seed", "synth_preset": "synth_preset", "precision": "precision", "init_weights": "init_weights",
+    "ema": "ema",
     "val_clips": "val_clips", "val_frames": "val_frames", "val_size": "val_size", "val_presets": "val_presets",
 }
 
@@ -95,6 +96,8 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
               help="auto: bf16 on CPUs with fast bf16 and on CUDA where supported, else fp16 (CUDA) / fp32.")
 @click.option("--init", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Start from these weights (fine-tuning).")
+@click.option("--ema", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
+              help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
 @click.option("--val-frames", type=click.IntRange(min=1), default=4, show_default=True, help="Frames per validation clip.")
@@ -109,7 +112,8 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
 
     Writes OUT/checkpoints/last.pt (every --ckpt-every steps and on Ctrl-C), train.csv,
     val.csv, log.jsonl, curves.png, and at the end model.pt and model_fp16.pt (the fp16
-    copy, with its preset, recipe, step count and sha256, is the one to ship).
+    copy, with its preset, recipe, step count and sha256, is the one to ship); with --ema
+    the moving average's own three files in OUT/ema/.
     """
     from dataclasses import replace
 

@@ -26,7 +26,10 @@ Output folder ``OUT``:
 * ``config.json`` -- the configuration and the command (the recipe);
 * ``model.pt`` and ``model_fp16.pt`` (+ ``model_fp16.json``) -- final weights in our
   checkpoint format (:func:`tcstereo_cli.model.weights.save_checkpoint`) with preset,
-  recipe, step count and sha256; the fp16 copy is the one to ship.
+  recipe, step count and sha256; the fp16 copy is the one to ship;
+* ``ema/`` -- with ``ema > 0``, the same three files for the moving average of the
+  weights (:mod:`tcstereo_cli.train.ema`), which validation also scores (``ema/...``
+  columns of ``val.csv``).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from torch import nn
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.train.data import Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec
+from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.distributed import DistInfo, any_true, barrier, init_distributed, process_device
 from tcstereo_cli.train.losses import LossConfig, frame_loss
 
@@ -97,6 +101,7 @@ class TrainConfig:
         val_clips, val_frames, val_size, val_presets: the held-out validation clips
             (no preset: no validation at all).
         init_weights: checkpoint to start from (fine-tuning), or None.
+        ema: decay of the moving average of the weights exported to ``ema/`` (0: none).
         model_config: overrides of the preset's ``ModelConfig`` fields (e.g. for tiny tests).
         loss: overrides of :class:`LossConfig` fields.
     """
@@ -122,6 +127,7 @@ class TrainConfig:
     val_size: tuple[int, int] = (256, 320)
     val_presets: tuple[str, ...] = ("easy", "hard")
     init_weights: str | None = None
+    ema: float = 0.0
     model_config: dict[str, Any] = field(default_factory=dict)
     loss: dict[str, Any] = field(default_factory=dict)
 
@@ -139,6 +145,8 @@ class TrainConfig:
         if not (self.lr > 0 and self.grad_clip > 0 and 0 < self.pct_start < 1):
             raise ValueError(f"TrainConfig: need lr > 0, grad_clip > 0, 0 < pct_start < 1 (got {self.lr}, "
                              f"{self.grad_clip}, {self.pct_start})")
+        if not 0.0 <= self.ema < 1.0:
+            raise ValueError(f"TrainConfig: ema must be in [0, 1), got {self.ema}")
         if self.synth_preset not in ("easy", "hard", "mix"):
             raise ValueError(f"TrainConfig: synth_preset must be easy, hard or mix, got {self.synth_preset!r}")
         LossConfig(**self.loss)  # unknown loss fields fail here
@@ -505,8 +513,8 @@ class TrainResult:
         interrupted: stopped early by a stop request (a checkpoint was written).
         steps_per_s: training steps per second of this session (validation excluded).
         last_train: the last training record. last_val: the last validation, or None.
-        weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``), empty
-            when interrupted or not rank 0.
+        weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``, and with
+            ``ema`` the same under ``ema_`` keys), empty when interrupted or not rank 0.
         model: the trained network (unwrapped).
     """
 
@@ -562,7 +570,9 @@ def _init_lineage(config: TrainConfig, recorded: dict[str, Any] | None) -> dict[
 
 
 def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: int, command: str | None,
-                    last_val: dict[str, float] | None, init: dict[str, Any] | None = None) -> dict[str, Path]:
+                    last_val: dict[str, float] | None, init: dict[str, Any] | None = None,
+                    ema_decay: float | None = None) -> dict[str, Path]:
+    """Release files of ``model`` in ``out_dir``; ``ema_decay`` marks a moving average's."""
     from tcstereo_cli.model.weights import export_weights
 
     init = _init_lineage(config, init)
@@ -575,6 +585,9 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
         "validation": last_val,
         "trained_with": "tcstereo train",
     }
+    if ema_decay is not None:
+        extra["ema_decay"] = ema_decay
+    out_dir.mkdir(parents=True, exist_ok=True)
     files, _ = export_weights(out_dir, model, config.preset, extra)
     return files
 
@@ -640,9 +653,12 @@ def train(
         optimizer, lambda s: one_cycle_factor(s, total, config.pct_start)
     )
     scaler = torch.amp.GradScaler(dev.type, enabled=precision == "fp16")
+    ema = WeightEMA(model, config.ema) if config.ema else None
     start = 0
     if saved is not None:
         model.load_state_dict(saved["model"])
+        if ema is not None:
+            ema.load_state_dict(saved["ema"])
         optimizer.load_state_dict(saved["optimizer"])
         scheduler.load_state_dict(saved["scheduler"])
         scaler.load_state_dict(saved["scaler"])
@@ -687,6 +703,7 @@ def train(
             "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
             "scaler": scaler.state_dict(), "rng": _rng_state(),
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
+            "ema": ema.state_dict() if ema is not None else None,
         }
         atomic_save(_state_path(out), lambda p: torch.save(obj, p))
 
@@ -698,6 +715,9 @@ def train(
             val_clips = make_validation_clips(config.val_presets, config.val_clips, config.val_frames,
                                               config.val_size, dev)
         last_val = validate(model, val_clips, iters, precision, dev)
+        if ema is not None:
+            averaged = validate(ema.averaged_model(model), val_clips, iters, precision, dev)
+            last_val.update({f"ema/{k}": v for k, v in averaged.items()})
         logs.val({"step": step, **last_val})
         plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
 
@@ -712,6 +732,8 @@ def train(
             lr = optimizer.param_groups[0]["lr"]
             parts = train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled)
             scheduler.step()
+            if ema is not None:
+                ema.update(model)
             step += 1
             dt = time.perf_counter() - t0
             parts.update(data_s=t1 - t0, compute_s=dt - (t1 - t0))
@@ -742,6 +764,10 @@ def train(
             run_validation(step)
         if dist.is_main:
             weights = _export_weights(model, config, out, step, command, last_val, init)
+            if ema is not None:
+                files = _export_weights(ema.averaged_model(model), config, out / "ema", step, command, last_val, init,
+                                        ema_decay=config.ema)
+                weights.update({f"ema_{k}": v for k, v in files.items()})
             if logs is not None:
                 plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
     elif dist.is_main and logs is not None:
