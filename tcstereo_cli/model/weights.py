@@ -220,7 +220,7 @@ def save_checkpoint(
 def export_weights(
     out_dir: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any]
 ) -> tuple[dict[str, Path], str]:
-    """Write the release files of ``model`` into ``out_dir``.
+    """Write the release files of ``model`` into ``out_dir`` (created if missing).
 
     ``model.pt`` (fp32), ``model_fp16.pt`` (the copy to ship) and ``model_fp16.json``
     (``{"file", "preset", "steps", "sha256", "bytes", **extra}``), each written atomically.
@@ -233,6 +233,7 @@ def export_weights(
     from tcstereo_cli.model.tcstereo import TCStereo
 
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     export = TCStereo(model.config)
     export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
                             for k, v in model.state_dict().items()})

@@ -587,7 +587,6 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
     }
     if ema_decay is not None:
         extra["ema_decay"] = ema_decay
-    out_dir.mkdir(parents=True, exist_ok=True)
     files, _ = export_weights(out_dir, model, config.preset, extra)
     return files
 
