@@ -107,6 +107,8 @@ def test_json_and_yaml(tmp_path):
     assert cj == StereoCalibration(500.0, 501.0, 320.0, 240.0, 0.12)
     cy = read_calibration(_write(tmp_path, "calib.yaml", "fx: 500\nfy: 501\ncx: 320\ncy: 240\nbaseline_m: 0.12\n"))
     assert cy == cj
+    # a YAML directive does not make it an OpenCV file
+    assert read_calibration(_write(tmp_path, "calib.yml", "%YAML 1.2\n---\nfx: 500\nfy: 501\ncx: 320\ncy: 240\nbaseline: 0.12\n")) == cj
     # no suffix: sniffed
     assert read_calibration(_write(tmp_path, "calibration", json.dumps(d))) == cj
 
@@ -136,3 +138,119 @@ def test_write_calibration_json_round_trip(tmp_path):
     assert json.loads(p.read_text()) == {"fx": 718.856, "fy": 718.856, "cx": 607.1928, "cy": 185.2157, "baseline": c.baseline_m}
     assert read_calibration(p) == c
     assert [f.name for f in p.parent.iterdir()] == ["calib.json"]
+
+
+OPENCV_YAML = """%YAML:1.0
+---
+K1: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 690., 0., 318., 0., 690., 242., 0., 0., 1. ]
+P1: !!opencv-matrix
+   rows: 3
+   cols: 4
+   dt: d
+   data: [ 700., 0., 320.5, 0., 0., 700., 240.25, 0., 0., 0., 1., 0. ]
+P2: !!opencv-matrix
+   rows: 3
+   cols: 4
+   dt: d
+   data: [ 700., 0., 320.5, -175., 0., 700., 240.25, 0., 0., 0., 1., 0. ]
+"""
+
+
+def test_opencv_yaml_by_hand(tmp_path):
+    # Tx = -fx * baseline = -175 with fx = 700: baseline 0.25 (in the rig's units)
+    c = read_calibration(_write(tmp_path, "stereo.yml", OPENCV_YAML))
+    assert c == StereoCalibration(700.0, 700.0, 320.5, 240.25, 0.25)
+    # the header, not the suffix, marks the format
+    assert read_calibration(_write(tmp_path, "stereo.yaml", OPENCV_YAML)) == c
+    assert read_calibration(_write(tmp_path, "stereo", OPENCV_YAML)) == c
+
+
+def _rectified_rig(zero_disparity: bool = True):
+    """``cv2.stereoRectify`` of a rig 0.12 m wide, slightly rotated and offset."""
+    import cv2
+    import numpy as np
+
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    D = np.zeros((1, 5))
+    R = cv2.Rodrigues(np.array([[0.0], [0.02], [0.01]]))[0]
+    T = np.array([[-0.12], [0.001], [0.002]])
+    flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
+    _, _, P1, P2, Q, _, _ = cv2.stereoRectify(K, D, K, D, (640, 480), R, T, flags=flags, alpha=0)
+    return K, D, R, T, P1, P2, Q
+
+
+def _file_storage(path, **mats):
+    import cv2
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for name, mat in mats.items():
+        fs.write(name, mat)
+    fs.release()
+    return path
+
+
+def test_opencv_stereo_rectify_output_yaml_and_xml(tmp_path):
+    import numpy as np
+
+    K, D, R, T, P1, P2, Q = _rectified_rig()
+    expected = StereoCalibration(P1[0, 0], P1[1, 1], P1[0, 2], P1[1, 2], float(np.linalg.norm(T)))
+    for name in ("rect.yml", "rect.xml"):
+        c = read_calibration(_file_storage(tmp_path / name, K1=K, D1=D, R=R, T=T, P1=P1, P2=P2, Q=Q))
+        # rectification turns the baseline onto the x axis: its length is the rig's |T|
+        assert (c.fx, c.fy, c.cx, c.cy) == (expected.fx, expected.fy, expected.cx, expected.cy)
+        assert c.baseline_m == pytest.approx(expected.baseline_m, rel=1e-9)
+    # Q alone gives the same camera
+    cq = read_calibration(_file_storage(tmp_path / "q.xml", Q=Q))
+    assert (cq.fx, cq.fy, cq.cx, cq.cy) == pytest.approx((P1[0, 0], P1[0, 0], P1[0, 2], P1[1, 2]), rel=1e-12)
+    assert cq.baseline_m == pytest.approx(expected.baseline_m, rel=1e-9)
+
+
+def test_opencv_refuses_unrectified_and_offset_principal_points(tmp_path):
+    K, D, R, T, P1, P2, Q = _rectified_rig(zero_disparity=False)
+    with pytest.raises(InputError, match=r"raw\.yml: OpenCV calibration needs P1 and P2, or Q, from "
+                                         r"cv2\.stereoRectify; found K1, D1, R, T \(an unrectified calibration"):
+        read_calibration(_file_storage(tmp_path / "raw.yml", K1=K, D1=D, R=R, T=T))
+    assert abs(P1[0, 2] - P2[0, 2]) > 1  # the rig's two rectified principal points are apart
+    message = rf"the rectified principal points differ \(cx {P1[0, 2]:g} and {P2[0, 2]:g}\)"
+    with pytest.raises(InputError, match=message):
+        read_calibration(_file_storage(tmp_path / "off.yml", P1=P1, P2=P2))
+    with pytest.raises(InputError, match=rf"the rectified principal points differ \(cx {P1[0, 2]:g} and "):
+        read_calibration(_file_storage(tmp_path / "offq.yml", Q=Q))
+    with pytest.raises(InputError, match=r"bad\.yml: P1 must be a 3x4 matrix, got 3x3"):
+        read_calibration(_file_storage(tmp_path / "bad.yml", P1=K, P2=P2))
+    with pytest.raises(InputError, match=r"broken\.yml line (9|10): cannot parse OpenCV calibration file \(.+\)$"):
+        read_calibration(_write(tmp_path, "broken.yml", OPENCV_YAML.replace("rows: 3\n   cols: 4", "rows: [3")))
+
+
+ROS_RIGHT = """image_width: 640
+image_height: 480
+camera_name: right
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [701.2, 0.0, 319.0, 0.0, 701.2, 241.0, 0.0, 0.0, 1.0]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [0.0, 0.0, 0.0, 0.0, 0.0]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [700.0, 0.0, 320.0, {tx}, 0.0, 700.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+"""
+
+
+def test_ros_camera_info_of_the_right_camera(tmp_path):
+    # Tx = -fx * baseline = -84 with fx = 700: baseline 0.12 m
+    c = read_calibration(_write(tmp_path, "right.yaml", ROS_RIGHT.format(tx="-84.0")))
+    assert c == StereoCalibration(700.0, 700.0, 320.0, 240.0, 0.12)
+    with pytest.raises(InputError, match=r"left\.yaml: projection_matrix has Tx = 0, as the left camera's "
+                                         r"camera_info does; pass the right camera's"):
+        read_calibration(_write(tmp_path, "left.yaml", ROS_RIGHT.format(tx="0.0")))
+    with pytest.raises(InputError, match=r"short\.yaml: projection_matrix must hold data: \[12 numbers\]"):
+        read_calibration(_write(tmp_path, "short.yaml", ROS_RIGHT.format(tx="-84.0").replace("1.0, 0.0]\n", "1.0]\n")))

@@ -63,7 +63,8 @@ def calibration_options(f: F) -> F:
         type=click.Path(dir_okay=False, path_type=Path),
         default=None,
         help="Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / "
-        "calib_cam_to_cam.txt, or Middlebury calib.txt.",
+        "calib_cam_to_cam.txt, Middlebury calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of "
+        "cv2.stereoRectify, or the right camera's ROS camera_info YAML.",
     )(f)
     return f
 

@@ -11,6 +11,16 @@ Formats, detected automatically by :func:`read_calibration`:
   ``baseline = -(P1[0,3] - P0[0,3]) / P1[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
 * **KITTI raw** ``calib_cam_to_cam.txt``: ``P_rect_02`` (left colour camera) and
   ``P_rect_03`` (right); ``baseline = -(P3[0,3] - P2[0,3]) / P3[0,0]``.
+* **OpenCV** ``FileStorage`` (YAML or XML, as ``cv::FileStorage`` writes it after
+  ``cv2.stereoRectify``): the rectified projections ``P1`` and ``P2`` (baseline as for
+  KITTI), else the reprojection matrix ``Q`` (``fx = fy = Q[2,3]``, ``cx = -Q[0,3]``,
+  ``cy = -Q[1,3]``, ``baseline = 1 / Q[3,2]``). The baseline is in the units of the
+  translation the rig was calibrated with. A file with only the unrectified ``K1 D1 K2 D2 R
+  T`` is refused: rectify the videos first. So is a rectification whose two principal
+  points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
+* **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
+  0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
+  and no baseline; the error says so.
 * **Middlebury** ``calib.txt``: ``cam0=[fx 0 cx; 0 fy cy; 0 0 1]``, ``cam1=...``,
   ``doffs=...``, ``baseline=...`` in millimetres (converted to metres).
   Middlebury disparities are offset: ``depth = fx * baseline / (d + doffs)``.
@@ -133,6 +143,77 @@ def _read_kitti_raw(text: str, path: Path) -> StereoCalibration:
     return _calib_from_projections(mats[_KITTI_RAW_LEFT], mats[_KITTI_RAW_RIGHT], path)
 
 
+#: the matrices read from an OpenCV file, and their shapes
+_OPENCV_SHAPES = {"P1": (3, 4), "P2": (3, 4), "Q": (4, 4)}
+
+
+def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> InputError:
+    return InputError(
+        f"{path}: the rectified principal points differ (cx {cx_left:g} and {cx_right:g}), so disparity 0 "
+        "is not at infinity; rectify with cv2.CALIB_ZERO_DISPARITY, or give --fx --fy --cx --cy --baseline"
+    )
+
+
+def _read_opencv(path: Path) -> StereoCalibration:
+    import cv2
+
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as err:  # the binding wraps the parser's cv2.error in a SystemError
+        text = str(err.__cause__ or err.__context__ or err)
+        found = re.search(r"\((\d+)\): ([^'\n]+)", text)
+        where, reason = (f"{path} line {found[1]}", found[2]) if found else (str(path), text.strip().splitlines()[-1])
+        raise InputError(f"{where}: cannot parse OpenCV calibration file ({reason})") from None
+    try:
+        names = list(storage.root().keys())
+        mats: dict[str, np.ndarray] = {}
+        for name, shape in _OPENCV_SHAPES.items():
+            node = storage.getNode(name)
+            if node.isNone():
+                continue
+            mat = node.mat()
+            if mat is None or mat.shape != shape:
+                got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
+                raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
+            mats[name] = mat.astype(np.float64)
+    finally:
+        storage.release()
+    if not all(np.isfinite(m).all() for m in mats.values()):
+        raise InputError(f"{path}: OpenCV calibration holds non-finite numbers")
+    if "P1" in mats and "P2" in mats:
+        P1, P2 = mats["P1"], mats["P2"]
+        if abs(P1[0, 2] - P2[0, 2]) > 1e-3:
+            raise _principal_points_differ(path, P1[0, 2], P2[0, 2])
+        return _calib_from_projections(P1, P2, path)
+    if "Q" in mats:
+        Q = mats["Q"]
+        if Q[3, 2] == 0:
+            raise InputError(f"{path}: Q[3,2] is 0: no baseline")
+        if abs(Q[3, 3]) > 1e-9:
+            raise _principal_points_differ(path, -Q[0, 3], -Q[0, 3] + Q[3, 3] / Q[3, 2])
+        return _make(path, fx=Q[2, 3], fy=Q[2, 3], cx=-Q[0, 3], cy=-Q[1, 3], baseline_m=1.0 / Q[3, 2])
+    found = ", ".join(names) or "nothing"
+    hint = (" (an unrectified calibration: rectify the videos first, e.g. with cv2.stereoRectify)"
+            if {"R", "T"} <= set(names) else "")
+    raise InputError(f"{path}: OpenCV calibration needs P1 and P2, or Q, from cv2.stereoRectify; found {found}{hint}")
+
+
+def _read_ros_camera_info(data: dict, path: Path) -> StereoCalibration:
+    block = data["projection_matrix"]
+    values = block.get("data") if isinstance(block, dict) else None
+    if not isinstance(values, list) or len(values) != 12 or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+    ):
+        raise InputError(f"{path}: projection_matrix must hold data: [12 numbers]")
+    P = np.asarray(values, dtype=np.float64).reshape(3, 4)
+    if P[0, 3] == 0:
+        raise InputError(
+            f"{path}: projection_matrix has Tx = 0, as the left camera's camera_info does; "
+            "pass the right camera's, whose Tx = -fx * baseline"
+        )
+    return _make(path, fx=P[0, 0], fy=P[1, 1], cx=P[0, 2], cy=P[1, 2], baseline_m=-P[0, 3] / P[0, 0])
+
+
 def _middlebury_matrix(labels: dict[str, tuple[int, str]], name: str, path: Path) -> np.ndarray:
     if name not in labels:
         raise InputError(f"{path}: Middlebury calibration has no {name}= line")
@@ -178,6 +259,8 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration:
             raise InputError(f"{where}: invalid YAML ({problem})") from None
     if not isinstance(data, dict):
         raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
+    if "projection_matrix" in data and "fx" not in data:
+        return _read_ros_camera_info(data, path)
     values: dict[str, float] = {}
     for key in ("fx", "fy", "cx", "cy", "baseline"):
         names = ("baseline", "baseline_m") if key == "baseline" else (key,)
@@ -192,6 +275,9 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration:
 
 
 def _detect(text: str, path: Path) -> str:
+    head = text.lstrip()[:200]
+    if "opencv-matrix" in text or "<opencv_storage>" in head or head.startswith("%YAML:"):
+        return "opencv"  # OpenCV's matrix tag, its XML root, or its YAML header (not YAML 1.x syntax)
     suffix = path.suffix.lower()
     if suffix == ".json":
         return "json"
@@ -221,13 +307,17 @@ def read_calibration(path: str | Path) -> StereoCalibration:
         :class:`StereoCalibration` of the rectified left camera, baseline in metres.
     Raises:
         InputError: missing/unreadable file, unknown layout, missing key or row,
-            malformed number (the message names the file and line).
+            malformed number (the message names the file and line); an OpenCV file
+            without a rectification, or with offset principal points; a ROS file of the
+            left camera.
     """
     p = Path(path)
     text = _read_text(p)
     kind = _detect(text, p)
     if kind in ("json", "yaml"):
         return _read_mapping(text, p, kind)
+    if kind == "opencv":
+        return _read_opencv(p)
     if kind == "middlebury":
         return _read_middlebury(text, p)
     if kind == "kitti_raw":
