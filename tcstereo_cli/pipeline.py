@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import platform
 import statistics
 import tempfile
@@ -81,7 +80,7 @@ from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
-from tcstereo_cli.io.frames import FrameSource, check_stereo_pair, open_frames
+from tcstereo_cli.io.frames import FrameSource, open_stereo
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
@@ -111,7 +110,10 @@ class RunConfig:
     """Everything :func:`run_sequence` needs.
 
     Attributes:
-        left, right: video file, image folder or glob of each view.
+        left, right: video file, image folder or glob of each view; with ``stereo_layout``
+            ``sbs`` or ``tb``, ``left`` holds both views and ``right`` is None.
+        stereo_layout: ``pair`` (two sources), ``sbs`` (both views side by side in each
+            frame, left view on the left) or ``tb`` (left view on top).
         out_dir: output folder (created).
         calib: calibration of the *input* frames, or ``None`` (then no poses,
             depth or point clouds).
@@ -133,8 +135,9 @@ class RunConfig:
     """
 
     left: Path
-    right: Path
+    right: Path | None
     out_dir: Path
+    stereo_layout: str = "pair"
     calib: StereoCalibration | None = None
     calib_source: str | None = None
     trajectory: Trajectory | None = None
@@ -560,9 +563,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         KeyboardInterrupt: passed on after run.json records the interruption.
     """
     _check_config(config)
-    left = open_frames(config.left)
-    right = open_frames(config.right)
-    check_stereo_pair(left, right)
+    left, right = open_stereo(config.left, config.right, config.stereo_layout)
     n_input = len(left)
     if config.start >= n_input:
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
@@ -583,7 +584,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
 
     settings: dict[str, Any] = {
-        "inputs": {"left": source(left), "right": source(right)},
+        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout},
         "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
         "scale": config.scale,
         "size": list(size),

@@ -92,3 +92,22 @@ def test_export_left_with_too_few_frames(disp_dir, make_sequence, tmp_path):
     result = _export(disp_dir, "--left", seq.left, "-o", tmp_path / "v.mp4", "-q")
     assert result.exit_code == 1 and "has 2 frames but there is disparity for frame 2" in result.output
     assert not (tmp_path / "v.mp4").exists()
+
+
+def test_export_of_a_side_by_side_run_shows_the_left_view(stereo_sequence, tmp_path):
+    import cv2
+
+    seq = stereo_sequence
+    sbs = tmp_path / "sbs"
+    sbs.mkdir()
+    for lp, rp in zip(sorted(seq.left.iterdir()), sorted(seq.right.iterdir())):
+        assert cv2.imwrite(str(sbs / lp.name), np.concatenate([cv2.imread(str(lp)), cv2.imread(str(rp))], axis=1))
+    run_out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["run", str(sbs), "--stereo-layout", "sbs", "-o", str(run_out), "--method", "sgbm",
+                                 "--max-disp", "16", "--no-video", "-q"])
+    assert r.exit_code == 0, r.output
+    side, disp_only = tmp_path / "side.mp4", tmp_path / "disp.mp4"
+    assert _export(run_out, "-o", side, "-q").exit_code == 0
+    assert _export(run_out, "-o", disp_only, "--layout", "disp", "-q").exit_code == 0
+    # the left panel is one 64 px view, not the 128 px frame holding both
+    assert probe_video(side).size[1] - probe_video(disp_only).size[1] == 64

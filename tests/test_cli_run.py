@@ -84,6 +84,35 @@ def test_default_method_is_sgbm_without_network_weights(stereo_sequence, tmp_pat
     assert "with sgbm" in result.output
 
 
+def _combined(seq, folder: Path, axis: int) -> Path:
+    """The sequence's two views in one image per frame: side by side (axis 1) or top and bottom (axis 0)."""
+    import cv2
+
+    folder.mkdir()
+    for lp, rp in zip(sorted(seq.left.iterdir()), sorted(seq.right.iterdir())):
+        assert cv2.imwrite(str(folder / lp.name), np.concatenate([cv2.imread(str(lp)), cv2.imread(str(rp))], axis))
+    return folder
+
+
+def test_frames_holding_both_views_give_the_pair_s_disparity(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    pair = tmp_path / "pair"
+    assert _run(*_base(seq, pair, "--format", "npy", "--no-video")).exit_code == 0
+    for layout, axis in (("sbs", 1), ("tb", 0)):
+        out = tmp_path / layout
+        both = _combined(seq, tmp_path / f"in_{layout}", axis)
+        result = _run(both, "--stereo-layout", layout, *_base(seq, out, "--format", "npy", "--no-video")[2:])
+        assert result.exit_code == 0, result.output
+        for i in range(4):
+            np.testing.assert_array_equal(np.load(out / "disp" / f"{i:06d}.npy"), np.load(pair / "disp" / f"{i:06d}.npy"))
+        inputs = json.loads((out / "run.json").read_text())["settings"]["inputs"]
+        assert inputs["stereo_layout"] == layout and inputs["left"]["size"] == [48, 64]
+    _assert_one_line_error(_run(tmp_path / "in_sbs", "-o", tmp_path / "x", "-q", "--method", "sgbm"),
+                           "in_sbs: no RIGHT view given", "--stereo-layout sbs / tb")
+    _assert_one_line_error(_run(tmp_path / "in_sbs", seq.right, "--stereo-layout", "sbs", "-o", tmp_path / "y", "-q"),
+                           "--stereo-layout sbs:", "holds both views; give no RIGHT")
+
+
 def test_missing_input(stereo_sequence, tmp_path):
     seq = stereo_sequence
     result = _run(tmp_path / "nowhere", seq.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.frames import check_stereo_pair, open_frames, read_rgb
+from tcstereo_cli.io.frames import HalfFrameSource, check_stereo_pair, open_frames, open_stereo, read_rgb
 from tcstereo_cli.io.video import VideoWriter, probe_video, read_video_frames
 
 H, W = 32, 48
@@ -194,3 +194,43 @@ def test_video_stream_shorter_than_count_names_frame(tmp_path, monkeypatch):
     assert [next(it)[0], next(it)[0]] == [0, 1]
     with pytest.raises(InputError, match=r"clip\.mp4: video ended at frame 2, expected 4 frames"):
         next(it)
+
+
+def test_half_frames_of_side_by_side_and_top_bottom_folders(tmp_path):
+    left, right = [_rgb(10 + i) for i in range(3)], [_rgb(20 + i) for i in range(3)]
+    for name, axis in (("sbs", 1), ("tb", 0)):
+        (tmp_path / name).mkdir()
+        for i in range(3):
+            _save_rgb(tmp_path / name / f"{i}.png", np.concatenate([left[i], right[i]], axis=axis))
+        lv, rv = open_stereo(tmp_path / name, None, name)
+        assert len(lv) == len(rv) == 3 and lv.size == rv.size == (H, W)
+        assert lv.name(1) == "1.png (left view)" and rv.name(1) == "1.png (right view)"
+        assert lv.timestamps is None
+        for (i, a), (j, b) in zip(lv.iter_frames(start=1), rv.iter_frames(start=1)):
+            assert i == j and a.flags["C_CONTIGUOUS"]
+            np.testing.assert_array_equal(a, left[i])
+            np.testing.assert_array_equal(b, right[i])
+
+
+def test_half_frames_of_a_video_and_their_faults(tmp_path):
+    path = tmp_path / "sbs.mp4"
+    with VideoWriter(path, fps=5) as vw:
+        for i in range(3):
+            vw.write(_smooth(i, H, 2 * W))
+    whole = open_frames(path)
+    lv, rv = open_stereo(path, None, "sbs")
+    assert lv.size == (H, W) and lv.name(2) == "sbs.mp4 frame 2 (left view)"
+    np.testing.assert_allclose(rv.timestamps, [0.0, 0.2, 0.4])
+    for (_, f), (_, a), (_, b) in zip(whole.iter_frames(), lv.iter_frames(), rv.iter_frames()):
+        np.testing.assert_array_equal(a, f[:, :W])  # the same decoded frame, cut in two
+        np.testing.assert_array_equal(b, f[:, W:])
+    (tmp_path / "odd").mkdir()
+    _save_rgb(tmp_path / "odd" / "0.png", _rgb(0, H, 2 * W + 1))
+    with pytest.raises(InputError, match=r"odd: frames are 32x97; a sbs stereo frame needs an even width"):
+        open_stereo(tmp_path / "odd", None, "sbs")
+    with pytest.raises(InputError, match=r"sbs\.mp4: no RIGHT view given \(or pass --stereo-layout sbs / tb"):
+        open_stereo(path)
+    with pytest.raises(InputError, match=r"--stereo-layout tb: .*sbs\.mp4 holds both views; give no RIGHT"):
+        open_stereo(path, path, "tb")
+    with pytest.raises(ValueError, match="layout sbs\\|tb"):
+        HalfFrameSource(whole, "pair", "left")

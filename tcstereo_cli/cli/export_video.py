@@ -71,22 +71,28 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.frames import HalfFrameSource, open_frames
     from tcstereo_cli.pipeline import render_disparity_video
 
     folder, run = _run_info(disp_dir)
     files = list_frame_files(folder)
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
+    stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
     if left_path is None and run is not None:
-        recorded = run.get("settings", {}).get("inputs", {}).get("left", {}).get("path")
+        inputs = run.get("settings", {}).get("inputs", {})
+        recorded = inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
-            left_path = recorded
+            left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
     if layout is None:
         layout = "side" if left_path is not None else "disp"
     if layout != "disp" and left_path is None:
         raise click.UsageError(f"--layout {layout} needs --left")
-    left = open_frames(left_path) if left_path is not None and layout != "disp" else None
+    left = None
+    if left_path is not None and layout != "disp":
+        left = open_frames(left_path)
+        if stereo_layout != "pair":
+            left = HalfFrameSource(left, stereo_layout, "left")
     gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(

@@ -22,6 +22,7 @@ from tcstereo_cli.cli.options import (
     resolve_calibration,
     resolve_poses,
 )
+from tcstereo_cli.io.frames import STEREO_LAYOUTS
 
 _FORMATS = ("png", "npy", "pfm")
 
@@ -47,9 +48,13 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 
 @click.command("run")
 @click.argument("left")
-@click.argument("right")
+@click.argument("right", required=False)
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
               show_default=True, help="Output folder.")
+@click.option("--stereo-layout", type=click.Choice(STEREO_LAYOUTS), default="pair", show_default=True,
+              help="pair: LEFT and RIGHT are the two views; sbs: each frame of LEFT holds both, side by side "
+                   "(left view on the left); tb: both, one above the other (left view on top). The "
+                   "calibration is that of one view.")
 @calibration_options
 @pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,
@@ -90,8 +95,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @handle_errors
 def command(
     left: str,
-    right: str,
+    right: str | None,
     out_dir: Path,
+    stereo_layout: str,
     calib_path: Path | None,
     fx: float | None,
     fy: float | None,
@@ -127,6 +133,7 @@ def command(
 
     LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
     images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
+    A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
     Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
     invalid), optional depth/ and ply/, disparity.mp4 and run.json. With
     --poses auto the camera motion is estimated from the stream and written to
@@ -152,8 +159,9 @@ def command(
     }
     config = RunConfig(
         left=Path(left),
-        right=Path(right),
+        right=None if right is None else Path(right),
         out_dir=out_dir,
+        stereo_layout=stereo_layout,
         calib=calib,
         calib_source=calib_source,
         trajectory=trajectory,

@@ -8,6 +8,11 @@ loaded ahead: a sequence of any length needs the memory of one frame.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
 ``10.png``); hidden files (names starting with ``.``) are skipped.
+
+Stereo cameras often record both views in one frame. :func:`open_stereo` opens either
+two sources or one whose frames hold the pair side by side (``sbs``: left view in the
+left half) or one above the other (``tb``: left view on top), as a
+:class:`HalfFrameSource` for each view.
 """
 
 from __future__ import annotations
@@ -24,15 +29,20 @@ from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "STEREO_LAYOUTS",
     "FrameSource",
+    "HalfFrameSource",
     "ImageFilesSource",
     "VideoFileSource",
     "check_stereo_pair",
     "open_frames",
+    "open_stereo",
     "read_rgb",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: how the two views reach us: two sources, or one with both views side by side / top and bottom
+STEREO_LAYOUTS = ("pair", "sbs", "tb")
 _GLOB_CHARS = set("*?[")
 
 
@@ -222,6 +232,82 @@ class VideoFileSource(FrameSource):
             raise InputError(
                 f"{self.path}: video ended at frame {i + 1}, expected {len(self)} frames (truncated or corrupt)"
             )
+
+
+class HalfFrameSource(FrameSource):
+    """One view of a source whose frames hold both: a half of each frame, read lazily.
+
+    Args:
+        inner: the source of the combined frames.
+        layout: ``sbs`` (halves side by side) or ``tb`` (top and bottom).
+        view: ``left`` (the left or top half) or ``right`` (the right or bottom half).
+    Each view decodes the combined frames itself (a few milliseconds per frame for a
+    video, next to the network's hundreds).
+
+    Raises:
+        InputError: the frames cannot be split in two equal halves (odd width or height).
+    """
+
+    def __init__(self, inner: FrameSource, layout: str, view: str) -> None:
+        if layout not in ("sbs", "tb") or view not in ("left", "right"):
+            raise ValueError(f"HalfFrameSource: layout sbs|tb and view left|right, got {layout!r}, {view!r}")
+        h, w = inner.size
+        axis, length = (1, w) if layout == "sbs" else (0, h)
+        if length % 2:
+            what = "width" if layout == "sbs" else "height"
+            raise InputError(f"{inner.path}: frames are {h}x{w}; a {layout} stereo frame needs an even {what}")
+        self.inner, self.layout, self.view = inner, layout, view
+        self.path = inner.path
+        half = length // 2
+        lo = 0 if view == "left" else half
+        self._slice = (slice(None), slice(lo, lo + half)) if axis == 1 else (slice(lo, lo + half), slice(None))
+        self._size = (h, half) if axis == 1 else (half, w)
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def name(self, i: int) -> str:
+        return f"{self.inner.name(i)} ({self.view} view)"
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        return self.inner.timestamps
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        for i, frame in self.inner.iter_frames(start, stop, stride):
+            yield i, np.ascontiguousarray(frame[self._slice])
+
+
+def open_stereo(left: str | Path, right: str | Path | None = None, layout: str = "pair") -> tuple[FrameSource, FrameSource]:
+    """Open the two views, checked to match (:func:`check_stereo_pair`).
+
+    Args:
+        left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
+            with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
+        layout: one of :data:`STEREO_LAYOUTS`.
+    Returns:
+        ``(left view, right view)``.
+    Raises:
+        InputError: what :func:`open_frames` raises; a second source with a combined layout
+            or none without; views of different length or size.
+    """
+    if layout not in STEREO_LAYOUTS:
+        raise ValueError(f"open_stereo: layout must be one of {', '.join(STEREO_LAYOUTS)}, got {layout!r}")
+    if layout == "pair":
+        if right is None:
+            raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
+        views = open_frames(left), open_frames(right)
+    else:
+        if right is not None:
+            raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
+        both = open_frames(left)
+        views = HalfFrameSource(both, layout, "left"), HalfFrameSource(both, layout, "right")
+    check_stereo_pair(*views)
+    return views
 
 
 def _is_image(p: Path) -> bool:
