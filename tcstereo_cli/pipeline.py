@@ -684,7 +684,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
             if online is not None:
                 doc["poses"]["fallbacks"] = online.fallbacks()
                 doc["poses"]["direct"] = online.direct_frames()
-                pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1))
+                pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1), timestamps=left.timestamps)
                 doc["poses"]["files"] = [p.name for p in pose_files]
                 _write_run_json(run_json, doc)
         elif online is not None:

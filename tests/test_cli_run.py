@@ -173,6 +173,40 @@ def test_video_with_too_few_timed_poses(tmp_path):
     assert not (tmp_path / "o" / "disp").exists()
 
 
+def test_images_named_by_time_take_the_nearest_pose_of_a_faster_pose_file(stereo_sequence, tmp_path):
+    import shutil
+
+    seq = stereo_sequence
+    t0 = 1305031102.0
+    times = [t0 + 0.1 * i for i in range(4)]
+    views = []
+    for side in ("left", "right"):  # frames 0-3 renamed by their time, 10 Hz
+        d = tmp_path / side
+        d.mkdir()
+        for i, f in enumerate(sorted(getattr(seq, side).iterdir())):
+            shutil.copyfile(f, d / f"{times[i]:.6f}.png")
+        views.append(d)
+    fast = tmp_path / "fast.txt"  # 30 Hz, and offset by 10 ms: three poses per frame, none at its time
+    fast.write_text("".join(f"{t0 + 0.01 + k / 30:.6f} {0.04 * k / 3:.6f} 0 0 0 0 0 1\n" for k in range(12)))
+    out = tmp_path / "o"
+    result = _run(views[0], views[1], "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
+                  "-q", "--no-video", "--poses", fast)
+    assert result.exit_code == 0, result.output
+    late = tmp_path / "late.txt"  # poses from the third frame's time on
+    late.write_text("".join(f"{t0 + 0.2 + k / 30:.6f} 0 0 0 0 0 0 1\n" for k in range(12)))
+    _assert_one_line_error(
+        _run(views[0], views[1], "-o", tmp_path / "o2", "--calib", seq.calib, "--method", "sgbm", "-q", "--poses", late),
+        "late.txt: 2 of 4 frames have no pose within", f"(the first: frame 0, t={t0:.6f} s",
+    )
+    auto = tmp_path / "auto"
+    result = _run(views[0], views[1], "-o", auto, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
+                  "-q", "--no-video", "--poses", "auto")
+    assert result.exit_code == 0, result.output
+    written = [float(line.split()[0]) for line in (auto / "poses_tum.txt").read_text().splitlines()
+               if line and not line.startswith("#")]
+    np.testing.assert_allclose(written, times, rtol=0, atol=1e-6)  # the frames' own times
+
+
 def test_poses_without_calibration(stereo_sequence, tmp_path):
     seq = stereo_sequence
     result = _run(seq.left, seq.right, "-o", tmp_path / "o", "--method", "sgbm", "-q", "--poses", seq.poses_kitti)

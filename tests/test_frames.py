@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.frames import HalfFrameSource, check_stereo_pair, open_frames, open_stereo, read_rgb
+from tcstereo_cli.io.frames import (
+    HalfFrameSource,
+    check_stereo_pair,
+    open_frames,
+    open_stereo,
+    read_rgb,
+    timestamps_from_names,
+)
 from tcstereo_cli.io.video import VideoWriter, probe_video, read_video_frames
 
 H, W = 32, 48
@@ -234,3 +241,38 @@ def test_half_frames_of_a_video_and_their_faults(tmp_path):
         open_stereo(path, path, "tb")
     with pytest.raises(ValueError, match="layout sbs\\|tb"):
         HalfFrameSource(whole, "pair", "left")
+
+
+@pytest.mark.parametrize(
+    "names, seconds",
+    [
+        (["1305031102.175304.png", "1305031102.211214.png"], [1305031102.175304, 1305031102.211214]),
+        (["1403636579763555584.png", "1403636579813555456.png"], [1403636579.763555584, 1403636579.813555456]),
+        (["1403636579763555.png", "1403636579813555.png"], [1403636579.763555, 1403636579.813555]),  # us
+        (["1403636579763.png", "1403636579813.png"], [1403636579.763, 1403636579.813]),  # ms
+        (["100000000.png", "100000001.png"], [1e8, 1e8 + 1]),  # seconds from 1973
+        (["0.000000.png", "0.033333.png"], [0.0, 0.033333]),  # relative seconds: a decimal point is a time
+        (["000000.png", "000001.png"], None),  # frame numbers
+        (["99999999.png", "100000000.png"], None),  # one of them a frame number
+        (["12.5.png", "13.png"], None),  # not of one kind
+        (["left_0001.png"], None),
+        (["1.5.png", "1.50.png"], None),  # the same time twice
+    ],
+)
+def test_timestamps_from_names(names, seconds):
+    from pathlib import Path
+
+    got = timestamps_from_names([Path(n) for n in names])
+    if seconds is None:
+        assert got is None
+    else:
+        np.testing.assert_allclose(got, seconds, rtol=0, atol=1e-6)
+
+
+def test_images_named_by_time_are_ordered_by_it(tmp_path):
+    for k, name in enumerate(("100.5", "100.25", "100.75")):  # natural sort: 100.5 before 100.25
+        _save_rgb(tmp_path / f"{name}.png", _rgb(k))
+    src = open_frames(tmp_path)
+    assert [f.name for f in src.files] == ["100.25.png", "100.5.png", "100.75.png"]
+    np.testing.assert_array_equal(src.timestamps, [100.25, 100.5, 100.75])
+    np.testing.assert_array_equal(next(src.iter_frames())[1], _rgb(1))

@@ -727,23 +727,31 @@ class OnlineTrajectory:
         """All poses so far, ``[N, 4, 4]`` float64 ``T_world_cam``."""
         return np.stack(self.poses) if self.poses else np.zeros((0, 4, 4))
 
-    def as_trajectory(self, fps: float = 1.0) -> Trajectory:
-        """The poses as an ``io.poses.Trajectory`` with timestamps ``frame_index / fps`` seconds."""
+    def as_trajectory(self, fps: float = 1.0, timestamps: np.ndarray | None = None) -> Trajectory:
+        """The poses as an ``io.poses.Trajectory``.
+
+        Args:
+            fps: without ``timestamps``, pose times are ``frame_index / fps`` seconds.
+            timestamps: ``[N]`` seconds of every input frame (indexed by frame index), or None.
+        """
         if not fps > 0:
             raise ValueError(f"OnlineTrajectory: fps must be positive, got {fps!r}")
-        return Trajectory(self.as_array(), np.asarray(self.frame_indices, dtype=np.float64) / float(fps))
+        index = np.asarray(self.frame_indices, dtype=np.int64)
+        if timestamps is not None:
+            return Trajectory(self.as_array(), np.asarray(timestamps, dtype=np.float64)[index])
+        return Trajectory(self.as_array(), index.astype(np.float64) / float(fps))
 
-    def write(self, out_dir: str | Path, fps: float = 1.0) -> tuple[Path, Path]:
+    def write(self, out_dir: str | Path, fps: float = 1.0, timestamps: np.ndarray | None = None) -> tuple[Path, Path]:
         """Write ``out_dir/poses_tum.txt`` and ``out_dir/poses_kitti.txt``.
 
-        TUM timestamps are ``frame_index / fps`` seconds. Files are written by
+        TUM timestamps are those of :meth:`as_trajectory`. Files are written by
         ``io/poses.py`` (atomic writes).
         Returns:
             the two paths written.
         """
         out = Path(out_dir)
         tum, kitti = out / "poses_tum.txt", out / "poses_kitti.txt"
-        traj = self.as_trajectory(fps)
+        traj = self.as_trajectory(fps, timestamps)
         write_tum(tum, traj)
         write_kitti(kitti, traj)
         return tum, kitti

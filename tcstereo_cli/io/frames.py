@@ -7,7 +7,10 @@ the file held: grayscale is replicated to three channels, alpha is dropped and
 loaded ahead: a sequence of any length needs the memory of one frame.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
-``10.png``); hidden files (names starting with ``.``) are skipped.
+``10.png``); hidden files (names starting with ``.``) are skipped. Files named by their
+time, as datasets that pair frames with TUM poses name them, carry that time
+(:func:`timestamps_from_names`), and are ordered by it; a pose file at another rate is
+then matched to the frames by time.
 
 Stereo cameras often record both views in one frame. :func:`open_stereo` opens either
 two sources or one whose frames hold the pair side by side (``sbs``: left view in the
@@ -38,6 +41,7 @@ __all__ = [
     "open_frames",
     "open_stereo",
     "read_rgb",
+    "timestamps_from_names",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -142,6 +146,42 @@ class FrameSource(ABC):
         return f"{type(self).__name__}({str(self.path)!r}, {len(self)} frames, {h}x{w})"
 
 
+#: integer file names at least this large are times (epoch seconds from 1973 on), smaller ones frame numbers
+_EPOCH_MIN = 1e8
+#: (smallest value, divisor to seconds) of integer times, largest first: ns, us, ms, s since the epoch
+_EPOCH_UNITS = ((1e17, 1e9), (1e14, 1e6), (1e11, 1e3), (_EPOCH_MIN, 1.0))
+
+
+def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
+    """``[N]`` seconds read from the file names, or ``None`` when the names are not all times.
+
+    A name (without its suffix) is a time when it is a decimal number (seconds, as TUM
+    RGB-D names its frames: ``1305031102.175304.png``) or an integer of at least 1e8,
+    read as nanoseconds from 1e17 (EuRoC: ``1403636579763555584.png``), microseconds from
+    1e14, milliseconds from 1e11, else seconds. Smaller integers (``000012.png``) are frame
+    numbers. Every name must be a time of the same kind, and no two the same.
+    """
+    stems = [f.name[: -len(f.suffix)] if f.suffix else f.name for f in files]
+    if not stems:
+        return None
+    try:
+        if all("." in s for s in stems):
+            values = np.array([float(s) for s in stems], dtype=np.float64)
+        elif all(s.isdigit() for s in stems):
+            ints = [int(s) for s in stems]
+            if min(ints) < _EPOCH_MIN:
+                return None
+            divisor = next(d for lo, d in _EPOCH_UNITS if min(ints) >= lo)
+            values = np.array([v / divisor for v in ints], dtype=np.float64)
+        else:
+            return None
+    except ValueError:
+        return None
+    if not np.isfinite(values).all() or len(np.unique(values)) != len(values):
+        return None
+    return values
+
+
 class ImageFilesSource(FrameSource):
     """Frames from a list of image files (a folder or glob matches, already sorted)."""
 
@@ -149,7 +189,10 @@ class ImageFilesSource(FrameSource):
         if not files:
             raise ValueError("ImageFilesSource: needs at least one file")
         self.path = path
-        self.files = list(files)
+        times = timestamps_from_names(files)
+        order = np.argsort(times, kind="stable") if times is not None else np.arange(len(files))
+        self.files = [files[i] for i in order]
+        self._timestamps = None if times is None else times[order]
         self._size: tuple[int, int] | None = None
 
     def __len__(self) -> int:
@@ -167,7 +210,8 @@ class ImageFilesSource(FrameSource):
 
     @property
     def timestamps(self) -> np.ndarray | None:
-        return None
+        """The times in the file names (:func:`timestamps_from_names`), or ``None``."""
+        return self._timestamps
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i in range(start, stop, stride):
