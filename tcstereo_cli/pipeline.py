@@ -563,8 +563,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         KeyboardInterrupt: passed on after run.json records the interruption.
     """
     _check_config(config)
-    left, right = open_stereo(config.left, config.right, config.stereo_layout)
-    n_input = len(left)
+    left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end)
+    n_input = min(len(left), len(right))
     if config.start >= n_input:
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
     stop = n_input if config.end is None else min(config.end, n_input)

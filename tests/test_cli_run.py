@@ -122,7 +122,14 @@ def test_missing_input(stereo_sequence, tmp_path):
 def test_frame_counts_differ(stereo_sequence, make_sequence, tmp_path):
     other = make_sequence(tmp_path / "other", n_frames=3)
     result = _run(stereo_sequence.left, other.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
-    _assert_one_line_error(result, "has 4 frames", "has 3")
+    _assert_one_line_error(result, "has 4 frames", "has 3", "(--end 3 uses the frames both have)")
+    # as the hint says: the frames both views have
+    result = _run(stereo_sequence.left, other.right, "-o", tmp_path / "o", "-q", "--method", "sgbm", "--end", "3",
+                  "--no-video")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (tmp_path / "o" / "disp").iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    _assert_one_line_error(_run(stereo_sequence.left, other.right, "-o", tmp_path / "o4", "-q", "--method", "sgbm",
+                                "--end", "4"), "has 4 frames", "has 3")
 
 
 def test_frame_sizes_differ(stereo_sequence, make_sequence, tmp_path):

@@ -326,13 +326,16 @@ class HalfFrameSource(FrameSource):
             yield i, np.ascontiguousarray(frame[self._slice])
 
 
-def open_stereo(left: str | Path, right: str | Path | None = None, layout: str = "pair") -> tuple[FrameSource, FrameSource]:
+def open_stereo(
+    left: str | Path, right: str | Path | None = None, layout: str = "pair", end: int | None = None
+) -> tuple[FrameSource, FrameSource]:
     """Open the two views, checked to match (:func:`check_stereo_pair`).
 
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
             with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
         layout: one of :data:`STEREO_LAYOUTS`.
+        end: the frames used stop before this index (see :func:`check_stereo_pair`).
     Returns:
         ``(left view, right view)``.
     Raises:
@@ -350,7 +353,7 @@ def open_stereo(left: str | Path, right: str | Path | None = None, layout: str =
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
         both = open_frames(left)
         views = HalfFrameSource(both, layout, "left"), HalfFrameSource(both, layout, "right")
-    check_stereo_pair(*views)
+    check_stereo_pair(*views, end=end)
     return views
 
 
@@ -401,10 +404,19 @@ def open_frames(path: str | Path) -> FrameSource:
     )
 
 
-def check_stereo_pair(left: FrameSource, right: FrameSource) -> None:
-    """Raise :class:`InputError` unless both views have the same frame count and size."""
-    if len(left) != len(right):
-        raise InputError(f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)}")
+def check_stereo_pair(left: FrameSource, right: FrameSource, end: int | None = None) -> None:
+    """Raise :class:`InputError` unless both views have the same frame size and count.
+
+    Args:
+        end: only the frames before this index are used: views of different length
+            are accepted when both have them (two cameras seldom stop on the same frame).
+    """
+    n = min(len(left), len(right))
+    if len(left) != len(right) and (end is None or end > n):
+        raise InputError(
+            f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)} "
+            f"(--end {n} uses the frames both have)"
+        )
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
         raise InputError(f"left {left.path} frames are {lh}x{lw} but right {right.path} frames are {rh}x{rw}")
