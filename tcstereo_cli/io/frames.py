@@ -161,7 +161,7 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
     1e14, milliseconds from 1e11, else seconds. Smaller integers (``000012.png``) are frame
     numbers. Every name must be a time of the same kind, and no two the same.
     """
-    stems = [f.name[: -len(f.suffix)] if f.suffix else f.name for f in files]
+    stems = [f.stem for f in files]
     if not stems:
         return None
     try:
@@ -183,7 +183,10 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
 
 
 class ImageFilesSource(FrameSource):
-    """Frames from a list of image files (a folder or glob matches, already sorted)."""
+    """Frames from a list of image files (a folder or glob matches, naturally sorted).
+
+    Files named by their time are put in the order of their times.
+    """
 
     def __init__(self, path: Path, files: list[Path]) -> None:
         if not files:
@@ -281,13 +284,13 @@ class VideoFileSource(FrameSource):
 class HalfFrameSource(FrameSource):
     """One view of a source whose frames hold both: a half of each frame, read lazily.
 
+    Each view decodes the combined frames itself (a few milliseconds per frame for a
+    video, next to the network's hundreds).
+
     Args:
         inner: the source of the combined frames.
         layout: ``sbs`` (halves side by side) or ``tb`` (top and bottom).
         view: ``left`` (the left or top half) or ``right`` (the right or bottom half).
-    Each view decodes the combined frames itself (a few milliseconds per frame for a
-    video, next to the network's hundreds).
-
     Raises:
         InputError: the frames cannot be split in two equal halves (odd width or height).
     """
