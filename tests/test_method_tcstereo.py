@@ -256,6 +256,8 @@ def test_auto_net_scale_resizes_towards_the_presets_width():
     assert network_scale("auto", 640, 640) == 1.0
     assert network_scale("auto", 1280, 640) == 0.5 and network_scale("auto", 960, 640) == pytest.approx(2 / 3)
     assert network_scale("auto", 64, 640) == 2.0 and network_scale("auto", 1920, 640) == 0.5  # clipped
+    # wider than 1920 px: at most 960 px for the network
+    assert network_scale("auto", 2560, 640) == 0.375 and network_scale("auto", 3840, 640) == 0.25
     assert network_scale("auto", 320, None) == 1.0  # a preset without a measured width runs as it is
     assert network_scale(0.5, 320, 640) == 0.5 and network_scale(3.0, 320, None) == 3.0  # explicit: as given
     assert tcstereo._preset_net_width("fast") == 640

@@ -89,7 +89,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--net-scale", default=None, metavar="auto|FACTOR",
               help="tcstereo: resize factor of the frames the network sees; the disparity comes back at "
                    "the frame size (default auto: towards the width the preset works best at, 640 px "
-                   "for fast, by 0.5x to 2x; presets without one run at the frames' size).")
+                   "for fast, by 0.5x to 2x and to at most 960 px; presets without one run at the frames' size).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
 @quiet_option
 @handle_errors

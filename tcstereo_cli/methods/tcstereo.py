@@ -23,14 +23,15 @@ Network scale (``--net-scale``): the network sees the frames resized by a factor
 (with the calibration scaled to match) and its disparity is resized back to the frame
 size and divided by ``s``. ``"auto"`` (the default) resizes frames towards the width
 the weights' preset works best at (:attr:`Preset.net_width`: 640 px for ``fast``), by
-a factor between :data:`AUTO_MIN_SCALE` and :data:`AUTO_MAX_SCALE`, and leaves the frames
+a factor between :data:`AUTO_MIN_SCALE` and :data:`AUTO_MAX_SCALE` that never makes
+them wider than :data:`AUTO_MAX_WIDTH` times that width, and leaves the frames
 as they are for presets without one (``official``, whose reference weights run at the
 input size). The ``fast`` grid is 1/8 of the input: at 320x240 it is 40x30 cells, too
 coarse for thin structures and depth edges, while at 1280x960 disparities reach twice
 the range the weights were trained on. Measured on generated validation sequences
 (``docs/training.md``, "Network scale"): 320 and 480 px frames gain 20-30 % at 2x and
-1.33x, 960 to 1920 px frames 20-80 % at 0.67x and 0.5x, and 640 px frames lose when
-enlarged.
+1.33x, 960 to 1920 px frames 20-80 % at 0.67x and 0.5x, 2560 px frames 18-65 % at
+0.375x rather than 0.5x, and 640 px frames lose when enlarged.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
 __all__ = [
     "AUTO_MAX_SCALE",
+    "AUTO_MAX_WIDTH",
     "AUTO_MIN_SCALE",
     "DEFAULT_WEIGHTS",
     "TCStereoMethod",
@@ -62,8 +64,11 @@ _CHECKPOINT_FORMAT = "tcstereo-checkpoint"
 #: ``net_scale="auto"`` resizes frames towards the preset's ``net_width`` by a factor of at
 #: least this ...
 AUTO_MIN_SCALE = 0.5
-#: ... and at most this.
+#: ... and at most this ...
 AUTO_MAX_SCALE = 2.0
+#: ... and the frames the network sees are at most this many times ``net_width`` wide (960 px
+#: for ``fast``): past 1920 px, half the width still leaves disparities the weights never saw.
+AUTO_MAX_WIDTH = 1.5
 
 
 def network_scale(net_scale: float | str, width: int, net_width: int | None) -> float:
@@ -74,13 +79,14 @@ def network_scale(net_scale: float | str, width: int, net_width: int | None) -> 
         width: frame width, pixels.
         net_width: the width the weights work best at (:attr:`Preset.net_width`), or None.
     Returns:
-        for ``"auto"``: ``net_width / width`` clipped to ``[0.5, 2]``, or 1 without ``net_width``.
+        for ``"auto"``: ``net_width / width`` clipped to ``[0.5, 2]``, and to at most
+        ``1.5 * net_width / width``; 1 without ``net_width``.
     """
     if net_scale != "auto":
         return float(net_scale)
     if net_width is None:
         return 1.0
-    return min(max(net_width / width, AUTO_MIN_SCALE), AUTO_MAX_SCALE)
+    return min(max(net_width / width, AUTO_MIN_SCALE), AUTO_MAX_SCALE, AUTO_MAX_WIDTH * net_width / width)
 
 
 def _check_net_scale(net_scale: float | str) -> float | str:
