@@ -37,7 +37,7 @@ from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.io.poses import Trajectory, read_poses
+from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
@@ -62,7 +62,8 @@ class EvalResult:
         self_pairs: one row per pair with self-consistency: ``{"frame", "next", **stats}``.
         summary: pooled ``{"accuracy": {region: ...}, "temporal": {region: ...} | None,
             "self_consistency": {...} | None}``.
-        trajectory: ``{"ate_se3", "ate_sim3", "rpe", "est", "ref"}`` or ``None``.
+        trajectory: ``{"ate_se3", "ate_sim3", "rpe", "est", "ref", "pairs", "associated_by_time"}``
+            or ``None``. Trajectories of different length are paired by time (TUM timestamps).
         histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
         inputs: the paths and settings used.
         notes: why a part was skipped, in words.
@@ -225,14 +226,30 @@ def _pose_of(traj: Trajectory, idx: int, src: str | None) -> np.ndarray:
     return traj[idx]
 
 
+def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -> tuple[Trajectory, Trajectory]:
+    """Trajectories of different length, paired by time: each pose of the shorter one with
+    the nearest pose of the longer one, at most one pose interval of either away."""
+    if est.timestamps is None or ref.timestamps is None:
+        raise InputError(
+            f"trajectory: {est_name} has {len(est)} poses, {ref_name} has {len(ref)}; they must match frame by "
+            "frame, or both carry timestamps (TUM) to be paired by time"
+        )
+    intervals = [float(np.median(np.diff(np.sort(t.timestamps)))) for t in (est, ref) if len(t) > 1]
+    max_dt = max(intervals) if intervals else 0.0
+    if len(ref) > len(est):
+        return est, select_poses(ref, len(est), est.timestamps, max_dt=max_dt, where=ref_name)
+    return select_poses(est, len(ref), ref.timestamps, max_dt=max_dt, where=est_name), ref
+
+
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None) -> dict[str, Any]:
     est, est_name = _load_poses(est_src, pose_format)
     ref, ref_name = _load_poses(ref_src, None)
-    if len(est) != len(ref):
-        raise InputError(f"trajectory: {est_name} has {len(est)} poses, {ref_name} has {len(ref)}; they must match frame by frame")
+    associated = len(est) != len(ref)
+    if associated:
+        est, ref = _associate(est, est_name, ref, ref_name)
     if len(est) < 2:
         raise InputError(f"trajectory: {est_name} has {len(est)} pose; need at least 2")
-    out: dict[str, Any] = {"est": est_name, "ref": ref_name}
+    out: dict[str, Any] = {"est": est_name, "ref": ref_name, "pairs": len(est), "associated_by_time": associated}
     out["ate_se3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "se3")
     try:
         out["ate_sim3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "sim3")
@@ -451,6 +468,8 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
         rows.append(["RPE translation", f"{_fmt(r['trans_pct'])} % of {_fmt(r['distance_m'])} m travelled, "
                      f"mean {_fmt(r['trans_mean_m'], 4)} m per step"])
         rows.append(["RPE rotation", f"{_fmt(r['rot_deg_per_m'])} deg/m, mean {_fmt(r['rot_mean_deg'], 4)} deg per step"])
+        if tr.get("associated_by_time"):
+            rows.append(["pairs", f"{tr['pairs']}, paired by nearest timestamp"])
         tables.append(("Trajectory", ["metric", "value"], rows))
     return tables
 

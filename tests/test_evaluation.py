@@ -180,9 +180,37 @@ def test_trajectory_section(tmp_path: Path) -> None:
     assert r.trajectory["rpe"]["trans_pct"] == pytest.approx(1.0, abs=1e-6)
     assert r.trajectory["ate_sim3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
     assert r.trajectory["ate_se3"]["rmse"] > 0
-    write_tum(est, Trajectory(poses(2), np.arange(2.0)))
-    with pytest.raises(InputError, match="has 2 poses, .* has 3"):
-        evaluate(pred, seq, est_poses=est, ref_poses=seq / "poses_tum.txt")
+    assert r.trajectory["pairs"] == N and r.trajectory["associated_by_time"] is False
+    kitti = tmp_path / "est_kitti.txt"  # no timestamps: different lengths cannot be paired
+    kitti.write_text("".join(" ".join(f"{v:.9f}" for v in T[:3].ravel()) + "\n" for T in poses(2)))
+    with pytest.raises(InputError, match="has 2 poses, .* has 3; they must match frame by frame, or both carry timestamps"):
+        evaluate(pred, seq, est_poses=kitti, ref_poses=seq / "poses_tum.txt")
+
+
+def test_trajectories_of_different_rates_are_paired_by_time(tmp_path: Path) -> None:
+    from tcstereo_cli.geometry.pose import make_pose
+
+    seq, pred = make_sequence(tmp_path)
+    # the reference at 30 Hz along x at 0.3 m/s; the estimate at 10 Hz, 3 ms late, 1 % too long
+    t_ref = 100.0 + np.arange(12) / 30
+    ref = tmp_path / "ref.txt"
+    write_tum(ref, Trajectory(np.stack([make_pose(np.eye(3), [0.3 * (t - 100), 0, 0]) for t in t_ref]), t_ref))
+    t_est = 100.003 + np.arange(4) / 10
+    est = tmp_path / "est.txt"
+    write_tum(est, Trajectory(np.stack([make_pose(np.eye(3), [1.01 * 0.3 * (t - 100.003), 0, 0]) for t in t_est]),
+                              t_est))
+    r = evaluate(pred, est_poses=est, ref_poses=ref)
+    tr = r.trajectory
+    assert tr["associated_by_time"] is True and tr["pairs"] == 4
+    # paired with reference poses 0, 3, 6, 9: three steps of 0.03 m, estimated 1 % longer
+    assert tr["rpe"]["distance_m"] == pytest.approx(0.09, abs=1e-9)
+    assert tr["rpe"]["trans_pct"] == pytest.approx(1.0, abs=1e-6)
+    for a, b in ((est, ref), (ref, est)):  # either one may be the longer
+        assert evaluate(pred, est_poses=a, ref_poses=b).trajectory["pairs"] == 4
+    late = tmp_path / "late.txt"  # no reference pose near the estimate's times
+    write_tum(late, Trajectory(np.stack([make_pose(np.eye(3), [0.1 * k, 0, 0]) for k in range(4)]), t_est + 50))
+    with pytest.raises(InputError, match=r"ref\.txt: 4 of 4 frames have no pose within"):
+        evaluate(pred, est_poses=late, ref_poses=ref)
 
 
 def test_run_output_folder_layout(tmp_path: Path) -> None:
