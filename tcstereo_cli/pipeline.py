@@ -10,6 +10,7 @@ frame with that frame's pose, and writes into ``out_dir``::
     ply/000012.ply                 coloured points of the valid pixels    (ply=True)
     disparity.mp4                  left frame beside the colourised disparity (video=True)
     run.json                       what was run, on what, with which versions; per-frame times
+    report.md                      the same for people: inputs, method, speed, disparity range
 
 Robustness: every file is written atomically, and ``run.json`` is rewritten
 (atomically) after each frame with the list of finished frames and
@@ -85,6 +86,7 @@ from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.resize import resize_image, scaled_size
+from tcstereo_cli.run_report import disparity_stats, write_run_report
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = [
@@ -174,7 +176,7 @@ class RunResult:
     """Outcome of :func:`run_sequence`.
 
     Attributes:
-        out_dir, run_json: output folder and its run.json.
+        out_dir, run_json, report: output folder, its run.json and its report.md.
         indices: input frame indices of the run (all of them, resumed or not).
         written: indices whose outputs this call wrote (fewer on resume).
         ms_per_frame: method time per frame of the run, milliseconds, index order.
@@ -195,6 +197,7 @@ class RunResult:
 
     out_dir: Path
     run_json: Path
+    report: Path
     indices: list[int]
     written: list[int]
     ms_per_frame: list[float]
@@ -670,7 +673,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                         progress("replay", replayed, len(per_frame))
                     continue
                 _write_frame(config, calib, i, disp, img_l)
-                per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info)}
+                per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info),
+                                "disparity": disparity_stats(disp)}
                 if online is not None:
                     per_frame[i]["pose_ms"] = round(pose_ms, 3)
                     doc["poses"]["fallbacks"] = online.fallbacks()
@@ -713,9 +717,11 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     doc["complete"] = True
     doc["timing"]["finished"] = _now()
     _write_run_json(run_json, doc)
+    report = write_run_report(config.out_dir, doc)
     return RunResult(
         out_dir=config.out_dir,
         run_json=run_json,
+        report=report,
         indices=indices,
         written=written,
         ms_per_frame=[float(per_frame[i]["ms"]) for i in indices],

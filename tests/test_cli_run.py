@@ -290,12 +290,14 @@ def test_interrupt_exits_130_and_resume_completes_the_same_outputs(stereo_sequen
     result = _run(*_base(seq, out, "--format", "png,npy"))
     assert result.exit_code == 130 and "interrupted" in result.output and "Traceback" not in result.output
     assert json.loads((out / "run.json").read_text())["complete"] is False
+    assert not (out / "report.md").exists()  # written once the run is complete
     monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
     result = _run(*_base(seq, out, "--format", "png,npy", "--resume"))
     assert result.exit_code == 0, result.output
     assert "2 written now" in result.output
+    assert "# tcstereo run, 4 of 4 frames" in (out / "report.md").read_text()
     for p in sorted(ref.rglob("*")):
-        if p.is_file() and p.name != "run.json":
+        if p.is_file() and p.name not in ("run.json", "report.md"):  # these two record times
             assert (out / p.relative_to(ref)).read_bytes() == p.read_bytes(), p.name
     # resuming with other options is refused with one line
     result = _run(*_base(seq, out, "--format", "png", "--resume"))

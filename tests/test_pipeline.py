@@ -169,7 +169,8 @@ def test_max_disp_is_refused_by_a_method_without_it(stereo_sequence, tmp_path, c
 
 
 def _files(out: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "run.json"}
+    """Every output file but run.json and report.md, which record times."""
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name not in ("run.json", "report.md")}
 
 
 def _without_timing(doc: dict[str, Any]) -> dict[str, Any]:

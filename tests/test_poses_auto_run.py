@@ -228,7 +228,8 @@ def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_pat
 
 
 def _outputs(out: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "run.json"}
+    """Every output file but run.json and report.md, which record times."""
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name not in ("run.json", "report.md")}
 
 
 def _without_timing(path: Path) -> dict[str, Any]:

@@ -206,3 +206,4 @@ def command(
     if result.video is not None:
         click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
     click.echo(f"run.json:  {result.run_json}")
+    click.echo(f"report:    {result.report}")

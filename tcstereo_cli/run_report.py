@@ -1,0 +1,153 @@
+"""``OUT/report.md`` of a ``tcstereo run``: what ran on what, how fast, what came out.
+
+The report is rendered from the run's ``run.json`` document (:func:`render_run_report`)
+once the run is complete, so a resumed run's report covers every frame. Per-frame disparity
+statistics (:func:`disparity_stats`) are recorded in ``run.json`` as each frame is
+written; the report sums them up and lists the frames that ran without a temporal
+state when temporal mode was asked for.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.io.atomic import atomic_write
+
+__all__ = ["REPORT_MD", "disparity_stats", "render_run_report", "write_run_report"]
+
+REPORT_MD = "report.md"
+
+
+def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:
+    """Statistics of one disparity map over its valid pixels (finite and ``> 0``).
+
+    Args:
+        disp: ``[H, W]`` disparity, pixels.
+    Returns:
+        ``{"valid_pct", "median", "p1", "p99"}``: the valid share in % and the median,
+        1st and 99th percentile of the valid disparities (None when no pixel is valid),
+        rounded to 1e-3.
+    """
+    d = np.asarray(disp, dtype=np.float64)
+    valid = d[np.isfinite(d) & (d > 0)]
+    if valid.size == 0:
+        return {"valid_pct": 0.0, "median": None, "p1": None, "p99": None}
+    p1, median, p99 = np.percentile(valid, [1, 50, 99])
+    return {"valid_pct": round(100.0 * valid.size / d.size, 3), "median": round(float(median), 3),
+            "p1": round(float(p1), 3), "p99": round(float(p99), 3)}
+
+
+def _wh(size: list[int] | None) -> str:
+    return "-" if not size else f"{size[1]}x{size[0]}"
+
+
+def _method_line(method: dict[str, Any]) -> str:
+    desc = method.get("description") or {}
+    parts = [str(method.get("name"))]
+    weights = desc.get("weights") or {}
+    if weights:
+        parts.append(f"{weights.get('preset')} weights {str(weights.get('sha256', ''))[:12]}")
+    if desc.get("iters") is not None:
+        parts.append(f"{desc['iters']} iterations")
+    if desc.get("precision"):
+        parts.append(str(desc["precision"]))
+    if desc.get("device"):
+        parts.append(f"on {desc['device']}")
+    if desc.get("single_frame"):
+        parts.append("single-frame")
+    return ", ".join(parts)
+
+
+def _poses_line(doc: dict[str, Any]) -> str:
+    poses = doc["settings"].get("poses")
+    if not poses:
+        return "none: every frame on its own"
+    if poses.get("source") == "auto":
+        found = doc.get("poses") or {}
+        return (f"estimated from the stream (--poses auto): {len(found.get('fallbacks', []))} single-frame "
+                f"fallbacks, {len(found.get('direct', []))} frames by direct alignment")
+    return f"{poses.get('path')} ({poses.get('format')}, {poses.get('count')} poses)"
+
+
+def _quantile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
+
+
+def render_run_report(doc: dict[str, Any]) -> str:
+    """The Markdown report of a run document (``run.json``, see :mod:`tcstereo_cli.pipeline`)."""
+    s = doc["settings"]
+    frames = doc.get("per_frame", [])
+    inputs = s["inputs"]
+    layout = inputs.get("stereo_layout", "pair")
+    right = inputs["right"]["path"] if layout == "pair" else f"the {'right' if layout == 'sbs' else 'bottom'} half of LEFT ({layout})"
+    fr = s["frames"]
+    network = s["method"].get("network_size")
+    calib = s.get("calibration")
+    state = "yes" if doc.get("complete") else f"no ({doc.get('error') or 'in progress'})"
+    rows = [
+        ("complete", state),
+        ("left", f"{inputs['left']['path']} ({inputs['left']['frames']} frames, {_wh(inputs['left']['size'])})"),
+        ("right", right),
+        ("frames", f"{fr['count']} (from {fr['start']} to before {fr['end']}, every {fr['stride']})"),
+        ("size", _wh(s["size"]) + (f"; the network saw {_wh(network)}" if network and network != s["size"] else "")),
+        ("calibration", "none" if not calib else
+         f"fx {calib['fx']:.3f}, fy {calib['fy']:.3f}, cx {calib['cx']:.3f}, cy {calib['cy']:.3f}, "
+         f"baseline {calib['baseline_m']:.4f} ({s.get('calibration_source')})"),
+        ("method", _method_line(s["method"])),
+        ("poses", _poses_line(doc)),
+        ("started / finished", f"{doc['timing'].get('started')} / {doc['timing'].get('finished') or '-'}"),
+    ]
+    lines = [f"# tcstereo run, {len(frames)} of {fr['count']} frames", "", "| | |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in rows]
+    if frames:
+        ms = [float(f["ms"]) for f in frames]
+        median = statistics.median(ms)
+        lines += ["", "## Speed", "",
+                  f"Method time per frame: median {median:.1f} ms ({1000.0 / median:.2f} frames/s), "
+                  f"90th percentile {_quantile(ms, 90):.1f} ms, {sum(ms) / 1000.0:.1f} s in all."]
+        pose_ms = [float(f["pose_ms"]) for f in frames[1:] if "pose_ms" in f]
+        if pose_ms:
+            lines.append(f"Pose estimate per frame: median {statistics.median(pose_ms):.1f} ms.")
+        stats = [f["disparity"] for f in frames if f.get("disparity")]
+        if stats:
+            medians = [d["median"] for d in stats if d["median"] is not None]
+            lines += ["", "## Disparity", "",
+                      f"Valid pixels: {statistics.mean(d['valid_pct'] for d in stats):.2f} % on average, "
+                      f"{min(d['valid_pct'] for d in stats):.2f} % in the frame with fewest."]
+            if medians:
+                lo = min(d["p1"] for d in stats if d["p1"] is not None)
+                hi = max(d["p99"] for d in stats if d["p99"] is not None)
+                lines.append(f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px "
+                             f"(median {statistics.median(medians):.2f}); 1st to 99th percentile over all "
+                             f"frames {lo:.2f} to {hi:.2f} px.")
+        single = [f["index"] for f in frames if f.get("info", {}).get("temporal") is False]
+        if s.get("poses") and single:
+            lines += ["", "## Frames without a temporal state", "",
+                      f"{len(single)} of {len(frames)}: " + ", ".join(map(str, single[:50]))
+                      + (" ..." if len(single) > 50 else "") + " (the first frame of a stream, a restart after a "
+                      "failed pose estimate, or a view that moved too far)."]
+    outputs = s["outputs"]
+    files = [f"`disp/` ({', '.join(outputs['formats'])})"]
+    if outputs.get("depth"):
+        files.append("`depth/` (.npy metres, .png millimetres)")
+    if outputs.get("ply"):
+        files.append("`ply/`")
+    if doc.get("video"):
+        files.append("`disparity.mp4`")
+    if (doc.get("poses") or {}).get("files"):
+        files.append("`poses_tum.txt`, `poses_kitti.txt`")
+    files.append("`run.json` (everything above, per frame)")
+    lines += ["", "## Outputs", "", ", ".join(files) + ".", ""]
+    return "\n".join(lines)
+
+
+def write_run_report(out_dir: str | Path, doc: dict[str, Any]) -> Path:
+    """Write ``out_dir/report.md`` (atomically) and return its path."""
+    path = Path(out_dir) / REPORT_MD
+    with atomic_write(path, "w") as f:
+        f.write(render_run_report(doc))
+    return path

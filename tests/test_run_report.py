@@ -1,0 +1,62 @@
+"""run_report.py: per-frame disparity statistics worked by hand, and the report of a real run."""
+
+from __future__ import annotations
+
+import json
+import statistics
+
+import numpy as np
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.run_report import disparity_stats, render_run_report
+
+
+def test_disparity_stats_by_hand() -> None:
+    disp = np.array([[0.0, np.nan, 2.0, 4.0]])
+    # two valid pixels of four; numpy's linear percentiles: 2 + 0.01 * 2 and 2 + 0.99 * 2
+    assert disparity_stats(disp) == {"valid_pct": 50.0, "median": 3.0, "p1": 2.02, "p99": 3.98}
+    assert disparity_stats(np.zeros((2, 3))) == {"valid_pct": 0.0, "median": None, "p1": None, "p99": None}
+
+
+def test_report_of_a_run_sums_up_its_run_json(stereo_sequence, tmp_path) -> None:
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(out), "--calib", str(seq.calib),
+                                      "--method", "sgbm", "--max-disp", "16", "--format", "npy", "-q"])
+    assert result.exit_code == 0, result.output
+    assert f"report:    {out / 'report.md'}" in result.output
+    doc = json.loads((out / "run.json").read_text())
+    for rec in doc["per_frame"]:  # the recorded statistics are those of the written maps
+        assert rec["disparity"] == disparity_stats(np.load(out / "disp" / f"{rec['index']:06d}.npy"))
+    text = (out / "report.md").read_text()
+    assert text == render_run_report(doc)
+    median = statistics.median(r["ms"] for r in doc["per_frame"])
+    assert text.startswith("# tcstereo run, 4 of 4 frames\n")
+    assert f"| left | {seq.left.resolve()} (4 frames, 64x48) |" in text
+    assert "| method | sgbm |" in text and "| poses | none: every frame on its own |" in text
+    assert f"median {median:.1f} ms" in text
+    medians = [r["disparity"]["median"] for r in doc["per_frame"]]
+    assert f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px" in text
+    assert "`disp/` (npy), `disparity.mp4`, `run.json`" in text
+    assert "Frames without a temporal state" not in text  # no poses asked for
+
+
+def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
+    doc = {
+        "complete": False, "error": "interrupted", "timing": {"started": "t0", "finished": None},
+        "settings": {
+            "inputs": {"left": {"path": "both.mp4", "frames": 3, "size": [10, 20]}, "right": {"path": "both.mp4"},
+                       "stereo_layout": "sbs"},
+            "frames": {"start": 0, "end": 3, "stride": 1, "count": 3}, "size": [10, 20], "calibration": None,
+            "poses": {"source": "auto"}, "method": {"name": "sgbm"}, "outputs": {"formats": ["png"]},
+        },
+        "poses": {"fallbacks": [{"frame": 1}], "direct": []},
+        "per_frame": [{"index": 0, "ms": 5.0, "info": {"temporal": False}, "disparity": disparity_stats(np.zeros(4))}],
+    }
+    text = render_run_report(doc)
+    assert "| complete | no (interrupted) |" in text and "# tcstereo run, 1 of 3 frames" in text
+    assert "| right | the right half of LEFT (sbs) |" in text
+    assert "1 single-frame fallbacks, 0 frames by direct alignment" in text
+    assert "Valid pixels: 0.00 % on average" in text and "Median disparity" not in text
+    assert "1 of 1: 0 (the first frame" in text
