@@ -13,9 +13,10 @@ frame with that frame's pose, and writes into ``out_dir``::
     report.md                      the same for people: inputs, method, speed, disparity range
 
 Robustness: every file is written atomically, and ``run.json`` is rewritten
-(atomically) after each frame with the list of finished frames and
-``"complete": false``; it becomes ``true`` only after the video. An interrupted
-run therefore leaves whole files only and says how far it got.
+(atomically) as frames finish, with the list of finished frames and
+``"complete": false`` (every 2 s at most, and less often once the file is large; see
+:class:`_RunJsonUpdates`), and on an error or Ctrl-C; it becomes ``true`` only after
+the video. An interrupted run therefore leaves whole files only and says how far it got.
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
 new ones (inputs, frame range, scale, calibration, poses, method, options,
@@ -410,6 +411,38 @@ def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
         f.write("\n")
 
 
+class _RunJsonUpdates:
+    """Rewrites run.json after a frame when it is due, not after every frame.
+
+    The file holds a record per finished frame, so rewriting it after each one costs time
+    quadratic in the length of the run (at 10 000 frames a rewrite took 0.4 s here). A
+    rewrite is due ``min_interval_s`` after the last one, and never sooner than
+    ``1 / max_share`` times as long as the last one took, which keeps the share of the run
+    spent on it under ``max_share``. The frames finished since the last rewrite are
+    recorded by the next one, or by the final one (also on an error or Ctrl-C); a run
+    killed outright loses their records, and ``--resume`` does them again.
+    """
+
+    def __init__(self, path: Path, min_interval_s: float = 2.0, max_share: float = 0.1) -> None:
+        self.path, self.min_interval_s, self.max_share = path, min_interval_s, max_share
+        self.last = -math.inf
+        self.cost = 0.0
+
+    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
+        doc["frames_done"] = sorted(per_frame)
+        doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
+        start = time.perf_counter()
+        _write_run_json(self.path, doc)
+        self.last = time.perf_counter()
+        self.cost = self.last - start
+
+    def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Rewrite the file if a rewrite is due."""
+        if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
+            self.write(doc, per_frame)
+
+
 def _stem(out_dir: Path, sub: str, index: int) -> Path:
     return out_dir / sub / f"{index:06d}"
 
@@ -624,8 +657,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
             "updated": None,
             "finished": None,
         },
-        "frames_done": sorted(per_frame),
-        "per_frame": [per_frame[i] for i in sorted(per_frame)],
+        "frames_done": [],  # both filled by _RunJsonUpdates.write
+        "per_frame": [],
         "video": None,
         "error": None,
     }
@@ -634,7 +667,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         before = (previous or {}).get("poses") or {}
         doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
                         "direct": before.get("direct", [])}
-    _write_run_json(run_json, doc)
+    updates = _RunJsonUpdates(run_json)
+    updates.write(doc, per_frame)
 
     temporal = bool(getattr(method, "temporal", True))
     # auto poses need every earlier disparity, so every method then replays from the first frame
@@ -680,9 +714,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                     doc["poses"]["fallbacks"] = online.fallbacks()
                     doc["poses"]["direct"] = online.direct_frames()
                 written.append(i)
-                doc["frames_done"] = sorted(per_frame)
-                doc["per_frame"] = [per_frame[k] for k in sorted(per_frame)]
-                _write_run_json(run_json, doc)
+                updates.frame_done(doc, per_frame)
                 if progress is not None:
                     progress("frames", len(per_frame), len(indices))
             if online is not None:
@@ -690,7 +722,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 doc["poses"]["direct"] = online.direct_frames()
                 pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1), timestamps=left.timestamps)
                 doc["poses"]["files"] = [p.name for p in pose_files]
-                _write_run_json(run_json, doc)
+                updates.write(doc, per_frame)
         elif online is not None:
             tum, kitti = doc["poses"]["files"]
             pose_files = (config.out_dir / tum, config.out_dir / kitti)
@@ -710,13 +742,13 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     except BaseException as err:
         doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
         try:
-            _write_run_json(run_json, doc)
+            updates.write(doc, per_frame)
         except OutputError:
             pass  # the original fault (e.g. a full disk) matters more
         raise
     doc["complete"] = True
     doc["timing"]["finished"] = _now()
-    _write_run_json(run_json, doc)
+    updates.write(doc, per_frame)
     report = write_run_report(config.out_dir, doc)
     return RunResult(
         out_dir=config.out_dir,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -299,3 +300,29 @@ def test_video_frames_take_the_nearest_tum_pose_in_time(stereo_sequence, tmp_pat
                   method="counting", max_disp=None, trajectory=traj)
     run_sequence(cfg)
     assert [float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, 6.0]
+
+
+def test_run_json_is_rewritten_when_due_not_after_every_frame(tmp_path: Path) -> None:
+    from tcstereo_cli.pipeline import _RunJsonUpdates
+
+    path = tmp_path / "run.json"
+    doc: dict[str, Any] = {"timing": {}}
+    per_frame: dict[int, dict[str, Any]] = {0: {"index": 0}}
+    updates = _RunJsonUpdates(path, min_interval_s=3600.0)
+    updates.frame_done(doc, per_frame)  # never written yet: due
+    assert json.loads(path.read_text())["frames_done"] == [0]
+    per_frame[1] = {"index": 1}
+    updates.frame_done(doc, per_frame)  # written a moment ago: not due
+    assert json.loads(path.read_text())["frames_done"] == [0]
+    updates.write(doc, per_frame)  # the final or error write: now
+    assert json.loads(path.read_text())["per_frame"] == [{"index": 0}, {"index": 1}]
+    # no interval, but a rewrite that took an hour: the next waits ten hours
+    updates = _RunJsonUpdates(path, min_interval_s=0.0, max_share=0.1)
+    updates.cost = 3600.0
+    updates.last = time.perf_counter()
+    per_frame[2] = {"index": 2}
+    updates.frame_done(doc, per_frame)
+    assert json.loads(path.read_text())["frames_done"] == [0, 1]
+    updates.cost = 0.0
+    updates.frame_done(doc, per_frame)
+    assert json.loads(path.read_text())["frames_done"] == [0, 1, 2]
