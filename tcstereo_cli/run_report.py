@@ -20,6 +20,8 @@ from tcstereo_cli.io.atomic import atomic_write
 __all__ = ["REPORT_MD", "disparity_stats", "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
+#: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
+MAX_SAMPLES = 65536
 
 
 def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:
@@ -29,14 +31,16 @@ def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:
         disp: ``[H, W]`` disparity, pixels.
     Returns:
         ``{"valid_pct", "median", "p1", "p99"}``: the valid share in % and the median,
-        1st and 99th percentile of the valid disparities (None when no pixel is valid),
+        1st and 99th percentile of the valid disparities (None when no pixel is valid;
+        from every ``k``-th valid pixel when there are more than :data:`MAX_SAMPLES`),
         rounded to 1e-3.
     """
-    d = np.asarray(disp, dtype=np.float64)
+    d = np.asarray(disp)
     valid = d[np.isfinite(d) & (d > 0)]
     if valid.size == 0:
         return {"valid_pct": 0.0, "median": None, "p1": None, "p99": None}
-    p1, median, p99 = np.percentile(valid, [1, 50, 99])
+    sample = valid[:: -(-valid.size // MAX_SAMPLES)].astype(np.float64)
+    p1, median, p99 = np.percentile(sample, [1, 50, 99])
     return {"valid_pct": round(100.0 * valid.size / d.size, 3), "median": round(float(median), 3),
             "p1": round(float(p1), 3), "p99": round(float(p99), 3)}
 

@@ -6,6 +6,7 @@ import json
 import statistics
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
@@ -17,6 +18,12 @@ def test_disparity_stats_by_hand() -> None:
     # two valid pixels of four; numpy's linear percentiles: 2 + 0.01 * 2 and 2 + 0.99 * 2
     assert disparity_stats(disp) == {"valid_pct": 50.0, "median": 3.0, "p1": 2.02, "p99": 3.98}
     assert disparity_stats(np.zeros((2, 3))) == {"valid_pct": 0.0, "median": None, "p1": None, "p99": None}
+    # a large map: percentiles of every k-th valid pixel, the valid share of all of them
+    big = np.tile(np.arange(1, 1001, dtype=np.float32), (300, 1))  # 300 000 pixels, 1..1000 px
+    big[:, :100] = 0
+    stats = disparity_stats(big)
+    assert stats["valid_pct"] == 90.0
+    assert stats["median"] == pytest.approx(550.5, abs=3.0) and stats["p99"] == pytest.approx(991.0, abs=3.0)
 
 
 def test_report_of_a_run_sums_up_its_run_json(stereo_sequence, tmp_path) -> None:
