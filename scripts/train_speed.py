@@ -4,9 +4,8 @@ Runs ``train_step`` (the step of ``tcstereo train``: autocast as ``--precision``
 AdamW, gradient clipping) on batches of a pool rendered by ``python -m tcstereo_cli.train.pool``
 (or any ``--data`` spec of ``tcstereo train``, such as ``synth``) and prints the time of every
 step, drawing its batch included, and the median over the steps after the third (the first
-compiles). ``compiled`` runs each top-level part
-of the network through ``torch.compile``, as ``tcstereo run --compile`` does for inference, here
-with autograd (no weight freezing).
+compiles). ``compiled`` runs each top-level part of the network through ``torch.compile``, as
+``tcstereo run --compile`` does for inference, here with autograd (no weight freezing).
 
     python scripts/train_speed.py runs/pool4 --mode eager --steps 8
     python scripts/train_speed.py runs/pool4 --mode compiled --steps 10
@@ -21,13 +20,11 @@ import argparse
 import statistics
 import time
 from pathlib import Path
-from typing import Any
 
 import torch
 
 from tcstereo_cli.allocator import keep_freed_memory
 from tcstereo_cli.model.predictor import Predictor, compile_parts, resolve_device, resolve_precision
-from tcstereo_cli.model.config import ModelConfig
 from tcstereo_cli.model.registry import get_config
 from tcstereo_cli.model.tcstereo import TCStereo
 from tcstereo_cli.train.data import ClipStream, build_sources, parse_data_spec
@@ -50,7 +47,6 @@ def step_seconds(
     crop: tuple[int, int] = (256, 320),
     precision: str = "auto",
     mode: str = "eager",
-    model_config: dict[str, Any] | None = None,
     report: bool = False,
     profile_steps: int = 0,
 ) -> tuple[list[float], str, str | None]:
@@ -58,7 +54,6 @@ def step_seconds(
 
     Args:
         data: a pool folder or a ``--data`` spec. crop: ``(H, W)``.
-        model_config: overrides of the preset's ``ModelConfig`` fields (tiny models in tests).
         report: print each step.
         profile_steps: then run this many more steps under ``torch.profiler``.
     Returns:
@@ -66,10 +61,7 @@ def step_seconds(
     """
     torch.manual_seed(0)
     dev = resolve_device(device)
-    config = get_config(preset)
-    if model_config:
-        config = ModelConfig.from_dict({**config.to_dict(), **model_config})
-    model = TCStereo(config).to(dev).to(memory_format=torch.channels_last).train()
+    model = TCStereo(get_config(preset)).to(dev).to(memory_format=torch.channels_last).train()
     if mode == "compiled":
         compile_parts(model)
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-5)
