@@ -22,6 +22,22 @@ def test_info_lists_versions_device_and_methods():
     assert "default weights:" in result.output
 
 
+@pytest.mark.parametrize("fast_bf16, line", [
+    (True, "--precision auto: bf16 (this CPU has bf16 matrix units: AMX or AVX-512-BF16)"),
+    (False, "--precision auto: fp32 (this CPU has no bf16 matrix units, AMX or AVX-512-BF16, so bf16 would be slower)"),
+])
+def test_info_says_which_precision_auto_picks_on_this_cpu(monkeypatch, fast_bf16, line):
+    from tcstereo_cli.model import predictor
+
+    monkeypatch.setattr(predictor, "cpu_has_fast_bf16", lambda: fast_bf16)
+    monkeypatch.setattr(predictor.torch.cuda, "is_available", lambda: False)
+    result = CliRunner().invoke(cli, ["info"])
+    assert result.exit_code == 0, result.output
+    assert line in result.output.splitlines()
+    device = json.loads(CliRunner().invoke(cli, ["info", "--json"]).output)["device"]
+    assert device["auto_precision"] == line.split()[2] and device["cpu_fast_bf16"] is fast_bf16
+
+
 def test_info_json_is_machine_readable():
     result = CliRunner().invoke(cli, ["info", "--json"])
     assert result.exit_code == 0, result.output

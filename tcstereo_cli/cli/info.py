@@ -23,6 +23,10 @@ def _device_info() -> dict[str, Any]:
         info["bf16"] = bool(torch.cuda.is_bf16_supported())
     info["device"] = "cuda" if info["cuda"] else "cpu"
     info["cpu_threads"] = torch.get_num_threads()
+    from tcstereo_cli.model.predictor import cpu_has_fast_bf16, resolve_precision
+
+    info["cpu_fast_bf16"] = cpu_has_fast_bf16()
+    info["auto_precision"] = resolve_precision("auto", torch.device(info["device"]))
     return info
 
 
@@ -85,6 +89,12 @@ def command(as_json: bool) -> None:
     else:
         threads = f", {d['cpu_threads']} threads" if "cpu_threads" in d else ""
         click.echo(f"device: cpu{threads} (no CUDA device)")
+    if "auto_precision" in d:
+        why = ""
+        if d["device"] == "cpu":
+            why = (" (this CPU has bf16 matrix units: AMX or AVX-512-BF16)" if d["cpu_fast_bf16"] else
+                   " (this CPU has no bf16 matrix units, AMX or AVX-512-BF16, so bf16 would be slower)")
+        click.echo(f"--precision auto: {d['auto_precision']}{why}")
     click.echo("methods:")
     for name, m in info["methods"].items():
         mark = "" if m["available"] else " [not available]"
