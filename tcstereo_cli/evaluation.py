@@ -4,8 +4,10 @@ Inputs are matched by frame index (the integer at the end of each file stem,
 see :func:`tcstereo_cli.io.disparity.list_frame_files`):
 
 * ``pred_dir``: a folder of ``.png`` (KITTI), ``.npy`` or ``.pfm`` disparity
-  maps, or a ``tcstereo run`` output folder (its ``disp/`` is used, and its
-  ``poses_tum.txt`` as the estimated trajectory when a reference is given);
+  maps, or a ``tcstereo run`` output folder (its ``disp/`` is used, its
+  ``poses_tum.txt`` as the estimated trajectory when a reference is given, and only
+  the frames its run.json says it ran are scored: ``--start/--end/--stride``);
+  every scored ground-truth frame needs a prediction;
 * ``gt``: a sequence root as written by ``tcstereo synth`` (its ``disp/``;
   ``occ/``, ``flow/``, ``flow_valid/``, ``calib.json`` and ``poses_tum.txt``
   are picked up when not given) or directly a folder of disparity maps.
@@ -112,6 +114,21 @@ class _Inputs:
 
 def _existing(path: Path) -> Path | None:
     return path if path.exists() else None
+
+
+def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
+    """What a ``tcstereo run`` folder's run.json says it ran: ``(frame indices, frames of the
+    input)``, the indices ``range(start, end, stride)`` of its ``settings.frames``; None for a
+    folder without such a record."""
+    if run_root is None or not (run_root / "run.json").is_file():
+        return None
+    try:
+        settings = json.loads((run_root / "run.json").read_text(encoding="utf-8"))["settings"]
+        frames = settings["frames"]
+        indices = list(range(int(frames["start"]), int(frames["end"]), int(frames["stride"])))
+        return indices, int(settings["inputs"]["left"]["frames"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, str]:
@@ -241,9 +258,16 @@ def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -
     return select_poses(est, len(ref), ref.timestamps, max_dt=max_dt, where=est_name), ref
 
 
-def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None) -> dict[str, Any]:
+def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,
+                        run: tuple[list[int], int] | None = None) -> dict[str, Any]:
+    """ATE and RPE of ``est`` against ``ref``. ``run``: the frames of the ``tcstereo run``
+    whose poses ``est`` are (:func:`_run_frames`); a reference with one pose per input frame
+    is then cut to those frames."""
     est, est_name = _load_poses(est_src, pose_format)
     ref, ref_name = _load_poses(ref_src, None)
+    if run is not None and len(ref) == run[1] and len(est) == len(run[0]) != len(ref):
+        ts = None if ref.timestamps is None else ref.timestamps[run[0]]
+        ref = Trajectory(ref.T_world_cam[run[0]], ts)
     associated = len(est) != len(ref)
     if associated:
         est, ref = _associate(est, est_name, ref, ref_name)
@@ -304,7 +328,9 @@ def evaluate(
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
 
-    if ref_poses is not None and est_poses is None and inp.pred_root is not None:
+    run = _run_frames(inp.pred_root)
+    run_poses = ref_poses is not None and est_poses is None and inp.pred_root is not None
+    if run_poses:
         est_poses = _existing(inp.pred_root / "poses_tum.txt")
     if (est_poses is None) != (ref_poses is None):
         raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
@@ -321,6 +347,12 @@ def evaluate(
                          "or trajectories (--est-poses, --ref-poses)")
 
     if gt_files is not None:
+        if run is not None:  # a run of part of the sequence answers for its own frames only
+            skipped = len(gt_files)
+            gt_files = {i: f for i, f in gt_files.items() if i in set(run[0])}
+            skipped -= len(gt_files)
+            if skipped:
+                result.notes.append(f"{skipped} ground-truth frame(s) outside the run's frames ignored")
         for idx, gpath in gt_files.items():
             if idx not in pred_files:
                 raise InputError(f"frame {idx}: no prediction in {inp.pred_dir} for ground truth {gpath}")
@@ -378,7 +410,7 @@ def evaluate(
         )
     result.summary = summary
     if est_poses is not None and ref_poses is not None:
-        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format)
+        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format, run if run_poses else None)
     return result
 
 

@@ -242,3 +242,27 @@ def test_write_report_files(tmp_path: Path) -> None:
     md = (out / "report.md").read_text()
     assert "| all | 0.250 |" in md and "Temporal consistency" in md
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Path) -> None:
+    # `tcstereo run --start 1 --end 3`: frames 1 and 2 of the 3, one estimated pose each
+    seq, pred = make_sequence(tmp_path)
+    out = tmp_path / "out"
+    (out / "disp").mkdir(parents=True)
+    for k in (1, 2):
+        (out / "disp" / f"{k:06d}.npy").write_bytes((pred / f"{k:06d}.npy").read_bytes())
+    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 1, "end": 3, "stride": 1},
+                                                            "inputs": {"left": {"frames": N}}}}))
+    est = poses(scale=1.05)[1:]  # the true frames 1 and 2, the step 5 % long
+    write_tum(out / "poses_tum.txt", Trajectory(est, np.array([7.0, 8.0])))  # times of another clock
+    r = evaluate(out, seq, ref_poses=seq / "poses_tum.txt")
+    assert [f["frame"] for f in r.frames] == [1, 2]
+    assert "1 ground-truth frame(s) outside the run's frames ignored" in r.notes
+    assert r.frames[0]["all"]["epe"] == pytest.approx(0.0, abs=1e-6)  # frame 1 is predicted exactly
+    tr = r.trajectory  # the reference cut to frames 1 and 2 by index, not paired by time
+    assert tr["pairs"] == 2 and tr["associated_by_time"] is False
+    assert tr["rpe"]["trans_pct"] == pytest.approx(5.0, abs=1e-6)
+    # a plain folder of predictions still has to answer for every ground-truth frame
+    (pred / "000000.npy").unlink()
+    with pytest.raises(InputError, match=r"frame 0: no prediction in .*pred for ground truth"):
+        evaluate(pred, seq)
