@@ -348,8 +348,8 @@ def evaluate(
 
     if gt_files is not None:
         if run is not None:  # a run of part of the sequence answers for its own frames only
-            skipped = len(gt_files)
-            gt_files = {i: f for i, f in gt_files.items() if i in set(run[0])}
+            ran, skipped = set(run[0]), len(gt_files)
+            gt_files = {i: f for i, f in gt_files.items() if i in ran}
             skipped -= len(gt_files)
             if skipped:
                 result.notes.append(f"{skipped} ground-truth frame(s) outside the run's frames ignored")

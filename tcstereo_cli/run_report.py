@@ -77,10 +77,6 @@ def _poses_line(doc: dict[str, Any]) -> str:
     return f"{poses.get('path')} ({poses.get('format')}, {poses.get('count')} poses)"
 
 
-def _quantile(values: list[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
-
-
 def render_run_report(doc: dict[str, Any]) -> str:
     """The Markdown report of a run document (``run.json``, see :mod:`tcstereo_cli.pipeline`)."""
     s = doc["settings"]
@@ -112,7 +108,7 @@ def render_run_report(doc: dict[str, Any]) -> str:
         median = statistics.median(ms)
         lines += ["", "## Speed", "",
                   f"Method time per frame: median {median:.1f} ms ({1000.0 / median:.2f} frames/s), "
-                  f"90th percentile {_quantile(ms, 90):.1f} ms, {sum(ms) / 1000.0:.1f} s in all."]
+                  f"90th percentile {float(np.percentile(ms, 90)):.1f} ms, {sum(ms) / 1000.0:.1f} s in all."]
         pose_ms = [float(f["pose_ms"]) for f in frames[1:] if "pose_ms" in f]
         if pose_ms:
             lines.append(f"Pose estimate per frame: median {statistics.median(pose_ms):.1f} ms.")

@@ -169,9 +169,10 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
             values = np.array([float(s) for s in stems], dtype=np.float64)
         elif all(s.isdigit() for s in stems):
             ints = [int(s) for s in stems]
-            if min(ints) < _EPOCH_MIN:
+            smallest = min(ints)
+            if smallest < _EPOCH_MIN:
                 return None
-            divisor = next(d for lo, d in _EPOCH_UNITS if min(ints) >= lo)
+            divisor = next(d for lo, d in _EPOCH_UNITS if smallest >= lo)
             values = np.array([v / divisor for v in ints], dtype=np.float64)
         else:
             return None
