@@ -20,8 +20,8 @@ free functions, which run eagerly, keep their own rows.
 With ``--convolutions`` two more frames run under ``torch.profiler`` and the script prints
 the time per frame of the convolution operators (eager ATen or inductor's oneDNN calls),
 the convolution work per frame (``tcstereo_cli.perf.count_flops`` on an uncompiled copy
-of the network) and the rate they run at, next to the bf16 matrix-multiply rate of
-``tcstereo_cli.perf.matmul_rate``.
+of the network) and the rate they run at, next to the matrix-multiply rate of
+``tcstereo_cli.perf.matmul_rate`` in the precision the network ran in.
 """
 
 from __future__ import annotations
@@ -142,11 +142,12 @@ def convolution_rate(
     _, eager_state = eager.step(left, right, eager_state, K, baseline, forward_pose(0))
     _, flops = count_flops(eager.step, left, right, eager_state, K, baseline, forward_pose(1))
     conv_flop = sum(v for k, v in flops.by_operator.items() if "convolution" in k)
-    rate = matmul_rate("cpu", "bf16", max_n=4096, sample_s=0.3).flop_per_s  # as `tcstereo bench` measures it
+    # as `tcstereo bench` measures it, in the precision the frames ran in
+    rate = matmul_rate("cpu", precision, max_n=4096, sample_s=0.3).flop_per_s
     achieved = conv_flop / (conv_ms / 1000)
     print(f"  convolutions: {conv_ms:.1f} ms/frame, {conv_flop / 1e9:.1f} GFLOP/frame "
           f"({100 * conv_flop / max(flops.total, 1):.1f} % of the network's), {achieved / 1e9:.0f} GFLOP/s = "
-          f"{100 * achieved / rate:.0f} % of the bf16 matrix-multiply rate ({rate / 1e9:.0f} GFLOP/s)")
+          f"{100 * achieved / rate:.0f} % of the {precision} matrix-multiply rate ({rate / 1e9:.0f} GFLOP/s)")
 
 
 if __name__ == "__main__":
