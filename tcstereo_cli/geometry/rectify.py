@@ -1,0 +1,202 @@
+"""Rectify an unrectified stereo rig: what ``tcstereo run`` does with a ``cv2.stereoCalibrate`` file.
+
+A :class:`StereoRig` is the two cameras as calibrated: intrinsics ``K1, K2``, distortion
+``D1, D2`` and the right camera's pose ``X_right = R X_left + T`` (OpenCV's convention).
+:func:`rectify_rig` turns it into a :class:`Rectification`: ``cv2.stereoRectify`` with
+``CALIB_ZERO_DISPARITY`` (both views share ``fx, fy, cx, cy``, so disparity 0 is at
+infinity) and ``alpha = 0`` (the rectified views hold only pixels both cameras saw,
+no black borders for the network to match), then per-view remap tables. Its
+``calibration`` is the :class:`StereoCalibration` of the rectified pair, baseline ``|T|``
+in the units of ``T``.
+
+The rectified left camera is the physical left camera turned by ``R1``:
+``X_rect = R1 X_cam``. Disparity, depth and point clouds are in the rectified view;
+poses are converted at the boundary (:meth:`Rectification.rectified_poses` for poses read
+from a file, :meth:`Rectification.camera_poses` for estimated ones), so pose files always
+describe the physical left camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.pose import invert_pose, make_pose
+
+__all__ = ["Rectification", "StereoRig", "rectify_rig"]
+
+_DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+
+
+@dataclass(frozen=True)
+class StereoRig:
+    """Two calibrated, unrectified cameras (``cv2.stereoCalibrate``'s result).
+
+    Attributes:
+        K1, K2: ``[3, 3]`` intrinsics of the left and right camera, pixels.
+        D1, D2: distortion coefficients, OpenCV order (0, 4, 5, 8, 12 or 14 of them).
+        R, T: ``[3, 3]`` and ``[3]``: ``X_right = R X_left + T``; ``T`` in the rig's units
+            (metres expected; the baseline and depth come out in these units).
+        image_size: ``(width, height)`` the cameras were calibrated at, or None (then the
+            frames' size is taken to be it).
+    """
+
+    K1: np.ndarray
+    D1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    image_size: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        shapes = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3)}
+        for name in ("K1", "D1", "K2", "D2", "R", "T"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            a = a.reshape(-1) if name in ("D1", "D2", "T") else a
+            if name in shapes and a.shape != shapes[name]:
+                raise InputError(f"stereo rig: {name} must be 3x3, got {'x'.join(map(str, a.shape))}")
+            if name in ("D1", "D2") and a.size not in _DISTORTION_LENGTHS:
+                raise InputError(f"stereo rig: {name} must hold 4, 5, 8, 12 or 14 coefficients, got {a.size}")
+            if name == "T" and a.size != 3:
+                raise InputError(f"stereo rig: T must hold 3 numbers, got {a.size}")
+            if not np.isfinite(a).all():
+                raise InputError(f"stereo rig: {name} holds non-finite numbers")
+            object.__setattr__(self, name, a)
+        if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-5) or np.linalg.det(self.R) < 0:
+            raise InputError("stereo rig: R is not a rotation matrix")
+        for name in ("K1", "K2"):
+            K = getattr(self, name)
+            if K[0, 0] <= 0 or K[1, 1] <= 0:
+                raise InputError(f"stereo rig: {name} has a non-positive focal length")
+        if np.linalg.norm(self.T) == 0:
+            raise InputError("stereo rig: T is zero: no baseline")
+        if self.image_size is not None:
+            w, h = (int(v) for v in self.image_size)
+            if w <= 0 or h <= 0:
+                raise InputError(f"stereo rig: image size must be positive, got {w}x{h}")
+            object.__setattr__(self, "image_size", (w, h))
+
+    def scaled_to(self, size_hw: tuple[int, int]) -> "StereoRig":
+        """The rig for frames of ``size_hw`` (``(H, W)``): the same rig when no calibration size is
+        recorded or it matches; intrinsics scaled when the frames are a resized copy (same aspect
+        ratio within 1 %), with pixel centres kept (``c' = (c + 0.5) s - 0.5``).
+
+        Raises:
+            InputError: the frames' aspect ratio differs from the calibration's.
+        """
+        h, w = size_hw
+        if self.image_size is None or self.image_size == (w, h):
+            return self
+        cw, ch = self.image_size
+        sx, sy = w / cw, h / ch
+        if abs(sx / sy - 1.0) > 0.01:
+            raise InputError(f"the stereo rig was calibrated at {cw}x{ch}, the frames are {w}x{h} (another aspect ratio)")
+
+        def scale(K: np.ndarray) -> np.ndarray:
+            out = K.copy()
+            out[0, 0], out[0, 1], out[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
+            out[1, 1], out[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
+            return out
+
+        return StereoRig(scale(self.K1), self.D1, scale(self.K2), self.D2, self.R, self.T, (w, h))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (lists of numbers), e.g. for ``run.json``; :meth:`from_dict` reads it back."""
+        out: dict[str, Any] = {k: getattr(self, k).tolist() for k in ("K1", "D1", "K2", "D2", "R", "T")}
+        out["image_size"] = None if self.image_size is None else list(self.image_size)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "StereoRig":
+        size = d.get("image_size")
+        return cls(*(np.asarray(d[k], dtype=np.float64) for k in ("K1", "D1", "K2", "D2", "R", "T")),
+                   image_size=None if size is None else (int(size[0]), int(size[1])))
+
+
+@dataclass(frozen=True)
+class Rectification:
+    """A rig's rectification for frames of one size.
+
+    Attributes:
+        size_hw: ``(H, W)`` of the frames, raw and rectified.
+        R1, R2: ``[3, 3]`` rotations from each physical camera to its rectified one.
+        P1, P2: ``[3, 4]`` projections of the rectified views.
+        calibration: the rectified pair's :class:`StereoCalibration`.
+        maps: ``((left x, left y), (right x, right y))`` ``[H, W]`` float32 remap tables: the raw
+            pixel each rectified pixel samples.
+    """
+
+    size_hw: tuple[int, int]
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    calibration: StereoCalibration
+    maps: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+    def remap(self, image: np.ndarray, view: str) -> np.ndarray:
+        """The rectified ``[H, W(, C)]`` image of a raw frame of the ``left`` or ``right`` camera
+        (bilinear; pixels seen by no raw pixel are 0, which ``alpha = 0`` keeps out of view)."""
+        mx, my = self.maps[0 if view == "left" else 1]
+        if np.shape(image)[:2] != self.size_hw:
+            raise InputError(f"rectification: frame is {list(np.shape(image)[:2])}, expected {list(self.size_hw)}")
+        return cv2.remap(np.ascontiguousarray(image), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    @property
+    def _S(self) -> np.ndarray:
+        """``[4, 4]`` physical left camera coordinates to rectified ones (``X_rect = R1 X_cam``)."""
+        return make_pose(self.R1, np.zeros(3))
+
+    def rectified_poses(self, T_world_cam: np.ndarray) -> np.ndarray:
+        """``[N, 4, 4]`` poses of the rectified left camera from those of the physical one, same world."""
+        return np.asarray(T_world_cam, dtype=np.float64) @ invert_pose(self._S)
+
+    def camera_poses(self, T_world_rect: np.ndarray) -> np.ndarray:
+        """``[N, 4, 4]`` poses of the physical left camera from a trajectory of the rectified one whose
+        world frame is a rectified camera (the first frame's, for estimated poses); the world frame
+        becomes the corresponding physical camera."""
+        S = self._S
+        return invert_pose(S) @ np.asarray(T_world_rect, dtype=np.float64) @ S
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary for ``run.json``."""
+        return {"R1": self.R1.tolist(), "R2": self.R2.tolist(), "P1": self.P1.tolist(), "P2": self.P2.tolist()}
+
+
+def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
+    """Rectify ``rig`` for frames of ``size_hw`` (``(H, W)``); see the module docstring.
+
+    Raises:
+        InputError: the frames' aspect ratio differs from the calibration's, the right camera
+            is not to the right of the left one (views swapped, or a vertical rig), or the
+            rectification leaves no common view.
+    """
+    h, w = size_hw
+    rig = rig.scaled_to(size_hw)
+    D1, D2 = (None if D.size == 0 else D for D in (rig.D1, rig.D2))
+    R1, R2, P1, P2, _Q, _roi1, _roi2 = cv2.stereoRectify(
+        rig.K1, D1, rig.K2, D2, (w, h), rig.R, rig.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0
+    )
+    if abs(P2[1, 3]) > abs(P2[0, 3]):
+        raise InputError("the stereo rig is vertical (T is mostly along y); tcstereo needs a left-right rig")
+    fx = float(P1[0, 0])
+    baseline = -float(P2[0, 3]) / float(P2[0, 0])
+    if baseline <= 0:
+        raise InputError(
+            f"the stereo rig's right camera is to the left of the left one (T = {rig.T.round(4).tolist()}): "
+            "are LEFT and RIGHT swapped?"
+        )
+    if not (np.isfinite(P1).all() and fx > 0):
+        raise InputError("the stereo rig cannot be rectified (no common view)")
+    calib = StereoCalibration(fx=fx, fy=float(P1[1, 1]), cx=float(P1[0, 2]), cy=float(P1[1, 2]), baseline_m=baseline)
+    maps = tuple(
+        cv2.initUndistortRectifyMap(K, D, Rr, P[:, :3], (w, h), cv2.CV_32FC1)
+        for K, D, Rr, P in ((rig.K1, D1, R1, P1), (rig.K2, D2, R2, P2))
+    )
+    return Rectification((h, w), R1, R2, P1, P2, calib, maps)  # type: ignore[arg-type]

@@ -1,0 +1,137 @@
+"""geometry/rectify.py: a rectified rig against hand values, and rendered raw views against ray geometry."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.pose import invert_pose, make_pose
+from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+
+K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
+
+
+def rot(axis: str, deg: float) -> np.ndarray:
+    return cv2.Rodrigues(np.radians(deg) * np.eye(3)["xyz".index(axis)])[0]
+
+
+def test_an_already_rectified_rig_is_left_as_it_is() -> None:
+    rig = StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([-0.1, 0.0, 0.0]))
+    rect = rectify_rig(rig, (240, 320))
+    c = rect.calibration
+    assert (c.fx, c.fy, c.cx, c.cy) == pytest.approx((300.0, 300.0, 159.5, 119.5), abs=1e-6)
+    assert c.baseline_m == pytest.approx(0.1)
+    np.testing.assert_allclose(rect.R1, np.eye(3), atol=1e-12)
+    ys, xs = np.mgrid[0:240, 0:320].astype(np.float32)
+    for mx, my in rect.maps:  # every rectified pixel samples the raw pixel it sits on
+        np.testing.assert_allclose(mx, xs, atol=1e-3)
+        np.testing.assert_allclose(my, ys, atol=1e-3)
+    img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    assert np.abs(rect.remap(img, "left").astype(int) - img).max() <= 1
+
+
+def _texture() -> np.ndarray:
+    rng = np.random.default_rng(3)
+    noise = rng.uniform(0, 255, (600, 600)).astype(np.float32)
+    return cv2.GaussianBlur(noise, (0, 0), 2.0) * 3.0 - 255.0
+
+
+def _render(K_: np.ndarray, D: np.ndarray, R: np.ndarray, t: np.ndarray, z0: float, tex: np.ndarray) -> np.ndarray:
+    """``[240, 320]`` image of a camera ``X_cam = R X_left + t`` (intrinsics ``K_``, distortion ``D``)
+    looking at a textured plane ``Z_left = z0`` (3 m square, centred): each pixel's ray, undistorted
+    by OpenCV's model, is intersected with the plane."""
+    ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
+    pix = np.stack([xs.ravel(), ys.ravel()], -1).reshape(-1, 1, 2)
+    ideal = cv2.undistortPoints(pix, K_, D).reshape(-1, 2)
+    ray = R.T @ np.concatenate([ideal, np.ones((len(ideal), 1))], 1).T  # [3, N] in left coordinates
+    origin = -R.T @ t
+    s = (z0 - origin[2]) / ray[2]
+    P = origin[:, None] + s * ray
+    u = ((P[0] + 1.5) / 3.0 * (tex.shape[1] - 1)).reshape(240, 320).astype(np.float32)
+    v = ((P[1] + 1.5) / 3.0 * (tex.shape[0] - 1)).reshape(240, 320).astype(np.float32)
+    return np.clip(cv2.remap(tex, u, v, cv2.INTER_CUBIC), 0, 255).astype(np.uint8)
+
+
+def _raw_rig() -> tuple[StereoRig, float]:
+    """A rig whose right camera is turned 2 deg in yaw and 0.5 deg in roll, offset 3 mm up, with its
+    own focal length and principal point, both lenses barrel-distorted; and the plane's depth."""
+    K2 = np.array([[310.0, 0.0, 162.0], [0.0, 306.0, 117.0], [0.0, 0.0, 1.0]])
+    D1, D2 = np.array([-0.05, 0.01, 0.0, 0.0, 0.0]), np.array([-0.04, 0.008, 0.0, 0.0, 0.0])
+    return StereoRig(K, D1, K2, D2, rot("y", 2.0) @ rot("z", 0.5), np.array([-0.12, -0.003, 0.002])), 2.0
+
+
+def test_rectified_views_share_rows_and_give_the_plane_s_disparity() -> None:
+    rig, z0 = _raw_rig()
+    tex = _texture()
+    left = _render(rig.K1, rig.D1, np.eye(3), np.zeros(3), z0, tex)
+    right = _render(rig.K2, rig.D2, rig.R, rig.T, z0, tex)
+    rect = rectify_rig(rig, (240, 320))
+    rl, rr = rect.remap(left, "left"), rect.remap(right, "right")
+    c = rect.calibration
+    assert c.baseline_m == pytest.approx(np.linalg.norm(rig.T), rel=1e-9)
+
+    # The disparity the geometry predicts: the rectified left ray of each pixel, back in the raw
+    # left frame, meets the plane; its depth in the rectified frame gives fx * B / Z.
+    ys, xs = np.mgrid[40:200:8, 40:280:8].astype(np.float64)
+    pts = np.stack([xs.ravel(), ys.ravel()], -1)
+    ray_rect = np.linalg.inv(rect.P1[:, :3]) @ np.concatenate([pts, np.ones((len(pts), 1))], 1).T
+    ray_left = rect.R1.T @ ray_rect
+    P_left = ray_left * (z0 / ray_left[2])
+    d_true = c.fx * c.baseline_m / (rect.R1 @ P_left)[2]
+    assert 17.0 < d_true.min() < d_true.max() < 20.0
+
+    # What the rectified images show, measured by Lucas-Kanade (started 1.5 px off).
+    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
+    guess = (pts - np.stack([d_true - 1.5, np.zeros_like(d_true)], -1)).astype(np.float32).reshape(-1, 1, 2)
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(rl, rr, p0, guess, winSize=(21, 21), maxLevel=1,
+                                         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                         criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3))
+    ok = st.ravel() == 1
+    assert ok.mean() > 0.95
+    dx = (pts[:, 0] - p1.reshape(-1, 2)[:, 0])[ok]
+    dy = (p1.reshape(-1, 2)[:, 1] - pts[:, 1])[ok]
+    # measured 0.006 / 0.017 px; with the lenses' distortion left in (a rig with D = 0) 0.017 / 0.096
+    assert np.median(np.abs(dy)) < 0.012 and np.percentile(np.abs(dy), 95) < 0.05  # rows agree
+    err = dx - d_true[ok]
+    assert np.median(np.abs(err)) < 0.02 and np.percentile(np.abs(err), 95) < 0.06  # measured 0.008 / 0.021 px
+
+    # Without rectification the raw views are far from row-aligned (the control).
+    q1, st, _ = cv2.calcOpticalFlowPyrLK(left, right, p0, guess, winSize=(21, 21), maxLevel=3)
+    raw_dy = (q1.reshape(-1, 2)[:, 1] - pts[:, 1])[st.ravel() == 1]
+    assert np.median(np.abs(raw_dy)) > 0.5
+
+
+def test_poses_cross_between_the_physical_and_the_rectified_camera() -> None:
+    rig = StereoRig(K, np.zeros(0), K, np.zeros(0), rot("y", -4.0), np.array([-0.1, 0.0, 0.0]))
+    rect = rectify_rig(rig, (240, 320))
+    # Hand value: the rectified left camera is turned by R1, so a physical step straight ahead
+    # is the step R1 (0, 0, 1) in the rectified camera's frame.
+    forward = np.stack([np.eye(4), make_pose(np.eye(3), np.array([0.0, 0.0, 1.0]))])
+    T_rect = rect.rectified_poses(forward)
+    step = invert_pose(T_rect[0]) @ T_rect[1]
+    np.testing.assert_allclose(step[:3, 3], rect.R1 @ [0.0, 0.0, 1.0], atol=1e-12)
+    assert abs(step[0, 3]) > 0.03  # R1 is a real turn here (half of the 4 deg), so the check can fail
+    # A trajectory estimated in the rectified frame (world = first rectified camera) comes back as
+    # the physical camera's (world = first physical camera).
+    estimated = invert_pose(T_rect[0]) @ T_rect
+    np.testing.assert_allclose(rect.camera_poses(estimated), forward, atol=1e-12)
+
+
+def test_sizes_scale_the_intrinsics_and_bad_rigs_are_refused() -> None:
+    rig = StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([-0.1, 0.0, 0.0]), image_size=(320, 240))
+    half = rig.scaled_to((120, 160))
+    assert half.K1[0, 0] == 150.0 and half.K1[0, 2] == pytest.approx((159.5 + 0.5) / 2 - 0.5)
+    assert half.image_size == (160, 120) and rig.scaled_to((240, 320)) is rig
+    assert StereoRig.from_dict(rig.to_dict()).to_dict() == rig.to_dict()
+    with pytest.raises(InputError, match="calibrated at 320x240, the frames are 320x200"):
+        rectify_rig(rig, (200, 320))
+    with pytest.raises(InputError, match="swapped"):
+        rectify_rig(StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([0.1, 0.0, 0.0])), (240, 320))
+    with pytest.raises(InputError, match="vertical"):
+        rectify_rig(StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([0.0, -0.1, 0.0])), (240, 320))
+    with pytest.raises(InputError, match="not a rotation"):
+        StereoRig(K, np.zeros(5), K, np.zeros(5), 2 * np.eye(3), np.array([-0.1, 0.0, 0.0]))
+    with pytest.raises(InputError, match="D2 must hold"):
+        StereoRig(K, np.zeros(5), K, np.zeros(3), np.eye(3), np.array([-0.1, 0.0, 0.0]))
