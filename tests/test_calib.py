@@ -211,9 +211,12 @@ def test_opencv_stereo_rectify_output_yaml_and_xml(tmp_path):
 
 def test_opencv_refuses_unrectified_and_offset_principal_points(tmp_path):
     K, D, R, T, P1, P2, Q = _rectified_rig(zero_disparity=False)
-    with pytest.raises(InputError, match=r"raw\.yml: OpenCV calibration needs P1 and P2, or Q, from "
-                                         r"cv2\.stereoRectify; found K1, D1, R, T \(an unrectified calibration"):
+    with pytest.raises(InputError, match=r"raw\.yml: an unrectified calibration \(R, T\) needs K1 D1 K2 D2 R T; "
+                                         r"missing K2 D2$"):
         read_calibration(_file_storage(tmp_path / "raw.yml", K1=K, D1=D, R=R, T=T))
+    with pytest.raises(InputError, match=r"none\.yml: OpenCV calibration needs P1 and P2, or Q, from cv2\.stereoRectify, "
+                                         r"or the unrectified K1 D1 K2 D2 R T of cv2\.stereoCalibrate; found K1, D1$"):
+        read_calibration(_file_storage(tmp_path / "none.yml", K1=K, D1=D))
     assert abs(P1[0, 2] - P2[0, 2]) > 1  # the rig's two rectified principal points are apart
     message = rf"the rectified principal points differ \(cx {P1[0, 2]:g} and {P2[0, 2]:g}\)"
     with pytest.raises(InputError, match=message):
@@ -224,6 +227,38 @@ def test_opencv_refuses_unrectified_and_offset_principal_points(tmp_path):
         read_calibration(_file_storage(tmp_path / "bad.yml", P1=K, P2=P2))
     with pytest.raises(InputError, match=r"broken\.yml line (9|10): cannot parse OpenCV calibration file \(.+\)$"):
         read_calibration(_write(tmp_path, "broken.yml", OPENCV_YAML.replace("rows: 3\n   cols: 4", "rows: [3")))
+
+
+def test_opencv_unrectified_rig_is_read_for_run_and_refused_elsewhere(tmp_path):
+    import cv2
+    import numpy as np
+
+    from tcstereo_cli.geometry.rectify import StereoRig
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    K, D, R, T, *_ = _rectified_rig()
+    K2 = K + np.array([[4.0, 0, 2], [0, 3, -1], [0, 0, 0]])
+    raw = _file_storage(tmp_path / "raw.yml", K1=K, D1=D, K2=K2, D2=0.5 * D, R=R, T=T)
+    rig = read_calibration_or_rig(raw)
+    assert isinstance(rig, StereoRig) and rig.image_size is None
+    for got, want in ((rig.K1, K), (rig.K2, K2), (rig.R, R), (rig.T, T.ravel()), (rig.D1, D.ravel())):
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(InputError, match=r"raw\.yml: an unrectified calibration \(K1 D1 K2 D2 R T\); tcstereo run "
+                                         r"rectifies the frames with it"):
+        read_calibration(raw)
+    # OpenCV's stereo sample names the intrinsics M1, M2; the calibration size as two ints, or a pair
+    fs = cv2.FileStorage(str(tmp_path / "sample.xml"), cv2.FILE_STORAGE_WRITE)
+    for name, value in (("M1", K), ("D1", D), ("M2", K2), ("D2", D), ("R", R), ("T", T)):
+        fs.write(name, value)
+    fs.write("image_width", 640)
+    fs.write("image_height", 480)
+    fs.release()
+    assert read_calibration_or_rig(tmp_path / "sample.xml").image_size == (640, 480)
+    sized = _file_storage(tmp_path / "sized.yml", K1=K, D1=D, K2=K2, D2=D, R=R, T=T,
+                          image_size=np.array([[1280.0, 720.0]]))
+    assert read_calibration_or_rig(sized).image_size == (1280, 720)
+    with pytest.raises(InputError, match=r"bad\.yml: R is not a rotation matrix"):
+        read_calibration_or_rig(_file_storage(tmp_path / "bad.yml", K1=K, D1=D, K2=K2, D2=D, R=2 * R, T=T))
 
 
 ROS_RIGHT = """image_width: 640

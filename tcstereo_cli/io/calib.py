@@ -16,7 +16,11 @@ Formats, detected automatically by :func:`read_calibration`:
   KITTI), else the reprojection matrix ``Q`` (``fx = fy = Q[2,3]``, ``cx = -Q[0,3]``,
   ``cy = -Q[1,3]``, ``baseline = 1 / Q[3,2]``). The baseline is in the units of the
   translation the rig was calibrated with. A file with only the unrectified ``K1 D1 K2 D2 R
-  T`` is refused: rectify the videos first. So is a rectification whose two principal
+  T`` (as ``cv2.stereoCalibrate`` gives it; ``M1``/``M2`` for ``K1``/``K2`` as OpenCV's
+  stereo sample writes them, the calibration size as ``image_width``/``image_height`` or
+  ``image_size``/``imageSize``) is a :class:`~tcstereo_cli.geometry.rectify.StereoRig`:
+  :func:`read_calibration_or_rig` returns it, for ``tcstereo run`` to rectify the frames
+  with; :func:`read_calibration` refuses it. So is a rectification whose two principal
   points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
@@ -37,14 +41,16 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["read_calibration", "read_middlebury_doffs", "write_calibration_json"]
+__all__ = ["read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json"]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
 _LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*)$")
@@ -145,6 +151,9 @@ def _read_kitti_raw(text: str, path: Path) -> StereoCalibration:
 
 #: the matrices read from an OpenCV file, and their shapes
 _OPENCV_SHAPES = {"P1": (3, 4), "P2": (3, 4), "Q": (4, 4)}
+# The unrectified rig: each entry's accepted names, first found wins; shapes are checked by StereoRig.
+_OPENCV_RIG = {"K1": ("K1", "M1", "cameraMatrix1"), "D1": ("D1", "distCoeffs1"), "K2": ("K2", "M2", "cameraMatrix2"),
+               "D2": ("D2", "distCoeffs2"), "R": ("R",), "T": ("T",)}
 
 
 def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> InputError:
@@ -154,7 +163,7 @@ def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> Inp
     )
 
 
-def _read_opencv(path: Path) -> StereoCalibration:
+def _read_opencv(path: Path) -> StereoCalibration | StereoRig:
     import cv2
 
     try:
@@ -176,6 +185,7 @@ def _read_opencv(path: Path) -> StereoCalibration:
                 got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
                 raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
             mats[name] = mat.astype(np.float64)
+        rig = None if mats else _opencv_rig(storage, path)
     finally:
         storage.release()
     if not all(np.isfinite(m).all() for m in mats.values()):
@@ -192,10 +202,54 @@ def _read_opencv(path: Path) -> StereoCalibration:
         if abs(Q[3, 3]) > 1e-9:
             raise _principal_points_differ(path, -Q[0, 3], -Q[0, 3] + Q[3, 3] / Q[3, 2])
         return _make(path, fx=Q[2, 3], fy=Q[2, 3], cx=-Q[0, 3], cy=-Q[1, 3], baseline_m=1.0 / Q[3, 2])
+    if rig is not None:
+        return rig
     found = ", ".join(names) or "nothing"
-    hint = (" (an unrectified calibration: rectify the videos first, e.g. with cv2.stereoRectify)"
-            if {"R", "T"} <= set(names) else "")
-    raise InputError(f"{path}: OpenCV calibration needs P1 and P2, or Q, from cv2.stereoRectify; found {found}{hint}")
+    raise InputError(
+        f"{path}: OpenCV calibration needs P1 and P2, or Q, from cv2.stereoRectify, or the unrectified "
+        f"K1 D1 K2 D2 R T of cv2.stereoCalibrate; found {found}"
+    )
+
+
+def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
+    """The unrectified rig of an open OpenCV file (:data:`_OPENCV_RIG`), or None when it holds
+    none of it; a partial one is an error naming what is missing."""
+    found: dict[str, np.ndarray] = {}
+    for key, aliases in _OPENCV_RIG.items():
+        for alias in aliases:
+            node = storage.getNode(alias)
+            if not node.isNone():
+                mat = node.mat()
+                if mat is None:
+                    raise InputError(f"{path}: {alias} must be a matrix")
+                found[key] = mat.astype(np.float64)
+                break
+    if not {"R", "T"} <= set(found):
+        return None
+    missing = [k for k in _OPENCV_RIG if k not in found]
+    if missing:
+        raise InputError(f"{path}: an unrectified calibration (R, T) needs {' '.join(_OPENCV_RIG)}; missing {' '.join(missing)}")
+    size = None
+    w, h = storage.getNode("image_width"), storage.getNode("image_height")
+    if not (w.isNone() or h.isNone()):
+        size = (int(w.real()), int(h.real()))
+    else:
+        for alias in ("image_size", "imageSize"):
+            node = storage.getNode(alias)
+            if not node.isNone():
+                values = [node.at(i).real() for i in range(node.size())] if node.isSeq() else node.mat()
+                flat = np.asarray(values, dtype=np.float64).reshape(-1)
+                if flat.size != 2:
+                    raise InputError(f"{path}: {alias} must hold 2 numbers (width, height)")
+                size = (int(flat[0]), int(flat[1]))
+                break
+    try:
+        return StereoRig(**found, image_size=size)
+    except InputError as err:
+        raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
+
+
+
 
 
 def _read_ros_camera_info(data: dict, path: Path) -> StereoCalibration:
@@ -298,18 +352,12 @@ def _detect(text: str, path: Path) -> str:
     return "kitti_odometry"  # unlabelled rows of numbers; errors name the offending line
 
 
-def read_calibration(path: str | Path) -> StereoCalibration:
-    """Read a calibration file of any supported format (see the module docstring).
+def read_calibration_or_rig(path: str | Path) -> StereoCalibration | StereoRig:
+    """Read a calibration file of any supported format (see the module docstring): the rectified
+    pair's :class:`StereoCalibration`, or the unrectified :class:`StereoRig` of an OpenCV file.
 
-    Args:
-        path: calibration file.
-    Returns:
-        :class:`StereoCalibration` of the rectified left camera, baseline in metres.
     Raises:
-        InputError: missing/unreadable file, unknown layout, missing key or row,
-            malformed number (the message names the file and line); an OpenCV file
-            without a rectification, or with offset principal points; a ROS file of the
-            left camera.
+        InputError: as :func:`read_calibration`, without the refusal of an unrectified rig.
     """
     p = Path(path)
     text = _read_text(p)
@@ -323,6 +371,29 @@ def read_calibration(path: str | Path) -> StereoCalibration:
     if kind == "kitti_raw":
         return _read_kitti_raw(text, p)
     return _read_kitti_odometry(text, p)
+
+
+def read_calibration(path: str | Path) -> StereoCalibration:
+    """Read a calibration file of any supported format (see the module docstring).
+
+    Args:
+        path: calibration file.
+    Returns:
+        :class:`StereoCalibration` of the rectified left camera, baseline in metres.
+    Raises:
+        InputError: missing/unreadable file, unknown layout, missing key or row,
+            malformed number (the message names the file and line); an OpenCV file
+            with the unrectified rig only (``tcstereo run`` rectifies with it), or with
+            offset principal points; a ROS file of the left camera.
+    """
+    calib = read_calibration_or_rig(path)
+    if isinstance(calib, StereoRig):
+        raise InputError(
+            f"{path}: an unrectified calibration (K1 D1 K2 D2 R T); tcstereo run rectifies the frames "
+            "with it; here give the rectified calibration (P1 and P2; a rectified run records it in run.json, "
+            "settings.calibration)"
+        )
+    return calib
 
 
 def read_middlebury_doffs(path: str | Path) -> float:
