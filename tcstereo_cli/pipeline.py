@@ -69,6 +69,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
+from functools import partial
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -79,10 +80,11 @@ import numpy as np
 from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
+from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
-from tcstereo_cli.io.frames import FrameSource, open_stereo
+from tcstereo_cli.io.frames import FrameSource, MappedSource, open_stereo
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
@@ -119,7 +121,9 @@ class RunConfig:
             frame, left view on the left) or ``tb`` (left view on top).
         out_dir: output folder (created).
         calib: calibration of the *input* frames, or ``None`` (then no poses,
-            depth or point clouds).
+            depth or point clouds). A :class:`StereoRig` (unrectified cameras) has the
+            frames rectified first (``geometry/rectify.py``): the outputs are then in the
+            rectified left view, and poses in and out stay the physical left camera's.
         calib_source: where ``calib`` came from (file path or ``"flags"``), for run.json.
         trajectory: poses (``T_world_cam``) read from ``poses_path``, or ``None``.
         poses_path, pose_format: the pose file and its format, for run.json.
@@ -141,7 +145,7 @@ class RunConfig:
     right: Path | None
     out_dir: Path
     stereo_layout: str = "pair"
-    calib: StereoCalibration | None = None
+    calib: StereoCalibration | StereoRig | None = None
     calib_source: str | None = None
     trajectory: Trajectory | None = None
     poses_path: Path | None = None
@@ -600,17 +604,24 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     """
     _check_config(config)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end)
+    rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
+    calib_in = config.calib if rect is None else rect.calibration
+    if rect is not None:
+        left = MappedSource(left, partial(rect.remap, view="left"), "rectified")
+        right = MappedSource(right, partial(rect.remap, view="right"), "rectified")
     n_input = min(len(left), len(right))
     if config.start >= n_input:
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
     stop = n_input if config.end is None else min(config.end, n_input)
     indices = list(range(config.start, stop, config.stride))
     poses = _frame_poses(config, left)
+    if poses is not None and rect is not None:
+        poses = rect.rectified_poses(poses)  # the network's camera is the rectified one
     in_size = left.size
     size = scaled_size(in_size, config.scale)
     calib = None
-    if config.calib is not None:
-        calib = config.calib.scaled(size[1] / in_size[1], size[0] / in_size[0])
+    if calib_in is not None:
+        calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])
     options = _method_options(config)
     # Built before the output folder is made: bad method options or weights leave nothing behind.
     method: StereoMethod = create_method(config.method, **options)
@@ -627,6 +638,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "calibration": None if calib is None else calib.to_dict(),
         "calibration_input": None if config.calib is None else config.calib.to_dict(),
         "calibration_source": _jsonable(config.calib_source),
+        "rectification": None if rect is None else rect.to_dict(),
         "poses": _pose_settings(config, poses is not None),
         "max_disp": config.max_disp,
         "method": {"name": config.method, "options": _jsonable(options)},
@@ -720,7 +732,10 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
             if online is not None:
                 doc["poses"]["fallbacks"] = online.fallbacks()
                 doc["poses"]["direct"] = online.direct_frames()
-                pose_files = online.trajectory.write(config.out_dir, fps=_source_fps(left, 1), timestamps=left.timestamps)
+                pose_files = online.trajectory.write(
+                    config.out_dir, fps=_source_fps(left, 1), timestamps=left.timestamps,
+                    to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
+                )
                 doc["poses"]["files"] = [p.name for p in pose_files]
                 updates.write(doc, per_frame)
         elif online is not None:

@@ -96,7 +96,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
         ("size", _wh(s["size"]) + (f"; the network saw {_wh(network)}" if network and network != s["size"] else "")),
         ("calibration", "none" if not calib else
          f"fx {calib['fx']:.3f}, fy {calib['fy']:.3f}, cx {calib['cx']:.3f}, cy {calib['cy']:.3f}, "
-         f"baseline {calib['baseline_m']:.4f} ({s.get('calibration_source')})"),
+         f"baseline {calib['baseline_m']:.4f} ({s.get('calibration_source')}"
+         + ("; the frames were rectified with this unrectified rig" if s.get("rectification") else "") + ")"),
         ("method", _method_line(s["method"])),
         ("poses", _poses_line(doc)),
         ("started / finished", f"{doc['timing'].get('started')} / {doc['timing'].get('finished') or '-'}"),

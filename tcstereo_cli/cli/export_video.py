@@ -71,7 +71,7 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import HalfFrameSource, open_frames
+    from tcstereo_cli.io.frames import HalfFrameSource, MappedSource, open_frames
     from tcstereo_cli.pipeline import render_disparity_video
 
     folder, run = _run_info(disp_dir)
@@ -79,11 +79,17 @@ def command(
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
     stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
+    rig = None  # the run rectified its frames: its left input is shown rectified too
     if left_path is None and run is not None:
-        inputs = run.get("settings", {}).get("inputs", {})
+        settings = run.get("settings", {})
+        inputs = settings.get("inputs", {})
         recorded = inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
             left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
+            if settings.get("rectification") is not None:
+                from tcstereo_cli.geometry.rectify import StereoRig
+
+                rig = StereoRig.from_dict(settings["calibration_input"])
     if layout is None:
         layout = "side" if left_path is not None else "disp"
     if layout != "disp" and left_path is None:
@@ -93,6 +99,13 @@ def command(
         left = open_frames(left_path)
         if stereo_layout != "pair":
             left = HalfFrameSource(left, stereo_layout, "left")
+        if rig is not None:
+            from functools import partial
+
+            from tcstereo_cli.geometry.rectify import rectify_rig
+
+            rect = rectify_rig(rig, left.size)
+            left = MappedSource(left, partial(rect.remap, view="left"), "rectified")
     gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(

@@ -64,7 +64,8 @@ def calibration_options(f: F) -> F:
         default=None,
         help="Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / "
         "calib_cam_to_cam.txt, Middlebury calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of "
-        "cv2.stereoRectify, or the right camera's ROS camera_info YAML.",
+        "cv2.stereoRectify, or the right camera's ROS camera_info YAML. tcstereo run also takes "
+        "the unrectified K1 D1 K2 D2 R T of cv2.stereoCalibrate and rectifies the frames.",
     )(f)
     return f
 
@@ -76,8 +77,11 @@ def resolve_calibration(
     cx: float | None = None,
     cy: float | None = None,
     baseline: float | None = None,
+    allow_rig: bool = False,
 ) -> tuple[Any, str | None]:
     """``(StereoCalibration or None, source)`` from ``--calib`` or the five flags.
+
+    With ``allow_rig`` a file may also hold an unrectified ``StereoRig`` (returned as it is).
 
     ``source`` is the absolute file path or ``"flags"`` (``None`` without calibration).
 
@@ -93,9 +97,10 @@ def resolve_calibration(
     if calib_path is not None:
         if given:
             raise click.UsageError(f"give either --calib or --{' --'.join(_CALIB_FLAGS)}, not both")
-        from tcstereo_cli.io.calib import read_calibration
+        from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
 
-        return read_calibration(calib_path), str(calib_path.resolve())
+        read = read_calibration_or_rig if allow_rig else read_calibration
+        return read(calib_path), str(calib_path.resolve())
     if not given:
         return None, None
     missing = [k for k in _CALIB_FLAGS if values[k] is None]

@@ -134,6 +134,8 @@ def command(
     LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
     images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
     A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
+    With an unrectified --calib (K1 D1 K2 D2 R T) the frames are rectified first
+    and the outputs are in the rectified left view.
     Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
     invalid), optional depth/ and ply/, disparity.mp4 and run.json. With
     --poses auto the camera motion is estimated from the stream and written to
@@ -142,7 +144,7 @@ def command(
     from tcstereo_cli.methods.registry import default_method
     from tcstereo_cli.pipeline import RunConfig, run_sequence
 
-    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline)
+    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline, allow_rig=True)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
     auto_poses = poses_path == POSES_AUTO
     method_name = method or default_method()

@@ -54,6 +54,7 @@ pixels of the left image, ``0`` = invalid.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -741,17 +742,28 @@ class OnlineTrajectory:
             return Trajectory(self.as_array(), np.asarray(timestamps, dtype=np.float64)[index])
         return Trajectory(self.as_array(), index.astype(np.float64) / float(fps))
 
-    def write(self, out_dir: str | Path, fps: float = 1.0, timestamps: np.ndarray | None = None) -> tuple[Path, Path]:
+    def write(
+        self,
+        out_dir: str | Path,
+        fps: float = 1.0,
+        timestamps: np.ndarray | None = None,
+        to_camera: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> tuple[Path, Path]:
         """Write ``out_dir/poses_tum.txt`` and ``out_dir/poses_kitti.txt``.
 
         TUM timestamps are those of :meth:`as_trajectory`. Files are written by
         ``io/poses.py`` (atomic writes).
+        Args:
+            to_camera: maps the ``[N, 4, 4]`` poses before they are written (the rectified
+                camera's poses to the physical camera's: ``Rectification.camera_poses``), or None.
         Returns:
             the two paths written.
         """
         out = Path(out_dir)
         tum, kitti = out / "poses_tum.txt", out / "poses_kitti.txt"
         traj = self.as_trajectory(fps, timestamps)
+        if to_camera is not None:
+            traj = Trajectory(to_camera(traj.T_world_cam), traj.timestamps)
         write_tum(tum, traj)
         write_kitti(kitti, traj)
         return tum, kitti

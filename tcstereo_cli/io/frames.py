@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import glob as globlib
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ __all__ = [
     "FrameSource",
     "HalfFrameSource",
     "ImageFilesSource",
+    "MappedSource",
     "VideoFileSource",
     "check_stereo_pair",
     "open_frames",
@@ -328,6 +329,39 @@ class HalfFrameSource(FrameSource):
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
             yield i, np.ascontiguousarray(frame[self._slice])
+
+
+class MappedSource(FrameSource):
+    """A source whose frames pass through a function that keeps their size, read lazily
+    (``tcstereo run`` rectifies raw views this way).
+
+    Args:
+        inner: the source.
+        fn: ``[H, W, 3]`` uint8 -> ``[H, W, 3]`` uint8.
+        label: what ``fn`` does, for frame names (``"rectified"``).
+    """
+
+    def __init__(self, inner: FrameSource, fn: Callable[[np.ndarray], np.ndarray], label: str) -> None:
+        self.inner, self.fn, self.label = inner, fn, label
+        self.path = inner.path
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.inner.size
+
+    def name(self, i: int) -> str:
+        return f"{self.inner.name(i)} ({self.label})"
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        return self.inner.timestamps
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        for i, frame in self.inner.iter_frames(start, stop, stride):
+            yield i, self.fn(frame)
 
 
 def open_stereo(

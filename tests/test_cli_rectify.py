@@ -1,0 +1,125 @@
+"""``tcstereo run`` with an unrectified calibration: rendered raw views of a known rig and motion."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.geometry.pose import make_pose
+from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.io.poses import Trajectory, read_poses, write_tum
+from test_rectify import _raw_rig, _render, _texture
+
+STEPS = np.array([[0.01 * k, 0.0, 0.1 * k] for k in range(4)])  # the left camera's centre per frame, metres
+
+
+def _raw_sequence(root: Path) -> tuple[StereoRig, float]:
+    """Four raw frame pairs of the rig of ``test_rectify`` walking towards its textured plane (10 cm a
+    frame, 1 cm to the right), the rig as an OpenCV file ``raw.yml`` and the poses ``poses.txt``."""
+    rig, z0 = _raw_rig()
+    tex = _texture()
+    for k, c in enumerate(STEPS):
+        for view, (K, D, R, t) in (("left", (rig.K1, rig.D1, np.eye(3), -c)), ("right", (rig.K2, rig.D2, rig.R, rig.T - rig.R @ c))):
+            (root / view).mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / view / f"{k:06d}.png"), _render(K, D, R, t, z0, tex))
+    fs = cv2.FileStorage(str(root / "raw.yml"), cv2.FILE_STORAGE_WRITE)
+    for name in ("K1", "D1", "K2", "D2", "R", "T"):
+        fs.write(name, getattr(rig, name))
+    fs.release()
+    write_tum(root / "poses.txt", Trajectory(np.stack([make_pose(np.eye(3), c) for c in STEPS])))
+    return rig, z0
+
+
+def _run(root: Path, out: Path, *extra: str):
+    args = ["run", root / "left", root / "right", "-o", out, "--method", "sgbm", "--max-disp", "48",
+            "--format", "npy", "--no-video", "-q", *extra]
+    return CliRunner().invoke(cli, list(map(str, args)))
+
+
+def test_raw_views_are_rectified_before_matching(tmp_path: Path) -> None:
+    rig, z0 = _raw_sequence(tmp_path)
+    result = _run(tmp_path, tmp_path / "out", "--calib", tmp_path / "raw.yml", "--poses", tmp_path / "poses.txt")
+    assert result.exit_code == 0, result.output
+    rect = rectify_rig(rig, (240, 320))
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert doc["settings"]["rectification"]["P1"] == rect.P1.tolist()
+    assert doc["settings"]["calibration"]["fx"] == pytest.approx(rect.calibration.fx)
+    assert doc["settings"]["calibration_input"]["R"] == rig.R.tolist()
+    assert "rectified with this unrectified rig" in (tmp_path / "out" / "report.md").read_text()
+
+    # frame 0: the plane's disparity at the centre of the rectified left view, from the ray geometry
+    c = rect.calibration
+    ray = rect.R1.T @ np.linalg.inv(rect.P1[:, :3]) @ np.array([160.0, 120.0, 1.0])
+    d_true = c.fx * c.baseline_m / (rect.R1 @ (ray * z0 / ray[2]))[2]
+    d = read_disparity(tmp_path / "out" / "disp" / "000000.npy")[100:140, 130:190]
+    assert abs(float(np.median(d)) - d_true) < 0.25, (np.median(d), d_true)
+
+    # the control: the raw views taken as a rectified pair are matched 10 px off (the 2 deg turn)
+    naive = _run(tmp_path, tmp_path / "naive", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5",
+                 "--baseline", "0.12")
+    assert naive.exit_code == 0, naive.output
+    d_naive = read_disparity(tmp_path / "naive" / "disp" / "000000.npy")[100:140, 130:190]
+    assert abs(float(np.median(d_naive[d_naive > 0])) - d_true) > 3.0
+
+
+def test_auto_poses_of_a_rectified_run_are_the_physical_camera_s(tmp_path: Path) -> None:
+    rig, _ = _raw_sequence(tmp_path)
+    result = _run(tmp_path, tmp_path / "out", "--calib", tmp_path / "raw.yml", "--poses", "auto")
+    assert result.exit_code == 0, result.output
+    est = read_poses(tmp_path / "out" / "poses_kitti.txt", "kitti").T_world_cam
+    np.testing.assert_allclose(est[:, :3, 3], STEPS, atol=1.5e-3)  # measured: within 1.1 mm over 30 cm
+    # the same motion as the rectified camera sees it: frame 3 5.5 mm to the side, so the check can tell
+    rect = rectify_rig(rig, (240, 320))
+    truth = np.stack([make_pose(np.eye(3), c) for c in STEPS])
+    as_rectified = np.linalg.inv(rect.rectified_poses(truth[:1])) @ rect.rectified_poses(truth)
+    assert np.abs(as_rectified[3, :3, 3] - STEPS[3]).max() > 5e-3
+
+
+def test_unrectified_calibration_errors_are_one_line(tmp_path: Path) -> None:
+    _raw_sequence(tmp_path)
+    fs = cv2.FileStorage(str(tmp_path / "partial.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("R", np.eye(3))
+    fs.write("T", np.array([-0.1, 0.0, 0.0]))
+    fs.release()
+    result = _run(tmp_path, tmp_path / "out", "--calib", tmp_path / "partial.yml")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert "partial.yml: an unrectified calibration (R, T) needs K1 D1 K2 D2 R T; missing K1 D1 K2 D2" in result.output
+    # calibrated at another aspect ratio than the frames
+    rig, _ = _raw_rig()
+    fs = cv2.FileStorage(str(tmp_path / "wide.yml"), cv2.FILE_STORAGE_WRITE)
+    for name in ("K1", "D1", "K2", "D2", "R", "T"):
+        fs.write(name, getattr(rig, name))
+    fs.write("image_width", 640)
+    fs.write("image_height", 360)
+    fs.release()
+    result = _run(tmp_path, tmp_path / "out2", "--calib", tmp_path / "wide.yml")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert "calibrated at 640x360, the frames are 320x240" in result.output
+    assert not (tmp_path / "out2").exists()  # refused before anything was written
+
+
+def test_the_preview_and_export_video_show_the_rectified_left_view(tmp_path: Path) -> None:
+    from tcstereo_cli.io.video import read_video_frames
+
+    rig, _ = _raw_sequence(tmp_path)
+    out = tmp_path / "out"
+    args = ["run", tmp_path / "left", tmp_path / "right", "-o", out, "--method", "sgbm", "--max-disp", "48",
+            "--calib", tmp_path / "raw.yml", "-q"]
+    assert CliRunner().invoke(cli, list(map(str, args))).exit_code == 0
+    export = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "again.mp4"), "-q"])
+    assert export.exit_code == 0, export.output
+    raw = cv2.cvtColor(cv2.imread(str(tmp_path / "left" / "000000.png")), cv2.COLOR_BGR2RGB).astype(float)
+    rectified = rectify_rig(rig, (240, 320)).remap(raw.astype(np.uint8), "left").astype(float)
+    for video in (out / "disparity.mp4", tmp_path / "again.mp4"):
+        frames = read_video_frames(video)
+        panel = next(frames)[:240, :320].astype(float)
+        frames.close()
+        # the rectified view is 1.4 deg turned and zoomed against the raw one: far apart
+        assert np.abs(panel - rectified).mean() < 0.3 * np.abs(panel - raw).mean(), video
