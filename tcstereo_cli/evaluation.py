@@ -35,6 +35,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
@@ -131,6 +132,20 @@ def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
         return None
 
 
+def _run_rectification(run_root: Path | None) -> tuple[StereoCalibration, np.ndarray] | None:
+    """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` folder whose
+    frames were rectified from an unrectified rig; None otherwise."""
+    if run_root is None or not (run_root / "run.json").is_file():
+        return None
+    try:
+        settings = json.loads((run_root / "run.json").read_text(encoding="utf-8"))["settings"]
+        if settings.get("rectification") is None:
+            return None
+        return StereoCalibration(**settings["calibration"]), np.asarray(settings["rectification"]["R1"], dtype=np.float64)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, str]:
     if isinstance(poses, Trajectory):
         return poses, "<Trajectory>"
@@ -189,6 +204,12 @@ def _resolve(
         cal, calib_src = read_calibration(calib), str(calib)
     elif auto_calib is not None:
         cal, calib_src = read_calibration(auto_calib), str(auto_calib)
+    rectified = _run_rectification(pred_root)
+    if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
+        if cal is None:
+            cal, calib_src = rectified[0], f"{pred_root / 'run.json'} (rectified)"
+        if traj is not None:
+            traj = Trajectory(rectified_poses(traj.T_world_cam, rectified[1]), traj.timestamps)
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
     return _Inputs(pred, pred_root, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)

@@ -123,3 +123,26 @@ def test_the_preview_and_export_video_show_the_rectified_left_view(tmp_path: Pat
         frames.close()
         # the rectified view is 1.4 deg turned and zoomed against the raw one: far apart
         assert np.abs(panel - rectified).mean() < 0.3 * np.abs(panel - raw).mean(), video
+
+
+def test_eval_of_a_rectified_run_uses_its_calibration_and_turns_the_poses(tmp_path: Path) -> None:
+    from tcstereo_cli.evaluation import _resolve
+
+    rig, _ = _raw_sequence(tmp_path)
+    out = tmp_path / "out"
+    assert _run(tmp_path, out, "--calib", tmp_path / "raw.yml", "--poses", tmp_path / "poses.txt").exit_code == 0
+    rect = rectify_rig(rig, (240, 320))
+    inputs = _resolve(out, None, None, None, tmp_path / "poses.txt", None, None)
+    assert inputs.calib == rect.calibration and inputs.calib_src.endswith("run.json (rectified)")
+    physical = read_poses(tmp_path / "poses.txt").T_world_cam
+    np.testing.assert_allclose(inputs.poses.T_world_cam, rect.rectified_poses(physical), atol=1e-12)
+    assert np.abs(inputs.poses.T_world_cam - physical).max() > 1e-2  # R1 turns them: the check can fail
+    result = CliRunner().invoke(cli, ["eval", str(out), "--poses", str(tmp_path / "poses.txt"), "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)["summary"]["self_consistency"]["abs_dd"] < 0.5
+    # elsewhere poses without a calibration stay an error of one line
+    plain = _run(tmp_path, tmp_path / "plain", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5",
+                 "--baseline", "0.12")
+    assert plain.exit_code == 0
+    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain"), "--poses", str(tmp_path / "poses.txt")])
+    assert result.exit_code == 1 and "given without a calibration: add --calib FILE" in result.output

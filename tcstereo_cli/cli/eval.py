@@ -61,7 +61,8 @@ def command(
 
     # a file is passed on as a path so that error messages can name it
     calib = calib_path if calib_path is not None else resolve_calibration(None, fx, fy, cx, cy, baseline)[0]
-    if gt is None and (poses_path is None or calib is None) and ref_poses is None:
+    # poses without a calibration are refused by evaluate, unless PRED is a run that rectified its frames
+    if gt is None and poses_path is None and ref_poses is None:
         raise click.UsageError("nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses")
     if pose_format is not None and poses_path is None and est_poses is None:
         raise click.UsageError("--pose-format needs --poses or --est-poses")

@@ -28,7 +28,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
 
-__all__ = ["Rectification", "StereoRig", "rectify_rig"]
+__all__ = ["Rectification", "StereoRig", "camera_poses", "rectified_poses", "rectify_rig"]
 
 _DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 
@@ -148,25 +148,31 @@ class Rectification:
             raise InputError(f"rectification: frame is {list(np.shape(image)[:2])}, expected {list(self.size_hw)}")
         return cv2.remap(np.ascontiguousarray(image), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
-    @property
-    def _S(self) -> np.ndarray:
-        """``[4, 4]`` physical left camera coordinates to rectified ones (``X_rect = R1 X_cam``)."""
-        return make_pose(self.R1, np.zeros(3))
-
     def rectified_poses(self, T_world_cam: np.ndarray) -> np.ndarray:
-        """``[N, 4, 4]`` poses of the rectified left camera from those of the physical one, same world."""
-        return np.asarray(T_world_cam, dtype=np.float64) @ invert_pose(self._S)
+        """:func:`rectified_poses` with this rectification's ``R1``."""
+        return rectified_poses(T_world_cam, self.R1)
 
     def camera_poses(self, T_world_rect: np.ndarray) -> np.ndarray:
-        """``[N, 4, 4]`` poses of the physical left camera from a trajectory of the rectified one whose
-        world frame is a rectified camera (the first frame's, for estimated poses); the world frame
-        becomes the corresponding physical camera."""
-        S = self._S
-        return invert_pose(S) @ np.asarray(T_world_rect, dtype=np.float64) @ S
+        """:func:`camera_poses` with this rectification's ``R1``."""
+        return camera_poses(T_world_rect, self.R1)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary for ``run.json``."""
         return {"R1": self.R1.tolist(), "R2": self.R2.tolist(), "P1": self.P1.tolist(), "P2": self.P2.tolist()}
+
+
+def rectified_poses(T_world_cam: np.ndarray, R1: np.ndarray) -> np.ndarray:
+    """``[N, 4, 4]`` poses of the rectified left camera from those of the physical one (same world);
+    ``R1`` ``[3, 3]`` turns the physical camera into the rectified one (``X_rect = R1 X_cam``)."""
+    return np.asarray(T_world_cam, dtype=np.float64) @ invert_pose(make_pose(R1, np.zeros(3)))
+
+
+def camera_poses(T_world_rect: np.ndarray, R1: np.ndarray) -> np.ndarray:
+    """``[N, 4, 4]`` poses of the physical left camera from a trajectory of the rectified one whose
+    world frame is a rectified camera (the first frame's, for estimated poses); the world frame
+    becomes the corresponding physical camera."""
+    S = make_pose(R1, np.zeros(3))
+    return invert_pose(S) @ np.asarray(T_world_rect, dtype=np.float64) @ S
 
 
 def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
