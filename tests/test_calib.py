@@ -289,3 +289,53 @@ def test_ros_camera_info_of_the_right_camera(tmp_path):
         read_calibration(_write(tmp_path, "left.yaml", ROS_RIGHT.format(tx="0.0")))
     with pytest.raises(InputError, match=r"short\.yaml: projection_matrix must hold data: \[12 numbers\]"):
         read_calibration(_write(tmp_path, "short.yaml", ROS_RIGHT.format(tx="-84.0").replace("1.0, 0.0]\n", "1.0]\n")))
+
+
+KALIBR = """cam0:
+  camera_model: pinhole
+  intrinsics: [458.654, 457.296, 367.215, 248.375]
+  distortion_model: radtan
+  distortion_coeffs: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
+  resolution: [752, 480]
+  rostopic: /cam0/image_raw
+cam1:
+  T_cn_cnm1:
+  - [0.9999972, -0.0023171, -0.0002347, -0.1100741]
+  - [0.0023131, 0.9998725, -0.0157317, 0.0003991]
+  - [0.0002712, 0.0157311, 0.9998762, -0.0008539]
+  - [0.0, 0.0, 0.0, 1.0]
+  camera_model: pinhole
+  intrinsics: [457.587, 456.134, 379.999, 255.238]
+  distortion_model: radtan
+  distortion_coeffs: [-0.28368365, 0.07451284, -0.00010473, -3.555907e-05]
+  resolution: [752, 480]
+"""
+
+
+def test_kalibr_camchain_is_an_unrectified_rig(tmp_path):
+    import numpy as np
+
+    from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    path = _write(tmp_path, "camchain.yaml", KALIBR)
+    rig = read_calibration_or_rig(path)
+    assert isinstance(rig, StereoRig) and rig.image_size == (752, 480)
+    np.testing.assert_array_equal(rig.K1, [[458.654, 0, 367.215], [0, 457.296, 248.375], [0, 0, 1]])
+    np.testing.assert_array_equal(rig.D2, [-0.28368365, 0.07451284, -0.00010473, -3.555907e-05])
+    np.testing.assert_array_equal(rig.T, [-0.1100741, 0.0003991, -0.0008539])  # cam0 -> cam1, as OpenCV's T
+    assert rig.R[1, 2] == -0.0157317
+    # rectified, the baseline is the length of T
+    assert rectify_rig(rig, (480, 752)).calibration.baseline_m == pytest.approx(np.linalg.norm(rig.T), rel=1e-9)
+    with pytest.raises(InputError, match=r"camchain\.yaml: an unrectified calibration"):
+        read_calibration(path)
+    for old, new, message in (
+        ("distortion_model: radtan\n  distortion_coeffs: [-0.28340811", "distortion_model: equidistant\n  distortion_coeffs: [-0.28340811",
+         r"cam0: distortion_model 'equidistant' is not supported"),
+        ("  camera_model: pinhole\n  intrinsics: [457", "  camera_model: omni\n  intrinsics: [457", r"cam1: camera_model 'omni'"),
+        ("  - [0.0, 0.0, 0.0, 1.0]\n", "", r"cam1\.T_cn_cnm1 must be a 4x4 matrix"),
+        ("intrinsics: [458.654, 457.296, 367.215, 248.375]", "intrinsics: [458.654, 457.296]", r"cam0\.intrinsics must be a list of 4"),
+    ):
+        assert old in KALIBR
+        with pytest.raises(InputError, match=message):
+            read_calibration_or_rig(_write(tmp_path, "bad.yaml", KALIBR.replace(old, new)))

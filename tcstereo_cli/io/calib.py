@@ -22,6 +22,9 @@ Formats, detected automatically by :func:`read_calibration`:
   :func:`read_calibration_or_rig` returns it, for ``tcstereo run`` to rectify the frames
   with; :func:`read_calibration` refuses it. So is a rectification whose two principal
   points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
+* **Kalibr** camchain YAML (``cam0``, ``cam1`` with ``T_cn_cnm1``; pinhole cameras, ``radtan``
+  distortion, which is OpenCV's ``k1 k2 p1 p2``): an unrectified
+  :class:`~tcstereo_cli.geometry.rectify.StereoRig`, as for OpenCV's ``K1 D1 K2 D2 R T``.
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
   and no baseline; the error says so.
@@ -295,7 +298,51 @@ def _read_middlebury(text: str, path: Path) -> StereoCalibration:
     return _make(path, fx=K0[0, 0], fy=K0[1, 1], cx=K0[0, 2], cy=K0[1, 2], baseline_m=baseline_mm / 1000.0)
 
 
-def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration:
+def _kalibr_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """``(K [3, 3], D, (width, height) or None)`` of one camera of a Kalibr camchain."""
+    if not isinstance(block, dict):
+        raise InputError(f"{path}: {name} must be a mapping (Kalibr camchain)")
+    model = block.get("camera_model", "pinhole")
+    if model != "pinhole":
+        raise InputError(f"{path}: {name}: camera_model {model!r} is not supported (pinhole only)")
+    distortion = block.get("distortion_model", "radtan")
+    if distortion not in ("radtan", "none"):
+        raise InputError(
+            f"{path}: {name}: distortion_model {distortion!r} is not supported (radtan, as OpenCV's k1 k2 p1 p2, or none)"
+        )
+
+    def numbers(key: str, count: int | None) -> list[float]:
+        values = block.get(key)
+        if not isinstance(values, list) or (count is not None and len(values) != count) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+        ):
+            raise InputError(f"{path}: {name}.{key} must be a list of {count or 'some'} numbers")
+        return [float(v) for v in values]
+
+    fu, fv, pu, pv = numbers("intrinsics", 4)
+    coeffs = numbers("distortion_coeffs", 4) if distortion == "radtan" else []
+    size = block.get("resolution")
+    wh = tuple(int(v) for v in numbers("resolution", 2)) if size is not None else None
+    return np.array([[fu, 0.0, pu], [0.0, fv, pv], [0.0, 0.0, 1.0]]), np.array(coeffs), wh  # type: ignore[return-value]
+
+
+def _read_kalibr(data: dict, path: Path) -> StereoRig:
+    """A Kalibr camchain (``cam0``, ``cam1`` with ``T_cn_cnm1``): an unrectified rig."""
+    K1, D1, size1 = _kalibr_camera(data["cam0"], "cam0", path)
+    K2, D2, size2 = _kalibr_camera(data["cam1"], "cam1", path)
+    if size1 != size2:
+        raise InputError(f"{path}: cam0 and cam1 have different resolutions ({size1} and {size2})")
+    T = np.asarray(data["cam1"].get("T_cn_cnm1"), dtype=object)
+    if T.shape != (4, 4) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in T.ravel()):
+        raise InputError(f"{path}: cam1.T_cn_cnm1 must be a 4x4 matrix of numbers (cam0 to cam1)")
+    T = T.astype(np.float64)
+    try:
+        return StereoRig(K1, D1, K2, D2, T[:3, :3], T[:3, 3], image_size=size1)
+    except InputError as err:
+        raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
+
+
+def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | StereoRig:
     if kind == "json":
         try:
             data = json.loads(text)
@@ -315,6 +362,8 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration:
         raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
     if "projection_matrix" in data and "fx" not in data:
         return _read_ros_camera_info(data, path)
+    if "cam0" in data and "cam1" in data and "fx" not in data:
+        return _read_kalibr(data, path)
     values: dict[str, float] = {}
     for key in ("fx", "fy", "cx", "cy", "baseline"):
         names = ("baseline", "baseline_m") if key == "baseline" else (key,)
