@@ -283,7 +283,44 @@ class VideoFileSource(FrameSource):
             )
 
 
-class HalfFrameSource(FrameSource):
+class MappedSource(FrameSource):
+    """A source whose frames pass through a function, read lazily (``tcstereo run`` rectifies
+    raw views this way; :class:`HalfFrameSource` cuts out one view).
+
+    Args:
+        inner: the source.
+        fn: ``[H, W, 3]`` uint8 -> ``[H', W', 3]`` uint8.
+        label: what ``fn`` does, for frame names (``"rectified"``).
+        size: ``(H', W')`` of ``fn``'s frames (default: the inner size, kept).
+    """
+
+    def __init__(
+        self, inner: FrameSource, fn: Callable[[np.ndarray], np.ndarray], label: str, size: tuple[int, int] | None = None
+    ) -> None:
+        self.inner, self.fn, self.label = inner, fn, label
+        self.path = inner.path
+        self._size = inner.size if size is None else size
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def name(self, i: int) -> str:
+        return f"{self.inner.name(i)} ({self.label})"
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        return self.inner.timestamps
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        for i, frame in self.inner.iter_frames(start, stop, stride):
+            yield i, self.fn(frame)
+
+
+class HalfFrameSource(MappedSource):
     """One view of a source whose frames hold both: a half of each frame, read lazily.
 
     Each view decodes the combined frames itself (a few milliseconds per frame for a
@@ -305,63 +342,12 @@ class HalfFrameSource(FrameSource):
         if length % 2:
             what = "width" if layout == "sbs" else "height"
             raise InputError(f"{inner.path}: frames are {h}x{w}; a {layout} stereo frame needs an even {what}")
-        self.inner, self.layout, self.view = inner, layout, view
-        self.path = inner.path
+        self.layout, self.view = layout, view
         half = length // 2
         lo = 0 if view == "left" else half
-        self._slice = (slice(None), slice(lo, lo + half)) if axis == 1 else (slice(lo, lo + half), slice(None))
-        self._size = (h, half) if axis == 1 else (half, w)
-
-    def __len__(self) -> int:
-        return len(self.inner)
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self._size
-
-    def name(self, i: int) -> str:
-        return f"{self.inner.name(i)} ({self.view} view)"
-
-    @property
-    def timestamps(self) -> np.ndarray | None:
-        return self.inner.timestamps
-
-    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
-        for i, frame in self.inner.iter_frames(start, stop, stride):
-            yield i, np.ascontiguousarray(frame[self._slice])
-
-
-class MappedSource(FrameSource):
-    """A source whose frames pass through a function that keeps their size, read lazily
-    (``tcstereo run`` rectifies raw views this way).
-
-    Args:
-        inner: the source.
-        fn: ``[H, W, 3]`` uint8 -> ``[H, W, 3]`` uint8.
-        label: what ``fn`` does, for frame names (``"rectified"``).
-    """
-
-    def __init__(self, inner: FrameSource, fn: Callable[[np.ndarray], np.ndarray], label: str) -> None:
-        self.inner, self.fn, self.label = inner, fn, label
-        self.path = inner.path
-
-    def __len__(self) -> int:
-        return len(self.inner)
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self.inner.size
-
-    def name(self, i: int) -> str:
-        return f"{self.inner.name(i)} ({self.label})"
-
-    @property
-    def timestamps(self) -> np.ndarray | None:
-        return self.inner.timestamps
-
-    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
-        for i, frame in self.inner.iter_frames(start, stop, stride):
-            yield i, self.fn(frame)
+        cut = (slice(None), slice(lo, lo + half)) if axis == 1 else (slice(lo, lo + half), slice(None))
+        super().__init__(inner, lambda frame: np.ascontiguousarray(frame[cut]), f"{view} view",
+                         (h, half) if axis == 1 else (half, w))
 
 
 def open_stereo(
