@@ -117,32 +117,41 @@ def _existing(path: Path) -> Path | None:
     return path if path.exists() else None
 
 
-def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
-    """What a ``tcstereo run`` folder's run.json says it ran: ``(frame indices, frames of the
-    input)``, the indices ``range(start, end, stride)`` of its ``settings.frames``; None for a
-    folder without such a record."""
+def _run_settings(run_root: Path | None) -> dict[str, Any] | None:
+    """The ``settings`` of a ``tcstereo run`` folder's run.json; None for a folder without one."""
     if run_root is None or not (run_root / "run.json").is_file():
         return None
     try:
         settings = json.loads((run_root / "run.json").read_text(encoding="utf-8"))["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return settings if isinstance(settings, dict) else None
+
+
+def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
+    """What a ``tcstereo run`` folder's run.json says it ran: ``(frame indices, frames of the
+    input)``, the indices ``range(start, end, stride)`` of its ``settings.frames``; None for a
+    folder without such a record."""
+    settings = _run_settings(run_root)
+    if settings is None:
+        return None
+    try:
         frames = settings["frames"]
         indices = list(range(int(frames["start"]), int(frames["end"]), int(frames["stride"])))
         return indices, int(settings["inputs"]["left"]["frames"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return None
 
 
 def _run_rectification(run_root: Path | None) -> tuple[StereoCalibration, np.ndarray] | None:
     """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` folder whose
     frames were rectified from an unrectified rig; None otherwise."""
-    if run_root is None or not (run_root / "run.json").is_file():
+    settings = _run_settings(run_root)
+    if settings is None or settings.get("rectification") is None:
         return None
     try:
-        settings = json.loads((run_root / "run.json").read_text(encoding="utf-8"))["settings"]
-        if settings.get("rectification") is None:
-            return None
         return StereoCalibration(**settings["calibration"]), np.asarray(settings["rectification"]["R1"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return None
 
 
