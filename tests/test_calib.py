@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from tcstereo_cli.errors import InputError
@@ -339,3 +340,37 @@ def test_kalibr_camchain_is_an_unrectified_rig(tmp_path):
         assert old in KALIBR
         with pytest.raises(InputError, match=message):
             read_calibration_or_rig(_write(tmp_path, "bad.yaml", KALIBR.replace(old, new)))
+
+
+def _asl_sensor(path, T_BS, fu=458.0, model="radial-tangential"):
+    rows = ", ".join(f"{v:.10g}" for v in np.asarray(T_BS).ravel())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(
+        "sensor_type: camera\nT_BS:\n  cols: 4\n  rows: 4\n  data: [" + rows + "]\nrate_hz: 20\n"
+        f"resolution: [752, 480]\ncamera_model: pinhole\nintrinsics: [{fu}, 457.0, 367.0, 248.0]\n"
+        f"distortion_model: {model}\ndistortion_coefficients: [-0.28, 0.07, 0.0002, 1.8e-05]\n"
+    )
+
+
+def test_asl_folder_gives_the_rig_from_the_cameras_body_poses(tmp_path):
+    """By hand: both cameras turned 90 deg about the body z axis, cam1 0.11 m along body y,
+    which is cam0's x axis; so cam1 sees cam0's points 0.11 m to the left, R = I."""
+    from tcstereo_cli.geometry.rectify import StereoRig
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    Rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    T0, T1 = np.eye(4), np.eye(4)
+    T0[:3, :3] = T1[:3, :3] = Rz
+    T1[:3, 3] = [0.0, 0.11, 0.0]
+    _asl_sensor(tmp_path / "mav0" / "cam0" / "sensor.yaml", T0)
+    _asl_sensor(tmp_path / "mav0" / "cam1" / "sensor.yaml", T1, fu=457.5)
+    rig = read_calibration_or_rig(tmp_path / "mav0")
+    assert isinstance(rig, StereoRig) and rig.image_size == (752, 480)
+    np.testing.assert_allclose(rig.R, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rig.T, [-0.11, 0.0, 0.0], atol=1e-12)
+    assert rig.K2[0, 0] == 457.5 and rig.D1.tolist() == [-0.28, 0.07, 0.0002, 1.8e-05]
+    with pytest.raises(InputError, match=r"mav0: an unrectified calibration"):
+        read_calibration(tmp_path / "mav0")
+    _asl_sensor(tmp_path / "mav0" / "cam1" / "sensor.yaml", T1, model="equidistant")
+    with pytest.raises(InputError, match=r"cam1/sensor\.yaml: cam1: distortion_model 'equidistant' is not supported"):
+        read_calibration_or_rig(tmp_path / "mav0")

@@ -25,6 +25,8 @@ Formats, detected automatically by :func:`read_calibration`:
 * **Kalibr** camchain YAML (``cam0``, ``cam1`` with ``T_cn_cnm1``; pinhole cameras, ``radtan``
   distortion, which is OpenCV's ``k1 k2 p1 p2``): an unrectified
   :class:`~tcstereo_cli.geometry.rectify.StereoRig`, as for OpenCV's ``K1 D1 K2 D2 R T``.
+* **ASL / EuRoC** ``mav0`` folder (``cam0/sensor.yaml``, ``cam1/sensor.yaml``: ``T_BS``,
+  ``intrinsics``, ``radial-tangential`` distortion): an unrectified rig too.
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
   and no baseline; the error says so.
@@ -246,10 +248,7 @@ def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
                     raise InputError(f"{path}: {alias} must hold 2 numbers (width, height)")
                 size = (int(flat[0]), int(flat[1]))
                 break
-    try:
-        return StereoRig(**found, image_size=size)
-    except InputError as err:
-        raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
+    return _rig(path, found["K1"], found["D1"], found["K2"], found["D2"], found["R"], found["T"], size)
 
 
 
@@ -298,18 +297,22 @@ def _read_middlebury(text: str, path: Path) -> StereoCalibration:
     return _make(path, fx=K0[0, 0], fy=K0[1, 1], cx=K0[0, 2], cy=K0[1, 2], baseline_m=baseline_mm / 1000.0)
 
 
-def _kalibr_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
-    """``(K [3, 3], D, (width, height) or None)`` of one camera of a Kalibr camchain."""
+def _yaml_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """``(K [3, 3], D, (width, height) or None)`` of one camera of a Kalibr camchain (``name`` =
+    ``cam0``, ``cam1``) or an ASL ``sensor.yaml`` (``name`` = its path): ``intrinsics`` ``[fu, fv,
+    pu, pv]``, ``radtan`` / ``radial-tangential`` coefficients ``k1 k2 p1 p2`` (OpenCV's order) in
+    ``distortion_coeffs`` (Kalibr) or ``distortion_coefficients`` (ASL), ``resolution``."""
     if not isinstance(block, dict):
-        raise InputError(f"{path}: {name} must be a mapping (Kalibr camchain)")
+        raise InputError(f"{path}: {name} must be a mapping")
     model = block.get("camera_model", "pinhole")
     if model != "pinhole":
         raise InputError(f"{path}: {name}: camera_model {model!r} is not supported (pinhole only)")
     distortion = block.get("distortion_model", "radtan")
-    if distortion not in ("radtan", "none"):
+    if distortion not in ("radtan", "radial-tangential", "none"):
         raise InputError(
             f"{path}: {name}: distortion_model {distortion!r} is not supported (radtan, as OpenCV's k1 k2 p1 p2, or none)"
         )
+    coeffs_key = "distortion_coefficients" if "distortion_coefficients" in block else "distortion_coeffs"
 
     def numbers(key: str, count: int | None) -> list[float]:
         values = block.get(key)
@@ -320,7 +323,7 @@ def _kalibr_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.nd
         return [float(v) for v in values]
 
     fu, fv, pu, pv = numbers("intrinsics", 4)
-    coeffs = numbers("distortion_coeffs", 4) if distortion == "radtan" else []
+    coeffs = [] if distortion == "none" else numbers(coeffs_key, 4)
     size = block.get("resolution")
     wh = tuple(int(v) for v in numbers("resolution", 2)) if size is not None else None
     return np.array([[fu, 0.0, pu], [0.0, fv, pv], [0.0, 0.0, 1.0]]), np.array(coeffs), wh  # type: ignore[return-value]
@@ -328,18 +331,52 @@ def _kalibr_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.nd
 
 def _read_kalibr(data: dict, path: Path) -> StereoRig:
     """A Kalibr camchain (``cam0``, ``cam1`` with ``T_cn_cnm1``): an unrectified rig."""
-    K1, D1, size1 = _kalibr_camera(data["cam0"], "cam0", path)
-    K2, D2, size2 = _kalibr_camera(data["cam1"], "cam1", path)
+    K1, D1, size1 = _yaml_camera(data["cam0"], "cam0", path)
+    K2, D2, size2 = _yaml_camera(data["cam1"], "cam1", path)
     if size1 != size2:
         raise InputError(f"{path}: cam0 and cam1 have different resolutions ({size1} and {size2})")
     T = np.asarray(data["cam1"].get("T_cn_cnm1"), dtype=object)
     if T.shape != (4, 4) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in T.ravel()):
         raise InputError(f"{path}: cam1.T_cn_cnm1 must be a 4x4 matrix of numbers (cam0 to cam1)")
     T = T.astype(np.float64)
+    return _rig(path, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1)
+
+
+def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndarray, R: np.ndarray,
+         T: np.ndarray, size: tuple[int, int] | None) -> StereoRig:
+    """:class:`StereoRig`, its complaints prefixed with the file they came from."""
     try:
-        return StereoRig(K1, D1, K2, D2, T[:3, :3], T[:3, 3], image_size=size1)
+        return StereoRig(K1, D1, K2, D2, R, T, image_size=size)
     except InputError as err:
         raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
+
+
+def _read_asl(folder: Path) -> StereoRig:
+    """An ASL / EuRoC ``mav0`` folder: ``cam0/sensor.yaml`` and ``cam1/sensor.yaml``, each camera's
+    pose in the body frame ``T_BS`` (``X_body = T_BS X_cam``), so ``X_cam1 = inv(T_BS1) T_BS0 X_cam0``."""
+    import yaml
+
+    cams = []
+    for name in ("cam0", "cam1"):
+        f = folder / name / "sensor.yaml"
+        try:
+            data = yaml.safe_load(_read_text(f))
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            raise InputError(f"{f}{f' line {mark.line + 1}' if mark is not None else ''}: invalid YAML") from None
+        K, D, size = _yaml_camera(data, name, f)
+        block = data.get("T_BS")
+        values = block.get("data") if isinstance(block, dict) else None
+        if not isinstance(values, list) or len(values) != 16 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+        ):
+            raise InputError(f"{f}: T_BS must hold data: [16 numbers] (the camera's pose in the body frame)")
+        cams.append((K, D, size, np.asarray(values, dtype=np.float64).reshape(4, 4)))
+    (K1, D1, size1, T_b0), (K2, D2, size2, T_b1) = cams
+    if size1 != size2:
+        raise InputError(f"{folder}: cam0 and cam1 have different resolutions ({size1} and {size2})")
+    T = np.linalg.inv(T_b1) @ T_b0
+    return _rig(folder, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1)
 
 
 def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | StereoRig:
@@ -409,6 +446,8 @@ def read_calibration_or_rig(path: str | Path) -> StereoCalibration | StereoRig:
         InputError: as :func:`read_calibration`, without the refusal of an unrectified rig.
     """
     p = Path(path)
+    if p.is_dir() and (p / "cam0" / "sensor.yaml").is_file():
+        return _read_asl(p)
     text = _read_text(p)
     kind = _detect(text, p)
     if kind in ("json", "yaml"):
