@@ -25,8 +25,6 @@ feature-resolution pixels unless named ``flow``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn

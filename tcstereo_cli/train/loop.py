@@ -53,7 +53,7 @@ from torch import nn
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.train.data import Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec
-from tcstereo_cli.train.distributed import DistInfo, any_true, barrier, init_distributed, process_device
+from tcstereo_cli.train.distributed import any_true, barrier, init_distributed, process_device
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
 
