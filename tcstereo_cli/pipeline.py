@@ -198,6 +198,8 @@ class RunResult:
         size: ``(H, W)`` of the processed frames and the outputs (after ``scale``).
         network_size: ``(H, W)`` the method resizes the frames to for its network
             (``TCStereoMethod.network_size``), or ``None`` for a method without one.
+        rectified: the calibration of the outputs when the run rectified its frames (an
+            unrectified rig was given), else ``None``.
     """
 
     out_dir: Path
@@ -213,6 +215,7 @@ class RunResult:
     pose_files: tuple[Path, Path] | None = None
     size: tuple[int, int] | None = None
     network_size: tuple[int, int] | None = None
+    rectified: StereoCalibration | None = None
 
     @property
     def median_ms(self) -> float:
@@ -779,4 +782,5 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         pose_files=pose_files,
         size=size,
         network_size=network_size,
+        rectified=calib if rect is not None else None,
     )

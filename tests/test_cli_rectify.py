@@ -53,9 +53,10 @@ def test_raw_views_are_rectified_before_matching(tmp_path: Path) -> None:
     assert doc["settings"]["calibration"]["fx"] == pytest.approx(rect.calibration.fx)
     assert doc["settings"]["calibration_input"]["R"] == rig.R.tolist()
     assert "rectified with this unrectified rig" in (tmp_path / "out" / "report.md").read_text()
+    c = rect.calibration
+    assert f"rectified: the views, before matching (fx {c.fx:.2f}, cx {c.cx:.2f}" in result.output
 
     # frame 0: the plane's disparity at the centre of the rectified left view, from the ray geometry
-    c = rect.calibration
     ray = rect.R1.T @ np.linalg.inv(rect.P1[:, :3]) @ np.array([160.0, 120.0, 1.0])
     d_true = c.fx * c.baseline_m / (rect.R1 @ (ray * z0 / ray[2]))[2]
     d = read_disparity(tmp_path / "out" / "disp" / "000000.npy")[100:140, 130:190]
@@ -65,6 +66,7 @@ def test_raw_views_are_rectified_before_matching(tmp_path: Path) -> None:
     naive = _run(tmp_path, tmp_path / "naive", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5",
                  "--baseline", "0.12")
     assert naive.exit_code == 0, naive.output
+    assert "rectified:" not in naive.output
     d_naive = read_disparity(tmp_path / "naive" / "disp" / "000000.npy")[100:140, 130:190]
     assert abs(float(np.median(d_naive[d_naive > 0])) - d_true) > 3.0
 

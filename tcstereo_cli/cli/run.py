@@ -192,6 +192,10 @@ def command(
     if result.network_size is not None and result.network_size != result.size:
         (h, w), (fh, fw) = result.network_size, result.size
         click.echo(f"network:   {w}x{h} (frames {fw}x{fh} resized by --net-scale; outputs at the frame size)")
+    if result.rectified is not None:
+        c = result.rectified
+        click.echo(f"rectified: the views, before matching (fx {c.fx:.2f}, cx {c.cx:.2f}, cy {c.cy:.2f}, "
+                   f"baseline {c.baseline_m:.4f}; outputs in the rectified left view)")
     click.echo(f"disparity: {out_dir / 'disp'} ({','.join(formats)})")
     if depth:
         click.echo(f"depth:     {out_dir / 'depth'}")
