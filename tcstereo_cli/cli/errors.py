@@ -6,12 +6,18 @@
   (``Error: <one line>``, exit 1);
 * ``OSError`` escaping the library (e.g. a disk filling up) -> the same, naming the file;
 * ``KeyboardInterrupt`` -> ``interrupted`` on stderr and exit 130 (128 + SIGINT),
-  without click's ``Aborted!`` or a traceback.
+  without click's ``Aborted!`` or a traceback;
+* ``BrokenPipeError`` of stdout (its reader went away, as in ``tcstereo eval ... | head``)
+  -> exit 141 (128 + SIGPIPE) without a message, as command-line tools do; of another
+  pipe -> an error line like any ``OSError``.
 """
 
 from __future__ import annotations
 
 import functools
+import os
+import select
+import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -19,15 +25,34 @@ import click
 
 from tcstereo_cli.errors import TcstereoError
 
-__all__ = ["EXIT_INTERRUPTED", "handle_errors", "one_line"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "handle_errors", "one_line"]
 
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def one_line(text: str) -> str:
     """``text`` with its line breaks and runs of spaces collapsed to single spaces."""
     return " ".join(str(text).split())
+
+
+def _stdout_is_broken() -> bool:
+    """Whether stdout's reader has gone away: its pipe polls as an error (POSIX), or, for a
+    stdout that is no file descriptor, a flush fails."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, ValueError, OSError):
+        fd = None
+    if fd is not None and hasattr(select, "poll"):
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        return True
+    return False
 
 
 def handle_errors(f: F) -> F:
@@ -39,6 +64,14 @@ def handle_errors(f: F) -> F:
             return f(*args, **kwargs)
         except TcstereoError as err:
             raise click.ClickException(one_line(str(err))) from None
+        except BrokenPipeError as err:
+            if not _stdout_is_broken():  # another pipe (a subprocess): an error like any other
+                raise click.ClickException(one_line(f"{err.strerror or err}")) from None
+            try:  # Python's own flush of stdout at exit would fail on the closed pipe again
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            except (OSError, ValueError, AttributeError):
+                pass  # not a file descriptor (click's test runner)
+            raise click.exceptions.Exit(EXIT_BROKEN_PIPE) from None
         except OSError as err:
             where = f"{err.filename}: " if err.filename else ""
             raise click.ClickException(one_line(f"{where}{err.strerror or err}")) from None
