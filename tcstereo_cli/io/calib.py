@@ -161,6 +161,28 @@ _OPENCV_RIG = {"K1": ("K1", "M1", "cameraMatrix1"), "D1": ("D1", "distCoeffs1"),
                "D2": ("D2", "distCoeffs2"), "R": ("R",), "T": ("T",)}
 
 
+def _number_list(values: Any, count: int) -> list[float] | None:
+    """``values`` as ``count`` floats when it is a list of that many numbers (not bools), else None."""
+    if not isinstance(values, list) or len(values) != count or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+    ):
+        return None
+    return [float(v) for v in values]
+
+
+def _load_yaml(text: str, path: Path) -> Any:
+    """``yaml.safe_load`` of a calibration file; a syntax error names the file and line."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"{path} line {mark.line + 1}" if mark is not None else str(path)
+        problem = getattr(err, "problem", None) or "syntax error"
+        raise InputError(f"{where}: invalid YAML ({problem})") from None
+
+
 def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> InputError:
     return InputError(
         f"{path}: the rectified principal points differ (cx {cx_left:g} and {cx_right:g}), so disparity 0 "
@@ -256,10 +278,8 @@ def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
 
 def _read_ros_camera_info(data: dict, path: Path) -> StereoCalibration:
     block = data["projection_matrix"]
-    values = block.get("data") if isinstance(block, dict) else None
-    if not isinstance(values, list) or len(values) != 12 or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
-    ):
+    values = _number_list(block.get("data") if isinstance(block, dict) else None, 12)
+    if values is None:
         raise InputError(f"{path}: projection_matrix must hold data: [12 numbers]")
     P = np.asarray(values, dtype=np.float64).reshape(3, 4)
     if P[0, 3] == 0:
@@ -314,13 +334,11 @@ def _yaml_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndar
         )
     coeffs_key = "distortion_coefficients" if "distortion_coefficients" in block else "distortion_coeffs"
 
-    def numbers(key: str, count: int | None) -> list[float]:
-        values = block.get(key)
-        if not isinstance(values, list) or (count is not None and len(values) != count) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
-        ):
-            raise InputError(f"{path}: {name}.{key} must be a list of {count or 'some'} numbers")
-        return [float(v) for v in values]
+    def numbers(key: str, count: int) -> list[float]:
+        values = _number_list(block.get(key), count)
+        if values is None:
+            raise InputError(f"{path}: {name}.{key} must be a list of {count} numbers")
+        return values
 
     fu, fv, pu, pv = numbers("intrinsics", 4)
     coeffs = [] if distortion == "none" else numbers(coeffs_key, 4)
@@ -335,10 +353,12 @@ def _read_kalibr(data: dict, path: Path) -> StereoRig:
     K2, D2, size2 = _yaml_camera(data["cam1"], "cam1", path)
     if size1 != size2:
         raise InputError(f"{path}: cam0 and cam1 have different resolutions ({size1} and {size2})")
-    T = np.asarray(data["cam1"].get("T_cn_cnm1"), dtype=object)
-    if T.shape != (4, 4) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in T.ravel()):
+    rows = data["cam1"].get("T_cn_cnm1")
+    square = isinstance(rows, list) and len(rows) == 4 and all(isinstance(r, list) and len(r) == 4 for r in rows)
+    values = _number_list([v for r in rows for v in r] if square else None, 16)
+    if values is None:
         raise InputError(f"{path}: cam1.T_cn_cnm1 must be a 4x4 matrix of numbers (cam0 to cam1)")
-    T = T.astype(np.float64)
+    T = np.asarray(values).reshape(4, 4)
     return _rig(path, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1)
 
 
@@ -354,22 +374,14 @@ def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndar
 def _read_asl(folder: Path) -> StereoRig:
     """An ASL / EuRoC ``mav0`` folder: ``cam0/sensor.yaml`` and ``cam1/sensor.yaml``, each camera's
     pose in the body frame ``T_BS`` (``X_body = T_BS X_cam``), so ``X_cam1 = inv(T_BS1) T_BS0 X_cam0``."""
-    import yaml
-
     cams = []
     for name in ("cam0", "cam1"):
         f = folder / name / "sensor.yaml"
-        try:
-            data = yaml.safe_load(_read_text(f))
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            raise InputError(f"{f}{f' line {mark.line + 1}' if mark is not None else ''}: invalid YAML") from None
+        data = _load_yaml(_read_text(f), f)
         K, D, size = _yaml_camera(data, name, f)
         block = data.get("T_BS")
-        values = block.get("data") if isinstance(block, dict) else None
-        if not isinstance(values, list) or len(values) != 16 or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
-        ):
+        values = _number_list(block.get("data") if isinstance(block, dict) else None, 16)
+        if values is None:
             raise InputError(f"{f}: T_BS must hold data: [16 numbers] (the camera's pose in the body frame)")
         cams.append((K, D, size, np.asarray(values, dtype=np.float64).reshape(4, 4)))
     (K1, D1, size1, T_b0), (K2, D2, size2, T_b1) = cams
@@ -386,15 +398,7 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | Stere
         except json.JSONDecodeError as err:
             raise InputError(f"{path} line {err.lineno}: invalid JSON ({err.msg})") from None
     else:
-        import yaml
-
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f"{path} line {mark.line + 1}" if mark is not None else str(path)
-            problem = getattr(err, "problem", None) or "syntax error"
-            raise InputError(f"{where}: invalid YAML ({problem})") from None
+        data = _load_yaml(text, path)
     if not isinstance(data, dict):
         raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
     if "projection_matrix" in data and "fx" not in data:
