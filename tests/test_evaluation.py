@@ -266,3 +266,36 @@ def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Pat
     (pred / "000000.npy").unlink()
     with pytest.raises(InputError, match=r"frame 0: no prediction in .*pred for ground truth"):
         evaluate(pred, seq)
+
+
+def test_euroc_ground_truth_is_a_reference_of_cam0(tmp_path: Path) -> None:
+    """A body turning 0.5 rad/s while it moves, its ground truth at 200 Hz; cam0 sits 0.1 m off the
+    body's centre. The estimate is cam0's exact path at 20 Hz, so it scores 0 only if the reference
+    is turned into cam0's poses; taken as the body's, the lever arm shows."""
+    from tcstereo_cli.geometry.pose import make_pose
+    from tcstereo_cli.io.poses import read_poses
+
+    _, pred = make_sequence(tmp_path)
+    gt = tmp_path / "mav0" / "state_groundtruth_estimate0" / "data.csv"
+    gt.parent.mkdir(parents=True)
+    (tmp_path / "mav0" / "cam0").mkdir()
+    (tmp_path / "mav0" / "cam0" / "sensor.yaml").write_text(
+        "T_BS:\n  data: [1, 0, 0, 0.1, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n"
+    )
+    t_ns = 1403636579763555584 + 5_000_000 * np.arange(200)
+    rows = []
+    for k, t in enumerate(t_ns):
+        yaw = 0.5 * k / 200
+        rows.append(f"{t},{0.2 * k / 200},{0.1 * k / 200},0,{np.cos(yaw / 2)},0,0,{np.sin(yaw / 2)},0,0,0")
+    gt.write_text("#timestamp,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z\n" + "\n".join(rows) + "\n")
+    cam = read_poses(gt)
+    est = tmp_path / "est.txt"
+    write_tum(est, Trajectory(cam.T_world_cam[::10], cam.timestamps[::10]))
+    r = evaluate(pred, est_poses=est, ref_poses=gt).trajectory
+    assert r["associated_by_time"] is True and r["pairs"] == 20
+    assert r["rpe"]["trans_pct"] < 1e-6 and r["ate_se3"]["rmse"] < 1e-9
+    # the body's own poses (the same file without the camera offset) differ from cam0's path
+    as_body = tmp_path / "body.txt"
+    centres = [make_pose(T[:3, :3], T[:3, 3] - T[:3, :3] @ [0.1, 0, 0]) for T in cam.T_world_cam[::10]]
+    write_tum(as_body, Trajectory(np.stack(centres), cam.timestamps[::10]))
+    assert evaluate(pred, est_poses=as_body, ref_poses=gt).trajectory["rpe"]["trans_pct"] > 1.0

@@ -145,3 +145,38 @@ def test_select_poses_single_pose_trajectory():
     np.testing.assert_array_equal(sel.timestamps, [10.0, 10.0, 10.0])
     with pytest.raises(InputError, match=r"1 of 3 frames .* \(the first: frame 2, t=11\.500000 s, 1\.500000 s .* span t=10\.000000-10\.000000 s"):
         select_poses(traj, 3, frame_timestamps=np.array([9.0, 10.0, 11.5]), max_dt=1.0)
+
+
+EUROC_HEADER = "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []\n"
+
+
+def _euroc(tmp_path, lines: str, sensor: bool = True):
+    """A mav0 tree: the ground truth CSV and, with ``sensor``, cam0's pose in the body frame:
+    turned 90 deg about z, 0.1 m along the body's x."""
+    gt = tmp_path / "mav0" / "state_groundtruth_estimate0" / "data.csv"
+    gt.parent.mkdir(parents=True)
+    gt.write_text(EUROC_HEADER + lines)
+    if sensor:
+        (tmp_path / "mav0" / "cam0").mkdir()
+        (tmp_path / "mav0" / "cam0" / "sensor.yaml").write_text(
+            "T_BS:\n  cols: 4\n  rows: 4\n  data: [0, -1, 0, 0.1, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n"
+        )
+    return gt
+
+
+def test_euroc_ground_truth_becomes_cam0_s_poses(tmp_path):
+    """By hand: the body at (1, 2, 3) unturned puts cam0 at (1.1, 2, 3), turned 90 deg; the body
+    turned 90 deg about z at the origin puts it at (0, 0.1, 0), turned 180 deg."""
+    gt = _euroc(tmp_path, "1403636579763555584,1,2,3,1,0,0,0,0.1,0.2,0.3\n"
+                          f"1403636579768555520,0,0,0,{S},0,0,{S},0,0,0\n")
+    assert detect_pose_format(gt) == "euroc"
+    traj = read_poses(gt)
+    Rz90 = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    np.testing.assert_allclose(traj.T_world_cam[0], make_pose(Rz90, [1.1, 2.0, 3.0]), atol=1e-12)
+    np.testing.assert_allclose(traj.T_world_cam[1], make_pose(Rz90 @ Rz90, [0.0, 0.1, 0.0]), atol=1e-12)
+    np.testing.assert_allclose(traj.timestamps, [1403636579.763555584, 1403636579.768555520], rtol=0, atol=1e-6)
+    with pytest.raises(InputError, match=r"data\.csv line 3: expected at least 8 numbers \(EuRoC"):
+        read_poses(_write(tmp_path, "mav0/state_groundtruth_estimate0/data.csv", EUROC_HEADER + "1,0,0,0,1,0,0,0\n2,0,0\n"))
+    with pytest.raises(InputError, match=r"holds the body's poses; cam0's pose in the body frame is read from .*"
+                                         r"cam0/sensor\.yaml, which does not exist"):
+        read_poses(_euroc(tmp_path / "bare", "1,0,0,0,1,0,0,0\n", sensor=False))

@@ -124,7 +124,7 @@ def _pose_path_or_auto(ctx: click.Context, param: click.Parameter, value: str | 
 
 
 def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
-    """``--poses FILE`` and ``--pose-format tum|kitti`` (auto-detected when not given).
+    """``--poses FILE`` and ``--pose-format tum|kitti|euroc`` (auto-detected when not given).
 
     Use as ``@pose_options``, or ``@pose_options(auto=True)`` for a command that
     also takes ``--poses auto`` (poses estimated from the stream); the parameter
@@ -134,9 +134,9 @@ def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
     def decorate(g: F) -> F:
         g = click.option(
             "--pose-format",
-            type=click.Choice(["tum", "kitti"]),
+            type=click.Choice(["tum", "kitti", "euroc"]),
             default=None,
-            help="Format of --poses (default: detected from the first line).",
+            help="Format of --poses (default: detected; a .csv is EuRoC ground truth).",
         )(g)
         if auto:
             return click.option(

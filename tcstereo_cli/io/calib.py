@@ -55,7 +55,9 @@ from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json"]
+__all__ = [
+    "asl_sensor_pose", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json",
+]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
 _LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*)$")
@@ -371,6 +373,21 @@ def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndar
         raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
 
 
+def _sensor_pose(data: Any, path: Path) -> np.ndarray:
+    """``T_BS`` ``[4, 4]`` of an ASL ``sensor.yaml``'s mapping: the sensor's pose in the body frame."""
+    block = data.get("T_BS") if isinstance(data, dict) else None
+    values = _number_list(block.get("data") if isinstance(block, dict) else None, 16)
+    if values is None:
+        raise InputError(f"{path}: T_BS must hold data: [16 numbers] (the camera's pose in the body frame)")
+    return np.asarray(values, dtype=np.float64).reshape(4, 4)
+
+
+def asl_sensor_pose(path: str | Path) -> np.ndarray:
+    """``T_BS`` ``[4, 4]`` of an ASL / EuRoC ``sensor.yaml``: ``X_body = T_BS X_sensor``."""
+    p = Path(path)
+    return _sensor_pose(_load_yaml(_read_text(p), p), p)
+
+
 def _read_asl(folder: Path) -> StereoRig:
     """An ASL / EuRoC ``mav0`` folder: ``cam0/sensor.yaml`` and ``cam1/sensor.yaml``, each camera's
     pose in the body frame ``T_BS`` (``X_body = T_BS X_cam``), so ``X_cam1 = inv(T_BS1) T_BS0 X_cam0``."""
@@ -378,12 +395,7 @@ def _read_asl(folder: Path) -> StereoRig:
     for name in ("cam0", "cam1"):
         f = folder / name / "sensor.yaml"
         data = _load_yaml(_read_text(f), f)
-        K, D, size = _yaml_camera(data, name, f)
-        block = data.get("T_BS")
-        values = _number_list(block.get("data") if isinstance(block, dict) else None, 16)
-        if values is None:
-            raise InputError(f"{f}: T_BS must hold data: [16 numbers] (the camera's pose in the body frame)")
-        cams.append((K, D, size, np.asarray(values, dtype=np.float64).reshape(4, 4)))
+        cams.append((*_yaml_camera(data, name, f), _sensor_pose(data, f)))
     (K1, D1, size1, T_b0), (K2, D2, size2, T_b1) = cams
     if size1 != size2:
         raise InputError(f"{folder}: cam0 and cam1 have different resolutions ({size1} and {size2})")

@@ -5,6 +5,11 @@ Both formats hold ``T_world_cam`` (camera-to-world) of the left camera:
 * **TUM**: ``timestamp tx ty tz qx qy qz qw`` per line (8 numbers; quaternion scalar last).
 * **KITTI**: 12 numbers per line, the row-major top 3x4 block of ``T_world_cam``;
   no timestamps (one line per frame).
+* **EuRoC / ASL** ground truth (``mav0/state_groundtruth_estimate0/data.csv``): comma-separated
+  ``timestamp [ns], p x y z, q w x y z`` and more columns (velocities, biases) that are not
+  read. These are the *body*'s poses; they become cam0's with its pose in the body frame,
+  ``T_world_cam = T_world_body T_BS``, ``T_BS`` from ``mav0/cam0/sensor.yaml`` beside the
+  file (refused when it is missing).
 
 Lines that are blank or start with ``#`` are skipped. Every pose read is
 validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
@@ -24,7 +29,7 @@ from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "write_kitti", "write_tum"]
 
-PoseFormat = Literal["tum", "kitti"]
+PoseFormat = Literal["tum", "kitti", "euroc"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
 _NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI"}
 _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
@@ -62,7 +67,8 @@ class Trajectory:
 
 
 def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
-    """``(line number, tokens)`` of every non-blank, non-comment line."""
+    """``(line number, tokens)`` of every non-blank, non-comment line (tokens split at spaces and,
+    for EuRoC's CSV, commas)."""
     if not path.exists():
         raise InputError(f"{path}: pose file not found")
     if not path.is_file():
@@ -77,16 +83,19 @@ def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if stripped and not stripped.startswith("#"):
-            lines.append((lineno, stripped.split()))
+            lines.append((lineno, stripped.replace(",", " ").split()))
     if not lines:
         raise InputError(f"{path}: pose file contains no poses")
     return lines
 
 
 def detect_pose_format(path: str | Path) -> PoseFormat:
-    """``"tum"`` if the first pose line has 8 numbers, ``"kitti"`` if it has 12."""
+    """``"tum"`` if the first pose line has 8 numbers, ``"kitti"`` if it has 12, ``"euroc"`` for
+    a comma-separated file (``.csv``)."""
     p = Path(path)
     lineno, tokens = _data_lines(p)[0]
+    if p.suffix.lower() == ".csv":
+        return "euroc"
     for fmt, count in _COUNTS.items():
         if len(tokens) == count:
             return fmt  # type: ignore[return-value]
@@ -94,11 +103,11 @@ def detect_pose_format(path: str | Path) -> PoseFormat:
 
 
 def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
-    """Read a TUM or KITTI pose file.
+    """Read a TUM, KITTI or EuRoC pose file (see the module docstring).
 
     Args:
         path: the pose file.
-        fmt: ``"tum"``, ``"kitti"`` or ``None`` to detect from the first line.
+        fmt: ``"tum"``, ``"kitti"``, ``"euroc"`` or ``None`` to detect from the first line.
     Returns:
         :class:`Trajectory` with ``T_world_cam [N, 4, 4]`` and timestamps (TUM) or ``None`` (KITTI).
     Raises:
@@ -108,8 +117,10 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
     p = Path(path)
     if fmt is None:
         fmt = detect_pose_format(p)
+    if fmt == "euroc":
+        return _read_euroc(p)
     if fmt not in _COUNTS:
-        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti' or None, got {fmt!r}")
+        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc' or None, got {fmt!r}")
     count = _COUNTS[fmt]
     poses, stamps = [], []
     for lineno, tokens in _data_lines(p):
@@ -135,6 +146,39 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         check_pose(T, where)
         poses.append(T)
     return Trajectory(np.stack(poses), np.array(stamps) if fmt == "tum" else None)
+
+
+def _read_euroc(p: Path) -> Trajectory:
+    """EuRoC / ASL ground truth as cam0's poses (module docstring); timestamps in seconds."""
+    from tcstereo_cli.io.calib import asl_sensor_pose
+
+    sensor = p.parent.parent / "cam0" / "sensor.yaml"
+    if not sensor.is_file():
+        raise InputError(
+            f"{p}: EuRoC ground truth holds the body's poses; cam0's pose in the body frame is read from "
+            f"{sensor}, which does not exist"
+        )
+    T_BS = asl_sensor_pose(sensor)
+    poses, stamps = [], []
+    for lineno, tokens in _data_lines(p):
+        where = f"{p} line {lineno}"
+        if len(tokens) < 8:
+            raise InputError(f"{where}: expected at least 8 numbers (EuRoC: timestamp, p xyz, q wxyz), got {len(tokens)}")
+        try:
+            stamp_ns = int(tokens[0])
+            v = np.array([float(tok) for tok in tokens[1:8]], dtype=np.float64)
+        except ValueError:
+            bad = next((tok for tok in tokens[1:8] if not _is_float(tok)), tokens[0])
+            raise InputError(f"{where}: malformed number {bad!r}") from None
+        q_xyzw = np.array([v[4], v[5], v[6], v[3]])
+        norm = float(np.linalg.norm(q_xyzw))
+        if not np.all(np.isfinite(v)) or abs(norm - 1.0) > _QUAT_NORM_TOL:
+            raise InputError(f"{where}: quaternion (qw qx qy qz) has norm {norm:.4g}, expected 1")
+        T = make_pose(quat_to_matrix(q_xyzw), v[:3]) @ T_BS
+        check_pose(T, where)
+        poses.append(T)
+        stamps.append(stamp_ns * 1e-9)
+    return Trajectory(np.stack(poses), np.array(stamps))
 
 
 def _is_float(token: str) -> bool:
