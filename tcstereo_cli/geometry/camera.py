@@ -63,14 +63,8 @@ class StereoCalibration:
         ``(x + 0.5) * s - 0.5``, so the principal point moves the same way.
         The baseline is unchanged.
         """
-        sy = sx if sy is None else sy
-        return StereoCalibration(
-            fx=self.fx * sx,
-            fy=self.fy * sy,
-            cx=(self.cx + 0.5) * sx - 0.5,
-            cy=(self.cy + 0.5) * sy - 0.5,
-            baseline_m=self.baseline_m,
-        )
+        K = scaled_intrinsics(self.K, sx, sx if sy is None else sy)
+        return StereoCalibration(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], baseline_m=self.baseline_m)
 
     def shifted(self, dx: float, dy: float) -> "StereoCalibration":
         """Calibration after cropping/padding that moves the image origin by ``(-dx, -dy)``:
@@ -79,6 +73,16 @@ class StereoCalibration:
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
+
+
+def scaled_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """``[3, 3]`` intrinsics of images resized by ``sx`` and ``sy``: focal lengths (and skew) scale,
+    and with pixel centres at integer coordinates ``x`` maps to ``(x + 0.5) * s - 0.5``, so the
+    principal point moves the same way."""
+    out = np.array(K, dtype=np.float64)
+    out[0, 0], out[0, 1], out[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
+    out[1, 1], out[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
+    return out
 
 
 def depth_from_disparity(disparity: np.ndarray, calib: StereoCalibration) -> np.ndarray:

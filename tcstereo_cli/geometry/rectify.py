@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.camera import StereoCalibration, scaled_intrinsics
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
 
 __all__ = ["Rectification", "StereoRig", "camera_poses", "rectified_poses", "rectify_rig"]
@@ -97,14 +97,8 @@ class StereoRig:
         sx, sy = w / cw, h / ch
         if abs(sx / sy - 1.0) > 0.01:
             raise InputError(f"the stereo rig was calibrated at {cw}x{ch}, the frames are {w}x{h} (another aspect ratio)")
-
-        def scale(K: np.ndarray) -> np.ndarray:
-            out = K.copy()
-            out[0, 0], out[0, 1], out[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
-            out[1, 1], out[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
-            return out
-
-        return StereoRig(scale(self.K1), self.D1, scale(self.K2), self.D2, self.R, self.T, (w, h))
+        K1, K2 = (scaled_intrinsics(K, sx, sy) for K in (self.K1, self.K2))
+        return StereoRig(K1, self.D1, K2, self.D2, self.R, self.T, (w, h))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (lists of numbers), e.g. for ``run.json``; :meth:`from_dict` reads it back."""
