@@ -69,7 +69,6 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
-from functools import partial
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -84,7 +83,7 @@ from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
-from tcstereo_cli.io.frames import FrameSource, MappedSource, open_stereo
+from tcstereo_cli.io.frames import FrameSource, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
@@ -610,8 +609,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
-        left = MappedSource(left, partial(rect.remap, view="left"), "rectified")
-        right = MappedSource(right, partial(rect.remap, view="right"), "rectified")
+        left, right = rectified_source(left, rect, "left"), rectified_source(right, rect, "right")
     n_input = min(len(left), len(right))
     if config.start >= n_input:
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")

@@ -71,7 +71,7 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import HalfFrameSource, MappedSource, open_frames
+    from tcstereo_cli.io.frames import HalfFrameSource, open_frames, rectified_source
     from tcstereo_cli.pipeline import render_disparity_video
 
     folder, run = _run_info(disp_dir)
@@ -100,12 +100,9 @@ def command(
         if stereo_layout != "pair":
             left = HalfFrameSource(left, stereo_layout, "left")
         if rig is not None:
-            from functools import partial
-
             from tcstereo_cli.geometry.rectify import rectify_rig
 
-            rect = rectify_rig(rig, left.size)
-            left = MappedSource(left, partial(rect.remap, view="left"), "rectified")
+            left = rectified_source(left, rectify_rig(rig, left.size), "left")
     gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(

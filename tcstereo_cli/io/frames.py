@@ -23,12 +23,17 @@ from __future__ import annotations
 import glob as globlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
+
+if TYPE_CHECKING:
+    from tcstereo_cli.geometry.rectify import Rectification
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -42,6 +47,7 @@ __all__ = [
     "open_frames",
     "open_stereo",
     "read_rgb",
+    "rectified_source",
     "timestamps_from_names",
 ]
 
@@ -318,6 +324,11 @@ class MappedSource(FrameSource):
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
             yield i, self.fn(frame)
+
+
+def rectified_source(inner: FrameSource, rect: "Rectification", view: str) -> MappedSource:
+    """The frames of one raw camera (``view`` ``left`` or ``right``) rectified by ``rect``."""
+    return MappedSource(inner, partial(rect.remap, view=view), "rectified")
 
 
 class HalfFrameSource(MappedSource):
