@@ -103,6 +103,7 @@ class EvalResult:
 class _Inputs:
     pred_dir: Path
     pred_root: Path | None
+    run_settings: dict[str, Any] | None  # of pred_root's run.json, when it is a run folder
     gt_dir: Path | None
     occ_dir: Path | None
     flow_dir: Path | None
@@ -128,11 +129,10 @@ def _run_settings(run_root: Path | None) -> dict[str, Any] | None:
     return settings if isinstance(settings, dict) else None
 
 
-def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
-    """What a ``tcstereo run`` folder's run.json says it ran: ``(frame indices, frames of the
-    input)``, the indices ``range(start, end, stride)`` of its ``settings.frames``; None for a
+def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None:
+    """What a ``tcstereo run`` folder's run.json settings say it ran: ``(frame indices, frames of
+    the input)``, the indices ``range(start, end, stride)`` of ``settings.frames``; None for a
     folder without such a record."""
-    settings = _run_settings(run_root)
     if settings is None:
         return None
     try:
@@ -143,10 +143,9 @@ def _run_frames(run_root: Path | None) -> tuple[list[int], int] | None:
         return None
 
 
-def _run_rectification(run_root: Path | None) -> tuple[StereoCalibration, np.ndarray] | None:
-    """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` folder whose
-    frames were rectified from an unrectified rig; None otherwise."""
-    settings = _run_settings(run_root)
+def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibration, np.ndarray] | None:
+    """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` (its run.json
+    settings) whose frames were rectified from an unrectified rig; None otherwise."""
     if settings is None or settings.get("rectification") is None:
         return None
     try:
@@ -213,7 +212,8 @@ def _resolve(
         cal, calib_src = read_calibration(calib), str(calib)
     elif auto_calib is not None:
         cal, calib_src = read_calibration(auto_calib), str(auto_calib)
-    rectified = _run_rectification(pred_root)
+    run_settings = _run_settings(pred_root)
+    rectified = _run_rectification(run_settings)
     if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
         if cal is None:
             cal, calib_src = rectified[0], f"{pred_root / 'run.json'} (rectified)"
@@ -221,7 +221,7 @@ def _resolve(
             traj = Trajectory(rectified_poses(traj.T_world_cam, rectified[1]), traj.timestamps)
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
-    return _Inputs(pred, pred_root, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
+    return _Inputs(pred, pred_root, run_settings, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
 
 
 def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -358,7 +358,7 @@ def evaluate(
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
 
-    run = _run_frames(inp.pred_root)
+    run = _run_frames(inp.run_settings)
     run_poses = ref_poses is not None and est_poses is None and inp.pred_root is not None
     if run_poses:
         est_poses = _existing(inp.pred_root / "poses_tum.txt")
