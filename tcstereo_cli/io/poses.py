@@ -135,17 +135,22 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         if not np.all(np.isfinite(v)):
             raise InputError(f"{where}: pose contains NaN or infinite values")
         if fmt == "tum":
-            q = v[4:8]
-            norm = float(np.linalg.norm(q))
-            if abs(norm - 1.0) > _QUAT_NORM_TOL:
-                raise InputError(f"{where}: quaternion (qx qy qz qw) has norm {norm:.4g}, expected 1")
-            T = make_pose(quat_to_matrix(q), v[1:4])
+            T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
             stamps.append(v[0])
         else:
             T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
         check_pose(T, where)
         poses.append(T)
     return Trajectory(np.stack(poses), np.array(stamps) if fmt == "tum" else None)
+
+
+def _rotation(q_xyzw: np.ndarray, where: str, order: str) -> np.ndarray:
+    """``[3, 3]`` rotation of a unit quaternion (``x y z w``) read from a file whose lines hold it
+    in ``order``; a quaternion far from unit length is an error naming the line."""
+    norm = float(np.linalg.norm(q_xyzw))
+    if abs(norm - 1.0) > _QUAT_NORM_TOL:
+        raise InputError(f"{where}: quaternion ({order}) has norm {norm:.4g}, expected 1")
+    return quat_to_matrix(q_xyzw)
 
 
 def _read_euroc(p: Path) -> Trajectory:
@@ -170,11 +175,9 @@ def _read_euroc(p: Path) -> Trajectory:
         except ValueError:
             bad = next((tok for tok in tokens[1:8] if not _is_float(tok)), tokens[0])
             raise InputError(f"{where}: malformed number {bad!r}") from None
-        q_xyzw = np.array([v[4], v[5], v[6], v[3]])
-        norm = float(np.linalg.norm(q_xyzw))
-        if not np.all(np.isfinite(v)) or abs(norm - 1.0) > _QUAT_NORM_TOL:
-            raise InputError(f"{where}: quaternion (qw qx qy qz) has norm {norm:.4g}, expected 1")
-        T = make_pose(quat_to_matrix(q_xyzw), v[:3]) @ T_BS
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{where}: pose contains NaN or infinite values")
+        T = make_pose(_rotation(v[[4, 5, 6, 3]], where, "qw qx qy qz"), v[:3]) @ T_BS
         check_pose(T, where)
         poses.append(T)
         stamps.append(stamp_ns * 1e-9)
