@@ -64,15 +64,13 @@ def handle_errors(f: F) -> F:
             return f(*args, **kwargs)
         except TcstereoError as err:
             raise click.ClickException(one_line(str(err))) from None
-        except BrokenPipeError as err:
-            if not _stdout_is_broken():  # another pipe (a subprocess): an error like any other
-                raise click.ClickException(one_line(f"{err.strerror or err}")) from None
-            try:  # Python's own flush of stdout at exit would fail on the closed pipe again
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-            except (OSError, ValueError, AttributeError):
-                pass  # not a file descriptor (click's test runner)
-            raise click.exceptions.Exit(EXIT_BROKEN_PIPE) from None
         except OSError as err:
+            if isinstance(err, BrokenPipeError) and _stdout_is_broken():  # another pipe: an error below
+                try:  # Python's own flush of stdout at exit would fail on the closed pipe again
+                    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+                except (OSError, ValueError, AttributeError):
+                    pass  # not a file descriptor (click's test runner)
+                raise click.exceptions.Exit(EXIT_BROKEN_PIPE) from None
             where = f"{err.filename}: " if err.filename else ""
             raise click.ClickException(one_line(f"{where}{err.strerror or err}")) from None
         except KeyboardInterrupt:
