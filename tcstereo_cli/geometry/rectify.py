@@ -1,13 +1,21 @@
 """Rectify an unrectified stereo rig: what ``tcstereo run`` does with a ``cv2.stereoCalibrate`` file.
 
 A :class:`StereoRig` is the two cameras as calibrated: intrinsics ``K1, K2``, distortion
-``D1, D2`` and the right camera's pose ``X_right = R X_left + T`` (OpenCV's convention).
-:func:`rectify_rig` turns it into a :class:`Rectification`: ``cv2.stereoRectify`` with
-``CALIB_ZERO_DISPARITY`` (both views share ``fx, fy, cx, cy``, so disparity 0 is at
-infinity) and ``alpha = 0`` (the rectified views hold only pixels both cameras saw,
-no black borders for the network to match), then per-view remap tables. Its
-``calibration`` is the :class:`StereoCalibration` of the rectified pair, baseline ``|T|``
-in the units of ``T``.
+``D1, D2``, the right camera's pose ``X_right = R X_left + T`` (OpenCV's convention) and
+the lens model: ``pinhole`` (OpenCV's standard model, radial-tangential distortion) or
+``fisheye`` (OpenCV's fisheye model, Kannala-Brandt's equidistant projection
+``r = f theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``, Kalibr's
+``equidistant``). :func:`rectify_rig` turns it into a :class:`Rectification`: both views
+share ``fx, fy, cx, cy`` (``CALIB_ZERO_DISPARITY``: disparity 0 is at infinity) and hold
+only pixels their camera saw (no black borders for the network to match), with per-view
+remap tables. Its ``calibration`` is the :class:`StereoCalibration` of the rectified pair,
+baseline ``|T|`` in the units of ``T``.
+
+* ``pinhole``: ``cv2.stereoRectify`` with ``alpha = 0``.
+* ``fisheye``: ``cv2.fisheye.stereoRectify`` for the rotations; a pinhole view cannot hold a
+  fisheye's whole field of view, so the rectified views keep the raw cameras' focal length
+  (the smaller ``fy``; enlarged only where the view would reach past the raw image) and put
+  the left camera's optical axis at its raw principal point. The periphery is cut off.
 
 The rectified left camera is the physical left camera turned by ``R1``:
 ``X_rect = R1 X_cam``. Disparity, depth and point clouds are in the rectified view;
@@ -18,7 +26,7 @@ describe the physical left camera.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -28,9 +36,10 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration, scaled_intrinsics
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
 
-__all__ = ["Rectification", "StereoRig", "camera_poses", "rectified_poses", "rectify_rig"]
+__all__ = ["LENS_MODELS", "Rectification", "StereoRig", "camera_poses", "rectified_poses", "rectify_rig"]
 
-_DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+#: the lens models a rig may have, and the numbers of distortion coefficients each takes
+LENS_MODELS = {"pinhole": (0, 4, 5, 8, 12, 14), "fisheye": (4,)}
 
 
 @dataclass(frozen=True)
@@ -39,11 +48,13 @@ class StereoRig:
 
     Attributes:
         K1, K2: ``[3, 3]`` intrinsics of the left and right camera, pixels.
-        D1, D2: distortion coefficients, OpenCV order (0, 4, 5, 8, 12 or 14 of them).
+        D1, D2: distortion coefficients, OpenCV order: ``pinhole`` 0, 4, 5, 8, 12 or 14 of
+            them (``k1 k2 p1 p2 [k3 ...]``), ``fisheye`` 4 (``k1 k2 k3 k4``).
         R, T: ``[3, 3]`` and ``[3]``: ``X_right = R X_left + T``; ``T`` in the rig's units
             (metres expected; the baseline and depth come out in these units).
         image_size: ``(width, height)`` the cameras were calibrated at, or None (then the
             frames' size is taken to be it).
+        lens_model: ``pinhole`` or ``fisheye`` (see the module docstring).
     """
 
     K1: np.ndarray
@@ -53,16 +64,22 @@ class StereoRig:
     R: np.ndarray
     T: np.ndarray
     image_size: tuple[int, int] | None = None
+    lens_model: str = "pinhole"
 
     def __post_init__(self) -> None:
+        if self.lens_model not in LENS_MODELS:
+            raise InputError(f"stereo rig: lens model {self.lens_model!r} is not one of {', '.join(LENS_MODELS)}")
+        lengths = LENS_MODELS[self.lens_model]
         shapes = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3)}
         for name in ("K1", "D1", "K2", "D2", "R", "T"):
-            a = np.asarray(getattr(self, name), dtype=np.float64)
+            a = np.array(getattr(self, name), dtype=np.float64)  # a contiguous copy, as cv2.fisheye needs
             a = a.reshape(-1) if name in ("D1", "D2", "T") else a
             if name in shapes and a.shape != shapes[name]:
                 raise InputError(f"stereo rig: {name} must be 3x3, got {'x'.join(map(str, a.shape))}")
-            if name in ("D1", "D2") and a.size not in _DISTORTION_LENGTHS:
-                raise InputError(f"stereo rig: {name} must hold 4, 5, 8, 12 or 14 coefficients, got {a.size}")
+            if name in ("D1", "D2") and a.size not in lengths:
+                *more, last = (str(n) for n in lengths if n)
+                counts = f"{', '.join(more)} or {last}" if more else last
+                raise InputError(f"stereo rig: {name} of a {self.lens_model} lens must hold {counts} coefficients, got {a.size}")
             if name == "T" and a.size != 3:
                 raise InputError(f"stereo rig: T must hold 3 numbers, got {a.size}")
             if not np.isfinite(a).all():
@@ -98,19 +115,22 @@ class StereoRig:
         if abs(sx / sy - 1.0) > 0.01:
             raise InputError(f"the stereo rig was calibrated at {cw}x{ch}, the frames are {w}x{h} (another aspect ratio)")
         K1, K2 = (scaled_intrinsics(K, sx, sy) for K in (self.K1, self.K2))
-        return StereoRig(K1, self.D1, K2, self.D2, self.R, self.T, (w, h))
+        return replace(self, K1=K1, K2=K2, image_size=(w, h))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (lists of numbers), e.g. for ``run.json``; :meth:`from_dict` reads it back."""
         out: dict[str, Any] = {k: getattr(self, k).tolist() for k in ("K1", "D1", "K2", "D2", "R", "T")}
         out["image_size"] = None if self.image_size is None else list(self.image_size)
+        out["lens_model"] = self.lens_model
         return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "StereoRig":
+        """The rig of :meth:`to_dict` (a record without ``lens_model`` is a pinhole rig)."""
         size = d.get("image_size")
         return cls(*(np.asarray(d[k], dtype=np.float64) for k in ("K1", "D1", "K2", "D2", "R", "T")),
-                   image_size=None if size is None else (int(size[0]), int(size[1])))
+                   image_size=None if size is None else (int(size[0]), int(size[1])),
+                   lens_model=d.get("lens_model", "pinhole"))
 
 
 @dataclass(frozen=True)
@@ -179,10 +199,16 @@ def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
     """
     h, w = size_hw
     rig = rig.scaled_to(size_hw)
-    D1, D2 = (None if D.size == 0 else D for D in (rig.D1, rig.D2))
-    R1, R2, P1, P2, _Q, _roi1, _roi2 = cv2.stereoRectify(
-        rig.K1, D1, rig.K2, D2, (w, h), rig.R, rig.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0
-    )
+    if rig.lens_model == "fisheye":
+        R1, R2, _P1, _P2, _Q = cv2.fisheye.stereoRectify(
+            rig.K1, rig.D1, rig.K2, rig.D2, (w, h), rig.R, rig.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY
+        )
+        P1, P2 = _fisheye_projections(rig, R1, R2, size_hw)
+    else:
+        D1, D2 = (None if D.size == 0 else D for D in (rig.D1, rig.D2))
+        R1, R2, P1, P2, _Q, _roi1, _roi2 = cv2.stereoRectify(
+            rig.K1, D1, rig.K2, D2, (w, h), rig.R, rig.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0
+        )
     if abs(P2[1, 3]) > abs(P2[0, 3]):
         raise InputError("the stereo rig is vertical (T is mostly along y); tcstereo needs a left-right rig")
     fx = float(P1[0, 0])
@@ -195,8 +221,67 @@ def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
     if not (np.isfinite(P1).all() and fx > 0):
         raise InputError("the stereo rig cannot be rectified (no common view)")
     calib = StereoCalibration(fx=fx, fy=float(P1[1, 1]), cx=float(P1[0, 2]), cy=float(P1[1, 2]), baseline_m=baseline)
-    maps = tuple(
-        cv2.initUndistortRectifyMap(K, D, Rr, P[:, :3], (w, h), cv2.CV_32FC1)
-        for K, D, Rr, P in ((rig.K1, D1, R1, P1), (rig.K2, D2, R2, P2))
-    )
+    maps = tuple(_remap_tables(rig, K, D, Rr, P, size_hw)
+                 for K, D, Rr, P in ((rig.K1, rig.D1, R1, P1), (rig.K2, rig.D2, R2, P2)))
     return Rectification((h, w), R1, R2, P1, P2, calib, maps)  # type: ignore[arg-type]
+
+
+def _remap_tables(rig: StereoRig, K: np.ndarray, D: np.ndarray, R_rect: np.ndarray, P: np.ndarray,
+                  size_hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` ``[H, W]`` float32: the raw pixel of one camera that each rectified pixel samples."""
+    h, w = size_hw
+    if rig.lens_model == "fisheye":
+        return cv2.fisheye.initUndistortRectifyMap(K, D, R_rect, P[:, :3], (w, h), cv2.CV_32FC1)
+    return cv2.initUndistortRectifyMap(K, None if D.size == 0 else D, R_rect, P[:, :3], (w, h), cv2.CV_32FC1)
+
+
+def _fisheye_projections(rig: StereoRig, R1: np.ndarray, R2: np.ndarray,
+                         size_hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``[3, 4]`` projections ``P1, P2`` of a fisheye rig's rectified views (rotations ``R1, R2``).
+
+    Focal length ``f``: the smaller raw ``fy``, so the centre keeps its resolution; the left
+    camera's optical axis lands on its raw principal point (``c = c_raw - f a_xy / a_z`` with
+    ``a = R1 (0, 0, 1)``). Where a view's border would then sample outside its raw image (weak
+    lenses), ``f`` grows until it does not. ``P2 = K [I | R2 T]``.
+    """
+    h, w = size_hw
+    axis = R1[:, 2]
+    border = np.concatenate([
+        np.stack([np.arange(w, dtype=np.float64), np.zeros(w)], 1),
+        np.stack([np.arange(w, dtype=np.float64), np.full(w, h - 1.0)], 1),
+        np.stack([np.zeros(h), np.arange(h, dtype=np.float64)], 1),
+        np.stack([np.full(h, w - 1.0), np.arange(h, dtype=np.float64)], 1),
+    ])
+
+    def intrinsics(f: float) -> np.ndarray:
+        c = rig.K1[:2, 2] - f * axis[:2] / axis[2]
+        return np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
+
+    def inside(f: float) -> bool:
+        K_new = intrinsics(f)
+        rays = np.linalg.inv(K_new) @ np.concatenate([border, np.ones((len(border), 1))], 1).T  # [3, M]
+        for K, D, R_rect in ((rig.K1, rig.D1, R1), (rig.K2, rig.D2, R2)):
+            X = R_rect.T @ rays  # rectified rays in the raw camera
+            if (X[2] <= 0).any():
+                return False
+            raw, _ = cv2.fisheye.projectPoints(X.T.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+            raw = raw.reshape(-1, 2)
+            if not ((raw >= -0.5).all() and (raw[:, 0] <= w - 0.5).all() and (raw[:, 1] <= h - 0.5).all()):
+                return False
+        return True
+
+    f = float(min(rig.K1[1, 1], rig.K2[1, 1]))
+    if not inside(f):
+        lo, hi = f, 2.0 * f
+        while not inside(hi):
+            lo, hi = hi, 2.0 * hi
+            if hi > 1e3 * f:
+                raise InputError("the stereo rig cannot be rectified (no common view)")
+        for _ in range(40):  # bisection to well under a thousandth of a pixel of focal length
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if inside(mid) else (mid, hi)
+        f = hi
+    K_new = intrinsics(f)
+    P1 = np.concatenate([K_new, np.zeros((3, 1))], 1)
+    P2 = np.concatenate([K_new, (K_new @ (R2 @ rig.T)).reshape(3, 1)], 1)
+    return P1, P2
