@@ -262,6 +262,39 @@ def test_opencv_unrectified_rig_is_read_for_run_and_refused_elsewhere(tmp_path):
         read_calibration_or_rig(_file_storage(tmp_path / "bad.yml", K1=K, D1=D, K2=K2, D2=D, R=2 * R, T=T))
 
 
+def test_opencv_rig_names_its_fisheye_lenses(tmp_path):
+    """Four coefficients are k1 k2 p1 p2 to OpenCV's standard model and k1 k2 k3 k4 to its fisheye
+    one: the file's ``distortion_model`` decides, and a standard model is the default."""
+    import cv2
+    import numpy as np
+
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    K, _, R, T, *_ = _rectified_rig()
+    D = np.array([[0.01, -0.002, 0.0005, -0.0001]])
+
+    def storage(name, model):
+        fs = cv2.FileStorage(str(tmp_path / name), cv2.FILE_STORAGE_WRITE)
+        for key, value in (("K1", K), ("D1", D), ("K2", K), ("D2", D), ("R", R), ("T", T)):
+            fs.write(key, value)
+        if model is not None:
+            fs.write("distortion_model", model)
+        fs.release()
+        return tmp_path / name
+
+    assert read_calibration_or_rig(storage("plain.yml", None)).lens_model == "pinhole"
+    for model in ("fisheye", "equidistant"):
+        rig = read_calibration_or_rig(storage(f"{model}.yml", model))
+        assert rig.lens_model == "fisheye" and rig.D2.tolist() == D.ravel().tolist()
+    assert read_calibration_or_rig(storage("plumb.yml", "plumb_bob")).lens_model == "pinhole"
+    with pytest.raises(InputError, match=r"omni\.yml: distortion_model 'omni' is not supported"):
+        read_calibration_or_rig(storage("omni.yml", "omni"))
+    five = _file_storage(tmp_path / "five.yml", K1=K, D1=np.zeros((1, 5)), K2=K, D2=np.zeros((1, 5)), R=R, T=T)
+    five.write_text(five.read_text() + "distortion_model: fisheye\n")
+    with pytest.raises(InputError, match=r"five\.yml: D1 of a fisheye lens must hold 4 coefficients, got 5"):
+        read_calibration_or_rig(five)
+
+
 ROS_RIGHT = """image_width: 640
 image_height: 480
 camera_name: right
@@ -330,16 +363,21 @@ def test_kalibr_camchain_is_an_unrectified_rig(tmp_path):
     assert rectify_rig(rig, (480, 752)).calibration.baseline_m == pytest.approx(np.linalg.norm(rig.T), rel=1e-9)
     with pytest.raises(InputError, match=r"camchain\.yaml: an unrectified calibration"):
         read_calibration(path)
+    assert rig.lens_model == "pinhole"
+    fisheye = read_calibration_or_rig(_write(tmp_path, "fisheye.yaml", KALIBR.replace("radtan", "equidistant")))
+    assert fisheye.lens_model == "fisheye" and fisheye.D1.tolist() == [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
     for old, new, message in (
+        ("distortion_model: radtan\n  distortion_coeffs: [-0.28340811", "distortion_model: fov\n  distortion_coeffs: [-0.28340811",
+         r"cam0: distortion_model 'fov' is not supported"),
         ("distortion_model: radtan\n  distortion_coeffs: [-0.28340811", "distortion_model: equidistant\n  distortion_coeffs: [-0.28340811",
-         r"cam0: distortion_model 'equidistant' is not supported"),
+         r"camchain-bad\.yaml: cam0 is a fisheye lens and cam1 a pinhole one"),
         ("  camera_model: pinhole\n  intrinsics: [457", "  camera_model: omni\n  intrinsics: [457", r"cam1: camera_model 'omni'"),
         ("  - [0.0, 0.0, 0.0, 1.0]\n", "", r"cam1\.T_cn_cnm1 must be a 4x4 matrix"),
         ("intrinsics: [458.654, 457.296, 367.215, 248.375]", "intrinsics: [458.654, 457.296]", r"cam0\.intrinsics must be a list of 4"),
     ):
         assert old in KALIBR
         with pytest.raises(InputError, match=message):
-            read_calibration_or_rig(_write(tmp_path, "bad.yaml", KALIBR.replace(old, new)))
+            read_calibration_or_rig(_write(tmp_path, "camchain-bad.yaml", KALIBR.replace(old, new)))
 
 
 def _asl_sensor(path, T_BS, fu=458.0, model="radial-tangential"):
@@ -372,5 +410,10 @@ def test_asl_folder_gives_the_rig_from_the_cameras_body_poses(tmp_path):
     with pytest.raises(InputError, match=r"mav0: an unrectified calibration"):
         read_calibration(tmp_path / "mav0")
     _asl_sensor(tmp_path / "mav0" / "cam1" / "sensor.yaml", T1, model="equidistant")
-    with pytest.raises(InputError, match=r"cam1/sensor\.yaml: cam1: distortion_model 'equidistant' is not supported"):
+    with pytest.raises(InputError, match=r"mav0: cam0 is a pinhole lens and cam1 a fisheye one"):
+        read_calibration_or_rig(tmp_path / "mav0")
+    _asl_sensor(tmp_path / "mav0" / "cam0" / "sensor.yaml", T0, model="equidistant")
+    assert read_calibration_or_rig(tmp_path / "mav0").lens_model == "fisheye"
+    _asl_sensor(tmp_path / "mav0" / "cam0" / "sensor.yaml", T0, model="double-sphere")
+    with pytest.raises(InputError, match=r"cam0/sensor\.yaml: cam0: distortion_model 'double-sphere' is not supported"):
         read_calibration_or_rig(tmp_path / "mav0")

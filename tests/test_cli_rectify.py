@@ -15,7 +15,7 @@ from tcstereo_cli.geometry.pose import make_pose
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.poses import Trajectory, read_poses, write_tum
-from test_rectify import _raw_rig, _render, _texture
+from test_rectify import _fisheye_rig, _raw_rig, _render, _texture
 
 STEPS = np.array([[0.01 * k, 0.0, 0.1 * k] for k in range(4)])  # the left camera's centre per frame, metres
 
@@ -69,6 +69,47 @@ def test_raw_views_are_rectified_before_matching(tmp_path: Path) -> None:
     assert "rectified:" not in naive.output
     d_naive = read_disparity(tmp_path / "naive" / "disp" / "000000.npy")[100:140, 130:190]
     assert abs(float(np.median(d_naive[d_naive > 0])) - d_true) > 3.0
+
+
+def _kalibr_camchain(path: Path, rig: StereoRig) -> Path:
+    """``rig`` as a Kalibr camchain with equidistant lenses (``T_cn_cnm1`` is OpenCV's ``R | T``)."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rig.R, rig.T
+
+    def camera(K: np.ndarray, D: np.ndarray) -> str:
+        return (f"  camera_model: pinhole\n  intrinsics: {[float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2])]!r}\n"
+                f"  distortion_model: equidistant\n  distortion_coeffs: {D.tolist()!r}\n  resolution: [320, 240]\n")
+
+    rows = "".join(f"  - {row.tolist()!r}\n" for row in T)
+    path.write_text("cam0:\n" + camera(rig.K1, rig.D1) + "cam1:\n  T_cn_cnm1:\n" + rows + camera(rig.K2, rig.D2))
+    return path
+
+
+def test_fisheye_views_from_a_kalibr_camchain_are_rectified_before_matching(tmp_path: Path) -> None:
+    rig, z0 = _fisheye_rig()
+    tex = cv2.resize(_texture(), (1200, 1200), interpolation=cv2.INTER_CUBIC)
+    for view, (K, D, R, t) in (("left", (rig.K1, rig.D1, np.eye(3), np.zeros(3))), ("right", (rig.K2, rig.D2, rig.R, rig.T))):
+        (tmp_path / view).mkdir()
+        cv2.imwrite(str(tmp_path / view / "000000.png"), _render(K, D, R, t, z0, tex, "fisheye", half_extent=4.0))
+    chain = _kalibr_camchain(tmp_path / "camchain.yaml", rig)
+    result = _run(tmp_path, tmp_path / "out", "--calib", chain, "--max-disp", "16")
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert doc["settings"]["calibration_input"]["lens_model"] == "fisheye"
+    rect = rectify_rig(rig, (240, 320))
+    assert doc["settings"]["calibration"]["fx"] == pytest.approx(110.0)
+    c = rect.calibration
+    ray = rect.R1.T @ np.linalg.inv(rect.P1[:, :3]) @ np.array([160.0, 120.0, 1.0])
+    d_true = c.fx * c.baseline_m / (rect.R1 @ (ray * z0 / ray[2]))[2]
+    d = read_disparity(tmp_path / "out" / "disp" / "000000.npy")[100:140, 130:190]
+    assert abs(float(np.median(d)) - d_true) < 0.25, (np.median(d), d_true)  # measured 8.94 against 8.80 px
+    # the control: the same file read as a radial-tangential rig is rectified wrongly
+    radtan = tmp_path / "radtan.yaml"
+    radtan.write_text(chain.read_text().replace("equidistant", "radtan"))
+    wrong = _run(tmp_path, tmp_path / "wrong", "--calib", radtan, "--max-disp", "16")
+    assert wrong.exit_code == 0, wrong.output
+    d_wrong = read_disparity(tmp_path / "wrong" / "disp" / "000000.npy")[100:140, 130:190]
+    assert abs(float(np.median(d_wrong[d_wrong > 0])) - d_true) > 1.0  # measured 11.75 against 8.80 px
 
 
 def test_auto_poses_of_a_rectified_run_are_the_physical_camera_s(tmp_path: Path) -> None:

@@ -66,7 +66,8 @@ def calibration_options(f: F) -> F:
         "calib_cam_to_cam.txt, Middlebury calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of "
         "cv2.stereoRectify, or the right camera's ROS camera_info YAML. tcstereo run also takes "
         "the unrectified K1 D1 K2 D2 R T of cv2.stereoCalibrate, a Kalibr camchain or an ASL/EuRoC "
-        "mav0 folder (cam0/, cam1/ sensor.yaml), and rectifies the frames.",
+        "mav0 folder (cam0/, cam1/ sensor.yaml), pinhole or fisheye (equidistant) lenses, and "
+        "rectifies the frames.",
     )(f)
     return f
 

@@ -22,11 +22,15 @@ Formats, detected automatically by :func:`read_calibration`:
   :func:`read_calibration_or_rig` returns it, for ``tcstereo run`` to rectify the frames
   with; :func:`read_calibration` refuses it. So is a rectification whose two principal
   points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
+  The lens model is OpenCV's standard one unless the file says ``distortion_model:
+  fisheye`` (or ``equidistant``): then ``D1``, ``D2`` are the four ``k1 k2 k3 k4`` of
+  ``cv2.fisheye.stereoCalibrate``, which a four-coefficient ``D`` alone cannot tell apart.
 * **Kalibr** camchain YAML (``cam0``, ``cam1`` with ``T_cn_cnm1``; pinhole cameras, ``radtan``
-  distortion, which is OpenCV's ``k1 k2 p1 p2``): an unrectified
-  :class:`~tcstereo_cli.geometry.rectify.StereoRig`, as for OpenCV's ``K1 D1 K2 D2 R T``.
+  distortion, which is OpenCV's ``k1 k2 p1 p2``, or ``equidistant``, which is OpenCV's fisheye
+  ``k1 k2 k3 k4``): an unrectified :class:`~tcstereo_cli.geometry.rectify.StereoRig`, as for
+  OpenCV's ``K1 D1 K2 D2 R T``.
 * **ASL / EuRoC** ``mav0`` folder (``cam0/sensor.yaml``, ``cam1/sensor.yaml``: ``T_BS``,
-  ``intrinsics``, ``radial-tangential`` distortion): an unrectified rig too.
+  ``intrinsics``, ``radial-tangential`` or ``equidistant`` distortion): an unrectified rig too.
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
   and no baseline; the error says so.
@@ -272,7 +276,9 @@ def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
                     raise InputError(f"{path}: {alias} must hold 2 numbers (width, height)")
                 size = (int(flat[0]), int(flat[1]))
                 break
-    return _rig(path, found["K1"], found["D1"], found["K2"], found["D2"], found["R"], found["T"], size)
+    node = storage.getNode("distortion_model")
+    lens = "pinhole" if node.isNone() else _lens_model(node.string() if node.isString() else node.real(), str(path))
+    return _rig(path, found["K1"], found["D1"], found["K2"], found["D2"], found["R"], found["T"], size, lens)
 
 
 
@@ -319,21 +325,36 @@ def _read_middlebury(text: str, path: Path) -> StereoCalibration:
     return _make(path, fx=K0[0, 0], fy=K0[1, 1], cx=K0[0, 2], cy=K0[1, 2], baseline_m=baseline_mm / 1000.0)
 
 
-def _yaml_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
-    """``(K [3, 3], D, (width, height) or None)`` of one camera of a Kalibr camchain (``name`` =
-    ``cam0``, ``cam1``) or an ASL ``sensor.yaml`` (``name`` = its path): ``intrinsics`` ``[fu, fv,
-    pu, pv]``, ``radtan`` / ``radial-tangential`` coefficients ``k1 k2 p1 p2`` (OpenCV's order) in
-    ``distortion_coeffs`` (Kalibr) or ``distortion_coefficients`` (ASL), ``resolution``."""
+#: distortion model names (Kalibr, ASL, ROS, ours) -> the rig's lens model
+_DISTORTION_MODELS = {
+    "radtan": "pinhole", "radial-tangential": "pinhole", "plumb_bob": "pinhole", "rational_polynomial": "pinhole",
+    "none": "pinhole", "equidistant": "fisheye", "fisheye": "fisheye",
+}
+
+
+def _lens_model(distortion: Any, where: str) -> str:
+    """The :class:`StereoRig` lens model of a ``distortion_model`` name (see :data:`_DISTORTION_MODELS`)."""
+    if distortion not in _DISTORTION_MODELS:
+        raise InputError(
+            f"{where}: distortion_model {distortion!r} is not supported (radtan / radial-tangential / plumb_bob: "
+            "OpenCV's k1 k2 p1 p2; equidistant / fisheye: OpenCV's fisheye k1 k2 k3 k4; none)"
+        )
+    return _DISTORTION_MODELS[distortion]
+
+
+def _yaml_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None, str]:
+    """``(K [3, 3], D, (width, height) or None, lens model)`` of one camera of a Kalibr camchain
+    (``name`` = ``cam0``, ``cam1``) or an ASL ``sensor.yaml`` (``name`` = its path): ``intrinsics``
+    ``[fu, fv, pu, pv]``, four coefficients in ``distortion_coeffs`` (Kalibr) or
+    ``distortion_coefficients`` (ASL): ``radtan`` / ``radial-tangential`` ``k1 k2 p1 p2`` (OpenCV's
+    order) or ``equidistant`` ``k1 k2 k3 k4`` (OpenCV's fisheye model); ``resolution``."""
     if not isinstance(block, dict):
         raise InputError(f"{path}: {name} must be a mapping")
     model = block.get("camera_model", "pinhole")
     if model != "pinhole":
         raise InputError(f"{path}: {name}: camera_model {model!r} is not supported (pinhole only)")
     distortion = block.get("distortion_model", "radtan")
-    if distortion not in ("radtan", "radial-tangential", "none"):
-        raise InputError(
-            f"{path}: {name}: distortion_model {distortion!r} is not supported (radtan, as OpenCV's k1 k2 p1 p2, or none)"
-        )
+    lens = _lens_model(distortion, f"{path}: {name}")
     coeffs_key = "distortion_coefficients" if "distortion_coefficients" in block else "distortion_coeffs"
 
     def numbers(key: str, count: int) -> list[float]:
@@ -346,29 +367,38 @@ def _yaml_camera(block: Any, name: str, path: Path) -> tuple[np.ndarray, np.ndar
     coeffs = [] if distortion == "none" else numbers(coeffs_key, 4)
     size = block.get("resolution")
     wh = tuple(int(v) for v in numbers("resolution", 2)) if size is not None else None
-    return np.array([[fu, 0.0, pu], [0.0, fv, pv], [0.0, 0.0, 1.0]]), np.array(coeffs), wh  # type: ignore[return-value]
+    K = np.array([[fu, 0.0, pu], [0.0, fv, pv], [0.0, 0.0, 1.0]])
+    return K, np.array(coeffs), wh, lens  # type: ignore[return-value]
 
 
 def _read_kalibr(data: dict, path: Path) -> StereoRig:
     """A Kalibr camchain (``cam0``, ``cam1`` with ``T_cn_cnm1``): an unrectified rig."""
-    K1, D1, size1 = _yaml_camera(data["cam0"], "cam0", path)
-    K2, D2, size2 = _yaml_camera(data["cam1"], "cam1", path)
-    if size1 != size2:
-        raise InputError(f"{path}: cam0 and cam1 have different resolutions ({size1} and {size2})")
+    K1, D1, size1, lens1 = _yaml_camera(data["cam0"], "cam0", path)
+    K2, D2, size2, lens2 = _yaml_camera(data["cam1"], "cam1", path)
+    _same_cameras(path, size1, size2, lens1, lens2)
     rows = data["cam1"].get("T_cn_cnm1")
     square = isinstance(rows, list) and len(rows) == 4 and all(isinstance(r, list) and len(r) == 4 for r in rows)
     values = _number_list([v for r in rows for v in r] if square else None, 16)
     if values is None:
         raise InputError(f"{path}: cam1.T_cn_cnm1 must be a 4x4 matrix of numbers (cam0 to cam1)")
     T = np.asarray(values).reshape(4, 4)
-    return _rig(path, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1)
+    return _rig(path, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1, lens1)
+
+
+def _same_cameras(path: Path, size1: tuple[int, int] | None, size2: tuple[int, int] | None, lens1: str,
+                  lens2: str) -> None:
+    """Refuse a rig whose two cameras differ in resolution or lens model (one rectification maps both)."""
+    if size1 != size2:
+        raise InputError(f"{path}: cam0 and cam1 have different resolutions ({size1} and {size2})")
+    if lens1 != lens2:
+        raise InputError(f"{path}: cam0 is a {lens1} lens and cam1 a {lens2} one; both must have the same model")
 
 
 def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndarray, R: np.ndarray,
-         T: np.ndarray, size: tuple[int, int] | None) -> StereoRig:
+         T: np.ndarray, size: tuple[int, int] | None, lens_model: str) -> StereoRig:
     """:class:`StereoRig`, its complaints prefixed with the file they came from."""
     try:
-        return StereoRig(K1, D1, K2, D2, R, T, image_size=size)
+        return StereoRig(K1, D1, K2, D2, R, T, image_size=size, lens_model=lens_model)
     except InputError as err:
         raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
 
@@ -396,11 +426,10 @@ def _read_asl(folder: Path) -> StereoRig:
         f = folder / name / "sensor.yaml"
         data = _load_yaml(_read_text(f), f)
         cams.append((*_yaml_camera(data, name, f), _sensor_pose(data, f)))
-    (K1, D1, size1, T_b0), (K2, D2, size2, T_b1) = cams
-    if size1 != size2:
-        raise InputError(f"{folder}: cam0 and cam1 have different resolutions ({size1} and {size2})")
+    (K1, D1, size1, lens1, T_b0), (K2, D2, size2, lens2, T_b1) = cams
+    _same_cameras(folder, size1, size2, lens1, lens2)
     T = np.linalg.inv(T_b1) @ T_b0
-    return _rig(folder, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1)
+    return _rig(folder, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1, lens1)
 
 
 def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | StereoRig:
