@@ -199,21 +199,11 @@ def test_cli_end_to_end_and_bad_options(tmp_path: Path, stereo_sequence) -> None
     assert set(METHOD_KEYS) <= set(runner.invoke(cli, ["bench", "--help"]).output.replace(",", " ").split())
 
 
-def _model_available() -> bool:
-    try:
-        from tcstereo_cli.model.config import ModelConfig  # noqa: F401
-        from tcstereo_cli.model.tcstereo import TCStereo  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 #: a narrow network so the test stays small (the official architecture: fewer channels, 1 GRU level, 1/8 resolution)
 TINY = {"hidden_dims": (16,), "n_gru_layers": 1, "encoder_dims": (8, 8, 16), "feature_dim": 16, "motion_dim": 16,
         "grad_context_dim": 8, "completion_dim": 8, "n_downsample": 3, "corr_levels": 2}
 
 
-@pytest.mark.skipif(not _model_available(), reason="the network (model/tcstereo.py) is not in the tree yet")
 def test_network_flops_and_efficiency_are_consistent(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
     import torch
 
