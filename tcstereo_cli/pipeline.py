@@ -7,7 +7,8 @@ frame with that frame's pose, and writes into ``out_dir``::
 
     disp/000012.png (.npy, .pfm)   disparity of input frame 12 at the processed size
     depth/000012.npy, .png         depth in metres / uint16 millimetres   (depth=True)
-    ply/000012.ply                 coloured points of the valid pixels    (ply=True)
+    ply/000012.ply                 coloured points of the valid pixels    (ply=True; in the camera's
+                                   frame, or with ply_frame="world" in the poses' world)
     disparity.mp4                  left frame beside the colourised disparity (video=True)
     run.json                       what was run, on what, with which versions; per-frame times
     report.md                      the same for people: inputs, method, speed, disparity range
@@ -79,6 +80,7 @@ import numpy as np
 from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
+from tcstereo_cli.geometry.pose import invert_pose, make_pose
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
@@ -106,6 +108,7 @@ ProgressCallback = Callable[[str, int, int], None]
 
 RUN_JSON = "run.json"
 PLY_MAX_POINTS = 100_000  # a regular pixel grid keeps a point cloud about this small
+PLY_FRAMES = ("camera", "world")
 DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
 
 
@@ -136,6 +139,9 @@ class RunConfig:
             ``scale``); passed to methods that take ``max_disp``.
         formats: disparity files to write, subset of ``("png", "npy", "pfm")``.
         depth, ply, video: optional outputs.
+        ply_frame: ``camera`` (each point cloud in its frame's left camera coordinates) or
+            ``world`` (in the world frame of the poses, as written to or read from the pose
+            files, so the clouds of all frames overlay; needs poses).
         colormap: colour map of the preview video.
         resume: continue the run recorded in ``out_dir/run.json``.
     """
@@ -160,6 +166,7 @@ class RunConfig:
     formats: tuple[str, ...] = ("png",)
     depth: bool = False
     ply: bool = False
+    ply_frame: str = "camera"
     video: bool = True
     colormap: str = "turbo"
     resume: bool = False
@@ -313,6 +320,10 @@ def _check_config(config: RunConfig) -> None:
     if (config.depth or config.ply) and config.calib is None:
         flag = "--depth" if config.depth else "--ply"
         raise InputError(f"{flag} needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
+    if config.ply_frame not in PLY_FRAMES:
+        raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
+    if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
+        raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
 
 
 class _OnlinePoses:
@@ -465,13 +476,18 @@ def _ply_points(disp: np.ndarray, rgb: np.ndarray, calib: StereoCalibration) -> 
     return pts[valid].astype(np.float32), np.ascontiguousarray(cols[valid])
 
 
-def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int, disp: np.ndarray, rgb: np.ndarray) -> None:
+def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int, disp: np.ndarray, rgb: np.ndarray,
+                 T_world_points: np.ndarray | None = None) -> None:
+    """Write one frame's outputs; ``T_world_points`` ``[4, 4]`` moves its point cloud out of the
+    camera's coordinates (``ply_frame="world"``)."""
     out = config.out_dir
     write_disparity(_stem(out, "disp", index), disp, config.formats)
     if config.depth and calib is not None:
         write_depth(_stem(out, "depth", index), depth_from_disparity(disp, calib))
     if config.ply and calib is not None:
         pts, cols = _ply_points(disp, rgb, calib)
+        if T_world_points is not None:
+            pts = (pts.astype(np.float64) @ T_world_points[:3, :3].T + T_world_points[:3, 3]).astype(np.float32)
         write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
 
 
@@ -643,7 +659,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "poses": _pose_settings(config, poses is not None),
         "max_disp": config.max_disp,
         "method": {"name": config.method, "options": _jsonable(options)},
-        "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply},
+        "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
+                    "ply_frame": config.ply_frame},
     }
     run_json = config.out_dir / RUN_JSON
     previous = _read_run_json(run_json) if config.resume else None
@@ -683,6 +700,13 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     updates = _RunJsonUpdates(run_json)
     updates.write(doc, per_frame)
 
+    # The poses' world for point clouds: that of the pose files. The method's poses are the
+    # (rectified) camera's in that world, except auto poses of a rectified run, whose world is the
+    # first rectified camera and whose files the first physical one (Rectification.camera_poses).
+    cloud_world = None
+    if config.ply and config.ply_frame == "world":
+        turn = rect is not None and online is not None
+        cloud_world = invert_pose(make_pose(rect.R1, np.zeros(3))) if turn else np.eye(4)
     temporal = bool(getattr(method, "temporal", True))
     # auto poses need every earlier disparity, so every method then replays from the first frame
     replay_all = temporal or online is not None
@@ -719,7 +743,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                     if progress is not None:
                         progress("replay", replayed, len(per_frame))
                     continue
-                _write_frame(config, calib, i, disp, img_l)
+                _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                 per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info),
                                 "disparity": disparity_stats(disp)}
                 if online is not None:

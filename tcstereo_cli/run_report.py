@@ -136,7 +136,7 @@ def render_run_report(doc: dict[str, Any]) -> str:
     if outputs.get("depth"):
         files.append("`depth/` (.npy metres, .png millimetres)")
     if outputs.get("ply"):
-        files.append("`ply/`")
+        files.append(f"`ply/` ({outputs.get('ply_frame', 'camera')} coordinates)")
     if doc.get("video"):
         files.append("`disparity.mp4`")
     if (doc.get("poses") or {}).get("files"):

@@ -15,6 +15,7 @@ from tcstereo_cli.geometry.pose import make_pose
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.poses import Trajectory, read_poses, write_tum
+from test_pipeline import read_ply
 from test_rectify import _fisheye_rig, _raw_rig, _render, _texture
 
 STEPS = np.array([[0.01 * k, 0.0, 0.1 * k] for k in range(4)])  # the left camera's centre per frame, metres
@@ -123,6 +124,34 @@ def test_auto_poses_of_a_rectified_run_are_the_physical_camera_s(tmp_path: Path)
     truth = np.stack([make_pose(np.eye(3), c) for c in STEPS])
     as_rectified = np.linalg.inv(rect.rectified_poses(truth[:1])) @ rect.rectified_poses(truth)
     assert np.abs(as_rectified[3, :3, 3] - STEPS[3]).max() > 5e-3
+
+
+def test_world_point_clouds_of_a_rectified_run_are_in_the_world_of_the_pose_files(tmp_path: Path) -> None:
+    """With ``--ply-frame world`` each frame's cloud is its camera cloud (rectified left view) turned
+    back by ``R1`` into the physical camera and moved by that frame's pose as the pose file has it:
+    the given file, or the ``poses_tum.txt`` that ``--poses auto`` wrote. So every frame's cloud lies
+    on the plane ``Z = 2 m`` of the world, where the camera clouds see it 10 cm nearer each frame."""
+    rig, z0 = _raw_sequence(tmp_path)
+    R1 = rectify_rig(rig, (240, 320)).R1
+    camera = tmp_path / "camera"
+    assert _run(tmp_path, camera, "--calib", tmp_path / "raw.yml", "--ply").exit_code == 0
+    clouds = [read_ply(camera / "ply" / f"{k:06d}.ply") for k in range(4)]
+    xyz = [np.stack([c["x"], c["y"], c["z"]], 1).astype(np.float64) for c in clouds]
+    np.testing.assert_allclose([np.median(c[:, 2]) for c in xyz], z0 - STEPS[:, 2], atol=0.025)
+    for poses in (tmp_path / "poses.txt", "auto"):
+        out = tmp_path / ("auto" if poses == "auto" else "file")
+        result = _run(tmp_path, out, "--calib", tmp_path / "raw.yml", "--poses", poses, "--ply", "--ply-frame", "world")
+        assert result.exit_code == 0, result.output
+        assert "(world coordinates)" in result.output
+        T = read_poses(out / "poses_tum.txt" if poses == "auto" else poses).T_world_cam
+        for k in range(4):
+            rec = read_ply(out / "ply" / f"{k:06d}.ply")
+            world = np.stack([rec["x"], rec["y"], rec["z"]], 1).astype(np.float64)
+            np.testing.assert_allclose(world, (xyz[k] @ R1) @ T[k, :3, :3].T + T[k, :3, 3], atol=2e-5)
+            assert abs(np.median(world[:, 2]) - z0) < 0.025  # measured 1.982-2.006 m (sgbm's bias)
+            assert np.array_equal(rec[["r", "g", "b"]], clouds[k][["r", "g", "b"]])
+    result = _run(tmp_path, tmp_path / "none", "--calib", tmp_path / "raw.yml", "--ply", "--ply-frame", "world")
+    assert result.exit_code == 1 and "--ply-frame world needs poses; pass --poses FILE or --poses auto" in result.output
 
 
 def test_unrectified_calibration_errors_are_one_line(tmp_path: Path) -> None:

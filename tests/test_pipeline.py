@@ -126,16 +126,21 @@ def test_poses_reach_the_method_by_frame_index(stereo_sequence, tmp_path, counti
     assert got[1][0, 3] == pytest.approx(3 * 0.04)
 
 
+def read_ply(path: Path) -> np.ndarray:
+    """The vertices of a binary PLY as ``tcstereo run`` writes it: a record array ``x y z r g b``."""
+    header, body = path.read_bytes().split(b"end_header\n", 1)
+    n = int(header.split(b"element vertex ")[1].split()[0])
+    rec = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+    assert len(rec) == n
+    return rec
+
+
 def test_ply_holds_the_valid_pixels_at_the_true_depth(stereo_sequence, tmp_path):
     out = tmp_path / "out"
     run_sequence(_config(stereo_sequence, out, ply=True, formats=("npy",)))
     d = np.load(out / "disp" / "000000.npy")
-    raw = (out / "ply" / "000000.ply").read_bytes()
-    header, body = raw.split(b"end_header\n", 1)
-    n = int(header.split(b"element vertex ")[1].split()[0])
-    assert n == int((d > 0).sum())  # 48x64 is below the subsampling threshold: every valid pixel
-    rec = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
-    assert len(rec) == n
+    rec = read_ply(out / "ply" / "000000.ply")
+    assert len(rec) == int((d > 0).sum())  # 48x64 is below the subsampling threshold: every valid pixel
     np.testing.assert_allclose(np.median(rec["z"]), stereo_sequence.depth_m, rtol=0.2)
     # the first valid pixel in raster order: X = (x - cx) * Z / fx
     ys, xs = np.nonzero(d > 0)

@@ -70,6 +70,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               help="Disparity files: comma-separated png (KITTI uint16), npy (float32), pfm.")
 @click.option("--depth", is_flag=True, help="Also write depth (float32 .npy metres, uint16 .png millimetres).")
 @click.option("--ply", is_flag=True, help="Also write coloured point clouds (.ply).")
+@click.option("--ply-frame", type=click.Choice(["camera", "world"]), default="camera", show_default=True,
+              help="Coordinates of the point clouds: each frame's left camera, or the world of the poses "
+              "(--poses FILE or auto), so that the clouds of all frames overlay.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
 @click.option("--colormap", default="turbo", show_default=True,
               type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]),
@@ -115,6 +118,7 @@ def command(
     formats: tuple[str, ...],
     depth: bool,
     ply: bool,
+    ply_frame: str,
     no_video: bool,
     colormap: str,
     fill: bool,
@@ -180,6 +184,7 @@ def command(
         formats=formats,
         depth=depth,
         ply=ply,
+        ply_frame=ply_frame,
         video=not no_video,
         colormap=colormap,
         resume=resume,
@@ -200,7 +205,7 @@ def command(
     if depth:
         click.echo(f"depth:     {out_dir / 'depth'}")
     if ply:
-        click.echo(f"ply:       {out_dir / 'ply'}")
+        click.echo(f"ply:       {out_dir / 'ply'} ({ply_frame} coordinates)")
     if result.pose_files is not None:
         estimated = result.pose_ms_per_frame[1:]  # the first frame has nothing to estimate
         cost = f", {statistics.median(estimated):.1f} ms/frame" if estimated else ""
