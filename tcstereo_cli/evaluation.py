@@ -42,6 +42,7 @@ from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
+from tcstereo_cli.run_report import read_run_settings
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
 __all__ = ["EvalResult", "evaluate", "write_report"]
@@ -116,17 +117,6 @@ class _Inputs:
 
 def _existing(path: Path) -> Path | None:
     return path if path.exists() else None
-
-
-def _run_settings(run_root: Path | None) -> dict[str, Any] | None:
-    """The ``settings`` of a ``tcstereo run`` folder's run.json; None for a folder without one."""
-    if run_root is None or not (run_root / "run.json").is_file():
-        return None
-    try:
-        settings = json.loads((run_root / "run.json").read_text(encoding="utf-8"))["settings"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return settings if isinstance(settings, dict) else None
 
 
 def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None:
@@ -212,7 +202,7 @@ def _resolve(
         cal, calib_src = read_calibration(calib), str(calib)
     elif auto_calib is not None:
         cal, calib_src = read_calibration(auto_calib), str(auto_calib)
-    run_settings = _run_settings(pred_root)
+    run_settings = read_run_settings(pred_root)
     rectified = _run_rectification(run_settings)
     if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
         if cal is None:

@@ -1,4 +1,5 @@
-"""``OUT/report.md`` of a ``tcstereo run``: what ran on what, how fast, what came out.
+"""``OUT/report.md`` of a ``tcstereo run``: what ran on what, how fast, what came out; and the
+reader of a run folder's recorded settings for the commands that take run folders.
 
 The report is rendered from the run's ``run.json`` document (:func:`render_run_report`)
 once the run is complete, so a resumed run's report covers every frame. Per-frame disparity
@@ -9,6 +10,7 @@ state when temporal mode was asked for.
 
 from __future__ import annotations
 
+import json
 import statistics
 from pathlib import Path
 from typing import Any
@@ -17,11 +19,23 @@ import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["REPORT_MD", "disparity_stats", "render_run_report", "write_run_report"]
+__all__ = ["REPORT_MD", "disparity_stats", "read_run_settings", "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
 #: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
 MAX_SAMPLES = 65536
+
+
+def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
+    """The ``settings`` of a ``tcstereo run`` folder's ``run.json``; None for a folder without one,
+    or with one that cannot be read (callers that take plain folders too go on without it)."""
+    if run_dir is None or not (run_dir / "run.json").is_file():
+        return None
+    try:
+        settings = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return settings if isinstance(settings, dict) else None
 
 
 def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:

@@ -5,9 +5,7 @@ Parses options, calls :func:`tcstereo_cli.pipeline.render_disparity_video`, repo
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import Any
 
 import click
 
@@ -25,17 +23,6 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
     if not hi > lo:
         raise click.BadParameter(f"MAX must be greater than MIN, got {value!r}")
     return lo, hi
-
-
-def _run_info(disp_dir: Path) -> tuple[Path, dict[str, Any] | None]:
-    """The disparity folder and the run.json of a ``tcstereo run`` output folder, if it is one."""
-    run_json = disp_dir / "run.json"
-    if (disp_dir / "disp").is_dir() and run_json.is_file():
-        try:
-            return disp_dir / "disp", json.loads(run_json.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return disp_dir / "disp", None
-    return disp_dir, None
 
 
 @click.command("export-video")
@@ -73,15 +60,17 @@ def command(
     from tcstereo_cli.io.disparity import list_frame_files
     from tcstereo_cli.io.frames import HalfFrameSource, open_frames, rectified_source
     from tcstereo_cli.pipeline import render_disparity_video
+    from tcstereo_cli.run_report import read_run_settings
 
-    folder, run = _run_info(disp_dir)
+    run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()
+    folder = disp_dir / "disp" if run_folder else disp_dir
+    settings = read_run_settings(disp_dir) if run_folder else None
     files = list_frame_files(folder)
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
     stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
     rig = None  # the run rectified its frames: its left input is shown rectified too
-    if left_path is None and run is not None:
-        settings = run.get("settings", {})
+    if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
         recorded = inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
