@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "run": "tcstereo_cli.cli.run:command",
     "eval": "tcstereo_cli.cli.eval:command",
     "export-video": "tcstereo_cli.cli.export_video:command",
+    "fuse": "tcstereo_cli.cli.fuse:command",
     "info": "tcstereo_cli.cli.info:command",
     "synth": "tcstereo_cli.cli.synth:command",
     "train": "tcstereo_cli.cli.train:command",

@@ -9,7 +9,8 @@
   bottom to top.
 * **Depth**: float32 ``.npy`` metres and uint16 ``.png`` millimetres
   (``0`` = invalid, clamped to 65535 mm).
-* **PLY**: binary little-endian, float32 ``x y z`` (+ uint8 ``red green blue``).
+* **PLY**: binary little-endian, float32 ``x y z`` (+ uint8 ``red green blue``); :func:`read_ply`
+  reads such files back, whatever order their properties are in.
 
 Every file is written atomically (:mod:`tcstereo_cli.io.atomic`).
 """
@@ -31,6 +32,7 @@ __all__ = [
     "read_disparity",
     "read_disparity_png",
     "read_pfm",
+    "read_ply",
     "write_depth",
     "write_disparity",
     "write_disparity_png",
@@ -270,6 +272,57 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
         f.write(header.encode("ascii"))
         f.write(rec.tobytes())
     return Path(path)
+
+
+_PLY_TYPES = {"float": "<f4", "float32": "<f4", "uchar": "u1", "uint8": "u1"}
+
+
+def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read a binary little-endian PLY point cloud (as :func:`write_ply` writes it).
+
+    Returns:
+        ``(points [N, 3] float32, colors [N, 3] uint8 or None)``.
+    Raises:
+        InputError: missing or unreadable file, another PLY flavour (ASCII, big-endian, faces,
+            other property types), no ``x y z``, or fewer bytes than the header promises.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p}: point cloud not found") from None
+    except OSError as err:
+        raise InputError(f"{p}: cannot read point cloud ({err.strerror or err})") from None
+    end = raw.find(b"end_header\n")
+    if not raw.startswith(b"ply\n") or end < 0:
+        raise InputError(f"{p}: not a PLY file (no 'ply' ... 'end_header' header)")
+    lines = raw[:end].decode("ascii", errors="replace").splitlines()
+    if "format binary_little_endian 1.0" not in lines:
+        raise InputError(f"{p}: only binary little-endian PLY is read (as tcstereo run --ply writes it)")
+    n, fields, element = None, [], None
+    for lineno, line in enumerate(lines, start=1):
+        words = line.split()
+        if words[:1] == ["element"]:
+            element = words[1] if len(words) > 1 else None
+            if element != "vertex" or len(words) != 3 or not words[2].isdigit():
+                raise InputError(f"{p} line {lineno}: only one 'element vertex N' is read, got {line!r}")
+            n = int(words[2])
+        elif words[:1] == ["property"]:
+            if len(words) != 3 or words[1] not in _PLY_TYPES:
+                raise InputError(f"{p} line {lineno}: property {line!r} is not float or uchar")
+            fields.append((words[2], _PLY_TYPES[words[1]]))
+    names = [f for f, _ in fields]
+    if n is None or not {"x", "y", "z"} <= set(names):
+        raise InputError(f"{p}: the header has no 'element vertex' with x, y and z")
+    dtype = np.dtype(fields)
+    body = raw[end + len(b"end_header\n"):]
+    if len(body) < n * dtype.itemsize:
+        raise InputError(f"{p}: {n} vertices of {dtype.itemsize} bytes announced, {len(body)} bytes follow")
+    rec = np.frombuffer(body, dtype=dtype, count=n)
+    points = np.stack([rec[a] for a in "xyz"], axis=1).astype(np.float32)
+    colour = ("red", "green", "blue")
+    colors = np.stack([rec[c] for c in colour], axis=1).astype(np.uint8) if set(colour) <= set(names) else None
+    return points, colors
 
 
 def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:

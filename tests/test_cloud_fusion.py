@@ -1,0 +1,120 @@
+"""cloud_fusion.py and ``tcstereo fuse``: voxel averages worked by hand, and a run's world clouds fused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.cloud_fusion import VoxelFusion
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.disparity import read_ply, write_ply
+from tcstereo_cli.io.poses import read_poses
+
+
+def _two_clouds() -> list[tuple[np.ndarray, np.ndarray]]:
+    """By hand, 1 cm voxels: A's two points and B's first share the voxel [0, 0.01)^3; B's second
+    is alone in another; A's third sits just below 0 on x, so in the voxel of x index -1."""
+    a = (np.array([[0.001, 0.001, 0.001], [0.003, 0.002, 0.001], [-0.001, 0.005, 0.005]]),
+         np.array([[10, 20, 30], [30, 40, 50], [0, 0, 0]], dtype=np.uint8))
+    b = (np.array([[0.005, 0.006, 0.004], [0.5, 0.5, 0.5]]), np.array([[50, 60, 70], [255, 255, 255]], dtype=np.uint8))
+    return [a, b]
+
+
+@pytest.mark.parametrize("merge_rows", [2_000_000, 1])  # merged once at the end, or after every cloud
+def test_voxels_average_their_points_and_count_the_clouds(merge_rows: int) -> None:
+    fusion = VoxelFusion(0.01, merge_rows=merge_rows)
+    for points, colors in _two_clouds():
+        fusion.add(points, colors)
+    everything = fusion.result(min_frames=1)
+    assert len(everything.points) == 3 and sorted(everything.n_points.tolist()) == [1, 1, 3]
+    shared = fusion.result(min_frames=2)
+    assert shared.n_frames.tolist() == [2] and shared.n_points.tolist() == [3]
+    np.testing.assert_allclose(shared.points[0], [0.003, 0.003, 0.002], atol=1e-7)  # (0.001+0.003+0.005)/3, ...
+    assert shared.colors.tolist() == [[30, 40, 50]]
+
+
+def test_a_cloud_without_colour_and_bad_points() -> None:
+    fusion = VoxelFusion(0.01)
+    fusion.add(np.array([[0.001, 0.001, 0.001], [np.nan, 0.0, 0.0]]), np.array([[9, 9, 9], [1, 1, 1]], dtype=np.uint8))
+    fusion.add(np.array([[0.002, 0.002, 0.002]]))
+    fused = fusion.result(min_frames=2)
+    assert fused.colors is None and fused.n_points.tolist() == [2]  # the NaN point was skipped
+    with pytest.raises(ValueError, match="more than 2\\^20 voxels"):
+        fusion.add(np.array([[1.0e5, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="voxel_m must be positive"):
+        VoxelFusion(0.0)
+
+
+def test_read_ply_reads_what_write_ply_writes_and_names_bad_files(tmp_path: Path) -> None:
+    points = np.array([[0.5, -1.25, 2.0], [3.0, 4.0, 5.5]], dtype=np.float32)
+    colors = np.array([[1, 2, 3], [250, 251, 252]], dtype=np.uint8)
+    got_p, got_c = read_ply(write_ply(tmp_path / "a.ply", points, colors))
+    np.testing.assert_array_equal(got_p, points)
+    np.testing.assert_array_equal(got_c, colors)
+    assert read_ply(write_ply(tmp_path / "b.ply", points))[1] is None
+    (tmp_path / "ascii.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
+    with pytest.raises(InputError, match="ascii.ply: only binary little-endian PLY"):
+        read_ply(tmp_path / "ascii.ply")
+    short = (tmp_path / "a.ply").read_bytes()[:-5]
+    (tmp_path / "short.ply").write_bytes(short)
+    with pytest.raises(InputError, match="short.ply: 2 vertices of 15 bytes announced, 25 bytes follow"):
+        read_ply(tmp_path / "short.ply")
+    with pytest.raises(InputError, match="missing.ply: point cloud not found"):
+        read_ply(tmp_path / "missing.ply")
+
+
+def _run(*args: object):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def test_fuse_a_run_s_world_clouds_of_a_plane(stereo_sequence, tmp_path: Path) -> None:
+    """The generated sequence's fronto-parallel plane, seen from four poses 4 cm apart along x
+    (2 px of image shift a frame at 1 m):
+    in world coordinates the four clouds overlap, so fused they give one layer at the plane's
+    depth, the overlap seen by all four frames and each strip at the sides by fewer."""
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    result = _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--poses", seq.poses_tum,
+                  "--method", "sgbm", "--max-disp", "16", "--fill", "--no-video", "-q", "--ply", "--ply-frame", "world")
+    assert result.exit_code == 0, result.output
+    clouds = [read_ply(out / "ply" / f"{k:06d}.ply")[0] for k in range(4)]
+    camera_x = read_poses(seq.poses_tum).T_world_cam[:, 0, 3]
+    assert camera_x[1] == pytest.approx(0.04)
+    # the clouds move with the camera (world coordinates), each by its pose, within a pixel's width (2 cm)
+    np.testing.assert_allclose([np.median(c[:, 0]) for c in clouds], np.median(clouds[0][:, 0]) + camera_x, atol=0.02)
+    voxel = 0.05
+    fused_path = tmp_path / "fused.ply"
+    result = _run("fuse", out, "-o", fused_path, "--voxel", voxel, "--min-frames", 1)
+    assert result.exit_code == 0, result.output
+    points, colors = read_ply(fused_path)
+    assert colors is not None
+    assert np.abs(points[:, 2] - seq.depth_m).max() < 0.1 * seq.depth_m
+    # one point per occupied voxel: as many as the cells of the union of the four clouds
+    union = np.unique(np.floor(np.concatenate(clouds).astype(np.float64) / voxel).astype(np.int64), axis=0)
+    assert len(points) == len(union)
+    assert _run("fuse", out, "-o", tmp_path / "four.ply", "--voxel", voxel, "--min-frames", 4).exit_code == 0
+    all_four = read_ply(tmp_path / "four.ply")[0]
+    assert 0 < len(all_four) < len(points)
+    # the part seen by every frame lies inside every cloud's x range
+    assert all_four[:, 0].min() >= max(c[:, 0].min() for c in clouds) - voxel
+    assert all_four[:, 0].max() <= min(c[:, 0].max() for c in clouds) + voxel
+
+
+def test_fuse_refuses_camera_clouds_and_impossible_options(stereo_sequence, tmp_path: Path) -> None:
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    assert _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
+                "--no-video", "-q", "--ply").exit_code == 0
+    assert json.loads((out / "run.json").read_text())["settings"]["outputs"]["ply_frame"] == "camera"
+    result = _run("fuse", out, "-o", tmp_path / "x.ply")
+    assert result.exit_code == 1 and "its point clouds are in camera coordinates" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "x.ply").exists()
+    result = _run("fuse", out / "ply" / "000000.ply", "-o", tmp_path / "x.ply", "--min-frames", 2)
+    assert result.exit_code == 1 and "--min-frames 2 but only 1 point cloud(s) given" in result.output
+    result = _run("fuse", tmp_path / "nothing", "-o", tmp_path / "x.ply")
+    assert result.exit_code == 1 and "nothing: no such file or folder" in result.output
