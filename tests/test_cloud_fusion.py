@@ -57,6 +57,19 @@ def test_read_ply_reads_what_write_ply_writes_and_names_bad_files(tmp_path: Path
     np.testing.assert_array_equal(got_p, points)
     np.testing.assert_array_equal(got_c, colors)
     assert read_ply(write_ply(tmp_path / "b.ply", points))[1] is None
+    # another tool's cloud: a comment, float64 coordinates, an alpha channel
+    rec = np.zeros(2, dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+                             ("alpha", "u1")])
+    for k, axis in enumerate("xyz"):
+        rec[axis] = points[:, k]
+    rec["red"], rec["green"], rec["blue"] = colors.T
+    header = ("ply\nformat binary_little_endian 1.0\ncomment written elsewhere\nelement vertex 2\n"
+              + "".join(f"property double {a}\n" for a in "xyz")
+              + "".join(f"property uchar {c}\n" for c in ("red", "green", "blue", "alpha")) + "end_header\n")
+    (tmp_path / "other.ply").write_bytes(header.encode() + rec.tobytes())
+    got_p, got_c = read_ply(tmp_path / "other.ply")
+    np.testing.assert_array_equal(got_p, points)
+    np.testing.assert_array_equal(got_c, colors)
     (tmp_path / "ascii.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
     with pytest.raises(InputError, match="ascii.ply: only binary little-endian PLY"):
         read_ply(tmp_path / "ascii.ply")

@@ -274,7 +274,7 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     return Path(path)
 
 
-_PLY_TYPES = {"float": "<f4", "float32": "<f4", "uchar": "u1", "uint8": "u1"}
+_PLY_TYPES = {"float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8", "uchar": "u1", "uint8": "u1"}
 
 
 def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
@@ -284,7 +284,8 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         ``(points [N, 3] float32, colors [N, 3] uint8 or None)``.
     Raises:
         InputError: missing or unreadable file, another PLY flavour (ASCII, big-endian, faces,
-            other property types), no ``x y z``, or fewer bytes than the header promises.
+            property types other than float, double and uchar), no ``x y z``, or fewer bytes
+            than the header promises.
     """
     p = Path(path)
     try:
@@ -309,7 +310,7 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
             n = int(words[2])
         elif words[:1] == ["property"]:
             if len(words) != 3 or words[1] not in _PLY_TYPES:
-                raise InputError(f"{p} line {lineno}: property {line!r} is not float or uchar")
+                raise InputError(f"{p} line {lineno}: property {line!r} is not float, double or uchar")
             fields.append((words[2], _PLY_TYPES[words[1]]))
     names = [f for f, _ in fields]
     if n is None or not {"x", "y", "z"} <= set(names):
