@@ -121,6 +121,8 @@ class RunConfig:
             ``sbs`` or ``tb``, ``left`` holds both views and ``right`` is None.
         stereo_layout: ``pair`` (two sources), ``sbs`` (both views side by side in each
             frame, left view on the left) or ``tb`` (left view on top).
+        topics: the image topics of a ROS bag ``left`` (``(left, right)``, or one with ``sbs`` /
+            ``tb``); None: the bag's own (:func:`~tcstereo_cli.io.frames.open_stereo`).
         out_dir: output folder (created).
         calib: calibration of the *input* frames, or ``None`` (then no poses,
             depth or point clouds). A :class:`StereoRig` (unrectified cameras) has the
@@ -150,6 +152,7 @@ class RunConfig:
     right: Path | None
     out_dir: Path
     stereo_layout: str = "pair"
+    topics: tuple[str, ...] | None = None
     calib: StereoCalibration | StereoRig | None = None
     calib_source: str | None = None
     trajectory: Trajectory | None = None
@@ -621,7 +624,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         KeyboardInterrupt: passed on after run.json records the interruption.
     """
     _check_config(config)
-    left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end)
+    left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics)
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
@@ -648,7 +651,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
 
     settings: dict[str, Any] = {
-        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout},
+        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout,
+                   "topics": None if config.topics is None else list(config.topics)},
         "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
         "scale": config.scale,
         "size": list(size),

@@ -58,7 +58,8 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import HalfFrameSource, open_frames, rectified_source
+    from tcstereo_cli.io.frames import HalfFrameSource, open_frames, open_stereo, rectified_source
+    from tcstereo_cli.io.rosbag import is_bag
     from tcstereo_cli.pipeline import render_disparity_video
     from tcstereo_cli.run_report import read_run_settings
 
@@ -69,12 +70,14 @@ def command(
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
     stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
+    topics = None  # of a ROS bag
     rig = None  # the run rectified its frames: its left input is shown rectified too
     if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
         recorded = inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
             left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
+            topics = tuple(inputs["topics"]) if inputs.get("topics") else None
             if settings.get("rectification") is not None:
                 from tcstereo_cli.geometry.rectify import StereoRig
 
@@ -85,9 +88,12 @@ def command(
         raise click.UsageError(f"--layout {layout} needs --left")
     left = None
     if left_path is not None and layout != "disp":
-        left = open_frames(left_path)
-        if stereo_layout != "pair":
-            left = HalfFrameSource(left, stereo_layout, "left")
+        if is_bag(left_path):  # the left view exactly as the run paired it
+            left = open_stereo(left_path, None, stereo_layout, topics=topics)[0]
+        else:
+            left = open_frames(left_path)
+            if stereo_layout != "pair":
+                left = HalfFrameSource(left, stereo_layout, "left")
         if rig is not None:
             from tcstereo_cli.geometry.rectify import rectify_rig
 

@@ -27,6 +27,15 @@ from tcstereo_cli.io.frames import STEREO_LAYOUTS
 _FORMATS = ("png", "npy", "pfm")
 
 
+def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
+    if value is None:
+        return None
+    topics = tuple(t.strip() for t in value.split(","))
+    if not all(topics):
+        raise click.BadParameter(f"expected LEFT_TOPIC,RIGHT_TOPIC or one TOPIC, got {value!r}")
+    return topics
+
+
 def _parse_formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
     items = [v.strip().lower() for v in value.split(",") if v.strip()]
     bad = [v for v in items if v not in _FORMATS]
@@ -55,6 +64,10 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               help="pair: LEFT and RIGHT are the two views; sbs: each frame of LEFT holds both, side by side "
                    "(left view on the left); tb: both, one above the other (left view on top). The "
                    "calibration is that of one view.")
+@click.option("--topics", default=None, callback=_parse_topics,
+              help="LEFT is a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder): its image topics of the left "
+                   "and right view, LEFT_TOPIC,RIGHT_TOPIC (default: the bag's two image topics, in sorted "
+                   "order); with --stereo-layout sbs or tb the one topic holding both views.")
 @calibration_options
 @pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,
@@ -101,6 +114,7 @@ def command(
     right: str | None,
     out_dir: Path,
     stereo_layout: str,
+    topics: tuple[str, ...] | None,
     calib_path: Path | None,
     fx: float | None,
     fy: float | None,
@@ -138,6 +152,8 @@ def command(
     LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
     images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
     A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
+    A ROS bag LEFT (.bag, .db3, .mcap, a ROS 2 bag folder) gives both views from
+    its two image topics (--topics picks them).
     With an unrectified --calib (K1 D1 K2 D2 R T) the frames are rectified first
     and the outputs are in the rectified left view.
     Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
@@ -168,6 +184,7 @@ def command(
         right=None if right is None else Path(right),
         out_dir=out_dir,
         stereo_layout=stereo_layout,
+        topics=topics,
         calib=calib,
         calib_source=calib_source,
         trajectory=trajectory,

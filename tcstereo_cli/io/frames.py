@@ -49,6 +49,7 @@ __all__ = [
     "read_rgb",
     "rectified_source",
     "timestamps_from_names",
+    "to_rgb_uint8",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -57,7 +58,7 @@ STEREO_LAYOUTS = ("pair", "sbs", "tb")
 _GLOB_CHARS = set("*?[")
 
 
-def _as_rgb_uint8(img: np.ndarray, where: str) -> np.ndarray:
+def to_rgb_uint8(img: np.ndarray, where: str) -> np.ndarray:
     """``[H, W, 3]`` uint8 RGB from an image as OpenCV decodes it (BGR / BGRA / gray, 8 or 16 bit)."""
     import cv2
 
@@ -99,7 +100,7 @@ def read_rgb(path: str | Path, frame: int | None = None) -> np.ndarray:
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise InputError(f"{p}: cannot decode image{tag}")
-    return _as_rgb_uint8(img, f"{p}{tag}")
+    return to_rgb_uint8(img, f"{p}{tag}")
 
 
 class FrameSource(ABC):
@@ -362,31 +363,48 @@ class HalfFrameSource(MappedSource):
 
 
 def open_stereo(
-    left: str | Path, right: str | Path | None = None, layout: str = "pair", end: int | None = None
+    left: str | Path,
+    right: str | Path | None = None,
+    layout: str = "pair",
+    end: int | None = None,
+    topics: tuple[str, ...] | None = None,
 ) -> tuple[FrameSource, FrameSource]:
     """Open the two views, checked to match (:func:`check_stereo_pair`).
 
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
             with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
+            A ROS bag ``left`` (:mod:`tcstereo_cli.io.rosbag`) holds both views too: its two
+            image topics (``pair``) or one of combined frames (``sbs``, ``tb``).
         layout: one of :data:`STEREO_LAYOUTS`.
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
+        topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
+            None: the bag's image topics.
     Returns:
         ``(left view, right view)``.
     Raises:
         InputError: what :func:`open_frames` raises; a second source with a combined layout
-            or none without; views of different length or size.
+            or none without; views of different length or size; ``topics`` without a bag.
     """
     if layout not in STEREO_LAYOUTS:
         raise ValueError(f"open_stereo: layout must be one of {', '.join(STEREO_LAYOUTS)}, got {layout!r}")
-    if layout == "pair":
+    from tcstereo_cli.io import rosbag
+
+    bag = rosbag.is_bag(left)
+    if topics is not None and not bag:
+        raise InputError(f"--topics: {left} is not a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder)")
+    if bag and right is not None:
+        raise InputError(f"{left} is a ROS bag, which holds both views; give no RIGHT ({right})")
+    if bag and layout == "pair":
+        views = rosbag.open_bag_stereo(left, topics)
+    elif layout == "pair":
         if right is None:
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
         views = open_frames(left), open_frames(right)
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
-        both = open_frames(left)
+        both = rosbag.open_bag_topic(left, topics) if bag else open_frames(left)
         views = HalfFrameSource(both, layout, "left"), HalfFrameSource(both, layout, "right")
     check_stereo_pair(*views, end=end)
     return views

@@ -1,0 +1,270 @@
+"""Frames from the image topics of a ROS bag: ROS 1 ``.bag``, ROS 2 bag folders, ``.db3`` and ``.mcap``.
+
+Robot recordings (EuRoC, TUM-VI, most stereo cameras' drivers) come as bags with one image topic
+per camera. :class:`BagTopicSource` is one such topic as a :class:`~tcstereo_cli.io.frames.FrameSource`:
+``sensor_msgs/Image`` (``mono8``, ``mono16``, ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``8UC1``,
+``8UC3``, ``16UC1`` and 8-bit Bayer encodings) or ``sensor_msgs/CompressedImage`` (JPEG, PNG), with
+the messages' header stamps as the frame times. :func:`open_bag_stereo` opens two topics and keeps
+the frames both cameras have: a message without a partner within a third of the frame interval
+(a dropped frame) is left out, so that the pairs stay in step.
+
+Bags are read with the ``rosbags`` library (pure Python, no ROS install); it is an optional
+dependency (``pip install 'tcstereo[ros]'``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.frames import FrameSource, to_rgb_uint8
+
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "image_topics", "is_bag", "open_bag_stereo", "open_bag_topic",
+           "pair_by_time"]
+
+BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+_BAYER = {"bayer_rggb8": "COLOR_BayerBG2RGB", "bayer_bggr8": "COLOR_BayerRG2RGB",
+          "bayer_gbrg8": "COLOR_BayerGR2RGB", "bayer_grbg8": "COLOR_BayerGB2RGB"}
+_CHANNELS = {"mono8": 1, "8UC1": 1, "mono16": 1, "16UC1": 1, "rgb8": 3, "bgr8": 3, "8UC3": 3, "rgba8": 4, "bgra8": 4}
+
+
+def is_bag(path: str | Path) -> bool:
+    """Whether ``path`` is a bag: a ``.bag``, ``.db3`` or ``.mcap`` file, or a ROS 2 bag folder
+    (one holding ``metadata.yaml``)."""
+    p = Path(path)
+    return (p.is_file() and p.suffix.lower() in BAG_SUFFIXES) or (p.is_dir() and (p / "metadata.yaml").is_file())
+
+
+def _reader(path: Path) -> Any:
+    """An unopened ``rosbags`` ``AnyReader`` of the bag (ROS 2 bags without message definitions
+    read with the Humble type store)."""
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise InputError(f"{path}: reading ROS bags needs the rosbags package: pip install 'tcstereo[ros]'") from None
+    bag = path.parent if path.suffix.lower() in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file() else path
+    return AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+
+
+def _open(path: Path) -> Any:
+    """An opened reader, its faults as one-line :class:`InputError`s (close it when done)."""
+    reader = _reader(path)
+    try:
+        reader.open()
+    except Exception as err:  # rosbags raises its own reader errors, and OSError
+        raise InputError(f"{path}: cannot read the bag ({' '.join(str(err).split()) or type(err).__name__})") from None
+    return reader
+
+
+def image_topics(path: str | Path) -> list[str]:
+    """The sorted image topics of a bag (those of :data:`IMAGE_TYPES`)."""
+    reader = _open(Path(path))
+    try:
+        return sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
+    finally:
+        reader.close()
+
+
+def _decode(msg: Any, msgtype: str, where: str) -> np.ndarray:
+    """``[H, W, 3]`` uint8 RGB of one image message."""
+    import cv2
+
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if msgtype.endswith("CompressedImage"):
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        if img is None:
+            raise InputError(f"{where}: cannot decode the compressed image ({msg.format!r})")
+        return to_rgb_uint8(img, where)
+    enc, h, w, step = str(msg.encoding), int(msg.height), int(msg.width), int(msg.step)
+    if enc not in _CHANNELS and enc not in _BAYER:
+        raise InputError(f"{where}: image encoding {enc!r} is not supported "
+                         f"({', '.join(list(_CHANNELS) + list(_BAYER))})")
+    depth = 2 if enc in ("mono16", "16UC1") else 1
+    channels = _CHANNELS.get(enc, 1)
+    if h <= 0 or w <= 0 or step < w * channels * depth or data.size < h * step:
+        raise InputError(f"{where}: {h}x{w} {enc} image with step {step} does not fit its {data.size} bytes")
+    rows = data[: h * step].reshape(h, step)[:, : w * channels * depth]
+    if depth == 2:
+        img = rows.view(">u2" if msg.is_bigendian else "<u2").astype(np.uint16).reshape(h, w)
+        return to_rgb_uint8(img, where)
+    img = np.ascontiguousarray(rows.reshape(h, w, channels) if channels > 1 else rows.reshape(h, w))
+    if enc in _BAYER:
+        return cv2.cvtColor(img, getattr(cv2, _BAYER[enc]))
+    if enc in ("rgb8", "rgba8"):
+        return np.ascontiguousarray(img[:, :, :3])
+    return to_rgb_uint8(img, where)  # mono, bgr8 / 8UC3, bgra8
+
+
+class BagTopicSource(FrameSource):
+    """The frames of one image topic of a bag, in recorded order, read lazily.
+
+    Opening reads the topic once (header stamps and the first image's size); the messages'
+    header stamps must increase.
+
+    Raises:
+        InputError: a topic the bag does not hold (the message lists the image topics it does),
+            a topic of another message type, no messages, stamps that do not increase.
+    """
+
+    def __init__(self, path: str | Path, topic: str) -> None:
+        self.path = Path(path)
+        self.topic = topic
+        reader = _open(self.path)
+        try:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                found = sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
+                raise InputError(f"{self.path}: no topic {topic!r}; its image topics: {', '.join(found) or 'none'}")
+            self.msgtype = conns[0].msgtype
+            if self.msgtype not in IMAGE_TYPES:
+                raise InputError(f"{self.path}: topic {topic} holds {self.msgtype}, not images")
+            stamps, first = [], None
+            for conn, _, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                if first is None:
+                    first = _decode(msg, self.msgtype, self.name(0))
+        finally:
+            reader.close()
+        if first is None:
+            raise InputError(f"{self.path}: topic {topic} has no messages")
+        self._timestamps = np.asarray(stamps, dtype=np.float64)
+        bad = np.flatnonzero(np.diff(self._timestamps) <= 0)
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise InputError(f"{self.path}: {topic} message {i} is stamped {self._timestamps[i]:.9f} s, "
+                             f"not after message {i - 1} ({self._timestamps[i - 1]:.9f} s)")
+        self._size = first.shape[:2]
+
+    def __len__(self) -> int:
+        return len(self._timestamps)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def name(self, i: int) -> str:
+        return f"{self.path.name} {self.topic} message {i}"
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """The messages' header stamps, seconds."""
+        return self._timestamps
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        if start >= stop:
+            return
+        reader = _open(self.path)
+        try:
+            conns = [c for c in reader.connections if c.topic == self.topic]
+            for i, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
+                if i >= stop:
+                    return
+                if i >= start and (i - start) % stride == 0:
+                    img = _decode(reader.deserialize(raw, conn.msgtype), self.msgtype, self.name(i))
+                    if img.shape[:2] != self._size:
+                        raise InputError(f"{self.name(i)}: image is {img.shape[0]}x{img.shape[1]} but the first "
+                                         f"is {self._size[0]}x{self._size[1]} (frame {i})")
+                    yield i, img
+        finally:
+            reader.close()
+
+
+class SubsetSource(FrameSource):
+    """Some frames of a source, renumbered ``0 .. len - 1`` (the frames two cameras both have).
+
+    Args:
+        inner: the source.
+        keep: ``[M]`` increasing indices of ``inner``'s frames.
+    """
+
+    def __init__(self, inner: FrameSource, keep: np.ndarray) -> None:
+        self.inner, self.keep = inner, np.asarray(keep, dtype=np.int64)
+        self.path = inner.path
+
+    def __len__(self) -> int:
+        return len(self.keep)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.inner.size
+
+    def name(self, i: int) -> str:
+        return self.inner.name(int(self.keep[i]))
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        t = self.inner.timestamps
+        return None if t is None else t[self.keep]
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        wanted = {int(self.keep[i]): i for i in range(start, stop, stride)}
+        if not wanted:
+            return
+        for j, frame in self.inner.iter_frames(min(wanted), max(wanted) + 1):
+            if j in wanted:
+                yield wanted[j], frame
+
+
+def pair_by_time(t_left: np.ndarray, t_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(left [M], right [M])`` of the frames that pair up: each left frame with the
+    nearest right one, kept when they are within a third of the median frame interval; a right
+    frame pairs with the first left frame only."""
+    if len(t_left) == 0 or len(t_right) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    steps = np.diff(t_left) if len(t_left) > 1 else np.diff(t_right)
+    tol = float(np.median(steps)) / 3.0 if steps.size else np.inf
+    j = np.searchsorted(t_right, t_left).clip(0, len(t_right) - 1)
+    before = (j - 1).clip(0)
+    j = np.where(np.abs(t_right[before] - t_left) < np.abs(t_right[j] - t_left), before, j)
+    close = np.abs(t_right[j] - t_left) <= tol
+    left, right = np.flatnonzero(close), j[close]
+    first = np.concatenate([[True], np.diff(right) > 0])  # uneven intervals: a right frame pairs once
+    return left[first], right[first]
+
+
+def open_bag_topic(path: str | Path, topics: tuple[str, ...] | None = None) -> BagTopicSource:
+    """The one image topic of a bag whose frames hold both views (``--stereo-layout sbs|tb``):
+    ``topics`` ``(topic,)``, or the bag's only image topic."""
+    p = Path(path)
+    if topics is None:
+        found = image_topics(p)
+        if len(found) != 1:
+            raise InputError(f"{p}: holds {len(found)} image topics ({', '.join(found) or 'none'}); "
+                             "name the one holding both views with --topics TOPIC")
+        topics = (found[0],)
+    if len(topics) != 1:
+        raise InputError(f"--topics: a bag of combined stereo frames takes one topic, got {len(topics)}")
+    return BagTopicSource(p, topics[0])
+
+
+def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[FrameSource, FrameSource]:
+    """The left and right views of a bag: ``topics`` ``(left, right)``, or the bag's two image topics
+    in sorted order (``/cam0/...`` before ``/cam1/...``, ``left`` before ``right``).
+
+    Raises:
+        InputError: a bag with another number of image topics and no ``topics``; what
+            :class:`BagTopicSource` raises; two topics with no frames in common.
+    """
+    p = Path(path)
+    if topics is None:
+        found = image_topics(p)
+        if len(found) != 2:
+            raise InputError(f"{p}: holds {len(found)} image topic(s) ({', '.join(found) or 'none'}); "
+                             "name the two views with --topics LEFT,RIGHT")
+        topics = (found[0], found[1])
+    if len(topics) != 2:
+        raise InputError(f"--topics: a bag with one topic per view takes two, LEFT,RIGHT, got {len(topics)}")
+    left, right = BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
+    keep_l, keep_r = pair_by_time(left.timestamps, right.timestamps)
+    if len(keep_l) == 0:
+        raise InputError(f"{p}: {topics[0]} and {topics[1]} have no frames stamped at the same time")
+    if len(keep_l) == len(left) == len(right):
+        return left, right
+    return SubsetSource(left, keep_l), SubsetSource(right, keep_r)

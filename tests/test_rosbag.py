@@ -1,0 +1,183 @@
+"""io/rosbag.py and ``tcstereo run`` on ROS bags: bags written here from known frames, read back."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+pytest.importorskip("rosbags", reason="the rosbags package (pip install 'tcstereo[ros]') is not installed")
+
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+from tcstereo_cli.cli.main import cli  # noqa: E402
+from tcstereo_cli.errors import InputError  # noqa: E402
+from tcstereo_cli.io.disparity import read_disparity  # noqa: E402
+from tcstereo_cli.io.frames import open_stereo, read_rgb  # noqa: E402
+from tcstereo_cli.io.poses import read_poses  # noqa: E402
+from tcstereo_cli.io.rosbag import BagTopicSource, pair_by_time  # noqa: E402
+
+T0 = 1_700_000_000  # header stamps: seconds of the epoch, plus 0.1 s a frame
+
+
+def _image(ts, rgb: np.ndarray, encoding: str, t: float):
+    """A sensor_msgs/Image of ``rgb`` [H, W, 3] in ``encoding``, stamped ``T0 + t``."""
+    msg_type = ts.types["sensor_msgs/msg/Image"]
+    if encoding == "rgb8":
+        data, step = rgb, 3 * rgb.shape[1]
+    elif encoding == "bgr8":
+        data, step = rgb[:, :, ::-1], 3 * rgb.shape[1]
+    elif encoding == "mono8":
+        data, step = rgb[:, :, 0], rgb.shape[1]
+    elif encoding == "mono16":
+        data, step = (rgb[:, :, 0].astype("<u2") * 257).view(np.uint8), 2 * rgb.shape[1]
+    else:
+        raise ValueError(encoding)
+    return msg_type(header=_header(ts, t), height=rgb.shape[0], width=rgb.shape[1], encoding=encoding,
+                    is_bigendian=0, step=step, data=np.ascontiguousarray(data).reshape(-1))
+
+
+def _header(ts, t: float):
+    stamp = ts.types["builtin_interfaces/msg/Time"](sec=T0 + int(t), nanosec=int(round((t % 1) * 1e9)))
+    fields = ts.types["std_msgs/msg/Header"].__dataclass_fields__
+    extra = {"seq": 0} if "seq" in fields else {}
+    return ts.types["std_msgs/msg/Header"](stamp=stamp, frame_id="cam", **extra)
+
+
+def write_bag(path: Path, topics: dict[str, list[tuple[float, object]]], ros2: bool = False) -> Path:
+    """A ROS 1 ``.bag`` (or a ROS 2 bag folder) with ``topic -> [(t, message)]``."""
+    ts = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    if ros2:
+        from rosbags.rosbag2 import Writer
+
+        writer = Writer(path, version=8)
+    else:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+    with writer as w:
+        for topic, messages in topics.items():
+            msgtype = messages[0][1].__msgtype__
+            conn = w.add_connection(topic, msgtype, typestore=ts)
+            for t, msg in messages:
+                raw = ts.serialize_cdr(msg, msgtype) if ros2 else ts.serialize_ros1(msg, msgtype)
+                w.write(conn, int((T0 + t) * 1e9), raw)
+    return path
+
+
+def _frames(seq) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    left = [read_rgb(p) for p in sorted(seq.left.glob("*.png"))]
+    right = [read_rgb(p) for p in sorted(seq.right.glob("*.png"))]
+    return left, right
+
+
+def test_topics_decode_to_the_images_written(stereo_sequence, tmp_path: Path) -> None:
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, _ = _frames(stereo_sequence)
+    encodings = ("rgb8", "bgr8", "mono8", "mono16")
+    bag = write_bag(tmp_path / "enc.bag", {f"/{e}": [(0.1 * k, _image(ts, img, e, 0.1 * k)) for k, img in enumerate(left)]
+                                            for e in encodings})
+    for e in encodings:
+        src = BagTopicSource(bag, f"/{e}")
+        assert len(src) == 4 and src.size == left[0].shape[:2]
+        np.testing.assert_allclose(src.timestamps, T0 + 0.1 * np.arange(4), atol=1e-6)
+        frames = dict(src.iter_frames(1, 4, 2))
+        assert sorted(frames) == [1, 3]
+        want = left[3] if e in ("rgb8", "bgr8") else np.repeat(left[3][:, :, :1], 3, axis=2)
+        np.testing.assert_array_equal(frames[3], want)
+    with pytest.raises(InputError, match=r"enc\.bag: no topic '/nope'; its image topics: /bgr8, /mono16, /mono8, /rgb8"):
+        BagTopicSource(bag, "/nope")
+    with pytest.raises(InputError, match=r"enc\.bag: holds 4 image topic\(s\) .*name the two views with --topics"):
+        open_stereo(bag)
+
+
+def test_a_ros2_bag_of_compressed_images_and_dropped_frames(stereo_sequence, tmp_path: Path) -> None:
+    """The right camera drops frame 2: the pair keeps frames 0, 1 and 3 of both, in step."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    compressed = ts.types["sensor_msgs/msg/CompressedImage"]
+    left, right = _frames(stereo_sequence)
+
+    def png(img: np.ndarray, t: float):
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        return compressed(header=_header(ts, t), format="png", data=buf.reshape(-1))
+
+    bag = write_bag(tmp_path / "ros2bag", {
+        "/left/image/compressed": [(0.1 * k, png(img, 0.1 * k)) for k, img in enumerate(left)],
+        "/right/image/compressed": [(0.1 * k, png(img, 0.1 * k)) for k, img in enumerate(right) if k != 2],
+    }, ros2=True)
+    lview, rview = open_stereo(bag)
+    assert len(lview) == len(rview) == 3
+    np.testing.assert_allclose(lview.timestamps, T0 + np.array([0.0, 0.1, 0.3]), atol=1e-6)
+    for ((i, l_img), (j, r_img)), k in zip(zip(lview.iter_frames(), rview.iter_frames()), (0, 1, 3)):
+        assert i == j
+        np.testing.assert_array_equal(l_img, left[k])
+        np.testing.assert_array_equal(r_img, right[k])
+    assert [i for i, _ in rview.iter_frames(1)] == [1, 2]
+
+
+def test_pairing_by_time_by_hand() -> None:
+    t_left = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
+    t_right = np.array([0.001, 0.099, 0.25, 0.302])  # 0.25 is 0.05 from both 0.2 and 0.3: more than 0.1 / 3
+    left, right = pair_by_time(t_left, t_right)
+    assert left.tolist() == [0, 1, 3] and right.tolist() == [0, 1, 3]
+
+
+def test_run_on_a_bag_with_poses_by_time_and_export_video(stereo_sequence, tmp_path: Path) -> None:
+    seq = stereo_sequence
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(seq)
+    bag = write_bag(tmp_path / "cam.bag", {
+        "/cam0/image_raw": [(0.1 * k, _image(ts, img, "rgb8", 0.1 * k)) for k, img in enumerate(left)],
+        "/cam1/image_raw": [(0.1 * k, _image(ts, img, "bgr8", 0.1 * k)) for k, img in enumerate(right) if k != 2],
+    })
+    # the sequence's poses, stamped like the bag (TUM: seconds of the epoch)
+    poses = read_poses(seq.poses_tum)
+    tum = tmp_path / "poses.txt"
+    tum.write_text("".join(f"{T0 + 0.1 * k:.6f} {p[0, 3]:.9f} {p[1, 3]:.9f} {p[2, 3]:.9f} 0 0 0 1\n"
+                           for k, p in enumerate(poses.T_world_cam)))
+    out = tmp_path / "out"
+    args = ["run", bag, "-o", out, "--calib", seq.calib, "--poses", tum, "--method", "sgbm", "--max-disp", "16",
+            "--format", "npy", "-q"]
+    result = CliRunner().invoke(cli, [str(a) for a in args])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.npy", "000001.npy", "000002.npy"]
+    d = read_disparity(out / "disp" / "000002.npy")
+    assert abs(float(np.median(d[d > 0])) - seq.disparity) <= 1.0
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["inputs"]["left"]["frames"] == 3 and doc["settings"]["inputs"]["topics"] is None
+    export = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])
+    assert export.exit_code == 0 and "3 frames" in export.output, export.output
+    # auto poses carry the bag's stamps
+    auto = CliRunner().invoke(cli, [str(a) for a in ["run", bag, "-o", tmp_path / "auto", "--calib", seq.calib,
+                                                     "--poses", "auto", "--method", "sgbm", "--max-disp", "16",
+                                                     "--no-video", "-q", "--topics", "/cam0/image_raw,/cam1/image_raw"]])
+    assert auto.exit_code == 0, auto.output
+    np.testing.assert_allclose(read_poses(tmp_path / "auto" / "poses_tum.txt").timestamps,
+                               T0 + np.array([0.0, 0.1, 0.3]), atol=1e-6)
+
+
+def test_bag_errors_are_one_line(stereo_sequence, tmp_path: Path) -> None:
+    seq = stereo_sequence
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, _ = _frames(seq)
+    msg = _image(ts, left[0], "rgb8", 0.0)
+    msg.encoding = "yuv422"
+    bag = write_bag(tmp_path / "odd.bag", {"/a": [(0.0, msg)], "/b": [(0.0, _image(ts, left[0], "rgb8", 0.0))]})
+
+    def run(*extra: object):
+        return CliRunner().invoke(cli, [str(a) for a in ["run", *extra, "-o", tmp_path / "o", "--calib", seq.calib,
+                                                         "--method", "sgbm", "-q"]])
+
+    for args, message in (
+        ((bag,), "odd.bag /a message 0: image encoding 'yuv422' is not supported"),
+        ((bag, "--topics", "/a,/b,/c"), "--topics: a bag with one topic per view takes two, LEFT,RIGHT, got 3"),
+        ((bag, seq.right), "is a ROS bag, which holds both views; give no RIGHT"),
+        ((seq.left, seq.right, "--topics", "/a,/b"), "is not a ROS bag"),
+    ):
+        result = run(*args)
+        assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+        assert message in result.output, result.output
