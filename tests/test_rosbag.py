@@ -119,6 +119,18 @@ def test_a_ros2_bag_of_compressed_images_and_dropped_frames(stereo_sequence, tmp
     assert [i for i, _ in rview.iter_frames(1)] == [1, 2]
 
 
+def test_a_topic_of_side_by_side_frames(stereo_sequence, tmp_path: Path) -> None:
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+    sbs = [np.concatenate([a, b], axis=1) for a, b in zip(left, right)]
+    bag = write_bag(tmp_path / "sbs.bag", {"/stereo": [(0.1 * k, _image(ts, img, "rgb8", 0.1 * k)) for k, img in enumerate(sbs)]})
+    lview, rview = open_stereo(bag, layout="sbs")
+    np.testing.assert_array_equal(dict(lview.iter_frames())[2], left[2])
+    np.testing.assert_array_equal(dict(rview.iter_frames())[2], right[2])
+    with pytest.raises(InputError, match="a bag of combined stereo frames takes one topic, got 2"):
+        open_stereo(bag, layout="sbs", topics=("/stereo", "/other"))
+
+
 def test_pairing_by_time_by_hand() -> None:
     t_left = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
     t_right = np.array([0.001, 0.099, 0.25, 0.302])  # 0.25 is 0.05 from both 0.2 and 0.3: more than 0.1 / 3
