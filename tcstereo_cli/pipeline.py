@@ -87,6 +87,7 @@ from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
 from tcstereo_cli.io.frames import FrameSource, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
+from tcstereo_cli.io.rosbag import bag_views
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.resize import resize_image, scaled_size
@@ -122,7 +123,8 @@ class RunConfig:
         stereo_layout: ``pair`` (two sources), ``sbs`` (both views side by side in each
             frame, left view on the left) or ``tb`` (left view on top).
         topics: the image topics of a ROS bag ``left`` (``(left, right)``, or one with ``sbs`` /
-            ``tb``); None: the bag's own (:func:`~tcstereo_cli.io.frames.open_stereo`).
+            ``tb``); None: the bag's own (:func:`~tcstereo_cli.io.frames.open_stereo`). The topics
+            read and their message counts are recorded as ``settings.inputs.bag``.
         out_dir: output folder (created).
         calib: calibration of the *input* frames, or ``None`` (then no poses,
             depth or point clouds). A :class:`StereoRig` (unrectified cameras) has the
@@ -209,6 +211,8 @@ class RunResult:
             (``TCStereoMethod.network_size``), or ``None`` for a method without one.
         rectified: the calibration of the outputs when the run rectified its frames (an
             unrectified rig was given), else ``None``.
+        bag: for a ROS bag input, the topics read and their message counts
+            (:func:`~tcstereo_cli.io.rosbag.bag_views`), else ``None``.
     """
 
     out_dir: Path
@@ -225,6 +229,7 @@ class RunResult:
     size: tuple[int, int] | None = None
     network_size: tuple[int, int] | None = None
     rectified: StereoCalibration | None = None
+    bag: dict[str, list[Any]] | None = None
 
     @property
     def median_ms(self) -> float:
@@ -625,6 +630,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     """
     _check_config(config)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics)
+    bag = bag_views(left, right)
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
@@ -651,8 +657,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
 
     settings: dict[str, Any] = {
-        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout,
-                   "topics": None if config.topics is None else list(config.topics)},
+        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag},
         "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
         "scale": config.scale,
         "size": list(size),
@@ -809,4 +814,5 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         size=size,
         network_size=network_size,
         rectified=calib if rect is not None else None,
+        bag=bag,
     )

@@ -160,7 +160,9 @@ def test_run_on_a_bag_with_poses_by_time_and_export_video(stereo_sequence, tmp_p
     d = read_disparity(out / "disp" / "000002.npy")
     assert abs(float(np.median(d[d > 0])) - seq.disparity) <= 1.0
     doc = json.loads((out / "run.json").read_text())
-    assert doc["settings"]["inputs"]["left"]["frames"] == 3 and doc["settings"]["inputs"]["topics"] is None
+    assert doc["settings"]["inputs"]["left"]["frames"] == 3
+    assert doc["settings"]["inputs"]["bag"] == {"topics": ["/cam0/image_raw", "/cam1/image_raw"], "messages": [4, 3]}
+    assert "views:     /cam0/image_raw | /cam1/image_raw (3 frames; 4 and 3 messages)" in result.output
     export = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])
     assert export.exit_code == 0 and "3 frames" in export.output, export.output
     # auto poses carry the bag's stamps

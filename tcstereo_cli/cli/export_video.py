@@ -77,7 +77,8 @@ def command(
         recorded = inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
             left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
-            topics = tuple(inputs["topics"]) if inputs.get("topics") else None
+            bag = inputs.get("bag")
+            topics = tuple(dict.fromkeys(bag["topics"])) if bag else None  # one topic for combined frames
             if settings.get("rectification") is not None:
                 from tcstereo_cli.geometry.rectify import StereoRig
 

@@ -214,6 +214,10 @@ def command(
     if result.network_size is not None and result.network_size != result.size:
         (h, w), (fh, fw) = result.network_size, result.size
         click.echo(f"network:   {w}x{h} (frames {fw}x{fh} resized by --net-scale; outputs at the frame size)")
+    if result.bag is not None:
+        (t_left, t_right), (n_left, n_right) = result.bag["topics"], result.bag["messages"]
+        views = t_left if t_left == t_right else f"{t_left} | {t_right}"
+        click.echo(f"views:     {views} ({len(result.indices)} frames; {n_left} and {n_right} messages)")
     if result.rectified is not None:
         c = result.rectified
         click.echo(f"rectified: the views, before matching (fx {c.fx:.2f}, cx {c.cx:.2f}, cy {c.cy:.2f}, "

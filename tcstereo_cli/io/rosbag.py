@@ -23,8 +23,8 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import FrameSource, to_rgb_uint8
 
-__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "image_topics", "is_bag", "open_bag_stereo", "open_bag_topic",
-           "pair_by_time"]
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "bag_views", "image_topics", "is_bag", "open_bag_stereo",
+           "open_bag_topic", "pair_by_time"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -268,3 +268,18 @@ def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> 
     if len(keep_l) == len(left) == len(right):
         return left, right
     return SubsetSource(left, keep_l), SubsetSource(right, keep_r)
+
+
+def bag_views(left: FrameSource, right: FrameSource) -> dict[str, list[Any]] | None:
+    """What the two views read from a bag, for ``run.json``: ``{"topics": [left, right],
+    "messages": [left, right]}`` (the same topic twice for combined frames); None when the views
+    are not read from a bag."""
+    found = []
+    for view in (left, right):
+        src: Any = view
+        while not isinstance(src, BagTopicSource) and hasattr(src, "inner"):
+            src = src.inner
+        if not isinstance(src, BagTopicSource):
+            return None
+        found.append(src)
+    return {"topics": [s.topic for s in found], "messages": [len(s) for s in found]}
