@@ -237,17 +237,22 @@ class RunResult:
 
 
 def software_versions() -> dict[str, str | None]:
-    """Versions of Python, tcstereo, numpy, OpenCV and torch (torch is not imported)."""
-    try:
-        torch_version: str | None = metadata.version("torch")
-    except metadata.PackageNotFoundError:
-        torch_version = None
+    """Versions of Python, tcstereo, numpy, OpenCV, torch and rosbags (the optional ROS bag reader;
+    None when not installed). Neither torch nor rosbags is imported."""
+
+    def installed(name: str) -> str | None:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+
     return {
         "tcstereo": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "opencv": cv2.__version__,
-        "torch": torch_version,
+        "torch": installed("torch"),
+        "rosbags": installed("rosbags"),
     }
 
 

@@ -22,6 +22,24 @@ def test_info_lists_versions_device_and_methods():
     assert "default weights:" in result.output
 
 
+def test_info_says_whether_ros_bags_can_be_read(monkeypatch):
+    from importlib import metadata
+
+    from tcstereo_cli import pipeline
+
+    real = metadata.version
+    installed = real("rosbags")  # the test extra installs it
+    assert f"ROS bags: readable (rosbags {installed})" in CliRunner().invoke(cli, ["info"]).output
+
+    def without_rosbags(name: str) -> str:
+        if name == "rosbags":
+            raise metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(pipeline.metadata, "version", without_rosbags)
+    assert "ROS bags: not readable: pip install 'tcstereo[ros]'" in CliRunner().invoke(cli, ["info"]).output
+
+
 @pytest.mark.parametrize("fast_bf16, line", [
     (True, "--precision auto: bf16 (this CPU has bf16 matrix units: AMX or AVX-512-BF16)"),
     (False, "--precision auto: fp32 (this CPU has no bf16 matrix units, AMX or AVX-512-BF16, so bf16 would be slower)"),

@@ -83,6 +83,8 @@ def command(as_json: bool) -> None:
     v, d = info["versions"], info["device"]
     click.echo(f"tcstereo {v['tcstereo']} (python {v['python']})")
     click.echo(f"numpy {v['numpy']}, opencv {v['opencv']}, torch {v['torch'] or 'not installed'}")
+    bags = f"readable (rosbags {v['rosbags']})" if v.get("rosbags") else "not readable: pip install 'tcstereo[ros]'"
+    click.echo(f"ROS bags: {bags}")
     if d.get("cuda"):
         bf16 = "yes" if d.get("bf16") else "no"
         click.echo(f"device: cuda {d.get('cuda_version')} ({', '.join(d['gpus'])}; bf16: {bf16})")
