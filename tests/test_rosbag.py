@@ -195,3 +195,14 @@ def test_bag_errors_are_one_line(stereo_sequence, tmp_path: Path) -> None:
         result = run(*args)
         assert result.exit_code == 1 and "Traceback" not in result.output, result.output
         assert message in result.output, result.output
+
+
+def test_without_rosbags_the_error_says_how_to_install(stereo_sequence, tmp_path: Path, monkeypatch) -> None:
+    import sys
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, _ = _frames(stereo_sequence)
+    bag = write_bag(tmp_path / "a.bag", {"/a": [(0.0, _image(ts, left[0], "rgb8", 0.0))]})
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails as if not installed
+    with pytest.raises(InputError, match=r"a\.bag: reading ROS bags needs the rosbags package: pip install 'tcstereo\[ros\]'"):
+        BagTopicSource(bag, "/a")
