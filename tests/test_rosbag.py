@@ -206,3 +206,92 @@ def test_without_rosbags_the_error_says_how_to_install(stereo_sequence, tmp_path
     monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails as if not installed
     with pytest.raises(InputError, match=r"a\.bag: reading ROS bags needs the rosbags package: pip install 'tcstereo\[ros\]'"):
         BagTopicSource(bag, "/a")
+
+
+def _camera_info(ts, K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray, model: str, size: tuple[int, int]):
+    info = ts.types["sensor_msgs/msg/CameraInfo"]
+    roi = ts.types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    names = list(info.__dataclass_fields__)
+    upper = "K" in names  # ROS 1 names the matrices in capitals, ROS 2 in lower case
+    mats = {("D" if upper else "d"): np.asarray(D, float).ravel(), ("K" if upper else "k"): K.ravel().astype(float),
+            ("R" if upper else "r"): R.ravel().astype(float), ("P" if upper else "p"): P.ravel().astype(float)}
+    return info(header=_header(ts, 0.0), height=size[1], width=size[0], distortion_model=model, binning_x=0,
+                binning_y=0, roi=roi, **mats)
+
+
+def _rig_bag(path: Path, image_names: tuple[str, str], ros2: bool = False, frames=None):
+    """A bag of the rendered raw rig of test_rectify: camera_info of both cameras as ROS's stereo
+    calibration writes it (``R``, ``P`` of cv2.stereoRectify), and their images."""
+    from test_rectify import _raw_rig
+
+    ts = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    rig, _ = _raw_rig()
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(rig.K1, rig.D1, rig.K2, rig.D2, (320, 240), rig.R, rig.T.reshape(3, 1),
+                                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0)
+    frames = frames or [(np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320, 3), np.uint8))]
+    topics: dict[str, list] = {}
+    for cam, image_name, K, D, R, P, view in (("/cam0", image_names[0], rig.K1, rig.D1, R1, P1, 0),
+                                              ("/cam1", image_names[1], rig.K2, rig.D2, R2, P2, 1)):
+        topics[f"{cam}/camera_info"] = [(0.0, _camera_info(ts, K, D, R, P, "plumb_bob", (320, 240)))]
+        topics[f"{cam}/{image_name}"] = [(0.1 * k, _image(ts, pair[view], "rgb8", 0.1 * k)) for k, pair in enumerate(frames)]
+    return write_bag(path, topics, ros2=ros2), rig, (R1, R2, P1, P2)
+
+
+def test_camera_info_gives_the_rig_of_raw_images_and_the_calibration_of_rectified_ones(tmp_path: Path) -> None:
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.geometry.rectify import StereoRig
+    from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
+
+    bag, rig, (R1, R2, P1, P2) = _rig_bag(tmp_path / "raw.bag", ("image_raw", "image_raw"))
+    got = read_calibration_or_rig(bag)
+    assert isinstance(got, StereoRig) and got.image_size == (320, 240) and got.lens_model == "pinhole"
+    # the pose between the raw cameras, recovered from their rectification alone (R = R2^T R1, T = R2^T t)
+    np.testing.assert_allclose(got.R, rig.R, atol=1e-9)
+    np.testing.assert_allclose(got.T, rig.T, atol=1e-9)
+    np.testing.assert_allclose(got.K2, rig.K2)
+    np.testing.assert_allclose(got.D1, rig.D1)
+    with pytest.raises(InputError, match="an unrectified calibration"):
+        read_calibration(bag)
+    # images already rectified (image_rect...): the calibration is the two P, here of a ROS 2 bag
+    rect_bag, *_ = _rig_bag(tmp_path / "rect", ("image_rect_color", "image_rect_color"), ros2=True)
+    calib = read_calibration(rect_bag)
+    assert calib == StereoCalibration(P1[0, 0], P1[1, 1], P1[0, 2], P1[1, 2], -P2[0, 3] / P2[0, 0])
+    assert calib.baseline_m == pytest.approx(np.linalg.norm(rig.T), rel=1e-9)
+    # without camera_info beside the image topics
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    img = np.zeros((8, 8, 3), np.uint8)
+    bare = write_bag(tmp_path / "bare.bag", {"/l/image": [(0.0, _image(ts, img, "rgb8", 0.0))],
+                                             "/r/image": [(0.0, _image(ts, img, "rgb8", 0.0))]})
+    with pytest.raises(InputError, match=r"bare\.bag: no /l/camera_info, /r/camera_info beside the image topics"):
+        read_calibration_or_rig(bare)
+    odd = write_bag(tmp_path / "odd.bag", {"/l/image": [(0.0, _image(ts, img, "rgb8", 0.0))],
+                                           "/l/camera_info": [(0.0, _image(ts, img, "rgb8", 0.0))],
+                                           "/r/image": [(0.0, _image(ts, img, "rgb8", 0.0))],
+                                           "/r/camera_info": [(0.0, _image(ts, img, "rgb8", 0.0))]})
+    with pytest.raises(InputError, match=r"odd\.bag /l/camera_info: holds sensor_msgs/msg/Image, not sensor_msgs/CameraInfo"):
+        read_calibration_or_rig(odd, ("/l/image", "/r/image"))
+
+
+def test_run_rectifies_a_bag_s_raw_images_with_its_camera_info(tmp_path: Path) -> None:
+    from test_cli_rectify import STEPS
+    from test_rectify import _raw_rig, _render, _texture
+
+    rig, z0 = _raw_rig()
+    tex = _texture()
+    frames = [(_render(rig.K1, rig.D1, np.eye(3), -c, z0, tex), _render(rig.K2, rig.D2, rig.R, rig.T - rig.R @ c, z0, tex))
+              for c in STEPS[:2]]
+    frames = [tuple(np.repeat(v[:, :, None], 3, axis=2) for v in pair) for pair in frames]
+    bag, *_ = _rig_bag(tmp_path / "rec.bag", ("image_raw", "image_raw"), frames=frames)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, [str(a) for a in ["run", bag, "--calib", bag, "-o", out, "--method", "sgbm",
+                                                       "--max-disp", "48", "--format", "npy", "--no-video", "-q"]])
+    assert result.exit_code == 0, result.output
+    assert "rectified: the views, before matching" in result.output
+    from tcstereo_cli.geometry.rectify import rectify_rig
+
+    rect = rectify_rig(rig, (240, 320))
+    c = rect.calibration
+    ray = rect.R1.T @ np.linalg.inv(rect.P1[:, :3]) @ np.array([160.0, 120.0, 1.0])
+    d_true = c.fx * c.baseline_m / (rect.R1 @ (ray * z0 / ray[2]))[2]
+    d = read_disparity(out / "disp" / "000000.npy")[100:140, 130:190]
+    assert abs(float(np.median(d)) - d_true) < 0.25, (np.median(d), d_true)

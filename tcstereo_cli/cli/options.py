@@ -67,7 +67,7 @@ def calibration_options(f: F) -> F:
         "cv2.stereoRectify, or the right camera's ROS camera_info YAML. tcstereo run also takes "
         "the unrectified K1 D1 K2 D2 R T of cv2.stereoCalibrate, a Kalibr camchain or an ASL/EuRoC "
         "mav0 folder (cam0/, cam1/ sensor.yaml), pinhole or fisheye (equidistant) lenses, and "
-        "rectifies the frames.",
+        "rectifies the frames; and a ROS bag, from the camera_info topics beside its image topics.",
     )(f)
     return f
 
@@ -80,10 +80,12 @@ def resolve_calibration(
     cy: float | None = None,
     baseline: float | None = None,
     allow_rig: bool = False,
+    topics: tuple[str, ...] | None = None,
 ) -> tuple[Any, str | None]:
     """``(StereoCalibration or None, source)`` from ``--calib`` or the five flags.
 
     With ``allow_rig`` a file may also hold an unrectified ``StereoRig`` (returned as it is).
+    ``topics``: the image topics of the views when ``--calib`` is a ROS bag.
 
     ``source`` is the absolute file path or ``"flags"`` (``None`` without calibration).
 
@@ -101,8 +103,8 @@ def resolve_calibration(
             raise click.UsageError(f"give either --calib or --{' --'.join(_CALIB_FLAGS)}, not both")
         from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
 
-        read = read_calibration_or_rig if allow_rig else read_calibration
-        return read(calib_path), str(calib_path.resolve())
+        calib = read_calibration_or_rig(calib_path, topics) if allow_rig else read_calibration(calib_path)
+        return calib, str(calib_path.resolve())
     if not given:
         return None, None
     missing = [k for k in _CALIB_FLAGS if values[k] is None]

@@ -31,6 +31,12 @@ Formats, detected automatically by :func:`read_calibration`:
   OpenCV's ``K1 D1 K2 D2 R T``.
 * **ASL / EuRoC** ``mav0`` folder (``cam0/sensor.yaml``, ``cam1/sensor.yaml``: ``T_BS``,
   ``intrinsics``, ``radial-tangential`` or ``equidistant`` distortion): an unrectified rig too.
+* **ROS bag** (:mod:`tcstereo_cli.io.rosbag`): the ``camera_info`` topics beside its two image
+  topics (``/cam0/image_raw`` -> ``/cam0/camera_info``). Images on ``image_rect...`` topics are
+  rectified: the calibration comes from the two ``P``. Others are raw: the rig is the cameras'
+  ``K``, ``D`` (``distortion_model`` plumb_bob, rational_polynomial or equidistant) and the pose
+  that their rectification ``R`` and ``P`` imply (``X_rect = R X_cam``, the right rectified camera
+  at ``P[:, 3] / f`` from the left one, so ``R = R_r^T R_l``, ``T = R_r^T t``).
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
   and no baseline; the error says so.
@@ -483,14 +489,69 @@ def _detect(text: str, path: Path) -> str:
     return "kitti_odometry"  # unlabelled rows of numbers; errors name the offending line
 
 
-def read_calibration_or_rig(path: str | Path) -> StereoCalibration | StereoRig:
+def _camera_info(msg: Any, topic: str, path: Path) -> dict[str, Any]:
+    """``K [3, 3], D, R [3, 3], P [3, 4]``, the lens model and the size of a ``sensor_msgs/CameraInfo``
+    message (ROS 1 names its matrices in capitals, ROS 2 in lower case)."""
+    where = f"{path} {topic}"
+    kind = getattr(msg, "__msgtype__", type(msg).__name__)
+    if kind != "sensor_msgs/msg/CameraInfo":
+        raise InputError(f"{where}: holds {kind}, not sensor_msgs/CameraInfo")
+
+    def matrix(name: str, shape: tuple[int, ...] | None) -> np.ndarray:
+        value = getattr(msg, name, None)
+        value = getattr(msg, name.lower()) if value is None else value
+        a = np.asarray(value, dtype=np.float64).reshape(-1)
+        if shape is not None and a.size != int(np.prod(shape)):
+            raise InputError(f"{where}: {name} holds {a.size} numbers, expected {int(np.prod(shape))}")
+        if not np.isfinite(a).all():
+            raise InputError(f"{where}: {name} holds non-finite numbers")
+        return a if shape is None else a.reshape(shape)
+
+    P = matrix("P", (3, 4))
+    if P[0, 0] <= 0:
+        raise InputError(f"{where}: P has no focal length: the camera is not calibrated")
+    return {"K": matrix("K", (3, 3)), "D": matrix("D", None), "R": matrix("R", (3, 3)), "P": P,
+            "lens": _lens_model(str(msg.distortion_model or "plumb_bob"), where),
+            "size": (int(msg.width), int(msg.height))}
+
+
+def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration | StereoRig:
+    """The calibration of a ROS bag's two views, from their ``camera_info`` topics (module docstring)."""
+    from tcstereo_cli.io import rosbag
+
+    views = rosbag.view_topics(path, topics)
+    info_topics = [t.rsplit("/", 1)[0] + "/camera_info" for t in views]
+    found = rosbag.first_messages(path, info_topics)
+    missing = [t for t in info_topics if t not in found]
+    if missing:
+        raise InputError(f"{path}: no {', '.join(missing)} beside the image topics {', '.join(views)}; "
+                         "give the calibration as a file (--calib FILE)")
+    left, right = (_camera_info(found[t], t, path) for t in info_topics)
+    if all(t.rsplit("/", 1)[-1].startswith("image_rect") for t in views):
+        return _calib_from_projections(left["P"], right["P"], path)
+    _same_cameras(path, left["size"], right["size"], left["lens"], right["lens"])
+    P_r = right["P"]
+    t_rect = np.array([P_r[0, 3] / P_r[0, 0], P_r[1, 3] / P_r[1, 1], P_r[2, 3]])
+    R_rel = right["R"].T @ left["R"]
+    return _rig(path, left["K"], left["D"], right["K"], right["D"], R_rel, right["R"].T @ t_rect, left["size"],
+                left["lens"])
+
+
+def read_calibration_or_rig(path: str | Path, topics: tuple[str, ...] | None = None) -> StereoCalibration | StereoRig:
     """Read a calibration file of any supported format (see the module docstring): the rectified
     pair's :class:`StereoCalibration`, or the unrectified :class:`StereoRig` of an OpenCV file.
 
+    Args:
+        path: the file (or ASL ``mav0`` folder, or ROS bag).
+        topics: of a ROS bag, the image topics of the two views (default: its two image topics).
     Raises:
         InputError: as :func:`read_calibration`, without the refusal of an unrectified rig.
     """
+    from tcstereo_cli.io.rosbag import is_bag
+
     p = Path(path)
+    if is_bag(p):
+        return _read_bag(p, topics)
     if p.is_dir() and (p / "cam0" / "sensor.yaml").is_file():
         return _read_asl(p)
     text = _read_text(p)

@@ -23,8 +23,8 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import FrameSource, to_rgb_uint8
 
-__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "bag_views", "image_topics", "is_bag", "open_bag_stereo",
-           "open_bag_topic", "pair_by_time"]
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "bag_views", "first_messages", "image_topics", "is_bag",
+           "open_bag_stereo", "open_bag_topic", "pair_by_time", "view_topics"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -244,13 +244,14 @@ def open_bag_topic(path: str | Path, topics: tuple[str, ...] | None = None) -> B
     return BagTopicSource(p, topics[0])
 
 
-def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[FrameSource, FrameSource]:
-    """The left and right views of a bag: ``topics`` ``(left, right)``, or the bag's two image topics
-    in sorted order (``/cam0/...`` before ``/cam1/...``, ``left`` before ``right``).
+def view_topics(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[str, str]:
+    """The left and right image topics of a bag: ``topics`` when given (two of them), else the
+    bag's two image topics in sorted order (``/cam0/...`` before ``/cam1/...``, ``left`` before
+    ``right``).
 
     Raises:
-        InputError: a bag with another number of image topics and no ``topics``; what
-            :class:`BagTopicSource` raises; two topics with no frames in common.
+        InputError: ``topics`` of another length; no ``topics`` and a bag with another number of
+            image topics.
     """
     p = Path(path)
     if topics is None:
@@ -258,9 +259,39 @@ def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> 
         if len(found) != 2:
             raise InputError(f"{p}: holds {len(found)} image topic(s) ({', '.join(found) or 'none'}); "
                              "name the two views with --topics LEFT,RIGHT")
-        topics = (found[0], found[1])
+        return found[0], found[1]
     if len(topics) != 2:
         raise InputError(f"--topics: a bag with one topic per view takes two, LEFT,RIGHT, got {len(topics)}")
+    return topics[0], topics[1]
+
+
+def first_messages(path: str | Path, topics: list[str]) -> dict[str, Any]:
+    """The first message of each of ``topics`` that the bag holds, deserialised (a topic the bag
+    lacks is missing from the result)."""
+    reader = _open(Path(path))
+    try:
+        out: dict[str, Any] = {}
+        for topic in topics:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:  # (rosbags reads every topic when given none)
+                continue
+            for conn, _, raw in reader.messages(connections=conns):
+                out[topic] = reader.deserialize(raw, conn.msgtype)
+                break
+        return out
+    finally:
+        reader.close()
+
+
+def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[FrameSource, FrameSource]:
+    """The left and right views of a bag, from the topics of :func:`view_topics`, paired by stamp.
+
+    Raises:
+        InputError: what :func:`view_topics` and :class:`BagTopicSource` raise; two topics with no
+            frames in common.
+    """
+    p = Path(path)
+    topics = view_topics(p, topics)
     left, right = BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
     keep_l, keep_r = pair_by_time(left.timestamps, right.timestamps)
     if len(keep_l) == 0:
