@@ -87,7 +87,7 @@ from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
 from tcstereo_cli.io.frames import FrameSource, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
-from tcstereo_cli.io.rosbag import bag_views
+from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.resize import resize_image, scaled_size
@@ -328,11 +328,10 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"--format: expected some of {','.join(DISPARITY_FORMATS)}, got {','.join(config.formats) or 'nothing'}")
     if config.auto_poses and config.trajectory is not None:
         raise InputError("--poses auto estimates the poses; it cannot be combined with a pose file")
-    if config.auto_poses and config.calib is None:
-        raise InputError("--poses auto needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
-    if (config.depth or config.ply) and config.calib is None:
-        flag = "--depth" if config.depth else "--ply"
-        raise InputError(f"{flag} needs a calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
+    if config.calib is None and (config.auto_poses or config.depth or config.ply):
+        flag = "--poses auto" if config.auto_poses else "--depth" if config.depth else "--ply"
+        bag = f" (the bag's camera_info: --calib {config.left})" if is_bag(config.left) else ""
+        raise InputError(f"{flag} needs a calibration; pass --calib{bag} or --fx/--fy/--cx/--cy/--baseline")
     if config.ply_frame not in PLY_FRAMES:
         raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
     if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:

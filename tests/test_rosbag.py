@@ -295,3 +295,13 @@ def test_run_rectifies_a_bag_s_raw_images_with_its_camera_info(tmp_path: Path) -
     d_true = c.fx * c.baseline_m / (rect.R1 @ (ray * z0 / ray[2]))[2]
     d = read_disparity(out / "disp" / "000000.npy")[100:140, 130:190]
     assert abs(float(np.median(d)) - d_true) < 0.25, (np.median(d), d_true)
+
+
+def test_a_bag_run_without_calibration_is_told_it_can_be_its_own(stereo_sequence, tmp_path: Path) -> None:
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+    bag = write_bag(tmp_path / "c.bag", {"/l/image": [(0.0, _image(ts, left[0], "rgb8", 0.0))],
+                                         "/r/image": [(0.0, _image(ts, right[0], "rgb8", 0.0))]})
+    result = CliRunner().invoke(cli, ["run", str(bag), "-o", str(tmp_path / "o"), "--poses", "auto", "-q"])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert f"--poses auto needs a calibration; pass --calib (the bag's camera_info: --calib {bag}) or" in result.output
