@@ -305,3 +305,20 @@ def test_a_bag_run_without_calibration_is_told_it_can_be_its_own(stereo_sequence
     result = CliRunner().invoke(cli, ["run", str(bag), "-o", str(tmp_path / "o"), "--poses", "auto", "-q"])
     assert result.exit_code == 1 and "Traceback" not in result.output
     assert f"--poses auto needs a calibration; pass --calib (the bag's camera_info: --calib {bag}) or" in result.output
+
+
+@pytest.mark.parametrize("pattern", ["rggb", "bggr", "gbrg", "grbg"])
+def test_bayer_images_are_demosaiced_to_their_colours(tmp_path: Path, pattern: str) -> None:
+    """A flat orange image mosaiced by hand in each Bayer order decodes back to orange."""
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    colour = {"r": 200, "g": 120, "b": 20}
+    h, w = 16, 20
+    mosaic = np.zeros((h, w), np.uint8)
+    for dy in range(2):
+        for dx in range(2):
+            mosaic[dy::2, dx::2] = colour[pattern[2 * dy + dx]]
+    msg = ts.types["sensor_msgs/msg/Image"](header=_header(ts, 0.0), height=h, width=w, encoding=f"bayer_{pattern}8",
+                                            is_bigendian=0, step=w, data=mosaic.reshape(-1))
+    bag = write_bag(tmp_path / "bayer.bag", {"/raw": [(0.0, msg)]})
+    (_, img), = BagTopicSource(bag, "/raw").iter_frames()
+    np.testing.assert_allclose(img[4:-4, 4:-4].reshape(-1, 3).mean(axis=0), [200, 120, 20], atol=2)
