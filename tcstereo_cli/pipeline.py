@@ -9,6 +9,8 @@ frame with that frame's pose, and writes into ``out_dir``::
     depth/000012.npy, .png         depth in metres / uint16 millimetres   (depth=True)
     ply/000012.ply                 coloured points of the valid pixels    (ply=True; in the camera's
                                    frame, or with ply_frame="world" in the poses' world)
+    rgb/000012.png                 the left frame the outputs belong to, as processed (rgb=True:
+                                   rectified and resized), so that depth/ and rgb/ pair up
     disparity.mp4                  left frame beside the colourised disparity (video=True)
     run.json                       what was run, on what, with which versions; per-frame times
     report.md                      the same for people: inputs, method, speed, disparity range
@@ -84,7 +86,9 @@ from tcstereo_cli.geometry.pose import invert_pose, make_pose
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
-from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply
+from tcstereo_cli.io.disparity import (
+    DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
+)
 from tcstereo_cli.io.frames import FrameSource, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.rosbag import bag_views, is_bag
@@ -142,7 +146,7 @@ class RunConfig:
         max_disp: largest disparity, pixels of the *input* frames (scaled with
             ``scale``); passed to methods that take ``max_disp``.
         formats: disparity files to write, subset of ``("png", "npy", "pfm")``.
-        depth, ply, video: optional outputs.
+        depth, ply, video: optional outputs; rgb: also the processed left frames (``rgb/``).
         ply_frame: ``camera`` (each point cloud in its frame's left camera coordinates) or
             ``world`` (in the world frame of the poses, as written to or read from the pose
             files, so the clouds of all frames overlay; needs poses).
@@ -172,6 +176,7 @@ class RunConfig:
     depth: bool = False
     ply: bool = False
     ply_frame: str = "camera"
+    rgb: bool = False
     video: bool = True
     colormap: str = "turbo"
     resume: bool = False
@@ -496,6 +501,8 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
     write_disparity(_stem(out, "disp", index), disp, config.formats)
     if config.depth and calib is not None:
         write_depth(_stem(out, "depth", index), depth_from_disparity(disp, calib))
+    if config.rgb:
+        write_png(_stem(out, "rgb", index).with_suffix(".png"), rgb)
     if config.ply and calib is not None:
         pts, cols = _ply_points(disp, rgb, calib)
         if T_world_points is not None:
@@ -673,7 +680,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "max_disp": config.max_disp,
         "method": {"name": config.method, "options": _jsonable(options)},
         "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
-                    "ply_frame": config.ply_frame},
+                    "ply_frame": config.ply_frame, "rgb": config.rgb},
     }
     run_json = config.out_dir / RUN_JSON
     previous = _read_run_json(run_json) if config.resume else None

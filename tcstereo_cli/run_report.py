@@ -149,6 +149,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
     files = [f"`disp/` ({', '.join(outputs['formats'])})"]
     if outputs.get("depth"):
         files.append("`depth/` (.npy metres, .png millimetres)")
+    if outputs.get("rgb"):
+        files.append("`rgb/` (the processed left frames)")
     if outputs.get("ply"):
         files.append(f"`ply/` ({outputs.get('ply_frame', 'camera')} coordinates)")
     if doc.get("video"):

@@ -218,3 +218,19 @@ def test_eval_of_a_rectified_run_uses_its_calibration_and_turns_the_poses(tmp_pa
     assert plain.exit_code == 0
     result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain"), "--poses", str(tmp_path / "poses.txt")])
     assert result.exit_code == 1 and "given without a calibration: add --calib FILE" in result.output
+
+
+def test_rgb_frames_are_the_rectified_left_view_the_depth_belongs_to(tmp_path: Path) -> None:
+    rig, _ = _raw_sequence(tmp_path)
+    out = tmp_path / "out"
+    result = _run(tmp_path, out, "--calib", tmp_path / "raw.yml", "--rgb", "--depth")
+    assert result.exit_code == 0, result.output
+    assert f"rgb:       {out / 'rgb'}" in result.output
+    rect = rectify_rig(rig, (240, 320))
+    for k in range(4):
+        raw = cv2.cvtColor(cv2.imread(str(tmp_path / "left" / f"{k:06d}.png")), cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(cv2.imread(str(out / "rgb" / f"{k:06d}.png")), cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(rgb, rect.remap(raw, "left"))  # exactly the view the network matched
+        assert np.abs(rgb.astype(int) - raw).mean() > 10  # not the raw frame: the check can fail
+        assert cv2.imread(str(out / "depth" / f"{k:06d}.png"), cv2.IMREAD_UNCHANGED).shape == rgb.shape[:2]
+    assert "`rgb/` (the processed left frames)" in (out / "report.md").read_text()

@@ -86,6 +86,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--ply-frame", type=click.Choice(["camera", "world"]), default="camera", show_default=True,
               help="Coordinates of the point clouds: each frame's left camera, or the world of the poses "
               "(--poses FILE or auto), so that the clouds of all frames overlay.")
+@click.option("--rgb", is_flag=True, help="Also write the left frame of each output as processed (rectified, "
+              "resized) to rgb/NNNNNN.png: with --depth, colour and depth images that pair up pixel for pixel.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
 @click.option("--colormap", default="turbo", show_default=True,
               type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]),
@@ -133,6 +135,7 @@ def command(
     depth: bool,
     ply: bool,
     ply_frame: str,
+    rgb: bool,
     no_video: bool,
     colormap: str,
     fill: bool,
@@ -202,6 +205,7 @@ def command(
         depth=depth,
         ply=ply,
         ply_frame=ply_frame,
+        rgb=rgb,
         video=not no_video,
         colormap=colormap,
         resume=resume,
@@ -227,6 +231,8 @@ def command(
         click.echo(f"depth:     {out_dir / 'depth'}")
     if ply:
         click.echo(f"ply:       {out_dir / 'ply'} ({ply_frame} coordinates)")
+    if rgb:
+        click.echo(f"rgb:       {out_dir / 'rgb'}")
     if result.pose_files is not None:
         estimated = result.pose_ms_per_frame[1:]  # the first frame has nothing to estimate
         cost = f", {statistics.median(estimated):.1f} ms/frame" if estimated else ""
