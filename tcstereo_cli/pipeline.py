@@ -89,7 +89,7 @@ from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
-from tcstereo_cli.io.frames import FrameSource, open_stereo, rectified_source
+from tcstereo_cli.io.frames import FrameSource, holds_both_views, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
@@ -642,6 +642,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     _check_config(config)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics)
     bag = bag_views(left, right)
+    container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
@@ -668,7 +669,8 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
 
     settings: dict[str, Any] = {
-        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag},
+        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
+                   "both_views_from": str(Path(config.left).resolve()) if container else None},
         "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
         "scale": config.scale,
         "size": list(size),

@@ -111,3 +111,31 @@ def test_export_of_a_side_by_side_run_shows_the_left_view(stereo_sequence, tmp_p
     assert _export(run_out, "-o", disp_only, "--layout", "disp", "-q").exit_code == 0
     # the left panel is one 64 px view, not the 128 px frame holding both
     assert probe_video(side).size[1] - probe_video(disp_only).size[1] == 64
+
+
+def test_export_video_of_a_mav0_run_shows_the_paired_left_frames(tmp_path):
+    """cam1 dropped frame 2, so the run's frame 2 is cam0's frame 3: the panel must show that one."""
+    import cv2
+    import numpy as np
+
+    from tcstereo_cli.io.video import read_video_frames
+
+    times = [1403636579763555584 + 50_000_000 * k for k in range(4)]
+    x = np.arange(64)
+    for cam in ("cam0", "cam1"):
+        (tmp_path / "mav0" / cam / "data").mkdir(parents=True)
+        for k, t in enumerate(times):
+            if cam == "cam1" and k == 2:
+                continue
+            img = np.tile((40 + 50 * k + 10 * np.sin(x / 3.0)).astype(np.uint8), (48, 1))  # brightness tells k
+            cv2.imwrite(str(tmp_path / "mav0" / cam / "data" / f"{t}.png"), img)
+    out = tmp_path / "out"
+    run = CliRunner().invoke(cli, ["run", str(tmp_path / "mav0"), "-o", str(out), "--method", "sgbm", "--max-disp", "16",
+                                   "--fx", "50", "--fy", "50", "--cx", "31.5", "--cy", "23.5", "--baseline", "0.1", "-q"])
+    assert run.exit_code == 0, run.output
+    result = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])
+    assert result.exit_code == 0 and "3 frames" in result.output, result.output
+    frames = read_video_frames(tmp_path / "v.mp4")
+    means = [float(f[:48, :64].mean()) for f in frames]
+    frames.close()
+    np.testing.assert_allclose(means, [40, 90, 190], atol=6)  # cam0 frames 0, 1 and 3

@@ -276,3 +276,23 @@ def test_images_named_by_time_are_ordered_by_it(tmp_path):
     assert [f.name for f in src.files] == ["100.25.png", "100.5.png", "100.75.png"]
     np.testing.assert_array_equal(src.timestamps, [100.25, 100.5, 100.75])
     np.testing.assert_array_equal(next(src.iter_frames())[1], _rgb(1))
+
+
+def test_an_euroc_mav0_folder_holds_both_views_paired_by_time(tmp_path):
+    """EuRoC names frames by nanoseconds; cam1 dropped the third frame, so the pairs are frames
+    0, 1 and 3 of both cameras, in step."""
+    rng = np.random.default_rng(5)
+    times = [1403636579763555584 + 50_000_000 * k for k in range(4)]
+    images = {cam: [rng.integers(0, 255, (12, 16), dtype=np.uint8) for _ in times] for cam in ("cam0", "cam1")}
+    for cam, imgs in images.items():
+        (tmp_path / "mav0" / cam / "data").mkdir(parents=True)
+        for k, (t, img) in enumerate(zip(times, imgs)):
+            if cam == "cam1" and k == 2:
+                continue
+            cv2.imwrite(str(tmp_path / "mav0" / cam / "data" / f"{t}.png"), img)
+    left, right = open_stereo(tmp_path / "mav0")
+    assert len(left) == len(right) == 3
+    np.testing.assert_allclose(left.timestamps, np.array(times)[[0, 1, 3]] / 1e9)
+    for (i, l_img), (_, r_img), k in zip(left.iter_frames(), right.iter_frames(), (0, 1, 3)):
+        np.testing.assert_array_equal(l_img[:, :, 0], images["cam0"][k])
+        np.testing.assert_array_equal(r_img[:, :, 0], images["cam1"][k])

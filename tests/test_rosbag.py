@@ -19,7 +19,8 @@ from tcstereo_cli.errors import InputError  # noqa: E402
 from tcstereo_cli.io.disparity import read_disparity  # noqa: E402
 from tcstereo_cli.io.frames import open_stereo, read_rgb  # noqa: E402
 from tcstereo_cli.io.poses import read_poses  # noqa: E402
-from tcstereo_cli.io.rosbag import BagTopicSource, pair_by_time  # noqa: E402
+from tcstereo_cli.io.frames import pair_by_time  # noqa: E402
+from tcstereo_cli.io.rosbag import BagTopicSource  # noqa: E402
 
 T0 = 1_700_000_000  # header stamps: seconds of the epoch, plus 0.1 s a frame
 

@@ -58,8 +58,7 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import HalfFrameSource, open_frames, open_stereo, rectified_source
-    from tcstereo_cli.io.rosbag import is_bag
+    from tcstereo_cli.io.frames import HalfFrameSource, holds_both_views, open_frames, open_stereo, rectified_source
     from tcstereo_cli.pipeline import render_disparity_video
     from tcstereo_cli.run_report import read_run_settings
 
@@ -74,7 +73,8 @@ def command(
     rig = None  # the run rectified its frames: its left input is shown rectified too
     if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
-        recorded = inputs.get("left", {}).get("path")
+        # views paired from one bag or mav0 folder are re-opened from it, so the frames stay the pairs
+        recorded = inputs.get("both_views_from") or inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
             left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
             bag = inputs.get("bag")
@@ -89,7 +89,7 @@ def command(
         raise click.UsageError(f"--layout {layout} needs --left")
     left = None
     if left_path is not None and layout != "disp":
-        if is_bag(left_path):  # the left view exactly as the run paired it
+        if holds_both_views(left_path):  # the left view exactly as the run paired it
             left = open_stereo(left_path, None, stereo_layout, topics=topics)[0]
         else:
             left = open_frames(left_path)

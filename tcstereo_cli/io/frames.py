@@ -42,10 +42,15 @@ __all__ = [
     "HalfFrameSource",
     "ImageFilesSource",
     "MappedSource",
+    "SubsetSource",
     "VideoFileSource",
     "check_stereo_pair",
+    "holds_both_views",
+    "is_asl_folder",
     "open_frames",
     "open_stereo",
+    "pair_by_time",
+    "pair_views",
     "read_rgb",
     "rectified_source",
     "timestamps_from_names",
@@ -362,6 +367,90 @@ class HalfFrameSource(MappedSource):
                          (h, half) if axis == 1 else (half, w))
 
 
+class SubsetSource(FrameSource):
+    """Some frames of a source, renumbered ``0 .. len - 1`` (the frames two cameras both have).
+
+    Args:
+        inner: the source.
+        keep: ``[M]`` increasing indices of ``inner``'s frames.
+    """
+
+    def __init__(self, inner: FrameSource, keep: np.ndarray) -> None:
+        self.inner, self.keep = inner, np.asarray(keep, dtype=np.int64)
+        self.path = inner.path
+
+    def __len__(self) -> int:
+        return len(self.keep)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.inner.size
+
+    def name(self, i: int) -> str:
+        return self.inner.name(int(self.keep[i]))
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        t = self.inner.timestamps
+        return None if t is None else t[self.keep]
+
+    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        wanted = {int(self.keep[i]): i for i in range(start, stop, stride)}
+        if not wanted:
+            return
+        for j, frame in self.inner.iter_frames(min(wanted), max(wanted) + 1):
+            if j in wanted:
+                yield wanted[j], frame
+
+
+def pair_by_time(t_left: np.ndarray, t_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(left [M], right [M])`` of the frames that pair up: each left frame with the
+    nearest right one, kept when they are within a third of the median frame interval; a right
+    frame pairs with the first left frame only."""
+    if len(t_left) == 0 or len(t_right) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    steps = np.diff(t_left) if len(t_left) > 1 else np.diff(t_right)
+    tol = float(np.median(steps)) / 3.0 if steps.size else np.inf
+    j = np.searchsorted(t_right, t_left).clip(0, len(t_right) - 1)
+    before = (j - 1).clip(0)
+    j = np.where(np.abs(t_right[before] - t_left) < np.abs(t_right[j] - t_left), before, j)
+    close = np.abs(t_right[j] - t_left) <= tol
+    left, right = np.flatnonzero(close), j[close]
+    first = np.concatenate([[True], np.diff(right) > 0])  # uneven intervals: a right frame pairs once
+    return left[first], right[first]
+
+
+def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, FrameSource]:
+    """The frames two timed views both have (:func:`pair_by_time`), as two sources in step; the
+    views themselves when every frame pairs, or when either has no times.
+
+    Raises:
+        InputError: no frame pairs up.
+    """
+    if left.timestamps is None or right.timestamps is None:
+        return left, right
+    keep_l, keep_r = pair_by_time(left.timestamps, right.timestamps)
+    if len(keep_l) == 0:
+        raise InputError(f"{left.name(0)} and {right.name(0)}: no frames of the two views have the same time")
+    if len(keep_l) == len(left) == len(right):
+        return left, right
+    return SubsetSource(left, keep_l), SubsetSource(right, keep_r)
+
+
+def is_asl_folder(path: str | Path) -> bool:
+    """Whether ``path`` is an ASL / EuRoC ``mav0`` folder with both cameras' images
+    (``cam0/data``, ``cam1/data``)."""
+    return all((Path(path) / cam / "data").is_dir() for cam in ("cam0", "cam1"))
+
+
+def holds_both_views(path: str | Path) -> bool:
+    """Whether :func:`open_stereo` reads both views, paired by time, from ``path`` alone: a ROS bag
+    or an ASL / EuRoC ``mav0`` folder."""
+    from tcstereo_cli.io.rosbag import is_bag
+
+    return is_bag(path) or is_asl_folder(path)
+
+
 def open_stereo(
     left: str | Path,
     right: str | Path | None = None,
@@ -375,7 +464,9 @@ def open_stereo(
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
             with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
             A ROS bag ``left`` (:mod:`tcstereo_cli.io.rosbag`) holds both views too: its two
-            image topics (``pair``) or one of combined frames (``sbs``, ``tb``).
+            image topics (``pair``) or one of combined frames (``sbs``, ``tb``); so does an ASL /
+            EuRoC ``mav0`` folder (``cam0/data``, ``cam1/data``). The views of a bag or ``mav0``
+            are paired by time (:func:`pair_views`).
         layout: one of :data:`STEREO_LAYOUTS`.
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
@@ -397,6 +488,8 @@ def open_stereo(
         raise InputError(f"{left} is a ROS bag, which holds both views; give no RIGHT ({right})")
     if bag and layout == "pair":
         views = rosbag.open_bag_stereo(left, topics)
+    elif layout == "pair" and right is None and is_asl_folder(left):
+        views = pair_views(open_frames(Path(left) / "cam0" / "data"), open_frames(Path(left) / "cam1" / "data"))
     elif layout == "pair":
         if right is None:
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")

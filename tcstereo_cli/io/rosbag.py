@@ -5,8 +5,9 @@ per camera. :class:`BagTopicSource` is one such topic as a :class:`~tcstereo_cli
 ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``8UC1``,
 ``8UC3``, ``16UC1`` and 8-bit Bayer encodings) or ``sensor_msgs/CompressedImage`` (JPEG, PNG), with
 the messages' header stamps as the frame times. :func:`open_bag_stereo` opens two topics and keeps
-the frames both cameras have: a message without a partner within a third of the frame interval
-(a dropped frame) is left out, so that the pairs stay in step.
+the frames both cameras have (:func:`~tcstereo_cli.io.frames.pair_views`): a message without a
+partner within a third of the frame interval (a dropped frame) is left out, so that the pairs stay
+in step.
 
 Bags are read with the ``rosbags`` library (pure Python, no ROS install); it is an optional
 dependency (``pip install 'tcstereo[ros]'``).
@@ -21,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.frames import FrameSource, to_rgb_uint8
+from tcstereo_cli.io.frames import FrameSource, pair_views, to_rgb_uint8
 
-__all__ = ["BAG_SUFFIXES", "BagTopicSource", "SubsetSource", "bag_views", "first_messages", "image_topics", "is_bag",
-           "open_bag_stereo", "open_bag_topic", "pair_by_time", "view_topics"]
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_views", "first_messages", "image_topics", "is_bag", "open_bag_stereo",
+           "open_bag_topic", "view_topics"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -176,59 +177,6 @@ class BagTopicSource(FrameSource):
             reader.close()
 
 
-class SubsetSource(FrameSource):
-    """Some frames of a source, renumbered ``0 .. len - 1`` (the frames two cameras both have).
-
-    Args:
-        inner: the source.
-        keep: ``[M]`` increasing indices of ``inner``'s frames.
-    """
-
-    def __init__(self, inner: FrameSource, keep: np.ndarray) -> None:
-        self.inner, self.keep = inner, np.asarray(keep, dtype=np.int64)
-        self.path = inner.path
-
-    def __len__(self) -> int:
-        return len(self.keep)
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self.inner.size
-
-    def name(self, i: int) -> str:
-        return self.inner.name(int(self.keep[i]))
-
-    @property
-    def timestamps(self) -> np.ndarray | None:
-        t = self.inner.timestamps
-        return None if t is None else t[self.keep]
-
-    def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
-        wanted = {int(self.keep[i]): i for i in range(start, stop, stride)}
-        if not wanted:
-            return
-        for j, frame in self.inner.iter_frames(min(wanted), max(wanted) + 1):
-            if j in wanted:
-                yield wanted[j], frame
-
-
-def pair_by_time(t_left: np.ndarray, t_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices ``(left [M], right [M])`` of the frames that pair up: each left frame with the
-    nearest right one, kept when they are within a third of the median frame interval; a right
-    frame pairs with the first left frame only."""
-    if len(t_left) == 0 or len(t_right) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    steps = np.diff(t_left) if len(t_left) > 1 else np.diff(t_right)
-    tol = float(np.median(steps)) / 3.0 if steps.size else np.inf
-    j = np.searchsorted(t_right, t_left).clip(0, len(t_right) - 1)
-    before = (j - 1).clip(0)
-    j = np.where(np.abs(t_right[before] - t_left) < np.abs(t_right[j] - t_left), before, j)
-    close = np.abs(t_right[j] - t_left) <= tol
-    left, right = np.flatnonzero(close), j[close]
-    first = np.concatenate([[True], np.diff(right) > 0])  # uneven intervals: a right frame pairs once
-    return left[first], right[first]
-
-
 def open_bag_topic(path: str | Path, topics: tuple[str, ...] | None = None) -> BagTopicSource:
     """The one image topic of a bag whose frames hold both views (``--stereo-layout sbs|tb``):
     ``topics`` ``(topic,)``, or the bag's only image topic."""
@@ -292,13 +240,7 @@ def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> 
     """
     p = Path(path)
     topics = view_topics(p, topics)
-    left, right = BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
-    keep_l, keep_r = pair_by_time(left.timestamps, right.timestamps)
-    if len(keep_l) == 0:
-        raise InputError(f"{p}: {topics[0]} and {topics[1]} have no frames stamped at the same time")
-    if len(keep_l) == len(left) == len(right):
-        return left, right
-    return SubsetSource(left, keep_l), SubsetSource(right, keep_r)
+    return pair_views(BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1]))
 
 
 def bag_views(left: FrameSource, right: FrameSource) -> dict[str, list[Any]] | None:
