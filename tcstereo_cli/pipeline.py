@@ -427,11 +427,18 @@ def _read_run_json(path: Path) -> dict[str, Any]:
     return doc
 
 
+#: settings added after runs were first recorded, with the value every run recorded before had
+#: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs
+_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "calibration_input.lens_model": "pinhole"}
+
+
 def _first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
-    """Dotted name of the first differing entry of two JSON values, or ``None``."""
+    """Dotted name of the first differing entry of two JSON values (settings), or ``None``; an
+    entry of :data:`_ADDED_SETTINGS` that ``old`` lacks counts as its value there."""
     if isinstance(old, dict) and isinstance(new, dict):
         for key in [*new, *(k for k in old if k not in new)]:  # in the order the settings are built
-            diff = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
+            before = old[key] if key in old else _ADDED_SETTINGS.get(f"{prefix}{key}")
+            diff = _first_difference(before, new.get(key), f"{prefix}{key}.")
             if diff is not None:
                 return diff
         return None

@@ -259,6 +259,20 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
 
 
+def test_resume_takes_a_run_recorded_before_later_settings_existed(stereo_sequence, tmp_path):
+    """A run.json without the entries added since (ply_frame, rgb) resumes as if they were off; the
+    same run asked with one of them on is another run."""
+    out = tmp_path / "out"
+    run_sequence(_config(stereo_sequence, out))
+    doc = json.loads((out / "run.json").read_text())
+    for key in ("ply_frame", "rgb"):
+        del doc["settings"]["outputs"][key]
+    (out / "run.json").write_text(json.dumps(doc))
+    assert run_sequence(_config(stereo_sequence, out, resume=True)).written == []
+    with pytest.raises(InputError, match=r"different settings \(outputs.rgb differs\)"):
+        run_sequence(_config(stereo_sequence, out, rgb=True, resume=True))
+
+
 def test_render_video_has_one_frame_per_disparity_file(stereo_sequence, tmp_path):
     from tcstereo_cli.io.frames import open_frames
     from tcstereo_cli.io.video import probe_video
