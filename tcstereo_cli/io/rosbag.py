@@ -177,19 +177,27 @@ class BagTopicSource(FrameSource):
             reader.close()
 
 
+def _chosen_topics(path: Path, topics: tuple[str, ...] | None, count: int, pick: str, given: str) -> tuple[str, ...]:
+    """``count`` image topics of a bag: ``topics`` when given (``count`` of them, else the error
+    ``--topics: {given}, got N``), or the bag's own image topics, in sorted order, when it has
+    exactly ``count`` (else the error asking to ``pick`` them)."""
+    if topics is None:
+        found = image_topics(path)
+        if len(found) != count:
+            raise InputError(f"{path}: holds {len(found)} image topic(s) ({', '.join(found) or 'none'}); {pick}")
+        return tuple(found)
+    if len(topics) != count:
+        raise InputError(f"--topics: {given}, got {len(topics)}")
+    return topics
+
+
 def open_bag_topic(path: str | Path, topics: tuple[str, ...] | None = None) -> BagTopicSource:
     """The one image topic of a bag whose frames hold both views (``--stereo-layout sbs|tb``):
     ``topics`` ``(topic,)``, or the bag's only image topic."""
     p = Path(path)
-    if topics is None:
-        found = image_topics(p)
-        if len(found) != 1:
-            raise InputError(f"{p}: holds {len(found)} image topics ({', '.join(found) or 'none'}); "
-                             "name the one holding both views with --topics TOPIC")
-        topics = (found[0],)
-    if len(topics) != 1:
-        raise InputError(f"--topics: a bag of combined stereo frames takes one topic, got {len(topics)}")
-    return BagTopicSource(p, topics[0])
+    chosen = _chosen_topics(p, topics, 1, "name the one holding both views with --topics TOPIC",
+                            "a bag of combined stereo frames takes one topic")
+    return BagTopicSource(p, chosen[0])
 
 
 def view_topics(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[str, str]:
@@ -201,16 +209,9 @@ def view_topics(path: str | Path, topics: tuple[str, ...] | None = None) -> tupl
         InputError: ``topics`` of another length; no ``topics`` and a bag with another number of
             image topics.
     """
-    p = Path(path)
-    if topics is None:
-        found = image_topics(p)
-        if len(found) != 2:
-            raise InputError(f"{p}: holds {len(found)} image topic(s) ({', '.join(found) or 'none'}); "
-                             "name the two views with --topics LEFT,RIGHT")
-        return found[0], found[1]
-    if len(topics) != 2:
-        raise InputError(f"--topics: a bag with one topic per view takes two, LEFT,RIGHT, got {len(topics)}")
-    return topics[0], topics[1]
+    left, right = _chosen_topics(Path(path), topics, 2, "name the two views with --topics LEFT,RIGHT",
+                                 "a bag with one topic per view takes two, LEFT,RIGHT")
+    return left, right
 
 
 def first_messages(path: str | Path, topics: list[str]) -> dict[str, Any]:
