@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from tcstereo_cli.cloud_fusion import VoxelFusion
 from tcstereo_cli.geometry.camera import depth_from_disparity, unproject
+from tcstereo_cli.geometry.pose import transform_points
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity, read_ply
 from tcstereo_cli.io.poses import read_poses
@@ -37,7 +38,7 @@ def reference_cloud(seq: Path, frames: list[int], voxel_m: float) -> np.ndarray:
     for i in frames:
         depth = depth_from_disparity(read_disparity(disp_files[i]), calib)
         pts = unproject(depth, calib.K)[depth > 0]
-        fusion.add(pts @ poses[i, :3, :3].T + poses[i, :3, 3])
+        fusion.add(transform_points(poses[i], pts))
     return fusion.result(1).points
 
 

@@ -82,7 +82,7 @@ import numpy as np
 from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
-from tcstereo_cli.geometry.pose import invert_pose, make_pose
+from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
@@ -513,7 +513,7 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
     if config.ply and calib is not None:
         pts, cols = _ply_points(disp, rgb, calib)
         if T_world_points is not None:
-            pts = (pts.astype(np.float64) @ T_world_points[:3, :3].T + T_world_points[:3, 3]).astype(np.float32)
+            pts = transform_points(T_world_points, pts).astype(np.float32)
         write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
 
 
