@@ -258,8 +258,9 @@ def bilinear_sample(
         yc = np.clip(yi, 0, h - 1)
         tap_ok = inside & valid[yc, xc]
         ok &= ~used | tap_ok
-        wt = np.where(used & tap_ok, wt, 0.0)
-        values += wt * img[yc, xc]
+        take = used & tap_ok
+        wt = np.where(take, wt, 0.0)
+        values += wt * np.where(take, img[yc, xc], 0.0)  # 0 * NaN of a skipped tap would spoil the sum
         total += wt
     values = np.where(ok, values / np.where(total > 0, total, 1.0), 0.0)
     return values, ok

@@ -124,6 +124,15 @@ def test_bilinear_sample_values_and_validity() -> None:
     assert np.all(v[~ok] == 0)
 
 
+def test_bilinear_sample_ignores_nan_and_inf_under_invalid_or_unused_taps() -> None:
+    # the invalid pixels hold NaN and inf; a point that needs only valid taps stays finite
+    img = np.array([[1.0, np.nan], [3.0, np.inf]])
+    valid = np.array([[True, False], [True, False]])
+    v, ok = bilinear_sample(img, valid, np.array([[0.0, 0.0], [0.0, 0.5], [0.5, 0.0]]))
+    np.testing.assert_array_equal(ok, [True, True, False])
+    np.testing.assert_allclose(v, [1.0, 2.0, 0.0])
+
+
 def test_aggregate_disparity_epe_is_mean_of_frame_means_rates_pixel_weighted() -> None:
     frames = [
         {"epe": 1.0, "bad1": 10.0, "n_valid": 10},
