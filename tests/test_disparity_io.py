@@ -52,6 +52,16 @@ def test_read_disparity_png_rejects_8bit(tmp_path):
         read_disparity_png(tmp_path / "x.png")
 
 
+def test_read_disparity_png_empty_or_truncated_file_is_an_input_error(tmp_path):
+    (tmp_path / "empty.png").write_bytes(b"")
+    with pytest.raises(InputError, match=r"empty\.png: cannot decode disparity PNG"):
+        read_disparity_png(tmp_path / "empty.png")
+    ok, buf = cv2.imencode(".png", np.full((4, 4), 256, np.uint16))
+    (tmp_path / "cut.png").write_bytes(buf.tobytes()[:20])
+    with pytest.raises(InputError, match=r"cut\.png: cannot decode disparity PNG"):
+        read_disparity_png(tmp_path / "cut.png")
+
+
 def test_pfm_round_trip_and_layout(tmp_path):
     d = np.arange(6, dtype=np.float32).reshape(2, 3) + 0.5
     p = write_pfm(tmp_path / "d.pfm", d)

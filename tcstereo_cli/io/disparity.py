@@ -69,7 +69,8 @@ def _read_uint16_png(path: Path, what: str) -> np.ndarray:
 
     if not path.is_file():
         raise InputError(f"{path}: {what} file not found")
-    img = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    data = np.fromfile(path, dtype=np.uint8)
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None  # imdecode asserts on no bytes
     if img is None:
         raise InputError(f"{path}: cannot decode {what} PNG")
     if img.dtype != np.uint16 or img.ndim != 2:
