@@ -10,10 +10,12 @@ rotations in degrees.
   summarised (RMSE, mean, median, max).
 * RPE: for each pair ``(i, i + delta)`` the error of the estimated relative
   motion, ``E = inv(inv(ref_i) ref_j) (inv(est_i) est_j)``; its translation
-  norm and rotation angle. As in the KITTI odometry devkit the summary ratios
-  are the summed errors over the summed reference distance travelled:
+  norm and rotation angle. The summary ratios are the summed errors over the
+  summed reference distance travelled by the ``delta``-frame steps:
   ``trans_pct = 100 * Σ |t(E)| / Σ |t_ref|`` and
-  ``rot_deg_per_m = Σ angle(E) / Σ |t_ref|``.
+  ``rot_deg_per_m = Σ angle(E) / Σ |t_ref|``. The ratios have the units of the
+  KITTI odometry benchmark's but are not its figures: that averages the ratios
+  of path segments 100-800 m long.
 """
 
 from __future__ import annotations
