@@ -55,7 +55,14 @@ __all__ = [
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weights and thresholds of the training loss (defaults: paper / SPEC section 5).
+    """Weights and thresholds of the training loss (defaults: the paper's).
+
+    SPEC section 5 records two places where the reference code differs from the paper
+    and from these defaults: its iteration weights are ``(0.9^(15/(N-1)))^(N-1-i)``
+    (0.21 to 1.0 at ``N = 5``, against the paper's ``0.9^(N-i)``, 0.66 to 1.0), and its
+    gradient targets count a 4x4 block when any of its pixels is valid and compare the
+    signed gradient with 5; here (:func:`gradient_targets`) every forward difference in
+    the block must be valid and ``|g| < max_grad``.
 
     Attributes:
         margin: ``η``, the required gap between the match and the best non-matches.
