@@ -549,7 +549,7 @@ def _worker_run(job: dict[str, Any]) -> dict[str, Any]:
     config = RunConfig(left=Path(job["left"]), right=Path(job["right"]), out_dir=Path(job["out_dir"]), calib=calib,
                        calib_source=job.get("calib"), trajectory=traj, poses_path=Path(job["poses"]) if traj else None,
                        method=job["method"], method_options=options, end=int(job["frames"]), formats=("npy",),
-                       video=False)
+                       video=False, overwrite=True)  # the bench owns its run folders
     run = run_sequence(config)
     peak = peak_rss_bytes()
     cuda_peak = cuda_peak_bytes("cuda") if network and (device or "auto") != "cpu" else None

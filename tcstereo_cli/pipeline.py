@@ -53,8 +53,11 @@ earlier disparity, so with auto poses *every* method, temporal or not, is
 replayed from the first frame on resume; the resumed trajectory and outputs are
 those of an uninterrupted run.
 
-Without ``resume`` the run starts afresh in ``out_dir``: files of the same
-names are replaced, other files are left alone.
+Without ``resume`` the run needs ``out_dir`` new or empty. A folder that holds an
+earlier run (its ``run.json``) is refused unless ``overwrite``, which first removes
+that run's outputs (the files above, nothing else); any other non-empty folder is
+refused, so a run never writes into a dataset (a sequence's own ``disp/``) or mixes
+its frames with another run's.
 
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
@@ -95,7 +98,7 @@ from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.resize import resize_image, scaled_size
-from tcstereo_cli.run_report import disparity_stats, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, disparity_stats, write_run_report
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = [
@@ -112,6 +115,9 @@ ProgressCallback = Callable[[str, int, int], None]
 """``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
 
 RUN_JSON = "run.json"
+#: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
+RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
+RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")
 PLY_MAX_POINTS = 100_000  # a regular pixel grid keeps a point cloud about this small
 PLY_FRAMES = ("camera", "world")
 DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
@@ -152,6 +158,8 @@ class RunConfig:
             files, so the clouds of all frames overlay; needs poses).
         colormap: colour map of the preview video.
         resume: continue the run recorded in ``out_dir/run.json``.
+        overwrite: replace the run recorded in ``out_dir/run.json`` (its outputs are
+            removed first); without it (or ``resume``) ``out_dir`` must be new or empty.
     """
 
     left: Path
@@ -180,6 +188,7 @@ class RunConfig:
     video: bool = True
     colormap: str = "turbo"
     resume: bool = False
+    overwrite: bool = False
 
 
 @dataclass
@@ -317,7 +326,43 @@ def _prepare_out_dir(out_dir: Path) -> None:
         raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
 
 
+def _earlier_outputs(out_dir: Path) -> list[Path]:
+    """The files an earlier run wrote into ``out_dir`` (:data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`)."""
+    found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
+    for sub in RUN_SUBFOLDERS:
+        if (out_dir / sub).is_dir():
+            found += sorted(p for p in (out_dir / sub).iterdir() if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)
+    return found
+
+
+def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> list[Path]:
+    """Check that the run may write into ``config.out_dir``; returns the earlier run's files to remove.
+
+    A new or empty folder is taken as it is, and ``resume`` continues the run there.
+    Otherwise the folder must hold an earlier run (``run.json``) and ``overwrite`` must be
+    set; its outputs are then replaced, unless one of ``inputs`` is among them.
+    """
+    out = config.out_dir
+    if config.resume or not out.is_dir() or not any(out.iterdir()):
+        return []
+    if not (out / RUN_JSON).is_file():
+        raise OutputError(f"{out}: output folder is not empty and holds no tcstereo run; choose a new or empty -o")
+    if not config.overwrite:
+        raise OutputError(f"{out} holds an earlier run ({RUN_JSON}); pass --resume to continue it, "
+                          "--overwrite to replace it, or choose another -o")
+    earlier = _earlier_outputs(out)
+    doomed = {p.resolve() for p in earlier} | {(out / sub).resolve() for sub in RUN_SUBFOLDERS}
+    for item in inputs:
+        if item is not None and str(item) != "-":
+            path = Path(item).resolve()
+            if path in doomed or path.parent in doomed:
+                raise OutputError(f"--overwrite would delete the input {item} (it is an output of the run in {out})")
+    return earlier
+
+
 def _check_config(config: RunConfig) -> None:
+    if config.resume and config.overwrite:
+        raise InputError("--resume continues the run in -o and --overwrite replaces it; pass one of them")
     if config.start < 0:
         raise InputError(f"--start must be >= 0, got {config.start}")
     if config.stride < 1:
@@ -668,9 +713,15 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
     if calib_in is not None:
         calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])
     options = _method_options(config)
+    earlier = _claim_out_dir(config, (config.left, config.right, config.poses_path, config.calib_source))
     # Built before the output folder is made: bad method options or weights leave nothing behind.
     method: StereoMethod = create_method(config.method, **options)
     _prepare_out_dir(config.out_dir)
+    for path in earlier:  # --overwrite: the earlier run's files go only once the new run can start
+        path.unlink()
+    for sub in RUN_SUBFOLDERS if earlier else ():
+        if (config.out_dir / sub).is_dir() and not any((config.out_dir / sub).iterdir()):
+            (config.out_dir / sub).rmdir()
 
     def source(s: FrameSource) -> dict[str, Any]:
         return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}

@@ -259,6 +259,47 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
 
 
+def test_output_folder_must_be_new_empty_or_an_earlier_run_with_overwrite(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    # a folder that holds a dataset (here the sequence itself, with its ground truth in disp/)
+    gt_before = (seq.root / "disp" / "000000.npy").read_bytes() if (seq.root / "disp").is_dir() else None
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match=r"data: output folder is not empty and holds no tcstereo run"):
+        run_sequence(_config(seq, tmp_path / "data"))
+    with pytest.raises(OutputError, match="holds no tcstereo run"):
+        run_sequence(_config(seq, seq.root, overwrite=True))  # --overwrite replaces runs only
+    if gt_before is not None:
+        assert (seq.root / "disp" / "000000.npy").read_bytes() == gt_before
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["notes.txt"]
+
+    out = tmp_path / "out"
+    (out).mkdir()  # an empty folder is taken as it is
+    run_sequence(_config(seq, out, formats=("png", "npy"), depth=True))
+    before = (out / "disp" / "000003.png").read_bytes()
+    with pytest.raises(OutputError, match=r"out holds an earlier run \(run.json\); pass --resume to continue it, "
+                       r"--overwrite to replace it"):
+        run_sequence(_config(seq, out, end=2))
+    assert (out / "disp" / "000003.png").read_bytes() == before  # refused before anything was touched
+    (out / "mine.txt").write_text("kept")
+    result = run_sequence(_config(seq, out, end=2, overwrite=True))
+    # the earlier run's frames 2, 3, its depth/ and npy files are gone; a user's file stays
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png"]
+    assert not (out / "depth").exists() and (out / "mine.txt").read_text() == "kept"
+    assert result.indices == [0, 1] and json.loads((out / "run.json").read_text())["settings"]["frames"]["end"] == 2
+    with pytest.raises(InputError, match="pass one of them"):
+        run_sequence(_config(seq, out, overwrite=True, resume=True))
+
+
+def test_overwrite_refuses_to_delete_its_own_input(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    run_sequence(_config(seq, out, rgb=True))
+    with pytest.raises(OutputError, match=r"--overwrite would delete the input .*rgb"):
+        run_sequence(_config(seq, out, left=out / "rgb", overwrite=True))
+    assert len(list((out / "rgb").iterdir())) == 4
+
+
 def test_resume_takes_a_run_recorded_before_later_settings_existed(stereo_sequence, tmp_path):
     """A run.json without the entries added since (ply_frame, rgb) resumes as if they were off; the
     same run asked with one of them on is another run."""

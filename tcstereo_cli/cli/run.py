@@ -109,6 +109,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
                    "the frame size (default auto: towards the width the preset works best at, 640 px "
                    "for fast, by 0.5x to 2x and to at most 960 px; presets without one run at the frames' size).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
+@click.option("--overwrite", is_flag=True, help="Replace the earlier run in OUT (its outputs are removed first). "
+              "Without it OUT must be new or empty.")
 @quiet_option
 @handle_errors
 def command(
@@ -148,6 +150,7 @@ def command(
     compile_: bool,
     net_scale: str | None,
     resume: bool,
+    overwrite: bool,
     quiet: bool,
 ) -> None:
     """Compute disparity for the stereo sequence LEFT / RIGHT.
@@ -209,6 +212,7 @@ def command(
         video=not no_video,
         colormap=colormap,
         resume=resume,
+        overwrite=overwrite,
     )
     with progress_reporter(quiet) as progress:
         result = run_sequence(config, progress=progress)
