@@ -22,6 +22,11 @@ def test_synth_command_writes_the_layout(tmp_path: Path) -> None:
     assert not (out / "left.mp4").exists()
     dyn = [np.load(out / "disp" / "000000.npy")]
     assert dyn[0].shape == (32, 40) and dyn[0].min() > 0
+    # a second sequence is not written over (or mixed into) the first
+    before = (out / "left" / "000000.png").read_bytes()
+    res = CliRunner().invoke(cli, ["synth", str(out), "--frames", "1", "--size", "24x16", "--no-video", "--quiet"])
+    assert res.exit_code == 2 and "is not empty; a sequence needs a new or empty folder" in res.output
+    assert (out / "left" / "000000.png").read_bytes() == before
 
 
 def test_synth_command_rejects_bad_options(tmp_path: Path) -> None:

@@ -60,6 +60,8 @@ def command(
         raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
     if out.exists() and not out.is_dir():
         raise click.BadParameter(f"{out} exists and is not a folder", param_hint="OUT")
+    if out.is_dir() and any(out.iterdir()):  # frames of two sequences must not mix
+        raise click.BadParameter(f"{out} is not empty; a sequence needs a new or empty folder", param_hint="OUT")
     width, height = size
     config = SequenceConfig(
         frames=frames, width=width, height=height, seed=seed, preset=preset, baseline_m=baseline, hfov_deg=fov,
