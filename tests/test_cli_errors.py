@@ -51,3 +51,30 @@ def test_faults_become_one_line_or_a_quiet_exit() -> None:
     assert res.exit_code == 1 and res.output.splitlines()[-1] == "Error: Broken pipe"
     res = runner.invoke(_command(KeyboardInterrupt()))
     assert res.exit_code == EXIT_INTERRUPTED and "interrupted" in res.output and "Aborted" not in res.output
+
+
+def test_usage_errors_of_a_command_are_one_line_naming_its_help(tmp_path) -> None:
+    from tcstereo_cli.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["run", "a", "b", "--stride", "0", "-o", str(tmp_path / "x")], prog_name="tcstereo")
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines() == [
+        "Error: Invalid value for '--stride': 0 is not in the range x>=1. (see 'tcstereo run --help')"
+    ]
+    res = CliRunner().invoke(cli, ["frobnicate"], prog_name="tcstereo")
+    assert res.exit_code == 2 and res.output.strip() == "Error: No such command 'frobnicate'. (see 'tcstereo --help')"
+
+
+def test_device_cuda_without_a_gpu_is_a_usage_error_not_a_traceback(tmp_path) -> None:
+    import pytest
+    import torch
+
+    from tcstereo_cli.cli.main import cli
+
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is visible here: --device cuda is valid")
+    for command in (["run", "a", "b", "-o", str(tmp_path / "x")], ["train", "--out", str(tmp_path / "t")]):
+        res = CliRunner().invoke(cli, [*command, "--device", "cuda"])
+        assert res.exit_code == 2, res.output
+        assert "Invalid value for '--device': CUDA is not available" in res.output
+        assert "Traceback" not in res.output and not (tmp_path / "x").exists()

@@ -12,6 +12,7 @@ import click
 
 from tcstereo_cli import __version__
 from tcstereo_cli.allocator import keep_freed_memory
+from tcstereo_cli.cli.errors import one_line
 
 # command name -> "module:attribute" of a click.Command
 COMMANDS: dict[str, str] = {
@@ -26,8 +27,22 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class _UsageLine(click.ClickException):
+    """A usage error shown as one ``Error:`` line (click prints the usage and a hint above it)."""
+
+    exit_code = 2
+
+
 class LazyGroup(click.Group):
-    """A click group whose sub-commands live in their own modules, loaded on use."""
+    """A click group whose sub-commands live in their own modules, loaded on use; their
+    usage errors (a bad option value, a missing argument) are one line naming ``--help``."""
+
+    def invoke(self, ctx: click.Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except click.UsageError as err:
+            where = f" (see '{err.ctx.command_path} --help')" if err.ctx is not None else ""
+            raise _UsageLine(one_line(err.format_message()) + where) from None
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(COMMANDS)

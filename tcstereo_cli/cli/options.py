@@ -35,12 +35,25 @@ POSES_AUTO = "auto"
 """The ``--poses`` value that asks for poses estimated from the stream (commands declared with ``auto=True``)."""
 
 
+def _available_device(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    if value == "cuda":
+        from tcstereo_cli.model.predictor import resolve_device
+
+        try:
+            resolve_device(value)
+        except ValueError as err:
+            raise click.BadParameter(str(err).removeprefix("device cuda: ")) from None
+    return value
+
+
 def device_option(f: F) -> F:
-    """``--device auto|cpu|cuda`` (``None`` when not given, meaning auto)."""
+    """``--device auto|cpu|cuda`` (``None`` when not given, meaning auto); ``cuda`` is refused
+    at once where torch sees no GPU."""
     return click.option(
         "--device",
         type=click.Choice(["auto", "cpu", "cuda"]),
         default=None,
+        callback=_available_device,
         help="Where the network runs (default: auto = cuda when available).",
     )(f)
 

@@ -156,13 +156,22 @@ def cpu_has_fast_bf16() -> bool:
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
-    """``"auto"`` -> CUDA when available, else CPU; anything else is passed to ``torch.device``."""
+    """``"auto"`` -> CUDA when available, else CPU; anything else is passed to ``torch.device``.
+
+    Raises:
+        ValueError: an unknown device, or CUDA asked for where torch sees no GPU.
+    """
     if str(device) == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
-        return torch.device(device)
+        dev = torch.device(device)
     except RuntimeError as err:
         raise ValueError(f"device: {err}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        build = "a CPU build" if torch.version.cuda is None else f"built for CUDA {torch.version.cuda}"
+        raise ValueError(f"device {device}: CUDA is not available (torch {torch.__version__} is {build}, "
+                         "or no GPU is visible); use --device cpu or auto")
+    return dev
 
 
 def resolve_precision(precision: str, device: torch.device) -> str:
