@@ -1,6 +1,7 @@
 """io/calib.py: every supported calibration layout, hand-worked baselines, error messages."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -168,6 +169,20 @@ def test_opencv_yaml_by_hand(tmp_path):
     # the header, not the suffix, marks the format
     assert read_calibration(_write(tmp_path, "stereo.yaml", OPENCV_YAML)) == c
     assert read_calibration(_write(tmp_path, "stereo", OPENCV_YAML)) == c
+
+
+def test_opencv_malformed_matrices_are_one_line_errors(tmp_path):
+    """cv2 asserts on a matrix node that is a number, a list or short of data; each is an InputError."""
+    bad_p2 = OPENCV_YAML[OPENCV_YAML.index("P2:"):]
+    head = OPENCV_YAML[: OPENCV_YAML.index("P2:")]
+    for name, text in (
+        ("number.yml", head + "P2: 5\n"),
+        ("list.yml", head + "P2: [1, 2, 3]\n"),
+        ("eleven.yml", head + bad_p2.replace("0., 0., 0., 1., 0. ]", "0., 0., 1., 0. ]")),
+        ("no-dt.yml", head + bad_p2.replace("   dt: d\n", "")),
+    ):
+        with pytest.raises(InputError, match=rf"{re.escape(name)}: P2 must be a 3x4 matrix, got not a matrix"):
+            read_calibration(_write(tmp_path, name, text))
 
 
 def _rectified_rig(zero_disparity: bool = True):
@@ -374,6 +389,8 @@ def test_kalibr_camchain_is_an_unrectified_rig(tmp_path):
         ("  camera_model: pinhole\n  intrinsics: [457", "  camera_model: omni\n  intrinsics: [457", r"cam1: camera_model 'omni'"),
         ("  - [0.0, 0.0, 0.0, 1.0]\n", "", r"cam1\.T_cn_cnm1 must be a 4x4 matrix"),
         ("intrinsics: [458.654, 457.296, 367.215, 248.375]", "intrinsics: [458.654, 457.296]", r"cam0\.intrinsics must be a list of 4"),
+        ("distortion_model: radtan\n  distortion_coeffs: [-0.28340811", "distortion_model: [radtan]\n  distortion_coeffs: [-0.28340811",
+         r"cam0: distortion_model \['radtan'\] is not supported"),
     ):
         assert old in KALIBR
         with pytest.raises(InputError, match=message):

@@ -202,6 +202,17 @@ def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> Inp
     )
 
 
+def _node_matrix(node: Any) -> np.ndarray | None:
+    """The matrix of an OpenCV ``FileNode``, or None when it holds no well-formed one (a number,
+    a list, an ``opencv-matrix`` with missing or miscounted data; cv2 asserts on those)."""
+    import cv2
+
+    try:
+        return node.mat() if node.isMap() else None
+    except cv2.error:
+        return None
+
+
 def _read_opencv(path: Path) -> StereoCalibration | StereoRig:
     import cv2
 
@@ -219,7 +230,7 @@ def _read_opencv(path: Path) -> StereoCalibration | StereoRig:
             node = storage.getNode(name)
             if node.isNone():
                 continue
-            mat = node.mat()
+            mat = _node_matrix(node)
             if mat is None or mat.shape != shape:
                 got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
                 raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
@@ -258,7 +269,7 @@ def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
         for alias in aliases:
             node = storage.getNode(alias)
             if not node.isNone():
-                mat = node.mat()
+                mat = _node_matrix(node)
                 if mat is None:
                     raise InputError(f"{path}: {alias} must be a matrix")
                 found[key] = mat.astype(np.float64)
@@ -340,7 +351,7 @@ _DISTORTION_MODELS = {
 
 def _lens_model(distortion: Any, where: str) -> str:
     """The :class:`StereoRig` lens model of a ``distortion_model`` name (see :data:`_DISTORTION_MODELS`)."""
-    if distortion not in _DISTORTION_MODELS:
+    if not isinstance(distortion, str) or distortion not in _DISTORTION_MODELS:
         raise InputError(
             f"{where}: distortion_model {distortion!r} is not supported (radtan / radial-tangential / plumb_bob: "
             "OpenCV's k1 k2 p1 p2; equidistant / fisheye: OpenCV's fisheye k1 k2 k3 k4; none)"
