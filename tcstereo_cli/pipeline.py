@@ -121,6 +121,9 @@ RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti
 PLY_MAX_POINTS = 100_000  # a regular pixel grid keeps a point cloud about this small
 PLY_FRAMES = ("camera", "world")
 DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
+#: Processed frames: at least (width, height), at most this many pixels a side (8K video is
+#: 7680 wide). Narrower frames leave no disparity range (SGBM searches 16 px at the least).
+FRAME_SIDE_PX = ((32, 16), 8192)
 
 
 @dataclass
@@ -324,6 +327,32 @@ def _prepare_out_dir(out_dir: Path) -> None:
             pass
     except OSError as err:
         raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
+
+
+def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
+    """Refuse processed frames outside :data:`FRAME_SIDE_PX` (``size``, ``in_size``: ``(H, W)``)."""
+    (h, w), (lo_w, lo_h), hi = size, FRAME_SIDE_PX[0], FRAME_SIDE_PX[1]
+    if w < lo_w or h < lo_h or max(h, w) > hi:
+        given = "" if scale == 1 else f" (--scale {scale:g} of {in_size[1]}x{in_size[0]}; it is a factor, 0.5 = half size)"
+        raise InputError(f"frames are {w}x{h} px{given}; the methods take {lo_w}x{lo_h} px up to {hi} px a side")
+
+
+def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, int], args: tuple[Any, ...]) -> Any:
+    """``method.step(*args)`` for input frame ``index``, with the faults of the libraries under it
+    (OpenCV's, memory) as one-line :class:`InputError` naming the frame."""
+    try:
+        return method.step(*args)
+    except cv2.error as err:
+        reason = str(err).strip().splitlines()[-1]
+        raise InputError(f"frame {index}: {name} failed on {size[1]}x{size[0]} frames ({reason})") from None
+    except MemoryError:
+        raise InputError(f"frame {index}: out of memory for {name} on {size[1]}x{size[0]} frames; "
+                         "a smaller --scale needs less") from None
+    except RuntimeError as err:  # torch.OutOfMemoryError is a RuntimeError
+        if "out of memory" not in str(err):
+            raise
+        raise InputError(f"frame {index}: out of memory for {name} on {size[1]}x{size[0]} frames; "
+                         "a smaller --scale needs less") from None
 
 
 def _earlier_outputs(out_dir: Path) -> list[Path]:
@@ -709,6 +738,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         poses = rect.rectified_poses(poses)  # the network's camera is the rectified one
     in_size = left.size
     size = scaled_size(in_size, config.scale)
+    _check_frame_size(size, in_size, config.scale)
     calib = None
     if calib_in is not None:
         calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])
@@ -813,7 +843,7 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
                 else:
                     pose = None if poses is None else poses[i]
                 t0 = time.perf_counter()
-                out, state = method.step(img_l, img_r, state, calib, pose)
+                out, state = _method_step(method, config.method, i, size, (img_l, img_r, state, calib, pose))
                 ms = (time.perf_counter() - t0) * 1000.0
                 disp = _checked_disparity(out.disparity, size, config.method, i)
                 if online is not None:

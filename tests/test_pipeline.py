@@ -167,6 +167,30 @@ def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match="cannot create output folder"):
         run_sequence(_config(seq, tmp_path / "file" / "out"))
+    # 64x48 frames: a quarter is too narrow for any method, 200x too large; refused before -o is made
+    with pytest.raises(InputError, match=r"frames are 16x12 px \(--scale 0.25 of 64x48; it is a factor"):
+        run_sequence(_config(seq, tmp_path / "g", scale=0.25))
+    with pytest.raises(InputError, match=r"frames are 12800x9600 px .* up to 8192 px a side"):
+        run_sequence(_config(seq, tmp_path / "h", scale=200))
+    assert not (tmp_path / "g").exists() and not (tmp_path / "h").exists()
+
+
+def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, counting, monkeypatch):
+    import cv2
+
+    step = CountingMethod.step
+
+    def fail(self, left, right, state, calib, T_world_cam):
+        if state == 2:
+            raise cv2.error("OpenCV(5.1.0) alloc.cpp:73: error: (-4:Insufficient memory) Failed to allocate")
+        return step(self, left, right, state, calib, T_world_cam)
+
+    monkeypatch.setattr(CountingMethod, "step", fail)
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match=r"^frame 2: counting failed on 64x48 frames \(OpenCV.*Insufficient memory"):
+        run_sequence(_config(seq := stereo_sequence, out, method="counting", max_disp=None))
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png"]  # kept, whole
+    assert read_disparity(out / "disp" / "000001.png").shape == (seq.height, seq.width)
 
 
 def test_max_disp_is_refused_by_a_method_without_it(stereo_sequence, tmp_path, counting):
