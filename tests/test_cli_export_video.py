@@ -113,8 +113,10 @@ def test_export_of_a_side_by_side_run_shows_the_left_view(stereo_sequence, tmp_p
     assert probe_video(side).size[1] - probe_video(disp_only).size[1] == 64
 
 
-def test_export_video_of_a_mav0_run_shows_the_paired_left_frames(tmp_path):
-    """cam1 dropped frame 2, so the run's frame 2 is cam0's frame 3: the panel must show that one."""
+@pytest.mark.parametrize("layout", ["mav0", "two folders"])
+def test_export_video_of_a_run_paired_by_time_shows_the_paired_left_frames(tmp_path, layout):
+    """The right camera dropped frame 2, so the run's frame 2 is the left camera's frame 3: the
+    panel must show that one (a mav0 folder, or two folders of images named by time)."""
     import cv2
     import numpy as np
 
@@ -122,15 +124,17 @@ def test_export_video_of_a_mav0_run_shows_the_paired_left_frames(tmp_path):
 
     times = [1403636579763555584 + 50_000_000 * k for k in range(4)]
     x = np.arange(64)
-    for cam in ("cam0", "cam1"):
-        (tmp_path / "mav0" / cam / "data").mkdir(parents=True)
+    views = {"mav0": ("mav0/cam0/data", "mav0/cam1/data"), "two folders": ("left", "right")}[layout]
+    for cam in views:
+        (tmp_path / cam).mkdir(parents=True)
         for k, t in enumerate(times):
-            if cam == "cam1" and k == 2:
+            if cam == views[1] and k == 2:
                 continue
             img = np.tile((40 + 50 * k + 10 * np.sin(x / 3.0)).astype(np.uint8), (48, 1))  # brightness tells k
-            cv2.imwrite(str(tmp_path / "mav0" / cam / "data" / f"{t}.png"), img)
+            cv2.imwrite(str(tmp_path / cam / f"{t}.png"), img)
     out = tmp_path / "out"
-    run = CliRunner().invoke(cli, ["run", str(tmp_path / "mav0"), "-o", str(out), "--method", "sgbm", "--max-disp", "16",
+    inputs = [str(tmp_path / "mav0")] if layout == "mav0" else [str(tmp_path / "left"), str(tmp_path / "right")]
+    run = CliRunner().invoke(cli, ["run", *inputs, "-o", str(out), "--method", "sgbm", "--max-disp", "16",
                                    "--fx", "50", "--fy", "50", "--cx", "31.5", "--cy", "23.5", "--baseline", "0.1", "-q"])
     assert run.exit_code == 0, run.output
     result = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])

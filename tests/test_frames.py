@@ -296,3 +296,27 @@ def test_an_euroc_mav0_folder_holds_both_views_paired_by_time(tmp_path):
     for (i, l_img), (_, r_img), k in zip(left.iter_frames(), right.iter_frames(), (0, 1, 3)):
         np.testing.assert_array_equal(l_img[:, :, 0], images["cam0"][k])
         np.testing.assert_array_equal(r_img[:, :, 0], images["cam1"][k])
+
+
+def test_two_folders_named_by_time_are_paired_by_time(tmp_path):
+    """The right camera dropped frame 2 and started one frame late: the pairs are frames 1 and 3
+    of both, not left k with right k."""
+    rng = np.random.default_rng(6)
+    times = [1403636579763555584 + 50_000_000 * k for k in range(4)]
+    images = [rng.integers(0, 255, (12, 16), dtype=np.uint8) for _ in times]
+    for view, keep in (("left", (0, 1, 2, 3)), ("right", (1, 3))):
+        (tmp_path / view).mkdir()
+        for k in keep:  # the right view's image k is the left one's, inverted: both must be frame k
+            cv2.imwrite(str(tmp_path / view / f"{times[k]}.png"), images[k] if view == "left" else 255 - images[k])
+    left, right = open_stereo(tmp_path / "left", tmp_path / "right")
+    assert len(left) == len(right) == 2
+    for (_, l_img), (_, r_img), k in zip(left.iter_frames(), right.iter_frames(), (1, 3)):
+        np.testing.assert_array_equal(l_img[:, :, 0], images[k])
+        np.testing.assert_array_equal(r_img[:, :, 0], 255 - images[k])
+    # folders named by frame number are still paired by position, and must match in length
+    for view, n in (("l2", 3), ("r2", 2)):
+        (tmp_path / view).mkdir()
+        for k in range(n):
+            cv2.imwrite(str(tmp_path / view / f"{k:06d}.png"), images[k])
+    with pytest.raises(InputError, match="has 3 frames but right .* has 2"):
+        open_stereo(tmp_path / "l2", tmp_path / "r2")

@@ -70,6 +70,7 @@ def command(
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
     stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
     topics = None  # of a ROS bag
+    right_path = None  # the run's right view: the two are re-opened together, paired as the run paired them
     rig = None  # the run rectified its frames: its left input is shown rectified too
     if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
@@ -77,6 +78,9 @@ def command(
         recorded = inputs.get("both_views_from") or inputs.get("left", {}).get("path")
         if recorded and Path(recorded).exists():
             left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
+            right_rec = None if inputs.get("both_views_from") else (inputs.get("right") or {}).get("path")
+            if stereo_layout == "pair" and right_rec and Path(right_rec).exists():
+                right_path = right_rec
             bag = inputs.get("bag")
             topics = tuple(dict.fromkeys(bag["topics"])) if bag else None  # one topic for combined frames
             if settings.get("rectification") is not None:
@@ -89,8 +93,9 @@ def command(
         raise click.UsageError(f"--layout {layout} needs --left")
     left = None
     if left_path is not None and layout != "disp":
-        if holds_both_views(left_path):  # the left view exactly as the run paired it
-            left = open_stereo(left_path, None, stereo_layout, topics=topics)[0]
+        if right_path is not None or holds_both_views(left_path):  # the left view exactly as the run paired it
+            end = (settings or {}).get("frames", {}).get("end") if right_path is not None else None
+            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics)[0]
         else:
             left = open_frames(left_path)
             if stereo_layout != "pair":

@@ -465,8 +465,8 @@ def open_stereo(
             with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
             A ROS bag ``left`` (:mod:`tcstereo_cli.io.rosbag`) holds both views too: its two
             image topics (``pair``) or one of combined frames (``sbs``, ``tb``); so does an ASL /
-            EuRoC ``mav0`` folder (``cam0/data``, ``cam1/data``). The views of a bag or ``mav0``
-            are paired by time (:func:`pair_views`).
+            EuRoC ``mav0`` folder (``cam0/data``, ``cam1/data``). The views of a bag or ``mav0``,
+            and two image folders whose file names are times, are paired by time (:func:`pair_views`).
         layout: one of :data:`STEREO_LAYOUTS`.
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
@@ -494,6 +494,8 @@ def open_stereo(
         if right is None:
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
         views = open_frames(left), open_frames(right)
+        if all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in views):
+            views = pair_views(*views)  # folders named by time: a frame one camera dropped is left out
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
