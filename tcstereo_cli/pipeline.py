@@ -97,6 +97,7 @@ from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
+from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.resize import resize_image, scaled_size
 from tcstereo_cli.run_report import REPORT_MD, disparity_stats, write_run_report
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
@@ -480,12 +481,14 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
-    """The method's options with ``max_disp`` converted to processed pixels."""
+    """The method's options with ``max_disp`` converted to processed pixels (the default of
+    :data:`~tcstereo_cli.methods.sgbm.DEFAULT_MAX_DISP` input pixels too, when ``scale`` is not 1)."""
     options = dict(config.method_options)
-    if config.max_disp is not None:
-        if "max_disp" not in get_method_entry(config.method).options:
-            raise InputError(f"--max-disp is not used by method {config.method!r}")
-        options["max_disp"] = config.max_disp * config.scale
+    takes = "max_disp" in get_method_entry(config.method).options
+    if config.max_disp is not None and not takes:
+        raise InputError(f"--max-disp is not used by method {config.method!r}")
+    if config.max_disp is not None or (takes and config.scale != 1):
+        options["max_disp"] = (DEFAULT_MAX_DISP if config.max_disp is None else config.max_disp) * config.scale
     return options
 
 

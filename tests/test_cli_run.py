@@ -250,6 +250,19 @@ def test_network_option_with_sgbm_is_refused(stereo_sequence, tmp_path):
     _assert_one_line_error(result, "method 'sgbm' does not take --weights")
 
 
+def test_sgbm_block_size_is_an_option_and_must_be_odd(stereo_sequence, tmp_path):
+    _assert_one_line_error(_run(*_base(stereo_sequence, tmp_path / "a", "--block-size", "4")),
+                           "--block-size must be odd and >= 1, got 4")
+    assert not (tmp_path / "a").exists()
+    result = _run(*_base(stereo_sequence, tmp_path / "b", "--block-size", "7", "--no-video"))
+    assert result.exit_code == 0, result.output
+    options = json.loads((tmp_path / "b" / "run.json").read_text())["settings"]["method"]["options"]
+    assert options == {"max_disp": 16.0, "block_size": 7}
+    # the option the error of a wrong one lists exists
+    _assert_one_line_error(_run(*_base(stereo_sequence, tmp_path / "c", "--iters", "3")),
+                           "(it takes: --max-disp, --fill, --block-size)")
+
+
 def test_unknown_method_and_bad_format_are_usage_errors(stereo_sequence, tmp_path):
     seq = stereo_sequence
     _assert_one_line_error(_run(seq.left, seq.right, "--method", "magic"), "unknown method 'magic'", code=2)

@@ -106,6 +106,11 @@ def test_scale_resizes_frames_and_calibration_and_max_disp(stereo_sequence, tmp_
     assert doc["settings"]["method"]["options"] == {"max_disp": 16.0}
     # half-size frames have half the disparity
     assert abs(float(np.median(d[d > 0])) - stereo_sequence.disparity / 2) <= 1.0
+    # the default search range is 128 px of the input frames too: 256 at --scale 2, none given at 1
+    run_sequence(_config(stereo_sequence, tmp_path / "x2", scale=2.0, method="sgbm", max_disp=None))
+    assert json.loads((tmp_path / "x2" / "run.json").read_text())["settings"]["method"]["options"] == {"max_disp": 256.0}
+    run_sequence(_config(stereo_sequence, tmp_path / "x1", method="sgbm", max_disp=None))
+    assert json.loads((tmp_path / "x1" / "run.json").read_text())["settings"]["method"]["options"] == {}
 
 
 def test_start_end_stride_keep_the_input_frame_index(stereo_sequence, tmp_path):

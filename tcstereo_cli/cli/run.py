@@ -78,7 +78,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Resize frames (and intrinsics) by this factor; outputs are at the resized size.")
 @click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Largest disparity searched, pixels of the input frames (sgbm; default 128).")
+              help="Largest disparity searched, pixels of the input frames (sgbm; default 128, scaled with --scale).")
 @click.option("--format", "formats", default="png", show_default=True, callback=_parse_formats,
               help="Disparity files: comma-separated png (KITTI uint16), npy (float32), pfm.")
 @click.option("--depth", is_flag=True, help="Also write depth (float32 .npy metres, uint16 .png millimetres).")
@@ -93,6 +93,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]),
               help="Colour map of the preview video.")
 @click.option("--fill", is_flag=True, help="sgbm: fill invalid pixels from the background side of each row.")
+@click.option("--block-size", type=click.IntRange(min=1), default=None,
+              help="sgbm: side of the matched window, odd pixels (default 5).")
 @device_option
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="tcstereo: checkpoint file (default: the shipped weights).")
@@ -141,6 +143,7 @@ def command(
     no_video: bool,
     colormap: str,
     fill: bool,
+    block_size: int | None,
     device: str | None,
     weights: Path | None,
     preset: str | None,
@@ -176,6 +179,7 @@ def command(
     method_name = method or default_method()
     candidates: dict[str, Any] = {
         "fill": fill or None,
+        "block_size": block_size,
         "device": device,
         "weights": weights.resolve() if weights is not None else None,
         "preset": preset,

@@ -25,10 +25,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.methods.registry import MethodOutput
 
-__all__ = ["SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+__all__ = ["DEFAULT_MAX_DISP", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+
+DEFAULT_MAX_DISP = 128.0  # pixels of the images matched
 
 
 def num_disparities_for(max_disp: float, width: int) -> int:
@@ -85,7 +88,7 @@ class SGBMMethod:
     name = "sgbm"
     temporal = False
 
-    def __init__(self, max_disp: float = 128, block_size: int = 5, fill: bool = False) -> None:
+    def __init__(self, max_disp: float = DEFAULT_MAX_DISP, block_size: int = 5, fill: bool = False) -> None:
         if not max_disp > 0:
             raise ValueError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
         if block_size < 1 or block_size % 2 == 0:
@@ -170,8 +173,10 @@ class SGBMMethod:
 
 def create(max_disp: float | None = None, block_size: int | None = None, fill: bool = False) -> SGBMMethod:
     """Registry factory: ``None`` options take the defaults (128 px, block 5)."""
+    if block_size is not None and (block_size < 1 or block_size % 2 == 0):
+        raise InputError(f"--block-size must be odd and >= 1, got {block_size}")
     return SGBMMethod(
-        max_disp=128 if max_disp is None else max_disp,
+        max_disp=DEFAULT_MAX_DISP if max_disp is None else max_disp,
         block_size=5 if block_size is None else block_size,
         fill=fill,
     )
