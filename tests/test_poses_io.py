@@ -34,6 +34,14 @@ def test_tum_line_90_degrees_about_z(tmp_path):
     assert traj.T_world_cam.dtype == np.float64 and traj.T_world_cam.shape == (1, 4, 4)
 
 
+def test_a_byte_order_mark_and_crlf_line_ends_are_read_through(tmp_path):
+    p = tmp_path / "bom.txt"
+    p.write_bytes(b"\xef\xbb\xbf# timestamp tx ty tz qx qy qz qw\r\n1.5 1 2 3 0 0 0 1\r\n")
+    traj = read_poses(p)
+    np.testing.assert_array_equal(traj.timestamps, [1.5])
+    np.testing.assert_array_equal(traj[0][:3, 3], [1, 2, 3])
+
+
 def test_kitti_line(tmp_path):
     p = _write(tmp_path, "poses.txt", "1 0 0 0.5 0 1 0 -0.25 0 0 1 2\n0 -1 0 1 1 0 0 2 0 0 1 3\n")
     traj = read_poses(p)

@@ -79,7 +79,7 @@ def _read_text(path: Path) -> str:
     if not path.is_file():
         raise InputError(f"{path}: calibration path is not a file")
     try:
-        return path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8-sig")  # a BOM (Windows editors) is no text
     except UnicodeDecodeError as err:
         raise InputError(f"{path}: calibration file is not text ({err.reason})") from err
     except OSError as err:

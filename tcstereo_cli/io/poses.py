@@ -74,7 +74,7 @@ def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
     if not path.is_file():
         raise InputError(f"{path}: pose path is not a file")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM (Windows editors) is no text
     except UnicodeDecodeError:
         raise InputError(f"{path}: pose file is not text") from None
     except OSError as err:
