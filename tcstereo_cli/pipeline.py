@@ -48,7 +48,8 @@ fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
 "fallbacks": [...]}``), the time of each estimate as the per-frame
 ``"pose_ms"``, and the trajectory (one pose per processed frame) is written
 at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically; TUM
-timestamps are input frame index / input frame rate). The estimate needs every
+timestamps are the frames' own: a video's index / frame rate, the times in the names
+of images named by time or a bag's stamps, else index / 10). The estimate needs every
 earlier disparity, so with auto poses *every* method, temporal or not, is
 replayed from the first frame on resume; the resumed trajectory and outputs are
 those of an uninterrupted run.
@@ -414,6 +415,8 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"{flag} needs a calibration; pass --calib{bag} or --fx/--fy/--cx/--cy/--baseline")
     if config.ply_frame not in PLY_FRAMES:
         raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
+    if config.ply_frame != "camera" and not config.ply:
+        raise InputError(f"--ply-frame {config.ply_frame} is for point clouds; pass --ply as well")
     if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
         raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
 

@@ -140,7 +140,7 @@ def render_run_report(doc: dict[str, Any]) -> str:
                              f"(median {statistics.median(medians):.2f}); 1st to 99th percentile over all "
                              f"frames {lo:.2f} to {hi:.2f} px.")
         single = [f["index"] for f in frames if f.get("info", {}).get("temporal") is False]
-        if s.get("poses") and single:
+        if s.get("poses") and single and not s["method"].get("options", {}).get("single_frame"):
             lines += ["", "## Frames without a temporal state", "",
                       f"{len(single)} of {len(frames)}: " + ", ".join(map(str, single[:50]))
                       + (" ..." if len(single) > 50 else "") + " (the first frame of a stream, a restart after a "

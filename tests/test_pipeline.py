@@ -169,6 +169,8 @@ def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
         run_sequence(_config(seq, tmp_path / "e", right=other.right))
     with pytest.raises(InputError, match="--format"):
         run_sequence(_config(seq, tmp_path / "f", formats=("jpg",)))
+    with pytest.raises(InputError, match="--ply-frame world is for point clouds; pass --ply as well"):
+        run_sequence(_config(seq, tmp_path / "f", ply_frame="world", trajectory=read_poses(seq.poses_tum)))
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match="cannot create output folder"):
         run_sequence(_config(seq, tmp_path / "file" / "out"))

@@ -67,3 +67,6 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
     assert "1 single-frame fallbacks, 0 frames by direct alignment" in text
     assert "Valid pixels: 0.00 % on average" in text and "Median disparity" not in text
     assert "1 of 1: 0 (the first frame" in text
+    # the same frames run in single-frame mode on purpose are not listed as a loss of state
+    doc["settings"]["method"]["options"] = {"single_frame": True}
+    assert "Frames without a temporal state" not in render_run_report(doc)
