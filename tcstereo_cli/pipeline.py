@@ -502,8 +502,15 @@ def _read_run_json(path: Path) -> dict[str, Any]:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise InputError(f"--resume: cannot read {path} ({err})") from None
-    if not isinstance(doc, dict) or "settings" not in doc:
-        raise InputError(f"--resume: {path} is not a tcstereo run.json")
+    records = doc.get("per_frame", []) if isinstance(doc, dict) else None
+    if (
+        not isinstance(doc, dict)
+        or not isinstance(doc.get("settings"), dict)
+        or not isinstance(doc.get("timing", {}), dict)
+        or not isinstance(records, list)
+        or not all(isinstance(r, dict) and isinstance(r.get("index"), int) for r in records)
+    ):
+        raise InputError(f"--resume: {path} is not a tcstereo run.json (or was edited by hand)")
     return doc
 
 

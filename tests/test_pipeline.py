@@ -288,6 +288,11 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
         run_sequence(_config(stereo_sequence, out, max_disp=32, resume=True))
     with pytest.raises(InputError, match=r"different settings \(frames.stride differs\)"):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
+    good = json.loads((out / "run.json").read_text())
+    for edit in ({"timing": None}, {"per_frame": [{"ms": 1.0}]}, {"per_frame": {"0": {}}}, {"settings": []}):
+        (out / "run.json").write_text(json.dumps({**good, **edit}))
+        with pytest.raises(InputError, match=r"run\.json is not a tcstereo run\.json \(or was edited by hand\)"):
+            run_sequence(_config(stereo_sequence, out, resume=True))
 
 
 def test_output_folder_must_be_new_empty_or_an_earlier_run_with_overwrite(stereo_sequence, tmp_path):
