@@ -649,6 +649,14 @@ def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[in
             yield i, img
 
 
+def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: str, disp: str) -> None:
+    """Refuse a left frame that resizing would stretch onto the disparity (another aspect ratio);
+    one of another size but the same shape is the run's frame before ``--scale``."""
+    (fh, fw), (dh, dw) = frame_hw, disp_hw
+    if abs(fh * dw / fw - dh) > max(2.0, 0.02 * dh):
+        raise InputError(f"{frame}: the left frame is {fw}x{fh}, not the shape of the disparity {disp} ({dw}x{dh})")
+
+
 def render_disparity_video(
     disp_files: Mapping[int, Path],
     out_path: Path,
@@ -699,6 +707,7 @@ def render_disparity_video(
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
+                _check_same_shape(img.shape[:2], disp.shape, f"{left.name(j)}", f"{disp_files[i]}")  # type: ignore[union-attr]
                 rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:

@@ -79,6 +79,33 @@ def test_export_bad_options(disp_dir, tmp_path, extra, code, fragment):
     assert not (tmp_path / "v.mp4").exists()
 
 
+def test_export_refuses_to_write_over_an_input_or_a_name_other_than_mp4(disp_dir, stereo_sequence, tmp_path):
+    first = disp_dir / "000000.npy"
+    before = first.read_bytes()
+    result = _export(disp_dir, "-o", first.with_suffix(".mp4"))  # not an input: fine
+    assert result.exit_code == 0, result.output
+    for out, fragment in ((tmp_path / "v.avi", "the video is an MP4 file; name it .mp4"),
+                          (first, "the video is an MP4 file")):
+        result = _export(disp_dir, "-o", out)
+        assert result.exit_code == 2 and fragment in result.output, result.output
+    video = tmp_path / "left.mp4"
+    assert _export(disp_dir, "-o", video, "-q").exit_code == 0
+    before_video = video.read_bytes()
+    result = _export(disp_dir, "--left", video, "-o", video)
+    assert result.exit_code == 2 and "is one of the inputs; write the result elsewhere" in result.output
+    assert video.read_bytes() == before_video and first.read_bytes() == before
+
+
+def test_export_refuses_left_frames_of_another_shape(disp_dir, make_sequence, tmp_path):
+    # 32x48 disparity; 48x48 frames would be squashed onto it, 64x96 ones are the same shape
+    square = make_sequence(tmp_path / "square", n_frames=3, height=48, width=48)
+    result = _export(disp_dir, "--left", square.left, "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 1 and "the left frame is 48x48, not the shape of the disparity" in result.output
+    assert not (tmp_path / "v.mp4").exists()
+    double = make_sequence(tmp_path / "double", n_frames=3, height=64, width=96)
+    assert _export(disp_dir, "--left", double.left, "-o", tmp_path / "v.mp4", "-q").exit_code == 0
+
+
 def test_export_empty_or_missing_folder(tmp_path):
     (tmp_path / "empty").mkdir()
     result = _export(tmp_path / "empty", "-o", tmp_path / "v.mp4")

@@ -131,3 +131,8 @@ def test_fuse_refuses_camera_clouds_and_impossible_options(stereo_sequence, tmp_
     assert result.exit_code == 1 and "--min-frames 2 but only 1 point cloud(s) given" in result.output
     result = _run("fuse", tmp_path / "nothing", "-o", tmp_path / "x.ply")
     assert result.exit_code == 1 and "nothing: no such file or folder" in result.output
+    first = out / "ply" / "000000.ply"
+    before = first.read_bytes()
+    result = _run("fuse", first, out / "ply" / "000001.ply", "-o", first)
+    assert result.exit_code == 2 and "is one of the inputs; write the result elsewhere" in result.output
+    assert first.read_bytes() == before

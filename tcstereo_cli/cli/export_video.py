@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import progress_reporter, quiet_option
+from tcstereo_cli.cli.options import progress_reporter, quiet_option, refuse_an_input_as_output
 
 
 def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
@@ -105,6 +105,10 @@ def command(
 
             left = rectified_source(left, rectify_rig(rig, left.size), "left")
     gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
+    if out_path.suffix.lower() != ".mp4":
+        raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
+    inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
+    refuse_an_input_as_output(out_path, inputs)
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,

@@ -11,7 +11,7 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import progress_reporter, quiet_option
+from tcstereo_cli.cli.options import progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.run_report import read_run_settings
 
@@ -62,6 +62,7 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
     from tcstereo_cli.io.disparity import read_ply, write_ply
 
     files = _cloud_files(inputs)
+    refuse_an_input_as_output(out_path, files)
     if min_frames > len(files):
         raise InputError(f"--min-frames {min_frames} but only {len(files)} point cloud(s) given")
     fusion = VoxelFusion(voxel)

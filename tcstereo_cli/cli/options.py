@@ -7,7 +7,7 @@ parsed values into library objects inside the command body (where
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
@@ -25,6 +25,7 @@ __all__ = [
     "pose_options",
     "progress_reporter",
     "quiet_option",
+    "refuse_an_input_as_output",
     "resolve_calibration",
     "resolve_poses",
 ]
@@ -201,6 +202,15 @@ def resolve_poses(poses_path: Path | str | None, pose_format: str | None) -> tup
 
 
 _PHASES = {"frames": "frames", "replay": "replaying", "video": "video"}
+
+
+def refuse_an_input_as_output(out_path: Path, inputs: Iterable[Path]) -> None:
+    """Raise a usage error when ``-o out_path`` is one of ``inputs``: writing it would destroy
+    what is being read."""
+    target = out_path.resolve()
+    for item in inputs:
+        if Path(item).resolve() == target:
+            raise click.BadParameter(f"{out_path} is one of the inputs; write the result elsewhere", param_hint="-o")
 
 
 @contextmanager
