@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from tcstereo_cli.errors import InputError
+from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
@@ -625,6 +625,8 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
         OutputError: the folder or a file cannot be written.
     """
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: output path exists and is not a folder")
     written = _plot_files(result, out)
     metrics_path = out / "metrics.json"
     with atomic_write(metrics_path, "w") as f:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tcstereo_cli.errors import InputError
+from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.evaluation import evaluate, write_report
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.io.poses import Trajectory, write_tum
@@ -242,6 +242,9 @@ def test_write_report_files(tmp_path: Path) -> None:
     md = (out / "report.md").read_text()
     assert "| all | 0.250 |" in md and "Temporal consistency" in md
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+    (tmp_path / "a-file").write_text("x")
+    with pytest.raises(OutputError, match="a-file: output path exists and is not a folder"):
+        write_report(r, tmp_path / "a-file")
 
 
 def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Path) -> None:

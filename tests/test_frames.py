@@ -164,6 +164,12 @@ def test_video_writer_pads_odd_size_and_is_atomic(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["odd.mp4"]
 
 
+def test_empty_video_file_is_named_as_empty(tmp_path):
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    with pytest.raises(InputError, match=r"empty\.mp4: the video file is empty$"):
+        open_frames(tmp_path / "empty.mp4")
+
+
 def test_truncated_video_is_rejected(tmp_path):
     import imageio_ffmpeg
 

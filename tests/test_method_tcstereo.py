@@ -154,6 +154,9 @@ def test_create_without_weights_says_what_to_do(monkeypatch, tmp_path):
         tcstereo.create()
     with pytest.raises(CheckpointError, match="not found"):
         tcstereo.create(weights=tmp_path / "missing.pth")
+    (tmp_path / "notes.pt").write_text("hello")
+    with pytest.raises(CheckpointError, match=r"notes\.pt: not a PyTorch checkpoint \(\.pt / \.pth\)$"):
+        tcstereo.create(weights=tmp_path / "notes.pt")
 
 
 # ---------------------------------------------------------------- adapter on a tiny network

@@ -56,6 +56,8 @@ def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
 
     if not path.is_file():
         raise InputError(f"{path}: video file not found")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: the video file is empty")
     gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
     try:
         meta = next(gen)

@@ -148,6 +148,10 @@ def _read(path: str | Path) -> Any:
     try:
         return torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling fault is a bad checkpoint
+        with p.open("rb") as f:
+            head = f.read(4)
+        if head[:2] != b"PK" and head[:1] != b"\x80":  # neither torch's zip nor a legacy pickle
+            raise CheckpointError(f"{p}: not a PyTorch checkpoint (.pt / .pth)") from exc
         raise CheckpointError(f"{p}: cannot read checkpoint ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
 
 
