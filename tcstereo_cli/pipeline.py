@@ -108,6 +108,7 @@ __all__ = [
     "RunConfig",
     "RunResult",
     "VideoResult",
+    "calibration_warnings",
     "render_disparity_video",
     "run_sequence",
     "software_versions",
@@ -329,6 +330,25 @@ def _prepare_out_dir(out_dir: Path) -> None:
             pass
     except OSError as err:
         raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
+
+
+#: A baseline longer than this (metres) is more likely a calibration in millimetres.
+PLAUSIBLE_BASELINE_M = 5.0
+
+
+def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> list[str]:
+    """What looks wrong about ``calib`` for frames of ``size_hw`` ``(H, W)``: a baseline over
+    :data:`PLAUSIBLE_BASELINE_M` (millimetres read as metres), a principal point outside the
+    frame (a calibration made for another image size). Empty when nothing does."""
+    h, w = size_hw
+    found = []
+    if calib.baseline_m > PLAUSIBLE_BASELINE_M:
+        found.append(f"the baseline is {calib.baseline_m:g} m; if the calibration is in millimetres, depth and "
+                     f"point clouds come out {1000:g}x too far (give it in metres)")
+    if not (-0.5 <= calib.cx <= w - 0.5 and -0.5 <= calib.cy <= h - 0.5):
+        found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
+                     "is the calibration for another image size?")
+    return found
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -728,12 +748,16 @@ def render_disparity_video(
     return VideoResult(Path(out_path), len(indices), vmin, vmax)
 
 
-def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) -> RunResult:
+def run_sequence(
+    config: RunConfig, progress: ProgressCallback | None = None, warn: Callable[[str], None] | None = None
+) -> RunResult:
     """Run ``config.method`` over the sequence and write the outputs (see the module docstring).
 
     Args:
         config: what to run.
         progress: called as ``progress(phase, done, total)`` after each frame.
+        warn: called with each warning (:func:`calibration_warnings`) before the first frame;
+            the warnings are also recorded in ``run.json["warnings"]``.
     Returns:
         :class:`RunResult`.
     Raises:
@@ -823,7 +847,10 @@ def run_sequence(config: RunConfig, progress: ProgressCallback | None = None) ->
         "per_frame": [],
         "video": None,
         "error": None,
+        "warnings": [] if calib_in is None else calibration_warnings(calib_in, in_size),
     }
+    for message in doc["warnings"] if warn is not None else ():
+        warn(message)
     online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
     if online is not None:
         before = (previous or {}).get("poses") or {}

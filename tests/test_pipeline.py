@@ -182,6 +182,21 @@ def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
     assert not (tmp_path / "g").exists() and not (tmp_path / "h").exists()
 
 
+def test_an_implausible_calibration_is_warned_about_and_recorded(stereo_sequence, tmp_path):
+    seq = stereo_sequence
+    good = read_calibration(seq.calib)
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "ok"), warn=heard.append)
+    assert heard == [] and json.loads((tmp_path / "ok" / "run.json").read_text())["warnings"] == []
+    # millimetres read as metres, and a principal point for frames three times as large (64x48 here)
+    odd = StereoCalibration(good.fx, good.fy, 3 * (good.cx + 0.5) - 0.5, good.cy, 100.0)
+    run_sequence(_config(seq, tmp_path / "odd", calib=odd), warn=heard.append)
+    assert len(heard) == 2
+    assert heard[0].startswith("the baseline is 100 m; if the calibration is in millimetres")
+    assert heard[1] == "the principal point (95.5, 23.5) lies outside the 64x48 frames; is the calibration for another image size?"
+    assert json.loads((tmp_path / "odd" / "run.json").read_text())["warnings"] == heard
+
+
 def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, counting, monkeypatch):
     import cv2
 
