@@ -54,11 +54,11 @@ earlier disparity, so with auto poses *every* method, temporal or not, is
 replayed from the first frame on resume; the resumed trajectory and outputs are
 those of an uninterrupted run.
 
-Without ``resume`` the run needs ``out_dir`` new or empty. A folder that holds an
-earlier run (its ``run.json``) is refused unless ``overwrite``, which first removes
-that run's outputs (the files above, nothing else); any other non-empty folder is
-refused, so a run never writes into a dataset (a sequence's own ``disp/``) or mixes
-its frames with another run's.
+Without ``resume`` the run needs an ``out_dir`` that holds none of the names above. A
+folder that holds an earlier run (its ``run.json``) is refused unless ``overwrite``, which
+first removes that run's outputs (the files above, nothing else); a folder that holds
+those names without a run (a dataset's ground truth ``disp/``) is refused, so a run never
+writes over a dataset or mixes its frames with another run's. Other files are left alone.
 
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
@@ -165,7 +165,7 @@ class RunConfig:
         colormap: colour map of the preview video.
         resume: continue the run recorded in ``out_dir/run.json``.
         overwrite: replace the run recorded in ``out_dir/run.json`` (its outputs are
-            removed first); without it (or ``resume``) ``out_dir`` must be new or empty.
+            removed first); without it (or ``resume``) ``out_dir`` must hold no run outputs.
     """
 
     left: Path
@@ -389,15 +389,19 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
 def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> list[Path]:
     """Check that the run may write into ``config.out_dir``; returns the earlier run's files to remove.
 
-    A new or empty folder is taken as it is, and ``resume`` continues the run there.
-    Otherwise the folder must hold an earlier run (``run.json``) and ``overwrite`` must be
-    set; its outputs are then replaced, unless one of ``inputs`` is among them.
+    A folder without any of the names a run writes (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`)
+    is taken as it is (its other files are left alone), and ``resume`` continues the run there.
+    A folder that holds an earlier run (``run.json``) needs ``overwrite``; that run's outputs are
+    then replaced, unless one of ``inputs`` is among them. A folder that holds those names but
+    no run (a dataset's ``disp/``) is refused.
     """
     out = config.out_dir
-    if config.resume or not out.is_dir() or not any(out.iterdir()):
+    taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if (out / name).exists()] if out.is_dir() else []
+    if config.resume or not taken:
         return []
     if not (out / RUN_JSON).is_file():
-        raise OutputError(f"{out}: output folder is not empty and holds no tcstereo run; choose a new or empty -o")
+        raise OutputError(f"{out} holds {', '.join(taken)} but no tcstereo run ({RUN_JSON}); "
+                          "a run would write over them: choose another -o")
     if not config.overwrite:
         raise OutputError(f"{out} holds an earlier run ({RUN_JSON}); pass --resume to continue it, "
                           "--overwrite to replace it, or choose another -o")

@@ -310,33 +310,35 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
             run_sequence(_config(stereo_sequence, out, resume=True))
 
 
-def test_output_folder_must_be_new_empty_or_an_earlier_run_with_overwrite(stereo_sequence, tmp_path):
+def test_output_folder_must_hold_no_outputs_or_an_earlier_run_with_overwrite(stereo_sequence, tmp_path):
     seq = stereo_sequence
-    # a folder that holds a dataset (here the sequence itself, with its ground truth in disp/)
-    gt_before = (seq.root / "disp" / "000000.npy").read_bytes() if (seq.root / "disp").is_dir() else None
-    (tmp_path / "data").mkdir()
-    (tmp_path / "data" / "notes.txt").write_text("mine")
-    with pytest.raises(OutputError, match=r"data: output folder is not empty and holds no tcstereo run"):
-        run_sequence(_config(seq, tmp_path / "data"))
-    with pytest.raises(OutputError, match="holds no tcstereo run"):
-        run_sequence(_config(seq, seq.root, overwrite=True))  # --overwrite replaces runs only
-    if gt_before is not None:
-        assert (seq.root / "disp" / "000000.npy").read_bytes() == gt_before
-    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["notes.txt"]
+    # a dataset folder with its ground truth in disp/ and depth/
+    data = tmp_path / "data"
+    for sub in ("disp", "depth"):
+        (data / sub).mkdir(parents=True)
+        np.save(data / sub / "000000.npy", np.full((seq.height, seq.width), 7.0, np.float32))
+    gt_before = (data / "disp" / "000000.npy").read_bytes()
+    for overwrite in (False, True):  # --overwrite replaces runs only
+        with pytest.raises(OutputError, match=r"data holds disp, depth but no tcstereo run \(run.json\); a run would "
+                           r"write over them"):
+            run_sequence(_config(seq, data, overwrite=overwrite, formats=("npy",)))
+    assert (data / "disp" / "000000.npy").read_bytes() == gt_before
+    assert sorted(p.name for p in data.iterdir()) == ["depth", "disp"]
 
     out = tmp_path / "out"
-    (out).mkdir()  # an empty folder is taken as it is
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")  # a folder with other files is taken; they stay
     run_sequence(_config(seq, out, formats=("png", "npy"), depth=True))
+    assert (out / "notes.txt").read_text() == "mine"
     before = (out / "disp" / "000003.png").read_bytes()
     with pytest.raises(OutputError, match=r"out holds an earlier run \(run.json\); pass --resume to continue it, "
                        r"--overwrite to replace it"):
         run_sequence(_config(seq, out, end=2))
     assert (out / "disp" / "000003.png").read_bytes() == before  # refused before anything was touched
-    (out / "mine.txt").write_text("kept")
     result = run_sequence(_config(seq, out, end=2, overwrite=True))
     # the earlier run's frames 2, 3, its depth/ and npy files are gone; a user's file stays
     assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png"]
-    assert not (out / "depth").exists() and (out / "mine.txt").read_text() == "kept"
+    assert not (out / "depth").exists() and (out / "notes.txt").read_text() == "mine"
     assert result.indices == [0, 1] and json.loads((out / "run.json").read_text())["settings"]["frames"]["end"] == 2
     with pytest.raises(InputError, match="pass one of them"):
         run_sequence(_config(seq, out, overwrite=True, resume=True))

@@ -112,7 +112,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
                    "for fast, by 0.5x to 2x and to at most 960 px; presets without one run at the frames' size).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT (same inputs and options).")
 @click.option("--overwrite", is_flag=True, help="Replace the earlier run in OUT (its outputs are removed first). "
-              "Without it OUT must be new or empty.")
+              "Without it OUT must hold no run's outputs.")
 @quiet_option
 @handle_errors
 def command(
