@@ -104,7 +104,10 @@ def test_strict_errors_list_missing_unexpected_and_misshaped(official_sd, model)
 def test_unreadable_and_wrong_preset(tmp_path, official_sd, model):
     junk = tmp_path / "junk.pth"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="junk.pth: cannot read"):
+    with pytest.raises(CheckpointError, match=r"junk.pth: not a PyTorch checkpoint \(\.pt / \.pth\)"):
+        load_weights(model, junk)
+    junk.write_bytes(b"PK\x03\x04 a zip cut short")  # torch's own format, damaged
+    with pytest.raises(CheckpointError, match="junk.pth: cannot read checkpoint"):
         load_weights(model, junk)
     with pytest.raises(CheckpointError, match="not found"):
         load_weights(model, tmp_path / "none.pth")
