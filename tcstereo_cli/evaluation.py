@@ -211,6 +211,10 @@ def _resolve(
             traj = Trajectory(rectified_poses(traj.T_world_cam, rectified[1]), traj.timestamps)
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
+    run = _run_frames(run_settings)
+    if traj is not None and run is not None and len(traj) != run[1]:  # by index, as the run took them
+        raise InputError(f"{poses_src}: {len(traj)} poses for the {run[1]} input frames of the run in {pred_root} "
+                         "(need one pose per input frame)")
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
 
 
@@ -289,10 +293,13 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
         ts = None if ref.timestamps is None else ref.timestamps[run[0]]
         ref = Trajectory(ref.T_world_cam[run[0]], ts)
     associated = len(est) != len(ref)
+    shorter = (est_name, len(est)) if len(est) <= len(ref) else (ref_name, len(ref))
     if associated:
         est, ref = _associate(est, est_name, ref, ref_name)
     if len(est) < 2:
-        raise InputError(f"trajectory: {est_name} has {len(est)} pose; need at least 2")
+        what = (f"{shorter[0]} has {shorter[1]} pose(s)" if shorter[1] < 2
+                else f"only {len(est)} pose(s) of {est_name} and {ref_name} pair up in time")
+        raise InputError(f"trajectory: {what}; need at least 2")
     out: dict[str, Any] = {"est": est_name, "ref": ref_name, "pairs": len(est), "associated_by_time": associated}
     out["ate_se3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "se3")
     try:

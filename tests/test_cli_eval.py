@@ -90,3 +90,28 @@ def test_eval_trajectory_metrics(tmp_path: Path) -> None:
     assert tr["ate_se3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
     res = run(pred, "--gt", seq, "--ref-poses", seq / "poses_tum.txt")  # a plain folder has no estimate
     assert res.exit_code == 1 and "--est-poses" in res.output
+
+
+def test_eval_of_a_run_wants_one_pose_per_input_frame_and_one_calibration(stereo_sequence, tmp_path: Path) -> None:
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(out), "--calib", str(seq.calib),
+                                   "--method", "sgbm", "--max-disp", "16", "--end", "3", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    lines = seq.poses_tum.read_text().splitlines()
+    extra = tmp_path / "five.txt"  # one pose too many, in front: by index every pose would be the wrong one
+    extra.write_text("\n".join(["-0.1 0 0 0 0 0 0 1", *lines]) + "\n")
+    res = run(out, "--poses", extra, "--calib", seq.calib)
+    assert res.exit_code == 1 and "five.txt: 5 poses for the 4 input frames of the run" in res.output, res.output
+    res = run(out, "--poses", seq.poses_tum, "--calib", seq.calib)  # --end 3: poses of all 4 input frames are right
+    assert res.exit_code == 0, res.output
+    res = run(out, "--poses", seq.poses_tum, "--calib", seq.calib, "--baseline", "0.4")
+    assert res.exit_code == 2 and "give either --calib or --fx --fy --cx --cy --baseline, not both" in res.output
+
+
+def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    one = tmp_path / "one.txt"
+    one.write_text("\n".join(seq.joinpath("poses_tum.txt").read_text().splitlines()[:2]) + "\n")  # header, 1 pose
+    res = run(pred, "--gt", seq, "--est-poses", seq / "poses_tum.txt", "--ref-poses", one)
+    assert res.exit_code == 1 and "trajectory: " in res.output and "one.txt has 1 pose(s); need at least 2" in res.output

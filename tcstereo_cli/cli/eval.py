@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import calibration_options, pose_options, resolve_calibration
+from tcstereo_cli.cli.options import calibration_options, check_one_calibration, pose_options, resolve_calibration
 
 if TYPE_CHECKING:
     from tcstereo_cli.evaluation import EvalResult
@@ -60,6 +60,7 @@ def command(
     from tcstereo_cli.evaluation import evaluate, write_report
 
     # a file is passed on as a path so that error messages can name it
+    check_one_calibration(calib_path, fx, fy, cx, cy, baseline)
     calib = calib_path if calib_path is not None else resolve_calibration(None, fx, fy, cx, cy, baseline)[0]
     # poses without a calibration are refused by evaluate, unless PRED is a run that rectified its frames
     if gt is None and poses_path is None and ref_poses is None:

@@ -21,6 +21,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 __all__ = [
     "POSES_AUTO",
     "calibration_options",
+    "check_one_calibration",
     "device_option",
     "pose_options",
     "progress_reporter",
@@ -86,6 +87,12 @@ def calibration_options(f: F) -> F:
     return f
 
 
+def check_one_calibration(calib_path: Path | None, *flags: float | None) -> None:
+    """Refuse ``--calib`` together with any of the flags ``--fx --fy --cx --cy --baseline``."""
+    if calib_path is not None and any(v is not None for v in flags):
+        raise click.UsageError(f"give either --calib or --{' --'.join(_CALIB_FLAGS)}, not both")
+
+
 def resolve_calibration(
     calib_path: Path | None,
     fx: float | None = None,
@@ -113,8 +120,7 @@ def resolve_calibration(
     values = dict(zip(_CALIB_FLAGS, (fx, fy, cx, cy, baseline)))
     given = [k for k, v in values.items() if v is not None]
     if calib_path is not None:
-        if given:
-            raise click.UsageError(f"give either --calib or --{' --'.join(_CALIB_FLAGS)}, not both")
+        check_one_calibration(calib_path, fx, fy, cx, cy, baseline)
         from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
 
         calib = read_calibration_or_rig(calib_path, topics) if allow_rig else read_calibration(calib_path)
