@@ -42,7 +42,7 @@ from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
-from tcstereo_cli.run_report import read_run_settings
+from tcstereo_cli.run_report import RUN_JSON, read_run_settings
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
 __all__ = ["EvalResult", "evaluate", "write_report"]
@@ -620,11 +620,15 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
     return "\n".join(lines)
 
 
+_PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")  # what _plot_files can write
+
+
 def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
     """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, each atomically.
 
     Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
-    (with pairs), ``error_hist.png`` (with ground truth).
+    (with pairs), ``error_hist.png`` (with ground truth); those this result has none of are
+    removed, so the folder holds one evaluation. A run's folder is refused (its report.md).
 
     Returns:
         the written paths.
@@ -634,7 +638,13 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: output path exists and is not a folder")
+    if (out / RUN_JSON).is_file():
+        raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
+                          f"choose another -o (such as {out / 'eval'})")
     written = _plot_files(result, out)
+    for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not
+        if out / name not in written and (out / name).is_file():
+            (out / name).unlink()
     metrics_path = out / "metrics.json"
     with atomic_write(metrics_path, "w") as f:
         json.dump(result.to_dict(), f, indent=2, ensure_ascii=False)

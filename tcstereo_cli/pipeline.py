@@ -100,7 +100,7 @@ from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.resize import resize_image, scaled_size
-from tcstereo_cli.run_report import REPORT_MD, disparity_stats, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats, write_run_report
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = [
@@ -117,7 +117,6 @@ __all__ = [
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
 
-RUN_JSON = "run.json"
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
 RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")

@@ -22,6 +22,7 @@ from tcstereo_cli.io.atomic import atomic_write
 __all__ = ["REPORT_MD", "disparity_stats", "read_run_settings", "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
+RUN_JSON = "run.json"  # the record of a run, in its folder
 #: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
 MAX_SAMPLES = 65536
 
@@ -29,10 +30,10 @@ MAX_SAMPLES = 65536
 def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
     """The ``settings`` of a ``tcstereo run`` folder's ``run.json``; None for a folder without one,
     or with one that cannot be read (callers that take plain folders too go on without it)."""
-    if run_dir is None or not (run_dir / "run.json").is_file():
+    if run_dir is None or not (run_dir / RUN_JSON).is_file():
         return None
     try:
-        settings = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))["settings"]
+        settings = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["settings"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return settings if isinstance(settings, dict) else None

@@ -245,6 +245,14 @@ def test_write_report_files(tmp_path: Path) -> None:
     (tmp_path / "a-file").write_text("x")
     with pytest.raises(OutputError, match="a-file: output path exists and is not a folder"):
         write_report(r, tmp_path / "a-file")
+    # a second evaluation into the folder, without ground truth: the accuracy plots go
+    again = write_report(evaluate(pred, poses=seq / "poses_tum.txt", calib=seq / "calib.json"), out)
+    assert sorted(p.name for p in again) == ["metrics.json", "per_frame_temporal.png", "report.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "per_frame_temporal.png", "report.md"]
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "run.json").write_text("{}")
+    with pytest.raises(OutputError, match=r"run holds a tcstereo run, whose report.md the evaluation's would replace"):
+        write_report(r, tmp_path / "run")
 
 
 def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Path) -> None:
