@@ -391,6 +391,8 @@ def evaluate(
         indices = list(pred_files)
     occ_files = list_frame_files(inp.occ_dir, (".png",)) if inp.occ_dir is not None and gt_files is not None else None
     flow_files = list_frame_files(inp.flow_dir, (".npy",)) if inp.flow_dir is not None else None
+    if flow_dir is not None and not flow_files:
+        raise InputError(f"{inp.flow_dir}: no flow files (.npy)")
     fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
 
     if not temporal_ok:
@@ -428,6 +430,11 @@ def evaluate(
         regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
         summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
         result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
+    unflowed = [p["frame"] for p in result.pairs if flow_files is not None and p["alignment"] == "projection"
+                and p["next"] == p["frame"] + 1]
+    if unflowed:
+        result.notes.append(f"{len(unflowed)} pair(s) of adjacent frames without a flow file in {inp.flow_dir}, "
+                            f"aligned by the poses instead (first: frame {unflowed[0]})")
     if result.pairs:
         regions = [r for r in ("all", "occ") if r in result.pairs[0]]
         summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}

@@ -124,6 +124,16 @@ def test_flow_alignment_matches_projection_on_static_scene(tmp_path: Path) -> No
     for a, b in zip(r_flow.pairs, r_proj.pairs):
         assert a["all"]["n_valid"] == b["all"]["n_valid"]
         assert a["all"]["abs_dd"] == pytest.approx(b["all"]["abs_dd"], abs=1e-4)
+    assert r_flow.notes == [] and r_proj.notes == []
+    # a flow file missing: that pair falls back to the poses, and a note says so
+    (seq / "flow" / "000001.npy").unlink()
+    r_gap = evaluate(pred, seq)
+    assert [p["alignment"] for p in r_gap.pairs] == ["flow", "projection"]
+    assert r_gap.notes == [f"1 pair(s) of adjacent frames without a flow file in {seq / 'flow'}, aligned by the "
+                           "poses instead (first: frame 1)"]
+    (tmp_path / "noflow").mkdir()
+    with pytest.raises(InputError, match=r"noflow: no flow files \(\.npy\)"):
+        evaluate(pred, seq, flow_dir=tmp_path / "noflow")
 
 
 def test_gt_as_plain_disparity_folder_and_max_disp(tmp_path: Path) -> None:
