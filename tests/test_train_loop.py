@@ -123,6 +123,11 @@ def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq
         train(_config(seq_dir, batch=2), out, resume=True, quiet=True)
     with pytest.raises(InputError, match="no training state"):
         train(_config(seq_dir), tmp_path / "empty", resume=True, quiet=True)
+    # resuming the finished run changes nothing: not its weights, not the recipe that made them
+    before = {p: p.read_bytes() for p in (out / "model_fp16.json", out / "model_fp16.pt")}
+    with pytest.raises(InputError, match=r"the training run is complete \(step 4 of 4\); --resume --steps N"):
+        train(_config(seq_dir, ema=0.5), out, resume=True, quiet=True, command="tcstereo train --resume")
+    assert {p: p.read_bytes() for p in before} == before
 
 
 def test_fine_tuning_records_what_it_started_from(tmp_path: Path, seq_dir: Path, straight_run) -> None:

@@ -632,6 +632,9 @@ def train(
     if resume:
         saved = _read_state(out)
         config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
+        if int(saved["step"]) >= config.steps:  # nothing to do: its weights and recipe stay as they are
+            raise InputError(f"{out}: the training run is complete (step {int(saved['step'])} of {config.steps}); "
+                             "--resume --steps N continues it to step N")
     elif _state_path(out).exists():
         raise OutputError(f"{out}: already holds a training run; pass --resume to continue it or choose another --out")
     loss_config = LossConfig(**config.loss)
