@@ -112,8 +112,11 @@ def test_write_depth_npy_and_millimetre_png(tmp_path):
     np.testing.assert_array_equal(np.load(npy), np.array([[1.2345, 0, 0], [70.0, 0, 0.0004]], dtype=np.float32))
     mm = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
     assert mm.dtype == np.uint16
-    # 1.2345 m -> 1234 or 1235 mm (float32 of 1.2345 is 1.23450005), 70 m clipped, 0.4 mm stays valid as 1
-    np.testing.assert_array_equal(mm, [[1235, 0, 0], [65535, 0, 1]])
+    # 1.2345 m -> 1234 or 1235 mm (float32 of 1.2345 is 1.23450005), 70 m beyond the PNG's range: invalid
+    # there (not a saturated 65535, which would read as 65.5 m), 0.4 mm stays valid as 1
+    np.testing.assert_array_equal(mm, [[1235, 0, 0], [0, 0, 1]])
+    _, png = write_depth(tmp_path / "000004", np.array([[65.535, 65.536]], np.float32))
+    np.testing.assert_array_equal(cv2.imread(str(png), cv2.IMREAD_UNCHANGED), [[65535, 0]])
 
 
 def test_write_ply_binary_layout(tmp_path):

@@ -230,16 +230,21 @@ def write_disparity(stem: str | Path, disp: np.ndarray, formats: Sequence[str] =
     return out
 
 
+MAX_DEPTH_PNG_M = 65.535  # the farthest depth a uint16 millimetre PNG holds
+
+
 def write_depth(stem: str | Path, depth_m: np.ndarray) -> list[Path]:
     """Write ``[H, W]`` depth (metres) as ``stem.npy`` (float32) and ``stem.png`` (uint16 mm).
 
-    Invalid depth (``<= 0`` / non-finite) is ``0`` in both; the PNG saturates at 65535 mm.
+    Invalid depth (``<= 0`` / non-finite) is ``0`` in both. The PNG holds up to 65535 mm; a
+    farther pixel is ``0`` there too (a saturated 65535 would read as a true 65.5 m), and
+    only the ``.npy`` keeps its depth.
     """
     z = _check_map("write_depth", depth_m).astype(np.float32)
     clean = np.where(np.isfinite(z) & (z > 0), z, np.float32(0))
     npy, png = _with_suffix(stem, ".npy"), _with_suffix(stem, ".png")
     write_npy(npy, clean)
-    write_png(png, _quantise(clean, 1000.0))
+    write_png(png, _quantise(np.where(clean <= MAX_DEPTH_PNG_M, clean, np.float32(0)), 1000.0))
     return [npy, png]
 
 
