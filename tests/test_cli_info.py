@@ -96,3 +96,5 @@ def test_info_writes_weight_lineage_by_hash_prefix_and_steps():
     assert _weights_field("averaged", averaged) == "0.5 x 0d67963b (12400 steps) + 0.5 x fc07f511 (13500 steps)"
     assert _weights_field("init", {"sha256": "79aca32b" + "2" * 56, "steps": 11200}) == "79aca32b (11200 steps)"
     assert _weights_field("init", None) is None and _weights_field("steps", 7) == 7
+    assert _weights_field("steps", 0, averaged=True) == "0 (no training of its own: an average of trained weights)"
+    assert _weights_field("steps", 0) == 0

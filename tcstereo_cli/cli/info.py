@@ -62,12 +62,15 @@ def gather_info() -> dict[str, Any]:
     }
 
 
-def _weights_field(key: str, value: Any) -> Any:
-    """One field of the weights description as text; lineage entries by hash prefix and steps."""
+def _weights_field(key: str, value: Any, averaged: bool = False) -> Any:
+    """One field of the weights description as text; lineage entries by hash prefix and steps.
+    ``averaged``: the weights are a mean of others (so zero steps of their own)."""
     if key == "init" and isinstance(value, dict):
         return f"{str(value.get('sha256'))[:8]} ({value.get('steps')} steps)"
     if key == "averaged" and isinstance(value, list):
         return " + ".join(f"{e.get('weight')} x {str(e.get('sha256'))[:8]} ({e.get('total_steps')} steps)" for e in value)
+    if key == "steps" and value == 0 and averaged:
+        return "0 (no training of its own: an average of trained weights)"
     return value
 
 
@@ -104,7 +107,7 @@ def command(as_json: bool) -> None:
         click.echo(f"  {name}{default}: {m['help']}{mark}")
     w = info["default_weights"]
     if w:
-        details = ", ".join(f"{k}={_weights_field(k, val)}" for k, val in w.items())
+        details = ", ".join(f"{k}={_weights_field(k, val, bool(w.get('averaged')))}" for k, val in w.items())
         click.echo(f"default weights: {details}")
     else:
         click.echo("default weights: none shipped (the tcstereo method needs --weights)")
