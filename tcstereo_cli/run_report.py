@@ -138,8 +138,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
                 lo = min(d["p1"] for d in stats if d["p1"] is not None)
                 hi = max(d["p99"] for d in stats if d["p99"] is not None)
                 lines.append(f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px "
-                             f"(median {statistics.median(medians):.2f}); 1st to 99th percentile over all "
-                             f"frames {lo:.2f} to {hi:.2f} px.")
+                             f"(median {statistics.median(medians):.2f}); the lowest 1st percentile of a frame "
+                             f"{lo:.2f} px, the highest 99th {hi:.2f} px.")
         single = [f["index"] for f in frames if f.get("info", {}).get("temporal") is False]
         if s.get("poses") and single and not s["method"].get("options", {}).get("single_frame"):
             lines += ["", "## Frames without a temporal state", "",
