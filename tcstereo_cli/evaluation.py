@@ -209,6 +209,11 @@ def _resolve(
             cal, calib_src = rectified[0], f"{pred_root / 'run.json'} (rectified)"
         if traj is not None:
             traj = Trajectory(rectified_poses(traj.T_world_cam, rectified[1]), traj.timestamps)
+    elif cal is None and run_settings is not None and isinstance(run_settings.get("calibration"), dict):
+        try:  # the calibration the run used, at the size of its outputs
+            cal, calib_src = StereoCalibration(**run_settings["calibration"]), str(pred_root / RUN_JSON)
+        except (TypeError, ValueError):
+            cal = None
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
     run = _run_frames(run_settings)
@@ -429,6 +434,10 @@ def evaluate(
     if result.frames:
         regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
         summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
+        if summary["accuracy"]["all"]["n_valid"] == 0:
+            limit = "" if max_disp is None else f" or at least --max-disp {max_disp:g}"
+            result.notes.append(f"no frame has a valid ground-truth pixel (0 or non-finite{limit} everywhere): "
+                                "nothing was scored")
         result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
     unflowed = [p["frame"] for p in result.pairs if flow_files is not None and p["alignment"] == "projection"
                 and p["next"] == p["frame"] + 1]

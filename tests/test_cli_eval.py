@@ -107,6 +107,11 @@ def test_eval_of_a_run_wants_one_pose_per_input_frame_and_one_calibration(stereo
     assert res.exit_code == 0, res.output
     res = run(out, "--poses", seq.poses_tum, "--calib", seq.calib, "--baseline", "0.4")
     assert res.exit_code == 2 and "give either --calib or --fx --fy --cx --cy --baseline, not both" in res.output
+    # without --calib the run's own calibration is used, and gives the same figures
+    given = json.loads(run(out, "--poses", seq.poses_tum, "--calib", seq.calib, "--json").output)
+    recorded = json.loads(run(out, "--poses", seq.poses_tum, "--json").output)
+    assert recorded["inputs"]["calib"] == str(out / "run.json")
+    assert recorded["summary"]["self_consistency"] == given["summary"]["self_consistency"]
 
 
 def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:

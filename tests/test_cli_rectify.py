@@ -212,11 +212,14 @@ def test_eval_of_a_rectified_run_uses_its_calibration_and_turns_the_poses(tmp_pa
     result = CliRunner().invoke(cli, ["eval", str(out), "--poses", str(tmp_path / "poses.txt"), "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["summary"]["self_consistency"]["abs_dd"] < 0.5
-    # elsewhere poses without a calibration stay an error of one line
+    # a run of rectified frames uses its recorded calibration as it is; a bare folder of
+    # predictions without a calibration stays an error of one line
     plain = _run(tmp_path, tmp_path / "plain", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5",
                  "--baseline", "0.12")
     assert plain.exit_code == 0
-    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain"), "--poses", str(tmp_path / "poses.txt")])
+    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain"), "--poses", str(tmp_path / "poses.txt"), "--json"])
+    assert result.exit_code == 0 and json.loads(result.output)["inputs"]["calib"] == str(tmp_path / "plain" / "run.json")
+    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain" / "disp"), "--poses", str(tmp_path / "poses.txt")])
     assert result.exit_code == 1 and "given without a calibration: add --calib FILE" in result.output
 
 
