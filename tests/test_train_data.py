@@ -39,6 +39,13 @@ def test_parse_data_spec() -> None:
         parse_data_spec("synth:0")
     with pytest.raises(ValueError, match="empty"):
         parse_data_spec("synth,,x")
+    with pytest.raises(ValueError, match=r"'synth:abc': the weight of synth must be a number"):
+        parse_data_spec("synth:abc")
+    for kind in ("tartanair", "pool"):
+        for text in (kind, f"{kind}:", f"{kind}::2"):
+            with pytest.raises(ValueError, match=rf"'{kind}' needs a folder"):
+                parse_data_spec(text)
+    assert parse_data_spec("pool:runs/p:2") == [DataSpec("pool", Path("runs/p"), 2.0)]
 
 
 def test_ned_pose_identity_and_forward_motion() -> None:

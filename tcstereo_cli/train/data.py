@@ -129,14 +129,15 @@ def parse_data_spec(text: str) -> list[DataSpec]:
         if not item:
             raise ValueError(f"--data {text!r}: empty source between commas")
         body, weight = _split_weight(item)
+        kind, _, folder = body.partition(":")
         if body == "synth":
             specs.append(DataSpec("synth", None, weight))
-        elif body.startswith("tartanair:"):
-            specs.append(DataSpec("tartanair", Path(body[len("tartanair:"):]), weight))
-        elif body.startswith("pool:"):
-            specs.append(DataSpec("pool", Path(body[len("pool:"):]), weight))
-        elif body in ("tartanair", "pool"):
-            raise ValueError(f"--data: '{body}' needs a folder, e.g. {body}:/data/{body}")
+        elif kind == "synth":
+            raise ValueError(f"--data {item!r}: the weight of synth must be a number, e.g. synth:2")
+        elif kind in ("tartanair", "pool") and not folder:
+            raise ValueError(f"--data: '{kind}' needs a folder, e.g. {kind}:/data/{kind}")
+        elif kind in ("tartanair", "pool"):
+            specs.append(DataSpec(kind, Path(folder), weight))
         else:
             specs.append(DataSpec("folder", Path(body), weight))
     return specs
