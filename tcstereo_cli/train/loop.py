@@ -527,6 +527,19 @@ class TrainResult:
     model: nn.Module
 
 
+def _finished_at(out: Path) -> int | None:
+    """The step at which the run in ``out`` finished and exported its weights (its
+    ``summary.json`` says so), or None: never finished, or stopped early."""
+    try:
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(summary, dict) or summary.get("interrupted") is not False:
+        return None
+    step = summary.get("step")
+    return step if isinstance(step, int) else None
+
+
 def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
     diff = [f.name for f in fields(TrainConfig)
             if f.name not in RESUMABLE_OVERRIDES and getattr(saved, f.name) != getattr(given, f.name)]
@@ -632,7 +645,9 @@ def train(
     if resume:
         saved = _read_state(out)
         config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
-        if int(saved["step"]) >= config.steps:  # nothing to do: its weights and recipe stay as they are
+        if int(saved["step"]) >= config.steps and _finished_at(out) == int(saved["step"]):
+            # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
+            # own step, by contrast, ends its schedule there and exports)
             raise InputError(f"{out}: the training run is complete (step {int(saved['step'])} of {config.steps}); "
                              "--resume --steps N continues it to step N")
     elif _state_path(out).exists():
