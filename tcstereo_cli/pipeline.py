@@ -343,7 +343,7 @@ def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> 
     found = []
     if calib.baseline_m > PLAUSIBLE_BASELINE_M:
         found.append(f"the baseline is {calib.baseline_m:g} m; if the calibration is in millimetres, depth and "
-                     f"point clouds come out {1000:g}x too far (give it in metres)")
+                     "point clouds come out 1000x too far (give it in metres)")
     if not (-0.5 <= calib.cx <= w - 0.5 and -0.5 <= calib.cy <= h - 0.5):
         found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
                      "is the calibration for another image size?")
@@ -361,19 +361,15 @@ def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: fl
 def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, int], args: tuple[Any, ...]) -> Any:
     """``method.step(*args)`` for input frame ``index``, with the faults of the libraries under it
     (OpenCV's, memory) as one-line :class:`InputError` naming the frame."""
+    where = f"frame {index}: {name} on {size[1]}x{size[0]} frames"
     try:
         return method.step(*args)
     except cv2.error as err:
-        reason = str(err).strip().splitlines()[-1]
-        raise InputError(f"frame {index}: {name} failed on {size[1]}x{size[0]} frames ({reason})") from None
-    except MemoryError:
-        raise InputError(f"frame {index}: out of memory for {name} on {size[1]}x{size[0]} frames; "
-                         "a smaller --scale needs less") from None
-    except RuntimeError as err:  # torch.OutOfMemoryError is a RuntimeError
-        if "out of memory" not in str(err):
+        raise InputError(f"{where} failed ({str(err).strip().splitlines()[-1]})") from None
+    except (MemoryError, RuntimeError) as err:  # torch.OutOfMemoryError is a RuntimeError
+        if isinstance(err, RuntimeError) and "out of memory" not in str(err):
             raise
-        raise InputError(f"frame {index}: out of memory for {name} on {size[1]}x{size[0]} frames; "
-                         "a smaller --scale needs less") from None
+        raise InputError(f"{where} ran out of memory; a smaller --scale needs less") from None
 
 
 def _earlier_outputs(out_dir: Path) -> list[Path]:
@@ -730,7 +726,7 @@ def render_disparity_video(
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
-                _check_same_shape(img.shape[:2], disp.shape, f"{left.name(j)}", f"{disp_files[i]}")  # type: ignore[union-attr]
+                _check_same_shape(img.shape[:2], disp.shape, left.name(j), str(disp_files[i]))  # type: ignore[union-attr]
                 rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:

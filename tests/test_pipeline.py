@@ -201,18 +201,25 @@ def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, co
     import cv2
 
     step = CountingMethod.step
+    fault: list[BaseException] = [cv2.error("OpenCV(5.1.0) alloc.cpp:73: error: (-4:Insufficient memory) Failed")]
 
     def fail(self, left, right, state, calib, T_world_cam):
         if state == 2:
-            raise cv2.error("OpenCV(5.1.0) alloc.cpp:73: error: (-4:Insufficient memory) Failed to allocate")
+            raise fault[0]
         return step(self, left, right, state, calib, T_world_cam)
 
     monkeypatch.setattr(CountingMethod, "step", fail)
     out = tmp_path / "out"
-    with pytest.raises(InputError, match=r"^frame 2: counting failed on 64x48 frames \(OpenCV.*Insufficient memory"):
+    with pytest.raises(InputError, match=r"^frame 2: counting on 64x48 frames failed \(OpenCV.*Insufficient memory"):
         run_sequence(_config(seq := stereo_sequence, out, method="counting", max_disp=None))
     assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png"]  # kept, whole
     assert read_disparity(out / "disp" / "000001.png").shape == (seq.height, seq.width)
+    fault[0] = RuntimeError("CUDA out of memory. Tried to allocate 2.00 GiB")  # what torch.OutOfMemoryError says
+    with pytest.raises(InputError, match=r"^frame 2: counting on 64x48 frames ran out of memory; a smaller --scale"):
+        run_sequence(_config(seq, tmp_path / "oom", method="counting", max_disp=None))
+    fault[0] = RuntimeError("a bug")  # any other fault is not the input's: it is not dressed up as one
+    with pytest.raises(RuntimeError, match="a bug"):
+        run_sequence(_config(seq, tmp_path / "bug", method="counting", max_disp=None))
 
 
 def test_max_disp_is_refused_by_a_method_without_it(stereo_sequence, tmp_path, counting):
