@@ -354,7 +354,8 @@ def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: fl
     """Refuse processed frames outside :data:`FRAME_SIDE_PX` (``size``, ``in_size``: ``(H, W)``)."""
     (h, w), (lo_w, lo_h), hi = size, FRAME_SIDE_PX[0], FRAME_SIDE_PX[1]
     if w < lo_w or h < lo_h or max(h, w) > hi:
-        given = "" if scale == 1 else f" (--scale {scale:g} of {in_size[1]}x{in_size[0]}; it is a factor, 0.5 = half size)"
+        given = "" if scale == 1 else (f" (--scale {scale:g} of {in_size[1]}x{in_size[0]}; "
+                                       "it is a factor, 0.5 = half size)")
         raise InputError(f"frames are {w}x{h} px{given}; the methods take {lo_w}x{lo_h} px up to {hi} px a side")
 
 
@@ -377,7 +378,8 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
     found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
     for sub in RUN_SUBFOLDERS:
         if (out_dir / sub).is_dir():
-            found += sorted(p for p in (out_dir / sub).iterdir() if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)
+            found += sorted(p for p in (out_dir / sub).iterdir()
+                            if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
     return found
 
 

@@ -219,7 +219,7 @@ def command(
         overwrite=overwrite,
     )
     with progress_reporter(quiet) as progress:
-        result = run_sequence(config, progress=progress, warn=lambda message: click.echo(f"warning: {message}", err=True))
+        result = run_sequence(config, progress=progress, warn=lambda text: click.echo(f"warning: {text}", err=True))
     n = len(result.indices)
     resumed = f", {len(result.written)} written now" if resume else ""
     click.echo(f"{n} frames{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
