@@ -633,6 +633,18 @@ def _disp_file(out_dir: Path, index: int, formats: Sequence[str]) -> Path:
     raise ValueError(f"no disparity format in {formats}")
 
 
+def _frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: tuple[int, int]) -> bool:
+    """Whether a frame that ``run.json`` records as finished has every disparity file, each
+    decoding to the run's size (a file damaged since, outside the run, makes it redone)."""
+    for fmt in formats:
+        try:
+            if read_disparity(_stem(out_dir, "disp", index).with_suffix("." + fmt)).shape != tuple(size_hw):
+                return False
+        except (InputError, OSError, ValueError):
+            return False
+    return True
+
+
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
     d = np.asarray(disp)
     if d.shape != size_hw:
@@ -832,7 +844,7 @@ def run_sequence(
             raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
         for rec in previous.get("per_frame", []):
             i = int(rec["index"])
-            if i in indices and _disp_file(config.out_dir, i, config.formats).is_file():
+            if i in indices and _frame_is_whole(config.out_dir, i, config.formats, size):
                 per_frame[i] = rec
     doc: dict[str, Any] = {
         "tool": "tcstereo",

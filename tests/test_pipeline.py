@@ -299,6 +299,12 @@ def test_resumed_sgbm_run_skips_finished_frames(stereo_sequence, tmp_path, monke
     result = run_sequence(_config(seq, out, resume=True))
     assert result.written == [3]  # a per-frame method does not replay
     assert _files(out) == _files(ref)
+    # a finished frame damaged since (outside the run) is done again, not trusted
+    whole = (out / "disp" / "000001.png").read_bytes()
+    (out / "disp" / "000001.png").write_bytes(whole[:100])
+    (out / "run.json").write_text((out / "run.json").read_text().replace('"complete": true', '"complete": false'))
+    assert run_sequence(_config(seq, out, resume=True)).written == [1]
+    assert (out / "disp" / "000001.png").read_bytes() == whole
 
 
 def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
