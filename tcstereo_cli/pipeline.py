@@ -90,6 +90,7 @@ from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.calib import disparity_offset
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
@@ -440,6 +441,13 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"--ply-frame {config.ply_frame} is for point clouds; pass --ply as well")
     if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
         raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
+    offset = disparity_offset(config.calib_source) if config.calib_source else 0.0
+    needs_depth = [flag for flag, used in (("--depth", config.depth), ("--ply", config.ply),
+                                           ("--poses", config.trajectory is not None or config.auto_poses)) if used]
+    if offset and needs_depth:
+        raise InputError(f"{config.calib_source}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
+                         f"which {', '.join(needs_depth)} here would get wrong; the disparity alone comes out right "
+                         "without them")
 
 
 class _OnlinePoses:

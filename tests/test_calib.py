@@ -8,7 +8,7 @@ import pytest
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.io.calib import read_calibration, read_middlebury_doffs, write_calibration_json
+from tcstereo_cli.io.calib import disparity_offset, read_calibration, read_middlebury_doffs, write_calibration_json
 
 P0 = "7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 0.000000000000e+00 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
 P1 = "7.188560000000e+02 0 6.071928000000e+02 -3.861448000000e+02 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
@@ -95,6 +95,13 @@ def test_middlebury_baseline_mm_and_doffs(tmp_path):
     assert (c.fx, c.fy, c.cx, c.cy) == (3997.684, 3997.684, 1176.728, 1011.728)
     assert c.baseline_m == pytest.approx(0.193001, rel=1e-12)
     assert read_middlebury_doffs(p) == 131.111
+
+
+def test_disparity_offset_is_middlebury_doffs_and_zero_elsewhere(tmp_path):
+    assert disparity_offset(_write(tmp_path, "calib.txt", MIDDLEBURY)) == 131.111
+    assert disparity_offset(_write(tmp_path, "zero.txt", MIDDLEBURY.replace("doffs=131.111", "doffs=0"))) == 0.0
+    assert disparity_offset(_write(tmp_path, "c.json", json.dumps({"fx": 1, "fy": 1, "cx": 0, "cy": 0, "baseline": 1}))) == 0.0
+    assert disparity_offset(tmp_path / "missing.txt") == 0.0 and disparity_offset("flags") == 0.0
 
 
 def test_middlebury_malformed_matrix_names_line(tmp_path):

@@ -169,6 +169,15 @@ def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
         run_sequence(_config(seq, tmp_path / "e", right=other.right))
     with pytest.raises(InputError, match="--format"):
         run_sequence(_config(seq, tmp_path / "f", formats=("jpg",)))
+    middlebury = tmp_path / "calib.txt"  # the rig of the 64x48 sequence, with a disparity offset of 10 px
+    middlebury.write_text("cam0=[50 0 31.5; 0 50 23.5; 0 0 1]\ncam1=[50 0 41.5; 0 50 23.5; 0 0 1]\n"
+                          "doffs=10\nbaseline=100\nwidth=64\nheight=48\n")
+    for extra, flags in (({"depth": True}, "--depth"), ({"ply": True, "trajectory": read_poses(seq.poses_tum)},
+                                                        "--ply, --poses")):
+        with pytest.raises(InputError, match=rf"calib.txt: Middlebury doffs 10 px: .* which {flags} here would get"):
+            run_sequence(_config(seq, tmp_path / "m", calib=read_calibration(middlebury), calib_source=str(middlebury),
+                                 **extra))
+    run_sequence(_config(seq, tmp_path / "m", calib=read_calibration(middlebury), calib_source=str(middlebury)))
     with pytest.raises(InputError, match="--ply-frame world is for point clouds; pass --ply as well"):
         run_sequence(_config(seq, tmp_path / "f", ply_frame="world", trajectory=read_poses(seq.poses_tum)))
     (tmp_path / "file").write_text("x")

@@ -43,8 +43,8 @@ Formats, detected automatically by :func:`read_calibration`:
 * **Middlebury** ``calib.txt``: ``cam0=[fx 0 cx; 0 fy cy; 0 0 1]``, ``cam1=...``,
   ``doffs=...``, ``baseline=...`` in millimetres (converted to metres).
   Middlebury disparities are offset: ``depth = fx * baseline / (d + doffs)``.
-  :class:`StereoCalibration` has no ``doffs``; callers that need it read it with
-  :func:`read_middlebury_doffs` and handle it themselves.
+  :class:`StereoCalibration` has no ``doffs``; :func:`disparity_offset` tells a file that
+  declares one, and ``tcstereo run`` refuses the outputs that need depth with it.
 
 Faults (missing file, unreadable text, missing key, malformed number) raise
 :class:`InputError` naming the file and, where there is one, the line.
@@ -66,7 +66,7 @@ from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = [
-    "asl_sensor_pose", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json",
+    "asl_sensor_pose", "disparity_offset", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -608,6 +608,20 @@ def read_middlebury_doffs(path: str | Path) -> float:
     """
     p = Path(path)
     return _middlebury_scalar(_labelled_lines(_read_text(p)), "doffs", p)
+
+
+def disparity_offset(path: str | Path) -> float:
+    """The disparity offset a calibration file declares: a Middlebury ``calib.txt``'s ``doffs``
+    (:func:`read_middlebury_doffs`); 0 for every other file, whose rectified views share their
+    principal point (readers refuse those that do not)."""
+    p = Path(path)
+    if not p.is_file() or p.stat().st_size > 65536:  # a calib.txt is a few lines; a bag is not read here
+        return 0.0
+    try:
+        text = _read_text(p)
+    except InputError:
+        return 0.0
+    return read_middlebury_doffs(p) if _detect(text, p) == "middlebury" else 0.0
 
 
 def write_calibration_json(path: str | Path, calib: StereoCalibration) -> None:
