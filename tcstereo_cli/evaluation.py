@@ -37,7 +37,7 @@ from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_save, atomic_write
-from tcstereo_cli.io.calib import read_calibration
+from tcstereo_cli.io.calib import disparity_offset, read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
@@ -216,6 +216,10 @@ def _resolve(
             cal = None
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
+    offset = disparity_offset(calib_src) if traj is not None and calib_src else 0.0
+    if offset:
+        raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
+                         "which the temporal metrics here would get wrong; evaluate without poses")
     run = _run_frames(run_settings)
     if traj is not None and run is not None and len(traj) != run[1]:  # by index, as the run took them
         raise InputError(f"{poses_src}: {len(traj)} poses for the {run[1]} input frames of the run in {pred_root} "

@@ -324,3 +324,13 @@ def test_euroc_ground_truth_is_a_reference_of_cam0(tmp_path: Path) -> None:
     centres = [make_pose(T[:3, :3], T[:3, 3] - T[:3, :3] @ [0.1, 0, 0]) for T in cam.T_world_cam[::10]]
     write_tum(as_body, Trajectory(np.stack(centres), cam.timestamps[::10]))
     assert evaluate(pred, est_poses=as_body, ref_poses=gt).trajectory["rpe"]["trans_pct"] > 1.0
+
+
+def test_temporal_metrics_refuse_a_middlebury_disparity_offset(tmp_path: Path) -> None:
+    seq, pred = make_sequence(tmp_path)
+    calib = tmp_path / "calib.txt"
+    calib.write_text("cam0=[100 0 23.5; 0 100 15.5; 0 0 1]\ncam1=[100 0 28.5; 0 100 15.5; 0 0 1]\n"
+                     "doffs=5\nbaseline=500\n")
+    with pytest.raises(InputError, match=r"calib.txt: Middlebury doffs 5 px: .* evaluate without poses"):
+        evaluate(pred, seq / "disp", poses=seq / "poses_tum.txt", calib=calib)
+    assert evaluate(pred, seq / "disp", calib=calib).summary["accuracy"] is not None  # accuracy needs no depth
