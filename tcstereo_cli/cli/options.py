@@ -168,7 +168,8 @@ def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
                 metavar="FILE|auto",
                 default=None,
                 callback=_pose_path_or_auto,
-                help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI), or 'auto' to "
+                help="Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
+                "TUM / EuRoC at another rate, matched by time), or 'auto' to "
                 "estimate them from the stream (visual odometry; needs a calibration; writes "
                 "OUT/poses_tum.txt and OUT/poses_kitti.txt).",
             )(g)
@@ -177,7 +178,8 @@ def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
             "poses_path",
             type=click.Path(dir_okay=False, path_type=Path),
             default=None,
-            help="Camera-to-world poses of the left camera, one per frame (TUM or KITTI).",
+            help="Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
+            "TUM / EuRoC at another rate, matched by time).",
         )(g)
 
     return decorate(f) if f is not None else decorate

@@ -166,7 +166,8 @@ def command(
     With an unrectified --calib (K1 D1 K2 D2 R T) the frames are rectified first
     and the outputs are in the rectified left view.
     Outputs go to OUT: disp/%06d.png (KITTI uint16, disparity x 256, 0 =
-    invalid), optional depth/ and ply/, disparity.mp4 and run.json. With
+    invalid), optional depth/, ply/ and rgb/, disparity.mp4, run.json and
+    report.md. With
     --poses auto the camera motion is estimated from the stream and written to
     OUT/poses_tum.txt and OUT/poses_kitti.txt.
     """
