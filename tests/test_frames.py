@@ -121,6 +121,24 @@ def test_check_stereo_pair(tmp_path):
         check_stereo_pair(left, small)
 
 
+def test_a_variable_frame_rate_video_gives_each_recorded_frame_once(tmp_path):
+    """Five frames of brightness 40, 80, ..., 200, with a 1 s gap before the fourth: the fourth
+    frame read is the fourth recorded, not the third repeated to fill the gap."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    for k in range(5):
+        cv2.imwrite(str(tmp_path / f"{k:06d}.png"), np.full((48, 64, 3), 40 + 40 * k, np.uint8))
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-framerate", "10", "-i",
+                    str(tmp_path / "%06d.png"), "-vf", "setpts='(N*0.1+if(gte(N,3),1.0,0))/TB'", "-fps_mode", "vfr",
+                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(tmp_path / "vfr.mp4")], check=True)
+    src = open_frames(tmp_path / "vfr.mp4")
+    means = [float(img.mean()) for _, img in src.iter_frames()]
+    assert len(means) == 5
+    np.testing.assert_allclose(means, [40, 80, 120, 160, 200], atol=3)
+
+
 def test_video_write_then_read(tmp_path):
     frames = [_smooth(i) for i in range(4)]
     path = tmp_path / "clip.mp4"

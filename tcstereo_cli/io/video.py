@@ -58,7 +58,9 @@ def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
         raise InputError(f"{path}: video file not found")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: the video file is empty")
-    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    # passthrough: each decoded frame once; ffmpeg's default for a pipe duplicates frames to fill
+    # the gaps of a variable-rate video, so frame k would not be the k-th recorded one
+    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", output_params=["-fps_mode", "passthrough"])
     try:
         meta = next(gen)
     except (OSError, RuntimeError, StopIteration) as err:
