@@ -165,8 +165,30 @@ def test_pure_rotation_within_a_tenth_of_a_degree():
 
 def test_static_camera_is_identity():
     est = VisualOdometry().estimate(*_pair(np.eye(4)), CALIB)
-    assert est.ok, est.reason
+    assert est.ok and est.method == "static", est.reason
+    np.testing.assert_array_equal(est.T_cur_prev, np.eye(4))
+    # with a grey level of noise the frames differ: tracking and PnP give the identity all the same
+    prev, disp, cur = _pair(np.eye(4))
+    noisy = np.clip(cur.astype(np.int16) + np.random.default_rng(0).integers(-2, 3, cur.shape), 0, 255).astype(np.uint8)
+    est = VisualOdometry().estimate(prev, disp, noisy, CALIB)
+    assert est.ok and est.method == "pnp", est.reason
     assert np.abs(est.T_cur_prev - np.eye(4)).max() < 1e-3
+
+
+def test_a_flat_frame_after_a_textured_one_is_a_failure_not_a_still_camera():
+    """PnP finds no corner in the flat frame, and the direct alignment fails too. Held at the
+    identity (no iterations), where the residual-ratio check is waived for small motions, a
+    still camera must still explain the images."""
+    from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct
+
+    prev, disp, _ = _pair(np.eye(4))
+    grey = np.full_like(prev, 128)
+    est = VisualOdometry().estimate(prev, disp, grey, CALIB, prev_right=prev, cur_right=grey)
+    assert not est.ok and "direct alignment" in est.reason, est.reason
+    gp, gg = prev.astype(np.float64), grey.astype(np.float64)  # the renders are grey [H, W]
+    held = align_direct(gp, disp, gg, CALIB, config=DirectConfig(iterations=0))
+    assert not held.ok and held.reason.startswith("direct alignment: no motion explains the images"), held.reason
+    assert align_direct(gp, disp, gp, CALIB, config=DirectConfig(iterations=0)).ok  # the same frame: still, rightly
 
 
 def test_orb_tracker_recovers_translation():
@@ -204,7 +226,7 @@ def test_flat_grey_image_fails_with_reason():
 def test_no_valid_disparity_fails_with_reason(with_right):
     """No point to lift (as when the two views are the same image): a reason, and no numpy
     warning from averaging an empty selection on the way."""
-    prev, _, cur = _pair(np.eye(4))
+    prev, _, cur = _pair(make_pose(np.eye(3), np.array([0.05, 0.0, 0.0])))  # moved: not the static shortcut
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         est = VisualOdometry().estimate(prev, np.zeros((H, W), np.float32), cur, CALIB,

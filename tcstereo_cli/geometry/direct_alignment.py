@@ -66,7 +66,10 @@ class DirectConfig:
             the generated 640x480 sequences; the 0.31 on a wall with a few edges, 8 cm off),
             0.85 on two frames of independent noise, 0.95 for a cut to another scene.
         min_motion_px: below this mean image motion of the points the residual-ratio check is
-            waived (a nearly static camera leaves the residual as it is).
+            waived (a nearly static camera leaves the residual as it is); such a small motion
+            must then explain the images to ``max_static_residual`` grey levels (mean absolute),
+            or a frame with nothing in common, such as a flat one, would pass as a still camera.
+        max_static_residual: see ``min_motion_px``.
     """
 
     min_gradient: float = 2.0
@@ -78,6 +81,7 @@ class DirectConfig:
     min_in_view: float = 0.3
     max_residual_ratio: float = 0.5
     min_motion_px: float = 1.0
+    max_static_residual: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -359,4 +363,7 @@ def align_direct(
     if motion >= cfg.min_motion_px and res > cfg.max_residual_ratio * res0:
         return result(False, f"direct alignment explains too little: residual {res:.2f} vs {res0:.2f} grey levels "
                       "with no motion", n_in, frac, res, res0, motion)
+    if motion < cfg.min_motion_px and res > cfg.max_static_residual:
+        return result(False, f"direct alignment: no motion explains the images (residual {res:.2f} grey levels "
+                      f"with {motion:.2f} px of motion)", n_in, frac, res, res0, motion)
     return result(True, "", n_in, frac, res, res0, motion)

@@ -115,6 +115,9 @@ class VOConfig:
         max_rotation_deg: largest plausible rotation per frame, degrees.
         max_translation_baselines: largest plausible translation per frame, in
             stereo baselines.
+        static_max_diff: when the two left images differ by at most this (mean absolute,
+            grey levels) the camera stood still: the identity, ``method="static"``, whatever
+            tracking would say (a frame repeated by the recorder, a tripod).
         stereo_refine: re-measure the lifted points' disparity by left-right matching
             when the previous right image is given.
         stereo_max_dy_px: largest vertical offset of a left-right match (rectified rig).
@@ -146,6 +149,7 @@ class VOConfig:
     max_rmse_px: float = 1.5
     max_rotation_deg: float = 15.0
     max_translation_baselines: float = 5.0
+    static_max_diff: float = 0.5
     stereo_refine: bool = True
     stereo_max_dy_px: float = 0.5
     stereo_max_change_abs_px: float = 3.0
@@ -186,8 +190,8 @@ class PoseEstimate:
             (NaN when no pose was solved).
         ok: whether the estimate passed every check.
         reason: ``""`` when ``ok``; otherwise one line saying which check failed.
-        method: ``"pnp"`` (features and PnP) or ``"direct"`` (PnP failed and the
-            photometric alignment gave the motion).
+        method: ``"pnp"`` (features and PnP), ``"direct"`` (PnP failed and the
+            photometric alignment gave the motion) or ``"static"`` (the images are the same).
         pnp_reason: with ``method="direct"``, why PnP failed.
     """
 
@@ -198,7 +202,7 @@ class PoseEstimate:
     reprojection_rmse_px: float
     ok: bool
     reason: str = ""
-    method: Literal["pnp", "direct"] = "pnp"
+    method: Literal["pnp", "direct", "static"] = "pnp"
     pnp_reason: str = ""
 
     def to_dict(self) -> dict[str, object]:
@@ -320,6 +324,15 @@ def lift_to_3d(
     xyz = backproject(points_xy, d, calib)
     xyz[~valid] = 0.0
     return xyz, valid
+
+
+def _still(prev: np.ndarray, cur: np.ndarray, max_diff: float) -> bool:
+    """Whether ``[H, W]`` uint8 ``cur`` repeats ``prev`` (mean absolute difference at most
+    ``max_diff`` grey levels) and ``prev`` has texture to tell (1 % of its pixels with a
+    horizontal step of 2 grey levels or more): a flat image says nothing about the motion."""
+    if float(np.mean(np.abs(cur.astype(np.int16) - prev))) > max_diff:
+        return False
+    return float(np.mean(np.abs(np.diff(prev.astype(np.int16), axis=1)) >= 2)) >= 0.01
 
 
 def _lk_params(width: int, config: VOConfig) -> dict[str, object]:
@@ -517,6 +530,8 @@ class VisualOdometry:
         for name, img in (("prev_right", prev_right), ("cur_right", cur_right)):
             if img is not None and np.shape(img)[:2] != prev.shape:
                 raise ValueError(f"estimate: {name} must be {list(prev.shape)}, got {list(np.shape(img))}")
+        if _still(prev, cur, self.config.static_max_diff):
+            return PoseEstimate(np.eye(4), 0, 0, 0, 0.0, True, "", method="static")
         est = self._estimate_pnp(prev, disp, cur, calib, prev_right)
         if est.ok or not self.config.direct_fallback:
             return est
