@@ -135,7 +135,7 @@ def test_frame_counts_differ(stereo_sequence, make_sequence, tmp_path):
 def test_frame_sizes_differ(stereo_sequence, make_sequence, tmp_path):
     other = make_sequence(tmp_path / "other", width=48)
     result = _run(stereo_sequence.left, other.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")
-    _assert_one_line_error(result, "48x64", "48x48")
+    _assert_one_line_error(result, "frames are 64x48 but right", "frames are 48x48")  # width x height
 
 
 def test_empty_folder(stereo_sequence, tmp_path):

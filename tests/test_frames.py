@@ -117,7 +117,7 @@ def test_check_stereo_pair(tmp_path):
     check_stereo_pair(left, left)
     with pytest.raises(InputError, match=r"left .*/l has 2 frames but right .*/r has 3"):
         check_stereo_pair(left, right)
-    with pytest.raises(InputError, match=r"left .*/l frames are 32x48 but right .*/s frames are 32x50"):
+    with pytest.raises(InputError, match=r"left .*/l frames are 48x32 but right .*/s frames are 50x32"):
         check_stereo_pair(left, small)
 
 
@@ -257,7 +257,7 @@ def test_half_frames_of_a_video_and_their_faults(tmp_path):
         np.testing.assert_array_equal(b, f[:, W:])
     (tmp_path / "odd").mkdir()
     _save_rgb(tmp_path / "odd" / "0.png", _rgb(0, H, 2 * W + 1))
-    with pytest.raises(InputError, match=r"odd: frames are 32x97; a sbs stereo frame needs an even width"):
+    with pytest.raises(InputError, match=r"odd: frames are 97x32; a sbs stereo frame needs an even width"):
         open_stereo(tmp_path / "odd", None, "sbs")
     with pytest.raises(InputError, match=r"sbs\.mp4: no RIGHT view given \(or pass --stereo-layout sbs / tb"):
         open_stereo(path)
@@ -344,3 +344,22 @@ def test_two_folders_named_by_time_are_paired_by_time(tmp_path):
             cv2.imwrite(str(tmp_path / view / f"{k:06d}.png"), images[k])
     with pytest.raises(InputError, match="has 3 frames but right .* has 2"):
         open_stereo(tmp_path / "l2", tmp_path / "r2")
+
+
+def test_pairs_that_cannot_be_views_of_one_rig_are_refused(tmp_path):
+    (tmp_path / "l").mkdir()
+    for i in range(2):
+        _save_rgb(tmp_path / "l" / f"{i}.png", _rgb(i, H, W))
+    with pytest.raises(InputError, match=r"LEFT and RIGHT are the same source \(.*l\): the two views"):
+        open_stereo(tmp_path / "l", tmp_path / "l" / ".." / "l")
+    with pytest.raises(InputError, match=r"missing\.bag: no such file or folder$"):
+        open_stereo(tmp_path / "missing.bag")
+    rng = np.random.default_rng(1)
+    for name, fps in (("a.mp4", 10), ("b.mp4", 20), ("c.mp4", 10)):
+        with VideoWriter(tmp_path / name, fps=fps) as vw:
+            for _ in range(3):
+                vw.write(rng.integers(0, 256, size=(H, W, 3), dtype=np.uint8))
+    with pytest.raises(InputError, match=r"a\.mp4 runs at 10 fps but right .*b\.mp4 at 20 fps"):
+        open_stereo(tmp_path / "a.mp4", tmp_path / "b.mp4")
+    left, right = open_stereo(tmp_path / "a.mp4", tmp_path / "c.mp4")
+    assert len(left) == len(right) == 3

@@ -190,6 +190,7 @@ def test_bag_errors_are_one_line(stereo_sequence, tmp_path: Path) -> None:
     for args, message in (
         ((bag,), "odd.bag /a message 0: image encoding 'yuv422' is not supported"),
         ((bag, "--topics", "/a,/b,/c"), "--topics: a bag with one topic per view takes two, LEFT,RIGHT, got 3"),
+        ((bag, "--topics", "/b,/b"), "--topics: /b,/b names one topic twice; the two views are two topics"),
         ((bag, seq.right), "is a ROS bag, which holds both views; give no RIGHT"),
         ((seq.left, seq.right, "--topics", "/a,/b"), "is not a ROS bag"),
     ):

@@ -358,7 +358,7 @@ class HalfFrameSource(MappedSource):
         axis, length = (1, w) if layout == "sbs" else (0, h)
         if length % 2:
             what = "width" if layout == "sbs" else "height"
-            raise InputError(f"{inner.path}: frames are {h}x{w}; a {layout} stereo frame needs an even {what}")
+            raise InputError(f"{inner.path}: frames are {w}x{h}; a {layout} stereo frame needs an even {what}")
         self.layout, self.view = layout, view
         half = length // 2
         lo = 0 if view == "left" else half
@@ -492,7 +492,11 @@ def open_stereo(
         views = pair_views(open_frames(Path(left) / "cam0" / "data"), open_frames(Path(left) / "cam1" / "data"))
     elif layout == "pair":
         if right is None:
+            if not Path(left).exists() and not any(c in str(left) for c in "*?["):
+                raise InputError(f"{left}: no such file or folder")
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
+        if Path(left).resolve() == Path(right).resolve():
+            raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
         views = open_frames(left), open_frames(right)
         if all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in views):
             views = pair_views(*views)  # folders named by time: a frame one camera dropped is left out
@@ -567,4 +571,8 @@ def check_stereo_pair(left: FrameSource, right: FrameSource, end: int | None = N
         )
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
-        raise InputError(f"left {left.path} frames are {lh}x{lw} but right {right.path} frames are {rh}x{rw}")
+        raise InputError(f"left {left.path} frames are {lw}x{lh} but right {right.path} frames are {rw}x{rh}")
+    rates = [getattr(v, "info", None) and v.info.fps for v in (left, right)]  # videos only
+    if all(rates) and abs(rates[0] - rates[1]) > 0.005 * max(rates):
+        raise InputError(f"left {left.path} runs at {rates[0]:g} fps but right {right.path} at {rates[1]:g} fps: "
+                         "frame k of one is not frame k of the other")

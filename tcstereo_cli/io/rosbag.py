@@ -188,6 +188,8 @@ def _chosen_topics(path: Path, topics: tuple[str, ...] | None, count: int, pick:
         return tuple(found)
     if len(topics) != count:
         raise InputError(f"--topics: {given}, got {len(topics)}")
+    if len(set(topics)) != len(topics):
+        raise InputError(f"--topics: {','.join(topics)} names one topic twice; the two views are two topics")
     return topics
 
 
