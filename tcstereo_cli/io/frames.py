@@ -572,7 +572,7 @@ def check_stereo_pair(left: FrameSource, right: FrameSource, end: int | None = N
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
         raise InputError(f"left {left.path} frames are {lw}x{lh} but right {right.path} frames are {rw}x{rh}")
-    rates = [getattr(v, "info", None) and v.info.fps for v in (left, right)]  # videos only
-    if all(rates) and abs(rates[0] - rates[1]) > 0.005 * max(rates):
+    rates = [v.info.fps if isinstance(v, VideoFileSource) else 0.0 for v in (left, right)]
+    if all(r > 0 for r in rates) and abs(rates[0] - rates[1]) > 0.005 * max(rates):
         raise InputError(f"left {left.path} runs at {rates[0]:g} fps but right {right.path} at {rates[1]:g} fps: "
                          "frame k of one is not frame k of the other")
