@@ -94,7 +94,7 @@ from tcstereo_cli.io.calib import disparity_offset
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
-from tcstereo_cli.io.frames import FrameSource, holds_both_views, open_stereo, rectified_source
+from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
@@ -112,6 +112,7 @@ __all__ = [
     "calibration_warnings",
     "render_disparity_video",
     "run_sequence",
+    "sample_warnings",
     "software_versions",
 ]
 
@@ -141,6 +142,9 @@ class RunConfig:
         topics: the image topics of a ROS bag ``left`` (``(left, right)``, or one with ``sbs`` /
             ``tb``); None: the bag's own (:func:`~tcstereo_cli.io.frames.open_stereo`). The topics
             read and their message counts are recorded as ``settings.inputs.bag``.
+        bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame 0
+            (:func:`~tcstereo_cli.io.frames.share_sample_range`). Recorded as
+            ``settings.inputs.bit_depth`` (None for 8-bit frames).
         out_dir: output folder (created).
         calib: calibration of the *input* frames, or ``None`` (then no poses,
             depth or point clouds). A :class:`StereoRig` (unrectified cameras) has the
@@ -173,6 +177,7 @@ class RunConfig:
     out_dir: Path
     stereo_layout: str = "pair"
     topics: tuple[str, ...] | None = None
+    bit_depth: int | None = None
     calib: StereoCalibration | StereoRig | None = None
     calib_source: str | None = None
     trajectory: Trajectory | None = None
@@ -349,6 +354,22 @@ def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> 
         found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
                      "is the calibration for another image size?")
     return found
+
+
+def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[str]:
+    """What to say about how 16-bit frames are scaled: before the run, a depth under 16 bits that
+    frame 0 chose; ``after`` it, frames that held samples above the range."""
+    if samples is None:
+        return []
+    if not after:
+        if not samples.auto or samples.bits == 16:
+            return []
+        return [f"the 16-bit frames' largest sample in frame 0 is {samples.peak}: taken as {samples.bits}-bit "
+                f"data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
+    if not samples.clipped:
+        return []
+    return [f"{samples.clipped} image(s), the first {samples.first_clipped}, hold samples above the "
+            f"{samples.bits}-bit range (white {samples.white}), set to white; rerun with --bit-depth 16"]
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -547,7 +568,8 @@ def _read_run_json(path: Path) -> dict[str, Any]:
 #: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs; the two
 #: estimator checks added later change only frames repeated or flat, which earlier runs rarely met
 _ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "calibration_input.lens_model": "pinhole",
-                   "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0}
+                   "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
+                   "inputs.bit_depth": None}
 
 
 def _first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
@@ -779,8 +801,9 @@ def run_sequence(
     Args:
         config: what to run.
         progress: called as ``progress(phase, done, total)`` after each frame.
-        warn: called with each warning (:func:`calibration_warnings`) before the first frame;
-            the warnings are also recorded in ``run.json["warnings"]``.
+        warn: called with each warning (:func:`sample_warnings`, :func:`calibration_warnings`)
+            before the first frame, and with frames clipped by the range of 16-bit samples after
+            the last; the warnings are also recorded in ``run.json["warnings"]``.
     Returns:
         :class:`RunResult`.
     Raises:
@@ -790,7 +813,9 @@ def run_sequence(
         KeyboardInterrupt: passed on after run.json records the interruption.
     """
     _check_config(config)
-    left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics)
+    left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics,
+                              config.bit_depth)
+    samples = left.samples or right.samples  # one range for both views, None for 8-bit frames
     bag = bag_views(left, right)
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
@@ -827,7 +852,8 @@ def run_sequence(
 
     settings: dict[str, Any] = {
         "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
-                   "both_views_from": str(Path(config.left).resolve()) if container else None},
+                   "both_views_from": str(Path(config.left).resolve()) if container else None,
+                   "bit_depth": None if samples is None else samples.bits},
         "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
         "scale": config.scale,
         "size": list(size),
@@ -870,7 +896,7 @@ def run_sequence(
         "per_frame": [],
         "video": None,
         "error": None,
-        "warnings": [] if calib_in is None else calibration_warnings(calib_in, in_size),
+        "warnings": sample_warnings(samples) + ([] if calib_in is None else calibration_warnings(calib_in, in_size)),
     }
     for message in doc["warnings"] if warn is not None else ():
         warn(message)
@@ -968,6 +994,10 @@ def run_sequence(
         except OutputError:
             pass  # the original fault (e.g. a full disk) matters more
         raise
+    for message in sample_warnings(samples, after=True):
+        doc["warnings"].append(message)
+        if warn is not None:
+            warn(message)
     doc["complete"] = True
     doc["timing"]["finished"] = _now()
     updates.write(doc, per_frame)

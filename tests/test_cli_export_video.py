@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -170,3 +172,31 @@ def test_export_video_of_a_run_paired_by_time_shows_the_paired_left_frames(tmp_p
     means = [float(f[:48, :64].mean()) for f in frames]
     frames.close()
     np.testing.assert_allclose(means, [40, 90, 190], atol=6)  # cam0 frames 0, 1 and 3
+
+
+def test_export_video_of_a_16_bit_run_scales_the_left_frames_as_the_run_did(tmp_path):
+    """The run read both views as 12-bit (the right view's 4000 sets it; the left alone would be
+    10-bit), or as 14-bit when told: the panel shows the left frames at the run's range."""
+    import cv2
+
+    x = np.arange(64)
+    for view in ("left", "right"):
+        (tmp_path / view).mkdir()
+        for k in range(3):
+            img = np.tile((800 + 200 * np.sin((x + (3 if view == "right" else 0)) / 3.0)).astype(np.uint16), (48, 1))
+            if view == "right":
+                img[0, 0] = 4000
+            cv2.imwrite(str(tmp_path / view / f"{k:06d}.png"), img)
+    for given, bits in ((), 12), (("--bit-depth", "14"), 14):
+        out = tmp_path / f"out{bits}"
+        run = CliRunner().invoke(cli, ["run", str(tmp_path / "left"), str(tmp_path / "right"), "-o", str(out),
+                                       "--method", "sgbm", "--max-disp", "16", "--no-video", "-q", *given])
+        assert run.exit_code == 0, run.output
+        assert json.loads((out / "run.json").read_text())["settings"]["inputs"]["bit_depth"] == bits
+        result = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / f"v{bits}.mp4"), "-q"])
+        assert result.exit_code == 0, result.output
+        frames = read_video_frames(tmp_path / f"v{bits}.mp4")
+        means = [float(f[:48, :64].mean()) for f in frames]
+        frames.close()
+        # 800 * 255 / 4095 = 49.8 and 800 * 255 / 16383 = 12.5; the left alone would be 10-bit: 199
+        np.testing.assert_allclose(means, 800 * 255 / ((1 << bits) - 1), atol=4)

@@ -346,3 +346,21 @@ def test_disk_full_keeps_finished_frames_and_marks_the_run_incomplete(stereo_seq
     assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.npy", "000001.npy"]  # no partial file
     doc = json.loads((out / "run.json").read_text())
     assert doc["complete"] is False and doc["frames_done"] == [0, 1] and "No space left" in doc["error"]
+
+
+def test_bit_depth_is_refused_for_8_bit_frames_and_given_to_16_bit_ones(stereo_sequence, tmp_path):
+    import cv2
+
+    _assert_one_line_error(_run(*_base(stereo_sequence, tmp_path / "a", "--bit-depth", "12")),
+                           "--bit-depth 12:", "holds 8-bit frames; the option is for 16-bit images")
+    assert not (tmp_path / "a").exists()
+    for view in ("left", "right"):
+        (tmp_path / view).mkdir()
+        for f in sorted(getattr(stereo_sequence, view).glob("*.png")):
+            cv2.imwrite(str(tmp_path / view / f.name), cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16)
+    seq16 = [tmp_path / "left", tmp_path / "right", *_base(stereo_sequence, tmp_path / "o")[2:]]
+    _assert_one_line_error(_run(*seq16, "--bit-depth", "10"), "above the 10-bit white level 1023")
+    result = _run(*seq16, "--bit-depth", "14", "--no-video")
+    assert result.exit_code == 0, result.output
+    assert "warning" not in result.output  # given, not guessed
+    assert json.loads((tmp_path / "o" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] == 14

@@ -9,6 +9,7 @@ import pytest
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import (
     HalfFrameSource,
+    SampleRange,
     check_stereo_pair,
     open_frames,
     open_stereo,
@@ -64,6 +65,74 @@ def test_rgba_and_16bit_images(tmp_path):
     out = read_rgb(tmp_path / "b.png")
     np.testing.assert_array_equal(out[..., 0], [[0, 1, 255, 128]])
     np.testing.assert_array_equal(out[..., 2], out[..., 0])
+
+
+def _gray16(path, values) -> None:
+    assert cv2.imwrite(str(path), np.asarray(values, dtype=np.uint16))
+
+
+def test_a_sample_range_maps_its_white_level_to_255_and_counts_what_it_clips():
+    twelve = SampleRange(12)
+    # round(v * 255 / 4095): 0, 1365 = 4095 / 3 -> 85, 2048 -> 127.53 -> 128, 4095 -> 255
+    out = twelve.to_uint8(np.array([[0, 1365, 2048, 4095]], np.uint16), "a.png (frame 0)")
+    np.testing.assert_array_equal(out, [[0, 85, 128, 255]])
+    assert (twelve.peak, twelve.clipped) == (4095, 0)
+    out = twelve.to_uint8(np.array([[5000, 100]], np.uint16), "b.png (frame 1)")  # above white: set to white
+    np.testing.assert_array_equal(out, [[255, 6]])  # 100 * 255 / 4095 = 6.23
+    assert (twelve.peak, twelve.clipped, twelve.first_clipped) == (5000, 1, "b.png (frame 1)")
+    # the full range, as before: (v * 255 + 32767) // 65535
+    np.testing.assert_array_equal(SampleRange().to_uint8(np.array([4095, 65535], np.uint16), "c"), [16, 255])
+
+
+def test_twelve_bit_samples_in_16_bit_files_use_the_range_frame_0_shows(tmp_path):
+    """A 12-bit camera's frames saved as 16-bit PNGs (samples 0..4095) are not left nearly black."""
+    _gray16(tmp_path / "000000.png", [[0, 1365, 4000, 100]])
+    _gray16(tmp_path / "000001.png", [[4095, 2048, 0, 0]])
+    src = open_frames(tmp_path)
+    assert src.samples is not None and (src.samples.bits, src.samples.auto, src.samples.peak) == (12, True, 4000)
+    frames = dict(src.iter_frames())
+    np.testing.assert_array_equal(frames[0][..., 0], [[0, 85, 249, 6]])  # 4000 * 255 / 4095 = 249.08
+    np.testing.assert_array_equal(frames[1][..., 1], [[255, 128, 0, 0]])
+    assert src.samples.clipped == 0
+    # each depth auto picks, by frame 0's largest sample
+    for peak, bits in ((255, 8), (256, 10), (1023, 10), (1024, 12), (4096, 16), (20000, 16)):
+        d = tmp_path / f"peak{peak}"
+        d.mkdir()
+        _gray16(d / "0.png", [[peak, 0]])
+        assert open_frames(d).samples.bits == bits, peak
+    eight = tmp_path / "eight"
+    eight.mkdir()
+    _save_rgb(eight / "0.png", _rgb(1, 2, 2))
+    assert open_frames(eight).samples is None
+
+
+def test_both_views_share_one_range_and_the_bit_depth_can_be_given(tmp_path):
+    (tmp_path / "l").mkdir()
+    (tmp_path / "r").mkdir()
+    _gray16(tmp_path / "l" / "0.png", [[1000, 0]])  # alone: 10-bit
+    _gray16(tmp_path / "r" / "0.png", [[3000, 0]])  # alone: 12-bit
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r")
+    assert left.samples is right.samples and left.samples.bits == 12
+    np.testing.assert_array_equal(next(left.iter_frames())[1][0, :, 0], [62, 0])  # 1000 * 255 / 4095 = 62.27
+    left, _ = open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=16)
+    assert not left.samples.auto
+    np.testing.assert_array_equal(next(left.iter_frames())[1][0, :, 0], [4, 0])  # 1000 * 255 / 65535 = 3.89
+    with pytest.raises(InputError, match=r"--bit-depth 10: 0\.png \(frame 0\) holds the sample 3000, above the "
+                                         r"10-bit white level 1023"):
+        open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=10)
+    for view in ("a", "b"):
+        (tmp_path / view).mkdir()
+        _save_rgb(tmp_path / view / "0.png", _rgb(3))
+    with pytest.raises(InputError, match="--bit-depth 12: .*a holds 8-bit frames; the option is for 16-bit images"):
+        open_stereo(tmp_path / "a", tmp_path / "b", bit_depth=12)
+
+
+def test_a_later_frame_brighter_than_the_range_is_clipped_and_counted(tmp_path):
+    _gray16(tmp_path / "0.png", [[4000, 0]])
+    _gray16(tmp_path / "1.png", [[40000, 2048]])
+    src = open_frames(tmp_path)
+    np.testing.assert_array_equal(dict(src.iter_frames())[1][0, :, 0], [255, 128])
+    assert src.samples.clipped == 1 and src.samples.first_clipped.endswith("1.png (frame 1)")
 
 
 def test_glob_pattern(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -204,6 +205,43 @@ def test_an_implausible_calibration_is_warned_about_and_recorded(stereo_sequence
     assert heard[0].startswith("the baseline is 100 m; if the calibration is in millimetres")
     assert heard[1] == "the principal point (95.5, 23.5) lies outside the 64x48 frames; is the calibration for another image size?"
     assert json.loads((tmp_path / "odd" / "run.json").read_text())["warnings"] == heard
+
+
+def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_sequence, tmp_path):
+    """12-bit samples (the 8-bit frames x 16) are read as 12-bit: the disparity is that of the 8-bit
+    frames; run.json records the depth and why, and a brighter later frame is reported as clipped."""
+    import cv2
+
+    seq = stereo_sequence
+    views = {}
+    for view in ("left", "right"):
+        views[view] = tmp_path / f"{view}16"
+        views[view].mkdir()
+        for f in sorted(getattr(seq, view).glob("*.png")):
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16
+            if f.name == "000003.png" and view == "left":
+                img[0, 0] = 40000  # one sample beyond 12 bits
+            assert cv2.imwrite(str(views[view] / f.name), img)
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "eight", formats=("npy",)))
+    run_sequence(_config(seq, tmp_path / "twelve", left=views["left"], right=views["right"], formats=("npy",)),
+                 warn=heard.append)
+    for i in range(4):
+        a, b = (np.load(tmp_path / run / "disp" / f"{i:06d}.npy") for run in ("eight", "twelve"))
+        both = (a > 0) & (b > 0)
+        assert both.mean() > 0.5 and float(np.median(np.abs(a[both] - b[both]))) < 0.1
+    doc = json.loads((tmp_path / "twelve" / "run.json").read_text())
+    assert doc["settings"]["inputs"]["bit_depth"] == 12
+    assert heard == doc["warnings"] and len(heard) == 2
+    assert heard[0].startswith("the 16-bit frames' largest sample in frame 0 is ") and "taken as 12-bit data, 4095 is white" in heard[0]
+    assert heard[1].startswith("1 image(s), the first ") and "000003.png (frame 3)" in heard[1]
+    assert "rerun with --bit-depth 16" in heard[1]
+    assert json.loads((tmp_path / "eight" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] is None
+    # the recorded depth is a setting: --resume with the same inputs takes the run, another depth does not
+    again = _config(seq, tmp_path / "twelve", left=views["left"], right=views["right"], formats=("npy",), resume=True)
+    assert run_sequence(again).written == []
+    with pytest.raises(InputError, match="inputs.bit_depth differs"):
+        run_sequence(dataclasses.replace(again, bit_depth=16))
 
 
 def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, counting, monkeypatch):

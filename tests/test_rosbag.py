@@ -96,6 +96,28 @@ def test_topics_decode_to_the_images_written(stereo_sequence, tmp_path: Path) ->
         open_stereo(bag)
 
 
+def test_twelve_bit_mono16_topics_share_one_range(stereo_sequence, tmp_path: Path) -> None:
+    """A 12-bit camera's mono16 messages (samples 0..4080 here) are scaled by 255 / 4095, not 255 / 65535."""
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+
+    def mono12(rgb: np.ndarray, t: float):
+        data = (rgb[:, :, 0].astype("<u2") * 16).view(np.uint8)
+        return ts.types["sensor_msgs/msg/Image"](header=_header(ts, t), height=rgb.shape[0], width=rgb.shape[1],
+                                                 encoding="mono16", is_bigendian=0, step=2 * rgb.shape[1],
+                                                 data=np.ascontiguousarray(data).reshape(-1))
+
+    bag = write_bag(tmp_path / "mono12.bag", {
+        "/cam0/image_raw": [(0.1 * k, mono12(img, 0.1 * k)) for k, img in enumerate(left)],
+        "/cam1/image_raw": [(0.1 * k, mono12(img, 0.1 * k)) for k, img in enumerate(right)],
+    })
+    lview, rview = open_stereo(bag)
+    assert lview.samples is rview.samples and lview.samples.bits == 12
+    want = np.round(left[2][:, :, 0].astype(np.float64) * 16 * 255 / 4095).astype(np.uint8)
+    np.testing.assert_array_equal(dict(lview.iter_frames())[2][:, :, 0], want)
+    assert int(want.max()) >= 250  # not the 16 or so grey levels of a 16-bit reading
+
+
 def test_a_ros2_bag_of_compressed_images_and_dropped_frames(stereo_sequence, tmp_path: Path) -> None:
     """The right camera drops frame 2: the pair keeps frames 0, 1 and 3 of both, in step."""
     ts = get_typestore(Stores.ROS2_HUMBLE)

@@ -58,7 +58,14 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import HalfFrameSource, holds_both_views, open_frames, open_stereo, rectified_source
+    from tcstereo_cli.io.frames import (
+        HalfFrameSource,
+        holds_both_views,
+        open_frames,
+        open_stereo,
+        rectified_source,
+        share_sample_range,
+    )
     from tcstereo_cli.pipeline import render_disparity_video
     from tcstereo_cli.run_report import read_run_settings
 
@@ -72,6 +79,7 @@ def command(
     topics = None  # of a ROS bag
     right_path = None  # the run's right view: the two are re-opened together, paired as the run paired them
     rig = None  # the run rectified its frames: its left input is shown rectified too
+    bit_depth = None  # of 16-bit frames: the run's, or read off frame 0
     if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
         # views paired from one bag or mav0 folder are re-opened from it, so the frames stay the pairs
@@ -83,6 +91,7 @@ def command(
                 right_path = right_rec
             bag = inputs.get("bag")
             topics = tuple(dict.fromkeys(bag["topics"])) if bag else None  # one topic for combined frames
+            bit_depth = inputs.get("bit_depth")
             if settings.get("rectification") is not None:
                 from tcstereo_cli.geometry.rectify import StereoRig
 
@@ -95,9 +104,11 @@ def command(
     if left_path is not None and layout != "disp":
         if right_path is not None or holds_both_views(left_path):  # the left view exactly as the run paired it
             end = (settings or {}).get("frames", {}).get("end") if right_path is not None else None
-            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics)[0]
+            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics, bit_depth=bit_depth)[0]
         else:
             left = open_frames(left_path)
+            if bit_depth is not None:
+                share_sample_range([left], bit_depth)
             if stereo_layout != "pair":
                 left = HalfFrameSource(left, stereo_layout, "left")
         if rig is not None:

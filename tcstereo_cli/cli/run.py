@@ -22,7 +22,7 @@ from tcstereo_cli.cli.options import (
     resolve_calibration,
     resolve_poses,
 )
-from tcstereo_cli.io.frames import STEREO_LAYOUTS
+from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
 
 _FORMATS = ("png", "npy", "pfm")
 
@@ -68,6 +68,11 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               help="LEFT is a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder): its image topics of the left "
                    "and right view, LEFT_TOPIC,RIGHT_TOPIC (default: the bag's two image topics, in sorted "
                    "order); with --stereo-layout sbs or tb the one topic holding both views.")
+@click.option("--bit-depth", type=click.Choice([str(b) for b in BIT_DEPTHS] + ["auto"]), default="auto",
+              show_default=True,
+              help="Significant bits of 16-bit images (10- and 12-bit cameras store their samples in 16-bit "
+                   "files): 2^bits - 1 is white. auto: 8, 10, 12 or 16, the smallest that holds frame 0's "
+                   "largest sample.")
 @calibration_options
 @pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,
@@ -121,6 +126,7 @@ def command(
     out_dir: Path,
     stereo_layout: str,
     topics: tuple[str, ...] | None,
+    bit_depth: str,
     calib_path: Path | None,
     fx: float | None,
     fy: float | None,
@@ -196,6 +202,7 @@ def command(
         out_dir=out_dir,
         stereo_layout=stereo_layout,
         topics=topics,
+        bit_depth=None if bit_depth == "auto" else int(bit_depth),
         calib=calib,
         calib_source=calib_source,
         trajectory=trajectory,

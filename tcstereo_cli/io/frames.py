@@ -2,9 +2,15 @@
 
 :func:`open_frames` returns a :class:`FrameSource`; its :meth:`~FrameSource.iter_frames`
 yields ``(index, image)`` with ``image`` an ``[H, W, 3]`` uint8 RGB array, whatever
-the file held: grayscale is replicated to three channels, alpha is dropped and
-16-bit images are scaled to 8 bits (``round(v * 255 / 65535)``). Nothing is
+the file held: grayscale is replicated to three channels and alpha is dropped. Nothing is
 loaded ahead: a sequence of any length needs the memory of one frame.
+
+16-bit images are scaled to 8 bits by one :class:`SampleRange` per stream, ``round(v * 255 /
+(2**bits - 1))``. Cameras often store 10- or 12-bit samples in 16-bit files; taken as 16-bit
+they would come out nearly black. So the sample depth is read off frame 0: the smallest of
+:data:`AUTO_BIT_DEPTHS` that holds its largest sample (:func:`share_sample_range`; ``tcstereo
+run --bit-depth`` sets it). Both views of a rig share one range, so a pixel value means the
+same in both.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
 ``10.png``); hidden files (names starting with ``.``) are skipped. Files named by their
@@ -22,7 +28,8 @@ from __future__ import annotations
 
 import glob as globlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -41,7 +48,10 @@ __all__ = [
     "FrameSource",
     "HalfFrameSource",
     "ImageFilesSource",
+    "AUTO_BIT_DEPTHS",
+    "BIT_DEPTHS",
     "MappedSource",
+    "SampleRange",
     "SubsetSource",
     "VideoFileSource",
     "check_stereo_pair",
@@ -53,6 +63,7 @@ __all__ = [
     "pair_views",
     "read_rgb",
     "rectified_source",
+    "share_sample_range",
     "timestamps_from_names",
     "to_rgb_uint8",
 ]
@@ -63,12 +74,53 @@ STEREO_LAYOUTS = ("pair", "sbs", "tb")
 _GLOB_CHARS = set("*?[")
 
 
-def to_rgb_uint8(img: np.ndarray, where: str) -> np.ndarray:
-    """``[H, W, 3]`` uint8 RGB from an image as OpenCV decodes it (BGR / BGRA / gray, 8 or 16 bit)."""
+#: the sample depths ``--bit-depth`` takes for 16-bit images
+BIT_DEPTHS = (8, 10, 12, 14, 16)
+#: those frame 0's largest sample picks from. Not 14: a 16-bit frame 0 that peaks under a
+#: quarter of the range (a dim scene) is common, and taking it as 14-bit would clip brighter frames.
+AUTO_BIT_DEPTHS = (8, 10, 12, 16)
+
+
+@dataclass
+class SampleRange:
+    """How a stream's 16-bit samples become 8-bit: ``2**bits - 1`` is white.
+
+    Attributes:
+        bits: significant bits of the samples (:data:`BIT_DEPTHS`).
+        auto: ``bits`` was read off frame 0's largest sample (not given).
+        peak: the largest sample seen so far (-1: none yet).
+        clipped: images with samples above the range (set to white); ``first_clipped`` names the first.
+    """
+
+    bits: int = 16
+    auto: bool = False
+    peak: int = -1
+    clipped: int = 0
+    first_clipped: str = ""
+
+    @property
+    def white(self) -> int:
+        return (1 << self.bits) - 1
+
+    def to_uint8(self, img: np.ndarray, where: str) -> np.ndarray:
+        """``img`` (uint16, any shape) as uint8, ``round(v * 255 / white)``; ``where`` names the frame."""
+        top = int(img.max(initial=0))
+        self.peak = max(self.peak, top)
+        white = self.white
+        if top > white:
+            self.clipped += 1
+            self.first_clipped = self.first_clipped or where
+            img = np.minimum(img, white)
+        return ((img.astype(np.uint32) * 255 + white // 2) // white).astype(np.uint8)
+
+
+def to_rgb_uint8(img: np.ndarray, where: str, samples: SampleRange | None = None) -> np.ndarray:
+    """``[H, W, 3]`` uint8 RGB from an image as OpenCV decodes it (BGR / BGRA / gray, 8 or 16 bit);
+    16-bit samples are scaled by ``samples`` (default: full 16-bit range)."""
     import cv2
 
     if img.dtype == np.uint16:
-        img = ((img.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
+        img = (samples or SampleRange()).to_uint8(img, where)
     elif img.dtype != np.uint8:
         raise InputError(f"{where}: unsupported pixel type {img.dtype} (expected 8- or 16-bit)")
     if img.ndim == 2:
@@ -85,12 +137,13 @@ def to_rgb_uint8(img: np.ndarray, where: str) -> np.ndarray:
     raise InputError(f"{where}: unsupported number of channels {channels}")
 
 
-def read_rgb(path: str | Path, frame: int | None = None) -> np.ndarray:
+def read_rgb(path: str | Path, frame: int | None = None, samples: SampleRange | None = None) -> np.ndarray:
     """Decode one image file to ``[H, W, 3]`` uint8 RGB.
 
     Args:
         path: image file.
         frame: frame index, quoted in error messages.
+        samples: the range of 16-bit samples (default: the full 16 bits).
     Raises:
         InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``.
     """
@@ -105,7 +158,7 @@ def read_rgb(path: str | Path, frame: int | None = None) -> np.ndarray:
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise InputError(f"{p}: cannot decode image{tag}")
-    return to_rgb_uint8(img, f"{p}{tag}")
+    return to_rgb_uint8(img, f"{p}{tag}", samples)
 
 
 class FrameSource(ABC):
@@ -113,9 +166,12 @@ class FrameSource(ABC):
 
     Attributes:
         path: the folder, glob pattern or video file it reads.
+        samples: how its 16-bit frames become 8-bit (:func:`share_sample_range`); None for
+            8-bit frames and videos.
     """
 
     path: Path
+    samples: SampleRange | None = None
 
     @abstractmethod
     def __len__(self) -> int:
@@ -153,6 +209,10 @@ class FrameSource(ABC):
         n = len(self)
         stop = n if stop is None else min(stop, n)
         return self._frames(start, stop, stride)
+
+    def first_frame_peak(self) -> int | None:
+        """The largest sample of frame 0 when its file holds 16-bit samples, else None."""
+        return None
 
     def __repr__(self) -> str:
         h, w = self.size
@@ -211,6 +271,7 @@ class ImageFilesSource(FrameSource):
         self.files = [files[i] for i in order]
         self._timestamps = None if times is None else times[order]
         self._size: tuple[int, int] | None = None
+        share_sample_range([self], None)
 
     def __len__(self) -> int:
         return len(self.files)
@@ -230,9 +291,14 @@ class ImageFilesSource(FrameSource):
         """The times in the file names (:func:`timestamps_from_names`), or ``None``."""
         return self._timestamps
 
+    def first_frame_peak(self) -> int | None:
+        probe = SampleRange()
+        read_rgb(self.files[0], 0, probe)
+        return probe.peak if probe.peak >= 0 else None
+
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i in range(start, stop, stride):
-            img = read_rgb(self.files[i], i)
+            img = read_rgb(self.files[i], i, self.samples)
             if img.shape[:2] != self.size:
                 h, w = img.shape[:2]
                 raise InputError(
@@ -327,6 +393,10 @@ class MappedSource(FrameSource):
     def timestamps(self) -> np.ndarray | None:
         return self.inner.timestamps
 
+    @property  # type: ignore[override]
+    def samples(self) -> SampleRange | None:
+        return self.inner.samples
+
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
             yield i, self.fn(frame)
@@ -389,6 +459,10 @@ class SubsetSource(FrameSource):
     def name(self, i: int) -> str:
         return self.inner.name(int(self.keep[i]))
 
+    @property  # type: ignore[override]
+    def samples(self) -> SampleRange | None:
+        return self.inner.samples
+
     @property
     def timestamps(self) -> np.ndarray | None:
         t = self.inner.timestamps
@@ -437,6 +511,38 @@ def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, Fram
     return SubsetSource(left, keep_l), SubsetSource(right, keep_r)
 
 
+def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) -> SampleRange | None:
+    """Give the sources (the views of one rig, before pairing or cutting) one range of 16-bit samples.
+
+    Args:
+        sources: the sources as opened (not :class:`MappedSource` / :class:`SubsetSource`).
+        bits: the samples' depth (``--bit-depth``, one of :data:`BIT_DEPTHS`); None: the smallest of
+            :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' frame 0.
+    Returns:
+        The shared range; None when no source holds 16-bit frames.
+    Raises:
+        InputError: ``bits`` with 8-bit frames only, or below a sample of frame 0.
+    """
+    high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
+    if not high:
+        if bits is not None:
+            raise InputError(f"--bit-depth {bits}: {sources[0].path} holds 8-bit frames; the option is for 16-bit images")
+        return None
+    brightest, peak = max(high, key=lambda item: item[1])
+    auto = bits is None
+    if bits is None:
+        bits = next(b for b in AUTO_BIT_DEPTHS if peak < 1 << b)
+    elif bits not in BIT_DEPTHS:
+        raise ValueError(f"share_sample_range: bits must be one of {BIT_DEPTHS}, got {bits}")
+    elif peak >= 1 << bits:
+        raise InputError(f"--bit-depth {bits}: {brightest.name(0)} (frame 0) holds the sample {peak}, "
+                         f"above the {bits}-bit white level {(1 << bits) - 1}")
+    shared = SampleRange(bits, auto, peak)
+    for source, _ in high:
+        source.samples = shared
+    return shared
+
+
 def is_asl_folder(path: str | Path) -> bool:
     """Whether ``path`` is an ASL / EuRoC ``mav0`` folder with both cameras' images
     (``cam0/data``, ``cam1/data``)."""
@@ -457,8 +563,10 @@ def open_stereo(
     layout: str = "pair",
     end: int | None = None,
     topics: tuple[str, ...] | None = None,
+    bit_depth: int | None = None,
 ) -> tuple[FrameSource, FrameSource]:
-    """Open the two views, checked to match (:func:`check_stereo_pair`).
+    """Open the two views, checked to match (:func:`check_stereo_pair`), with one range of
+    16-bit samples (:func:`share_sample_range`).
 
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
@@ -471,11 +579,13 @@ def open_stereo(
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
             None: the bag's image topics.
+        bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame 0.
     Returns:
         ``(left view, right view)``.
     Raises:
         InputError: what :func:`open_frames` raises; a second source with a combined layout
-            or none without; views of different length or size; ``topics`` without a bag.
+            or none without; views of different length or size; ``topics`` without a bag;
+            what :func:`share_sample_range` raises.
     """
     if layout not in STEREO_LAYOUTS:
         raise ValueError(f"open_stereo: layout must be one of {', '.join(STEREO_LAYOUTS)}, got {layout!r}")
@@ -486,10 +596,11 @@ def open_stereo(
         raise InputError(f"--topics: {left} is not a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder)")
     if bag and right is not None:
         raise InputError(f"{left} is a ROS bag, which holds both views; give no RIGHT ({right})")
+    by_time = True  # views of a bag or mav0 folder, and time-named folders, are paired by time
     if bag and layout == "pair":
-        views = rosbag.open_bag_stereo(left, topics)
+        opened: tuple[FrameSource, ...] = rosbag.bag_view_sources(left, topics)
     elif layout == "pair" and right is None and is_asl_folder(left):
-        views = pair_views(open_frames(Path(left) / "cam0" / "data"), open_frames(Path(left) / "cam1" / "data"))
+        opened = open_frames(Path(left) / "cam0" / "data"), open_frames(Path(left) / "cam1" / "data")
     elif layout == "pair":
         if right is None:
             if not Path(left).exists() and not any(c in str(left) for c in "*?["):
@@ -497,14 +608,17 @@ def open_stereo(
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
         if Path(left).resolve() == Path(right).resolve():
             raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
-        views = open_frames(left), open_frames(right)
-        if all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in views):
-            views = pair_views(*views)  # folders named by time: a frame one camera dropped is left out
+        opened = open_frames(left), open_frames(right)
+        by_time = all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in opened)
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
-        both = rosbag.open_bag_topic(left, topics) if bag else open_frames(left)
-        views = HalfFrameSource(both, layout, "left"), HalfFrameSource(both, layout, "right")
+        opened = (rosbag.open_bag_topic(left, topics) if bag else open_frames(left),)
+    share_sample_range(opened, bit_depth)
+    if len(opened) == 1:
+        views = HalfFrameSource(opened[0], layout, "left"), HalfFrameSource(opened[0], layout, "right")
+    else:
+        views = pair_views(*opened) if by_time else (opened[0], opened[1])
     check_stereo_pair(*views, end=end)
     return views
 

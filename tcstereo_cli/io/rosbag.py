@@ -4,8 +4,9 @@ Robot recordings (EuRoC, TUM-VI, most stereo cameras' drivers) come as bags with
 per camera. :class:`BagTopicSource` is one such topic as a :class:`~tcstereo_cli.io.frames.FrameSource`:
 ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``8UC1``,
 ``8UC3``, ``16UC1`` and 8-bit Bayer encodings) or ``sensor_msgs/CompressedImage`` (JPEG, PNG), with
-the messages' header stamps as the frame times. :func:`open_bag_stereo` opens two topics and keeps
-the frames both cameras have (:func:`~tcstereo_cli.io.frames.pair_views`): a message without a
+the messages' header stamps as the frame times. :func:`bag_view_sources` opens two topics, and
+:func:`~tcstereo_cli.io.frames.open_stereo` keeps the frames both cameras have
+(:func:`~tcstereo_cli.io.frames.pair_views`): a message without a
 partner within a third of the frame interval (a dropped frame) is left out, so that the pairs stay
 in step.
 
@@ -22,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.frames import FrameSource, pair_views, to_rgb_uint8
+from tcstereo_cli.io.frames import FrameSource, SampleRange, share_sample_range, to_rgb_uint8
 
-__all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_views", "first_messages", "image_topics", "is_bag", "open_bag_stereo",
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_view_sources", "bag_views", "first_messages", "image_topics", "is_bag",
            "open_bag_topic", "view_topics"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
@@ -72,8 +73,8 @@ def image_topics(path: str | Path) -> list[str]:
         reader.close()
 
 
-def _decode(msg: Any, msgtype: str, where: str) -> np.ndarray:
-    """``[H, W, 3]`` uint8 RGB of one image message."""
+def _decode(msg: Any, msgtype: str, where: str, samples: SampleRange | None = None) -> np.ndarray:
+    """``[H, W, 3]`` uint8 RGB of one image message; ``samples``: the range of 16-bit samples."""
     import cv2
 
     data = np.asarray(msg.data, dtype=np.uint8)
@@ -81,7 +82,7 @@ def _decode(msg: Any, msgtype: str, where: str) -> np.ndarray:
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
         if img is None:
             raise InputError(f"{where}: cannot decode the compressed image ({msg.format!r})")
-        return to_rgb_uint8(img, where)
+        return to_rgb_uint8(img, where, samples)
     enc, h, w, step = str(msg.encoding), int(msg.height), int(msg.width), int(msg.step)
     if enc not in _CHANNELS and enc not in _BAYER:
         raise InputError(f"{where}: image encoding {enc!r} is not supported "
@@ -93,7 +94,7 @@ def _decode(msg: Any, msgtype: str, where: str) -> np.ndarray:
     rows = data[: h * step].reshape(h, step)[:, : w * channels * depth]
     if depth == 2:
         img = rows.view(">u2" if msg.is_bigendian else "<u2").astype(np.uint16).reshape(h, w)
-        return to_rgb_uint8(img, where)
+        return to_rgb_uint8(img, where, samples)
     img = np.ascontiguousarray(rows.reshape(h, w, channels) if channels > 1 else rows.reshape(h, w))
     if enc in _BAYER:
         return cv2.cvtColor(img, getattr(cv2, _BAYER[enc]))
@@ -125,12 +126,12 @@ class BagTopicSource(FrameSource):
             self.msgtype = conns[0].msgtype
             if self.msgtype not in IMAGE_TYPES:
                 raise InputError(f"{self.path}: topic {topic} holds {self.msgtype}, not images")
-            stamps, first = [], None
+            stamps, first, probe = [], None, SampleRange()
             for conn, _, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
                 if first is None:
-                    first = _decode(msg, self.msgtype, self.name(0))
+                    first = _decode(msg, self.msgtype, self.name(0), probe)
         finally:
             reader.close()
         if first is None:
@@ -142,6 +143,8 @@ class BagTopicSource(FrameSource):
             raise InputError(f"{self.path}: {topic} message {i} is stamped {self._timestamps[i]:.9f} s, "
                              f"not after message {i - 1} ({self._timestamps[i - 1]:.9f} s)")
         self._size = first.shape[:2]
+        self._first_peak = probe.peak if probe.peak >= 0 else None
+        share_sample_range([self], None)
 
     def __len__(self) -> int:
         return len(self._timestamps)
@@ -158,6 +161,9 @@ class BagTopicSource(FrameSource):
         """The messages' header stamps, seconds."""
         return self._timestamps
 
+    def first_frame_peak(self) -> int | None:
+        return self._first_peak
+
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
             return
@@ -168,7 +174,7 @@ class BagTopicSource(FrameSource):
                 if i >= stop:
                     return
                 if i >= start and (i - start) % stride == 0:
-                    img = _decode(reader.deserialize(raw, conn.msgtype), self.msgtype, self.name(i))
+                    img = _decode(reader.deserialize(raw, conn.msgtype), self.msgtype, self.name(i), self.samples)
                     if img.shape[:2] != self._size:
                         raise InputError(f"{self.name(i)}: image is {img.shape[0]}x{img.shape[1]} but the first "
                                          f"is {self._size[0]}x{self._size[1]} (frame {i})")
@@ -234,16 +240,16 @@ def first_messages(path: str | Path, topics: list[str]) -> dict[str, Any]:
         reader.close()
 
 
-def open_bag_stereo(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[FrameSource, FrameSource]:
-    """The left and right views of a bag, from the topics of :func:`view_topics`, paired by stamp.
+def bag_view_sources(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[BagTopicSource, BagTopicSource]:
+    """The left and right views of a bag, from the topics of :func:`view_topics`, not yet paired
+    by stamp (:func:`~tcstereo_cli.io.frames.pair_views` does that).
 
     Raises:
-        InputError: what :func:`view_topics` and :class:`BagTopicSource` raise; two topics with no
-            frames in common.
+        InputError: what :func:`view_topics` and :class:`BagTopicSource` raise.
     """
     p = Path(path)
     topics = view_topics(p, topics)
-    return pair_views(BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1]))
+    return BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
 
 
 def bag_views(left: FrameSource, right: FrameSource) -> dict[str, list[Any]] | None:
