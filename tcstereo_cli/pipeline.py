@@ -12,7 +12,7 @@ frame with that frame's pose, and writes into ``out_dir``::
     rgb/000012.png                 the left frame the outputs belong to, as processed (rgb=True:
                                    rectified and resized), so that depth/ and rgb/ pair up
     disparity.mp4                  left frame beside the colourised disparity (video=True)
-    run.json                       what was run, on what, with which versions; per-frame times
+    run.json                       what was run, on what, with which versions; per frame its input images and time
     report.md                      the same for people: inputs, method, speed, disparity range
 
 Robustness: every file is written atomically, and ``run.json`` is rewritten
@@ -818,6 +818,7 @@ def run_sequence(
     samples = left.samples or right.samples  # one range for both views, None for 8-bit frames
     bag = bag_views(left, right)
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
+    raw_views = left, right  # frame names of the inputs, before rectification
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
@@ -952,8 +953,8 @@ def run_sequence(
                         progress("replay", replayed, len(per_frame))
                     continue
                 _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
-                per_frame[i] = {"index": i, "ms": round(ms, 3), "info": _jsonable(out.info),
-                                "disparity": disparity_stats(disp)}
+                per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
+                                "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
                 if online is not None:
                     per_frame[i]["pose_ms"] = round(pose_ms, 3)
                     doc["poses"]["fallbacks"] = online.fallbacks()

@@ -166,6 +166,9 @@ def test_export_video_of_a_run_paired_by_time_shows_the_paired_left_frames(tmp_p
     run = CliRunner().invoke(cli, ["run", *inputs, "-o", str(out), "--method", "sgbm", "--max-disp", "16",
                                    "--fx", "50", "--fy", "50", "--cx", "31.5", "--cy", "23.5", "--baseline", "0.1", "-q"])
     assert run.exit_code == 0, run.output
+    # run.json names the images of each output frame: output 2 is frame 3 of both cameras
+    records = json.loads((out / "run.json").read_text())["per_frame"]
+    assert [r["input"] for r in records] == [[f"{times[k]}.png"] * 2 for k in (0, 1, 3)]
     result = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])
     assert result.exit_code == 0 and "3 frames" in result.output, result.output
     frames = read_video_frames(tmp_path / "v.mp4")

@@ -92,6 +92,7 @@ def test_run_writes_disparity_depth_and_run_json(stereo_sequence, tmp_path):
     assert doc["settings"]["method"]["options"] == {"max_disp": 16}
     assert doc["settings"]["method"]["description"]["name"] == "sgbm"
     assert [r["index"] for r in doc["per_frame"]] == [0, 1, 2, 3]
+    assert [r["input"] for r in doc["per_frame"]] == [[f"{i:06d}.png"] * 2 for i in range(4)]
     assert all(r["ms"] >= 0 and "valid_fraction" in r["info"] for r in doc["per_frame"])
     assert set(doc["versions"]) >= {"tcstereo", "python", "numpy", "opencv", "torch"}
 

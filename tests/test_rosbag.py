@@ -185,6 +185,8 @@ def test_run_on_a_bag_with_poses_by_time_and_export_video(stereo_sequence, tmp_p
     doc = json.loads((out / "run.json").read_text())
     assert doc["settings"]["inputs"]["left"]["frames"] == 3
     assert doc["settings"]["inputs"]["bag"] == {"topics": ["/cam0/image_raw", "/cam1/image_raw"], "messages": [4, 3]}
+    # each output frame names the messages it came from: cam1 dropped message 2, so output 2 is 3 and 2
+    assert [r["input"] for r in doc["per_frame"]][2] == ["cam.bag /cam0/image_raw message 3", "cam.bag /cam1/image_raw message 2"]
     assert "views:     /cam0/image_raw | /cam1/image_raw (3 frames; 4 and 3 messages)" in result.output
     export = CliRunner().invoke(cli, ["export-video", str(out), "-o", str(tmp_path / "v.mp4"), "-q"])
     assert export.exit_code == 0 and "3 frames" in export.output, export.output
