@@ -110,6 +110,7 @@ __all__ = [
     "RunResult",
     "VideoResult",
     "calibration_warnings",
+    "pose_time_warnings",
     "render_disparity_video",
     "run_sequence",
     "sample_warnings",
@@ -320,6 +321,20 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
         max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
         return select_poses(traj, n, ft, max_dt=max_dt, where=str(where)).T_world_cam
     raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame)")
+
+
+def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
+    """Poses taken one per frame, in order (as many as frames), whose times do not overlap the
+    frames' times: a pose file of another recording, or of a clock started elsewhere."""
+    ft = frames.timestamps
+    pt = None if traj is None else traj.timestamps
+    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0:
+        return []
+    if pt.min() <= ft.max() and pt.max() >= ft.min():
+        return []
+    return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
+            f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
+            "of this recording?"]
 
 
 def _prepare_out_dir(out_dir: Path) -> None:
@@ -801,8 +816,8 @@ def run_sequence(
     Args:
         config: what to run.
         progress: called as ``progress(phase, done, total)`` after each frame.
-        warn: called with each warning (:func:`sample_warnings`, :func:`calibration_warnings`)
-            before the first frame, and with frames clipped by the range of 16-bit samples after
+        warn: called with each warning (:func:`sample_warnings`, :func:`pose_time_warnings`,
+            :func:`calibration_warnings`) before the first frame, and with frames clipped by the range of 16-bit samples after
             the last; the warnings are also recorded in ``run.json["warnings"]``.
     Returns:
         :class:`RunResult`.
@@ -897,7 +912,8 @@ def run_sequence(
         "per_frame": [],
         "video": None,
         "error": None,
-        "warnings": sample_warnings(samples) + ([] if calib_in is None else calibration_warnings(calib_in, in_size)),
+        "warnings": [*sample_warnings(samples), *pose_time_warnings(config.trajectory, left),
+                     *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
     }
     for message in doc["warnings"] if warn is not None else ():
         warn(message)

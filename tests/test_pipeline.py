@@ -245,6 +245,33 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
         run_sequence(dataclasses.replace(again, bit_depth=16))
 
 
+def test_poses_whose_times_miss_the_frames_are_taken_in_order_with_a_warning(stereo_sequence, tmp_path, counting):
+    """Frames named by epoch time, a TUM file timed from 0 with one pose per frame: pose i goes
+    to frame i, and the run says the times do not overlap; overlapping times say nothing."""
+    import shutil
+
+    from tcstereo_cli.io.poses import read_poses
+
+    seq = stereo_sequence
+    t0 = 1_403_636_579.0
+    for view in ("left", "right"):
+        (tmp_path / view).mkdir()
+        for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
+            shutil.copy(f, tmp_path / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+    traj = read_poses(seq.poses_tum)  # times 0.0 .. 0.3 s
+    heard: list[str] = []
+    cfg = _config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
+                  poses_path=seq.poses_tum, method="counting", max_disp=None)
+    run_sequence(cfg, warn=heard.append)
+    assert heard == ["the 4 poses' times (0.000 to 0.300 s) do not overlap the frames' (1403636579.000 to "
+                     "1403636579.300 s); pose i is taken for frame i, in order: is it the pose file of this recording?"]
+    np.testing.assert_allclose(np.stack(counting[-1].poses), traj.T_world_cam)
+    shifted = dataclasses.replace(traj, timestamps=traj.timestamps + t0)
+    heard.clear()
+    run_sequence(dataclasses.replace(cfg, trajectory=shifted, out_dir=tmp_path / "b"), warn=heard.append)
+    assert heard == []
+
+
 def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, counting, monkeypatch):
     import cv2
 
