@@ -271,6 +271,7 @@ class ImageFilesSource(FrameSource):
         self.files = [files[i] for i in order]
         self._timestamps = None if times is None else times[order]
         self._size: tuple[int, int] | None = None
+        self._first_peak: int | None = -2
         share_sample_range([self], None)
 
     def __len__(self) -> int:
@@ -292,9 +293,11 @@ class ImageFilesSource(FrameSource):
         return self._timestamps
 
     def first_frame_peak(self) -> int | None:
-        probe = SampleRange()
-        read_rgb(self.files[0], 0, probe)
-        return probe.peak if probe.peak >= 0 else None
+        if self._first_peak == -2:  # not read yet
+            probe = SampleRange()
+            read_rgb(self.files[0], 0, probe)
+            self._first_peak = probe.peak if probe.peak >= 0 else None
+        return self._first_peak
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i in range(start, stop, stride):
