@@ -103,11 +103,13 @@ def render_run_report(doc: dict[str, Any]) -> str:
     network = s["method"].get("network_size")
     calib = s.get("calibration")
     state = "yes" if doc.get("complete") else f"no ({doc.get('error') or 'in progress'})"
+    bits = inputs.get("bit_depth")  # of 16-bit frames; None for 8-bit ones
     rows = [
         ("complete", state),
         ("left", f"{inputs['left']['path']} ({inputs['left']['frames']} frames, {_wh(inputs['left']['size'])})"),
         ("right", right),
         ("frames", f"{fr['count']} (from {fr['start']} to before {fr['end']}, every {fr['stride']})"),
+        *([] if bits is None else [("samples", f"16-bit, read as {bits}-bit ({(1 << bits) - 1} is white)")]),
         ("size", _wh(s["size"]) + (f"; the network saw {_wh(network)}" if network and network != s["size"] else "")),
         ("calibration", "none" if not calib else
          f"fx {calib['fx']:.3f}, fy {calib['fy']:.3f}, cx {calib['cx']:.3f}, cy {calib['cy']:.3f}, "
@@ -119,6 +121,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
     ]
     lines = [f"# tcstereo run, {len(frames)} of {fr['count']} frames", "", "| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in rows]
+    if doc.get("warnings"):
+        lines += ["", "## Warnings", "", *(f"- {w}" for w in doc["warnings"])]
     if frames:
         ms = [float(f["ms"]) for f in frames]
         median = statistics.median(ms)

@@ -47,6 +47,7 @@ def test_report_of_a_run_sums_up_its_run_json(stereo_sequence, tmp_path) -> None
     assert f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px" in text
     assert "`disp/` (npy), `disparity.mp4`, `run.json`" in text
     assert "Frames without a temporal state" not in text  # no poses asked for
+    assert "Warnings" not in text and "| samples |" not in text  # none here; 8-bit frames
 
 
 def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
@@ -61,7 +62,11 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
         "poses": {"fallbacks": [{"frame": 1}], "direct": []},
         "per_frame": [{"index": 0, "ms": 5.0, "info": {"temporal": False}, "disparity": disparity_stats(np.zeros(4))}],
     }
+    doc["settings"]["inputs"]["bit_depth"] = 12
+    doc["warnings"] = ["the baseline is 100 m; ...", "1 image(s), the first a.png (frame 2), hold samples ..."]
     text = render_run_report(doc)
+    assert "| samples | 16-bit, read as 12-bit (4095 is white) |" in text
+    assert "## Warnings\n\n- the baseline is 100 m; ...\n- 1 image(s), the first a.png (frame 2)" in text
     assert "| complete | no (interrupted) |" in text and "# tcstereo run, 1 of 3 frames" in text
     assert "| right | the right half of LEFT (sbs) |" in text
     assert "1 single-frame fallbacks, 0 frames by direct alignment" in text
