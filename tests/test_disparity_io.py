@@ -148,6 +148,26 @@ def test_list_frame_files_keys_and_preference(tmp_path):
         list_frame_files(tmp_path / "missing")
 
 
+def test_list_frame_files_reads_kitti_names_and_refuses_two_files_for_one_frame(tmp_path):
+    """KITTI 2015's disp_occ_0/000003_10.png is frame 3 (not 10 for every file); a folder that
+    holds two files of one frame is an error, not one of them picked."""
+    kitti = tmp_path / "kitti"
+    kitti.mkdir()
+    for i in range(4):
+        (kitti / f"{i:06d}_10.png").write_bytes(b"")
+    assert {k: v.name for k, v in list_frame_files(kitti).items()} == {i: f"{i:06d}_10.png" for i in range(4)}
+    (kitti / "000002_11.png").write_bytes(b"")  # the pair's second image, as in image_2/
+    with pytest.raises(InputError, match=r"kitti: 000002_10\.png and 000002_11\.png are both frame 2"):
+        list_frame_files(kitti)
+    same = tmp_path / "same"
+    same.mkdir()
+    for name in ("7.png", "frame_7.png", "7.npy"):
+        (same / name).write_bytes(b"")
+    with pytest.raises(InputError, match="7.png and frame_7.png are both frame 7"):
+        list_frame_files(same)
+    assert list_frame_files(same, (".npy",))[7].name == "7.npy"
+
+
 def test_read_disparity_errors(tmp_path):
     with pytest.raises(InputError, match="unsupported disparity file type '.exr'"):
         read_disparity(tmp_path / "a.exr")

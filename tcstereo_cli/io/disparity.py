@@ -46,6 +46,7 @@ DISPARITY_FORMATS = ("png", "npy", "pfm")
 KITTI_SCALE = 256.0
 _PREFERENCE = (".npy", ".pfm", ".png")  # most precise first
 _TRAILING_INT = re.compile(r"(\d+)$")
+_KITTI_STEM = re.compile(r"^(\d+)_1[01]$")  # KITTI 2012 / 2015: 000012_10 is frame 12 (its first image)
 
 
 def _check_map(name: str, a: np.ndarray) -> np.ndarray:
@@ -336,13 +337,15 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     """Map frame index -> file for a prediction / ground-truth folder.
 
     The index is the integer at the end of the file stem (``000012.png`` -> 12,
-    ``frame_7.npy`` -> 7); files without one and hidden files are ignored. When
-    several suffixes exist for one index, ``.npy`` wins over ``.pfm`` over ``.png``.
+    ``frame_7.npy`` -> 7), or the leading one of KITTI 2012 / 2015 names (``000012_10.png``
+    -> 12); files without one and hidden files are ignored. When several suffixes exist
+    for one index, ``.npy`` wins over ``.pfm`` over ``.png``.
 
     Returns:
         ``{index: path}`` in increasing index order.
     Raises:
-        InputError: the folder does not exist.
+        InputError: the folder does not exist; two files of one suffix take the same index
+            (``000012_10.png`` and ``000012_11.png``, ``7.png`` and ``frame_7.png``).
     """
     d = Path(directory)
     if not d.is_dir():
@@ -350,14 +353,19 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     wanted = {s.lower() for s in suffixes}
     rank = {s: _PREFERENCE.index(s) if s in _PREFERENCE else len(_PREFERENCE) for s in wanted}
     best: dict[int, Path] = {}
-    for f in d.iterdir():
+    seen: dict[tuple[int, str], Path] = {}
+    for f in sorted(d.iterdir()):
         suffix = f.suffix.lower()
         if suffix not in wanted or f.name.startswith(".") or not f.is_file():
             continue
-        m = _TRAILING_INT.search(f.stem)
+        m = _KITTI_STEM.match(f.stem) or _TRAILING_INT.search(f.stem)
         if m is None:
             continue
         idx = int(m.group(1))
+        if (idx, suffix) in seen:
+            raise InputError(f"{d}: {seen[idx, suffix].name} and {f.name} are both frame {idx}; "
+                             "keep one of them in the folder")
+        seen[idx, suffix] = f
         if idx not in best or rank[suffix] < rank[best[idx].suffix.lower()]:
             best[idx] = f
     return dict(sorted(best.items()))
