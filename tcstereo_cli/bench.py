@@ -51,7 +51,7 @@ import statistics
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -334,8 +334,13 @@ def _gt_view(root: Path, frames: int, dest: Path) -> Path:
 
 
 def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
-    """A user-given sequence folder (left/ right/ or left.mp4 right.mp4; ground truth optional)."""
+    """A user-given sequence folder (left/ right/ or left.mp4 right.mp4; ground truth optional),
+    checked so that the bench stops before any method runs: the views pair up, and the
+    calibration, the poses and the first ground-truth frame read and fit the frames. Its ``gt``
+    is ``root`` (:func:`prepare_sequences` swaps in a view of the used frames)."""
+    from tcstereo_cli.io.calib import read_calibration
     from tcstereo_cli.io.frames import check_stereo_pair, open_frames
+    from tcstereo_cli.io.poses import read_poses
 
     root = Path(root)
     if not root.is_dir():
@@ -345,15 +350,24 @@ def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
     if left is None or right is None:
         raise InputError(f"--data {root}: no left/ and right/ image folders (or left.mp4 and right.mp4)")
     ls, rs = open_frames(left), open_frames(right)
-    check_stereo_pair(ls, rs)
-    n = min(len(ls), config.frames)
+    check_stereo_pair(ls, rs, end=config.frames, end_option="--frames")
+    n = min(len(ls), len(rs), config.frames)
     h, w = ls.size
     calib = _first_existing(root / "calib.json")
     poses = _first_existing(root / "poses_tum.txt", root / "poses_kitti.txt")
+    if calib is not None:
+        read_calibration(calib)
+    if poses is not None:
+        read_poses(poses)
     gt: Path | None = None
     if (root / "disp").is_dir():
         gt_files = list_frame_files(root / "disp")
-        gt = root if max(gt_files, default=-1) < n else _gt_view(root, n, config.out_dir / "data" / f"gt-{root.name}-n{n}")
+        if gt_files:
+            first = next(iter(gt_files.values()))
+            gh, gw = read_disparity(first).shape
+            if (gh, gw) != (h, w):
+                raise InputError(f"--data {root}: ground truth {first.name} is {gw}x{gh} but the frames are {w}x{h}")
+        gt = root
     return BenchSequence(name=root.name, root=root, left=left, right=right, frames=n, size=(w, h), gt=gt,
                          calib=calib, poses=poses, source="data")
 
@@ -361,16 +375,24 @@ def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
 def prepare_sequences(config: BenchConfig, progress: Progress | None = None) -> list[BenchSequence]:
     """The synthetic sequences (generated or reused) then the ``--data`` ones, in that order.
 
+    The ``--data`` folders are checked first (:func:`_data_sequence`), before anything is
+    generated or written.
+
     Raises:
-        InputError: a ``--data`` folder is missing, has no stereo frames, or two
-            sequences share a name.
+        InputError: a ``--data`` folder is missing, has no stereo frames, holds a calibration,
+            poses or ground truth that do not read or fit; two sequences share a name.
     """
-    seqs = [_synth_sequence(config, p, progress) for p in config.synth]
-    seqs += [_data_sequence(config, d) for d in config.data]
-    names = [s.name for s in seqs]
+    data = [_data_sequence(config, d) for d in config.data]
+    names = [f"synth-{p}" for p in config.synth] + [s.name for s in data]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"--data: two sequences are named {dup[0]!r}; rename one folder")
+    config.out_dir.mkdir(parents=True, exist_ok=True)
+    seqs = [_synth_sequence(config, p, progress) for p in config.synth]
+    for seq in data:
+        if seq.gt is not None and max(list_frame_files(seq.gt / "disp"), default=-1) >= seq.frames:
+            seq = replace(seq, gt=_gt_view(seq.root, seq.frames, config.out_dir / "data" / f"gt-{seq.name}-n{seq.frames}"))
+        seqs.append(seq)
     return seqs
 
 
@@ -732,7 +754,11 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
         }
         if flop is None:
             row["notes"].append(f"FLOP not counted: needs more than {FLOP_FRAME} frame(s)")
-    acc, temp, pairs, notes = _evaluation(run_dir, seq)
+    try:
+        acc, temp, pairs, notes = _evaluation(run_dir, seq)
+    except InputError as err:  # this row's scores only: the other rows, and its speed, still count
+        row.update(status="failed", reason=f"evaluation: {err}")
+        return row
     row.update(accuracy=acc, temporal=temp, per_pair=pairs)
     row["notes"].extend(notes)
     return row
@@ -755,9 +781,8 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     from tcstereo_cli.pipeline import software_versions
 
     started = _now()
-    config.out_dir.mkdir(parents=True, exist_ok=True)
     device = str(resolve_device(config.device))
-    seqs = prepare_sequences(config, progress)
+    seqs = prepare_sequences(config, progress)  # checks the --data folders before it makes OUT
     specs = plan_methods(config)
     machine = {**machine_info(device), "device": device, "versions": software_versions()}
     rows = []

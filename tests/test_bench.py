@@ -182,6 +182,41 @@ def test_data_folder_errors(tmp_path: Path) -> None:
         prepare_sequences(BenchConfig(out_dir=tmp_path, synth=(), data=(tmp_path / "empty",)))
 
 
+def test_data_folders_are_checked_before_anything_is_generated_or_written(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
+    """A bad --data folder stops the bench at once: no synthetic sequence generated, no OUT made."""
+    out = tmp_path / "out"
+
+    def refused(data: Path, match: str, **kw: object) -> None:
+        with pytest.raises(InputError, match=match):
+            run_bench(BenchConfig(out_dir=out, methods=("sgbm",), synth=("easy",), data=(data,), **kw))
+        assert not out.exists()
+
+    refused(tmp_path / "missing", "folder not found")
+    poses = make_sequence(tmp_path / "poses")
+    lines = poses.poses_tum.read_text().splitlines()
+    poses.poses_tum.write_text("\n".join([*lines[:3], " ".join(lines[3].split()[:7]), *lines[4:]]) + "\n")
+    refused(poses.root, r"poses_tum\.txt line 4: expected 8 numbers \(TUM\), got 7")
+    big = _with_ground_truth(make_sequence(tmp_path / "big"))
+    np.save(big / "disp" / "000000.npy", np.ones((96, 128), np.float32))
+    refused(big, r"ground truth 000000\.npy is 128x96 but the frames are 64x48")
+    short = make_sequence(tmp_path / "short")
+    (short.right / "000003.png").unlink()
+    refused(short.root, r"has 4 frames but right .* has 3 \(--frames 3 uses the frames both have\)", frames=4)
+    (seq,) = prepare_sequences(BenchConfig(out_dir=out, synth=(), data=(short.root,), frames=3))
+    assert seq.frames == 3
+
+
+def test_a_sequence_that_fails_evaluation_fails_its_row_not_the_bench(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
+    root = _with_ground_truth(make_sequence(tmp_path / "late"))
+    np.save(root / "disp" / "000002.npy", np.ones((96, 128), np.float32))  # frame 2 only: found by the evaluation
+    result = run_bench(BenchConfig(out_dir=tmp_path / "out", methods=("sgbm",), synth=(), data=(root,), frames=3))
+    (row,) = result.rows
+    assert row["status"] == "failed" and row["reason"].startswith("evaluation: frame 2:"), row["reason"]
+    assert row["speed"]["ms_per_frame"] > 0  # the run itself counted
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())["results"][0]
+    assert saved["status"] == "failed" and (tmp_path / "out" / "results.md").is_file()
+
+
 def test_cli_end_to_end_and_bad_options(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
     runner = CliRunner()
     out = tmp_path / "out"

@@ -673,18 +673,21 @@ def open_frames(path: str | Path) -> FrameSource:
     )
 
 
-def check_stereo_pair(left: FrameSource, right: FrameSource, end: int | None = None) -> None:
+def check_stereo_pair(
+    left: FrameSource, right: FrameSource, end: int | None = None, end_option: str = "--end"
+) -> None:
     """Raise :class:`InputError` unless both views have the same frame size and count.
 
     Args:
         end: only the frames before this index are used: views of different length
             are accepted when both have them (two cameras seldom stop on the same frame).
+        end_option: the option that sets ``end``, named in the error.
     """
     n = min(len(left), len(right))
     if len(left) != len(right) and (end is None or end > n):
         raise InputError(
             f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)} "
-            f"(--end {n} uses the frames both have)"
+            f"({end_option} {n} uses the frames both have)"
         )
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
