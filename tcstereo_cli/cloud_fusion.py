@@ -47,11 +47,14 @@ class VoxelFusion:
     Args:
         voxel_m: side of a voxel, in the clouds' units (metres).
         merge_rows: per-cloud rows held before they are merged into the grid.
+
+    Raises:
+        ValueError: ``voxel_m`` not positive and finite (0, negative, inf, nan).
     """
 
     def __init__(self, voxel_m: float, merge_rows: int = 2_000_000) -> None:
         if not (np.isfinite(voxel_m) and voxel_m > 0):
-            raise ValueError(f"VoxelFusion: voxel_m must be positive, got {voxel_m}")
+            raise ValueError(f"VoxelFusion: voxel_m must be positive and finite, got {voxel_m}")
         self.voxel_m = float(voxel_m)
         self.merge_rows = int(merge_rows)
         self.n_clouds = 0

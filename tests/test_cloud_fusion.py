@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -127,12 +128,79 @@ def test_fuse_refuses_camera_clouds_and_impossible_options(stereo_sequence, tmp_
     result = _run("fuse", out, "-o", tmp_path / "x.ply")
     assert result.exit_code == 1 and "its point clouds are in camera coordinates" in result.output
     assert "Traceback" not in result.output and not (tmp_path / "x.ply").exists()
-    result = _run("fuse", out / "ply" / "000000.ply", "-o", tmp_path / "x.ply", "--min-frames", 2)
+    # the same clouds outside the run: files like any other's (a run's ply/ is held to the run's rule)
+    loose = tmp_path / "loose"
+    shutil.copytree(out / "ply", loose)
+    result = _run("fuse", loose / "000000.ply", "-o", tmp_path / "x.ply", "--min-frames", 2)
     assert result.exit_code == 1 and "--min-frames 2 but only 1 point cloud(s) given" in result.output
     result = _run("fuse", tmp_path / "nothing", "-o", tmp_path / "x.ply")
     assert result.exit_code == 1 and "nothing: no such file or folder" in result.output
-    first = out / "ply" / "000000.ply"
+    first = loose / "000000.ply"
     before = first.read_bytes()
-    result = _run("fuse", first, out / "ply" / "000001.ply", "-o", first)
+    result = _run("fuse", first, loose / "000001.ply", "-o", first)
     assert result.exit_code == 2 and "is one of the inputs; write the result elsewhere" in result.output
     assert first.read_bytes() == before
+
+
+@pytest.mark.parametrize("voxel", ["inf", "nan", "1e400"])  # 1e400 reads as inf
+def test_fuse_refuses_a_voxel_that_is_not_finite(voxel: str, tmp_path: Path) -> None:
+    """click's FloatRange(min=0, min_open=True) lets inf and nan through; they reached VoxelFusion
+    and ended in a traceback."""
+    cloud = write_ply(tmp_path / "a.ply", np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+    result = _run("fuse", cloud, "-o", tmp_path / "x.ply", "--voxel", voxel, "--min-frames", 1)
+    assert result.exit_code == 2, result.output
+    assert "Invalid value for '--voxel'" in result.output and "is not a finite number" in result.output
+    assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "x.ply").exists()
+    with pytest.raises(ValueError, match="voxel_m must be positive and finite"):
+        VoxelFusion(float(voxel))
+
+
+def test_fuse_refuses_a_cloud_given_twice(stereo_sequence, tmp_path: Path) -> None:
+    """The same file twice counted as two clouds: it passed --min-frames 2 alone, and a run given
+    twice weighed every frame double. Compared after resolving links; the refusal names the file."""
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    assert _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--poses", seq.poses_tum,
+                "--method", "sgbm", "--max-disp", "16", "--no-video", "-q", "--ply", "--ply-frame", "world").exit_code == 0
+    ply = out / "ply"
+    one = ply / "000001.ply"
+    link = tmp_path / "link.ply"
+    link.symlink_to(one)
+    refusals = {
+        (one, one): f"{one}: given twice",
+        (one, link): f"{link}: given twice (by {one} and by {link})",
+        (out, out): f"{out}: given twice",
+        (out, ply): f"{ply / '000000.ply'}: given twice (by {out} and by {ply})",
+        (ply, one): f"{one}: given twice (by {ply} and by {one})",
+    }
+    for inputs, message in refusals.items():
+        result = _run("fuse", *inputs, "-o", tmp_path / "x.ply", "-q")
+        assert result.exit_code == 1, (inputs, result.output)
+        assert message in result.output and "each cloud can be fused only once" in result.output, result.output
+        assert "Traceback" not in result.output and not (tmp_path / "x.ply").exists()
+    # distinct clouds still fuse, the run's ply/ folder of world clouds included
+    result = _run("fuse", ply, "-o", tmp_path / "x.ply", "--voxel", 0.05, "-q")
+    assert result.exit_code == 0 and result.output.startswith("4 clouds,"), result.output
+
+
+def test_fuse_refuses_a_camera_run_s_ply_folder_and_files(stereo_sequence, tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run with camera-coordinate clouds was refused, but its ply/ folder, or files in it, were
+    taken and the frames' clouds overlaid as if they shared a world."""
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    assert _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--method", "sgbm", "--max-disp", "16",
+                "--no-video", "-q", "--ply").exit_code == 0
+    ply = out / "ply"
+    (tmp_path / "link").symlink_to(ply, target_is_directory=True)
+    cases = [(ply,), (ply / "000000.ply", ply / "000001.ply"), (tmp_path / "link",), (tmp_path / "link" / "000002.ply",)]
+    for inputs in cases:
+        result = _run("fuse", *inputs, "-o", tmp_path / "x.ply", "--min-frames", 1)
+        assert result.exit_code == 1, (inputs, result.output)
+        assert f"{inputs[0]}: the point clouds of the run " in result.output, result.output
+        assert "are in camera coordinates, one frame each" in result.output and "Traceback" not in result.output
+        assert not (tmp_path / "x.ply").exists()
+    monkeypatch.chdir(ply)  # `tcstereo fuse .` from inside the ply folder
+    result = _run("fuse", ".", "-o", tmp_path / "x.ply", "--min-frames", 1)
+    assert result.exit_code == 1 and f"the point clouds of the run {out.resolve()} are in camera" in result.output

@@ -11,35 +11,79 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.run_report import read_run_settings
 
 
+def _refuse_camera_run(run_dir: Path, named: Path) -> None:
+    """Raise an :class:`InputError` naming ``named`` (``run_dir`` itself, or its ``ply/`` folder or a
+    file in it) unless the ``tcstereo run`` at ``run_dir`` wrote its point clouds in world coordinates."""
+    if named.resolve() == run_dir.resolve():
+        the_run, its_clouds = "the run", "its point clouds"
+    else:
+        the_run, its_clouds = f"the run {run_dir}", f"the point clouds of the run {run_dir}"
+    outputs = (read_run_settings(run_dir) or {}).get("outputs")
+    if not isinstance(outputs, dict):
+        raise InputError(f"{run_dir / 'run.json'}: unreadable run record")
+    if not outputs.get("ply"):
+        raise InputError(f"{named}: {the_run} wrote no point clouds; run it with --ply --ply-frame world")
+    if outputs.get("ply_frame", "camera") != "world":
+        raise InputError(f"{named}: {its_clouds} are in camera coordinates, one frame each; "
+                         "run it with --ply --ply-frame world to fuse them")
+
+
+def _run_of_ply_folder(folder: Path) -> Path | None:
+    """The ``tcstereo run`` folder whose ``ply/`` is ``folder`` (after resolving links and ``.``),
+    or None when ``folder`` is no run's ``ply/``. It is given as ``folder.parent`` where that is
+    the run (the path the user wrote), else resolved."""
+    real = folder.resolve()
+    if real.name != "ply" or not (real.parent / "run.json").is_file():
+        return None
+    return folder.parent if folder.parent.resolve() == real.parent else real.parent
+
+
 def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
     """The ``.ply`` files named by ``inputs``: files, folders of them, or ``tcstereo run`` folders
-    (their ``ply/``, which must be in world coordinates)."""
+    (their ``ply/``, which must be in world coordinates). A run's ``ply/`` folder, or a file in it,
+    is held to the same rule as the run. A cloud reached twice (the same file given twice, or a
+    folder and a file in it; compared after resolving links) is refused: it would count as two
+    clouds for ``--min-frames`` and weigh twice in the averages."""
     files: list[Path] = []
-    for item in inputs:
+    given_by: dict[Path, int] = {}  # resolved cloud -> the index of the input that named it first
+    checked_runs: set[Path] = set()  # resolved
+
+    def check_run(run_dir: Path, named: Path) -> None:
+        if run_dir.resolve() not in checked_runs:
+            _refuse_camera_run(run_dir, named)
+            checked_runs.add(run_dir.resolve())
+
+    for k, item in enumerate(inputs):
         if item.is_file():
-            files.append(item)
-            continue
-        if not item.is_dir():
+            run_dir = _run_of_ply_folder(item.parent)
+            if run_dir is not None:
+                check_run(run_dir, item)
+            found = [item]
+        elif not item.is_dir():
             raise InputError(f"{item}: no such file or folder")
-        folder = item
-        if (item / "run.json").is_file():
-            outputs = (read_run_settings(item) or {}).get("outputs")
-            if not isinstance(outputs, dict):
-                raise InputError(f"{item / 'run.json'}: unreadable run record")
-            if not outputs.get("ply"):
-                raise InputError(f"{item}: the run wrote no point clouds; run it with --ply --ply-frame world")
-            if outputs.get("ply_frame", "camera") != "world":
-                raise InputError(f"{item}: its point clouds are in camera coordinates, one frame each; "
-                                 "run it with --ply --ply-frame world to fuse them")
-            folder = item / "ply"
-        found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
-        if not found:
-            raise InputError(f"{folder}: no .ply files")
+        else:
+            folder = item
+            if (item / "run.json").is_file():
+                check_run(item, item)
+                folder = item / "ply"
+            elif (run_dir := _run_of_ply_folder(item)) is not None:
+                check_run(run_dir, item)
+            found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
+            if not found:
+                raise InputError(f"{folder}: no .ply files")
+        for path in found:
+            real = path.resolve()
+            if real in given_by:
+                first = inputs[given_by[real]]
+                if first == item:
+                    raise InputError(f"{item}: given twice; each cloud can be fused only once")
+                raise InputError(f"{path}: given twice (by {first} and by {item}); each cloud can be fused only once")
+            given_by[real] = k
         files += found
     return files
 
@@ -48,7 +92,7 @@ def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Output .ply file.")
-@click.option("--voxel", type=click.FloatRange(min=0, min_open=True), default=0.02, show_default=True,
+@click.option("--voxel", type=FiniteFloatRange(min=0, min_open=True), default=0.02, show_default=True,
               help="Side of a voxel, metres: the points in each are averaged into one.")
 @click.option("--min-frames", type=click.IntRange(min=1), default=2, show_default=True,
               help="Keep a voxel only when this many clouds (frames) put a point in it.")

@@ -7,6 +7,7 @@ parsed values into library objects inside the command body (where
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,6 +16,17 @@ from typing import Any, TypeVar
 import click
 
 from tcstereo_cli.errors import InputError
+
+
+class FiniteFloatRange(click.FloatRange):
+    """A :class:`click.FloatRange` that also refuses ``inf`` and ``nan``, which its bounds let
+    through (``nan`` compares false with any bound, ``inf`` lies above any lower one)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value} is not a finite number.", param, ctx)
+        return number
 
 F = TypeVar("F", bound=Callable[..., Any])
 
