@@ -78,3 +78,23 @@ def test_device_cuda_without_a_gpu_is_a_usage_error_not_a_traceback(tmp_path) ->
         assert res.exit_code == 2, res.output
         assert "Invalid value for '--device': CUDA is not available" in res.output
         assert "Traceback" not in res.output and not (tmp_path / "x").exists()
+
+
+def test_float_options_refuse_inf_and_nan_in_one_line(tmp_path) -> None:
+    """click's FloatRange lets inf (above any lower bound) and nan (never out of range) through;
+    `run --max-disp inf` then failed writing run.json with a traceback."""
+    from tcstereo_cli.cli.main import cli
+
+    cases = [
+        (["run", "a", "b", "-o", str(tmp_path / "x"), "--max-disp", "inf"], "--max-disp", "inf"),
+        (["run", "a", "b", "-o", str(tmp_path / "x"), "--scale", "nan"], "--scale", "nan"),
+        (["synth", str(tmp_path / "s"), "--fps", "nan"], "--fps", "nan"),
+        (["train", "--out", str(tmp_path / "t"), "--lr", "1e400"], "--lr", "1e400"),
+        (["eval", str(tmp_path), "--max-disp", "-inf"], "--max-disp", "-inf"),
+    ]
+    for args, option, value in cases:
+        res = CliRunner().invoke(cli, args, prog_name="tcstereo")
+        assert res.exit_code == 2, (args, res.output)
+        (line,) = res.output.strip().splitlines()
+        assert line.startswith(f"Error: Invalid value for '{option}': {value} "), line
+    assert not any(tmp_path.iterdir())

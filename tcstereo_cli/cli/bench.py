@@ -13,7 +13,7 @@ import click
 
 from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import device_option, quiet_option
+from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
 
 
 def _parse_methods(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -57,7 +57,7 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
               help="TC-Stereo checkpoint (default: the shipped weights).")
 @click.option("--raft-weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="raft_baseline checkpoint (default: shipped, else an untrained initialisation, speed only).")
-@click.option("--timeout", "timeout_s", type=click.FloatRange(min=1), default=None,
+@click.option("--timeout", "timeout_s", type=FiniteFloatRange(min=1), default=None,
               help="Limit per method and sequence, seconds.")
 @quiet_option
 @handle_errors

@@ -9,7 +9,13 @@ from typing import TYPE_CHECKING
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import calibration_options, check_one_calibration, pose_options, resolve_calibration
+from tcstereo_cli.cli.options import (
+    FiniteFloatRange,
+    calibration_options,
+    check_one_calibration,
+    pose_options,
+    resolve_calibration,
+)
 
 if TYPE_CHECKING:
     from tcstereo_cli.evaluation import EvalResult
@@ -24,7 +30,7 @@ _PATH = click.Path(path_type=Path)
 @calibration_options
 @click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index.")
 @click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2]) for the temporal alignment.")
-@click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None, help="Ignore ground truth at or above this disparity (px).")
+@click.option("--max-disp", type=FiniteFloatRange(min=0, min_open=True), default=None, help="Ignore ground truth at or above this disparity (px).")
 @click.option("-o", "--output", "report_dir", type=_PATH, default=None, help="Write metrics.json, report.md and plots here.")
 @click.option("--est-poses", type=_PATH, help="Estimated trajectory to score (default with --ref-poses: PRED/poses_tum.txt).")
 @click.option("--ref-poses", type=_PATH, help="Reference trajectory for ATE / RPE.")

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 
 
 def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
@@ -36,7 +36,7 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
               type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]))
 @click.option("--range", "value_range", default=None, callback=_parse_range,
               help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
-@click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True)
+@click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=10.0, show_default=True)
 @click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
               help="side: left | disparity; stack: left above disparity; disp: disparity only "
               "(default: side with --left, else disp).")

@@ -14,6 +14,7 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import (
     POSES_AUTO,
+    FiniteFloatRange,
     calibration_options,
     device_option,
     pose_options,
@@ -80,9 +81,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--start", type=click.IntRange(min=0), default=0, show_default=True, help="First frame index.")
 @click.option("--end", type=click.IntRange(min=1), default=None, help="Stop before this frame index (default: all).")
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Use every N-th frame.")
-@click.option("--scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--scale", type=FiniteFloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Resize frames (and intrinsics) by this factor; outputs are at the resized size.")
-@click.option("--max-disp", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--max-disp", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Largest disparity searched, pixels of the input frames (sgbm; default 128, scaled with --scale).")
 @click.option("--format", "formats", default="png", show_default=True, callback=_parse_formats,
               help="Disparity files: comma-separated png (KITTI uint16), npy (float32), pfm.")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from tcstereo_cli.cli.options import FiniteFloatRange
+
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
 
@@ -28,11 +30,11 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files).")
 @click.option("--preset", type=click.Choice(["easy", "hard"]), default="easy", show_default=True,
               help="easy: slow, static scene, no sensor effects; hard: fast, moving objects, sensor effects.")
-@click.option("--baseline", type=click.FloatRange(min=0.001, max=10.0), default=0.2, show_default=True,
+@click.option("--baseline", type=FiniteFloatRange(min=0.001, max=10.0), default=0.2, show_default=True,
               help="Stereo baseline, metres.")
-@click.option("--fov", type=click.FloatRange(min=10.0, max=150.0), default=70.0, show_default=True,
+@click.option("--fov", type=FiniteFloatRange(min=10.0, max=150.0), default=70.0, show_default=True,
               help="Horizontal field of view, degrees.")
-@click.option("--fps", type=click.FloatRange(min=0.1, max=1000.0), default=10.0, show_default=True, help="Frame rate.")
+@click.option("--fps", type=FiniteFloatRange(min=0.1, max=1000.0), default=10.0, show_default=True, help="Frame rate.")
 @click.option("--dynamic/--static", default=None, help="Force independently moving objects on/off (default: the preset's).")
 @click.option("--no-video", is_flag=True, help="Do not write left.mp4 / right.mp4.")
 @click.option("--device", default="cpu", show_default=True, help="Torch device of the renderer (cpu, cuda, cuda:1, ...).")

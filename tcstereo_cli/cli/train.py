@@ -16,7 +16,7 @@ from typing import Any
 import click
 
 from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, handle_errors
-from tcstereo_cli.cli.options import device_option, quiet_option
+from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
 
 # click parameter name -> TrainConfig field
 _FIELDS = {
@@ -82,7 +82,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @click.option("--batch", type=click.IntRange(min=1), default=4, show_default=True, help="Clips per step (per process).")
 @click.option("--frames", type=click.IntRange(min=1, max=8), default=2, show_default=True, help="Frames per clip.")
 @click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32).")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=2e-4, show_default=True,
+@click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=2e-4, show_default=True,
               help="Peak learning rate of the one-cycle schedule.")
 @click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
 @click.option("--val-every", type=click.IntRange(min=0), default=500, show_default=True,
@@ -96,7 +96,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
               help="auto: bf16 on CPUs with fast bf16 and on CUDA where supported, else fp16 (CUDA) / fp32.")
 @click.option("--init", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Start from these weights (fine-tuning).")
-@click.option("--ema", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
+@click.option("--ema", type=FiniteFloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
               help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
