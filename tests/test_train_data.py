@@ -82,16 +82,23 @@ def _write_rgb(path: Path, img: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
 
-def _fake_tartanair(root: Path, name: str, n: int, depth_m: float) -> None:
+def _fake_tartanair(
+    root: Path, name: str, n: int, depth_m: float, first: int = 0,
+    sizes: dict[tuple[str, int], tuple[int, int]] | None = None,
+) -> Path:
+    """A TartanAir trajectory ``root/name`` of frames ``first .. first+n-1``, 640x480 unless
+    ``sizes[(view, frame)]`` (view ``left``, ``right`` or ``depth``) gives another ``(H, W)``."""
     d = root / name
     rng = np.random.default_rng(0)
-    for i in range(n):
-        img = rng.integers(0, 255, (40, 56, 3), dtype=np.uint8)
-        _write_rgb(d / "image_left" / f"{i:06d}_left.png", img)
-        _write_rgb(d / "image_right" / f"{i:06d}_right.png", img)
+    size = lambda view, i: (sizes or {}).get((view, i), (480, 640))  # noqa: E731
+    for i in range(first, first + n):
+        for view, folder in (("left", "image_left"), ("right", "image_right")):
+            img = rng.integers(0, 255, (*size(view, i), 3), dtype=np.uint8)
+            _write_rgb(d / folder / f"{i:06d}_{view}.png", img)
         (d / "depth_left").mkdir(parents=True, exist_ok=True)
-        np.save(d / "depth_left" / f"{i:06d}_left_depth.npy", np.full((40, 56), depth_m, dtype=np.float32))
+        np.save(d / "depth_left" / f"{i:06d}_left_depth.npy", np.full(size("depth", i), depth_m, dtype=np.float32))
     (d / "pose_left.txt").write_text("".join(f"{0.5 * i} 0 0 0 0 0 1\n" for i in range(n)))
+    return d
 
 
 def test_tartanair_source_disparity_poses_and_test_split(tmp_path: Path) -> None:
@@ -108,6 +115,69 @@ def test_tartanair_source_disparity_poses_and_test_split(tmp_path: Path) -> None
     assert batch["K"][0, 0, 0] == 320.0 and batch["baseline"].tolist() == [0.25, 0.25]
     with pytest.raises(InputError, match="no TartanAir trajectory"):
         TartanAirSource(tmp_path / "office" / "Easy" / "P006", frames=2, augment=NO_AUG)
+
+
+def test_tartanair_refuses_a_first_frame_that_is_not_640x480_when_scanning(tmp_path: Path) -> None:
+    # K (fx = 320, cx = 320, cy = 240) and disparity 80 / depth hold for 640x480 only: no silent rescaling.
+    for view, name in (("left", "image_left/000000_left.png"), ("right", "image_right/000000_right.png"),
+                       ("depth", "depth_left/000000_left_depth.npy")):
+        root = tmp_path / view
+        _fake_tartanair(root, "office/Easy/P001", 3, depth_m=4.0, sizes={(view, 0): (240, 320)})
+        with pytest.raises(InputError, match=rf"P001/{name}: TartanAir frames are 640x480 \(width x height\), "
+                                             r"this one is 320x240 \(frame 000000\)$"):
+            TartanAirSource(root, frames=2, augment=NO_AUG)
+
+
+def test_tartanair_size_change_mid_trajectory_is_an_input_error_naming_file_and_frame(tmp_path: Path) -> None:
+    # frames 000005..000007; 000007 is 320x240 in every view (formerly a np.stack ValueError when drawn)
+    small_all = {(view, 7): (240, 320) for view in ("left", "right", "depth")}
+    _fake_tartanair(tmp_path / "a", "office/Easy/P001", 3, depth_m=4.0, first=5, sizes=small_all)
+    src = TartanAirSource(tmp_path / "a", frames=3, augment=NO_AUG)  # only the first frame is checked up front
+    with pytest.raises(InputError, match=r"P001/image_left/000007_left.png: TartanAir frames are 640x480 "
+                                         r"\(width x height\), this one is 320x240 \(frame 000007\)$"):
+        src.sample(1, np.random.default_rng(0))
+    # only the right image of one frame differs: it is the one named
+    _fake_tartanair(tmp_path / "b", "office/Easy/P001", 3, depth_m=4.0, sizes={("right", 1): (240, 320)})
+    src = TartanAirSource(tmp_path / "b", frames=3, augment=NO_AUG)
+    with pytest.raises(InputError, match=r"image_right/000001_right.png: TartanAir frames are 640x480 "
+                                         r".*\(frame 000001\)$"):
+        src.sample(1, np.random.default_rng(0))
+
+
+def test_tartanair_names_the_frame_that_lacks_a_file(tmp_path: Path) -> None:
+    def fresh(case: str) -> Path:
+        return _fake_tartanair(tmp_path / case, "office/Easy/P001", 4, depth_m=4.0)
+
+    d = fresh("depth")
+    (d / "depth_left" / "000002_left_depth.npy").unlink()
+    with pytest.raises(InputError, match=r"P001: frame 000002 has no depth "
+                                         r"\(depth_left/000002_left_depth.npy not found\)$"):
+        TartanAirSource(tmp_path / "depth", frames=2, augment=NO_AUG)
+    d = fresh("right")
+    (d / "image_right" / "000001_right.png").unlink()
+    with pytest.raises(InputError, match=r"P001: frame 000001 has no right image \(image_right/000001_right.png not"):
+        TartanAirSource(tmp_path / "right", frames=2, augment=NO_AUG)
+    d = fresh("left")
+    (d / "image_left" / "000003_left.png").unlink()
+    with pytest.raises(InputError, match=r"P001: frame 000003 has no left image \(image_left/000003_left.png not"):
+        TartanAirSource(tmp_path / "left", frames=2, augment=NO_AUG)
+    # frame 000002 gone from every folder and from the poses: the counts agree, but clips would jump
+    d = fresh("gap")
+    for f in ("image_left/000002_left.png", "image_right/000002_right.png", "depth_left/000002_left_depth.npy"):
+        (d / f).unlink()
+    (d / "pose_left.txt").write_text("0 0 0 0 0 0 1\n0.5 0 0 0 0 0 1\n1.5 0 0 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"P001: frame 000002 is missing "
+                                         r"\(the frame numbers jump from 000001 to 000003\)"):
+        TartanAirSource(tmp_path / "gap", frames=2, augment=NO_AUG)
+    d = fresh("poses")
+    (d / "pose_left.txt").write_text("0 0 0 0 0 0 1\n0.5 0 0 0 0 0 1\n1 0 0 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"P001/pose_left.txt: 3 poses for 4 frames \(000000 to 000003\)"):
+        TartanAirSource(tmp_path / "poses", frames=2, augment=NO_AUG)
+    d = fresh("name")
+    _write_rgb(d / "image_left" / "extra.png", np.zeros((480, 640, 3), dtype=np.uint8))
+    with pytest.raises(InputError, match=r"image_left/extra.png: not a TartanAir frame file name "
+                                         r"\(expected NNNNNN_left.png\)"):
+        TartanAirSource(tmp_path / "name", frames=2, augment=NO_AUG)
 
 
 def _fake_sequence(d: Path, n: int) -> None:
@@ -143,6 +213,17 @@ def test_sequence_folder_source_reads_clips_and_shifts_k(tmp_path: Path) -> None
         assert 24.5 - 2 <= float(K[0, 2]) <= 24.5 and 17.5 - 4 <= float(K[1, 2]) <= 17.5
     with pytest.raises(InputError, match="at least 5 frames"):
         SequenceFolderSource(tmp_path / "a", frames=5, augment=NO_AUG)
+
+
+def test_sequence_folder_source_size_change_is_an_input_error(tmp_path: Path) -> None:
+    _fake_sequence(tmp_path / "a", 3)
+    for view in ("left", "right"):  # frame 1 smaller in both views (formerly a np.stack ValueError)
+        _write_rgb(tmp_path / "a" / view / "000001.png", np.zeros((34, 48, 3), dtype=np.uint8))
+    np.save(tmp_path / "a" / "disp" / "000001.npy", np.ones((34, 48), dtype=np.float32))
+    src = SequenceFolderSource(tmp_path, frames=3, augment=NO_AUG)
+    with pytest.raises(InputError, match=r"left/000001.png: 48x34 \(width x height\), but the clip's first left "
+                                         r"image is 50x36 \(frame 1\)$"):
+        src.sample(1, np.random.default_rng(0))
 
 
 class _ConstSource(ClipSource):

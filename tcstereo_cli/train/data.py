@@ -8,8 +8,9 @@ Sources (:func:`parse_data_spec` reads them from ``--data``):
   (:mod:`tcstereo_cli.train.pool`), fully augmented when drawn (CPU training);
 * ``DIR[:W]`` -- sequence folders in our layout (``left/ right/ disp/*.npy calib.json
   poses_tum.txt``, see docs/architecture.md): ``DIR`` itself or every sequence below it;
-* ``tartanair:DIR[:W]`` -- the TartanAir layout (``image_left/ image_right/
-  depth_left/*_left_depth.npy pose_left.txt``) anywhere below ``DIR``.
+* ``tartanair:DIR[:W]`` -- the TartanAir layout (``image_left/NNNNNN_left.png
+  image_right/NNNNNN_right.png depth_left/NNNNNN_left_depth.npy pose_left.txt``, 640x480
+  frames) anywhere below ``DIR``.
 
 Folder sources draw a random sequence (weighted by its number of clips) and a random
 start, and get the full stereo augmentation (:mod:`tcstereo_cli.train.augment`).
@@ -29,6 +30,8 @@ below it (:data:`VALIDATION_SEED_BASE`), so they are never trained on.
 from __future__ import annotations
 
 import math
+import re
+import struct
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -45,6 +48,7 @@ from tcstereo_cli.train.augment import AugmentConfig, augment_clip
 __all__ = [
     "TARTANAIR_BASELINE_M",
     "TARTANAIR_K",
+    "TARTANAIR_SIZE",
     "TARTANAIR_TEST_KEYWORDS",
     "TRAIN_SEED_MIN",
     "VALIDATION_SEED_BASE",
@@ -69,6 +73,8 @@ VALIDATION_SEED_BASE = 900_000
 #: TartanAir intrinsics (640x480 images) and baseline, as the reference uses them (SPEC 3.10)
 TARTANAIR_K = np.array([[320.0, 0.0, 320.0], [0.0, 320.0, 240.0], [0.0, 0.0, 1.0]])
 TARTANAIR_BASELINE_M = 0.25
+#: ``(H, W)`` of every TartanAir frame: :data:`TARTANAIR_K` holds for this size only
+TARTANAIR_SIZE = (480, 640)
 #: the reference's TartanAir test split (``scene/{Easy,Hard}/part``, SPEC 3.10), left out by default
 TARTANAIR_TEST_KEYWORDS: tuple[str, ...] = tuple(
     f"{scene}/{level}/{part}"
@@ -249,6 +255,27 @@ class _Sequence:
     baseline_m: float
     T_world_cam: np.ndarray
     depth: bool  # files hold depth (TartanAir), not disparity
+    size: tuple[int, int] | None = None  # (H, W) of every frame; None: that of the clip's first left image
+    numbers: list[int] | None = None  # frame numbers of the file names (TartanAir), quoted in errors
+
+    def frame(self, i: int) -> str:
+        """How errors name frame ``i``: its file-name number (``000012``) where known, else ``i``."""
+        return f"{self.numbers[i]:06d}" if self.numbers is not None else str(i)
+
+
+def _size_error(
+    path: Path, found: tuple[int, ...], expected: tuple[int, int], frame: str, tartanair: bool
+) -> InputError:
+    """The :class:`InputError` for a frame file of shape ``found`` (``H, W, ...``) where ``expected`` was due."""
+    fh, fw = found[:2]
+    if tartanair:
+        return InputError(
+            f"{path}: TartanAir frames are 640x480 (width x height), this one is {fw}x{fh} (frame {frame})"
+        )
+    h, w = expected
+    return InputError(
+        f"{path}: {fw}x{fh} (width x height), but the clip's first left image is {w}x{h} (frame {frame})"
+    )
 
 
 class _FolderSource(ClipSource):
@@ -269,18 +296,22 @@ class _FolderSource(ClipSource):
         from tcstereo_cli.io.frames import read_rgb
 
         lefts, rights, disps = [], [], []
+        size = seq.size
         for i in range(start, start + self.frames):
-            lefts.append(read_rgb(seq.left[i], i))
-            rights.append(read_rgb(seq.right[i], i))
+            number = seq.numbers[i] if seq.numbers is not None else i
+            left = read_rgb(seq.left[i], number)
+            size = size or left.shape[:2]
+            right = read_rgb(seq.right[i], number)
             if seq.depth:
-                disps.append(_read_depth_as_disparity(seq.disp[i], seq.K, seq.baseline_m))
+                disp = _read_depth_as_disparity(seq.disp[i], seq.K, seq.baseline_m)
             else:
-                disps.append(read_disparity(seq.disp[i]))
-            if lefts[-1].shape != rights[-1].shape or lefts[-1].shape[:2] != disps[-1].shape:
-                raise InputError(
-                    f"{seq.left[i]}: left {list(lefts[-1].shape)}, right {list(rights[-1].shape)} and "
-                    f"ground truth {list(disps[-1].shape)} sizes differ (frame {i})"
-                )
+                disp = read_disparity(seq.disp[i])
+            for path, arr in ((seq.left[i], left), (seq.right[i], right), (seq.disp[i], disp)):
+                if arr.shape[:2] != size:
+                    raise _size_error(path, arr.shape, size, seq.frame(i), tartanair=seq.depth)
+            lefts.append(left)
+            rights.append(right)
+            disps.append(disp)
         img = lambda a: torch.from_numpy(np.stack(a)).permute(0, 3, 1, 2).float()  # noqa: E731
         disp = torch.from_numpy(np.stack(disps)).float()[:, None]
         return {
@@ -358,18 +389,113 @@ class SequenceFolderSource(_FolderSource):
         super().__init__(str(root), [_read_our_sequence(d) for d in dirs], frames, augment)
 
 
-def _sorted_files(d: Path, pattern: str) -> list[Path]:
-    import natsort
+def _numbered_files(d: Path, suffix: str) -> dict[int, Path]:
+    """``{frame number: file}`` of the ``NNNNNN<suffix>`` files in ``d`` (empty if ``d`` is missing).
 
-    return natsort.natsorted(d.glob(pattern), key=str)
+    Raises:
+        InputError: a file ending in ``suffix``'s extension without a frame number, or two
+            files of one frame number (names them).
+    """
+    ext = suffix[suffix.rindex("."):]
+    name = re.compile(rf"(\d+){re.escape(suffix)}")
+    out: dict[int, Path] = {}
+    for f in sorted(d.glob(f"*{ext}")):
+        m = name.fullmatch(f.name)
+        if m is None:
+            raise InputError(f"{f}: not a TartanAir frame file name (expected NNNNNN{suffix})")
+        n = int(m.group(1))
+        if n in out:
+            raise InputError(f"{f}: a second file for frame {n:06d} (besides {out[n].name})")
+        out[n] = f
+    return out
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """``(H, W)`` of an image file: from its PNG header alone (24 bytes), else by decoding it."""
+    from tcstereo_cli.io.frames import read_rgb
+
+    try:
+        with path.open("rb") as f:
+            head = f.read(24)
+    except OSError as err:
+        raise InputError(f"{path}: cannot read image: {err.strerror or err}") from None
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        w, h = struct.unpack(">II", head[16:24])
+        return h, w
+    return read_rgb(path).shape[:2]
+
+
+def _npy_shape(path: Path) -> tuple[int, ...]:
+    """Shape of the array in a ``.npy`` file, from its header (the data is memory-mapped, not read)."""
+    try:
+        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: cannot read depth .npy ({err})") from None
+
+
+_TARTANAIR_VIEWS = (  # folder, file-name suffix, what errors call it
+    ("image_left", "_left.png", "left image"),
+    ("image_right", "_right.png", "right image"),
+    ("depth_left", "_left_depth.npy", "depth"),
+)
+
+
+def _read_tartanair_trajectory(d: Path) -> _Sequence:
+    """The trajectory in folder ``d`` (``image_left/ image_right/ depth_left/ pose_left.txt``).
+
+    Files are paired by the frame number of their names, which must run without gaps,
+    one pose line per frame. The first frame's left, right and depth must be 640x480
+    (their headers are read); later frames are checked when a clip draws them.
+
+    Raises:
+        InputError: no left images; a frame without its right image or depth (or the
+            reverse), or a gap in the numbers (names the frame); a pose count that differs
+            from the frame count; a first frame that is not 640x480 (names the file).
+    """
+    poses = read_tartanair_poses(d / "pose_left.txt")
+    files = [_numbered_files(d / folder, suffix) for folder, suffix, _ in _TARTANAIR_VIEWS]
+    if not files[0]:
+        raise InputError(f"{d / 'image_left'}: no left images (NNNNNN_left.png)")
+    numbers = sorted(set().union(*files))
+    for n in numbers:
+        for view, (folder, suffix, what) in zip(files, _TARTANAIR_VIEWS):
+            if n not in view:
+                raise InputError(f"{d}: frame {n:06d} has no {what} ({folder}/{n:06d}{suffix} not found)")
+    for a, b in zip(numbers, numbers[1:]):
+        if b != a + 1:
+            raise InputError(f"{d}: frame {a + 1:06d} is missing (the frame numbers jump from {a:06d} to {b:06d})")
+    if len(poses) != len(numbers):
+        raise InputError(
+            f"{d / 'pose_left.txt'}: {len(poses)} poses for {len(numbers)} frames "
+            f"({numbers[0]:06d} to {numbers[-1]:06d}); there must be one line per frame"
+        )
+    left, right, depth = ([view[n] for n in numbers] for view in files)
+    first = f"{numbers[0]:06d}"
+    depth_shape = _npy_shape(depth[0])
+    if len(depth_shape) != 2:
+        raise InputError(f"{depth[0]}: depth must be [H, W], got shape {list(depth_shape)} (frame {first})")
+    for path, shape in ((left[0], _image_size(left[0])), (right[0], _image_size(right[0])),
+                        (depth[0], depth_shape)):
+        if shape != TARTANAIR_SIZE:
+            raise _size_error(path, shape, TARTANAIR_SIZE, first, tartanair=True)
+    return _Sequence(
+        left, right, depth, TARTANAIR_K.copy(), TARTANAIR_BASELINE_M, poses, depth=True,
+        size=TARTANAIR_SIZE, numbers=numbers,
+    )
 
 
 class TartanAirSource(_FolderSource):
     """Every TartanAir trajectory folder (one holding ``pose_left.txt``) below ``root``.
 
     Disparity is ``fx·B / depth = 80 / depth``; intrinsics and baseline are the
-    dataset's fixed ones (:data:`TARTANAIR_K`). Trajectories whose path contains one of
-    ``exclude`` (default: the reference's test split) are skipped.
+    dataset's fixed ones (:data:`TARTANAIR_K`), which hold for 640x480 frames only, so
+    frames of another size are refused, not rescaled (:func:`_read_tartanair_trajectory`
+    checks each trajectory's files and first frame now, the other frames when drawn).
+    Trajectories whose path contains one of ``exclude`` (default: the reference's test
+    split) are skipped.
+
+    Raises:
+        InputError: ``root`` missing or without trajectories, or a malformed trajectory.
     """
 
     def __init__(
@@ -388,16 +514,7 @@ class TartanAirSource(_FolderSource):
             rel = f"/{d.resolve().as_posix().lower()}/"
             if any(f"/{k.lower().strip('/')}/" in rel for k in exclude):
                 continue
-            left = _sorted_files(d / "image_left", "*.png")
-            right = _sorted_files(d / "image_right", "*.png")
-            depth = _sorted_files(d / "depth_left", "*.npy")
-            poses = read_tartanair_poses(pose_file)
-            if not (len(left) == len(right) == len(depth) == len(poses)) or not left:
-                raise InputError(
-                    f"{d}: {len(left)} left, {len(right)} right, {len(depth)} depth files and {len(poses)} poses; "
-                    "they must match"
-                )
-            seqs.append(_Sequence(left, right, depth, TARTANAIR_K.copy(), TARTANAIR_BASELINE_M, poses, depth=True))
+            seqs.append(_read_tartanair_trajectory(d))
         if not seqs:
             raise InputError(f"{root}: no TartanAir trajectory (image_left/ image_right/ depth_left/ pose_left.txt) found")
         super().__init__(f"tartanair:{root}", seqs, frames, augment)
