@@ -223,6 +223,24 @@ def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
         assert np.array_equal(out.disparity, pred.disparity[0, 0].numpy())
 
 
+def test_adapter_refuses_images_it_would_misread_and_a_size_change_mid_stream(tiny_checkpoint):
+    """Float images in [0, 1], 16-bit ones, lists and tensors were matched as if 0..255 (or failed
+    deep in OpenCV); a new frame size mid-stream is named in the frames' own pixels."""
+    from tcstereo_cli.methods.tcstereo import create
+
+    method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", net_scale=2)
+    (left, right, _), = _frames(1)
+    for bad, what in ((left.astype(np.float32) / 255, r"\[32, 48, 3\] float32"),
+                      (left.astype(np.uint16) * 257, "uint16"), (left.tolist(), "got list"),
+                      (torch.from_numpy(left), "got Tensor")):
+        with pytest.raises(ValueError, match=f"tcstereo: left must be .*{what}"):
+            method.step(bad, right, method.init_state(), None, None)
+    _, state = method.step(left, right, method.init_state(), None, None)
+    with pytest.raises(ValueError, match=r"tcstereo: frames of 40x32 \(the network sees 80x64\) after frames the "
+                                         r"network saw at 96x64; start a new stream"):
+        method.step(left[:, :40].copy(), right[:, :40].copy(), state, None, None)
+
+
 def test_adapter_runs_the_network_at_net_scale_and_returns_frame_pixels(tiny_checkpoint):
     from tcstereo_cli.geometry.camera import StereoCalibration
     from tcstereo_cli.methods.tcstereo import create

@@ -62,6 +62,17 @@ def test_sgbm_rejects_bad_images():
         m.step(np.zeros((8, 8, 3), np.uint8), np.zeros((8, 9, 3), np.uint8), None)
     with pytest.raises(ValueError, match="odd"):
         SGBMMethod(block_size=4)
+    # float in [0, 1], 16-bit, a list, a torch tensor: a ValueError naming the argument
+    img = np.zeros((8, 32, 3), np.uint8)
+    for bad, what in ((img.astype(np.float32) / 255, r"\[8, 32, 3\] float32"), (img.astype(np.uint16), "uint16"),
+                      (img.tolist(), "got list")):
+        with pytest.raises(ValueError, match=f"SGBMMethod.step: left must be .*{what}"):
+            m.step(bad, img, None)
+    # OpenCV asserts, or crashes the process, on images no wider than its 16 disparities
+    for width in (8, 15, 16):
+        with pytest.raises(ValueError, match=f"images must be wider than 16 px, got {width}"):
+            m.step(img[:, :width].copy(), img[:, :width].copy(), None)
+    assert m.step(img[:, :17].copy(), img[:, :17].copy(), None)[0].disparity.shape == (8, 17)
 
 
 def test_fill_invalid_rows_takes_the_background_neighbour():

@@ -33,6 +33,7 @@ __all__ = [
     "MethodOutput",
     "StereoMethod",
     "available_methods",
+    "check_stereo_images",
     "create_method",
     "default_method",
     "get_method_entry",
@@ -102,6 +103,19 @@ class StereoMethod(Protocol):
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable description for ``run.json`` / ``tcstereo info``:
         method name, settings, weights path and hash, preset, ..."""
+
+
+def check_stereo_images(left: Any, right: Any, who: str) -> None:
+    """Raise ``ValueError`` (prefixed ``who``) unless ``left`` and ``right`` are what
+    :meth:`StereoMethod.step` takes: numpy ``[H, W, 3]`` uint8 RGB arrays of one shape. Float
+    images in [0, 1] or 16-bit ones would otherwise be matched as if they were 0..255."""
+    for label, img in (("left", left), ("right", right)):
+        if not isinstance(img, np.ndarray):
+            raise ValueError(f"{who}: {label} must be a numpy [H, W, 3] uint8 array, got {type(img).__name__}")
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"{who}: {label} must be [H, W, 3] uint8 RGB (0..255), got {list(img.shape)} {img.dtype}")
+    if left.shape != right.shape:
+        raise ValueError(f"{who}: left {list(left.shape)} and right {list(right.shape)} differ in size")
 
 
 Factory = Callable[..., StereoMethod]

@@ -27,18 +27,23 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput
+from tcstereo_cli.methods.registry import MethodOutput, check_stereo_images
 
-__all__ = ["DEFAULT_MAX_DISP", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+__all__ = ["DEFAULT_MAX_DISP", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
 
 DEFAULT_MAX_DISP = 128.0  # pixels of the images matched
 
 
+#: the fewest disparities OpenCV's SGBM searches (``numDisparities`` is a positive multiple of 16)
+MIN_DISPARITIES = 16
+
+
 def num_disparities_for(max_disp: float, width: int) -> int:
     """OpenCV's ``numDisparities``: ``max_disp`` rounded up to a multiple of 16,
-    capped at the largest multiple of 16 below the image width (at least 16)."""
-    n = max(16, int(math.ceil(max_disp / 16.0)) * 16)
-    cap = max(16, ((width - 1) // 16) * 16)
+    capped at the largest multiple of 16 below the image width (at least
+    :data:`MIN_DISPARITIES`)."""
+    n = max(MIN_DISPARITIES, int(math.ceil(max_disp / 16.0)) * 16)
+    cap = max(MIN_DISPARITIES, ((width - 1) // 16) * 16)
     return min(n, cap)
 
 
@@ -138,11 +143,9 @@ class SGBMMethod:
             ``(MethodOutput(disparity [H, W] float32, info), None)``; info holds
             ``valid_fraction`` (before filling) and ``num_disparities``.
         """
-        for label, img in (("left", left), ("right", right)):
-            if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-                raise ValueError(f"SGBMMethod.step: {label} must be [H, W, 3] uint8, got {list(img.shape)} {img.dtype}")
-        if left.shape != right.shape:
-            raise ValueError(f"SGBMMethod.step: left {list(left.shape)} and right {list(right.shape)} differ")
+        check_stereo_images(left, right, "SGBMMethod.step")
+        if left.shape[1] <= MIN_DISPARITIES:  # OpenCV asserts, or crashes the process, on narrower ones
+            raise ValueError(f"SGBMMethod.step: images must be wider than {MIN_DISPARITIES} px, got {left.shape[1]}")
         n = num_disparities_for(self.max_disp, left.shape[1])
         raw = self._matcher(n).compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
         disp = raw.astype(np.float32) / 16.0

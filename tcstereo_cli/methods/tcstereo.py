@@ -43,7 +43,7 @@ import numpy as np
 
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput
+from tcstereo_cli.methods.registry import MethodOutput, check_stereo_images
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
 __all__ = [
@@ -231,17 +231,18 @@ class TCStereoMethod:
         ``MethodOutput(disparity [H, W] float32 pixels, info)``."""
         import torch
 
-        for name, img in (("left", left), ("right", right)):
-            if img.ndim != 3 or img.shape[2] != 3:
-                raise ValueError(f"tcstereo: {name} image must be [H, W, 3], got {list(img.shape)}")
-        if left.shape != right.shape:
-            raise ValueError(f"tcstereo: left {list(left.shape)} and right {list(right.shape)} differ in size")
+        check_stereo_images(left, right, "tcstereo")
 
         def to_tensor(img: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
 
         size = left.shape[:2]
         net_size = self.network_size(size)
+        stream = getattr(state, "image_size", None)  # (H, W) the network saw on this stream's frames
+        if stream is not None and stream != net_size:
+            raise ValueError(f"tcstereo: frames of {size[1]}x{size[0]} (the network sees {net_size[1]}x{net_size[0]}) "
+                             f"after frames the network saw at {stream[1]}x{stream[0]}; start a new stream "
+                             "with init_state()")
         if net_size != size:
             left, right = resize_image(left, net_size), resize_image(right, net_size)
             if calib is not None:
