@@ -162,7 +162,7 @@ def test_corrupt_image_names_file_and_frame(tmp_path):
 def test_size_change_mid_sequence(tmp_path):
     _save_rgb(tmp_path / "0.png", _rgb(0))
     _save_rgb(tmp_path / "1.png", _rgb(1, H, W + 2))
-    with pytest.raises(InputError, match=r"1\.png: image is 32x50 but the first frame is 32x48 \(frame 1\)"):
+    with pytest.raises(InputError, match=r"1\.png: image is 50x32 but the first frame is 48x32 \(frame 1\)"):
         list(open_frames(tmp_path).iter_frames())
 
 

@@ -216,7 +216,7 @@ class FrameSource(ABC):
 
     def __repr__(self) -> str:
         h, w = self.size
-        return f"{type(self).__name__}({str(self.path)!r}, {len(self)} frames, {h}x{w})"
+        return f"{type(self).__name__}({str(self.path)!r}, {len(self)} frames, {w}x{h})"
 
 
 #: integer file names at least this large are times (epoch seconds from 1973 on), smaller ones frame numbers
@@ -305,8 +305,8 @@ class ImageFilesSource(FrameSource):
             if img.shape[:2] != self.size:
                 h, w = img.shape[:2]
                 raise InputError(
-                    f"{self.files[i]}: image is {h}x{w} but the first frame is "
-                    f"{self.size[0]}x{self.size[1]} (frame {i})"
+                    f"{self.files[i]}: image is {w}x{h} but the first frame is "
+                    f"{self.size[1]}x{self.size[0]} (frame {i})"
                 )
             yield i, img
 

@@ -176,8 +176,8 @@ class BagTopicSource(FrameSource):
                 if i >= start and (i - start) % stride == 0:
                     img = _decode(reader.deserialize(raw, conn.msgtype), self.msgtype, self.name(i), self.samples)
                     if img.shape[:2] != self._size:
-                        raise InputError(f"{self.name(i)}: image is {img.shape[0]}x{img.shape[1]} but the first "
-                                         f"is {self._size[0]}x{self._size[1]} (frame {i})")
+                        raise InputError(f"{self.name(i)}: image is {img.shape[1]}x{img.shape[0]} but the first "
+                                         f"is {self._size[1]}x{self._size[0]} (frame {i})")
                     yield i, img
         finally:
             reader.close()
