@@ -320,7 +320,11 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
     if ft is not None and pt is not None and n > 1 and len(pt) > 1 and pt.min() <= ft.max() and pt.max() >= ft.min():
         max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
         return select_poses(traj, n, ft, max_dt=max_dt, where=str(where)).T_world_cam
-    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame)")
+    spans = ""
+    if ft is not None and pt is not None and len(ft) and len(pt):
+        spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
+                 f"the frames {ft.min():.3f} to {ft.max():.3f} s")
+    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame{spans})")
 
 
 def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
@@ -816,8 +820,9 @@ def run_sequence(
     Args:
         config: what to run.
         progress: called as ``progress(phase, done, total)`` after each frame.
-        warn: called with each warning (:func:`sample_warnings`, :func:`pose_time_warnings`,
-            :func:`calibration_warnings`) before the first frame, and with frames clipped by the range of 16-bit samples after
+        warn: called with each warning (the views' own, such as a video's decoding errors;
+            :func:`sample_warnings`, :func:`pose_time_warnings`, :func:`calibration_warnings`)
+            before the first frame, and with frames clipped by the range of 16-bit samples after
             the last; the warnings are also recorded in ``run.json["warnings"]``.
     Returns:
         :class:`RunResult`.
@@ -912,7 +917,8 @@ def run_sequence(
         "per_frame": [],
         "video": None,
         "error": None,
-        "warnings": [*sample_warnings(samples), *pose_time_warnings(config.trajectory, left),
+        "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *sample_warnings(samples),
+                     *pose_time_warnings(config.trajectory, left),
                      *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
     }
     for message in doc["warnings"] if warn is not None else ():

@@ -352,7 +352,7 @@ def test_bit_depth_is_refused_for_8_bit_frames_and_given_to_16_bit_ones(stereo_s
     import cv2
 
     _assert_one_line_error(_run(*_base(stereo_sequence, tmp_path / "a", "--bit-depth", "12")),
-                           "--bit-depth 12:", "holds 8-bit frames; the option is for 16-bit images")
+                           "--bit-depth 12:", "holds 8-bit frames; the option is for 16-bit image files")
     assert not (tmp_path / "a").exists()
     for view in ("left", "right"):
         (tmp_path / view).mkdir()
@@ -364,3 +364,31 @@ def test_bit_depth_is_refused_for_8_bit_frames_and_given_to_16_bit_ones(stereo_s
     assert result.exit_code == 0, result.output
     assert "warning" not in result.output  # given, not guessed
     assert json.loads((tmp_path / "o" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] == 14
+
+
+def test_videos_that_ask_to_be_turned_are_matched_as_stored_with_a_warning(stereo_sequence, tmp_path):
+    """Both views ask for a 180-degree display turn: ffmpeg used to apply it, which flips the
+    pair's geometry (each view's x runs the other way); the stored pixels match as they are."""
+    import subprocess
+
+    import cv2
+    import imageio_ffmpeg
+
+    from tcstereo_cli.io.video import VideoWriter
+
+    seq = stereo_sequence
+    for view in ("left", "right"):
+        plain = tmp_path / f"{view}-plain.mp4"
+        with VideoWriter(plain, fps=10, quality=10) as vw:
+            for f in sorted(getattr(seq, view).glob("*.png")):
+                vw.write(cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB))
+        subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-display_rotation", "180", "-i",
+                        str(plain), "-c", "copy", str(tmp_path / f"{view}.mp4")], check=True)
+    out = tmp_path / "o"
+    result = _run(tmp_path / "left.mp4", tmp_path / "right.mp4", *_base(seq, out, "--format", "npy", "--no-video")[2:])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("warning: ") == 2 and "shown turned by 180 degrees" in result.output
+    doc = json.loads((out / "run.json").read_text())
+    assert [w.split(": ", 1)[1][:40] for w in doc["warnings"]] == ["the file asks to be shown turned by 180 "] * 2
+    d = np.load(out / "disp" / "000001.npy")
+    assert abs(float(np.median(d[d > 0])) - seq.disparity) <= 1.0

@@ -123,7 +123,7 @@ def test_both_views_share_one_range_and_the_bit_depth_can_be_given(tmp_path):
     for view in ("a", "b"):
         (tmp_path / view).mkdir()
         _save_rgb(tmp_path / view / "0.png", _rgb(3))
-    with pytest.raises(InputError, match="--bit-depth 12: .*a holds 8-bit frames; the option is for 16-bit images"):
+    with pytest.raises(InputError, match="--bit-depth 12: .*a holds 8-bit frames; the option is for 16-bit image files"):
         open_stereo(tmp_path / "a", tmp_path / "b", bit_depth=12)
 
 
@@ -206,6 +206,70 @@ def test_a_variable_frame_rate_video_gives_each_recorded_frame_once(tmp_path):
     means = [float(img.mean()) for _, img in src.iter_frames()]
     assert len(means) == 5
     np.testing.assert_allclose(means, [40, 80, 120, 160, 200], atol=3)
+
+
+def _ffmpeg(*args: str) -> None:
+    import imageio_ffmpeg
+
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", *args], check=True)
+
+
+def _clip(path, n: int = 4, fps: int = 10, **codec: str):
+    """``n`` frames of :func:`_smooth` (blue level 60 + 40 i) written as ``path`` by ffmpeg."""
+    frames = path.parent / f"{path.stem}-frames"
+    frames.mkdir()
+    for i in range(n):
+        _save_rgb(frames / f"{i:06d}.png", _smooth(i))
+    args = [x for kv in codec.items() for x in (f"-{kv[0]}", kv[1])]
+    _ffmpeg("-framerate", str(fps), "-i", str(frames / "%06d.png"), *args, str(path))
+    return path
+
+
+def test_a_rotated_video_is_read_as_stored_and_says_so(tmp_path):
+    """A phone's upright video asks to be shown turned; ffmpeg turned it by default, so the frames
+    no longer matched the calibration (and a 180-degree turn swapped the views' geometry)."""
+    base = _clip(tmp_path / "base.mp4", **{"c:v": "libx264", "pix_fmt": "yuv420p"})
+    for turn in ("90", "180"):
+        turned = tmp_path / f"turned{turn}.mp4"
+        _ffmpeg("-display_rotation", turn, "-i", str(base), "-c", "copy", str(turned))
+        src = open_frames(turned)
+        assert src.size == (H, W) and src.info.rotation_deg == float(turn)
+        got = [img for _, img in src.iter_frames()]
+        assert len(got) == 4 and all(g.shape == (H, W, 3) for g in got)
+        assert np.abs(got[1].astype(int) - _smooth(1)).mean() < 3.0  # not turned: the stored pixels
+        (note,) = src.warnings
+        assert note.startswith(f"{turned}: the file asks to be shown turned by {turn} degrees; its frames are read "
+                               f"as stored ({W}x{H})")
+    assert open_frames(base).warnings == []
+
+
+def test_a_video_with_a_longer_audio_track_is_not_truncated_and_its_times_start_at_the_container_s(tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(6):
+        _save_rgb(frames / f"{i:06d}.png", _smooth(i))
+    with_audio = tmp_path / "audio.mp4"
+    _ffmpeg("-framerate", "10", "-i", str(frames / "%06d.png"), "-f", "lavfi", "-i", "sine=frequency=440:duration=1",
+            "-c:v", "libx264", "-pix_fmt", "yuv420p", "-c:a", "aac", str(with_audio))
+    src = open_frames(with_audio)  # the 1 s of audio made the header announce 10 frames: "truncated"
+    assert len(src) == 6 and len(list(src.iter_frames())) == 6 and src.info.announced_frames is None
+    late = tmp_path / "late.mp4"
+    _ffmpeg("-i", str(with_audio), "-an", "-c", "copy", "-output_ts_offset", "5", str(late))
+    np.testing.assert_allclose(open_frames(late).timestamps, 5.0 + 0.1 * np.arange(6), atol=1e-6)
+
+
+def test_decoding_errors_of_a_damaged_video_are_warned_about(tmp_path):
+    clip = _clip(tmp_path / "clip.avi", n=4, **{"c:v": "mjpeg", "q:v": "3"})
+    assert open_frames(clip).warnings == []
+    data = bytearray(clip.read_bytes())
+    start, end = data.rfind(b"\xff\xd8"), data.rfind(b"\xff\xd9")  # the last frame's JPEG
+    middle = (start + end) // 2
+    data[middle:middle + 60] = np.random.default_rng(0).integers(0, 256, 60, dtype=np.uint8).tobytes()
+    damaged = tmp_path / "damaged.avi"
+    damaged.write_bytes(bytes(data))
+    src = open_frames(damaged)
+    (note,) = src.warnings
+    assert note.startswith(f"{damaged}: ffmpeg reported decoding errors (") and note.endswith("some frames may be damaged")
 
 
 def test_video_write_then_read(tmp_path):

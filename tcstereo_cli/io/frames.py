@@ -214,6 +214,12 @@ class FrameSource(ABC):
         """The largest sample of frame 0 when its file holds 16-bit samples, else None."""
         return None
 
+    @property
+    def warnings(self) -> list[str]:
+        """What the user should know about how the frames were read (a video's display rotation
+        left out, its decoding errors); empty when nothing."""
+        return []
+
     def __repr__(self) -> str:
         h, w = self.size
         return f"{type(self).__name__}({str(self.path)!r}, {len(self)} frames, {w}x{h})"
@@ -316,7 +322,9 @@ class VideoFileSource(FrameSource):
 
     The frame count is exact (counted by decoding once at open). A file that
     decodes to clearly fewer frames than its header announces (more than
-    ``max(2, 1%)`` short) is rejected as truncated.
+    ``max(2, 1%)`` short) is rejected as truncated. Frames are the stored pixels (a display
+    rotation is left out) and their times ``start + i / fps``; the rotation and the errors
+    ffmpeg met while decoding are :attr:`warnings`.
     """
 
     def __init__(self, path: Path) -> None:
@@ -343,7 +351,19 @@ class VideoFileSource(FrameSource):
     def timestamps(self) -> np.ndarray | None:
         if self.info.fps <= 0:
             return None
-        return np.arange(len(self), dtype=np.float64) / self.info.fps
+        return self.info.start_s + np.arange(len(self), dtype=np.float64) / self.info.fps
+
+    @property
+    def warnings(self) -> list[str]:
+        info, found = self.info, []
+        if info.rotation_deg:
+            h, w = info.size
+            found.append(f"{self.path}: the file asks to be shown turned by {info.rotation_deg:g} degrees; its frames "
+                         f"are read as stored ({w}x{h}), the pixels a calibration of the camera describes")
+        if info.decode_errors:
+            found.append(f"{self.path}: ffmpeg reported decoding errors ({'; '.join(info.decode_errors)}): some "
+                         "frames may be damaged")
+        return found
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
@@ -399,6 +419,10 @@ class MappedSource(FrameSource):
     @property  # type: ignore[override]
     def samples(self) -> SampleRange | None:
         return self.inner.samples
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.inner.warnings
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
@@ -467,6 +491,10 @@ class SubsetSource(FrameSource):
         return self.inner.samples
 
     @property
+    def warnings(self) -> list[str]:
+        return self.inner.warnings
+
+    @property
     def timestamps(self) -> np.ndarray | None:
         t = self.inner.timestamps
         return None if t is None else t[self.keep]
@@ -529,7 +557,10 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
     if not high:
         if bits is not None:
-            raise InputError(f"--bit-depth {bits}: {sources[0].path} holds 8-bit frames; the option is for 16-bit images")
+            held = ("is a video, which ffmpeg decodes to 8 bits" if isinstance(sources[0], VideoFileSource)
+                    else "holds 8-bit frames")
+            raise InputError(f"--bit-depth {bits}: {sources[0].path} {held}; the option is for 16-bit image files "
+                             "and bag messages")
         return None
     brightest, peak = max(high, key=lambda item: item[1])
     auto = bits is None

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import contextlib
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,15 +41,30 @@ class VideoInfo:
     Attributes:
         n_frames: number of decodable frames (counted by ffmpeg).
         fps: frames per second.
-        size: ``(H, W)`` of the decoded frames.
-        announced_frames: ``round(duration * fps)`` from the container header,
-            or ``None`` when it gives no duration.
+        size: ``(H, W)`` of the frames as stored: a display rotation the file asks for (a
+            phone held upright) is not applied, as a camera's calibration describes the
+            stored pixels.
+        announced_frames: ``round(duration * fps)`` from the container header, or ``None``
+            when it gives no duration or holds other streams (audio), whose duration may be
+            the longer one.
+        start_s: the container's start time, seconds (frame ``i`` is at ``start_s + i / fps``).
+        rotation_deg: the display rotation the file asks for, degrees (0: none).
+        decode_errors: the first distinct errors ffmpeg reported while decoding (a damaged
+            frame, a cut file); empty for a clean file.
     """
 
     n_frames: int
     fps: float
     size: tuple[int, int]
     announced_frames: int | None
+    start_s: float = 0.0
+    rotation_deg: float = 0.0
+    decode_errors: tuple[str, ...] = ()
+
+
+#: ffmpeg reads the stored pixels: its default turns frames by the file's display rotation
+_INPUT_PARAMS = ["-noautorotate"]
+_MAX_ERRORS = 3  # distinct decoding errors kept
 
 
 def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
@@ -60,7 +76,8 @@ def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
         raise InputError(f"{path}: the video file is empty")
     # passthrough: each decoded frame once; ffmpeg's default for a pipe duplicates frames to fill
     # the gaps of a variable-rate video, so frame k would not be the k-th recorded one
-    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", output_params=["-fps_mode", "passthrough"])
+    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", input_params=_INPUT_PARAMS,
+                                     output_params=["-fps_mode", "passthrough"])
     try:
         meta = next(gen)
     except (OSError, RuntimeError, StopIteration) as err:
@@ -69,28 +86,72 @@ def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
     return gen, meta
 
 
+@dataclass(frozen=True)
+class _Scan:
+    """What decoding the whole video stream once says (:func:`_scan`)."""
+
+    n_frames: int
+    start_s: float
+    rotation_deg: float
+    other_streams: bool
+    errors: tuple[str, ...]
+
+
+def _scan(path: Path) -> _Scan:
+    """Decode the first video stream once (``ffmpeg -f null``) and read its log, each line
+    tagged with its level: the frame count, the start time, the display rotation, whether
+    other streams exist, and the errors the decoder reported.
+
+    Raises:
+        InputError: ffmpeg fails, or reports no frame count.
+    """
+    import subprocess
+
+    import imageio_ffmpeg
+
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
+           "-i", str(path), "-map", "0:v:0", "-fps_mode", "passthrough", "-f", "null", "-"]
+    done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
+    lines = done.stderr.splitlines()
+    errors = list(dict.fromkeys(
+        re.sub(r"^(\[[^]]* @ [^]]*\] )+", "", ln).split("] ", 1)[-1].strip()
+        for ln in lines if "[error] " in ln or "[fatal] " in ln
+    ))
+    counts = re.findall(r"frame=\s*(\d+)", done.stderr)
+    if done.returncode != 0 or not counts:
+        raise InputError(f"{path}: cannot count video frames ({errors[0] if errors else 'ffmpeg failed'})")
+    start = re.search(r"Duration: [^,]*, start: (-?[\d.]+)", done.stderr)
+    rotation = re.search(r"rotation of (-?[\d.]+) degrees", done.stderr)
+    return _Scan(
+        n_frames=int(counts[-1]),
+        start_s=float(start.group(1)) if start else 0.0,
+        rotation_deg=float(rotation.group(1)) if rotation else 0.0,
+        other_streams=any(re.search(r"Stream #\d+:\d+.*: (Audio|Subtitle|Data|Attachment):", ln) for ln in lines),
+        errors=tuple(errors[:_MAX_ERRORS]),
+    )
+
+
 def probe_video(path: str | Path) -> VideoInfo:
-    """Frame count, rate and size of a video (decodes it once to count frames exactly).
+    """Frame count, rate, size and the rest of :class:`VideoInfo` of a video (decodes it once
+    to count frames exactly).
 
     Raises:
         InputError: missing or unreadable file, or a video with no frames.
     """
-    import imageio_ffmpeg
-
     p = Path(path)
     gen, meta = _open_reader(p)
     gen.close()
-    try:
-        n_frames, _ = imageio_ffmpeg.count_frames_and_secs(str(p))
-    except (OSError, RuntimeError, ValueError) as err:
-        raise InputError(f"{p}: cannot count video frames ({_one_line(err)})") from None
+    scan = _scan(p)
     fps = float(meta.get("fps") or 0.0)
     w, h = meta["size"]
     duration = meta.get("duration")
-    announced = int(round(float(duration) * fps)) if duration and fps > 0 else None
-    if n_frames <= 0:
+    announced = int(round(float(duration) * fps)) if duration and fps > 0 and not scan.other_streams else None
+    if scan.n_frames <= 0:
         raise InputError(f"{p}: video contains no frames")
-    return VideoInfo(n_frames=int(n_frames), fps=fps, size=(int(h), int(w)), announced_frames=announced)
+    rotation = scan.rotation_deg % 360.0
+    return VideoInfo(n_frames=scan.n_frames, fps=fps, size=(int(h), int(w)), announced_frames=announced,
+                     start_s=scan.start_s, rotation_deg=0.0 if rotation in (0.0, 360.0) else rotation,
+                     decode_errors=scan.errors)
 
 
 def read_video_frames(path: str | Path) -> Iterator[np.ndarray]:
