@@ -105,6 +105,7 @@ from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats, write_
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = [
+    "DEFAULT_FPS",
     "ProgressCallback",
     "RunConfig",
     "RunResult",
@@ -115,6 +116,7 @@ __all__ = [
     "run_sequence",
     "sample_warnings",
     "software_versions",
+    "source_fps",
 ]
 
 ProgressCallback = Callable[[str, int, int], None]
@@ -704,7 +706,9 @@ def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: 
     return np.where(np.isfinite(d) & (d > 0), d, np.float32(0))
 
 
-def _source_fps(source: FrameSource, stride: int) -> float:
+def source_fps(source: FrameSource, stride: int) -> float:
+    """Frame rate of every ``stride``-th frame of ``source``, from its times (a video's, or those
+    in the file names); :data:`DEFAULT_FPS` without times."""
     ts = source.timestamps
     if ts is not None and len(ts) > 1:
         dt = float(np.median(np.diff(ts)))
@@ -989,7 +993,7 @@ def run_sequence(
                 doc["poses"]["fallbacks"] = online.fallbacks()
                 doc["poses"]["direct"] = online.direct_frames()
                 pose_files = online.trajectory.write(
-                    config.out_dir, fps=_source_fps(left, 1), timestamps=left.timestamps,
+                    config.out_dir, fps=source_fps(left, 1), timestamps=left.timestamps,
                     to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
                 )
                 doc["poses"]["files"] = [p.name for p in pose_files]
@@ -1003,7 +1007,7 @@ def run_sequence(
             video = render_disparity_video(
                 files,
                 config.out_dir / "disparity.mp4",
-                fps=_source_fps(left, config.stride),
+                fps=source_fps(left, config.stride),
                 left=left,
                 colormap=config.colormap,
                 layout="side",

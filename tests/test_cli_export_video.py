@@ -203,3 +203,28 @@ def test_export_video_of_a_16_bit_run_scales_the_left_frames_as_the_run_did(tmp_
         frames.close()
         # 800 * 255 / 4095 = 49.8 and 800 * 255 / 16383 = 12.5; the left alone would be 10-bit: 199
         np.testing.assert_allclose(means, 800 * 255 / ((1 << bits) - 1), atol=4)
+
+
+def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tmp_path):
+    """A run of 25 fps videos: its export plays at 25 fps (12.5 with --stride 2), not at 10."""
+    import cv2
+
+    from tcstereo_cli.io.video import VideoWriter
+
+    seq = stereo_sequence
+    for view in ("left", "right"):
+        with VideoWriter(tmp_path / f"{view}.mp4", fps=25) as vw:
+            for f in sorted(getattr(seq, view).glob("*.png")):
+                vw.write(cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB))
+    for stride, fps in ((1, 25.0), (2, 12.5)):
+        out = tmp_path / f"run{stride}"
+        run = CliRunner().invoke(cli, ["run", str(tmp_path / "left.mp4"), str(tmp_path / "right.mp4"), "-o", str(out),
+                                       "--method", "sgbm", "--max-disp", "16", "--stride", str(stride), "-q"])
+        assert run.exit_code == 0, run.output
+        assert probe_video(out / "disparity.mp4").fps == fps
+        assert _export(out, "-o", tmp_path / f"v{stride}.mp4", "-q").exit_code == 0
+        assert probe_video(tmp_path / f"v{stride}.mp4").fps == fps
+    assert _export(out, "-o", tmp_path / "given.mp4", "--fps", "5", "-q").exit_code == 0
+    assert probe_video(tmp_path / "given.mp4").fps == 5.0
+    assert _export(out, "-o", tmp_path / "disp.mp4", "--layout", "disp", "-q").exit_code == 0
+    assert probe_video(tmp_path / "disp.mp4").fps == 10.0  # no left frames shown: no rate to take

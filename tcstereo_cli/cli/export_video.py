@@ -36,7 +36,9 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
               type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]))
 @click.option("--range", "value_range", default=None, callback=_parse_range,
               help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
-@click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=10.0, show_default=True)
+@click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=None,
+              help="Frame rate (default: that of the left frames shown, as the run's own video has it, over "
+                   "the run's --stride; 10 without them or their times).")
 @click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
               help="side: left | disparity; stack: left above disparity; disp: disparity only "
               "(default: side with --left, else disp).")
@@ -50,7 +52,7 @@ def command(
     out_path: Path,
     colormap: str,
     value_range: tuple[float, float] | None,
-    fps: float,
+    fps: float | None,
     layout: str | None,
     gt_dir: Path | None,
     quiet: bool,
@@ -66,7 +68,7 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.pipeline import render_disparity_video
+    from tcstereo_cli.pipeline import DEFAULT_FPS, render_disparity_video, source_fps
     from tcstereo_cli.run_report import read_run_settings
 
     run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()
@@ -120,6 +122,9 @@ def command(
         raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
     refuse_an_input_as_output(out_path, inputs)
+    if fps is None:
+        stride = int((settings or {}).get("frames", {}).get("stride", 1))  # a run's frames are every stride-th
+        fps = DEFAULT_FPS if left is None else source_fps(left, stride)
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,
