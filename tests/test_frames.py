@@ -206,6 +206,28 @@ def test_a_variable_frame_rate_video_gives_each_recorded_frame_once(tmp_path):
     means = [float(img.mean()) for _, img in src.iter_frames()]
     assert len(means) == 5
     np.testing.assert_allclose(means, [40, 80, 120, 160, 200], atol=3)
+    # its times are the recorded ones, and the gap is named (a dropped frame shifts the pairs of two videos)
+    np.testing.assert_allclose(src.timestamps, [0.0, 0.1, 0.2, 1.3, 1.4], atol=1e-6)
+    (note,) = src.warnings
+    assert "vfr.mp4: frame 3 comes 1.100 s after frame 2, where frames are 0.100 s apart (1 such gap(s))" in note
+
+
+def test_a_video_whose_frames_change_size_is_refused(tmp_path):
+    """ffmpeg scales later frames to the first one's size; the frames are not the recorded ones."""
+    parts = []
+    for k, (h, w) in enumerate(((48, 64), (36, 48))):
+        part = tmp_path / f"part{k}.avi"
+        frames = tmp_path / f"f{k}"
+        frames.mkdir()
+        for i in range(3):
+            _save_rgb(frames / f"{i:06d}.png", _rgb(i, h, w))
+        _ffmpeg("-framerate", "10", "-i", str(frames / "%06d.png"), "-c:v", "mjpeg", str(part))
+        parts.append(part)
+    listing = tmp_path / "parts.txt"
+    listing.write_text("".join(f"file '{p}'\n" for p in parts))
+    _ffmpeg("-f", "concat", "-safe", "0", "-i", str(listing), "-c", "copy", str(tmp_path / "both.avi"))
+    with pytest.raises(InputError, match=r"both\.avi: frame 3 is 48x36 but the first frame is 64x48$"):
+        open_frames(tmp_path / "both.avi")
 
 
 def _ffmpeg(*args: str) -> None:

@@ -330,6 +330,10 @@ class VideoFileSource(FrameSource):
     def __init__(self, path: Path) -> None:
         self.path = path
         self.info = probe_video(path)
+        changed = next((k for k, hw in enumerate(self.info.sizes) if hw != self.info.size), None)
+        if changed is not None:  # ffmpeg would scale it to the first frame's size
+            (h, w), (h0, w0) = self.info.sizes[changed], self.info.size
+            raise InputError(f"{path}: frame {changed} is {w}x{h} but the first frame is {w0}x{h0}")
         announced = self.info.announced_frames
         if announced is not None and self.info.n_frames < announced - max(2, announced // 100):
             raise InputError(
@@ -349,6 +353,10 @@ class VideoFileSource(FrameSource):
 
     @property
     def timestamps(self) -> np.ndarray | None:
+        """Each frame's time: its presentation time after the container's start, or ``start + i / fps``
+        when ffmpeg did not report them."""
+        if len(self.info.times) == len(self):
+            return self.info.start_s + np.asarray(self.info.times, dtype=np.float64)
         if self.info.fps <= 0:
             return None
         return self.info.start_s + np.arange(len(self), dtype=np.float64) / self.info.fps
@@ -363,6 +371,15 @@ class VideoFileSource(FrameSource):
         if info.decode_errors:
             found.append(f"{self.path}: ffmpeg reported decoding errors ({'; '.join(info.decode_errors)}): some "
                          "frames may be damaged")
+        steps = np.diff(np.asarray(info.times, dtype=np.float64))
+        if steps.size:
+            usual = float(np.median(steps))
+            gaps = np.flatnonzero(steps > 1.5 * usual)
+            if usual > 0 and gaps.size:
+                k = int(gaps[0]) + 1
+                found.append(f"{self.path}: frame {k} comes {steps[k - 1]:.3f} s after frame {k - 1}, where frames are "
+                             f"{usual:.3f} s apart ({gaps.size} such gap(s)): a frame dropped from one view pairs every "
+                             "later frame with the wrong one of the other")
         return found
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:

@@ -51,6 +51,10 @@ class VideoInfo:
         rotation_deg: the display rotation the file asks for, degrees (0: none).
         decode_errors: the first distinct errors ffmpeg reported while decoding (a damaged
             frame, a cut file); empty for a clean file.
+        times: each frame's presentation time from ``start_s``, seconds (a variable-rate
+            video's gaps show here); empty when ffmpeg did not report them.
+        sizes: ``(H, W)`` of each decoded frame as stored (a stream can change size mid-way);
+            empty when not reported.
     """
 
     n_frames: int
@@ -60,6 +64,8 @@ class VideoInfo:
     start_s: float = 0.0
     rotation_deg: float = 0.0
     decode_errors: tuple[str, ...] = ()
+    times: tuple[float, ...] = ()
+    sizes: tuple[tuple[int, int], ...] = ()
 
 
 #: ffmpeg reads the stored pixels: its default turns frames by the file's display rotation
@@ -95,12 +101,17 @@ class _Scan:
     rotation_deg: float
     other_streams: bool
     errors: tuple[str, ...]
+    times: tuple[float, ...]
+    sizes: tuple[tuple[int, int], ...]
+
+
+_FRAME_LINE = re.compile(r"\bn:\s*\d+\s+pts:\s*-?\d+\s+pts_time:(\S+).*?\ss:(\d+)x(\d+)\s")
 
 
 def _scan(path: Path) -> _Scan:
-    """Decode the first video stream once (``ffmpeg -f null``) and read its log, each line
-    tagged with its level: the frame count, the start time, the display rotation, whether
-    other streams exist, and the errors the decoder reported.
+    """Decode the first video stream once (``ffmpeg -f null``, through ``showinfo``) and read its
+    log, each line tagged with its level: the frame count, each frame's time and size, the start
+    time, the display rotation, whether other streams exist, and the errors the decoder reported.
 
     Raises:
         InputError: ffmpeg fails, or reports no frame count.
@@ -110,7 +121,7 @@ def _scan(path: Path) -> _Scan:
     import imageio_ffmpeg
 
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
-           "-i", str(path), "-map", "0:v:0", "-fps_mode", "passthrough", "-f", "null", "-"]
+           "-i", str(path), "-map", "0:v:0", "-vf", "showinfo", "-fps_mode", "passthrough", "-f", "null", "-"]
     done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
     lines = done.stderr.splitlines()
     errors = list(dict.fromkeys(
@@ -120,6 +131,7 @@ def _scan(path: Path) -> _Scan:
     counts = re.findall(r"frame=\s*(\d+)", done.stderr)
     if done.returncode != 0 or not counts:
         raise InputError(f"{path}: cannot count video frames ({errors[0] if errors else 'ffmpeg failed'})")
+    shown = [m.groups() for m in map(_FRAME_LINE.search, lines) if m is not None]
     start = re.search(r"Duration: [^,]*, start: (-?[\d.]+)", done.stderr)
     rotation = re.search(r"rotation of (-?[\d.]+) degrees", done.stderr)
     return _Scan(
@@ -128,6 +140,8 @@ def _scan(path: Path) -> _Scan:
         rotation_deg=float(rotation.group(1)) if rotation else 0.0,
         other_streams=any(re.search(r"Stream #\d+:\d+.*: (Audio|Subtitle|Data|Attachment):", ln) for ln in lines),
         errors=tuple(errors[:_MAX_ERRORS]),
+        times=tuple(float(t) for t, _, _ in shown),
+        sizes=tuple((int(h), int(w)) for _, w, h in shown),
     )
 
 
@@ -151,7 +165,7 @@ def probe_video(path: str | Path) -> VideoInfo:
     rotation = scan.rotation_deg % 360.0
     return VideoInfo(n_frames=scan.n_frames, fps=fps, size=(int(h), int(w)), announced_frames=announced,
                      start_s=scan.start_s, rotation_deg=0.0 if rotation in (0.0, 360.0) else rotation,
-                     decode_errors=scan.errors)
+                     decode_errors=scan.errors, times=scan.times, sizes=scan.sizes)
 
 
 def read_video_frames(path: str | Path) -> Iterator[np.ndarray]:
