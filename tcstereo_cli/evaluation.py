@@ -42,7 +42,7 @@ from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
-from tcstereo_cli.run_report import RUN_JSON, read_run_settings
+from tcstereo_cli.run_report import RUN_JSON, read_run_frame_times, read_run_settings
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
 __all__ = ["EvalResult", "evaluate", "write_report"]
@@ -133,6 +133,27 @@ def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None
         return None
 
 
+def _poses_by_time(traj: Trajectory, n_input: int, times: dict[int, float], src: str | None, run_dir: Path) -> Trajectory:
+    """``[n_input]`` poses of a run's input frames from a pose file with another count: each frame
+    that ran and recorded its time takes the nearest pose in time (as the run matched them); the
+    other frames' poses are NaN (never looked up).
+
+    Raises:
+        InputError: the file or the run carries no times, or a frame has no pose near its time.
+    """
+    if traj.timestamps is None or len(times) < 1:
+        raise InputError(f"{src}: {len(traj)} poses for the {n_input} input frames of the run in {run_dir} "
+                         "(need one pose per input frame, or poses and frames with times)")
+    index = sorted(times)
+    ft = np.array([times[i] for i in index])
+    steps = [np.median(np.diff(ft))] if len(ft) > 1 else []
+    steps += [np.median(np.diff(np.sort(traj.timestamps)))] if len(traj) > 1 else []
+    chosen = select_poses(traj, len(index), ft, max_dt=float(max(steps)) if steps else None, where=str(src))
+    T = np.full((n_input, 4, 4), np.nan)
+    T[index] = chosen.T_world_cam
+    return Trajectory(T, None)
+
+
 def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibration, np.ndarray] | None:
     """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` (its run.json
     settings) whose frames were rectified from an unrectified rig; None otherwise."""
@@ -221,9 +242,8 @@ def _resolve(
         raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
                          "which the temporal metrics here would get wrong; evaluate without poses")
     run = _run_frames(run_settings)
-    if traj is not None and run is not None and len(traj) != run[1]:  # by index, as the run took them
-        raise InputError(f"{poses_src}: {len(traj)} poses for the {run[1]} input frames of the run in {pred_root} "
-                         "(need one pose per input frame)")
+    if traj is not None and run is not None and len(traj) != run[1]:  # as the run took them: by index, or by time
+        traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
 
 

@@ -843,6 +843,7 @@ def run_sequence(
     bag = bag_views(left, right)
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
     raw_views = left, right  # frame names of the inputs, before rectification
+    frame_times = left.timestamps  # [N] seconds, or None
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
     if rect is not None:
@@ -981,6 +982,8 @@ def run_sequence(
                 _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                 per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
                                 "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
+                if frame_times is not None:  # for poses matched by time, in eval as here
+                    per_frame[i]["t"] = round(float(frame_times[i]), 6)
                 if online is not None:
                     per_frame[i]["pose_ms"] = round(pose_ms, 3)
                     doc["poses"]["fallbacks"] = online.fallbacks()

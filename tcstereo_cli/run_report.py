@@ -19,7 +19,8 @@ import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["REPORT_MD", "disparity_stats", "read_run_settings", "render_run_report", "write_run_report"]
+__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_settings", "render_run_report",
+           "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -37,6 +38,16 @@ def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return settings if isinstance(settings, dict) else None
+
+
+def read_run_frame_times(run_dir: Path) -> dict[int, float]:
+    """``{input frame index: time, seconds}`` of the frames a ``tcstereo run`` folder recorded with
+    a time (inputs that carry times: videos, time-named images, bags); empty without them."""
+    try:
+        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
+        return {int(r["index"]): float(r["t"]) for r in records if isinstance(r, dict) and "t" in r}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
 
 
 def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:

@@ -114,6 +114,35 @@ def test_eval_of_a_run_wants_one_pose_per_input_frame_and_one_calibration(stereo
     assert recorded["summary"]["self_consistency"] == given["summary"]["self_consistency"]
 
 
+def test_eval_of_a_run_of_timed_frames_takes_the_poses_by_time_as_the_run_did(stereo_sequence, tmp_path: Path) -> None:
+    """Videos of 3 and 4 frames (10 fps, times 0.0-0.3 s) run with --end 3: the run took the 4
+    poses by time. eval does the same, so a pose file with one more pose in front (t = -0.1 s,
+    which by index would shift every pose) scores exactly as the sequence's own file."""
+    import cv2
+
+    from tcstereo_cli.io.video import VideoWriter
+
+    seq = stereo_sequence
+    for view, n in (("left", 3), ("right", 4)):
+        with VideoWriter(tmp_path / f"{view}.mp4", fps=10, quality=10) as vw:
+            for f in sorted(getattr(seq, view).glob("*.png"))[:n]:
+                vw.write(cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB))
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(tmp_path / "left.mp4"), str(tmp_path / "right.mp4"), "-o", str(out),
+                                   "--calib", str(seq.calib), "--poses", str(seq.poses_tum), "--method", "sgbm",
+                                   "--max-disp", "16", "--end", "3", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    assert [r["t"] for r in json.loads((out / "run.json").read_text())["per_frame"]] == [0.0, 0.1, 0.2]
+    extra = tmp_path / "five.txt"
+    extra.write_text("\n".join(["-0.1 0 0 0 0 0 0 1", *seq.poses_tum.read_text().splitlines()]) + "\n")
+    scores = []
+    for poses in (seq.poses_tum, extra):
+        res = run(out, "--poses", poses, "--json")
+        assert res.exit_code == 0, res.output
+        scores.append(json.loads(res.output)["summary"]["self_consistency"])
+    assert scores[0] == scores[1] and scores[0]["n_frames"] == 2 and scores[0]["n_valid"] > 0
+
+
 def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     one = tmp_path / "one.txt"
