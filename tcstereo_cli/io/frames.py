@@ -301,7 +301,7 @@ class ImageFilesSource(FrameSource):
     def first_frame_peak(self) -> int | None:
         if self._first_peak == -2:  # not read yet
             probe = SampleRange()
-            read_rgb(self.files[0], 0, probe)
+            self._size = read_rgb(self.files[0], 0, probe).shape[:2]
             self._first_peak = probe.peak if probe.peak >= 0 else None
         return self._first_peak
 
