@@ -301,6 +301,11 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
+def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the time spans of ``a`` and ``b`` (seconds, any order) overlap."""
+    return bool(a.min() <= b.max() and b.min() <= a.max())
+
+
 def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
     """``[N, 4, 4]`` pose of every input frame (index = frame index), or ``None``.
 
@@ -319,7 +324,7 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
     if len(traj) == n:
         return traj.T_world_cam
     ft, pt = left.timestamps, traj.timestamps
-    if ft is not None and pt is not None and n > 1 and len(pt) > 1 and pt.min() <= ft.max() and pt.max() >= ft.min():
+    if ft is not None and pt is not None and n > 1 and len(pt) > 1 and _spans_overlap(ft, pt):
         max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
         return select_poses(traj, n, ft, max_dt=max_dt, where=str(where)).T_world_cam
     spans = ""
@@ -334,9 +339,7 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str
     frames' times: a pose file of another recording, or of a clock started elsewhere."""
     ft = frames.timestamps
     pt = None if traj is None else traj.timestamps
-    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0:
-        return []
-    if pt.min() <= ft.max() and pt.max() >= ft.min():
+    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0 or _spans_overlap(ft, pt):
         return []
     return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
             f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
