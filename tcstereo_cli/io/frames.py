@@ -322,9 +322,9 @@ class VideoFileSource(FrameSource):
 
     The frame count is exact (counted by decoding once at open). A file that
     decodes to clearly fewer frames than its header announces (more than
-    ``max(2, 1%)`` short) is rejected as truncated. Frames are the stored pixels (a display
-    rotation is left out) and their times ``start + i / fps``; the rotation and the errors
-    ffmpeg met while decoding are :attr:`warnings`.
+    ``max(2, 1%)`` short) is rejected as truncated, and so is one whose frames change size.
+    Frames are the stored pixels (a display rotation is left out) at their recorded times; the
+    rotation, the errors ffmpeg met while decoding and gaps in the times are :attr:`warnings`.
     """
 
     def __init__(self, path: Path) -> None:
@@ -401,7 +401,21 @@ class VideoFileSource(FrameSource):
             )
 
 
-class MappedSource(FrameSource):
+class _DerivedSource(FrameSource):
+    """A source made from another, ``inner``: the frames' sample range and warnings are its."""
+
+    inner: FrameSource
+
+    @property  # type: ignore[override]
+    def samples(self) -> SampleRange | None:
+        return self.inner.samples
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.inner.warnings
+
+
+class MappedSource(_DerivedSource):
     """A source whose frames pass through a function, read lazily (``tcstereo run`` rectifies
     raw views this way; :class:`HalfFrameSource` cuts out one view).
 
@@ -432,14 +446,6 @@ class MappedSource(FrameSource):
     @property
     def timestamps(self) -> np.ndarray | None:
         return self.inner.timestamps
-
-    @property  # type: ignore[override]
-    def samples(self) -> SampleRange | None:
-        return self.inner.samples
-
-    @property
-    def warnings(self) -> list[str]:
-        return self.inner.warnings
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
@@ -481,7 +487,7 @@ class HalfFrameSource(MappedSource):
                          (h, half) if axis == 1 else (half, w))
 
 
-class SubsetSource(FrameSource):
+class SubsetSource(_DerivedSource):
     """Some frames of a source, renumbered ``0 .. len - 1`` (the frames two cameras both have).
 
     Args:
@@ -502,14 +508,6 @@ class SubsetSource(FrameSource):
 
     def name(self, i: int) -> str:
         return self.inner.name(int(self.keep[i]))
-
-    @property  # type: ignore[override]
-    def samples(self) -> SampleRange | None:
-        return self.inner.samples
-
-    @property
-    def warnings(self) -> list[str]:
-        return self.inner.warnings
 
     @property
     def timestamps(self) -> np.ndarray | None:
