@@ -90,7 +90,7 @@ from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
-from tcstereo_cli.io.calib import disparity_offset
+from tcstereo_cli.io.calib import disparity_offset, stated_image_size
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
@@ -363,17 +363,24 @@ def _prepare_out_dir(out_dir: Path) -> None:
 
 #: A baseline longer than this (metres) is more likely a calibration in millimetres.
 PLAUSIBLE_BASELINE_M = 5.0
+#: ... and one shorter than this (metres; phones' stereo pairs are about 10 mm apart) one in metres
+#: read as millimetres, such as a Middlebury ``baseline=`` (millimetres there) written in metres.
+SHORTEST_BASELINE_M = 0.002
 
 
 def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> list[str]:
     """What looks wrong about ``calib`` for frames of ``size_hw`` ``(H, W)``: a baseline over
-    :data:`PLAUSIBLE_BASELINE_M` (millimetres read as metres), a principal point outside the
+    :data:`PLAUSIBLE_BASELINE_M` (millimetres read as metres) or under :data:`SHORTEST_BASELINE_M`
+    (the other way round), a principal point outside the
     frame (a calibration made for another image size). Empty when nothing does."""
     h, w = size_hw
     found = []
     if calib.baseline_m > PLAUSIBLE_BASELINE_M:
         found.append(f"the baseline is {calib.baseline_m:g} m; if the calibration is in millimetres, depth and "
                      "point clouds come out 1000x too far (give it in metres)")
+    if calib.baseline_m < SHORTEST_BASELINE_M:
+        found.append(f"the baseline is {calib.baseline_m:g} m; if it was given in metres where millimetres are "
+                     "read (Middlebury's baseline=), depth and point clouds come out 1000x too near")
     if not (-0.5 <= calib.cx <= w - 0.5 and -0.5 <= calib.cy <= h - 0.5):
         found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
                      "is the calibration for another image size?")
@@ -394,6 +401,26 @@ def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[st
         return []
     return [f"{samples.clipped} image(s), the first {samples.first_clipped}, hold samples above the "
             f"{samples.bits}-bit range (white {samples.white}), set to white; rerun with --bit-depth 16"]
+
+
+def _calibration_for_frames(
+    calib: StereoCalibration, source: str | None, size_hw: tuple[int, int]
+) -> tuple[StereoCalibration, list[str]]:
+    """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
+    says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
+    the same aspect ratio is scaled to these, as a rig's is.
+
+    Raises:
+        InputError: the file's frames have another aspect ratio.
+    """
+    stated = stated_image_size(source) if source is not None and source != "flags" else None
+    if stated is None or stated == size_hw:
+        return calib, []
+    (sh, sw), (h, w) = stated, size_hw
+    if abs(sw * h - w * sh) > 0.01 * w * sh:
+        raise InputError(f"{source}: the calibration is for {sw}x{sh} frames, these are {w}x{h} (another aspect ratio)")
+    return calib.scaled(w / sw, h / sh), [f"{source}: the calibration is for {sw}x{sh} frames; it is scaled to "
+                                          f"these {w}x{h} ones"]
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -849,6 +876,9 @@ def run_sequence(
     frame_times = left.timestamps  # [N] seconds, or None
     rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
     calib_in = config.calib if rect is None else rect.calibration
+    size_notes: list[str] = []
+    if rect is None and calib_in is not None:
+        calib_in, size_notes = _calibration_for_frames(calib_in, config.calib_source, left.size)
     if rect is not None:
         left, right = rectified_source(left, rect, "left"), rectified_source(right, rect, "right")
     n_input = min(len(left), len(right))
@@ -925,7 +955,7 @@ def run_sequence(
         "per_frame": [],
         "video": None,
         "error": None,
-        "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *sample_warnings(samples),
+        "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                      *pose_time_warnings(config.trajectory, left),
                      *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
     }

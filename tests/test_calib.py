@@ -441,3 +441,23 @@ def test_asl_folder_gives_the_rig_from_the_cameras_body_poses(tmp_path):
     _asl_sensor(tmp_path / "mav0" / "cam0" / "sensor.yaml", T0, model="double-sphere")
     with pytest.raises(InputError, match=r"cam0/sensor\.yaml: cam0: distortion_model 'double-sphere' is not supported"):
         read_calibration_or_rig(tmp_path / "mav0")
+
+
+def test_stated_image_size_reads_the_size_each_format_states(tmp_path):
+    from tcstereo_cli.io.calib import stated_image_size
+
+    P = "1 0 2 0 0 1 2 0 0 0 1 0"
+    (tmp_path / "raw.txt").write_text(f"S_rect_02: 3.200000e+02 2.400000e+02\nP_rect_02: {P}\nP_rect_03: {P}\n")
+    (tmp_path / "ros.yaml").write_text("image_width: 640\nimage_height: 480\nprojection_matrix: {data: [1]}\n")
+    (tmp_path / "mb.txt").write_text("cam0=[1 0 2; 0 1 2; 0 0 1]\nbaseline=100\nwidth=1500\nheight=1000\n")
+    import cv2
+
+    fs = cv2.FileStorage(str(tmp_path / "cv.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 1280)
+    fs.write("image_height", 720)
+    fs.write("P1", np.eye(3, 4))
+    fs.release()
+    (tmp_path / "plain.json").write_text('{"fx": 1, "fy": 1, "cx": 1, "cy": 1, "baseline": 0.1}')
+    assert [stated_image_size(tmp_path / n) for n in ("raw.txt", "ros.yaml", "mb.txt", "cv.yml", "plain.json")] == [
+        (240, 320), (480, 640), (1000, 1500), (720, 1280), None]
+    assert stated_image_size(tmp_path / "missing.txt") is None

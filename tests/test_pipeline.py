@@ -206,6 +206,41 @@ def test_an_implausible_calibration_is_warned_about_and_recorded(stereo_sequence
     assert heard[0].startswith("the baseline is 100 m; if the calibration is in millimetres")
     assert heard[1] == "the principal point (95.5, 23.5) lies outside the 64x48 frames; is the calibration for another image size?"
     assert json.loads((tmp_path / "odd" / "run.json").read_text())["warnings"] == heard
+    heard.clear()  # metres where millimetres are read: a Middlebury baseline=0.2
+    run_sequence(_config(seq, tmp_path / "short", calib=StereoCalibration(good.fx, good.fy, good.cx, good.cy, 0.0002)),
+                 warn=heard.append)
+    assert heard == ["the baseline is 0.0002 m; if it was given in metres where millimetres are read (Middlebury's "
+                     "baseline=), depth and point clouds come out 1000x too near"]
+
+
+def test_a_calibration_file_for_frames_of_another_size_is_scaled_to_them_or_refused(stereo_sequence, tmp_path):
+    """A Middlebury file stating width=128 height=96 (the 64x48 camera at twice the size): scaled,
+    so depth is right, with a warning; one for another aspect ratio is refused."""
+    seq = stereo_sequence
+    good = read_calibration(seq.calib)
+    big = good.scaled(2.0)
+
+    def middlebury(name: str, w: int, h: int) -> Path:
+        K = f"[{big.fx} 0 {big.cx}; 0 {big.fy} {big.cy}; 0 0 1]"
+        path = tmp_path / name
+        path.write_text(f"cam0={K}\ncam1={K}\ndoffs=0\nbaseline={1000 * big.baseline_m}\nwidth={w}\nheight={h}\n")
+        return path
+
+    heard: list[str] = []
+    twice = middlebury("twice.txt", 128, 96)
+    run_sequence(_config(seq, tmp_path / "a", calib=read_calibration(twice), calib_source=str(twice), depth=True,
+                         formats=("npy",)), warn=heard.append)
+    assert heard == [f"{twice}: the calibration is for 128x96 frames; it is scaled to these 64x48 ones"]
+    recorded = json.loads((tmp_path / "a" / "run.json").read_text())["settings"]["calibration"]
+    for key in ("fx", "fy", "cx", "cy", "baseline_m"):
+        assert recorded[key] == pytest.approx(getattr(good, key), abs=1e-9), key
+    d, depth = (np.load(tmp_path / "a" / sub / "000000.npy") for sub in ("disp", "depth"))
+    np.testing.assert_allclose(depth[d > 0] * d[d > 0], good.fx * good.baseline_m, rtol=1e-5)
+    wide = middlebury("wide.txt", 128, 64)
+    with pytest.raises(InputError, match=r"wide\.txt: the calibration is for 128x64 frames, these are 64x48 "
+                                         r"\(another aspect ratio\)"):
+        run_sequence(_config(seq, tmp_path / "b", calib=read_calibration(wide), calib_source=str(wide)))
+    assert not (tmp_path / "b").exists()
 
 
 def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_sequence, tmp_path):

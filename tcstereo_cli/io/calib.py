@@ -66,7 +66,8 @@ from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = [
-    "asl_sensor_pose", "disparity_offset", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs", "write_calibration_json",
+    "asl_sensor_pose", "disparity_offset", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs",
+    "stated_image_size", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -576,6 +577,48 @@ def read_calibration_or_rig(path: str | Path, topics: tuple[str, ...] | None = N
     if kind == "kitti_raw":
         return _read_kitti_raw(text, p)
     return _read_kitti_odometry(text, p)
+
+
+def stated_image_size(path: str | Path) -> tuple[int, int] | None:
+    """``(H, W)`` of the frames a rectified calibration file says it was made for, or None when it
+    says nothing of it: Middlebury ``width=`` / ``height=``, KITTI raw ``S_rect_02``, and the
+    ``image_width`` / ``image_height`` of ROS camera_info and OpenCV files. (A rig's own size is
+    read with it: :class:`StereoRig`.) Unreadable entries read as None: the reader of the
+    calibration itself reports what is wrong with the file."""
+    p = Path(path)
+    if not p.is_file() or p.suffix.lower() in (".bag", ".db3", ".mcap"):
+        return None
+    text = _read_text(p)
+    kind = _detect(text, p)
+    pair: list[Any] = []
+    if kind == "middlebury":
+        labels = _labelled_lines(text)
+        pair = [labels.get("width", (0, ""))[1], labels.get("height", (0, ""))[1]]
+    elif kind == "kitti_raw":
+        pair = _labelled_lines(text).get("S_rect_02", (0, ""))[1].split()
+    elif kind in ("json", "yaml"):
+        try:
+            data = json.loads(text) if kind == "json" else _load_yaml(text, p)
+        except (ValueError, InputError):
+            return None
+        pair = [data.get("image_width"), data.get("image_height")] if isinstance(data, dict) else []
+    elif kind == "opencv":
+        import cv2
+
+        try:
+            storage = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+        except (cv2.error, SystemError):
+            return None
+        try:
+            pair = [storage.getNode(n).real() if storage.getNode(n).isReal() or storage.getNode(n).isInt() else None
+                    for n in ("image_width", "image_height")]
+        finally:
+            storage.release()
+    try:
+        w, h = (float(v) for v in pair)
+    except (TypeError, ValueError):
+        return None
+    return (int(h), int(w)) if w > 0 and h > 0 and w.is_integer() and h.is_integer() else None
 
 
 def read_calibration(path: str | Path) -> StereoCalibration:
