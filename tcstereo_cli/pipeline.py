@@ -874,7 +874,12 @@ def run_sequence(
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
     raw_views = left, right  # frame names of the inputs, before rectification
     frame_times = left.timestamps  # [N] seconds, or None
-    rect = rectify_rig(config.calib, left.size) if isinstance(config.calib, StereoRig) else None
+    rect = None
+    if isinstance(config.calib, StereoRig):
+        try:
+            rect = rectify_rig(config.calib, left.size)
+        except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
+            raise InputError(f"{config.calib_source}: {err}" if config.calib_source else str(err)) from None
     calib_in = config.calib if rect is None else rect.calibration
     size_notes: list[str] = []
     if rect is None and calib_in is not None:

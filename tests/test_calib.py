@@ -461,3 +461,48 @@ def test_stated_image_size_reads_the_size_each_format_states(tmp_path):
     assert [stated_image_size(tmp_path / n) for n in ("raw.txt", "ros.yaml", "mb.txt", "cv.yml", "plain.json")] == [
         (240, 320), (480, 640), (1000, 1500), (720, 1280), None]
     assert stated_image_size(tmp_path / "missing.txt") is None
+
+
+def test_files_as_real_tools_write_them(tmp_path):
+    """Numbers YAML 1.2 reads (1e-5, 2e-1: strings to PyYAML), OpenCV 3/4's %YAML:1.0 header over
+    plain keys, and a Q matrix at another scale (ROS's image_geometry scales it by fy * Tx)."""
+    import cv2
+
+    want = StereoCalibration(114.25, 114.25, 79.5, 59.5, 0.2)
+    sci = _write(tmp_path, "sci.yaml", "fx: 1.1425e2\nfy: 11425e-2\ncx: 7.95e1\ncy: 59.5\nbaseline: 2e-1\n")
+    assert read_calibration(sci) == want
+    old = _write(tmp_path, "old.yml", "%YAML:1.0\n---\nfx: 114.25\nfy: 114.25\ncx: 79.5\ncy: 59.5\nbaseline: 0.2\n")
+    assert read_calibration(old) == want
+    Q = np.array([[1, 0, 0, -79.5], [0, 1, 0, -59.5], [0, 0, 0, 114.25], [0, 0, 1 / 0.2, 0]])
+    for scale in (1.0, 2.0, -114.25 * -22.85):
+        fs = cv2.FileStorage(str(tmp_path / "q.yml"), cv2.FILE_STORAGE_WRITE)
+        fs.write("Q", Q * scale)
+        fs.release()
+        got = read_calibration(tmp_path / "q.yml")
+        for key in ("fx", "fy", "cx", "cy", "baseline_m"):
+            assert getattr(got, key) == pytest.approx(getattr(want, key)), (scale, key)
+
+
+def test_mistakes_in_real_tools_files_are_named(tmp_path):
+    K = "[114.25 0 79.5; 0 114.25 59.5; 0 0 1]"
+    with pytest.raises(InputError, match=r"mb\.txt: Middlebury calibration has no baseline= line"):
+        read_calibration(_write(tmp_path, "mb.txt", f"cam0={K}\ncam1={K}\ndoffs=0\nwidth=160\n"))
+    P0 = "114.25 0 79.5 0 0 114.25 59.5 0 0 0 1 0"
+    P1 = "114.25 0 79.5 22.85 0 114.25 59.5 0 0 0 1 0"  # +fx * B: the right camera to the left
+    with pytest.raises(InputError, match=r"odo\.txt: the projection matrices give a baseline of -0\.2 m: the right "
+                                         r"camera lies to the left of the left one .* are the two swapped\?"):
+        read_calibration(_write(tmp_path, "odo.txt", f"P0: {P0}\nP1: {P1}\n"))
+    with pytest.raises(InputError, match=r"ros\.yaml: projection_matrix has Tx = 22\.85 > 0"):
+        read_calibration(_write(tmp_path, "ros.yaml", f"projection_matrix:\n  data: [{', '.join(P1.split())}]\n"))
+    with pytest.raises(InputError, match=r"noP\.yaml: a ROS camera_info without projection_matrix"):
+        read_calibration(_write(tmp_path, "noP.yaml", "image_width: 160\ncamera_matrix:\n  data: [1, 0, 0]\n"))
+    with pytest.raises(InputError, match=r"mono\.yaml: a Kalibr camchain with cam0 only"):
+        read_calibration(_write(tmp_path, "mono.yaml", "cam0:\n  intrinsics: [1, 1, 1, 1]\n"))
+
+
+def test_a_transposed_intrinsic_matrix_is_refused():
+    from tcstereo_cli.geometry.rectify import StereoRig
+
+    K = np.array([[114.25, 0, 79.5], [0, 114.25, 59.5], [0, 0, 1]])
+    with pytest.raises(InputError, match=r"K1's last row must be 0 0 1, got \[79\.5, 59\.5, 1\.0\] \(is it transposed"):
+        StereoRig(K.T, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([-0.2, 0.0, 0.0]))

@@ -243,6 +243,15 @@ def test_a_calibration_file_for_frames_of_another_size_is_scaled_to_them_or_refu
     assert not (tmp_path / "b").exists()
 
 
+def test_a_rig_that_cannot_be_rectified_is_refused_naming_its_file(stereo_sequence, tmp_path):
+    from tcstereo_cli.geometry.rectify import StereoRig
+
+    good = read_calibration(stereo_sequence.calib)
+    swapped = StereoRig(good.K, np.zeros(5), good.K, np.zeros(5), np.eye(3), np.array([0.2, 0.0, 0.0]))
+    with pytest.raises(InputError, match=r"^rig\.yml: the stereo rig's right camera is to the left of the left one"):
+        run_sequence(_config(stereo_sequence, tmp_path / "o", calib=swapped, calib_source="rig.yml"))
+
+
 def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_sequence, tmp_path):
     """12-bit samples (the 8-bit frames x 16) are read as 12-bit: the disparity is that of the 8-bit
     frames; run.json records the depth and why, and a brighter later frame is reported as clipped."""

@@ -91,6 +91,9 @@ class StereoRig:
             K = getattr(self, name)
             if K[0, 0] <= 0 or K[1, 1] <= 0:
                 raise InputError(f"stereo rig: {name} has a non-positive focal length")
+            if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0:
+                raise InputError(f"stereo rig: {name}'s last row must be 0 0 1, got {K[2].tolist()} "
+                                 "(is it transposed, as MATLAB's IntrinsicMatrix is?)")
         if np.linalg.norm(self.T) == 0:
             raise InputError("stereo rig: T is zero: no baseline")
         if self.image_size is not None:

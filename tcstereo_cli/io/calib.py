@@ -122,6 +122,9 @@ def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path)
     if fx <= 0:
         raise InputError(f"{path}: right projection matrix has non-positive focal length {fx}")
     baseline = -(float(P_right[0, 3]) - float(P_left[0, 3])) / fx
+    if baseline < 0:
+        raise InputError(f"{path}: the projection matrices give a baseline of {baseline:.6g} m: the right camera lies "
+                         "to the left of the left one (the right one's P[0,3] is -fx * baseline); are the two swapped?")
     return _make(path, fx=P_left[0, 0], fy=P_left[1, 1], cx=P_left[0, 2], cy=P_left[1, 2], baseline_m=baseline)
 
 
@@ -183,12 +186,23 @@ def _number_list(values: Any, count: int) -> list[float] | None:
     return [float(v) for v in values]
 
 
+#: YAML 1.2 floats: PyYAML follows YAML 1.1, where ``1e-5`` and ``2e-1`` (no dot) are strings
+_YAML12_FLOAT = re.compile(r"^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$")
+#: OpenCV 3 / 4's FileStorage header, which no YAML parser takes (OpenCV 5 writes ``%YAML 1.2``)
+_OPENCV_YAML_HEADER = re.compile(r"\A\s*%YAML:1\.\d+[^\n]*\n")
+
+
 def _load_yaml(text: str, path: Path) -> Any:
-    """``yaml.safe_load`` of a calibration file; a syntax error names the file and line."""
+    """``yaml.safe_load`` of a calibration file, numbers read as YAML 1.2 reads them, an OpenCV
+    ``%YAML:1.0`` header skipped; a syntax error names the file and line."""
     import yaml
 
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
     try:
-        return yaml.safe_load(text)
+        return yaml.load(_OPENCV_YAML_HEADER.sub("", text, count=1), Loader=Loader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"{path} line {mark.line + 1}" if mark is not None else str(path)
@@ -248,6 +262,10 @@ def _read_opencv(path: Path) -> StereoCalibration | StereoRig:
         return _calib_from_projections(P1, P2, path)
     if "Q" in mats:
         Q = mats["Q"]
+        if Q[0, 0] == 0 or not np.isclose(Q[1, 1], Q[0, 0]):
+            raise InputError(f"{path}: Q[0,0] and Q[1,1] must be equal and non-zero (cv2.stereoRectify's Q, up to "
+                             f"scale), got {Q[0, 0]:g} and {Q[1, 1]:g}")
+        Q = Q / Q[0, 0]  # Q is defined up to scale (ROS's image_geometry scales it by fy * Tx)
         if Q[3, 2] == 0:
             raise InputError(f"{path}: Q[3,2] is 0: no baseline")
         if abs(Q[3, 3]) > 1e-9:
@@ -313,6 +331,9 @@ def _read_ros_camera_info(data: dict, path: Path) -> StereoCalibration:
             f"{path}: projection_matrix has Tx = 0, as the left camera's camera_info does; "
             "pass the right camera's, whose Tx = -fx * baseline"
         )
+    if P[0, 3] > 0:
+        raise InputError(f"{path}: projection_matrix has Tx = {P[0, 3]:g} > 0: the camera lies to the left of the "
+                         "other; pass the right camera's camera_info, whose Tx = -fx * baseline")
     return _make(path, fx=P[0, 0], fy=P[1, 1], cx=P[0, 2], cy=P[1, 2], baseline_m=-P[0, 3] / P[0, 0])
 
 
@@ -464,6 +485,11 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | Stere
         return _read_ros_camera_info(data, path)
     if "cam0" in data and "cam1" in data and "fx" not in data:
         return _read_kalibr(data, path)
+    if "cam0" in data and "fx" not in data:
+        raise InputError(f"{path}: a Kalibr camchain with cam0 only; a stereo calibration needs cam1 too")
+    if "camera_matrix" in data and "fx" not in data:
+        raise InputError(f"{path}: a ROS camera_info without projection_matrix; give the right camera's, which holds "
+                         "-fx * baseline")
     values: dict[str, float] = {}
     for key in ("fx", "fy", "cx", "cy", "baseline"):
         names = ("baseline", "baseline_m") if key == "baseline" else (key,)
@@ -479,16 +505,18 @@ def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | Stere
 
 def _detect(text: str, path: Path) -> str:
     head = text.lstrip()[:200]
-    if "opencv-matrix" in text or "<opencv_storage>" in head or head.startswith("%YAML:"):
-        return "opencv"  # OpenCV's matrix tag, its XML root, or its YAML header (not YAML 1.x syntax)
+    if "opencv-matrix" in text or "<opencv_storage>" in head:
+        return "opencv"  # OpenCV's matrix tag or its XML root
+    if head.startswith("%YAML:"):
+        return "yaml"  # OpenCV's YAML header without its matrices: plain keys (our own, Kalibr's)
     suffix = path.suffix.lower()
     if suffix == ".json":
         return "json"
     if suffix in (".yaml", ".yml"):
         return "yaml"
     labels = _labelled_lines(text)
-    if "cam0" in labels and "baseline" in labels:
-        return "middlebury"
+    if "cam0" in labels and labels["cam0"][1].startswith("["):
+        return "middlebury"  # cam0=[fx 0 cx; 0 fy cy; 0 0 1]
     if _KITTI_RAW_LEFT in labels or _KITTI_RAW_RIGHT in labels:
         return "kitti_raw"
     if "P0" in labels or "P1" in labels:
