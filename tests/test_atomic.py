@@ -89,3 +89,49 @@ def test_bad_mode():
     with pytest.raises(ValueError, match="mode must be"):
         with atomic_write("x", "a"):
             pass
+
+
+class _FullDisk:
+    """A file object that takes ``room`` bytes, then fails as a full disk does."""
+
+    def __init__(self, f, room: int) -> None:
+        self.f, self.room = f, room
+
+    def write(self, data) -> int:
+        data = bytes(data)
+        if len(data) > self.room:
+            self.f.write(data[: self.room])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(data)
+        return self.f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.f.close()
+
+
+def test_a_full_disk_leaves_no_output_and_says_so(tmp_path, monkeypatch):
+    """cv2.imwrite returned True on a truncated PNG, torch.save raised a RuntimeError about
+    positions and np.save said 'N requested and M written'; through atomic_dump each is one
+    OutputError naming the file and the full disk, and nothing is left under any name."""
+    import torch
+
+    from tcstereo_cli.io.disparity import write_npy, write_png
+
+    real_fdopen = os.fdopen
+    monkeypatch.setattr(atomic.os, "fdopen", lambda fd, *a, **k: _FullDisk(real_fdopen(fd, *a, **k), 100))
+    image = np.random.default_rng(0).integers(0, 256, (32, 48, 3), dtype=np.uint8)
+    writers = {
+        "a.png": lambda p: write_png(p, image),
+        "a.npy": lambda p: write_npy(p, image.astype(np.float32)),
+        "a.pt": lambda p: atomic.atomic_dump(p, lambda f: torch.save({"x": torch.zeros(1000)}, f)),
+    }
+    for name, write in writers.items():
+        with pytest.raises(OutputError, match=rf"cannot write .*{name}: No space left on device$"):
+            write(tmp_path / name)
+    assert list(tmp_path.iterdir()) == []

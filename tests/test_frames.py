@@ -518,3 +518,28 @@ def test_pairs_that_cannot_be_views_of_one_rig_are_refused(tmp_path):
         open_stereo(tmp_path / "a.mp4", tmp_path / "b.mp4")
     left, right = open_stereo(tmp_path / "a.mp4", tmp_path / "c.mp4")
     assert len(left) == len(right) == 3
+
+
+def test_a_video_ffmpeg_could_not_finish_is_not_put_in_place(tmp_path):
+    """A full disk cuts the index an mp4 writes last, and ffmpeg tells the pipe nothing: the
+    writer now opens its file before moving it into place, so an earlier video stays."""
+    from types import SimpleNamespace
+
+    from tcstereo_cli.errors import OutputError
+
+    target = tmp_path / "v.mp4"
+    target.write_bytes(b"the earlier video")
+    vw = VideoWriter(target, fps=10)
+    for i in range(3):
+        vw.write(_smooth(i))
+    gen = vw._gen
+
+    def close_and_cut() -> None:
+        gen.close()
+        data = vw._tmp.read_bytes()
+        vw._tmp.write_bytes(data[: len(data) // 2])
+
+    vw._gen = SimpleNamespace(close=close_and_cut)
+    with pytest.raises(OutputError, match=r"v\.mp4: ffmpeg did not finish the file \("):
+        vw.close()
+    assert target.read_bytes() == b"the earlier video" and [p.name for p in tmp_path.iterdir()] == ["v.mp4"]

@@ -16,6 +16,7 @@ surface as :class:`tcstereo_cli.errors.OutputError` with the message
 
 from __future__ import annotations
 
+import io
 import os
 import secrets
 from collections.abc import Callable, Iterator
@@ -25,7 +26,7 @@ from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
-__all__ = ["atomic_path", "atomic_save", "atomic_write"]
+__all__ = ["atomic_dump", "atomic_path", "atomic_save", "atomic_write"]
 
 
 def _reason(err: OSError) -> str:
@@ -162,3 +163,24 @@ def atomic_save(
         if write_fn(tmp) is False:
             raise OutputError(f"cannot write {target}: the encoder reported failure")
     return target
+
+
+def atomic_dump(path: str | os.PathLike[str], dump: Callable[[IO[bytes]], Any]) -> Path:
+    """``dump(buffer)`` writes the file's bytes to an in-memory buffer; they then go to ``path``
+    as :func:`atomic_write` writes (a full disk is ``OutputError: cannot write ...: No space left
+    on device``).
+
+    For libraries whose own writing reports a full disk badly or not at all: ``cv2.imwrite``
+    returns True on a truncated PNG, ``torch.save`` raises a ``RuntimeError`` about positions,
+    ``np.save`` says "N requested and M written". The file's bytes are held in memory once.
+
+    Returns:
+        ``Path(path)``.
+    Raises:
+        OutputError: as :func:`atomic_write`.
+    """
+    buffer = io.BytesIO()
+    dump(buffer)
+    with atomic_write(path, "wb") as f:
+        f.write(buffer.getbuffer())
+    return Path(path)

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.io.atomic import atomic_dump, atomic_write
 
 __all__ = [
     "DISPARITY_FORMATS",
@@ -91,14 +91,15 @@ def write_png(path: str | Path, image: np.ndarray) -> Path:
         raise ValueError(f"write_png: expected uint8/uint16 [H, W] or [H, W, 3], got {list(img.shape)} {img.dtype}")
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    return atomic_save(path, lambda tmp: cv2.imwrite(str(tmp), img), ".png")
+    ok, encoded = cv2.imencode(".png", img)
+    if not ok:
+        raise OutputError(f"cannot write {path}: the PNG encoder failed")
+    return atomic_dump(path, lambda f: f.write(encoded.tobytes()))
 
 
 def write_npy(path: str | Path, array: np.ndarray) -> Path:
     """Write an array with ``np.save`` atomically (``path`` should end in ``.npy``)."""
-    with atomic_write(path, "wb") as f:
-        np.save(f, np.asarray(array), allow_pickle=False)
-    return Path(path)
+    return atomic_dump(path, lambda f: np.save(f, np.asarray(array), allow_pickle=False))
 
 
 def write_disparity_png(path: str | Path, disp: np.ndarray) -> Path:

@@ -223,6 +223,7 @@ class VideoWriter:
         self._size: tuple[int, int] | None = None  # (H, W) of the frames given
         self._stack = contextlib.ExitStack()
         self._gen: Any = None
+        self._tmp: Path | None = None  # the temporary file ffmpeg writes
         self._closed = False
 
     def __enter__(self) -> "VideoWriter":
@@ -239,7 +240,7 @@ class VideoWriter:
     def _start(self, h: int, w: int) -> None:
         import imageio_ffmpeg
 
-        tmp = self._stack.enter_context(atomic_path(self.path, ".mp4"))
+        tmp = self._tmp = self._stack.enter_context(atomic_path(self.path, ".mp4"))
         pad_h, pad_w = h + h % 2, w + w % 2
         try:
             self._gen = imageio_ffmpeg.write_frames(
@@ -279,8 +280,19 @@ class VideoWriter:
             self._gen.send(np.ascontiguousarray(f))
         except (OSError, RuntimeError) as err:
             self._abort(type(err), err, err.__traceback__)
-            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+            raise OutputError(f"cannot write {self.path}: {self._why(err)}") from None
         self.n_written += 1
+
+    def _why(self, err: BaseException) -> str:
+        """What stopped ffmpeg: a full disk (its pipe then breaks), or the error's first line."""
+        import shutil
+
+        try:
+            if shutil.disk_usage(self.path.parent).free < 1 << 20:
+                return "No space left on device"
+        except OSError:
+            pass
+        return _one_line(err)
 
     def close(self) -> None:
         """Finish the file and move it into place (no file if no frame was written)."""
@@ -290,10 +302,24 @@ class VideoWriter:
         try:
             if self._gen is not None:
                 self._gen.close()  # ffmpeg flushes and exits
-        except (OSError, RuntimeError) as err:
+                self._check_finished()
+        except (OSError, RuntimeError, OutputError) as err:
             self._stack.__exit__(type(err), err, err.__traceback__)
-            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+            if isinstance(err, OutputError):
+                raise
+            raise OutputError(f"cannot write {self.path}: {self._why(err)}") from None
         self._stack.close()
+
+    def _check_finished(self) -> None:
+        """Raise :class:`OutputError` unless the temporary file opens as a video: ffmpeg does not
+        report a failed finish (a full disk cuts the index an mp4 writes last) to the pipe."""
+        if self._tmp is None:
+            return
+        try:
+            gen, _ = _open_reader(self._tmp)
+            gen.close()
+        except InputError as err:
+            raise OutputError(f"cannot write {self.path}: ffmpeg did not finish the file ({self._why(err)})") from None
 
     def _abort(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None

@@ -27,7 +27,7 @@ import torch
 from torch import Tensor
 
 from tcstereo_cli.errors import CheckpointError
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_dump, atomic_write
 from tcstereo_cli.model.config import ModelConfig
 
 if TYPE_CHECKING:
@@ -217,7 +217,7 @@ def save_checkpoint(
         "sha256": digest,
         "extra": dict(extra or {}),
     }
-    atomic_save(path, lambda tmp: torch.save(obj, tmp))  # creates the folder; no half-written file
+    atomic_dump(path, lambda f: torch.save(obj, f))  # creates the folder; no half-written file
     return digest
 
 

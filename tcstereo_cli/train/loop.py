@@ -51,7 +51,7 @@ import torch
 from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write
 from tcstereo_cli.train.data import Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec
 from tcstereo_cli.train.distributed import any_true, barrier, init_distributed, process_device
 from tcstereo_cli.train.ema import WeightEMA
@@ -722,7 +722,7 @@ def train(
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
             "ema": ema.state_dict() if ema is not None else None,
         }
-        atomic_save(_state_path(out), lambda p: torch.save(obj, p))
+        atomic_dump(_state_path(out), lambda f: torch.save(obj, f))
 
     def run_validation(step: int) -> None:
         nonlocal val_clips, last_val

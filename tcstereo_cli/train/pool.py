@@ -60,7 +60,7 @@ def render_pool(
     Returns:
         The shard paths, in order.
     """
-    from tcstereo_cli.io.atomic import atomic_save
+    from tcstereo_cli.io.atomic import atomic_dump
     from tcstereo_cli.synth.clips import make_clip_batch
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -82,7 +82,7 @@ def render_pool(
             "baseline": torch.as_tensor(raw["baseline"]).double().reshape(-1),
             "meta": {"seed": shard_seed(seed, k), "preset": preset, "size": list(size), "frames": frames},
         }
-        atomic_save(path, lambda p: torch.save(shard, p), suffix=".pt")
+        atomic_dump(path, lambda f: torch.save(shard, f))
         print(f"{path.name}: {preset} {clips} clips x {frames} frames {size[0]}x{size[1]}", flush=True)
     return paths
 
