@@ -98,3 +98,29 @@ def test_float_options_refuse_inf_and_nan_in_one_line(tmp_path) -> None:
         (line,) = res.output.strip().splitlines()
         assert line.startswith(f"Error: Invalid value for '{option}': {value} "), line
     assert not any(tmp_path.iterdir())
+
+
+def test_sigterm_stops_a_command_as_ctrl_c_does_and_the_handler_is_put_back() -> None:
+    """kill, timeout or a job scheduler send SIGTERM: the command unwinds as on Ctrl-C (a run
+    records where it stopped, temporary files go), says so, and exits 128 + 15."""
+    import os
+    import signal
+    import time
+
+    from tcstereo_cli.cli.errors import EXIT_TERMINATED
+
+    cleaned: list[str] = []
+
+    @click.command()
+    @handle_errors
+    def command() -> None:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+        finally:
+            cleaned.append("yes")
+
+    before = signal.getsignal(signal.SIGTERM)
+    res = CliRunner().invoke(command, [])
+    assert res.exit_code == EXIT_TERMINATED == 143 and res.output.strip() == "terminated" and cleaned == ["yes"]
+    assert signal.getsignal(signal.SIGTERM) is before

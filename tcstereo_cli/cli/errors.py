@@ -6,7 +6,9 @@
   (``Error: <one line>``, exit 1);
 * ``OSError`` escaping the library (e.g. a disk filling up) -> the same, naming the file;
 * ``KeyboardInterrupt`` -> ``interrupted`` on stderr and exit 130 (128 + SIGINT),
-  without click's ``Aborted!`` or a traceback;
+  without click's ``Aborted!`` or a traceback; SIGTERM (``kill``, ``timeout``, a job
+  scheduler) is taken as Ctrl-C, so a command records where it stopped before it exits
+  (143, 128 + SIGTERM);
 * ``BrokenPipeError`` of stdout (its reader went away, as in ``tcstereo eval ... | head``)
   -> exit 141 (128 + SIGPIPE) without a message, as command-line tools do; of another
   pipe -> an error line like any ``OSError``.
@@ -17,6 +19,7 @@ from __future__ import annotations
 import functools
 import os
 import select
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -25,10 +28,11 @@ import click
 
 from tcstereo_cli.errors import TcstereoError
 
-__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "handle_errors", "one_line"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "handle_errors", "one_line"]
 
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
+EXIT_TERMINATED = 143
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -60,8 +64,21 @@ def handle_errors(f: F) -> F:
 
     @functools.wraps(f)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        terminated: list[int] = []
+
+        def on_term(signum: int, frame: Any) -> None:
+            terminated.append(signum)
+            raise KeyboardInterrupt
+
+        try:
+            previous = signal.signal(signal.SIGTERM, on_term)
+        except ValueError:  # not the main thread: leave signals alone
+            previous = None
         try:
             return f(*args, **kwargs)
+        except KeyboardInterrupt:
+            click.echo("terminated" if terminated else "interrupted", err=True)
+            raise click.exceptions.Exit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
         except TcstereoError as err:
             raise click.ClickException(one_line(str(err))) from None
         except OSError as err:
@@ -73,8 +90,8 @@ def handle_errors(f: F) -> F:
                 raise click.exceptions.Exit(EXIT_BROKEN_PIPE) from None
             where = f"{err.filename}: " if err.filename else ""
             raise click.ClickException(one_line(f"{where}{err.strerror or err}")) from None
-        except KeyboardInterrupt:
-            click.echo("interrupted", err=True)
-            raise click.exceptions.Exit(EXIT_INTERRUPTED) from None
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
     return wrapper  # type: ignore[return-value]
