@@ -70,6 +70,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import re
 import statistics
 import tempfile
 import time
@@ -446,14 +447,41 @@ def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, i
         raise InputError(f"{where} ran out of memory; a smaller --scale needs less") from None
 
 
+#: hidden temporary files of an atomic write (io/atomic.py) that a killed run left behind
+_TEMPORARY = re.compile(r"^\..+\.tmp-[0-9a-f]{8}(\.[A-Za-z0-9]+)?$")
+
+
 def _earlier_outputs(out_dir: Path) -> list[Path]:
-    """The files an earlier run wrote into ``out_dir`` (:data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`)."""
-    found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
-    for sub in RUN_SUBFOLDERS:
-        if (out_dir / sub).is_dir():
-            found += sorted(p for p in (out_dir / sub).iterdir()
-                            if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
-    return found
+    """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
+    the frames it was to run), and the temporaries a killed run left; other files stay. By
+    name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when its record
+    cannot be read."""
+    try:
+        doc = json.loads((out_dir / RUN_JSON).read_text(encoding="utf-8"))
+        fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
+        indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
+        files = [RUN_JSON, REPORT_MD, *(["disparity.mp4"] if doc.get("video") else []),
+                 *((doc.get("poses") or {}).get("files") or [])]
+        names = [f"disp/{{:06d}}.{fmt}" for fmt in outputs["formats"]]
+        names += ["depth/{:06d}.npy", "depth/{:06d}.png"] if outputs.get("depth") else []
+        names += ["ply/{:06d}.ply"] if outputs.get("ply") else []
+        names += ["rgb/{:06d}.png"] if outputs.get("rgb") else []
+        found = [out_dir / str(name) for name in files if (out_dir / str(name)).is_file()]
+        found += [out_dir / name.format(i) for i in indices for name in names if (out_dir / name.format(i)).is_file()]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
+        for sub in RUN_SUBFOLDERS:
+            if (out_dir / sub).is_dir():
+                found += sorted(p for p in (out_dir / sub).iterdir()
+                                if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
+    return found + _temporaries(out_dir)
+
+
+def _temporaries(out_dir: Path) -> list[Path]:
+    """The hidden temporaries of atomic writes (:data:`_TEMPORARY`) in ``out_dir`` and its run's
+    subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
+    folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
+    return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and _TEMPORARY.match(p.name))
 
 
 def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> list[Path]:
@@ -905,7 +933,9 @@ def run_sequence(
     # Built before the output folder is made: bad method options or weights leave nothing behind.
     method: StereoMethod = create_method(config.method, **options)
     _prepare_out_dir(config.out_dir)
-    for path in earlier:  # --overwrite: the earlier run's files go only once the new run can start
+    # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
+    stale = earlier or (_temporaries(config.out_dir) if config.resume else [])
+    for path in stale:
         path.unlink()
     for sub in RUN_SUBFOLDERS if earlier else ():
         if (config.out_dir / sub).is_dir() and not any((config.out_dir / sub).iterdir()):

@@ -476,6 +476,28 @@ def test_output_folder_must_hold_no_outputs_or_an_earlier_run_with_overwrite(ste
         run_sequence(_config(seq, out, overwrite=True, resume=True))
 
 
+
+def test_overwrite_removes_what_the_earlier_run_wrote_and_resume_its_temporaries(stereo_sequence, tmp_path):
+    """The earlier run wrote disp/*.png of frames 0-3 only: a user's depth/, rgb/ and ply/ files,
+    a disp/ file of another kind and a pose file stay; the hidden temporaries a killed run left go."""
+    seq = stereo_sequence
+    out = tmp_path / "out"
+    run_sequence(_config(seq, out))
+    mine = {"depth/000000.npy": b"d", "rgb/000000.png": b"r", "disp/000003.txt": b"t", "poses_kitti.txt": b"p",
+            "disp/000009.png": b"not a frame the run was to run"}
+    for name, data in mine.items():
+        (out / name).parent.mkdir(exist_ok=True)
+        (out / name).write_bytes(data)
+    (out / "disp" / ".000002.tmp-0badc0de.png").write_bytes(b"left by a kill")
+    run_sequence(_config(seq, out, end=2, overwrite=True))
+    assert {name: (out / name).read_bytes() for name in mine} == mine
+    assert sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png", "000003.txt", "000009.png"]
+    (out / ".run.tmp-12345678.json").write_bytes(b"{")
+    (out / "disp" / ".000001.tmp-abcdef01.png").write_bytes(b"x")
+    run_sequence(_config(seq, out, end=2, resume=True))
+    assert not list(out.glob(".*.tmp-*")) and not list((out / "disp").glob(".*.tmp-*"))
+
+
 def test_overwrite_refuses_to_delete_its_own_input(stereo_sequence, tmp_path):
     seq = stereo_sequence
     out = tmp_path / "out"

@@ -180,7 +180,10 @@ def atomic_dump(path: str | os.PathLike[str], dump: Callable[[IO[bytes]], Any]) 
         OutputError: as :func:`atomic_write`.
     """
     buffer = io.BytesIO()
-    dump(buffer)
+    try:
+        dump(buffer)
+    except OSError as err:  # what the library met writing the file's content is a fault of that file
+        raise OutputError(f"cannot write {path}: {_reason(err)}") from err
     with atomic_write(path, "wb") as f:
         f.write(buffer.getbuffer())
     return Path(path)
