@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import re
 import statistics
@@ -345,6 +346,42 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str
     return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
             f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
             "of this recording?"]
+
+
+class _FolderLock:
+    """An exclusive ``flock`` on a folder, so that two runs cannot write into one at once (a second
+    ``--resume`` or ``--overwrite`` of a run still going would mix their frames). The kernel
+    drops it when the process ends, however it ends; no lock file is left. Where ``fcntl`` is
+    missing (Windows) there is no lock.
+
+    Raises:
+        OutputError: another process holds the folder.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.fd: int | None = None
+        try:
+            import fcntl
+        except ImportError:
+            return
+        self.fd = os.open(folder, os.O_RDONLY)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.close()
+            raise OutputError(f"{folder} is in use by another tcstereo run; wait for it to finish, "
+                              "or choose another -o") from None
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> "_FolderLock":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _prepare_out_dir(out_dir: Path) -> None:
@@ -933,187 +970,188 @@ def run_sequence(
     # Built before the output folder is made: bad method options or weights leave nothing behind.
     method: StereoMethod = create_method(config.method, **options)
     _prepare_out_dir(config.out_dir)
-    # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
-    stale = earlier or (_temporaries(config.out_dir) if config.resume else [])
-    for path in stale:
-        path.unlink()
-    for sub in RUN_SUBFOLDERS if earlier else ():
-        if (config.out_dir / sub).is_dir() and not any((config.out_dir / sub).iterdir()):
-            (config.out_dir / sub).rmdir()
+    with _FolderLock(config.out_dir):  # held while this run writes into the folder
+        # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
+        stale = earlier or (_temporaries(config.out_dir) if config.resume else [])
+        for path in stale:
+            path.unlink()
+        for sub in RUN_SUBFOLDERS if earlier else ():
+            if (config.out_dir / sub).is_dir() and not any((config.out_dir / sub).iterdir()):
+                (config.out_dir / sub).rmdir()
 
-    def source(s: FrameSource) -> dict[str, Any]:
-        return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
+        def source(s: FrameSource) -> dict[str, Any]:
+            return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
 
-    settings: dict[str, Any] = {
-        "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
-                   "both_views_from": str(Path(config.left).resolve()) if container else None,
-                   "bit_depth": None if samples is None else samples.bits},
-        "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
-        "scale": config.scale,
-        "size": list(size),
-        "calibration": None if calib is None else calib.to_dict(),
-        "calibration_input": None if config.calib is None else config.calib.to_dict(),
-        "calibration_source": _jsonable(config.calib_source),
-        "rectification": None if rect is None else rect.to_dict(),
-        "poses": _pose_settings(config, poses is not None),
-        "max_disp": config.max_disp,
-        "method": {"name": config.method, "options": _jsonable(options)},
-        "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
-                    "ply_frame": config.ply_frame, "rgb": config.rgb},
-    }
-    run_json = config.out_dir / RUN_JSON
-    previous = _read_run_json(run_json) if config.resume else None
-    settings["method"]["description"] = _jsonable(method.describe())
-    network_size = method.network_size(size) if hasattr(method, "network_size") else None
-    settings["method"]["network_size"] = None if network_size is None else list(network_size)
+        settings: dict[str, Any] = {
+            "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
+                       "both_views_from": str(Path(config.left).resolve()) if container else None,
+                       "bit_depth": None if samples is None else samples.bits},
+            "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
+            "scale": config.scale,
+            "size": list(size),
+            "calibration": None if calib is None else calib.to_dict(),
+            "calibration_input": None if config.calib is None else config.calib.to_dict(),
+            "calibration_source": _jsonable(config.calib_source),
+            "rectification": None if rect is None else rect.to_dict(),
+            "poses": _pose_settings(config, poses is not None),
+            "max_disp": config.max_disp,
+            "method": {"name": config.method, "options": _jsonable(options)},
+            "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
+                        "ply_frame": config.ply_frame, "rgb": config.rgb},
+        }
+        run_json = config.out_dir / RUN_JSON
+        previous = _read_run_json(run_json) if config.resume else None
+        settings["method"]["description"] = _jsonable(method.describe())
+        network_size = method.network_size(size) if hasattr(method, "network_size") else None
+        settings["method"]["network_size"] = None if network_size is None else list(network_size)
 
-    per_frame: dict[int, dict[str, Any]] = {}
-    if previous is not None:
-        diff = _first_difference(previous["settings"], settings)
-        if diff is not None:
-            raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
-        for rec in previous.get("per_frame", []):
-            i = int(rec["index"])
-            if i in indices and _frame_is_whole(config.out_dir, i, config.formats, size):
-                per_frame[i] = rec
-    doc: dict[str, Any] = {
-        "tool": "tcstereo",
-        "complete": False,
-        "settings": settings,
-        "versions": software_versions(),
-        "timing": {
-            "started": (previous or {}).get("timing", {}).get("started") or _now(),
-            "updated": None,
-            "finished": None,
-        },
-        "frames_done": [],  # both filled by _RunJsonUpdates.write
-        "per_frame": [],
-        "video": None,
-        "error": None,
-        "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
-                     *pose_time_warnings(config.trajectory, left),
-                     *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
-    }
-    for message in doc["warnings"] if warn is not None else ():
-        warn(message)
-    online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
-    if online is not None:
-        before = (previous or {}).get("poses") or {}
-        doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
-                        "direct": before.get("direct", [])}
-    updates = _RunJsonUpdates(run_json)
-    updates.write(doc, per_frame)
+        per_frame: dict[int, dict[str, Any]] = {}
+        if previous is not None:
+            diff = _first_difference(previous["settings"], settings)
+            if diff is not None:
+                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
+            for rec in previous.get("per_frame", []):
+                i = int(rec["index"])
+                if i in indices and _frame_is_whole(config.out_dir, i, config.formats, size):
+                    per_frame[i] = rec
+        doc: dict[str, Any] = {
+            "tool": "tcstereo",
+            "complete": False,
+            "settings": settings,
+            "versions": software_versions(),
+            "timing": {
+                "started": (previous or {}).get("timing", {}).get("started") or _now(),
+                "updated": None,
+                "finished": None,
+            },
+            "frames_done": [],  # both filled by _RunJsonUpdates.write
+            "per_frame": [],
+            "video": None,
+            "error": None,
+            "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
+                         *pose_time_warnings(config.trajectory, left),
+                         *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
+        }
+        for message in doc["warnings"] if warn is not None else ():
+            warn(message)
+        online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
+        if online is not None:
+            before = (previous or {}).get("poses") or {}
+            doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
+                            "direct": before.get("direct", [])}
+        updates = _RunJsonUpdates(run_json)
+        updates.write(doc, per_frame)
 
-    # The poses' world for point clouds: that of the pose files. The method's poses are the
-    # (rectified) camera's in that world, except auto poses of a rectified run, whose world is the
-    # first rectified camera and whose files the first physical one (Rectification.camera_poses).
-    cloud_world = None
-    if config.ply and config.ply_frame == "world":
-        turn = rect is not None and online is not None
-        cloud_world = invert_pose(make_pose(rect.R1, np.zeros(3))) if turn else np.eye(4)
-    temporal = bool(getattr(method, "temporal", True))
-    # auto poses need every earlier disparity, so every method then replays from the first frame
-    replay_all = temporal or online is not None
-    todo = [i for i in indices if i not in per_frame]
-    need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
-    written: list[int] = []
-    replayed = 0
-    pose_files: tuple[Path, Path] | None = None
-    try:
-        if todo or need_poses:
-            # replaying methods start at the first frame (rebuilding their state); others at the first missing one
-            first = indices[0] if replay_all else todo[0]
-            state = method.init_state()
-            pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
-            for (i, img_l), (_, img_r) in pairs:
-                if not replay_all and i in per_frame:
-                    continue
-                img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
-                pose_ms = 0.0
-                if online is not None:
-                    pose, restart, pose_ms = online.pose(i, img_l, img_r)
-                    if restart:
-                        state = method.init_state()
-                else:
-                    pose = None if poses is None else poses[i]
-                t0 = time.perf_counter()
-                out, state = _method_step(method, config.method, i, size, (img_l, img_r, state, calib, pose))
-                ms = (time.perf_counter() - t0) * 1000.0
-                disp = _checked_disparity(out.disparity, size, config.method, i)
-                if online is not None:
-                    online.observe(img_l, img_r, disp)
-                if i in per_frame:  # replayed only to rebuild the state
-                    replayed += 1
+        # The poses' world for point clouds: that of the pose files. The method's poses are the
+        # (rectified) camera's in that world, except auto poses of a rectified run, whose world is the
+        # first rectified camera and whose files the first physical one (Rectification.camera_poses).
+        cloud_world = None
+        if config.ply and config.ply_frame == "world":
+            turn = rect is not None and online is not None
+            cloud_world = invert_pose(make_pose(rect.R1, np.zeros(3))) if turn else np.eye(4)
+        temporal = bool(getattr(method, "temporal", True))
+        # auto poses need every earlier disparity, so every method then replays from the first frame
+        replay_all = temporal or online is not None
+        todo = [i for i in indices if i not in per_frame]
+        need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
+        written: list[int] = []
+        replayed = 0
+        pose_files: tuple[Path, Path] | None = None
+        try:
+            if todo or need_poses:
+                # replaying methods start at the first frame (rebuilding their state); others at the first missing one
+                first = indices[0] if replay_all else todo[0]
+                state = method.init_state()
+                pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
+                for (i, img_l), (_, img_r) in pairs:
+                    if not replay_all and i in per_frame:
+                        continue
+                    img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
+                    pose_ms = 0.0
+                    if online is not None:
+                        pose, restart, pose_ms = online.pose(i, img_l, img_r)
+                        if restart:
+                            state = method.init_state()
+                    else:
+                        pose = None if poses is None else poses[i]
+                    t0 = time.perf_counter()
+                    out, state = _method_step(method, config.method, i, size, (img_l, img_r, state, calib, pose))
+                    ms = (time.perf_counter() - t0) * 1000.0
+                    disp = _checked_disparity(out.disparity, size, config.method, i)
+                    if online is not None:
+                        online.observe(img_l, img_r, disp)
+                    if i in per_frame:  # replayed only to rebuild the state
+                        replayed += 1
+                        if progress is not None:
+                            progress("replay", replayed, len(per_frame))
+                        continue
+                    _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
+                    per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
+                                    "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
+                    if frame_times is not None:  # for poses matched by time, in eval as here
+                        per_frame[i]["t"] = round(float(frame_times[i]), 6)
+                    if online is not None:
+                        per_frame[i]["pose_ms"] = round(pose_ms, 3)
+                        doc["poses"]["fallbacks"] = online.fallbacks()
+                        doc["poses"]["direct"] = online.direct_frames()
+                    written.append(i)
+                    updates.frame_done(doc, per_frame)
                     if progress is not None:
-                        progress("replay", replayed, len(per_frame))
-                    continue
-                _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
-                per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
-                if frame_times is not None:  # for poses matched by time, in eval as here
-                    per_frame[i]["t"] = round(float(frame_times[i]), 6)
+                        progress("frames", len(per_frame), len(indices))
                 if online is not None:
-                    per_frame[i]["pose_ms"] = round(pose_ms, 3)
                     doc["poses"]["fallbacks"] = online.fallbacks()
                     doc["poses"]["direct"] = online.direct_frames()
-                written.append(i)
-                updates.frame_done(doc, per_frame)
-                if progress is not None:
-                    progress("frames", len(per_frame), len(indices))
-            if online is not None:
-                doc["poses"]["fallbacks"] = online.fallbacks()
-                doc["poses"]["direct"] = online.direct_frames()
-                pose_files = online.trajectory.write(
-                    config.out_dir, fps=source_fps(left, 1), timestamps=left.timestamps,
-                    to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
+                    pose_files = online.trajectory.write(
+                        config.out_dir, fps=source_fps(left, 1), timestamps=left.timestamps,
+                        to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
+                    )
+                    doc["poses"]["files"] = [p.name for p in pose_files]
+                    updates.write(doc, per_frame)
+            elif online is not None:
+                tum, kitti = doc["poses"]["files"]
+                pose_files = (config.out_dir / tum, config.out_dir / kitti)
+            video = None
+            if config.video:
+                files = {i: _disp_file(config.out_dir, i, config.formats) for i in indices}
+                video = render_disparity_video(
+                    files,
+                    config.out_dir / "disparity.mp4",
+                    fps=source_fps(left, config.stride),
+                    left=left,
+                    colormap=config.colormap,
+                    layout="side",
+                    progress=progress,
                 )
-                doc["poses"]["files"] = [p.name for p in pose_files]
+                doc["video"] = {"path": "disparity.mp4", "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
+        except BaseException as err:
+            doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
+            try:
                 updates.write(doc, per_frame)
-        elif online is not None:
-            tum, kitti = doc["poses"]["files"]
-            pose_files = (config.out_dir / tum, config.out_dir / kitti)
-        video = None
-        if config.video:
-            files = {i: _disp_file(config.out_dir, i, config.formats) for i in indices}
-            video = render_disparity_video(
-                files,
-                config.out_dir / "disparity.mp4",
-                fps=source_fps(left, config.stride),
-                left=left,
-                colormap=config.colormap,
-                layout="side",
-                progress=progress,
-            )
-            doc["video"] = {"path": "disparity.mp4", "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
-    except BaseException as err:
-        doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
-        try:
-            updates.write(doc, per_frame)
-        except OutputError:
-            pass  # the original fault (e.g. a full disk) matters more
-        raise
-    for message in sample_warnings(samples, after=True):
-        doc["warnings"].append(message)
-        if warn is not None:
-            warn(message)
-    doc["complete"] = True
-    doc["timing"]["finished"] = _now()
-    updates.write(doc, per_frame)
-    report = write_run_report(config.out_dir, doc)
-    return RunResult(
-        out_dir=config.out_dir,
-        run_json=run_json,
-        report=report,
-        indices=indices,
-        written=written,
-        ms_per_frame=[float(per_frame[i]["ms"]) for i in indices],
-        video=video,
-        pose_ms_per_frame=[float(per_frame[i].get("pose_ms", 0.0)) for i in indices] if online is not None else [],
-        pose_fallbacks=list(doc["poses"]["fallbacks"]) if online is not None else [],
-        pose_direct=list(doc["poses"]["direct"]) if online is not None else [],
-        pose_files=pose_files,
-        size=size,
-        network_size=network_size,
-        rectified=calib if rect is not None else None,
-        bag=bag,
-    )
+            except OutputError:
+                pass  # the original fault (e.g. a full disk) matters more
+            raise
+        for message in sample_warnings(samples, after=True):
+            doc["warnings"].append(message)
+            if warn is not None:
+                warn(message)
+        doc["complete"] = True
+        doc["timing"]["finished"] = _now()
+        updates.write(doc, per_frame)
+        report = write_run_report(config.out_dir, doc)
+        return RunResult(
+            out_dir=config.out_dir,
+            run_json=run_json,
+            report=report,
+            indices=indices,
+            written=written,
+            ms_per_frame=[float(per_frame[i]["ms"]) for i in indices],
+            video=video,
+            pose_ms_per_frame=[float(per_frame[i].get("pose_ms", 0.0)) for i in indices] if online is not None else [],
+            pose_fallbacks=list(doc["poses"]["fallbacks"]) if online is not None else [],
+            pose_direct=list(doc["poses"]["direct"]) if online is not None else [],
+            pose_files=pose_files,
+            size=size,
+            network_size=network_size,
+            rectified=calib if rect is not None else None,
+            bag=bag,
+        )

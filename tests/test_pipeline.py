@@ -593,3 +593,25 @@ def test_run_json_is_rewritten_when_due_not_after_every_frame(tmp_path: Path) ->
     updates.cost = 0.0
     updates.frame_done(doc, per_frame)
     assert json.loads(path.read_text())["frames_done"] == [0, 1, 2]
+
+
+def test_a_folder_another_run_is_writing_into_is_refused(stereo_sequence, tmp_path):
+    """A second --resume or --overwrite of a run still going mixed two runs' frames under one
+    run.json; the folder is locked while a run writes into it (here held as another run would)."""
+    import fcntl
+    import os
+
+    seq = stereo_sequence
+    out = tmp_path / "o"
+    run_sequence(_config(seq, out))
+    before = {p.name: p.read_bytes() for p in (out / "disp").iterdir()}
+    fd = os.open(out, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    try:
+        for how in ({"resume": True}, {"overwrite": True, "end": 2}):
+            with pytest.raises(OutputError, match=r"o is in use by another tcstereo run; wait for it to finish"):
+                run_sequence(_config(seq, out, **how))
+        assert {p.name: p.read_bytes() for p in (out / "disp").iterdir()} == before
+    finally:
+        os.close(fd)
+    assert run_sequence(_config(seq, out, overwrite=True, end=2)).indices == [0, 1]  # free again
