@@ -92,7 +92,7 @@ from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write
-from tcstereo_cli.io.calib import disparity_offset, stated_image_size
+from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
@@ -446,19 +446,23 @@ def _calibration_for_frames(
 ) -> tuple[StereoCalibration, list[str]]:
     """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
     says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
-    the same aspect ratio is scaled to these, as a rig's is.
+    the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
+    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`).
 
     Raises:
         InputError: the file's frames have another aspect ratio.
     """
-    stated = stated_image_size(source) if source is not None and source != "flags" else None
-    if stated is None or stated == size_hw:
+    if source is None or source == "flags":
         return calib, []
+    notes = rectified_and_rig_notes(source)
+    stated = stated_image_size(source)
+    if stated is None or stated == size_hw:
+        return calib, notes
     (sh, sw), (h, w) = stated, size_hw
     if abs(sw * h - w * sh) > 0.01 * w * sh:
         raise InputError(f"{source}: the calibration is for {sw}x{sh} frames, these are {w}x{h} (another aspect ratio)")
-    return calib.scaled(w / sw, h / sh), [f"{source}: the calibration is for {sw}x{sh} frames; it is scaled to "
-                                          f"these {w}x{h} ones"]
+    return calib.scaled(w / sw, h / sh), [*notes, f"{source}: the calibration is for {sw}x{sh} frames; it is "
+                                                  f"scaled to these {w}x{h} ones"]
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:

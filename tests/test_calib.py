@@ -506,3 +506,27 @@ def test_a_transposed_intrinsic_matrix_is_refused():
     K = np.array([[114.25, 0, 79.5], [0, 114.25, 59.5], [0, 0, 1]])
     with pytest.raises(InputError, match=r"K1's last row must be 0 0 1, got \[79\.5, 59\.5, 1\.0\] \(is it transposed"):
         StereoRig(K.T, np.zeros(5), K, np.zeros(5), np.eye(3), np.array([-0.2, 0.0, 0.0]))
+
+
+def test_an_opencv_file_with_the_rig_and_its_rectification_is_named(tmp_path):
+    """Saved as people save all that cv2.stereoCalibrate and cv2.stereoRectify return: read as the
+    rectification, which is wrong for raw frames, so the run warns."""
+    import cv2
+
+    from tcstereo_cli.io.calib import rectified_and_rig_notes
+
+    K = np.array([[114.25, 0, 79.5], [0, 114.25, 59.5], [0, 0, 1]])
+    P1 = np.hstack([K, np.zeros((3, 1))])
+    P2 = np.hstack([K, [[-22.85], [0], [0]]])
+    both, rectified = tmp_path / "both.yml", tmp_path / "rectified.yml"
+    for path, entries in ((both, {"K1": K, "D1": np.zeros(5), "K2": K, "D2": np.zeros(5), "R": np.eye(3),
+                                  "T": np.array([-0.2, 0, 0]), "P1": P1, "P2": P2}),
+                          (rectified, {"P1": P1, "P2": P2})):
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        for name, value in entries.items():
+            fs.write(name, value)
+        fs.release()
+    assert read_calibration(both) == read_calibration(rectified)  # the same calibration, read from P1 P2
+    (note,) = rectified_and_rig_notes(both)
+    assert note.startswith(f"{both} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2)")
+    assert rectified_and_rig_notes(rectified) == [] and rectified_and_rig_notes(tmp_path / "none.yml") == []

@@ -67,7 +67,7 @@ from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = [
     "asl_sensor_pose", "disparity_offset", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs",
-    "stated_image_size", "write_calibration_json",
+    "rectified_and_rig_notes", "stated_image_size", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -605,6 +605,33 @@ def read_calibration_or_rig(path: str | Path, topics: tuple[str, ...] | None = N
     if kind == "kitti_raw":
         return _read_kitti_raw(text, p)
     return _read_kitti_odometry(text, p)
+
+
+def rectified_and_rig_notes(path: str | Path) -> list[str]:
+    """A warning for an OpenCV file that holds both the unrectified rig (``K1 D1 K2 D2 R T``) and
+    its rectification (``P1 P2``), as people save everything ``cv2.stereoCalibrate`` and
+    ``cv2.stereoRectify`` return: it is read as a rectified calibration, right only for frames
+    already rectified. Empty for any other file."""
+    import cv2
+
+    p = Path(path)
+    if not p.is_file() or _detect(_read_text(p), p) != "opencv":
+        return []
+    try:
+        storage = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError):
+        return []
+    try:
+        has = {name for name in (*_OPENCV_SHAPES, *(n for names in _OPENCV_RIG.values() for n in names))
+               if not storage.getNode(name).isNone()}
+    finally:
+        storage.release()
+    rig = all(any(n in has for n in names) for names in _OPENCV_RIG.values())
+    if not (rig and {"P1", "P2"} <= has):
+        return []
+    return [f"{p} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2): it is read as the "
+            "rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, and tcstereo "
+            "run rectifies them with the rig"]
 
 
 def stated_image_size(path: str | Path) -> tuple[int, int] | None:
