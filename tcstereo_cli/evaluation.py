@@ -40,7 +40,7 @@ from tcstereo_cli.io.atomic import atomic_save, atomic_write
 from tcstereo_cli.io.calib import disparity_offset, read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses
+from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
 from tcstereo_cli.run_report import RUN_JSON, read_run_frame_times, read_run_settings
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
@@ -146,9 +146,7 @@ def _poses_by_time(traj: Trajectory, n_input: int, times: dict[int, float], src:
                          "(need one pose per input frame, or poses and frames with times)")
     index = sorted(times)
     ft = np.array([times[i] for i in index])
-    steps = [np.median(np.diff(ft))] if len(ft) > 1 else []
-    steps += [np.median(np.diff(np.sort(traj.timestamps)))] if len(traj) > 1 else []
-    chosen = select_poses(traj, len(index), ft, max_dt=float(max(steps)) if steps else None, where=str(src))
+    chosen = select_poses(traj, len(index), ft, max_dt=time_tolerance(ft, traj.timestamps), where=str(src))
     T = np.full((n_input, 4, 4), np.nan)
     T[index] = chosen.T_world_cam
     return Trajectory(T, None)
@@ -304,8 +302,7 @@ def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -
             f"trajectory: {est_name} has {len(est)} poses, {ref_name} has {len(ref)}; they must match frame by "
             "frame, or both carry timestamps (TUM) to be paired by time"
         )
-    intervals = [float(np.median(np.diff(np.sort(t.timestamps)))) for t in (est, ref) if len(t) > 1]
-    max_dt = max(intervals) if intervals else 0.0
+    max_dt = time_tolerance(est.timestamps, ref.timestamps) or 0.0
     if len(ref) > len(est):
         return est, select_poses(ref, len(est), est.timestamps, max_dt=max_dt, where=ref_name)
     return select_poses(est, len(ref), ref.timestamps, max_dt=max_dt, where=est_name), ref

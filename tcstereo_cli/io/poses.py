@@ -27,7 +27,8 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "write_kitti", "write_tum"]
+__all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "time_tolerance", "write_kitti",
+           "write_tum"]
 
 PoseFormat = Literal["tum", "kitti", "euroc"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
@@ -214,6 +215,14 @@ def write_kitti(path: str | Path, traj: Trajectory) -> None:
     with atomic_write(path, "w") as f:
         for T in traj.T_world_cam:
             f.write(" ".join(_fmt(x) for x in T[:3].reshape(-1)) + "\n")
+
+
+def time_tolerance(*times: np.ndarray) -> float | None:
+    """How far apart in time two things matched by time may be: the larger median interval of
+    ``times`` (each ``[N]`` seconds, any order; those with fewer than two are skipped), so a
+    30 Hz pose file matches 10 Hz frames; None when none has an interval."""
+    intervals = [float(np.median(np.diff(np.sort(t)))) for t in times if len(t) > 1]
+    return max(intervals) if intervals else None
 
 
 def select_poses(
