@@ -71,7 +71,6 @@ import json
 import math
 import os
 import platform
-import re
 import statistics
 import tempfile
 import time
@@ -91,13 +90,13 @@ from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
-from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
 from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
-from tcstereo_cli.io.poses import Trajectory, select_poses
+from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
@@ -327,8 +326,7 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
         return traj.T_world_cam
     ft, pt = left.timestamps, traj.timestamps
     if ft is not None and pt is not None and n > 1 and len(pt) > 1 and _spans_overlap(ft, pt):
-        max_dt = max(float(np.median(np.diff(ft))), float(np.median(np.diff(np.sort(pt)))))
-        return select_poses(traj, n, ft, max_dt=max_dt, where=str(where)).T_world_cam
+        return select_poses(traj, n, ft, max_dt=time_tolerance(ft, pt), where=str(where)).T_world_cam
     spans = ""
     if ft is not None and pt is not None and len(ft) and len(pt):
         spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
@@ -488,10 +486,6 @@ def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, i
         raise InputError(f"{where} ran out of memory; a smaller --scale needs less") from None
 
 
-#: hidden temporary files of an atomic write (io/atomic.py) that a killed run left behind
-_TEMPORARY = re.compile(r"^\..+\.tmp-[0-9a-f]{8}(\.[A-Za-z0-9]+)?$")
-
-
 def _earlier_outputs(out_dir: Path) -> list[Path]:
     """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
     the frames it was to run), and the temporaries a killed run left; other files stay. By
@@ -519,10 +513,10 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
 
 
 def _temporaries(out_dir: Path) -> list[Path]:
-    """The hidden temporaries of atomic writes (:data:`_TEMPORARY`) in ``out_dir`` and its run's
-    subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
+    """The hidden temporaries of atomic writes (:func:`~tcstereo_cli.io.atomic.is_temporary`) in
+    ``out_dir`` and its run's subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
     folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
-    return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and _TEMPORARY.match(p.name))
+    return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
 
 
 def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> list[Path]:

@@ -135,3 +135,12 @@ def test_a_full_disk_leaves_no_output_and_says_so(tmp_path, monkeypatch):
         with pytest.raises(OutputError, match=rf"cannot write .*{name}: No space left on device$"):
             write(tmp_path / name)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_is_temporary_knows_the_names_atomic_path_gives(tmp_path):
+    """run --resume / --overwrite clean up by this test, so it must match what atomic_path makes."""
+    for name in ("000012.png", "run.json", "disparity.mp4", "noext"):
+        with atomic.atomic_path(tmp_path / name) as tmp:
+            assert atomic.is_temporary(tmp.name), tmp.name
+            tmp.write_bytes(b"x")
+    assert not any(atomic.is_temporary(n) for n in ("000012.png", ".hidden.png", ".a.tmp-xyz.png", "a.tmp-0badc0de.png"))

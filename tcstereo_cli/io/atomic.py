@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import secrets
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -26,7 +27,16 @@ from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
-__all__ = ["atomic_dump", "atomic_path", "atomic_save", "atomic_write"]
+__all__ = ["atomic_dump", "atomic_path", "atomic_save", "atomic_write", "is_temporary"]
+
+
+#: the names :func:`atomic_path` gives its temporaries: ``.<stem>.tmp-<8 hex digits><suffix>``
+_TEMPORARY = re.compile(r"^\..+\.tmp-[0-9a-f]{8}(\.[A-Za-z0-9]+)?$")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is that of an atomic write's temporary (one a killed process left)."""
+    return _TEMPORARY.match(name) is not None
 
 
 def _reason(err: OSError) -> str:
