@@ -212,6 +212,31 @@ def test_a_variable_frame_rate_video_gives_each_recorded_frame_once(tmp_path):
     assert "vfr.mp4: frame 3 comes 1.100 s after frame 2, where frames are 0.100 s apart (1 such gap(s))" in note
 
 
+def test_two_videos_are_paired_by_time_when_one_dropped_a_frame(tmp_path):
+    """Five frames of brightness 40, 80, ..., 200 at 10 fps; the right video lost the third (its
+    times 0, 0.1, 0.3, 0.4). By index the last two pairs would be 160/200 with 200 and none; by
+    time the four frames both have pair up, and the one left out is named."""
+    for k in range(5):
+        cv2.imwrite(str(tmp_path / f"{k:06d}.png"), np.full((48, 64, 3), 40 + 40 * k, np.uint8))
+    frames = ["-framerate", "10", "-i", str(tmp_path / "%06d.png")]
+    codec = ["-fps_mode", "vfr", "-c:v", "libx264", "-pix_fmt", "yuv420p"]
+    _ffmpeg(*frames, *codec, str(tmp_path / "left.mp4"))
+    _ffmpeg(*frames, "-vf", r"select='not(eq(n\,2))'", *codec, str(tmp_path / "right.mp4"))
+    left, right = open_stereo(tmp_path / "left.mp4", tmp_path / "right.mp4")
+    assert len(left) == len(right) == 4
+    means = [[float(img.mean()) for _, img in view.iter_frames()] for view in (left, right)]
+    np.testing.assert_allclose(means, [[40, 80, 160, 200]] * 2, atol=3)
+    np.testing.assert_allclose(left.timestamps, [0.0, 0.1, 0.3, 0.4], atol=1e-6)
+    assert [left.name(i) for i in range(4)] == [f"left.mp4 frame {k}" for k in (0, 1, 3, 4)]
+    assert any("right.mp4: frame 2 comes 0.200 s after frame 1" in w for w in right.warnings)
+    assert any(w.startswith("1 of 5 frames of ") and "and 0 of 4 of " in w and "are left out" in w
+               for w in left.warnings)
+    # two videos without a gap are taken as they are, frame by frame
+    (tmp_path / "copy.mp4").write_bytes((tmp_path / "left.mp4").read_bytes())
+    both = open_stereo(tmp_path / "left.mp4", tmp_path / "copy.mp4")
+    assert [type(v).__name__ for v in both] == ["VideoFileSource"] * 2 and both[0].warnings == []
+
+
 def test_a_video_whose_frames_change_size_is_refused(tmp_path):
     """ffmpeg scales later frames to the first one's size; the frames are not the recorded ones."""
     parts = []

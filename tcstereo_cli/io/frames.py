@@ -372,15 +372,19 @@ class VideoFileSource(FrameSource):
             found.append(f"{self.path}: ffmpeg reported decoding errors ({'; '.join(info.decode_errors)}): some "
                          "frames may be damaged")
         steps = np.diff(np.asarray(info.times, dtype=np.float64))
-        if steps.size:
-            usual = float(np.median(steps))
-            gaps = np.flatnonzero(steps > 1.5 * usual)
-            if usual > 0 and gaps.size:
-                k = int(gaps[0]) + 1
-                found.append(f"{self.path}: frame {k} comes {steps[k - 1]:.3f} s after frame {k - 1}, where frames are "
-                             f"{usual:.3f} s apart ({gaps.size} such gap(s)): a frame dropped from one view pairs every "
-                             "later frame with the wrong one of the other")
+        gaps = self.time_gaps()
+        if gaps.size:
+            k = int(gaps[0])
+            found.append(f"{self.path}: frame {k} comes {steps[k - 1]:.3f} s after frame {k - 1}, where frames are "
+                         f"{float(np.median(steps)):.3f} s apart ({gaps.size} such gap(s)): frames were dropped")
         return found
+
+    def time_gaps(self) -> np.ndarray:
+        """Indices of the frames that come more than 1.5 usual (median) intervals after the one
+        before: a frame was dropped before each. Empty when ffmpeg reported no times."""
+        steps = np.diff(np.asarray(self.info.times, dtype=np.float64))
+        usual = float(np.median(steps)) if steps.size else 0.0
+        return np.flatnonzero(steps > 1.5 * usual) + 1 if usual > 0 else np.zeros(0, np.int64)
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
@@ -493,11 +497,16 @@ class SubsetSource(_DerivedSource):
     Args:
         inner: the source.
         keep: ``[M]`` increasing indices of ``inner``'s frames.
+        note: a warning to add to ``inner``'s (which frames were left out, and why); "" for none.
     """
 
-    def __init__(self, inner: FrameSource, keep: np.ndarray) -> None:
-        self.inner, self.keep = inner, np.asarray(keep, dtype=np.int64)
+    def __init__(self, inner: FrameSource, keep: np.ndarray, note: str = "") -> None:
+        self.inner, self.keep, self.note = inner, np.asarray(keep, dtype=np.int64), note
         self.path = inner.path
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.inner.warnings + ([self.note] if self.note else [])
 
     def __len__(self) -> int:
         return len(self.keep)
@@ -554,7 +563,10 @@ def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, Fram
         raise InputError(f"{left.name(0)} and {right.name(0)}: no frames of the two views have the same time")
     if len(keep_l) == len(left) == len(right):
         return left, right
-    return SubsetSource(left, keep_l), SubsetSource(right, keep_r)
+    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.path} and {len(right) - len(keep_r)} of "
+            f"{len(right)} of {right.path} have no frame of the other view at their time and are left out; "
+            f"the {len(keep_l)} pairs are numbered 0-{len(keep_l) - 1}")
+    return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
 
 
 def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) -> SampleRange | None:
@@ -623,7 +635,8 @@ def open_stereo(
             A ROS bag ``left`` (:mod:`tcstereo_cli.io.rosbag`) holds both views too: its two
             image topics (``pair``) or one of combined frames (``sbs``, ``tb``); so does an ASL /
             EuRoC ``mav0`` folder (``cam0/data``, ``cam1/data``). The views of a bag or ``mav0``,
-            and two image folders whose file names are times, are paired by time (:func:`pair_views`).
+            and two image folders whose file names are times, are paired by time (:func:`pair_views`);
+            so are two videos when either has a gap in its frame times (a dropped frame).
         layout: one of :data:`STEREO_LAYOUTS`.
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
@@ -658,7 +671,10 @@ def open_stereo(
         if Path(left).resolve() == Path(right).resolve():
             raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
         opened = open_frames(left), open_frames(right)
-        by_time = all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in opened)
+        # time-named folders always; two videos when a frame was dropped, which would shift every later pair
+        videos = [v for v in opened if isinstance(v, VideoFileSource)]
+        by_time = (all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in opened)
+                   or len(videos) == 2 and any(v.time_gaps().size for v in videos))
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
