@@ -127,6 +127,34 @@ def test_both_views_share_one_range_and_the_bit_depth_can_be_given(tmp_path):
         open_stereo(tmp_path / "a", tmp_path / "b", bit_depth=12)
 
 
+def test_a_gray16_video_of_ten_bit_samples_uses_the_range_frame_0_shows(tmp_path):
+    """A lossless FFV1 recording of a 10-bit camera (gray16le, samples 0..1023): ffmpeg's own
+    conversion keeps the top 8 bits (1000 -> 3); the samples are scaled as 16-bit images' are."""
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    _gray16(frames / "000000.png", [[0, 1000], [512, 100]])
+    _gray16(frames / "000001.png", [[1023, 0], [0, 2000]])  # above 10 bits: clipped, counted
+    _ffmpeg("-i", str(frames / "%06d.png"), "-c:v", "ffv1", "-pix_fmt", "gray16le", str(tmp_path / "g16.mkv"))
+    src = open_frames(tmp_path / "g16.mkv")
+    assert src.info.pix_fmt == "gray16le" and src.info.wide
+    assert (src.samples.bits, src.samples.auto, src.samples.peak) == (10, True, 1000)
+    got = dict(src.iter_frames())
+    # round(v * 255 / 1023): 1000 -> 249.27, 512 -> 127.6, 100 -> 24.9
+    np.testing.assert_array_equal(got[0][..., 0], [[0, 249], [128, 25]])
+    np.testing.assert_array_equal(got[1], np.repeat(np.array([[255, 0], [0, 255]], np.uint8)[..., None], 3, 2))
+    assert src.samples.clipped == 1 and src.samples.first_clipped == "g16.mkv frame 1"
+    (tmp_path / "copy.mkv").write_bytes((tmp_path / "g16.mkv").read_bytes())
+    full, _ = open_stereo(tmp_path / "g16.mkv", tmp_path / "copy.mkv", bit_depth=16)
+    np.testing.assert_array_equal(next(full.iter_frames())[1][..., 0], [[0, 4], [2, 0]])  # v * 255 / 65535
+    # an 8-bit video has no 16-bit samples to range
+    with VideoWriter(tmp_path / "a.mp4") as vw:
+        vw.write(np.zeros((48, 64, 3), np.uint8))
+    (tmp_path / "b.mp4").write_bytes((tmp_path / "a.mp4").read_bytes())
+    with pytest.raises(InputError, match=r"--bit-depth 12: .*a\.mp4 is a yuv420p video, whose samples ffmpeg scales "
+                                         r"itself; the option is for 16-bit image files, videos \(gray16, rgb48\)"):
+        open_stereo(tmp_path / "a.mp4", tmp_path / "b.mp4", bit_depth=12)
+
+
 def test_a_later_frame_brighter_than_the_range_is_clipped_and_counted(tmp_path):
     _gray16(tmp_path / "0.png", [[4000, 0]])
     _gray16(tmp_path / "1.png", [[40000, 2048]])
@@ -400,7 +428,7 @@ def test_video_stream_shorter_than_count_names_frame(tmp_path, monkeypatch):
     def two_frames(p):
         yield from (f for _, f in zip(range(2), read_video_frames(p)))
 
-    monkeypatch.setattr(frames_module, "read_video_frames", lambda p: (f for f in two_frames(p)))
+    monkeypatch.setattr(frames_module, "read_video_frames", lambda p, wide=False: (f for f in two_frames(p)))
     it = src.iter_frames()
     assert [next(it)[0], next(it)[0]] == [0, 1]
     with pytest.raises(InputError, match=r"clip\.mp4: video ended at frame 2, expected 4 frames"):

@@ -167,7 +167,7 @@ class FrameSource(ABC):
     Attributes:
         path: the folder, glob pattern or video file it reads.
         samples: how its 16-bit frames become 8-bit (:func:`share_sample_range`); None for
-            8-bit frames and videos.
+            8-bit frames and videos of a stated sample depth.
     """
 
     path: Path
@@ -330,6 +330,8 @@ class VideoFileSource(FrameSource):
     def __init__(self, path: Path) -> None:
         self.path = path
         self.info = probe_video(path)
+        self._first_peak: int | None = None
+        share_sample_range([self], None)
         changed = next((k for k, hw in enumerate(self.info.sizes) if hw != self.info.size), None)
         if changed is not None:  # ffmpeg would scale it to the first frame's size
             (h, w), (h0, w0) = self.info.sizes[changed], self.info.size
@@ -386,17 +388,29 @@ class VideoFileSource(FrameSource):
         usual = float(np.median(steps)) if steps.size else 0.0
         return np.flatnonzero(steps > 1.5 * usual) + 1 if usual > 0 else np.zeros(0, np.int64)
 
+    def first_frame_peak(self) -> int | None:
+        if not self.info.wide:
+            return None
+        if self._first_peak is None:
+            frames = read_video_frames(self.path, wide=True)
+            try:
+                self._first_peak = int(next(frames).max(initial=0))
+            finally:
+                frames.close()
+        return self._first_peak
+
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
             return
-        frames = read_video_frames(self.path)
+        frames = read_video_frames(self.path, wide=self.info.wide)
+        samples = self.samples or SampleRange()
         i = -1
         try:
             for i, frame in enumerate(frames):
                 if i >= stop:
                     return
                 if i >= start and (i - start) % stride == 0:
-                    yield i, frame
+                    yield i, samples.to_uint8(frame, self.name(i)) if self.info.wide else frame
         finally:
             frames.close()
         if i + 1 < stop:
@@ -584,10 +598,11 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
     if not high:
         if bits is not None:
-            held = ("is a video, which ffmpeg decodes to 8 bits" if isinstance(sources[0], VideoFileSource)
-                    else "holds 8-bit frames")
-            raise InputError(f"--bit-depth {bits}: {sources[0].path} {held}; the option is for 16-bit image files "
-                             "and bag messages")
+            first = sources[0]
+            held = (f"is a {first.info.pix_fmt} video, whose samples ffmpeg scales itself"
+                    if isinstance(first, VideoFileSource) else "holds 8-bit frames")
+            raise InputError(f"--bit-depth {bits}: {first.path} {held}; the option is for 16-bit image files, "
+                             "videos (gray16, rgb48) and bag messages")
         return None
     brightest, peak = max(high, key=lambda item: item[1])
     auto = bits is None

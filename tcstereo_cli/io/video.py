@@ -55,6 +55,7 @@ class VideoInfo:
             video's gaps show here); empty when ffmpeg did not report them.
         sizes: ``(H, W)`` of each decoded frame as stored (a stream can change size mid-way);
             empty when not reported.
+        pix_fmt: the stream's pixel format as ffmpeg names it (``yuv420p``, ``gray16le``).
     """
 
     n_frames: int
@@ -66,6 +67,19 @@ class VideoInfo:
     decode_errors: tuple[str, ...] = ()
     times: tuple[float, ...] = ()
     sizes: tuple[tuple[int, int], ...] = ()
+    pix_fmt: str = ""
+
+    @property
+    def wide(self) -> bool:
+        """Whether its samples are 16-bit words that need not use all 16 bits (``gray16``,
+        ``rgb48``, ...): ffmpeg would keep their top 8 bits, so a camera's 10- or 12-bit
+        samples would come out dark. Formats that state their depth (``yuv420p10le``,
+        ``gray12le``) are scaled by ffmpeg and are not wide."""
+        return _WIDE_PIX_FMT.fullmatch(self.pix_fmt) is not None
+
+
+#: pixel formats of 16-bit words of unstated sample depth
+_WIDE_PIX_FMT = re.compile(r"(gray16|ya16|rgb48|bgr48|rgba64|bgra64)(le|be)")
 
 
 #: ffmpeg reads the stored pixels: its default turns frames by the file's display rotation
@@ -73,7 +87,8 @@ _INPUT_PARAMS = ["-noautorotate"]
 _MAX_ERRORS = 3  # distinct decoding errors kept
 
 
-def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
+def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
+    """ffmpeg's frames of ``path`` as ``rgb24`` bytes, or ``rgb48le`` when ``wide``, and its metadata."""
     import imageio_ffmpeg
 
     if not path.is_file():
@@ -82,8 +97,8 @@ def _open_reader(path: Path) -> tuple[Any, dict[str, Any]]:
         raise InputError(f"{path}: the video file is empty")
     # passthrough: each decoded frame once; ffmpeg's default for a pipe duplicates frames to fill
     # the gaps of a variable-rate video, so frame k would not be the k-th recorded one
-    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24", input_params=_INPUT_PARAMS,
-                                     output_params=["-fps_mode", "passthrough"])
+    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb48le" if wide else "rgb24", bpp=6 if wide else 3,
+                                     input_params=_INPUT_PARAMS, output_params=["-fps_mode", "passthrough"])
     try:
         meta = next(gen)
     except (OSError, RuntimeError, StopIteration) as err:
@@ -103,6 +118,7 @@ class _Scan:
     errors: tuple[str, ...]
     times: tuple[float, ...]
     sizes: tuple[tuple[int, int], ...]
+    pix_fmt: str
 
 
 _FRAME_LINE = re.compile(r"\bn:\s*\d+\s+pts:\s*-?\d+\s+pts_time:(\S+).*?\ss:(\d+)x(\d+)\s")
@@ -134,6 +150,7 @@ def _scan(path: Path) -> _Scan:
     shown = [m.groups() for m in map(_FRAME_LINE.search, lines) if m is not None]
     start = re.search(r"Duration: [^,]*, start: (-?[\d.]+)", done.stderr)
     rotation = re.search(r"rotation of (-?[\d.]+) degrees", done.stderr)
+    pix_fmt = re.search(r"Stream #\d+:\d+\S*: Video: [^,]+, (\w+)", done.stderr)
     return _Scan(
         n_frames=int(counts[-1]),
         start_s=float(start.group(1)) if start else 0.0,
@@ -142,6 +159,7 @@ def _scan(path: Path) -> _Scan:
         errors=tuple(errors[:_MAX_ERRORS]),
         times=tuple(float(t) for t, _, _ in shown),
         sizes=tuple((int(h), int(w)) for _, w, h in shown),
+        pix_fmt=pix_fmt.group(1) if pix_fmt else "",
     )
 
 
@@ -165,11 +183,12 @@ def probe_video(path: str | Path) -> VideoInfo:
     rotation = scan.rotation_deg % 360.0
     return VideoInfo(n_frames=scan.n_frames, fps=fps, size=(int(h), int(w)), announced_frames=announced,
                      start_s=scan.start_s, rotation_deg=0.0 if rotation in (0.0, 360.0) else rotation,
-                     decode_errors=scan.errors, times=scan.times, sizes=scan.sizes)
+                     decode_errors=scan.errors, times=scan.times, sizes=scan.sizes, pix_fmt=scan.pix_fmt)
 
 
-def read_video_frames(path: str | Path) -> Iterator[np.ndarray]:
-    """Yield the frames of a video one at a time, ``[H, W, 3]`` uint8 RGB.
+def read_video_frames(path: str | Path, wide: bool = False) -> Iterator[np.ndarray]:
+    """Yield the frames of a video one at a time, ``[H, W, 3]`` RGB: uint8, or the 16-bit words
+    as uint16 when ``wide`` (:attr:`VideoInfo.wide`).
 
     The ffmpeg process is stopped when the generator is closed or dropped.
 
@@ -177,13 +196,15 @@ def read_video_frames(path: str | Path) -> Iterator[np.ndarray]:
         InputError: missing or unreadable file, or a decoding failure.
     """
     p = Path(path)
-    gen, meta = _open_reader(p)
+    gen, meta = _open_reader(p, wide)
     w, h = meta["size"]
+    dtype = np.dtype("<u2" if wide else np.uint8)
+    size = w * h * 3 * dtype.itemsize
     try:
         for buf in gen:
-            if len(buf) != w * h * 3:
-                raise InputError(f"{p}: incomplete frame from ffmpeg ({len(buf)} of {w * h * 3} bytes)")
-            yield np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3).copy()
+            if len(buf) != size:
+                raise InputError(f"{p}: incomplete frame from ffmpeg ({len(buf)} of {size} bytes)")
+            yield np.frombuffer(buf, dtype=dtype).reshape(h, w, 3).astype(dtype.newbyteorder("="))
     except (OSError, RuntimeError) as err:
         raise InputError(f"{p}: cannot decode video ({_one_line(err)})") from None
     finally:
