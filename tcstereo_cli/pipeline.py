@@ -117,6 +117,7 @@ __all__ = [
     "run_sequence",
     "sample_warnings",
     "software_versions",
+    "rate_of_times",
     "source_fps",
 ]
 
@@ -802,9 +803,14 @@ def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: 
 def source_fps(source: FrameSource, stride: int) -> float:
     """Frame rate of every ``stride``-th frame of ``source``, from its times (a video's, or those
     in the file names); :data:`DEFAULT_FPS` without times."""
-    ts = source.timestamps
-    if ts is not None and len(ts) > 1:
-        dt = float(np.median(np.diff(ts)))
+    return rate_of_times(source.timestamps, stride)
+
+
+def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -> float:
+    """Frames per second of every ``stride``-th of frames at increasing ``times`` (seconds), from
+    their median interval; :data:`DEFAULT_FPS` for fewer than two times."""
+    if times is not None and len(times) > 1:
+        dt = float(np.median(np.diff(np.asarray(times, dtype=np.float64))))
         if dt > 0:
             return 1.0 / (dt * stride)
     return DEFAULT_FPS

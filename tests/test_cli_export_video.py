@@ -206,7 +206,8 @@ def test_export_video_of_a_16_bit_run_scales_the_left_frames_as_the_run_did(tmp_
 
 
 def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tmp_path):
-    """A run of 25 fps videos: its export plays at 25 fps (12.5 with --stride 2), not at 10."""
+    """A run of 25 fps videos: its export plays at 25 fps (12.5 with --stride 2), not at 10, with or
+    without the left frames shown."""
     import cv2
 
     from tcstereo_cli.io.video import VideoWriter
@@ -226,5 +227,9 @@ def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tm
         assert probe_video(tmp_path / f"v{stride}.mp4").fps == fps
     assert _export(out, "-o", tmp_path / "given.mp4", "--fps", "5", "-q").exit_code == 0
     assert probe_video(tmp_path / "given.mp4").fps == 5.0
+    # no left frames shown: the frame times the run recorded give the rate
     assert _export(out, "-o", tmp_path / "disp.mp4", "--layout", "disp", "-q").exit_code == 0
-    assert probe_video(tmp_path / "disp.mp4").fps == 10.0  # no left frames shown: no rate to take
+    assert probe_video(tmp_path / "disp.mp4").fps == 12.5
+    # a plain folder of disparity files has no times
+    assert _export(out / "disp", "-o", tmp_path / "plain.mp4", "-q").exit_code == 0
+    assert probe_video(tmp_path / "plain.mp4").fps == 10.0

@@ -38,7 +38,7 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
               help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
 @click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Frame rate (default: that of the left frames shown, as the run's own video has it, over "
-                   "the run's --stride; 10 without them or their times).")
+                   "the run's --stride; without them, that of the frame times a run recorded; else 10).")
 @click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
               help="side: left | disparity; stack: left above disparity; disp: disparity only "
               "(default: side with --left, else disp).")
@@ -68,8 +68,8 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.pipeline import DEFAULT_FPS, render_disparity_video, source_fps
-    from tcstereo_cli.run_report import read_run_settings
+    from tcstereo_cli.pipeline import rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
     run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()
     folder = disp_dir / "disp" if run_folder else disp_dir
@@ -122,9 +122,11 @@ def command(
         raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
     refuse_an_input_as_output(out_path, inputs)
-    if fps is None:
+    if fps is None and left is not None:
         stride = int((settings or {}).get("frames", {}).get("stride", 1))  # a run's frames are every stride-th
-        fps = DEFAULT_FPS if left is None else source_fps(left, stride)
+        fps = source_fps(left, stride)
+    elif fps is None:  # a run's frames without its inputs: the times it recorded, else DEFAULT_FPS
+        fps = rate_of_times(sorted(read_run_frame_times(disp_dir).values()) if run_folder else None)
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,
