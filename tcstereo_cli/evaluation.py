@@ -10,7 +10,9 @@ see :func:`tcstereo_cli.io.disparity.list_frame_files`):
   every scored ground-truth frame needs a prediction;
 * ``gt``: a sequence root as written by ``tcstereo synth`` (its ``disp/``;
   ``occ/``, ``flow/``, ``flow_valid/``, ``calib.json`` and ``poses_tum.txt``
-  are picked up when not given) or directly a folder of disparity maps.
+  are picked up when not given, and ``oov/`` with ``occ/``: the occluded pixels are
+  those the right view does not see, hidden or out of its frame, as KITTI's non-occluded
+  maps leave both out) or directly a folder of disparity maps.
 
 Per frame it computes :func:`tcstereo_cli.metrics.region_metrics` (all /
 non-occluded / occluded pixels); per consecutive pair of frames, with poses and
@@ -107,6 +109,7 @@ class _Inputs:
     run_settings: dict[str, Any] | None  # of pred_root's run.json, when it is a run folder
     gt_dir: Path | None
     occ_dir: Path | None
+    oov_dir: Path | None  # a sequence's out-of-view mask, occluded with occ_dir's
     flow_dir: Path | None
     flow_valid_dir: Path | None
     poses: Trajectory | None
@@ -190,6 +193,7 @@ def _resolve(
     gt_dir = None
     auto_poses = auto_calib = None
     occ = Path(occ_dir) if occ_dir is not None else None
+    oov = None
     flow = Path(flow_dir) if flow_dir is not None else None
     if gt is not None:
         gt_path = Path(gt)
@@ -197,7 +201,8 @@ def _resolve(
             raise InputError(f"{gt_path}: ground-truth folder not found")
         if (gt_path / "disp").is_dir():  # a sequence root
             gt_dir = gt_path / "disp"
-            occ = occ if occ is not None else _existing(gt_path / "occ")
+            if occ is None:  # both of a sequence's masks of pixels the right view does not see
+                occ, oov = _existing(gt_path / "occ"), _existing(gt_path / "oov")
             flow = flow if flow is not None else _existing(gt_path / "flow")
             auto_calib = _existing(gt_path / "calib.json")
             auto_poses = _existing(gt_path / "poses_tum.txt") or _existing(gt_path / "poses_kitti.txt")
@@ -242,7 +247,8 @@ def _resolve(
     run = _run_frames(run_settings)
     if traj is not None and run is not None and len(traj) != run[1]:  # as the run took them: by index, or by time
         traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
-    return _Inputs(pred, pred_root, run_settings, gt_dir, occ, flow, flow_valid, traj, poses_src, cal, calib_src)
+    return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
+                   traj, poses_src, cal, calib_src)
 
 
 def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -376,7 +382,7 @@ def evaluate(
     inp = _resolve(pred_dir, gt, occ_dir, flow_dir, poses, pose_format, calib)
     result = EvalResult()
     result.inputs = {
-        "pred": inp.pred_dir, "gt": inp.gt_dir, "occ": inp.occ_dir, "flow": inp.flow_dir,
+        "pred": inp.pred_dir, "gt": inp.gt_dir, "occ": inp.occ_dir, "oov": inp.oov_dir, "flow": inp.flow_dir,
         "flow_valid": inp.flow_valid_dir, "poses": inp.poses_src, "calib": inp.calib_src,
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
@@ -416,6 +422,7 @@ def evaluate(
     else:
         indices = list(pred_files)
     occ_files = list_frame_files(inp.occ_dir, (".png",)) if inp.occ_dir is not None and gt_files is not None else None
+    oov_files = list_frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
     flow_files = list_frame_files(inp.flow_dir, (".npy",)) if inp.flow_dir is not None else None
     if flow_dir is not None and not flow_files:
         raise InputError(f"{inp.flow_dir}: no flow files (.npy)")
@@ -440,6 +447,9 @@ def evaluate(
                 raise InputError(f"frame {idx}: prediction {ppath} is {pred.shape[1]}x{pred.shape[0]}, "
                                  f"ground truth {gpath} is {g.shape[1]}x{g.shape[0]}")
             occ = _frame_mask(occ_files, idx, g.shape, "occlusion", inp.occ_dir)
+            out_of_view = _frame_mask(oov_files, idx, g.shape, "out-of-view", inp.oov_dir)
+            if occ is not None and out_of_view is not None:
+                occ |= out_of_view
             regions = region_metrics(pred, g, occ=occ, max_disp=max_disp)
             result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
             valid = valid_disparity(g, max_disp)
@@ -502,7 +512,7 @@ def _pair_metrics(
             if fvalid_files is not None and prev.index in fvalid_files:
                 flow_valid = _read_mask(fvalid_files[prev.index], shape, "flow validity")
         t = temporal_metrics(
-            prev.pred, cur.pred, prev.gt, T_t, T_n, inp.calib, gt_next=cur.gt,
+            prev.pred, cur.pred, prev.gt, T_t, T_n, inp.calib,
             flow_t_to_next=flow, flow_valid=flow_valid, occ=prev.occ, max_disp=max_disp,
         )
         result.pairs.append({"frame": prev.index, "next": cur.index,
@@ -628,7 +638,7 @@ def _plot_files(result: EvalResult, out: Path) -> list[Path]:
 def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
     lines = ["# tcstereo evaluation", ""]
     inputs = result.inputs
-    for key in ("pred", "gt", "occ", "flow", "poses", "calib", "max_disp"):
+    for key in ("pred", "gt", "occ", "oov", "flow", "poses", "calib", "max_disp"):
         if inputs.get(key) is not None:
             lines.append(f"- {key}: `{inputs[key]}`")
     lines += [f"- frames: {result.summary.get('n_frames', 0)}", ""]

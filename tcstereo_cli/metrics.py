@@ -280,7 +280,6 @@ def align_next_to_current(
     flow_t_to_next: np.ndarray | None = None,
     flow_valid: np.ndarray | None = None,
     max_disp: float | None = None,
-    valid_next: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bring the disparity of frame ``t+1`` onto the pixels and into the camera of frame ``t``.
 
@@ -292,6 +291,9 @@ def align_next_to_current(
     objects), else the static-scene projection of ``p`` with ``gt_disp_t``
     (depth ``B fx / g``, moved by ``T_next_t``, projected with ``K``).
 
+    As in the reference, every ``t+1`` pixel is lifted, a hole (0, NaN, negative) as the
+    smallest disparity ``1e-3``: a prediction that leaves a pixel out is scored, not excused.
+
     Args:
         pred_next: ``[H, W]`` predicted disparity of frame ``t+1``, px.
         T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses of the left camera.
@@ -302,12 +304,10 @@ def align_next_to_current(
         flow_t_to_next: optional ``[H, W, 2]`` optical flow ``(dx, dy)`` from ``t`` to ``t+1``, px.
         flow_valid: optional ``[H, W]`` bool, ``True`` where the flow is valid.
         max_disp: optional exclusive upper bound on valid ``gt_disp_t``, px.
-        valid_next: optional ``[H, W]`` bool on the ``t+1`` grid (e.g. valid GT of
-            ``t+1``): only such source pixels may contribute.
     Returns:
         ``(aligned [H, W] float32 px, valid [H, W] bool)``; ``aligned`` is 0 where not valid.
-        Valid: the position is in view with every contributing tap valid (prediction
-        positive, converted depth positive), and ``gt_disp_t`` valid when given.
+        Valid: the position is in view with every contributing tap in front of camera
+        ``t``, the flow valid when given, and ``gt_disp_t`` valid when given.
     Raises:
         ValueError: bad shapes, or neither ``gt_disp_t`` nor ``flow_t_to_next`` given.
     """
@@ -321,14 +321,11 @@ def align_next_to_current(
 
     # 1. t+1 prediction -> 3-D in camera t+1 -> camera t -> disparity value, on the t+1 grid.
     d_src = pred_next.astype(np.float64)
-    src_ok = valid_disparity(d_src)
-    if valid_next is not None:
-        src_ok &= _check_map("align_next_to_current valid_next", valid_next, shape).astype(bool)
-    z_src = fb / np.maximum(np.where(src_ok, d_src, 1.0), _MIN_DISP)
+    z_src = fb / np.maximum(np.where(valid_disparity(d_src), d_src, 0.0), _MIN_DISP)
     pts_t = transform_points(relative_pose(T_n, T_t), unproject(z_src, K))
     with np.errstate(divide="ignore", invalid="ignore"):
         d_conv = fb / pts_t[..., 2]
-    src_ok &= np.isfinite(d_conv) & (d_conv > 0)
+    src_ok = np.isfinite(d_conv) & (d_conv > 0)
     d_conv = np.where(src_ok, d_conv, 0.0)
 
     # 2. Where each pixel of frame t lies in frame t+1.
@@ -378,22 +375,22 @@ def temporal_metrics(
     T_world_cam_t: np.ndarray,
     T_world_cam_next: np.ndarray,
     calib: StereoCalibration,
-    gt_next: np.ndarray | None = None,
     flow_t_to_next: np.ndarray | None = None,
     flow_valid: np.ndarray | None = None,
     occ: np.ndarray | None = None,
     max_disp: float | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Temporal consistency of the predictions of frames ``t`` and ``t+1`` (paper's ``|Δd|`` and ``ReLU(Δe)``).
+    """Temporal consistency of the predictions of frames ``t`` and ``t+1`` (paper's ``|Δd|`` and ``ReLU(Δe)``),
+    as the reference computes them (SPEC section 9).
+
+    Every pixel of ``t`` with valid ground truth (and valid flow) whose match lies in view
+    counts; a hole in either prediction is disparity 0, as the accuracy metrics score it.
 
     Args:
         pred_t, pred_next: ``[H, W]`` predicted disparity of ``t`` and ``t+1``, px.
         gt_t: ``[H, W]`` ground-truth disparity of ``t``, px (0 = invalid).
         T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses.
         calib: intrinsics and baseline.
-        gt_next: optional ``[H, W]`` ground truth of ``t+1``: when given, only
-            pixels whose match in ``t+1`` also has valid ground truth count
-            ("valid in both frames").
         flow_t_to_next, flow_valid: optional ground-truth flow ``[H, W, 2]`` and its
             validity ``[H, W]`` bool; without flow the static-scene projection is used.
         occ: optional ``[H, W]`` bool, ``True`` = occluded pixel of frame ``t``.
@@ -401,23 +398,18 @@ def temporal_metrics(
     Returns:
         ``{"all": stats}`` plus ``{"occ": stats}`` when ``occ`` is given, with
         ``stats = {"abs_dd" (px), "abs_dd_gt1", "abs_dd_gt3" (%), "relu_de" (px),
-        "de_gt1", "de_gt3", "de_gt5" (%), "n_valid"}`` over pixels valid in the
-        alignment with a positive prediction at ``t``.
+        "de_gt1", "de_gt3", "de_gt5" (%), "n_valid"}`` over the pixels valid in the
+        alignment (:func:`align_next_to_current`).
     """
     gt_t = _check_map("temporal_metrics gt_t", gt_t)
     pred_t = _check_map("temporal_metrics pred_t", pred_t, gt_t.shape)
     _check_map("temporal_metrics pred_next", pred_next, gt_t.shape)
-    valid_next = None
-    if gt_next is not None:
-        valid_next = valid_disparity(_check_map("temporal_metrics gt_next", gt_next, gt_t.shape), max_disp)
     aligned, valid = align_next_to_current(
         pred_next, T_world_cam_t, T_world_cam_next, calib,
-        gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid,
-        max_disp=max_disp, valid_next=valid_next,
+        gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid, max_disp=max_disp,
     )
-    valid &= valid_disparity(pred_t)
     a = aligned.astype(np.float64)
-    d = pred_t.astype(np.float64)
+    d = np.where(valid_disparity(pred_t), pred_t, 0.0).astype(np.float64)
     g = gt_t.astype(np.float64)
 
     def stats(m: np.ndarray) -> dict[str, float]:

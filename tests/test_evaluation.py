@@ -102,7 +102,7 @@ def test_temporal_pairs_with_poses_from_the_sequence(tmp_path: Path) -> None:
     assert p01["relu_de"] == pytest.approx(0.0, abs=1e-4)
     # pair (1, 2): the same numbers as temporal_metrics on the arrays, with the poses of frames 1 and 2
     pr, T = predictions(), poses()
-    direct = temporal_metrics(pr[1], pr[2], gt_disp(1), T[1], T[2], CALIB, gt_next=gt_disp(2),
+    direct = temporal_metrics(pr[1], pr[2], gt_disp(1), T[1], T[2], CALIB,
                               occ=np.arange(W)[None, :].repeat(H, 0) < 12)
     assert r.pairs[1]["all"]["abs_dd"] == pytest.approx(direct["all"]["abs_dd"])
     assert r.pairs[1]["all"]["relu_de"] > 0  # the block raises the error at t+1
@@ -134,6 +134,26 @@ def test_flow_alignment_matches_projection_on_static_scene(tmp_path: Path) -> No
     (tmp_path / "noflow").mkdir()
     with pytest.raises(InputError, match=r"noflow: no flow files \(\.npy\)"):
         evaluate(pred, seq, flow_dir=tmp_path / "noflow")
+
+
+def test_out_of_view_pixels_count_as_occluded(tmp_path: Path) -> None:
+    """A sequence's oov/ (match outside the right image) joins occ/: the right view sees neither,
+    and KITTI's non-occluded maps leave both out. Columns 20-25 out of view hold frame 2's block."""
+    seq, pred = make_sequence(tmp_path)
+    (seq / "oov").mkdir()
+    oov = np.zeros((H, W), np.uint8)
+    oov[:, 20:26] = 255
+    for k in range(N):
+        cv2.imwrite(str(seq / "oov" / f"{k:06d}.png"), oov)
+    r = evaluate(pred, seq)
+    assert r.inputs["oov"] == seq / "oov"
+    acc = r.summary["accuracy"]
+    assert acc["occ"]["n_valid"] == 3 * (12 + 6) * H and acc["noc"]["n_valid"] == 3 * (W - 18) * H
+    assert r.frames[2]["occ"]["bad3"] == pytest.approx(100 * 24 / (18 * H))
+    assert r.frames[2]["noc"]["bad3"] == 0.0
+    # a mask given with --occ is taken alone
+    alone = evaluate(pred, seq, occ_dir=seq / "occ")
+    assert alone.inputs["oov"] is None and alone.summary["accuracy"]["occ"]["n_valid"] == 3 * 12 * H
 
 
 def test_gt_as_plain_disparity_folder_and_max_disp(tmp_path: Path) -> None:

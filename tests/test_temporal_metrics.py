@@ -159,19 +159,28 @@ def test_flow_follows_moving_content_and_flow_valid_masks() -> None:
     np.testing.assert_allclose(aligned[1:, :-3], pred_next[1:, 3:], atol=1e-9)
 
 
-def test_invalid_inputs_are_excluded() -> None:
+def test_holes_are_scored_and_invalid_ground_truth_is_excluded() -> None:
+    """As the reference (SPEC section 9): every pixel with ground truth counts, a hole in
+    either prediction as disparity 0 (lifted at t+1 as the smallest disparity, 1e-3)."""
     gt_t = full(10.0)
+    gt_t[0, 0] = 0.0  # no ground truth: left out
     pred_next = full(10.0)
-    pred_next[5, 7] = 0.0  # no prediction there: every target that samples it is invalid
-    gt_t[0, 0] = 0.0
+    pred_next[5, 7] = 0.0  # a hole at t+1: aligned as 1e-3 (static camera)
     aligned, valid = align_next_to_current(pred_next, I4, I4, CALIB, gt_disp_t=gt_t)
-    assert not valid[5, 7] and not valid[0, 0]
-    assert valid.sum() == H * W - 2
-    np.testing.assert_allclose(aligned[valid], 10.0)
-    gt_next = full(10.0)
-    gt_next[9, 9] = 0.0  # "valid in both frames"
-    r = temporal_metrics(full(10.0), full(10.0), full(10.0), I4, I4, CALIB, gt_next=gt_next)["all"]
-    assert r["n_valid"] == H * W - 1
+    assert not valid[0, 0] and valid.sum() == H * W - 1
+    assert aligned[5, 7] == pytest.approx(1e-3)
+    others = valid.copy()
+    others[5, 7] = False
+    np.testing.assert_allclose(aligned[others], 10.0)
+    pred_t = full(10.0)
+    pred_t[2, 3] = np.nan  # a hole at t: disparity 0
+    r = temporal_metrics(pred_t, pred_next, gt_t, I4, I4, CALIB)["all"]
+    n = H * W - 1
+    assert r["n_valid"] == n
+    # |Δd|: 10 - 1e-3 at (5, 7), 10 at (2, 3); Δe: +9.999 at (5, 7) (worse at t+1), -10 at (2, 3)
+    assert r["abs_dd"] == pytest.approx((9.999 + 10.0) / n)
+    assert r["relu_de"] == pytest.approx(9.999 / n)
+    assert r["abs_dd_gt3"] == pytest.approx(200.0 / n) and r["de_gt5"] == pytest.approx(100.0 / n)
     r = temporal_metrics(full(10.0), full(10.0), full(10.0), I4, I4, CALIB, max_disp=10.0)["all"]
     assert r["n_valid"] == 0
 

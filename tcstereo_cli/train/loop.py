@@ -491,7 +491,7 @@ def validate(
                     acc.append(disparity_metrics(preds[t][i], gt[i, t]))
                     if t + 1 < T:
                         tmp.append(temporal_metrics(preds[t][i], preds[t + 1][i], gt[i, t], poses[i, t],
-                                                    poses[i, t + 1], calib, gt_next=gt[i, t + 1])["all"])
+                                                    poses[i, t + 1], calib)["all"])
             a = aggregate(acc)
             out[f"{preset}/epe"] = a["epe"]
             out[f"{preset}/bad3"] = a["bad3"]
