@@ -211,6 +211,16 @@ def test_bad_inputs_raise(predictor):
         predictor.step(f.left[..., :32], f.right[..., :32], s1)
     with pytest.raises(ValueError, match="needs K and baseline"):
         predictor.step(f.left, f.right, s1, None, None, f.T_world_cam)
+    # pixel values: RGB in [0, 255]
+    nan = f.right.clone()
+    nan[0, 1, 2, 3] = float("nan")
+    with pytest.raises(ValueError, match="right: the image holds NaN or infinite values"):
+        predictor.step(f.left, nan, predictor.init_state())
+    with pytest.raises(ValueError, match=r"left: RGB values must be in \[0, 255\], got 0\.\.4095"):
+        predictor.step(torch.full_like(f.left, 4095.0).index_fill_(3, torch.tensor([0]), 0.0), f.right,
+                       predictor.init_state())
+    with pytest.warns(UserWarning, match=r"left: the image's values are at most 0\.5; step takes RGB in \[0, 255\]"):
+        predictor.step(torch.full_like(f.left, 0.5), f.right, predictor.init_state())
 
 
 def _has_cxx() -> bool:

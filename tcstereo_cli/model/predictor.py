@@ -48,6 +48,8 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import math
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,6 +199,19 @@ def _check(name: str, x: Any, shape: tuple[int | None, ...]) -> None:
         want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
         got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
         raise ValueError(f"{name}: expected a tensor of shape {want}, got {got}")
+
+
+def _check_pixels(name: str, x: Tensor) -> None:
+    """``x`` holds RGB values in ``[0, 255]``: raise for NaN, inf or values outside, warn for a
+    float image no brighter than 1 (one scaled to ``[0, 1]`` reads as black here)."""
+    lo, hi = (float(v) for v in torch.aminmax(x.detach()))
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{name}: the image holds NaN or infinite values")
+    if lo < 0 or hi > 255:
+        raise ValueError(f"{name}: RGB values must be in [0, 255], got {lo:g}..{hi:g}")
+    if x.is_floating_point() and 0 < hi <= 1:
+        warnings.warn(f"{name}: the image's values are at most {hi:g}; step takes RGB in [0, 255], not [0, 1]",
+                      stacklevel=3)
 
 
 def compile_parts(model: nn.Module) -> None:
@@ -370,11 +385,14 @@ class Predictor:
             ``(prediction, new_state)``; ``state`` is not modified.
 
         Raises:
-            ValueError: bad shapes, or an image size different from the stream's.
+            ValueError: bad shapes, values outside ``[0, 255]`` (or NaN), or an image size
+                different from the stream's.
         """
         _check("left", left, (None, 3, None, None))
         b, _, h, w = left.shape
         _check("right", right, (b, 3, h, w))
+        _check_pixels("left", left)
+        _check_pixels("right", right)
         if state.image_size is not None and state.image_size != (h, w):
             raise ValueError(
                 f"step: image size {(h, w)} differs from this stream's {state.image_size}; start a new stream"
