@@ -408,8 +408,8 @@ SHORTEST_BASELINE_M = 0.002
 def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> list[str]:
     """What looks wrong about ``calib`` for frames of ``size_hw`` ``(H, W)``: a baseline over
     :data:`PLAUSIBLE_BASELINE_M` (millimetres read as metres) or under :data:`SHORTEST_BASELINE_M`
-    (the other way round), a principal point outside the
-    frame (a calibration made for another image size). Empty when nothing does."""
+    (the other way round), a principal point outside the frame or outside its middle 60 % (a
+    calibration made for another image size). Empty when nothing does."""
     h, w = size_hw
     found = []
     if calib.baseline_m > PLAUSIBLE_BASELINE_M:
@@ -421,6 +421,11 @@ def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> 
     if not (-0.5 <= calib.cx <= w - 0.5 and -0.5 <= calib.cy <= h - 0.5):
         found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
                      "is the calibration for another image size?")
+    elif abs(calib.cx - (w - 1) / 2) > w / 5 or abs(calib.cy - (h - 1) / 2) > h / 5:  # outside the middle 60 %
+        centred = f"{round(2 * calib.cx + 1)}x{round(2 * calib.cy + 1)}"
+        found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies far from the centre of the {w}x{h} "
+                     f"frames, where a lens's usually is (it would be central in {centred} frames); is the "
+                     "calibration for another image size?")
     return found
 
 

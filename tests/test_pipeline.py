@@ -211,6 +211,10 @@ def test_an_implausible_calibration_is_warned_about_and_recorded(stereo_sequence
                  warn=heard.append)
     assert heard == ["the baseline is 0.0002 m; if it was given in metres where millimetres are read (Middlebury's "
                      "baseline=), depth and point clouds come out 1000x too near"]
+    heard.clear()  # the calibration of frames half as large (32x24): the point sits at the top-left quarter
+    run_sequence(_config(seq, tmp_path / "half", calib=good.scaled(0.5)), warn=heard.append)
+    assert heard == ["the principal point (15.5, 11.5) lies far from the centre of the 64x48 frames, where a lens's "
+                     "usually is (it would be central in 32x24 frames); is the calibration for another image size?"]
 
 
 def test_a_calibration_file_for_frames_of_another_size_is_scaled_to_them_or_refused(stereo_sequence, tmp_path):
