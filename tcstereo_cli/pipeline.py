@@ -1021,6 +1021,11 @@ def run_sequence(
                 raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
             for rec in previous.get("per_frame", []):
                 i = int(rec["index"])
+                now = [v.name(i) for v in raw_views] if i < len(left) else None
+                if "input" in rec and rec["input"] != now:  # the same count of frames, but other files
+                    raise InputError(f"--resume: frame {i} of {run_json} was made from {' and '.join(rec['input'])}, "
+                                     f"which the inputs now give as {' and '.join(now or ['nothing'])}: they "
+                                     "changed; use another -o, or --overwrite")
                 if i in indices and _frame_is_whole(config.out_dir, i, config.formats, size):
                     per_frame[i] = rec
         doc: dict[str, Any] = {

@@ -446,6 +446,17 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
             run_sequence(_config(stereo_sequence, out, resume=True))
 
 
+def test_resume_refuses_inputs_that_changed_but_kept_their_count(stereo_sequence, tmp_path):
+    """Frame 0 removed and a frame 4 added: still 4 frames, but every later frame is another file."""
+    seq, out = stereo_sequence, tmp_path / "out"
+    run_sequence(_config(seq, out))
+    for view in (seq.left, seq.right):
+        (view / "000000.png").rename(view / "000004.png")
+    with pytest.raises(InputError, match=r"--resume: frame 0 of .*run\.json was made from 000000\.png and 000000\.png, "
+                                         r"which the inputs now give as 000001\.png and 000001\.png: they changed"):
+        run_sequence(_config(seq, out, resume=True))
+
+
 def test_output_folder_must_hold_no_outputs_or_an_earlier_run_with_overwrite(stereo_sequence, tmp_path):
     seq = stereo_sequence
     # a dataset folder with its ground truth in disp/ and depth/
