@@ -9,12 +9,14 @@ import pytest
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import (
     HalfFrameSource,
+    ImageFilesSource,
     SampleRange,
     check_stereo_pair,
     open_frames,
     open_stereo,
     read_rgb,
     timestamps_from_names,
+    to_rgb_uint8,
 )
 from tcstereo_cli.io.video import VideoWriter, probe_video, read_video_frames
 
@@ -153,6 +155,132 @@ def test_a_gray16_video_of_ten_bit_samples_uses_the_range_frame_0_shows(tmp_path
     with pytest.raises(InputError, match=r"--bit-depth 12: .*a\.mp4 is a yuv420p video, whose samples ffmpeg scales "
                                          r"itself; the option is for 16-bit image files, videos \(gray16, rgb48\)"):
         open_stereo(tmp_path / "a.mp4", tmp_path / "b.mp4", bit_depth=12)
+
+
+def test_sixteen_bit_images_with_alpha_range_their_colour_samples_only(tmp_path):
+    """12-bit colour samples with an opaque alpha (65535) in 16-bit RGBA PNGs: the alpha made
+    the depth 16 (frames nearly black) and refused --bit-depth 12."""
+    for view, top in (("l", 4000), ("r", 2048)):
+        (tmp_path / view).mkdir()
+        bgra = np.array([[[0, 1365, top, 65535], [100, 0, 0, 65535]]], np.uint16)
+        assert cv2.imwrite(str(tmp_path / view / "000000.png"), bgra)
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r")
+    assert (left.samples.bits, left.samples.auto, left.samples.peak) == (12, True, 4000)
+    np.testing.assert_array_equal(next(left.iter_frames())[1], [[[249, 85, 0], [0, 0, 6]]])  # RGB of the BGR
+    left, _ = open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=12)
+    assert left.samples.clipped == 0 and next(right.iter_frames())[1][0, 0, 0] == 128
+    # gray + alpha, as (H, W, 2)
+    twelve = SampleRange(12)
+    out = to_rgb_uint8(np.array([[[4095, 65535], [1365, 65535]]], np.uint16), "g.png (frame 0)", twelve)
+    np.testing.assert_array_equal(out, [[[255] * 3, [85] * 3]])
+    assert (twelve.peak, twelve.clipped) == (4095, 0)
+
+
+def test_numbered_folders_with_a_frame_missing_inside_are_paired_by_number(tmp_path):
+    """``rm right/000002.png``: by position every later pair was wrong, and the error suggested
+    --end 5, which paired them wrongly too; the numbers in the names pair them."""
+    rng = np.random.default_rng(7)
+    images = [rng.integers(0, 255, (12, 16), dtype=np.uint8) for _ in range(6)]
+    for view, name, keep in (("left", "left_{:04d}.png", range(6)), ("right", "frame_{}.png", (0, 1, 3, 4, 5))):
+        (tmp_path / view).mkdir()
+        for k in keep:  # the right view's image k is the left one's, inverted: both must be frame k
+            cv2.imwrite(str(tmp_path / view / name.format(k)), images[k] if view == "left" else 255 - images[k])
+    left, right = open_stereo(tmp_path / "left", tmp_path / "right")
+    assert len(left) == len(right) == 5
+    assert [left.name(i) for i in range(5)] == [f"left_{k:04d}.png" for k in (0, 1, 3, 4, 5)]
+    for (_, l_img), (_, r_img), k in zip(left.iter_frames(), right.iter_frames(), (0, 1, 3, 4, 5)):
+        np.testing.assert_array_equal(l_img[:, :, 0], images[k])
+        np.testing.assert_array_equal(r_img[:, :, 0], 255 - images[k])
+    assert left.warnings == [f"1 of 6 frames of {tmp_path / 'left'} and 0 of 5 of {tmp_path / 'right'} have no frame "
+                             "of the other view with their number (e.g. left_0002.png) and are left out; the 5 pairs "
+                             "are numbered 0-4"]
+    # the views as opened (as `tcstereo bench` checks them): the error names the gap, not --end
+    with pytest.raises(InputError, match=r"has 6 frames but right .*right has 5 \(their file names part at frame 2, "
+                                         r"left_0002\.png and frame_3\.png: a frame is missing inside one view\)$"):
+        check_stereo_pair(open_frames(tmp_path / "left"), open_frames(tmp_path / "right"), end=None)
+    # a view that starts later pairs by number too; views of the same numbers are left as they are
+    (tmp_path / "late").mkdir()
+    for k in (2, 3, 4, 5):
+        cv2.imwrite(str(tmp_path / "late" / f"{k:06d}.png"), 255 - images[k])
+    left, right = open_stereo(tmp_path / "left", tmp_path / "late")
+    assert [right.name(i) for i in range(4)] == [f"{k:06d}.png" for k in (2, 3, 4, 5)]
+    np.testing.assert_array_equal(next(left.iter_frames())[1][:, :, 0], images[2])
+    (tmp_path / "same").mkdir()
+    for k in range(6):
+        cv2.imwrite(str(tmp_path / "same" / f"{k:06d}.png"), images[k])
+    both = open_stereo(tmp_path / "left", tmp_path / "same")
+    assert [type(v) for v in both] == [ImageFilesSource] * 2 and both[0].warnings == []
+    # views of one length stay paired in order, whatever their numbers (each camera may count from its own start)
+    (tmp_path / "from1").mkdir()
+    for k in range(6):
+        cv2.imwrite(str(tmp_path / "from1" / f"{k + 1:06d}.png"), images[k])
+    both = open_stereo(tmp_path / "left", tmp_path / "from1")
+    assert [type(v) for v in both] == [ImageFilesSource] * 2 and both[1].name(0) == "000001.png"
+
+
+def test_a_broken_link_is_a_frame_that_cannot_be_read(tmp_path):
+    for k in (0, 2):
+        _save_rgb(tmp_path / f"{k:06d}.png", _rgb(k))
+    (tmp_path / "000001.png").symlink_to(tmp_path / "gone.png")
+    src = open_frames(tmp_path)
+    assert len(src) == 3 and src.name(1) == "000001.png"
+    it = src.iter_frames()
+    assert next(it)[0] == 0
+    with pytest.raises(InputError, match=r"000001\.png: cannot read image \(frame 1\): No such file or directory$"):
+        next(it)
+
+
+def test_webp_and_netpbm_images_are_read_and_other_files_are_named(tmp_path):
+    rgb = _rgb(4)
+    gray = rgb[:, :, 1].copy()
+    binary = np.where(gray > 127, 255, 0).astype(np.uint8)
+    assert cv2.imwrite(str(tmp_path / "0.webp"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_WEBP_QUALITY, 101])
+    _save_rgb(tmp_path / "1.ppm", rgb)
+    _save_rgb(tmp_path / "2.pnm", rgb)
+    assert cv2.imwrite(str(tmp_path / "3.pgm"), gray) and cv2.imwrite(str(tmp_path / "4.pbm"), binary)
+    for name in ("notes.txt", "Thumbs.db", ".DS_Store"):
+        (tmp_path / name).write_text("not an image")
+    (tmp_path / "sub").mkdir()
+    src = open_frames(tmp_path)
+    assert [src.name(i) for i in range(len(src))] == ["0.webp", "1.ppm", "2.pnm", "3.pgm", "4.pbm"]
+    frames = [img for _, img in src.iter_frames()]
+    for got, want in zip(frames, (rgb, rgb, rgb, gray, binary)):
+        np.testing.assert_array_equal(got, want if want.ndim == 3 else np.repeat(want[:, :, None], 3, axis=2))
+    assert src.warnings == [f"{tmp_path}: 2 file(s) that are not images (.png .jpg .jpeg .bmp .tif .tiff .webp .ppm "
+                            ".pgm .pnm .pbm) are left out, e.g. Thumbs.db"]
+    assert open_frames(str(tmp_path / "*.p?m")).warnings == []
+
+
+def test_a_multi_page_tiff_is_refused(tmp_path):
+    pages = [np.full((H, W), 40 * k, np.uint8) for k in range(6)]
+    for view in ("stack_left", "stack_right"):
+        assert cv2.imwritemulti(str(tmp_path / f"{view}.tif"), pages)
+    with pytest.raises(InputError, match=r"stack_left\.tif: holds 6 pages \(images\) \(frame 0\); only single-image "
+                                         r"files are read: split it into a folder of images, one per frame$"):
+        open_stereo(tmp_path / "stack_left.tif", tmp_path / "stack_right.tif")
+    assert cv2.imwrite(str(tmp_path / "one.tif"), pages[3])
+    np.testing.assert_array_equal(next(open_frames(tmp_path / "one.tif").iter_frames())[1][:, :, 0], pages[3])
+
+
+def test_a_jpeg_s_exif_orientation_is_not_applied_and_said(tmp_path):
+    """Pillow writes an 8x6 JPEG that asks to be shown turned by 90 degrees (Orientation 6)."""
+    from PIL import Image
+
+    (tmp_path / "turned").mkdir()
+    (tmp_path / "plain").mkdir()
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    picture = Image.fromarray(_rgb(5, 6, 8))
+    for k in range(2):
+        picture.save(tmp_path / "turned" / f"{k:06d}.jpg", exif=exif)
+        picture.save(tmp_path / "plain" / f"{k:06d}.jpg")
+    src = open_frames(tmp_path / "turned")
+    assert src.size == (6, 8) and next(src.iter_frames())[1].shape == (6, 8, 3)  # as stored, not turned
+    assert src.warnings == [f"{tmp_path / 'turned' / '000000.jpg'}: its EXIF Orientation 6 asks for it to be shown "
+                            "turned by 90 degrees; the images are read as stored (8x6), the pixels a calibration of "
+                            "the camera describes (cv2.imread turns them by default, so a calibration made from "
+                            "images it read may describe the turned pixels)"]
+    assert open_frames(tmp_path / "plain").warnings == []
 
 
 def test_a_later_frame_brighter_than_the_range_is_clipped_and_counted(tmp_path):
@@ -550,7 +678,7 @@ def test_two_folders_named_by_time_are_paired_by_time(tmp_path):
         (tmp_path / view).mkdir()
         for k in range(n):
             cv2.imwrite(str(tmp_path / view / f"{k:06d}.png"), images[k])
-    with pytest.raises(InputError, match="has 3 frames but right .* has 2"):
+    with pytest.raises(InputError, match=r"has 3 frames but right .* has 2 \(--end 2 uses the frames both have\)$"):
         open_stereo(tmp_path / "l2", tmp_path / "r2")
 
 

@@ -28,6 +28,7 @@ from tcstereo_cli.io.atomic import atomic_dump, atomic_write
 
 __all__ = [
     "DISPARITY_FORMATS",
+    "frame_number",
     "list_frame_files",
     "read_disparity",
     "read_disparity_png",
@@ -334,12 +335,19 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     return points, colors
 
 
+def frame_number(path: str | Path) -> int | None:
+    """The frame a file's name gives: the integer its stem ends with (``000012.png`` -> 12,
+    ``frame_7.npy`` -> 7), or the leading one of KITTI 2012 / 2015 names (``000012_10.png`` ->
+    12, its first image); None for a name without one."""
+    stem = Path(path).stem
+    m = _KITTI_STEM.match(stem) or _TRAILING_INT.search(stem)
+    return None if m is None else int(m.group(1))
+
+
 def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:
     """Map frame index -> file for a prediction / ground-truth folder.
 
-    The index is the integer at the end of the file stem (``000012.png`` -> 12,
-    ``frame_7.npy`` -> 7), or the leading one of KITTI 2012 / 2015 names (``000012_10.png``
-    -> 12); files without one and hidden files are ignored. When several suffixes exist
+    The index is the file's :func:`frame_number`; files without one and hidden files are ignored. When several suffixes exist
     for one index, ``.npy`` wins over ``.pfm`` over ``.png``.
 
     Returns:
@@ -359,10 +367,9 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
         suffix = f.suffix.lower()
         if suffix not in wanted or f.name.startswith(".") or not f.is_file():
             continue
-        m = _KITTI_STEM.match(f.stem) or _TRAILING_INT.search(f.stem)
-        if m is None:
+        idx = frame_number(f)
+        if idx is None:
             continue
-        idx = int(m.group(1))
         if (idx, suffix) in seen:
             raise InputError(f"{d}: {seen[idx, suffix].name} and {f.name} are both frame {idx}; "
                              "keep one of them in the folder")

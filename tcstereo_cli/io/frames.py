@@ -13,10 +13,14 @@ run --bit-depth`` sets it). Both views of a rig share one range, so a pixel valu
 same in both.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
-``10.png``); hidden files (names starting with ``.``) are skipped. Files named by their
+``10.png``); hidden files (names starting with ``.``) are skipped, other files that are not
+images too, with a warning. Files named by their
 time, as datasets that pair frames with TUM poses name them, carry that time
 (:func:`timestamps_from_names`), and are ordered by it; a pose file at another rate is
-then matched to the frames by time.
+then matched to the frames by time. Files named by frame number (``000012.png``) carry that
+number (:attr:`ImageFilesSource.numbers`): two folders whose numbers part (a frame missing
+inside one) are paired by it (:func:`pair_by_number`). A file holding several images (a
+multi-page TIFF, an animation) is refused.
 
 Stereo cameras often record both views in one frame. :func:`open_stereo` opens either
 two sources or one whose frames hold the pair side by side (``sbs``: left view in the
@@ -37,6 +41,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.disparity import frame_number
 from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
 
 if TYPE_CHECKING:
@@ -59,6 +64,7 @@ __all__ = [
     "is_asl_folder",
     "open_frames",
     "open_stereo",
+    "pair_by_number",
     "pair_by_time",
     "pair_views",
     "read_rgb",
@@ -68,7 +74,9 @@ __all__ = [
     "to_rgb_uint8",
 ]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".pnm", ".pbm")
+#: formats whose files can hold several images (pages, animation frames), counted by ``cv2.imcount``
+_MULTI_IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".webp")
 #: how the two views reach us: two sources, or one with both views side by side / top and bottom
 STEREO_LAYOUTS = ("pair", "sbs", "tb")
 _GLOB_CHARS = set("*?[")
@@ -116,9 +124,12 @@ class SampleRange:
 
 def to_rgb_uint8(img: np.ndarray, where: str, samples: SampleRange | None = None) -> np.ndarray:
     """``[H, W, 3]`` uint8 RGB from an image as OpenCV decodes it (BGR / BGRA / gray, 8 or 16 bit);
-    16-bit samples are scaled by ``samples`` (default: full 16-bit range)."""
+    16-bit samples are scaled by ``samples`` (default: full 16-bit range). Alpha is dropped
+    first, so only colour samples count in the range (an opaque alpha is the 16-bit white)."""
     import cv2
 
+    if img.ndim == 3 and img.shape[2] in (2, 4):  # gray + alpha, BGRA
+        img = img[:, :, : img.shape[2] - 1]
     if img.dtype == np.uint16:
         img = (samples or SampleRange()).to_uint8(img, where)
     elif img.dtype != np.uint8:
@@ -128,12 +139,8 @@ def to_rgb_uint8(img: np.ndarray, where: str, samples: SampleRange | None = None
     channels = img.shape[2]
     if channels == 1:
         return np.repeat(img, 3, axis=2)
-    if channels == 2:  # gray + alpha
-        return np.repeat(img[:, :, :1], 3, axis=2)
     if channels == 3:
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    if channels == 4:
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
     raise InputError(f"{where}: unsupported number of channels {channels}")
 
 
@@ -145,7 +152,8 @@ def read_rgb(path: str | Path, frame: int | None = None, samples: SampleRange | 
         frame: frame index, quoted in error messages.
         samples: the range of 16-bit samples (default: the full 16 bits).
     Raises:
-        InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``.
+        InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``; a file holding
+            several images (a multi-page TIFF).
     """
     import cv2
 
@@ -158,6 +166,9 @@ def read_rgb(path: str | Path, frame: int | None = None, samples: SampleRange | 
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise InputError(f"{p}: cannot decode image{tag}")
+    if p.suffix.lower() in _MULTI_IMAGE_SUFFIXES and (pages := cv2.imcount(str(p))) > 1:
+        raise InputError(f"{p}: holds {pages} pages (images){tag}; only single-image files are read: "
+                         "split it into a folder of images, one per frame")
     return to_rgb_uint8(img, f"{p}{tag}", samples)
 
 
@@ -262,22 +273,53 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
     return values
 
 
+#: EXIF Orientation values other than 1 (as stored): how the file asks to be shown
+_EXIF_TURNS = {2: "mirrored", 3: "turned by 180 degrees", 4: "mirrored upside down",
+               5: "mirrored and turned by 270 degrees", 6: "turned by 90 degrees",
+               7: "mirrored and turned by 90 degrees", 8: "turned by 270 degrees"}
+
+
+def _exif_orientation(path: Path) -> int | None:
+    """The EXIF Orientation tag of a JPEG file (Pillow reads the header only), or None."""
+    import warnings
+
+    from PIL import Image
+
+    if path.suffix.lower() not in (".jpg", ".jpeg"):
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # a large image: only its header is read
+            with Image.open(path) as img:
+                value = img.getexif().get(0x0112)
+    except Exception:  # noqa: BLE001 - a file Pillow cannot read (OpenCV may) has no orientation to report
+        return None
+    return value if isinstance(value, int) else None
+
+
 class ImageFilesSource(FrameSource):
     """Frames from a list of image files (a folder or glob matches, naturally sorted).
 
     Files named by their time are put in the order of their times.
+
+    Args:
+        path: the folder or pattern.
+        files: the image files.
+        skipped: other files of the folder (or matches) that are not images, named in :attr:`warnings`.
     """
 
-    def __init__(self, path: Path, files: list[Path]) -> None:
+    def __init__(self, path: Path, files: list[Path], skipped: Sequence[Path] = ()) -> None:
         if not files:
             raise ValueError("ImageFilesSource: needs at least one file")
         self.path = path
+        self.skipped = list(skipped)
         times = timestamps_from_names(files)
         order = np.argsort(times, kind="stable") if times is not None else np.arange(len(files))
         self.files = [files[i] for i in order]
         self._timestamps = None if times is None else times[order]
         self._size: tuple[int, int] | None = None
         self._first_peak: int | None = -2
+        self._orientation = -2
         share_sample_range([self], None)
 
     def __len__(self) -> int:
@@ -297,6 +339,40 @@ class ImageFilesSource(FrameSource):
     def timestamps(self) -> np.ndarray | None:
         """The times in the file names (:func:`timestamps_from_names`), or ``None``."""
         return self._timestamps
+
+    @property
+    def numbers(self) -> list[int] | None:
+        """Each file's :func:`~tcstereo_cli.io.disparity.frame_number` (the integer the name ends
+        with, ``left_0012.png`` -> 12; KITTI's ``000012_10.png`` -> 12);
+        None unless every name carries one, increasing from file to file and below the times
+        of :func:`timestamps_from_names` (files named by time have times, not numbers)."""
+        if self._timestamps is not None:
+            return None
+        found = [frame_number(f) for f in self.files]
+        if None in found:
+            return None
+        numbers = [n for n in found if n is not None]
+        if any(b <= a for a, b in zip(numbers, numbers[1:])) or numbers[-1] >= _EPOCH_MIN:
+            return None
+        return numbers
+
+    @property
+    def warnings(self) -> list[str]:
+        """Files of the folder that are not images (left out), and an EXIF Orientation of frame 0's
+        JPEG (its frames are read as stored, not turned)."""
+        found = []
+        if self.skipped:
+            found.append(f"{self.path}: {len(self.skipped)} file(s) that are not images "
+                         f"({' '.join(IMAGE_SUFFIXES)}) are left out, e.g. {self.skipped[0].name}")
+        if self._orientation == -2:  # not read yet
+            self._orientation = _exif_orientation(self.files[0]) or 1
+        if self._orientation in _EXIF_TURNS:
+            h, w = self.size
+            found.append(f"{self.files[0]}: its EXIF Orientation {self._orientation} asks for it to be shown "
+                         f"{_EXIF_TURNS[self._orientation]}; the images are read as stored ({w}x{h}), the pixels a "
+                         "calibration of the camera describes (cv2.imread turns them by default, so a calibration "
+                         "made from images it read may describe the turned pixels)")
+        return found
 
     def first_frame_peak(self) -> int | None:
         if self._first_peak == -2:  # not read yet
@@ -583,6 +659,39 @@ def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, Fram
     return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
 
 
+def _numbers_part(left: FrameSource, right: FrameSource) -> int | None:
+    """The first frame index at which the frame numbers in two views' file names differ
+    (:attr:`ImageFilesSource.numbers`), among the frames both have; None when they agree there
+    (the shorter view is the longer one cut at its end), or when either view has no numbers."""
+    nl = left.numbers if isinstance(left, ImageFilesSource) else None
+    nr = right.numbers if isinstance(right, ImageFilesSource) else None
+    if nl is None or nr is None:
+        return None
+    return next((k for k, (a, b) in enumerate(zip(nl, nr)) if a != b), None)
+
+
+def pair_by_number(left: ImageFilesSource, right: ImageFilesSource) -> tuple[FrameSource, FrameSource]:
+    """The frames two numbered views both have (:attr:`ImageFilesSource.numbers`), as two
+    sources in step, when one view lacks frames the other has: a frame missing inside it, or
+    one view starting later (:func:`_numbers_part`; every number of the shorter view is in the
+    longer). The views themselves otherwise: views of one length stay paired in order, as
+    two cameras may number their files each from its own start.
+    """
+    nl, nr = left.numbers or [], right.numbers or []
+    shorter, longer = sorted((set(nl), set(nr)), key=len)
+    part = _numbers_part(left, right)
+    if len(nl) == len(nr) or part is None or not shorter <= longer:
+        return left, right
+    at_l, at_r = {n: i for i, n in enumerate(nl)}, {n: i for i, n in enumerate(nr)}
+    both = sorted(shorter)
+    keep_l, keep_r = np.array([at_l[n] for n in both]), np.array([at_r[n] for n in both])
+    alone = left.name(part) if nl[part] not in at_r else right.name(part)
+    note = (f"{len(left) - len(both)} of {len(left)} frames of {left.path} and {len(right) - len(both)} of "
+            f"{len(right)} of {right.path} have no frame of the other view with their number (e.g. {alone}) and "
+            f"are left out; the {len(both)} pairs are numbered 0-{len(both) - 1}")
+    return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
+
+
 def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) -> SampleRange | None:
     """Give the sources (the views of one rig, before pairing or cutting) one range of 16-bit samples.
 
@@ -651,7 +760,8 @@ def open_stereo(
             image topics (``pair``) or one of combined frames (``sbs``, ``tb``); so does an ASL /
             EuRoC ``mav0`` folder (``cam0/data``, ``cam1/data``). The views of a bag or ``mav0``,
             and two image folders whose file names are times, are paired by time (:func:`pair_views`);
-            so are two videos when either has a gap in its frame times (a dropped frame).
+            so are two videos when either has a gap in its frame times (a dropped frame). Two image
+            folders named by frame number whose numbers part are paired by number (:func:`pair_by_number`).
         layout: one of :data:`STEREO_LAYOUTS`.
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
@@ -697,14 +807,25 @@ def open_stereo(
     share_sample_range(opened, bit_depth)
     if len(opened) == 1:
         views = HalfFrameSource(opened[0], layout, "left"), HalfFrameSource(opened[0], layout, "right")
+    elif by_time:
+        views = pair_views(*opened)
+    elif all(isinstance(v, ImageFilesSource) for v in opened):
+        views = pair_by_number(*opened)  # type: ignore[arg-type]
     else:
-        views = pair_views(*opened) if by_time else (opened[0], opened[1])
+        views = opened[0], opened[1]
     check_stereo_pair(*views, end=end)
     return views
 
 
 def _is_image(p: Path) -> bool:
-    return p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".") and p.is_file()
+    """An image file by its suffix, not hidden; a broken link too (reading it names the frame)."""
+    return (p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
+            and (p.is_file() or p.is_symlink() and not p.exists()))
+
+
+def _not_images(paths: list[Path]) -> list[Path]:
+    """The files of ``paths`` that are neither images nor hidden (left out with a warning), naturally sorted."""
+    return _natural([p for p in paths if p.is_file() and not p.name.startswith(".") and not _is_image(p)])
 
 
 def _natural(paths: list[Path]) -> list[Path]:
@@ -717,28 +838,30 @@ def open_frames(path: str | Path) -> FrameSource:
     """Open a video file, an image folder, a single image or a glob pattern.
 
     Args:
-        path: ``.mp4 .avi .mkv .mov`` file; folder of ``.png .jpg .jpeg .bmp .tif``
-            images; one image; or a pattern such as ``"left/*.png"``.
+        path: ``.mp4 .avi .mkv .mov`` file; folder of images (:data:`IMAGE_SUFFIXES`; other
+            files are left out, with a warning); one image; or a pattern such as ``"left/*.png"``.
     Returns:
         A :class:`FrameSource`.
     Raises:
         InputError: missing path, empty folder, no glob match, unsupported file type,
-            unreadable or truncated video.
+            unreadable or truncated video, a file holding several images (:func:`read_rgb`).
     """
     text = str(path)
     p = Path(path)
     if not p.exists() and _GLOB_CHARS & set(text):
-        files = _natural([Path(m) for m in globlib.glob(text, recursive=True) if _is_image(Path(m))])
+        matches = [Path(m) for m in globlib.glob(text, recursive=True)]
+        files = _natural([m for m in matches if _is_image(m)])
         if not files:
             raise InputError(f"{text}: the pattern matches no image files ({' '.join(IMAGE_SUFFIXES)})")
-        return ImageFilesSource(p, files)
+        return ImageFilesSource(p, files, _not_images(matches))
     if not p.exists():
         raise InputError(f"{p}: no such file or folder")
     if p.is_dir():
-        files = _natural([c for c in p.iterdir() if _is_image(c)])
+        children = list(p.iterdir())
+        files = _natural([c for c in children if _is_image(c)])
         if not files:
             raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)})")
-        return ImageFilesSource(p, files)
+        return ImageFilesSource(p, files, _not_images(children))
     suffix = p.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
         return VideoFileSource(p)
@@ -758,14 +881,16 @@ def check_stereo_pair(
     Args:
         end: only the frames before this index are used: views of different length
             are accepted when both have them (two cameras seldom stop on the same frame).
-        end_option: the option that sets ``end``, named in the error.
+        end_option: the option that sets ``end``, named in the error where it helps: not when
+            the views' frame numbers part before the end of the shorter (:func:`_numbers_part`).
     """
     n = min(len(left), len(right))
     if len(left) != len(right) and (end is None or end > n):
-        raise InputError(
-            f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)} "
-            f"({end_option} {n} uses the frames both have)"
-        )
+        part = _numbers_part(left, right)
+        hint = (f"{end_option} {n} uses the frames both have" if part is None else
+                f"their file names part at frame {part}, {left.name(part)} and {right.name(part)}: "
+                "a frame is missing inside one view")
+        raise InputError(f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)} ({hint})")
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
         raise InputError(f"left {left.path} frames are {lw}x{lh} but right {right.path} frames are {rw}x{rh}")
