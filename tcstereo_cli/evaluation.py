@@ -22,7 +22,7 @@ static-scene projection) and :func:`tcstereo_cli.metrics.self_consistency`.
 The pooling rule is that of :func:`tcstereo_cli.metrics.aggregate`. Only two
 frames are held in memory at a time.
 
-:func:`write_report` writes ``metrics.json``, ``report.md`` and PNG plots, each atomically.
+:func:`write_report` writes ``metrics.json``, ``report.md`` and PNG plots, all or none.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import rectified_poses
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import disparity_offset, read_calibration
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
@@ -580,15 +580,20 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
     return tables
 
 
-def _plot_files(result: EvalResult, out: Path) -> list[Path]:
+def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
+    """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory)."""
+    import io
+
     from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
     from matplotlib.ticker import MaxNLocator
 
-    written = []
+    written: dict[Path, bytes] = {}
 
     def save(fig: Figure, name: str) -> None:
         fig.tight_layout()
-        written.append(atomic_save(out / name, lambda p: fig.savefig(p, format="png", dpi=100)))
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=100)
+        written[out / name] = buffer.getvalue()
 
     if result.frames:
         fig = Figure(figsize=(7, 3.5))
@@ -671,7 +676,8 @@ _PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")  # wh
 
 
 def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
-    """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, each atomically.
+    """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, all or none
+    (:func:`~tcstereo_cli.io.atomic.atomic_files`: a full disk leaves an earlier report whole).
 
     Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
     (with pairs), ``error_hist.png`` (with ground truth); those this result has none of are
@@ -688,15 +694,11 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
     if (out / RUN_JSON).is_file():
         raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
                           f"choose another -o (such as {out / 'eval'})")
-    written = _plot_files(result, out)
+    plots = _plot_files(result, out)
+    metrics = json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n"
+    report = _report_markdown(result, list(plots))
+    written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
     for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not
-        if out / name not in written and (out / name).is_file():
+        if out / name not in plots and (out / name).is_file():
             (out / name).unlink()
-    metrics_path = out / "metrics.json"
-    with atomic_write(metrics_path, "w") as f:
-        json.dump(result.to_dict(), f, indent=2, ensure_ascii=False)
-        f.write("\n")
-    report_path = out / "report.md"
-    with atomic_write(report_path, "w") as f:
-        f.write(_report_markdown(result, written))
-    return [metrics_path, report_path, *written]
+    return written

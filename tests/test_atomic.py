@@ -8,7 +8,7 @@ import pytest
 
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.io import atomic
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_files, atomic_save, atomic_write
 
 
 def test_atomic_write_text_and_bytes(tmp_path):
@@ -144,3 +144,23 @@ def test_is_temporary_knows_the_names_atomic_path_gives(tmp_path):
             assert atomic.is_temporary(tmp.name), tmp.name
             tmp.write_bytes(b"x")
     assert not any(atomic.is_temporary(n) for n in ("000012.png", ".hidden.png", ".a.tmp-xyz.png", "a.tmp-0badc0de.png"))
+
+
+def test_atomic_files_replace_all_or_none(tmp_path, monkeypatch):
+    """The disk fills while the third of three files is written: the first two, already
+    written to their temporaries, are not renamed either, so the set stays the old one."""
+    names = [tmp_path / n for n in ("a.json", "b.md", "c.png")]
+    assert atomic_files({p: b"old " + p.name.encode() for p in names}) == names
+    real_fsync, calls = os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    with pytest.raises(OutputError, match=r"cannot write .*c\.png: No space left on device$"):
+        atomic_files({p: b"new" for p in names})
+    assert [p.read_bytes() for p in names] == [b"old a.json", b"old b.md", b"old c.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.md", "c.png"]  # no temporaries

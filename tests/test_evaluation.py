@@ -289,6 +289,33 @@ def test_write_report_files(tmp_path: Path) -> None:
         write_report(r, tmp_path / "run")
 
 
+
+def test_a_report_that_cannot_be_written_whole_leaves_the_earlier_one(tmp_path: Path, monkeypatch) -> None:
+    """A full disk two files into a second report: every file is still the first report's."""
+    import errno
+    import os
+
+    from tcstereo_cli.io import atomic
+
+    seq, pred = make_sequence(tmp_path)
+    out = tmp_path / "report"
+    write_report(evaluate(pred, seq), out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    real_fsync, calls = os.fsync, []
+
+    def full(fd):  # two of the five files fit
+        calls.append(fd)
+        if len(calls) > 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    with pytest.raises(OutputError, match="No space left on device"):
+        write_report(evaluate(pred, seq, max_disp=10.5), out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Path) -> None:
     # `tcstereo run --start 1 --end 3`: frames 1 and 2 of the 3, one estimated pose each
     seq, pred = make_sequence(tmp_path)

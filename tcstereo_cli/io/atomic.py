@@ -20,14 +20,14 @@ import io
 import os
 import re
 import secrets
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
-__all__ = ["atomic_dump", "atomic_path", "atomic_save", "atomic_write", "is_temporary"]
+__all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "is_temporary"]
 
 
 #: the names :func:`atomic_path` gives its temporaries: ``.<stem>.tmp-<8 hex digits><suffix>``
@@ -197,3 +197,26 @@ def atomic_dump(path: str | os.PathLike[str], dump: Callable[[IO[bytes]], Any]) 
     with atomic_write(path, "wb") as f:
         f.write(buffer.getbuffer())
     return Path(path)
+
+
+def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]:
+    """Write several files as one: each to its temporary, all flushed to disk, and only then
+    each renamed onto its target. A fault while writing any (a full disk) leaves every target
+    as it was, so a set of files that belong together (a report and its figures) is never
+    half old, half new.
+
+    Returns:
+        the paths, in the order given.
+    Raises:
+        OutputError: as :func:`atomic_write`.
+    """
+    with ExitStack() as stack:
+        for path, data in contents.items():
+            f = stack.enter_context(atomic_write(path, "wb"))
+            try:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            except OSError as err:
+                raise OutputError(f"cannot write {path}: {_reason(err)}") from err
+    return [Path(p) for p in contents]
