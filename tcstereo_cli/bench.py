@@ -60,7 +60,7 @@ import numpy as np
 
 from tcstereo_cli.allocator import keep_freed_memory
 from tcstereo_cli.errors import CheckpointError, InputError
-from tcstereo_cli.io.atomic import atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 
@@ -909,19 +909,21 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
     return "\n".join(lines)
 
 
-def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
+def _plots(doc: dict[str, Any], out: Path) -> dict[Path, bytes]:
+    """The plots of ``doc``, as ``{path in out: PNG bytes}``."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    written: list[Path] = []
+    from tcstereo_cli.viz import figure_png
+
+    written: dict[Path, bytes] = {}
     ok = [r for r in doc["results"] if r["status"] == "ok"]
     seq_names = [s["name"] for s in doc["sequences"]]
     if not ok or not seq_names:
         return written
 
     def save(fig: Figure, name: str) -> None:
-        fig.tight_layout()
-        written.append(atomic_save(out / name, lambda p: fig.savefig(p, format="png", dpi=100)))
+        written[out / name] = figure_png(fig)
 
     fig = Figure(figsize=(5 * len(seq_names), 4))
     for k, name in enumerate(seq_names):
@@ -955,14 +957,11 @@ def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
 
 
 def write_outputs(result: BenchResult) -> list[Path]:
-    """Write ``results.json``, ``plots/*.png`` and ``results.md`` into ``result.config.out_dir``
-    (each atomically); returns the written paths."""
+    """Write ``results.json``, ``plots/*.png`` and ``results.md`` into ``result.config.out_dir``,
+    all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`); returns the written paths."""
     out = result.config.out_dir
     doc = result.to_dict()
-    with atomic_write(out / "results.json", "w") as f:
-        json.dump(doc, f, indent=2, allow_nan=False)
-        f.write("\n")
     plots = _plots(doc, out / "plots")
-    with atomic_write(out / "results.md", "w") as f:
-        f.write(_markdown(doc, plots))
-    return [out / "results.json", *plots, out / "results.md"]
+    results = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    return atomic_files({out / "results.json": results.encode(), **plots,
+                         out / "results.md": _markdown(doc, list(plots)).encode()})

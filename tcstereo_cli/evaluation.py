@@ -582,18 +582,15 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
 
 def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
     """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory)."""
-    import io
-
     from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
     from matplotlib.ticker import MaxNLocator
+
+    from tcstereo_cli.viz import figure_png
 
     written: dict[Path, bytes] = {}
 
     def save(fig: Figure, name: str) -> None:
-        fig.tight_layout()
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=100)
-        written[out / name] = buffer.getvalue()
+        written[out / name] = figure_png(fig)
 
     if result.frames:
         fig = Figure(figsize=(7, 3.5))

@@ -1,6 +1,7 @@
 """Pictures of disparity: colour maps, a colour bar, side-by-side panels, error maps.
 
-Pure array functions (no file I/O). Every image here is ``[H, W, 3]`` uint8 RGB.
+Pure array functions (no file I/O). Every image here is ``[H, W, 3]`` uint8 RGB;
+:func:`figure_png` gives a matplotlib figure's PNG bytes.
 
 Colour maps are 256-entry look-up tables: a value ``v`` is drawn with entry
 ``round(255 * clip((v - vmin) / (vmax - vmin), 0, 1))``, so one fixed
@@ -17,9 +18,13 @@ from __future__ import annotations
 import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "COLORMAPS",
@@ -29,6 +34,7 @@ __all__ = [
     "colour_bar",
     "compose_panel",
     "error_map",
+    "figure_png",
     "robust_range",
 ]
 
@@ -321,3 +327,14 @@ def error_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     out = _ERROR_COLOURS[np.searchsorted(_ERROR_EDGES, err, side="left")]
     out[~has_gt] = 0
     return out
+
+
+def figure_png(fig: "Figure", dpi: int = 100) -> bytes:
+    """A matplotlib figure (laid out tight) as PNG bytes, rendered in memory, so that a
+    report's plots can be written with its other files at once (``io.atomic.atomic_files``)."""
+    import io
+
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    return buffer.getvalue()
