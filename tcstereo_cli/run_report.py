@@ -19,8 +19,8 @@ import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_settings", "render_run_report",
-           "write_run_report"]
+__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_settings",
+           "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -38,6 +38,16 @@ def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return settings if isinstance(settings, dict) else None
+
+
+def read_run_frames_done(run_dir: Path) -> set[int] | None:
+    """The input frame indices a ``tcstereo run`` folder's ``run.json`` says it finished; None
+    when it cannot be read."""
+    try:
+        done = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["frames_done"]
+        return {int(i) for i in done}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def read_run_frame_times(run_dir: Path) -> dict[int, float]:

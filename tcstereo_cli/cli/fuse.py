@@ -13,7 +13,7 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.run_report import read_run_settings
+from tcstereo_cli.run_report import read_run_frames_done, read_run_settings
 
 
 def _refuse_camera_run(run_dir: Path, named: Path) -> None:
@@ -43,10 +43,22 @@ def _run_of_ply_folder(folder: Path) -> Path | None:
     return folder.parent if folder.parent.resolve() == real.parent else real.parent
 
 
+def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
+    """The clouds of the frames the run at ``run_dir`` finished, in its ``ply/`` (given as ``folder``):
+    ``NNNNNN.ply`` by the frames its run.json lists, not any other ``.ply`` put there."""
+    from tcstereo_cli.io.disparity import frame_number
+
+    done = read_run_frames_done(run_dir)
+    if done is None:
+        raise InputError(f"{run_dir / 'run.json'}: unreadable run record")
+    return sorted(p for p in folder.glob("*.ply") if p.stem.isdigit() and frame_number(p) in done)
+
+
 def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
     """The ``.ply`` files named by ``inputs``: files, folders of them, or ``tcstereo run`` folders
-    (their ``ply/``, which must be in world coordinates). A run's ``ply/`` folder, or a file in it,
-    is held to the same rule as the run. A cloud reached twice (the same file given twice, or a
+    (their ``ply/``, which must be in world coordinates, and there the clouds of the frames the run
+    finished, :func:`_run_clouds`). A run's ``ply/`` folder, or a file in it, is held to the same
+    rule as the run. A cloud reached twice (the same file given twice, or a
     folder and a file in it; compared after resolving links) is refused: it would count as two
     clouds for ``--min-frames`` and weigh twice in the averages."""
     files: list[Path] = []
@@ -67,13 +79,16 @@ def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
         elif not item.is_dir():
             raise InputError(f"{item}: no such file or folder")
         else:
-            folder = item
+            folder, run_dir = item, None
             if (item / "run.json").is_file():
-                check_run(item, item)
-                folder = item / "ply"
-            elif (run_dir := _run_of_ply_folder(item)) is not None:
+                run_dir, folder = item, item / "ply"
+            else:
+                run_dir = _run_of_ply_folder(item)
+            if run_dir is not None:
                 check_run(run_dir, item)
-            found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
+                found = _run_clouds(run_dir, folder)
+            else:
+                found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
             if not found:
                 raise InputError(f"{folder}: no .ply files")
         for path in found:
@@ -107,6 +122,9 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
 
     files = _cloud_files(inputs)
     refuse_an_input_as_output(out_path, files)
+    if (run_dir := _run_of_ply_folder(out_path.parent)) is not None:
+        raise click.BadParameter(f"{out_path} is in the ply/ folder of the run {run_dir}, which holds its frames' "
+                                 f"clouds; write it beside them (such as {run_dir / 'fused.ply'})", param_hint="-o")
     if min_frames > len(files):
         raise InputError(f"--min-frames {min_frames} but only {len(files)} point cloud(s) given")
     fusion = VoxelFusion(voxel)
