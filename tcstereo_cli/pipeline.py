@@ -117,6 +117,7 @@ __all__ = [
     "run_sequence",
     "sample_warnings",
     "software_versions",
+    "ply_grid_step",
     "rate_of_times",
     "source_fps",
 ]
@@ -127,7 +128,7 @@ ProgressCallback = Callable[[str, int, int], None]
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
 RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")
-PLY_MAX_POINTS = 100_000  # a regular pixel grid keeps a point cloud about this small
+PLY_MAX_POINTS = 100_000  # by default a regular pixel grid keeps a point cloud about this small
 PLY_FRAMES = ("camera", "world")
 DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
 #: Processed frames: at least (width, height), at most this many pixels a side (8K video is
@@ -171,6 +172,9 @@ class RunConfig:
         ply_frame: ``camera`` (each point cloud in its frame's left camera coordinates) or
             ``world`` (in the world frame of the poses, as written to or read from the pose
             files, so the clouds of all frames overlay; needs poses).
+        ply_step: a point cloud holds every ``ply_step``-th row and column's valid pixels
+            (1: all); None: the smallest step that keeps it near :data:`PLY_MAX_POINTS` pixels
+            (:func:`ply_grid_step`).
         colormap: colour map of the preview video.
         resume: continue the run recorded in ``out_dir/run.json``.
         overwrite: replace the run recorded in ``out_dir/run.json`` (its outputs are
@@ -200,6 +204,7 @@ class RunConfig:
     depth: bool = False
     ply: bool = False
     ply_frame: str = "camera"
+    ply_step: int | None = None
     rgb: bool = False
     video: bool = True
     colormap: str = "turbo"
@@ -580,6 +585,10 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
     if config.ply_frame != "camera" and not config.ply:
         raise InputError(f"--ply-frame {config.ply_frame} is for point clouds; pass --ply as well")
+    if config.ply_step is not None and not config.ply:
+        raise InputError(f"--ply-step {config.ply_step} is for point clouds; pass --ply as well")
+    if config.ply_step is not None and config.ply_step < 1:
+        raise ValueError(f"RunConfig.ply_step must be at least 1, got {config.ply_step}")
     if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
         raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
     offset = disparity_offset(config.calib_source) if config.calib_source else 0.0
@@ -687,7 +696,7 @@ def _read_run_json(path: Path) -> dict[str, Any]:
 #: settings added after runs were first recorded, with the value every run recorded before had
 #: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs; the two
 #: estimator checks added later change only frames repeated or flat, which earlier runs rarely met
-_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "calibration_input.lens_model": "pinhole",
+_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None, "calibration_input.lens_model": "pinhole",
                    "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
                    "inputs.bit_depth": None}
 
@@ -748,11 +757,19 @@ def _stem(out_dir: Path, sub: str, index: int) -> Path:
     return out_dir / sub / f"{index:06d}"
 
 
-def _ply_points(disp: np.ndarray, rgb: np.ndarray, calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
-    """``(points [N, 3] float32 metres, colours [N, 3] uint8)`` of the valid pixels on a
-    regular grid with about :data:`PLY_MAX_POINTS` pixels."""
-    h, w = disp.shape
-    step = max(1, math.ceil(math.sqrt(h * w / PLY_MAX_POINTS)))
+def ply_grid_step(size_hw: tuple[int, int], step: int | None = None) -> int:
+    """The pixel step of a frame's point cloud: ``step`` when given, else the smallest that keeps
+    a frame of ``size_hw`` ``(H, W)`` to about :data:`PLY_MAX_POINTS` pixels (1 up to 100,000
+    pixels, 2 at 640x480 and up to 400,000, 4 at 1280x720)."""
+    h, w = size_hw
+    return step if step is not None else max(1, math.ceil(math.sqrt(h * w / PLY_MAX_POINTS)))
+
+
+def _ply_points(
+    disp: np.ndarray, rgb: np.ndarray, calib: StereoCalibration, step: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(points [N, 3] float32 metres, colours [N, 3] uint8)`` of the valid pixels of every
+    ``step``-th row and column."""
     depth = depth_from_disparity(disp, calib)
     pts = unproject(depth, calib.K)[::step, ::step]
     cols = rgb[::step, ::step]
@@ -771,7 +788,7 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
     if config.rgb:
         write_png(_stem(out, "rgb", index).with_suffix(".png"), rgb)
     if config.ply and calib is not None:
-        pts, cols = _ply_points(disp, rgb, calib)
+        pts, cols = _ply_points(disp, rgb, calib, ply_grid_step(disp.shape, config.ply_step))
         if T_world_points is not None:
             pts = transform_points(T_world_points, pts).astype(np.float32)
         write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
@@ -1006,7 +1023,8 @@ def run_sequence(
             "max_disp": config.max_disp,
             "method": {"name": config.method, "options": _jsonable(options)},
             "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
-                        "ply_frame": config.ply_frame, "rgb": config.rgb},
+                        "ply_frame": config.ply_frame, "rgb": config.rgb,
+                        "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None},
         }
         run_json = config.out_dir / RUN_JSON
         previous = _read_run_json(run_json) if config.resume else None

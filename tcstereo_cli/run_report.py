@@ -178,7 +178,9 @@ def render_run_report(doc: dict[str, Any]) -> str:
     if outputs.get("rgb"):
         files.append("`rgb/` (the processed left frames)")
     if outputs.get("ply"):
-        files.append(f"`ply/` ({outputs.get('ply_frame', 'camera')} coordinates)")
+        step = outputs.get("ply_step") or 1
+        every = "every pixel" if step == 1 else f"one pixel of each {step}x{step} block"
+        files.append(f"`ply/` ({outputs.get('ply_frame', 'camera')} coordinates, {every})")
     if doc.get("video"):
         files.append("`disparity.mp4`")
     if (doc.get("poses") or {}).get("files"):

@@ -155,6 +155,25 @@ def test_ply_holds_the_valid_pixels_at_the_true_depth(stereo_sequence, tmp_path)
     assert rec["x"][0] == pytest.approx((xs[0] - stereo_sequence.cx) * z0 / 50.0, rel=1e-5)
 
 
+def test_ply_step_thins_large_frames_and_says_so(stereo_sequence, tmp_path):
+    """64x48 frames x 6 = 384x288, 110,592 pixels: by default one pixel of each 2x2 block, the
+    even rows and columns; --ply-step 1 keeps every valid pixel. run.json and report.md say which."""
+    from tcstereo_cli.pipeline import ply_grid_step
+
+    assert [ply_grid_step(hw) for hw in ((48, 64), (288, 384), (480, 640), (720, 1280))] == [1, 2, 2, 4]
+    for step, name in ((None, "auto"), (1, "all"), (3, "three")):
+        out = tmp_path / name
+        run_sequence(_config(stereo_sequence, out, ply=True, formats=("npy",), scale=6.0, end=1, ply_step=step))
+        d = np.load(out / "disp" / "000000.npy")
+        k = 2 if step is None else step
+        assert len(read_ply(out / "ply" / "000000.ply")) == int((d[::k, ::k] > 0).sum())
+        assert json.loads((out / "run.json").read_text())["settings"]["outputs"]["ply_step"] == k
+        every = "every pixel" if k == 1 else f"one pixel of each {k}x{k} block"
+        assert f"`ply/` (camera coordinates, {every})" in (out / "report.md").read_text()
+    with pytest.raises(InputError, match="--ply-step 2 is for point clouds; pass --ply as well"):
+        run_sequence(_config(stereo_sequence, tmp_path / "x", ply_step=2))
+
+
 def test_validation_errors(stereo_sequence, make_sequence, tmp_path):
     seq = stereo_sequence
     with pytest.raises(InputError, match="poses given without calibration"):

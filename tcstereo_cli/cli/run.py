@@ -45,6 +45,18 @@ def _parse_formats(ctx: click.Context, param: click.Parameter, value: str) -> tu
     return tuple(dict.fromkeys(items))
 
 
+def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> int | None:
+    if value == "auto":
+        return None
+    try:
+        step = int(value)
+    except ValueError:
+        step = 0
+    if step < 1:
+        raise click.BadParameter(f"expected auto or a whole number of at least 1, got {value!r}")
+    return step
+
+
 def _check_method(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     if value is None:
         return None
@@ -92,6 +104,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--ply-frame", type=click.Choice(["camera", "world"]), default="camera", show_default=True,
               help="Coordinates of the point clouds: each frame's left camera, or the world of the poses "
               "(--poses FILE or auto), so that the clouds of all frames overlay.")
+@click.option("--ply-step", default="auto", show_default=True, callback=_parse_ply_step,
+              help="Point clouds hold every N-th row and column's pixels: 1 for all; auto: 1 up to "
+                   "100,000 pixels a frame, 2 at 640x480, 4 at 1280x720 (about 100,000 points).")
 @click.option("--rgb", is_flag=True, help="Also write the left frame of each output as processed (rectified, "
               "resized) to rgb/NNNNNN.png: with --depth, colour and depth images that pair up pixel for pixel.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
@@ -146,6 +161,7 @@ def command(
     depth: bool,
     ply: bool,
     ply_frame: str,
+    ply_step: int | None,
     rgb: bool,
     no_video: bool,
     colormap: str,
@@ -179,7 +195,7 @@ def command(
     OUT/poses_tum.txt and OUT/poses_kitti.txt.
     """
     from tcstereo_cli.methods.registry import default_method
-    from tcstereo_cli.pipeline import RunConfig, run_sequence
+    from tcstereo_cli.pipeline import RunConfig, ply_grid_step, run_sequence
 
     calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
@@ -221,6 +237,7 @@ def command(
         depth=depth,
         ply=ply,
         ply_frame=ply_frame,
+        ply_step=ply_step,
         rgb=rgb,
         video=not no_video,
         colormap=colormap,
@@ -247,7 +264,9 @@ def command(
     if depth:
         click.echo(f"depth:     {out_dir / 'depth'}")
     if ply:
-        click.echo(f"ply:       {out_dir / 'ply'} ({ply_frame} coordinates)")
+        step = ply_grid_step(result.size, ply_step)
+        every = "every pixel" if step == 1 else f"one pixel of each {step}x{step} block, --ply-step"
+        click.echo(f"ply:       {out_dir / 'ply'} ({ply_frame} coordinates, {every})")
     if rgb:
         click.echo(f"rgb:       {out_dir / 'rgb'}")
     if result.pose_files is not None:
