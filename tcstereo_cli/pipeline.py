@@ -117,6 +117,7 @@ __all__ = [
     "run_sequence",
     "sample_warnings",
     "software_versions",
+    "index_stride",
     "ply_grid_step",
     "rate_of_times",
     "source_fps",
@@ -838,13 +839,15 @@ def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -
     return DEFAULT_FPS
 
 
+def index_stride(indices: Sequence[int]) -> int:
+    """The stride of sorted frame ``indices`` (those a run with ``--stride`` wrote): the greatest
+    common divisor of their steps; 1 for fewer than two."""
+    return max(1, int(np.gcd.reduce(np.diff(indices)))) if len(indices) > 1 else 1
+
+
 def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
     """``(start, stop, stride)`` of a ``range`` covering sorted ``indices``."""
-    if len(indices) == 1:
-        return indices[0], indices[0] + 1, 1
-    steps = np.diff(indices)
-    stride = int(np.gcd.reduce(steps))
-    return indices[0], indices[-1] + 1, max(1, stride)
+    return indices[0], indices[-1] + 1, index_stride(indices)
 
 
 def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:

@@ -233,3 +233,7 @@ def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tm
     # a plain folder of disparity files has no times
     assert _export(out / "disp", "-o", tmp_path / "plain.mp4", "-q").exit_code == 0
     assert probe_video(tmp_path / "plain.mp4").fps == 10.0
+    # ... but with the left video beside it, the files' numbers (0, 2) give the stride
+    result = _export(out / "disp", "--left", tmp_path / "left.mp4", "-o", tmp_path / "left.mp4x.mp4", "-q")
+    assert result.exit_code == 0, result.output
+    assert probe_video(tmp_path / "left.mp4x.mp4").fps == 12.5

@@ -68,7 +68,7 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.pipeline import rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.pipeline import index_stride, rate_of_times, render_disparity_video, source_fps
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
     run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()
@@ -122,8 +122,8 @@ def command(
         raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
     refuse_an_input_as_output(out_path, inputs)
-    if fps is None and left is not None:
-        stride = int((settings or {}).get("frames", {}).get("stride", 1))  # a run's frames are every stride-th
+    if fps is None and left is not None:  # the frames shown are every stride-th: the run's, or the files' step
+        stride = int(settings.get("frames", {}).get("stride", 1)) if settings is not None else index_stride(list(files))
         fps = source_fps(left, stride)
     elif fps is None:  # a run's frames without its inputs: the times it recorded, else DEFAULT_FPS
         fps = rate_of_times(sorted(read_run_frame_times(disp_dir).values()) if run_folder else None)
