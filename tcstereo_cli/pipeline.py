@@ -314,13 +314,16 @@ def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(a.min() <= b.max() and b.min() <= a.max())
 
 
-def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
-    """``[N, 4, 4]`` pose of every input frame (index = frame index), or ``None``.
+def _frame_poses(config: RunConfig, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
+    """``[N, 4, 4]`` pose of the input frames (index = frame index), or ``None``; only the rows
+    of ``indices`` (the frames the run processes) are needed, the others may be NaN.
 
-    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per
-    frame. Otherwise, when both the frames (video) and the poses (TUM) carry
-    timestamps over overlapping spans, each frame takes the nearest pose in
-    time (at most one frame or pose interval away).
+    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per input frame.
+    Otherwise, when both the frames (video, time-named images) and the poses (TUM, EuRoC)
+    carry times over overlapping spans, each processed frame takes the nearest pose in time
+    (at most one frame or pose interval away). Otherwise a file with one pose per processed
+    frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``) gives them in
+    order, and one with a pose for each frame up to the last processed gives pose ``i`` to frame ``i``.
     """
     traj = config.trajectory
     if traj is None:
@@ -328,17 +331,24 @@ def _frame_poses(config: RunConfig, left: FrameSource) -> np.ndarray | None:
     where = config.poses_path if config.poses_path is not None else "poses"
     if config.calib is None:
         raise InputError(f"{where}: poses given without calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
-    n = len(left)
+    n, used = len(left), np.asarray(indices, dtype=np.int64)
     if len(traj) == n:
         return traj.T_world_cam
+    poses = np.full((n, 4, 4), np.nan)
     ft, pt = left.timestamps, traj.timestamps
-    if ft is not None and pt is not None and n > 1 and len(pt) > 1 and _spans_overlap(ft, pt):
-        return select_poses(traj, n, ft, max_dt=time_tolerance(ft, pt), where=str(where)).T_world_cam
+    if ft is not None and pt is not None and len(ft) > 1 and len(pt) > 1 and _spans_overlap(ft[used], pt):
+        poses[used] = select_poses(traj, len(used), ft[used], max_dt=time_tolerance(ft, pt), where=str(where)).T_world_cam
+        return poses
+    if len(traj) in (len(used), used[-1] + 1):
+        poses[used] = traj.T_world_cam[np.arange(len(used)) if len(traj) == len(used) else used]
+        return poses
     spans = ""
     if ft is not None and pt is not None and len(ft) and len(pt):
         spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
-                 f"the frames {ft.min():.3f} to {ft.max():.3f} s")
-    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame{spans})")
+                 f"the frames {ft[used].min():.3f} to {ft[used].max():.3f} s")
+    counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
+    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame: "
+                     f"{counts}{spans})")
 
 
 def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
@@ -985,7 +995,7 @@ def run_sequence(
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
     stop = n_input if config.end is None else min(config.end, n_input)
     indices = list(range(config.start, stop, config.stride))
-    poses = _frame_poses(config, left)
+    poses = _frame_poses(config, left, indices)
     if poses is not None and rect is not None:
         poses = rect.rectified_poses(poses)  # the network's camera is the rectified one
     in_size = left.size

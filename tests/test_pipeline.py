@@ -603,6 +603,35 @@ def test_video_frames_take_the_nearest_tum_pose_in_time(stereo_sequence, tmp_pat
     assert [float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, 6.0]
 
 
+def test_a_pose_file_needs_poses_for_the_frames_processed_only(stereo_sequence, tmp_path, counting):
+    """Four frames without times. Poses for frames 0-1 serve --end 2; two poses serve --start 1
+    --stride 2 (frames 1 and 3, as --poses auto writes them for those flags); three do not."""
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[:, 1, 3] = np.arange(4) + 10.0  # pose k sits at y = 10 + k
+
+    def ran(traj: Trajectory, **kw) -> list[float]:
+        counting.clear()
+        run_sequence(_config(stereo_sequence, tmp_path / f"o{len(list(tmp_path.iterdir()))}", method="counting",
+                             max_disp=None, trajectory=traj, **kw))
+        return [float(pose[1, 3]) for pose in counting[0].poses]
+
+    assert ran(Trajectory(T[:2]), end=2) == [10.0, 11.0]
+    assert ran(Trajectory(T[:2]), start=1, stride=2) == [10.0, 11.0]
+    with pytest.raises(InputError, match=r"3 poses for 4 frames of .* \(need one pose per frame: 4, or 2 for the "
+                                         r"frames processed, or 4 up to the last\)"):
+        ran(Trajectory(T[:3]), start=1, stride=2)
+    # times: frames 1-3 of a 10 fps video and poses from 0.1 s on; frame 0, not processed, has none
+    from tcstereo_cli.io.frames import open_frames
+    from tcstereo_cli.io.video import VideoWriter
+
+    for view in ("left", "right"):
+        with VideoWriter(tmp_path / f"{view}.mp4", fps=10) as vw:
+            for _, img in open_frames(getattr(stereo_sequence, view)).iter_frames():
+                vw.write(img)
+    videos = {"left": tmp_path / "left.mp4", "right": tmp_path / "right.mp4"}
+    assert ran(Trajectory(T[1:], np.array([0.1, 0.2, 0.3])), start=1, **videos) == [11.0, 12.0, 13.0]
+
+
 def test_run_json_is_rewritten_when_due_not_after_every_frame(tmp_path: Path) -> None:
     from tcstereo_cli.pipeline import _RunJsonUpdates
 
