@@ -80,6 +80,30 @@ def test_malformed_line_reports_its_number(tmp_path):
         read_poses(tmp_path / "missing.txt")
 
 
+def test_times_must_increase_and_equal_times_are_none(tmp_path):
+    """Two lines swapped gave frames each other's poses without a word; all-zero times are a
+    file without times (matched by index), not one time for every pose."""
+    line = "{} 0 0 0 0 0 0 1\n"
+    p = _write(tmp_path, "swapped.txt", "# t x y z qx qy qz qw\n" + "".join(line.format(t) for t in (0, 0.1, 0.3, 0.2)))
+    with pytest.raises(InputError, match=r"swapped\.txt line 5: time 0\.2 s is not after the line before's 0\.3 s; "
+                                         r"poses must be in time order"):
+        read_poses(p)
+    p = _write(tmp_path, "twice.txt", "".join(line.format(t) for t in (0, 0.1, 0.1)))
+    with pytest.raises(InputError, match=r"twice\.txt line 3: time 0\.1 s is not after the line before's 0\.1 s"):
+        read_poses(p)
+    assert read_poses(_write(tmp_path, "zeros.txt", line.format(0) * 3)).timestamps is None
+
+
+def test_a_kitti_matrix_printed_with_four_decimals_is_read_as_the_rotation_nearest_it(tmp_path):
+    R = Rotation.from_euler("xyz", [0.3, -0.2, 0.1]).as_matrix()
+    text = " ".join(f"{v:.4f}" for v in make_pose(R, [1.0, 2.0, 3.0])[:3].ravel()) + "\n"
+    T = read_poses(_write(tmp_path, "k4.txt", text)).T_world_cam[0]
+    np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3], R, atol=1e-4)
+    with pytest.raises(InputError, match=r"k2\.txt line 1: rotation is not orthonormal"):
+        read_poses(_write(tmp_path, "k2.txt", " ".join(f"{v:.2f}" for v in make_pose(R, [0, 0, 0])[:3].ravel())))
+
+
 def test_explicit_format_mismatch(tmp_path):
     p = _write(tmp_path, "poses.txt", "0 0 0 0 0 0 0 1\n")
     with pytest.raises(InputError, match=r"line 1: expected 12 numbers \(KITTI\), got 8"):
@@ -188,3 +212,11 @@ def test_euroc_ground_truth_becomes_cam0_s_poses(tmp_path):
     with pytest.raises(InputError, match=r"holds the body's poses; cam0's pose in the body frame is read from .*"
                                          r"cam0/sensor\.yaml, which does not exist"):
         read_poses(_euroc(tmp_path / "bare", "1,0,0,0,1,0,0,0\n", sensor=False))
+    with pytest.raises(InputError, match=r"data\.csv line 2: the timestamp '1403636579\.76' is a time in seconds; "
+                                         r"EuRoC times are integer nanoseconds"):
+        read_poses(_euroc(tmp_path / "secs", "1403636579.76,0,0,0,1,0,0,0\n"))
+    bad = _euroc(tmp_path / "skew", "1,0,0,0,1,0,0,0\n")
+    (bad.parent.parent / "cam0" / "sensor.yaml").write_text("T_BS:\n  cols: 4\n  rows: 4\n  data: [1, 0.5, 0, 0, 0, 1, 0, "
+                                                           "0, 0, 0, 1, 0, 0, 0, 0, 1]\n")
+    with pytest.raises(InputError, match=r"cam0/sensor\.yaml T_BS: rotation is not orthonormal"):
+        read_poses(bad)

@@ -22,6 +22,7 @@ __all__ = [
     "invert_pose",
     "make_pose",
     "matrix_to_quat",
+    "nearest_rotation",
     "quat_to_matrix",
     "relative_pose",
     "transform_points",
@@ -161,6 +162,14 @@ def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
             f"transform_points: batched T [N, 4, 4] needs points [N, P, 3], got {list(T.shape)} and {list(p.shape)}"
         )
     return p @ np.swapaxes(T[:, :3, :3], -1, -2) + T[:, None, :3, 3]
+
+
+def nearest_rotation(R: np.ndarray) -> np.ndarray:
+    """The rotation nearest ``R`` ``[3, 3]`` (Frobenius norm; from its SVD ``U S V^T``, ``U V^T``):
+    a matrix read from a file with few decimals, made orthonormal. ``R`` must be near a rotation
+    (``det > 0``)."""
+    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
+    return U @ Vt
 
 
 def check_pose(T: np.ndarray, where: str, tol: float = 1e-4) -> None:

@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, quat_to_matrix
+from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "time_tolerance", "write_kitti",
@@ -34,6 +34,9 @@ PoseFormat = Literal["tum", "kitti", "euroc"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
 _NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI"}
 _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
+#: |R^T R - I| a KITTI matrix may have: printed with 4 decimals it is up to a few 1e-4 off (then
+#: made orthonormal); far off means garbage
+_MATRIX_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -123,9 +126,10 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
     if fmt not in _COUNTS:
         raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc' or None, got {fmt!r}")
     count = _COUNTS[fmt]
-    poses, stamps = [], []
+    poses, stamps, linenos = [], [], []
     for lineno, tokens in _data_lines(p):
         where = f"{p} line {lineno}"
+        linenos.append(lineno)
         if len(tokens) != count:
             raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}")
         try:
@@ -140,9 +144,30 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
             stamps.append(v[0])
         else:
             T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
+            check_pose(T, where, tol=_MATRIX_TOL)
+            if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > 1e-9:  # printed with few decimals
+                T[:3, :3] = nearest_rotation(T[:3, :3])
         check_pose(T, where)
         poses.append(T)
-    return Trajectory(np.stack(poses), np.array(stamps) if fmt == "tum" else None)
+    return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p) if fmt == "tum" else None)
+
+
+def _in_time_order(stamps: list[float], linenos: list[int], path: Path) -> np.ndarray | None:
+    """``[N]`` times read from ``path`` (``linenos`` their lines), checked to increase; None when
+    they are all the same (a file that carries no real times, such as all zeros).
+
+    Raises:
+        InputError: a time not after the one before, naming its line.
+    """
+    t = np.asarray(stamps, dtype=np.float64)
+    if len(t) > 1 and np.all(t == t[0]):
+        return None
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise InputError(f"{path} line {linenos[k]}: time {t[k]:.9g} s is not after the line before's {t[k - 1]:.9g} s; "
+                         "poses must be in time order, one per time")
+    return t
 
 
 def _rotation(q_xyzw: np.ndarray, where: str, order: str) -> np.ndarray:
@@ -165,11 +190,17 @@ def _read_euroc(p: Path) -> Trajectory:
             f"{sensor}, which does not exist"
         )
     T_BS = asl_sensor_pose(sensor)
-    poses, stamps = [], []
+    check_pose(T_BS, f"{sensor} T_BS")
+    poses, stamps, linenos = [], [], []
     for lineno, tokens in _data_lines(p):
         where = f"{p} line {lineno}"
+        linenos.append(lineno)
         if len(tokens) < 8:
             raise InputError(f"{where}: expected at least 8 numbers (EuRoC: timestamp, p xyz, q wxyz), got {len(tokens)}")
+        if not tokens[0].isdigit():
+            what = "a time in seconds" if _is_float(tokens[0]) else "not a number"
+            raise InputError(f"{where}: the timestamp {tokens[0]!r} is {what}; EuRoC times are integer nanoseconds "
+                             "(a TUM file is read with --pose-format tum)")
         try:
             stamp_ns = int(tokens[0])
             v = np.array([float(tok) for tok in tokens[1:8]], dtype=np.float64)
@@ -182,7 +213,7 @@ def _read_euroc(p: Path) -> Trajectory:
         check_pose(T, where)
         poses.append(T)
         stamps.append(stamp_ns * 1e-9)
-    return Trajectory(np.stack(poses), np.array(stamps))
+    return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p))
 
 
 def _is_float(token: str) -> bool:
