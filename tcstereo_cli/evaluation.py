@@ -484,7 +484,7 @@ def evaluate(
         )
     result.summary = summary
     if est_poses is not None and ref_poses is not None:
-        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format, run if run_poses else None)
+        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format, run)
     return result
 
 

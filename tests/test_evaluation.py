@@ -334,6 +334,10 @@ def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Pat
     tr = r.trajectory  # the reference cut to frames 1 and 2 by index, not paired by time
     assert tr["pairs"] == 2 and tr["associated_by_time"] is False
     assert tr["rpe"]["trans_pct"] == pytest.approx(5.0, abs=1e-6)
+    # the same file named with --est-poses (or another copy of it): cut the same way
+    (out / "copy.txt").write_bytes((out / "poses_tum.txt").read_bytes())
+    given = evaluate(out, seq, est_poses=out / "copy.txt", ref_poses=seq / "poses_tum.txt").trajectory
+    assert given["pairs"] == 2 and given["rpe"]["trans_pct"] == pytest.approx(5.0, abs=1e-6)
     # a plain folder of predictions still has to answer for every ground-truth frame
     (pred / "000000.npy").unlink()
     with pytest.raises(InputError, match=r"frame 0: no prediction in .*pred for ground truth"):
