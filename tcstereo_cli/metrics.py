@@ -280,6 +280,7 @@ def align_next_to_current(
     flow_t_to_next: np.ndarray | None = None,
     flow_valid: np.ndarray | None = None,
     max_disp: float | None = None,
+    lift_holes: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bring the disparity of frame ``t+1`` onto the pixels and into the camera of frame ``t``.
 
@@ -292,7 +293,8 @@ def align_next_to_current(
     (depth ``B fx / g``, moved by ``T_next_t``, projected with ``K``).
 
     As in the reference, every ``t+1`` pixel is lifted, a hole (0, NaN, negative) as the
-    smallest disparity ``1e-3``: a prediction that leaves a pixel out is scored, not excused.
+    smallest disparity ``1e-3``: a prediction that leaves a pixel out is scored, not excused
+    (``lift_holes=False``: holes contribute nothing, and a pixel whose taps meet one is invalid).
 
     Args:
         pred_next: ``[H, W]`` predicted disparity of frame ``t+1``, px.
@@ -304,6 +306,7 @@ def align_next_to_current(
         flow_t_to_next: optional ``[H, W, 2]`` optical flow ``(dx, dy)`` from ``t`` to ``t+1``, px.
         flow_valid: optional ``[H, W]`` bool, ``True`` where the flow is valid.
         max_disp: optional exclusive upper bound on valid ``gt_disp_t``, px.
+        lift_holes: lift holes of ``pred_next`` as ``1e-3`` (the reference), or leave them out.
     Returns:
         ``(aligned [H, W] float32 px, valid [H, W] bool)``; ``aligned`` is 0 where not valid.
         Valid: the position is in view with every contributing tap in front of camera
@@ -321,11 +324,12 @@ def align_next_to_current(
 
     # 1. t+1 prediction -> 3-D in camera t+1 -> camera t -> disparity value, on the t+1 grid.
     d_src = pred_next.astype(np.float64)
-    z_src = fb / np.maximum(np.where(valid_disparity(d_src), d_src, 0.0), _MIN_DISP)
+    has = valid_disparity(d_src)
+    z_src = fb / np.maximum(np.where(has, d_src, 0.0), _MIN_DISP)
     pts_t = transform_points(relative_pose(T_n, T_t), unproject(z_src, K))
     with np.errstate(divide="ignore", invalid="ignore"):
         d_conv = fb / pts_t[..., 2]
-    src_ok = np.isfinite(d_conv) & (d_conv > 0)
+    src_ok = np.isfinite(d_conv) & (d_conv > 0) & (has | lift_holes)
     d_conv = np.where(src_ok, d_conv, 0.0)
 
     # 2. Where each pixel of frame t lies in frame t+1.
@@ -432,7 +436,9 @@ def self_consistency(
     calib: StereoCalibration,
     max_disp: float | None = None,
 ) -> dict[str, float]:
-    """``|Δd|`` without ground truth: the alignment uses the *predicted* disparity of frame ``t``.
+    """``|Δd|`` without ground truth: the alignment uses the *predicted* disparity of frame ``t``,
+    over the pixels both predictions hold (no reference defines it; holes are left out, as there
+    is no truth to score them against).
 
     Args:
         pred_t, pred_next: ``[H, W]`` predicted disparity of ``t`` and ``t+1``, px.
@@ -445,7 +451,7 @@ def self_consistency(
     pred_t = _check_map("self_consistency pred_t", pred_t)
     _check_map("self_consistency pred_next", pred_next, pred_t.shape)
     aligned, valid = align_next_to_current(
-        pred_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t=pred_t, max_disp=max_disp
+        pred_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t=pred_t, max_disp=max_disp, lift_holes=False
     )
     dd = np.abs(aligned[valid].astype(np.float64) - pred_t[valid].astype(np.float64))
     n = int(dd.size)

@@ -142,7 +142,7 @@ def test_world_point_clouds_of_a_rectified_run_are_in_the_world_of_the_pose_file
         out = tmp_path / ("auto" if poses == "auto" else "file")
         result = _run(tmp_path, out, "--calib", tmp_path / "raw.yml", "--poses", poses, "--ply", "--ply-frame", "world")
         assert result.exit_code == 0, result.output
-        assert "(world coordinates)" in result.output
+        assert "(world coordinates, every pixel)" in result.output
         T = read_poses(out / "poses_tum.txt" if poses == "auto" else poses).T_world_cam
         for k in range(4):
             rec = read_ply(out / "ply" / f"{k:06d}.ply")

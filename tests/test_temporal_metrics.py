@@ -183,6 +183,9 @@ def test_holes_are_scored_and_invalid_ground_truth_is_excluded() -> None:
     assert r["abs_dd_gt3"] == pytest.approx(200.0 / n) and r["de_gt5"] == pytest.approx(100.0 / n)
     r = temporal_metrics(full(10.0), full(10.0), full(10.0), I4, I4, CALIB, max_disp=10.0)["all"]
     assert r["n_valid"] == 0
+    # self-consistency has no truth to score a hole against: it leaves the hole's pixel out
+    s = self_consistency(pred_t, pred_next, I4, I4, CALIB)
+    assert s["n_valid"] == H * W - 2 and s["abs_dd"] == 0.0
 
 
 def test_camera_behind_gives_invalid() -> None:
