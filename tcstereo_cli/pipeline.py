@@ -89,6 +89,7 @@ from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
@@ -1080,6 +1081,8 @@ def run_sequence(
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
         online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
+        # a pose file's first frames against the images: world-to-camera or w x y z poses are silent mistakes
+        pose_check = PoseFileCheck(calib) if poses is not None and calib is not None else None
         if online is not None:
             before = (previous or {}).get("poses") or {}
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
@@ -1131,6 +1134,11 @@ def run_sequence(
                             progress("replay", replayed, len(per_frame))
                         continue
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
+                    doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
+                    if doubt is not None:
+                        doc["warnings"].append(doubt)
+                        if warn is not None:
+                            warn(doubt)
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
                                     "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
                     if frame_times is not None:  # for poses matched by time, in eval as here

@@ -135,6 +135,35 @@ def test_half_scale_recovers_the_rig_translation(make_sequence, tmp_path):
     assert max(rotation_angle_deg(R) for R in T[:, :3, :3]) < 0.1
 
 
+def test_a_pose_file_written_world_to_camera_is_named(make_sequence, tmp_path):
+    """The rig moves 2 cm a frame along +x. The true camera-to-world file passes; the same poses
+    inverted (T_cam_world) move it along -x, which the images contradict, and the warning names
+    the readings that fit (with no rotation, w x y z quaternions read as x y z w only turn every
+    pose by 180 degrees about x, which leaves a motion along x as it is); a file of identity
+    poses fits no reading."""
+    from tcstereo_cli.geometry.pose import invert_pose
+    from tcstereo_cli.io.poses import Trajectory
+
+    seq = make_sequence(tmp_path / "seq", height=96, width=128, disparity=10)
+    true = read_poses(seq.poses_tum)
+    np.testing.assert_allclose(true.T_world_cam[:, 0, 3], [0.0, 0.02, 0.04, 0.06], atol=1e-9)
+    files = {"true": true, "inverted": Trajectory(np.stack([invert_pose(T) for T in true.T_world_cam]), true.timestamps),
+             "still": Trajectory(np.tile(np.eye(4), (4, 1, 1)), true.timestamps)}
+    heard: dict[str, list[str]] = {}
+    for name, traj in files.items():
+        heard[name] = []
+        run_sequence(_config(seq, tmp_path / name, auto_poses=False, trajectory=traj, max_disp=32),
+                     warn=heard[name].append)
+    assert heard["true"] == []
+    assert heard["inverted"] == [
+        "the pose file moves the camera from frame 0 to 1 by (-20, +0, +0) mm, turning 0.00 deg, but the images show "
+        "(+20, +0, +0) mm, turning 0.00 deg (and the next pair disagrees too); read as world-to-camera (T_cam_world) "
+        "or as quaternions in w x y z order, the file agrees with them: is that how it was written?"]
+    assert len(heard["still"]) == 1 and heard["still"][0].endswith(
+        "is it this recording's, in metres, of the left camera (not an IMU's body)?")
+    assert json.loads((tmp_path / "inverted" / "run.json").read_text())["warnings"] == heard["inverted"]
+
+
 def _three_plane_sequence(root: Path, n: int = 4):
     """The wall / ground / card scene of test_visual_odometry seen from ``T_world_cam(k) = step^k``
     (per frame 1 deg yaw, -0.5 deg pitch, 8.6 cm); returns ``(left dir, right dir, calib file,

@@ -1,0 +1,117 @@
+"""Does a pose file describe the motion the images show? A check of a run's first frames.
+
+Two mistakes in pose files are common and silent: poses written world-to-camera
+(``T_cam_world``) where camera-to-world is read, and quaternions in ``w x y z`` order where
+``x y z w`` is read. Both give a smooth, plausible trajectory, and the network then warps the
+previous frame by the wrong motion (an audit measured 0.2-0.8 px of extra disparity error).
+A file of another recording, in other units, or of another camera (an IMU's body frame) is
+as wrong.
+
+:class:`PoseFileCheck` compares the file's motion between consecutive processed frames with
+the motion the images show (:class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`,
+what ``--poses auto`` uses). It stops at the first pair where the two agree; when two pairs
+disagree first, it says so, naming the reading of the file (world-to-camera, ``w x y z``) that
+agrees with the images, if one does. Pairs the images cannot settle (a failed estimate, a
+camera that barely moved) do not count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.pose import invert_pose, make_pose, matrix_to_quat, quat_to_matrix
+from tcstereo_cli.geometry.visual_odometry import VisualOdometry, rotation_angle_deg
+
+__all__ = ["PoseFileCheck", "READINGS"]
+
+
+def _as_wxyz(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation's quaternion taken as written ``w x y z`` where ``x y z w`` was read."""
+    q = matrix_to_quat(T[:3, :3])  # (x, y, z, w) as read: in truth (w, x, y, z)
+    return make_pose(quat_to_matrix(np.array([q[1], q[2], q[3], q[0]])), T[:3, 3])
+
+
+#: ways to read a pose file: name -> what the pose of a frame is in truth, given the pose as read
+READINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "as given": lambda T: T,
+    "world-to-camera (T_cam_world)": invert_pose,
+    "quaternions in w x y z order": _as_wxyz,
+}
+
+#: motion of less than this (metres, degrees) between two frames cannot tell readings apart
+_MIN_STEP_M, _MIN_TURN_DEG = 0.002, 0.2
+
+
+class PoseFileCheck:
+    """Checks a pose file's first frames against the images (module docstring).
+
+    Call :meth:`observe` with each processed frame, in order, until it returns a warning or
+    :attr:`done` is True.
+
+    Args:
+        calib: calibration of the processed images.
+        max_pairs: consecutive pairs of frames looked at, at most.
+    """
+
+    def __init__(self, calib: StereoCalibration, max_pairs: int = 5) -> None:
+        self.calib, self.max_pairs = calib, max_pairs
+        self.vo = VisualOdometry()
+        self.done = False
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
+        self._pairs = 0
+        self._disagreements: list[tuple[int, int, np.ndarray, np.ndarray, list[str]]] = []
+
+    def observe(self, index: int, left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                T_world_cam: np.ndarray) -> str | None:
+        """Take frame ``index`` (``[H, W, 3]`` uint8 processed images, its ``[H, W]`` disparity,
+        its ``[4, 4]`` pose from the file); a one-line warning when the file disagrees with the
+        images, else None."""
+        if self.done:
+            return None
+        prev, self._prev = self._prev, (left, right, disparity, np.asarray(T_world_cam, np.float64), index)
+        if prev is None:
+            return None
+        self._pairs += 1
+        self.done = self._pairs >= self.max_pairs
+        p_left, p_right, p_disp, p_pose, p_index = prev
+        est = self.vo.estimate(p_left, p_disp, left, self.calib, prev_right=p_right, cur_right=right)
+        seen = est.T_cur_prev
+        step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
+        if not est.ok or est.method == "static" or (step < _MIN_STEP_M and turn < _MIN_TURN_DEG):
+            return None  # the images cannot settle it
+        fitting = [name for name, read in READINGS.items()
+                   if self._fits(invert_pose(read(T_world_cam)) @ read(p_pose), seen)]
+        if "as given" in fitting:
+            self.done = True
+            return None
+        self._disagreements.append((p_index, index, invert_pose(T_world_cam) @ p_pose, seen, fitting))
+        if len(self._disagreements) < 2:
+            return None
+        self.done = True
+        return self._message()
+
+    @staticmethod
+    def _fits(motion: np.ndarray, seen: np.ndarray) -> bool:
+        """Whether a motion ``T_cur_prev`` agrees with the one the images show, within 30 % of its
+        size plus 2 mm and 0.2 degrees."""
+        step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
+        err_t = float(np.linalg.norm(motion[:3, 3] - seen[:3, 3]))
+        err_r = rotation_angle_deg(motion[:3, :3].T @ seen[:3, :3])
+        return err_t <= 0.3 * step + _MIN_STEP_M and err_r <= 0.3 * turn + _MIN_TURN_DEG
+
+    def _message(self) -> str:
+        a, b, motion, seen, _ = self._disagreements[0]
+        both = [name for name in READINGS if all(name in d[4] for d in self._disagreements)]
+        hint = (f"read as {' or as '.join(both)}, the file agrees with them: is that how it was written?" if both
+                else "is it this recording's, in metres, of the left camera (not an IMU's body)?")
+
+        def size(T_cur_prev: np.ndarray) -> str:  # where the camera went, in the earlier camera's axes
+            x, y, z = -1000 * T_cur_prev[:3, :3].T @ T_cur_prev[:3, 3]
+            return (f"({round(x):+d}, {round(y):+d}, {round(z):+d}) mm, turning "
+                    f"{rotation_angle_deg(T_cur_prev[:3, :3]):.2f} deg")
+
+        return (f"the pose file moves the camera from frame {a} to {b} by {size(motion)}, but the images show "
+                f"{size(seen)} (and the next pair disagrees too); {hint}")
