@@ -99,7 +99,7 @@ from tcstereo_cli.io.disparity import (
 from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
 from tcstereo_cli.io.rosbag import bag_views, is_bag
-from tcstereo_cli.io.video import VideoWriter
+from tcstereo_cli.io.video import VideoWriter, ffmpeg_exe
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.resize import resize_image, scaled_size
@@ -572,6 +572,8 @@ def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> li
 
 
 def _check_config(config: RunConfig) -> None:
+    if config.video:  # found missing or too old before any frame is run, not when the video is written
+        ffmpeg_exe()
     if config.resume and config.overwrite:
         raise InputError("--resume continues the run in -o and --overwrite replaces it; pass one of them")
     if config.start < 0:

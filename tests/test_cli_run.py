@@ -392,3 +392,35 @@ def test_videos_that_ask_to_be_turned_are_matched_as_stored_with_a_warning(stere
     assert [w.split(": ", 1)[1][:40] for w in doc["warnings"]] == ["the file asks to be shown turned by 180 "] * 2
     d = np.load(out / "disp" / "000001.npy")
     assert abs(float(np.median(d[d > 0])) - seq.disparity) <= 1.0
+
+
+@pytest.fixture
+def ffmpeg_version(monkeypatch):
+    """``ffmpeg_version(text)`` makes imageio-ffmpeg report that version (the check's cache is
+    cleared around the test)."""
+    import imageio_ffmpeg
+
+    from tcstereo_cli.io import video
+
+    video.ffmpeg_exe.cache_clear()
+    yield lambda text: monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_version", lambda: text)
+    video.ffmpeg_exe.cache_clear()
+
+
+def test_an_ffmpeg_too_old_for_video_is_named_before_any_frame_runs(stereo_sequence, tmp_path, ffmpeg_version):
+    """ffmpeg 4.x lacks -fps_mode: every video read said 'Could not load meta information', and a
+    run of image folders failed only when its video was written, after every frame."""
+    seq = stereo_sequence
+    ffmpeg_version("4.2.2-static")
+    result = _run(*_base(seq, tmp_path / "out"))
+    assert result.exit_code == 1
+    assert result.output.startswith("Error: ") and result.output.count("\n") == 1
+    assert "is ffmpeg 4.2.2-static; video needs ffmpeg 5.1 or newer (pip install -U imageio-ffmpeg" in result.output
+    assert not (tmp_path / "out").exists()
+    # without a video to write, image folders need no ffmpeg; a git build's version is taken as new enough
+    assert _run(*_base(seq, tmp_path / "novideo", "--no-video")).exit_code == 0
+    from tcstereo_cli.io import video
+
+    video.ffmpeg_exe.cache_clear()
+    ffmpeg_version("N-112345-gabcdef")
+    assert video.ffmpeg_exe()

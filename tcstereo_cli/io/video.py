@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -20,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.errors import InputError, OutputError, TcstereoError
 from tcstereo_cli.io.atomic import atomic_path
 
-__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "probe_video", "read_video_frames"]
+__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "probe_video", "read_video_frames"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 
@@ -82,6 +83,35 @@ class VideoInfo:
 _WIDE_PIX_FMT = re.compile(r"(gray16|ya16|rgb48|bgr48|rgba64|bgra64)(le|be)")
 
 
+#: the oldest ffmpeg that takes the options used here (``-fps_mode``: 5.1)
+MIN_FFMPEG = (5, 1)
+
+
+@functools.cache
+def ffmpeg_exe() -> str:
+    """The ffmpeg binary ``imageio-ffmpeg`` finds (its own, or ``IMAGEIO_FFMPEG_EXE``), checked to
+    run and to be :data:`MIN_FFMPEG` or newer (a build named by its git revision is taken).
+
+    Raises:
+        TcstereoError: none found, it does not run, or it is too old; one line saying what to do.
+    """
+    import subprocess
+
+    import imageio_ffmpeg
+
+    try:
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+        version = imageio_ffmpeg.get_ffmpeg_version()
+    except (OSError, RuntimeError, subprocess.SubprocessError) as err:
+        raise TcstereoError(f"no working ffmpeg for video ({_one_line(err)}); reinstall imageio-ffmpeg, "
+                            "which ships one, or point IMAGEIO_FFMPEG_EXE at ffmpeg 5.1 or newer") from None
+    found = re.match(r"n?(\d+)\.(\d+)", version)
+    if found is not None and tuple(map(int, found.groups())) < MIN_FFMPEG:
+        raise TcstereoError(f"{exe} is ffmpeg {version}; video needs ffmpeg {MIN_FFMPEG[0]}.{MIN_FFMPEG[1]} or newer "
+                            "(pip install -U imageio-ffmpeg ships one; or set IMAGEIO_FFMPEG_EXE)")
+    return exe
+
+
 #: ffmpeg reads the stored pixels: its default turns frames by the file's display rotation
 _INPUT_PARAMS = ["-noautorotate"]
 _MAX_ERRORS = 3  # distinct decoding errors kept
@@ -95,6 +125,7 @@ def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
         raise InputError(f"{path}: video file not found")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: the video file is empty")
+    ffmpeg_exe()
     # passthrough: each decoded frame once; ffmpeg's default for a pipe duplicates frames to fill
     # the gaps of a variable-rate video, so frame k would not be the k-th recorded one
     gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb48le" if wide else "rgb24", bpp=6 if wide else 3,
@@ -134,9 +165,7 @@ def _scan(path: Path) -> _Scan:
     """
     import subprocess
 
-    import imageio_ffmpeg
-
-    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
            "-i", str(path), "-map", "0:v:0", "-vf", "showinfo", "-fps_mode", "passthrough", "-f", "null", "-"]
     done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
     lines = done.stderr.splitlines()
@@ -261,6 +290,7 @@ class VideoWriter:
     def _start(self, h: int, w: int) -> None:
         import imageio_ffmpeg
 
+        ffmpeg_exe()
         tmp = self._tmp = self._stack.enter_context(atomic_path(self.path, ".mp4"))
         pad_h, pad_w = h + h % 2, w + w % 2
         try:
