@@ -71,6 +71,7 @@ import json
 import math
 import os
 import platform
+import re
 import statistics
 import tempfile
 import time
@@ -118,6 +119,7 @@ __all__ = [
     "run_sequence",
     "sample_warnings",
     "software_versions",
+    "direct_pose_warnings",
     "index_stride",
     "ply_grid_step",
     "rate_of_times",
@@ -663,6 +665,20 @@ class _OnlinePoses:
         return [_jsonable(dict(f)) for f in self.trajectory.direct_frames]
 
 
+def direct_pose_warnings(direct: Sequence[Mapping[str, Any]], n_frames: int) -> list[str]:
+    """``--poses auto``: when the direct alignment gave the motion of most frames (PnP failed on
+    them), say so and why, as those poses are the less accurate ones; else nothing."""
+    estimated = n_frames - 1
+    if estimated < 2 or len(direct) * 2 <= estimated:
+        return []
+    reasons = [re.sub(r"\d+(\.\d+)?", "N", str(d.get("pnp_reason", ""))) for d in direct]
+    common = max(set(reasons), key=reasons.count)
+    example = next(str(d.get("pnp_reason", "")) for d, r in zip(direct, reasons) if r == common)
+    return [f"--poses auto: the motion of {len(direct)} of {estimated} frames came from the direct alignment, as "
+            f"tracked features failed (most often: {example}); such poses are less accurate. Sparse disparity is "
+            "the usual cause: with --method sgbm, a --max-disp that fits the scene gives more"]
+
+
 def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
     """The ``settings.poses`` entry of run.json: the pose file, or the online estimator's options."""
     if config.auto_poses:
@@ -1185,7 +1201,10 @@ def run_sequence(
             except OutputError:
                 pass  # the original fault (e.g. a full disk) matters more
             raise
-        for message in sample_warnings(samples, after=True):
+        after = sample_warnings(samples, after=True)
+        if online is not None:
+            after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
+        for message in after:
             doc["warnings"].append(message)
             if warn is not None:
                 warn(message)

@@ -384,3 +384,18 @@ def test_cli_poses_auto_errors(stereo_sequence, tmp_path):
     line = _one_error_line(_run(seq.left, seq.right, "-o", tmp_path / "o", "--calib", seq.calib, "--method", "sgbm",
                                 "-q", "--poses", "./auto"), code=1)
     assert "auto" in line and "--poses auto needs" not in line
+
+
+def test_most_frames_by_direct_alignment_are_warned_about():
+    """An audit's SGBM run at the default --max-disp left 15-18 % of the pixels valid: PnP failed
+    on every frame and the photometric fallback gave all the motion (RPE 12.5 % against 1.4 %),
+    with an empty warnings list."""
+    from tcstereo_cli.pipeline import direct_pose_warnings
+
+    direct = [{"frame": k, "pnp_reason": f"too few matches with valid depth ({10 + k} < 20)"} for k in (1, 2, 3)]
+    direct.append({"frame": 5, "pnp_reason": "too few PnP inliers (8 of 40 lifted matches, need 16)"})
+    (message,) = direct_pose_warnings(direct, 7)
+    assert message.startswith("--poses auto: the motion of 4 of 6 frames came from the direct alignment, as tracked "
+                              "features failed (most often: too few matches with valid depth (11 < 20)); ")
+    assert direct_pose_warnings(direct[:3], 7) == []  # half of the frames or fewer: nothing to say
+    assert direct_pose_warnings(direct[:1], 2) == []
