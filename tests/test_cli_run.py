@@ -301,7 +301,9 @@ def test_interrupt_exits_130_and_resume_completes_the_same_outputs(stereo_sequen
 
     monkeypatch.setattr(sgbm.SGBMMethod, "step", interrupted)
     result = _run(*_base(seq, out, "--format", "png,npy"))
-    assert result.exit_code == 130 and "interrupted" in result.output and "Traceback" not in result.output
+    assert result.exit_code == 130 and "Traceback" not in result.output
+    assert result.output.endswith(f"{out / 'run.json'} records the frames done; the same command with --resume goes "
+                                  "on from there\ninterrupted\n")
     assert json.loads((out / "run.json").read_text())["complete"] is False
     assert not (out / "report.md").exists()  # written once the run is complete
     monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)

@@ -244,8 +244,14 @@ def command(
         resume=resume,
         overwrite=overwrite,
     )
-    with progress_reporter(quiet) as progress:
-        result = run_sequence(config, progress=progress, warn=lambda text: click.echo(f"warning: {text}", err=True))
+    try:
+        with progress_reporter(quiet) as progress:
+            result = run_sequence(config, progress=progress, warn=lambda text: click.echo(f"warning: {text}", err=True))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: say how to go on, then handle_errors says which
+        if (out_dir / "run.json").is_file():
+            click.echo(f"{out_dir / 'run.json'} records the frames done; the same command with --resume goes on "
+                       "from there", err=True)
+        raise
     n = len(result.indices)
     resumed = f", {len(result.written)} written now" if resume else ""
     click.echo(f"{n} frames{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
