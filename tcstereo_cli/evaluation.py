@@ -44,7 +44,7 @@ from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
 from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
-from tcstereo_cli.run_report import RUN_JSON, read_run_frame_times, read_run_settings
+from tcstereo_cli.run_report import RUN_JSON, read_run_frame_times, read_run_input_indices, read_run_settings
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
 __all__ = ["EvalResult", "evaluate", "write_report"]
@@ -116,6 +116,21 @@ class _Inputs:
     poses_src: str | None
     calib: StereoCalibration | None
     calib_src: str | None
+    #: a run that paired its views leaving frames out: {its frame: the left input's frame}, by
+    #: which ground truth, masks, flow and a sequence's poses are numbered; empty otherwise
+    input_index: dict[int, int] = field(default_factory=dict)
+
+
+def _by_run_frame(files: dict[int, Path] | None, inputs: _Inputs, run_frames: list[int],
+                  flow: bool = False) -> dict[int, Path] | None:
+    """``files`` numbered by the left input's frames, renumbered by the run's frames
+    (:attr:`_Inputs.input_index`); a flow file (frame to the next) only where the run's next
+    frame is the input's next too. As given when the run left no frame out."""
+    if files is None or not inputs.input_index:
+        return files
+    of = inputs.input_index.get
+    return {i: files[of(i, i)] for i in run_frames
+            if of(i, i) in files and (not flow or of(i + 1, i + 1) == of(i, i) + 1)}
 
 
 def _existing(path: Path) -> Path | None:
@@ -245,10 +260,15 @@ def _resolve(
         raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
                          "which the temporal metrics here would get wrong; evaluate without poses")
     run = _run_frames(run_settings)
+    input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
     if traj is not None and run is not None and len(traj) != run[1]:  # as the run took them: by index, or by time
-        traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
+        if input_index and len(traj) > max(input_index.values()):  # one per input frame, the run's taken out
+            keep = [input_index.get(i, i) for i in range(run[1])]
+            traj = Trajectory(traj.T_world_cam[keep], None if traj.timestamps is None else traj.timestamps[keep])
+        else:
+            traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
-                   traj, poses_src, cal, calib_src)
+                   traj, poses_src, cal, calib_src, input_index)
 
 
 def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -408,7 +428,11 @@ def evaluate(
     if gt_files is not None:
         if run is not None:  # a run of part of the sequence answers for its own frames only
             ran, skipped = set(run[0]), len(gt_files)
-            gt_files = {i: f for i, f in gt_files.items() if i in ran}
+            gt_files = {i: f for i, f in (_by_run_frame(gt_files, inp, run[0]) or {}).items() if i in ran}
+            if inp.input_index:
+                result.notes.append("the run paired its views leaving input frames out: each of its frames is scored "
+                                    "against the ground truth of its left input frame (run.json per_frame "
+                                    "left_input_index)")
             skipped -= len(gt_files)
             if skipped:
                 result.notes.append(f"{skipped} ground-truth frame(s) outside the run's frames ignored")
@@ -427,6 +451,9 @@ def evaluate(
     if flow_dir is not None and not flow_files:
         raise InputError(f"{inp.flow_dir}: no flow files (.npy)")
     fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
+    if run is not None:  # numbered by the input's frames, as the ground truth
+        occ_files, oov_files, fvalid_files = (_by_run_frame(f, inp, run[0]) for f in (occ_files, oov_files, fvalid_files))
+        flow_files = _by_run_frame(flow_files, inp, run[0], flow=True)
 
     if not temporal_ok:
         result.notes.append("temporal metrics skipped: they need poses and a calibration")

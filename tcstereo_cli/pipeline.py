@@ -1161,6 +1161,8 @@ def run_sequence(
                                     "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
                     if frame_times is not None:  # for poses matched by time, in eval as here
                         per_frame[i]["t"] = round(float(frame_times[i]), 6)
+                    if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out
+                        per_frame[i]["left_input_index"] = source_index  # eval numbers ground truth by it
                     if online is not None:
                         per_frame[i]["pose_ms"] = round(pose_ms, 3)
                         doc["poses"]["fallbacks"] = online.fallbacks()

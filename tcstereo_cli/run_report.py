@@ -19,8 +19,8 @@ import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_settings",
-           "render_run_report", "write_run_report"]
+__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_input_indices",
+           "read_run_settings", "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -48,6 +48,17 @@ def read_run_frames_done(run_dir: Path) -> set[int] | None:
         return {int(i) for i in done}
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def read_run_input_indices(run_dir: Path) -> dict[int, int]:
+    """``{output frame index: left input frame index}`` of a ``tcstereo run`` folder whose views
+    were paired with frames left out (``per_frame`` ``left_input_index``); empty otherwise."""
+    try:
+        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
+        return {int(r["index"]): int(r["left_input_index"]) for r in records
+                if isinstance(r, dict) and "left_input_index" in r}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
 
 
 def read_run_frame_times(run_dir: Path) -> dict[int, float]:

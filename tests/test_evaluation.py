@@ -316,6 +316,28 @@ def test_a_report_that_cannot_be_written_whole_leaves_the_earlier_one(tmp_path: 
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
+def test_a_run_that_paired_its_views_leaving_a_frame_out_is_scored_by_its_input_frames(tmp_path: Path) -> None:
+    """The right view lost input frame 1: the run's frames 0 and 1 are input frames 0 and 2
+    (run.json per_frame left_input_index). Each prediction equals its input frame's truth, so
+    both frames score 0 and the pair, aligned with the poses of input frames 0 and 2, |Δd| 0;
+    numbered by the run's frames, frame 1 met input frame 1's truth, 0.45 px off."""
+    seq, _ = make_sequence(tmp_path)
+    out = tmp_path / "out"
+    (out / "disp").mkdir(parents=True)
+    np.save(out / "disp" / "000000.npy", gt_disp(0))
+    np.save(out / "disp" / "000001.npy", gt_disp(2))
+    (out / "run.json").write_text(json.dumps({
+        "settings": {"frames": {"start": 0, "end": 2, "stride": 1}, "inputs": {"left": {"frames": 2}}},
+        "per_frame": [{"index": 0}, {"index": 1, "left_input_index": 2}]}))
+    r = evaluate(out, seq)
+    assert [f["frame"] for f in r.frames] == [0, 1] and r.frames[1]["gt"].name == "000002.npy"
+    assert [f["all"]["epe"] for f in r.frames] == [pytest.approx(0.0, abs=1e-6)] * 2
+    (pair,) = r.pairs
+    assert pair["alignment"] == "projection" and pair["all"]["abs_dd"] == pytest.approx(0.0, abs=1e-4)
+    assert any("scored against the ground truth of its left input frame" in n for n in r.notes)
+    assert gt_disp(2)[0, 0] - gt_disp(1)[0, 0] == pytest.approx(0.453, abs=1e-3)
+
+
 def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Path) -> None:
     # `tcstereo run --start 1 --end 3`: frames 1 and 2 of the 3, one estimated pose each
     seq, pred = make_sequence(tmp_path)

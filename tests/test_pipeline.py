@@ -465,6 +465,18 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
             run_sequence(_config(stereo_sequence, out, resume=True))
 
 
+def test_a_frame_one_view_lacks_is_left_out_and_the_rest_keep_their_input_index(stereo_sequence, tmp_path):
+    """right/000002.png is missing: the pairs are input frames 0, 1, 3; run.json says which input
+    frame the third output is, so eval scores it against that frame's ground truth."""
+    seq = stereo_sequence
+    (seq.right / "000002.png").unlink()
+    result = run_sequence(_config(seq, tmp_path / "out"))
+    assert result.indices == [0, 1, 2]
+    records = json.loads((tmp_path / "out" / "run.json").read_text())["per_frame"]
+    assert [r.get("left_input_index") for r in records] == [None, None, 3]
+    assert records[2]["input"] == ["000003.png", "000003.png"]
+
+
 def test_resume_refuses_inputs_that_changed_but_kept_their_count(stereo_sequence, tmp_path):
     """Frame 0 removed and a frame 4 added: still 4 frames, but every later frame is another file."""
     seq, out = stereo_sequence, tmp_path / "out"

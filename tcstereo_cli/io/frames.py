@@ -225,6 +225,11 @@ class FrameSource(ABC):
         """The largest sample of frame 0 when its file holds 16-bit samples, else None."""
         return None
 
+    def input_index(self, i: int) -> int:
+        """The index of frame ``i`` in the video, folder or bag it comes from: ``i``, but not after
+        two views were paired and frames left out (:class:`SubsetSource`)."""
+        return i
+
     @property
     def warnings(self) -> list[str]:
         """What the user should know about how the frames were read (a video's display rotation
@@ -508,6 +513,9 @@ class _DerivedSource(FrameSource):
     def warnings(self) -> list[str]:
         return self.inner.warnings
 
+    def input_index(self, i: int) -> int:
+        return self.inner.input_index(i)
+
 
 class MappedSource(_DerivedSource):
     """A source whose frames pass through a function, read lazily (``tcstereo run`` rectifies
@@ -607,6 +615,9 @@ class SubsetSource(_DerivedSource):
 
     def name(self, i: int) -> str:
         return self.inner.name(int(self.keep[i]))
+
+    def input_index(self, i: int) -> int:
+        return self.inner.input_index(int(self.keep[i]))
 
     @property
     def timestamps(self) -> np.ndarray | None:
