@@ -95,7 +95,7 @@ from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdomet
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
 from tcstereo_cli.io.disparity import (
-    DISPARITY_FORMATS, read_disparity, write_depth, write_disparity, write_ply, write_png,
+    DISPARITY_FORMATS, kitti_png_clip_warning, read_disparity, write_depth, write_disparity, write_ply, write_png,
 )
 from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
 from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
@@ -1101,6 +1101,7 @@ def run_sequence(
         online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
         # a pose file's first frames against the images: world-to-camera or w x y z poses are silent mistakes
         pose_check = PoseFileCheck(calib) if poses is not None and calib is not None else None
+        png_peak = (0.0, -1)  # the largest disparity written to PNG, and its frame
         if online is not None:
             before = (previous or {}).get("poses") or {}
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
@@ -1144,6 +1145,8 @@ def run_sequence(
                     out, state = _method_step(method, config.method, i, size, (img_l, img_r, state, calib, pose))
                     ms = (time.perf_counter() - t0) * 1000.0
                     disp = _checked_disparity(out.disparity, size, config.method, i)
+                    if "png" in config.formats and (top := float(np.nanmax(disp, initial=0.0))) > png_peak[0]:
+                        png_peak = (top, i)
                     if online is not None:
                         online.observe(img_l, img_r, disp)
                     if i in per_frame:  # replayed only to rebuild the state
@@ -1204,6 +1207,8 @@ def run_sequence(
                 pass  # the original fault (e.g. a full disk) matters more
             raise
         after = sample_warnings(samples, after=True)
+        clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
+        after += [clipped] if clipped is not None else []
         if online is not None:
             after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
         for message in after:

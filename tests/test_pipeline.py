@@ -584,6 +584,30 @@ def test_render_video_has_one_frame_per_disparity_file(stereo_sequence, tmp_path
     assert not (tmp_path / "w.mp4").exists()
 
 
+def test_a_disparity_beyond_what_a_kitti_png_holds_is_warned_about(stereo_sequence, tmp_path, counting):
+    """A method that says 300 px: the PNG holds 255.996, the NPY 300, and the run says so once."""
+    from tcstereo_cli.io.disparity import KITTI_PNG_MAX
+
+    class Far(CountingMethod):
+        def step(self, left, right, state, calib, T_world_cam):
+            out, state = super().step(left, right, state, calib, T_world_cam)
+            return MethodOutput(np.full_like(out.disparity, 300.0), out.info), state
+
+    registry._REGISTRY["counting"] = registry.MethodEntry("counting", lambda: Far(), "test", ())
+    heard: list[str] = []
+    out = tmp_path / "o"
+    run_sequence(_config(stereo_sequence, out, method="counting", max_disp=None, formats=("png", "npy")),
+                 warn=heard.append)
+    assert heard == [f"the disparity reaches 300.0 px (frame 0), beyond the 255.996 px a KITTI PNG holds: the .png "
+                     f"files in {out / 'disp'} hold 255.996 there (.npy and .pfm keep every value)"]
+    assert read_disparity(out / "disp" / "000000.png").max() == np.float32(KITTI_PNG_MAX)
+    assert np.load(out / "disp" / "000000.npy").max() == 300.0
+    heard.clear()  # without PNGs nothing is lost
+    run_sequence(_config(stereo_sequence, tmp_path / "n", method="counting", max_disp=None, formats=("npy",)),
+                 warn=heard.append)
+    assert heard == []
+
+
 def test_calibration_scaled_is_what_the_method_sees(stereo_sequence, tmp_path, counting):
     seen: list[StereoCalibration] = []
 

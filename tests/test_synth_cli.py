@@ -29,6 +29,22 @@ def test_synth_command_writes_the_layout(tmp_path: Path) -> None:
     assert (out / "left" / "000000.png").read_bytes() == before
 
 
+def test_a_disparity_beyond_what_a_kitti_png_holds_is_warned_about(tmp_path: Path) -> None:
+    """A 10 m baseline at 40x32: near objects pass 256 px; the PNG holds 255.996 there, the .npy
+    the true value, and the command says so (it said nothing)."""
+    from tcstereo_cli.io.disparity import KITTI_PNG_MAX, read_disparity
+
+    out = tmp_path / "seq"
+    res = CliRunner().invoke(cli, ["synth", str(out), "--frames", "1", "--size", "40x32", "--seed", "3",
+                                   "--baseline", "10", "--no-video", "--quiet"])
+    assert res.exit_code == 0, res.output
+    d = np.load(out / "disp" / "000000.npy")
+    assert d.max() > 256
+    assert read_disparity(out / "disp" / "000000.png").max() == np.float32(KITTI_PNG_MAX)
+    assert f"warning: the disparity reaches {d.max():.1f} px (frame 0), beyond the 255.996 px a KITTI PNG holds: " \
+           f"the .png files in {out / 'disp'} hold 255.996 there (.npy and .pfm keep every value)" in res.output
+
+
 def test_synth_command_rejects_bad_options(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["synth", str(tmp_path / "x"), "--size", "64by48"])
     assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output

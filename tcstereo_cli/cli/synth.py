@@ -76,7 +76,8 @@ def command(
             click.echo(f"\rrendered {done}/{total} frames", nl=done == total, err=True)
 
     try:
-        seq = write_sequence(out, config, video=not no_video, progress=progress)
+        seq = write_sequence(out, config, video=not no_video, progress=progress,
+                             warn=lambda text: click.echo(f"warning: {text}", err=True))
     except TcstereoError as err:
         raise click.ClickException(str(err)) from None
     if not quiet:

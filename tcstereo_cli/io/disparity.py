@@ -28,7 +28,9 @@ from tcstereo_cli.io.atomic import atomic_dump, atomic_write
 
 __all__ = [
     "DISPARITY_FORMATS",
+    "KITTI_PNG_MAX",
     "frame_number",
+    "kitti_png_clip_warning",
     "list_frame_files",
     "read_disparity",
     "read_disparity_png",
@@ -45,6 +47,8 @@ __all__ = [
 
 DISPARITY_FORMATS = ("png", "npy", "pfm")
 KITTI_SCALE = 256.0
+#: the largest disparity a KITTI PNG holds, px (65535 / 256); larger ones are stored as this
+KITTI_PNG_MAX = 65535 / KITTI_SCALE
 _PREFERENCE = (".npy", ".pfm", ".png")  # most precise first
 _TRAILING_INT = re.compile(r"(\d+)$")
 _KITTI_STEM = re.compile(r"^(\d+)_1[01]$")  # KITTI 2012 / 2015: 000012_10 is frame 12 (its first image)
@@ -103,8 +107,18 @@ def write_npy(path: str | Path, array: np.ndarray) -> Path:
     return atomic_dump(path, lambda f: np.save(f, np.asarray(array), allow_pickle=False))
 
 
+def kitti_png_clip_warning(peak: float, frame: int, folder: str | Path) -> str | None:
+    """What to say when disparity written as KITTI PNGs into ``folder`` peaked at ``peak`` px (in
+    ``frame``): None up to :data:`KITTI_PNG_MAX`."""
+    if not peak > KITTI_PNG_MAX:
+        return None
+    return (f"the disparity reaches {peak:.1f} px (frame {frame}), beyond the {KITTI_PNG_MAX:.3f} px a KITTI PNG "
+            f"holds: the .png files in {folder} hold {KITTI_PNG_MAX:.3f} there (.npy and .pfm keep every value)")
+
+
 def write_disparity_png(path: str | Path, disp: np.ndarray) -> Path:
-    """Write ``[H, W]`` disparity (pixels) as a KITTI uint16 PNG, ``0`` = invalid."""
+    """Write ``[H, W]`` disparity (pixels) as a KITTI uint16 PNG, ``0`` = invalid; values above
+    :data:`KITTI_PNG_MAX` are stored as it."""
     return write_png(path, _quantise(_check_map("write_disparity_png", disp), KITTI_SCALE))
 
 

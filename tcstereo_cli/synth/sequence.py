@@ -203,6 +203,7 @@ def write_sequence(
     save_depth: bool = True,
     save_flow: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> SyntheticSequence:
     """Render ``config`` and write the sequence layout under ``out_dir`` (every file atomically).
 
@@ -213,17 +214,19 @@ def write_sequence(
         save_depth: write ``depth/*.npy`` (``False`` only to save space, e.g. for shipped samples).
         save_flow: write ``flow/*.npy`` (``flow_valid/`` is always written).
         progress: called as ``progress(frames_done, frames_total)``.
+        warn: called with what the user should know: a disparity beyond what ``disp/*.png`` holds.
     Returns:
         the :class:`SyntheticSequence` (calibration, poses, scene).
     """
     from tcstereo_cli.io.calib import write_calibration_json
-    from tcstereo_cli.io.disparity import write_disparity, write_npy, write_png
+    from tcstereo_cli.io.disparity import kitti_png_clip_warning, write_disparity, write_npy, write_png
     from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
     from tcstereo_cli.io.video import VideoWriter
 
     out = Path(out_dir)
     seq = SyntheticSequence(config)
     writers = []
+    peak, peak_frame = 0.0, -1  # the largest disparity, for the PNGs' range
     if video:
         writers = [VideoWriter(out / "left.mp4", fps=config.fps), VideoWriter(out / "right.mp4", fps=config.fps)]
     try:
@@ -232,6 +235,8 @@ def write_sequence(
             write_png(out / "left" / f"{name}.png", fr.left)
             write_png(out / "right" / f"{name}.png", fr.right)
             write_disparity(out / "disp" / name, fr.disp, formats=("png", "npy"))
+            if (top := float(np.max(fr.disp, initial=0.0))) > peak:
+                peak, peak_frame = top, fr.index
             if save_depth:
                 write_npy(out / "depth" / f"{name}.npy", fr.depth)
             write_png(out / "occ" / f"{name}.png", _mask_png(fr.occ))
@@ -255,4 +260,7 @@ def write_sequence(
     traj = Trajectory(seq.T_world_cam, seq.timestamps)
     write_tum(out / "poses_tum.txt", traj)
     write_kitti(out / "poses_kitti.txt", traj)
+    clipped = kitti_png_clip_warning(peak, peak_frame, out / "disp")
+    if clipped is not None and warn is not None:
+        warn(clipped)
     return seq
