@@ -182,7 +182,7 @@ def command(
     """Compute disparity for the stereo sequence LEFT / RIGHT.
 
     LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
-    images (png, jpg; natural sort) or a quoted glob such as "left/*.png".
+    images (png, jpg, bmp, tif, webp, ppm/pgm; natural sort) or a quoted glob such as "left/*.png".
     A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
     A ROS bag LEFT (.bag, .db3, .mcap, a ROS 2 bag folder) gives both views from
     its two image topics (--topics picks them).
