@@ -37,6 +37,10 @@ _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far 
 #: |R^T R - I| a KITTI matrix may have: printed with 4 decimals it is up to a few 1e-4 off (then
 #: made orthonormal); far off means garbage
 _MATRIX_TOL = 1e-3
+#: a matrix this close to orthonormal is taken as written (poses from float32 are some 1e-7 off,
+#: and the compat vector's outputs change by 0.07 px if they are made orthonormal); one farther
+#: off (4 decimals: some 1e-5 to 1e-4) is replaced by the nearest rotation
+_ORTHONORMAL_TOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -145,7 +149,7 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         else:
             T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
             check_pose(T, where, tol=_MATRIX_TOL)
-            if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > 1e-9:  # printed with few decimals
+            if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > _ORTHONORMAL_TOL:  # printed with few decimals
                 T[:3, :3] = nearest_rotation(T[:3, :3])
         check_pose(T, where)
         poses.append(T)
