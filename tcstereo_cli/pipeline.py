@@ -726,7 +726,8 @@ def _read_run_json(path: Path) -> dict[str, Any]:
 #: settings added after runs were first recorded, with the value every run recorded before had
 #: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs; the two
 #: estimator checks added later change only frames repeated or flat, which earlier runs rarely met
-_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None, "calibration_input.lens_model": "pinhole",
+_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None,
+                   "calibration_input.lens_model": "pinhole",
                    "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
                    "inputs.bit_depth": None}
 
