@@ -105,6 +105,7 @@ def test_fuse_a_run_s_world_clouds_of_a_plane(stereo_sequence, tmp_path: Path) -
     fused_path = tmp_path / "fused.ply"
     result = _run("fuse", out, "-o", fused_path, "--voxel", voxel, "--min-frames", 1)
     assert result.exit_code == 0, result.output
+    assert "clouds/s" in result.output and "frames/s" not in result.output  # the progress counts clouds
     points, colors = read_ply(fused_path)
     assert colors is not None
     assert np.abs(points[:, 2] - seq.depth_m).max() < 0.1 * seq.depth_m

@@ -222,6 +222,8 @@ def resolve_poses(poses_path: Path | str | None, pose_format: str | None) -> tup
 
 
 _PHASES = {"frames": "frames", "replay": "replaying", "video": "video"}
+#: what a phase counts, for its rate (frames unless named here)
+_UNITS = {"clouds": "clouds"}
 
 
 def refuse_an_input_as_output(out_path: Path, inputs: Iterable[Path]) -> None:
@@ -236,7 +238,7 @@ def refuse_an_input_as_output(out_path: Path, inputs: Iterable[Path]) -> None:
 @contextmanager
 def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] | None]:
     """A ``progress(phase, done, total)`` callback drawing a rich bar on stderr
-    (frames/s and ETA), one task per phase; ``None`` when ``quiet``."""
+    (frames/s, or the phase's own unit, and ETA), one task per phase; ``None`` when ``quiet``."""
     if quiet:
         yield None
         return
@@ -261,7 +263,7 @@ def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] |
         task_id = tasks[phase]
         bar.update(task_id, completed=done, total=total)
         speed = next(t.speed for t in bar.tasks if t.id == task_id)
-        bar.update(task_id, rate=f"{speed:.1f} frames/s" if speed else "")
+        bar.update(task_id, rate=f"{speed:.1f} {_UNITS.get(phase, 'frames')}/s" if speed else "")
 
     with bar:
         yield update
