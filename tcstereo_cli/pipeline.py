@@ -324,7 +324,9 @@ def _frame_poses(config: RunConfig, left: FrameSource, indices: Sequence[int]) -
     Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per input frame.
     Otherwise, when both the frames (video, time-named images) and the poses (TUM, EuRoC)
     carry times over overlapping spans, each processed frame takes the nearest pose in time
-    (at most one frame or pose interval away). Otherwise a file with one pose per processed
+    (at most one frame or pose interval away). Otherwise, when the views were paired leaving
+    frames out (:meth:`~tcstereo_cli.io.frames.FrameSource.input_index`), pose ``k`` belongs to
+    the frame of input index (or file number) ``k``. Otherwise a file with one pose per processed
     frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``) gives them in
     order, and one with a pose for each frame up to the last processed gives pose ``i`` to frame ``i``.
     """
@@ -341,6 +343,10 @@ def _frame_poses(config: RunConfig, left: FrameSource, indices: Sequence[int]) -
     ft, pt = left.timestamps, traj.timestamps
     if ft is not None and pt is not None and len(ft) > 1 and len(pt) > 1 and _spans_overlap(ft[used], pt):
         poses[used] = select_poses(traj, len(used), ft[used], max_dt=time_tolerance(ft, pt), where=str(where)).T_world_cam
+        return poses
+    recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
+    if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out
+        poses[used] = traj.T_world_cam[recorded]
         return poses
     if len(traj) in (len(used), used[-1] + 1):
         poses[used] = traj.T_world_cam[np.arange(len(used)) if len(traj) == len(used) else used]

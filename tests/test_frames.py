@@ -192,7 +192,7 @@ def test_numbered_folders_with_a_frame_missing_inside_are_paired_by_number(tmp_p
         np.testing.assert_array_equal(l_img[:, :, 0], images[k])
         np.testing.assert_array_equal(r_img[:, :, 0], 255 - images[k])
     assert left.warnings == [f"1 of 6 frames of {tmp_path / 'left'} and 0 of 5 of {tmp_path / 'right'} have no frame "
-                             "of the other view with their number (e.g. left_0002.png) and are left out; the 5 pairs "
+                             "of the other view with their number (e.g. left left_0002.png) and are left out; the 5 pairs "
                              "are numbered 0-4"]
     # the views as opened (as `tcstereo bench` checks them): the error names the gap, not --end
     with pytest.raises(InputError, match=r"has 6 frames but right .*right has 5 \(their file names part at frame 2, "
@@ -210,12 +210,22 @@ def test_numbered_folders_with_a_frame_missing_inside_are_paired_by_number(tmp_p
         cv2.imwrite(str(tmp_path / "same" / f"{k:06d}.png"), images[k])
     both = open_stereo(tmp_path / "left", tmp_path / "same")
     assert [type(v) for v in both] == [ImageFilesSource] * 2 and both[0].warnings == []
-    # views of one length stay paired in order, whatever their numbers (each camera may count from its own start)
+    # views numbered without gaps stay paired in order, whatever their numbers (each camera may count from its own start)
     (tmp_path / "from1").mkdir()
     for k in range(6):
         cv2.imwrite(str(tmp_path / "from1" / f"{k + 1:06d}.png"), images[k])
     both = open_stereo(tmp_path / "left", tmp_path / "from1")
     assert [type(v) for v in both] == [ImageFilesSource] * 2 and both[1].name(0) == "000001.png"
+    # a gap in each view, of one length or not: the frames both have, by number
+    for name, left_keep, right_keep, paired in (("even", (0, 1, 3, 4, 5), (0, 1, 2, 4, 5), (0, 1, 4, 5)),
+                                                ("uneven", (0, 1, 3, 4, 5), (0, 2, 3, 4), (0, 3, 4))):
+        for view, keep in (("l", left_keep), ("r", right_keep)):
+            (tmp_path / name / view).mkdir(parents=True)
+            for k in keep:
+                cv2.imwrite(str(tmp_path / name / view / f"{k:06d}.png"), images[k])
+        left, right = open_stereo(tmp_path / name / "l", tmp_path / name / "r")
+        assert [left.input_index(i) for i in range(len(left))] == list(paired), name
+        assert [right.name(i) for i in range(len(right))] == [f"{k:06d}.png" for k in paired], name
 
 
 def test_a_broken_link_is_a_frame_that_cannot_be_read(tmp_path):

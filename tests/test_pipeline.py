@@ -477,6 +477,20 @@ def test_a_frame_one_view_lacks_is_left_out_and_the_rest_keep_their_input_index(
     assert records[2]["input"] == ["000003.png", "000003.png"]
 
 
+def test_a_frame_the_left_view_lacks_keeps_the_file_numbers_and_takes_their_poses(stereo_sequence, tmp_path, counting):
+    """left/000001.png is missing: the pairs are files 0, 2, 3. Their numbers, not their places
+    in the left folder, are the input frames: run.json records them, and a pose file of the
+    sequence (one pose per file number) gives each pair its pose (pose k sits at y = 10 + k)."""
+    seq = stereo_sequence
+    (seq.left / "000001.png").unlink()
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[:, 1, 3] = np.arange(4) + 10.0
+    run_sequence(_config(seq, tmp_path / "out", method="counting", max_disp=None, trajectory=Trajectory(T)))
+    records = json.loads((tmp_path / "out" / "run.json").read_text())["per_frame"]
+    assert [r.get("left_input_index") for r in records] == [None, 2, 3]
+    assert [float(pose[1, 3]) for pose in counting[0].poses] == [10.0, 12.0, 13.0]
+
+
 def test_resume_refuses_inputs_that_changed_but_kept_their_count(stereo_sequence, tmp_path):
     """Frame 0 removed and a frame 4 added: still 4 frames, but every later frame is another file."""
     seq, out = stereo_sequence, tmp_path / "out"

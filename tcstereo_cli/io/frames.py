@@ -325,6 +325,7 @@ class ImageFilesSource(FrameSource):
         self._size: tuple[int, int] | None = None
         self._first_peak: int | None = -2
         self._orientation = -2
+        self._numbers: list[int] | None | int = -1
         share_sample_range([self], None)
 
     def __len__(self) -> int:
@@ -351,15 +352,18 @@ class ImageFilesSource(FrameSource):
         with, ``left_0012.png`` -> 12; KITTI's ``000012_10.png`` -> 12);
         None unless every name carries one, increasing from file to file and below the times
         of :func:`timestamps_from_names` (files named by time have times, not numbers)."""
-        if self._timestamps is not None:
-            return None
-        found = [frame_number(f) for f in self.files]
-        if None in found:
-            return None
-        numbers = [n for n in found if n is not None]
-        if any(b <= a for a, b in zip(numbers, numbers[1:])) or numbers[-1] >= _EPOCH_MIN:
-            return None
-        return numbers
+        if self._numbers == -1:  # not read yet
+            found = [frame_number(f) for f in self.files] if self._timestamps is None else [None]
+            numbers = [n for n in found if n is not None]
+            ok = len(numbers) == len(found) and all(b > a for a, b in zip(numbers, numbers[1:]))
+            self._numbers = numbers if ok and numbers[-1] < _EPOCH_MIN else None
+        return self._numbers
+
+    def input_index(self, i: int) -> int:
+        """The number in frame ``i``'s file name when the files are numbered
+        (:attr:`numbers`: ground truth and pose files of a dataset count frames by it), else ``i``."""
+        numbers = self.numbers
+        return i if numbers is None else numbers[i]
 
     @property
     def warnings(self) -> list[str]:
@@ -683,20 +687,30 @@ def _numbers_part(left: FrameSource, right: FrameSource) -> int | None:
 
 def pair_by_number(left: ImageFilesSource, right: ImageFilesSource) -> tuple[FrameSource, FrameSource]:
     """The frames two numbered views both have (:attr:`ImageFilesSource.numbers`), as two
-    sources in step, when one view lacks frames the other has: a frame missing inside it, or
-    one view starting later (:func:`_numbers_part`; every number of the shorter view is in the
-    longer). The views themselves otherwise: views of one length stay paired in order, as
-    two cameras may number their files each from its own start.
+    sources in step, when the numbers say frames were lost: a gap in either view's own
+    numbering (a dropped frame), or a shorter view whose numbers all lie in the longer one's
+    (a later start) while the two part (:func:`_numbers_part`). The views themselves
+    otherwise: views numbered without gaps stay paired in order, as two cameras may number
+    their files each from its own start.
+
+    Raises:
+        InputError: no frame number is in both views.
     """
     nl, nr = left.numbers or [], right.numbers or []
-    shorter, longer = sorted((set(nl), set(nr)), key=len)
     part = _numbers_part(left, right)
-    if len(nl) == len(nr) or part is None or not shorter <= longer:
+    if part is None:
+        return left, right
+    gaps = any(b - a > 1 for view in (nl, nr) for a, b in zip(view, view[1:]))
+    shorter, longer = sorted((set(nl), set(nr)), key=len)
+    if not gaps and (len(nl) == len(nr) or not shorter <= longer):
         return left, right
     at_l, at_r = {n: i for i, n in enumerate(nl)}, {n: i for i, n in enumerate(nr)}
-    both = sorted(shorter)
+    both = sorted(at_l.keys() & at_r.keys())
+    if not both:
+        raise InputError(f"{left.path} and {right.path}: no frame number is in the file names of both views")
     keep_l, keep_r = np.array([at_l[n] for n in both]), np.array([at_r[n] for n in both])
-    alone = left.name(part) if nl[part] not in at_r else right.name(part)
+    alone = next((f"left {left.name(k)}" for k, n in enumerate(nl) if n not in at_r), None) or next(
+        f"right {right.name(k)}" for k, n in enumerate(nr) if n not in at_l)
     note = (f"{len(left) - len(both)} of {len(left)} frames of {left.path} and {len(right) - len(both)} of "
             f"{len(right)} of {right.path} have no frame of the other view with their number (e.g. {alone}) and "
             f"are left out; the {len(both)} pairs are numbered 0-{len(both) - 1}")
