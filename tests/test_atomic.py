@@ -164,3 +164,9 @@ def test_atomic_files_replace_all_or_none(tmp_path, monkeypatch):
         atomic_files({p: b"new" for p in names})
     assert [p.read_bytes() for p in names] == [b"old a.json", b"old b.md", b"old c.png"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.md", "c.png"]  # no temporaries
+    # a folder where a file goes: found before anything is written (its rename would fail after the others')
+    monkeypatch.setattr(atomic.os, "fsync", real_fsync)
+    (tmp_path / "d.md").mkdir()
+    with pytest.raises(OutputError, match=r"cannot write .*d\.md: Is a directory$"):
+        atomic_files({names[0]: b"new", tmp_path / "d.md": b"new", names[2]: b"new"})
+    assert [p.read_bytes() for p in names] == [b"old a.json", b"old b.md", b"old c.png"]

@@ -31,6 +31,11 @@ def test_eval_writes_report_with_expected_values(tmp_path: Path) -> None:
     assert acc["n_valid"] == 3 * H * W
     assert data["pairs"][0]["all"]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
     assert (out / "report.md").is_file() and (out / "per_frame_epe.png").is_file()
+    # a report among the predictions or the ground truth would be read as one of them next time
+    for folder in (pred, seq / "disp", seq / "occ"):
+        res = run(pred, "--gt", seq, "-o", folder)
+        assert res.exit_code == 2 and "is one of the inputs; write the result elsewhere" in res.output, folder
+        assert not (folder / "metrics.json").exists()
 
 
 def test_eval_json_output_and_max_disp(tmp_path: Path) -> None:

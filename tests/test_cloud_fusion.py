@@ -119,8 +119,9 @@ def test_fuse_a_run_s_world_clouds_of_a_plane(stereo_sequence, tmp_path: Path) -
     assert all_four[:, 0].min() >= max(c[:, 0].min() for c in clouds) - voxel
     assert all_four[:, 0].max() <= min(c[:, 0].max() for c in clouds) + voxel
     # a fused cloud is not written among the frames' clouds, and one put there is not a frame
-    result = _run("fuse", out, "-o", out / "ply" / "fused.ply", "--voxel", voxel)
-    assert result.exit_code == 2 and f"is in the ply/ folder of the run {out}" in result.output
+    for inside in (out / "ply" / "fused.ply", out / "ply" / "sub" / "fused.ply"):
+        result = _run("fuse", out, "-o", inside, "--voxel", voxel)
+        assert result.exit_code == 2 and f"is in the ply/ folder of the run {out}" in result.output
     (out / "ply" / "fused.ply").write_bytes(fused_path.read_bytes())
     result = _run("fuse", out, "-o", tmp_path / "again.ply", "--voxel", voxel, "--min-frames", 1, "-q")
     assert result.exit_code == 0 and result.output.startswith("4 clouds,"), result.output

@@ -14,6 +14,7 @@ from tcstereo_cli.cli.options import (
     calibration_options,
     check_one_calibration,
     pose_options,
+    refuse_an_input_as_output,
     resolve_calibration,
 )
 
@@ -77,6 +78,9 @@ def command(
         pred, gt=gt, occ_dir=occ_dir, poses=poses_path, calib=calib, max_disp=max_disp,
         flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
     )
+    if report_dir is not None:  # a report among the predictions or the ground truth would be read as one of them
+        folders = [pred, gt, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "oov", "flow", "flow_valid"))]
+        refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
     written = write_report(result, report_dir) if report_dir is not None else []
 
     if as_json:

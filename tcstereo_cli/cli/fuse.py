@@ -122,7 +122,8 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
 
     files = _cloud_files(inputs)
     refuse_an_input_as_output(out_path, files)
-    if (run_dir := _run_of_ply_folder(out_path.parent)) is not None:
+    run_dir = next((r for folder in out_path.parents if (r := _run_of_ply_folder(folder)) is not None), None)
+    if run_dir is not None:
         raise click.BadParameter(f"{out_path} is in the ply/ folder of the run {run_dir}, which holds its frames' "
                                  f"clouds; write it beside them (such as {run_dir / 'fused.ply'})", param_hint="-o")
     if min_frames > len(files):

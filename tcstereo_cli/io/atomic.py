@@ -210,6 +210,9 @@ def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]
     Raises:
         OutputError: as :func:`atomic_write`.
     """
+    for path in contents:  # a rename onto a folder fails after the others: find it before writing any
+        if Path(path).is_dir():
+            raise OutputError(f"cannot write {path}: Is a directory")
     with ExitStack() as stack:
         for path, data in contents.items():
             f = stack.enter_context(atomic_write(path, "wb"))
