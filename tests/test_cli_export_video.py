@@ -175,6 +175,13 @@ def test_export_video_of_a_run_paired_by_time_shows_the_paired_left_frames(tmp_p
     means = [float(f[:48, :64].mean()) for f in frames]
     frames.close()
     np.testing.assert_allclose(means, [40, 90, 190], atol=6)  # cam0 frames 0, 1 and 3
+    if layout == "two folders":  # the run's own left input given as --left: shown as the run paired it
+        result = CliRunner().invoke(cli, ["export-video", str(out), "--left", str(tmp_path / "left"),
+                                          "-o", str(tmp_path / "w.mp4"), "-q"])
+        assert result.exit_code == 0 and "3 frames" in result.output, result.output
+        frames = read_video_frames(tmp_path / "w.mp4")
+        np.testing.assert_allclose([float(f[:48, :64].mean()) for f in frames], [40, 90, 190], atol=6)
+        frames.close()
 
 
 def test_export_video_of_a_16_bit_run_scales_the_left_frames_as_the_run_did(tmp_path):

@@ -82,6 +82,9 @@ def command(
     right_path = None  # the run's right view: the two are re-opened together, paired as the run paired them
     rig = None  # the run rectified its frames: its left input is shown rectified too
     bit_depth = None  # of 16-bit frames: the run's, or read off frame 0
+    recorded_left = ((settings or {}).get("inputs", {}).get("left") or {}).get("path")
+    if left_path is not None and recorded_left and Path(left_path).resolve() == Path(recorded_left).resolve():
+        left_path = None  # the run's own left input: shown as the run paired (and rectified) its frames
     if left_path is None and settings is not None:
         inputs = settings.get("inputs", {})
         # views paired from one bag or mav0 folder are re-opened from it, so the frames stay the pairs
