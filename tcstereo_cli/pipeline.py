@@ -1027,6 +1027,9 @@ def run_sequence(
     in_size = left.size
     size = scaled_size(in_size, config.scale)
     _check_frame_size(size, in_size, config.scale)
+    if config.ply_step is not None and config.ply_step > min(size):
+        raise InputError(f"--ply-step {config.ply_step} is larger than the {size[1]}x{size[0]} frames: a cloud "
+                         "would hold one pixel or none")
     calib = None
     if calib_in is not None:
         calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])

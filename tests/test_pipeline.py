@@ -172,6 +172,9 @@ def test_ply_step_thins_large_frames_and_says_so(stereo_sequence, tmp_path):
         assert f"`ply/` (camera coordinates, {every})" in (out / "report.md").read_text()
     with pytest.raises(InputError, match="--ply-step 2 is for point clouds; pass --ply as well"):
         run_sequence(_config(stereo_sequence, tmp_path / "x", ply_step=2))
+    with pytest.raises(InputError, match=r"--ply-step 49 is larger than the 64x48 frames: a cloud would hold one "):
+        run_sequence(_config(stereo_sequence, tmp_path / "y", ply=True, ply_step=49))
+    assert not (tmp_path / "y").exists()
 
 
 def test_validation_errors(stereo_sequence, make_sequence, tmp_path):

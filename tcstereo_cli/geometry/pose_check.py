@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, matrix_to_quat, quat_to_matrix
@@ -108,10 +109,13 @@ class PoseFileCheck:
         hint = (f"read as {' or as '.join(both)}, the file agrees with them: is that how it was written?" if both
                 else "is it this recording's, in metres, of the left camera (not an IMU's body)?")
 
-        def size(T_cur_prev: np.ndarray) -> str:  # where the camera went, in the earlier camera's axes
+        def size(T_cur_prev: np.ndarray) -> str:  # where the camera went and turned, in the earlier camera's axes
             x, y, z = -1000 * T_cur_prev[:3, :3].T @ T_cur_prev[:3, 3]
-            return (f"({round(x):+d}, {round(y):+d}, {round(z):+d}) mm, turning "
-                    f"{rotation_angle_deg(T_cur_prev[:3, :3]):.2f} deg")
+            turn = np.degrees(Rotation.from_matrix(T_cur_prev[:3, :3].T).as_rotvec())
+            angle = float(np.linalg.norm(turn))
+            about = "" if angle < 0.01 else " (about x {:+.2f}, y {:+.2f}, z {:+.2f})".format(
+                *(round(float(v), 2) + 0.0 for v in turn))  # + 0.0: no "-0.00"
+            return f"({round(x):+d}, {round(y):+d}, {round(z):+d}) mm, turning {angle:.2f} deg{about}"
 
         return (f"the pose file moves the camera from frame {a} to {b} by {size(motion)}, but the images show "
                 f"{size(seen)} (and the next pair disagrees too); {hint}")
