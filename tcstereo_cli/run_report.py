@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import json
 import statistics
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -26,6 +27,7 @@ REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
 #: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
 MAX_SAMPLES = 65536
+T = TypeVar("T")
 
 
 def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
@@ -50,25 +52,26 @@ def read_run_frames_done(run_dir: Path) -> set[int] | None:
         return None
 
 
+def _per_frame_field(run_dir: Path, key: str, kind: Callable[[Any], T]) -> dict[int, T]:
+    """``{output frame index: kind(record[key])}`` of the ``per_frame`` records of a ``tcstereo
+    run`` folder's ``run.json`` that hold ``key``; empty when none does or it cannot be read."""
+    try:
+        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
+        return {int(r["index"]): kind(r[key]) for r in records if isinstance(r, dict) and key in r}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
 def read_run_input_indices(run_dir: Path) -> dict[int, int]:
     """``{output frame index: left input frame index}`` of a ``tcstereo run`` folder whose views
     were paired with frames left out (``per_frame`` ``left_input_index``); empty otherwise."""
-    try:
-        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
-        return {int(r["index"]): int(r["left_input_index"]) for r in records
-                if isinstance(r, dict) and "left_input_index" in r}
-    except (OSError, ValueError, KeyError, TypeError):
-        return {}
+    return _per_frame_field(run_dir, "left_input_index", int)
 
 
 def read_run_frame_times(run_dir: Path) -> dict[int, float]:
     """``{input frame index: time, seconds}`` of the frames a ``tcstereo run`` folder recorded with
     a time (inputs that carry times: videos, time-named images, bags); empty without them."""
-    try:
-        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
-        return {int(r["index"]): float(r["t"]) for r in records if isinstance(r, dict) and "t" in r}
-    except (OSError, ValueError, KeyError, TypeError):
-        return {}
+    return _per_frame_field(run_dir, "t", float)
 
 
 def disparity_stats(disp: np.ndarray) -> dict[str, float | None]:
