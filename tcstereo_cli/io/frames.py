@@ -654,6 +654,16 @@ def pair_by_time(t_left: np.ndarray, t_right: np.ndarray) -> tuple[np.ndarray, n
     return left[first], right[first]
 
 
+def _kept_pairs(left: FrameSource, right: FrameSource, keep_l: np.ndarray, keep_r: np.ndarray,
+                matched: str) -> tuple[FrameSource, FrameSource]:
+    """The frames ``keep_l`` / ``keep_r`` (``[M]`` indices) of two views, in step, with a warning on the
+    left one saying how many of each view were left out; ``matched`` says how frames pair up."""
+    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.path} and {len(right) - len(keep_r)} of "
+            f"{len(right)} of {right.path} have no frame of the other view {matched} and are left out; "
+            f"the {len(keep_l)} pairs are numbered 0-{len(keep_l) - 1}")
+    return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
+
+
 def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, FrameSource]:
     """The frames two timed views both have (:func:`pair_by_time`), as two sources in step; the
     views themselves when every frame pairs, or when either has no times.
@@ -668,10 +678,7 @@ def pair_views(left: FrameSource, right: FrameSource) -> tuple[FrameSource, Fram
         raise InputError(f"{left.name(0)} and {right.name(0)}: no frames of the two views have the same time")
     if len(keep_l) == len(left) == len(right):
         return left, right
-    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.path} and {len(right) - len(keep_r)} of "
-            f"{len(right)} of {right.path} have no frame of the other view at their time and are left out; "
-            f"the {len(keep_l)} pairs are numbered 0-{len(keep_l) - 1}")
-    return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
+    return _kept_pairs(left, right, keep_l, keep_r, "at their time")
 
 
 def _numbers_part(left: FrameSource, right: FrameSource) -> int | None:
@@ -711,10 +718,7 @@ def pair_by_number(left: ImageFilesSource, right: ImageFilesSource) -> tuple[Fra
     keep_l, keep_r = np.array([at_l[n] for n in both]), np.array([at_r[n] for n in both])
     alone = next((f"left {left.name(k)}" for k, n in enumerate(nl) if n not in at_r), None) or next(
         f"right {right.name(k)}" for k, n in enumerate(nr) if n not in at_l)
-    note = (f"{len(left) - len(both)} of {len(left)} frames of {left.path} and {len(right) - len(both)} of "
-            f"{len(right)} of {right.path} have no frame of the other view with their number (e.g. {alone}) and "
-            f"are left out; the {len(both)} pairs are numbered 0-{len(both) - 1}")
-    return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
+    return _kept_pairs(left, right, keep_l, keep_r, f"with their number (e.g. {alone})")
 
 
 def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) -> SampleRange | None:
