@@ -577,8 +577,7 @@ def _worker_run(job: dict[str, Any]) -> dict[str, Any]:
     cuda_peak = cuda_peak_bytes("cuda") if network and (device or "auto") != "cpu" else None
     doc = json.loads(run.run_json.read_text(encoding="utf-8"))
     describe = doc["settings"]["method"].get("description") or {}
-    fallbacks = [r["index"] for r in doc.get("per_frame", []) if (r.get("info") or {}).get("fell_back")
-                 or (r.get("info") or {}).get("fallback")]
+    fallbacks = [r["index"] for r in doc.get("per_frame", []) if (r.get("info") or {}).get("fallback")]
     flop = None
     precision = None
     if network:

@@ -1144,7 +1144,7 @@ def run_sequence(
                     if not replay_all and i in per_frame:
                         continue
                     img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
-                    pose_ms = 0.0
+                    pose_ms, restart = 0.0, False
                     if online is not None:
                         pose, restart, pose_ms = online.pose(i, img_l, img_r)
                         if restart:
@@ -1178,6 +1178,8 @@ def run_sequence(
                         per_frame[i]["left_input_index"] = source_index  # eval numbers ground truth by it
                     if online is not None:
                         per_frame[i]["pose_ms"] = round(pose_ms, 3)
+                        if restart:  # the estimate failed: this frame ran from a fresh state
+                            per_frame[i]["pose_restart"] = True
                         doc["poses"]["fallbacks"] = online.fallbacks()
                         doc["poses"]["direct"] = online.direct_frames()
                     written.append(i)

@@ -251,6 +251,7 @@ def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_pat
     # Each fallback frame restarts the stream (fresh state: the recorded frame counter is 0
     # again) with the pose written for it; no motion was ever accepted, so that is the identity.
     assert [rec["info"]["k"] for rec in doc["per_frame"]] == [0, 0, 0]
+    assert [rec.get("pose_restart") for rec in doc["per_frame"]] == [None, True, True]
     np.testing.assert_array_equal(np.stack(made[0].poses), np.tile(np.eye(4), (3, 1, 1)))
     T = read_poses(out / "poses_tum.txt", "tum").T_world_cam
     np.testing.assert_array_equal(T, np.tile(np.eye(4), (3, 1, 1)))
