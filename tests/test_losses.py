@@ -12,6 +12,7 @@ from tcstereo_cli.train.losses import (
     downsample_ground_truth,
     frame_loss,
     gradient_loss,
+    gradient_span_valid,
     gradient_targets,
     iteration_weights,
     masked_l1,
@@ -148,6 +149,36 @@ def test_gradient_loss_hand_case() -> None:
     assert float(loss) == pytest.approx(0.9 * 0.5 + 1.0 * (0.5 + 2.0))
     assert float(parts["gsr"]) == pytest.approx(0.95)
     assert float(parts["gdp_grad"]) == pytest.approx(2.0)
+
+
+def test_exact_coarse_disparity_is_the_minimum_of_the_propagated_gradient_term_at_an_edge() -> None:
+    """A step from 10 to 30 px between full-resolution columns 7 and 8 (factor 4). The exact coarse
+    disparity (every 4th pixel, quartered: 2.5, 2.5, 7.5, 7.5) has the coarse difference 5 across
+    block 1, where the block median of the full-resolution differences (the target) is 0: against
+    ``valid_g`` alone the exact map scores 5 / 6 (3 valid coarse pixels, 2 components) and a map
+    with the edge erased 0. With :func:`gradient_span_valid` the edge's blocks are left out, both
+    score their true errors there (none), and a ramp keeps every interior pixel."""
+    gt = torch.full((1, 1, 8, 16), 10.0)
+    gt[..., 8:] = 30.0
+    valid = torch.ones_like(gt, dtype=torch.bool)
+    g_gt, ok_g = gradient_targets(gt, valid, 4)
+    d_q, _ = downsample_ground_truth(gt, valid, 4)
+    assert d_q[0, 0, 0].tolist() == [2.5, 2.5, 7.5, 7.5]
+    span = ok_g & gradient_span_valid(gt, valid, 4)
+    _, before = gradient_loss([g_gt], [d_q], g_gt, ok_g)
+    assert float(before["gdp_grad"]) == pytest.approx(5 / 6)
+    _, after = gradient_loss([g_gt], [d_q], g_gt, ok_g, valid_gdp=span)
+    assert float(after["gdp_grad"]) == 0.0
+    assert span[0, 0].tolist() == [[False, False, False, False], [False, False, False, False]]
+    ramp = 0.5 * torch.arange(16.0).expand(1, 1, 12, 16).clone()
+    ramp_valid = torch.ones_like(ramp, dtype=torch.bool)
+    g_r, ok_r = gradient_targets(ramp, ramp_valid, 4)
+    span_r = ok_r & gradient_span_valid(ramp, ramp_valid, 4)
+    # blocks whose forward neighbour holds the last column / row (no forward difference) drop out
+    assert span_r[0, 0].tolist() == [[True, True, False, False], [False, False, False, False], [False] * 4]
+    r_q, _ = downsample_ground_truth(ramp, ramp_valid, 4)
+    _, parts = gradient_loss([g_r], [r_q], g_r, ok_r, valid_gdp=span_r)
+    assert float(parts["gdp_grad"]) == 0.0
 
 
 def _perfect_aux(n_iters: int, h: int, w: int, d_q: float) -> dict:

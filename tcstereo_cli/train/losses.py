@@ -14,7 +14,10 @@ The per-frame loss is
   resolution (:func:`disparity_loss`);
 * ``L_grad = Σ_i γ^(N-i)·(‖g^gsr_i − g^gt‖₁ + ‖∇d^gdp_i − g^gt‖₁)``: the refined gradients
   and the gradients of the propagated disparity against the median-pooled forward
-  differences of the ground truth (:func:`gradient_loss`).
+  differences of the ground truth (:func:`gradient_loss`); the second term leaves out
+  coarse differences that span a depth edge (:func:`gradient_span_valid`), where the exact
+  disparity would not be its minimum. The paper does not say at which resolution either
+  gradient is taken; the reference has no second term (it compares surface normals).
 
 Conventions (everywhere in this module): disparities are positive pixels of the map's
 own resolution; ``valid`` maps are boolean; every L1 term is the mean over valid pixels
@@ -45,6 +48,7 @@ __all__ = [
     "downsample_ground_truth",
     "frame_loss",
     "gradient_loss",
+    "gradient_span_valid",
     "gradient_targets",
     "iteration_weights",
     "masked_l1",
@@ -185,6 +189,53 @@ def median_pool(x: Tensor, factor: int) -> Tensor:
     return blocks.reshape(B, C, H // factor, W // factor, factor * factor).median(dim=-1).values
 
 
+def _fine_gradients(disp: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+    """``(forward_gradients(disp) [B, 2, H, W], valid [B, 1, H, W] bool)``: a forward difference is
+    valid where the pixel and both forward neighbours are (so the last column / row never is)."""
+    g = forward_gradients(disp.float())
+    v = valid.clone()
+    v[..., :, :-1] &= valid[..., :, 1:]
+    v[..., :-1, :] &= valid[..., 1:, :]
+    v[..., :, -1] = False
+    v[..., -1, :] = False
+    return g, v
+
+
+def gradient_span_valid(disp: Tensor, valid: Tensor, factor: int, max_grad: float = 5.0) -> Tensor:
+    """Where the forward differences of a *coarse* disparity may be compared with the targets of
+    :func:`gradient_targets`: coarse pixels whose block and forward neighbour block (the one to
+    the right for ``g_x``, below for ``g_y``) hold only valid full-resolution differences with
+    ``|g| < max_grad``.
+
+    The coarse difference ``d(x+1) - d(x)`` spans both blocks, so across a depth edge it holds the
+    jump even where the block median (the target) ignores it: there the exact coarse disparity
+    would be penalised and an edge smoothed away rewarded. Such pixels are left out.
+
+    Args:
+        disp: ``[B, 1, H, W]`` full-resolution positive disparity.
+        valid: ``[B, 1, H, W]`` boolean.
+        factor: integer ratio between full and coarse resolution.
+        max_grad: gradient magnitude (px/px) from which a full-resolution difference is an edge.
+    Returns:
+        ``[B, 1, H/f, W/f]`` bool.
+
+    Example:
+        >>> d = torch.full((1, 1, 12, 20), 10.0); d[..., 8:] = 30.0  # an edge at the end of block 1
+        >>> gradient_span_valid(d, torch.ones_like(d, dtype=torch.bool), 4)[0, 0, 0].tolist()
+        [False, False, True, False, False]
+    """
+    _check_map("gradient_span_valid (disp)", disp, 1)
+    _check_map("gradient_span_valid (valid)", valid, 1)
+    g, v = _fine_gradients(disp, valid)
+    smooth = v & (g.abs() < max_grad)  # [B, 2, H, W]
+    block = -F.max_pool2d(-smooth.float(), factor) > 0.5  # every difference of the block smooth
+    span_x = torch.zeros_like(block[:, :1])
+    span_x[..., :, :-1] = block[:, :1, :, :-1] & block[:, :1, :, 1:]
+    span_y = torch.zeros_like(block[:, 1:])
+    span_y[..., :-1, :] = block[:, 1:, :-1, :] & block[:, 1:, 1:, :]
+    return span_x & span_y
+
+
 def gradient_targets(disp: Tensor, valid: Tensor, factor: int, max_grad: float = 5.0) -> tuple[Tensor, Tensor]:
     """Ground-truth disparity gradients on the coarse grid, and where they count.
 
@@ -205,12 +256,7 @@ def gradient_targets(disp: Tensor, valid: Tensor, factor: int, max_grad: float =
     """
     _check_map("gradient_targets (disp)", disp, 1)
     _check_map("gradient_targets (valid)", valid, 1)
-    g = forward_gradients(disp.float())
-    v = valid.clone()
-    v[..., :, :-1] &= valid[..., :, 1:]
-    v[..., :-1, :] &= valid[..., 1:, :]
-    v[..., :, -1] = False
-    v[..., -1, :] = False
+    g, v = _fine_gradients(disp, valid)
     g_gt = median_pool(g, factor)
     valid_g = -F.max_pool2d(-(v.float()), factor) > 0.5
     valid_g &= (g_gt.abs() < max_grad).all(dim=1, keepdim=True)
@@ -333,17 +379,21 @@ def gradient_loss(
     g_gt: Tensor,
     valid_g: Tensor,
     gamma: float = 0.9,
+    valid_gdp: Tensor | None = None,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """``L_grad = Σ_{i=1..N} γ^(N-i)·(‖g^gsr_i − g^gt‖₁ + ‖∇d^gdp_i − g^gt‖₁)``.
 
     ``‖·‖₁`` is the mean absolute difference over valid coarse pixels and both
-    components; ``∇`` is :func:`forward_gradients` on the coarse propagated disparity.
+    components; ``∇`` is :func:`forward_gradients` on the coarse propagated disparity, whose
+    term counts only where ``valid_gdp`` is True (``valid_g`` when not given; ``frame_loss``
+    passes ``valid_g`` and :func:`gradient_span_valid`, which leaves depth edges out).
 
     Args:
         grad_iters: N refined gradients ``[B, 2, h, w]`` (px/px).
         gdp_iters: N propagated disparities ``[B, 1, h, w]`` at the same coarse resolution.
         g_gt, valid_g: targets from :func:`gradient_targets`, ``[B, 2, h, w]`` / ``[B, 1, h, w]``.
         gamma: iteration decay.
+        valid_gdp: ``[B, 1, h, w]`` bool, where the propagated disparity's differences count.
     Returns:
         ``(loss, parts)`` with parts ``gsr`` and ``gdp_grad`` (weighted sums, detached).
     """
@@ -358,7 +408,7 @@ def gradient_loss(
                 f"gradient_loss: predictions {list(g.shape)} / {list(d.shape)} do not match targets {list(g_gt.shape)}"
             )
         l_gsr = l_gsr + wgt * masked_l1(g, g_gt, valid_g)
-        l_gdp = l_gdp + wgt * masked_l1(forward_gradients(d.float()), g_gt, valid_g)
+        l_gdp = l_gdp + wgt * masked_l1(forward_gradients(d.float()), g_gt, valid_g if valid_gdp is None else valid_gdp)
     return l_gsr + l_gdp, {"gsr": l_gsr.detach(), "gdp_grad": l_gdp.detach()}
 
 
@@ -436,7 +486,8 @@ def frame_loss(
     l_cv = cost_volume_loss(_aux(aux, "cost_volume"), gt_q, ok_q, config.margin, config.top_k, config.window)
     if dual:
         g_gt, ok_g = gradient_targets(gt, ok, f, config.max_grad)
-        l_grad, p_grad = gradient_loss(grad_iters, refined_iters, g_gt, ok_g, config.gamma)
+        ok_span = ok_g & gradient_span_valid(gt, ok, f, config.max_grad)
+        l_grad, p_grad = gradient_loss(grad_iters, refined_iters, g_gt, ok_g, config.gamma, valid_gdp=ok_span)
     else:
         l_grad = torch.zeros((), device=gt.device)
         p_grad = {"gsr": l_grad, "gdp_grad": l_grad}
