@@ -83,6 +83,18 @@ def test_pfm_big_endian_read(tmp_path):
     np.testing.assert_array_equal(read_disparity(tmp_path / "be.pfm"), [[1.0, 2.0], [3.0, 0.0]])
 
 
+def test_pfm_with_crlf_header_lines(tmp_path):
+    """A header written with Windows line ends: the data starts after the scale's ``\\r\\n``, not
+    at its ``\\n`` (which read as the first byte gave 2.0000153 and -8.97e-44 here)."""
+    d = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], dtype=np.float32)
+    (tmp_path / "crlf.pfm").write_bytes(b"Pf\r\n3 2\r\n-1.0\r\n" + np.flipud(d).astype("<f4").tobytes())
+    np.testing.assert_array_equal(read_pfm(tmp_path / "crlf.pfm"), d)
+    # a first data byte of 0x0A after a one-byte (LF) header is data: 0x0A0D... little-endian floats
+    e = np.frombuffer(b"\r\n\x00\x00" * 6, dtype="<f4").reshape(2, 3)
+    (tmp_path / "lf.pfm").write_bytes(b"Pf\n3 2\n-1.0\n" + np.flipud(e).tobytes())
+    np.testing.assert_array_equal(read_pfm(tmp_path / "lf.pfm"), e)
+
+
 def test_pfm_errors(tmp_path):
     (tmp_path / "t.pfm").write_bytes(b"Pf\n4 4\n-1.0\n" + b"\x00" * 10)
     with pytest.raises(InputError, match=r"truncated PFM data \(10 bytes, expected 64\)"):

@@ -165,7 +165,6 @@ def read_pfm(path: str | Path) -> np.ndarray:
             raise InputError(f"{p}: truncated PFM header")
         tokens.append(raw[pos:end])
         pos = end
-    pos += 1  # the single whitespace byte after the scale
     kind = tokens[0]
     if kind not in (b"Pf", b"PF"):
         raise InputError(f"{p}: not a PFM file (header {kind[:8]!r}, expected 'Pf' or 'PF')")
@@ -177,6 +176,8 @@ def read_pfm(path: str | Path) -> np.ndarray:
         raise InputError(f"{p}: invalid PFM header (width {w}, height {h}, scale {scale})")
     channels = 3 if kind == b"PF" else 1
     count = w * h * channels
+    # one whitespace byte ends the header; a header written with CRLF line ends has two
+    pos += 2 if raw[pos:pos + 2] == b"\r\n" and len(raw) - pos - 2 >= 4 * count else 1
     if len(raw) - pos < 4 * count:
         raise InputError(f"{p}: truncated PFM data ({len(raw) - pos} bytes, expected {4 * count})")
     dtype = "<f4" if scale < 0 else ">f4"
