@@ -8,7 +8,9 @@ import pytest
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.io.calib import disparity_offset, read_calibration, read_middlebury_doffs, write_calibration_json
+from tcstereo_cli.io.calib import (
+    disparity_offset, kitti_pair, read_calibration, read_middlebury_doffs, write_calibration_json,
+)
 
 P0 = "7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 0.000000000000e+00 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
 P1 = "7.188560000000e+02 0 6.071928000000e+02 -3.861448000000e+02 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
@@ -72,6 +74,39 @@ def test_kitti_raw_cam_to_cam_relative_to_cam2(tmp_path):
     # -(P3[0,3] - P2[0,3]) / fx = (339.5242 + 44.85728) / 721.5377 = 384.38148 / 721.5377 = 0.5327254 m
     assert c.baseline_m == pytest.approx(384.38148 / 721.5377, rel=1e-12)
     assert c.baseline_m == pytest.approx(0.5327254, abs=1e-7)
+
+
+def test_kitti_pair_is_the_one_whose_folder_holds_the_frames(tmp_path):
+    """Odometry / stereo 2012 files hold the grey pair P0, P1 and the colour pair P2, P3, whose
+    baseline differs: (337.2877 + 45.38225) / 718.856 = 382.66995 / 718.856 = 0.5323319 m, not
+    0.5371657 m. The frames' KITTI folder picks the pair; any other folder keeps P0, P1."""
+    for text in (f"P0: {P0}\nP1: {P1}\nP2: {P2}\nP3: {P3}\n", f"{P0}\n{P1}\n{P2}\n{P3}\n"):
+        path = _write(tmp_path, "calib.txt", text)
+        for frames in ("dataset/sequences/00/image_2", "training/colored_0/*_10.png", "image_3/000000.png"):
+            c = read_calibration(path, frames=frames)
+            assert c.baseline_m == pytest.approx(382.66995 / 718.856, rel=1e-12), frames
+            assert c.baseline_m == pytest.approx(0.5323319, abs=1e-7)
+            assert (c.fx, c.cx, c.cy) == (718.856, 607.1928, 185.2157)
+        for frames in (None, "dataset/sequences/00/image_0", "my_left"):
+            _assert_kitti_odometry(read_calibration(path, frames=frames))
+    with pytest.raises(InputError, match="no row P3"):
+        read_calibration(_write(tmp_path, "calib.txt", f"P0: {P0}\nP1: {P1}\nP2: {P2}\n"), frames="image_2")
+    assert [kitti_pair(f) for f in ("image_02/data", "a/image_00/data/*.png", "image_2_extra", None)] == [2, 0, None, None]
+
+
+def test_kitti_raw_grey_pair_for_frames_of_image_00(tmp_path):
+    """calib_cam_to_cam.txt: frames under image_00/ take P_rect_00 and P_rect_01, 386.1448 / 721.5377 m."""
+    text = (
+        "P_rect_00: 7.215377e+02 0 6.095593e+02 0 0 7.215377e+02 1.728540e+02 0 0 0 1 0\n"
+        "P_rect_01: 7.215377e+02 0 6.095593e+02 -3.861448e+02 0 7.215377e+02 1.728540e+02 0 0 0 1 0\n"
+        "P_rect_02: 7.215377e+02 0 6.095593e+02 4.485728e+01 0 7.215377e+02 1.728540e+02 2.163791e-01 0 0 1 2.745884e-03\n"
+        "P_rect_03: 7.215377e+02 0 6.095593e+02 -3.395242e+02 0 7.215377e+02 1.728540e+02 2.199936e+00 0 0 1 2.729905e-03\n"
+    )
+    path = _write(tmp_path, "calib_cam_to_cam.txt", text)
+    grey = read_calibration(path, frames="2011_09_26_drive_0001_sync/image_00/data")
+    assert grey.baseline_m == pytest.approx(386.1448 / 721.5377, rel=1e-12)
+    for frames in (None, "2011_09_26_drive_0001_sync/image_02/data"):
+        assert read_calibration(path, frames=frames).baseline_m == pytest.approx(384.38148 / 721.5377, rel=1e-12)
 
 
 def test_kitti_raw_malformed_line(tmp_path):

@@ -113,6 +113,24 @@ def test_frames_holding_both_views_give_the_pair_s_disparity(stereo_sequence, tm
                            "--stereo-layout sbs:", "holds both views; give no RIGHT")
 
 
+def test_kitti_calibration_takes_the_pair_of_the_frames_folder(stereo_sequence, tmp_path):
+    """Frames in KITTI's colour-camera folders get P2/P3 of calib.txt: baseline 20 / 50 = 0.4 m,
+    where the grey pair P0/P1 has 10 / 50 = 0.2 m."""
+    seq = stereo_sequence
+    kitti = tmp_path / "sequences" / "00"
+    kitti.mkdir(parents=True)
+    (kitti / "image_2").symlink_to(seq.left, target_is_directory=True)
+    (kitti / "image_3").symlink_to(seq.right, target_is_directory=True)
+    row = "50 0 {cx} {t} 0 50 {cy} 0 0 0 1 0"
+    rows = [row.format(cx=seq.cx, cy=seq.cy, t=t) for t in (0, -10, 0, -20)]
+    (kitti / "calib.txt").write_text("".join(f"P{i}: {r}\n" for i, r in enumerate(rows)))
+    out = tmp_path / "out"
+    result = _run(kitti / "image_2", kitti / "image_3", "-o", out, "--calib", kitti / "calib.txt", "--method", "sgbm",
+                  "--max-disp", "16", "-q", "--no-video")
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "run.json").read_text())["settings"]["calibration"]["baseline_m"] == pytest.approx(0.4)
+
+
 def test_missing_input(stereo_sequence, tmp_path):
     seq = stereo_sequence
     result = _run(tmp_path / "nowhere", seq.right, "-o", tmp_path / "o", "-q", "--method", "sgbm")

@@ -114,11 +114,14 @@ def resolve_calibration(
     baseline: float | None = None,
     allow_rig: bool = False,
     topics: tuple[str, ...] | None = None,
+    frames: str | Path | None = None,
 ) -> tuple[Any, str | None]:
     """``(StereoCalibration or None, source)`` from ``--calib`` or the five flags.
 
     With ``allow_rig`` a file may also hold an unrectified ``StereoRig`` (returned as it is).
-    ``topics``: the image topics of the views when ``--calib`` is a ROS bag.
+    ``topics``: the image topics of the views when ``--calib`` is a ROS bag. ``frames``: the
+    left view's input, whose KITTI folder (``image_2``, ``colored_0``, ...) picks the camera
+    pair of a KITTI file.
 
     ``source`` is the absolute file path or ``"flags"`` (``None`` without calibration).
 
@@ -135,7 +138,8 @@ def resolve_calibration(
         check_one_calibration(calib_path, fx, fy, cx, cy, baseline)
         from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
 
-        calib = read_calibration_or_rig(calib_path, topics) if allow_rig else read_calibration(calib_path)
+        calib = (read_calibration_or_rig(calib_path, topics, frames) if allow_rig
+                 else read_calibration(calib_path, frames))
         return calib, str(calib_path.resolve())
     if not given:
         return None, None

@@ -197,7 +197,8 @@ def command(
     from tcstereo_cli.methods.registry import default_method
     from tcstereo_cli.pipeline import RunConfig, ply_grid_step, run_sequence
 
-    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics)
+    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics,
+                                               frames=left)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
     auto_poses = poses_path == POSES_AUTO
     method_name = method or default_method()

@@ -5,12 +5,18 @@ Formats, detected automatically by :func:`read_calibration`:
 * **JSON / YAML** mapping ``{fx, fy, cx, cy, baseline}`` (baseline in metres;
   the key ``baseline_m`` is accepted too). This is what ``tcstereo synth``
   writes (:func:`write_calibration_json`).
-* **KITTI odometry** ``calib.txt``: rows ``P0 .. P3`` of 12 numbers each
-  (row-major 3x4 projection matrices), with or without ``P0:`` labels.
-  The left camera is ``P0``, the right ``P1``;
-  ``baseline = -(P1[0,3] - P0[0,3]) / P1[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
+* **KITTI odometry** ``calib.txt`` (and KITTI 2012 stereo ``calib/NNNNNN.txt``): rows
+  ``P0 .. P3`` of 12 numbers each (row-major 3x4 projection matrices), with or without
+  ``P0:`` labels. The grey cameras are ``P0`` (left) and ``P1``, the colour ones ``P2`` and
+  ``P3``; ``baseline = -(P1[0,3] - P0[0,3]) / P1[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
 * **KITTI raw** ``calib_cam_to_cam.txt``: ``P_rect_02`` (left colour camera) and
-  ``P_rect_03`` (right); ``baseline = -(P3[0,3] - P2[0,3]) / P3[0,0]``.
+  ``P_rect_03`` (right), or ``P_rect_00`` and ``P_rect_01`` (grey);
+  ``baseline = -(P3[0,3] - P2[0,3]) / P3[0,0]``.
+
+Which KITTI pair: the one whose folders the frames are in (``frames``; :func:`kitti_pair`:
+``image_2``/``image_3``, ``colored_0``/``colored_1`` and ``image_02``/``image_03`` are the
+colour cameras, ``image_0``/``image_1`` and ``image_00``/``image_01`` the grey ones). Without
+such a folder the odometry file gives the grey pair and the raw file the colour one.
 * **OpenCV** ``FileStorage`` (YAML or XML, as ``cv::FileStorage`` writes it after
   ``cv2.stereoRectify``): the rectified projections ``P1`` and ``P2`` (baseline as for
   KITTI), else the reprojection matrix ``Q`` (``fx = fy = Q[2,3]``, ``cx = -Q[0,3]``,
@@ -66,11 +72,25 @@ from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = [
-    "asl_sensor_pose", "disparity_offset", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs",
+    "asl_sensor_pose", "disparity_offset", "kitti_pair", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs",
     "rectified_and_rig_notes", "stated_image_size", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
+#: KITTI's folders of each camera: odometry, stereo 2012 and raw names
+_KITTI_FOLDERS = {"image_0": 0, "image_1": 1, "image_2": 2, "image_3": 3, "colored_0": 2, "colored_1": 3,
+                  "image_00": 0, "image_01": 1, "image_02": 2, "image_03": 3}
+
+
+def kitti_pair(frames: str | Path | None) -> int | None:
+    """The left camera (0 grey, 2 colour) of the KITTI pair whose folder holds ``frames`` (a
+    folder, file or glob: the nearest folder of a KITTI camera's name on its path), or None."""
+    if frames is None:
+        return None
+    for part in reversed(Path(str(frames)).parts):
+        if part in _KITTI_FOLDERS:
+            return 2 * (_KITTI_FOLDERS[part] // 2)
+    return None
 _LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*)$")
 
 
@@ -135,11 +155,13 @@ def _make(path: Path, **values: float) -> StereoCalibration:
         raise InputError(f"{path}: {err}") from None
 
 
-def _read_kitti_odometry(text: str, path: Path) -> StereoCalibration:
+def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibration:
+    """``P{left}`` and ``P{left + 1}`` of a KITTI odometry / stereo 2012 file."""
     labels = _labelled_lines(text)
+    names = (f"P{left}", f"P{left + 1}")
     rows: dict[str, np.ndarray] = {}
     if "P0" in labels or "P1" in labels:
-        for name in ("P0", "P1"):
+        for name in names:
             if name not in labels:
                 raise InputError(f"{path}: KITTI calibration has no row {name}")
             lineno, rest = labels[name]
@@ -150,24 +172,25 @@ def _read_kitti_odometry(text: str, path: Path) -> StereoCalibration:
             for n, line in enumerate(text.splitlines(), start=1)
             if line.strip() and not line.lstrip().startswith("#")
         ]
-        if len(data) < 2:
-            raise InputError(f"{path}: KITTI calibration needs rows P0 and P1, found {len(data)} row(s)")
+        if len(data) < left + 2:
+            raise InputError(f"{path}: KITTI calibration needs rows {' and '.join(names)}, found {len(data)} row(s)")
         for i, (lineno, line) in enumerate(data):
             row = _parse_row(line, path, lineno, f"P{i}", 12)
-            if i < 2:
+            if f"P{i}" in names:
                 rows[f"P{i}"] = row.reshape(3, 4)
-    return _calib_from_projections(rows["P0"], rows["P1"], path)
+    return _calib_from_projections(rows[names[0]], rows[names[1]], path)
 
 
-def _read_kitti_raw(text: str, path: Path) -> StereoCalibration:
+def _read_kitti_raw(text: str, path: Path, left: int = 2) -> StereoCalibration:
+    """``P_rect_0{left}`` and ``P_rect_0{left + 1}`` of a KITTI raw ``calib_cam_to_cam.txt``."""
     labels = _labelled_lines(text)
-    mats = {}
-    for name in (_KITTI_RAW_LEFT, _KITTI_RAW_RIGHT):
+    mats = []
+    for name in (f"P_rect_0{left}", f"P_rect_0{left + 1}"):
         if name not in labels:
             raise InputError(f"{path}: KITTI raw calibration has no {name} line")
         lineno, rest = labels[name]
-        mats[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4)
-    return _calib_from_projections(mats[_KITTI_RAW_LEFT], mats[_KITTI_RAW_RIGHT], path)
+        mats.append(_parse_row(rest, path, lineno, name, 12).reshape(3, 4))
+    return _calib_from_projections(mats[0], mats[1], path)
 
 
 #: the matrices read from an OpenCV file, and their shapes
@@ -577,13 +600,17 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
                 left["lens"])
 
 
-def read_calibration_or_rig(path: str | Path, topics: tuple[str, ...] | None = None) -> StereoCalibration | StereoRig:
+def read_calibration_or_rig(
+    path: str | Path, topics: tuple[str, ...] | None = None, frames: str | Path | None = None
+) -> StereoCalibration | StereoRig:
     """Read a calibration file of any supported format (see the module docstring): the rectified
     pair's :class:`StereoCalibration`, or the unrectified :class:`StereoRig` of an OpenCV file.
 
     Args:
         path: the file (or ASL ``mav0`` folder, or ROS bag).
         topics: of a ROS bag, the image topics of the two views (default: its two image topics).
+        frames: the left view's frames, whose KITTI folder picks the pair of a KITTI file
+            (:func:`kitti_pair`).
     Raises:
         InputError: as :func:`read_calibration`, without the refusal of an unrectified rig.
     """
@@ -602,9 +629,10 @@ def read_calibration_or_rig(path: str | Path, topics: tuple[str, ...] | None = N
         return _read_opencv(p)
     if kind == "middlebury":
         return _read_middlebury(text, p)
+    pair = kitti_pair(frames)
     if kind == "kitti_raw":
-        return _read_kitti_raw(text, p)
-    return _read_kitti_odometry(text, p)
+        return _read_kitti_raw(text, p, 2 if pair is None else pair)
+    return _read_kitti_odometry(text, p, 0 if pair is None else pair)
 
 
 def rectified_and_rig_notes(path: str | Path) -> list[str]:
@@ -676,11 +704,12 @@ def stated_image_size(path: str | Path) -> tuple[int, int] | None:
     return (int(h), int(w)) if w > 0 and h > 0 and w.is_integer() and h.is_integer() else None
 
 
-def read_calibration(path: str | Path) -> StereoCalibration:
+def read_calibration(path: str | Path, frames: str | Path | None = None) -> StereoCalibration:
     """Read a calibration file of any supported format (see the module docstring).
 
     Args:
         path: calibration file.
+        frames: the left view's frames, whose KITTI folder picks the pair of a KITTI file.
     Returns:
         :class:`StereoCalibration` of the rectified left camera, baseline in metres.
     Raises:
@@ -689,7 +718,7 @@ def read_calibration(path: str | Path) -> StereoCalibration:
             with the unrectified rig only (``tcstereo run`` rectifies with it), or with
             offset principal points; a ROS file of the left camera.
     """
-    calib = read_calibration_or_rig(path)
+    calib = read_calibration_or_rig(path, frames=frames)
     if isinstance(calib, StereoRig):
         raise InputError(
             f"{path}: an unrectified calibration (K1 D1 K2 D2 R T); tcstereo run rectifies the frames "
