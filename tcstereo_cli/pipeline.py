@@ -18,7 +18,7 @@ frame with that frame's pose, and writes into ``out_dir``::
 Robustness: every file is written atomically, and ``run.json`` is rewritten
 (atomically) as frames finish, with the list of finished frames and
 ``"complete": false`` (every 2 s at most, and less often once the file is large; see
-:class:`_RunJsonUpdates`), and on an error or Ctrl-C; it becomes ``true`` only after
+:class:`~tcstereo_cli.run_folder.RunJsonUpdates`), and on an error or Ctrl-C; it becomes ``true`` only after
 the video. An interrupted run therefore leaves whole files only and says how far it got.
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
@@ -67,17 +67,12 @@ disparity files; a resumed run renders the same video.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import platform
-import re
 import statistics
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -91,50 +86,33 @@ from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
-from tcstereo_cli.io.atomic import atomic_write, is_temporary
+from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
 from tcstereo_cli.io.disparity import (
-    DISPARITY_FORMATS, kitti_png_clip_warning, read_disparity, write_depth, write_disparity, write_ply, write_png,
+    DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
 from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
-from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
+from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.io.poses import Trajectory
 from tcstereo_cli.io.rosbag import bag_views, is_bag
-from tcstereo_cli.io.video import VideoWriter, ffmpeg_exe
+from tcstereo_cli.io.video import ffmpeg_exe
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
+from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import resize_image, scaled_size
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats, write_run_report
-from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
+from tcstereo_cli.run_folder import (
+    RUN_SUBFOLDERS, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_is_whole, frame_stem,
+    prepare_out_dir, read_run_json, temporaries, utc_now,
+)
+from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
+from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 
-__all__ = [
-    "DEFAULT_FPS",
-    "ProgressCallback",
-    "RunConfig",
-    "RunResult",
-    "VideoResult",
-    "calibration_warnings",
-    "pose_time_warnings",
-    "render_disparity_video",
-    "run_sequence",
-    "sample_warnings",
-    "software_versions",
-    "direct_pose_warnings",
-    "index_stride",
-    "ply_grid_step",
-    "rate_of_times",
-    "source_fps",
-]
+__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "calibration_warnings", "ply_grid_step", "run_sequence",
+           "sample_warnings", "software_versions"]
 
-ProgressCallback = Callable[[str, int, int], None]
-"""``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
 
-#: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
-RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
-RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")
 PLY_MAX_POINTS = 100_000  # by default a regular pixel grid keeps a point cloud about this small
 PLY_FRAMES = ("camera", "world")
-DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
 #: Processed frames: at least (width, height), at most this many pixels a side (8K video is
 #: 7680 wide). Narrower frames leave no disparity range (SGBM searches 16 px at the least).
 FRAME_SIDE_PX = ((32, 16), 8192)
@@ -217,16 +195,6 @@ class RunConfig:
 
 
 @dataclass
-class VideoResult:
-    """A rendered preview: ``path``, ``n_frames``, and the colour range ``(vmin, vmax)`` used."""
-
-    path: Path
-    n_frames: int
-    vmin: float
-    vmax: float
-
-
-@dataclass
 class RunResult:
     """Outcome of :func:`run_sequence`.
 
@@ -293,134 +261,6 @@ def software_versions() -> dict[str, str | None]:
         "torch": installed("torch"),
         "rosbags": installed("rosbags"),
     }
-
-
-def _jsonable(value: Any) -> Any:
-    """Options as JSON values (paths absolute strings, tuples lists)."""
-    if isinstance(value, Path):
-        return str(value.resolve())
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether the time spans of ``a`` and ``b`` (seconds, any order) overlap."""
-    return bool(a.min() <= b.max() and b.min() <= a.max())
-
-
-def _frame_poses(config: RunConfig, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
-    """``[N, 4, 4]`` pose of the input frames (index = frame index), or ``None``; only the rows
-    of ``indices`` (the frames the run processes) are needed, the others may be NaN.
-
-    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per input frame.
-    Otherwise, when both the frames (video, time-named images) and the poses (TUM, EuRoC)
-    carry times over overlapping spans, each processed frame takes the nearest pose in time
-    (at most one frame or pose interval away). Otherwise, when the views were paired leaving
-    frames out (:meth:`~tcstereo_cli.io.frames.FrameSource.input_index`), pose ``k`` belongs to
-    the frame of input index (or file number) ``k``. Otherwise a file with one pose per processed
-    frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``) gives them in
-    order, and one with a pose for each frame up to the last processed gives pose ``i`` to frame ``i``.
-    """
-    traj = config.trajectory
-    if traj is None:
-        return None
-    where = config.poses_path if config.poses_path is not None else "poses"
-    if config.calib is None:
-        raise InputError(f"{where}: poses given without calibration; pass --calib or --fx/--fy/--cx/--cy/--baseline")
-    n, used = len(left), np.asarray(indices, dtype=np.int64)
-    if len(traj) == n:
-        return traj.T_world_cam
-    poses = np.full((n, 4, 4), np.nan)
-    ft, pt = left.timestamps, traj.timestamps
-    if ft is not None and pt is not None and len(ft) > 1 and len(pt) > 1 and _spans_overlap(ft[used], pt):
-        poses[used] = select_poses(traj, len(used), ft[used], max_dt=time_tolerance(ft, pt), where=str(where)).T_world_cam
-        return poses
-    recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
-    if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out
-        poses[used] = traj.T_world_cam[recorded]
-        return poses
-    if len(traj) in (len(used), used[-1] + 1):
-        poses[used] = traj.T_world_cam[np.arange(len(used)) if len(traj) == len(used) else used]
-        return poses
-    spans = ""
-    if ft is not None and pt is not None and len(ft) and len(pt):
-        spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
-                 f"the frames {ft[used].min():.3f} to {ft[used].max():.3f} s")
-    counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
-    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame: "
-                     f"{counts}{spans})")
-
-
-def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
-    """Poses taken one per frame, in order (as many as frames), whose times do not overlap the
-    frames' times: a pose file of another recording, or of a clock started elsewhere."""
-    ft = frames.timestamps
-    pt = None if traj is None else traj.timestamps
-    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0 or _spans_overlap(ft, pt):
-        return []
-    return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
-            f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
-            "of this recording?"]
-
-
-class _FolderLock:
-    """An exclusive ``flock`` on a folder, so that two runs cannot write into one at once (a second
-    ``--resume`` or ``--overwrite`` of a run still going would mix their frames). The kernel
-    drops it when the process ends, however it ends; no lock file is left. Where ``fcntl`` is
-    missing (Windows) there is no lock.
-
-    Raises:
-        OutputError: another process holds the folder.
-    """
-
-    def __init__(self, folder: Path) -> None:
-        self.fd: int | None = None
-        try:
-            import fcntl
-        except ImportError:
-            return
-        self.fd = os.open(folder, os.O_RDONLY)
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.close()
-            raise OutputError(f"{folder} is in use by another tcstereo run; wait for it to finish, "
-                              "or choose another -o") from None
-
-    def close(self) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-
-    def __enter__(self) -> "_FolderLock":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _prepare_out_dir(out_dir: Path) -> None:
-    """Create ``out_dir`` and make sure a file can be created in it."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create output folder {out_dir}: {err.strerror or err}") from None
-    if not out_dir.is_dir():
-        raise OutputError(f"{out_dir}: output path exists and is not a folder")
-    try:
-        with tempfile.TemporaryFile(dir=out_dir):
-            pass
-    except OSError as err:
-        raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
 
 
 #: A baseline longer than this (metres) is more likely a calibration in millimetres.
@@ -517,68 +357,6 @@ def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, i
         raise InputError(f"{where} ran out of memory; a smaller --scale needs less") from None
 
 
-def _earlier_outputs(out_dir: Path) -> list[Path]:
-    """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
-    the frames it was to run), and the temporaries a killed run left; other files stay. By
-    name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when its record
-    cannot be read."""
-    try:
-        doc = json.loads((out_dir / RUN_JSON).read_text(encoding="utf-8"))
-        fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
-        indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
-        files = [RUN_JSON, REPORT_MD, *(["disparity.mp4"] if doc.get("video") else []),
-                 *((doc.get("poses") or {}).get("files") or [])]
-        names = [f"disp/{{:06d}}.{fmt}" for fmt in outputs["formats"]]
-        names += ["depth/{:06d}.npy", "depth/{:06d}.png"] if outputs.get("depth") else []
-        names += ["ply/{:06d}.ply"] if outputs.get("ply") else []
-        names += ["rgb/{:06d}.png"] if outputs.get("rgb") else []
-        found = [out_dir / str(name) for name in files if (out_dir / str(name)).is_file()]
-        found += [out_dir / name.format(i) for i in indices for name in names if (out_dir / name.format(i)).is_file()]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
-        for sub in RUN_SUBFOLDERS:
-            if (out_dir / sub).is_dir():
-                found += sorted(p for p in (out_dir / sub).iterdir()
-                                if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
-    return found + _temporaries(out_dir)
-
-
-def _temporaries(out_dir: Path) -> list[Path]:
-    """The hidden temporaries of atomic writes (:func:`~tcstereo_cli.io.atomic.is_temporary`) in
-    ``out_dir`` and its run's subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
-    folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
-    return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
-
-
-def _claim_out_dir(config: RunConfig, inputs: Sequence[Path | str | None]) -> list[Path]:
-    """Check that the run may write into ``config.out_dir``; returns the earlier run's files to remove.
-
-    A folder without any of the names a run writes (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`)
-    is taken as it is (its other files are left alone), and ``resume`` continues the run there.
-    A folder that holds an earlier run (``run.json``) needs ``overwrite``; that run's outputs are
-    then replaced, unless one of ``inputs`` is among them. A folder that holds those names but
-    no run (a dataset's ``disp/``) is refused.
-    """
-    out = config.out_dir
-    taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if (out / name).exists()] if out.is_dir() else []
-    if config.resume or not taken:
-        return []
-    if not (out / RUN_JSON).is_file():
-        raise OutputError(f"{out} holds {', '.join(taken)} but no tcstereo run ({RUN_JSON}); "
-                          "a run would write over them: choose another -o")
-    if not config.overwrite:
-        raise OutputError(f"{out} holds an earlier run ({RUN_JSON}); pass --resume to continue it, "
-                          "--overwrite to replace it, or choose another -o")
-    earlier = _earlier_outputs(out)
-    doomed = {p.resolve() for p in earlier} | {(out / sub).resolve() for sub in RUN_SUBFOLDERS}
-    for item in inputs:
-        if item is not None and str(item) != "-":
-            path = Path(item).resolve()
-            if path in doomed or path.parent in doomed:
-                raise OutputError(f"--overwrite would delete the input {item} (it is an output of the run in {out})")
-    return earlier
-
-
 def _check_config(config: RunConfig) -> None:
     if config.video:  # found missing or too old before any frame is run, not when the video is written
         ffmpeg_exe()
@@ -599,6 +377,9 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"--format: expected some of {','.join(DISPARITY_FORMATS)}, got {','.join(config.formats) or 'nothing'}")
     if config.auto_poses and config.trajectory is not None:
         raise InputError("--poses auto estimates the poses; it cannot be combined with a pose file")
+    if config.trajectory is not None and config.calib is None:
+        raise InputError(f"{config.poses_path or 'poses'}: poses given without calibration; pass --calib or "
+                         "--fx/--fy/--cx/--cy/--baseline")
     if config.calib is None and (config.auto_poses or config.depth or config.ply):
         flag = "--poses auto" if config.auto_poses else "--depth" if config.depth else "--ply"
         bag = f" (the bag's camera_info: --calib {config.left})" if is_bag(config.left) else ""
@@ -620,69 +401,6 @@ def _check_config(config: RunConfig) -> None:
         raise InputError(f"{config.calib_source}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
                          f"which {', '.join(needs_depth)} here would get wrong; the disparity alone comes out right "
                          "without them")
-
-
-class _OnlinePoses:
-    """``--poses auto`` inside the frame loop: one visual-odometry estimate per frame, chained.
-
-    Call :meth:`pose` before the method's step of a frame and :meth:`observe`
-    with the method's disparity after it; the next :meth:`pose` measures the
-    motion from that frame.
-    """
-
-    def __init__(self, calib: StereoCalibration) -> None:
-        self.calib = calib
-        self.vo = VisualOdometry()
-        self.trajectory = OnlineTrajectory()
-        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-
-    def pose(self, index: int, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, bool, float]:
-        """``(T_world_cam [4, 4] float64, restart, milliseconds spent)`` of frame ``index``.
-
-        ``left`` and ``right`` are the ``[H, W, 3]`` uint8 processed images. ``restart`` is True when
-        the estimate failed: the caller runs this frame from a fresh method state (the
-        single-frame fallback, nothing is warped from the previous frame) and gives it the
-        pose written to the trajectory for it, so the next frame, whose motion is measured
-        from this one, can be temporal again.
-        """
-        t0 = time.perf_counter()
-        if self._prev is None:
-            pose = self.trajectory.update(None, index)
-        else:
-            prev_left, prev_right, prev_disp = self._prev
-            estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right, cur_right=right)
-            pose = self.trajectory.update(estimate, index)
-        ms = (time.perf_counter() - t0) * 1000.0
-        if pose is None:
-            return self.trajectory.poses[-1].copy(), True, ms
-        return pose, False, ms
-
-    def observe(self, left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> None:
-        """The processed ``[H, W, 3]`` uint8 left and right images and ``[H, W]`` float32 disparity
-        of the frame just run."""
-        self._prev = (left, right, disparity)
-
-    def fallbacks(self) -> list[dict[str, Any]]:
-        """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""
-        return [_jsonable({k: v for k, v in f.items() if k != "ok"}) for f in self.trajectory.failures]
-
-    def direct_frames(self) -> list[dict[str, Any]]:
-        """The frames whose motion came from the direct alignment (PnP failed), JSON-ready."""
-        return [_jsonable(dict(f)) for f in self.trajectory.direct_frames]
-
-
-def direct_pose_warnings(direct: Sequence[Mapping[str, Any]], n_frames: int) -> list[str]:
-    """``--poses auto``: when the direct alignment gave the motion of most frames (PnP failed on
-    them), say so and why, as those poses are the less accurate ones; else nothing."""
-    estimated = n_frames - 1
-    if estimated < 2 or len(direct) * 2 <= estimated:
-        return []
-    reasons = [re.sub(r"\d+(\.\d+)?", "N", str(d.get("pnp_reason", ""))) for d in direct]
-    common = max(set(reasons), key=reasons.count)
-    example = next(str(d.get("pnp_reason", "")) for d, r in zip(direct, reasons) if r == common)
-    return [f"--poses auto: the motion of {len(direct)} of {estimated} frames came from the direct alignment, as "
-            f"tracked features failed (most often: {example}); such poses are less accurate. Sparse disparity is "
-            "the usual cause: with --method sgbm, a --max-disp that fits the scene gives more"]
 
 
 def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
@@ -710,90 +428,6 @@ def _method_options(config: RunConfig) -> dict[str, Any]:
     return options
 
 
-def _read_run_json(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise InputError(f"--resume: {path} not found (nothing to resume)")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"--resume: cannot read {path} ({err})") from None
-    records = doc.get("per_frame", []) if isinstance(doc, dict) else None
-    if (
-        not isinstance(doc, dict)
-        or not isinstance(doc.get("settings"), dict)
-        or not isinstance(doc.get("timing", {}), dict)
-        or not isinstance(records, list)
-        or not all(isinstance(r, dict) and isinstance(r.get("index"), int) for r in records)
-    ):
-        raise InputError(f"--resume: {path} is not a tcstereo run.json (or was edited by hand)")
-    return doc
-
-
-#: settings added after runs were first recorded, with the value every run recorded before had
-#: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs; the two
-#: estimator checks added later change only frames repeated or flat, which earlier runs rarely met
-_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None,
-                   "calibration_input.lens_model": "pinhole",
-                   "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
-                   "inputs.bit_depth": None}
-
-
-def _first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
-    """Dotted name of the first differing entry of two JSON values (settings), or ``None``; an
-    entry of :data:`_ADDED_SETTINGS` that ``old`` lacks counts as its value there."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        for key in [*new, *(k for k in old if k not in new)]:  # in the order the settings are built
-            before = old[key] if key in old else _ADDED_SETTINGS.get(f"{prefix}{key}")
-            diff = _first_difference(before, new.get(key), f"{prefix}{key}.")
-            if diff is not None:
-                return diff
-        return None
-    return None if old == new else prefix.rstrip(".") or "settings"
-
-
-def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
-    doc["timing"]["updated"] = _now()
-    with atomic_write(path, "w") as f:
-        json.dump(doc, f, indent=2, allow_nan=False)
-        f.write("\n")
-
-
-class _RunJsonUpdates:
-    """Rewrites run.json after a frame when it is due, not after every frame.
-
-    The file holds a record per finished frame, so rewriting it after each one costs time
-    quadratic in the length of the run (at 10 000 frames a rewrite took 0.4 s here). A
-    rewrite is due ``min_interval_s`` after the last one, and never sooner than
-    ``1 / max_share`` times as long as the last one took, which keeps the share of the run
-    spent on it under ``max_share``. The frames finished since the last rewrite are
-    recorded by the next one, or by the final one (also on an error or Ctrl-C); a run
-    killed outright loses their records, and ``--resume`` does them again.
-    """
-
-    def __init__(self, path: Path, min_interval_s: float = 2.0, max_share: float = 0.1) -> None:
-        self.path, self.min_interval_s, self.max_share = path, min_interval_s, max_share
-        self.last = -math.inf
-        self.cost = 0.0
-
-    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
-        doc["frames_done"] = sorted(per_frame)
-        doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
-        start = time.perf_counter()
-        _write_run_json(self.path, doc)
-        self.last = time.perf_counter()
-        self.cost = self.last - start
-
-    def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Rewrite the file if a rewrite is due."""
-        if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
-            self.write(doc, per_frame)
-
-
-def _stem(out_dir: Path, sub: str, index: int) -> Path:
-    return out_dir / sub / f"{index:06d}"
-
-
 def ply_grid_step(size_hw: tuple[int, int], step: int | None = None) -> int:
     """The pixel step of a frame's point cloud: ``step`` when given, else the smallest that keeps
     a frame of ``size_hw`` ``(H, W)`` to about :data:`PLY_MAX_POINTS` pixels (1 up to 100,000
@@ -819,36 +453,16 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
     """Write one frame's outputs; ``T_world_points`` ``[4, 4]`` moves its point cloud out of the
     camera's coordinates (``ply_frame="world"``)."""
     out = config.out_dir
-    write_disparity(_stem(out, "disp", index), disp, config.formats)
+    write_disparity(frame_stem(out, "disp", index), disp, config.formats)
     if config.depth and calib is not None:
-        write_depth(_stem(out, "depth", index), depth_from_disparity(disp, calib))
+        write_depth(frame_stem(out, "depth", index), depth_from_disparity(disp, calib))
     if config.rgb:
-        write_png(_stem(out, "rgb", index).with_suffix(".png"), rgb)
+        write_png(frame_stem(out, "rgb", index).with_suffix(".png"), rgb)
     if config.ply and calib is not None:
         pts, cols = _ply_points(disp, rgb, calib, ply_grid_step(disp.shape, config.ply_step))
         if T_world_points is not None:
             pts = transform_points(T_world_points, pts).astype(np.float32)
         write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
-
-
-def _disp_file(out_dir: Path, index: int, formats: Sequence[str]) -> Path:
-    """The most precise disparity file written for a frame (npy > pfm > png)."""
-    for fmt in ("npy", "pfm", "png"):
-        if fmt in formats:
-            return _stem(out_dir, "disp", index).with_suffix("." + fmt)
-    raise ValueError(f"no disparity format in {formats}")
-
-
-def _frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: tuple[int, int]) -> bool:
-    """Whether a frame that ``run.json`` records as finished has every disparity file, each
-    decoding to the run's size (a file damaged since, outside the run, makes it redone)."""
-    for fmt in formats:
-        try:
-            if read_disparity(_stem(out_dir, "disp", index).with_suffix("." + fmt)).shape != tuple(size_hw):
-                return False
-        except (InputError, OSError, ValueError):
-            return False
-    return True
 
 
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
@@ -857,123 +471,6 @@ def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: 
         raise ValueError(f"method {method!r} returned disparity of shape {list(d.shape)} for frame {index}, expected {list(size_hw)}")
     d = d.astype(np.float32, copy=False)
     return np.where(np.isfinite(d) & (d > 0), d, np.float32(0))
-
-
-def source_fps(source: FrameSource, stride: int) -> float:
-    """Frame rate of every ``stride``-th frame of ``source``, from its times (a video's, or those
-    in the file names); :data:`DEFAULT_FPS` without times."""
-    return rate_of_times(source.timestamps, stride)
-
-
-def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -> float:
-    """Frames per second of every ``stride``-th of frames at increasing ``times`` (seconds), from
-    their median interval; :data:`DEFAULT_FPS` for fewer than two times."""
-    if times is not None and len(times) > 1:
-        dt = float(np.median(np.diff(np.asarray(times, dtype=np.float64))))
-        if dt > 0:
-            return 1.0 / (dt * stride)
-    return DEFAULT_FPS
-
-
-def index_stride(indices: Sequence[int]) -> int:
-    """The stride of sorted frame ``indices`` (those a run with ``--stride`` wrote): the greatest
-    common divisor of their steps; 1 for fewer than two."""
-    return max(1, int(np.gcd.reduce(np.diff(indices)))) if len(indices) > 1 else 1
-
-
-def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
-    """``(start, stop, stride)`` of a ``range`` covering sorted ``indices``."""
-    return indices[0], indices[-1] + 1, index_stride(indices)
-
-
-def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
-    """The frames of ``indices`` (sorted) from ``left``, streamed."""
-    if indices[-1] >= len(left):
-        raise InputError(f"{left.path} has {len(left)} frames but there is disparity for frame {indices[-1]}")
-    wanted = set(indices)
-    start, stop, stride = _progression(indices)
-    for i, img in left.iter_frames(start, stop, stride):
-        if i in wanted:
-            yield i, img
-
-
-def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: str, disp: str) -> None:
-    """Refuse a left frame that resizing would stretch onto the disparity (another aspect ratio);
-    one of another size but the same shape is the run's frame before ``--scale``."""
-    (fh, fw), (dh, dw) = frame_hw, disp_hw
-    if abs(fh * dw / fw - dh) > max(2.0, 0.02 * dh):
-        raise InputError(f"{frame}: the left frame is {fw}x{fh}, not the shape of the disparity {disp} ({dw}x{dh})")
-
-
-def render_disparity_video(
-    disp_files: Mapping[int, Path],
-    out_path: Path,
-    fps: float = DEFAULT_FPS,
-    left: FrameSource | None = None,
-    colormap: str = "turbo",
-    value_range: tuple[float, float] | None = None,
-    layout: str = "side",
-    gt_files: Mapping[int, Path] | None = None,
-    progress: ProgressCallback | None = None,
-) -> VideoResult:
-    """Render a preview video from disparity files with one colour range for all frames.
-
-    Args:
-        disp_files: ``{frame index: disparity file}`` (png/npy/pfm).
-        out_path: the ``.mp4`` to write (atomically).
-        fps: frame rate.
-        left: the left frames (indexed like ``disp_files``; resized to the
-            disparity size), or ``None`` (then ``layout`` must be ``"disp"``).
-        colormap: a name from :data:`tcstereo_cli.viz.COLORMAPS`.
-        value_range: ``(vmin, vmax)`` pixels, or ``None`` for the 1st / 99th
-            percentiles of the whole sequence (read in a first pass).
-        layout: ``"side"``, ``"stack"`` or ``"disp"`` (see :func:`compose_panel`).
-        gt_files: ``{frame index: ground-truth disparity}``; adds an error panel
-            (frames without ground truth get a black one).
-    Returns:
-        :class:`VideoResult`.
-    Raises:
-        InputError: no disparity files, unreadable files, too few left frames,
-            ground truth of another size.
-    """
-    indices = sorted(disp_files)
-    if not indices:
-        raise InputError("no disparity files to render")
-    if layout != "disp" and left is None:
-        raise InputError(f"layout {layout!r} needs the left frames (--left)")
-    if value_range is None:
-        vmin, vmax = robust_range(read_disparity(disp_files[i]) for i in indices)
-    else:
-        vmin, vmax = (float(v) for v in value_range)
-        if not vmax > vmin:
-            raise InputError(f"colour range: need MAX > MIN, got {vmin},{vmax}")
-    scale = ColourScale(vmin, vmax, colormap)
-    lefts = _left_frames(left, indices) if layout != "disp" and left is not None else None
-    with VideoWriter(out_path, fps=fps) as writer:
-        for k, i in enumerate(indices):
-            disp = read_disparity(disp_files[i])
-            rgb = None
-            if lefts is not None:
-                j, img = next(lefts)
-                _check_same_shape(img.shape[:2], disp.shape, left.name(j), str(disp_files[i]))  # type: ignore[union-attr]
-                rgb = resize_image(img, disp.shape)
-            extra = []
-            if gt_files is not None:
-                if i in gt_files:
-                    gt = read_disparity(gt_files[i])
-                    if gt.shape != disp.shape:
-                        raise InputError(
-                            f"{gt_files[i]}: ground truth is {gt.shape[0]}x{gt.shape[1]} but the disparity "
-                            f"{disp_files[i]} is {disp.shape[0]}x{disp.shape[1]}"
-                        )
-                    extra.append(error_map(disp, gt))
-                else:
-                    extra.append(np.zeros((*disp.shape, 3), np.uint8))
-            panel = compose_panel(rgb, colorize_disparity(disp, vmin, vmax, colormap), layout, bar=scale, extra=extra)
-            writer.write(panel)
-            if progress is not None:
-                progress("video", k + 1, len(indices))
-    return VideoResult(Path(out_path), len(indices), vmin, vmax)
 
 
 def run_sequence(
@@ -985,7 +482,8 @@ def run_sequence(
         config: what to run.
         progress: called as ``progress(phase, done, total)`` after each frame.
         warn: called with each warning (the views' own, such as a video's decoding errors;
-            :func:`sample_warnings`, :func:`pose_time_warnings`, :func:`calibration_warnings`)
+            :func:`sample_warnings`, :func:`~tcstereo_cli.run_poses.pose_time_warnings`,
+            :func:`calibration_warnings`)
             before the first frame, and with frames clipped by the range of 16-bit samples after
             the last; the warnings are also recorded in ``run.json["warnings"]``.
     Returns:
@@ -1021,7 +519,7 @@ def run_sequence(
         raise InputError(f"--start {config.start} is past the last frame ({n_input - 1}) of {left.path}")
     stop = n_input if config.end is None else min(config.end, n_input)
     indices = list(range(config.start, stop, config.stride))
-    poses = _frame_poses(config, left, indices)
+    poses = frame_poses(config.trajectory, str(config.poses_path or "poses"), left, indices)
     if poses is not None and rect is not None:
         poses = rect.rectified_poses(poses)  # the network's camera is the rectified one
     in_size = left.size
@@ -1034,13 +532,14 @@ def run_sequence(
     if calib_in is not None:
         calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])
     options = _method_options(config)
-    earlier = _claim_out_dir(config, (config.left, config.right, config.poses_path, config.calib_source))
+    earlier = claim_out_dir(config.out_dir, (config.left, config.right, config.poses_path, config.calib_source),
+                            config.resume, config.overwrite)
     # Built before the output folder is made: bad method options or weights leave nothing behind.
     method: StereoMethod = create_method(config.method, **options)
-    _prepare_out_dir(config.out_dir)
-    with _FolderLock(config.out_dir):  # held while this run writes into the folder
+    prepare_out_dir(config.out_dir)
+    with FolderLock(config.out_dir):  # held while this run writes into the folder
         # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
-        stale = earlier or (_temporaries(config.out_dir) if config.resume else [])
+        stale = earlier or (temporaries(config.out_dir) if config.resume else [])
         for path in stale:
             path.unlink()
         for sub in RUN_SUBFOLDERS if earlier else ():
@@ -1059,24 +558,24 @@ def run_sequence(
             "size": list(size),
             "calibration": None if calib is None else calib.to_dict(),
             "calibration_input": None if config.calib is None else config.calib.to_dict(),
-            "calibration_source": _jsonable(config.calib_source),
+            "calibration_source": jsonable(config.calib_source, resolve_paths=True),
             "rectification": None if rect is None else rect.to_dict(),
             "poses": _pose_settings(config, poses is not None),
             "max_disp": config.max_disp,
-            "method": {"name": config.method, "options": _jsonable(options)},
+            "method": {"name": config.method, "options": jsonable(options, resolve_paths=True)},
             "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
                         "ply_frame": config.ply_frame, "rgb": config.rgb,
                         "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None},
         }
         run_json = config.out_dir / RUN_JSON
-        previous = _read_run_json(run_json) if config.resume else None
-        settings["method"]["description"] = _jsonable(method.describe())
+        previous = read_run_json(run_json) if config.resume else None
+        settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
         network_size = method.network_size(size) if hasattr(method, "network_size") else None
         settings["method"]["network_size"] = None if network_size is None else list(network_size)
 
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
-            diff = _first_difference(previous["settings"], settings)
+            diff = first_difference(previous["settings"], settings)
             if diff is not None:
                 raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
             for rec in previous.get("per_frame", []):
@@ -1086,7 +585,7 @@ def run_sequence(
                     raise InputError(f"--resume: frame {i} of {run_json} was made from {' and '.join(rec['input'])}, "
                                      f"which the inputs now give as {' and '.join(now or ['nothing'])}: they "
                                      "changed; use another -o, or --overwrite")
-                if i in indices and _frame_is_whole(config.out_dir, i, config.formats, size):
+                if i in indices and frame_is_whole(config.out_dir, i, config.formats, size):
                     per_frame[i] = rec
         doc: dict[str, Any] = {
             "tool": "tcstereo",
@@ -1094,11 +593,11 @@ def run_sequence(
             "settings": settings,
             "versions": software_versions(),
             "timing": {
-                "started": (previous or {}).get("timing", {}).get("started") or _now(),
+                "started": (previous or {}).get("timing", {}).get("started") or utc_now(),
                 "updated": None,
                 "finished": None,
             },
-            "frames_done": [],  # both filled by _RunJsonUpdates.write
+            "frames_done": [],  # both filled by RunJsonUpdates.write
             "per_frame": [],
             "video": None,
             "error": None,
@@ -1108,7 +607,7 @@ def run_sequence(
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
-        online = _OnlinePoses(calib) if config.auto_poses and calib is not None else None
+        online = OnlinePoses(calib) if config.auto_poses and calib is not None else None
         # a pose file's first frames against the images: world-to-camera or w x y z poses are silent mistakes
         pose_check = PoseFileCheck(calib) if poses is not None and calib is not None else None
         png_peak = (0.0, -1)  # the largest disparity written to PNG, and its frame
@@ -1116,7 +615,7 @@ def run_sequence(
             before = (previous or {}).get("poses") or {}
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
                             "direct": before.get("direct", [])}
-        updates = _RunJsonUpdates(run_json)
+        updates = RunJsonUpdates(run_json)
         updates.write(doc, per_frame)
 
         # The poses' world for point clouds: that of the pose files. The method's poses are the
@@ -1171,7 +670,7 @@ def run_sequence(
                         if warn is not None:
                             warn(doubt)
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                    "info": _jsonable(out.info), "disparity": disparity_stats(disp)}
+                                    "info": jsonable(out.info, resolve_paths=True), "disparity": disparity_stats(disp)}
                     if frame_times is not None:  # for poses matched by time, in eval as here
                         per_frame[i]["t"] = round(float(frame_times[i]), 6)
                     if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out
@@ -1200,7 +699,7 @@ def run_sequence(
                 pose_files = (config.out_dir / tum, config.out_dir / kitti)
             video = None
             if config.video:
-                files = {i: _disp_file(config.out_dir, i, config.formats) for i in indices}
+                files = {i: disp_file(config.out_dir, i, config.formats) for i in indices}
                 video = render_disparity_video(
                     files,
                     config.out_dir / "disparity.mp4",
@@ -1228,7 +727,7 @@ def run_sequence(
             if warn is not None:
                 warn(message)
         doc["complete"] = True
-        doc["timing"]["finished"] = _now()
+        doc["timing"]["finished"] = utc_now()
         updates.write(doc, per_frame)
         report = write_run_report(config.out_dir, doc)
         return RunResult(

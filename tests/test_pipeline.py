@@ -18,7 +18,8 @@ from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.poses import Trajectory, read_poses
 from tcstereo_cli.methods import registry
 from tcstereo_cli.methods.registry import MethodOutput, register_method
-from tcstereo_cli.pipeline import RunConfig, render_disparity_video, run_sequence
+from tcstereo_cli.pipeline import RunConfig, run_sequence
+from tcstereo_cli.preview_video import render_disparity_video
 
 
 class CountingMethod:
@@ -686,12 +687,12 @@ def test_a_pose_file_needs_poses_for_the_frames_processed_only(stereo_sequence, 
 
 
 def test_run_json_is_rewritten_when_due_not_after_every_frame(tmp_path: Path) -> None:
-    from tcstereo_cli.pipeline import _RunJsonUpdates
+    from tcstereo_cli.run_folder import RunJsonUpdates
 
     path = tmp_path / "run.json"
     doc: dict[str, Any] = {"timing": {}}
     per_frame: dict[int, dict[str, Any]] = {0: {"index": 0}}
-    updates = _RunJsonUpdates(path, min_interval_s=3600.0)
+    updates = RunJsonUpdates(path, min_interval_s=3600.0)
     updates.frame_done(doc, per_frame)  # never written yet: due
     assert json.loads(path.read_text())["frames_done"] == [0]
     per_frame[1] = {"index": 1}
@@ -700,7 +701,7 @@ def test_run_json_is_rewritten_when_due_not_after_every_frame(tmp_path: Path) ->
     updates.write(doc, per_frame)  # the final or error write: now
     assert json.loads(path.read_text())["per_frame"] == [{"index": 0}, {"index": 1}]
     # no interval, but a rewrite that took an hour: the next waits ten hours
-    updates = _RunJsonUpdates(path, min_interval_s=0.0, max_share=0.1)
+    updates = RunJsonUpdates(path, min_interval_s=0.0, max_share=0.1)
     updates.cost = 3600.0
     updates.last = time.perf_counter()
     per_frame[2] = {"index": 2}

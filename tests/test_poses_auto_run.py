@@ -208,10 +208,10 @@ def test_known_motion_is_recovered_and_fed_to_the_method(tmp_path, recording):
 def test_frames_rescued_by_direct_alignment_stay_temporal_and_are_recorded(tmp_path, recording, monkeypatch):
     """PnP starved of corners (10 detected, 20 needed) on every frame: the direct alignment, given
     both current views, carries the whole run; run.json lists each rescued frame, none restarts."""
-    import tcstereo_cli.pipeline as pipeline
+    import tcstereo_cli.run_poses as run_poses
 
     left, right, calib, disps, truth = _three_plane_sequence(tmp_path / "seq")
-    monkeypatch.setattr(pipeline, "VisualOdometry", lambda: VisualOdometry(VOConfig(max_features=10, min_inliers=20)))
+    monkeypatch.setattr(run_poses, "VisualOdometry", lambda: VisualOdometry(VOConfig(max_features=10, min_inliers=20)))
     made = recording(disparities=disps)
     out = tmp_path / "out"
     result = run_sequence(RunConfig(left=left, right=right, out_dir=out, calib=read_calibration(calib),
@@ -391,7 +391,7 @@ def test_most_frames_by_direct_alignment_are_warned_about():
     """An audit's SGBM run at the default --max-disp left 15-18 % of the pixels valid: PnP failed
     on every frame and the photometric fallback gave all the motion (RPE 12.5 % against 1.4 %),
     with an empty warnings list."""
-    from tcstereo_cli.pipeline import direct_pose_warnings
+    from tcstereo_cli.run_poses import direct_pose_warnings
 
     direct = [{"frame": k, "pnp_reason": f"too few matches with valid depth ({10 + k} < 20)"} for k in (1, 2, 3)]
     direct.append({"frame": 5, "pnp_reason": "too few PnP inliers (8 of 40 lifted matches, need 16)"})

@@ -1,6 +1,6 @@
 """``tcstereo export-video``: a colourised disparity video from a folder of disparity files.
 
-Parses options, calls :func:`tcstereo_cli.pipeline.render_disparity_video`, reports.
+Parses options, calls :func:`tcstereo_cli.preview_video.render_disparity_video`, reports.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.pipeline import index_stride, rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
     run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()

@@ -1,0 +1,153 @@
+"""The preview video of a run: each left frame beside its colourised disparity, with one colour
+range for the whole sequence (:func:`render_disparity_video`), and the frame rate to play it at."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.io.frames import FrameSource
+from tcstereo_cli.io.video import VideoWriter
+from tcstereo_cli.resize import resize_image
+from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
+
+__all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "rate_of_times", "render_disparity_video",
+           "source_fps"]
+
+ProgressCallback = Callable[[str, int, int], None]
+"""``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
+
+
+DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
+
+
+@dataclass
+class VideoResult:
+    """A rendered preview: ``path``, ``n_frames``, and the colour range ``(vmin, vmax)`` used."""
+
+    path: Path
+    n_frames: int
+    vmin: float
+    vmax: float
+
+
+def source_fps(source: FrameSource, stride: int) -> float:
+    """Frame rate of every ``stride``-th frame of ``source``, from its times (a video's, or those
+    in the file names); :data:`DEFAULT_FPS` without times."""
+    return rate_of_times(source.timestamps, stride)
+
+
+def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -> float:
+    """Frames per second of every ``stride``-th of frames at increasing ``times`` (seconds), from
+    their median interval; :data:`DEFAULT_FPS` for fewer than two times."""
+    if times is not None and len(times) > 1:
+        dt = float(np.median(np.diff(np.asarray(times, dtype=np.float64))))
+        if dt > 0:
+            return 1.0 / (dt * stride)
+    return DEFAULT_FPS
+
+
+def index_stride(indices: Sequence[int]) -> int:
+    """The stride of sorted frame ``indices`` (those a run with ``--stride`` wrote): the greatest
+    common divisor of their steps; 1 for fewer than two."""
+    return max(1, int(np.gcd.reduce(np.diff(indices)))) if len(indices) > 1 else 1
+
+
+def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
+    """``(start, stop, stride)`` of a ``range`` covering sorted ``indices``."""
+    return indices[0], indices[-1] + 1, index_stride(indices)
+
+
+def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+    """The frames of ``indices`` (sorted) from ``left``, streamed."""
+    if indices[-1] >= len(left):
+        raise InputError(f"{left.path} has {len(left)} frames but there is disparity for frame {indices[-1]}")
+    wanted = set(indices)
+    start, stop, stride = _progression(indices)
+    for i, img in left.iter_frames(start, stop, stride):
+        if i in wanted:
+            yield i, img
+
+
+def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: str, disp: str) -> None:
+    """Refuse a left frame that resizing would stretch onto the disparity (another aspect ratio);
+    one of another size but the same shape is the run's frame before ``--scale``."""
+    (fh, fw), (dh, dw) = frame_hw, disp_hw
+    if abs(fh * dw / fw - dh) > max(2.0, 0.02 * dh):
+        raise InputError(f"{frame}: the left frame is {fw}x{fh}, not the shape of the disparity {disp} ({dw}x{dh})")
+
+
+def render_disparity_video(
+    disp_files: Mapping[int, Path],
+    out_path: Path,
+    fps: float = DEFAULT_FPS,
+    left: FrameSource | None = None,
+    colormap: str = "turbo",
+    value_range: tuple[float, float] | None = None,
+    layout: str = "side",
+    gt_files: Mapping[int, Path] | None = None,
+    progress: ProgressCallback | None = None,
+) -> VideoResult:
+    """Render a preview video from disparity files with one colour range for all frames.
+
+    Args:
+        disp_files: ``{frame index: disparity file}`` (png/npy/pfm).
+        out_path: the ``.mp4`` to write (atomically).
+        fps: frame rate.
+        left: the left frames (indexed like ``disp_files``; resized to the
+            disparity size), or ``None`` (then ``layout`` must be ``"disp"``).
+        colormap: a name from :data:`tcstereo_cli.viz.COLORMAPS`.
+        value_range: ``(vmin, vmax)`` pixels, or ``None`` for the 1st / 99th
+            percentiles of the whole sequence (read in a first pass).
+        layout: ``"side"``, ``"stack"`` or ``"disp"`` (see :func:`compose_panel`).
+        gt_files: ``{frame index: ground-truth disparity}``; adds an error panel
+            (frames without ground truth get a black one).
+    Returns:
+        :class:`VideoResult`.
+    Raises:
+        InputError: no disparity files, unreadable files, too few left frames,
+            ground truth of another size.
+    """
+    indices = sorted(disp_files)
+    if not indices:
+        raise InputError("no disparity files to render")
+    if layout != "disp" and left is None:
+        raise InputError(f"layout {layout!r} needs the left frames (--left)")
+    if value_range is None:
+        vmin, vmax = robust_range(read_disparity(disp_files[i]) for i in indices)
+    else:
+        vmin, vmax = (float(v) for v in value_range)
+        if not vmax > vmin:
+            raise InputError(f"colour range: need MAX > MIN, got {vmin},{vmax}")
+    scale = ColourScale(vmin, vmax, colormap)
+    lefts = _left_frames(left, indices) if layout != "disp" and left is not None else None
+    with VideoWriter(out_path, fps=fps) as writer:
+        for k, i in enumerate(indices):
+            disp = read_disparity(disp_files[i])
+            rgb = None
+            if lefts is not None:
+                j, img = next(lefts)
+                _check_same_shape(img.shape[:2], disp.shape, left.name(j), str(disp_files[i]))  # type: ignore[union-attr]
+                rgb = resize_image(img, disp.shape)
+            extra = []
+            if gt_files is not None:
+                if i in gt_files:
+                    gt = read_disparity(gt_files[i])
+                    if gt.shape != disp.shape:
+                        raise InputError(
+                            f"{gt_files[i]}: ground truth is {gt.shape[0]}x{gt.shape[1]} but the disparity "
+                            f"{disp_files[i]} is {disp.shape[0]}x{disp.shape[1]}"
+                        )
+                    extra.append(error_map(disp, gt))
+                else:
+                    extra.append(np.zeros((*disp.shape, 3), np.uint8))
+            panel = compose_panel(rgb, colorize_disparity(disp, vmin, vmax, colormap), layout, bar=scale, extra=extra)
+            writer.write(panel)
+            if progress is not None:
+                progress("video", k + 1, len(indices))
+    return VideoResult(Path(out_path), len(indices), vmin, vmax)

@@ -1,0 +1,259 @@
+"""A run's output folder: the names a run writes, who may write into the folder, and ``run.json``.
+
+:func:`claim_out_dir` decides whether a run may start in a folder (and what an
+``--overwrite`` removes), :class:`FolderLock` keeps a second run out while one writes,
+:class:`RunJsonUpdates` rewrites the run's record as frames finish, and
+:func:`read_run_json`, :func:`first_difference` and :func:`frame_is_whole` are what
+``--resume`` checks an earlier run with.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.io.atomic import atomic_write, is_temporary
+from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON
+
+__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "FolderLock", "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference",
+           "frame_is_whole", "frame_stem", "prepare_out_dir", "read_run_json", "temporaries", "utc_now"]
+
+#: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
+RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
+RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")
+
+
+class FolderLock:
+    """An exclusive ``flock`` on a folder, so that two runs cannot write into one at once (a second
+    ``--resume`` or ``--overwrite`` of a run still going would mix their frames). The kernel
+    drops it when the process ends, however it ends; no lock file is left. Where ``fcntl`` is
+    missing (Windows) there is no lock.
+
+    Raises:
+        OutputError: another process holds the folder.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.fd: int | None = None
+        try:
+            import fcntl
+        except ImportError:
+            return
+        self.fd = os.open(folder, os.O_RDONLY)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.close()
+            raise OutputError(f"{folder} is in use by another tcstereo run; wait for it to finish, "
+                              "or choose another -o") from None
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> "FolderLock":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def prepare_out_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` and make sure a file can be created in it."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create output folder {out_dir}: {err.strerror or err}") from None
+    if not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: output path exists and is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as err:
+        raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
+
+
+def _earlier_outputs(out_dir: Path) -> list[Path]:
+    """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
+    the frames it was to run), and the temporaries a killed run left; other files stay. By
+    name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when its record
+    cannot be read."""
+    try:
+        doc = json.loads((out_dir / RUN_JSON).read_text(encoding="utf-8"))
+        fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
+        indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
+        files = [RUN_JSON, REPORT_MD, *(["disparity.mp4"] if doc.get("video") else []),
+                 *((doc.get("poses") or {}).get("files") or [])]
+        names = [f"disp/{{:06d}}.{fmt}" for fmt in outputs["formats"]]
+        names += ["depth/{:06d}.npy", "depth/{:06d}.png"] if outputs.get("depth") else []
+        names += ["ply/{:06d}.ply"] if outputs.get("ply") else []
+        names += ["rgb/{:06d}.png"] if outputs.get("rgb") else []
+        found = [out_dir / str(name) for name in files if (out_dir / str(name)).is_file()]
+        found += [out_dir / name.format(i) for i in indices for name in names if (out_dir / name.format(i)).is_file()]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
+        for sub in RUN_SUBFOLDERS:
+            if (out_dir / sub).is_dir():
+                found += sorted(p for p in (out_dir / sub).iterdir()
+                                if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
+    return found + temporaries(out_dir)
+
+
+def temporaries(out_dir: Path) -> list[Path]:
+    """The hidden temporaries of atomic writes (:func:`~tcstereo_cli.io.atomic.is_temporary`) in
+    ``out_dir`` and its run's subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
+    folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
+    return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
+
+
+def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, overwrite: bool) -> list[Path]:
+    """Check that a run may write into ``out``; returns the earlier run's files to remove.
+
+    A folder without any of the names a run writes (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`)
+    is taken as it is (its other files are left alone), and ``resume`` continues the run there.
+    A folder that holds an earlier run (``run.json``) needs ``overwrite``; that run's outputs are
+    then replaced, unless one of ``inputs`` is among them. A folder that holds those names but
+    no run (a dataset's ``disp/``) is refused.
+    """
+    taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if (out / name).exists()] if out.is_dir() else []
+    if resume or not taken:
+        return []
+    if not (out / RUN_JSON).is_file():
+        raise OutputError(f"{out} holds {', '.join(taken)} but no tcstereo run ({RUN_JSON}); "
+                          "a run would write over them: choose another -o")
+    if not overwrite:
+        raise OutputError(f"{out} holds an earlier run ({RUN_JSON}); pass --resume to continue it, "
+                          "--overwrite to replace it, or choose another -o")
+    earlier = _earlier_outputs(out)
+    doomed = {p.resolve() for p in earlier} | {(out / sub).resolve() for sub in RUN_SUBFOLDERS}
+    for item in inputs:
+        if item is not None and str(item) != "-":
+            path = Path(item).resolve()
+            if path in doomed or path.parent in doomed:
+                raise OutputError(f"--overwrite would delete the input {item} (it is an output of the run in {out})")
+    return earlier
+
+
+def read_run_json(path: Path) -> dict[str, Any]:
+    """The ``run.json`` at ``path`` of the run ``--resume`` continues.
+
+    Raises:
+        InputError: missing, unreadable, or not a run's record.
+    """
+    if not path.is_file():
+        raise InputError(f"--resume: {path} not found (nothing to resume)")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"--resume: cannot read {path} ({err})") from None
+    records = doc.get("per_frame", []) if isinstance(doc, dict) else None
+    if (
+        not isinstance(doc, dict)
+        or not isinstance(doc.get("settings"), dict)
+        or not isinstance(doc.get("timing", {}), dict)
+        or not isinstance(records, list)
+        or not all(isinstance(r, dict) and isinstance(r.get("index"), int) for r in records)
+    ):
+        raise InputError(f"--resume: {path} is not a tcstereo run.json (or was edited by hand)")
+    return doc
+
+
+#: settings added after runs were first recorded, with the value every run recorded before had
+#: (a missing entry reads as None otherwise), so that ``--resume`` takes those runs; the two
+#: estimator checks added later change only frames repeated or flat, which earlier runs rarely met
+_ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None,
+                   "calibration_input.lens_model": "pinhole",
+                   "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
+                   "inputs.bit_depth": None}
+
+
+def first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
+    """Dotted name of the first differing entry of two JSON values (settings), or ``None``; an
+    entry of :data:`_ADDED_SETTINGS` that ``old`` lacks counts as its value there."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in [*new, *(k for k in old if k not in new)]:  # in the order the settings are built
+            before = old[key] if key in old else _ADDED_SETTINGS.get(f"{prefix}{key}")
+            diff = first_difference(before, new.get(key), f"{prefix}{key}.")
+            if diff is not None:
+                return diff
+        return None
+    return None if old == new else prefix.rstrip(".") or "settings"
+
+
+def utc_now() -> str:
+    """The time now, UTC, to the second, as run.json records it."""
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
+    doc["timing"]["updated"] = utc_now()
+    with atomic_write(path, "w") as f:
+        json.dump(doc, f, indent=2, allow_nan=False)
+        f.write("\n")
+
+
+class RunJsonUpdates:
+    """Rewrites run.json after a frame when it is due, not after every frame.
+
+    The file holds a record per finished frame, so rewriting it after each one costs time
+    quadratic in the length of the run (at 10 000 frames a rewrite took 0.4 s here). A
+    rewrite is due ``min_interval_s`` after the last one, and never sooner than
+    ``1 / max_share`` times as long as the last one took, which keeps the share of the run
+    spent on it under ``max_share``. The frames finished since the last rewrite are
+    recorded by the next one, or by the final one (also on an error or Ctrl-C); a run
+    killed outright loses their records, and ``--resume`` does them again.
+    """
+
+    def __init__(self, path: Path, min_interval_s: float = 2.0, max_share: float = 0.1) -> None:
+        self.path, self.min_interval_s, self.max_share = path, min_interval_s, max_share
+        self.last = -math.inf
+        self.cost = 0.0
+
+    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
+        doc["frames_done"] = sorted(per_frame)
+        doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
+        start = time.perf_counter()
+        _write_run_json(self.path, doc)
+        self.last = time.perf_counter()
+        self.cost = self.last - start
+
+    def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Rewrite the file if a rewrite is due."""
+        if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
+            self.write(doc, per_frame)
+
+
+def frame_stem(out_dir: Path, sub: str, index: int) -> Path:
+    """``out_dir/sub/NNNNNN``, the name of a frame's file without its suffix."""
+    return out_dir / sub / f"{index:06d}"
+
+
+def disp_file(out_dir: Path, index: int, formats: Sequence[str]) -> Path:
+    """The most precise disparity file written for a frame (npy > pfm > png)."""
+    for fmt in ("npy", "pfm", "png"):
+        if fmt in formats:
+            return frame_stem(out_dir, "disp", index).with_suffix("." + fmt)
+    raise ValueError(f"no disparity format in {formats}")
+
+
+def frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: tuple[int, int]) -> bool:
+    """Whether a frame that ``run.json`` records as finished has every disparity file, each
+    decoding to the run's size (a file damaged since, outside the run, makes it redone)."""
+    for fmt in formats:
+        try:
+            if read_disparity(frame_stem(out_dir, "disp", index).with_suffix("." + fmt)).shape != tuple(size_hw):
+                return False
+        except (InputError, OSError, ValueError):
+            return False
+    return True

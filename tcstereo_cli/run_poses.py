@@ -1,0 +1,143 @@
+"""The camera poses of a run's frames: from a pose file (:func:`frame_poses`), or estimated
+online from the stream (:class:`OnlinePoses`, ``--poses auto``), and what to warn about them."""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
+from tcstereo_cli.io.frames import FrameSource
+from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
+
+__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "pose_time_warnings"]
+
+
+def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the time spans of ``a`` and ``b`` (seconds, any order) overlap."""
+    return bool(a.min() <= b.max() and b.min() <= a.max())
+
+
+def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
+    """``[N, 4, 4]`` pose of the input frames of ``left`` (index = frame index) from the poses of
+    ``traj`` (read from ``where``), or ``None`` without; only the rows of ``indices`` (the frames the
+    run processes) are needed, the others may be NaN.
+
+    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per input frame.
+    Otherwise, when both the frames (video, time-named images) and the poses (TUM, EuRoC)
+    carry times over overlapping spans, each processed frame takes the nearest pose in time
+    (at most one frame or pose interval away). Otherwise, when the views were paired leaving
+    frames out (:meth:`~tcstereo_cli.io.frames.FrameSource.input_index`), pose ``k`` belongs to
+    the frame of input index (or file number) ``k``. Otherwise a file with one pose per processed
+    frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``) gives them in
+    order, and one with a pose for each frame up to the last processed gives pose ``i`` to frame ``i``.
+
+    Raises:
+        InputError: the poses cannot be matched to the frames.
+    """
+    if traj is None:
+        return None
+    n, used = len(left), np.asarray(indices, dtype=np.int64)
+    if len(traj) == n:
+        return traj.T_world_cam
+    poses = np.full((n, 4, 4), np.nan)
+    ft, pt = left.timestamps, traj.timestamps
+    if ft is not None and pt is not None and len(ft) > 1 and len(pt) > 1 and _spans_overlap(ft[used], pt):
+        poses[used] = select_poses(traj, len(used), ft[used], max_dt=time_tolerance(ft, pt), where=where).T_world_cam
+        return poses
+    recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
+    if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out
+        poses[used] = traj.T_world_cam[recorded]
+        return poses
+    if len(traj) in (len(used), used[-1] + 1):
+        poses[used] = traj.T_world_cam[np.arange(len(used)) if len(traj) == len(used) else used]
+        return poses
+    spans = ""
+    if ft is not None and pt is not None and len(ft) and len(pt):
+        spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
+                 f"the frames {ft[used].min():.3f} to {ft[used].max():.3f} s")
+    counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
+    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame: "
+                     f"{counts}{spans})")
+
+
+def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
+    """Poses taken one per frame, in order (as many as frames), whose times do not overlap the
+    frames' times: a pose file of another recording, or of a clock started elsewhere."""
+    ft = frames.timestamps
+    pt = None if traj is None else traj.timestamps
+    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0 or _spans_overlap(ft, pt):
+        return []
+    return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
+            f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
+            "of this recording?"]
+
+
+class OnlinePoses:
+    """``--poses auto`` inside the frame loop: one visual-odometry estimate per frame, chained.
+
+    Call :meth:`pose` before the method's step of a frame and :meth:`observe`
+    with the method's disparity after it; the next :meth:`pose` measures the
+    motion from that frame.
+    """
+
+    def __init__(self, calib: StereoCalibration) -> None:
+        self.calib = calib
+        self.vo = VisualOdometry()
+        self.trajectory = OnlineTrajectory()
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def pose(self, index: int, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, bool, float]:
+        """``(T_world_cam [4, 4] float64, restart, milliseconds spent)`` of frame ``index``.
+
+        ``left`` and ``right`` are the ``[H, W, 3]`` uint8 processed images. ``restart`` is True when
+        the estimate failed: the caller runs this frame from a fresh method state (the
+        single-frame fallback, nothing is warped from the previous frame) and gives it the
+        pose written to the trajectory for it, so the next frame, whose motion is measured
+        from this one, can be temporal again.
+        """
+        t0 = time.perf_counter()
+        if self._prev is None:
+            pose = self.trajectory.update(None, index)
+        else:
+            prev_left, prev_right, prev_disp = self._prev
+            estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right, cur_right=right)
+            pose = self.trajectory.update(estimate, index)
+        ms = (time.perf_counter() - t0) * 1000.0
+        if pose is None:
+            return self.trajectory.poses[-1].copy(), True, ms
+        return pose, False, ms
+
+    def observe(self, left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> None:
+        """The processed ``[H, W, 3]`` uint8 left and right images and ``[H, W]`` float32 disparity
+        of the frame just run."""
+        self._prev = (left, right, disparity)
+
+    def fallbacks(self) -> list[dict[str, Any]]:
+        """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""
+        return [jsonable({k: v for k, v in f.items() if k != "ok"}) for f in self.trajectory.failures]
+
+    def direct_frames(self) -> list[dict[str, Any]]:
+        """The frames whose motion came from the direct alignment (PnP failed), JSON-ready."""
+        return [jsonable(dict(f)) for f in self.trajectory.direct_frames]
+
+
+def direct_pose_warnings(direct: Sequence[Mapping[str, Any]], n_frames: int) -> list[str]:
+    """``--poses auto``: when the direct alignment gave the motion of most frames (PnP failed on
+    them), say so and why, as those poses are the less accurate ones; else nothing."""
+    estimated = n_frames - 1
+    if estimated < 2 or len(direct) * 2 <= estimated:
+        return []
+    reasons = [re.sub(r"\d+(\.\d+)?", "N", str(d.get("pnp_reason", ""))) for d in direct]
+    common = max(set(reasons), key=reasons.count)
+    example = next(str(d.get("pnp_reason", "")) for d, r in zip(direct, reasons) if r == common)
+    return [f"--poses auto: the motion of {len(direct)} of {estimated} frames came from the direct alignment, as "
+            f"tracked features failed (most often: {example}); such poses are less accurate. Sparse disparity is "
+            "the usual cause: with --method sgbm, a --max-disp that fits the scene gives more"]
