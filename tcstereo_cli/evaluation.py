@@ -7,12 +7,21 @@ see :func:`tcstereo_cli.io.disparity.list_frame_files`):
   maps, or a ``tcstereo run`` output folder (its ``disp/`` is used, its
   ``poses_tum.txt`` as the estimated trajectory when a reference is given, and only
   the frames its run.json says it ran are scored: ``--start/--end/--stride``);
-  every scored ground-truth frame needs a prediction;
+  every scored ground-truth frame needs a prediction. A run's frame is scored against
+  the ground-truth file named as its left input file (run.json ``per_frame`` ``input``:
+  KITTI's ``000001_10.png`` for the input ``000001_10.png``, not the ``000001_11.png``
+  its frame number cannot tell apart) when the ground truth carries such names; else
+  against the ground truth of its left input's frame number;
 * ``gt``: a sequence root as written by ``tcstereo synth`` (its ``disp/``;
   ``occ/``, ``flow/``, ``flow_valid/``, ``calib.json`` and ``poses_tum.txt``
   are picked up when not given, and ``oov/`` with ``occ/``: the occluded pixels are
   those the right view does not see, hidden or out of its frame, as KITTI's non-occluded
-  maps leave both out) or directly a folder of disparity maps.
+  maps leave both out); a KITTI training folder (its ``disp_occ_0/``, the occluded
+  pixels those valid there but not in ``disp_noc_0/``; KITTI 2012's ``disp_occ/`` and
+  ``disp_noc/`` alike, and the same split for ``disp_occ_0/`` given itself); a Middlebury /
+  ETH3D scene folder, one frame (0) whose ground truth is ``disp0GT.pfm`` (or Middlebury
+  2014's ``disp0.pfm``; ``disp1*`` is the right view's) and whose ``mask0nocc.png`` splits
+  the non-occluded and occluded pixels; or directly a folder of disparity maps.
 
 Per frame it computes :func:`tcstereo_cli.metrics.region_metrics` (all /
 non-occluded / occluded pixels); per consecutive pair of frames, with poses and
@@ -29,6 +38,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,11 +50,25 @@ from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import disparity_offset, read_calibration
-from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+from tcstereo_cli.io.disparity import DISPARITY_FORMATS, frame_number, list_frame_files, read_disparity
+from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
-from tcstereo_cli.metrics import aggregate, region_metrics, self_consistency, temporal_metrics, valid_disparity
-from tcstereo_cli.run_report import RUN_JSON, read_run_frame_times, read_run_input_indices, read_run_settings
+from tcstereo_cli.metrics import (
+    aggregate,
+    disparity_metrics,
+    region_metrics,
+    self_consistency,
+    temporal_metrics,
+    valid_disparity,
+)
+from tcstereo_cli.run_report import (
+    RUN_JSON,
+    read_run_frame_times,
+    read_run_input_indices,
+    read_run_left_inputs,
+    read_run_settings,
+)
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
 __all__ = ["EvalResult", "evaluate", "write_report"]
@@ -54,6 +78,21 @@ HIST_EDGES = np.linspace(0.0, 20.0, 81)
 
 PoseInput = str | Path | Trajectory | np.ndarray
 CalibInput = str | Path | StereoCalibration
+
+#: a Middlebury / ETH3D scene folder's left-view ground truth, preferred first: ETH3D's and
+#: MiddEval3's ``disp0GT.pfm``, Middlebury 2014's ``disp0.pfm`` (``disp1.pfm`` is the right view's)
+SCENE_GT = ("disp0GT.pfm", "disp0.pfm")
+#: a scene's non-occlusion mask (255 = non-occluded, 128 = occluded, 0 = no ground truth or,
+#: in ETH3D's, occluded); a mask file named so is read with that meaning
+SCENE_MASK = "mask0nocc.png"
+#: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder)
+_SCENE_FILES = ("im0.png", "calib.txt", SCENE_MASK)
+#: a KITTI training folder's ``(ground truth, non-occluded ground truth)`` folders: 2015, 2012
+KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
+#: what ``gt`` may be, for messages
+GT_LAYOUTS = ("a folder of disparity maps numbered by frame (KITTI 16-bit .png holding d * 256, .npy, .pfm: "
+              "000012.npy, 000012_10.png), a tcstereo synth sequence (its disp/), a KITTI training folder "
+              "(disp_occ_0/ with disp_noc_0/) or a Middlebury / ETH3D scene folder (disp0GT.pfm or disp0.pfm)")
 
 
 @dataclass
@@ -116,25 +155,138 @@ class _Inputs:
     poses_src: str | None
     calib: StereoCalibration | None
     calib_src: str | None
-    #: a run that paired its views leaving frames out: {its frame: the left input's frame}, by
-    #: which ground truth, masks, flow and a sequence's poses are numbered; empty otherwise
+    #: a run whose left inputs carry frame numbers other than its frames' (views paired leaving
+    #: frames out, files numbered from 6): {its frame: the left input's frame number}, by which
+    #: ground truth, masks, flow and a sequence's poses are numbered; empty otherwise
     input_index: dict[int, int] = field(default_factory=dict)
+    #: {a run's frame: its left input's name} (run.json per_frame input); empty for other folders
+    input_names: dict[int, str] = field(default_factory=dict)
+    #: a Middlebury / ETH3D scene's ground-truth file (:data:`SCENE_GT`) in gt_dir: its one frame, 0
+    gt_scene: Path | None = None
+    #: a scene's mask0nocc.png, frame 0's occlusion (instead of occ_dir's files)
+    occ_scene: Path | None = None
+    #: KITTI's disp_noc_0 beside gt_dir's disp_occ_0: occluded = valid in gt_dir, not here
+    noc_dir: Path | None = None
 
 
-def _by_run_frame(files: dict[int, Path] | None, inputs: _Inputs, run_frames: list[int],
-                  flow: bool = False) -> dict[int, Path] | None:
-    """``files`` numbered by the left input's frames, renumbered by the run's frames
-    (:attr:`_Inputs.input_index`); a flow file (frame to the next) only where the run's next
-    frame is the input's next too. As given when the run left no frame out."""
-    if files is None or not inputs.input_index:
-        return files
-    of = inputs.input_index.get
-    return {i: files[of(i, i)] for i in run_frames
-            if of(i, i) in files and (not flow or of(i + 1, i + 1) == of(i, i) + 1)}
+def _by_truth_frame(files: dict[int, Path] | None, truth: dict[int, int], flow: bool = False) -> dict[int, Path] | None:
+    """``files`` numbered as the ground truth, renumbered by the run's frames: ``{run frame: file of
+    its ground-truth frame}`` (``truth`` from :func:`_truth_frames`); a flow file (frame to the next)
+    only where the run's next frame is the ground truth's next too."""
+    if files is None:
+        return None
+    return {i: files[k] for i, k in truth.items()
+            if k in files and (not flow or truth.get(i + 1) == k + 1)}
+
+
+def _image_stem(name: str) -> str | None:
+    """The stem of an input's name when it is an image file's (``000012_10.png`` -> ``000012_10``); None
+    for a video frame's or a bag's label."""
+    p = Path(name)
+    return p.stem if p.suffix.lower() in IMAGE_SUFFIXES else None
+
+
+def _truth_frames(inp: _Inputs, gt_files: dict[int, Path] | None, run_frames: list[int],
+                  predicted: Collection[int] = ()) -> tuple[dict[int, int], bool]:
+    """Which ground-truth frame each frame a run ran is scored against: ``({run frame: frame number
+    of its ground truth, masks and flow}, by name)``.
+
+    By name when the run recorded the left input's name of each of its ``predicted`` frames and
+    some ground-truth files carry the stems of those names: each frame then gets the file of its
+    input's stem (KITTI's ``disp_occ_0/000001_10.png`` for ``image_2/000001_10.png``, which frame
+    numbers cannot tell from ``000001_11.png``) or none. Else by number: the left input's frame
+    number (:attr:`_Inputs.input_index`), else the run's frame.
+    """
+    ran = set(run_frames)
+    if gt_files and inp.input_names and all(i in inp.input_names for i in ran.intersection(predicted)):
+        by_stem = {path.stem: k for k, path in gt_files.items()}
+        named = {i: by_stem[s] for i, name in sorted(inp.input_names.items())
+                 if i in ran and (s := _image_stem(name)) is not None and s in by_stem}
+        if named:
+            return named, True
+    return {i: inp.input_index.get(i, i) for i in run_frames}, False
+
+
+def _frames_left_out(input_index: dict[int, int], frames: list[int]) -> bool:
+    """Whether the left inputs' frame numbers of a run's ``frames`` (sorted) step otherwise than the
+    frames do: frames left out when two views were paired, not a numbering from 6 or 1 and
+    not the run's ``--stride``."""
+    numbers = [input_index.get(i, i) for i in frames]
+    return any(n1 - n0 != i1 - i0 for (i0, n0), (i1, n1) in zip(zip(frames, numbers), zip(frames[1:], numbers[1:])))
+
+
+def _name_pairing_note(inp: _Inputs, gt_files: dict[int, Path], truth: dict[int, int], frames: list[int]) -> str | None:
+    """What eval says when pairing a run's frames with the ground truth by name (``truth``) differs
+    from pairing them by frame number; None when both agree."""
+    number = {i: inp.input_index.get(i, i) for i in frames}
+    moved = [i for i in frames if truth.get(i) != (number[i] if number[i] in gt_files else None)]
+    if not moved:
+        return None
+    i = next((j for j in moved if j in truth), moved[0])
+    what = f"is scored against {gt_files[truth[i]].name}" if i in truth else "has no ground truth of its name"
+    return (f"the run's frames are paired with the ground truth named as their left input files (run.json per_frame "
+            f"input), not by frame number: frame {i} (input {inp.input_names.get(i)}) {what}")
 
 
 def _existing(path: Path) -> Path | None:
     return path if path.exists() else None
+
+
+def _scene_disparity(folder: Path) -> Path | None:
+    """A Middlebury / ETH3D scene folder's left-view ground truth (:data:`SCENE_GT`; ``disp0.pfm``
+    beside one of im0.png, calib.txt, mask0nocc.png); None for another folder."""
+    if (folder / SCENE_GT[0]).is_file():
+        return folder / SCENE_GT[0]
+    if (folder / SCENE_GT[1]).is_file() and any((folder / n).is_file() for n in _SCENE_FILES):
+        return folder / SCENE_GT[1]
+    return None
+
+
+def _kitti_noc(gt_dir: Path) -> Path | None:
+    """KITTI's non-occluded ground-truth folder beside ``gt_dir`` when that is a ``disp_occ_0`` (or
+    KITTI 2012's ``disp_occ``); None otherwise."""
+    for occ_name, noc_name in KITTI_GT:
+        if gt_dir.name == occ_name and (gt_dir.parent / noc_name).is_dir():
+            return gt_dir.parent / noc_name
+    return None
+
+
+def _ground_truth_files(inp: _Inputs) -> dict[int, Path] | None:
+    """``{frame: ground-truth file}`` of :attr:`_Inputs.gt_dir`: a scene's one frame, or its numbered files."""
+    if inp.gt_dir is None:
+        return None
+    if inp.gt_scene is not None:
+        return {0: inp.gt_scene}
+    return list_frame_files(inp.gt_dir)
+
+
+def _no_ground_truth(folder: Path) -> str:
+    """The one-line refusal of a ground-truth folder without a usable file: what it holds that was
+    not taken, and the layouts eval reads."""
+    entries = sorted(p for p in folder.iterdir() if not p.name.startswith("."))
+    maps = {"." + f for f in DISPARITY_FORMATS}
+    unnumbered = [p for p in entries if p.is_file() and p.suffix.lower() in maps and frame_number(p) is None]
+    folders = [p for p in entries if p.is_dir()]
+    others = [p for p in entries if p.is_file() and p not in unnumbered]
+    found = []
+    if unnumbered:
+        what = (f"{len(unnumbered)} .png/.npy/.pfm file(s) without a frame number ending the name "
+                f"(e.g. {unnumbered[0].name})")
+        if any("depth" in p.stem.lower() for p in unnumbered):
+            what += (", depth maps by their names (TartanAir's *_left_depth.npy hold depth in metres): eval wants "
+                     "disparity in px, d = fx * baseline / depth")
+        found.append(what)
+    if folders:
+        shown = ", ".join(p.name + "/" for p in folders[:4]) + (", ..." if len(folders) > 4 else "")
+        what = f"{len(folders)} folder(s) ({shown})"
+        scenes = [p for p in folders if _scene_disparity(p) is not None]
+        if scenes:
+            what += f", Middlebury / ETH3D scenes: give one scene folder (such as {scenes[0]})"
+        found.append(what)
+    if others:
+        found.append(f"{len(others)} other file(s) (e.g. {others[0].name})")
+    held = "; ".join(found) if found else "nothing"
+    return f"{folder}: no ground-truth disparity files: it holds {held}; eval reads {GT_LAYOUTS}"
 
 
 def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None:
@@ -205,11 +357,13 @@ def _resolve(
     if (pred / "disp").is_dir():
         pred_root, pred = pred, pred / "disp"
 
-    gt_dir = None
+    gt_dir = gt_scene = occ_scene = noc_dir = None
     auto_poses = auto_calib = None
     occ = Path(occ_dir) if occ_dir is not None else None
     oov = None
     flow = Path(flow_dir) if flow_dir is not None else None
+    if occ is not None and (occ / SCENE_MASK).is_file():  # --occ a scene folder: its mask, not its images
+        occ_scene = occ / SCENE_MASK
     if gt is not None:
         gt_path = Path(gt)
         if not gt_path.is_dir():
@@ -221,8 +375,14 @@ def _resolve(
             flow = flow if flow is not None else _existing(gt_path / "flow")
             auto_calib = _existing(gt_path / "calib.json")
             auto_poses = _existing(gt_path / "poses_tum.txt") or _existing(gt_path / "poses_kitti.txt")
-        else:
+        elif (gt_scene := _scene_disparity(gt_path)) is not None:  # one frame; disp1*, im0/im1 are not truth
             gt_dir = gt_path
+            if occ is None and (gt_path / SCENE_MASK).is_file():
+                occ, occ_scene = gt_path, gt_path / SCENE_MASK
+        else:  # a KITTI training folder, or a folder of disparity maps
+            gt_dir = next((gt_path / d for d, _ in KITTI_GT if (gt_path / d).is_dir()), gt_path)
+            if occ is None:
+                noc_dir = _kitti_noc(gt_dir)
     for name, d in (("occlusion", occ), ("flow", flow)):
         if d is not None and not d.is_dir():
             raise InputError(f"{d}: {name} folder not found")
@@ -267,12 +427,13 @@ def _resolve(
             traj = Trajectory(traj.T_world_cam[keep], None if traj.timestamps is None else traj.timestamps[keep])
         else:
             traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
+    input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
-                   traj, poses_src, cal, calib_src, input_index)
+                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir)
 
 
-def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
-    """A uint8 PNG mask (255 = set) as bool ``[H, W]``."""
+def _mask_values(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
+    """A PNG mask's values ``[H, W]`` (the first channel of a colour one)."""
     import cv2
 
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -282,7 +443,107 @@ def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
         m = m[..., 0]
     if m.shape != shape:
         raise InputError(f"{path}: {what} mask is {m.shape[1]}x{m.shape[0]}, the disparity maps are {shape[1]}x{shape[0]}")
-    return m > 127
+    return m
+
+
+def _read_mask(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
+    """A uint8 PNG mask (255 = set) as bool ``[H, W]``."""
+    return _mask_values(path, shape, what) > 127
+
+
+def _read_occlusion(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray | None]:
+    """An occlusion mask as ``(occluded, non-occluded)``, bool ``[H, W]``; non-occluded None when it
+    is every other pixel.
+
+    A file named ``mask0nocc*`` (Middlebury, ETH3D) means 255 = non-occluded, 128 = occluded and 0
+    no ground truth (Middlebury: in neither region) or, in a mask without 128 (ETH3D's), occluded.
+    Any other mask: 255 (above 127) = occluded, below = not.
+
+    Raises:
+        InputError: unreadable, of another size than the disparity, or, not named ``mask0nocc*``,
+            holding only the values 0, 128 and 255 with 128 among them (a renamed Middlebury mask,
+            which would be read inverted).
+    """
+    m = _mask_values(path, shape, "occlusion")
+    if path.name.lower().startswith("mask0nocc"):
+        if (m == 128).any():
+            return m == 128, m == 255
+        return m <= 127, None
+    values = np.unique(m)
+    if 128 in values and set(values.tolist()) <= {0, 128, 255}:
+        listed = [str(v) for v in values.tolist()]
+        held = " and ".join([", ".join(listed[:-1]), listed[-1]] if len(listed) > 1 else listed)
+        raise InputError(f"{path}: occlusion mask with the values {held}, those of a "
+                         "Middlebury mask0nocc.png (255 = non-occluded, 128 = occluded, 0 = no ground truth); eval reads "
+                         "a mask so only when named mask0nocc*.png (mask0nocc_000012.png for frame 12), any other as "
+                         "255 (above 127) = occluded, below = not")
+    return m > 127, None
+
+
+def _read_map(path: Path) -> np.ndarray:
+    """:func:`~tcstereo_cli.io.disparity.read_disparity`, refusing a PNG that is not a KITTI
+    disparity map (Sintel's RGB-encoded one) by the formats eval reads."""
+    try:
+        return read_disparity(path)
+    except InputError:
+        if path.suffix.lower() != ".png" or not path.is_file():
+            raise
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None or (img.dtype == np.uint16 and img.ndim == 2):
+            raise
+        channels = 1 if img.ndim == 2 else img.shape[2]
+        like = " (as Sintel's RGB-encoded disparity)" if img.dtype == np.uint8 and channels >= 3 else ""
+        bits = {np.dtype(np.uint8): "an 8-bit", np.dtype(np.uint16): "a 16-bit"}.get(img.dtype, f"a {img.dtype}")
+        raise InputError(f"{path}: {bits} PNG of {channels} channel(s){like} is not a disparity map eval reads: "
+                         "KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") from None
+
+
+def _frame_occlusion(inp: _Inputs, idx: int, g: np.ndarray, occ_files: dict[int, Path] | None,
+                     noc_files: dict[int, Path] | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Frame ``idx``'s ``(occluded, non-occluded or None: the rest)`` bool ``[H, W]``: from its
+    occlusion mask (:func:`_read_occlusion`), or the pixels of ``g`` without a KITTI non-occluded
+    ground truth; ``(None, None)`` without either."""
+    if occ_files is not None:
+        if idx not in occ_files:
+            raise InputError(f"frame {idx}: no occlusion mask in {inp.occ_dir}")
+        return _read_occlusion(occ_files[idx], g.shape)
+    if noc_files is None:
+        return None, None
+    if idx not in noc_files:
+        raise InputError(f"frame {idx}: no non-occluded ground truth in {inp.noc_dir}")
+    noc = _read_map(noc_files[idx])
+    if noc.shape != g.shape:
+        raise InputError(f"{noc_files[idx]}: non-occluded ground truth is {noc.shape[1]}x{noc.shape[0]}, "
+                         f"the ground truth {g.shape[1]}x{g.shape[0]}")
+    return valid_disparity(g) & ~valid_disparity(noc), None
+
+
+def _mostly_occluded_note(accuracy: dict[str, dict[str, Any]], occ_files: dict[int, Path] | None,
+                          occ_dir: Path | None) -> str | None:
+    """A warning when occlusion masks not named ``mask0nocc*`` leave most scored pixels occluded,
+    as an ETH3D mask0nocc.png (255 = non-occluded) under another name would; None otherwise."""
+    if not occ_files or "occ" not in accuracy:
+        return None
+    if all(p.name.lower().startswith("mask0nocc") for p in occ_files.values()):
+        return None
+    n_all, n_occ = accuracy["all"]["n_valid"], accuracy["occ"]["n_valid"]
+    if not n_all or n_occ <= 0.5 * n_all:
+        return None
+    return (f"the masks in {occ_dir} mark {100.0 * n_occ / n_all:.1f} % of the scored pixels occluded (255 = occluded): "
+            "if they are ETH3D's or Middlebury's mask0nocc.png (255 = non-occluded) under other names, name them "
+            "mask0nocc*.png (mask0nocc_000012.png for frame 12) to have them read so")
+
+
+def _regions(pred: np.ndarray, g: np.ndarray, occ: np.ndarray | None, noc: np.ndarray | None,
+             max_disp: float | None) -> dict[str, dict[str, float]]:
+    """:func:`~tcstereo_cli.metrics.region_metrics`, with a non-occluded region ``noc`` other than ``~occ``."""
+    if noc is None:
+        return region_metrics(pred, g, occ=occ, max_disp=max_disp)
+    return {"all": disparity_metrics(pred, g, max_disp=max_disp),
+            "noc": disparity_metrics(pred, g, mask=noc, max_disp=max_disp),
+            "occ": disparity_metrics(pred, g, mask=occ, max_disp=max_disp)}
 
 
 def _read_flow(path: Path, shape: tuple[int, int]) -> np.ndarray:
@@ -380,7 +641,8 @@ def evaluate(
         pred_dir: folder of predictions, or a ``tcstereo run`` output folder.
         gt: sequence root or ground-truth disparity folder; ``None`` for
             self-consistency / trajectory only.
-        occ_dir: folder of occlusion PNGs (255 = occluded), by frame index.
+        occ_dir: folder of occlusion PNGs (255 = occluded), by frame index; files named ``mask0nocc*``
+            as Middlebury / ETH3D mean them (:func:`_read_occlusion`); a scene folder: its mask0nocc.png.
         poses: ``T_world_cam`` of the left camera, one per frame by index (file,
             :class:`Trajectory` or ``[N, 4, 4]`` array).
         calib: calibration file or :class:`StereoCalibration`.
@@ -402,7 +664,8 @@ def evaluate(
     inp = _resolve(pred_dir, gt, occ_dir, flow_dir, poses, pose_format, calib)
     result = EvalResult()
     result.inputs = {
-        "pred": inp.pred_dir, "gt": inp.gt_dir, "occ": inp.occ_dir, "oov": inp.oov_dir, "flow": inp.flow_dir,
+        "pred": inp.pred_dir, "gt": inp.gt_scene or inp.gt_dir, "occ": inp.occ_scene or inp.occ_dir,
+        "noc": inp.noc_dir, "oov": inp.oov_dir, "flow": inp.flow_dir,
         "flow_valid": inp.flow_valid_dir, "poses": inp.poses_src, "calib": inp.calib_src,
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
@@ -417,19 +680,23 @@ def evaluate(
     pred_files = list_frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
-    gt_files = list_frame_files(inp.gt_dir) if inp.gt_dir is not None else None
+    gt_files = _ground_truth_files(inp)
     if gt_files is not None and not gt_files:
-        raise InputError(f"{inp.gt_dir}: no ground-truth disparity files (.png, .npy, .pfm)")
+        raise InputError(_no_ground_truth(inp.gt_dir))
     temporal_ok = inp.poses is not None and inp.calib is not None
     if gt_files is None and not temporal_ok and est_poses is None:
         raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
                          "or trajectories (--est-poses, --ref-poses)")
 
+    truth: dict[int, int] = {}  # a run's {frame: the frame number of its ground truth}
     if gt_files is not None:
         if run is not None:  # a run of part of the sequence answers for its own frames only
-            ran, skipped = set(run[0]), len(gt_files)
-            gt_files = {i: f for i, f in (_by_run_frame(gt_files, inp, run[0]) or {}).items() if i in ran}
-            if inp.input_index:
+            numbered, skipped = gt_files, len(gt_files)
+            truth, by_name = _truth_frames(inp, numbered, run[0], pred_files)
+            gt_files = _by_truth_frame(numbered, truth) or {}
+            if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0])) is not None:
+                result.notes.append(note)
+            if inp.input_index and _frames_left_out(inp.input_index, [i for i in run[0] if i in pred_files]):
                 result.notes.append("the run paired its views leaving input frames out: each of its frames is scored "
                                     "against the ground truth of its left input frame (run.json per_frame "
                                     "left_input_index)")
@@ -445,15 +712,24 @@ def evaluate(
             result.notes.append(f"{len(extra)} prediction(s) without ground truth ignored (first: frame {extra[0]})")
     else:
         indices = list(pred_files)
-    occ_files = list_frame_files(inp.occ_dir, (".png",)) if inp.occ_dir is not None and gt_files is not None else None
+    occ_files = noc_files = None
+    if gt_files is not None and inp.occ_scene is not None:
+        occ_files = {0: inp.occ_scene}
+    elif gt_files is not None and inp.occ_dir is not None:
+        occ_files = list_frame_files(inp.occ_dir, (".png",))
+    elif gt_files is not None and inp.noc_dir is not None:
+        noc_files = list_frame_files(inp.noc_dir)
     oov_files = list_frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
     flow_files = list_frame_files(inp.flow_dir, (".npy",)) if inp.flow_dir is not None else None
     if flow_dir is not None and not flow_files:
         raise InputError(f"{inp.flow_dir}: no flow files (.npy)")
     fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
-    if run is not None:  # numbered by the input's frames, as the ground truth
-        occ_files, oov_files, fvalid_files = (_by_run_frame(f, inp, run[0]) for f in (occ_files, oov_files, fvalid_files))
-        flow_files = _by_run_frame(flow_files, inp, run[0], flow=True)
+    if run is not None:  # numbered as the ground truth
+        if not truth:
+            truth = _truth_frames(inp, None, run[0])[0]
+        occ_files, noc_files, oov_files, fvalid_files = (
+            _by_truth_frame(f, truth) for f in (occ_files, noc_files, oov_files, fvalid_files))
+        flow_files = _by_truth_frame(flow_files, truth, flow=True)
 
     if not temporal_ok:
         result.notes.append("temporal metrics skipped: they need poses and a calibration")
@@ -465,19 +741,20 @@ def evaluate(
     prev: _Frame | None = None
     for idx in indices:
         ppath = pred_files[idx]
-        pred = read_disparity(ppath)
+        pred = _read_map(ppath)
         g = occ = None
         if gt_files is not None:
             gpath = gt_files[idx]
-            g = read_disparity(gpath)
+            g = _read_map(gpath)
             if g.shape != pred.shape:
                 raise InputError(f"frame {idx}: prediction {ppath} is {pred.shape[1]}x{pred.shape[0]}, "
                                  f"ground truth {gpath} is {g.shape[1]}x{g.shape[0]}")
-            occ = _frame_mask(occ_files, idx, g.shape, "occlusion", inp.occ_dir)
+            occ, noc = _frame_occlusion(inp, idx, g, occ_files, noc_files)
             out_of_view = _frame_mask(oov_files, idx, g.shape, "out-of-view", inp.oov_dir)
             if occ is not None and out_of_view is not None:
                 occ |= out_of_view
-            regions = region_metrics(pred, g, occ=occ, max_disp=max_disp)
+                noc = None if noc is None else noc & ~out_of_view
+            regions = _regions(pred, g, occ, noc, max_disp)
             result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
             valid = valid_disparity(g, max_disp)
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
@@ -497,6 +774,8 @@ def evaluate(
             result.notes.append(f"no frame has a valid ground-truth pixel (0 or non-finite{limit} everywhere): "
                                 "nothing was scored")
         result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
+        if (note := _mostly_occluded_note(summary["accuracy"], occ_files, inp.occ_dir)) is not None:
+            result.notes.append(note)
     unflowed = [p["frame"] for p in result.pairs if flow_files is not None and p["alignment"] == "projection"
                 and p["next"] == p["frame"] + 1]
     if unflowed:
@@ -667,7 +946,7 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
 def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
     lines = ["# tcstereo evaluation", ""]
     inputs = result.inputs
-    for key in ("pred", "gt", "occ", "oov", "flow", "poses", "calib", "max_disp"):
+    for key in ("pred", "gt", "occ", "noc", "oov", "flow", "poses", "calib", "max_disp"):
         if inputs.get(key) is not None:
             lines.append(f"- {key}: `{inputs[key]}`")
     lines += [f"- frames: {result.summary.get('n_frames', 0)}", ""]

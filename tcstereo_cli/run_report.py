@@ -21,7 +21,7 @@ import numpy as np
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_input_indices",
-           "read_run_settings", "render_run_report", "write_run_report"]
+           "read_run_left_inputs", "read_run_settings", "render_run_report", "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -66,6 +66,18 @@ def read_run_input_indices(run_dir: Path) -> dict[int, int]:
     """``{output frame index: left input frame index}`` of a ``tcstereo run`` folder whose views
     were paired with frames left out (``per_frame`` ``left_input_index``); empty otherwise."""
     return _per_frame_field(run_dir, "left_input_index", int)
+
+
+def read_run_left_inputs(run_dir: Path) -> dict[int, str]:
+    """``{output frame index: name of its left input}`` (``per_frame`` ``input``, the left view's
+    first: a file name such as ``000012_10.png``, or a label such as ``clip.mp4 frame 3``) of a
+    ``tcstereo run`` folder; empty when it recorded none or cannot be read."""
+    def left(names: Any) -> str:
+        if not isinstance(names, list) or not names:
+            raise TypeError("per_frame input is not a list of names")
+        return str(names[0])
+
+    return _per_frame_field(run_dir, "input", left)
 
 
 def read_run_frame_times(run_dir: Path) -> dict[int, float]:

@@ -26,12 +26,18 @@ _PATH = click.Path(path_type=Path)
 
 @click.command("eval")
 @click.argument("pred", type=_PATH)
-@click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt) or a disparity folder.")
+@click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt), "
+              "a KITTI training folder (disp_occ_0/; occluded: not in disp_noc_0/), a Middlebury / ETH3D scene folder "
+              "(one frame: disp0GT.pfm or disp0.pfm, split by mask0nocc.png) or a disparity folder.")
 @pose_options
 @calibration_options
-@click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index.")
+@click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index; "
+              "mask0nocc*.png as Middlebury / ETH3D mean them (255 = non-occluded, 128 = occluded).")
 @click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2]) for the temporal alignment.")
-@click.option("--max-disp", type=FiniteFloatRange(min=0, min_open=True), default=None, help="Ignore ground truth at or above this disparity (px).")
+@click.option("--max-disp", type=FiniteFloatRange(min=0, min_open=True), default=None,
+              help="Ignore ground truth at or above this disparity (px); default: none, every pixel with ground truth "
+              "counts. --max-disp 192 reproduces the reference's scoring (TC-Stereo's evaluation counts only ground truth "
+              "below 192 px).")
 @click.option("-o", "--output", "report_dir", type=_PATH, default=None, help="Write metrics.json, report.md and plots here.")
 @click.option("--est-poses", type=_PATH, help="Estimated trajectory to score (default with --ref-poses: PRED/poses_tum.txt).")
 @click.option("--ref-poses", type=_PATH, help="Reference trajectory for ATE / RPE.")
@@ -79,7 +85,7 @@ def command(
         flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
     )
     if report_dir is not None:  # a report among the predictions or the ground truth would be read as one of them
-        folders = [pred, gt, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "oov", "flow", "flow_valid"))]
+        folders = [pred, gt, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "noc", "oov", "flow", "flow_valid"))]
         refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
     written = write_report(result, report_dir) if report_dir is not None else []
 

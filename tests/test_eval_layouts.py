@@ -1,0 +1,395 @@
+"""evaluate() / ``tcstereo eval`` on dataset layouts: KITTI runs and training folders, Middlebury
+and ETH3D scene folders, their masks, and the refusals of what eval does not read.
+
+Every map is a tiny ``H x W`` = 4 x 6 array (24 pixels) of constant ground truth, so each
+metric below is worked out by hand from the few pixels given an error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.evaluation import evaluate
+from tcstereo_cli.io.disparity import write_disparity_png, write_pfm
+
+H, W = 4, 6
+LEFT_OUT_NOTE = "the run paired its views leaving input frames out"
+
+
+def full(value: float) -> np.ndarray:
+    return np.full((H, W), value, dtype=np.float32)
+
+
+def save_npy(path: Path, a: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, a.astype(np.float32))
+    return path
+
+
+def save_png(path: Path, a: np.ndarray) -> Path:
+    """A uint8 mask or image as PNG."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), a)
+    return path
+
+
+def kitti_png(path: Path, d: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_disparity_png(path, d)  # every value here is a multiple of 1/256: stored exactly
+
+
+def pfm(path: Path, d: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_pfm(path, d)
+
+
+def make_run(out: Path, preds: dict[int, np.ndarray], names: dict[int, str] | None, *, start: int, end: int,
+             stride: int = 1, n_input: int, left_index: dict[int, int] | None = None) -> Path:
+    """A ``tcstereo run`` folder: ``disp/{frame}.npy`` and a run.json whose per_frame records hold
+    the left and right input names (``names``; none without) and ``left_input_index``."""
+    for i, p in preds.items():
+        save_npy(out / "disp" / f"{i:06d}.npy", p)
+    records = []
+    for i in sorted(preds):
+        rec: dict = {"index": i}
+        if names is not None:
+            rec["input"] = [names[i], names[i]]
+        if left_index and i in left_index:
+            rec["left_input_index"] = left_index[i]
+        records.append(rec)
+    (out / "run.json").write_text(json.dumps({
+        "settings": {"frames": {"start": start, "end": end, "stride": stride}, "inputs": {"left": {"frames": n_input}}},
+        "per_frame": records}))
+    return out
+
+
+def eval_cli(*args: object):
+    return CliRunner().invoke(cli, ["eval", *map(str, args)])
+
+
+# ----------------------------------------------------------------------------- 1: a run's frames, by input name
+
+def test_a_kitti_run_over_image_2_is_scored_against_the_ground_truth_of_its_input_names(tmp_path: Path) -> None:
+    """A run over image_2/ (000000_10, 000000_11, 000001_10, 000001_11): its frames 0 and 2 are the
+    two scenes' _10 images, frames 1 and 3 have no ground truth. Frame 0 is 1 px off on the 23 valid
+    pixels (EPE 1, nothing above 1 px); frame 2 is exact but for 4 px at one pixel of 24 (EPE 1/6,
+    >3 px = D1 = 1/24). By frame number, frame 1 (14 px) met scene 1's 20 px: EPE 6."""
+    training = tmp_path / "training"
+    g0, g1 = full(10.0), full(20.0)
+    g0[0, 0] = 0.0  # no ground truth
+    kitti_png(training / "disp_occ_0" / "000000_10.png", g0)
+    kitti_png(training / "disp_occ_0" / "000001_10.png", g1)
+    n0, n1 = g0.copy(), g1.copy()
+    n0[:, 0] = n1[:, 0] = 0.0  # column 0 occluded: 3 valid pixels of scene 0, 4 of scene 1
+    kitti_png(training / "disp_noc_0" / "000000_10.png", n0)
+    kitti_png(training / "disp_noc_0" / "000001_10.png", n1)
+    p2 = full(20.0)
+    p2[3, 5] = 24.0
+    names = {0: "000000_10.png", 1: "000000_11.png", 2: "000001_10.png", 3: "000001_11.png"}
+    out = make_run(tmp_path / "out", {0: full(11.0), 1: full(14.0), 2: p2, 3: full(0.0)}, names,
+                   start=0, end=4, n_input=4)
+
+    r = evaluate(out, training / "disp_occ_0")
+    assert [(f["frame"], f["pred"].name, f["gt"].name) for f in r.frames] == [
+        (0, "000000.npy", "000000_10.png"), (2, "000002.npy", "000001_10.png")]
+    assert [f["all"]["epe"] for f in r.frames] == [pytest.approx(1.0), pytest.approx(1 / 6)]
+    assert [f["all"]["n_valid"] for f in r.frames] == [23, 24]
+    acc = r.summary["accuracy"]["all"]
+    assert acc["epe"] == pytest.approx(7 / 12) and acc["n_valid"] == 47
+    assert acc["bad1"] == pytest.approx(100 / 47) and acc["d1"] == pytest.approx(100 / 47)
+    assert ("the run's frames are paired with the ground truth named as their left input files (run.json per_frame "
+            "input), not by frame number: frame 2 (input 000001_10.png) is scored against 000001_10.png") in r.notes
+    assert "2 prediction(s) without ground truth ignored (first: frame 1)" in r.notes
+    assert not any(LEFT_OUT_NOTE in n for n in r.notes)
+
+    # the training folder: disp_noc_0's files taken by the same names (scene 1's for frame 2)
+    t = evaluate(out, training)
+    assert [f["gt"].name for f in t.frames] == ["000000_10.png", "000001_10.png"]
+    assert [(f["noc"]["n_valid"], f["occ"]["n_valid"]) for f in t.frames] == [(20, 3), (20, 4)]
+    assert t.frames[1]["noc"]["epe"] == pytest.approx(4 / 20) and t.frames[1]["occ"]["epe"] == 0.0
+
+
+def test_a_real_run_records_the_input_names_eval_pairs_by(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
+    """``tcstereo run`` over KITTI-named image_2/ and image_3/ folders (4 frames of 24x32), end to end:
+    the outputs of 000000_10.png and 000001_10.png (frames 0 and 2) meet disp_occ_0's two files."""
+    seq = make_sequence(tmp_path / "seq", n_frames=4, height=24, width=32)
+    kitti = tmp_path / "training"
+    for sub, src in (("image_2", seq.left), ("image_3", seq.right)):
+        (kitti / sub).mkdir(parents=True)
+        for j, name in enumerate(("000000_10", "000000_11", "000001_10", "000001_11")):
+            (kitti / sub / f"{name}.png").write_bytes((src / f"{j:06d}.png").read_bytes())
+    for name in ("000000_10", "000001_10"):
+        kitti_png(kitti / "disp_occ_0" / f"{name}.png", np.full((24, 32), float(seq.disparity), np.float32))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(cli, ["run", str(kitti / "image_2"), str(kitti / "image_3"), "-o", str(out), "--calib",
+                                   str(seq.calib), "--method", "sgbm", "--max-disp", "16", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    res = eval_cli(out, "--gt", kitti, "--json")
+    assert res.exit_code == 0, res.output
+    frames = json.loads(res.output)["frames"]
+    assert [(f["frame"], Path(f["gt"]).name) for f in frames] == [(0, "000000_10.png"), (2, "000001_10.png")]
+
+
+def test_pairing_by_name_keeps_the_pairing_of_our_layout_strides_and_left_out_frames(tmp_path: Path) -> None:
+    """Guards (they pass before the change too): ground truth g_k = 10 + k of 6 frames, occlusion
+    masks of frame k covering its first k columns (4 k pixels)."""
+    seq = tmp_path / "seq"
+    for k in range(6):
+        save_npy(seq / "disp" / f"{k:06d}.npy", full(10.0 + k))
+        m = np.zeros((H, W), np.uint8)
+        m[:, :k] = 255
+        save_png(seq / "occ" / f"{k:06d}.png", m)
+
+    # --start 1 --stride 2: frames 1, 3, 5, each 0.25 k px off
+    preds = {k: full(10.0 + 1.25 * k) for k in (1, 3, 5)}
+    names = {k: f"{k:06d}.png" for k in preds}
+    for label, recorded in (("named", names), ("unnamed", None)):
+        r = evaluate(make_run(tmp_path / label, preds, recorded, start=1, end=6, stride=2, n_input=6), seq)
+        assert [(f["frame"], f["gt"].name) for f in r.frames] == [(1, "000001.npy"), (3, "000003.npy"), (5, "000005.npy")]
+        assert [f["all"]["epe"] for f in r.frames] == [pytest.approx(0.25), pytest.approx(0.75), pytest.approx(1.25)]
+        assert [f["occ"]["n_valid"] for f in r.frames] == [4, 12, 20]
+        assert "3 ground-truth frame(s) outside the run's frames ignored" in r.notes
+        assert not any("paired with the ground truth named" in n for n in r.notes)
+
+    # views paired leaving input frames 1, 3 and 4 out: the run's frames 0, 1, 2 are inputs 0, 2, 5
+    inputs = {0: 0, 1: 2, 2: 5}
+    preds = {i: full(10.5 + k) for i, k in inputs.items()}
+    for label, recorded in (("left-out", {i: f"{k:06d}.png" for i, k in inputs.items()}), ("left-out-unnamed", None)):
+        r = evaluate(make_run(tmp_path / label, preds, recorded, start=0, end=3, n_input=3,
+                              left_index={1: 2, 2: 5}), seq)
+        assert [f["gt"].name for f in r.frames] == ["000000.npy", "000002.npy", "000005.npy"]
+        assert [f["all"]["epe"] for f in r.frames] == [pytest.approx(0.5)] * 3
+        assert [f["occ"]["n_valid"] for f in r.frames] == [0, 8, 20]  # the masks of the inputs' frames
+        assert any(LEFT_OUT_NOTE in n for n in r.notes)
+
+    # frames of a video carry labels, not file names: paired by frame number
+    preds = {k: full(10.0 + k) for k in range(3)}
+    r = evaluate(make_run(tmp_path / "video", preds, {k: f"000000.mp4 frame {k}" for k in range(3)},
+                          start=0, end=3, n_input=3), seq)
+    assert [f["gt"].name for f in r.frames] == ["000000.npy", "000001.npy", "000002.npy"]
+
+
+# ----------------------------------------------------------------------------- 2: scene folders
+
+def middlebury_split() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ground truth, mask0nocc, prediction): 30 px, no ground truth at (0, 0) (inf, mask 0);
+    columns 0 and 1 occluded (mask 128; 7 valid pixels, 4 px off); the 16 others 0.5 px off."""
+    g = full(30.0)
+    g[0, 0] = np.inf
+    mask = np.full((H, W), 255, np.uint8)
+    mask[:, :2] = 128
+    mask[0, 0] = 0
+    pred = full(30.5)
+    pred[:, :2] = 34.0
+    return g, mask, pred
+
+
+def test_a_middlebury_scene_folder_is_one_frame_of_disp0_split_by_its_mask(tmp_path: Path) -> None:
+    g, mask, pred = middlebury_split()
+    scene = tmp_path / "Adirondack"
+    rng = np.random.default_rng(0)
+    for name in ("im0.png", "im1.png"):
+        save_png(scene / name, rng.integers(0, 256, (H, W, 3), dtype=np.uint8))
+    pfm(scene / "disp0.pfm", g)
+    pfm(scene / "disp1.pfm", full(99.0))  # the right view's
+    save_png(scene / "mask0nocc.png", mask)
+    (scene / "calib.txt").write_text("cam0=[100 0 2.5; 0 100 1.5; 0 0 1]\ndoffs=0\nbaseline=100\n")
+    preds = tmp_path / "pred"
+    save_npy(preds / "000000.npy", pred)
+    save_npy(preds / "000001.npy", full(99.0))
+
+    r = evaluate(preds, scene)
+    assert [(f["frame"], f["gt"].name) for f in r.frames] == [(0, "disp0.pfm")]
+    a = r.summary["accuracy"]
+    assert a["all"]["n_valid"] == 23 and a["all"]["epe"] == pytest.approx(36 / 23)
+    assert a["noc"]["n_valid"] == 16 and a["noc"]["epe"] == pytest.approx(0.5) and a["noc"]["bad1"] == 0.0
+    assert a["occ"]["n_valid"] == 7 and a["occ"]["epe"] == pytest.approx(4.0) and a["occ"]["d1"] == pytest.approx(100.0)
+    assert r.inputs["gt"] == scene / "disp0.pfm" and r.inputs["occ"] == scene / "mask0nocc.png"
+    assert "1 prediction(s) without ground truth ignored (first: frame 1)" in r.notes
+
+    # --occ given instead: its masks (column 5 occluded, 4 pixels 0.5 px off)
+    m = np.zeros((H, W), np.uint8)
+    m[:, 5] = 255
+    save_png(tmp_path / "occ" / "000000.png", m)
+    o = evaluate(preds, scene, occ_dir=tmp_path / "occ").summary["accuracy"]
+    assert (o["occ"]["n_valid"], o["occ"]["epe"]) == (4, pytest.approx(0.5))
+    assert (o["noc"]["n_valid"], o["noc"]["epe"]) == (19, pytest.approx(34 / 19))
+    # --occ the scene folder: its mask0nocc.png, not its images
+    assert evaluate(preds, scene, occ_dir=scene).summary["accuracy"] == a
+
+
+def test_an_eth3d_scene_folder_and_a_folder_of_disp0gt_alone(tmp_path: Path) -> None:
+    """ETH3D: 8 px, row 3 without ground truth (inf); mask0nocc 0 (occluded) on column 0 and row 3,
+    255 elsewhere: 3 occluded valid pixels 2 px off, 15 non-occluded exact."""
+    scene = tmp_path / "scene"
+    g = full(8.0)
+    g[3] = np.inf
+    pfm(scene / "disp0GT.pfm", g)
+    mask = np.full((H, W), 255, np.uint8)
+    mask[:, 0] = 0
+    mask[3] = 0
+    save_png(scene / "mask0nocc.png", mask)
+    save_png(scene / "im0.png", np.zeros((H, W, 3), np.uint8))
+    pred = full(8.0)
+    pred[:, 0] = 10.0
+    save_npy(tmp_path / "pred" / "000000.npy", pred)
+
+    a = evaluate(tmp_path / "pred", scene).summary["accuracy"]
+    assert (a["all"]["n_valid"], a["all"]["epe"]) == (18, pytest.approx(1 / 3))
+    assert (a["noc"]["n_valid"], a["noc"]["epe"]) == (15, 0.0)
+    assert (a["occ"]["n_valid"], a["occ"]["epe"], a["occ"]["bad1"], a["occ"]["bad3"]) == (3, pytest.approx(2.0), 100.0, 0.0)
+
+    alone = tmp_path / "alone"
+    pfm(alone / "disp0GT.pfm", g)
+    r = evaluate(tmp_path / "pred", alone)
+    assert [f["gt"].name for f in r.frames] == ["disp0GT.pfm"] and list(r.summary["accuracy"]) == ["all"]
+
+
+# ----------------------------------------------------------------------------- 3: occlusion masks
+
+def test_occlusion_masks_named_mask0nocc_are_read_with_their_meaning_others_refused_or_noted(tmp_path: Path) -> None:
+    """Ground truth 30 px everywhere; columns 0 and 1 4 px off, the rest 0.5 px off: all = (16 * 0.5
+    + 8 * 4) / 24 = 5/3. Middlebury's mask: 128 on columns 0 and 1, 0 at (3, 5) (in neither region)."""
+    save_npy(tmp_path / "gt" / "000000.npy", full(30.0))
+    pred = full(30.5)
+    pred[:, :2] = 34.0
+    save_npy(tmp_path / "pred" / "000000.npy", pred)
+    gt, preds = tmp_path / "gt", tmp_path / "pred"
+    mb = np.full((H, W), 255, np.uint8)
+    mb[:, :2] = 128
+    mb[3, 5] = 0
+    save_png(tmp_path / "mb" / "mask0nocc_000000.png", mb)
+    a = evaluate(preds, gt, occ_dir=tmp_path / "mb").summary["accuracy"]
+    assert (a["all"]["n_valid"], a["all"]["epe"]) == (24, pytest.approx(5 / 3))
+    assert (a["noc"]["n_valid"], a["noc"]["epe"]) == (15, pytest.approx(0.5))
+    assert (a["occ"]["n_valid"], a["occ"]["epe"]) == (8, pytest.approx(4.0))
+
+    eth = np.full((H, W), 255, np.uint8)
+    eth[:, :2] = 0  # ETH3D: 0 = occluded
+    save_png(tmp_path / "eth" / "mask0nocc_000000.png", eth)
+    e = evaluate(preds, gt, occ_dir=tmp_path / "eth")
+    assert (e.summary["accuracy"]["noc"]["n_valid"], e.summary["accuracy"]["occ"]["n_valid"]) == (16, 8)
+    assert not any("occluded (255 = occluded)" in n for n in e.notes)
+
+    # the same masks under plain names: Middlebury's refused, ETH3D's (16 of 24 pixels occluded) noted
+    save_png(tmp_path / "mb_renamed" / "000000.png", mb)
+    with pytest.raises(InputError) as err:
+        evaluate(preds, gt, occ_dir=tmp_path / "mb_renamed")
+    assert str(err.value) == (
+        f"{tmp_path / 'mb_renamed' / '000000.png'}: occlusion mask with the values 0, 128 and 255, those of a "
+        "Middlebury mask0nocc.png (255 = non-occluded, 128 = occluded, 0 = no ground truth); eval reads a mask so "
+        "only when named mask0nocc*.png (mask0nocc_000012.png for frame 12), any other as 255 (above 127) = "
+        "occluded, below = not")
+    res = eval_cli(preds, "--gt", gt, "--occ", tmp_path / "mb_renamed")
+    assert res.exit_code == 1 and len(res.output.strip().splitlines()) == 1, res.output
+    save_png(tmp_path / "eth_renamed" / "000000.png", eth)
+    r = evaluate(preds, gt, occ_dir=tmp_path / "eth_renamed")
+    assert (r.summary["accuracy"]["occ"]["n_valid"], r.summary["accuracy"]["noc"]["n_valid"]) == (16, 8)
+    assert (f"the masks in {tmp_path / 'eth_renamed'} mark 66.7 % of the scored pixels occluded (255 = occluded): "
+            "if they are ETH3D's or Middlebury's mask0nocc.png (255 = non-occluded) under other names, name them "
+            "mask0nocc*.png (mask0nocc_000012.png for frame 12) to have them read so") in r.notes
+
+
+# ----------------------------------------------------------------------------- 4: KITTI training folders, refusals
+
+@pytest.mark.parametrize("occ_name, noc_name", [("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc")])
+def test_a_kitti_training_folder_splits_by_its_non_occluded_maps(tmp_path: Path, occ_name: str, noc_name: str) -> None:
+    """16 px, none at (0, 0): 23 valid pixels; disp_noc leaves column 5 out (4 occluded pixels, 6 px
+    off); the 19 others 1.5 px off. So all = (19 * 1.5 + 4 * 6) / 23, noc = 1.5, occ = 6."""
+    training = tmp_path / "training"
+    g = full(16.0)
+    g[0, 0] = 0.0
+    n = g.copy()
+    n[:, 5] = 0.0
+    kitti_png(training / occ_name / "000000_10.png", g)
+    kitti_png(training / noc_name / "000000_10.png", n)
+    pred = full(17.5)
+    pred[:, 5] = 22.0
+    save_npy(tmp_path / "pred" / "000000.npy", pred)
+
+    for gt in (training, training / occ_name):
+        r = evaluate(tmp_path / "pred", gt)
+        a = r.summary["accuracy"]
+        assert r.frames[0]["gt"] == training / occ_name / "000000_10.png"
+        assert r.inputs["noc"] == training / noc_name
+        assert (a["all"]["n_valid"], a["all"]["epe"]) == (23, pytest.approx(52.5 / 23))
+        assert (a["noc"]["n_valid"], a["noc"]["epe"], a["noc"]["bad1"], a["noc"]["bad3"]) == (19, pytest.approx(1.5), 100.0, 0.0)
+        assert (a["occ"]["n_valid"], a["occ"]["epe"], a["occ"]["d1"]) == (4, pytest.approx(6.0), 100.0)
+        # the noc row is the score against the non-occluded maps
+        assert a["noc"] == evaluate(tmp_path / "pred", training / noc_name).summary["accuracy"]["all"]
+
+
+def test_a_folder_without_usable_ground_truth_says_what_it_holds_and_what_eval_reads(tmp_path: Path) -> None:
+    save_npy(tmp_path / "pred" / "000000.npy", full(1.0))
+    depth = tmp_path / "depth_left"
+    for k in range(2):
+        save_npy(depth / f"{k:06d}_left_depth.npy", full(5.0))
+    (depth / "readme.txt").write_text("x")
+    res = eval_cli(tmp_path / "pred", "--gt", depth)
+    assert res.exit_code == 1 and len(res.output.strip().splitlines()) == 1, res.output
+    assert (f"{depth}: no ground-truth disparity files: it holds 2 .png/.npy/.pfm file(s) without a frame number "
+            "ending the name (e.g. 000000_left_depth.npy), depth maps by their names (TartanAir's *_left_depth.npy "
+            "hold depth in metres): eval wants disparity in px, d = fx * baseline / depth; 1 other file(s) (e.g. "
+            "readme.txt); eval reads a folder of disparity maps numbered by frame (KITTI 16-bit .png holding d * 256, "
+            ".npy, .pfm: 000012.npy, 000012_10.png), a tcstereo synth sequence (its disp/), a KITTI training folder "
+            "(disp_occ_0/ with disp_noc_0/) or a Middlebury / ETH3D scene folder (disp0GT.pfm or disp0.pfm)") in res.output
+
+    scenes = tmp_path / "trainingQ"  # a folder of scene folders: give one
+    pfm(scenes / "Adirondack" / "disp0GT.pfm", full(3.0))
+    with pytest.raises(InputError, match=r"it holds 1 folder\(s\) \(Adirondack/\), Middlebury / ETH3D scenes: give one "
+                                         r"scene folder \(such as .*Adirondack\); eval reads"):
+        evaluate(tmp_path / "pred", scenes)
+
+
+def test_sintel_rgb_encoded_disparity_is_refused_naming_the_formats_eval_reads(tmp_path: Path) -> None:
+    save_npy(tmp_path / "pred" / "frame_0001.npy", full(1.0))
+    sintel = save_png(tmp_path / "alley_1" / "frame_0001.png", np.zeros((H, W, 3), np.uint8))
+    res = eval_cli(tmp_path / "pred", "--gt", tmp_path / "alley_1")
+    assert res.exit_code == 1, res.output
+    assert (f"{sintel}: an 8-bit PNG of 3 channel(s) (as Sintel's RGB-encoded disparity) is not a disparity map eval "
+            "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") in res.output
+
+
+# ----------------------------------------------------------------------------- 5: --max-disp
+
+def test_max_disp_help_names_the_references_scoring() -> None:
+    res = CliRunner().invoke(cli, ["eval", "--help"])
+    assert res.exit_code == 0
+    assert "--max-disp 192 reproduces the reference's scoring" in " ".join(res.output.split())
+
+
+# ----------------------------------------------------------------------------- 7: the left-out note
+
+def test_the_left_out_note_only_for_gaps_the_stride_does_not_explain(tmp_path: Path) -> None:
+    """SceneFlow inputs 0006.png ... 0009.png (frame numbers 6-9, left_input_index recorded) with
+    ground truth 0006.pfm ... 0009.pfm of 10 + k px; each prediction exact."""
+    gt = tmp_path / "gt"
+    for k in range(6, 10):
+        pfm(gt / f"{k:04d}.pfm", full(10.0 + k))
+
+    def scored(label: str, inputs: dict[int, int], stride: int = 1, names: bool = True):
+        preds = {i: full(10.0 + k) for i, k in inputs.items()}
+        recorded = {i: f"{k:04d}.png" for i, k in inputs.items()} if names else None
+        out = make_run(tmp_path / label, preds, recorded, start=min(inputs), end=max(inputs) + 1, stride=stride,
+                       n_input=4, left_index=inputs)
+        return evaluate(out, gt)
+
+    for r in (scored("all", {0: 6, 1: 7, 2: 8, 3: 9}), scored("unnamed", {0: 6, 1: 7, 2: 8, 3: 9}, names=False)):
+        assert [(f["frame"], f["gt"].name) for f in r.frames] == [(0, "0006.pfm"), (1, "0007.pfm"), (2, "0008.pfm"),
+                                                                 (3, "0009.pfm")]
+        assert r.summary["accuracy"]["all"]["epe"] == 0.0
+        assert not any(LEFT_OUT_NOTE in n for n in r.notes)
+    strided = scored("stride", {0: 6, 2: 8}, stride=2)
+    assert [f["gt"].name for f in strided.frames] == ["0006.pfm", "0008.pfm"]
+    assert not any(LEFT_OUT_NOTE in n for n in strided.notes)
+    gap = scored("gap", {0: 6, 1: 8, 2: 9})  # input 0007 left out when the views were paired
+    assert [f["gt"].name for f in gap.frames] == ["0006.pfm", "0008.pfm", "0009.pfm"]
+    assert any(LEFT_OUT_NOTE in n for n in gap.notes)
