@@ -44,7 +44,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -57,6 +57,9 @@ from tcstereo_cli.train.distributed import any_true, barrier, init_distributed, 
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
 
+if TYPE_CHECKING:
+    from tcstereo_cli.model.predictor import Predictor
+
 __all__ = [
     "StopFlag",
     "TrainConfig",
@@ -66,6 +69,7 @@ __all__ = [
     "plot_curves",
     "train",
     "train_step",
+    "training_predictor",
     "validate",
 ]
 
@@ -396,6 +400,21 @@ def plot_curves(train_rows: list[dict[str, Any]], val_rows: list[dict[str, Any]]
 # ----------------------------------------------------------------------------- steps
 
 
+def training_predictor(net: nn.Module, iters: int, precision: str, device: str | torch.device) -> Predictor:
+    """The :class:`~tcstereo_cli.model.predictor.Predictor` that :func:`train` runs clips through.
+
+    Its ``min_coverage`` is 0: in training every frame after a clip's first uses the
+    previous frame's output, however little of the frame its forward warp covers (SPEC
+    section 5; the reference never falls back in training). The inference default
+    (0.2) would also be decided over the whole batch -- the network falls back to
+    frame-0 (WTA) mode when the coverage of *any* clip is below it -- so one clip whose
+    camera turns away would send every clip of the batch to WTA.
+    """
+    from tcstereo_cli.model.predictor import Predictor
+
+    return Predictor(net, iters=iters, precision=precision, device=device, min_coverage=0.0)
+
+
 def train_step(
     model: nn.Module,
     predictor: Any,
@@ -632,7 +651,7 @@ def train(
         InputError: resume without a state, or with changed settings; bad data folders.
         OutputError: an existing run without ``resume``; unwritable output.
     """
-    from tcstereo_cli.model.predictor import Predictor, resolve_device, resolve_precision
+    from tcstereo_cli.model.predictor import resolve_device, resolve_precision
     from tcstereo_cli.model.tcstereo import TCStereo
 
     out = Path(out_dir)
@@ -688,7 +707,7 @@ def train(
         net = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[dev.index] if dev.type == "cuda" else None, find_unused_parameters=True
         )
-    predictor = Predictor(net, iters=iters, precision=precision, device=dev)
+    predictor = training_predictor(net, iters, precision, dev)
 
     specs = parse_data_spec(config.data)
     sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
