@@ -74,6 +74,17 @@ def test_run_without_video_with_flags_calibration_and_progress(stereo_sequence, 
     assert doc["settings"]["method"]["options"] == {"fill": True, "max_disp": 16.0}
 
 
+def test_progress_rates_under_one_a_second_read_as_seconds_each():
+    """A slow run (13.9 s a frame) showed "0.1 frames/s", and one slower still "0.0 frames/s"."""
+    from tcstereo_cli.cli.options import rate_text
+
+    assert rate_text(2.54) == "2.5 frames/s"
+    assert rate_text(1 / 13.9) == "13.9 s/frame"
+    assert rate_text(0.5, "clouds") == "2.0 s/cloud"
+    assert rate_text(1.62, "steps") == "1.6 steps/s"
+    assert rate_text(None) == rate_text(0.0) == ""
+
+
 def test_default_method_is_sgbm_without_network_weights(stereo_sequence, tmp_path, monkeypatch):
     from tcstereo_cli.methods import tcstereo
 

@@ -230,6 +230,14 @@ _PHASES = {"frames": "frames", "replay": "replaying", "video": "video"}
 _UNITS = {"clouds": "clouds"}
 
 
+def rate_text(per_s: float | None, unit: str = "frames") -> str:
+    """A progress rate: ``"2.5 frames/s"``, or below one a second ``"13.9 s/frame"`` (which would
+    otherwise read "0.1 frames/s"); empty before there is one. ``unit`` is plural."""
+    if not per_s or per_s <= 0:
+        return ""
+    return f"{per_s:.1f} {unit}/s" if per_s >= 1 else f"{1 / per_s:.1f} s/{unit.removesuffix('s')}"
+
+
 def refuse_an_input_as_output(out_path: Path, inputs: Iterable[Path]) -> None:
     """Raise a usage error when ``-o out_path`` is one of ``inputs``: writing it would destroy
     what is being read."""
@@ -267,7 +275,7 @@ def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] |
         task_id = tasks[phase]
         bar.update(task_id, completed=done, total=total)
         speed = next(t.speed for t in bar.tasks if t.id == task_id)
-        bar.update(task_id, rate=f"{speed:.1f} {_UNITS.get(phase, 'frames')}/s" if speed else "")
+        bar.update(task_id, rate=rate_text(speed, _UNITS.get(phase, "frames")))
 
     with bar:
         yield update

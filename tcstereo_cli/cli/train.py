@@ -16,7 +16,7 @@ from typing import Any
 import click
 
 from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, handle_errors
-from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
+from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option, rate_text
 
 # click parameter name -> TrainConfig field
 _FIELDS = {
@@ -136,7 +136,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line)
     speed = result.steps_per_s
-    pace = f"{speed:.2f} steps/s" if speed >= 1 else f"{1 / speed:.1f} s/step" if speed > 0 else "-"
+    pace = rate_text(speed, "steps") or "-"
     click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {result.last_train.get('loss', float('nan')):.4f}")
     if result.last_val:
         click.echo("validation: " + "  ".join(f"{k} {v:.3f}" for k, v in result.last_val.items()))
