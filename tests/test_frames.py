@@ -692,6 +692,18 @@ def test_two_folders_named_by_time_are_paired_by_time(tmp_path):
         open_stereo(tmp_path / "l2", tmp_path / "r2")
 
 
+def test_two_folders_named_by_times_that_never_meet_are_refused_in_one_line(tmp_path):
+    """The right view's times lie a minute after the left's: no pair (this raised IndexError)."""
+    image = np.zeros((12, 16), np.uint8)
+    for view, start in (("left", 1403636579763555584), ("right", 1403636639763555584)):
+        (tmp_path / view).mkdir()
+        for k in range(3):
+            cv2.imwrite(str(tmp_path / view / f"{start + 50_000_000 * k}.png"), image)
+    with pytest.raises(InputError, match=r"1403636579763555584\.png and .*1403636639763555584\.png: no frames "
+                                         r"of the two views have the same time$"):
+        open_stereo(tmp_path / "left", tmp_path / "right")
+
+
 def test_pairs_that_cannot_be_views_of_one_rig_are_refused(tmp_path):
     (tmp_path / "l").mkdir()
     for i in range(2):

@@ -649,6 +649,8 @@ def pair_by_time(t_left: np.ndarray, t_right: np.ndarray) -> tuple[np.ndarray, n
     before = (j - 1).clip(0)
     j = np.where(np.abs(t_right[before] - t_left) < np.abs(t_right[j] - t_left), before, j)
     close = np.abs(t_right[j] - t_left) <= tol
+    if not close.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     left, right = np.flatnonzero(close), j[close]
     first = np.concatenate([[True], np.diff(right) > 0])  # uneven intervals: a right frame pairs once
     return left[first], right[first]
