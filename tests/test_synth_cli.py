@@ -54,6 +54,26 @@ def test_synth_command_rejects_bad_options(tmp_path: Path) -> None:
     assert res.exit_code == 0 and "--baseline" in res.output
 
 
+def test_synth_faults_and_ctrl_c_end_in_one_line(tmp_path: Path, monkeypatch) -> None:
+    """An OUT under a file, and Ctrl-C: one line and tcstereo's exit codes (a traceback and
+    click's 'Aborted!' before)."""
+    from tcstereo_cli.cli.errors import EXIT_INTERRUPTED
+
+    (tmp_path / "file").write_text("x")
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "file" / "seq"), "--frames", "1", "--size", "24x16",
+                                   "--no-video", "--quiet"])
+    assert res.exit_code == 1 and isinstance(res.exception, SystemExit), res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("Error")]
+    assert len(errors) == 1 and "file" in errors[0] and "Traceback" not in res.output
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("tcstereo_cli.synth.sequence.write_sequence", interrupted)
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "seq2"), "--frames", "1", "--size", "24x16", "--quiet"])
+    assert res.exit_code == EXIT_INTERRUPTED and "interrupted" in res.output and "Aborted" not in res.output
+
+
 def test_clip_batch_shapes_and_determinism() -> None:
     a = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=5, preset="hard")
     assert a["left"].shape == (2, 2, 3, 24, 32) and a["disp"].shape == (2, 2, 1, 24, 32)

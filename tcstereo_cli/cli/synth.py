@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange
 
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
@@ -39,6 +40,7 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
 @click.option("--no-video", is_flag=True, help="Do not write left.mp4 / right.mp4.")
 @click.option("--device", default="cpu", show_default=True, help="Torch device of the renderer (cpu, cuda, cuda:1, ...).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress output.")
+@handle_errors
 def command(
     out: Path, frames: int, size: tuple[int, int], seed: int, preset: str, baseline: float, fov: float, fps: float,
     dynamic: bool | None, no_video: bool, device: str, quiet: bool,
@@ -51,7 +53,6 @@ def command(
     """
     import torch
 
-    from tcstereo_cli.errors import TcstereoError
     from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
 
     try:
@@ -75,11 +76,8 @@ def command(
         if not quiet:
             click.echo(f"\rrendered {done}/{total} frames", nl=done == total, err=True)
 
-    try:
-        seq = write_sequence(out, config, video=not no_video, progress=progress,
-                             warn=lambda text: click.echo(f"warning: {text}", err=True))
-    except TcstereoError as err:
-        raise click.ClickException(str(err)) from None
+    seq = write_sequence(out, config, video=not no_video, progress=progress,
+                         warn=lambda text: click.echo(f"warning: {text}", err=True))
     if not quiet:
         c = seq.calibration
         click.echo(
