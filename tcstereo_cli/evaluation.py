@@ -62,6 +62,7 @@ from tcstereo_cli.metrics import (
     temporal_metrics,
     valid_disparity,
 )
+from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
     read_run_frame_times,
@@ -303,25 +304,6 @@ def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None
         return None
 
 
-def _poses_by_time(traj: Trajectory, n_input: int, times: dict[int, float], src: str | None, run_dir: Path) -> Trajectory:
-    """``[n_input]`` poses of a run's input frames from a pose file with another count: each frame
-    that ran and recorded its time takes the nearest pose in time (as the run matched them); the
-    other frames' poses are NaN (never looked up).
-
-    Raises:
-        InputError: the file or the run carries no times, or a frame has no pose near its time.
-    """
-    if traj.timestamps is None or len(times) < 1:
-        raise InputError(f"{src}: {len(traj)} poses for the {n_input} input frames of the run in {run_dir} "
-                         "(need one pose per input frame, or poses and frames with times)")
-    index = sorted(times)
-    ft = np.array([times[i] for i in index])
-    chosen = select_poses(traj, len(index), ft, max_dt=time_tolerance(ft, traj.timestamps), where=str(src))
-    T = np.full((n_input, 4, 4), np.nan)
-    T[index] = chosen.T_world_cam
-    return Trajectory(T, None)
-
-
 def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibration, np.ndarray] | None:
     """``(rectified calibration at the output size, R1 [3, 3])`` of a ``tcstereo run`` (its run.json
     settings) whose frames were rectified from an unrectified rig; None otherwise."""
@@ -421,12 +403,13 @@ def _resolve(
                          "which the temporal metrics here would get wrong; evaluate without poses")
     run = _run_frames(run_settings)
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
-    if traj is not None and run is not None and len(traj) != run[1]:  # as the run took them: by index, or by time
-        if input_index and len(traj) > max(input_index.values()):  # one per input frame, the run's taken out
-            keep = [input_index.get(i, i) for i in range(run[1])]
-            traj = Trajectory(traj.T_world_cam[keep], None if traj.timestamps is None else traj.timestamps[keep])
-        else:
-            traj = _poses_by_time(traj, run[1], read_run_frame_times(pred_root), poses_src, pred_root)
+    if traj is not None and run is not None and len(traj) != run[1]:  # matched to the frames as the run did
+        used, recorded = run[0], [input_index.get(i, i) for i in run[0]]
+        times = read_run_frame_times(pred_root)
+        ft = np.array([times[i] for i in used]) if all(i in times for i in used) else None
+        left = ((run_settings or {}).get("inputs") or {}).get("left") or {}
+        traj = Trajectory(match_poses(traj, run[1], used, ft, recorded, str(poses_src),
+                                      f"the run in {pred_root} ({left.get('path', 'its input')})"))
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
                    traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir)

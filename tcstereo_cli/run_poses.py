@@ -17,7 +17,7 @@ from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
 
-__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "pose_time_warnings"]
+__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_time_warnings"]
 
 
 def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
@@ -27,32 +27,49 @@ def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
     """``[N, 4, 4]`` pose of the input frames of ``left`` (index = frame index) from the poses of
-    ``traj`` (read from ``where``), or ``None`` without; only the rows of ``indices`` (the frames the
-    run processes) are needed, the others may be NaN.
-
-    Pose ``i`` belongs to frame ``i`` when the file has exactly one pose per input frame.
-    Otherwise, when both the frames (video, time-named images) and the poses (TUM, EuRoC)
-    carry times over overlapping spans, each processed frame takes the nearest pose in time
-    (at most one frame or pose interval away). Otherwise, when the views were paired leaving
-    frames out (:meth:`~tcstereo_cli.io.frames.FrameSource.input_index`), pose ``k`` belongs to
-    the frame of input index (or file number) ``k``. Otherwise a file with one pose per processed
-    frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``) gives them in
-    order, and one with a pose for each frame up to the last processed gives pose ``i`` to frame ``i``.
+    ``traj`` (read from ``where``) by :func:`match_poses`, or ``None`` without; only the rows of
+    ``indices`` (the frames the run processes) are needed, the others are NaN.
 
     Raises:
         InputError: the poses cannot be matched to the frames.
     """
     if traj is None:
         return None
-    n, used = len(left), np.asarray(indices, dtype=np.int64)
+    used = np.asarray(indices, dtype=np.int64)
+    times = None if left.timestamps is None else left.timestamps[used]
+    recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
+    return match_poses(traj, len(left), used, times, recorded, where, str(left.path))
+
+
+def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, times: np.ndarray | None = None,
+                recorded: Sequence[int] | np.ndarray | None = None, where: str = "poses",
+                frames: str = "the input") -> np.ndarray:
+    """``[n, 4, 4]`` pose of ``n`` input frames, of which those of ``used`` (``[M]`` sorted indices)
+    were processed, from ``traj``; the other rows are NaN. The one rule of ``tcstereo run`` and
+    ``tcstereo eval`` (of a run folder), in order:
+
+    1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``;
+    2. the processed frames' ``times`` (``[M]`` seconds: a video's, time-named images') and the
+       poses' (TUM, EuRoC) overlap: each processed frame takes the nearest pose in time (at most
+       one frame or pose interval away);
+    3. the frames' ``recorded`` numbers (``[M]``, the input index or file number of each; views
+       paired leaving frames out) differ from their indices: pose ``k`` belongs to the frame
+       numbered ``k``;
+    4. one pose per processed frame (what ``--poses auto`` wrote for the same ``--start/--end/--stride``)
+       gives them in order, and one pose for each frame up to the last processed pose ``i`` to frame ``i``.
+
+    Raises:
+        InputError: none of these fits (``where`` names the poses, ``frames`` the input).
+    """
+    used = np.asarray(used, dtype=np.int64)
     if len(traj) == n:
         return traj.T_world_cam
     poses = np.full((n, 4, 4), np.nan)
-    ft, pt = left.timestamps, traj.timestamps
-    if ft is not None and pt is not None and len(ft) > 1 and len(pt) > 1 and _spans_overlap(ft[used], pt):
-        poses[used] = select_poses(traj, len(used), ft[used], max_dt=time_tolerance(ft, pt), where=where).T_world_cam
+    ft, pt = times, traj.timestamps
+    if ft is not None and pt is not None and len(ft) and len(pt) > 1 and _spans_overlap(ft, pt):
+        poses[used] = select_poses(traj, len(used), ft, max_dt=time_tolerance(ft, pt), where=where).T_world_cam
         return poses
-    recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
+    recorded = used if recorded is None else np.asarray(recorded, dtype=np.int64)
     if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out
         poses[used] = traj.T_world_cam[recorded]
         return poses
@@ -62,9 +79,9 @@ def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices:
     spans = ""
     if ft is not None and pt is not None and len(ft) and len(pt):
         spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
-                 f"the frames {ft[used].min():.3f} to {ft[used].max():.3f} s")
+                 f"the frames {ft.min():.3f} to {ft.max():.3f} s")
     counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
-    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {left.path} (need one pose per frame: "
+    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {frames} (need one pose per frame: "
                      f"{counts}{spans})")
 
 

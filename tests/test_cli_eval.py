@@ -86,6 +86,24 @@ def test_eval_bad_inputs_exit_codes(tmp_path: Path) -> None:
     assert res.exit_code == 1 and "line 2" in res.output
 
 
+def test_eval_of_a_strided_run_takes_the_poses_its_run_took(stereo_sequence, tmp_path: Path) -> None:
+    """A --stride 2 run with --poses auto writes one pose per processed frame (frames 0 and 2)
+    (image folders have no times to match by): run --poses takes that file back, and so must
+    eval (it refused it). The pair 0 -> 2 then gets the motion the run estimated."""
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(out), "--calib", str(seq.calib),
+                                   "--method", "sgbm", "--max-disp", "16", "--stride", "2", "--poses", "auto",
+                                   "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    assert len([ln for ln in (out / "poses_tum.txt").read_text().splitlines() if not ln.startswith("#")]) == 2
+    res = run(out, "--poses", out / "poses_tum.txt", "--json")
+    assert res.exit_code == 0, res.output
+    pairs = json.loads(res.output)["self_consistency_pairs"]
+    assert [(p["frame"], p["next"]) for p in pairs] == [(0, 2)]
+    assert pairs[0]["abs_dd"] < 0.01 and pairs[0]["n_valid"] > 1000  # the estimated motion lines the frames up
+
+
 def test_eval_trajectory_metrics(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     res = run(pred, "--gt", seq, "--est-poses", seq / "poses_tum.txt", "--ref-poses", seq / "poses_tum.txt", "--json")
@@ -107,7 +125,8 @@ def test_eval_of_a_run_wants_one_pose_per_input_frame_and_one_calibration(stereo
     extra = tmp_path / "five.txt"  # one pose too many, in front: by index every pose would be the wrong one
     extra.write_text("\n".join(["-0.1 0 0 0 0 0 0 1", *lines]) + "\n")
     res = run(out, "--poses", extra, "--calib", seq.calib)
-    assert res.exit_code == 1 and "five.txt: 5 poses for the 4 input frames of the run" in res.output, res.output
+    assert res.exit_code == 1 and "five.txt: 5 poses for 4 frames of the run in" in res.output, res.output
+    assert "(need one pose per frame: 4, or 3 for the frames processed, or 3 up to the last)" in res.output
     res = run(out, "--poses", seq.poses_tum, "--calib", seq.calib)  # --end 3: poses of all 4 input frames are right
     assert res.exit_code == 0, res.output
     res = run(out, "--poses", seq.poses_tum, "--calib", seq.calib, "--baseline", "0.4")
