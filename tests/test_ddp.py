@@ -28,9 +28,7 @@ def _worker(rank: int, world: int, port: int, data: str, out: str) -> None:
 
     result = train(_config(Path(data), steps=2), Path(out) / "run", device="cpu", quiet=True)
     torch.save({k: v.detach().clone() for k, v in result.model.state_dict().items()}, Path(out) / f"rank{rank}.pt")
-    from tcstereo_cli.train.distributed import DistInfo
-
-    shutdown_distributed(DistInfo(rank, world, rank))
+    shutdown_distributed()
 
 
 def test_two_gloo_ranks_stay_in_sync(tmp_path: Path) -> None:

@@ -13,7 +13,6 @@ from tcstereo_cli.geometry.pose import (
     quat_to_matrix,
     relative_pose,
     transform_points,
-    world_to_cam,
 )
 
 S = np.sqrt(0.5)
@@ -55,12 +54,12 @@ def test_invert_pose_closed_form_hand_case():
     np.testing.assert_allclose(inv @ T, np.eye(4), atol=1e-15)
 
 
-def test_invert_and_world_to_cam_batched_match_numpy_inverse():
+def test_invert_batched_matches_numpy_inverse():
     rng = np.random.default_rng(3)
     Rs = Rotation.random(5, random_state=4).as_matrix()
     T = np.stack([make_pose(R, rng.normal(size=3)) for R in Rs])
-    np.testing.assert_allclose(world_to_cam(T), np.linalg.inv(T), atol=1e-12)
-    np.testing.assert_allclose(world_to_cam(T[2]), np.linalg.inv(T[2]), atol=1e-12)
+    np.testing.assert_allclose(invert_pose(T), np.linalg.inv(T), atol=1e-12)
+    np.testing.assert_allclose(invert_pose(T[2]), np.linalg.inv(T[2]), atol=1e-12)
     with pytest.raises(ValueError, match=r"\[3, 4\]"):
         invert_pose(np.zeros((3, 4)))
 
@@ -86,7 +85,7 @@ def test_relative_pose_consistent_with_world_points():
     T_world_b = make_pose(Rb, np.array([-0.3, 0.2, 1.0]))
     p_a = np.array([[0.1, 0.2, 3.0], [1.0, -1.0, 4.0]])
     p_world = transform_points(T_world_a, p_a)
-    expected = transform_points(world_to_cam(T_world_b), p_world)
+    expected = transform_points(np.linalg.inv(T_world_b), p_world)
     np.testing.assert_allclose(transform_points(relative_pose(T_world_a, T_world_b), p_a), expected, atol=1e-12)
 
 

@@ -117,6 +117,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     """
     from dataclasses import replace
 
+    from tcstereo_cli.train.distributed import shutdown_distributed
     from tcstereo_cli.train.loop import TrainConfig, load_run_config, train
 
     values = {_FIELDS[k]: v for k, v in options.items()}
@@ -134,7 +135,10 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         except ValueError as err:
             raise click.UsageError(str(err)) from None
     command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line)
+    try:
+        result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line)
+    finally:
+        shutdown_distributed()  # under torchrun: leave the process group, however training ended
     speed = result.steps_per_s
     pace = rate_text(speed, "steps") or "-"
     click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {result.last_train.get('loss', float('nan')):.4f}")

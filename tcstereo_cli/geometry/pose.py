@@ -3,8 +3,8 @@
 One convention in the whole code base: a pose is ``T_world_cam``, a 4x4
 float64 matrix mapping points from the camera frame to the world frame
 (``p_world = T_world_cam @ p_cam``), the form TUM and KITTI files hold.
-The world-to-camera form the network wants is made in exactly one place,
-:func:`world_to_cam`.
+The network takes the motion between two frames, ``T_cur_prev``; it is made from two such
+poses in one place, :meth:`tcstereo_cli.model.predictor.Predictor.step`.
 
 Quaternions are ``[qx, qy, qz, qw]`` (scalar last, as in TUM files).
 Rotation maths is delegated to :class:`scipy.spatial.transform.Rotation`.
@@ -26,7 +26,6 @@ __all__ = [
     "quat_to_matrix",
     "relative_pose",
     "transform_points",
-    "world_to_cam",
 ]
 
 
@@ -125,19 +124,6 @@ def relative_pose(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:
         ``[..., 4, 4]`` float64 ``T_b_a``.
     """
     return invert_pose(T_world_b) @ np.asarray(T_world_a, dtype=np.float64)
-
-
-def world_to_cam(T_world_cam: np.ndarray) -> np.ndarray:
-    """The world-to-camera form ``T_cam_world`` of camera-to-world pose(s).
-
-    This is the only place in the project where that conversion is made.
-
-    Args:
-        T_world_cam: ``[4, 4]`` or ``[N, 4, 4]``.
-    Returns:
-        Same shape, float64.
-    """
-    return invert_pose(T_world_cam)
 
 
 def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:

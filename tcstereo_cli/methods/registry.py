@@ -39,7 +39,6 @@ __all__ = [
     "get_method_entry",
     "method_available",
     "register_method",
-    "unregister_method",
 ]
 
 
@@ -182,11 +181,6 @@ def register_method(
     if name in _REGISTRY and not replace:
         raise ValueError(f"register_method: method {name!r} is already registered")
     _REGISTRY[name] = MethodEntry(name, factory, help, tuple(options))
-
-
-def unregister_method(name: str) -> None:
-    """Remove a registered method (no error when absent)."""
-    _REGISTRY.pop(name, None)
 
 
 def available_methods() -> dict[str, str]:

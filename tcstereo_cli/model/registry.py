@@ -9,8 +9,9 @@
 * ``raft_baseline`` -- all switches off: RAFT-Stereo-style (initial disparity 0, hidden
   state from the context encoder, plain GRU updates, convex upsampling).
 * ``ablation_A`` ... ``ablation_I`` -- the settings of the paper's ablation (supplement
-  Table 2) as switches on the official architecture; the training clip length of each
-  setting is in :attr:`Preset.train_clip_length`.
+  Table 2) as switches on the official architecture; the training clip length the paper
+  used for each setting is recorded in :attr:`Preset.train_clip_length` (``tcstereo train``
+  takes the clip length from ``--frames``, 2 unless given).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ class Preset:
     Attributes:
         name: registry key.
         config: the model configuration (``config.iters`` is the default iteration count).
-        train_clip_length: frames per training clip used for this setting.
+        train_clip_length: frames per training clip the paper used for this setting (a record;
+            training takes ``--frames``).
         description: one line for ``--help`` / ``describe()``.
         net_width: the frame width, pixels, that weights of this preset were measured to
             work best at; ``--net-scale auto`` resizes frames towards it (see

@@ -81,7 +81,8 @@ def barrier(info: DistInfo) -> None:
         dist.barrier()
 
 
-def shutdown_distributed(info: DistInfo) -> None:
-    """Leave the process group (no-op for one process)."""
-    if info.enabled and dist.is_initialized():
+def shutdown_distributed() -> None:
+    """Leave the process group this process joined (no-op when it joined none); ``tcstereo
+    train`` calls it once training ends, as torch asks every process to."""
+    if dist.is_available() and dist.is_initialized():
         dist.destroy_process_group()
