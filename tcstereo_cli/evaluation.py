@@ -66,9 +66,11 @@ from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
     read_run_frame_times,
+    read_run_frames_done,
     read_run_input_indices,
     read_run_left_inputs,
     read_run_settings,
+    unfinished_run_note,
 )
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
@@ -663,6 +665,14 @@ def evaluate(
     pred_files = list_frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
+    done = read_run_frames_done(inp.pred_root) if run is not None and inp.pred_root is not None else None
+    if done is not None:  # a run's frames are those it finished: a file written after its last record may be partial
+        if (note := unfinished_run_note(inp.pred_root, "only those are scored")) is not None:
+            result.notes.append(note)
+        pred_files = {i: f for i, f in pred_files.items() if i in done}
+        run = ([i for i in run[0] if i in done], run[1])
+        if not pred_files:
+            raise InputError(f"{inp.pred_root}: the run finished no frame (run.json frames_done is empty)")
     gt_files = _ground_truth_files(inp)
     if gt_files is not None and not gt_files:
         raise InputError(_no_ground_truth(inp.gt_dir))

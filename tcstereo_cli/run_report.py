@@ -21,7 +21,8 @@ import numpy as np
 from tcstereo_cli.io.atomic import atomic_write
 
 __all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_input_indices",
-           "read_run_left_inputs", "read_run_settings", "render_run_report", "write_run_report"]
+           "read_run_left_inputs", "read_run_settings", "render_run_report", "unfinished_run_note",
+           "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -50,6 +51,21 @@ def read_run_frames_done(run_dir: Path) -> set[int] | None:
         return {int(i) for i in done}
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def unfinished_run_note(run_dir: Path, use: str) -> str | None:
+    """What to say when the ``tcstereo run`` in ``run_dir`` did not finish (its run.json says
+    ``"complete": false``: interrupted, failed, or still going): ``use`` is what the caller takes
+    of it (``"its finished frames are scored"``); None for a finished run or a folder without a record."""
+    try:
+        doc = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))
+        if doc.get("complete", True):
+            return None
+        done, total = len(doc.get("frames_done") or []), int(doc["settings"]["frames"]["count"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    why = f" ({doc['error']})" if doc.get("error") else ""
+    return f"the run in {run_dir} did not finish{why}: {done} of its {total} frames are done, and {use}"
 
 
 def _per_frame_field(run_dir: Path, key: str, kind: Callable[[Any], T]) -> dict[int, T]:

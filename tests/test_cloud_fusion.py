@@ -213,3 +213,31 @@ def test_fuse_refuses_a_camera_run_s_ply_folder_and_files(stereo_sequence, tmp_p
     monkeypatch.chdir(ply)  # `tcstereo fuse .` from inside the ply folder
     result = _run("fuse", ".", "-o", tmp_path / "x.ply", "--min-frames", 1)
     assert result.exit_code == 1 and f"the point clouds of the run {out.resolve()} are in camera" in result.output
+
+
+def _interrupted_after(run_dir: Path, done: list[int]) -> None:
+    """Make run_dir's record what a run stopped by Ctrl-C after the frames ``done`` leaves: its
+    later files may still be on disk (written after its last record), but frames_done lists ``done``."""
+    doc = json.loads((run_dir / "run.json").read_text())
+    doc.update(complete=False, error="interrupted", frames_done=done,
+               per_frame=[r for r in doc["per_frame"] if r["index"] in done])
+    (run_dir / "run.json").write_text(json.dumps(doc))
+
+
+def test_an_unfinished_run_is_fused_and_scored_on_its_finished_frames_with_a_word(stereo_sequence, tmp_path: Path) -> None:
+    """fuse took the clouds of the frames run.json lists without a word that the run stopped, and
+    eval scored every disparity file on disk, frame 2 (written after the last record) included."""
+    seq = stereo_sequence
+    out = tmp_path / "run"
+    assert _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--poses", seq.poses_tum,
+                "--method", "sgbm", "--max-disp", "16", "--no-video", "-q", "--ply", "--ply-frame", "world").exit_code == 0
+    _interrupted_after(out, [0, 1])
+    said = f"the run in {out} did not finish (interrupted): 2 of its 4 frames are done, and "
+    result = CliRunner().invoke(cli, ["fuse", str(out), "-o", str(tmp_path / "x.ply"), "--voxel", "0.05", "-q"])
+    assert result.exit_code == 0 and "\n2 clouds," in "\n" + result.output, result.output
+    assert f"warning: {said}the clouds of those are fused\n" in result.output
+    result = CliRunner().invoke(cli, ["eval", str(out), "--poses", str(seq.poses_tum), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    assert [(p["frame"], p["next"]) for p in doc["self_consistency_pairs"]] == [(0, 1)]  # not (1, 2), (2, 3)
+    assert f"{said}only those are scored" in doc["notes"]

@@ -13,7 +13,7 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.run_report import read_run_frames_done, read_run_settings
+from tcstereo_cli.run_report import read_run_frames_done, read_run_settings, unfinished_run_note
 
 
 def _refuse_camera_run(run_dir: Path, named: Path) -> None:
@@ -69,6 +69,8 @@ def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
         if run_dir.resolve() not in checked_runs:
             _refuse_camera_run(run_dir, named)
             checked_runs.add(run_dir.resolve())
+            if (note := unfinished_run_note(run_dir, "the clouds of those are fused")) is not None:
+                click.echo(f"warning: {note}", err=True)
 
     for k, item in enumerate(inputs):
         if item.is_file():
