@@ -32,12 +32,14 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = [
     "POSES_AUTO",
+    "FiniteFloatRange",
     "calibration_options",
     "check_one_calibration",
     "device_option",
     "pose_options",
     "progress_reporter",
     "quiet_option",
+    "rate_text",
     "refuse_an_input_as_output",
     "resolve_calibration",
     "resolve_poses",

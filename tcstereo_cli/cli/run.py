@@ -23,9 +23,9 @@ from tcstereo_cli.cli.options import (
     resolve_calibration,
     resolve_poses,
 )
+from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
-
-_FORMATS = ("png", "npy", "pfm")
+from tcstereo_cli.viz import COLORMAPS
 
 
 def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -39,9 +39,9 @@ def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None)
 
 def _parse_formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
     items = [v.strip().lower() for v in value.split(",") if v.strip()]
-    bad = [v for v in items if v not in _FORMATS]
+    bad = [v for v in items if v not in DISPARITY_FORMATS]
     if bad or not items:
-        raise click.BadParameter(f"expected a comma-separated subset of {','.join(_FORMATS)}, got {value!r}")
+        raise click.BadParameter(f"expected a comma-separated subset of {','.join(DISPARITY_FORMATS)}, got {value!r}")
     return tuple(dict.fromkeys(items))
 
 
@@ -111,7 +111,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               "resized) to rgb/NNNNNN.png: with --depth, colour and depth images that pair up pixel for pixel.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
 @click.option("--colormap", default="turbo", show_default=True,
-              type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]),
+              type=click.Choice(COLORMAPS),
               help="Colour map of the preview video.")
 @click.option("--fill", is_flag=True, help="sgbm: fill invalid pixels from the background side of each row.")
 @click.option("--block-size", type=click.IntRange(min=1), default=None,

@@ -63,7 +63,8 @@ def resize_to(x: Tensor, ref: Tensor) -> Tensor:
 
 
 class MotionEncoder(nn.Module):
-    """Correlation ``[B, corr_ch, h, w]`` and flow ``[B, 1, h, w]`` -> ``[B, motion_dim, h, w]``."""
+    """Flow ``[B, 1, h, w]`` and correlation ``[B, corr_ch, h, w]`` -> ``[B, motion_dim, h, w]``
+    (the last channel is the flow itself)."""
 
     def __init__(self, corr_channels: int, motion_dim: int = 128) -> None:
         super().__init__()

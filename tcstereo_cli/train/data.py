@@ -2,7 +2,7 @@
 
 Sources (:func:`parse_data_spec` reads them from ``--data``):
 
-* ``synth[:W]`` -- clips rendered on the fly by :func:`tcstereo_cli.synth.make_clip_batch`
+* ``synth[:W]`` -- clips rendered on the fly by :func:`tcstereo_cli.synth.clips.make_clip_batch`
   at the crop size (CPU or CUDA), then colour-jittered and erased (no spatial change);
 * ``pool:DIR[:W]`` -- clips pre-rendered by the same generator into a folder of shards
   (:mod:`tcstereo_cli.train.pool`), fully augmented when drawn (CPU training);

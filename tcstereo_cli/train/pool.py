@@ -4,7 +4,7 @@ Rendering a clip costs more CPU time than a training step of the ``fast``
 preset, so CPU training renders a pool once (in the background, or on another
 machine) and samples from it, with fresh photometric augmentation every time a
 clip is drawn. The pool is a folder of shards ``pool-XXXX.pt``, each a dict of
-one :func:`tcstereo_cli.synth.make_clip_batch` call:
+one :func:`tcstereo_cli.synth.clips.make_clip_batch` call:
 
 * ``left``, ``right``: ``[N, T, 3, H, W]`` uint8;
 * ``disp``: ``[N, T, 1, H, W]`` float32 pixels; ``valid``: ``[N, T, 1, H, W]`` bool
