@@ -804,14 +804,6 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
 
 # ----------------------------------------------------------------------------- tables and files
 
-def _f(v: Any, digits: int = 3) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "–"
-    return f"{float(v):.{digits}f}"
-
-
 def _mib(n_bytes: int | None) -> float | None:
     return None if n_bytes is None else n_bytes / 2**20
 
@@ -845,6 +837,8 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
     Table 1: accuracy (all / occluded pixels) and temporal consistency; table 2:
     speed, peak memory and compute efficiency.
     """
+    from tcstereo_cli.evaluation import format_cell  # one cell format for every results table
+
     doc = result.to_dict() if isinstance(result, BenchResult) else result
     rows = doc["results"]
     acc_header = ["method", "sequence", "EPE", ">1px %", ">3px %", "D1 %", "EPE occ", ">1px occ", ">3px occ", "D1 occ",
@@ -853,9 +847,9 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
     for r in rows:
         cells = [r["label"], r["sequence"]]
         for region in ("all", "occ"):
-            cells += [_f(_metric(r, "accuracy", region, k), 3 if k == "epe" else 2) for k in ("epe", "bad1", "bad3", "d1")]
+            cells += [format_cell(_metric(r, "accuracy", region, k), 3 if k == "epe" else 2) for k in ("epe", "bad1", "bad3", "d1")]
         for region in ("all", "occ"):
-            cells += [_f(_metric(r, "temporal", region, k)) for k in ("abs_dd", "relu_de")]
+            cells += [format_cell(_metric(r, "temporal", region, k)) for k in ("abs_dd", "relu_de")]
         acc_rows.append([*cells, _status_cell(r)])
     perf_header = ["method", "sequence", "ms/frame", "frames/s", "peak RSS MiB", "CUDA peak MiB", "GFLOP/frame",
                    "achieved GFLOP/s", "rate used", "efficiency %"]
@@ -864,12 +858,12 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
         sp, mem, comp = r.get("speed") or {}, r.get("memory") or {}, r.get("compute") or {}
         rate = comp.get("rate_flop_per_s")
         perf_rows.append([
-            r["label"], r["sequence"], _f(sp.get("ms_per_frame"), 1), _f(sp.get("fps"), 2),
-            _f(_mib(mem.get("peak_rss_bytes")), 0), _f(_mib(mem.get("cuda_peak_bytes")), 0),
-            _f(None if comp.get("flop_per_frame") is None else comp["flop_per_frame"] / 1e9, 1),
-            _f(None if comp.get("achieved_flop_per_s") is None else comp["achieved_flop_per_s"] / 1e9, 1),
+            r["label"], r["sequence"], format_cell(sp.get("ms_per_frame"), 1), format_cell(sp.get("fps"), 2),
+            format_cell(_mib(mem.get("peak_rss_bytes")), 0), format_cell(_mib(mem.get("cuda_peak_bytes")), 0),
+            format_cell(None if comp.get("flop_per_frame") is None else comp["flop_per_frame"] / 1e9, 1),
+            format_cell(None if comp.get("achieved_flop_per_s") is None else comp["achieved_flop_per_s"] / 1e9, 1),
             "–" if rate is None else f"{comp['rate_dtype']} {rate / 1e9:.0f} GFLOP/s",
-            _f(None if comp.get("efficiency") is None else 100.0 * comp["efficiency"], 1),
+            format_cell(None if comp.get("efficiency") is None else 100.0 * comp["efficiency"], 1),
         ])
     return [
         ("Accuracy (px, %) and temporal consistency (px)", acc_header, acc_rows),

@@ -74,7 +74,7 @@ from tcstereo_cli.run_report import (
 )
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 
-__all__ = ["EvalResult", "evaluate", "write_report"]
+__all__ = ["EvalResult", "evaluate", "format_cell", "markdown_table", "write_report"]
 
 #: error histogram bin edges, px (errors beyond the last edge are counted in ``overflow``)
 HIST_EDGES = np.linspace(0.0, 20.0, 81)
@@ -822,7 +822,9 @@ def _pair_metrics(
 
 # ----------------------------------------------------------------------------- report
 
-def _fmt(v: Any, digits: int = 3) -> str:
+def format_cell(v: Any, digits: int = 3) -> str:
+    """A number for a results table: integers as they are, others with ``digits`` decimals, and
+    ``–`` for none, NaN or infinity (numpy scalars alike)."""
     if v is None:
         return "–"
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
@@ -852,27 +854,27 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
     tables = []
     s = result.summary
     if s.get("accuracy"):
-        rows = [[region] + [_fmt(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
+        rows = [[region] + [format_cell(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
         tables.append(("Accuracy (EPE in px, rates in %)", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
     if s.get("temporal"):
-        rows = [[region] + [_fmt(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
+        rows = [[region] + [format_cell(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
         tables.append(("Temporal consistency, aligned with ground truth (px, rates in %)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
     if s.get("self_consistency"):
         sc = s["self_consistency"]
         tables.append(("Self-consistency, aligned with the prediction (px, rates in %)", [h for _, h in SELF_COLUMNS],
-                       [[_fmt(sc[k]) for k, _ in SELF_COLUMNS]]))
+                       [[format_cell(sc[k]) for k, _ in SELF_COLUMNS]]))
     tr = result.trajectory
     if tr:
         rows = []
         for name in ("ate_se3", "ate_sim3"):
             a = tr.get(name)
             if a:
-                rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {_fmt(a['rmse'], 4)}, mean {_fmt(a['mean'], 4)}, "
-                             f"median {_fmt(a['median'], 4)}, max {_fmt(a['max'], 4)}, scale {_fmt(a['scale'], 4)}"])
+                rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {format_cell(a['rmse'], 4)}, mean {format_cell(a['mean'], 4)}, "
+                             f"median {format_cell(a['median'], 4)}, max {format_cell(a['max'], 4)}, scale {format_cell(a['scale'], 4)}"])
         r = tr["rpe"]
-        rows.append(["RPE translation", f"{_fmt(r['trans_pct'])} % of {_fmt(r['distance_m'])} m travelled, "
-                     f"mean {_fmt(r['trans_mean_m'], 4)} m per step"])
-        rows.append(["RPE rotation", f"{_fmt(r['rot_deg_per_m'])} deg/m, mean {_fmt(r['rot_mean_deg'], 4)} deg per step"])
+        rows.append(["RPE translation", f"{format_cell(r['trans_pct'])} % of {format_cell(r['distance_m'])} m travelled, "
+                     f"mean {format_cell(r['trans_mean_m'], 4)} m per step"])
+        rows.append(["RPE rotation", f"{format_cell(r['rot_deg_per_m'])} deg/m, mean {format_cell(r['rot_mean_deg'], 4)} deg per step"])
         if tr.get("associated_by_time"):
             rows.append(["pairs", f"{tr['pairs']}, paired by nearest timestamp"])
         tables.append(("Trajectory", ["metric", "value"], rows))
@@ -959,10 +961,10 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
         rows = []
         for f in result.frames:
             a = f["all"]
-            row = [str(f["frame"]), _fmt(a["epe"]), _fmt(a["bad1"], 2), _fmt(a["bad3"], 2), _fmt(a["d1"], 2)]
+            row = [str(f["frame"]), format_cell(a["epe"]), format_cell(a["bad1"], 2), format_cell(a["bad3"], 2), format_cell(a["d1"], 2)]
             if temporal:
                 p = temporal.get(f["frame"])
-                row += [_fmt(p["all"]["abs_dd"]), _fmt(p["all"]["relu_de"])] if p else ["–", "–"]
+                row += [format_cell(p["all"]["abs_dd"]), format_cell(p["all"]["relu_de"])] if p else ["–", "–"]
             rows.append(row)
         lines += ["## Per frame (all pixels)", ""] + markdown_table(header, rows)
     return "\n".join(lines)

@@ -407,3 +407,12 @@ def test_temporal_metrics_refuse_a_middlebury_disparity_offset(tmp_path: Path) -
     with pytest.raises(InputError, match=r"calib.txt: Middlebury doffs 5 px: .* evaluate without poses"):
         evaluate(pred, seq / "disp", poses=seq / "poses_tum.txt", calib=calib)
     assert evaluate(pred, seq / "disp", calib=calib).summary["accuracy"] is not None  # accuracy needs no depth
+
+
+def test_format_cell_is_one_rule_for_eval_and_bench_tables() -> None:
+    """bench kept its own: numpy NaN printed 'nan' there and '–' in eval's tables."""
+    from tcstereo_cli.evaluation import format_cell
+
+    assert [format_cell(v) for v in (None, np.float32("nan"), float("inf"), 5, np.int64(7), 1.23456)] == [
+        "–", "–", "–", "5", "7", "1.235"]
+    assert format_cell(np.float32(2.5), 1) == "2.5"
