@@ -25,9 +25,9 @@ camera frame to the current camera frame, see ``geometry/pose.py``):
    scales the whole translation by as much; the corner match is sub-pixel.
 3. **Solve** ``cv2.solvePnPRansac`` (AP3P minimal solver, reprojection threshold
    ``ransac_reproj_px``, confidence ``ransac_confidence``), then refine on the
-   inliers with ``cv2.solvePnPRefineLM``, re-select inliers with the refined
-   pose and refine once more. Independently moving objects and bad tracks are
-   RANSAC outliers.
+   inliers with ``cv2.solvePnPRefineLM``, then three times re-select the inliers with the
+   refined pose at a shrinking threshold and refine again. Independently moving objects and
+   bad tracks are RANSAC outliers.
 4. **Check**: too few inliers (absolute or as a fraction of the lifted matches),
    inliers bunched in a small part of the image (ill-conditioned), a non-finite
    solution, points behind the camera, a large residual, or an implausible jump

@@ -8,7 +8,7 @@
   whose sign gives the byte order (negative = little endian); rows are stored
   bottom to top.
 * **Depth**: float32 ``.npy`` metres and uint16 ``.png`` millimetres
-  (``0`` = invalid, clamped to 65535 mm).
+  (``0`` = invalid, and in the PNG also farther than 65.535 m).
 * **PLY**: binary little-endian, float32 ``x y z`` (+ uint8 ``red green blue``); :func:`read_ply`
   reads such files back, whatever order their properties are in.
 
