@@ -19,7 +19,10 @@ Robustness: every file is written atomically, and ``run.json`` is rewritten
 (atomically) as frames finish, with the list of finished frames and
 ``"complete": false`` (every 2 s at most, and less often once the file is large; see
 :class:`~tcstereo_cli.run_folder.RunJsonUpdates`), and on an error or Ctrl-C; it becomes ``true`` only after
-the video. An interrupted run therefore leaves whole files only and says how far it got.
+the video and ``report.md``. An interrupted run therefore leaves whole files only and says how far it got.
+A run (not a ``--resume``) that ends before it finished a frame takes back what it wrote instead (its
+``run.json``, the files of that frame, the subfolders and the ``out_dir`` it made, once empty:
+:class:`~tcstereo_cli.run_folder.FirstFrameCleanup`), so that the command, corrected, runs again.
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
 new ones (inputs, frame range, scale, calibration, poses, method, options,
@@ -58,7 +61,11 @@ Without ``resume`` the run needs an ``out_dir`` that holds none of the names abo
 folder that holds an earlier run (its ``run.json``) is refused unless ``overwrite``, which
 first removes that run's outputs (the files above, nothing else); a folder that holds
 those names without a run (a dataset's ground truth ``disp/``) is refused, so a run never
-writes over a dataset or mixes its frames with another run's. Other files are left alone.
+writes over a dataset or mixes its frames with another run's. Other files are left alone. The folder is
+checked before the method is built (a refused folder is left as it is) and again once the run holds its
+:class:`~tcstereo_cli.run_folder.FolderLock`: a run started beside this one may have claimed it meanwhile.
+``--overwrite`` removes the earlier ``run.json`` last, so that an interrupted removal leaves a run it
+takes again.
 
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
@@ -101,14 +108,14 @@ from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import resize_image, scaled_size
 from tcstereo_cli.run_folder import (
-    RUN_SUBFOLDERS, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_is_whole, frame_stem,
-    prepare_out_dir, read_run_json, temporaries, utc_now,
+    FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_is_whole,
+    frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 
-__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "calibration_warnings", "ply_grid_step", "run_sequence",
-           "sample_warnings", "software_versions"]
+__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "calibration_warnings", "empty_frame_warnings", "ply_grid_step",
+           "run_sequence", "sample_warnings", "software_versions"]
 
 
 PLY_MAX_POINTS = 100_000  # by default a regular pixel grid keeps a point cloud about this small
@@ -343,6 +350,11 @@ def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: fl
         raise InputError(f"frames are {w}x{h} px{given}; the methods take {lo_w}x{lo_h} px up to {hi} px a side")
 
 
+#: what the RuntimeErrors of a failed allocation say: torch's on a GPU ("CUDA out of memory"), and
+#: its CPU allocator's on Linux and on Windows
+_OUT_OF_MEMORY = ("out of memory", "can't allocate memory", "not enough memory")
+
+
 def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, int], args: tuple[Any, ...]) -> Any:
     """``method.step(*args)`` for input frame ``index``, with the faults of the libraries under it
     (OpenCV's, memory) as one-line :class:`InputError` naming the frame."""
@@ -352,9 +364,21 @@ def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, i
     except cv2.error as err:
         raise InputError(f"{where} failed ({str(err).strip().splitlines()[-1]})") from None
     except (MemoryError, RuntimeError) as err:  # torch.OutOfMemoryError is a RuntimeError
-        if isinstance(err, RuntimeError) and "out of memory" not in str(err):
+        if isinstance(err, RuntimeError) and not any(text in str(err) for text in _OUT_OF_MEMORY):
             raise
-        raise InputError(f"{where} ran out of memory; a smaller --scale needs less") from None
+        knob = "--net-scale" if hasattr(method, "net_scale") else "--scale"  # the network's input size, or the frames'
+        raise InputError(f"{where} ran out of memory; a smaller {knob} needs less") from None
+
+
+def _search_warnings(method: StereoMethod, config: RunConfig, size: tuple[int, int]) -> list[str]:
+    """What the method says about the disparities it searches on frames of ``size`` ``(H, W)``
+    when they are not those of ``--max-disp`` (an optional ``search_warnings(size_hw, asked)``
+    of the method, :meth:`~tcstereo_cli.methods.sgbm.SGBMMethod.search_warnings`)."""
+    if not hasattr(method, "search_warnings"):
+        return []
+    asked = "the default --max-disp" if config.max_disp is None else f"--max-disp {config.max_disp:g}"
+    asked += "" if config.scale == 1 else f" at --scale {config.scale:g}"
+    return list(method.search_warnings(size, asked))
 
 
 def _check_config(config: RunConfig) -> None:
@@ -465,6 +489,45 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
         write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
 
 
+def _frame_files(config: RunConfig, calib: StereoCalibration | None, index: int) -> list[Path]:
+    """The files :func:`_write_frame` writes for frame ``index``."""
+    out = config.out_dir
+    files = [frame_stem(out, "disp", index).with_suffix("." + fmt) for fmt in config.formats]
+    if config.depth and calib is not None:
+        files += [frame_stem(out, "depth", index).with_suffix(ext) for ext in (".npy", ".png")]
+    if config.rgb:
+        files.append(frame_stem(out, "rgb", index).with_suffix(".png"))
+    if config.ply and calib is not None:
+        files.append(out / "ply" / f"{index:06d}.ply")
+    return files
+
+
+def _frame_list(indices: list[int], chosen: list[int], most: int = 6) -> str:
+    """``chosen`` (a subset of ``indices``, in order) as runs of consecutive processed frames:
+    ``"0-3"``, ``"2, 5-7"``; past ``most`` runs the rest is ``...``."""
+    where = {i: k for k, i in enumerate(indices)}
+    runs: list[list[int]] = []
+    for i in chosen:
+        if runs and where[i] == where[runs[-1][-1]] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    text = [str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs[:most]]
+    return ", ".join(text + (["..."] if len(runs) > most else []))
+
+
+def empty_frame_warnings(indices: list[int], per_frame: dict[int, dict[str, Any]]) -> list[str]:
+    """What to say after a run whose frames (``per_frame`` records of ``indices``) include some
+    without a valid disparity at all (``valid_pct`` 0 in their ``disparity`` statistics)."""
+    empty = [i for i in indices if (per_frame.get(i, {}).get("disparity") or {}).get("valid_pct") == 0]
+    if not empty:
+        return []
+    which = f"frame {empty[0]} of {len(indices)} has" if len(empty) == 1 else \
+        f"frames {_frame_list(indices, empty)} of {len(indices)} have"
+    return [f"{which} no valid disparity: the method matched no pixel (are the views swapped, or the frames too "
+            "narrow for the disparities searched?)"]
+
+
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
     d = np.asarray(disp)
     if d.shape != size_hw:
@@ -483,9 +546,11 @@ def run_sequence(
         progress: called as ``progress(phase, done, total)`` after each frame.
         warn: called with each warning (the views' own, such as a video's decoding errors;
             :func:`sample_warnings`, :func:`~tcstereo_cli.run_poses.pose_time_warnings`,
-            :func:`calibration_warnings`)
-            before the first frame, and with frames clipped by the range of 16-bit samples after
-            the last; the warnings are also recorded in ``run.json["warnings"]``.
+            :func:`calibration_warnings`, the method's on the disparities it searches, e.g.
+            :meth:`~tcstereo_cli.methods.sgbm.SGBMMethod.search_warnings`)
+            before the first frame, and with frames clipped by the range of 16-bit samples and
+            frames without any valid disparity (:func:`empty_frame_warnings`) after the last; the
+            warnings are also recorded in ``run.json["warnings"]``.
     Returns:
         :class:`RunResult`.
     Raises:
@@ -532,19 +597,24 @@ def run_sequence(
     if calib_in is not None:
         calib = calib_in.scaled(size[1] / in_size[1], size[0] / in_size[0])
     options = _method_options(config)
-    earlier = claim_out_dir(config.out_dir, (config.left, config.right, config.poses_path, config.calib_source),
-                            config.resume, config.overwrite)
-    # Built before the output folder is made: bad method options or weights leave nothing behind.
+    inputs = (config.left, config.right, config.poses_path, config.calib_source)
+    claim_out_dir(config.out_dir, inputs, config.resume, config.overwrite)  # a folder refused is left as it is
+    # Built before the output folder is made: bad method options or weights leave nothing behind, nor
+    # does a frame size the method cannot take (network_size raises for those).
     method: StereoMethod = create_method(config.method, **options)
-    prepare_out_dir(config.out_dir)
-    with FolderLock(config.out_dir):  # held while this run writes into the folder
+    network_size = method.network_size(size) if hasattr(method, "network_size") else None
+    created = prepare_out_dir(config.out_dir)
+    # the lock is held while this run writes into the folder; the cleanup takes back what it wrote when it
+    # ends before finishing a frame (a --resume keeps the record it continues)
+    with FolderLock(config.out_dir), FirstFrameCleanup(config.out_dir, created, keep=config.resume) as cleanup:
+        # Claimed again now that no other run can write here: a run started with this one may have
+        # taken the folder (and finished) while the method was built.
+        earlier = claim_out_dir(config.out_dir, inputs, config.resume, config.overwrite)
         # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
-        stale = earlier or (temporaries(config.out_dir) if config.resume else [])
-        for path in stale:
-            path.unlink()
-        for sub in RUN_SUBFOLDERS if earlier else ():
-            if (config.out_dir / sub).is_dir() and not any((config.out_dir / sub).iterdir()):
-                (config.out_dir / sub).rmdir()
+        if earlier:
+            remove_earlier_run(config.out_dir, earlier)
+        for path in temporaries(config.out_dir) if config.resume else ():
+            path.unlink(missing_ok=True)
 
         def source(s: FrameSource) -> dict[str, Any]:
             return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
@@ -570,7 +640,6 @@ def run_sequence(
         run_json = config.out_dir / RUN_JSON
         previous = read_run_json(run_json) if config.resume else None
         settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
-        network_size = method.network_size(size) if hasattr(method, "network_size") else None
         settings["method"]["network_size"] = None if network_size is None else list(network_size)
 
         per_frame: dict[int, dict[str, Any]] = {}
@@ -603,7 +672,8 @@ def run_sequence(
             "error": None,
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                          *pose_time_warnings(config.trajectory, left),
-                         *([] if calib_in is None else calibration_warnings(calib_in, in_size))],
+                         *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
+                         *_search_warnings(method, config, size)],
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
@@ -616,6 +686,7 @@ def run_sequence(
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
                             "direct": before.get("direct", [])}
         updates = RunJsonUpdates(run_json)
+        cleanup.wrote(run_json)
         updates.write(doc, per_frame)
 
         # The poses' world for point clouds: that of the pose files. The method's poses are the
@@ -663,6 +734,8 @@ def run_sequence(
                         if progress is not None:
                             progress("replay", replayed, len(per_frame))
                         continue
+                    if not cleanup.finished:  # the files of a frame not finished go with the run's record
+                        cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                     doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
                     if doubt is not None:
@@ -682,6 +755,7 @@ def run_sequence(
                         doc["poses"]["fallbacks"] = online.fallbacks()
                         doc["poses"]["direct"] = online.direct_frames()
                     written.append(i)
+                    cleanup.frame_finished()
                     updates.frame_done(doc, per_frame)
                     if progress is not None:
                         progress("frames", len(per_frame), len(indices))
@@ -710,26 +784,31 @@ def run_sequence(
                     progress=progress,
                 )
                 doc["video"] = {"path": "disparity.mp4", "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
+            after = sample_warnings(samples, after=True)
+            clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
+            after += [clipped] if clipped is not None else []
+            if online is not None:
+                after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
+            after += empty_frame_warnings(indices, per_frame)
+            for message in after:
+                doc["warnings"].append(message)
+                if warn is not None:
+                    warn(message)
+            # the report first, then the record that says the run is complete: a run stopped in
+            # between is recorded as incomplete, and --resume writes the report
+            doc["complete"] = True
+            doc["timing"]["finished"] = utc_now()
+            updates.record(doc, per_frame)
+            report = write_run_report(config.out_dir, doc)
         except BaseException as err:
+            doc["complete"], doc["timing"]["finished"] = False, None
             doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
             try:
                 updates.write(doc, per_frame)
             except OutputError:
                 pass  # the original fault (e.g. a full disk) matters more
             raise
-        after = sample_warnings(samples, after=True)
-        clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
-        after += [clipped] if clipped is not None else []
-        if online is not None:
-            after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
-        for message in after:
-            doc["warnings"].append(message)
-            if warn is not None:
-                warn(message)
-        doc["complete"] = True
-        doc["timing"]["finished"] = utc_now()
         updates.write(doc, per_frame)
-        report = write_run_report(config.out_dir, doc)
         return RunResult(
             out_dir=config.out_dir,
             run_json=run_json,

@@ -1,8 +1,9 @@
 """A run's output folder: the names a run writes, who may write into the folder, and ``run.json``.
 
 :func:`claim_out_dir` decides whether a run may start in a folder (and what an
-``--overwrite`` removes), :class:`FolderLock` keeps a second run out while one writes,
-:class:`RunJsonUpdates` rewrites the run's record as frames finish, and
+``--overwrite`` removes, with :func:`remove_earlier_run`), :class:`FolderLock` keeps a second
+run out while one writes, :class:`RunJsonUpdates` rewrites the run's record as frames finish,
+:class:`FirstFrameCleanup` takes back what a run that finished no frame wrote, and
 :func:`read_run_json`, :func:`first_difference` and :func:`frame_is_whole` are what
 ``--resume`` checks an earlier run with.
 """
@@ -24,8 +25,9 @@ from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON
 
-__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "FolderLock", "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference",
-           "frame_is_whole", "frame_stem", "prepare_out_dir", "read_run_json", "temporaries", "utc_now"]
+__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "FirstFrameCleanup", "FolderLock", "RunJsonUpdates", "claim_out_dir",
+           "disp_file", "first_difference", "frame_is_whole", "frame_stem", "prepare_out_dir", "read_run_json",
+           "remove_earlier_run", "temporaries", "utc_now"]
 
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
@@ -68,10 +70,14 @@ class FolderLock:
         self.close()
 
 
-def prepare_out_dir(out_dir: Path) -> None:
-    """Create ``out_dir`` and make sure a file can be created in it."""
+def prepare_out_dir(out_dir: Path) -> bool:
+    """Create ``out_dir`` and make sure a file can be created in it; returns whether this call
+    created it (for :class:`FirstFrameCleanup`)."""
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        out_dir.mkdir(parents=True)
+        created = True
+    except FileExistsError:
+        created = False
     except OSError as err:
         raise OutputError(f"cannot create output folder {out_dir}: {err.strerror or err}") from None
     if not out_dir.is_dir():
@@ -81,6 +87,7 @@ def prepare_out_dir(out_dir: Path) -> None:
             pass
     except OSError as err:
         raise OutputError(f"output folder {out_dir} is not writable: {err.strerror or err}") from None
+    return created
 
 
 def _earlier_outputs(out_dir: Path) -> list[Path]:
@@ -107,6 +114,19 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
                 found += sorted(p for p in (out_dir / sub).iterdir()
                                 if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
     return found + temporaries(out_dir)
+
+
+def remove_earlier_run(out_dir: Path, files: Sequence[Path]) -> None:
+    """Remove the earlier run's ``files`` (what :func:`claim_out_dir` returned), its ``run.json``
+    last whatever their order (a folder an interruption leaves half cleared still holds a run,
+    which ``--overwrite`` replaces, rather than its files without their record, which every run
+    refuses), then the run subfolders left empty."""
+    record = out_dir / RUN_JSON
+    for path in [*(p for p in files if p != record), *(p for p in files if p == record)]:
+        path.unlink(missing_ok=True)
+    for sub in RUN_SUBFOLDERS if files else ():
+        if (out_dir / sub).is_dir() and not any((out_dir / sub).iterdir()):
+            (out_dir / sub).rmdir()
 
 
 def temporaries(out_dir: Path) -> list[Path]:
@@ -142,6 +162,56 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
             if path in doomed or path.parent in doomed:
                 raise OutputError(f"--overwrite would delete the input {item} (it is an output of the run in {out})")
     return earlier
+
+
+class FirstFrameCleanup:
+    """Takes back what a run wrote when it ends (an error, Ctrl-C) before it finished a frame, so
+    that the same command, corrected, runs again in the folder (a record of no frames would have
+    every later run refused without ``--overwrite``, or ``--resume`` redo nothing).
+
+    It removes the files given to :meth:`wrote` (the run's ``run.json``, the files of the frame it
+    was writing), the folders it named as about to be made that are left empty (``disp/``, ...),
+    and ``out_dir`` itself when ``created`` (the run made it) and it is left empty. Nothing else
+    is touched. A run that finished a frame (:meth:`frame_finished`) keeps what it wrote, for
+    ``--resume``, and so does a run with ``keep`` (a ``--resume`` itself). Used as a context
+    manager around the run, inside its :class:`FolderLock`; exceptions pass on.
+    """
+
+    def __init__(self, out_dir: Path, created: bool, keep: bool = False) -> None:
+        self.out_dir, self.created, self.keep = out_dir, created, keep
+        self.files: list[Path] = []
+        self.folders: list[Path] = []
+        self.finished = False
+
+    def wrote(self, *paths: Path) -> None:
+        """The run is about to write ``paths``: those already there are not its own and stay; the
+        folders that do not exist yet are its own once it writes into them."""
+        for path in paths:
+            if not path.exists():
+                self.files.append(path)
+                if not path.parent.exists() and path.parent not in self.folders:
+                    self.folders.append(path.parent)
+
+    def frame_finished(self) -> None:
+        """A frame is written and recorded: from now on the run keeps its files."""
+        self.finished = True
+
+    def __enter__(self) -> "FirstFrameCleanup":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is None or self.keep or self.finished:
+            return
+        for path in self.files:
+            try:
+                path.unlink(missing_ok=True)
+            except OSError:
+                pass  # the run's own fault matters more
+        for folder in [*self.folders, *([self.out_dir] if self.created else [])]:
+            try:
+                folder.rmdir()  # only when empty
+            except OSError:
+                pass
 
 
 def read_run_json(path: Path) -> dict[str, Any]:
@@ -219,10 +289,15 @@ class RunJsonUpdates:
         self.last = -math.inf
         self.cost = 0.0
 
-    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
+    @staticmethod
+    def record(doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` (``frames_done`` and ``per_frame``, in frame order)."""
         doc["frames_done"] = sorted(per_frame)
         doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
+
+    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
+        self.record(doc, per_frame)
         start = time.perf_counter()
         _write_run_json(self.path, doc)
         self.last = time.perf_counter()

@@ -28,7 +28,7 @@ import click
 
 from tcstereo_cli.errors import TcstereoError
 
-__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "handle_errors", "one_line"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "handle_errors", "interrupted", "one_line"]
 
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
@@ -39,6 +39,13 @@ F = TypeVar("F", bound=Callable[..., Any])
 def one_line(text: str) -> str:
     """``text`` with its line breaks and runs of spaces collapsed to single spaces."""
     return " ".join(str(text).split())
+
+
+def interrupted() -> click.exceptions.Exit:
+    """Say ``interrupted`` on stderr; returns the exit (130) to raise, as :func:`handle_errors` does
+    for Ctrl-C (for the moments before a command's own handler is in place)."""
+    click.echo("interrupted", err=True)
+    return click.exceptions.Exit(EXIT_INTERRUPTED)
 
 
 def _stdout_is_broken() -> bool:

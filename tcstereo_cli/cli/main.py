@@ -12,7 +12,7 @@ import click
 
 from tcstereo_cli import __version__
 from tcstereo_cli.allocator import keep_freed_memory
-from tcstereo_cli.cli.errors import one_line
+from tcstereo_cli.cli.errors import interrupted, one_line
 
 # command name -> "module:attribute" of a click.Command
 COMMANDS: dict[str, str] = {
@@ -35,7 +35,11 @@ class _UsageLine(click.ClickException):
 
 class LazyGroup(click.Group):
     """A click group whose sub-commands live in their own modules, loaded on use; their
-    usage errors (a bad option value, a missing argument) are one line naming ``--help``."""
+    usage errors (a bad option value, a missing argument) are one line naming ``--help``.
+    Ctrl-C while a command is loaded or its options are read (before its own
+    :func:`~tcstereo_cli.cli.errors.handle_errors` is in place; importing torch takes a
+    while) ends as it does later: ``interrupted`` and exit 130, not click's ``Aborted!``
+    and 1."""
 
     def invoke(self, ctx: click.Context) -> object:
         try:
@@ -43,6 +47,8 @@ class LazyGroup(click.Group):
         except click.UsageError as err:
             where = f" (see '{err.ctx.command_path} --help')" if err.ctx is not None else ""
             raise _UsageLine(one_line(err.format_message()) + where) from None
+        except KeyboardInterrupt:
+            raise interrupted() from None
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(COMMANDS)
@@ -52,7 +58,10 @@ class LazyGroup(click.Group):
         if target is None:
             return None
         module_name, attr = target.split(":")
-        return getattr(importlib.import_module(module_name), attr)
+        try:  # also reached outside invoke: the command list of --help imports every command
+            return getattr(importlib.import_module(module_name), attr)
+        except KeyboardInterrupt:
+            raise interrupted() from None
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -126,6 +126,26 @@ class SGBMMethod:
     def init_state(self) -> None:
         return None
 
+    def search_warnings(self, size_hw: tuple[int, int], asked: str | None = None) -> list[str]:
+        """What to say before frames of ``size_hw`` ``(H, W)`` are matched when the disparities
+        searched (:func:`num_disparities_for`) are not 0 to ``max_disp``: OpenCV searches a multiple
+        of :data:`MIN_DISPARITIES`, and fewer than the frames are wide; the band of that many
+        columns at the left border gets no disparity. ``asked`` names where ``max_disp`` came from
+        (``"--max-disp 100"``); empty when the search is the one asked for."""
+        w = size_hw[1]
+        n = num_disparities_for(self.max_disp, w)
+        if n == self.max_disp:
+            return []
+        if n > self.max_disp:
+            why = f"OpenCV's SGBM searches a multiple of {MIN_DISPARITIES} disparities, at least {MIN_DISPARITIES}"
+        else:
+            why = f"it searches fewer disparities than the {w} px wide frames have columns"
+        if 2 * n > w:  # most of the frame is in the band without a disparity
+            why += f"; the {n} columns at their left border get no disparity, leaving {w - n} to match"
+        asked = asked or "max_disp"
+        return [f"sgbm searches disparities 0 to {n - 1} px on the {w}x{size_hw[0]} frames, not the "
+                f"{self.max_disp:g} px of {asked}: {why}"]
+
     def step(
         self,
         left: np.ndarray,

@@ -32,6 +32,12 @@ the range the weights were trained on. Measured on generated validation sequence
 (``docs/training.md``, "Network scale"): 320 and 480 px frames gain 20-30 % at 2x and
 1.33x, 960 to 1920 px frames 20-80 % at 0.67x and 0.5x, 2560 px frames 18-65 % at
 0.375x rather than 0.5x, and 640 px frames lose when enlarged.
+
+The network input must be more than :data:`NET_MIN_LONG_SIDE_PX` on its longer side (the
+``fast`` network's coarsest grid, 1/32 of its padded input, is a single cell below that, where
+its instance norm fails) and at most the frames' limit, ``pipeline.FRAME_SIDE_PX``, a side;
+:meth:`TCStereoMethod.network_size` refuses other sizes, and ``run_sequence`` asks it before it
+makes the output folder.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ __all__ = [
     "AUTO_MAX_WIDTH",
     "AUTO_MIN_SCALE",
     "DEFAULT_WEIGHTS",
+    "NET_MIN_LONG_SIDE_PX",
     "TCStereoMethod",
     "create",
     "describe_default_weights",
@@ -69,6 +76,9 @@ AUTO_MAX_SCALE = 2.0
 #: ... and the frames the network sees are at most this many times ``net_width`` wide (960 px
 #: for ``fast``): past 1920 px, half the width still leaves disparities the weights never saw.
 AUTO_MAX_WIDTH = 1.5
+#: The network's input must be longer than this on its longer side: at 32x32 px and below, the
+#: coarsest grid of the ``fast`` network is 1x1 and its instance norm raises (33x17 runs).
+NET_MIN_LONG_SIDE_PX = 32
 
 
 def network_scale(net_scale: float | str, width: int, net_width: int | None) -> float:
@@ -216,8 +226,22 @@ class TCStereoMethod:
         return self.predictor.init_state()
 
     def network_size(self, size_hw: tuple[int, int]) -> tuple[int, int]:
-        """``(H, W)`` of what the network sees for frames of ``size_hw`` (see ``net_scale``)."""
-        return scaled_size(size_hw, network_scale(self.net_scale, size_hw[1], self.net_width))
+        """``(H, W)`` of what the network sees for frames of ``size_hw`` (see ``net_scale``).
+
+        Raises:
+            InputError: a size the network cannot take: at most :data:`NET_MIN_LONG_SIDE_PX` on
+                its longer side, or a side over the frames' limit (``pipeline.FRAME_SIDE_PX``).
+        """
+        from tcstereo_cli.pipeline import FRAME_SIDE_PX  # here: the pipeline imports much a method need not
+
+        factor = network_scale(self.net_scale, size_hw[1], self.net_width)
+        net = scaled_size(size_hw, factor)
+        if max(net) <= NET_MIN_LONG_SIDE_PX or max(net) > FRAME_SIDE_PX[1]:
+            given = f"{factor:g}" if self.net_scale != "auto" else f"auto ({factor:g})"
+            raise InputError(f"--net-scale {given} makes the network input {net[1]}x{net[0]} px for the "
+                             f"{size_hw[1]}x{size_hw[0]} frames; it must be longer than {NET_MIN_LONG_SIDE_PX} px "
+                             f"on its longer side and at most {FRAME_SIDE_PX[1]} px a side")
+        return net
 
     def step(
         self,
