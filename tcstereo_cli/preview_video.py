@@ -74,6 +74,31 @@ def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[in
             yield i, img
 
 
+def _frame_where(source: FrameSource, i: int) -> str:
+    """Frame ``i`` of ``source`` for a message, with its folder: ``left/000000.png``, or
+    ``clips/a.mp4 frame 3`` (a video's and a bag's labels start with their file's name)."""
+    name = source.name(i)
+    inside = source.path.is_dir() and not name.startswith(f"{source.path.name} ")
+    return str((source.path if inside else source.path.parent) / name)
+
+
+def _size(shape: tuple[int, ...]) -> str:
+    """``WIDTHxHEIGHT`` of an ``(H, W)`` shape."""
+    return f"{shape[1]}x{shape[0]}"
+
+
+def _read_map(path: Path, first: tuple[Path, tuple[int, ...]] | None = None) -> np.ndarray:
+    """A disparity map, refused when empty or (given the ``first`` file and its shape) of
+    another size than that one: a video's frames all have one size."""
+    disp = read_disparity(path)
+    if disp.size == 0:
+        raise InputError(f"{path}: the disparity map is empty ({_size(disp.shape)})")
+    if first is not None and disp.shape != first[1]:
+        raise InputError(f"{path}: the disparity is {_size(disp.shape)}, but {first[0]} is {_size(first[1])}; "
+                         "the frames of a video have one size")
+    return disp
+
+
 def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: str, disp: str) -> None:
     """Refuse a left frame that resizing would stretch onto the disparity (another aspect ratio);
     one of another size but the same shape is the run's frame before ``--scale``."""
@@ -110,16 +135,19 @@ def render_disparity_video(
     Returns:
         :class:`VideoResult`.
     Raises:
-        InputError: no disparity files, unreadable files, too few left frames,
-            ground truth of another size.
+        InputError: no disparity files, unreadable or empty files, disparity maps of
+            different sizes, too few left frames, ground truth of another size.
     """
     indices = sorted(disp_files)
     if not indices:
         raise InputError("no disparity files to render")
     if layout != "disp" and left is None:
         raise InputError(f"layout {layout!r} needs the left frames (--left)")
+    first_disp = _read_map(disp_files[indices[0]])
+    first = (disp_files[indices[0]], first_disp.shape)
+    del first_disp
     if value_range is None:
-        vmin, vmax = robust_range(read_disparity(disp_files[i]) for i in indices)
+        vmin, vmax = robust_range(_read_map(disp_files[i], first) for i in indices)
     else:
         vmin, vmax = (float(v) for v in value_range)
         if not vmax > vmin:
@@ -128,11 +156,11 @@ def render_disparity_video(
     lefts = _left_frames(left, indices) if layout != "disp" and left is not None else None
     with VideoWriter(out_path, fps=fps) as writer:
         for k, i in enumerate(indices):
-            disp = read_disparity(disp_files[i])
+            disp = _read_map(disp_files[i], first)
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
-                _check_same_shape(img.shape[:2], disp.shape, left.name(j), str(disp_files[i]))  # type: ignore[union-attr]
+                _check_same_shape(img.shape[:2], disp.shape, _frame_where(left, j), str(disp_files[i]))  # type: ignore[arg-type]
                 rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:
@@ -140,8 +168,8 @@ def render_disparity_video(
                     gt = read_disparity(gt_files[i])
                     if gt.shape != disp.shape:
                         raise InputError(
-                            f"{gt_files[i]}: ground truth is {gt.shape[0]}x{gt.shape[1]} but the disparity "
-                            f"{disp_files[i]} is {disp.shape[0]}x{disp.shape[1]}"
+                            f"{gt_files[i]}: ground truth is {_size(gt.shape)} but the disparity "
+                            f"{disp_files[i]} is {_size(disp.shape)}"
                         )
                     extra.append(error_map(disp, gt))
                 else:

@@ -96,3 +96,20 @@ def test_clip_batch_shapes_and_determinism() -> None:
     assert not torch.equal(first["left"], second["left"])
     assert torch.equal(next(SynthClipStream(seed=1, batch=1, frames=1, size=(16, 16), preset="easy", start=1))["left"],
                        second["left"])
+
+
+def test_synth_videos_at_an_odd_size_read_back_at_the_frames_size(tmp_path: Path) -> None:
+    """At 33x17 the videos were padded to 34x18, so `run` on them gave disparity the sequence's
+    own 33x17 ground truth refused."""
+    from tcstereo_cli.io.frames import read_rgb
+    from tcstereo_cli.io.video import probe_video, read_video_frames
+
+    out = tmp_path / "seq"
+    res = CliRunner().invoke(cli, ["synth", str(out), "--frames", "2", "--size", "33x17", "--seed", "4", "--quiet"])
+    assert res.exit_code == 0, res.output
+    for view in ("left", "right"):
+        assert probe_video(out / f"{view}.mp4").size == (17, 33)
+        frames = list(read_video_frames(out / f"{view}.mp4"))
+        assert [f.shape for f in frames] == [(17, 33, 3)] * 2
+        png = read_rgb(out / view / "000001.png")
+        assert np.abs(frames[1].astype(int) - png).mean() < 4.0

@@ -50,10 +50,15 @@ def command(
     Writes left/ right/ (PNG), disp/ (KITTI PNG + float .npy), depth/, occ/,
     oov/, dynamic/, flow/, flow_valid/, calib.json, poses_tum.txt,
     poses_kitti.txt and left.mp4 / right.mp4 (see docs/architecture.md).
+
+    OUT is new or empty. The sequence is written into a hidden folder
+    beside OUT (.OUT.tmp-XXXXXXXX) and moved onto OUT when complete, so an
+    interrupted or failed run leaves no part of one in OUT; a hidden
+    .OUT.tmp-XXXXXXXX folder that a killed run left (kill -9) may be deleted.
     """
     import torch
 
-    from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
+    from tcstereo_cli.synth.sequence import SequenceConfig, holds_files, write_sequence
 
     try:
         dev = torch.device(device)
@@ -63,7 +68,7 @@ def command(
         raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
     if out.exists() and not out.is_dir():
         raise click.BadParameter(f"{out} exists and is not a folder", param_hint="OUT")
-    if out.is_dir() and any(out.iterdir()):  # frames of two sequences must not mix
+    if out.is_dir() and holds_files(out):  # frames of two sequences must not mix (a killed run's temporaries may)
         raise click.BadParameter(f"{out} is not empty; a sequence needs a new or empty folder", param_hint="OUT")
     width, height = size
     config = SequenceConfig(

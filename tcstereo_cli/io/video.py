@@ -1,8 +1,9 @@
 """Video files through the ffmpeg binary shipped with ``imageio-ffmpeg``.
 
 * :class:`VideoWriter` writes RGB uint8 frames to an H.264 mp4 (``libx264``,
-  ``yuv420p``), atomically: a hidden temporary file is renamed onto the target
-  when the writer closes without error.
+  ``yuv420p``; ``yuv444p`` for odd sizes kept exact), atomically: a hidden temporary
+  file is renamed onto the target when the writer closes without error. ffmpeg's log
+  is kept from the terminal and read for the reason of a failure.
 * :func:`probe_video` and :func:`read_video_frames` read a video, one frame at a
   time (a video is never loaded whole); :mod:`tcstereo_cli.io.frames` builds
   its video :class:`FrameSource` on them.
@@ -11,20 +12,28 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
+import os
 import re
+import signal
+import subprocess
+import tempfile
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError, TcstereoError
 from tcstereo_cli.io.atomic import atomic_path
 
-__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "probe_video", "read_video_frames"]
+__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_failure", "probe_video",
+           "read_video_frames"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 
@@ -95,8 +104,6 @@ def ffmpeg_exe() -> str:
     Raises:
         TcstereoError: none found, it does not run, or it is too old; one line saying what to do.
     """
-    import subprocess
-
     import imageio_ffmpeg
 
     try:
@@ -117,6 +124,12 @@ _INPUT_PARAMS = ["-noautorotate"]
 _MAX_ERRORS = 3  # distinct decoding errors kept
 
 
+def _ffmpeg_path(path: Path) -> str:
+    """``path`` as ffmpeg is to take it: absolute, so that a relative name is neither an option
+    (``-v/clip.mp4``) nor a protocol (``a:b/clip.mp4``, ``Protocol not found``)."""
+    return str(path.absolute())
+
+
 def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
     """ffmpeg's frames of ``path`` as ``rgb24`` bytes, or ``rgb48le`` when ``wide``, and its metadata."""
     import imageio_ffmpeg
@@ -128,7 +141,7 @@ def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
     ffmpeg_exe()
     # passthrough: each decoded frame once; ffmpeg's default for a pipe duplicates frames to fill
     # the gaps of a variable-rate video, so frame k would not be the k-th recorded one
-    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb48le" if wide else "rgb24", bpp=6 if wide else 3,
+    gen = imageio_ffmpeg.read_frames(_ffmpeg_path(path), pix_fmt="rgb48le" if wide else "rgb24", bpp=6 if wide else 3,
                                      input_params=_INPUT_PARAMS, output_params=["-fps_mode", "passthrough"])
     try:
         meta = next(gen)
@@ -163,10 +176,8 @@ def _scan(path: Path) -> _Scan:
     Raises:
         InputError: ffmpeg fails, or reports no frame count.
     """
-    import subprocess
-
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
-           "-i", str(path), "-map", "0:v:0", "-vf", "showinfo", "-fps_mode", "passthrough", "-f", "null", "-"]
+           "-i", _ffmpeg_path(path), "-map", "0:v:0", "-vf", "showinfo", "-fps_mode", "passthrough", "-f", "null", "-"]
     done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
     lines = done.stderr.splitlines()
     errors = list(dict.fromkeys(
@@ -240,15 +251,132 @@ def read_video_frames(path: str | Path, wide: bool = False) -> Iterator[np.ndarr
         gen.close()
 
 
+#: seconds an aborted writer waits for the ffmpeg it stopped to exit (it then deletes the temporary)
+_STOP_S = 10.0
+#: what ffmpeg says at these levels is what stopped it
+_FAILED_LINE = re.compile(r"\[(error|fatal|panic)\] (.*)")
+_OS_REASONS = frozenset(filter(None, (os.strerror(code) for code in errno.errorcode)))
+
+
+def ffmpeg_failure(log: str) -> str | None:
+    """The reason in ffmpeg's log (``-loglevel level+...``) of a failure, or ``None`` when it
+    logged no error: the system's reason where a line ends in one (``Error opening output files:
+    Read-only file system`` gives ``Read-only file system``), else its last error line."""
+    failed = [m.group(2).strip() for m in map(_FAILED_LINE.search, log.splitlines()) if m is not None]
+    for line in failed:
+        reason = line.rsplit(": ", 1)[-1].rstrip(".")
+        if reason in _OS_REASONS:
+            return reason
+    return failed[-1] if failed else None
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM off while a child process starts, then deliver them.
+
+    A Ctrl-C (or a SIGTERM taken as one) raised between the fork and the moment ``Popen`` returns
+    would lose the child's id, so nothing could stop the ffmpeg that goes on to write its file.
+    Only the main thread handles signals; elsewhere nothing is held.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    kept = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for signum in kept:
+            signal.signal(signum, lambda signum, frame: held.append(signum))
+        yield
+    finally:
+        for signum, handler in kept.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        for signum in dict.fromkeys(held):
+            signal.raise_signal(signum)  # now handled as it would have been
+
+
+class _Encoder:
+    """One ffmpeg process encoding the raw frames it reads from its stdin.
+
+    Its log goes to an unnamed temporary file, read for the reason of a failure and shown nowhere.
+    It runs in its own session, so a Ctrl-C at the terminal reaches only this process, which then
+    stops it (:meth:`kill`) and waits for it to exit before the temporary video is deleted: an
+    ffmpeg still starting would otherwise create the file after that.
+    """
+
+    def __init__(self) -> None:
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._log: IO[bytes] | None = None
+
+    def start(self, cmd: list[str]) -> None:
+        """Start ``cmd``; a Ctrl-C or SIGTERM while it starts comes once :meth:`kill` can stop it."""
+        self._log = tempfile.TemporaryFile()
+        with _signals_held():
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log,
+                                          start_new_session=True)
+
+    def send(self, frame: np.ndarray) -> None:
+        """Write one frame's bytes to ffmpeg (``BrokenPipeError`` once it has stopped)."""
+        assert self._proc is not None and self._proc.stdin is not None
+        self._proc.stdin.write(memoryview(frame).cast("B"))
+
+    def close(self) -> None:
+        """Let ffmpeg finish the file and exit.
+
+        Raises:
+            RuntimeError: ffmpeg failed; the message is its reason (:func:`ffmpeg_failure`).
+        """
+        assert self._proc is not None and self._proc.stdin is not None
+        try:
+            self._proc.stdin.close()  # flushed: ffmpeg encodes what it holds and exits
+        except BrokenPipeError:
+            pass  # ffmpeg stopped already: its exit status says whether it failed
+        code = self._proc.wait()
+        if code != 0:
+            raise RuntimeError(self.reason(wait=False) or f"ffmpeg exited with status {code}")
+        self._close_log()
+
+    def reason(self, wait: bool = True) -> str | None:
+        """Why ffmpeg failed, from its log (``None`` when it logged no error); with ``wait``,
+        once it has exited (at most :data:`_STOP_S`), as a broken pipe comes before its last words."""
+        if self._proc is not None and wait:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._proc.wait(_STOP_S)
+        if self._log is None:
+            return None
+        self._log.seek(0)
+        return ffmpeg_failure(self._log.read().decode("utf-8", "replace"))
+
+    def kill(self) -> None:
+        """Stop ffmpeg and wait (at most :data:`_STOP_S`) until it has exited."""
+        proc = self._proc
+        if proc is not None:
+            with contextlib.suppress(OSError):
+                proc.kill()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(_STOP_S)
+            if proc.stdin is not None:
+                with contextlib.suppress(OSError):
+                    proc.stdin.close()
+        self._close_log()
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+
 class VideoWriter:
     """Write RGB uint8 frames to an mp4 file (H.264, yuv420p), atomically.
 
     The frame size is fixed by the first frame. yuv420p needs even sizes, so
     frames with an odd height or width get their last row / column repeated
     once at the bottom / right (a copy, not black, so chroma subsampling does
-    not bleed a dark edge into the picture). Nothing appears at ``path`` until :meth:`close` (or the
+    not bleed a dark edge into the picture); with ``exact_size`` they are kept
+    as they are and encoded as yuv444p instead (H.264 High 4:4:4, which fewer
+    players show, but which reads back at the frames' size). Nothing appears at ``path`` until :meth:`close` (or the
     end of the ``with`` block) succeeds; on an exception the partial file is
-    removed. A writer given no frames writes no file.
+    removed. A writer given no frames writes no file. What ffmpeg logs is shown
+    nowhere: a failure is an :class:`OutputError` naming its reason.
 
     Example:
         >>> with VideoWriter(out_dir / "disparity.mp4", fps=10) as vw:  # doctest: +SKIP
@@ -259,9 +387,10 @@ class VideoWriter:
         path: target ``.mp4`` file.
         fps: frame rate.
         quality: libx264 quality on imageio-ffmpeg's 0 (worst) .. 10 (best) scale.
+        exact_size: encode frames of an odd size as they are (yuv444p), not padded.
     """
 
-    def __init__(self, path: str | Path, fps: float = 10, quality: float = 8) -> None:
+    def __init__(self, path: str | Path, fps: float = 10, quality: float = 8, exact_size: bool = False) -> None:
         if fps <= 0:
             raise ValueError(f"VideoWriter: fps must be positive, got {fps}")
         if not 0 <= quality <= 10:
@@ -269,10 +398,12 @@ class VideoWriter:
         self.path = Path(path)
         self.fps = float(fps)
         self.quality = float(quality)
+        self.exact_size = exact_size
         self.n_written = 0
         self._size: tuple[int, int] | None = None  # (H, W) of the frames given
+        self._pad = (0, 0)  # rows, columns added to each frame
         self._stack = contextlib.ExitStack()
-        self._gen: Any = None
+        self._gen: Any = None  # the _Encoder
         self._tmp: Path | None = None  # the temporary file ffmpeg writes
         self._closed = False
 
@@ -287,28 +418,27 @@ class VideoWriter:
         else:
             self._abort(exc_type, exc, tb)
 
-    def _start(self, h: int, w: int) -> None:
-        import imageio_ffmpeg
+    def _command(self, tmp: Path, h: int, w: int) -> list[str]:
+        """ffmpeg's command line: the options ``imageio_ffmpeg.write_frames`` gives (so the bytes
+        are those it wrote), its log tagged with levels, and the temporary as an absolute path
+        (:func:`_ffmpeg_path`: ``-o -out`` was taken for an option)."""
+        odd = bool(h % 2 or w % 2)
+        pix_fmt = "yuv444p" if odd and self.exact_size else "yuv420p"
+        self._pad = (0, 0) if pix_fmt == "yuv444p" else (h % 2, w % 2)
+        fps = Fraction(self.fps).limit_denominator()
+        return [ffmpeg_exe(), "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w + self._pad[1]}x{h + self._pad[0]}",
+                "-pix_fmt", "rgb24", "-r", str(fps), "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", pix_fmt,
+                "-crf", str(int((1 - self.quality / 10.0) * 51)), "-loglevel", "level+warning", _ffmpeg_path(tmp)]
 
+    def _start(self, h: int, w: int) -> None:
         ffmpeg_exe()
         tmp = self._tmp = self._stack.enter_context(atomic_path(self.path, ".mp4"))
-        pad_h, pad_w = h + h % 2, w + w % 2
+        self._gen = _Encoder()
         try:
-            self._gen = imageio_ffmpeg.write_frames(
-                str(tmp),
-                (pad_w, pad_h),
-                pix_fmt_in="rgb24",
-                pix_fmt_out="yuv420p",
-                fps=self.fps,
-                quality=self.quality,
-                codec="libx264",
-                macro_block_size=1,
-            )
-            self._gen.send(None)  # start ffmpeg
-        except (OSError, RuntimeError) as err:
-            self._gen = None
+            self._gen.start(self._command(tmp, h, w))
+        except OSError as err:
             self._abort(type(err), err, err.__traceback__)
-            raise OutputError(f"cannot write {self.path}: {_one_line(err)}") from None
+            raise OutputError(f"cannot write {self.path}: cannot start ffmpeg ({_one_line(err)})") from None
 
     def write(self, frame: np.ndarray) -> None:
         """Append one frame, ``[H, W, 3]`` uint8 RGB (same size as the first frame)."""
@@ -325,19 +455,24 @@ class VideoWriter:
             raise ValueError(
                 f"VideoWriter: frame {self.n_written} is {h}x{w}, the first frame was {self._size[0]}x{self._size[1]}"
             )
-        if h % 2 or w % 2:
-            f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+        if self._pad != (0, 0):
+            f = np.pad(f, ((0, self._pad[0]), (0, self._pad[1]), (0, 0)), mode="edge")
         try:
             self._gen.send(np.ascontiguousarray(f))
-        except (OSError, RuntimeError) as err:
+        except OSError as err:  # a broken pipe: ffmpeg stopped, and its log says why
+            reason = self._why(err)
             self._abort(type(err), err, err.__traceback__)
-            raise OutputError(f"cannot write {self.path}: {self._why(err)}") from None
+            raise OutputError(f"cannot write {self.path}: {reason}") from None
         self.n_written += 1
 
     def _why(self, err: BaseException) -> str:
-        """What stopped ffmpeg: a full disk (its pipe then breaks), or the error's first line."""
+        """What stopped ffmpeg: the reason it logged, a full disk (its pipe then breaks), or the
+        error's first line."""
         import shutil
 
+        reason = getattr(self._gen, "reason", None)
+        if reason is not None and (said := reason()) is not None:
+            return said
         try:
             if shutil.disk_usage(self.path.parent).free < 1 << 20:
                 return "No space left on device"
@@ -354,11 +489,12 @@ class VideoWriter:
             if self._gen is not None:
                 self._gen.close()  # ffmpeg flushes and exits
                 self._check_finished()
-        except (OSError, RuntimeError, OutputError) as err:
-            self._stack.__exit__(type(err), err, err.__traceback__)
-            if isinstance(err, OutputError):
-                raise
-            raise OutputError(f"cannot write {self.path}: {self._why(err)}") from None
+        except BaseException as err:  # an interrupted finish, too, stops ffmpeg and removes the temporary
+            reason = self._why(err) if isinstance(err, (OSError, RuntimeError)) else ""
+            self._abort(type(err), err, err.__traceback__)
+            if reason:
+                raise OutputError(f"cannot write {self.path}: {reason}") from None
+            raise
         self._stack.close()
 
     def _check_finished(self) -> None:
@@ -375,11 +511,14 @@ class VideoWriter:
     def _abort(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        """Stop ffmpeg and delete the temporary file; the target is not touched."""
+        """Stop ffmpeg, wait for it to exit (bounded), and delete the temporary file; the target
+        is not touched."""
         self._closed = True
-        if self._gen is not None:
+        try:
+            if self._gen is not None:
+                with contextlib.suppress(Exception):
+                    self._gen.kill()
+                self._gen = None
+        finally:  # a second Ctrl-C during the wait still removes the temporary
             with contextlib.suppress(Exception):
-                self._gen.close()
-            self._gen = None
-        with contextlib.suppress(Exception):
-            self._stack.__exit__(exc_type, exc, tb)
+                self._stack.__exit__(exc_type, exc, tb)

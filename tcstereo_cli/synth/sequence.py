@@ -10,13 +10,20 @@ Layout written by :func:`write_sequence` (see ``docs/architecture.md``)::
         calib.json poses_tum.txt poses_kitti.txt left.mp4 right.mp4
 
 Everything is a function of the :class:`SequenceConfig`: the same config gives
-the same bytes (on the same device type).
+the same bytes (on the same device type). The sequence is written into a hidden
+folder beside ``SEQ`` (``.SEQ.tmp-XXXXXXXX``) and moved onto ``SEQ`` when
+complete, so ``SEQ`` is never a part of one.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import secrets
+import shutil
+import stat
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +38,8 @@ from tcstereo_cli.synth.stereo import render_stereo, scene_flow
 from tcstereo_cli.synth.textures import texture_bank
 from tcstereo_cli.synth.trajectory import sample_trajectory
 
-__all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "focal_from_fov", "write_sequence"]
+__all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "focal_from_fov", "holds_files",
+           "write_sequence"]
 
 
 def focal_from_fov(width: int, hfov_deg: float) -> float:
@@ -196,6 +204,78 @@ def _mask_png(mask: np.ndarray) -> np.ndarray:
     return np.where(mask, 255, 0).astype(np.uint8)
 
 
+def holds_files(folder: str | Path) -> bool:
+    """Whether ``folder`` (an existing folder) holds anything but the hidden temporaries of
+    writes that were killed (:func:`tcstereo_cli.io.atomic.is_temporary`), which may be deleted."""
+    from tcstereo_cli.io.atomic import is_temporary
+
+    return any(not is_temporary(p.name) for p in Path(folder).iterdir())
+
+
+def _reason(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def _current_folder() -> Path | None:
+    """The current folder, resolved (``None`` when it was deleted): a shell in it would see
+    nothing of a sequence renamed onto it."""
+    try:
+        return Path.cwd().resolve()
+    except OSError:
+        return None
+
+
+@contextmanager
+def _staged_folder(out: Path) -> Iterator[Path]:
+    """A hidden temporary folder beside ``out`` (``.NAME.tmp-XXXXXXXX``, on its file system) to
+    write a sequence into: moved onto ``out`` when the block ends, deleted when it raises (Ctrl-C,
+    SIGTERM, a fault), so ``out`` is a whole sequence or as it was. A SIGKILL leaves the hidden
+    folder, which blocks nothing and may be deleted.
+
+    ``out`` may exist empty, and is then replaced (keeping its permissions); where a rename
+    cannot replace it (a mount point, the current folder, a parent this process cannot write,
+    the temporaries of killed runs in it) the hidden folder is made inside it and its entries
+    are moved up at the end. Faults name ``out``, not the hidden folder.
+
+    Raises:
+        OutputError: ``out`` is a file, or a folder holding files; a folder cannot be made or moved.
+    """
+    from tcstereo_cli.errors import OutputError
+
+    target = Path(os.path.realpath(out))  # a link to a folder: the sequence goes where it points
+    exists = target.is_dir()
+    if target.exists() and not exists:
+        raise OutputError(f"cannot write {out}: it is a file, not a folder")
+    if exists and holds_files(target):
+        raise OutputError(f"cannot write {out}: the folder is not empty; a sequence needs a new or empty folder")
+    inside = exists and (os.path.ismount(target) or target == _current_folder()
+                         or not os.access(target.parent, os.W_OK) or any(target.iterdir()))
+    home = target if inside else target.parent
+    stage = home / f".{target.name}.tmp-{secrets.token_hex(4)}"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        stage.mkdir()
+        if exists and not inside:
+            os.chmod(stage, stat.S_IMODE(target.stat().st_mode))
+    except OSError as err:
+        raise OutputError(f"cannot write {out}: {_reason(err)}") from None
+    try:
+        yield stage
+        if inside:
+            for entry in sorted(stage.iterdir()):
+                os.replace(entry, target / entry.name)
+            stage.rmdir()
+        else:
+            os.replace(stage, target)  # a rename; onto an empty folder, too
+    except BaseException as err:
+        shutil.rmtree(stage, ignore_errors=True)  # the video writers have waited for their ffmpeg
+        if isinstance(err, OutputError):
+            raise OutputError(str(err).replace(str(stage), str(out))) from None
+        if isinstance(err, OSError):
+            raise OutputError(f"cannot write {out}: {_reason(err)}") from None
+        raise
+
+
 def write_sequence(
     out_dir: str | Path,
     config: SequenceConfig,
@@ -205,30 +285,51 @@ def write_sequence(
     progress: Callable[[int, int], None] | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> SyntheticSequence:
-    """Render ``config`` and write the sequence layout under ``out_dir`` (every file atomically).
+    """Render ``config`` and write the sequence layout under ``out_dir``: into a hidden folder
+    beside it, moved onto ``out_dir`` once complete and deleted on an error or an interruption
+    (:func:`_staged_folder`), so ``out_dir`` holds a whole sequence or nothing new.
 
     Args:
-        out_dir: target folder (created).
+        out_dir: target folder: new (created), or empty.
         config: what to render.
-        video: also write ``left.mp4`` and ``right.mp4``.
+        video: also write ``left.mp4`` and ``right.mp4`` (at the frames' size, odd ones too).
         save_depth: write ``depth/*.npy`` (``False`` only to save space, e.g. for shipped samples).
         save_flow: write ``flow/*.npy`` (``flow_valid/`` is always written).
         progress: called as ``progress(frames_done, frames_total)``.
         warn: called with what the user should know: a disparity beyond what ``disp/*.png`` holds.
     Returns:
         the :class:`SyntheticSequence` (calibration, poses, scene).
+    Raises:
+        OutputError: ``out_dir`` is a file or a folder holding files, or a file cannot be written.
     """
+    from tcstereo_cli.io.disparity import kitti_png_clip_warning
+
+    out = Path(out_dir)
+    with _staged_folder(out) as stage:
+        seq, peak, peak_frame = _write_into(stage, config, video, save_depth, save_flow, progress)
+    clipped = kitti_png_clip_warning(peak, peak_frame, out / "disp")
+    if clipped is not None and warn is not None:
+        warn(clipped)
+    return seq
+
+
+def _write_into(
+    out: Path, config: SequenceConfig, video: bool, save_depth: bool, save_flow: bool,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[SyntheticSequence, float, int]:
+    """Write the sequence into the folder ``out``; returns it with its largest disparity and the
+    frame of that."""
     from tcstereo_cli.io.calib import write_calibration_json
-    from tcstereo_cli.io.disparity import kitti_png_clip_warning, write_disparity, write_npy, write_png
+    from tcstereo_cli.io.disparity import write_disparity, write_npy, write_png
     from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
     from tcstereo_cli.io.video import VideoWriter
 
-    out = Path(out_dir)
     seq = SyntheticSequence(config)
     writers = []
     peak, peak_frame = 0.0, -1  # the largest disparity, for the PNGs' range
     if video:
-        writers = [VideoWriter(out / "left.mp4", fps=config.fps), VideoWriter(out / "right.mp4", fps=config.fps)]
+        # at the frames' size: padded to an even one, the videos would not match the ground truth
+        writers = [VideoWriter(out / f"{view}.mp4", fps=config.fps, exact_size=True) for view in ("left", "right")]
     try:
         for fr in seq.frames():
             name = f"{fr.index:06d}"
@@ -260,7 +361,4 @@ def write_sequence(
     traj = Trajectory(seq.T_world_cam, seq.timestamps)
     write_tum(out / "poses_tum.txt", traj)
     write_kitti(out / "poses_kitti.txt", traj)
-    clipped = kitti_png_clip_warning(peak, peak_frame, out / "disp")
-    if clipped is not None and warn is not None:
-        warn(clipped)
-    return seq
+    return seq, peak, peak_frame
