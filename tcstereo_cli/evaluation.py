@@ -39,12 +39,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Collection
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import rectified_poses
@@ -665,6 +666,13 @@ def evaluate(
     pred_files = list_frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
+    if inp.calib is not None and inp.calib_src is not None and Path(inp.calib_src).is_file() \
+            and Path(inp.calib_src).name != RUN_JSON:  # a file's calibration, for frames of the predictions' size
+        size = _read_map(pred_files[min(pred_files)]).shape
+        fitted, fit = calibration_for_size(inp.calib, inp.calib_src, size)
+        inp = replace(inp, calib=fitted)
+        result.notes += fit + calibration_warnings(fitted, size)
+        result.inputs["calibration"] = inp.calib.to_dict()
     done = read_run_frames_done(inp.pred_root) if run is not None and inp.pred_root is not None else None
     if done is not None:  # a run's frames are those it finished: a file written after its last record may be partial
         if (note := unfinished_run_note(inp.pred_root, "only those are scored")) is not None:

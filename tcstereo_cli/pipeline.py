@@ -94,7 +94,8 @@ from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
 from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
-from tcstereo_cli.io.calib import disparity_offset, rectified_and_rig_notes, stated_image_size
+from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
+from tcstereo_cli.io.calib import disparity_offset
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
@@ -114,7 +115,7 @@ from tcstereo_cli.run_folder import (
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 
-__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "calibration_warnings", "empty_frame_warnings", "ply_grid_step",
+__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "ply_grid_step",
            "run_sequence", "sample_warnings", "software_versions"]
 
 
@@ -270,37 +271,6 @@ def software_versions() -> dict[str, str | None]:
     }
 
 
-#: A baseline longer than this (metres) is more likely a calibration in millimetres.
-PLAUSIBLE_BASELINE_M = 5.0
-#: ... and one shorter than this (metres; phones' stereo pairs are about 10 mm apart) one in metres
-#: read as millimetres, such as a Middlebury ``baseline=`` (millimetres there) written in metres.
-SHORTEST_BASELINE_M = 0.002
-
-
-def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> list[str]:
-    """What looks wrong about ``calib`` for frames of ``size_hw`` ``(H, W)``: a baseline over
-    :data:`PLAUSIBLE_BASELINE_M` (millimetres read as metres) or under :data:`SHORTEST_BASELINE_M`
-    (the other way round), a principal point outside the frame or outside its middle 60 % (a
-    calibration made for another image size). Empty when nothing does."""
-    h, w = size_hw
-    found = []
-    if calib.baseline_m > PLAUSIBLE_BASELINE_M:
-        found.append(f"the baseline is {calib.baseline_m:g} m; if the calibration is in millimetres, depth and "
-                     "point clouds come out 1000x too far (give it in metres)")
-    if calib.baseline_m < SHORTEST_BASELINE_M:
-        found.append(f"the baseline is {calib.baseline_m:g} m; if it was given in metres where millimetres are "
-                     "read (Middlebury's baseline=), depth and point clouds come out 1000x too near")
-    if not (-0.5 <= calib.cx <= w - 0.5 and -0.5 <= calib.cy <= h - 0.5):
-        found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies outside the {w}x{h} frames; "
-                     "is the calibration for another image size?")
-    elif abs(calib.cx - (w - 1) / 2) > w / 5 or abs(calib.cy - (h - 1) / 2) > h / 5:  # outside the middle 60 %
-        centred = f"{round(2 * calib.cx + 1)}x{round(2 * calib.cy + 1)}"
-        found.append(f"the principal point ({calib.cx:g}, {calib.cy:g}) lies far from the centre of the {w}x{h} "
-                     f"frames, where a lens's usually is (it would be central in {centred} frames); is the "
-                     "calibration for another image size?")
-    return found
-
-
 def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[str]:
     """What to say about how 16-bit frames are scaled: before the run, a depth under 16 bits that
     frame 0 chose; ``after`` it, frames that held samples above the range."""
@@ -315,30 +285,6 @@ def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[st
         return []
     return [f"{samples.clipped} image(s), the first {samples.first_clipped}, hold samples above the "
             f"{samples.bits}-bit range (white {samples.white}), set to white; rerun with --bit-depth 16"]
-
-
-def _calibration_for_frames(
-    calib: StereoCalibration, source: str | None, size_hw: tuple[int, int]
-) -> tuple[StereoCalibration, list[str]]:
-    """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
-    says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
-    the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
-    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`).
-
-    Raises:
-        InputError: the file's frames have another aspect ratio.
-    """
-    if source is None or source == "flags":
-        return calib, []
-    notes = rectified_and_rig_notes(source)
-    stated = stated_image_size(source)
-    if stated is None or stated == size_hw:
-        return calib, notes
-    (sh, sw), (h, w) = stated, size_hw
-    if abs(sw * h - w * sh) > 0.01 * w * sh:
-        raise InputError(f"{source}: the calibration is for {sw}x{sh} frames, these are {w}x{h} (another aspect ratio)")
-    return calib.scaled(w / sw, h / sh), [*notes, f"{source}: the calibration is for {sw}x{sh} frames; it is "
-                                                  f"scaled to these {w}x{h} ones"]
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -546,8 +492,8 @@ def run_sequence(
         progress: called as ``progress(phase, done, total)`` after each frame.
         warn: called with each warning (the views' own, such as a video's decoding errors;
             :func:`sample_warnings`, :func:`~tcstereo_cli.run_poses.pose_time_warnings`,
-            :func:`calibration_warnings`, the method's on the disparities it searches, e.g.
-            :meth:`~tcstereo_cli.methods.sgbm.SGBMMethod.search_warnings`)
+            :func:`~tcstereo_cli.calibration_fit.calibration_warnings`, the method's on the
+            disparities it searches, e.g. :meth:`~tcstereo_cli.methods.sgbm.SGBMMethod.search_warnings`)
             before the first frame, and with frames clipped by the range of 16-bit samples and
             frames without any valid disparity (:func:`empty_frame_warnings`) after the last; the
             warnings are also recorded in ``run.json["warnings"]``.
@@ -576,7 +522,7 @@ def run_sequence(
     calib_in = config.calib if rect is None else rect.calibration
     size_notes: list[str] = []
     if rect is None and calib_in is not None:
-        calib_in, size_notes = _calibration_for_frames(calib_in, config.calib_source, left.size)
+        calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size)
     if rect is not None:
         left, right = rectified_source(left, rect, "left"), rectified_source(right, rect, "right")
     n_input = min(len(left), len(right))

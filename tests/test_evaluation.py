@@ -416,3 +416,38 @@ def test_format_cell_is_one_rule_for_eval_and_bench_tables() -> None:
     assert [format_cell(v) for v in (None, np.float32("nan"), float("inf"), 5, np.int64(7), 1.23456)] == [
         "–", "–", "–", "5", "7", "1.235"]
     assert format_cell(np.float32(2.5), 1) == "2.5"
+
+
+def _opencv_calibration(path: Path, scale: float, size_wh: tuple[int, int]) -> Path:
+    """The sequence's calibration (fx 100, cx 23.5, cy 15.5, baseline 0.5) as an OpenCV file of
+    rectified projections for frames ``scale`` times as large, stating their size."""
+    f, cx, cy = 100.0 * scale, (23.5 + 0.5) * scale - 0.5, (15.5 + 0.5) * scale - 0.5
+    P1 = np.array([[f, 0, cx, 0], [0, f, cy, 0], [0, 0, 1, 0]])
+    P2 = P1.copy()
+    P2[0, 3] = -f * 0.5
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("P1", P1)
+    fs.write("P2", P2)
+    fs.write("image_width", size_wh[0])
+    fs.write("image_height", size_wh[1])
+    fs.release()
+    return path
+
+
+def test_a_calibration_file_for_other_frames_is_fitted_to_the_predictions_as_run_does(tmp_path: Path) -> None:
+    """eval used a file made for 4x larger frames as it was (fx 400 on 48x32 maps), and took one
+    of another aspect ratio silently; run scales the first and refuses the second."""
+    seq, pred = make_sequence(tmp_path)
+    want = evaluate(pred, seq).summary["temporal"]["all"]["abs_dd"]  # with the sequence's calib.json
+    big = _opencv_calibration(tmp_path / "big.yml", 4.0, (4 * W, 4 * H))
+    r = evaluate(pred, seq, calib=big)
+    assert r.inputs["calibration"] == pytest.approx({"fx": 100.0, "fy": 100.0, "cx": 23.5, "cy": 15.5, "baseline_m": 0.5})
+    assert f"{big}: the calibration is for {4 * W}x{4 * H} frames; it is scaled to these {W}x{H} ones" in r.notes
+    assert r.summary["temporal"]["all"]["abs_dd"] == pytest.approx(want, rel=1e-6)
+    with pytest.raises(InputError, match=rf"wide\.yml: the calibration is for {4 * W}x{3 * H} frames, these are "
+                                         rf"{W}x{H} \(another aspect ratio\)"):
+        evaluate(pred, seq, calib=_opencv_calibration(tmp_path / "wide.yml", 4.0, (4 * W, 3 * H)))
+    off = tmp_path / "off.json"
+    off.write_text(json.dumps({"fx": 100.0, "fy": 100.0, "cx": 90.0, "cy": 15.5, "baseline": 0.5}))
+    r = evaluate(pred, seq, calib=off)
+    assert any(n.startswith(f"the principal point (90, 15.5) lies outside the {W}x{H} frames") for n in r.notes)
