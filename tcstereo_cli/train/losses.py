@@ -283,6 +283,10 @@ def cost_volume_loss(
     ``sg`` stops the gradient; means over valid pixels (and the ``k`` non-matches).
     A pixel counts when ``valid`` and ``0 <= pos <= W2 - 1``.
 
+    The zeroed window and the masked negative disparities stay among the top-k candidates, as in
+    the reference (SPEC section 5): where every real non-match is negative, a candidate is 0 and
+    the hinge is ``relu(margin - sg(ψ))``. The paper's argmax over non-matches alone would skip them.
+
     Args:
         cost_volume: ``[B, W2, h, w]`` similarity for every right column ``x2`` and left
             pixel ``(y, x1)`` (the model's masked cost volume, 0 where ``x2 > x1``).
