@@ -379,14 +379,16 @@ def _resolve(
     elif auto_poses is not None:
         traj, poses_src = _load_poses(auto_poses, None)
 
+    run_settings = read_run_settings(pred_root)
+    # a run's left input: its KITTI folder picks a KITTI file's camera pair, as it did for the run
+    frames = (((run_settings or {}).get("inputs") or {}).get("left") or {}).get("path")
     cal = calib_src = None
     if isinstance(calib, StereoCalibration):
         cal, calib_src = calib, "<StereoCalibration>"
     elif calib is not None:
-        cal, calib_src = read_calibration(calib), str(calib)
+        cal, calib_src = read_calibration(calib, frames), str(calib)
     elif auto_calib is not None:
-        cal, calib_src = read_calibration(auto_calib), str(auto_calib)
-    run_settings = read_run_settings(pred_root)
+        cal, calib_src = read_calibration(auto_calib, frames), str(auto_calib)
     rectified = _run_rectification(run_settings)
     if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
         if cal is None:
@@ -407,12 +409,18 @@ def _resolve(
     run = _run_frames(run_settings)
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
     if traj is not None and run is not None and len(traj) != run[1]:  # matched to the frames as the run did
-        used, recorded = run[0], [input_index.get(i, i) for i in run[0]]
+        done = read_run_frames_done(pred_root)  # an unfinished run recorded no time for the frames it did not do
+        used = [i for i in run[0] if done is None or i in done] or run[0]
+        recorded = [input_index.get(i, i) for i in used]
         times = read_run_frame_times(pred_root)
         ft = np.array([times[i] for i in used]) if all(i in times for i in used) else None
+        stride = int(run_settings["frames"]["stride"]) if run_settings else 1
+        max_dt = None  # one input frame's interval (the times are every stride-th frame's), or the poses'
+        if ft is not None and len(ft) > 1 and traj.timestamps is not None:
+            max_dt = max(float(np.median(np.diff(ft))) / stride, time_tolerance(traj.timestamps) or 0.0)
         left = ((run_settings or {}).get("inputs") or {}).get("left") or {}
         traj = Trajectory(match_poses(traj, run[1], used, ft, recorded, str(poses_src),
-                                      f"the run in {pred_root} ({left.get('path', 'its input')})"))
+                                      f"the run in {pred_root} ({left.get('path', 'its input')})", max_dt))
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
                    traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir)

@@ -545,6 +545,8 @@ def run_sequence(
     options = _method_options(config)
     inputs = (config.left, config.right, config.poses_path, config.calib_source)
     claim_out_dir(config.out_dir, inputs, config.resume, config.overwrite)  # a folder refused is left as it is
+    if config.resume:  # nothing to resume: refused before a folder is made (read again under the lock)
+        read_run_json(config.out_dir / RUN_JSON)
     # Built before the output folder is made: bad method options or weights leave nothing behind, nor
     # does a frame size the method cannot take (network_size raises for those).
     method: StereoMethod = create_method(config.method, **options)

@@ -38,20 +38,23 @@ def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices:
     used = np.asarray(indices, dtype=np.int64)
     times = None if left.timestamps is None else left.timestamps[used]
     recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
-    return match_poses(traj, len(left), used, times, recorded, where, str(left.path))
+    max_dt = None if left.timestamps is None or traj.timestamps is None else \
+        time_tolerance(left.timestamps, traj.timestamps)  # one input frame's interval, whatever --stride
+    return match_poses(traj, len(left), used, times, recorded, where, str(left.path), max_dt)
 
 
 def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, times: np.ndarray | None = None,
                 recorded: Sequence[int] | np.ndarray | None = None, where: str = "poses",
-                frames: str = "the input") -> np.ndarray:
+                frames: str = "the input", max_dt: float | None = None) -> np.ndarray:
     """``[n, 4, 4]`` pose of ``n`` input frames, of which those of ``used`` (``[M]`` sorted indices)
     were processed, from ``traj``; the other rows are NaN. The one rule of ``tcstereo run`` and
     ``tcstereo eval`` (of a run folder), in order:
 
     1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``;
     2. the processed frames' ``times`` (``[M]`` seconds: a video's, time-named images') and the
-       poses' (TUM, EuRoC) overlap: each processed frame takes the nearest pose in time (at most
-       one frame or pose interval away);
+       poses' (TUM, EuRoC) overlap: each processed frame takes the nearest pose in time, at most
+       ``max_dt`` seconds away (default: the larger median interval of the frames and the poses;
+       give the input's frame interval when ``times`` are those of every ``--stride``-th frame);
     3. the frames' ``recorded`` numbers (``[M]``, the input index or file number of each; views
        paired leaving frames out) differ from their indices: pose ``k`` belongs to the frame
        numbered ``k``;
@@ -67,7 +70,8 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     poses = np.full((n, 4, 4), np.nan)
     ft, pt = times, traj.timestamps
     if ft is not None and pt is not None and len(ft) and len(pt) > 1 and _spans_overlap(ft, pt):
-        poses[used] = select_poses(traj, len(used), ft, max_dt=time_tolerance(ft, pt), where=where).T_world_cam
+        tol = time_tolerance(ft, pt) if max_dt is None else max_dt
+        poses[used] = select_poses(traj, len(used), ft, max_dt=tol, where=where, frame_numbers=used).T_world_cam
         return poses
     recorded = used if recorded is None else np.asarray(recorded, dtype=np.int64)
     if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out

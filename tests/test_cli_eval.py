@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
+from tcstereo_cli.io.poses import read_poses
 from test_evaluation import H, W, make_sequence
 
 
@@ -173,3 +175,77 @@ def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:
     one.write_text("\n".join(seq.joinpath("poses_tum.txt").read_text().splitlines()[:2]) + "\n")  # header, 1 pose
     res = run(pred, "--gt", seq, "--est-poses", seq / "poses_tum.txt", "--ref-poses", one)
     assert res.exit_code == 1 and "trajectory: " in res.output and "one.txt has 1 pose(s); need at least 2" in res.output
+
+
+def _timed_folders(seq, root: Path) -> tuple[Path, Path]:
+    """The sequence's frames in folders named by their times, 10 frames a second (so the run
+    records each frame's time): left/ and right/ under ``root``."""
+    t0 = 1_403_636_579_000_000_000
+    for view, src in (("left", seq.left), ("right", seq.right)):
+        (root / view).mkdir(parents=True)
+        for k, f in enumerate(sorted(src.iterdir())):
+            (root / view / f"{t0 + 100_000_000 * k}.png").write_bytes(f.read_bytes())
+    return root / "left", root / "right"
+
+
+def _poses_30hz(seq, path: Path, skip: tuple[float, float] | None = None) -> Path:
+    """The sequence's motion (along x, per frame) sampled at 30 Hz for a second from the frames'
+    first time, leaving out the poses with times in ``skip`` (seconds after the first frame)."""
+    step = read_poses(seq.poses_tum).T_world_cam[1, 0, 3]
+    lines = []
+    for j in range(30):
+        t = j / 30.0
+        if skip is None or not skip[0] <= t <= skip[1]:
+            lines.append(f"{1403636579.0 + t:.6f} {10 * step * t:.9f} 0 0 0 0 0 1")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_an_unfinished_run_s_time_matched_poses_are_those_of_its_finished_frames(stereo_sequence, tmp_path: Path) -> None:
+    """Matching poses by time over every frame the run was to do failed for an interrupted run:
+    the frames it never did recorded no time."""
+    seq = stereo_sequence
+    left, right = _timed_folders(seq, tmp_path / "timed")
+    poses = _poses_30hz(seq, tmp_path / "poses.txt")
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(left), str(right), "-o", str(out), "--calib", str(seq.calib), "--poses",
+                                   str(poses), "--method", "sgbm", "--max-disp", "16", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "run.json").read_text())
+    doc.update(complete=False, error="interrupted", frames_done=[0, 1], per_frame=doc["per_frame"][:2])
+    (out / "run.json").write_text(json.dumps(doc))
+    res = run(out, "--poses", poses, "--json")
+    assert res.exit_code == 0, res.output
+    assert [(p["frame"], p["next"]) for p in json.loads(res.output)["self_consistency_pairs"]] == [(0, 1)]
+
+
+def test_a_strided_run_takes_poses_no_further_than_one_input_frame_away(stereo_sequence, tmp_path: Path) -> None:
+    """--stride 2 of 10 fps frames: the poses near frame 2 (0.2 s) are missing from 0.1 to 0.3 s.
+    The nearest is 0.133 s away, more than one frame interval (0.1 s); the tolerance had become
+    the processed frames' interval, 0.2 s, and the far pose was taken silently."""
+    seq = stereo_sequence
+    left, right = _timed_folders(seq, tmp_path / "timed")
+    poses = _poses_30hz(seq, tmp_path / "gap.txt", skip=(0.09, 0.34))
+    res = CliRunner().invoke(cli, ["run", str(left), str(right), "-o", str(tmp_path / "run"), "--calib", str(seq.calib),
+                                   "--poses", str(poses), "--stride", "2", "--method", "sgbm", "--max-disp", "16",
+                                   "--no-video", "-q"])
+    assert res.exit_code == 1, res.output
+    assert "1 of 2 frames have no pose within 0.1 s (the first: frame 2, " in res.output, res.output
+
+
+def test_eval_takes_the_kitti_camera_pair_the_run_took(stereo_sequence, tmp_path: Path) -> None:
+    """A run over image_2/ with a KITTI calib.txt used P2/P3 (baseline 0.4 m here); eval of that
+    run with the same file used P0/P1 (0.2 m)."""
+    seq = stereo_sequence
+    kitti = tmp_path / "sequences" / "00"
+    shutil.copytree(seq.left, kitti / "image_2")  # eval reads the run's recorded (resolved) input path
+    shutil.copytree(seq.right, kitti / "image_3")
+    rows = [f"50 0 {seq.cx} {t} 0 50 {seq.cy} 0 0 0 1 0" for t in (0, -10, 0, -20)]
+    (kitti / "calib.txt").write_text("".join(f"P{i}: {r}\n" for i, r in enumerate(rows)))
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(kitti / "image_2"), str(kitti / "image_3"), "-o", str(out), "--calib",
+                                   str(kitti / "calib.txt"), "--method", "sgbm", "--max-disp", "16", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    res = run(out, "--poses", seq.poses_tum, "--calib", kitti / "calib.txt", "--json")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["inputs"]["calibration"]["baseline_m"] == pytest.approx(0.4)

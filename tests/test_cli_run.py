@@ -455,3 +455,11 @@ def test_an_ffmpeg_too_old_for_video_is_named_before_any_frame_runs(stereo_seque
     video.ffmpeg_exe.cache_clear()
     ffmpeg_version("N-112345-gabcdef")
     assert video.ffmpeg_exe()
+
+
+def test_a_resume_of_nothing_makes_no_folder(stereo_sequence, tmp_path):
+    """--resume -o of a mistyped folder was refused but left the folder it had made."""
+    out = tmp_path / "typo"
+    result = _run(*_base(stereo_sequence, out, "--resume", "--no-video"))
+    _assert_one_line_error(result, f"--resume: {out / 'run.json'} not found (nothing to resume)")
+    assert not out.exists()

@@ -17,6 +17,7 @@ validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -266,13 +267,15 @@ def select_poses(
     frame_timestamps: np.ndarray | None = None,
     max_dt: float | None = None,
     where: str = "poses",
+    frame_numbers: Sequence[int] | None = None,
 ) -> Trajectory:
     """The pose of each of ``n_frames`` frames.
 
     Without ``frame_timestamps`` pose ``i`` belongs to frame ``i`` (extra poses
     at the end are dropped). With ``frame_timestamps`` (``[n_frames]`` seconds)
     each frame gets the pose with the nearest timestamp; ``max_dt`` (seconds)
-    bounds the allowed gap. ``where`` (the pose file) starts each error message.
+    bounds the allowed gap. ``where`` (the pose file) starts each error message, which
+    names a frame by its ``frame_numbers`` entry (``[n_frames]``; default its position).
 
     Returns:
         :class:`Trajectory` of length ``n_frames`` (timestamps: those of the chosen poses).
@@ -301,8 +304,9 @@ def select_poses(
     far = np.flatnonzero(dt > max_dt * (1 + 1e-9)) if max_dt is not None else np.zeros(0, dtype=np.int64)
     if far.size:
         i = int(far[0])
+        frame = i if frame_numbers is None else int(frame_numbers[i])
         raise InputError(
-            f"{where}: {far.size} of {n_frames} frames have no pose within {max_dt:g} s (the first: frame {i}, "
+            f"{where}: {far.size} of {n_frames} frames have no pose within {max_dt:.4g} s (the first: frame {frame}, "
             f"t={ft[i]:.6f} s, {dt[i]:.6f} s from the nearest pose); the poses span "
             f"t={sorted_ts[0]:.6f}-{sorted_ts[-1]:.6f} s"
         )
