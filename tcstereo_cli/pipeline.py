@@ -109,8 +109,8 @@ from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import resize_image, scaled_size
 from tcstereo_cli.run_folder import (
-    FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_is_whole,
-    frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
+    FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_files,
+    frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
@@ -432,20 +432,14 @@ def _write_frame(config: RunConfig, calib: StereoCalibration | None, index: int,
         pts, cols = _ply_points(disp, rgb, calib, ply_grid_step(disp.shape, config.ply_step))
         if T_world_points is not None:
             pts = transform_points(T_world_points, pts).astype(np.float32)
-        write_ply(out / "ply" / f"{index:06d}.ply", pts, cols)
+        write_ply(frame_stem(out, "ply", index).with_suffix(".ply"), pts, cols)
 
 
 def _frame_files(config: RunConfig, calib: StereoCalibration | None, index: int) -> list[Path]:
-    """The files :func:`_write_frame` writes for frame ``index``."""
-    out = config.out_dir
-    files = [frame_stem(out, "disp", index).with_suffix("." + fmt) for fmt in config.formats]
-    if config.depth and calib is not None:
-        files += [frame_stem(out, "depth", index).with_suffix(ext) for ext in (".npy", ".png")]
-    if config.rgb:
-        files.append(frame_stem(out, "rgb", index).with_suffix(".png"))
-    if config.ply and calib is not None:
-        files.append(out / "ply" / f"{index:06d}.ply")
-    return files
+    """The files :func:`_write_frame` writes for frame ``index`` (depth and clouds need ``calib``)."""
+    has_calib = calib is not None
+    return frame_files(config.out_dir, index, config.formats, config.depth and has_calib, config.ply and has_calib,
+                       config.rgb)
 
 
 def _frame_list(indices: list[int], chosen: list[int], most: int = 6) -> str:

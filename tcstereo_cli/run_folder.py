@@ -101,12 +101,10 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
         indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
         files = [RUN_JSON, REPORT_MD, *(["disparity.mp4"] if doc.get("video") else []),
                  *((doc.get("poses") or {}).get("files") or [])]
-        names = [f"disp/{{:06d}}.{fmt}" for fmt in outputs["formats"]]
-        names += ["depth/{:06d}.npy", "depth/{:06d}.png"] if outputs.get("depth") else []
-        names += ["ply/{:06d}.ply"] if outputs.get("ply") else []
-        names += ["rgb/{:06d}.png"] if outputs.get("rgb") else []
         found = [out_dir / str(name) for name in files if (out_dir / str(name)).is_file()]
-        found += [out_dir / name.format(i) for i in indices for name in names if (out_dir / name.format(i)).is_file()]
+        found += [path for i in indices for path in frame_files(out_dir, i, outputs["formats"], bool(outputs.get("depth")),
+                                                                bool(outputs.get("ply")), bool(outputs.get("rgb")))
+                  if path.is_file()]
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
         for sub in RUN_SUBFOLDERS:
@@ -307,6 +305,18 @@ class RunJsonUpdates:
         """Rewrite the file if a rewrite is due."""
         if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
             self.write(doc, per_frame)
+
+
+def frame_files(out_dir: Path, index: int, formats: Sequence[str], depth: bool = False, ply: bool = False,
+                rgb: bool = False) -> list[Path]:
+    """The files a run writes for frame ``index`` (:data:`RUN_SUBFOLDERS`): its disparity in each of
+    ``formats``, and with ``depth`` its ``.npy`` and ``.png`` depth, with ``ply`` its cloud, with
+    ``rgb`` its left frame; the one list of them, for writing, --overwrite and the first-frame cleanup."""
+    files = [frame_stem(out_dir, "disp", index).with_suffix("." + fmt) for fmt in formats]
+    files += [frame_stem(out_dir, "depth", index).with_suffix(ext) for ext in (".npy", ".png")] if depth else []
+    files += [frame_stem(out_dir, "ply", index).with_suffix(".ply")] if ply else []
+    files += [frame_stem(out_dir, "rgb", index).with_suffix(".png")] if rgb else []
+    return files
 
 
 def frame_stem(out_dir: Path, sub: str, index: int) -> Path:
