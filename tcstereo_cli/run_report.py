@@ -10,6 +10,8 @@ state when temporal mode was asked for.
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 import statistics
 from collections.abc import Callable
@@ -31,25 +33,44 @@ MAX_SAMPLES = 65536
 T = TypeVar("T")
 
 
-def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
-    """The ``settings`` of a ``tcstereo run`` folder's ``run.json``; None for a folder without one,
-    or with one that cannot be read (callers that take plain folders too go on without it)."""
-    if run_dir is None or not (run_dir / RUN_JSON).is_file():
+def _run_record(run_dir: Path | None) -> dict[str, Any] | None:
+    """The parsed ``run.json`` of a ``tcstereo run`` folder (not to be changed: it is shared), or
+    None without a readable one. Parsed once per version of the file, however many of the readers
+    below a command calls: a long run's record takes a good part of a second to parse."""
+    if run_dir is None:
         return None
+    path = run_dir / RUN_JSON
     try:
-        settings = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["settings"]
-    except (OSError, ValueError, KeyError, TypeError):
+        stat = path.stat()
+    except OSError:
         return None
-    return settings if isinstance(settings, dict) else None
+    return _parsed(str(path.resolve()), stat.st_ino, stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=4)
+def _parsed(path: str, inode: int, mtime_ns: int, size: int) -> dict[str, Any] | None:
+    """The JSON object in ``path``, as the file ``inode`` was at ``mtime_ns`` and ``size`` (the
+    cache key: a run rewrites its record atomically, so each version is a new file)."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
+    """The ``settings`` of a ``tcstereo run`` folder's ``run.json`` (a copy); None for a folder
+    without one, or with one that cannot be read (callers that take plain folders too go on without it)."""
+    settings = (_run_record(run_dir) or {}).get("settings")
+    return copy.deepcopy(settings) if isinstance(settings, dict) else None
 
 
 def read_run_frames_done(run_dir: Path) -> set[int] | None:
     """The input frame indices a ``tcstereo run`` folder's ``run.json`` says it finished; None
     when it cannot be read."""
     try:
-        done = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["frames_done"]
-        return {int(i) for i in done}
-    except (OSError, ValueError, KeyError, TypeError):
+        return {int(i) for i in (_run_record(run_dir) or {})["frames_done"]}
+    except (KeyError, TypeError, ValueError):
         return None
 
 
@@ -57,12 +78,12 @@ def unfinished_run_note(run_dir: Path, use: str) -> str | None:
     """What to say when the ``tcstereo run`` in ``run_dir`` did not finish (its run.json says
     ``"complete": false``: interrupted, failed, or still going): ``use`` is what the caller takes
     of it (``"its finished frames are scored"``); None for a finished run or a folder without a record."""
+    doc = _run_record(run_dir)
     try:
-        doc = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))
-        if doc.get("complete", True):
+        if doc is None or doc.get("complete", True):
             return None
         done, total = len(doc.get("frames_done") or []), int(doc["settings"]["frames"]["count"])
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (ValueError, KeyError, TypeError, AttributeError):
         return None
     why = f" ({doc['error']})" if doc.get("error") else ""
     return f"the run in {run_dir} did not finish{why}: {done} of its {total} frames are done, and {use}"
@@ -72,9 +93,9 @@ def _per_frame_field(run_dir: Path, key: str, kind: Callable[[Any], T]) -> dict[
     """``{output frame index: kind(record[key])}`` of the ``per_frame`` records of a ``tcstereo
     run`` folder's ``run.json`` that hold ``key``; empty when none does or it cannot be read."""
     try:
-        records = json.loads((run_dir / RUN_JSON).read_text(encoding="utf-8"))["per_frame"]
+        records = (_run_record(run_dir) or {})["per_frame"]
         return {int(r["index"]): kind(r[key]) for r in records if isinstance(r, dict) and key in r}
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return {}
 
 

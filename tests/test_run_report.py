@@ -75,3 +75,25 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
     # the same frames run in single-frame mode on purpose are not listed as a loss of state
     doc["settings"]["method"]["options"] = {"single_frame": True}
     assert "Frames without a temporal state" not in render_run_report(doc)
+
+
+def test_the_run_readers_share_one_parse_and_see_a_rewritten_record(tmp_path) -> None:
+    """The readers parse run.json once per version of the file; a record rewritten (atomically,
+    as runs do) is read anew, and a caller changing the settings it got changes nothing shared."""
+    import json
+
+    from tcstereo_cli.io.atomic import atomic_write
+    from tcstereo_cli.run_report import read_run_frames_done, read_run_settings
+
+    def record(done: list[int]) -> None:
+        with atomic_write(tmp_path / "run.json", "w") as f:
+            json.dump({"settings": {"frames": {"count": 3}}, "frames_done": done}, f)
+
+    record([0])
+    assert read_run_frames_done(tmp_path) == {0}
+    read_run_settings(tmp_path)["frames"]["count"] = 99
+    assert read_run_settings(tmp_path) == {"frames": {"count": 3}}
+    record([0, 1])
+    assert read_run_frames_done(tmp_path) == {0, 1}
+    (tmp_path / "run.json").unlink()
+    assert read_run_frames_done(tmp_path) is None and read_run_settings(tmp_path) is None
