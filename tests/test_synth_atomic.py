@@ -83,6 +83,27 @@ def test_the_current_folder_is_written_in_place(tmp_path: Path, monkeypatch) -> 
     assert not any(name.startswith(".") for name in os.listdir("."))
 
 
+def test_a_fault_while_moving_into_the_current_folder_leaves_it_as_it_was(tmp_path: Path, monkeypatch) -> None:
+    """Written in place (the current folder), the entries are moved up one by one: a fault at the
+    third left the first two, half a sequence."""
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    real, calls, top = os.replace, [], os.path.realpath(here)
+
+    def failing(src, dst):
+        if os.path.dirname(os.fspath(dst)) == top:  # an entry moved up, not a file's atomic write
+            calls.append(dst)
+            if len(calls) == 3:
+                raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", failing)
+    with pytest.raises(OutputError, match=r"cannot write \.: No space left on device"):
+        write_sequence(".", CONFIG, video=False)
+    assert len(calls) == 3 and os.listdir(".") == []
+
+
 def test_a_killed_run_s_hidden_folder_blocks_no_rerun(tmp_path: Path) -> None:
     """What a SIGKILL leaves: the hidden folder beside OUT (or, where OUT could not be replaced,
     in it); the command still writes OUT."""

@@ -259,16 +259,20 @@ def _staged_folder(out: Path) -> Iterator[Path]:
             os.chmod(stage, stat.S_IMODE(target.stat().st_mode))
     except OSError as err:
         raise OutputError(f"cannot write {out}: {_reason(err)}") from None
+    moved: list[Path] = []  # entries already moved up into out (the inside case)
     try:
         yield stage
         if inside:
             for entry in sorted(stage.iterdir()):
                 os.replace(entry, target / entry.name)
+                moved.append(target / entry.name)
             stage.rmdir()
         else:
             os.replace(stage, target)  # a rename; onto an empty folder, too
     except BaseException as err:
         shutil.rmtree(stage, ignore_errors=True)  # the video writers have waited for their ffmpeg
+        for entry in moved:  # out is left as it was, not half a sequence
+            shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() else entry.unlink(missing_ok=True)
         if isinstance(err, OutputError):
             raise OutputError(str(err).replace(str(stage), str(out))) from None
         if isinstance(err, OSError):
