@@ -101,6 +101,12 @@ def test_state_is_an_immutable_value(predictor):
     assert torch.equal(p1.disparity, p1_again.disparity)
     assert p1.temporal and not p1.fell_back
     assert s2.T_world_cam.dtype == torch.float64 and not s2.disp_q.requires_grad
+    # the prediction has storage of its own: changing it in place left the next frame 0.674 px off
+    p2, s3 = predictor.step(f1.left, f1.right, s1, K, BASELINE, f1.T_world_cam)
+    p2.disp_q.clamp_(max=0.0)
+    p3, _ = predictor.step(f0.left, f0.right, s3, K, BASELINE, f0.T_world_cam)
+    p3_ref, _ = predictor.step(f0.left, f0.right, s2, K, BASELINE, f0.T_world_cam)
+    assert torch.equal(p3.disparity, p3_ref.disparity)
 
 
 def test_temporal_frame_uses_the_previous_state(predictor):

@@ -144,3 +144,18 @@ def test_default_method_follows_the_shipped_weights(monkeypatch):
 def test_method_output_defaults_to_empty_info():
     out = MethodOutput(np.zeros((2, 3), np.float32))
     assert out.info == {}
+
+
+def test_threads_sharing_one_sgbm_method_get_their_own_matcher() -> None:
+    """OpenCV's matcher keeps its work buffers, so one matcher shared by threads gave 4-15 of 160
+    maps wrong (four threads on one method). Each thread now builds its own; one thread reuses its."""
+    import threading
+
+    method = SGBMMethod(max_disp=32)
+    seen: list[object] = []
+    threads = [threading.Thread(target=lambda: seen.extend([method._matcher(32), method._matcher(32)])) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen[0] is seen[1] and seen[2] is seen[3] and seen[0] is not seen[2]

@@ -20,6 +20,7 @@ invalid pixel from its row neighbours (see :func:`fill_invalid_rows`).
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 import cv2
@@ -101,10 +102,13 @@ class SGBMMethod:
         self.max_disp = float(max_disp)
         self.block_size = int(block_size)
         self.fill = bool(fill)
-        self._matchers: dict[int, Any] = {}
+        # OpenCV's matcher keeps its work buffers: one per thread, so that threads sharing this
+        # method (as streams may) do not overwrite each other's (wrong maps, silently)
+        self._local = threading.local()
 
     def _matcher(self, num_disparities: int) -> Any:
-        m = self._matchers.get(num_disparities)
+        matchers: dict[int, Any] = self._local.__dict__.setdefault("matchers", {})
+        m = matchers.get(num_disparities)
         if m is None:
             bs = self.block_size
             m = cv2.StereoSGBM_create(
@@ -120,7 +124,7 @@ class SGBMMethod:
                 speckleRange=2,
                 mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
             )
-            self._matchers[num_disparities] = m
+            matchers[num_disparities] = m
         return m
 
     def init_state(self) -> None:

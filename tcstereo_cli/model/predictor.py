@@ -416,7 +416,7 @@ class Predictor:
         coverage = None if out.coverage is None else float(out.coverage.float().mean())
         prediction = Prediction(
             disparity=disparity.contiguous(),
-            disp_q=out.disp_q.float(),
+            disp_q=out.disp_q.float().clone(),  # its own storage: changing it must not change the state's
             fell_back=fell_back,
             coverage=coverage,
             temporal=temporal is not None and not fell_back,
