@@ -48,6 +48,7 @@ import numpy as np
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import disparity_offset, read_calibration
@@ -319,10 +320,13 @@ def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibrati
 
 
 def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, str]:
-    if isinstance(poses, Trajectory):
-        return poses, "<Trajectory>"
-    if isinstance(poses, np.ndarray):
-        return Trajectory(poses), "<array>"
+    """The poses given, with where they came from; given as an array or a Trajectory, each is checked
+    to be rigid as a pose file's are (:func:`~tcstereo_cli.geometry.pose.check_pose`)."""
+    if isinstance(poses, (Trajectory, np.ndarray)):
+        traj, name = (poses, "<Trajectory>") if isinstance(poses, Trajectory) else (Trajectory(poses), "<array>")
+        for k, T in enumerate(traj.T_world_cam):
+            check_pose(T, f"{name} pose {k}")
+        return traj, name
     return read_poses(poses, pose_format), str(poses)  # type: ignore[arg-type]
 
 

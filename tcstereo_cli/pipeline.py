@@ -151,7 +151,9 @@ class RunConfig:
         poses_path, pose_format: the pose file and its format, for run.json.
         auto_poses: estimate the poses online from the stream (``--poses auto``);
             needs ``calib``, excludes ``trajectory``.
-        method: registry name; method_options: its keyword options.
+        method: registry name (default ``sgbm``, which needs no weights; ``tcstereo run`` takes
+            :func:`~tcstereo_cli.methods.registry.default_method`, the network when its weights
+            are installed); method_options: its keyword options.
         start, end, stride: frames ``range(start, end, stride)`` of the input
             (``end`` exclusive, ``None`` = all).
         scale: resize factor of the frames (``> 0``).
@@ -200,6 +202,13 @@ class RunConfig:
     colormap: str = "turbo"
     resume: bool = False
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        # paths may be given as strings, as everywhere else in the library
+        for name in ("left", "right", "out_dir", "poses_path"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                setattr(self, name, Path(value))
 
 
 @dataclass

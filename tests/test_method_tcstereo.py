@@ -15,6 +15,7 @@ comparisons run with 2 threads.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -374,3 +375,41 @@ def test_bad_options_are_one_line_errors(tiny_checkpoint, tmp_path):
     with pytest.raises(CheckpointError) as err:
         create(weights=garbage, preset="official")
     assert "garbage.pth" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_library_callers_get_one_line_errors_for_poses_and_options_of_the_wrong_kind(tiny_checkpoint, tmp_path):
+    """A non-rigid or NaN pose was used silently (temporal, a meaningless |Δd|); 'false' for a flag
+    read True, 2.7 iterations ran 2, and SGBM's max_disp '64' failed deep inside."""
+    from tcstereo_cli.errors import InputError
+    from tcstereo_cli.evaluation import evaluate
+    from tcstereo_cli.methods.registry import create_method
+    from tcstereo_cli.methods.tcstereo import create
+
+    from tcstereo_cli.geometry.camera import StereoCalibration
+
+    method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", net_scale=1)
+    (left, right, _), = _frames(1)
+    calib = StereoCalibration(40.0, 40.0, 23.5, 15.5, 0.1)
+    scaled = np.eye(4)
+    scaled[:3, :3] *= 2
+    with pytest.raises(InputError, match=r"tcstereo: T_world_cam: rotation is not orthonormal"):
+        method.step(left, right, method.init_state(), calib, scaled)
+    with pytest.raises(InputError, match=r"tcstereo: T_world_cam: pose contains NaN"):
+        method.step(left, right, method.init_state(), calib, np.full((4, 4), np.nan))
+    with pytest.raises(InputError, match=r"<array> pose 1: last row of the pose must be \[0, 0, 0, 1\]"):
+        bad = np.tile(np.eye(4), (2, 1, 1))
+        bad[1, 3, 3] = 2.0
+        (tmp_path / "pred").mkdir()
+        for k in range(2):
+            np.save(tmp_path / "pred" / f"{k:06d}.npy", np.full((32, 48), 3.0, np.float32))
+        evaluate(tmp_path / "pred", poses=bad, calib=calib)
+    for kwargs, message in (({"single_frame": "false"}, "tcstereo: single_frame must be True or False, got 'false'"),
+                            ({"iters": 2.7}, "tcstereo: iters must be a whole number >= 1, got 2.7")):
+        with pytest.raises(InputError, match=re.escape(message)):
+            create(weights=tiny_checkpoint[0], **kwargs)
+    for kwargs, message in (({"max_disp": "64"}, "sgbm: max_disp must be a number > 0, got '64'"),
+                            ({"max_disp": 0}, "sgbm: max_disp must be a number > 0, got 0"),
+                            ({"fill": "no"}, "sgbm: fill must be True or False, got 'no'")):
+        with pytest.raises(InputError, match=re.escape(message)):
+            create_method("sgbm", **kwargs)
+    assert create_method("sgbm", max_disp=np.float32(64), fill=np.bool_(True)).max_disp == 64.0

@@ -732,3 +732,12 @@ def test_a_folder_another_run_is_writing_into_is_refused(stereo_sequence, tmp_pa
     finally:
         os.close(fd)
     assert run_sequence(_config(seq, out, overwrite=True, end=2)).indices == [0, 1]  # free again
+
+
+def test_run_config_takes_paths_as_strings(stereo_sequence, tmp_path):
+    """A library caller's str out_dir failed deep inside ('str' object has no attribute 'is_dir')."""
+    seq = stereo_sequence
+    config = _config(seq, tmp_path / "out", left=str(seq.left), right=str(seq.right), out_dir=str(tmp_path / "out"))
+    assert isinstance(config.out_dir, Path) and isinstance(config.left, Path)
+    result = run_sequence(config)
+    assert result.indices == [0, 1, 2, 3] and (tmp_path / "out" / "disp" / "000003.png").is_file()

@@ -206,3 +206,14 @@ def test_same_seed_same_bytes_and_different_seeds_differ(tmp_path: Path, static_
     other = next(SyntheticSequence(SequenceConfig(frames=1, width=W, height=H, seed=12)).frames())
     assert np.abs(other.disp - frames[0].disp).mean() > 0.5
     assert np.abs(other.left.astype(int) - frames[0].left).mean() > 10
+
+
+def test_sequence_config_refuses_a_device_it_cannot_render_on() -> None:
+    """A library caller's device='gpu' failed at render time with a long torch error."""
+    from tcstereo_cli.synth.sequence import SequenceConfig
+
+    with pytest.raises(ValueError, match=r"^unknown torch device 'gpu'$"):
+        SequenceConfig(device="gpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"^CUDA is not available on this machine$"):
+            SequenceConfig(device="cuda")

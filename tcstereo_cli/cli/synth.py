@@ -56,16 +56,12 @@ def command(
     interrupted or failed run leaves no part of one in OUT; a hidden
     .OUT.tmp-XXXXXXXX folder that a killed run left (kill -9) may be deleted.
     """
-    import torch
-
-    from tcstereo_cli.synth.sequence import SequenceConfig, holds_files, write_sequence
+    from tcstereo_cli.synth.sequence import SequenceConfig, check_render_device, holds_files, write_sequence
 
     try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise click.BadParameter(f"unknown torch device {device!r}", param_hint="--device") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise click.BadParameter("CUDA is not available on this machine", param_hint="--device")
+        check_render_device(device)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="--device") from None
     if out.exists() and not out.is_dir():
         raise click.BadParameter(f"{out} exists and is not a folder", param_hint="OUT")
     if out.is_dir() and holds_files(out):  # frames of two sequences must not mix (a killed run's temporaries may)
@@ -73,7 +69,7 @@ def command(
     width, height = size
     config = SequenceConfig(
         frames=frames, width=width, height=height, seed=seed, preset=preset, baseline_m=baseline, hfov_deg=fov,
-        dynamic=dynamic, fps=fps, device=str(dev),
+        dynamic=dynamic, fps=fps, device=device,
     )
     start = time.perf_counter()
 

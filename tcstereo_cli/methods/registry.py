@@ -19,6 +19,7 @@ created, so e.g. torch is imported only when ``--method tcstereo`` is used::
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
@@ -33,6 +34,7 @@ __all__ = [
     "MethodOutput",
     "StereoMethod",
     "available_methods",
+    "check_option",
     "check_stereo_images",
     "create_method",
     "default_method",
@@ -102,6 +104,25 @@ class StereoMethod(Protocol):
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable description for ``run.json`` / ``tcstereo info``:
         method name, settings, weights path and hash, preset, ..."""
+
+
+def check_option(who: str, name: str, value: Any, kind: str) -> None:
+    """Refuse a method option of the wrong type, as a library caller may pass one (``"false"`` for
+    a flag read ``True``; ``2.7`` iterations cut to 2): ``kind`` is ``"flag"`` (a bool), ``"count"``
+    (an int >= 1) or ``"positive"`` (a number > 0); None passes (the default).
+
+    Raises:
+        InputError: ``"sgbm: max_disp must be a number > 0, got '64'"``.
+    """
+    if value is None:
+        return
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    fits = {"flag": isinstance(value, (bool, np.bool_)),
+            "count": number and float(value).is_integer() and value >= 1,
+            "positive": number and math.isfinite(float(value)) and value > 0}[kind]
+    if not fits:
+        what = {"flag": "True or False", "count": "a whole number >= 1", "positive": "a number > 0"}[kind]
+        raise InputError(f"{who}: {name} must be {what}, got {value!r}")
 
 
 def check_stereo_images(left: Any, right: Any, who: str) -> None:

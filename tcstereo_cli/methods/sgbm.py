@@ -28,7 +28,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput, check_stereo_images
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
 
 __all__ = ["DEFAULT_MAX_DISP", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
 
@@ -199,7 +199,14 @@ class SGBMMethod:
 
 
 def create(max_disp: float | None = None, block_size: int | None = None, fill: bool = False) -> SGBMMethod:
-    """Registry factory: ``None`` options take the defaults (128 px, block 5)."""
+    """Registry factory: ``None`` options take the defaults (128 px, block 5).
+
+    Raises:
+        InputError: an option of the wrong type or value.
+    """
+    for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
+                              ("fill", fill, "flag")):
+        check_option("sgbm", name, value, kind)
     if block_size is not None and (block_size < 1 or block_size % 2 == 0):
         raise InputError(f"--block-size must be odd and >= 1, got {block_size}")
     return SGBMMethod(

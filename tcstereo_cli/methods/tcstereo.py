@@ -49,7 +49,8 @@ import numpy as np
 
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput, check_stereo_images
+from tcstereo_cli.geometry.pose import check_pose
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
 from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
 
 __all__ = [
@@ -279,6 +280,7 @@ class TCStereoMethod:
                 T = np.asarray(T_world_cam, dtype=np.float64)
                 if T.shape != (4, 4):
                     raise ValueError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
+                check_pose(T, "tcstereo: T_world_cam")  # a rigid motion, as read from a pose file
                 pose = torch.from_numpy(T)[None]
         prediction, state = self.predictor.step(to_tensor(left), to_tensor(right), state, K, baseline, pose)
         disparity = resize_disparity(prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32), size)
@@ -327,10 +329,13 @@ def create(
 
     Raises:
         CheckpointError: no weights given and none shipped, or a checkpoint that does not fit.
-        InputError: unknown preset, precision or device.
+        InputError: unknown preset, precision or device; an option of the wrong type.
     """
     from tcstereo_cli.model.predictor import Predictor
 
+    for name, value, kind in (("iters", iters, "count"), ("single_frame", single_frame, "flag"),
+                              ("compile", compile, "flag")):
+        check_option("tcstereo", name, value, kind)
     if weights is None:
         if not has_default_weights():
             raise CheckpointError(

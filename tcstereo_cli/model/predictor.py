@@ -252,8 +252,10 @@ class Predictor:
     """Runs a TC-Stereo network frame by frame with explicit stream state.
 
     Args:
-        model: a ``TCStereo`` (moved to ``device`` and its memory format set here; its
-            train/eval mode is left to the caller).
+        model: a ``TCStereo``, which the predictor then owns: it is moved to ``device``, its
+            memory format set and (``compile``) its parts compiled, in place, so two predictors
+            with other settings need a model each (``copy.deepcopy``); its train/eval mode is
+            left to the caller.
         iters: refinement iterations per frame.
         precision: ``"auto"``, ``"fp32"``, ``"bf16"`` or ``"fp16"`` (see the module).
         device: ``"auto"``, ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...

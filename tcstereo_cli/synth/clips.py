@@ -8,7 +8,7 @@ batch (``B * T`` stereo pairs) is one renderer call per view.
 
 Example:
     >>> batch = make_clip_batch(batch=4, frames=2, size=(256, 320), seed=0)  # doctest: +SKIP
-    >>> batch["left"].shape
+    >>> batch["left"].shape  # doctest: +SKIP
     torch.Size([4, 2, 3, 256, 320])
 """
 

@@ -38,7 +38,7 @@ from tcstereo_cli.synth.stereo import render_stereo, scene_flow
 from tcstereo_cli.synth.textures import texture_bank
 from tcstereo_cli.synth.trajectory import sample_trajectory
 
-__all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "focal_from_fov", "holds_files",
+__all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "check_render_device", "focal_from_fov", "holds_files",
            "write_sequence"]
 
 
@@ -89,6 +89,23 @@ class SequenceConfig:
             raise ValueError(f"fps must be positive, got {self.fps}")
         get_preset(self.preset)
         focal_from_fov(self.width, self.hfov_deg)
+        check_render_device(self.device)
+
+
+def check_render_device(device: str) -> None:
+    """Refuse a renderer ``device`` torch cannot parse, or CUDA where none is.
+
+    Raises:
+        ValueError: ``"unknown torch device 'gpu'"``, ``"CUDA is not available on this machine"``.
+    """
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError, TypeError):
+        raise ValueError(f"unknown torch device {device!r}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("CUDA is not available on this machine")
 
 
 @dataclass
