@@ -93,7 +93,7 @@ DEFAULT_SIZE = (640, 480)
 DEFAULT_FRAMES = 20
 QUICK_SIZE = (160, 120)
 QUICK_FRAMES = 6
-_GT_FOLDERS = ("disp", "occ", "flow", "flow_valid")
+_GT_FOLDERS = ("disp", "occ", "oov", "flow", "flow_valid")
 
 Progress = Callable[[str], None]
 
@@ -368,7 +368,7 @@ def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
             if (gh, gw) != (h, w):
                 raise InputError(f"--data {root}: ground truth {first.name} is {gw}x{gh} but the frames are {w}x{h}")
         gt = root
-    return BenchSequence(name=root.name, root=root, left=left, right=right, frames=n, size=(w, h), gt=gt,
+    return BenchSequence(name=root.resolve().name, root=root, left=left, right=right, frames=n, size=(w, h), gt=gt,
                          calib=calib, poses=poses, source="data")
 
 

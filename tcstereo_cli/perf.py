@@ -333,19 +333,24 @@ def run_measured(
         proc = subprocess.Popen(list(cmd), stdout=out, stderr=err, env=None if env is None else dict(env), cwd=cwd)
         timed_out = False
         hwm: int | None = None
-        while True:
-            sample = _vm_hwm_bytes(proc.pid)
-            if sample is not None:
-                hwm = sample if hwm is None else max(hwm, sample)
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-            if pid == proc.pid:
-                break
-            if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
-                proc.kill()
-                timed_out = True
-                pid, status, usage = os.wait4(proc.pid, 0)
-                break
-            time.sleep(poll_s)
+        try:
+            while True:
+                sample = _vm_hwm_bytes(proc.pid)
+                if sample is not None:
+                    hwm = sample if hwm is None else max(hwm, sample)
+                pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+                if pid == proc.pid:
+                    break
+                if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
+                    proc.kill()
+                    timed_out = True
+                    pid, status, usage = os.wait4(proc.pid, 0)
+                    break
+                time.sleep(poll_s)
+        except BaseException:  # Ctrl-C, or a SIGTERM taken as one: the child must not outlive this process
+            proc.kill()
+            os.wait4(proc.pid, 0)
+            raise
         wall = time.perf_counter() - t0
         proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here; tell Popen
         out.seek(0)

@@ -107,7 +107,7 @@ from tcstereo_cli.io.video import ffmpeg_exe
 from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
-from tcstereo_cli.resize import resize_image, scaled_size
+from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
 from tcstereo_cli.run_folder import (
     FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_files,
     frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
@@ -121,9 +121,6 @@ __all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "ply_
 
 PLY_MAX_POINTS = 100_000  # by default a regular pixel grid keeps a point cloud about this small
 PLY_FRAMES = ("camera", "world")
-#: Processed frames: at least (width, height), at most this many pixels a side (8K video is
-#: 7680 wide). Narrower frames leave no disparity range (SGBM searches 16 px at the least).
-FRAME_SIDE_PX = ((32, 16), 8192)
 
 
 @dataclass

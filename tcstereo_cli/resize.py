@@ -11,7 +11,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["resize_disparity", "resize_image", "scaled_size"]
+__all__ = ["FRAME_SIDE_PX", "resize_disparity", "resize_image", "scaled_size"]
+
+#: Processed frames: at least (width, height), at most this many pixels a side (8K video is
+#: 7680 wide). Narrower frames leave no disparity range (SGBM searches 16 px at the least).
+FRAME_SIDE_PX = ((32, 16), 8192)
 
 
 def scaled_size(size_hw: tuple[int, int], scale: float) -> tuple[int, int]:

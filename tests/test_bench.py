@@ -282,3 +282,63 @@ def test_network_flops_and_efficiency_are_consistent(tmp_path: Path, make_sequen
             _, counted = count_flops(method.step, left, right, state, calib, traj[i])
     assert comp["flop_per_frame"] == counted.total > 0
     assert row["accuracy"] is None and row["memory"]["peak_rss_bytes"] > 0
+
+
+def test_cli_refuses_what_no_method_can_run_and_fails_when_no_row_ran(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    """--size 8x8 passed and every row then failed; a --weights typo ran as 'skipped'; a bench in
+    which no row ran exited 0."""
+    runner = CliRunner()
+    res = runner.invoke(cli, ["bench", "--size", "8x8", "-o", str(tmp_path / "a")])
+    assert res.exit_code == 2 and "expected WIDTHxHEIGHT from 32x16 to 8192 px a side" in res.output, res.output
+    res = runner.invoke(cli, ["bench", "--weights", str(tmp_path / "nope.pt"), "-o", str(tmp_path / "a")])
+    assert res.exit_code == 2 and "does not exist" in res.output and not (tmp_path / "a").exists(), res.output
+    bad = tmp_path / "garbage.pt"
+    bad.write_bytes(b"not a checkpoint")
+    res = runner.invoke(cli, ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--methods", "tcstereo-single",
+                              "--weights", str(bad), "--frames", "2", "-q", "-o", str(tmp_path / "b")])
+    assert res.exit_code == 1 and "no method ran on any sequence (1 rows failed or were skipped)" in res.output, res.output
+    assert (tmp_path / "b" / "results.json").is_file()  # the tables that say why are written
+
+
+def test_ground_truth_views_keep_out_of_view_masks_and_names_are_the_folders_own(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
+    """A --data folder's occluded pixels left out oov/ (noc EPE 2.180 in bench, 1.436 in eval on an
+    audit's sequence), and --data . or .. gave the name '' or '..', putting its runs outside runs/."""
+    from tcstereo_cli.bench import _data_sequence, _gt_view
+
+    root = tmp_path / "seq"
+    for sub in ("disp", "occ", "oov"):
+        (root / sub).mkdir(parents=True)
+        for k in range(3):
+            (root / sub / f"{k:06d}.png").write_bytes(b"x")
+    view = _gt_view(root, 2, tmp_path / "view")
+    assert sorted(p.name for p in (view / "oov").iterdir()) == ["000000.png", "000001.png"]
+    seq = make_sequence(tmp_path / "mine")
+    config = BenchConfig(out_dir=tmp_path / "out", methods=("sgbm",), synth=(), data=(seq.root,), frames=2)
+    inside = seq.root / "left"
+    assert _data_sequence(config, inside / "..").name == "mine"
+
+
+def test_an_interrupted_measurement_takes_its_child_down(monkeypatch) -> None:  # noqa: ANN001
+    """A SIGTERM (taken as Ctrl-C) to bench left its worker running and writing results."""
+    import os
+    import subprocess
+    import sys
+
+    from tcstereo_cli import perf
+
+    started: list[subprocess.Popen] = []
+    real = subprocess.Popen
+
+    def popen(*args, **kwargs):  # noqa: ANN002, ANN003
+        started.append(real(*args, **kwargs))
+        return started[-1]
+
+    def interrupted(seconds: float) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(perf.subprocess, "Popen", popen)
+    monkeypatch.setattr(perf.time, "sleep", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        perf.run_measured([sys.executable, "-c", "import time; time.sleep(60)"])
+    with pytest.raises(ProcessLookupError):
+        os.kill(started[0].pid, 0)

@@ -29,9 +29,13 @@ def _parse_methods(ctx: click.Context, param: click.Parameter, value: str | None
 def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, int] | None:
     if value is None:
         return None
+    from tcstereo_cli.resize import FRAME_SIDE_PX  # the frames every method takes
+
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
-    if m is None or min(int(m.group(1)), int(m.group(2))) < 8:
-        raise click.BadParameter(f"expected WIDTHxHEIGHT of at least 8x8, e.g. 640x480, got {value!r}")
+    (lo_w, lo_h), hi = FRAME_SIDE_PX
+    if m is None or int(m.group(1)) < lo_w or int(m.group(2)) < lo_h or max(int(m.group(1)), int(m.group(2))) > hi:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT from {lo_w}x{lo_h} to {hi} px a side, e.g. 640x480, "
+                                 f"got {value!r}")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -53,9 +57,9 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
               help="Arithmetic precision of the networks.")
 @click.option("--compile", "compile_", is_flag=True,
               help="torch.compile the networks (the compilation falls in the warm-up frame).")
-@click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--weights", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="TC-Stereo checkpoint (default: the shipped weights).")
-@click.option("--raft-weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--raft-weights", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="raft_baseline checkpoint (default: shipped, else an untrained initialisation, speed only).")
 @click.option("--timeout", "timeout_s", type=FiniteFloatRange(min=1), default=None,
               help="Limit per method and sequence, seconds.")
@@ -101,6 +105,9 @@ def command(
     result = run_bench(config, progress=progress, command=["tcstereo", *sys.argv[1:]])
     _print_tables(result)
     click.echo(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}")
+    statuses = [row.get("status") for row in result.to_dict()["results"]]
+    if statuses and "ok" not in statuses:  # the tables say why each row failed or was skipped
+        raise click.ClickException(f"no method ran on any sequence ({len(statuses)} rows failed or were skipped)")
 
 
 def _print_tables(result: object) -> None:

@@ -35,7 +35,7 @@ the range the weights were trained on. Measured on generated validation sequence
 
 The network input must be more than :data:`NET_MIN_LONG_SIDE_PX` on its longer side (the
 ``fast`` network's coarsest grid, 1/32 of its padded input, is a single cell below that, where
-its instance norm fails) and at most the frames' limit, ``pipeline.FRAME_SIDE_PX``, a side;
+its instance norm fails) and at most the frames' limit, ``resize.FRAME_SIDE_PX``, a side;
 :meth:`TCStereoMethod.network_size` refuses other sizes, and ``run_sequence`` asks it before it
 makes the output folder.
 """
@@ -51,7 +51,7 @@ from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
-from tcstereo_cli.resize import resize_disparity, resize_image, scaled_size
+from tcstereo_cli.resize import FRAME_SIDE_PX, resize_disparity, resize_image, scaled_size
 
 __all__ = [
     "AUTO_MAX_SCALE",
@@ -231,9 +231,8 @@ class TCStereoMethod:
 
         Raises:
             InputError: a size the network cannot take: at most :data:`NET_MIN_LONG_SIDE_PX` on
-                its longer side, or a side over the frames' limit (``pipeline.FRAME_SIDE_PX``).
+                its longer side, or a side over the frames' limit (``resize.FRAME_SIDE_PX``).
         """
-        from tcstereo_cli.pipeline import FRAME_SIDE_PX  # here: the pipeline imports much a method need not
 
         factor = network_scale(self.net_scale, size_hw[1], self.net_width)
         net = scaled_size(size_hw, factor)
