@@ -8,14 +8,16 @@ saved settings are used; only ``--steps``, ``--val-every``, ``--ckpt-every``,
 
 from __future__ import annotations
 
+import os
 import shlex
+import signal
 import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
-from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, handle_errors
+from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option, rate_text
 
 # click parameter name -> TrainConfig field
@@ -118,7 +120,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     from dataclasses import replace
 
     from tcstereo_cli.train.distributed import shutdown_distributed
-    from tcstereo_cli.train.loop import TrainConfig, load_run_config, train
+    from tcstereo_cli.train.loop import StopFlag, TrainConfig, load_run_config, train
 
     values = {_FIELDS[k]: v for k, v in options.items()}
     if values["init_weights"] is not None:
@@ -135,10 +137,19 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         except ValueError as err:
             raise click.UsageError(str(err)) from None
     command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    stop = StopFlag()
     try:
-        result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line)
+        result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
+                       stop=stop)
     finally:
         shutdown_distributed()  # under torchrun: leave the process group, however training ended
+    # exit as the rest of the CLI does: 143 (128 + SIGTERM) for kill / timeout, 130 for Ctrl-C
+    stopped_code = EXIT_TERMINATED if stop.signum == signal.SIGTERM else EXIT_INTERRUPTED
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and int(os.environ.get("RANK", "0")) != 0:
+        # under torchrun rank 0 reports for all ranks
+        if result.interrupted:
+            raise click.exceptions.Exit(stopped_code)
+        return
     speed = result.steps_per_s
     pace = rate_text(speed, "steps") or "-"
     click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {result.last_train.get('loss', float('nan')):.4f}")
@@ -146,6 +157,6 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         click.echo("validation: " + "  ".join(f"{k} {v:.3f}" for k, v in result.last_val.items()))
     if result.interrupted:
         click.echo(f"stopped; checkpoint {out_dir / 'checkpoints' / 'last.pt'}; continue with --resume", err=True)
-        raise click.exceptions.Exit(EXIT_INTERRUPTED)
+        raise click.exceptions.Exit(stopped_code)
     for name, path in result.weights.items():
         click.echo(f"{name}: {path}")

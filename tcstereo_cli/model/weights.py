@@ -49,6 +49,8 @@ __all__ = [
 
 FORMAT_NAME = "tcstereo-checkpoint"
 FORMAT_VERSION = 1
+#: ``format`` of a training state (``RUN/checkpoints/last.pt``, :mod:`tcstereo_cli.train.loop`): not weights
+TRAIN_STATE_FORMAT = "tcstereo-train-state"
 
 #: Official name prefix -> our name prefix (applied on dot boundaries, longest first).
 KEY_MAP: dict[str, str] = {
@@ -146,13 +148,18 @@ def _read(path: str | Path) -> Any:
     if not p.is_file():
         raise CheckpointError(f"{p}: checkpoint file not found")
     try:
-        return torch.load(p, map_location="cpu", weights_only=True)
+        obj = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling fault is a bad checkpoint
         with p.open("rb") as f:
             head = f.read(4)
         if head[:2] != b"PK" and head[:1] != b"\x80":  # neither torch's zip nor a legacy pickle
             raise CheckpointError(f"{p}: not a PyTorch checkpoint (.pt / .pth)") from exc
         raise CheckpointError(f"{p}: cannot read checkpoint ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
+    if isinstance(obj, dict) and obj.get("format") == TRAIN_STATE_FORMAT:
+        run = p.parent.parent if p.parent.name == "checkpoints" else Path("RUN")
+        raise CheckpointError(f"{p}: a training state (for tcstereo train --resume), not model weights; "
+                              f"use {run / 'model_fp16.pt'} or {run / 'model.pt'}")
+    return obj
 
 
 def load_official_state_dict(

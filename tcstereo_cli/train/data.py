@@ -63,8 +63,11 @@ __all__ = [
     "ned_to_camera_pose",
     "parse_data_spec",
     "read_tartanair_poses",
+    "resolve_data_spec",
 ]
 
+#: the source kinds of ``--data`` (a plain ``DIR`` is a folder of sequences in our layout)
+DATA_KINDS = ("synth", "pool", "tartanair")
 #: smallest generator seed of a training clip; validation seeds lie below it
 TRAIN_SEED_MIN = 2**31
 #: first generator seed of the held-out validation clips
@@ -144,9 +147,40 @@ def parse_data_spec(text: str) -> list[DataSpec]:
             raise ValueError(f"--data: '{kind}' needs a folder, e.g. {kind}:/data/{kind}")
         elif kind in ("tartanair", "pool"):
             specs.append(DataSpec(kind, Path(folder), weight))
+        elif folder and re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", kind) and not Path(body).exists():
+            raise ValueError(f"--data {item!r}: unknown source kind {kind!r}; the known ones are "
+                             f"{', '.join(DATA_KINDS)} (or a sequence folder DIR)")
         else:
             specs.append(DataSpec("folder", Path(body), weight))
     return specs
+
+
+def resolve_data_spec(text: str) -> str:
+    """``text`` (a ``--data`` spec) with every folder made absolute (against the working
+    directory), weights and ``synth`` as written; a spec :func:`parse_data_spec` refuses is
+    returned unchanged.
+
+    Example:
+        >>> resolve_data_spec("synth:2,/d/seqs:0.5")
+        'synth:2,/d/seqs:0.5'
+    """
+    try:
+        parse_data_spec(text)
+    except ValueError:
+        return text
+    out = []
+    for raw in text.split(","):
+        item = raw.strip()
+        body, _ = _split_weight(item)
+        suffix = item[len(body):]  # ":W" as written, or ""
+        kind, _, folder = body.partition(":")
+        if body == "synth":
+            out.append(item)
+        elif kind in ("tartanair", "pool"):
+            out.append(f"{kind}:{Path(folder).resolve()}{suffix}")
+        else:
+            out.append(f"{Path(body).resolve()}{suffix}")
+    return ",".join(out)
 
 
 # ----------------------------------------------------------------------------- TartanAir poses
@@ -306,6 +340,8 @@ class _FolderSource(ClipSource):
                 disp = _read_depth_as_disparity(seq.disp[i], seq.K, seq.baseline_m)
             else:
                 disp = read_disparity(seq.disp[i])
+            if not np.any(np.isfinite(disp) & (disp > 0)):
+                raise InputError(f"{seq.disp[i]}: no valid ground truth: every value NaN, infinite or <= 0")
             for path, arr in ((seq.left[i], left), (seq.right[i], right), (seq.disp[i], disp)):
                 if arr.shape[:2] != size:
                     raise _size_error(path, arr.shape, size, seq.frame(i), tartanair=seq.depth)
@@ -357,21 +393,38 @@ def _read_our_sequence(d: Path) -> _Sequence:
     from tcstereo_cli.io.frames import open_frames
     from tcstereo_cli.io.poses import read_poses
 
-    left = open_frames(d / "left")
-    right = open_frames(d / "right")
-    disp = list(list_frame_files(d / "disp", suffixes=(".npy", ".pfm", ".png")).values())
+    left_src = open_frames(d / "left")
+    right_src = open_frames(d / "right")
+    disp_files = list_frame_files(d / "disp", suffixes=(".npy", ".pfm", ".png"))
     pose_file = d / "poses_tum.txt"
     if not pose_file.is_file():
         raise InputError(f"{pose_file}: missing (training on a sequence needs its poses)")
     traj = read_poses(pose_file)
     calib = read_calibration(d / "calib.json")
+    left_numbers = getattr(left_src, "numbers", None)
+    right_numbers = getattr(right_src, "numbers", None)
+    if left_numbers is not None and right_numbers is not None:
+        # pair the three views by the frame number of their file names, never by position
+        views = (
+            ("left", "left image", dict(zip(left_numbers, left_src.files))),
+            ("right", "right image", dict(zip(right_numbers, right_src.files))),
+            ("disp", "disparity", disp_files),
+        )
+        numbers = sorted(set().union(*(files for _, _, files in views)))
+        for n in numbers:
+            for folder, what, files in views:
+                if n not in files:
+                    raise InputError(f"{d}: frame {n:06d} has no {what} (no {folder}/{n:06d}.* file)")
+        left, right, disp = ([files[n] for n in numbers] for _, _, files in views)
+    else:
+        left, right, disp = list(left_src.files), list(right_src.files), list(disp_files.values())
     n = len(left)
     if not (len(right) == len(disp) == len(traj) == n):
         raise InputError(
             f"{d}: {n} left, {len(right)} right, {len(disp)} disparity files and {len(traj)} poses; they must match"
         )
     return _Sequence(
-        list(left.files), list(right.files), disp, calib.K.astype(np.float64), float(calib.baseline_m),
+        left, right, disp, calib.K.astype(np.float64), float(calib.baseline_m),
         traj.T_world_cam, depth=False,
     )
 

@@ -52,7 +52,9 @@ from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write
-from tcstereo_cli.train.data import Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec
+from tcstereo_cli.train.data import (
+    Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec,
+)
 from tcstereo_cli.train.distributed import any_true, barrier, init_distributed, process_device
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
@@ -209,6 +211,8 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.requested = False
+        #: the signal that asked for the stop first (``signal.SIGINT`` / ``SIGTERM``), None if none did
+        self.signum: int | None = None
 
     def request(self) -> None:
         """Ask the loop to save and stop after the step in progress."""
@@ -225,6 +229,8 @@ def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
     def handler(signum: int, frame: Any) -> None:
         if flag.requested and signum == signal.SIGINT:
             raise KeyboardInterrupt
+        if flag.signum is None:
+            flag.signum = signum
         flag.request()
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -559,9 +565,30 @@ def _finished_at(out: Path) -> int | None:
     return step if isinstance(step, int) else None
 
 
+def _recorded_commands(out: Path, saved: dict[str, Any]) -> tuple[str | None, list[str | None]]:
+    """The command that made the run in ``out`` and those that resumed it so far: from its
+    training state, or (a state written before it kept them) from its ``config.json``."""
+    if "command" in saved:
+        return saved.get("command"), list(saved.get("resumed_with") or [])
+    try:
+        recorded = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None, []
+    if not isinstance(recorded, dict):
+        return None, []
+    return recorded.get("command"), list(recorded.get("resumed_with") or [])
+
+
 def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
-    diff = [f.name for f in fields(TrainConfig)
-            if f.name not in RESUMABLE_OVERRIDES and getattr(saved, f.name) != getattr(given, f.name)]
+    def same(name: str) -> bool:
+        a, b = getattr(saved, name), getattr(given, name)
+        if name == "data" and a != b:
+            # a run saved with relative folders (before they were stored resolved) is the same
+            # data when those folders resolve, from here, to the given ones
+            return resolve_data_spec(a) == resolve_data_spec(b)
+        return a == b
+
+    diff = [f.name for f in fields(TrainConfig) if f.name not in RESUMABLE_OVERRIDES and not same(f.name)]
     if diff:
         name = diff[0]
         raise InputError(
@@ -603,14 +630,18 @@ def _init_lineage(config: TrainConfig, recorded: dict[str, Any] | None) -> dict[
 
 def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: int, command: str | None,
                     last_val: dict[str, float] | None, init: dict[str, Any] | None = None,
-                    ema_decay: float | None = None) -> dict[str, Path]:
-    """Release files of ``model`` in ``out_dir``; ``ema_decay`` marks a moving average's."""
+                    ema_decay: float | None = None, resumed_with: list[str | None] | None = None) -> dict[str, Path]:
+    """Release files of ``model`` in ``out_dir``; ``ema_decay`` marks a moving average's.
+    ``command`` made the run; ``resumed_with``, the commands that resumed it, are recorded beside it."""
     from tcstereo_cli.model.weights import export_weights
 
     init = _init_lineage(config, init)
     init_steps = (init or {}).get("steps") or 0
+    recipe: dict[str, Any] = {"command": command}
+    if resumed_with:
+        recipe["resumed_with"] = list(resumed_with)
     extra = {
-        "recipe": {"command": command, "config": config.to_dict()},
+        "recipe": {**recipe, "config": config.to_dict()},
         "steps": step,
         "total_steps": step + int(init_steps),
         "init": init,
@@ -671,6 +702,15 @@ def train(
                              "--resume --steps N continues it to step N")
     elif _state_path(out).exists():
         raise OutputError(f"{out}: already holds a training run; pass --resume to continue it or choose another --out")
+    else:
+        # folders stored absolute, so that --resume works from any working directory
+        config = replace(config, data=resolve_data_spec(config.data))
+    # the recipe: the command that made the run; the commands that resumed it beside it
+    resumed_with: list[str | None] = []
+    if saved is not None:
+        first_command, resumed_with = _recorded_commands(out, saved)
+        resumed_with = [*resumed_with, command]
+        command = first_command
     loss_config = LossConfig(**config.loss)
     precision = resolve_precision(config.precision, dev)
 
@@ -716,7 +756,10 @@ def train(
     logs = _Logs(out, start) if dist.is_main else None
     if dist.is_main:
         with atomic_write(out / "config.json", "w") as f:
-            json.dump({"command": command, "config": config.to_dict(), "world_size": dist.world_size,
+            recipe: dict[str, Any] = {"command": command}
+            if resumed_with:
+                recipe["resumed_with"] = resumed_with
+            json.dump({**recipe, "config": config.to_dict(), "world_size": dist.world_size,
                        "device": str(dev), "precision": precision}, f, indent=2)
             f.write("\n")
     val_clips: dict[str, Batch] | None = None
@@ -740,6 +783,7 @@ def train(
             "scaler": scaler.state_dict(), "rng": _rng_state(),
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
             "ema": ema.state_dict() if ema is not None else None,
+            "command": command, "resumed_with": resumed_with,
         }
         atomic_dump(_state_path(out), lambda f: torch.save(obj, f))
 
@@ -787,10 +831,12 @@ def train(
             if on_step is not None:
                 on_step(step, record)
             stopping = any_true(flag.requested, dist, dev)
-            if config.ckpt_every and step % config.ckpt_every == 0 or stopping or step == config.steps:
-                save_state(step)
+            # validate before saving the state of this step: a resume starts after the saved step,
+            # so a validation due at it must already be in val.csv
             if config.val_presets and config.val_every and step % config.val_every == 0 and step < config.steps:
                 run_validation(step)
+            if config.ckpt_every and step % config.ckpt_every == 0 or stopping or step == config.steps:
+                save_state(step)
             if stopping and step < config.steps:
                 interrupted = True
                 break
@@ -799,10 +845,10 @@ def train(
         if config.val_presets and (not logs or not logs.val_rows or int(float(logs.val_rows[-1]["step"])) != step):
             run_validation(step)
         if dist.is_main:
-            weights = _export_weights(model, config, out, step, command, last_val, init)
+            weights = _export_weights(model, config, out, step, command, last_val, init, resumed_with=resumed_with)
             if ema is not None:
                 files = _export_weights(ema.averaged_model(model), config, out / "ema", step, command, last_val, init,
-                                        ema_decay=config.ema)
+                                        ema_decay=config.ema, resumed_with=resumed_with)
                 weights.update({f"ema_{k}": v for k, v in files.items()})
             if logs is not None:
                 plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")

@@ -1,0 +1,244 @@
+"""User-facing faults of ``tcstereo train``: misaligned or empty ground truth, resuming from
+elsewhere, the recorded recipe, validation around checkpoints, training states given as
+weights, rank-0 output and exit codes, misspelled source kinds."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from test_train_data import NO_AUG, _fake_sequence, _fake_tartanair
+from test_train_loop import _config
+from tcstereo_cli.errors import CheckpointError, InputError
+from tcstereo_cli.train import loop
+from tcstereo_cli.train.data import SequenceFolderSource, TartanAirSource, parse_data_spec
+from tcstereo_cli.train.loop import StopFlag, TrainResult, _check_resume, load_run_config, train
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _stop_after(step: int) -> tuple[StopFlag, object]:
+    flag = StopFlag()
+
+    def on_step(done: int, record: dict) -> None:
+        if done == step:
+            flag.request()
+
+    return flag, on_step
+
+
+# ----------------------------------------------------------------------------- 1. pairing by frame number
+
+
+def test_our_layout_pairs_views_by_frame_number_and_names_a_missing_frame(tmp_path: Path) -> None:
+    d = tmp_path / "a"
+    _fake_sequence(d, 4)
+    (d / "disp" / "000001.npy").unlink()
+    np.save(d / "disp" / "000004.npy", np.full((36, 50), 9.0, dtype=np.float32))
+    with pytest.raises(InputError, match=r"a: frame 000001 has no disparity \(no disp/000001\.\* file\)$"):
+        SequenceFolderSource(d, frames=2, augment=NO_AUG)
+
+
+def test_our_layout_pairs_disparity_by_number_not_position(tmp_path: Path) -> None:
+    d = tmp_path / "a"
+    _fake_sequence(d, 3)
+    for view in ("left", "right", "disp"):  # every view renumbered 1..3: still paired frame by frame
+        for i in (2, 1, 0):
+            f = next((d / view).glob(f"{i:06d}.*"))
+            f.rename(f.with_name(f"{i + 1:06d}{f.suffix}"))
+    src = SequenceFolderSource(d, frames=3, augment=NO_AUG)
+    seq = src.sequences[0]
+    assert [p.name for p in seq.disp] == ["000001.npy", "000002.npy", "000003.npy"]
+    assert [p.name for p in seq.left] == ["000001.png", "000002.png", "000003.png"]
+
+
+# ----------------------------------------------------------------------------- 2. no valid ground truth
+
+
+def test_ground_truth_without_a_valid_pixel_is_refused_naming_the_file(tmp_path: Path) -> None:
+    d = tmp_path / "a"
+    _fake_sequence(d, 2)
+    for i in range(2):
+        np.save(d / "disp" / f"{i:06d}.npy", np.full((36, 50), -5.0, dtype=np.float32))
+    src = SequenceFolderSource(d, frames=2, augment=NO_AUG)
+    with pytest.raises(InputError, match=r"disp/000000\.npy: no valid ground truth: every value NaN, "
+                                         r"infinite or <= 0$"):
+        src.sample(1, np.random.default_rng(0))
+
+    t = _fake_tartanair(tmp_path / "t", "x/Easy/P000", 2, depth_m=float("nan"))
+    tsrc = TartanAirSource(t.parent.parent, frames=2, augment=NO_AUG)
+    with pytest.raises(InputError, match=r"000000_left_depth\.npy: no valid ground truth: every value NaN"):
+        tsrc.sample(1, np.random.default_rng(0))
+
+
+def test_partly_invalid_ground_truth_still_trains(tmp_path: Path) -> None:
+    d = tmp_path / "a"
+    _fake_sequence(d, 2)
+    for i in range(2):
+        a = np.full((36, 50), 4.0, dtype=np.float32)
+        a[:10] = np.nan
+        a[10:20] = np.inf
+        a[20:25] = -1
+        np.save(d / "disp" / f"{i:06d}.npy", a)
+    batch = SequenceFolderSource(d, frames=2, augment=NO_AUG).sample(1, np.random.default_rng(0))
+    assert 0 < int(batch["valid"].sum()) < batch["valid"].numel()
+
+
+# ----------------------------------------------------------------------------- 3.-5. runs and resumes
+
+
+def test_resume_from_another_directory_and_of_old_relative_runs(tmp_path: Path, monkeypatch) -> None:
+    _fake_sequence(tmp_path / "seq", 4)
+    monkeypatch.chdir(tmp_path)
+    flag, on_step = _stop_after(1)
+    first = train(_config(Path("seq"), steps=2), "run", quiet=True, stop=flag, on_step=on_step)
+    assert first.interrupted
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["config"]["data"]
+    assert saved == str(tmp_path / "seq")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    again = train(load_run_config(tmp_path / "run"), tmp_path / "run", resume=True, quiet=True)
+    assert again.step == 2 and not again.interrupted
+
+    # a run saved (by older versions) with the folder as typed still resumes where it was started
+    monkeypatch.chdir(tmp_path)
+    old = _config(Path("seq"), steps=2)
+    given = replace(old, data=str(tmp_path / "seq"))
+    assert _check_resume(old, given).data == "seq"
+    with pytest.raises(InputError, match="--resume: data is"):
+        _check_resume(old, replace(old, data=str(tmp_path / "other")))
+
+
+def test_resume_keeps_the_original_command_and_records_the_resume(tmp_path: Path, seq_dir_u: Path) -> None:
+    out = tmp_path / "run"
+    flag, on_step = _stop_after(1)
+    train(_config(seq_dir_u, steps=2), out, quiet=True, command="tcstereo train --data D --steps 2",
+          stop=flag, on_step=on_step)
+    train(load_run_config(out), out, resume=True, quiet=True, command="tcstereo train --out X --resume -q")
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["command"] == "tcstereo train --data D --steps 2"
+    assert cfg["resumed_with"] == ["tcstereo train --out X --resume -q"]
+    meta = json.loads((out / "model_fp16.json").read_text())
+    assert meta["recipe"]["command"] == "tcstereo train --data D --steps 2"
+    assert meta["recipe"]["resumed_with"] == ["tcstereo train --out X --resume -q"]
+
+
+@pytest.fixture(scope="module")
+def seq_dir_u(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("useqs") / "s0"
+    _fake_sequence(d, 4)
+    return d
+
+
+class _Killed(BaseException):
+    """Stands for a SIGKILL: nothing after it runs."""
+
+
+def test_validation_of_a_checkpointed_step_survives_a_kill_right_after_the_checkpoint(
+        tmp_path: Path, seq_dir_u: Path, monkeypatch) -> None:
+    out = tmp_path / "run"
+    cfg = _config(seq_dir_u, steps=2, val_every=1, ckpt_every=1, val_presets=("easy",), val_clips=1,
+                  val_frames=1, val_size=(32, 64))
+    real = loop.atomic_dump
+
+    def dump_then_die(path, write, *a, **kw):
+        real(path, write, *a, **kw)
+        if Path(path).name == "last.pt":
+            raise _Killed
+
+    monkeypatch.setattr(loop, "atomic_dump", dump_then_die)
+    with pytest.raises(_Killed):
+        train(cfg, out, quiet=True)
+    monkeypatch.setattr(loop, "atomic_dump", real)
+    train(load_run_config(out), out, resume=True, quiet=True)
+    steps = [int(float(r.split(",")[0])) for r in (out / "val.csv").read_text().splitlines()[1:]]
+    assert steps == [1, 2]
+
+
+# ----------------------------------------------------------------------------- 6. a training state as weights
+
+
+def test_a_training_state_given_as_weights_is_refused_in_one_line(tmp_path: Path, seq_dir_u: Path) -> None:
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import load_checkpoint, load_weights
+
+    out = tmp_path / "run"
+    flag, on_step = _stop_after(1)
+    cfg = _config(seq_dir_u, steps=2)
+    train(cfg, out, quiet=True, stop=flag, on_step=on_step)
+    state = out / "checkpoints" / "last.pt"
+    expected = (rf"{state}: a training state \(for tcstereo train --resume\), not model weights; "
+                rf"use {out}/model_fp16.pt or {out}/model.pt$")
+    with pytest.raises(CheckpointError, match=expected):
+        load_checkpoint(state)
+    with pytest.raises(CheckpointError, match=expected):  # --init: not taken for an official checkpoint
+        load_weights(TCStereo(cfg.model_config_object()), state)
+
+
+# ----------------------------------------------------------------------------- 7. rank 0 output, SIGTERM
+
+
+def _fake_result(interrupted: bool) -> TrainResult:
+    return TrainResult(step=1, interrupted=interrupted, steps_per_s=1.0, last_train={"loss": 0.5},
+                       last_val=None, weights={}, model=None)
+
+
+def _cli_args(tmp_path: Path) -> list[str]:
+    return ["train", "--steps", "2", "--out", str(tmp_path / "o"), "--val-presets", "none", "-q"]
+
+
+def test_under_torchrun_only_rank_0_prints_the_summary(tmp_path: Path, monkeypatch) -> None:
+    from tcstereo_cli.cli.main import cli
+
+    monkeypatch.setattr(loop, "train", lambda *a, **kw: _fake_result(False))
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    res = CliRunner().invoke(cli, _cli_args(tmp_path))
+    assert res.exit_code == 0 and res.output == ""
+    monkeypatch.setenv("RANK", "0")
+    res = CliRunner().invoke(cli, _cli_args(tmp_path))
+    assert res.exit_code == 0 and "step 1/2" in res.output
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_stopped_train_exits_like_the_rest_of_the_cli(tmp_path: Path, monkeypatch, signum, code) -> None:
+    from tcstereo_cli.cli.main import cli
+
+    def fake_train(*a, stop: StopFlag, **kw) -> TrainResult:
+        with loop._stop_on_signals(stop):
+            os.kill(os.getpid(), signum)
+        assert stop.requested
+        return _fake_result(True)
+
+    monkeypatch.setattr(loop, "train", fake_train)
+    res = CliRunner().invoke(cli, _cli_args(tmp_path))
+    assert res.exit_code == code, res.output
+
+
+# ----------------------------------------------------------------------------- 8. unknown source kind
+
+
+def test_a_misspelled_source_kind_is_named_with_the_known_ones(tmp_path: Path) -> None:
+    from tcstereo_cli.cli.main import cli
+
+    with pytest.raises(ValueError, match=r"unknown source kind 'tartanar'; the known ones are synth, pool, tartanair"):
+        parse_data_spec(f"tartanar:{tmp_path}")
+    res = CliRunner().invoke(cli, ["train", "--steps", "1", "--out", str(tmp_path / "o"),
+                                   "--data", f"tartanar:{tmp_path}"])
+    assert res.exit_code == 2 and "unknown source kind 'tartanar'" in res.output
+    assert parse_data_spec(str(tmp_path))[0].kind == "folder"  # plain folders are untouched
