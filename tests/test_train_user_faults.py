@@ -138,6 +138,22 @@ def test_resume_keeps_the_original_command_and_records_the_resume(tmp_path: Path
     assert meta["recipe"]["resumed_with"] == ["tcstereo train --out X --resume -q"]
 
 
+def test_a_resume_on_another_number_of_processes_is_refused(tmp_path: Path, seq_dir_u: Path) -> None:
+    """A run trained on 2 ranks resumed on 1 process silently: each rank's clips and the
+    effective batch changed, and config.json lost the 2-rank record."""
+    out = tmp_path / "run"
+    flag, on_step = _stop_after(1)
+    train(_config(seq_dir_u, steps=2), out, quiet=True, stop=flag, on_step=on_step)
+    state_file = out / "checkpoints" / "last.pt"
+    state = torch.load(state_file, map_location="cpu", weights_only=True)
+    assert state["world_size"] == 1
+    state["world_size"] = 2  # as a 2-rank run saves it
+    torch.save(state, state_file)
+    with pytest.raises(InputError, match=r"the run trained on 2 process\(es\) and this is 1; resume it on 2 "
+                                         r"\(torchrun --nproc_per_node 2\)"):
+        train(load_run_config(out), out, resume=True, quiet=True)
+
+
 @pytest.fixture(scope="module")
 def seq_dir_u(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("useqs") / "s0"

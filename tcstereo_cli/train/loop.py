@@ -695,6 +695,11 @@ def train(
     if resume:
         saved = _read_state(out)
         config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
+        trained_on = int(saved.get("world_size", dist.world_size))  # states before it was recorded: not checked
+        if trained_on != dist.world_size:
+            raise InputError(f"{out}: the run trained on {trained_on} process(es) and this is {dist.world_size}; "
+                             f"resume it on {trained_on} (torchrun --nproc_per_node {trained_on}): each process's "
+                             "clips, and the batch, depend on their number")
         if int(saved["step"]) >= config.steps and _finished_at(out) == int(saved["step"]):
             # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
             # own step, by contrast, ends its schedule there and exports)
@@ -783,7 +788,7 @@ def train(
             "scaler": scaler.state_dict(), "rng": _rng_state(),
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
             "ema": ema.state_dict() if ema is not None else None,
-            "command": command, "resumed_with": resumed_with,
+            "command": command, "resumed_with": resumed_with, "world_size": dist.world_size,
         }
         atomic_dump(_state_path(out), lambda f: torch.save(obj, f))
 
