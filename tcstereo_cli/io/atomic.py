@@ -27,7 +27,7 @@ from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
-__all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "is_temporary"]
+__all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "cannot_write", "is_temporary"]
 
 
 #: the names :func:`atomic_path` gives its temporaries: ``.<stem>.tmp-<8 hex digits><suffix>``
@@ -39,8 +39,10 @@ def is_temporary(name: str) -> bool:
     return _TEMPORARY.match(name) is not None
 
 
-def _reason(err: OSError) -> str:
-    return err.strerror or str(err)
+def cannot_write(target: str | Path, err: OSError) -> OutputError:
+    """The one-line :class:`OutputError` for ``target`` that ``err`` stopped: ``"cannot write
+    OUT/disp/000012.png: No space left on device"``."""
+    return OutputError(f"cannot write {target}: {err.strerror or err}")
 
 
 def _fsync_file(path: Path) -> None:
@@ -99,7 +101,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+        raise cannot_write(target, err) from err
     try:
         yield tmp
         if not tmp.exists():
@@ -108,7 +110,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
         os.replace(tmp, target)
     except OSError as err:
         _remove_quietly(tmp)
-        raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+        raise cannot_write(target, err) from err
     except BaseException:
         _remove_quietly(tmp)
         raise
@@ -139,7 +141,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
             # O_EXCL: never clobber a stranger's file; 0o666 lets the umask decide the permissions.
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except OSError as err:
-            raise OutputError(f"cannot write {target}: {_reason(err)}") from err
+            raise cannot_write(target, err) from err
         if mode == "w":
             f: IO[Any] = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
         else:
@@ -193,7 +195,7 @@ def atomic_dump(path: str | os.PathLike[str], dump: Callable[[IO[bytes]], Any]) 
     try:
         dump(buffer)
     except OSError as err:  # what the library met writing the file's content is a fault of that file
-        raise OutputError(f"cannot write {path}: {_reason(err)}") from err
+        raise cannot_write(path, err) from err
     with atomic_write(path, "wb") as f:
         f.write(buffer.getbuffer())
     return Path(path)
@@ -221,5 +223,5 @@ def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]
                 f.flush()
                 os.fsync(f.fileno())
             except OSError as err:
-                raise OutputError(f"cannot write {path}: {_reason(err)}") from err
+                raise cannot_write(path, err) from err
     return [Path(p) for p in contents]

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from tcstereo_cli.geometry.camera import StereoCalibration
+from tcstereo_cli.io.atomic import cannot_write
 from tcstereo_cli.synth.effects import ViewEffects, apply_effects, sample_effects
 from tcstereo_cli.synth.presets import Preset, get_preset
 from tcstereo_cli.synth.scene import SceneBatch, SceneSpec, sample_scene
@@ -229,10 +230,6 @@ def holds_files(folder: str | Path) -> bool:
     return any(not is_temporary(p.name) for p in Path(folder).iterdir())
 
 
-def _reason(err: OSError) -> str:
-    return err.strerror or str(err)
-
-
 def _current_folder() -> Path | None:
     """The current folder, resolved (``None`` when it was deleted): a shell in it would see
     nothing of a sequence renamed onto it."""
@@ -275,7 +272,7 @@ def _staged_folder(out: Path) -> Iterator[Path]:
         if exists and not inside:
             os.chmod(stage, stat.S_IMODE(target.stat().st_mode))
     except OSError as err:
-        raise OutputError(f"cannot write {out}: {_reason(err)}") from None
+        raise cannot_write(out, err) from None
     moved: list[Path] = []  # entries already moved up into out (the inside case)
     try:
         yield stage
@@ -293,7 +290,7 @@ def _staged_folder(out: Path) -> Iterator[Path]:
         if isinstance(err, OutputError):
             raise OutputError(str(err).replace(str(stage), str(out))) from None
         if isinstance(err, OSError):
-            raise OutputError(f"cannot write {out}: {_reason(err)}") from None
+            raise cannot_write(out, err) from None
         raise
 
 
