@@ -226,7 +226,11 @@ def gradient_span_valid(disp: Tensor, valid: Tensor, factor: int, max_grad: floa
     """
     _check_map("gradient_span_valid (disp)", disp, 1)
     _check_map("gradient_span_valid (valid)", valid, 1)
-    g, v = _fine_gradients(disp, valid)
+    return _span_valid(*_fine_gradients(disp, valid), factor, max_grad)
+
+
+def _span_valid(g: Tensor, v: Tensor, factor: int, max_grad: float) -> Tensor:
+    """:func:`gradient_span_valid` from the full-resolution differences (:func:`_fine_gradients`)."""
     smooth = v & (g.abs() < max_grad)  # [B, 2, H, W]
     block = -F.max_pool2d(-smooth.float(), factor) > 0.5  # every difference of the block smooth
     span_x = torch.zeros_like(block[:, :1])
@@ -256,7 +260,11 @@ def gradient_targets(disp: Tensor, valid: Tensor, factor: int, max_grad: float =
     """
     _check_map("gradient_targets (disp)", disp, 1)
     _check_map("gradient_targets (valid)", valid, 1)
-    g, v = _fine_gradients(disp, valid)
+    return _targets(*_fine_gradients(disp, valid), factor, max_grad)
+
+
+def _targets(g: Tensor, v: Tensor, factor: int, max_grad: float) -> tuple[Tensor, Tensor]:
+    """:func:`gradient_targets` from the full-resolution differences (:func:`_fine_gradients`)."""
     g_gt = median_pool(g, factor)
     valid_g = -F.max_pool2d(-(v.float()), factor) > 0.5
     valid_g &= (g_gt.abs() < max_grad).all(dim=1, keepdim=True)
@@ -489,8 +497,9 @@ def frame_loss(
     gt_q, ok_q = downsample_ground_truth(gt, ok, f)
     l_cv = cost_volume_loss(_aux(aux, "cost_volume"), gt_q, ok_q, config.margin, config.top_k, config.window)
     if dual:
-        g_gt, ok_g = gradient_targets(gt, ok, f, config.max_grad)
-        ok_span = ok_g & gradient_span_valid(gt, ok, f, config.max_grad)
+        fine = _fine_gradients(gt, ok)  # the differences both the targets and their span mask are made of
+        g_gt, ok_g = _targets(*fine, f, config.max_grad)
+        ok_span = ok_g & _span_valid(*fine, f, config.max_grad)
         l_grad, p_grad = gradient_loss(grad_iters, refined_iters, g_gt, ok_g, config.gamma, valid_gdp=ok_span)
     else:
         l_grad = torch.zeros((), device=gt.device)
