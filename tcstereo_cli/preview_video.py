@@ -99,12 +99,13 @@ def _read_map(path: Path, first: tuple[Path, tuple[int, ...]] | None = None) -> 
     return disp
 
 
-def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: str, disp: str) -> None:
+def _check_same_shape(frame_hw: tuple[int, ...], disp_hw: tuple[int, ...], frame: Callable[[], str], disp: str) -> None:
     """Refuse a left frame that resizing would stretch onto the disparity (another aspect ratio);
-    one of another size but the same shape is the run's frame before ``--scale``."""
+    one of another size but the same shape is the run's frame before ``--scale``. ``frame()``
+    names the left frame, asked only for the message."""
     (fh, fw), (dh, dw) = frame_hw, disp_hw
     if abs(fh * dw / fw - dh) > max(2.0, 0.02 * dh):
-        raise InputError(f"{frame}: the left frame is {fw}x{fh}, not the shape of the disparity {disp} ({dw}x{dh})")
+        raise InputError(f"{frame()}: the left frame is {fw}x{fh}, not the shape of the disparity {disp} ({dw}x{dh})")
 
 
 def render_disparity_video(
@@ -160,7 +161,7 @@ def render_disparity_video(
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
-                _check_same_shape(img.shape[:2], disp.shape, _frame_where(left, j), str(disp_files[i]))  # type: ignore[arg-type]
+                _check_same_shape(img.shape[:2], disp.shape, lambda: _frame_where(left, j), str(disp_files[i]))  # type: ignore[arg-type]
                 rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:
