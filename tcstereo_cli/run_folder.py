@@ -92,9 +92,10 @@ def prepare_out_dir(out_dir: Path) -> bool:
 
 def _earlier_outputs(out_dir: Path) -> list[Path]:
     """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
-    the frames it was to run), and the temporaries a killed run left; other files stay. By
-    name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when its record
-    cannot be read."""
+    the frames it was to run), and the temporaries a killed run left, each once (a record may
+    name a file twice: a format listed twice, a pose file named as another of its files); other
+    files stay. By name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when
+    its record cannot be read."""
     try:
         doc = json.loads((out_dir / RUN_JSON).read_text(encoding="utf-8"))
         fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
@@ -111,7 +112,7 @@ def _earlier_outputs(out_dir: Path) -> list[Path]:
             if (out_dir / sub).is_dir():
                 found += sorted(p for p in (out_dir / sub).iterdir()
                                 if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
-    return found + temporaries(out_dir)
+    return list(dict.fromkeys([*found, *temporaries(out_dir)]))
 
 
 def remove_earlier_run(out_dir: Path, files: Sequence[Path]) -> None:

@@ -21,6 +21,7 @@ from tcstereo_cli.methods import registry, sgbm
 from tcstereo_cli.methods.registry import MethodOutput, register_method
 from tcstereo_cli.methods.tcstereo import TCStereoMethod, has_default_weights
 from tcstereo_cli.pipeline import RunConfig, empty_frame_warnings, run_sequence
+from tcstereo_cli.run_folder import claim_out_dir
 
 
 def _config(seq, out: Path, **kw) -> RunConfig:
@@ -103,6 +104,18 @@ def test_an_overwrite_interrupted_while_it_removes_the_earlier_run_leaves_a_run_
     assert json.loads((out / "run.json").read_text())["complete"] is True
     assert len(list((out / "disp").iterdir())) == 8
     assert [p.name for p in calls] == ["report.md", "000000.png"]  # the record goes last, the 2nd file stopped it
+
+
+def test_an_overwrite_lists_each_file_of_the_earlier_run_once(stereo_sequence, tmp_path):
+    """A record that names a file twice (a format listed twice by a library caller) and a temporary a
+    killed run left: what ``--overwrite`` removes holds each path once."""
+    seq, out = stereo_sequence, tmp_path / "twice"
+    run_sequence(_config(seq, out, end=2, formats=("png", "npy", "png")))
+    (out / "disp" / ".000001.tmp-0badc0de.png").write_bytes(b"left by a kill")
+    earlier = claim_out_dir(out, [], resume=False, overwrite=True)
+    names = [str(p.relative_to(out)) for p in earlier]
+    assert sorted(names) == ["disp/.000001.tmp-0badc0de.png", "disp/000000.npy", "disp/000000.png",
+                             "disp/000001.npy", "disp/000001.png", "report.md", "run.json"]
 
 
 # ---------------------------------------------------------------- the record of a complete run
