@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.io.calib import rectified_and_rig_notes, stated_image_size
+from tcstereo_cli.io.calib import CalibrationFacts, rectified_and_rig_notes, stated_image_size
 
 __all__ = ["PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_size", "calibration_warnings"]
 
@@ -44,20 +44,23 @@ def calibration_warnings(calib: StereoCalibration, size_hw: tuple[int, int]) -> 
 
 
 def calibration_for_size(
-    calib: StereoCalibration, source: str | None, size_hw: tuple[int, int]
+    calib: StereoCalibration, source: str | None, size_hw: tuple[int, int], facts: CalibrationFacts | None = None
 ) -> tuple[StereoCalibration, list[str]]:
     """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
     says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
     the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
-    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`).
+    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`). ``facts``:
+    those of the file ``source``, read with the calibration
+    (:func:`~tcstereo_cli.io.calib.read_calibration_file`); without them the file is read for them.
 
     Raises:
         InputError: the file's frames have another aspect ratio.
     """
     if source is None or source == "flags":
         return calib, []
-    notes = rectified_and_rig_notes(source)
-    stated = stated_image_size(source)
+    if facts is None:
+        facts = CalibrationFacts(image_size=stated_image_size(source), notes=tuple(rectified_and_rig_notes(source)))
+    notes, stated = list(facts.notes), facts.image_size
     if stated is None or stated == size_hw:
         return calib, notes
     (sh, sw), (h, w) = stated, size_hw

@@ -565,3 +565,31 @@ def test_an_opencv_file_with_the_rig_and_its_rectification_is_named(tmp_path):
     (note,) = rectified_and_rig_notes(both)
     assert note.startswith(f"{both} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2)")
     assert rectified_and_rig_notes(rectified) == [] and rectified_and_rig_notes(tmp_path / "none.yml") == []
+
+
+def test_a_kitti_file_short_of_rows_counts_them_in_the_singular(tmp_path):
+    with pytest.raises(InputError, match=r"calib\.txt: KITTI calibration needs rows P0 and P1, found 1 row$"):
+        read_calibration(_write(tmp_path, "calib.txt", f"{P0}\n"))
+
+
+def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
+    """One read gives the calibration and the facts that disparity_offset, stated_image_size and
+    rectified_and_rig_notes read on their own: a Middlebury file's doffs and size, an OpenCV file's
+    size and its note on holding the rig too, nothing for a plain JSON."""
+    from tcstereo_cli.io.calib import (
+        CalibrationFacts, read_calibration_file, rectified_and_rig_notes, stated_image_size,
+    )
+
+    K, D, R, T, P1, P2, _ = _rectified_rig()
+    both = _file_storage(tmp_path / "both.yml", K1=K, D1=D, K2=K, D2=D, R=R, T=T, P1=P1, P2=P2, image_width=640,
+                         image_height=480)
+    middlebury = _write(tmp_path, "calib.txt", MIDDLEBURY)
+    plain = _write(tmp_path, "c.json", json.dumps({"fx": 1, "fy": 1, "cx": 0, "cy": 0, "baseline": 1}))
+    for path in (middlebury, both, plain):
+        calib, facts = read_calibration_file(path)
+        assert calib == read_calibration(path)
+        assert facts == CalibrationFacts(disparity_offset(path), stated_image_size(path),
+                                         tuple(rectified_and_rig_notes(path)))
+    assert read_calibration_file(middlebury)[1].disparity_offset == 131.111
+    assert read_calibration_file(both)[1].image_size == (480, 640) and len(read_calibration_file(both)[1].notes) == 1
+    assert read_calibration_file(plain)[1] == CalibrationFacts()

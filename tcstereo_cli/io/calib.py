@@ -52,6 +52,11 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   :class:`StereoCalibration` has no ``doffs``; :func:`disparity_offset` tells a file that
   declares one, and ``tcstereo run`` refuses the outputs that need depth with it.
 
+:func:`read_calibration_file` reads a file once for ``tcstereo run``: the calibration and what
+else the file says (:class:`CalibrationFacts`: its disparity offset, the frame size it was made
+for, what to warn about how it is read), which :func:`disparity_offset`,
+:func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one.
+
 Faults (missing file, unreadable text, missing key, malformed number) raise
 :class:`InputError` naming the file and, where there is one, the line.
 """
@@ -61,7 +66,9 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -70,10 +77,12 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.run_report import plural
 
 __all__ = [
-    "asl_sensor_pose", "disparity_offset", "kitti_pair", "read_calibration", "read_calibration_or_rig", "read_middlebury_doffs",
-    "rectified_and_rig_notes", "stated_image_size", "write_calibration_json",
+    "CalibrationFacts", "asl_sensor_pose", "calibration_facts", "disparity_offset", "kitti_pair", "read_calibration",
+    "read_calibration_file", "read_calibration_or_rig", "read_middlebury_doffs", "rectified_and_rig_notes",
+    "stated_image_size", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -173,7 +182,8 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
             if line.strip() and not line.lstrip().startswith("#")
         ]
         if len(data) < left + 2:
-            raise InputError(f"{path}: KITTI calibration needs rows {' and '.join(names)}, found {len(data)} row(s)")
+            raise InputError(f"{path}: KITTI calibration needs rows {' and '.join(names)}, "
+                             f"found {plural(len(data), 'row')}")
         for i, (lineno, line) in enumerate(data):
             row = _parse_row(line, path, lineno, f"P{i}", 12)
             if f"P{i}" in names:
@@ -251,31 +261,38 @@ def _node_matrix(node: Any) -> np.ndarray | None:
         return None
 
 
-def _read_opencv(path: Path) -> StereoCalibration | StereoRig:
+def _parse_opencv(text: str, path: Path) -> Any:
+    """The ``cv2.FileStorage`` of an OpenCV file's ``text`` (parsed from memory: the file is not
+    opened again); the caller releases it.
+
+    Raises:
+        InputError: the text does not parse, naming the line where OpenCV says one.
+    """
     import cv2
 
     try:
-        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        return cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except (cv2.error, SystemError) as err:  # the binding wraps the parser's cv2.error in a SystemError
-        text = str(err.__cause__ or err.__context__ or err)
-        found = re.search(r"\((\d+)\): ([^'\n]+)", text)
-        where, reason = (f"{path} line {found[1]}", found[2]) if found else (str(path), text.strip().splitlines()[-1])
+        said = str(err.__cause__ or err.__context__ or err)
+        found = re.search(r"\((\d+)\): ([^'\n]+)", said)
+        where, reason = (f"{path} line {found[1]}", found[2]) if found else (str(path), said.strip().splitlines()[-1])
         raise InputError(f"{where}: cannot parse OpenCV calibration file ({reason})") from None
-    try:
-        names = list(storage.root().keys())
-        mats: dict[str, np.ndarray] = {}
-        for name, shape in _OPENCV_SHAPES.items():
-            node = storage.getNode(name)
-            if node.isNone():
-                continue
-            mat = _node_matrix(node)
-            if mat is None or mat.shape != shape:
-                got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
-                raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
-            mats[name] = mat.astype(np.float64)
-        rig = None if mats else _opencv_rig(storage, path)
-    finally:
-        storage.release()
+
+
+def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
+    """The calibration (``P1 P2`` or ``Q``) or the unrectified rig of an open OpenCV file."""
+    names = list(storage.root().keys())
+    mats: dict[str, np.ndarray] = {}
+    for name, shape in _OPENCV_SHAPES.items():
+        node = storage.getNode(name)
+        if node.isNone():
+            continue
+        mat = _node_matrix(node)
+        if mat is None or mat.shape != shape:
+            got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
+            raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
+        mats[name] = mat.astype(np.float64)
+    rig = None if mats else _opencv_rig(storage, path)
     if not all(np.isfinite(m).all() for m in mats.values()):
         raise InputError(f"{path}: OpenCV calibration holds non-finite numbers")
     if "P1" in mats and "P2" in mats:
@@ -494,14 +511,18 @@ def _read_asl(folder: Path) -> StereoRig:
     return _rig(folder, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1, lens1)
 
 
-def _read_mapping(text: str, path: Path, kind: str) -> StereoCalibration | StereoRig:
-    if kind == "json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise InputError(f"{path} line {err.lineno}: invalid JSON ({err.msg})") from None
-    else:
-        data = _load_yaml(text, path)
+def _parse_mapping(text: str, path: Path, kind: str) -> Any:
+    """The parsed ``text`` of a JSON (``kind`` ``json``) or YAML file; a syntax error names the line."""
+    if kind != "json":
+        return _load_yaml(text, path)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path} line {err.lineno}: invalid JSON ({err.msg})") from None
+
+
+def _read_mapping(data: Any, path: Path) -> StereoCalibration | StereoRig:
+    """The calibration of a JSON / YAML file's parsed mapping: ours, ROS camera_info or Kalibr."""
     if not isinstance(data, dict):
         raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
     if "projection_matrix" in data and "fx" not in data:
@@ -565,7 +586,7 @@ def _camera_info(msg: Any, topic: str, path: Path) -> dict[str, Any]:
         value = getattr(msg, name.lower()) if value is None else value
         a = np.asarray(value, dtype=np.float64).reshape(-1)
         if shape is not None and a.size != int(np.prod(shape)):
-            raise InputError(f"{where}: {name} holds {a.size} numbers, expected {int(np.prod(shape))}")
+            raise InputError(f"{where}: {name} holds {plural(a.size, 'number')}, expected {int(np.prod(shape))}")
         if not np.isfinite(a).all():
             raise InputError(f"{where}: {name} holds non-finite numbers")
         return a if shape is None else a.reshape(shape)
@@ -600,6 +621,146 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
                 left["lens"])
 
 
+@dataclass(frozen=True)
+class CalibrationFacts:
+    """What a calibration file says beside the calibration, read with it (:func:`read_calibration_file`).
+
+    Attributes:
+        disparity_offset: the disparity offset it declares (a Middlebury ``doffs``), 0 for the others
+            (:func:`disparity_offset`).
+        image_size: ``(H, W)`` of the frames a rectified calibration says it was made for, or None
+            (:func:`stated_image_size`).
+        notes: what to warn about how it is read (:func:`rectified_and_rig_notes`).
+    """
+
+    disparity_offset: float = 0.0
+    image_size: tuple[int, int] | None = None
+    notes: tuple[str, ...] = ()
+
+
+class _Contents:
+    """A calibration file read once: its text, its format (:func:`_detect`), and what is parsed from
+    the text when first asked for (the mapping of a JSON / YAML file, the ``cv2.FileStorage`` of an
+    OpenCV one). A context manager: the FileStorage is released on exit.
+
+    Raises:
+        InputError: the file is missing or not text (:func:`_read_text`).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.text = _read_text(path)
+        self.kind = _detect(self.text, path)
+        self._mapping: tuple[Any] | None = None
+        self._storage: Any = None
+
+    def mapping(self) -> Any:
+        """The parsed JSON / YAML (:func:`_parse_mapping`), parsed on the first call."""
+        if self._mapping is None:
+            self._mapping = (_parse_mapping(self.text, self.path, self.kind),)
+        return self._mapping[0]
+
+    def storage(self) -> Any:
+        """The OpenCV FileStorage of the text (:func:`_parse_opencv`), parsed on the first call."""
+        if self._storage is None:
+            self._storage = _parse_opencv(self.text, self.path)
+        return self._storage
+
+    def __enter__(self) -> "_Contents":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self._storage is not None:
+            self._storage.release()
+            self._storage = None
+
+
+def _read_container(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration | StereoRig | None:
+    """The calibration of a ROS bag or an ASL ``mav0`` folder; None for any other path (a file of text)."""
+    from tcstereo_cli.io.rosbag import is_bag
+
+    if is_bag(path):
+        return _read_bag(path, topics)
+    if path.is_dir() and (path / "cam0" / "sensor.yaml").is_file():
+        return _read_asl(path)
+    return None
+
+
+def _calibration(contents: _Contents, frames: str | Path | None) -> StereoCalibration | StereoRig:
+    """The calibration or rig a file of text holds, in the format :class:`_Contents` found."""
+    kind, text, p = contents.kind, contents.text, contents.path
+    if kind in ("json", "yaml"):
+        return _read_mapping(contents.mapping(), p)
+    if kind == "opencv":
+        return _read_opencv(contents.storage(), p)
+    if kind == "middlebury":
+        return _read_middlebury(text, p)
+    pair = kitti_pair(frames)
+    if kind == "kitti_raw":
+        return _read_kitti_raw(text, p, 2 if pair is None else pair)
+    return _read_kitti_odometry(text, p, 0 if pair is None else pair)
+
+
+def _rig_notes(contents: _Contents) -> list[str]:
+    """:func:`rectified_and_rig_notes` of a file read."""
+    if contents.kind != "opencv":
+        return []
+    try:
+        storage = contents.storage()
+    except InputError:
+        return []  # the reader of the calibration says what is wrong with it
+    has = {name for name in (*_OPENCV_SHAPES, *(n for names in _OPENCV_RIG.values() for n in names))
+           if not storage.getNode(name).isNone()}
+    rig = all(any(n in has for n in names) for names in _OPENCV_RIG.values())
+    if not (rig and {"P1", "P2"} <= has):
+        return []
+    return [f"{contents.path} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2): it is "
+            "read as the rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, "
+            "and tcstereo run rectifies them with the rig"]
+
+
+def _stated_size(contents: _Contents) -> tuple[int, int] | None:
+    """:func:`stated_image_size` of a file read."""
+    kind = contents.kind
+    pair: list[Any] = []
+    if kind == "middlebury":
+        labels = _labelled_lines(contents.text)
+        pair = [labels.get("width", (0, ""))[1], labels.get("height", (0, ""))[1]]
+    elif kind == "kitti_raw":
+        pair = _labelled_lines(contents.text).get("S_rect_02", (0, ""))[1].split()
+    elif kind in ("json", "yaml"):
+        try:
+            data = contents.mapping()
+        except InputError:
+            return None
+        pair = [data.get("image_width"), data.get("image_height")] if isinstance(data, dict) else []
+    elif kind == "opencv":
+        try:
+            storage = contents.storage()
+        except InputError:
+            return None
+        pair = [storage.getNode(n).real() if storage.getNode(n).isReal() or storage.getNode(n).isInt() else None
+                for n in ("image_width", "image_height")]
+    try:
+        w, h = (float(v) for v in pair)
+    except (TypeError, ValueError):
+        return None
+    return (int(h), int(w)) if w > 0 and h > 0 and w.is_integer() and h.is_integer() else None
+
+
+def _doffs(contents: _Contents) -> float:
+    """:func:`disparity_offset` of a file read: a Middlebury file's ``doffs``, 0 for the others."""
+    if contents.kind != "middlebury":
+        return 0.0
+    return _middlebury_scalar(_labelled_lines(contents.text), "doffs", contents.path)
+
+
+def _facts(contents: _Contents) -> CalibrationFacts:
+    """The :class:`CalibrationFacts` of a file read."""
+    return CalibrationFacts(_doffs(contents), _stated_size(contents), tuple(_rig_notes(contents)))
+
+
 def read_calibration_or_rig(
     path: str | Path, topics: tuple[str, ...] | None = None, frames: str | Path | None = None
 ) -> StereoCalibration | StereoRig:
@@ -614,25 +775,46 @@ def read_calibration_or_rig(
     Raises:
         InputError: as :func:`read_calibration`, without the refusal of an unrectified rig.
     """
+    p = Path(path)
+    found = _read_container(p, topics)
+    if found is not None:
+        return found
+    with _Contents(p) as contents:
+        return _calibration(contents, frames)
+
+
+def read_calibration_file(
+    path: str | Path, topics: tuple[str, ...] | None = None, frames: str | Path | None = None
+) -> tuple[StereoCalibration | StereoRig, CalibrationFacts]:
+    """:func:`read_calibration_or_rig` and the :class:`CalibrationFacts` of the file, which is read
+    (opened and parsed) once for both. A bag or an ASL folder states no facts.
+
+    Raises:
+        InputError: as :func:`read_calibration_or_rig`, and a Middlebury file whose ``doffs`` is
+            missing or malformed (:func:`read_middlebury_doffs`).
+    """
+    p = Path(path)
+    found = _read_container(p, topics)
+    if found is not None:
+        return found, CalibrationFacts()
+    with _Contents(p) as contents:
+        return _calibration(contents, frames), _facts(contents)
+
+
+def calibration_facts(path: str | Path) -> CalibrationFacts:
+    """The :class:`CalibrationFacts` of a calibration file whose calibration the caller holds already,
+    the file read once; none for a path that is not a file of text (a bag, a ``mav0`` folder).
+
+    Raises:
+        InputError: as :func:`read_calibration_file` for the facts.
+    """
     from tcstereo_cli.io.rosbag import is_bag
 
     p = Path(path)
-    if is_bag(p):
-        return _read_bag(p, topics)
-    if p.is_dir() and (p / "cam0" / "sensor.yaml").is_file():
-        return _read_asl(p)
-    text = _read_text(p)
-    kind = _detect(text, p)
-    if kind in ("json", "yaml"):
-        return _read_mapping(text, p, kind)
-    if kind == "opencv":
-        return _read_opencv(p)
-    if kind == "middlebury":
-        return _read_middlebury(text, p)
-    pair = kitti_pair(frames)
-    if kind == "kitti_raw":
-        return _read_kitti_raw(text, p, 2 if pair is None else pair)
-    return _read_kitti_odometry(text, p, 0 if pair is None else pair)
+    if not p.is_file() or is_bag(p):
+        return CalibrationFacts()
+    with _Contents(p) as contents:
+        return _facts(contents)
 
 
 def rectified_and_rig_notes(path: str | Path) -> list[str]:
@@ -640,26 +822,11 @@ def rectified_and_rig_notes(path: str | Path) -> list[str]:
     its rectification (``P1 P2``), as people save everything ``cv2.stereoCalibrate`` and
     ``cv2.stereoRectify`` return: it is read as a rectified calibration, right only for frames
     already rectified. Empty for any other file."""
-    import cv2
-
     p = Path(path)
-    if not p.is_file() or _detect(_read_text(p), p) != "opencv":
+    if not p.is_file():
         return []
-    try:
-        storage = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError):
-        return []
-    try:
-        has = {name for name in (*_OPENCV_SHAPES, *(n for names in _OPENCV_RIG.values() for n in names))
-               if not storage.getNode(name).isNone()}
-    finally:
-        storage.release()
-    rig = all(any(n in has for n in names) for names in _OPENCV_RIG.values())
-    if not (rig and {"P1", "P2"} <= has):
-        return []
-    return [f"{p} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2): it is read as the "
-            "rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, and tcstereo "
-            "run rectifies them with the rig"]
+    with _Contents(p) as contents:
+        return _rig_notes(contents)
 
 
 def stated_image_size(path: str | Path) -> tuple[int, int] | None:
@@ -671,37 +838,8 @@ def stated_image_size(path: str | Path) -> tuple[int, int] | None:
     p = Path(path)
     if not p.is_file() or p.suffix.lower() in (".bag", ".db3", ".mcap"):
         return None
-    text = _read_text(p)
-    kind = _detect(text, p)
-    pair: list[Any] = []
-    if kind == "middlebury":
-        labels = _labelled_lines(text)
-        pair = [labels.get("width", (0, ""))[1], labels.get("height", (0, ""))[1]]
-    elif kind == "kitti_raw":
-        pair = _labelled_lines(text).get("S_rect_02", (0, ""))[1].split()
-    elif kind in ("json", "yaml"):
-        try:
-            data = json.loads(text) if kind == "json" else _load_yaml(text, p)
-        except (ValueError, InputError):
-            return None
-        pair = [data.get("image_width"), data.get("image_height")] if isinstance(data, dict) else []
-    elif kind == "opencv":
-        import cv2
-
-        try:
-            storage = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-        except (cv2.error, SystemError):
-            return None
-        try:
-            pair = [storage.getNode(n).real() if storage.getNode(n).isReal() or storage.getNode(n).isInt() else None
-                    for n in ("image_width", "image_height")]
-        finally:
-            storage.release()
-    try:
-        w, h = (float(v) for v in pair)
-    except (TypeError, ValueError):
-        return None
-    return (int(h), int(w)) if w > 0 and h > 0 and w.is_integer() and h.is_integer() else None
+    with _Contents(p) as contents:
+        return _stated_size(contents)
 
 
 def read_calibration(path: str | Path, frames: str | Path | None = None) -> StereoCalibration:
@@ -745,10 +883,11 @@ def disparity_offset(path: str | Path) -> float:
     if not p.is_file() or p.stat().st_size > 65536:  # a calib.txt is a few lines; a bag is not read here
         return 0.0
     try:
-        text = _read_text(p)
+        contents = _Contents(p)
     except InputError:
         return 0.0
-    return read_middlebury_doffs(p) if _detect(text, p) == "middlebury" else 0.0
+    with contents:
+        return _doffs(contents)
 
 
 def write_calibration_json(path: str | Path, calib: StereoCalibration) -> None:
