@@ -48,7 +48,9 @@ from a file. A failed estimate restarts the method's stream at that frame
 the pose the trajectory writes for it (the last motion repeated); the next
 frame's motion is measured from this one, so it is temporal again. Each
 fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
-"fallbacks": [...]}``), the time of each estimate as the per-frame
+"fallbacks": [...]}``), and in its frame's record as for a frame the method fell back on
+itself (``"info": {"fallback": true, "temporal": false, ...}``, temporal methods), with
+``"pose_restart": true`` saying why; the time of each estimate is the per-frame
 ``"pose_ms"``, and the trajectory (one pose per processed frame) is written
 at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically; TUM
 timestamps are the frames' own: a video's index / frame rate, the times in the names
@@ -95,7 +97,7 @@ from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
-from tcstereo_cli.io.calib import disparity_offset
+from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
@@ -113,7 +115,7 @@ from tcstereo_cli.run_folder import (
     frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
-from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
+from tcstereo_cli.run_report import RUN_JSON, disparity_stats, inflect, plural, write_run_report
 
 __all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "ply_grid_step",
            "run_sequence", "sample_warnings", "software_versions"]
@@ -144,6 +146,10 @@ class RunConfig:
             frames rectified first (``geometry/rectify.py``): the outputs are then in the
             rectified left view, and poses in and out stay the physical left camera's.
         calib_source: where ``calib`` came from (file path or ``"flags"``), for run.json.
+        calib_facts: what that file says beside the calibration (its disparity offset, the frame
+            size it was made for, notes), as read with it
+            (:func:`~tcstereo_cli.io.calib.read_calibration_file`, so that the run reads the file
+            once); None: the run reads them from ``calib_source``.
         trajectory: poses (``T_world_cam``) read from ``poses_path``, or ``None``.
         poses_path, pose_format: the pose file and its format, for run.json.
         auto_poses: estimate the poses online from the stream (``--poses auto``);
@@ -178,6 +184,7 @@ class RunConfig:
     bit_depth: int | None = None
     calib: StereoCalibration | StereoRig | None = None
     calib_source: str | None = None
+    calib_facts: CalibrationFacts | None = None
     trajectory: Trajectory | None = None
     poses_path: Path | None = None
     pose_format: str | None = None
@@ -289,8 +296,9 @@ def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[st
                 f"data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
     if not samples.clipped:
         return []
-    return [f"{samples.clipped} image(s), the first {samples.first_clipped}, hold samples above the "
-            f"{samples.bits}-bit range (white {samples.white}), set to white; rerun with --bit-depth 16"]
+    return [f"{plural(samples.clipped, 'image')}, the first {samples.first_clipped}, "
+            f"{inflect(samples.clipped, 'holds', 'hold')} samples above the {samples.bits}-bit range (white "
+            f"{samples.white}), set to white; rerun with --bit-depth 16"]
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -333,7 +341,18 @@ def _search_warnings(method: StereoMethod, config: RunConfig, size: tuple[int, i
     return list(method.search_warnings(size, asked))
 
 
-def _check_config(config: RunConfig) -> None:
+def _calibration_facts(config: RunConfig) -> CalibrationFacts:
+    """What the calibration file says beside the calibration: ``config.calib_facts``, or, for a caller
+    that gave none, what ``config.calib_source`` says (nothing for flags)."""
+    if config.calib_facts is not None:
+        return config.calib_facts
+    if config.calib_source is None or config.calib_source == "flags":
+        return CalibrationFacts()
+    return calibration_facts(config.calib_source)
+
+
+def _check_config(config: RunConfig, facts: CalibrationFacts) -> None:
+    """Refuse options that contradict each other or the calibration (``facts``, its file's)."""
     if config.video:  # found missing or too old before any frame is run, not when the video is written
         ffmpeg_exe()
     if config.resume and config.overwrite:
@@ -370,7 +389,7 @@ def _check_config(config: RunConfig) -> None:
         raise ValueError(f"RunConfig.ply_step must be at least 1, got {config.ply_step}")
     if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
         raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
-    offset = disparity_offset(config.calib_source) if config.calib_source else 0.0
+    offset = facts.disparity_offset
     needs_depth = [flag for flag, used in (("--depth", config.depth), ("--ply", config.ply),
                                            ("--poses", config.trajectory is not None or config.auto_poses)) if used]
     if offset and needs_depth:
@@ -468,10 +487,19 @@ def empty_frame_warnings(indices: list[int], per_frame: dict[int, dict[str, Any]
     empty = [i for i in indices if (per_frame.get(i, {}).get("disparity") or {}).get("valid_pct") == 0]
     if not empty:
         return []
-    which = f"frame {empty[0]} of {len(indices)} has" if len(empty) == 1 else \
-        f"frames {_frame_list(indices, empty)} of {len(indices)} have"
+    which = (f"{inflect(len(empty), 'frame')} {_frame_list(indices, empty)} of {len(indices)} "
+             f"{inflect(len(empty), 'has', 'have')}")
     return [f"{which} no valid disparity: the method matched no pixel (are the views swapped, or the frames too "
             "narrow for the disparities searched?)"]
+
+
+def _frame_info(info: dict[str, Any], restarted: bool) -> dict[str, Any]:
+    """A frame's ``info`` in run.json: the method's own, JSON-ready. A frame of a temporal method that
+    ran from a fresh state because its pose estimate failed (``restarted``, ``--poses auto``) is
+    marked as one the method fell back on itself (TC-Stereo's warped state covering too little):
+    ``"fallback": true, "temporal": false``; its record's ``pose_restart`` says why."""
+    found = jsonable(info, resolve_paths=True)
+    return {**found, "temporal": False, "fallback": True} if restarted else found
 
 
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
@@ -505,7 +533,8 @@ def run_sequence(
         OutputError: the output folder or a file cannot be written.
         KeyboardInterrupt: passed on after run.json records the interruption.
     """
-    _check_config(config)
+    facts = _calibration_facts(config)
+    _check_config(config, facts)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics,
                               config.bit_depth)
     samples = left.samples or right.samples  # one range for both views, None for 8-bit frames
@@ -522,7 +551,7 @@ def run_sequence(
     calib_in = config.calib if rect is None else rect.calibration
     size_notes: list[str] = []
     if rect is None and calib_in is not None:
-        calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size)
+        calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size, facts)
     if rect is not None:
         left, right = rectified_source(left, rect, "left"), rectified_source(right, rect, "right")
     n_input = min(len(left), len(right))
@@ -691,7 +720,8 @@ def run_sequence(
                         if warn is not None:
                             warn(doubt)
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                    "info": jsonable(out.info, resolve_paths=True), "disparity": disparity_stats(disp)}
+                                    "info": _frame_info(out.info, restart and temporal),
+                                    "disparity": disparity_stats(disp)}
                     if frame_times is not None:  # for poses matched by time, in eval as here
                         per_frame[i]["t"] = round(float(frame_times[i]), 6)
                     if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out

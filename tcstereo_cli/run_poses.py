@@ -16,6 +16,7 @@ from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdomet
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
+from tcstereo_cli.run_report import plural
 
 __all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_time_warnings"]
 
@@ -85,8 +86,8 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
         spans = (f", or poses whose times overlap the frames': the poses span {pt.min():.3f} to {pt.max():.3f} s, "
                  f"the frames {ft.min():.3f} to {ft.max():.3f} s")
     counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
-    raise InputError(f"{where}: {len(traj)} poses for {n} frames of {frames} (need one pose per frame: "
-                     f"{counts}{spans})")
+    raise InputError(f"{where}: {plural(len(traj), 'pose')} for {plural(n, 'frame')} of {frames} (need one pose per "
+                     f"frame: {counts}{spans})")
 
 
 def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
@@ -96,9 +97,9 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str
     pt = None if traj is None else traj.timestamps
     if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0 or _spans_overlap(ft, pt):
         return []
-    return [f"the {len(pt)} poses' times ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the frames' "
-            f"({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose file "
-            "of this recording?"]
+    return [f"the times of the {plural(len(pt), 'pose')} ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the "
+            f"frames' ({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose "
+            "file of this recording?"]
 
 
 class OnlinePoses:

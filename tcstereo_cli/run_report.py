@@ -22,15 +22,26 @@ import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done", "read_run_input_indices",
-           "read_run_left_inputs", "read_run_settings", "render_run_report", "unfinished_run_note",
-           "write_run_report"]
+__all__ = ["REPORT_MD", "disparity_stats", "inflect", "plural", "read_run_frame_times", "read_run_frames_done",
+           "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "render_run_report",
+           "unfinished_run_note", "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
 #: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
 MAX_SAMPLES = 65536
 T = TypeVar("T")
+
+
+def inflect(count: int, one: str, many: str | None = None) -> str:
+    """The form of a word that agrees with ``count``: ``one`` for 1, else ``many`` (default ``one``
+    + ``s``); e.g. ``inflect(n, "is", "are")``. The one rule of plurals in the messages of a run."""
+    return one if count == 1 else (one + "s" if many is None else many)
+
+
+def plural(count: int, one: str, many: str | None = None) -> str:
+    """``count`` and the noun that agrees with it (:func:`inflect`): ``"1 frame"``, ``"3 frames"``."""
+    return f"{count} {inflect(count, one, many)}"
 
 
 def _run_record(run_dir: Path | None) -> dict[str, Any] | None:
@@ -86,7 +97,8 @@ def unfinished_run_note(run_dir: Path, use: str) -> str | None:
     except (ValueError, KeyError, TypeError, AttributeError):
         return None
     why = f" ({doc['error']})" if doc.get("error") else ""
-    return f"the run in {run_dir} did not finish{why}: {done} of its {total} frames are done, and {use}"
+    return (f"the run in {run_dir} did not finish{why}: {done} of its {plural(total, 'frame')} "
+            f"{inflect(done, 'is', 'are')} done, and {use}")
 
 
 def _per_frame_field(run_dir: Path, key: str, kind: Callable[[Any], T]) -> dict[int, T]:
@@ -155,7 +167,7 @@ def _method_line(method: dict[str, Any]) -> str:
     if weights:
         parts.append(f"{weights.get('preset')} weights {str(weights.get('sha256', ''))[:12]}")
     if desc.get("iters") is not None:
-        parts.append(f"{desc['iters']} iterations")
+        parts.append(plural(int(desc["iters"]), "iteration"))
     if desc.get("precision"):
         parts.append(str(desc["precision"]))
     if desc.get("device"):
@@ -171,9 +183,10 @@ def _poses_line(doc: dict[str, Any]) -> str:
         return "none: every frame on its own"
     if poses.get("source") == "auto":
         found = doc.get("poses") or {}
-        return (f"estimated from the stream (--poses auto): {len(found.get('fallbacks', []))} single-frame "
-                f"fallbacks, {len(found.get('direct', []))} frames by direct alignment")
-    return f"{poses.get('path')} ({poses.get('format')}, {poses.get('count')} poses)"
+        return (f"estimated from the stream (--poses auto): "
+                f"{plural(len(found.get('fallbacks', [])), 'single-frame fallback')}, "
+                f"{plural(len(found.get('direct', [])), 'frame')} by direct alignment")
+    return f"{poses.get('path')} ({poses.get('format')}, {plural(poses.get('count'), 'pose')})"
 
 
 def render_run_report(doc: dict[str, Any]) -> str:
@@ -190,7 +203,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
     bits = inputs.get("bit_depth")  # of 16-bit frames; None for 8-bit ones
     rows = [
         ("complete", state),
-        ("left", f"{inputs['left']['path']} ({inputs['left']['frames']} frames, {_wh(inputs['left']['size'])})"),
+        ("left", f"{inputs['left']['path']} ({plural(inputs['left']['frames'], 'frame')}, "
+                 f"{_wh(inputs['left']['size'])})"),
         ("right", right),
         ("frames", f"{fr['count']} (from {fr['start']} to before {fr['end']}, every {fr['stride']})"),
         *([] if bits is None else [("samples", f"16-bit, read as {bits}-bit ({(1 << bits) - 1} is white)")]),
@@ -203,7 +217,7 @@ def render_run_report(doc: dict[str, Any]) -> str:
         ("poses", _poses_line(doc)),
         ("started / finished", f"{doc['timing'].get('started')} / {doc['timing'].get('finished') or '-'}"),
     ]
-    lines = [f"# tcstereo run, {len(frames)} of {fr['count']} frames", "", "| | |", "|---|---|"]
+    lines = [f"# tcstereo run, {len(frames)} of {plural(fr['count'], 'frame')}", "", "| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in rows]
     if doc.get("warnings"):
         lines += ["", "## Warnings", "", *(f"- {w}" for w in doc["warnings"])]

@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -463,3 +464,54 @@ def test_a_resume_of_nothing_makes_no_folder(stereo_sequence, tmp_path):
     result = _run(*_base(stereo_sequence, out, "--resume", "--no-video"))
     _assert_one_line_error(result, f"--resume: {out / 'run.json'} not found (nothing to resume)")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["json", "opencv"])
+def test_run_opens_and_parses_its_calibration_file_once(stereo_sequence, tmp_path, monkeypatch, kind):
+    """The --calib file was opened four times (the calibration, its doffs, its rig notes, the size it
+    states) and an OpenCV one parsed three times; now once, and what it says still counts: the OpenCV
+    file made for 128x96 frames is scaled to the 64x48 ones."""
+    seq = stereo_sequence
+    calib = seq.calib
+    if kind == "opencv":
+        calib = tmp_path / "stereo.yml"
+        P1 = np.array([[100.0, 0, 63.5, 0], [0, 100.0, 47.5, 0], [0, 0, 1, 0]])
+        P2 = P1.copy()
+        P2[0, 3] = -100.0 * seq.baseline_m
+        storage = cv2.FileStorage(str(calib), cv2.FILE_STORAGE_WRITE)
+        for name, value in (("P1", P1), ("P2", P2), ("image_width", 128), ("image_height", 96)):
+            storage.write(name, value)
+        storage.release()
+    opens: list[Path] = []
+    parses: list[object] = []
+    real_open, real_storage = Path.open, cv2.FileStorage
+
+    def counting_open(self, *args, **kwargs):
+        if self.resolve() == calib.resolve():
+            opens.append(self)
+        return real_open(self, *args, **kwargs)
+
+    def counting_storage(*args):
+        parses.append(args[0])
+        return real_storage(*args)
+
+    monkeypatch.setattr(Path, "open", counting_open)
+    monkeypatch.setattr(cv2, "FileStorage", counting_storage)
+    out = tmp_path / "out"
+    result = _run(seq.left, seq.right, "-o", out, "--calib", calib, "--method", "sgbm", "--max-disp", "16", "-q",
+                  "--no-video")
+    assert result.exit_code == 0, result.output
+    assert (len(opens), len(parses)) == ((1, 1) if kind == "opencv" else (1, 0))
+    fitted = json.loads((out / "run.json").read_text())["settings"]["calibration"]
+    assert (fitted["fx"], fitted["cx"], fitted["cy"]) == (50.0, 31.5, 23.5)
+    if kind == "opencv":
+        assert f"{calib.resolve()}: the calibration is for 128x96 frames; it is scaled to these 64x48 ones" in result.output
+
+
+def test_a_run_of_one_frame_says_frame(stereo_sequence, tmp_path):
+    """The summary said "1 frames with sgbm", the report "1 of 1 frames"."""
+    out = tmp_path / "one"
+    result = _run(*_base(stereo_sequence, out, "--end", "1", "--no-video"))
+    assert result.exit_code == 0, result.output
+    assert "1 frame with sgbm: median " in result.output
+    assert (out / "report.md").read_text().startswith("# tcstereo run, 1 of 1 frame\n")

@@ -306,7 +306,7 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     assert doc["settings"]["inputs"]["bit_depth"] == 12
     assert heard == doc["warnings"] and len(heard) == 2
     assert heard[0].startswith("the 16-bit frames' largest sample in frame 0 is ") and "taken as 12-bit data, 4095 is white" in heard[0]
-    assert heard[1].startswith("1 image(s), the first ") and "000003.png (frame 3)" in heard[1]
+    assert heard[1].startswith("1 image, the first ") and "000003.png (frame 3), holds samples above" in heard[1]
     assert "rerun with --bit-depth 16" in heard[1]
     assert json.loads((tmp_path / "eight" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] is None
     # the recorded depth is a setting: --resume with the same inputs takes the run, another depth does not
@@ -314,6 +314,25 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     assert run_sequence(again).written == []
     with pytest.raises(InputError, match="inputs.bit_depth differs"):
         run_sequence(dataclasses.replace(again, bit_depth=16))
+
+
+def test_messages_about_one_pose_or_one_frame_say_it_in_the_singular():
+    """"1 poses for 3 frames" and "the 1 poses' times": the counts of poses and frames agree with their nouns."""
+    from tcstereo_cli.run_poses import match_poses, pose_time_warnings
+
+    one = Trajectory(np.eye(4)[None], timestamps=np.array([0.0]))
+    with pytest.raises(InputError, match=r"^poses: 1 pose for 3 frames of the input \(need one pose per frame: 3, "
+                                         r"or 2 for the frames processed, or 3 up to the last\)$"):
+        match_poses(one, 3, [0, 2])
+
+    class OneFrame:
+        timestamps = np.array([5.0])
+
+        def __len__(self) -> int:
+            return 1
+
+    (said,) = pose_time_warnings(one, OneFrame())  # type: ignore[arg-type]
+    assert said.startswith("the times of the 1 pose (0.000 to 0.000 s) do not overlap the frames' (5.000 to 5.000 s)")
 
 
 def test_poses_whose_times_miss_the_frames_are_taken_in_order_with_a_warning(stereo_sequence, tmp_path, counting):
@@ -334,7 +353,7 @@ def test_poses_whose_times_miss_the_frames_are_taken_in_order_with_a_warning(ste
     cfg = _config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
                   poses_path=seq.poses_tum, method="counting", max_disp=None)
     run_sequence(cfg, warn=heard.append)
-    assert heard == ["the 4 poses' times (0.000 to 0.300 s) do not overlap the frames' (1403636579.000 to "
+    assert heard == ["the times of the 4 poses (0.000 to 0.300 s) do not overlap the frames' (1403636579.000 to "
                      "1403636579.300 s); pose i is taken for frame i, in order: is it the pose file of this recording?"]
     np.testing.assert_allclose(np.stack(counting[-1].poses), traj.T_world_cam)
     shifted = dataclasses.replace(traj, timestamps=traj.timestamps + t0)

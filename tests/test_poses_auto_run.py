@@ -230,11 +230,16 @@ def test_frames_rescued_by_direct_alignment_stay_temporal_and_are_recorded(tmp_p
         assert rotation_angle_deg(truth[k, :3, :3].T @ est[k, :3, :3]) <= 0.05, k
 
 
-def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_path, recording):
-    root = tmp_path / "grey"
-    for k in range(3):
+def _grey(root: Path, n: int = 3) -> Path:
+    """``n`` flat grey 64x48 frames in ``root/left`` and ``root/right``: nothing to track."""
+    for k in range(n):
         for view in ("left", "right"):
             _write_rgb(root / view / f"{k:06d}.png", np.full((48, 64, 3), 128, np.uint8))
+    return root
+
+
+def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_path, recording):
+    root = _grey(tmp_path / "grey")
     made = recording(constant=5.0)
     out = tmp_path / "out"
     result = run_sequence(RunConfig(left=root / "left", right=root / "right", out_dir=out,
@@ -255,6 +260,29 @@ def test_flat_grey_sequence_records_fallbacks_and_runs_them_without_pose(tmp_pat
     np.testing.assert_array_equal(np.stack(made[0].poses), np.tile(np.eye(4), (3, 1, 1)))
     T = read_poses(out / "poses_tum.txt", "tum").T_world_cam
     np.testing.assert_array_equal(T, np.tile(np.eye(4), (3, 1, 1)))
+
+
+def test_a_frame_restarted_by_a_failed_pose_is_recorded_as_a_fallback(tmp_path, recording):
+    """Its info said fallback false, as if it had run temporal; now it reads as a frame the method fell
+    back on (fallback true, temporal false), pose_restart saying why, and the report lists it. A
+    method without temporal state (SGBM) lost none: its info stays its own."""
+    root = _grey(tmp_path / "grey")
+    recording(constant=5.0)
+    calib = StereoCalibration(50.0, 50.0, 31.5, 23.5, 0.1)
+    out = tmp_path / "out"
+    run_sequence(RunConfig(left=root / "left", right=root / "right", out_dir=out, calib=calib, method="recording",
+                           video=False, auto_poses=True))
+    doc = json.loads((out / "run.json").read_text())
+    assert [rec["info"] for rec in doc["per_frame"]] == [
+        {"k": 0}, {"k": 0, "temporal": False, "fallback": True}, {"k": 0, "temporal": False, "fallback": True}]
+    assert [rec.get("pose_restart") for rec in doc["per_frame"]] == [None, True, True]
+    assert "## Frames without a temporal state\n\n2 of 3: 1, 2 (" in (out / "report.md").read_text()
+    sgbm = tmp_path / "sgbm"
+    run_sequence(RunConfig(left=root / "left", right=root / "right", out_dir=sgbm, calib=calib, method="sgbm",
+                           max_disp=16, video=False, auto_poses=True))
+    records = json.loads((sgbm / "run.json").read_text())["per_frame"]
+    assert [sorted(rec["info"]) for rec in records] == [["num_disparities", "valid_fraction"]] * 3
+    assert [rec.get("pose_restart") for rec in records] == [None, True, True]
 
 
 def _outputs(out: Path) -> dict[str, bytes]:

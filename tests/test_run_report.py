@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
-from tcstereo_cli.run_report import disparity_stats, render_run_report
+from tcstereo_cli.run_report import disparity_stats, render_run_report, unfinished_run_note
 
 
 def test_disparity_stats_by_hand() -> None:
@@ -69,12 +69,42 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
     assert "## Warnings\n\n- the baseline is 100 m; ...\n- 1 image(s), the first a.png (frame 2)" in text
     assert "| complete | no (interrupted) |" in text and "# tcstereo run, 1 of 3 frames" in text
     assert "| right | the right half of LEFT (sbs) |" in text
-    assert "1 single-frame fallbacks, 0 frames by direct alignment" in text
+    assert "1 single-frame fallback, 0 frames by direct alignment" in text
     assert "Valid pixels: 0.00 % on average" in text and "Median disparity" not in text
     assert "1 of 1: 0 (the first frame" in text
     # the same frames run in single-frame mode on purpose are not listed as a loss of state
     doc["settings"]["method"]["options"] = {"single_frame": True}
     assert "Frames without a temporal state" not in render_run_report(doc)
+
+
+def test_plural_and_inflect_make_a_word_agree_with_its_count() -> None:
+    from tcstereo_cli.run_report import inflect, plural
+
+    assert [plural(n, "frame") for n in (0, 1, 2)] == ["0 frames", "1 frame", "2 frames"]
+    assert (plural(1, "match", "matches"), plural(2, "match", "matches")) == ("1 match", "2 matches")
+    assert (inflect(1, "is", "are"), inflect(3, "is", "are")) == ("is", "are")
+
+
+def test_counts_of_one_take_the_singular_in_the_report_and_its_notes(tmp_path) -> None:
+    """Not "1 of 1 frames", "(1 frames, ...)", "1 poses", "1 iterations" or "1 of its 1 frames are done"."""
+    doc = {
+        "complete": True, "timing": {"started": "t0", "finished": "t1"},
+        "settings": {
+            "inputs": {"left": {"path": "l", "frames": 1, "size": [10, 20]}, "right": {"path": "r"}},
+            "frames": {"start": 0, "end": 1, "stride": 1, "count": 1}, "size": [10, 20], "calibration": None,
+            "poses": {"path": "p.txt", "format": "tum", "count": 1},
+            "method": {"name": "tcstereo", "description": {"iters": 1}}, "outputs": {"formats": ["png"]},
+        },
+        "per_frame": [{"index": 0, "ms": 5.0, "info": {}, "disparity": disparity_stats(np.ones(4))}],
+    }
+    text = render_run_report(doc)
+    assert text.startswith("# tcstereo run, 1 of 1 frame\n")
+    assert "| left | l (1 frame, 20x10) |" in text and "| poses | p.txt (tum, 1 pose) |" in text
+    assert "| method | tcstereo, 1 iteration |" in text
+    record = {"complete": False, "error": "interrupted", "frames_done": [0], "settings": {"frames": {"count": 1}}}
+    (tmp_path / "run.json").write_text(json.dumps(record))
+    assert unfinished_run_note(tmp_path, "it is scored") == (f"the run in {tmp_path} did not finish (interrupted): "
+                                                             "1 of its 1 frame is done, and it is scored")
 
 
 def test_the_run_readers_share_one_parse_and_see_a_rewritten_record(tmp_path) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import statistics
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -16,6 +16,7 @@ from tcstereo_cli.cli.options import (
     POSES_AUTO,
     FiniteFloatRange,
     calibration_options,
+    check_one_calibration,
     device_option,
     pose_options,
     progress_reporter,
@@ -25,7 +26,11 @@ from tcstereo_cli.cli.options import (
 )
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
+from tcstereo_cli.run_report import plural
 from tcstereo_cli.viz import COLORMAPS
+
+if TYPE_CHECKING:
+    from tcstereo_cli.io.calib import CalibrationFacts
 
 
 def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -55,6 +60,22 @@ def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> i
     if step < 1:
         raise click.BadParameter(f"expected auto or a whole number of at least 1, got {value!r}")
     return step
+
+
+def _run_calibration(
+    calib_path: Path | None, flags: tuple[float | None, ...], topics: tuple[str, ...] | None, left: str
+) -> tuple[Any, str | None, CalibrationFacts | None]:
+    """``(calibration or rig or None, its source, the facts of its file)`` from ``--calib`` or the
+    five ``flags`` (``--fx --fy --cx --cy --baseline``). A file is read once, calibration and facts
+    together (:func:`~tcstereo_cli.io.calib.read_calibration_file`), so the run does not read it again."""
+    if calib_path is None:
+        calib, source = resolve_calibration(None, *flags)
+        return calib, source, None
+    from tcstereo_cli.io.calib import read_calibration_file
+
+    check_one_calibration(calib_path, *flags)
+    calib, facts = read_calibration_file(calib_path, topics, frames=left)
+    return calib, str(calib_path.resolve()), facts
 
 
 def _check_method(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
@@ -197,8 +218,7 @@ def command(
     from tcstereo_cli.methods.registry import default_method
     from tcstereo_cli.pipeline import RunConfig, ply_grid_step, run_sequence
 
-    calib, calib_source = resolve_calibration(calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics,
-                                               frames=left)
+    calib, calib_source, calib_facts = _run_calibration(calib_path, (fx, fy, cx, cy, baseline), topics, left)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
     auto_poses = poses_path == POSES_AUTO
     method_name = method or default_method()
@@ -223,6 +243,7 @@ def command(
         bit_depth=None if bit_depth == "auto" else int(bit_depth),
         calib=calib,
         calib_source=calib_source,
+        calib_facts=calib_facts,
         trajectory=trajectory,
         poses_path=poses_path if isinstance(poses_path, Path) else None,
         pose_format=fmt,
@@ -255,14 +276,14 @@ def command(
         raise
     n = len(result.indices)
     resumed = f", {len(result.written)} written now" if resume else ""
-    click.echo(f"{n} frames{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
+    click.echo(f"{plural(n, 'frame')}{resumed} with {method_name}: median {result.median_ms:.1f} ms/frame")
     if result.network_size is not None and result.network_size != result.size:
         (h, w), (fh, fw) = result.network_size, result.size
         click.echo(f"network:   {w}x{h} (frames {fw}x{fh} resized by --net-scale; outputs at the frame size)")
     if result.bag is not None:
         (t_left, t_right), (n_left, n_right) = result.bag["topics"], result.bag["messages"]
         views = t_left if t_left == t_right else f"{t_left} | {t_right}"
-        click.echo(f"views:     {views} ({len(result.indices)} frames; {n_left} and {n_right} messages)")
+        click.echo(f"views:     {views} ({plural(n, 'frame')}; {n_left} and {n_right} messages)")
     if result.rectified is not None:
         c = result.rectified
         click.echo(f"rectified: the views, before matching (fx {c.fx:.2f}, cx {c.cx:.2f}, cy {c.cy:.2f}, "
@@ -281,8 +302,8 @@ def command(
         cost = f", {statistics.median(estimated):.1f} ms/frame" if estimated else ""
         click.echo(
             f"poses:     {result.pose_files[0]}, {result.pose_files[1].name} "
-            f"(auto, {len(result.pose_fallbacks)} single-frame fallbacks, {len(result.pose_direct)} by direct "
-            f"alignment{cost})"
+            f"(auto, {plural(len(result.pose_fallbacks), 'single-frame fallback')}, {len(result.pose_direct)} by "
+            f"direct alignment{cost})"
         )
     if result.video is not None:
         click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
