@@ -67,6 +67,7 @@ from tcstereo_cli.metrics import (
 from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
+    plural,
     read_run_frame_times,
     read_run_frames_done,
     read_run_input_indices,
@@ -94,6 +95,9 @@ SCENE_MASK = "mask0nocc.png"
 _SCENE_FILES = ("im0.png", "calib.txt", SCENE_MASK)
 #: a KITTI training folder's ``(ground truth, non-occluded ground truth)`` folders: 2015, 2012
 KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
+#: the folder of a Sintel training tree that holds its disparity, a folder per scene:
+#: ``training/disparities/alley_1/frame_0001.png`` (RGB-encoded PNGs, which eval does not read)
+SINTEL_GT = "disparities"
 #: what ``gt`` may be, for messages
 GT_LAYOUTS = ("a folder of disparity maps numbered by frame (KITTI 16-bit .png holding d * 256, .npy, .pfm: "
               "000012.npy, 000012_10.png), a tcstereo synth sequence (its disp/), a KITTI training folder "
@@ -172,6 +176,10 @@ class _Inputs:
     occ_scene: Path | None = None
     #: KITTI's disp_noc_0 beside gt_dir's disp_occ_0: occluded = valid in gt_dir, not here
     noc_dir: Path | None = None
+    #: the calibration file ``calib`` was read from (given, or a sequence's), which is fitted to the
+    #: predictions' size and checked; None for a run's recorded calibration (at its outputs' size) or
+    #: a :class:`StereoCalibration` given
+    calib_file: Path | None = None
 
 
 def _by_truth_frame(files: dict[int, Path] | None, truth: dict[int, int], flow: bool = False) -> dict[int, Path] | None:
@@ -212,6 +220,18 @@ def _truth_frames(inp: _Inputs, gt_files: dict[int, Path] | None, run_frames: li
     return {i: inp.input_index.get(i, i) for i in run_frames}, False
 
 
+def _frame_label(inp: _Inputs, idx: int, pred: Path | None = None, gt: Path | None = None) -> str:
+    """How a message names frame ``idx``: its number with the files it involves, its prediction, the
+    run's left input it was made from (run.json per_frame input) and the ground truth it is scored
+    against: ``frame 2 (prediction out/disp/000002.npy, input 000001_10.png, ground truth
+    training/disp_occ_0/000001_10.png)``; each part only when known."""
+    name = inp.input_names.get(idx)
+    parts = [f"prediction {pred}" if pred is not None else "", f"input {name}" if name is not None else "",
+             f"ground truth {gt}" if gt is not None else ""]
+    files = ", ".join(p for p in parts if p)
+    return f"frame {idx} ({files})" if files else f"frame {idx}"
+
+
 def _frames_left_out(input_index: dict[int, int], frames: list[int]) -> bool:
     """Whether the left inputs' frame numbers of a run's ``frames`` (sorted) step otherwise than the
     frames do: frames left out when two views were paired, not a numbering from 6 or 1 and
@@ -220,17 +240,18 @@ def _frames_left_out(input_index: dict[int, int], frames: list[int]) -> bool:
     return any(n1 - n0 != i1 - i0 for (i0, n0), (i1, n1) in zip(zip(frames, numbers), zip(frames[1:], numbers[1:])))
 
 
-def _name_pairing_note(inp: _Inputs, gt_files: dict[int, Path], truth: dict[int, int], frames: list[int]) -> str | None:
+def _name_pairing_note(inp: _Inputs, gt_files: dict[int, Path], truth: dict[int, int], frames: list[int],
+                       pred_files: dict[int, Path]) -> str | None:
     """What eval says when pairing a run's frames with the ground truth by name (``truth``) differs
-    from pairing them by frame number; None when both agree."""
+    from pairing them by frame number, naming the files of a frame it moved; None when both agree."""
     number = {i: inp.input_index.get(i, i) for i in frames}
     moved = [i for i in frames if truth.get(i) != (number[i] if number[i] in gt_files else None)]
     if not moved:
         return None
     i = next((j for j in moved if j in truth), moved[0])
-    what = f"is scored against {gt_files[truth[i]].name}" if i in truth else "has no ground truth of its name"
+    what = f"is scored against {gt_files[truth[i]]}" if i in truth else "has no ground truth of its name"
     return (f"the run's frames are paired with the ground truth named as their left input files (run.json per_frame "
-            f"input), not by frame number: frame {i} (input {inp.input_names.get(i)}) {what}")
+            f"input), not by frame number: {_frame_label(inp, i, pred_files.get(i))} {what}")
 
 
 def _existing(path: Path) -> Path | None:
@@ -265,6 +286,36 @@ def _ground_truth_files(inp: _Inputs) -> dict[int, Path] | None:
     return list_frame_files(inp.gt_dir)
 
 
+def _sintel_scene_png(folder: Path) -> Path | None:
+    """The first disparity PNG of the first scene of a Sintel training tree (:data:`SINTEL_GT`) when
+    ``folder`` is the tree (``training/``) or its ``disparities/``; None otherwise."""
+    tree = folder / SINTEL_GT if (folder / SINTEL_GT).is_dir() else folder if folder.name == SINTEL_GT else None
+    if tree is None:
+        return None
+    for scene in sorted(p for p in tree.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if files := list_frame_files(scene, (".png",)):
+            return files[min(files)]
+    return None
+
+
+def _check_ground_truth_format(folder: Path, gt_files: dict[int, Path]) -> None:
+    """Refuse PNG ground truth eval does not read (:func:`_read_map`: Sintel's RGB-encoded disparity)
+    before it is paired with the predictions, wherever a user points ``--gt`` in a Sintel training
+    tree: at a scene folder (its first file), or at ``training/`` or ``training/disparities/``,
+    which hold no files of their own (the first file of their first scene)."""
+    first = gt_files[min(gt_files)] if gt_files else _sintel_scene_png(folder)
+    if first is not None and first.suffix.lower() == ".png":
+        _read_map(first)
+
+
+def _ground_truth_file_error(path: Path) -> InputError:
+    """The refusal of ``--gt`` given a file: eval takes the folder holding ground truth, and a PNG
+    it does not read (a Sintel frame's, ``frame_0001.png``) is refused for what it is (raised)."""
+    if path.suffix.lower() == ".png":
+        _read_map(path)
+    return InputError(f"{path}: a file; --gt takes the folder of the ground truth (such as {path.parent}, which holds it)")
+
+
 def _no_ground_truth(folder: Path) -> str:
     """The one-line refusal of a ground-truth folder without a usable file: what it holds that was
     not taken, and the layouts eval reads."""
@@ -275,7 +326,7 @@ def _no_ground_truth(folder: Path) -> str:
     others = [p for p in entries if p.is_file() and p not in unnumbered]
     found = []
     if unnumbered:
-        what = (f"{len(unnumbered)} .png/.npy/.pfm file(s) without a frame number ending the name "
+        what = (f"{plural(len(unnumbered), '.png/.npy/.pfm file')} without a frame number ending the name "
                 f"(e.g. {unnumbered[0].name})")
         if any("depth" in p.stem.lower() for p in unnumbered):
             what += (", depth maps by their names (TartanAir's *_left_depth.npy hold depth in metres): eval wants "
@@ -283,13 +334,13 @@ def _no_ground_truth(folder: Path) -> str:
         found.append(what)
     if folders:
         shown = ", ".join(p.name + "/" for p in folders[:4]) + (", ..." if len(folders) > 4 else "")
-        what = f"{len(folders)} folder(s) ({shown})"
+        what = f"{plural(len(folders), 'folder')} ({shown})"
         scenes = [p for p in folders if _scene_disparity(p) is not None]
         if scenes:
             what += f", Middlebury / ETH3D scenes: give one scene folder (such as {scenes[0]})"
         found.append(what)
     if others:
-        found.append(f"{len(others)} other file(s) (e.g. {others[0].name})")
+        found.append(f"{plural(len(others), 'other file')} (e.g. {others[0].name})")
     held = "; ".join(found) if found else "nothing"
     return f"{folder}: no ground-truth disparity files: it holds {held}; eval reads {GT_LAYOUTS}"
 
@@ -355,6 +406,8 @@ def _resolve(
         occ_scene = occ / SCENE_MASK
     if gt is not None:
         gt_path = Path(gt)
+        if gt_path.is_file():
+            raise _ground_truth_file_error(gt_path)
         if not gt_path.is_dir():
             raise InputError(f"{gt_path}: ground-truth folder not found")
         if (gt_path / "disp").is_dir():  # a sequence root
@@ -387,12 +440,11 @@ def _resolve(
     # a run's left input: its KITTI folder picks a KITTI file's camera pair, as it did for the run
     frames = (((run_settings or {}).get("inputs") or {}).get("left") or {}).get("path")
     cal = calib_src = None
+    calib_file = Path(calib) if calib is not None and not isinstance(calib, StereoCalibration) else auto_calib
     if isinstance(calib, StereoCalibration):
         cal, calib_src = calib, "<StereoCalibration>"
-    elif calib is not None:
-        cal, calib_src = read_calibration(calib, frames), str(calib)
-    elif auto_calib is not None:
-        cal, calib_src = read_calibration(auto_calib, frames), str(auto_calib)
+    elif calib_file is not None:
+        cal, calib_src = read_calibration(calib_file, frames), str(calib_file)
     rectified = _run_rectification(run_settings)
     if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
         if cal is None:
@@ -427,7 +479,7 @@ def _resolve(
                                       f"the run in {pred_root} ({left.get('path', 'its input')})", max_dt))
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
-                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir)
+                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file)
 
 
 def _mask_values(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -494,23 +546,24 @@ def _read_map(path: Path) -> np.ndarray:
         channels = 1 if img.ndim == 2 else img.shape[2]
         like = " (as Sintel's RGB-encoded disparity)" if img.dtype == np.uint8 and channels >= 3 else ""
         bits = {np.dtype(np.uint8): "an 8-bit", np.dtype(np.uint16): "a 16-bit"}.get(img.dtype, f"a {img.dtype}")
-        raise InputError(f"{path}: {bits} PNG of {channels} channel(s){like} is not a disparity map eval reads: "
+        raise InputError(f"{path}: {bits} PNG of {plural(channels, 'channel')}{like} is not a disparity map eval reads: "
                          "KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") from None
 
 
-def _frame_occlusion(inp: _Inputs, idx: int, g: np.ndarray, occ_files: dict[int, Path] | None,
+def _frame_occlusion(inp: _Inputs, idx: int, number: int, g: np.ndarray, occ_files: dict[int, Path] | None,
                      noc_files: dict[int, Path] | None) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Frame ``idx``'s ``(occluded, non-occluded or None: the rest)`` bool ``[H, W]``: from its
     occlusion mask (:func:`_read_occlusion`), or the pixels of ``g`` without a KITTI non-occluded
-    ground truth; ``(None, None)`` without either."""
+    ground truth; ``(None, None)`` without either. ``number``: its ground truth's frame number, by
+    which the files are named (for messages)."""
     if occ_files is not None:
         if idx not in occ_files:
-            raise InputError(f"frame {idx}: no occlusion mask in {inp.occ_dir}")
+            raise InputError(f"no occlusion mask numbered {number} in {inp.occ_dir}")
         return _read_occlusion(occ_files[idx], g.shape)
     if noc_files is None:
         return None, None
     if idx not in noc_files:
-        raise InputError(f"frame {idx}: no non-occluded ground truth in {inp.noc_dir}")
+        raise InputError(f"no non-occluded ground truth numbered {number} in {inp.noc_dir}")
     noc = _read_map(noc_files[idx])
     if noc.shape != g.shape:
         raise InputError(f"{noc_files[idx]}: non-occluded ground truth is {noc.shape[1]}x{noc.shape[0]}, "
@@ -554,12 +607,36 @@ def _read_flow(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return f.astype(np.float64)
 
 
-def _frame_mask(files: dict[int, Path] | None, idx: int, shape: tuple[int, int], what: str, folder: Path | None) -> np.ndarray | None:
+def _frame_mask(files: dict[int, Path] | None, idx: int, number: int, shape: tuple[int, int], what: str,
+                folder: Path | None) -> np.ndarray | None:
+    """Frame ``idx``'s mask of ``files`` (``number``: its ground truth's frame number, for messages)."""
     if files is None:
         return None
     if idx not in files:
-        raise InputError(f"frame {idx}: no {what} mask in {folder}")
+        raise InputError(f"no {what} mask numbered {number} in {folder}")
     return _read_mask(files[idx], shape, what)
+
+
+def _score_frame(inp: _Inputs, idx: int, number: int, ppath: Path, gpath: Path, occ_files: dict[int, Path] | None,
+                 noc_files: dict[int, Path] | None, oov_files: dict[int, Path] | None, max_disp: float | None,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict[str, dict[str, float]]]:
+    """Read frame ``idx``'s prediction ``ppath``, its ground truth ``gpath`` (whose frame number,
+    ``number``, names its masks) and masks, and score it: ``(prediction, ground truth, occluded
+    pixels or None, metrics per region)``.
+
+    Raises:
+        InputError: a file that cannot be read, is missing or is of another size; the caller names
+            the frame and its files.
+    """
+    pred, g = _read_map(ppath), _read_map(gpath)
+    if g.shape != pred.shape:
+        raise InputError(f"the prediction is {pred.shape[1]}x{pred.shape[0]}, the ground truth {g.shape[1]}x{g.shape[0]}")
+    occ, noc = _frame_occlusion(inp, idx, number, g, occ_files, noc_files)
+    out_of_view = _frame_mask(oov_files, idx, number, g.shape, "out-of-view", inp.oov_dir)
+    if occ is not None and out_of_view is not None:
+        occ |= out_of_view
+        noc = None if noc is None else noc & ~out_of_view
+    return pred, g, occ, _regions(pred, g, occ, noc, max_disp)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -575,7 +652,7 @@ class _Frame:
 
 def _pose_of(traj: Trajectory, idx: int, src: str | None) -> np.ndarray:
     if idx >= len(traj):
-        raise InputError(f"{src}: {len(traj)} poses, but frame {idx} needs pose {idx} (one pose per frame, by index)")
+        raise InputError(f"{src}: {plural(len(traj), 'pose')}, but frame {idx} needs pose {idx} (one pose per frame, by index)")
     return traj[idx]
 
 
@@ -584,7 +661,7 @@ def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -
     the nearest pose of the longer one, at most one pose interval of either away."""
     if est.timestamps is None or ref.timestamps is None:
         raise InputError(
-            f"trajectory: {est_name} has {len(est)} poses, {ref_name} has {len(ref)}; they must match frame by "
+            f"trajectory: {est_name} has {plural(len(est), 'pose')}, {ref_name} has {len(ref)}; they must match frame by "
             "frame, or both carry timestamps (TUM) to be paired by time"
         )
     max_dt = time_tolerance(est.timestamps, ref.timestamps) or 0.0
@@ -608,8 +685,8 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
     if associated:
         est, ref = _associate(est, est_name, ref, ref_name)
     if len(est) < 2:
-        what = (f"{shorter[0]} has {shorter[1]} pose(s)" if shorter[1] < 2
-                else f"only {len(est)} pose(s) of {est_name} and {ref_name} pair up in time")
+        what = (f"{shorter[0]} has {plural(shorter[1], 'pose')}" if shorter[1] < 2
+                else f"only {plural(len(est), 'pose')} of {est_name} and {ref_name} pair up in time")
         raise InputError(f"trajectory: {what}; need at least 2")
     out: dict[str, Any] = {"est": est_name, "ref": ref_name, "pairs": len(est), "associated_by_time": associated}
     out["ate_se3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "se3")
@@ -678,10 +755,10 @@ def evaluate(
     pred_files = list_frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
-    if inp.calib is not None and inp.calib_src is not None and Path(inp.calib_src).is_file() \
-            and Path(inp.calib_src).name != RUN_JSON:  # a file's calibration, for frames of the predictions' size
+    if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
+        # a file's calibration, whatever its name, for frames of the predictions' size
         size = _read_map(pred_files[min(pred_files)]).shape
-        fitted, fit = calibration_for_size(inp.calib, inp.calib_src, size)
+        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size)
         inp = replace(inp, calib=fitted)
         result.notes += fit + calibration_warnings(fitted, size)
         result.inputs["calibration"] = inp.calib.to_dict()
@@ -694,8 +771,10 @@ def evaluate(
         if not pred_files:
             raise InputError(f"{inp.pred_root}: the run finished no frame (run.json frames_done is empty)")
     gt_files = _ground_truth_files(inp)
-    if gt_files is not None and not gt_files:
-        raise InputError(_no_ground_truth(inp.gt_dir))
+    if gt_files is not None:
+        _check_ground_truth_format(inp.gt_dir, gt_files)
+        if not gt_files:
+            raise InputError(_no_ground_truth(inp.gt_dir))
     temporal_ok = inp.poses is not None and inp.calib is not None
     if gt_files is None and not temporal_ok and est_poses is None:
         raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
@@ -707,7 +786,7 @@ def evaluate(
             numbered, skipped = gt_files, len(gt_files)
             truth, by_name = _truth_frames(inp, numbered, run[0], pred_files)
             gt_files = _by_truth_frame(numbered, truth) or {}
-            if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0])) is not None:
+            if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0], pred_files)) is not None:
                 result.notes.append(note)
             if inp.input_index and _frames_left_out(inp.input_index, [i for i in run[0] if i in pred_files]):
                 result.notes.append("the run paired its views leaving input frames out: each of its frames is scored "
@@ -715,14 +794,15 @@ def evaluate(
                                     "left_input_index)")
             skipped -= len(gt_files)
             if skipped:
-                result.notes.append(f"{skipped} ground-truth frame(s) outside the run's frames ignored")
+                result.notes.append(f"{plural(skipped, 'ground-truth frame')} outside the run's frames ignored")
         for idx, gpath in gt_files.items():
             if idx not in pred_files:
-                raise InputError(f"frame {idx}: no prediction in {inp.pred_dir} for ground truth {gpath}")
+                raise InputError(f"{_frame_label(inp, idx)}: no prediction in {inp.pred_dir} for ground truth {gpath}")
         indices = list(gt_files)
         extra = sorted(set(pred_files) - set(gt_files))
         if extra:
-            result.notes.append(f"{len(extra)} prediction(s) without ground truth ignored (first: frame {extra[0]})")
+            first = _frame_label(inp, extra[0], pred_files[extra[0]])
+            result.notes.append(f"{plural(len(extra), 'prediction')} without ground truth ignored, the first: {first}")
     else:
         indices = list(pred_files)
     occ_files = noc_files = None
@@ -754,20 +834,16 @@ def evaluate(
     prev: _Frame | None = None
     for idx in indices:
         ppath = pred_files[idx]
-        pred = _read_map(ppath)
         g = occ = None
-        if gt_files is not None:
+        if gt_files is None:
+            pred = _read_map(ppath)
+        else:
             gpath = gt_files[idx]
-            g = _read_map(gpath)
-            if g.shape != pred.shape:
-                raise InputError(f"frame {idx}: prediction {ppath} is {pred.shape[1]}x{pred.shape[0]}, "
-                                 f"ground truth {gpath} is {g.shape[1]}x{g.shape[0]}")
-            occ, noc = _frame_occlusion(inp, idx, g, occ_files, noc_files)
-            out_of_view = _frame_mask(oov_files, idx, g.shape, "out-of-view", inp.oov_dir)
-            if occ is not None and out_of_view is not None:
-                occ |= out_of_view
-                noc = None if noc is None else noc & ~out_of_view
-            regions = _regions(pred, g, occ, noc, max_disp)
+            try:
+                pred, g, occ, regions = _score_frame(inp, idx, truth.get(idx, idx), ppath, gpath, occ_files,
+                                                     noc_files, oov_files, max_disp)
+            except InputError as err:  # named by the files paired, which a run's frame number does not tell
+                raise InputError(f"{_frame_label(inp, idx, ppath, gpath)}: {err}") from None
             result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
             valid = valid_disparity(g, max_disp)
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
@@ -792,8 +868,9 @@ def evaluate(
     unflowed = [p["frame"] for p in result.pairs if flow_files is not None and p["alignment"] == "projection"
                 and p["next"] == p["frame"] + 1]
     if unflowed:
-        result.notes.append(f"{len(unflowed)} pair(s) of adjacent frames without a flow file in {inp.flow_dir}, "
-                            f"aligned by the poses instead (first: frame {unflowed[0]})")
+        first = _frame_label(inp, unflowed[0], pred_files[unflowed[0]], gt_files[unflowed[0]] if gt_files else None)
+        result.notes.append(f"{plural(len(unflowed), 'pair')} of adjacent frames without a flow file in "
+                            f"{inp.flow_dir}, aligned by the poses instead; the first from {first}")
     if result.pairs:
         regions = [r for r in ("all", "occ") if r in result.pairs[0]]
         summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}
@@ -952,7 +1029,7 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
             ax.set_yscale("log")
         ax.set_xlabel("|d - d_gt| (px)")
         ax.set_ylabel("pixels")
-        ax.set_title(f"Error histogram (all frames; {result.histogram['overflow']} pixels > {edges[-1]:g} px)")
+        ax.set_title(f"Error histogram (all frames; {plural(result.histogram['overflow'], 'pixel')} > {edges[-1]:g} px)")
         ax.grid(alpha=0.3)
         save(fig, "error_hist.png")
     return written

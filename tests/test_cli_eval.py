@@ -81,7 +81,8 @@ def test_eval_bad_inputs_exit_codes(tmp_path: Path) -> None:
     assert res.exit_code == 2
     np.save(pred / "000001.npy", np.ones((H + 1, W), np.float32))
     res = run(pred, "--gt", seq)
-    assert res.exit_code == 1 and "000001.npy is 48x33" in res.output
+    assert res.exit_code == 1 and "000001.npy, ground truth " in res.output
+    assert "the prediction is 48x33, the ground truth 48x32" in res.output
     bad = tmp_path / "bad_poses.txt"
     bad.write_text("0 0 0 0 0 0 0 1\n1 0 0 oops 0 0 0 1\n")
     res = run(tmp_path / "pred", "--gt", seq / "disp", "--poses", bad, "--calib", seq / "calib.json")
@@ -174,7 +175,7 @@ def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:
     one = tmp_path / "one.txt"
     one.write_text("\n".join(seq.joinpath("poses_tum.txt").read_text().splitlines()[:2]) + "\n")  # header, 1 pose
     res = run(pred, "--gt", seq, "--est-poses", seq / "poses_tum.txt", "--ref-poses", one)
-    assert res.exit_code == 1 and "trajectory: " in res.output and "one.txt has 1 pose(s); need at least 2" in res.output
+    assert res.exit_code == 1 and "trajectory: " in res.output and "one.txt has 1 pose; need at least 2" in res.output
 
 
 def _timed_folders(seq, root: Path) -> tuple[Path, Path]:
@@ -249,3 +250,22 @@ def test_eval_takes_the_kitti_camera_pair_the_run_took(stereo_sequence, tmp_path
     res = run(out, "--poses", seq.poses_tum, "--calib", kitti / "calib.txt", "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["inputs"]["calibration"]["baseline_m"] == pytest.approx(0.4)
+
+
+def test_counts_of_one_are_singular(tmp_path: Path) -> None:
+    """eval said '1 frames evaluated', '1 prediction(s) without ground truth' and '1 poses, but'."""
+    seq, pred = make_sequence(tmp_path)
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    shutil.copy(seq / "disp" / "000000.npy", gt / "000000.npy")
+    (pred / "000002.npy").unlink()
+    res = run(pred, "--gt", gt)
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.output.split())  # rich wraps long lines
+    assert f"1 frame evaluated in {pred}" in text
+    assert f"note: 1 prediction without ground truth ignored, the first: frame 1 (prediction {pred / '000001.npy'})" in text
+    one = tmp_path / "one.txt"
+    one.write_text("0 0 0 0 0 0 0 1\n")
+    seq, pred = make_sequence(tmp_path / "b")
+    res = run(pred, "--gt", seq, "--poses", one, "--calib", seq / "calib.json")
+    assert res.exit_code == 1 and res.output == f"Error: {one}: 1 pose, but frame 1 needs pose 1 (one pose per frame, by index)\n"

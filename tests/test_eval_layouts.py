@@ -106,8 +106,10 @@ def test_a_kitti_run_over_image_2_is_scored_against_the_ground_truth_of_its_inpu
     assert acc["epe"] == pytest.approx(7 / 12) and acc["n_valid"] == 47
     assert acc["bad1"] == pytest.approx(100 / 47) and acc["d1"] == pytest.approx(100 / 47)
     assert ("the run's frames are paired with the ground truth named as their left input files (run.json per_frame "
-            "input), not by frame number: frame 2 (input 000001_10.png) is scored against 000001_10.png") in r.notes
-    assert "2 prediction(s) without ground truth ignored (first: frame 1)" in r.notes
+            f"input), not by frame number: frame 2 (prediction {out / 'disp' / '000002.npy'}, input 000001_10.png) "
+            f"is scored against {training / 'disp_occ_0' / '000001_10.png'}") in r.notes
+    assert ("2 predictions without ground truth ignored, the first: frame 1 (prediction "
+            f"{out / 'disp' / '000001.npy'}, input 000000_11.png)") in r.notes
     assert not any(LEFT_OUT_NOTE in n for n in r.notes)
 
     # the training folder: disp_noc_0's files taken by the same names (scene 1's for frame 2)
@@ -156,7 +158,7 @@ def test_pairing_by_name_keeps_the_pairing_of_our_layout_strides_and_left_out_fr
         assert [(f["frame"], f["gt"].name) for f in r.frames] == [(1, "000001.npy"), (3, "000003.npy"), (5, "000005.npy")]
         assert [f["all"]["epe"] for f in r.frames] == [pytest.approx(0.25), pytest.approx(0.75), pytest.approx(1.25)]
         assert [f["occ"]["n_valid"] for f in r.frames] == [4, 12, 20]
-        assert "3 ground-truth frame(s) outside the run's frames ignored" in r.notes
+        assert "3 ground-truth frames outside the run's frames ignored" in r.notes
         assert not any("paired with the ground truth named" in n for n in r.notes)
 
     # views paired leaving input frames 1, 3 and 4 out: the run's frames 0, 1, 2 are inputs 0, 2, 5
@@ -175,6 +177,76 @@ def test_pairing_by_name_keeps_the_pairing_of_our_layout_strides_and_left_out_fr
     r = evaluate(make_run(tmp_path / "video", preds, {k: f"000000.mp4 frame {k}" for k in range(3)},
                           start=0, end=3, n_input=3), seq)
     assert [f["gt"].name for f in r.frames] == ["000000.npy", "000001.npy", "000002.npy"]
+
+
+def kitti_run(tmp_path: Path) -> tuple[Path, Path]:
+    """``(training folder, run folder)``: disp_occ_0/ and disp_noc_0/ of the scenes 000000_10 and
+    000001_10 (10 px), and a run over image_2/ whose frame 2 is 000001_10.png's (paired by name)."""
+    training = tmp_path / "training"
+    for name in ("000000_10", "000001_10"):
+        for sub in ("disp_occ_0", "disp_noc_0"):
+            kitti_png(training / sub / f"{name}.png", full(10.0))
+    names = {0: "000000_10.png", 1: "000000_11.png", 2: "000001_10.png", 3: "000001_11.png"}
+    return training, make_run(tmp_path / "out", {i: full(10.0) for i in range(4)}, names, start=0, end=4, n_input=4)
+
+
+def _frame_2(training: Path, out: Path) -> str:
+    """How a message names the run's frame 2 and the two files paired by its input's name."""
+    return (f"frame 2 (prediction {out / 'disp' / '000002.npy'}, input 000001_10.png, ground truth "
+            f"{training / 'disp_occ_0' / '000001_10.png'})")
+
+
+@pytest.mark.parametrize("fault", ["gt size", "gt format", "no noc", "noc size", "no occ", "occ size", "no prediction"])
+def test_a_frame_paired_by_name_is_named_in_messages_by_its_prediction_and_its_ground_truth(
+        tmp_path: Path, fault: str) -> None:
+    """The run's frame 2 is scored against 000001_10.png: its frame number names neither file (it
+    named frame 2 alone, or one of the two files); each message names both, and the input."""
+    training, out = kitti_run(tmp_path)
+    gt, occ = training, tmp_path / "occ"
+    scene1 = training / "disp_occ_0" / "000001_10.png"
+    noc1 = training / "disp_noc_0" / "000001_10.png"
+    if fault == "gt size":
+        kitti_png(scene1, np.full((H, W + 2), 10.0, np.float32))
+        what = "the prediction is 6x4, the ground truth 8x4"
+    elif fault == "gt format":
+        save_png(scene1, np.zeros((H, W, 3), np.uint8))
+        what = (f"{scene1}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map "
+                "eval reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)")
+    elif fault == "no noc":
+        noc1.unlink()
+        what = f"no non-occluded ground truth numbered 1 in {training / 'disp_noc_0'}"
+    elif fault == "noc size":
+        kitti_png(noc1, np.full((H, W + 2), 10.0, np.float32))
+        what = f"{noc1}: non-occluded ground truth is 8x4, the ground truth 6x4"
+    elif fault in ("no occ", "occ size"):
+        gt = training / "disp_occ_0"
+        save_png(occ / "000000_10.png", np.zeros((H, W), np.uint8))
+        if fault == "occ size":
+            save_png(occ / "000001_10.png", np.zeros((H, W + 1), np.uint8))
+        what = (f"no occlusion mask numbered 1 in {occ}" if fault == "no occ"
+                else f"{occ / '000001_10.png'}: occlusion mask is 7x4, the disparity maps are 6x4")
+    else:
+        (out / "disp" / "000002.npy").unlink()
+        what = f"no prediction in {out / 'disp'} for ground truth {scene1}"
+    label = "frame 2 (input 000001_10.png)" if fault == "no prediction" else _frame_2(training, out)
+    with pytest.raises(InputError) as err:
+        evaluate(out, gt, occ_dir=occ if occ.is_dir() else None)
+    assert str(err.value) == f"{label}: {what}"
+    res = eval_cli(out, "--gt", gt, *(["--occ", occ] if occ.is_dir() else []))
+    assert res.exit_code == 1 and res.output == f"Error: {label}: {what}\n", res.output
+
+
+def test_the_notes_on_frames_paired_by_name_name_their_files(tmp_path: Path) -> None:
+    """The pairing note and the note on predictions without ground truth named frames only (frame 2,
+    frame 1): now the files, the run's frame 1 being image_2/000000_11.png's."""
+    training, out = kitti_run(tmp_path)
+    r = evaluate(out, training)
+    assert r.notes[:2] == [
+        "the run's frames are paired with the ground truth named as their left input files (run.json per_frame "
+        f"input), not by frame number: frame 2 (prediction {out / 'disp' / '000002.npy'}, input 000001_10.png) is "
+        f"scored against {training / 'disp_occ_0' / '000001_10.png'}",
+        f"2 predictions without ground truth ignored, the first: frame 1 (prediction {out / 'disp' / '000001.npy'}, "
+        "input 000000_11.png)"]
 
 
 # ----------------------------------------------------------------------------- 2: scene folders
@@ -213,7 +285,7 @@ def test_a_middlebury_scene_folder_is_one_frame_of_disp0_split_by_its_mask(tmp_p
     assert a["noc"]["n_valid"] == 16 and a["noc"]["epe"] == pytest.approx(0.5) and a["noc"]["bad1"] == 0.0
     assert a["occ"]["n_valid"] == 7 and a["occ"]["epe"] == pytest.approx(4.0) and a["occ"]["d1"] == pytest.approx(100.0)
     assert r.inputs["gt"] == scene / "disp0.pfm" and r.inputs["occ"] == scene / "mask0nocc.png"
-    assert "1 prediction(s) without ground truth ignored (first: frame 1)" in r.notes
+    assert f"1 prediction without ground truth ignored, the first: frame 1 (prediction {preds / '000001.npy'})" in r.notes
 
     # --occ given instead: its masks (column 5 occluded, 4 pixels 0.5 px off)
     m = np.zeros((H, W), np.uint8)
@@ -284,6 +356,7 @@ def test_occlusion_masks_named_mask0nocc_are_read_with_their_meaning_others_refu
     with pytest.raises(InputError) as err:
         evaluate(preds, gt, occ_dir=tmp_path / "mb_renamed")
     assert str(err.value) == (
+        f"frame 0 (prediction {preds / '000000.npy'}, ground truth {gt / '000000.npy'}): "
         f"{tmp_path / 'mb_renamed' / '000000.png'}: occlusion mask with the values 0, 128 and 255, those of a "
         "Middlebury mask0nocc.png (255 = non-occluded, 128 = occluded, 0 = no ground truth); eval reads a mask so "
         "only when named mask0nocc*.png (mask0nocc_000012.png for frame 12), any other as 255 (above 127) = "
@@ -335,16 +408,16 @@ def test_a_folder_without_usable_ground_truth_says_what_it_holds_and_what_eval_r
     (depth / "readme.txt").write_text("x")
     res = eval_cli(tmp_path / "pred", "--gt", depth)
     assert res.exit_code == 1 and len(res.output.strip().splitlines()) == 1, res.output
-    assert (f"{depth}: no ground-truth disparity files: it holds 2 .png/.npy/.pfm file(s) without a frame number "
+    assert (f"{depth}: no ground-truth disparity files: it holds 2 .png/.npy/.pfm files without a frame number "
             "ending the name (e.g. 000000_left_depth.npy), depth maps by their names (TartanAir's *_left_depth.npy "
-            "hold depth in metres): eval wants disparity in px, d = fx * baseline / depth; 1 other file(s) (e.g. "
+            "hold depth in metres): eval wants disparity in px, d = fx * baseline / depth; 1 other file (e.g. "
             "readme.txt); eval reads a folder of disparity maps numbered by frame (KITTI 16-bit .png holding d * 256, "
             ".npy, .pfm: 000012.npy, 000012_10.png), a tcstereo synth sequence (its disp/), a KITTI training folder "
             "(disp_occ_0/ with disp_noc_0/) or a Middlebury / ETH3D scene folder (disp0GT.pfm or disp0.pfm)") in res.output
 
     scenes = tmp_path / "trainingQ"  # a folder of scene folders: give one
     pfm(scenes / "Adirondack" / "disp0GT.pfm", full(3.0))
-    with pytest.raises(InputError, match=r"it holds 1 folder\(s\) \(Adirondack/\), Middlebury / ETH3D scenes: give one "
+    with pytest.raises(InputError, match=r"it holds 1 folder \(Adirondack/\), Middlebury / ETH3D scenes: give one "
                                          r"scene folder \(such as .*Adirondack\); eval reads"):
         evaluate(tmp_path / "pred", scenes)
 
@@ -354,8 +427,45 @@ def test_sintel_rgb_encoded_disparity_is_refused_naming_the_formats_eval_reads(t
     sintel = save_png(tmp_path / "alley_1" / "frame_0001.png", np.zeros((H, W, 3), np.uint8))
     res = eval_cli(tmp_path / "pred", "--gt", tmp_path / "alley_1")
     assert res.exit_code == 1, res.output
-    assert (f"{sintel}: an 8-bit PNG of 3 channel(s) (as Sintel's RGB-encoded disparity) is not a disparity map eval "
+    assert (f"{sintel}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map eval "
             "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") in res.output
+
+
+def sintel_training(root: Path) -> Path:
+    """A Sintel stereo training tree of two scenes of three frames: clean_left/, and disparities/ of
+    RGB-encoded PNGs (``training/disparities/alley_1/frame_0001.png``)."""
+    training = root / "training"
+    rng = np.random.default_rng(0)
+    for scene in ("alley_1", "alley_2"):
+        for k in range(1, 4):
+            save_png(training / "disparities" / scene / f"frame_{k:04d}.png", rng.integers(0, 256, (H, W, 3), np.uint8))
+            save_png(training / "clean_left" / scene / f"frame_{k:04d}.png", rng.integers(0, 256, (H, W, 3), np.uint8))
+    return training
+
+
+@pytest.mark.parametrize("where", ["training", "training/disparities", "training/disparities/alley_1",
+                                   "training/disparities/alley_1/frame_0001.png"])
+def test_sintel_disparity_is_refused_saying_so_wherever_gt_points_into_its_training_tree(
+        tmp_path: Path, where: str) -> None:
+    """Only the scene folder got the hint, and only where a prediction matched its first frame; the
+    tree and its disparities/ were folders 'without ground-truth files', the file 'not found', and
+    a run's frames 0-2 met frame_0003.png without a prediction first."""
+    training = sintel_training(tmp_path)
+    for k in range(3):  # as tcstereo run numbers the outputs of frame_0001.png ... frame_0003.png
+        save_npy(tmp_path / "pred" / f"{k:06d}.npy", full(1.0))
+    first = training / "disparities" / "alley_1" / "frame_0001.png"
+    res = eval_cli(tmp_path / "pred", "--gt", tmp_path / where)
+    assert res.exit_code == 1 and res.output == (
+        f"Error: {first}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map eval "
+        "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)\n"), res.output
+
+
+def test_gt_given_a_disparity_file_asks_for_its_folder(tmp_path: Path) -> None:
+    save_npy(tmp_path / "pred" / "000000.npy", full(1.0))
+    gt = kitti_png(tmp_path / "gt" / "000000.png", full(1.0))
+    with pytest.raises(InputError) as err:
+        evaluate(tmp_path / "pred", gt)
+    assert str(err.value) == f"{gt}: a file; --gt takes the folder of the ground truth (such as {gt.parent}, which holds it)"
 
 
 # ----------------------------------------------------------------------------- 5: --max-disp

@@ -129,8 +129,9 @@ def test_flow_alignment_matches_projection_on_static_scene(tmp_path: Path) -> No
     (seq / "flow" / "000001.npy").unlink()
     r_gap = evaluate(pred, seq)
     assert [p["alignment"] for p in r_gap.pairs] == ["flow", "projection"]
-    assert r_gap.notes == [f"1 pair(s) of adjacent frames without a flow file in {seq / 'flow'}, aligned by the "
-                           "poses instead (first: frame 1)"]
+    assert r_gap.notes == [f"1 pair of adjacent frames without a flow file in {seq / 'flow'}, aligned by the poses "
+                           f"instead; the first from frame 1 (prediction {pred / '000001.npy'}, ground truth "
+                           f"{seq / 'disp' / '000001.npy'})"]
     (tmp_path / "noflow").mkdir()
     with pytest.raises(InputError, match=r"noflow: no flow files \(\.npy\)"):
         evaluate(pred, seq, flow_dir=tmp_path / "noflow")
@@ -188,8 +189,10 @@ def test_missing_prediction_names_the_frame(tmp_path: Path) -> None:
 def test_shape_mismatch_names_both_files(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     np.save(pred / "000002.npy", np.ones((H, W + 2), np.float32))
-    with pytest.raises(InputError, match=r"pred/000002\.npy is 50x32, ground truth .*seq/disp/000002\.npy is 48x32"):
+    with pytest.raises(InputError) as err:
         evaluate(pred, seq)
+    assert str(err.value) == (f"frame 2 (prediction {pred / '000002.npy'}, ground truth {seq / 'disp' / '000002.npy'}): "
+                              "the prediction is 50x32, the ground truth 48x32")
 
 
 def test_bad_pose_and_calibration_inputs(tmp_path: Path) -> None:
@@ -351,7 +354,7 @@ def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Pat
     write_tum(out / "poses_tum.txt", Trajectory(est, np.array([7.0, 8.0])))  # times of another clock
     r = evaluate(out, seq, ref_poses=seq / "poses_tum.txt")
     assert [f["frame"] for f in r.frames] == [1, 2]
-    assert "1 ground-truth frame(s) outside the run's frames ignored" in r.notes
+    assert "1 ground-truth frame outside the run's frames ignored" in r.notes
     assert r.frames[0]["all"]["epe"] == pytest.approx(0.0, abs=1e-6)  # frame 1 is predicted exactly
     tr = r.trajectory  # the reference cut to frames 1 and 2 by index, not paired by time
     assert tr["pairs"] == 2 and tr["associated_by_time"] is False
@@ -451,3 +454,25 @@ def test_a_calibration_file_for_other_frames_is_fitted_to_the_predictions_as_run
     off.write_text(json.dumps({"fx": 100.0, "fy": 100.0, "cx": 90.0, "cy": 15.5, "baseline": 0.5}))
     r = evaluate(pred, seq, calib=off)
     assert any(n.startswith(f"the principal point (90, 15.5) lies outside the {W}x{H} frames") for n in r.notes)
+
+
+def test_a_calibration_file_is_fitted_whatever_its_name_and_a_run_s_record_is_not_checked(tmp_path: Path) -> None:
+    """eval skipped the check of any file named run.json: the OpenCV file for 4x larger frames, saved
+    under that name, was used as it was (fx 400 on 48x32 maps). A run's recorded calibration is at
+    its outputs' size and was checked by the run: it is taken as recorded, unwarned."""
+    seq, pred = make_sequence(tmp_path)
+    named = _opencv_calibration(tmp_path / "run.json", 4.0, (4 * W, 4 * H))
+    r = evaluate(pred, seq, calib=named)
+    assert r.inputs["calibration"] == pytest.approx({"fx": 100.0, "fy": 100.0, "cx": 23.5, "cy": 15.5, "baseline_m": 0.5})
+    assert f"{named}: the calibration is for {4 * W}x{4 * H} frames; it is scaled to these {W}x{H} ones" in r.notes
+
+    out = tmp_path / "out"  # a run whose recorded principal point is off-centre: no warning of it
+    (out / "disp").mkdir(parents=True)
+    for k in range(N):
+        (out / "disp" / f"{k:06d}.npy").write_bytes((pred / f"{k:06d}.npy").read_bytes())
+    recorded = {"fx": 100.0, "fy": 100.0, "cx": 40.0, "cy": 15.5, "baseline_m": 0.5}
+    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 0, "end": N, "stride": 1},
+                                                            "inputs": {"left": {"frames": N}}, "calibration": recorded}}))
+    r = evaluate(out, seq / "disp", poses=seq / "poses_tum.txt")
+    assert r.inputs["calib"] == str(out / "run.json") and r.inputs["calibration"] == recorded
+    assert not any("principal point" in n for n in r.notes)

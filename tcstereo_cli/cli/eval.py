@@ -98,13 +98,15 @@ def command(
 
 
 def _print_tables(result: EvalResult) -> None:
+    """Print the frames evaluated, the summary tables and the notes to the terminal."""
     from rich.console import Console
     from rich.table import Table
 
     from tcstereo_cli.evaluation import summary_tables
+    from tcstereo_cli.run_report import plural
 
     console = Console()
-    console.print(f"{result.summary.get('n_frames', 0)} frames evaluated in {result.inputs['pred']}")
+    console.print(f"{plural(result.summary.get('n_frames', 0), 'frame')} evaluated in {result.inputs['pred']}")
     for title, header, rows in summary_tables(result):
         table = Table(title=title, title_justify="left")
         for i, h in enumerate(header):
