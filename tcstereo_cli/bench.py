@@ -32,13 +32,19 @@ What is measured, and how:
   :func:`tcstereo_cli.perf.count_flops` around one ``method.step``, divided by
   ``ms_per_frame``, as a fraction of the sustained matrix-multiply rate
   measured after the methods (only when a network ran) in the same run on the same device
-  (:func:`tcstereo_cli.perf.matmul_rate`) in the precision the method ran in
-  (bf16 autocast -> the bf16 rate, else fp32).
+  (:func:`tcstereo_cli.perf.matmul_rate`): the fastest of the precisions the method's operators
+  may run in (:func:`tcstereo_cli.perf.yardstick_rate`: its own, fp32, and tf32 on CUDA). A
+  fraction above 1 can only come from the counting convention (fewer multiplications in a
+  Winograd or FFT convolution than the counted direct one) or a busier machine while the
+  yardstick ran; the row's notes say so and the tables mark it (:data:`OVER_ONE_MARK`).
 
 Outputs in ``OUT``: ``results.json``, ``results.md``, ``plots/accuracy_vs_time.png``,
-``plots/temporal_dd.png``, and per run ``runs/<sequence>/<method>/`` (the
-``tcstereo run`` output folder: ``disp/*.npy``, ``run.json``) with the
-worker's ``bench_job.json`` / ``bench_result.json``.
+``plots/temporal_dd.png`` (each with a panel per sequence that has its data, and not written
+when none has; the notes say what was left out and why), and per run
+``runs/<sequence>/<method>/`` (the ``tcstereo run`` output folder: ``disp/*.npy``,
+``run.json``) with the worker's ``bench_job.json`` / ``bench_result.json``. A rerun into the
+same ``OUT`` removes the plots and run folders the earlier ``results.json`` lists and it did
+not write again (:func:`write_outputs`).
 """
 
 from __future__ import annotations
@@ -94,6 +100,8 @@ DEFAULT_FRAMES = 20
 QUICK_SIZE = (160, 120)
 QUICK_FRAMES = 6
 _GT_FOLDERS = ("disp", "occ", "oov", "flow", "flow_valid")
+#: appended to an efficiency above 100 % in the tables (the row's notes say why)
+OVER_ONE_MARK = "†"
 
 Progress = Callable[[str], None]
 
@@ -243,7 +251,7 @@ class BenchResult:
 
     def to_dict(self) -> dict[str, Any]:
         c = self.config
-        return jsonable({
+        doc: dict[str, Any] = jsonable({
             "tool": "tcstereo bench",
             "command": self.command,
             "started": self.started,
@@ -261,6 +269,8 @@ class BenchResult:
             "methods": [m.to_dict() for m in self.methods],
             "results": self.rows,
         })
+        doc["plots"] = _plot_record(doc)
+        return doc
 
 
 def _now() -> str:
@@ -613,16 +623,22 @@ def _count_frame_flops(job: dict[str, Any], calib: Any, traj: Any) -> dict[str, 
 
 # ----------------------------------------------------------------------------- the parent
 
-def _rate_dtypes(config: BenchConfig, device: str) -> tuple[str, ...]:
-    extra = ("fp16",) if device.startswith("cuda") and config.precision in ("fp16", "auto") else ()
-    return ("fp32", "bf16", *extra)
+def _rate_dtypes(device: str, ran_in: set[str]) -> tuple[str, ...]:
+    """The GEMM rates to measure: fp32 and bf16, every precision a method ran in, and on CUDA
+    tf32 when cuDNN may run fp32 convolutions on tensor cores (torch's default)."""
+    import torch
+
+    tf32 = ("tf32",) if device.startswith("cuda") and torch.backends.cudnn.allow_tf32 else ()
+    return tuple(dict.fromkeys(("fp32", "bf16", *sorted(ran_in), *tf32)))
 
 
-def _measure_matmul(config: BenchConfig, device: str, progress: Progress | None) -> dict[str, dict[str, Any]]:
+def _measure_matmul(config: BenchConfig, device: str, ran_in: set[str],
+                    progress: Progress | None) -> dict[str, dict[str, Any]]:
+    """The sustained GEMM rate of each of :func:`_rate_dtypes` on ``device``, by dtype."""
     from tcstereo_cli.perf import matmul_rate
 
     rates = {}
-    for dtype in _rate_dtypes(config, device):
+    for dtype in _rate_dtypes(device, ran_in):
         if device.startswith("cuda"):
             max_n = 4096 if config.quick else 8192
         else:
@@ -671,16 +687,27 @@ def _row_base(spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
 
 
 def _add_efficiency(row: dict[str, Any], matmul: dict[str, dict[str, Any]]) -> None:
-    """Fill ``row["compute"]``'s yardstick: the GEMM rate of the precision the method ran in
-    (fp32 when that precision was not measured) and the efficiency against it."""
-    from tcstereo_cli.perf import compute_efficiency
+    """Fill ``row["compute"]``'s yardstick (:func:`~tcstereo_cli.perf.yardstick_rate`: the fastest
+    measured rate among the arithmetic the method's operators may run in) and the efficiency
+    against it; the row's notes say when that rate is not its own precision's, and why an
+    efficiency is above 100 %."""
+    from tcstereo_cli.perf import compute_efficiency, yardstick_rate
 
     comp = row["compute"]
-    dtype = comp["precision"] if comp["precision"] in matmul else "fp32"
-    rate = matmul[dtype]["flop_per_s"]
+    rates = {d: float(r["flop_per_s"]) for d, r in matmul.items()}
+    dtype, rate = yardstick_rate(comp["precision"], rates) or (None, None)
     ms = (row["speed"] or {}).get("ms_per_frame")
-    comp.update(rate_dtype=dtype, rate_flop_per_s=rate,
-                efficiency=compute_efficiency(comp["flop_per_frame"], None if ms is None else ms / 1000.0, rate))
+    eff = compute_efficiency(comp["flop_per_frame"], None if ms is None else ms / 1000.0, rate)
+    comp.update(rate_dtype=dtype, rate_flop_per_s=rate, efficiency=eff)
+    own = rates.get(comp["precision"])
+    if dtype is not None and dtype != comp["precision"]:
+        mine = "not measured" if own is None else f"{own / 1e9:.0f} GFLOP/s"
+        row["notes"].append(f"efficiency against the {dtype} rate, faster here than {comp['precision']} products "
+                            f"({mine}): its operators may run in {dtype}")
+    if eff is not None and eff > 1:
+        row["notes"].append(f"{OVER_ONE_MARK} efficiency {100 * eff:.0f} % is above 100 % by the counting convention: "
+                            "convolutions are counted as direct ones (2 FLOP per multiply-add) and a faster algorithm "
+                            "(Winograd, FFT) does fewer, or the machine was busier while the yardstick ran")
 
 
 def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
@@ -794,7 +821,8 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
             rows.append(row)
     # the yardstick, on the same device in the same run (after the methods, only when a network ran)
     measured = [r for r in rows if r["compute"] is not None]
-    matmul = _measure_matmul(config, device, progress) if measured else {}
+    ran_in = {r["compute"]["precision"] for r in measured}
+    matmul = _measure_matmul(config, device, ran_in, progress) if measured else {}
     for row in measured:
         _add_efficiency(row, matmul)
     result = BenchResult(config, seqs, specs, rows, matmul, machine, started, _now(), command)
@@ -821,14 +849,23 @@ def _status_cell(row: dict[str, Any]) -> str:
 
 def result_notes(result: BenchResult | dict[str, Any]) -> list[str]:
     """One line per (method, sequence) that was skipped, failed or carries notes:
-    ``"<label> on <sequence>: <status>: <reason or notes>"``."""
+    ``"<label> on <sequence>: <status>: <reason or notes>"``, then one per plot not written or
+    written without some sequences' panels, saying why."""
     doc = result.to_dict() if isinstance(result, BenchResult) else result
     lines = []
     for r in doc["results"]:
         parts = ([r["reason"]] if r.get("reason") else []) + list(r.get("notes") or [])
         if r["status"] != "ok" or parts:
             lines.append(f"{r['label']} on {r['sequence']}: {r['status']}" + (f": {'; '.join(parts)}" if parts else ""))
-    return lines
+    return lines + _plot_notes(doc)
+
+
+def _efficiency_cell(efficiency: float | None) -> str:
+    """An efficiency in %, marked with :data:`OVER_ONE_MARK` above 100 % (the row's notes say why)."""
+    from tcstereo_cli.evaluation import format_cell
+
+    cell = format_cell(None if efficiency is None else 100.0 * efficiency, 1)
+    return cell + OVER_ONE_MARK if efficiency is not None and efficiency > 1 else cell
 
 
 def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
@@ -863,7 +900,7 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
             format_cell(None if comp.get("flop_per_frame") is None else comp["flop_per_frame"] / 1e9, 1),
             format_cell(None if comp.get("achieved_flop_per_s") is None else comp["achieved_flop_per_s"] / 1e9, 1),
             "–" if rate is None else f"{comp['rate_dtype']} {rate / 1e9:.0f} GFLOP/s",
-            format_cell(None if comp.get("efficiency") is None else 100.0 * comp["efficiency"], 1),
+            _efficiency_cell(comp.get("efficiency")),
         ])
     return [
         ("Accuracy (px, %) and temporal consistency (px)", acc_header, acc_rows),
@@ -895,66 +932,190 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
     notes = result_notes(doc)
     if notes:
         lines += ["## Notes", "", *(f"- {n}" for n in notes), ""]
-    lines += ["Efficiency = counted FLOP per frame / time per frame / the matrix-multiply rate of the precision "
-              "the method ran in (FlopCounterMode counts matmul, convolution and attention only).", ""]
+    lines += ["Efficiency = counted FLOP per frame / time per frame / the fastest matrix-multiply rate among the "
+              "arithmetic the method's operators may run in (its precision, fp32, and tf32 on CUDA). FlopCounterMode "
+              "counts matmul, convolution and attention only, convolutions as direct ones: a fast algorithm "
+              f"(Winograd, FFT) does fewer multiplications, so above 100 % (marked {OVER_ONE_MARK}) is that "
+              "convention, not a faster device.", ""]
     for p in plots:
         lines += [f"![{p.stem}](plots/{p.name})", ""]
     return "\n".join(lines)
 
 
-def _plots(doc: dict[str, Any], out: Path) -> dict[Path, bytes]:
-    """The plots of ``doc``, as ``{path in out: PNG bytes}``."""
-    from matplotlib.figure import Figure
+def _accuracy_points(rows: list[dict[str, Any]]) -> list[tuple[str, float, float]]:
+    """``(label, ms/frame, EPE)`` of the ok rows that have both."""
+    points = []
+    for r in rows:
+        ms, epe = (r.get("speed") or {}).get("ms_per_frame"), _metric(r, "accuracy", "all", "epe")
+        if r["status"] == "ok" and ms and epe is not None:
+            points.append((r["label"], ms, epe))
+    return points
+
+
+def _temporal_curves(rows: list[dict[str, Any]]) -> list[tuple[str, list[int], list[float]]]:
+    """``(label, frames, |Δd|)`` of the ok rows with per-pair scores."""
+    return [(r["label"], [p["frame"] for p in r["per_pair"]], [p["abs_dd"] for p in r["per_pair"]])
+            for r in rows if r["status"] == "ok" and r.get("per_pair")]
+
+
+def _draw_accuracy(ax: Any, rows: list[dict[str, Any]], name: str) -> None:
+    """Sequence ``name``'s panel of ``accuracy_vs_time.png``: EPE against ms/frame, one point per method."""
+    for label, ms, epe in _accuracy_points(rows):
+        ax.scatter([ms], [epe], s=40)
+        ax.annotate(label, (ms, epe), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xscale("log")
+    ax.set_xlabel("ms / frame (log)")
+    ax.set_ylabel("EPE (px)")
+    ax.set_title(f"Accuracy vs time: {name}")
+    ax.grid(alpha=0.3)
+
+
+def _draw_temporal(ax: Any, rows: list[dict[str, Any]], name: str) -> None:
+    """Sequence ``name``'s panel of ``temporal_dd.png``: per-pair |Δd|, one curve per method."""
     from matplotlib.ticker import MaxNLocator
+
+    for label, frames, dd in _temporal_curves(rows):
+        ax.plot(frames, dd, marker=".", label=label)
+    ax.set_xlabel("frame t (pair t, t+1)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("|Δd| (px)")
+    ax.set_title(f"Temporal consistency: {name}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+@dataclass(frozen=True)
+class _PlotSpec:
+    """One of bench's plots: its file in ``OUT/plots/``, what a panel shows (for the reason one is
+    left out), the data of a sequence's panel, how a panel is drawn, and the start of the
+    evaluation's note when it skipped those scores (``None``: no such note)."""
+
+    file: str
+    shows: str
+    data: Callable[[list[dict[str, Any]]], list[Any]]
+    draw: Callable[[Any, list[dict[str, Any]], str], None]
+    skipped_note: str | None = None
+
+
+#: bench's plots, one panel per sequence with data
+PLOTS: tuple[_PlotSpec, ...] = (
+    _PlotSpec("accuracy_vs_time.png", "an EPE", _accuracy_points, _draw_accuracy),
+    _PlotSpec("temporal_dd.png", "per-pair |Δd|", _temporal_curves, _draw_temporal, "temporal metrics skipped"),
+)
+
+
+def _why_no_panel(rows: list[dict[str, Any]], seq: dict[str, Any], spec: _PlotSpec) -> str:
+    """Why sequence ``seq`` (whose result rows are ``rows``) has no panel in ``spec``'s plot."""
+    if not any(r["status"] == "ok" for r in rows):
+        return "no method ran on it"
+    if seq["gt"] is None:
+        return "it has no ground truth (disp/)"
+    prefix = spec.skipped_note
+    skipped = [n for r in rows for n in r.get("notes") or [] if prefix is not None and n.startswith(prefix)]
+    return skipped[0] if skipped else f"no method has {spec.shows} on it"
+
+
+def _plot_record(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """For each of :data:`PLOTS`: ``{"file": "plots/<name>" or None when not drawn, "sequences":
+    the panels drawn, "left_out": {sequence: why it has no panel}}`` (results.json's ``plots``)."""
+    record = []
+    for spec in PLOTS:
+        drawn, left_out = [], {}
+        for seq in doc["sequences"]:
+            rows = [r for r in doc["results"] if r["sequence"] == seq["name"]]
+            if spec.data(rows):
+                drawn.append(seq["name"])
+            else:
+                left_out[seq["name"]] = _why_no_panel(rows, seq, spec)
+        record.append({"file": f"plots/{spec.file}" if drawn else None, "name": spec.file, "sequences": drawn,
+                       "left_out": left_out})
+    return record
+
+
+def _plot_notes(doc: dict[str, Any]) -> list[str]:
+    """One line per plot not drawn, or drawn without some sequences' panels, and why."""
+    lines = []
+    for plot in doc["plots"] if "plots" in doc else _plot_record(doc):
+        why = "; ".join(f"{name}: {reason}" for name, reason in plot["left_out"].items())
+        if plot["file"] is None:
+            lines.append(f"plots/{plot['name']} not written, no sequence has data ({why})")
+        elif why:
+            lines.append(f"plots/{plot['name']} has no panel for {why}")
+    return lines
+
+
+def _plots(doc: dict[str, Any], out: Path) -> dict[Path, bytes]:
+    """The plots of ``doc`` that have data (``doc["plots"]``), as ``{path in out: PNG bytes}``."""
+    from matplotlib.figure import Figure
 
     from tcstereo_cli.viz import figure_png
 
     written: dict[Path, bytes] = {}
-    ok = [r for r in doc["results"] if r["status"] == "ok"]
-    seq_names = [s["name"] for s in doc["sequences"]]
-    if not ok or not seq_names:
-        return written
-
-    def save(fig: Figure, name: str) -> None:
-        written[out / name] = figure_png(fig)
-
-    fig = Figure(figsize=(5 * len(seq_names), 4))
-    for k, name in enumerate(seq_names):
-        ax = fig.add_subplot(1, len(seq_names), k + 1)
-        for r in (r for r in ok if r["sequence"] == name):
-            ms, epe = (r.get("speed") or {}).get("ms_per_frame"), _metric(r, "accuracy", "all", "epe")
-            if ms and epe is not None:
-                ax.scatter([ms], [epe], s=40)
-                ax.annotate(r["label"], (ms, epe), textcoords="offset points", xytext=(4, 4), fontsize=7)
-        ax.set_xscale("log")
-        ax.set_xlabel("ms / frame (log)")
-        ax.set_ylabel("EPE (px)")
-        ax.set_title(f"Accuracy vs time: {name}")
-        ax.grid(alpha=0.3)
-    save(fig, "accuracy_vs_time.png")
-
-    fig = Figure(figsize=(5 * len(seq_names), 4))
-    for k, name in enumerate(seq_names):
-        ax = fig.add_subplot(1, len(seq_names), k + 1)
-        for r in (r for r in ok if r["sequence"] == name and r["per_pair"]):
-            ax.plot([p["frame"] for p in r["per_pair"]], [p["abs_dd"] for p in r["per_pair"]], marker=".", label=r["label"])
-        ax.set_xlabel("frame t (pair t, t+1)")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel("|Δd| (px)")
-        ax.set_title(f"Temporal consistency: {name}")
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    save(fig, "temporal_dd.png")
+    for spec, plot in zip(PLOTS, doc["plots"]):
+        if plot["file"] is None:
+            continue
+        fig = Figure(figsize=(5 * len(plot["sequences"]), 4))
+        for k, name in enumerate(plot["sequences"]):
+            spec.draw(fig.add_subplot(1, len(plot["sequences"]), k + 1),
+                      [r for r in doc["results"] if r["sequence"] == name], name)
+        written[out / spec.file] = figure_png(fig)
     return written
 
 
+def _read_record(out: Path) -> dict[str, Any] | None:
+    """The ``results.json`` an earlier bench left in ``out``, or ``None`` (none, or not bench's)."""
+    try:
+        doc = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("tool") == "tcstereo bench" else None
+
+
+def _recorded_outputs(doc: dict[str, Any]) -> set[Path]:
+    """The plots and run folders a bench's ``results.json`` lists, relative to its ``OUT``
+    (a record from before ``plots`` was listed: every plot name bench writes)."""
+    names = {spec.file for spec in PLOTS}
+    plots = doc.get("plots")
+    if isinstance(plots, list):
+        files = [p.get("file") for p in plots if isinstance(p, dict)]
+    else:
+        files = [f"plots/{n}" for n in names]
+    found = {Path(f) for f in files if isinstance(f, str) and Path(f).parent == Path("plots") and Path(f).name in names}
+    for row in doc.get("results") or []:
+        parts = Path(str(row.get("run_dir") or "")).parts[-3:]  # OUT/runs/<sequence>/<method>, wherever OUT was
+        if len(parts) == 3 and parts[0] == "runs" and parts[1] not in (".", "..") and parts[2] in METHOD_KEYS:
+            found.add(Path(*parts))
+    return found
+
+
+def _retire(out: Path, stale: set[Path]) -> None:
+    """Remove an earlier bench's outputs (:func:`_recorded_outputs`) that this one did not write:
+    its plots and its run folders (those holding ``bench_job.json``), and the folder of each once
+    empty (``plots/``, ``runs/<sequence>/``); nothing else is touched."""
+    for rel in sorted(stale):
+        path = out / rel
+        if rel.parts[0] == "plots" and path.is_file():
+            path.unlink()
+        elif rel.parts[0] == "runs" and not path.is_symlink() and (path / "bench_job.json").is_file():
+            shutil.rmtree(path)
+        else:
+            continue
+        if not any(path.parent.iterdir()):
+            path.parent.rmdir()
+
+
 def write_outputs(result: BenchResult) -> list[Path]:
-    """Write ``results.json``, ``plots/*.png`` and ``results.md`` into ``result.config.out_dir``,
-    all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`); returns the written paths."""
+    """Write ``results.json``, ``plots/*.png`` (those with data) and ``results.md`` into
+    ``result.config.out_dir``, all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`), then
+    remove what an earlier bench there wrote and this one did not (:func:`_retire`); returns the
+    written paths."""
     out = result.config.out_dir
+    earlier = _read_record(out)
     doc = result.to_dict()
     plots = _plots(doc, out / "plots")
     results = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    return atomic_files({out / "results.json": results.encode(), **plots,
-                         out / "results.md": _markdown(doc, list(plots)).encode()})
+    written = atomic_files({out / "results.json": results.encode(), **plots,
+                            out / "results.md": _markdown(doc, list(plots)).encode()})
+    if earlier is not None:
+        _retire(out, _recorded_outputs(earlier) - _recorded_outputs(doc))
+    return written

@@ -10,10 +10,17 @@ Units, everywhere in this module:
 The *compute efficiency* of a method is its counted work per frame divided by
 its time per frame, as a fraction of the sustained GEMM rate measured on the
 same device in the same run (:func:`matmul_rate`): a physical-limit yardstick,
-``1.0`` meaning "as fast as large dense matrix products run here".
+``1.0`` meaning "as fast as large dense matrix products run here". The rate is
+the fastest of the arithmetic the method's operators may run in
+(:func:`yardstick_rate`): its own precision, fp32 (autocast keeps some operators
+in fp32, and a device without units for a half precision computes it in fp32)
+and, on CUDA, TF32 (cuDNN's default for fp32 convolutions).
 :class:`FlopCounterMode` counts the matrix-like operators (matmul, convolution,
-attention); element-wise work, sampling and scatters are not counted, so the
-yardstick is conservative for a network dominated by convolutions.
+attention) as their direct algorithm does (2 FLOP per multiply-add);
+element-wise work, sampling and scatters are not counted. A convolution
+algorithm that does fewer multiplications (Winograd, FFT) can therefore reach a
+counted rate above the GEMM rate: a fraction above 1 is that counting
+convention (or a busier machine while the yardstick ran), not a faster device.
 
 Peak memory of a method is measured in a process of its own so that peaks of
 different methods do not mix: :func:`run_measured` starts a child, samples the
@@ -53,6 +60,7 @@ __all__ = [
     "matmul_rate",
     "peak_rss_bytes",
     "run_measured",
+    "yardstick_rate",
 ]
 
 R = TypeVar("R")
@@ -66,7 +74,7 @@ class MatmulRate:
 
     Attributes:
         device: ``"cpu"``, ``"cuda:0"``, ...
-        dtype: ``"fp32"``, ``"bf16"`` or ``"fp16"``.
+        dtype: ``"fp32"``, ``"tf32"`` (fp32 operands on CUDA tensor cores), ``"bf16"`` or ``"fp16"``.
         n: matrix side (the products are ``[n, n] @ [n, n]``, ``2 n^3`` FLOP each).
         flop_per_s: median rate over the timed repeats, FLOP/s.
         samples: the rate of each repeat, FLOP/s.
@@ -86,7 +94,9 @@ class MatmulRate:
         return d
 
 
-_DTYPES = {"fp32": "float32", "bf16": "bfloat16", "fp16": "float16"}
+_DTYPES = {"fp32": "float32", "tf32": "float32", "bf16": "bfloat16", "fp16": "float16"}
+#: the float32 matmul precision torch.mm runs a dtype's products at (``"highest"``: IEEE fp32)
+_FP32_MATMUL = {"tf32": "high"}
 
 
 def _sync(device: "torch.device") -> None:
@@ -94,6 +104,12 @@ def _sync(device: "torch.device") -> None:
 
     if device.type == "cuda":
         torch.cuda.synchronize(device)
+
+
+#: the side of an automatically sized product doubles while one product takes under this
+#: fraction of a sample: on a 2-core CPU a product of a tenth of a sample (n = 512) ran at half
+#: the rate of larger ones, which halved the yardstick and doubled every efficiency
+SIDE_PRODUCT_FRACTION = 0.5
 
 
 def matmul_rate(
@@ -114,12 +130,12 @@ def matmul_rate(
 
     Args:
         device: where to measure (``"cpu"``, ``"cuda"``, a ``torch.device``).
-        dtype: ``"fp32"``, ``"bf16"`` or ``"fp16"``.
+        dtype: ``"fp32"``, ``"tf32"`` (fp32 operands on CUDA tensor cores), ``"bf16"`` or ``"fp16"``.
         n: matrix side; ``None`` (default) picks it: starting at 256 the side doubles
-            while one product takes under a tenth of ``sample_s``, up to ``max_n``. So a
-            device without fast kernels for ``dtype`` is measured in about a second, not
-            minutes (bf16 on a CPU without AVX-512-BF16 or AMX: 1-2 GFLOP/s, where one
-            2048-side product takes 10-30 s).
+            while one product takes under :data:`SIDE_PRODUCT_FRACTION` of ``sample_s``,
+            up to ``max_n``. So a device without fast kernels for ``dtype`` is measured in
+            about a second, not minutes (bf16 on a CPU without AVX-512-BF16 or AMX:
+            1-2 GFLOP/s, where one 2048-side product takes 10-30 s).
         repeats: timed samples (>= 1).
         sample_s: target duration of one sample, seconds (> 0).
         seed: seed of the random operands.
@@ -127,7 +143,8 @@ def matmul_rate(
     Returns:
         :class:`MatmulRate`.
     Raises:
-        ValueError: unknown ``dtype``, ``n < 1``, ``max_n < 1``, ``repeats < 1`` or ``sample_s <= 0``.
+        ValueError: unknown ``dtype``, ``tf32`` off CUDA, ``n < 1``, ``max_n < 1``,
+            ``repeats < 1`` or ``sample_s <= 0``.
     """
     import torch
 
@@ -136,38 +153,66 @@ def matmul_rate(
     if repeats < 1 or not sample_s > 0:
         raise ValueError(f"matmul_rate: need repeats >= 1 and sample_s > 0, got {repeats} and {sample_s}")
     dev = torch.device(device)
+    if dtype == "tf32" and dev.type != "cuda":
+        raise ValueError(f"matmul_rate: tf32 is a CUDA tensor-core mode, not available on {dev}")
     if max_n is None:
         max_n = 8192 if dev.type == "cuda" else 2048
     if (n is not None and n < 1) or max_n < 1:
         raise ValueError(f"matmul_rate: n and max_n must be >= 1, got {n} and {max_n}")
     tdtype = getattr(torch, _DTYPES[dtype])
     side = n if n is not None else min(256, max_n)
-    with torch.inference_mode():
-        while True:
-            gen = torch.Generator(device="cpu").manual_seed(seed)
-            a = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
-            b = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
-            out = torch.empty(side, side, device=dev, dtype=tdtype)
-            torch.mm(a, b, out=out)  # warm-up: kernels selected, caches and clocks settled
-            _sync(dev)
-            t0 = time.perf_counter()
-            torch.mm(a, b, out=out)
-            _sync(dev)
-            one = max(time.perf_counter() - t0, 1e-9)
-            if n is not None or one >= sample_s / 10 or 2 * side > max_n:
-                break
-            side *= 2
-        flop = 2.0 * side**3
-        inner = max(1, int(math.ceil(sample_s / one)))
-        samples = []
-        for _ in range(repeats):
-            _sync(dev)
-            t0 = time.perf_counter()
-            for _ in range(inner):
+    before = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision(_FP32_MATMUL.get(dtype, "highest"))
+    try:
+        with torch.inference_mode():
+            while True:
+                gen = torch.Generator(device="cpu").manual_seed(seed)
+                a = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
+                b = torch.randn(side, side, generator=gen).to(device=dev, dtype=tdtype)
+                out = torch.empty(side, side, device=dev, dtype=tdtype)
+                torch.mm(a, b, out=out)  # warm-up: kernels selected, caches and clocks settled
+                _sync(dev)
+                t0 = time.perf_counter()
                 torch.mm(a, b, out=out)
-            _sync(dev)
-            samples.append(flop * inner / max(time.perf_counter() - t0, 1e-12))
+                _sync(dev)
+                one = max(time.perf_counter() - t0, 1e-9)
+                if n is not None or one >= SIDE_PRODUCT_FRACTION * sample_s or 2 * side > max_n:
+                    break
+                side *= 2
+            flop = 2.0 * side**3
+            inner = max(1, int(math.ceil(sample_s / one)))
+            samples = []
+            for _ in range(repeats):
+                _sync(dev)
+                t0 = time.perf_counter()
+                for _ in range(inner):
+                    torch.mm(a, b, out=out)
+                _sync(dev)
+                samples.append(flop * inner / max(time.perf_counter() - t0, 1e-12))
+    finally:
+        torch.set_float32_matmul_precision(before)
     return MatmulRate(str(dev), dtype, side, float(statistics.median(samples)), tuple(samples), inner)
+
+
+def yardstick_rate(precision: str, rates: Mapping[str, float]) -> tuple[str, float] | None:
+    """The GEMM rate a method that ran in ``precision`` is measured against: the fastest of the
+    measured ``rates`` (dtype -> FLOP/s) among the arithmetic its counted operators may run in:
+    ``precision`` itself, ``fp32`` (autocast keeps some operators in fp32, and a device without
+    bf16 or fp16 units, such as an AVX2 CPU, computes those in fp32: its bf16 GEMM at 1-2
+    GFLOP/s is no limit for them) and ``tf32`` where measured (cuDNN's fp32 convolutions).
+
+    Returns:
+        ``(dtype, FLOP/s)``, or ``None`` when none of them was measured.
+
+    Example:
+        >>> yardstick_rate("bf16", {"fp32": 21e9, "bf16": 1.2e9})
+        ('fp32', 21000000000.0)
+    """
+    candidates = [d for d in dict.fromkeys((precision, "fp32", "tf32")) if d in rates]
+    if not candidates:
+        return None
+    dtype = max(candidates, key=lambda d: float(rates[d]))  # the first, the method's own, on a tie
+    return dtype, float(rates[dtype])
 
 
 # ----------------------------------------------------------------------------- FLOP counting

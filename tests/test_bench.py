@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import re
+import shutil
 import statistics
 from pathlib import Path
 
@@ -17,9 +20,11 @@ from tcstereo_cli.bench import (
     SYNTH_SEEDS,
     BenchConfig,
     BenchSequence,
+    _add_efficiency,
     _median_ms,
     plan_methods,
     prepare_sequences,
+    result_notes,
     run_bench,
     sgbm_max_disp,
     summary_tables,
@@ -211,7 +216,7 @@ def test_a_sequence_that_fails_evaluation_fails_its_row_not_the_bench(tmp_path: 
     np.save(root / "disp" / "000002.npy", np.ones((96, 128), np.float32))  # frame 2 only: found by the evaluation
     result = run_bench(BenchConfig(out_dir=tmp_path / "out", methods=("sgbm",), synth=(), data=(root,), frames=3))
     (row,) = result.rows
-    assert row["status"] == "failed" and row["reason"].startswith("evaluation: frame 2:"), row["reason"]
+    assert row["status"] == "failed" and re.match(r"evaluation: frame 2\b", row["reason"]), row["reason"]
     assert row["speed"]["ms_per_frame"] > 0  # the run itself counted
     saved = json.loads((tmp_path / "out" / "results.json").read_text())["results"][0]
     assert saved["status"] == "failed" and (tmp_path / "out" / "results.md").is_file()
@@ -342,3 +347,119 @@ def test_an_interrupted_measurement_takes_its_child_down(monkeypatch) -> None:  
         perf.run_measured([sys.executable, "-c", "import time; time.sleep(60)"])
     with pytest.raises(ProcessLookupError):
         os.kill(started[0].pid, 0)
+
+
+def _efficiency_row(precision: str, flop_per_frame: float, ms_per_frame: float) -> dict:
+    """The parts of a result row that :func:`_add_efficiency` reads."""
+    return {"label": "net", "sequence": "s", "status": "ok", "reason": None, "notes": [],
+            "speed": {"ms_per_frame": ms_per_frame}, "memory": None,
+            "compute": {"flop_per_frame": flop_per_frame, "precision": precision}}
+
+
+def test_a_bf16_run_on_a_cpu_without_bf16_units_is_measured_against_the_fp32_rate() -> None:
+    """bf16 on this AVX2 CPU: torch.mm's bf16 GEMM ran at 1.2 GFLOP/s while the raft-n5 network's bf16
+    convolutions (oneDNN computes them in fp32) did 11.9 GFLOP in 9.44 s: 105 % of the bf16 rate."""
+    row = _efficiency_row("bf16", 11.9e9, 9440.6)
+    _add_efficiency(row, {"fp32": {"flop_per_s": 21.0e9}, "bf16": {"flop_per_s": 1.2e9}})
+    comp = row["compute"]
+    assert (comp["rate_dtype"], comp["rate_flop_per_s"]) == ("fp32", 21.0e9)
+    assert comp["efficiency"] == pytest.approx(11.9e9 / 9.4406 / 21.0e9)  # 6.0 %, not 105 %
+    assert row["notes"] == ["efficiency against the fp32 rate, faster here than bf16 products (1 GFLOP/s): "
+                            "its operators may run in fp32"]
+    row = _efficiency_row("bf16", 11.9e9, 9440.6)  # a CPU with AMX: the bf16 rate is the limit
+    _add_efficiency(row, {"fp32": {"flop_per_s": 0.5e12}, "bf16": {"flop_per_s": 2.0e12}})
+    assert row["compute"]["rate_dtype"] == "bf16" and row["notes"] == []
+
+
+def test_an_efficiency_above_100_percent_is_marked_and_explained() -> None:
+    row = _efficiency_row("fp32", 30e9, 1000.0)
+    _add_efficiency(row, {"fp32": {"flop_per_s": 20e9}, "bf16": {"flop_per_s": 2e9}})
+    assert row["compute"]["efficiency"] == pytest.approx(1.5)
+    assert row["notes"] == ["† efficiency 150 % is above 100 % by the counting convention: convolutions are counted as "
+                            "direct ones (2 FLOP per multiply-add) and a faster algorithm (Winograd, FFT) does fewer, "
+                            "or the machine was busier while the yardstick ran"]
+    doc = {"results": [row], "sequences": [{"name": "s", "gt": None}]}
+    _, head, rows = summary_tables(doc)[1]
+    assert rows[0][head.index("efficiency %")] == "150.0†"
+    assert result_notes(doc)[0] == f"net on s: ok: {row['notes'][0]}"
+
+
+def test_the_yardstick_measures_every_precision_a_method_ran_in() -> None:
+    """An fp16 run on a CPU was measured against the fp32 rate (fp16 was only measured on CUDA); on CUDA
+    the fp32 networks' convolutions run on TF32 tensor cores, which an fp32 GEMM does not use."""
+    import torch
+
+    from tcstereo_cli.bench import _rate_dtypes
+
+    assert _rate_dtypes("cpu", {"fp16"}) == ("fp32", "bf16", "fp16")
+    assert _rate_dtypes("cpu", {"fp32"}) == ("fp32", "bf16")
+    tf32 = ("tf32",) if torch.backends.cudnn.allow_tf32 else ()
+    assert _rate_dtypes("cuda:0", {"bf16", "fp32"}) == ("fp32", "bf16", *tf32)
+
+
+def test_plots_without_ground_truth_are_left_out_and_say_why(tmp_path: Path, stereo_sequence,  # noqa: ANN001
+                                                              sgbm_bench: tuple[Path, Path, dict]) -> None:
+    """A --data folder without disp/ got both plots drawn with empty axes."""
+    out = tmp_path / "out"
+    result = run_bench(BenchConfig(out_dir=out, methods=("sgbm",), synth=(), data=(stereo_sequence.root,), frames=2))
+    assert not (out / "plots").exists()
+    doc = json.loads((out / "results.json").read_text())
+    assert [(p["name"], p["file"], p["left_out"]) for p in doc["plots"]] == [
+        (name, None, {"seq": "it has no ground truth (disp/)"}) for name in ("accuracy_vs_time.png", "temporal_dd.png")]
+    said = "plots/temporal_dd.png not written, no sequence has data (seq: it has no ground truth (disp/))"
+    assert said in result_notes(result)
+    md = (out / "results.md").read_text()
+    assert f"- {said}" in md and "![" not in md
+    # a sequence with ground truth beside one without: one panel, and a line for the one left out
+    from tcstereo_cli.bench import _plot_record, _plots
+
+    _, _, with_gt = sgbm_bench
+    both = copy.deepcopy(with_gt)
+    both["sequences"].append({**both["sequences"][0], "name": "bare", "gt": None})
+    both["results"].append({**both["results"][0], "sequence": "bare", "accuracy": None, "temporal": None,
+                            "per_pair": []})
+    both["plots"] = _plot_record(both)
+    pngs = _plots(both, tmp_path)
+    assert sorted(p.name for p in pngs) == ["accuracy_vs_time.png", "temporal_dd.png"]
+    assert {cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR).shape[1] for b in pngs.values()} == {500}
+    assert "plots/accuracy_vs_time.png has no panel for bare: it has no ground truth (disp/)" in result_notes(both)
+
+
+def test_a_rerun_into_the_same_folder_leaves_only_its_own_outputs(tmp_path: Path, stereo_sequence,  # noqa: ANN001
+                                                                  sgbm_bench: tuple[Path, Path, dict]) -> None:
+    """A rerun kept the earlier bench's plots it did not redraw, and its run folders."""
+    _, earlier, _ = sgbm_bench
+    out = tmp_path / "out"
+    shutil.copytree(earlier, out, symlinks=True)
+    assert (out / "plots" / "temporal_dd.png").is_file() and (out / "runs" / "plane" / "sgbm").is_dir()
+    (out / "plots" / "mine.png").write_bytes(b"not bench's")
+    (out / "runs" / "plane" / "notes.txt").write_text("mine")
+    (out / "runs" / "plane" / "tcstereo").mkdir()  # a folder bench did not write: no bench_job.json
+    run_bench(BenchConfig(out_dir=out, methods=("sgbm",), synth=(), data=(stereo_sequence.root,), frames=2))
+    assert sorted(p.name for p in (out / "plots").iterdir()) == ["mine.png"]
+    assert sorted(p.name for p in (out / "runs" / "plane").iterdir()) == ["notes.txt", "tcstereo"]
+    assert (out / "runs" / "seq" / "sgbm" / "bench_job.json").is_file()
+    assert (out / "data").is_dir()  # the cache stays
+
+
+def test_options_that_do_not_apply_are_refused(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    """--size with --no-synth, --weights / --raft-weights without their methods and the network options
+    with sgbm alone were accepted and silently did nothing."""
+    ckpt = tmp_path / "w.pt"
+    ckpt.write_bytes(b"x")
+    base = ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--frames", "2", "-q", "-o", str(tmp_path / "o")]
+    cases = {
+        ("--size", "64x48", "--methods", "sgbm"):
+            "--size sets the synthetic sequences, and --no-synth runs none (--data sequences keep their size)",
+        ("--weights", str(ckpt), "--methods", "sgbm,raft-n5"):
+            "--weights is TC-Stereo's checkpoint; --methods raft-n5,sgbm runs no TC-Stereo method",
+        ("--raft-weights", str(ckpt), "--methods", "tcstereo"):
+            "--raft-weights is the baseline's checkpoint; --methods tcstereo runs no raft method",
+        ("--precision", "bf16", "--methods", "sgbm"): "--precision applies to the networks; --methods sgbm runs none",
+        ("--compile", "--methods", "sgbm"): "--compile applies to the networks; --methods sgbm runs none",
+        ("--device", "cpu", "--methods", "sgbm"): "--device applies to the networks; --methods sgbm runs none",
+    }
+    for extra, message in cases.items():
+        res = CliRunner().invoke(cli, [*base, *extra])
+        assert res.exit_code == 2 and f"Error: {message}" in res.output, (extra, res.output)
+        assert not (tmp_path / "o").exists()

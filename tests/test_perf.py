@@ -99,3 +99,40 @@ def test_peak_rss_and_machine_info() -> None:
     assert peak_rss_bytes() > 10 * 2**20  # this interpreter with torch loaded
     info = machine_info("cpu")
     assert info["cpu_cores"] >= 1 and info["torch"] == torch.__version__ and info["gpu"] is None
+
+
+def test_matmul_rate_grows_the_side_past_products_of_a_tenth_of_a_sample(monkeypatch) -> None:  # noqa: ANN001
+    """On this 2-core CPU a 512-side product took just over a tenth of a quick sample (0.1 s), so the fp32
+    yardstick was measured at n = 512: 10.8 GFLOP/s where n = 1024 ran at 21, doubling every efficiency."""
+    import time
+
+    from tcstereo_cli import perf
+
+    clock = iter(range(10**6))
+    monkeypatch.setattr(perf.time, "perf_counter", lambda: 0.013 * next(clock))  # every product "takes" 13 ms
+    r = matmul_rate("cpu", "fp32", max_n=512, repeats=1, sample_s=0.1)
+    monkeypatch.setattr(perf.time, "perf_counter", time.perf_counter)
+    assert r.n == 512  # 13 ms is under half of the 0.1 s sample: the side still doubles
+    assert matmul_rate("cpu", "fp32", max_n=2048, repeats=1, sample_s=1e-9).n == 256
+
+
+def test_tf32_is_measured_on_cuda_only_and_leaves_the_matmul_precision_as_it_was() -> None:
+    with pytest.raises(ValueError, match="tf32 is a CUDA tensor-core mode, not available on cpu"):
+        matmul_rate("cpu", "tf32", n=8)
+    before = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision("medium")
+    try:
+        matmul_rate("cpu", "fp32", n=8, repeats=1, sample_s=1e-3)
+        assert torch.get_float32_matmul_precision() == "medium"
+    finally:
+        torch.set_float32_matmul_precision(before)
+
+
+def test_yardstick_rate_is_the_fastest_arithmetic_the_operators_may_use() -> None:
+    from tcstereo_cli.perf import yardstick_rate
+
+    assert yardstick_rate("bf16", {"fp32": 21e9, "bf16": 1.2e9}) == ("fp32", 21e9)  # AVX2: bf16 computed in fp32
+    assert yardstick_rate("bf16", {"fp32": 0.5e12, "bf16": 2e12}) == ("bf16", 2e12)  # AMX
+    assert yardstick_rate("fp32", {"fp32": 60e12, "tf32": 400e12, "bf16": 800e12}) == ("tf32", 400e12)  # no bf16
+    assert yardstick_rate("fp16", {"fp32": 1e9, "fp16": 1e9}) == ("fp16", 1e9)  # a tie: its own
+    assert yardstick_rate("fp16", {"bf16": 1e9}) is None

@@ -39,6 +39,43 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
     return int(m.group(1)), int(m.group(2))
 
 
+#: methods each option acts on (an option given without any of them does nothing)
+_TC_METHODS = frozenset({"tcstereo", "tcstereo-single"})
+_RAFT_METHODS = frozenset({"raft-n5", "raft-n32"})
+_NETWORK_METHODS = _TC_METHODS | _RAFT_METHODS
+#: where an option the user gave comes from
+_GIVEN = (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)
+
+
+def _unused_reason(flag: str, methods: frozenset[str], no_synth: bool) -> str | None:
+    """Why option ``flag`` does nothing for this bench of ``methods``, or ``None`` when it applies."""
+    listed = ",".join(m for m in _METHOD_KEYS if m in methods)
+    if flag == "--size" and no_synth:
+        return "--size sets the synthetic sequences, and --no-synth runs none (--data sequences keep their size)"
+    if flag == "--weights" and not methods & _TC_METHODS:
+        return f"--weights is TC-Stereo's checkpoint; --methods {listed} runs no TC-Stereo method"
+    if flag == "--raft-weights" and not methods & _RAFT_METHODS:
+        return f"--raft-weights is the baseline's checkpoint; --methods {listed} runs no raft method"
+    if flag in ("--device", "--precision", "--compile") and not methods & _NETWORK_METHODS:
+        return f"{flag} applies to the networks; --methods {listed} runs none"
+    return None
+
+
+def _refuse_unused_options(ctx: click.Context, methods: tuple[str, ...] | None, no_synth: bool) -> None:
+    """Refuse an option given on the command line that would change nothing in this bench.
+
+    Raises:
+        click.UsageError: the first such option, with the reason.
+    """
+    chosen = frozenset(methods or _METHOD_KEYS)
+    for param in ctx.command.params:
+        if ctx.get_parameter_source(param.name or "") not in _GIVEN:
+            continue
+        reason = _unused_reason(max(param.opts, key=len), chosen, no_synth)
+        if reason is not None:
+            raise click.UsageError(reason)
+
+
 @click.command("bench")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Output folder: results.json, results.md, plots/, runs/, data/ (cached sequences).")
@@ -64,8 +101,10 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
 @click.option("--timeout", "timeout_s", type=FiniteFloatRange(min=1), default=None,
               help="Limit per method and sequence, seconds.")
 @quiet_option
+@click.pass_context
 @handle_errors
 def command(
+    ctx: click.Context,
     out_dir: Path,
     quick: bool,
     methods: tuple[str, ...] | None,
@@ -93,6 +132,7 @@ def command(
 
     from tcstereo_cli.bench import BenchConfig, run_bench
 
+    _refuse_unused_options(ctx, methods, no_synth)
     settings = {
         "methods": methods, "data": tuple(data), "synth": () if no_synth else None, "frames": frames, "size": size,
         "device": device or "auto", "precision": precision, "compile": compile_ or None, "weights": weights,
