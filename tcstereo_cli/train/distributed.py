@@ -18,7 +18,10 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
-__all__ = ["DistInfo", "any_true", "barrier", "init_distributed", "process_device", "shutdown_distributed"]
+__all__ = [
+    "DistInfo", "any_true", "barrier", "first_message", "init_distributed", "mean_over_ranks", "process_device",
+    "shutdown_distributed",
+]
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,31 @@ def any_true(flag: bool, info: DistInfo, device: torch.device) -> bool:
     t = torch.tensor([1.0 if flag else 0.0], device=device)
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return bool(t.item() > 0)
+
+
+def mean_over_ranks(values: dict[str, float], info: DistInfo, device: torch.device) -> dict[str, float]:
+    """``values`` averaged over all ranks, for logging (every rank gets the same answer).
+
+    Every rank must pass the same keys; they are reduced in sorted order, in float64, so
+    the mean of two ranks is ``(a + b) / 2`` as Python computes it. Gradients need no
+    such step: DDP averages them itself.
+    """
+    if not info.enabled:
+        return dict(values)
+    keys = sorted(values)
+    t = torch.tensor([float(values[k]) for k in keys], dtype=torch.float64, device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.SUM)
+    return {k: float(v) / info.world_size for k, v in zip(keys, t.tolist())}
+
+
+def first_message(message: str | None, info: DistInfo, device: torch.device) -> str | None:
+    """The ``message`` of the lowest rank that has one, or None when no rank has (every rank
+    gets the same answer; the messages travel only when one exists)."""
+    if not any_true(message is not None, info, device) or not info.enabled:
+        return message
+    messages: list[str | None] = [None] * info.world_size
+    dist.all_gather_object(messages, message)
+    return next(m for m in messages if m is not None)
 
 
 def barrier(info: DistInfo) -> None:

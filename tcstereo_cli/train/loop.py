@@ -6,7 +6,8 @@ from an empty stream (WTA initialisation), later frames use the state the predic
 returns (detached, so no back-propagation through time). Each frame's loss
 (:func:`~tcstereo_cli.train.losses.frame_loss`) divided by ``T`` is back-propagated at
 once, so only one frame's graph is alive at a time; under DDP the gradients are
-averaged across ranks on the last frame only. Gradient-norm clipping (1.0), then
+averaged across ranks on the last frame only, and the logged loss parts are their mean
+over the ranks (:func:`~tcstereo_cli.train.distributed.mean_over_ranks`). Gradient-norm clipping (1.0), then
 AdamW (eps 1e-8, weight decay 1e-5) and the one-cycle learning rate
 (:func:`one_cycle_factor`).
 
@@ -18,7 +19,9 @@ Output folder ``OUT``:
 * ``checkpoints/last.pt`` -- the training state (model, optimiser, scheduler, scaler,
   RNG states, step, config), written atomically every ``ckpt_every`` steps, on Ctrl-C /
   SIGTERM and at the end; ``--resume`` continues from it exactly (the data stream is a
-  pure function of the step, see :class:`~tcstereo_cli.train.data.ClipStream`);
+  pure function of the step, see :class:`~tcstereo_cli.train.data.ClipStream`); a data
+  file that turns out bad when a batch is made (unreadable, no valid ground truth, ...)
+  also writes it, for the last completed step, before the one-line error;
 * ``train.csv``, ``val.csv`` and ``log.jsonl`` -- one record per step / validation,
   appended as training goes (on resume, records past the checkpoint are dropped); a
   step record splits its time into ``data_s`` (making the batch) and ``compute_s``;
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import json
 import random
 import signal
@@ -55,7 +59,9 @@ from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec,
 )
-from tcstereo_cli.train.distributed import any_true, barrier, init_distributed, process_device
+from tcstereo_cli.train.distributed import (
+    any_true, barrier, first_message, init_distributed, mean_over_ranks, process_device,
+)
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
 
@@ -406,8 +412,21 @@ def plot_curves(train_rows: list[dict[str, Any]], val_rows: list[dict[str, Any]]
 # ----------------------------------------------------------------------------- steps
 
 
-def training_predictor(net: nn.Module, iters: int, precision: str, device: str | torch.device) -> Predictor:
+def training_predictor(
+    net: nn.Module,
+    iters: int,
+    precision: str,
+    device: str | torch.device,
+    wrap: Callable[[nn.Module], nn.Module] | None = None,
+) -> Predictor:
     """The :class:`~tcstereo_cli.model.predictor.Predictor` that :func:`train` runs clips through.
+
+    The predictor moves ``net`` to ``device`` and sets its memory format (contiguous for
+    fp32 on a CPU, channels_last otherwise); ``wrap`` (e.g. DistributedDataParallel) is
+    applied after that, and the predictor runs the wrapped network. DDP must come last:
+    it lays out its gradient buckets by the parameters' strides when it is built, and with
+    a format changed afterwards torch warns "Grad strides do not match bucket view
+    strides" and the averaged gradients of the 4-D weights come back permuted.
 
     Its ``min_coverage`` is 0: in training every frame after a clip's first uses the
     previous frame's output, however little of the frame its forward warp covers (SPEC
@@ -418,7 +437,27 @@ def training_predictor(net: nn.Module, iters: int, precision: str, device: str |
     """
     from tcstereo_cli.model.predictor import Predictor
 
-    return Predictor(net, iters=iters, precision=precision, device=device, min_coverage=0.0)
+    predictor = Predictor(net, iters=iters, precision=precision, device=device, min_coverage=0.0)
+    if wrap is not None:
+        predictor.model = wrap(predictor.model)
+    return predictor
+
+
+def _data_parallel(model: nn.Module, device: torch.device) -> nn.Module:
+    """``model`` in DistributedDataParallel, on ``device`` (its process's); some modules serve
+    only ablation settings (e.g. the plain mask head), hence ``find_unused_parameters``."""
+    return torch.nn.parallel.DistributedDataParallel(
+        model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+    )
+
+
+def _batch_or_fault(stream: ClipStream, step: int) -> tuple[Batch | None, str | None]:
+    """The batch of ``step`` and None, or None and the one-line message of the data fault
+    (:class:`InputError`: a bad frame file, no valid ground truth, ...) that stopped it."""
+    try:
+        return stream.batch_at(step), None
+    except InputError as err:
+        return None, str(err)
 
 
 def train_step(
@@ -579,6 +618,13 @@ def _recorded_commands(out: Path, saved: dict[str, Any]) -> tuple[str | None, li
     return recorded.get("command"), list(recorded.get("resumed_with") or [])
 
 
+def _data_fault_message(fault: str, step: int, state: Path) -> str:
+    """The one-line error of a data fault met making the batch of step ``step + 1``, the
+    training state of step ``step`` being saved in ``state``."""
+    return (f"{fault} (making the batch of step {step + 1}); the training state of step {step} is saved in "
+            f"{state}: fix the data, then continue with --resume")
+
+
 def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
     def same(name: str) -> bool:
         a, b = getattr(saved, name), getattr(given, name)
@@ -663,6 +709,7 @@ def train(
     command: str | None = None,
     stop: StopFlag | None = None,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> TrainResult:
     """Train (or resume training) a TC-Stereo model; see the module docstring.
 
@@ -675,11 +722,16 @@ def train(
         quiet: no progress bar.
         command: the command line, stored as the recipe.
         stop: a :class:`StopFlag` (Ctrl-C and SIGTERM also set it).
-        on_step: called after every step with ``(steps_done, record)``.
+        on_step: called after every step with ``(steps_done, record)``; under DDP the
+            record's loss parts are the mean over the ranks.
+        warn: called (on rank 0) with each note about the data, e.g. the sequences left out
+            for being shorter than ``frames``.
     Returns:
         :class:`TrainResult`.
     Raises:
-        InputError: resume without a state, or with changed settings; bad data folders.
+        InputError: resume without a state, or with changed settings; bad data folders;
+            a bad data file met when a batch is made (the state of the last completed step
+            is saved first, and the message says so).
         OutputError: an existing run without ``resume``; unwritable output.
     """
     from tcstereo_cli.model.predictor import resolve_device, resolve_precision
@@ -727,7 +779,7 @@ def train(
 
         init = {"path": str(config.init_weights), **load_weights(model, config.init_weights)}
     iters = config.iters or model.config.iters
-    model.to(dev).to(memory_format=torch.channels_last)
+    model.to(dev)  # its memory format is the predictor's to set (training_predictor)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, eps=1e-8)
     total = config.steps + 100
     scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -746,16 +798,16 @@ def train(
         _set_rng_state(saved["rng"])
         start = int(saved["step"])
     model.train()
-    net: nn.Module = model
-    if dist.enabled:
-        # Some modules serve only ablation settings (e.g. the plain mask head), hence unused parameters.
-        net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[dev.index] if dev.type == "cuda" else None, find_unused_parameters=True
-        )
-    predictor = training_predictor(net, iters, precision, dev)
+    predictor = training_predictor(model, iters, precision, dev,
+                                   wrap=functools.partial(_data_parallel, device=dev) if dist.enabled else None)
+    net: nn.Module = predictor.model
 
     specs = parse_data_spec(config.data)
     sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
+    if dist.is_main and warn is not None:
+        for source in sources:
+            for note in source.notes:
+                warn(note)
     stream = ClipStream(sources, [s.weight for s in specs], config.batch, config.seed, dist.rank, dev)
 
     logs = _Logs(out, start) if dist.is_main else None
@@ -779,13 +831,14 @@ def train(
     record: dict[str, float] = {}
     flag = stop or StopFlag()
 
-    def save_state(step: int) -> None:
+    def save_state(step: int, rng: dict[str, Any] | None = None) -> None:
+        # rng: the RNG states to store (default: the current ones)
         if not dist.is_main:
             return
         obj = {
             "format": STATE_FORMAT, "version": STATE_VERSION, "step": step, "config": config.to_dict(),
             "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "scaler": scaler.state_dict(), "rng": _rng_state(),
+            "scaler": scaler.state_dict(), "rng": rng if rng is not None else _rng_state(),
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
             "ema": ema.state_dict() if ema is not None else None,
             "command": command, "resumed_with": resumed_with, "world_size": dist.world_size,
@@ -812,10 +865,19 @@ def train(
     with _stop_on_signals(flag), (bar if bar is not None else contextlib.nullcontext()):
         while step < config.steps:
             t0 = time.perf_counter()
-            batch = stream.batch_at(step)
+            rng_before = _rng_state()  # what a checkpoint of the last step holds, should this batch fail
+            batch, fault = _batch_or_fault(stream, step)
+            fault = first_message(fault, dist, dev)  # every rank stops when one cannot make its batch
+            if fault is not None:
+                save_state(step, rng_before)
+                barrier(dist)
+                raise InputError(_data_fault_message(fault, step, _state_path(out)))
             t1 = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
-            parts = train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled)
+            parts = mean_over_ranks(
+                train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled),
+                dist, dev,
+            )
             scheduler.step()
             if ema is not None:
                 ema.update(model)
