@@ -180,19 +180,24 @@ def test_tartanair_names_the_frame_that_lacks_a_file(tmp_path: Path) -> None:
         TartanAirSource(tmp_path / "name", frames=2, augment=NO_AUG)
 
 
+#: ``(H, W)`` of the frames of :func:`_fake_sequence`: at least the tests' 32x64 crop
+SEQ_SIZE = (36, 66)
+
+
 def _fake_sequence(d: Path, n: int) -> None:
+    """A sequence in our layout of ``n`` frames of :data:`SEQ_SIZE`, disparity ``3 + i`` in frame ``i``."""
     from tcstereo_cli.geometry.camera import StereoCalibration
     from tcstereo_cli.io.calib import write_calibration_json
     from tcstereo_cli.io.poses import Trajectory, write_tum
 
     rng = np.random.default_rng(1)
     for i in range(n):
-        img = rng.integers(0, 255, (36, 50, 3), dtype=np.uint8)
+        img = rng.integers(0, 255, (*SEQ_SIZE, 3), dtype=np.uint8)
         _write_rgb(d / "left" / f"{i:06d}.png", img)
         _write_rgb(d / "right" / f"{i:06d}.png", img)
         (d / "disp").mkdir(parents=True, exist_ok=True)
-        np.save(d / "disp" / f"{i:06d}.npy", np.full((36, 50), 3.0 + i, dtype=np.float32))
-    write_calibration_json(d / "calib.json", StereoCalibration(40.0, 40.0, 24.5, 17.5, 0.1))
+        np.save(d / "disp" / f"{i:06d}.npy", np.full(SEQ_SIZE, 3.0 + i, dtype=np.float32))
+    write_calibration_json(d / "calib.json", StereoCalibration(40.0, 40.0, 32.5, 17.5, 0.1))
     T = np.repeat(np.eye(4)[None], n, axis=0)
     T[:, 2, 3] = np.arange(n) * 0.1
     write_tum(d / "poses_tum.txt", Trajectory(T))
@@ -209,10 +214,54 @@ def test_sequence_folder_source_reads_clips_and_shifts_k(tmp_path: Path) -> None
         assert d.tolist() == [3.0 + start, 4.0 + start, 5.0 + start]
         assert np.allclose(batch["T_world_cam"][b, :, 2, 3].numpy(), 0.1 * np.arange(start, start + 3))
         K = batch["K"][b]
-        # the 32x48 crop of a 36x50 image: cx, cy shifted by the crop offset (at most 2 and 4)
-        assert 24.5 - 2 <= float(K[0, 2]) <= 24.5 and 17.5 - 4 <= float(K[1, 2]) <= 17.5
+        # the 32x48 crop of a 36x66 image: cx, cy shifted by the crop offset (at most 18 and 4)
+        assert 32.5 - 18 <= float(K[0, 2]) <= 32.5 and 17.5 - 4 <= float(K[1, 2]) <= 17.5
     with pytest.raises(InputError, match="at least 5 frames"):
         SequenceFolderSource(tmp_path / "a", frames=5, augment=NO_AUG)
+
+
+def test_short_sequences_are_left_out_with_a_note_and_none_left_is_refused(tmp_path: Path) -> None:
+    for name, n in (("a", 4), ("b", 1), ("c", 2)):
+        _fake_sequence(tmp_path / name, n)
+    with pytest.raises(InputError, match=rf"^{tmp_path}: no sequence has at least 5 frames \(--frames\); "
+                                         rf"the longest of its 3, {tmp_path / 'a'}, has 4$"):
+        SequenceFolderSource(tmp_path, frames=5, augment=NO_AUG)
+    src = SequenceFolderSource(tmp_path, frames=3, augment=NO_AUG)
+    assert len(src.sequences) == 1
+    assert getattr(src, "notes", None) == (f"{tmp_path}: 2 of 3 sequences have fewer than 3 frames (--frames) and "
+                                           f"are left out, the first {tmp_path / 'b'} (1 frame)",)
+    assert SequenceFolderSource(tmp_path, frames=1, augment=NO_AUG).notes == ()
+    # TartanAir trajectories follow the same rule
+    _fake_tartanair(tmp_path / "t", "office/Easy/P001", 3, depth_m=4.0)
+    _fake_tartanair(tmp_path / "t", "office/Easy/P002", 1, depth_m=4.0)
+    tartan = TartanAirSource(tmp_path / "t", frames=2, augment=NO_AUG)
+    assert getattr(tartan, "notes", None) == (
+        f"tartanair:{tmp_path / 't'}: 1 of 2 sequences have fewer than 2 frames (--frames) and are left out, "
+        f"the first {tmp_path / 't' / 'office/Easy/P002'} (1 frame)",
+    )
+
+
+def test_every_source_of_stored_frames_refuses_a_crop_larger_than_its_frames(tmp_path: Path) -> None:
+    from tcstereo_cli.train.data import build_sources
+
+    _fake_sequence(tmp_path / "seq", 2)  # 36x66 frames
+    with pytest.raises(InputError, match=rf"^{tmp_path / 'seq'}: frames of 36x66 \(HxW\) are smaller than --crop "
+                                         r"64x64; the largest --crop that fits is 32x64$"):
+        build_sources(parse_data_spec(str(tmp_path / "seq")), 2, (64, 64))
+    traj = _fake_tartanair(tmp_path / "t", "office/Easy/P001", 2, depth_m=4.0)
+    with pytest.raises(InputError, match=rf"^{traj}: frames of 480x640 \(HxW\) are smaller than --crop 512x640; "
+                                         r"the largest --crop that fits is 480x640$"):
+        build_sources(parse_data_spec(f"tartanair:{tmp_path / 't'}"), 2, (512, 640))
+    # frames of the crop's size or larger are taken; generated clips are rendered at the crop
+    assert build_sources(parse_data_spec(f"tartanair:{tmp_path / 't'}"), 2, (480, 640))[0].sample(
+        1, np.random.default_rng(0))["left"].shape[-2:] == (480, 640)
+    assert build_sources(parse_data_spec("synth"), 1, (64, 96))[0].sample(
+        1, np.random.default_rng(0))["left"].shape[-2:] == (64, 96)
+    from tcstereo_cli.train.data import check_crop_fits
+
+    with pytest.raises(InputError, match=r"^x: frames of 20x40 \(HxW\) are smaller than --crop 32x32; no --crop "
+                                         r"fits \(they are multiples of 32\)$"):
+        check_crop_fits("x", (20, 40), (32, 32))
 
 
 def test_sequence_folder_source_size_change_is_an_input_error(tmp_path: Path) -> None:
@@ -222,7 +271,7 @@ def test_sequence_folder_source_size_change_is_an_input_error(tmp_path: Path) ->
     np.save(tmp_path / "a" / "disp" / "000001.npy", np.ones((34, 48), dtype=np.float32))
     src = SequenceFolderSource(tmp_path, frames=3, augment=NO_AUG)
     with pytest.raises(InputError, match=r"left/000001.png: 48x34 \(width x height\), but the clip's first left "
-                                         r"image is 50x36 \(frame 1\)$"):
+                                         r"image is 66x36 \(frame 1\)$"):
         src.sample(1, np.random.default_rng(0))
 
 

@@ -100,6 +100,48 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: P
     assert (tmp_path / "b" / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_bad_frame_mid_run_saves_the_last_step_and_the_resume_is_exact(
+    tmp_path: Path, seq_dir: Path, straight_run
+) -> None:
+    """Every left image turns unreadable after step 2: the run stops with a one-line error
+    that names the file and says the state of step 2 is saved; with the images back,
+    --resume ends with the weights and the logged losses of the uninterrupted run."""
+    import csv
+    import re
+    import shutil
+
+    data = tmp_path / "seq"
+    shutil.copytree(seq_dir, data)
+    images = {f: f.read_bytes() for f in (data / "left").glob("*.png")}
+
+    def spoil(step: int, record: dict) -> None:
+        if step == 2:
+            for f in images:
+                f.write_bytes(b"not an image")
+
+    cfg = _config(data, ema=0.5)
+    run = tmp_path / "run"
+    with pytest.raises(InputError) as caught:
+        train(cfg, run, quiet=True, on_step=spoil)
+    state = run / "checkpoints" / "last.pt"
+    assert re.fullmatch(rf"{re.escape(str(data / 'left'))}/\d{{6}}\.png: cannot decode image \(frame \d\) "
+                        rf"\(making the batch of step 3\); the training state of step 2 is saved in "
+                        rf"{re.escape(str(state))}: fix the data, then continue with --resume", str(caught.value))
+    assert torch.load(state, weights_only=True)["step"] == 2
+    for f, content in images.items():
+        f.write_bytes(content)
+    resumed = train(cfg, run, resume=True, quiet=True)
+    assert resumed.step == 4 and not resumed.interrupted
+    a, b = straight_run[1].model.state_dict(), resumed.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+    def losses(out: Path) -> list[str]:
+        with open(out / "train.csv", newline="") as f:
+            return [r["loss"] for r in csv.DictReader(f)]
+
+    assert losses(run) == losses(straight_run[0])
+
+
 def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq_dir: Path, straight_run) -> None:
     from tcstereo_cli.model.weights import load_checkpoint
 

@@ -102,5 +102,6 @@ def test_pool_spec_and_errors(pool: Path, tmp_path: Path) -> None:
         PoolSource(tmp_path, frames=2, crop=(32, 48))
     with pytest.raises(InputError, match="4 frames requested|pool clips have 3 frames"):
         PoolSource(pool, frames=4, crop=(32, 48))
-    with pytest.raises(InputError, match="smaller than the crop"):
+    with pytest.raises(InputError, match=rf"^{pool}: frames of 32x48 \(HxW\) are smaller than --crop 64x64; "
+                                         r"the largest --crop that fits is 32x32$"):
         PoolSource(pool, frames=2, crop=(64, 64))

@@ -15,7 +15,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from test_train_data import NO_AUG, _fake_sequence, _fake_tartanair
+from test_train_data import NO_AUG, SEQ_SIZE, _fake_sequence, _fake_tartanair
 from test_train_loop import _config
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.train import loop
@@ -48,7 +48,7 @@ def test_our_layout_pairs_views_by_frame_number_and_names_a_missing_frame(tmp_pa
     d = tmp_path / "a"
     _fake_sequence(d, 4)
     (d / "disp" / "000001.npy").unlink()
-    np.save(d / "disp" / "000004.npy", np.full((36, 50), 9.0, dtype=np.float32))
+    np.save(d / "disp" / "000004.npy", np.full(SEQ_SIZE, 9.0, dtype=np.float32))
     with pytest.raises(InputError, match=r"a: frame 000001 has no disparity \(no disp/000001\.\* file\)$"):
         SequenceFolderSource(d, frames=2, augment=NO_AUG)
 
@@ -73,7 +73,7 @@ def test_ground_truth_without_a_valid_pixel_is_refused_naming_the_file(tmp_path:
     d = tmp_path / "a"
     _fake_sequence(d, 2)
     for i in range(2):
-        np.save(d / "disp" / f"{i:06d}.npy", np.full((36, 50), -5.0, dtype=np.float32))
+        np.save(d / "disp" / f"{i:06d}.npy", np.full(SEQ_SIZE, -5.0, dtype=np.float32))
     src = SequenceFolderSource(d, frames=2, augment=NO_AUG)
     with pytest.raises(InputError, match=r"disp/000000\.npy: no valid ground truth: every value NaN, "
                                          r"infinite or <= 0$"):
@@ -89,7 +89,7 @@ def test_partly_invalid_ground_truth_still_trains(tmp_path: Path) -> None:
     d = tmp_path / "a"
     _fake_sequence(d, 2)
     for i in range(2):
-        a = np.full((36, 50), 4.0, dtype=np.float32)
+        a = np.full(SEQ_SIZE, 4.0, dtype=np.float32)
         a[:10] = np.nan
         a[10:20] = np.inf
         a[20:25] = -1
@@ -258,3 +258,27 @@ def test_a_misspelled_source_kind_is_named_with_the_known_ones(tmp_path: Path) -
                                    "--data", f"tartanar:{tmp_path}"])
     assert res.exit_code == 2 and "unknown source kind 'tartanar'" in res.output
     assert parse_data_spec(str(tmp_path))[0].kind == "folder"  # plain folders are untouched
+
+
+# ----------------------------------------------------------------------------- 9. sequences left out
+
+
+def test_the_cli_names_the_sequences_left_out_for_being_shorter_than_frames(tmp_path: Path, monkeypatch) -> None:
+    """One warning line when training starts: how many sequences are too short, and the first."""
+    from tcstereo_cli.cli.main import cli
+    from test_train_loop import TINY_MODEL
+
+    data = tmp_path / "data"
+    _fake_sequence(data / "a", 3)
+    _fake_sequence(data / "b", 1)
+    real_train = loop.train
+    monkeypatch.setattr(loop, "train", lambda config, *a, **kw: real_train(replace(config, model_config=TINY_MODEL),
+                                                                          *a, **kw))
+    res = CliRunner().invoke(cli, ["train", "--data", str(data), "--steps", "1", "--out", str(tmp_path / "o"),
+                                   "--batch", "1", "--frames", "2", "--crop", "32x64", "--iters", "1",
+                                   "--precision", "fp32", "--val-presets", "none", "-q"])
+    assert res.exit_code == 0, res.output
+    note = (f"warning: {data}: 1 of 2 sequences have fewer than 2 frames (--frames) and are left out, "
+            f"the first {data / 'b'} (1 frame)")
+    assert res.output.splitlines()[0] == note
+    assert res.output.count("warning:") == 1

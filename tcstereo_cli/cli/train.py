@@ -83,7 +83,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @device_option
 @click.option("--batch", type=click.IntRange(min=1), default=4, show_default=True, help="Clips per step (per process).")
 @click.option("--frames", type=click.IntRange(min=1, max=8), default=2, show_default=True, help="Frames per clip.")
-@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32).")
+@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32); stored frames must be at least this large.")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=2e-4, show_default=True,
               help="Peak learning rate of the one-cycle schedule.")
 @click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
@@ -140,7 +140,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     stop = StopFlag()
     try:
         result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
-                       stop=stop)
+                       stop=stop, warn=lambda text: click.echo(f"warning: {text}", err=True))
     finally:
         shutdown_distributed()  # under torchrun: leave the process group, however training ended
     # exit as the rest of the CLI does: 143 (128 + SIGTERM) for kill / timeout, 130 for Ctrl-C

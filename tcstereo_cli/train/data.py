@@ -14,6 +14,13 @@ Sources (:func:`parse_data_spec` reads them from ``--data``):
 
 Folder sources draw a random sequence (weighted by its number of clips) and a random
 start, and get the full stereo augmentation (:mod:`tcstereo_cli.train.augment`).
+Sequences shorter than ``T`` are left out, with a note (:attr:`ClipSource.notes`); a
+source left without any is refused.
+
+The crop: ``synth`` renders its clips at the crop size; every source of stored frames
+(``pool``, our layout, TartanAir) is refused when it starts if its frames are smaller
+than the crop on either axis, naming the folder, its frame size and the crop
+(:func:`check_crop_fits`); they are never enlarged to fit.
 
 A *batch* is a dict: ``left``, ``right`` ``[B, T, 3, H, W]`` float32 in ``[0, 255]``;
 ``disp`` ``[B, T, 1, H, W]`` float32 positive pixels; ``valid`` ``[B, T, 1, H, W]`` bool;
@@ -59,6 +66,7 @@ __all__ = [
     "SynthSource",
     "TartanAirSource",
     "build_sources",
+    "check_crop_fits",
     "make_validation_clips",
     "ned_to_camera_pose",
     "parse_data_spec",
@@ -239,9 +247,15 @@ def read_tartanair_poses(path: Path) -> np.ndarray:
 
 
 class ClipSource(ABC):
-    """A supply of training clips."""
+    """A supply of training clips.
+
+    Attributes:
+        name: how messages name the source.
+        notes: what a user should know about it, found when it was built (one line each).
+    """
 
     name: str
+    notes: tuple[str, ...] = ()
 
     @abstractmethod
     def sample(self, n: int, rng: np.random.Generator) -> Batch:
@@ -280,8 +294,24 @@ class SynthSource(ClipSource):
         return _augment_batch(_normalise_batch(raw), rng, self.augment)
 
 
+def check_crop_fits(where: str | Path, size: tuple[int, int], crop: tuple[int, int]) -> None:
+    """Refuse frames of ``size = (H, W)`` smaller than ``crop`` on either axis.
+
+    Raises:
+        InputError: naming ``where``, the frame size, the crop and the largest crop that fits.
+    """
+    (h, w), (ch, cw) = size, crop
+    if h >= ch and w >= cw:
+        return
+    fit_h, fit_w = h // 32 * 32, w // 32 * 32
+    hint = (f"the largest --crop that fits is {fit_h}x{fit_w}" if fit_h and fit_w
+            else "no --crop fits (they are multiples of 32)")
+    raise InputError(f"{where}: frames of {h}x{w} (HxW) are smaller than --crop {ch}x{cw}; {hint}")
+
+
 @dataclass(frozen=True)
 class _Sequence:
+    folder: Path  # the sequence (our layout) or trajectory (TartanAir) folder
     left: list[Path]
     right: list[Path]
     disp: list[Path]
@@ -313,7 +343,14 @@ def _size_error(
 
 
 class _FolderSource(ClipSource):
-    """Random clips from a list of sequences on disk, fully augmented."""
+    """Random clips from a list of sequences on disk, fully augmented.
+
+    Sequences shorter than ``frames`` are left out, with a note; the frames of those kept
+    must be at least ``augment.crop`` (:func:`check_crop_fits`, on the first left image).
+
+    Raises:
+        InputError: no sequence of ``frames`` frames; a sequence smaller than the crop.
+    """
 
     def __init__(self, name: str, sequences: list[_Sequence], frames: int, augment: AugmentConfig) -> None:
         self.name = name
@@ -321,7 +358,13 @@ class _FolderSource(ClipSource):
         self.augment = augment
         self.sequences = [s for s in sequences if len(s.left) >= frames]
         if not self.sequences:
-            raise InputError(f"{name}: no sequence has at least {frames} frames")
+            longest = max(sequences, key=lambda s: len(s.left))
+            raise InputError(f"{name}: no sequence has at least {frames} frames (--frames); the longest of its "
+                             f"{len(sequences)}, {longest.folder}, has {len(longest.left)}")
+        self.notes = _short_sequence_notes(name, sequences, frames)
+        if augment.spatial and augment.crop is not None:
+            for seq in self.sequences:
+                check_crop_fits(seq.folder, seq.size or _image_size(seq.left[0]), augment.crop)
         counts = np.array([len(s.left) - frames + 1 for s in self.sequences], dtype=np.float64)
         self._p = counts / counts.sum()
 
@@ -367,6 +410,16 @@ class _FolderSource(ClipSource):
             start = int(rng.integers(0, len(seq.left) - self.frames + 1))
             clips.append(augment_clip(self._load(seq, start), rng, self.augment))
         return _stack_clips(clips)
+
+
+def _short_sequence_notes(name: str, sequences: list[_Sequence], frames: int) -> tuple[str, ...]:
+    """The note on the sequences of ``name`` shorter than ``frames`` (none when there are none)."""
+    short = [s for s in sequences if len(s.left) < frames]
+    if not short:
+        return ()
+    first, n = short[0], len(short[0].left)
+    return (f"{name}: {len(short)} of {len(sequences)} sequences have fewer than {frames} frames (--frames) "
+            f"and are left out, the first {first.folder} ({n} frame{'' if n == 1 else 's'})",)
 
 
 def _read_depth_as_disparity(path: Path, K: np.ndarray, baseline_m: float) -> np.ndarray:
@@ -424,7 +477,7 @@ def _read_our_sequence(d: Path) -> _Sequence:
             f"{d}: {n} left, {len(right)} right, {len(disp)} disparity files and {len(traj)} poses; they must match"
         )
     return _Sequence(
-        left, right, disp, calib.K.astype(np.float64), float(calib.baseline_m),
+        d, left, right, disp, calib.K.astype(np.float64), float(calib.baseline_m),
         traj.T_world_cam, depth=False,
     )
 
@@ -532,7 +585,7 @@ def _read_tartanair_trajectory(d: Path) -> _Sequence:
         if shape != TARTANAIR_SIZE:
             raise _size_error(path, shape, TARTANAIR_SIZE, first, tartanair=True)
     return _Sequence(
-        left, right, depth, TARTANAIR_K.copy(), TARTANAIR_BASELINE_M, poses, depth=True,
+        d, left, right, depth, TARTANAIR_K.copy(), TARTANAIR_BASELINE_M, poses, depth=True,
         size=TARTANAIR_SIZE, numbers=numbers,
     )
 

@@ -36,7 +36,9 @@ import torch
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.synth.clips import ground_truth_valid
 from tcstereo_cli.train.augment import AugmentConfig
-from tcstereo_cli.train.data import TRAIN_SEED_MIN, Batch, ClipSource, _augment_batch, _normalise_batch
+from tcstereo_cli.train.data import (
+    TRAIN_SEED_MIN, Batch, ClipSource, _augment_batch, _normalise_batch, check_crop_fits,
+)
 
 __all__ = ["PoolSource", "render_pool"]
 
@@ -94,7 +96,8 @@ class PoolSource(ClipSource):
         root: the pool folder. frames: ``T`` (at most the pool's frame count; a random
             window is taken). crop: ``(H, W)`` training size: clips rendered at exactly
             this size get photometric augmentation only (their principal point is
-            already jittered); larger clips also get the random rescale and crop.
+            already jittered); larger clips also get the random rescale and crop; a pool
+            with smaller clips is refused (:func:`~tcstereo_cli.train.data.check_crop_fits`).
         augment: augmentation settings.
     """
 
@@ -108,10 +111,10 @@ class PoolSource(ClipSource):
         self.frames = frames
         self.shards = [torch.load(f, weights_only=True, mmap=True) for f in files]
         pool_frames = int(self.shards[0]["left"].shape[1])
-        pool_size = tuple(int(v) for v in self.shards[0]["left"].shape[-2:])
-        if pool_size[0] < crop[0] or pool_size[1] < crop[1]:
-            raise InputError(f"{root}: pool clips are {pool_size[0]}x{pool_size[1]}, smaller than the crop {crop[0]}x{crop[1]}")
-        spatial = pool_size != tuple(crop)
+        sizes = {(int(shard["left"].shape[-2]), int(shard["left"].shape[-1])) for shard in self.shards}
+        for size in sorted(sizes):
+            check_crop_fits(root, size, crop)
+        spatial = sizes != {tuple(crop)}
         self.augment = replace(augment or AugmentConfig(), spatial=spatial, crop=tuple(crop) if spatial else None)
         if frames > pool_frames:
             raise InputError(f"{root}: pool clips have {pool_frames} frames, {frames} requested")
