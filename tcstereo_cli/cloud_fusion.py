@@ -10,6 +10,10 @@ match, a moving object) goes.
 
 Memory follows the number of occupied cubes, not the number of clouds: the per-cloud
 tallies are merged into the grid whenever they pile up past ``merge_rows`` rows.
+
+The grid spans ``2^20`` cubes on each side of the origin along each axis
+(:attr:`VoxelFusion.reach_m`: 20,971.52 m for 2 cm cubes); points beyond it are left out and
+counted (:attr:`VoxelFusion.n_beyond`); points with a non-finite coordinate are left out too.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import numpy as np
 
 __all__ = ["FusedCloud", "VoxelFusion"]
 
-_BITS = 21  # per axis in the packed voxel key: cube indices within +-2^20
+_BITS = 21  # per axis in the packed voxel key: cube indices in [-2^20, 2^20)
 _OFFSET = 1 << (_BITS - 1)
 
 
@@ -58,17 +62,26 @@ class VoxelFusion:
         self.voxel_m = float(voxel_m)
         self.merge_rows = int(merge_rows)
         self.n_clouds = 0
+        #: points kept (on the grid), and points left out for lying beyond :attr:`reach_m`
+        self.n_kept = 0
+        self.n_beyond = 0
         self.colored = True
         # keys [V] int64, xyz sums [V, 3] f8, colour sums [V, 3] f8, points [V], clouds [V]
         self._grid = _empty()
         self._pending: list[tuple[np.ndarray, ...]] = []
 
+    @property
+    def reach_m(self) -> float:
+        """How far from the origin, along each axis, the grid holds points: ``2^20`` voxels."""
+        return _OFFSET * self.voxel_m
+
     def add(self, points: np.ndarray, colors: np.ndarray | None = None) -> None:
         """Add one cloud: ``points [N, 3]`` and its ``colors [N, 3]`` uint8 (or None, which drops
-        the colour of the fused cloud). Points with non-finite coordinates are skipped.
+        the colour of the fused cloud). Points with non-finite coordinates are skipped; points
+        beyond :attr:`reach_m` of the origin are skipped and counted in :attr:`n_beyond`.
 
         Raises:
-            ValueError: shapes that do not fit, or a point beyond ``2^20`` voxels of the origin.
+            ValueError: shapes that do not fit.
         """
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3:
@@ -80,14 +93,16 @@ class VoxelFusion:
             col = np.asarray(colors, dtype=np.float64)
             if col.shape != pts.shape:
                 raise ValueError(f"VoxelFusion.add: expected colors {list(pts.shape)}, got {list(col.shape)}")
-        keep = np.isfinite(pts).all(axis=1)
-        pts, col = pts[keep], col[keep]
+        finite = np.isfinite(pts).all(axis=1)
+        pts, col = pts[finite], col[finite]
+        cell = np.floor(pts / self.voxel_m)
+        on_grid = ((cell >= -_OFFSET) & (cell < _OFFSET)).all(axis=1)
+        pts, col, cell = pts[on_grid], col[on_grid], cell[on_grid]
         self.n_clouds += 1
+        self.n_beyond += int(len(on_grid) - len(pts))
+        self.n_kept += len(pts)
         if len(pts) == 0:
             return
-        cell = np.floor(pts / self.voxel_m)
-        if np.abs(cell).max() >= _OFFSET:
-            raise ValueError(f"VoxelFusion.add: a point lies more than 2^20 voxels ({_OFFSET * self.voxel_m:g}) from the origin")
         c = cell.astype(np.int64) + _OFFSET
         keys = (c[:, 0] << (2 * _BITS)) | (c[:, 1] << _BITS) | c[:, 2]
         ones = np.ones(len(keys))

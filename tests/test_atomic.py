@@ -170,3 +170,33 @@ def test_atomic_files_replace_all_or_none(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match=r"cannot write .*d\.md: Is a directory$"):
         atomic_files({names[0]: b"new", tmp_path / "d.md": b"new", names[2]: b"new"})
     assert [p.read_bytes() for p in names] == [b"old a.json", b"old b.md", b"old c.png"]
+
+
+def test_a_file_in_the_way_of_the_folder_is_named(tmp_path):
+    """-o v2.mp4/x.ply said "cannot write v2.mp4/x.ply: File exists"."""
+    blocker = tmp_path / "v2.mp4"
+    blocker.write_text("")
+    for target in (blocker / "x.ply", blocker / "sub" / "x.ply"):
+        with pytest.raises(OutputError) as err:
+            with atomic_write(target, "w") as f:
+                f.write("x")
+        assert str(err.value) == f"cannot write {target}: {blocker} is a file, not a folder"
+        with pytest.raises(OutputError) as err:
+            atomic.check_writable(target)
+        assert str(err.value) == f"cannot write {target}: {blocker} is a file, not a folder"
+
+
+def test_check_writable_makes_the_folder_and_leaves_nothing_in_it(tmp_path, monkeypatch):
+    """A command finds an output it cannot write before its work, not after it."""
+    atomic.check_writable(tmp_path / "new" / "deeper" / "x.ply")
+    assert (tmp_path / "new" / "deeper").is_dir() and list((tmp_path / "new" / "deeper").iterdir()) == []
+    assert not (tmp_path / "new" / "deeper" / "x.ply").exists()
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    monkeypatch.setattr(atomic.os, "open", read_only)
+    with pytest.raises(OutputError) as err:
+        atomic.check_writable(tmp_path / "x.ply")
+    assert str(err.value) == f"cannot write {tmp_path / 'x.ply'}: Read-only file system"
+    assert list(tmp_path.iterdir()) == [tmp_path / "new"]

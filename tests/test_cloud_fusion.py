@@ -45,8 +45,6 @@ def test_a_cloud_without_colour_and_bad_points() -> None:
     fusion.add(np.array([[0.002, 0.002, 0.002]]))
     fused = fusion.result(min_frames=2)
     assert fused.colors is None and fused.n_points.tolist() == [2]  # the NaN point was skipped
-    with pytest.raises(ValueError, match="more than 2\\^20 voxels"):
-        fusion.add(np.array([[1.0e5, 0.0, 0.0]]))
     with pytest.raises(ValueError, match="voxel_m must be positive"):
         VoxelFusion(0.0)
 
@@ -125,7 +123,8 @@ def test_fuse_a_run_s_world_clouds_of_a_plane(stereo_sequence, tmp_path: Path) -
     (out / "ply" / "fused.ply").write_bytes(fused_path.read_bytes())
     result = _run("fuse", out, "-o", tmp_path / "again.ply", "--voxel", voxel, "--min-frames", 1, "-q")
     assert result.exit_code == 0 and result.output.startswith("4 clouds,"), result.output
-    assert _run("fuse", out / "ply", "-o", tmp_path / "again.ply", "--voxel", voxel, "-q").output.startswith("4 clouds,")
+    assert _run("fuse", out / "ply", "-o", tmp_path / "again.ply", "--voxel", voxel, "-q",
+                "--overwrite").output.startswith("4 clouds,")
 
 
 def test_fuse_refuses_camera_clouds_and_impossible_options(stereo_sequence, tmp_path: Path) -> None:
@@ -141,7 +140,7 @@ def test_fuse_refuses_camera_clouds_and_impossible_options(stereo_sequence, tmp_
     loose = tmp_path / "loose"
     shutil.copytree(out / "ply", loose)
     result = _run("fuse", loose / "000000.ply", "-o", tmp_path / "x.ply", "--min-frames", 2)
-    assert result.exit_code == 1 and "--min-frames 2 but only 1 point cloud(s) given" in result.output
+    assert result.exit_code == 1 and "--min-frames 2 but only 1 point cloud given\n" in result.output
     result = _run("fuse", tmp_path / "nothing", "-o", tmp_path / "x.ply")
     assert result.exit_code == 1 and "nothing: no such file or folder" in result.output
     first = loose / "000000.ply"
@@ -176,9 +175,13 @@ def test_fuse_refuses_a_cloud_given_twice(stereo_sequence, tmp_path: Path) -> No
     one = ply / "000001.ply"
     link = tmp_path / "link.ply"
     link.symlink_to(one)
+    hard = tmp_path / "hard.ply"
+    hard.hardlink_to(one)  # another name of the same file, which resolving links does not reveal
     refusals = {
         (one, one): f"{one}: given twice",
         (one, link): f"{link}: given twice (by {one} and by {link})",
+        (one, hard): f"{hard}: given twice (by {one} and by {hard})",
+        (ply, hard): f"{hard}: given twice (by {ply} and by {hard})",
         (out, out): f"{out}: given twice",
         (out, ply): f"{ply / '000000.ply'}: given twice (by {out} and by {ply})",
         (ply, one): f"{one}: given twice (by {ply} and by {one})",
@@ -241,3 +244,138 @@ def test_an_unfinished_run_is_fused_and_scored_on_its_finished_frames_with_a_wor
     doc = json.loads(result.output)
     assert [(p["frame"], p["next"]) for p in doc["self_consistency_pairs"]] == [(0, 1)]  # not (1, 2), (2, 3)
     assert f"{said}only those are scored" in doc["notes"]
+
+
+def test_voxel_fusion_leaves_out_and_counts_points_beyond_its_grid() -> None:
+    """A point beyond 2^20 voxels of the origin raised, so one far point refused every cloud; the
+    grid holds cube indices -2^20 .. 2^20 - 1 (so x = -2^20 voxels exactly is on it)."""
+    fusion = VoxelFusion(1.0)
+    assert fusion.reach_m == 2.0**20
+    fusion.add(np.array([[0.5, 0.5, 0.5], [2.0**20, 0.0, 0.0], [0.0, -(2.0**20) - 1, 0.0], [-(2.0**20), 0.0, 0.0]]))
+    fusion.add(np.array([[0.25, 0.25, 0.25], [np.inf, 0.0, 0.0]]))
+    assert (fusion.n_kept, fusion.n_beyond) == (3, 2)  # the inf point is neither
+    fused = fusion.result(min_frames=1)
+    assert sorted(fused.n_points.tolist()) == [1, 2]
+    np.testing.assert_allclose(sorted(fused.points[:, 0].tolist()), [-(2.0**20), 0.375])
+
+
+def test_fuse_says_how_many_far_points_it_left_out_and_which_option_reaches_them(tmp_path: Path) -> None:
+    """One far point made fuse refuse everything, with "2^20 voxels (20971.5)": no unit, no way out."""
+    near = np.array([[0.001, 0.001, 1.0], [0.002, 0.001, 1.0]], dtype=np.float32)
+    far = np.array([[0.0, 0.0, 25000.0], [-30000.0, 0.0, 5.0]], dtype=np.float32)
+    clouds = [write_ply(tmp_path / f"{k}.ply", np.concatenate([near, far])) for k in range(2)]
+    beyond = ("farther than 20,971.5 m from the origin along an axis, beyond the voxel grid (2^20 voxels of "
+              "0.02 m); a larger --voxel reaches farther")
+    result = _run("fuse", *clouds, "-o", tmp_path / "x.ply", "-q")
+    assert result.exit_code == 0, result.output
+    assert f"warning: 4 points left out: they lie {beyond}\n" in result.output
+    assert "2 clouds, 8 points -> 1 point (voxels of 0.02 m reached by at least 2 clouds), without colour" in result.output
+    assert len(read_ply(tmp_path / "x.ply")[0]) == 1
+    result = _run("fuse", *clouds, "-o", tmp_path / "wide.ply", "--voxel", 0.05, "-q")  # reaches 52,428.8 m
+    assert result.exit_code == 0 and "left out" not in result.output, result.output
+    only_far = [write_ply(tmp_path / f"far{k}.ply", far) for k in range(2)]
+    result = _run("fuse", *only_far, "-o", tmp_path / "y.ply", "-q")
+    assert result.exit_code == 1 and f"Error: every point of the 2 clouds lies {beyond}\n" in result.output
+    assert not (tmp_path / "y.ply").exists()
+
+
+def test_fuse_writes_singulars_for_one_cloud_and_one_point(tmp_path: Path) -> None:
+    """"1 clouds, 1 points -> 1 points (... at least 1 clouds)"."""
+    cloud = write_ply(tmp_path / "a.ply", np.array([[0.0, 0.0, 1.0]], dtype=np.float32))
+    result = _run("fuse", cloud, "-o", tmp_path / "x.ply", "--min-frames", 1, "-q")
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("1 cloud, 1 point -> 1 point (voxels of 0.02 m reached by at least 1 cloud)")
+
+
+def _world_run(seq, out: Path) -> Path:
+    """``out``: a sgbm run of the generated sequence with world point clouds."""
+    result = _run("run", seq.left, seq.right, "-o", out, "--calib", seq.calib, "--poses", seq.poses_tum, "--method",
+                  "sgbm", "--max-disp", "16", "--no-video", "-q", "--ply", "--ply-frame", "world")
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_fuse_writes_only_a_ply_and_nothing_a_run_recorded(stereo_sequence, tmp_path: Path) -> None:
+    """-o run/run.json replaced the run's record with a cloud, -o run/disp/000000.png a
+    disparity map, and -o x.txt was taken (exit 0 each)."""
+    seq = stereo_sequence
+    out = _world_run(seq, tmp_path / "run")
+    record = (out / "run.json").read_bytes()
+    for name in (out / "run.json", out / "disp" / "000000.png", tmp_path / "x.txt"):
+        result = _run("fuse", out, "-o", name, "-q")
+        assert result.exit_code == 2, (name, result.output)
+        assert f"{name}: the fused cloud is a PLY file; name it .ply" in result.output
+    link = tmp_path / "record.ply"
+    link.symlink_to(out / "run.json")
+    refusals = {
+        out / "disp" / "x.ply": f"{out / 'disp' / 'x.ply'} is in the disp/ folder of the run {out}; write the result "
+                                f"elsewhere (such as {out / 'fused.ply'})",
+        seq.left / "x.ply": f"{seq.left / 'x.ply'} is in {seq.left.resolve()}, an input of the run {out}",
+        link: f"{link} is the run.json of the run {out}",
+    }
+    for name, message in refusals.items():
+        result = _run("fuse", out, "-o", name, "-q")
+        assert result.exit_code == 2 and message in " ".join(result.output.split()), (name, result.output)
+    assert (out / "run.json").read_bytes() == record and not (out / "disp" / "x.ply").exists()
+    assert not (seq.left / "x.ply").exists() and link.is_symlink()
+    assert _run("fuse", out, "-o", out / "fused.ply", "--voxel", 0.05, "-q").exit_code == 0  # beside the run's files
+
+
+def test_fuse_replaces_an_existing_output_only_with_overwrite(stereo_sequence, tmp_path: Path) -> None:
+    """An existing -o was replaced without a word."""
+    out = _world_run(stereo_sequence, tmp_path / "run")
+    target = tmp_path / "scene.ply"
+    target.write_bytes(b"keep")
+    result = _run("fuse", out, "-o", target, "--voxel", 0.05, "-q")
+    assert result.exit_code == 1 and result.output == f"Error: {target} exists; pass --overwrite to replace it\n"
+    assert target.read_bytes() == b"keep"
+    result = _run("fuse", out, "-o", target, "--voxel", 0.05, "-q", "--overwrite")
+    assert result.exit_code == 0, result.output
+    assert len(read_ply(target)[0]) > 0
+
+
+def test_fuse_finds_an_output_it_cannot_write_before_reading_a_cloud(stereo_sequence, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """The unwritable output was found after all the clouds were read and fused (26.7 s for 16)."""
+    import errno
+    import os
+
+    from tcstereo_cli.io import disparity
+
+    out = _world_run(stereo_sequence, tmp_path / "run")
+    reads: list[Path] = []
+    real_read = disparity.read_ply
+    monkeypatch.setattr(disparity, "read_ply", lambda path: reads.append(path) or real_read(path))
+    (tmp_path / "v2.mp4").write_bytes(b"")
+    result = _run("fuse", out, "-o", tmp_path / "v2.mp4" / "x.ply", "-q")
+    assert result.exit_code == 1 and reads == [], result.output
+    assert f"Error: cannot write {tmp_path / 'v2.mp4' / 'x.ply'}: {tmp_path / 'v2.mp4'} is a file, not a folder\n" \
+        in result.output
+    real_open = os.open
+
+    def read_only(path, flags, *args):
+        if flags & os.O_CREAT:
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(os, "open", read_only)
+    result = _run("fuse", out, "-o", tmp_path / "new" / "x.ply", "-q")
+    assert result.exit_code == 1 and reads == [], result.output
+    assert f"Error: cannot write {tmp_path / 'new' / 'x.ply'}: Read-only file system\n" in result.output
+    assert (tmp_path / "new").is_dir() and list((tmp_path / "new").iterdir()) == []  # no temporary left
+
+
+def test_fuse_names_the_frames_of_a_run_whose_cloud_is_gone(stereo_sequence, tmp_path: Path) -> None:
+    """A cloud of a frame run.json lists as done, deleted since, was skipped without a word."""
+    out = _world_run(stereo_sequence, tmp_path / "run")
+    (out / "ply" / "000002.ply").unlink()
+    result = _run("fuse", out, "-o", tmp_path / "x.ply", "--voxel", 0.05, "-q")
+    assert result.exit_code == 0, result.output
+    assert (f"warning: {out / 'ply'}: 1 frame the run finished has no cloud here (frame 2); "
+            "the other 3 clouds are fused\n") in result.output
+    assert "\n3 clouds," in "\n" + result.output
+    for k in (0, 1, 3):
+        (out / "ply" / f"{k:06d}.ply").unlink()
+    result = _run("fuse", out, "-o", tmp_path / "y.ply", "-q")
+    assert result.exit_code == 1
+    assert f"Error: {out / 'ply'}: none of the 4 frames the run finished has its cloud here\n" in result.output

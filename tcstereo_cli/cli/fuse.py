@@ -1,19 +1,49 @@
 """``tcstereo fuse``: one point cloud from the per-frame clouds of a run (``--ply --ply-frame world``).
 
-Parses options, reads the clouds with :func:`tcstereo_cli.io.disparity.read_ply`, fuses them
-with :class:`tcstereo_cli.cloud_fusion.VoxelFusion`, writes the result, reports.
+Parses options, finds the clouds (:func:`_cloud_files`), checks that ``-o`` can be written and
+destroys nothing the fusion reads or a run recorded, reads the clouds with
+:func:`tcstereo_cli.io.disparity.read_ply`, fuses them with
+:class:`tcstereo_cli.cloud_fusion.VoxelFusion`, writes the result, reports.
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
-from tcstereo_cli.errors import InputError
-from tcstereo_cli.run_report import read_run_frames_done, read_run_settings, unfinished_run_note
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, frame_stem
+from tcstereo_cli.run_report import inflect, plural, read_run_frames_done, read_run_settings, unfinished_run_note
+
+if TYPE_CHECKING:
+    from tcstereo_cli.cloud_fusion import VoxelFusion
+
+#: at most this many frame numbers are listed in a note
+_MOST_LISTED = 6
+
+
+class _Clouds(NamedTuple):
+    """The clouds to fuse, and the ``tcstereo run`` folders they belong to (each once)."""
+
+    files: list[Path]
+    runs: list[Path]
+
+
+def _warn(text: str) -> None:
+    """A ``warning: ...`` line on stderr."""
+    click.echo(f"warning: {text}", err=True)
+
+
+def _frame_list(frames: list[int]) -> str:
+    """``"3, 5, 8"``; past :data:`_MOST_LISTED` frames the rest is ``...``."""
+    shown = [str(i) for i in frames[:_MOST_LISTED]]
+    return ", ".join(shown + (["..."] if len(frames) > _MOST_LISTED else []))
 
 
 def _refuse_camera_run(run_dir: Path, named: Path) -> None:
@@ -33,48 +63,55 @@ def _refuse_camera_run(run_dir: Path, named: Path) -> None:
                          "run it with --ply --ply-frame world to fuse them")
 
 
-def _run_of_ply_folder(folder: Path) -> Path | None:
-    """The ``tcstereo run`` folder whose ``ply/`` is ``folder`` (after resolving links and ``.``),
-    or None when ``folder`` is no run's ``ply/``. It is given as ``folder.parent`` where that is
-    the run (the path the user wrote), else resolved."""
+def _run_of_frame_folder(folder: Path, names: Iterable[str] = ("ply",)) -> Path | None:
+    """The ``tcstereo run`` folder whose frame folder named one of ``names`` is ``folder`` (after
+    resolving links and ``.``), or None when ``folder`` is no such folder of a run. It is given as
+    ``folder.parent`` where that is the run (the path the user wrote), else resolved."""
     real = folder.resolve()
-    if real.name != "ply" or not (real.parent / "run.json").is_file():
+    if real.name not in names or not (real.parent / "run.json").is_file():
         return None
     return folder.parent if folder.parent.resolve() == real.parent else real.parent
 
 
-def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
-    """The clouds of the frames the run at ``run_dir`` finished, in its ``ply/`` (given as ``folder``):
-    ``NNNNNN.ply`` by the frames its run.json lists, not any other ``.ply`` put there."""
-    from tcstereo_cli.io.disparity import frame_number
-
+def _run_clouds(run_dir: Path, folder: Path) -> tuple[list[Path], list[int]]:
+    """``(clouds, frames without one)`` of the frames the run at ``run_dir`` finished, in its
+    ``ply/`` (given as ``folder``): ``NNNNNN.ply`` by the frames its run.json lists, not any other
+    ``.ply`` put there; the frames whose cloud is not there (deleted since) are the second list."""
     done = read_run_frames_done(run_dir)
     if done is None:
         raise InputError(f"{run_dir / 'run.json'}: unreadable run record")
-    return sorted(p for p in folder.glob("*.ply") if p.stem.isdigit() and frame_number(p) in done)
+    named = {i: folder / frame_stem(run_dir, "ply", i).with_suffix(".ply").name for i in sorted(done)}
+    return [p for p in named.values() if p.is_file()], [i for i, p in named.items() if not p.is_file()]
 
 
-def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
+def _identity(path: Path) -> tuple[int, int]:
+    """What tells files apart whatever names them (links, hard links): device and inode."""
+    stat = path.stat()
+    return stat.st_dev, stat.st_ino
+
+
+def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
     """The ``.ply`` files named by ``inputs``: files, folders of them, or ``tcstereo run`` folders
     (their ``ply/``, which must be in world coordinates, and there the clouds of the frames the run
-    finished, :func:`_run_clouds`). A run's ``ply/`` folder, or a file in it, is held to the same
-    rule as the run. A cloud reached twice (the same file given twice, or a
-    folder and a file in it; compared after resolving links) is refused: it would count as two
-    clouds for ``--min-frames`` and weigh twice in the averages."""
+    finished, :func:`_run_clouds`, with a warning naming the frames whose cloud is gone). A run's
+    ``ply/`` folder, or a file in it, is held to the same rule as the run. A cloud reached twice
+    (the same file given twice, or a folder and a file in it; compared as files, so a link or a
+    hard link is the file it names) is refused: it would count as two clouds for ``--min-frames``
+    and weigh twice in the averages."""
     files: list[Path] = []
-    given_by: dict[Path, int] = {}  # resolved cloud -> the index of the input that named it first
-    checked_runs: set[Path] = set()  # resolved
+    given_by: dict[tuple[int, int], int] = {}  # cloud identity -> the index of the input that named it first
+    runs: dict[Path, Path] = {}  # resolved -> as named
 
     def check_run(run_dir: Path, named: Path) -> None:
-        if run_dir.resolve() not in checked_runs:
+        if run_dir.resolve() not in runs:
             _refuse_camera_run(run_dir, named)
-            checked_runs.add(run_dir.resolve())
+            runs[run_dir.resolve()] = run_dir
             if (note := unfinished_run_note(run_dir, "the clouds of those are fused")) is not None:
-                click.echo(f"warning: {note}", err=True)
+                _warn(note)
 
     for k, item in enumerate(inputs):
         if item.is_file():
-            run_dir = _run_of_ply_folder(item.parent)
+            run_dir = _run_of_frame_folder(item.parent)
             if run_dir is not None:
                 check_run(run_dir, item)
             found = [item]
@@ -85,51 +122,84 @@ def _cloud_files(inputs: tuple[Path, ...]) -> list[Path]:
             if (item / "run.json").is_file():
                 run_dir, folder = item, item / "ply"
             else:
-                run_dir = _run_of_ply_folder(item)
+                run_dir = _run_of_frame_folder(item)
             if run_dir is not None:
                 check_run(run_dir, item)
-                found = _run_clouds(run_dir, folder)
+                found, missing = _run_clouds(run_dir, folder)
+                if missing and found:
+                    _warn(f"{folder}: {plural(len(missing), 'frame')} the run finished "
+                          f"{inflect(len(missing), 'has', 'have')} no cloud here ({inflect(len(missing), 'frame')} "
+                          f"{_frame_list(missing)}); the other {plural(len(found), 'cloud')} "
+                          f"{inflect(len(found), 'is', 'are')} fused")
+                elif missing:
+                    raise InputError(f"{folder}: none of the {plural(len(missing), 'frame')} the run finished "
+                                     "has its cloud here")
             else:
                 found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
             if not found:
                 raise InputError(f"{folder}: no .ply files")
         for path in found:
-            real = path.resolve()
-            if real in given_by:
-                first = inputs[given_by[real]]
+            key = _identity(path)
+            if key in given_by:
+                first = inputs[given_by[key]]
                 if first == item:
                     raise InputError(f"{item}: given twice; each cloud can be fused only once")
                 raise InputError(f"{path}: given twice (by {first} and by {item}); each cloud can be fused only once")
-            given_by[real] = k
+            given_by[key] = k
         files += found
-    return files
+    return _Clouds(files, list(runs.values()))
 
 
-@click.command("fuse")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Output .ply file.")
-@click.option("--voxel", type=FiniteFloatRange(min=0, min_open=True), default=0.02, show_default=True,
-              help="Side of a voxel, metres: the points in each are averaged into one.")
-@click.option("--min-frames", type=click.IntRange(min=1), default=2, show_default=True,
-              help="Keep a voxel only when this many clouds (frames) put a point in it.")
-@quiet_option
-@handle_errors
-def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: int, quiet: bool) -> None:
-    """Fuse point clouds in one world frame into OUT: the per-frame clouds of a `tcstereo run`
-    folder made with --ply --ply-frame world, folders of .ply files, or .ply files. Each voxel
-    reached by --min-frames clouds becomes one point, at the mean position with the mean colour."""
+def _refuse_an_output_name(out_path: Path) -> None:
+    """Raise a usage error when ``-o`` does not name a ``.ply`` file."""
+    if out_path.suffix.lower() != ".ply":
+        raise click.BadParameter(f"{out_path}: the fused cloud is a PLY file; name it .ply", param_hint="-o")
+
+
+def _recorded_inputs(settings: dict[str, Any]) -> list[Path]:
+    """The input files and folders a run's ``settings`` record (its views, the file holding both,
+    calibration and pose files): the absolute paths among them."""
+    inputs = settings.get("inputs") if isinstance(settings.get("inputs"), dict) else {}
+    views = [view.get("path") for view in (inputs.get("left"), inputs.get("right")) if isinstance(view, dict)]
+    poses = settings.get("poses") if isinstance(settings.get("poses"), dict) else {}
+    named = [*views, inputs.get("both_views_from"), settings.get("calibration_source"), poses.get("path")]
+    return [Path(p) for p in named if isinstance(p, str) and Path(p).is_absolute()]
+
+
+def _run_paths(run_dir: Path) -> list[tuple[Path, str]]:
+    """``(path, what it is)`` of what ``-o`` may neither be nor lie in, for the run at ``run_dir``:
+    its frame folders (:data:`RUN_SUBFOLDERS`), its files (:data:`RUN_FILES`) and its inputs."""
+    paths = [(run_dir / sub, f"the {sub}/ folder of the run {run_dir}") for sub in RUN_SUBFOLDERS]
+    paths += [(run_dir / name, f"the {name} of the run {run_dir}") for name in RUN_FILES]
+    paths += [(p, f"{p}, an input of the run {run_dir}") for p in _recorded_inputs(read_run_settings(run_dir) or {})]
+    return paths
+
+
+def _refuse_a_run_path_as_output(out_path: Path, runs: Iterable[Path]) -> None:
+    """Raise a usage error when ``-o`` is, or lies in, what a run recorded (:func:`_run_paths`):
+    of ``runs`` (those being fused), and of the run whose frame folder would hold it."""
+    holder = next((r for folder in out_path.parents
+                   if (r := _run_of_frame_folder(folder, RUN_SUBFOLDERS)) is not None), None)
+    target = out_path.resolve()
+    for run_dir in dict.fromkeys([*runs, *([holder] if holder is not None else [])]):
+        for path, what in _run_paths(run_dir):
+            real = path.resolve()
+            if target == real or real in target.parents:
+                raise click.BadParameter(f"{out_path} is {'' if target == real else 'in '}{what}; write the result "
+                                         f"elsewhere (such as {run_dir / 'fused.ply'})", param_hint="-o")
+
+
+def _refuse_an_existing_output(out_path: Path, overwrite: bool) -> None:
+    """Raise an :class:`OutputError` when ``-o`` exists (a link included) and ``--overwrite`` was not given."""
+    if not overwrite and os.path.lexists(out_path):
+        raise OutputError(f"{out_path} exists; pass --overwrite to replace it")
+
+
+def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, int]:
+    """``(the fusion of the clouds in files, how many points they hold)``, with a progress bar."""
     from tcstereo_cli.cloud_fusion import VoxelFusion
-    from tcstereo_cli.io.disparity import read_ply, write_ply
+    from tcstereo_cli.io.disparity import read_ply
 
-    files = _cloud_files(inputs)
-    refuse_an_input_as_output(out_path, files)
-    run_dir = next((r for folder in out_path.parents if (r := _run_of_ply_folder(folder)) is not None), None)
-    if run_dir is not None:
-        raise click.BadParameter(f"{out_path} is in the ply/ folder of the run {run_dir}, which holds its frames' "
-                                 f"clouds; write it beside them (such as {run_dir / 'fused.ply'})", param_hint="-o")
-    if min_frames > len(files):
-        raise InputError(f"--min-frames {min_frames} but only {len(files)} point cloud(s) given")
     fusion = VoxelFusion(voxel)
     n_in = 0
     with progress_reporter(quiet) as progress:
@@ -142,10 +212,68 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
             n_in += len(points)
             if progress is not None:
                 progress("clouds", k, len(files))
+    return fusion, n_in
+
+
+def _beyond_the_grid(fusion: VoxelFusion) -> str:
+    """Where the grid of ``fusion`` ends, and what reaches farther."""
+    return (f"farther than {fusion.reach_m:,.1f} m from the origin along an axis, beyond the voxel grid "
+            f"(2^20 voxels of {fusion.voxel_m:g} m); a larger --voxel reaches farther")
+
+
+def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
+    """Say how many points ``fusion`` left out beyond its grid; raise an :class:`InputError` when
+    no point of the ``n_files`` clouds was kept."""
+    if fusion.n_kept == 0 and fusion.n_beyond:
+        raise InputError(f"every point of the {plural(n_files, 'cloud')} lies {_beyond_the_grid(fusion)}")
+    if fusion.n_kept == 0:
+        raise InputError(f"the {plural(n_files, 'cloud')} hold no point with finite coordinates")
+    if fusion.n_beyond:
+        _warn(f"{plural(fusion.n_beyond, 'point')} left out: {inflect(fusion.n_beyond, 'it lies', 'they lie')} "
+              f"{_beyond_the_grid(fusion)}")
+
+
+@click.command("fuse")
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Output .ply file (its folder is created when missing). It may not be one of the clouds, nor a "
+                   "file, a frame folder or an input of a run being fused.")
+@click.option("--voxel", type=FiniteFloatRange(min=0, min_open=True), default=0.02, show_default=True,
+              help="Side of a voxel, metres: the points in each are averaged into one. The grid holds 2^20 voxels "
+                   "each side of the origin along each axis (20,971.5 m at 0.02 m); points beyond are left out, "
+                   "with a note.")
+@click.option("--min-frames", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Keep a voxel only when this many clouds (frames) put a point in it.")
+@click.option("--overwrite", is_flag=True, help="Replace OUT when it exists.")
+@quiet_option
+@handle_errors
+def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: int, overwrite: bool,
+            quiet: bool) -> None:
+    """Fuse point clouds in one world frame into OUT: the per-frame clouds of a `tcstereo run`
+    folder made with --ply --ply-frame world, folders of .ply files, or .ply files. Each voxel
+    reached by --min-frames clouds becomes one point, at the mean position with the mean colour.
+
+    The clouds hold no camera positions, so fuse has no depth limit: the far points of tiny
+    disparities (kilometres away in KITTI-like SGBM clouds) shift with each camera position
+    and rarely meet in one voxel, so --min-frames 2 or more leaves most of them out."""
+    from tcstereo_cli.io.atomic import check_writable
+    from tcstereo_cli.io.disparity import write_ply
+
+    _refuse_an_output_name(out_path)
+    clouds = _cloud_files(inputs)
+    refuse_an_input_as_output(out_path, clouds.files)
+    _refuse_a_run_path_as_output(out_path, clouds.runs)
+    _refuse_an_existing_output(out_path, overwrite)
+    if min_frames > len(clouds.files):
+        raise InputError(f"--min-frames {min_frames} but only {plural(len(clouds.files), 'point cloud')} given")
+    check_writable(out_path)
+    fusion, n_in = _fuse(clouds.files, voxel, quiet)
+    _check_points_left(fusion, len(clouds.files))
     fused = fusion.result(min_frames)
     if len(fused.points) == 0:
-        raise InputError(f"no voxel of {voxel:g} m was reached by {min_frames} clouds; lower --min-frames "
+        raise InputError(f"no voxel of {voxel:g} m was reached by {plural(min_frames, 'cloud')}; lower --min-frames "
                          "or raise --voxel (are the clouds in one world frame?)")
     write_ply(out_path, fused.points, fused.colors)
-    click.echo(f"{len(files)} clouds, {n_in} points -> {len(fused.points)} points (voxels of {voxel:g} m reached by "
-               f"at least {min_frames} clouds){'' if fused.colors is not None else ', without colour'}: {out_path}")
+    click.echo(f"{plural(len(clouds.files), 'cloud')}, {plural(n_in, 'point')} -> {plural(len(fused.points), 'point')} "
+               f"(voxels of {voxel:g} m reached by at least {plural(min_frames, 'cloud')})"
+               f"{'' if fused.colors is not None else ', without colour'}: {out_path}")

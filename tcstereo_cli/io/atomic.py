@@ -11,7 +11,9 @@ listings that skip hidden files never pick them up.
 
 Operating-system faults (full disk, no permission, read-only file system, ...)
 surface as :class:`tcstereo_cli.errors.OutputError` with the message
-``cannot write <path>: <reason>``.
+``cannot write <path>: <reason>`` (``cannot write v.mp4/x.ply: v.mp4 is a file, not a
+folder`` for a file in the way of the folder). :func:`check_writable` finds such a fault
+before a command does the work whose result it is to write.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
-__all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "cannot_write", "is_temporary"]
+__all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "cannot_write", "check_writable",
+           "is_temporary"]
 
 
 #: the names :func:`atomic_path` gives its temporaries: ``.<stem>.tmp-<8 hex digits><suffix>``
@@ -43,6 +46,37 @@ def cannot_write(target: str | Path, err: OSError) -> OutputError:
     """The one-line :class:`OutputError` for ``target`` that ``err`` stopped: ``"cannot write
     OUT/disp/000012.png: No space left on device"``."""
     return OutputError(f"cannot write {target}: {err.strerror or err}")
+
+
+def _make_folder(target: Path) -> None:
+    """Create the folder of ``target`` and those missing above it.
+
+    Raises:
+        OutputError: ``cannot write v.mp4/x.ply: v.mp4 is a file, not a folder`` when a file
+            stands where a folder of the path should be; ``cannot write ...: <reason>`` for
+            other faults.
+    """
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        blocker = next((p for p in reversed(target.parents) if p.exists() and not p.is_dir()), None)
+        if blocker is not None:
+            raise OutputError(f"cannot write {target}: {blocker} is a file, not a folder") from err
+        raise cannot_write(target, err) from err
+
+
+def _temporary(target: Path, suffix: str | None) -> Path:
+    """The hidden temporary beside ``target`` (``.<stem>.tmp-<8 hex digits><suffix>``, see
+    :func:`is_temporary`); ``suffix`` defaults to that of ``target``."""
+    suffix = target.suffix if suffix is None else suffix
+    stem = target.name[: len(target.name) - len(suffix)] if suffix and target.name.endswith(suffix) else target.name
+    return target.parent / f".{stem}.tmp-{secrets.token_hex(4)}{suffix}"
+
+
+def _create(tmp: Path) -> int:
+    """Open a new file at ``tmp`` for writing; its descriptor. ``O_EXCL``: never clobber a
+    stranger's file; ``0o666`` lets the umask decide the permissions."""
+    return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
 
 
 def _fsync_file(path: Path) -> None:
@@ -95,13 +129,8 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
             the file, or the rename/fsync failed.
     """
     target = Path(path)
-    suffix = target.suffix if suffix is None else suffix
-    stem = target.name[: len(target.name) - len(suffix)] if suffix and target.name.endswith(suffix) else target.name
-    tmp = target.parent / f".{stem}.tmp-{secrets.token_hex(4)}{suffix}"
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise cannot_write(target, err) from err
+    tmp = _temporary(target, suffix)
+    _make_folder(target)
     try:
         yield tmp
         if not tmp.exists():
@@ -115,6 +144,24 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
         _remove_quietly(tmp)
         raise
     _fsync_dir(target.parent)
+
+
+def check_writable(path: str | os.PathLike[str]) -> None:
+    """Make sure :func:`atomic_path` can write ``path``, before the work that makes its content:
+    its folder is created when missing, and a temporary is created there and removed.
+
+    Raises:
+        OutputError: as :func:`atomic_path` would raise it at the end (a file in the way of the
+            folder, no permission, a read-only file system, ...).
+    """
+    target = Path(path)
+    _make_folder(target)
+    tmp = _temporary(target, None)
+    try:
+        os.close(_create(tmp))
+    except OSError as err:
+        raise cannot_write(target, err) from err
+    _remove_quietly(tmp)
 
 
 @contextmanager
@@ -138,8 +185,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
     target = Path(path)
     with atomic_path(target) as tmp:
         try:
-            # O_EXCL: never clobber a stranger's file; 0o666 lets the umask decide the permissions.
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            fd = _create(tmp)
         except OSError as err:
             raise cannot_write(target, err) from err
         if mode == "w":
