@@ -188,3 +188,42 @@ def test_read_disparity_errors(tmp_path):
         read_disparity(tmp_path / "a.npy")
     with pytest.raises(InputError, match="not found"):
         read_disparity(tmp_path / "b.png")
+
+
+def test_read_disparity_says_a_npy_that_holds_no_numbers_is_not_a_disparity_array(tmp_path):
+    """Any file named .npy gave numpy's "This file contains pickled (object) data. If you trust
+    the file ..." advice, and an array of text a traceback."""
+    (tmp_path / "junk.npy").write_bytes(b"junk\n")
+    np.save(tmp_path / "objects.npy", np.array([[{}, None]], dtype=object), allow_pickle=True)
+    np.save(tmp_path / "text.npy", np.array([["a", "b"]]))
+    refusals = {
+        "junk.npy": "not a disparity array (not a NumPy .npy file)",
+        "objects.npy": "not a disparity array (Object arrays cannot be loaded when allow_pickle=False)",
+        "text.npy": "not a disparity array (it holds <U1 values, not numbers)",
+    }
+    for name, message in refusals.items():
+        with pytest.raises(InputError) as err:
+            read_disparity(tmp_path / name)
+        assert str(err.value) == f"{tmp_path / name}: {message}"
+
+
+def test_list_frame_files_says_a_file_is_no_folder(tmp_path):
+    """export-video r1/disp/000000.npy said "folder not found" of a file that exists."""
+    (tmp_path / "000000.npy").write_bytes(b"")
+    with pytest.raises(InputError) as err:
+        list_frame_files(tmp_path / "000000.npy")
+    assert str(err.value) == (f"{tmp_path / '000000.npy'}: a file, where a folder of frame files is needed "
+                              f"(such as {tmp_path})")
+
+
+def test_one_channel_and_one_vertex_are_singular(tmp_path):
+    """"with 1 channel(s)" and "1 vertices of 15 bytes announced"."""
+    cv2.imwrite(str(tmp_path / "x.png"), np.zeros((2, 2), np.uint8))
+    with pytest.raises(InputError, match="16-bit single channel, got uint8 with 1 channel$"):
+        read_disparity_png(tmp_path / "x.png")
+    from tcstereo_cli.io.disparity import read_ply
+
+    whole = write_ply(tmp_path / "a.ply", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8)).read_bytes()
+    (tmp_path / "short.ply").write_bytes(whole[:-14])
+    with pytest.raises(InputError, match="short.ply: 1 vertex of 15 bytes announced, 1 byte follows$"):
+        read_ply(tmp_path / "short.ply")

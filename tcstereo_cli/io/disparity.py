@@ -25,6 +25,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_write
+from tcstereo_cli.run_report import inflect, plural
 
 __all__ = [
     "DISPARITY_FORMATS",
@@ -52,6 +53,7 @@ KITTI_PNG_MAX = 65535 / KITTI_SCALE
 _PREFERENCE = (".npy", ".pfm", ".png")  # most precise first
 _TRAILING_INT = re.compile(r"(\d+)$")
 _KITTI_STEM = re.compile(r"^(\d+)_1[01]$")  # KITTI 2012 / 2015: 000012_10 is frame 12 (its first image)
+_NPY_MAGIC = b"\x93NUMPY"  # how every .npy file begins
 
 
 def _check_map(name: str, a: np.ndarray) -> np.ndarray:
@@ -82,7 +84,7 @@ def _read_uint16_png(path: Path, what: str) -> np.ndarray:
     if img.dtype != np.uint16 or img.ndim != 2:
         channels = 1 if img.ndim == 2 else img.shape[2]
         raise InputError(
-            f"{path}: {what} PNG must be 16-bit single channel, got {img.dtype} with {channels} channel(s)"
+            f"{path}: {what} PNG must be 16-bit single channel, got {img.dtype} with {plural(channels, 'channel')}"
         )
     return img
 
@@ -186,6 +188,31 @@ def read_pfm(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(np.flipud(a))
 
 
+def _read_npy_map(p: Path) -> np.ndarray:
+    """The numeric array of the ``.npy`` disparity file ``p``.
+
+    Raises:
+        InputError: a missing or unreadable file, or one that holds no array of numbers (another
+            kind of file named ``.npy``, Python objects, a cut-off array).
+    """
+    if not p.is_file():
+        raise InputError(f"{p}: disparity file not found")
+    try:
+        with p.open("rb") as f:
+            head = f.read(len(_NPY_MAGIC))
+    except OSError as err:
+        raise InputError(f"{p}: cannot read disparity file ({err.strerror or err})") from None
+    if head != _NPY_MAGIC:
+        raise InputError(f"{p}: not a disparity array (not a NumPy .npy file)")
+    try:
+        d = np.load(p, allow_pickle=False)
+    except (ValueError, OSError) as err:
+        raise InputError(f"{p}: not a disparity array ({err})") from None
+    if d.dtype.kind not in "biuf":
+        raise InputError(f"{p}: not a disparity array (it holds {d.dtype} values, not numbers)")
+    return d
+
+
 def read_disparity(path: str | Path) -> np.ndarray:
     """Read a disparity map by suffix (``.png`` KITTI, ``.npy``, ``.pfm``).
 
@@ -199,12 +226,7 @@ def read_disparity(path: str | Path) -> np.ndarray:
     if suffix == ".png":
         return read_disparity_png(p)
     if suffix == ".npy":
-        if not p.is_file():
-            raise InputError(f"{p}: disparity file not found")
-        try:
-            d = np.load(p, allow_pickle=False)
-        except (ValueError, OSError) as err:
-            raise InputError(f"{p}: cannot read .npy ({err})") from None
+        d = _read_npy_map(p)
     elif suffix == ".pfm":
         d = read_pfm(p)
     else:
@@ -342,7 +364,8 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     dtype = np.dtype(fields)
     body = raw[end + len(b"end_header\n"):]
     if len(body) < n * dtype.itemsize:
-        raise InputError(f"{p}: {n} vertices of {dtype.itemsize} bytes announced, {len(body)} bytes follow")
+        raise InputError(f"{p}: {plural(n, 'vertex', 'vertices')} of {plural(dtype.itemsize, 'byte')} announced, "
+                         f"{plural(len(body), 'byte')} {inflect(len(body), 'follows', 'follow')}")
     rec = np.frombuffer(body, dtype=dtype, count=n)
     points = np.stack([rec[a] for a in "xyz"], axis=1).astype(np.float32)
     colour = ("red", "green", "blue")
@@ -368,10 +391,12 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     Returns:
         ``{index: path}`` in increasing index order.
     Raises:
-        InputError: the folder does not exist; two files of one suffix take the same index
-            (``000012_10.png`` and ``000012_11.png``, ``7.png`` and ``frame_7.png``).
+        InputError: the folder does not exist or is a file; two files of one suffix take the
+            same index (``000012_10.png`` and ``000012_11.png``, ``7.png`` and ``frame_7.png``).
     """
     d = Path(directory)
+    if d.is_file():
+        raise InputError(f"{d}: a file, where a folder of frame files is needed (such as {d.parent})")
     if not d.is_dir():
         raise InputError(f"{d}: folder not found")
     wanted = {s.lower() for s in suffixes}
