@@ -98,3 +98,58 @@ def test_info_writes_weight_lineage_by_hash_prefix_and_steps():
     assert _weights_field("init", None) is None and _weights_field("steps", 7) == 7
     assert _weights_field("steps", 0, averaged=True) == "0 (no training of its own: an average of trained weights)"
     assert _weights_field("steps", 0) == 0
+
+
+def _weights_line(output: str) -> str:
+    """The ``default weights:`` line of ``tcstereo info``."""
+    return next(line for line in output.splitlines() if line.startswith("default weights:"))
+
+
+def _needs_default_weights() -> None:
+    from tcstereo_cli.methods import tcstereo
+
+    if not tcstereo.has_default_weights():
+        pytest.skip("no default weights shipped")
+
+
+def test_info_says_the_hash_is_the_tensors_and_the_weights_are_fp16_and_leaves_out_absent_fields():
+    """info printed sha256=4109... (what sha256sum of the file is not), no storage dtype, and init=None."""
+    import hashlib
+
+    from tcstereo_cli.methods import tcstereo
+
+    _needs_default_weights()
+    result = CliRunner().invoke(cli, ["info"])
+    assert result.exit_code == 0, result.output
+    line = _weights_line(result.output)
+    recorded = tcstereo._peek(tcstereo.DEFAULT_WEIGHTS)["sha256"]
+    file_hash = hashlib.sha256(tcstereo.DEFAULT_WEIGHTS.read_bytes()).hexdigest()
+    assert f", tensor sha256={recorded} (verified), file sha256={file_hash}, storage dtype=float16, " in line
+    keys = [item.split("=")[0] for item in line.removeprefix("default weights: ").split(", ")]
+    assert "None" not in line and "init" not in keys and "sha256" not in keys
+
+
+def test_info_checks_the_tensor_hash_as_run_does(monkeypatch, tmp_path):
+    """A tampered default.pt still showed its recorded hash, exit 0, while run refused it."""
+    import torch
+
+    from tcstereo_cli.errors import CheckpointError
+    from tcstereo_cli.methods import tcstereo
+
+    _needs_default_weights()
+    checkpoint = torch.load(tcstereo.DEFAULT_WEIGHTS, weights_only=True)
+    first = sorted(checkpoint["state_dict"])[0]
+    checkpoint["state_dict"][first] = checkpoint["state_dict"][first] + 1
+    tampered = tmp_path / "default.pt"
+    torch.save(checkpoint, tampered)
+    with pytest.raises(CheckpointError, match="weights hash mismatch"):
+        tcstereo.create(weights=tampered)
+    monkeypatch.setattr(tcstereo, "DEFAULT_WEIGHTS", tampered)
+    result = CliRunner().invoke(cli, ["info"])
+    assert result.exit_code == 1
+    assert f"tensor sha256={checkpoint['sha256']} (MISMATCH: the tensors do not hash to it)" in _weights_line(result.output)
+    assert result.output.endswith(f"Error: {tampered}: weights hash mismatch (file corrupted or edited); "
+                                  "tcstereo run refuses them (pass --weights, or reinstall)\n")
+    result = CliRunner().invoke(cli, ["info", "--json"])
+    assert result.exit_code == 1 and "weights hash mismatch" in result.stderr
+    assert json.loads(result.stdout)["default_weights"]["sha256_ok"] is False

@@ -1,5 +1,6 @@
 """The shipped default weights: what they claim to be, and that they are trained."""
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -21,7 +22,9 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     sidecar = json.loads(tcstereo.DEFAULT_WEIGHTS.with_suffix(".json").read_text())
     info = tcstereo.describe_default_weights()
     assert info["preset"] == sidecar["preset"] == "fast"
-    assert info["sha256"] == sidecar["sha256"]
+    assert info["sha256"] == sidecar["sha256"] and info["sha256_ok"] is True  # the tensors' hash, checked
+    assert info["file_sha256"] == hashlib.sha256(tcstereo.DEFAULT_WEIGHTS.read_bytes()).hexdigest() != info["sha256"]
+    assert info["dtype"] == "float16"
     # stage 8: the parameter mean of stages 6 and 7 (no training steps of its own)
     assert info["steps"] == sidecar["steps"] == 0 and sidecar["trained_with"] == "average"
     assert info["total_steps"] == sidecar["total_steps"] == 13500  # stage 7's count; it contains stage 6's
@@ -32,6 +35,13 @@ def test_weights_are_described_by_their_json_and_verified_on_load() -> None:
     assert meta["sha256"] == info["sha256"] and meta["preset"] == "fast"
     assert default_method() == "tcstereo"
     assert create_method("tcstereo").describe()["net_width"] == 640  # what --net-scale auto aims at
+
+
+def test_the_json_names_the_shipped_file() -> None:
+    """default.json said "file": "model_fp16.pt", the name export_weights gives, beside default.pt."""
+    sidecar = json.loads(tcstereo.DEFAULT_WEIGHTS.with_suffix(".json").read_text())
+    assert sidecar["file"] == tcstereo.DEFAULT_WEIGHTS.name == "default.pt"
+    assert sidecar["bytes"] == tcstereo.DEFAULT_WEIGHTS.stat().st_size
 
 
 def _sample_epe(method_name: str, frames: int = 3, **options) -> list[float]:

@@ -8,6 +8,7 @@ from typing import Any
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.errors import CheckpointError
 
 
 def _device_info() -> dict[str, Any]:
@@ -62,6 +63,10 @@ def gather_info() -> dict[str, Any]:
     }
 
 
+#: how the text output names a field of the weights description (others by their key)
+_WEIGHTS_LABELS = {"sha256": "tensor sha256", "file_sha256": "file sha256", "dtype": "storage dtype"}
+
+
 def _weights_field(key: str, value: Any, averaged: bool = False) -> Any:
     """One field of the weights description as text; lineage entries by hash prefix and steps.
     ``averaged``: the weights are a mean of others (so zero steps of their own)."""
@@ -74,14 +79,37 @@ def _weights_field(key: str, value: Any, averaged: bool = False) -> Any:
     return value
 
 
+def _weights_details(w: dict[str, Any]) -> str:
+    """The weights description as ``label=value`` items: fields it does not record are left out,
+    and the tensor hash says whether the tensors hash to it (``sha256_ok``)."""
+    checked = {True: " (verified)", False: " (MISMATCH: the tensors do not hash to it)", None: " (not checked)"}
+    items = []
+    for key, value in w.items():
+        if value is None or key == "sha256_ok":
+            continue
+        text = _weights_field(key, value, bool(w.get("averaged")))
+        items.append(f"{_WEIGHTS_LABELS.get(key, key)}={text}{checked[w.get('sha256_ok')] if key == 'sha256' else ''}")
+    return ", ".join(items)
+
+
+def _refuse_mismatched_weights(w: dict[str, Any] | None) -> None:
+    """Raise a :class:`CheckpointError` when the tensors of the shipped weights ``w`` describes do
+    not hash to what they record, as ``tcstereo run`` refuses them."""
+    if w is not None and w.get("sha256_ok") is False:
+        raise CheckpointError(f"{w['path']}: weights hash mismatch (file corrupted or edited); "
+                              "tcstereo run refuses them (pass --weights, or reinstall)")
+
+
 @click.command("info")
 @click.option("--json", "as_json", is_flag=True, help="Print the information as JSON.")
 @handle_errors
 def command(as_json: bool) -> None:
-    """Show versions, the compute device, stereo methods and the default weights."""
+    """Show versions, the compute device, stereo methods and the default weights (whose tensor
+    hash is checked: weights that fail the check are an error after the report)."""
     info = gather_info()
     if as_json:
         click.echo(json.dumps(info, indent=2))
+        _refuse_mismatched_weights(info["default_weights"])
         return
     v, d = info["versions"], info["device"]
     click.echo(f"tcstereo {v['tcstereo']} (python {v['python']})")
@@ -107,7 +135,7 @@ def command(as_json: bool) -> None:
         click.echo(f"  {name}{default}: {m['help']}{mark}")
     w = info["default_weights"]
     if w:
-        details = ", ".join(f"{k}={_weights_field(k, val, bool(w.get('averaged')))}" for k, val in w.items())
-        click.echo(f"default weights: {details}")
+        click.echo(f"default weights: {_weights_details(w)}")
     else:
         click.echo("default weights: none shipped (the tcstereo method needs --weights)")
+    _refuse_mismatched_weights(w)

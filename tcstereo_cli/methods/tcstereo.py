@@ -132,13 +132,18 @@ def describe_default_weights() -> dict[str, Any] | None:
     """What the shipped weights are, or None when absent.
 
     Returns:
-        ``{"path", "preset", "net_width", "sha256", "size_bytes", "steps", "total_steps",
-        "init", "averaged", "recipe"}``; ``net_width`` is the width ``--net-scale auto`` aims
-        at (None: frames run at their size); ``steps`` (of the last training run), ``total_steps``
-        (fine-tuning included), ``init`` (the weights that run started from),
-        ``averaged`` (for a weight average: its sources' sha256, steps and weights, see
-        :mod:`tcstereo_cli.train.average`) and ``recipe`` (the command that made them)
-        come from the checkpoint's ``extra`` and are None when it does not record them.
+        ``{"path", "preset", "net_width", "sha256", "sha256_ok", "file_sha256", "dtype",
+        "size_bytes", "steps", "total_steps", "init", "averaged", "recipe"}``; ``net_width`` is
+        the width ``--net-scale auto`` aims at (None: frames run at their size); ``sha256`` is the
+        hash of the tensors the file records (:func:`~tcstereo_cli.model.weights.state_dict_sha256`,
+        not the hash of the file, which is ``file_sha256``), and ``sha256_ok`` whether the tensors
+        hash to it, as loading them checks (None: the file holds no tensors of our format);
+        ``dtype`` is how the floating tensors are stored (``"float16"``); ``steps`` (of the last
+        training run, 0 for an average of trained weights), ``total_steps`` (fine-tuning
+        included), ``init`` (the weights that run started from), ``averaged`` (for a weight
+        average: its sources' sha256, steps and weights, see :mod:`tcstereo_cli.train.average`)
+        and ``recipe`` (the command that made them) come from the checkpoint's ``extra`` and are
+        None when it does not record them.
     """
     from tcstereo_cli.model.weights import recorded_steps
 
@@ -147,11 +152,15 @@ def describe_default_weights() -> dict[str, Any] | None:
     obj = _peek(DEFAULT_WEIGHTS)
     meta = obj if isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT else {}
     extra = meta.get("extra") or {}
+    state = meta.get("state_dict")
     return {
         "path": str(DEFAULT_WEIGHTS),
         "preset": meta.get("preset"),
         "net_width": _preset_net_width(meta.get("preset")),
         "sha256": meta.get("sha256"),
+        "sha256_ok": _tensors_hash_to(state, meta.get("sha256")),
+        "file_sha256": _file_sha256(DEFAULT_WEIGHTS),
+        "dtype": _storage_dtype(state),
         "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
         "steps": extra.get("steps"),
         "total_steps": recorded_steps(extra),
@@ -159,6 +168,41 @@ def describe_default_weights() -> dict[str, Any] | None:
         "averaged": extra.get("averaged"),
         "recipe": (extra.get("recipe") or {}).get("command"),
     }
+
+
+def _is_state_dict(state: Any) -> bool:
+    """Whether ``state`` is a non-empty dict of tensors."""
+    import torch
+
+    return isinstance(state, dict) and bool(state) and all(isinstance(t, torch.Tensor) for t in state.values())
+
+
+def _tensors_hash_to(state: Any, recorded: Any) -> bool | None:
+    """Whether the tensors of ``state`` hash to ``recorded`` as :func:`~tcstereo_cli.model.weights.load_checkpoint`
+    checks it; None when ``state`` holds no tensors."""
+    from tcstereo_cli.model.weights import state_dict_sha256
+
+    return state_dict_sha256(state) == recorded if _is_state_dict(state) else None
+
+
+def _file_sha256(path: Path) -> str:
+    """The sha256 of the file's bytes (what ``sha256sum`` prints)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _storage_dtype(state: Any) -> str | None:
+    """The dtypes the floating tensors of ``state`` are stored in (``"float16"``; several joined
+    by ``+``); None when it holds none."""
+    if not _is_state_dict(state):
+        return None
+    dtypes = sorted({str(t.dtype).removeprefix("torch.") for t in state.values() if t.is_floating_point()})
+    return "+".join(dtypes) or None
 
 
 def _preset_net_width(preset: str | None) -> int | None:
