@@ -35,7 +35,7 @@ from tcstereo_cli.io.atomic import atomic_path
 __all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_failure", "probe_video",
            "read_video_frames"]
 
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".ts", ".webm")
 
 
 def _one_line(err: BaseException) -> str:
@@ -82,14 +82,18 @@ class VideoInfo:
     @property
     def wide(self) -> bool:
         """Whether its samples are 16-bit words that need not use all 16 bits (``gray16``,
-        ``rgb48``, ...): ffmpeg would keep their top 8 bits, so a camera's 10- or 12-bit
-        samples would come out dark. Formats that state their depth (``yuv420p10le``,
-        ``gray12le``) are scaled by ffmpeg and are not wide."""
+        ``rgb48``, the planar ``gbrp16`` FFV1 stores ``rgb48`` as, 16-bit planar YUV, ...):
+        ffmpeg would keep their top 8 bits, so a camera's 10- or 12-bit samples would come out
+        dark. Such a video is read as ``rgb48le`` and ranged as 16-bit images are. Formats that
+        state their depth (``yuv420p10le``, ``gray12le``, ``gbrp12le``) are scaled by ffmpeg and
+        are not wide."""
         return _WIDE_PIX_FMT.fullmatch(self.pix_fmt) is not None
 
 
-#: pixel formats of 16-bit words of unstated sample depth
-_WIDE_PIX_FMT = re.compile(r"(gray16|ya16|rgb48|bgr48|rgba64|bgra64)(le|be)")
+#: pixel formats of 16-bit words of unstated sample depth: packed (``rgb48le``) and planar
+#: (``gbrp16le``, ``gbrap16le``) RGB, grey, and planar YUV (``yuv444p16le``, ``yuva420p16le``),
+#: whose conversion to ``rgb48le`` keeps the samples' scale
+_WIDE_PIX_FMT = re.compile(r"(gray16|ya16|rgb48|bgr48|rgba64|bgra64|gbra?p16|yuva?4[0-4][0-4]p16)(le|be)")
 
 
 #: the oldest ffmpeg that takes the options used here (``-fps_mode``: 5.1)
@@ -147,8 +151,17 @@ def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
         meta = next(gen)
     except (OSError, RuntimeError, StopIteration) as err:
         gen.close()
-        raise InputError(f"{path}: cannot read video ({_one_line(err)})") from None
+        raise InputError(f"{path}: {_unreadable(err)}") from None
     return gen, meta
+
+
+def _unreadable(err: BaseException) -> str:
+    """Why ffmpeg could not open a video, from imageio-ffmpeg's error (ffmpeg's log follows its
+    first line): the file holds no video stream (an audio file), or that first line."""
+    kinds = re.findall(r"^\s*Stream #\d+:\d+\S*: (\w+):", str(err), flags=re.MULTILINE)
+    if kinds and "Video" not in kinds:
+        return f"the file holds no video stream, only {' and '.join(dict.fromkeys(k.lower() for k in kinds))}"
+    return f"cannot read video ({_one_line(err)})"
 
 
 @dataclass(frozen=True)
