@@ -286,14 +286,15 @@ def software_versions() -> dict[str, str | None]:
 
 def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[str]:
     """What to say about how 16-bit frames are scaled: before the run, a depth under 16 bits that
-    frame 0 chose; ``after`` it, frames that held samples above the range."""
+    the first frame used chose; ``after`` it, the images that held samples above the range (each
+    counted once, though the preview video reads the left frames again)."""
     if samples is None:
         return []
     if not after:
         if not samples.auto or samples.bits == 16:
             return []
-        return [f"the 16-bit frames' largest sample in frame 0 is {samples.peak}: taken as {samples.bits}-bit "
-                f"data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
+        return [f"the 16-bit frames' largest sample in the first frame used ({samples.reference}) is {samples.peak}: "
+                f"taken as {samples.bits}-bit data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
     if not samples.clipped:
         return []
     return [f"{plural(samples.clipped, 'image')}, the first {samples.first_clipped}, "
@@ -536,7 +537,7 @@ def run_sequence(
     facts = _calibration_facts(config)
     _check_config(config, facts)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics,
-                              config.bit_depth)
+                              config.bit_depth, config.start)
     samples = left.samples or right.samples  # one range for both views, None for 8-bit frames
     bag = bag_views(left, right)
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT

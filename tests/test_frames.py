@@ -1,5 +1,6 @@
 """io/frames.py and io/video.py: image folders, globs, videos, and their faults."""
 
+import re
 import subprocess
 
 import cv2
@@ -119,8 +120,9 @@ def test_both_views_share_one_range_and_the_bit_depth_can_be_given(tmp_path):
     left, _ = open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=16)
     assert not left.samples.auto
     np.testing.assert_array_equal(next(left.iter_frames())[1][0, :, 0], [4, 0])  # 1000 * 255 / 65535 = 3.89
-    with pytest.raises(InputError, match=r"--bit-depth 10: 0\.png \(frame 0\) holds the sample 3000, above the "
-                                         r"10-bit white level 1023"):
+    # the refusal names the file with its folder (the right view's, whose sample it is)
+    with pytest.raises(InputError, match=rf"^--bit-depth 10: the first frame used, {re.escape(str(tmp_path / 'r' / '0.png'))}, "
+                                         r"holds the sample 3000, above the 10-bit white level 1023$"):
         open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=10)
     for view in ("a", "b"):
         (tmp_path / view).mkdir()
@@ -144,7 +146,7 @@ def test_a_gray16_video_of_ten_bit_samples_uses_the_range_frame_0_shows(tmp_path
     # round(v * 255 / 1023): 1000 -> 249.27, 512 -> 127.6, 100 -> 24.9
     np.testing.assert_array_equal(got[0][..., 0], [[0, 249], [128, 25]])
     np.testing.assert_array_equal(got[1], np.repeat(np.array([[255, 0], [0, 255]], np.uint8)[..., None], 3, 2))
-    assert src.samples.clipped == 1 and src.samples.first_clipped == "g16.mkv frame 1"
+    assert src.samples.clipped == 1 and src.samples.first_clipped == f"{tmp_path / 'g16.mkv'} frame 1"
     (tmp_path / "copy.mkv").write_bytes((tmp_path / "g16.mkv").read_bytes())
     full, _ = open_stereo(tmp_path / "g16.mkv", tmp_path / "copy.mkv", bit_depth=16)
     np.testing.assert_array_equal(next(full.iter_frames())[1][..., 0], [[0, 4], [2, 0]])  # v * 255 / 65535
@@ -328,7 +330,7 @@ def test_corrupt_image_names_file_and_frame(tmp_path):
 def test_size_change_mid_sequence(tmp_path):
     _save_rgb(tmp_path / "0.png", _rgb(0))
     _save_rgb(tmp_path / "1.png", _rgb(1, H, W + 2))
-    with pytest.raises(InputError, match=r"1\.png: image is 50x32 but the first frame is 48x32 \(frame 1\)"):
+    with pytest.raises(InputError, match=r"1\.png: image is 50x32 but the first frame used, 0\.png, is 48x32 \(frame 1\)"):
         list(open_frames(tmp_path).iter_frames())
 
 
@@ -375,7 +377,7 @@ def test_a_variable_frame_rate_video_gives_each_recorded_frame_once(tmp_path):
     # its times are the recorded ones, and the gap is named (a dropped frame shifts the pairs of two videos)
     np.testing.assert_allclose(src.timestamps, [0.0, 0.1, 0.2, 1.3, 1.4], atol=1e-6)
     (note,) = src.warnings
-    assert "vfr.mp4: frame 3 comes 1.100 s after frame 2, where frames are 0.100 s apart (1 such gap(s))" in note
+    assert "vfr.mp4: frame 3 comes 1.100 s after frame 2, where frames are 0.100 s apart (1 such gap): frames" in note
 
 
 def test_two_videos_are_paired_by_time_when_one_dropped_a_frame(tmp_path):
@@ -746,3 +748,150 @@ def test_a_video_ffmpeg_could_not_finish_is_not_put_in_place(tmp_path):
     with pytest.raises(OutputError, match=r"v\.mp4: ffmpeg did not finish the file \("):
         vw.close()
     assert target.read_bytes() == b"the earlier video" and [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
+
+
+def _rgb48_frames(folder, n: int = 2, top: int = 4000, h: int = 24, w: int = 32):
+    """``n`` smooth colour 16-bit PNGs of 12-bit samples (at most ``top``), written as ``folder/%06d.png``;
+    returns their ``[n, h, w, 3]`` RGB samples."""
+    folder.mkdir()
+    y, x = np.mgrid[0:h, 0:w]
+    frames = np.stack([np.stack([x * top // (w - 1), y * top // (h - 1), np.full_like(x, 500 + 300 * i)], axis=-1)
+                       for i in range(n)]).astype(np.uint16)
+    for i, f in enumerate(frames):
+        assert cv2.imwrite(str(folder / f"{i:06d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    return frames
+
+
+@pytest.mark.parametrize("pix_fmt, tolerance", [("gbrp16le", 0), ("gbrap16le", 0), ("yuv444p16le", 1)])
+def test_a_colour_ffv1_video_of_twelve_bit_samples_is_read_as_16_bit_words(tmp_path, pix_fmt, tolerance):
+    """FFV1 stores ``-pix_fmt rgb48le`` as planar gbrp16le: it was read through rgb24, so 12-bit
+    samples came out nearly black (4000 -> 15) and --bit-depth refused it; it is read as rgb48
+    words and ranged as a 16-bit image is."""
+    frames = _rgb48_frames(tmp_path / "frames")
+    _ffmpeg("-i", str(tmp_path / "frames" / "%06d.png"), "-c:v", "ffv1", "-pix_fmt", pix_fmt, str(tmp_path / "v.mkv"))
+    src = open_frames(tmp_path / "v.mkv")
+    assert src.info.pix_fmt == pix_fmt and src.info.wide
+    assert (src.samples.bits, src.samples.auto) == (12, True)
+    got = np.stack([img for _, img in src.iter_frames()])
+    want = (frames.astype(np.uint32) * 255 + 2047) // 4095  # round(v * 255 / 4095)
+    assert int(np.abs(got.astype(int) - want).max()) <= tolerance
+    (tmp_path / "copy.mkv").write_bytes((tmp_path / "v.mkv").read_bytes())
+    left, _ = open_stereo(tmp_path / "v.mkv", tmp_path / "copy.mkv", bit_depth=12)  # was refused
+    assert (left.samples.bits, left.samples.auto) == (12, False)
+
+
+def test_the_first_frame_used_stands_for_the_frames(tmp_path):
+    """With start 1, frame 1 gives the size every frame must have, the range of 16-bit samples and
+    the EXIF orientation reported: frame 0 (another size, brighter, a turned JPEG) is not used."""
+    from PIL import Image
+
+    for view in ("l", "r"):
+        (tmp_path / view).mkdir()
+        _gray16(tmp_path / view / "000000.png", np.full((30, 40), 60000))  # another size, 16-bit samples
+        _gray16(tmp_path / view / "000001.png", np.full((24, 32), 3000 if view == "r" else 2000))  # 12-bit samples
+        _gray16(tmp_path / view / "000002.png", np.full((24, 32), 1000))
+    left, _ = open_stereo(tmp_path / "l", tmp_path / "r")
+    assert left.size == (30, 40) and left.samples.bits == 16
+    with pytest.raises(InputError, match=r"000001\.png: image is 32x24 but the first frame used, 000000\.png, is 40x30"):
+        list(left.iter_frames(1))
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r", start=1)
+    assert left.size == right.size == (24, 32) and left.first == right.first == 1
+    assert (left.samples.bits, left.samples.peak, left.samples.reference) == (12, 3000, str(tmp_path / "r" / "000001.png"))
+    assert [float(img.mean()) for _, img in left.iter_frames(1)] == [125.0, 62.0]  # round(v * 255 / 4095)
+    # views paired by number: the right camera started a frame later, so the pairs start at left frame 1
+    (tmp_path / "r" / "000000.png").unlink()
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r")
+    assert len(left) == 2 and left.size == (24, 32) and left.samples.bits == 12
+    assert left.samples.reference == str(tmp_path / "r" / "000001.png")
+    # a JPEG's orientation is that of the first frame used
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    (tmp_path / "j").mkdir()
+    Image.fromarray(_rgb(1, 6, 8)).save(tmp_path / "j" / "000000.jpg", exif=exif)
+    Image.fromarray(_rgb(2, 6, 8)).save(tmp_path / "j" / "000001.jpg")
+    assert len(open_frames(tmp_path / "j").warnings) == 1
+    assert open_frames(tmp_path / "j", first=1).warnings == []
+
+
+def test_a_grey_view_beside_a_colour_one_is_matched_as_grey_and_said_once(tmp_path):
+    """A grey left camera and a colour right one: the right frames are read as their luma, in all
+    three channels (as the grey view's are), under their own names, with one warning naming both."""
+    rgb = [_rgb(k) for k in range(2)]
+    for view in ("grey", "colour"):
+        (tmp_path / view).mkdir()
+    for k, img in enumerate(rgb):
+        assert cv2.imwrite(str(tmp_path / "grey" / f"{k:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
+        _save_rgb(tmp_path / "colour" / f"{k:06d}.png", img)
+    left, right = open_stereo(tmp_path / "grey", tmp_path / "colour")
+    got = [img for _, img in right.iter_frames()]
+    for k, img in enumerate(rgb):
+        np.testing.assert_array_equal(got[k], np.repeat(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)[..., None], 3, 2))
+    assert [right.name(k) for k in range(2)] == ["000000.png", "000001.png"]
+    assert left.warnings == [] and right.warnings == [
+        f"left {tmp_path / 'grey'} holds grey frames but right {tmp_path / 'colour'} colour ones: both views are read "
+        "as grey, the right one's luma in all three channels, as a grey view matched against a colour one gives "
+        "worse disparity"]
+    swapped, grey = open_stereo(tmp_path / "colour", tmp_path / "grey")
+    np.testing.assert_array_equal(next(swapped.iter_frames())[1], got[0])
+    # views of the same kind are read as stored
+    both = open_stereo(tmp_path / "colour", str(tmp_path / "colour" / "*.png"))
+    np.testing.assert_array_equal(next(both[1].iter_frames())[1], rgb[0])
+
+
+def test_dropped_frames_are_gaps_of_whole_intervals_in_a_steady_stream():
+    from tcstereo_cli.io.frames import dropped_frames, usual_interval
+
+    steady = np.array([0.0, 0.1, 0.2, 0.4, 0.5, 0.6])
+    np.testing.assert_array_equal(dropped_frames(steady), [3])
+    np.testing.assert_array_equal(dropped_frames([0.0, 0.1, 0.2, 1.3, 1.4]), [3])  # ten frames lost
+    alternating = np.cumsum([0.0, 0.04, 0.16, 0.04, 0.16, 0.04, 0.16])
+    assert usual_interval(np.diff(alternating)) == pytest.approx(0.04)  # the median, 0.1, is no interval
+    assert dropped_frames(alternating).size == 0  # a variable rate: nothing dropped
+    assert dropped_frames([0.0, 0.1, 0.2, 0.35, 0.45, 0.55]).size == 0  # one and a half intervals: no drop
+    assert dropped_frames([0.0, 0.05, 0.1, 0.14, 0.2, 0.3, 0.32, 0.4]).size == 0  # wandering intervals
+    assert dropped_frames([0.0]).size == dropped_frames([]).size == 0
+
+
+def test_a_video_of_alternating_intervals_is_not_said_to_drop_frames(tmp_path):
+    """Frames 0.04 s and 0.16 s apart in turn: the median of the intervals (0.100 s) was quoted
+    as the frame interval and every long one called a dropped frame."""
+    for k in range(7):
+        cv2.imwrite(str(tmp_path / f"{k:06d}.png"), np.full((24, 32, 3), 40 + 30 * k, np.uint8))
+    _ffmpeg("-framerate", "10", "-i", str(tmp_path / "%06d.png"), "-vf", "settb=1/1000,setpts='(floor(N/2)*0.2+mod(N,2)*0.04)/TB'",
+            "-fps_mode", "vfr", "-enc_time_base", "1:1000", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+            str(tmp_path / "vfr.mp4"))
+    src = open_frames(tmp_path / "vfr.mp4")
+    np.testing.assert_allclose(np.diff(src.timestamps), [0.04, 0.16] * 3, atol=1e-3)
+    assert src.warnings == [] and src.time_gaps().size == 0
+
+
+def test_an_rgba_16_bit_tiff_is_read_without_libtiff_s_warnings(tmp_path, capfd):
+    """cv2.imwrite's RGBA 16-bit TIFF made libtiff warn on stderr once per image it read."""
+    bgra = np.random.default_rng(0).integers(0, 65536, size=(6, 8, 4), dtype=np.uint16)
+    for k in range(2):
+        assert cv2.imwrite(str(tmp_path / f"{k:06d}.tif"), bgra)
+    level = cv2.utils.logging.getLogLevel()
+    capfd.readouterr()
+    got = [img for _, img in open_frames(tmp_path).iter_frames()]
+    assert "TIFF_Warning" not in capfd.readouterr().err
+    np.testing.assert_array_equal(got[1], to_rgb_uint8(bgra, "x"))
+    assert cv2.utils.logging.getLogLevel() == level  # restored
+    (tmp_path / "000001.tif").write_bytes(b"II*\x00 not really")
+    with pytest.raises(InputError, match=r"000001\.tif: cannot decode image \(frame 1\)$"):
+        list(open_frames(tmp_path).iter_frames())
+
+
+def test_an_audio_file_is_said_to_hold_no_video(tmp_path):
+    _ffmpeg("-f", "lavfi", "-i", "sine=frequency=440:duration=0.2", "-c:a", "aac", str(tmp_path / "a.mp4"))
+    with pytest.raises(InputError, match=r"a\.mp4: the file holds no video stream, only audio$"):
+        open_frames(tmp_path / "a.mp4")
+
+
+@pytest.mark.parametrize("name, codec", [("c.m4v", "libx264"), ("c.ts", "libx264"), ("c.webm", "libvpx-vp9")])
+def test_m4v_ts_and_webm_videos_are_read(tmp_path, name, codec):
+    clip = _clip(tmp_path / name, **{"c:v": codec, "pix_fmt": "yuv420p"})
+    src = open_frames(clip)
+    got = [img for _, img in src.iter_frames()]
+    assert len(src) == len(got) == 4 and src.size == (H, W)
+    assert np.abs(got[2].astype(int) - _smooth(2)).mean() < 4.0
+    np.testing.assert_allclose(np.diff(src.timestamps), 0.1, atol=1e-3)

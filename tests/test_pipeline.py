@@ -279,21 +279,29 @@ def test_a_rig_that_cannot_be_rectified_is_refused_naming_its_file(stereo_sequen
         run_sequence(_config(stereo_sequence, tmp_path / "o", calib=swapped, calib_source="rig.yml"))
 
 
-def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_sequence, tmp_path):
-    """12-bit samples (the 8-bit frames x 16) are read as 12-bit: the disparity is that of the 8-bit
-    frames; run.json records the depth and why, and a brighter later frame is reported as clipped."""
+def _twelve_bit_views(seq, root: Path) -> dict[str, Path]:
+    """``{"left": root/left16, "right": root/right16}``: the sequence's frames x 16 as 16-bit PNGs
+    (12-bit samples), with one sample of the left frame 3 beyond 12 bits."""
     import cv2
 
-    seq = stereo_sequence
     views = {}
     for view in ("left", "right"):
-        views[view] = tmp_path / f"{view}16"
+        views[view] = root / f"{view}16"
         views[view].mkdir()
         for f in sorted(getattr(seq, view).glob("*.png")):
             img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16
             if f.name == "000003.png" and view == "left":
                 img[0, 0] = 40000  # one sample beyond 12 bits
             assert cv2.imwrite(str(views[view] / f.name), img)
+    return views
+
+
+def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_sequence, tmp_path):
+    """12-bit samples (the 8-bit frames x 16) are read as 12-bit: the disparity is that of the 8-bit
+    frames; run.json records the depth and why, and a brighter later frame is reported as clipped."""
+
+    seq = stereo_sequence
+    views = _twelve_bit_views(seq, tmp_path)
     heard: list[str] = []
     run_sequence(_config(seq, tmp_path / "eight", formats=("npy",)))
     run_sequence(_config(seq, tmp_path / "twelve", left=views["left"], right=views["right"], formats=("npy",)),
@@ -305,7 +313,8 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     doc = json.loads((tmp_path / "twelve" / "run.json").read_text())
     assert doc["settings"]["inputs"]["bit_depth"] == 12
     assert heard == doc["warnings"] and len(heard) == 2
-    assert heard[0].startswith("the 16-bit frames' largest sample in frame 0 is ") and "taken as 12-bit data, 4095 is white" in heard[0]
+    assert heard[0].startswith(f"the 16-bit frames' largest sample in the first frame used ({views['left'] / '000000.png'}) "
+                               "is ") and "taken as 12-bit data, 4095 is white" in heard[0]
     assert heard[1].startswith("1 image, the first ") and "000003.png (frame 3), holds samples above" in heard[1]
     assert "rerun with --bit-depth 16" in heard[1]
     assert json.loads((tmp_path / "eight" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] is None
@@ -314,6 +323,61 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     assert run_sequence(again).written == []
     with pytest.raises(InputError, match="inputs.bit_depth differs"):
         run_sequence(dataclasses.replace(again, bit_depth=16))
+
+
+def test_an_image_clipped_is_counted_once_though_the_preview_video_reads_it_again(stereo_sequence, tmp_path):
+    """The preview video reads the left frames again through the views' shared range: the one
+    clipped image was counted twice ("2 images, the first ...")."""
+    views = _twelve_bit_views(stereo_sequence, tmp_path)
+    heard: list[str] = []
+    run_sequence(_config(stereo_sequence, tmp_path / "out", left=views["left"], right=views["right"],
+                         formats=("npy",), video=True), warn=heard.append)
+    assert (tmp_path / "out" / "disparity.mp4").is_file()
+    (clipped,) = [w for w in heard if "samples above the 12-bit range" in w]
+    assert clipped.startswith(f"1 image, the first {views['left'] / '000003.png'} (frame 3), holds samples above")
+
+
+def test_a_run_from_a_later_start_takes_that_frame_as_the_first(stereo_sequence, tmp_path):
+    """--start 1 on folders whose frame 0 is of another size and brighter (16-bit samples): the
+    run was refused ("image is 64x48 but the first frame is 80x60") and would have ranged the
+    samples by frame 0; frame 1 now stands for the frames."""
+    import cv2
+
+    views = _twelve_bit_views(stereo_sequence, tmp_path)
+    for folder in views.values():
+        assert cv2.imwrite(str(folder / "000000.png"), np.full((60, 80), 60000, np.uint16))
+    heard: list[str] = []
+    result = run_sequence(_config(stereo_sequence, tmp_path / "out", left=views["left"], right=views["right"],
+                                  formats=("npy",), start=1), warn=heard.append)
+    assert result.written == [1, 2, 3]
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert doc["settings"]["inputs"]["bit_depth"] == 12
+    assert any(w.startswith("the 16-bit frames' largest sample in the first frame used (") and
+               "/000001.png) is " in w and "taken as 12-bit data" in w for w in heard), heard
+
+
+def test_a_grey_view_beside_a_colour_one_gives_the_disparity_of_two_grey_views(stereo_sequence, tmp_path):
+    """A grey left camera beside a colour right one: SGBM matched grey against colour (EPE 6.67
+    against 5.59 for grey/grey); the colour view is now read as its luma, as the grey view is."""
+    import cv2
+
+    seq = stereo_sequence
+    grey = {}
+    for view in ("left", "right"):
+        grey[view] = tmp_path / f"{view}_grey"
+        grey[view].mkdir()
+        for f in sorted(getattr(seq, view).glob("*.png")):
+            assert cv2.imwrite(str(grey[view] / f.name), cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2GRAY))
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "grey", left=grey["left"], right=grey["right"], formats=("npy",)))
+    run_sequence(_config(seq, tmp_path / "mixed", left=grey["left"], formats=("npy",)), warn=heard.append)
+    for i in range(seq.n_frames):
+        np.testing.assert_array_equal(*(np.load(tmp_path / run / "disp" / f"{i:06d}.npy") for run in ("grey", "mixed")))
+    assert [w for w in heard if "grey" in w] == [
+        f"left {grey['left']} holds grey frames but right {seq.right} colour ones: both views are read as grey, the "
+        "right one's luma in all three channels, as a grey view matched against a colour one gives worse disparity"]
+    doc = json.loads((tmp_path / "mixed" / "run.json").read_text())
+    assert doc["per_frame"][0]["input"] == ["000000.png", "000000.png"]  # the files' own names
 
 
 def test_messages_about_one_pose_or_one_frame_say_it_in_the_singular():

@@ -7,10 +7,13 @@ loaded ahead: a sequence of any length needs the memory of one frame.
 
 16-bit images are scaled to 8 bits by one :class:`SampleRange` per stream, ``round(v * 255 /
 (2**bits - 1))``. Cameras often store 10- or 12-bit samples in 16-bit files; taken as 16-bit
-they would come out nearly black. So the sample depth is read off frame 0: the smallest of
+they would come out nearly black. So the sample depth is read off the first frame used
+(:meth:`FrameSource.use_from`: frame 0, or a run's ``--start``): the smallest of
 :data:`AUTO_BIT_DEPTHS` that holds its largest sample (:func:`share_sample_range`; ``tcstereo
 run --bit-depth`` sets it). Both views of a rig share one range, so a pixel value means the
-same in both.
+same in both. That frame also gives the size every frame must have, and a JPEG's EXIF
+orientation. When one view is grey and the other colour, the colour one is read as grey
+(:class:`GreySource`), as matching a grey view against a colour one degrades the disparity.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
 ``10.png``); hidden files (names starting with ``.``) are skipped, other files that are not
@@ -30,11 +33,13 @@ left half) or one above the other (``tb``: left view on top), as a
 
 from __future__ import annotations
 
+import contextlib
 import glob as globlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
+from itertools import islice
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -43,6 +48,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.disparity import frame_number
 from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
+from tcstereo_cli.run_report import plural
 
 if TYPE_CHECKING:
     from tcstereo_cli.geometry.rectify import Rectification
@@ -51,6 +57,7 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "STEREO_LAYOUTS",
     "FrameSource",
+    "GreySource",
     "HalfFrameSource",
     "ImageFilesSource",
     "AUTO_BIT_DEPTHS",
@@ -60,6 +67,7 @@ __all__ = [
     "SubsetSource",
     "VideoFileSource",
     "check_stereo_pair",
+    "dropped_frames",
     "holds_both_views",
     "is_asl_folder",
     "open_frames",
@@ -72,6 +80,7 @@ __all__ = [
     "share_sample_range",
     "timestamps_from_names",
     "to_rgb_uint8",
+    "usual_interval",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".pnm", ".pbm")
@@ -84,8 +93,8 @@ _GLOB_CHARS = set("*?[")
 
 #: the sample depths ``--bit-depth`` takes for 16-bit images
 BIT_DEPTHS = (8, 10, 12, 14, 16)
-#: those frame 0's largest sample picks from. Not 14: a 16-bit frame 0 that peaks under a
-#: quarter of the range (a dim scene) is common, and taking it as 14-bit would clip brighter frames.
+#: those the first frame's largest sample picks from. Not 14: a 16-bit first frame that peaks under
+#: a quarter of the range (a dim scene) is common, and taking it as 14-bit would clip brighter frames.
 AUTO_BIT_DEPTHS = (8, 10, 12, 16)
 
 
@@ -95,28 +104,37 @@ class SampleRange:
 
     Attributes:
         bits: significant bits of the samples (:data:`BIT_DEPTHS`).
-        auto: ``bits`` was read off frame 0's largest sample (not given).
+        auto: ``bits`` was read off the largest sample of the first frame used (not given).
         peak: the largest sample seen so far (-1: none yet).
-        clipped: images with samples above the range (set to white); ``first_clipped`` names the first.
+        first_clipped: the first image seen with samples above the range (:attr:`clipped`).
+        reference: the frame whose largest sample gave the range (for messages; "" for none).
     """
 
     bits: int = 16
     auto: bool = False
     peak: int = -1
-    clipped: int = 0
     first_clipped: str = ""
+    reference: str = ""
+    _clipped: set[str] = field(default_factory=set, init=False, repr=False)
 
     @property
     def white(self) -> int:
         return (1 << self.bits) - 1
 
+    @property
+    def clipped(self) -> int:
+        """Images with samples above the range (set to white), each counted once however often it
+        is read (a run reads its left frames again for the preview video)."""
+        return len(self._clipped)
+
     def to_uint8(self, img: np.ndarray, where: str) -> np.ndarray:
-        """``img`` (uint16, any shape) as uint8, ``round(v * 255 / white)``; ``where`` names the frame."""
+        """``img`` (uint16, any shape) as uint8, ``round(v * 255 / white)``; ``where`` names the
+        image, one name per image (clipped images are counted by it)."""
         top = int(img.max(initial=0))
         self.peak = max(self.peak, top)
         white = self.white
         if top > white:
-            self.clipped += 1
+            self._clipped.add(where)
             self.first_clipped = self.first_clipped or where
             img = np.minimum(img, white)
         return ((img.astype(np.uint32) * 255 + white // 2) // white).astype(np.uint8)
@@ -155,21 +173,55 @@ def read_rgb(path: str | Path, frame: int | None = None, samples: SampleRange | 
         InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``; a file holding
             several images (a multi-page TIFF).
     """
+    return to_rgb_uint8(_decode_image(Path(path), frame), _image_where(Path(path), frame), samples)
+
+
+def _image_where(path: Path, frame: int | None) -> str:
+    """An image file for a message: ``left/000012.png (frame 12)``, or the path alone without a frame index."""
+    return f"{path} (frame {frame})" if frame is not None else str(path)
+
+
+@contextlib.contextmanager
+def _opencv_errors_only() -> Iterator[None]:
+    """Let OpenCV log only errors meanwhile, then restore its level: libtiff's warnings about a
+    file's tags (an RGBA TIFF that ``cv2.imwrite`` wrote) would otherwise reach the terminal once
+    per image, though the image reads as it should."""
     import cv2
 
-    p = Path(path)
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(min(level, cv2.utils.logging.LOG_LEVEL_ERROR))
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
+def _decode_image(path: Path, frame: int | None) -> np.ndarray:
+    """One image file as OpenCV decodes it (``[H, W]`` or ``[H, W, C]``, BGR(A), uint8 or uint16).
+
+    Raises:
+        InputError: an unreadable or undecodable file, one holding several images (see :func:`read_rgb`).
+    """
+    import cv2
+
     tag = f" (frame {frame})" if frame is not None else ""
     try:
-        data = np.fromfile(p, dtype=np.uint8)
+        data = np.fromfile(path, dtype=np.uint8)
     except OSError as err:
-        raise InputError(f"{p}: cannot read image{tag}: {err.strerror or err}") from None
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if img is None:
-        raise InputError(f"{p}: cannot decode image{tag}")
-    if p.suffix.lower() in _MULTI_IMAGE_SUFFIXES and (pages := cv2.imcount(str(p))) > 1:
-        raise InputError(f"{p}: holds {pages} pages (images){tag}; only single-image files are read: "
-                         "split it into a folder of images, one per frame")
-    return to_rgb_uint8(img, f"{p}{tag}", samples)
+        raise InputError(f"{path}: cannot read image{tag}: {err.strerror or err}") from None
+    with _opencv_errors_only():
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        if img is None:
+            raise InputError(f"{path}: cannot decode image{tag}")
+        if path.suffix.lower() in _MULTI_IMAGE_SUFFIXES and (pages := cv2.imcount(str(path))) > 1:
+            raise InputError(f"{path}: holds {pages} pages (images){tag}; only single-image files are read: "
+                             "split it into a folder of images, one per frame")
+    return img
+
+
+def _stored_channels(img: np.ndarray) -> int:
+    """Colour channels of an image as OpenCV decodes it, alpha not counted: 1 (grey) or 3."""
+    return 1 if img.ndim == 2 or img.shape[2] <= 2 else 3
 
 
 class FrameSource(ABC):
@@ -179,10 +231,13 @@ class FrameSource(ABC):
         path: the folder, glob pattern or video file it reads.
         samples: how its 16-bit frames become 8-bit (:func:`share_sample_range`); None for
             8-bit frames and videos of a stated sample depth.
+        first: the frame that stands for all (:meth:`use_from`): its size is every frame's, its
+            largest sample sets the sample range.
     """
 
     path: Path
     samples: SampleRange | None = None
+    first: int = 0
 
     @abstractmethod
     def __len__(self) -> int:
@@ -222,8 +277,28 @@ class FrameSource(ABC):
         return self._frames(start, stop, stride)
 
     def first_frame_peak(self) -> int | None:
-        """The largest sample of frame 0 when its file holds 16-bit samples, else None."""
+        """The largest sample of the first frame used (:attr:`first`) when its file holds 16-bit
+        samples, else None."""
         return None
+
+    def use_from(self, first: int) -> None:
+        """Take frame ``first``, the first one a run uses (``--start``), as the frame that stands for
+        all (:attr:`first`): the size every frame must have, the largest sample that sets the range of
+        16-bit samples (:func:`share_sample_range`, called after), the EXIF orientation reported. A
+        ``first`` past the last frame takes the last (the caller refuses such a start). Sources
+        that read their first frame when opened (a bag's topic) keep frame 0."""
+
+    def stored_channels(self) -> int | None:
+        """Colour channels of the first frame used as stored, alpha not counted: 1 (grey) or 3
+        (colour); None when not known."""
+        return None
+
+    def where(self, i: int) -> str:
+        """Frame ``i`` for a message, with its folder: ``left/000000.png``, or ``clips/a.mp4 frame 3``
+        (a video's and a bag's labels start with their file's name)."""
+        name = self.name(i)
+        inside = self.path.is_dir() and not name.startswith(f"{self.path.name} ")
+        return str((self.path if inside else self.path.parent) / name)
 
     def input_index(self, i: int) -> int:
         """The index of frame ``i`` in the video, folder or bag it comes from: ``i``, but not after
@@ -302,10 +377,40 @@ def _exif_orientation(path: Path) -> int | None:
     return value if isinstance(value, int) else None
 
 
-class ImageFilesSource(FrameSource):
+class _StoredFrames(FrameSource):
+    """Frames of files it reads itself (images, a video), whose first frame used is any frame (:meth:`use_from`)."""
+
+    def use_from(self, first: int) -> None:
+        self.first = _frame_within(first, len(self))
+
+
+def _frame_within(i: int, n: int) -> int:
+    """Frame ``i`` of ``n``, the last one for an ``i`` past them (the first for a negative one)."""
+    return min(max(i, 0), n - 1)
+
+
+@dataclass(frozen=True)
+class _Reference:
+    """What the first frame used of an image source holds (:meth:`ImageFilesSource._reference`).
+
+    Attributes:
+        frame: its index.
+        size: ``(H, W)``.
+        peak: its largest sample when 16-bit, else None.
+        channels: colour channels as stored (:func:`_stored_channels`).
+    """
+
+    frame: int
+    size: tuple[int, int]
+    peak: int | None
+    channels: int
+
+
+class ImageFilesSource(_StoredFrames):
     """Frames from a list of image files (a folder or glob matches, naturally sorted).
 
-    Files named by their time are put in the order of their times.
+    Files named by their time are put in the order of their times. The first frame used
+    (:meth:`~FrameSource.use_from`) is read when its size, samples or channels are first asked for.
 
     Args:
         path: the folder or pattern.
@@ -322,24 +427,35 @@ class ImageFilesSource(FrameSource):
         order = np.argsort(times, kind="stable") if times is not None else np.arange(len(files))
         self.files = [files[i] for i in order]
         self._timestamps = None if times is None else times[order]
-        self._size: tuple[int, int] | None = None
-        self._first_peak: int | None = -2
-        self._orientation = -2
+        self._first: _Reference | None = None
+        self._orientation: tuple[int, int] | None = None  # (frame, its EXIF Orientation)
         self._numbers: list[int] | None | int = -1
-        share_sample_range([self], None)
 
     def __len__(self) -> int:
         return len(self.files)
 
+    def _reference(self) -> _Reference:
+        """What the first frame used (:attr:`first`) holds, read once per choice of it."""
+        if self._first is None or self._first.frame != self.first:
+            k = self.first
+            img = _decode_image(self.files[k], k)
+            probe = SampleRange()
+            h, w = to_rgb_uint8(img, _image_where(self.files[k], k), probe).shape[:2]
+            self._first = _Reference(k, (h, w), probe.peak if probe.peak >= 0 else None, _stored_channels(img))
+        return self._first
+
     @property
     def size(self) -> tuple[int, int]:
-        if self._size is None:
-            h, w = read_rgb(self.files[0], 0).shape[:2]
-            self._size = (h, w)
-        return self._size
+        return self._reference().size
 
     def name(self, i: int) -> str:
         return self.files[i].name
+
+    def where(self, i: int) -> str:
+        return str(self.files[i])
+
+    def stored_channels(self) -> int | None:
+        return self._reference().channels
 
     @property
     def timestamps(self) -> np.ndarray | None:
@@ -367,56 +483,88 @@ class ImageFilesSource(FrameSource):
 
     @property
     def warnings(self) -> list[str]:
-        """Files of the folder that are not images (left out), and an EXIF Orientation of frame 0's
-        JPEG (its frames are read as stored, not turned)."""
+        """Files of the folder that are not images (left out), and an EXIF Orientation of the first
+        frame used, a JPEG (its frames are read as stored, not turned)."""
         found = []
         if self.skipped:
             found.append(f"{self.path}: {len(self.skipped)} file(s) that are not images "
                          f"({' '.join(IMAGE_SUFFIXES)}) are left out, e.g. {self.skipped[0].name}")
-        if self._orientation == -2:  # not read yet
-            self._orientation = _exif_orientation(self.files[0]) or 1
-        if self._orientation in _EXIF_TURNS:
+        if self._orientation is None or self._orientation[0] != self.first:  # not read for this frame yet
+            self._orientation = (self.first, _exif_orientation(self.files[self.first]) or 1)
+        turn = self._orientation[1]
+        if turn in _EXIF_TURNS:
             h, w = self.size
-            found.append(f"{self.files[0]}: its EXIF Orientation {self._orientation} asks for it to be shown "
-                         f"{_EXIF_TURNS[self._orientation]}; the images are read as stored ({w}x{h}), the pixels a "
+            found.append(f"{self.files[self.first]}: its EXIF Orientation {turn} asks for it to be shown "
+                         f"{_EXIF_TURNS[turn]}; the images are read as stored ({w}x{h}), the pixels a "
                          "calibration of the camera describes (cv2.imread turns them by default, so a calibration "
                          "made from images it read may describe the turned pixels)")
         return found
 
     def first_frame_peak(self) -> int | None:
-        if self._first_peak == -2:  # not read yet
-            probe = SampleRange()
-            self._size = read_rgb(self.files[0], 0, probe).shape[:2]
-            self._first_peak = probe.peak if probe.peak >= 0 else None
-        return self._first_peak
+        return self._reference().peak
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i in range(start, stop, stride):
             img = read_rgb(self.files[i], i, self.samples)
             if img.shape[:2] != self.size:
-                h, w = img.shape[:2]
-                raise InputError(
-                    f"{self.files[i]}: image is {w}x{h} but the first frame is "
-                    f"{self.size[1]}x{self.size[0]} (frame {i})"
-                )
+                (h, w), (h0, w0) = img.shape[:2], self.size
+                raise InputError(f"{self.files[i]}: image is {w}x{h} but the first frame used, "
+                                 f"{self.files[self.first].name}, is {w0}x{h0} (frame {i})")
             yield i, img
 
 
-class VideoFileSource(FrameSource):
+#: a frame more than this many usual intervals after the one before follows a gap in the times
+_GAP_INTERVALS = 1.5
+#: intervals within this share of the usual one are regular; a gap within it of a whole number of them is a drop
+_JITTER = 0.25
+#: gaps are dropped frames only while they are at most this share of the intervals (else the rate varies)
+_MOST_GAPS = 1 / 3
+
+
+def usual_interval(steps: np.ndarray) -> float:
+    """The usual one of the intervals ``steps`` (``[N]`` seconds): their lower median, an interval
+    that occurs (the median of an even count may be none of them); 0.0 for none."""
+    return float(np.sort(steps)[(steps.size - 1) // 2]) if steps.size else 0.0
+
+
+def dropped_frames(times: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Indices ``[K]`` of the frames that come after frames a camera of a steady rate dropped.
+
+    With frames at ``times`` (``[N]`` seconds, increasing), frames were dropped before one that
+    comes more than 1.5 usual intervals (:func:`usual_interval`) after the one before, by close
+    to a whole number of the regular intervals, in a stream whose other intervals are regular
+    (within a quarter of the usual one) and at least twice as many as such gaps. Empty for a
+    stream of a variable rate (intervals that alternate or wander): its long intervals are its
+    timing, not lost frames.
+    """
+    steps = np.diff(np.asarray(times, dtype=np.float64))
+    usual = usual_interval(steps)
+    if usual <= 0:
+        return np.zeros(0, np.int64)
+    gap = steps > _GAP_INTERVALS * usual
+    regular = steps[~gap]
+    if np.any(np.abs(regular - usual) > _JITTER * usual) or gap.sum() > _MOST_GAPS * steps.size:
+        return np.zeros(0, np.int64)
+    intervals = steps[gap] / regular.mean()
+    whole = np.abs(intervals - np.round(intervals)) <= _JITTER
+    return np.flatnonzero(gap)[whole] + 1
+
+
+class VideoFileSource(_StoredFrames):
     """Frames decoded from a video file by ffmpeg, one at a time.
 
     The frame count is exact (counted by decoding once at open). A file that
     decodes to clearly fewer frames than its header announces (more than
     ``max(2, 1%)`` short) is rejected as truncated, and so is one whose frames change size.
     Frames are the stored pixels (a display rotation is left out) at their recorded times; the
-    rotation, the errors ffmpeg met while decoding and gaps in the times are :attr:`warnings`.
+    rotation, the errors ffmpeg met while decoding and dropped frames (:func:`dropped_frames`)
+    are :attr:`warnings`.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self.info = probe_video(path)
-        self._first_peak: int | None = None
-        share_sample_range([self], None)
+        self._first_peak: tuple[int, int] | None = None  # (frame, its largest sample)
         changed = next((k for k, hw in enumerate(self.info.sizes) if hw != self.info.size), None)
         if changed is not None:  # ffmpeg would scale it to the first frame's size
             (h, w), (h0, w0) = self.info.sizes[changed], self.info.size
@@ -458,31 +606,39 @@ class VideoFileSource(FrameSource):
         if info.decode_errors:
             found.append(f"{self.path}: ffmpeg reported decoding errors ({'; '.join(info.decode_errors)}): some "
                          "frames may be damaged")
-        steps = np.diff(np.asarray(info.times, dtype=np.float64))
         gaps = self.time_gaps()
         if gaps.size:
             k = int(gaps[0])
+            steps = np.diff(np.asarray(info.times, dtype=np.float64))
             found.append(f"{self.path}: frame {k} comes {steps[k - 1]:.3f} s after frame {k - 1}, where frames are "
-                         f"{float(np.median(steps)):.3f} s apart ({gaps.size} such gap(s)): frames were dropped")
+                         f"{usual_interval(steps):.3f} s apart ({plural(gaps.size, 'such gap')}): frames were dropped")
         return found
 
     def time_gaps(self) -> np.ndarray:
-        """Indices of the frames that come more than 1.5 usual (median) intervals after the one
-        before: a frame was dropped before each. Empty when ffmpeg reported no times."""
-        steps = np.diff(np.asarray(self.info.times, dtype=np.float64))
-        usual = float(np.median(steps)) if steps.size else 0.0
-        return np.flatnonzero(steps > 1.5 * usual) + 1 if usual > 0 else np.zeros(0, np.int64)
+        """Indices of the frames after dropped ones (:func:`dropped_frames`); empty when ffmpeg
+        reported no times."""
+        return dropped_frames(self.info.times)
+
+    def stored_channels(self) -> int | None:
+        if not self.info.pix_fmt:
+            return None
+        return 1 if self.info.pix_fmt.startswith(("gray", "ya", "mono")) else 3
 
     def first_frame_peak(self) -> int | None:
+        """The largest sample of the first frame used, decoded up to it, when the video is wide."""
         if not self.info.wide:
             return None
-        if self._first_peak is None:
+        if self._first_peak is None or self._first_peak[0] != self.first:
             frames = read_video_frames(self.path, wide=True)
             try:
-                self._first_peak = int(next(frames).max(initial=0))
+                frame = next(islice(frames, self.first, None), None)
             finally:
                 frames.close()
-        return self._first_peak
+            if frame is None:
+                raise InputError(f"{self.path}: video ended before frame {self.first}, expected {len(self)} frames "
+                                 "(truncated or corrupt)")
+            self._first_peak = (self.first, int(frame.max(initial=0)))
+        return self._first_peak[1]
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
@@ -495,7 +651,7 @@ class VideoFileSource(FrameSource):
                 if i >= stop:
                     return
                 if i >= start and (i - start) % stride == 0:
-                    yield i, samples.to_uint8(frame, self.name(i)) if self.info.wide else frame
+                    yield i, samples.to_uint8(frame, self.where(i)) if self.info.wide else frame
         finally:
             frames.close()
         if i + 1 < stop:
@@ -505,9 +661,11 @@ class VideoFileSource(FrameSource):
 
 
 class _DerivedSource(FrameSource):
-    """A source made from another, ``inner``: the frames' sample range and warnings are its."""
+    """A source made from another, ``inner``: the frames' sample range, channels and warnings are
+    its, with ``note`` (a warning, "" for none) added."""
 
     inner: FrameSource
+    note: str = ""
 
     @property  # type: ignore[override]
     def samples(self) -> SampleRange | None:
@@ -515,10 +673,21 @@ class _DerivedSource(FrameSource):
 
     @property
     def warnings(self) -> list[str]:
-        return self.inner.warnings
+        return self.inner.warnings + ([self.note] if self.note else [])
+
+    def _inner_index(self, i: int) -> int:
+        """The index in ``inner`` of frame ``i``."""
+        return i
 
     def input_index(self, i: int) -> int:
-        return self.inner.input_index(i)
+        return self.inner.input_index(self._inner_index(i))
+
+    def use_from(self, first: int) -> None:
+        self.first = _frame_within(first, len(self))
+        self.inner.use_from(self._inner_index(self.first))
+
+    def stored_channels(self) -> int | None:
+        return self.inner.stored_channels()
 
 
 class MappedSource(_DerivedSource):
@@ -537,14 +706,14 @@ class MappedSource(_DerivedSource):
     ) -> None:
         self.inner, self.fn, self.label = inner, fn, label
         self.path = inner.path
-        self._size = inner.size if size is None else size
+        self._size = size
 
     def __len__(self) -> int:
         return len(self.inner)
 
     @property
     def size(self) -> tuple[int, int]:
-        return self._size
+        return self.inner.size if self._size is None else self._size
 
     def name(self, i: int) -> str:
         return f"{self.inner.name(i)} ({self.label})"
@@ -556,6 +725,34 @@ class MappedSource(_DerivedSource):
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         for i, frame in self.inner.iter_frames(start, stop, stride):
             yield i, self.fn(frame)
+
+
+def _luma(frame: np.ndarray) -> np.ndarray:
+    """The luma of ``[H, W, 3]`` uint8 RGB (``cv2.COLOR_RGB2GRAY``, BT.601) in all three channels, ``[H, W, 3]`` uint8."""
+    import cv2
+
+    return np.repeat(cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)[:, :, None], 3, axis=2)
+
+
+class GreySource(MappedSource):
+    """A colour view read as grey: each frame's luma in all three channels, as a grey view's frames
+    are (its grey replicated), so that the two views of a rig whose other camera is grey match.
+    The frames keep their inner names (run.json records them; eval finds ground truth by them).
+
+    Args:
+        inner: the colour view.
+        note: a warning to add to ``inner``'s; "" for none.
+    """
+
+    def __init__(self, inner: FrameSource, note: str = "") -> None:
+        super().__init__(inner, _luma, "grey")
+        self.note = note
+
+    def name(self, i: int) -> str:
+        return self.inner.name(i)
+
+    def stored_channels(self) -> int | None:
+        return 1
 
 
 def rectified_source(inner: FrameSource, rect: "Rectification", view: str) -> MappedSource:
@@ -606,10 +803,6 @@ class SubsetSource(_DerivedSource):
         self.inner, self.keep, self.note = inner, np.asarray(keep, dtype=np.int64), note
         self.path = inner.path
 
-    @property
-    def warnings(self) -> list[str]:
-        return self.inner.warnings + ([self.note] if self.note else [])
-
     def __len__(self) -> int:
         return len(self.keep)
 
@@ -618,10 +811,10 @@ class SubsetSource(_DerivedSource):
         return self.inner.size
 
     def name(self, i: int) -> str:
-        return self.inner.name(int(self.keep[i]))
+        return self.inner.name(self._inner_index(i))
 
-    def input_index(self, i: int) -> int:
-        return self.inner.input_index(int(self.keep[i]))
+    def _inner_index(self, i: int) -> int:
+        return int(self.keep[i])
 
     @property
     def timestamps(self) -> np.ndarray | None:
@@ -727,13 +920,14 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     """Give the sources (the views of one rig, before pairing or cutting) one range of 16-bit samples.
 
     Args:
-        sources: the sources as opened (not :class:`MappedSource` / :class:`SubsetSource`).
+        sources: the sources as opened (not :class:`MappedSource` / :class:`SubsetSource`), their
+            first frame used chosen (:meth:`FrameSource.use_from`).
         bits: the samples' depth (``--bit-depth``, one of :data:`BIT_DEPTHS`); None: the smallest of
-            :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' frame 0.
+            :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' first frames used.
     Returns:
         The shared range; None when no source holds 16-bit frames.
     Raises:
-        InputError: ``bits`` with 8-bit frames only, or below a sample of frame 0.
+        InputError: ``bits`` with 8-bit frames only, or below a sample of a first frame used.
     """
     high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
     if not high:
@@ -745,15 +939,16 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
                              "videos (gray16, rgb48) and bag messages")
         return None
     brightest, peak = max(high, key=lambda item: item[1])
+    reference = brightest.where(brightest.first)
     auto = bits is None
     if bits is None:
         bits = next(b for b in AUTO_BIT_DEPTHS if peak < 1 << b)
     elif bits not in BIT_DEPTHS:
         raise ValueError(f"share_sample_range: bits must be one of {BIT_DEPTHS}, got {bits}")
     elif peak >= 1 << bits:
-        raise InputError(f"--bit-depth {bits}: {brightest.name(0)} (frame 0) holds the sample {peak}, "
+        raise InputError(f"--bit-depth {bits}: the first frame used, {reference}, holds the sample {peak}, "
                          f"above the {bits}-bit white level {(1 << bits) - 1}")
-    shared = SampleRange(bits, auto, peak)
+    shared = SampleRange(bits, auto, peak, reference=reference)
     for source, _ in high:
         source.samples = shared
     return shared
@@ -780,9 +975,11 @@ def open_stereo(
     end: int | None = None,
     topics: tuple[str, ...] | None = None,
     bit_depth: int | None = None,
+    start: int = 0,
 ) -> tuple[FrameSource, FrameSource]:
     """Open the two views, checked to match (:func:`check_stereo_pair`), with one range of
-    16-bit samples (:func:`share_sample_range`).
+    16-bit samples (:func:`share_sample_range`), read off frame ``start`` of the views; a colour
+    view beside a grey one is read as grey (:func:`_same_channels`).
 
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
@@ -797,7 +994,9 @@ def open_stereo(
         end: the frames used stop before this index (see :func:`check_stereo_pair`).
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
             None: the bag's image topics.
-        bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame 0.
+        bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame ``start``.
+        start: the first frame used (``--start``, counted in the views as paired), which stands for
+            all (:meth:`FrameSource.use_from`): its size, its largest sample, its EXIF orientation.
     Returns:
         ``(left view, right view)``.
     Raises:
@@ -818,7 +1017,7 @@ def open_stereo(
     if bag and layout == "pair":
         opened: tuple[FrameSource, ...] = rosbag.bag_view_sources(left, topics)
     elif layout == "pair" and right is None and is_asl_folder(left):
-        opened = open_frames(Path(left) / "cam0" / "data"), open_frames(Path(left) / "cam1" / "data")
+        opened = _open_source(Path(left) / "cam0" / "data"), _open_source(Path(left) / "cam1" / "data")
     elif layout == "pair":
         if right is None:
             if not Path(left).exists() and not any(c in str(left) for c in "*?["):
@@ -826,7 +1025,7 @@ def open_stereo(
             raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
         if Path(left).resolve() == Path(right).resolve():
             raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
-        opened = open_frames(left), open_frames(right)
+        opened = _open_source(left), _open_source(right)
         # time-named folders always; two videos when a frame was dropped, which would shift every later pair
         videos = [v for v in opened if isinstance(v, VideoFileSource)]
         by_time = (all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in opened)
@@ -834,18 +1033,39 @@ def open_stereo(
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
-        opened = (rosbag.open_bag_topic(left, topics) if bag else open_frames(left),)
-    share_sample_range(opened, bit_depth)
+        opened = (rosbag.open_bag_topic(left, topics) if bag else _open_source(left),)
     if len(opened) == 1:
+        opened[0].use_from(start)
+        share_sample_range(opened, bit_depth)
         views = HalfFrameSource(opened[0], layout, "left"), HalfFrameSource(opened[0], layout, "right")
-    elif by_time:
-        views = pair_views(*opened)
-    elif all(isinstance(v, ImageFilesSource) for v in opened):
-        views = pair_by_number(*opened)  # type: ignore[arg-type]
     else:
-        views = opened[0], opened[1]
+        if by_time:
+            views = pair_views(*opened)
+        elif all(isinstance(v, ImageFilesSource) for v in opened):
+            views = pair_by_number(*opened)  # type: ignore[arg-type]
+        else:
+            views = opened[0], opened[1]
+        for view in views:  # the paired views' frame start: another frame of an input that lost some
+            view.use_from(start)
+        share_sample_range(opened, bit_depth)
     check_stereo_pair(*views, end=end)
-    return views
+    return _same_channels(*views)
+
+
+def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, FrameSource]:
+    """The two views, the colour one read as grey (:class:`GreySource`, with a warning naming
+    both) when the other is stored grey: matched against a grey view, a colour one's three channels
+    give worse disparity than its luma. The views themselves when their channels agree or are not known."""
+    channels = left.stored_channels(), right.stored_channels()
+    if None in channels or channels[0] == channels[1]:
+        return left, right
+    kinds = ["grey" if c == 1 else "colour" for c in channels]
+    note = (f"left {left.path} holds {kinds[0]} frames but right {right.path} {kinds[1]} ones: both views are read "
+            f"as grey, the {'left' if kinds[0] == 'colour' else 'right'} one's luma in all three channels, as a "
+            "grey view matched against a colour one gives worse disparity")
+    if channels[0] == 1:
+        return left, GreySource(right, note)
+    return GreySource(left, note), right
 
 
 def _is_image(p: Path) -> bool:
@@ -865,18 +1085,30 @@ def _natural(paths: list[Path]) -> list[Path]:
     return natsort.natsorted(paths, key=str, alg=natsort.ns.PATH)
 
 
-def open_frames(path: str | Path) -> FrameSource:
-    """Open a video file, an image folder, a single image or a glob pattern.
+def open_frames(path: str | Path, first: int = 0) -> FrameSource:
+    """Open a video file, an image folder, a single image or a glob pattern, with its own range
+    of 16-bit samples read off frame ``first`` (:func:`share_sample_range`).
 
     Args:
-        path: ``.mp4 .avi .mkv .mov`` file; folder of images (:data:`IMAGE_SUFFIXES`; other
-            files are left out, with a warning); one image; or a pattern such as ``"left/*.png"``.
+        path: a video file (:data:`~tcstereo_cli.io.video.VIDEO_SUFFIXES`); folder of images
+            (:data:`IMAGE_SUFFIXES`; other files are left out, with a warning); one image; or a
+            pattern such as ``"left/*.png"``.
+        first: the first frame used (:meth:`FrameSource.use_from`).
     Returns:
         A :class:`FrameSource`.
     Raises:
         InputError: missing path, empty folder, no glob match, unsupported file type,
             unreadable or truncated video, a file holding several images (:func:`read_rgb`).
     """
+    source = _open_source(path)
+    source.use_from(first)
+    share_sample_range([source], None)
+    return source
+
+
+def _open_source(path: str | Path) -> FrameSource:
+    """The source of :func:`open_frames`, none of its frames read yet (its first frame used and
+    sample range not chosen)."""
     text = str(path)
     p = Path(path)
     if not p.exists() and _GLOB_CHARS & set(text):
