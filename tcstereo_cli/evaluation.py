@@ -4,7 +4,7 @@ Inputs are matched by frame index (the integer at the end of each file stem,
 see :func:`tcstereo_cli.io.disparity.list_frame_files`):
 
 * ``pred_dir``: a folder of ``.png`` (KITTI), ``.npy`` or ``.pfm`` disparity
-  maps, or a ``tcstereo run`` output folder (its ``disp/`` is used, its
+  maps, or a ``tcstereo run`` output folder or its ``disp/`` (its ``disp/`` is used, its
   ``poses_tum.txt`` as the estimated trajectory when a reference is given, and only
   the frames its run.json says it ran are scored: ``--start/--end/--stride``);
   every scored ground-truth frame needs a prediction. A run's frame is scored against
@@ -64,6 +64,7 @@ from tcstereo_cli.metrics import (
     temporal_metrics,
     valid_disparity,
 )
+from tcstereo_cli.preview_video import run_folder_of
 from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
@@ -393,9 +394,11 @@ def _resolve(
     pred = Path(pred_dir)
     if not pred.is_dir():
         raise InputError(f"{pred}: prediction folder not found")
-    pred_root = None
-    if (pred / "disp").is_dir():
-        pred_root, pred = pred, pred / "disp"
+    pred_root = run_folder_of(pred)  # a run's own disp/ is scored as the run: its record says which frames it holds
+    if pred_root is None and (pred / "disp").is_dir():
+        pred_root = pred
+    if pred_root is not None:
+        pred = pred_root / "disp"
 
     gt_dir = gt_scene = occ_scene = noc_dir = None
     auto_poses = auto_calib = None

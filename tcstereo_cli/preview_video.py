@@ -14,10 +14,11 @@ from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.resize import resize_image
+from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
 
 __all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "rate_of_times", "render_disparity_video",
-           "source_fps"]
+           "run_folder_of", "source_fps"]
 
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
@@ -34,6 +35,17 @@ class VideoResult:
     n_frames: int
     vmin: float
     vmax: float
+
+
+def run_folder_of(folder: Path) -> Path | None:
+    """The ``tcstereo run`` folder whose disparity ``folder`` holds: ``folder`` itself when it holds
+    ``disp/`` and ``run.json``, its parent when it is such a run's ``disp/``; None for another folder.
+    The run's record says which input frames its outputs are (it may have left frames out)."""
+    if (folder / "disp").is_dir() and (folder / RUN_JSON).is_file():
+        return folder
+    if folder.name == "disp" and folder.is_dir() and (folder.parent / RUN_JSON).is_file():
+        return folder.parent
+    return None
 
 
 def source_fps(source: FrameSource, stride: int) -> float:
@@ -72,14 +84,6 @@ def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[in
     for i, img in left.iter_frames(start, stop, stride):
         if i in wanted:
             yield i, img
-
-
-def _frame_where(source: FrameSource, i: int) -> str:
-    """Frame ``i`` of ``source`` for a message, with its folder: ``left/000000.png``, or
-    ``clips/a.mp4 frame 3`` (a video's and a bag's labels start with their file's name)."""
-    name = source.name(i)
-    inside = source.path.is_dir() and not name.startswith(f"{source.path.name} ")
-    return str((source.path if inside else source.path.parent) / name)
 
 
 def _size(shape: tuple[int, ...]) -> str:
@@ -161,7 +165,7 @@ def render_disparity_video(
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
-                _check_same_shape(img.shape[:2], disp.shape, lambda: _frame_where(left, j), str(disp_files[i]))  # type: ignore[arg-type]
+                _check_same_shape(img.shape[:2], disp.shape, lambda: left.where(j), str(disp_files[i]))  # type: ignore[arg-type]
                 rgb = resize_image(img, disp.shape)
             extra = []
             if gt_files is not None:

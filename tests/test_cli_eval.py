@@ -170,6 +170,31 @@ def test_eval_of_a_run_of_timed_frames_takes_the_poses_by_time_as_the_run_did(st
     assert scores[0] == scores[1] and scores[0]["n_frames"] == 2 and scores[0]["n_valid"] > 0
 
 
+def test_eval_of_a_run_s_disp_folder_scores_it_as_the_run(stereo_sequence, tmp_path: Path) -> None:
+    """The right camera lost frame 2, so the run's outputs 0, 1, 2 are input frames 0, 1, 3: its
+    disp/ was scored by file number, output 2 against the ground truth of frame 2."""
+    from tcstereo_cli.io.disparity import write_disparity
+
+    seq = stereo_sequence
+    right = tmp_path / "right"
+    shutil.copytree(seq.right, right)
+    (right / "000002.png").unlink()
+    for k in range(seq.n_frames):  # each frame's own ground truth
+        write_disparity(tmp_path / "gt" / f"{k:06d}", np.full((seq.height, seq.width), seq.disparity + k, np.float32),
+                        ["npy"])
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["run", str(seq.left), str(right), "-o", str(out), "--calib", str(seq.calib),
+                                   "--method", "sgbm", "--max-disp", "16", "--no-video", "-q"])
+    assert res.exit_code == 0, res.output
+    scored = []
+    for pred in (out, out / "disp"):
+        res = run(pred, "--gt", tmp_path / "gt", "--json")
+        assert res.exit_code == 0, res.output
+        scored.append(json.loads(res.output))
+    assert [Path(r["gt"]).name for r in scored[1]["frames"]] == ["000000.npy", "000001.npy", "000003.npy"]
+    assert scored[1]["frames"] == scored[0]["frames"] and scored[1]["summary"] == scored[0]["summary"]
+
+
 def test_eval_trajectory_error_names_the_short_file(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     one = tmp_path / "one.txt"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -142,25 +143,49 @@ def test_export_of_a_side_by_side_run_shows_the_left_view(stereo_sequence, tmp_p
     assert probe_video(side).size[1] - probe_video(disp_only).size[1] == 64
 
 
+def _views_without_right_frame_2(root, views: tuple[str, str], names: list[str]) -> None:
+    """Frames of 64x48 whose brightness (40 + 50 k) tells their index k, named ``names``, in the
+    folders ``views`` (left, right) under ``root``; the right view lacks frame 2."""
+    import cv2
+
+    x = np.arange(64)
+    for cam in views:
+        (root / cam).mkdir(parents=True)
+        for k, name in enumerate(names):
+            if cam == views[1] and k == 2:
+                continue
+            img = np.tile((40 + 50 * k + 10 * np.sin(x / 3.0)).astype(np.uint8), (48, 1))
+            cv2.imwrite(str(root / cam / name), img)
+
+
+def test_export_video_of_a_run_s_disp_folder_shows_the_left_frames_the_run_paired(tmp_path):
+    """The right camera lost frame 2, so the run's outputs 0, 1, 2 are left frames 0, 1, 3 (paired
+    by file number): given the run's disp/ and --left, the panel showed left frames 0, 1, 2."""
+    _views_without_right_frame_2(tmp_path, ("left", "right"), [f"{k:06d}.png" for k in range(4)])
+    out = tmp_path / "out"
+    run = CliRunner().invoke(cli, ["run", str(tmp_path / "left"), str(tmp_path / "right"), "-o", str(out), "--method",
+                                   "sgbm", "--max-disp", "16", "--no-video", "-q"])
+    assert run.exit_code == 0, run.output
+    for k, given in enumerate(([out / "disp", "--left", tmp_path / "left"], [out / "disp"])):
+        result = _export(*given, "-o", tmp_path / f"v{k}.mp4", "-q")
+        assert result.exit_code == 0 and "3 frames" in result.output, result.output
+        frames = read_video_frames(tmp_path / f"v{k}.mp4")
+        means = [float(f[:48, :64].mean()) for f in frames]
+        frames.close()
+        np.testing.assert_allclose(means, [40, 90, 190], atol=6)  # left frames 0, 1 and 3
+
+
 @pytest.mark.parametrize("layout", ["mav0", "two folders"])
 def test_export_video_of_a_run_paired_by_time_shows_the_paired_left_frames(tmp_path, layout):
     """The right camera dropped frame 2, so the run's frame 2 is the left camera's frame 3: the
     panel must show that one (a mav0 folder, or two folders of images named by time)."""
-    import cv2
     import numpy as np
 
     from tcstereo_cli.io.video import read_video_frames
 
     times = [1403636579763555584 + 50_000_000 * k for k in range(4)]
-    x = np.arange(64)
     views = {"mav0": ("mav0/cam0/data", "mav0/cam1/data"), "two folders": ("left", "right")}[layout]
-    for cam in views:
-        (tmp_path / cam).mkdir(parents=True)
-        for k, t in enumerate(times):
-            if cam == views[1] and k == 2:
-                continue
-            img = np.tile((40 + 50 * k + 10 * np.sin(x / 3.0)).astype(np.uint8), (48, 1))  # brightness tells k
-            cv2.imwrite(str(tmp_path / cam / f"{t}.png"), img)
+    _views_without_right_frame_2(tmp_path, views, [f"{t}.png" for t in times])
     out = tmp_path / "out"
     inputs = [str(tmp_path / "mav0")] if layout == "mav0" else [str(tmp_path / "left"), str(tmp_path / "right")]
     run = CliRunner().invoke(cli, ["run", *inputs, "-o", str(out), "--method", "sgbm", "--max-disp", "16",
@@ -237,10 +262,12 @@ def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tm
     # no left frames shown: the frame times the run recorded give the rate
     assert _export(out, "-o", tmp_path / "disp.mp4", "--layout", "disp", "-q").exit_code == 0
     assert probe_video(tmp_path / "disp.mp4").fps == 12.5
-    # a plain folder of disparity files has no times
-    assert _export(out / "disp", "-o", tmp_path / "plain.mp4", "-q").exit_code == 0
+    # a plain folder of disparity files (not a run's disp/, which is taken as the run) has no times
+    plain = tmp_path / "plain"
+    shutil.copytree(out / "disp", plain)
+    assert _export(plain, "-o", tmp_path / "plain.mp4", "-q").exit_code == 0
     assert probe_video(tmp_path / "plain.mp4").fps == 10.0
     # ... but with the left video beside it, the files' numbers (0, 2) give the stride
-    result = _export(out / "disp", "--left", tmp_path / "left.mp4", "-o", tmp_path / "left.mp4x.mp4", "-q")
+    result = _export(plain, "--left", tmp_path / "left.mp4", "-o", tmp_path / "left.mp4x.mp4", "-q")
     assert result.exit_code == 0, result.output
     assert probe_video(tmp_path / "left.mp4x.mp4").fps == 12.5

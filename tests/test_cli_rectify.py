@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -219,7 +220,9 @@ def test_eval_of_a_rectified_run_uses_its_calibration_and_turns_the_poses(tmp_pa
     assert plain.exit_code == 0
     result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain"), "--poses", str(tmp_path / "poses.txt"), "--json"])
     assert result.exit_code == 0 and json.loads(result.output)["inputs"]["calib"] == str(tmp_path / "plain" / "run.json")
-    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "plain" / "disp"), "--poses", str(tmp_path / "poses.txt")])
+    # (a run's own disp/ is the run, so the bare folder is a copy of it)
+    shutil.copytree(tmp_path / "plain" / "disp", tmp_path / "bare")
+    result = CliRunner().invoke(cli, ["eval", str(tmp_path / "bare"), "--poses", str(tmp_path / "poses.txt")])
     assert result.exit_code == 1 and "given without a calibration: add --calib FILE" in result.output
 
 

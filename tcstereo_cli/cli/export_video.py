@@ -58,7 +58,7 @@ def command(
     quiet: bool,
 ) -> None:
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
-    folder) as a video with one colour range for all frames and a colour bar."""
+    folder or its disp/) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
     from tcstereo_cli.io.frames import (
         HalfFrameSource,
@@ -68,12 +68,12 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, run_folder_of, source_fps
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
-    run_folder = (disp_dir / "disp").is_dir() and (disp_dir / "run.json").is_file()
-    folder = disp_dir / "disp" if run_folder else disp_dir
-    settings = read_run_settings(disp_dir) if run_folder else None
+    run = run_folder_of(disp_dir)  # a run's disp/ too: its record pairs the maps with the frames they were made from
+    folder = disp_dir if run is None else run / "disp"
+    settings = read_run_settings(run) if run is not None else None
     files = list_frame_files(folder)
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
@@ -81,7 +81,7 @@ def command(
     topics = None  # of a ROS bag
     right_path = None  # the run's right view: the two are re-opened together, paired as the run paired them
     rig = None  # the run rectified its frames: its left input is shown rectified too
-    bit_depth = None  # of 16-bit frames: the run's, or read off frame 0
+    bit_depth = None  # of 16-bit frames: the run's, or read off the first frame shown
     recorded_left = ((settings or {}).get("inputs", {}).get("left") or {}).get("path")
     if left_path is not None and recorded_left and Path(left_path).resolve() == Path(recorded_left).resolve():
         left_path = None  # the run's own left input: shown as the run paired (and rectified) its frames
@@ -106,12 +106,14 @@ def command(
     if layout != "disp" and left_path is None:
         raise click.UsageError(f"--layout {layout} needs --left")
     left = None
+    first = min(files)  # the first frame shown stands for all, as the run's --start did
     if left_path is not None and layout != "disp":
         if right_path is not None or holds_both_views(left_path):  # the left view exactly as the run paired it
             end = (settings or {}).get("frames", {}).get("end") if right_path is not None else None
-            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics, bit_depth=bit_depth)[0]
+            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics, bit_depth=bit_depth,
+                               start=first)[0]
         else:
-            left = open_frames(left_path)
+            left = open_frames(left_path, first)
             if bit_depth is not None:
                 share_sample_range([left], bit_depth)
             if stereo_layout != "pair":
@@ -129,7 +131,7 @@ def command(
         stride = int(settings.get("frames", {}).get("stride", 1)) if settings is not None else index_stride(list(files))
         fps = source_fps(left, stride)
     elif fps is None:  # a run's frames without its inputs: the times it recorded, else DEFAULT_FPS
-        fps = rate_of_times(sorted(read_run_frame_times(disp_dir).values()) if run_folder else None)
+        fps = rate_of_times(sorted(read_run_frame_times(run).values()) if run is not None else None)
     with progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,
