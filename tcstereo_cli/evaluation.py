@@ -64,11 +64,10 @@ from tcstereo_cli.metrics import (
     temporal_metrics,
     valid_disparity,
 )
-from tcstereo_cli.preview_video import run_folder_of
+from tcstereo_cli.run_folder import run_folder_of
 from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
-    plural,
     read_run_frame_times,
     read_run_frames_done,
     read_run_input_indices,
@@ -77,6 +76,7 @@ from tcstereo_cli.run_report import (
     unfinished_run_note,
 )
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
+from tcstereo_cli.wording import plural
 
 __all__ = ["EvalResult", "evaluate", "format_cell", "markdown_table", "write_report"]
 

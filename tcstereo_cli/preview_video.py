@@ -14,11 +14,11 @@ from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.resize import resize_image
-from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
+from tcstereo_cli.wording import plural
 
 __all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "rate_of_times", "render_disparity_video",
-           "run_folder_of", "source_fps"]
+           "source_fps"]
 
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
@@ -37,15 +37,6 @@ class VideoResult:
     vmax: float
 
 
-def run_folder_of(folder: Path) -> Path | None:
-    """The ``tcstereo run`` folder whose disparity ``folder`` holds: ``folder`` itself when it holds
-    ``disp/`` and ``run.json``, its parent when it is such a run's ``disp/``; None for another folder.
-    The run's record says which input frames its outputs are (it may have left frames out)."""
-    if (folder / "disp").is_dir() and (folder / RUN_JSON).is_file():
-        return folder
-    if folder.name == "disp" and folder.is_dir() and (folder.parent / RUN_JSON).is_file():
-        return folder.parent
-    return None
 
 
 def source_fps(source: FrameSource, stride: int) -> float:
@@ -78,7 +69,7 @@ def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
 def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
     """The frames of ``indices`` (sorted) from ``left``, streamed."""
     if indices[-1] >= len(left):
-        raise InputError(f"{left.path} has {len(left)} frames but there is disparity for frame {indices[-1]}")
+        raise InputError(f"{left.path} has {plural(len(left), 'frame')} but there is disparity for frame {indices[-1]}")
     wanted = set(indices)
     start, stop, stride = _progression(indices)
     for i, img in left.iter_frames(start, stop, stride):

@@ -27,7 +27,7 @@ from tcstereo_cli.run_report import REPORT_MD, RUN_JSON
 
 __all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "FirstFrameCleanup", "FolderLock", "RunJsonUpdates", "claim_out_dir",
            "disp_file", "first_difference", "frame_is_whole", "frame_stem", "prepare_out_dir", "read_run_json",
-           "remove_earlier_run", "temporaries", "utc_now"]
+           "remove_earlier_run", "run_folder_of", "temporaries", "utc_now"]
 
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
@@ -133,6 +133,17 @@ def temporaries(out_dir: Path) -> list[Path]:
     ``out_dir`` and its run's subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
     folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
     return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
+
+
+def run_folder_of(folder: Path) -> Path | None:
+    """The ``tcstereo run`` folder whose disparity ``folder`` holds: ``folder`` itself when it holds
+    ``disp/`` and ``run.json``, its parent when it is such a run's ``disp/``; None for another folder.
+    The run's record says which input frames its outputs are (it may have left frames out)."""
+    if (folder / "disp").is_dir() and (folder / RUN_JSON).is_file():
+        return folder
+    if folder.name == "disp" and folder.is_dir() and (folder.parent / RUN_JSON).is_file():
+        return folder.parent
+    return None
 
 
 def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, overwrite: bool) -> list[Path]:

@@ -68,7 +68,8 @@ def command(
         rectified_source,
         share_sample_range,
     )
-    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, run_folder_of, source_fps
+    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.run_folder import run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
     run = run_folder_of(disp_dir)  # a run's disp/ too: its record pairs the maps with the frames they were made from
