@@ -69,6 +69,7 @@ from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
     "BenchConfig",
@@ -151,7 +152,7 @@ class BenchConfig:
             raise InputError(f"--methods: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(METHOD_KEYS)}")
         bad = [s for s in self.synth if s not in SYNTH_SEEDS]
         if bad:
-            raise InputError(f"unknown synthetic preset(s) {', '.join(bad)}; choose from {', '.join(SYNTH_SEEDS)}")
+            raise InputError(f"unknown synthetic {inflect(len(bad), 'preset')} {', '.join(bad)}; choose from {', '.join(SYNTH_SEEDS)}")
         if self.frames < 1:
             raise InputError(f"--frames must be >= 1, got {self.frames}")
         if min(self.size) < 8:
@@ -763,7 +764,7 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
         "ms_all": res["ms"], "process_wall_s": child.wall_s,
     }
     if len(res["ms"]) <= WARMUP_FRAMES:
-        row["notes"].append(f"only {len(res['ms'])} frame(s): median over all frames, no warm-up excluded")
+        row["notes"].append(f"only {plural(len(res['ms']), 'frame')}: median over all frames, no warm-up excluded")
     row["memory"] = {"peak_rss_bytes": res["peak_rss_bytes"], "process_peak_rss_bytes": child.peak_rss_bytes,
                      "cuda_peak_bytes": res["cuda_peak_bytes"]}
     row["describe"] = res["describe"]
@@ -779,7 +780,7 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
             "rate_dtype": None, "rate_flop_per_s": None, "efficiency": None,  # filled by _add_efficiency
         }
         if flop is None:
-            row["notes"].append(f"FLOP not counted: needs more than {FLOP_FRAME} frame(s)")
+            row["notes"].append(f"FLOP not counted: needs more than {plural(FLOP_FRAME, 'frame')}")
     try:
         acc, temp, pairs, notes = _evaluation(run_dir, seq)
     except InputError as err:  # this row's scores only: the other rows, and its speed, still count

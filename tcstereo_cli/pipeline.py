@@ -115,7 +115,8 @@ from tcstereo_cli.run_folder import (
     frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
-from tcstereo_cli.run_report import RUN_JSON, disparity_stats, inflect, plural, write_run_report
+from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "ply_grid_step",
            "run_sequence", "sample_warnings", "software_versions"]

@@ -16,7 +16,7 @@ from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdomet
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
-from tcstereo_cli.run_report import plural
+from tcstereo_cli.wording import plural
 
 __all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_time_warnings"]
 

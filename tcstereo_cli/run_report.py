@@ -21,8 +21,9 @@ from typing import Any, TypeVar
 import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["REPORT_MD", "disparity_stats", "inflect", "plural", "read_run_frame_times", "read_run_frames_done",
+__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done",
            "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "render_run_report",
            "unfinished_run_note", "write_run_report"]
 
@@ -33,15 +34,6 @@ MAX_SAMPLES = 65536
 T = TypeVar("T")
 
 
-def inflect(count: int, one: str, many: str | None = None) -> str:
-    """The form of a word that agrees with ``count``: ``one`` for 1, else ``many`` (default ``one``
-    + ``s``); e.g. ``inflect(n, "is", "are")``. The one rule of plurals in the messages of a run."""
-    return one if count == 1 else (one + "s" if many is None else many)
-
-
-def plural(count: int, one: str, many: str | None = None) -> str:
-    """``count`` and the noun that agrees with it (:func:`inflect`): ``"1 frame"``, ``"3 frames"``."""
-    return f"{count} {inflect(count, one, many)}"
 
 
 def _run_record(run_dir: Path | None) -> dict[str, Any] | None:

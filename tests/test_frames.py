@@ -258,7 +258,7 @@ def test_webp_and_netpbm_images_are_read_and_other_files_are_named(tmp_path):
     frames = [img for _, img in src.iter_frames()]
     for got, want in zip(frames, (rgb, rgb, rgb, gray, binary)):
         np.testing.assert_array_equal(got, want if want.ndim == 3 else np.repeat(want[:, :, None], 3, axis=2))
-    assert src.warnings == [f"{tmp_path}: 2 file(s) that are not images (.png .jpg .jpeg .bmp .tif .tiff .webp .ppm "
+    assert src.warnings == [f"{tmp_path}: 2 files that are not images (.png .jpg .jpeg .bmp .tif .tiff .webp .ppm "
                             ".pgm .pnm .pbm) are left out, e.g. Thumbs.db"]
     assert open_frames(str(tmp_path / "*.p?m")).warnings == []
 

@@ -92,7 +92,7 @@ def test_topics_decode_to_the_images_written(stereo_sequence, tmp_path: Path) ->
         np.testing.assert_array_equal(frames[3], want)
     with pytest.raises(InputError, match=r"enc\.bag: no topic '/nope'; its image topics: /bgr8, /mono16, /mono8, /rgb8"):
         BagTopicSource(bag, "/nope")
-    with pytest.raises(InputError, match=r"enc\.bag: holds 4 image topic\(s\) .*name the two views with --topics"):
+    with pytest.raises(InputError, match=r"enc\.bag: holds 4 image topics .*name the two views with --topics"):
         open_stereo(bag)
 
 

@@ -77,14 +77,6 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
     assert "Frames without a temporal state" not in render_run_report(doc)
 
 
-def test_plural_and_inflect_make_a_word_agree_with_its_count() -> None:
-    from tcstereo_cli.run_report import inflect, plural
-
-    assert [plural(n, "frame") for n in (0, 1, 2)] == ["0 frames", "1 frame", "2 frames"]
-    assert (plural(1, "match", "matches"), plural(2, "match", "matches")) == ("1 match", "2 matches")
-    assert (inflect(1, "is", "are"), inflect(3, "is", "are")) == ("is", "are")
-
-
 def test_counts_of_one_take_the_singular_in_the_report_and_its_notes(tmp_path) -> None:
     """Not "1 of 1 frames", "(1 frames, ...)", "1 poses", "1 iterations" or "1 of its 1 frames are done"."""
     doc = {

@@ -103,7 +103,7 @@ def _print_tables(result: EvalResult) -> None:
     from rich.table import Table
 
     from tcstereo_cli.evaluation import summary_tables
-    from tcstereo_cli.run_report import plural
+    from tcstereo_cli.wording import plural
 
     console = Console()
     console.print(f"{plural(result.summary.get('n_frames', 0), 'frame')} evaluated in {result.inputs['pred']}")

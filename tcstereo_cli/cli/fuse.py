@@ -19,7 +19,8 @@ from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, frame_stem
-from tcstereo_cli.run_report import inflect, plural, read_run_frames_done, read_run_settings, unfinished_run_note
+from tcstereo_cli.run_report import read_run_frames_done, read_run_settings, unfinished_run_note
+from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
     from tcstereo_cli.cloud_fusion import VoxelFusion

@@ -26,7 +26,7 @@ from tcstereo_cli.cli.options import (
 )
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
-from tcstereo_cli.run_report import plural
+from tcstereo_cli.wording import plural
 from tcstereo_cli.viz import COLORMAPS
 
 if TYPE_CHECKING:

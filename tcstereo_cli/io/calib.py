@@ -77,7 +77,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
-from tcstereo_cli.run_report import plural
+from tcstereo_cli.wording import plural
 
 __all__ = [
     "CalibrationFacts", "asl_sensor_pose", "calibration_facts", "disparity_offset", "kitti_pair", "read_calibration",

@@ -25,7 +25,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_write
-from tcstereo_cli.run_report import inflect, plural
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
     "DISPARITY_FORMATS",

@@ -48,7 +48,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.disparity import frame_number
 from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
-from tcstereo_cli.run_report import plural
+from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
     from tcstereo_cli.geometry.rectify import Rectification
@@ -487,7 +487,7 @@ class ImageFilesSource(_StoredFrames):
         frame used, a JPEG (its frames are read as stored, not turned)."""
         found = []
         if self.skipped:
-            found.append(f"{self.path}: {len(self.skipped)} file(s) that are not images "
+            found.append(f"{self.path}: {plural(len(self.skipped), 'file')} that {inflect(len(self.skipped), 'is', 'are')} not images "
                          f"({' '.join(IMAGE_SUFFIXES)}) are left out, e.g. {self.skipped[0].name}")
         if self._orientation is None or self._orientation[0] != self.first:  # not read for this frame yet
             self._orientation = (self.first, _exif_orientation(self.files[self.first]) or 1)
@@ -1153,7 +1153,7 @@ def check_stereo_pair(
         hint = (f"{end_option} {n} uses the frames both have" if part is None else
                 f"their file names part at frame {part}, {left.name(part)} and {right.name(part)}: "
                 "a frame is missing inside one view")
-        raise InputError(f"left {left.path} has {len(left)} frames but right {right.path} has {len(right)} ({hint})")
+        raise InputError(f"left {left.path} has {plural(len(left), 'frame')} but right {right.path} has {len(right)} ({hint})")
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
         raise InputError(f"left {left.path} frames are {lw}x{lh} but right {right.path} frames are {rw}x{rh}")

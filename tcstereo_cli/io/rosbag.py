@@ -24,6 +24,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import FrameSource, SampleRange, share_sample_range, to_rgb_uint8
+from tcstereo_cli.wording import plural
 
 __all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_view_sources", "bag_views", "first_messages", "image_topics", "is_bag",
            "open_bag_topic", "view_topics"]
@@ -190,7 +191,7 @@ def _chosen_topics(path: Path, topics: tuple[str, ...] | None, count: int, pick:
     if topics is None:
         found = image_topics(path)
         if len(found) != count:
-            raise InputError(f"{path}: holds {len(found)} image topic(s) ({', '.join(found) or 'none'}); {pick}")
+            raise InputError(f"{path}: holds {plural(len(found), 'image topic')} ({', '.join(found) or 'none'}); {pick}")
         return tuple(found)
     if len(topics) != count:
         raise InputError(f"--topics: {given}, got {len(topics)}")
