@@ -105,8 +105,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--bit-depth", type=click.Choice([str(b) for b in BIT_DEPTHS] + ["auto"]), default="auto",
               show_default=True,
               help="Significant bits of 16-bit images (10- and 12-bit cameras store their samples in 16-bit "
-                   "files): 2^bits - 1 is white. auto: 8, 10, 12 or 16, the smallest that holds frame 0's "
-                   "largest sample.")
+                   "files): 2^bits - 1 is white. auto: 8, 10, 12 or 16, the smallest that holds the "
+                   "largest sample of the first frame used (--start).")
 @calibration_options
 @pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,
@@ -202,7 +202,7 @@ def command(
 ) -> None:
     """Compute disparity for the stereo sequence LEFT / RIGHT.
 
-    LEFT and RIGHT are each a video file (mp4, avi, mkv, mov), a folder of
+    LEFT and RIGHT are each a video file (mp4, m4v, mov, mkv, avi, webm, ts), a folder of
     images (png, jpg, bmp, tif, webp, ppm/pgm; natural sort) or a quoted glob such as "left/*.png".
     A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
     A ROS bag LEFT (.bag, .db3, .mcap, a ROS 2 bag folder) gives both views from
