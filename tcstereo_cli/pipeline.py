@@ -214,6 +214,7 @@ class RunConfig:
             value = getattr(self, name)
             if isinstance(value, str):
                 setattr(self, name, Path(value))
+        self.formats = tuple(dict.fromkeys(self.formats))  # a format given twice is written once
 
 
 @dataclass

@@ -824,3 +824,12 @@ def test_run_config_takes_paths_as_strings(stereo_sequence, tmp_path):
     assert isinstance(config.out_dir, Path) and isinstance(config.left, Path)
     result = run_sequence(config)
     assert result.indices == [0, 1, 2, 3] and (tmp_path / "out" / "disp" / "000003.png").is_file()
+
+
+def test_a_format_given_twice_is_written_and_recorded_once(tmp_path):
+    """RunConfig(formats=("png", "npy", "png")) keeps each format once, so the run writes each file
+    once and run.json lists it once (before, the PNG was written twice and recorded twice)."""
+    from tcstereo_cli.pipeline import RunConfig
+
+    config = RunConfig(left=tmp_path / "l", right=tmp_path / "r", out_dir=tmp_path / "o", formats=("png", "npy", "png"))
+    assert config.formats == ("png", "npy")
