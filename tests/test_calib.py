@@ -273,7 +273,8 @@ def test_opencv_refuses_unrectified_and_offset_principal_points(tmp_path):
                                          r"missing K2 D2$"):
         read_calibration(_file_storage(tmp_path / "raw.yml", K1=K, D1=D, R=R, T=T))
     with pytest.raises(InputError, match=r"none\.yml: OpenCV calibration needs P1 and P2, or Q, from cv2\.stereoRectify, "
-                                         r"or the unrectified K1 D1 K2 D2 R T of cv2\.stereoCalibrate; found K1, D1$"):
+                                         r"or the unrectified K1 D1 K2 D2 R T of cv2\.stereoCalibrate; found K1, D1; "
+                                         r"the rig lacks K2 D2 R T$"):
         read_calibration(_file_storage(tmp_path / "none.yml", K1=K, D1=D))
     assert abs(P1[0, 2] - P2[0, 2]) > 1  # the rig's two rectified principal points are apart
     message = rf"the rectified principal points differ \(cx {P1[0, 2]:g} and {P2[0, 2]:g}\)"
@@ -593,3 +594,90 @@ def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
     assert read_calibration_file(middlebury)[1].disparity_offset == 131.111
     assert read_calibration_file(both)[1].image_size == (480, 640) and len(read_calibration_file(both)[1].notes) == 1
     assert read_calibration_file(plain)[1] == CalibrationFacts()
+
+
+def _notes(path) -> tuple[str, ...]:
+    """The warnings ``tcstereo run`` prints on how ``path`` is read (its CalibrationFacts' notes)."""
+    from tcstereo_cli.io.calib import read_calibration_file
+
+    return read_calibration_file(path)[1].notes
+
+
+def test_a_ros_camera_info_of_raw_images_is_read_as_rectified_with_a_warning(tmp_path):
+    """The right camera's camera_info of a calibrated rig has its lens distortion and rectification
+    rotation too, which reading projection_matrix leaves out: right for image_rect frames only."""
+    identity = "rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]\n"
+    rectified = ROS_RIGHT.format(tx="-84.0") + identity
+    turned = rectified.replace("data: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0", "data: [0.9998, -0.02, 0.0, 0.02, 0.9998, 0.0")
+    distorted = rectified.replace("data: [0.0, 0.0, 0.0, 0.0, 0.0]", "data: [-0.18, 0.04, -0.0008, 0.001, 0.0]")
+    both = turned.replace("data: [0.0, 0.0, 0.0, 0.0, 0.0]", "data: [-0.18, 0.04, -0.0008, 0.001, 0.0]")
+    assert turned != rectified and distorted != rectified and both not in (turned, distorted)
+    tail = (": it is read through its projection_matrix as the rectification, right only for frames already rectified "
+            "(image_rect topics); for raw frames (image_raw) give --calib the bag, whose camera_info topics beside the "
+            "image topics give the rig, or the rig as an OpenCV file (K1 D1 K2 D2 R T) or a Kalibr camchain, and "
+            "tcstereo run rectifies them")
+    for name, text, what in (
+        ("distorted.yaml", distorted, "non-zero distortion_coefficients"),
+        ("turned.yaml", turned, "a rectification_matrix other than the identity"),
+        ("both.yaml", both, "non-zero distortion_coefficients and a rectification_matrix other than the identity"),
+    ):
+        path = _write(tmp_path, name, text)
+        assert read_calibration(path) == StereoCalibration(700.0, 700.0, 320.0, 240.0, 0.12)
+        assert _notes(path) == (f"{path} is a camera_info with {what}{tail}",)
+    for name, text in (("rectified.yaml", rectified), ("plain.yaml", ROS_RIGHT.format(tx="-84.0"))):
+        assert _notes(_write(tmp_path, name, text)) == ()
+
+
+def test_opencv_stereo_sample_files_extrinsics_warned_intrinsics_names_what_it_lacks(tmp_path):
+    """OpenCV's stereo sample writes intrinsics.yml (M1 D1 M2 D2) and extrinsics.yml (R T R1 R2 P1 P2
+    Q): the second alone reads as rectified, with a warning; the first alone lacks R and T; the two
+    in one file are the rig."""
+    import cv2
+
+    from tcstereo_cli.geometry.rectify import StereoRig
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    K, D, R, T, P1, P2, Q = _rectified_rig()
+    R1, R2, *_ = cv2.stereoRectify(K, D, K, D, (640, 480), R, T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    intrinsics = {"M1": K, "D1": D, "M2": K, "D2": D}
+    extrinsics = {"R": R, "T": T, "R1": R1, "R2": R2, "P1": P1, "P2": P2, "Q": Q}
+    ext = _file_storage(tmp_path / "extrinsics.yml", **extrinsics)
+    assert read_calibration(ext) == read_calibration(_file_storage(tmp_path / "p.yml", P1=P1, P2=P2))
+    assert _notes(ext) == (
+        f"{ext} holds R T R1 R2 beside P1 P2, as cv2.stereoRectify's output is saved (OpenCV's stereo sample's "
+        "extrinsics.yml), without the rig's K1 D1 K2 D2: it is read as the rectification (P1 P2), right only for "
+        "frames already rectified; for raw frames give one file with the rig K1 D1 K2 D2 R T (the stereo sample's "
+        "M1 D1 M2 D2 of intrinsics.yml and R T of extrinsics.yml, without R1 R2 P1 P2 Q), and tcstereo run "
+        "rectifies them with it",)
+    (rotations,) = _notes(_file_storage(tmp_path / "r1r2.yml", R1=R1, R2=R2, Q=Q))
+    assert "holds R1 R2 beside Q," in rotations and "it is read as the rectification (Q)" in rotations
+    with pytest.raises(InputError, match=r"intrinsics\.yml: OpenCV calibration needs .*; found M1, D1, M2, D2; the rig "
+                                         r"lacks R T \(OpenCV's stereo sample writes R and T to extrinsics\.yml: copy "
+                                         r"them into this file, without R1 R2 P1 P2 Q\)$"):
+        read_calibration_or_rig(_file_storage(tmp_path / "intrinsics.yml", **intrinsics))
+    merged = _file_storage(tmp_path / "merged.yml", **intrinsics, R=R, T=T)
+    assert isinstance(read_calibration_or_rig(merged), StereoRig) and _notes(merged) == ()
+    (everything,) = _notes(_file_storage(tmp_path / "all.yml", **intrinsics, **extrinsics))
+    assert everything.startswith(f"{tmp_path / 'all.yml'} holds the unrectified rig (K1 D1 K2 D2 R T) and its "
+                                 "rectification (P1 P2)")
+    (q_only,) = _notes(_file_storage(tmp_path / "q.yml", **intrinsics, R=R, T=T, Q=Q))
+    assert "holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (Q)" in q_only
+
+
+def test_an_opencv_rig_of_four_coefficients_and_no_model_is_warned_it_reads_as_pinhole(tmp_path):
+    """Four coefficients are k1 k2 p1 p2 and k1 k2 k3 k4 alike: unsaid, the file is read as pinhole,
+    with a warning to name the fisheye model."""
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    K, _, R, T, *_ = _rectified_rig()
+    four, five = np.array([[0.05, -0.01, 0.002, 0.0]]), np.array([[0.05, -0.01, 0.002, 0.0, 0.001]])
+    unsaid = _file_storage(tmp_path / "unsaid.yml", K1=K, D1=four, K2=K, D2=four, R=R, T=T)
+    assert read_calibration_or_rig(unsaid).lens_model == "pinhole"
+    assert _notes(unsaid) == (
+        f"{unsaid}: D1 and D2 hold 4 coefficients and the file states no distortion_model: they are read as the "
+        "standard (pinhole) model's k1 k2 p1 p2; if the lenses are fisheyes (cv2.fisheye's k1 k2 k3 k4), add "
+        "distortion_model: fisheye to the file",)
+    for model in ("fisheye", "plumb_bob"):
+        said = _file_storage(tmp_path / f"{model}.yml", K1=K, D1=four, K2=K, D2=four, R=R, T=T, distortion_model=model)
+        assert _notes(said) == ()
+    assert _notes(_file_storage(tmp_path / "five.yml", K1=K, D1=five, K2=K, D2=five, R=R, T=T)) == ()

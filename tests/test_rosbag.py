@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -348,3 +349,88 @@ def test_bayer_images_are_demosaiced_to_their_colours(tmp_path: Path, pattern: s
     bag = write_bag(tmp_path / "bayer.bag", {"/raw": [(0.0, msg)]})
     (_, img), = BagTopicSource(bag, "/raw").iter_frames()
     np.testing.assert_allclose(img[4:-4, 4:-4].reshape(-1, 3).mean(axis=0), [200, 120, 20], atol=2)
+
+
+def test_compressed_topics_find_the_camera_info_of_their_namespace(tmp_path: Path) -> None:
+    """image_transport publishes ``/cam0/image_raw`` encoded on ``/cam0/image_raw/compressed``; the
+    camera's info is ``/cam0/camera_info``, and the image's name (not ``compressed``) says rectified.
+    (Reading the calibration reads no image, so plain Image messages stand in for compressed ones.)"""
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.geometry.rectify import StereoRig
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    raw, rig, _ = _rig_bag(tmp_path / "raw.bag", ("image_raw/compressed", "image_raw/compressed"))
+    got = read_calibration_or_rig(raw)
+    assert isinstance(got, StereoRig)
+    np.testing.assert_allclose(got.T, rig.T, atol=1e-9)
+    rect, _, (_, _, P1, P2) = _rig_bag(tmp_path / "rect.bag", ("image_rect_color/compressed",) * 2)
+    assert read_calibration_or_rig(rect) == StereoCalibration(P1[0, 0], P1[1, 1], P1[0, 2], P1[1, 2],
+                                                              -P2[0, 3] / P2[0, 0])
+    from tcstereo_cli.io.rosbag import image_topic_parts
+
+    assert image_topic_parts("/stereo/left/image_raw/compressed") == ("/stereo/left", "image_raw")
+    assert image_topic_parts("/cam0/image_rect/theora") == ("/cam0", "image_rect")
+    assert image_topic_parts("/cam0/depth/compressedDepth") == ("/cam0", "depth")
+    assert image_topic_parts("/cam0/image_raw") == ("/cam0", "image_raw")
+    assert image_topic_parts("/image_raw/compressed") == ("", "image_raw")
+
+
+def test_a_bag_s_rectified_principal_points_must_agree(tmp_path: Path) -> None:
+    """As for OpenCV's P1 P2: principal points 8 px apart put disparity 0 off infinity."""
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    img = np.zeros((8, 8, 3), np.uint8)
+    topics: dict[str, list] = {}
+    for cam, cx, tx in (("/cam0", 160.0, 0.0), ("/cam1", 168.0, -46.0)):
+        P = np.array([[230.0, 0, cx, tx], [0, 230.0, 120.0, 0], [0, 0, 1, 0]])
+        topics[f"{cam}/camera_info"] = [(0.0, _camera_info(ts, P[:, :3], np.zeros(5), np.eye(3), P, "plumb_bob",
+                                                           (320, 240)))]
+        topics[f"{cam}/image_rect"] = [(0.0, _image(ts, img, "rgb8", 0.0))]
+    bag = write_bag(tmp_path / "cx.bag", topics)
+    with pytest.raises(InputError, match=r"cx\.bag: the rectified principal points differ \(cx 160 and 168\), so "
+                                         r"disparity 0 is not at infinity"):
+        read_calibration_or_rig(bag)
+
+
+def test_swapped_topics_are_named_by_the_tx_of_their_camera_info(tmp_path: Path) -> None:
+    """The right view's camera_info with Tx = 0, the left's not: the views are the other way round."""
+    from tcstereo_cli.io.calib import read_calibration_or_rig
+
+    for name, image in (("raw.bag", "image_raw"), ("rect.bag", "image_rect")):
+        bag, *_ = _rig_bag(tmp_path / name, (image, image))
+        left, right = f"/cam1/{image}", f"/cam0/{image}"
+        message = (rf"{re.escape(name)}: the right view's /cam0/camera_info has Tx = 0 \(P\[0,3\]\), as a left camera's "
+                   rf"has, and the left view's /cam1/camera_info has Tx = -[0-9.]+: the topics {left} \(left\) and "
+                   rf"{right} \(right\) look swapped; give --topics {right},{left}$")
+        with pytest.raises(InputError, match=message):
+            read_calibration_or_rig(bag, (left, right))
+
+
+def _unstamped(ts, rgb: np.ndarray):
+    """A sensor_msgs/Image of ``rgb`` whose header stamp is 0, as drivers that leave it unset write it."""
+    msg = _image(ts, rgb, "rgb8", 0.0)
+    msg.header.stamp = ts.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+    return msg
+
+
+def test_header_stamps_all_zero_are_replaced_by_the_record_times(stereo_sequence, tmp_path: Path) -> None:
+    """Unset stamps (all 0) time the frames by when the bag recorded them, with a warning; stamps that
+    go back are refused still."""
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+    bag = write_bag(tmp_path / "zero.bag", {
+        "/cam0/image_raw": [(0.1 * k, _unstamped(ts, img)) for k, img in enumerate(left)],
+        "/cam1/image_raw": [(0.1 * k + 0.002, _unstamped(ts, img)) for k, img in enumerate(right) if k != 2],
+    })
+    lview, rview = open_stereo(bag)
+    assert len(lview) == len(rview) == 3  # paired by record time: the right camera dropped frame 2
+    np.testing.assert_allclose(lview.timestamps, T0 + np.array([0.0, 0.1, 0.3]), atol=1e-6)
+    assert (f"{bag}: the header stamps of /cam0/image_raw are all 0 (unset): its frames are timed by the bag's "
+            "record (receive) times instead") in lview.warnings
+    assert BagTopicSource(bag, "/cam1/image_raw").unstamped
+    backwards = write_bag(tmp_path / "back.bag", {
+        "/cam0/image_raw": [(0.1 * k, _image(ts, img, "rgb8", (0.0, 0.2, 0.1, 0.3)[k])) for k, img in enumerate(left)]})
+    with pytest.raises(InputError, match=r"back\.bag: /cam0/image_raw message 2 is stamped 1700000000\.(0999|1000)\d* s, "
+                                         r"not after message 1 \(1700000000\.(1999|2000)\d* s\)$"):
+        BagTopicSource(backwards, "/cam0/image_raw")

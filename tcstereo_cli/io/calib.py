@@ -30,7 +30,11 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
   The lens model is OpenCV's standard one unless the file says ``distortion_model:
   fisheye`` (or ``equidistant``): then ``D1``, ``D2`` are the four ``k1 k2 k3 k4`` of
-  ``cv2.fisheye.stereoCalibrate``, which a four-coefficient ``D`` alone cannot tell apart.
+  ``cv2.fisheye.stereoCalibrate``, which a four-coefficient ``D`` alone cannot tell apart (a rig
+  with four each and no model is warned about). A file with ``P1 P2`` (or ``Q``) beside the
+  rig, or beside ``R T`` or ``R1 R2`` (OpenCV's stereo sample's ``extrinsics.yml``), is read as
+  the rectification, with a warning (:func:`rectified_and_rig_notes`); the sample's
+  ``intrinsics.yml`` alone is refused, naming the ``R T`` it lacks.
 * **Kalibr** camchain YAML (``cam0``, ``cam1`` with ``T_cn_cnm1``; pinhole cameras, ``radtan``
   distortion, which is OpenCV's ``k1 k2 p1 p2``, or ``equidistant``, which is OpenCV's fisheye
   ``k1 k2 k3 k4``): an unrectified :class:`~tcstereo_cli.geometry.rectify.StereoRig`, as for
@@ -38,14 +42,18 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
 * **ASL / EuRoC** ``mav0`` folder (``cam0/sensor.yaml``, ``cam1/sensor.yaml``: ``T_BS``,
   ``intrinsics``, ``radial-tangential`` or ``equidistant`` distortion): an unrectified rig too.
 * **ROS bag** (:mod:`tcstereo_cli.io.rosbag`): the ``camera_info`` topics beside its two image
-  topics (``/cam0/image_raw`` -> ``/cam0/camera_info``). Images on ``image_rect...`` topics are
-  rectified: the calibration comes from the two ``P``. Others are raw: the rig is the cameras'
+  topics, in the image's namespace (``/cam0/image_raw`` -> ``/cam0/camera_info``, and for
+  image_transport's ``/stereo/left/image_raw/compressed`` ``/stereo/left/camera_info``:
+  :func:`~tcstereo_cli.io.rosbag.image_topic_parts`). Images on ``image_rect...`` topics are
+  rectified: the calibration comes from the two ``P`` (whose principal points must agree, as
+  for OpenCV's ``P1 P2``). Others are raw: the rig is the cameras'
   ``K``, ``D`` (``distortion_model`` plumb_bob, rational_polynomial or equidistant) and the pose
   that their rectification ``R`` and ``P`` imply (``X_rect = R X_cam``, the right rectified camera
   at ``P[:, 3] / f`` from the left one, so ``R = R_r^T R_l``, ``T = R_r^T t``).
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
-  and no baseline; the error says so.
+  and no baseline; the error says so. It is the rectification: a file with lens distortion or
+  a rectification rotation is read so with a warning (raw frames need the rig).
 * **Middlebury** ``calib.txt``: ``cam0=[fx 0 cx; 0 fy cy; 0 0 1]``, ``cam1=...``,
   ``doffs=...``, ``baseline=...`` in millimetres (converted to metres).
   Middlebury disparities are offset: ``depth = fx * baseline / (d + doffs)``.
@@ -66,6 +74,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -146,7 +155,14 @@ def _labelled_lines(text: str) -> dict[str, tuple[int, str]]:
 
 
 def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path) -> StereoCalibration:
-    """Rectified calibration from two 3x4 projection matrices ``K [I | -C]``."""
+    """Rectified calibration from two 3x4 projection matrices ``K [I | -C]``.
+
+    Raises:
+        InputError: principal points that differ (:func:`_principal_points_differ`), a focal length
+            that is not positive, a negative baseline (the two swapped).
+    """
+    if abs(P_left[0, 2] - P_right[0, 2]) > 1e-3:
+        raise _principal_points_differ(path, P_left[0, 2], P_right[0, 2])
     fx = float(P_right[0, 0])
     if fx <= 0:
         raise InputError(f"{path}: right projection matrix has non-positive focal length {fx}")
@@ -244,6 +260,7 @@ def _load_yaml(text: str, path: Path) -> Any:
 
 
 def _principal_points_differ(path: Path, cx_left: float, cx_right: float) -> InputError:
+    """The error for a rectification whose two principal points differ in x (disparity 0 not at infinity)."""
     return InputError(
         f"{path}: the rectified principal points differ (cx {cx_left:g} and {cx_right:g}), so disparity 0 "
         "is not at infinity; rectify with cv2.CALIB_ZERO_DISPARITY, or give --fx --fy --cx --cy --baseline"
@@ -296,10 +313,7 @@ def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
     if not all(np.isfinite(m).all() for m in mats.values()):
         raise InputError(f"{path}: OpenCV calibration holds non-finite numbers")
     if "P1" in mats and "P2" in mats:
-        P1, P2 = mats["P1"], mats["P2"]
-        if abs(P1[0, 2] - P2[0, 2]) > 1e-3:
-            raise _principal_points_differ(path, P1[0, 2], P2[0, 2])
-        return _calib_from_projections(P1, P2, path)
+        return _calib_from_projections(mats["P1"], mats["P2"], path)
     if "Q" in mats:
         Q = mats["Q"]
         if Q[0, 0] == 0 or not np.isclose(Q[1, 1], Q[0, 0]):
@@ -313,29 +327,54 @@ def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
         return _make(path, fx=Q[2, 3], fy=Q[2, 3], cx=-Q[0, 3], cy=-Q[1, 3], baseline_m=1.0 / Q[3, 2])
     if rig is not None:
         return rig
-    found = ", ".join(names) or "nothing"
     raise InputError(
         f"{path}: OpenCV calibration needs P1 and P2, or Q, from cv2.stereoRectify, or the unrectified "
-        f"K1 D1 K2 D2 R T of cv2.stereoCalibrate; found {found}"
+        f"K1 D1 K2 D2 R T of cv2.stereoCalibrate; found {', '.join(names) or 'nothing'}{_rig_lacks(names)}"
     )
+
+
+def _rig_missing(names: Collection[str]) -> list[str]:
+    """The entries of the unrectified rig (:data:`_OPENCV_RIG`) that none of ``names`` (the keys of an
+    OpenCV file) gives under any of their names."""
+    return [key for key, aliases in _OPENCV_RIG.items() if not any(alias in names for alias in aliases)]
+
+
+def _rig_lacks(names: Collection[str]) -> str:
+    """What the refusal of an OpenCV file with part of the rig and no ``R T`` adds: the entries it
+    lacks (and, for the intrinsics alone, where OpenCV's stereo sample writes ``R`` and ``T``); ""
+    for a file with none of the rig."""
+    missing = _rig_missing(names)
+    if len(missing) == len(_OPENCV_RIG):
+        return ""
+    sample = (" (OpenCV's stereo sample writes R and T to extrinsics.yml: copy them into this file, without "
+              "R1 R2 P1 P2 Q)" if missing == ["R", "T"] else "")
+    return f"; the rig lacks {' '.join(missing)}{sample}"
+
+
+def _rig_node(storage: Any, key: str) -> tuple[str, Any] | None:
+    """``(name, node)`` of the rig's entry ``key`` (:data:`_OPENCV_RIG`) in an open OpenCV file, under
+    the first of its names the file holds; None when it holds none."""
+    for alias in _OPENCV_RIG[key]:
+        node = storage.getNode(alias)
+        if not node.isNone():
+            return alias, node
+    return None
 
 
 def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
     """The unrectified rig of an open OpenCV file (:data:`_OPENCV_RIG`), or None when it holds
     none of it; a partial one is an error naming what is missing."""
     found: dict[str, np.ndarray] = {}
-    for key, aliases in _OPENCV_RIG.items():
-        for alias in aliases:
-            node = storage.getNode(alias)
-            if not node.isNone():
-                mat = _node_matrix(node)
-                if mat is None:
-                    raise InputError(f"{path}: {alias} must be a matrix")
-                found[key] = mat.astype(np.float64)
-                break
+    for key in _OPENCV_RIG:
+        entry = _rig_node(storage, key)
+        if entry is not None:
+            mat = _node_matrix(entry[1])
+            if mat is None:
+                raise InputError(f"{path}: {entry[0]} must be a matrix")
+            found[key] = mat.astype(np.float64)
     if not {"R", "T"} <= set(found):
         return None
-    missing = [k for k in _OPENCV_RIG if k not in found]
+    missing = _rig_missing(found)
     if missing:
         raise InputError(f"{path}: an unrectified calibration (R, T) needs {' '.join(_OPENCV_RIG)}; missing {' '.join(missing)}")
     size = None
@@ -360,10 +399,23 @@ def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
 
 
 
+def _block_numbers(data: dict, key: str) -> list[float] | None:
+    """The numbers of a matrix block ``key: {rows, cols, data: [...]}`` of a YAML mapping (ROS
+    camera_info, ASL sensor.yaml), or None when it holds no list of numbers there."""
+    block = data.get(key)
+    values = block.get("data") if isinstance(block, dict) else None
+    return _number_list(values, len(values)) if isinstance(values, list) else None
+
+
+def _is_camera_info(data: dict) -> bool:
+    """Whether a YAML mapping is a ROS camera_info (its ``projection_matrix``, none of our own keys)."""
+    return "projection_matrix" in data and "fx" not in data
+
+
 def _read_ros_camera_info(data: dict, path: Path) -> StereoCalibration:
-    block = data["projection_matrix"]
-    values = _number_list(block.get("data") if isinstance(block, dict) else None, 12)
-    if values is None:
+    """The rectified calibration of the right camera's camera_info: its ``projection_matrix``."""
+    values = _block_numbers(data, "projection_matrix")
+    if values is None or len(values) != 12:
         raise InputError(f"{path}: projection_matrix must hold data: [12 numbers]")
     P = np.asarray(values, dtype=np.float64).reshape(3, 4)
     if P[0, 3] == 0:
@@ -484,9 +536,8 @@ def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndar
 
 def _sensor_pose(data: Any, path: Path) -> np.ndarray:
     """``T_BS`` ``[4, 4]`` of an ASL ``sensor.yaml``'s mapping: the sensor's pose in the body frame."""
-    block = data.get("T_BS") if isinstance(data, dict) else None
-    values = _number_list(block.get("data") if isinstance(block, dict) else None, 16)
-    if values is None:
+    values = _block_numbers(data, "T_BS") if isinstance(data, dict) else None
+    if values is None or len(values) != 16:
         raise InputError(f"{path}: T_BS must hold data: [16 numbers] (the camera's pose in the body frame)")
     return np.asarray(values, dtype=np.float64).reshape(4, 4)
 
@@ -525,7 +576,7 @@ def _read_mapping(data: Any, path: Path) -> StereoCalibration | StereoRig:
     """The calibration of a JSON / YAML file's parsed mapping: ours, ROS camera_info or Kalibr."""
     if not isinstance(data, dict):
         raise InputError(f"{path}: calibration must be a mapping with keys fx, fy, cx, cy, baseline")
-    if "projection_matrix" in data and "fx" not in data:
+    if _is_camera_info(data):
         return _read_ros_camera_info(data, path)
     if "cam0" in data and "cam1" in data and "fx" not in data:
         return _read_kalibr(data, path)
@@ -604,14 +655,16 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
     from tcstereo_cli.io import rosbag
 
     views = rosbag.view_topics(path, topics)
-    info_topics = [t.rsplit("/", 1)[0] + "/camera_info" for t in views]
+    parts = [rosbag.image_topic_parts(t) for t in views]
+    info_topics = [f"{namespace}/camera_info" for namespace, _ in parts]
     found = rosbag.first_messages(path, info_topics)
     missing = [t for t in info_topics if t not in found]
     if missing:
         raise InputError(f"{path}: no {', '.join(missing)} beside the image topics {', '.join(views)}; "
                          "give the calibration as a file (--calib FILE)")
     left, right = (_camera_info(found[t], t, path) for t in info_topics)
-    if all(t.rsplit("/", 1)[-1].startswith("image_rect") for t in views):
+    _check_views_in_order(path, views, info_topics, left["P"], right["P"])
+    if all(name.startswith("image_rect") for _, name in parts):
         return _calib_from_projections(left["P"], right["P"], path)
     _same_cameras(path, left["size"], right["size"], left["lens"], right["lens"])
     P_r = right["P"]
@@ -619,6 +672,20 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
     R_rel = right["R"].T @ left["R"]
     return _rig(path, left["K"], left["D"], right["K"], right["D"], R_rel, right["R"].T @ t_rect, left["size"],
                 left["lens"])
+
+
+def _check_views_in_order(path: Path, views: tuple[str, str], info_topics: list[str], P_left: np.ndarray,
+                          P_right: np.ndarray) -> None:
+    """Refuse a bag's views taken in the wrong order: the right view's camera_info has ``Tx = 0``
+    (``P[0, 3]``), as a left camera's has, and the left view's a non-zero one.
+
+    Raises:
+        InputError: naming the two topics, and the ``--topics`` that takes them the other way round.
+    """
+    if P_right[0, 3] == 0 and P_left[0, 3] != 0:
+        raise InputError(f"{path}: the right view's {info_topics[1]} has Tx = 0 (P[0,3]), as a left camera's has, and "
+                         f"the left view's {info_topics[0]} has Tx = {P_left[0, 3]:g}: the topics {views[0]} (left) and "
+                         f"{views[1]} (right) look swapped; give --topics {views[1]},{views[0]}")
 
 
 @dataclass(frozen=True)
@@ -703,21 +770,85 @@ def _calibration(contents: _Contents, frames: str | Path | None) -> StereoCalibr
 
 
 def _rig_notes(contents: _Contents) -> list[str]:
-    """:func:`rectified_and_rig_notes` of a file read."""
-    if contents.kind != "opencv":
-        return []
+    """:func:`rectified_and_rig_notes` of a file read: an OpenCV file's (:func:`_opencv_notes`), a ROS
+    camera_info's (:func:`_camera_info_notes`)."""
     try:
-        storage = contents.storage()
+        if contents.kind == "opencv":
+            return _opencv_notes(contents.storage(), contents.path)
+        if contents.kind in ("json", "yaml"):
+            data = contents.mapping()
+            return _camera_info_notes(data, contents.path) if isinstance(data, dict) else []
     except InputError:
         return []  # the reader of the calibration says what is wrong with it
-    has = {name for name in (*_OPENCV_SHAPES, *(n for names in _OPENCV_RIG.values() for n in names))
-           if not storage.getNode(name).isNone()}
-    rig = all(any(n in has for n in names) for names in _OPENCV_RIG.values())
-    if not (rig and {"P1", "P2"} <= has):
+    return []
+
+
+#: what an OpenCV file's rectified calibration is read from, in the order :func:`_read_opencv` tries them
+_RECTIFIED_ENTRIES = (("P1", "P2"), ("Q",))
+#: the entries cv2.stereoRectify's rectification is saved with (OpenCV's stereo sample: extrinsics.yml)
+_RECTIFICATION_ENTRIES = ("R", "T", "R1", "R2")
+
+
+def _opencv_notes(storage: Any, path: Path) -> list[str]:
+    """How an open OpenCV file is read, where that may not be what it was saved for: the rectification
+    (``P1 P2`` or ``Q``) beside the rig (``K1 D1 K2 D2 R T``) or beside part of it (``R T``, ``R1 R2``);
+    a rig whose lenses may be fisheyes (:func:`_four_coefficient_notes`)."""
+    names = set(storage.root().keys())
+    read_as = next((" ".join(entries) for entries in _RECTIFIED_ENTRIES if set(entries) <= names), None)
+    missing = _rig_missing(names)
+    if read_as is None:
+        return [] if missing else _four_coefficient_notes(storage, path)
+    if not missing:
+        return [f"{path} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification ({read_as}): it is "
+                "read as the rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, "
+                "and tcstereo run rectifies them with the rig"]
+    beside = [name for name in _RECTIFICATION_ENTRIES if name in names]
+    if not beside:
         return []
-    return [f"{contents.path} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2): it is "
-            "read as the rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, "
-            "and tcstereo run rectifies them with the rig"]
+    return [f"{path} holds {' '.join(beside)} beside {read_as}, as cv2.stereoRectify's output is saved (OpenCV's "
+            f"stereo sample's extrinsics.yml), without the rig's {' '.join(missing)}: it is read as the "
+            f"rectification ({read_as}), right only for frames already rectified; for raw frames give one file with "
+            "the rig K1 D1 K2 D2 R T (the stereo sample's M1 D1 M2 D2 of intrinsics.yml and R T of extrinsics.yml, "
+            "without R1 R2 P1 P2 Q), and tcstereo run rectifies them with it"]
+
+
+def _four_coefficient_notes(storage: Any, path: Path) -> list[str]:
+    """A warning for an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients each and that states
+    no ``distortion_model``: read as the standard model's ``k1 k2 p1 p2``, which a fisheye's
+    ``k1 k2 k3 k4`` cannot be told apart from."""
+    if not storage.getNode("distortion_model").isNone():
+        return []
+    sizes = []
+    for key in ("D1", "D2"):
+        entry = _rig_node(storage, key)
+        mat = None if entry is None else _node_matrix(entry[1])
+        sizes.append(None if mat is None else mat.size)
+    if sizes != [4, 4]:
+        return []
+    return [f"{path}: D1 and D2 hold 4 coefficients and the file states no distortion_model: they are read as "
+            "the standard (pinhole) model's k1 k2 p1 p2; if the lenses are fisheyes (cv2.fisheye's k1 k2 k3 k4), "
+            "add distortion_model: fisheye to the file"]
+
+
+def _camera_info_notes(data: dict, path: Path) -> list[str]:
+    """A warning for a ROS camera_info YAML of a camera whose raw images are distorted or rotated by
+    the rectification (non-zero ``distortion_coefficients``, a ``rectification_matrix`` other than
+    the identity): it is read through ``projection_matrix`` as the rectified calibration."""
+    if not _is_camera_info(data):
+        return []
+    found = []
+    distortion = _block_numbers(data, "distortion_coefficients")
+    if distortion is not None and any(distortion):
+        found.append("non-zero distortion_coefficients")
+    rotation = _block_numbers(data, "rectification_matrix")
+    if rotation is not None and len(rotation) == 9 and not np.allclose(rotation, np.eye(3).ravel(), rtol=0, atol=1e-9):
+        found.append("a rectification_matrix other than the identity")
+    if not found:
+        return []
+    return [f"{path} is a camera_info with {' and '.join(found)}: it is read through its projection_matrix as the "
+            "rectification, right only for frames already rectified (image_rect topics); for raw frames "
+            "(image_raw) give --calib the bag, whose camera_info topics beside the image topics give the rig, or "
+            "the rig as an OpenCV file (K1 D1 K2 D2 R T) or a Kalibr camchain, and tcstereo run rectifies them"]
 
 
 def _stated_size(contents: _Contents) -> tuple[int, int] | None:
@@ -818,10 +949,19 @@ def calibration_facts(path: str | Path) -> CalibrationFacts:
 
 
 def rectified_and_rig_notes(path: str | Path) -> list[str]:
-    """A warning for an OpenCV file that holds both the unrectified rig (``K1 D1 K2 D2 R T``) and
-    its rectification (``P1 P2``), as people save everything ``cv2.stereoCalibrate`` and
-    ``cv2.stereoRectify`` return: it is read as a rectified calibration, right only for frames
-    already rectified. Empty for any other file."""
+    """Warnings on how a calibration file is read where that may not be what it was saved for:
+
+    * an OpenCV file that holds its rectification (``P1 P2`` or ``Q``) beside the unrectified rig
+      (``K1 D1 K2 D2 R T``), as people save everything ``cv2.stereoCalibrate`` and
+      ``cv2.stereoRectify`` return, or beside part of it (``R T``, ``R1 R2``, as OpenCV's stereo
+      sample writes ``extrinsics.yml``): it is read as a rectified calibration, right only for
+      frames already rectified;
+    * an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients and that names no
+      ``distortion_model``: read as pinhole ``k1 k2 p1 p2``, not as a fisheye's ``k1 k2 k3 k4``;
+    * a ROS camera_info YAML with lens distortion or a rectification rotation: read through its
+      ``projection_matrix``, right only for rectified (``image_rect``) frames.
+
+    Empty for any other file."""
     p = Path(path)
     if not p.is_file():
         return []

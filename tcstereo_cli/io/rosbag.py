@@ -4,7 +4,8 @@ Robot recordings (EuRoC, TUM-VI, most stereo cameras' drivers) come as bags with
 per camera. :class:`BagTopicSource` is one such topic as a :class:`~tcstereo_cli.io.frames.FrameSource`:
 ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``8UC1``,
 ``8UC3``, ``16UC1`` and 8-bit Bayer encodings) or ``sensor_msgs/CompressedImage`` (JPEG, PNG), with
-the messages' header stamps as the frame times. :func:`bag_view_sources` opens two topics, and
+the messages' header stamps as the frame times (a topic whose stamps are all 0, unset by its driver,
+is timed by the bag's record times instead, with a warning). :func:`bag_view_sources` opens two topics, and
 :func:`~tcstereo_cli.io.frames.open_stereo` keeps the frames both cameras have
 (:func:`~tcstereo_cli.io.frames.pair_views`): a message without a
 partner within a third of the frame interval (a dropped frame) is left out, so that the pairs stay
@@ -26,14 +27,16 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.frames import FrameSource, SampleRange, share_sample_range, to_rgb_uint8
 from tcstereo_cli.wording import plural
 
-__all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_view_sources", "bag_views", "first_messages", "image_topics", "is_bag",
-           "open_bag_topic", "view_topics"]
+__all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_view_sources", "bag_views", "first_messages", "image_topic_parts",
+           "image_topics", "is_bag", "open_bag_topic", "view_topics"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 _BAYER = {"bayer_rggb8": "COLOR_BayerBG2RGB", "bayer_bggr8": "COLOR_BayerRG2RGB",
           "bayer_gbrg8": "COLOR_BayerGR2RGB", "bayer_grbg8": "COLOR_BayerGB2RGB"}
 _CHANNELS = {"mono8": 1, "8UC1": 1, "mono16": 1, "16UC1": 1, "rgb8": 3, "bgr8": 3, "8UC3": 3, "rgba8": 4, "bgra8": 4}
+#: image_transport's names of an image's encoded sub-topic (``/cam/image_raw/compressed``)
+TRANSPORTS = ("compressed", "compressedDepth", "theora")
 
 
 def is_bag(path: str | Path) -> bool:
@@ -63,6 +66,16 @@ def _open(path: Path) -> Any:
     except Exception as err:  # rosbags raises its own reader errors, and OSError
         raise InputError(f"{path}: cannot read the bag ({' '.join(str(err).split()) or type(err).__name__})") from None
     return reader
+
+
+def image_topic_parts(topic: str) -> tuple[str, str]:
+    """``(namespace, image name)`` of an image topic, image_transport's last part (:data:`TRANSPORTS`)
+    left out: ``/cam0/image_raw`` -> ``("/cam0", "image_raw")``, ``/stereo/left/image_raw/compressed``
+    -> ``("/stereo/left", "image_raw")``. A camera's ``camera_info`` is ``namespace/camera_info``."""
+    above, _, last = topic.rpartition("/")
+    if last in TRANSPORTS and above.rpartition("/")[2]:
+        above, _, last = above.rpartition("/")
+    return above, last
 
 
 def image_topics(path: str | Path) -> list[str]:
@@ -108,7 +121,11 @@ class BagTopicSource(FrameSource):
     """The frames of one image topic of a bag, in recorded order, read lazily.
 
     Opening reads the topic once (header stamps and the first image's size); the messages'
-    header stamps must increase.
+    header stamps must increase. A topic whose stamps are all 0 (:attr:`unstamped`: its driver
+    left them unset) is timed by the bag's record times, which must increase, with a warning.
+
+    Attributes:
+        unstamped: whether the header stamps are all 0 and the record times time the frames.
 
     Raises:
         InputError: a topic the bag does not hold (the message lists the image topics it does),
@@ -127,28 +144,34 @@ class BagTopicSource(FrameSource):
             self.msgtype = conns[0].msgtype
             if self.msgtype not in IMAGE_TYPES:
                 raise InputError(f"{self.path}: topic {topic} holds {self.msgtype}, not images")
-            stamps, first, probe = [], None, SampleRange()
-            for conn, _, raw in reader.messages(connections=conns):
+            stamps, recorded, first, probe = [], [], None, SampleRange()
+            for conn, t_ns, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                recorded.append(1e-9 * t_ns)
                 if first is None:
                     first = _decode(msg, self.msgtype, self.name(0), probe)
         finally:
             reader.close()
         if first is None:
             raise InputError(f"{self.path}: topic {topic} has no messages")
-        self._timestamps = np.asarray(stamps, dtype=np.float64)
-        bad = np.flatnonzero(np.diff(self._timestamps) <= 0)
-        if bad.size:
-            i = int(bad[0]) + 1
-            raise InputError(f"{self.path}: {topic} message {i} is stamped {self._timestamps[i]:.9f} s, "
-                             f"not after message {i - 1} ({self._timestamps[i - 1]:.9f} s)")
+        self.unstamped = not any(stamps)
+        self._timestamps = _increasing_times(np.asarray(recorded if self.unstamped else stamps, dtype=np.float64),
+                                             f"{self.path}: {topic}", "recorded at" if self.unstamped else "stamped")
         self._size = first.shape[:2]
         self._first_peak = probe.peak if probe.peak >= 0 else None
         share_sample_range([self], None)
 
     def __len__(self) -> int:
         return len(self._timestamps)
+
+    @property
+    def warnings(self) -> list[str]:
+        """That the frames are timed by the bag's record times, the header stamps being all 0."""
+        if not self.unstamped:
+            return []
+        return [f"{self.path}: the header stamps of {self.topic} are all 0 (unset): its frames are timed by the "
+                "bag's record (receive) times instead"]
 
     @property
     def size(self) -> tuple[int, int]:
@@ -159,7 +182,8 @@ class BagTopicSource(FrameSource):
 
     @property
     def timestamps(self) -> np.ndarray:
-        """The messages' header stamps, seconds."""
+        """The messages' header stamps, seconds; their record times when the stamps are all 0
+        (:attr:`unstamped`)."""
         return self._timestamps
 
     def first_frame_peak(self) -> int | None:
@@ -182,6 +206,21 @@ class BagTopicSource(FrameSource):
                     yield i, img
         finally:
             reader.close()
+
+
+def _increasing_times(times: np.ndarray, where: str, timed: str) -> np.ndarray:
+    """``times`` ``[N]`` (seconds) of a topic's messages when they increase.
+
+    Raises:
+        InputError: ``"{where} message {i} is {timed} ... s, not after message {i - 1}"`` for the
+            first message that does not come after the one before.
+    """
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise InputError(f"{where} message {i} is {timed} {times[i]:.9f} s, not after message {i - 1} "
+                         f"({times[i - 1]:.9f} s)")
+    return times
 
 
 def _chosen_topics(path: Path, topics: tuple[str, ...] | None, count: int, pick: str, given: str) -> tuple[str, ...]:
