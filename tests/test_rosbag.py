@@ -141,6 +141,8 @@ def test_a_ros2_bag_of_compressed_images_and_dropped_frames(stereo_sequence, tmp
         np.testing.assert_array_equal(l_img, left[k])
         np.testing.assert_array_equal(r_img, right[k])
     assert [i for i, _ in rview.iter_frames(1)] == [1, 2]
+    # the note names each view by its topic (it named the bag twice)
+    assert f"of {bag} /left/image/compressed and 0 of 3 of {bag} /right/image/compressed have no frame" in lview.warnings[-1]
 
 
 def test_a_topic_of_side_by_side_frames(stereo_sequence, tmp_path: Path) -> None:

@@ -293,6 +293,11 @@ class FrameSource(ABC):
         (colour); None when not known."""
         return None
 
+    @property
+    def label(self) -> str:
+        """The view for a message about all its frames: its :attr:`path` (a bag's topic adds its name)."""
+        return str(self.path)
+
     def where(self, i: int) -> str:
         """Frame ``i`` for a message, with its folder: ``left/000000.png``, or ``clips/a.mp4 frame 3``
         (a video's and a bag's labels start with their file's name)."""
@@ -689,6 +694,10 @@ class _DerivedSource(FrameSource):
     def stored_channels(self) -> int | None:
         return self.inner.stored_channels()
 
+    @property
+    def label(self) -> str:
+        return self.inner.label
+
 
 class MappedSource(_DerivedSource):
     """A source whose frames pass through a function, read lazily (``tcstereo run`` rectifies
@@ -853,8 +862,8 @@ def _kept_pairs(left: FrameSource, right: FrameSource, keep_l: np.ndarray, keep_
                 matched: str) -> tuple[FrameSource, FrameSource]:
     """The frames ``keep_l`` / ``keep_r`` (``[M]`` indices) of two views, in step, with a warning on the
     left one saying how many of each view were left out; ``matched`` says how frames pair up."""
-    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.path} and {len(right) - len(keep_r)} of "
-            f"{len(right)} of {right.path} have no frame of the other view {matched} and are left out; "
+    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.label} and {len(right) - len(keep_r)} of "
+            f"{len(right)} of {right.label} have no frame of the other view {matched} and are left out; "
             f"the {len(keep_l)} pairs are numbered 0-{len(keep_l) - 1}")
     return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
 

@@ -181,6 +181,10 @@ class BagTopicSource(FrameSource):
         return f"{self.path.name} {self.topic} message {i}"
 
     @property
+    def label(self) -> str:
+        return f"{self.path} {self.topic}"
+
+    @property
     def timestamps(self) -> np.ndarray:
         """The messages' header stamps, seconds; their record times when the stamps are all 0
         (:attr:`unstamped`)."""
