@@ -294,7 +294,7 @@ class FrameSource(ABC):
         return None
 
     @property
-    def label(self) -> str:
+    def display_path(self) -> str:
         """The view for a message about all its frames: its :attr:`path` (a bag's topic adds its name)."""
         return str(self.path)
 
@@ -695,8 +695,8 @@ class _DerivedSource(FrameSource):
         return self.inner.stored_channels()
 
     @property
-    def label(self) -> str:
-        return self.inner.label
+    def display_path(self) -> str:
+        return self.inner.display_path
 
 
 class MappedSource(_DerivedSource):
@@ -862,8 +862,8 @@ def _kept_pairs(left: FrameSource, right: FrameSource, keep_l: np.ndarray, keep_
                 matched: str) -> tuple[FrameSource, FrameSource]:
     """The frames ``keep_l`` / ``keep_r`` (``[M]`` indices) of two views, in step, with a warning on the
     left one saying how many of each view were left out; ``matched`` says how frames pair up."""
-    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.label} and {len(right) - len(keep_r)} of "
-            f"{len(right)} of {right.label} have no frame of the other view {matched} and are left out; "
+    note = (f"{len(left) - len(keep_l)} of {len(left)} frames of {left.display_path} and {len(right) - len(keep_r)} of "
+            f"{len(right)} of {right.display_path} have no frame of the other view {matched} and are left out; "
             f"the {len(keep_l)} pairs are numbered 0-{len(keep_l) - 1}")
     return SubsetSource(left, keep_l, note), SubsetSource(right, keep_r)
 

@@ -181,7 +181,7 @@ class BagTopicSource(FrameSource):
         return f"{self.path.name} {self.topic} message {i}"
 
     @property
-    def label(self) -> str:
+    def display_path(self) -> str:
         return f"{self.path} {self.topic}"
 
     @property
