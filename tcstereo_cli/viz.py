@@ -6,7 +6,9 @@ Pure array functions (no file I/O). Every image here is ``[H, W, 3]`` uint8 RGB;
 Colour maps are 256-entry look-up tables: a value ``v`` is drawn with entry
 ``round(255 * clip((v - vmin) / (vmax - vmin), 0, 1))``, so one fixed
 ``(vmin, vmax)`` gives the same value the same colour in every frame of a video.
-Invalid disparities (``<= 0`` or non-finite) are black.
+Invalid disparities (``<= 0`` or non-finite) are :data:`INVALID_RGB`, a dark grey that no
+map holds (black is the lowest colour of ``kitti``, ``inferno`` and ``magma``), and so are
+the pixels of an error map without ground truth.
 
 Maps: ``turbo``, ``inferno``, ``magma``, ``viridis``, ``jet``, ``plasma``
 (OpenCV's tables) and ``kitti`` (the KITTI development kit's disparity colours:
@@ -28,14 +30,19 @@ if TYPE_CHECKING:
 
 __all__ = [
     "COLORMAPS",
+    "ERROR_LABEL",
+    "INVALID_RGB",
     "ColourScale",
     "colorize_disparity",
     "colormap_lut",
     "colour_bar",
     "compose_panel",
+    "error_bar",
     "error_map",
     "figure_png",
+    "format_value",
     "robust_range",
+    "valid_disparity",
 ]
 
 _CV2_MAPS = {
@@ -47,6 +54,17 @@ _CV2_MAPS = {
     "jet": cv2.COLORMAP_JET,
 }
 COLORMAPS: tuple[str, ...] = (*_CV2_MAPS, "kitti")
+
+#: the colour of pixels with nothing to show (invalid disparity, no ground truth): a dark grey
+#: 79 or more (summed over R, G, B) from every entry of every map in :data:`COLORMAPS` and
+#: from every error colour, so that it reads as a hole in a lossy video too
+INVALID_RGB: tuple[int, int, int] = (80, 80, 80)
+
+#: the label of the error map's legend (:func:`error_bar`)
+ERROR_LABEL = "|d-gt| [px]"
+
+#: magnitudes from which :func:`format_value` writes ``%g`` rather than fixed-point digits
+_FIXED_POINT_BELOW = 1e6
 
 # KITTI devkit disparity colours: anchor colours (RGB in [0, 1]) and the relative
 # width of the segment that blends each anchor into the next one.
@@ -84,10 +102,29 @@ def colormap_lut(cmap: str) -> np.ndarray:
     return lut
 
 
+def valid_disparity(disp: np.ndarray) -> np.ndarray:
+    """The valid pixels of a disparity map (finite and ``> 0``), bool, of its shape."""
+    d = np.asarray(disp)
+    return np.isfinite(d) & (d > 0)
+
+
+def _fraction(values: np.ndarray | float, vmin: float, vmax: float) -> np.ndarray:
+    """Where ``values`` lie in ``[vmin, vmax]``: 0 at ``vmin``, 1 at ``vmax`` (not clipped). Halved
+    first, which is exact, so that a span past the largest float (``-1e308, 1e308``) does not
+    overflow to inf; a ``vmax <= vmin`` counts as a span of 1."""
+    lo, hi = 0.5 * float(vmin), 0.5 * float(vmax)
+    span = hi - lo if hi > lo else 0.5
+    return (0.5 * np.asarray(values, dtype=np.float64) - lo) / span
+
+
+def _lut_entries(fraction: np.ndarray) -> np.ndarray:
+    """Table entries (0 to 255) of fractions of the range, clipped to it (NaN: entry 0)."""
+    return np.round(np.clip(np.nan_to_num(fraction), 0.0, 1.0) * 255).astype(np.intp)
+
+
 def _lut_index(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    span = vmax - vmin if vmax > vmin else 1.0
-    t = (np.asarray(values, dtype=np.float64) - vmin) / span
-    return np.round(np.clip(np.nan_to_num(t), 0.0, 1.0) * 255).astype(np.intp)
+    """Table entries of ``values`` drawn with the range ``(vmin, vmax)``."""
+    return _lut_entries(_fraction(values, vmin, vmax))
 
 
 def colorize_disparity(disp: np.ndarray, vmin: float, vmax: float, cmap: str = "turbo") -> np.ndarray:
@@ -99,14 +136,14 @@ def colorize_disparity(disp: np.ndarray, vmin: float, vmax: float, cmap: str = "
             (values outside are clipped).
         cmap: a name from :data:`COLORMAPS`.
     Returns:
-        ``[H, W, 3]`` uint8 RGB; invalid pixels black.
+        ``[H, W, 3]`` uint8 RGB; invalid pixels :data:`INVALID_RGB`.
     """
     d = np.asarray(disp)
     if d.ndim != 2:
         raise ValueError(f"colorize_disparity: expected [H, W], got {list(d.shape)}")
-    valid = np.isfinite(d) & (d > 0)
-    out = colormap_lut(cmap)[_lut_index(np.where(valid, d, vmin), vmin, vmax)]
-    out[~valid] = 0
+    valid = valid_disparity(d)
+    out = colormap_lut(cmap)[_lut_index(np.where(valid, d, 0.0), vmin, vmax)]  # invalid ones replaced below
+    out[~valid] = INVALID_RGB
     return out
 
 
@@ -141,7 +178,7 @@ def robust_range(
     seen = 0
     for disp in disparity_iter:
         d = np.asarray(disp, dtype=np.float32).ravel()
-        vals = d[np.isfinite(d) & (d > 0)]
+        vals = d[valid_disparity(d)]
         if vals.size > per_frame:
             vals = vals[np.linspace(0, vals.size - 1, per_frame).astype(np.intp)]
         k = vals.size
@@ -182,44 +219,77 @@ class ColourScale:
     label: str = "disp [px]"
 
 
+def format_value(value: float, decimals: int) -> str:
+    """``value`` with ``decimals`` digits after the point (``"12.5"``), or in ``%g`` form from a
+    magnitude of a million (``"-1e+308"``), which would otherwise take hundreds of digits."""
+    if abs(value) < _FIXED_POINT_BELOW:
+        return f"{value:.{decimals}f}"
+    return f"{value:g}"
+
+
 def _format_tick(v: float, span: float) -> str:
-    if span >= 20:
-        return f"{v:.0f}"
-    if span >= 2:
-        return f"{v:.1f}"
-    return f"{v:.2f}"
+    """A colour bar's tick value, with as many decimals as a range of ``span`` needs."""
+    return format_value(v, 0 if span >= 20 else 1 if span >= 2 else 2)
+
+
+@dataclass(frozen=True)
+class _BarLayout:
+    """Where the parts of a vertical bar of ``height`` pixels go: the text scale and height, the
+    margin, the top of the colour strip and its width and height."""
+
+    scale: float
+    text_h: int
+    margin: int
+    top: int
+    strip_w: int
+    strip_h: int
+
+
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _bar_layout(height: int) -> _BarLayout:
+    """The :class:`_BarLayout` of a bar ``height`` pixels tall: a label line above the strip."""
+    scale = float(np.clip(height / 700.0, 0.28, 0.6))
+    (_, text_h), _ = cv2.getTextSize("0", _FONT, scale, 1)
+    margin = max(3, text_h)
+    top = 2 * margin + text_h
+    return _BarLayout(scale, text_h, margin, top, max(8, height // 30), max(1, height - top - margin))
+
+
+def _draw_bar(height: int, label: str, colours: np.ndarray, ticks: Sequence[tuple[float, str]]) -> np.ndarray:
+    """A vertical bar on black: ``label`` above a strip of ``colours`` (``[strip_h, 3]`` uint8,
+    top row first, of :func:`_bar_layout`'s ``strip_h``), and ``ticks`` beside it, each
+    ``(fraction of the strip from its bottom, text)``. Read-only."""
+    lay = _bar_layout(height)
+    white = (255, 255, 255)
+    text_w = max([cv2.getTextSize(s, _FONT, lay.scale, 1)[0][0] for _, s in ticks] or [0])
+    label_w = cv2.getTextSize(label, _FONT, lay.scale, 1)[0][0]
+    width = max(lay.margin + lay.strip_w + 4 + text_w + lay.margin, label_w + 2 * lay.margin)
+    bar = np.zeros((height, width, 3), np.uint8)
+    bar[lay.top : lay.top + lay.strip_h, lay.margin : lay.margin + lay.strip_w] = colours[:, None, :]
+    cv2.putText(bar, label, (lay.margin, lay.margin + lay.text_h), _FONT, lay.scale, white, 1, cv2.LINE_AA)
+    x = lay.margin + lay.strip_w
+    for fraction, text in ticks:
+        y = lay.top + int(round((1.0 - fraction) * (lay.strip_h - 1)))
+        cv2.line(bar, (x, y), (x + 3, y), white, 1)
+        y_text = int(np.clip(y + lay.text_h // 2, lay.top + lay.text_h, height - 1))
+        cv2.putText(bar, text, (x + 5, y_text), _FONT, lay.scale, white, 1, cv2.LINE_AA)
+    bar.flags.writeable = False
+    return bar
 
 
 @functools.lru_cache(maxsize=16)
 def _colour_bar_cached(height: int, vmin: float, vmax: float, cmap: str, label: str) -> np.ndarray:
-    font = cv2.FONT_HERSHEY_SIMPLEX
-    scale = float(np.clip(height / 700.0, 0.28, 0.6))
-    thick = 1
-    (_, text_h), _ = cv2.getTextSize("0", font, scale, thick)
-    margin = max(3, text_h)
-    top, bottom = 2 * margin + text_h, margin
-    strip_w = max(8, height // 30)
-    n_ticks = int(np.clip((height - top - bottom) // (3 * text_h), 2, 6))
-    ticks = np.linspace(vmin, vmax, n_ticks)
-    labels = [_format_tick(v, vmax - vmin) for v in ticks]
-    text_w = max(cv2.getTextSize(s, font, scale, thick)[0][0] for s in labels)
-    label_w = cv2.getTextSize(label, font, scale, thick)[0][0]
-    width = max(margin + strip_w + 4 + text_w + margin, label_w + 2 * margin)
-    bar = np.zeros((height, width, 3), np.uint8)
-    strip_h = max(1, height - top - bottom)
-    # top row = vmax, bottom row = vmin
-    ramp = np.linspace(vmax, vmin, strip_h)
-    colours = colormap_lut(cmap)[_lut_index(ramp, vmin, vmax)]
-    bar[top : top + strip_h, margin : margin + strip_w] = colours[:, None, :]
-    white = (255, 255, 255)
-    cv2.putText(bar, label, (margin, margin + text_h), font, scale, white, thick, cv2.LINE_AA)
-    for v, s in zip(ticks, labels):
-        y = top + int(round((vmax - v) / (vmax - vmin) * (strip_h - 1)))
-        cv2.line(bar, (margin + strip_w, y), (margin + strip_w + 3, y), white, 1)
-        y_text = int(np.clip(y + text_h // 2, top + text_h, height - 1))
-        cv2.putText(bar, s, (margin + strip_w + 5, y_text), font, scale, white, thick, cv2.LINE_AA)
-    bar.flags.writeable = False
-    return bar
+    """:func:`colour_bar`, drawn once per size and range (a video draws it on every frame)."""
+    lay = _bar_layout(height)
+    n_ticks = int(np.clip(lay.strip_h // (3 * lay.text_h), 2, 6))
+    fractions = np.linspace(0.0, 1.0, n_ticks)
+    span = 2.0 * (0.5 * vmax - 0.5 * vmin)  # inf past the largest float: ticks then in %g form
+    values = (1.0 - fractions) * vmin + fractions * vmax  # no overflow, unlike vmin + f * (vmax - vmin)
+    ticks = [(float(f), _format_tick(float(v), span)) for f, v in zip(fractions, values)]
+    colours = colormap_lut(cmap)[_lut_entries(np.linspace(1.0, 0.0, lay.strip_h))]
+    return _draw_bar(height, label, colours, ticks)
 
 
 def colour_bar(height: int, vmin: float, vmax: float, cmap: str = "turbo", label: str = "disp [px]") -> np.ndarray:
@@ -227,60 +297,16 @@ def colour_bar(height: int, vmin: float, vmax: float, cmap: str = "turbo", label
 
     Args:
         height: pixels (>= 16).
-        vmin, vmax: the value range (``vmax > vmin``).
+        vmin, vmax: the value range (finite, ``vmax > vmin``).
     Returns:
         ``[height, w, 3]`` uint8 RGB on black; ``w`` fits the tick labels.
     """
     if height < 16:
         raise ValueError(f"colour_bar: height must be >= 16, got {height}")
-    if not vmax > vmin:
-        raise ValueError(f"colour_bar: need vmax > vmin, got vmin={vmin}, vmax={vmax}")
+    if not (np.isfinite(vmin) and np.isfinite(vmax) and vmax > vmin):
+        raise ValueError(f"colour_bar: need finite vmin, vmax with vmax > vmin, got vmin={vmin}, vmax={vmax}")
     colormap_lut(cmap)  # validate the name
     return _colour_bar_cached(int(height), float(vmin), float(vmax), cmap, label).copy()
-
-
-def _pad_to(img: np.ndarray, h: int, w: int) -> np.ndarray:
-    return np.pad(img, ((0, h - img.shape[0]), (0, w - img.shape[1]), (0, 0)))
-
-
-def compose_panel(
-    left_rgb: np.ndarray | None,
-    disp_rgb: np.ndarray,
-    layout: str = "side",
-    bar: ColourScale | None = None,
-    extra: Sequence[np.ndarray] = (),
-) -> np.ndarray:
-    """One video frame from the left image, the colourised disparity and more panels.
-
-    Layouts: ``"side"`` = ``[left | disparity | extra...]``, ``"stack"`` = left
-    above disparity above the extras, ``"disp"`` = ``[disparity | extra...]``
-    (``left_rgb`` unused). The colour bar of ``bar`` (if given) is appended at
-    the right, as tall as the whole panel.
-
-    Args:
-        left_rgb: ``[H, W, 3]`` uint8 or ``None`` (only with ``layout="disp"``).
-        disp_rgb: ``[H, W, 3]`` uint8.
-        extra: further ``[H, W, 3]`` uint8 panels (e.g. an error map).
-    Returns:
-        ``[H', W', 3]`` uint8 RGB.
-    """
-    if layout not in ("side", "stack", "disp"):
-        raise ValueError(f"compose_panel: layout must be 'side', 'stack' or 'disp', got {layout!r}")
-    panels = [disp_rgb, *extra]
-    if layout != "disp":
-        if left_rgb is None:
-            raise ValueError(f"compose_panel: layout {layout!r} needs the left image")
-        panels.insert(0, left_rgb)
-    shape = disp_rgb.shape
-    for p in panels:
-        if p.ndim != 3 or p.shape != shape or p.dtype != np.uint8:
-            raise ValueError(f"compose_panel: panels must all be {list(shape)} uint8, got {list(p.shape)} {p.dtype}")
-    body = np.concatenate(panels, axis=0 if layout == "stack" else 1)
-    if bar is None:
-        return body
-    strip = colour_bar(max(16, body.shape[0]), bar.vmin, bar.vmax, bar.cmap, bar.label)
-    h = max(body.shape[0], strip.shape[0])
-    return np.concatenate([_pad_to(body, h, body.shape[1]), _pad_to(strip, h, strip.shape[1])], axis=1)
 
 
 # Error colours: bin upper edges in pixels and their RGB colours, from dark blue
@@ -303,29 +329,106 @@ _ERROR_COLOURS = np.array(
     ],
     dtype=np.uint8,
 )
+#: the bin whose lower edge, 3 px, is always labelled on the error bar
+_OUTLIER_BIN = 5
+
+
+@functools.lru_cache(maxsize=4)
+def _error_bar_cached(height: int) -> np.ndarray:
+    """:func:`error_bar`, drawn once per height."""
+    lay = _bar_layout(height)
+    n_bins = len(_ERROR_COLOURS)
+    rows = (np.arange(lay.strip_h) + 0.5) / lay.strip_h  # from the top
+    colours = _ERROR_COLOURS[np.minimum(((1.0 - rows) * n_bins).astype(np.intp), n_bins - 1)]
+    step = max(1, int(np.ceil(1.5 * lay.text_h * n_bins / lay.strip_h)))  # labels at least 1.5 lines apart
+    ticks = [(k / n_bins, f"{_ERROR_EDGES[k - 1]:.2g}") for k in range(1, n_bins)
+             if (k - _OUTLIER_BIN) % step == 0]
+    return _draw_bar(height, ERROR_LABEL, colours, ticks)
+
+
+def error_bar(height: int) -> np.ndarray:
+    """The legend of :func:`error_map`: its colour bins, the largest error at the top, each bin
+    edge labelled in pixels (as many as fit; 3 px always), under :data:`ERROR_LABEL`.
+
+    Args:
+        height: pixels (>= 16).
+    Returns:
+        ``[height, w, 3]`` uint8 RGB on black.
+    """
+    if height < 16:
+        raise ValueError(f"error_bar: height must be >= 16, got {height}")
+    return _error_bar_cached(int(height)).copy()
+
+
+def _pad_to(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    return np.pad(img, ((0, h - img.shape[0]), (0, w - img.shape[1]), (0, 0)))
+
+
+def compose_panel(
+    left_rgb: np.ndarray | None,
+    disp_rgb: np.ndarray,
+    layout: str = "side",
+    bar: ColourScale | None = None,
+    extra: Sequence[np.ndarray] = (),
+    error_legend: bool = False,
+) -> np.ndarray:
+    """One video frame from the left image, the colourised disparity and more panels.
+
+    Layouts: ``"side"`` = ``[left | disparity | extra...]``, ``"stack"`` = left
+    above disparity above the extras, ``"disp"`` = ``[disparity | extra...]``
+    (``left_rgb`` unused). The colour bar of ``bar`` (if given) is appended at
+    the right, as tall as the whole panel, and with ``error_legend`` the legend of
+    :func:`error_map` (:func:`error_bar`) after it.
+
+    Args:
+        left_rgb: ``[H, W, 3]`` uint8 or ``None`` (only with ``layout="disp"``).
+        disp_rgb: ``[H, W, 3]`` uint8.
+        extra: further ``[H, W, 3]`` uint8 panels (e.g. an error map).
+    Returns:
+        ``[H', W', 3]`` uint8 RGB.
+    """
+    if layout not in ("side", "stack", "disp"):
+        raise ValueError(f"compose_panel: layout must be 'side', 'stack' or 'disp', got {layout!r}")
+    panels = [disp_rgb, *extra]
+    if layout != "disp":
+        if left_rgb is None:
+            raise ValueError(f"compose_panel: layout {layout!r} needs the left image")
+        panels.insert(0, left_rgb)
+    shape = disp_rgb.shape
+    for p in panels:
+        if p.ndim != 3 or p.shape != shape or p.dtype != np.uint8:
+            raise ValueError(f"compose_panel: panels must all be {list(shape)} uint8, got {list(p.shape)} {p.dtype}")
+    body = np.concatenate(panels, axis=0 if layout == "stack" else 1)
+    height = max(16, body.shape[0])
+    strips = [colour_bar(height, bar.vmin, bar.vmax, bar.cmap, bar.label)] if bar is not None else []
+    strips += [error_bar(height)] if error_legend else []
+    if not strips:
+        return body
+    h = max(body.shape[0], height)
+    return np.concatenate([_pad_to(p, h, p.shape[1]) for p in (body, *strips)], axis=1)
 
 
 def error_map(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """Colour picture of the absolute disparity error ``|pred - gt|``.
 
-    Pixels without ground truth (``gt <= 0`` or non-finite) are black; a
+    Pixels without ground truth (``gt <= 0`` or non-finite) are :data:`INVALID_RGB`; a
     missing prediction (``pred <= 0``) where ground truth exists counts as an
     error of ``gt`` (it is drawn, not hidden).
 
     Args:
         pred, gt: ``[H, W]`` float disparity, pixels.
     Returns:
-        ``[H, W, 3]`` uint8 RGB with the colour bins of ``_ERROR_EDGES``.
+        ``[H, W, 3]`` uint8 RGB with the colour bins of ``_ERROR_EDGES`` (legend: :func:`error_bar`).
     """
     p = np.asarray(pred, dtype=np.float64)
     g = np.asarray(gt, dtype=np.float64)
     if p.ndim != 2 or p.shape != g.shape:
         raise ValueError(f"error_map: pred and gt must be the same [H, W], got {list(p.shape)} and {list(g.shape)}")
-    has_gt = np.isfinite(g) & (g > 0)
-    p = np.where(np.isfinite(p) & (p > 0), p, 0.0)
+    has_gt = valid_disparity(g)
+    p = np.where(valid_disparity(p), p, 0.0)
     err = np.abs(p - np.where(has_gt, g, 0.0))
     out = _ERROR_COLOURS[np.searchsorted(_ERROR_EDGES, err, side="left")]
-    out[~has_gt] = 0
+    out[~has_gt] = INVALID_RGB
     return out
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from tcstereo_cli.viz import (
     COLORMAPS,
+    INVALID_RGB,
     ColourScale,
     colorize_disparity,
     colormap_lut,
@@ -48,12 +49,12 @@ def test_unknown_colormap_lists_the_known_ones():
         colormap_lut("rainbow")
 
 
-def test_colorize_invalid_is_black_and_range_is_clipped():
+def test_colorize_invalid_is_the_invalid_grey_and_range_is_clipped():
     disp = np.array([[0.0, -3.0, np.nan, np.inf], [10.0, 5.0, 20.0, 30.0]], dtype=np.float32)
     img = colorize_disparity(disp, vmin=10.0, vmax=20.0, cmap="turbo")
     lut = colormap_lut("turbo")
     assert img.shape == (2, 4, 3) and img.dtype == np.uint8
-    np.testing.assert_array_equal(img[0], 0)  # 0, negative, NaN, inf -> black
+    np.testing.assert_array_equal(img[0], [INVALID_RGB] * 4)  # 0, negative, NaN, inf -> the invalid grey
     np.testing.assert_array_equal(img[1, 0], lut[0])  # == vmin
     np.testing.assert_array_equal(img[1, 1], lut[0])  # below vmin -> clipped
     np.testing.assert_array_equal(img[1, 2], lut[255])  # == vmax
@@ -143,7 +144,53 @@ def test_error_map_bins():
     np.testing.assert_array_equal(img[0, 1], C[4])  # error 2: in (1.5, 3]
     np.testing.assert_array_equal(img[0, 2], C[9])  # error 100: beyond 48
     np.testing.assert_array_equal(img[0, 3], C[6])  # missing prediction: error = gt = 10, in (6, 12]
-    np.testing.assert_array_equal(img[0, 4], [0, 0, 0])  # no ground truth: black
+    np.testing.assert_array_equal(img[0, 4], INVALID_RGB)  # no ground truth: the invalid grey
     np.testing.assert_array_equal(img[0, 5], C[0])  # error 0.1 <= 0.1875
     with pytest.raises(ValueError, match="same"):
         error_map(np.zeros((2, 2)), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("cmap", COLORMAPS)
+def test_invalid_pixels_differ_from_every_colour_of_the_map(cmap):
+    """Black was the invalid colour and the lowest of kitti, inferno and magma: holes looked like the
+    nearest 1 % of the valid pixels."""
+    img = colorize_disparity(np.array([[0.0, 10.0]], np.float32), 10.0, 20.0, cmap).astype(int)
+    assert np.abs(img[0, 0] - img[0, 1]).sum() >= 60  # the lowest colour of the map
+    lut = colormap_lut(cmap).astype(int)
+    assert np.abs(lut - img[0, 0]).sum(axis=1).min() >= 60  # and any other
+
+
+def test_a_range_past_the_largest_float_colours_and_labels_its_bar():
+    """-1e308..1e308: the span overflowed to inf, and the bar's ticks crashed (NaN to int)."""
+    img = colorize_disparity(np.array([[5.0, 0.0]], np.float32), -1e308, 1e308, "turbo")
+    np.testing.assert_array_equal(img[0, 0], colormap_lut("turbo")[128])  # the middle of the range
+    bar = colour_bar(120, -1e308, 1e308)
+    assert bar.shape[0] == 120 and bar.shape[1] < 100  # tick labels in %g form, not 309 digits
+    with pytest.raises(ValueError, match="finite"):
+        colour_bar(120, 0.0, np.inf)
+
+
+def test_format_value_is_fixed_point_below_a_million_else_g():
+    from tcstereo_cli.viz import format_value
+
+    assert format_value(24.687, 1) == "24.7"
+    assert format_value(-3.0, 0) == "-3"
+    assert format_value(999_999.94, 1) == "999999.9"
+    assert format_value(1e308, 1) == "1e+308" and format_value(-2.5e6, 0) == "-2.5e+06"
+
+
+def test_error_bar_is_the_legend_of_the_error_map():
+    """The error panel had no legend: its bar shows every error colour, the largest on top."""
+    from tcstereo_cli.viz import _ERROR_COLOURS as C
+    from tcstereo_cli.viz import error_bar
+
+    bar = error_bar(240)
+    assert bar.shape[0] == 240 and bar.dtype == np.uint8
+    x = int(np.argmax(bar.any(axis=2).sum(axis=0)))  # the colour strip is the most filled column
+    col = bar[:, x].astype(int)
+    rows = [tuple(c) for c in col if c.any() and not (c == c[0]).all()]  # coloured rows, top first
+    assert list(dict.fromkeys(rows)) == [tuple(c) for c in C[::-1].astype(int)]
+    disp = np.full((30, 40, 3), 200, np.uint8)
+    panel = compose_panel(None, disp, "disp", bar=ColourScale(0, 10), extra=[disp], error_legend=True)
+    assert panel.shape[1] == 80 + colour_bar(30, 0, 10).shape[1] + error_bar(30).shape[1]
+    np.testing.assert_array_equal(panel[:, -error_bar(30).shape[1]:], error_bar(30))
