@@ -3,8 +3,9 @@ range for the whole sequence (:func:`render_disparity_video`), and the frame rat
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,15 @@ from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.video import VideoWriter
 from tcstereo_cli.resize import resize_image
-from tcstereo_cli.viz import ColourScale, colorize_disparity, compose_panel, error_map, robust_range
+from tcstereo_cli.viz import (
+    INVALID_RGB,
+    ColourScale,
+    colorize_disparity,
+    compose_panel,
+    error_map,
+    robust_range,
+    valid_disparity,
+)
 from tcstereo_cli.wording import plural
 
 __all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "rate_of_times", "render_disparity_video",
@@ -29,12 +38,14 @@ DEFAULT_FPS = 10.0  # preview frame rate when the input has none (image folders)
 
 @dataclass
 class VideoResult:
-    """A rendered preview: ``path``, ``n_frames``, and the colour range ``(vmin, vmax)`` used."""
+    """A rendered preview: ``path``, ``n_frames``, the colour range ``(vmin, vmax)`` used, and
+    ``empty_frames``, the frame indices whose disparity holds no valid pixel (all drawn invalid)."""
 
     path: Path
     n_frames: int
     vmin: float
     vmax: float
+    empty_frames: list[int] = field(default_factory=list)
 
 
 
@@ -67,7 +78,9 @@ def _progression(indices: Sequence[int]) -> tuple[int, int, int]:
 
 
 def _left_frames(left: FrameSource, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
-    """The frames of ``indices`` (sorted) from ``left``, streamed."""
+    """The frames of ``indices`` (increasing) from ``left``, streamed."""
+    if any(b <= a for a, b in zip(indices, indices[1:])):
+        raise ValueError(f"_left_frames: the frame indices must increase, got {list(indices)}")
     if indices[-1] >= len(left):
         raise InputError(f"{left.path} has {plural(len(left), 'frame')} but there is disparity for frame {indices[-1]}")
     wanted = set(indices)
@@ -113,6 +126,7 @@ def render_disparity_video(
     layout: str = "side",
     gt_files: Mapping[int, Path] | None = None,
     progress: ProgressCallback | None = None,
+    left_frames: Mapping[int, int] | None = None,
 ) -> VideoResult:
     """Render a preview video from disparity files with one colour range for all frames.
 
@@ -120,14 +134,19 @@ def render_disparity_video(
         disp_files: ``{frame index: disparity file}`` (png/npy/pfm).
         out_path: the ``.mp4`` to write (atomically).
         fps: frame rate.
-        left: the left frames (indexed like ``disp_files``; resized to the
-            disparity size), or ``None`` (then ``layout`` must be ``"disp"``).
+        left: the left frames (indexed like ``disp_files`` unless ``left_frames``
+            says otherwise; resized to the disparity size), or ``None`` (then
+            ``layout`` must be ``"disp"``).
         colormap: a name from :data:`tcstereo_cli.viz.COLORMAPS`.
         value_range: ``(vmin, vmax)`` pixels, or ``None`` for the 1st / 99th
             percentiles of the whole sequence (read in a first pass).
         layout: ``"side"``, ``"stack"`` or ``"disp"`` (see :func:`compose_panel`).
-        gt_files: ``{frame index: ground-truth disparity}``; adds an error panel
-            (frames without ground truth get a black one).
+        gt_files: ``{frame index: ground-truth disparity}``; adds an error panel and
+            its legend (frames without ground truth get one of
+            :data:`~tcstereo_cli.viz.INVALID_RGB`, the colour of no ground truth).
+        left_frames: ``{frame index of disp_files: index of its frame in left}``,
+            increasing with the frame index (a run that left input frames out);
+            ``None``: the same index.
     Returns:
         :class:`VideoResult`.
     Raises:
@@ -146,13 +165,18 @@ def render_disparity_video(
         vmin, vmax = robust_range(_read_map(disp_files[i], first) for i in indices)
     else:
         vmin, vmax = (float(v) for v in value_range)
-        if not vmax > vmin:
-            raise InputError(f"colour range: need MAX > MIN, got {vmin},{vmax}")
+        if not (math.isfinite(vmin) and math.isfinite(vmax) and vmax > vmin):
+            raise InputError(f"colour range: need two finite numbers with MAX > MIN, got {vmin:g},{vmax:g}")
     scale = ColourScale(vmin, vmax, colormap)
-    lefts = _left_frames(left, indices) if layout != "disp" and left is not None else None
+    lefts = None
+    if layout != "disp" and left is not None:
+        lefts = _left_frames(left, [i if left_frames is None else left_frames[i] for i in indices])
+    empty: list[int] = []
     with VideoWriter(out_path, fps=fps) as writer:
         for k, i in enumerate(indices):
             disp = _read_map(disp_files[i], first)
+            if not valid_disparity(disp).any():
+                empty.append(i)
             rgb = None
             if lefts is not None:
                 j, img = next(lefts)
@@ -169,9 +193,10 @@ def render_disparity_video(
                         )
                     extra.append(error_map(disp, gt))
                 else:
-                    extra.append(np.zeros((*disp.shape, 3), np.uint8))
-            panel = compose_panel(rgb, colorize_disparity(disp, vmin, vmax, colormap), layout, bar=scale, extra=extra)
+                    extra.append(np.full((*disp.shape, 3), INVALID_RGB, np.uint8))
+            panel = compose_panel(rgb, colorize_disparity(disp, vmin, vmax, colormap), layout, bar=scale, extra=extra,
+                                  error_legend=gt_files is not None)
             writer.write(panel)
             if progress is not None:
                 progress("video", k + 1, len(indices))
-    return VideoResult(Path(out_path), len(indices), vmin, vmax)
+    return VideoResult(Path(out_path), len(indices), vmin, vmax, empty)

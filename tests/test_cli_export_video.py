@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.io.disparity import write_disparity
 from tcstereo_cli.io.video import probe_video, read_video_frames
-from tcstereo_cli.viz import colormap_lut
+from tcstereo_cli.viz import _ERROR_COLOURS, INVALID_RGB, colormap_lut
 
 
 @pytest.fixture
@@ -34,7 +34,7 @@ def test_export_disp_only_with_fixed_range(disp_dir, tmp_path):
     out = tmp_path / "v.mp4"
     result = _export(disp_dir, "-o", out, "--range", "10,12", "--fps", "5", "--colormap", "viridis", "-q")
     assert result.exit_code == 0, result.output
-    assert "3 frames, range 10.00..12.00 px" in result.output
+    assert "3 frames, range 10.0..12.0 px, viridis" in result.output  # one decimal, as tcstereo run says it
     info = probe_video(out)
     assert info.n_frames == 3 and info.size[0] == 32 and info.fps == pytest.approx(5)
     frames = list(read_video_frames(out))
@@ -42,7 +42,7 @@ def test_export_disp_only_with_fixed_range(disp_dir, tmp_path):
     # frame k shows value 10 + k on the left half: entries 0, 128, 255 of the table (lossy video: tolerance)
     for k, entry in enumerate((0, 128, 255)):
         np.testing.assert_allclose(frames[k][16, 8].astype(int), lut[entry], atol=12)
-        assert frames[k][16, 36].max() < 20  # invalid half stays black
+        np.testing.assert_allclose(frames[k][16, 36].astype(int), INVALID_RGB, atol=12)  # invalid half: grey
 
 
 def test_export_side_by_side_from_a_run_folder_with_gt(stereo_sequence, tmp_path):
@@ -71,6 +71,9 @@ def test_export_side_by_side_from_a_run_folder_with_gt(stereo_sequence, tmp_path
     [
         (["--range", "5"], 2, "MIN,MAX"),
         (["--range", "9,3"], 2, "MAX must be greater"),
+        (["--range", "0,inf"], 2, "expected MIN,MAX (two finite numbers), got '0,inf'"),
+        (["--range", "-5,nan"], 2, "expected MIN,MAX (two finite numbers), got '-5,nan'"),
+        (["--range", "-inf,5"], 2, "two finite numbers"),
         (["--layout", "side"], 2, "--layout side needs --left"),
         (["--colormap", "rainbow"], 2, "rainbow"),
     ],
@@ -271,3 +274,228 @@ def test_export_video_of_a_run_plays_at_the_run_s_frame_rate(stereo_sequence, tm
     result = _export(plain, "--left", tmp_path / "left.mp4", "-o", tmp_path / "left.mp4x.mp4", "-q")
     assert result.exit_code == 0, result.output
     assert probe_video(tmp_path / "left.mp4x.mp4").fps == 12.5
+
+
+def _sgbm_run(left, right, out, *options):
+    """``tcstereo run LEFT RIGHT -o OUT --method sgbm --max-disp 16 -q OPTIONS``; asserts it succeeded."""
+    result = CliRunner().invoke(cli, ["run", str(left), str(right), "-o", str(out), "--method", "sgbm",
+                                      "--max-disp", "16", "-q", *map(str, options)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def _as_videos(seq, folder, fps=25):
+    """The two views of ``seq`` as ``folder/left.mp4`` and ``folder/right.mp4``."""
+    import cv2
+
+    from tcstereo_cli.io.video import VideoWriter
+
+    for view in ("left", "right"):
+        with VideoWriter(folder / f"{view}.mp4", fps=fps) as vw:
+            for f in sorted(getattr(seq, view).glob("*.png")):
+                vw.write(cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB))
+    return folder / "left.mp4", folder / "right.mp4"
+
+
+def test_export_video_of_another_left_input_pairs_it_as_the_run_recorded(tmp_path):
+    """The right camera lost frame 2, so the run's frame 2 is left frame 3: another left input than
+    the run's (a copy of its folder, a video of it) was paired by position, showing frame 2 there."""
+    import cv2
+
+    from tcstereo_cli.io.video import VideoWriter
+
+    _views_without_right_frame_2(tmp_path, ("left", "right"), [f"{k:06d}.png" for k in range(4)])
+    out = _sgbm_run(tmp_path / "left", tmp_path / "right", tmp_path / "out", "--no-video")
+    shutil.copytree(tmp_path / "left", tmp_path / "copy")
+    with VideoWriter(tmp_path / "left_video.mp4", fps=10) as vw:
+        for f in sorted((tmp_path / "left").iterdir()):
+            vw.write(cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB))
+    for k, other in enumerate((tmp_path / "copy", tmp_path / "left_video.mp4")):
+        result = _export(out, "--left", other, "-o", tmp_path / f"v{k}.mp4", "-q")
+        assert result.exit_code == 0 and "3 frames" in result.output, result.output
+        frames = read_video_frames(tmp_path / f"v{k}.mp4")
+        means = [float(f[:48, :64].mean()) for f in frames]
+        frames.close()
+        np.testing.assert_allclose(means, [40, 90, 190], atol=8)  # left frames 0, 1 and 3
+    short = tmp_path / "short"
+    short.mkdir()
+    for k in range(3):
+        shutil.copy(tmp_path / "left" / f"{k:06d}.png", short)
+    result = _export(out, "--left", short, "-o", tmp_path / "short.mp4", "-q")
+    assert result.exit_code == 1 and f"{short}: no frame 3, the left input of the run's frame 2" in result.output
+
+
+def test_export_video_pairs_ground_truth_by_the_run_s_input_frames(tmp_path):
+    """Ground truth numbered as the inputs: the run's frame 2 is input frame 3, whose ground truth
+    it is scored against in eval; export-video found none for it (and said nothing)."""
+    _views_without_right_frame_2(tmp_path, ("left", "right"), [f"{k:06d}.png" for k in range(4)])
+    out = _sgbm_run(tmp_path / "left", tmp_path / "right", tmp_path / "out", "--no-video")
+    write_disparity(tmp_path / "gt" / "000003", np.full((48, 64), 5.0, np.float32), ["npy"])
+    result = _export(out, "--gt", tmp_path / "gt", "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 0, result.output
+    assert f"warning: {tmp_path / 'gt'}: no ground truth for 2 frames of 3 (frames 0, 1)" in result.output
+
+
+def test_export_refuses_every_input_and_file_of_the_run_as_output(stereo_sequence, tmp_path):
+    """-o the run's right input video was written over (exit 0), and so were its calibration and pose
+    files, files in its input folders and in its disp/; its left input alone was refused."""
+    left, right = _as_videos(stereo_sequence, tmp_path)
+    videos = _sgbm_run(left, right, tmp_path / "videos")
+    calib, poses = tmp_path / "calib.mp4", tmp_path / "poses.mp4"  # any name will do for the run
+    shutil.copy(stereo_sequence.calib, calib)
+    shutil.copy(stereo_sequence.poses_tum, poses)
+    folders = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "folders", "--calib", calib,
+                        "--poses", poses, "--pose-format", "tum")
+    kept = {path: path.read_bytes() for path in (left, right, calib, poses)}
+    for run, target, what in ((videos, right, f"is {right}, an input of the run {videos}"),
+                              (videos, left, f"is {left}, an input of the run {videos}"),
+                              (folders, calib, f"is {calib}, an input of the run {folders}"),
+                              (folders, poses, f"is {poses}, an input of the run {folders}"),
+                              (folders, stereo_sequence.right / "x.mp4",
+                               f"is in {stereo_sequence.right}, an input of the run {folders}"),
+                              (folders, folders / "disp" / "x.mp4", f"is in the disp/ folder of the run {folders}")):
+        result = _export(run, "-o", target, "-q")
+        assert result.exit_code == 2 and what in result.output, (target, result.output)
+        assert f"write the video elsewhere (such as {run / 'export.mp4'})" in result.output
+        assert "Traceback" not in result.output
+    assert all(path.read_bytes() == data for path, data in kept.items())
+    assert not (stereo_sequence.right / "x.mp4").exists() and not (folders / "disp" / "x.mp4").exists()
+
+
+def test_export_refuses_an_existing_output_without_overwrite(disp_dir, stereo_sequence, tmp_path):
+    """An existing -o (the run's own disparity.mp4 too) was replaced silently."""
+    out = tmp_path / "v.mp4"
+    assert _export(disp_dir, "-o", out, "-q").exit_code == 0
+    before = out.read_bytes()
+    result = _export(disp_dir, "-o", out, "--colormap", "kitti", "-q")
+    assert result.exit_code == 1 and f"{out} exists; pass --overwrite to replace it" in result.output
+    assert out.read_bytes() == before
+    result = _export(disp_dir, "-o", out, "--colormap", "kitti", "--overwrite", "-q")
+    assert result.exit_code == 0 and out.read_bytes() != before
+    run = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "run")
+    preview = run / "disparity.mp4"
+    before = preview.read_bytes()
+    result = _export(run, "-o", preview, "-q")
+    assert result.exit_code == 1 and f"{preview} exists; pass --overwrite" in result.output
+    assert preview.read_bytes() == before
+    assert _export(run, "-o", preview, "--overwrite", "--colormap", "jet", "-q").exit_code == 0
+
+
+def test_export_with_a_range_past_the_largest_float(disp_dir, tmp_path):
+    """--range -1e308,1e308: a span of inf, which crashed in viz (NaN to int)."""
+    result = _export(disp_dir, "-o", tmp_path / "v.mp4", "--range", "-1e308,1e308", "-q")
+    assert result.exit_code == 0 and "Traceback" not in result.output, result.output
+    assert "3 frames, range -1e+308..1e+308 px" in result.output
+
+
+def test_export_with_ground_truth_of_a_sequence_folder_or_of_no_frame_shown(disp_dir, tmp_path):
+    """--gt SEQ (a synth sequence: its disp/, as eval takes it) gave an error panel of no ground truth;
+    an empty folder, or ground truth of other frames, too (exit 0); a frame without it went unsaid."""
+    seq = tmp_path / "seq"
+    shutil.copytree(disp_dir, seq / "disp")
+    (seq / "left").mkdir()
+    result = _export(disp_dir, "--gt", seq, "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 0 and "warning" not in result.output, result.output
+    frames = list(read_video_frames(tmp_path / "v.mp4"))
+    for f in frames:  # disparity | error (0 where there is ground truth) | bars
+        np.testing.assert_allclose(f[16, 48 + 8].astype(int), _ERROR_COLOURS[0], atol=12)
+        np.testing.assert_allclose(f[16, 48 + 36].astype(int), INVALID_RGB, atol=12)  # no ground truth there
+    (tmp_path / "empty").mkdir()
+    result = _export(disp_dir, "--gt", tmp_path / "empty", "-o", tmp_path / "e.mp4", "-q")
+    assert result.exit_code == 1 and f"{tmp_path / 'empty'}: no ground-truth disparity files" in result.output
+    other = tmp_path / "other"
+    for k in (7, 8):
+        write_disparity(other / f"{k:06d}", np.full((32, 48), 10.0, np.float32), ["npy"])
+    result = _export(disp_dir, "--gt", other, "-o", tmp_path / "o.mp4", "-q")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert (f"{other}: no ground truth for any of the 3 frames shown (it holds frames 7, 8; the disparity is of "
+            "frames 0, 1, 2)") in result.output
+    assert not (tmp_path / "e.mp4").exists() and not (tmp_path / "o.mp4").exists()
+    (seq / "disp" / "000001.npy").unlink()
+    result = _export(disp_dir, "--gt", seq, "-o", tmp_path / "p.mp4", "-q")
+    assert result.exit_code == 0
+    assert f"warning: {seq / 'disp'}: no ground truth for 1 frame of 3 (frame 1); its error panel is left blank" \
+        in result.output
+
+
+def test_export_of_an_unfinished_run_or_one_missing_a_frame_says_so(stereo_sequence, tmp_path):
+    """A run recorded as unfinished, or whose disparity file of a finished frame is gone, was
+    exported without a word."""
+    run = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "run", "--no-video")
+    record = json.loads((run / "run.json").read_text())
+    record["complete"] = False
+    record["frames_done"], record["per_frame"] = record["frames_done"][:2], record["per_frame"][:2]
+    (run / "run.json").write_text(json.dumps(record))
+    result = _export(run, "-o", tmp_path / "u.mp4", "-q")
+    assert result.exit_code == 0, result.output
+    assert f"warning: the run in {run} did not finish: 2 of its 4 frames are done, and the video shows those" \
+        in result.output
+    assert "2 frames, range" in result.output  # not frames 2 and 3, written after the record
+    record["complete"] = True
+    record["frames_done"] = [0, 1, 2, 3]
+    (run / "run.json").write_text(json.dumps(record))
+    (run / "disp" / "000002.png").unlink()
+    result = _export(run, "-o", tmp_path / "m.mp4", "-q")
+    assert result.exit_code == 0 and "3 frames" in result.output, result.output
+    assert f"warning: {run / 'disp'}: 1 frame the run finished has no disparity file here (frame 2)" in result.output
+
+
+def test_export_of_a_run_whose_left_input_is_gone_or_made_in_kitti_colours(stereo_sequence, tmp_path):
+    """The run's left input moved away: the video silently became disparity only, and --layout side
+    asked for --left alone; a run made with --colormap kitti was re-exported in turbo."""
+    run = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "run", "--colormap", "kitti")
+    result = _export(run, "-o", tmp_path / "k.mp4", "-q")
+    assert result.exit_code == 0 and result.output.rstrip().endswith("px, kitti"), result.output
+    assert _export(run, "-o", tmp_path / "t.mp4", "--colormap", "turbo", "-q").output.rstrip().endswith("turbo")
+    left = stereo_sequence.left
+    left.rename(tmp_path / "moved")
+    result = _export(run, "-o", tmp_path / "d.mp4", "-q")
+    assert result.exit_code == 0, result.output
+    assert f"warning: {left}: the run's left input no longer exists; the video shows the disparity only" \
+        in result.output
+    result = _export(run, "-o", tmp_path / "s.mp4", "--layout", "side", "-q")
+    assert result.exit_code == 2 and f"the run's left input {left} no longer exists; give --left" in result.output
+
+
+def test_export_says_which_disparity_maps_hold_no_valid_pixel(tmp_path):
+    """Maps of zeros and negatives: "range 0.00..1.00 px", exit 0, without a word."""
+    folder = tmp_path / "d"
+    for k, value in enumerate((0.0, -4.0, 0.0)):
+        write_disparity(folder / f"{k:06d}", np.full((32, 48), value, np.float32), ["npy"])
+    result = _export(folder, "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 0
+    assert (f"warning: {folder}: no valid pixel (> 0 and finite) in any of the 3 disparity maps: the video shows "
+            "only invalid pixels, and its colour range is a stand-in") in result.output
+    write_disparity(folder / "000001", np.full((32, 48), 9.0, np.float32), ["npy"])
+    result = _export(folder, "-o", tmp_path / "w.mp4", "-q")
+    assert result.exit_code == 0
+    assert (f"warning: {folder}: no valid pixel (> 0 and finite) in 2 disparity maps of 3 (frames 0, 2, the first "
+            f"{folder / '000000.npy'})") in result.output
+
+
+def test_export_with_ground_truth_adds_the_error_legend(tmp_path):
+    """The error panel had no legend: with --gt a bar of the error colours follows the colour bar
+    (dark red, the largest error's colour, is in neither viridis nor this error panel)."""
+    folder = tmp_path / "d"
+    for k in range(2):
+        write_disparity(folder / f"{k:06d}", np.full((128, 64), 10.0 + k, np.float32), ["npy"])
+    plain, with_gt = tmp_path / "p.mp4", tmp_path / "g.mp4"
+    assert _export(folder, "-o", plain, "--range", "10,12", "--colormap", "viridis", "-q").exit_code == 0
+    result = _export(folder, "-o", with_gt, "--range", "10,12", "--colormap", "viridis", "--gt", folder, "-q")
+    assert result.exit_code == 0, result.output
+    frames = list(read_video_frames(with_gt))
+    bars = frames[0][:, 2 * 64:].astype(int)  # right of the disparity and error panels
+    assert np.abs(bars - _ERROR_COLOURS[-1]).sum(axis=2).min() < 40
+    from tcstereo_cli.viz import error_bar
+
+    width = probe_video(plain).size[1]
+    assert probe_video(with_gt).size[1] - width in (64 + error_bar(128).shape[1] + d for d in (-1, 0, 1))  # even
+
+
+def test_export_of_one_frame_says_1_frame(disp_dir, tmp_path):
+    """A video of one frame was "1 frames"."""
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(disp_dir / "000000.npy", one)
+    result = _export(one, "-o", tmp_path / "one.mp4", "-q")
+    assert result.exit_code == 0 and "one.mp4: 1 frame, range" in result.output, result.output

@@ -1,28 +1,259 @@
 """``tcstereo export-video``: a colourised disparity video from a folder of disparity files.
 
-Parses options, calls :func:`tcstereo_cli.preview_video.render_disparity_video`, reports.
+Parses options, finds what to show (of a run: the frames it finished, its left input, paired
+and rectified as the run did, and its colour map), pairs the ground truth with the frames,
+checks that ``-o`` destroys nothing read or recorded, calls
+:func:`tcstereo_cli.preview_video.render_disparity_video`, reports.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Collection, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.fuse import _frame_list, _refuse_an_existing_output, _run_paths, _warn
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.viz import COLORMAPS, format_value
+from tcstereo_cli.wording import inflect, plural
+
+if TYPE_CHECKING:
+    from tcstereo_cli.io.frames import FrameSource
+    from tcstereo_cli.preview_video import VideoResult
+
+#: the colour map without ``--colormap`` and without one a run recorded
+_DEFAULT_COLORMAP = "turbo"
 
 
 def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
+    """``--range MIN,MAX``: two finite numbers, ``MAX > MIN``."""
     if value is None:
         return None
     try:
         lo, hi = (float(v) for v in value.split(","))
     except ValueError:
         raise click.BadParameter(f"expected MIN,MAX (two numbers), got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise click.BadParameter(f"expected MIN,MAX (two finite numbers), got {value!r}")
     if not hi > lo:
         raise click.BadParameter(f"MAX must be greater than MIN, got {value!r}")
     return lo, hi
+
+
+def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int, Path]:
+    """Of the disparity ``files`` in the ``disp/`` ``folder`` of the run at ``run``, those of the
+    frames its run.json lists as finished (a file written after its last record may be partial),
+    with a warning when the run did not finish and one naming the finished frames whose file is
+    gone; all ``files`` when the record cannot be read.
+
+    Raises:
+        InputError: no finished frame has its file.
+    """
+    from tcstereo_cli.run_report import read_run_frames_done, unfinished_run_note
+
+    if (note := unfinished_run_note(run, "the video shows those")) is not None:
+        _warn(note)
+    done = read_run_frames_done(run)
+    if done is None:
+        return files
+    shown = {i: p for i, p in files.items() if i in done}
+    missing = sorted(done - set(files))
+    if not shown:
+        raise InputError(f"{folder}: none of the {plural(len(done), 'frame')} the run finished has its disparity here"
+                         if done else f"{run}: the run finished no frame (run.json frames_done is empty)")
+    if missing:
+        _warn(f"{folder}: {plural(len(missing), 'frame')} the run finished {inflect(len(missing), 'has', 'have')} "
+              f"no disparity file here ({inflect(len(missing), 'frame')} {_frame_list(missing)}); the video goes on "
+              f"without {inflect(len(missing), 'it', 'them')}")
+    return shown
+
+
+def _recorded_colormap(run: Path) -> str | None:
+    """The colour map of the run's own preview video (run.json ``video``), None without one."""
+    from tcstereo_cli.run_report import _run_record
+
+    video = (_run_record(run) or {}).get("video")
+    cmap = video.get("colormap") if isinstance(video, dict) else None
+    return cmap if cmap in COLORMAPS else None
+
+
+class _RunLeft(NamedTuple):
+    """A run's left input, to be opened as the run paired (and rectified) its frames."""
+
+    path: str
+    right: str | None  # the right view, re-opened with it so that the frames are the run's pairs
+    stereo_layout: str  # of combined frames: which half is the left view
+    topics: tuple[str, ...] | None  # of a ROS bag
+    bit_depth: int | None  # of 16-bit frames
+    end: int | None  # the run's last frame + 1, when the two views are re-paired
+    rig: Any  # the unrectified StereoRig the run rectified its frames with, or None
+
+
+def _recorded_left_path(settings: dict[str, Any]) -> str | None:
+    """What a run's settings record as its left input: the bag or mav0 folder both views came
+    from, else its left view's path; None when none is recorded."""
+    inputs = settings.get("inputs") or {}
+    return inputs.get("both_views_from") or (inputs.get("left") or {}).get("path")
+
+
+def _run_left(settings: dict[str, Any]) -> _RunLeft:
+    """The :class:`_RunLeft` of a run whose recorded left input (:func:`_recorded_left_path`) exists."""
+    inputs = settings.get("inputs") or {}
+    layout = inputs.get("stereo_layout", "pair")
+    right = None if inputs.get("both_views_from") else (inputs.get("right") or {}).get("path")
+    right = right if layout == "pair" and right and Path(right).exists() else None
+    bag = inputs.get("bag")
+    rig = None
+    if settings.get("rectification") is not None:
+        from tcstereo_cli.geometry.rectify import StereoRig
+
+        rig = StereoRig.from_dict(settings["calibration_input"])
+    return _RunLeft(
+        path=str(_recorded_left_path(settings)),
+        right=right,
+        stereo_layout=layout,
+        topics=tuple(dict.fromkeys(bag["topics"])) if bag else None,  # one topic for combined frames
+        bit_depth=inputs.get("bit_depth"),
+        end=(settings.get("frames") or {}).get("end") if right is not None else None,
+        rig=rig,
+    )
+
+
+def _open_run_left(rec: _RunLeft, first: int) -> FrameSource:
+    """The left view of a run's input as the run read it: paired with its right view (or both from
+    one bag or mav0 folder), its half of combined frames, its 16-bit range, rectified."""
+    from tcstereo_cli.io.frames import HalfFrameSource, holds_both_views, open_frames, open_stereo, rectified_source
+    from tcstereo_cli.io.frames import share_sample_range
+
+    if rec.right is not None or holds_both_views(rec.path):
+        left = open_stereo(rec.path, rec.right, rec.stereo_layout, end=rec.end, topics=rec.topics,
+                           bit_depth=rec.bit_depth, start=first)[0]
+    else:
+        left = open_frames(rec.path, first)
+        if rec.bit_depth is not None:
+            share_sample_range([left], rec.bit_depth)
+        if rec.stereo_layout != "pair":
+            left = HalfFrameSource(left, rec.stereo_layout, "left")
+    if rec.rig is not None:
+        from tcstereo_cli.geometry.rectify import rectify_rig
+
+        left = rectified_source(left, rectify_rig(rec.rig, left.size), "left")
+    return left
+
+
+def _open_given_left(path: str, first: int) -> FrameSource:
+    """The frames of ``--left``: a video, folder or glob, or the left view of a bag or mav0 folder."""
+    from tcstereo_cli.io.frames import holds_both_views, open_frames, open_stereo
+
+    if holds_both_views(path):
+        return open_stereo(path, start=first)[0]
+    return open_frames(path, first)
+
+
+def _input_numbers(run: Path | None, indices: Collection[int]) -> dict[int, int]:
+    """``{frame: its left input's frame number}`` of the frames ``indices`` of a run (run.json
+    per_frame ``left_input_index``: views paired leaving frames out, files numbered from 6), the
+    frame itself where none is recorded, and for another folder than a run's."""
+    from tcstereo_cli.run_report import read_run_input_indices
+
+    numbers = read_run_input_indices(run) if run is not None else {}
+    return {i: numbers.get(i, i) for i in indices}
+
+
+def _left_frames_of_numbers(left: FrameSource, numbers: dict[int, int]) -> dict[int, int] | None:
+    """``{frame: index in left}`` pairing the maps of a run that left input frames out (run.json
+    per_frame ``left_input_index``) with the frames of another left input than its own: frame ``i``
+    is shown beside the frame of ``left`` that carries the number of its left input (its file's
+    number; a video's frame). None when the run left no frame out (the frames pair in order).
+
+    Raises:
+        InputError: ``left`` has no frame of one of the numbers.
+    """
+    indices = sorted(numbers)
+    if all(numbers[b] - numbers[a] == b - a for a, b in zip(indices, indices[1:])):
+        return None
+    position = {left.input_index(j): j for j in range(len(left))}
+    for i in indices:
+        if numbers[i] not in position:
+            raise InputError(f"{left.path}: no frame {numbers[i]}, the left input of the run's frame {i} "
+                             "(run.json per_frame left_input_index)")
+    return {i: position[numbers[i]] for i in indices}
+
+
+def _ground_truth_folder(gt_dir: Path) -> Path:
+    """The folder of ground-truth maps ``--gt`` names: a sequence's ``disp/`` (a `tcstereo synth`
+    folder, as eval takes it), else ``gt_dir`` itself."""
+    return gt_dir / "disp" if (gt_dir / "disp").is_dir() else gt_dir
+
+
+def _paired_ground_truth(folder: Path, numbers: Mapping[int, int]) -> dict[int, Path]:
+    """``{frame: ground-truth file}`` of the frames shown, ``numbers`` being ``{frame: the number of
+    its ground truth}`` (:func:`_input_numbers`), with a warning naming the frames without one.
+
+    Raises:
+        InputError: ``folder`` holds no ground-truth file, or none of a frame shown.
+    """
+    from tcstereo_cli.io.disparity import list_frame_files
+
+    gt = list_frame_files(folder)
+    if not gt:
+        raise InputError(f"{folder}: no ground-truth disparity files (.png, .npy, .pfm, numbered by frame)")
+    paired = {i: gt[n] for i, n in numbers.items() if n in gt}
+    if not paired:
+        raise InputError(f"{folder}: no ground truth for any of the {plural(len(numbers), 'frame')} shown "
+                         f"(it holds {inflect(len(gt), 'frame')} {_frame_list(sorted(gt))}; the disparity is of "
+                         f"{inflect(len(numbers), 'frame')} {_frame_list(sorted(numbers.values()))})")
+    missing = sorted(set(numbers) - set(paired))
+    if missing:
+        _warn(f"{folder}: no ground truth for {plural(len(missing), 'frame')} of {len(numbers)} "
+              f"({inflect(len(missing), 'frame')} {_frame_list(missing)}); {inflect(len(missing), 'its', 'their')} "
+              "error panel is left blank")
+    return paired
+
+
+def _refuse_a_run_path_as_output(out_path: Path, run: Path) -> None:
+    """Raise a usage error when ``-o`` is, or lies in, what the run at ``run`` recorded: its inputs
+    (both views, calibration, poses), its files and frame folders; its own preview video
+    ``disparity.mp4`` may be replaced (with ``--overwrite``)."""
+    target = out_path.resolve()
+    preview = (run / "disparity.mp4").resolve()
+    for path, what in _run_paths(run):
+        real = path.resolve()
+        if real != preview and (target == real or real in target.parents):
+            raise click.BadParameter(f"{out_path} is {'' if target == real else 'in '}{what}; write the video "
+                                     f"elsewhere (such as {run / 'export.mp4'})", param_hint="-o")
+
+
+def _check_output(out_path: Path, run: Path | None, inputs: list[Path], overwrite: bool) -> None:
+    """Refuse an ``-o`` that is not ``.mp4``, is one of ``inputs``, is or lies in what the run
+    recorded (:func:`_refuse_a_run_path_as_output`), or exists without ``--overwrite``; then make
+    sure it can be written, before any frame is rendered."""
+    from tcstereo_cli.io.atomic import check_writable
+
+    if out_path.suffix.lower() != ".mp4":
+        raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
+    refuse_an_input_as_output(out_path, inputs)
+    if run is not None:
+        _refuse_a_run_path_as_output(out_path, run)
+    _refuse_an_existing_output(out_path, overwrite)
+    check_writable(out_path)
+
+
+def _warn_of_empty_maps(video: VideoResult, folder: Path, files: Mapping[int, Path], ranged: bool) -> None:
+    """Warn when disparity maps of the video hold no valid pixel, naming them (by frame, and the
+    first file); ``ranged``: the colour range was given (else it was read off the maps)."""
+    empty = video.empty_frames
+    if len(empty) == len(files):
+        _warn(f"{folder}: no valid pixel (> 0 and finite) in any of the {plural(len(files), 'disparity map')}: the "
+              "video shows only invalid pixels" + ("" if ranged else ", and its colour range is a stand-in"))
+    elif empty:
+        _warn(f"{folder}: no valid pixel (> 0 and finite) in {plural(len(empty), 'disparity map')} of {len(files)} "
+              f"({inflect(len(empty), 'frame')} {_frame_list(empty)}, the first {files[empty[0]]})")
 
 
 @click.command("export-video")
@@ -31,9 +262,11 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
               help="Left frames (video, folder or glob) shown beside the disparity "
               "(default for a `tcstereo run` folder: its left input).")
 @click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Output .mp4 file.")
-@click.option("--colormap", default="turbo", show_default=True,
-              type=click.Choice(["turbo", "inferno", "magma", "viridis", "plasma", "jet", "kitti"]))
+              help="Output .mp4 file. It may not be an input, nor a file, frame folder or input of the run shown "
+                   "(its own disparity.mp4 may be replaced, with --overwrite).")
+@click.option("--overwrite", is_flag=True, help="Replace OUT when it exists.")
+@click.option("--colormap", default=None, type=click.Choice(COLORMAPS),
+              help=f"Colour map (default: that of a run's own disparity.mp4, else {_DEFAULT_COLORMAP}).")
 @click.option("--range", "value_range", default=None, callback=_parse_range,
               help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
 @click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=None,
@@ -43,14 +276,16 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
               help="side: left | disparity; stack: left above disparity; disp: disparity only "
               "(default: side with --left, else disp).")
 @click.option("--gt", "gt_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Ground-truth disparity folder: adds an error panel (|pred - gt|, log colour scale).")
+              help="Ground-truth disparity folder, or a `tcstereo synth` sequence (its disp/): adds an error "
+                   "panel (|pred - gt|, log colour scale) with its legend.")
 @quiet_option
 @handle_errors
 def command(
     disp_dir: Path,
     left_path: str | None,
     out_path: Path,
-    colormap: str,
+    overwrite: bool,
+    colormap: str | None,
     value_range: tuple[float, float] | None,
     fps: float | None,
     layout: str | None,
@@ -60,14 +295,6 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder or its disp/) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.io.disparity import list_frame_files
-    from tcstereo_cli.io.frames import (
-        HalfFrameSource,
-        holds_both_views,
-        open_frames,
-        open_stereo,
-        rectified_source,
-        share_sample_range,
-    )
     from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
     from tcstereo_cli.run_folder import run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
@@ -78,56 +305,38 @@ def command(
     files = list_frame_files(folder)
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
-    stereo_layout = "pair"  # of the frames at left_path: combined frames show their left view
-    topics = None  # of a ROS bag
-    right_path = None  # the run's right view: the two are re-opened together, paired as the run paired them
-    rig = None  # the run rectified its frames: its left input is shown rectified too
-    bit_depth = None  # of 16-bit frames: the run's, or read off the first frame shown
-    recorded_left = ((settings or {}).get("inputs", {}).get("left") or {}).get("path")
-    if left_path is not None and recorded_left and Path(left_path).resolve() == Path(recorded_left).resolve():
+    if run is not None:
+        files = _finished_files(run, folder, files)
+    colormap = colormap or (_recorded_colormap(run) if run is not None else None) or _DEFAULT_COLORMAP
+    recorded = _recorded_left_path(settings) if settings is not None else None
+    recorded_exists = recorded is not None and Path(recorded).exists()
+    own_left = ((settings or {}).get("inputs", {}).get("left") or {}).get("path")
+    if left_path is not None and recorded_exists and own_left and Path(left_path).resolve() == Path(own_left).resolve():
         left_path = None  # the run's own left input: shown as the run paired (and rectified) its frames
-    if left_path is None and settings is not None:
-        inputs = settings.get("inputs", {})
-        # views paired from one bag or mav0 folder are re-opened from it, so the frames stay the pairs
-        recorded = inputs.get("both_views_from") or inputs.get("left", {}).get("path")
-        if recorded and Path(recorded).exists():
-            left_path, stereo_layout = recorded, inputs.get("stereo_layout", "pair")
-            right_rec = None if inputs.get("both_views_from") else (inputs.get("right") or {}).get("path")
-            if stereo_layout == "pair" and right_rec and Path(right_rec).exists():
-                right_path = right_rec
-            bag = inputs.get("bag")
-            topics = tuple(dict.fromkeys(bag["topics"])) if bag else None  # one topic for combined frames
-            bit_depth = inputs.get("bit_depth")
-            if settings.get("rectification") is not None:
-                from tcstereo_cli.geometry.rectify import StereoRig
-
-                rig = StereoRig.from_dict(settings["calibration_input"])
+    run_left = _run_left(settings) if left_path is None and recorded_exists and settings is not None else None
+    gone = recorded if left_path is None and recorded is not None and not recorded_exists else None
     if layout is None:
-        layout = "side" if left_path is not None else "disp"
-    if layout != "disp" and left_path is None:
+        layout = "side" if left_path is not None or run_left is not None else "disp"
+        if gone is not None:
+            _warn(f"{gone}: the run's left input no longer exists; the video shows the disparity only "
+                  "(give --left to show the frames beside it)")
+    if layout != "disp" and left_path is None and run_left is None:
+        if gone is not None:
+            raise click.UsageError(f"--layout {layout} needs the left frames, and the run's left input {gone} no "
+                                   "longer exists; give --left")
         raise click.UsageError(f"--layout {layout} needs --left")
-    left = None
+    numbers = _input_numbers(run, files)  # the frame number of each map's left input, and of its ground truth
+    left = left_frames = None
     first = min(files)  # the first frame shown stands for all, as the run's --start did
-    if left_path is not None and layout != "disp":
-        if right_path is not None or holds_both_views(left_path):  # the left view exactly as the run paired it
-            end = (settings or {}).get("frames", {}).get("end") if right_path is not None else None
-            left = open_stereo(left_path, right_path, stereo_layout, end=end, topics=topics, bit_depth=bit_depth,
-                               start=first)[0]
-        else:
-            left = open_frames(left_path, first)
-            if bit_depth is not None:
-                share_sample_range([left], bit_depth)
-            if stereo_layout != "pair":
-                left = HalfFrameSource(left, stereo_layout, "left")
-        if rig is not None:
-            from tcstereo_cli.geometry.rectify import rectify_rig
-
-            left = rectified_source(left, rectify_rig(rig, left.size), "left")
-    gt_files = list_frame_files(gt_dir) if gt_dir is not None else None
-    if out_path.suffix.lower() != ".mp4":
-        raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
+    if layout != "disp" and run_left is not None:
+        left = _open_run_left(run_left, first)
+    elif layout != "disp" and left_path is not None:
+        left = _open_given_left(left_path, first)
+        if run is not None:  # another left input than the run's: paired by the numbers of the run's inputs
+            left_frames = _left_frames_of_numbers(left, numbers)
+    gt_files = _paired_ground_truth(_ground_truth_folder(gt_dir), numbers) if gt_dir is not None else None
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
-    refuse_an_input_as_output(out_path, inputs)
+    _check_output(out_path, run, inputs, overwrite)
     if fps is None and left is not None:  # the frames shown are every stride-th: the run's, or the files' step
         stride = int(settings.get("frames", {}).get("stride", 1)) if settings is not None else index_stride(list(files))
         fps = source_fps(left, stride)
@@ -144,5 +353,8 @@ def command(
             layout=layout,
             gt_files=gt_files,
             progress=progress,
+            left_frames=left_frames,
         )
-    click.echo(f"{video.path}: {video.n_frames} frames, range {video.vmin:.2f}..{video.vmax:.2f} px, {colormap}")
+    _warn_of_empty_maps(video, folder, files, value_range is not None)
+    click.echo(f"{video.path}: {plural(video.n_frames, 'frame')}, range {format_value(video.vmin, 1)}.."
+               f"{format_value(video.vmax, 1)} px, {colormap}")
