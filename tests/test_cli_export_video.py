@@ -356,7 +356,7 @@ def test_export_refuses_every_input_and_file_of_the_run_as_output(stereo_sequenc
                               (folders, folders / "disp" / "x.mp4", f"is in the disp/ folder of the run {folders}")):
         result = _export(run, "-o", target, "-q")
         assert result.exit_code == 2 and what in result.output, (target, result.output)
-        assert f"write the video elsewhere (such as {run / 'export.mp4'})" in result.output
+        assert f"write the result elsewhere (such as {run / 'export.mp4'})" in result.output
         assert "Traceback" not in result.output
     assert all(path.read_bytes() == data for path, data in kept.items())
     assert not (stereo_sequence.right / "x.mp4").exists() and not (folders / "disp" / "x.mp4").exists()

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.fuse import _frame_list, _refuse_an_existing_output, _run_paths, _warn
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.cli.outputs import frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, warn
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.viz import COLORMAPS, format_value
 from tcstereo_cli.wording import inflect, plural
@@ -57,7 +57,7 @@ def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int
     from tcstereo_cli.run_report import read_run_frames_done, unfinished_run_note
 
     if (note := unfinished_run_note(run, "the video shows those")) is not None:
-        _warn(note)
+        warn(note)
     done = read_run_frames_done(run)
     if done is None:
         return files
@@ -67,8 +67,8 @@ def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int
         raise InputError(f"{folder}: none of the {plural(len(done), 'frame')} the run finished has its disparity here"
                          if done else f"{run}: the run finished no frame (run.json frames_done is empty)")
     if missing:
-        _warn(f"{folder}: {plural(len(missing), 'frame')} the run finished {inflect(len(missing), 'has', 'have')} "
-              f"no disparity file here ({inflect(len(missing), 'frame')} {_frame_list(missing)}); the video goes on "
+        warn(f"{folder}: {plural(len(missing), 'frame')} the run finished {inflect(len(missing), 'has', 'have')} "
+              f"no disparity file here ({inflect(len(missing), 'frame')} {frame_list(missing)}); the video goes on "
               f"without {inflect(len(missing), 'it', 'them')}")
     return shown
 
@@ -206,41 +206,28 @@ def _paired_ground_truth(folder: Path, numbers: Mapping[int, int]) -> dict[int, 
     paired = {i: gt[n] for i, n in numbers.items() if n in gt}
     if not paired:
         raise InputError(f"{folder}: no ground truth for any of the {plural(len(numbers), 'frame')} shown "
-                         f"(it holds {inflect(len(gt), 'frame')} {_frame_list(sorted(gt))}; the disparity is of "
-                         f"{inflect(len(numbers), 'frame')} {_frame_list(sorted(numbers.values()))})")
+                         f"(it holds {inflect(len(gt), 'frame')} {frame_list(sorted(gt))}; the disparity is of "
+                         f"{inflect(len(numbers), 'frame')} {frame_list(sorted(numbers.values()))})")
     missing = sorted(set(numbers) - set(paired))
     if missing:
-        _warn(f"{folder}: no ground truth for {plural(len(missing), 'frame')} of {len(numbers)} "
-              f"({inflect(len(missing), 'frame')} {_frame_list(missing)}); {inflect(len(missing), 'its', 'their')} "
+        warn(f"{folder}: no ground truth for {plural(len(missing), 'frame')} of {len(numbers)} "
+              f"({inflect(len(missing), 'frame')} {frame_list(missing)}); {inflect(len(missing), 'its', 'their')} "
               "error panel is left blank")
     return paired
 
 
-def _refuse_a_run_path_as_output(out_path: Path, run: Path) -> None:
-    """Raise a usage error when ``-o`` is, or lies in, what the run at ``run`` recorded: its inputs
-    (both views, calibration, poses), its files and frame folders; its own preview video
-    ``disparity.mp4`` may be replaced (with ``--overwrite``)."""
-    target = out_path.resolve()
-    preview = (run / "disparity.mp4").resolve()
-    for path, what in _run_paths(run):
-        real = path.resolve()
-        if real != preview and (target == real or real in target.parents):
-            raise click.BadParameter(f"{out_path} is {'' if target == real else 'in '}{what}; write the video "
-                                     f"elsewhere (such as {run / 'export.mp4'})", param_hint="-o")
-
-
 def _check_output(out_path: Path, run: Path | None, inputs: list[Path], overwrite: bool) -> None:
     """Refuse an ``-o`` that is not ``.mp4``, is one of ``inputs``, is or lies in what the run
-    recorded (:func:`_refuse_a_run_path_as_output`), or exists without ``--overwrite``; then make
+    recorded (:func:`~tcstereo_cli.cli.outputs.refuse_a_run_path_as_output`; its own preview video
+    ``disparity.mp4`` may be replaced), or exists without ``--overwrite``; then make
     sure it can be written, before any frame is rendered."""
     from tcstereo_cli.io.atomic import check_writable
 
     if out_path.suffix.lower() != ".mp4":
         raise click.BadParameter(f"{out_path}: the video is an MP4 file; name it .mp4", param_hint="-o")
     refuse_an_input_as_output(out_path, inputs)
-    if run is not None:
-        _refuse_a_run_path_as_output(out_path, run)
-    _refuse_an_existing_output(out_path, overwrite)
+    refuse_a_run_path_as_output(out_path, [] if run is None else [run], "export.mp4", may_replace=("disparity.mp4",))
+    refuse_an_existing_output(out_path, overwrite)
     check_writable(out_path)
 
 
@@ -249,11 +236,11 @@ def _warn_of_empty_maps(video: VideoResult, folder: Path, files: Mapping[int, Pa
     first file); ``ranged``: the colour range was given (else it was read off the maps)."""
     empty = video.empty_frames
     if len(empty) == len(files):
-        _warn(f"{folder}: no valid pixel (> 0 and finite) in any of the {plural(len(files), 'disparity map')}: the "
+        warn(f"{folder}: no valid pixel (> 0 and finite) in any of the {plural(len(files), 'disparity map')}: the "
               "video shows only invalid pixels" + ("" if ranged else ", and its colour range is a stand-in"))
     elif empty:
-        _warn(f"{folder}: no valid pixel (> 0 and finite) in {plural(len(empty), 'disparity map')} of {len(files)} "
-              f"({inflect(len(empty), 'frame')} {_frame_list(empty)}, the first {files[empty[0]]})")
+        warn(f"{folder}: no valid pixel (> 0 and finite) in {plural(len(empty), 'disparity map')} of {len(files)} "
+              f"({inflect(len(empty), 'frame')} {frame_list(empty)}, the first {files[empty[0]]})")
 
 
 @click.command("export-video")
@@ -318,7 +305,7 @@ def command(
     if layout is None:
         layout = "side" if left_path is not None or run_left is not None else "disp"
         if gone is not None:
-            _warn(f"{gone}: the run's left input no longer exists; the video shows the disparity only "
+            warn(f"{gone}: the run's left input no longer exists; the video shows the disparity only "
                   "(give --left to show the frames beside it)")
     if layout != "disp" and left_path is None and run_left is None:
         if gone is not None:

@@ -8,43 +8,29 @@ destroys nothing the fusion reads or a run recorded, reads the clouds with
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
-from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, frame_stem
+from tcstereo_cli.cli.outputs import (
+    frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, run_of_frame_folder, warn,
+)
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.run_folder import frame_stem
 from tcstereo_cli.run_report import read_run_frames_done, read_run_settings, unfinished_run_note
 from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
     from tcstereo_cli.cloud_fusion import VoxelFusion
 
-#: at most this many frame numbers are listed in a note
-_MOST_LISTED = 6
-
-
 class _Clouds(NamedTuple):
     """The clouds to fuse, and the ``tcstereo run`` folders they belong to (each once)."""
 
     files: list[Path]
     runs: list[Path]
-
-
-def _warn(text: str) -> None:
-    """A ``warning: ...`` line on stderr."""
-    click.echo(f"warning: {text}", err=True)
-
-
-def _frame_list(frames: list[int]) -> str:
-    """``"3, 5, 8"``; past :data:`_MOST_LISTED` frames the rest is ``...``."""
-    shown = [str(i) for i in frames[:_MOST_LISTED]]
-    return ", ".join(shown + (["..."] if len(frames) > _MOST_LISTED else []))
 
 
 def _refuse_camera_run(run_dir: Path, named: Path) -> None:
@@ -62,16 +48,6 @@ def _refuse_camera_run(run_dir: Path, named: Path) -> None:
     if outputs.get("ply_frame", "camera") != "world":
         raise InputError(f"{named}: {its_clouds} are in camera coordinates, one frame each; "
                          "run it with --ply --ply-frame world to fuse them")
-
-
-def _run_of_frame_folder(folder: Path, names: Iterable[str] = ("ply",)) -> Path | None:
-    """The ``tcstereo run`` folder whose frame folder named one of ``names`` is ``folder`` (after
-    resolving links and ``.``), or None when ``folder`` is no such folder of a run. It is given as
-    ``folder.parent`` where that is the run (the path the user wrote), else resolved."""
-    real = folder.resolve()
-    if real.name not in names or not (real.parent / "run.json").is_file():
-        return None
-    return folder.parent if folder.parent.resolve() == real.parent else real.parent
 
 
 def _run_clouds(run_dir: Path, folder: Path) -> tuple[list[Path], list[int]]:
@@ -108,11 +84,11 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
             _refuse_camera_run(run_dir, named)
             runs[run_dir.resolve()] = run_dir
             if (note := unfinished_run_note(run_dir, "the clouds of those are fused")) is not None:
-                _warn(note)
+                warn(note)
 
     for k, item in enumerate(inputs):
         if item.is_file():
-            run_dir = _run_of_frame_folder(item.parent)
+            run_dir = run_of_frame_folder(item.parent)
             if run_dir is not None:
                 check_run(run_dir, item)
             found = [item]
@@ -123,14 +99,14 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
             if (item / "run.json").is_file():
                 run_dir, folder = item, item / "ply"
             else:
-                run_dir = _run_of_frame_folder(item)
+                run_dir = run_of_frame_folder(item)
             if run_dir is not None:
                 check_run(run_dir, item)
                 found, missing = _run_clouds(run_dir, folder)
                 if missing and found:
-                    _warn(f"{folder}: {plural(len(missing), 'frame')} the run finished "
+                    warn(f"{folder}: {plural(len(missing), 'frame')} the run finished "
                           f"{inflect(len(missing), 'has', 'have')} no cloud here ({inflect(len(missing), 'frame')} "
-                          f"{_frame_list(missing)}); the other {plural(len(found), 'cloud')} "
+                          f"{frame_list(missing)}); the other {plural(len(found), 'cloud')} "
                           f"{inflect(len(found), 'is', 'are')} fused")
                 elif missing:
                     raise InputError(f"{folder}: none of the {plural(len(missing), 'frame')} the run finished "
@@ -155,45 +131,6 @@ def _refuse_an_output_name(out_path: Path) -> None:
     """Raise a usage error when ``-o`` does not name a ``.ply`` file."""
     if out_path.suffix.lower() != ".ply":
         raise click.BadParameter(f"{out_path}: the fused cloud is a PLY file; name it .ply", param_hint="-o")
-
-
-def _recorded_inputs(settings: dict[str, Any]) -> list[Path]:
-    """The input files and folders a run's ``settings`` record (its views, the file holding both,
-    calibration and pose files): the absolute paths among them."""
-    inputs = settings.get("inputs") if isinstance(settings.get("inputs"), dict) else {}
-    views = [view.get("path") for view in (inputs.get("left"), inputs.get("right")) if isinstance(view, dict)]
-    poses = settings.get("poses") if isinstance(settings.get("poses"), dict) else {}
-    named = [*views, inputs.get("both_views_from"), settings.get("calibration_source"), poses.get("path")]
-    return [Path(p) for p in named if isinstance(p, str) and Path(p).is_absolute()]
-
-
-def _run_paths(run_dir: Path) -> list[tuple[Path, str]]:
-    """``(path, what it is)`` of what ``-o`` may neither be nor lie in, for the run at ``run_dir``:
-    its frame folders (:data:`RUN_SUBFOLDERS`), its files (:data:`RUN_FILES`) and its inputs."""
-    paths = [(run_dir / sub, f"the {sub}/ folder of the run {run_dir}") for sub in RUN_SUBFOLDERS]
-    paths += [(run_dir / name, f"the {name} of the run {run_dir}") for name in RUN_FILES]
-    paths += [(p, f"{p}, an input of the run {run_dir}") for p in _recorded_inputs(read_run_settings(run_dir) or {})]
-    return paths
-
-
-def _refuse_a_run_path_as_output(out_path: Path, runs: Iterable[Path]) -> None:
-    """Raise a usage error when ``-o`` is, or lies in, what a run recorded (:func:`_run_paths`):
-    of ``runs`` (those being fused), and of the run whose frame folder would hold it."""
-    holder = next((r for folder in out_path.parents
-                   if (r := _run_of_frame_folder(folder, RUN_SUBFOLDERS)) is not None), None)
-    target = out_path.resolve()
-    for run_dir in dict.fromkeys([*runs, *([holder] if holder is not None else [])]):
-        for path, what in _run_paths(run_dir):
-            real = path.resolve()
-            if target == real or real in target.parents:
-                raise click.BadParameter(f"{out_path} is {'' if target == real else 'in '}{what}; write the result "
-                                         f"elsewhere (such as {run_dir / 'fused.ply'})", param_hint="-o")
-
-
-def _refuse_an_existing_output(out_path: Path, overwrite: bool) -> None:
-    """Raise an :class:`OutputError` when ``-o`` exists (a link included) and ``--overwrite`` was not given."""
-    if not overwrite and os.path.lexists(out_path):
-        raise OutputError(f"{out_path} exists; pass --overwrite to replace it")
 
 
 def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, int]:
@@ -230,7 +167,7 @@ def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
     if fusion.n_kept == 0:
         raise InputError(f"the {plural(n_files, 'cloud')} hold no point with finite coordinates")
     if fusion.n_beyond:
-        _warn(f"{plural(fusion.n_beyond, 'point')} left out: {inflect(fusion.n_beyond, 'it lies', 'they lie')} "
+        warn(f"{plural(fusion.n_beyond, 'point')} left out: {inflect(fusion.n_beyond, 'it lies', 'they lie')} "
               f"{_beyond_the_grid(fusion)}")
 
 
@@ -263,8 +200,8 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
     _refuse_an_output_name(out_path)
     clouds = _cloud_files(inputs)
     refuse_an_input_as_output(out_path, clouds.files)
-    _refuse_a_run_path_as_output(out_path, clouds.runs)
-    _refuse_an_existing_output(out_path, overwrite)
+    refuse_a_run_path_as_output(out_path, clouds.runs, "fused.ply")
+    refuse_an_existing_output(out_path, overwrite)
     if min_frames > len(clouds.files):
         raise InputError(f"--min-frames {min_frames} but only {plural(len(clouds.files), 'point cloud')} given")
     check_writable(out_path)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.outputs import warn
 from tcstereo_cli.cli.options import (
     POSES_AUTO,
     FiniteFloatRange,
@@ -268,7 +269,7 @@ def command(
     )
     try:
         with progress_reporter(quiet) as progress:
-            result = run_sequence(config, progress=progress, warn=lambda text: click.echo(f"warning: {text}", err=True))
+            result = run_sequence(config, progress=progress, warn=warn)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: say how to go on, then handle_errors says which
         if (out_dir / "run.json").is_file():
             click.echo(f"{out_dir / 'run.json'} records the frames done; the same command with --resume goes on "

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.outputs import warn
 from tcstereo_cli.cli.options import FiniteFloatRange
 
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
@@ -78,7 +79,7 @@ def command(
             click.echo(f"\rrendered {done}/{total} frames", nl=done == total, err=True)
 
     seq = write_sequence(out, config, video=not no_video, progress=progress,
-                         warn=lambda text: click.echo(f"warning: {text}", err=True))
+                         warn=warn)
     if not quiet:
         c = seq.calibration
         click.echo(

@@ -19,6 +19,7 @@ import click
 
 from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option, rate_text
+from tcstereo_cli.cli.outputs import warn
 
 # click parameter name -> TrainConfig field
 _FIELDS = {
@@ -140,7 +141,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     stop = StopFlag()
     try:
         result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
-                       stop=stop, warn=lambda text: click.echo(f"warning: {text}", err=True))
+                       stop=stop, warn=warn)
     finally:
         shutdown_distributed()  # under torchrun: leave the process group, however training ended
     # exit as the rest of the CLI does: 143 (128 + SIGTERM) for kill / timeout, 130 for Ctrl-C
