@@ -24,7 +24,7 @@ from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done",
-           "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "render_run_report",
+           "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "read_run_video_colormap", "render_run_report",
            "unfinished_run_note", "write_run_report"]
 
 REPORT_MD = "report.md"
@@ -66,6 +66,14 @@ def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:
     without one, or with one that cannot be read (callers that take plain folders too go on without it)."""
     settings = (_run_record(run_dir) or {}).get("settings")
     return copy.deepcopy(settings) if isinstance(settings, dict) else None
+
+
+def read_run_video_colormap(run_dir: Path) -> str | None:
+    """The colour map of a ``tcstereo run`` folder's own preview video (``run.json`` ``video``);
+    None without one."""
+    video = (_run_record(run_dir) or {}).get("video")
+    cmap = video.get("colormap") if isinstance(video, dict) else None
+    return cmap if isinstance(cmap, str) else None
 
 
 def read_run_frames_done(run_dir: Path) -> set[int] | None:

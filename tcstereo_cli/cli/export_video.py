@@ -75,10 +75,9 @@ def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int
 
 def _recorded_colormap(run: Path) -> str | None:
     """The colour map of the run's own preview video (run.json ``video``), None without one."""
-    from tcstereo_cli.run_report import _run_record
+    from tcstereo_cli.run_report import read_run_video_colormap
 
-    video = (_run_record(run) or {}).get("video")
-    cmap = video.get("colormap") if isinstance(video, dict) else None
+    cmap = read_run_video_colormap(run)
     return cmap if cmap in COLORMAPS else None
 
 
