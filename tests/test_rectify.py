@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
-from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+from tcstereo_cli.geometry.rectify import StereoRig, coverage_warnings, rectify_rig
 
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
 
@@ -230,3 +230,28 @@ def test_sizes_scale_the_intrinsics_and_bad_rigs_are_refused() -> None:
         StereoRig(K, np.zeros(5), K, np.zeros(5), 2 * np.eye(3), np.array([-0.1, 0.0, 0.0]))
     with pytest.raises(InputError, match="D2 of a pinhole lens must hold 4, 5, 8, 12 or 14 coefficients, got 3"):
         StereoRig(K, np.zeros(5), K, np.zeros(3), np.eye(3), np.array([-0.1, 0.0, 0.0]))
+
+
+def test_a_rig_without_a_common_view_is_refused_and_one_partly_black_is_measured() -> None:
+    """A camera turned 90 deg (a Kalibr ``T_cn_cnm1`` of another rig): OpenCV still gives a finite
+    rectification, whose left view lies wholly outside the left image, so it is refused with the
+    shares; turned 40 deg, a third of the left view is black, which is said; a rig rectified as it
+    should be is covered wholly."""
+    turned = StereoRig(K, np.zeros(5), K, np.zeros(5), np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+                       np.array([-0.2, 0.0, 0.0]))
+    with pytest.raises(InputError) as err:
+        rectify_rig(turned, (240, 320))
+    assert str(err.value) == ("the stereo rig cannot be rectified (no common view): 0.0 % of the rectified left view "
+                              "and 100.0 % of the right one lie inside the cameras' images; are R and T the right "
+                              "camera's pose in the left camera's frame?")
+    rect = rectify_rig(replace(turned, R=rot("y", -40.0)), (240, 320))
+    assert rect.coverage() == pytest.approx((0.6813, 1.0), abs=1e-4)
+    assert coverage_warnings(rect) == [
+        "68.1 % of the rectified left view and 100.0 % of the right one lie inside the cameras' images; the rest of "
+        "each view is black, where no disparity is found (cameras turned far from each other: are R and T the rig's?)"
+    ]
+    black = rect.remap(np.full((240, 320, 3), 200, np.uint8), "left")
+    assert (black == 0).all(axis=2).mean() == pytest.approx(1 - rect.coverage()[0], abs=0.01)  # the share is the black
+    rig, _ = _raw_rig()
+    good = rectify_rig(rig, (240, 320))
+    assert good.coverage() == (1.0, 1.0) and coverage_warnings(good) == []

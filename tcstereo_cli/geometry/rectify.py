@@ -22,6 +22,14 @@ The rectified left camera is the physical left camera turned by ``R1``:
 poses are converted at the boundary (:meth:`Rectification.rectified_poses` for poses read
 from a file, :meth:`Rectification.camera_poses` for estimated ones), so pose files always
 describe the physical left camera.
+
+A rig whose cameras look too far apart (turned by a wrong ``R``) leaves parts of the rectified
+views outside what its cameras saw: black pixels, where no disparity can be found.
+:meth:`Rectification.coverage` measures the share of each view inside its raw image; a rig
+whose views hold almost none (under :data:`LEAST_COVERAGE`) is refused, and
+:func:`coverage_warnings` says when a view is less than :data:`FULL_COVERAGE` covered (rigs
+rectified as they should be are fully covered: ``alpha = 0`` and the fisheye projections keep
+every rectified pixel inside both raw images).
 """
 
 from __future__ import annotations
@@ -36,10 +44,17 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration, scaled_intrinsics
 from tcstereo_cli.geometry.pose import invert_pose, make_pose
 
-__all__ = ["LENS_MODELS", "Rectification", "StereoRig", "camera_poses", "rectified_poses", "rectify_rig"]
+__all__ = ["FULL_COVERAGE", "LEAST_COVERAGE", "LENS_MODELS", "Rectification", "StereoRig", "camera_poses",
+           "coverage_warnings", "rectified_poses", "rectify_rig"]
 
 #: the lens models a rig may have, and the numbers of distortion coefficients each takes
 LENS_MODELS = {"pinhole": (0, 4, 5, 8, 12, 14), "fisheye": (4,)}
+
+#: a rig whose rectified left or right view lies less than this share inside its raw image is refused
+#: (a camera turned 90 deg: 0 %); a view less than :data:`FULL_COVERAGE` covered is warned about (cameras
+#: turned 40 deg each way: 45 % and 50 %; every rig rectified as it should be, pinhole or fisheye: 100 %)
+LEAST_COVERAGE = 0.10
+FULL_COVERAGE = 0.90
 
 
 @dataclass(frozen=True)
@@ -165,6 +180,15 @@ class Rectification:
             raise InputError(f"rectification: frame is {list(np.shape(image)[:2])}, expected {list(self.size_hw)}")
         return cv2.remap(np.ascontiguousarray(image), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
+    def coverage(self) -> tuple[float, float]:
+        """``(left, right)``: the share (0 to 1) of each rectified view's ``[H, W]`` pixels whose remap
+        table lands inside its raw image (``-0.5 <= x <= W - 0.5``, the same for ``y``); the others
+        sample nothing and are black."""
+        h, w = self.size_hw
+        left, right = (float(np.mean((mx >= -0.5) & (mx <= w - 0.5) & (my >= -0.5) & (my <= h - 0.5)))
+                       for mx, my in self.maps)
+        return left, right
+
     def rectified_poses(self, T_world_cam: np.ndarray) -> np.ndarray:
         """:func:`rectified_poses` with this rectification's ``R1``."""
         return rectified_poses(T_world_cam, self.R1)
@@ -198,7 +222,8 @@ def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
     Raises:
         InputError: the frames' aspect ratio differs from the calibration's, the right camera
             is not to the right of the left one (views swapped, or a vertical rig), or the
-            rectification leaves no common view.
+            rectification leaves no common view (a rectified view less than :data:`LEAST_COVERAGE`
+            inside its raw image, :meth:`Rectification.coverage`).
     """
     h, w = size_hw
     rig = rig.scaled_to(size_hw)
@@ -226,7 +251,28 @@ def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
     calib = StereoCalibration(fx=fx, fy=float(P1[1, 1]), cx=float(P1[0, 2]), cy=float(P1[1, 2]), baseline_m=baseline)
     maps = tuple(_remap_tables(rig, K, D, Rr, P, size_hw)
                  for K, D, Rr, P in ((rig.K1, rig.D1, R1, P1), (rig.K2, rig.D2, R2, P2)))
-    return Rectification((h, w), R1, R2, P1, P2, calib, maps)  # type: ignore[arg-type]
+    rect = Rectification((h, w), R1, R2, P1, P2, calib, maps)  # type: ignore[arg-type]
+    if min(rect.coverage()) < LEAST_COVERAGE:
+        raise InputError(f"the stereo rig cannot be rectified (no common view): {_coverage_text(rect)}; are R and T "
+                         "the right camera's pose in the left camera's frame?")
+    return rect
+
+
+def coverage_warnings(rect: Rectification) -> list[str]:
+    """What to say about a rectification whose left or right view lies less than :data:`FULL_COVERAGE`
+    inside its raw image (:meth:`Rectification.coverage`); empty when both are covered."""
+    if min(rect.coverage()) >= FULL_COVERAGE:
+        return []
+    return [f"{_coverage_text(rect)}; the rest of each view is black, where no disparity is found (cameras "
+            "turned far from each other: are R and T the rig's?)"]
+
+
+def _coverage_text(rect: Rectification) -> str:
+    """The shares of :meth:`Rectification.coverage` in words, e.g. ``"45.2 % of the rectified left view
+    and 49.5 % of the right one lie inside the cameras' images"``."""
+    left, right = rect.coverage()
+    return (f"{100 * left:.1f} % of the rectified left view and {100 * right:.1f} % of the right one lie inside "
+            "the cameras' images")
 
 
 def _remap_tables(rig: StereoRig, K: np.ndarray, D: np.ndarray, R_rect: np.ndarray, P: np.ndarray,
