@@ -15,6 +15,18 @@ frame with that frame's pose, and writes into ``out_dir``::
     run.json                       what was run, on what, with which versions; per frame its input images and time
     report.md                      the same for people: inputs, method, speed, disparity range
 
+Before the method sees the first frame a run processes, the check of
+:mod:`~tcstereo_cli.geometry.row_check` matches features between its two views as the method sees
+them (rectified, resized; they are only read, so no disparity changes): rows that do not line up (a
+calibration of other cameras, a transposed ``R``) or views that look swapped are warned about, and
+``run.json`` records the figures as ``"row_check": {"frame", "matches", "median_offset_px",
+"negative_share"}`` (:class:`~tcstereo_cli.geometry.row_check.RowCheck`: the input frame, the matches,
+the median ``|y_right - y_left|`` in processed pixels, the share of matches with ``x_left - x_right``
+below -1 px; ``null`` figures without matches). A resumed run keeps the record (and its warnings) of
+the run it continues. An unrectified rig whose rectified views lie partly outside its cameras' images
+(:func:`~tcstereo_cli.geometry.rectify.coverage_warnings`), or that was calibrated at another frame size
+and is scaled to these frames, is warned about before the first frame.
+
 Robustness: every file is written atomically, and ``run.json`` is rewritten
 (atomically) as frames finish, with the list of finished frames and
 ``"complete": false`` (every 2 s at most, and less often once the file is large; see
@@ -93,7 +105,8 @@ from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
-from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+from tcstereo_cli.geometry.rectify import StereoRig, coverage_warnings, rectify_rig
+from tcstereo_cli.geometry.row_check import RowCheck, measure_rows, row_warnings
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
@@ -302,6 +315,42 @@ def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[st
     return [f"{plural(samples.clipped, 'image')}, the first {samples.first_clipped}, "
             f"{inflect(samples.clipped, 'holds', 'hold')} samples above the {samples.bits}-bit range (white "
             f"{samples.white}), set to white; rerun with --bit-depth 16"]
+
+
+def _from_file(source: str | None, text: str) -> str:
+    """``text`` (a message about the calibration) prefixed with the file it came from, when known."""
+    return f"{source}: {text}" if source else text
+
+
+def _rig_size_notes(rig: StereoRig, size_hw: tuple[int, int]) -> list[str]:
+    """What to say when ``rig`` was calibrated at another frame size than ``size_hw`` ``(H, W)`` and is
+    scaled to it (:meth:`~tcstereo_cli.geometry.rectify.StereoRig.scaled_to`), worded as
+    :func:`~tcstereo_cli.calibration_fit.calibration_for_size` words it for a rectified calibration."""
+    if rig.image_size is None or rig.scaled_to(size_hw) is rig:
+        return []
+    (cw, ch), (h, w) = rig.image_size, size_hw
+    return [f"the calibration is for {cw}x{ch} frames; it is scaled to these {w}x{h} ones"]
+
+
+def _row_check(index: int, left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
+    """run.json's ``row_check`` of input frame ``index`` (its ``[H, W, 3]`` views as the method sees
+    them): ``{"frame": index, **figures}``, the figures of
+    :func:`~tcstereo_cli.geometry.row_check.measure_rows`."""
+    return {"frame": index, **measure_rows(left, right).to_dict()}
+
+
+def _row_check_warnings(record: dict[str, Any] | None) -> list[str]:
+    """:func:`~tcstereo_cli.geometry.row_check.row_warnings` of a ``row_check`` record (:func:`_row_check`;
+    none for None)."""
+    return [] if record is None else row_warnings(RowCheck.from_dict(record), int(record["frame"]))
+
+
+def _say(doc: dict[str, Any], warn: Callable[[str], None] | None, messages: list[str]) -> None:
+    """Record ``messages`` in run.json's warnings (``doc["warnings"]``) and pass each to ``warn``."""
+    for message in messages:
+        doc["warnings"].append(message)
+        if warn is not None:
+            warn(message)
 
 
 def _check_frame_size(size: tuple[int, int], in_size: tuple[int, int], scale: float) -> None:
@@ -523,9 +572,12 @@ def run_sequence(
         progress: called as ``progress(phase, done, total)`` after each frame.
         warn: called with each warning (the views' own, such as a video's decoding errors;
             :func:`sample_warnings`, :func:`~tcstereo_cli.run_poses.pose_time_warnings`,
-            :func:`~tcstereo_cli.calibration_fit.calibration_warnings`, the method's on the
+            :func:`~tcstereo_cli.calibration_fit.calibration_warnings`, a rig's scaling and
+            :func:`~tcstereo_cli.geometry.rectify.coverage_warnings`, the method's on the
             disparities it searches, e.g. :meth:`~tcstereo_cli.methods.sgbm.SGBMMethod.search_warnings`)
-            before the first frame, and with frames clipped by the range of 16-bit samples and
+            before the first frame, with the rows of the first frame's views
+            (:func:`~tcstereo_cli.geometry.row_check.row_warnings`) before the method sees it, with a pose
+            file's doubts as they arise, and with frames clipped by the range of 16-bit samples and
             frames without any valid disparity (:func:`empty_frame_warnings`) after the last; the
             warnings are also recorded in ``run.json["warnings"]``.
     Returns:
@@ -546,13 +598,15 @@ def run_sequence(
     raw_views = left, right  # frame names of the inputs, before rectification
     frame_times = left.timestamps  # [N] seconds, or None
     rect = None
+    size_notes: list[str] = []
     if isinstance(config.calib, StereoRig):
         try:
             rect = rectify_rig(config.calib, left.size)
         except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
-            raise InputError(f"{config.calib_source}: {err}" if config.calib_source else str(err)) from None
+            raise InputError(_from_file(config.calib_source, str(err))) from None
+        size_notes = [*facts.notes, *(_from_file(config.calib_source, text)
+                                      for text in (*_rig_size_notes(config.calib, left.size), *coverage_warnings(rect)))]
     calib_in = config.calib if rect is None else rect.calibration
-    size_notes: list[str] = []
     if rect is None and calib_in is not None:
         calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size, facts)
     if rect is not None:
@@ -636,10 +690,12 @@ def run_sequence(
                                      "changed; use another -o, or --overwrite")
                 if i in indices and frame_is_whole(config.out_dir, i, config.formats, size):
                     per_frame[i] = rec
+        rows_before = (previous or {}).get("row_check")  # a resumed run's, kept with its warnings
         doc: dict[str, Any] = {
             "tool": "tcstereo",
             "complete": False,
             "settings": settings,
+            "row_check": rows_before,  # else measured on the first frame processed
             "versions": software_versions(),
             "timing": {
                 "started": (previous or {}).get("timing", {}).get("started") or utc_now(),
@@ -653,7 +709,7 @@ def run_sequence(
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                          *pose_time_warnings(config.trajectory, left),
                          *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
-                         *_search_warnings(method, config, size)],
+                         *_search_warnings(method, config, size), *_row_check_warnings(rows_before)],
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
@@ -694,6 +750,9 @@ def run_sequence(
                     if not replay_all and i in per_frame:
                         continue
                     img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
+                    if doc["row_check"] is None:  # the first frame processed: do the views' rows line up?
+                        doc["row_check"] = _row_check(i, img_l, img_r)
+                        _say(doc, warn, _row_check_warnings(doc["row_check"]))
                     pose_ms, restart = 0.0, False
                     if online is not None:
                         pose, restart, pose_ms = online.pose(i, img_l, img_r)
@@ -718,10 +777,7 @@ def run_sequence(
                         cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                     doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
-                    if doubt is not None:
-                        doc["warnings"].append(doubt)
-                        if warn is not None:
-                            warn(doubt)
+                    _say(doc, warn, [] if doubt is None else [doubt])
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
                                     "info": _frame_info(out.info, restart and temporal),
                                     "disparity": disparity_stats(disp)}
@@ -771,10 +827,7 @@ def run_sequence(
             if online is not None:
                 after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
             after += empty_frame_warnings(indices, per_frame)
-            for message in after:
-                doc["warnings"].append(message)
-                if warn is not None:
-                    warn(message)
+            _say(doc, warn, after)
             # the report first, then the record that says the run is complete: a run stopped in
             # between is recorded as incomplete, and --resume writes the report
             doc["complete"] = True

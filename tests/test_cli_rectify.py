@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -12,12 +13,13 @@ import pytest
 from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
+from tcstereo_cli.geometry.camera import scaled_intrinsics
 from tcstereo_cli.geometry.pose import make_pose
-from tcstereo_cli.geometry.rectify import StereoRig, rectify_rig
+from tcstereo_cli.geometry.rectify import StereoRig, coverage_warnings, rectify_rig
 from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.poses import Trajectory, read_poses, write_tum
 from test_pipeline import read_ply
-from test_rectify import _fisheye_rig, _raw_rig, _render, _texture
+from test_rectify import K as K_PLAIN, _fisheye_rig, _raw_rig, _render, _texture, rot
 
 STEPS = np.array([[0.01 * k, 0.0, 0.1 * k] for k in range(4)])  # the left camera's centre per frame, metres
 
@@ -31,12 +33,22 @@ def _raw_sequence(root: Path) -> tuple[StereoRig, float]:
         for view, (K, D, R, t) in (("left", (rig.K1, rig.D1, np.eye(3), -c)), ("right", (rig.K2, rig.D2, rig.R, rig.T - rig.R @ c))):
             (root / view).mkdir(parents=True, exist_ok=True)
             cv2.imwrite(str(root / view / f"{k:06d}.png"), _render(K, D, R, t, z0, tex))
-    fs = cv2.FileStorage(str(root / "raw.yml"), cv2.FILE_STORAGE_WRITE)
-    for name in ("K1", "D1", "K2", "D2", "R", "T"):
-        fs.write(name, getattr(rig, name))
-    fs.release()
+    _rig_file(root / "raw.yml", rig)
     write_tum(root / "poses.txt", Trajectory(np.stack([make_pose(np.eye(3), c) for c in STEPS])))
     return rig, z0
+
+
+def _rig_file(path: Path, rig: StereoRig, size: tuple[int, int] | None = None) -> Path:
+    """``rig`` as an OpenCV file (``K1 D1 K2 D2 R T``, and ``image_width``, ``image_height`` from
+    ``size`` ``(W, H)`` when given)."""
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for name in ("K1", "D1", "K2", "D2", "R", "T"):
+        fs.write(name, getattr(rig, name))
+    if size is not None:
+        fs.write("image_width", size[0])
+        fs.write("image_height", size[1])
+    fs.release()
+    return path
 
 
 def _run(root: Path, out: Path, *extra: str):
@@ -73,14 +85,14 @@ def test_raw_views_are_rectified_before_matching(tmp_path: Path) -> None:
     assert abs(float(np.median(d_naive[d_naive > 0])) - d_true) > 3.0
 
 
-def _kalibr_camchain(path: Path, rig: StereoRig) -> Path:
-    """``rig`` as a Kalibr camchain with equidistant lenses (``T_cn_cnm1`` is OpenCV's ``R | T``)."""
+def _kalibr_camchain(path: Path, rig: StereoRig, model: str = "equidistant") -> Path:
+    """``rig`` as a Kalibr camchain with lenses of distortion ``model`` (``T_cn_cnm1`` is OpenCV's ``R | T``)."""
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = rig.R, rig.T
 
     def camera(K: np.ndarray, D: np.ndarray) -> str:
         return (f"  camera_model: pinhole\n  intrinsics: {[float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2])]!r}\n"
-                f"  distortion_model: equidistant\n  distortion_coeffs: {D.tolist()!r}\n  resolution: [320, 240]\n")
+                f"  distortion_model: {model}\n  distortion_coeffs: {D.tolist()!r}\n  resolution: [320, 240]\n")
 
     rows = "".join(f"  - {row.tolist()!r}\n" for row in T)
     path.write_text("cam0:\n" + camera(rig.K1, rig.D1) + "cam1:\n  T_cn_cnm1:\n" + rows + camera(rig.K2, rig.D2))
@@ -166,13 +178,7 @@ def test_unrectified_calibration_errors_are_one_line(tmp_path: Path) -> None:
     assert "partial.yml: an unrectified calibration (R, T) needs K1 D1 K2 D2 R T; missing K1 D1 K2 D2" in result.output
     # calibrated at another aspect ratio than the frames
     rig, _ = _raw_rig()
-    fs = cv2.FileStorage(str(tmp_path / "wide.yml"), cv2.FILE_STORAGE_WRITE)
-    for name in ("K1", "D1", "K2", "D2", "R", "T"):
-        fs.write(name, getattr(rig, name))
-    fs.write("image_width", 640)
-    fs.write("image_height", 360)
-    fs.release()
-    result = _run(tmp_path, tmp_path / "out2", "--calib", tmp_path / "wide.yml")
+    result = _run(tmp_path, tmp_path / "out2", "--calib", _rig_file(tmp_path / "wide.yml", rig, (640, 360)))
     assert result.exit_code == 1 and "Traceback" not in result.output
     assert "calibrated at 640x360, the frames are 320x240" in result.output
     assert not (tmp_path / "out2").exists()  # refused before anything was written
@@ -240,3 +246,94 @@ def test_rgb_frames_are_the_rectified_left_view_the_depth_belongs_to(tmp_path: P
         assert np.abs(rgb.astype(int) - raw).mean() > 10  # not the raw frame: the check can fail
         assert cv2.imread(str(out / "depth" / f"{k:06d}.png"), cv2.IMREAD_UNCHANGED).shape == rgb.shape[:2]
     assert "`rgb/` (the processed left frames)" in (out / "report.md").read_text()
+
+
+def test_a_camchain_whose_cameras_share_no_view_is_refused_in_one_line(tmp_path: Path) -> None:
+    """cam1 turned 90 deg: the run used to go on with a wholly black left view (6.9 % of the pixels got
+    a disparity), though the cameras see nothing in common."""
+    _raw_sequence(tmp_path)
+    quarter_turn = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    turned = StereoRig(K_PLAIN, np.zeros(4), K_PLAIN, np.zeros(4), quarter_turn, np.array([-0.2, 0.0, 0.0]))
+    chain = _kalibr_camchain(tmp_path / "k_90.yaml", turned, "radtan")
+    result = _run(tmp_path, tmp_path / "out", "--calib", chain)
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.strip().splitlines() == [
+        f"Error: {chain}: the stereo rig cannot be rectified (no common view): 0.0 % of the rectified left view and "
+        "100.0 % of the right one lie inside the cameras' images; are R and T the right camera's pose in the left "
+        "camera's frame?"]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_rig_whose_rectified_views_are_partly_black_is_warned_about(tmp_path: Path) -> None:
+    rig, _ = _raw_sequence(tmp_path)
+    toed = replace(rig, R=rot("y", -40.0))
+    path = _rig_file(tmp_path / "toed.yml", toed)
+    result = _run(tmp_path, tmp_path / "out", "--calib", path, "--end", "1")
+    assert result.exit_code == 0, result.output
+    (text,) = coverage_warnings(rectify_rig(toed, (240, 320)))
+    assert text.startswith("70.7 % of the rectified left view and 100.0 % of the right one lie inside")
+    assert f"warning: {path}: {text}" in result.output
+    assert json.loads((tmp_path / "out" / "run.json").read_text())["warnings"][0] == f"{path}: {text}"
+    plain = _run(tmp_path, tmp_path / "plain", "--calib", tmp_path / "raw.yml", "--end", "1")
+    assert plain.exit_code == 0 and "warning" not in plain.output  # the rig as calibrated: wholly covered
+
+
+def test_a_rig_calibrated_at_twice_the_frame_size_is_scaled_with_a_warning(tmp_path: Path) -> None:
+    """As a rectified calibration for frames of another size is: the scaling is said, and right."""
+    rig, _ = _raw_sequence(tmp_path)
+    twice = replace(rig, K1=scaled_intrinsics(rig.K1, 2.0, 2.0), K2=scaled_intrinsics(rig.K2, 2.0, 2.0))
+    path = _rig_file(tmp_path / "twice.yml", twice, (640, 480))
+    result = _run(tmp_path, tmp_path / "out", "--calib", path, "--end", "1")
+    assert result.exit_code == 0, result.output
+    note = f"{path}: the calibration is for 640x480 frames; it is scaled to these 320x240 ones"
+    assert f"warning: {note}" in result.output
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert doc["warnings"] == [note]  # the rows of the views rectified so line up: nothing else to say
+    np.testing.assert_allclose(doc["settings"]["rectification"]["P1"], rectify_rig(rig, (240, 320)).P1, atol=1e-9)
+
+
+def test_wrong_calibrations_and_swapped_views_are_warned_about_on_the_first_frame(tmp_path: Path) -> None:
+    rig, _ = _raw_sequence(tmp_path)
+
+    def run(name: str, calib: Path, left: str = "left", right: str = "right") -> tuple[str, dict]:
+        args = ["run", tmp_path / left, tmp_path / right, "-o", tmp_path / name, "--calib", calib, "--method", "sgbm",
+                "--max-disp", "48", "--format", "npy", "--no-video", "--end", "1", "-q"]
+        result = CliRunner().invoke(cli, list(map(str, args)))
+        assert result.exit_code == 0, result.output
+        return result.output, json.loads((tmp_path / name / "run.json").read_text())
+
+    output, doc = run("good", tmp_path / "raw.yml")
+    assert "warning" not in output and doc["warnings"] == []
+    check = doc["row_check"]
+    assert check["frame"] == 0 and check["matches"] > 300 and check["median_offset_px"] < 0.05  # measured 622, 0.009
+    assert check["negative_share"] == 0.0
+
+    # K1 and K2 swapped: the rectified rows lie 5 px apart
+    _, doc = run("kswap", _rig_file(tmp_path / "kswap.yml", replace(rig, K1=rig.K2, K2=rig.K1)))
+    assert doc["row_check"]["median_offset_px"] == pytest.approx(5.2, abs=0.3)  # measured 5.24
+    assert doc["warnings"] == [
+        f"the views' rows do not line up: median vertical offset {doc['row_check']['median_offset_px']:.1f} px over "
+        f"{doc['row_check']['matches']} matches in frame 0: is the calibration that of these frames, LEFT and RIGHT "
+        "in that order?"]
+    # LEFT and RIGHT swapped: each view rectified as the other camera's, rows 7 px apart
+    output, doc = run("swapped", tmp_path / "raw.yml", "right", "left")
+    assert doc["row_check"]["median_offset_px"] == pytest.approx(6.8, abs=0.3)  # measured 6.78
+    assert doc["warnings"][0].startswith("the views' rows do not line up: median vertical offset 6.8 px")
+    assert f"warning: {doc['warnings'][0]}" in output
+    # R transposed: the 2 deg yaw turned the other way, so every disparity is about 20 px too small
+    _, doc = run("rt", _rig_file(tmp_path / "rt.yml", replace(rig, R=rig.R.T)))
+    assert doc["row_check"]["negative_share"] > 0.95  # measured 0.998, rows 0.74 px apart
+    assert doc["warnings"][0].startswith("the views look swapped: 100 % of ")
+
+
+def test_a_rig_file_s_own_notes_reach_the_run(tmp_path: Path) -> None:
+    """What the rig's file says of how it is read (four coefficients and no distortion_model: read as
+    pinhole k1 k2 p1 p2) is warned about by the run that rectifies with it (the notes of rig files
+    were dropped; only those of rectified calibrations were passed on)."""
+    rig, _ = _raw_sequence(tmp_path)
+    four = StereoRig(rig.K1, rig.D1[:4], rig.K2, rig.D2[:4], rig.R, rig.T, rig.image_size)
+    _rig_file(tmp_path / "four.yml", four)
+    result = _run(tmp_path, tmp_path / "out", "--calib", tmp_path / "four.yml")
+    assert result.exit_code == 0, result.output
+    warnings = json.loads((tmp_path / "out" / "run.json").read_text())["warnings"]
+    assert any(w.startswith(f"{tmp_path / 'four.yml'}") and "fisheye" in w for w in warnings), warnings

@@ -833,3 +833,84 @@ def test_a_format_given_twice_is_written_and_recorded_once(tmp_path):
 
     config = RunConfig(left=tmp_path / "l", right=tmp_path / "r", out_dir=tmp_path / "o", formats=("png", "npy", "png"))
     assert config.formats == ("png", "npy")
+
+
+def _rows_apart(seq, offset: int) -> None:
+    """Move the right views of ``seq`` down by ``offset`` rows (the left pixel ``(x, y)`` is then the right
+    pixel ``(x - d, y + offset)``; the rows that leave at the bottom come back at the top)."""
+    import cv2
+
+    for path in sorted(seq.right.iterdir()):
+        cv2.imwrite(str(path), np.roll(cv2.imread(str(path)), offset, axis=0))
+
+
+def test_the_first_frame_s_rows_are_checked_and_recorded(make_sequence, tmp_path):
+    """The views of the first frame processed are matched: rows in line and a positive disparity say
+    nothing; rows 3 px apart, or the views swapped, are warned about (console and run.json)."""
+    seq = make_sequence(tmp_path / "seq", height=120, width=160)
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "good", start=1), warn=heard.append)
+    doc = json.loads((tmp_path / "good" / "run.json").read_text())
+    assert heard == [] and doc["warnings"] == []
+    check = doc["row_check"]
+    assert check["frame"] == 1 and check["matches"] > 100 and check["median_offset_px"] < 0.05  # the first processed
+    assert check["negative_share"] == 0.0
+
+    swapped = dataclasses.replace(_config(seq, tmp_path / "swapped"), left=seq.right, right=seq.left)
+    run_sequence(swapped, warn=heard.append)
+    doc = json.loads((tmp_path / "swapped" / "run.json").read_text())
+    assert doc["row_check"]["negative_share"] == 1.0 and doc["warnings"] == heard
+    assert heard == [f"the views look swapped: 100 % of {doc['row_check']['matches']} matches in frame 0 have a "
+                     "negative disparity (x_left - x_right below -1 px): are LEFT and RIGHT in that order, and is the "
+                     "calibration that of these frames?"]
+
+    heard.clear()
+    _rows_apart(seq, 3)
+    run_sequence(_config(seq, tmp_path / "apart"), warn=heard.append)
+    doc = json.loads((tmp_path / "apart" / "run.json").read_text())
+    assert doc["row_check"]["median_offset_px"] == pytest.approx(3.0, abs=0.05)
+    assert heard == doc["warnings"] == [
+        f"the views' rows do not line up: median vertical offset 3.0 px over {doc['row_check']['matches']} matches in "
+        "frame 0: is the calibration that of these frames, LEFT and RIGHT in that order?"]
+    assert "the views' rows do not line up" in (tmp_path / "apart" / "report.md").read_text()
+
+
+def test_the_row_check_changes_no_disparity(make_sequence, tmp_path, monkeypatch):
+    from tcstereo_cli import pipeline
+    from tcstereo_cli.geometry.row_check import RowCheck
+
+    seq = make_sequence(tmp_path / "seq", height=120, width=160)
+    run_sequence(_config(seq, tmp_path / "checked", formats=("npy",)))
+    assert json.loads((tmp_path / "checked" / "run.json").read_text())["row_check"]["matches"] > 100
+    monkeypatch.setattr(pipeline, "measure_rows", lambda left, right: RowCheck(0, None, None))
+    run_sequence(_config(seq, tmp_path / "unchecked", formats=("npy",)))
+    assert _files(tmp_path / "checked") == _files(tmp_path / "unchecked")
+
+
+def test_a_resumed_run_keeps_the_row_check_of_the_run_it_continues(make_sequence, tmp_path, monkeypatch):
+    """A per-frame method resumes at the first missing frame, but the record (and its warning) stays
+    the first frame's, as in a run that was not interrupted."""
+    from tcstereo_cli.methods import sgbm
+
+    seq = make_sequence(tmp_path / "seq", height=120, width=160)
+    _rows_apart(seq, 3)
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    run_sequence(_config(seq, ref))
+    real_step = sgbm.SGBMMethod.step
+    calls: list[int] = []
+
+    def failing_step(self, left, right, state, calib=None, T_world_cam=None):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_step(self, left, right, state, calib, T_world_cam)
+
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", failing_step)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out))
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    heard: list[str] = []
+    assert run_sequence(_config(seq, out, resume=True), warn=heard.append).written == [2, 3]
+    before, after = (json.loads((d / "run.json").read_text()) for d in (ref, out))
+    assert after["row_check"] == before["row_check"] and after["row_check"]["frame"] == 0
+    assert heard == after["warnings"] == before["warnings"] and len(heard) == 1
