@@ -52,6 +52,28 @@ def test_synth_command_rejects_bad_options(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "medium" in res.output
     res = CliRunner().invoke(cli, ["synth", "--help"])
     assert res.exit_code == 0 and "--baseline" in res.output
+    # a negative seed: one line and exit 2 (numpy's SeedSequence raised a traceback)
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "x"), "--size", "32x24", "--seed", "-1"])
+    assert res.exit_code == 2 and "--seed" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x").exists()
+
+
+def test_an_interrupt_and_a_warning_mid_render_start_lines_of_their_own(tmp_path: Path, monkeypatch) -> None:
+    """The counter '\rrendered 1/3 frames' is left open between frames; what comes next (a warning, an
+    error, 'interrupted') must not be written onto it ('interrupted' overwrote the counter)."""
+    from tcstereo_cli.cli.errors import EXIT_INTERRUPTED
+
+    def stopped(out, config, video, progress, warn):
+        progress(1, 3)
+        warn("a note")
+        progress(2, 3)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("tcstereo_cli.synth.sequence.write_sequence", stopped)
+    res = CliRunner().invoke(cli, ["synth", str(tmp_path / "seq"), "--frames", "3", "--size", "24x16"])
+    assert res.exit_code == EXIT_INTERRUPTED
+    assert "\rrendered 1/3 frames\nwarning: a note\n" in res.output
+    assert "\rrendered 2/3 frames\ninterrupted" in res.output
 
 
 def test_synth_faults_and_ctrl_c_end_in_one_line(tmp_path: Path, monkeypatch) -> None:

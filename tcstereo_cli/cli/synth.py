@@ -11,6 +11,7 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.outputs import warn
 from tcstereo_cli.cli.options import FiniteFloatRange
+from tcstereo_cli.wording import plural
 
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
@@ -29,7 +30,7 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--frames", type=click.IntRange(min=1), default=60, show_default=True, help="Number of frames.")
 @click.option("--size", "size", default="640x480", show_default=True, callback=_parse_size, help="Image size WIDTHxHEIGHT.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed (same seed, same files).")
 @click.option("--preset", type=click.Choice(["easy", "hard"]), default="easy", show_default=True,
               help="easy: slow, static scene, no sensor effects; hard: fast, moving objects, sensor effects.")
 @click.option("--baseline", type=FiniteFloatRange(min=0.001, max=10.0), default=0.2, show_default=True,
@@ -74,15 +75,31 @@ def command(
     )
     start = time.perf_counter()
 
+    counter_open = False  # the progress counter's line is not ended yet
+
+    def end_counter() -> None:
+        nonlocal counter_open
+        if counter_open:
+            click.echo("", err=True)
+            counter_open = False
+
     def progress(done: int, total: int) -> None:
+        nonlocal counter_open
         if not quiet:
             click.echo(f"\rrendered {done}/{total} frames", nl=done == total, err=True)
+            counter_open = done != total
 
-    seq = write_sequence(out, config, video=not no_video, progress=progress,
-                         warn=warn)
+    def say(text: str) -> None:
+        end_counter()
+        warn(text)
+
+    try:
+        seq = write_sequence(out, config, video=not no_video, progress=progress, warn=say)
+    finally:
+        end_counter()  # an error or an interrupt is said on a line of its own
     if not quiet:
         c = seq.calibration
         click.echo(
-            f"wrote {frames} frames {width}x{height} to {out} in {time.perf_counter() - start:.1f} s "
+            f"wrote {plural(frames, 'frame')} {width}x{height} to {out} in {time.perf_counter() - start:.1f} s "
             f"(fx={c.fx:.2f} px, baseline={c.baseline_m:g} m, {seq.scene.num_objects} objects, preset {preset})"
         )
