@@ -81,6 +81,16 @@ checked before the method is built (a refused folder is left as it is) and again
 ``--overwrite`` removes the earlier ``run.json`` last, so that an interrupted removal leaves a run it
 takes again.
 
+A pose file that :class:`~tcstereo_cli.geometry.pose_check.PoseFileCheck` finds contradicting the
+images (read world-to-camera, of another recording, in other units) is not used past that point: the
+later frames run single-frame, as without poses (a fresh method state and no pose each frame; their
+records say ``"pose_dropped": true`` and, for temporal methods, ``"info": {"fallback": true,
+"temporal": false}``), ``run.json`` records ``"poses": {"source": "file", "dropped_from": N, "warning":
+...}`` (a resumed run keeps that decision), and the warning says so. The point clouds of
+``ply_frame="world"`` still take the file's poses, the only world the run has, and the warning says
+that too. ``settings.poses`` holds the file's ``sha256``, so ``--resume`` refuses a file that changed
+(a run recorded without it is not compared on it).
+
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
 disparity files; a resumed run renders the same video.
@@ -88,6 +98,7 @@ disparity files; a resumed run renders the same video.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import platform
 import statistics
@@ -460,7 +471,18 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
         "path": None if config.poses_path is None else str(Path(config.poses_path).resolve()),
         "format": config.pose_format,
         "count": len(config.trajectory) if config.trajectory is not None else None,
+        "sha256": None if config.poses_path is None or not Path(config.poses_path).is_file()
+        else hashlib.sha256(Path(config.poses_path).read_bytes()).hexdigest(),
     }
+
+
+def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """``new`` settings as a ``--resume`` compares them with the ``old`` ones: without the pose
+    file's ``sha256`` when ``old`` (a run recorded before it was) lacks it."""
+    old_poses, new_poses = old.get("poses"), new.get("poses")
+    if isinstance(new_poses, dict) and "sha256" in new_poses and not (isinstance(old_poses, dict) and "sha256" in old_poses):
+        return {**new, "poses": {k: v for k, v in new_poses.items() if k != "sha256"}}
+    return new
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
@@ -545,11 +567,28 @@ def empty_frame_warnings(indices: list[int], per_frame: dict[int, dict[str, Any]
             "narrow for the disparities searched?)"]
 
 
+def _drop_pose_file(doubt: str, indices: list[int], index: int, world_clouds: bool) -> dict[str, Any] | None:
+    """run.json's ``poses`` record once the pose file's check (``doubt``, its warning, given after
+    input frame ``index`` of ``indices``) found the file contradicting the images: ``{"source":
+    "file", "dropped_from": the next processed frame, "warning": doubt and what follows}``; None
+    when ``index`` is the last frame (nothing left to run without the file's poses)."""
+    later = [i for i in indices if i > index]
+    if not later:
+        return None
+    clouds = (" (the point clouds of --ply-frame world still take the file's poses, the only world the run "
+              "has: they may not overlay)") if world_clouds else ""
+    return {"source": "file", "dropped_from": later[0],
+            "warning": f"{doubt} The file's poses are no longer used from frame {later[0]}: they would warp the "
+                       f"previous frame by the wrong motion, so the later frames run single-frame, as without "
+                       f"poses{clouds}"}
+
+
 def _frame_info(info: dict[str, Any], restarted: bool) -> dict[str, Any]:
     """A frame's ``info`` in run.json: the method's own, JSON-ready. A frame of a temporal method that
-    ran from a fresh state because its pose estimate failed (``restarted``, ``--poses auto``) is
-    marked as one the method fell back on itself (TC-Stereo's warped state covering too little):
-    ``"fallback": true, "temporal": false``; its record's ``pose_restart`` says why."""
+    ran from a fresh state because its pose estimate failed (``--poses auto``) or because the pose
+    file was found contradicting the images (``restarted`` for both) is marked as one the method
+    fell back on itself (TC-Stereo's warped state covering too little): ``"fallback": true,
+    "temporal": false``; its record's ``pose_restart`` or ``pose_dropped`` says why."""
     found = jsonable(info, resolve_paths=True)
     return {**found, "temporal": False, "fallback": True} if restarted else found
 
@@ -678,7 +717,10 @@ def run_sequence(
 
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
-            diff = first_difference(previous["settings"], settings)
+            diff = first_difference(previous["settings"], _comparable_settings(previous["settings"], settings))
+            if diff == "poses.sha256":
+                raise InputError(f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was "
+                                 "made (its contents' sha256 differs); use another -o, or --overwrite")
             if diff is not None:
                 raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
             for rec in previous.get("per_frame", []):
@@ -707,7 +749,7 @@ def run_sequence(
             "video": None,
             "error": None,
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
-                         *pose_time_warnings(config.trajectory, left),
+                         *pose_time_warnings(config.trajectory, left, indices),
                          *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
                          *_search_warnings(method, config, size), *_row_check_warnings(rows_before)],
         }
@@ -716,6 +758,12 @@ def run_sequence(
         online = OnlinePoses(calib) if config.auto_poses and calib is not None else None
         # a pose file's first frames against the images: world-to-camera or w x y z poses are silent mistakes
         pose_check = PoseFileCheck(calib) if poses is not None and calib is not None else None
+        # once the check finds the file contradicting the images, the later frames run without its poses
+        dropped = (previous or {}).get("poses") if poses is not None else None  # a resumed run's decision
+        if dropped is not None and pose_check is not None:
+            pose_check.done = True
+            _say(doc, warn, [dropped["warning"]])
+            doc["poses"] = dropped
         png_peak = (0.0, -1)  # the largest disparity written to PNG, and its frame
         if online is not None:
             before = (previous or {}).get("poses") or {}
@@ -760,14 +808,25 @@ def run_sequence(
                             state = method.init_state()
                     else:
                         pose = None if poses is None else poses[i]
+                    pose_dropped = dropped is not None and i >= int(dropped["dropped_from"])
+                    if pose_dropped:  # single-frame, as without poses: a fresh state, no pose
+                        state = method.init_state()
                     t0 = time.perf_counter()
-                    out, state = _method_step(method, config.method, i, size, (img_l, img_r, state, calib, pose))
+                    out, state = _method_step(method, config.method, i, size,
+                                              (img_l, img_r, state, calib, None if pose_dropped else pose))
                     ms = (time.perf_counter() - t0) * 1000.0
                     disp = _checked_disparity(out.disparity, size, config.method, i)
                     if "png" in config.formats and (top := float(np.nanmax(disp, initial=0.0))) > png_peak[0]:
                         png_peak = (top, i)
                     if online is not None:
                         online.observe(img_l, img_r, disp)
+                    # checked in a replay too: the frames after a doubt are rebuilt without the file's poses
+                    doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
+                    if doubt is not None:
+                        dropped = _drop_pose_file(doubt, indices, i, cloud_world is not None)
+                        if dropped is not None:
+                            doc["poses"] = dropped
+                        _say(doc, warn, [doubt if dropped is None else dropped["warning"]])
                     if i in per_frame:  # replayed only to rebuild the state
                         replayed += 1
                         if progress is not None:
@@ -776,11 +835,11 @@ def run_sequence(
                     if not cleanup.finished:  # the files of a frame not finished go with the run's record
                         cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
-                    doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
-                    _say(doc, warn, [] if doubt is None else [doubt])
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                    "info": _frame_info(out.info, restart and temporal),
+                                    "info": _frame_info(out.info, (restart or pose_dropped) and temporal),
                                     "disparity": disparity_stats(disp)}
+                    if pose_dropped:  # the pose file contradicts the images: this frame ran without its pose
+                        per_frame[i]["pose_dropped"] = True
                     if frame_times is not None:  # for poses matched by time, in eval as here
                         per_frame[i]["t"] = round(float(frame_times[i]), 6)
                     if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out

@@ -51,7 +51,9 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     were processed, from ``traj``; the other rows are NaN. The one rule of ``tcstereo run`` and
     ``tcstereo eval`` (of a run folder), in order:
 
-    1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``;
+    1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``, unless both carry times
+       that overlap and some processed frame's time is farther than the tolerance of rule 2 from
+       its pose's (:func:`pose_time_warnings` says so): then rule 2 matches them by time;
     2. the processed frames' ``times`` (``[M]`` seconds: a video's, time-named images') and the
        poses' (TUM, EuRoC) overlap: each processed frame takes the nearest pose in time, at most
        ``max_dt`` seconds away (default: the larger median interval of the frames and the poses;
@@ -66,13 +68,20 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
         InputError: none of these fits (``where`` names the poses, ``frames`` the input).
     """
     used = np.asarray(used, dtype=np.int64)
-    if len(traj) == n:
+    ft, pt = times, traj.timestamps
+    by_time = len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
+    if len(traj) == n and not by_time:
         return traj.T_world_cam
     poses = np.full((n, 4, 4), np.nan)
-    ft, pt = times, traj.timestamps
     if ft is not None and pt is not None and len(ft) and len(pt) > 1 and _spans_overlap(ft, pt):
         tol = time_tolerance(ft, pt) if max_dt is None else max_dt
-        poses[used] = select_poses(traj, len(used), ft, max_dt=tol, where=where, frame_numbers=used).T_world_cam
+        try:
+            poses[used] = select_poses(traj, len(used), ft, max_dt=tol, where=where, frame_numbers=used).T_world_cam
+        except InputError as err:
+            if not by_time:
+                raise
+            raise InputError(f"{err} (the file has one pose per frame, but pose i's time is not frame i's, so "
+                             "they are matched by time)") from None
         return poses
     recorded = used if recorded is None else np.asarray(recorded, dtype=np.int64)
     if (recorded != used).any() and len(traj) > recorded.max():  # views paired leaving frames out
@@ -90,13 +99,43 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
                      f"frame: {counts}{spans})")
 
 
-def pose_time_warnings(traj: Trajectory | None, frames: FrameSource) -> list[str]:
-    """Poses taken one per frame, in order (as many as frames), whose times do not overlap the
-    frames' times: a pose file of another recording, or of a clock started elsewhere."""
+def _index_times_disagree(traj: Trajectory, used: np.ndarray, times: np.ndarray | None,
+                          max_dt: float | None) -> tuple[int, float, float] | None:
+    """With one pose per input frame, ``(k, frame time, pose time)`` of the first processed frame
+    ``used[k]`` whose time (``times[k]``, seconds) is farther than ``max_dt`` (default
+    :func:`~tcstereo_cli.io.poses.time_tolerance` of both) from the time of pose ``used[k]``, when
+    the frames' and the poses' times overlap; None when they agree, do not overlap, or either has
+    none."""
+    pt = traj.timestamps
+    if times is None or pt is None or len(times) == 0 or len(pt) < 2 or not _spans_overlap(times, pt):
+        return None
+    tol = time_tolerance(times, pt) if max_dt is None else max_dt
+    if tol is None:
+        return None
+    far = np.flatnonzero(np.abs(pt[used] - times) > tol * (1 + 1e-9))  # decimals are not exact in binary
+    return None if far.size == 0 else (int(far[0]), float(times[far[0]]), float(pt[used[far[0]]]))
+
+
+def pose_time_warnings(traj: Trajectory | None, frames: FrameSource,
+                       indices: Sequence[int] | None = None) -> list[str]:
+    """What to say about poses one per frame (as many as ``frames``) whose times do not fit the
+    frames' times: when they do not overlap, the poses are taken in order (a pose file of another
+    recording, or of a clock started elsewhere); when they overlap but pose ``i``'s time is not
+    frame ``i``'s for some processed frame (``indices``, default all), they are matched by time
+    (:func:`match_poses`)."""
     ft = frames.timestamps
     pt = None if traj is None else traj.timestamps
-    if pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0 or _spans_overlap(ft, pt):
+    if traj is None or pt is None or ft is None or len(pt) != len(frames) or len(ft) == 0:
         return []
+    if _spans_overlap(ft, pt):
+        used = np.arange(len(frames)) if indices is None else np.asarray(indices, dtype=np.int64)
+        far = _index_times_disagree(traj, used, ft[used], time_tolerance(ft, pt))
+        if far is None:
+            return []
+        k, frame_t, pose_t = far
+        return [f"the file has one pose per frame, but pose {int(used[k])} is at {pose_t:.3f} s and frame "
+                f"{int(used[k])} at {frame_t:.3f} s (times differ by more than one frame interval); each frame "
+                "takes the pose nearest its time instead of pose i for frame i"]
     return [f"the times of the {plural(len(pt), 'pose')} ({pt.min():.3f} to {pt.max():.3f} s) do not overlap the "
             f"frames' ({ft.min():.3f} to {ft.max():.3f} s); pose i is taken for frame i, in order: is it the pose "
             "file of this recording?"]

@@ -23,7 +23,7 @@ import numpy as np
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["REPORT_MD", "disparity_stats", "read_run_frame_times", "read_run_frames_done",
+__all__ = ["REPORT_MD", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
            "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "read_run_video_colormap", "render_run_report",
            "unfinished_run_note", "write_run_report"]
 
@@ -177,6 +177,29 @@ def _method_line(method: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def fallback_summary(doc: dict[str, Any]) -> str | None:
+    """One line on the frames of a run document (``run.json``) that fell back to single-frame
+    (``info.fallback`` true), and why, e.g. ``"7 of 8 frames ran single-frame (7 as the warped
+    previous frame covered too little of the view, median coverage 0.00)"``; None when none did."""
+    frames = doc.get("per_frame", [])
+    fell = [f for f in frames if (f.get("info") or {}).get("fallback")]
+    if not fell:
+        return None
+    restarted = [f for f in fell if f.get("pose_restart")]
+    dropped = [f for f in fell if f.get("pose_dropped")]
+    own = [f for f in fell if not f.get("pose_restart") and not f.get("pose_dropped")]
+    coverage = [float(f["info"]["coverage"]) for f in own if f["info"].get("coverage") is not None]
+    covered = f", median coverage {statistics.median(coverage):.2f}" if coverage else ""
+    reasons = [text for count, text in (
+        (len(own), f"as the warped previous frame covered too little of the view{covered}"),
+        (len(restarted), "restarted by a failed pose estimate"),
+        (len(dropped), "without the pose file's poses, which contradict the images"),
+    ) if count]
+    counts = [n for n in (len(own), len(restarted), len(dropped)) if n]
+    why = "; ".join(f"{n} {text}" for n, text in zip(counts, reasons))
+    return f"{len(fell)} of {plural(len(frames), 'frame')} ran single-frame ({why})"
+
+
 def _poses_line(doc: dict[str, Any]) -> str:
     poses = doc["settings"].get("poses")
     if not poses:
@@ -186,7 +209,9 @@ def _poses_line(doc: dict[str, Any]) -> str:
         return (f"estimated from the stream (--poses auto): "
                 f"{plural(len(found.get('fallbacks', [])), 'single-frame fallback')}, "
                 f"{plural(len(found.get('direct', [])), 'frame')} by direct alignment")
-    return f"{poses.get('path')} ({poses.get('format')}, {plural(poses.get('count'), 'pose')})"
+    dropped = (doc.get("poses") or {}).get("dropped_from")
+    unused = "" if dropped is None else f"; not used from frame {dropped} on, as they contradict the images"
+    return f"{poses.get('path')} ({poses.get('format')}, {plural(poses.get('count'), 'pose')}){unused}"
 
 
 def render_run_report(doc: dict[str, Any]) -> str:

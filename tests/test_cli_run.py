@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -54,7 +55,8 @@ def test_run_end_to_end(stereo_sequence, tmp_path):
         np.testing.assert_allclose(depth[valid], 50.0 * 0.1 / npy[valid], rtol=1e-6)
     doc = json.loads((out / "run.json").read_text())
     assert doc["complete"] is True
-    assert doc["settings"]["poses"] == {"path": str(seq.poses_tum.resolve()), "format": "tum", "count": 4}
+    assert doc["settings"]["poses"] == {"path": str(seq.poses_tum.resolve()), "format": "tum", "count": 4,
+                                        "sha256": hashlib.sha256(seq.poses_tum.read_bytes()).hexdigest()}
     assert doc["settings"]["calibration_source"] == str(seq.calib.resolve())
     assert (out / "disparity.mp4").stat().st_size > 0
 
@@ -515,3 +517,34 @@ def test_a_run_of_one_frame_says_frame(stereo_sequence, tmp_path):
     assert result.exit_code == 0, result.output
     assert "1 frame with sgbm: median " in result.output
     assert (out / "report.md").read_text().startswith("# tcstereo run, 1 of 1 frame\n")
+
+
+def test_the_summary_says_how_many_frames_fell_back_and_why(stereo_sequence, tmp_path, monkeypatch):
+    """A temporal method whose warped state covers nothing after the first frame (as with a pose
+    file in millimetres): the terminal summary says so in one line, as run.json holds it."""
+    from tcstereo_cli.methods import registry
+    from tcstereo_cli.methods.registry import MethodOutput, register_method
+
+    class Uncovered:
+        name, temporal = "uncovered", True
+
+        def init_state(self) -> int:
+            return 0
+
+        def step(self, left, right, state, calib, T_world_cam):
+            info = {"temporal": False, "fallback": state > 0, "coverage": 0.0 if state else None}
+            return MethodOutput(np.full(left.shape[:2], 5.0, np.float32), info), state + 1
+
+        def describe(self) -> dict:
+            return {"name": self.name}
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    register_method("uncovered", lambda max_disp=None: Uncovered(), "test method", options=("max_disp",))
+    seq = stereo_sequence
+    args = [a if a != "sgbm" else "uncovered" for a in _base(seq, tmp_path / "out", "--no-video")]
+    result = _run(*args)
+    assert result.exit_code == 0, result.output
+    assert ("fallbacks: 3 of 4 frames ran single-frame (3 as the warped previous frame covered too little of the "
+            "view, median coverage 0.00)") in result.output.splitlines()
+    plain = _run(*_base(seq, tmp_path / "sgbm", "--no-video"))
+    assert plain.exit_code == 0 and "fallbacks:" not in plain.output

@@ -737,7 +737,8 @@ def test_video_frames_take_the_nearest_tum_pose_in_time(stereo_sequence, tmp_pat
     cfg = _config(stereo_sequence, tmp_path / "o", left=tmp_path / "left.mp4", right=tmp_path / "right.mp4",
                   method="counting", max_disp=None, trajectory=traj)
     run_sequence(cfg)
-    assert [float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, 6.0]
+    # the images do not move 2 m a frame: after frame 2 the file is found contradicting them and dropped
+    assert [None if p is None else float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, None]
 
 
 def test_a_pose_file_needs_poses_for_the_frames_processed_only(stereo_sequence, tmp_path, counting):
@@ -914,3 +915,58 @@ def test_a_resumed_run_keeps_the_row_check_of_the_run_it_continues(make_sequence
     before, after = (json.loads((d / "run.json").read_text()) for d in (ref, out))
     assert after["row_check"] == before["row_check"] and after["row_check"]["frame"] == 0
     assert heard == after["warnings"] == before["warnings"] and len(heard) == 1
+
+
+def test_one_pose_per_frame_whose_times_are_not_the_frames_is_matched_by_time(stereo_sequence, tmp_path, counting):
+    """Frames named by epoch time 0.1 s apart and one pose per frame timed 0.2 s later than its
+    frame (pose k at y = k): the poses are matched by time, with one warning, so frames 2 and 3
+    take poses 0 and 1; frames 0 and 1 have none within 0.1 s, which the error says."""
+    import shutil
+
+    seq = stereo_sequence
+    t0 = 1_403_636_579.0
+    for view in ("left", "right"):
+        (tmp_path / view).mkdir()
+        for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
+            shutil.copy(f, tmp_path / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[:, 1, 3] = np.arange(4)
+    traj = Trajectory(T, t0 + 0.2 + 0.1 * np.arange(4))
+    heard: list[str] = []
+    cfg = _config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
+                  method="counting", max_disp=None, start=2)
+    run_sequence(cfg, warn=heard.append)
+    assert [float(p[1, 3]) for p in counting[-1].poses] == [0.0, 1.0]
+    assert heard == ["the file has one pose per frame, but pose 2 is at 1403636579.400 s and frame 2 at "
+                     "1403636579.200 s (times differ by more than one frame interval); each frame takes the pose "
+                     "nearest its time instead of pose i for frame i"]
+    with pytest.raises(InputError, match=r"2 of 4 frames have no pose within 0\.1 s .* \(the file has one pose per "
+                                         r"frame, but pose i's time is not frame i's, so they are matched by time\)"):
+        run_sequence(dataclasses.replace(cfg, start=0, out_dir=tmp_path / "b"))
+
+
+def test_resume_refuses_a_pose_file_whose_contents_changed(stereo_sequence, tmp_path):
+    """run.json records the pose file's sha256: the same file resumes, an edited one (same path,
+    count and format) is refused saying so, and a run recorded without the hash resumes."""
+    import hashlib
+
+    seq = stereo_sequence
+    poses = tmp_path / "poses.txt"
+    poses.write_bytes(seq.poses_tum.read_bytes())
+    out = tmp_path / "out"
+
+    def config(**kw: Any) -> RunConfig:
+        return _config(seq, out, trajectory=read_poses(poses), poses_path=poses, pose_format="tum", **kw)
+
+    run_sequence(config())
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["poses"]["sha256"] == hashlib.sha256(poses.read_bytes()).hexdigest()
+    (out / "disp" / "000003.png").unlink()
+    assert run_sequence(config(resume=True)).written == [3]
+    poses.write_text(poses.read_text() + "# edited\n")  # the same poses, other bytes
+    with pytest.raises(InputError, match=r"^--resume: the pose file .*poses\.txt changed since .*run\.json was made "
+                                         r"\(its contents' sha256 differs\); use another -o, or --overwrite$"):
+        run_sequence(config(resume=True))
+    del doc["settings"]["poses"]["sha256"]  # a run recorded before the hash was
+    (out / "run.json").write_text(json.dumps(doc))
+    assert run_sequence(config(resume=True)).written == []

@@ -158,9 +158,11 @@ def test_a_pose_file_written_world_to_camera_is_named(make_sequence, tmp_path):
     assert heard["inverted"] == [
         "the pose file moves the camera from frame 0 to 1 by (-20, +0, +0) mm, turning 0.00 deg, but the images show "
         "(+20, +0, +0) mm, turning 0.00 deg (and the next pair disagrees too); read as world-to-camera (T_cam_world) "
-        "or as quaternions in w x y z order, the file agrees with them: is that how it was written?"]
-    assert len(heard["still"]) == 1 and heard["still"][0].endswith(
-        "is it this recording's, in metres, of the left camera (not an IMU's body)?")
+        "or as quaternions in w x y z order, the file agrees with them: is that how it was written? The file's "
+        "poses are no longer used from frame 3: they would warp the previous frame by the wrong motion, so the "
+        "later frames run single-frame, as without poses"]
+    assert len(heard["still"]) == 1 and "is it this recording's, in metres, of the left camera (not an IMU's " \
+        "body)? The file's poses are no longer used from frame 3" in heard["still"][0]
     assert json.loads((tmp_path / "inverted" / "run.json").read_text())["warnings"] == heard["inverted"]
 
 
@@ -428,3 +430,39 @@ def test_most_frames_by_direct_alignment_are_warned_about():
                               "features failed (most often: too few matches with valid depth (11 < 20)); ")
     assert direct_pose_warnings(direct[:3], 7) == []  # half of the frames or fewer: nothing to say
     assert direct_pose_warnings(direct[:1], 2) == []
+
+
+def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_sequence, tmp_path, recording):
+    """The inverted file of the test above: the check fires after frame 2 (pairs 0-1 and 1-2
+    disagree), so frame 3 runs single-frame (a fresh state, no pose), is marked as a fallback
+    with ``pose_dropped``, and the warning says from which frame and why; a resume rebuilds
+    the same decision."""
+    from tcstereo_cli.geometry.pose import invert_pose
+    from tcstereo_cli.io.poses import Trajectory
+
+    seq = make_sequence(tmp_path / "seq", n_frames=5, height=96, width=128, disparity=10)
+    true = read_poses(seq.poses_tum)
+    inverted = Trajectory(np.stack([invert_pose(T) for T in true.T_world_cam]), true.timestamps)
+    made = recording(constant=10.0)
+    heard: list[str] = []
+    out = tmp_path / "out"
+    run_sequence(_config(seq, out, auto_poses=False, trajectory=inverted, method="recording", max_disp=None),
+                 warn=heard.append)
+    assert len(heard) == 1 and heard[0].endswith(
+        "is that how it was written? The file's poses are no longer used from frame 3: they would warp the previous "
+        "frame by the wrong motion, so the later frames run single-frame, as without poses")
+    assert [p is None for p in made[0].poses] == [False, False, False, True, True]
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["poses"] == {"source": "file", "dropped_from": 3, "warning": heard[0]}
+    assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, False, False, True, True]
+    assert [r["info"] for r in doc["per_frame"]][2:] == [
+        {"k": 2}, {"k": 0, "temporal": False, "fallback": True}, {"k": 0, "temporal": False, "fallback": True}]
+    # a resume from frame 4 replays frames 0-3 and keeps the decision, and its warning
+    (out / "disp" / "000004.png").unlink()
+    heard.clear()
+    run_sequence(_config(seq, out, auto_poses=False, trajectory=inverted, method="recording", max_disp=None,
+                         resume=True), warn=heard.append)
+    assert heard == [doc["poses"]["warning"]]
+    assert [p is None for p in made[1].poses] == [False, False, False, True, True]
+    again = json.loads((out / "run.json").read_text())
+    assert again["per_frame"][4] == {**doc["per_frame"][4], "ms": again["per_frame"][4]["ms"]}

@@ -119,3 +119,20 @@ def test_the_run_readers_share_one_parse_and_see_a_rewritten_record(tmp_path) ->
     assert read_run_frames_done(tmp_path) == {0, 1}
     (tmp_path / "run.json").unlink()
     assert read_run_frames_done(tmp_path) is None and read_run_settings(tmp_path) is None
+
+
+def test_the_fallback_summary_names_each_reason() -> None:
+    """Frames that fell back on their own, restarted by a failed pose estimate, or ran without a
+    pose file found contradicting the images; none that fell back: nothing to say."""
+    from tcstereo_cli.run_report import fallback_summary
+
+    frames = [{"index": 0, "info": {"fallback": False}},
+              {"index": 1, "info": {"fallback": True, "coverage": 0.1}},
+              {"index": 2, "info": {"fallback": True, "coverage": 0.3}},
+              {"index": 3, "info": {"fallback": True}, "pose_restart": True},
+              {"index": 4, "info": {"fallback": True}, "pose_dropped": True}]
+    assert fallback_summary({"per_frame": frames}) == (
+        "4 of 5 frames ran single-frame (2 as the warped previous frame covered too little of the view, median "
+        "coverage 0.20; 1 restarted by a failed pose estimate; 1 without the pose file's poses, which contradict "
+        "the images)")
+    assert fallback_summary({"per_frame": frames[:1]}) is None

@@ -218,6 +218,8 @@ def command(
     """
     from tcstereo_cli.methods.registry import default_method
     from tcstereo_cli.pipeline import RunConfig, ply_grid_step, run_sequence
+    from tcstereo_cli.run_folder import read_run_json
+    from tcstereo_cli.run_report import fallback_summary
 
     calib, calib_source, calib_facts = _run_calibration(calib_path, (fx, fy, cx, cy, baseline), topics, left)
     trajectory, fmt = resolve_poses(poses_path, pose_format)
@@ -306,6 +308,9 @@ def command(
             f"(auto, {plural(len(result.pose_fallbacks), 'single-frame fallback')}, {len(result.pose_direct)} by "
             f"direct alignment{cost})"
         )
+    fell = fallback_summary(read_run_json(result.run_json))
+    if fell is not None:
+        click.echo(f"fallbacks: {fell}")
     if result.video is not None:
         click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
     click.echo(f"run.json:  {result.run_json}")
