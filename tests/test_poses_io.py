@@ -220,3 +220,29 @@ def test_euroc_ground_truth_becomes_cam0_s_poses(tmp_path):
                                                            "0, 0, 0, 1, 0, 0, 0, 0, 1]\n")
     with pytest.raises(InputError, match=r"cam0/sensor\.yaml T_BS: rotation is not orthonormal"):
         read_poses(bad)
+
+
+def test_a_tum_file_named_csv_says_its_format_was_guessed(tmp_path):
+    """A ``.csv`` is taken for EuRoC ground truth; when it is a TUM file the error said only that
+    cam0/sensor.yaml is missing. It says the format was guessed, and what the lines look like."""
+    p = _write(tmp_path, "traj.csv", "0 0 0 0 0 0 0 1\n0.1 0.1 0 0 0 0 0 1\n")
+    with pytest.raises(InputError, match=r"sensor\.yaml, which does not exist \(the format was guessed from the name "
+                       r"\.csv; its lines hold 8 numbers, as TUM's: --pose-format tum reads it so\)$"):
+        read_poses(p)
+    with pytest.raises(InputError, match=r"does not exist$"):  # the format given: nothing was guessed
+        read_poses(p, "euroc")
+    assert len(read_poses(p, "tum")) == 2
+
+
+def test_euroc_columns_in_a_txt_file_name_the_euroc_format(tmp_path):
+    """EuRoC ground truth's 17 columns in a file not named .csv: the count error names --pose-format euroc."""
+    row = "1403636579763555584," + ",".join(["0", "0", "0", "1", "0", "0", "0"] + ["0.1"] * 9)
+    p = _write(tmp_path, "gt.txt", row + "\n")
+    hint = r"; 17 numbers is EuRoC ground truth's layout \(timestamp, p xyz, q wxyz, velocities, biases\): " \
+           r"--pose-format euroc reads it$"
+    with pytest.raises(InputError, match=r"line 1: expected 8 numbers \(TUM\) or 12 \(KITTI\), got 17" + hint):
+        detect_pose_format(p)
+    with pytest.raises(InputError, match=r"line 1: expected 8 numbers \(TUM\), got 17" + hint):
+        read_poses(p, "tum")
+    with pytest.raises(InputError, match=r"got 7$"):  # another count: no hint
+        detect_pose_format(_write(tmp_path, "seven.txt", "0 0 0 0 0 0 1\n"))

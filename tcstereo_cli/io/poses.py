@@ -1,6 +1,14 @@
 """Camera trajectories: TUM and KITTI pose files, and matching poses to frames.
 
-Both formats hold ``T_world_cam`` (camera-to-world) of the left camera:
+Every format holds ``T_world_cam`` (camera-to-world: a point ``x_cam`` in the camera's axes, x right,
+y down, z forward, is ``T_world_cam @ x_cam`` in the world's) of the *left* camera of the stereo
+pair, translations in **metres** (a file in millimetres gives motions 1000 times too large).
+Nothing here converts between cameras: KITTI odometry ground truth (``poses/NN.txt``) is that of
+camera 0 (the left grey camera, ``image_0/``), about 6 cm from colour camera 2 (``image_2/``); it is
+taken as the left camera's as written, exact for a run on ``image_0/`` + ``image_1/``, and for one on
+``image_2/`` + ``image_3/`` off by that 6 cm lever arm (the rotations are the same, each motion's
+translation differs by the rotation times 6 cm: small for temporal metrics, visible in an ATE /
+RPE against camera 2's own poses).
 
 * **TUM**: ``timestamp tx ty tz qx qy qz qw`` per line (8 numbers; quaternion scalar last).
 * **KITTI**: 12 numbers per line, the row-major top 3x4 block of ``T_world_cam``;
@@ -34,6 +42,8 @@ __all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "ti
 PoseFormat = Literal["tum", "kitti", "euroc"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
 _NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI"}
+#: numbers on a line of EuRoC / ASL ground truth (state_groundtruth_estimate0/data.csv)
+_EUROC_COLUMNS = 17
 _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
 #: |R^T R - I| a KITTI matrix may have: printed with 4 decimals it is up to a few 1e-4 off (then
 #: made orthonormal); far off means garbage
@@ -98,17 +108,49 @@ def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
     return lines
 
 
+def _suffix_format(path: Path) -> PoseFormat | None:
+    """The format a file's name says: ``"euroc"`` for a ``.csv``, else None (told by its lines)."""
+    return "euroc" if path.suffix.lower() == ".csv" else None
+
+
+def _count_format(count: int) -> PoseFormat | None:
+    """The format whose lines hold ``count`` numbers (``"tum"``: 8, ``"kitti"``: 12), or None."""
+    return next((fmt for fmt, n in _COUNTS.items() if n == count), None)  # type: ignore[return-value]
+
+
+def _count_hint(count: int) -> str:
+    """A hint for a line of ``count`` numbers that is not the expected format's: EuRoC ground
+    truth's 17 columns (timestamp, p xyz, q wxyz, velocities, biases) name ``--pose-format euroc``."""
+    if count == _EUROC_COLUMNS:
+        return (f"; {count} numbers is EuRoC ground truth's layout (timestamp, p xyz, q wxyz, velocities, biases): "
+                "--pose-format euroc reads it")
+    return ""
+
+
 def detect_pose_format(path: str | Path) -> PoseFormat:
     """``"tum"`` if the first pose line has 8 numbers, ``"kitti"`` if it has 12, ``"euroc"`` for
-    a comma-separated file (``.csv``)."""
+    a comma-separated file (``.csv``).
+
+    Raises:
+        InputError: another count, naming the line (and ``--pose-format euroc`` for EuRoC's 17 columns).
+    """
     p = Path(path)
     lineno, tokens = _data_lines(p)[0]
-    if p.suffix.lower() == ".csv":
-        return "euroc"
-    for fmt, count in _COUNTS.items():
-        if len(tokens) == count:
-            return fmt  # type: ignore[return-value]
-    raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}")
+    fmt = _suffix_format(p) or _count_format(len(tokens))
+    if fmt is None:
+        raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}"
+                         f"{_count_hint(len(tokens))}")
+    return fmt
+
+
+def _guessed_euroc_hint(path: Path) -> str:
+    """What to say when a file taken for EuRoC by its name (``.csv``) cannot be read as EuRoC:
+    that the format was guessed, and the option for what its first pose line looks like."""
+    looks = _count_format(len(_data_lines(path)[0][1]))
+    if looks is not None:
+        return (f"the format was guessed from the name {path.suffix}; its lines hold {_COUNTS[looks]} numbers, "
+                f"as {_NAMES[looks]}'s: --pose-format {looks} reads it so")
+    return f"the format was guessed from the name {path.suffix}; --pose-format tum or kitti reads another format"
 
 
 def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
@@ -124,10 +166,16 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
             a malformed number, a zero quaternion or an invalid rotation.
     """
     p = Path(path)
+    guessed = fmt is None and _suffix_format(p) is not None
     if fmt is None:
         fmt = detect_pose_format(p)
     if fmt == "euroc":
-        return _read_euroc(p)
+        try:
+            return _read_euroc(p)
+        except InputError as err:
+            if not guessed or "--pose-format" in str(err):  # given so, or already saying what to pass
+                raise
+            raise InputError(f"{err} ({_guessed_euroc_hint(p)})") from None
     if fmt not in _COUNTS:
         raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc' or None, got {fmt!r}")
     count = _COUNTS[fmt]
@@ -136,7 +184,7 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         where = f"{p} line {lineno}"
         linenos.append(lineno)
         if len(tokens) != count:
-            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}")
+            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{_count_hint(len(tokens))}")
         try:
             v = np.array([float(tok) for tok in tokens], dtype=np.float64)
         except ValueError:
