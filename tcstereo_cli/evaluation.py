@@ -118,7 +118,8 @@ class EvalResult:
         summary: pooled ``{"accuracy": {region: ...}, "temporal": {region: ...} | None,
             "self_consistency": {...} | None}``.
         trajectory: ``{"ate_se3", "ate_sim3", "rpe", "est", "ref", "pairs", "associated_by_time"}``
-            or ``None``. Trajectories of different length are paired by time (TUM timestamps).
+            or ``None``. Trajectories of different length, or of the same length whose timestamps
+            disagree (by more than a pose interval), are paired by time (TUM / EuRoC timestamps; a note says how).
         histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
         inputs: the paths and settings used.
         notes: why a part was skipped, in words.
@@ -467,7 +468,7 @@ def _resolve(
                          "which the temporal metrics here would get wrong; evaluate without poses")
     run = _run_frames(run_settings)
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
-    if traj is not None and run is not None and len(traj) != run[1]:  # matched to the frames as the run did
+    if traj is not None and run is not None:  # matched to the frames as the run did (match_poses)
         done = read_run_frames_done(pred_root)  # an unfinished run recorded no time for the frames it did not do
         used = [i for i in run[0] if done is None or i in done] or run[0]
         recorded = [input_index.get(i, i) for i in used]
@@ -653,40 +654,107 @@ class _Frame:
     pred_path: Path
 
 
+def _check_one_pose_per_frame(traj: Trajectory, src: str | None, pred_dir: Path, frames: Collection[int],
+                              gt_frames: Collection[int] | None) -> None:
+    """Refuse poses that a folder of predictions without frame times (no run.json) cannot pair with its
+    frames: pose ``i`` is frame ``i``'s, so the file must hold a pose for each frame number up to the
+    last prediction's (or the last ground truth's); one of another length (a pose file at another
+    rate) would need the frames' times to be matched.
+
+    Raises:
+        InputError: e.g. ``"p.txt: 29 poses for 8 frames, and pred has no frame times (no run.json) ..."``.
+    """
+    n_frames = max(frames) + 1
+    if len(traj) == n_frames or (gt_frames and len(traj) == max(gt_frames) + 1):
+        return
+    raise InputError(
+        f"{src}: {plural(len(traj), 'pose')} for {plural(n_frames, 'frame')}, and {pred_dir} has no frame times "
+        "(no run.json) to match them by time; pass the tcstereo run folder, whose run.json has them, or a file of "
+        "one pose per frame (pose i for frame i)"
+    )
+
+
 def _pose_of(traj: Trajectory, idx: int, src: str | None) -> np.ndarray:
     if idx >= len(traj):
         raise InputError(f"{src}: {plural(len(traj), 'pose')}, but frame {idx} needs pose {idx} (one pose per frame, by index)")
     return traj[idx]
 
 
-def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -> tuple[Trajectory, Trajectory]:
-    """Trajectories of different length, paired by time: each pose of the shorter one with
-    the nearest pose of the longer one, at most one pose interval of either away."""
+def _times_disagree(est: Trajectory, ref: Trajectory) -> bool:
+    """Whether trajectories of the same length both carry times and some pose ``i`` of one is
+    farther in time from pose ``i`` of the other than :func:`time_tolerance` (so pairing them by
+    index would pair poses of different times)."""
+    if est.timestamps is None or ref.timestamps is None or len(est) != len(ref):
+        return False
+    tol = time_tolerance(est.timestamps, ref.timestamps) or 0.0
+    # times written as decimals are not exact in binary: allow that much, as select_poses does
+    return bool(np.any(np.abs(est.timestamps - ref.timestamps) > tol * (1 + 1e-9)))
+
+
+def _times_overlap(est: Trajectory, ref: Trajectory) -> bool:
+    """Whether two timed trajectories' time spans overlap, within :func:`time_tolerance` (times of
+    different clocks, such as a made-up 10 Hz one against a recording's, do not)."""
+    assert est.timestamps is not None and ref.timestamps is not None
+    tol = (time_tolerance(est.timestamps, ref.timestamps) or 0.0) * (1 + 1e-9)
+    return bool(est.timestamps.min() <= ref.timestamps.max() + tol and ref.timestamps.min() <= est.timestamps.max() + tol)
+
+
+def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -> tuple[Trajectory, Trajectory, str]:
+    """Trajectories paired by time: each pose of the shorter one (the estimate when they are as
+    long) with the nearest pose of the other, at most one pose interval of either away; poses of
+    the shorter one outside the other's time span by more than half an interval (which would be
+    paired with the other's first or last pose, of another time) are left out. Returns the pairs
+    and a note saying how they were paired."""
     if est.timestamps is None or ref.timestamps is None:
         raise InputError(
             f"trajectory: {est_name} has {plural(len(est), 'pose')}, {ref_name} has {len(ref)}; they must match frame by "
             "frame, or both carry timestamps (TUM) to be paired by time"
         )
     max_dt = time_tolerance(est.timestamps, ref.timestamps) or 0.0
-    if len(ref) > len(est):
-        return est, select_poses(ref, len(est), est.timestamps, max_dt=max_dt, where=ref_name)
-    return select_poses(est, len(ref), ref.timestamps, max_dt=max_dt, where=est_name), ref
+    swap = len(ref) < len(est)
+    (short, short_name), (other, other_name) = ((ref, ref_name), (est, est_name)) if swap else \
+        ((est, est_name), (ref, ref_name))
+    assert short.timestamps is not None and other.timestamps is not None
+    slack = max_dt / 2
+    inside = (short.timestamps >= other.timestamps.min() - slack) & (short.timestamps <= other.timestamps.max() + slack)
+    if inside.any():  # with none, select_poses says how far apart they are
+        short = Trajectory(short.T_world_cam[inside], short.timestamps[inside])
+    matched = select_poses(other, len(short), short.timestamps, max_dt=max_dt, where=other_name)
+    note = (f"trajectory: {plural(len(short), 'pose')} of {short_name} paired by time with the nearest of {other_name} "
+            f"(at most {max_dt:.4g} s apart)")
+    if not inside.all():
+        n_out = int((~inside).sum())
+        note += (f"; {plural(n_out, 'pose')} of {short_name} outside {other_name}'s times "
+                 f"({other.timestamps.min():.6f}-{other.timestamps.max():.6f} s) left out")
+    return (matched, short, note) if swap else (short, matched, note)
 
 
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,
-                        run: tuple[list[int], int] | None = None) -> dict[str, Any]:
-    """ATE and RPE of ``est`` against ``ref``. ``run``: the frames of the ``tcstereo run``
-    whose poses ``est`` are (:func:`_run_frames`); a reference with one pose per input frame
-    is then cut to those frames."""
+                        run: tuple[list[int], int] | None = None) -> tuple[dict[str, Any], list[str]]:
+    """ATE and RPE of ``est`` against ``ref``, and notes on how their poses were paired. ``run``:
+    the frames of the ``tcstereo run`` whose poses ``est`` are (:func:`_run_frames`); a reference
+    with one pose per input frame is then cut to those frames. Poses are paired by index, or by
+    time (:func:`_associate`) when the lengths differ or both carry times that disagree."""
     est, est_name = _load_poses(est_src, pose_format)
     ref, ref_name = _load_poses(ref_src, None)
-    if run is not None and len(ref) == run[1] and len(est) == len(run[0]) != len(ref):
+    cut = run is not None and len(ref) == run[1] and len(est) == len(run[0]) != len(ref)
+    if cut:  # the run's frames are the reference's by index: paired so, whatever their clocks
+        assert run is not None
         ts = None if ref.timestamps is None else ref.timestamps[run[0]]
         ref = Trajectory(ref.T_world_cam[run[0]], ts)
-    associated = len(est) != len(ref)
+    disagree = not cut and _times_disagree(est, ref)
+    notes = []
+    if disagree and not _times_overlap(est, ref):
+        disagree = False
+        assert est.timestamps is not None and ref.timestamps is not None
+        notes.append(f"trajectory: the times of {est_name} ({est.timestamps[0]:.6f}-{est.timestamps[-1]:.6f} s) and "
+                     f"{ref_name} ({ref.timestamps[0]:.6f}-{ref.timestamps[-1]:.6f} s) do not overlap (other clocks): "
+                     f"their {plural(len(est), 'pose')} are paired by index")
+    associated = len(est) != len(ref) or disagree
     shorter = (est_name, len(est)) if len(est) <= len(ref) else (ref_name, len(ref))
     if associated:
-        est, ref = _associate(est, est_name, ref, ref_name)
+        est, ref, note = _associate(est, est_name, ref, ref_name)
+        notes.append(note)
     if len(est) < 2:
         what = (f"{shorter[0]} has {plural(shorter[1], 'pose')}" if shorter[1] < 2
                 else f"only {plural(len(est), 'pose')} of {est_name} and {ref_name} pair up in time")
@@ -698,7 +766,7 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
     except ValueError:  # a static estimate: no scale to fit
         out["ate_sim3"] = None
     out["rpe"] = relative_pose_error(est.T_world_cam, ref.T_world_cam)
-    return out
+    return out, notes
 
 
 def evaluate(
@@ -752,6 +820,9 @@ def evaluate(
     run_poses = ref_poses is not None and est_poses is None and inp.pred_root is not None
     if run_poses:
         est_poses = _existing(inp.pred_root / "poses_tum.txt")
+    if run_poses and est_poses is None:
+        raise InputError(f"trajectory metrics need the estimated poses: {inp.pred_root} has no poses_tum.txt (written by "
+                         "tcstereo run --poses auto); give them with --est-poses")
     if (est_poses is None) != (ref_poses is None):
         raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
 
@@ -782,6 +853,8 @@ def evaluate(
     if gt_files is None and not temporal_ok and est_poses is None:
         raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
                          "or trajectories (--est-poses, --ref-poses)")
+    if poses is not None and inp.poses is not None and run is None:  # no run.json: no frame times to match by
+        _check_one_pose_per_frame(inp.poses, inp.poses_src, inp.pred_dir, pred_files, gt_files)
 
     truth: dict[int, int] = {}  # a run's {frame: the frame number of its ground truth}
     if gt_files is not None:
@@ -883,7 +956,8 @@ def evaluate(
         )
     result.summary = summary
     if est_poses is not None and ref_poses is not None:
-        result.trajectory = _trajectory_section(est_poses, ref_poses, pose_format, run)
+        result.trajectory, notes = _trajectory_section(est_poses, ref_poses, pose_format, run)
+        result.notes += notes
     return result
 
 

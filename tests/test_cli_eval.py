@@ -168,6 +168,13 @@ def test_eval_of_a_run_of_timed_frames_takes_the_poses_by_time_as_the_run_did(st
         assert res.exit_code == 0, res.output
         scores.append(json.loads(res.output)["summary"]["self_consistency"])
     assert scores[0] == scores[1] and scores[0]["n_frames"] == 2 and scores[0]["n_valid"] > 0
+    # one pose per frame, but its times 0.2 s after the frames': the run would match them by time and
+    # find frame 0 without a pose; eval took pose i for frame i, silently
+    shifted = tmp_path / "shifted.txt"
+    rows = [line.split() for line in seq.poses_tum.read_text().splitlines() if line.strip() and line[0] != "#"][:3]
+    shifted.write_text("".join(f"{float(r[0]) + 0.2:.6f} {' '.join(r[1:])}\n" for r in rows))
+    res = run(out, "--poses", shifted)
+    assert res.exit_code == 1 and "no pose within" in res.output, res.output
 
 
 def test_eval_of_a_run_s_disp_folder_scores_it_as_the_run(stereo_sequence, tmp_path: Path) -> None:
@@ -293,4 +300,27 @@ def test_counts_of_one_are_singular(tmp_path: Path) -> None:
     one.write_text("0 0 0 0 0 0 0 1\n")
     seq, pred = make_sequence(tmp_path / "b")
     res = run(pred, "--gt", seq, "--poses", one, "--calib", seq / "calib.json")
-    assert res.exit_code == 1 and res.output == f"Error: {one}: 1 pose, but frame 1 needs pose 1 (one pose per frame, by index)\n"
+    assert res.exit_code == 1 and res.output.startswith(f"Error: {one}: 1 pose for 3 frames, and {pred} has no frame times")
+
+
+def test_eval_of_a_run_without_estimated_poses_names_the_missing_file(tmp_path: Path) -> None:
+    """`eval RUN --ref-poses FILE` on a run without --poses auto said only that both trajectories are
+    needed; it names the file the run lacks."""
+    seq, pred = make_sequence(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    pred.rename(out / "disp")
+    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 0, "end": 3, "stride": 1},
+                                                            "inputs": {"left": {"frames": 3}}}}))
+    res = run(out, "--ref-poses", seq / "poses_tum.txt")
+    assert res.exit_code == 1
+    assert f"{out} has no poses_tum.txt (written by tcstereo run --poses auto); give them with --est-poses" in res.output
+
+
+def test_eval_poses_help_says_units_camera_and_kitti_camera_0() -> None:
+    """eval's --poses help says what the poses are and what eval assumes of KITTI ground truth."""
+    text = " ".join(run("--help").output.split())  # rich / click wrap long lines
+    assert "Camera-to-world poses (T_world_cam) of the left camera, translations in metres" in text
+    assert "for a plain folder of predictions, a file of another length is refused" in text
+    assert "KITTI odometry ground truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour " \
+           "camera 2 (image_2/)" in text

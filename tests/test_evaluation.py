@@ -201,7 +201,7 @@ def test_bad_pose_and_calibration_inputs(tmp_path: Path) -> None:
         evaluate(pred, seq / "disp", poses=seq / "poses_tum.txt")
     short = tmp_path / "short.txt"
     write_tum(short, Trajectory(poses(2), np.arange(2.0)))
-    with pytest.raises(InputError, match="2 poses, but frame 2 needs pose 2"):
+    with pytest.raises(InputError, match="2 poses for 3 frames, and .* has no frame times"):
         evaluate(pred, seq, poses=short)
     with pytest.raises(InputError, match="nothing to evaluate"):
         evaluate(pred)
@@ -476,3 +476,53 @@ def test_a_calibration_file_is_fitted_whatever_its_name_and_a_run_s_record_is_no
     r = evaluate(out, seq / "disp", poses=seq / "poses_tum.txt")
     assert r.inputs["calib"] == str(out / "run.json") and r.inputs["calibration"] == recorded
     assert not any("principal point" in n for n in r.notes)
+
+
+def test_a_plain_folder_refuses_poses_it_cannot_pair_by_index(tmp_path: Path) -> None:
+    """No run.json, so no frame times: a 3x faster pose file (7 poses on 3 frames) was read pose i for
+    frame i, silently; it is refused, saying why and what to pass instead."""
+    from tcstereo_cli.geometry.pose import make_pose
+
+    seq, pred = make_sequence(tmp_path)
+    fast = tmp_path / "fast.txt"
+    t = np.arange(7) / 30
+    write_tum(fast, Trajectory(np.stack([make_pose(np.eye(3), [0.3 * s, 0, 0]) for s in t]), t))
+    with pytest.raises(InputError, match=r"fast\.txt: 7 poses for 3 frames, and .*pred has no frame times \(no run\.json\) "
+                       r"to match them by time; pass the tcstereo run folder, whose run\.json has them, or a file of "
+                       r"one pose per frame"):
+        evaluate(pred, poses=fast, calib=seq / "calib.json")
+    # one pose per frame is still paired by index
+    assert len(evaluate(pred, poses=seq / "poses_tum.txt", calib=seq / "calib.json").self_pairs) == N - 1
+
+
+def _curve(t: np.ndarray) -> np.ndarray:
+    """``[len(t), 4, 4]`` poses along a parabola, x = t^2 (m), so that poses paired a few steps
+    apart cannot be aligned onto each other."""
+    from tcstereo_cli.geometry.pose import make_pose
+
+    return np.stack([make_pose(np.eye(3), [s * s, 0.1 * s, 0]) for s in t])
+
+
+def test_trajectories_as_long_whose_times_disagree_are_paired_by_time(tmp_path: Path) -> None:
+    """A reference 3 frames later than the estimate, of as many poses: it was paired by index (an
+    ATE of centimetres), though both carry times; by time, 5 poses pair up exactly."""
+    _, pred = make_sequence(tmp_path)
+    t = np.arange(8) / 10
+    est, ref = tmp_path / "est.txt", tmp_path / "ref.txt"
+    write_tum(est, Trajectory(_curve(t), t))
+    write_tum(ref, Trajectory(_curve(t + 0.3), t + 0.3))
+    r = evaluate(pred, est_poses=est, ref_poses=ref)
+    tr = r.trajectory
+    assert tr["associated_by_time"] is True and tr["pairs"] == 5
+    assert tr["ate_se3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert (f"trajectory: 5 poses of {est} paired by time with the nearest of {ref} (at most 0.1 s apart); 3 poses "
+            f"of {est} outside {ref}'s times (0.300000-1.000000 s) left out") in r.notes
+    # times that agree, or of other clocks (no overlap), keep the pairing by index
+    same = evaluate(pred, est_poses=est, ref_poses=est)
+    assert same.trajectory["associated_by_time"] is False and same.trajectory["pairs"] == 8
+    assert not [n for n in same.notes if n.startswith("trajectory:")]
+    write_tum(ref, Trajectory(_curve(t), t + 1000))
+    other = evaluate(pred, est_poses=est, ref_poses=ref)
+    assert other.trajectory["associated_by_time"] is False and other.trajectory["pairs"] == 8
+    assert other.trajectory["ate_se3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert any("do not overlap (other clocks): their 8 poses are paired by index" in n for n in other.notes)

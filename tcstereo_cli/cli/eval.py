@@ -24,12 +24,22 @@ if TYPE_CHECKING:
 _PATH = click.Path(path_type=Path)
 
 
+#: eval's --poses help: how a plain folder and a run folder pair poses with frames
+_POSES_HELP = (
+    "Camera-to-world poses (T_world_cam) of the left camera, translations in metres: TUM, KITTI or EuRoC .csv. "
+    "Pose i is frame i's when the file has one pose per frame; TUM / EuRoC at another rate is matched by the "
+    "frames' times, which only a tcstereo run folder records (run.json): for a plain folder of predictions, a "
+    "file of another length is refused. Files are taken as the left camera's as written: KITTI odometry ground "
+    "truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour camera 2 (image_2/)."
+)
+
+
 @click.command("eval")
 @click.argument("pred", type=_PATH)
 @click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt), "
               "a KITTI training folder (disp_occ_0/; occluded: not in disp_noc_0/), a Middlebury / ETH3D scene folder "
               "(one frame: disp0GT.pfm or disp0.pfm, split by mask0nocc.png) or a disparity folder.")
-@pose_options
+@pose_options(file_help=_POSES_HELP)
 @calibration_options
 @click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index; "
               "mask0nocc*.png as Middlebury / ETH3D mean them (255 = non-occluded, 128 = occluded).")
@@ -95,6 +105,8 @@ def command(
     _print_tables(result)
     if written:
         click.echo(f"report written to {report_dir} ({', '.join(p.name for p in written)})")
+
+
 
 
 def _print_tables(result: EvalResult) -> None:

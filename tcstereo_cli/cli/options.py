@@ -164,12 +164,14 @@ def _pose_path_or_auto(ctx: click.Context, param: click.Parameter, value: str | 
     return Path(value)
 
 
-def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
+def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | None = None) -> Any:
     """``--poses FILE`` and ``--pose-format tum|kitti|euroc`` (auto-detected when not given).
 
     Use as ``@pose_options``, or ``@pose_options(auto=True)`` for a command that
     also takes ``--poses auto`` (poses estimated from the stream); the parameter
     ``poses_path`` is then a ``Path``, the string :data:`POSES_AUTO` or ``None``.
+    ``file_help`` replaces the help of ``--poses FILE`` (a command that pairs poses with
+    frames its own way says how).
     """
 
     def decorate(g: F) -> F:
@@ -196,7 +198,7 @@ def pose_options(f: F | None = None, *, auto: bool = False) -> Any:
             "poses_path",
             type=click.Path(dir_okay=False, path_type=Path),
             default=None,
-            help="Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
+            help=file_help or "Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
             "TUM / EuRoC at another rate, matched by time).",
         )(g)
 
