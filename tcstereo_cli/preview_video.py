@@ -48,8 +48,6 @@ class VideoResult:
     empty_frames: list[int] = field(default_factory=list)
 
 
-
-
 def source_fps(source: FrameSource, stride: int) -> float:
     """Frame rate of every ``stride``-th frame of ``source``, from its times (a video's, or those
     in the file names); :data:`DEFAULT_FPS` without times."""

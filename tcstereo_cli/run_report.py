@@ -34,8 +34,6 @@ MAX_SAMPLES = 65536
 T = TypeVar("T")
 
 
-
-
 def _run_record(run_dir: Path | None) -> dict[str, Any] | None:
     """The parsed ``run.json`` of a ``tcstereo run`` folder (not to be changed: it is shared), or
     None without a readable one. Parsed once per version of the file, however many of the readers

@@ -461,6 +461,25 @@ def _files(out: Path) -> dict[str, bytes]:
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name not in ("run.json", "report.md")}
 
 
+def _interrupted_sgbm_run(config: RunConfig, frames: int, monkeypatch) -> None:
+    """Run ``config`` (SGBM) until Ctrl-C arrives as it starts frame ``frames`` (after that many steps)."""
+    from tcstereo_cli.methods import sgbm
+
+    real_step = sgbm.SGBMMethod.step
+    calls: list[int] = []
+
+    def failing_step(self, left, right, state, calib=None, T_world_cam=None):
+        if len(calls) == frames:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_step(self, left, right, state, calib, T_world_cam)
+
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", failing_step)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(config)
+    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+
+
 def _without_timing(doc: dict[str, Any]) -> dict[str, Any]:
     doc = json.loads(json.dumps(doc))
     doc.pop("timing")
@@ -507,24 +526,10 @@ def test_interrupted_then_resumed_temporal_run_equals_an_uninterrupted_one(stere
 
 
 def test_resumed_sgbm_run_skips_finished_frames(stereo_sequence, tmp_path, monkeypatch):
-    from tcstereo_cli.methods import sgbm
-
     seq = stereo_sequence
     ref, out = tmp_path / "ref", tmp_path / "out"
     run_sequence(_config(seq, ref))
-    real_step = sgbm.SGBMMethod.step
-    calls: list[int] = []
-
-    def failing_step(self, left, right, state, calib=None, T_world_cam=None):
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        calls.append(1)
-        return real_step(self, left, right, state, calib, T_world_cam)
-
-    monkeypatch.setattr(sgbm.SGBMMethod, "step", failing_step)
-    with pytest.raises(KeyboardInterrupt):
-        run_sequence(_config(seq, out))
-    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    _interrupted_sgbm_run(_config(seq, out), 3, monkeypatch)
     result = run_sequence(_config(seq, out, resume=True))
     assert result.written == [3]  # a per-frame method does not replay
     assert _files(out) == _files(ref)
@@ -827,9 +832,9 @@ def test_run_config_takes_paths_as_strings(stereo_sequence, tmp_path):
     assert result.indices == [0, 1, 2, 3] and (tmp_path / "out" / "disp" / "000003.png").is_file()
 
 
-def test_a_format_given_twice_is_written_and_recorded_once(tmp_path):
-    """RunConfig(formats=("png", "npy", "png")) keeps each format once, so the run writes each file
-    once and run.json lists it once (before, the PNG was written twice and recorded twice)."""
+def test_run_config_keeps_a_format_given_twice_once(tmp_path):
+    """RunConfig(formats=("png", "npy", "png")) keeps each format once, which the run writes and
+    records (before, the PNG was written twice and recorded twice)."""
     from tcstereo_cli.pipeline import RunConfig
 
     config = RunConfig(left=tmp_path / "l", right=tmp_path / "r", out_dir=tmp_path / "o", formats=("png", "npy", "png"))
@@ -891,25 +896,11 @@ def test_the_row_check_changes_no_disparity(make_sequence, tmp_path, monkeypatch
 def test_a_resumed_run_keeps_the_row_check_of_the_run_it_continues(make_sequence, tmp_path, monkeypatch):
     """A per-frame method resumes at the first missing frame, but the record (and its warning) stays
     the first frame's, as in a run that was not interrupted."""
-    from tcstereo_cli.methods import sgbm
-
     seq = make_sequence(tmp_path / "seq", height=120, width=160)
     _rows_apart(seq, 3)
     ref, out = tmp_path / "ref", tmp_path / "out"
     run_sequence(_config(seq, ref))
-    real_step = sgbm.SGBMMethod.step
-    calls: list[int] = []
-
-    def failing_step(self, left, right, state, calib=None, T_world_cam=None):
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        calls.append(1)
-        return real_step(self, left, right, state, calib, T_world_cam)
-
-    monkeypatch.setattr(sgbm.SGBMMethod, "step", failing_step)
-    with pytest.raises(KeyboardInterrupt):
-        run_sequence(_config(seq, out))
-    monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
+    _interrupted_sgbm_run(_config(seq, out), 2, monkeypatch)
     heard: list[str] = []
     assert run_sequence(_config(seq, out, resume=True), warn=heard.append).written == [2, 3]
     before, after = (json.loads((d / "run.json").read_text()) for d in (ref, out))
