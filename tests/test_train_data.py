@@ -236,7 +236,7 @@ def test_short_sequences_are_left_out_with_a_note_and_none_left_is_refused(tmp_p
     _fake_tartanair(tmp_path / "t", "office/Easy/P002", 1, depth_m=4.0)
     tartan = TartanAirSource(tmp_path / "t", frames=2, augment=NO_AUG)
     assert getattr(tartan, "notes", None) == (
-        f"tartanair:{tmp_path / 't'}: 1 of 2 sequences have fewer than 2 frames (--frames) and are left out, "
+        f"tartanair:{tmp_path / 't'}: 1 of 2 sequences has fewer than 2 frames (--frames) and is left out, "
         f"the first {tmp_path / 't' / 'office/Easy/P002'} (1 frame)",
     )
 
@@ -313,3 +313,51 @@ def test_synth_source_renders_clips_at_the_crop_size() -> None:
     assert batch["K"].dtype == torch.float64 and batch["T_world_cam"].shape == (1, 2, 4, 4)
     assert float(batch["left"].min()) >= 0 and float(batch["left"].max()) <= 255
     assert bool(batch["valid"].any()) and bool((batch["disp"][batch["valid"]] > 0).all())
+
+
+def _global_rng_states() -> dict:
+    """Every global RNG state a training state file stores (Python, numpy, torch, CUDA)."""
+    import random
+
+    out = {"python": random.getstate(), "numpy": np.random.get_state(legacy=False), "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        out["cuda"] = torch.cuda.get_rng_state_all()
+    return out
+
+
+def _same_states(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys() or a["python"] != b["python"] or not torch.equal(a["torch"], b["torch"]):
+        return False
+    na, nb = a["numpy"], b["numpy"]
+    if na["bit_generator"] != nb["bit_generator"] or na["has_gauss"] != nb["has_gauss"] or na["gauss"] != nb["gauss"]:
+        return False
+    if not all(np.array_equal(na["state"][k], nb["state"][k]) for k in na["state"]):
+        return False
+    return all(torch.equal(x, y) for x, y in zip(a.get("cuda", []), b.get("cuda", [])))
+
+
+def test_making_a_batch_leaves_the_global_rngs_alone(tmp_path: Path) -> None:
+    """The training loop saves the *current* RNG states when a batch cannot be made (for the
+    exact resume of the last completed step); that holds only while ``ClipStream.batch_at``
+    draws from generators of its own and never from Python's, numpy's, torch's or CUDA's."""
+    import random
+
+    from tcstereo_cli.train.data import SynthSource
+
+    _fake_sequence(tmp_path / "s", 4)
+    folder = SequenceFolderSource(tmp_path / "s", frames=2, augment=AugmentConfig(crop=(32, 48)))  # all augmentation
+    synth = SynthSource(frames=2, crop=(32, 48), preset="mix", augment=AugmentConfig())
+    random.seed(1)
+    np.random.seed(2)
+    torch.manual_seed(3)
+    for sources, weights in (([folder], [1.0]), ([synth], [1.0]), ([folder, synth], [1.0, 1.0])):
+        stream = ClipStream(sources, weights, batch=2, seed=5)
+        for step in range(3):
+            before = _global_rng_states()
+            stream.batch_at(step)
+            assert _same_states(before, _global_rng_states()), f"batch_at({step}) moved a global RNG ({sources})"
+    # the check itself sees a draw from any of them
+    for draw in (random.random, np.random.random, lambda: torch.rand(1)):
+        before = _global_rng_states()
+        draw()
+        assert not _same_states(before, _global_rng_states())

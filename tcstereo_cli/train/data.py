@@ -51,6 +51,7 @@ from torch import Tensor
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import make_pose, quat_to_matrix
 from tcstereo_cli.train.augment import AugmentConfig, augment_clip
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
     "TARTANAIR_BASELINE_M",
@@ -418,8 +419,10 @@ def _short_sequence_notes(name: str, sequences: list[_Sequence], frames: int) ->
     if not short:
         return ()
     first, n = short[0], len(short[0].left)
-    return (f"{name}: {len(short)} of {len(sequences)} sequences have fewer than {frames} frames (--frames) "
-            f"and are left out, the first {first.folder} ({n} frame{'' if n == 1 else 's'})",)
+    k = len(short)
+    return (f"{name}: {k} of {plural(len(sequences), 'sequence')} {inflect(k, 'has', 'have')} fewer than "
+            f"{plural(frames, 'frame')} (--frames) and {inflect(k, 'is', 'are')} left out, the first "
+            f"{first.folder} ({plural(n, 'frame')})",)
 
 
 def _read_depth_as_disparity(path: Path, K: np.ndarray, baseline_m: float) -> np.ndarray:

@@ -13,14 +13,15 @@ the effective batch is ``batch x world_size``; DDP averages the gradients.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 import torch.distributed as dist
 
 __all__ = [
-    "DistInfo", "any_true", "barrier", "first_message", "init_distributed", "mean_over_ranks", "process_device",
-    "shutdown_distributed",
+    "DistInfo", "any_true", "any_true_each", "barrier", "first_message", "init_distributed", "mean_over_ranks",
+    "process_device", "shutdown_distributed",
 ]
 
 
@@ -71,11 +72,17 @@ def process_device(device: torch.device, info: DistInfo) -> torch.device:
 
 def any_true(flag: bool, info: DistInfo, device: torch.device) -> bool:
     """``flag`` OR-ed over all ranks (every rank gets the same answer)."""
+    return any_true_each([flag], info, device)[0]
+
+
+def any_true_each(flags: Sequence[bool], info: DistInfo, device: torch.device) -> list[bool]:
+    """Each of ``flags`` OR-ed over all ranks, in one all-reduce (every rank gets the same
+    answer; every rank must pass as many flags, in the same order)."""
     if not info.enabled:
-        return flag
-    t = torch.tensor([1.0 if flag else 0.0], device=device)
+        return [bool(f) for f in flags]
+    t = torch.tensor([1.0 if f else 0.0 for f in flags], device=device)
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return bool(t.item() > 0)
+    return [v > 0 for v in t.tolist()]
 
 
 def mean_over_ranks(values: dict[str, float], info: DistInfo, device: torch.device) -> dict[str, float]:
@@ -93,11 +100,22 @@ def mean_over_ranks(values: dict[str, float], info: DistInfo, device: torch.devi
     return {k: float(v) / info.world_size for k, v in zip(keys, t.tolist())}
 
 
-def first_message(message: str | None, info: DistInfo, device: torch.device) -> str | None:
+def first_message(
+    message: str | None, info: DistInfo, device: torch.device, *, some: bool | None = None
+) -> str | None:
     """The ``message`` of the lowest rank that has one, or None when no rank has (every rank
-    gets the same answer; the messages travel only when one exists)."""
-    if not any_true(message is not None, info, device) or not info.enabled:
+    gets the same answer; the messages travel only when one exists).
+
+    ``some``: whether any rank has a message, when the caller has already OR-ed that over the
+    ranks (e.g. with :func:`any_true_each`, together with other flags); None: find out here,
+    with an all-reduce of its own.
+    """
+    if not info.enabled:
         return message
+    if some is None:
+        some = any_true(message is not None, info, device)
+    if not some:
+        return None
     messages: list[str | None] = [None] * info.world_size
     dist.all_gather_object(messages, message)
     return next(m for m in messages if m is not None)

@@ -60,7 +60,7 @@ from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec,
 )
 from tcstereo_cli.train.distributed import (
-    any_true, barrier, first_message, init_distributed, mean_over_ranks, process_device,
+    any_true, any_true_each, barrier, first_message, init_distributed, mean_over_ranks, process_device,
 )
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
@@ -831,14 +831,13 @@ def train(
     record: dict[str, float] = {}
     flag = stop or StopFlag()
 
-    def save_state(step: int, rng: dict[str, Any] | None = None) -> None:
-        # rng: the RNG states to store (default: the current ones)
+    def save_state(step: int) -> None:
         if not dist.is_main:
             return
         obj = {
             "format": STATE_FORMAT, "version": STATE_VERSION, "step": step, "config": config.to_dict(),
             "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "scaler": scaler.state_dict(), "rng": rng if rng is not None else _rng_state(),
+            "scaler": scaler.state_dict(), "rng": _rng_state(),
             "elapsed_s": elapsed0 + time.perf_counter() - t_session, "init": init,
             "ema": ema.state_dict() if ema is not None else None,
             "command": command, "resumed_with": resumed_with, "world_size": dist.world_size,
@@ -863,15 +862,21 @@ def train(
     interrupted = False
     step = start
     with _stop_on_signals(flag), (bar if bar is not None else contextlib.nullcontext()):
+        # The batch of the coming step is made at the end of the step before it (after its
+        # on_step), so that its fault flag travels in the same all-reduce as the stop flag; only
+        # the first batch of a session needs a reduction of its own. Making a batch leaves the
+        # global RNGs alone (ClipStream.batch_at draws from generators of its own), so the state
+        # saved on a fault, the current one, is that of the last completed step.
+        t0 = time.perf_counter()
+        batch, fault = _batch_or_fault(stream, step) if step < config.steps else (None, None)
+        data_s = time.perf_counter() - t0
+        some_fault = any_true(fault is not None, dist, dev)
         while step < config.steps:
-            t0 = time.perf_counter()
-            rng_before = _rng_state()  # what a checkpoint of the last step holds, should this batch fail
-            batch, fault = _batch_or_fault(stream, step)
-            fault = first_message(fault, dist, dev)  # every rank stops when one cannot make its batch
-            if fault is not None:
-                save_state(step, rng_before)
+            if some_fault:  # every rank stops when one cannot make its batch
+                fault = first_message(fault, dist, dev, some=True)
+                save_state(step)
                 barrier(dist)
-                raise InputError(_data_fault_message(fault, step, _state_path(out)))
+                raise InputError(_data_fault_message(str(fault), step, _state_path(out)))
             t1 = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             parts = mean_over_ranks(
@@ -882,8 +887,8 @@ def train(
             if ema is not None:
                 ema.update(model)
             step += 1
-            dt = time.perf_counter() - t0
-            parts.update(data_s=t1 - t0, compute_s=dt - (t1 - t0))
+            dt = data_s + time.perf_counter() - t1
+            parts.update(data_s=data_s, compute_s=dt - data_s)
             train_time += dt
             steps_here += 1
             speed_ema = 1.0 / dt if speed_ema is None else 0.9 * speed_ema + 0.1 / dt
@@ -897,7 +902,14 @@ def train(
                            speed=f"{speed_ema:.2f} steps/s" if speed_ema >= 1 else f"{1 / speed_ema:.1f} s/step")
             if on_step is not None:
                 on_step(step, record)
-            stopping = any_true(flag.requested, dist, dev)
+            # the next batch (none after the last step, nor when this rank stops anyway), then
+            # one all-reduce for both flags
+            batch = fault = None
+            if step < config.steps and not flag.requested:
+                t0 = time.perf_counter()
+                batch, fault = _batch_or_fault(stream, step)
+                data_s = time.perf_counter() - t0
+            stopping, some_fault = any_true_each([flag.requested, fault is not None], dist, dev)
             # validate before saving the state of this step: a resume starts after the saved step,
             # so a validation due at it must already be in val.csv
             if config.val_presets and config.val_every and step % config.val_every == 0 and step < config.steps:
