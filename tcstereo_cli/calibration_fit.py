@@ -1,15 +1,23 @@
 """Whether a calibration fits the frames it is used with: a file made for frames of another size
 is scaled to these (:func:`calibration_for_size`), and what looks wrong, such as a baseline in
 millimetres or a principal point far from the frames' centre, is said (:func:`calibration_warnings`).
-``tcstereo run`` and ``tcstereo eval`` both check their calibration so."""
+``tcstereo run`` and ``tcstereo eval`` both check their calibration so, with what the file says
+beside the calibration read with it (:func:`read_rectified_calibration` for a command that takes
+no unrectified rig)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.io.calib import CalibrationFacts, rectified_and_rig_notes, stated_image_size
+from tcstereo_cli.geometry.rectify import StereoRig
+from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, read_calibration, read_calibration_file
 
-__all__ = ["PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_size", "calibration_warnings"]
+__all__ = [
+    "PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_size", "calibration_warnings",
+    "read_rectified_calibration",
+]
 
 
 #: A baseline longer than this (metres) is more likely a calibration in millimetres.
@@ -51,7 +59,8 @@ def calibration_for_size(
     the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
     unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`). ``facts``:
     those of the file ``source``, read with the calibration
-    (:func:`~tcstereo_cli.io.calib.read_calibration_file`); without them the file is read for them.
+    (:func:`~tcstereo_cli.io.calib.read_calibration_file`); without them the file is read for them,
+    once (:func:`~tcstereo_cli.io.calib.calibration_facts`).
 
     Raises:
         InputError: the file's frames have another aspect ratio.
@@ -59,7 +68,7 @@ def calibration_for_size(
     if source is None or source == "flags":
         return calib, []
     if facts is None:
-        facts = CalibrationFacts(image_size=stated_image_size(source), notes=tuple(rectified_and_rig_notes(source)))
+        facts = calibration_facts(source)
     notes, stated = list(facts.notes), facts.image_size
     if stated is None or stated == size_hw:
         return calib, notes
@@ -68,3 +77,24 @@ def calibration_for_size(
         raise InputError(f"{source}: the calibration is for {sw}x{sh} frames, these are {w}x{h} (another aspect ratio)")
     return calib.scaled(w / sw, h / sh), [*notes, f"{source}: the calibration is for {sw}x{sh} frames; it is "
                                                   f"scaled to these {w}x{h} ones"]
+
+
+def read_rectified_calibration(
+    path: str | Path, frames: str | Path | None = None
+) -> tuple[StereoCalibration, CalibrationFacts]:
+    """:func:`~tcstereo_cli.io.calib.read_calibration` and the
+    :class:`~tcstereo_cli.io.calib.CalibrationFacts` of the file, which is opened and parsed once for
+    both (:func:`~tcstereo_cli.io.calib.read_calibration_file`), for a command that takes no
+    unrectified rig. ``frames``: the left view's frames, whose KITTI folder picks the pair of a
+    KITTI file.
+
+    Raises:
+        InputError: as :func:`~tcstereo_cli.io.calib.read_calibration_file`, and an unrectified rig
+            refused in the words of :func:`~tcstereo_cli.io.calib.read_calibration` (which reads the
+            file again for that).
+    """
+    calib, facts = read_calibration_file(path, frames=frames)
+    if isinstance(calib, StereoRig):
+        read_calibration(path, frames)  # raises: its refusal of an unrectified rig
+        raise AssertionError(f"{path}: read_calibration took an unrectified rig")  # pragma: no cover
+    return calib, facts

@@ -45,13 +45,13 @@ from typing import Any
 
 import numpy as np
 
-from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
+from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
-from tcstereo_cli.io.calib import disparity_offset, read_calibration
+from tcstereo_cli.io.calib import CalibrationFacts
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, frame_number, list_frame_files, read_disparity
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
@@ -182,6 +182,9 @@ class _Inputs:
     #: predictions' size and checked; None for a run's recorded calibration (at its outputs' size) or
     #: a :class:`StereoCalibration` given
     calib_file: Path | None = None
+    #: what ``calib_file`` says beside the calibration, read with it (its disparity offset, the frame
+    #: size it is for, what to warn); None where the calibration was not read from it
+    calib_facts: CalibrationFacts | None = None
 
 
 def _by_truth_frame(files: dict[int, Path] | None, truth: dict[int, int], flow: bool = False) -> dict[int, Path] | None:
@@ -443,12 +446,12 @@ def _resolve(
     run_settings = read_run_settings(pred_root)
     # a run's left input: its KITTI folder picks a KITTI file's camera pair, as it did for the run
     frames = (((run_settings or {}).get("inputs") or {}).get("left") or {}).get("path")
-    cal = calib_src = None
-    calib_file = Path(calib) if calib is not None and not isinstance(calib, StereoCalibration) else auto_calib
+    cal = calib_src = calib_facts = None
+    calib_file = None if isinstance(calib, StereoCalibration) else Path(calib) if calib is not None else auto_calib
     if isinstance(calib, StereoCalibration):
         cal, calib_src = calib, "<StereoCalibration>"
     elif calib_file is not None:
-        cal, calib_src = read_calibration(calib_file, frames), str(calib_file)
+        (cal, calib_facts), calib_src = read_rectified_calibration(calib_file, frames), str(calib_file)
     rectified = _run_rectification(run_settings)
     if rectified is not None:  # the predictions are in the rectified left view, the poses the physical camera's
         if cal is None:
@@ -462,7 +465,7 @@ def _resolve(
             cal = None
     if poses is not None and cal is None:
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
-    offset = disparity_offset(calib_src) if traj is not None and calib_src else 0.0
+    offset = calib_facts.disparity_offset if traj is not None and calib_facts is not None else 0.0
     if offset:
         raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
                          "which the temporal metrics here would get wrong; evaluate without poses")
@@ -483,7 +486,8 @@ def _resolve(
                                       f"the run in {pred_root} ({left.get('path', 'its input')})", max_dt))
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
-                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file)
+                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file,
+                   calib_facts)
 
 
 def _mask_values(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -832,7 +836,7 @@ def evaluate(
     if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
         # a file's calibration, whatever its name, for frames of the predictions' size
         size = _read_map(pred_files[min(pred_files)]).shape
-        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size)
+        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size, inp.calib_facts)
         inp = replace(inp, calib=fitted)
         result.notes += fit + calibration_warnings(fitted, size)
         result.inputs["calibration"] = inp.calib.to_dict()

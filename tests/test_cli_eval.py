@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.io.poses import read_poses
-from test_evaluation import H, W, make_sequence
+from test_evaluation import H, W, count_calibration_reads, make_sequence, write_opencv_calibration
 
 
 def run(*args: object) -> object:
@@ -324,3 +324,41 @@ def test_eval_poses_help_says_units_camera_and_kitti_camera_0() -> None:
     assert "for a plain folder of predictions, a file of another length is refused" in text
     assert "KITTI odometry ground truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour " \
            "camera 2 (image_2/)" in text
+
+
+@pytest.mark.parametrize("kind", ["json", "opencv"])
+def test_eval_opens_and_parses_its_calibration_file_once(tmp_path: Path, monkeypatch, kind: str) -> None:
+    """The --calib file was opened four times (the calibration, its doffs, its rig notes, the size it
+    states) and an OpenCV one parsed three times; now once, and what it says still counts: the OpenCV
+    file made for frames twice the size is scaled to the predictions'."""
+    seq, pred = make_sequence(tmp_path)
+    calib = seq / "calib.json"
+    if kind == "opencv":
+        calib = write_opencv_calibration(tmp_path / "stereo.yml", 200.0, 47.5, 31.5, 0.5, (2 * W, 2 * H))
+    opens, parses = count_calibration_reads(monkeypatch, calib)
+    res = run(pred, "--poses", seq / "poses_tum.txt", "--calib", calib, "--json")
+    assert res.exit_code == 0, res.output
+    assert (len(opens), len(parses)) == ((1, 1) if kind == "opencv" else (1, 0))
+    data = json.loads(res.output)
+    fitted = data["inputs"]["calibration"]
+    assert (fitted["fx"], fitted["cx"], fitted["cy"]) == (100.0, 23.5, 15.5)
+    assert data["self_consistency_pairs"][0]["abs_dd"] == pytest.approx(0.5, abs=1e-4)
+    if kind == "opencv":
+        assert any(f"the calibration is for {2 * W}x{2 * H} frames; it is scaled" in n for n in data["notes"])
+
+
+def test_eval_refuses_an_unrectified_rig_in_read_calibration_s_words(tmp_path: Path) -> None:
+    """Read once with its facts, an unrectified rig is still refused as before, in one line."""
+    import cv2
+
+    seq, pred = make_sequence(tmp_path)
+    raw = tmp_path / "raw.yml"
+    storage = cv2.FileStorage(str(raw), cv2.FILE_STORAGE_WRITE)
+    K = np.array([[100.0, 0, 23.5], [0, 100.0, 15.5], [0, 0, 1]])
+    for name, value in (("K1", K), ("D1", np.zeros((1, 5))), ("K2", K), ("D2", np.zeros((1, 5))),
+                        ("R", np.eye(3)), ("T", np.array([[-0.5], [0.0], [0.0]]))):
+        storage.write(name, value)
+    storage.release()
+    res = run(pred, "--poses", seq / "poses_tum.txt", "--calib", raw)
+    assert res.exit_code != 0
+    assert "raw.yml: an unrectified calibration (K1 D1 K2 D2 R T); tcstereo run rectifies" in res.output

@@ -548,3 +548,22 @@ def test_the_summary_says_how_many_frames_fell_back_and_why(stereo_sequence, tmp
             "view, median coverage 0.00)") in result.output.splitlines()
     plain = _run(*_base(seq, tmp_path / "sgbm", "--no-video"))
     assert plain.exit_code == 0 and "fallbacks:" not in plain.output
+
+
+def test_resolve_calibration_gives_the_facts_read_with_the_file(tmp_path, monkeypatch):
+    """``tcstereo run`` read its --calib file through a near-copy of resolve_calibration to get the
+    facts with it; resolve_calibration now gives them, reading the file once, rig or not."""
+    from tcstereo_cli.cli.options import resolve_calibration
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.io.calib import CalibrationFacts
+    from test_evaluation import count_calibration_reads, write_opencv_calibration
+
+    path = write_opencv_calibration(tmp_path / "stereo.yml", 100.0, 63.5, 47.5, 0.1, (128, 96))
+    opens, parses = count_calibration_reads(monkeypatch, path)
+    for allow_rig in (True, False):
+        calib, source, facts = resolve_calibration(path, allow_rig=allow_rig)
+        assert isinstance(calib, StereoCalibration) and calib.fx == 100.0 and source == str(path.resolve())
+        assert facts == CalibrationFacts(0.0, (96, 128), ())
+    assert (len(opens), len(parses)) == (2, 2)  # once for each
+    assert resolve_calibration(None, 1.0, 1.0, 0.0, 0.0, 1.0)[1:] == ("flags", None)
+    assert resolve_calibration(None) == (None, None, None)

@@ -526,3 +526,61 @@ def test_trajectories_as_long_whose_times_disagree_are_paired_by_time(tmp_path: 
     assert other.trajectory["associated_by_time"] is False and other.trajectory["pairs"] == 8
     assert other.trajectory["ate_se3"]["rmse"] == pytest.approx(0.0, abs=1e-9)
     assert any("do not overlap (other clocks): their 8 poses are paired by index" in n for n in other.notes)
+
+
+def write_opencv_calibration(path: Path, fx: float, cx: float, cy: float, baseline_m: float,
+                             size_wh: tuple[int, int]) -> Path:
+    """An OpenCV YAML of a rectified pair (``P1``, ``P2``) that says it is for frames of ``size_wh``."""
+    P1 = np.array([[fx, 0, cx, 0], [0, fx, cy, 0], [0, 0, 1, 0]])
+    P2 = P1.copy()
+    P2[0, 3] = -fx * baseline_m
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for name, value in (("P1", P1), ("P2", P2), ("image_width", size_wh[0]), ("image_height", size_wh[1])):
+        storage.write(name, value)
+    storage.release()
+    return path
+
+
+def count_calibration_reads(monkeypatch: pytest.MonkeyPatch, path: Path) -> tuple[list[Path], list[object]]:
+    """``(opens, parses)``, filled as ``path`` is opened (``Path.open``) and any file is parsed by
+    ``cv2.FileStorage``."""
+    opens: list[Path] = []
+    parses: list[object] = []
+    real_open, real_storage = Path.open, cv2.FileStorage
+
+    def counting_open(self: Path, *args: object, **kwargs: object) -> object:
+        if self.resolve() == path.resolve():
+            opens.append(self)
+        return real_open(self, *args, **kwargs)
+
+    def counting_storage(*args: object) -> object:
+        parses.append(args[0])
+        return real_storage(*args)
+
+    monkeypatch.setattr(Path, "open", counting_open)
+    monkeypatch.setattr(cv2, "FileStorage", counting_storage)
+    return opens, parses
+
+
+def test_calibration_for_size_without_facts_opens_and_parses_the_file_once(tmp_path: Path, monkeypatch) -> None:
+    """Without facts it read the file's stated size and its notes one by one: two opens, two parses."""
+    from tcstereo_cli.calibration_fit import calibration_for_size
+
+    path = write_opencv_calibration(tmp_path / "stereo.yml", 200.0, 47.5, 31.5, 0.5, (2 * W, 2 * H))
+    calib = StereoCalibration(fx=200.0, fy=200.0, cx=47.5, cy=31.5, baseline_m=0.5)
+    opens, parses = count_calibration_reads(monkeypatch, path)
+    fitted, notes = calibration_for_size(calib, str(path), (H, W))
+    assert (len(opens), len(parses)) == (1, 1)
+    assert (fitted.fx, fitted.cx, fitted.cy) == (100.0, 23.5, 15.5)
+    assert notes == [f"{path}: the calibration is for {2 * W}x{2 * H} frames; it is scaled to these {W}x{H} ones"]
+
+
+def test_a_calibration_given_as_values_is_not_fitted_to_the_sequence_s_file(tmp_path: Path) -> None:
+    """A StereoCalibration given beside a sequence whose calib.json says it is for frames twice the
+    size is used as given: the sequence's file was taken as the calibration's file and scaled it by 0.5."""
+    seq, pred = make_sequence(tmp_path)
+    (seq / "calib.json").write_text(json.dumps({"fx": 200.0, "fy": 200.0, "cx": 47.5, "cy": 31.5, "baseline": 0.5,
+                                                "image_width": 2 * W, "image_height": 2 * H}))
+    result = evaluate(pred, seq, calib=CALIB)
+    assert result.inputs["calibration"]["fx"] == pytest.approx(100.0)
+    assert not any("scaled" in note for note in result.notes), result.notes

@@ -11,11 +11,14 @@ import math
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from tcstereo_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from tcstereo_cli.io.calib import CalibrationFacts
 
 
 class FiniteFloatRange(click.FloatRange):
@@ -117,10 +120,14 @@ def resolve_calibration(
     allow_rig: bool = False,
     topics: tuple[str, ...] | None = None,
     frames: str | Path | None = None,
-) -> tuple[Any, str | None]:
-    """``(StereoCalibration or None, source)`` from ``--calib`` or the five flags.
+) -> tuple[Any, str | None, CalibrationFacts | None]:
+    """``(StereoCalibration or None, source, facts)`` from ``--calib`` or the five flags.
 
     With ``allow_rig`` a file may also hold an unrectified ``StereoRig`` (returned as it is).
+    ``facts``: what the file says beside the calibration
+    (:class:`~tcstereo_cli.io.calib.CalibrationFacts`), read with it, the file opened and parsed
+    once (:func:`~tcstereo_cli.io.calib.read_calibration_file`), so that the command need not
+    read it again; None for the flags and without calibration.
     ``topics``: the image topics of the views when ``--calib`` is a ROS bag. ``frames``: the
     left view's input, whose KITTI folder (``image_2``, ``colored_0``, ...) picks the camera
     pair of a KITTI file.
@@ -138,13 +145,14 @@ def resolve_calibration(
     given = [k for k, v in values.items() if v is not None]
     if calib_path is not None:
         check_one_calibration(calib_path, fx, fy, cx, cy, baseline)
-        from tcstereo_cli.io.calib import read_calibration, read_calibration_or_rig
+        from tcstereo_cli.calibration_fit import read_rectified_calibration
+        from tcstereo_cli.io.calib import read_calibration_file
 
-        calib = (read_calibration_or_rig(calib_path, topics, frames) if allow_rig
-                 else read_calibration(calib_path, frames))
-        return calib, str(calib_path.resolve())
+        calib, facts = (read_calibration_file(calib_path, topics, frames) if allow_rig
+                        else read_rectified_calibration(calib_path, frames))
+        return calib, str(calib_path.resolve()), facts
     if not given:
-        return None, None
+        return None, None, None
     missing = [k for k in _CALIB_FLAGS if values[k] is None]
     if missing:
         raise click.UsageError(f"calibration flags need all of --{' --'.join(_CALIB_FLAGS)}; missing --{' --'.join(missing)}")
@@ -153,7 +161,7 @@ def resolve_calibration(
     except InputError as err:
         hint = "--baseline" if "baseline" in str(err) else "--fx/--fy"
         raise click.BadParameter(str(err), param_hint=hint) from None
-    return calib, "flags"
+    return calib, "flags", None
 
 
 def _pose_path_or_auto(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | str | None:

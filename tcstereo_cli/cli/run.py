@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import statistics
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import click
 
@@ -17,7 +17,6 @@ from tcstereo_cli.cli.options import (
     POSES_AUTO,
     FiniteFloatRange,
     calibration_options,
-    check_one_calibration,
     device_option,
     pose_options,
     progress_reporter,
@@ -29,9 +28,6 @@ from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
 from tcstereo_cli.wording import plural
 from tcstereo_cli.viz import COLORMAPS
-
-if TYPE_CHECKING:
-    from tcstereo_cli.io.calib import CalibrationFacts
 
 
 def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -61,22 +57,6 @@ def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> i
     if step < 1:
         raise click.BadParameter(f"expected auto or a whole number of at least 1, got {value!r}")
     return step
-
-
-def _run_calibration(
-    calib_path: Path | None, flags: tuple[float | None, ...], topics: tuple[str, ...] | None, left: str
-) -> tuple[Any, str | None, CalibrationFacts | None]:
-    """``(calibration or rig or None, its source, the facts of its file)`` from ``--calib`` or the
-    five ``flags`` (``--fx --fy --cx --cy --baseline``). A file is read once, calibration and facts
-    together (:func:`~tcstereo_cli.io.calib.read_calibration_file`), so the run does not read it again."""
-    if calib_path is None:
-        calib, source = resolve_calibration(None, *flags)
-        return calib, source, None
-    from tcstereo_cli.io.calib import read_calibration_file
-
-    check_one_calibration(calib_path, *flags)
-    calib, facts = read_calibration_file(calib_path, topics, frames=left)
-    return calib, str(calib_path.resolve()), facts
 
 
 def _check_method(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
@@ -221,7 +201,9 @@ def command(
     from tcstereo_cli.run_folder import read_run_json
     from tcstereo_cli.run_report import fallback_summary
 
-    calib, calib_source, calib_facts = _run_calibration(calib_path, (fx, fy, cx, cy, baseline), topics, left)
+    calib, calib_source, calib_facts = resolve_calibration(
+        calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics, frames=left
+    )
     trajectory, fmt = resolve_poses(poses_path, pose_format)
     auto_poses = poses_path == POSES_AUTO
     method_name = method or default_method()
