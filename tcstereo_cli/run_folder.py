@@ -15,7 +15,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -135,15 +135,25 @@ def temporaries(out_dir: Path) -> list[Path]:
     return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
 
 
-def run_folder_of(folder: Path) -> Path | None:
-    """The ``tcstereo run`` folder whose disparity ``folder`` holds: ``folder`` itself when it holds
-    ``disp/`` and ``run.json``, its parent when it is such a run's ``disp/``; None for another folder.
-    The run's record says which input frames its outputs are (it may have left frames out)."""
-    if (folder / "disp").is_dir() and (folder / RUN_JSON).is_file():
+def run_folder_of(folder: Path, names: Collection[str] = ("disp",), itself: bool = True) -> Path | None:
+    """The ``tcstereo run`` folder that ``folder`` is, or whose frame folder named one of ``names``
+    (:data:`RUN_SUBFOLDERS`) it is; None for another folder. The run's record says which input
+    frames its outputs are (it may have left frames out).
+
+    Args:
+        folder: a folder named on the command line (it may be a link, or hold ``.`` or ``..``).
+        names: the frame folders asked for (``disp`` for the maps, ``ply`` for the clouds).
+        itself: ``folder`` may be the run itself: one holding ``run.json`` and a folder of ``names``.
+    Returns:
+        ``folder`` itself; else the run whose frame folder ``folder`` is after resolving links,
+        given as ``folder.parent`` where that is the run (the path the user wrote), else resolved.
+    """
+    if itself and (folder / RUN_JSON).is_file() and any((folder / name).is_dir() for name in names):
         return folder
-    if folder.name == "disp" and folder.is_dir() and (folder.parent / RUN_JSON).is_file():
-        return folder.parent
-    return None
+    real = folder.resolve()
+    if real.name not in names or not (real.parent / RUN_JSON).is_file():
+        return None
+    return folder.parent if folder.parent.resolve() == real.parent else real.parent
 
 
 def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, overwrite: bool) -> list[Path]:

@@ -499,3 +499,83 @@ def test_export_of_one_frame_says_1_frame(disp_dir, tmp_path):
     shutil.copy(disp_dir / "000000.npy", one)
     result = _export(one, "-o", tmp_path / "one.mp4", "-q")
     assert result.exit_code == 0 and "one.mp4: 1 frame, range" in result.output, result.output
+
+
+def _views_with_right_starting_late(root, depth: int = 8) -> None:
+    """Frames 0..3 of 64x48 in ``root/left`` and ``root/right`` (the right view lacks frame 0: its
+    camera started late, so a run's frames 0, 1, 2 are left frames 1, 2, 3). 8-bit: the brightness
+    40 + 50 k tells frame k; 16-bit: samples about 800 (10-bit), but left frame 0 holds a 4000 (12-bit)."""
+    import cv2
+
+    x = np.arange(64)
+    for cam in ("left", "right"):
+        (root / cam).mkdir(parents=True)
+        for k in range(4):
+            if cam == "right" and k == 0:
+                continue
+            if depth == 8:
+                img = np.tile((40 + 50 * k + 10 * np.sin(x / 3.0)).astype(np.uint8), (48, 1))
+            else:
+                img = np.tile((800 + 200 * np.sin((x + (3 if cam == "right" else 0)) / 3.0)).astype(np.uint16),
+                              (48, 1))
+                if cam == "left" and k == 0:
+                    img[0, 0] = 4000
+            cv2.imwrite(str(root / cam / f"{k:06d}.png"), img)
+
+
+def test_export_video_of_another_left_input_when_the_right_view_starts_late(tmp_path):
+    """The right camera started a frame late, so the run's frames 0, 1, 2 are left frames 1, 2, 3
+    (left_input_index i + 1, evenly stepped): another left input (a copy of the run's) showed
+    frames 0, 1, 2 beside them."""
+    _views_with_right_starting_late(tmp_path)
+    out = _sgbm_run(tmp_path / "left", tmp_path / "right", tmp_path / "out", "--no-video")
+    shutil.copytree(tmp_path / "left", tmp_path / "copy")
+    for k, given in enumerate(([], ["--left", tmp_path / "copy"])):
+        result = _export(out, *given, "-o", tmp_path / f"v{k}.mp4", "-q")
+        assert result.exit_code == 0 and "3 frames" in result.output, result.output
+        frames = read_video_frames(tmp_path / f"v{k}.mp4")
+        means = [float(f[:48, :64].mean()) for f in frames]
+        frames.close()
+        np.testing.assert_allclose(means, [90, 140, 190], atol=6)  # left frames 1, 2 and 3
+
+
+def test_export_video_of_another_16_bit_left_input_reads_its_range_off_the_first_frame_shown(tmp_path):
+    """The run's first frame is left frame 1 (the right view started late): another left input had
+    its 16-bit range read off its frame 0, which is not shown (12-bit by its 4000, not 10-bit)."""
+    _views_with_right_starting_late(tmp_path, depth=16)
+    out = _sgbm_run(tmp_path / "left", tmp_path / "right", tmp_path / "out", "--no-video")
+    shutil.copytree(tmp_path / "left", tmp_path / "copy")
+    result = _export(out, "--left", tmp_path / "copy", "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 0 and "3 frames" in result.output, result.output
+    frames = read_video_frames(tmp_path / "v.mp4")
+    means = [float(f[:48, :64].mean()) for f in frames]
+    frames.close()
+    np.testing.assert_allclose(means, 800 * 255 / 1023, atol=4)  # 10-bit: 199; 12-bit would be 50
+
+
+def test_export_video_of_a_link_to_a_run_s_disp_folder_pairs_as_the_run(tmp_path):
+    """A link (of another name) to a run's disp/ was taken as a plain folder of maps: --left paired
+    its frames in order, where the run's frame 2 is left frame 3 (the right camera lost frame 2)."""
+    _views_without_right_frame_2(tmp_path, ("left", "right"), [f"{k:06d}.png" for k in range(4)])
+    out = _sgbm_run(tmp_path / "left", tmp_path / "right", tmp_path / "out", "--no-video")
+    (tmp_path / "maps").symlink_to(out / "disp", target_is_directory=True)
+    result = _export(tmp_path / "maps", "--left", tmp_path / "left", "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 0 and "3 frames" in result.output, result.output
+    frames = read_video_frames(tmp_path / "v.mp4")
+    means = [float(f[:48, :64].mean()) for f in frames]
+    frames.close()
+    np.testing.assert_allclose(means, [40, 90, 190], atol=6)  # left frames 0, 1 and 3
+
+
+def test_export_refuses_a_run_none_of_whose_finished_frames_has_its_file(stereo_sequence, tmp_path):
+    """Every disparity file of the run's finished frames is gone: the run is refused, in the words
+    fuse uses for its clouds."""
+    run = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "run", "--no-video")
+    record = json.loads((run / "run.json").read_text())
+    record["frames_done"] = [0, 1]
+    (run / "run.json").write_text(json.dumps(record))
+    for k in (0, 1):
+        (run / "disp" / f"{k:06d}.png").unlink()
+    result = _export(run, "-o", tmp_path / "v.mp4", "-q")
+    assert result.exit_code == 1
+    assert f"Error: {run / 'disp'}: none of the 2 frames the run finished has its disparity file here" in result.output

@@ -362,7 +362,7 @@ def test_fuse_finds_an_output_it_cannot_write_before_reading_a_cloud(stereo_sequ
     result = _run("fuse", out, "-o", tmp_path / "new" / "x.ply", "-q")
     assert result.exit_code == 1 and reads == [], result.output
     assert f"Error: cannot write {tmp_path / 'new' / 'x.ply'}: Read-only file system\n" in result.output
-    assert (tmp_path / "new").is_dir() and list((tmp_path / "new").iterdir()) == []  # no temporary left
+    assert not (tmp_path / "new").exists()  # no temporary left, nor the folder made for the check
 
 
 def test_fuse_names_the_frames_of_a_run_whose_cloud_is_gone(stereo_sequence, tmp_path: Path) -> None:
@@ -379,3 +379,15 @@ def test_fuse_names_the_frames_of_a_run_whose_cloud_is_gone(stereo_sequence, tmp
     result = _run("fuse", out, "-o", tmp_path / "y.ply", "-q")
     assert result.exit_code == 1
     assert f"Error: {out / 'ply'}: none of the 4 frames the run finished has its cloud here\n" in result.output
+
+
+def test_fuse_of_a_run_that_finished_no_frame_says_so(stereo_sequence, tmp_path: Path) -> None:
+    """A run whose run.json lists no frame done was refused as a folder of "no .ply files", though its
+    clouds were there: export-video said the run finished no frame (one check for both now)."""
+    out = _world_run(stereo_sequence, tmp_path / "run")
+    record = json.loads((out / "run.json").read_text())
+    record["frames_done"] = []
+    (out / "run.json").write_text(json.dumps(record))
+    result = _run("fuse", out, "-o", tmp_path / "x.ply", "-q")
+    assert result.exit_code == 1
+    assert f"Error: {out}: the run finished no frame (run.json frames_done is empty)\n" in result.output

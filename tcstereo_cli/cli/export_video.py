@@ -17,7 +17,9 @@ import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
-from tcstereo_cli.cli.outputs import frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, warn
+from tcstereo_cli.cli.outputs import (
+    finished_frame_files, frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
+)
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.viz import COLORMAPS, format_value
 from tcstereo_cli.wording import inflect, plural
@@ -47,30 +49,20 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
 
 def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int, Path]:
     """Of the disparity ``files`` in the ``disp/`` ``folder`` of the run at ``run``, those of the
-    frames its run.json lists as finished (a file written after its last record may be partial),
-    with a warning when the run did not finish and one naming the finished frames whose file is
-    gone; all ``files`` when the record cannot be read.
+    frames its run.json lists as finished (:func:`~tcstereo_cli.cli.outputs.finished_frame_files`,
+    with a warning naming the finished frames whose file is gone), with a warning when the run did
+    not finish; all ``files`` when the record cannot be read.
 
     Raises:
         InputError: no finished frame has its file.
     """
-    from tcstereo_cli.run_report import read_run_frames_done, unfinished_run_note
+    from tcstereo_cli.run_report import unfinished_run_note
 
     if (note := unfinished_run_note(run, "the video shows those")) is not None:
         warn(note)
-    done = read_run_frames_done(run)
-    if done is None:
-        return files
-    shown = {i: p for i, p in files.items() if i in done}
-    missing = sorted(done - set(files))
-    if not shown:
-        raise InputError(f"{folder}: none of the {plural(len(done), 'frame')} the run finished has its disparity here"
-                         if done else f"{run}: the run finished no frame (run.json frames_done is empty)")
-    if missing:
-        warn(f"{folder}: {plural(len(missing), 'frame')} the run finished {inflect(len(missing), 'has', 'have')} "
-              f"no disparity file here ({inflect(len(missing), 'frame')} {frame_list(missing)}); the video goes on "
-              f"without {inflect(len(missing), 'it', 'them')}")
-    return shown
+    shown = finished_frame_files(run, folder, files, "disparity file", lambda missing, _kept: (
+        f"the video goes on without {inflect(missing, 'it', 'them')}"))
+    return files if shown is None else shown
 
 
 def _recorded_colormap(run: Path) -> str | None:
@@ -155,9 +147,12 @@ def _open_given_left(path: str, first: int) -> FrameSource:
 
 
 def _input_numbers(run: Path | None, indices: Collection[int]) -> dict[int, int]:
-    """``{frame: its left input's frame number}`` of the frames ``indices`` of a run (run.json
-    per_frame ``left_input_index``: views paired leaving frames out, files numbered from 6), the
-    frame itself where none is recorded, and for another folder than a run's."""
+    """``{frame: the input index of its left input}`` of the frames ``indices`` of a run (run.json
+    per_frame ``left_input_index``: the :meth:`~tcstereo_cli.io.frames.FrameSource.input_index` of
+    the left source the run read, its frame's position in a video or bag, the number a numbered
+    image's name carries; recorded where it is not the frame's own index: views paired leaving
+    frames out, a right view starting late, files numbered from 6); the frame itself where none is
+    recorded, and for another folder than a run's."""
     from tcstereo_cli.run_report import read_run_input_indices
 
     numbers = read_run_input_indices(run) if run is not None else {}
@@ -165,16 +160,19 @@ def _input_numbers(run: Path | None, indices: Collection[int]) -> dict[int, int]
 
 
 def _left_frames_of_numbers(left: FrameSource, numbers: dict[int, int]) -> dict[int, int] | None:
-    """``{frame: index in left}`` pairing the maps of a run that left input frames out (run.json
-    per_frame ``left_input_index``) with the frames of another left input than its own: frame ``i``
-    is shown beside the frame of ``left`` that carries the number of its left input (its file's
-    number; a video's frame). None when the run left no frame out (the frames pair in order).
+    """``{frame: index in left}`` pairing the maps of a run whose left inputs are not its own
+    frames' indices (run.json per_frame ``left_input_index``: frames left out, or the right view
+    starting late) with the frames of another left input than its own: frame ``i`` is shown beside
+    the frame of ``left`` whose :meth:`~tcstereo_cli.io.frames.FrameSource.input_index` is
+    ``numbers[i]`` (that of the run's left input: :func:`_input_numbers`), not the frame at
+    position ``numbers[i]``. None when every frame's left input index is the frame's own (the
+    frames pair in order).
 
     Raises:
         InputError: ``left`` has no frame of one of the numbers.
     """
     indices = sorted(numbers)
-    if all(numbers[b] - numbers[a] == b - a for a, b in zip(indices, indices[1:])):
+    if all(numbers[i] == i for i in indices):
         return None
     position = {left.input_index(j): j for j in range(len(left))}
     for i in indices:
@@ -182,6 +180,20 @@ def _left_frames_of_numbers(left: FrameSource, numbers: dict[int, int]) -> dict[
             raise InputError(f"{left.path}: no frame {numbers[i]}, the left input of the run's frame {i} "
                              "(run.json per_frame left_input_index)")
     return {i: position[numbers[i]] for i in indices}
+
+
+def _open_left_of_run_frames(
+    path: str, numbers: dict[int, int] | None, first: int
+) -> tuple[FrameSource, dict[int, int] | None]:
+    """``--left`` (:func:`_open_given_left`) and, for the frames of a run (``numbers``:
+    :func:`_input_numbers`; None for another folder's), the pairing of its frames with them
+    (:func:`_left_frames_of_numbers`); ``first``, the first frame shown, stands for all (the frame
+    whose 16-bit range and orientation are read) as its paired frame of ``left``."""
+    left = _open_given_left(path, first)
+    left_frames = _left_frames_of_numbers(left, numbers) if numbers is not None else None
+    if left_frames is not None and left_frames[first] != first:
+        left = _open_given_left(path, left_frames[first])
+    return left, left_frames
 
 
 def _ground_truth_folder(gt_dir: Path) -> Path:
@@ -317,9 +329,8 @@ def command(
     if layout != "disp" and run_left is not None:
         left = _open_run_left(run_left, first)
     elif layout != "disp" and left_path is not None:
-        left = _open_given_left(left_path, first)
-        if run is not None:  # another left input than the run's: paired by the numbers of the run's inputs
-            left_frames = _left_frames_of_numbers(left, numbers)
+        # another left input than the run's: paired by the numbers of the run's inputs
+        left, left_frames = _open_left_of_run_frames(left_path, numbers if run is not None else None, first)
     gt_files = _paired_ground_truth(_ground_truth_folder(gt_dir), numbers) if gt_dir is not None else None
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
     _check_output(out_path, run, inputs, overwrite)

@@ -16,11 +16,11 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
 from tcstereo_cli.cli.outputs import (
-    frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, run_of_frame_folder, warn,
+    finished_frame_files, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
 )
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.run_folder import frame_stem
-from tcstereo_cli.run_report import read_run_frames_done, read_run_settings, unfinished_run_note
+from tcstereo_cli.run_folder import frame_stem, run_folder_of
+from tcstereo_cli.run_report import read_run_settings, unfinished_run_note
 from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
@@ -50,15 +50,23 @@ def _refuse_camera_run(run_dir: Path, named: Path) -> None:
                          "run it with --ply --ply-frame world to fuse them")
 
 
-def _run_clouds(run_dir: Path, folder: Path) -> tuple[list[Path], list[int]]:
-    """``(clouds, frames without one)`` of the frames the run at ``run_dir`` finished, in its
-    ``ply/`` (given as ``folder``): ``NNNNNN.ply`` by the frames its run.json lists, not any other
-    ``.ply`` put there; the frames whose cloud is not there (deleted since) are the second list."""
-    done = read_run_frames_done(run_dir)
-    if done is None:
+def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
+    """The clouds of the frames the run at ``run_dir`` finished, in its ``ply/`` (given as
+    ``folder``): ``NNNNNN.ply`` by the frames its run.json lists, not any other ``.ply`` put there,
+    with a warning naming the frames whose cloud is gone (deleted since)
+    (:func:`~tcstereo_cli.cli.outputs.finished_frame_files`).
+
+    Raises:
+        InputError: the run record cannot be read, or no finished frame has its cloud.
+    """
+    numbered = (p for p in folder.glob("*.ply") if p.stem.isascii() and p.stem.isdigit())
+    written = {int(p.stem): p for p in numbered
+               if p.name == frame_stem(run_dir, "ply", int(p.stem)).with_suffix(".ply").name and p.is_file()}
+    found = finished_frame_files(run_dir, folder, written, "cloud", lambda _missing, kept: (
+        f"the other {plural(kept, 'cloud')} {inflect(kept, 'is', 'are')} fused"))
+    if found is None:
         raise InputError(f"{run_dir / 'run.json'}: unreadable run record")
-    named = {i: folder / frame_stem(run_dir, "ply", i).with_suffix(".ply").name for i in sorted(done)}
-    return [p for p in named.values() if p.is_file()], [i for i, p in named.items() if not p.is_file()]
+    return list(found.values())
 
 
 def _identity(path: Path) -> tuple[int, int]:
@@ -88,7 +96,7 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
 
     for k, item in enumerate(inputs):
         if item.is_file():
-            run_dir = run_of_frame_folder(item.parent)
+            run_dir = run_folder_of(item.parent, ("ply",), itself=False)
             if run_dir is not None:
                 check_run(run_dir, item)
             found = [item]
@@ -99,18 +107,10 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
             if (item / "run.json").is_file():
                 run_dir, folder = item, item / "ply"
             else:
-                run_dir = run_of_frame_folder(item)
+                run_dir = run_folder_of(item, ("ply",), itself=False)
             if run_dir is not None:
                 check_run(run_dir, item)
-                found, missing = _run_clouds(run_dir, folder)
-                if missing and found:
-                    warn(f"{folder}: {plural(len(missing), 'frame')} the run finished "
-                          f"{inflect(len(missing), 'has', 'have')} no cloud here ({inflect(len(missing), 'frame')} "
-                          f"{frame_list(missing)}); the other {plural(len(found), 'cloud')} "
-                          f"{inflect(len(found), 'is', 'are')} fused")
-                elif missing:
-                    raise InputError(f"{folder}: none of the {plural(len(missing), 'frame')} the run finished "
-                                     "has its cloud here")
+                found = _run_clouds(run_dir, folder)
             else:
                 found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
             if not found:

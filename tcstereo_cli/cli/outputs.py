@@ -1,5 +1,5 @@
 """What the commands that write one file from a run (``fuse``, ``export-video``) check of their
-``-o``, and how they warn.
+``-o``, which of a run's frame files they take (:func:`finished_frame_files`), and how they warn.
 
 ``-o`` may not be, or lie in, anything a run recorded (:func:`run_paths`: its frame folders, its
 files, its inputs), and an existing file is replaced only with ``--overwrite``
@@ -10,17 +10,18 @@ keeps the files a command reads safe.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import click
 
-from tcstereo_cli.errors import OutputError
-from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS
-from tcstereo_cli.run_report import RUN_JSON, read_run_settings
+from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, run_folder_of
+from tcstereo_cli.run_report import read_run_frames_done, read_run_settings
+from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["frame_list", "refuse_a_run_path_as_output", "refuse_an_existing_output", "run_of_frame_folder",
+__all__ = ["finished_frame_files", "frame_list", "refuse_a_run_path_as_output", "refuse_an_existing_output",
            "run_paths", "warn"]
 
 #: at most this many frame numbers are listed in a note
@@ -38,14 +39,34 @@ def frame_list(frames: list[int]) -> str:
     return ", ".join(shown + (["..."] if len(frames) > MOST_LISTED else []))
 
 
-def run_of_frame_folder(folder: Path, names: Iterable[str] = ("ply",)) -> Path | None:
-    """The ``tcstereo run`` folder whose frame folder named one of ``names`` is ``folder`` (after
-    resolving links and ``.``), or None when ``folder`` is no such folder of a run. It is given as
-    ``folder.parent`` where that is the run (the path the user wrote), else resolved."""
-    real = folder.resolve()
-    if real.name not in names or not (real.parent / RUN_JSON).is_file():
+def finished_frame_files(run: Path, folder: Path, files: Mapping[int, Path], noun: str,
+                         going_on: Callable[[int, int], str]) -> dict[int, Path] | None:
+    """Of the frame ``files`` (``{frame: file}``) in the frame ``folder`` of the run at ``run``,
+    those of the frames its run.json lists as finished (``frames_done``; a file written after its
+    last record may be partial), with a warning naming the finished frames whose file is gone.
+
+    Args:
+        noun: what a frame's file is, in the messages (``"disparity file"``, ``"cloud"``).
+        going_on: ``(frames without their file, frames kept)`` -> what the warning says the command
+            does without them (``"the video goes on without them"``).
+    Returns:
+        ``{frame: file}`` of the finished frames that have their file; None when the record cannot be read.
+    Raises:
+        InputError: the run finished no frame, or no finished frame has its file.
+    """
+    done = read_run_frames_done(run)
+    if done is None:
         return None
-    return folder.parent if folder.parent.resolve() == real.parent else real.parent
+    kept = {i: p for i, p in sorted(files.items()) if i in done}
+    missing = sorted(done - set(files))
+    if not kept:
+        raise InputError(f"{folder}: none of the {plural(len(done), 'frame')} the run finished has its {noun} here"
+                         if done else f"{run}: the run finished no frame (run.json frames_done is empty)")
+    if missing:
+        warn(f"{folder}: {plural(len(missing), 'frame')} the run finished {inflect(len(missing), 'has', 'have')} "
+             f"no {noun} here ({inflect(len(missing), 'frame')} {frame_list(missing)}); "
+             f"{going_on(len(missing), len(kept))}")
+    return kept
 
 
 def _recorded_inputs(settings: dict[str, Any]) -> list[Path]:
@@ -79,7 +100,7 @@ def refuse_a_run_path_as_output(out_path: Path, runs: Iterable[Path], elsewhere:
         may_replace: names of a run's files that ``-o`` may be (export-video's ``disparity.mp4``).
     """
     holder = next((r for folder in out_path.parents
-                   if (r := run_of_frame_folder(folder, RUN_SUBFOLDERS)) is not None), None)
+                   if (r := run_folder_of(folder, RUN_SUBFOLDERS, itself=False)) is not None), None)
     target = out_path.resolve()
     for run_dir in dict.fromkeys([*runs, *([holder] if holder is not None else [])]):
         allowed = {(run_dir / name).resolve() for name in may_replace}
