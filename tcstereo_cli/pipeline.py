@@ -333,6 +333,17 @@ def _from_file(source: str | None, text: str) -> str:
     return f"{source}: {text}" if source else text
 
 
+def _rig_file_notes(config: RunConfig, facts: CalibrationFacts) -> list[str]:
+    """The notes of the rig's file (``facts.notes``), naming it as :func:`_from_file` does, by
+    ``config.calib_source``: the caller read them off the path as typed (``--calib rig.yml``), the
+    source is that path resolved, and one file would read as two in a run's warnings. So they are
+    read again off ``config.calib_source`` (only when there are notes: none to rename otherwise)."""
+    source = config.calib_source
+    if not facts.notes or source is None or source == "flags":
+        return list(facts.notes)
+    return list(calibration_facts(source).notes)
+
+
 def _rig_size_notes(rig: StereoRig, size_hw: tuple[int, int]) -> list[str]:
     """What to say when ``rig`` was calibrated at another frame size than ``size_hw`` ``(H, W)`` and is
     scaled to it (:meth:`~tcstereo_cli.geometry.rectify.StereoRig.scaled_to`), worded as
@@ -643,8 +654,8 @@ def run_sequence(
             rect = rectify_rig(config.calib, left.size)
         except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
             raise InputError(_from_file(config.calib_source, str(err))) from None
-        size_notes = [*facts.notes, *(_from_file(config.calib_source, text)
-                                      for text in (*_rig_size_notes(config.calib, left.size), *coverage_warnings(rect)))]
+        rig_notes = (*_rig_size_notes(config.calib, left.size), *coverage_warnings(rect))
+        size_notes = [*_rig_file_notes(config, facts), *(_from_file(config.calib_source, text) for text in rig_notes)]
     calib_in = config.calib if rect is None else rect.calibration
     if rect is None and calib_in is not None:
         calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size, facts)

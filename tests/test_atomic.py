@@ -186,11 +186,12 @@ def test_a_file_in_the_way_of_the_folder_is_named(tmp_path):
         assert str(err.value) == f"cannot write {target}: {blocker} is a file, not a folder"
 
 
-def test_check_writable_makes_the_folder_and_leaves_nothing_in_it(tmp_path, monkeypatch):
-    """A command finds an output it cannot write before its work, not after it."""
+def test_check_writable_leaves_nothing_behind(tmp_path, monkeypatch):
+    """A command finds an output it cannot write before its work, not after it; the folders the check
+    made are removed again (test_check_writable_leaves_no_folder_it_made)."""
     atomic.check_writable(tmp_path / "new" / "deeper" / "x.ply")
-    assert (tmp_path / "new" / "deeper").is_dir() and list((tmp_path / "new" / "deeper").iterdir()) == []
-    assert not (tmp_path / "new" / "deeper" / "x.ply").exists()
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "new").mkdir()
 
     def read_only(*args, **kwargs):
         raise OSError(errno.EROFS, os.strerror(errno.EROFS))
@@ -200,3 +201,27 @@ def test_check_writable_makes_the_folder_and_leaves_nothing_in_it(tmp_path, monk
         atomic.check_writable(tmp_path / "x.ply")
     assert str(err.value) == f"cannot write {tmp_path / 'x.ply'}: Read-only file system"
     assert list(tmp_path.iterdir()) == [tmp_path / "new"]
+
+
+def test_check_writable_leaves_no_folder_it_made(tmp_path):
+    """The check creates the missing folders to try a temporary there, then removes them: a command
+    that fails after it leaves no empty folder; the atomic write makes them again."""
+    target = tmp_path / "new" / "deeper" / "out.ply"
+    atomic.check_writable(target)
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "kept").mkdir()
+    atomic.check_writable(tmp_path / "kept" / "a" / "x.mp4")
+    assert [p.name for p in tmp_path.iterdir()] == ["kept"] and list((tmp_path / "kept").iterdir()) == []
+    with atomic_write(target) as f:
+        f.write(b"ply")
+    assert target.read_bytes() == b"ply"
+
+
+def test_check_writable_removes_its_folders_when_the_check_fails(tmp_path, monkeypatch):
+    def refuse(tmp):
+        raise PermissionError(errno.EACCES, "Permission denied")
+
+    monkeypatch.setattr(atomic, "_create", refuse)
+    with pytest.raises(OutputError, match="Permission denied"):
+        atomic.check_writable(tmp_path / "a" / "b" / "c.ply")
+    assert list(tmp_path.iterdir()) == []

@@ -337,3 +337,18 @@ def test_a_rig_file_s_own_notes_reach_the_run(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     warnings = json.loads((tmp_path / "out" / "run.json").read_text())["warnings"]
     assert any(w.startswith(f"{tmp_path / 'four.yml'}") and "fisheye" in w for w in warnings), warnings
+
+
+def test_a_rig_file_given_by_a_relative_path_has_one_name_in_the_run_s_warnings(tmp_path: Path, monkeypatch) -> None:
+    """``--calib four.yml`` (relative): the file's own notes named it as typed, while the rig's faults,
+    size and coverage notes name it by its resolved path; all name it by the resolved path now."""
+    rig, _ = _raw_sequence(tmp_path)
+    four = StereoRig(rig.K1, rig.D1[:4], rig.K2, rig.D2[:4], rig.R, rig.T, rig.image_size)
+    _rig_file(tmp_path / "four.yml", four)
+    monkeypatch.chdir(tmp_path)
+    result = _run(tmp_path, tmp_path / "out", "--calib", "four.yml")
+    assert result.exit_code == 0, result.output
+    warnings = json.loads((tmp_path / "out" / "run.json").read_text())["warnings"]
+    about = [w for w in warnings if "four.yml" in w]
+    assert any("fisheye" in w for w in about), warnings
+    assert all(w.startswith(f"{tmp_path / 'four.yml'}") for w in about), about

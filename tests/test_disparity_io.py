@@ -227,3 +227,33 @@ def test_one_channel_and_one_vertex_are_singular(tmp_path):
     (tmp_path / "short.ply").write_bytes(whole[:-14])
     with pytest.raises(InputError, match="short.ply: 1 vertex of 15 bytes announced, 1 byte follows$"):
         read_ply(tmp_path / "short.ply")
+
+
+def test_an_npy_map_is_read_through_one_open_file(tmp_path, monkeypatch):
+    """The magic bytes and the array come from one open handle: no stat, no second open."""
+    import pathlib
+
+    d = np.array([[1.5, 0.0], [2.0, -1.0]], np.float32)
+    np.save(tmp_path / "d.npy", d)
+    opened, stats = [], []
+    real_open, real_load, real_is_file = pathlib.Path.open, np.load, pathlib.Path.is_file
+    monkeypatch.setattr(pathlib.Path, "open", lambda self, *a, **k: opened.append(self) or real_open(self, *a, **k))
+    monkeypatch.setattr(pathlib.Path, "is_file", lambda self, *a, **k: stats.append(self) or real_is_file(self, *a, **k))
+
+    def load(f, *a, **k):
+        if isinstance(f, (str, pathlib.Path)):  # np.load opening the file itself
+            opened.append(f)
+        return real_load(f, *a, **k)
+
+    monkeypatch.setattr(np, "load", load)
+    np.testing.assert_array_equal(read_disparity(tmp_path / "d.npy"), [[1.5, 0.0], [2.0, 0.0]])
+    assert opened == [tmp_path / "d.npy"] and stats == [], (opened, stats)
+    monkeypatch.undo()
+    with pytest.raises(InputError, match=r"nope\.npy: disparity file not found"):
+        read_disparity(tmp_path / "nope.npy")
+    (tmp_path / "dir.npy").mkdir()
+    with pytest.raises(InputError, match=r"dir\.npy: disparity file not found"):
+        read_disparity(tmp_path / "dir.npy")
+    (tmp_path / "text.npy").write_text("hello")
+    with pytest.raises(InputError, match=r"text\.npy: not a disparity array \(not a NumPy \.npy file\)"):
+        read_disparity(tmp_path / "text.npy")

@@ -895,3 +895,46 @@ def test_m4v_ts_and_webm_videos_are_read(tmp_path, name, codec):
     assert len(src) == len(got) == 4 and src.size == (H, W)
     assert np.abs(got[2].astype(int) - _smooth(2)).mean() < 4.0
     np.testing.assert_allclose(np.diff(src.timestamps), 0.1, atol=1e-3)
+
+
+def test_a_sixteen_bit_video_names_its_frames_without_a_look_at_the_disk(tmp_path, monkeypatch):
+    """Each frame of a gray16 video is named (for the sample range's clipped count) by its file's
+    name: VideoFileSource.where asks the file system nothing (the base class asked is_dir per frame)."""
+    import pathlib
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k in range(3):
+        _gray16(frames / f"{k:06d}.png", [[1000 * k, 10], [20, 30]])
+    _ffmpeg("-i", str(frames / "%06d.png"), "-c:v", "ffv1", "-pix_fmt", "gray16le", str(tmp_path / "g16.mkv"))
+    src = open_frames(tmp_path / "g16.mkv")
+    assert src.where(2) == f"{tmp_path / 'g16.mkv'} frame 2"
+    looked = []
+    real = pathlib.Path.is_dir
+    monkeypatch.setattr(pathlib.Path, "is_dir", lambda self, *a, **k: looked.append(self) or real(self, *a, **k))
+    assert len(dict(src.iter_frames())) == 3
+    assert not [p for p in looked if p.name == "g16.mkv"], looked
+
+
+def test_opencv_s_log_level_is_set_once_per_stream_and_restored(tmp_path, monkeypatch):
+    """Reading a folder sets OpenCV's process-wide log level once around the frame loop (it was got
+    and set twice per image), keeps it at errors only meanwhile, and restores it after."""
+    for k in range(4):
+        cv2.imwrite(str(tmp_path / f"{k:06d}.png"), _rgb(k, 4, 5))
+    src = open_frames(tmp_path)
+    calls = []
+    real_get, real_set = cv2.utils.logging.getLogLevel, cv2.utils.logging.setLogLevel
+    monkeypatch.setattr(cv2.utils.logging, "getLogLevel", lambda: calls.append("get") or real_get())
+    monkeypatch.setattr(cv2.utils.logging, "setLogLevel", lambda level: calls.append(level) or real_set(level))
+    before = real_get()
+    levels = [real_get() for _ in src.iter_frames()]  # inside the loop
+    assert calls == ["get", min(before, cv2.utils.logging.LOG_LEVEL_ERROR), before], calls
+    assert all(level <= cv2.utils.logging.LOG_LEVEL_ERROR for level in levels)
+    assert real_get() == before
+    # two views read in turn, each a stream: the level is restored once both are done
+    left, right = open_frames(tmp_path).iter_frames(), open_frames(tmp_path).iter_frames()
+    next(left), next(right)
+    left.close()
+    assert real_get() <= cv2.utils.logging.LOG_LEVEL_ERROR
+    right.close()
+    assert real_get() == before

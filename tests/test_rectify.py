@@ -255,3 +255,21 @@ def test_a_rig_without_a_common_view_is_refused_and_one_partly_black_is_measured
     rig, _ = _raw_rig()
     good = rectify_rig(rig, (240, 320))
     assert good.coverage() == (1.0, 1.0) and coverage_warnings(good) == []
+
+
+def test_coverage_is_measured_once_per_rectification(monkeypatch):
+    """rectify_rig measures the coverage (full-size masks of both remap tables) and the rectification
+    keeps it: coverage_warnings and the other callers of a run do not measure it again."""
+    rig, _ = _raw_rig()
+    rect = rectify_rig(rig, (240, 320))
+    first = rect.coverage()
+    means = []
+    real_mean = np.mean
+    monkeypatch.setattr(np, "mean", lambda *a, **k: means.append(1) or real_mean(*a, **k))
+    for mx, my in rect.maps:
+        mx[:] = -10.0  # tables changed after the fact: the kept shares are returned, not measured anew
+    assert rect.coverage() == first and rect.coverage() is rect.coverage()
+    coverage_warnings(rect)
+    assert means == []
+    assert replace(rect).coverage() == (0.0, 0.0)  # a copy (replace) measures its own tables
+    assert "_coverage" not in repr(rect)

@@ -436,3 +436,47 @@ def test_header_stamps_all_zero_are_replaced_by_the_record_times(stereo_sequence
     with pytest.raises(InputError, match=r"back\.bag: /cam0/image_raw message 2 is stamped 1700000000\.(0999|1000)\d* s, "
                                          r"not after message 1 \(1700000000\.(1999|2000)\d* s\)$"):
         BagTopicSource(backwards, "/cam0/image_raw")
+
+
+def test_a_mono8_topic_beside_a_bgr8_one_is_matched_as_grey(stereo_sequence, tmp_path: Path) -> None:
+    """A grey view beside a colour one is matched as grey (the README's promise; bag topics had no
+    stored channels, so a bag's never were), and the note names each view by its topic."""
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+    bag = write_bag(tmp_path / "mixed.bag", {
+        "/cam0/image_raw": [(0.1 * k, _image(ts, img, "mono8", 0.1 * k)) for k, img in enumerate(left)],
+        "/cam1/image_raw": [(0.1 * k, _image(ts, img, "bgr8", 0.1 * k)) for k, img in enumerate(right)],
+    })
+    assert BagTopicSource(bag, "/cam0/image_raw").stored_channels() == 1
+    assert BagTopicSource(bag, "/cam1/image_raw").stored_channels() == 3
+    lview, rview = open_stereo(bag)
+    assert rview.stored_channels() == 1
+    luma = cv2.cvtColor(right[2], cv2.COLOR_RGB2GRAY)
+    np.testing.assert_array_equal(dict(rview.iter_frames())[2], np.repeat(luma[:, :, None], 3, axis=2))
+    assert any(f"left {bag} /cam0/image_raw holds grey frames but right {bag} /cam1/image_raw colour ones" in w
+               for w in rview.warnings), rview.warnings
+
+
+def test_compressed_topics_know_their_channels_by_decoding(tmp_path: Path) -> None:
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    compressed = ts.types["sensor_msgs/msg/CompressedImage"]
+    grey, colour = np.full((8, 10), 90, np.uint8), np.full((8, 10, 3), (10, 90, 200), np.uint8)
+    bag = write_bag(tmp_path / "c.bag", {
+        f"/{name}/compressed": [(0.1 * k, compressed(header=_header(ts, 0.1 * k), format="png",
+                                                       data=cv2.imencode(".png", img)[1].reshape(-1))) for k in range(2)]
+        for name, img in (("grey", grey), ("colour", colour))})
+    assert BagTopicSource(bag, "/grey/compressed").stored_channels() == 1
+    assert BagTopicSource(bag, "/colour/compressed").stored_channels() == 3
+
+
+def test_a_size_mismatch_names_each_topic_of_a_bag(stereo_sequence, tmp_path: Path) -> None:
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    left, right = _frames(stereo_sequence)
+    bag = write_bag(tmp_path / "sizes.bag", {
+        "/cam0/image_raw": [(0.1 * k, _image(ts, img, "rgb8", 0.1 * k)) for k, img in enumerate(left)],
+        "/cam1/image_raw": [(0.1 * k, _image(ts, np.ascontiguousarray(img[:, :32]), "rgb8", 0.1 * k))
+                            for k, img in enumerate(right)],
+    })
+    with pytest.raises(InputError, match=re.escape(f"left {bag} /cam0/image_raw frames are 64x48 but right {bag} "
+                                                   "/cam1/image_raw frames are 32x48")):
+        open_stereo(bag)

@@ -34,7 +34,7 @@ every rectified pixel inside both raw images).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
@@ -171,6 +171,7 @@ class Rectification:
     P2: np.ndarray
     calibration: StereoCalibration
     maps: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+    _coverage: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
     def remap(self, image: np.ndarray, view: str) -> np.ndarray:
         """The rectified ``[H, W(, C)]`` image of a raw frame of the ``left`` or ``right`` camera
@@ -183,11 +184,15 @@ class Rectification:
     def coverage(self) -> tuple[float, float]:
         """``(left, right)``: the share (0 to 1) of each rectified view's ``[H, W]`` pixels whose remap
         table lands inside its raw image (``-0.5 <= x <= W - 0.5``, the same for ``y``); the others
-        sample nothing and are black."""
-        h, w = self.size_hw
-        left, right = (float(np.mean((mx >= -0.5) & (mx <= w - 0.5) & (my >= -0.5) & (my <= h - 0.5)))
-                       for mx, my in self.maps)
-        return left, right
+        sample nothing and are black. Measured once (full-size masks of both tables), at the first
+        call (:func:`rectify_rig` makes it), and kept: the tables are not to change."""
+        if self._coverage is None:
+            h, w = self.size_hw
+            shares = tuple(float(np.mean((mx >= -0.5) & (mx <= w - 0.5) & (my >= -0.5) & (my <= h - 0.5)))
+                           for mx, my in self.maps)
+            object.__setattr__(self, "_coverage", shares)  # frozen: set once, as a cache
+        assert self._coverage is not None
+        return self._coverage
 
     def rectified_poses(self, T_world_cam: np.ndarray) -> np.ndarray:
         """:func:`rectified_poses` with this rectification's ``R1``."""

@@ -148,20 +148,31 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
 
 def check_writable(path: str | os.PathLike[str]) -> None:
     """Make sure :func:`atomic_path` can write ``path``, before the work that makes its content:
-    its folder is created when missing, and a temporary is created there and removed.
+    its folder is created when missing, a temporary is created there and removed, and the folders
+    it created are removed again, so that a command that fails after the check (``fuse``,
+    ``export-video`` doing their work) leaves no empty folder behind. The caller's atomic write
+    (:func:`atomic_path`, :func:`atomic_write`, ...) creates them again when it writes ``path``.
 
     Raises:
         OutputError: as :func:`atomic_path` would raise it at the end (a file in the way of the
             folder, no permission, a read-only file system, ...).
     """
     target = Path(path)
-    _make_folder(target)
-    tmp = _temporary(target, None)
+    missing = [p for p in target.parents if not p.exists() and not p.is_symlink()]  # innermost first
     try:
-        os.close(_create(tmp))
-    except OSError as err:
-        raise cannot_write(target, err) from err
-    _remove_quietly(tmp)
+        _make_folder(target)
+        tmp = _temporary(target, None)
+        try:
+            os.close(_create(tmp))
+        except OSError as err:
+            raise cannot_write(target, err) from err
+        _remove_quietly(tmp)
+    finally:
+        for folder in missing:
+            try:
+                folder.rmdir()
+            except OSError:  # never made, or something else wrote into it meanwhile: left as it is
+                break
 
 
 @contextmanager

@@ -195,19 +195,24 @@ def _read_npy_map(p: Path) -> np.ndarray:
         InputError: a missing or unreadable file, or one that holds no array of numbers (another
             kind of file named ``.npy``, Python objects, a cut-off array).
     """
-    if not p.is_file():
-        raise InputError(f"{p}: disparity file not found")
-    try:
-        with p.open("rb") as f:
-            head = f.read(len(_NPY_MAGIC))
+    try:  # one open for the magic bytes and the array (no stat, no second open per map)
+        f = p.open("rb")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        raise InputError(f"{p}: disparity file not found") from None
     except OSError as err:
         raise InputError(f"{p}: cannot read disparity file ({err.strerror or err})") from None
-    if head != _NPY_MAGIC:
-        raise InputError(f"{p}: not a disparity array (not a NumPy .npy file)")
-    try:
-        d = np.load(p, allow_pickle=False)
-    except (ValueError, OSError) as err:
-        raise InputError(f"{p}: not a disparity array ({err})") from None
+    with f:
+        try:
+            head = f.read(len(_NPY_MAGIC))
+        except OSError as err:
+            raise InputError(f"{p}: cannot read disparity file ({err.strerror or err})") from None
+        if head != _NPY_MAGIC:
+            raise InputError(f"{p}: not a disparity array (not a NumPy .npy file)")
+        try:
+            f.seek(0)
+            d = np.load(f, allow_pickle=False)
+        except (ValueError, OSError) as err:
+            raise InputError(f"{p}: not a disparity array ({err})") from None
     if d.dtype.kind not in "biuf":
         raise InputError(f"{p}: not a disparity array (it holds {d.dtype} values, not numbers)")
     return d

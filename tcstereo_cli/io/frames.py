@@ -181,19 +181,33 @@ def _image_where(path: Path, frame: int | None) -> str:
     return f"{path} (frame {frame})" if frame is not None else str(path)
 
 
+#: how many :func:`_opencv_errors_only` blocks are open (streams being read), and OpenCV's log level before the first
+_quiet_opencv: list[int] = [0, 0]
+
+
 @contextlib.contextmanager
 def _opencv_errors_only() -> Iterator[None]:
     """Let OpenCV log only errors meanwhile, then restore its level: libtiff's warnings about a
     file's tags (an RGBA TIFF that ``cv2.imwrite`` wrote) would otherwise reach the terminal once
-    per image, though the image reads as it should."""
+    per image, though the image reads as it should.
+
+    OpenCV's level is process-wide, so it is set when the first such block opens and restored when
+    the last one closes: a stream read (:meth:`ImageFilesSource._frames`) holds one around its
+    frame loop, and the images it decodes inside it leave the level alone; two views read in
+    turn, each its own block, restore it once both are done."""
     import cv2
 
-    level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(min(level, cv2.utils.logging.LOG_LEVEL_ERROR))
+    if _quiet_opencv[0] == 0:
+        level = cv2.utils.logging.getLogLevel()
+        _quiet_opencv[1] = level
+        cv2.utils.logging.setLogLevel(min(level, cv2.utils.logging.LOG_LEVEL_ERROR))
+    _quiet_opencv[0] += 1
     try:
         yield
     finally:
-        cv2.utils.logging.setLogLevel(level)
+        _quiet_opencv[0] -= 1
+        if _quiet_opencv[0] == 0:
+            cv2.utils.logging.setLogLevel(_quiet_opencv[1])
 
 
 def _decode_image(path: Path, frame: int | None) -> np.ndarray:
@@ -509,13 +523,14 @@ class ImageFilesSource(_StoredFrames):
         return self._reference().peak
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
-        for i in range(start, stop, stride):
-            img = read_rgb(self.files[i], i, self.samples)
-            if img.shape[:2] != self.size:
-                (h, w), (h0, w0) = img.shape[:2], self.size
-                raise InputError(f"{self.files[i]}: image is {w}x{h} but the first frame used, "
-                                 f"{self.files[self.first].name}, is {w0}x{h0} (frame {i})")
-            yield i, img
+        with _opencv_errors_only():  # once for the stream, not per image (OpenCV's level is process-wide)
+            for i in range(start, stop, stride):
+                img = read_rgb(self.files[i], i, self.samples)
+                if img.shape[:2] != self.size:
+                    (h, w), (h0, w0) = img.shape[:2], self.size
+                    raise InputError(f"{self.files[i]}: image is {w}x{h} but the first frame used, "
+                                     f"{self.files[self.first].name}, is {w0}x{h0} (frame {i})")
+                yield i, img
 
 
 #: a frame more than this many usual intervals after the one before follows a gap in the times
@@ -590,6 +605,11 @@ class VideoFileSource(_StoredFrames):
 
     def name(self, i: int) -> str:
         return f"{self.path.name} frame {i}"
+
+    def where(self, i: int) -> str:
+        """``clips/a.mp4 frame 3``: the label starts with the file's name, so it goes beside the file
+        (no look at the file system, as the base class takes, once per frame of a 16-bit video)."""
+        return str(self.path.parent / self.name(i))
 
     @property
     def timestamps(self) -> np.ndarray | None:
@@ -1069,7 +1089,8 @@ def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, 
     if None in channels or channels[0] == channels[1]:
         return left, right
     kinds = ["grey" if c == 1 else "colour" for c in channels]
-    note = (f"left {left.path} holds {kinds[0]} frames but right {right.path} {kinds[1]} ones: both views are read "
+    note = (f"left {left.display_path} holds {kinds[0]} frames but right {right.display_path} {kinds[1]} ones: "
+            "both views are read "
             f"as grey, the {'left' if kinds[0] == 'colour' else 'right'} one's luma in all three channels, as a "
             "grey view matched against a colour one gives worse disparity")
     if channels[0] == 1:
@@ -1162,11 +1183,14 @@ def check_stereo_pair(
         hint = (f"{end_option} {n} uses the frames both have" if part is None else
                 f"their file names part at frame {part}, {left.name(part)} and {right.name(part)}: "
                 "a frame is missing inside one view")
-        raise InputError(f"left {left.path} has {plural(len(left), 'frame')} but right {right.path} has {len(right)} ({hint})")
+        raise InputError(f"left {left.display_path} has {plural(len(left), 'frame')} but right "
+                         f"{right.display_path} has {len(right)} ({hint})")
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
-        raise InputError(f"left {left.path} frames are {lw}x{lh} but right {right.path} frames are {rw}x{rh}")
+        raise InputError(f"left {left.display_path} frames are {lw}x{lh} but right {right.display_path} frames "
+                         f"are {rw}x{rh}")
     rates = [v.info.fps if isinstance(v, VideoFileSource) else 0.0 for v in (left, right)]
     if all(r > 0 for r in rates) and abs(rates[0] - rates[1]) > 0.005 * max(rates):
-        raise InputError(f"left {left.path} runs at {rates[0]:g} fps but right {right.path} at {rates[1]:g} fps: "
+        raise InputError(f"left {left.display_path} runs at {rates[0]:g} fps but right {right.display_path} at "
+                         f"{rates[1]:g} fps: "
                          "frame k of one is not frame k of the other")

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.frames import FrameSource, SampleRange, share_sample_range, to_rgb_uint8
+from tcstereo_cli.io.frames import FrameSource, SampleRange, _stored_channels, share_sample_range, to_rgb_uint8
 from tcstereo_cli.wording import plural
 
 __all__ = ["BAG_SUFFIXES", "BagTopicSource", "bag_view_sources", "bag_views", "first_messages", "image_topic_parts",
@@ -85,6 +85,22 @@ def image_topics(path: str | Path) -> list[str]:
         return sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
     finally:
         reader.close()
+
+
+def _channels(msg: Any, msgtype: str) -> int | None:
+    """Colour channels of an image message as stored, alpha not counted: 1 (grey) or 3 (colour, Bayer
+    too); an Image's by its encoding (:data:`_CHANNELS`), a CompressedImage's by decoding it; None
+    when not known (an encoding not supported, data that do not decode)."""
+    if msgtype.endswith("CompressedImage"):
+        import cv2
+
+        data = np.asarray(msg.data, dtype=np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        return None if img is None else _stored_channels(img)
+    enc = str(msg.encoding)
+    if enc in _BAYER:
+        return 3
+    return None if enc not in _CHANNELS else min(_CHANNELS[enc], 3)
 
 
 def _decode(msg: Any, msgtype: str, where: str, samples: SampleRange | None = None) -> np.ndarray:
@@ -151,6 +167,7 @@ class BagTopicSource(FrameSource):
                 recorded.append(1e-9 * t_ns)
                 if first is None:
                     first = _decode(msg, self.msgtype, self.name(0), probe)
+                    self._channels = _channels(msg, self.msgtype)
         finally:
             reader.close()
         if first is None:
@@ -192,6 +209,10 @@ class BagTopicSource(FrameSource):
 
     def first_frame_peak(self) -> int | None:
         return self._first_peak
+
+    def stored_channels(self) -> int | None:
+        """The first message's channels (:func:`_channels`): a mono8 topic is grey, a bgr8 one colour."""
+        return self._channels
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         if start >= stop:
