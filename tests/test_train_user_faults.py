@@ -278,7 +278,7 @@ def test_the_cli_names_the_sequences_left_out_for_being_shorter_than_frames(tmp_
                                    "--batch", "1", "--frames", "2", "--crop", "32x64", "--iters", "1",
                                    "--precision", "fp32", "--val-presets", "none", "-q"])
     assert res.exit_code == 0, res.output
-    note = (f"warning: {data}: 1 of 2 sequences have fewer than 2 frames (--frames) and are left out, "
+    note = (f"warning: {data}: 1 of 2 sequences has fewer than 2 frames (--frames) and is left out, "
             f"the first {data / 'b'} (1 frame)")
     assert res.output.splitlines()[0] == note
     assert res.output.count("warning:") == 1
