@@ -399,19 +399,26 @@ def test_messages_about_one_pose_or_one_frame_say_it_in_the_singular():
     assert said.startswith("the times of the 1 pose (0.000 to 0.000 s) do not overlap the frames' (5.000 to 5.000 s)")
 
 
+def _time_named_views(seq, root: Path) -> float:
+    """``seq``'s frames copied into ``root/left`` and ``root/right``, named by epoch nanoseconds 0.1 s
+    apart (EuRoC's names); the first frame's time, seconds."""
+    import shutil
+
+    t0 = 1_403_636_579.0
+    for view in ("left", "right"):
+        (root / view).mkdir()
+        for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
+            shutil.copy(f, root / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+    return t0
+
+
 def test_poses_whose_times_miss_the_frames_are_taken_in_order_with_a_warning(stereo_sequence, tmp_path, counting):
     """Frames named by epoch time, a TUM file timed from 0 with one pose per frame: pose i goes
     to frame i, and the run says the times do not overlap; overlapping times say nothing."""
-    import shutil
-
     from tcstereo_cli.io.poses import read_poses
 
     seq = stereo_sequence
-    t0 = 1_403_636_579.0
-    for view in ("left", "right"):
-        (tmp_path / view).mkdir()
-        for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
-            shutil.copy(f, tmp_path / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+    t0 = _time_named_views(seq, tmp_path)
     traj = read_poses(seq.poses_tum)  # times 0.0 .. 0.3 s
     heard: list[str] = []
     cfg = _config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
@@ -912,14 +919,8 @@ def test_one_pose_per_frame_whose_times_are_not_the_frames_is_matched_by_time(st
     """Frames named by epoch time 0.1 s apart and one pose per frame timed 0.2 s later than its
     frame (pose k at y = k): the poses are matched by time, with one warning, so frames 2 and 3
     take poses 0 and 1; frames 0 and 1 have none within 0.1 s, which the error says."""
-    import shutil
-
     seq = stereo_sequence
-    t0 = 1_403_636_579.0
-    for view in ("left", "right"):
-        (tmp_path / view).mkdir()
-        for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
-            shutil.copy(f, tmp_path / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+    t0 = _time_named_views(seq, tmp_path)
     T = np.tile(np.eye(4), (4, 1, 1))
     T[:, 1, 3] = np.arange(4)
     traj = Trajectory(T, t0 + 0.2 + 0.1 * np.arange(4))

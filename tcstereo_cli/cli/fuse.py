@@ -26,6 +26,7 @@ from tcstereo_cli.wording import inflect, plural
 if TYPE_CHECKING:
     from tcstereo_cli.cloud_fusion import VoxelFusion
 
+
 class _Clouds(NamedTuple):
     """The clouds to fuse, and the ``tcstereo run`` folders they belong to (each once)."""
 
