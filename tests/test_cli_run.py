@@ -198,6 +198,15 @@ def test_bad_pose_files(stereo_sequence, tmp_path, lines, fragments):
     assert not (tmp_path / "o" / "disp").exists()  # nothing written before the inputs are checked
 
 
+def test_a_tum_file_named_csv_is_refused_naming_the_format_to_give(stereo_sequence, tmp_path):
+    """run detected the format itself and passed it on, so the reader's hint that the format was
+    guessed from the name (and which --pose-format reads the file) never reached run's users."""
+    poses = tmp_path / "traj.csv"
+    poses.write_text("\n".join(_tum_lines(4)) + "\n")
+    result = _run(*_base(stereo_sequence, tmp_path / "o", "--poses", poses))
+    _assert_one_line_error(result, str(poses), "the format was guessed from the name .csv", "--pose-format tum")
+
+
 def test_video_with_too_few_timed_poses(tmp_path):
     """Video frames take the TUM pose nearest in time; a file that ends early is named with the
     first frame it leaves without a pose (the sample video runs at 10 frames/s; frame 4, 0.1 s

@@ -233,8 +233,8 @@ def resolve_poses(poses_path: Path | str | None, pose_format: str | None) -> tup
     poses_path = Path(poses_path)
     from tcstereo_cli.io.poses import detect_pose_format, read_poses
 
-    fmt = pose_format or detect_pose_format(poses_path)
-    return read_poses(poses_path, fmt), fmt  # type: ignore[arg-type]
+    traj = read_poses(poses_path, pose_format)  # type: ignore[arg-type]  # None: detected, a failed guess said so
+    return traj, pose_format or detect_pose_format(poses_path)
 
 
 _PHASES = {"frames": "frames", "replay": "replaying", "video": "video"}
