@@ -235,7 +235,7 @@ def test_cli_end_to_end_and_bad_options(tmp_path: Path, stereo_sequence) -> None
     res = runner.invoke(cli, ["bench", "--size", "640by480", "-o", str(out)])
     assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output
     res = runner.invoke(cli, ["bench", "--no-synth", "-o", str(out)])
-    assert res.exit_code == 1 and "no sequences" in res.output
+    assert res.exit_code == 2 and "--no-synth leaves no sequences" in res.output
     assert set(METHOD_KEYS) <= set(runner.invoke(cli, ["bench", "--help"]).output.replace(",", " ").split())
 
 

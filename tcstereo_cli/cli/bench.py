@@ -133,6 +133,8 @@ def command(
     from tcstereo_cli.bench import BenchConfig, run_bench
 
     _refuse_unused_options(ctx, methods, no_synth)
+    if no_synth and not data:  # a usage error like the other option combinations (exit 2)
+        raise click.UsageError("--no-synth leaves no sequences: give --data folders or keep the synthetic ones")
     settings = {
         "methods": methods, "data": tuple(data), "synth": () if no_synth else None, "frames": frames, "size": size,
         "device": device or "auto", "precision": precision, "compile": compile_ or None, "weights": weights,
