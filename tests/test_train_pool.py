@@ -100,8 +100,21 @@ def test_pool_spec_and_errors(pool: Path, tmp_path: Path) -> None:
         parse_data_spec("pool")
     with pytest.raises(InputError, match="no pool shards"):
         PoolSource(tmp_path, frames=2, crop=(32, 48))
-    with pytest.raises(InputError, match="4 frames requested|pool clips have 3 frames"):
+    with pytest.raises(InputError, match=r"pool-0000\.pt: pool clips have 3 frames, 4 requested \(--frames\)$"):
         PoolSource(pool, frames=4, crop=(32, 48))
     with pytest.raises(InputError, match=rf"^{pool}: frames of 32x48 \(HxW\) are smaller than --crop 64x64; "
                                          r"the largest --crop that fits is 32x32$"):
         PoolSource(pool, frames=2, crop=(64, 64))
+
+
+def test_every_shard_must_hold_the_clip_length(pool: Path, tmp_path: Path) -> None:
+    """A pool whose later shard holds shorter clips is refused naming that shard, not only
+    when a clip happens to draw from it."""
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    (mixed / "pool-0000.pt").write_bytes((pool / "pool-0000.pt").read_bytes())
+    render_pool(tmp_path / "short", shards=1, clips=2, frames=2, size=(32, 48), seed=5)
+    (mixed / "pool-0001.pt").write_bytes((tmp_path / "short" / "pool-0000.pt").read_bytes())
+    assert len(PoolSource(mixed, frames=2, crop=(32, 48))) == 4
+    with pytest.raises(InputError, match=r"mixed/pool-0001\.pt: pool clips have 2 frames, 3 requested"):
+        PoolSource(mixed, frames=3, crop=(32, 48))

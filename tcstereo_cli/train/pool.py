@@ -110,14 +110,14 @@ class PoolSource(ClipSource):
         self.name = f"pool:{root}"
         self.frames = frames
         self.shards = [torch.load(f, weights_only=True, mmap=True) for f in files]
-        pool_frames = int(self.shards[0]["left"].shape[1])
         sizes = {(int(shard["left"].shape[-2]), int(shard["left"].shape[-1])) for shard in self.shards}
         for size in sorted(sizes):
             check_crop_fits(root, size, crop)
         spatial = sizes != {tuple(crop)}
         self.augment = replace(augment or AugmentConfig(), spatial=spatial, crop=tuple(crop) if spatial else None)
-        if frames > pool_frames:
-            raise InputError(f"{root}: pool clips have {pool_frames} frames, {frames} requested")
+        for file, shard in zip(files, self.shards):
+            if frames > (pool_frames := int(shard["left"].shape[1])):
+                raise InputError(f"{file}: pool clips have {pool_frames} frames, {frames} requested (--frames)")
         self.index = [(s, i) for s, shard in enumerate(self.shards) for i in range(shard["left"].shape[0])]
 
     def __len__(self) -> int:
