@@ -26,6 +26,8 @@ from test_train_loop import _config
 NO_CLIP = 1e9
 #: what rank 1 raises when it makes the batch of step 4 (0-based step 3) in the resumed session
 FAULT = "fake-frame.png: cannot decode image (frame 7)"
+#: what rank 1 alone raises while it builds its data sources, in a third session
+SETUP_FAULT = "seqs/s0: no frames"
 STRIDE_WARNING = "Grad strides do not match bucket view strides"
 
 
@@ -56,7 +58,7 @@ def _worker(rank: int, world: int, port: int, data: str, out: str) -> None:
     torch.set_num_threads(1)
     from tcstereo_cli.errors import InputError
     from tcstereo_cli.train import loop
-    from tcstereo_cli.train.distributed import shutdown_distributed
+    from tcstereo_cli.train.distributed import ReportedByRankZero, shutdown_distributed
 
     local: list[float] = []  # this rank's own loss of each step
     grads: list[dict[str, torch.Tensor]] = []  # the gradients the first step applied
@@ -80,14 +82,31 @@ def _worker(rank: int, world: int, port: int, data: str, out: str) -> None:
     try:
         loop.train(_config(Path(data), steps=4, grad_clip=NO_CLIP), run, resume=True, device="cpu", quiet=True)
         error = None
-    except InputError as err:
-        error = str(err)
+    except (InputError, ReportedByRankZero) as err:
+        error = f"{type(err).__name__}: {err}"
     except Exception as err:  # noqa: BLE001 - e.g. gloo's, when the other rank gave up: recorded, so it fails below
         error = f"{type(err).__name__}: {err}"
+    # a setup check that fails on rank 1 alone (its data, say): both ranks stop, rank 0 with its line
+    build = loop.build_sources
+
+    def rank_1_only(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        if rank == 1:
+            raise InputError(SETUP_FAULT)
+        return build(*args, **kwargs)
+
+    loop.build_sources = rank_1_only
+    try:
+        loop.train(_config(Path(data), steps=2), Path(out) / "other", device="cpu", quiet=True)
+        setup_error = None
+    except (InputError, ReportedByRankZero) as err:
+        setup_error = f"{type(err).__name__}: {err}"
+    except Exception as err:  # noqa: BLE001 - as above
+        setup_error = f"{type(err).__name__}: {err}"
     torch.save({k: v.detach().clone() for k, v in result.model.state_dict().items()}, Path(out) / f"rank{rank}.pt")
     if rank == 0:
         torch.save(grads[0], Path(out) / "grads0.pt")
-    report = {"local": local, "records": records, "warnings": [str(w.message) for w in caught], "error": error}
+    report = {"local": local, "records": records, "warnings": [str(w.message) for w in caught], "error": error,
+              "setup_error": setup_error}
     (Path(out) / f"rank{rank}.json").write_text(json.dumps(report))
     shutdown_distributed()
 
@@ -183,5 +202,15 @@ def test_a_bad_frame_on_one_rank_stops_every_rank_after_saving_the_state(ddp_run
     state = ddp_run / "run" / "checkpoints" / "last.pt"
     expected = (f"{FAULT} (making the batch of step 4); the training state of step 3 is saved in {state}: "
                 "fix the data, then continue with --resume")
-    assert _report(ddp_run, 0)["error"] == _report(ddp_run, 1)["error"] == expected
+    # rank 0 reports it; rank 1 stops with the same line, which its command line does not repeat
+    assert _report(ddp_run, 0)["error"] == f"InputError: {expected}"
+    assert _report(ddp_run, 1)["error"] == f"ReportedByRankZero: {expected}"
     assert torch.load(state, weights_only=True)["step"] == 3
+
+
+def test_a_setup_error_on_one_rank_stops_every_rank(ddp_run: Path) -> None:
+    """Rank 1 alone failing a check before training left rank 0 waiting in DDP's first
+    collective; now every rank stops, and rank 0 reports rank 1's line."""
+    assert _report(ddp_run, 0)["setup_error"] == f"InputError: {SETUP_FAULT}"
+    assert _report(ddp_run, 1)["setup_error"] == f"ReportedByRankZero: {SETUP_FAULT}"
+    assert not (ddp_run / "other" / "checkpoints" / "last.pt").exists()

@@ -231,6 +231,28 @@ def test_under_torchrun_only_rank_0_prints_the_summary(tmp_path: Path, monkeypat
     assert res.exit_code == 0 and "step 1/2" in res.output
 
 
+def test_under_torchrun_only_rank_0_prints_an_error_every_rank_stops_with(tmp_path: Path, monkeypatch) -> None:
+    from tcstereo_cli.cli.main import cli
+    from tcstereo_cli.train.distributed import ReportedByRankZero
+
+    line = "runs/s0/left/000007.png: cannot decode image (making the batch of step 4)"
+
+    def fail(error: type[Exception]):  # noqa: ANN202
+        def fake_train(*a, **kw) -> TrainResult:
+            raise error(line)
+        return fake_train
+
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    monkeypatch.setattr(loop, "train", fail(ReportedByRankZero))
+    res = CliRunner().invoke(cli, _cli_args(tmp_path))
+    assert res.exit_code == 1 and res.output == ""
+    monkeypatch.setenv("RANK", "0")
+    monkeypatch.setattr(loop, "train", fail(InputError))
+    res = CliRunner().invoke(cli, _cli_args(tmp_path))
+    assert res.exit_code == 1 and res.output == f"Error: {line}\n"
+
+
 @pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_stopped_train_exits_like_the_rest_of_the_cli(tmp_path: Path, monkeypatch, signum, code) -> None:
     from tcstereo_cli.cli.main import cli

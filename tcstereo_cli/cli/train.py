@@ -120,7 +120,7 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     """
     from dataclasses import replace
 
-    from tcstereo_cli.train.distributed import shutdown_distributed
+    from tcstereo_cli.train.distributed import ReportedByRankZero, shutdown_distributed
     from tcstereo_cli.train.loop import StopFlag, TrainConfig, load_run_config, train
 
     values = {_FIELDS[k]: v for k, v in options.items()}
@@ -142,6 +142,8 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     try:
         result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
                        stop=stop, warn=warn)
+    except ReportedByRankZero:
+        raise click.exceptions.Exit(1) from None  # under torchrun rank 0 prints the line for every rank
     finally:
         shutdown_distributed()  # under torchrun: leave the process group, however training ended
     # exit as the rest of the CLI does: 143 (128 + SIGTERM) for kill / timeout, 130 for Ctrl-C

@@ -12,16 +12,19 @@ the effective batch is ``batch x world_size``; DDP averages the gradients.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import torch
 import torch.distributed as dist
 
+from tcstereo_cli.errors import InputError, TcstereoError
+
 __all__ = [
-    "DistInfo", "any_true", "any_true_each", "barrier", "first_message", "init_distributed", "mean_over_ranks",
-    "process_device", "shutdown_distributed",
+    "DistInfo", "ReportedByRankZero", "any_true", "any_true_each", "barrier", "first_message", "init_distributed",
+    "mean_over_ranks", "process_device", "raise_agreed", "reported_once", "shutdown_distributed",
 ]
 
 
@@ -119,6 +122,43 @@ def first_message(
     messages: list[str | None] = [None] * info.world_size
     dist.all_gather_object(messages, message)
     return next(m for m in messages if m is not None)
+
+
+class ReportedByRankZero(TcstereoError):
+    """The error every rank stops with when one met it, as raised on the ranks other than 0:
+    rank 0 reports it, so their command line exits 1 without repeating the line."""
+
+
+def raise_agreed(error: TcstereoError | None, info: DistInfo, device: torch.device) -> None:
+    """Stop every rank when any rank met an error (one all-reduce when none did).
+
+    Rank 0 raises its own ``error``, or the lowest rank's message as :class:`InputError`; the
+    other ranks raise :class:`ReportedByRankZero` with the same message. One process raises
+    ``error`` itself.
+    """
+    if not info.enabled:
+        if error is not None:
+            raise error
+        return
+    message = first_message(None if error is None else str(error), info, device)
+    if message is None:
+        return
+    if not info.is_main:
+        raise ReportedByRankZero(message)
+    raise error if error is not None else InputError(message)
+
+
+@contextlib.contextmanager
+def reported_once(info: DistInfo, device: torch.device) -> Iterator[None]:
+    """Run a block every rank runs before any other collective, and stop every rank together
+    if one of them raises a :class:`TcstereoError` in it (:func:`raise_agreed`): a rank that
+    failed alone would leave the others waiting in the next collective."""
+    error: TcstereoError | None = None
+    try:
+        yield
+    except TcstereoError as err:
+        error = err
+    raise_agreed(error, info, device)
 
 
 def barrier(info: DistInfo) -> None:

@@ -60,7 +60,8 @@ from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec,
 )
 from tcstereo_cli.train.distributed import (
-    any_true, any_true_each, barrier, first_message, init_distributed, mean_over_ranks, process_device,
+    ReportedByRankZero, any_true, any_true_each, barrier, first_message, init_distributed, mean_over_ranks,
+    process_device, reported_once,
 )
 from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
@@ -743,67 +744,70 @@ def train(
     dev = process_device(base_device, dist)
     if dev.type == "cuda":
         torch.cuda.set_device(dev)
-    saved = None
-    if resume:
-        saved = _read_state(out)
-        config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
-        trained_on = int(saved.get("world_size", dist.world_size))  # states before it was recorded: not checked
-        if trained_on != dist.world_size:
-            raise InputError(f"{out}: the run trained on {trained_on} process(es) and this is {dist.world_size}; "
-                             f"resume it on {trained_on} (torchrun --nproc_per_node {trained_on}): each process's "
-                             "clips, and the batch, depend on their number")
-        if int(saved["step"]) >= config.steps and _finished_at(out) == int(saved["step"]):
-            # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
-            # own step, by contrast, ends its schedule there and exports)
-            raise InputError(f"{out}: the training run is complete (step {int(saved['step'])} of {config.steps}); "
-                             "--resume --steps N continues it to step N")
-    elif _state_path(out).exists():
-        raise OutputError(f"{out}: already holds a training run; pass --resume to continue it or choose another --out")
-    else:
-        # folders stored absolute, so that --resume works from any working directory
-        config = replace(config, data=resolve_data_spec(config.data))
-    # the recipe: the command that made the run; the commands that resumed it beside it
-    resumed_with: list[str | None] = []
-    if saved is not None:
-        first_command, resumed_with = _recorded_commands(out, saved)
-        resumed_with = [*resumed_with, command]
-        command = first_command
-    loss_config = LossConfig(**config.loss)
-    precision = resolve_precision(config.precision, dev)
+    # the checks of the settings, the state and the data: every rank makes them, and when one
+    # fails every rank stops with it, reported once (by rank 0), before the first collective of DDP
+    with reported_once(dist, dev):
+        saved = None
+        if resume:
+            saved = _read_state(out)
+            config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
+            trained_on = int(saved.get("world_size", dist.world_size))  # states before it was recorded: not checked
+            if trained_on != dist.world_size:
+                raise InputError(f"{out}: the run trained on {trained_on} process(es) and this is {dist.world_size}; "
+                                 f"resume it on {trained_on} (torchrun --nproc_per_node {trained_on}): each process's "
+                                 "clips, and the batch, depend on their number")
+            if int(saved["step"]) >= config.steps and _finished_at(out) == int(saved["step"]):
+                # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
+                # own step, by contrast, ends its schedule there and exports)
+                raise InputError(f"{out}: the training run is complete (step {int(saved['step'])} of {config.steps}); "
+                                 "--resume --steps N continues it to step N")
+        elif _state_path(out).exists():
+            raise OutputError(f"{out}: already holds a training run; pass --resume to continue it "
+                              "or choose another --out")
+        else:
+            # folders stored absolute, so that --resume works from any working directory
+            config = replace(config, data=resolve_data_spec(config.data))
+        # the recipe: the command that made the run; the commands that resumed it beside it
+        resumed_with: list[str | None] = []
+        if saved is not None:
+            first_command, resumed_with = _recorded_commands(out, saved)
+            resumed_with = [*resumed_with, command]
+            command = first_command
+        loss_config = LossConfig(**config.loss)
+        precision = resolve_precision(config.precision, dev)
 
-    torch.manual_seed(config.seed)
-    model = TCStereo(config.model_config_object())
-    init: dict[str, Any] | None = saved.get("init") if saved is not None else None
-    if config.init_weights and saved is None:
-        from tcstereo_cli.model.weights import load_weights
+        torch.manual_seed(config.seed)
+        model = TCStereo(config.model_config_object())
+        init: dict[str, Any] | None = saved.get("init") if saved is not None else None
+        if config.init_weights and saved is None:
+            from tcstereo_cli.model.weights import load_weights
 
-        init = {"path": str(config.init_weights), **load_weights(model, config.init_weights)}
-    iters = config.iters or model.config.iters
-    model.to(dev)  # its memory format is the predictor's to set (training_predictor)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, eps=1e-8)
-    total = config.steps + 100
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda s: one_cycle_factor(s, total, config.pct_start)
-    )
-    scaler = torch.amp.GradScaler(dev.type, enabled=precision == "fp16")
-    ema = WeightEMA(model, config.ema) if config.ema else None
-    start = 0
-    if saved is not None:
-        model.load_state_dict(saved["model"])
-        if ema is not None:
-            ema.load_state_dict(saved["ema"])
-        optimizer.load_state_dict(saved["optimizer"])
-        scheduler.load_state_dict(saved["scheduler"])
-        scaler.load_state_dict(saved["scaler"])
-        _set_rng_state(saved["rng"])
-        start = int(saved["step"])
-    model.train()
+            init = {"path": str(config.init_weights), **load_weights(model, config.init_weights)}
+        iters = config.iters or model.config.iters
+        model.to(dev)  # its memory format is the predictor's to set (training_predictor)
+        optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, eps=1e-8)
+        total = config.steps + 100
+        scheduler = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, lambda s: one_cycle_factor(s, total, config.pct_start)
+        )
+        scaler = torch.amp.GradScaler(dev.type, enabled=precision == "fp16")
+        ema = WeightEMA(model, config.ema) if config.ema else None
+        start = 0
+        if saved is not None:
+            model.load_state_dict(saved["model"])
+            if ema is not None:
+                ema.load_state_dict(saved["ema"])
+            optimizer.load_state_dict(saved["optimizer"])
+            scheduler.load_state_dict(saved["scheduler"])
+            scaler.load_state_dict(saved["scaler"])
+            _set_rng_state(saved["rng"])
+            start = int(saved["step"])
+        model.train()
+        specs = parse_data_spec(config.data)
+        sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
     predictor = training_predictor(model, iters, precision, dev,
                                    wrap=functools.partial(_data_parallel, device=dev) if dist.enabled else None)
     net: nn.Module = predictor.model
-
-    specs = parse_data_spec(config.data)
-    sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
     if dist.is_main and warn is not None:
         for source in sources:
             for note in source.notes:
@@ -876,7 +880,8 @@ def train(
                 fault = first_message(fault, dist, dev, some=True)
                 save_state(step)
                 barrier(dist)
-                raise InputError(_data_fault_message(str(fault), step, _state_path(out)))
+                message = _data_fault_message(str(fault), step, _state_path(out))
+                raise InputError(message) if dist.is_main else ReportedByRankZero(message)
             t1 = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             parts = mean_over_ranks(
