@@ -82,8 +82,9 @@ checked before the method is built (a refused folder is left as it is) and again
 takes again.
 
 A pose file that :class:`~tcstereo_cli.geometry.pose_check.PoseFileCheck` finds contradicting the
-images (read world-to-camera, of another recording, in other units) is not used past that point: the
-later frames run single-frame, as without poses (a fresh method state and no pose each frame; their
+images (read world-to-camera, of another recording, in other units) is not used from its first
+disagreeing frame on (a frame whose motion disagrees runs without its pose while the check goes on;
+a pair that agrees later clears the file): those frames run single-frame, as without poses (a fresh method state and no pose each frame; their
 records say ``"pose_dropped": true`` and, for temporal methods, ``"info": {"fallback": true,
 "temporal": false}``), ``run.json`` records ``"poses": {"source": "file", "dropped_from": N, "warning":
 ...}`` (a resumed run keeps that decision), and the warning says so. The point clouds of
@@ -578,19 +579,15 @@ def empty_frame_warnings(indices: list[int], per_frame: dict[int, dict[str, Any]
             "narrow for the disparities searched?)"]
 
 
-def _drop_pose_file(doubt: str, indices: list[int], index: int, world_clouds: bool) -> dict[str, Any] | None:
-    """run.json's ``poses`` record once the pose file's check (``doubt``, its warning, given after
-    input frame ``index`` of ``indices``) found the file contradicting the images: ``{"source":
-    "file", "dropped_from": the next processed frame, "warning": doubt and what follows}``; None
-    when ``index`` is the last frame (nothing left to run without the file's poses)."""
-    later = [i for i in indices if i > index]
-    if not later:
-        return None
+def _drop_pose_file(doubt: str, first: int, world_clouds: bool) -> dict[str, Any]:
+    """run.json's ``poses`` record once the pose file's check (``doubt``, its warning) found the file
+    contradicting the images, from its first disagreeing pair on, whose later frame is input frame
+    ``first``: ``{"source": "file", "dropped_from": first, "warning": doubt and what follows}``."""
     clouds = (" (the point clouds of --ply-frame world still take the file's poses, the only world the run "
               "has: they may not overlay)") if world_clouds else ""
-    return {"source": "file", "dropped_from": later[0],
-            "warning": f"{doubt} The file's poses are no longer used from frame {later[0]}: they would warp the "
-                       f"previous frame by the wrong motion, so the later frames run single-frame, as without "
+    return {"source": "file", "dropped_from": first,
+            "warning": f"{doubt} The file's poses are not used from frame {first} on: they would warp the "
+                       f"previous frame by the wrong motion, so these frames run single-frame, as without "
                        f"poses{clouds}"}
 
 
@@ -819,7 +816,17 @@ def run_sequence(
                             state = method.init_state()
                     else:
                         pose = None if poses is None else poses[i]
-                    pose_dropped = dropped is not None and i >= int(dropped["dropped_from"])
+                    # the pose file's motion to this frame against the images': world-to-camera or w x y z
+                    # poses are silent mistakes (checked in a replay too, so that the decision is rebuilt)
+                    doubt = None if pose_check is None or pose is None else pose_check.check(i, img_l, img_r, pose)
+                    if doubt is not None:
+                        dropped = _drop_pose_file(doubt, int(pose_check.doubted_from), cloud_world is not None)
+                        doc["poses"] = dropped
+                        _say(doc, warn, [dropped["warning"]])
+                    # without the file's poses once it is found wrong, and while it is in doubt
+                    pose_dropped = (dropped is not None and i >= int(dropped["dropped_from"])
+                                    or pose_check is not None and pose_check.doubted_from is not None
+                                    or bool(per_frame.get(i, {}).get("pose_dropped")))
                     if pose_dropped:  # single-frame, as without poses: a fresh state, no pose
                         state = method.init_state()
                     t0 = time.perf_counter()
@@ -831,13 +838,8 @@ def run_sequence(
                         png_peak = (top, i)
                     if online is not None:
                         online.observe(img_l, img_r, disp)
-                    # checked in a replay too: the frames after a doubt are rebuilt without the file's poses
-                    doubt = None if pose_check is None or pose is None else pose_check.observe(i, img_l, img_r, disp, pose)
-                    if doubt is not None:
-                        dropped = _drop_pose_file(doubt, indices, i, cloud_world is not None)
-                        if dropped is not None:
-                            doc["poses"] = dropped
-                        _say(doc, warn, [doubt if dropped is None else dropped["warning"]])
+                    if pose_check is not None and pose is not None:
+                        pose_check.remember(i, img_l, img_r, disp, pose)
                     if i in per_frame:  # replayed only to rebuild the state
                         replayed += 1
                         if progress is not None:

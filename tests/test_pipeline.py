@@ -18,6 +18,7 @@ from tcstereo_cli.io.disparity import read_disparity
 from tcstereo_cli.io.poses import Trajectory, read_poses
 from tcstereo_cli.methods import registry
 from tcstereo_cli.methods.registry import MethodOutput, register_method
+from tcstereo_cli import pipeline
 from tcstereo_cli.pipeline import RunConfig, run_sequence
 from tcstereo_cli.preview_video import render_disparity_video
 
@@ -51,10 +52,28 @@ class CountingMethod:
         return {"name": self.name}
 
 
+class _NoPoseFileCheck:
+    """A pose file check that never doubts (for :class:`CountingMethod`, whose disparities are
+    not the scene's: the real check lifts them to 3-D to see the motion)."""
+
+    done, doubted_from = True, None
+
+    def __init__(self, calib: Any) -> None:
+        pass
+
+    def check(self, *args: Any) -> None:
+        return None
+
+    def remember(self, *args: Any) -> None:
+        pass
+
+
 @pytest.fixture
 def counting(monkeypatch):
-    """Registers ``counting`` (see :class:`CountingMethod`); yields the list of created instances."""
+    """Registers ``counting`` (see :class:`CountingMethod`); yields the list of created instances.
+    The pose file check is left out: it would judge the file by the counting disparities."""
     monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    monkeypatch.setattr(pipeline, "PoseFileCheck", _NoPoseFileCheck)
     made: list[CountingMethod] = []
 
     def factory(interrupt_at: int | None = None) -> CountingMethod:
@@ -749,8 +768,7 @@ def test_video_frames_take_the_nearest_tum_pose_in_time(stereo_sequence, tmp_pat
     cfg = _config(stereo_sequence, tmp_path / "o", left=tmp_path / "left.mp4", right=tmp_path / "right.mp4",
                   method="counting", max_disp=None, trajectory=traj)
     run_sequence(cfg)
-    # the images do not move 2 m a frame: after frame 2 the file is found contradicting them and dropped
-    assert [None if p is None else float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, None]
+    assert [float(p[1, 3]) for p in counting[0].poses] == [0.0, 2.0, 4.0, 6.0]
 
 
 def test_a_pose_file_needs_poses_for_the_frames_processed_only(stereo_sequence, tmp_path, counting):
@@ -889,7 +907,6 @@ def test_the_first_frame_s_rows_are_checked_and_recorded(make_sequence, tmp_path
 
 
 def test_the_row_check_changes_no_disparity(make_sequence, tmp_path, monkeypatch):
-    from tcstereo_cli import pipeline
     from tcstereo_cli.geometry.row_check import RowCheck
 
     seq = make_sequence(tmp_path / "seq", height=120, width=160)

@@ -159,10 +159,10 @@ def test_a_pose_file_written_world_to_camera_is_named(make_sequence, tmp_path):
         "the pose file moves the camera from frame 0 to 1 by (-20, +0, +0) mm, turning 0.00 deg, but the images show "
         "(+20, +0, +0) mm, turning 0.00 deg (and the next pair disagrees too); read as world-to-camera (T_cam_world) "
         "or as quaternions in w x y z order, the file agrees with them: is that how it was written? The file's "
-        "poses are no longer used from frame 3: they would warp the previous frame by the wrong motion, so the "
-        "later frames run single-frame, as without poses"]
+        "poses are not used from frame 1 on: they would warp the previous frame by the wrong motion, so these "
+        "frames run single-frame, as without poses"]
     assert len(heard["still"]) == 1 and "is it this recording's, in metres, of the left camera (not an IMU's " \
-        "body)? The file's poses are no longer used from frame 3" in heard["still"][0]
+        "body)? The file's poses are not used from frame 1 on" in heard["still"][0]
     assert json.loads((tmp_path / "inverted" / "run.json").read_text())["warnings"] == heard["inverted"]
 
 
@@ -432,11 +432,35 @@ def test_most_frames_by_direct_alignment_are_warned_about():
     assert direct_pose_warnings(direct[:1], 2) == []
 
 
+def test_a_frame_whose_pose_alone_disagrees_runs_single_frame_and_the_file_is_kept(make_sequence, tmp_path, recording):
+    """Frame 0's pose 5 cm off, the others true: pair 0-1 disagrees, so frame 1 runs without its
+    pose while the file is in doubt; pair 1-2 agrees, which clears the file: frames 2-4 take their
+    poses, nothing is dropped and nothing is said."""
+    from tcstereo_cli.io.poses import Trajectory
+
+    seq = make_sequence(tmp_path / "seq", n_frames=5, height=96, width=128, disparity=10)
+    true = read_poses(seq.poses_tum)
+    T = true.T_world_cam.copy()
+    T[0, 0, 3] -= 0.05
+    made = recording(constant=10.0)
+    heard: list[str] = []
+    out = tmp_path / "out"
+    run_sequence(_config(seq, out, auto_poses=False, trajectory=Trajectory(T, true.timestamps), method="recording",
+                         max_disp=None), warn=heard.append)
+    assert heard == []
+    assert [p is None for p in made[0].poses] == [False, True, False, False, False]
+    doc = json.loads((out / "run.json").read_text())
+    assert "dropped_from" not in (doc.get("poses") or {})
+    assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, True, False, False, False]
+
+
 def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_sequence, tmp_path, recording):
-    """The inverted file of the test above: the check fires after frame 2 (pairs 0-1 and 1-2
-    disagree), so frame 3 runs single-frame (a fresh state, no pose), is marked as a fallback
-    with ``pose_dropped``, and the warning says from which frame and why; a resume rebuilds
-    the same decision."""
+    """The inverted file of the test above: pair 0-1 disagrees before frame 1 runs, so frame 1
+    runs single-frame (a fresh state, no pose) while the file is in doubt; pair 1-2 disagrees too,
+    so the file is dropped from frame 1 on: every later frame is marked as a fallback with
+    ``pose_dropped``, and the warning says from which frame and why; a resume rebuilds the same
+    decision. (The check once decided only after frame 2 ran, so frames 1 and 2 took the wrong
+    poses.)"""
     from tcstereo_cli.geometry.pose import invert_pose
     from tcstereo_cli.io.poses import Trajectory
 
@@ -449,20 +473,19 @@ def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_
     run_sequence(_config(seq, out, auto_poses=False, trajectory=inverted, method="recording", max_disp=None),
                  warn=heard.append)
     assert len(heard) == 1 and heard[0].endswith(
-        "is that how it was written? The file's poses are no longer used from frame 3: they would warp the previous "
-        "frame by the wrong motion, so the later frames run single-frame, as without poses")
-    assert [p is None for p in made[0].poses] == [False, False, False, True, True]
+        "is that how it was written? The file's poses are not used from frame 1 on: they would warp the previous "
+        "frame by the wrong motion, so these frames run single-frame, as without poses")
+    assert [p is None for p in made[0].poses] == [False, True, True, True, True]
     doc = json.loads((out / "run.json").read_text())
-    assert doc["poses"] == {"source": "file", "dropped_from": 3, "warning": heard[0]}
-    assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, False, False, True, True]
-    assert [r["info"] for r in doc["per_frame"]][2:] == [
-        {"k": 2}, {"k": 0, "temporal": False, "fallback": True}, {"k": 0, "temporal": False, "fallback": True}]
+    assert doc["poses"] == {"source": "file", "dropped_from": 1, "warning": heard[0]}
+    assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, True, True, True, True]
+    assert [r["info"] for r in doc["per_frame"]][:2] == [{"k": 0}, {"k": 0, "temporal": False, "fallback": True}]
     # a resume from frame 4 replays frames 0-3 and keeps the decision, and its warning
     (out / "disp" / "000004.png").unlink()
     heard.clear()
     run_sequence(_config(seq, out, auto_poses=False, trajectory=inverted, method="recording", max_disp=None,
                          resume=True), warn=heard.append)
     assert heard == [doc["poses"]["warning"]]
-    assert [p is None for p in made[1].poses] == [False, False, False, True, True]
+    assert [p is None for p in made[1].poses] == [False, True, True, True, True]
     again = json.loads((out / "run.json").read_text())
     assert again["per_frame"][4] == {**doc["per_frame"][4], "ms": again["per_frame"][4]["ms"]}

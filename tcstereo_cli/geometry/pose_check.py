@@ -9,10 +9,14 @@ as wrong.
 
 :class:`PoseFileCheck` compares the file's motion between consecutive processed frames with
 the motion the images show (:class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`,
-what ``--poses auto`` uses). It stops at the first pair where the two agree; when two pairs
-disagree first, it says so, naming the reading of the file (world-to-camera, ``w x y z``) that
-agrees with the images, if one does. Pairs the images cannot settle (a failed estimate, a
-camera that barely moved) do not count.
+what ``--poses auto`` uses), before the later frame of each pair runs: the images of both frames
+and the earlier frame's disparity are all it needs. It stops at the first pair where the two
+agree; when two pairs disagree first, it says so, naming the reading of the file
+(world-to-camera, ``w x y z``) that agrees with the images, if one does. Pairs the images cannot
+settle (a failed estimate, a camera that barely moved) do not count. Between the first
+disagreement and the verdict the file is in doubt (:attr:`PoseFileCheck.doubted_from`), so that
+a caller can run those frames without its poses: a wrong motion warps the previous frame to the
+wrong place, worse than no poses.
 """
 
 from __future__ import annotations
@@ -49,8 +53,8 @@ _MIN_STEP_M, _MIN_TURN_DEG = 0.002, 0.2
 class PoseFileCheck:
     """Checks a pose file's first frames against the images (module docstring).
 
-    Call :meth:`observe` with each processed frame, in order, until it returns a warning or
-    :attr:`done` is True.
+    For each processed frame, in order: :meth:`check` before it runs, :meth:`remember` once its
+    disparity is known; until :meth:`check` returns a warning or :attr:`done` is True.
 
     Args:
         calib: calibration of the processed images.
@@ -65,19 +69,24 @@ class PoseFileCheck:
         self._pairs = 0
         self._disagreements: list[tuple[int, int, np.ndarray, np.ndarray, list[str]]] = []
 
-    def observe(self, index: int, left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                T_world_cam: np.ndarray) -> str | None:
-        """Take frame ``index`` (``[H, W, 3]`` uint8 processed images, its ``[H, W]`` disparity,
-        its ``[4, 4]`` pose from the file); a one-line warning when the file disagrees with the
-        images, else None."""
-        if self.done:
+    @property
+    def doubted_from(self) -> int | None:
+        """The frame of the first pair that disagreed, while the check goes on or has found the
+        file contradicting the images; None when no pair has disagreed, or one agreed since, or
+        the check ran out of pairs on one disagreement."""
+        if not self._disagreements or (self.done and len(self._disagreements) < 2):
             return None
-        prev, self._prev = self._prev, (left, right, disparity, np.asarray(T_world_cam, np.float64), index)
-        if prev is None:
+        return self._disagreements[0][1]
+
+    def check(self, index: int, left: np.ndarray, right: np.ndarray, T_world_cam: np.ndarray) -> str | None:
+        """Compare the file's motion from the frame :meth:`remember` took last to frame ``index``
+        (``[H, W, 3]`` uint8 processed images, its ``[4, 4]`` pose from the file) with the motion
+        the images show; a one-line warning when this is the second pair that disagrees, else None."""
+        if self.done or self._prev is None:
             return None
         self._pairs += 1
         self.done = self._pairs >= self.max_pairs
-        p_left, p_right, p_disp, p_pose, p_index = prev
+        p_left, p_right, p_disp, p_pose, p_index = self._prev
         est = self.vo.estimate(p_left, p_disp, left, self.calib, prev_right=p_right, cur_right=right)
         seen = est.T_cur_prev
         step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
@@ -87,12 +96,19 @@ class PoseFileCheck:
                    if self._fits(invert_pose(read(T_world_cam)) @ read(p_pose), seen)]
         if "as given" in fitting:
             self.done = True
+            self._disagreements.clear()
             return None
         self._disagreements.append((p_index, index, invert_pose(T_world_cam) @ p_pose, seen, fitting))
         if len(self._disagreements) < 2:
             return None
         self.done = True
         return self._message()
+
+    def remember(self, index: int, left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                 T_world_cam: np.ndarray) -> None:
+        """Keep frame ``index`` (its images, ``[H, W]`` disparity and file pose) for the next pair."""
+        if not self.done:
+            self._prev = (left, right, disparity, np.asarray(T_world_cam, np.float64), index)
 
     @staticmethod
     def _fits(motion: np.ndarray, seen: np.ndarray) -> bool:
