@@ -357,7 +357,8 @@ def _rig_size_notes(rig: StereoRig, size_hw: tuple[int, int]) -> list[str]:
 
 def _row_check(index: int, left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
     """run.json's ``row_check`` of input frame ``index`` (its ``[H, W, 3]`` views as the method sees
-    them): ``{"frame": index, **figures}``, the figures of
+    them, or as read where ``--scale`` enlarges them, in whose pixels the offsets then are):
+    ``{"frame": index, **figures}``, the figures of
     :func:`~tcstereo_cli.geometry.row_check.measure_rows`."""
     return {"frame": index, **measure_rows(left, right).to_dict()}
 
@@ -805,9 +806,12 @@ def run_sequence(
                 for (i, img_l), (_, img_r) in pairs:
                     if not replay_all and i in per_frame:
                         continue
+                    views = (img_l, img_r)
                     img_l, img_r = resize_image(img_l, size), resize_image(img_r, size)
                     if doc["row_check"] is None:  # the first frame processed: do the views' rows line up?
-                        doc["row_check"] = _row_check(i, img_l, img_r)
+                        # measured before an enlarging --scale: the enlarged views hold no more detail, and
+                        # their blur hides the corners (at --scale 4 a rectified pair measured 0.7 px)
+                        doc["row_check"] = _row_check(i, *(views if size[0] > views[0].shape[0] else (img_l, img_r)))
                         _say(doc, warn, _row_check_warnings(doc["row_check"]))
                     pose_ms, restart = 0.0, False
                     if online is not None:

@@ -917,6 +917,25 @@ def test_the_row_check_changes_no_disparity(make_sequence, tmp_path, monkeypatch
     assert _files(tmp_path / "checked") == _files(tmp_path / "unchecked")
 
 
+def test_the_row_check_measures_views_enlarged_by_scale_as_read(make_sequence, tmp_path, monkeypatch):
+    """An enlarging --scale blurs the views: the check sees the frames as read (it measured a
+    rectified pair at 0.7 px at --scale 4, and found no match at --scale 10), a shrinking one as
+    the method sees them."""
+    seen: list[tuple[int, ...]] = []
+    measure = pipeline.measure_rows
+
+    def spy(left, right):  # noqa: ANN001, ANN202
+        seen.append(left.shape)
+        return measure(left, right)
+
+    monkeypatch.setattr(pipeline, "measure_rows", spy)
+    seq = make_sequence(tmp_path / "seq", height=48, width=64)
+    run_sequence(_config(seq, tmp_path / "x4", scale=4.0, end=1, max_disp=64))
+    run_sequence(_config(seq, tmp_path / "half", scale=0.5, end=1, max_disp=8))
+    run_sequence(_config(seq, tmp_path / "x1", end=1))
+    assert seen == [(48, 64, 3), (24, 32, 3), (48, 64, 3)]
+
+
 def test_a_resumed_run_keeps_the_row_check_of_the_run_it_continues(make_sequence, tmp_path, monkeypatch):
     """A per-frame method resumes at the first missing frame, but the record (and its warning) stays
     the first frame's, as in a run that was not interrupted."""
