@@ -1,6 +1,8 @@
 """io/disparity.py: KITTI PNG, PFM, NPY, depth PNG, PLY and folder listing."""
 
+import signal
 import struct
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -257,3 +259,42 @@ def test_an_npy_map_is_read_through_one_open_file(tmp_path, monkeypatch):
     (tmp_path / "text.npy").write_text("hello")
     with pytest.raises(InputError, match=r"text\.npy: not a disparity array \(not a NumPy \.npy file\)"):
         read_disparity(tmp_path / "text.npy")
+
+
+@pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="needs signal.setitimer (POSIX)")
+def test_an_interrupt_while_reading_is_a_keyboard_interrupt(tmp_path: Path) -> None:
+    """A Ctrl-C landing inside np.fromfile's conversion of a Path came out as a SystemError (28 of
+    3000 timed interrupts of PNG reads), which the commands do not take as an interrupt: a traceback
+    and exit 1 instead of 130. 1000 interrupts at random moments of disparity and image reads must
+    each arrive as KeyboardInterrupt."""
+    from tcstereo_cli.io.frames import read_rgb
+
+    png = tmp_path / "d.png"
+    write_disparity_png(png, np.full((60, 80), 12.5, np.float32))
+    image = tmp_path / "i.png"
+    cv2.imwrite(str(image), np.zeros((60, 80, 3), np.uint8))
+
+    def stop(*args: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, stop)
+    rng = np.random.default_rng(0)
+    outcomes: dict[str, int] = {}
+    try:
+        for k in range(1000):
+            try:
+                signal.setitimer(signal.ITIMER_REAL, float(rng.uniform(1e-5, 1e-3)))
+                for _ in range(200):
+                    read_disparity(png) if k % 2 else read_rgb(image)
+                outcome = "finished"
+            except KeyboardInterrupt:
+                outcome = "KeyboardInterrupt"
+            except SystemError:
+                outcome = "SystemError"
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+    assert "SystemError" not in outcomes, outcomes
+    assert outcomes.get("KeyboardInterrupt", 0) > 900, outcomes

@@ -77,7 +77,7 @@ def _read_uint16_png(path: Path, what: str) -> np.ndarray:
 
     if not path.is_file():
         raise InputError(f"{path}: {what} file not found")
-    data = np.fromfile(path, dtype=np.uint8)
+    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)  # not np.fromfile: see io/frames.py _decode_image
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None  # imdecode asserts on no bytes
     if img is None:
         raise InputError(f"{path}: cannot decode {what} PNG")

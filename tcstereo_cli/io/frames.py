@@ -220,7 +220,9 @@ def _decode_image(path: Path, frame: int | None) -> np.ndarray:
 
     tag = f" (frame {frame})" if frame is not None else ""
     try:
-        data = np.fromfile(path, dtype=np.uint8)
+        # read in Python, not by np.fromfile: a Ctrl-C that lands inside np.fromfile's conversion of the
+        # path came out as a SystemError (about 1 in 100 interrupts of a read), not a KeyboardInterrupt
+        data = np.frombuffer(Path(path).read_bytes(), dtype=np.uint8)
     except OSError as err:
         raise InputError(f"{path}: cannot read image{tag}: {err.strerror or err}") from None
     with _opencv_errors_only():
