@@ -38,7 +38,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Collection
+import re
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,7 @@ from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
-from tcstereo_cli.io.disparity import DISPARITY_FORMATS, frame_number, list_frame_files, read_disparity
+from tcstereo_cli.io.disparity import DISPARITY_FORMATS, frame_number, list_frame_files, read_disparity, read_pfm
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
@@ -99,6 +100,15 @@ KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
 #: the folder of a Sintel training tree that holds its disparity, a folder per scene:
 #: ``training/disparities/alley_1/frame_0001.png`` (RGB-encoded PNGs, which eval does not read)
 SINTEL_GT = "disparities"
+#: TartanAir's flow files: ``000012_000013_flow.npy``, the flow from frame 12 to frame 13
+_TARTANAIR_FLOW = re.compile(r"^(\d+)_(\d+)_flow$")
+#: the flow file names eval reads, for messages
+FLOW_NAMES = ("flow from frame t to t+1 as .npy [H, W, 2] named by t (000012.npy) or as TartanAir names it "
+              "(000012_000013_flow.npy)")
+#: how eval scores a pixel without a prediction, stated once in report.md
+HOLE_RULE = ("Holes: a pixel without a prediction (0, negative or non-finite) is scored as disparity 0, with its full "
+             "error, in the accuracy and the temporal metrics (their density is the share of pixels with a "
+             "prediction); the self-consistency leaves holes out.")
 #: what ``gt`` may be, for messages
 GT_LAYOUTS = ("a folder of disparity maps numbered by frame (KITTI 16-bit .png holding d * 256, .npy, .pfm: "
               "000012.npy, 000012_10.png), a tcstereo synth sequence (its disp/), a KITTI training folder "
@@ -121,7 +131,8 @@ class EvalResult:
             or ``None``. Trajectories of different length, or of the same length whose timestamps
             disagree (by more than a pose interval), are paired by time (TUM / EuRoC timestamps; a note says how).
         histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
-        inputs: the paths and settings used.
+        inputs: the paths and settings used (``flow_unused``: why a flow folder given or found was
+            not used, its ``flow`` then None).
         notes: why a part was skipped, in words.
     """
 
@@ -605,6 +616,40 @@ def _regions(pred: np.ndarray, g: np.ndarray, occ: np.ndarray | None, noc: np.nd
             "occ": disparity_metrics(pred, g, mask=occ, max_disp=max_disp)}
 
 
+def _tartanair_flows(folder: Path) -> tuple[list[Path], list[tuple[Path, int, int]]]:
+    """A flow folder's ``.npy`` files, and those named as TartanAir's with the frames they name:
+    ``(files, [(file, from frame, to frame)])``."""
+    npy = sorted(p for p in folder.iterdir() if not p.name.startswith(".") and p.suffix.lower() == ".npy")
+    return npy, [(p, int(m[1]), int(m[2])) for p in npy if (m := _TARTANAIR_FLOW.match(p.stem)) is not None]
+
+
+def _flow_files(folder: Path) -> dict[int, Path]:
+    """``{frame t: its flow file to t+1}`` in a flow folder: ``.npy`` files numbered by frame
+    (``000012.npy``), else TartanAir's ``000012_000013_flow.npy`` when each pairs a frame with the
+    next; empty when it holds neither (:func:`_no_flow_files` says what it holds)."""
+    files = list_frame_files(folder, (".npy",))
+    if files:
+        return files
+    named = _tartanair_flows(folder)[1]
+    if not named or any(j != i + 1 for _, i, j in named):
+        return {}
+    return {i: p for p, i, _ in sorted(named, key=lambda n: n[1])}
+
+
+def _no_flow_files(folder: Path) -> str:
+    """The one-line refusal of a ``--flow`` folder :func:`_flow_files` found no flow in: what it holds
+    and the names eval reads."""
+    npy, named = _tartanair_flows(folder)
+    apart = next(((p, i, j) for p, i, j in named if j != i + 1), None)
+    if apart is not None:
+        held = f"TartanAir-named flow of frames not one apart ({apart[0].name}: frame {apart[1]} to {apart[2]})"
+    elif npy:
+        held = f"{plural(len(npy), '.npy file')} without a frame number ending the name (e.g. {npy[0].name})"
+    else:
+        held = "no .npy file"
+    return f"{folder}: no flow files (.npy): it holds {held}; eval reads {FLOW_NAMES}"
+
+
 def _read_flow(path: Path, shape: tuple[int, int]) -> np.ndarray:
     try:
         f = np.load(path, allow_pickle=False)
@@ -773,6 +818,99 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
     return out, notes
 
 
+@dataclass
+class _NonDisparity:
+    """The prediction values that are no disparity, counted over the frames read: NaN, infinite and
+    negative values of a .npy or .pfm file, which :func:`~tcstereo_cli.io.disparity.read_disparity`
+    turns into holes (0) and eval scores so."""
+
+    nan: int = 0
+    inf: int = 0
+    negative: int = 0
+    frames: int = 0
+    first: tuple[int, Path] | None = None  # the first frame holding one, and its prediction file
+
+    def count(self, idx: int, path: Path) -> None:
+        """Add frame ``idx``'s prediction file ``path`` (read already, so readable): its values as stored,
+        which a PNG holds none of these among."""
+        suffix = path.suffix.lower()
+        if suffix not in (".npy", ".pfm"):
+            return
+        d = np.asarray(np.load(path, mmap_mode="r") if suffix == ".npy" else read_pfm(path), dtype=np.float64)
+        inf = np.isinf(d)
+        with np.errstate(invalid="ignore"):
+            counts = (int(np.count_nonzero(np.isnan(d))), int(np.count_nonzero(inf)),
+                      int(np.count_nonzero((d < 0) & ~inf)))
+        if any(counts):
+            self.nan, self.inf, self.negative = (a + b for a, b in zip((self.nan, self.inf, self.negative), counts))
+            self.frames += 1
+            self.first = self.first or (idx, path)
+
+    def note(self, inp: _Inputs, scored: bool) -> str | None:
+        """What eval says of them (``scored``: against ground truth, else only in the self-consistency);
+        None when there were none."""
+        if self.first is None:
+            return None
+        kinds = ", ".join(f"{n} {what}" for n, what in ((self.nan, "NaN"), (self.inf, "infinite"),
+                                                        (self.negative, "negative")) if n)
+        how = ("scored as holes (disparity 0, with their full error)" if scored
+               else "taken as holes (left out of the self-consistency)")
+        return (f"{plural(self.nan + self.inf + self.negative, 'prediction pixel')} in {plural(self.frames, 'frame')} "
+                f"hold no disparity ({kinds}), the first in {_frame_label(inp, self.first[0], self.first[1])}: "
+                f"they are {how}")
+
+
+def _consecutive(truth: dict[int, int], i: int, j: int) -> bool:
+    """Whether frames ``i`` and ``j`` are consecutive, in the ground truth too (``truth``: a run's
+    :func:`_truth_frames`, empty otherwise), so that the flow from ``i`` to ``i+1`` is ``i``'s to ``j``."""
+    return j == i + 1 and truth.get(j, j) == truth.get(i, i) + 1
+
+
+def _flow_use(inp: _Inputs, pairs: list[dict[str, Any]], flow_files: dict[int, Path] | None,
+              fvalid_files: dict[int, Path] | None, truth: dict[int, int],
+              label: Callable[[int], str]) -> tuple[list[str], str | None]:
+    """What eval says of the ground-truth flow in the temporal ``pairs``: ``(notes, why it was not used)``.
+
+    Notes on pairs aligned by the poses instead (frames not consecutive, as a ``--stride 2`` run's;
+    adjacent frames without a flow file) and on flow taken without a validity mask; the reason is the
+    first such note when no pair used the flow, None when one did (or there is no flow or pair).
+    ``label``: frame -> how a message names it (:func:`_frame_label`).
+    """
+    if flow_files is None or not pairs:
+        return [], None
+    assert inp.flow_dir is not None
+    notes = []
+    apart = [p for p in pairs if not _consecutive(truth, p["frame"], p["next"])]
+    if apart:
+        frames = (inp.run_settings or {}).get("frames")
+        stride = frames.get("stride") if isinstance(frames, dict) else None
+        why = (f"the run's --stride {stride}" if isinstance(stride, int) and stride > 1
+               else "the run paired its views leaving input frames out" if truth and inp.input_index
+               else "frames left out between them")
+        if len(apart) == len(pairs):
+            notes.append(f"the scored frames are not consecutive ({why}): the flow in {inp.flow_dir}, from each frame "
+                         "to the next, is not used; each pair is aligned with the ground-truth disparity and the poses")
+        else:
+            notes.append(f"{plural(len(apart), 'pair')} of frames not consecutive ({why}), the first from frame "
+                         f"{apart[0]['frame']} to {apart[0]['next']}, aligned with the ground-truth disparity and the poses, not the flow "
+                         f"in {inp.flow_dir}")
+    unflowed = [p["frame"] for p in pairs if p["alignment"] == "projection"
+                and _consecutive(truth, p["frame"], p["next"])]
+    if unflowed:
+        notes.append(f"{plural(len(unflowed), 'pair')} of adjacent frames without a flow file in {inp.flow_dir}, "
+                     f"aligned by the poses instead; the first from {label(unflowed[0])}")
+    flowed = [p["frame"] for p in pairs if p["alignment"] == "flow"]
+    unmasked = [i for i in flowed if fvalid_files is None or i not in fvalid_files]
+    if unmasked and inp.flow_valid_dir is None:
+        tartanair = ", and TartanAir's *_mask.npy beside it are not read" if any(inp.flow_dir.glob("*_mask.npy")) else ""
+        notes.append(f"no flow validity masks beside the flow (looked for {inp.flow_dir.parent / 'flow_valid'}): every "
+                     f"flow vector in {inp.flow_dir} is taken as valid{tartanair}")
+    elif unmasked:
+        notes.append(f"{plural(len(unmasked), 'pair')} aligned by flow without a validity mask in {inp.flow_valid_dir}, "
+                     f"the first from {label(unmasked[0])}: every flow vector of those is taken as valid")
+    return notes, (notes[0] if notes and not flowed else None)
+
+
 def evaluate(
     pred_dir: str | Path,
     gt: str | Path | None = None,
@@ -797,8 +935,10 @@ def evaluate(
             :class:`Trajectory` or ``[N, 4, 4]`` array).
         calib: calibration file or :class:`StereoCalibration`.
         max_disp: exclusive upper bound on valid ground truth, px.
-        flow_dir: folder of ground-truth flow ``.npy`` ``[H, W, 2]`` from frame ``t`` to ``t+1``;
-            a sibling ``flow_valid/`` folder of PNG masks is used when present.
+        flow_dir: folder of ground-truth flow ``.npy`` ``[H, W, 2]`` from frame ``t`` to ``t+1``, named
+            by ``t`` or as TartanAir's (:func:`_flow_files`); a sibling ``flow_valid/`` folder of PNG masks
+            is used when present (a note says when not). Where no pair could use it (frames not
+            consecutive), ``inputs["flow"]`` is None and ``inputs["flow_unused"]`` says why.
         pose_format: ``"tum"`` / ``"kitti"`` for ``poses`` and ``est_poses`` (``None``: detect).
         est_poses, ref_poses: trajectories to compare (ATE, RPE). With only
             ``ref_poses``, ``PRED/poses_tum.txt`` of a run folder is the estimate.
@@ -816,7 +956,7 @@ def evaluate(
     result.inputs = {
         "pred": inp.pred_dir, "gt": inp.gt_scene or inp.gt_dir, "occ": inp.occ_scene or inp.occ_dir,
         "noc": inp.noc_dir, "oov": inp.oov_dir, "flow": inp.flow_dir,
-        "flow_valid": inp.flow_valid_dir, "poses": inp.poses_src, "calib": inp.calib_src,
+        "flow_valid": inp.flow_valid_dir, "flow_unused": None, "poses": inp.poses_src, "calib": inp.calib_src,
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
 
@@ -893,9 +1033,9 @@ def evaluate(
     elif gt_files is not None and inp.noc_dir is not None:
         noc_files = list_frame_files(inp.noc_dir)
     oov_files = list_frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
-    flow_files = list_frame_files(inp.flow_dir, (".npy",)) if inp.flow_dir is not None else None
+    flow_files = _flow_files(inp.flow_dir) if inp.flow_dir is not None else None
     if flow_dir is not None and not flow_files:
-        raise InputError(f"{inp.flow_dir}: no flow files (.npy)")
+        raise InputError(_no_flow_files(inp.flow_dir))
     fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
     if run is not None:  # numbered as the ground truth
         if not truth:
@@ -911,6 +1051,7 @@ def evaluate(
 
     hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
     overflow = 0
+    no_disparity = _NonDisparity()
     prev: _Frame | None = None
     for idx in indices:
         ppath = pred_files[idx]
@@ -929,11 +1070,14 @@ def evaluate(
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
             hist += np.histogram(err, bins=HIST_EDGES)[0]
             overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
+        no_disparity.count(idx, ppath)
         cur = _Frame(idx, pred, g, occ, ppath)
         if prev is not None and temporal_ok:
             _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp)
         prev = cur
 
+    if (note := no_disparity.note(inp, gt_files is not None)) is not None:
+        result.notes.append(note)
     summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
     if result.frames:
         regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
@@ -945,12 +1089,11 @@ def evaluate(
         result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
         if (note := _mostly_occluded_note(summary["accuracy"], occ_files, inp.occ_dir)) is not None:
             result.notes.append(note)
-    unflowed = [p["frame"] for p in result.pairs if flow_files is not None and p["alignment"] == "projection"
-                and p["next"] == p["frame"] + 1]
-    if unflowed:
-        first = _frame_label(inp, unflowed[0], pred_files[unflowed[0]], gt_files[unflowed[0]] if gt_files else None)
-        result.notes.append(f"{plural(len(unflowed), 'pair')} of adjacent frames without a flow file in "
-                            f"{inp.flow_dir}, aligned by the poses instead; the first from {first}")
+    notes, unused = _flow_use(inp, result.pairs, flow_files, fvalid_files, truth,
+                              lambda i: _frame_label(inp, i, pred_files[i], gt_files[i] if gt_files else None))
+    result.notes += notes
+    if unused is not None:  # named as the reason, not as an input the metrics used
+        result.inputs.update(flow=None, flow_valid=None, flow_unused=unused)
     if result.pairs:
         regions = [r for r in ("all", "occ") if r in result.pairs[0]]
         summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}
@@ -1023,7 +1166,8 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
 # (key, column header); units are in the table titles
 ACCURACY_COLUMNS = (("epe", "EPE"), ("bad1", ">1px"), ("bad3", ">3px"), ("d1", "D1"), ("density", "density"), ("n_valid", "pixels"))
 TEMPORAL_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"),
-                    ("relu_de", "ReLU(Δe)"), ("de_gt1", "Δe>1px"), ("de_gt3", "Δe>3px"), ("n_valid", "pixels"))
+                    ("relu_de", "ReLU(Δe)"), ("de_gt1", "Δe>1px"), ("de_gt3", "Δe>3px"), ("density", "density"),
+                    ("n_valid", "pixels"))
 SELF_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"), ("n_valid", "pixels"))
 
 
@@ -1124,7 +1268,7 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
             lines.append(f"- {key}: `{inputs[key]}`")
     lines += [f"- frames: {result.summary.get('n_frames', 0)}", ""]
     lines += ["Pooling: EPE is the mean of per-frame means; rates are pixel-weighted over all frames; "
-              "temporal metrics are means over all valid pixels of all consecutive pairs.", ""]
+              "temporal metrics are means over all valid pixels of all consecutive pairs.", "", HOLE_RULE, ""]
     for title, header, rows in summary_tables(result):
         lines += [f"## {title}", ""] + markdown_table(header, rows)
     for note in result.notes:

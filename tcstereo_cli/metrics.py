@@ -29,7 +29,8 @@ reference's ``temporal_consistency_eval`` branch, SPEC section 9):
 3. the map of step 1 is sampled there bilinearly, giving ``d~(t+1)``.
 
 Then ``|Δd| = |d~(t+1) - d(t)|`` and ``Δe = |d~(t+1) - g(t)| - |d(t) - g(t)|``,
-``ReLU(Δe) = max(Δe, 0)``.
+``ReLU(Δe) = max(Δe, 0)``; a hole in either prediction counts as ``0``, and the
+temporal ``density`` is the % of the pixels where both hold a disparity.
 
 Pooling over frames (:func:`aggregate`), as the reference does (SPEC 4 and 9):
 
@@ -314,6 +315,25 @@ def align_next_to_current(
     Raises:
         ValueError: bad shapes, or neither ``gt_disp_t`` nor ``flow_t_to_next`` given.
     """
+    aligned, ok, _ = _align(pred_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t, flow_t_to_next,
+                            flow_valid, max_disp, lift_holes)
+    return aligned, ok
+
+
+def _align(
+    pred_next: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    gt_disp_t: np.ndarray | None = None,
+    flow_t_to_next: np.ndarray | None = None,
+    flow_valid: np.ndarray | None = None,
+    max_disp: float | None = None,
+    lift_holes: bool = True,
+    with_held: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`align_next_to_current`, and with ``with_held`` the aligned pixels whose every contributing
+    tap is a prediction of frame ``t+1``, not a hole lifted as ``1e-3`` (bool ``[H, W]``; else None)."""
     pred_next = _check_map("align_next_to_current pred_next", pred_next)
     shape = pred_next.shape
     h, w = shape
@@ -355,10 +375,11 @@ def align_next_to_current(
     # 3. Sample the converted map there.
     aligned, ok = bilinear_sample(d_conv, src_ok, xy)
     ok &= target_ok
-    return np.where(ok, aligned, 0.0).astype(np.float32), ok
+    held = bilinear_sample(d_conv, src_ok & has, xy)[1] & ok if with_held else None
+    return np.where(ok, aligned, 0.0).astype(np.float32), ok, held
 
 
-def _temporal_stats(dd: np.ndarray, de: np.ndarray) -> dict[str, float]:
+def _temporal_stats(dd: np.ndarray, de: np.ndarray, held: np.ndarray) -> dict[str, float]:
     n = int(dd.size)
     return {
         "abs_dd": _mean(dd),
@@ -368,6 +389,7 @@ def _temporal_stats(dd: np.ndarray, de: np.ndarray) -> dict[str, float]:
         "de_gt1": _pct(de > 1.0, n),
         "de_gt3": _pct(de > 3.0, n),
         "de_gt5": _pct(de > 5.0, n),
+        "density": _pct(held, n),
         "n_valid": n,
     }
 
@@ -402,16 +424,20 @@ def temporal_metrics(
     Returns:
         ``{"all": stats}`` plus ``{"occ": stats}`` when ``occ`` is given, with
         ``stats = {"abs_dd" (px), "abs_dd_gt1", "abs_dd_gt3" (%), "relu_de" (px),
-        "de_gt1", "de_gt3", "de_gt5" (%), "n_valid"}`` over the pixels valid in the
-        alignment (:func:`align_next_to_current`).
+        "de_gt1", "de_gt3", "de_gt5" (%), "density" (%), "n_valid"}`` over the pixels valid in the
+        alignment (:func:`align_next_to_current`); ``density``: the share of them where both
+        predictions hold a disparity (frame ``t``'s, and every tap of ``t+1``'s sampled), the rest
+        being holes scored as 0.
     """
     gt_t = _check_map("temporal_metrics gt_t", gt_t)
     pred_t = _check_map("temporal_metrics pred_t", pred_t, gt_t.shape)
     _check_map("temporal_metrics pred_next", pred_next, gt_t.shape)
-    aligned, valid = align_next_to_current(
+    aligned, valid, held_next = _align(
         pred_next, T_world_cam_t, T_world_cam_next, calib,
-        gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid, max_disp=max_disp,
+        gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid, max_disp=max_disp, with_held=True,
     )
+    assert held_next is not None
+    held = held_next & valid_disparity(pred_t)
     a = aligned.astype(np.float64)
     d = np.where(valid_disparity(pred_t), pred_t, 0.0).astype(np.float64)
     g = gt_t.astype(np.float64)
@@ -419,7 +445,7 @@ def temporal_metrics(
     def stats(m: np.ndarray) -> dict[str, float]:
         dd = np.abs(a[m] - d[m])
         de = np.abs(a[m] - g[m]) - np.abs(d[m] - g[m])
-        return _temporal_stats(dd, de)
+        return _temporal_stats(dd, de, held[m])
 
     out = {"all": stats(valid)}
     if occ is not None:

@@ -43,7 +43,9 @@ _POSES_HELP = (
 @calibration_options
 @click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index; "
               "mask0nocc*.png as Middlebury / ETH3D mean them (255 = non-occluded, 128 = occluded).")
-@click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2]) for the temporal alignment.")
+@click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2], named 000012.npy or "
+              "TartanAir's 000012_000013_flow.npy) for the temporal alignment; PNG validity masks (255 = valid) are read "
+              "from flow_valid/ beside it, and without them every flow vector is taken as valid.")
 @click.option("--max-disp", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Ignore ground truth at or above this disparity (px); default: none, every pixel with ground truth "
               "counts. --max-disp 192 reproduces the reference's scoring (TC-Stereo's evaluation counts only ground truth "
@@ -95,7 +97,7 @@ def command(
         flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
     )
     if report_dir is not None:  # a report among the predictions or the ground truth would be read as one of them
-        folders = [pred, gt, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "noc", "oov", "flow", "flow_valid"))]
+        folders = [pred, gt, flow_dir, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "noc", "oov", "flow", "flow_valid"))]
         refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
     written = write_report(result, report_dir) if report_dir is not None else []
 
@@ -118,6 +120,8 @@ def _print_tables(result: EvalResult) -> None:
     from tcstereo_cli.wording import plural
 
     console = Console()
+    if not console.is_terminal:  # a log or a pipe: do not squeeze the columns into 80, as bench does
+        console = Console(width=200)
     console.print(f"{plural(result.summary.get('n_frames', 0), 'frame')} evaluated in {result.inputs['pred']}")
     for title, header, rows in summary_tables(result):
         table = Table(title=title, title_justify="left")
@@ -128,4 +132,4 @@ def _print_tables(result: EvalResult) -> None:
             table.add_row(*row)
         console.print(table)
     for note in result.notes:
-        console.print(f"[dim]note: {note}[/dim]")
+        console.print(f"[dim]note: {note}[/dim]", soft_wrap=True)  # one line each, in a log or a pipe
