@@ -75,6 +75,26 @@ def test_independent_noise_fails():
     assert not res.ok and "explains too little" in res.reason
 
 
+def test_a_frame_of_noise_after_a_textured_one_fails():
+    """A textured frame, then uniform noise in both views: on an audit's generated frames the
+    robust fit found a motion of 0.4 m that more than halved the residual of the unrelated images
+    (34.7 against 81.8 grey levels), which the residual ratio let through; here the ratio is
+    switched off to stand for that, and the two images do not correlate."""
+    prev, disp, _ = _pair(np.eye(4))
+    rng = np.random.default_rng(1)
+    left, right = (rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in range(2))
+    res = align_direct(prev, disp, left, CALIB, right, _right_of(np.eye(4)),
+                       config=DirectConfig(max_residual_ratio=1.0))
+    assert not res.ok and "do not correlate under its motion" in res.reason, res
+    assert abs(res.correlation) < 0.1
+    np.testing.assert_array_equal(res.T_cur_prev, np.eye(4))
+    # the same frames, correlated: a real motion keeps its correlation high
+    T_world_cur = MOTIONS["turn and step"]
+    prev, disp, cur = _pair(T_world_cur)
+    ok = align_direct(prev, disp, cur, CALIB, _right_of(T_world_cur))
+    assert ok.ok and ok.correlation > 0.9, ok
+
+
 def test_too_few_points_in_view_fails():
     prev, disp, cur = _pair(MOTIONS["turn and step"])
     res = align_direct(prev, disp, cur, CALIB, config=DirectConfig(min_points=10**6))

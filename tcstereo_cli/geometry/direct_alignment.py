@@ -22,9 +22,11 @@ The right camera's gain and bias relative to the left one are a property of the
 rig; they are measured on the previous stereo pair and undone in the current
 right image, so one offset ``b`` serves both views.
 
-The self-check: enough points stay in view, and the final mean absolute
-residual must be at most ``max_residual_ratio`` of the residual with no motion
-(an alignment that explains little, as after a cut or on noise, fails);
+The self-check: enough points stay in view, the previous image's pixels correlate
+with the current images where the motion puts them (``min_correlation``: not on
+noise), and the final mean absolute residual must be at most
+``max_residual_ratio`` of the residual with no motion (an alignment that explains
+little, as after a cut, fails);
 :class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry` then applies
 PnP's plausibility limits.
 
@@ -70,6 +72,13 @@ class DirectConfig:
             must then explain the images to ``max_static_residual`` grey levels (mean absolute),
             or a frame with nothing in common, such as a flat one, would pass as a still camera.
         max_static_residual: see ``min_motion_px``.
+        min_correlation: smallest zero-mean normalised correlation of the previous image's pixels
+            with the current images where the motion puts them. The residual ratio alone let a
+            frame of pure noise through (0.42: the robust fit finds a motion that halves the
+            residual of unrelated images); its correlation was 0.01-0.04. Measured where the
+            views are of one scene: 0.79-0.98 over 95 pairs of five generated 640x480
+            sequences (easy and hard, including the bare wall of hard-9714), 0.67 the lowest
+            among those the residual check failed.
     """
 
     min_gradient: float = 2.0
@@ -82,6 +91,7 @@ class DirectConfig:
     max_residual_ratio: float = 0.5
     min_motion_px: float = 1.0
     max_static_residual: float = 10.0
+    min_correlation: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -96,6 +106,8 @@ class DirectResult:
         residual_static: the same with no motion (``T = I``, ``b = 0``).
         motion_px: mean image displacement of the selected pixels under ``T_cur_prev``.
         ok: whether the self-check passed; reason: ``""`` or what failed.
+        correlation: zero-mean normalised correlation, at the finest level, of the previous
+            image at the selected pixels with the current images where ``T_cur_prev`` puts them.
     """
 
     T_cur_prev: np.ndarray
@@ -106,6 +118,7 @@ class DirectResult:
     motion_px: float
     ok: bool
     reason: str = ""
+    correlation: float = float("nan")
 
 
 def _smooth_disparity(disparity: np.ndarray) -> np.ndarray:
@@ -344,8 +357,8 @@ def align_direct(
     identity = np.eye(4)
 
     def result(ok: bool, reason: str, n: int = 0, frac: float = 0.0, res: float = float("nan"),
-               res0: float = float("nan"), motion: float = float("nan")) -> DirectResult:
-        return DirectResult(T if ok else identity, n, frac, res, res0, motion, ok, reason)
+               res0: float = float("nan"), motion: float = float("nan"), corr: float = float("nan")) -> DirectResult:
+        return DirectResult(T if ok else identity, n, frac, res, res0, motion, ok, reason, corr)
 
     if level is None or len(level.xyz) == 0:
         return result(False, "direct alignment: too few high-gradient pixels with valid depth")
@@ -356,14 +369,20 @@ def align_direct(
                       f"{cfg.min_in_view:.0%}", n_in, frac)
     r0, inside0, _, uv0 = level.residuals(identity, 0.0)
     res, res0 = float(np.mean(np.abs(r[inside]))), float(np.mean(np.abs(r0[inside0])))
+    # the current images where the motion puts the points, against the previous image there
+    seen, said = (r + level.i_prev + b)[inside], level.i_prev[inside]
+    corr = float(np.corrcoef(seen, said)[0, 1]) if seen.std() > 0 and said.std() > 0 else 0.0
     both = inside & inside0
     motion = float(np.mean(np.linalg.norm(uv[both] - uv0[both], axis=1))) if both.any() else float("inf")
     if not np.all(np.isfinite(T)):
         return result(False, "direct alignment: non-finite solution", n_in, frac)
     if motion >= cfg.min_motion_px and res > cfg.max_residual_ratio * res0:
         return result(False, f"direct alignment explains too little: residual {res:.2f} vs {res0:.2f} grey levels "
-                      "with no motion", n_in, frac, res, res0, motion)
+                      "with no motion", n_in, frac, res, res0, motion, corr)
     if motion < cfg.min_motion_px and res > cfg.max_static_residual:
         return result(False, f"direct alignment: no motion explains the images (residual {res:.2f} grey levels "
-                      f"with {motion:.2f} px of motion)", n_in, frac, res, res0, motion)
-    return result(True, "", n_in, frac, res, res0, motion)
+                      f"with {motion:.2f} px of motion)", n_in, frac, res, res0, motion, corr)
+    if corr < cfg.min_correlation:
+        return result(False, f"direct alignment: the images do not correlate under its motion (ZNCC {corr:.2f} < "
+                      f"{cfg.min_correlation:.2f}): not the same scene", n_in, frac, res, res0, motion, corr)
+    return result(True, "", n_in, frac, res, res0, motion, corr)
