@@ -76,9 +76,9 @@ class DirectConfig:
             with the current images where the motion puts them. The residual ratio alone let a
             frame of pure noise through (0.42: the robust fit finds a motion that halves the
             residual of unrelated images); its correlation was 0.01-0.04. Measured where the
-            views are of one scene: 0.79-0.98 over 95 pairs of five generated 640x480
-            sequences (easy and hard, including the bare wall of hard-9714), 0.67 the lowest
-            among those the residual check failed.
+            views are of one scene: 0.79-0.98 on the 88 accepted of 95 pairs of five generated
+            640x480 sequences (easy and hard, including the bare wall of hard-9714), 0.67 the
+            lowest among those the residual check failed (``scripts/direct_correlation.py``).
     """
 
     min_gradient: float = 2.0
