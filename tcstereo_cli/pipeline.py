@@ -38,7 +38,13 @@ A run (not a ``--resume``) that ends before it finished a frame takes back what 
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
 new ones (inputs, frame range, scale, calibration, poses, method, options,
-output formats), else :class:`InputError`. Finished frames are not written
+output formats), else :class:`InputError`; a method option spelled otherwise but resolved alike
+(given at its default, or ``--device cpu`` where ``auto`` chose the CPU: the method's description
+records each resolved value) is the same. The inputs' files must be those the run started on:
+``settings.inputs.<view>.fingerprint`` (:func:`input_fingerprint`: a video's or bag's size and
+modification time, an image sequence's digest of its frame files' names, sizes and modification
+times) refuses an input replaced since, naming the first frame file modified since where one was
+(a run recorded without it is not compared on it). Finished frames are not written
 again. For a *temporal* method the state at the resume point depends on every
 earlier frame, so the method is **replayed from the first frame** without
 writing anything: this is exact for a deterministic method (the resumed
@@ -72,9 +78,10 @@ replayed from the first frame on resume; the resumed trajectory and outputs are
 those of an uninterrupted run.
 
 Without ``resume`` the run needs an ``out_dir`` that holds none of the names above. A
-folder that holds an earlier run (its ``run.json``) is refused unless ``overwrite``, which
-first removes that run's outputs (the files above, nothing else); a folder that holds
-those names without a run (a dataset's ground truth ``disp/``) is refused, so a run never
+folder that holds an earlier run (its ``run.json``, which says ``"tool": "tcstereo"``) is refused
+unless ``overwrite``, which first removes that run's outputs (the files its record says it wrote,
+nothing else; a record that does not say is refused); a folder that holds
+those names without a run (a dataset's ground truth ``disp/``, another tool's ``run.json``) is refused, so a run never
 writes over a dataset or mixes its frames with another run's. Other files are left alone. The folder is
 checked before the method is built (a refused folder is left as it is) and again once the run holds its
 :class:`~tcstereo_cli.run_folder.FolderLock`: a run started beside this one may have claimed it meanwhile.
@@ -94,11 +101,14 @@ that too. ``settings.poses`` holds the file's ``sha256``, so ``--resume`` refuse
 
 The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
-disparity files; a resumed run renders the same video.
+disparity files; a resumed run renders the same video. A resumed run that writes a frame removes
+the earlier video first, as it no longer shows every frame: with ``video=False`` (``--no-video``)
+none replaces it, and a warning says so; one that writes none keeps it (and its ``run.json`` record).
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
 import platform
@@ -136,14 +146,14 @@ from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
 from tcstereo_cli.run_folder import (
-    FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference, frame_files,
-    frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
+    RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference,
+    frame_files, frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "ply_grid_step",
+__all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "input_fingerprint", "ply_grid_step",
            "run_sequence", "sample_warnings", "software_versions"]
 
 
@@ -489,13 +499,114 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
     }
 
 
+#: what a ``--resume`` refused for a changed input or other settings suggests instead
+_FRESH = "use --overwrite for a fresh run, or another -o"
+#: settings that say what an input holds, recorded since a run first was: ``--resume`` compares each
+#: with a run that recorded it (a changed file is refused), and takes a run recorded without it
+_CONTENT_SETTINGS = ("poses.sha256", "inputs.left.fingerprint", "inputs.right.fingerprint")
+
+
+def _input_files(view: FrameSource) -> list[Path]:
+    """The files the frames of ``view`` are read from, under what it is made of (rectified, paired,
+    a half of combined frames): an image sequence's frame files, else its video or bag file (a ROS 2
+    bag folder's files)."""
+    while isinstance(getattr(view, "inner", None), FrameSource):
+        view = view.inner  # type: ignore[attr-defined]
+    files = getattr(view, "files", None)
+    if files is not None:
+        return list(files)
+    path = Path(view.path)
+    return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+
+
+def _stat(path: Path) -> tuple[int, int]:
+    """``(size, mtime_ns)`` of ``path``, ``(-1, -1)`` when it cannot be read (a broken link: reading
+    the frame names it)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return -1, -1
+    return st.st_size, st.st_mtime_ns
+
+
+def input_fingerprint(view: FrameSource) -> dict[str, Any]:
+    """``settings.inputs.<view>.fingerprint``: what the files of ``view`` (:func:`_input_files`) are
+    now, cheaply (no byte is read), so that ``--resume`` refuses an input replaced since its run
+    started. One file (a video, a bag): ``{"size", "mtime_ns"}``; several (an image sequence):
+    ``{"files", "sha256", "newest_ns"}``, the sha256 of every file's ``(name, size, mtime_ns)`` and
+    the latest of their modification times (a file modified later is one that changed)."""
+    files = _input_files(view)
+    stats = [_stat(f) for f in files]
+    if len(files) == 1:
+        return {"size": stats[0][0], "mtime_ns": stats[0][1]}
+    digest = hashlib.sha256()
+    for f, (size, mtime) in zip(files, stats):
+        digest.update(f"{f.name}\0{size}\0{mtime}\n".encode("utf-8", "surrogateescape"))
+    return {"files": len(files), "sha256": digest.hexdigest(), "newest_ns": max(m for _, m in stats)}
+
+
+def _changed_input(view: FrameSource, recorded: Any) -> str:
+    """What changed in the files of ``view`` since its ``recorded`` fingerprint (:func:`input_fingerprint`):
+    the first frame file modified since, when one was."""
+    newest = recorded.get("newest_ns") if isinstance(recorded, dict) else None
+    if isinstance(newest, int):
+        later = next((f for f in _input_files(view) if _stat(f)[1] > newest), None)
+        if later is not None:
+            return f"{later.name} was modified since"
+        return "its frame files' names, sizes or modification times differ"
+    return "its size or modification time differs"
+
+
+def _content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
+                     run_json: Path) -> str | None:
+    """The ``--resume`` refusal for ``diff`` (:func:`~tcstereo_cli.run_folder.first_difference`) in one
+    of :data:`_CONTENT_SETTINGS`: an input whose files changed since ``run_json`` was made; None for another."""
+    if diff == "poses.sha256":
+        return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
+                f"contents' sha256 differs); {_FRESH}")
+    for view, name in zip(views, ("left", "right")):
+        if diff.startswith(f"inputs.{name}.fingerprint"):
+            what = _changed_input(view, previous["inputs"][name]["fingerprint"])
+            return (f"--resume: the input {settings['inputs'][name]['path']} changed since {run_json} was made "
+                    f"({what}); {_FRESH}")
+    return None
+
+
+def _resolved_options(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """The method's options of ``new`` settings (``method.options``), each that ``old`` spells
+    otherwise but resolves alike taken as ``old`` spells it: the option left out or given at its
+    default (``--iters 5``), or ``auto`` and what it chose (``--device cpu``), where the method's
+    description (``method.description``, what each option resolved to) records it under its name with
+    the same value in both."""
+    was, now = old.get("method") or {}, new.get("method") or {}
+    before, options = was.get("options") or {}, dict(now.get("options") or {})
+    said_before, said_now = was.get("description") or {}, now.get("description") or {}
+    for key in [*options, *(k for k in before if k not in options)]:
+        if (before.get(key) != options.get(key) and key in said_before and key in said_now
+                and said_before[key] == said_now[key]):
+            if key in before:
+                options[key] = before[key]
+            else:
+                del options[key]
+    return options
+
+
 def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-    """``new`` settings as a ``--resume`` compares them with the ``old`` ones: without the pose
-    file's ``sha256`` when ``old`` (a run recorded before it was) lacks it."""
-    old_poses, new_poses = old.get("poses"), new.get("poses")
-    if isinstance(new_poses, dict) and "sha256" in new_poses and not (isinstance(old_poses, dict) and "sha256" in old_poses):
-        return {**new, "poses": {k: v for k, v in new_poses.items() if k != "sha256"}}
-    return new
+    """``new`` settings as a ``--resume`` compares them with the ``old`` ones: without the entries of
+    :data:`_CONTENT_SETTINGS` that ``old`` (a run recorded before they were) lacks, and with the
+    method's options that resolve as ``old``'s spelled as there (:func:`_resolved_options`)."""
+    comparable = copy.deepcopy(new)
+    for dotted in _CONTENT_SETTINGS:
+        *parents, key = dotted.split(".")
+        was, now = old, comparable
+        for part in parents:
+            was = was.get(part) if isinstance(was, dict) else None
+            now = now.get(part) if isinstance(now, dict) else None
+        if isinstance(now, dict) and key in now and not (isinstance(was, dict) and key in was):
+            del now[key]
+    if isinstance(comparable.get("method"), dict):
+        comparable["method"]["options"] = _resolved_options(old, new)
+    return comparable
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
@@ -590,6 +701,26 @@ def _drop_pose_file(doubt: str, first: int, world_clouds: bool) -> dict[str, Any
             "warning": f"{doubt} The file's poses are not used from frame {first} on: they would warp the "
                        f"previous frame by the wrong motion, so these frames run single-frame, as without "
                        f"poses{clouds}"}
+
+
+def _earlier_video(out_dir: Path, previous: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The ``video`` record of the run a ``--resume`` continues (``previous``, its run.json), while its
+    file is there: it stays the run's until a frame is written anew (:func:`_remove_stale_video`) or
+    the video is rendered again. None for a new run."""
+    video = (previous or {}).get("video")
+    return video if isinstance(video, dict) and (out_dir / VIDEO_FILE).is_file() else None
+
+
+def _remove_stale_video(config: RunConfig, doc: dict[str, Any], warn: Callable[[str], None] | None) -> None:
+    """Remove the earlier video of a resumed run (``doc["video"]``), as the frame about to be written
+    makes it stale; without ``config.video`` (``--no-video``) no new one replaces it, and a warning says so."""
+    frames = doc["video"].get("frames")
+    (config.out_dir / VIDEO_FILE).unlink(missing_ok=True)
+    doc["video"] = None
+    if not config.video:
+        shown = f" of {plural(frames, 'frame')}" if isinstance(frames, int) else ""
+        _say(doc, warn, [f"removed the earlier {config.out_dir / VIDEO_FILE}{shown}: the frames written now are not "
+                         "in it (--no-video); a --resume without --no-video renders it again"])
 
 
 def _frame_info(info: dict[str, Any], restarted: bool) -> dict[str, Any]:
@@ -699,7 +830,8 @@ def run_sequence(
             path.unlink(missing_ok=True)
 
         def source(s: FrameSource) -> dict[str, Any]:
-            return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size)}
+            return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size),
+                    "fingerprint": input_fingerprint(s)}
 
         settings: dict[str, Any] = {
             "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
@@ -727,23 +859,27 @@ def run_sequence(
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
             diff = first_difference(previous["settings"], _comparable_settings(previous["settings"], settings))
-            if diff == "poses.sha256":
-                raise InputError(f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was "
-                                 "made (its contents' sha256 differs); use another -o, or --overwrite")
-            if diff is not None:
-                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); use another -o")
-            for rec in previous.get("per_frame", []):
+            changed = None if diff is None else _content_message(diff, settings, previous["settings"], raw_views,
+                                                                 run_json)
+            if diff is not None and changed is None:
+                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); {_FRESH}")
+            records = previous.get("per_frame", [])
+            for rec in records:  # frames that are other files say more than the inputs' fingerprints
                 i = int(rec["index"])
                 now = [v.name(i) for v in raw_views] if i < len(left) else None
                 if "input" in rec and rec["input"] != now:  # the same count of frames, but other files
                     raise InputError(f"--resume: frame {i} of {run_json} was made from {' and '.join(rec['input'])}, "
                                      f"which the inputs now give as {' and '.join(now or ['nothing'])}: they "
-                                     "changed; use another -o, or --overwrite")
+                                     f"changed; {_FRESH}")
+            if changed is not None:
+                raise InputError(changed)
+            for rec in records:
+                i = int(rec["index"])
                 if i in indices and frame_is_whole(config.out_dir, i, config.formats, size):
                     per_frame[i] = rec
         rows_before = (previous or {}).get("row_check")  # a resumed run's, kept with its warnings
         doc: dict[str, Any] = {
-            "tool": "tcstereo",
+            "tool": RUN_TOOL,
             "complete": False,
             "settings": settings,
             "row_check": rows_before,  # else measured on the first frame processed
@@ -755,7 +891,7 @@ def run_sequence(
             },
             "frames_done": [],  # both filled by RunJsonUpdates.write
             "per_frame": [],
-            "video": None,
+            "video": _earlier_video(config.out_dir, previous),  # kept while it shows the frames on record
             "error": None,
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                          *pose_time_warnings(config.trajectory, left, indices),
@@ -849,6 +985,9 @@ def run_sequence(
                         if progress is not None:
                             progress("replay", replayed, len(per_frame))
                         continue
+                    if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
+                        _remove_stale_video(config, doc, warn)
+                        updates.write(doc, per_frame)
                     if not cleanup.finished:  # the files of a frame not finished go with the run's record
                         cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
@@ -889,14 +1028,14 @@ def run_sequence(
                 files = {i: disp_file(config.out_dir, i, config.formats) for i in indices}
                 video = render_disparity_video(
                     files,
-                    config.out_dir / "disparity.mp4",
+                    config.out_dir / VIDEO_FILE,
                     fps=source_fps(left, config.stride),
                     left=left,
                     colormap=config.colormap,
                     layout="side",
                     progress=progress,
                 )
-                doc["video"] = {"path": "disparity.mp4", "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
+                doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
             after = sample_warnings(samples, after=True)
             clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
             after += [clipped] if clipped is not None else []

@@ -5,7 +5,8 @@
 run out while one writes, :class:`RunJsonUpdates` rewrites the run's record as frames finish,
 :class:`FirstFrameCleanup` takes back what a run that finished no frame wrote, and
 :func:`read_run_json`, :func:`first_difference` and :func:`frame_is_whole` are what
-``--resume`` checks an earlier run with.
+``--resume`` checks an earlier run with. :func:`run_record` tells a run's ``run.json`` (its
+``"tool"`` is :data:`RUN_TOOL`) from another tool's file of that name, which is no earlier run.
 """
 
 from __future__ import annotations
@@ -22,16 +23,21 @@ from typing import Any
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
-from tcstereo_cli.io.disparity import read_disparity
+from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON
 
-__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "FirstFrameCleanup", "FolderLock", "RunJsonUpdates", "claim_out_dir",
-           "disp_file", "first_difference", "frame_is_whole", "frame_stem", "prepare_out_dir", "read_run_json",
-           "remove_earlier_run", "run_folder_of", "temporaries", "utc_now"]
+__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
+           "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
+           "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of", "run_record", "temporaries",
+           "utc_now"]
 
+#: the preview video's name in the run's folder
+VIDEO_FILE = "disparity.mp4"
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
-RUN_FILES = (RUN_JSON, REPORT_MD, "disparity.mp4", "poses_tum.txt", "poses_kitti.txt")
+RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, "poses_tum.txt", "poses_kitti.txt")
+#: what a run's ``run.json`` says it is (its ``"tool"``)
+RUN_TOOL = "tcstereo"
 
 
 class FolderLock:
@@ -80,6 +86,9 @@ def prepare_out_dir(out_dir: Path) -> bool:
         created = False
     except OSError as err:
         raise OutputError(f"cannot create output folder {out_dir}: {err.strerror or err}") from None
+    if out_dir.is_symlink() and not out_dir.exists():
+        raise OutputError(f"{out_dir}: output path is a broken symbolic link (to {os.readlink(out_dir)}, which does "
+                          "not exist); create that folder, or choose another -o")
     if not out_dir.is_dir():
         raise OutputError(f"{out_dir}: output path exists and is not a folder")
     try:
@@ -90,28 +99,63 @@ def prepare_out_dir(out_dir: Path) -> bool:
     return created
 
 
-def _earlier_outputs(out_dir: Path) -> list[Path]:
-    """The files of the run recorded in ``out_dir/run.json`` (what its settings had it write, for
-    the frames it was to run), and the temporaries a killed run left, each once (a record may
-    name a file twice: a format listed twice, a pose file named as another of its files); other
-    files stay. By name alone (``NNNNNN.*`` in :data:`RUN_SUBFOLDERS`, :data:`RUN_FILES`) when
-    its record cannot be read."""
+def run_record(path: Path) -> tuple[dict[str, Any] | None, str]:
+    """The ``run.json`` at ``path`` if it is a tcstereo run's record: a JSON object whose ``"tool"``
+    is :data:`RUN_TOOL`, as every run writes it (another tool's ``run.json`` is no run of ours).
+
+    Returns:
+        ``(record, "")``; or ``(None, why)`` for anything else, ``why`` saying what it is instead
+        (``"no run.json"``, ``"out/run.json is a folder, not a run's record"``, ``"out/run.json is not
+        JSON: ..."``, ...).
+    """
+    if not os.path.lexists(path):
+        return None, f"no {path.name}"
+    if path.is_dir():
+        return None, f"{path} is a folder, not a run's record"
+    if not path.is_file():
+        broken = path.is_symlink() and not path.exists()
+        return None, f"{path} is {'a broken symbolic link' if broken else 'not a file'}"
     try:
-        doc = json.loads((out_dir / RUN_JSON).read_text(encoding="utf-8"))
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        return None, f"{path} cannot be read: {err.strerror or err}"
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        return None, f"{path} is not JSON: {err}"
+    if not isinstance(doc, dict) or doc.get("tool") != RUN_TOOL:
+        said = f"it says \"tool\": {json.dumps(doc['tool'])}" if isinstance(doc, dict) and "tool" in doc \
+            else f"it does not say \"tool\": \"{RUN_TOOL}\""
+        return None, f"{path} is not a tcstereo run's record: {said}"
+    return doc, ""
+
+
+def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
+    """The files of the run whose record (``out_dir/run.json``) is ``doc``: what its settings had it
+    write, for the frames it was to run, and the temporaries a killed run left, each once (a record
+    may name a file twice: a format listed twice, a pose file named as another of its files); other
+    files stay, and so do names a record edited by hand gives outside :data:`RUN_FILES` and the
+    formats a run writes.
+
+    Raises:
+        OutputError: the record does not say what its run wrote (its settings cannot be read): no
+            file is taken by its name alone, as it may be a dataset's.
+    """
+    try:
         fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
         indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
-        files = [RUN_JSON, REPORT_MD, *(["disparity.mp4"] if doc.get("video") else []),
-                 *((doc.get("poses") or {}).get("files") or [])]
-        found = [out_dir / str(name) for name in files if (out_dir / str(name)).is_file()]
-        found += [path for i in indices for path in frame_files(out_dir, i, outputs["formats"], bool(outputs.get("depth")),
+        formats = [str(f) for f in outputs["formats"]]
+        if not formats or any(f not in DISPARITY_FORMATS for f in formats):
+            raise ValueError(f"formats {formats}")
+        named = [str(name) for name in (doc.get("poses") or {}).get("files") or []]
+        files = [RUN_JSON, REPORT_MD, *([VIDEO_FILE] if doc.get("video") else []),
+                 *(name for name in named if name in RUN_FILES)]
+        found = [out_dir / name for name in files if (out_dir / name).is_file()]
+        found += [path for i in indices for path in frame_files(out_dir, i, formats, bool(outputs.get("depth")),
                                                                 bool(outputs.get("ply")), bool(outputs.get("rgb")))
                   if path.is_file()]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        found = [out_dir / name for name in RUN_FILES if (out_dir / name).is_file()]
-        for sub in RUN_SUBFOLDERS:
-            if (out_dir / sub).is_dir():
-                found += sorted(p for p in (out_dir / sub).iterdir()
-                                if p.is_file() and p.stem.isdigit() and len(p.stem) == 6)  # NNNNNN.*
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise OutputError(f"{out_dir / RUN_JSON} does not say which files its run wrote (its settings cannot be "
+                          f"read: {type(err).__name__} {err}); --overwrite removes nothing by name alone: remove "
+                          "them yourself, or choose another -o") from None
     return list(dict.fromkeys([*found, *temporaries(out_dir)]))
 
 
@@ -161,20 +205,22 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
 
     A folder without any of the names a run writes (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`)
     is taken as it is (its other files are left alone), and ``resume`` continues the run there.
-    A folder that holds an earlier run (``run.json``) needs ``overwrite``; that run's outputs are
-    then replaced, unless one of ``inputs`` is among them. A folder that holds those names but
-    no run (a dataset's ``disp/``) is refused.
+    A folder that holds an earlier run (a tcstereo run's ``run.json``, :func:`run_record`) needs
+    ``overwrite``; that run's outputs are then replaced, unless one of ``inputs`` is among them. A
+    folder that holds those names but no run (a dataset's ``disp/``, another tool's ``run.json``)
+    is refused.
     """
-    taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if (out / name).exists()] if out.is_dir() else []
+    taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if os.path.lexists(out / name)] if out.is_dir() else []
     if resume or not taken:
         return []
-    if not (out / RUN_JSON).is_file():
-        raise OutputError(f"{out} holds {', '.join(taken)} but no tcstereo run ({RUN_JSON}); "
+    doc, why = run_record(out / RUN_JSON)
+    if doc is None:
+        raise OutputError(f"{out} holds {', '.join(taken)} but no tcstereo run ({why}); "
                           "a run would write over them: choose another -o")
     if not overwrite:
         raise OutputError(f"{out} holds an earlier run ({RUN_JSON}); pass --resume to continue it, "
                           "--overwrite to replace it, or choose another -o")
-    earlier = _earlier_outputs(out)
+    earlier = _earlier_outputs(out, doc)
     doomed = {p.resolve() for p in earlier} | {(out / sub).resolve() for sub in RUN_SUBFOLDERS}
     for item in inputs:
         if item is not None and str(item) != "-":
@@ -238,18 +284,16 @@ def read_run_json(path: Path) -> dict[str, Any]:
     """The ``run.json`` at ``path`` of the run ``--resume`` continues.
 
     Raises:
-        InputError: missing, unreadable, or not a run's record.
+        InputError: missing, unreadable, or not a run's record (:func:`run_record`, or edited by hand).
     """
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise InputError(f"--resume: {path} not found (nothing to resume)")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"--resume: cannot read {path} ({err})") from None
-    records = doc.get("per_frame", []) if isinstance(doc, dict) else None
+    doc, why = run_record(path)
+    if doc is None:
+        raise InputError(f"--resume: {why}; nothing to resume")
+    records = doc.get("per_frame", [])
     if (
-        not isinstance(doc, dict)
-        or not isinstance(doc.get("settings"), dict)
+        not isinstance(doc.get("settings"), dict)
         or not isinstance(doc.get("timing", {}), dict)
         or not isinstance(records, list)
         or not all(isinstance(r, dict) and isinstance(r.get("index"), int) for r in records)

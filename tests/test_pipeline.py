@@ -108,7 +108,10 @@ def test_run_writes_disparity_depth_and_run_json(stereo_sequence, tmp_path):
         assert np.all(depth[~valid] == 0)
     doc = json.loads((out / "run.json").read_text())
     assert doc["complete"] is True and doc["frames_done"] == [0, 1, 2, 3]
-    assert doc["settings"]["inputs"]["left"] == {"path": str(seq.left.resolve()), "frames": 4, "size": [48, 64]}
+    left = doc["settings"]["inputs"]["left"]
+    assert {k: v for k, v in left.items() if k != "fingerprint"} == {"path": str(seq.left.resolve()), "frames": 4,
+                                                                     "size": [48, 64]}
+    assert sorted(left["fingerprint"]) == ["files", "newest_ns", "sha256"] and left["fingerprint"]["files"] == 4
     assert doc["settings"]["method"]["options"] == {"max_disp": 16}
     assert doc["settings"]["method"]["description"]["name"] == "sgbm"
     assert [r["index"] for r in doc["per_frame"]] == [0, 1, 2, 3]
@@ -629,7 +632,7 @@ def test_output_folder_must_hold_no_outputs_or_an_earlier_run_with_overwrite(ste
         np.save(data / sub / "000000.npy", np.full((seq.height, seq.width), 7.0, np.float32))
     gt_before = (data / "disp" / "000000.npy").read_bytes()
     for overwrite in (False, True):  # --overwrite replaces runs only
-        with pytest.raises(OutputError, match=r"data holds disp, depth but no tcstereo run \(run.json\); a run would "
+        with pytest.raises(OutputError, match=r"data holds disp, depth but no tcstereo run \(no run.json\); a run would "
                            r"write over them"):
             run_sequence(_config(seq, data, overwrite=overwrite, formats=("npy",)))
     assert (data / "disp" / "000000.npy").read_bytes() == gt_before
@@ -993,7 +996,7 @@ def test_resume_refuses_a_pose_file_whose_contents_changed(stereo_sequence, tmp_
     assert run_sequence(config(resume=True)).written == [3]
     poses.write_text(poses.read_text() + "# edited\n")  # the same poses, other bytes
     with pytest.raises(InputError, match=r"^--resume: the pose file .*poses\.txt changed since .*run\.json was made "
-                                         r"\(its contents' sha256 differs\); use another -o, or --overwrite$"):
+                                         r"\(its contents' sha256 differs\); use --overwrite for a fresh run, or another -o$"):
         run_sequence(config(resume=True))
     del doc["settings"]["poses"]["sha256"]  # a run recorded before the hash was
     (out / "run.json").write_text(json.dumps(doc))

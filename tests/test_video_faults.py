@@ -89,6 +89,23 @@ def test_a_failing_ffmpeg_gives_its_reason_in_one_line_and_shows_nothing(tmp_pat
         assert list(out.iterdir()) == []
 
 
+def test_an_ffmpeg_killed_by_a_signal_is_named_by_the_signal(tmp_path: Path, monkeypatch) -> None:
+    """A file size limit (``ulimit -f``) gave 'ffmpeg exited with status -25': the status of an end by
+    SIGXFSZ, now named with what it means."""
+    _fake_ffmpeg(tmp_path, monkeypatch, "sleep 0.2\nkill -XFSZ $$")  # it reads nothing: 40 frames fill the pipe
+    out = tmp_path / "out"
+    out.mkdir()
+    for frames in (1, 40):  # killed after the frames are given (closing finds it), or while a write waits
+        with pytest.raises(OutputError) as caught:
+            with VideoWriter(out / "v.mp4", fps=10) as vw:
+                for i in range(frames):
+                    vw.write(_frame(i))
+        assert str(caught.value) == f"cannot write {out / 'v.mp4'}: ffmpeg was killed by SIGXFSZ (file size limit exceeded)"
+        assert list(out.iterdir()) == []
+    assert video.ffmpeg_exit(-int(signal.SIGKILL)) == "ffmpeg was killed by SIGKILL (killed)"
+    assert video.ffmpeg_exit(1) == "ffmpeg exited with status 1"
+
+
 def test_the_real_ffmpeg_s_reason_is_named(tmp_path: Path, capfd) -> None:
     """A name of 245 characters leaves no room for the temporary's (ffmpeg cannot open it): 'Broken
     pipe' and ffmpeg's lines before."""

@@ -32,7 +32,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError, OutputError, TcstereoError
 from tcstereo_cli.io.atomic import atomic_path
 
-__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_failure", "probe_video",
+__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_exit", "ffmpeg_failure", "probe_video",
            "read_video_frames"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".ts", ".webm")
@@ -283,6 +283,20 @@ def ffmpeg_failure(log: str) -> str | None:
     return failed[-1] if failed else None
 
 
+def ffmpeg_exit(code: int) -> str:
+    """How an ffmpeg that failed ended, from its exit ``code``: ``ffmpeg exited with status 1``, or
+    for a negative one (:mod:`subprocess`'s end by a signal) the signal, by name and meaning:
+    ``ffmpeg was killed by SIGXFSZ (file size limit exceeded)``."""
+    if code >= 0:
+        return f"ffmpeg exited with status {code}"
+    try:
+        sig = signal.Signals(-code)
+    except ValueError:
+        return f"ffmpeg was killed by signal {-code}"
+    meaning = signal.strsignal(sig) or ""
+    return f"ffmpeg was killed by {sig.name}" + (f" ({meaning[:1].lower()}{meaning[1:]})" if meaning else "")
+
+
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM off while a child process starts, then deliver them.
@@ -345,15 +359,20 @@ class _Encoder:
             pass  # ffmpeg stopped already: its exit status says whether it failed
         code = self._proc.wait()
         if code != 0:
-            raise RuntimeError(self.reason(wait=False) or f"ffmpeg exited with status {code}")
+            raise RuntimeError(self.reason(wait=False) or ffmpeg_exit(code))
         self._close_log()
 
     def reason(self, wait: bool = True) -> str | None:
-        """Why ffmpeg failed, from its log (``None`` when it logged no error); with ``wait``,
-        once it has exited (at most :data:`_STOP_S`), as a broken pipe comes before its last words."""
+        """Why ffmpeg failed: the signal that ended it (:func:`ffmpeg_exit`: a file size limit's
+        ``SIGXFSZ``), else the reason in its log (:func:`ffmpeg_failure`; ``None`` when it logged no
+        error). With ``wait``, once it has exited (at most :data:`_STOP_S`), as a broken pipe comes
+        before its last words."""
         if self._proc is not None and wait:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self._proc.wait(_STOP_S)
+        code = None if self._proc is None else self._proc.poll()
+        if code is not None and code < 0:
+            return ffmpeg_exit(code)
         if self._log is None:
             return None
         self._log.seek(0)
