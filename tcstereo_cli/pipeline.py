@@ -416,6 +416,19 @@ def _method_step(method: StereoMethod, name: str, index: int, size: tuple[int, i
         raise InputError(f"{where} ran out of memory; a smaller {knob} needs less") from None
 
 
+def _pose_use_warnings(method: StereoMethod, config: RunConfig) -> list[str]:
+    """What to say when poses are given to a method that runs every frame on its own (SGBM,
+    ``--single-frame``): it does not use them; what they are still for."""
+    if getattr(method, "temporal", True) or not (config.auto_poses or config.trajectory is not None):
+        return []
+    how = "--single-frame" if config.method == "tcstereo" else config.method
+    if config.auto_poses:
+        return [f"{how} runs every frame on its own and does not use poses: --poses auto only estimates the camera "
+                "motion, written to poses_tum.txt and poses_kitti.txt"]
+    worlds = " (they place the point clouds of --ply-frame world)" if config.ply and config.ply_frame == "world" else ""
+    return [f"{how} runs every frame on its own and does not use the poses of the pose file{worlds}"]
+
+
 def _search_warnings(method: StereoMethod, config: RunConfig, size: tuple[int, int]) -> list[str]:
     """What the method says about the disparities it searches on frames of ``size`` ``(H, W)``
     when they are not those of ``--max-disp`` (an optional ``search_warnings(size_hw, asked)``
@@ -896,7 +909,8 @@ def run_sequence(
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                          *pose_time_warnings(config.trajectory, left, indices),
                          *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
-                         *_search_warnings(method, config, size), *_row_check_warnings(rows_before)],
+                         *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
+                         *_row_check_warnings(rows_before)],
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)

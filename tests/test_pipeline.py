@@ -1001,3 +1001,19 @@ def test_resume_refuses_a_pose_file_whose_contents_changed(stereo_sequence, tmp_
     del doc["settings"]["poses"]["sha256"]  # a run recorded before the hash was
     (out / "run.json").write_text(json.dumps(doc))
     assert run_sequence(config(resume=True)).written == []
+
+
+def test_poses_given_to_a_method_that_does_not_use_them_are_named(stereo_sequence, tmp_path):
+    """SGBM runs every frame on its own: --poses auto then only writes the trajectory, and a pose
+    file is not used; a run said neither."""
+    heard: list[str] = []
+    run_sequence(_config(stereo_sequence, tmp_path / "auto", auto_poses=True, end=2), warn=heard.append)
+    assert ("sgbm runs every frame on its own and does not use poses: --poses auto only estimates the camera "
+            "motion, written to poses_tum.txt and poses_kitti.txt") in heard
+    heard.clear()
+    traj = read_poses(stereo_sequence.poses_kitti)
+    run_sequence(_config(stereo_sequence, tmp_path / "file", trajectory=traj, end=2), warn=heard.append)
+    assert "sgbm runs every frame on its own and does not use the poses of the pose file" in heard
+    heard.clear()
+    run_sequence(_config(stereo_sequence, tmp_path / "none", end=2), warn=heard.append)
+    assert not any("does not use" in h for h in heard)
