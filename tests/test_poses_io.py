@@ -244,5 +244,5 @@ def test_euroc_columns_in_a_txt_file_name_the_euroc_format(tmp_path):
         detect_pose_format(p)
     with pytest.raises(InputError, match=r"line 1: expected 8 numbers \(TUM\), got 17" + hint):
         read_poses(p, "tum")
-    with pytest.raises(InputError, match=r"got 7$"):  # another count: no hint
-        detect_pose_format(_write(tmp_path, "seven.txt", "0 0 0 0 0 0 1\n"))
+    with pytest.raises(InputError, match=r"got 9$"):  # another count: no hint
+        detect_pose_format(_write(tmp_path, "nine.txt", "0 0 0 0 0 0 0 1 2\n"))

@@ -11,6 +11,7 @@ import torch
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import relative_pose, transform_points
+from tcstereo_cli.io.poses import ned_to_camera_pose, read_tartanair_poses
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import (
     ClipSource,
@@ -18,9 +19,7 @@ from tcstereo_cli.train.data import (
     DataSpec,
     SequenceFolderSource,
     TartanAirSource,
-    ned_to_camera_pose,
     parse_data_spec,
-    read_tartanair_poses,
 )
 
 NO_AUG = AugmentConfig(crop=(32, 48), rescale_prob=0.0, brightness=0.0, contrast=0.0, saturation=(1.0, 1.0),

@@ -173,7 +173,7 @@ def _pose_path_or_auto(ctx: click.Context, param: click.Parameter, value: str | 
 
 
 def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | None = None) -> Any:
-    """``--poses FILE`` and ``--pose-format tum|kitti|euroc`` (auto-detected when not given).
+    """``--poses FILE`` and ``--pose-format tum|kitti|euroc|tartanair`` (auto-detected when not given).
 
     Use as ``@pose_options``, or ``@pose_options(auto=True)`` for a command that
     also takes ``--poses auto`` (poses estimated from the stream); the parameter
@@ -185,9 +185,10 @@ def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | Non
     def decorate(g: F) -> F:
         g = click.option(
             "--pose-format",
-            type=click.Choice(["tum", "kitti", "euroc"]),
+            type=click.Choice(["tum", "kitti", "euroc", "tartanair"]),
             default=None,
-            help="Format of --poses (default: detected; a .csv is EuRoC ground truth).",
+            help="Format of --poses (default: detected; a .csv is EuRoC ground truth, a pose_left.txt of 7 "
+            "numbers a line TartanAir's).",
         )(g)
         if auto:
             return click.option(
@@ -196,8 +197,8 @@ def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | Non
                 metavar="FILE|auto",
                 default=None,
                 callback=_pose_path_or_auto,
-                help="Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
-                "TUM / EuRoC at another rate, matched by time), or 'auto' to "
+                help="Camera-to-world poses of the left camera (TUM, KITTI, EuRoC .csv or TartanAir "
+                "pose_left.txt; one per frame, or TUM / EuRoC at another rate, matched by time), or 'auto' to "
                 "estimate them from the stream (visual odometry; needs a calibration; writes "
                 "OUT/poses_tum.txt and OUT/poses_kitti.txt).",
             )(g)
@@ -206,8 +207,8 @@ def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | Non
             "poses_path",
             type=click.Path(dir_okay=False, path_type=Path),
             default=None,
-            help=file_help or "Camera-to-world poses of the left camera (TUM, KITTI or EuRoC .csv; one per frame, or "
-            "TUM / EuRoC at another rate, matched by time).",
+            help=file_help or "Camera-to-world poses of the left camera (TUM, KITTI, EuRoC .csv or TartanAir "
+            "pose_left.txt; one per frame, or TUM / EuRoC at another rate, matched by time).",
         )(g)
 
     return decorate(f) if f is not None else decorate

@@ -66,7 +66,10 @@ for, what to warn about how it is read), which :func:`disparity_offset`,
 :func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one.
 
 Faults (missing file, unreadable text, missing key, malformed number) raise
-:class:`InputError` naming the file and, where there is one, the line.
+:class:`InputError` naming the file and, where there is one, the line. Files of a dataset that
+hold no stereo calibration say what they are: one camera's ASL / EuRoC ``sensor.yaml`` names the
+``mav0`` folder to pass, a Sintel ``.cam`` (binary) the flags its intrinsics give; another binary
+file lists the formats read.
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import struct
 from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +114,13 @@ def kitti_pair(frames: str | Path | None) -> int | None:
             return 2 * (_KITTI_FOLDERS[part] // 2)
     return None
 _LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*)$")
+#: the formats :func:`read_calibration_or_rig` reads, as a refusal of another file lists them
+_FORMATS_READ = ("JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt or calib_cam_to_cam.txt, Middlebury "
+                 "calib.txt, OpenCV YAML/XML, a ROS camera_info YAML, a Kalibr camchain, an ASL / EuRoC mav0 folder "
+                 "or a ROS bag")
+#: the tag that starts an MPI Sintel ``.cam`` file (little-endian float32), then 9 + 12 float64
+_SINTEL_CAM_TAG = struct.pack("<f", 202021.25)
+_SINTEL_CAM_SIZE = 4 + 8 * (9 + 12)
 
 
 def _read_text(path: Path) -> str:
@@ -120,9 +131,27 @@ def _read_text(path: Path) -> str:
     try:
         return path.read_text(encoding="utf-8-sig")  # a BOM (Windows editors) is no text
     except UnicodeDecodeError as err:
-        raise InputError(f"{path}: calibration file is not text ({err.reason})") from err
+        raise _binary_file_error(path, err) from err
     except OSError as err:
         raise InputError(f"{path}: cannot read calibration file ({err.strerror or err})") from err
+
+
+def _binary_file_error(path: Path, err: UnicodeDecodeError) -> InputError:
+    """The refusal of a calibration file that is not text: a Sintel ``.cam`` (the tag 202021.25, a
+    camera's intrinsic 3x3 and extrinsic 3x4 float64 matrices) named with the flags its intrinsics
+    give, as it holds no baseline; another file with the formats that are read."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        data = b""
+    if len(data) == _SINTEL_CAM_SIZE and data.startswith(_SINTEL_CAM_TAG):
+        K = np.frombuffer(data, dtype="<f8", count=9, offset=4).reshape(3, 3)
+        return InputError(
+            f"{path}: a Sintel .cam file (binary: one camera's intrinsic 3x3 and extrinsic 3x4 matrices), which holds "
+            f"no stereo baseline; give its intrinsics as --fx {K[0, 0]:.6g} --fy {K[1, 1]:.6g} --cx {K[0, 2]:.6g} "
+            f"--cy {K[1, 2]:.6g} and the rig's --baseline in metres"
+        )
+    return InputError(f"{path}: calibration file is not text ({err.reason}); the formats read are {_FORMATS_READ}")
 
 
 def _parse_number(token: str, path: Path, lineno: int | None, what: str) -> float:
@@ -548,6 +577,21 @@ def asl_sensor_pose(path: str | Path) -> np.ndarray:
     return _sensor_pose(_load_yaml(_read_text(p), p), p)
 
 
+def _is_asl_sensor(data: dict) -> bool:
+    """Whether a parsed mapping is one camera's ASL / EuRoC ``sensor.yaml`` (``T_BS`` beside
+    ``intrinsics`` or ``sensor_type: camera``)."""
+    return "T_BS" in data and ("intrinsics" in data or data.get("sensor_type") == "camera")
+
+
+def _asl_folder_hint(sensor: Path) -> str:
+    """The ``mav0`` folder to pass for a camera's ``sensor.yaml`` (``mav0/cam0/sensor.yaml``): the
+    folder above the camera's when it holds both cameras' files, else a placeholder naming them."""
+    folder = sensor.parent.parent
+    if all((folder / cam / "sensor.yaml").is_file() for cam in ("cam0", "cam1")):
+        return str(folder)
+    return "MAV0 (the folder of cam0/sensor.yaml and cam1/sensor.yaml)"
+
+
 def _read_asl(folder: Path) -> StereoRig:
     """An ASL / EuRoC ``mav0`` folder: ``cam0/sensor.yaml`` and ``cam1/sensor.yaml``, each camera's
     pose in the body frame ``T_BS`` (``X_body = T_BS X_cam``), so ``X_cam1 = inv(T_BS1) T_BS0 X_cam0``."""
@@ -582,6 +626,9 @@ def _read_mapping(data: Any, path: Path) -> StereoCalibration | StereoRig:
         return _read_kalibr(data, path)
     if "cam0" in data and "fx" not in data:
         raise InputError(f"{path}: a Kalibr camchain with cam0 only; a stereo calibration needs cam1 too")
+    if _is_asl_sensor(data) and "fx" not in data:
+        raise InputError(f"{path}: one camera's EuRoC / ASL sensor.yaml; the stereo rig is read from the mav0 folder "
+                         f"that holds cam0/ and cam1/: pass --calib {_asl_folder_hint(path)}")
     if "camera_matrix" in data and "fx" not in data:
         raise InputError(f"{path}: a ROS camera_info without projection_matrix; give the right camera's, which holds "
                          "-fx * baseline")

@@ -89,6 +89,14 @@ _MULTI_IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".webp")
 #: how the two views reach us: two sources, or one with both views side by side / top and bottom
 STEREO_LAYOUTS = ("pair", "sbs", "tb")
 _GLOB_CHARS = set("*?[")
+#: the two views as datasets keep them inside one folder, ``(left, right, which pair)``, in the order a
+#: folder given as LEFT alone names them: KITTI odometry / 2012 / 2015, KITTI 2012's colour, KITTI raw
+#: (``..._sync``), TartanAir (``Pnnn``), Middlebury / ETH3D (one scene), ours (``tcstereo synth``)
+_PAIRS_INSIDE = (
+    ("image_2", "image_3", "colour"), ("image_0", "image_1", "grey"), ("colored_0", "colored_1", "colour"),
+    ("image_02/data", "image_03/data", "colour"), ("image_00/data", "image_01/data", "grey"),
+    ("image_left", "image_right", ""), ("im0.png", "im1.png", ""), ("left", "right", ""),
+)
 
 
 #: the sample depths ``--bit-depth`` takes for 16-bit images
@@ -1032,7 +1040,8 @@ def open_stereo(
         ``(left view, right view)``.
     Raises:
         InputError: what :func:`open_frames` raises; a second source with a combined layout
-            or none without; views of different length or size; ``topics`` without a bag;
+            or none without (naming the two views a dataset's folder holds, :data:`_PAIRS_INSIDE`,
+            when ``left`` is one); views of different length or size; ``topics`` without a bag;
             what :func:`share_sample_range` raises.
     """
     if layout not in STEREO_LAYOUTS:
@@ -1053,7 +1062,7 @@ def open_stereo(
         if right is None:
             if not Path(left).exists() and not any(c in str(left) for c in "*?["):
                 raise InputError(f"{left}: no such file or folder")
-            raise InputError(f"{left}: no RIGHT view given (or pass --stereo-layout sbs / tb for frames holding both views)")
+            raise InputError(f"{left}: no RIGHT view given{_pair_inside_hint(Path(left))}")
         if Path(left).resolve() == Path(right).resolve():
             raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
         opened = _open_source(left), _open_source(right)
@@ -1081,6 +1090,19 @@ def open_stereo(
         share_sample_range(opened, bit_depth)
     check_stereo_pair(*views, end=end)
     return _same_channels(*views)
+
+
+def _pair_inside_hint(folder: Path) -> str:
+    """What to say of a LEFT given without RIGHT: the views a dataset keeps inside it
+    (:data:`_PAIRS_INSIDE`, ``sequences/00/image_2 sequences/00/image_3``), each pair of those it
+    holds as the paths to pass; else that ``--stereo-layout`` reads frames holding both views."""
+    found = [(folder / a, folder / b, kind) for a, b, kind in _PAIRS_INSIDE
+             if all(_is_image(v) or v.is_dir() for v in (folder / a, folder / b))] if folder.is_dir() else []
+    if not found:
+        return " (or pass --stereo-layout sbs / tb for frames holding both views)"
+    pairs = [(f"{a} {b}", f" ({kind})" if kind else "") for a, b, kind in found]
+    return (f"; the folder holds the two views: pass {pairs[0][0]} as LEFT RIGHT{pairs[0][1]}"
+            + "".join(f", or {views}{kind}" for views, kind in pairs[1:]))
 
 
 def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, FrameSource]:
@@ -1129,7 +1151,8 @@ def open_frames(path: str | Path, first: int = 0) -> FrameSource:
     Returns:
         A :class:`FrameSource`.
     Raises:
-        InputError: missing path, empty folder, no glob match, unsupported file type,
+        InputError: missing path, empty folder (naming its ``data/`` subfolder when that holds the
+            images, as KITTI raw's ``image_02/data``), no glob match, unsupported file type,
             unreadable or truncated video, a file holding several images (:func:`read_rgb`).
     """
     source = _open_source(path)
@@ -1155,7 +1178,7 @@ def _open_source(path: str | Path) -> FrameSource:
         children = list(p.iterdir())
         files = _natural([c for c in children if _is_image(c)])
         if not files:
-            raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)})")
+            raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)}){_images_below_hint(p)}")
         return ImageFilesSource(p, files, _not_images(children))
     suffix = p.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
@@ -1166,6 +1189,14 @@ def _open_source(path: str | Path) -> FrameSource:
         f"{p}: unsupported file type {p.suffix!r} (expected a video {' '.join(VIDEO_SUFFIXES)}, "
         "an image folder or a glob pattern)"
     )
+
+
+def _images_below_hint(folder: Path) -> str:
+    """For a folder without images: the ``data/`` subfolder that holds them, as KITTI raw
+    (``image_02/data``) and EuRoC (``cam0/data``) keep them, to pass instead; else nothing."""
+    data = folder / "data"
+    n = sum(1 for c in data.iterdir() if _is_image(c)) if data.is_dir() else 0
+    return f"; its data/ subfolder holds {plural(n, 'image')}: pass {data}" if n else ""
 
 
 def check_stereo_pair(

@@ -1,4 +1,4 @@
-"""Camera trajectories: TUM and KITTI pose files, and matching poses to frames.
+"""Camera trajectories: TUM, KITTI, EuRoC and TartanAir pose files, and matching poses to frames.
 
 Every format holds ``T_world_cam`` (camera-to-world: a point ``x_cam`` in the camera's axes, x right,
 y down, z forward, is ``T_world_cam @ x_cam`` in the world's) of the *left* camera of the stereo
@@ -18,6 +18,13 @@ RPE against camera 2's own poses).
   read. These are the *body*'s poses; they become cam0's with its pose in the body frame,
   ``T_world_cam = T_world_body T_BS``, ``T_BS`` from ``mav0/cam0/sensor.yaml`` beside the
   file (refused when it is missing).
+* **TartanAir** ``pose_left.txt``: ``tx ty tz qx qy qz qw`` per line (7 numbers; quaternion scalar
+  last), one line per frame and no timestamps, the *body*'s pose in NED axes (x north / forward, y
+  east / right, z down). The camera axes are a permutation of the body's (camera x = body y,
+  camera y = body z, camera z = body x), so ``T_world_cam = [R Pᵀ | t]`` (:func:`ned_to_camera_pose`);
+  the world stays NED. ``pose_right.txt`` is the right camera's, 0.25 m to the side. A file of 7
+  numbers a line is read so when it has one of those names (or ``--pose-format tartanair``); any
+  other is refused, naming the format.
 
 Lines that are blank or start with ``#`` are skipped. Every pose read is
 validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
@@ -36,12 +43,16 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["Trajectory", "detect_pose_format", "read_poses", "select_poses", "time_tolerance", "write_kitti",
-           "write_tum"]
+__all__ = ["Trajectory", "detect_pose_format", "ned_to_camera_pose", "read_poses", "read_tartanair_poses",
+           "select_poses", "time_tolerance", "write_kitti", "write_tum"]
 
-PoseFormat = Literal["tum", "kitti", "euroc"]
-_COUNTS: dict[str, int] = {"tum": 8, "kitti": 12}
-_NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI"}
+PoseFormat = Literal["tum", "kitti", "euroc", "tartanair"]
+_COUNTS: dict[str, int] = {"tum": 8, "kitti": 12, "tartanair": 7}
+_NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI", "tartanair": "TartanAir"}
+#: the names of TartanAir's pose files: a file of 7 numbers a line is read as TartanAir's when named so
+_TARTANAIR_FILES = ("pose_left.txt", "pose_right.txt")
+#: camera axes in NED body axes: camera x = body y (right), y = body z (down), z = body x (forward)
+_NED_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 #: numbers on a line of EuRoC / ASL ground truth (state_groundtruth_estimate0/data.csv)
 _EUROC_COLUMNS = 17
 _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
@@ -113,30 +124,41 @@ def _suffix_format(path: Path) -> PoseFormat | None:
     return "euroc" if path.suffix.lower() == ".csv" else None
 
 
-def _count_format(count: int) -> PoseFormat | None:
-    """The format whose lines hold ``count`` numbers (``"tum"``: 8, ``"kitti"``: 12), or None."""
-    return next((fmt for fmt, n in _COUNTS.items() if n == count), None)  # type: ignore[return-value]
+def _count_format(count: int, path: Path) -> PoseFormat | None:
+    """The format whose lines hold ``count`` numbers (``"tum"``: 8, ``"kitti"``: 12, ``"tartanair"``:
+    7 in a file named as TartanAir's, :data:`_TARTANAIR_FILES`), or None."""
+    fmt = next((f for f, n in _COUNTS.items() if n == count), None)
+    if fmt == "tartanair" and path.name not in _TARTANAIR_FILES:
+        return None  # 7 numbers is also a TUM line without its time: not NED poses by count alone
+    return fmt  # type: ignore[return-value]
 
 
-def _count_hint(count: int) -> str:
+def _count_hint(count: int, first: bool = True) -> str:
     """A hint for a line of ``count`` numbers that is not the expected format's: EuRoC ground
-    truth's 17 columns (timestamp, p xyz, q wxyz, velocities, biases) name ``--pose-format euroc``."""
+    truth's 17 columns (timestamp, p xyz, q wxyz, velocities, biases) name ``--pose-format euroc``;
+    on the ``first`` pose line, TartanAir's 7 (on a later one they are more likely a number lost)
+    name ``--pose-format tartanair``."""
     if count == _EUROC_COLUMNS:
         return (f"; {count} numbers is EuRoC ground truth's layout (timestamp, p xyz, q wxyz, velocities, biases): "
                 "--pose-format euroc reads it")
+    if count == _COUNTS["tartanair"] and first:
+        return (f"; {count} numbers is TartanAir's layout (tx ty tz qx qy qz qw, the body's pose in NED, one per "
+                "frame): --pose-format tartanair reads it")
     return ""
 
 
 def detect_pose_format(path: str | Path) -> PoseFormat:
     """``"tum"`` if the first pose line has 8 numbers, ``"kitti"`` if it has 12, ``"euroc"`` for
-    a comma-separated file (``.csv``).
+    a comma-separated file (``.csv``), ``"tartanair"`` for 7 in a file named ``pose_left.txt`` or
+    ``pose_right.txt``.
 
     Raises:
-        InputError: another count, naming the line (and ``--pose-format euroc`` for EuRoC's 17 columns).
+        InputError: another count, naming the line (and ``--pose-format euroc`` for EuRoC's 17
+            columns, ``--pose-format tartanair`` for TartanAir's 7 in a file of another name).
     """
     p = Path(path)
     lineno, tokens = _data_lines(p)[0]
-    fmt = _suffix_format(p) or _count_format(len(tokens))
+    fmt = _suffix_format(p) or _count_format(len(tokens), p)
     if fmt is None:
         raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}"
                          f"{_count_hint(len(tokens))}")
@@ -146,21 +168,24 @@ def detect_pose_format(path: str | Path) -> PoseFormat:
 def _guessed_euroc_hint(path: Path) -> str:
     """What to say when a file taken for EuRoC by its name (``.csv``) cannot be read as EuRoC:
     that the format was guessed, and the option for what its first pose line looks like."""
-    looks = _count_format(len(_data_lines(path)[0][1]))
+    looks = _count_format(len(_data_lines(path)[0][1]), path)
     if looks is not None:
         return (f"the format was guessed from the name {path.suffix}; its lines hold {_COUNTS[looks]} numbers, "
                 f"as {_NAMES[looks]}'s: --pose-format {looks} reads it so")
-    return f"the format was guessed from the name {path.suffix}; --pose-format tum or kitti reads another format"
+    return (f"the format was guessed from the name {path.suffix}; --pose-format tum, kitti or tartanair reads "
+            "another format")
 
 
 def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
-    """Read a TUM, KITTI or EuRoC pose file (see the module docstring).
+    """Read a TUM, KITTI, EuRoC or TartanAir pose file (see the module docstring).
 
     Args:
         path: the pose file.
-        fmt: ``"tum"``, ``"kitti"``, ``"euroc"`` or ``None`` to detect from the first line.
+        fmt: ``"tum"``, ``"kitti"``, ``"euroc"``, ``"tartanair"`` or ``None`` to detect
+            (:func:`detect_pose_format`).
     Returns:
-        :class:`Trajectory` with ``T_world_cam [N, 4, 4]`` and timestamps (TUM) or ``None`` (KITTI).
+        :class:`Trajectory` with ``T_world_cam [N, 4, 4]`` and timestamps (TUM, EuRoC) or ``None``
+        (KITTI, TartanAir: one pose per frame).
     Raises:
         InputError: e.g. ``"poses.txt line 7: expected 8 numbers (TUM), got 5"``,
             a malformed number, a zero quaternion or an invalid rotation.
@@ -177,14 +202,15 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
                 raise
             raise InputError(f"{err} ({_guessed_euroc_hint(p)})") from None
     if fmt not in _COUNTS:
-        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc' or None, got {fmt!r}")
+        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc', 'tartanair' or None, got {fmt!r}")
     count = _COUNTS[fmt]
     poses, stamps, linenos = [], [], []
     for lineno, tokens in _data_lines(p):
         where = f"{p} line {lineno}"
         linenos.append(lineno)
         if len(tokens) != count:
-            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{_count_hint(len(tokens))}")
+            hint = _count_hint(len(tokens), first=len(linenos) == 1)
+            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{hint}")
         try:
             v = np.array([float(tok) for tok in tokens], dtype=np.float64)
         except ValueError:
@@ -195,6 +221,8 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         if fmt == "tum":
             T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
             stamps.append(v[0])
+        elif fmt == "tartanair":
+            T = ned_to_camera_pose(v[:3], v[3:7], where)
         else:
             T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
             check_pose(T, where, tol=_MATRIX_TOL)
@@ -203,6 +231,38 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         check_pose(T, where)
         poses.append(T)
     return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p) if fmt == "tum" else None)
+
+
+def ned_to_camera_pose(t_xyz: np.ndarray, q_xyzw: np.ndarray, where: str = "TartanAir pose") -> np.ndarray:
+    """Our ``T_world_cam`` from one TartanAir pose (a ``pose_left.txt`` line).
+
+    TartanAir gives the body-to-world pose in NED axes (body x forward, y right, z down):
+    ``p_world = R p_body + t``. The camera axes are a permutation of the body axes
+    (camera x = body y, camera y = body z, camera z = body x: the matrix ``P`` with
+    ``p_cam = P p_body``), so ``T_world_cam = [R Pᵀ | t]``; the world frame stays NED
+    (only relative motion matters). The reference builds the inverse of the same thing
+    (``P · [Rᵀ | −Rᵀ t]``, SPEC 3.10).
+
+    Args:
+        t_xyz: ``[3]`` position, metres. q_xyzw: ``[4]`` quaternion, scalar last.
+        where: how an error names the pose (the file and line).
+    Returns:
+        ``[4, 4]`` float64 camera-to-world pose.
+    Raises:
+        InputError: a quaternion far from unit length, naming ``where``.
+    """
+    R = _rotation(np.asarray(q_xyzw, dtype=np.float64), where, "qx qy qz qw")
+    return make_pose(R @ _NED_TO_CAM.T, np.asarray(t_xyz, dtype=np.float64))
+
+
+def read_tartanair_poses(path: str | Path) -> np.ndarray:
+    """``[N, 4, 4]`` float64 ``T_world_cam`` of a TartanAir ``pose_left.txt``, one per frame:
+    :func:`read_poses` with ``fmt="tartanair"``.
+
+    Raises:
+        InputError: as :func:`read_poses` (a line without 7 numbers names its line).
+    """
+    return read_poses(path, "tartanair").T_world_cam
 
 
 def _in_time_order(stamps: list[float], linenos: list[int], path: Path) -> np.ndarray | None:

@@ -10,7 +10,8 @@ Sources (:func:`parse_data_spec` reads them from ``--data``):
   poses_tum.txt``, see docs/architecture.md): ``DIR`` itself or every sequence below it;
 * ``tartanair:DIR[:W]`` -- the TartanAir layout (``image_left/NNNNNN_left.png
   image_right/NNNNNN_right.png depth_left/NNNNNN_left_depth.npy pose_left.txt``, 640x480
-  frames) anywhere below ``DIR``.
+  frames) anywhere below ``DIR``; its poses are read by
+  :func:`tcstereo_cli.io.poses.read_tartanair_poses` (NED body axes turned into the camera's).
 
 Folder sources draw a random sequence (weighted by its number of clips) and a random
 start, and get the full stereo augmentation (:mod:`tcstereo_cli.train.augment`).
@@ -49,7 +50,7 @@ import torch
 from torch import Tensor
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.geometry.pose import make_pose, quat_to_matrix
+from tcstereo_cli.io.poses import read_tartanair_poses
 from tcstereo_cli.train.augment import AugmentConfig, augment_clip
 from tcstereo_cli.wording import inflect, plural
 
@@ -69,9 +70,7 @@ __all__ = [
     "build_sources",
     "check_crop_fits",
     "make_validation_clips",
-    "ned_to_camera_pose",
     "parse_data_spec",
-    "read_tartanair_poses",
     "resolve_data_spec",
 ]
 
@@ -97,9 +96,6 @@ TARTANAIR_TEST_KEYWORDS: tuple[str, ...] = tuple(
     ]
     for level in ("Easy", "Hard")
 )
-
-# Camera axes in NED body axes: camera x = body y (right), y = body z (down), z = body x (forward).
-_NED_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 Batch = dict[str, Tensor]
 
@@ -190,58 +186,6 @@ def resolve_data_spec(text: str) -> str:
         else:
             out.append(f"{Path(body).resolve()}{suffix}")
     return ",".join(out)
-
-
-# ----------------------------------------------------------------------------- TartanAir poses
-
-
-def ned_to_camera_pose(t_xyz: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
-    """Our ``T_world_cam`` from one TartanAir ``pose_left.txt`` entry.
-
-    TartanAir gives the body-to-world pose in NED axes (body x forward, y right, z down):
-    ``p_world = R p_body + t``. The camera axes are a permutation of the body axes
-    (camera x = body y, camera y = body z, camera z = body x: the matrix ``P`` with
-    ``p_cam = P p_body``), so ``T_world_cam = [R Pᵀ | t]``; the world frame stays NED
-    (only relative motion matters). The reference builds the inverse of the same thing
-    (``P · [Rᵀ | −Rᵀ t]``, SPEC 3.10).
-
-    Args:
-        t_xyz: ``[3]`` position, metres. q_xyzw: ``[4]`` quaternion, scalar last.
-    Returns:
-        ``[4, 4]`` float64 camera-to-world pose.
-    """
-    R = quat_to_matrix(np.asarray(q_xyzw, dtype=np.float64))
-    return make_pose(R @ _NED_TO_CAM.T, np.asarray(t_xyz, dtype=np.float64))
-
-
-def read_tartanair_poses(path: Path) -> np.ndarray:
-    """``[N, 4, 4]`` float64 ``T_world_cam`` from a ``pose_left.txt`` (``tx ty tz qx qy qz qw`` lines).
-
-    Raises:
-        InputError: unreadable file, or a line without 7 numbers (names the line).
-    """
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise InputError(f"{path}: cannot read poses: {err.strerror or err}") from None
-    poses = []
-    for lineno, line in enumerate(lines, start=1):
-        tokens = line.split()
-        if not tokens or tokens[0].startswith("#"):
-            continue
-        try:
-            v = np.array([float(tok) for tok in tokens], dtype=np.float64)
-        except ValueError:
-            raise InputError(f"{path} line {lineno}: malformed number in {line.strip()!r}") from None
-        if v.shape != (7,) or not np.all(np.isfinite(v)):
-            raise InputError(f"{path} line {lineno}: expected 7 finite numbers (tx ty tz qx qy qz qw), got {len(v)}")
-        try:
-            poses.append(ned_to_camera_pose(v[:3], v[3:]))
-        except ValueError as err:
-            raise InputError(f"{path} line {lineno}: {err}") from None
-    if not poses:
-        raise InputError(f"{path}: no poses")
-    return np.stack(poses)
 
 
 # ----------------------------------------------------------------------------- sources
