@@ -29,13 +29,16 @@ calibration, :func:`tcstereo_cli.metrics.temporal_metrics` (aligned with the
 ground-truth flow when the pair is adjacent and a flow file exists, else by
 static-scene projection) and :func:`tcstereo_cli.metrics.self_consistency`.
 The pooling rule is that of :func:`tcstereo_cli.metrics.aggregate`. Only two
-frames are held in memory at a time.
+frames are held in memory at a time. The poses are checked against the ground truth of the
+first pairs (:class:`_PosesAgainstTruth`: a note when they do not fit it, naming the reading of the
+file that does), and a run that dropped the same pose file is named (:func:`_dropped_pose_file_note`).
 
 :func:`write_report` writes ``metrics.json``, ``report.md`` and PNG plots, all or none.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -49,7 +52,8 @@ import numpy as np
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.pose import check_pose
+from tcstereo_cli.geometry.pose import check_pose, make_pose
+from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
@@ -60,12 +64,13 @@ from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tol
 from tcstereo_cli.metrics import (
     aggregate,
     disparity_metrics,
+    ground_truth_consistency,
     region_metrics,
     self_consistency,
     temporal_metrics,
     valid_disparity,
 )
-from tcstereo_cli.run_folder import run_folder_of
+from tcstereo_cli.run_folder import run_folder_of, run_record
 from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
@@ -77,7 +82,7 @@ from tcstereo_cli.run_report import (
     unfinished_run_note,
 )
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
-from tcstereo_cli.wording import plural
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["EvalResult", "evaluate", "format_cell", "markdown_table", "write_report"]
 
@@ -93,8 +98,10 @@ SCENE_GT = ("disp0GT.pfm", "disp0.pfm")
 #: a scene's non-occlusion mask (255 = non-occluded, 128 = occluded, 0 = no ground truth or,
 #: in ETH3D's, occluded); a mask file named so is read with that meaning
 SCENE_MASK = "mask0nocc.png"
+#: a Middlebury / ETH3D scene's stereo pair, left and right
+SCENE_IMAGES = ("im0.png", "im1.png")
 #: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder)
-_SCENE_FILES = ("im0.png", "calib.txt", SCENE_MASK)
+_SCENE_FILES = (SCENE_IMAGES[0], "calib.txt", SCENE_MASK)
 #: a KITTI training folder's ``(ground truth, non-occluded ground truth)`` folders: 2015, 2012
 KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
 #: the folder of a Sintel training tree that holds its disparity, a folder per scene:
@@ -105,6 +112,19 @@ _TARTANAIR_FLOW = re.compile(r"^(\d+)_(\d+)_flow$")
 #: the flow file names eval reads, for messages
 FLOW_NAMES = ("flow from frame t to t+1 as .npy [H, W, 2] named by t (000012.npy) or as TartanAir names it "
               "(000012_000013_flow.npy)")
+#: how Sintel encodes disparity in the R, G and B channels of its PNGs, and how to turn one into a .npy eval reads
+SINTEL_DECODING = ("disparity = R * 4 + G / 2**6 + B / 2**14 px: save it as .npy, named as the PNG "
+                   "(b, g, r = cv2.imread(png).astype(float).transpose(2, 0, 1); "
+                   "numpy.save(npy, r * 4 + g / 2**6 + b / 2**14)), and pass their folder")
+#: frame pairs whose ground truth checks the poses (:class:`_PosesAgainstTruth`), the first ones
+POSE_CHECK_PAIRS = 3
+#: a pair's median |Δd| (px) of the ground truth against itself aligned with the poses, above which
+#: the poses do not fit it. Measured on a 160x120 sequence (disparities 10 to 60 px), aligned by flow
+#: or by projection: poses that fit give about 1e-6 px (bilinear sampling errs at depth edges only,
+#: which the mean of 0.16 to 0.3 px feels), those of a camera 6 cm off 0.007 to 0.01 px; the same
+#: poses written world-to-camera give 0.9 to 2.1 px, TartanAir's NED poses taken as a camera's 0.4
+#: to 1.3 px (quaternions read in the wrong order: 0.07 to 0.27 px, whose harm to the metrics is as small)
+GT_CONSISTENT_PX = 0.1
 #: how eval scores a pixel without a prediction, stated once in report.md
 HOLE_RULE = ("Holes: a pixel without a prediction (0, negative or non-finite) is scored as disparity 0, with its full "
              "error, in the accuracy and the temporal metrics (their density is the share of pixels with a "
@@ -284,6 +304,31 @@ def _scene_disparity(folder: Path) -> Path | None:
     return None
 
 
+def _scene_truth_elsewhere(scene: Path) -> Path | None:
+    """The ground-truth folder of a Middlebury / ETH3D scene whose folder holds its images
+    (:data:`SCENE_IMAGES`) but no ground truth, as ETH3D keeps it in a tree of its own
+    (``two_view_training/delivery_area_1l`` -> ``two_view_training_gt/delivery_area_1l``): the scene of
+    that name in a ``*_gt`` folder beside its tree (the tree's own name's first) that holds its ground
+    truth; None without one."""
+    tree = scene.parent
+    own = tree.parent / f"{tree.name}_gt"
+    trees = [own, *sorted(p for p in tree.parent.glob("*_gt") if p != own)]
+    return next((t / scene.name for t in trees if _scene_disparity(t / scene.name) is not None), None)
+
+
+def _scene_images_error(scene: Path) -> InputError:
+    """The one-line refusal of ``--gt`` given a stereo pair's folder without its ground truth (ETH3D's
+    ``two_view_training/<scene>``), naming the folder that holds it when there is one."""
+    held = (f"{scene}: a stereo pair's images ({', '.join(SCENE_IMAGES)}) without its ground truth "
+            f"({' or '.join(SCENE_GT)})")
+    truth = _scene_truth_elsewhere(scene)
+    found = _scene_disparity(truth) if truth is not None else None
+    if truth is not None and found is not None:
+        return InputError(f"{held}: pass --gt {truth}, which holds it ({found.name})")
+    return InputError(f"{held}: pass --gt the folder that holds the scene's ground truth (ETH3D's is "
+                      f"two_view_training_gt/{scene.name})")
+
+
 def _kitti_noc(gt_dir: Path) -> Path | None:
     """KITTI's non-occluded ground-truth folder beside ``gt_dir`` when that is a ``disp_occ_0`` (or
     KITTI 2012's ``disp_occ``); None otherwise."""
@@ -352,8 +397,13 @@ def _no_ground_truth(folder: Path) -> str:
         shown = ", ".join(p.name + "/" for p in folders[:4]) + (", ..." if len(folders) > 4 else "")
         what = f"{plural(len(folders), 'folder')} ({shown})"
         scenes = [p for p in folders if _scene_disparity(p) is not None]
+        truths = [t for p in folders if all((p / n).is_file() for n in SCENE_IMAGES)
+                  and (t := _scene_truth_elsewhere(p)) is not None][:1]
         if scenes:
             what += f", Middlebury / ETH3D scenes: give one scene folder (such as {scenes[0]})"
+        elif truths:
+            what += (f", the images of Middlebury / ETH3D scenes whose ground truth is in {truths[0].parent}: give "
+                     f"one scene folder there (such as {truths[0]})")
         found.append(what)
     if others:
         found.append(f"{plural(len(others), 'other file')} (e.g. {others[0].name})")
@@ -382,6 +432,8 @@ def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibrati
         return None
     try:
         return StereoCalibration(**settings["calibration"]), np.asarray(settings["rectification"]["R1"], dtype=np.float64)
+    except InputError:  # a ValueError too: a calibration that is no calibration is said, not passed over
+        raise
     except (ValueError, KeyError, TypeError):
         return None
 
@@ -439,6 +491,8 @@ def _resolve(
             gt_dir = gt_path
             if occ is None and (gt_path / SCENE_MASK).is_file():
                 occ, occ_scene = gt_path, gt_path / SCENE_MASK
+        elif all((gt_path / name).is_file() for name in SCENE_IMAGES):  # a scene's images, its truth elsewhere
+            raise _scene_images_error(gt_path)
         else:  # a KITTI training folder, or a folder of disparity maps
             gt_dir = next((gt_path / d for d, _ in KITTI_GT if (gt_path / d).is_dir()), gt_path)
             if occ is None:
@@ -563,10 +617,12 @@ def _read_map(path: Path) -> np.ndarray:
         if img is None or (img.dtype == np.uint16 and img.ndim == 2):
             raise
         channels = 1 if img.ndim == 2 else img.shape[2]
-        like = " (as Sintel's RGB-encoded disparity)" if img.dtype == np.uint8 and channels >= 3 else ""
+        sintel = img.dtype == np.uint8 and channels >= 3
+        like = " (as Sintel's RGB-encoded disparity)" if sintel else ""
+        how = f"; a Sintel disparity PNG holds {SINTEL_DECODING}" if sintel else ""
         bits = {np.dtype(np.uint8): "an 8-bit", np.dtype(np.uint16): "a 16-bit"}.get(img.dtype, f"a {img.dtype}")
         raise InputError(f"{path}: {bits} PNG of {plural(channels, 'channel')}{like} is not a disparity map eval reads: "
-                         "KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") from None
+                         f"KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px){how}") from None
 
 
 def _frame_occlusion(inp: _Inputs, idx: int, number: int, g: np.ndarray, occ_files: dict[int, Path] | None,
@@ -703,6 +759,93 @@ class _Frame:
     pred_path: Path
 
 
+def _pose_read_as(inp: _Inputs, idx: int, reading: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """Frame ``idx``'s pose (:func:`_pose_of`), or what it would be with the pose file read as
+    ``reading`` (one of :data:`~tcstereo_cli.geometry.pose_check.READINGS`) says: applied to the pose of
+    the physical camera, from which a rectified run's poses are the rectified camera's."""
+    T = _pose_of(inp.poses, idx, inp.poses_src)
+    if reading is None:
+        return T
+    rectified = _run_rectification(inp.run_settings)
+    if rectified is None:
+        return reading(T)
+    R1 = rectified[1]
+    return rectified_poses(reading(T @ make_pose(R1, np.zeros(3)))[None], R1)[0]
+
+
+@dataclass
+class _PosesAgainstTruth:
+    """Do the poses fit the ground truth? Checked on the first :data:`POSE_CHECK_PAIRS` pairs of frames
+    with ground truth, without images: frame t+1's ground truth aligned to frame t as the predictions
+    are (:func:`~tcstereo_cli.metrics.ground_truth_consistency`) matches frame t's (a median |Δd| of
+    about 0) with poses that fit, and not with poses written otherwise than they are read (world-to-camera,
+    other axes), which make the temporal metrics of a perfect prediction those of the poses.
+    A pair whose poses do not fit is tried with the other :data:`~tcstereo_cli.geometry.pose_check.READINGS`."""
+
+    #: ``(frame, next, median |Δd| as given, {other reading: its median}, tried only for a pair that does not fit)``
+    pairs: list[tuple[int, int, float, dict[str, float]]] = field(default_factory=list)
+
+    def add(self, inp: _Inputs, prev: _Frame, cur: _Frame, flow: np.ndarray | None, flow_valid: np.ndarray | None,
+            max_disp: float | None) -> None:
+        """Check the pair ``prev -> cur`` (aligned with ``flow`` and ``flow_valid`` when given, as its
+        temporal metrics are), while fewer than :data:`POSE_CHECK_PAIRS` pairs with a pixel to judge by are."""
+        if len(self.pairs) >= POSE_CHECK_PAIRS or prev.gt is None or cur.gt is None or prev.gt.shape != cur.gt.shape:
+            return
+        assert inp.calib is not None
+
+        def median(reading: Callable[[np.ndarray], np.ndarray] | None) -> float:
+            T_t, T_n = _pose_read_as(inp, prev.index, reading), _pose_read_as(inp, cur.index, reading)
+            return ground_truth_consistency(prev.gt, cur.gt, T_t, T_n, inp.calib, flow_t_to_next=flow,
+                                            flow_valid=flow_valid, max_disp=max_disp)["median_abs_dd"]
+
+        given = median(None)
+        if not math.isfinite(given):  # no pixel with ground truth in both frames
+            return
+        others = {} if given <= GT_CONSISTENT_PX else {
+            name: median(read) for name, read in READINGS.items() if name != "as given"}
+        self.pairs.append((prev.index, cur.index, given, others))
+
+    def note(self, inp: _Inputs) -> str | None:
+        """What eval says when the poses do not fit the ground truth on most pairs checked, naming the
+        reading of the file under which they do, if one does; None when they fit (or nothing was checked)."""
+        wrong = [p for p in self.pairs if p[2] > GT_CONSISTENT_PX]
+        if 2 * len(wrong) <= len(self.pairs):
+            return None
+        figure = float(np.median([p[2] for p in wrong]))
+        fitting = sorted((float(np.median([p[3][name] for p in wrong])), name) for name in wrong[0][3]
+                         if all(p[3][name] <= GT_CONSISTENT_PX for p in wrong))
+        if fitting:
+            hint = (f"read as {' or as '.join(name for _, name in fitting)}, the ground truth is consistent "
+                    f"(median {fitting[0][0]:.3f} px): is that how it was written?")
+        else:
+            hint = ("no other reading of it (world-to-camera, quaternions in w x y z order) fits either: are they this "
+                    "sequence's camera-to-world poses (T_world_cam) of the left camera, in metres, in its axes "
+                    "(x right, y down, z forward; TartanAir's NED poses are not)?")
+        return (f"the poses {inp.poses_src} do not fit the ground truth: aligned with them as the predictions are, "
+                f"frame t+1's ground truth differs from frame t's by a median |Δd| of {figure:.2f} px in "
+                f"{len(wrong)} of {plural(len(self.pairs), 'pair')} checked (frames {self.pairs[0][0]} to "
+                f"{self.pairs[-1][1]}; about 0 with poses that fit), so the temporal metrics measure the poses as "
+                f"much as the predictions; {hint}")
+
+
+def _dropped_pose_file_note(inp: _Inputs) -> str | None:
+    """What eval says when PRED is a run that stopped using this same pose file (its contents' sha256
+    as run.json ``settings.poses`` records it) as contradicting the images (run.json
+    ``poses.dropped_from``); None otherwise."""
+    recorded = ((inp.run_settings or {}).get("poses") or {}).get("sha256")
+    path = Path(inp.poses_src) if inp.poses_src is not None else None
+    if inp.pred_root is None or not isinstance(recorded, str) or path is None or not path.is_file():
+        return None
+    if hashlib.sha256(path.read_bytes()).hexdigest() != recorded:
+        return None
+    poses = (run_record(inp.pred_root / RUN_JSON)[0] or {}).get("poses")
+    dropped = poses.get("dropped_from") if isinstance(poses, dict) else None
+    if dropped is None:
+        return None
+    return (f"the run in {inp.pred_root} found this pose file ({path}) contradicting its images and ran without it "
+            f"from input frame {dropped} on (run.json poses.dropped_from); eval aligns the frames with it all the same")
+
+
 def _check_one_pose_per_frame(traj: Trajectory, src: str | None, pred_dir: Path, frames: Collection[int],
                               gt_frames: Collection[int] | None) -> None:
     """Refuse poses that a folder of predictions without frame times (no run.json) cannot pair with its
@@ -827,22 +970,27 @@ class _NonDisparity:
     nan: int = 0
     inf: int = 0
     negative: int = 0
+    unscored: int = 0  # of them, those where there is no ground truth to score them against
     frames: int = 0
     first: tuple[int, Path] | None = None  # the first frame holding one, and its prediction file
 
-    def count(self, idx: int, path: Path) -> None:
+    def count(self, idx: int, path: Path, scored: np.ndarray | None = None) -> None:
         """Add frame ``idx``'s prediction file ``path`` (read already, so readable): its values as stored,
-        which a PNG holds none of these among."""
+        which a PNG holds none of these among. ``scored``: the pixels with ground truth scored
+        (``[H, W]`` bool), None without ground truth."""
         suffix = path.suffix.lower()
         if suffix not in (".npy", ".pfm"):
             return
         d = np.asarray(np.load(path, mmap_mode="r") if suffix == ".npy" else read_pfm(path), dtype=np.float64)
         inf = np.isinf(d)
         with np.errstate(invalid="ignore"):
-            counts = (int(np.count_nonzero(np.isnan(d))), int(np.count_nonzero(inf)),
-                      int(np.count_nonzero((d < 0) & ~inf)))
+            negative = (d < 0) & ~inf
+        none = np.isnan(d) | inf | negative
+        counts = (int(np.count_nonzero(np.isnan(d))), int(np.count_nonzero(inf)), int(np.count_nonzero(negative)))
         if any(counts):
             self.nan, self.inf, self.negative = (a + b for a, b in zip((self.nan, self.inf, self.negative), counts))
+            if scored is not None and scored.shape == d.shape:
+                self.unscored += int(np.count_nonzero(none & ~scored))
             self.frames += 1
             self.first = self.first or (idx, path)
 
@@ -853,11 +1001,19 @@ class _NonDisparity:
             return None
         kinds = ", ".join(f"{n} {what}" for n, what in ((self.nan, "NaN"), (self.inf, "infinite"),
                                                         (self.negative, "negative")) if n)
-        how = ("scored as holes (disparity 0, with their full error)" if scored
-               else "taken as holes (left out of the self-consistency)")
-        return (f"{plural(self.nan + self.inf + self.negative, 'prediction pixel')} in {plural(self.frames, 'frame')} "
-                f"hold no disparity ({kinds}), the first in {_frame_label(inp, self.first[0], self.first[1])}: "
-                f"they are {how}")
+        total = self.nan + self.inf + self.negative
+        held = total - self.unscored  # where there is ground truth
+        how = "they are taken as holes (left out of the self-consistency)"
+        if scored and not self.unscored:
+            how = "they are scored as holes (disparity 0, with their full error)"
+        elif scored and not held:
+            how = "they lie where there is no ground truth, which the accuracy does not score"
+        elif scored:
+            how = (f"the {held} with ground truth {inflect(held, 'is', 'are')} scored as "
+                   f"{inflect(held, 'a hole', 'holes')} (disparity 0, with the full error), the other {self.unscored} "
+                   f"{inflect(self.unscored, 'lies', 'lie')} where there is none, which the accuracy does not score")
+        return (f"{plural(total, 'prediction pixel')} in {plural(self.frames, 'frame')} hold no disparity ({kinds}), "
+                f"the first in {_frame_label(inp, self.first[0], self.first[1])}: {how}")
 
 
 def _consecutive(truth: dict[int, int], i: int, j: int) -> bool:
@@ -994,6 +1150,8 @@ def evaluate(
         if not gt_files:
             raise InputError(_no_ground_truth(inp.gt_dir))
     temporal_ok = inp.poses is not None and inp.calib is not None
+    if temporal_ok and (note := _dropped_pose_file_note(inp)) is not None:
+        result.notes.append(note)
     if gt_files is None and not temporal_ok and est_poses is None:
         raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
                          "or trajectories (--est-poses, --ref-poses)")
@@ -1052,10 +1210,11 @@ def evaluate(
     hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
     overflow = 0
     no_disparity = _NonDisparity()
+    truth_check = _PosesAgainstTruth()
     prev: _Frame | None = None
     for idx in indices:
         ppath = pred_files[idx]
-        g = occ = None
+        g = occ = valid = None
         if gt_files is None:
             pred = _read_map(ppath)
         else:
@@ -1070,13 +1229,15 @@ def evaluate(
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
             hist += np.histogram(err, bins=HIST_EDGES)[0]
             overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
-        no_disparity.count(idx, ppath)
+        no_disparity.count(idx, ppath, valid)
         cur = _Frame(idx, pred, g, occ, ppath)
         if prev is not None and temporal_ok:
-            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp)
+            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp, truth_check)
         prev = cur
 
     if (note := no_disparity.note(inp, gt_files is not None)) is not None:
+        result.notes.append(note)
+    if (note := truth_check.note(inp)) is not None:
         result.notes.append(note)
     summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
     if result.frames:
@@ -1116,8 +1277,10 @@ def _pair_metrics(
     flow_files: dict[int, Path] | None,
     fvalid_files: dict[int, Path] | None,
     max_disp: float | None,
+    truth_check: _PosesAgainstTruth,
 ) -> None:
-    """Temporal metrics (with ground truth) and self-consistency of the pair ``prev -> cur``."""
+    """Temporal metrics (with ground truth) and self-consistency of the pair ``prev -> cur``, and the
+    check of the poses against its ground truth (``truth_check``, aligned as its temporal metrics are)."""
     assert inp.poses is not None and inp.calib is not None
     if prev.pred.shape != cur.pred.shape:
         raise InputError(f"frames {prev.index} and {cur.index}: predictions {prev.pred_path} and {cur.pred_path} "
@@ -1137,6 +1300,7 @@ def _pair_metrics(
         )
         result.pairs.append({"frame": prev.index, "next": cur.index,
                              "alignment": "flow" if flow is not None else "projection", **t})
+        truth_check.add(inp, prev, cur, flow, flow_valid, max_disp)
     s = self_consistency(prev.pred, cur.pred, T_t, T_n, inp.calib, max_disp=max_disp)
     result.self_pairs.append({"frame": prev.index, "next": cur.index, **s})
 

@@ -59,6 +59,7 @@ __all__ = [
     "bilinear_sample",
     "depth_edges",
     "disparity_metrics",
+    "ground_truth_consistency",
     "region_metrics",
     "self_consistency",
     "temporal_metrics",
@@ -482,6 +483,42 @@ def self_consistency(
     dd = np.abs(aligned[valid].astype(np.float64) - pred_t[valid].astype(np.float64))
     n = int(dd.size)
     return {"abs_dd": _mean(dd), "abs_dd_gt1": _pct(dd > 1.0, n), "abs_dd_gt3": _pct(dd > 3.0, n), "n_valid": n}
+
+
+def ground_truth_consistency(
+    gt_t: np.ndarray,
+    gt_next: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    flow_t_to_next: np.ndarray | None = None,
+    flow_valid: np.ndarray | None = None,
+    max_disp: float | None = None,
+) -> dict[str, float]:
+    """``|Δd|`` of the ground truth itself: frame ``t+1``'s aligned to frame ``t`` as
+    :func:`temporal_metrics` aligns a prediction (with the flow when given, else by the static-scene
+    projection of ``gt_t``), against ``gt_t``, over the pixels where both hold ground truth (a tap
+    on a pixel of ``t+1`` without ground truth leaves its sample out). Poses that fit the ground
+    truth give a median of about 0 (bilinear sampling is exact on smooth surfaces, and errs only
+    at depth edges, which the mean feels); wrong ones (world-to-camera, other axes) move every pixel.
+
+    Args:
+        gt_t, gt_next: ``[H, W]`` ground-truth disparity of ``t`` and ``t+1``, px (0 = none).
+        T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses.
+        calib: intrinsics and baseline.
+        flow_t_to_next, flow_valid: optional ground-truth flow ``[H, W, 2]`` and its validity.
+        max_disp: optional exclusive upper bound on valid ``gt_t``, px.
+    Returns:
+        ``{"median_abs_dd" (px), "abs_dd" (px, the mean), "n_valid"}``; NaN without a valid pixel.
+    """
+    gt_t = _check_map("ground_truth_consistency gt_t", gt_t)
+    _check_map("ground_truth_consistency gt_next", gt_next, gt_t.shape)
+    aligned, valid, _ = _align(gt_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t=gt_t,
+                               flow_t_to_next=flow_t_to_next, flow_valid=flow_valid, max_disp=max_disp,
+                               lift_holes=False)
+    dd = np.abs(aligned[valid].astype(np.float64) - gt_t[valid].astype(np.float64))
+    return {"median_abs_dd": float(np.median(dd)) if dd.size else float("nan"), "abs_dd": _mean(dd),
+            "n_valid": int(dd.size)}
 
 
 def aggregate(

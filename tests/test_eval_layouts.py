@@ -22,6 +22,10 @@ from tcstereo_cli.io.disparity import write_disparity_png, write_pfm
 
 H, W = 4, 6
 LEFT_OUT_NOTE = "the run paired its views leaving input frames out"
+#: how eval's refusal of an RGB-encoded PNG ends: Sintel's decoding, and how to turn one into a .npy
+SINTEL_HOW = ("; a Sintel disparity PNG holds disparity = R * 4 + G / 2**6 + B / 2**14 px: save it as .npy, named "
+              "as the PNG (b, g, r = cv2.imread(png).astype(float).transpose(2, 0, 1); numpy.save(npy, r * 4 + "
+              "g / 2**6 + b / 2**14)), and pass their folder")
 
 
 def full(value: float) -> np.ndarray:
@@ -211,7 +215,7 @@ def test_a_frame_paired_by_name_is_named_in_messages_by_its_prediction_and_its_g
     elif fault == "gt format":
         save_png(scene1, np.zeros((H, W, 3), np.uint8))
         what = (f"{scene1}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map "
-                "eval reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)")
+                "eval reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)" + SINTEL_HOW)
     elif fault == "no noc":
         noc1.unlink()
         what = f"no non-occluded ground truth numbered 1 in {training / 'disp_noc_0'}"
@@ -422,13 +426,63 @@ def test_a_folder_without_usable_ground_truth_says_what_it_holds_and_what_eval_r
         evaluate(tmp_path / "pred", scenes)
 
 
+def test_an_eth3d_image_folder_names_the_scene_s_ground_truth_folder(tmp_path: Path) -> None:
+    """ETH3D keeps a scene's images (two_view_training/<scene>: im0.png, im1.png, calib.txt) apart from
+    its ground truth (two_view_training_gt/<scene>); its im0.png was refused as 'an 8-bit PNG ... is
+    not a disparity map'."""
+    save_npy(tmp_path / "pred" / "000000.npy", full(1.0))
+    images = tmp_path / "eth3d" / "two_view_training" / "delivery_area_1l"
+    for name in ("im0.png", "im1.png"):
+        save_png(images / name, np.zeros((H, W), np.uint8))
+    (images / "calib.txt").write_text("baseline=60\n")
+    res = eval_cli(tmp_path / "pred", "--gt", images)
+    assert res.exit_code == 1 and res.output == (
+        f"Error: {images}: a stereo pair's images (im0.png, im1.png) without its ground truth (disp0GT.pfm or "
+        "disp0.pfm): pass --gt the folder that holds the scene's ground truth (ETH3D's is "
+        "two_view_training_gt/delivery_area_1l)\n"), res.output
+    truth = tmp_path / "eth3d" / "two_view_training_gt" / "delivery_area_1l"
+    pfm(truth / "disp0GT.pfm", full(1.0))
+    res = eval_cli(tmp_path / "pred", "--gt", images)
+    assert res.exit_code == 1 and res.output == (
+        f"Error: {images}: a stereo pair's images (im0.png, im1.png) without its ground truth (disp0GT.pfm or "
+        f"disp0.pfm): pass --gt {truth}, which holds it (disp0GT.pfm)\n"), res.output
+    with pytest.raises(InputError, match=r"it holds 1 folder \(delivery_area_1l/\), the images of Middlebury / ETH3D "
+                                         r"scenes whose ground truth is in .*two_view_training_gt: give one scene "
+                                         r"folder there \(such as .*two_view_training_gt/delivery_area_1l\); eval reads"):
+        evaluate(tmp_path / "pred", images.parent)
+    assert evaluate(tmp_path / "pred", truth).frames[0]["all"]["epe"] == 0.0  # as the message says
+
+
+def sintel_png(path: Path, d: np.ndarray) -> Path:
+    """``d`` encoded as Sintel's SDK writes disparity (sintel_io.disparity_write): R = d / 4, G = d * 2**6
+    and B = d * 2**14, each modulo 256 and floored."""
+    rgb = np.dstack([np.floor(d / 4), np.floor((d * 2**6) % 256), np.floor((d * 2**14) % 256)]).astype(np.uint8)
+    return save_png(path, rgb[:, :, ::-1])  # OpenCV writes BGR
+
+
+def test_the_sintel_refusal_s_conversion_gives_back_the_disparity(tmp_path: Path) -> None:
+    """The code the message gives, run on Sintel-encoded PNGs, writes .npy files eval scores exactly (to
+    the encoding's 2**-14 px)."""
+    d = np.linspace(0.5, 200.0, H * W).reshape(H, W).astype(np.float32)
+    save_npy(tmp_path / "pred" / "frame_0001.npy", d)
+    png = sintel_png(tmp_path / "disparities" / "alley_1" / "frame_0001.png", d)
+    res = eval_cli(tmp_path / "pred", "--gt", png.parent)
+    assert res.exit_code == 1 and res.output.endswith(SINTEL_HOW + "\n"), res.output
+    code = SINTEL_HOW.split("(", 1)[1].rsplit(")", 1)[0]
+    npy = tmp_path / "converted" / "frame_0001.npy"
+    npy.parent.mkdir()
+    exec(code, {"cv2": cv2, "numpy": np, "png": str(png), "npy": str(npy)})
+    r = evaluate(tmp_path / "pred", npy.parent)
+    assert r.frames[0]["all"]["epe"] < 2**-14 and r.frames[0]["all"]["n_valid"] == H * W
+
+
 def test_sintel_rgb_encoded_disparity_is_refused_naming_the_formats_eval_reads(tmp_path: Path) -> None:
     save_npy(tmp_path / "pred" / "frame_0001.npy", full(1.0))
     sintel = save_png(tmp_path / "alley_1" / "frame_0001.png", np.zeros((H, W, 3), np.uint8))
     res = eval_cli(tmp_path / "pred", "--gt", tmp_path / "alley_1")
     assert res.exit_code == 1, res.output
     assert (f"{sintel}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map eval "
-            "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)") in res.output
+            "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)" + SINTEL_HOW) in res.output
 
 
 def sintel_training(root: Path) -> Path:
@@ -457,7 +511,7 @@ def test_sintel_disparity_is_refused_saying_so_wherever_gt_points_into_its_train
     res = eval_cli(tmp_path / "pred", "--gt", tmp_path / where)
     assert res.exit_code == 1 and res.output == (
         f"Error: {first}: an 8-bit PNG of 3 channels (as Sintel's RGB-encoded disparity) is not a disparity map eval "
-        "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)\n"), res.output
+        "reads: KITTI 16-bit single-channel PNG (value / 256 px), .npy or .pfm (float px)" + SINTEL_HOW + "\n"), res.output
 
 
 def test_gt_given_a_disparity_file_asks_for_its_folder(tmp_path: Path) -> None:

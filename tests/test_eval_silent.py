@@ -65,6 +65,31 @@ def test_values_that_are_no_disparity_are_counted_in_a_note_and_scored_as_holes(
     assert "note: 5 prediction pixels in 2 frames hold no disparity (2 NaN, 2 infinite, 1 negative)" in res.output
 
 
+def test_values_that_are_no_disparity_where_there_is_no_ground_truth_are_not_said_to_be_scored(tmp_path: Path) -> None:
+    """A Middlebury-like .pfm holding inf where the ground truth has none (here 3 pixels of frame 1):
+    they are no holes scored with their full error, and the note counted them as such."""
+    seq, pred = make_sequence(tmp_path)
+    g1 = gt_disp(1)
+    g1[0, :3] = 0.0  # no ground truth
+    np.save(seq / "disp" / "000001.npy", g1)
+    p1 = gt_disp(1)
+    p1[0, :3] = np.inf
+    (pred / "000001.npy").unlink()
+    write_pfm(pred / "000001.pfm", p1)
+    r = evaluate(pred, seq)
+    assert r.frames[1]["all"]["epe"] == pytest.approx(0.0, abs=1e-6)  # nothing was scored of them
+    assert r.notes == [f"3 prediction pixels in 1 frame hold no disparity (3 infinite), the first in frame 1 "
+                       f"(prediction {pred / '000001.pfm'}): they lie where there is no ground truth, which the "
+                       "accuracy does not score"]
+    p1[5, 5] = np.inf  # and one where there is ground truth
+    write_pfm(pred / "000001.pfm", p1)
+    r = evaluate(pred, seq)
+    assert r.frames[1]["all"]["density"] == pytest.approx(100 * (H * W - 4) / (H * W - 3))
+    assert r.notes == [f"4 prediction pixels in 1 frame hold no disparity (4 infinite), the first in frame 1 "
+                       f"(prediction {pred / '000001.pfm'}): the 1 with ground truth is scored as a hole (disparity 0, "
+                       "with the full error), the other 3 lie where there is none, which the accuracy does not score"]
+
+
 def test_a_clean_prediction_gets_no_such_note_and_report_md_states_the_hole_rule_once(tmp_path: Path) -> None:
     seq, pred = make_sequence(tmp_path)
     r = evaluate(pred, seq)

@@ -30,7 +30,9 @@ _POSES_HELP = (
     "Pose i is frame i's when the file has one pose per frame; TUM / EuRoC at another rate is matched by the "
     "frames' times, which only a tcstereo run folder records (run.json): for a plain folder of predictions, a "
     "file of another length is refused. Files are taken as the left camera's as written: KITTI odometry ground "
-    "truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour camera 2 (image_2/)."
+    "truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour camera 2 (image_2/). "
+    "With --gt, the poses are checked against the ground truth of the first frame pairs: a note says when "
+    "they do not fit it (a file written world-to-camera, other axes), and which reading of the file does."
 )
 
 
