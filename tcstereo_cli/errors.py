@@ -11,8 +11,12 @@ class TcstereoError(Exception):
     """A fault the user can act on; ``str(err)`` is a single line."""
 
 
-class InputError(TcstereoError):
-    """Malformed, missing or inconsistent input (files, poses, calibration, frames)."""
+class InputError(TcstereoError, ValueError):
+    """Malformed, missing or inconsistent input (files, poses, calibration, frames).
+
+    Also a :class:`ValueError`, the type Python code raises for a bad argument, so a library
+    caller that catches ``ValueError`` catches it.
+    """
 
 
 class OutputError(TcstereoError):

@@ -103,9 +103,9 @@ class _CountingOptimizer:
 def test_training_predictor_keeps_every_clip_temporal_when_one_clip_has_no_coverage() -> None:
     """Batch of 2 clips; on frame 1 clip 1's camera turns round (warp coverage 0), clip 0
     stays put (coverage 1). The training predictor does not fall back and clip 0 uses its
-    own warp (sparse mask all ones; same disparity as clip 0 run alone), while the
-    inference-default predictor (min_coverage 0.2) sends the whole batch to WTA: clip 0's
-    sparse mask is then frame 0's WTA mask (mean 0.46875 with these weights)."""
+    own warp (sparse mask all ones; same disparity as clip 0 run alone); the
+    inference-default predictor (min_coverage 0.2) sends clip 1 alone to WTA (per batch item:
+    it sent the whole batch, moving clip 0 by ~2 px)."""
     model = _model()
     left, right = _images(2, seed=0)
     K = torch.tensor(K1).expand(2, 3, 3).clone()
@@ -123,16 +123,16 @@ def test_training_predictor_keeps_every_clip_temporal_when_one_clip_has_no_cover
     assert p1.aux["sparse_mask"].mean(dim=(1, 2, 3)).tolist() == [1.0, 0.0]
 
     q1, _ = default.step(left, right, state, K, bl, T1, grad=True)
-    assert (q1.fell_back, q1.temporal) == (True, False) and "warped_mask" not in q1.aux
-    assert torch.equal(q1.aux["sparse_mask"], p0.aux["sparse_mask"])  # WTA, as on frame 0
-    assert q1.aux["sparse_mask"][0].mean().item() == 0.46875
+    assert (q1.fell_back, q1.temporal, q1.item_fell_back) == (True, False, (False, True))
+    assert torch.equal(q1.aux["sparse_mask"][1], p0.aux["sparse_mask"][1])  # clip 1: WTA, as on frame 0
+    assert q1.aux["sparse_mask"][0].mean().item() == 1.0  # clip 0: its own warp
 
-    # clip 0 in the batch behaves as clip 0 alone (the default's fallback moves it by ~2 px)
+    # clip 0 in the batch behaves as clip 0 alone, with either predictor
     s0 = trainer.init_state()
     _, s0 = trainer.step(left[:1], right[:1], s0, K[:1], bl[:1], T0[:1], grad=True)
     alone, _ = trainer.step(left[:1], right[:1], s0, K[:1], bl[:1], T1[:1], grad=True)
     assert torch.allclose(alone.disparity, p1.disparity[:1], atol=1e-3)
-    assert (alone.disparity - q1.disparity[:1]).abs().max().item() > 0.5
+    assert torch.allclose(alone.disparity, q1.disparity[:1], atol=1e-3)
 
 
 class _Stop(Exception):

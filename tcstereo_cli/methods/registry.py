@@ -92,13 +92,16 @@ class StereoMethod(Protocol):
 
         Args:
             left, right: ``[H, W, 3]`` uint8 RGB rectified images of the same size.
-            state: the state returned by the previous call (or :meth:`init_state`).
-            calib: calibration of these images (already rescaled), or ``None``
-                when the user gave none.
+            state: the state returned by the previous call (or :meth:`init_state`;
+                ``None`` starts a stream too).
+            calib: calibration of these images (already rescaled), a
+                :class:`StereoCalibration`, or ``None`` when the user gave none.
             T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left
                 camera at this frame, or ``None`` without poses.
         Returns:
             ``(output, new_state)``; ``output.disparity`` is ``[H, W]`` float32.
+        Raises:
+            InputError: images, a calibration, a pose or a state the method cannot take.
         """
 
     def describe(self) -> dict[str, Any]:
@@ -126,16 +129,19 @@ def check_option(who: str, name: str, value: Any, kind: str) -> None:
 
 
 def check_stereo_images(left: Any, right: Any, who: str) -> None:
-    """Raise ``ValueError`` (prefixed ``who``) unless ``left`` and ``right`` are what
-    :meth:`StereoMethod.step` takes: numpy ``[H, W, 3]`` uint8 RGB arrays of one shape. Float
-    images in [0, 1] or 16-bit ones would otherwise be matched as if they were 0..255."""
+    """Raise :class:`InputError` (prefixed ``who``) unless ``left`` and ``right`` are what
+    :meth:`StereoMethod.step` takes: numpy ``[H, W, 3]`` uint8 RGB arrays of one shape, not
+    empty. Float images in [0, 1] or 16-bit ones would otherwise be matched as if they were
+    0..255, and empty ones fail deep in OpenCV."""
     for label, img in (("left", left), ("right", right)):
         if not isinstance(img, np.ndarray):
-            raise ValueError(f"{who}: {label} must be a numpy [H, W, 3] uint8 array, got {type(img).__name__}")
+            raise InputError(f"{who}: {label} must be a numpy [H, W, 3] uint8 array, got {type(img).__name__}")
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ValueError(f"{who}: {label} must be [H, W, 3] uint8 RGB (0..255), got {list(img.shape)} {img.dtype}")
+            raise InputError(f"{who}: {label} must be [H, W, 3] uint8 RGB (0..255), got {list(img.shape)} {img.dtype}")
+        if img.size == 0:
+            raise InputError(f"{who}: {label} is empty ({img.shape[1]}x{img.shape[0]} px)")
     if left.shape != right.shape:
-        raise ValueError(f"{who}: left {list(left.shape)} and right {list(right.shape)} differ in size")
+        raise InputError(f"{who}: left {list(left.shape)} and right {list(right.shape)} differ in size")
 
 
 Factory = Callable[..., StereoMethod]

@@ -96,9 +96,9 @@ class SGBMMethod:
 
     def __init__(self, max_disp: float = DEFAULT_MAX_DISP, block_size: int = 5, fill: bool = False) -> None:
         if not max_disp > 0:
-            raise ValueError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
+            raise InputError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
         if block_size < 1 or block_size % 2 == 0:
-            raise ValueError(f"SGBMMethod: block_size must be odd and >= 1, got {block_size}")
+            raise InputError(f"SGBMMethod: block_size must be odd and >= 1, got {block_size}")
         self.max_disp = float(max_disp)
         self.block_size = int(block_size)
         self.fill = bool(fill)
@@ -161,15 +161,17 @@ class SGBMMethod:
         """Disparity of one rectified pair.
 
         Args:
-            left, right: ``[H, W, 3]`` uint8 RGB, same size.
+            left, right: ``[H, W, 3]`` uint8 RGB, same size, wider than :data:`MIN_DISPARITIES`.
             state, calib, T_world_cam: unused (SGBM is per frame).
         Returns:
             ``(MethodOutput(disparity [H, W] float32, info), None)``; info holds
             ``valid_fraction`` (before filling) and ``num_disparities``.
+        Raises:
+            InputError: images :func:`check_stereo_images` refuses, or too narrow ones.
         """
         check_stereo_images(left, right, "SGBMMethod.step")
         if left.shape[1] <= MIN_DISPARITIES:  # OpenCV asserts, or crashes the process, on narrower ones
-            raise ValueError(f"SGBMMethod.step: images must be wider than {MIN_DISPARITIES} px, got {left.shape[1]}")
+            raise InputError(f"SGBMMethod.step: images must be wider than {MIN_DISPARITIES} px, got {left.shape[1]}")
         n = num_disparities_for(self.max_disp, left.shape[1])
         raw = self._matcher(n).compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
         disp = raw.astype(np.float32) / 16.0

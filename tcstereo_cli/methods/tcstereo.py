@@ -17,7 +17,10 @@ Weights (``--weights PATH``):
   (``tcstereo_cli/weights/default.pt``, our format), when present.
 
 A frame without a calibration or without a pose runs in single-frame mode (a pose
-without a calibration cannot be used to warp).
+without a calibration cannot be used to warp). :meth:`TCStereoMethod.step` takes the
+calibration as a :class:`StereoCalibration` (what ``io.calib.read_calibration`` returns) and
+the pose as a ``[4, 4]`` rigid motion (:func:`~tcstereo_cli.geometry.pose.check_pose`); a
+``state`` of None starts a new stream, as :meth:`TCStereoMethod.init_state` does.
 
 Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
 (with the calibration scaled to match) and its disparity is resized back to the frame
@@ -98,6 +101,24 @@ def network_scale(net_scale: float | str, width: int, net_width: int | None) -> 
     if net_width is None:
         return 1.0
     return min(max(net_width / width, AUTO_MIN_SCALE), AUTO_MAX_SCALE, AUTO_MAX_WIDTH * net_width / width)
+
+
+def _pose_matrix(T_world_cam: Any) -> np.ndarray:
+    """``T_world_cam`` as a ``[4, 4]`` float64 array, checked to be a rigid motion
+    (:func:`~tcstereo_cli.geometry.pose.check_pose`, as a pose file's are).
+
+    Raises:
+        InputError: ``"tcstereo: T_world_cam must be [4, 4], got [3, 4]"``; not numbers; not rigid.
+    """
+    try:
+        T = np.asarray(T_world_cam, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"tcstereo: T_world_cam must be a [4, 4] array of numbers, got "
+                         f"{type(T_world_cam).__name__}") from None
+    if T.shape != (4, 4):
+        raise InputError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
+    check_pose(T, "tcstereo: T_world_cam")
+    return T
 
 
 def _check_net_scale(net_scale: float | str) -> float | str:
@@ -275,9 +296,11 @@ class TCStereoMethod:
 
         Raises:
             InputError: a size the network cannot take: at most :data:`NET_MIN_LONG_SIDE_PX` on
-                its longer side, or a side over the frames' limit (``resize.FRAME_SIDE_PX``).
+                its longer side, or a side over the frames' limit (``resize.FRAME_SIDE_PX``); empty
+                frames.
         """
-
+        if min(size_hw) < 1:
+            raise InputError(f"tcstereo: the frames are empty ({size_hw[1]}x{size_hw[0]} px)")
         factor = network_scale(self.net_scale, size_hw[1], self.net_width)
         net = scaled_size(size_hw, factor)
         if max(net) <= NET_MIN_LONG_SIDE_PX or max(net) > FRAME_SIDE_PX[1]:
@@ -296,19 +319,38 @@ class TCStereoMethod:
         T_world_cam: np.ndarray | None,
     ) -> tuple[MethodOutput, Any]:
         """One frame: ``left, right [H, W, 3] uint8`` RGB, ``T_world_cam [4, 4]`` or None ->
-        ``MethodOutput(disparity [H, W] float32 pixels, info)``."""
+        ``MethodOutput(disparity [H, W] float32 pixels, info)``.
+
+        ``state`` is what :meth:`init_state` or the previous step returned, or None (a new
+        stream); ``calib`` a :class:`StereoCalibration` or None (single-frame mode).
+
+        Raises:
+            InputError: images :func:`check_stereo_images` refuses; frames of another network size
+                than the stream's; a ``calib`` that is no :class:`StereoCalibration`; a pose that is
+                not a ``[4, 4]`` rigid motion; a ``state`` that is not this method's.
+        """
         import torch
 
+        from tcstereo_cli.model.predictor import StreamState
+
         check_stereo_images(left, right, "tcstereo")
+        state = self.init_state() if state is None else state
+        if not isinstance(state, StreamState):
+            raise InputError(f"tcstereo: state must be what init_state() or step() returned, or None; "
+                             f"got {type(state).__name__}")
+        if calib is not None and not isinstance(calib, StereoCalibration):
+            raise InputError(f"tcstereo: calib must be a StereoCalibration (as read_calibration returns) or None, "
+                             f"got {type(calib).__name__}")
+        T = None if T_world_cam is None else _pose_matrix(T_world_cam)
 
         def to_tensor(img: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
 
         size = left.shape[:2]
         net_size = self.network_size(size)
-        stream = getattr(state, "image_size", None)  # (H, W) the network saw on this stream's frames
+        stream = state.image_size  # (H, W) the network saw on this stream's frames
         if stream is not None and stream != net_size:
-            raise ValueError(f"tcstereo: frames of {size[1]}x{size[0]} (the network sees {net_size[1]}x{net_size[0]}) "
+            raise InputError(f"tcstereo: frames of {size[1]}x{size[0]} (the network sees {net_size[1]}x{net_size[0]}) "
                              f"after frames the network saw at {stream[1]}x{stream[0]}; start a new stream "
                              "with init_state()")
         if net_size != size:
@@ -319,11 +361,7 @@ class TCStereoMethod:
         if calib is not None:
             K = torch.from_numpy(calib.K).float()[None]
             baseline = torch.tensor([calib.baseline_m], dtype=torch.float32)
-            if T_world_cam is not None:
-                T = np.asarray(T_world_cam, dtype=np.float64)
-                if T.shape != (4, 4):
-                    raise ValueError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
-                check_pose(T, "tcstereo: T_world_cam")  # a rigid motion, as read from a pose file
+            if T is not None:
                 pose = torch.from_numpy(T)[None]
         prediction, state = self.predictor.step(to_tensor(left), to_tensor(right), state, K, baseline, pose)
         disparity = resize_disparity(prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32), size)

@@ -30,6 +30,18 @@ Modes per frame:
 * **fallback** -- temporal, but the forward-warped mask covers less than
   ``min_coverage`` of the feature-resolution frame (scene cut, pose jump, very large
   motion): the network re-initialises from WTA and ``Prediction.fell_back`` is True.
+  In a batch this is decided per item (:attr:`Prediction.item_fell_back`): the items
+  below ``min_coverage`` start from WTA, the others stay temporal (the network decides
+  for the whole batch, so such a batch runs it a second time, on the temporal items).
+
+Poses are checked to be rigid motions (:func:`~tcstereo_cli.geometry.pose.check_pose`, as a
+pose file's are); faults in the inputs raise :class:`~tcstereo_cli.errors.InputError` (a
+``ValueError``).
+
+The predictor runs the network at the size of the images it is given: it does not apply
+the ``tcstereo`` method's network scale (``--net-scale``, :meth:`TCStereoMethod.network_size
+<tcstereo_cli.methods.tcstereo.TCStereoMethod.network_size>`); resize the frames and scale
+``K`` first, or drive the network through the method.
 
 Precision: ``"fp32"``, ``"bf16"``, ``"fp16"`` or ``"auto"`` (CUDA: bf16 where supported,
 else fp16; CPU: bf16 when the CPU has AMX or AVX-512-BF16 units, else fp32). Autocast
@@ -48,6 +60,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import warnings
 from collections.abc import Iterable, Iterator
@@ -58,7 +71,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from tcstereo_cli.errors import TcstereoError
+from tcstereo_cli.errors import InputError, TcstereoError
+from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.geometry.warp import invert_rigid
 from tcstereo_cli.model.padding import InputPadder
 
@@ -90,8 +104,12 @@ class StreamState:
         fmap1: ``[B, C, h, w]`` previous left matching features.
         T_world_cam: ``[B, 4, 4]`` float64 camera-to-world pose of the previous frame, or
             ``None`` when that frame had no pose.
-        fallbacks: how many frames of this stream fell back to frame-0 initialisation.
-        image_size: ``(H, W)`` of the unpadded images of this stream.
+        fallbacks: how many frames of this stream fell back to frame-0 initialisation
+            (in a batch: in how many frames any item did).
+        image_size: ``(H, W)`` of the unpadded images given to :meth:`Predictor.step` on this
+            stream: through the ``tcstereo`` method, the network's size (the frames resized by
+            its network scale, :meth:`~tcstereo_cli.methods.tcstereo.TCStereoMethod.network_size`),
+            not the frames' own.
     """
 
     frame_index: int = 0
@@ -112,11 +130,18 @@ class Prediction:
             full-resolution pixels, unpadded.
         disp_q: ``[B, 1, h, w]`` refined feature-resolution disparity (padded coordinates).
         fell_back: True when a pose was given but the warp covered less than
-            ``min_coverage``, so the frame was initialised from scratch (WTA).
-        temporal: True when the previous frame's state was used (and did not fall back).
-        coverage: mean fraction of the feature-resolution frame covered by the forward
-            warp, or None when no warp was made.
-        aux: the network's intermediates (``ModelOutput.aux``), for tests and losses.
+            ``min_coverage``, so the frame was initialised from scratch (WTA); in a batch,
+            when any item fell back.
+        coverage: fraction of the feature-resolution frame covered by the forward warp
+            (in a batch, the mean of :attr:`item_coverage`), or None when no warp was made.
+        temporal: True when the previous frame's state was used (and did not fall back);
+            in a batch, when it was for every item.
+        aux: the network's intermediates (``ModelOutput.aux``), for tests and losses. In a
+            batch where only some items fell back, the entries of both runs of the network,
+            merged per item (the warp's, ``warped_*`` and ``backward_grid``, are left out).
+        item_fell_back: ``[B]`` :attr:`fell_back` of each batch item.
+        item_coverage: ``[B]`` coverage of each batch item, or None when no warp was made.
+        item_temporal: ``[B]`` :attr:`temporal` of each batch item.
     """
 
     disparity: Tensor
@@ -125,6 +150,9 @@ class Prediction:
     coverage: float | None
     temporal: bool = False
     aux: dict[str, Any] = field(default_factory=dict)
+    item_fell_back: tuple[bool, ...] = ()
+    item_coverage: tuple[float, ...] | None = None
+    item_temporal: tuple[bool, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -198,7 +226,40 @@ def _check(name: str, x: Any, shape: tuple[int | None, ...]) -> None:
     if not ok:
         want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
         got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-        raise ValueError(f"{name}: expected a tensor of shape {want}, got {got}")
+        raise InputError(f"{name}: expected a tensor of shape {want}, got {got}")
+
+
+def _check_poses(T_world_cam: Tensor) -> None:
+    """Each ``[4, 4]`` pose of ``T_world_cam [B, 4, 4]`` is a rigid motion
+    (:func:`~tcstereo_cli.geometry.pose.check_pose`); raises :class:`InputError` naming the item."""
+    poses = T_world_cam.detach().to("cpu", torch.float64).numpy()
+    for i, T in enumerate(poses):
+        check_pose(T, "step: T_world_cam" if len(poses) == 1 else f"step: T_world_cam[{i}]")
+
+
+def _items(x: Any, idx: Tensor) -> Any:
+    """The batch items ``idx`` of a tensor ``[B, ...]``, or of each tensor in a list, tuple
+    or :class:`TemporalInput` (its fields)."""
+    if isinstance(x, Tensor):
+        return x.index_select(0, idx)
+    if isinstance(x, (list, tuple)):
+        return type(x)(_items(v, idx) for v in x)
+    return dataclasses.replace(x, **{f.name: _items(getattr(x, f.name), idx) for f in dataclasses.fields(x)})
+
+
+def _merge_items(full: Any, part: Any, idx: Tensor) -> Any:
+    """``full`` (batch ``[B, ...]``) with its items ``idx`` replaced by ``part`` (``[len(idx), ...]``),
+    recursing into lists, tuples and dicts; None where the two do not hold the same structure
+    (a dict keeps the keys both have)."""
+    if isinstance(full, Tensor) and isinstance(part, Tensor):
+        fits = full.shape[1:] == part.shape[1:] and part.shape[0] == len(idx) and full.dtype == part.dtype
+        return full.index_copy(0, idx, part) if fits else None
+    if isinstance(full, (list, tuple)) and isinstance(part, (list, tuple)) and len(full) == len(part):
+        return type(full)(_merge_items(a, b, idx) for a, b in zip(full, part))
+    if isinstance(full, dict) and isinstance(part, dict):
+        merged = {k: _merge_items(full[k], part[k], idx) for k in full if k in part}
+        return {k: v for k, v in merged.items() if v is not None}
+    return None
 
 
 def _check_pixels(name: str, x: Tensor) -> None:
@@ -206,9 +267,9 @@ def _check_pixels(name: str, x: Tensor) -> None:
     float image no brighter than 1 (one scaled to ``[0, 1]`` reads as black here)."""
     lo, hi = (float(v) for v in torch.aminmax(x.detach()))
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ValueError(f"{name}: the image holds NaN or infinite values")
+        raise InputError(f"{name}: the image holds NaN or infinite values")
     if lo < 0 or hi > 255:
-        raise ValueError(f"{name}: RGB values must be in [0, 255], got {lo:g}..{hi:g}")
+        raise InputError(f"{name}: RGB values must be in [0, 255], got {lo:g}..{hi:g}")
     if x.is_floating_point() and 0 < hi <= 1:
         warnings.warn(f"{name}: the image's values are at most {hi:g}; step takes RGB in [0, 255], not [0, 1]",
                       stacklevel=3)
@@ -339,7 +400,7 @@ class Predictor:
         if self.single_frame or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
             return None
         if K is None or baseline is None:
-            raise ValueError("step: a pose needs K and baseline (pass them, or no pose)")
+            raise InputError("step: a pose needs K and baseline (pass them, or no pose)")
         from tcstereo_cli.model.tcstereo import TemporalInput
 
         _check("K", K, (batch, 3, 3))
@@ -379,16 +440,18 @@ class Predictor:
             K: ``[B, 3, 3]`` intrinsics of these (unpadded) images, pixels; needed with a pose.
             baseline: ``[B]`` stereo baseline, metres; needed with a pose.
             T_world_cam: ``[B, 4, 4]`` camera-to-world pose of the left camera (any float
-                dtype; used in float64), or ``None`` (single-frame mode for this frame,
-                and the next frame cannot use this one).
+                dtype; used in float64; each a rigid motion), or ``None`` (single-frame mode for
+                this frame, and the next frame cannot use this one).
             grad: run with autograd (training); default ``torch.inference_mode``.
 
         Returns:
-            ``(prediction, new_state)``; ``state`` is not modified.
+            ``(prediction, new_state)``; ``state`` is not modified. Items whose warp covers less
+            than ``min_coverage`` fall back, each on its own (:attr:`Prediction.item_fell_back`).
 
         Raises:
-            ValueError: bad shapes, values outside ``[0, 255]`` (or NaN), or an image size
-                different from the stream's.
+            InputError: bad shapes, values outside ``[0, 255]`` (or NaN), a pose that is not a
+                rigid motion (NaN, a scaled rotation, ...), or an image size different from the
+                stream's.
         """
         _check("left", left, (None, 3, None, None))
         b, _, h, w = left.shape
@@ -396,11 +459,12 @@ class Predictor:
         _check_pixels("left", left)
         _check_pixels("right", right)
         if state.image_size is not None and state.image_size != (h, w):
-            raise ValueError(
+            raise InputError(
                 f"step: image size {(h, w)} differs from this stream's {state.image_size}; start a new stream"
             )
         if T_world_cam is not None:
             _check("T_world_cam", T_world_cam, (b, 4, 4))
+            _check_poses(T_world_cam)
         padder = InputPadder(left.shape, self.divis_by)
         left_p, right_p = padder.pad(self._image(left), self._image(right))
         temporal = self._temporal_input(state, K, baseline, T_world_cam, padder, b)
@@ -413,16 +477,31 @@ class Predictor:
                 left_p, right_p, temporal=temporal, iters=self.iters,
                 min_coverage=self.min_coverage if temporal is not None else 0.0,
             )
+            # the network falls back for the whole batch when one item is below min_coverage
+            item_coverage = None if out.coverage is None else tuple(out.coverage.float().tolist())
+            item_fell_back = (False,) * b if temporal is None or item_coverage is None else \
+                tuple(c < self.min_coverage for c in item_coverage)
+            kept = [i for i, fell in enumerate(item_fell_back) if not fell]
+            if out.fell_back and kept:  # the others run temporally, on their own
+                idx = torch.tensor(kept, device=self.device)
+                again = self.model(
+                    left_p.index_select(0, idx), right_p.index_select(0, idx), temporal=_items(temporal, idx),
+                    iters=self.iters, min_coverage=0.0,
+                )
+                out = dataclasses.replace(out, **{name: _merge_items(getattr(out, name), getattr(again, name), idx)
+                                                  for name in ("disp", "disp_q", "net_list", "fmap1", "aux")})
         disparity = padder.unpad(out.disp).float()
-        fell_back = bool(out.fell_back) and temporal is not None
-        coverage = None if out.coverage is None else float(out.coverage.float().mean())
+        item_temporal = tuple(temporal is not None and not fell for fell in item_fell_back)
         prediction = Prediction(
             disparity=disparity.contiguous(),
             disp_q=out.disp_q.float().clone(),  # its own storage: changing it must not change the state's
-            fell_back=fell_back,
-            coverage=coverage,
-            temporal=temporal is not None and not fell_back,
+            fell_back=any(item_fell_back),
+            coverage=None if out.coverage is None else float(out.coverage.float().mean()),
+            temporal=all(item_temporal),
             aux=out.aux,
+            item_fell_back=item_fell_back,
+            item_coverage=item_coverage,
+            item_temporal=item_temporal,
         )
         new_state = StreamState(
             frame_index=state.frame_index + 1,
@@ -430,7 +509,7 @@ class Predictor:
             net_list=tuple(n.detach().float() for n in out.net_list),
             fmap1=out.fmap1.detach().float(),
             T_world_cam=None if T_world_cam is None else T_world_cam.detach().to(self.device, torch.float64).clone(),
-            fallbacks=state.fallbacks + int(fell_back),
+            fallbacks=state.fallbacks + int(any(item_fell_back)),
             image_size=(h, w),
         )
         return prediction, new_state
