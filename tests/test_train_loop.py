@@ -69,6 +69,9 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, seq_dir: P
                   on_step=lambda step, rec: os.kill(os.getpid(), signal.SIGINT) if step == 2 else None)
     assert first.interrupted and first.step == 2 and first.weights == {}
     assert (tmp_path / "b" / "checkpoints" / "last.pt").is_file()
+    with pytest.raises(InputError, match=r"the run is at step 2, past --steps 1; --steps must be larger than 2 to "
+                                         r"continue it, or --steps 2 to end it there and export its weights$"):
+        train(_config(seq_dir, ema=0.5, steps=1), tmp_path / "b", resume=True, quiet=True)
     resumed = train(cfg, tmp_path / "b", resume=True, quiet=True)
     assert resumed.step == 4 and not resumed.interrupted
 
@@ -161,14 +164,19 @@ def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq
         assert torch.allclose(v.float(), trained[k].float(), rtol=1e-3, atol=1e-3)
     with pytest.raises(OutputError, match="already holds a training run"):
         train(_config(seq_dir), out, quiet=True)
-    with pytest.raises(InputError, match="batch is 2 but the saved run used 1"):
-        train(_config(seq_dir, batch=2), out, resume=True, quiet=True)
+    with pytest.raises(InputError, match=r"^--resume: --batch 2, but the run was trained with 1; only --steps, "
+                                         r"--val-every, --ckpt-every, --device and --quiet may change$"):
+        train(_config(seq_dir, batch=2, ema=0.5), out, resume=True, quiet=True)
     with pytest.raises(InputError, match="no training state"):
         train(_config(seq_dir), tmp_path / "empty", resume=True, quiet=True)
     # resuming the finished run changes nothing: not its weights, not the recipe that made them
     before = {p: p.read_bytes() for p in (out / "model_fp16.json", out / "model_fp16.pt")}
     with pytest.raises(InputError, match=r"the training run is complete \(step 4 of 4\); --resume --steps N"):
         train(_config(seq_dir, ema=0.5), out, resume=True, quiet=True, command="tcstereo train --resume")
+    # --steps below the finished step said "complete (step 4 of 2)"
+    with pytest.raises(InputError, match=rf"^{out}: the run is at step 4, past --steps 2; --steps must be larger "
+                                         r"than 4 to continue it$"):
+        train(_config(seq_dir, ema=0.5, steps=2), out, resume=True, quiet=True)
     assert {p: p.read_bytes() for p in before} == before
 
 

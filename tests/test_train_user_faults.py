@@ -120,8 +120,29 @@ def test_resume_from_another_directory_and_of_old_relative_runs(tmp_path: Path, 
     old = _config(Path("seq"), steps=2)
     given = replace(old, data=str(tmp_path / "seq"))
     assert _check_resume(old, given).data == "seq"
-    with pytest.raises(InputError, match="--resume: data is"):
+    with pytest.raises(InputError, match=rf"^--resume: --data {tmp_path / 'other'}, but the run was trained with seq; "):
         _check_resume(old, replace(old, data=str(tmp_path / "other")))
+
+
+def test_a_resume_with_changed_options_names_them_as_the_cli_does_and_every_option_that_may_change(
+        tmp_path: Path) -> None:
+    """It said "iters is 3 but the saved run used None" and "val_presets is ('easy',) but the saved
+    run used ()", and "only steps, val_every, ckpt_every may change" while --device and --quiet may too."""
+    saved = _config(tmp_path, iters=None)  # TINY_MODEL's own iterations: 1
+    free = "only --steps, --val-every, --ckpt-every, --device and --quiet may change"
+    with pytest.raises(InputError, match=rf"^--resume: --iters 3, but the run was trained with the preset's own "
+                                         rf"\(1\); {free}$"):
+        _check_resume(saved, replace(saved, iters=3))
+    with pytest.raises(InputError, match=rf"^--resume: --crop 64x64, but the run was trained with 32x64; "
+                                         rf"--val-presets easy, but the run was trained with none; {free}$"):
+        _check_resume(saved, replace(saved, crop=(64, 64), val_presets=("easy",)))
+    with pytest.raises(InputError, match=r"^--resume: --init /w.pt, but the run was trained with none \(from "
+                                         r"scratch\); "):
+        _check_resume(saved, replace(saved, init_weights="/w.pt"))
+    with pytest.raises(InputError, match=r'^--resume: model_config \{"iters": 2\}, but the run was trained with '):
+        _check_resume(saved, replace(saved, model_config={"iters": 2}))
+    assert _check_resume(saved, replace(saved, steps=9, val_every=3, ckpt_every=2)) == replace(
+        saved, steps=9, val_every=3, ckpt_every=2)
 
 
 def test_resume_keeps_the_original_command_and_records_the_resume(tmp_path: Path, seq_dir_u: Path) -> None:

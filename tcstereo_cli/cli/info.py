@@ -1,14 +1,21 @@
-"""``tcstereo info``: versions, compute device, stereo methods and weights available."""
+"""``tcstereo info``: versions, compute device, stereo methods and weights available.
+
+``--weights PATH`` describes a weights file in our checkpoint format (what ``tcstereo train``
+exports, ``RUN/model_fp16.pt``) in place of the shipped ones, with the same fields and the
+same check of the tensor hash.
+"""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.errors import CheckpointError
+from tcstereo_cli.wording import plural
 
 
 def _device_info() -> dict[str, Any]:
@@ -43,8 +50,47 @@ def _weights_info() -> dict[str, Any] | None:
         return None
 
 
-def gather_info() -> dict[str, Any]:
-    """Everything ``tcstereo info`` reports, as JSON-serialisable values."""
+#: what ``--weights`` takes, for the refusals of anything else
+_PASS_WEIGHTS = "pass the model_fp16.pt (or model.pt) of a tcstereo train run, or no --weights for the shipped ones"
+
+
+def _check_weights_file(path: Path) -> None:
+    """Raise a one-line :class:`CheckpointError` saying what ``path`` is and what to pass when
+    it is no weights file in our checkpoint format: missing, a folder, a training state, not a
+    checkpoint."""
+    from tcstereo_cli.methods import tcstereo
+    from tcstereo_cli.model.weights import FORMAT_NAME, TRAIN_STATE_FORMAT, load_checkpoint
+
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such file; {_PASS_WEIGHTS}")
+    if path.is_dir():
+        inside = path / "model_fp16.pt"
+        what = f"pass {inside}" if inside.is_file() else _PASS_WEIGHTS
+        raise CheckpointError(f"{path}: a folder, not a weights file; {what}")
+    obj = tcstereo._peek(path)
+    kind = obj.get("format") if isinstance(obj, dict) else None
+    if kind == FORMAT_NAME:
+        return
+    if kind == TRAIN_STATE_FORMAT:
+        load_checkpoint(path)  # refuses it in one line: a training state, and the weights beside it to pass
+    beside = path.with_suffix(".pt")
+    what = f"pass {beside}" if beside != path and beside.is_file() else _PASS_WEIGHTS
+    if obj is None:
+        raise CheckpointError(f"{path}: not a checkpoint (torch cannot read it); {what}")
+    raise CheckpointError(f"{path}: a PyTorch file, not a tcstereo checkpoint (it records no preset, recipe or "
+                          f"hash; tcstereo run --weights still takes the authors' weights); {what}")
+
+
+def gather_info(weights: Path | None = None) -> dict[str, Any]:
+    """Everything ``tcstereo info`` reports, as JSON-serialisable values: with ``weights``
+    (``--weights``) that file's description under ``"weights"``, else the shipped weights'
+    under ``"default_weights"``.
+
+    Raises:
+        CheckpointError: ``weights`` is no weights file in our checkpoint format.
+    """
+    if weights is not None:
+        _check_weights_file(weights)
     from tcstereo_cli.methods.registry import available_methods, default_method, method_available
     from tcstereo_cli.pipeline import software_versions
 
@@ -54,12 +100,18 @@ def gather_info() -> dict[str, Any]:
     methods = {
         name: {"help": help_text, "available": method_available(name)} for name, help_text in available_methods().items()
     }
+    if weights is not None:
+        from tcstereo_cli.methods.tcstereo import describe_weights
+
+        described = {"weights": describe_weights(weights)}
+    else:
+        described = {"default_weights": _weights_info()}
     return {
         "versions": versions,
         "device": device,
         "methods": methods,
         "default_method": default_method(),
-        "default_weights": _weights_info(),
+        **described,
     }
 
 
@@ -68,10 +120,14 @@ _WEIGHTS_LABELS = {"sha256": "tensor sha256", "file_sha256": "file sha256", "dty
 
 
 def _weights_field(key: str, value: Any, averaged: bool = False) -> Any:
-    """One field of the weights description as text; lineage entries by hash prefix and steps.
+    """One field of the weights description as text; lineage entries by hash prefix and steps
+    (and the file a fine-tuning started from, where recorded).
     ``averaged``: the weights are a mean of others (so zero steps of their own)."""
     if key == "init" and isinstance(value, dict):
-        return f"{str(value.get('sha256'))[:8]} ({value.get('steps')} steps)"
+        steps = value.get("steps")
+        counted = plural(steps, "step") if isinstance(steps, int) else "steps not recorded"
+        origin = f" from {value['path']}" if value.get("path") else ""
+        return f"{str(value.get('sha256'))[:8]} ({counted}){origin}"
     if key == "averaged" and isinstance(value, list):
         return " + ".join(f"{e.get('weight')} x {str(e.get('sha256'))[:8]} ({e.get('total_steps')} steps)" for e in value)
     if key == "steps" and value == 0 and averaged:
@@ -92,24 +148,33 @@ def _weights_details(w: dict[str, Any]) -> str:
     return ", ".join(items)
 
 
-def _refuse_mismatched_weights(w: dict[str, Any] | None) -> None:
-    """Raise a :class:`CheckpointError` when the tensors of the shipped weights ``w`` describes do
-    not hash to what they record, as ``tcstereo run`` refuses them."""
+def _refuse_mismatched_weights(w: dict[str, Any] | None, shipped: bool = True) -> None:
+    """Raise a :class:`CheckpointError` when the tensors of the weights ``w`` describes (the
+    shipped ones, or a ``--weights`` file) do not hash to what they record, as ``tcstereo run``
+    refuses them."""
     if w is not None and w.get("sha256_ok") is False:
+        remedy = " (pass --weights, or reinstall)" if shipped else ""
         raise CheckpointError(f"{w['path']}: weights hash mismatch (file corrupted or edited); "
-                              "tcstereo run refuses them (pass --weights, or reinstall)")
+                              f"tcstereo run refuses them{remedy}")
 
 
 @click.command("info")
+@click.option("--weights", "weights_path", type=click.Path(path_type=Path), default=None,
+              help="Describe this weights file (our checkpoint format, e.g. RUN/model_fp16.pt) "
+                   "in place of the shipped ones.")
 @click.option("--json", "as_json", is_flag=True, help="Print the information as JSON.")
 @handle_errors
-def command(as_json: bool) -> None:
-    """Show versions, the compute device, stereo methods and the default weights (whose tensor
-    hash is checked: weights that fail the check are an error after the report)."""
-    info = gather_info()
+def command(weights_path: Path | None, as_json: bool) -> None:
+    """Show versions, the compute device, stereo methods and the default weights, or with
+    --weights the weights file given (preset, steps, recipe, tensor hash, storage dtype, the
+    weights it was fine-tuned from). The tensor hash is checked: weights that fail the check
+    are an error after the report."""
+    info = gather_info(weights_path)
+    key, label = ("weights", "weights") if weights_path is not None else ("default_weights", "default weights")
+    w = info[key]
     if as_json:
         click.echo(json.dumps(info, indent=2))
-        _refuse_mismatched_weights(info["default_weights"])
+        _refuse_mismatched_weights(w, shipped=weights_path is None)
         return
     v, d = info["versions"], info["device"]
     click.echo(f"tcstereo {v['tcstereo']} (python {v['python']})")
@@ -133,9 +198,8 @@ def command(as_json: bool) -> None:
         mark = "" if m["available"] else " [not available]"
         default = " (default)" if name == info["default_method"] else ""
         click.echo(f"  {name}{default}: {m['help']}{mark}")
-    w = info["default_weights"]
     if w:
-        click.echo(f"default weights: {_weights_details(w)}")
+        click.echo(f"{label}: {_weights_details(w)}")
     else:
         click.echo("default weights: none shipped (the tcstereo method needs --weights)")
-    _refuse_mismatched_weights(w)
+    _refuse_mismatched_weights(w, shipped=weights_path is None)

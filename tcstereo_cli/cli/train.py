@@ -31,6 +31,16 @@ _FIELDS = {
 }
 
 
+def _usage_error(err: ValueError) -> click.UsageError:
+    """A :class:`~tcstereo_cli.train.loop.TrainConfig` refusal as a usage error naming the
+    option: ``TrainConfig: crop 32x32 leaves ...`` -> ``--crop 32x32 leaves ...``."""
+    from tcstereo_cli.train.loop import option_name
+
+    text = str(err).removeprefix("TrainConfig: ")
+    name, _, rest = text.partition(" ")
+    return click.UsageError(f"{option_name(name)} {rest}" if name in _FIELDS.values() else text)
+
+
 def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in value.lower().split("x"))
@@ -84,7 +94,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @device_option
 @click.option("--batch", type=click.IntRange(min=1), default=4, show_default=True, help="Clips per step (per process).")
 @click.option("--frames", type=click.IntRange(min=1, max=8), default=2, show_default=True, help="Frames per clip.")
-@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32); stored frames must be at least this large.")
+@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32; fast needs more than 32x32); stored frames must be at least this large.")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=2e-4, show_default=True,
               help="Peak learning rate of the one-cycle schedule.")
 @click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
@@ -127,16 +137,15 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     if values["init_weights"] is not None:
         values["init_weights"] = str(Path(values["init_weights"]).resolve())
     if resume:
+        saved = load_run_config(out_dir)
         given = {_FIELDS[k]: values[_FIELDS[k]] for k in options
                  if ctx.get_parameter_source(k) == click.core.ParameterSource.COMMANDLINE}
-        config = replace(load_run_config(out_dir), **given)
-    else:
-        if values["steps"] is None:
-            raise click.UsageError("--steps is required for a new run")
-        try:
-            config = TrainConfig(**values)
-        except ValueError as err:
-            raise click.UsageError(str(err)) from None
+    elif values["steps"] is None:
+        raise click.UsageError("--steps is required for a new run")
+    try:
+        config = replace(saved, **given) if resume else TrainConfig(**values)
+    except ValueError as err:
+        raise _usage_error(err) from None
     command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     stop = StopFlag()
     try:

@@ -149,8 +149,8 @@ def _peek(path: Path) -> Any:
         return None
 
 
-def describe_default_weights() -> dict[str, Any] | None:
-    """What the shipped weights are, or None when absent.
+def describe_weights(path: str | Path) -> dict[str, Any]:
+    """What the weights file ``path`` is (the fields of a file not in our checkpoint format are None).
 
     Returns:
         ``{"path", "preset", "net_width", "sha256", "sha256_ok", "file_sha256", "dtype",
@@ -168,27 +168,31 @@ def describe_default_weights() -> dict[str, Any] | None:
     """
     from tcstereo_cli.model.weights import recorded_steps
 
-    if not has_default_weights():
-        return None
-    obj = _peek(DEFAULT_WEIGHTS)
+    path = Path(path)
+    obj = _peek(path)
     meta = obj if isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT else {}
     extra = meta.get("extra") or {}
     state = meta.get("state_dict")
     return {
-        "path": str(DEFAULT_WEIGHTS),
+        "path": str(path),
         "preset": meta.get("preset"),
         "net_width": _preset_net_width(meta.get("preset")),
         "sha256": meta.get("sha256"),
         "sha256_ok": _tensors_hash_to(state, meta.get("sha256")),
-        "file_sha256": _file_sha256(DEFAULT_WEIGHTS),
+        "file_sha256": _file_sha256(path),
         "dtype": _storage_dtype(state),
-        "size_bytes": DEFAULT_WEIGHTS.stat().st_size,
+        "size_bytes": path.stat().st_size,
         "steps": extra.get("steps"),
         "total_steps": recorded_steps(extra),
         "init": extra.get("init"),
         "averaged": extra.get("averaged"),
         "recipe": (extra.get("recipe") or {}).get("command"),
     }
+
+
+def describe_default_weights() -> dict[str, Any] | None:
+    """:func:`describe_weights` of the shipped weights, or None when absent."""
+    return describe_weights(DEFAULT_WEIGHTS) if has_default_weights() else None
 
 
 def _is_state_dict(state: Any) -> bool:

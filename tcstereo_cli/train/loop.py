@@ -67,14 +67,18 @@ from tcstereo_cli.train.ema import WeightEMA
 from tcstereo_cli.train.losses import LossConfig, frame_loss
 
 if TYPE_CHECKING:
+    from tcstereo_cli.model.config import ModelConfig
     from tcstereo_cli.model.predictor import Predictor
 
 __all__ = [
     "StopFlag",
     "TrainConfig",
     "TrainResult",
+    "coarsest_norm_factor",
     "load_run_config",
     "one_cycle_factor",
+    "option_name",
+    "option_value",
     "plot_curves",
     "train",
     "train_step",
@@ -86,6 +90,10 @@ STATE_FORMAT = "tcstereo-train-state"
 STATE_VERSION = 1
 #: options that may change when a run is resumed; all others must match the saved run
 RESUMABLE_OVERRIDES = ("steps", "val_every", "ckpt_every")
+#: settings of :func:`train` outside the run's config, which a resume may also give anew
+RESUMABLE_SETTINGS = ("device", "quiet")
+#: TrainConfig fields that ``tcstereo train`` has no option for (set through the library only)
+LIBRARY_ONLY_FIELDS = ("weight_decay", "pct_start", "grad_clip", "model_config", "loss")
 
 _TRAIN_FIELDS = ("step", "time_s", "lr", "loss", "cv", "dc", "dsr", "gdp", "gsr", "gdp_grad", "epe",
                  "grad_norm", "skipped", "data_s", "compute_s", "steps_per_s")
@@ -103,7 +111,9 @@ class TrainConfig:
         data: ``--data`` spec (:func:`~tcstereo_cli.train.data.parse_data_spec`).
         steps: optimiser steps in total.
         batch: clips per step and process. frames: ``T``, frames per clip.
-        crop: ``(H, W)`` training size, multiples of 32.
+        crop: ``(H, W)`` training size, multiples of 32 that leave more than one element at the
+            network's coarsest instance-normalised level (:func:`coarsest_norm_factor`; 32x32
+            does not for ``fast``).
         lr: peak learning rate. weight_decay: AdamW decay. pct_start: warm-up fraction.
         iters: refinement iterations (None: the preset's).
         grad_clip: gradient-norm clip.
@@ -151,10 +161,16 @@ class TrainConfig:
                          ("val_clips", 1), ("val_frames", 1)):
             if int(getattr(self, name)) < lo:
                 raise ValueError(f"TrainConfig: {name} must be >= {lo}, got {getattr(self, name)}")
+        factor = coarsest_norm_factor(self.model_config_object())
         for name in ("crop", "val_size"):
             h, w = getattr(self, name)
             if h <= 0 or w <= 0 or h % 32 or w % 32:
                 raise ValueError(f"TrainConfig: {name} must be positive multiples of 32, got {h}x{w}")
+            if _coarsest_cells(h, w, factor) < 2:
+                small = next(n for n in range(32, 32 * factor + 1, 32) if _coarsest_cells(32, n, factor) > 1)
+                raise ValueError(f"TrainConfig: {name} {h}x{w} leaves 1x1 at the coarsest level of the {self.preset} "
+                                 f"network (1/{factor} of it), too small for its instance norm; the smallest that "
+                                 f"work are 32x{small} and {small}x32")
         if not (self.lr > 0 and self.grad_clip > 0 and 0 < self.pct_start < 1):
             raise ValueError(f"TrainConfig: need lr > 0, grad_clip > 0, 0 < pct_start < 1 (got {self.lr}, "
                              f"{self.grad_clip}, {self.pct_start})")
@@ -190,6 +206,55 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"TrainConfig.model_config: unknown ModelConfig fields {unknown}")
         return ModelConfig.from_dict({**base, **self.model_config})
+
+
+def coarsest_norm_factor(config: ModelConfig) -> int:
+    """How many times smaller than the network's input its coarsest instance-normalised map is.
+
+    Instance norm (non-affine, no running statistics) needs more than one element per channel,
+    in training and validation alike; torch raises "Expected more than 1 spatial element"
+    otherwise. With TDC (``config.tdc``) the coarsest such map is the completion's third
+    level (``conv_8_16`` / ``conv_16_16``, a quarter of the feature grid: 1/32 of the input for
+    ``fast``, 1/16 for ``official``); without it, the first decoder step of the dual-space
+    gradient refiner (``gradient_refiner.conv_16_8``, half the feature grid); without either,
+    the matching-feature head (the feature grid, ``config.factor``).
+    """
+    if config.tdc:
+        return 4 * config.factor
+    if config.dual_space:
+        return 2 * config.factor
+    return config.factor
+
+
+def _coarsest_cells(h: int, w: int, factor: int) -> int:
+    """Elements of an ``h x w`` input's map at ``1 / factor`` (stride-2 convolutions round up)."""
+    return -(-h // factor) * -(-w // factor)
+
+
+def option_name(field_name: str) -> str:
+    """The ``tcstereo train`` option that sets TrainConfig field (or :func:`train` setting)
+    ``field_name``: ``--val-every``, ``--init`` for ``init_weights``; a field without an option
+    (:data:`LIBRARY_ONLY_FIELDS`) by its own name."""
+    if field_name in LIBRARY_ONLY_FIELDS:
+        return field_name
+    return "--init" if field_name == "init_weights" else "--" + field_name.replace("_", "-")
+
+
+def option_value(config: TrainConfig, field_name: str) -> str:
+    """A field of ``config`` as ``tcstereo train`` takes it after its option: ``32x64``,
+    ``easy,hard`` (``none``), ``the preset's own (5)`` for iterations left to the preset."""
+    value = getattr(config, field_name)
+    if field_name == "iters" and value is None:
+        return f"the preset's own ({config.model_config_object().iters})"
+    if field_name == "init_weights" and value is None:
+        return "none (from scratch)"
+    if field_name == "val_presets":
+        return ",".join(value) or "none"
+    if field_name in ("crop", "val_size"):
+        return f"{value[0]}x{value[1]}"
+    if isinstance(value, dict):
+        return json.dumps(value, sort_keys=True)
+    return str(value)
 
 
 def one_cycle_factor(step: int, total: int, pct_start: float = 0.01, div: float = 25.0,
@@ -431,10 +496,10 @@ def training_predictor(
 
     Its ``min_coverage`` is 0: in training every frame after a clip's first uses the
     previous frame's output, however little of the frame its forward warp covers (SPEC
-    section 5; the reference never falls back in training). The inference default
-    (0.2) would also be decided over the whole batch -- the network falls back to
-    frame-0 (WTA) mode when the coverage of *any* clip is below it -- so one clip whose
-    camera turns away would send every clip of the batch to WTA.
+    section 5; the reference never falls back in training). The inference default (0.2)
+    falls back per clip, which for a batch where some clips fall back runs the network a
+    second time on the others: twice the cost of such a step, and not what the reference
+    trains.
     """
     from tcstereo_cli.model.predictor import Predictor
 
@@ -627,6 +692,8 @@ def _data_fault_message(fault: str, step: int, state: Path) -> str:
 
 
 def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
+    """``saved`` with the :data:`RESUMABLE_OVERRIDES` of ``given``; any other field that differs
+    is an :class:`InputError` naming each by its option and value."""
     def same(name: str) -> bool:
         a, b = getattr(saved, name), getattr(given, name)
         if name == "data" and a != b:
@@ -637,11 +704,10 @@ def _check_resume(saved: TrainConfig, given: TrainConfig) -> TrainConfig:
 
     diff = [f.name for f in fields(TrainConfig) if f.name not in RESUMABLE_OVERRIDES and not same(f.name)]
     if diff:
-        name = diff[0]
-        raise InputError(
-            f"--resume: {name} is {getattr(given, name)!r} but the saved run used {getattr(saved, name)!r} "
-            f"(only {', '.join(RESUMABLE_OVERRIDES)} may change)"
-        )
+        changed = "; ".join(f"{option_name(name)} {option_value(given, name)}, but the run was trained with "
+                            f"{option_value(saved, name)}" for name in diff)
+        free = [option_name(name) for name in RESUMABLE_OVERRIDES + RESUMABLE_SETTINGS]
+        raise InputError(f"--resume: {changed}; only {', '.join(free[:-1])} and {free[-1]} may change")
     return replace(saved, **{k: getattr(given, k) for k in RESUMABLE_OVERRIDES})
 
 
@@ -756,10 +822,16 @@ def train(
                 raise InputError(f"{out}: the run trained on {trained_on} process(es) and this is {dist.world_size}; "
                                  f"resume it on {trained_on} (torchrun --nproc_per_node {trained_on}): each process's "
                                  "clips, and the batch, depend on their number")
-            if int(saved["step"]) >= config.steps and _finished_at(out) == int(saved["step"]):
+            at = int(saved["step"])
+            finished = _finished_at(out) == at
+            if config.steps < at:  # a run cannot go back: its weights are those of step `at`
+                end = "" if finished else f", or --steps {at} to end it there and export its weights"
+                raise InputError(f"{out}: the run is at step {at}, past --steps {config.steps}; --steps must be "
+                                 f"larger than {at} to continue it{end}")
+            if config.steps == at and finished:
                 # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
                 # own step, by contrast, ends its schedule there and exports)
-                raise InputError(f"{out}: the training run is complete (step {int(saved['step'])} of {config.steps}); "
+                raise InputError(f"{out}: the training run is complete (step {at} of {config.steps}); "
                                  "--resume --steps N continues it to step N")
         elif _state_path(out).exists():
             raise OutputError(f"{out}: already holds a training run; pass --resume to continue it "
