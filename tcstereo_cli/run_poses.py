@@ -53,7 +53,10 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
 
     1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``, unless both carry times
        that overlap and some processed frame's time is farther than the tolerance of rule 2 from
-       its pose's (:func:`pose_time_warnings` says so): then rule 2 matches them by time;
+       its pose's (:func:`pose_time_warnings` says so): then rule 2 matches them by time, unless
+       that would give two frames one pose (:func:`_clock_rates`: the two clocks run at different
+       rates, as a video written at another frame rate than it was recorded at), which keeps pose ``i``
+       for frame ``i``;
     2. the processed frames' ``times`` (``[M]`` seconds: a video's, time-named images') and the
        poses' (TUM, EuRoC) overlap: each processed frame takes the nearest pose in time, at most
        ``max_dt`` seconds away (default: the larger median interval of the frames and the poses;
@@ -69,7 +72,8 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     """
     used = np.asarray(used, dtype=np.int64)
     ft, pt = times, traj.timestamps
-    by_time = len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
+    by_time = (len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
+               and _clock_rates(traj, ft) is None)
     if len(traj) == n and not by_time:
         return traj.T_world_cam
     poses = np.full((n, 4, 4), np.nan)
@@ -97,6 +101,24 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
     raise InputError(f"{where}: {plural(len(traj), 'pose')} for {plural(n, 'frame')} of {frames} (need one pose per "
                      f"frame: {counts}{spans})")
+
+
+def _clock_rates(traj: Trajectory, times: np.ndarray | None) -> tuple[float, float] | None:
+    """With as many poses as frames, ``(frame step, pose step)`` (median intervals, seconds) when
+    the two differ by more than 5 % and taking each frame's nearest pose in time (``times``, ``[M]``
+    seconds of the frames matched) would give two frames one pose: the two clocks run at different
+    rates (12 frames 0.04 s apart against 12 poses 0.1 s apart mapped onto 5 poses); None otherwise."""
+    pt = traj.timestamps
+    if times is None or pt is None or len(times) < 2 or len(pt) < 2:
+        return None
+    order = np.argsort(pt)
+    sorted_t = pt[order]
+    right = np.clip(np.searchsorted(sorted_t, times), 1, len(sorted_t) - 1)
+    nearest = np.where(np.abs(sorted_t[right - 1] - times) <= np.abs(sorted_t[right] - times), right - 1, right)
+    frame_step, pose_step = float(np.median(np.diff(np.sort(times)))), float(np.median(np.diff(sorted_t)))
+    if len(np.unique(nearest)) == len(times) or abs(frame_step - pose_step) <= 0.05 * max(frame_step, pose_step):
+        return None  # one pose each, or a clock started elsewhere but at the same rate (matched by time)
+    return frame_step, pose_step
 
 
 def _index_times_disagree(traj: Trajectory, used: np.ndarray, times: np.ndarray | None,
@@ -133,6 +155,11 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource,
         if far is None:
             return []
         k, frame_t, pose_t = far
+        rates = _clock_rates(traj, ft[used])
+        if rates is not None:
+            return [f"the file has one pose per frame, but its times step by {rates[1]:.3g} s and the frames' by "
+                    f"{rates[0]:.3g} s: the clocks run at different rates (matched by time, frames would share poses), "
+                    "so pose i is taken for frame i: is the video's frame rate the recording's?"]
         return [f"the file has one pose per frame, but pose {int(used[k])} is at {pose_t:.3f} s and frame "
                 f"{int(used[k])} at {frame_t:.3f} s (times differ by more than one frame interval); each frame "
                 "takes the pose nearest its time instead of pose i for frame i"]

@@ -421,16 +421,16 @@ def test_messages_about_one_pose_or_one_frame_say_it_in_the_singular():
     assert said.startswith("the times of the 1 pose (0.000 to 0.000 s) do not overlap the frames' (5.000 to 5.000 s)")
 
 
-def _time_named_views(seq, root: Path) -> float:
-    """``seq``'s frames copied into ``root/left`` and ``root/right``, named by epoch nanoseconds 0.1 s
-    apart (EuRoC's names); the first frame's time, seconds."""
+def _time_named_views(seq, root: Path, step: float = 0.1) -> float:
+    """``seq``'s frames copied into ``root/left`` and ``root/right``, named by epoch nanoseconds
+    ``step`` seconds apart (EuRoC's names); the first frame's time, seconds."""
     import shutil
 
     t0 = 1_403_636_579.0
     for view in ("left", "right"):
         (root / view).mkdir()
         for k, f in enumerate(sorted(getattr(seq, view).glob("*.png"))):
-            shutil.copy(f, root / view / f"{int((t0 + 0.1 * k) * 1e9)}.png")
+            shutil.copy(f, root / view / f"{round((t0 + step * k) * 1e9)}.png")
     return t0
 
 
@@ -1017,3 +1017,22 @@ def test_poses_given_to_a_method_that_does_not_use_them_are_named(stereo_sequenc
     heard.clear()
     run_sequence(_config(stereo_sequence, tmp_path / "none", end=2), warn=heard.append)
     assert not any("does not use" in h for h in heard)
+
+
+def test_one_pose_per_frame_on_a_clock_of_another_rate_is_taken_in_order(stereo_sequence, tmp_path, counting):
+    """Frames named by epoch time 0.04 s apart (a video written at 25 fps) and one pose per frame
+    0.1 s apart (recorded at 10 Hz), overlapping: matched by time, frames 0-2 would all take
+    pose 0 and frame 3 pose 1 (an audit's 12 frames took 5 poses, RPE 167 % instead of 5.9 %).
+    Pose i is taken for frame i, and a warning says why."""
+    seq = stereo_sequence
+    t0 = _time_named_views(seq, tmp_path, step=0.04)
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[:, 1, 3] = np.arange(4)
+    traj = Trajectory(T, t0 + 0.1 * np.arange(4))
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
+                         method="counting", max_disp=None), warn=heard.append)
+    assert [float(p[1, 3]) for p in counting[-1].poses] == [0.0, 1.0, 2.0, 3.0]
+    assert heard == ["the file has one pose per frame, but its times step by 0.1 s and the frames' by 0.04 s: the "
+                     "clocks run at different rates (matched by time, frames would share poses), so pose i is taken "
+                     "for frame i: is the video's frame rate the recording's?"]

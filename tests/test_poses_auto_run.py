@@ -154,6 +154,9 @@ def test_a_pose_file_written_world_to_camera_is_named(make_sequence, tmp_path):
         heard[name] = []
         run_sequence(_config(seq, tmp_path / name, auto_poses=False, trajectory=traj, max_disp=32),
                      warn=heard[name].append)
+        unused = "sgbm runs every frame on its own and does not use the poses of the pose file"
+        assert heard[name][0] == unused  # sgbm: the file is checked all the same
+        heard[name] = heard[name][1:]
     assert heard["true"] == []
     assert heard["inverted"] == [
         "the pose file moves the camera from frame 0 to 1 by (-20, +0, +0) mm, turning 0.00 deg, but the images show "
@@ -163,7 +166,7 @@ def test_a_pose_file_written_world_to_camera_is_named(make_sequence, tmp_path):
         "frames run single-frame, as without poses"]
     assert len(heard["still"]) == 1 and "is it this recording's, in metres, of the left camera (not an IMU's " \
         "body)? The file's poses are not used from frame 1 on" in heard["still"][0]
-    assert json.loads((tmp_path / "inverted" / "run.json").read_text())["warnings"] == heard["inverted"]
+    assert json.loads((tmp_path / "inverted" / "run.json").read_text())["warnings"][1:] == heard["inverted"]
 
 
 def _three_plane_sequence(root: Path, n: int = 4):
