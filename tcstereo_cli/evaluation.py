@@ -41,8 +41,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -84,7 +85,8 @@ from tcstereo_cli.run_report import (
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["EvalResult", "evaluate", "format_cell", "markdown_table", "write_report"]
+__all__ = ["EvalResult", "check_prediction_path", "evaluate", "format_cell", "frame_files", "markdown_table",
+           "write_report"]
 
 #: error histogram bin edges, px (errors beyond the last edge are counted in ``overflow``)
 HIST_EDGES = np.linspace(0.0, 20.0, 81)
@@ -149,7 +151,9 @@ class EvalResult:
             "self_consistency": {...} | None}``.
         trajectory: ``{"ate_se3", "ate_sim3", "rpe", "est", "ref", "pairs", "associated_by_time"}``
             or ``None``. Trajectories of different length, or of the same length whose timestamps
-            disagree (by more than a pose interval), are paired by time (TUM / EuRoC timestamps; a note says how).
+            disagree (by more than a pose interval), are paired by time (TUM / EuRoC timestamps; a note says how),
+            unless as many poses are on clocks of other rates, which pairing by time would pair several to one
+            (a note says so).
         histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
         inputs: the paths and settings used (``flow_unused``: why a flow folder given or found was
             not used, its ``flow`` then None).
@@ -294,6 +298,66 @@ def _existing(path: Path) -> Path | None:
     return path if path.exists() else None
 
 
+#: how many entries a message names before ``...``
+_MOST_NAMED = 3
+
+
+def _not_a_file(path: Path) -> str | None:
+    """What an entry is that is no regular file (``"a broken link to x.npy"``, ``"a folder"``,
+    ``"a FIFO"``); None for a regular file (or a link to one)."""
+    if path.is_file():
+        return None
+    if path.is_symlink() and not path.exists():
+        return f"a broken link to {os.readlink(path)}"
+    if path.is_dir():
+        return "a folder"
+    return "a FIFO" if path.is_fifo() else "not a regular file"
+
+
+def frame_files(folder: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:
+    """``{frame: file}`` of a folder of frame files (:func:`~tcstereo_cli.io.disparity.list_frame_files`),
+    refusing first, all in one line, the entries named as a frame's file that are none (a broken link,
+    a FIFO, a folder), which would otherwise be passed over (a frame gone missing without a word) or
+    refused one at a time.
+
+    Raises:
+        InputError: as ``list_frame_files``; or naming such entries: ``"pred: 1 entry named as a frame's
+            file is not a file: 000002.npy (a broken link to gone.npy); put the frame's file in its place,
+            or remove it"``.
+    """
+    d = Path(folder)
+    wanted = {s.lower() for s in suffixes}
+    odd = [(p.name, what) for p in (sorted(d.iterdir()) if d.is_dir() else [])
+           if p.suffix.lower() in wanted and not p.name.startswith(".") and frame_number(p) is not None
+           and (what := _not_a_file(p)) is not None]
+    if not odd:
+        return list_frame_files(d, suffixes)
+    n = len(odd)
+    named = ", ".join(f"{name} ({what})" for name, what in odd[:_MOST_NAMED]) + (", ..." if n > _MOST_NAMED else "")
+    files_of = inflect(n, "the frame's file", "the frames' files")
+    raise InputError(f"{folder}: {plural(n, 'entry', 'entries')} named as a frame's file "
+                     f"{inflect(n, 'is not a file', 'are not files')}: {named}; put {files_of} in "
+                     f"{inflect(n, 'its', 'their')} place, or remove {inflect(n, 'it', 'them')}")
+
+
+def check_prediction_path(pred: Path) -> None:
+    """Refuse a ``PRED`` that is no folder: a file (a disparity map, whose folder is meant; a
+    calibration or pose file), or nothing.
+
+    Raises:
+        InputError: e.g. ``"seq/calib.json: a file; PRED must be a folder of disparity maps ... or a tcstereo
+            run folder"``.
+    """
+    if pred.is_dir():
+        return
+    what = "PRED must be a folder of disparity maps numbered by frame (.png, .npy, .pfm) or a tcstereo run folder"
+    if pred.is_file() and pred.suffix.lower() in {"." + f for f in DISPARITY_FORMATS}:
+        raise InputError(f"{pred}: a file; {what} (such as {pred.parent}, which holds it)")
+    if pred.exists() or pred.is_symlink():
+        raise InputError(f"{pred}: {_not_a_file(pred) or 'a file'}; {what}")
+    raise InputError(f"{pred}: prediction folder not found")
+
+
 def _scene_disparity(folder: Path) -> Path | None:
     """A Middlebury / ETH3D scene folder's left-view ground truth (:data:`SCENE_GT`; ``disp0.pfm``
     beside one of im0.png, calib.txt, mask0nocc.png); None for another folder."""
@@ -344,7 +408,7 @@ def _ground_truth_files(inp: _Inputs) -> dict[int, Path] | None:
         return None
     if inp.gt_scene is not None:
         return {0: inp.gt_scene}
-    return list_frame_files(inp.gt_dir)
+    return frame_files(inp.gt_dir)
 
 
 def _sintel_scene_png(folder: Path) -> Path | None:
@@ -459,8 +523,7 @@ def _resolve(
     calib: CalibInput | None,
 ) -> _Inputs:
     pred = Path(pred_dir)
-    if not pred.is_dir():
-        raise InputError(f"{pred}: prediction folder not found")
+    check_prediction_path(pred)
     pred_root = run_folder_of(pred)  # a run's own disp/ is scored as the run: its record says which frames it holds
     if pred_root is None and (pred / "disp").is_dir():
         pred_root = pred
@@ -683,7 +746,7 @@ def _flow_files(folder: Path) -> dict[int, Path]:
     """``{frame t: its flow file to t+1}`` in a flow folder: ``.npy`` files numbered by frame
     (``000012.npy``), else TartanAir's ``000012_000013_flow.npy`` when each pairs a frame with the
     next; empty when it holds neither (:func:`_no_flow_files` says what it holds)."""
-    files = list_frame_files(folder, (".npy",))
+    files = frame_files(folder, (".npy",))
     if files:
         return files
     named = _tartanair_flows(folder)[1]
@@ -921,12 +984,37 @@ def _associate(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -
     return (matched, short, note) if swap else (short, matched, note)
 
 
+def _other_rates_note(est: Trajectory, est_name: str, ref: Trajectory, ref_name: str) -> str | None:
+    """What eval says when trajectories of as many poses, whose times disagree, are on clocks of other
+    rates (a run's 0.04 s frame times, a 25 fps video's, against a reference's 0.1 s steps), so that
+    pairing by time would pair several poses of one with one pose of the other: they are then
+    paired by index, pose i with pose i. None when pairing by time is one-to-one (a reference
+    shifted in time) or their steps are alike."""
+    assert est.timestamps is not None and ref.timestamps is not None
+    if len(est) < 2 or len(ref) < 2:
+        return None
+    est_step, ref_step = (float(np.median(np.diff(np.sort(t)))) for t in (est.timestamps, ref.timestamps))
+    if abs(est_step - ref_step) <= 0.05 * max(est_step, ref_step):
+        return None
+    for (a, a_name), (b, b_name) in (((est, est_name), (ref, ref_name)), ((ref, ref_name), (est, est_name))):
+        assert a.timestamps is not None and b.timestamps is not None
+        times = a.timestamps[(a.timestamps >= b.timestamps.min()) & (a.timestamps <= b.timestamps.max())]
+        met = len(np.unique(select_poses(b, len(times), times).timestamps)) if len(times) else 0
+        if met < len(times):
+            return (f"trajectory: {est_name} and {ref_name} hold {plural(len(est), 'pose')} each, but their clocks "
+                    f"run at different rates ({est_step:.4g} s against {ref_step:.4g} s steps): paired "
+                    f"by time, {len(times)} poses of {a_name} would meet only {met} of {b_name}; they are paired by "
+                    "index (pose i with pose i)")
+    return None
+
+
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,
                         run: tuple[list[int], int] | None = None) -> tuple[dict[str, Any], list[str]]:
     """ATE and RPE of ``est`` against ``ref``, and notes on how their poses were paired. ``run``:
     the frames of the ``tcstereo run`` whose poses ``est`` are (:func:`_run_frames`); a reference
     with one pose per input frame is then cut to those frames. Poses are paired by index, or by
-    time (:func:`_associate`) when the lengths differ or both carry times that disagree."""
+    time (:func:`_associate`) when the lengths differ or both carry times that disagree, but not
+    when as many poses are on clocks of other rates (:func:`_other_rates_note`)."""
     est, est_name = _load_poses(est_src, pose_format)
     ref, ref_name = _load_poses(ref_src, None)
     cut = run is not None and len(ref) == run[1] and len(est) == len(run[0]) != len(ref)
@@ -944,6 +1032,9 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
                      f"their {plural(len(est), 'pose')} are paired by index")
     associated = len(est) != len(ref) or disagree
     shorter = (est_name, len(est)) if len(est) <= len(ref) else (ref_name, len(ref))
+    if associated and len(est) == len(ref) and (note := _other_rates_note(est, est_name, ref, ref_name)):
+        associated = False  # pose i is frame i's, whatever rate each clock runs at
+        notes.append(note)
     if associated:
         est, ref, note = _associate(est, est_name, ref, ref_name)
         notes.append(note)
@@ -1067,6 +1158,26 @@ def _flow_use(inp: _Inputs, pairs: list[dict[str, Any]], flow_files: dict[int, P
     return notes, (notes[0] if notes and not flowed else None)
 
 
+def _temporal_skipped_note(inp: _Inputs) -> str:
+    """Why the temporal metrics were skipped, naming what is missing (poses, a calibration) and what
+    to pass: ``--gt`` a sequence folder, whose poses and calibration are taken, or ``--poses`` (a
+    run's own estimate, ``RUN/poses_tum.txt``, where it has one) and ``--calib``."""
+    missing = [what for what, absent in (("poses", inp.poses is None), ("a calibration", inp.calib is None)) if absent]
+    held = "" if len(missing) == 2 else (f" (the calibration is {inp.calib_src})" if inp.poses is None
+                                         else f" (the poses are {inp.poses_src})")
+    own = inp.pred_root / "poses_tum.txt" if inp.pred_root is not None else None
+    given = []
+    if inp.poses is None:
+        given.append("--poses FILE" + (f" (such as {own}, the run's estimated poses)" if own and own.is_file() else ""))
+    if inp.calib is None:
+        given.append("--calib FILE")
+    to_pass = " and ".join(given) + (" for the self-consistency of the predictions" if inp.gt_dir is None else "")
+    if inp.gt_dir is None:  # a sequence folder brings the poses and the calibration the ground truth is of
+        to_pass = (f"--gt a sequence folder (its poses_tum.txt and calib.json are used) for the consistency "
+                   f"against the ground truth, or {to_pass}")
+    return f"temporal metrics skipped: they need {' and '.join(missing)}{held}: pass {to_pass}"
+
+
 def evaluate(
     pred_dir: str | Path,
     gt: str | Path | None = None,
@@ -1126,7 +1237,7 @@ def evaluate(
     if (est_poses is None) != (ref_poses is None):
         raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
 
-    pred_files = list_frame_files(inp.pred_dir)
+    pred_files = frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
     if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
@@ -1187,14 +1298,14 @@ def evaluate(
     if gt_files is not None and inp.occ_scene is not None:
         occ_files = {0: inp.occ_scene}
     elif gt_files is not None and inp.occ_dir is not None:
-        occ_files = list_frame_files(inp.occ_dir, (".png",))
+        occ_files = frame_files(inp.occ_dir, (".png",))
     elif gt_files is not None and inp.noc_dir is not None:
-        noc_files = list_frame_files(inp.noc_dir)
-    oov_files = list_frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
+        noc_files = frame_files(inp.noc_dir)
+    oov_files = frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
     flow_files = _flow_files(inp.flow_dir) if inp.flow_dir is not None else None
     if flow_dir is not None and not flow_files:
         raise InputError(_no_flow_files(inp.flow_dir))
-    fvalid_files = list_frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
+    fvalid_files = frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
     if run is not None:  # numbered as the ground truth
         if not truth:
             truth = _truth_frames(inp, None, run[0])[0]
@@ -1203,7 +1314,7 @@ def evaluate(
         flow_files = _by_truth_frame(flow_files, truth, flow=True)
 
     if not temporal_ok:
-        result.notes.append("temporal metrics skipped: they need poses and a calibration")
+        result.notes.append(_temporal_skipped_note(inp))
     elif len(indices) < 2:
         result.notes.append("temporal metrics skipped: they need at least two frames")
 

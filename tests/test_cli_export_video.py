@@ -420,7 +420,7 @@ def test_export_with_ground_truth_of_a_sequence_folder_or_of_no_frame_shown(disp
 
 def test_export_of_an_unfinished_run_or_one_missing_a_frame_says_so(stereo_sequence, tmp_path):
     """A run recorded as unfinished, or whose disparity file of a finished frame is gone, was
-    exported without a word."""
+    exported without a word; the gone file is refused (the video would jump from frame 1 to 3)."""
     run = _sgbm_run(stereo_sequence.left, stereo_sequence.right, tmp_path / "run", "--no-video")
     record = json.loads((run / "run.json").read_text())
     record["complete"] = False
@@ -436,8 +436,10 @@ def test_export_of_an_unfinished_run_or_one_missing_a_frame_says_so(stereo_seque
     (run / "run.json").write_text(json.dumps(record))
     (run / "disp" / "000002.png").unlink()
     result = _export(run, "-o", tmp_path / "m.mp4", "-q")
-    assert result.exit_code == 0 and "3 frames" in result.output, result.output
-    assert f"warning: {run / 'disp'}: 1 frame the run finished has no disparity file here (frame 2)" in result.output
+    assert result.exit_code == 1 and not (tmp_path / "m.mp4").exists()
+    assert result.output == (f"Error: {run / 'disp'}: 1 frame the run finished has no disparity file here (frame 2), "
+                             "so the video would jump over it; put it back, or copy the maps to show into a folder "
+                             "outside the run and export that\n")
 
 
 def test_export_of_a_run_whose_left_input_is_gone_or_made_in_kitti_colours(stereo_sequence, tmp_path):

@@ -528,6 +528,34 @@ def test_trajectories_as_long_whose_times_disagree_are_paired_by_time(tmp_path: 
     assert any("do not overlap (other clocks): their 8 poses are paired by index" in n for n in other.notes)
 
 
+def test_as_many_poses_on_clocks_of_other_rates_are_paired_by_index(tmp_path: Path) -> None:
+    """A run of a 25 fps video of a 10 Hz sequence: 12 poses at 0.04 s steps against the reference's
+    12 at 0.1 s. Paired by time, the 12 estimates met 5 reference poses (the audit's run scored an RPE
+    of 167.6 % so, 5.87 % by index); by index, pose i is frame i's. Here the estimate is the
+    reference's path 1 % long: by index an RPE of exactly 1 % and no ATE after scaling."""
+    _, pred = make_sequence(tmp_path)
+    k = np.arange(12)
+    est, ref = tmp_path / "est.txt", tmp_path / "ref.txt"
+    path = _curve(0.1 * k)
+    scaled = path.copy()
+    scaled[:, :3, 3] *= 1.01
+    write_tum(est, Trajectory(scaled, 0.04 * k))
+    write_tum(ref, Trajectory(path, 0.1 * k))
+    r = evaluate(pred, est_poses=est, ref_poses=ref)
+    tr = r.trajectory
+    assert tr["associated_by_time"] is False and tr["pairs"] == 12
+    assert tr["rpe"]["trans_pct"] == pytest.approx(1.0, abs=1e-6)
+    assert tr["ate_sim3"]["rmse"] == pytest.approx(0.0, abs=1e-9) and tr["ate_sim3"]["scale"] == pytest.approx(1 / 1.01)
+    assert (f"trajectory: {est} and {ref} hold 12 poses each, but their clocks run at different rates (0.04 s against "
+            f"0.1 s steps): paired by time, 12 poses of {est} would meet only 5 of {ref}; they are paired by index "
+            "(pose i with pose i)") in r.notes
+    # the other way round: the reference's 12 poses would meet 5 of the estimate's
+    back = evaluate(pred, est_poses=ref, ref_poses=est)
+    assert back.trajectory["associated_by_time"] is False and back.trajectory["pairs"] == 12
+    assert any(f"paired by time, 12 poses of {est} would meet only 5 of {ref}; they are paired by index" in n
+               for n in back.notes)
+
+
 def write_opencv_calibration(path: Path, fx: float, cx: float, cy: float, baseline_m: float,
                              size_wh: tuple[int, int]) -> Path:
     """An OpenCV YAML of a rectified pair (``P1``, ``P2``) that says it is for frames of ``size_wh``."""

@@ -84,11 +84,14 @@ def command(
     --poses and a calibration: the self-consistency |Δd| of the predictions.
     With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
     """
-    from tcstereo_cli.evaluation import evaluate, write_report
+    from tcstereo_cli.evaluation import check_prediction_path, evaluate, write_report
 
+    check_prediction_path(pred)  # a file given as PRED (its calib.json) is said before what the options lack
     # a file is passed on as a path so that error messages can name it
     check_one_calibration(calib_path, fx, fy, cx, cy, baseline)
     calib = calib_path if calib_path is not None else resolve_calibration(None, fx, fy, cx, cy, baseline)[0]
+    if est_poses is not None and ref_poses is None:
+        raise click.UsageError("--est-poses needs --ref-poses, the reference trajectory to score it against")
     # poses without a calibration are refused by evaluate, unless PRED is a run that rectified its frames
     if gt is None and poses_path is None and ref_poses is None:
         raise click.UsageError("nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses")

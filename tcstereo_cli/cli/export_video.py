@@ -49,20 +49,42 @@ def _parse_range(ctx: click.Context, param: click.Parameter, value: str | None) 
 
 def _finished_files(run: Path, folder: Path, files: dict[int, Path]) -> dict[int, Path]:
     """Of the disparity ``files`` in the ``disp/`` ``folder`` of the run at ``run``, those of the
-    frames its run.json lists as finished (:func:`~tcstereo_cli.cli.outputs.finished_frame_files`,
-    with a warning naming the finished frames whose file is gone), with a warning when the run did
-    not finish; all ``files`` when the record cannot be read.
+    frames its run.json lists as finished (:func:`~tcstereo_cli.cli.outputs.finished_frame_files`),
+    with a warning when the run did not finish; all ``files`` when the record cannot be read.
 
     Raises:
-        InputError: no finished frame has its file.
+        InputError: a finished frame's file is gone (the video would jump over it), or no finished
+            frame has its file.
     """
-    from tcstereo_cli.run_report import unfinished_run_note
+    from tcstereo_cli.run_report import read_run_frames_done, unfinished_run_note
 
     if (note := unfinished_run_note(run, "the video shows those")) is not None:
         warn(note)
-    shown = finished_frame_files(run, folder, files, "disparity file", lambda missing, _kept: (
-        f"the video goes on without {inflect(missing, 'it', 'them')}"))
+    done = read_run_frames_done(run) or set()
+    missing = sorted(done - set(files))
+    if missing and done & set(files):  # with none left, finished_frame_files says so
+        n = len(missing)
+        raise InputError(f"{folder}: {plural(n, 'frame')} the run finished {inflect(n, 'has', 'have')} no disparity "
+                         f"file here ({inflect(n, 'frame')} {frame_list(missing)}), so the video would jump over "
+                         f"{inflect(n, 'it', 'them')}; put {inflect(n, 'it', 'them')} back, or copy the maps to "
+                         "show into a folder outside the run and export that")
+    # no finished frame without its file is left to warn of: the callback saying what then is never asked
+    shown = finished_frame_files(run, folder, files, "disparity file", lambda _missing, _kept: "")
     return files if shown is None else shown
+
+
+def _warn_of_gaps(folder: Path, files: Mapping[int, Path]) -> None:
+    """Warn when the frame numbers of a folder's disparity files skip some of their step (0, 1, 3:
+    no 2; the step is that of every ``--stride``-th frame), naming the missing numbers: the video
+    jumps over them."""
+    from tcstereo_cli.preview_video import index_stride
+
+    indices = sorted(files)
+    missing = sorted(set(range(indices[0], indices[-1] + 1, index_stride(indices))) - set(indices))
+    if missing:
+        n = len(missing)
+        warn(f"{folder}: no disparity file numbered {frame_list(missing)} between frames {indices[0]} and "
+             f"{indices[-1]}: the video jumps over {inflect(n, 'that frame', 'those frames')}")
 
 
 def _recorded_colormap(run: Path) -> str | None:
@@ -209,9 +231,9 @@ def _paired_ground_truth(folder: Path, numbers: Mapping[int, int]) -> dict[int, 
     Raises:
         InputError: ``folder`` holds no ground-truth file, or none of a frame shown.
     """
-    from tcstereo_cli.io.disparity import list_frame_files
+    from tcstereo_cli.evaluation import frame_files
 
-    gt = list_frame_files(folder)
+    gt = frame_files(folder)
     if not gt:
         raise InputError(f"{folder}: no ground-truth disparity files (.png, .npy, .pfm, numbered by frame)")
     paired = {i: gt[n] for i, n in numbers.items() if n in gt}
@@ -292,7 +314,7 @@ def command(
 ) -> None:
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder or its disp/) as a video with one colour range for all frames and a colour bar."""
-    from tcstereo_cli.io.disparity import list_frame_files
+    from tcstereo_cli.evaluation import frame_files
     from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
     from tcstereo_cli.run_folder import run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
@@ -300,11 +322,13 @@ def command(
     run = run_folder_of(disp_dir)  # a run's disp/ too: its record pairs the maps with the frames they were made from
     folder = disp_dir if run is None else run / "disp"
     settings = read_run_settings(run) if run is not None else None
-    files = list_frame_files(folder)
+    files = frame_files(folder)
     if not files:
         raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
     if run is not None:
         files = _finished_files(run, folder, files)
+    else:  # a run's record says which frames it made; another folder's numbers are all there is
+        _warn_of_gaps(folder, files)
     colormap = colormap or (_recorded_colormap(run) if run is not None else None) or _DEFAULT_COLORMAP
     recorded = _recorded_left_path(settings) if settings is not None else None
     recorded_exists = recorded is not None and Path(recorded).exists()
