@@ -1,5 +1,6 @@
 """io/disparity.py: KITTI PNG, PFM, NPY, depth PNG, PLY and folder listing."""
 
+import os
 import signal
 import struct
 from pathlib import Path
@@ -200,8 +201,8 @@ def test_read_disparity_says_a_npy_that_holds_no_numbers_is_not_a_disparity_arra
     np.save(tmp_path / "text.npy", np.array([["a", "b"]]))
     refusals = {
         "junk.npy": "not a disparity array (not a NumPy .npy file)",
-        "objects.npy": "not a disparity array (Object arrays cannot be loaded when allow_pickle=False)",
-        "text.npy": "not a disparity array (it holds <U1 values, not numbers)",
+        "objects.npy": "not a disparity array (it holds object values; a disparity map holds float or integer numbers)",
+        "text.npy": "not a disparity array (it holds <U1 values; a disparity map holds float or integer numbers)",
     }
     for name, message in refusals.items():
         with pytest.raises(InputError) as err:
@@ -232,14 +233,14 @@ def test_one_channel_and_one_vertex_are_singular(tmp_path):
 
 
 def test_an_npy_map_is_read_through_one_open_file(tmp_path, monkeypatch):
-    """The magic bytes and the array come from one open handle: no stat, no second open."""
+    """The magic bytes, the header and the array come from one open handle: no stat by name, no second open."""
     import pathlib
 
     d = np.array([[1.5, 0.0], [2.0, -1.0]], np.float32)
     np.save(tmp_path / "d.npy", d)
     opened, stats = [], []
-    real_open, real_load, real_is_file = pathlib.Path.open, np.load, pathlib.Path.is_file
-    monkeypatch.setattr(pathlib.Path, "open", lambda self, *a, **k: opened.append(self) or real_open(self, *a, **k))
+    real_open, real_load, real_is_file = os.open, np.load, pathlib.Path.is_file
+    monkeypatch.setattr(os, "open", lambda name, *a, **k: opened.append(Path(name)) or real_open(name, *a, **k))
     monkeypatch.setattr(pathlib.Path, "is_file", lambda self, *a, **k: stats.append(self) or real_is_file(self, *a, **k))
 
     def load(f, *a, **k):
@@ -254,7 +255,7 @@ def test_an_npy_map_is_read_through_one_open_file(tmp_path, monkeypatch):
     with pytest.raises(InputError, match=r"nope\.npy: disparity file not found"):
         read_disparity(tmp_path / "nope.npy")
     (tmp_path / "dir.npy").mkdir()
-    with pytest.raises(InputError, match=r"dir\.npy: disparity file not found"):
+    with pytest.raises(InputError, match=r"dir\.npy: is a folder, not a disparity file$"):
         read_disparity(tmp_path / "dir.npy")
     (tmp_path / "text.npy").write_text("hello")
     with pytest.raises(InputError, match=r"text\.npy: not a disparity array \(not a NumPy \.npy file\)"):

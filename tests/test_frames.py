@@ -230,16 +230,14 @@ def test_numbered_folders_with_a_frame_missing_inside_are_paired_by_number(tmp_p
         assert [right.name(i) for i in range(len(right))] == [f"{k:06d}.png" for k in paired], name
 
 
-def test_a_broken_link_is_a_frame_that_cannot_be_read(tmp_path):
+def test_a_broken_link_among_the_frames_is_refused_by_name(tmp_path):
+    """It was counted as a frame: "left has 5 frames but right has 4", the link unnamed."""
     for k in (0, 2):
         _save_rgb(tmp_path / f"{k:06d}.png", _rgb(k))
-    (tmp_path / "000001.png").symlink_to(tmp_path / "gone.png")
-    src = open_frames(tmp_path)
-    assert len(src) == 3 and src.name(1) == "000001.png"
-    it = src.iter_frames()
-    assert next(it)[0] == 0
-    with pytest.raises(InputError, match=r"000001\.png: cannot read image \(frame 1\): No such file or directory$"):
-        next(it)
+    (tmp_path / "000001.png").symlink_to("gone.png")
+    with pytest.raises(InputError) as err:
+        open_frames(tmp_path)
+    assert str(err.value) == f"{tmp_path / '000001.png'}: is a broken symbolic link (to gone.png), not an image file"
 
 
 def test_webp_and_netpbm_images_are_read_and_other_files_are_named(tmp_path):
@@ -323,7 +321,8 @@ def test_corrupt_image_names_file_and_frame(tmp_path):
     src = open_frames(left)
     it = src.iter_frames()
     assert next(it)[0] == 0 and next(it)[0] == 1
-    with pytest.raises(InputError, match=r"left/000002\.png: cannot decode image \(frame 2\)$"):
+    with pytest.raises(InputError, match=r"left/000002\.png: cannot decode image \(frame 2\): it holds no PNG chunk "
+                                          r"at byte 8$"):
         next(it)
 
 

@@ -12,14 +12,23 @@
 * **PLY**: binary little-endian, float32 ``x y z`` (+ uint8 ``red green blue``); :func:`read_ply`
   reads such files back, whatever order their properties are in.
 
-Every file is written atomically (:mod:`tcstereo_cli.io.atomic`).
+Every file is written atomically (:mod:`tcstereo_cli.io.atomic`). Files are read only when they
+are regular files (:func:`open_regular`: a FIFO would block the read, ``/dev/zero`` never end
+it), and a ``.npy`` only when its header's array fits in the file (:func:`read_npy`).
 """
 
 from __future__ import annotations
 
+import errno
+import math
+import os
 import re
+import stat
+import struct
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -30,13 +39,20 @@ from tcstereo_cli.wording import inflect, plural
 __all__ = [
     "DISPARITY_FORMATS",
     "KITTI_PNG_MAX",
+    "check_regular",
+    "file_kind",
     "frame_number",
     "kitti_png_clip_warning",
     "list_frame_files",
+    "open_regular",
+    "png_damage",
+    "png_size",
     "read_disparity",
     "read_disparity_png",
+    "read_npy",
     "read_pfm",
     "read_ply",
+    "read_regular",
     "write_depth",
     "write_disparity",
     "write_disparity_png",
@@ -54,6 +70,137 @@ _PREFERENCE = (".npy", ".pfm", ".png")  # most precise first
 _TRAILING_INT = re.compile(r"(\d+)$")
 _KITTI_STEM = re.compile(r"^(\d+)_1[01]$")  # KITTI 2012 / 2015: 000012_10 is frame 12 (its first image)
 _NPY_MAGIC = b"\x93NUMPY"  # how every .npy file begins
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"  # how every PNG file begins
+
+
+def _mode_kind(mode: int) -> str:
+    """What a file of stat ``mode`` is, for a message: ``"file"`` (regular), else ``"a folder"``,
+    ``"a FIFO"``, ``"a character device"`` (``/dev/zero``), ``"a block device"``, ``"a socket"``,
+    ``"a special file"``."""
+    if stat.S_ISREG(mode):
+        return "file"
+    for test, kind in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "a special file"
+
+
+def file_kind(path: str | Path) -> str:
+    """What ``path`` is, links followed: ``"file"`` (a regular file), ``"missing"`` (nothing of that
+    name), ``"inaccessible (Permission denied)"`` (it cannot be looked at), or, for a message
+    (``f"{path}: is {kind}"``), ``"a folder"``, ``"a FIFO"``, ``"a character device"``, ``"a block
+    device"``, ``"a socket"``, ``"a broken symbolic link (to gone.png)"``, ``"a looping symbolic
+    link (to 000009.png)"``."""
+    try:
+        return _mode_kind(os.stat(path).st_mode)
+    except OSError as err:
+        try:
+            target = os.readlink(path)
+        except OSError:  # not a link: nothing there, or a folder on the way that cannot be searched
+            missing = isinstance(err, (FileNotFoundError, NotADirectoryError))
+            return "missing" if missing else f"inaccessible ({err.strerror or err})"
+        link = "a looping symbolic link" if err.errno == errno.ELOOP else "a broken symbolic link"
+        return f"{link} (to {target})"
+
+
+def _a(what: str) -> str:
+    """``what`` with its indefinite article (``an image``, ``a video file``)."""
+    return f"{'an' if what[:1] in 'aeiou' else 'a'} {what}"
+
+
+def _refusal(path: Path, kind: str, what: str, tag: str) -> InputError:
+    """The error for ``path``, of :func:`file_kind` ``kind`` (not ``"file"``), read as ``what``."""
+    if kind == "missing":
+        return InputError(f"{path}: {what} not found{tag}")
+    if kind.startswith("inaccessible ("):
+        return InputError(f"{path}: cannot read {what}{tag}: {kind[len('inaccessible ('):-1]}")
+    return InputError(f"{path}: is {kind}, not {_a(what)}{tag}")
+
+
+def check_regular(path: str | Path, what: str, tag: str = "") -> None:
+    """Refuse ``path`` unless it is a regular file (links followed): a FIFO would block a read
+    until a writer came, ``/dev/zero`` never end one.
+
+    Args:
+        what: the file's kind for messages (``"video file"``, ``"image"``).
+        tag: added after ``what`` (``" (frame 3)"``).
+    Raises:
+        InputError: ``a.mp4: video file not found``, ``a.mp4: is a FIFO, not a video file``,
+            ``a.mp4: is a broken symbolic link (to gone.mp4), not a video file``.
+    """
+    kind = file_kind(path)
+    if kind != "file":
+        raise _refusal(Path(path), kind, what, tag)
+
+
+def open_regular(path: str | Path, what: str, tag: str = "") -> BinaryIO:
+    """``path`` opened for binary reading, once it is known to be a regular file (links followed).
+
+    A FIFO is opened without waiting for a writer, and refused, as :func:`check_regular` does;
+    but with one open and one ``fstat`` of it, no look-up by name (a folder of thousands of maps
+    is read at one open each).
+
+    Raises:
+        InputError: what :func:`check_regular` raises; ``d.npy: cannot read disparity file:
+            Permission denied``.
+    """
+    p = Path(path)
+    nonblocking = getattr(os, "O_NONBLOCK", 0)  # a FIFO opens at once; a regular file reads as without it
+    try:
+        f = open(p, "rb", opener=lambda name, flags: os.open(name, flags | nonblocking))  # noqa: SIM115
+    except OSError as err:
+        check_regular(p, what, tag)
+        raise InputError(f"{p}: cannot read {what}{tag}: {err.strerror or err}") from None
+    kind = _mode_kind(os.fstat(f.fileno()).st_mode)
+    if kind != "file":
+        f.close()
+        raise _refusal(p, kind, what, tag)
+    return f
+
+
+def read_regular(path: str | Path, what: str, tag: str = "") -> bytes:
+    """The bytes of the regular file ``path`` (:func:`open_regular`, whose errors it raises)."""
+    with open_regular(path, what, tag) as f:
+        try:
+            return f.read()
+        except OSError as err:
+            raise InputError(f"{path}: cannot read {what}{tag}: {err.strerror or err}") from None
+
+
+def png_size(data: bytes) -> tuple[int, int] | None:
+    """``(H, W)`` of a PNG from its header (the IHDR chunk), nothing decoded; None when ``data`` is
+    not PNG (or too short to say)."""
+    if not data.startswith(_PNG_SIGNATURE) or data[12:16] != b"IHDR" or len(data) < 24:
+        return None
+    w, h = struct.unpack(">II", data[16:24])
+    return h, w
+
+
+def png_damage(data: bytes) -> str | None:
+    """Why libpng would refuse PNG ``data``, found by walking its chunks (nothing decoded): a file
+    cut off (a chunk that runs past the end, no IEND) or a critical chunk whose CRC is wrong; None
+    when the chunks are whole, or ``data`` is not PNG. libpng writes its own line to stderr before
+    failing (``libpng error: PNG input buffer is incomplete``), so damaged files are refused before
+    they reach it; a fault inside the compressed data is left to the decoder."""
+    if not data.startswith(_PNG_SIGNATURE):
+        return None
+    pos = len(_PNG_SIGNATURE)
+    while pos + 8 <= len(data):
+        (length,), kind = struct.unpack(">I", data[pos:pos + 4]), data[pos + 4:pos + 8]
+        if not kind.isalpha():  # chunk types are four ASCII letters
+            return f"it holds no PNG chunk at byte {pos}"
+        name = kind.decode("ascii")
+        end = pos + 12 + length
+        if end > len(data):
+            return f"the file is cut off inside its {name!r} chunk ({len(data)} bytes, the chunk ends at byte {end})"
+        critical = kind[:1].isupper()
+        if critical and zlib.crc32(data[pos + 4:end - 4]) != struct.unpack(">I", data[end - 4:end])[0]:
+            return f"its {name!r} chunk is damaged (CRC mismatch at byte {pos})"
+        if kind == b"IEND":
+            return None
+        pos = end
+    return f"the file is cut off before its IEND chunk ({len(data)} bytes)"
 
 
 def _check_map(name: str, a: np.ndarray) -> np.ndarray:
@@ -75,9 +222,11 @@ def _quantise(values: np.ndarray, scale: float) -> np.ndarray:
 def _read_uint16_png(path: Path, what: str) -> np.ndarray:
     import cv2
 
-    if not path.is_file():
-        raise InputError(f"{path}: {what} file not found")
-    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)  # not np.fromfile: see io/frames.py _decode_image
+    raw = read_regular(path, f"{what} file")
+    damage = png_damage(raw)
+    if damage is not None:
+        raise InputError(f"{path}: cannot decode {what} PNG: {damage}")
+    data = np.frombuffer(raw, dtype=np.uint8)  # not np.fromfile: see io/frames.py _decode_image
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None  # imdecode asserts on no bytes
     if img is None:
         raise InputError(f"{path}: cannot decode {what} PNG")
@@ -149,9 +298,7 @@ def read_pfm(path: str | Path) -> np.ndarray:
     Values are returned as stored (Middlebury uses ``inf`` for invalid pixels).
     """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: PFM file not found")
-    raw = p.read_bytes()
+    raw = read_regular(p, "PFM file")
     tokens: list[bytes] = []
     pos = 0
     while len(tokens) < 4:  # kind, width, height, scale; separated by whitespace
@@ -174,8 +321,9 @@ def read_pfm(path: str | Path) -> np.ndarray:
         w, h, scale = int(tokens[1]), int(tokens[2]), float(tokens[3])
     except ValueError:
         raise InputError(f"{p}: malformed PFM header {b' '.join(tokens[1:4]).decode('ascii', 'replace')!r}") from None
-    if w <= 0 or h <= 0 or scale == 0:
-        raise InputError(f"{p}: invalid PFM header (width {w}, height {h}, scale {scale})")
+    if w <= 0 or h <= 0 or scale == 0 or not math.isfinite(scale):  # the scale's sign is the byte order
+        raise InputError(f"{p}: invalid PFM header (width {w}, height {h}, scale {scale}; the scale must be a "
+                         "finite non-zero number, negative for little endian)")
     channels = 3 if kind == b"PF" else 1
     count = w * h * channels
     # one whitespace byte ends the header; a header written with CRLF line ends has two
@@ -188,34 +336,46 @@ def read_pfm(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(np.flipud(a))
 
 
-def _read_npy_map(p: Path) -> np.ndarray:
-    """The numeric array of the ``.npy`` disparity file ``p``.
+def read_npy(path: str | Path, what: str = "disparity") -> np.ndarray:
+    """The array of numbers in the ``.npy`` file ``path``, its header read first: nothing is
+    allocated for an array larger than the file (a header can announce any shape), nor for one
+    of other values. Eval's flow and other ``.npy`` inputs read through it too.
 
+    Args:
+        what: what the array is, for messages (``"disparity"``, ``"flow"``).
     Raises:
-        InputError: a missing or unreadable file, or one that holds no array of numbers (another
-            kind of file named ``.npy``, Python objects, a cut-off array).
+        InputError: a missing, unreadable or non-regular file (:func:`open_regular`), or one that
+            holds no array of float or integer numbers (another kind of file named ``.npy``,
+            booleans, text, Python objects, an array cut off or larger than the file).
     """
-    try:  # one open for the magic bytes and the array (no stat, no second open per map)
-        f = p.open("rb")
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
-        raise InputError(f"{p}: disparity file not found") from None
-    except OSError as err:
-        raise InputError(f"{p}: cannot read disparity file ({err.strerror or err})") from None
-    with f:
+    p = Path(path)
+    with open_regular(p, f"{what} file") as f:  # one open for the magic bytes, the header and the array
         try:
             head = f.read(len(_NPY_MAGIC))
         except OSError as err:
-            raise InputError(f"{p}: cannot read disparity file ({err.strerror or err})") from None
+            raise InputError(f"{p}: cannot read {what} file: {err.strerror or err}") from None
         if head != _NPY_MAGIC:
-            raise InputError(f"{p}: not a disparity array (not a NumPy .npy file)")
+            raise InputError(f"{p}: not {_a(what)} array (not a NumPy .npy file)")
+        fmt = np.lib.format
         try:
             f.seek(0)
-            d = np.load(f, allow_pickle=False)
+            version = fmt.read_magic(f)
+            # 3.0 differs from 2.0 only in the encoding of field names (of structured arrays, refused below)
+            shape, _, dtype = (fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0)(f)
         except (ValueError, OSError) as err:
-            raise InputError(f"{p}: not a disparity array ({err})") from None
-    if d.dtype.kind not in "biuf":
-        raise InputError(f"{p}: not a disparity array (it holds {d.dtype} values, not numbers)")
-    return d
+            raise InputError(f"{p}: not {_a(what)} array ({err})") from None
+        if dtype.kind not in "iuf":
+            raise InputError(f"{p}: not {_a(what)} array (it holds {dtype} values; {_a(what)} map holds float or "
+                             "integer numbers)")
+        need, held = math.prod(shape) * dtype.itemsize, os.fstat(f.fileno()).st_size - f.tell()
+        if need > held:
+            raise InputError(f"{p}: not {_a(what)} array (its header announces {list(shape)} {dtype}, "
+                             f"{plural(need, 'byte')}, but the file holds {plural(held, 'byte')} after it)")
+        try:
+            f.seek(0)
+            return np.load(f, allow_pickle=False)
+        except (ValueError, OSError) as err:
+            raise InputError(f"{p}: not {_a(what)} array ({err})") from None
 
 
 def read_disparity(path: str | Path) -> np.ndarray:
@@ -231,7 +391,7 @@ def read_disparity(path: str | Path) -> np.ndarray:
     if suffix == ".png":
         return read_disparity_png(p)
     if suffix == ".npy":
-        d = _read_npy_map(p)
+        d = read_npy(p)
     elif suffix == ".pfm":
         d = read_pfm(p)
     else:
@@ -334,17 +494,12 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     Returns:
         ``(points [N, 3] float32, colors [N, 3] uint8 or None)``.
     Raises:
-        InputError: missing or unreadable file, another PLY flavour (ASCII, big-endian, faces,
-            property types other than float, double and uchar), no ``x y z``, or fewer bytes
-            than the header promises.
+        InputError: missing, unreadable or non-regular file, another PLY flavour (ASCII, big-endian,
+            faces, property types other than float, double and uchar), a property declared twice,
+            no ``x y z``, or fewer bytes than the header promises.
     """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{p}: point cloud not found") from None
-    except OSError as err:
-        raise InputError(f"{p}: cannot read point cloud ({err.strerror or err})") from None
+    raw = read_regular(p, "point cloud")
     end = raw.find(b"end_header\n")
     if not raw.startswith(b"ply\n") or end < 0:
         raise InputError(f"{p}: not a PLY file (no 'ply' ... 'end_header' header)")
@@ -352,6 +507,7 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     if "format binary_little_endian 1.0" not in lines:
         raise InputError(f"{p}: only binary little-endian PLY is read (as tcstereo run --ply writes it)")
     n, fields, element = None, [], None
+    declared: dict[str, int] = {}  # property -> its line
     for lineno, line in enumerate(lines, start=1):
         words = line.split()
         if words[:1] == ["element"]:
@@ -362,6 +518,10 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         elif words[:1] == ["property"]:
             if len(words) != 3 or words[1] not in _PLY_TYPES:
                 raise InputError(f"{p} line {lineno}: property {line!r} is not float, double or uchar")
+            if words[2] in declared:
+                raise InputError(f"{p} line {lineno}: property {words[2]!r} is declared twice (first on line "
+                                 f"{declared[words[2]]})")
+            declared[words[2]] = lineno
             fields.append((words[2], _PLY_TYPES[words[1]]))
     names = [f for f, _ in fields]
     if n is None or not {"x", "y", "z"} <= set(names):

@@ -23,7 +23,10 @@ time, as datasets that pair frames with TUM poses name them, carry that time
 then matched to the frames by time. Files named by frame number (``000012.png``) carry that
 number (:attr:`ImageFilesSource.numbers`): two folders whose numbers part (a frame missing
 inside one) are paired by it (:func:`pair_by_number`). A file holding several images (a
-multi-page TIFF, an animation) is refused.
+multi-page TIFF, an animation) is refused, and so is a frame whose header (read before it is
+decoded: a small file can hold a huge image) gives another size than the first frame used's, or
+a side beyond :data:`IMAGE_SIDE_PX`. Only regular files are read: a FIFO, a device or a broken
+link among the frames is refused by name.
 
 Stereo cameras often record both views in one frame. :func:`open_stereo` opens either
 two sources or one whose frames hold the pair side by side (``sbs``: left view in the
@@ -46,7 +49,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.io.disparity import frame_number
+from tcstereo_cli.io.disparity import check_regular, file_kind, frame_number, png_damage, png_size, read_regular
 from tcstereo_cli.io.video import VIDEO_SUFFIXES, probe_video, read_video_frames
 from tcstereo_cli.wording import inflect, plural
 
@@ -54,6 +57,7 @@ if TYPE_CHECKING:
     from tcstereo_cli.geometry.rectify import Rectification
 
 __all__ = [
+    "IMAGE_SIDE_PX",
     "IMAGE_SUFFIXES",
     "STEREO_LAYOUTS",
     "FrameSource",
@@ -170,18 +174,24 @@ def to_rgb_uint8(img: np.ndarray, where: str, samples: SampleRange | None = None
     raise InputError(f"{where}: unsupported number of channels {channels}")
 
 
-def read_rgb(path: str | Path, frame: int | None = None, samples: SampleRange | None = None) -> np.ndarray:
+def read_rgb(
+    path: str | Path, frame: int | None = None, samples: SampleRange | None = None,
+    like: tuple[tuple[int, int], Path] | None = None,
+) -> np.ndarray:
     """Decode one image file to ``[H, W, 3]`` uint8 RGB.
 
     Args:
         path: image file.
         frame: frame index, quoted in error messages.
         samples: the range of 16-bit samples (default: the full 16 bits).
+        like: ``((H, W), first)``: the size the image must have, and the file (the first frame used)
+            that gave it; checked against the file's header before decoding where the header says.
     Raises:
         InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``; a file holding
-            several images (a multi-page TIFF).
+            several images (a multi-page TIFF); an image of another size than ``like``, or larger
+            than :data:`IMAGE_SIDE_PX` a side.
     """
-    return to_rgb_uint8(_decode_image(Path(path), frame), _image_where(Path(path), frame), samples)
+    return to_rgb_uint8(_decode_image(Path(path), frame, like), _image_where(Path(path), frame), samples)
 
 
 def _image_where(path: Path, frame: int | None) -> str:
@@ -218,21 +228,70 @@ def _opencv_errors_only() -> Iterator[None]:
             cv2.utils.logging.setLogLevel(_quiet_opencv[1])
 
 
-def _decode_image(path: Path, frame: int | None) -> np.ndarray:
-    """One image file as OpenCV decodes it (``[H, W]`` or ``[H, W, C]``, BGR(A), uint8 or uint16).
+#: the largest side of an image file read, pixels: that of the frames the methods take
+#: (:data:`tcstereo_cli.resize.FRAME_SIDE_PX`, not imported here: it imports OpenCV), checked from
+#: the file's header before it is decoded (an all-black 16000x16000 PNG is 750 KB, 1.5 GB decoded)
+IMAGE_SIDE_PX = 8192
+
+
+def _header_size(path: Path, raw: bytes, tag: str) -> tuple[int, int] | None:
+    """``(H, W)`` of image file ``path`` (of bytes ``raw``) from its header, nothing decoded: a PNG's
+    own (refused when damaged, :func:`~tcstereo_cli.io.disparity.png_damage`: libpng would print
+    its error on stderr), others as Pillow reads them; None when Pillow cannot read it (OpenCV may)."""
+    import io
+    import warnings
+
+    damage = png_damage(raw)
+    if damage is not None:
+        raise InputError(f"{path}: cannot decode image{tag}: {damage}")
+    if (size := png_size(raw)) is not None:
+        return size
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a large image (DecompressionBombWarning): only its header is read
+            with Image.open(io.BytesIO(raw)) as img:
+                w, h = img.size
+    except Image.DecompressionBombError:  # more pixels than IMAGE_SIDE_PX squared: too large, whatever its sides
+        raise InputError(f"{path}: image of more than {2 * Image.MAX_IMAGE_PIXELS} pixels{tag}; images are read "
+                         f"up to {IMAGE_SIDE_PX} px a side") from None
+    except Exception:  # noqa: BLE001 - a file Pillow cannot read: OpenCV decides
+        return None
+    return h, w
+
+
+def _check_size(
+    path: Path, frame: int | None, size: tuple[int, int], like: tuple[tuple[int, int], Path] | None
+) -> None:
+    """Refuse image ``path`` of ``size`` ``(H, W)`` when it is not the size ``like`` gives (see
+    :func:`read_rgb`), or larger than :data:`IMAGE_SIDE_PX` a side."""
+    (h, w), tag = size, f" (frame {frame})" if frame is not None else ""
+    if like is not None and size != like[0]:
+        (h0, w0), first = like
+        raise InputError(f"{path}: image is {w}x{h} but the first frame used, {first.name}, is {w0}x{h0}{tag}")
+    if max(h, w) > IMAGE_SIDE_PX:
+        raise InputError(f"{path}: image is {w}x{h}{tag}; images are read up to {IMAGE_SIDE_PX} px a side")
+
+
+def _decode_image(path: Path, frame: int | None, like: tuple[tuple[int, int], Path] | None = None) -> np.ndarray:
+    """One image file as OpenCV decodes it (``[H, W]`` or ``[H, W, C]``, BGR(A), uint8 or uint16),
+    its size checked (``like``, :func:`read_rgb`) from its header before it is decoded.
 
     Raises:
-        InputError: an unreadable or undecodable file, one holding several images (see :func:`read_rgb`).
+        InputError: an unreadable, non-regular or undecodable file, one holding several images, one
+            of another size (see :func:`read_rgb`).
     """
     import cv2
 
     tag = f" (frame {frame})" if frame is not None else ""
-    try:
-        # read in Python, not by np.fromfile: a Ctrl-C that lands inside np.fromfile's conversion of the
-        # path came out as a SystemError (about 1 in 100 interrupts of a read), not a KeyboardInterrupt
-        data = np.frombuffer(Path(path).read_bytes(), dtype=np.uint8)
-    except OSError as err:
-        raise InputError(f"{path}: cannot read image{tag}: {err.strerror or err}") from None
+    # read in Python, not by np.fromfile: a Ctrl-C that lands inside np.fromfile's conversion of the
+    # path came out as a SystemError (about 1 in 100 interrupts of a read), not a KeyboardInterrupt
+    raw = read_regular(path, "image", tag)
+    stored = _header_size(path, raw, tag)
+    if stored is not None:
+        _check_size(path, frame, stored, like)
+    data = np.frombuffer(raw, dtype=np.uint8)
     with _opencv_errors_only():
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
         if img is None:
@@ -240,6 +299,7 @@ def _decode_image(path: Path, frame: int | None) -> np.ndarray:
         if path.suffix.lower() in _MULTI_IMAGE_SUFFIXES and (pages := cv2.imcount(str(path))) > 1:
             raise InputError(f"{path}: holds {pages} pages (images){tag}; only single-image files are read: "
                              "split it into a folder of images, one per frame")
+    _check_size(path, frame, img.shape[:2], like)  # a header Pillow could not read
     return img
 
 
@@ -533,14 +593,10 @@ class ImageFilesSource(_StoredFrames):
         return self._reference().peak
 
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
+        like = (self.size, self.files[self.first])  # a frame of another size is refused before it is decoded
         with _opencv_errors_only():  # once for the stream, not per image (OpenCV's level is process-wide)
             for i in range(start, stop, stride):
-                img = read_rgb(self.files[i], i, self.samples)
-                if img.shape[:2] != self.size:
-                    (h, w), (h0, w0) = img.shape[:2], self.size
-                    raise InputError(f"{self.files[i]}: image is {w}x{h} but the first frame used, "
-                                     f"{self.files[self.first].name}, is {w0}x{h0} (frame {i})")
-                yield i, img
+                yield i, read_rgb(self.files[i], i, self.samples, like)
 
 
 #: a frame more than this many usual intervals after the one before follows a gap in the times
@@ -1123,9 +1179,24 @@ def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, 
 
 
 def _is_image(p: Path) -> bool:
-    """An image file by its suffix, not hidden; a broken link too (reading it names the frame)."""
-    return (p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
-            and (p.is_file() or p.is_symlink() and not p.exists()))
+    """An image file by its suffix, not hidden, no folder; a FIFO, a device and a broken link too
+    (:func:`_image_files` refuses them)."""
+    if p.suffix.lower() not in IMAGE_SUFFIXES or p.name.startswith("."):
+        return False
+    return p.is_file() or not p.is_dir() and (p.is_symlink() or p.exists())
+
+
+def _image_files(paths: list[Path]) -> list[Path]:
+    """The images of ``paths`` (:func:`_is_image`), naturally sorted.
+
+    Raises:
+        InputError: one is no regular file (a FIFO, whose read would wait for a writer; ``/dev/zero``;
+            a broken link, most likely a frame lost by mistake, which would shift the frames after it).
+    """
+    files = [p for p in paths if _is_image(p)]
+    for p in files:
+        check_regular(p, "image file")
+    return _natural(files)
 
 
 def _not_images(paths: list[Path]) -> list[Path]:
@@ -1168,15 +1239,17 @@ def _open_source(path: str | Path) -> FrameSource:
     p = Path(path)
     if not p.exists() and _GLOB_CHARS & set(text):
         matches = [Path(m) for m in globlib.glob(text, recursive=True)]
-        files = _natural([m for m in matches if _is_image(m)])
+        files = _image_files(matches)
         if not files:
             raise InputError(f"{text}: the pattern matches no image files ({' '.join(IMAGE_SUFFIXES)})")
         return ImageFilesSource(p, files, _not_images(matches))
     if not p.exists():
-        raise InputError(f"{p}: no such file or folder")
+        kind = file_kind(p)  # a broken link, a looping one
+        raise InputError(f"{p}: no such file or folder" if kind == "missing" else
+                         f"{p}: is {kind}, not a file or folder")
     if p.is_dir():
         children = list(p.iterdir())
-        files = _natural([c for c in children if _is_image(c)])
+        files = _image_files(children)
         if not files:
             raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)}){_images_below_hint(p)}")
         return ImageFilesSource(p, files, _not_images(children))
@@ -1184,6 +1257,7 @@ def _open_source(path: str | Path) -> FrameSource:
     if suffix in VIDEO_SUFFIXES:
         return VideoFileSource(p)
     if suffix in IMAGE_SUFFIXES:
+        check_regular(p, "image file")
         return ImageFilesSource(p, [p])
     raise InputError(
         f"{p}: unsupported file type {p.suffix!r} (expected a video {' '.join(VIDEO_SUFFIXES)}, "

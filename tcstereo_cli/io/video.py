@@ -31,6 +31,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError, TcstereoError
 from tcstereo_cli.io.atomic import atomic_path
+from tcstereo_cli.io.disparity import check_regular
 
 __all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_exit", "ffmpeg_failure", "probe_video",
            "read_video_frames"]
@@ -138,8 +139,7 @@ def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
     """ffmpeg's frames of ``path`` as ``rgb24`` bytes, or ``rgb48le`` when ``wide``, and its metadata."""
     import imageio_ffmpeg
 
-    if not path.is_file():
-        raise InputError(f"{path}: video file not found")
+    check_regular(path, "video file")  # ffmpeg would wait for a FIFO's writer, and read /dev/zero for ever
     if path.stat().st_size == 0:
         raise InputError(f"{path}: the video file is empty")
     ffmpeg_exe()
@@ -221,7 +221,8 @@ def probe_video(path: str | Path) -> VideoInfo:
     to count frames exactly).
 
     Raises:
-        InputError: missing or unreadable file, or a video with no frames.
+        InputError: missing or unreadable file, one that is no regular file (a FIFO, a device), or
+            a video with no frames.
     """
     p = Path(path)
     gen, meta = _open_reader(p)
