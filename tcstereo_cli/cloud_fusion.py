@@ -13,7 +13,8 @@ tallies are merged into the grid whenever they pile up past ``merge_rows`` rows.
 
 The grid spans ``2^20`` cubes on each side of the origin along each axis
 (:attr:`VoxelFusion.reach_m`: 20,971.52 m for 2 cm cubes); points beyond it are left out and
-counted (:attr:`VoxelFusion.n_beyond`); points with a non-finite coordinate are left out too.
+counted (:attr:`VoxelFusion.n_beyond`); points with a non-finite coordinate are left out and
+counted too (:attr:`VoxelFusion.n_not_finite`).
 """
 
 from __future__ import annotations
@@ -62,9 +63,11 @@ class VoxelFusion:
         self.voxel_m = float(voxel_m)
         self.merge_rows = int(merge_rows)
         self.n_clouds = 0
-        #: points kept (on the grid), and points left out for lying beyond :attr:`reach_m`
+        #: points kept (on the grid), points left out for lying beyond :attr:`reach_m`, and for a
+        #: coordinate that is not finite (NaN, inf)
         self.n_kept = 0
         self.n_beyond = 0
+        self.n_not_finite = 0
         self.colored = True
         # keys [V] int64, xyz sums [V, 3] f8, colour sums [V, 3] f8, points [V], clouds [V]
         self._grid = _empty()
@@ -77,8 +80,9 @@ class VoxelFusion:
 
     def add(self, points: np.ndarray, colors: np.ndarray | None = None) -> None:
         """Add one cloud: ``points [N, 3]`` and its ``colors [N, 3]`` uint8 (or None, which drops
-        the colour of the fused cloud). Points with non-finite coordinates are skipped; points
-        beyond :attr:`reach_m` of the origin are skipped and counted in :attr:`n_beyond`.
+        the colour of the fused cloud). Points with non-finite coordinates are skipped and counted
+        in :attr:`n_not_finite`; points beyond :attr:`reach_m` of the origin are skipped and
+        counted in :attr:`n_beyond`.
 
         Raises:
             ValueError: shapes that do not fit.
@@ -95,6 +99,7 @@ class VoxelFusion:
                 raise ValueError(f"VoxelFusion.add: expected colors {list(pts.shape)}, got {list(col.shape)}")
         finite = np.isfinite(pts).all(axis=1)
         pts, col = pts[finite], col[finite]
+        self.n_not_finite += int(len(finite) - len(pts))
         cell = np.floor(pts / self.voxel_m)
         on_grid = ((cell >= -_OFFSET) & (cell < _OFFSET)).all(axis=1)
         pts, col, cell = pts[on_grid], col[on_grid], cell[on_grid]

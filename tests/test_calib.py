@@ -681,3 +681,67 @@ def test_an_opencv_rig_of_four_coefficients_and_no_model_is_warned_it_reads_as_p
         said = _file_storage(tmp_path / f"{model}.yml", K1=K, D1=four, K2=K, D2=four, R=R, T=T, distortion_model=model)
         assert _notes(said) == ()
     assert _notes(_file_storage(tmp_path / "five.yml", K1=K, D1=five, K2=K, D2=five, R=R, T=T)) == ()
+
+
+_MB = "cam0=[700 0 320; 0 700 240; 0 0 1]\ncam1=[700 0 320; 0 700 240; 0 0 1]\ndoffs=0\nbaseline=120\n"
+_CV_P = "   rows: 3\n   cols: 4\n   dt: d\n   data: [ 700., 0., 320., {tx}, 0., 700., 240., 0., 0., 0., 1., 0. ]\n"
+_XML_P = ('<{name} type_id="opencv-matrix"><rows>3</rows><cols>4</cols><dt>d</dt>\n'
+          '<data>700. 0. 320. {tx} 0. 700. 240. 0. 0. 0. 1. 0.</data></{name}>\n')
+
+
+@pytest.mark.parametrize(("name", "text", "key", "where"), [
+    ("one_line.json", '{"fx": 114.25, "fx": 500, "fy": 114.25, "cx": 79.5, "cy": 59.5, "baseline": 0.2}',
+     "fx", "both on line 1"),
+    ("lines.json", '{\n  "fx": 700,\n  "fy": 700,\n  "lens": {"fx": 1, "fy": 2},\n  "cx": 320, "cy": 240,\n'
+     '  "baseline": 0.12,\n  "baseline": 1.2\n}\n', "baseline", "lines 6 and 7"),
+    ("nested.json", '{"fx": 700, "fy": 700, "cx": 320, "cy": 240, "baseline": 0.12,\n "extra": {"a": 1,\n "a": 2}}',
+     "a", "lines 2 and 3"),
+    ("block.yaml", "fx: 700\nfy: 700\ncx: 320\ncy: 240\nbaseline: 0.12\nbaseline: 1.2\n", "baseline", "lines 5 and 6"),
+    ("flow.yaml", "{fx: 1, fx: 2, fy: 1, cx: 1, cy: 1, baseline: 1}\n", "fx", "both on line 1"),
+    ("calib.txt", _MB.replace("baseline=120\n", "baseline=200\nbaseline=20\n"), "baseline", "lines 4 and 5"),
+    ("kitti.txt", f"P0: {P0}\nP1: {P1}\nP1: {P0}\n", "P1", "lines 2 and 3"),
+    ("calib_cam_to_cam.txt", "P_rect_02: 700 0 320 0 0 700 240 0 0 0 1 0\n"
+     "P_rect_03: 700 0 320 -84 0 700 240 0 0 0 1 0\nP_rect_03: 700 0 320 -8.4 0 700 240 0 0 0 1 0\n", "P_rect_03",
+     "lines 2 and 3"),
+    ("stereo.yml", "%YAML:1.0\n---\nP1: !!opencv-matrix\n" + _CV_P.format(tx="0.") + "P2: !!opencv-matrix\n"
+     + _CV_P.format(tx="-84.") + "P2: !!opencv-matrix\n" + _CV_P.format(tx="-8.4"), "P2", "lines 8 and 13"),
+    ("stereo.xml", '<?xml version="1.0"?>\n<opencv_storage>\n' + _XML_P.format(name="P1", tx="0.")
+     + _XML_P.format(name="P2", tx="-84.") + _XML_P.format(name="P1", tx="0.") + "</opencv_storage>\n", "P1",
+     "lines 3 and 7"),
+])
+def test_a_key_given_twice_is_refused_naming_it_and_its_lines(tmp_path, name, text, key, where):
+    """JSON and YAML kept the last of a key given twice, Middlebury, KITTI and OpenCV the first: a
+    file read one way by one tool and the other by the next. Now it is refused."""
+    path = _write(tmp_path, name, text)
+    with pytest.raises(InputError) as err:
+        read_calibration(path)
+    assert str(err.value) == f"{path}: {key!r} given twice ({where}); which one is meant is unclear, give it once"
+
+
+def test_keys_repeated_by_design_are_still_read(tmp_path):
+    """A YAML merge key (<<) whose keys the mapping overrides, and the same key in two mappings."""
+    merged = _write(tmp_path, "merged.yaml", "base: &b\n  fx: 1\n  fy: 1\nlens:\n  <<: *b\n  fx: 2\n"
+                                               "fx: 700\nfy: 700\ncx: 320\ncy: 240\nbaseline: 0.12\n")
+    assert read_calibration(merged) == StereoCalibration(700.0, 700.0, 320.0, 240.0, 0.12)
+    nested = _write(tmp_path, "nested.json", '{"fx": 700, "fy": 700, "cx": 320, "cy": 240, "baseline": 0.12, '
+                                             '"lens": {"fx": 1, "cx": 2}}')
+    assert read_calibration(nested) == StereoCalibration(700.0, 700.0, 320.0, 240.0, 0.12)
+    assert read_middlebury_doffs(_write(tmp_path, "calib.txt", _MB)) == 0.0
+
+
+@pytest.mark.parametrize(("name", "text", "message"), [
+    ("huge.json", '{"fx": 1e308, "fy": 114.25, "cx": 79.5, "cy": 59.5, "baseline": 0.2}',
+     "calibration: fx 1e+308 px is beyond any camera"),
+    ("tiny.json", '{"fx": 114.25, "fy": 114.25, "cx": 79.5, "cy": 59.5, "baseline": 1e-300}',
+     "calibration: baseline 1e-300 m is beyond any stereo rig"),
+    ("calib.txt", _MB.replace("baseline=120", "baseline=1e300"),
+     "calibration: baseline 1e+297 m is beyond any stereo rig"),
+    ("kitti.txt", f"P0: 1e200 0 1 0 0 1e200 1 0 0 0 1 0\nP1: 1e200 0 1 -1e200 0 1e200 1 0 0 0 1 0\n",
+     "calibration: fx 1e+200 px is beyond any camera"),
+])
+def test_a_calibration_beyond_any_camera_is_refused_naming_the_value(tmp_path, name, text, message):
+    """fx = 1e308 ran with exit 0 and an empty depth (every pixel 0) and a numpy overflow warning."""
+    path = _write(tmp_path, name, text)
+    with pytest.raises(InputError) as err:
+        read_calibration(path)
+    assert str(err.value).startswith(f"{path}: {message}") and "\n" not in str(err.value)

@@ -74,3 +74,38 @@ def test_calibration_rejects_bad_values_and_accepts_numpy_scalars():
         StereoCalibration(1.0, 1.0, float("nan"), 0.0, 1.0)
     c = StereoCalibration(np.float32(2.5), np.float64(2.0), np.int64(3), 4, 0.25)
     assert type(c.fx) is float and c.to_dict() == {"fx": 2.5, "fy": 2.0, "cx": 3.0, "cy": 4.0, "baseline_m": 0.25}
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ((1e308, 100.0, 50.0, 40.0, 0.2), "fx 1e+308 px is beyond any camera (at most 1e+07 px in magnitude)"),
+    ((100.0, 2e7, 50.0, 40.0, 0.2), "fy 2e+07 px is beyond any camera"),
+    ((100.0, 100.0, -1e8, 40.0, 0.2), "cx -1e+08 px is beyond any camera"),
+    ((100.0, 100.0, 50.0, 1e300, 0.2), "cy 1e+300 px is beyond any camera"),
+    ((100.0, 100.0, 50.0, 40.0, 1e-300), "baseline 1e-300 m is beyond any stereo rig (1e-06 to 100000 m)"),
+    ((100.0, 100.0, 50.0, 40.0, 1e6), "baseline 1e+06 m is beyond any stereo rig"),
+])
+def test_calibration_refuses_values_beyond_any_camera(values, message):
+    """fx = 1e308 was taken: depth overflowed float32 (a numpy warning) and came out all 0, exit 0."""
+    with pytest.raises(InputError) as err:
+        StereoCalibration(*values)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_calibration_bounds_leave_room_for_real_and_misread_rigs():
+    """The refusal lies far beyond what calibration_fit warns about (a baseline in mm read as m)."""
+    StereoCalibration(5e6, 5e6, -9e6, 9e6, 1e5)
+    StereoCalibration(1.0, 1.0, 0.0, 0.0, 1e-6)
+    StereoCalibration(718.856, 718.856, 607.19, 185.22, 537.0)  # KITTI's baseline in millimetres: warned, not refused
+
+
+def test_depth_and_disparity_never_overflow():
+    """A disparity too small for its depth to fit a float32 map is invalid (0), with no numpy warning."""
+    extreme = StereoCalibration(1e7, 1e7, 0.0, 0.0, 1e5)
+    d = np.array([1e-30, 1e-300, 5e-324, 1e-20, 1e3], dtype=np.float64)
+    with np.errstate(all="raise"):
+        z = depth_from_disparity(d, extreme)
+        back = disparity_from_depth(d, extreme)
+    assert z.dtype == np.float32 and np.isfinite(z).all() and np.isfinite(back).all()
+    np.testing.assert_array_equal(z[:3], 0.0)
+    np.testing.assert_allclose(z[3:], [1e32, 1e9], rtol=1e-6)
+    np.testing.assert_array_equal(depth_from_disparity(d.astype(np.float32), extreme)[:3], 0.0)

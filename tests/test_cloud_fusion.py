@@ -391,3 +391,45 @@ def test_fuse_of_a_run_that_finished_no_frame_says_so(stereo_sequence, tmp_path:
     result = _run("fuse", out, "-o", tmp_path / "x.ply", "-q")
     assert result.exit_code == 1
     assert f"Error: {out}: the run finished no frame (run.json frames_done is empty)\n" in result.output
+
+
+def test_fuse_names_both_names_of_a_cloud_in_one_folder(tmp_path: Path) -> None:
+    """A link beside its target in one folder said "FOLDER: given twice", naming neither file."""
+    folder = tmp_path / "clouds"
+    folder.mkdir()
+    for k in range(2):
+        write_ply(folder / f"00000{k}.ply", np.array([[0.0, 0.0, 1.0 + k]], dtype=np.float32))
+    (folder / "zlink.ply").symlink_to("000000.ply")
+    result = _run("fuse", folder, "-o", tmp_path / "x.ply", "--min-frames", 1)
+    assert result.exit_code == 1, result.output
+    assert result.output == (f"Error: {folder / 'zlink.ply'}: the same file as {folder / '000000.ply'} (both in "
+                             f"{folder}); each cloud can be fused only once\n")
+    assert not (tmp_path / "x.ply").exists()
+
+
+def test_fuse_takes_ply_files_of_any_case_from_a_folder(tmp_path: Path) -> None:
+    """A folder of A.PLY, B.Ply was "no .ply files", although tcstereo run takes .PNG frames."""
+    folder = tmp_path / "clouds"
+    folder.mkdir()
+    for name in ("A.PLY", "B.Ply", "c.ply"):
+        write_ply(folder / name, np.array([[0.001, 0.001, 1.0]], dtype=np.float32))
+    result = _run("fuse", folder, "-o", tmp_path / "x.ply", "-q")
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("3 clouds, 3 points -> 1 point"), result.output
+
+
+def test_fuse_says_how_many_points_without_finite_coordinates_it_left_out(tmp_path: Path) -> None:
+    """NaN points were left out without a word, while far points got a note."""
+    near = np.array([[0.001, 0.001, 1.0], [np.nan, 0.0, 1.0], [0.0, np.inf, 1.0]], dtype=np.float32)
+    clouds = [write_ply(tmp_path / f"{k}.ply", near[: 3 - k]) for k in range(2)]
+    result = _run("fuse", *clouds, "-o", tmp_path / "x.ply", "-q")
+    assert result.exit_code == 0, result.output
+    not_finite = "a coordinate that is not a finite number (NaN or inf)"
+    assert f"warning: 3 points left out: they have {not_finite}\n" in result.output
+    assert "2 clouds, 5 points -> 1 point" in result.output
+    one = write_ply(tmp_path / "one.ply", near[:2])
+    result = _run("fuse", one, "-o", tmp_path / "y.ply", "-q", "--min-frames", 1)
+    assert f"warning: 1 point left out: it has {not_finite}\n" in result.output
+    fusion = VoxelFusion(0.02)
+    fusion.add(near)
+    assert (fusion.n_kept, fusion.n_beyond, fusion.n_not_finite) == (1, 0, 2)

@@ -160,3 +160,30 @@ def test_channels_last_model_hashes_like_the_contiguous_one(tmp_path):
     assert save_checkpoint(path, model, "fast") == digest
     assert [p.name for p in path.parent.iterdir()] == ["cl.pt"]  # written atomically: no temporary left
     assert load_checkpoint(path)[1]["sha256"] == digest
+
+
+class _NotWeights:
+    """A class of the test module: torch's weights-only unpickler refuses to build it."""
+
+
+def test_a_pickle_that_is_not_weights_says_so_without_torch_s_advice_or_warning(tmp_path, model):
+    """torch's refusal ended the one-line error with "Re-running torch.load with weights_only set to
+    False will likely succeed" (unsafe for a file of unknown origin) after its UserWarning."""
+    import pickle
+    import warnings
+
+    objects = tmp_path / "objects.pt"
+    torch.save({"model": _NotWeights()}, objects)
+    plain = tmp_path / "plain.pkl"
+    plain.write_bytes(pickle.dumps({"model": [1, 2]}, protocol=4))  # torch warns of protocol 4
+    cases = {
+        objects: "it holds other Python objects, which are not loaded, for safety (unpickling them can run code)",
+        plain: "a pickle, but not one torch.save wrote",
+    }
+    for path, why in cases.items():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with pytest.raises(CheckpointError) as err:
+                load_weights(model, path)
+        assert str(err.value) == f"{path}: not a weights file in tcstereo's format nor a state_dict of tensors: {why}"
+        assert err.value.__cause__ is None and not caught, [str(w.message) for w in caught]

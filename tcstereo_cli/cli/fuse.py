@@ -8,6 +8,8 @@ destroys nothing the fusion reads or a run recorded, reads the clouds with
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -70,10 +72,41 @@ def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
     return list(found.values())
 
 
+def _not_a_regular_file(path: Path) -> str | None:
+    """What ``path`` is when it is no regular file once links are followed (``a FIFO``, ``a
+    character device``, ``a broken link``, ...; a link says where it leads), or None for a regular
+    file. Reading a FIFO waits for a writer for ever, and a device such as ``/dev/zero`` never ends."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return f"a broken link to {os.readlink(path)}" if path.is_symlink() else "unreadable"
+    if stat.S_ISREG(mode):
+        return None
+    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+             (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+    what = next((name for test, name in kinds if test(mode)), "no regular file")
+    return f"{what}, linked to {os.readlink(path)}" if path.is_symlink() else what
+
+
+def _folder_clouds(folder: Path) -> list[Path]:
+    """The ``.ply`` files of a folder of clouds (the suffix in any case, hidden files left out), sorted.
+
+    Raises:
+        InputError: naming the entries that are no regular files (:func:`_not_a_regular_file`).
+    """
+    found = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply" and not p.name.startswith("."))
+    odd = [f"{p.name} ({what})" for p in found if (what := _not_a_regular_file(p)) is not None]
+    if odd:
+        are = inflect(len(odd), "is not a regular file", "are not regular files")
+        raise InputError(f"{folder}: {', '.join(odd)} {are}; remove {inflect(len(odd), 'it', 'them')}, or name the "
+                         "clouds to fuse one by one")
+    return found
+
+
 def _identity(path: Path) -> tuple[int, int]:
     """What tells files apart whatever names them (links, hard links): device and inode."""
-    stat = path.stat()
-    return stat.st_dev, stat.st_ino
+    found = path.stat()
+    return found.st_dev, found.st_ino
 
 
 def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
@@ -85,7 +118,7 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
     hard link is the file it names) is refused: it would count as two clouds for ``--min-frames``
     and weigh twice in the averages."""
     files: list[Path] = []
-    given_by: dict[tuple[int, int], int] = {}  # cloud identity -> the index of the input that named it first
+    given_by: dict[tuple[int, int], tuple[int, Path]] = {}  # cloud identity -> (the input that named it first, as)
     runs: dict[Path, Path] = {}  # resolved -> as named
 
     def check_run(run_dir: Path, named: Path) -> None:
@@ -101,6 +134,8 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
             if run_dir is not None:
                 check_run(run_dir, item)
             found = [item]
+        elif not item.is_dir() and os.path.lexists(item):
+            raise InputError(f"{item}: {_not_a_regular_file(item)}, not a regular file; a cloud is a .ply file")
         elif not item.is_dir():
             raise InputError(f"{item}: no such file or folder")
         else:
@@ -113,17 +148,21 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
                 check_run(run_dir, item)
                 found = _run_clouds(run_dir, folder)
             else:
-                found = sorted(p for p in folder.glob("*.ply") if not p.name.startswith("."))
+                found = _folder_clouds(folder)
             if not found:
                 raise InputError(f"{folder}: no .ply files")
         for path in found:
             key = _identity(path)
             if key in given_by:
-                first = inputs[given_by[key]]
+                first_k, first_path = given_by[key]
+                if first_k == k:  # two names in one folder: a link, a hard link
+                    raise InputError(f"{path}: the same file as {first_path} (both in {item}); each cloud can be "
+                                     "fused only once")
+                first = inputs[first_k]
                 if first == item:
                     raise InputError(f"{item}: given twice; each cloud can be fused only once")
                 raise InputError(f"{path}: given twice (by {first} and by {item}); each cloud can be fused only once")
-            given_by[key] = k
+            given_by[key] = (k, path)
         files += found
     return _Clouds(files, list(runs.values()))
 
@@ -161,12 +200,16 @@ def _beyond_the_grid(fusion: VoxelFusion) -> str:
 
 
 def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
-    """Say how many points ``fusion`` left out beyond its grid; raise an :class:`InputError` when
-    no point of the ``n_files`` clouds was kept."""
+    """Say how many points ``fusion`` left out, for a coordinate that is not finite and beyond its
+    grid; raise an :class:`InputError` when no point of the ``n_files`` clouds was kept."""
     if fusion.n_kept == 0 and fusion.n_beyond:
-        raise InputError(f"every point of the {plural(n_files, 'cloud')} lies {_beyond_the_grid(fusion)}")
+        finite = " with finite coordinates" if fusion.n_not_finite else ""
+        raise InputError(f"every point{finite} of the {plural(n_files, 'cloud')} lies {_beyond_the_grid(fusion)}")
     if fusion.n_kept == 0:
         raise InputError(f"the {plural(n_files, 'cloud')} hold no point with finite coordinates")
+    if fusion.n_not_finite:
+        warn(f"{plural(fusion.n_not_finite, 'point')} left out: {inflect(fusion.n_not_finite, 'it has', 'they have')} "
+             "a coordinate that is not a finite number (NaN or inf)")
     if fusion.n_beyond:
         warn(f"{plural(fusion.n_beyond, 'point')} left out: {inflect(fusion.n_beyond, 'it lies', 'they lie')} "
               f"{_beyond_the_grid(fusion)}")

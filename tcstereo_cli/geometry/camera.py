@@ -22,15 +22,36 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 
+__all__ = [
+    "BASELINE_RANGE_M", "MAX_PIXELS", "StereoCalibration", "depth_from_disparity", "disparity_from_depth", "project",
+    "scaled_intrinsics", "unproject",
+]
+
+#: The largest focal length and principal point offset, pixels, of any camera, with a wide margin
+#: (a 100-megapixel sensor behind a 2 m telephoto lens has a focal length of about 500,000 px).
+MAX_PIXELS = 1e7
+#: The shortest and the longest stereo baseline, metres, of any rig, with a wide margin: a thousand
+#: times beyond the baselines :mod:`tcstereo_cli.calibration_fit` warns about as given in the wrong
+#: unit (millimetres read as metres, and the other way round), which stay accepted.
+BASELINE_RANGE_M = (1e-6, 1e5)
+#: The largest depth or disparity a float32 map holds.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 @dataclass(frozen=True)
 class StereoCalibration:
     """Intrinsics of the rectified left camera and the stereo baseline.
 
     Attributes:
-        fx, fy: focal lengths in pixels (> 0).
-        cx, cy: principal point in pixels (pixel-centre convention above).
-        baseline_m: distance between the two optical centres, metres (> 0).
+        fx, fy: focal lengths in pixels (> 0, at most :data:`MAX_PIXELS`).
+        cx, cy: principal point in pixels (pixel-centre convention above; within :data:`MAX_PIXELS`
+            of the origin).
+        baseline_m: distance between the two optical centres, metres (within :data:`BASELINE_RANGE_M`).
+
+    Raises:
+        InputError: a value that is not a finite number, a focal length or baseline that is not
+            positive, a value beyond any camera (the bounds above; such a file is not a camera's
+            calibration, and depth would overflow).
     """
 
     fx: float
@@ -50,6 +71,15 @@ class StereoCalibration:
             raise InputError(f"calibration: focal length must be positive, got fx={self.fx}, fy={self.fy}")
         if self.baseline_m <= 0:
             raise InputError(f"calibration: baseline must be positive (metres), got {self.baseline_m}")
+        for name in ("fx", "fy", "cx", "cy"):
+            value = getattr(self, name)
+            if abs(value) > MAX_PIXELS:
+                raise InputError(f"calibration: {name} {value:g} px is beyond any camera (at most {MAX_PIXELS:g} px "
+                                 "in magnitude); is the calibration in other units?")
+        shortest, longest = BASELINE_RANGE_M
+        if not shortest <= self.baseline_m <= longest:
+            raise InputError(f"calibration: baseline {self.baseline_m:g} m is beyond any stereo rig ({shortest:g} to "
+                             f"{longest:g} m); is the calibration in other units?")
 
     @property
     def K(self) -> np.ndarray:
@@ -85,28 +115,33 @@ def scaled_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return out
 
 
+def _reciprocal_map(values: np.ndarray, fb: float) -> np.ndarray:
+    """``fb / values`` as float32, 0 where ``values`` is invalid: not finite, ``<= 0``, or so small
+    that the quotient is beyond float32 (a disparity of 1e-40 px is no depth a map can hold), so
+    that nothing overflows (no ``inf``, no numpy overflow warning)."""
+    v = np.asarray(values, dtype=np.float64)
+    valid = np.isfinite(v) & (v > 0) & (v >= fb / _FLOAT32_MAX)
+    out = np.zeros_like(v)
+    out[valid] = fb / v[valid]
+    return out.astype(np.float32)
+
+
 def depth_from_disparity(disparity: np.ndarray, calib: StereoCalibration) -> np.ndarray:
-    """Depth in metres from disparity in pixels; invalid (``<= 0`` or non-finite) -> 0.
+    """Depth in metres from disparity in pixels; invalid (``<= 0``, non-finite, or a depth beyond
+    float32) -> 0.
 
     Args:
         disparity: ``[H, W]`` float, pixels.
     Returns:
         ``[H, W]`` float32 depth, metres, 0 where the disparity is invalid.
     """
-    d = np.asarray(disparity, dtype=np.float64)
-    valid = np.isfinite(d) & (d > 0)
-    depth = np.zeros_like(d)
-    depth[valid] = calib.fx * calib.baseline_m / d[valid]
-    return depth.astype(np.float32)
+    return _reciprocal_map(disparity, calib.fx * calib.baseline_m)
 
 
 def disparity_from_depth(depth: np.ndarray, calib: StereoCalibration) -> np.ndarray:
-    """Disparity in pixels from depth in metres; invalid (``<= 0`` or non-finite) -> 0."""
-    z = np.asarray(depth, dtype=np.float64)
-    valid = np.isfinite(z) & (z > 0)
-    disp = np.zeros_like(z)
-    disp[valid] = calib.fx * calib.baseline_m / z[valid]
-    return disp.astype(np.float32)
+    """Disparity in pixels from depth in metres; invalid (``<= 0``, non-finite, or a disparity
+    beyond float32) -> 0."""
+    return _reciprocal_map(depth, calib.fx * calib.baseline_m)
 
 
 def unproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:

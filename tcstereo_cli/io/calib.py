@@ -65,8 +65,10 @@ else the file says (:class:`CalibrationFacts`: its disparity offset, the frame s
 for, what to warn about how it is read), which :func:`disparity_offset`,
 :func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one.
 
-Faults (missing file, unreadable text, missing key, malformed number) raise
-:class:`InputError` naming the file and, where there is one, the line. Files of a dataset that
+Faults (missing file, unreadable text, missing key, malformed number, a key given twice, whose
+value the formats' parsers would take differently, a value beyond any camera:
+:class:`~tcstereo_cli.geometry.camera.StereoCalibration`) raise :class:`InputError` naming the
+file and, where there is one, the line (both lines of a key given twice). Files of a dataset that
 hold no stereo calibration say what they are: one camera's ASL / EuRoC ``sensor.yaml`` names the
 ``mav0`` folder to pass, a Sintel ``.cam`` (binary) the flags its intrinsics give; another binary
 file lists the formats read.
@@ -173,14 +175,29 @@ def _parse_row(text: str, path: Path, lineno: int, what: str, count: int) -> np.
     return np.array(values, dtype=np.float64)
 
 
-def _labelled_lines(text: str) -> dict[str, tuple[int, str]]:
-    """``label -> (line number, rest of the line)`` for lines ``label: ...`` / ``label=...``."""
+def _labelled_lines(text: str, path: Path | None = None) -> dict[str, tuple[int, str]]:
+    """``label -> (line number, rest of the line)`` for lines ``label: ...`` / ``label=...``.
+
+    With ``path`` (a file read for its calibration) a label on two lines is refused
+    (:func:`_given_twice`); without it (telling the format of a text) the first is kept.
+    """
     out: dict[str, tuple[int, str]] = {}
     for lineno, line in enumerate(text.splitlines(), start=1):
         m = _LABEL.match(line)
-        if m and m.group(1) not in out:
-            out[m.group(1)] = (lineno, m.group(2).strip())
+        if not m:
+            continue
+        if m.group(1) in out and path is not None:
+            raise _given_twice(path, m.group(1), (out[m.group(1)][0], lineno))
+        out.setdefault(m.group(1), (lineno, m.group(2).strip()))
     return out
+
+
+def _given_twice(path: Path, key: str, lines: tuple[int, int] | None) -> InputError:
+    """The refusal of a calibration file that gives ``key`` twice (on ``lines``, where known): the
+    formats disagree on which one counts (JSON and YAML readers keep the last, others the first)."""
+    where = ("" if lines is None else f" (both on line {lines[0]})" if lines[0] == lines[1]
+             else f" (lines {lines[0]} and {lines[1]})")
+    return InputError(f"{path}: {key!r} given twice{where}; which one is meant is unclear, give it once")
 
 
 def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path) -> StereoCalibration:
@@ -211,7 +228,7 @@ def _make(path: Path, **values: float) -> StereoCalibration:
 
 def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibration:
     """``P{left}`` and ``P{left + 1}`` of a KITTI odometry / stereo 2012 file."""
-    labels = _labelled_lines(text)
+    labels = _labelled_lines(text, path)
     names = (f"P{left}", f"P{left + 1}")
     rows: dict[str, np.ndarray] = {}
     if "P0" in labels or "P1" in labels:
@@ -238,7 +255,7 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
 
 def _read_kitti_raw(text: str, path: Path, left: int = 2) -> StereoCalibration:
     """``P_rect_0{left}`` and ``P_rect_0{left + 1}`` of a KITTI raw ``calib_cam_to_cam.txt``."""
-    labels = _labelled_lines(text)
+    labels = _labelled_lines(text, path)
     mats = []
     for name in (f"P_rect_0{left}", f"P_rect_0{left + 1}"):
         if name not in labels:
@@ -272,11 +289,24 @@ _OPENCV_YAML_HEADER = re.compile(r"\A\s*%YAML:1\.\d+[^\n]*\n")
 
 def _load_yaml(text: str, path: Path) -> Any:
     """``yaml.safe_load`` of a calibration file, numbers read as YAML 1.2 reads them, an OpenCV
-    ``%YAML:1.0`` header skipped; a syntax error names the file and line."""
+    ``%YAML:1.0`` header skipped; a syntax error names the file and line, a key given twice in one
+    mapping (which PyYAML takes, the last winning) both its lines (:func:`_given_twice`)."""
     import yaml
 
     class Loader(yaml.SafeLoader):
-        pass
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # "<<: *base" and the keys that override it are YAML's own way to repeat keys
+                key, line = self.construct_object(key_node, deep=True), key_node.start_mark.line + 1
+                try:
+                    if key in seen:
+                        raise _given_twice(path, str(key), (seen[key], line))
+                    seen[key] = line
+                except TypeError:
+                    continue  # an unhashable key, which the constructor refuses below
+            return super().construct_mapping(node, deep)
 
     Loader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
     try:
@@ -317,12 +347,26 @@ def _parse_opencv(text: str, path: Path) -> Any:
     import cv2
 
     try:
-        return cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+        storage = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except (cv2.error, SystemError) as err:  # the binding wraps the parser's cv2.error in a SystemError
         said = str(err.__cause__ or err.__context__ or err)
         found = re.search(r"\((\d+)\): ([^'\n]+)", said)
         where, reason = (f"{path} line {found[1]}", found[2]) if found else (str(path), said.strip().splitlines()[-1])
         raise InputError(f"{where}: cannot parse OpenCV calibration file ({reason})") from None
+    names = list(storage.root().keys())
+    twice = next((name for k, name in enumerate(names) if name in names[:k]), None)
+    if twice is not None:  # OpenCV lists both; getNode gives the first
+        storage.release()
+        raise _given_twice(path, twice, _opencv_key_lines(text, twice))
+    return storage
+
+
+def _opencv_key_lines(text: str, key: str) -> tuple[int, int] | None:
+    """The lines of the first two top-level entries ``key`` of an OpenCV file's ``text`` (YAML
+    ``key:`` at the start of a line, XML ``<key>``), or None when they are not found so."""
+    entry = re.compile(rf"^(?:{re.escape(key)}\s*:|\s*<{re.escape(key)}[\s>/])")
+    lines = [n for n, line in enumerate(text.splitlines(), start=1) if entry.match(line)]
+    return (lines[0], lines[1]) if len(lines) >= 2 else None
 
 
 def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
@@ -479,7 +523,7 @@ def _middlebury_scalar(labels: dict[str, tuple[int, str]], name: str, path: Path
 
 
 def _read_middlebury(text: str, path: Path) -> StereoCalibration:
-    labels = _labelled_lines(text)
+    labels = _labelled_lines(text, path)
     K0 = _middlebury_matrix(labels, "cam0", path)
     baseline_mm = _middlebury_scalar(labels, "baseline", path)
     return _make(path, fx=K0[0, 0], fy=K0[1, 1], cx=K0[0, 2], cy=K0[1, 2], baseline_m=baseline_mm / 1000.0)
@@ -606,14 +650,67 @@ def _read_asl(folder: Path) -> StereoRig:
     return _rig(folder, K1, D1, K2, D2, T[:3, :3], T[:3, 3], size1, lens1)
 
 
+class _DuplicateKey(Exception):
+    """A key given twice in one JSON object (:func:`_unique_pairs`)."""
+
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """The ``object_pairs_hook`` of a JSON calibration: the object as a dict, or :class:`_DuplicateKey`
+    (``json`` itself keeps the last of a key given twice)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
+def _json_key_lines(text: str, key: str) -> tuple[int, int] | None:
+    """The lines of the first two times ``key`` is a key of one object of the JSON ``text`` (valid up
+    to there), or None when it is not found so (a text that does not scan)."""
+    keys: list[dict[str, int] | None] = []  # per open object its keys and their lines; None for an array
+    expect_key, i = False, 0
+    try:
+        while i < len(text):
+            c = text[i]
+            if c == '"':
+                name, end = json.decoder.scanstring(text, i + 1)
+                if expect_key and keys and keys[-1] is not None:
+                    line = text.count("\n", 0, i) + 1
+                    if name == key and key in keys[-1]:
+                        return keys[-1][key], line
+                    keys[-1].setdefault(name, line)
+                expect_key, i = False, end
+                continue
+            if c in "{[":
+                keys.append({} if c == "{" else None)
+            elif c in "]}":
+                keys.pop()
+            if c in "{,":
+                expect_key = bool(keys) and keys[-1] is not None
+            elif not c.isspace():
+                expect_key = False
+            i += 1
+    except (ValueError, IndexError):
+        return None
+    return None
+
+
 def _parse_mapping(text: str, path: Path, kind: str) -> Any:
-    """The parsed ``text`` of a JSON (``kind`` ``json``) or YAML file; a syntax error names the line."""
+    """The parsed ``text`` of a JSON (``kind`` ``json``) or YAML file; a syntax error names the line,
+    a key given twice in one object both its lines (:func:`_given_twice`)."""
     if kind != "json":
         return _load_yaml(text, path)
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_pairs)
     except json.JSONDecodeError as err:
         raise InputError(f"{path} line {err.lineno}: invalid JSON ({err.msg})") from None
+    except _DuplicateKey as dup:
+        raise _given_twice(path, dup.key, _json_key_lines(text, dup.key)) from None
 
 
 def _read_mapping(data: Any, path: Path) -> StereoCalibration | StereoRig:
@@ -931,7 +1028,7 @@ def _doffs(contents: _Contents) -> float:
     """:func:`disparity_offset` of a file read: a Middlebury file's ``doffs``, 0 for the others."""
     if contents.kind != "middlebury":
         return 0.0
-    return _middlebury_scalar(_labelled_lines(contents.text), "doffs", contents.path)
+    return _middlebury_scalar(_labelled_lines(contents.text, contents.path), "doffs", contents.path)
 
 
 def _facts(contents: _Contents) -> CalibrationFacts:
@@ -1059,7 +1156,7 @@ def read_middlebury_doffs(path: str | Path) -> float:
     Middlebury depth is ``fx * baseline / (d + doffs)``; the caller applies it.
     """
     p = Path(path)
-    return _middlebury_scalar(_labelled_lines(_read_text(p)), "doffs", p)
+    return _middlebury_scalar(_labelled_lines(_read_text(p), p), "doffs", p)
 
 
 def disparity_offset(path: str | Path) -> float:

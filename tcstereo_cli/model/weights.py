@@ -19,6 +19,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import pickle
+import warnings
 import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -144,16 +146,32 @@ def _check_and_load(model: torch.nn.Module, state: dict[str, Tensor], source: st
 
 
 def _read(path: str | Path) -> Any:
+    """The object a checkpoint file holds, read with ``torch.load(weights_only=True)``: tensors and
+    plain containers only, never a pickled object (unpickling one can run any code), and none of
+    torch's warnings about the file.
+
+    Raises:
+        CheckpointError: no such file; not a PyTorch file; a pickle that holds more than tensors,
+            which is not loaded, for safety (torch's own advice, ``weights_only=False``, is no
+            advice for a file of unknown origin); another fault reading it; a training state.
+    """
     p = Path(path)
     if not p.is_file():
         raise CheckpointError(f"{p}: checkpoint file not found")
     try:
-        obj = torch.load(p, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. "Detected pickle protocol 4 in the checkpoint"
+            obj = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling fault is a bad checkpoint
         with p.open("rb") as f:
             head = f.read(4)
         if head[:2] != b"PK" and head[:1] != b"\x80":  # neither torch's zip nor a legacy pickle
             raise CheckpointError(f"{p}: not a PyTorch checkpoint (.pt / .pth)") from exc
+        if isinstance(exc, pickle.UnpicklingError):  # what torch's weights-only unpickler refuses, with its advice
+            what = ("it holds other Python objects, which are not loaded, for safety (unpickling them can run code)"
+                    if "Unsupported global" in str(exc) else "a pickle, but not one torch.save wrote")
+            raise CheckpointError(f"{p}: not a weights file in tcstereo's format nor a state_dict of tensors: "
+                                  f"{what}") from None
         raise CheckpointError(f"{p}: cannot read checkpoint ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
     if isinstance(obj, dict) and obj.get("format") == TRAIN_STATE_FORMAT:
         run = p.parent.parent if p.parent.name == "checkpoints" else Path("RUN")
