@@ -41,7 +41,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import re
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
@@ -58,7 +57,9 @@ from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
-from tcstereo_cli.io.disparity import DISPARITY_FORMATS, frame_number, list_frame_files, read_disparity, read_pfm
+from tcstereo_cli.io.disparity import (
+    DISPARITY_FORMATS, file_kind, frame_number, list_frame_files, read_disparity, read_npy, read_pfm,
+)
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
@@ -303,15 +304,11 @@ _MOST_NAMED = 3
 
 
 def _not_a_file(path: Path) -> str | None:
-    """What an entry is that is no regular file (``"a broken link to x.npy"``, ``"a folder"``,
-    ``"a FIFO"``); None for a regular file (or a link to one)."""
-    if path.is_file():
-        return None
-    if path.is_symlink() and not path.exists():
-        return f"a broken link to {os.readlink(path)}"
-    if path.is_dir():
-        return "a folder"
-    return "a FIFO" if path.is_fifo() else "not a regular file"
+    """What an entry is that is no regular file (:func:`~tcstereo_cli.io.disparity.file_kind`: ``"a
+    broken symbolic link (to x.npy)"``, ``"a folder"``, ``"a FIFO"``); None for a regular file (or a
+    link to one)."""
+    kind = file_kind(path)
+    return None if kind == "file" else kind
 
 
 def frame_files(folder: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:
@@ -770,10 +767,9 @@ def _no_flow_files(folder: Path) -> str:
 
 
 def _read_flow(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    try:
-        f = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as err:
-        raise InputError(f"{path}: cannot read flow .npy ({err})") from None
+    """Ground-truth flow ``[H, W, 2]`` of ``shape`` from ``path`` (its header checked first,
+    :func:`~tcstereo_cli.io.disparity.read_npy`)."""
+    f = read_npy(path, "flow")
     if f.shape != (*shape, 2):
         raise InputError(f"{path}: flow must be [{shape[0]}, {shape[1]}, 2], got {list(f.shape)}")
     return f.astype(np.float64)

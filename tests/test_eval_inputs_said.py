@@ -53,7 +53,7 @@ def _no_file(entry: Path, kind: str) -> str:
     entry.unlink()
     if kind == "link":
         entry.symlink_to(entry.parent / "gone.npy")
-        return f"a broken link to {entry.parent / 'gone.npy'}"
+        return f"a broken symbolic link (to {entry.parent / 'gone.npy'})"
     if kind == "fifo":
         os.mkfifo(entry)
         return "a FIFO"
@@ -93,7 +93,7 @@ def test_several_entries_that_are_no_files_are_named_in_one_line(tmp_path: Path)
     res = eval_cli(pred, "--gt", seq)
     assert res.exit_code == 1 and len(res.output.splitlines()) == 1
     assert res.output == (f"Error: {pred}: 2 entries named as a frame's file are not files: 000000.npy (a folder), "
-                          f"000002.npy (a broken link to {pred / 'gone.npy'}); put the frames' files in their place, "
+                          f"000002.npy (a broken symbolic link (to {pred / 'gone.npy'})); put the frames' files in their place, "
                           "or remove them\n")
 
 

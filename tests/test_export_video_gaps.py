@@ -51,7 +51,7 @@ def test_a_frame_entry_that_is_no_file_is_refused_naming_it(tmp_path, kind):
         pytest.skip("no FIFOs here")
     disp = _maps(tmp_path / "disp", (0, 1, 3))
     entry = disp / "000002.npy"
-    what = {"link": f"a broken link to {tmp_path / 'gone.npy'}", "fifo": "a FIFO", "folder": "a folder"}[kind]
+    what = {"link": f"a broken symbolic link (to {tmp_path / 'gone.npy'})", "fifo": "a FIFO", "folder": "a folder"}[kind]
     if kind == "link":
         entry.symlink_to(tmp_path / "gone.npy")
     elif kind == "fifo":
@@ -69,4 +69,4 @@ def test_a_frame_entry_that_is_no_file_is_refused_naming_it(tmp_path, kind):
     result = _export(_maps(tmp_path / "full", (0, 1, 2)), "--gt", gt, "-o", out, "-q")
     assert result.exit_code == 1 and not out.exists()
     assert result.output.startswith(f"Error: {gt}: 1 entry named as a frame's file is not a file: 000002.npy (a broken "
-                                    "link to ")
+                                    "symbolic link (to ")

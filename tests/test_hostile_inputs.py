@@ -49,9 +49,9 @@ def _add(folder: Path, kind: str) -> str:
         return "fifo.ply (a FIFO)"
     if kind == "device":
         (folder / "zero.ply").symlink_to("/dev/zero")
-        return "zero.ply (a character device, linked to /dev/zero)"
+        return "zero.ply (a character device)"
     (folder / "broken.ply").symlink_to("gone.ply")
-    return "broken.ply (a broken link to gone.ply)"
+    return "broken.ply (a broken symbolic link (to gone.ply))"
 
 
 def _one_error_line(result: subprocess.CompletedProcess[str]) -> str:

@@ -9,7 +9,6 @@ destroys nothing the fusion reads or a run recorded, reads the clouds with
 from __future__ import annotations
 
 import os
-import stat
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -21,6 +20,7 @@ from tcstereo_cli.cli.outputs import (
     finished_frame_files, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
 )
 from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.disparity import file_kind
 from tcstereo_cli.run_folder import frame_stem, run_folder_of
 from tcstereo_cli.run_report import read_run_settings, unfinished_run_note
 from tcstereo_cli.wording import inflect, plural
@@ -73,19 +73,12 @@ def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
 
 
 def _not_a_regular_file(path: Path) -> str | None:
-    """What ``path`` is when it is no regular file once links are followed (``a FIFO``, ``a
-    character device``, ``a broken link``, ...; a link says where it leads), or None for a regular
-    file. Reading a FIFO waits for a writer for ever, and a device such as ``/dev/zero`` never ends."""
-    try:
-        mode = path.stat().st_mode
-    except OSError:
-        return f"a broken link to {os.readlink(path)}" if path.is_symlink() else "unreadable"
-    if stat.S_ISREG(mode):
-        return None
-    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-             (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
-    what = next((name for test, name in kinds if test(mode)), "no regular file")
-    return f"{what}, linked to {os.readlink(path)}" if path.is_symlink() else what
+    """What ``path`` is when it is no regular file once links are followed
+    (:func:`~tcstereo_cli.io.disparity.file_kind`: ``a FIFO``, ``a character device``, ``a broken
+    symbolic link (to x)``), or None for a regular file. Reading a FIFO waits for a writer for ever,
+    and a device such as ``/dev/zero`` never ends."""
+    kind = file_kind(path)
+    return None if kind == "file" else kind
 
 
 def _folder_clouds(folder: Path) -> list[Path]:
