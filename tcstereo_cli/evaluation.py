@@ -586,6 +586,8 @@ def _resolve(
     elif cal is None and run_settings is not None and isinstance(run_settings.get("calibration"), dict):
         try:  # the calibration the run used, at the size of its outputs
             cal, calib_src = StereoCalibration(**run_settings["calibration"]), str(pred_root / RUN_JSON)
+        except InputError as err:  # a ValueError too: a calibration that is no calibration is said
+            raise InputError(f"{pred_root / RUN_JSON}: {err}") from None
         except (TypeError, ValueError):
             cal = None
     if poses is not None and cal is None:

@@ -308,6 +308,7 @@ def read_run_json(path: Path) -> dict[str, Any]:
 _ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs.ply_step": None,
                    "calibration_input.lens_model": "pinhole",
                    "poses.estimator.static_max_diff": 0.5, "poses.estimator.direct.max_static_residual": 10.0,
+                   "poses.estimator.direct.min_correlation": 0.3,
                    "inputs.bit_depth": None}
 
 

@@ -73,7 +73,7 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     used = np.asarray(used, dtype=np.int64)
     ft, pt = times, traj.timestamps
     by_time = (len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
-               and _clock_rates(traj, ft) is None)
+               and _clock_rates(traj, ft, used) is None)
     if len(traj) == n and not by_time:
         return traj.T_world_cam
     poses = np.full((n, 4, 4), np.nan)
@@ -103,11 +103,12 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
                      f"frame: {counts}{spans})")
 
 
-def _clock_rates(traj: Trajectory, times: np.ndarray | None) -> tuple[float, float] | None:
-    """With as many poses as frames, ``(frame step, pose step)`` (median intervals, seconds) when
-    the two differ by more than 5 % and taking each frame's nearest pose in time (``times``, ``[M]``
-    seconds of the frames matched) would give two frames one pose: the two clocks run at different
-    rates (12 frames 0.04 s apart against 12 poses 0.1 s apart mapped onto 5 poses); None otherwise."""
+def _clock_rates(traj: Trajectory, times: np.ndarray | None, used: np.ndarray) -> tuple[float, float] | None:
+    """With as many poses as frames, ``(frame step, pose step)`` (median intervals, seconds; the
+    frames' per input frame, whatever ``--stride``) when the two differ by more than 5 % and taking
+    each frame's nearest pose in time (``times``, ``[M]`` seconds of the frames ``used``, ``[M]``
+    sorted input indices) would give two frames one pose: the two clocks run at different rates
+    (12 frames 0.04 s apart against 12 poses 0.1 s apart mapped onto 5 poses); None otherwise."""
     pt = traj.timestamps
     if times is None or pt is None or len(times) < 2 or len(pt) < 2:
         return None
@@ -115,7 +116,8 @@ def _clock_rates(traj: Trajectory, times: np.ndarray | None) -> tuple[float, flo
     sorted_t = pt[order]
     right = np.clip(np.searchsorted(sorted_t, times), 1, len(sorted_t) - 1)
     nearest = np.where(np.abs(sorted_t[right - 1] - times) <= np.abs(sorted_t[right] - times), right - 1, right)
-    frame_step, pose_step = float(np.median(np.diff(np.sort(times)))), float(np.median(np.diff(sorted_t)))
+    frame_step = float(np.median(np.diff(times) / np.maximum(np.diff(used), 1)))
+    pose_step = float(np.median(np.diff(sorted_t)))
     if len(np.unique(nearest)) == len(times) or abs(frame_step - pose_step) <= 0.05 * max(frame_step, pose_step):
         return None  # one pose each, or a clock started elsewhere but at the same rate (matched by time)
     return frame_step, pose_step
@@ -155,7 +157,7 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource,
         if far is None:
             return []
         k, frame_t, pose_t = far
-        rates = _clock_rates(traj, ft[used])
+        rates = _clock_rates(traj, ft[used], used)
         if rates is not None:
             return [f"the file has one pose per frame, but its times step by {rates[1]:.3g} s and the frames' by "
                     f"{rates[0]:.3g} s: the clocks run at different rates (matched by time, frames would share poses), "

@@ -736,7 +736,7 @@ def test_keys_repeated_by_design_are_still_read(tmp_path):
      "calibration: baseline 1e-300 m is beyond any stereo rig"),
     ("calib.txt", _MB.replace("baseline=120", "baseline=1e300"),
      "calibration: baseline 1e+297 m is beyond any stereo rig"),
-    ("kitti.txt", f"P0: 1e200 0 1 0 0 1e200 1 0 0 0 1 0\nP1: 1e200 0 1 -1e200 0 1e200 1 0 0 0 1 0\n",
+    ("kitti.txt", "P0: 1e200 0 1 0 0 1e200 1 0 0 0 1 0\nP1: 1e200 0 1 -1e200 0 1e200 1 0 0 0 1 0\n",
      "calibration: fx 1e+200 px is beyond any camera"),
 ])
 def test_a_calibration_beyond_any_camera_is_refused_naming_the_value(tmp_path, name, text, message):

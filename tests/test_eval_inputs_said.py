@@ -150,3 +150,16 @@ def test_est_poses_without_ref_poses_is_said_to_need_them(tmp_path: Path) -> Non
         assert res.exit_code == 2, res.output
         assert "Error: --est-poses needs --ref-poses, the reference trajectory to score it against" in res.output
         assert "nothing to evaluate" not in res.output
+
+
+def test_a_run_whose_recorded_calibration_is_no_calibration_is_refused(tmp_path: Path) -> None:
+    """InputError is also a ValueError: the ``except ValueError`` around the run's recorded
+    calibration passed a bad one over, and eval went on without one ("poses given without a
+    calibration"). It is refused naming run.json."""
+    seq, pred = make_sequence(tmp_path)
+    run = _run_folder(tmp_path, pred)
+    doc = json.loads((run / "run.json").read_text())
+    doc["settings"]["calibration"]["fx"] = 1e308
+    (run / "run.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=rf"^{run / 'run.json'}: calibration: fx 1e\+308 px is beyond any camera"):
+        evaluate(run, poses=run / "poses_tum.txt")

@@ -1036,3 +1036,17 @@ def test_one_pose_per_frame_on_a_clock_of_another_rate_is_taken_in_order(stereo_
     assert heard == ["the file has one pose per frame, but its times step by 0.1 s and the frames' by 0.04 s: the "
                      "clocks run at different rates (matched by time, frames would share poses), so pose i is taken "
                      "for frame i: is the video's frame rate the recording's?"]
+
+
+def test_the_clock_rate_of_strided_frames_is_that_of_the_input(stereo_sequence, tmp_path, counting):
+    """Frames 0.04 s apart, one pose per frame on a clock of the same rate started 0.06 s later,
+    --stride 2: the processed frames are 0.08 s apart, which is no other rate than the poses'; the
+    poses are matched by time (and frame 0 has none near it, which is said), not taken in order as
+    for a clock of another rate."""
+    seq = stereo_sequence
+    t0 = _time_named_views(seq, tmp_path, step=0.04)
+    T = np.tile(np.eye(4), (4, 1, 1))
+    traj = Trajectory(T, t0 + 0.06 + 0.04 * np.arange(4))
+    with pytest.raises(InputError, match=r"have no pose within|has no pose within"):
+        run_sequence(_config(seq, tmp_path / "a", left=tmp_path / "left", right=tmp_path / "right", trajectory=traj,
+                             method="counting", max_disp=None, stride=2))

@@ -492,3 +492,16 @@ def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_
     assert [p is None for p in made[1].poses] == [False, True, True, True, True]
     again = json.loads((out / "run.json").read_text())
     assert again["per_frame"][4] == {**doc["per_frame"][4], "ms": again["per_frame"][4]["ms"]}
+
+
+def test_a_run_recorded_before_the_direct_correlation_check_resumes(make_sequence, tmp_path):
+    """``settings.poses.estimator.direct.min_correlation`` came later: a --poses auto run recorded
+    without it resumes (it was refused as run with other settings)."""
+    seq = make_sequence(tmp_path / "seq", height=96, width=128, disparity=10)
+    out = tmp_path / "out"
+    run_sequence(_config(seq, out))
+    doc = json.loads((out / "run.json").read_text())
+    del doc["settings"]["poses"]["estimator"]["direct"]["min_correlation"]
+    (out / "run.json").write_text(json.dumps(doc))
+    (out / "disp" / "000003.png").unlink()
+    assert run_sequence(_config(seq, out, resume=True)).written == [3]
