@@ -38,7 +38,6 @@ file that does), and a run that dropped the same pose file is named (:func:`_dro
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
@@ -73,7 +72,7 @@ from tcstereo_cli.metrics import (
     valid_disparity,
 )
 from tcstereo_cli.run_folder import run_folder_of, run_record
-from tcstereo_cli.run_poses import match_poses
+from tcstereo_cli.run_poses import match_poses, pose_file_sha256
 from tcstereo_cli.run_report import (
     RUN_JSON,
     read_run_frame_times,
@@ -897,7 +896,7 @@ def _dropped_pose_file_note(inp: _Inputs) -> str | None:
     path = Path(inp.poses_src) if inp.poses_src is not None else None
     if inp.pred_root is None or not isinstance(recorded, str) or path is None or not path.is_file():
         return None
-    if hashlib.sha256(path.read_bytes()).hexdigest() != recorded:
+    if pose_file_sha256(path) != recorded:
         return None
     poses = (run_record(inp.pred_root / RUN_JSON)[0] or {}).get("poses")
     dropped = poses.get("dropped_from") if isinstance(poses, dict) else None

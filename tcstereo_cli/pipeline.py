@@ -149,7 +149,9 @@ from tcstereo_cli.run_folder import (
     RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference,
     frame_files, frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
-from tcstereo_cli.run_poses import OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings
+from tcstereo_cli.run_poses import (
+    OnlinePoses, direct_pose_warnings, frame_poses, pose_file_sha256, pose_time_warnings,
+)
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 from tcstereo_cli.wording import inflect, plural
 
@@ -508,7 +510,7 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
         "format": config.pose_format,
         "count": len(config.trajectory) if config.trajectory is not None else None,
         "sha256": None if config.poses_path is None or not Path(config.poses_path).is_file()
-        else hashlib.sha256(Path(config.poses_path).read_bytes()).hexdigest(),
+        else pose_file_sha256(config.poses_path),
     }
 
 

@@ -24,7 +24,7 @@ from typing import Any
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL
 
 __all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
            "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
@@ -36,8 +36,6 @@ VIDEO_FILE = "disparity.mp4"
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
 RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, "poses_tum.txt", "poses_kitti.txt")
-#: what a run's ``run.json`` says it is (its ``"tool"``)
-RUN_TOOL = "tcstereo"
 
 
 class FolderLock:

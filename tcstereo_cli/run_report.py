@@ -23,12 +23,13 @@ import numpy as np
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["REPORT_MD", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
+__all__ = ["REPORT_MD", "RUN_TOOL", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
            "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "read_run_video_colormap", "render_run_report",
            "unfinished_run_note", "write_run_report"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
+RUN_TOOL = "tcstereo"  # what a run's record says it is (its "tool"): another tool's run.json is no run
 #: percentiles are taken over at most this many valid pixels, evenly spaced (a summary, not a metric)
 MAX_SAMPLES = 65536
 T = TypeVar("T")
@@ -36,7 +37,7 @@ T = TypeVar("T")
 
 def _run_record(run_dir: Path | None) -> dict[str, Any] | None:
     """The parsed ``run.json`` of a ``tcstereo run`` folder (not to be changed: it is shared), or
-    None without a readable one. Parsed once per version of the file, however many of the readers
+    None without a readable one that says ``"tool": "tcstereo"`` (:data:`RUN_TOOL`). Parsed once per version of the file, however many of the readers
     below a command calls: a long run's record takes a good part of a second to parse."""
     if run_dir is None:
         return None
@@ -56,7 +57,7 @@ def _parsed(path: str, inode: int, mtime_ns: int, size: int) -> dict[str, Any] |
         doc = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    return doc if isinstance(doc, dict) else None
+    return doc if isinstance(doc, dict) and doc.get("tool") == RUN_TOOL else None
 
 
 def read_run_settings(run_dir: Path | None) -> dict[str, Any] | None:

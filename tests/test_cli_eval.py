@@ -310,7 +310,7 @@ def test_eval_of_a_run_without_estimated_poses_names_the_missing_file(tmp_path: 
     out = tmp_path / "out"
     out.mkdir()
     pred.rename(out / "disp")
-    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 0, "end": 3, "stride": 1},
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", "settings": {"frames": {"start": 0, "end": 3, "stride": 1},
                                                             "inputs": {"left": {"frames": 3}}}}))
     res = run(out, "--ref-poses", seq / "poses_tum.txt")
     assert res.exit_code == 1

@@ -69,7 +69,7 @@ def make_run(out: Path, preds: dict[int, np.ndarray], names: dict[int, str] | No
         if left_index and i in left_index:
             rec["left_input_index"] = left_index[i]
         records.append(rec)
-    (out / "run.json").write_text(json.dumps({
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", 
         "settings": {"frames": {"start": start, "end": end, "stride": stride}, "inputs": {"left": {"frames": n_input}}},
         "per_frame": records}))
     return out

@@ -162,7 +162,7 @@ def test_a_stride_2_run_records_that_the_flow_was_not_used(tmp_path: Path) -> No
     (out / "disp").mkdir(parents=True)
     for k in (0, 2):
         shutil.copy(pred / f"{k:06d}.npy", out / "disp" / f"{k:06d}.npy")
-    (out / "run.json").write_text(json.dumps({
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", 
         "settings": {"frames": {"start": 0, "end": 3, "stride": 2}, "inputs": {"left": {"frames": 3}}},
         "per_frame": [{"index": 0}, {"index": 2}]}))
     r = evaluate(out, seq)

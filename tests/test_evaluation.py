@@ -329,7 +329,7 @@ def test_a_run_that_paired_its_views_leaving_a_frame_out_is_scored_by_its_input_
     (out / "disp").mkdir(parents=True)
     np.save(out / "disp" / "000000.npy", gt_disp(0))
     np.save(out / "disp" / "000001.npy", gt_disp(2))
-    (out / "run.json").write_text(json.dumps({
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", 
         "settings": {"frames": {"start": 0, "end": 2, "stride": 1}, "inputs": {"left": {"frames": 2}}},
         "per_frame": [{"index": 0}, {"index": 1, "left_input_index": 2}]}))
     r = evaluate(out, seq)
@@ -348,7 +348,7 @@ def test_a_run_of_part_of_the_sequence_is_scored_on_its_own_frames(tmp_path: Pat
     (out / "disp").mkdir(parents=True)
     for k in (1, 2):
         (out / "disp" / f"{k:06d}.npy").write_bytes((pred / f"{k:06d}.npy").read_bytes())
-    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 1, "end": 3, "stride": 1},
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", "settings": {"frames": {"start": 1, "end": 3, "stride": 1},
                                                             "inputs": {"left": {"frames": N}}}}))
     est = poses(scale=1.05)[1:]  # the true frames 1 and 2, the step 5 % long
     write_tum(out / "poses_tum.txt", Trajectory(est, np.array([7.0, 8.0])))  # times of another clock
@@ -471,7 +471,7 @@ def test_a_calibration_file_is_fitted_whatever_its_name_and_a_run_s_record_is_no
     for k in range(N):
         (out / "disp" / f"{k:06d}.npy").write_bytes((pred / f"{k:06d}.npy").read_bytes())
     recorded = {"fx": 100.0, "fy": 100.0, "cx": 40.0, "cy": 15.5, "baseline_m": 0.5}
-    (out / "run.json").write_text(json.dumps({"settings": {"frames": {"start": 0, "end": N, "stride": 1},
+    (out / "run.json").write_text(json.dumps({"tool": "tcstereo", "settings": {"frames": {"start": 0, "end": N, "stride": 1},
                                                             "inputs": {"left": {"frames": N}}, "calibration": recorded}}))
     r = evaluate(out, seq / "disp", poses=seq / "poses_tum.txt")
     assert r.inputs["calib"] == str(out / "run.json") and r.inputs["calibration"] == recorded

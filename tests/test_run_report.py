@@ -93,7 +93,7 @@ def test_counts_of_one_take_the_singular_in_the_report_and_its_notes(tmp_path) -
     assert text.startswith("# tcstereo run, 1 of 1 frame\n")
     assert "| left | l (1 frame, 20x10) |" in text and "| poses | p.txt (tum, 1 pose) |" in text
     assert "| method | tcstereo, 1 iteration |" in text
-    record = {"complete": False, "error": "interrupted", "frames_done": [0], "settings": {"frames": {"count": 1}}}
+    record = {"tool": "tcstereo", "complete": False, "error": "interrupted", "frames_done": [0], "settings": {"frames": {"count": 1}}}
     (tmp_path / "run.json").write_text(json.dumps(record))
     assert unfinished_run_note(tmp_path, "it is scored") == (f"the run in {tmp_path} did not finish (interrupted): "
                                                              "1 of its 1 frame is done, and it is scored")
@@ -109,7 +109,7 @@ def test_the_run_readers_share_one_parse_and_see_a_rewritten_record(tmp_path) ->
 
     def record(done: list[int]) -> None:
         with atomic_write(tmp_path / "run.json", "w") as f:
-            json.dump({"settings": {"frames": {"count": 3}}, "frames_done": done}, f)
+            json.dump({"tool": "tcstereo", "settings": {"frames": {"count": 3}}, "frames_done": done}, f)
 
     record([0])
     assert read_run_frames_done(tmp_path) == {0}
@@ -136,3 +136,16 @@ def test_the_fallback_summary_names_each_reason() -> None:
         "coverage 0.20; 1 restarted by a failed pose estimate; 1 without the pose file's poses, which contradict "
         "the images)")
     assert fallback_summary({"per_frame": frames[:1]}) is None
+
+
+def test_another_tools_run_json_is_read_as_no_run(tmp_path) -> None:
+    """eval, export-video and fuse read a run's settings through run_report; a run.json another tool
+    wrote (no "tool": "tcstereo") was taken as a run's, as --overwrite once took it."""
+    import json
+
+    from tcstereo_cli.run_report import read_run_settings
+
+    (tmp_path / "run.json").write_text(json.dumps({"experiment": "x", "settings": {"frames": {"count": 3}}}))
+    assert read_run_settings(tmp_path) is None
+    (tmp_path / "run.json").write_text(json.dumps({"tool": "tcstereo", "settings": {"frames": {"count": 3}}}))
+    assert read_run_settings(tmp_path) == {"frames": {"count": 3}}
