@@ -61,7 +61,7 @@ from tcstereo_cli.io.disparity import (
 )
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.io.poses import Trajectory, read_poses, select_poses, time_tolerance
+from tcstereo_cli.io.poses import Trajectory, clock_rates, read_poses, select_poses, time_tolerance
 from tcstereo_cli.metrics import (
     aggregate,
     disparity_metrics,
@@ -988,21 +988,14 @@ def _other_rates_note(est: Trajectory, est_name: str, ref: Trajectory, ref_name:
     paired by index, pose i with pose i. None when pairing by time is one-to-one (a reference
     shifted in time) or their steps are alike."""
     assert est.timestamps is not None and ref.timestamps is not None
-    if len(est) < 2 or len(ref) < 2:
+    rates = clock_rates(est.timestamps, ref.timestamps)
+    if rates is None:
         return None
-    est_step, ref_step = (float(np.median(np.diff(np.sort(t)))) for t in (est.timestamps, ref.timestamps))
-    if abs(est_step - ref_step) <= 0.05 * max(est_step, ref_step):
-        return None
-    for (a, a_name), (b, b_name) in (((est, est_name), (ref, ref_name)), ((ref, ref_name), (est, est_name))):
-        assert a.timestamps is not None and b.timestamps is not None
-        times = a.timestamps[(a.timestamps >= b.timestamps.min()) & (a.timestamps <= b.timestamps.max())]
-        met = len(np.unique(select_poses(b, len(times), times).timestamps)) if len(times) else 0
-        if met < len(times):
-            return (f"trajectory: {est_name} and {ref_name} hold {plural(len(est), 'pose')} each, but their clocks "
-                    f"run at different rates ({est_step:.4g} s against {ref_step:.4g} s steps): paired "
-                    f"by time, {len(times)} poses of {a_name} would meet only {met} of {b_name}; they are paired by "
-                    "index (pose i with pose i)")
-    return None
+    (a_name, b_name) = (est_name, ref_name) if rates.from_first else (ref_name, est_name)
+    return (f"trajectory: {est_name} and {ref_name} hold {plural(len(est), 'pose')} each, but their clocks "
+            f"run at different rates ({rates.step:.4g} s against {rates.other_step:.4g} s steps): paired "
+            f"by time, {rates.times} poses of {a_name} would meet only {rates.met} of {b_name}; they are paired by "
+            "index (pose i with pose i)")
 
 
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,

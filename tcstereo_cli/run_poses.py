@@ -17,7 +17,7 @@ from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.io.poses import Trajectory, select_poses, time_tolerance
+from tcstereo_cli.io.poses import Trajectory, clock_rates, select_poses, time_tolerance
 from tcstereo_cli.wording import plural
 
 __all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_file_sha256",
@@ -63,7 +63,7 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``, unless both carry times
        that overlap and some processed frame's time is farther than the tolerance of rule 2 from
        its pose's (:func:`pose_time_warnings` says so): then rule 2 matches them by time, unless
-       that would give two frames one pose (:func:`_clock_rates`: the two clocks run at different
+       that would give two frames one pose (:func:`~tcstereo_cli.io.poses.clock_rates`: the two clocks run at different
        rates, as a video written at another frame rate than it was recorded at), which keeps pose ``i``
        for frame ``i``;
     2. the processed frames' ``times`` (``[M]`` seconds: a video's, time-named images') and the
@@ -82,7 +82,7 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     used = np.asarray(used, dtype=np.int64)
     ft, pt = times, traj.timestamps
     by_time = (len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
-               and _clock_rates(traj, ft, used) is None)
+               and (ft is None or pt is None or clock_rates(ft, pt, used) is None))
     if len(traj) == n and not by_time:
         return traj.T_world_cam
     poses = np.full((n, 4, 4), np.nan)
@@ -110,26 +110,6 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
     counts = f"{n}" if len(used) == n else f"{n}, or {len(used)} for the frames processed, or {used[-1] + 1} up to the last"
     raise InputError(f"{where}: {plural(len(traj), 'pose')} for {plural(n, 'frame')} of {frames} (need one pose per "
                      f"frame: {counts}{spans})")
-
-
-def _clock_rates(traj: Trajectory, times: np.ndarray | None, used: np.ndarray) -> tuple[float, float] | None:
-    """With as many poses as frames, ``(frame step, pose step)`` (median intervals, seconds; the
-    frames' per input frame, whatever ``--stride``) when the two differ by more than 5 % and taking
-    each frame's nearest pose in time (``times``, ``[M]`` seconds of the frames ``used``, ``[M]``
-    sorted input indices) would give two frames one pose: the two clocks run at different rates
-    (12 frames 0.04 s apart against 12 poses 0.1 s apart mapped onto 5 poses); None otherwise."""
-    pt = traj.timestamps
-    if times is None or pt is None or len(times) < 2 or len(pt) < 2:
-        return None
-    order = np.argsort(pt)
-    sorted_t = pt[order]
-    right = np.clip(np.searchsorted(sorted_t, times), 1, len(sorted_t) - 1)
-    nearest = np.where(np.abs(sorted_t[right - 1] - times) <= np.abs(sorted_t[right] - times), right - 1, right)
-    frame_step = float(np.median(np.diff(times) / np.maximum(np.diff(used), 1)))
-    pose_step = float(np.median(np.diff(sorted_t)))
-    if len(np.unique(nearest)) == len(times) or abs(frame_step - pose_step) <= 0.05 * max(frame_step, pose_step):
-        return None  # one pose each, or a clock started elsewhere but at the same rate (matched by time)
-    return frame_step, pose_step
 
 
 def _index_times_disagree(traj: Trajectory, used: np.ndarray, times: np.ndarray | None,
@@ -166,10 +146,10 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource,
         if far is None:
             return []
         k, frame_t, pose_t = far
-        rates = _clock_rates(traj, ft[used], used)
+        rates = clock_rates(ft[used], pt, used)
         if rates is not None:
-            return [f"the file has one pose per frame, but its times step by {rates[1]:.3g} s and the frames' by "
-                    f"{rates[0]:.3g} s: the clocks run at different rates (matched by time, frames would share poses), "
+            return [f"the file has one pose per frame, but its times step by {rates.other_step:.3g} s and the frames' "
+                    f"by {rates.step:.3g} s: the clocks run at different rates (matched by time, frames would share poses), "
                     "so pose i is taken for frame i: is the video's frame rate the recording's?"]
         return [f"the file has one pose per frame, but pose {int(used[k])} is at {pose_t:.3f} s and frame "
                 f"{int(used[k])} at {frame_t:.3f} s (times differ by more than one frame interval); each frame "

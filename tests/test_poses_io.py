@@ -246,3 +246,18 @@ def test_euroc_columns_in_a_txt_file_name_the_euroc_format(tmp_path):
         read_poses(p, "tum")
     with pytest.raises(InputError, match=r"got 9$"):  # another count: no hint
         detect_pose_format(_write(tmp_path, "nine.txt", "0 0 0 0 0 0 0 1 2\n"))
+
+
+def test_clock_rates_by_hand() -> None:
+    """12 frames 0.04 s apart against 12 poses 0.1 s apart (a 25 fps video of a 10 Hz recording):
+    the 12 frames' nearest poses are 0 0 1 1 2 2 2 3 3 4 4 4 (0.00-0.44 s against 0.0-1.1 s), 5
+    distinct. A clock of the same rate shifted by 0.06 s, or the frames of a --stride 2 run (0.08 s
+    apart, 0.04 s per input frame), are no other rate."""
+    from tcstereo_cli.io.poses import ClockRates, clock_rates
+
+    frames, poses = 0.04 * np.arange(12), 0.1 * np.arange(12)
+    assert clock_rates(frames, poses) == ClockRates(pytest.approx(0.04), pytest.approx(0.1), True, 12, 5)
+    assert clock_rates(frames, frames + 0.06) is None
+    used = np.arange(0, 12, 2)
+    assert clock_rates(frames[used], frames + 0.06, used) is None
+    assert clock_rates(frames[:1], poses) is None

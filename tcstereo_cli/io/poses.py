@@ -43,8 +43,8 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 
-__all__ = ["Trajectory", "detect_pose_format", "ned_to_camera_pose", "read_poses", "read_tartanair_poses",
-           "select_poses", "time_tolerance", "write_kitti", "write_tum"]
+__all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "ned_to_camera_pose", "read_poses",
+           "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
 
 PoseFormat = Literal["tum", "kitti", "euroc", "tartanair"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12, "tartanair": 7}
@@ -367,6 +367,57 @@ def time_tolerance(*times: np.ndarray) -> float | None:
     30 Hz pose file matches 10 Hz frames; None when none has an interval."""
     intervals = [float(np.median(np.diff(np.sort(t)))) for t in times if len(t) > 1]
     return max(intervals) if intervals else None
+
+
+@dataclass(frozen=True)
+class ClockRates:
+    """Two clocks found to run at different rates (:func:`clock_rates`).
+
+    Attributes:
+        step, other_step: their median steps, seconds (``step`` per unit of the first's index).
+        from_first: whether the matching that meets a time twice goes from the first's times to
+            the other's (else from the other's to the first's).
+        times: how many times of that side lie within the other's span; met: how many distinct
+            times of the other they meet.
+    """
+
+    step: float
+    other_step: float
+    from_first: bool
+    times: int
+    met: int
+
+
+def _nearest(sorted_times: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Index into ``sorted_times`` (``[N]``, increasing, N >= 2) of the time nearest each of ``query``."""
+    right = np.clip(np.searchsorted(sorted_times, query), 1, len(sorted_times) - 1)
+    return np.where(np.abs(sorted_times[right - 1] - query) <= np.abs(sorted_times[right] - query), right - 1, right)
+
+
+def clock_rates(times: np.ndarray, other: np.ndarray, index: np.ndarray | None = None) -> ClockRates | None:
+    """Whether two series of times (seconds) run on clocks of different rates, as a video written at
+    another frame rate than it was recorded at against the recording's poses (12 frames 0.04 s apart,
+    12 poses 0.1 s apart): their median steps differ by more than 5 % (``times``' step per unit of
+    ``index``, ``[M]`` increasing, e.g. the input frames a ``--stride`` run processed), and matching each
+    time of one, within the other's span, to the nearest of the other meets some time twice. Then
+    pairing by time would give several of one the same of the other; None when it would not (a
+    clock started elsewhere but at the same rate, a shifted file)."""
+    a, b = np.asarray(times, dtype=np.float64), np.asarray(other, dtype=np.float64)
+    if len(a) < 2 or len(b) < 2:
+        return None
+    idx = np.arange(len(a)) if index is None else np.asarray(index, dtype=np.float64)
+    order = np.argsort(a)
+    step = float(np.median(np.diff(a[order]) / np.maximum(np.abs(np.diff(idx[order])), 1)))
+    b_sorted, a_sorted = np.sort(b), a[order]
+    other_step = float(np.median(np.diff(b_sorted)))
+    if abs(step - other_step) <= 0.05 * max(step, other_step):
+        return None
+    for from_first, query, ref in ((True, a_sorted, b_sorted), (False, b_sorted, a_sorted)):
+        query = query[(query >= ref[0]) & (query <= ref[-1])]
+        met = len(np.unique(_nearest(ref, query))) if len(query) else 0
+        if met < len(query):
+            return ClockRates(step, other_step, from_first, len(query), met)
+    return None
 
 
 def select_poses(
