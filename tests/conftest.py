@@ -36,7 +36,7 @@ Compat data (``../shared/compat`` relative to the repo root, SPEC section 7):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -173,3 +173,15 @@ def official_model(official_state: dict):
     model = TCStereo(get_config("official"))
     model.load_state_dict(official_state)
     return model.eval()
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread for the test, as the tiny training runs need no more (two would only
+    contend with the other process of a 2-core machine); restored after."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import torch
 from click.testing import CliRunner
 
 from test_train_data import _fake_sequence
@@ -17,12 +16,7 @@ from tcstereo_cli.train.loop import LIBRARY_ONLY_FIELDS, TrainConfig, option_nam
 FREE = "only --steps, --val-every, --ckpt-every, --device and --quiet may change"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -87,18 +87,24 @@ def test_only_the_first_pairs_are_checked_and_most_must_disagree(tmp_path: Path)
     assert POSE_CHECK_PAIRS == 3 and GT_CONSISTENT_PX == 0.1
 
 
-def _rectified_run(root: Path, seq: Path, pred: Path, R1: np.ndarray) -> Path:
-    """A run folder of ``pred`` whose frames were rectified with ``R1`` (run.json ``rectification``):
-    eval takes the pose file as the physical camera's and turns it into the rectified camera's."""
+def _run_of(root: Path, pred: Path, settings: dict, **record: object) -> Path:
+    """A run folder ``root/run`` of the ``N`` predictions ``pred``: its run.json holds the frames,
+    the calibration, ``settings`` beside them and ``record`` at its top."""
     out = root / "run"
     out.mkdir()
     shutil.copytree(pred, out / "disp")
     (out / "run.json").write_text(json.dumps({
         "tool": "tcstereo",
         "settings": {"frames": {"start": 0, "end": N, "stride": 1, "count": N}, "inputs": {"left": {"frames": N}},
-                     "calibration": CALIB.to_dict(), "rectification": {"R1": R1.tolist()}},
-        "frames_done": list(range(N)), "per_frame": [{"index": i} for i in range(N)]}))
+                     "calibration": CALIB.to_dict(), **settings},
+        **record, "frames_done": list(range(N)), "per_frame": [{"index": i} for i in range(N)]}))
     return out
+
+
+def _rectified_run(root: Path, seq: Path, pred: Path, R1: np.ndarray) -> Path:
+    """A run folder of ``pred`` whose frames were rectified with ``R1`` (run.json ``rectification``):
+    eval takes the pose file as the physical camera's and turns it into the rectified camera's."""
+    return _run_of(root, pred, {"rectification": {"R1": R1.tolist()}})
 
 
 def test_a_rectified_run_s_file_is_read_otherwise_as_the_physical_camera_s(tmp_path: Path) -> None:
@@ -121,17 +127,8 @@ def test_a_rectified_run_s_file_is_read_otherwise_as_the_physical_camera_s(tmp_p
 def _run_that_dropped(root: Path, pred: Path, poses_file: Path, sha256: str) -> Path:
     """A run folder of ``pred`` whose run.json records the pose file of ``sha256`` and that it
     dropped it from input frame 1 on, as contradicting the images."""
-    out = root / "run"
-    out.mkdir()
-    shutil.copytree(pred, out / "disp")
-    (out / "run.json").write_text(json.dumps({
-        "tool": "tcstereo",
-        "settings": {"frames": {"start": 0, "end": N, "stride": 1, "count": N}, "inputs": {"left": {"frames": N}},
-                     "calibration": CALIB.to_dict(),
-                     "poses": {"path": str(poses_file), "format": "tum", "count": N, "sha256": sha256}},
-        "poses": {"source": "file", "dropped_from": 1, "warning": "the pose file moves the camera ..."},
-        "frames_done": list(range(N)), "per_frame": [{"index": i} for i in range(N)]}))
-    return out
+    return _run_of(root, pred, {"poses": {"path": str(poses_file), "format": "tum", "count": N, "sha256": sha256}},
+                   poses={"source": "file", "dropped_from": 1, "warning": "the pose file moves the camera ..."})
 
 
 def test_a_run_that_dropped_the_same_pose_file_says_so(tmp_path: Path) -> None:

@@ -19,12 +19,7 @@ TOO_SMALL = (r"^TrainConfig: {name} 32x32 leaves 1x1 at the coarsest level of th
              r"too small for its instance norm; the smallest that work are 32x64 and 64x32$")
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _smallest_normalised_map(config: ModelConfig, h: int, w: int) -> tuple[int, int]:

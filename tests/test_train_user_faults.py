@@ -23,12 +23,7 @@ from tcstereo_cli.train.data import SequenceFolderSource, TartanAirSource, parse
 from tcstereo_cli.train.loop import StopFlag, TrainResult, _check_resume, load_run_config, train
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _stop_after(step: int) -> tuple[StopFlag, object]:
