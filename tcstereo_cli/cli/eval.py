@@ -26,7 +26,7 @@ _PATH = click.Path(path_type=Path)
 
 #: eval's --poses help: how a plain folder and a run folder pair poses with frames
 _POSES_HELP = (
-    "Camera-to-world poses (T_world_cam) of the left camera, translations in metres: TUM, KITTI or EuRoC .csv. "
+    "Camera-to-world poses (T_world_cam) of the left camera, translations in metres: TUM, KITTI, EuRoC .csv or TartanAir pose_left.txt. "
     "Pose i is frame i's when the file has one pose per frame; TUM / EuRoC at another rate is matched by the "
     "frames' times, which only a tcstereo run folder records (run.json): for a plain folder of predictions, a "
     "file of another length is refused. Files are taken as the left camera's as written: KITTI odometry ground "

@@ -108,7 +108,7 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               "(--poses FILE or auto), so that the clouds of all frames overlay.")
 @click.option("--ply-step", default="auto", show_default=True, callback=_parse_ply_step,
               help="Point clouds hold every N-th row and column's pixels: 1 for all; auto: 1 up to "
-                   "100,000 pixels a frame, 2 at 640x480, 4 at 1280x720 (about 100,000 points).")
+                   "100,000 pixels a frame, 2 at 640x480 (76,800 pixels), 4 at 1280x720 (57,600).")
 @click.option("--rgb", is_flag=True, help="Also write the left frame of each output as processed (rectified, "
               "resized) to rgb/NNNNNN.png: with --depth, colour and depth images that pair up pixel for pixel.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
@@ -121,7 +121,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @device_option
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="tcstereo: checkpoint file (default: the shipped weights).")
-@click.option("--preset", default=None, help="tcstereo: model preset name.")
+@click.option("--preset", default=None, help="tcstereo: model preset name (default: the weights' own; "
+              "official for the authors' checkpoints, which record none).")
 @click.option("--iters", type=click.IntRange(min=1), default=None, help="tcstereo: refinement iterations (default 5).")
 @click.option("--single-frame", is_flag=True, help="tcstereo: no temporal state (each frame on its own).")
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default=None,
@@ -184,7 +185,7 @@ def command(
     """Compute disparity for the stereo sequence LEFT / RIGHT.
 
     LEFT and RIGHT are each a video file (mp4, m4v, mov, mkv, avi, webm, ts), a folder of
-    images (png, jpg, bmp, tif, webp, ppm/pgm; natural sort) or a quoted glob such as "left/*.png".
+    images (png, jpg, bmp, tif, webp, ppm/pgm/pnm/pbm; natural sort) or a quoted glob such as "left/*.png".
     A single LEFT whose frames hold both views takes --stereo-layout sbs or tb.
     A ROS bag LEFT (.bag, .db3, .mcap, a ROS 2 bag folder) gives both views from
     its two image topics (--topics picks them).
