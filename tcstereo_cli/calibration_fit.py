@@ -12,7 +12,9 @@ from pathlib import Path
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
-from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, read_calibration, read_calibration_file
+from tcstereo_cli.io.calib import (
+    CalibrationFacts, calibration_facts, named_note, read_calibration, read_calibration_file,
+)
 
 __all__ = [
     "PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_size", "calibration_warnings",
@@ -57,7 +59,8 @@ def calibration_for_size(
     """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
     says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
     the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
-    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`). ``facts``:
+    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`), the notes
+    naming the file by ``source`` (:func:`~tcstereo_cli.io.calib.named_note`). ``facts``:
     those of the file ``source``, read with the calibration
     (:func:`~tcstereo_cli.io.calib.read_calibration_file`); without them the file is read for them,
     once (:func:`~tcstereo_cli.io.calib.calibration_facts`).
@@ -69,7 +72,7 @@ def calibration_for_size(
         return calib, []
     if facts is None:
         facts = calibration_facts(source)
-    notes, stated = list(facts.notes), facts.image_size
+    notes, stated = [named_note(source, note) for note in facts.notes], facts.image_size
     if stated is None or stated == size_hw:
         return calib, notes
     (sh, sw), (h, w) = stated, size_hw

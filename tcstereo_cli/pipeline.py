@@ -132,7 +132,7 @@ from tcstereo_cli.geometry.row_check import RowCheck, measure_rows, row_warnings
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
-from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts
+from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, named_note
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
@@ -346,15 +346,11 @@ def _from_file(source: str | None, text: str) -> str:
     return f"{source}: {text}" if source else text
 
 
-def _rig_file_notes(config: RunConfig, facts: CalibrationFacts) -> list[str]:
-    """The notes of the rig's file (``facts.notes``), naming it as :func:`_from_file` does, by
-    ``config.calib_source``: the caller read them off the path as typed (``--calib rig.yml``), the
-    source is that path resolved, and one file would read as two in a run's warnings. So they are
-    read again off ``config.calib_source`` (only when there are notes: none to rename otherwise)."""
-    source = config.calib_source
-    if not facts.notes or source is None or source == "flags":
-        return list(facts.notes)
-    return list(calibration_facts(source).notes)
+def _rig_file_notes(source: str | None, facts: CalibrationFacts) -> list[str]:
+    """The notes of the rig's file (``facts.notes``), naming it by ``source`` as :func:`_from_file`
+    names it in the rig's other messages (:func:`~tcstereo_cli.io.calib.named_note`), so that one
+    file reads as one in a run's warnings; "the calibration file" where no source is known."""
+    return [named_note(source or "the calibration file", note) for note in facts.notes]
 
 
 def _rig_size_notes(rig: StereoRig, size_hw: tuple[int, int]) -> list[str]:
@@ -799,7 +795,8 @@ def run_sequence(
         except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
             raise InputError(_from_file(config.calib_source, str(err))) from None
         rig_notes = (*_rig_size_notes(config.calib, left.size), *coverage_warnings(rect))
-        size_notes = [*_rig_file_notes(config, facts), *(_from_file(config.calib_source, text) for text in rig_notes)]
+        size_notes = [*_rig_file_notes(config.calib_source, facts),
+                      *(_from_file(config.calib_source, text) for text in rig_notes)]
     calib_in = config.calib if rect is None else rect.calibration
     if rect is None and calib_in is not None:
         calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size, facts)

@@ -576,9 +576,10 @@ def test_a_kitti_file_short_of_rows_counts_them_in_the_singular(tmp_path):
 def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
     """One read gives the calibration and the facts that disparity_offset, stated_image_size and
     rectified_and_rig_notes read on their own: a Middlebury file's doffs and size, an OpenCV file's
-    size and its note on holding the rig too, nothing for a plain JSON."""
+    size and its note on holding the rig too (without the file's name, which named_note adds as
+    rectified_and_rig_notes gives it), nothing for a plain JSON."""
     from tcstereo_cli.io.calib import (
-        CalibrationFacts, read_calibration_file, rectified_and_rig_notes, stated_image_size,
+        CalibrationFacts, named_note, read_calibration_file, rectified_and_rig_notes, stated_image_size,
     )
 
     K, D, R, T, P1, P2, _ = _rectified_rig()
@@ -589,18 +590,20 @@ def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
     for path in (middlebury, both, plain):
         calib, facts = read_calibration_file(path)
         assert calib == read_calibration(path)
-        assert facts == CalibrationFacts(disparity_offset(path), stated_image_size(path),
-                                         tuple(rectified_and_rig_notes(path)))
+        assert (facts.disparity_offset, facts.image_size) == (disparity_offset(path), stated_image_size(path))
+        assert [named_note(path, note) for note in facts.notes] == rectified_and_rig_notes(path)
     assert read_calibration_file(middlebury)[1].disparity_offset == 131.111
     assert read_calibration_file(both)[1].image_size == (480, 640) and len(read_calibration_file(both)[1].notes) == 1
+    assert read_calibration_file(both)[1].notes[0].startswith("holds the unrectified rig (K1 D1 K2 D2 R T)")
     assert read_calibration_file(plain)[1] == CalibrationFacts()
 
 
 def _notes(path) -> tuple[str, ...]:
-    """The warnings ``tcstereo run`` prints on how ``path`` is read (its CalibrationFacts' notes)."""
-    from tcstereo_cli.io.calib import read_calibration_file
+    """The warnings ``tcstereo run`` prints on how ``path`` is read (its CalibrationFacts' notes,
+    each naming the file as the run names it: named_note)."""
+    from tcstereo_cli.io.calib import named_note, read_calibration_file
 
-    return read_calibration_file(path)[1].notes
+    return tuple(named_note(path, note) for note in read_calibration_file(path)[1].notes)
 
 
 def test_a_ros_camera_info_of_raw_images_is_read_as_rectified_with_a_warning(tmp_path):
@@ -674,7 +677,7 @@ def test_an_opencv_rig_of_four_coefficients_and_no_model_is_warned_it_reads_as_p
     unsaid = _file_storage(tmp_path / "unsaid.yml", K1=K, D1=four, K2=K, D2=four, R=R, T=T)
     assert read_calibration_or_rig(unsaid).lens_model == "pinhole"
     assert _notes(unsaid) == (
-        f"{unsaid}: D1 and D2 hold 4 coefficients and the file states no distortion_model: they are read as the "
+        f"{unsaid} holds D1 and D2 of 4 coefficients and states no distortion_model: they are read as the "
         "standard (pinhole) model's k1 k2 p1 p2; if the lenses are fisheyes (cv2.fisheye's k1 k2 k3 k4), add "
         "distortion_model: fisheye to the file",)
     for model in ("fisheye", "plumb_bob"):

@@ -63,7 +63,8 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
 :func:`read_calibration_file` reads a file once for ``tcstereo run``: the calibration and what
 else the file says (:class:`CalibrationFacts`: its disparity offset, the frame size it was made
 for, what to warn about how it is read), which :func:`disparity_offset`,
-:func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one.
+:func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one. Its notes name no
+file: whoever shows them names it (:func:`named_note`), by the path it chooses.
 
 Faults (missing file, unreadable text, missing key, malformed number, a key given twice, whose
 value the formats' parsers would take differently, a value beyond any camera:
@@ -96,8 +97,8 @@ from tcstereo_cli.wording import plural
 
 __all__ = [
     "CalibrationFacts", "asl_sensor_pose", "calibration_facts", "disparity_offset", "kitti_pair", "read_calibration",
-    "read_calibration_file", "read_calibration_or_rig", "read_middlebury_doffs", "rectified_and_rig_notes",
-    "stated_image_size", "write_calibration_json",
+    "named_note", "read_calibration_file", "read_calibration_or_rig", "read_middlebury_doffs",
+    "rectified_and_rig_notes", "stated_image_size", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -841,7 +842,9 @@ class CalibrationFacts:
             (:func:`disparity_offset`).
         image_size: ``(H, W)`` of the frames a rectified calibration says it was made for, or None
             (:func:`stated_image_size`).
-        notes: what to warn about how it is read (:func:`rectified_and_rig_notes`).
+        notes: what to warn about how it is read (:func:`rectified_and_rig_notes`), each worded to
+            follow the file's name, which it leaves out (``holds the unrectified rig ...``): whoever
+            shows one names the file (:func:`named_note`).
     """
 
     disparity_offset: float = 0.0
@@ -913,15 +916,22 @@ def _calibration(contents: _Contents, frames: str | Path | None) -> StereoCalibr
     return _read_kitti_odometry(text, p, 0 if pair is None else pair)
 
 
+def named_note(path: str | Path, note: str) -> str:
+    """One of a calibration file's notes (:attr:`CalibrationFacts.notes`) as users read it, naming
+    the file by ``path``: ``rig.yml holds the unrectified rig ...`` of ``holds the unrectified rig
+    ...``."""
+    return f"{path} {note}"
+
+
 def _rig_notes(contents: _Contents) -> list[str]:
-    """:func:`rectified_and_rig_notes` of a file read: an OpenCV file's (:func:`_opencv_notes`), a ROS
-    camera_info's (:func:`_camera_info_notes`)."""
+    """:func:`rectified_and_rig_notes` of a file read, without the file's name (:func:`named_note`):
+    an OpenCV file's (:func:`_opencv_notes`), a ROS camera_info's (:func:`_camera_info_notes`)."""
     try:
         if contents.kind == "opencv":
-            return _opencv_notes(contents.storage(), contents.path)
+            return _opencv_notes(contents.storage())
         if contents.kind in ("json", "yaml"):
             data = contents.mapping()
-            return _camera_info_notes(data, contents.path) if isinstance(data, dict) else []
+            return _camera_info_notes(data) if isinstance(data, dict) else []
     except InputError:
         return []  # the reader of the calibration says what is wrong with it
     return []
@@ -933,33 +943,34 @@ _RECTIFIED_ENTRIES = (("P1", "P2"), ("Q",))
 _RECTIFICATION_ENTRIES = ("R", "T", "R1", "R2")
 
 
-def _opencv_notes(storage: Any, path: Path) -> list[str]:
+def _opencv_notes(storage: Any) -> list[str]:
     """How an open OpenCV file is read, where that may not be what it was saved for: the rectification
     (``P1 P2`` or ``Q``) beside the rig (``K1 D1 K2 D2 R T``) or beside part of it (``R T``, ``R1 R2``);
-    a rig whose lenses may be fisheyes (:func:`_four_coefficient_notes`)."""
+    a rig whose lenses may be fisheyes (:func:`_four_coefficient_notes`). Notes without the file's
+    name (:func:`named_note`)."""
     names = set(storage.root().keys())
     read_as = next((" ".join(entries) for entries in _RECTIFIED_ENTRIES if set(entries) <= names), None)
     missing = _rig_missing(names)
     if read_as is None:
-        return [] if missing else _four_coefficient_notes(storage, path)
+        return [] if missing else _four_coefficient_notes(storage)
     if not missing:
-        return [f"{path} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification ({read_as}): it is "
+        return [f"holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification ({read_as}): it is "
                 "read as the rectification, right for frames already rectified; for raw frames remove P1, P2 and Q, "
                 "and tcstereo run rectifies them with the rig"]
     beside = [name for name in _RECTIFICATION_ENTRIES if name in names]
     if not beside:
         return []
-    return [f"{path} holds {' '.join(beside)} beside {read_as}, as cv2.stereoRectify's output is saved (OpenCV's "
+    return [f"holds {' '.join(beside)} beside {read_as}, as cv2.stereoRectify's output is saved (OpenCV's "
             f"stereo sample's extrinsics.yml), without the rig's {' '.join(missing)}: it is read as the "
             f"rectification ({read_as}), right only for frames already rectified; for raw frames give one file with "
             "the rig K1 D1 K2 D2 R T (the stereo sample's M1 D1 M2 D2 of intrinsics.yml and R T of extrinsics.yml, "
             "without R1 R2 P1 P2 Q), and tcstereo run rectifies them with it"]
 
 
-def _four_coefficient_notes(storage: Any, path: Path) -> list[str]:
+def _four_coefficient_notes(storage: Any) -> list[str]:
     """A warning for an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients each and that states
     no ``distortion_model``: read as the standard model's ``k1 k2 p1 p2``, which a fisheye's
-    ``k1 k2 k3 k4`` cannot be told apart from."""
+    ``k1 k2 k3 k4`` cannot be told apart from. Without the file's name (:func:`named_note`)."""
     if not storage.getNode("distortion_model").isNone():
         return []
     sizes = []
@@ -969,15 +980,16 @@ def _four_coefficient_notes(storage: Any, path: Path) -> list[str]:
         sizes.append(None if mat is None else mat.size)
     if sizes != [4, 4]:
         return []
-    return [f"{path}: D1 and D2 hold 4 coefficients and the file states no distortion_model: they are read as "
+    return ["holds D1 and D2 of 4 coefficients and states no distortion_model: they are read as "
             "the standard (pinhole) model's k1 k2 p1 p2; if the lenses are fisheyes (cv2.fisheye's k1 k2 k3 k4), "
             "add distortion_model: fisheye to the file"]
 
 
-def _camera_info_notes(data: dict, path: Path) -> list[str]:
+def _camera_info_notes(data: dict) -> list[str]:
     """A warning for a ROS camera_info YAML of a camera whose raw images are distorted or rotated by
     the rectification (non-zero ``distortion_coefficients``, a ``rectification_matrix`` other than
-    the identity): it is read through ``projection_matrix`` as the rectified calibration."""
+    the identity): it is read through ``projection_matrix`` as the rectified calibration. Without
+    the file's name (:func:`named_note`)."""
     if not _is_camera_info(data):
         return []
     found = []
@@ -989,7 +1001,7 @@ def _camera_info_notes(data: dict, path: Path) -> list[str]:
         found.append("a rectification_matrix other than the identity")
     if not found:
         return []
-    return [f"{path} is a camera_info with {' and '.join(found)}: it is read through its projection_matrix as the "
+    return [f"is a camera_info with {' and '.join(found)}: it is read through its projection_matrix as the "
             "rectification, right only for frames already rectified (image_rect topics); for raw frames "
             "(image_raw) give --calib the bag, whose camera_info topics beside the image topics give the rig, or "
             "the rig as an OpenCV file (K1 D1 K2 D2 R T) or a Kalibr camchain, and tcstereo run rectifies them"]
@@ -1105,12 +1117,12 @@ def rectified_and_rig_notes(path: str | Path) -> list[str]:
     * a ROS camera_info YAML with lens distortion or a rectification rotation: read through its
       ``projection_matrix``, right only for rectified (``image_rect``) frames.
 
-    Empty for any other file."""
+    Each names the file by ``path`` (:func:`named_note`). Empty for any other file."""
     p = Path(path)
     if not p.is_file():
         return []
     with _Contents(p) as contents:
-        return _rig_notes(contents)
+        return [named_note(p, note) for note in _rig_notes(contents)]
 
 
 def stated_image_size(path: str | Path) -> tuple[int, int] | None:
