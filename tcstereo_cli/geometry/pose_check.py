@@ -48,6 +48,8 @@ READINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 
 #: motion of less than this (metres, degrees) between two frames cannot tell readings apart
 _MIN_STEP_M, _MIN_TURN_DEG = 0.002, 0.2
+#: what a motion's rotation may be off by beyond its own turn and still fit the images' (:meth:`PoseFileCheck._fits`)
+_FIT_TURN_DEG = 0.5
 
 
 class PoseFileCheck:
@@ -112,12 +114,18 @@ class PoseFileCheck:
 
     @staticmethod
     def _fits(motion: np.ndarray, seen: np.ndarray) -> bool:
-        """Whether a motion ``T_cur_prev`` agrees with the one the images show, within 30 % of its
-        size plus 2 mm and 0.2 degrees."""
+        """Whether a motion ``T_cur_prev`` agrees with the one the images show: within 80 % of its
+        size plus 2 mm in translation (so a file that stands still while the images move does not
+        fit) and its own turn plus 0.5 degrees in rotation. Measured with the images' estimate on
+        generated 160x120 sequences (8 seeds of ``hard``, 3 of ``easy``, 76 pairs with an estimate,
+        exact disparity): true files misfit 2 pairs (13 under the 30 % of size and turn once
+        allowed, which threw out true files of ``hard`` sequences: moving objects pull the
+        estimate, by up to 0.63 times the step), inverted ones fit none (off by at least 1.49 times
+        the step), rotations transposed fit 11, all of small turns, where the misreading costs little."""
         step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
         err_t = float(np.linalg.norm(motion[:3, 3] - seen[:3, 3]))
         err_r = rotation_angle_deg(motion[:3, :3].T @ seen[:3, :3])
-        return err_t <= 0.3 * step + _MIN_STEP_M and err_r <= 0.3 * turn + _MIN_TURN_DEG
+        return err_t <= 0.8 * step + _MIN_STEP_M and err_r <= turn + _FIT_TURN_DEG
 
     def _message(self) -> str:
         a, b, motion, seen, _ = self._disagreements[0]
