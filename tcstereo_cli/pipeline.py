@@ -583,18 +583,43 @@ def _content_message(diff: str, settings: dict[str, Any], previous: dict[str, An
     return None
 
 
+def _values_of(dotted: str, old: dict[str, Any], new: dict[str, Any]) -> str:
+    """``": 'a' then, 'b' now"`` for the setting ``dotted`` of two runs' settings, when both are
+    short single values (a path, a number, a name); ``""`` otherwise."""
+    def at(settings: Any) -> Any:
+        for part in dotted.split("."):
+            settings = settings.get(part, _UNSAID) if isinstance(settings, dict) else _UNSAID
+        return settings
+
+    was, now = at(old), at(new)
+    short = [isinstance(v, (str, int, float, bool)) or v is None for v in (was, now)]
+    if not all(short) or any(len(repr(v)) > 160 for v in (was, now)):
+        return ""
+    return f": {was!r} then, {now!r} now"
+
+
+_UNSAID = object()  # an option a method's description does not record
+
+
 def _resolved_options(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
     """The method's options of ``new`` settings (``method.options``), each that ``old`` spells
     otherwise but resolves alike taken as ``old`` spells it: the option left out or given at its
     default (``--iters 5``), or ``auto`` and what it chose (``--device cpu``), where the method's
-    description (``method.description``, what each option resolved to) records it under its name with
-    the same value in both."""
+    description (``method.description``, what each option resolved to) records it under its name
+    (the preset under its weights') with the same value in both."""
     was, now = old.get("method") or {}, new.get("method") or {}
     before, options = was.get("options") or {}, dict(now.get("options") or {})
-    said_before, said_now = was.get("description") or {}, now.get("description") or {}
+
+    def said(settings: dict[str, Any], key: str) -> Any:
+        """What the description records ``key`` resolved to (the preset: the weights' own), or a
+        marker that matches nothing when it does not."""
+        described = settings.get("description") or {}
+        if key == "preset" and isinstance(described.get("weights"), dict):
+            described = described["weights"]
+        return described.get(key, _UNSAID)
+
     for key in [*options, *(k for k in before if k not in options)]:
-        if (before.get(key) != options.get(key) and key in said_before and key in said_now
-                and said_before[key] == said_now[key]):
+        if before.get(key) != options.get(key) and said(was, key) is not _UNSAID and said(was, key) == said(now, key):
             if key in before:
                 options[key] = before[key]
             else:
@@ -874,7 +899,8 @@ def run_sequence(
             changed = None if diff is None else _content_message(diff, settings, previous["settings"], raw_views,
                                                                  run_json)
             if diff is not None and changed is None:
-                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs); {_FRESH}")
+                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs"
+                                 f"{_values_of(diff, previous['settings'], settings)}); {_FRESH}")
             records = previous.get("per_frame", [])
             for rec in records:  # frames that are other files say more than the inputs' fingerprints
                 i = int(rec["index"])

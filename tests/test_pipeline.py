@@ -575,9 +575,9 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
     with pytest.raises(InputError, match="nothing to resume"):
         run_sequence(_config(stereo_sequence, out, resume=True))
     run_sequence(_config(stereo_sequence, out))
-    with pytest.raises(InputError, match=r"different settings \(max_disp differs\)"):
+    with pytest.raises(InputError, match=r"different settings \(max_disp differs: 16 then, 32 now\)"):
         run_sequence(_config(stereo_sequence, out, max_disp=32, resume=True))
-    with pytest.raises(InputError, match=r"different settings \(frames.stride differs\)"):
+    with pytest.raises(InputError, match=r"different settings \(frames.stride differs: 1 then, 2 now\)"):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
     good = json.loads((out / "run.json").read_text())
     for edit in ({"timing": None}, {"per_frame": [{"ms": 1.0}]}, {"per_frame": {"0": {}}}, {"settings": []}):
@@ -698,7 +698,7 @@ def test_resume_takes_a_run_recorded_before_later_settings_existed(stereo_sequen
         del doc["settings"]["outputs"][key]
     (out / "run.json").write_text(json.dumps(doc))
     assert run_sequence(_config(stereo_sequence, out, resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(outputs.rgb differs\)"):
+    with pytest.raises(InputError, match=r"different settings \(outputs.rgb differs: False then, True now\)"):
         run_sequence(_config(stereo_sequence, out, rgb=True, resume=True))
 
 

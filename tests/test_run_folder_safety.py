@@ -233,7 +233,7 @@ def test_resume_takes_options_given_at_what_the_run_resolved_them_to(stereo_sequ
                                 resume=True)).written == [3]
     assert run_sequence(_config(seq, out, method="resolving", max_disp=None, method_options={"device": "auto"},
                                 resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(method\.options\.device differs\); use --overwrite "
+    with pytest.raises(InputError, match=r"different settings \(method\.options\.device differs: 'auto' then, 'gpu' now\); use --overwrite "
                                          r"for a fresh run, or another -o$"):
         run_sequence(_config(seq, out, method="resolving", max_disp=None, method_options={"device": "gpu"},
                              resume=True))
@@ -241,7 +241,7 @@ def test_resume_takes_options_given_at_what_the_run_resolved_them_to(stereo_sequ
     sgbm_out = tmp_path / "sgbm"
     run_sequence(_config(seq, sgbm_out))
     assert run_sequence(_config(seq, sgbm_out, method_options={"block_size": 5}, resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(method\.options\.block_size differs\)"):
+    with pytest.raises(InputError, match=r"different settings \(method\.options\.block_size differs"):
         run_sequence(_config(seq, sgbm_out, method_options={"block_size": 7}, resume=True))
 
 
@@ -273,3 +273,32 @@ def test_a_resume_that_writes_frames_without_video_removes_the_stale_video(stere
     assert run_sequence(_config(seq, out, resume=True)).written == []
     run_sequence(_config(seq, out, end=2, overwrite=True))
     assert not video.exists() and sorted(p.name for p in (out / "disp").iterdir()) == ["000000.png", "000001.png"]
+
+
+class _WithPreset(_Resolving):
+    """A test method whose ``preset`` option resolves as tcstereo's does: None to its weights' own
+    (``fast``), which its description records under ``weights``."""
+
+    name = "preset"
+
+    def __init__(self, preset: str | None = None) -> None:
+        super().__init__()
+        self.preset = preset or "fast"
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "weights": {"preset": self.preset}}
+
+
+def test_resume_takes_the_preset_the_weights_have(stereo_sequence, tmp_path, monkeypatch):
+    """``--resume --preset fast`` of a run that left the preset to the weights (fast) was refused
+    as "method.options.preset differs"; another preset still is."""
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    register_method("preset", _WithPreset, "test method", options=("preset",))
+    seq, out = stereo_sequence, tmp_path / "out"
+    run_sequence(_config(seq, out, method="preset", max_disp=None))
+    (out / "disp" / "000003.png").unlink()
+    assert run_sequence(_config(seq, out, method="preset", max_disp=None, method_options={"preset": "fast"},
+                                resume=True)).written == [3]
+    with pytest.raises(InputError, match=r"method\.options\.preset differs"):
+        run_sequence(_config(seq, out, method="preset", max_disp=None, method_options={"preset": "official"},
+                             resume=True))
