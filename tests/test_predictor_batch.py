@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from test_train_state import _pose
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.model.config import ModelConfig
 from tcstereo_cli.model.predictor import Predictor
@@ -43,14 +44,6 @@ class _Spy(torch.nn.Module):
         return self.model(left, right, temporal=temporal, iters=iters, min_coverage=min_coverage)
 
 
-def _pose(forward: float = 0.0, yaw: float = 0.0) -> torch.Tensor:
-    T = torch.eye(4, dtype=torch.float64)
-    c, s = math.cos(yaw), math.sin(yaw)
-    T[:3, :3] = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
-    T[2, 3] = forward
-    return T
-
-
 def _clips(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """``left, right [2, 3, H, W]``: two clips' images (about 3 px disparity)."""
     gen = torch.Generator().manual_seed(seed)
@@ -74,8 +67,8 @@ def _run(predictor: Predictor, items: list[int], frames: list[torch.Tensor]):
     return out
 
 
-FRAMES = [torch.stack([_pose(), _pose()]), torch.stack([_pose(0.01), _pose(0.0, math.pi)]),
-          torch.stack([_pose(0.02), _pose(0.01, math.pi)])]
+FRAMES = [torch.stack([_pose(), _pose()]), torch.stack([_pose(tz=0.01), _pose(yaw=math.pi, tz=0.0)]),
+          torch.stack([_pose(tz=0.02), _pose(yaw=math.pi, tz=0.01)])]
 
 
 def test_only_the_item_whose_warp_covers_too_little_falls_back(predictor):
@@ -107,7 +100,7 @@ def test_a_batch_without_fallback_and_a_batch_of_one_run_the_network_once(predic
     """One network call per frame with the arguments the predictor passed before fallback was decided
     per item, so these results are unchanged, bit for bit."""
     predictor.model.calls.clear()
-    still = [torch.stack([_pose(0.01 * k), _pose(0.01 * k, 0.02 * k)]) for k in range(3)]
+    still = [torch.stack([_pose(tz=0.01 * k), _pose(yaw=0.02 * k, tz=0.01 * k)]) for k in range(3)]
     preds = _run(predictor, [0, 1], still)
     assert [p.item_fell_back for p, _ in preds] == [(False, False)] * 3
     assert predictor.model.calls == [(2, False, 0.0), (2, True, 0.2), (2, True, 0.2)]
@@ -136,12 +129,12 @@ def test_step_refuses_a_pose_that_is_not_a_rigid_motion():
     left, right = _clips()
     K, bl = torch.tensor(K1)[None], torch.tensor([0.2])
     _, state = plain.step(left[:1], right[:1], plain.init_state(), K, bl, _pose()[None])
-    scaled = _pose(0.01)
+    scaled = _pose(tz=0.01)
     scaled[:3, :3] *= 3
     for T, message in ((torch.full((1, 4, 4), float("nan"), dtype=torch.float64),
                         "step: T_world_cam: pose contains NaN or infinite values"),
                        (scaled[None], "step: T_world_cam: rotation is not orthonormal (max |R^T R - I| = 8 > 0.0001)"),
-                       (_pose(0.01)[None] * 3, "step: T_world_cam: last row of the pose must be [0, 0, 0, 1], got "
+                       (_pose(tz=0.01)[None] * 3, "step: T_world_cam: last row of the pose must be [0, 0, 0, 1], got "
                                                "[0.0, 0.0, 0.0, 3.0]")):
         with pytest.raises(InputError) as err:
             plain.step(left[:1], right[:1], state, K, bl, T)
@@ -150,5 +143,5 @@ def test_step_refuses_a_pose_that_is_not_a_rigid_motion():
     with pytest.raises(InputError, match=r"^step: T_world_cam\[1\]: rotation has determinant -1 \(a reflection"):
         plain.step(left, right, plain.init_state(), K.expand(2, 3, 3), bl.expand(2), mirrored)
     # float32 poses of a rigid motion pass
-    plain.step(left[:1], right[:1], state, K, bl, _pose(0.01)[None].float())
-    assert np.isfinite(plain.step(left[:1], right[:1], state, K, bl, _pose(0.01)[None])[0].disparity.numpy()).all()
+    plain.step(left[:1], right[:1], state, K, bl, _pose(tz=0.01)[None].float())
+    assert np.isfinite(plain.step(left[:1], right[:1], state, K, bl, _pose(tz=0.01)[None])[0].disparity.numpy()).all()
