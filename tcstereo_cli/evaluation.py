@@ -57,7 +57,8 @@ from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
 from tcstereo_cli.io.disparity import (
-    DISPARITY_FORMATS, file_kind, frame_number, list_frame_files, read_disparity, read_npy, read_pfm,
+    DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, read_disparity, read_npy,
+    read_stored_disparity,
 )
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
@@ -664,11 +665,12 @@ def _read_occlusion(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.
     return m > 127, None
 
 
-def _read_map(path: Path) -> np.ndarray:
-    """:func:`~tcstereo_cli.io.disparity.read_disparity`, refusing a PNG that is not a KITTI
+def _read_map(path: Path, stored: bool = False) -> np.ndarray:
+    """:func:`~tcstereo_cli.io.disparity.read_disparity` (with ``stored``: the values as stored,
+    :func:`~tcstereo_cli.io.disparity.read_stored_disparity`), refusing a PNG that is not a KITTI
     disparity map (Sintel's RGB-encoded one) by the formats eval reads."""
     try:
-        return read_disparity(path)
+        return read_stored_disparity(path) if stored else read_disparity(path)
     except InputError:
         if path.suffix.lower() != ".png" or not path.is_file():
             raise
@@ -786,18 +788,19 @@ def _frame_mask(files: dict[int, Path] | None, idx: int, number: int, shape: tup
     return _read_mask(files[idx], shape, what)
 
 
-def _score_frame(inp: _Inputs, idx: int, number: int, ppath: Path, gpath: Path, occ_files: dict[int, Path] | None,
-                 noc_files: dict[int, Path] | None, oov_files: dict[int, Path] | None, max_disp: float | None,
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict[str, dict[str, float]]]:
-    """Read frame ``idx``'s prediction ``ppath``, its ground truth ``gpath`` (whose frame number,
-    ``number``, names its masks) and masks, and score it: ``(prediction, ground truth, occluded
+def _score_frame(inp: _Inputs, idx: int, number: int, pred: np.ndarray, gpath: Path,
+                 occ_files: dict[int, Path] | None, noc_files: dict[int, Path] | None,
+                 oov_files: dict[int, Path] | None, max_disp: float | None,
+                 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, dict[str, float]]]:
+    """Read frame ``idx``'s ground truth ``gpath`` (whose frame number, ``number``, names its masks)
+    and masks, and score its prediction ``pred`` (``[H, W]``, holes 0): ``(ground truth, occluded
     pixels or None, metrics per region)``.
 
     Raises:
         InputError: a file that cannot be read, is missing or is of another size; the caller names
             the frame and its files.
     """
-    pred, g = _read_map(ppath), _read_map(gpath)
+    g = _read_map(gpath)
     if g.shape != pred.shape:
         raise InputError(f"the prediction is {pred.shape[1]}x{pred.shape[0]}, the ground truth {g.shape[1]}x{g.shape[0]}")
     occ, noc = _frame_occlusion(inp, idx, number, g, occ_files, noc_files)
@@ -805,7 +808,7 @@ def _score_frame(inp: _Inputs, idx: int, number: int, ppath: Path, gpath: Path, 
     if occ is not None and out_of_view is not None:
         occ |= out_of_view
         noc = None if noc is None else noc & ~out_of_view
-    return pred, g, occ, _regions(pred, g, occ, noc, max_disp)
+    return g, occ, _regions(pred, g, occ, noc, max_disp)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -1055,14 +1058,13 @@ class _NonDisparity:
     frames: int = 0
     first: tuple[int, Path] | None = None  # the first frame holding one, and its prediction file
 
-    def count(self, idx: int, path: Path, scored: np.ndarray | None = None) -> None:
-        """Add frame ``idx``'s prediction file ``path`` (read already, so readable): its values as stored,
-        which a PNG holds none of these among. ``scored``: the pixels with ground truth scored
-        (``[H, W]`` bool), None without ground truth."""
-        suffix = path.suffix.lower()
-        if suffix not in (".npy", ".pfm"):
+    def count(self, idx: int, path: Path, stored: np.ndarray, scored: np.ndarray | None = None) -> None:
+        """Add frame ``idx``'s prediction, read from ``path``: ``stored``, its values as stored
+        (:func:`~tcstereo_cli.io.disparity.read_stored_disparity`; a PNG holds none of these).
+        ``scored``: the pixels with ground truth scored (``[H, W]`` bool), None without ground truth."""
+        if path.suffix.lower() not in (".npy", ".pfm"):
             return
-        d = np.asarray(np.load(path, mmap_mode="r") if suffix == ".npy" else read_pfm(path), dtype=np.float64)
+        d = np.asarray(stored, dtype=np.float64)
         inf = np.isinf(d)
         with np.errstate(invalid="ignore"):
             negative = (d < 0) & ~inf
@@ -1317,12 +1319,15 @@ def evaluate(
         ppath = pred_files[idx]
         g = occ = valid = None
         if gt_files is None:
-            pred = _read_map(ppath)
+            stored = _read_map(ppath, stored=True)
+            pred = disparity_of(stored)
         else:
             gpath = gt_files[idx]
             try:
-                pred, g, occ, regions = _score_frame(inp, idx, truth.get(idx, idx), ppath, gpath, occ_files,
-                                                     noc_files, oov_files, max_disp)
+                stored = _read_map(ppath, stored=True)
+                pred = disparity_of(stored)
+                g, occ, regions = _score_frame(inp, idx, truth.get(idx, idx), pred, gpath, occ_files, noc_files,
+                                               oov_files, max_disp)
             except InputError as err:  # named by the files paired, which a run's frame number does not tell
                 raise InputError(f"{_frame_label(inp, idx, ppath, gpath)}: {err}") from None
             result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
@@ -1330,7 +1335,7 @@ def evaluate(
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
             hist += np.histogram(err, bins=HIST_EDGES)[0]
             overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
-        no_disparity.count(idx, ppath, valid)
+        no_disparity.count(idx, ppath, stored, valid)
         cur = _Frame(idx, pred, g, occ, ppath)
         if prev is not None and temporal_ok:
             _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp, truth_check)

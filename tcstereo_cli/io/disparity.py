@@ -40,6 +40,7 @@ __all__ = [
     "DISPARITY_FORMATS",
     "KITTI_PNG_MAX",
     "check_regular",
+    "disparity_of",
     "file_kind",
     "frame_number",
     "kitti_png_clip_warning",
@@ -48,6 +49,7 @@ __all__ = [
     "png_damage",
     "png_size",
     "read_disparity",
+    "read_stored_disparity",
     "read_disparity_png",
     "read_npy",
     "read_pfm",
@@ -378,11 +380,12 @@ def read_npy(path: str | Path, what: str = "disparity") -> np.ndarray:
             raise InputError(f"{p}: not {_a(what)} array ({err})") from None
 
 
-def read_disparity(path: str | Path) -> np.ndarray:
-    """Read a disparity map by suffix (``.png`` KITTI, ``.npy``, ``.pfm``).
+def read_stored_disparity(path: str | Path) -> np.ndarray:
+    """A disparity map by suffix (``.png`` KITTI, ``.npy``, ``.pfm``) with its values as stored:
+    ``[H, W]`` (a KITTI PNG: float32 ``value / 256``; ``.npy`` and ``.pfm``: their own dtype, NaN,
+    inf and negative values kept). :func:`read_disparity` makes holes of the values that are no
+    disparity; eval counts them first.
 
-    Returns:
-        ``[H, W]`` float32 pixels; invalid pixels (``<= 0``, NaN, inf) are ``0``.
     Raises:
         InputError: missing file, unknown suffix, not a single-channel map.
     """
@@ -398,9 +401,26 @@ def read_disparity(path: str | Path) -> np.ndarray:
         raise InputError(f"{p}: unsupported disparity file type {p.suffix!r} (expected .png, .npy or .pfm)")
     if d.ndim != 2:
         raise InputError(f"{p}: disparity must be a single-channel [H, W] map, got shape {list(d.shape)}")
-    d = d.astype(np.float32)
+    return d
+
+
+def disparity_of(stored: np.ndarray) -> np.ndarray:
+    """``[H, W]`` float32 disparity of a map as stored (:func:`read_stored_disparity`): values that
+    are no disparity (``<= 0``, NaN, inf) are ``0``, invalid."""
+    d = np.asarray(stored).astype(np.float32)
     d[~(np.isfinite(d) & (d > 0))] = 0.0
     return d
+
+
+def read_disparity(path: str | Path) -> np.ndarray:
+    """Read a disparity map by suffix (``.png`` KITTI, ``.npy``, ``.pfm``).
+
+    Returns:
+        ``[H, W]`` float32 pixels; invalid pixels (``<= 0``, NaN, inf) are ``0``.
+    Raises:
+        InputError: missing file, unknown suffix, not a single-channel map.
+    """
+    return disparity_of(read_stored_disparity(path))
 
 
 def _with_suffix(stem: str | Path, suffix: str) -> Path:
