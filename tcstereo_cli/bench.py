@@ -67,7 +67,7 @@ import numpy as np
 from tcstereo_cli.allocator import keep_freed_memory
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write
-from tcstereo_cli.io.disparity import list_frame_files, read_disparity
+from tcstereo_cli.io.disparity import check_regular, list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.wording import inflect, plural
 
@@ -434,10 +434,20 @@ def _shipped_raft_weights() -> Path | None:
     return found[0] if found else None
 
 
+def _weights_file_problem(path: Path, what: str) -> str | None:
+    """Why ``path`` cannot be read as ``what`` (``"weights file"``): missing, a folder, a FIFO...
+    (``None``: it is a regular file)."""
+    try:
+        check_regular(path, what)
+    except InputError as err:
+        return str(err)
+    return None
+
+
 def _tcstereo_weights_problem(weights: Path | None) -> str | None:
     """Why TC-Stereo cannot run with ``weights`` (``None``: it can)."""
     if weights is not None:
-        return None if Path(weights).is_file() else f"weights file {weights} not found"
+        return _weights_file_problem(Path(weights), "weights file")
     try:
         from tcstereo_cli.methods import tcstereo
         if tcstereo.has_default_weights():
@@ -489,7 +499,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
     if {"raft-n5", "raft-n32"} & set(config.methods):
         raft_path = config.raft_weights or _shipped_raft_weights()
         if raft_path is not None and not Path(raft_path).is_file():
-            raft_problem = f"raft_baseline weights file {raft_path} not found"
+            raft_problem = _weights_file_problem(Path(raft_path), "raft_baseline weights file")
         elif raft_path is None:
             try:
                 raft_path = _untrained_raft_checkpoint(config.out_dir)

@@ -156,7 +156,7 @@ def test_missing_weights_are_skipped_with_reason(tmp_path: Path, stereo_sequence
                          weights=tmp_path / "nope.pt", frames=2)
     specs = plan_methods(config)
     assert [s.key for s in specs] == ["tcstereo", "sgbm"]  # table order, whatever the request order
-    assert specs[0].skip == f"weights file {tmp_path / 'nope.pt'} not found" and specs[1].skip is None
+    assert specs[0].skip == f"{tmp_path / 'nope.pt'}: weights file not found" and specs[1].skip is None
     result = run_bench(config)
     rows = {r["method"]: r for r in result.rows}
     assert rows["tcstereo"]["status"] == "skipped" and "nope.pt" in rows["tcstereo"]["reason"]

@@ -199,6 +199,32 @@ def test_a_fifo_among_the_frames_or_given_as_a_file_is_refused_without_blocking(
         assert _refusal(reader, tmp_path / name) == f"{tmp_path / name}: is a FIFO, not {what}"
 
 
+@needs_fifo
+def test_a_fifo_given_as_weights_is_named_by_every_reader_of_weights(tmp_path):
+    """A FIFO given as --weights said "checkpoint file not found", and ``info --weights`` handed it to torch."""
+    from click.testing import CliRunner
+
+    from tcstereo_cli.bench import _tcstereo_weights_problem
+    from tcstereo_cli.cli.main import cli
+    from tcstereo_cli.errors import CheckpointError
+    from tcstereo_cli.methods.tcstereo import _load_model
+    from tcstereo_cli.model.weights import load_checkpoint
+
+    fifo = tmp_path / "w.pt"
+    os.mkfifo(fifo)
+    line = f"{fifo}: is a FIFO, not a checkpoint file"
+    for call in (lambda: load_checkpoint(fifo), lambda: _load_model(fifo, None)):
+        with _within(20), pytest.raises(CheckpointError) as err:
+            call()
+        assert str(err.value) == line
+    with _within(20):
+        result = CliRunner().invoke(cli, ["info", "--weights", str(fifo)])
+    assert result.exit_code != 0 and isinstance(result.exception, (SystemExit, type(None)))
+    assert line in result.output and "Traceback" not in result.output
+    assert _tcstereo_weights_problem(fifo) == f"{fifo}: is a FIFO, not a weights file"
+    assert _tcstereo_weights_problem(tmp_path / "nope.pt") == f"{tmp_path / 'nope.pt'}: weights file not found"
+
+
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
 def test_a_link_to_dev_zero_is_refused_not_read_for_ever(tmp_path):
     """A link to /dev/zero given as a video said "video file not found"."""

@@ -59,7 +59,7 @@ def _check_weights_file(path: Path) -> None:
     it is no weights file in our checkpoint format: missing, a folder, a training state, not a
     checkpoint."""
     from tcstereo_cli.methods import tcstereo
-    from tcstereo_cli.model.weights import FORMAT_NAME, TRAIN_STATE_FORMAT, load_checkpoint
+    from tcstereo_cli.model.weights import FORMAT_NAME, TRAIN_STATE_FORMAT, check_checkpoint_file, load_checkpoint
 
     if not path.exists():
         raise CheckpointError(f"{path}: no such file; {_PASS_WEIGHTS}")
@@ -67,6 +67,7 @@ def _check_weights_file(path: Path) -> None:
         inside = path / "model_fp16.pt"
         what = f"pass {inside}" if inside.is_file() else _PASS_WEIGHTS
         raise CheckpointError(f"{path}: a folder, not a weights file; {what}")
+    check_checkpoint_file(path)  # a FIFO, a device: refused before torch would wait on it
     obj = tcstereo._peek(path)
     kind = obj.get("format") if isinstance(obj, dict) else None
     if kind == FORMAT_NAME:

@@ -249,11 +249,9 @@ def _config_for(preset: str) -> Any:
 def _load_model(weights: Path, preset: str | None) -> tuple[Any, dict[str, Any]]:
     """``(model in eval mode, weights description)`` from a checkpoint of either format."""
     from tcstereo_cli.model.tcstereo import TCStereo
-    from tcstereo_cli.model.weights import load_checkpoint, load_weights
+    from tcstereo_cli.model.weights import check_checkpoint_file, load_checkpoint, load_weights
 
-    weights = Path(weights)
-    if not weights.is_file():
-        raise CheckpointError(f"{weights}: checkpoint file not found")
+    weights = check_checkpoint_file(weights)
     obj = _peek(weights)
     ours = isinstance(obj, dict) and obj.get("format") == _CHECKPOINT_FORMAT
     if ours:

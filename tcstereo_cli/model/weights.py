@@ -28,8 +28,9 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from tcstereo_cli.errors import CheckpointError
+from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_write
+from tcstereo_cli.io.disparity import check_regular
 from tcstereo_cli.model.config import ModelConfig
 
 if TYPE_CHECKING:
@@ -37,6 +38,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "KEY_MAP",
+    "check_checkpoint_file",
     "official_to_ours",
     "ours_to_official",
     "official_init_state_dict",
@@ -145,6 +147,21 @@ def _check_and_load(model: torch.nn.Module, state: dict[str, Tensor], source: st
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()}, strict=True)
 
 
+def check_checkpoint_file(path: str | Path) -> Path:
+    """``path`` as a :class:`~pathlib.Path` when it is a regular file (links followed), for every
+    reader of weights: a FIFO would hold ``torch.load`` until a writer came, a device never end.
+
+    Raises:
+        CheckpointError: ``w.pt: checkpoint file not found``, ``w.pt: is a FIFO, not a checkpoint
+            file``, ``w.pt: cannot read checkpoint file: Permission denied``.
+    """
+    try:
+        check_regular(path, "checkpoint file")
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
+    return Path(path)
+
+
 def _read(path: str | Path) -> Any:
     """The object a checkpoint file holds, read with ``torch.load(weights_only=True)``: tensors and
     plain containers only, never a pickled object (unpickling one can run any code), and none of
@@ -155,9 +172,7 @@ def _read(path: str | Path) -> Any:
             which is not loaded, for safety (torch's own advice, ``weights_only=False``, is no
             advice for a file of unknown origin); another fault reading it; a training state.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise CheckpointError(f"{p}: checkpoint file not found")
+    p = check_checkpoint_file(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # e.g. "Detected pickle protocol 4 in the checkpoint"
