@@ -90,10 +90,12 @@ takes again.
 
 A pose file that :class:`~tcstereo_cli.geometry.pose_check.PoseFileCheck` finds contradicting the
 images (read world-to-camera, of another recording, in other units) is not used from its first
-disagreeing frame on (a frame whose motion disagrees runs without its pose while the check goes on;
-a pair that agrees later clears the file): those frames run single-frame, as without poses (a fresh method state and no pose each frame; their
-records say ``"pose_dropped": true`` and, for temporal methods, ``"info": {"fallback": true,
-"temporal": false}``), ``run.json`` records ``"poses": {"source": "file", "dropped_from": N, "warning":
+disagreeing frame on: those frames run single-frame, as without poses (a fresh method state and no pose
+each frame; their records say ``"pose_dropped": true`` and, for temporal methods, ``"info": {"fallback":
+true, "temporal": false}``). A frame whose motion disagrees while the check goes on runs from a fresh
+state with its pose (``"pose_doubted": true``, the same ``info``), so that when a later pair agrees and
+clears the file (the first pose alone was wrong) the frame after it is temporal again; when the file is
+dropped, the doubted frames' records become ``pose_dropped``. ``run.json`` records ``"poses": {"source": "file", "dropped_from": N, "warning":
 ...}`` (a resumed run keeps that decision), and the warning says so. The point clouds of
 ``ply_frame="world"`` still take the file's poses, the only world the run has, and the warning says
 that too. ``settings.poses`` holds the file's ``sha256``, so ``--resume`` refuses a file that changed
@@ -762,9 +764,10 @@ def _remove_stale_video(config: RunConfig, doc: dict[str, Any], warn: Callable[[
 def _frame_info(info: dict[str, Any], restarted: bool) -> dict[str, Any]:
     """A frame's ``info`` in run.json: the method's own, JSON-ready. A frame of a temporal method that
     ran from a fresh state because its pose estimate failed (``--poses auto``) or because the pose
-    file was found contradicting the images (``restarted`` for both) is marked as one the method
-    fell back on itself (TC-Stereo's warped state covering too little): ``"fallback": true,
-    "temporal": false``; its record's ``pose_restart`` or ``pose_dropped`` says why."""
+    file was found contradicting the images, or was in doubt (``restarted`` for all three), is marked
+    as one the method fell back on itself (TC-Stereo's warped state covering too little):
+    ``"fallback": true, "temporal": false``; its record's ``pose_restart``, ``pose_dropped`` or
+    ``pose_doubted`` says why."""
     found = jsonable(info, resolve_paths=True)
     return {**found, "temporal": False, "fallback": True} if restarted else found
 
@@ -1002,11 +1005,18 @@ def run_sequence(
                         dropped = _drop_pose_file(doubt, int(pose_check.doubted_from), cloud_world is not None)
                         doc["poses"] = dropped
                         _say(doc, warn, [dropped["warning"]])
-                    # without the file's poses once it is found wrong, and while it is in doubt
+                        for k, record in per_frame.items():  # the doubted frames before: without the file's poses
+                            if k >= int(dropped["dropped_from"]) and record.pop("pose_doubted", False):
+                                record["pose_dropped"] = True
+                    # without the file's poses once it is found wrong; while it is in doubt, from a fresh
+                    # state (nothing warped by the doubted motion) but with its pose, which the next frame
+                    # warps from if the check then clears the file (pose 0 alone wrong: frame 2 temporal)
                     pose_dropped = (dropped is not None and i >= int(dropped["dropped_from"])
-                                    or pose_check is not None and pose_check.doubted_from is not None
                                     or bool(per_frame.get(i, {}).get("pose_dropped")))
-                    if pose_dropped:  # single-frame, as without poses: a fresh state, no pose
+                    pose_doubted = not pose_dropped and (
+                        pose_check is not None and pose_check.doubted_from is not None
+                        or bool(per_frame.get(i, {}).get("pose_doubted")))
+                    if pose_dropped or pose_doubted:  # single-frame: a fresh state
                         state = method.init_state()
                     t0 = time.perf_counter()
                     out, state = _method_step(method, config.method, i, size,
@@ -1031,10 +1041,12 @@ def run_sequence(
                         cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                    "info": _frame_info(out.info, (restart or pose_dropped) and temporal),
+                                    "info": _frame_info(out.info, (restart or pose_dropped or pose_doubted) and temporal),
                                     "disparity": disparity_stats(disp)}
                     if pose_dropped:  # the pose file contradicts the images: this frame ran without its pose
                         per_frame[i]["pose_dropped"] = True
+                    elif pose_doubted:  # the file's motion to this frame disagreed: it ran from a fresh state
+                        per_frame[i]["pose_doubted"] = True
                     if frame_times is not None:  # for poses matched by time, in eval as here
                         per_frame[i]["t"] = round(float(frame_times[i]), 6)
                     if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out

@@ -176,6 +176,28 @@ def _method_line(method: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+#: why a frame ran without a temporal state, by its run.json record (:func:`_why_single`)
+_COVERAGE = "as the warped previous frame covered too little of the view"
+_RESTARTED = "restarted by a failed pose estimate"
+_DROPPED = "without the pose file's poses, which contradict the images"
+_DOUBTED = "from a fresh state, as the pose file's motion to it disagreed with the images (the file was kept)"
+_FIRST = "the first frame"
+
+
+def _why_single(record: dict[str, Any], first: int) -> str:
+    """Why the frame of ``record`` (one of run.json's ``per_frame``) ran with no temporal state;
+    ``first`` is the run's first frame."""
+    if record.get("pose_restart"):
+        return _RESTARTED
+    if record.get("pose_dropped"):
+        return _DROPPED
+    if record.get("pose_doubted"):
+        return _DOUBTED
+    if (record.get("info") or {}).get("fallback"):
+        return _COVERAGE
+    return _FIRST if record.get("index") == first else "with no state from the frame before"
+
+
 def fallback_summary(doc: dict[str, Any]) -> str | None:
     """One line on the frames of a run document (``run.json``) that fell back to single-frame
     (``info.fallback`` true), and why, e.g. ``"7 of 8 frames ran single-frame (7 as the warped
@@ -184,19 +206,29 @@ def fallback_summary(doc: dict[str, Any]) -> str | None:
     fell = [f for f in frames if (f.get("info") or {}).get("fallback")]
     if not fell:
         return None
-    restarted = [f for f in fell if f.get("pose_restart")]
-    dropped = [f for f in fell if f.get("pose_dropped")]
-    own = [f for f in fell if not f.get("pose_restart") and not f.get("pose_dropped")]
-    coverage = [float(f["info"]["coverage"]) for f in own if f["info"].get("coverage") is not None]
+    why = [_why_single(f, -1) for f in fell]
+    coverage = [float(f["info"]["coverage"]) for f, w in zip(fell, why)
+                if w == _COVERAGE and f["info"].get("coverage") is not None]
     covered = f", median coverage {statistics.median(coverage):.2f}" if coverage else ""
-    reasons = [text for count, text in (
-        (len(own), f"as the warped previous frame covered too little of the view{covered}"),
-        (len(restarted), "restarted by a failed pose estimate"),
-        (len(dropped), "without the pose file's poses, which contradict the images"),
-    ) if count]
-    counts = [n for n in (len(own), len(restarted), len(dropped)) if n]
-    why = "; ".join(f"{n} {text}" for n, text in zip(counts, reasons))
-    return f"{len(fell)} of {plural(len(frames), 'frame')} ran single-frame ({why})"
+    parts = [f"{why.count(text)} {text}{covered if text == _COVERAGE else ''}"
+             for text in (_COVERAGE, _RESTARTED, _DROPPED, _DOUBTED) if text in why]
+    return f"{len(fell)} of {plural(len(frames), 'frame')} ran single-frame ({'; '.join(parts)})"
+
+
+def _single_frames_section(frames: list[dict[str, Any]]) -> list[str]:
+    """The report's lines on the frames that ran with no temporal state, grouped by why."""
+    single = [f for f in frames if (f.get("info") or {}).get("temporal") is False]
+    if not single:
+        return []
+    first = frames[0].get("index")
+    groups: dict[str, list[int]] = {}
+    for f in single:
+        groups.setdefault(_why_single(f, first), []).append(int(f["index"]))
+    lines = ["", "## Frames without a temporal state", "", f"{len(single)} of {len(frames)}:", ""]
+    for why, indices in groups.items():
+        shown = ", ".join(map(str, indices[:50])) + (" ..." if len(indices) > 50 else "")
+        lines.append(f"- {why}: {shown}")
+    return lines
 
 
 def _poses_line(doc: dict[str, Any]) -> str:
@@ -266,12 +298,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
                 lines.append(f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px "
                              f"(median {statistics.median(medians):.2f}); the lowest 1st percentile of a frame "
                              f"{lo:.2f} px, the highest 99th {hi:.2f} px.")
-        single = [f["index"] for f in frames if f.get("info", {}).get("temporal") is False]
-        if s.get("poses") and single and not s["method"].get("options", {}).get("single_frame"):
-            lines += ["", "## Frames without a temporal state", "",
-                      f"{len(single)} of {len(frames)}: " + ", ".join(map(str, single[:50]))
-                      + (" ..." if len(single) > 50 else "") + " (the first frame of a stream, a restart after a "
-                      "failed pose estimate, or a view that moved too far)."]
+        if s.get("poses") and not s["method"].get("options", {}).get("single_frame"):
+            lines += _single_frames_section(frames)
     outputs = s["outputs"]
     files = [f"`disp/` ({', '.join(outputs['formats'])})"]
     if outputs.get("depth"):

@@ -224,6 +224,23 @@ def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
         assert np.array_equal(out.disparity, pred.disparity[0, 0].numpy())
 
 
+def test_a_fresh_state_makes_the_same_disparity_with_or_without_the_pose(tiny_checkpoint):
+    """A frame run from a fresh state while the pose file is in doubt gets its pose (for the next
+    frame to warp from) and a resumed run's replay gives it none: both must give the same disparity,
+    and only the frame with the pose lets the next one be temporal."""
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.methods.tcstereo import create
+
+    method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", net_scale=1)
+    calib = StereoCalibration(40.0, 40.0, 23.5, 15.5, 0.2)
+    (l0, r0, T0), (l1, r1, T1) = _frames(2)
+    with_pose, state = method.step(l0, r0, method.init_state(), calib, T0)
+    without, bare = method.step(l0, r0, method.init_state(), calib, None)
+    assert np.array_equal(with_pose.disparity, without.disparity)
+    assert method.step(l1, r1, state, calib, T1)[0].info["temporal"] is True
+    assert method.step(l1, r1, bare, calib, T1)[0].info["temporal"] is False
+
+
 def test_adapter_refuses_images_it_would_misread_and_a_size_change_mid_stream(tiny_checkpoint):
     """Float images in [0, 1], 16-bit ones, lists and tensors were matched as if 0..255 (or failed
     deep in OpenCV); a new frame size mid-stream is named in the frames' own pixels."""

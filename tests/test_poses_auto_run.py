@@ -281,7 +281,8 @@ def test_a_frame_restarted_by_a_failed_pose_is_recorded_as_a_fallback(tmp_path, 
     assert [rec["info"] for rec in doc["per_frame"]] == [
         {"k": 0}, {"k": 0, "temporal": False, "fallback": True}, {"k": 0, "temporal": False, "fallback": True}]
     assert [rec.get("pose_restart") for rec in doc["per_frame"]] == [None, True, True]
-    assert "## Frames without a temporal state\n\n2 of 3: 1, 2 (" in (out / "report.md").read_text()
+    assert ("## Frames without a temporal state\n\n2 of 3:\n\n- restarted by a failed pose estimate: 1, 2\n"
+            in (out / "report.md").read_text())
     sgbm = tmp_path / "sgbm"
     run_sequence(RunConfig(left=root / "left", right=root / "right", out_dir=sgbm, calib=calib, method="sgbm",
                            max_disp=16, video=False, auto_poses=True))
@@ -436,9 +437,11 @@ def test_most_frames_by_direct_alignment_are_warned_about():
 
 
 def test_a_frame_whose_pose_alone_disagrees_runs_single_frame_and_the_file_is_kept(make_sequence, tmp_path, recording):
-    """Frame 0's pose 5 cm off, the others true: pair 0-1 disagrees, so frame 1 runs without its
-    pose while the file is in doubt; pair 1-2 agrees, which clears the file: frames 2-4 take their
-    poses, nothing is dropped and nothing is said."""
+    """Frame 0's pose 5 cm off, the others true: pair 0-1 disagrees, so frame 1 runs from a fresh
+    state while the file is in doubt, with its pose; pair 1-2 agrees, which clears the file: frame 2
+    warps frame 1 by the file's motion (it ran single-frame too, as frame 1 had been given no pose),
+    nothing is dropped and nothing is said, and the report says why frame 1 ran single-frame (it
+    called it a restart after a failed pose estimate)."""
     from tcstereo_cli.io.poses import Trajectory
 
     seq = make_sequence(tmp_path / "seq", n_frames=5, height=96, width=128, disparity=10)
@@ -451,17 +454,21 @@ def test_a_frame_whose_pose_alone_disagrees_runs_single_frame_and_the_file_is_ke
     run_sequence(_config(seq, out, auto_poses=False, trajectory=Trajectory(T, true.timestamps), method="recording",
                          max_disp=None), warn=heard.append)
     assert heard == []
-    assert [p is None for p in made[0].poses] == [False, True, False, False, False]
+    assert [p is None for p in made[0].poses] == [False] * 5
     doc = json.loads((out / "run.json").read_text())
     assert "dropped_from" not in (doc.get("poses") or {})
-    assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, True, False, False, False]
+    assert [r["info"]["k"] for r in doc["per_frame"]] == [0, 0, 1, 2, 3]  # a fresh state at frame 1 only
+    assert [r.get("pose_doubted", False) for r in doc["per_frame"]] == [False, True, False, False, False]
+    assert not any(r.get("pose_dropped") for r in doc["per_frame"])
+    report = (out / "report.md").read_text()
+    assert "- from a fresh state, as the pose file's motion to it disagreed with the images (the file was kept): 1\n" in report
 
 
 def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_sequence, tmp_path, recording):
     """The inverted file of the test above: pair 0-1 disagrees before frame 1 runs, so frame 1
-    runs single-frame (a fresh state, no pose) while the file is in doubt; pair 1-2 disagrees too,
-    so the file is dropped from frame 1 on: every later frame is marked as a fallback with
-    ``pose_dropped``, and the warning says from which frame and why; a resume rebuilds the same
+    runs single-frame (a fresh state) while the file is in doubt; pair 1-2 disagrees too, so the
+    file is dropped from frame 1 on: every later frame runs without its pose, and frame 1 and every
+    later frame are marked as fallbacks with ``pose_dropped``, and the warning says from which frame and why; a resume rebuilds the same
     decision. (The check once decided only after frame 2 ran, so frames 1 and 2 took the wrong
     poses.)"""
     from tcstereo_cli.geometry.pose import invert_pose
@@ -478,7 +485,7 @@ def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_
     assert len(heard) == 1 and heard[0].endswith(
         "is that how it was written? The file's poses are not used from frame 1 on: they would warp the previous "
         "frame by the wrong motion, so these frames run single-frame, as without poses")
-    assert [p is None for p in made[0].poses] == [False, True, True, True, True]
+    assert [p is None for p in made[0].poses] == [False, False, True, True, True]  # frame 1: in doubt, a fresh state
     doc = json.loads((out / "run.json").read_text())
     assert doc["poses"] == {"source": "file", "dropped_from": 1, "warning": heard[0]}
     assert [r.get("pose_dropped", False) for r in doc["per_frame"]] == [False, True, True, True, True]
@@ -489,6 +496,7 @@ def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_
     run_sequence(_config(seq, out, auto_poses=False, trajectory=inverted, method="recording", max_disp=None,
                          resume=True), warn=heard.append)
     assert heard == [doc["poses"]["warning"]]
+    # knowing the decision from the start, the replay gives frame 1 no pose: its fresh state makes the same disparity
     assert [p is None for p in made[1].poses] == [False, True, True, True, True]
     again = json.loads((out / "run.json").read_text())
     assert again["per_frame"][4] == {**doc["per_frame"][4], "ms": again["per_frame"][4]["ms"]}

@@ -71,7 +71,7 @@ def test_report_of_an_incomplete_document_with_no_valid_pixel() -> None:
     assert "| right | the right half of LEFT (sbs) |" in text
     assert "1 single-frame fallback, 0 frames by direct alignment" in text
     assert "Valid pixels: 0.00 % on average" in text and "Median disparity" not in text
-    assert "1 of 1: 0 (the first frame" in text
+    assert "## Frames without a temporal state\n\n1 of 1:\n\n- the first frame: 0\n" in text
     # the same frames run in single-frame mode on purpose are not listed as a loss of state
     doc["settings"]["method"]["options"] = {"single_frame": True}
     assert "Frames without a temporal state" not in render_run_report(doc)
@@ -122,19 +122,22 @@ def test_the_run_readers_share_one_parse_and_see_a_rewritten_record(tmp_path) ->
 
 
 def test_the_fallback_summary_names_each_reason() -> None:
-    """Frames that fell back on their own, restarted by a failed pose estimate, or ran without a
-    pose file found contradicting the images; none that fell back: nothing to say."""
+    """Frames that fell back on their own, restarted by a failed pose estimate, ran without a pose
+    file found contradicting the images, or from a fresh state while it was in doubt; none that fell
+    back: nothing to say."""
     from tcstereo_cli.run_report import fallback_summary
 
     frames = [{"index": 0, "info": {"fallback": False}},
               {"index": 1, "info": {"fallback": True, "coverage": 0.1}},
               {"index": 2, "info": {"fallback": True, "coverage": 0.3}},
               {"index": 3, "info": {"fallback": True}, "pose_restart": True},
-              {"index": 4, "info": {"fallback": True}, "pose_dropped": True}]
+              {"index": 4, "info": {"fallback": True}, "pose_dropped": True},
+              {"index": 5, "info": {"fallback": True}, "pose_doubted": True}]
     assert fallback_summary({"per_frame": frames}) == (
-        "4 of 5 frames ran single-frame (2 as the warped previous frame covered too little of the view, median "
+        "5 of 6 frames ran single-frame (2 as the warped previous frame covered too little of the view, median "
         "coverage 0.20; 1 restarted by a failed pose estimate; 1 without the pose file's poses, which contradict "
-        "the images)")
+        "the images; 1 from a fresh state, as the pose file's motion to it disagreed with the images (the file "
+        "was kept))")
     assert fallback_summary({"per_frame": frames[:1]}) is None
 
 
