@@ -136,6 +136,22 @@ def test_single_frame_option_ignores_poses():
     assert not any(p.temporal for p in preds)
 
 
+def test_a_network_without_the_temporal_path_is_not_reported_temporal():
+    """A config with ``temporal=False`` (the RAFT-Stereo baseline, ablations) ignores the previous
+    frame, yet its frames with poses were reported temporal (run.json said so, and ``--resume``
+    replayed every frame for it)."""
+    from tcstereo_cli.methods.tcstereo import TCStereoMethod
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    torch.manual_seed(0)
+    plain = Predictor(TCStereo(dataclasses.replace(TINY, temporal=False)).eval(), iters=1, precision="fp32",
+                      device="cpu")
+    preds = [p for p, _ in plain.run(_stream(7))]
+    assert [p.temporal for p in preds] == [False] * 3 and [p.item_temporal for p in preds] == [(False,)] * 3
+    assert not plain.uses_past and not TCStereoMethod(plain, {"preset": None}).temporal
+    assert Predictor(_model(), iters=1, precision="fp32", device="cpu").uses_past
+
+
 def test_fallback_on_a_scene_cut(predictor):
     f0, f1 = _stream(8, 2)
     _, s1 = predictor.step(f0.left, f0.right, predictor.init_state(), K, BASELINE, _pose())

@@ -286,7 +286,7 @@ class TCStereoMethod:
     def __init__(self, predictor: Any, weights_info: dict[str, Any], net_scale: float | str = "auto") -> None:
         self.predictor = predictor
         self.weights_info = dict(weights_info)
-        self.temporal = not predictor.single_frame
+        self.temporal = predictor.uses_past
         self.net_scale = _check_net_scale(net_scale)
         self.net_width = _preset_net_width(self.weights_info.get("preset"))
 

@@ -355,6 +355,9 @@ class Predictor:
         self.iters = int(iters)
         self.min_coverage = float(min_coverage)
         self.single_frame = bool(single_frame)
+        # a network built without the temporal path (``ModelConfig.temporal`` False: the RAFT-Stereo
+        # baseline, ablations) ignores the previous frame, so its frames are not temporal either
+        self.uses_past = not self.single_frame and bool(getattr(getattr(model, "config", None), "temporal", True))
         self.divis_by = int(divis_by)
         if channels_last is None:
             channels_last = self.precision != "fp32" or self.device.type == "cuda"
@@ -397,7 +400,7 @@ class Predictor:
         self, state: StreamState, K: Tensor | None, baseline: Tensor | None, T_world_cam: Tensor | None,
         padder: InputPadder, batch: int,
     ) -> Any:
-        if self.single_frame or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
+        if not self.uses_past or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
             return None
         if K is None or baseline is None:
             raise InputError("step: a pose needs K and baseline (pass them, or no pose)")
