@@ -224,6 +224,19 @@ def test_adapter_steps_numpy_frames_like_the_predictor(tiny_checkpoint):
         assert np.array_equal(out.disparity, pred.disparity[0, 0].numpy())
 
 
+def test_our_checkpoint_in_torchs_legacy_format_is_read_as_ours(tiny_checkpoint, tmp_path):
+    """A checkpoint of ours that torch.save wrote in its legacy (non-zip) format cannot be memory-
+    mapped: it was taken for the authors' weights (preset official) and refused as not fitting."""
+    from tcstereo_cli.methods.tcstereo import describe_weights, create
+
+    path, digest = tiny_checkpoint
+    legacy = tmp_path / "legacy.pt"
+    torch.save(torch.load(path, weights_only=True), legacy, _use_new_zipfile_serialization=False)
+    method = create(weights=legacy, iters=1, precision="fp32", device="cpu", net_scale=1)
+    assert method.describe()["weights"]["preset"] == "tiny-test" and method.describe()["weights"]["sha256"] == digest
+    assert describe_weights(legacy)["preset"] == "tiny-test"
+
+
 def test_a_fresh_state_makes_the_same_disparity_with_or_without_the_pose(tiny_checkpoint):
     """A frame run from a fresh state while the pose file is in doubt gets its pose (for the next
     frame to warp from) and a resumed run's replay gives it none: both must give the same disparity,

@@ -45,6 +45,7 @@ makes the output folder.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -140,13 +141,19 @@ def has_default_weights() -> bool:
 
 
 def _peek(path: Path) -> Any:
-    """The checkpoint object, memory-mapped (cheap), or None when it cannot be read this way."""
+    """The checkpoint object, memory-mapped where torch can (cheap), or None when it cannot be read:
+    a file ``torch.save`` wrote in its legacy (non-zip) format cannot be memory-mapped and is read
+    whole, so that one of ours in it is not taken for the authors' weights."""
     import torch
 
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-    except Exception:  # noqa: BLE001 - the strict loader reports the fault in one line
-        return None
+    for mmap in (True, False):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
+        except Exception:  # noqa: BLE001, PERF203 - the strict loader reports the fault in one line
+            continue
+    return None
 
 
 def describe_weights(path: str | Path) -> dict[str, Any]:
