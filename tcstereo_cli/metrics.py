@@ -216,9 +216,11 @@ def bilinear_sample(
     """Sample ``image`` bilinearly at sub-pixel positions (pixel centres at integers).
 
     A sample is valid when its position is finite and every tap with a non-zero
-    weight (``> 1e-6``) lies inside the image and is valid -- the same as the
-    reference's "bilinearly sampled validity equals exactly 1" with
-    ``align_corners=True``.
+    weight (``> 1e-6``) lies inside the image and is valid: the reference's
+    "bilinearly sampled validity equals exactly 1" (``align_corners=True``), except
+    where rounding leaves a tap on an invalid pixel a weight of at most 1e-6, which the
+    reference's exact test refuses and this counts (an audit measured 3 of 69,850
+    pixels of a generated ``easy`` sequence, 0.004 %).
 
     Args:
         image: ``[H, W]`` values.
