@@ -247,7 +247,11 @@ def gradient_targets(disp: Tensor, valid: Tensor, factor: int, max_grad: float =
     ``d(y+1) - d(y)``, px per px); a full-resolution gradient is valid where the pixel
     and both forward neighbours are valid (so the last column / row never is). The
     target is the block median (:func:`median_pool`) of each component; a coarse pixel
-    counts when all its block's gradients are valid and ``|g_x|, |g_y| < max_grad``.
+    counts when all its block's gradients are valid and ``|g_x|, |g_y| < max_grad``, so the
+    last coarse column and row never count (their blocks hold the last full-resolution
+    column / row, which has no forward neighbour): 1.8 % of the coarse pixels of a 320x720
+    crop at 1/4. The reference counts a coarse pixel when any of its block is valid (SPEC
+    section 5); here a block's median must come from valid differences only.
     Gradients are scale-free (px/px), so coarse predictions compare directly.
 
     Args:
