@@ -24,7 +24,7 @@ from typing import Any
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_report
 
 __all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
            "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
@@ -333,6 +333,29 @@ def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
     with atomic_write(path, "w") as f:
         json.dump(doc, f, indent=2, allow_nan=False)
         f.write("\n")
+
+
+def record_run_video(run_dir: Path, video: dict[str, Any]) -> None:
+    """Record ``video`` (run.json's ``video`` entry: ``{"path", "frames", "range", "colormap", ...}``)
+    as the preview video of the run in ``run_dir``, and rewrite its report when it has one.
+
+    ``tcstereo export-video`` writing the run's own ``disparity.mp4`` makes that video the run's:
+    unrecorded, ``--overwrite`` left it beside another run's frames and a ``--resume`` that wrote
+    frames left it showing the frames done before. The caller holds the folder's
+    :class:`FolderLock`, so no run writes the record meanwhile.
+
+    Raises:
+        OutputError: ``run_dir/run.json`` is no longer a run's record.
+    """
+    path = run_dir / RUN_JSON
+    doc, why = run_record(path)
+    if doc is None or not isinstance(doc.get("timing"), dict):
+        raise OutputError(f"{run_dir / VIDEO_FILE} was written, but {why or 'its run.json has no timing'}: the video "
+                          "is not recorded as the run's")
+    doc["video"] = video
+    _write_run_json(path, doc)
+    if (run_dir / REPORT_MD).is_file():
+        write_run_report(run_dir, doc)
 
 
 class RunJsonUpdates:

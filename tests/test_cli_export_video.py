@@ -381,6 +381,37 @@ def test_export_refuses_an_existing_output_without_overwrite(disp_dir, stereo_se
     assert _export(run, "-o", preview, "--overwrite", "--colormap", "jet", "-q").exit_code == 0
 
 
+def test_a_video_exported_as_the_run_s_own_is_recorded_so_overwrite_and_resume_remove_it(stereo_sequence,
+                                                                                         tmp_path):
+    """A run made with --no-video, then ``export-video RUN -o RUN/disparity.mp4``: run.json still said
+    ``"video": null``, so ``run --overwrite --no-video`` left the old run's video beside the new
+    frames, and a ``--resume --no-video`` kept a video of the frames done before, silently."""
+    from tcstereo_cli.run_folder import FolderLock
+
+    seq = stereo_sequence
+    run = _sgbm_run(seq.left, seq.right, tmp_path / "run", "--no-video")
+    preview = run / "disparity.mp4"
+    assert _export(run, "-o", preview, "--colormap", "jet", "-q").exit_code == 0
+    doc = json.loads((run / "run.json").read_text())
+    assert doc["video"] == {"path": "disparity.mp4", "frames": 4, "range": doc["video"]["range"], "colormap": "jet",
+                            "layout": "side", "by": "export-video"}
+    assert "`disparity.mp4`" in (run / "report.md").read_text()
+    assert _export(run, "-o", tmp_path / "again.mp4", "-q").output.strip().endswith("jet")  # the run's colour map
+    _sgbm_run(seq.left, seq.right, run, "--no-video", "--overwrite", "--end", "2")
+    assert not preview.exists() and json.loads((run / "run.json").read_text())["video"] is None
+    # a resume that writes frames removes it as stale, and says so
+    assert _export(run, "-o", preview, "-q").exit_code == 0
+    (run / "disp" / "000001.png").unlink()
+    result = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(run), "--method", "sgbm",
+                                      "--max-disp", "16", "--no-video", "--end", "2", "--resume"])
+    assert result.exit_code == 0, result.output
+    assert not preview.exists() and f"removed the earlier {preview} of 2 frames" in result.output
+    # a folder a run holds is refused, before anything is rendered
+    with FolderLock(run):
+        result = _export(run, "-o", preview, "--overwrite", "-q")
+    assert result.exit_code == 1 and f"{run} is in use by another tcstereo run" in result.output
+
+
 def test_export_with_a_range_past_the_largest_float(disp_dir, tmp_path):
     """--range -1e308,1e308: a span of inf, which crashed in viz (NaN to int)."""
     result = _export(disp_dir, "-o", tmp_path / "v.mp4", "--range", "-1e308,1e308", "-q")

@@ -8,6 +8,7 @@ checks that ``-o`` destroys nothing read or recorded, calls
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Collection, Mapping
 from pathlib import Path
@@ -316,7 +317,7 @@ def command(
     folder or its disp/) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.evaluation import frame_files
     from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
-    from tcstereo_cli.run_folder import run_folder_of
+    from tcstereo_cli.run_folder import VIDEO_FILE, FolderLock, record_run_video, run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
     run = run_folder_of(disp_dir)  # a run's disp/ too: its record pairs the maps with the frames they were made from
@@ -363,7 +364,8 @@ def command(
         fps = source_fps(left, stride)
     elif fps is None:  # a run's frames without its inputs: the times it recorded, else DEFAULT_FPS
         fps = rate_of_times(sorted(read_run_frame_times(run).values()) if run is not None else None)
-    with progress_reporter(quiet) as progress:
+    own = run is not None and out_path.resolve() == (run / VIDEO_FILE).resolve()  # the run's preview video
+    with FolderLock(run) if own else contextlib.nullcontext(), progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,
             out_path,
@@ -376,6 +378,9 @@ def command(
             progress=progress,
             left_frames=left_frames,
         )
+        if own:  # recorded as the run's, so that --overwrite and --resume deal with it as with the run's own
+            record_run_video(run, {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
+                                   "colormap": colormap, "layout": layout, "by": "export-video"})
     _warn_of_empty_maps(video, folder, files, value_range is not None)
     click.echo(f"{video.path}: {plural(video.n_frames, 'frame')}, range {format_value(video.vmin, 1)}.."
                f"{format_value(video.vmax, 1)} px, {colormap}")
