@@ -28,11 +28,10 @@ from pathlib import Path
 import cv2
 import imageio.v3 as iio
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
 from tcstereo_cli.geometry.direct_alignment import MIN_DISPARITY_PX, _se3_exp, align_direct
-from tcstereo_cli.geometry.pose import invert_pose, relative_pose
+from tcstereo_cli.geometry.pose import invert_pose, relative_pose, rotation_angle_deg
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.poses import read_poses
 
@@ -84,7 +83,7 @@ def depth_icp(
 def motion_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     """``(mm, deg)`` between two ``[4, 4]`` relative motions."""
     E = invert_pose(T_true) @ T_est
-    return 1000.0 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()))
+    return 1000.0 * float(np.linalg.norm(E[:3, 3])), rotation_angle_deg(E[:3, :3])
 
 
 def main() -> None:

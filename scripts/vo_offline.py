@@ -24,8 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tcstereo_cli.geometry.pose import invert_pose
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig, rotation_angle_deg
+from tcstereo_cli.geometry.pose import invert_pose, rotation_angle_deg
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.frames import read_rgb
 from tcstereo_cli.io.poses import read_poses

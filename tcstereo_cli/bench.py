@@ -58,7 +58,6 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +68,7 @@ from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.disparity import check_regular, list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.run_folder import utc_now
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
@@ -272,10 +272,6 @@ class BenchResult:
         })
         doc["plots"] = _plot_record(doc)
         return doc
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def _say(progress: Progress | None, message: str) -> None:
@@ -817,7 +813,7 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     from tcstereo_cli.perf import machine_info
     from tcstereo_cli.pipeline import software_versions
 
-    started = _now()
+    started = utc_now()
     device = str(resolve_device(config.device))
     seqs = prepare_sequences(config, progress)  # checks the --data folders before it makes OUT
     specs = plan_methods(config)
@@ -836,7 +832,7 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     matmul = _measure_matmul(config, device, ran_in, progress) if measured else {}
     for row in measured:
         _add_efficiency(row, matmul)
-    result = BenchResult(config, seqs, specs, rows, matmul, machine, started, _now(), command)
+    result = BenchResult(config, seqs, specs, rows, matmul, machine, started, utc_now(), command)
     write_outputs(result)
     return result
 

@@ -60,6 +60,7 @@ from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, read_disparity, read_npy,
     read_stored_disparity,
 )
+from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, clock_rates, read_poses, select_poses, time_tolerance
@@ -73,7 +74,7 @@ from tcstereo_cli.metrics import (
     valid_disparity,
 )
 from tcstereo_cli.run_folder import run_folder_of, run_record
-from tcstereo_cli.run_poses import match_poses, pose_file_sha256
+from tcstereo_cli.run_poses import match_poses
 from tcstereo_cli.run_report import (
     RUN_JSON,
     read_run_frame_times,
@@ -899,7 +900,7 @@ def _dropped_pose_file_note(inp: _Inputs) -> str | None:
     path = Path(inp.poses_src) if inp.poses_src is not None else None
     if inp.pred_root is None or not isinstance(recorded, str) or path is None or not path.is_file():
         return None
-    if pose_file_sha256(path) != recorded:
+    if file_sha256(path) != recorded:
         return None
     poses = (run_record(inp.pred_root / RUN_JSON)[0] or {}).get("poses")
     dropped = poses.get("dropped_from") if isinstance(poses, dict) else None

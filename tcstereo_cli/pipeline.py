@@ -138,6 +138,7 @@ from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, named_not
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
+from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory
@@ -152,7 +153,7 @@ from tcstereo_cli.run_folder import (
     frame_files, frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import (
-    OnlinePoses, direct_pose_warnings, frame_poses, pose_file_sha256, pose_time_warnings,
+    OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
 )
 from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
 from tcstereo_cli.wording import inflect, plural
@@ -508,7 +509,7 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
         "format": config.pose_format,
         "count": len(config.trajectory) if config.trajectory is not None else None,
         "sha256": None if config.poses_path is None or not Path(config.poses_path).is_file()
-        else pose_file_sha256(config.poses_path),
+        else file_sha256(config.poses_path),
     }
 
 

@@ -3,11 +3,9 @@ online from the stream (:class:`OnlinePoses`, ``--poses auto``), and what to war
 
 from __future__ import annotations
 
-import hashlib
 import re
 import time
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,14 +18,7 @@ from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, clock_rates, select_poses, time_tolerance
 from tcstereo_cli.wording import plural
 
-__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_file_sha256",
-           "pose_time_warnings"]
-
-
-def pose_file_sha256(path: str | Path) -> str:
-    """The sha256 of a pose file's contents, as ``run.json`` ``settings.poses.sha256`` records it
-    (``--resume`` refuses a file that changed; eval knows a run's own file by it)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_time_warnings"]
 
 
 def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:

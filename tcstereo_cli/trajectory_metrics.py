@@ -23,9 +23,8 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from tcstereo_cli.geometry.pose import invert_pose
+from tcstereo_cli.geometry.pose import relative_pose, rotation_angle_deg
 
 __all__ = ["absolute_trajectory_error", "relative_pose_error", "umeyama_alignment"]
 
@@ -140,11 +139,11 @@ def relative_pose_error(est: np.ndarray, ref: np.ndarray, delta: int = 1) -> dic
     if not isinstance(delta, (int, np.integer)) or delta < 1:
         raise ValueError(f"relative_pose_error: delta must be an integer >= 1, got {delta!r}")
     est, ref = _check_trajectories(est, ref, delta + 1)
-    rel_ref = invert_pose(ref[:-delta]) @ ref[delta:]  # [M, 4, 4] motion i -> i+delta
-    rel_est = invert_pose(est[:-delta]) @ est[delta:]
-    E = invert_pose(rel_ref) @ rel_est
+    rel_ref = relative_pose(ref[delta:], ref[:-delta])  # [M, 4, 4] motion i -> i+delta
+    rel_est = relative_pose(est[delta:], est[:-delta])
+    E = relative_pose(rel_est, rel_ref)
     t_err = np.linalg.norm(E[:, :3, 3], axis=1)
-    r_err = np.degrees(Rotation.from_matrix(E[:, :3, :3]).magnitude())
+    r_err = rotation_angle_deg(E[:, :3, :3])
     dist = np.linalg.norm(rel_ref[:, :3, 3], axis=1)
     total = float(dist.sum())
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -12,8 +12,8 @@ import pytest
 
 from test_visual_odometry import CALIB, H, W, _expected, _pair, _right_of, rot
 from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct, stereo_photometry
-from tcstereo_cli.geometry.pose import make_pose
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig, rotation_angle_deg
+from tcstereo_cli.geometry.pose import make_pose, rotation_angle_deg
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig
 
 MOTIONS = {
     "turn and step": make_pose(rot("y", 3.0), np.array([0.05, 0.0, 0.1])),

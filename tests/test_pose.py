@@ -1,4 +1,4 @@
-"""geometry/pose.py: quaternions, inverse, relative pose, point transforms, validation."""
+"""geometry/pose.py: quaternions, inverse, relative pose, rotation angle, point transforms, validation."""
 
 import numpy as np
 import pytest
@@ -12,6 +12,7 @@ from tcstereo_cli.geometry.pose import (
     matrix_to_quat,
     quat_to_matrix,
     relative_pose,
+    rotation_angle_deg,
     transform_points,
 )
 
@@ -125,3 +126,23 @@ def test_check_pose_accepts_valid_and_rejects_bad():
         check_pose(np.eye(3), "p")
     # within tolerance passes
     check_pose(make_pose(np.diag([1.0, 1.0, 1.0 + 1e-6]), np.zeros(3)), "p")
+
+
+def test_rotation_angle_deg_by_hand():
+    """30 deg about (1, 1, 1) / sqrt(3) by Rodrigues' formula, R = c I + s [k]x + (1 - c) k k^T;
+    1e-6 rad about z, where the arccos of the trace was 4.4e-5 of the angle off; a [2, 2] batch."""
+    k = np.ones(3) / np.sqrt(3.0)
+    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    R30 = c * np.eye(3) + s * K + (1.0 - c) * np.outer(k, k)
+    angle = rotation_angle_deg(R30)
+    assert isinstance(angle, float) and angle == pytest.approx(30.0, abs=1e-12)
+    a = 1e-6
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    assert rotation_angle_deg(Rz) == pytest.approx(np.degrees(a), rel=1e-9)
+    batch = np.stack([np.eye(3), RZ90, np.diag([1.0, -1.0, -1.0]), R30]).reshape(2, 2, 3, 3)
+    out = rotation_angle_deg(batch)
+    assert isinstance(out, np.ndarray) and out.shape == (2, 2)
+    np.testing.assert_allclose(out, [[0.0, 90.0], [180.0, 30.0]], atol=1e-12)
+    with pytest.raises(ValueError, match=r"\[\.\.\., 3, 3\]"):
+        rotation_angle_deg(np.eye(4))

@@ -25,8 +25,8 @@ from click.testing import CliRunner
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
-from tcstereo_cli.geometry.pose import make_pose
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig, rotation_angle_deg
+from tcstereo_cli.geometry.pose import make_pose, rotation_angle_deg
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry, VOConfig
 from tcstereo_cli.io.calib import read_calibration, write_calibration_json
 from tcstereo_cli.io.poses import read_poses
 from tcstereo_cli.methods import registry

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
-from tcstereo_cli.geometry.pose import make_pose, relative_pose
+from tcstereo_cli.geometry.pose import make_pose, relative_pose, rotation_angle_deg
 from tcstereo_cli.geometry.visual_odometry import (
     OnlineTrajectory,
     PoseEstimate,
@@ -27,7 +27,6 @@ from tcstereo_cli.geometry.visual_odometry import (
     lift_to_3d,
     refine_disparity_at_points,
     sample_disparity,
-    rotation_angle_deg,
 )
 
 # 320x240: at 160x120 a 10 cm forward step moves the image by ~1.5 px, so 1 % of it is ~0.02 px

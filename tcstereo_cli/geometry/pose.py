@@ -25,6 +25,7 @@ __all__ = [
     "nearest_rotation",
     "quat_to_matrix",
     "relative_pose",
+    "rotation_angle_deg",
     "transform_points",
 ]
 
@@ -124,6 +125,26 @@ def relative_pose(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:
         ``[..., 4, 4]`` float64 ``T_b_a``.
     """
     return invert_pose(T_world_b) @ np.asarray(T_world_a, dtype=np.float64)
+
+
+def rotation_angle_deg(R: np.ndarray) -> float | np.ndarray:
+    """Angle of rotation matrices in degrees, in ``[0, 180]``.
+
+    ``atan2(|vee(R - R^T)| / 2, (trace R - 1) / 2)``: the sine and cosine of the angle, so the
+    angle keeps full precision near 0 (and near 180), where the arccos of the trace loses it.
+
+    Args:
+        R: ``[3, 3]`` or ``[..., 3, 3]`` rotation matrix(es).
+    Returns:
+        a float for ``[3, 3]``, else ``[...]`` float64 degrees.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    _require_shape("rotation_angle_deg", R, (3, 3))
+    skew = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    sin = 0.5 * np.linalg.norm(skew, axis=-1)
+    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    angle = np.degrees(np.arctan2(sin, cos))
+    return float(angle) if R.ndim == 2 else angle
 
 
 def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -27,8 +27,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.pose import invert_pose, make_pose, matrix_to_quat, quat_to_matrix
-from tcstereo_cli.geometry.visual_odometry import VisualOdometry, rotation_angle_deg
+from tcstereo_cli.geometry.pose import (invert_pose, make_pose, matrix_to_quat, quat_to_matrix, relative_pose,
+                                        rotation_angle_deg)
+from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 
 __all__ = ["PoseFileCheck", "READINGS"]
 
@@ -95,12 +96,12 @@ class PoseFileCheck:
         if not est.ok or est.method == "static" or (step < _MIN_STEP_M and turn < _MIN_TURN_DEG):
             return None  # the images cannot settle it
         fitting = [name for name, read in READINGS.items()
-                   if self._fits(invert_pose(read(T_world_cam)) @ read(p_pose), seen)]
+                   if self._fits(relative_pose(read(p_pose), read(T_world_cam)), seen)]
         if "as given" in fitting:
             self.done = True
             self._disagreements.clear()
             return None
-        self._disagreements.append((p_index, index, invert_pose(T_world_cam) @ p_pose, seen, fitting))
+        self._disagreements.append((p_index, index, relative_pose(p_pose, T_world_cam), seen, fitting))
         if len(self._disagreements) < 2:
             return None
         self.done = True

@@ -64,7 +64,7 @@ import numpy as np
 
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct
-from tcstereo_cli.geometry.pose import invert_pose, make_pose
+from tcstereo_cli.geometry.pose import invert_pose, make_pose, rotation_angle_deg
 from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
 
 __all__ = [
@@ -75,7 +75,6 @@ __all__ = [
     "backproject",
     "lift_to_3d",
     "refine_disparity_at_points",
-    "rotation_angle_deg",
     "sample_disparity",
 ]
 
@@ -218,12 +217,6 @@ class PoseEstimate:
         if self.method == "direct":
             out.update(method=self.method, pnp_reason=self.pnp_reason)
         return out
-
-
-def rotation_angle_deg(R: np.ndarray) -> float:
-    """Angle of a rotation matrix ``[3, 3]`` in degrees, in ``[0, 180]``."""
-    c = (float(np.trace(R)) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
 def _to_gray(image: np.ndarray, name: str) -> np.ndarray:

@@ -211,13 +211,7 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
         if len(tokens) != count:
             hint = _count_hint(len(tokens), first=len(linenos) == 1)
             raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{hint}")
-        try:
-            v = np.array([float(tok) for tok in tokens], dtype=np.float64)
-        except ValueError:
-            bad = next(tok for tok in tokens if not _is_float(tok))
-            raise InputError(f"{where}: malformed number {bad!r}") from None
-        if not np.all(np.isfinite(v)):
-            raise InputError(f"{where}: pose contains NaN or infinite values")
+        v = _numbers(tokens, where)
         if fmt == "tum":
             T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
             stamps.append(v[0])
@@ -310,23 +304,34 @@ def _read_euroc(p: Path) -> Trajectory:
         linenos.append(lineno)
         if len(tokens) < 8:
             raise InputError(f"{where}: expected at least 8 numbers (EuRoC: timestamp, p xyz, q wxyz), got {len(tokens)}")
-        if not tokens[0].isdigit():
+        if not tokens[0].isdecimal():
             what = "a time in seconds" if _is_float(tokens[0]) else "not a number"
             raise InputError(f"{where}: the timestamp {tokens[0]!r} is {what}; EuRoC times are integer nanoseconds "
                              "(a TUM file is read with --pose-format tum)")
-        try:
-            stamp_ns = int(tokens[0])
-            v = np.array([float(tok) for tok in tokens[1:8]], dtype=np.float64)
-        except ValueError:
-            bad = next((tok for tok in tokens[1:8] if not _is_float(tok)), tokens[0])
-            raise InputError(f"{where}: malformed number {bad!r}") from None
-        if not np.all(np.isfinite(v)):
-            raise InputError(f"{where}: pose contains NaN or infinite values")
+        stamp_ns = int(tokens[0])
+        v = _numbers(tokens[1:8], where)
         T = make_pose(_rotation(v[[4, 5, 6, 3]], where, "qw qx qy qz"), v[:3]) @ T_BS
         check_pose(T, where)
         poses.append(T)
         stamps.append(stamp_ns * 1e-9)
     return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p))
+
+
+def _numbers(tokens: Sequence[str], where: str) -> np.ndarray:
+    """``[len(tokens)]`` float64 of the number tokens of a pose file's line, all finite.
+
+    Raises:
+        InputError: ``malformed number`` naming the first token that is not a number, or a NaN or
+            infinite value; the message starts with ``where`` (the file and line).
+    """
+    try:
+        v = np.array([float(tok) for tok in tokens], dtype=np.float64)
+    except ValueError:
+        bad = next(tok for tok in tokens if not _is_float(tok))
+        raise InputError(f"{where}: malformed number {bad!r}") from None
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{where}: pose contains NaN or infinite values")
+    return v
 
 
 def _is_float(token: str) -> bool:

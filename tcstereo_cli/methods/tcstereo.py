@@ -54,6 +54,7 @@ import numpy as np
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import check_pose
+from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_disparity, resize_image, scaled_size
 
@@ -186,7 +187,7 @@ def describe_weights(path: str | Path) -> dict[str, Any]:
         "net_width": _preset_net_width(meta.get("preset")),
         "sha256": meta.get("sha256"),
         "sha256_ok": _tensors_hash_to(state, meta.get("sha256")),
-        "file_sha256": _file_sha256(path),
+        "file_sha256": file_sha256(path),
         "dtype": _storage_dtype(state),
         "size_bytes": path.stat().st_size,
         "steps": extra.get("steps"),
@@ -215,17 +216,6 @@ def _tensors_hash_to(state: Any, recorded: Any) -> bool | None:
     from tcstereo_cli.model.weights import state_dict_sha256
 
     return state_dict_sha256(state) == recorded if _is_state_dict(state) else None
-
-
-def _file_sha256(path: Path) -> str:
-    """The sha256 of the file's bytes (what ``sha256sum`` prints)."""
-    import hashlib
-
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _storage_dtype(state: Any) -> str | None:

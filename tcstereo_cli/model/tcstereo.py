@@ -66,7 +66,7 @@ class TemporalInput:
         net_list: previous hidden states per GRU level (``ModelOutput.net_list``).
         fmap1: ``[B, C, h, w]`` previous left matching features, float32.
         T_cur_prev: ``[B, 4, 4]`` maps previous-camera points to the current camera
-            (``T_cur_world @ inv(T_prev_world)`` with world->camera matrices).
+            (``inv(T_world_cur) @ T_world_prev`` with camera-to-world poses).
         K: ``[B, 3, 3]`` intrinsics of the **padded full-resolution** image.
         baseline: ``[B]`` metres.
     """
