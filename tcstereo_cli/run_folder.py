@@ -206,8 +206,13 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
     A folder that holds an earlier run (a tcstereo run's ``run.json``, :func:`run_record`) needs
     ``overwrite``; that run's outputs are then replaced, unless one of ``inputs`` is among them. A
     folder that holds those names but no run (a dataset's ``disp/``, another tool's ``run.json``)
-    is refused.
+    is refused, and so is an input folder itself (``-o`` the left frames' folder: the run's record and
+    folders would lie among its frames).
     """
+    for item in inputs:
+        if item is not None and str(item) != "-" and Path(item).is_dir() and Path(item).resolve() == out.resolve():
+            raise OutputError(f"-o {out} is the input folder {item}: the run's files would lie among its frames; "
+                              "choose another -o")
     taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if os.path.lexists(out / name)] if out.is_dir() else []
     if resume or not taken:
         return []

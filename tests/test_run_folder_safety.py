@@ -88,6 +88,22 @@ def test_tcstereo_run_says_another_tool_s_run_json_is_not_a_run_in_one_line(ster
     assert _files(data) == before
 
 
+def test_an_input_folder_as_output_is_refused_leaving_it_as_it_was(stereo_sequence, tmp_path):
+    """``-o`` the left frames' folder ran (exit 0) and wrote run.json, report.md and disp/ among the
+    frames, which later runs then warned about as stray files."""
+    seq = stereo_sequence
+    before = _files(seq.left)
+    (tmp_path / "link").symlink_to(seq.left)
+    for out in (seq.left, seq.right, tmp_path / "link"):
+        result = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "--calib", str(seq.calib), "--method",
+                                          "sgbm", "-q", "-o", str(out), "--no-video"])
+        assert result.exit_code == 1 and "Traceback" not in result.output
+        view = seq.left if out != seq.right else seq.right
+        assert result.output == (f"Error: -o {out} is the input folder {view}: the run's files would lie among its "
+                                 "frames; choose another -o\n")
+    assert _files(seq.left) == before
+
+
 @pytest.mark.parametrize("edit", [
     {"settings": {}},  # what it wrote is not said
     {"settings": {"frames": {"start": 0, "end": 4, "stride": 1}, "outputs": {"formats": ["png", "../../x"]}}},
