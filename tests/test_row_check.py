@@ -67,6 +67,23 @@ def test_textureless_views_say_nothing() -> None:
     assert row_warnings(RowCheck(MIN_MATCHES, 9.0, 1.0), 0) != []
 
 
+def test_few_matches_all_negative_on_lined_up_rows_look_swapped() -> None:
+    """160x120 views given in the wrong order gave 15 matches, all with a negative disparity, and
+    nothing was said (fewer than MIN_MATCHES); a few negative ones among few matches still settle nothing."""
+    assert row_warnings(RowCheck(15, 0.1, 1.0), 2) == [
+        "the views look swapped: 100 % of 15 matches in frame 2 have a negative disparity (x_left - x_right below "
+        "-1 px): are LEFT and RIGHT in that order, and is the calibration that of these frames?"]
+    assert row_warnings(RowCheck(15, 0.1, 0.8), 2) == []  # 12 of 15: not beyond doubt
+    assert row_warnings(RowCheck(7, 0.1, 1.0), 2) == []  # too few
+    left, right = _pair(6)
+    crop = (slice(20, 92), slice(30, 126))  # 96x72 views: 16 matches
+    small = measure_rows(right[crop], left[crop])
+    assert 8 <= small.matches < MIN_MATCHES and small.negative_share == 1.0, small
+    assert row_warnings(small, 0) != []
+    ordered = measure_rows(left[crop], right[crop])
+    assert 8 <= ordered.matches < MIN_MATCHES and ordered.negative_share == 0.0 and row_warnings(ordered, 0) == []
+
+
 def test_the_figures_read_back_from_run_json() -> None:
     check = RowCheck(57, 20.758, 0.476)
     assert RowCheck.from_dict({"frame": 3, **check.to_dict()}) == check

@@ -19,7 +19,10 @@ show in a few features matched between the views (as the method sees them: recti
 Features: ORB corners and descriptors (any disparity, any vertical offset), pairs kept when the
 best match is clearly better than the second (Lowe's ratio), each refined to sub-pixel by
 Lucas-Kanade and kept when tracking it back lands on its left corner. With fewer than
-:data:`MIN_MATCHES` matches (a textureless frame) nothing is said.
+:data:`MIN_MATCHES` matches (a textureless frame, small frames) nothing is said, except that views
+whose rows line up and of whose :data:`MIN_SWAPPED_MATCHES` or more matches
+:data:`SWAPPED_SHARE_FEW` or more have a negative disparity look swapped (160x120 views given in the
+wrong order gave 15 matches, all negative, and were not said to be swapped).
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ import numpy as np
 
 from tcstereo_cli.wording import plural
 
-__all__ = ["MIN_MATCHES", "NEGATIVE_DISPARITY_PX", "ROW_OFFSET_PX", "SWAPPED_SHARE", "RowCheck", "measure_rows",
-           "row_warnings"]
+__all__ = ["MIN_MATCHES", "MIN_SWAPPED_MATCHES", "NEGATIVE_DISPARITY_PX", "ROW_OFFSET_PX", "SWAPPED_SHARE",
+           "SWAPPED_SHARE_FEW", "RowCheck", "measure_rows", "row_warnings"]
 
 #: fewer matches than this settle nothing
 MIN_MATCHES = 20
@@ -43,6 +46,9 @@ ROW_OFFSET_PX = 1.0
 NEGATIVE_DISPARITY_PX = 1.0
 #: more than this share of the matches with a negative disparity means views that look swapped
 SWAPPED_SHARE = 0.5
+#: with fewer than MIN_MATCHES matches, at least this many of which at least this share are
+#: negative, the views look swapped all the same
+MIN_SWAPPED_MATCHES, SWAPPED_SHARE_FEW = 8, 0.9
 
 _ORB_FEATURES = 1000
 _ORB_FAST_THRESHOLD = 5  # low: synthetic and indoor frames have little contrast
@@ -100,9 +106,12 @@ def measure_rows(left: np.ndarray, right: np.ndarray) -> RowCheck:
 def row_warnings(check: RowCheck, frame: int) -> list[str]:
     """What to say about the views of input frame ``frame`` given ``check``: rows that do not line up
     (a median offset above :data:`ROW_OFFSET_PX`), or else views that look swapped (a share of
-    negative disparities above :data:`SWAPPED_SHARE`, meaningful only where the rows line up); nothing
-    with fewer than :data:`MIN_MATCHES` matches."""
-    if check.matches < MIN_MATCHES or check.median_offset_px is None or check.negative_share is None:
+    negative disparities above :data:`SWAPPED_SHARE`, meaningful only where the rows line up); with
+    fewer than :data:`MIN_MATCHES` matches only views that look swapped beyond doubt (module docstring)."""
+    if check.median_offset_px is None or check.negative_share is None or check.matches < MIN_SWAPPED_MATCHES:
+        return []
+    if check.matches < MIN_MATCHES and not (check.median_offset_px <= ROW_OFFSET_PX
+                                            and check.negative_share >= SWAPPED_SHARE_FEW):
         return []
     matches = plural(check.matches, "match", "matches")
     if check.median_offset_px > ROW_OFFSET_PX:
