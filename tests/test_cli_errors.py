@@ -124,3 +124,17 @@ def test_sigterm_stops_a_command_as_ctrl_c_does_and_the_handler_is_put_back() ->
     res = CliRunner().invoke(command, [])
     assert res.exit_code == EXIT_TERMINATED == 143 and res.output.strip() == "terminated" and cleaned == ["yes"]
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_an_error_before_the_first_progress_update_prints_one_line_and_no_blank_one(tmp_path) -> None:
+    """A failure after the progress display was set up but before it drew anything printed
+    ``"\\nError: ..."``: rich's bar, started with no task, left an empty line on stderr."""
+    import subprocess
+
+    corrupt = tmp_path / "d"
+    corrupt.mkdir()
+    (corrupt / "000000.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
+    done = subprocess.run([sys.executable, "-m", "tcstereo_cli", "export-video", str(corrupt), "-o",
+                           str(tmp_path / "v.mp4")], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and done.stderr.startswith(f"Error: {corrupt / '000000.png'}: "), done.stderr
+    assert done.stderr.count("\n") == 1

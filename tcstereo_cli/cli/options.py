@@ -283,6 +283,8 @@ def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] |
     tasks: dict[str, Any] = {}
 
     def update(phase: str, done: int, total: int) -> None:
+        if not tasks:  # drawn from the first update: a bar started with no task left a blank line before an error
+            bar.start()
         if phase not in tasks:
             tasks[phase] = bar.add_task(_PHASES.get(phase, phase), total=total, rate="")
         task_id = tasks[phase]
@@ -290,5 +292,8 @@ def progress_reporter(quiet: bool) -> Iterator[Callable[[str, int, int], None] |
         speed = next(t.speed for t in bar.tasks if t.id == task_id)
         bar.update(task_id, rate=rate_text(speed, _UNITS.get(phase, "frames")))
 
-    with bar:
+    try:
         yield update
+    finally:
+        if tasks:
+            bar.stop()
