@@ -217,8 +217,8 @@ def test_ctrl_c_at_the_first_frame_of_tcstereo_run_leaves_nothing_to_resume(ster
 
 def _net_method(net_scale: float | str, preset: str = "fast") -> TCStereoMethod:
     """A TCStereoMethod over a stand-in predictor: enough for its sizes and its description."""
-    predictor = types.SimpleNamespace(single_frame=False, model=types.SimpleNamespace(parameters=lambda: []),
-                                      describe=lambda: {})
+    predictor = types.SimpleNamespace(single_frame=False, uses_past=True,
+                                      model=types.SimpleNamespace(parameters=lambda: []), describe=lambda: {})
     return TCStereoMethod(predictor, {"preset": preset}, net_scale)
 
 
@@ -312,6 +312,12 @@ def test_an_sgbm_search_other_than_max_disp_is_warned_about(stereo_sequence, tmp
     heard.clear()
     run_sequence(_config(stereo_sequence, tmp_path / "c", max_disp=16), warn=heard.append)
     assert heard == []  # searched as asked
+    # searched as asked, but most of the frame is in the band at the left border that gets no disparity
+    # (the default 128 on 160 px wide frames left 19 % of the pixels valid, in silence)
+    run_sequence(_config(stereo_sequence, tmp_path / "d", max_disp=48), warn=heard.append)
+    assert heard == ["sgbm gives no disparity to the 48 columns at the left border of the 64 px wide frames (a pixel "
+                     "there has no match for every disparity 0 to 47 px of --max-disp 48), leaving 16 to match: a "
+                     "smaller --max-disp, if the scene allows it, leaves more"]
 
 
 def test_narrow_frames_that_sgbm_cannot_match_are_warned_about(make_sequence, tmp_path):

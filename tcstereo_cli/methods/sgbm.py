@@ -135,18 +135,22 @@ class SGBMMethod:
         searched (:func:`num_disparities_for`) are not 0 to ``max_disp``: OpenCV searches a multiple
         of :data:`MIN_DISPARITIES`, and fewer than the frames are wide; the band of that many
         columns at the left border gets no disparity. ``asked`` names where ``max_disp`` came from
-        (``"--max-disp 100"``); empty when the search is the one asked for."""
+        (``"--max-disp 100"``); when the search is the one asked for, a warning only when that band
+        is most of the frame (the default 128 on 160 px wide frames left 19 % of the pixels valid)."""
         w = size_hw[1]
         n = num_disparities_for(self.max_disp, w)
+        asked = asked or "max_disp"
         if n == self.max_disp:
-            return []
+            return [] if 2 * n <= w else [
+                f"sgbm gives no disparity to the {n} columns at the left border of the {w} px wide frames (a pixel "
+                f"there has no match for every disparity 0 to {n - 1} px of {asked}), leaving {w - n} to match: a "
+                f"smaller --max-disp, if the scene allows it, leaves more"]
         if n > self.max_disp:
             why = f"OpenCV's SGBM searches a multiple of {MIN_DISPARITIES} disparities, at least {MIN_DISPARITIES}"
         else:
             why = f"it searches fewer disparities than the {w} px wide frames have columns"
         if 2 * n > w:  # most of the frame is in the band without a disparity
             why += f"; the {n} columns at their left border get no disparity, leaving {w - n} to match"
-        asked = asked or "max_disp"
         return [f"sgbm searches disparities 0 to {n - 1} px on the {w}x{size_hw[0]} frames, not the "
                 f"{self.max_disp:g} px of {asked}: {why}"]
 
