@@ -422,7 +422,13 @@ def _pose_use_warnings(method: StereoMethod, config: RunConfig) -> list[str]:
     ``--single-frame``): it does not use them; what they are still for."""
     if getattr(method, "temporal", True) or not (config.auto_poses or config.trajectory is not None):
         return []
-    how = "--single-frame" if config.method == "tcstereo" else config.method
+    if config.method != "tcstereo":
+        how = config.method
+    elif config.method_options.get("single_frame"):
+        how = "--single-frame"
+    else:  # a network built without the temporal path (the RAFT-Stereo baseline, an ablation)
+        preset = (method.describe().get("weights") or {}).get("preset") if hasattr(method, "describe") else None
+        how = f"the {preset} network" if preset else "this network"
     if config.auto_poses:
         return [f"{how} runs every frame on its own and does not use poses: --poses auto only estimates the camera "
                 "motion, written to poses_tum.txt and poses_kitti.txt"]

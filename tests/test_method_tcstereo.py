@@ -360,6 +360,42 @@ def test_run_reports_the_network_size(tiny_checkpoint, stereo_sequence, tmp_path
             assert line in result.output
 
 
+def test_a_network_without_the_temporal_path_is_run_and_resumed_as_per_frame(stereo_sequence, tmp_path,
+                                                                           monkeypatch):
+    """Weights of a config with ``temporal=False`` (as the RAFT-Stereo baseline and the ablations):
+    every frame is recorded as run on its own, the poses given are said to be unused (naming the
+    network, not a --single-frame nobody passed), and a resume redoes only the missing frame."""
+    from click.testing import CliRunner
+
+    from tcstereo_cli.cli.main import cli
+    from tcstereo_cli.model.config import ModelConfig
+    from tcstereo_cli.model.tcstereo import TCStereo
+    from tcstereo_cli.model.weights import save_checkpoint
+
+    torch.manual_seed(0)
+    weights = tmp_path / "plain.pt"
+    save_checkpoint(weights, TCStereo(ModelConfig(**TINY_CONFIG, temporal=False)), preset="tiny-plain")
+    seq, out = stereo_sequence, tmp_path / "out"
+    args = ["run", str(seq.left), str(seq.right), "-o", str(out), "--calib", str(seq.calib), "--poses",
+            str(seq.poses_tum), "--method", "tcstereo", "--weights", str(weights), "--iters", "1", "--net-scale", "1",
+            "--format", "npy", "--no-video"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert ("warning: the tiny-plain network runs every frame on its own and does not use the poses of the pose file"
+            in result.output)
+    doc = json.loads((out / "run.json").read_text())
+    assert [r["info"]["temporal"] for r in doc["per_frame"]] == [False] * 4
+    (out / "disp" / "000002.npy").unlink()
+    from tcstereo_cli.methods.tcstereo import TCStereoMethod
+
+    stepped: list[int] = []
+    step = TCStereoMethod.step
+    monkeypatch.setattr(TCStereoMethod, "step", lambda self, *a: stepped.append(1) or step(self, *a))
+    result = CliRunner().invoke(cli, [*args, "--resume", "-q"])
+    assert result.exit_code == 0, result.output
+    assert (out / "disp" / "000002.npy").is_file() and len(stepped) == 1  # a temporal run replays frames 0-1 too
+
+
 def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):
     from tcstereo_cli.methods.tcstereo import create
 
