@@ -8,10 +8,12 @@ Formats, detected automatically by :func:`read_calibration`:
 * **KITTI odometry** ``calib.txt`` (and KITTI 2012 stereo ``calib/NNNNNN.txt``): rows
   ``P0 .. P3`` of 12 numbers each (row-major 3x4 projection matrices), with or without
   ``P0:`` labels. The grey cameras are ``P0`` (left) and ``P1``, the colour ones ``P2`` and
-  ``P3``; ``baseline = -(P1[0,3] - P0[0,3]) / P1[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
+  ``P3``; ``baseline = -(P1[0,3] - P0[0,3]) / P0[0,0]`` (``P0[0,3]`` is 0 in KITTI files).
+  The two must be a rectified pair's (:func:`_calib_from_projections`): the same ``fx fy cx cy``,
+  no skew, the right camera on the left one's x axis; so must the two of each format below.
 * **KITTI raw** ``calib_cam_to_cam.txt``: ``P_rect_02`` (left colour camera) and
   ``P_rect_03`` (right), or ``P_rect_00`` and ``P_rect_01`` (grey);
-  ``baseline = -(P3[0,3] - P2[0,3]) / P3[0,0]``.
+  ``baseline = -(P3[0,3] - P2[0,3]) / P2[0,0]``.
 
 Which KITTI pair: the one whose folders the frames are in (``frames``; :func:`kitti_pair`:
 ``image_2``/``image_3``, ``colored_0``/``colored_1`` and ``image_02``/``image_03`` are the
@@ -201,23 +203,77 @@ def _given_twice(path: Path, key: str, lines: tuple[int, int] | None) -> InputEr
     return InputError(f"{path}: {key!r} given twice{where}; which one is meant is unclear, give it once")
 
 
-def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path) -> StereoCalibration:
-    """Rectified calibration from two 3x4 projection matrices ``K [I | -C]``.
+#: How far apart the intrinsic entries of two rectified projection matrices may be, relative to fx (the
+#: entries in pixels; the dimensionless bottom row absolutely): files print P with few decimals, and
+#: hand-written ones round (114.3 for 114.25: 4e-4 of fx); an unrectified pair's fx, fy or cy differ by
+#: far more. The principal points' cx, which differing puts disparity 0 off infinity, are held closer
+#: (:func:`_principal_points_differ`).
+_RECTIFIED_K_TOL = 1e-3
+#: How far off the left camera's x axis the right rectified camera may lie, along y or z, as a share of
+#: the baseline: KITTI's colour cameras (``P_rect_02`` / ``P_rect_03``, odometry ``P2`` / ``P3``), used
+#: as a rectified pair everywhere, lie up to 0.65 % off it (rows 0.65 px apart at a disparity of 100 px);
+#: a right camera's projection of an unrectified rig, or of another camera, lies far more.
+_OFF_AXIS_TOL = 0.02
+#: the entries of a rectified projection's ``K`` (its left 3x3), by name, in the order they are checked
+_K_ENTRIES = (((0, 0), "fx"), ((1, 1), "fy"), ((1, 2), "cy"), ((0, 1), "skew"), ((1, 0), None), ((2, 0), None),
+              ((2, 1), None), ((2, 2), None))
+#: what the refusal of projections that are not a rectified pair's ends with
+_NOT_RECTIFIED = ("the views are not rectified; rectify them first, or give the unrectified rig (an OpenCV file with the "
+                  "K1 D1 K2 D2 R T of cv2.stereoCalibrate, or a Kalibr camchain) and tcstereo run rectifies them")
+
+
+def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path, names: tuple[str, str],
+                            lines: tuple[int, int] | None = None) -> StereoCalibration:
+    """Rectified calibration from two 3x4 projection matrices ``K [I | t]``, named ``names`` (on
+    ``lines`` of the file, where known) in the refusals.
+
+    A rectified horizontal pair shares ``K = [fx 0 cx; 0 fy cy; 0 0 1]`` (within
+    :data:`_RECTIFIED_K_TOL`), and the right camera lies along the left one's x axis: the difference
+    of their 4th columns is ``K (-baseline, 0, 0)`` (within :data:`_OFF_AXIS_TOL`).
 
     Raises:
-        InputError: principal points that differ (:func:`_principal_points_differ`), a focal length
-            that is not positive, a negative baseline (the two swapped).
+        InputError: a focal length that is not positive; ``K`` entries that differ or are not a
+            rectified camera's (naming the entry and both values); principal points that differ
+            (:func:`_principal_points_differ`); a right camera mostly along y (a vertical rig); a
+            negative baseline (the two swapped); a right camera off the x axis.
     """
+    pair = f"{names[0]} and {names[1]}" + ("" if lines is None else f" (lines {lines[0]} and {lines[1]})")
+    fx = float(P_left[0, 0])
+    if fx <= 0:
+        raise InputError(f"{path}: {names[0]} has non-positive focal length {fx:g}")
+    K = np.array([[fx, 0.0, P_left[0, 2]], [0.0, P_left[1, 1], P_left[1, 2]], [0.0, 0.0, 1.0]])
+    for (i, j), what in _K_ENTRIES:
+        tol = _RECTIFIED_K_TOL * (fx if i < 2 else 1.0)
+        left, right = float(P_left[i, j]), float(P_right[i, j])
+        if abs(right - left) > tol:
+            values = f"{what} (P[{i},{j}]: {left:g} and {right:g})" if what else f"P[{i},{j}] ({left:g} and {right:g})"
+            raise InputError(f"{path}: {pair} differ in {values}, which a rectified pair's projections share: "
+                             f"{_NOT_RECTIFIED}")
+        if abs(left - K[i, j]) > tol:
+            entry = f"{what} (P[{i},{j}])" if what else f"P[{i},{j}]"
+            raise InputError(f"{path}: {pair} both have {entry} {left:g} where a rectified camera's is {K[i, j]:g}: "
+                             f"{_NOT_RECTIFIED}")
     if abs(P_left[0, 2] - P_right[0, 2]) > 1e-3:
         raise _principal_points_differ(path, P_left[0, 2], P_right[0, 2])
-    fx = float(P_right[0, 0])
-    if fx <= 0:
-        raise InputError(f"{path}: right projection matrix has non-positive focal length {fx}")
-    baseline = -(float(P_right[0, 3]) - float(P_left[0, 3])) / fx
+    d = P_right[:, 3] - P_left[:, 3]
+    baseline = -float(d[0]) / fx + 0.0  # + 0.0: no -0.0 in the refusal of a zero baseline
+    # the right camera's offset along y and z as the baseline's along x: the 4th column's entry over the focal
+    # length (P[1,3] = fy * t_y + cy * t_z, whose share of t_z is left out, as KITTI's baseline leaves out cx * t_z)
+    off_axis = {"y": float(d[1]) / K[1, 1], "z": float(d[2])}
+    if abs(off_axis["y"]) > abs(baseline):
+        raise InputError(f"{path}: {pair} put the right camera {abs(off_axis['y']):.3g} along y and {abs(baseline):.3g} "
+                         f"along x from the left one (P[1,3] {P_left[1, 3]:g} and {P_right[1, 3]:g}): the stereo rig is "
+                         "vertical; tcstereo needs a left-right rig")
     if baseline < 0:
         raise InputError(f"{path}: the projection matrices give a baseline of {baseline:.6g} m: the right camera lies "
                          "to the left of the left one (the right one's P[0,3] is -fx * baseline); are the two swapped?")
-    return _make(path, fx=P_left[0, 0], fy=P_left[1, 1], cx=P_left[0, 2], cy=P_left[1, 2], baseline_m=baseline)
+    for row, (axis, offset) in enumerate(off_axis.items(), start=1):
+        if abs(offset) > _OFF_AXIS_TOL * baseline:
+            share = f"{100 * abs(offset) / baseline:.3g} % of the baseline" if baseline > 0 else f"{abs(offset):.3g}"
+            raise InputError(f"{path}: {pair} differ in P[{row},3] ({P_left[row, 3]:g} and {P_right[row, 3]:g}): the "
+                             f"right camera lies {share} along {axis} off the left one's x axis (a rectified pair's lies "
+                             f"on it, within {100 * _OFF_AXIS_TOL:g} %): {_NOT_RECTIFIED}")
+    return _make(path, fx=fx, fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], baseline_m=baseline)
 
 
 def _make(path: Path, **values: float) -> StereoCalibration:
@@ -232,12 +288,13 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
     labels = _labelled_lines(text, path)
     names = (f"P{left}", f"P{left + 1}")
     rows: dict[str, np.ndarray] = {}
+    where: dict[str, int] = {}
     if "P0" in labels or "P1" in labels:
         for name in names:
             if name not in labels:
                 raise InputError(f"{path}: KITTI calibration has no row {name}")
             lineno, rest = labels[name]
-            rows[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4)
+            rows[name], where[name] = _parse_row(rest, path, lineno, name, 12).reshape(3, 4), lineno
     else:
         data = [
             (n, line)
@@ -250,20 +307,21 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
         for i, (lineno, line) in enumerate(data):
             row = _parse_row(line, path, lineno, f"P{i}", 12)
             if f"P{i}" in names:
-                rows[f"P{i}"] = row.reshape(3, 4)
-    return _calib_from_projections(rows[names[0]], rows[names[1]], path)
+                rows[f"P{i}"], where[f"P{i}"] = row.reshape(3, 4), lineno
+    return _calib_from_projections(rows[names[0]], rows[names[1]], path, names, (where[names[0]], where[names[1]]))
 
 
 def _read_kitti_raw(text: str, path: Path, left: int = 2) -> StereoCalibration:
     """``P_rect_0{left}`` and ``P_rect_0{left + 1}`` of a KITTI raw ``calib_cam_to_cam.txt``."""
     labels = _labelled_lines(text, path)
+    names = (f"P_rect_0{left}", f"P_rect_0{left + 1}")
     mats = []
-    for name in (f"P_rect_0{left}", f"P_rect_0{left + 1}"):
+    for name in names:
         if name not in labels:
             raise InputError(f"{path}: KITTI raw calibration has no {name} line")
         lineno, rest = labels[name]
         mats.append(_parse_row(rest, path, lineno, name, 12).reshape(3, 4))
-    return _calib_from_projections(mats[0], mats[1], path)
+    return _calib_from_projections(mats[0], mats[1], path, names, (labels[names[0]][0], labels[names[1]][0]))
 
 
 #: the matrices read from an OpenCV file, and their shapes
@@ -387,7 +445,7 @@ def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
     if not all(np.isfinite(m).all() for m in mats.values()):
         raise InputError(f"{path}: OpenCV calibration holds non-finite numbers")
     if "P1" in mats and "P2" in mats:
-        return _calib_from_projections(mats["P1"], mats["P2"], path)
+        return _calib_from_projections(mats["P1"], mats["P2"], path, ("P1", "P2"))
     if "Q" in mats:
         Q = mats["Q"]
         if Q[0, 0] == 0 or not np.isclose(Q[1, 1], Q[0, 0]):
@@ -810,7 +868,7 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
     left, right = (_camera_info(found[t], t, path) for t in info_topics)
     _check_views_in_order(path, views, info_topics, left["P"], right["P"])
     if all(name.startswith("image_rect") for _, name in parts):
-        return _calib_from_projections(left["P"], right["P"], path)
+        return _calib_from_projections(left["P"], right["P"], path, (f"{info_topics[0]}'s P", f"{info_topics[1]}'s P"))
     _same_cameras(path, left["size"], right["size"], left["lens"], right["lens"])
     P_r = right["P"]
     t_rect = np.array([P_r[0, 3] / P_r[0, 0], P_r[1, 3] / P_r[1, 1], P_r[2, 3]])
