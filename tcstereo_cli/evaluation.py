@@ -249,17 +249,27 @@ def _truth_frames(inp: _Inputs, gt_files: dict[int, Path] | None, run_frames: li
     By name when the run recorded the left input's name of each of its ``predicted`` frames and
     some ground-truth files carry the stems of those names: each frame then gets the file of its
     input's stem (KITTI's ``disp_occ_0/000001_10.png`` for ``image_2/000001_10.png``, which frame
-    numbers cannot tell from ``000001_11.png``) or none. Else by number: the left input's frame
-    number (:attr:`_Inputs.input_index`), else the run's frame.
+    numbers cannot tell from ``000001_11.png``) or none. None matching, but the inputs named as the
+    ground truth is, numbers aside (``000000_11`` and ``000001_10`` are both ``#_#``), none has its
+    ground truth: a KITTI run of the ``_11`` images alone (``{}``; by number it was scored against
+    other scenes' truth). Else by number: the left input's frame number
+    (:attr:`_Inputs.input_index`), else the run's frame.
     """
     ran = set(run_frames)
     if gt_files and inp.input_names and all(i in inp.input_names for i in ran.intersection(predicted)):
         by_stem = {path.stem: k for k, path in gt_files.items()}
-        named = {i: by_stem[s] for i, name in sorted(inp.input_names.items())
-                 if i in ran and (s := _image_stem(name)) is not None and s in by_stem}
+        stems = {i: s for i, name in sorted(inp.input_names.items()) if i in ran and (s := _image_stem(name)) is not None}
+        named = {i: by_stem[s] for i, s in stems.items() if s in by_stem}
         if named:
             return named, True
+        if {_name_shape(s) for s in stems.values()} & {_name_shape(s) for s in by_stem}:
+            return {}, True
     return {i: inp.input_index.get(i, i) for i in run_frames}, False
+
+
+def _name_shape(stem: str) -> str:
+    """A file stem with its digits taken out (``000012_10`` -> ``#_#``): how a dataset names its files."""
+    return re.sub(r"\d+", "#", stem)
 
 
 def _frame_label(inp: _Inputs, idx: int, pred: Path | None = None, gt: Path | None = None) -> str:
@@ -1267,6 +1277,11 @@ def evaluate(
         if run is not None:  # a run of part of the sequence answers for its own frames only
             numbered, skipped = gt_files, len(gt_files)
             truth, by_name = _truth_frames(inp, numbered, run[0], pred_files)
+            if by_name and not truth:
+                first = inp.input_names[min(i for i in run[0] if i in inp.input_names)]
+                raise InputError(f"{inp.gt_dir}: no ground truth is named as the run's left inputs (the first "
+                                 f"{first}; the ground truth's first {next(iter(numbered.values())).name}): none of "
+                                 "its frames has ground truth to be scored against")
             gt_files = _by_truth_frame(numbered, truth) or {}
             if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0], pred_files)) is not None:
                 result.notes.append(note)

@@ -123,6 +123,25 @@ def test_a_kitti_run_over_image_2_is_scored_against_the_ground_truth_of_its_inpu
     assert t.frames[1]["noc"]["epe"] == pytest.approx(4 / 20) and t.frames[1]["occ"]["epe"] == 0.0
 
 
+def test_a_kitti_run_of_the_11_images_alone_has_no_ground_truth_to_be_scored_against(tmp_path: Path) -> None:
+    """``--start 1 --stride 2`` over image_2/ runs 000000_11 and 000001_11 only: no name matched, so
+    they were paired by number, run frame 1 with scene 1's 000001_10.png, and a figure came out."""
+    training = tmp_path / "training"
+    kitti_png(training / "disp_occ_0" / "000000_10.png", full(10.0))
+    kitti_png(training / "disp_occ_0" / "000001_10.png", full(20.0))
+    names = {1: "000000_11.png", 3: "000001_11.png"}
+    out = make_run(tmp_path / "out", {1: full(20.0), 3: full(20.0)}, names, start=1, end=4, stride=2, n_input=4)
+    with pytest.raises(InputError) as err:
+        evaluate(out, training / "disp_occ_0")
+    assert str(err.value) == (f"{training / 'disp_occ_0'}: no ground truth is named as the run's left inputs (the "
+                              "first 000000_11.png; the ground truth's first 000000_10.png): none of its frames has "
+                              "ground truth to be scored against")
+    # inputs named otherwise than the ground truth (frame_0001.png and 000001.png) still pair by number
+    kitti_png(tmp_path / "gt" / "000001.png", full(20.0))
+    other = make_run(tmp_path / "o2", {1: full(20.0)}, {1: "frame_0001.png"}, start=1, end=2, n_input=2)
+    assert [f["gt"].name for f in evaluate(other, tmp_path / "gt").frames] == ["000001.png"]
+
+
 def test_a_real_run_records_the_input_names_eval_pairs_by(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
     """``tcstereo run`` over KITTI-named image_2/ and image_3/ folders (4 frames of 24x32), end to end:
     the outputs of 000000_10.png and 000001_10.png (frames 0 and 2) meet disp_occ_0's two files."""
