@@ -328,14 +328,15 @@ def software_versions() -> dict[str, str | None]:
 
 def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[str]:
     """What to say about how 16-bit frames are scaled: before the run, a depth under 16 bits that
-    the first frame used chose; ``after`` it, the images that held samples above the range (each
+    the first frame used chose (or the first after it that shows the scene, when it is black); ``after`` it, the images that held samples above the range (each
     counted once, though the preview video reads the left frames again)."""
     if samples is None:
         return []
     if not after:
         if not samples.auto or samples.bits == 16:
             return []
-        return [f"the 16-bit frames' largest sample in the first frame used ({samples.reference}) is {samples.peak}: "
+        return [f"the 16-bit frames' largest sample in {samples.reference}, the frame that set their range, is "
+                f"{samples.peak}: "
                 f"taken as {samples.bits}-bit data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
     if not samples.clipped:
         return []

@@ -335,8 +335,8 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     doc = json.loads((tmp_path / "twelve" / "run.json").read_text())
     assert doc["settings"]["inputs"]["bit_depth"] == 12
     assert heard == doc["warnings"] and len(heard) == 2
-    assert heard[0].startswith(f"the 16-bit frames' largest sample in the first frame used ({views['left'] / '000000.png'}) "
-                               "is ") and "taken as 12-bit data, 4095 is white" in heard[0]
+    assert heard[0].startswith(f"the 16-bit frames' largest sample in {views['left'] / '000000.png'}, the frame that "
+                               "set their range, is ") and "taken as 12-bit data, 4095 is white" in heard[0]
     assert heard[1].startswith("1 image, the first ") and "000003.png (frame 3), holds samples above" in heard[1]
     assert "rerun with --bit-depth 16" in heard[1]
     assert json.loads((tmp_path / "eight" / "run.json").read_text())["settings"]["inputs"]["bit_depth"] is None
@@ -374,8 +374,9 @@ def test_a_run_from_a_later_start_takes_that_frame_as_the_first(stereo_sequence,
     assert result.written == [1, 2, 3]
     doc = json.loads((tmp_path / "out" / "run.json").read_text())
     assert doc["settings"]["inputs"]["bit_depth"] == 12
-    assert any(w.startswith("the 16-bit frames' largest sample in the first frame used (") and
-               "/000001.png) is " in w and "taken as 12-bit data" in w for w in heard), heard
+    assert any(w.startswith("the 16-bit frames' largest sample in ") and
+               "/000001.png, the frame that set their range, is " in w and "taken as 12-bit data" in w
+               for w in heard), heard
 
 
 def test_a_grey_view_beside_a_colour_one_gives_the_disparity_of_two_grey_views(stereo_sequence, tmp_path):

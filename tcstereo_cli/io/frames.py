@@ -10,10 +10,12 @@ loaded ahead: a sequence of any length needs the memory of one frame.
 they would come out nearly black. So the sample depth is read off the first frame used
 (:meth:`FrameSource.use_from`: frame 0, or a run's ``--start``): the smallest of
 :data:`AUTO_BIT_DEPTHS` that holds its largest sample (:func:`share_sample_range`; ``tcstereo
-run --bit-depth`` sets it). Both views of a rig share one range, so a pixel value means the
-same in both. That frame also gives the size every frame must have, and a JPEG's EXIF
-orientation. When one view is grey and the other colour, the colour one is read as grey
-(:class:`GreySource`), as matching a grey view against a colour one degrades the disparity.
+run --bit-depth`` sets it); a black first frame (a lens cap) tells no depth, so the first frame
+after it that shows the scene does, and a stream whose next frames are black too is refused. Both
+views of a rig share one range, so a pixel value means the same in both. The first frame used
+also gives the size every frame must have, and a JPEG's EXIF orientation. When one view is
+grey and the other colour, the colour one is read as grey (:class:`GreySource`), as matching a
+grey view against a colour one degrades the disparity.
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
 ``10.png``); hidden files (names starting with ``.``) are skipped, other files that are not
@@ -22,11 +24,12 @@ time, as datasets that pair frames with TUM poses name them, carry that time
 (:func:`timestamps_from_names`), and are ordered by it; a pose file at another rate is
 then matched to the frames by time. Files named by frame number (``000012.png``) carry that
 number (:attr:`ImageFilesSource.numbers`): two folders whose numbers part (a frame missing
-inside one) are paired by it (:func:`pair_by_number`). A file holding several images (a
-multi-page TIFF, an animation) is refused, and so is a frame whose header (read before it is
-decoded: a small file can hold a huge image) gives another size than the first frame used's, or
-a side beyond :data:`IMAGE_SIDE_PX`. Only regular files are read: a FIFO, a device or a broken
-link among the frames is refused by name.
+inside one) are paired by it (:func:`pair_by_number`). A frame saved twice in a folder
+(``000002.png`` and ``000002.jpg``) is refused, naming both files (:func:`_one_frame_twice`). A
+file holding several images (a multi-page TIFF, an animation) is refused, and so is a frame
+whose header (read before it is decoded: a small file can hold a huge image) gives another size
+than the first frame used's, or a side beyond :data:`IMAGE_SIDE_PX`. Only regular files are
+read: a FIFO, a device or a broken link among the frames is refused by name.
 
 Stereo cameras often record both views in one frame. :func:`open_stereo` opens either
 two sources or one whose frames hold the pair side by side (``sbs``: left view in the
@@ -38,11 +41,12 @@ from __future__ import annotations
 
 import contextlib
 import glob as globlib
+import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
-from itertools import islice
+from itertools import islice, zip_longest
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -108,6 +112,12 @@ BIT_DEPTHS = (8, 10, 12, 14, 16)
 #: those the first frame's largest sample picks from. Not 14: a 16-bit first frame that peaks under
 #: a quarter of the range (a dim scene) is common, and taking it as 14-bit would clip brighter frames.
 AUTO_BIT_DEPTHS = (8, 10, 12, 16)
+#: a 16-bit frame whose largest sample is below this (a quarter of 8-bit white) is black or nearly (a
+#: lens cap, a first exposure in the dark): it shows no scene, so it cannot tell the samples' depth
+#: (taken as 8-bit, every later frame of a 12-bit camera would be clipped to white)
+_SCENE_PEAK = 64
+#: how many frames after a black first frame used are read for one that shows the scene (2 s at 30 fps)
+_SCENE_FRAMES = 60
 
 
 @dataclass
@@ -116,7 +126,8 @@ class SampleRange:
 
     Attributes:
         bits: significant bits of the samples (:data:`BIT_DEPTHS`).
-        auto: ``bits`` was read off the largest sample of the first frame used (not given).
+        auto: ``bits`` was read off the largest sample of the first frame used, or of the first
+            frame after it that shows the scene when that one is black (not given; :func:`share_sample_range`).
         peak: the largest sample seen so far (-1: none yet).
         first_clipped: the first image seen with samples above the range (:attr:`clipped`).
         reference: the frame whose largest sample gave the range (for messages; "" for none).
@@ -360,6 +371,13 @@ class FrameSource(ABC):
         stop = n if stop is None else min(stop, n)
         return self._frames(start, stop, stride)
 
+    @property
+    def announced_frames(self) -> int | None:
+        """How many frames the file's header announces (a video's container,
+        :attr:`~tcstereo_cli.io.video.VideoInfo.announced_frames`), which :meth:`__len__` falls short
+        of when frames were lost; None when no header announces them."""
+        return None
+
     def first_frame_peak(self) -> int | None:
         """The largest sample of the first frame used (:attr:`first`) when its file holds 16-bit
         samples, else None."""
@@ -442,6 +460,28 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
     return values
 
 
+_DIGITS = re.compile(r"\d+")
+
+
+def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
+    """Two of ``files`` that hold one frame, and what they share (``frame number 2``, ``name a``);
+    None when no two do. Two files of one folder hold one frame when their names are the same but
+    for the suffix (``000002.png`` and ``000002.jpg``: a frame exported twice, which would shift
+    every later frame by one) or the zeros that pad their numbers (``2.png``, ``000002.png``). A
+    name that is a time (:func:`timestamps_from_names`) is compared as written (``1.5``, ``1.05``
+    are two times). The two images of a KITTI pair (``000002_10.png``, ``000002_11.png``) are
+    two frames: their names differ past the frame number; so are files of two folders a glob matched."""
+    seen: dict[tuple[Path, str], Path] = {}
+    for f in files:
+        timed = timestamps_from_names([f]) is not None
+        key = (f.parent, f.stem if timed else _DIGITS.sub(lambda m: str(int(m.group())), f.stem))
+        if key in seen:
+            number = None if timed else frame_number(f)
+            return seen[key], f, f"name {f.stem}" if number is None else f"frame number {number}"
+        seen[key] = f
+    return None
+
+
 #: EXIF Orientation values other than 1 (as stored): how the file asks to be shown
 _EXIF_TURNS = {2: "mirrored", 3: "turned by 180 degrees", 4: "mirrored upside down",
                5: "mirrored and turned by 270 degrees", 6: "turned by 90 degrees",
@@ -505,11 +545,16 @@ class ImageFilesSource(_StoredFrames):
         path: the folder or pattern.
         files: the image files.
         skipped: other files of the folder (or matches) that are not images, named in :attr:`warnings`.
+    Raises:
+        InputError: two files hold one frame (:func:`_one_frame_twice`).
     """
 
     def __init__(self, path: Path, files: list[Path], skipped: Sequence[Path] = ()) -> None:
         if not files:
             raise ValueError("ImageFilesSource: needs at least one file")
+        if (twice := _one_frame_twice(files)) is not None:
+            first, second, shared = twice
+            raise InputError(f"{first} and {second} have the same {shared}; keep one")
         self.path = path
         self.skipped = list(skipped)
         times = timestamps_from_names(files)
@@ -641,7 +686,9 @@ class VideoFileSource(_StoredFrames):
 
     The frame count is exact (counted by decoding once at open). A file that
     decodes to clearly fewer frames than its header announces (more than
-    ``max(2, 1%)`` short) is rejected as truncated, and so is one whose frames change size.
+    ``max(2, 1%)`` short) is rejected as truncated, and so is one whose frames change size; a file
+    short by fewer is read (a header may count a frame or two too many), and
+    :func:`check_stereo_pair` names it when the two views' lengths differ.
     Frames are the stored pixels (a display rotation is left out) at their recorded times; the
     rotation, the errors ffmpeg met while decoding and dropped frames (:func:`dropped_frames`)
     are :attr:`warnings`.
@@ -664,6 +711,10 @@ class VideoFileSource(_StoredFrames):
 
     def __len__(self) -> int:
         return self.info.n_frames
+
+    @property
+    def announced_frames(self) -> int | None:
+        return self.info.announced_frames
 
     @property
     def size(self) -> tuple[int, int]:
@@ -805,6 +856,10 @@ class MappedSource(_DerivedSource):
 
     def __len__(self) -> int:
         return len(self.inner)
+
+    @property
+    def announced_frames(self) -> int | None:
+        return self.inner.announced_frames
 
     @property
     def size(self) -> tuple[int, int]:
@@ -1018,11 +1073,14 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
         sources: the sources as opened (not :class:`MappedSource` / :class:`SubsetSource`), their
             first frame used chosen (:meth:`FrameSource.use_from`).
         bits: the samples' depth (``--bit-depth``, one of :data:`BIT_DEPTHS`); None: the smallest of
-            :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' first frames used.
+            :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' first frames used,
+            or, when those are black or nearly (:data:`_SCENE_PEAK`), of the first frames after them
+            that show the scene (:func:`_scene_peak`).
     Returns:
         The shared range; None when no source holds 16-bit frames.
     Raises:
-        InputError: ``bits`` with 8-bit frames only, or below a sample of a first frame used.
+        InputError: ``bits`` with 8-bit frames only, or below a sample of a first frame used;
+            no ``bits`` and no frame that shows the scene among the first frames read (:func:`_scene_peak`).
     """
     high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
     if not high:
@@ -1037,6 +1095,8 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     reference = brightest.where(brightest.first)
     auto = bits is None
     if bits is None:
+        if peak < _SCENE_PEAK:
+            reference, peak = _scene_peak([s for s, _ in high], reference, peak)
         bits = next(b for b in AUTO_BIT_DEPTHS if peak < 1 << b)
     elif bits not in BIT_DEPTHS:
         raise ValueError(f"share_sample_range: bits must be one of {BIT_DEPTHS}, got {bits}")
@@ -1047,6 +1107,43 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     for source, _ in high:
         source.samples = shared
     return shared
+
+
+def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tuple[str, int]:
+    """The frame that shows the scene, and its largest sample, for sources of 16-bit frames whose
+    first frames used are black or nearly (the brightest, ``reference``, peaks at ``peak``, under
+    :data:`_SCENE_PEAK`): the first frame after them, of any source (the brightest of those of one
+    index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
+    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when every frame after them was read and
+    is black too: no depth from 8 bits up clips such frames. The frames are read through a full
+    16-bit range, each source's :attr:`~FrameSource.samples` meanwhile (restored after).
+
+    Raises:
+        InputError: no frame read shows the scene, and frames are left unread.
+    """
+    kept = [source.samples for source in sources]
+    probes = [SampleRange() for _ in sources]  # 16 bits: nothing is clipped, each frame's largest sample is kept
+    for source, probe in zip(sources, probes):
+        source.samples = probe
+    streams = [source.iter_frames(source.first + 1, source.first + 1 + _SCENE_FRAMES) for source in sources]
+    try:
+        for step in zip_longest(*streams):
+            shown = [(probe.peak, source.where(got[0])) for source, probe, got in zip(sources, probes, step)
+                     if got is not None and probe.peak >= _SCENE_PEAK]
+            if shown:
+                found, where = max(shown)
+                return where, found
+    finally:
+        for stream in streams:
+            stream.close()
+        for source, samples in zip(sources, kept):
+            source.samples = samples
+    if all(len(source) <= source.first + 1 + _SCENE_FRAMES for source in sources):
+        return reference, peak
+    darkest = max(peak, *(probe.peak for probe in probes))
+    raise InputError(f"{reference}: the first frame used and the {_SCENE_FRAMES} after it are black or nearly "
+                     f"(largest 16-bit sample {darkest}), so the depth of the samples cannot be told from them; "
+                     f"give it with --bit-depth ({', '.join(map(str, BIT_DEPTHS))})")
 
 
 def is_asl_folder(path: str | Path) -> bool:
@@ -1282,10 +1379,20 @@ def check_stereo_pair(
         end: only the frames before this index are used: views of different length
             are accepted when both have them (two cameras seldom stop on the same frame).
         end_option: the option that sets ``end``, named in the error where it helps: not when
-            the views' frame numbers part before the end of the shorter (:func:`_numbers_part`).
+            the views' frame numbers part before the end of the shorter (:func:`_numbers_part`),
+            nor when a view decoded fewer frames than its header announces
+            (:attr:`FrameSource.announced_frames`: a damaged video, whose frames after the lost one
+            would pair with the other view's next).
     """
     n = min(len(left), len(right))
     if len(left) != len(right) and (end is None or end > n):
+        views = sorted((("left", left), ("right", right)), key=lambda view: len(view[1]))  # the shorter first
+        lost = next((k for k, (_, v) in enumerate(views) if (v.announced_frames or 0) > len(v)), None)
+        if lost is not None:
+            (side, view), (other_side, other) = views[lost], views[1 - lost]
+            raise InputError(f"{side} {view.display_path}: {plural(len(view), 'frame')} decoded of the "
+                             f"{view.announced_frames} its header announces (damaged?), and {other_side} "
+                             f"{other.display_path} has {len(other)}; the views cannot be paired by position")
         part = _numbers_part(left, right)
         hint = (f"{end_option} {n} uses the frames both have" if part is None else
                 f"their file names part at frame {part}, {left.name(part)} and {right.name(part)}: "

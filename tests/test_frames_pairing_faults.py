@@ -1,0 +1,272 @@
+"""Inputs that paired the views' frames wrongly without a word, and the inputs beside them that
+must keep working.
+
+* A frame saved twice in a folder (``000002.png`` and ``000002.jpg``) turned pairing by number off
+  and shifted every later frame by one; it is refused naming both files.
+* A damaged video that decodes one frame fewer than its header announces was offered ``--end``,
+  which paired its later frames with the other view's next ones; the mismatch names the loss.
+* A black first frame of a 16-bit stream set the sample depth to 8 bits, so every later frame of a
+  12-bit camera was clipped to white; the first frame that shows the scene sets it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tcstereo_cli.cli.main import cli
+from tcstereo_cli.errors import InputError
+from tcstereo_cli.io.frames import HalfFrameSource, open_frames, open_stereo
+
+
+def _calib(path: Path, h: int, w: int) -> Path:
+    """A calib.json for ``h`` x ``w`` frames (fx 50 px, baseline 0.1 m), written to ``path``."""
+    from tcstereo_cli.geometry.camera import StereoCalibration
+    from tcstereo_cli.io.calib import write_calibration_json
+
+    write_calibration_json(path, StereoCalibration(50.0, 50.0, (w - 1) / 2, (h - 1) / 2, 0.1))
+    return path
+
+
+def _one_error_line(result) -> str:
+    """The one ``Error:`` line of a CLI run that failed with exit 1 and no traceback."""
+    assert result.exit_code == 1, result.output
+    assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
+    (line,) = [ln for ln in result.output.splitlines() if ln.startswith("Error")]
+    return line
+
+
+# --- one frame twice in a folder -------------------------------------------------------------
+
+def _export_as_jpeg(png: Path, name: str | None = None) -> Path:
+    """``png`` written again beside it as a JPEG (``name``, default its stem + ``.jpg``)."""
+    jpg = png.with_name(name or f"{png.stem}.jpg")
+    assert cv2.imwrite(str(jpg), cv2.imread(str(png)))
+    return jpg
+
+
+@pytest.mark.parametrize("view", ["left", "right"])
+def test_a_frame_saved_twice_in_either_view_is_refused_naming_both_files(make_sequence, tmp_path, view):
+    """left/000002.png and left/000002.jpg: the run said "left has 5 frames but right has 4 (--end 4
+    ...)", and --end 4 paired left 000002.jpg with right 000002.png, then every later pair off by one."""
+    seq = make_sequence(tmp_path / "seq", n_frames=4)
+    folder = getattr(seq, view)
+    _export_as_jpeg(folder / "000002.png")
+    message = f"{folder / '000002.jpg'} and {folder / '000002.png'} have the same frame number 2; keep one"
+    with pytest.raises(InputError, match=f"^{re.escape(message)}$"):
+        open_stereo(seq.left, seq.right)
+    with pytest.raises(InputError, match=f"^{re.escape(message)}$"):
+        open_stereo(seq.left, seq.right, end=4)  # the old advice is no way round it
+    result = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "--calib", str(seq.calib), "--method",
+                                      "sgbm", "--max-disp", "16", "--end", "4", "-q", "-o", str(tmp_path / "out")])
+    assert _one_error_line(result) == f"Error: {message}"
+
+
+def test_a_frame_number_written_with_other_zeros_or_a_name_in_two_formats_is_one_frame(tmp_path):
+    """2.png beside 000002.png is frame 2 twice; a.png beside a.jpg (no number) is one frame twice."""
+    (tmp_path / "padded").mkdir()
+    for name in ("000000.png", "000001.png", "000002.png"):
+        assert cv2.imwrite(str(tmp_path / "padded" / name), np.zeros((4, 5, 3), np.uint8))
+    shutil.copy(tmp_path / "padded" / "000002.png", tmp_path / "padded" / "2.png")
+    with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'padded' / '000002.png'))} and "
+                                         rf"{re.escape(str(tmp_path / 'padded' / '2.png'))} have the same "
+                                         r"frame number 2; keep one$"):
+        open_frames(tmp_path / "padded")
+    (tmp_path / "named").mkdir()
+    for name in ("a.png", "b.png"):
+        assert cv2.imwrite(str(tmp_path / "named" / name), np.zeros((4, 5, 3), np.uint8))
+    assert len(open_frames(tmp_path / "named")) == 2  # names without numbers, each once: read in order
+    _export_as_jpeg(tmp_path / "named" / "a.png")
+    with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'named' / 'a.jpg'))} and "
+                                         rf"{re.escape(str(tmp_path / 'named' / 'a.png'))} have the same name a; "
+                                         r"keep one$"):
+        open_frames(tmp_path / "named")
+
+
+def test_frames_that_share_a_number_but_not_a_name_still_open(tmp_path):
+    """KITTI's image_2 holds both images of each pair (000000_10.png, 000000_11.png: frame number 0
+    twice); names that are times are compared as written (1.5 and 1.05 are two times); a glob over
+    two folders may match one name in each. All open as before; only a time saved twice is refused."""
+    img = np.zeros((4, 5, 3), np.uint8)
+    for view in ("image_2", "image_3"):
+        (tmp_path / view).mkdir()
+        for name in ("000000_10.png", "000000_11.png", "000001_10.png", "000001_11.png"):
+            assert cv2.imwrite(str(tmp_path / view / name), img)
+    left, right = open_stereo(tmp_path / "image_2", tmp_path / "image_3")
+    assert [left.name(i) for i in range(len(left))] == ["000000_10.png", "000000_11.png", "000001_10.png",
+                                                        "000001_11.png"]
+    assert [right.name(i) for i in range(len(right))] == [left.name(i) for i in range(len(left))]
+    (tmp_path / "timed").mkdir()
+    for name in ("1.05.png", "1.5.png", "1.95.png"):
+        assert cv2.imwrite(str(tmp_path / "timed" / name), img)
+    timed = open_frames(tmp_path / "timed")
+    np.testing.assert_allclose(timed.timestamps, [1.05, 1.5, 1.95])
+    for scene in ("a", "b"):
+        (tmp_path / "scenes" / scene).mkdir(parents=True)
+        assert cv2.imwrite(str(tmp_path / "scenes" / scene / "000000.png"), img)
+    assert len(open_frames(tmp_path / "scenes" / "*" / "*.png")) == 2
+    _export_as_jpeg(tmp_path / "timed" / "1.5.png")
+    with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'timed' / '1.5.jpg'))} and "
+                                         rf"{re.escape(str(tmp_path / 'timed' / '1.5.png'))} have the same name 1\.5; "
+                                         r"keep one$"):
+        open_frames(tmp_path / "timed")
+
+
+# --- a damaged video one frame short ---------------------------------------------------------
+
+def _mjpg_avi(path: Path, n: int, seed: int = 0) -> Path:
+    """An MJPG .avi of ``n`` 48x64 noise frames (cv2.VideoWriter); skips the test without the codec."""
+    rng = np.random.default_rng(seed)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    if not writer.isOpened():
+        pytest.skip("OpenCV cannot write MJPG .avi files here")
+    for _ in range(n):
+        writer.write(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8))
+    writer.release()
+    return path
+
+
+def _damage_one_frame(avi: Path, out: Path, k: int = 2) -> Path:
+    """``avi`` with the chunk header of frame ``k`` (``00dc`` and its size) and the start of its JPEG
+    zeroed, written to ``out``, as a stretch of zeros over a chunk boundary leaves it: ffmpeg decodes
+    every frame but that one, with no error, and times the frames after it as if none were lost
+    (a JPEG zeroed whole leaves a gap in the times instead, by which the views pair)."""
+    data = bytearray(avi.read_bytes())
+    start = [m.start() for m in re.finditer(rb"\xff\xd8\xff", bytes(data))][k] - 8  # the JPEG's chunk header
+    assert data[start:start + 4] == b"00dc"
+    data[start:start + 16] = bytes(16)
+    out.write_bytes(bytes(data))
+    return out
+
+
+def test_a_damaged_video_one_frame_short_is_not_offered_end(tmp_path):
+    """A 6-frame MJPG .avi whose frame 2 is damaged decodes 5 frames, timed 0.1 s apart (within the
+    truncation test's tolerance of 2, no gap to pair by): the mismatch offered --end 5, pairing its
+    frames 2-4 (the file's 3-5) with the other view's 2-4."""
+    good = _mjpg_avi(tmp_path / "R.avi", 6)
+    damaged = _damage_one_frame(_mjpg_avi(tmp_path / "L.avi", 6, seed=1), tmp_path / "Ld.avi")
+    src = open_frames(damaged)
+    assert (len(src), src.info.announced_frames, src.time_gaps().size) == (5, 6, 0)
+    said = (f"left {damaged}: 5 frames decoded of the 6 its header announces (damaged?), and right {good} has 6; "
+            "the views cannot be paired by position")
+    with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
+        open_stereo(damaged, good)
+    with pytest.raises(InputError, match=f"^{re.escape(f'right {damaged}: 5 frames decoded of the 6')}.* and left "
+                                         f"{re.escape(str(good))} has 6; the views cannot be paired by position$"):
+        open_stereo(good, damaged)
+    calib = _calib(tmp_path / "calib.json", 48, 64)
+    result = CliRunner().invoke(cli, ["run", str(damaged), str(good), "--calib", str(calib), "--method", "sgbm",
+                                      "--max-disp", "16", "-q", "-o", str(tmp_path / "out")])
+    line = _one_error_line(result)
+    assert line == f"Error: {said}" and "--end" not in line
+    assert HalfFrameSource(src, "sbs", "left").announced_frames == 6  # a view cut from it announces as it does
+
+
+def test_videos_of_different_lengths_that_match_their_headers_keep_the_end_hint(tmp_path):
+    """Two cameras that stopped on different frames (each file whole): --end is still offered."""
+    left, right = _mjpg_avi(tmp_path / "L.avi", 6), _mjpg_avi(tmp_path / "R.avi", 4, seed=1)
+    assert open_frames(right).info.announced_frames == 4
+    with pytest.raises(InputError, match=rf"^left {re.escape(str(left))} has 6 frames but right "
+                                         rf"{re.escape(str(right))} has 4 \(--end 4 uses the frames both have\)$"):
+        open_stereo(left, right)
+    assert len(open_stereo(left, right, end=4)[0]) == 6
+
+
+# --- a black first frame of 16-bit frames ----------------------------------------------------
+
+def _gray16(path: Path, values) -> None:
+    assert cv2.imwrite(str(path), np.asarray(values, dtype=np.uint16))
+
+
+@pytest.mark.parametrize("first_peak", [0, 39])
+def test_a_black_first_frame_does_not_decide_the_depth_of_16_bit_samples(tmp_path, first_peak):
+    """Frame 0 black (or peaking at 39) then 12-bit frames: the depth was 8 bits ("taken as 8-bit data"),
+    every later frame clipped to white; frame 1, the first that shows the scene, now sets 12 bits."""
+    for view, top in (("l", 3000), ("r", 4000)):
+        (tmp_path / view).mkdir()
+        _gray16(tmp_path / view / "000000.png", [[first_peak, 0], [0, 0]])
+        _gray16(tmp_path / view / "000001.png", [[top, 1000], [0, 2048]])
+        _gray16(tmp_path / view / "000002.png", [[4095, 0], [0, 100]])
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r")
+    assert left.samples is right.samples
+    assert (left.samples.bits, left.samples.auto, left.samples.peak, left.samples.reference) == (
+        12, True, 4000, str(tmp_path / "r" / "000001.png"))
+    frames = dict(left.iter_frames())
+    np.testing.assert_array_equal(frames[1][..., 0], [[187, 62], [0, 128]])  # round(v * 255 / 4095)
+    np.testing.assert_array_equal(frames[2][..., 0], [[255, 0], [0, 6]])
+    assert left.samples.clipped == 0
+    # a given depth is taken as given; from --start 1, frame 1 decides as the first frame used
+    assert open_stereo(tmp_path / "l", tmp_path / "r", bit_depth=16)[0].samples.bits == 16
+    later = open_stereo(tmp_path / "l", tmp_path / "r", start=1)[0].samples
+    assert (later.bits, later.reference) == (12, str(tmp_path / "r" / "000001.png"))
+
+
+def test_a_gray16_video_whose_first_frame_is_black_takes_its_depth_from_the_next(tmp_path):
+    """A gray16 FFV1 video of a 10-bit camera whose frame 0 is black: it was read as 8-bit (frames 1
+    and 2 white); frame 1's 1000 now sets 10 bits, and frame 2's 1100 is counted as clipped."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    _gray16(frames / "000000.png", np.zeros((16, 16)))
+    for k in (1, 2):
+        _gray16(frames / f"{k:06d}.png", np.full((16, 16), 900 + 100 * k))  # 10-bit samples
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(frames / "%06d.png"), "-c:v",
+                    "ffv1", "-pix_fmt", "gray16le", str(tmp_path / "g16.mkv")], check=True)
+    src = open_frames(tmp_path / "g16.mkv")
+    assert (src.samples.bits, src.samples.peak, src.samples.reference) == (10, 1000, f"{tmp_path / 'g16.mkv'} frame 1")
+    assert [int(img[0, 0, 0]) for _, img in src.iter_frames()] == [0, 249, 255]  # 1000, 1100 (clipped) of 1023
+    assert src.samples.clipped == 1
+
+
+def test_sixteen_bit_frames_black_for_longer_than_is_read_are_refused_in_one_line(tmp_path):
+    """61 black frames, then the scene: the depth cannot be told from the first frame and the 60
+    after it that are read, so the stream is refused (before: 8 bits, the scene clipped to white);
+    the run says so in one line. A stream black to its end opens as before (no depth clips its frames)."""
+    folder = tmp_path / "dark"
+    folder.mkdir()
+    for k in range(61):
+        _gray16(folder / f"{k:06d}.png", [[k % 2, 0]])
+    dark = open_frames(folder)
+    assert (dark.samples.bits, dark.samples.reference) == (8, str(folder / "000000.png"))
+    _gray16(folder / "000061.png", [[3000, 0]])
+    said = (f"{folder / '000000.png'}: the first frame used and the 60 after it are black or nearly (largest 16-bit "
+            "sample 1), so the depth of the samples cannot be told from them; give it with --bit-depth "
+            "(8, 10, 12, 14, 16)")
+    with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
+        open_frames(folder)
+    assert open_frames(folder, first=1).samples.bits == 12  # frame 61 is the 60th after frame 1
+    shutil.copytree(folder, tmp_path / "right")
+    calib = _calib(tmp_path / "calib.json", 1, 2)
+    result = CliRunner().invoke(cli, ["run", str(folder), str(tmp_path / "right"), "--calib", str(calib), "--method",
+                                      "sgbm", "-q", "-o", str(tmp_path / "out")])
+    assert _one_error_line(result) == f"Error: {said}"
+    assert open_stereo(folder, tmp_path / "right", bit_depth=12)[0].samples.bits == 12
+
+
+def test_a_run_on_12_bit_frames_after_a_black_one_finds_disparity(stereo_sequence, tmp_path):
+    """The audit's run: 16-bit views (8-bit frames x 16) whose frame 0 is black gave 0 % valid
+    disparity on every frame, exit 0; now the frames after it are read as 12-bit and match."""
+    views = {}
+    for view in ("left", "right"):
+        views[view] = tmp_path / f"{view}16"
+        views[view].mkdir()
+        for f in sorted(getattr(stereo_sequence, view).glob("*.png")):
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16
+            assert cv2.imwrite(str(views[view] / f.name), img * 0 if f.name == "000000.png" else img)
+    result = CliRunner().invoke(cli, ["run", str(views["left"]), str(views["right"]), "--calib",
+                                      str(stereo_sequence.calib), "--method", "sgbm", "--max-disp", "16", "--no-video",
+                                      "-q", "-o", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert doc["settings"]["inputs"]["bit_depth"] == 12
+    assert [r["disparity"]["valid_pct"] > 50 for r in doc["per_frame"]] == [False, True, True, True]
