@@ -57,8 +57,8 @@ from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
 from tcstereo_cli.io.disparity import (
-    DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, read_disparity, read_npy,
-    read_stored_disparity,
+    DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, no_frame_files, read_disparity,
+    read_npy, read_stored_disparity,
 )
 from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
@@ -104,8 +104,9 @@ SCENE_GT = ("disp0GT.pfm", "disp0.pfm")
 SCENE_MASK = "mask0nocc.png"
 #: a Middlebury / ETH3D scene's stereo pair, left and right
 SCENE_IMAGES = ("im0.png", "im1.png")
-#: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder)
-_SCENE_FILES = (SCENE_IMAGES[0], "calib.txt", SCENE_MASK)
+#: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder);
+#: ``disp1.pfm`` too, the right view's, which frame 1 of a folder of maps would score in its place
+_SCENE_FILES = (SCENE_IMAGES[0], "calib.txt", SCENE_MASK, "disp1.pfm")
 #: a KITTI training folder's ``(ground truth, non-occluded ground truth)`` folders: 2015, 2012
 KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
 #: the folder of a Sintel training tree that holds its disparity, a folder per scene:
@@ -368,7 +369,7 @@ def check_prediction_path(pred: Path) -> None:
 
 def _scene_disparity(folder: Path) -> Path | None:
     """A Middlebury / ETH3D scene folder's left-view ground truth (:data:`SCENE_GT`; ``disp0.pfm``
-    beside one of im0.png, calib.txt, mask0nocc.png); None for another folder."""
+    beside one of im0.png, calib.txt, mask0nocc.png, disp1.pfm); None for another folder."""
     if (folder / SCENE_GT[0]).is_file():
         return folder / SCENE_GT[0]
     if (folder / SCENE_GT[1]).is_file() and any((folder / n).is_file() for n in _SCENE_FILES):
@@ -802,16 +803,20 @@ def _frame_mask(files: dict[int, Path] | None, idx: int, number: int, shape: tup
 def _score_frame(inp: _Inputs, idx: int, number: int, pred: np.ndarray, gpath: Path,
                  occ_files: dict[int, Path] | None, noc_files: dict[int, Path] | None,
                  oov_files: dict[int, Path] | None, max_disp: float | None,
-                 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, dict[str, float]]]:
+                 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, dict[str, float]], int]:
     """Read frame ``idx``'s ground truth ``gpath`` (whose frame number, ``number``, names its masks)
     and masks, and score its prediction ``pred`` (``[H, W]``, holes 0): ``(ground truth, occluded
-    pixels or None, metrics per region)``.
+    pixels or None, metrics per region, how many ground-truth values are negative)``; those, as NaN
+    and infinite ones, are no ground truth (0).
 
     Raises:
         InputError: a file that cannot be read, is missing or is of another size; the caller names
             the frame and its files.
     """
-    g = _read_map(gpath)
+    stored = _read_map(gpath, stored=True)
+    with np.errstate(invalid="ignore"):
+        negative = int(np.count_nonzero(stored < 0))
+    g = disparity_of(stored)
     if g.shape != pred.shape:
         raise InputError(f"the prediction is {pred.shape[1]}x{pred.shape[0]}, the ground truth {g.shape[1]}x{g.shape[0]}")
     occ, noc = _frame_occlusion(inp, idx, number, g, occ_files, noc_files)
@@ -819,7 +824,7 @@ def _score_frame(inp: _Inputs, idx: int, number: int, pred: np.ndarray, gpath: P
     if occ is not None and out_of_view is not None:
         occ |= out_of_view
         noc = None if noc is None else noc & ~out_of_view
-    return g, occ, _regions(pred, g, occ, noc, max_disp)
+    return g, occ, _regions(pred, g, occ, noc, max_disp), negative
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -1242,7 +1247,7 @@ def evaluate(
 
     pred_files = frame_files(inp.pred_dir)
     if not pred_files:
-        raise InputError(f"{inp.pred_dir}: no disparity files (.png, .npy, .pfm)")
+        raise InputError(no_frame_files(inp.pred_dir))
     if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
         # a file's calibration, whatever its name, for frames of the predictions' size
         size = _read_map(pred_files[min(pred_files)]).shape
@@ -1328,6 +1333,7 @@ def evaluate(
 
     hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
     overflow = 0
+    negative_truth: list[tuple[int, Path, int]] = []  # (frame, ground-truth file, its negative pixels)
     no_disparity = _NonDisparity()
     truth_check = _PosesAgainstTruth()
     prev: _Frame | None = None
@@ -1342,12 +1348,14 @@ def evaluate(
             try:
                 stored = _read_map(ppath, stored=True)
                 pred = disparity_of(stored)
-                g, occ, regions = _score_frame(inp, idx, truth.get(idx, idx), pred, gpath, occ_files, noc_files,
-                                               oov_files, max_disp)
+                g, occ, regions, negative = _score_frame(inp, idx, truth.get(idx, idx), pred, gpath, occ_files,
+                                                         noc_files, oov_files, max_disp)
             except InputError as err:  # named by the files paired, which a run's frame number does not tell
                 raise InputError(f"{_frame_label(inp, idx, ppath, gpath)}: {err}") from None
             result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
             valid = valid_disparity(g, max_disp)
+            if negative:
+                negative_truth.append((idx, gpath, negative))
             err = np.abs(pred[valid].astype(np.float64) - g[valid])
             hist += np.histogram(err, bins=HIST_EDGES)[0]
             overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
@@ -1359,6 +1367,13 @@ def evaluate(
 
     if (note := no_disparity.note(inp, gt_files is not None)) is not None:
         result.notes.append(note)
+    if negative_truth:
+        n = sum(k for _, _, k in negative_truth)
+        idx, gpath, _ = negative_truth[0]
+        result.notes.append(f"{plural(n, 'ground-truth pixel')} in {plural(len(negative_truth), 'frame')} "
+                            f"{inflect(n, 'is', 'are')} negative, the first in {_frame_label(inp, idx, gt=gpath)}: "
+                            "not scored, as a disparity is positive (x_left - x_right); a map stored with the other "
+                            "sign is scored once negated")
     if (note := truth_check.note(inp)) is not None:
         result.notes.append(note)
     summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
@@ -1367,7 +1382,7 @@ def evaluate(
         summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
         if summary["accuracy"]["all"]["n_valid"] == 0:
             limit = "" if max_disp is None else f" or at least --max-disp {max_disp:g}"
-            result.notes.append(f"no frame has a valid ground-truth pixel (0 or non-finite{limit} everywhere): "
+            result.notes.append(f"no frame has a valid ground-truth pixel (0, negative or non-finite{limit} everywhere): "
                                 "nothing was scored")
         result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
         if (note := _mostly_occluded_note(summary["accuracy"], occ_files, inp.occ_dir)) is not None:

@@ -321,6 +321,50 @@ def test_a_middlebury_scene_folder_is_one_frame_of_disp0_split_by_its_mask(tmp_p
     assert evaluate(preds, scene, occ_dir=scene).summary["accuracy"] == a
 
 
+def test_a_folder_of_disp0_and_disp1_alone_is_one_scene_not_two_frames(tmp_path: Path) -> None:
+    """disp0.pfm beside disp1.pfm (the right view's) and nothing else was read as frames 0 and 1, and
+    frame 1's prediction scored against the right view's ground truth: EPE 3.5 instead of 0."""
+    scene = tmp_path / "scene"
+    pfm(scene / "disp0.pfm", full(10.0))
+    pfm(scene / "disp1.pfm", full(3.0))
+    preds = tmp_path / "pred"
+    save_npy(preds / "000000.npy", full(10.0))
+    save_npy(preds / "000001.npy", full(10.0))
+    r = evaluate(preds, scene)
+    assert [(f["frame"], f["gt"].name) for f in r.frames] == [(0, "disp0.pfm")]
+    assert r.summary["accuracy"]["all"]["epe"] == 0.0
+
+
+def test_negative_ground_truth_is_said_not_scored(tmp_path: Path) -> None:
+    """Ground truth stored with the other sign (as -d): its pixels were left out in silence, and an
+    all-negative map was said to be "0 or non-finite everywhere"."""
+    g = full(10.0)
+    g[:2] = -10.0  # 12 of 24 pixels
+    pfm(tmp_path / "gt" / "000006.pfm", g)
+    save_npy(tmp_path / "pred" / "000006.npy", full(11.0))
+    r = evaluate(tmp_path / "pred", tmp_path / "gt")
+    assert r.summary["accuracy"]["all"]["n_valid"] == 12 and r.summary["accuracy"]["all"]["epe"] == 1.0
+    assert (f"12 ground-truth pixels in 1 frame are negative, the first in frame 6 (ground truth "
+            f"{tmp_path / 'gt' / '000006.pfm'}): not scored, as a disparity is positive (x_left - x_right); a map "
+            "stored with the other sign is scored once negated") in r.notes
+    pfm(tmp_path / "gt" / "000006.pfm", -full(10.0))
+    notes = evaluate(tmp_path / "pred", tmp_path / "gt").notes
+    assert "no frame has a valid ground-truth pixel (0, negative or non-finite everywhere): nothing was scored" in notes
+
+
+def test_predictions_named_without_a_frame_number_are_told_so(tmp_path: Path) -> None:
+    """MiddEval3's disp0SGBM.pfm: "no disparity files (.png, .npy, .pfm)", though a .pfm was there."""
+    pfm(tmp_path / "gt" / "disp0.pfm", full(10.0))
+    pfm(tmp_path / "pred" / "disp0SGBM.pfm", full(10.0))
+    result = eval_cli(tmp_path / "pred", "--gt", tmp_path / "gt")
+    assert result.exit_code == 1 and result.output == (
+        f"Error: {tmp_path / 'pred'}: no disparity file named by its frame number (000012.png, frame_7.npy): "
+        "disp0SGBM.pfm has none; rename the maps by the frames they are of\n")
+    (tmp_path / "pred" / "disp0SGBM.pfm").unlink()
+    assert eval_cli(tmp_path / "pred", "--gt", tmp_path / "gt").output == (
+        f"Error: {tmp_path / 'pred'}: no disparity files (.png, .npy, .pfm)\n")
+
+
 def test_an_eth3d_scene_folder_and_a_folder_of_disp0gt_alone(tmp_path: Path) -> None:
     """ETH3D: 8 px, row 3 without ground truth (inf); mask0nocc 0 (occluded) on column 0 and row 3,
     255 elsewhere: 3 occluded valid pixels 2 px off, 15 non-occluded exact."""

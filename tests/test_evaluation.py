@@ -165,7 +165,7 @@ def test_gt_as_plain_disparity_folder_and_max_disp(tmp_path: Path) -> None:
     assert [f["all"]["n_valid"] for f in r.frames] == [H * W, 0, 0]
     assert not any("nothing was scored" in n for n in r.notes)
     none = evaluate(pred, seq / "disp", max_disp=1.0)  # every true disparity is above 1 px
-    assert "no frame has a valid ground-truth pixel (0 or non-finite or at least --max-disp 1 everywhere): " \
+    assert "no frame has a valid ground-truth pixel (0, negative or non-finite or at least --max-disp 1 everywhere): " \
            "nothing was scored" in none.notes
     assert r.summary["accuracy"]["all"]["epe"] == pytest.approx(0.5, abs=1e-5)
 

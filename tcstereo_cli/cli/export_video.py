@@ -316,6 +316,7 @@ def command(
     """Render DISP_DIR (disparity .png/.npy/.pfm files, or a `tcstereo run` output
     folder or its disp/) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.evaluation import frame_files
+    from tcstereo_cli.io.disparity import no_frame_files
     from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
     from tcstereo_cli.run_folder import VIDEO_FILE, FolderLock, record_run_video, run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
@@ -325,7 +326,7 @@ def command(
     settings = read_run_settings(run) if run is not None else None
     files = frame_files(folder)
     if not files:
-        raise click.ClickException(f"{folder}: no disparity files (.png, .npy, .pfm)")
+        raise click.ClickException(no_frame_files(folder))
     if run is not None:
         files = _finished_files(run, folder, files)
     else:  # a run's record says which frames it made; another folder's numbers are all there is

@@ -45,6 +45,7 @@ __all__ = [
     "frame_number",
     "kitti_png_clip_warning",
     "list_frame_files",
+    "no_frame_files",
     "open_regular",
     "png_damage",
     "png_size",
@@ -565,6 +566,20 @@ def frame_number(path: str | Path) -> int | None:
     stem = Path(path).stem
     m = _KITTI_STEM.match(stem) or _TRAILING_INT.search(stem)
     return None if m is None else int(m.group(1))
+
+
+def no_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> str:
+    """What to say of a folder where :func:`list_frame_files` found no frame's file: ``"pred: no
+    disparity files (.png, .npy, .pfm)"``, or, when it holds such files whose names carry no frame
+    number (a benchmark's ``disp0SGBM.pfm``), that they need one."""
+    d = Path(directory)
+    wanted = {s.lower() for s in suffixes}
+    unnumbered = sorted(f.name for f in d.iterdir() if f.suffix.lower() in wanted and not f.name.startswith("."))
+    if not unnumbered:
+        return f"{d}: no disparity files ({', '.join(suffixes)})"
+    shown = ", ".join(unnumbered[:3]) + (", ..." if len(unnumbered) > 3 else "")
+    return (f"{d}: no disparity file named by its frame number (000012.png, frame_7.npy): {shown} "
+            f"{inflect(len(unnumbered), 'has', 'have')} none; rename the maps by the frames they are of")
 
 
 def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:
