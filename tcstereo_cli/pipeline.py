@@ -375,10 +375,10 @@ def _row_check(index: int, left: np.ndarray, right: np.ndarray) -> dict[str, Any
     return {"frame": index, **measure_rows(left, right).to_dict()}
 
 
-def _row_check_warnings(record: dict[str, Any] | None) -> list[str]:
+def _row_check_warnings(record: dict[str, Any] | None, rectified: bool) -> list[str]:
     """:func:`~tcstereo_cli.geometry.row_check.row_warnings` of a ``row_check`` record (:func:`_row_check`;
-    none for None)."""
-    return [] if record is None else row_warnings(RowCheck.from_dict(record), int(record["frame"]))
+    none for None) of views rectified with a rig (``rectified``) or read as they are."""
+    return [] if record is None else row_warnings(RowCheck.from_dict(record), int(record["frame"]), rectified)
 
 
 def _say(doc: dict[str, Any], warn: Callable[[str], None] | None, messages: list[str]) -> None:
@@ -946,7 +946,7 @@ def run_sequence(
                          *pose_time_warnings(config.trajectory, left, indices),
                          *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
                          *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
-                         *_row_check_warnings(rows_before)],
+                         *_row_check_warnings(rows_before, rect is not None)],
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
@@ -998,7 +998,7 @@ def run_sequence(
                         # measured before an enlarging --scale: the enlarged views hold no more detail, and
                         # their blur hides the corners (at --scale 4 a rectified pair measured 0.7 px)
                         doc["row_check"] = _row_check(i, *(views if size[0] > views[0].shape[0] else (img_l, img_r)))
-                        _say(doc, warn, _row_check_warnings(doc["row_check"]))
+                        _say(doc, warn, _row_check_warnings(doc["row_check"], rect is not None))
                     pose_ms, restart = 0.0, False
                     if online is not None:
                         pose, restart, pose_ms = online.pose(i, img_l, img_r)

@@ -297,8 +297,35 @@ def test_a_rig_that_cannot_be_rectified_is_refused_naming_its_file(stereo_sequen
 
     good = read_calibration(stereo_sequence.calib)
     swapped = StereoRig(good.K, np.zeros(5), good.K, np.zeros(5), np.eye(3), np.array([0.2, 0.0, 0.0]))
-    with pytest.raises(InputError, match=r"^rig\.yml: the stereo rig's right camera is to the left of the left one"):
+    with pytest.raises(InputError) as err:
         run_sequence(_config(stereo_sequence, tmp_path / "o", calib=swapped, calib_source="rig.yml"))
+    # swapping LEFT and RIGHT, as it once advised, gives the same refusal: it names what to look at in the file
+    assert str(err.value) == (
+        "rig.yml: the stereo rig's right camera is to the left of the left one (T = [0.2, 0.0, 0.0], whose x is minus "
+        "the baseline for a left-right rig: X_right = R X_left + T, as cv2.stereoCalibrate gives them): is T's sign "
+        "flipped, are R and T the other way round (the left camera's pose in the right one's, as an inverted Kalibr "
+        "T_cn_cnm1), or are the cameras swapped in the file? Giving LEFT and RIGHT the other way round does not "
+        "change which camera the file calls the left one")
+
+
+def test_rows_that_do_not_line_up_after_a_rig_s_rectification_put_its_r_and_t_in_doubt(make_sequence, tmp_path):
+    """Views rectified already, run with a rig whose R turns 3 deg about x: the rectification turns
+    them apart by that and the rows are 2.9 px off; the warning asked whether the calibration was that
+    of these frames, never about R and T (a transposed R gave 11.9 px on 320x240 views, exit 0)."""
+    from tcstereo_cli.geometry.rectify import StereoRig
+
+    seq = make_sequence(tmp_path / "seq", n_frames=2, height=120, width=160, disparity=8)
+    good = read_calibration(seq.calib)
+    a = np.radians(3.0)
+    turned = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    rig = StereoRig(good.K, np.zeros(5), good.K, np.zeros(5), turned, np.array([-good.baseline_m, 0.0, 0.0]))
+    heard: list[str] = []
+    run_sequence(_config(seq, tmp_path / "o", calib=rig), warn=heard.append)
+    rows = json.loads((tmp_path / "o" / "run.json").read_text())["row_check"]
+    assert rows["median_offset_px"] == pytest.approx(2.9, abs=0.2) and rows["matches"] >= 20
+    assert heard == [f"the views' rows do not line up: median vertical offset {rows['median_offset_px']:.1f} px over "
+                     f"{rows['matches']} matches in frame 0: are the rig's R and T those of these cameras (R transposed, "
+                     "or R and T the other way round?), LEFT and RIGHT in that order?"]
 
 
 def _twelve_bit_views(seq, root: Path) -> dict[str, Path]:

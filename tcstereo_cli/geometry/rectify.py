@@ -248,8 +248,11 @@ def rectify_rig(rig: StereoRig, size_hw: tuple[int, int]) -> Rectification:
     baseline = -float(P2[0, 3]) / float(P2[0, 0])
     if baseline <= 0:
         raise InputError(
-            f"the stereo rig's right camera is to the left of the left one (T = {rig.T.round(4).tolist()}): "
-            "are LEFT and RIGHT swapped?"
+            f"the stereo rig's right camera is to the left of the left one (T = {rig.T.round(4).tolist()}, whose x "
+            "is minus the baseline for a left-right rig: X_right = R X_left + T, as cv2.stereoCalibrate gives them): "
+            "is T's sign flipped, are R and T the other way round (the left camera's pose in the right one's, as an "
+            "inverted Kalibr T_cn_cnm1), or are the cameras swapped in the file? Giving LEFT and RIGHT the other way "
+            "round does not change which camera the file calls the left one"
         )
     if not (np.isfinite(P1).all() and fx > 0):
         raise InputError("the stereo rig cannot be rectified (no common view)")

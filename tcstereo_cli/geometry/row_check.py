@@ -103,11 +103,13 @@ def measure_rows(left: np.ndarray, right: np.ndarray) -> RowCheck:
                     round(float(np.mean(disparity < -NEGATIVE_DISPARITY_PX)), 3))
 
 
-def row_warnings(check: RowCheck, frame: int) -> list[str]:
+def row_warnings(check: RowCheck, frame: int, rectified: bool = False) -> list[str]:
     """What to say about the views of input frame ``frame`` given ``check``: rows that do not line up
     (a median offset above :data:`ROW_OFFSET_PX`), or else views that look swapped (a share of
     negative disparities above :data:`SWAPPED_SHARE`, meaningful only where the rows line up); with
-    fewer than :data:`MIN_MATCHES` matches only views that look swapped beyond doubt (module docstring)."""
+    fewer than :data:`MIN_MATCHES` matches only views that look swapped beyond doubt (module docstring).
+    ``rectified``: the views were rectified with a rig's ``R`` and ``T``, which rows that do not line
+    up then put in doubt (a transposed ``R`` gave a median offset of 11.9 px on 320x240 views)."""
     if check.median_offset_px is None or check.negative_share is None or check.matches < MIN_SWAPPED_MATCHES:
         return []
     if check.matches < MIN_MATCHES and not (check.median_offset_px <= ROW_OFFSET_PX
@@ -115,8 +117,11 @@ def row_warnings(check: RowCheck, frame: int) -> list[str]:
         return []
     matches = plural(check.matches, "match", "matches")
     if check.median_offset_px > ROW_OFFSET_PX:
+        ask = ("are the rig's R and T those of these cameras (R transposed, or R and T the other way round?), "
+               "LEFT and RIGHT in that order?" if rectified else
+               "is the calibration that of these frames, LEFT and RIGHT in that order?")
         return [f"the views' rows do not line up: median vertical offset {check.median_offset_px:.1f} px over "
-                f"{matches} in frame {frame}: is the calibration that of these frames, LEFT and RIGHT in that order?"]
+                f"{matches} in frame {frame}: {ask}"]
     if check.negative_share > SWAPPED_SHARE:
         return [f"the views look swapped: {100 * check.negative_share:.0f} % of {matches} in frame {frame} have a "
                 f"negative disparity (x_left - x_right below -{NEGATIVE_DISPARITY_PX:g} px): are LEFT and RIGHT in "
