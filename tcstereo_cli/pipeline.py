@@ -345,6 +345,19 @@ def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[st
             f"{samples.white}), set to white; rerun with --bit-depth 16"]
 
 
+def _calibration_warnings(config: RunConfig, calib: StereoCalibration | None, in_size: tuple[int, int]) -> list[str]:
+    """:func:`~tcstereo_cli.calibration_fit.calibration_warnings` of the run's calibration for frames
+    of ``in_size`` (``(H, W)``), naming its file: of a rig, its left camera's raw intrinsics and the
+    length of ``T`` (the rectified principal point moves with the rectification's turn: a correct
+    rig turned 10 deg was said to be "for another image size"), else ``calib``."""
+    if isinstance(config.calib, StereoRig):
+        rig = config.calib.scaled_to(in_size)
+        K = rig.K1
+        calib = StereoCalibration(fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]),
+                                  baseline_m=float(np.linalg.norm(rig.T)))
+    return [] if calib is None else [_from_file(config.calib_source, t) for t in calibration_warnings(calib, in_size)]
+
+
 def _from_file(source: str | None, text: str) -> str:
     """``text`` (a message about the calibration) prefixed with the file it came from, when known."""
     return f"{source}: {text}" if source else text
@@ -944,7 +957,7 @@ def run_sequence(
             "error": None,
             "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
                          *pose_time_warnings(config.trajectory, left, indices),
-                         *([] if calib_in is None else calibration_warnings(calib_in, in_size)),
+                         *_calibration_warnings(config, calib_in, in_size),
                          *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
                          *_row_check_warnings(rows_before, rect is not None)],
         }

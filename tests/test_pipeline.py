@@ -328,6 +328,35 @@ def test_rows_that_do_not_line_up_after_a_rig_s_rectification_put_its_r_and_t_in
                      "or R and T the other way round?), LEFT and RIGHT in that order?"]
 
 
+def test_a_rig_s_calibration_is_checked_on_its_cameras_not_on_the_rectified_views(make_sequence, tmp_path):
+    """A correct rig whose right camera is toed in by 0.3 rad: the rectified principal point moves to
+    x 43.5 of 160 px with the turn, and the run said the calibration looked made "for another image
+    size"; a rig in millimetres was said to be so without naming its file."""
+    from tcstereo_cli.geometry.rectify import StereoRig
+
+    seq = make_sequence(tmp_path / "seq", n_frames=2, height=120, width=160, disparity=8)
+    good = read_calibration(seq.calib)
+    a = 0.3
+    toed = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    heard: list[str] = []
+    rig = StereoRig(good.K, np.zeros(5), good.K, np.zeros(5), toed, np.array([-0.2, 0.0, 0.0]))
+    run_sequence(_config(seq, tmp_path / "toed", calib=rig, calib_source="rig.yml"), warn=heard.append)
+    doc = json.loads((tmp_path / "toed" / "run.json").read_text())
+    assert doc["settings"]["calibration"]["cx"] == pytest.approx(43.5, abs=0.5)  # the rectified views'
+    assert not any("principal point" in w for w in heard), heard
+    heard.clear()
+    mm = StereoRig(good.K, np.zeros(5), good.K, np.zeros(5), np.eye(3), np.array([-200.0, 0.0, 0.0]))
+    run_sequence(_config(seq, tmp_path / "mm", calib=mm, calib_source="rig.yml"), warn=heard.append)
+    assert [w for w in heard if "baseline" in w] == [
+        "rig.yml: the baseline is 200 m; if the calibration is in millimetres, depth and point clouds come out 1000x "
+        "too far (give it in metres)"]
+    heard.clear()
+    off = StereoRig(good.scaled(0.5).K, np.zeros(5), good.scaled(0.5).K, np.zeros(5), np.eye(3),
+                    np.array([-0.2, 0.0, 0.0]))  # the cameras of frames half as large: their principal point is off
+    run_sequence(_config(seq, tmp_path / "off", calib=off, calib_source="rig.yml"), warn=heard.append)
+    assert any(w.startswith("rig.yml: the principal point (39.5, 29.5) lies far from the centre") for w in heard), heard
+
+
 def _twelve_bit_views(seq, root: Path) -> dict[str, Path]:
     """``{"left": root/left16, "right": root/right16}``: the sequence's frames x 16 as 16-bit PNGs
     (12-bit samples), with one sample of the left frame 3 beyond 12 bits."""
