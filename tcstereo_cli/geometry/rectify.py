@@ -203,7 +203,9 @@ class Rectification:
         return camera_poses(T_world_rect, self.R1)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready summary for ``run.json``."""
+        """JSON-ready summary for ``run.json``: ``R1``, ``R2``, and ``P1``, ``P2`` in the pixels of the
+        frames as read (:attr:`size_hw`), before ``--scale``; the calibration a run records is that of
+        the processed frames."""
         return {"R1": self.R1.tolist(), "R2": self.R2.tolist(), "P1": self.P1.tolist(), "P2": self.P2.tolist()}
 
 
