@@ -313,8 +313,8 @@ def test_wrong_calibrations_and_swapped_views_are_warned_about_on_the_first_fram
     assert doc["row_check"]["median_offset_px"] == pytest.approx(5.2, abs=0.3)  # measured 5.24
     assert doc["warnings"] == [
         f"the views' rows do not line up: median vertical offset {doc['row_check']['median_offset_px']:.1f} px over "
-        f"{doc['row_check']['matches']} matches in frame 0: is the calibration that of these frames, LEFT and RIGHT "
-        "in that order?"]
+        f"{doc['row_check']['matches']} matches in frame 0: is the rig that of these cameras (K1 and K2 swapped, R "
+        "transposed, R and T the other way round?), LEFT and RIGHT in that order?"]
     # LEFT and RIGHT swapped: each view rectified as the other camera's, rows 7 px apart
     output, doc = run("swapped", tmp_path / "raw.yml", "right", "left")
     assert doc["row_check"]["median_offset_px"] == pytest.approx(6.8, abs=0.3)  # measured 6.78

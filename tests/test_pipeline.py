@@ -324,8 +324,8 @@ def test_rows_that_do_not_line_up_after_a_rig_s_rectification_put_its_r_and_t_in
     rows = json.loads((tmp_path / "o" / "run.json").read_text())["row_check"]
     assert rows["median_offset_px"] == pytest.approx(2.9, abs=0.2) and rows["matches"] >= 20
     assert heard == [f"the views' rows do not line up: median vertical offset {rows['median_offset_px']:.1f} px over "
-                     f"{rows['matches']} matches in frame 0: are the rig's R and T those of these cameras (R transposed, "
-                     "or R and T the other way round?), LEFT and RIGHT in that order?"]
+                     f"{rows['matches']} matches in frame 0: is the rig that of these cameras (K1 and K2 swapped, R "
+                     "transposed, R and T the other way round?), LEFT and RIGHT in that order?"]
 
 
 def test_a_rig_s_calibration_is_checked_on_its_cameras_not_on_the_rectified_views(make_sequence, tmp_path):

@@ -108,8 +108,9 @@ def row_warnings(check: RowCheck, frame: int, rectified: bool = False) -> list[s
     (a median offset above :data:`ROW_OFFSET_PX`), or else views that look swapped (a share of
     negative disparities above :data:`SWAPPED_SHARE`, meaningful only where the rows line up); with
     fewer than :data:`MIN_MATCHES` matches only views that look swapped beyond doubt (module docstring).
-    ``rectified``: the views were rectified with a rig's ``R`` and ``T``, which rows that do not line
-    up then put in doubt (a transposed ``R`` gave a median offset of 11.9 px on 320x240 views)."""
+    ``rectified``: the views were rectified with a rig, which rows that do not line up then put in
+    doubt (a transposed ``R`` gave a median offset of 11.9 px on 320x240 views, ``K1`` and ``K2``
+    swapped 5.2 px)."""
     if check.median_offset_px is None or check.negative_share is None or check.matches < MIN_SWAPPED_MATCHES:
         return []
     if check.matches < MIN_MATCHES and not (check.median_offset_px <= ROW_OFFSET_PX
@@ -117,7 +118,7 @@ def row_warnings(check: RowCheck, frame: int, rectified: bool = False) -> list[s
         return []
     matches = plural(check.matches, "match", "matches")
     if check.median_offset_px > ROW_OFFSET_PX:
-        ask = ("are the rig's R and T those of these cameras (R transposed, or R and T the other way round?), "
+        ask = ("is the rig that of these cameras (K1 and K2 swapped, R transposed, R and T the other way round?), "
                "LEFT and RIGHT in that order?" if rectified else
                "is the calibration that of these frames, LEFT and RIGHT in that order?")
         return [f"the views' rows do not line up: median vertical offset {check.median_offset_px:.1f} px over "
