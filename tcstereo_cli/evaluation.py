@@ -104,9 +104,11 @@ SCENE_GT = ("disp0GT.pfm", "disp0.pfm")
 SCENE_MASK = "mask0nocc.png"
 #: a Middlebury / ETH3D scene's stereo pair, left and right
 SCENE_IMAGES = ("im0.png", "im1.png")
-#: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder);
-#: ``disp1.pfm`` too, the right view's, which frame 1 of a folder of maps would score in its place
-_SCENE_FILES = (SCENE_IMAGES[0], "calib.txt", SCENE_MASK, "disp1.pfm")
+#: files beside which ``disp0.pfm`` is a Middlebury 2014 scene's (alone, it is frame 0 of a folder)
+_SCENE_FILES = (SCENE_IMAGES[0], "calib.txt", SCENE_MASK)
+#: the right view's ground truth of a Middlebury scene: beside ``disp0.pfm`` with no ``disp2.pfm``, a
+#: scene's, which frame 1 of a folder of maps would score in frame 1's place
+_SCENE_RIGHT_GT = ("disp1.pfm", "disp2.pfm")
 #: a KITTI training folder's ``(ground truth, non-occluded ground truth)`` folders: 2015, 2012
 KITTI_GT = (("disp_occ_0", "disp_noc_0"), ("disp_occ", "disp_noc"))
 #: the folder of a Sintel training tree that holds its disparity, a folder per scene:
@@ -250,26 +252,34 @@ def _truth_frames(inp: _Inputs, gt_files: dict[int, Path] | None, run_frames: li
     By name when the run recorded the left input's name of each of its ``predicted`` frames and
     some ground-truth files carry the stems of those names: each frame then gets the file of its
     input's stem (KITTI's ``disp_occ_0/000001_10.png`` for ``image_2/000001_10.png``, which frame
-    numbers cannot tell from ``000001_11.png``) or none. None matching, but the inputs named as the
-    ground truth is, numbers aside (``000000_11`` and ``000001_10`` are both ``#_#``), none has its
-    ground truth: a KITTI run of the ``_11`` images alone (``{}``; by number it was scored against
-    other scenes' truth). Else by number: the left input's frame number
-    (:attr:`_Inputs.input_index`), else the run's frame.
+    numbers cannot tell from ``000001_11.png``) or none; stems are compared with their numbers'
+    padding left out (``0.png`` is ``000000.npy``'s). None matching, but the inputs named as the
+    ground truth is with two numbers or more (``000000_11`` and ``000001_10`` are both ``#_#``),
+    whose frame number alone does not say which image it is: none has its ground truth, a KITTI run
+    of the ``_11`` images alone (``{}``; by number it was scored against other scenes' truth). Else
+    by number: the left input's frame number (:attr:`_Inputs.input_index`), else the run's frame.
     """
     ran = set(run_frames)
     if gt_files and inp.input_names and all(i in inp.input_names for i in ran.intersection(predicted)):
-        by_stem = {path.stem: k for k, path in gt_files.items()}
-        stems = {i: s for i, name in sorted(inp.input_names.items()) if i in ran and (s := _image_stem(name)) is not None}
+        by_stem = {_unpadded(path.stem): k for k, path in gt_files.items()}
+        stems = {i: _unpadded(s) for i, name in sorted(inp.input_names.items())
+                 if i in ran and (s := _image_stem(name)) is not None}
         named = {i: by_stem[s] for i, s in stems.items() if s in by_stem}
         if named:
             return named, True
-        if {_name_shape(s) for s in stems.values()} & {_name_shape(s) for s in by_stem}:
+        shapes = {_name_shape(s) for s in stems.values()} & {_name_shape(s) for s in by_stem}
+        if any(shape.count("#") > 1 for shape in shapes):
             return {}, True
     return {i: inp.input_index.get(i, i) for i in run_frames}, False
 
 
+def _unpadded(stem: str) -> str:
+    """A file stem with the zeros that pad its numbers left out (``000012_10`` -> ``12_10``)."""
+    return re.sub(r"\d+", lambda m: str(int(m.group())), stem)
+
+
 def _name_shape(stem: str) -> str:
-    """A file stem with its digits taken out (``000012_10`` -> ``#_#``): how a dataset names its files."""
+    """A file stem with its numbers taken out (``000012_10`` -> ``#_#``): how a dataset names its files."""
     return re.sub(r"\d+", "#", stem)
 
 
@@ -369,10 +379,13 @@ def check_prediction_path(pred: Path) -> None:
 
 def _scene_disparity(folder: Path) -> Path | None:
     """A Middlebury / ETH3D scene folder's left-view ground truth (:data:`SCENE_GT`; ``disp0.pfm``
-    beside one of im0.png, calib.txt, mask0nocc.png, disp1.pfm); None for another folder."""
+    beside one of im0.png, calib.txt, mask0nocc.png, or beside disp1.pfm without a disp2.pfm); None
+    for another folder (``disp0.pfm, disp1.pfm, disp2.pfm, ...``: frames)."""
     if (folder / SCENE_GT[0]).is_file():
         return folder / SCENE_GT[0]
-    if (folder / SCENE_GT[1]).is_file() and any((folder / n).is_file() for n in _SCENE_FILES):
+    right, third = (folder / name for name in _SCENE_RIGHT_GT)
+    if (folder / SCENE_GT[1]).is_file() and (any((folder / n).is_file() for n in _SCENE_FILES)
+                                             or right.is_file() and not third.exists()):
         return folder / SCENE_GT[1]
     return None
 
@@ -1372,8 +1385,8 @@ def evaluate(
         idx, gpath, _ = negative_truth[0]
         result.notes.append(f"{plural(n, 'ground-truth pixel')} in {plural(len(negative_truth), 'frame')} "
                             f"{inflect(n, 'is', 'are')} negative, the first in {_frame_label(inp, idx, gt=gpath)}: "
-                            "not scored, as a disparity is positive (x_left - x_right); a map stored with the other "
-                            "sign is scored once negated")
+                            "not scored, as a disparity is positive (x_left - x_right): negate a map stored with the "
+                            "other sign to score it (a dataset's -1 for no ground truth is rightly left out)")
     if (note := truth_check.note(inp)) is not None:
         result.notes.append(note)
     summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}

@@ -136,10 +136,12 @@ def test_a_kitti_run_of_the_11_images_alone_has_no_ground_truth_to_be_scored_aga
     assert str(err.value) == (f"{training / 'disp_occ_0'}: no ground truth is named as the run's left inputs (the "
                               "first 000000_11.png; the ground truth's first 000000_10.png): none of its frames has "
                               "ground truth to be scored against")
-    # inputs named otherwise than the ground truth (frame_0001.png and 000001.png) still pair by number
+    # inputs named otherwise than the ground truth (frame_0001.png and 000001.png) still pair by number, and so
+    # do numbers padded otherwise (1.png) and times (1403636579763555584.png), which the refusal once took
     kitti_png(tmp_path / "gt" / "000001.png", full(20.0))
-    other = make_run(tmp_path / "o2", {1: full(20.0)}, {1: "frame_0001.png"}, start=1, end=2, n_input=2)
-    assert [f["gt"].name for f in evaluate(other, tmp_path / "gt").frames] == ["000001.png"]
+    for k, name in enumerate(("frame_0001.png", "1.png", "1403636579763555584.png")):
+        other = make_run(tmp_path / f"o{k}", {1: full(20.0)}, {1: name}, start=1, end=2, n_input=2)
+        assert [f["gt"].name for f in evaluate(other, tmp_path / "gt").frames] == ["000001.png"], name
 
 
 def test_a_real_run_records_the_input_names_eval_pairs_by(tmp_path: Path, make_sequence) -> None:  # noqa: ANN001
@@ -333,6 +335,10 @@ def test_a_folder_of_disp0_and_disp1_alone_is_one_scene_not_two_frames(tmp_path:
     r = evaluate(preds, scene)
     assert [(f["frame"], f["gt"].name) for f in r.frames] == [(0, "disp0.pfm")]
     assert r.summary["accuracy"]["all"]["epe"] == 0.0
+    # with disp2.pfm beside them they are frames 0-2 of a folder of maps
+    pfm(scene / "disp2.pfm", full(10.0))
+    save_npy(preds / "000002.npy", full(10.0))
+    assert [f["gt"].name for f in evaluate(preds, scene).frames] == ["disp0.pfm", "disp1.pfm", "disp2.pfm"]
 
 
 def test_negative_ground_truth_is_said_not_scored(tmp_path: Path) -> None:
@@ -345,8 +351,8 @@ def test_negative_ground_truth_is_said_not_scored(tmp_path: Path) -> None:
     r = evaluate(tmp_path / "pred", tmp_path / "gt")
     assert r.summary["accuracy"]["all"]["n_valid"] == 12 and r.summary["accuracy"]["all"]["epe"] == 1.0
     assert (f"12 ground-truth pixels in 1 frame are negative, the first in frame 6 (ground truth "
-            f"{tmp_path / 'gt' / '000006.pfm'}): not scored, as a disparity is positive (x_left - x_right); a map "
-            "stored with the other sign is scored once negated") in r.notes
+            f"{tmp_path / 'gt' / '000006.pfm'}): not scored, as a disparity is positive (x_left - x_right): negate a "
+            "map stored with the other sign to score it (a dataset's -1 for no ground truth is rightly left out)") in r.notes
     pfm(tmp_path / "gt" / "000006.pfm", -full(10.0))
     notes = evaluate(tmp_path / "pred", tmp_path / "gt").notes
     assert "no frame has a valid ground-truth pixel (0, negative or non-finite everywhere): nothing was scored" in notes
