@@ -59,7 +59,8 @@ def test_a_frame_saved_twice_in_either_view_is_refused_naming_both_files(make_se
     seq = make_sequence(tmp_path / "seq", n_frames=4)
     folder = getattr(seq, view)
     _export_as_jpeg(folder / "000002.png")
-    message = f"{folder / '000002.jpg'} and {folder / '000002.png'} have the same frame number 2; keep one"
+    message = (f"{folder / '000002.jpg'} and {folder / '000002.png'} have the same frame number 2; keep one, or give a "
+               f"quoted glob of one kind ('{folder / '*.png'}')")
     with pytest.raises(InputError, match=f"^{re.escape(message)}$"):
         open_stereo(seq.left, seq.right)
     with pytest.raises(InputError, match=f"^{re.escape(message)}$"):
@@ -77,7 +78,8 @@ def test_a_frame_number_written_with_other_zeros_or_a_name_in_two_formats_is_one
     shutil.copy(tmp_path / "padded" / "000002.png", tmp_path / "padded" / "2.png")
     with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'padded' / '000002.png'))} and "
                                          rf"{re.escape(str(tmp_path / 'padded' / '2.png'))} have the same "
-                                         r"frame number 2; keep one$"):
+                                         r"frame number 2; keep one, or give a quoted glob of one kind "
+                                         rf"\('{re.escape(str(tmp_path / 'padded' / '*.png'))}'\)$"):
         open_frames(tmp_path / "padded")
     (tmp_path / "named").mkdir()
     for name in ("a.png", "b.png"):
@@ -86,7 +88,8 @@ def test_a_frame_number_written_with_other_zeros_or_a_name_in_two_formats_is_one
     _export_as_jpeg(tmp_path / "named" / "a.png")
     with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'named' / 'a.jpg'))} and "
                                          rf"{re.escape(str(tmp_path / 'named' / 'a.png'))} have the same name a; "
-                                         r"keep one$"):
+                                         r"keep one, or give a quoted glob of one kind "
+                                         rf"\('{re.escape(str(tmp_path / 'named'))}/\*\.(png|jpg)'\)$"):
         open_frames(tmp_path / "named")
 
 
@@ -108,6 +111,12 @@ def test_frames_that_share_a_number_but_not_a_name_still_open(tmp_path):
         assert cv2.imwrite(str(tmp_path / "timed" / name), img)
     timed = open_frames(tmp_path / "timed")
     np.testing.assert_allclose(timed.timestamps, [1.05, 1.5, 1.95])
+    # numbers other than the frame number are compared as written: two cameras' frames, a name with a number
+    # inside (they were refused as "the same frame number 2" and "the same name frame1_a")
+    (tmp_path / "cams").mkdir()
+    for name in ("cam1_000002.png", "cam01_000002.png", "frame1_a.png", "frame01_a.png"):
+        assert cv2.imwrite(str(tmp_path / "cams" / name), img)
+    assert len(open_frames(tmp_path / "cams")) == 4
     for scene in ("a", "b"):
         (tmp_path / "scenes" / scene).mkdir(parents=True)
         assert cv2.imwrite(str(tmp_path / "scenes" / scene / "000000.png"), img)
@@ -115,7 +124,8 @@ def test_frames_that_share_a_number_but_not_a_name_still_open(tmp_path):
     _export_as_jpeg(tmp_path / "timed" / "1.5.png")
     with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'timed' / '1.5.jpg'))} and "
                                          rf"{re.escape(str(tmp_path / 'timed' / '1.5.png'))} have the same name 1\.5; "
-                                         r"keep one$"):
+                                         r"keep one, or give a quoted glob of one kind "
+                                         rf"\('{re.escape(str(tmp_path / 'timed' / '*.png'))}'\)$"):
         open_frames(tmp_path / "timed")
 
 
@@ -146,26 +156,27 @@ def _damage_one_frame(avi: Path, out: Path, k: int = 2) -> Path:
     return out
 
 
-def test_a_damaged_video_one_frame_short_is_not_offered_end(tmp_path):
+def test_a_damaged_video_one_frame_short_is_named_beside_the_end_it_is_offered(tmp_path):
     """A 6-frame MJPG .avi whose frame 2 is damaged decodes 5 frames, timed 0.1 s apart (within the
-    truncation test's tolerance of 2, no gap to pair by): the mismatch offered --end 5, pairing its
-    frames 2-4 (the file's 3-5) with the other view's 2-4."""
+    truncation test's tolerance of 2, no gap to pair by): the mismatch offered --end 5 alone, which
+    pairs its frames 2-4 (the file's 3-5) with the other view's 2-4. It now says what the header
+    announces beside it; --end stays offered, as an undamaged file's header may count a frame too
+    many (a 240 fps file did: its duration is rounded)."""
     good = _mjpg_avi(tmp_path / "R.avi", 6)
     damaged = _damage_one_frame(_mjpg_avi(tmp_path / "L.avi", 6, seed=1), tmp_path / "Ld.avi")
     src = open_frames(damaged)
     assert (len(src), src.info.announced_frames, src.time_gaps().size) == (5, 6, 0)
-    said = (f"left {damaged}: 5 frames decoded of the 6 its header announces (damaged?), and right {good} has 6; "
-            "the views cannot be paired by position")
+    said = (f"left {damaged} has 5 frames but right {good} has 6 (--end 5 uses the frames both have); left {damaged} "
+            "decoded 5 of the 6 frames its header announces: if one was lost (a damaged file), the frames after it "
+            "pair with the other view's next")
     with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
         open_stereo(damaged, good)
-    with pytest.raises(InputError, match=f"^{re.escape(f'right {damaged}: 5 frames decoded of the 6')}.* and left "
-                                         f"{re.escape(str(good))} has 6; the views cannot be paired by position$"):
+    with pytest.raises(InputError, match=f"; right {re.escape(str(damaged))} decoded 5 of the 6 frames"):
         open_stereo(good, damaged)
     calib = _calib(tmp_path / "calib.json", 48, 64)
     result = CliRunner().invoke(cli, ["run", str(damaged), str(good), "--calib", str(calib), "--method", "sgbm",
                                       "--max-disp", "16", "-q", "-o", str(tmp_path / "out")])
-    line = _one_error_line(result)
-    assert line == f"Error: {said}" and "--end" not in line
+    assert _one_error_line(result) == f"Error: {said}"
     assert HalfFrameSource(src, "sbs", "left").announced_frames == 6  # a view cut from it announces as it does
 
 
@@ -228,28 +239,20 @@ def test_a_gray16_video_whose_first_frame_is_black_takes_its_depth_from_the_next
     assert src.samples.clipped == 1
 
 
-def test_sixteen_bit_frames_black_for_longer_than_is_read_are_refused_in_one_line(tmp_path):
-    """61 black frames, then the scene: the depth cannot be told from the first frame and the 60
-    after it that are read, so the stream is refused (before: 8 bits, the scene clipped to white);
-    the run says so in one line. A stream black to its end opens as before (no depth clips its frames)."""
+def test_sixteen_bit_frames_dark_for_longer_than_is_read_keep_the_first_frame_s_depth(tmp_path):
+    """61 black frames, then the scene: none of the first frame and the 60 after it that are read
+    shows the scene, so the first frame's depth is kept (8 bits, the scene clipped later and warned
+    about) instead of a refusal, which refused runs and exports that give --bit-depth too, and dark
+    streams (a night scene) by their length; --bit-depth and a later --start still read it."""
     folder = tmp_path / "dark"
     folder.mkdir()
     for k in range(61):
         _gray16(folder / f"{k:06d}.png", [[k % 2, 0]])
+    _gray16(folder / "000061.png", [[3000, 0]])
     dark = open_frames(folder)
     assert (dark.samples.bits, dark.samples.reference) == (8, str(folder / "000000.png"))
-    _gray16(folder / "000061.png", [[3000, 0]])
-    said = (f"{folder / '000000.png'}: the first frame used and the 60 after it are black or nearly (largest 16-bit "
-            "sample 1), so the depth of the samples cannot be told from them; give it with --bit-depth "
-            "(8, 10, 12, 14, 16)")
-    with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
-        open_frames(folder)
     assert open_frames(folder, first=1).samples.bits == 12  # frame 61 is the 60th after frame 1
     shutil.copytree(folder, tmp_path / "right")
-    calib = _calib(tmp_path / "calib.json", 1, 2)
-    result = CliRunner().invoke(cli, ["run", str(folder), str(tmp_path / "right"), "--calib", str(calib), "--method",
-                                      "sgbm", "-q", "-o", str(tmp_path / "out")])
-    assert _one_error_line(result) == f"Error: {said}"
     assert open_stereo(folder, tmp_path / "right", bit_depth=12)[0].samples.bits == 12
 
 

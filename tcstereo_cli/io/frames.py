@@ -10,8 +10,8 @@ loaded ahead: a sequence of any length needs the memory of one frame.
 they would come out nearly black. So the sample depth is read off the first frame used
 (:meth:`FrameSource.use_from`: frame 0, or a run's ``--start``): the smallest of
 :data:`AUTO_BIT_DEPTHS` that holds its largest sample (:func:`share_sample_range`; ``tcstereo
-run --bit-depth`` sets it); a black first frame (a lens cap) tells no depth, so the first frame
-after it that shows the scene does, and a stream whose next frames are black too is refused. Both
+run --bit-depth`` sets it); a black first frame (a lens cap) tells no depth, so the first of the
+next frames that shows the scene does (:func:`_scene_peak`). Both
 views of a rig share one range, so a pixel value means the same in both. The first frame used
 also gives the size every frame must have, and a JPEG's EXIF orientation. When one view is
 grey and the other colour, the colour one is read as grey (:class:`GreySource`), as matching a
@@ -43,6 +43,7 @@ import contextlib
 import glob as globlib
 import re
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -460,21 +461,23 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
     return values
 
 
-_DIGITS = re.compile(r"\d+")
+_TRAILING_DIGITS = re.compile(r"\d+$")
 
 
 def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
     """Two of ``files`` that hold one frame, and what they share (``frame number 2``, ``name a``);
     None when no two do. Two files of one folder hold one frame when their names are the same but
     for the suffix (``000002.png`` and ``000002.jpg``: a frame exported twice, which would shift
-    every later frame by one) or the zeros that pad their numbers (``2.png``, ``000002.png``). A
-    name that is a time (:func:`timestamps_from_names`) is compared as written (``1.5``, ``1.05``
-    are two times). The two images of a KITTI pair (``000002_10.png``, ``000002_11.png``) are
-    two frames: their names differ past the frame number; so are files of two folders a glob matched."""
+    every later frame by one) or the zeros that pad the frame number their names end with
+    (``2.png``, ``000002.png``); other numbers in a name are compared as written (``cam1_2``,
+    ``cam01_2`` are two cameras' frames), and so are names that are times
+    (:func:`timestamps_from_names`: ``1.5``, ``1.05`` are two times). The two images of a KITTI pair
+    (``000002_10.png``, ``000002_11.png``) are two frames: their names differ past the frame number;
+    so are files of two folders a glob matched."""
     seen: dict[tuple[Path, str], Path] = {}
     for f in files:
-        timed = timestamps_from_names([f]) is not None
-        key = (f.parent, f.stem if timed else _DIGITS.sub(lambda m: str(int(m.group())), f.stem))
+        timed = timestamps_from_names([f]) is not None  # one file at a time: a time saved twice is no longer in order
+        key = (f.parent, f.stem if timed else _TRAILING_DIGITS.sub(lambda m: str(int(m.group())), f.stem))
         if key in seen:
             number = None if timed else frame_number(f)
             return seen[key], f, f"name {f.stem}" if number is None else f"frame number {number}"
@@ -554,7 +557,9 @@ class ImageFilesSource(_StoredFrames):
             raise ValueError("ImageFilesSource: needs at least one file")
         if (twice := _one_frame_twice(files)) is not None:
             first, second, shared = twice
-            raise InputError(f"{first} and {second} have the same {shared}; keep one")
+            kinds = Counter(f.suffix for f in files if f.parent == first.parent)
+            raise InputError(f"{first} and {second} have the same {shared}; keep one, or give a quoted glob of one kind "
+                             f"('{first.parent / ('*' + kinds.most_common(1)[0][0])}')")
         self.path = path
         self.skipped = list(skipped)
         times = timestamps_from_names(files)
@@ -1079,8 +1084,7 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     Returns:
         The shared range; None when no source holds 16-bit frames.
     Raises:
-        InputError: ``bits`` with 8-bit frames only, or below a sample of a first frame used;
-            no ``bits`` and no frame that shows the scene among the first frames read (:func:`_scene_peak`).
+        InputError: ``bits`` with 8-bit frames only, or below a sample of a first frame used.
     """
     high = [(s, peak) for s in sources if (peak := s.first_frame_peak()) is not None]
     if not high:
@@ -1114,12 +1118,11 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tu
     first frames used are black or nearly (the brightest, ``reference``, peaks at ``peak``, under
     :data:`_SCENE_PEAK`): the first frame after them, of any source (the brightest of those of one
     index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
-    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when every frame after them was read and
-    is black too: no depth from 8 bits up clips such frames. The frames are read through a full
+    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when none of those shows the scene: a
+    stream dark to its end (a night scene) keeps the depth its first frame gives, and one whose
+    scene comes later is clipped and warned about as before (``--bit-depth`` sets the depth; a
+    refusal here also refused runs and exports that set it). The frames are read through a full
     16-bit range, each source's :attr:`~FrameSource.samples` meanwhile (restored after).
-
-    Raises:
-        InputError: no frame read shows the scene, and frames are left unread.
     """
     kept = [source.samples for source in sources]
     probes = [SampleRange() for _ in sources]  # 16 bits: nothing is clipped, each frame's largest sample is kept
@@ -1138,12 +1141,7 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tu
             stream.close()
         for source, samples in zip(sources, kept):
             source.samples = samples
-    if all(len(source) <= source.first + 1 + _SCENE_FRAMES for source in sources):
-        return reference, peak
-    darkest = max(peak, *(probe.peak for probe in probes))
-    raise InputError(f"{reference}: the first frame used and the {_SCENE_FRAMES} after it are black or nearly "
-                     f"(largest 16-bit sample {darkest}), so the depth of the samples cannot be told from them; "
-                     f"give it with --bit-depth ({', '.join(map(str, BIT_DEPTHS))})")
+    return reference, peak
 
 
 def is_asl_folder(path: str | Path) -> bool:
@@ -1379,26 +1377,23 @@ def check_stereo_pair(
         end: only the frames before this index are used: views of different length
             are accepted when both have them (two cameras seldom stop on the same frame).
         end_option: the option that sets ``end``, named in the error where it helps: not when
-            the views' frame numbers part before the end of the shorter (:func:`_numbers_part`),
-            nor when a view decoded fewer frames than its header announces
-            (:attr:`FrameSource.announced_frames`: a damaged video, whose frames after the lost one
-            would pair with the other view's next).
+            the views' frame numbers part before the end of the shorter (:func:`_numbers_part`).
+            A view that decoded fewer frames than its header announces
+            (:attr:`FrameSource.announced_frames`) is named beside it: a damaged video, whose frames
+            after the lost one would pair with the other view's next, or a header that counts a
+            frame too many (an undamaged 240 fps file's duration, rounded, did).
     """
     n = min(len(left), len(right))
     if len(left) != len(right) and (end is None or end > n):
-        views = sorted((("left", left), ("right", right)), key=lambda view: len(view[1]))  # the shorter first
-        lost = next((k for k, (_, v) in enumerate(views) if (v.announced_frames or 0) > len(v)), None)
-        if lost is not None:
-            (side, view), (other_side, other) = views[lost], views[1 - lost]
-            raise InputError(f"{side} {view.display_path}: {plural(len(view), 'frame')} decoded of the "
-                             f"{view.announced_frames} its header announces (damaged?), and {other_side} "
-                             f"{other.display_path} has {len(other)}; the views cannot be paired by position")
         part = _numbers_part(left, right)
         hint = (f"{end_option} {n} uses the frames both have" if part is None else
                 f"their file names part at frame {part}, {left.name(part)} and {right.name(part)}: "
                 "a frame is missing inside one view")
+        short = [f"{side} {v.display_path} decoded {len(v)} of the {v.announced_frames} frames its header announces: "
+                 "if one was lost (a damaged file), the frames after it pair with the other view's next"
+                 for side, v in (("left", left), ("right", right)) if (v.announced_frames or 0) > len(v)]
         raise InputError(f"left {left.display_path} has {plural(len(left), 'frame')} but right "
-                         f"{right.display_path} has {len(right)} ({hint})")
+                         f"{right.display_path} has {len(right)} ({hint})" + "".join(f"; {t}" for t in short[:1]))
     if left.size != right.size:
         (lh, lw), (rh, rw) = left.size, right.size
         raise InputError(f"left {left.display_path} frames are {lw}x{lh} but right {right.display_path} frames "
