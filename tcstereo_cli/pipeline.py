@@ -1034,7 +1034,7 @@ def run_sequence(
                     # warps from if the check then clears the file (pose 0 alone wrong: frame 2 temporal)
                     pose_dropped = (dropped is not None and i >= int(dropped["dropped_from"])
                                     or bool(per_frame.get(i, {}).get("pose_dropped")))
-                    pose_doubted = not pose_dropped and (
+                    pose_doubted = temporal and not pose_dropped and (  # a per-frame method has no state to lose
                         pose_check is not None and pose_check.doubted_from is not None
                         or bool(per_frame.get(i, {}).get("pose_doubted")))
                     if pose_dropped or pose_doubted:  # single-frame: a fresh state

@@ -462,6 +462,10 @@ def test_a_frame_whose_pose_alone_disagrees_runs_single_frame_and_the_file_is_ke
     assert not any(r.get("pose_dropped") for r in doc["per_frame"])
     report = (out / "report.md").read_text()
     assert "- from a fresh state, as the pose file's motion to it disagreed with the images (the file was kept): 1\n" in report
+    # a method without a state to lose (SGBM) was marked pose_doubted all the same
+    run_sequence(_config(seq, tmp_path / "sgbm", auto_poses=False, trajectory=Trajectory(T, true.timestamps)))
+    records = json.loads((tmp_path / "sgbm" / "run.json").read_text())["per_frame"]
+    assert not any(r.get("pose_doubted") or r.get("pose_dropped") for r in records)
 
 
 def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_sequence, tmp_path, recording):

@@ -153,7 +153,8 @@ def check_checkpoint_file(path: str | Path) -> Path:
 
     Raises:
         CheckpointError: ``w.pt: checkpoint file not found``, ``w.pt: is a FIFO, not a checkpoint
-            file``, ``w.pt: cannot read checkpoint file: Permission denied``.
+            file``, ``w.pt: cannot read checkpoint file: Permission denied`` (a folder on its path
+            cannot be searched; a file that cannot be read is refused by ``torch.load``).
     """
     try:
         check_regular(path, "checkpoint file")
