@@ -9,7 +9,7 @@ import torch
 from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
-from tcstereo_cli.synth.clips import SynthClipStream, make_clip_batch
+from tcstereo_cli.synth.clips import make_clip_batch
 
 
 def test_synth_command_writes_the_layout(tmp_path: Path) -> None:
@@ -113,11 +113,6 @@ def test_clip_batch_shapes_and_determinism() -> None:
         assert torch.equal(a[k], b[k]), k
     c = make_clip_batch(batch=2, frames=2, size=(24, 32), seed=6, preset="hard")
     assert not torch.equal(a["disp"], c["disp"])
-    stream = SynthClipStream(seed=1, batch=1, frames=1, size=(16, 16), preset="easy")
-    first, second = next(stream), next(stream)
-    assert not torch.equal(first["left"], second["left"])
-    assert torch.equal(next(SynthClipStream(seed=1, batch=1, frames=1, size=(16, 16), preset="easy", start=1))["left"],
-                       second["left"])
 
 
 def test_synth_videos_at_an_odd_size_read_back_at_the_frames_size(tmp_path: Path) -> None:

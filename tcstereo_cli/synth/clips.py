@@ -14,8 +14,6 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import torch
 
@@ -27,7 +25,7 @@ from tcstereo_cli.synth.stereo import render_stereo
 from tcstereo_cli.synth.textures import texture_bank
 from tcstereo_cli.synth.trajectory import sample_trajectory
 
-__all__ = ["SynthClipStream", "ground_truth_valid", "make_clip_batch"]
+__all__ = ["ground_truth_valid", "make_clip_batch"]
 
 
 def ground_truth_valid(disp: torch.Tensor) -> torch.Tensor:
@@ -128,43 +126,3 @@ def make_clip_batch(
         "K": torch.as_tensor(np.stack(Ks), dtype=torch.float32, device=dev),
         "baseline": torch.as_tensor(np.array(bases), dtype=torch.float32, device=dev),
     }
-
-
-class SynthClipStream:
-    """An endless iterator of :func:`make_clip_batch` batches; batch ``k`` uses seed ``(seed, k)``.
-
-    Args:
-        seed: stream seed. batch, frames, size, preset, device, antialias, occlusion: as in
-            :func:`make_clip_batch`.
-        start: index of the first batch (to resume a stream).
-    """
-
-    def __init__(
-        self,
-        seed: int,
-        batch: int = 4,
-        frames: int = 2,
-        size: tuple[int, int] = (256, 320),
-        preset: str = "hard",
-        device: str | torch.device = "cpu",
-        antialias: bool = True,
-        occlusion: bool = True,
-        start: int = 0,
-    ) -> None:
-        get_preset(preset)
-        self.seed, self.batch, self.frames, self.size = int(seed), int(batch), int(frames), tuple(size)
-        self.preset, self.device, self.antialias, self.occlusion = preset, device, antialias, occlusion
-        self.index = int(start)
-
-    def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
-        return self
-
-    def __next__(self) -> dict[str, torch.Tensor]:
-        k = self.index
-        self.index += 1
-        seed = int(np.random.SeedSequence([self.seed, k]).generate_state(1)[0]) % (2**31)
-        return make_clip_batch(
-            self.batch, self.frames, self.size, seed, self.preset, self.device, self.antialias, self.occlusion  # type: ignore[arg-type]
-        )
-
-
