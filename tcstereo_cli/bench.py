@@ -869,7 +869,7 @@ def result_notes(result: BenchResult | dict[str, Any]) -> list[str]:
 
 def _efficiency_cell(efficiency: float | None) -> str:
     """An efficiency in %, marked with :data:`OVER_ONE_MARK` above 100 % (the row's notes say why)."""
-    from tcstereo_cli.evaluation import format_cell
+    from tcstereo_cli.eval_report import format_cell
 
     cell = format_cell(None if efficiency is None else 100.0 * efficiency, 1)
     return cell + OVER_ONE_MARK if efficiency is not None and efficiency > 1 else cell
@@ -881,7 +881,7 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
     Table 1: accuracy (all / occluded pixels) and temporal consistency; table 2:
     speed, peak memory and compute efficiency.
     """
-    from tcstereo_cli.evaluation import format_cell  # one cell format for every results table
+    from tcstereo_cli.eval_report import format_cell  # one cell format for every results table
 
     doc = result.to_dict() if isinstance(result, BenchResult) else result
     rows = doc["results"]
@@ -916,7 +916,7 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
 
 
 def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
-    from tcstereo_cli.evaluation import markdown_table  # one markdown-table writer in the project
+    from tcstereo_cli.eval_report import markdown_table  # one markdown-table writer in the project
 
     m, s = doc["machine"], doc["settings"]
     lines = ["# tcstereo bench", ""]

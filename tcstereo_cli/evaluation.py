@@ -33,12 +33,11 @@ frames are held in memory at a time. The poses are checked against the ground tr
 first pairs (:class:`_PosesAgainstTruth`: a note when they do not fit it, naming the reading of the
 file that does), and a run that dropped the same pose file is named (:func:`_dropped_pose_file_note`).
 
-:func:`write_report` writes ``metrics.json``, ``report.md`` and PNG plots, all or none.
+:func:`tcstereo_cli.eval_report.write_report` writes ``metrics.json``, ``report.md`` and PNG plots, all or none.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Callable, Collection, Sequence
@@ -49,12 +48,11 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
-from tcstereo_cli.errors import InputError, OutputError
+from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import check_pose, make_pose
 from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
-from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.io.calib import CalibrationFacts
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, no_frame_files, read_disparity,
@@ -87,8 +85,7 @@ from tcstereo_cli.run_report import (
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["EvalResult", "check_prediction_path", "evaluate", "format_cell", "frame_files", "markdown_table",
-           "write_report"]
+__all__ = ["EvalResult", "check_prediction_path", "evaluate", "frame_files"]
 
 #: error histogram bin edges, px (errors beyond the last edge are counted in ``overflow``)
 HIST_EDGES = np.linspace(0.0, 20.0, 81)
@@ -1453,186 +1450,3 @@ def _pair_metrics(
         truth_check.add(inp, prev, cur, flow, flow_valid, max_disp)
     s = self_consistency(prev.pred, cur.pred, T_t, T_n, inp.calib, max_disp=max_disp)
     result.self_pairs.append({"frame": prev.index, "next": cur.index, **s})
-
-
-# ----------------------------------------------------------------------------- report
-
-def format_cell(v: Any, digits: int = 3) -> str:
-    """A number for a results table: integers as they are, others with ``digits`` decimals, and
-    ``–`` for none, NaN or infinity (numpy scalars alike)."""
-    if v is None:
-        return "–"
-    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
-        return str(int(v))
-    v = float(v)
-    return "–" if not math.isfinite(v) else f"{v:.{digits}f}"
-
-
-def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
-    """A GitHub markdown table as lines (``|`` in cells escaped), followed by one blank line."""
-
-    def line(cells: list[str]) -> str:
-        return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
-
-    return [line(header), "|" + "|".join("---" for _ in header) + "|", *(line(r) for r in rows), ""]
-
-
-# (key, column header); units are in the table titles
-ACCURACY_COLUMNS = (("epe", "EPE"), ("bad1", ">1px"), ("bad3", ">3px"), ("d1", "D1"), ("density", "density"), ("n_valid", "pixels"))
-TEMPORAL_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"),
-                    ("relu_de", "ReLU(Δe)"), ("de_gt1", "Δe>1px"), ("de_gt3", "Δe>3px"), ("density", "density"),
-                    ("n_valid", "pixels"))
-SELF_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"), ("n_valid", "pixels"))
-
-
-def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[str]]]]:
-    """The summary as ``(title, header, rows)`` tables of formatted strings (for report.md and the CLI)."""
-    tables = []
-    s = result.summary
-    if s.get("accuracy"):
-        rows = [[region] + [format_cell(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
-        tables.append(("Accuracy (EPE in px, rates in %)", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
-    if s.get("temporal"):
-        rows = [[region] + [format_cell(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
-        tables.append(("Temporal consistency, aligned with ground truth (px, rates in %)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
-    if s.get("self_consistency"):
-        sc = s["self_consistency"]
-        tables.append(("Self-consistency, aligned with the prediction (px, rates in %)", [h for _, h in SELF_COLUMNS],
-                       [[format_cell(sc[k]) for k, _ in SELF_COLUMNS]]))
-    tr = result.trajectory
-    if tr:
-        rows = []
-        for name in ("ate_se3", "ate_sim3"):
-            a = tr.get(name)
-            if a:
-                rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {format_cell(a['rmse'], 4)}, mean {format_cell(a['mean'], 4)}, "
-                             f"median {format_cell(a['median'], 4)}, max {format_cell(a['max'], 4)}, scale {format_cell(a['scale'], 4)}"])
-        r = tr["rpe"]
-        rows.append(["RPE translation", f"{format_cell(r['trans_pct'])} % of {format_cell(r['distance_m'])} m travelled, "
-                     f"mean {format_cell(r['trans_mean_m'], 4)} m per step"])
-        rows.append(["RPE rotation", f"{format_cell(r['rot_deg_per_m'])} deg/m, mean {format_cell(r['rot_mean_deg'], 4)} deg per step"])
-        if tr.get("associated_by_time"):
-            rows.append(["pairs", f"{tr['pairs']}, paired by nearest timestamp"])
-        tables.append(("Trajectory", ["metric", "value"], rows))
-    return tables
-
-
-def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
-    """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory)."""
-    from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
-    from matplotlib.ticker import MaxNLocator
-
-    from tcstereo_cli.viz import figure_png
-
-    written: dict[Path, bytes] = {}
-
-    def save(fig: Figure, name: str) -> None:
-        written[out / name] = figure_png(fig)
-
-    if result.frames:
-        fig = Figure(figsize=(7, 3.5))
-        ax = fig.add_subplot()
-        idx = [f["frame"] for f in result.frames]
-        for region in ("all", "noc", "occ"):
-            if region in result.frames[0]:
-                ax.plot(idx, [f[region]["epe"] for f in result.frames], marker=".", label=region)
-        ax.set_xlabel("frame")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel("EPE (px)")
-        ax.set_title("End-point error per frame")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, "per_frame_epe.png")
-    if result.pairs or result.self_pairs:
-        fig = Figure(figsize=(7, 3.5))
-        ax = fig.add_subplot()
-        if result.pairs:
-            ax.plot([p["frame"] for p in result.pairs], [p["all"]["abs_dd"] for p in result.pairs], marker=".", label="|Δd| (GT alignment)")
-            ax.plot([p["frame"] for p in result.pairs], [p["all"]["relu_de"] for p in result.pairs], marker=".", label="ReLU(Δe)")
-        if result.self_pairs:
-            ax.plot([p["frame"] for p in result.self_pairs], [p["abs_dd"] for p in result.self_pairs], marker=".", ls="--", label="|Δd| self-consistency")
-        ax.set_xlabel("frame t (pair t, t+1)")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel("px")
-        ax.set_title("Temporal consistency per frame pair")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, "per_frame_temporal.png")
-    if result.histogram is not None:
-        edges = np.asarray(result.histogram["edges"])
-        counts = np.asarray(result.histogram["counts"], dtype=np.float64)
-        fig = Figure(figsize=(7, 3.5))
-        ax = fig.add_subplot()
-        ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge")
-        if counts.any():
-            ax.set_yscale("log")
-        ax.set_xlabel("|d - d_gt| (px)")
-        ax.set_ylabel("pixels")
-        ax.set_title(f"Error histogram (all frames; {plural(result.histogram['overflow'], 'pixel')} > {edges[-1]:g} px)")
-        ax.grid(alpha=0.3)
-        save(fig, "error_hist.png")
-    return written
-
-
-def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
-    lines = ["# tcstereo evaluation", ""]
-    inputs = result.inputs
-    for key in ("pred", "gt", "occ", "noc", "oov", "flow", "poses", "calib", "max_disp"):
-        if inputs.get(key) is not None:
-            lines.append(f"- {key}: `{inputs[key]}`")
-    lines += [f"- frames: {result.summary.get('n_frames', 0)}", ""]
-    lines += ["Pooling: EPE is the mean of per-frame means; rates are pixel-weighted over all frames; "
-              "temporal metrics are means over all valid pixels of all consecutive pairs.", "", HOLE_RULE, ""]
-    for title, header, rows in summary_tables(result):
-        lines += [f"## {title}", ""] + markdown_table(header, rows)
-    for note in result.notes:
-        lines.append(f"> {note}")
-    if result.notes:
-        lines.append("")
-    if plots:
-        lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
-    if result.frames:
-        temporal = {p["frame"]: p for p in result.pairs}
-        header = ["frame", "EPE", ">1px %", ">3px %", "D1 %"] + (["|Δd|", "ReLU(Δe)"] if temporal else [])
-        rows = []
-        for f in result.frames:
-            a = f["all"]
-            row = [str(f["frame"]), format_cell(a["epe"]), format_cell(a["bad1"], 2), format_cell(a["bad3"], 2), format_cell(a["d1"], 2)]
-            if temporal:
-                p = temporal.get(f["frame"])
-                row += [format_cell(p["all"]["abs_dd"]), format_cell(p["all"]["relu_de"])] if p else ["–", "–"]
-            rows.append(row)
-        lines += ["## Per frame (all pixels)", ""] + markdown_table(header, rows)
-    return "\n".join(lines)
-
-
-_PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")  # what _plot_files can write
-
-
-def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
-    """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, all or none
-    (:func:`~tcstereo_cli.io.atomic.atomic_files`: a full disk leaves an earlier report whole).
-
-    Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
-    (with pairs), ``error_hist.png`` (with ground truth); those this result has none of are
-    removed, so the folder holds one evaluation. A run's folder is refused (its report.md).
-
-    Returns:
-        the written paths.
-    Raises:
-        OutputError: the folder or a file cannot be written.
-    """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: output path exists and is not a folder")
-    if (out / RUN_JSON).is_file():
-        raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
-                          f"choose another -o (such as {out / 'eval'})")
-    plots = _plot_files(result, out)
-    metrics = json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n"
-    report = _report_markdown(result, list(plots))
-    written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
-    for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not
-        if out / name not in plots and (out / name).is_file():
-            (out / name).unlink()
-    return written

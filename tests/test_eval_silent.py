@@ -18,7 +18,8 @@ from click.testing import CliRunner
 
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.evaluation import HOLE_RULE, evaluate, write_report
+from tcstereo_cli.eval_report import write_report
+from tcstereo_cli.evaluation import HOLE_RULE, evaluate
 from tcstereo_cli.io.disparity import write_pfm
 from tcstereo_cli.metrics import temporal_metrics
 from test_evaluation import CALIB, H, W, gt_disp, make_sequence

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.evaluation import evaluate, write_report
+from tcstereo_cli.eval_report import write_report
+from tcstereo_cli.evaluation import evaluate
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.io.poses import Trajectory, write_tum
 from tcstereo_cli.metrics import temporal_metrics
@@ -414,7 +415,7 @@ def test_temporal_metrics_refuse_a_middlebury_disparity_offset(tmp_path: Path) -
 
 def test_format_cell_is_one_rule_for_eval_and_bench_tables() -> None:
     """bench kept its own: numpy NaN printed 'nan' there and '–' in eval's tables."""
-    from tcstereo_cli.evaluation import format_cell
+    from tcstereo_cli.eval_report import format_cell
 
     assert [format_cell(v) for v in (None, np.float32("nan"), float("inf"), 5, np.int64(7), 1.23456)] == [
         "–", "–", "–", "5", "7", "1.235"]

@@ -84,7 +84,8 @@ def command(
     --poses and a calibration: the self-consistency |Δd| of the predictions.
     With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
     """
-    from tcstereo_cli.evaluation import check_prediction_path, evaluate, write_report
+    from tcstereo_cli.eval_report import write_report
+    from tcstereo_cli.evaluation import check_prediction_path, evaluate
 
     check_prediction_path(pred)  # a file given as PRED (its calib.json) is said before what the options lack
     # a file is passed on as a path so that error messages can name it
@@ -121,7 +122,7 @@ def _print_tables(result: EvalResult) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from tcstereo_cli.evaluation import summary_tables
+    from tcstereo_cli.eval_report import summary_tables
     from tcstereo_cli.wording import plural
 
     console = Console()
