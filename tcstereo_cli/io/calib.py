@@ -48,10 +48,12 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   image_transport's ``/stereo/left/image_raw/compressed`` ``/stereo/left/camera_info``:
   :func:`~tcstereo_cli.io.rosbag.image_topic_parts`). Images on ``image_rect...`` topics are
   rectified: the calibration comes from the two ``P`` (whose principal points must agree, as
-  for OpenCV's ``P1 P2``). Others are raw: the rig is the cameras'
+  for OpenCV's ``P1 P2``), for frames of the camera_info's ``width`` x ``height`` (scaled to
+  frames of another size, as a camera_info YAML's is). Others are raw: the rig is the cameras'
   ``K``, ``D`` (``distortion_model`` plumb_bob, rational_polynomial or equidistant) and the pose
   that their rectification ``R`` and ``P`` imply (``X_rect = R X_cam``, the right rectified camera
-  at ``P[:, 3] / f`` from the left one, so ``R = R_r^T R_l``, ``T = R_r^T t``).
+  at ``t = (P_r[:, 3] - P_l[:, 3]) / f`` from the left one, so ``R = R_r^T R_l``, ``T = R_r^T t``).
+  Two image topics in one namespace, which share one camera_info, are refused.
 * **ROS** ``camera_info`` YAML of the **right** camera: ``projection_matrix`` ``[fx 0 cx Tx;
   0 fy cy 0; 0 0 1 0]`` with ``Tx = -fx * baseline``. The left camera's file has ``Tx = 0``
   and no baseline; the error says so. It is the rectification: a file with lens distortion or
@@ -853,13 +855,31 @@ def _camera_info(msg: Any, topic: str, path: Path) -> dict[str, Any]:
             "size": (int(msg.width), int(msg.height))}
 
 
-def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration | StereoRig:
-    """The calibration of a ROS bag's two views, from their ``camera_info`` topics (module docstring)."""
+def _read_bag(path: Path, topics: tuple[str, ...] | None) -> tuple[StereoCalibration | StereoRig, CalibrationFacts]:
+    """The calibration of a ROS bag's two views, from their ``camera_info`` topics (module
+    docstring), and its :class:`CalibrationFacts`: of rectified views, the frame size their
+    camera_info states (:func:`_rectified_info_size`), which a run scales the calibration from as
+    it does a camera_info YAML's; a rig's size is the rig's own (:attr:`StereoRig.image_size`).
+
+    The rig's pose between the cameras comes from the difference of the two ``P``'s 4th columns,
+    ``K' t`` (ROS: ``Tx = -fx' * B`` of the right camera's, 0 for a left camera's, which may not be 0
+    where both are given from a third camera), as :func:`_calib_from_projections` takes it.
+
+    Raises:
+        InputError: what :func:`~tcstereo_cli.io.rosbag.view_topics` raises; both views in one
+            namespace, whose one camera_info cannot calibrate both; no camera_info beside a view;
+            what :func:`_camera_info`, :func:`_check_views_in_order`, :func:`_calib_from_projections`,
+            :func:`_rectified_info_size`, :func:`_same_cameras` and :class:`StereoRig` raise.
+    """
     from tcstereo_cli.io import rosbag
 
     views = rosbag.view_topics(path, topics)
     parts = [rosbag.image_topic_parts(t) for t in views]
     info_topics = [f"{namespace}/camera_info" for namespace, _ in parts]
+    if info_topics[0] == info_topics[1]:
+        raise InputError(f"{path}: the views {views[0]} and {views[1]} both resolve to the same camera_info topic "
+                         f"{info_topics[0]} (a camera's is the one in its image topic's namespace), which holds one "
+                         "camera's calibration, not the pair's; give the calibration as a file (--calib FILE)")
     found = rosbag.first_messages(path, info_topics)
     missing = [t for t in info_topics if t not in found]
     if missing:
@@ -868,13 +888,32 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration |
     left, right = (_camera_info(found[t], t, path) for t in info_topics)
     _check_views_in_order(path, views, info_topics, left["P"], right["P"])
     if all(name.startswith("image_rect") for _, name in parts):
-        return _calib_from_projections(left["P"], right["P"], path, (f"{info_topics[0]}'s P", f"{info_topics[1]}'s P"))
+        calib = _calib_from_projections(left["P"], right["P"], path, (f"{info_topics[0]}'s P", f"{info_topics[1]}'s P"))
+        return calib, CalibrationFacts(image_size=_rectified_info_size(path, info_topics, left["size"], right["size"]))
     _same_cameras(path, left["size"], right["size"], left["lens"], right["lens"])
-    P_r = right["P"]
-    t_rect = np.array([P_r[0, 3] / P_r[0, 0], P_r[1, 3] / P_r[1, 1], P_r[2, 3]])
+    P_l, P_r = left["P"], right["P"]
+    d = P_r[:, 3] - P_l[:, 3]  # K' t: the right rectified camera's offset from the left one
+    t_rect = np.array([d[0] / P_r[0, 0], d[1] / P_r[1, 1], d[2]])
     R_rel = right["R"].T @ left["R"]
-    return _rig(path, left["K"], left["D"], right["K"], right["D"], R_rel, right["R"].T @ t_rect, left["size"],
-                left["lens"])
+    rig = _rig(path, left["K"], left["D"], right["K"], right["D"], R_rel, right["R"].T @ t_rect, left["size"],
+               left["lens"])
+    return rig, CalibrationFacts()
+
+
+def _rectified_info_size(path: Path, info_topics: list[str], left: tuple[int, int],
+                         right: tuple[int, int]) -> tuple[int, int] | None:
+    """``(H, W)`` of the frames the camera_info of a bag's rectified views states (``width``,
+    ``height``, given ``(W, H)``: ``left``, ``right``), as :func:`stated_image_size` reads a
+    camera_info YAML's; None where neither states one (0, unset).
+
+    Raises:
+        InputError: the two state different sizes (a rectified pair's views have one).
+    """
+    stated = {(h, w) for w, h in (left, right) if w > 0 and h > 0}
+    if len(stated) > 1:
+        raise InputError(f"{path}: {info_topics[0]} is for {left[0]}x{left[1]} images and {info_topics[1]} for "
+                         f"{right[0]}x{right[1]} ones; the two views of a rectified pair have one size")
+    return next(iter(stated), None)
 
 
 def _check_views_in_order(path: Path, views: tuple[str, str], info_topics: list[str], P_left: np.ndarray,
@@ -899,7 +938,8 @@ class CalibrationFacts:
         disparity_offset: the disparity offset it declares (a Middlebury ``doffs``), 0 for the others
             (:func:`disparity_offset`).
         image_size: ``(H, W)`` of the frames a rectified calibration says it was made for, or None
-            (:func:`stated_image_size`).
+            (:func:`stated_image_size`; a bag's, its camera_info's ``width`` and ``height``:
+            :func:`_read_bag`).
         notes: what to warn about how it is read (:func:`rectified_and_rig_notes`), each worded to
             follow the file's name, which it leaves out (``holds the unrectified rig ...``): whoever
             shows one names the file (:func:`named_note`).
@@ -948,14 +988,16 @@ class _Contents:
             self._storage = None
 
 
-def _read_container(path: Path, topics: tuple[str, ...] | None) -> StereoCalibration | StereoRig | None:
-    """The calibration of a ROS bag or an ASL ``mav0`` folder; None for any other path (a file of text)."""
+def _read_container(path: Path, topics: tuple[str, ...] | None
+                    ) -> tuple[StereoCalibration | StereoRig, CalibrationFacts] | None:
+    """The calibration of a ROS bag or an ASL ``mav0`` folder, and its :class:`CalibrationFacts` (a
+    bag's: :func:`_read_bag`; none of a ``mav0`` folder); None for any other path (a file of text)."""
     from tcstereo_cli.io.rosbag import is_bag
 
     if is_bag(path):
         return _read_bag(path, topics)
     if path.is_dir() and (path / "cam0" / "sensor.yaml").is_file():
-        return _read_asl(path)
+        return _read_asl(path), CalibrationFacts()
     return None
 
 
@@ -1123,7 +1165,7 @@ def read_calibration_or_rig(
     p = Path(path)
     found = _read_container(p, topics)
     if found is not None:
-        return found
+        return found[0]
     with _Contents(p) as contents:
         return _calibration(contents, frames)
 
@@ -1132,7 +1174,8 @@ def read_calibration_file(
     path: str | Path, topics: tuple[str, ...] | None = None, frames: str | Path | None = None
 ) -> tuple[StereoCalibration | StereoRig, CalibrationFacts]:
     """:func:`read_calibration_or_rig` and the :class:`CalibrationFacts` of the file, which is read
-    (opened and parsed) once for both. A bag or an ASL folder states no facts.
+    (opened and parsed) once for both. Of a bag, the frame size its rectified views' camera_info
+    states (:func:`_read_bag`); an ASL folder states no facts.
 
     Raises:
         InputError: as :func:`read_calibration_or_rig`, and a Middlebury file whose ``doffs`` is
@@ -1141,14 +1184,15 @@ def read_calibration_file(
     p = Path(path)
     found = _read_container(p, topics)
     if found is not None:
-        return found, CalibrationFacts()
+        return found
     with _Contents(p) as contents:
         return _calibration(contents, frames), _facts(contents)
 
 
 def calibration_facts(path: str | Path) -> CalibrationFacts:
     """The :class:`CalibrationFacts` of a calibration file whose calibration the caller holds already,
-    the file read once; none for a path that is not a file of text (a bag, a ``mav0`` folder).
+    the file read once; none for a path that is not a file of text (a bag, whose facts
+    :func:`read_calibration_file` gives with its calibration; a ``mav0`` folder).
 
     Raises:
         InputError: as :func:`read_calibration_file` for the facts.

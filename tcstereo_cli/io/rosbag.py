@@ -5,19 +5,24 @@ per camera. :class:`BagTopicSource` is one such topic as a :class:`~tcstereo_cli
 ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``8UC1``,
 ``8UC3``, ``16UC1`` and 8-bit Bayer encodings) or ``sensor_msgs/CompressedImage`` (JPEG, PNG), with
 the messages' header stamps as the frame times (a topic whose stamps are all 0, unset by its driver,
-is timed by the bag's record times instead, with a warning). :func:`bag_view_sources` opens two topics, and
-:func:`~tcstereo_cli.io.frames.open_stereo` keeps the frames both cameras have
+is timed by the bag's record times instead, with a warning). :func:`bag_view_sources` opens two topics
+(both timed by record time when either one's stamps are all 0: the two views are paired on one clock),
+and :func:`~tcstereo_cli.io.frames.open_stereo` keeps the frames both cameras have
 (:func:`~tcstereo_cli.io.frames.pair_views`): a message without a
 partner within a third of the frame interval (a dropped frame) is left out, so that the pairs stay
 in step.
 
 Bags are read with the ``rosbags`` library (pure Python, no ROS install); it is an optional
-dependency (``pip install 'tcstereo[ros]'``).
+dependency (``pip install 'tcstereo[ros]'``). What it cannot read (a damaged bag, a message whose
+payload does not deserialise) is an :class:`~tcstereo_cli.errors.InputError` naming the bag, and the
+topic and message where one is being read (:func:`_reading`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import itertools
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -46,26 +51,103 @@ def is_bag(path: str | Path) -> bool:
     return (p.is_file() and p.suffix.lower() in BAG_SUFFIXES) or (p.is_dir() and (p / "metadata.yaml").is_file())
 
 
+def _read_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions ``rosbags`` raises for a bag it cannot read: its readers', deserialisers' and
+    type store's own, the OSError of the file, the ``sqlite3`` and ``apsw`` errors of a damaged
+    ``.db3``, and the ``struct.error``, UnicodeDecodeError and OverflowError of bytes that parse as
+    no record, and the AssertionError of its ROS 1 reader's checks of record sizes. Not
+    KeyboardInterrupt; :func:`_reading` wraps calls into rosbags alone, so that these name no
+    fault of tcstereo's code."""
+    import sqlite3
+    import struct
+
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    errors: list[type[BaseException]] = [AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError,
+                                         OSError, sqlite3.Error, struct.error, UnicodeDecodeError, OverflowError,
+                                         AssertionError]
+    try:
+        import apsw  # rosbags reads ROS 2 .db3 files with it
+
+        errors.append(apsw.Error)
+    except ImportError:  # pragma: no cover - installed with rosbags
+        pass
+    return tuple(errors)
+
+
+@contextmanager
+def _reading(where: str) -> Iterator[None]:
+    """Turn what ``rosbags`` raises for a bag it cannot read (:func:`_read_errors`) into one line,
+    ``"{where}: cannot read the bag ({its message})"``: ``where`` names the bag, and the topic and
+    message where one is being read. Wrap only calls into rosbags with it."""
+    try:
+        yield
+    except _read_errors() as err:
+        raise InputError(f"{where}: cannot read the bag ({' '.join(str(err).split()) or type(err).__name__})") from None
+
+
 def _reader(path: Path) -> Any:
     """An unopened ``rosbags`` ``AnyReader`` of the bag (ROS 2 bags without message definitions
-    read with the Humble type store)."""
+    read with the Humble type store).
+
+    Raises:
+        InputError: rosbags not installed; a bag file whose suffix is not in lower case
+            (``.BAG``), which rosbags does not recognise: rename it; what :func:`_reading` turns
+            into one line.
+    """
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise InputError(f"{path}: reading ROS bags needs the rosbags package: pip install 'tcstereo[ros]'") from None
     bag = path.parent if path.suffix.lower() in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file() else path
-    return AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    if bag.is_file() and bag.suffix != bag.suffix.lower():
+        raise InputError(f"{path}: the rosbags library reads only lower-case suffixes ({', '.join(BAG_SUFFIXES)}), "
+                         f"not {bag.suffix!r}: rename the file to {bag.with_suffix(bag.suffix.lower()).name}")
+    with _reading(str(path)):
+        return AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
 def _open(path: Path) -> Any:
-    """An opened reader, its faults as one-line :class:`InputError`s (close it when done)."""
+    """An opened reader, its faults as one-line :class:`InputError`s (:func:`_reading`; close it when done)."""
     reader = _reader(path)
-    try:
+    with _reading(str(path)):
         reader.open()
-    except Exception as err:  # rosbags raises its own reader errors, and OSError
-        raise InputError(f"{path}: cannot read the bag ({' '.join(str(err).split()) or type(err).__name__})") from None
     return reader
+
+
+def _message_name(path: Path, topic: str, i: int) -> str:
+    """How messages name message ``i`` of ``topic``: ``rec.bag /cam0/image_raw message 3``."""
+    return f"{path.name} {topic} message {i}"
+
+
+def _topic_messages(reader: Any, conns: list[Any], name: Callable[[int], str]) -> Iterator[tuple[int, int, bytes, str]]:
+    """``(i, record time ns, raw bytes, message type)`` of the messages of ``conns`` (an opened
+    ``reader``'s connections of one topic), in recorded order; a fault in reading message ``i`` is
+    :func:`_reading`'s InputError named ``name(i)``."""
+    messages = iter(reader.messages(connections=conns))
+    for i in itertools.count():
+        with _reading(name(i)):
+            item = next(messages, None)
+        if item is None:
+            return
+        conn, t_ns, raw = item
+        yield i, t_ns, raw, conn.msgtype
+
+
+def _deserialize(reader: Any, raw: bytes, msgtype: str, where: str) -> Any:
+    """The message of ``raw`` bytes, its faults (a truncated payload) :func:`_reading`'s InputError at
+    ``where``, as is a type the bag's definitions lack (a damaged definition: rosbags' type store
+    raises KeyError for it)."""
+    with _reading(where):
+        try:
+            return reader.deserialize(raw, msgtype)
+        except KeyError as err:
+            raise InputError(f"{where}: cannot read the bag (it defines no message type {err})") from None
 
 
 def image_topic_parts(topic: str) -> tuple[str, str]:
@@ -103,6 +185,32 @@ def _channels(msg: Any, msgtype: str) -> int | None:
     return None if enc not in _CHANNELS else min(_CHANNELS[enc], 3)
 
 
+def _image_layout(msg: Any, where: str) -> tuple[str, int, int, int, int, int]:
+    """``(encoding, H, W, step, bytes a sample, channels)`` of a ``sensor_msgs/Image``, read from its
+    fields without touching its pixels.
+
+    Raises:
+        InputError: an encoding :func:`_decode` does not read; a size and step its data do not hold.
+    """
+    enc, h, w, step = str(msg.encoding), int(msg.height), int(msg.width), int(msg.step)
+    if enc not in _CHANNELS and enc not in _BAYER:
+        raise InputError(f"{where}: image encoding {enc!r} is not supported "
+                         f"({', '.join(list(_CHANNELS) + list(_BAYER))})")
+    depth = 2 if enc in ("mono16", "16UC1") else 1
+    channels = _CHANNELS.get(enc, 1)
+    size = len(msg.data)
+    if h <= 0 or w <= 0 or step < w * channels * depth or size < h * step:
+        raise InputError(f"{where}: {h}x{w} {enc} image with step {step} does not fit its {size} bytes")
+    return enc, h, w, step, depth, channels
+
+
+def _same_size(where: str, i: int, size_hw: tuple[int, int], first_hw: tuple[int, int]) -> None:
+    """Refuse message ``i`` of a topic (named ``where``) whose image is not of the first's ``(H, W)``."""
+    if size_hw != first_hw:
+        raise InputError(f"{where}: image is {size_hw[1]}x{size_hw[0]} but the first is {first_hw[1]}x{first_hw[0]} "
+                         f"(frame {i})")
+
+
 def _decode(msg: Any, msgtype: str, where: str, samples: SampleRange | None = None) -> np.ndarray:
     """``[H, W, 3]`` uint8 RGB of one image message; ``samples``: the range of 16-bit samples."""
     import cv2
@@ -113,14 +221,7 @@ def _decode(msg: Any, msgtype: str, where: str, samples: SampleRange | None = No
         if img is None:
             raise InputError(f"{where}: cannot decode the compressed image ({msg.format!r})")
         return to_rgb_uint8(img, where, samples)
-    enc, h, w, step = str(msg.encoding), int(msg.height), int(msg.width), int(msg.step)
-    if enc not in _CHANNELS and enc not in _BAYER:
-        raise InputError(f"{where}: image encoding {enc!r} is not supported "
-                         f"({', '.join(list(_CHANNELS) + list(_BAYER))})")
-    depth = 2 if enc in ("mono16", "16UC1") else 1
-    channels = _CHANNELS.get(enc, 1)
-    if h <= 0 or w <= 0 or step < w * channels * depth or data.size < h * step:
-        raise InputError(f"{where}: {h}x{w} {enc} image with step {step} does not fit its {data.size} bytes")
+    enc, h, w, step, depth, channels = _image_layout(msg, where)
     rows = data[: h * step].reshape(h, step)[:, : w * channels * depth]
     if depth == 2:
         img = rows.view(">u2" if msg.is_bigendian else "<u2").astype(np.uint16).reshape(h, w)
@@ -136,16 +237,26 @@ def _decode(msg: Any, msgtype: str, where: str, samples: SampleRange | None = No
 class BagTopicSource(FrameSource):
     """The frames of one image topic of a bag, in recorded order, read lazily.
 
-    Opening reads the topic once (header stamps and the first image's size); the messages'
-    header stamps must increase. A topic whose stamps are all 0 (:attr:`unstamped`: its driver
-    left them unset) is timed by the bag's record times, which must increase, with a warning.
+    Opening reads the topic once (header stamps, the first image's size), every message
+    deserialised, and the fields of each raw ``Image`` checked (:func:`_image_layout`: the encoding
+    and size, which must be the first's), so that these faults are found before any frame is used
+    (a compressed image's size and data are known only when it is decoded, as its frame is read).
+    The messages' header stamps must increase. A topic whose stamps are all 0 (:attr:`unstamped`:
+    its driver left them unset) is timed by the bag's record times, which must increase, with a
+    warning; so is the other view of the pair (:func:`bag_view_sources`).
 
     Attributes:
-        unstamped: whether the header stamps are all 0 and the record times time the frames.
+        unstamped: whether the header stamps are all 0.
+        by_record_time: whether the bag's record times time the frames (:attr:`unstamped`, or the
+            other view's stamps all 0).
+        clock_partner: of an :attr:`unstamped` view, the other view's topic, whose stamps are set
+            but which is timed by record time with it; None otherwise.
 
     Raises:
         InputError: a topic the bag does not hold (the message lists the image topics it does),
-            a topic of another message type, no messages, stamps that do not increase.
+            a topic of another message type, no messages, stamps that do not increase, a message
+            the bag cannot give or that does not deserialise (:func:`_reading`), an image encoding
+            not read, an image that does not fit its data or whose size is not the first's.
     """
 
     def __init__(self, path: str | Path, topic: str) -> None:
@@ -161,32 +272,57 @@ class BagTopicSource(FrameSource):
             if self.msgtype not in IMAGE_TYPES:
                 raise InputError(f"{self.path}: topic {topic} holds {self.msgtype}, not images")
             stamps, recorded, first, probe = [], [], None, SampleRange()
-            for conn, t_ns, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
+            raw_images = not self.msgtype.endswith("CompressedImage")
+            for i, t_ns, raw, msgtype in _topic_messages(reader, conns, self.name):
+                msg = _deserialize(reader, raw, msgtype, self.name(i))
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
                 recorded.append(1e-9 * t_ns)
                 if first is None:
                     first = _decode(msg, self.msgtype, self.name(0), probe)
                     self._channels = _channels(msg, self.msgtype)
+                elif raw_images:
+                    _, h, w, *_ = _image_layout(msg, self.name(i))
+                    _same_size(self.name(i), i, (h, w), first.shape[:2])
         finally:
             reader.close()
         if first is None:
             raise InputError(f"{self.path}: topic {topic} has no messages")
+        self._stamps = np.asarray(stamps, dtype=np.float64)
+        self._recorded = np.asarray(recorded, dtype=np.float64)
         self.unstamped = not any(stamps)
-        self._timestamps = _increasing_times(np.asarray(recorded if self.unstamped else stamps, dtype=np.float64),
-                                             f"{self.path}: {topic}", "recorded at" if self.unstamped else "stamped")
+        self.clock_partner: str | None = None
+        self._time_by(record=self.unstamped)
         self._size = first.shape[:2]
         self._first_peak = probe.peak if probe.peak >= 0 else None
         share_sample_range([self], None)
+
+    def _time_by(self, record: bool, because: str | None = None) -> None:
+        """Time the frames by the bag's record times (``record``) or by the header stamps; ``because``:
+        the other view, whose stamps are all 0, when that is why the record times are used.
+
+        Raises:
+            InputError: the times chosen do not increase (:func:`_increasing_times`).
+        """
+        where = f"{self.path}: {self.topic}"
+        if because is not None:
+            where += f" (timed by the bag's record times, as the header stamps of {because} are all 0)"
+        self.by_record_time = record
+        self._timestamps = _increasing_times(self._recorded if record else self._stamps, where,
+                                             "recorded at" if record else "stamped")
 
     def __len__(self) -> int:
         return len(self._timestamps)
 
     @property
     def warnings(self) -> list[str]:
-        """That the frames are timed by the bag's record times, the header stamps being all 0."""
+        """That the frames are timed by the bag's record times, the header stamps being all 0 (and,
+        where the other view's are set, that its frames are timed so too: :attr:`clock_partner`)."""
         if not self.unstamped:
             return []
+        if self.clock_partner is not None:
+            return [f"{self.path}: the header stamps of {self.topic} are all 0 (unset): its frames and those of "
+                    f"{self.clock_partner}, whose stamps are set, are timed by the bag's record (receive) times "
+                    "instead, so that both views are paired on one clock"]
         return [f"{self.path}: the header stamps of {self.topic} are all 0 (unset): its frames are timed by the "
                 "bag's record (receive) times instead"]
 
@@ -195,7 +331,7 @@ class BagTopicSource(FrameSource):
         return self._size
 
     def name(self, i: int) -> str:
-        return f"{self.path.name} {self.topic} message {i}"
+        return _message_name(self.path, self.topic, i)
 
     @property
     def display_path(self) -> str:
@@ -203,8 +339,8 @@ class BagTopicSource(FrameSource):
 
     @property
     def timestamps(self) -> np.ndarray:
-        """The messages' header stamps, seconds; their record times when the stamps are all 0
-        (:attr:`unstamped`)."""
+        """The messages' header stamps, seconds; their record times when those time the frames
+        (:attr:`by_record_time`)."""
         return self._timestamps
 
     def first_frame_peak(self) -> int | None:
@@ -220,14 +356,13 @@ class BagTopicSource(FrameSource):
         reader = _open(self.path)
         try:
             conns = [c for c in reader.connections if c.topic == self.topic]
-            for i, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
+            for i, _, raw, msgtype in _topic_messages(reader, conns, self.name):
                 if i >= stop:
                     return
                 if i >= start and (i - start) % stride == 0:
-                    img = _decode(reader.deserialize(raw, conn.msgtype), self.msgtype, self.name(i), self.samples)
-                    if img.shape[:2] != self._size:
-                        raise InputError(f"{self.name(i)}: image is {img.shape[1]}x{img.shape[0]} but the first "
-                                         f"is {self._size[1]}x{self._size[0]} (frame {i})")
+                    img = _decode(_deserialize(reader, raw, msgtype, self.name(i)), self.msgtype, self.name(i),
+                                  self.samples)
+                    _same_size(self.name(i), i, img.shape[:2], self._size)
                     yield i, img
         finally:
             reader.close()
@@ -289,16 +424,17 @@ def view_topics(path: str | Path, topics: tuple[str, ...] | None = None) -> tupl
 
 def first_messages(path: str | Path, topics: list[str]) -> dict[str, Any]:
     """The first message of each of ``topics`` that the bag holds, deserialised (a topic the bag
-    lacks is missing from the result)."""
-    reader = _open(Path(path))
+    lacks is missing from the result); one that cannot be read is :func:`_reading`'s InputError."""
+    p = Path(path)
+    reader = _open(p)
     try:
         out: dict[str, Any] = {}
         for topic in topics:
             conns = [c for c in reader.connections if c.topic == topic]
             if not conns:  # (rosbags reads every topic when given none)
                 continue
-            for conn, _, raw in reader.messages(connections=conns):
-                out[topic] = reader.deserialize(raw, conn.msgtype)
+            for i, _, raw, msgtype in _topic_messages(reader, conns, lambda i: _message_name(p, topic, i)):
+                out[topic] = _deserialize(reader, raw, msgtype, _message_name(p, topic, i))
                 break
         return out
     finally:
@@ -307,14 +443,23 @@ def first_messages(path: str | Path, topics: list[str]) -> dict[str, Any]:
 
 def bag_view_sources(path: str | Path, topics: tuple[str, ...] | None = None) -> tuple[BagTopicSource, BagTopicSource]:
     """The left and right views of a bag, from the topics of :func:`view_topics`, not yet paired
-    by stamp (:func:`~tcstereo_cli.io.frames.pair_views` does that).
+    by time (:func:`~tcstereo_cli.io.frames.pair_views` does that). Where one view's header stamps
+    are all 0 (:attr:`BagTopicSource.unstamped`) and the other's are set, both are timed by the
+    bag's record times: the stamps (capture times) and the record times (receive times) are two
+    clocks, a transport latency apart, and paired across them the frames would be paired wrongly.
 
     Raises:
-        InputError: what :func:`view_topics` and :class:`BagTopicSource` raise.
+        InputError: what :func:`view_topics` and :class:`BagTopicSource` raise; record times of
+            the stamped view that do not increase (:func:`_increasing_times`).
     """
     p = Path(path)
     topics = view_topics(p, topics)
-    return BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
+    views = BagTopicSource(p, topics[0]), BagTopicSource(p, topics[1])
+    if views[0].unstamped != views[1].unstamped:
+        stamped, unstamped = views if views[1].unstamped else views[::-1]
+        stamped._time_by(record=True, because=unstamped.topic)
+        unstamped.clock_partner = stamped.topic
+    return views
 
 
 def bag_views(left: FrameSource, right: FrameSource) -> dict[str, list[Any]] | None:
