@@ -100,7 +100,8 @@ class VoxelFusion:
         finite = np.isfinite(pts).all(axis=1)
         pts, col = pts[finite], col[finite]
         self.n_not_finite += int(len(finite) - len(pts))
-        cell = np.floor(pts / self.voxel_m)
+        with np.errstate(over="ignore"):  # a tiny voxel_m: a far point's cell overflows to inf, off the grid below
+            cell = np.floor(pts / self.voxel_m)
         on_grid = ((cell >= -_OFFSET) & (cell < _OFFSET)).all(axis=1)
         pts, col, cell = pts[on_grid], col[on_grid], cell[on_grid]
         self.n_clouds += 1

@@ -8,9 +8,10 @@ destroys nothing the fusion reads or a run recorded, reads the clouds with
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import click
 
@@ -22,7 +23,9 @@ from tcstereo_cli.cli.outputs import (
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.disparity import file_kind
 from tcstereo_cli.run_folder import frame_stem, run_folder_of
-from tcstereo_cli.run_report import read_run_settings, unfinished_run_note
+from tcstereo_cli.run_report import (
+    read_run_input_indices, read_run_left_inputs, read_run_settings, unfinished_run_note,
+)
 from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
@@ -53,8 +56,17 @@ def _refuse_camera_run(run_dir: Path, named: Path) -> None:
                          "run it with --ply --ply-frame world to fuse them")
 
 
-def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
-    """The clouds of the frames the run at ``run_dir`` finished, in its ``ply/`` (given as
+def _frame_of(run_dir: Path, name: str) -> int | None:
+    """The frame whose cloud the run at ``run_dir`` names ``name`` (``000012.ply`` -> 12, as
+    :func:`~tcstereo_cli.run_folder.frame_stem` names it); None for another name (``fused.ply``)."""
+    stem = Path(name).stem
+    if not (stem.isascii() and stem.isdigit()):
+        return None
+    return int(stem) if name == frame_stem(run_dir, "ply", int(stem)).with_suffix(".ply").name else None
+
+
+def _run_clouds(run_dir: Path, folder: Path) -> dict[int, Path]:
+    """``{frame: cloud}`` of the frames the run at ``run_dir`` finished, in its ``ply/`` (given as
     ``folder``): ``NNNNNN.ply`` by the frames its run.json lists, not any other ``.ply`` put there,
     with a warning naming the frames whose cloud is gone (deleted since)
     (:func:`~tcstereo_cli.cli.outputs.finished_frame_files`).
@@ -62,14 +74,70 @@ def _run_clouds(run_dir: Path, folder: Path) -> list[Path]:
     Raises:
         InputError: the run record cannot be read, or no finished frame has its cloud.
     """
-    numbered = (p for p in folder.glob("*.ply") if p.stem.isascii() and p.stem.isdigit())
-    written = {int(p.stem): p for p in numbered
-               if p.name == frame_stem(run_dir, "ply", int(p.stem)).with_suffix(".ply").name and p.is_file()}
+    written = {k: p for p in folder.glob("*.ply") if (k := _frame_of(run_dir, p.name)) is not None and p.is_file()}
     found = finished_frame_files(run_dir, folder, written, "cloud", lambda _missing, kept: (
         f"the other {plural(kept, 'cloud')} {inflect(kept, 'is', 'are')} fused"))
     if found is None:
         raise InputError(f"{run_dir / 'run.json'}: unreadable run record")
-    return list(found.values())
+    return dict(found)
+
+
+def _run_of_cloud(path: Path) -> tuple[Path, int | None] | None:
+    """``(the tcstereo run, frame)`` whose ``ply/`` folder holds the cloud file ``path`` once
+    symbolic links are followed (a link named ``c0.ply`` to ``RUN/ply/000000.ply`` is frame 0 of
+    RUN), the frame None for a file the run did not name (:func:`_frame_of`); None for a cloud of
+    no run. A link's run is given resolved, another file's as the user wrote its folder
+    (:func:`~tcstereo_cli.run_folder.run_folder_of`)."""
+    real = path.resolve() if path.is_symlink() else path
+    run_dir = run_folder_of(real.parent, ("ply",), itself=False)
+    return None if run_dir is None else (run_dir, _frame_of(run_dir, real.name))
+
+
+def _input_identity(settings: dict[str, Any]) -> str:
+    """What tells the inputs of two runs apart (their ``settings.inputs``): each view's fingerprint
+    (the path where a run recorded none), the stereo layout and the bag's topics, as one string."""
+    inputs = settings.get("inputs") if isinstance(settings.get("inputs"), dict) else {}
+    views = [inputs.get(v) if isinstance(inputs.get(v), dict) else {} for v in ("left", "right")]
+    return json.dumps([[v.get("fingerprint") or v.get("path") for v in views], inputs.get("stereo_layout"),
+                       inputs.get("bag")], sort_keys=True, default=str)
+
+
+class _World(NamedTuple):
+    """The world frame the clouds of a run are in: ``key`` equal for runs in one world, and what it is, in words."""
+
+    key: tuple[Any, ...]
+    said: str
+
+
+def _world_of(run_dir: Path) -> _World:
+    """The world of the clouds of the run at ``run_dir`` (its ``settings.poses``): with ``--poses
+    auto``, the camera of its first frame (``settings.frames.start``) of its input
+    (:func:`_input_identity`); with a pose file, that file's world, known by its contents' sha256
+    (its path where the run recorded none)."""
+    settings = read_run_settings(run_dir) or {}
+    poses = settings.get("poses") if isinstance(settings.get("poses"), dict) else {}
+    if poses.get("source") == "auto":
+        start = (settings.get("frames") or {}).get("start")
+        left = ((settings.get("inputs") or {}).get("left") or {}).get("path")
+        return _World(("auto", _input_identity(settings), start),
+                      f"its own first frame (--poses auto), frame {start} of {left}")
+    sha = poses.get("sha256")
+    return _World(("file", sha or poses.get("path")),
+                  f"that of the pose file {poses.get('path')}" + (f" (sha256 {sha[:12]}...)" if sha else ""))
+
+
+def _refuse_another_world(run_dir: Path, first: Path) -> None:
+    """Raise an :class:`InputError` naming both runs when the clouds of the run at ``run_dir`` are
+    in another world than those of the run ``first`` (:func:`_world_of`): fused, the same surface
+    would lie in two places."""
+    world, first_world = _world_of(run_dir), _world_of(first)
+    if world.key == first_world.key:
+        return
+    why = f"{world.said}, and the world of {first} is {first_world.said}"
+    if world.said == first_world.said:  # one input, one first frame, but its files changed between the runs
+        why = f"{world.said}, as is that of {first}, but their inputs' files differ (settings.inputs fingerprint)"
+    raise InputError(f"{run_dir}: the world of its clouds is {why}; clouds of two worlds cannot be fused (runs of "
+                     "one pose file share its world; a --poses auto run's is its own first frame)")
 
 
 def _not_a_regular_file(path: Path) -> str | None:
@@ -106,27 +174,51 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
     """The ``.ply`` files named by ``inputs``: files, folders of them, or ``tcstereo run`` folders
     (their ``ply/``, which must be in world coordinates, and there the clouds of the frames the run
     finished, :func:`_run_clouds`, with a warning naming the frames whose cloud is gone). A run's
-    ``ply/`` folder, or a file in it, is held to the same rule as the run. A cloud reached twice
-    (the same file given twice, or a folder and a file in it; compared as files, so a link or a
-    hard link is the file it names) is refused: it would count as two clouds for ``--min-frames``
-    and weigh twice in the averages."""
+    ``ply/`` folder, or a file in it, also through a symbolic link to the file
+    (:func:`_run_of_cloud`), is held to the same rule as the run. Refused, naming both:
+
+    * a cloud reached twice (the same file given twice, or a folder and a file in it; compared as
+      files, so a link or a hard link is the file it names);
+    * one input frame from two runs (:func:`_input_identity` and the frame's left input index:
+      runs of one input whose frames overlap, ``--start 0`` and ``--start 3``);
+    * runs whose clouds are in two worlds (:func:`_refuse_another_world`).
+
+    Each of the first two would count as two clouds for ``--min-frames`` and weigh twice in the
+    averages; the third would put one surface in two places."""
     files: list[Path] = []
     given_by: dict[tuple[int, int], tuple[int, Path]] = {}  # cloud identity -> (the input that named it first, as)
+    frame_of: dict[tuple[str, int], tuple[Path, Path]] = {}  # (input, left input frame) -> (run, cloud)
     runs: dict[Path, Path] = {}  # resolved -> as named
+    inputs_of: dict[Path, tuple[str, dict[int, int]]] = {}  # resolved run -> (its input, {frame: left input frame})
 
     def check_run(run_dir: Path, named: Path) -> None:
         if run_dir.resolve() not in runs:
             _refuse_camera_run(run_dir, named)
+            if runs:
+                _refuse_another_world(run_dir, next(iter(runs.values())))
             runs[run_dir.resolve()] = run_dir
             if (note := unfinished_run_note(run_dir, "the clouds of those are fused")) is not None:
                 warn(note)
 
+    def check_frame(run_dir: Path, frame: int, path: Path) -> None:
+        if run_dir.resolve() not in inputs_of:  # read once a run: a long run's record is large
+            inputs_of[run_dir.resolve()] = (_input_identity(read_run_settings(run_dir) or {}),
+                                            read_run_input_indices(run_dir))
+        identity, left_of = inputs_of[run_dir.resolve()]
+        left = left_of.get(frame, frame)
+        key = (identity, left)
+        if key in frame_of and frame_of[key][0].resolve() != run_dir.resolve():
+            other, other_path = frame_of[key]
+            name = read_run_left_inputs(run_dir).get(frame)
+            raise InputError(f"{path}: input frame {left}{f' ({name})' if name else ''} is in both {other} "
+                             f"({other_path.name}) and {run_dir}; each input frame can be fused only once: leave "
+                             "one run out, or fuse runs of other frames (--start, --end, --stride)")
+        frame_of[key] = (run_dir, path)
+
     for k, item in enumerate(inputs):
+        found: dict[Path, tuple[Path, int | None] | None] = {}  # cloud -> (its run, frame) or None
         if item.is_file():
-            run_dir = run_folder_of(item.parent, ("ply",), itself=False)
-            if run_dir is not None:
-                check_run(run_dir, item)
-            found = [item]
+            found = {item: _run_of_cloud(item)}
         elif not item.is_dir() and os.path.lexists(item):
             raise InputError(f"{item}: {_not_a_regular_file(item)}, not a regular file; a cloud is a .ply file")
         elif not item.is_dir():
@@ -139,12 +231,12 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
                 run_dir = run_folder_of(item, ("ply",), itself=False)
             if run_dir is not None:
                 check_run(run_dir, item)
-                found = _run_clouds(run_dir, folder)
+                found = {path: (run_dir, frame) for frame, path in _run_clouds(run_dir, folder).items()}
             else:
-                found = _folder_clouds(folder)
+                found = {path: _run_of_cloud(path) for path in _folder_clouds(folder)}
             if not found:
                 raise InputError(f"{folder}: no .ply files")
-        for path in found:
+        for path, of_run in found.items():
             key = _identity(path)
             if key in given_by:
                 first_k, first_path = given_by[key]
@@ -156,6 +248,10 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
                     raise InputError(f"{item}: given twice; each cloud can be fused only once")
                 raise InputError(f"{path}: given twice (by {first} and by {item}); each cloud can be fused only once")
             given_by[key] = (k, path)
+            if of_run is not None:
+                check_run(of_run[0], path)
+                if of_run[1] is not None:
+                    check_frame(of_run[0], of_run[1], path)
         files += found
     return _Clouds(files, list(runs.values()))
 
@@ -187,19 +283,24 @@ def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, in
 
 
 def _beyond_the_grid(fusion: VoxelFusion) -> str:
-    """Where the grid of ``fusion`` ends, and what reaches farther."""
-    return (f"farther than {fusion.reach_m:,.1f} m from the origin along an axis, beyond the voxel grid "
+    """Where the grid of ``fusion`` ends (to 6 significant digits, so that a tiny or huge ``--voxel``
+    keeps them: ``20,971.5``, ``1.04858e-304``), and what reaches farther."""
+    return (f"farther than {fusion.reach_m:,.6g} m from the origin along an axis, beyond the voxel grid "
             f"(2^20 voxels of {fusion.voxel_m:g} m); a larger --voxel reaches farther")
 
 
 def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
     """Say how many points ``fusion`` left out, for a coordinate that is not finite and beyond its
-    grid; raise an :class:`InputError` when no point of the ``n_files`` clouds was kept."""
+    grid; raise an :class:`InputError` when no point of the ``n_files`` clouds was kept: all beyond
+    the grid, none finite, or none at all (clouds of 0 vertices)."""
+    clouds = f"the {plural(n_files, 'cloud')} {inflect(n_files, 'holds', 'hold')}"
     if fusion.n_kept == 0 and fusion.n_beyond:
         finite = " with finite coordinates" if fusion.n_not_finite else ""
         raise InputError(f"every point{finite} of the {plural(n_files, 'cloud')} lies {_beyond_the_grid(fusion)}")
+    if fusion.n_kept == 0 and fusion.n_not_finite:
+        raise InputError(f"{clouds} no point with finite coordinates")
     if fusion.n_kept == 0:
-        raise InputError(f"the {plural(n_files, 'cloud')} hold no point with finite coordinates")
+        raise InputError(f"{clouds} no points")
     if fusion.n_not_finite:
         warn(f"{plural(fusion.n_not_finite, 'point')} left out: {inflect(fusion.n_not_finite, 'it has', 'they have')} "
              "a coordinate that is not a finite number (NaN or inf)")

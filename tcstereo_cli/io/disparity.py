@@ -507,17 +507,21 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
 
 
 _PLY_TYPES = {"float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8", "uchar": "u1", "uint8": "u1"}
+_PLY_COLOURS = ("red", "green", "blue")
 
 
 def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Read a binary little-endian PLY point cloud (as :func:`write_ply` writes it).
 
     Returns:
-        ``(points [N, 3] float32, colors [N, 3] uint8 or None)``.
+        ``(points [N, 3] float32, colors [N, 3] uint8 or None)``; colours only when ``red green
+        blue`` are all there.
     Raises:
         InputError: missing, unreadable or non-regular file, another PLY flavour (ASCII, big-endian,
-            faces, property types other than float, double and uchar), a property declared twice,
-            no ``x y z``, or fewer bytes than the header promises.
+            faces, property types other than float, double and uchar), a ``red``, ``green`` or
+            ``blue`` that is not uchar (float colours have no one scale: 0..1 or 0..255), a property
+            declared twice, no ``x y z``, fewer bytes than the header promises, or a finite double
+            coordinate beyond float32 (:func:`_ply_points`).
     """
     p = Path(path)
     raw = read_regular(p, "point cloud")
@@ -539,6 +543,9 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         elif words[:1] == ["property"]:
             if len(words) != 3 or words[1] not in _PLY_TYPES:
                 raise InputError(f"{p} line {lineno}: property {line!r} is not float, double or uchar")
+            if words[2] in _PLY_COLOURS and _PLY_TYPES[words[1]] != "u1":
+                raise InputError(f"{p} line {lineno}: the colour {words[2]!r} is {words[1]}; only uchar colours "
+                                 "(0 to 255) are read")
             if words[2] in declared:
                 raise InputError(f"{p} line {lineno}: property {words[2]!r} is declared twice (first on line "
                                  f"{declared[words[2]]})")
@@ -553,10 +560,29 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise InputError(f"{p}: {plural(n, 'vertex', 'vertices')} of {plural(dtype.itemsize, 'byte')} announced, "
                          f"{plural(len(body), 'byte')} {inflect(len(body), 'follows', 'follow')}")
     rec = np.frombuffer(body, dtype=dtype, count=n)
-    points = np.stack([rec[a] for a in "xyz"], axis=1).astype(np.float32)
-    colour = ("red", "green", "blue")
-    colors = np.stack([rec[c] for c in colour], axis=1).astype(np.uint8) if set(colour) <= set(names) else None
-    return points, colors
+    colors = np.stack([rec[c] for c in _PLY_COLOURS], axis=1) if set(_PLY_COLOURS) <= set(names) else None
+    return _ply_points(p, rec), colors
+
+
+def _ply_points(p: Path, rec: np.ndarray) -> np.ndarray:
+    """``[N, 3]`` float32 ``x y z`` of the vertices ``rec`` of the PLY file ``p``. NaN and inf stay
+    NaN and inf (``tcstereo fuse`` leaves such points out, counted).
+
+    Raises:
+        InputError: a double coordinate that is finite but beyond the range of float32
+            (``|v| > 3.4e38``), naming the first such vertex (counted from 1): as float32 it would
+            become inf, and be called not finite.
+    """
+    points = np.stack([rec[a] for a in "xyz"], axis=1)
+    with np.errstate(over="ignore"):
+        narrow = points.astype(np.float32)
+    too_large = np.isfinite(points) & ~np.isfinite(narrow)
+    if too_large.any():
+        vertex, axis = (int(k[0]) for k in np.nonzero(too_large))
+        raise InputError(f"{p}: vertex {vertex + 1} of {len(points)} has {'xyz'[axis]} = {points[vertex, axis]:g}, "
+                         f"beyond the range of float32 (+-{float(np.finfo(np.float32).max):.3g}) the clouds are "
+                         "read in")
+    return narrow
 
 
 def frame_number(path: str | Path) -> int | None:
