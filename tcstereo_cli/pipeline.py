@@ -359,8 +359,9 @@ def _calibration_warnings(config: RunConfig, calib: StereoCalibration | None, in
 
 
 def _from_file(source: str | None, text: str) -> str:
-    """``text`` (a message about the calibration) prefixed with the file it came from, when known."""
-    return f"{source}: {text}" if source else text
+    """``text`` (a message about the calibration) prefixed with the file it came from, when known (a
+    calibration given as ``--fx ... --baseline``, source ``"flags"``, came from none)."""
+    return f"{source}: {text}" if source and source != "flags" else text
 
 
 def _rig_file_notes(source: str | None, facts: CalibrationFacts) -> list[str]:
@@ -535,9 +536,10 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
 
 #: what a ``--resume`` refused for a changed input or other settings suggests instead
 _FRESH = "use --overwrite for a fresh run, or another -o"
-#: settings that say what an input holds, recorded since a run first was: ``--resume`` compares each
-#: with a run that recorded it (a changed file is refused), and takes a run recorded without it
-_CONTENT_SETTINGS = ("poses.sha256", "inputs.left.fingerprint", "inputs.right.fingerprint")
+#: settings recorded since a run first was, which say what an input holds (``--resume`` refuses a
+#: changed file) or what the method is (``method.temporal``: whether its frames use the frame
+#: before): ``--resume`` compares each with a run that recorded it, and takes a run recorded without it
+_CONTENT_SETTINGS = ("poses.sha256", "inputs.left.fingerprint", "inputs.right.fingerprint", "method.temporal")
 
 
 def _input_files(view: FrameSource) -> list[Path]:
@@ -915,6 +917,7 @@ def run_sequence(
         run_json = config.out_dir / RUN_JSON
         previous = read_run_json(run_json) if config.resume else None
         settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
+        settings["method"]["temporal"] = bool(getattr(method, "temporal", True))  # report.md reads it
         settings["method"]["network_size"] = None if network_size is None else list(network_size)
 
         per_frame: dict[int, dict[str, Any]] = {}
@@ -1026,8 +1029,9 @@ def run_sequence(
                         dropped = _drop_pose_file(doubt, int(pose_check.doubted_from), cloud_world is not None)
                         doc["poses"] = dropped
                         _say(doc, warn, [dropped["warning"]])
-                        for k, record in per_frame.items():  # the doubted frames before: without the file's poses
-                            if k >= int(dropped["dropped_from"]) and record.pop("pose_doubted", False):
+                        for k, record in per_frame.items():  # the frames before, from the first that disagreed:
+                            if k >= int(dropped["dropped_from"]):  # without the file's poses, as a resume takes them
+                                record.pop("pose_doubted", None)
                                 record["pose_dropped"] = True
                     # without the file's poses once it is found wrong; while it is in doubt, from a fresh
                     # state (nothing warped by the doubted motion) but with its pose, which the next frame

@@ -184,9 +184,9 @@ _DOUBTED = "from a fresh state, as the pose file's motion to it disagreed with t
 _FIRST = "the first frame"
 
 
-def _why_single(record: dict[str, Any], first: int) -> str:
+def _why_single(record: dict[str, Any], first: int | None = None) -> str:
     """Why the frame of ``record`` (one of run.json's ``per_frame``) ran with no temporal state;
-    ``first`` is the run's first frame."""
+    ``first`` is the run's first frame (None: not known, none is called the first)."""
     if record.get("pose_restart"):
         return _RESTARTED
     if record.get("pose_dropped"):
@@ -206,7 +206,7 @@ def fallback_summary(doc: dict[str, Any]) -> str | None:
     fell = [f for f in frames if (f.get("info") or {}).get("fallback")]
     if not fell:
         return None
-    why = [_why_single(f, -1) for f in fell]
+    why = [_why_single(f) for f in fell]
     coverage = [float(f["info"]["coverage"]) for f, w in zip(fell, why)
                 if w == _COVERAGE and f["info"].get("coverage") is not None]
     covered = f", median coverage {statistics.median(coverage):.2f}" if coverage else ""
@@ -298,7 +298,8 @@ def render_run_report(doc: dict[str, Any]) -> str:
                 lines.append(f"Median disparity of the frames: {min(medians):.2f} to {max(medians):.2f} px "
                              f"(median {statistics.median(medians):.2f}); the lowest 1st percentile of a frame "
                              f"{lo:.2f} px, the highest 99th {hi:.2f} px.")
-        if s.get("poses") and not s["method"].get("options", {}).get("single_frame"):
+        per_frame_method = s["method"].get("options", {}).get("single_frame") or s["method"].get("temporal") is False
+        if s.get("poses") and not per_frame_method:  # a network without the temporal path runs each frame alone
             lines += _single_frames_section(frames)
     outputs = s["outputs"]
     files = [f"`disp/` ({', '.join(outputs['formats'])})"]

@@ -385,6 +385,9 @@ def test_a_network_without_the_temporal_path_is_run_and_resumed_as_per_frame(ste
             in result.output)
     doc = json.loads((out / "run.json").read_text())
     assert [r["info"]["temporal"] for r in doc["per_frame"]] == [False] * 4
+    assert doc["settings"]["method"]["temporal"] is False
+    # no section on frames that lost a temporal state: it never had one ("with no state from the frame before: 1, 2, 3")
+    assert "Frames without a temporal state" not in (out / "report.md").read_text()
     (out / "disp" / "000002.npy").unlink()
     from tcstereo_cli.methods.tcstereo import TCStereoMethod
 

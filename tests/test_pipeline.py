@@ -256,6 +256,9 @@ def test_an_implausible_calibration_is_warned_about_and_recorded(stereo_sequence
                  warn=heard.append)
     assert heard == ["the baseline is 0.0002 m; if it was given in metres where millimetres are read (Middlebury's "
                      "baseline=), depth and point clouds come out 1000x too near"]
+    heard.clear()  # given as flags (--fx ... --baseline): no file to name ("flags: the baseline is ...")
+    run_sequence(_config(seq, tmp_path / "flags", calib=odd, calib_source="flags"), warn=heard.append)
+    assert heard[0].startswith("the baseline is 100 m; if the calibration is in millimetres") and len(heard) == 2
     heard.clear()  # the calibration of frames half as large (32x24): the point sits at the top-left quarter
     run_sequence(_config(seq, tmp_path / "half", calib=good.scaled(0.5)), warn=heard.append)
     assert heard == ["the principal point (15.5, 11.5) lies far from the centre of the 64x48 frames, where a lens's "

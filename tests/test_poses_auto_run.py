@@ -502,6 +502,12 @@ def test_a_pose_file_the_images_contradict_is_dropped_for_the_later_frames(make_
     assert heard == [doc["poses"]["warning"]]
     # knowing the decision from the start, the replay gives frame 1 no pose: its fresh state makes the same disparity
     assert [p is None for p in made[1].poses] == [False, True, True, True, True]
+    # a per-frame method (SGBM): its records say from which frame the file went unused, as poses.dropped_from
+    # does (frame 1 was left unmarked, no frame of SGBM being doubted)
+    run_sequence(_config(seq, tmp_path / "sgbm", auto_poses=False, trajectory=inverted))
+    sgbm = json.loads((tmp_path / "sgbm" / "run.json").read_text())
+    assert sgbm["poses"]["dropped_from"] == 1
+    assert [r.get("pose_dropped", False) for r in sgbm["per_frame"]] == [False, True, True, True, True]
     again = json.loads((out / "run.json").read_text())
     assert again["per_frame"][4] == {**doc["per_frame"][4], "ms": again["per_frame"][4]["ms"]}
 
