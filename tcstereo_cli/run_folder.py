@@ -206,12 +206,15 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
     A folder that holds an earlier run (a tcstereo run's ``run.json``, :func:`run_record`) needs
     ``overwrite``; that run's outputs are then replaced, unless one of ``inputs`` is among them. A
     folder that holds those names but no run (a dataset's ``disp/``, another tool's ``run.json``)
-    is refused, and so is an input folder itself (``-o`` the left frames' folder: the run's record and
-    folders would lie among its frames).
+    is refused, and so is an input folder itself, or a glob's (``-o`` the left frames' folder: the
+    run's record and folders would lie among its frames).
     """
     for item in inputs:
-        if item is not None and str(item) != "-" and Path(item).is_dir() and Path(item).resolve() == out.resolve():
-            raise OutputError(f"-o {out} is the input folder {item}: the run's files would lie among its frames; "
+        if item is None or str(item) == "-":
+            continue
+        folder = Path(item) if Path(item).is_dir() else Path(item).parent if any(c in str(item) for c in "*?[") else None
+        if folder is not None and folder.is_dir() and folder.resolve() == out.resolve():  # a folder, a glob's folder
+            raise OutputError(f"-o {out} is the input folder {folder}: the run's files would lie among its frames; "
                               "choose another -o")
     taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if os.path.lexists(out / name)] if out.is_dir() else []
     if resume or not taken:

@@ -78,8 +78,7 @@ def test_a_frame_number_written_with_other_zeros_or_a_name_in_two_formats_is_one
     shutil.copy(tmp_path / "padded" / "000002.png", tmp_path / "padded" / "2.png")
     with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path / 'padded' / '000002.png'))} and "
                                          rf"{re.escape(str(tmp_path / 'padded' / '2.png'))} have the same "
-                                         r"frame number 2; keep one, or give a quoted glob of one kind "
-                                         rf"\('{re.escape(str(tmp_path / 'padded' / '*.png'))}'\)$"):
+                                         r"frame number 2; keep one$"):  # no glob of one suffix takes one
         open_frames(tmp_path / "padded")
     (tmp_path / "named").mkdir()
     for name in ("a.png", "b.png"):

@@ -101,6 +101,11 @@ def test_an_input_folder_as_output_is_refused_leaving_it_as_it_was(stereo_sequen
         view = seq.left if out != seq.right else seq.right
         assert result.output == (f"Error: -o {out} is the input folder {view}: the run's files would lie among its "
                                  "frames; choose another -o\n")
+    # the frames given as a glob: the glob's folder (the reviewer's 'gl/*.png' -o gl ran, exit 0)
+    result = CliRunner().invoke(cli, ["run", str(seq.left / "*.png"), str(seq.right / "*.png"), "--calib",
+                                      str(seq.calib), "--method", "sgbm", "-q", "-o", str(seq.left), "--no-video"])
+    assert result.output == (f"Error: -o {seq.left} is the input folder {seq.left}: the run's files would lie among "
+                             "its frames; choose another -o\n")
     assert _files(seq.left) == before
 
 

@@ -558,8 +558,9 @@ class ImageFilesSource(_StoredFrames):
         if (twice := _one_frame_twice(files)) is not None:
             first, second, shared = twice
             kinds = Counter(f.suffix for f in files if f.parent == first.parent)
-            raise InputError(f"{first} and {second} have the same {shared}; keep one, or give a quoted glob of one kind "
-                             f"('{first.parent / ('*' + kinds.most_common(1)[0][0])}')")
+            glob = (f", or give a quoted glob of one kind ('{first.parent / ('*' + kinds.most_common(1)[0][0])}')"
+                    if first.suffix != second.suffix else "")  # of one suffix, no glob takes one of them
+            raise InputError(f"{first} and {second} have the same {shared}; keep one{glob}")
         self.path = path
         self.skipped = list(skipped)
         times = timestamps_from_names(files)
