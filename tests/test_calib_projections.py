@@ -78,8 +78,9 @@ def test_a_vertical_rig_s_projections_are_refused_as_the_rig_reader_refuses_it(t
     """A vertical rig's P2 = [f 0 cx 0; 0 f cy -f * B; 0 0 1 0] said 'baseline must be positive
     (metres), got -0.0'; it says what the rig reader says of a vertical rig."""
     vertical = _file_storage(tmp_path / "vertical.yml", P1=P_LEFT, P2=np.hstack([K, [[0], [-22.85], [0]]]))
-    assert _refusal(vertical) == (f"{vertical}: P1 and P2 put the right camera 0.2 along y and 0 along x from the left "
-                                  "one (P[1,3] 0 and -22.85): the stereo rig is vertical; tcstereo needs a left-right rig")
+    assert _refusal(vertical) == (f"{vertical}: P1 and P2 put the right camera 0.2 m along y and 0 m along x from "
+                                  "the left one (P[1,3] 0 and -22.85): the stereo rig is vertical; tcstereo needs a "
+                                  "left-right rig")
 
 
 def test_the_same_projection_twice_is_refused_for_its_zero_baseline(tmp_path):

@@ -87,8 +87,8 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               show_default=True,
               help="Significant bits of 16-bit images (10- and 12-bit cameras store their samples in 16-bit "
                    "files): 2^bits - 1 is white. auto: 8, 10, 12 or 16, the smallest that holds the "
-                   "largest sample of the first frame used (--start), or of the first frame after it "
-                   "that shows the scene when that one is black.")
+                   "largest sample of the first frame used (--start), or, when that one is black, of "
+                   "the first of the next 60 that shows the scene.")
 @calibration_options
 @pose_options(auto=True)
 @click.option("--method", default=None, callback=_check_method,

@@ -263,8 +263,8 @@ def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path,
     # length (P[1,3] = fy * t_y + cy * t_z, whose share of t_z is left out, as KITTI's baseline leaves out cx * t_z)
     off_axis = {"y": float(d[1]) / K[1, 1], "z": float(d[2])}
     if abs(off_axis["y"]) > abs(baseline):
-        raise InputError(f"{path}: {pair} put the right camera {abs(off_axis['y']):.3g} along y and {abs(baseline):.3g} "
-                         f"along x from the left one (P[1,3] {P_left[1, 3]:g} and {P_right[1, 3]:g}): the stereo rig is "
+        raise InputError(f"{path}: {pair} put the right camera {abs(off_axis['y']):.3g} m along y and "
+                         f"{abs(baseline):.3g} m along x from the left one (P[1,3] {P_left[1, 3]:g} and {P_right[1, 3]:g}): the stereo rig is "
                          "vertical; tcstereo needs a left-right rig")
     if baseline < 0:
         raise InputError(f"{path}: the projection matrices give a baseline of {baseline:.6g} m: the right camera lies "

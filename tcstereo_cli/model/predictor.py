@@ -210,7 +210,7 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     ``"auto"``: CUDA -> bf16 if supported, else fp16; CPU -> bf16 if
     :func:`cpu_has_fast_bf16`, else fp32. Explicit values are returned unchanged. The
     reference runs fp16 autocast on CUDA (SPEC section 1); ``"fp16"`` is that, with 10
-    mantissa bits to bf16's 8 and bf16's range traded for them.
+    stored mantissa bits to bf16's 7 and bf16's range traded for them.
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
