@@ -258,7 +258,7 @@ class BenchResult:
             "started": self.started,
             "finished": self.finished,
             "settings": {
-                "quick": c.quick, "frames": c.frames, "size": list(c.size), "device": c.device,
+                "quick": c.quick, "frames": c.frames, "size": list(c.size) if c.synth else None, "device": c.device,
                 "precision": c.precision, "compile": c.compile, "methods": list(c.methods), "synth": list(c.synth),
                 "synth_seeds": {p: SYNTH_SEEDS[p] for p in c.synth}, "data": [str(d) for d in c.data],
                 "weights": c.weights, "raft_weights": c.raft_weights, "raft_iters": list(c.raft_iters),
@@ -684,7 +684,18 @@ def _evaluation(run_dir: Path, seq: BenchSequence) -> tuple[dict[str, Any] | Non
     pairs = [{"frame": p["frame"], "next": p["next"], "abs_dd": p["all"]["abs_dd"], "relu_de": p["all"]["relu_de"],
               **({"abs_dd_occ": p["occ"]["abs_dd"], "relu_de_occ": p["occ"]["relu_de"]} if "occ" in p else {})}
              for p in ev.pairs]
-    return acc, temp, pairs, list(ev.notes)
+    return acc, temp, pairs, [_bench_note(note, seq) for note in ev.notes]
+
+
+def _bench_note(note: str, seq: BenchSequence) -> str:
+    """An eval note as bench says it: eval's advice to pass ``--poses`` / ``--calib``, which bench
+    does not take, becomes what to put in the sequence folder."""
+    if not note.startswith("temporal metrics skipped: they need"):
+        return note
+    missing = [what for what, absent in (("poses (poses_tum.txt or poses_kitti.txt)", seq.poses is None),
+                                         ("a calibration (calib.json)", seq.calib is None)) if absent]
+    return (f"temporal metrics skipped: they need {' and '.join(missing) or 'poses and a calibration'} in the "
+            f"sequence folder {seq.root}")
 
 
 def _row_base(spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
@@ -726,7 +737,9 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
         row.update(status="skipped", reason=spec.skip)
         return row
     if spec.uses_poses and (seq.poses is None or seq.calib is None):
-        row.update(status="skipped", reason="needs poses and calib.json in the sequence folder")
+        lacks = " and ".join(n for n, absent in (("poses_tum.txt (or poses_kitti.txt)", seq.poses is None),
+                                                 ("calib.json", seq.calib is None)) if absent)
+        row.update(status="skipped", reason=f"needs {lacks} in the sequence folder")
         return row
     run_dir = config.out_dir / "runs" / seq.name / spec.key
     if run_dir.exists():
@@ -915,6 +928,16 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
     ]
 
 
+def _settings_text(s: dict[str, Any]) -> str:
+    """The frames a bench ran, from its ``settings``: ``"640x480, 20 frames per sequence"`` of
+    generated sequences, else the first frames of each given one (the sizes are the sequences')."""
+    given = f"the first {s['frames']} frames of each sequence given (or fewer)"
+    if s.get("size") is None:  # --no-synth: no size was generated, and a given sequence may have fewer frames
+        return given
+    generated = f"{s['size'][0]}x{s['size'][1]}, {s['frames']} frames per generated sequence"
+    return f"{generated}; {given}" if s.get("data") else generated
+
+
 def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
     from tcstereo_cli.eval_report import markdown_table  # one markdown-table writer in the project
 
@@ -925,8 +948,8 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
     gpu = f", GPU {m['gpu']['name']}" if m.get("gpu") else ""
     lines += [f"- machine: {m['cpu']} ({m['cpu_cores']} cores{gpu}), device `{m['device']}`, torch {m['torch']} "
               f"({m['torch_threads']} threads)",
-              f"- settings: {s['size'][0]}x{s['size'][1]}, {s['frames']} frames per sequence, median time after "
-              f"{s['warmup_frames']} warm-up frames{', quick run' if s['quick'] else ''}"]
+              f"- settings: {_settings_text(s)}, median time after {s['warmup_frames']} warm-up frames"
+              f"{', quick run' if s['quick'] else ''}"]
     for dtype, r in doc["matmul"].items():
         lines.append(f"- sustained {dtype} matrix-multiply rate: {r['flop_per_s'] / 1e9:.0f} GFLOP/s "
                      f"(n={r['n']}, median of {len(r['samples'])})")
@@ -1013,8 +1036,8 @@ PLOTS: tuple[_PlotSpec, ...] = (
 
 def _why_no_panel(rows: list[dict[str, Any]], seq: dict[str, Any], spec: _PlotSpec) -> str:
     """Why sequence ``seq`` (whose result rows are ``rows``) has no panel in ``spec``'s plot."""
-    if not any(r["status"] == "ok" for r in rows):
-        return "no method ran on it"
+    if not any(r["status"] == "ok" for r in rows):  # skipped, failed, or ran and failed to be scored
+        return "no method was run and scored on it"
     if seq["gt"] is None:
         return "it has no ground truth (disp/)"
     prefix = spec.skipped_note

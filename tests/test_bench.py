@@ -151,6 +151,24 @@ def test_config_validation(tmp_path: Path) -> None:
     assert SYNTH_SEEDS == {"easy": 9001, "hard": 9002}
 
 
+def test_a_given_sequence_s_settings_and_missing_poses_are_said_as_bench_takes_them(
+        sgbm_bench: tuple[Path, Path, dict], tmp_path: Path) -> None:
+    """With --no-synth, results.md said "640x480, 20 frames per sequence" (the generator's defaults);
+    a sequence folder without poses had its rows told to "pass --poses FILE", which bench does not take."""
+    seq_root, out, doc = sgbm_bench
+    assert doc["settings"]["size"] is None
+    assert "- settings: the first 3 frames of each sequence given (or fewer), median time after 2 warm-up" in (
+        out / "results.md").read_text()
+    bare = tmp_path / "bare"
+    shutil.copytree(seq_root, bare)
+    for name in ("poses_tum.txt", "poses_kitti.txt"):
+        (bare / name).unlink(missing_ok=True)
+    result = run_bench(BenchConfig(out_dir=tmp_path / "out", methods=("sgbm",), synth=(), data=(bare,), frames=3))
+    (row,) = result.rows
+    assert f"temporal metrics skipped: they need poses (poses_tum.txt or poses_kitti.txt) in the sequence folder {bare}" \
+        in row["notes"], row["notes"]
+
+
 def test_missing_weights_are_skipped_with_reason(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
     config = BenchConfig(out_dir=tmp_path / "out", methods=("sgbm", "tcstereo"), synth=(), data=(stereo_sequence.root,),
                          weights=tmp_path / "nope.pt", frames=2)
@@ -301,7 +319,7 @@ def test_cli_refuses_what_no_method_can_run_and_fails_when_no_row_ran(tmp_path: 
     bad.write_bytes(b"not a checkpoint")
     res = runner.invoke(cli, ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--methods", "tcstereo-single",
                               "--weights", str(bad), "--frames", "2", "-q", "-o", str(tmp_path / "b")])
-    assert res.exit_code == 1 and "no method ran on any sequence (1 rows failed or were skipped)" in res.output, res.output
+    assert res.exit_code == 1 and "no method was run and scored on any sequence (1 row failed or was skipped)" in res.output, res.output
     assert (tmp_path / "b" / "results.json").is_file()  # the tables that say why are written
 
 

@@ -14,6 +14,7 @@ import click
 from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
+from tcstereo_cli.wording import inflect, plural
 
 
 def _parse_methods(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -149,7 +150,8 @@ def command(
     click.echo(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}")
     statuses = [row.get("status") for row in result.to_dict()["results"]]
     if statuses and "ok" not in statuses:  # the tables say why each row failed or was skipped
-        raise click.ClickException(f"no method ran on any sequence ({len(statuses)} rows failed or were skipped)")
+        raise click.ClickException(f"no method was run and scored on any sequence ({plural(len(statuses), 'row')} "
+                                   f"failed or {inflect(len(statuses), 'was', 'were')} skipped)")
 
 
 def _print_tables(result: object) -> None:
