@@ -948,7 +948,8 @@ def _markdown(doc: dict[str, Any], plots: list[Path]) -> str:
     gpu = f", GPU {m['gpu']['name']}" if m.get("gpu") else ""
     lines += [f"- machine: {m['cpu']} ({m['cpu_cores']} cores{gpu}), device `{m['device']}`, torch {m['torch']} "
               f"({m['torch_threads']} threads)",
-              f"- settings: {_settings_text(s)}, median time after {s['warmup_frames']} warm-up frames"
+              f"- settings: {_settings_text(s)}, median time after {s['warmup_frames']} warm-up frames (over all "
+              f"frames of a sequence of no more)"
               f"{', quick run' if s['quick'] else ''}"]
     for dtype, r in doc["matmul"].items():
         lines.append(f"- sustained {dtype} matrix-multiply rate: {r['flop_per_s'] / 1e9:.0f} GFLOP/s "
