@@ -830,6 +830,9 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     device = str(resolve_device(config.device))
     seqs = prepare_sequences(config, progress)  # checks the --data folders before it makes OUT
     specs = plan_methods(config)
+    # an earlier bench's record no longer describes the run folders this one replaces: withdrawn before
+    # the first is, so that a rerun stopped midway leaves no results listing a folder it wiped
+    earlier = _withdraw_record(config.out_dir)
     machine = {**machine_info(device), "device": device, "versions": software_versions()}
     rows = []
     for seq in seqs:
@@ -846,7 +849,7 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     for row in measured:
         _add_efficiency(row, matmul)
     result = BenchResult(config, seqs, specs, rows, matmul, machine, started, utc_now(), command)
-    write_outputs(result)
+    write_outputs(result, earlier)
     return result
 
 
@@ -1135,13 +1138,23 @@ def _retire(out: Path, stale: set[Path]) -> None:
             path.parent.rmdir()
 
 
-def write_outputs(result: BenchResult) -> list[Path]:
+def _withdraw_record(out: Path) -> dict[str, Any] | None:
+    """Remove the ``results.json`` and ``results.md`` an earlier bench left in ``out`` and return
+    that record (:func:`_read_record`; None for none), whose plots and run folders
+    :func:`write_outputs` retires once the new ones are written."""
+    earlier = _read_record(out)
+    if earlier is not None:
+        for name in ("results.json", "results.md"):
+            (out / name).unlink(missing_ok=True)
+    return earlier
+
+
+def write_outputs(result: BenchResult, earlier: dict[str, Any] | None = None) -> list[Path]:
     """Write ``results.json``, ``plots/*.png`` (those with data) and ``results.md`` into
     ``result.config.out_dir``, all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`), then
-    remove what an earlier bench there wrote and this one did not (:func:`_retire`); returns the
-    written paths."""
+    remove what the ``earlier`` bench there wrote (its record, :func:`_withdraw_record`) and this
+    one did not (:func:`_retire`); returns the written paths."""
     out = result.config.out_dir
-    earlier = _read_record(out)
     doc = result.to_dict()
     plots = _plots(doc, out / "plots")
     results = json.dumps(doc, indent=2, allow_nan=False) + "\n"

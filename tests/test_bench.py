@@ -460,6 +460,31 @@ def test_a_rerun_into_the_same_folder_leaves_only_its_own_outputs(tmp_path: Path
     assert (out / "data").is_dir()  # the cache stays
 
 
+def test_a_rerun_stopped_midway_leaves_no_results_listing_what_it_wiped(tmp_path: Path, monkeypatch,
+                                                                        sgbm_bench: tuple[Path, Path, dict]) -> None:
+    """Ctrl-C in a rerun after a method's run folder was wiped left the earlier results.json and
+    results.md listing that run as ok (the audit's EPE 3.064 for a folder of one frame)."""
+    import tcstereo_cli.bench as bench
+
+    seq_root, earlier, _ = sgbm_bench
+    out = tmp_path / "out"
+    shutil.copytree(earlier, out, symlinks=True)
+    run_one = bench._run_one
+
+    def stopped(config, spec, seq):  # noqa: ANN001, ANN202 - the run folder is wiped, then Ctrl-C
+        shutil.rmtree(config.out_dir / "runs" / seq.name / spec.key, ignore_errors=True)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench, "_run_one", stopped)
+    config = BenchConfig(out_dir=out, methods=("sgbm",), synth=(), data=(seq_root,), frames=3)
+    with pytest.raises(KeyboardInterrupt):
+        run_bench(config)
+    assert not (out / "results.json").exists() and not (out / "results.md").exists()
+    monkeypatch.setattr(bench, "_run_one", run_one)
+    run_bench(config)  # the rerun after it writes them again
+    assert json.loads((out / "results.json").read_text())["results"][0]["status"] == "ok"
+
+
 def test_options_that_do_not_apply_are_refused(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
     """--size with --no-synth, --weights / --raft-weights without their methods and the network options
     with sgbm alone were accepted and silently did nothing."""
