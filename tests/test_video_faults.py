@@ -139,7 +139,9 @@ def test_a_signal_while_ffmpeg_starts_leaves_no_ffmpeg_and_no_temporary(tmp_path
         signal.raise_signal(signum)  # handled here, inside Popen(), unless held off
         started.append(0)
 
-    previous = signal.signal(signal.SIGTERM, _as_ctrl_c)
+    # both as tcstereo's commands handle them; SIGINT too, which a process started in the background of a
+    # shell without job control inherits ignored (CI launched so: the signal did nothing, and no Ctrl-C came)
+    previous = {s: signal.signal(s, _as_ctrl_c) for s in (signal.SIGTERM, signal.SIGINT)}
     monkeypatch.setattr(subprocess.Popen, "_execute_child", signalled_after_fork)
     try:
         with pytest.raises(KeyboardInterrupt):
@@ -149,7 +151,8 @@ def test_a_signal_while_ffmpeg_starts_leaves_no_ffmpeg_and_no_temporary(tmp_path
         assert not Path(f"/proc/{pid}").exists()  # ffmpeg has exited and been waited for
         assert list(tmp_path.iterdir()) == []
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         for pid in started[:1]:  # an ffmpeg the writer left running: reaped here, not by a later test
             try:
                 os.kill(pid, signal.SIGKILL)
