@@ -320,3 +320,28 @@ def test_the_cli_names_the_sequences_left_out_for_being_shorter_than_frames(tmp_
             f"the first {data / 'b'} (1 frame)")
     assert res.output.splitlines()[0] == note
     assert res.output.count("warning:") == 1
+
+
+def test_an_out_folder_that_holds_no_run_is_refused_leaving_its_files(tmp_path: Path, seq_dir_u: Path) -> None:
+    """A folder of the user's train.csv, val.csv and config.json (or the data folder itself, or a
+    finished run whose checkpoints/ was deleted) was trained into, exit 0: val.csv deleted, the others
+    and model.pt written over. A folder holding only what a run writes before its first checkpoint
+    (one stopped that early) is still trained into."""
+    from tcstereo_cli.errors import OutputError
+
+    out = tmp_path / "other"
+    out.mkdir()
+    for name in ("train.csv", "val.csv", "config.json", "precious.txt"):
+        (out / name).write_text("mine")
+    before = {p.name: p.read_text() for p in out.iterdir()}
+    with pytest.raises(OutputError) as err:
+        train(_config(seq_dir_u, steps=1), out, quiet=True)
+    assert str(err.value) == (f"{out}: holds precious.txt, val.csv and no training state (checkpoints/last.pt); a "
+                              "run would write over them: choose an empty or new --out")
+    assert {p.name: p.read_text() for p in out.iterdir()} == before
+    started = tmp_path / "started"
+    started.mkdir()
+    for name in ("config.json", "train.csv", "log.jsonl"):
+        (started / name).write_text("{}")
+    (started / ".DS_Store").write_text("")
+    assert train(_config(seq_dir_u, steps=1), started, quiet=True).step == 1

@@ -340,6 +340,24 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+#: what a run writes before its first checkpoint: a folder holding these alone (a run stopped before it
+#: saved one) is trained into afresh
+_RUN_START_FILES = ("config.json", "train.csv", "log.jsonl")
+
+
+def _not_a_run_start(out_dir: Path) -> list[str]:
+    """The names in ``out_dir`` (sorted) that a run stopped before its first checkpoint does not
+    leave: a new run would write over a user's files there (``val.csv`` deleted, ``train.csv``
+    rewritten), the data folder given as ``--out``, or a finished run whose ``checkpoints/`` was
+    deleted (its ``model.pt`` replaced). Hidden files and an empty ``checkpoints/`` are left alone."""
+    if not out_dir.is_dir():
+        return []
+    state = _state_path(out_dir).parent
+    return sorted(p.name for p in out_dir.iterdir()
+                  if not p.name.startswith(".") and p.name not in _RUN_START_FILES
+                  and not (p == state and p.is_dir() and not any(p.iterdir())))
+
+
 def _state_path(out_dir: Path) -> Path:
     return out_dir / "checkpoints" / "last.pt"
 
@@ -836,6 +854,10 @@ def train(
         elif _state_path(out).exists():
             raise OutputError(f"{out}: already holds a training run; pass --resume to continue it "
                               "or choose another --out")
+        elif (other := _not_a_run_start(out)):
+            raise OutputError(f"{out}: holds {', '.join(other[:3])}{', ...' if len(other) > 3 else ''} and no "
+                              f"training state ({_state_path(out).relative_to(out)}); a run would write over "
+                              "them: choose an empty or new --out")
         else:
             # folders stored absolute, so that --resume works from any working directory
             config = replace(config, data=resolve_data_spec(config.data))
