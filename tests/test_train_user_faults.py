@@ -345,3 +345,19 @@ def test_an_out_folder_that_holds_no_run_is_refused_leaving_its_files(tmp_path: 
         (started / name).write_text("{}")
     (started / ".DS_Store").write_text("")
     assert train(_config(seq_dir_u, steps=1), started, quiet=True).step == 1
+
+
+def test_extending_a_run_trains_its_next_step_at_the_new_schedule_s_rate(tmp_path: Path, seq_dir_u: Path) -> None:
+    """A 3-step run extended to 5: step 4 ran at the 3-step schedule's rate (1.94175e-4 against the
+    5-step one's 1.94324e-4 in the audit's case), the optimiser's saved rate; from step 5 the new one."""
+    import csv
+
+    out = tmp_path / "run"
+    train(_config(seq_dir_u, steps=3), out, quiet=True)
+    train(replace(load_run_config(out), steps=5), out, resume=True, quiet=True)
+    with (out / "train.csv").open() as f:
+        lrs = {int(float(r["step"])): float(r["lr"]) for r in csv.DictReader(f)}
+    cfg = load_run_config(out)
+    want = [cfg.lr * loop.one_cycle_factor(s - 1, 5 + 100, cfg.pct_start) for s in (4, 5)]
+    assert [lrs[4], lrs[5]] == pytest.approx(want, rel=1e-12)
+    assert lrs[4] != pytest.approx(cfg.lr * loop.one_cycle_factor(3, 3 + 100, cfg.pct_start), rel=1e-9)

@@ -896,6 +896,10 @@ def train(
             scaler.load_state_dict(saved["scaler"])
             _set_rng_state(saved["rng"])
             start = int(saved["step"])
+            # the coming step's rate from this schedule: the optimiser holds the saved one, of the old length
+            # when --steps changed (the same value when it did not: the same expression of the same step)
+            for group, base in zip(optimizer.param_groups, scheduler.base_lrs):
+                group["lr"] = base * one_cycle_factor(start, total, config.pct_start)
         model.train()
         specs = parse_data_spec(config.data)
         sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
