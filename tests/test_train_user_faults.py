@@ -361,3 +361,20 @@ def test_extending_a_run_trains_its_next_step_at_the_new_schedule_s_rate(tmp_pat
     want = [cfg.lr * loop.one_cycle_factor(s - 1, 5 + 100, cfg.pct_start) for s in (4, 5)]
     assert [lrs[4], lrs[5]] == pytest.approx(want, rel=1e-12)
     assert lrs[4] != pytest.approx(cfg.lr * loop.one_cycle_factor(3, 3 + 100, cfg.pct_start), rel=1e-9)
+
+
+def test_a_folder_with_a_weight_that_is_no_number_and_a_resume_at_its_own_step_are_said_so(
+        tmp_path: Path, seq_dir_u: Path) -> None:
+    """``--data s1:abc`` with s1 a folder said "unknown source kind 's1'"; a stopped run resumed at
+    its own step (no step ran) printed "loss nan"."""
+    from tcstereo_cli.cli.main import cli
+
+    (tmp_path / "s1").mkdir()
+    with pytest.raises(ValueError, match=r"the weight after the folder '.*s1' must be a number, e\.g\. .*s1:2$"):
+        parse_data_spec(f"{tmp_path / 's1'}:abc")
+    out = tmp_path / "run"
+    flag, on_step = _stop_after(1)
+    train(_config(seq_dir_u, steps=3), out, quiet=True, stop=flag, on_step=on_step)
+    res = CliRunner().invoke(cli, ["train", "--out", str(out), "--resume", "--steps", "1", "-q"])
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines()[0].startswith("step 1/1  (") and res.output.splitlines()[0].endswith("loss -")

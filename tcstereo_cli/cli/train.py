@@ -164,7 +164,8 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         return
     speed = result.steps_per_s
     pace = rate_text(speed, "steps") or "-"
-    click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {result.last_train.get('loss', float('nan')):.4f}")
+    loss = result.last_train.get("loss")  # none when no step ran (a run resumed at its own step)
+    click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {'-' if loss is None else f'{loss:.4f}'}")
     if result.last_val:
         click.echo("validation: " + "  ".join(f"{k} {v:.3f}" for k, v in result.last_val.items()))
     if result.interrupted:

@@ -152,6 +152,8 @@ def parse_data_spec(text: str) -> list[DataSpec]:
             raise ValueError(f"--data: '{kind}' needs a folder, e.g. {kind}:/data/{kind}")
         elif kind in ("tartanair", "pool"):
             specs.append(DataSpec(kind, Path(folder), weight))
+        elif folder and not Path(body).exists() and Path(kind).is_dir():  # a folder, and a weight that is none
+            raise ValueError(f"--data {item!r}: the weight after the folder {kind!r} must be a number, e.g. {kind}:2")
         elif folder and re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", kind) and not Path(body).exists():
             raise ValueError(f"--data {item!r}: unknown source kind {kind!r}; the known ones are "
                              f"{', '.join(DATA_KINDS)} (or a sequence folder DIR)")
