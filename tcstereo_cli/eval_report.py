@@ -97,6 +97,15 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
     def save(fig: Figure, name: str) -> None:
         written[out / name] = figure_png(fig)
 
+    def per_frame_axes(ax: Any, xlabel: str, ylabel: str, title: str) -> None:
+        """Label a plot over frames (integer ticks), grid and legend it."""
+        ax.set_xlabel(xlabel)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+
     if result.frames:
         fig = Figure(figsize=(7, 3.5))
         ax = fig.add_subplot()
@@ -104,12 +113,7 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
         for region in ("all", "noc", "occ"):
             if region in result.frames[0]:
                 ax.plot(idx, [f[region]["epe"] for f in result.frames], marker=".", label=region)
-        ax.set_xlabel("frame")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel("EPE (px)")
-        ax.set_title("End-point error per frame")
-        ax.grid(alpha=0.3)
-        ax.legend()
+        per_frame_axes(ax, "frame", "EPE (px)", "End-point error per frame")
         save(fig, "per_frame_epe.png")
     if result.pairs or result.self_pairs:
         fig = Figure(figsize=(7, 3.5))
@@ -119,12 +123,7 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
             ax.plot([p["frame"] for p in result.pairs], [p["all"]["relu_de"] for p in result.pairs], marker=".", label="ReLU(Δe)")
         if result.self_pairs:
             ax.plot([p["frame"] for p in result.self_pairs], [p["abs_dd"] for p in result.self_pairs], marker=".", ls="--", label="|Δd| self-consistency")
-        ax.set_xlabel("frame t (pair t, t+1)")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel("px")
-        ax.set_title("Temporal consistency per frame pair")
-        ax.grid(alpha=0.3)
-        ax.legend()
+        per_frame_axes(ax, "frame t (pair t, t+1)", "px", "Temporal consistency per frame pair")
         save(fig, "per_frame_temporal.png")
     if result.histogram is not None:
         edges = np.asarray(result.histogram["edges"])
