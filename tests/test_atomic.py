@@ -225,3 +225,96 @@ def test_check_writable_removes_its_folders_when_the_check_fails(tmp_path, monke
     with pytest.raises(OutputError, match="Permission denied"):
         atomic.check_writable(tmp_path / "a" / "b" / "c.ply")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- the mode of a file written anew
+
+
+@pytest.fixture
+def umask_022():
+    """The umask 0o022 for the test (the mode of a new file is 0o644), the process's own after it."""
+    before = os.umask(0o022)
+    yield
+    os.umask(before)
+
+
+def _mode(path) -> int:
+    return os.stat(path).st_mode & 0o7777
+
+
+def _mkstemp_writer(tmp) -> None:
+    """A library that writes its file as ``tempfile.mkstemp`` makes one: mode 0o600."""
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    os.write(fd, b"data")
+    os.close(fd)
+
+
+def _rewrite(kind: str, path) -> None:
+    """``path`` written by the atomic writer ``kind``."""
+    if kind == "atomic_write":
+        with atomic_write(path, "w") as f:
+            f.write("{}\n")
+    elif kind == "atomic_save":
+        atomic_save(path, _mkstemp_writer)
+    elif kind == "atomic_dump":
+        atomic.atomic_dump(path, lambda f: f.write(b"data"))
+    else:
+        atomic_files({path: b"data"})
+
+
+@pytest.mark.parametrize("kind", ["atomic_write", "atomic_save", "atomic_dump", "atomic_files"])
+@pytest.mark.parametrize("mode", [0o600, 0o664, 0o640, 0o444])
+def test_a_rewrite_keeps_the_mode_of_the_file_it_replaces(tmp_path, umask_022, kind, mode):
+    """run.json chmod'ed to 600 (or 664) came back 644 after every rewrite: the temporary's mode."""
+    target = tmp_path / "run.json"
+    target.write_text("old")
+    target.chmod(mode)
+    _rewrite(kind, target)
+    assert _mode(target) == mode and target.read_bytes() != b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.json"]  # no temporary, no probe left
+
+
+@pytest.mark.parametrize("kind", ["atomic_write", "atomic_save", "atomic_dump", "atomic_files"])
+def test_a_new_file_gets_the_mode_the_umask_gives(tmp_path, kind):
+    """Not the 0o600 of a writer that makes its file as mkstemp does (atomic_save gave 0o600)."""
+    before = os.umask(0o027)
+    try:
+        _rewrite(kind, tmp_path / "new.bin")
+    finally:
+        os.umask(before)
+    assert _mode(tmp_path / "new.bin") == 0o640
+    assert [p.name for p in tmp_path.iterdir()] == ["new.bin"]
+
+
+def test_a_rewrite_through_a_link_keeps_the_mode_of_the_file_it_names(tmp_path, umask_022):
+    real, link = tmp_path / "real.json", tmp_path / "run.json"
+    real.write_text("old")
+    real.chmod(0o660)
+    link.symlink_to(real)
+    _rewrite("atomic_write", link)
+    assert _mode(link) == 0o660 and link.read_text() == "{}\n"
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0, reason="giving a file another owner needs root")
+def test_a_rewrite_by_root_keeps_the_owner_and_group(tmp_path, umask_022):
+    """root rewriting a user's run.json (a --resume under sudo) left it root's, 644."""
+    target = tmp_path / "run.json"
+    target.write_text("old")
+    os.chown(target, 4321, 4322)
+    target.chmod(0o600)
+    _rewrite("atomic_write", target)
+    found = os.stat(target)
+    assert (found.st_uid, found.st_gid, found.st_mode & 0o7777) == (4321, 4322, 0o600)
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0, reason="giving a file another owner needs root")
+def test_a_rewrite_through_a_link_takes_no_owner_from_the_file_it_names(tmp_path, umask_022):
+    """The link is replaced by a file of the writer's: the owner of the file it named, elsewhere, is another's."""
+    real, link = tmp_path / "theirs.json", tmp_path / "run.json"
+    real.write_text("old")
+    os.chown(real, 4321, 4322)
+    real.chmod(0o640)
+    link.symlink_to(real)
+    _rewrite("atomic_write", link)
+    found = os.stat(link)
+    assert (found.st_uid, found.st_gid, found.st_mode & 0o7777) == (os.geteuid(), os.getegid(), 0o640)

@@ -9,6 +9,13 @@ file is removed and the target is left as it was (absent, or the old version).
 Temporary names start with ``.`` (``.<stem>.tmp-<random><suffix>``) so folder
 listings that skip hidden files never pick them up.
 
+A rewrite keeps the file's permissions: the file it replaces (through a symbolic link, the
+file the link names) gives the new one its permission bits (``chmod 600 run.json`` stays 600),
+and a file that is no link its owner and group where this process may give them (root may; a
+member of the group may give the group); a new file gets the mode a file created in its folder gets, ``0o666`` less
+the umask (not the ``0o600`` of a library's ``mkstemp``). :func:`atomic_path` sets them just
+before the rename, best effort: a file system without permissions (FAT) keeps the write.
+
 Operating-system faults (full disk, no permission, read-only file system, ...)
 surface as :class:`tcstereo_cli.errors.OutputError` with the message
 ``cannot write <path>: <reason>`` (``cannot write v.mp4/x.ply: v.mp4 is a file, not a
@@ -22,6 +29,7 @@ import io
 import os
 import re
 import secrets
+import stat
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -79,6 +87,63 @@ def _create(tmp: Path) -> int:
     return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
 
 
+def _new_file_mode(target: Path) -> int | None:
+    """The permission bits a new file ``target`` gets: ``0o666`` less the umask (or what its folder's
+    default ACL gives), read as the kernel applies it, by creating and removing a hidden probe
+    beside it (named as :func:`_temporary` names it, so that one a killed process left is taken for
+    a temporary): ``os.umask`` reads the mask only by setting it, which another thread creating a
+    file meanwhile would see. None when no probe can be made."""
+    probe = _temporary(target, None)
+    try:
+        fd = _create(probe)
+    except OSError:
+        return None
+    try:
+        return stat.S_IMODE(os.fstat(fd).st_mode)
+    finally:
+        os.close(fd)
+        _remove_quietly(probe)
+
+
+def _replaced_file(target: Path) -> os.stat_result | None:
+    """The status of the regular file ``target`` names (through a link, the file it names), which
+    a rewrite replaces; None when there is none (a new file, a broken link, not a regular file)."""
+    try:
+        found = os.stat(target)
+    except OSError:
+        return None
+    return found if stat.S_ISREG(found.st_mode) else None
+
+
+def _set_permissions(tmp: Path, target: Path, own: bool) -> None:
+    """Give the temporary ``tmp`` the permissions of ``target`` (see the module docstring): those of
+    the file it replaces (the owner only of a file that is no link: a link names another file,
+    whose owner is not this one's), else, unless :func:`_create` made it (``own``: it has them
+    already), those of a new file. Best effort: a file system that keeps no permissions, or a change
+    this process may not make (another user's file), leaves what it can."""
+    old = _replaced_file(target)
+    try:
+        now = os.stat(tmp)
+        mine = (now.st_uid, now.st_gid)
+        if old is not None and hasattr(os, "chown") and (old.st_uid, old.st_gid) != mine and not target.is_symlink():
+            try:
+                os.chown(tmp, old.st_uid, old.st_gid)  # root keeps the owner too
+            except OSError:
+                if old.st_gid != now.st_gid:
+                    try:
+                        os.chown(tmp, -1, old.st_gid)  # a member of the file's group keeps the group
+                    except OSError:
+                        pass
+        if old is not None:
+            mode: int | None = stat.S_IMODE(old.st_mode) & 0o777
+        else:
+            mode = None if own else _new_file_mode(target)
+        if mode is not None and stat.S_IMODE(now.st_mode) != mode:
+            os.chmod(tmp, mode)
+    except OSError:
+        pass
+
+
 def _fsync_file(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -115,9 +180,11 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     """Yield a temporary path next to ``path``; on success rename it onto ``path``.
 
     The caller (or a library it calls) creates the file at the yielded path.
-    On a normal exit the file is ``fsync``-ed and renamed onto ``path``; on an
-    exception it is deleted and the exception propagates (``OSError`` turned
-    into :class:`OutputError`). Missing parent directories are created.
+    On a normal exit the file is ``fsync``-ed, given the permissions of the file
+    it replaces (or of a new file: ``0o666`` less the umask; see the module
+    docstring) and renamed onto ``path``; on an exception it is deleted and the
+    exception propagates (``OSError`` turned into :class:`OutputError`). Missing
+    parent directories are created.
 
     Args:
         path: the final file path.
@@ -128,7 +195,14 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
         OutputError: the directory cannot be created, the writer did not create
             the file, or the rename/fsync failed.
     """
-    target = Path(path)
+    with _replacing(Path(path), suffix, own=False) as tmp:
+        yield tmp
+
+
+@contextmanager
+def _replacing(target: Path, suffix: str | None, own: bool) -> Iterator[Path]:
+    """:func:`atomic_path`'s work; ``own``: the caller creates the temporary with :func:`_create`
+    (:func:`atomic_write`), so that a new file has its mode already."""
     tmp = _temporary(target, suffix)
     _make_folder(target)
     try:
@@ -136,6 +210,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
         if not tmp.exists():
             raise OutputError(f"cannot write {target}: the writer produced no file")
         _fsync_file(tmp)
+        _set_permissions(tmp, target, own)  # after the fsync, which opens it to read: a 0o200 file keeps its mode
         os.replace(tmp, target)
     except OSError as err:
         _remove_quietly(tmp)
@@ -194,7 +269,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
     target = Path(path)
-    with atomic_path(target) as tmp:
+    with _replacing(target, None, own=True) as tmp:
         try:
             fd = _create(tmp)
         except OSError as err:
