@@ -105,13 +105,19 @@ The preview video gets one colour range for the whole sequence (robust
 percentiles of all disparities), so it is rendered at the end from the written
 disparity files; a resumed run renders the same video. A resumed run that writes a frame removes
 the earlier video first, as it no longer shows every frame: with ``video=False`` (``--no-video``)
-none replaces it, and a warning says so; one that writes none keeps it (and its ``run.json`` record).
+none replaces it, and a warning says so. One that writes none keeps the earlier video on record
+(``run.json`` ``video``, which ``tcstereo export-video`` writing the run's own ``disparity.mp4``
+also records) and its record, as it still shows every frame; it renders one where none is on
+record, or where ``colormap`` names another colour map than the kept video's. A resume of a
+complete run that has nothing to do (no frame, pose file or video to write, ``report.md`` there)
+writes nothing: ``run.json`` (its times and versions) and ``report.md`` stay as they are.
 """
 
 from __future__ import annotations
 
 import copy
 import hashlib
+import json
 import math
 import platform
 import statistics
@@ -155,7 +161,7 @@ from tcstereo_cli.run_folder import (
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
 )
-from tcstereo_cli.run_report import RUN_JSON, disparity_stats, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats, write_run_report
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "input_fingerprint", "ply_grid_step",
@@ -211,7 +217,9 @@ class RunConfig:
         ply_step: a point cloud holds every ``ply_step``-th row and column's valid pixels
             (1: all); None: the smallest step that keeps it near :data:`PLY_MAX_POINTS` pixels
             (:func:`ply_grid_step`).
-        colormap: colour map of the preview video.
+        colormap: colour map of the preview video; None: ``turbo`` for a video rendered, and a
+            resume keeps an earlier video of any colour map (a name other than the kept video's
+            renders it again in that one).
         resume: continue the run recorded in ``out_dir/run.json``.
         overwrite: replace the run recorded in ``out_dir/run.json`` (its outputs are
             removed first); without it (or ``resume``) ``out_dir`` must hold no run outputs.
@@ -244,7 +252,7 @@ class RunConfig:
     ply_step: int | None = None
     rgb: bool = False
     video: bool = True
-    colormap: str = "turbo"
+    colormap: str | None = None
     resume: bool = False
     overwrite: bool = False
 
@@ -267,6 +275,9 @@ class RunResult:
         written: indices whose outputs this call wrote (fewer on resume).
         ms_per_frame: method time per frame of the run, milliseconds, index order.
         video: the preview, or ``None``.
+        video_kept: ``video`` is the earlier one, kept (a resume that wrote no frame), not rendered now.
+        unchanged: a resume of a complete run with nothing to do: no file was written (``run.json``
+            and ``report.md`` are the earlier run's).
         pose_ms_per_frame: with auto poses, the pose-estimation time per frame,
             milliseconds, index order (the first frame's is ~0: nothing to estimate);
             empty otherwise.
@@ -300,6 +311,8 @@ class RunResult:
     network_size: tuple[int, int] | None = None
     rectified: StereoCalibration | None = None
     bag: dict[str, list[Any]] | None = None
+    video_kept: bool = False
+    unchanged: bool = False
 
     @property
     def median_ms(self) -> float:
@@ -772,6 +785,23 @@ def _earlier_video(out_dir: Path, previous: dict[str, Any] | None) -> dict[str, 
     return video if isinstance(video, dict) and (out_dir / VIDEO_FILE).is_file() else None
 
 
+def _kept_video(config: RunConfig, record: dict[str, Any] | None) -> VideoResult | None:
+    """The earlier video of a resumed run that writes no frame (``record``, its ``run.json`` ``video``,
+    from :func:`_earlier_video`; ``tcstereo export-video`` records one too) as a :class:`VideoResult`,
+    when it stays the run's video: no frame is written anew, so it still shows them all, and
+    ``config.colormap`` is None or its own colour map. None: no video on record, a record that does
+    not say its frames and range (one edited by hand), or another colour map asked for, so that the
+    run renders its video."""
+    if record is None or config.colormap not in (None, record.get("colormap")):
+        return None
+    frames, span = record.get("frames"), record.get("range")
+    if not isinstance(frames, int) or isinstance(frames, bool) or not isinstance(span, list) or len(span) != 2:
+        return None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in span):
+        return None
+    return VideoResult(config.out_dir / VIDEO_FILE, frames, float(span[0]), float(span[1]))
+
+
 def _remove_stale_video(config: RunConfig, doc: dict[str, Any], warn: Callable[[str], None] | None) -> None:
     """Remove the earlier video of a resumed run (``doc["video"]``), as the frame about to be written
     makes it stale; without ``config.video`` (``--no-video``) no new one replaces it, and a warning says so."""
@@ -981,8 +1011,19 @@ def run_sequence(
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
                             "direct": before.get("direct", [])}
         updates = RunJsonUpdates(run_json)
-        cleanup.wrote(run_json)
-        updates.write(doc, per_frame)
+        todo = [i for i in indices if i not in per_frame]
+        need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
+        # a resume that writes no frame keeps the earlier video on record (export-video's too): it shows them all
+        kept = _kept_video(config, doc["video"]) if config.video and not todo else None
+        # a complete run resumed with nothing to do: every file is right as it is, and none is written (a
+        # record of settings spelled otherwise, or recorded before some existed, is written anew as before)
+        unchanged = (previous is not None and previous.get("complete") is True and not todo and not need_poses
+                     and (kept is not None or not config.video) and doc["video"] == previous.get("video")
+                     and json.loads(json.dumps(settings)) == previous["settings"]
+                     and (config.out_dir / REPORT_MD).is_file())
+        if not unchanged:
+            cleanup.wrote(run_json)
+            updates.write(doc, per_frame)
 
         # The poses' world for point clouds: that of the pose files. The method's poses are the
         # (rectified) camera's in that world, except auto poses of a rectified run, whose world is the
@@ -994,8 +1035,6 @@ def run_sequence(
         temporal = bool(getattr(method, "temporal", True))
         # auto poses need every earlier disparity, so every method then replays from the first frame
         replay_all = temporal or online is not None
-        todo = [i for i in indices if i not in per_frame]
-        need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
         written: list[int] = []
         replayed = 0
         pose_files: tuple[Path, Path] | None = None
@@ -1099,19 +1138,20 @@ def run_sequence(
             elif online is not None:
                 tum, kitti = doc["poses"]["files"]
                 pose_files = (config.out_dir / tum, config.out_dir / kitti)
-            video = None
-            if config.video:
+            video = kept
+            if config.video and kept is None:
                 files = {i: disp_file(config.out_dir, i, config.formats) for i in indices}
                 video = render_disparity_video(
                     files,
                     config.out_dir / VIDEO_FILE,
                     fps=source_fps(left, config.stride),
                     left=left,
-                    colormap=config.colormap,
+                    colormap=config.colormap or "turbo",
                     layout="side",
                     progress=progress,
                 )
-                doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax], "colormap": config.colormap}
+                doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
+                               "colormap": config.colormap or "turbo"}
             after = sample_warnings(samples, after=True)
             clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
             after += [clipped] if clipped is not None else []
@@ -1119,13 +1159,23 @@ def run_sequence(
                 after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
             after += empty_frame_warnings(indices, per_frame)
             _say(doc, warn, after)
-            # the report first, then the record that says the run is complete: a run stopped in
-            # between is recorded as incomplete, and --resume writes the report
-            doc["complete"] = True
-            doc["timing"]["finished"] = utc_now()
-            updates.record(doc, per_frame)
-            report = write_run_report(config.out_dir, doc)
+            if previous is not None and not (written or replayed or (config.video and kept is None)):
+                # no frame was read now (by the method, or a video rendered): what the run said reading them stands
+                earlier = previous.get("warnings")
+                doc["warnings"] += [w for w in earlier if isinstance(w, str) and w not in doc["warnings"]] \
+                    if isinstance(earlier, list) else []
+            if unchanged:  # the earlier run's report and record stay, its finishing time and versions too
+                report = config.out_dir / REPORT_MD
+            else:
+                # the report first, then the record that says the run is complete: a run stopped in
+                # between is recorded as incomplete, and --resume writes the report
+                doc["complete"] = True
+                doc["timing"]["finished"] = utc_now()
+                updates.record(doc, per_frame)
+                report = write_run_report(config.out_dir, doc)
         except BaseException as err:
+            if unchanged:  # nothing was written: the complete run's record stays right
+                raise
             doc["complete"], doc["timing"]["finished"] = False, None
             doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
             try:
@@ -1133,7 +1183,8 @@ def run_sequence(
             except OutputError:
                 pass  # the original fault (e.g. a full disk) matters more
             raise
-        updates.write(doc, per_frame)
+        if not unchanged:
+            updates.write(doc, per_frame)
         return RunResult(
             out_dir=config.out_dir,
             run_json=run_json,
@@ -1150,4 +1201,6 @@ def run_sequence(
             network_size=network_size,
             rectified=calib if rect is not None else None,
             bag=bag,
+            video_kept=kept is not None,
+            unchanged=unchanged,
         )

@@ -113,9 +113,9 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--rgb", is_flag=True, help="Also write the left frame of each output as processed (rectified, "
               "resized) to rgb/NNNNNN.png: with --depth, colour and depth images that pair up pixel for pixel.")
 @click.option("--no-video", is_flag=True, help="Skip the preview video disparity.mp4.")
-@click.option("--colormap", default="turbo", show_default=True,
-              type=click.Choice(COLORMAPS),
-              help="Colour map of the preview video.")
+@click.option("--colormap", default=None, type=click.Choice(COLORMAPS),
+              help="Colour map of the preview video (default: turbo; a --resume that writes no frame keeps "
+                   "the video there, of any colour map, unless this names another).")
 @click.option("--fill", is_flag=True, help="sgbm: fill invalid pixels from the background side of each row.")
 @click.option("--block-size", type=click.IntRange(min=1), default=None,
               help="sgbm: side of the matched window, odd pixels (default 5).")
@@ -168,7 +168,7 @@ def command(
     ply_step: int | None,
     rgb: bool,
     no_video: bool,
-    colormap: str,
+    colormap: str | None,
     fill: bool,
     block_size: int | None,
     device: str | None,
@@ -296,6 +296,8 @@ def command(
     if fell is not None:
         click.echo(f"fallbacks: {fell}")
     if result.video is not None:
-        click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px)")
-    click.echo(f"run.json:  {result.run_json}")
-    click.echo(f"report:    {result.report}")
+        kept = ", kept: it shows every frame" if result.video_kept else ""
+        click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px{kept})")
+    unchanged = " (unchanged: the run was complete)" if result.unchanged else ""
+    click.echo(f"run.json:  {result.run_json}{unchanged}")
+    click.echo(f"report:    {result.report}{unchanged}")
