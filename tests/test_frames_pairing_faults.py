@@ -4,9 +4,13 @@ must keep working.
 * A frame saved twice in a folder (``000002.png`` and ``000002.jpg``) turned pairing by number off
   and shifted every later frame by one; it is refused naming both files.
 * A damaged video that decodes one frame fewer than its header announces was offered ``--end``,
-  which paired its later frames with the other view's next ones; the mismatch names the loss.
+  which paired its later frames with the other view's next ones; the mismatch names the loss. An
+  AVI whose damaged chunk ffmpeg stepped over (reading it in file order) numbered the frames after it
+  one early, so ``--end`` paired them off by one: it is read by its index, and without an index such
+  a loss is refused whatever ``--end``.
 * A black first frame of a 16-bit stream set the sample depth to 8 bits, so every later frame of a
-  12-bit camera was clipped to white; the first frame that shows the scene sets it.
+  12-bit camera was clipped to white; the first frame that shows the scene sets it. A nearly black
+  one (sensor noise peaking at 70) still did: no frame within 8 bits decides, the first above does.
 """
 
 from __future__ import annotations
@@ -155,28 +159,111 @@ def _damage_one_frame(avi: Path, out: Path, k: int = 2) -> Path:
     return out
 
 
-def test_a_damaged_video_one_frame_short_is_named_beside_the_end_it_is_offered(tmp_path):
-    """A 6-frame MJPG .avi whose frame 2 is damaged decodes 5 frames, timed 0.1 s apart (within the
-    truncation test's tolerance of 2, no gap to pair by): the mismatch offered --end 5 alone, which
-    pairs its frames 2-4 (the file's 3-5) with the other view's 2-4. It now says what the header
-    announces beside it; --end stays offered, as an undamaged file's header may count a frame too
-    many (a 240 fps file did: its duration is rounded)."""
+def _frames_of(video: Path) -> list[np.ndarray]:
+    return [frame for _, frame in open_frames(video).iter_frames()]
+
+
+def _without_index(avi: Path, out: Path) -> Path:
+    """``avi`` with its index (``idx1``) renamed to a chunk nobody reads, as a file cut off before
+    its index was written leaves it, written to ``out``."""
+    data = bytearray(avi.read_bytes())
+    at = data.rfind(b"idx1")
+    data[at:at + 4] = b"JUNK"
+    out.write_bytes(bytes(data))
+    return out
+
+
+def test_a_damaged_avi_is_read_by_its_index_and_its_frames_keep_their_places(tmp_path):
+    """A 6-frame MJPG .avi whose frame 2's chunk header is damaged decoded 5 frames, timed 0.1 s
+    apart (no gap to pair by): ffmpeg read it in file order, stepped over the chunk and numbered the
+    file's frames 3-5 as 2-4, so the --end 5 it was offered paired them with the other view's 2-4.
+    Read by its index, every frame is where the file has it, and the views pair frame by frame."""
     good = _mjpg_avi(tmp_path / "R.avi", 6)
-    damaged = _damage_one_frame(_mjpg_avi(tmp_path / "L.avi", 6, seed=1), tmp_path / "Ld.avi")
+    whole = _mjpg_avi(tmp_path / "L.avi", 6, seed=1)
+    damaged = _damage_one_frame(whole, tmp_path / "Ld.avi")
+    left, right = open_stereo(damaged, good, end=5)
+    assert (len(left), len(right)) == (6, 6)
+    assert all(np.array_equal(a, b) for a, b in zip(_frames_of(damaged), _frames_of(whole), strict=True))
     src = open_frames(damaged)
-    assert (len(src), src.info.announced_frames, src.time_gaps().size) == (5, 6, 0)
+    np.testing.assert_allclose(src.timestamps, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert src.warnings == []
+    assert (len(src), src.info.announced_frames, src.info.demuxed_frames, src.unplaced_losses()) == (6, 6, 6, 0)
+
+
+def test_a_frame_lost_where_nothing_places_it_is_refused_whatever_the_end(tmp_path):
+    """The same damage in an AVI without its index: ffmpeg reads it in file order, 5 of the 6 frames
+    its header announces, the file's frames 3-5 as 2-4. --end 5 paired them off by one (exit 0); the
+    pair is now refused, with --end or without, naming the file and its count, and a view of it
+    alone warns."""
+    good = _mjpg_avi(tmp_path / "R.avi", 6)
+    whole = _mjpg_avi(tmp_path / "L.avi", 6, seed=1)
+    damaged = _without_index(_damage_one_frame(whole, tmp_path / "Ld.avi"), tmp_path / "Ldn.avi")
+    shifted = _frames_of(damaged)
+    assert len(shifted) == 5 and np.array_equal(shifted[2], _frames_of(whole)[3])  # what --end 5 paired with frame 2
+    lost = (f"{damaged} decoded 5 of the 6 frames its header announces, and no gap in its frame times shows where "
+            "the lost one was (a damaged file)")
+    said = f"left {lost}: from there on its frames would pair with later frames of right {good}, with or without --end"
+    for end in (5, None):
+        with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
+            open_stereo(damaged, good, end=end)
+    with pytest.raises(InputError, match=f"^right {re.escape(lost)}: from there on its frames would pair with later "
+                                         f"frames of left {re.escape(str(good))}, with or without --end$"):
+        open_stereo(good, damaged, end=5)
+    calib = _calib(tmp_path / "calib.json", 48, 64)
+    result = CliRunner().invoke(cli, ["run", str(damaged), str(good), "--calib", str(calib), "--method", "sgbm",
+                                      "--max-disp", "16", "--end", "5", "-q", "-o", str(tmp_path / "out")])
+    assert _one_error_line(result) == f"Error: {said}"
+    src = open_frames(damaged)
+    assert src.warnings == [f"{damaged}: {lost[len(str(damaged)) + 1:]}: from there on, its frame k is a later frame "
+                            "of the recording"]
+    assert (len(src), src.info.announced_frames, src.info.demuxed_frames, src.time_gaps().size) == (5, 6, 5, 0)
+    assert src.unplaced_losses() == 1
+    assert HalfFrameSource(src, "sbs", "left").announced_frames == 6  # a view cut from it announces as it does
+
+
+def test_a_last_frame_that_does_not_decode_keeps_the_end_it_is_offered(tmp_path):
+    """The last JPEG of a 6-frame .avi zeroed: ffmpeg reads its packet but cannot decode it, so the
+    5 frames before keep their places; the mismatch names the shortfall and --end 5 pairs them."""
+    good = _mjpg_avi(tmp_path / "R.avi", 6)
+    whole = _mjpg_avi(tmp_path / "L.avi", 6, seed=1)
+    data = bytearray(whole.read_bytes())
+    start = [m.start() for m in re.finditer(rb"\xff\xd8\xff", bytes(data))][5]
+    stop = data.index(b"\xff\xd9", start) + 2
+    data[start:stop] = bytes(stop - start)
+    (damaged := tmp_path / "Ld.avi").write_bytes(bytes(data))
     said = (f"left {damaged} has 5 frames but right {good} has 6 (--end 5 uses the frames both have); left {damaged} "
             "decoded 5 of the 6 frames its header announces: if one was lost (a damaged file), the frames after it "
             "pair with the other view's next")
     with pytest.raises(InputError, match=f"^{re.escape(said)}$"):
         open_stereo(damaged, good)
-    with pytest.raises(InputError, match=f"; right {re.escape(str(damaged))} decoded 5 of the 6 frames"):
-        open_stereo(good, damaged)
-    calib = _calib(tmp_path / "calib.json", 48, 64)
-    result = CliRunner().invoke(cli, ["run", str(damaged), str(good), "--calib", str(calib), "--method", "sgbm",
-                                      "--max-disp", "16", "-q", "-o", str(tmp_path / "out")])
-    assert _one_error_line(result) == f"Error: {said}"
-    assert HalfFrameSource(src, "sbs", "left").announced_frames == 6  # a view cut from it announces as it does
+    left, _ = open_stereo(damaged, good, end=5)
+    assert all(np.array_equal(a, b) for a, b in zip(_frames_of(damaged), _frames_of(whole)[:5], strict=True))
+    assert len(left) == 5
+    src = open_frames(damaged)
+    assert (len(src), src.info.announced_frames, src.info.demuxed_frames, src.unplaced_losses()) == (5, 6, 6, 0)
+
+
+def test_a_header_that_counts_a_frame_too_many_by_its_rounding_keeps_the_end_hint(tmp_path):
+    """A 4-frame 240 fps .avi lasts 0.0167 s, which ffmpeg gives as 0.02 s: 4.8 frames, announced
+    as 5. That is the header's rounding (1/100 s, a frame at 240 fps), no lost frame: --end is
+    offered as before and pairs the frames."""
+    def avi(path: Path, n: int) -> Path:
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 240, (64, 48))
+        if not writer.isOpened():
+            pytest.skip("OpenCV cannot write MJPG .avi files here")
+        for k in range(n):
+            writer.write(np.full((48, 64, 3), 40 * k, np.uint8))
+        writer.release()
+        return path
+
+    left, right = avi(tmp_path / "L.avi", 4), avi(tmp_path / "R.avi", 6)
+    with pytest.raises(InputError, match=rf"^left {re.escape(str(left))} has 4 frames but right "
+                                         rf"{re.escape(str(right))} has 6 \(--end 4 uses the frames both have\); "
+                                         r"left .* decoded 4 of the 5 "):
+        open_stereo(left, right)
+    assert len(open_stereo(left, right, end=4)[0]) == 4
+    src = open_frames(left)
+    assert (len(src), src.info.announced_frames, src.info.count_slack, src.unplaced_losses()) == (4, 5, 1, 0)
 
 
 def test_videos_of_different_lengths_that_match_their_headers_keep_the_end_hint(tmp_path):
@@ -236,6 +323,62 @@ def test_a_gray16_video_whose_first_frame_is_black_takes_its_depth_from_the_next
     assert (src.samples.bits, src.samples.peak, src.samples.reference) == (10, 1000, f"{tmp_path / 'g16.mkv'} frame 1")
     assert [int(img[0, 0, 0]) for _, img in src.iter_frames()] == [0, 249, 255]  # 1000, 1100 (clipped) of 1023
     assert src.samples.clipped == 1
+
+
+def _noise_peaking_at_70(shape: tuple[int, int] = (16, 16)) -> np.ndarray:
+    """A nearly black 16-bit frame: read noise 0-12 with two hot samples, the largest 70."""
+    noise = np.random.default_rng(0).integers(0, 13, shape).astype(np.uint16)
+    noise[3, 4], noise[9, 1] = 70, 61
+    return noise
+
+
+def test_a_nearly_black_first_frame_whose_noise_peaks_over_64_does_not_decide_the_depth(tmp_path):
+    """Frame 0 black but for sensor noise peaking at 70, then a 12-bit scene (up to 4080): frame 0
+    decided alone (70 is above the 64 a black frame stayed under), 8 bits, and every later frame was
+    clipped (2048 -> 255, 2 images clipped). No frame whose samples all fit in 8 bits decides: the
+    first holding one above 255 does, 12 bits."""
+    scene = (np.arange(256).reshape(16, 16) * 16).astype(np.uint16)  # 0 .. 4080
+    for view, top in (("l", 4080), ("r", 4000)):
+        (tmp_path / view).mkdir()
+        _gray16(tmp_path / view / "000000.png", _noise_peaking_at_70())
+        for k in (1, 2):
+            _gray16(tmp_path / view / f"{k:06d}.png", np.minimum(scene, top))
+    left, right = open_stereo(tmp_path / "l", tmp_path / "r")
+    samples = left.samples
+    assert (samples.bits, samples.peak, samples.reference) == (12, 4080, str(tmp_path / "l" / "000001.png"))
+    frames = dict(left.iter_frames())
+    assert [int(frames[1][8, 0, 0]), int(frames[1][15, 15, 0]), int(frames[0].max())] == [128, 254, 4]
+    assert left.samples.clipped == 0
+    one = open_frames(tmp_path / "l")
+    assert (one.samples.bits, one.samples.reference) == (12, str(tmp_path / "l" / "000001.png"))
+
+
+def test_a_dim_first_frame_of_8_bit_samples_in_16_bit_files_stays_8_bit(tmp_path):
+    """8-bit samples in 16-bit files whose frame 0 is dim (peak 70): no frame is above 255, so the
+    stream stays 8-bit, set by frame 0, and its frames read as their samples, nothing clipped."""
+    dim = _noise_peaking_at_70()
+    for k, frame in enumerate((dim, dim * 3, np.minimum(dim * 4, 255))):
+        _gray16(tmp_path / f"{k:06d}.png", frame)
+    src = open_frames(tmp_path)
+    assert (src.samples.bits, src.samples.peak, src.samples.reference) == (8, 70, str(tmp_path / "000000.png"))
+    frames = dict(src.iter_frames())
+    assert [int(frames[k].max()) for k in range(3)] == [70, 210, 255] and src.samples.clipped == 0
+    np.testing.assert_array_equal(frames[0][..., 0], dim)
+
+
+def test_a_frame_the_depth_look_cannot_read_is_refused_only_when_it_is_used(tmp_path):
+    """A black frame 0, then a damaged file: the look for the frame that shows the depth refused the
+    stream at open, though a run that ends before frame 1 never reads it; the frames read decide
+    (8 bits), and the damaged one is refused where it is read."""
+    _gray16(tmp_path / "000000.png", np.zeros((4, 4)))
+    (tmp_path / "000001.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(40))
+    _gray16(tmp_path / "000002.png", np.full((4, 4), 3000))
+    src = open_frames(tmp_path)
+    assert (src.samples.bits, src.samples.reference) == (8, str(tmp_path / "000000.png"))
+    assert [i for i, _ in src.iter_frames(0, 1)] == [0]
+    damaged = re.escape(str(tmp_path / "000001.png"))
+    with pytest.raises(InputError, match=rf"^{damaged}: cannot decode image \(frame 1\)"):
+        list(src.iter_frames())
 
 
 def test_sixteen_bit_frames_dark_for_longer_than_is_read_keep_the_first_frame_s_depth(tmp_path):

@@ -7,11 +7,14 @@ loaded ahead: a sequence of any length needs the memory of one frame.
 
 16-bit images are scaled to 8 bits by one :class:`SampleRange` per stream, ``round(v * 255 /
 (2**bits - 1))``. Cameras often store 10- or 12-bit samples in 16-bit files; taken as 16-bit
-they would come out nearly black. So the sample depth is read off the first frame used
-(:meth:`FrameSource.use_from`: frame 0, or a run's ``--start``): the smallest of
-:data:`AUTO_BIT_DEPTHS` that holds its largest sample (:func:`share_sample_range`; ``tcstereo
-run --bit-depth`` sets it); a black first frame (a lens cap) tells no depth, so the first of the
-next frames that shows the scene does (:func:`_scene_peak`). Both
+they would come out nearly black. So the sample depth is read off one frame, the first that shows
+it: the smallest of :data:`AUTO_BIT_DEPTHS` that holds that frame's largest sample
+(:func:`share_sample_range`; ``tcstereo run --bit-depth`` sets it). That frame is the first frame
+used (:meth:`FrameSource.use_from`: frame 0, or a run's ``--start``) unless all its samples fit in
+8 bits: such a frame may as well be a dark frame of a deeper camera (a lens cap, sensor noise that
+peaks at 70, a first exposure in the dark) as 8-bit data, so the first of the next
+:data:`_SCENE_FRAMES` frames that holds a sample above 255 decides (:func:`_scene_peak`), and a
+stream none of whose first frames does is 8-bit. Both
 views of a rig share one range, so a pixel value means the same in both. The first frame used
 also gives the size every frame must have, and a JPEG's EXIF orientation. When one view is
 grey and the other colour, the colour one is read as grey (:class:`GreySource`), as matching a
@@ -41,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import glob as globlib
+import math
 import re
 from abc import ABC, abstractmethod
 from collections import Counter
@@ -62,6 +66,7 @@ if TYPE_CHECKING:
     from tcstereo_cli.geometry.rectify import Rectification
 
 __all__ = [
+    "DECODE_SIDE_PX",
     "IMAGE_SIDE_PX",
     "IMAGE_SUFFIXES",
     "STEREO_LAYOUTS",
@@ -85,6 +90,7 @@ __all__ = [
     "pair_by_time",
     "pair_views",
     "read_rgb",
+    "read_side_px",
     "rectified_source",
     "share_sample_range",
     "timestamps_from_names",
@@ -113,11 +119,13 @@ BIT_DEPTHS = (8, 10, 12, 14, 16)
 #: those the first frame's largest sample picks from. Not 14: a 16-bit first frame that peaks under
 #: a quarter of the range (a dim scene) is common, and taking it as 14-bit would clip brighter frames.
 AUTO_BIT_DEPTHS = (8, 10, 12, 16)
-#: a 16-bit frame whose largest sample is below this (a quarter of 8-bit white) is black or nearly (a
-#: lens cap, a first exposure in the dark): it shows no scene, so it cannot tell the samples' depth
-#: (taken as 8-bit, every later frame of a 12-bit camera would be clipped to white)
-_SCENE_PEAK = 64
-#: how many frames after a black first frame used are read for one that shows the scene (2 s at 30 fps)
+#: a 16-bit frame whose largest sample is below this (8 bits hold all its samples) does not tell the
+#: samples' depth: it is as likely a dark frame of a 10-, 12- or 16-bit camera (a lens cap, a first
+#: exposure in the dark, sensor noise peaking at 70) as a frame of 8-bit data, and taken as 8-bit it
+#: would clip every later frame of a 12-bit camera to white. A frame at or above it needs more than 8
+#: bits, whatever else it shows; a stream of 8-bit data has no such frame, so it stays 8-bit.
+_SCENE_PEAK = 1 << AUTO_BIT_DEPTHS[0]
+#: how many frames after a first frame used within 8 bits are read for one above them (2 s at 30 fps)
 _SCENE_FRAMES = 60
 
 
@@ -128,7 +136,7 @@ class SampleRange:
     Attributes:
         bits: significant bits of the samples (:data:`BIT_DEPTHS`).
         auto: ``bits`` was read off the largest sample of the first frame used, or of the first
-            frame after it that shows the scene when that one is black (not given; :func:`share_sample_range`).
+            frame after it above 8 bits when that one is within them (not given; :func:`share_sample_range`).
         peak: the largest sample seen so far (-1: none yet).
         first_clipped: the first image seen with samples above the range (:attr:`clipped`).
         reference: the frame whose largest sample gave the range (for messages; "" for none).
@@ -188,7 +196,7 @@ def to_rgb_uint8(img: np.ndarray, where: str, samples: SampleRange | None = None
 
 def read_rgb(
     path: str | Path, frame: int | None = None, samples: SampleRange | None = None,
-    like: tuple[tuple[int, int], Path] | None = None,
+    like: tuple[tuple[int, int], Path] | None = None, side_px: int | None = None,
 ) -> np.ndarray:
     """Decode one image file to ``[H, W, 3]`` uint8 RGB.
 
@@ -198,12 +206,13 @@ def read_rgb(
         samples: the range of 16-bit samples (default: the full 16 bits).
         like: ``((H, W), first)``: the size the image must have, and the file (the first frame used)
             that gave it; checked against the file's header before decoding where the header says.
+        side_px: the largest side read (:func:`read_side_px`); None: :data:`IMAGE_SIDE_PX`.
     Raises:
         InputError: e.g. ``"left/000012.png: cannot decode image (frame 12)"``; a file holding
             several images (a multi-page TIFF); an image of another size than ``like``, or larger
-            than :data:`IMAGE_SIDE_PX` a side.
+            than ``side_px`` a side.
     """
-    return to_rgb_uint8(_decode_image(Path(path), frame, like), _image_where(Path(path), frame), samples)
+    return to_rgb_uint8(_decode_image(Path(path), frame, like, side_px), _image_where(Path(path), frame), samples)
 
 
 def _image_where(path: Path, frame: int | None) -> str:
@@ -242,14 +251,50 @@ def _opencv_errors_only() -> Iterator[None]:
 
 #: the largest side of an image file read, pixels: that of the frames the methods take
 #: (:data:`tcstereo_cli.resize.FRAME_SIDE_PX`, not imported here: it imports OpenCV), checked from
-#: the file's header before it is decoded (an all-black 16000x16000 PNG is 750 KB, 1.5 GB decoded)
+#: the file's header before it is decoded (an all-black 16000x16000 PNG is 750 KB, 1.5 GB decoded).
+#: Frames a run shrinks (``--scale`` below 1) are read up to the side it brings within it
+#: (:func:`read_side_px`), and :data:`DECODE_SIDE_PX` at most.
 IMAGE_SIDE_PX = 8192
+#: the largest side of an image file decoded whatever ``--scale``: the guard against a small file
+#: that decodes huge (16384 x 16384 px are 0.8 GB as 8-bit RGB, 1.6 GB as 16-bit); it reads an 8K
+#: view side by side with its pair (15360 x 4320) and frames twice the methods' side at ``--scale 0.5``
+DECODE_SIDE_PX = 2 * IMAGE_SIDE_PX
 
 
-def _header_size(path: Path, raw: bytes, tag: str) -> tuple[int, int] | None:
+def read_side_px(scale: float = 1.0) -> int:
+    """The largest side of an image file read for frames a run resizes by ``scale`` (``--scale``)
+    before the methods take them: :data:`IMAGE_SIDE_PX`, or, for a ``scale`` below 1, the largest
+    side it brings within :data:`IMAGE_SIDE_PX` (as :func:`tcstereo_cli.resize.scaled_size` rounds),
+    :data:`DECODE_SIDE_PX` at most. ``read_side_px(0.5)`` is 16384; ``read_side_px(0.8)`` is 10240.
+
+    Raises:
+        ValueError: ``scale`` is not a positive finite number.
+    """
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"read_side_px: scale must be a positive number, got {scale}")
+    if scale >= 1:
+        return IMAGE_SIDE_PX
+    side = min(DECODE_SIDE_PX, int((IMAGE_SIDE_PX + 0.5) / scale) + 1)
+    while round(side * scale) > IMAGE_SIDE_PX:
+        side -= 1
+    return side
+
+
+def _side_said(side_px: int) -> str:
+    """How far images are read (``side_px``, :func:`read_side_px`), for a message: ``images are
+    read up to 8192 px a side``, and what a larger limit comes from."""
+    if side_px == IMAGE_SIDE_PX:
+        return f"images are read up to {IMAGE_SIDE_PX} px a side"
+    if side_px >= DECODE_SIDE_PX:
+        return f"images are decoded up to {DECODE_SIDE_PX} px a side, whatever --scale"
+    return f"images are read up to {side_px} px a side at this --scale, which brings them to {IMAGE_SIDE_PX}"
+
+
+def _header_size(path: Path, raw: bytes, tag: str, side_px: int = IMAGE_SIDE_PX) -> tuple[int, int] | None:
     """``(H, W)`` of image file ``path`` (of bytes ``raw``) from its header, nothing decoded: a PNG's
     own (refused when damaged, :func:`~tcstereo_cli.io.disparity.png_damage`: libpng would print
-    its error on stderr), others as Pillow reads them; None when Pillow cannot read it (OpenCV may)."""
+    its error on stderr), others as Pillow reads them; None when Pillow cannot read it (OpenCV may).
+    ``side_px``: the largest side read, for the message of an image Pillow finds too large."""
     import io
     import warnings
 
@@ -266,29 +311,33 @@ def _header_size(path: Path, raw: bytes, tag: str) -> tuple[int, int] | None:
             with Image.open(io.BytesIO(raw)) as img:
                 w, h = img.size
     except Image.DecompressionBombError:  # more pixels than IMAGE_SIDE_PX squared: too large, whatever its sides
-        raise InputError(f"{path}: image of more than {2 * Image.MAX_IMAGE_PIXELS} pixels{tag}; images are read "
-                         f"up to {IMAGE_SIDE_PX} px a side") from None
+        raise InputError(f"{path}: image of more than {2 * Image.MAX_IMAGE_PIXELS} pixels{tag}; "
+                         f"{_side_said(side_px)}") from None
     except Exception:  # noqa: BLE001 - a file Pillow cannot read: OpenCV decides
         return None
     return h, w
 
 
 def _check_size(
-    path: Path, frame: int | None, size: tuple[int, int], like: tuple[tuple[int, int], Path] | None
+    path: Path, frame: int | None, size: tuple[int, int], like: tuple[tuple[int, int], Path] | None,
+    side_px: int = IMAGE_SIDE_PX,
 ) -> None:
     """Refuse image ``path`` of ``size`` ``(H, W)`` when it is not the size ``like`` gives (see
-    :func:`read_rgb`), or larger than :data:`IMAGE_SIDE_PX` a side."""
+    :func:`read_rgb`), or larger than ``side_px`` a side."""
     (h, w), tag = size, f" (frame {frame})" if frame is not None else ""
     if like is not None and size != like[0]:
         (h0, w0), first = like
         raise InputError(f"{path}: image is {w}x{h} but the first frame used, {first.name}, is {w0}x{h0}{tag}")
-    if max(h, w) > IMAGE_SIDE_PX:
-        raise InputError(f"{path}: image is {w}x{h}{tag}; images are read up to {IMAGE_SIDE_PX} px a side")
+    if max(h, w) > side_px:
+        raise InputError(f"{path}: image is {w}x{h}{tag}; {_side_said(side_px)}")
 
 
-def _decode_image(path: Path, frame: int | None, like: tuple[tuple[int, int], Path] | None = None) -> np.ndarray:
+def _decode_image(
+    path: Path, frame: int | None, like: tuple[tuple[int, int], Path] | None = None, side_px: int | None = None
+) -> np.ndarray:
     """One image file as OpenCV decodes it (``[H, W]`` or ``[H, W, C]``, BGR(A), uint8 or uint16),
-    its size checked (``like``, :func:`read_rgb`) from its header before it is decoded.
+    its size checked (``like``, :func:`read_rgb`; at most ``side_px`` a side, None: :data:`IMAGE_SIDE_PX`)
+    from its header before it is decoded.
 
     Raises:
         InputError: an unreadable, non-regular or undecodable file, one holding several images, one
@@ -297,12 +346,13 @@ def _decode_image(path: Path, frame: int | None, like: tuple[tuple[int, int], Pa
     import cv2
 
     tag = f" (frame {frame})" if frame is not None else ""
+    side_px = IMAGE_SIDE_PX if side_px is None else side_px
     # read in Python, not by np.fromfile: a Ctrl-C that lands inside np.fromfile's conversion of the
     # path came out as a SystemError (about 1 in 100 interrupts of a read), not a KeyboardInterrupt
     raw = read_regular(path, "image", tag)
-    stored = _header_size(path, raw, tag)
+    stored = _header_size(path, raw, tag, side_px)
     if stored is not None:
-        _check_size(path, frame, stored, like)
+        _check_size(path, frame, stored, like, side_px)
     data = np.frombuffer(raw, dtype=np.uint8)
     with _opencv_errors_only():
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
@@ -311,7 +361,7 @@ def _decode_image(path: Path, frame: int | None, like: tuple[tuple[int, int], Pa
         if path.suffix.lower() in _MULTI_IMAGE_SUFFIXES and (pages := cv2.imcount(str(path))) > 1:
             raise InputError(f"{path}: holds {pages} pages (images){tag}; only single-image files are read: "
                              "split it into a folder of images, one per frame")
-    _check_size(path, frame, img.shape[:2], like)  # a header Pillow could not read
+    _check_size(path, frame, img.shape[:2], like, side_px)  # a header Pillow could not read
     return img
 
 
@@ -548,11 +598,14 @@ class ImageFilesSource(_StoredFrames):
         path: the folder or pattern.
         files: the image files.
         skipped: other files of the folder (or matches) that are not images, named in :attr:`warnings`.
+        side_px: the largest side of an image read (:func:`read_side_px`: a run's ``--scale`` below 1
+            reads larger ones than :data:`IMAGE_SIDE_PX`).
     Raises:
         InputError: two files hold one frame (:func:`_one_frame_twice`).
     """
 
-    def __init__(self, path: Path, files: list[Path], skipped: Sequence[Path] = ()) -> None:
+    def __init__(self, path: Path, files: list[Path], skipped: Sequence[Path] = (), side_px: int = IMAGE_SIDE_PX
+                 ) -> None:
         if not files:
             raise ValueError("ImageFilesSource: needs at least one file")
         if (twice := _one_frame_twice(files)) is not None:
@@ -563,6 +616,7 @@ class ImageFilesSource(_StoredFrames):
             raise InputError(f"{first} and {second} have the same {shared}; keep one{glob}")
         self.path = path
         self.skipped = list(skipped)
+        self.side_px = side_px
         times = timestamps_from_names(files)
         order = np.argsort(times, kind="stable") if times is not None else np.arange(len(files))
         self.files = [files[i] for i in order]
@@ -578,7 +632,7 @@ class ImageFilesSource(_StoredFrames):
         """What the first frame used (:attr:`first`) holds, read once per choice of it."""
         if self._first is None or self._first.frame != self.first:
             k = self.first
-            img = _decode_image(self.files[k], k)
+            img = _decode_image(self.files[k], k, side_px=self.side_px)
             probe = SampleRange()
             h, w = to_rgb_uint8(img, _image_where(self.files[k], k), probe).shape[:2]
             self._first = _Reference(k, (h, w), probe.peak if probe.peak >= 0 else None, _stored_channels(img))
@@ -647,7 +701,7 @@ class ImageFilesSource(_StoredFrames):
         like = (self.size, self.files[self.first])  # a frame of another size is refused before it is decoded
         with _opencv_errors_only():  # once for the stream, not per image (OpenCV's level is process-wide)
             for i in range(start, stop, stride):
-                yield i, read_rgb(self.files[i], i, self.samples, like)
+                yield i, read_rgb(self.files[i], i, self.samples, like, self.side_px)
 
 
 #: a frame more than this many usual intervals after the one before follows a gap in the times
@@ -694,7 +748,9 @@ class VideoFileSource(_StoredFrames):
     decodes to clearly fewer frames than its header announces (more than
     ``max(2, 1%)`` short) is rejected as truncated, and so is one whose frames change size; a file
     short by fewer is read (a header may count a frame or two too many), and
-    :func:`check_stereo_pair` names it when the two views' lengths differ.
+    :func:`check_stereo_pair` names it when the two views' lengths differ, refusing the pair when
+    the loss is more than the header's rounding explains and no gap in the frame times places it
+    (:meth:`unplaced_losses`, a warning too).
     Frames are the stored pixels (a display rotation is left out) at their recorded times; the
     rotation, the errors ffmpeg met while decoding and dropped frames (:func:`dropped_frames`)
     are :attr:`warnings`.
@@ -760,12 +816,47 @@ class VideoFileSource(_StoredFrames):
             steps = np.diff(np.asarray(info.times, dtype=np.float64))
             found.append(f"{self.path}: frame {k} comes {steps[k - 1]:.3f} s after frame {k - 1}, where frames are "
                          f"{usual_interval(steps):.3f} s apart ({plural(gaps.size, 'such gap')}): frames were dropped")
+        if self.unplaced_losses():
+            found.append(f"{self.path}: {self._unplaced_said()}: from there on, its frame k is a later frame of the "
+                         "recording")
         return found
 
     def time_gaps(self) -> np.ndarray:
         """Indices of the frames after dropped ones (:func:`dropped_frames`); empty when ffmpeg
         reported no times."""
         return dropped_frames(self.info.times)
+
+    def unplaced_losses(self) -> int:
+        """How many frames were lost where nothing says: frames the header announces, beyond its
+        rounding (:attr:`~tcstereo_cli.io.video.VideoInfo.count_slack`), that ffmpeg found no packet
+        for (:attr:`~tcstereo_cli.io.video.VideoInfo.demuxed_frames`), less those a gap in the frame
+        times places (:meth:`time_gaps`; the gaps that frames read but not decoded leave are theirs).
+        Such a loss (an AVI damaged without its index: read in file order, the frames after the loss
+        are numbered and timed one early) makes frame k of the file a later frame of the recording
+        from an unknown frame on. A frame read but not decoded keeps its place: the frames after it
+        keep their times (a gap), or it was among the last. 0 when none."""
+        info = self.info
+        if info.announced_frames is None:
+            return 0
+        read = max(len(self), info.demuxed_frames if info.demuxed_frames is not None else len(self))
+        missing = info.announced_frames - info.count_slack - read
+        if missing <= 0:
+            return 0
+        gaps = self.time_gaps()
+        if gaps.size:
+            steps = np.diff(np.asarray(info.times, dtype=np.float64))
+            usual = usual_interval(steps)
+            in_gaps = sum(int(round(steps[k - 1] / usual)) - 1 for k in gaps)
+            missing -= max(0, in_gaps - (read - len(self)))  # less the frames read but not decoded
+        return max(0, missing)
+
+    def _unplaced_said(self) -> str:
+        """``decoded 5 of the 6 frames its header announces, and no gap ...``: the
+        :meth:`unplaced_losses`, for a message."""
+        lost = self.unplaced_losses()
+        where = "where the lost one was" if lost == 1 else f"where the {lost} lost ones were"
+        return (f"decoded {len(self)} of the {self.info.announced_frames} frames its header announces, and no gap in "
+                f"its frame times shows {where} (a damaged file)")
 
     def stored_channels(self) -> int | None:
         if not self.info.pix_fmt:
@@ -1080,8 +1171,8 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
             first frame used chosen (:meth:`FrameSource.use_from`).
         bits: the samples' depth (``--bit-depth``, one of :data:`BIT_DEPTHS`); None: the smallest of
             :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' first frames used,
-            or, when those are black or nearly (:data:`_SCENE_PEAK`), of the first frames after them
-            that show the scene (:func:`_scene_peak`).
+            or, when all their samples fit in 8 bits (under :data:`_SCENE_PEAK`), of the first frames
+            after them that hold one above (:func:`_scene_peak`).
     Returns:
         The shared range; None when no source holds 16-bit frames.
     Raises:
@@ -1115,14 +1206,16 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
 
 
 def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tuple[str, int]:
-    """The frame that shows the scene, and its largest sample, for sources of 16-bit frames whose
-    first frames used are black or nearly (the brightest, ``reference``, peaks at ``peak``, under
-    :data:`_SCENE_PEAK`): the first frame after them, of any source (the brightest of those of one
-    index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
-    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when none of those shows the scene: a
-    stream dark to its end (a night scene) keeps the depth its first frame gives, and one whose
-    scene comes later is clipped and warned about as before (``--bit-depth`` sets the depth; a
-    refusal here also refused runs and exports that set it). The frames are read through a full
+    """The frame that shows the samples' depth, and its largest sample, for sources of 16-bit frames
+    whose first frames used hold no sample above 8 bits (the brightest, ``reference``, peaks at
+    ``peak``, under :data:`_SCENE_PEAK`): the first frame after them, of any source (the brightest of
+    those of one index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
+    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when none of those is: a stream of 8-bit
+    data, or one dark to its end (a night scene), keeps the 8 bits its first frame gives, and one
+    whose scene comes later is clipped and warned about as before (``--bit-depth`` sets the depth; a
+    refusal here also refused runs and exports that set it). A frame that cannot be read (a damaged
+    file, another size) ends the look: the frames read so far decide, and the frame is refused
+    when a run comes to it (one that ends before it is not). The frames are read through a full
     16-bit range, each source's :attr:`~FrameSource.samples` meanwhile (restored after).
     """
     kept = [source.samples for source in sources]
@@ -1137,6 +1230,8 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tu
             if shown:
                 found, where = max(shown)
                 return where, found
+    except InputError:
+        pass  # a frame the look cannot read ends it; the run refuses that frame if it comes to it
     finally:
         for stream in streams:
             stream.close()
@@ -1167,6 +1262,7 @@ def open_stereo(
     topics: tuple[str, ...] | None = None,
     bit_depth: int | None = None,
     start: int = 0,
+    scale: float = 1.0,
 ) -> tuple[FrameSource, FrameSource]:
     """Open the two views, checked to match (:func:`check_stereo_pair`), with one range of
     16-bit samples (:func:`share_sample_range`), read off frame ``start`` of the views; a colour
@@ -1188,6 +1284,9 @@ def open_stereo(
         bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame ``start``.
         start: the first frame used (``--start``, counted in the views as paired), which stands for
             all (:meth:`FrameSource.use_from`): its size, its largest sample, its EXIF orientation.
+        scale: what the frames are resized by before they are processed (``--scale``): image files
+            are read up to :func:`read_side_px` of it a side (larger than :data:`IMAGE_SIDE_PX` for a
+            ``scale`` below 1, which brings them within it).
     Returns:
         ``(left view, right view)``.
     Raises:
@@ -1200,6 +1299,7 @@ def open_stereo(
         raise ValueError(f"open_stereo: layout must be one of {', '.join(STEREO_LAYOUTS)}, got {layout!r}")
     from tcstereo_cli.io import rosbag
 
+    side_px = read_side_px(scale)
     bag = rosbag.is_bag(left)
     if topics is not None and not bag:
         raise InputError(f"--topics: {left} is not a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder)")
@@ -1209,7 +1309,8 @@ def open_stereo(
     if bag and layout == "pair":
         opened: tuple[FrameSource, ...] = rosbag.bag_view_sources(left, topics)
     elif layout == "pair" and right is None and is_asl_folder(left):
-        opened = _open_source(Path(left) / "cam0" / "data"), _open_source(Path(left) / "cam1" / "data")
+        opened = (_open_source(Path(left) / "cam0" / "data", side_px),
+                  _open_source(Path(left) / "cam1" / "data", side_px))
     elif layout == "pair":
         if right is None:
             if not Path(left).exists() and not any(c in str(left) for c in "*?["):
@@ -1217,7 +1318,7 @@ def open_stereo(
             raise InputError(f"{left}: no RIGHT view given{_pair_inside_hint(Path(left))}")
         if Path(left).resolve() == Path(right).resolve():
             raise InputError(f"LEFT and RIGHT are the same source ({left}): the two views of the rig are needed")
-        opened = _open_source(left), _open_source(right)
+        opened = _open_source(left, side_px), _open_source(right, side_px)
         # time-named folders always; two videos when a frame was dropped, which would shift every later pair
         videos = [v for v in opened if isinstance(v, VideoFileSource)]
         by_time = (all(isinstance(v, ImageFilesSource) and v.timestamps is not None for v in opened)
@@ -1225,7 +1326,7 @@ def open_stereo(
     else:
         if right is not None:
             raise InputError(f"--stereo-layout {layout}: {left} holds both views; give no RIGHT ({right})")
-        opened = (rosbag.open_bag_topic(left, topics) if bag else _open_source(left),)
+        opened = (rosbag.open_bag_topic(left, topics) if bag else _open_source(left, side_px),)
     if len(opened) == 1:
         opened[0].use_from(start)
         share_sample_range(opened, bit_depth)
@@ -1306,7 +1407,7 @@ def _natural(paths: list[Path]) -> list[Path]:
     return natsort.natsorted(paths, key=str, alg=natsort.ns.PATH)
 
 
-def open_frames(path: str | Path, first: int = 0) -> FrameSource:
+def open_frames(path: str | Path, first: int = 0, scale: float = 1.0) -> FrameSource:
     """Open a video file, an image folder, a single image or a glob pattern, with its own range
     of 16-bit samples read off frame ``first`` (:func:`share_sample_range`).
 
@@ -1315,6 +1416,8 @@ def open_frames(path: str | Path, first: int = 0) -> FrameSource:
             (:data:`IMAGE_SUFFIXES`; other files are left out, with a warning); one image; or a
             pattern such as ``"left/*.png"``.
         first: the first frame used (:meth:`FrameSource.use_from`).
+        scale: what the frames are resized by before they are processed (``--scale``): images are
+            read up to :func:`read_side_px` of it a side.
     Returns:
         A :class:`FrameSource`.
     Raises:
@@ -1322,15 +1425,15 @@ def open_frames(path: str | Path, first: int = 0) -> FrameSource:
             images, as KITTI raw's ``image_02/data``), no glob match, unsupported file type,
             unreadable or truncated video, a file holding several images (:func:`read_rgb`).
     """
-    source = _open_source(path)
+    source = _open_source(path, read_side_px(scale))
     source.use_from(first)
     share_sample_range([source], None)
     return source
 
 
-def _open_source(path: str | Path) -> FrameSource:
+def _open_source(path: str | Path, side_px: int = IMAGE_SIDE_PX) -> FrameSource:
     """The source of :func:`open_frames`, none of its frames read yet (its first frame used and
-    sample range not chosen)."""
+    sample range not chosen); images are read up to ``side_px`` a side."""
     text = str(path)
     p = Path(path)
     if not p.exists() and _GLOB_CHARS & set(text):
@@ -1338,7 +1441,7 @@ def _open_source(path: str | Path) -> FrameSource:
         files = _image_files(matches)
         if not files:
             raise InputError(f"{text}: the pattern matches no image files ({' '.join(IMAGE_SUFFIXES)})")
-        return ImageFilesSource(p, files, _not_images(matches))
+        return ImageFilesSource(p, files, _not_images(matches), side_px)
     if not p.exists():
         kind = file_kind(p)  # a broken link, a looping one
         raise InputError(f"{p}: no such file or folder" if kind == "missing" else
@@ -1348,13 +1451,13 @@ def _open_source(path: str | Path) -> FrameSource:
         files = _image_files(children)
         if not files:
             raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)}){_images_below_hint(p)}")
-        return ImageFilesSource(p, files, _not_images(children))
+        return ImageFilesSource(p, files, _not_images(children), side_px)
     suffix = p.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
         return VideoFileSource(p)
     if suffix in IMAGE_SUFFIXES:
         check_regular(p, "image file")
-        return ImageFilesSource(p, [p])
+        return ImageFilesSource(p, [p], side_px=side_px)
     raise InputError(
         f"{p}: unsupported file type {p.suffix!r} (expected a video {' '.join(VIDEO_SUFFIXES)}, "
         "an image folder or a glob pattern)"
@@ -1383,8 +1486,21 @@ def check_stereo_pair(
             (:attr:`FrameSource.announced_frames`) is named beside it: a damaged video, whose frames
             after the lost one would pair with the other view's next, or a header that counts a
             frame too many (an undamaged 240 fps file's duration, rounded, did).
+    Raises:
+        InputError: views of different length (and ``end`` past the shorter, or None); a view of a
+            video that lost frames where nothing places them (:meth:`VideoFileSource.unplaced_losses`)
+            beside a view of another length, whatever ``end``: frame k of it is not the other's
+            frame k from an unknown frame on; views of different size or frame rate.
     """
     n = min(len(left), len(right))
+    if len(left) != len(right):
+        sides = (("left", left), ("right", right))
+        for (side, view), (other_side, other) in (sides, sides[::-1]):
+            video = _video_of(view)
+            if video is not None and video.unplaced_losses():
+                raise InputError(f"{side} {view.display_path} {video._unplaced_said()}: from there on its frames "
+                                 f"would pair with later frames of {other_side} {other.display_path}, with or without "
+                                 f"{end_option}")
     if len(left) != len(right) and (end is None or end > n):
         part = _numbers_part(left, right)
         hint = (f"{end_option} {n} uses the frames both have" if part is None else
@@ -1404,3 +1520,11 @@ def check_stereo_pair(
         raise InputError(f"left {left.display_path} runs at {rates[0]:g} fps but right {right.display_path} at "
                          f"{rates[1]:g} fps: "
                          "frame k of one is not frame k of the other")
+
+
+def _video_of(view: FrameSource) -> VideoFileSource | None:
+    """The video whose frames ``view`` is, one to one (a :class:`MappedSource` of it: a half of
+    its frames, its frames as grey or rectified); None for other sources."""
+    while isinstance(view, MappedSource):
+        view = view.inner
+    return view if isinstance(view, VideoFileSource) else None

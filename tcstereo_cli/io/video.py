@@ -6,7 +6,9 @@
   is kept from the terminal and read for the reason of a failure.
 * :func:`probe_video` and :func:`read_video_frames` read a video, one frame at a
   time (a video is never loaded whole); :mod:`tcstereo_cli.io.frames` builds
-  its video :class:`FrameSource` on them.
+  its video :class:`FrameSource` on them. Both read an AVI by its index
+  (:data:`_INPUT_PARAMS`), so that each frame has the time the index gives it: read in file
+  order, ffmpeg steps over a damaged chunk and times the frames after it one frame early.
 """
 
 from __future__ import annotations
@@ -57,7 +59,8 @@ class VideoInfo:
             stored pixels.
         announced_frames: ``round(duration * fps)`` from the container header, or ``None``
             when it gives no duration or holds other streams (audio), whose duration may be
-            the longer one.
+            the longer one. ffmpeg gives the duration to 1/100 s, so an undamaged file may
+            announce up to :attr:`count_slack` frames more than it holds (a 240 fps one does).
         start_s: the container's start time, seconds (frame ``i`` is at ``start_s + i / fps``).
         rotation_deg: the display rotation the file asks for, degrees (0: none).
         decode_errors: the first distinct errors ffmpeg reported while decoding (a damaged
@@ -67,6 +70,11 @@ class VideoInfo:
         sizes: ``(H, W)`` of each decoded frame as stored (a stream can change size mid-way);
             empty when not reported.
         pix_fmt: the stream's pixel format as ffmpeg names it (``yuv420p``, ``gray16le``).
+        demuxed_frames: the stream's packets (one a frame) that ffmpeg read from the file, or
+            ``None`` when it did not say: more than :attr:`n_frames` when some did not decode (each
+            such frame leaves a gap in :attr:`times`, or was among the last); fewer than
+            :attr:`announced_frames` when the file lost some (an AVI damaged without its index, whose
+            frames after the loss are timed one frame early).
     """
 
     n_frames: int
@@ -79,6 +87,7 @@ class VideoInfo:
     times: tuple[float, ...] = ()
     sizes: tuple[tuple[int, int], ...] = ()
     pix_fmt: str = ""
+    demuxed_frames: int | None = None
 
     @property
     def wide(self) -> bool:
@@ -89,6 +98,14 @@ class VideoInfo:
         state their depth (``yuv420p10le``, ``gray12le``, ``gbrp12le``) are scaled by ffmpeg and
         are not wide."""
         return _WIDE_PIX_FMT.fullmatch(self.pix_fmt) is not None
+
+    @property
+    def count_slack(self) -> int:
+        """How many frames :attr:`announced_frames` may count beyond the frames of an undamaged
+        file: the duration it is read from is rounded to 1/100 s, ``0.005 * fps`` frames either
+        way, so 0 up to 99 fps, 1 from 100 fps (a 4-frame 240 fps file lasts 0.0167 s, given as
+        0.02 s: 4.8 frames, announced as 5)."""
+        return int(0.005 * self.fps + 0.5) if self.fps > 0 else 0
 
 
 #: pixel formats of 16-bit words of unstated sample depth: packed (``rgb48le``) and planar
@@ -124,8 +141,15 @@ def ffmpeg_exe() -> str:
     return exe
 
 
-#: ffmpeg reads the stored pixels: its default turns frames by the file's display rotation
-_INPUT_PARAMS = ["-noautorotate"]
+#: ffmpeg reads the stored pixels (its default turns frames by the file's display rotation), and an
+#: AVI by its index (``sortdts``, which only the AVI demuxer reads): read in file order, as it is by
+#: default, a chunk whose header is damaged is stepped over and the frames after it are numbered,
+#: and timed, one frame early, so frame k of the file came out as frame k - 1 of the video and paired
+#: with the other view's k - 1 without a word. By the index each frame keeps its place: a damaged
+#: frame still decodes, or leaves a gap in the frame times by which the views are paired. An AVI
+#: without an index (cut off before it) is read in file order, and a frame lost in it is named
+#: where the views are paired (:func:`tcstereo_cli.io.frames.check_stereo_pair`).
+_INPUT_PARAMS = ["-noautorotate", "-fflags", "+sortdts"]
 _MAX_ERRORS = 3  # distinct decoding errors kept
 
 
@@ -176,20 +200,24 @@ class _Scan:
     times: tuple[float, ...]
     sizes: tuple[tuple[int, int], ...]
     pix_fmt: str
+    packets: int | None
 
 
 _FRAME_LINE = re.compile(r"\bn:\s*\d+\s+pts:\s*-?\d+\s+pts_time:(\S+).*?\ss:(\d+)x(\d+)\s")
+#: ffmpeg's count (at ``verbose``) of the packets it read of the stream decoded
+_PACKETS_LINE = re.compile(r"Input stream #\d+:\d+ \(video\): (\d+) packets read")
 
 
 def _scan(path: Path) -> _Scan:
     """Decode the first video stream once (``ffmpeg -f null``, through ``showinfo``) and read its
     log, each line tagged with its level: the frame count, each frame's time and size, the start
-    time, the display rotation, whether other streams exist, and the errors the decoder reported.
+    time, the display rotation, whether other streams exist, the errors the decoder reported, and
+    the packets read (``verbose``).
 
     Raises:
         InputError: ffmpeg fails, or reports no frame count.
     """
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+info", *_INPUT_PARAMS,
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+verbose", *_INPUT_PARAMS,
            "-i", _ffmpeg_path(path), "-map", "0:v:0", "-vf", "showinfo", "-fps_mode", "passthrough", "-f", "null", "-"]
     done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
     lines = done.stderr.splitlines()
@@ -203,7 +231,9 @@ def _scan(path: Path) -> _Scan:
     shown = [m.groups() for m in map(_FRAME_LINE.search, lines) if m is not None]
     start = re.search(r"Duration: [^,]*, start: (-?[\d.]+)", done.stderr)
     rotation = re.search(r"rotation of (-?[\d.]+) degrees", done.stderr)
-    pix_fmt = re.search(r"Stream #\d+:\d+\S*: Video: [^,]+, (\w+)", done.stderr)
+    # "Video: h264 (High), 1 reference frame (avc1 / 0x31637661), yuv420p(...)": verbose names the references
+    pix_fmt = re.search(r"Stream #\d+:\d+\S*: Video: [^,]+, (?:\d+ reference frames?[^,]*, )?(\w+)", done.stderr)
+    packets = [int(k) for k in _PACKETS_LINE.findall(done.stderr)]  # the mapped stream's; 0 for others
     return _Scan(
         n_frames=int(counts[-1]),
         start_s=float(start.group(1)) if start else 0.0,
@@ -213,6 +243,7 @@ def _scan(path: Path) -> _Scan:
         times=tuple(float(t) for t, _, _ in shown),
         sizes=tuple((int(h), int(w)) for _, w, h in shown),
         pix_fmt=pix_fmt.group(1) if pix_fmt else "",
+        packets=max(packets) if packets else None,
     )
 
 
@@ -237,7 +268,8 @@ def probe_video(path: str | Path) -> VideoInfo:
     rotation = scan.rotation_deg % 360.0
     return VideoInfo(n_frames=scan.n_frames, fps=fps, size=(int(h), int(w)), announced_frames=announced,
                      start_s=scan.start_s, rotation_deg=0.0 if rotation in (0.0, 360.0) else rotation,
-                     decode_errors=scan.errors, times=scan.times, sizes=scan.sizes, pix_fmt=scan.pix_fmt)
+                     decode_errors=scan.errors, times=scan.times, sizes=scan.sizes, pix_fmt=scan.pix_fmt,
+                     demuxed_frames=scan.packets)
 
 
 def read_video_frames(path: str | Path, wide: bool = False) -> Iterator[np.ndarray]:
