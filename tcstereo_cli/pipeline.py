@@ -862,7 +862,7 @@ def run_sequence(
     facts = _calibration_facts(config)
     _check_config(config, facts)
     left, right = open_stereo(config.left, config.right, config.stereo_layout, config.end, config.topics,
-                              config.bit_depth, config.start)
+                              config.bit_depth, config.start, scale=config.scale)
     samples = left.samples or right.samples  # one range for both views, None for 8-bit frames
     bag = bag_views(left, right)
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT

@@ -106,6 +106,7 @@ class _RunLeft(NamedTuple):
     bit_depth: int | None  # of 16-bit frames
     end: int | None  # the run's last frame + 1, when the two views are re-paired
     rig: Any  # the unrectified StereoRig the run rectified its frames with, or None
+    scale: float  # --scale: image files larger than the methods take are read when it shrinks them
 
 
 def _recorded_left_path(settings: dict[str, Any]) -> str | None:
@@ -135,6 +136,7 @@ def _run_left(settings: dict[str, Any]) -> _RunLeft:
         bit_depth=inputs.get("bit_depth"),
         end=(settings.get("frames") or {}).get("end") if right is not None else None,
         rig=rig,
+        scale=float(settings.get("scale", 1.0)),
     )
 
 
@@ -146,9 +148,9 @@ def _open_run_left(rec: _RunLeft, first: int) -> FrameSource:
 
     if rec.right is not None or holds_both_views(rec.path):
         left = open_stereo(rec.path, rec.right, rec.stereo_layout, end=rec.end, topics=rec.topics,
-                           bit_depth=rec.bit_depth, start=first)[0]
+                           bit_depth=rec.bit_depth, start=first, scale=rec.scale)[0]
     else:
-        left = open_frames(rec.path, first)
+        left = open_frames(rec.path, first, rec.scale)
         if rec.bit_depth is not None:
             share_sample_range([left], rec.bit_depth)
         if rec.stereo_layout != "pair":
