@@ -245,11 +245,11 @@ def test_every_source_of_stored_frames_refuses_a_crop_larger_than_its_frames(tmp
 
     _fake_sequence(tmp_path / "seq", 2)  # 36x66 frames
     with pytest.raises(InputError, match=rf"^{tmp_path / 'seq'}: frames of 36x66 \(HxW\) are smaller than --crop "
-                                         r"64x64; the largest --crop that fits is 32x64$"):
+                                         r"64x64 \(HxW\); the largest --crop that fits them is 32x64 \(HxW\)$"):
         build_sources(parse_data_spec(str(tmp_path / "seq")), 2, (64, 64))
     traj = _fake_tartanair(tmp_path / "t", "office/Easy/P001", 2, depth_m=4.0)
-    with pytest.raises(InputError, match=rf"^{traj}: frames of 480x640 \(HxW\) are smaller than --crop 512x640; "
-                                         r"the largest --crop that fits is 480x640$"):
+    with pytest.raises(InputError, match=rf"^{traj}: frames of 480x640 \(HxW\) are smaller than --crop 512x640 "
+                                         r"\(HxW\); the largest --crop that fits them is 480x640 \(HxW\)$"):
         build_sources(parse_data_spec(f"tartanair:{tmp_path / 't'}"), 2, (512, 640))
     # frames of the crop's size or larger are taken; generated clips are rendered at the crop
     assert build_sources(parse_data_spec(f"tartanair:{tmp_path / 't'}"), 2, (480, 640))[0].sample(
@@ -258,8 +258,8 @@ def test_every_source_of_stored_frames_refuses_a_crop_larger_than_its_frames(tmp
         1, np.random.default_rng(0))["left"].shape[-2:] == (64, 96)
     from tcstereo_cli.train.data import check_crop_fits
 
-    with pytest.raises(InputError, match=r"^x: frames of 20x40 \(HxW\) are smaller than --crop 32x32; no --crop "
-                                         r"fits \(they are multiples of 32\)$"):
+    with pytest.raises(InputError, match=r"^x: frames of 20x40 \(HxW\) are smaller than --crop 32x32 \(HxW\); no "
+                                         r"--crop fits them: --crop takes multiples of 32$"):
         check_crop_fits("x", (20, 40), (32, 32))
 
 

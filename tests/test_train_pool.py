@@ -102,9 +102,14 @@ def test_pool_spec_and_errors(pool: Path, tmp_path: Path) -> None:
         PoolSource(tmp_path, frames=2, crop=(32, 48))
     with pytest.raises(InputError, match=r"pool-0000\.pt: pool clips have 3 frames, 4 requested \(--frames\)$"):
         PoolSource(pool, frames=4, crop=(32, 48))
-    with pytest.raises(InputError, match=rf"^{pool}: frames of 32x48 \(HxW\) are smaller than --crop 64x64; "
-                                         r"the largest --crop that fits is 32x32$"):
+    with pytest.raises(InputError, match=rf"^{pool}: frames of 32x48 \(HxW\) are smaller than --crop 64x64 "
+                                         r"\(HxW\); the largest --crop that fits them is 32x32 \(HxW\)$"):
         PoolSource(pool, frames=2, crop=(64, 64))
+    # through build_sources, with the network of the run: fast refuses 32x32, so no crop fits
+    with pytest.raises(InputError, match=rf"^{pool}: frames of 32x48 \(HxW\) are smaller than --crop 64x64 "
+                                         r"\(HxW\); no --crop fits them: the largest within them, 32x32 \(HxW\), "
+                                         r"leaves 1x1 at the coarsest level of the fast network \(1/32 of it\), "):
+        build_sources(specs[:1], frames=2, crop=(64, 64), norm_factor=32, network="fast")
 
 
 def test_every_shard_must_hold_the_clip_length(pool: Path, tmp_path: Path) -> None:

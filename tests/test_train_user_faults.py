@@ -128,8 +128,8 @@ def test_a_resume_with_changed_options_names_them_as_the_cli_does_and_every_opti
     with pytest.raises(InputError, match=rf"^--resume: --iters 3, but the run was trained with the preset's own "
                                          rf"\(1\); {free}$"):
         _check_resume(saved, replace(saved, iters=3))
-    with pytest.raises(InputError, match=rf"^--resume: --crop 64x64, but the run was trained with 32x64; "
-                                         rf"--val-presets easy, but the run was trained with none; {free}$"):
+    with pytest.raises(InputError, match=rf"^--resume: --crop 64x64 \(HxW\), but the run was trained with 32x64 "
+                                         rf"\(HxW\); --val-presets easy, but the run was trained with none; {free}$"):
         _check_resume(saved, replace(saved, crop=(64, 64), val_presets=("easy",)))
     with pytest.raises(InputError, match=r"^--resume: --init /w.pt, but the run was trained with none \(from "
                                          r"scratch\); "):

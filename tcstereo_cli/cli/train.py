@@ -42,12 +42,18 @@ def _usage_error(err: ValueError) -> click.UsageError:
 
 
 def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    """``--crop`` / ``--val-size``: ``HxW`` (height first, unlike ``tcstereo synth --size``) as
+    ``(H, W)``, multiples of 32 (:func:`~tcstereo_cli.train.data.size_refusal`; what the preset's
+    network takes is checked with the preset, by :class:`~tcstereo_cli.train.loop.TrainConfig`)."""
+    from tcstereo_cli.train.data import size_refusal
+
     try:
         h, w = (int(v) for v in value.lower().split("x"))
     except ValueError:
-        raise click.BadParameter(f"expected HxW, e.g. 256x320, got {value!r}") from None
-    if h <= 0 or w <= 0 or h % 32 or w % 32:
-        raise click.BadParameter(f"height and width must be positive multiples of 32, got {h}x{w}")
+        raise click.BadParameter(f"expected HxW (height x width), e.g. 256x320, got {value!r}") from None
+    reason = size_refusal((h, w))
+    if reason is not None:
+        raise click.BadParameter(reason)
     return h, w
 
 
@@ -94,7 +100,9 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @device_option
 @click.option("--batch", type=click.IntRange(min=1), default=4, show_default=True, help="Clips per step (per process).")
 @click.option("--frames", type=click.IntRange(min=1, max=8), default=2, show_default=True, help="Frames per clip.")
-@click.option("--crop", default="256x320", show_default=True, callback=_size, help="Training size HxW (multiples of 32; fast needs more than 32x32); stored frames must be at least this large.")
+@click.option("--crop", default="256x320", show_default=True, callback=_size,
+              help="Training size HxW, height x width (256x320: 256 high, 320 wide; multiples of 32; fast needs "
+                   "more than 32x32); stored frames must be at least this large.")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=2e-4, show_default=True,
               help="Peak learning rate of the one-cycle schedule.")
 @click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
@@ -114,7 +122,8 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
 @click.option("--val-frames", type=click.IntRange(min=1), default=4, show_default=True, help="Frames per validation clip.")
-@click.option("--val-size", default="256x320", show_default=True, callback=_size, help="Validation size HxW.")
+@click.option("--val-size", default="256x320", show_default=True, callback=_size,
+              help="Validation size HxW, height x width, as --crop.")
 @click.option("--val-presets", default="easy,hard", show_default=True, callback=_val_presets,
               help="Generator presets of the held-out validation clips, or 'none' (no validation).")
 @quiet_option

@@ -20,8 +20,11 @@ source left without any is refused.
 
 The crop: ``synth`` renders its clips at the crop size; every source of stored frames
 (``pool``, our layout, TartanAir) is refused when it starts if its frames are smaller
-than the crop on either axis, naming the folder, its frame size and the crop
-(:func:`check_crop_fits`); they are never enlarged to fit.
+than the crop on either axis, naming the folder, its frame size, the crop and the largest
+crop that fits every stored frame of ``--data`` (:func:`check_crop_fits`,
+:class:`CropDoesNotFit`); they are never enlarged to fit. What a crop may be (multiples of
+32 that the network can take, :func:`size_refusal`) is one rule, which ``--crop``, ``--val-size``
+and that hint share. Sizes are ``(H, W)`` and printed ``HxW``, as ``--crop`` takes them.
 
 A *batch* is a dict: ``left``, ``right`` ``[B, T, 3, H, W]`` float32 in ``[0, 255]``;
 ``disp`` ``[B, T, 1, H, W]`` float32 positive pixels; ``valid`` ``[B, T, 1, H, W]`` bool;
@@ -55,6 +58,7 @@ from tcstereo_cli.train.augment import AugmentConfig, augment_clip
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
+    "SIZE_MULTIPLE",
     "TARTANAIR_BASELINE_M",
     "TARTANAIR_K",
     "TARTANAIR_SIZE",
@@ -63,15 +67,18 @@ __all__ = [
     "VALIDATION_SEED_BASE",
     "ClipSource",
     "ClipStream",
+    "CropDoesNotFit",
     "DataSpec",
     "SequenceFolderSource",
     "SynthSource",
     "TartanAirSource",
     "build_sources",
     "check_crop_fits",
+    "largest_crop",
     "make_validation_clips",
     "parse_data_spec",
     "resolve_data_spec",
+    "size_refusal",
 ]
 
 #: the source kinds of ``--data`` (a plain ``DIR`` is a folder of sequences in our layout)
@@ -80,6 +87,8 @@ DATA_KINDS = ("synth", "pool", "tartanair")
 TRAIN_SEED_MIN = 2**31
 #: first generator seed of the held-out validation clips
 VALIDATION_SEED_BASE = 900_000
+#: training sizes (``--crop``, ``--val-size``) are multiples of this on both axes
+SIZE_MULTIPLE = 32
 
 #: TartanAir intrinsics (640x480 images) and baseline, as the reference uses them (SPEC 3.10)
 TARTANAIR_K = np.array([[320.0, 0.0, 320.0], [0.0, 320.0, 240.0], [0.0, 0.0, 1.0]])
@@ -199,10 +208,13 @@ class ClipSource(ABC):
     Attributes:
         name: how messages name the source.
         notes: what a user should know about it, found when it was built (one line each).
+        frame_sizes: ``(H, W)`` of its stored frames that were checked against the crop, each once
+            (none for generated clips).
     """
 
     name: str
     notes: tuple[str, ...] = ()
+    frame_sizes: tuple[tuple[int, int], ...] = ()
 
     @abstractmethod
     def sample(self, n: int, rng: np.random.Generator) -> Batch:
@@ -241,19 +253,127 @@ class SynthSource(ClipSource):
         return _augment_batch(_normalise_batch(raw), rng, self.augment)
 
 
-def check_crop_fits(where: str | Path, size: tuple[int, int], crop: tuple[int, int]) -> None:
+def _coarsest_cells(h: int, w: int, norm_factor: int) -> int:
+    """Elements of an ``h x w`` input's map at ``1 / norm_factor`` (stride-2 convolutions round up)."""
+    return -(-h // norm_factor) * -(-w // norm_factor)
+
+
+def _too_coarse(size: tuple[int, int], norm_factor: int, network: str | None) -> str | None:
+    """Why ``size`` leaves a single element at the network's coarsest instance-normalised map
+    (a phrase that follows the size: ``leaves 1x1 at ...``), or None when it leaves more."""
+    h, w = size
+    if _coarsest_cells(h, w, norm_factor) > 1:
+        return None
+    m = SIZE_MULTIPLE
+    small = next(n for n in range(m, m * norm_factor + 1, m) if _coarsest_cells(m, n, norm_factor) > 1)
+    return (f"leaves 1x1 at the coarsest level of the {network + ' ' if network else ''}network "
+            f"(1/{norm_factor} of it), too small for its instance norm; the smallest that work are "
+            f"{m}x{small} and {small}x{m}")
+
+
+def size_refusal(size: tuple[int, int], norm_factor: int = 1, network: str | None = None) -> str | None:
+    """Why ``size = (H, W)`` cannot be a training size (``--crop``, ``--val-size``), or None when it can.
+
+    The one rule of those sizes, which their options, :class:`~tcstereo_cli.train.loop.TrainConfig`
+    and the hint of :class:`CropDoesNotFit` all apply: positive multiples of
+    :data:`SIZE_MULTIPLE` that leave more than one element at the network's coarsest
+    instance-normalised map, ``1 / norm_factor`` of the input
+    (:func:`~tcstereo_cli.train.loop.coarsest_norm_factor`; 1: no network to ask).
+
+    Args:
+        size: ``(H, W)``. norm_factor: the network's. network: its name in the reason (a preset).
+
+    Returns:
+        A phrase that follows the size's name, e.g. ``height and width must be positive
+        multiples of 32, got 30x64 (HxW)``, or ``32x32 leaves 1x1 at the coarsest level of the
+        fast network (1/32 of it), ...``; None for a size that works.
+    """
+    h, w = size
+    m = SIZE_MULTIPLE
+    if h <= 0 or w <= 0 or h % m or w % m:
+        return f"height and width must be positive multiples of {m}, got {h}x{w} (HxW)"
+    reason = _too_coarse(size, norm_factor, network)
+    # a square size reads the same either way round; the smallest that work are named both ways round
+    return None if reason is None else f"{h}x{w}{'' if h == w else ' (HxW)'} {reason}"
+
+
+def largest_crop(sizes: Sequence[tuple[int, int]], norm_factor: int = 1) -> tuple[int, int] | None:
+    """The largest crop ``(H, W)`` that fits in frames of every ``(H, W)`` of ``sizes`` and that
+    :func:`size_refusal` accepts, or None when none does.
+
+    The sizes it accepts are closed upwards (a larger multiple leaves as many elements at
+    the coarsest map, or more), so the largest is the pair of multiples of
+    :data:`SIZE_MULTIPLE` at or below the smallest height and the smallest width when it is
+    accepted, and none fits when it is not.
+    """
+    m = SIZE_MULTIPLE
+    fit = (min(h for h, _ in sizes) // m * m, min(w for _, w in sizes) // m * m)
+    return fit if size_refusal(fit, norm_factor) is None else None
+
+
+class CropDoesNotFit(InputError):
+    """Stored frames smaller than the crop on either axis (:func:`check_crop_fits`).
+
+    The message names ``where``, its frame size and the crop, then the largest crop that
+    fits all of ``sizes`` and that ``--crop`` accepts for the network (:func:`largest_crop`),
+    or that none does and why. Every size is printed ``HxW``, as ``--crop`` takes it.
+
+    Attributes:
+        where: the folder of the frames. size: their ``(H, W)``. crop: the ``(H, W)`` refused.
+        sizes: ``(H, W)`` of every stored frame the hint is for (``size`` among them).
+    """
+
+    def __init__(
+        self,
+        where: str | Path,
+        size: tuple[int, int],
+        crop: tuple[int, int],
+        sizes: Sequence[tuple[int, int]] = (),
+        norm_factor: int = 1,
+        network: str | None = None,
+    ) -> None:
+        self.where, self.size, self.crop = where, tuple(size), tuple(crop)
+        self.sizes = tuple(dict.fromkeys([self.size, *(tuple(s) for s in sizes)]))
+        (h, w), (ch, cw) = self.size, self.crop
+        low, narrow = min(s[0] for s in self.sizes), min(s[1] for s in self.sizes)
+        them = ("them" if (low, narrow) == (h, w) else
+                f"all the stored frames (the lowest are {low} high, the narrowest {narrow} wide)")
+        fit = largest_crop(self.sizes, norm_factor)
+        m = SIZE_MULTIPLE
+        if fit is not None:
+            hint = f"the largest --crop that fits {them} is {fit[0]}x{fit[1]} (HxW)"
+        elif low < m or narrow < m:
+            hint = f"no --crop fits {them}: --crop takes multiples of {m}"
+        else:
+            within = (low // m * m, narrow // m * m)
+            hint = (f"no --crop fits {them}: the largest within them, {within[0]}x{within[1]} (HxW), "
+                    f"{_too_coarse(within, norm_factor, network)}")
+        super().__init__(f"{where}: frames of {h}x{w} (HxW) are smaller than --crop {ch}x{cw} (HxW); {hint}")
+
+
+def check_crop_fits(
+    where: str | Path,
+    size: tuple[int, int],
+    crop: tuple[int, int],
+    sizes: Sequence[tuple[int, int]] = (),
+    norm_factor: int = 1,
+    network: str | None = None,
+) -> None:
     """Refuse frames of ``size = (H, W)`` smaller than ``crop`` on either axis.
 
+    Args:
+        where: how the message names the frames (their folder). size, crop: ``(H, W)``.
+        sizes: the other stored frames the crop must fit (the hint fits them all).
+        norm_factor, network: those of :func:`size_refusal`, which the hint's crop passes.
+
     Raises:
-        InputError: naming ``where``, the frame size, the crop and the largest crop that fits.
+        CropDoesNotFit: naming ``where``, the frame size, the crop and the largest crop that
+            fits, or that none does.
     """
     (h, w), (ch, cw) = size, crop
     if h >= ch and w >= cw:
         return
-    fit_h, fit_w = h // 32 * 32, w // 32 * 32
-    hint = (f"the largest --crop that fits is {fit_h}x{fit_w}" if fit_h and fit_w
-            else "no --crop fits (they are multiples of 32)")
-    raise InputError(f"{where}: frames of {h}x{w} (HxW) are smaller than --crop {ch}x{cw}; {hint}")
+    raise CropDoesNotFit(where, size, crop, sizes, norm_factor, network)
 
 
 @dataclass(frozen=True)
@@ -293,10 +413,12 @@ class _FolderSource(ClipSource):
     """Random clips from a list of sequences on disk, fully augmented.
 
     Sequences shorter than ``frames`` are left out, with a note; the frames of those kept
-    must be at least ``augment.crop`` (:func:`check_crop_fits`, on the first left image).
+    must be at least ``augment.crop`` (:func:`check_crop_fits`, on the first left image; the
+    hint of a refusal fits every sequence kept).
 
     Raises:
-        InputError: no sequence of ``frames`` frames; a sequence smaller than the crop.
+        InputError: no sequence of ``frames`` frames; :class:`CropDoesNotFit`: a sequence
+            smaller than the crop.
     """
 
     def __init__(self, name: str, sequences: list[_Sequence], frames: int, augment: AugmentConfig) -> None:
@@ -310,8 +432,10 @@ class _FolderSource(ClipSource):
                              f"{len(sequences)}, {longest.folder}, has {len(longest.left)}")
         self.notes = _short_sequence_notes(name, sequences, frames)
         if augment.spatial and augment.crop is not None:
-            for seq in self.sequences:
-                check_crop_fits(seq.folder, seq.size or _image_size(seq.left[0]), augment.crop)
+            sizes = [seq.size or _image_size(seq.left[0]) for seq in self.sequences]
+            self.frame_sizes = tuple(dict.fromkeys(sizes))
+            for seq, size in zip(self.sequences, sizes):
+                check_crop_fits(seq.folder, size, augment.crop, self.frame_sizes)
         counts = np.array([len(s.left) - frames + 1 for s in self.sequences], dtype=np.float64)
         self._p = counts / counts.sum()
 
@@ -582,23 +706,43 @@ def build_sources(
     synth_preset: str = "mix",
     synth_device: str | torch.device = "cpu",
     augment: AugmentConfig | None = None,
+    norm_factor: int = 1,
+    network: str | None = None,
 ) -> list[ClipSource]:
-    """The :class:`ClipSource` of every spec (folders are scanned now; errors name them)."""
+    """The :class:`ClipSource` of every spec (folders are scanned now; errors name them).
+
+    Stored frames smaller than ``crop`` are refused once every source is scanned
+    (:class:`CropDoesNotFit`, for the first folder found too small), with the largest crop
+    that fits all the stored frames of ``specs`` and that ``--crop`` accepts for a network of
+    ``norm_factor`` named ``network`` (:func:`size_refusal`; the defaults: any multiple of 32).
+    """
     aug = replace(augment or AugmentConfig(), crop=crop, spatial=True)
     out: list[ClipSource] = []
+    refused: CropDoesNotFit | None = None
+    sizes: list[tuple[int, int]] = []
     for spec in specs:
-        if spec.kind == "synth":
-            out.append(SynthSource(frames, crop, synth_preset, synth_device, aug))
-        elif spec.kind == "pool":
-            from tcstereo_cli.train.pool import PoolSource
+        try:
+            if spec.kind == "synth":
+                source: ClipSource = SynthSource(frames, crop, synth_preset, synth_device, aug)
+            elif spec.kind == "pool":
+                from tcstereo_cli.train.pool import PoolSource
 
-            out.append(PoolSource(spec.path, frames, crop, aug))
-        elif spec.kind == "tartanair":
-            out.append(TartanAirSource(spec.path, frames, aug))
-        elif spec.kind == "folder":
-            out.append(SequenceFolderSource(spec.path, frames, aug))
-        else:
-            raise ValueError(f"build_sources: unknown kind {spec.kind!r}")
+                source = PoolSource(spec.path, frames, crop, aug)
+                sizes += [(int(s["left"].shape[-2]), int(s["left"].shape[-1])) for s in source.shards]
+            elif spec.kind == "tartanair":
+                source = TartanAirSource(spec.path, frames, aug)
+            elif spec.kind == "folder":
+                source = SequenceFolderSource(spec.path, frames, aug)
+            else:
+                raise ValueError(f"build_sources: unknown kind {spec.kind!r}")
+        except CropDoesNotFit as err:  # said once the hint can fit every source's frames
+            refused = refused or err
+            sizes += err.sizes
+            continue
+        sizes += source.frame_sizes
+        out.append(source)
+    if refused is not None:
+        raise CropDoesNotFit(refused.where, refused.size, crop, sizes, norm_factor, network) from None
     return out
 
 

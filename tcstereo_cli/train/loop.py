@@ -57,7 +57,7 @@ from torch import nn
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write
 from tcstereo_cli.train.data import (
-    Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec,
+    Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
 from tcstereo_cli.train.distributed import (
     ReportedByRankZero, any_true, any_true_each, barrier, first_message, init_distributed, mean_over_ranks,
@@ -113,7 +113,8 @@ class TrainConfig:
         batch: clips per step and process. frames: ``T``, frames per clip.
         crop: ``(H, W)`` training size, multiples of 32 that leave more than one element at the
             network's coarsest instance-normalised level (:func:`coarsest_norm_factor`; 32x32
-            does not for ``fast``).
+            does not for ``fast``): :func:`~tcstereo_cli.train.data.size_refusal`, the rule
+            of ``val_size`` too.
         lr: peak learning rate. weight_decay: AdamW decay. pct_start: warm-up fraction.
         iters: refinement iterations (None: the preset's).
         grad_clip: gradient-norm clip.
@@ -163,14 +164,10 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig: {name} must be >= {lo}, got {getattr(self, name)}")
         factor = coarsest_norm_factor(self.model_config_object())
         for name in ("crop", "val_size"):
-            h, w = getattr(self, name)
-            if h <= 0 or w <= 0 or h % 32 or w % 32:
-                raise ValueError(f"TrainConfig: {name} must be positive multiples of 32, got {h}x{w}")
-            if _coarsest_cells(h, w, factor) < 2:
-                small = next(n for n in range(32, 32 * factor + 1, 32) if _coarsest_cells(32, n, factor) > 1)
-                raise ValueError(f"TrainConfig: {name} {h}x{w} leaves 1x1 at the coarsest level of the {self.preset} "
-                                 f"network (1/{factor} of it), too small for its instance norm; the smallest that "
-                                 f"work are 32x{small} and {small}x32")
+            # the rule the hint of a source too small for the crop applies too (CropDoesNotFit)
+            reason = size_refusal(getattr(self, name), factor, self.preset)
+            if reason is not None:
+                raise ValueError(f"TrainConfig: {name} {reason}")
         if not (self.lr > 0 and self.grad_clip > 0 and 0 < self.pct_start < 1):
             raise ValueError(f"TrainConfig: need lr > 0, grad_clip > 0, 0 < pct_start < 1 (got {self.lr}, "
                              f"{self.grad_clip}, {self.pct_start})")
@@ -226,11 +223,6 @@ def coarsest_norm_factor(config: ModelConfig) -> int:
     return config.factor
 
 
-def _coarsest_cells(h: int, w: int, factor: int) -> int:
-    """Elements of an ``h x w`` input's map at ``1 / factor`` (stride-2 convolutions round up)."""
-    return -(-h // factor) * -(-w // factor)
-
-
 def option_name(field_name: str) -> str:
     """The ``tcstereo train`` option that sets TrainConfig field (or :func:`train` setting)
     ``field_name``: ``--val-every``, ``--init`` for ``init_weights``; a field without an option
@@ -241,8 +233,9 @@ def option_name(field_name: str) -> str:
 
 
 def option_value(config: TrainConfig, field_name: str) -> str:
-    """A field of ``config`` as ``tcstereo train`` takes it after its option: ``32x64``,
-    ``easy,hard`` (``none``), ``the preset's own (5)`` for iterations left to the preset."""
+    """A field of ``config`` as ``tcstereo train`` takes it after its option, for messages:
+    ``32x64 (HxW)`` (sizes are height x width), ``easy,hard`` (``none``), ``the preset's own (5)``
+    for iterations left to the preset."""
     value = getattr(config, field_name)
     if field_name == "iters" and value is None:
         return f"the preset's own ({config.model_config_object().iters})"
@@ -251,7 +244,7 @@ def option_value(config: TrainConfig, field_name: str) -> str:
     if field_name == "val_presets":
         return ",".join(value) or "none"
     if field_name in ("crop", "val_size"):
-        return f"{value[0]}x{value[1]}"
+        return f"{value[0]}x{value[1]} (HxW)"
     if isinstance(value, dict):
         return json.dumps(value, sort_keys=True)
     return str(value)
@@ -902,7 +895,8 @@ def train(
                 group["lr"] = base * one_cycle_factor(start, total, config.pct_start)
         model.train()
         specs = parse_data_spec(config.data)
-        sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev)
+        sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev,
+                                norm_factor=coarsest_norm_factor(model.config), network=config.preset)
     predictor = training_predictor(model, iters, precision, dev,
                                    wrap=functools.partial(_data_parallel, device=dev) if dist.enabled else None)
     net: nn.Module = predictor.model
