@@ -13,8 +13,11 @@ What is measured, and how:
   ``raft_baseline`` network at N = 5 and N = 32 iterations (its shipped weights
   when present, else a seeded random initialisation, reported as
   ``untrained``: its accuracy means nothing, its speed does); OpenCV SGBM with
-  holes filled. A method whose weights are missing is *skipped* with the
-  reason; one that fails is reported as *failed* with the error line.
+  holes filled. A ``--weights`` or ``--raft-weights`` file that its methods cannot load
+  (corrupt, truncated, a folder, a FIFO, tensors of another architecture) is refused before
+  anything is generated or run (:func:`check_weights`); a method without weights (none given,
+  none shipped) is *skipped* with the reason; one that fails is reported as *failed* with the
+  error line.
 * **Isolation.** Each (method, sequence) runs in a fresh child process
   (:func:`tcstereo_cli.perf.run_measured` starting :func:`worker_main`) which
   calls :func:`tcstereo_cli.pipeline.run_sequence`, so peak memories do not
@@ -45,10 +48,20 @@ when none has; the notes say what was left out and why), and per run
 ``run.json``) with the worker's ``bench_job.json`` / ``bench_result.json``. A rerun into the
 same ``OUT`` removes the plots and run folders the earlier ``results.json`` lists and it did
 not write again (:func:`write_outputs`).
+
+A bench stopped midway (Ctrl-C, SIGTERM, a fault in the parent) writes no ``results.json`` or
+``results.md``: those of an earlier bench in ``OUT`` are withdrawn before the first run folder is
+replaced, and :data:`PENDING_RECORD` lists, from then until the new results are written, the
+outputs that record listed and the run folders this bench writes (:func:`_withdraw_record`). The
+run folder of the method being run when it stopped is removed then; one a killed bench left is
+found in that record by the next bench, which redoes it (a fresh folder) or removes it, with the
+other folders neither bench's results list. A run folder holding files bench did not write (no
+``bench_job.json``) is refused before any method runs, never deleted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -64,9 +77,9 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.allocator import keep_freed_memory
-from tcstereo_cli.errors import CheckpointError, InputError
-from tcstereo_cli.io.atomic import atomic_files, atomic_write
-from tcstereo_cli.io.disparity import check_regular, list_frame_files, read_disparity
+from tcstereo_cli.errors import CheckpointError, InputError, OutputError
+from tcstereo_cli.io.atomic import atomic_files, atomic_write, is_temporary
+from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.run_folder import utc_now
 from tcstereo_cli.wording import inflect, plural
@@ -77,7 +90,9 @@ __all__ = [
     "BenchSequence",
     "METHOD_KEYS",
     "MethodSpec",
+    "PENDING_RECORD",
     "SYNTH_SEEDS",
+    "check_weights",
     "plan_methods",
     "prepare_sequences",
     "result_notes",
@@ -103,6 +118,9 @@ QUICK_FRAMES = 6
 _GT_FOLDERS = ("disp", "occ", "oov", "flow", "flow_valid")
 #: appended to an efficiency above 100 % in the tables (the row's notes say why)
 OVER_ONE_MARK = "†"
+#: in ``OUT`` while a bench runs its methods: the outputs it may leave there (an earlier bench's,
+#: the run folders it writes), for the next bench to redo or remove if it stops before its results
+PENDING_RECORD = ".bench_pending.json"
 
 Progress = Callable[[str], None]
 
@@ -430,20 +448,47 @@ def _shipped_raft_weights() -> Path | None:
     return found[0] if found else None
 
 
-def _weights_file_problem(path: Path, what: str) -> str | None:
-    """Why ``path`` cannot be read as ``what`` (``"weights file"``): missing, a folder, a FIFO...
-    (``None``: it is a regular file)."""
-    try:
-        check_regular(path, what)
-    except InputError as err:
-        return str(err)
-    return None
+def _given_checkpoints(config: BenchConfig) -> list[tuple[str, Path]]:
+    """The checkpoint files ``config`` gives that a requested method loads, each with its option:
+    ``("--weights", path)`` for the TC-Stereo methods, ``("--raft-weights", path)`` for the baseline."""
+    given = []
+    if config.weights is not None and {"tcstereo", "tcstereo-single"} & set(config.methods):
+        given.append(("--weights", Path(config.weights)))
+    if config.raft_weights is not None and {"raft-n5", "raft-n32"} & set(config.methods):
+        given.append(("--raft-weights", Path(config.raft_weights)))
+    return given
+
+
+def check_weights(config: BenchConfig) -> None:
+    """Refuse a checkpoint file given in ``config`` that its methods cannot load, before anything is
+    generated or run (:func:`run_bench` calls it first).
+
+    Each of :func:`_given_checkpoints` is loaded as ``tcstereo run`` loads its weights before it
+    makes a folder: the method is built (:func:`~tcstereo_cli.methods.registry.create_method`,
+    whose loader starts with :func:`~tcstereo_cli.model.weights.check_checkpoint_file`), here on the
+    CPU in fp32, so that the check takes no accelerator memory from the runs measured after it.
+
+    Raises:
+        CheckpointError: the option, the file and what is wrong, in one line: ``--weights w.pt: is
+            a FIFO, not a checkpoint file``, ``--weights w.pt: not a PyTorch checkpoint (.pt /
+            .pth)``, ``--raft-weights r.pt: checkpoint does not fit the model (...)``.
+    """
+    from tcstereo_cli.methods.registry import create_method
+
+    for option, path in _given_checkpoints(config):
+        try:
+            create_method("tcstereo", weights=path, device="cpu", precision="fp32")
+        except CheckpointError as err:  # the file's fault (another, e.g. no adapter, passes on as it is)
+            why = str(err)  # the loaders' messages start with the file: "w.pt: is a FIFO, ..."
+            line = f"{option} {why}" if why.startswith(f"{path}:") else f"{option} {path}: {why}"
+            raise CheckpointError(line) from None
 
 
 def _tcstereo_weights_problem(weights: Path | None) -> str | None:
-    """Why TC-Stereo cannot run with ``weights`` (``None``: it can)."""
+    """Why TC-Stereo cannot run (``None``: it can): no ``weights`` given and none shipped, or no
+    adapter. A file given is loadable, or :func:`check_weights` has refused it."""
     if weights is not None:
-        return _weights_file_problem(Path(weights), "weights file")
+        return None
     try:
         from tcstereo_cli.methods import tcstereo
         if tcstereo.has_default_weights():
@@ -473,7 +518,9 @@ def _untrained_raft_checkpoint(out_dir: Path) -> Path:
 
 
 def plan_methods(config: BenchConfig) -> list[MethodSpec]:
-    """The requested methods, in :data:`METHOD_KEYS` order, each with its options or the reason it is skipped."""
+    """The requested methods, in :data:`METHOD_KEYS` order, each with its options or the reason it is
+    skipped (no weights given and none shipped). The checkpoint files ``config`` gives are taken as
+    loadable: :func:`check_weights` refuses one that is not, and :func:`run_bench` calls it first."""
     net_common: dict[str, Any] = {}
     if config.device != "auto":
         net_common["device"] = config.device
@@ -494,9 +541,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
     raft_problem = None
     if {"raft-n5", "raft-n32"} & set(config.methods):
         raft_path = config.raft_weights or _shipped_raft_weights()
-        if raft_path is not None and not Path(raft_path).is_file():
-            raft_problem = _weights_file_problem(Path(raft_path), "raft_baseline weights file")
-        elif raft_path is None:
+        if raft_path is None:
             try:
                 raft_path = _untrained_raft_checkpoint(config.out_dir)
                 raft_notes = ("untrained (no raft_baseline weights; speed only)",)
@@ -540,10 +585,30 @@ def _method_precision(describe: dict[str, Any], requested: str | None, device: s
     return resolve_precision(requested or "auto", resolve_device(device or "auto"))
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """Have this process killed (SIGKILL) when its parent ``parent_pid`` dies, on Linux, and exit
+    now if it is dead already: a bench killed outright (``kill -9``, the OOM killer), which cannot
+    take its child down as it does on Ctrl-C, leaves no worker writing on into a run folder the
+    next bench redoes or removes. Elsewhere, or without ``prctl``, nothing is done."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    pr_set_pdeathsig = 1  # <linux/prctl.h>
+    if prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) == 0 and os.getppid() != parent_pid:
+        os._exit(1)  # the parent died before the request was made: nothing will send the signal
+
+
 def worker_main(job_path: str | Path) -> int:
     """Body of a benchmark child process: run one method on one sequence.
 
-    Reads ``bench_job.json`` (written by :func:`run_bench`), runs
+    Reads ``bench_job.json`` (written by :func:`run_bench`), dies with the bench that started it
+    (:func:`_die_with_parent`), runs
     :func:`tcstereo_cli.pipeline.run_sequence` into the job's ``out_dir``,
     records the process's peak memory, then (network methods) counts the FLOP
     of frame :data:`FLOP_FRAME` with a fresh method instance. Writes
@@ -556,6 +621,8 @@ def worker_main(job_path: str | Path) -> int:
     """
     keep_freed_memory()  # as the commands do, so the child times what `tcstereo run` runs
     job = json.loads(Path(job_path).read_text(encoding="utf-8"))
+    if job.get("parent_pid") is not None:
+        _die_with_parent(int(job["parent_pid"]))
     result_path = Path(job["result"])
     try:
         out = _worker_run(job)
@@ -728,22 +795,54 @@ def _add_efficiency(row: dict[str, Any], matmul: dict[str, dict[str, Any]]) -> N
                             "(Winograd, FFT) does fewer, or the machine was busier while the yardstick ran")
 
 
-def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
-    """Run ``spec`` on ``seq`` in a child process and turn what it reports into a result row."""
-    from tcstereo_cli.perf import run_measured
-
-    row = _row_base(spec, seq)
+def _skip_reason(spec: MethodSpec, seq: BenchSequence) -> str | None:
+    """Why ``spec`` is not run on ``seq`` (its own reason, or poses or a calibration it needs and
+    the sequence lacks), or ``None``: it is run, into :func:`_run_folder`."""
     if spec.skip is not None:
-        row.update(status="skipped", reason=spec.skip)
-        return row
+        return spec.skip
     if spec.uses_poses and (seq.poses is None or seq.calib is None):
         lacks = " and ".join(n for n, absent in (("poses_tum.txt (or poses_kitti.txt)", seq.poses is None),
                                                  ("calib.json", seq.calib is None)) if absent)
-        row.update(status="skipped", reason=f"needs {lacks} in the sequence folder")
+        return f"needs {lacks} in the sequence folder"
+    return None
+
+
+def _run_folder(spec: MethodSpec, seq: BenchSequence) -> Path:
+    """The run folder of ``spec`` on ``seq``, relative to ``OUT``: ``runs/<sequence>/<method>``."""
+    return Path("runs", seq.name, spec.key)
+
+
+def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[str, Any]:
+    """Run ``spec`` on ``seq`` in a child process and turn what it reports into a result row.
+
+    The run folder is made afresh (an earlier one removed: :func:`run_bench` has checked that it is
+    bench's). One this bench stops in (Ctrl-C, SIGTERM, a fault before its row) is removed, and
+    ``runs/<sequence>/`` and ``runs/`` once empty, as it is no result; the child is down by then
+    (:func:`~tcstereo_cli.perf.run_measured`)."""
+    row = _row_base(spec, seq)
+    skip = _skip_reason(spec, seq)
+    if skip is not None:
+        row.update(status="skipped", reason=skip)
         return row
-    run_dir = config.out_dir / "runs" / seq.name / spec.key
+    run_dir = config.out_dir / _run_folder(spec, seq)
     if run_dir.exists():
         shutil.rmtree(run_dir)
+    try:
+        return _measure(config, spec, seq, row, run_dir)
+    except BaseException:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        with contextlib.suppress(OSError):  # runs/<sequence>/ and runs/, when this was their only run
+            run_dir.parent.rmdir()
+            run_dir.parent.parent.rmdir()
+        raise
+
+
+def _measure(config: BenchConfig, spec: MethodSpec, seq: BenchSequence, row: dict[str, Any],
+             run_dir: Path) -> dict[str, Any]:
+    """:func:`_run_one`'s measurement: ``spec`` run on ``seq`` into ``run_dir`` (made here) in a child
+    process, timed, its peak memory taken, evaluated; ``row`` filled and returned."""
+    from tcstereo_cli.perf import run_measured
+
     run_dir.mkdir(parents=True)
     options = dict(spec.options)
     if spec.method == "sgbm":
@@ -753,7 +852,7 @@ def _run_one(config: BenchConfig, spec: MethodSpec, seq: BenchSequence) -> dict[
         "left": str(seq.left), "right": str(seq.right), "frames": seq.frames,
         "calib": None if seq.calib is None else str(seq.calib),
         "poses": None if not spec.uses_poses or seq.poses is None else str(seq.poses),
-        "out_dir": str(run_dir), "result": str(run_dir / "bench_result.json"),
+        "out_dir": str(run_dir), "result": str(run_dir / "bench_result.json"), "parent_pid": os.getpid(),
     }
     job_path = run_dir / "bench_job.json"
     with atomic_write(job_path, "w") as f:
@@ -821,18 +920,24 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
         :class:`BenchResult` (also written to ``OUT/results.json`` etc. by :func:`write_outputs`).
     Raises:
         InputError: bad settings or ``--data`` folders.
+        CheckpointError: a checkpoint file given that its methods cannot load (:func:`check_weights`).
+        OutputError: a run folder in ``OUT`` that holds files bench did not write (:func:`_check_run_folders`).
     """
     from tcstereo_cli.model.predictor import resolve_device
     from tcstereo_cli.perf import machine_info
     from tcstereo_cli.pipeline import software_versions
 
     started = utc_now()
+    check_weights(config)  # a --weights file no method can load: refused before OUT is made
     device = str(resolve_device(config.device))
     seqs = prepare_sequences(config, progress)  # checks the --data folders before it makes OUT
     specs = plan_methods(config)
+    planned = {_run_folder(spec, seq) for seq in seqs for spec in specs if _skip_reason(spec, seq) is None}
+    _check_run_folders(config.out_dir, planned)
     # an earlier bench's record no longer describes the run folders this one replaces: withdrawn before
-    # the first is, so that a rerun stopped midway leaves no results listing a folder it wiped
-    earlier = _withdraw_record(config.out_dir)
+    # the first is, so that a rerun stopped midway leaves no results listing a folder it wiped, and kept
+    # with this one's folders in PENDING_RECORD, so that the next bench finds what a stopped one left
+    earlier = _withdraw_record(config.out_dir, planned)
     machine = {**machine_info(device), "device": device, "versions": software_versions()}
     rows = []
     for seq in seqs:
@@ -1096,18 +1201,20 @@ def _plots(doc: dict[str, Any], out: Path) -> dict[Path, bytes]:
     return written
 
 
-def _read_record(out: Path) -> dict[str, Any] | None:
-    """The ``results.json`` an earlier bench left in ``out``, or ``None`` (none, or not bench's)."""
+def _read_record(out: Path, name: str = "results.json") -> dict[str, Any] | None:
+    """The record ``name`` (``results.json``, or :data:`PENDING_RECORD`) an earlier bench left in
+    ``out``, or ``None`` (none, or not bench's)."""
     try:
-        doc = json.loads((out / "results.json").read_text(encoding="utf-8"))
+        doc = json.loads((out / name).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     return doc if isinstance(doc, dict) and doc.get("tool") == "tcstereo bench" else None
 
 
 def _recorded_outputs(doc: dict[str, Any]) -> set[Path]:
-    """The plots and run folders a bench's ``results.json`` lists, relative to its ``OUT``
-    (a record from before ``plots`` was listed: every plot name bench writes)."""
+    """The plots and run folders a bench's record (``results.json``, or :data:`PENDING_RECORD`)
+    lists, relative to its ``OUT`` (a record from before ``plots`` was listed: every plot name
+    bench writes)."""
     names = {spec.file for spec in PLOTS}
     plots = doc.get("plots")
     if isinstance(plots, list):
@@ -1138,22 +1245,66 @@ def _retire(out: Path, stale: set[Path]) -> None:
             path.parent.rmdir()
 
 
-def _withdraw_record(out: Path) -> dict[str, Any] | None:
-    """Remove the ``results.json`` and ``results.md`` an earlier bench left in ``out`` and return
-    that record (:func:`_read_record`; None for none), whose plots and run folders
-    :func:`write_outputs` retires once the new ones are written."""
+def _check_run_folders(out: Path, planned: set[Path]) -> None:
+    """Refuse to start when a run folder this bench would replace (``planned``, relative to ``out``)
+    holds files bench did not write: a folder without ``bench_job.json`` (atomic writes'
+    temporaries aside), a file or a symbolic link there. An empty folder, or one of bench's, is
+    replaced.
+
+    Raises:
+        OutputError: ``OUT/runs/seq/sgbm: holds files tcstereo bench did not write (no
+            bench_job.json); move them, or choose another -o``.
+    """
+    for rel in sorted(planned):
+        path = out / rel
+        if path.is_symlink() or (path.exists() and not path.is_dir()):
+            raise OutputError(f"{path}: is not a run folder tcstereo bench wrote; move it, or choose another -o")
+        if (path.is_dir() and not (path / "bench_job.json").is_file()
+                and any(not is_temporary(p.name) for p in path.iterdir())):
+            raise OutputError(f"{path}: holds files tcstereo bench did not write (no bench_job.json); move them, "
+                              "or choose another -o")
+
+
+def _pending_record(outputs: set[Path]) -> dict[str, Any]:
+    """:data:`PENDING_RECORD` listing ``outputs`` (plots and run folders relative to ``OUT``) as
+    ``results.json`` lists them, for :func:`_recorded_outputs`."""
+    plots = sorted(p for p in outputs if p.parts[0] == "plots")
+    runs = sorted(p for p in outputs if p.parts[0] == "runs")
+    return {"tool": "tcstereo bench", "pending": "a bench started here and has not written its results.json: the "
+            "outputs it may have left, which the next bench redoes or removes",
+            "plots": [{"file": p.as_posix()} for p in plots], "results": [{"run_dir": p.as_posix()} for p in runs]}
+
+
+def _withdraw_record(out: Path, planned: set[Path]) -> dict[str, Any]:
+    """Take back the record of ``out`` before this bench replaces any of its outputs, and return
+    the outputs :func:`write_outputs` retires once the new ones are written.
+
+    The plots and run folders the earlier ``results.json`` lists, those a bench stopped before its
+    results left in :data:`PENDING_RECORD`, and ``planned`` (the run folders this one writes,
+    relative to ``out``) are written to :data:`PENDING_RECORD`; then the earlier ``results.json``
+    and ``results.md`` are removed. A bench stopped from here on (even killed) leaves no results
+    listing a folder it wiped, and a record by which the next one redoes or removes what it left.
+    Returns that record (:func:`_pending_record`)."""
     earlier = _read_record(out)
+    outputs = set(planned)
+    for doc in (earlier, _read_record(out, PENDING_RECORD)):
+        if doc is not None:
+            outputs |= _recorded_outputs(doc)
+    record = _pending_record(outputs)
+    with atomic_write(out / PENDING_RECORD, "w") as f:
+        json.dump(record, f, indent=2)
+        f.write("\n")
     if earlier is not None:
         for name in ("results.json", "results.md"):
             (out / name).unlink(missing_ok=True)
-    return earlier
+    return record
 
 
 def write_outputs(result: BenchResult, earlier: dict[str, Any] | None = None) -> list[Path]:
     """Write ``results.json``, ``plots/*.png`` (those with data) and ``results.md`` into
     ``result.config.out_dir``, all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`), then
-    remove what the ``earlier`` bench there wrote (its record, :func:`_withdraw_record`) and this
-    one did not (:func:`_retire`); returns the written paths."""
+    remove what the ``earlier`` benches there wrote (the record :func:`_withdraw_record` returned)
+    and this one did not (:func:`_retire`), then :data:`PENDING_RECORD`; returns the written paths."""
     out = result.config.out_dir
     doc = result.to_dict()
     plots = _plots(doc, out / "plots")
@@ -1162,4 +1313,5 @@ def write_outputs(result: BenchResult, earlier: dict[str, Any] | None = None) ->
                             out / "results.md": _markdown(doc, list(plots)).encode()})
     if earlier is not None:
         _retire(out, _recorded_outputs(earlier) - _recorded_outputs(doc))
+        (out / PENDING_RECORD).unlink(missing_ok=True)
     return written

@@ -7,6 +7,7 @@ import json
 import re
 import shutil
 import statistics
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -30,7 +31,7 @@ from tcstereo_cli.bench import (
     summary_tables,
 )
 from tcstereo_cli.cli.main import cli
-from tcstereo_cli.errors import InputError
+from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.evaluation import evaluate
 
 OCC_COLS = 5  # left columns marked occluded in the test ground truth
@@ -169,21 +170,29 @@ def test_a_given_sequence_s_settings_and_missing_poses_are_said_as_bench_takes_t
         in row["notes"], row["notes"]
 
 
-def test_missing_weights_are_skipped_with_reason(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+def test_missing_weights_are_refused_and_the_plan_keeps_table_order(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+    """A --weights file not there is refused before anything runs (it was a 'skipped' row)."""
     config = BenchConfig(out_dir=tmp_path / "out", methods=("sgbm", "tcstereo"), synth=(), data=(stereo_sequence.root,),
                          weights=tmp_path / "nope.pt", frames=2)
     specs = plan_methods(config)
     assert [s.key for s in specs] == ["tcstereo", "sgbm"]  # table order, whatever the request order
-    assert specs[0].skip == f"{tmp_path / 'nope.pt'}: weights file not found" and specs[1].skip is None
-    result = run_bench(config)
-    rows = {r["method"]: r for r in result.rows}
-    assert rows["tcstereo"]["status"] == "skipped" and "nope.pt" in rows["tcstereo"]["reason"]
-    assert rows["sgbm"]["status"] == "ok"
-    assert rows["sgbm"]["accuracy"] is None  # no ground truth in this sequence
-    assert any("no ground truth" in n for n in rows["sgbm"]["notes"])
+    with pytest.raises(CheckpointError) as err:
+        run_bench(config)
+    assert str(err.value) == f"--weights {tmp_path / 'nope.pt'}: checkpoint file not found"
+    assert not (tmp_path / "out").exists()
+    (row,) = run_bench(replace(config, methods=("sgbm",), weights=None)).rows
+    assert row["status"] == "ok"
+    assert row["accuracy"] is None  # no ground truth in this sequence
+    assert any("no ground truth" in n for n in row["notes"])
 
 
-def test_unreadable_checkpoint_in_the_child_is_reported_not_raised(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
+def test_unreadable_checkpoint_in_the_child_is_reported_not_raised(tmp_path: Path, stereo_sequence,  # noqa: ANN001
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """A checkpoint the child cannot load (bench refuses a given one up front: that check is left
+    out here, as for shipped weights that went bad) is a row saying why, not a crash."""
+    import tcstereo_cli.bench as bench
+
+    monkeypatch.setattr(bench, "check_weights", lambda config: None)
     bad = tmp_path / "garbage.pt"
     bad.write_bytes(b"not a checkpoint")
     config = BenchConfig(out_dir=tmp_path / "out", methods=("tcstereo-single",), synth=(), data=(stereo_sequence.root,),
@@ -315,10 +324,10 @@ def test_cli_refuses_what_no_method_can_run_and_fails_when_no_row_ran(tmp_path: 
     assert res.exit_code == 2 and "expected WIDTHxHEIGHT from 32x16 to 8192 px a side" in res.output, res.output
     res = runner.invoke(cli, ["bench", "--weights", str(tmp_path / "nope.pt"), "-o", str(tmp_path / "a")])
     assert res.exit_code == 2 and "does not exist" in res.output and not (tmp_path / "a").exists(), res.output
-    bad = tmp_path / "garbage.pt"
-    bad.write_bytes(b"not a checkpoint")
-    res = runner.invoke(cli, ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--methods", "tcstereo-single",
-                              "--weights", str(bad), "--frames", "2", "-q", "-o", str(tmp_path / "b")])
+    for name in ("poses_tum.txt", "poses_kitti.txt"):  # the temporal method needs them: its one row is skipped
+        (stereo_sequence.root / name).unlink()
+    res = runner.invoke(cli, ["bench", "--no-synth", "--data", str(stereo_sequence.root), "--methods", "tcstereo",
+                              "--frames", "2", "-q", "-o", str(tmp_path / "b")])
     assert res.exit_code == 1 and "no method was run and scored on any sequence (1 row failed or was skipped)" in res.output, res.output
     assert (tmp_path / "b" / "results.json").is_file()  # the tables that say why are written
 

@@ -204,7 +204,7 @@ def test_a_fifo_given_as_weights_is_named_by_every_reader_of_weights(tmp_path):
     """A FIFO given as --weights said "checkpoint file not found", and ``info --weights`` handed it to torch."""
     from click.testing import CliRunner
 
-    from tcstereo_cli.bench import _tcstereo_weights_problem
+    from tcstereo_cli.bench import BenchConfig, check_weights
     from tcstereo_cli.cli.main import cli
     from tcstereo_cli.errors import CheckpointError
     from tcstereo_cli.methods.tcstereo import _load_model
@@ -221,8 +221,10 @@ def test_a_fifo_given_as_weights_is_named_by_every_reader_of_weights(tmp_path):
         result = CliRunner().invoke(cli, ["info", "--weights", str(fifo)])
     assert result.exit_code != 0 and isinstance(result.exception, (SystemExit, type(None)))
     assert line in result.output and "Traceback" not in result.output
-    assert _tcstereo_weights_problem(fifo) == f"{fifo}: is a FIFO, not a weights file"
-    assert _tcstereo_weights_problem(tmp_path / "nope.pt") == f"{tmp_path / 'nope.pt'}: weights file not found"
+    for weights, why in ((fifo, line), (tmp_path / "nope.pt", f"{tmp_path / 'nope.pt'}: checkpoint file not found")):
+        with _within(20), pytest.raises(CheckpointError) as err:  # bench refuses it before anything runs
+            check_weights(BenchConfig(out_dir=tmp_path / "out", methods=("tcstereo",), weights=weights))
+        assert str(err.value) == f"--weights {why}"
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")

@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
+from tcstereo_cli.bench import PENDING_RECORD
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
 from tcstereo_cli.wording import inflect, plural
@@ -127,7 +128,8 @@ def command(
     Methods: tcstereo (temporal, true poses), tcstereo-single (same weights,
     single frame), raft-n5 / raft-n32 (the all-off RAFT-Stereo-style baseline at
     5 and 32 iterations), sgbm (OpenCV, holes filled). Each runs in its own
-    process; methods without weights are reported as skipped.
+    process; methods without weights are reported as skipped, and a --weights or
+    --raft-weights file that cannot be loaded is refused before anything runs.
     """
     from rich.console import Console
 
@@ -145,7 +147,14 @@ def command(
     config = BenchConfig.quick_defaults(out_dir, **given) if quick else BenchConfig(out_dir=out_dir, **given)
     err = Console(stderr=True)
     progress = None if quiet else (lambda line: err.print(f"[dim]bench:[/dim] {line}", highlight=False))
-    result = run_bench(config, progress=progress, command=["tcstereo", *sys.argv[1:]])
+    try:
+        result = run_bench(config, progress=progress, command=["tcstereo", *sys.argv[1:]])
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: say what the folder holds, then handle_errors says which
+        if (out_dir / PENDING_RECORD).is_file() and not (out_dir / "results.json").is_file():
+            click.echo(f"{out_dir} holds no results of this bench (results.json is written once every method "
+                       "has run); the same command runs it again and redoes or removes the run folders it left",
+                       err=True)
+        raise
     _print_tables(result)
     click.echo(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}")
     statuses = [row.get("status") for row in result.to_dict()["results"]]
