@@ -28,8 +28,10 @@ def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
     """``[N, 4, 4]`` pose of the input frames of ``left`` (index = frame index) from the poses of
-    ``traj`` (read from ``where``) by :func:`match_poses`, or ``None`` without; only the rows of
-    ``indices`` (the frames the run processes) are needed, the others are NaN.
+    ``traj`` (read from ``where``) by :func:`match_poses`, or ``None`` without. Only the rows of
+    ``indices`` (the frames the run processes) are needed; the others are NaN, except where the
+    file has one pose per input frame matched by index (rule 1 of :func:`match_poses`), which fills
+    every row.
 
     Raises:
         InputError: the poses cannot be matched to the frames.
@@ -48,8 +50,10 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
                 recorded: Sequence[int] | np.ndarray | None = None, where: str = "poses",
                 frames: str = "the input", max_dt: float | None = None) -> np.ndarray:
     """``[n, 4, 4]`` pose of ``n`` input frames, of which those of ``used`` (``[M]`` sorted indices)
-    were processed, from ``traj``; the other rows are NaN. The one rule of ``tcstereo run`` and
-    ``tcstereo eval`` (of a run folder), in order:
+    were processed, from ``traj``. The rows of ``used`` always hold their poses; the other rows are
+    NaN (no pose), except under rule 1 taken by index, which returns every pose of the file, one a
+    frame, processed or not. The one rule of ``tcstereo run`` and ``tcstereo eval`` (of a run
+    folder), in order:
 
     1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``, unless both carry times
        that overlap and some processed frame's time is farther than the tolerance of rule 2 from
@@ -163,6 +167,9 @@ class OnlinePoses:
         self.vo = VisualOdometry()
         self.trajectory = OnlineTrajectory()
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        #: of each frame whose motion came from the direct alignment: its frame size and how much of
+        #: the previous disparity was valid, for :func:`direct_pose_warnings` to say why PnP failed
+        self._direct_context: dict[int, dict[str, Any]] = {}
 
     def pose(self, index: int, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, bool, float]:
         """``(T_world_cam [4, 4] float64, restart, milliseconds spent)`` of frame ``index``.
@@ -180,6 +187,10 @@ class OnlinePoses:
             prev_left, prev_right, prev_disp = self._prev
             estimate = self.vo.estimate(prev_left, prev_disp, left, self.calib, prev_right=prev_right, cur_right=right)
             pose = self.trajectory.update(estimate, index)
+            if estimate.ok and estimate.method == "direct":
+                self._direct_context[index] = {
+                    "frame_size": [int(left.shape[1]), int(left.shape[0])],
+                    "disparity_valid": round(float(np.mean(np.asarray(prev_disp) > 0)), 4)}
         ms = (time.perf_counter() - t0) * 1000.0
         if pose is None:
             return self.trajectory.poses[-1].copy(), True, ms
@@ -195,13 +206,41 @@ class OnlinePoses:
         return [jsonable({k: v for k, v in f.items() if k != "ok"}) for f in self.trajectory.failures]
 
     def direct_frames(self) -> list[dict[str, Any]]:
-        """The frames whose motion came from the direct alignment (PnP failed), JSON-ready."""
-        return [jsonable(dict(f)) for f in self.trajectory.direct_frames]
+        """The frames whose motion came from the direct alignment (PnP failed), JSON-ready:
+        ``{"frame", "pnp_reason", "frame_size" ([W, H] px), "disparity_valid" (the share of the
+        previous frame's pixels with a disparity)}``."""
+        return [jsonable({**f, **self._direct_context.get(int(f["frame"]), {})}) for f in self.trajectory.direct_frames]
+
+
+#: below this share of pixels with a disparity, sparse disparity is why PnP lifted too few corners
+_SPARSE_DISPARITY = 0.5
+#: frames narrower than this (px) hold few corners for the tracker (VOConfig's defaults suit 320-1280 px)
+_SMALL_FRAME_PX = 320
+
+
+def _direct_causes(direct: Sequence[Mapping[str, Any]]) -> list[str]:
+    """What made PnP fail on the frames of ``direct`` (entries of :meth:`OnlinePoses.direct_frames`),
+    as sentences: frames too small for the tracker, sparse disparity (SGBM's, mostly), both or
+    neither (then the PnP reason the warning quotes says it: a bare wall, moving objects). Entries
+    that do not say their frame size and disparity (a run recorded before they did) give none."""
+    sizes = [d["frame_size"] for d in direct if isinstance(d.get("frame_size"), list) and len(d["frame_size"]) == 2]
+    valid = [float(d["disparity_valid"]) for d in direct
+             if isinstance(d.get("disparity_valid"), (int, float)) and not isinstance(d.get("disparity_valid"), bool)]
+    causes = []
+    if sizes and int(sizes[0][0]) < _SMALL_FRAME_PX:
+        w, h = (int(v) for v in sizes[0])
+        causes.append(f"The frames ({w}x{h} px) are too small to track enough corners (the estimate suits frames "
+                      f"{_SMALL_FRAME_PX}-1280 px wide): a larger --scale gives more")
+    if valid and float(np.median(valid)) < _SPARSE_DISPARITY:
+        causes.append(f"The disparity is sparse (valid on {100 * float(np.median(valid)):.0f} % of the pixels of those "
+                      "frames, the median): with --method sgbm, a --max-disp that fits the scene gives more")
+    return causes
 
 
 def direct_pose_warnings(direct: Sequence[Mapping[str, Any]], n_frames: int) -> list[str]:
     """``--poses auto``: when the direct alignment gave the motion of most frames (PnP failed on
-    them), say so and why, as those poses are the less accurate ones; else nothing."""
+    them), say so and why (:func:`_direct_causes`), as those poses are the less accurate ones; else
+    nothing."""
     estimated = n_frames - 1
     if estimated < 2 or len(direct) * 2 <= estimated:
         return []
@@ -209,5 +248,5 @@ def direct_pose_warnings(direct: Sequence[Mapping[str, Any]], n_frames: int) -> 
     common = max(set(reasons), key=reasons.count)
     example = next(str(d.get("pnp_reason", "")) for d, r in zip(direct, reasons) if r == common)
     return [f"--poses auto: the motion of {len(direct)} of {estimated} frames came from the direct alignment, as "
-            f"tracked features failed (most often: {example}); such poses are less accurate. Sparse disparity is "
-            "the usual cause: with --method sgbm, a --max-disp that fits the scene gives more"]
+            f"tracked features failed (most often: {example}); such poses are less accurate"
+            + "".join(f". {cause}" for cause in _direct_causes(direct))]

@@ -399,13 +399,18 @@ def test_a_network_without_the_temporal_path_is_run_and_resumed_as_per_frame(ste
     assert (out / "disp" / "000002.npy").is_file() and len(stepped) == 1  # a temporal run replays frames 0-1 too
 
 
-def test_adapter_without_calibration_ignores_poses(tiny_checkpoint):
+def test_adapter_without_calibration_runs_single_frame_and_refuses_poses(tiny_checkpoint):
+    """A pose without a calibration was run single-frame without a word; it is refused, as the CLI
+    refuses poses without --calib."""
+    from tcstereo_cli.errors import InputError
     from tcstereo_cli.methods.tcstereo import create
 
     method = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", single_frame=False)
     state = method.init_state()
     for left, right, T in _frames():
-        out, state = method.step(left, right, state, None, T)
+        with pytest.raises(InputError, match=re.escape("tcstereo: a pose (T_world_cam) needs a calibration (calib)")):
+            method.step(left, right, state, None, T)
+        out, state = method.step(left, right, state, None, None)
         assert out.info == {"temporal": False, "fallback": False, "coverage": None}
     single = create(weights=tiny_checkpoint[0], iters=1, precision="fp32", device="cpu", single_frame=True)
     assert single.temporal is False
@@ -465,7 +470,7 @@ def test_library_callers_get_one_line_errors_for_poses_and_options_of_the_wrong_
         method.step(left, right, method.init_state(), calib, scaled)
     with pytest.raises(InputError, match=r"tcstereo: T_world_cam: pose contains NaN"):
         method.step(left, right, method.init_state(), calib, np.full((4, 4), np.nan))
-    with pytest.raises(InputError, match=r"<array> pose 1: last row of the pose must be \[0, 0, 0, 1\]"):
+    with pytest.raises(InputError, match=r"Trajectory: T_world_cam\[1\]: last row of the pose must be \[0, 0, 0, 1\]"):
         bad = np.tile(np.eye(4), (2, 1, 1))
         bad[1, 3, 3] = 2.0
         (tmp_path / "pred").mkdir()

@@ -32,6 +32,7 @@ validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,15 +64,48 @@ _MATRIX_TOL = 1e-3
 #: and the compat vector's outputs change by 0.07 px if they are made orthonormal); one farther
 #: off (4 decimals: some 1e-5 to 1e-4) is replaced by the nearest rotation
 _ORTHONORMAL_TOL = 1e-5
+#: the tolerance of :func:`~tcstereo_cli.geometry.pose.check_pose` (its default), which
+#: :class:`Trajectory` checks its poses with
+_POSE_TOL = float(inspect.signature(check_pose).parameters["tol"].default)
+
+
+def _check_rigid(T: np.ndarray, where: str) -> None:
+    """Each ``[4, 4]`` pose of ``T [N, 4, 4]`` is a rigid motion by
+    :func:`~tcstereo_cli.geometry.pose.check_pose` (message ``"{where}[k]: ..."``), except poses that are
+    NaN throughout (frames without a pose). The poses are screened at once with half its tolerance;
+    only those the screen does not pass go through ``check_pose`` (about 0.1 ms a pose), which decides.
+
+    Raises:
+        InputError: the first pose that is not rigid, naming its index.
+    """
+    finite = np.isfinite(T).all(axis=(1, 2))
+    missing = np.isnan(T).all(axis=(1, 2))
+    Tf = np.where(finite[:, None, None], T, np.eye(4))  # the screen's numbers stay finite
+    R = Tf[:, :3, :3]
+    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    last = np.abs(Tf[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1, initial=0.0)
+    passed = finite & (ortho <= _POSE_TOL / 2) & (last <= _POSE_TOL / 2) & (np.linalg.det(R) > 0)
+    for k in np.flatnonzero(~passed & ~missing):
+        check_pose(T[k], f"{where}[{k}]")
 
 
 @dataclass(frozen=True)
 class Trajectory:
     """A sequence of camera poses.
 
+    Each pose is checked to be a rigid motion (:func:`~tcstereo_cli.geometry.pose.check_pose`, as a
+    pose file's are), so that a scaled or sheared matrix is refused here, naming its index, rather
+    than written as another pose (a TUM file holds a rotation as a quaternion). A pose that is NaN
+    throughout marks a frame without a pose (what :func:`~tcstereo_cli.run_poses.match_poses` gives
+    the frames a run did not process); it is kept as it is.
+
     Attributes:
         T_world_cam: ``[N, 4, 4]`` float64 camera-to-world poses.
         timestamps: ``[N]`` float64 seconds, or ``None`` (KITTI files have none).
+    Raises:
+        ValueError: arrays of the wrong shape.
+        InputError: a pose that is not a rigid motion (``"Trajectory: T_world_cam[3]: rotation is not
+            orthonormal (...)"``), also a ``ValueError``.
     """
 
     T_world_cam: np.ndarray
@@ -81,6 +115,7 @@ class Trajectory:
         T = np.asarray(self.T_world_cam, dtype=np.float64)
         if T.ndim != 3 or T.shape[1:] != (4, 4):
             raise ValueError(f"Trajectory: T_world_cam must be [N, 4, 4], got {list(T.shape)}")
+        _check_rigid(T, "Trajectory: T_world_cam")
         object.__setattr__(self, "T_world_cam", T)
         if self.timestamps is not None:
             ts = np.asarray(self.timestamps, dtype=np.float64)

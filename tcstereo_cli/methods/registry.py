@@ -35,6 +35,7 @@ __all__ = [
     "StereoMethod",
     "available_methods",
     "check_option",
+    "check_pose_has_calib",
     "check_stereo_images",
     "create_method",
     "default_method",
@@ -51,8 +52,11 @@ class MethodOutput:
     Attributes:
         disparity: ``[H, W]`` float32 disparity of the left view in pixels
             (left ``x`` matches right ``x - d``); ``0`` = invalid.
-        info: JSON-serialisable per-frame facts (e.g. ``{"fallback": True}``),
-            recorded in ``run.json``.
+        info: JSON-serialisable per-frame facts, recorded in ``run.json``; their keys are the
+            method's (``tcstereo``: ``temporal``, ``fallback``, ``coverage``, see
+            :meth:`TCStereoMethod.step <tcstereo_cli.methods.tcstereo.TCStereoMethod.step>`;
+            ``sgbm``: ``valid_fraction``, ``num_disparities``, see
+            :meth:`SGBMMethod.step <tcstereo_cli.methods.sgbm.SGBMMethod.step>`).
     """
 
     disparity: np.ndarray
@@ -97,11 +101,14 @@ class StereoMethod(Protocol):
             calib: calibration of these images (already rescaled), a
                 :class:`StereoCalibration`, or ``None`` when the user gave none.
             T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left
-                camera at this frame, or ``None`` without poses.
+                camera at this frame, or ``None`` without poses. A pose needs ``calib``
+                (:func:`check_pose_has_calib`): without one it is refused, as ``tcstereo run``
+                refuses poses without ``--calib``.
         Returns:
             ``(output, new_state)``; ``output.disparity`` is ``[H, W]`` float32.
         Raises:
-            InputError: images, a calibration, a pose or a state the method cannot take.
+            InputError: images, a calibration, a pose (one without ``calib`` too) or a state the
+                method cannot take.
         """
 
     def describe(self) -> dict[str, Any]:
@@ -142,6 +149,19 @@ def check_stereo_images(left: Any, right: Any, who: str) -> None:
             raise InputError(f"{who}: {label} is empty ({img.shape[1]}x{img.shape[0]} px)")
     if left.shape != right.shape:
         raise InputError(f"{who}: left {list(left.shape)} and right {list(right.shape)} differ in size")
+
+
+def check_pose_has_calib(calib: StereoCalibration | None, T_world_cam: Any, who: str) -> None:
+    """The rule of :meth:`StereoMethod.step` for every method: a pose is only given with the
+    calibration that relates it to the pixels (``tcstereo run`` refuses poses without ``--calib``
+    too); a method that ignores poses refuses one without a calibration all the same, so that
+    code written for one method behaves the same with another.
+
+    Raises:
+        InputError: ``"tcstereo: a pose (T_world_cam) needs a calibration (calib); pass one, or no pose"``.
+    """
+    if T_world_cam is not None and calib is None:
+        raise InputError(f"{who}: a pose (T_world_cam) needs a calibration (calib); pass one, or no pose")
 
 
 Factory = Callable[..., StereoMethod]
@@ -238,6 +258,9 @@ def method_available(name: str) -> bool:
 
 def create_method(name: str, **options: Any) -> StereoMethod:
     """Build the method ``name`` with keyword ``options``.
+
+    The options are those of ``tcstereo run``, a keyword for each flag (``single_frame`` is
+    ``--single-frame``, ``itr`` is named ``--itr`` in the message that refuses it).
 
     Raises:
         InputError: unknown method, an option the method does not take, or a

@@ -28,7 +28,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_pose_has_calib, check_stereo_images
 
 __all__ = ["DEFAULT_MAX_DISP", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
 
@@ -166,14 +166,20 @@ class SGBMMethod:
 
         Args:
             left, right: ``[H, W, 3]`` uint8 RGB, same size, wider than :data:`MIN_DISPARITIES`.
-            state, calib, T_world_cam: unused (SGBM is per frame).
+            state, calib, T_world_cam: unused (SGBM is per frame), save for the rule of every
+                method (:func:`~tcstereo_cli.methods.registry.check_pose_has_calib`): a pose without
+                a calibration is refused, as by ``tcstereo``, so that a caller's code behaves the
+                same with either method. The pose itself is not checked, as it is not used.
         Returns:
             ``(MethodOutput(disparity [H, W] float32, info), None)``; info holds
-            ``valid_fraction`` (before filling) and ``num_disparities``.
+            ``valid_fraction`` (the fraction of pixels with a match, before filling) and
+            ``num_disparities`` (the disparities searched, :func:`num_disparities_for`).
         Raises:
-            InputError: images :func:`check_stereo_images` refuses, or too narrow ones.
+            InputError: images :func:`check_stereo_images` refuses, or too narrow ones; a pose
+                without a calibration.
         """
         check_stereo_images(left, right, "SGBMMethod.step")
+        check_pose_has_calib(calib, T_world_cam, "SGBMMethod.step")
         if left.shape[1] <= MIN_DISPARITIES:  # OpenCV asserts, or crashes the process, on narrower ones
             raise InputError(f"SGBMMethod.step: images must be wider than {MIN_DISPARITIES} px, got {left.shape[1]}")
         n = num_disparities_for(self.max_disp, left.shape[1])

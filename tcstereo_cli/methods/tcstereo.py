@@ -16,11 +16,13 @@ Weights (``--weights PATH``):
 * no ``--weights``: the shipped default, :data:`DEFAULT_WEIGHTS`
   (``tcstereo_cli/weights/default.pt``, our format), when present.
 
-A frame without a calibration or without a pose runs in single-frame mode (a pose
-without a calibration cannot be used to warp). :meth:`TCStereoMethod.step` takes the
-calibration as a :class:`StereoCalibration` (what ``io.calib.read_calibration`` returns) and
-the pose as a ``[4, 4]`` rigid motion (:func:`~tcstereo_cli.geometry.pose.check_pose`); a
-``state`` of None starts a new stream, as :meth:`TCStereoMethod.init_state` does.
+A frame without a pose runs in single-frame mode; a pose without a calibration is refused
+(:class:`InputError`, as ``tcstereo run`` refuses poses without ``--calib``): it cannot be used to
+warp. :meth:`TCStereoMethod.step` takes the calibration as a :class:`StereoCalibration` (what
+``io.calib.read_calibration`` returns) and the pose as a ``[4, 4]`` rigid motion
+(:func:`~tcstereo_cli.geometry.pose.check_pose`); a ``state`` of None starts a new stream, as
+:meth:`TCStereoMethod.init_state` does, and a state is only taken by the method (its network)
+that made it.
 
 Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
 (with the calibration scaled to match) and its disparity is resized back to the frame
@@ -55,7 +57,7 @@ from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.io.file_hash import file_sha256
-from tcstereo_cli.methods.registry import MethodOutput, check_option, check_stereo_images
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_pose_has_calib, check_stereo_images
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_disparity, resize_image, scaled_size
 
 __all__ = [
@@ -320,13 +322,34 @@ class TCStereoMethod:
         """One frame: ``left, right [H, W, 3] uint8`` RGB, ``T_world_cam [4, 4]`` or None ->
         ``MethodOutput(disparity [H, W] float32 pixels, info)``.
 
-        ``state`` is what :meth:`init_state` or the previous step returned, or None (a new
-        stream); ``calib`` a :class:`StereoCalibration` or None (single-frame mode).
+        Args:
+            left, right: ``[H, W, 3]`` uint8 RGB rectified frames of one size (the stream's).
+            state: what :meth:`init_state` or the previous step of this method returned, or None
+                (a new stream). A state of another method's network is refused, even one of the
+                same network size.
+            calib: the frames' :class:`StereoCalibration`, or None (then single-frame mode).
+            T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left camera (a rigid
+                motion), or None (single-frame mode for this frame). A pose needs ``calib``: given
+                without one it is refused, as it cannot be used to warp.
+        Returns:
+            ``(MethodOutput, new_state)``; ``MethodOutput.info`` is
+            ``{"temporal": bool, "fallback": bool, "coverage": float | None}``:
+
+            * ``temporal``: the previous frame's state was warped into this frame (this frame and
+              the previous one had a pose and a calibration, and the warp covered enough of it);
+            * ``fallback``: a warp was made but covered less than the predictor's
+              ``min_coverage`` (scene cut, pose jump), so the frame started afresh like a first
+              frame;
+            * ``coverage``: the fraction of the network's feature grid the warp covered, rounded to
+              4 decimals, or None when no warp was made (first frame, no pose, single-frame).
 
         Raises:
             InputError: images :func:`check_stereo_images` refuses; frames of another network size
                 than the stream's; a ``calib`` that is no :class:`StereoCalibration`; a pose that is
-                not a ``[4, 4]`` rigid motion; a ``state`` that is not this method's.
+                not a ``[4, 4]`` rigid motion, or one without ``calib``
+                (``"tcstereo: a pose (T_world_cam) needs a calibration (calib); pass one, or no
+                pose"``); a ``state`` that is not this method's (``"tcstereo: state is from another
+                network; start a new stream with init_state()"``).
         """
         import torch
 
@@ -341,6 +364,9 @@ class TCStereoMethod:
             raise InputError(f"tcstereo: calib must be a StereoCalibration (as read_calibration returns) or None, "
                              f"got {type(calib).__name__}")
         T = None if T_world_cam is None else _pose_matrix(T_world_cam)
+        check_pose_has_calib(calib, T, "tcstereo")
+        if state.network is not None and state.network != self.predictor.network_id:
+            raise InputError("tcstereo: state is from another network; start a new stream with init_state()")
 
         def to_tensor(img: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
@@ -360,8 +386,8 @@ class TCStereoMethod:
         if calib is not None:
             K = torch.from_numpy(calib.K).float()[None]
             baseline = torch.tensor([calib.baseline_m], dtype=torch.float32)
-            if T is not None:
-                pose = torch.from_numpy(T)[None]
+        if T is not None:
+            pose = torch.from_numpy(T)[None]
         prediction, state = self.predictor.step(to_tensor(left), to_tensor(right), state, K, baseline, pose)
         disparity = resize_disparity(prediction.disparity[0, 0].float().cpu().numpy().astype(np.float32), size)
         info = {
@@ -390,11 +416,11 @@ def create(
     single_frame: bool | None = None,
     precision: str | None = None,
     device: str | None = None,
-    min_coverage: float = 0.2,
     compile: bool | None = None,
     net_scale: float | str | None = None,
 ) -> TCStereoMethod:
-    """Build the TC-Stereo method from CLI options.
+    """Build the TC-Stereo method from the options ``tcstereo run`` has (the registry's; each is the
+    flag of the same name, ``net_scale`` is ``--net-scale``).
 
     Args:
         weights: checkpoint path (official ``.pth`` or ours); default the shipped weights.
@@ -402,10 +428,14 @@ def create(
         iters: refinement iterations (default 5).
         single_frame: ignore the previous frame.
         precision: ``auto`` (default), ``fp32``, ``bf16`` or ``fp16``.
-        device: ``auto`` (default), ``cpu``, ``cuda``, ...
-        min_coverage: warp coverage below which a frame falls back to frame-0 initialisation.
+        device: ``auto`` (default), ``cpu``, ``cuda`` or ``cuda:N``
+            (:func:`~tcstereo_cli.model.predictor.resolve_device`).
         compile: run the network through ``torch.compile`` (slow first frame, faster after).
         net_scale: ``"auto"`` (default) or the factor frames are resized by for the network.
+
+    The warp coverage below which a frame falls back to frame-0 initialisation is the
+    predictor's default (``Predictor(min_coverage=0.2)``); to set it, build the method from a
+    predictor: ``TCStereoMethod(Predictor(model, min_coverage=...), info)``.
 
     Raises:
         CheckpointError: no weights given and none shipped, or a checkpoint that does not fit.
@@ -429,7 +459,6 @@ def create(
             iters=5 if iters is None else int(iters),
             precision=precision or "auto",
             device=device or "auto",
-            min_coverage=min_coverage,
             single_frame=bool(single_frame),
             compile=bool(compile),
         )

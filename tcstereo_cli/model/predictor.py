@@ -61,8 +61,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import math
 import warnings
+import weakref
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +79,7 @@ from tcstereo_cli.geometry.warp import invert_rigid
 from tcstereo_cli.model.padding import InputPadder
 
 __all__ = [
+    "DEVICE_TYPES",
     "PRECISIONS",
     "FrameInput",
     "Prediction",
@@ -89,7 +92,19 @@ __all__ = [
 ]
 
 PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+#: the device types the network runs on (:func:`resolve_device`; ``"auto"`` picks one of them)
+DEVICE_TYPES = ("cpu", "cuda")
 _AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
+#: a number for each network (model object) a predictor was made over, 1, 2, ... in this process,
+#: never reused (:attr:`Predictor.network_id`)
+_MODEL_IDS: weakref.WeakKeyDictionary[nn.Module, int] = weakref.WeakKeyDictionary()
+_NEXT_MODEL_ID = itertools.count(1)
+
+
+def _model_id(model: nn.Module) -> int:
+    """The number of ``model`` in :data:`_MODEL_IDS`, given it on first use."""
+    found = _MODEL_IDS.get(model)
+    return found if found is not None else _MODEL_IDS.setdefault(model, next(_NEXT_MODEL_ID))
 
 
 @dataclass(frozen=True)
@@ -110,6 +125,10 @@ class StreamState:
             stream: through the ``tcstereo`` method, the network's size (the frames resized by
             its network scale, :meth:`~tcstereo_cli.methods.tcstereo.TCStereoMethod.network_size`),
             not the frames' own.
+        network: :attr:`Predictor.network_id` of the predictor that made this state, ``None``
+            before the first frame: the disparity, hidden states and features only mean something
+            to that network (another one, even of the same input size, has other shapes or
+            weights), so :meth:`Predictor.step` refuses a state of another network.
     """
 
     frame_index: int = 0
@@ -119,6 +138,7 @@ class StreamState:
     T_world_cam: Tensor | None = None
     fallbacks: int = 0
     image_size: tuple[int, int] | None = None
+    network: tuple[int, int] | None = None
 
 
 @dataclass
@@ -186,21 +206,35 @@ def cpu_has_fast_bf16() -> bool:
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
-    """``"auto"`` -> CUDA when available, else CPU; anything else is passed to ``torch.device``.
+    """The device the network runs on: ``"auto"`` -> CUDA when available, else CPU; ``"cpu"``,
+    ``"cuda"`` or ``"cuda:N"`` (or a :class:`torch.device` of those) as given.
+
+    These (:data:`DEVICE_TYPES`) are the only devices supported: the network is not run on any
+    other device torch may name (``"mps"``, ``"xpu"``, ``"vulkan"``, ``"meta"``, ...), which
+    failed with torch's own errors, at the first frame for ``"meta"``.
 
     Raises:
-        ValueError: an unknown device, or CUDA asked for where torch sees no GPU.
+        InputError: another or an unknown device; CUDA where torch sees no GPU; ``cuda:N`` for a
+            GPU torch does not see. One line:
+            ``"device mps: the network runs on cpu or cuda[:N] only; use --device cpu or auto"``.
     """
     if str(device) == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
         dev = torch.device(device)
-    except RuntimeError as err:
-        raise ValueError(f"device: {err}") from None
+    except (RuntimeError, TypeError, ValueError):
+        dev = None
+    if dev is None or dev.type not in DEVICE_TYPES:
+        raise InputError(f"device {device}: the network runs on cpu or cuda[:N] only; use --device cpu or auto")
     if dev.type == "cuda" and not torch.cuda.is_available():
         build = "a CPU build" if torch.version.cuda is None else f"built for CUDA {torch.version.cuda}"
-        raise ValueError(f"device {device}: CUDA is not available (torch {torch.__version__} is {build}, "
+        raise InputError(f"device {device}: CUDA is not available (torch {torch.__version__} is {build}, "
                          "or no GPU is visible); use --device cpu or auto")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        n = torch.cuda.device_count()
+        seen = "cuda:0" if n == 1 else f"cuda:0 to cuda:{n - 1}"
+        raise InputError(f"device {device}: torch sees {n} GPU{'s' if n != 1 else ''} ({seen}); "
+                         "use --device cuda, cpu or auto")
     return dev
 
 
@@ -334,6 +368,12 @@ class Predictor:
             format is set accordingly here.
         compile: compile the network's parts with ``torch.compile`` (see the module);
             inference only.
+
+    Attributes:
+        network_id: what identifies this predictor's network in the states it returns
+            (:attr:`StreamState.network`): ``(number of the model object, divis_by)``, the number
+            unique in the process, so a state is only taken by a predictor over the same model
+            (object, not a copy) padding to the same multiple.
     """
 
     def __init__(
@@ -369,6 +409,7 @@ class Predictor:
         self.compile = bool(compile)
         if self.compile:
             compile_parts(self.model)
+        self.network_id = (_model_id(self.model), self.divis_by)
 
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable settings."""
@@ -404,8 +445,7 @@ class Predictor:
     ) -> Any:
         if not self.uses_past or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
             return None
-        if K is None or baseline is None:
-            raise InputError("step: a pose needs K and baseline (pass them, or no pose)")
+        assert K is not None and baseline is not None  # step refuses a pose without them
         from tcstereo_cli.model.tcstereo import TemporalInput
 
         _check("K", K, (batch, 3, 3))
@@ -431,7 +471,7 @@ class Predictor:
         self,
         left: Tensor,
         right: Tensor,
-        state: StreamState,
+        state: StreamState | None,
         K: Tensor | None = None,
         baseline: Tensor | None = None,
         T_world_cam: Tensor | None = None,
@@ -441,9 +481,11 @@ class Predictor:
 
         Args:
             left, right: ``[B, 3, H, W]`` float RGB in ``[0, 255]`` (unpadded).
-            state: the state returned for the previous frame (or :meth:`init_state`).
+            state: the state a predictor over this network returned for the previous frame, or
+                :meth:`init_state` or ``None`` (a new stream).
             K: ``[B, 3, 3]`` intrinsics of these (unpadded) images, pixels; needed with a pose.
-            baseline: ``[B]`` stereo baseline, metres; needed with a pose.
+            baseline: ``[B]`` stereo baseline, metres; needed with a pose (a pose without both is
+                refused on every frame, the first of a stream too).
             T_world_cam: ``[B, 4, 4]`` camera-to-world pose of the left camera (any float
                 dtype; used in float64; each a rigid motion), or ``None`` (single-frame mode for
                 this frame, and the next frame cannot use this one).
@@ -455,9 +497,16 @@ class Predictor:
 
         Raises:
             InputError: bad shapes, values outside ``[0, 255]`` (or NaN), a pose that is not a
-                rigid motion (NaN, a scaled rotation, ...), or an image size different from the
-                stream's.
+                rigid motion (NaN, a scaled rotation, ...) or comes without ``K`` and ``baseline``,
+                a ``state`` that is no :class:`StreamState` or one of another network,
+                or an image size different from the stream's.
         """
+        state = self.init_state() if state is None else state
+        if not isinstance(state, StreamState):
+            raise InputError(f"step: state must be a StreamState (what init_state() or step() returned) or None; "
+                             f"got {type(state).__name__}")
+        if state.network is not None and state.network != self.network_id:
+            raise InputError("step: state is from another network; start a new stream with init_state()")
         _check("left", left, (None, 3, None, None))
         b, _, h, w = left.shape
         _check("right", right, (b, 3, h, w))
@@ -470,6 +519,8 @@ class Predictor:
         if T_world_cam is not None:
             _check("T_world_cam", T_world_cam, (b, 4, 4))
             _check_poses(T_world_cam)
+            if K is None or baseline is None:
+                raise InputError("step: a pose needs K and baseline (pass them, or no pose)")
         padder = InputPadder(left.shape, self.divis_by)
         left_p, right_p = padder.pad(self._image(left), self._image(right))
         temporal = self._temporal_input(state, K, baseline, T_world_cam, padder, b)
@@ -516,6 +567,7 @@ class Predictor:
             T_world_cam=None if T_world_cam is None else T_world_cam.detach().to(self.device, torch.float64).clone(),
             fallbacks=state.fallbacks + int(any(item_fell_back)),
             image_size=(h, w),
+            network=self.network_id,
         )
         return prediction, new_state
 
