@@ -97,6 +97,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.text_number import text_number
 from tcstereo_cli.wording import plural
 
 __all__ = [
@@ -164,7 +165,7 @@ def _binary_file_error(path: Path, err: UnicodeDecodeError) -> InputError:
 def _parse_number(token: str, path: Path, lineno: int | None, what: str) -> float:
     where = f"{path} line {lineno}" if lineno is not None else str(path)
     try:
-        value = float(token)
+        value = text_number(token)
     except ValueError:
         raise InputError(f"{where}: {what}: malformed number {token!r}") from None
     if not math.isfinite(value):

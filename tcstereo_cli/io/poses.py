@@ -43,6 +43,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.text_number import text_number
 
 __all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "ned_to_camera_pose", "read_poses",
            "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
@@ -360,7 +361,7 @@ def _numbers(tokens: Sequence[str], where: str) -> np.ndarray:
             infinite value; the message starts with ``where`` (the file and line).
     """
     try:
-        v = np.array([float(tok) for tok in tokens], dtype=np.float64)
+        v = np.array([text_number(tok) for tok in tokens], dtype=np.float64)
     except ValueError:
         bad = next(tok for tok in tokens if not _is_float(tok))
         raise InputError(f"{where}: malformed number {bad!r}") from None
@@ -371,7 +372,7 @@ def _numbers(tokens: Sequence[str], where: str) -> np.ndarray:
 
 def _is_float(token: str) -> bool:
     try:
-        float(token)
+        text_number(token)
     except ValueError:
         return False
     return True
