@@ -29,7 +29,9 @@ def check(seq: Path, disp_dir: Path, poses: np.ndarray) -> tuple[str | None, int
     lefts, rights = sorted((seq / "left").glob("*.png")), sorted((seq / "right").glob("*.png"))
     pairs, warning = 0, None
     for i, (lp, rp) in enumerate(zip(lefts, rights)):
-        warning = chk.observe(i, read_rgb(lp), read_rgb(rp), np.load(disp_dir / f"{i:06d}.npy"), poses[i]) or warning
+        left, right = read_rgb(lp), read_rgb(rp)
+        warning = chk.check(i, left, right, poses[i]) or warning  # as tcstereo run: before the frame runs
+        chk.remember(i, left, right, np.load(disp_dir / f"{i:06d}.npy"), poses[i])
         pairs = i
         if chk.done:
             break

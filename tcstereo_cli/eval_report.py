@@ -3,7 +3,8 @@
 results table of the project (eval, bench) shares.
 
 :func:`write_report` writes them all or none; :func:`summary_tables` gives the summary as tables
-of formatted strings, for ``report.md`` and the terminal.
+of formatted strings, and :func:`result_notes` the notes under them, for ``report.md``, ``metrics.json``
+and the terminal.
 """
 
 from __future__ import annotations
@@ -21,8 +22,11 @@ from tcstereo_cli.io.atomic import atomic_files
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import plural
 
-__all__ = ["ACCURACY_COLUMNS", "SELF_COLUMNS", "TEMPORAL_COLUMNS", "format_cell", "markdown_table", "summary_tables",
-           "write_report"]
+__all__ = ["ACCURACY_COLUMNS", "SELF_COLUMNS", "TEMPORAL_COLUMNS", "format_cell", "markdown_table", "result_document",
+           "result_notes", "summary_tables", "write_report"]
+
+#: a reference whose steps add up to at most this (metres) does not move; with an SE3 ATE at most this, nor the estimate
+_STILL_M = 1e-6
 
 
 def format_cell(v: Any, digits: int = 3) -> str:
@@ -72,7 +76,9 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
         rows = []
         for name in ("ate_se3", "ate_sim3"):
             a = tr.get(name)
-            if a:
+            if a is None and name in tr:  # undefined: a trajectory that does not move (result_notes says which)
+                rows.append([f"ATE {name[4:].upper()} (m)", "– (undefined: see the note)"])
+            elif a:
                 rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {format_cell(a['rmse'], 4)}, mean {format_cell(a['mean'], 4)}, "
                              f"median {format_cell(a['median'], 4)}, max {format_cell(a['max'], 4)}, scale {format_cell(a['scale'], 4)}"])
         r = tr["rpe"]
@@ -83,6 +89,39 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
             rows.append(["pairs", f"{tr['pairs']}, paired by nearest timestamp"])
         tables.append(("Trajectory", ["metric", "value"], rows))
     return tables
+
+
+def _sim3_note(trajectory: dict[str, Any] | None) -> str | None:
+    """Why a trajectory section's Sim3 ATE is undefined (``"ate_sim3": None``: the camera centres of
+    the reference or of the estimate all coincide, :func:`~tcstereo_cli.trajectory_metrics.centres_coincide`),
+    or None where it is defined. Which trajectory stands still is told by the reference's summed steps
+    (RPE distance) and, against a still reference, by the SE3 ATE (0 when the estimate stands still too)."""
+    if not trajectory or "ate_sim3" not in trajectory or trajectory["ate_sim3"] is not None:
+        return None
+    distance = (trajectory.get("rpe") or {}).get("distance_m")
+    se3 = (trajectory.get("ate_se3") or {}).get("max")
+    ref_still = isinstance(distance, (int, float)) and distance <= _STILL_M
+    if ref_still and isinstance(se3, (int, float)) and se3 <= _STILL_M:
+        which = "of both trajectories"
+    elif ref_still:
+        which = "of the reference"
+    elif isinstance(distance, (int, float)):
+        which = "of the estimate"
+    else:
+        which = "of the estimate or of the reference"
+    return (f"trajectory: ATE Sim3 is undefined, as the camera centres {which} all coincide (a camera that turns in "
+            "place or stands still): no scale relates a point to a path (ATE SE3 still applies)")
+
+
+def result_notes(result: EvalResult) -> list[str]:
+    """The notes of ``result`` and those of its summary: why its Sim3 ATE is undefined, if it is."""
+    note = _sim3_note(result.trajectory)
+    return [*result.notes, *([note] if note is not None and note not in result.notes else [])]
+
+
+def result_document(result: EvalResult) -> dict[str, Any]:
+    """``result`` JSON-ready (``metrics.json``, ``tcstereo eval --json``), its notes those of :func:`result_notes`."""
+    return {**result.to_dict(), "notes": result_notes(result)}
 
 
 def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
@@ -152,9 +191,10 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
               "temporal metrics are means over all valid pixels of all consecutive pairs.", "", HOLE_RULE, ""]
     for title, header, rows in summary_tables(result):
         lines += [f"## {title}", ""] + markdown_table(header, rows)
-    for note in result.notes:
+    notes = result_notes(result)
+    for note in notes:
         lines.append(f"> {note}")
-    if result.notes:
+    if notes:
         lines.append("")
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
@@ -196,7 +236,7 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
         raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
                           f"choose another -o (such as {out / 'eval'})")
     plots = _plot_files(result, out)
-    metrics = json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n"
+    metrics = json.dumps(result_document(result), indent=2, ensure_ascii=False) + "\n"
     report = _report_markdown(result, list(plots))
     written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
     for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not

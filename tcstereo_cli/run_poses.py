@@ -230,7 +230,7 @@ def _direct_causes(direct: Sequence[Mapping[str, Any]]) -> list[str]:
     if sizes and int(sizes[0][0]) < _SMALL_FRAME_PX:
         w, h = (int(v) for v in sizes[0])
         causes.append(f"The frames ({w}x{h} px) are too small to track enough corners (the estimate suits frames "
-                      f"{_SMALL_FRAME_PX}-1280 px wide): a larger --scale gives more")
+                      f"{_SMALL_FRAME_PX}-1280 px wide; a --scale below 1 makes them smaller)")
     if valid and float(np.median(valid)) < _SPARSE_DISPARITY:
         causes.append(f"The disparity is sparse (valid on {100 * float(np.median(valid)):.0f} % of the pixels of those "
                       "frames, the median): with --method sgbm, a --max-disp that fits the scene gives more")

@@ -7,7 +7,11 @@ rotations in degrees.
 * ATE: the estimated camera centres are aligned to the reference ones by the
   least-squares similarity (``"sim3"``) or rigid (``"se3"``) transform of
   Umeyama (1991), then the Euclidean distances between matched centres are
-  summarised (RMSE, mean, median, max).
+  summarised (RMSE, mean, median, max). The similarity is undefined when either
+  trajectory's centres all coincide (:func:`centres_coincide`: a camera that turns in
+  place or stands still): no scale relates a point to a path (against a still
+  reference the least-squares scale is 0, which shrinks the estimate onto the point and
+  reports an error of 0), so ``"sim3"`` raises then.
 * RPE: for each pair ``(i, i + delta)`` the error of the estimated relative
   motion, ``E = inv(inv(ref_i) ref_j) (inv(est_i) est_j)``; its translation
   norm and rotation angle. The summary ratios are the summed errors over the
@@ -26,7 +30,10 @@ import numpy as np
 
 from tcstereo_cli.geometry.pose import relative_pose, rotation_angle_deg
 
-__all__ = ["absolute_trajectory_error", "relative_pose_error", "umeyama_alignment"]
+__all__ = ["absolute_trajectory_error", "centres_coincide", "relative_pose_error", "umeyama_alignment"]
+
+#: camera centres whose RMS distance from their mean is at most this (metres) coincide
+COINCIDE_M = 1e-9
 
 
 def _check_trajectories(est: np.ndarray, ref: np.ndarray, min_len: int) -> tuple[np.ndarray, np.ndarray]:
@@ -42,6 +49,14 @@ def _check_trajectories(est: np.ndarray, ref: np.ndarray, min_len: int) -> tuple
     if est.shape[0] < min_len:
         raise ValueError(f"need at least {min_len} poses, got {est.shape[0]}")
     return est, ref
+
+
+def centres_coincide(T_world_cam: np.ndarray) -> bool:
+    """Whether the camera centres of ``[N, 4, 4]`` camera-to-world poses all coincide: their RMS
+    distance from their mean is at most :data:`COINCIDE_M` (a nanometre; a camera that turns in
+    place or stands still, poses written with the same position)."""
+    p = np.asarray(T_world_cam, dtype=np.float64)[:, :3, 3]
+    return bool(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))) <= COINCIDE_M)
 
 
 def umeyama_alignment(
@@ -103,10 +118,18 @@ def absolute_trajectory_error(
             ``"none"``.
     Returns:
         ``{"rmse", "mean", "median", "max" (metres), "scale" (applied to est), "n"}``.
+    Raises:
+        ValueError: wrong shapes or ``align``; or ``align="sim3"`` where the camera centres of
+            ``ref`` or ``est`` all coincide (:func:`centres_coincide`): Sim3 ATE is undefined.
     """
     if align not in ("se3", "sim3", "none"):
         raise ValueError(f"absolute_trajectory_error: align must be 'se3', 'sim3' or 'none', got {align!r}")
     est, ref = _check_trajectories(est, ref, 2)
+    if align == "sim3":
+        still = [name for name, T in (("reference", ref), ("estimate", est)) if centres_coincide(T)]
+        if still:
+            raise ValueError(f"absolute_trajectory_error: the camera centres of the {' and the '.join(still)} all "
+                             "coincide, so no scale relates the two: Sim3 ATE is undefined")
     p_est = est[:, :3, 3]
     p_ref = ref[:, :3, 3]
     if align == "none":
@@ -134,7 +157,9 @@ def relative_pose_error(est: np.ndarray, ref: np.ndarray, delta: int = 1) -> dic
         ``{"trans_pct" (%), "rot_deg_per_m" (deg/m), "trans_mean_m", "trans_rmse_m",
         "rot_mean_deg", "distance_m" (Σ reference step lengths), "n_pairs",
         "per_pair": {"index", "trans_err_m", "rot_err_deg", "dist_m", "trans_pct"}}``;
-        the ratios are NaN when the reference does not move.
+        the ratios are NaN when the reference does not move (its centres coincide,
+        :func:`centres_coincide`: the steps that rounding leaves, 1e-16 m, are no distance),
+        a pair's ``trans_pct`` where its step is at most :data:`COINCIDE_M`.
     """
     if not isinstance(delta, (int, np.integer)) or delta < 1:
         raise ValueError(f"relative_pose_error: delta must be an integer >= 1, got {delta!r}")
@@ -146,11 +171,12 @@ def relative_pose_error(est: np.ndarray, ref: np.ndarray, delta: int = 1) -> dic
     r_err = rotation_angle_deg(E[:, :3, :3])
     dist = np.linalg.norm(rel_ref[:, :3, 3], axis=1)
     total = float(dist.sum())
+    moves = total > COINCIDE_M and not centres_coincide(ref)
     with np.errstate(divide="ignore", invalid="ignore"):
-        pct = np.where(dist > 0, 100.0 * t_err / dist, np.nan)
+        pct = np.where(dist > COINCIDE_M, 100.0 * t_err / dist, np.nan)
     return {
-        "trans_pct": 100.0 * float(t_err.sum()) / total if total > 0 else float("nan"),
-        "rot_deg_per_m": float(r_err.sum()) / total if total > 0 else float("nan"),
+        "trans_pct": 100.0 * float(t_err.sum()) / total if moves else float("nan"),
+        "rot_deg_per_m": float(r_err.sum()) / total if moves else float("nan"),
         "trans_mean_m": float(t_err.mean()),
         "trans_rmse_m": float(np.sqrt(np.mean(t_err**2))),
         "rot_mean_deg": float(r_err.mean()),

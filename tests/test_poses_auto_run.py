@@ -226,6 +226,8 @@ def test_frames_rescued_by_direct_alignment_stay_temporal_and_are_recorded(tmp_p
     direct = json.loads((out / "run.json").read_text())["poses"]["direct"]
     assert [d["frame"] for d in direct] == [1, 2, 3] and result.pose_direct == direct
     assert all(d["pnp_reason"].startswith("too few feature matches") for d in direct)
+    # what the warning's cause needs: the frames' size and how much of the previous disparity was valid
+    assert [(d["frame_size"], d["disparity_valid"]) for d in direct] == [([320, 240], 1.0)] * 3
     est = read_poses(out / "poses_kitti.txt", "kitti").T_world_cam
     for k in range(1, 4):
         np.testing.assert_allclose(made[0].poses[k], est[k], atol=1e-12)
@@ -434,6 +436,28 @@ def test_most_frames_by_direct_alignment_are_warned_about():
                               "features failed (most often: too few matches with valid depth (11 < 20)); ")
     assert direct_pose_warnings(direct[:3], 7) == []  # half of the frames or fewer: nothing to say
     assert direct_pose_warnings(direct[:1], 2) == []
+
+
+def test_the_warning_about_direct_poses_names_what_made_pnp_fail():
+    """The cause the warning gives fits the run: small frames of dense disparity (an audit's
+    tcstereo run at --scale 0.25, 80x60, was told of SGBM's --max-disp), sparse disparity (SGBM at
+    a --max-disp that leaves 17 % of the pixels valid), both, or neither (the PnP reason says it)."""
+    from tcstereo_cli.run_poses import direct_pose_warnings
+
+    def entries(size: list[int], valid: float) -> list[dict[str, Any]]:
+        return [{"frame": k, "pnp_reason": "too few matches with valid depth (12 < 20)", "frame_size": size,
+                 "disparity_valid": valid} for k in range(1, 10)]
+
+    head = ("--poses auto: the motion of 9 of 9 frames came from the direct alignment, as tracked features failed "
+            "(most often: too few matches with valid depth (12 < 20)); such poses are less accurate")
+    small = ("The frames (80x60 px) are too small to track enough corners (the estimate suits frames 320-1280 px "
+             "wide; a --scale below 1 makes them smaller)")
+    sparse = ("The disparity is sparse (valid on 17 % of the pixels of those frames, the median): with --method sgbm, "
+              "a --max-disp that fits the scene gives more")
+    assert direct_pose_warnings(entries([80, 60], 1.0), 10) == [f"{head}. {small}"]
+    assert direct_pose_warnings(entries([640, 480], 0.17), 10) == [f"{head}. {sparse}"]
+    assert direct_pose_warnings(entries([80, 60], 0.17), 10) == [f"{head}. {small}. {sparse}"]
+    assert direct_pose_warnings(entries([640, 480], 0.9), 10) == [head]
 
 
 def test_a_frame_whose_pose_alone_disagrees_runs_single_frame_and_the_file_is_kept(make_sequence, tmp_path, recording):

@@ -84,7 +84,7 @@ def command(
     --poses and a calibration: the self-consistency |Δd| of the predictions.
     With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
     """
-    from tcstereo_cli.eval_report import write_report
+    from tcstereo_cli.eval_report import result_document, write_report
     from tcstereo_cli.evaluation import check_prediction_path, evaluate
 
     check_prediction_path(pred)  # a file given as PRED (its calib.json) is said before what the options lack
@@ -108,7 +108,7 @@ def command(
     written = write_report(result, report_dir) if report_dir is not None else []
 
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=2, ensure_ascii=False))
+        click.echo(json.dumps(result_document(result), indent=2, ensure_ascii=False))
         return
     _print_tables(result)
     if written:
@@ -122,7 +122,7 @@ def _print_tables(result: EvalResult) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from tcstereo_cli.eval_report import summary_tables
+    from tcstereo_cli.eval_report import result_notes, summary_tables
     from tcstereo_cli.wording import plural
 
     console = Console()
@@ -137,5 +137,5 @@ def _print_tables(result: EvalResult) -> None:
         for row in rows:
             table.add_row(*row)
         console.print(table)
-    for note in result.notes:
+    for note in result_notes(result):
         console.print(f"[dim]note: {note}[/dim]", soft_wrap=True)  # one line each, in a log or a pipe

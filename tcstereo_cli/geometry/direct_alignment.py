@@ -79,6 +79,14 @@ class DirectConfig:
             views are of one scene: 0.79-0.98 on the 88 accepted of 95 pairs of five generated
             640x480 sequences (easy and hard, including the bare wall of hard-9714), 0.67 the
             lowest among those the residual check failed (``scripts/direct_correlation.py``).
+        min_width_px: frames narrower than this are not aligned (``ok=False``). A step of a few
+            centimetres moves their pixels by a fraction of one, where the residual check is
+            waived (``min_motion_px``) and too few pixels fix the motion against the disparity's
+            error. Measured with ``tcstereo run --poses auto`` on a generated ``easy`` sequence
+            (320x240, 10 frames, steps of 12-17 mm) at ``--scale`` 0.1 / 0.15 / 0.2 / 0.25 / 0.3
+            (32 / 48 / 64 / 80 / 96 px wide), where PnP found too few corners and the direct
+            alignment gave 9 / 9 / 9 / 9 / 6 of the 9 motions: RPE 173 / 40.6 / 28.8 / 13.6 / 19.4 %
+            (32 px: 1.7-5 times the step; 128 px, PnP: 7.6 %).
     """
 
     min_gradient: float = 2.0
@@ -92,6 +100,7 @@ class DirectConfig:
     min_motion_px: float = 1.0
     max_static_residual: float = 10.0
     min_correlation: float = 0.3
+    min_width_px: int = 80
 
 
 @dataclass(frozen=True)
@@ -319,8 +328,9 @@ def align_direct(
             the two cameras are taken to respond alike.
         config: options; :class:`DirectConfig` defaults when None.
     Returns:
-        :class:`DirectResult`; ``ok=False`` with a one-line ``reason`` when too few
-        usable pixels remain or the alignment explains too little of the change.
+        :class:`DirectResult`; ``ok=False`` with a one-line ``reason`` when the frames are
+        narrower than ``config.min_width_px``, too few usable pixels remain or the alignment
+        explains too little of the change.
     """
     cfg = config or DirectConfig()
     prev = np.asarray(prev_gray, dtype=np.float32)
@@ -331,6 +341,10 @@ def align_direct(
             "align_direct: prev_gray, cur_gray and prev_disparity must share [H, W], got "
             f"{list(prev.shape)}, {list(cur.shape)} and {list(disp.shape)}"
         )
+    if prev.shape[1] < cfg.min_width_px:
+        return DirectResult(np.eye(4), 0, 0.0, float("nan"), float("nan"), float("nan"), False,
+                            f"direct alignment: frames {prev.shape[1]} px wide are too small to align (need "
+                            f"{cfg.min_width_px} px)")
     views = [cur]
     if cur_right_gray is not None:
         right = np.asarray(cur_right_gray, dtype=np.float32)

@@ -10,13 +10,20 @@ as wrong.
 :class:`PoseFileCheck` compares the file's motion between consecutive processed frames with
 the motion the images show (:class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`,
 what ``--poses auto`` uses), before the later frame of each pair runs: the images of both frames
-and the earlier frame's disparity are all it needs. It stops at the first pair where the two
-agree; when two pairs disagree first, it says so, naming the reading of the file
-(world-to-camera, ``w x y z``) that agrees with the images, if one does. Pairs the images cannot
-settle (a failed estimate, a camera that barely moved) do not count. Between the first
-disagreement and the verdict the file is in doubt (:attr:`PoseFileCheck.doubted_from`), so that
-a caller can run those frames without its poses: a wrong motion warps the previous frame to the
-wrong place, worse than no poses.
+and the earlier frame's disparity are all it needs. A pair agrees when the file's motion fits
+the images' and no other reading of the file (world-to-camera, ``w x y z``) fits them clearly
+better (:meth:`PoseFileCheck._fitting`): a misread file's motion can come close to the images'
+by chance (``w x y z`` quaternions keep each step's length and turn, and swing its direction and
+axis by angles that depend on the world's axes), but rarely as close as the reading that is its
+true motion. The check stops when two pairs agree in a row (one pair can agree by chance, as
+such a swing grows and shrinks as the camera turns). When two pairs in a row disagree, it says
+so, naming the reading that agrees with the images, if one does; once a pair has agreed, a
+later one counts against the file only where another reading fits better (the file is this
+recording's, so a plain misfit is the estimate's error or the file's noise). Pairs the images
+cannot settle (a failed estimate, a camera that barely moved) do not count. From a disagreement
+to the pair that agrees or to the verdict the file is in doubt
+(:attr:`PoseFileCheck.doubted_from`), so that a caller can run those frames without its poses:
+a wrong motion warps the previous frame to the wrong place, worse than no poses.
 """
 
 from __future__ import annotations
@@ -49,8 +56,13 @@ READINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 
 #: motion of less than this (metres, degrees) between two frames cannot tell readings apart
 _MIN_STEP_M, _MIN_TURN_DEG = 0.002, 0.2
-#: what a motion's rotation may be off by beyond its own turn and still fit the images' (:meth:`PoseFileCheck._fits`)
+#: what a motion's rotation may be off by beyond its own turn and still fit the images' (:meth:`PoseFileCheck._score`)
 _FIT_TURN_DEG = 0.5
+#: a reading fits clearly better than another when its score is at most this share of the other's
+#: and the other's is at least :data:`_CLEAR_MISS` (:meth:`PoseFileCheck._fitting`)
+_CLEARLY_BETTER = 0.5
+#: the score below which a reading is never outdone (file and estimate noise: 0.16 x step + 0.4 mm)
+_CLEAR_MISS = 0.2
 
 
 class PoseFileCheck:
@@ -70,13 +82,17 @@ class PoseFileCheck:
         self.done = False
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
         self._pairs = 0
+        # the pairs that disagreed since the last that agreed:
+        # (frame, next frame, the file's motion, the images', the readings that fit)
         self._disagreements: list[tuple[int, int, np.ndarray, np.ndarray, list[str]]] = []
+        self._agreed = 0  # pairs that agreed since the last that disagreed
+        self._agreed_once = False
 
     @property
     def doubted_from(self) -> int | None:
-        """The frame of the first pair that disagreed, while the check goes on or has found the
-        file contradicting the images; None when no pair has disagreed, or one agreed since, or
-        the check ran out of pairs on one disagreement."""
+        """The later frame of the first of the pairs that disagreed in a row, while the check goes
+        on or has found the file contradicting the images; None when no pair has disagreed, or one
+        agreed since, or the check ran out of pairs on one disagreement."""
         if not self._disagreements or (self.done and len(self._disagreements) < 2):
             return None
         return self._disagreements[0][1]
@@ -84,7 +100,7 @@ class PoseFileCheck:
     def check(self, index: int, left: np.ndarray, right: np.ndarray, T_world_cam: np.ndarray) -> str | None:
         """Compare the file's motion from the frame :meth:`remember` took last to frame ``index``
         (``[H, W, 3]`` uint8 processed images, its ``[4, 4]`` pose from the file) with the motion
-        the images show; a one-line warning when this is the second pair that disagrees, else None."""
+        the images show; a one-line warning when this is the second pair in a row that disagrees, else None."""
         if self.done or self._prev is None:
             return None
         self._pairs += 1
@@ -95,12 +111,17 @@ class PoseFileCheck:
         step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
         if not est.ok or est.method == "static" or (step < _MIN_STEP_M and turn < _MIN_TURN_DEG):
             return None  # the images cannot settle it
-        fitting = [name for name, read in READINGS.items()
-                   if self._fits(relative_pose(read(p_pose), read(T_world_cam)), seen)]
+        fitting = self._fitting({name: self._score(relative_pose(read(p_pose), read(T_world_cam)), seen)
+                                 for name, read in READINGS.items()})
         if "as given" in fitting:
-            self.done = True
+            self._agreed += 1
+            self._agreed_once = True
+            self.done = self.done or self._agreed >= 2
             self._disagreements.clear()
             return None
+        if self._agreed_once and not fitting:
+            return None  # a file that agreed is this recording's: no reading fitting is the estimate's error
+        self._agreed = 0
         self._disagreements.append((p_index, index, relative_pose(p_pose, T_world_cam), seen, fitting))
         if len(self._disagreements) < 2:
             return None
@@ -114,19 +135,45 @@ class PoseFileCheck:
             self._prev = (left, right, disparity, np.asarray(T_world_cam, np.float64), index)
 
     @staticmethod
-    def _fits(motion: np.ndarray, seen: np.ndarray) -> bool:
-        """Whether a motion ``T_cur_prev`` agrees with the one the images show: within 80 % of its
-        size plus 2 mm in translation (so a file that stands still while the images move does not
-        fit) and its own turn plus 0.5 degrees in rotation. Measured with the images' estimate on
-        generated 160x120 sequences (8 seeds of ``hard``, 3 of ``easy``, 76 pairs with an estimate,
-        exact disparity): true files misfit 2 pairs (13 under the 30 % of size and turn once
-        allowed, which threw out true files of ``hard`` sequences: moving objects pull the
+    def _score(motion: np.ndarray, seen: np.ndarray) -> float:
+        """How far a motion ``T_cur_prev`` is from the one the images show, as a share of what
+        still fits: the larger of its translation error over 80 % of the images' step plus 2 mm
+        (so a file that stands still while the images move does not fit) and its rotation error
+        over the images' turn plus 0.5 degrees; it fits at 1 or less. Measured with the images'
+        estimate on generated 160x120 sequences (8 seeds of ``hard``, 3 of ``easy``, 76 pairs with
+        an estimate, exact disparity): true files misfit 2 pairs (13 under the 30 % of size and turn
+        once allowed, which threw out true files of ``hard`` sequences: moving objects pull the
         estimate, by up to 0.63 times the step), inverted ones fit none (off by at least 1.49 times
-        the step), rotations transposed fit 11, all of small turns, where the misreading costs little."""
+        the step), rotations transposed fit 11, all of small turns, where the misreading costs
+        little. A fit alone does not make a pair agree: files of ``w x y z`` quaternions fit 23 %
+        of the pairs measured in :meth:`_fitting`."""
         step, turn = float(np.linalg.norm(seen[:3, 3])), rotation_angle_deg(seen[:3, :3])
         err_t = float(np.linalg.norm(motion[:3, 3] - seen[:3, 3]))
         err_r = rotation_angle_deg(motion[:3, :3].T @ seen[:3, :3])
-        return err_t <= 0.8 * step + _MIN_STEP_M and err_r <= turn + _FIT_TURN_DEG
+        return max(err_t / (0.8 * step + _MIN_STEP_M), err_r / (turn + _FIT_TURN_DEG))
+
+    @staticmethod
+    def _fitting(scores: dict[str, float]) -> list[str]:
+        """The readings (``{name: score}``, :meth:`_score`) that agree with the images: those that
+        fit, less any that another reading fits clearly better (at most half its score, where it
+        scores 0.2 or more: a score under 0.2, 0.16 x step + 0.4 mm and 0.2 x (turn + 0.5 deg), is
+        the estimate's error or the file's noise). The images' estimate is the same for every
+        reading, so the reading that is the camera's true motion explains it best. Measured on the
+        first 6 pairs of 29 generated sequences (``easy`` and ``hard``, 10 fps, 60 fps and 100 fps,
+        320x240 and 160x120; exact disparity, and the network's for 8 of them), each file in 40
+        random world frames, 6720 pairs: files of ``w x y z`` quaternions fit 23 % of them, and 92 %
+        of those are outdone (the best other reading scoring at most 0.35 of theirs at the 99th
+        percentile); no fitting pair of a true file is (the closest other reading scored 0.63 of
+        its score, where it could be outdone), and 0.03 % / 0.04 % of the pairs of files with
+        noise of 1 / 2 mm and 0.1 deg per axis are. Over whole files (:meth:`check`) 51 of 1160 ``w x y z`` files
+        passed, against 365 when a pair that fits agreed and one such pair cleared the file: 40 of
+        them on a 100 fps sequence whose frames the estimate takes as static (nothing is checked)
+        and 6 where moving objects pull the estimate 43 % of the step off; true files, noisy ones
+        and KITTI files printed with 4 decimals passed alike, but for 7 of 1160 with 2 mm of noise
+        on steps of 4.5 mm that misfit (rejected before too)."""
+        fit = {name: s for name, s in scores.items() if s <= 1.0}
+        return [name for name, s in fit.items()
+                if not (s >= _CLEAR_MISS and any(o <= _CLEARLY_BETTER * s for o in fit.values()))]
 
     def _message(self) -> str:
         a, b, motion, seen, _ = self._disagreements[0]
