@@ -30,22 +30,37 @@ and is scaled to these frames, is warned about before the first frame.
 Robustness: every file is written atomically, and ``run.json`` is rewritten
 (atomically) as frames finish, with the list of finished frames and
 ``"complete": false`` (every 2 s at most, and less often once the file is large; see
-:class:`~tcstereo_cli.run_folder.RunJsonUpdates`), and on an error or Ctrl-C; it becomes ``true`` only after
+:class:`~tcstereo_cli.run_folder.RunJsonUpdates`), and on an error or Ctrl-C, wherever it lands (in the
+last rewrite of the record too: the frames, the video and the interruption are recorded, and a
+``report.md`` there is rewritten to say the run is incomplete); it becomes ``true`` only after
 the video and ``report.md``. An interrupted run therefore leaves whole files only and says how far it got.
-A run (not a ``--resume``) that ends before it finished a frame takes back what it wrote instead (its
-``run.json``, the files of that frame, the subfolders and the ``out_dir`` it made, once empty:
-:class:`~tcstereo_cli.run_folder.FirstFrameCleanup`), so that the command, corrected, runs again.
+The files of the frame it was writing, which its record does not list, are taken back (no frame is left
+half written, ``disp/`` without ``depth/``); a run (not a ``--resume``) that ends before it finished a
+frame takes back the rest of what it wrote too (its ``run.json``, the subfolders and the ``out_dir`` it
+made, once empty: :class:`~tcstereo_cli.run_folder.FirstFrameCleanup`), so that the command, corrected,
+runs again. While the run holds ``out_dir`` (its :class:`~tcstereo_cli.run_folder.FolderLock`), the
+folder is kept (:func:`~tcstereo_cli.io.atomic.kept_folder`): every write into it checks first that it is
+still the folder locked (its device and inode), and none makes it again, so that a folder removed or
+replaced while the run goes on (``rm -rf OUT``; another run's new ``OUT``) stops the run with
+:class:`OutputError` (``the output folder OUT was removed while the run wrote into it; ...``), writing
+and taking back nothing more there.
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
 new ones (inputs, frame range, scale, calibration, poses, method, options,
-output formats), else :class:`InputError`; a method option spelled otherwise but resolved alike
+output formats), else :class:`InputError` naming the first setting that differs (with both values
+where they are short); a method option spelled otherwise but resolved alike
 (given at its default, or ``--device cpu`` where ``auto`` chose the CPU: the method's description
-records each resolved value) is the same. The inputs' files must be those the run started on:
+records each resolved value) is the same, and so are the disparity formats in another order
+(``npy,png`` continues a ``png,npy`` run, whose record keeps its order). ``settings.outputs.video``
+records whether a video was asked for (by this call or the run it continues); a resume may change it.
+The inputs' files must be those the run started on:
 ``settings.inputs.<view>.fingerprint`` (:func:`input_fingerprint`: a video's or bag's size and
 modification time, an image sequence's digest of its frame files' names, sizes and modification
 times) refuses an input replaced since, naming the first frame file modified since where one was
 (a run recorded without it is not compared on it). Finished frames are not written
-again. For a *temporal* method the state at the resume point depends on every
+again, if each of their files is whole (:func:`~tcstereo_cli.run_folder.frame_is_whole`: the disparity
+in every format, depth, cloud and left frame the settings call for): a frame that lost one since is
+redone. For a *temporal* method the state at the resume point depends on every
 earlier frame, so the method is **replayed from the first frame** without
 writing anything: this is exact for a deterministic method (the resumed
 outputs are the files an uninterrupted run writes) at the cost of one method
@@ -79,10 +94,14 @@ those of an uninterrupted run.
 
 Without ``resume`` the run needs an ``out_dir`` that holds none of the names above. A
 folder that holds an earlier run (its ``run.json``, which says ``"tool": "tcstereo"``) is refused
-unless ``overwrite``, which first removes that run's outputs (the files its record says it wrote,
-nothing else; a record that does not say is refused); a folder that holds
+unless ``overwrite``, which first removes that run's outputs (the files its record says it wrote, and
+the video and pose files its settings say it may have written before recording them:
+``settings.outputs.video``, ``--poses auto``; nothing else; a record that does not say is refused), and
+warns of the other files it leaves there (a cloud ``tcstereo fuse`` made of the earlier run no longer
+matches); a folder that holds
 those names without a run (a dataset's ground truth ``disp/``, another tool's ``run.json``) is refused, so a run never
-writes over a dataset or mixes its frames with another run's. Other files are left alone. The folder is
+writes over a dataset or mixes its frames with another run's; so is a folder that is, or lies in, another
+run's frame folder (``-o OTHER/disp``). Other files are left alone. The folder is
 checked before the method is built (a refused folder is left as it is) and again once the run holds its
 :class:`~tcstereo_cli.run_folder.FolderLock`: a run started beside this one may have claimed it meanwhile.
 ``--overwrite`` removes the earlier ``run.json`` last, so that an interrupted removal leaves a run it
@@ -140,6 +159,7 @@ from tcstereo_cli.geometry.row_check import RowCheck, measure_rows, row_warnings
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
+from tcstereo_cli.io.atomic import check_kept_folders, kept_folder
 from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, named_note
 from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
@@ -156,7 +176,8 @@ from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_dis
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
 from tcstereo_cli.run_folder import (
     RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference,
-    frame_files, frame_is_whole, frame_stem, prepare_out_dir, read_run_json, remove_earlier_run, temporaries, utc_now,
+    frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json, remove_earlier_run,
+    temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -623,14 +644,18 @@ def _content_message(diff: str, settings: dict[str, Any], previous: dict[str, An
 
 def _values_of(dotted: str, old: dict[str, Any], new: dict[str, Any]) -> str:
     """``": 'a' then, 'b' now"`` for the setting ``dotted`` of two runs' settings, when both are
-    short single values (a path, a number, a name); ``""`` otherwise."""
+    short single values (a path, a number, a name) or short lists of them (``outputs.formats``:
+    ``": ['png', 'npy'] then, ['pfm'] now"``); ``""`` otherwise."""
     def at(settings: Any) -> Any:
         for part in dotted.split("."):
             settings = settings.get(part, _UNSAID) if isinstance(settings, dict) else _UNSAID
         return settings
 
+    def single(value: Any) -> bool:
+        return isinstance(value, (str, int, float, bool)) or value is None
+
     was, now = at(old), at(new)
-    short = [isinstance(v, (str, int, float, bool)) or v is None for v in (was, now)]
+    short = [single(v) or isinstance(v, list) and all(single(x) for x in v) for v in (was, now)]
     if not all(short) or any(len(repr(v)) > 160 for v in (was, now)):
         return ""
     return f": {was!r} then, {now!r} now"
@@ -667,8 +692,10 @@ def _resolved_options(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any
 
 def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
     """``new`` settings as a ``--resume`` compares them with the ``old`` ones: without the entries of
-    :data:`_CONTENT_SETTINGS` that ``old`` (a run recorded before they were) lacks, and with the
-    method's options that resolve as ``old``'s spelled as there (:func:`_resolved_options`)."""
+    :data:`_CONTENT_SETTINGS` that ``old`` (a run recorded before they were) lacks, with the
+    method's options that resolve as ``old``'s spelled as there (:func:`_resolved_options`), the
+    disparity formats taken as a set (``npy,png`` is the ``png,npy`` recorded, in the recorded
+    order), and ``outputs.video`` as ``old`` records it (a resume may change ``--no-video``)."""
     comparable = copy.deepcopy(new)
     for dotted in _CONTENT_SETTINGS:
         *parents, key = dotted.split(".")
@@ -680,7 +707,23 @@ def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, 
             del now[key]
     if isinstance(comparable.get("method"), dict):
         comparable["method"]["options"] = _resolved_options(old, new)
+    was, now = old.get("outputs"), comparable.get("outputs")
+    if isinstance(was, dict) and isinstance(now, dict):
+        if _same_formats(was.get("formats"), now.get("formats")):  # a set: png,npy is npy,png
+            now["formats"] = copy.deepcopy(was["formats"])
+        if "video" in now:  # a resume may render the video or not (--no-video): not a setting it must match
+            if "video" in was:
+                now["video"] = was["video"]
+            else:
+                del now["video"]
     return comparable
+
+
+def _same_formats(old: Any, new: Any) -> bool:
+    """Whether two recorded ``outputs.formats`` lists name the same formats, in any order (each
+    format is written once, whatever the order: :class:`RunConfig` drops one given twice)."""
+    return isinstance(old, list) and isinstance(new, list) and all(isinstance(f, str) for f in [*old, *new]) \
+        and set(old) == set(new)
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
@@ -802,6 +845,19 @@ def _kept_video(config: RunConfig, record: dict[str, Any] | None) -> VideoResult
     return VideoResult(config.out_dir / VIDEO_FILE, frames, float(span[0]), float(span[1]))
 
 
+def _left_beside_warnings(out_dir: Path) -> list[str]:
+    """What to say when ``--overwrite`` removed the earlier run in ``out_dir`` and other files stay
+    there (:func:`~tcstereo_cli.run_folder.others_left`): one made from that run (``tcstereo fuse RUN
+    -o RUN/scene.ply``, an exported video, an eval report) no longer matches the run now written."""
+    names = others_left(out_dir)
+    if not names:
+        return []
+    shown = ", ".join(names[:6]) + (", ..." if len(names) > 6 else "")
+    return [f"--overwrite removed the earlier run's files from {out_dir}, and left {plural(len(names), 'other name')} "
+            f"there that it did not write ({shown}): remove any made from that run (a fused cloud, an exported "
+            "video, an eval report), which the new run's files do not match"]
+
+
 def _remove_stale_video(config: RunConfig, doc: dict[str, Any], warn: Callable[[str], None] | None) -> None:
     """Remove the earlier video of a resumed run (``doc["video"]``), as the frame about to be written
     makes it stale; without ``config.video`` (``--no-video``) no new one replaces it, and a warning says so."""
@@ -910,15 +966,20 @@ def run_sequence(
     method: StereoMethod = create_method(config.method, **options)
     network_size = method.network_size(size) if hasattr(method, "network_size") else None
     created = prepare_out_dir(config.out_dir)
-    # the lock is held while this run writes into the folder; the cleanup takes back what it wrote when it
-    # ends before finishing a frame (a --resume keeps the record it continues)
-    with FolderLock(config.out_dir), FirstFrameCleanup(config.out_dir, created, keep=config.resume) as cleanup:
+    # The lock is held while this run writes into the folder, and the folder is kept (every write into it
+    # checks first that it is the folder locked, not one removed or made anew meanwhile, and no write makes
+    # it again); the cleanup takes back what the run wrote that its record does not hold when it ends:
+    # the frame it was writing, and before it finished a frame everything (a --resume keeps the record)
+    with FolderLock(config.out_dir) as lock, kept_folder(config.out_dir, identity=lock.identity), \
+            FirstFrameCleanup(config.out_dir, created, keep=config.resume) as cleanup:
         # Claimed again now that no other run can write here: a run started with this one may have
         # taken the folder (and finished) while the method was built.
         earlier = claim_out_dir(config.out_dir, inputs, config.resume, config.overwrite)
         # --overwrite: the earlier run's files go only once the new run can start; --resume: its temporaries
+        left_beside: list[str] = []
         if earlier:
             remove_earlier_run(config.out_dir, earlier)
+            left_beside = _left_beside_warnings(config.out_dir)
         for path in temporaries(config.out_dir) if config.resume else ():
             path.unlink(missing_ok=True)
 
@@ -942,10 +1003,18 @@ def run_sequence(
             "method": {"name": config.method, "options": jsonable(options, resolve_paths=True)},
             "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
                         "ply_frame": config.ply_frame, "rgb": config.rgb,
-                        "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None},
+                        "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None,
+                        "video": config.video},
         }
         run_json = config.out_dir / RUN_JSON
         previous = read_run_json(run_json) if config.resume else None
+        recorded_outputs = (previous or {}).get("settings", {}).get("outputs")
+        if isinstance(recorded_outputs, dict):
+            # the formats in the order the run recorded them (npy,png resumes png,npy); the video asked
+            # for by it or by the run it continues, which --overwrite then knows may be there unrecorded
+            if _same_formats(recorded_outputs.get("formats"), settings["outputs"]["formats"]):
+                settings["outputs"]["formats"] = list(recorded_outputs["formats"])
+            settings["outputs"]["video"] = config.video or recorded_outputs.get("video") is True
         settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
         settings["method"]["temporal"] = bool(getattr(method, "temporal", True))  # report.md reads it
         settings["method"]["network_size"] = None if network_size is None else list(network_size)
@@ -968,9 +1037,11 @@ def run_sequence(
                                      f"changed; {_FRESH}")
             if changed is not None:
                 raise InputError(changed)
+            has_calib = calib is not None  # as _frame_files: depth and clouds need the calibration
             for rec in records:
                 i = int(rec["index"])
-                if i in indices and frame_is_whole(config.out_dir, i, config.formats, size):
+                if i in indices and frame_is_whole(config.out_dir, i, config.formats, size, config.depth and has_calib,
+                                                   config.ply and has_calib, config.rgb):
                     per_frame[i] = rec
         rows_before = (previous or {}).get("row_check")  # a resumed run's, kept with its warnings
         doc: dict[str, Any] = {
@@ -992,7 +1063,7 @@ def run_sequence(
                          *pose_time_warnings(config.trajectory, left, indices),
                          *_calibration_warnings(config, calib_in, in_size),
                          *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
-                         *_row_check_warnings(rows_before, rect is not None)],
+                         *_row_check_warnings(rows_before, rect is not None), *left_beside],
         }
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
@@ -1038,6 +1109,7 @@ def run_sequence(
         written: list[int] = []
         replayed = 0
         pose_files: tuple[Path, Path] | None = None
+        writing: int | None = None  # the frame whose files are being written
         try:
             if todo or need_poses:
                 # replaying methods start at the first frame (rebuilding their state); others at the first missing one
@@ -1101,8 +1173,10 @@ def run_sequence(
                     if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
                         _remove_stale_video(config, doc, warn)
                         updates.write(doc, per_frame)
-                    if not cleanup.finished:  # the files of a frame not finished go with the run's record
-                        cleanup.wrote(*_frame_files(config, calib, i))
+                    # the files of a frame not recorded go when the run stops (before its first frame,
+                    # with the run's record): no frame is left half written
+                    writing = i
+                    cleanup.wrote(*_frame_files(config, calib, i))
                     _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
                     per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
                                     "info": _frame_info(out.info, (restart or pose_dropped or pose_doubted) and temporal),
@@ -1123,6 +1197,7 @@ def run_sequence(
                         doc["poses"]["direct"] = online.direct_frames()
                     written.append(i)
                     cleanup.frame_finished()
+                    writing = None
                     updates.frame_done(doc, per_frame)
                     if progress is not None:
                         progress("frames", len(per_frame), len(indices))
@@ -1173,18 +1248,31 @@ def run_sequence(
                 doc["timing"]["finished"] = utc_now()
                 updates.record(doc, per_frame)
                 report = write_run_report(config.out_dir, doc)
+                updates.write(doc, per_frame)  # within the try: stopped here, the record says what is done
         except BaseException as err:
             if unchanged:  # nothing was written: the complete run's record stays right
                 raise
+            if writing is not None and writing in per_frame:  # recorded just as it stopped: its files stay
+                cleanup.frame_finished()
+            if not isinstance(err, KeyboardInterrupt):
+                try:  # the folder removed or replaced: that is what stopped the run (a write into it, ffmpeg)
+                    check_kept_folders(run_json)
+                except OutputError as gone:  # nothing is written into a folder that is not the run's
+                    if str(gone) == str(err):
+                        raise
+                    raise gone from err
             doc["complete"], doc["timing"]["finished"] = False, None
             doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
             try:
                 updates.write(doc, per_frame)
             except OutputError:
                 pass  # the original fault (e.g. a full disk) matters more
+            try:
+                if (config.out_dir / REPORT_MD).is_file():  # one written now, or the earlier run's: it said complete
+                    write_run_report(config.out_dir, doc)
+            except OutputError:
+                pass
             raise
-        if not unchanged:
-            updates.write(doc, per_frame)
         return RunResult(
             out_dir=config.out_dir,
             run_json=run_json,

@@ -3,10 +3,12 @@
 :func:`claim_out_dir` decides whether a run may start in a folder (and what an
 ``--overwrite`` removes, with :func:`remove_earlier_run`), :class:`FolderLock` keeps a second
 run out while one writes, :class:`RunJsonUpdates` rewrites the run's record as frames finish,
-:class:`FirstFrameCleanup` takes back what a run that finished no frame wrote, and
+:class:`FirstFrameCleanup` takes back what a stopped run wrote that its record does not hold (the
+frame it was writing; before its first frame, everything), and
 :func:`read_run_json`, :func:`first_difference` and :func:`frame_is_whole` are what
-``--resume`` checks an earlier run with. :func:`run_record` tells a run's ``run.json`` (its
-``"tool"`` is :data:`RUN_TOOL`) from another tool's file of that name, which is no earlier run.
+``--resume`` checks an earlier run with. :func:`runs_holding` names the runs a path lies in.
+:func:`run_record` tells a run's ``run.json`` (its ``"tool"`` is :data:`RUN_TOOL`) from another
+tool's file of that name, which is no earlier run.
 """
 
 from __future__ import annotations
@@ -21,21 +23,25 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_report
 
-__all__ = ["RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
+__all__ = ["POSE_FILES", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
            "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
-           "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of", "run_record", "temporaries",
-           "utc_now"]
+           "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of", "run_record",
+           "runs_holding", "temporaries", "utc_now"]
 
 #: the preview video's name in the run's folder
 VIDEO_FILE = "disparity.mp4"
 #: What a run writes: ``NNNNNN.*`` files in these subfolders, and these files.
 RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
-RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, "poses_tum.txt", "poses_kitti.txt")
+#: the trajectory a ``--poses auto`` run writes
+POSE_FILES = ("poses_tum.txt", "poses_kitti.txt")
+RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, *POSE_FILES)
 
 
 class FolderLock:
@@ -50,11 +56,17 @@ class FolderLock:
 
     def __init__(self, folder: Path) -> None:
         self.fd: int | None = None
+        #: ``(st_dev, st_ino)`` of the folder locked (where there is no lock, of the folder now), so that a
+        #: run can tell it from a folder made anew at its path (:func:`~tcstereo_cli.io.atomic.kept_folder`)
+        self.identity: tuple[int, int] | None = None
         try:
             import fcntl
         except ImportError:
+            self.identity = _identity(folder)
             return
         self.fd = os.open(folder, os.O_RDONLY)
+        found = os.fstat(self.fd)
+        self.identity = (found.st_dev, found.st_ino)
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -144,7 +156,9 @@ def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
         if not formats or any(f not in DISPARITY_FORMATS for f in formats):
             raise ValueError(f"formats {formats}")
         named = [str(name) for name in (doc.get("poses") or {}).get("files") or []]
-        files = [RUN_JSON, REPORT_MD, *([VIDEO_FILE] if doc.get("video") else []),
+        if (doc["settings"].get("poses") or {}).get("source") == "auto":  # written before the record names them
+            named += list(POSE_FILES)
+        files = [RUN_JSON, REPORT_MD, *([VIDEO_FILE] if doc.get("video") or _wrote_a_video(doc) else []),
                  *(name for name in named if name in RUN_FILES)]
         found = [out_dir / name for name in files if (out_dir / name).is_file()]
         found += [path for i in indices for path in frame_files(out_dir, i, formats, bool(outputs.get("depth")),
@@ -155,6 +169,25 @@ def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
                           f"read: {type(err).__name__} {err}); --overwrite removes nothing by name alone: remove "
                           "them yourself, or choose another -o") from None
     return list(dict.fromkeys([*found, *temporaries(out_dir)]))
+
+
+def _wrote_a_video(doc: dict[str, Any]) -> bool:
+    """Whether the run of the record ``doc`` may have written its :data:`VIDEO_FILE` though the
+    record does not say so (a video is renamed into place before its record is rewritten): its
+    ``settings.outputs.video`` (it, or the run it continued, rendered one) is true; for a record
+    made before that was recorded, an incomplete one (a complete record names its video)."""
+    said = ((doc.get("settings") or {}).get("outputs") or {}).get("video")
+    return bool(said) if isinstance(said, bool) else doc.get("complete") is not True
+
+
+def others_left(out_dir: Path) -> list[str]:
+    """The names in ``out_dir`` that are none of a run's (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`,
+    hidden names, temporaries): what ``--overwrite`` leaves beside the new run (a ``fuse`` cloud of
+    the earlier run, an exported video, notes), sorted."""
+    if not out_dir.is_dir():
+        return []
+    ours = {*RUN_FILES, *RUN_SUBFOLDERS}
+    return sorted(p.name for p in out_dir.iterdir() if p.name not in ours and not p.name.startswith("."))
 
 
 def remove_earlier_run(out_dir: Path, files: Sequence[Path]) -> None:
@@ -198,6 +231,22 @@ def run_folder_of(folder: Path, names: Collection[str] = ("disp",), itself: bool
     return folder.parent if folder.parent.resolve() == real.parent else real.parent
 
 
+def runs_holding(path: Path) -> list[Path]:
+    """The runs whose folder ``path`` lies in, innermost first, each once: of each folder above
+    ``path``, the run whose frame folder it is (:func:`run_folder_of`), or the folder itself when it
+    is a tcstereo run (its ``run.json`` a run's record, :func:`run_record`, beside a frame folder).
+    ``export-video A -o B/disparity.mp4`` lies in the run ``B``, whose own video that is, though
+    ``B`` is not the run rendered."""
+    found: list[Path] = []
+    for folder in path.parents:
+        run = run_folder_of(folder, RUN_SUBFOLDERS, itself=False)
+        if run is None and run_folder_of(folder, RUN_SUBFOLDERS) == folder and run_record(folder / RUN_JSON)[0]:
+            run = folder
+        if run is not None and all(run.resolve() != other.resolve() for other in found):
+            found.append(run)
+    return found
+
+
 def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, overwrite: bool) -> list[Path]:
     """Check that a run may write into ``out``; returns the earlier run's files to remove.
 
@@ -207,7 +256,9 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
     ``overwrite``; that run's outputs are then replaced, unless one of ``inputs`` is among them. A
     folder that holds those names but no run (a dataset's ``disp/``, another tool's ``run.json``)
     is refused, and so is an input folder itself, or a glob's (``-o`` the left frames' folder: the
-    run's record and folders would lie among its frames).
+    run's record and folders would lie among its frames), and a folder that is, or lies in, another
+    run's frame folder (``-o OTHER/disp``, :func:`run_folder_of`), as ``export-video`` and ``fuse``
+    refuse it.
     """
     for item in inputs:
         if item is None or str(item) == "-":
@@ -216,6 +267,14 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
         if folder is not None and folder.is_dir() and folder.resolve() == out.resolve():  # a folder, a glob's folder
             raise OutputError(f"-o {out} is the input folder {folder}: the run's files would lie among its frames; "
                               "choose another -o")
+    real = out.resolve()
+    for folder in [real, *real.parents]:  # -o OTHER/disp: the run's files would lie among the other run's frames
+        other = run_folder_of(folder, RUN_SUBFOLDERS, itself=False)
+        if other is not None and run_record(other / RUN_JSON)[0] is not None:
+            where = "" if folder == real else "in "
+            shown = next((p for p in out.parents if p.resolve() == other), other)  # as -o spells it, where it does
+            raise OutputError(f"-o {out} is {where}the {folder.name}/ folder of the run {shown}: the run's files would "
+                              "lie among that run's frames; choose another -o")
     taken = [name for name in (*RUN_FILES, *RUN_SUBFOLDERS) if os.path.lexists(out / name)] if out.is_dir() else []
     if resume or not taken:
         return []
@@ -237,53 +296,73 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
 
 
 class FirstFrameCleanup:
-    """Takes back what a run wrote when it ends (an error, Ctrl-C) before it finished a frame, so
-    that the same command, corrected, runs again in the folder (a record of no frames would have
-    every later run refused without ``--overwrite``, or ``--resume`` redo nothing).
+    """Takes back what a run wrote that its record does not hold when it ends (an error, Ctrl-C):
+    the files of the frame it was writing, and, before it finished a frame, the rest too, so that
+    the same command, corrected, runs again in the folder (a record of no frames would have every
+    later run refused without ``--overwrite``, or ``--resume`` redo nothing).
 
-    It removes the files given to :meth:`wrote` (the run's ``run.json``, the files of the frame it
-    was writing), the folders it named as about to be made that are left empty (``disp/``, ...),
-    and ``out_dir`` itself when ``created`` (the run made it) and it is left empty. Nothing else
-    is touched. A run that finished a frame (:meth:`frame_finished`) keeps what it wrote, for
-    ``--resume``, and so does a run with ``keep`` (a ``--resume`` itself). Used as a context
-    manager around the run, inside its :class:`FolderLock`; exceptions pass on.
+    It removes the files given to :meth:`wrote` since the last frame finished (the files of the
+    frame the run was writing, which its record does not list, so that no frame is left half
+    written: ``disp/`` without ``depth/``); and before the first frame finished also the run's
+    ``run.json``, the folders it named as about to be made that are left empty (``disp/``, ...),
+    and ``out_dir`` itself when ``created`` (the run made it) and it is left empty. A file that was
+    there before :meth:`wrote` named it is not the run's and stays; nothing else is touched. A run
+    that finished a frame (:meth:`frame_finished`) keeps its record and the frames it finished, for
+    ``--resume``, and so does a run with ``keep`` (a ``--resume`` itself, which still takes back the
+    files of the frame it did not finish). Nothing at all is removed when ``out_dir`` is no longer
+    the folder it was on entry (removed, or replaced by another run's: its files are not this
+    run's). Used as a context manager around the run, inside its :class:`FolderLock`; exceptions pass on.
     """
 
     def __init__(self, out_dir: Path, created: bool, keep: bool = False) -> None:
         self.out_dir, self.created, self.keep = out_dir, created, keep
-        self.files: list[Path] = []
+        self.files: list[Path] = []  # the run's own files, kept once a frame is finished
+        self.frame: list[Path] = []  # the files of the frame being written, kept once it is finished
         self.folders: list[Path] = []
         self.finished = False
+        self.identity = _identity(out_dir)
 
     def wrote(self, *paths: Path) -> None:
-        """The run is about to write ``paths``: those already there are not its own and stay; the
-        folders that do not exist yet are its own once it writes into them."""
+        """The run is about to write ``paths`` (its record, or a frame's files): those already there
+        are not its own and stay; the folders that do not exist yet are its own once it writes into them."""
         for path in paths:
             if not path.exists():
-                self.files.append(path)
+                self.frame.append(path)
                 if not path.parent.exists() and path.parent not in self.folders:
                     self.folders.append(path.parent)
 
     def frame_finished(self) -> None:
-        """A frame is written and recorded: from now on the run keeps its files."""
+        """A frame is written and recorded: from now on the run keeps its files, and its record."""
+        self.files += self.frame
+        self.frame = []
         self.finished = True
 
     def __enter__(self) -> "FirstFrameCleanup":
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
-        if exc_type is None or self.keep or self.finished:
+        if exc_type is None or self.identity is None or _identity(self.out_dir) != self.identity:
             return
-        for path in self.files:
+        whole = not (self.keep or self.finished)  # the run's record and folders go too
+        for path in [*self.frame, *(self.files if whole else [])]:
             try:
                 path.unlink(missing_ok=True)
             except OSError:
                 pass  # the run's own fault matters more
-        for folder in [*self.folders, *([self.out_dir] if self.created else [])]:
+        for folder in [*self.folders, *([self.out_dir] if self.created else [])] if whole else ():
             try:
                 folder.rmdir()  # only when empty
             except OSError:
                 pass
+
+
+def _identity(folder: Path) -> tuple[int, int] | None:
+    """``(st_dev, st_ino)`` of ``folder``; None when it cannot be read."""
+    try:
+        found = os.stat(folder)
+    except OSError:
+        return None
+    return found.st_dev, found.st_ino
 
 
 def read_run_json(path: Path) -> dict[str, Any]:
@@ -428,13 +507,73 @@ def disp_file(out_dir: Path, index: int, formats: Sequence[str]) -> Path:
     raise ValueError(f"no disparity format in {formats}")
 
 
-def frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: tuple[int, int]) -> bool:
-    """Whether a frame that ``run.json`` records as finished has every disparity file, each
-    decoding to the run's size (a file damaged since, outside the run, makes it redone)."""
+def frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: tuple[int, int], depth: bool = False,
+                   ply: bool = False, rgb: bool = False) -> bool:
+    """Whether a frame that ``run.json`` records as finished has every file its settings call for
+    (:func:`frame_files`), each whole (a file damaged or removed since, outside the run, makes the
+    frame redone, so that ``--resume`` gives the files an uninterrupted run gives): its disparity in
+    each of ``formats`` and, with ``depth``, its depth ``.npy`` decoding to the run's ``size_hw``
+    ``(H, W)``, its depth ``.png`` and, with ``rgb``, its left frame decoding as PNGs of that size
+    (the frame a 3-channel one), and with ``ply`` a cloud whose file holds as many bytes as its
+    header announces."""
+    size = tuple(size_hw)
     for fmt in formats:
         try:
-            if read_disparity(frame_stem(out_dir, "disp", index).with_suffix("." + fmt)).shape != tuple(size_hw):
+            if read_disparity(frame_stem(out_dir, "disp", index).with_suffix("." + fmt)).shape != size:
                 return False
         except (InputError, OSError, ValueError):
             return False
-    return True
+    if depth:
+        stem = frame_stem(out_dir, "depth", index)
+        if _npy_shape(stem.with_suffix(".npy")) != size or _png_shape(stem.with_suffix(".png")) != size:
+            return False
+    if rgb and _png_shape(frame_stem(out_dir, "rgb", index).with_suffix(".png")) != (*size, 3):
+        return False
+    return not ply or _ply_is_whole(frame_stem(out_dir, "ply", index).with_suffix(".ply"))
+
+
+def _npy_shape(path: Path) -> tuple[int, ...] | None:
+    """The shape of the array in the ``.npy`` file ``path`` (read whole); None when it cannot be read."""
+    try:
+        return tuple(np.load(path, allow_pickle=False).shape)
+    except (OSError, ValueError, EOFError):
+        return None
+
+
+def _png_shape(path: Path) -> tuple[int, ...] | None:
+    """The shape of the image the PNG file ``path`` decodes to (``(H, W)``, ``(H, W, 3)``); None when
+    it does not decode (missing, empty, cut short)."""
+    import cv2
+
+    if not path.is_file():
+        return None
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return None if image is None else tuple(image.shape)
+
+
+#: the bytes of each PLY property type :func:`~tcstereo_cli.io.disparity.write_ply` writes, or may
+_PLY_BYTES = {"float": 4, "float32": 4, "double": 8, "float64": 8, "uchar": 1, "uint8": 1}
+
+
+def _ply_is_whole(path: Path) -> bool:
+    """Whether the PLY file ``path`` holds, after its header, the bytes of the vertices the header
+    announces (its header alone is read)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+            size = os.fstat(f.fileno()).st_size
+    except OSError:
+        return False
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply\n") or end < 0:
+        return False
+    count, stride = None, 0
+    for line in head[:end].decode("ascii", errors="replace").splitlines():
+        words = line.split()
+        if words[:2] == ["element", "vertex"] and len(words) == 3 and words[2].isdigit():
+            count = int(words[2])
+        elif words[:1] == ["property"] and len(words) == 3 and words[1] in _PLY_BYTES:
+            stride += _PLY_BYTES[words[1]]
+        elif words[:1] in (["element"], ["property"]):
+            return False  # not as a run writes it
+    return count is not None and size >= end + len(b"end_header\n") + count * stride

@@ -2,6 +2,7 @@
 
 import errno
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -318,3 +319,68 @@ def test_a_rewrite_through_a_link_takes_no_owner_from_the_file_it_names(tmp_path
     _rewrite("atomic_write", link)
     found = os.stat(link)
     assert (found.st_uid, found.st_gid, found.st_mode & 0o7777) == (os.geteuid(), os.getegid(), 0o640)
+
+
+@pytest.mark.parametrize("renamed", [True, False], ids=["after-a-rename", "before-a-rename"])
+def test_atomic_files_finish_their_renames_when_interrupted(tmp_path, monkeypatch, renamed):
+    """Ctrl-C between two renames left the first file new and the others old: the renames now go on
+    to the last, and the interruption is raised after them."""
+    names = [tmp_path / n for n in ("a.json", "b.md", "c.png")]
+    atomic_files({p: b"old" for p in names})
+    real_replace, calls = os.replace, []
+
+    def replace(src, dst):
+        calls.append(dst)
+        if len(calls) == 1 and renamed:  # the first rename done, then the signal's KeyboardInterrupt
+            real_replace(src, dst)
+            raise KeyboardInterrupt
+        if len(calls) == 2 and not renamed:  # the second interrupted before it renamed
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_files({p: b"new" for p in names})
+    assert [p.read_bytes() for p in names] == [b"new", b"new", b"new"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.md", "c.png"]  # no temporaries
+
+
+def test_atomic_files_interrupted_before_the_renames_leave_every_file_old(tmp_path, monkeypatch):
+    names = [tmp_path / n for n in ("a.json", "b.md")]
+    atomic_files({p: b"old" for p in names})
+    real_fsync, calls = os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real_fsync(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_files({p: b"new" for p in names})
+    assert [p.read_bytes() for p in names] == [b"old", b"old"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.md"]
+
+
+def test_a_kept_folder_removed_or_replaced_is_not_written_into(tmp_path):
+    """A run's writes made its removed output folder again (and the folder above it) and went on."""
+    out = tmp_path / "runs" / "out"
+    out.mkdir(parents=True)
+    with atomic.kept_folder(out):
+        with atomic_write(out / "disp" / "000000.png") as f:  # a folder inside it is made as before
+            f.write(b"0")
+        shutil.rmtree(tmp_path / "runs")
+        for target in (out / "run.json", out / "disp" / "000001.png"):
+            with pytest.raises(OutputError) as caught:
+                with atomic_write(target, "w") as f:
+                    f.write("x")
+            assert str(caught.value) == (f"the output folder {out} was removed while the run wrote into it; the run "
+                                         "stopped, and writes nothing more there")
+        assert not (tmp_path / "runs").exists()
+        out.mkdir(parents=True)  # another folder at its path
+        with pytest.raises(OutputError, match="was replaced by another file or folder while the run wrote into it"):
+            atomic_files({out / "a.md": b"a"})
+        assert list(out.iterdir()) == []
+    with atomic_write(out / "disp" / "x.png") as f:  # no longer kept: written as any folder
+        f.write(b"x")

@@ -21,24 +21,31 @@ surface as :class:`tcstereo_cli.errors.OutputError` with the message
 ``cannot write <path>: <reason>`` (``cannot write v.mp4/x.ply: v.mp4 is a file, not a
 folder`` for a file in the way of the folder). :func:`check_writable` finds such a fault
 before a command does the work whose result it is to write.
+
+A write creates the missing folders of its path, except a folder kept with :func:`kept_folder`
+(a run's output folder) and those above it: while one is kept, a write into it or below it first
+checks that the folder is still the one it was when kept (its device and inode, one ``stat``), and
+raises :class:`OutputError` when it was removed or replaced meanwhile, rather than create it anew.
 """
 
 from __future__ import annotations
 
 import io
+import itertools
 import os
 import re
 import secrets
 import stat
+import threading
 from collections.abc import Callable, Iterator, Mapping
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 from tcstereo_cli.errors import OutputError
 
 __all__ = ["atomic_dump", "atomic_files", "atomic_path", "atomic_save", "atomic_write", "cannot_write", "check_writable",
-           "is_temporary"]
+           "check_kept_folders", "is_temporary", "kept_folder"]
 
 
 #: the names :func:`atomic_path` gives its temporaries: ``.<stem>.tmp-<8 hex digits><suffix>``
@@ -56,17 +63,126 @@ def cannot_write(target: str | Path, err: OSError) -> OutputError:
     return OutputError(f"cannot write {target}: {err.strerror or err}")
 
 
+class _Kept:
+    """A folder kept by :func:`kept_folder`: its absolute path, as given (not resolved), its
+    ``(st_dev, st_ino)`` when kept (or ``identity``), and who writes into it, for the message.
+
+    The folder is held open meanwhile: a folder removed keeps its inode while a descriptor holds
+    it, so that a new folder made at its path cannot get the same inode number and pass for it
+    (ext4 and tmpfs give a freed inode's number to the next file made)."""
+
+    def __init__(self, folder: Path, writer: str, identity: tuple[int, int] | None = None) -> None:
+        self.root = os.path.abspath(folder)
+        self.shown = str(folder)  # as the caller named it, for the message
+        self.fd: int | None = None
+        try:
+            self.fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+            found = os.fstat(self.fd)
+        except OSError:  # a platform that opens no folder (Windows): its status alone
+            found = os.stat(folder)
+        self.identity = (found.st_dev, found.st_ino) if identity is None else identity
+        self.writer = writer
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def holds(self, target: Path) -> bool:
+        """Whether ``target`` lies in this folder or below it."""
+        return os.path.abspath(target).startswith(self.root.rstrip(os.sep) + os.sep)
+
+    def check(self) -> None:
+        """Raise :class:`OutputError` when the folder is no longer the one kept."""
+        try:
+            found = os.stat(self.root)
+        except OSError:
+            found = None
+        if found is not None and stat.S_ISDIR(found.st_mode) and (found.st_dev, found.st_ino) == self.identity:
+            return
+        what = "removed" if found is None else "replaced by another file or folder"
+        raise OutputError(f"the output folder {self.shown} was {what} while {self.writer} wrote into it; "
+                          f"{self.writer} stopped, and writes nothing more there")
+
+
+_KEPT: dict[int, _Kept] = {}
+_KEPT_LOCK = threading.Lock()
+_KEPT_KEYS = itertools.count()
+
+
+@contextmanager
+def kept_folder(folder: str | os.PathLike[str], writer: str = "the run",
+                identity: tuple[int, int] | None = None) -> Iterator[None]:
+    """While active, the atomic writes of this module into ``folder`` (an existing folder) or
+    below it first check that it is still the folder it was on entry (device and inode: one
+    ``stat`` a write) and never create it or a folder above it (the folders below it are created
+    as before). One that was removed or replaced meanwhile (``rm -rf OUT`` while a run writes into
+    it, a new ``OUT`` made by another run) makes the write raise :class:`OutputError`: ``the output
+    folder OUT was removed while the run wrote into it; the run stopped, and writes nothing more
+    there`` (``writer`` names who writes), rather than rebuild ``folder`` and go on writing files
+    that are not where the rest of them were. Thread-safe; kept folders may nest.
+
+    Args:
+        folder: the folder kept.
+        writer: who writes into it, for the message.
+        identity: ``(st_dev, st_ino)`` the folder must have (that of the folder a lock was taken
+            on, read from its descriptor); None: the folder's now.
+    Raises:
+        OSError: ``folder`` cannot be read (``stat``) on entry, without ``identity``.
+    """
+    kept = _Kept(Path(folder), writer, identity)
+    with _KEPT_LOCK:
+        key = next(_KEPT_KEYS)
+        _KEPT[key] = kept
+    try:
+        yield
+    finally:
+        with _KEPT_LOCK:
+            del _KEPT[key]
+        kept.close()
+
+
+def _kept_holding(target: Path) -> list[_Kept]:
+    """The kept folders (:func:`kept_folder`) that ``target`` lies in, outermost first."""
+    with _KEPT_LOCK:
+        kept = [k for k in _KEPT.values() if k.holds(target)]
+    return sorted(kept, key=lambda k: len(k.root))
+
+
+def check_kept_folders(target: str | os.PathLike[str]) -> None:
+    """Raise :class:`OutputError` when a kept folder (:func:`kept_folder`) that ``target`` lies in
+    was removed or replaced; nothing else is done. For a caller that is about to write, or to
+    remove files, under it."""
+    for kept in _kept_holding(Path(target)):
+        kept.check()
+
+
 def _make_folder(target: Path) -> None:
-    """Create the folder of ``target`` and those missing above it.
+    """Create the folder of ``target`` and those missing above it, but for a kept folder
+    (:func:`kept_folder`) that ``target`` lies in, which is checked instead and not created, nor a
+    folder above it.
 
     Raises:
         OutputError: ``cannot write v.mp4/x.ply: v.mp4 is a file, not a folder`` when a file
-            stands where a folder of the path should be; ``cannot write ...: <reason>`` for
-            other faults.
+            stands where a folder of the path should be; the kept folder was removed or replaced
+            (:meth:`_Kept.check`); ``cannot write ...: <reason>`` for other faults.
     """
+    kept = _kept_holding(target)
+    for folder in kept:
+        folder.check()
     try:
-        target.parent.mkdir(parents=True, exist_ok=True)
+        if not kept:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        else:  # below the innermost kept folder, one level at a time: a kept folder gone is never made
+            inner = kept[-1].root
+            below = Path(os.path.abspath(target.parent)).relative_to(inner).parts
+            folder = Path(inner)
+            for part in below:
+                folder = folder / part
+                folder.mkdir(exist_ok=True)
     except OSError as err:
+        for folder_kept in kept:  # removed in the meantime: say so, not "No such file or directory"
+            folder_kept.check()
         blocker = next((p for p in reversed(target.parents) if p.exists() and not p.is_dir()), None)
         if blocker is not None:
             raise OutputError(f"cannot write {target}: {blocker} is a file, not a folder") from err
@@ -214,6 +330,7 @@ def _replacing(target: Path, suffix: str | None, own: bool) -> Iterator[Path]:
         os.replace(tmp, target)
     except OSError as err:
         _remove_quietly(tmp)
+        check_kept_folders(target)  # a kept folder removed meanwhile is the fault to name
         raise cannot_write(target, err) from err
     except BaseException:
         _remove_quietly(tmp)
@@ -335,25 +452,82 @@ def atomic_dump(path: str | os.PathLike[str], dump: Callable[[IO[bytes]], Any]) 
 
 def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]:
     """Write several files as one: each to its temporary, all flushed to disk, and only then
-    each renamed onto its target. A fault while writing any (a full disk) leaves every target
-    as it was, so a set of files that belong together (a report and its figures) is never
-    half old, half new.
+    each renamed onto its target, so that a set of files that belong together (a report and its
+    figures) is never half old, half new.
+
+    What is guaranteed:
+
+    * A fault while writing any (a full disk), or an exception of any kind (Ctrl-C's
+      ``KeyboardInterrupt``, ``SystemExit``) before the renames, leaves every target as it was
+      and removes the temporaries.
+    * Once the renames have begun, they are finished: an exception that interrupts them
+      (``KeyboardInterrupt`` from a Ctrl-C, ``SystemExit`` from a signal handler, each as often as
+      it comes) is held until the last target is renamed and then raised, every target new. (A
+      second one that lands in the very instructions that hold the first, within microseconds of
+      it, is the one exception Python gives no way to defer: it leaves the targets renamed so far
+      new and removes the other temporaries.)
+    * A rename that fails of itself (``OSError``: a folder made at a target meanwhile; the
+      targets are checked for folders before anything is written) leaves the targets renamed
+      before it new and the others old, and removes the temporaries left: it raises
+      :class:`OutputError` naming the target.
+    * A process killed outright (SIGKILL, a power cut) during the renames leaves those done new
+      and the others old, with the hidden temporaries of the others (:func:`is_temporary`), which
+      no folder listing that skips hidden files shows.
 
     Returns:
         the paths, in the order given.
     Raises:
         OutputError: as :func:`atomic_write`.
     """
-    for path in contents:  # a rename onto a folder fails after the others: find it before writing any
-        if Path(path).is_dir():
-            raise OutputError(f"cannot write {path}: Is a directory")
-    with ExitStack() as stack:
-        for path, data in contents.items():
-            f = stack.enter_context(atomic_write(path, "wb"))
+    targets = [Path(p) for p in contents]
+    for target in targets:  # a rename onto a folder fails after the others: find it before writing any
+        if target.is_dir():
+            raise OutputError(f"cannot write {target}: Is a directory")
+    staged: list[tuple[Path, Path]] = []  # (temporary, target), each listed before its temporary is made
+    try:
+        for target, data in zip(targets, contents.values()):
+            _make_folder(target)
+            tmp = _temporary(target, None)
+            staged.append((tmp, target))
             try:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
+                with os.fdopen(_create(tmp), "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
             except OSError as err:
-                raise cannot_write(path, err) from err
-    return [Path(p) for p in contents]
+                raise cannot_write(target, err) from err
+            _set_permissions(tmp, target, own=True)
+        _rename_all(staged)  # in the try: interrupted before its renames begin, the temporaries go
+    except BaseException:
+        for tmp, _ in staged:  # those renamed are gone already
+            _remove_quietly(tmp)
+        raise
+    for folder in dict.fromkeys(target.parent for target in targets):
+        _fsync_dir(folder)
+    return targets
+
+
+def _rename_all(staged: list[tuple[Path, Path]]) -> None:
+    """Rename each temporary of ``staged`` onto its target, finishing the renames whatever
+    interrupts them (:func:`atomic_files`): an exception that is not an ``OSError`` of a rename
+    is held, the renames go on (a temporary that is gone was renamed), and it is raised at the end."""
+    held: BaseException | None = None
+    pending = list(staged)
+    while pending:
+        try:
+            while pending:
+                tmp, target = pending[0]
+                if os.path.lexists(tmp):  # gone: the rename the interruption came after was done
+                    try:
+                        os.replace(tmp, target)
+                    except OSError as err:
+                        for rest, _ in pending:
+                            _remove_quietly(rest)
+                        raise cannot_write(target, err) from err
+                pending.pop(0)
+        except OutputError:
+            raise
+        except BaseException as err:  # Ctrl-C and the like: held until every file is renamed
+            held = held or err
+    if held is not None:
+        raise held
