@@ -45,7 +45,10 @@ Outputs in ``OUT``: ``results.json``, ``results.md``, ``plots/accuracy_vs_time.p
 ``plots/temporal_dd.png`` (each with a panel per sequence that has its data, and not written
 when none has; the notes say what was left out and why), and per run
 ``runs/<sequence>/<method>/`` (the ``tcstereo run`` output folder: ``disp/*.npy``,
-``run.json``) with the worker's ``bench_job.json`` / ``bench_result.json``. A rerun into the
+``run.json``) with the worker's ``bench_job.json`` / ``bench_result.json``. ``OUT`` is new, empty
+or a folder a bench wrote (its ``results.json`` or :data:`PENDING_RECORD` says so): one holding
+other files (a sequence folder, a ``results.md`` of the user's) is refused before anything is
+generated (:func:`check_out_dir`), as every refusal is. A rerun into the
 same ``OUT`` removes the plots and run folders the earlier ``results.json`` lists and it did
 not write again (:func:`write_outputs`).
 
@@ -85,6 +88,7 @@ from tcstereo_cli.run_folder import utc_now
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
+    "BENCH_OUTPUTS",
     "BenchConfig",
     "BenchResult",
     "BenchSequence",
@@ -92,8 +96,10 @@ __all__ = [
     "MethodSpec",
     "PENDING_RECORD",
     "SYNTH_SEEDS",
+    "check_out_dir",
     "check_weights",
     "plan_methods",
+    "plan_sequences",
     "prepare_sequences",
     "result_notes",
     "run_bench",
@@ -121,6 +127,9 @@ OVER_ONE_MARK = "†"
 #: in ``OUT`` while a bench runs its methods: the outputs it may leave there (an earlier bench's,
 #: the run folders it writes), for the next bench to redo or remove if it stops before its results
 PENDING_RECORD = ".bench_pending.json"
+#: what a bench writes in ``OUT`` (:func:`check_out_dir` refuses a folder holding other files, or
+#: these without a bench's record)
+BENCH_OUTPUTS = ("results.json", "results.md", "plots", "runs", "data", PENDING_RECORD)
 
 Progress = Callable[[str], None]
 
@@ -299,32 +308,40 @@ def _say(progress: Progress | None, message: str) -> None:
 
 # ----------------------------------------------------------------------------- sequences
 
-def _synth_sequence(config: BenchConfig, preset: str, progress: Progress | None) -> BenchSequence:
-    """Generate (or reuse) ``OUT/data/synth-<preset>-s<seed>-<W>x<H>-n<frames>/``.
-
-    The folder is written under a temporary name and renamed when complete, so
-    a folder with the final name is always a whole sequence.
-    """
+def _synth_plan(config: BenchConfig, preset: str) -> BenchSequence:
+    """The synthetic sequence of ``preset``, ``OUT/data/synth-<preset>-s<seed>-<W>x<H>-n<frames>/``,
+    as it will be once generated (:func:`_generate_synth`); nothing is read or written."""
     seed = SYNTH_SEEDS[preset]
     w, h = config.size
     name = f"synth-{preset}"
     root = config.out_dir / "data" / f"{name}-s{seed}-{w}x{h}-n{config.frames}"
-    if not (root / "calib.json").is_file():
-        from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
-
-        _say(progress, f"generating {name} (seed {seed}, {w}x{h}, {config.frames} frames)")
-        tmp = root.with_name("." + root.name + ".partial")
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        write_sequence(tmp, SequenceConfig(frames=config.frames, width=w, height=h, seed=seed, preset=preset), video=False)
-        if root.exists():
-            shutil.rmtree(root)
-        tmp.rename(root)
-    else:
-        _say(progress, f"reusing {root}")
     return BenchSequence(name=name, root=root, left=root / "left", right=root / "right", frames=config.frames,
                          size=(w, h), gt=root, calib=root / "calib.json", poses=root / "poses_tum.txt",
                          source="synth", preset=preset, seed=seed)
+
+
+def _generate_synth(seq: BenchSequence, progress: Progress | None) -> None:
+    """Generate the synthetic sequence ``seq`` (:func:`_synth_plan`), or reuse it when it is there.
+
+    The folder is written under a temporary name and renamed when complete, so
+    a folder with the final name is always a whole sequence.
+    """
+    assert seq.preset is not None and seq.seed is not None
+    root, (w, h) = seq.root, seq.size
+    if (root / "calib.json").is_file():
+        _say(progress, f"reusing {root}")
+        return
+    from tcstereo_cli.synth.sequence import SequenceConfig, write_sequence
+
+    _say(progress, f"generating {seq.name} (seed {seq.seed}, {w}x{h}, {seq.frames} frames)")
+    tmp = root.with_name("." + root.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    write_sequence(tmp, SequenceConfig(frames=seq.frames, width=w, height=h, seed=seq.seed, preset=seq.preset),
+                   video=False)
+    if root.exists():
+        shutil.rmtree(root)
+    tmp.rename(root)
 
 
 def _first_existing(*paths: Path) -> Path | None:
@@ -397,11 +414,11 @@ def _data_sequence(config: BenchConfig, root: Path) -> BenchSequence:
                          calib=calib, poses=poses, source="data")
 
 
-def prepare_sequences(config: BenchConfig, progress: Progress | None = None) -> list[BenchSequence]:
-    """The synthetic sequences (generated or reused) then the ``--data`` ones, in that order.
-
-    The ``--data`` folders are checked first (:func:`_data_sequence`), before anything is
-    generated or written.
+def plan_sequences(config: BenchConfig) -> list[BenchSequence]:
+    """The sequences of ``config``, the synthetic ones (not generated yet: :func:`_synth_plan`) then
+    the ``--data`` ones, checked (:func:`_data_sequence`); nothing is generated or written, so
+    that what refuses a bench (a bad ``--data`` folder, a folder of ``OUT`` that is not bench's)
+    does before minutes of generation.
 
     Raises:
         InputError: a ``--data`` folder is missing, has no stereo frames, holds a calibration,
@@ -412,13 +429,31 @@ def prepare_sequences(config: BenchConfig, progress: Progress | None = None) -> 
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"--data: two sequences are named {dup[0]!r}; rename one folder")
+    return [_synth_plan(config, p) for p in config.synth] + data
+
+
+def prepare_sequences(config: BenchConfig, progress: Progress | None = None,
+                      planned: list[BenchSequence] | None = None) -> list[BenchSequence]:
+    """The synthetic sequences (generated or reused) then the ``--data`` ones, in that order.
+
+    ``planned``: what :func:`plan_sequences` returned for ``config`` (None: it is called here), so
+    the ``--data`` folders are checked first, before anything is generated or written. A ``--data``
+    sequence whose ground truth goes on past the frames used is given a view of those frames'
+    (:func:`_gt_view`, under ``OUT/data/``).
+
+    Raises:
+        InputError: as :func:`plan_sequences`.
+    """
+    seqs = plan_sequences(config) if planned is None else planned
     config.out_dir.mkdir(parents=True, exist_ok=True)
-    seqs = [_synth_sequence(config, p, progress) for p in config.synth]
-    for seq in data:
-        if seq.gt is not None and max(list_frame_files(seq.gt / "disp"), default=-1) >= seq.frames:
+    ready = []
+    for seq in seqs:
+        if seq.source == "synth":
+            _generate_synth(seq, progress)
+        elif seq.gt is not None and max(list_frame_files(seq.gt / "disp"), default=-1) >= seq.frames:
             seq = replace(seq, gt=_gt_view(seq.root, seq.frames, config.out_dir / "data" / f"gt-{seq.name}-n{seq.frames}"))
-        seqs.append(seq)
-    return seqs
+        ready.append(seq)
+    return ready
 
 
 def sgbm_max_disp(seq: BenchSequence) -> float:
@@ -498,12 +533,17 @@ def _tcstereo_weights_problem(weights: Path | None) -> str | None:
     return "no shipped TC-Stereo weights (tcstereo_cli/weights/); pass --weights FILE"
 
 
-def _untrained_raft_checkpoint(out_dir: Path) -> Path:
-    """A seeded random initialisation of the ``raft_baseline`` preset, saved in our checkpoint
-    format under ``OUT/data/`` (built once), so the method adapter loads it like any weights."""
-    path = out_dir / "data" / f"raft_baseline-untrained-seed{UNTRAINED_SEED}.pt"
+def _untrained_raft_path(out_dir: Path) -> Path:
+    """Where :func:`_build_untrained_raft` saves the untrained ``raft_baseline`` checkpoint: ``OUT/data/``."""
+    return out_dir / "data" / f"raft_baseline-untrained-seed{UNTRAINED_SEED}.pt"
+
+
+def _build_untrained_raft(path: Path) -> None:
+    """Save a seeded random initialisation of the ``raft_baseline`` preset at ``path``
+    (:func:`_untrained_raft_path`) in our checkpoint format, unless it is there (built once), so the
+    method adapter loads it like any weights."""
     if path.is_file():
-        return path
+        return
     import torch
 
     from tcstereo_cli.model.registry import get_config
@@ -514,13 +554,30 @@ def _untrained_raft_checkpoint(out_dir: Path) -> Path:
         torch.manual_seed(UNTRAINED_SEED)
         model = TCStereo(get_config("raft_baseline"))
     save_checkpoint(path, model, "raft_baseline", extra={"untrained": True, "seed": UNTRAINED_SEED})
-    return path
+
+
+def _with_untrained_raft(config: BenchConfig, specs: list[MethodSpec]) -> list[MethodSpec]:
+    """``specs`` once the untrained checkpoint the baseline's specs load (:func:`plan_methods`: no
+    weights given and none shipped) is built (:func:`_build_untrained_raft`); a spec whose model
+    cannot be built is skipped, with the reason."""
+    path = _untrained_raft_path(config.out_dir).resolve()
+    users = [k for k, spec in enumerate(specs) if spec.skip is None and spec.options.get("weights") == path]
+    if not users:
+        return specs
+    try:
+        _build_untrained_raft(path)
+    except (ImportError, AttributeError, NotImplementedError, ValueError, CheckpointError) as err:
+        problem = f"raft_baseline model not available ({type(err).__name__}: {err})"
+        return [replace(spec, skip=problem) if k in users else spec for k, spec in enumerate(specs)]
+    return specs
 
 
 def plan_methods(config: BenchConfig) -> list[MethodSpec]:
     """The requested methods, in :data:`METHOD_KEYS` order, each with its options or the reason it is
     skipped (no weights given and none shipped). The checkpoint files ``config`` gives are taken as
-    loadable: :func:`check_weights` refuses one that is not, and :func:`run_bench` calls it first."""
+    loadable: :func:`check_weights` refuses one that is not, and :func:`run_bench` calls it first.
+    Nothing is written: the baseline without weights given or shipped loads the untrained checkpoint
+    :func:`_with_untrained_raft` builds once the bench has passed its checks."""
     net_common: dict[str, Any] = {}
     if config.device != "auto":
         net_common["device"] = config.device
@@ -538,15 +595,11 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
 
     raft_path: Path | None = None
     raft_notes: tuple[str, ...] = ()
-    raft_problem = None
     if {"raft-n5", "raft-n32"} & set(config.methods):
         raft_path = config.raft_weights or _shipped_raft_weights()
         if raft_path is None:
-            try:
-                raft_path = _untrained_raft_checkpoint(config.out_dir)
-                raft_notes = ("untrained (no raft_baseline weights; speed only)",)
-            except (ImportError, AttributeError, NotImplementedError, ValueError, CheckpointError) as err:
-                raft_problem = f"raft_baseline model not available ({type(err).__name__}: {err})"
+            raft_path = _untrained_raft_path(config.out_dir)
+            raft_notes = ("untrained (no raft_baseline weights; speed only)",)
     short, long_ = config.raft_iters
     for key in config_order(config.methods):
         if key == "tcstereo":
@@ -561,7 +614,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
             if raft_path is not None:
                 opts["weights"] = Path(raft_path).resolve()
             specs.append(MethodSpec(key, f"RAFT-Stereo baseline (N={iters})", "tcstereo", opts, network=True,
-                                    skip=raft_problem, notes=raft_notes))
+                                    notes=raft_notes))
         elif key == "sgbm":
             specs.append(MethodSpec(key, "OpenCV SGBM (filled)", "sgbm", {"fill": True}))
     return specs
@@ -921,19 +974,29 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
     Raises:
         InputError: bad settings or ``--data`` folders.
         CheckpointError: a checkpoint file given that its methods cannot load (:func:`check_weights`).
-        OutputError: a run folder in ``OUT`` that holds files bench did not write (:func:`_check_run_folders`).
+        OutputError: ``OUT`` holds files no bench wrote (:func:`check_out_dir`), or a run folder in it
+            does (:func:`_check_run_folders`).
     """
     from tcstereo_cli.model.predictor import resolve_device
     from tcstereo_cli.perf import machine_info
     from tcstereo_cli.pipeline import software_versions
 
     started = utc_now()
+    # every refusal comes before anything is generated or written (generating takes minutes at 640x480)
     check_weights(config)  # a --weights file no method can load: refused before OUT is made
     device = str(resolve_device(config.device))
-    seqs = prepare_sequences(config, progress)  # checks the --data folders before it makes OUT
+    check_out_dir(config.out_dir)  # a folder of the user's, a dataset's
+    planned_seqs = plan_sequences(config)  # the --data folders checked, nothing generated
     specs = plan_methods(config)
-    planned = {_run_folder(spec, seq) for seq in seqs for spec in specs if _skip_reason(spec, seq) is None}
-    _check_run_folders(config.out_dir, planned)
+
+    def run_folders(seqs: list[BenchSequence]) -> set[Path]:
+        return {_run_folder(spec, seq) for seq in seqs for spec in specs if _skip_reason(spec, seq) is None}
+
+    _check_run_folders(config.out_dir, run_folders(planned_seqs))  # a run folder of the user's
+    _claim_out_dir(config.out_dir)
+    seqs = prepare_sequences(config, progress, planned_seqs)
+    specs = _with_untrained_raft(config, specs)
+    planned = run_folders(seqs)
     # an earlier bench's record no longer describes the run folders this one replaces: withdrawn before
     # the first is, so that a rerun stopped midway leaves no results listing a folder it wiped, and kept
     # with this one's folders in PENDING_RECORD, so that the next bench finds what a stopped one left
@@ -1243,6 +1306,51 @@ def _retire(out: Path, stale: set[Path]) -> None:
             continue
         if not any(path.parent.iterdir()):
             path.parent.rmdir()
+
+
+def check_out_dir(out: Path) -> None:
+    """Refuse ``out`` unless a bench may write there: a folder not there yet, an empty one, or one a
+    bench wrote, known by its record (:func:`_read_record`: the ``results.json``, or the
+    :data:`PENDING_RECORD` of a bench that has not finished, says ``"tool": "tcstereo bench"``). As
+    ``tcstereo run`` refuses a folder holding what a run writes without a run's record, a folder
+    holding files of its own is refused (a sequence folder, a ``results.md`` or ``plots/`` of the
+    user's), before anything is generated or written (:func:`run_bench` calls it first); a bench
+    replaces only what its record lists (:func:`_retire`).
+
+    Raises:
+        OutputError: ``bx: holds plots, results.json, results.md but no results of tcstereo bench
+            (its results.json is not one tcstereo bench wrote); a bench would write over them: move
+            them, or choose another -o``; for a folder of other files, that a bench writes into a new
+            or empty folder, or one a bench wrote.
+    """
+    if os.path.lexists(out) and not out.is_dir():
+        raise OutputError(f"{out}: output path exists and is not a folder")
+    if not out.is_dir() or _read_record(out) is not None or _read_record(out, PENDING_RECORD) is not None:
+        return
+    held = sorted(p.name for p in out.iterdir())
+    if not held:
+        return
+    ours = [n for n in held if n in BENCH_OUTPUTS]
+    named = ours or held
+    names = ", ".join(named[:4]) + (f" and {len(named) - 4} more" if len(named) > 4 else "")
+    why = "its results.json is not one tcstereo bench wrote" if os.path.lexists(out / "results.json") \
+        else "no results.json"
+    if ours:
+        raise OutputError(f"{out}: holds {names} but no results of tcstereo bench ({why}); a bench would write over "
+                          "them: move them, or choose another -o")
+    raise OutputError(f"{out}: holds {names}, which tcstereo bench did not write ({why}); a bench writes into a new "
+                      "or empty folder, or one a bench wrote: choose another -o")
+
+
+def _claim_out_dir(out: Path) -> None:
+    """Make ``out`` (:func:`check_out_dir` has let it through) and, where it holds no bench's record
+    yet, write :data:`PENDING_RECORD` listing nothing: a bench stopped before its first run (while
+    it generates the sequences) leaves a folder the next bench knows as a bench's."""
+    out.mkdir(parents=True, exist_ok=True)
+    if _read_record(out) is None and _read_record(out, PENDING_RECORD) is None:
+        with atomic_write(out / PENDING_RECORD, "w") as f:
+            json.dump(_pending_record(set()), f, indent=2)
+            f.write("\n")
 
 
 def _check_run_folders(out: Path, planned: set[Path]) -> None:

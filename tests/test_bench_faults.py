@@ -203,11 +203,13 @@ def test_the_bench_after_a_killed_one_redoes_or_removes_what_it_left(tmp_path: P
 
 
 def test_a_run_folder_bench_did_not_write_is_refused_not_deleted(tmp_path: Path, stereo_sequence) -> None:  # noqa: ANN001
-    """A folder of the user's at OUT/runs/<sequence>/<method> was deleted and run into."""
+    """A folder of the user's at OUT/runs/<sequence>/<method> was deleted and run into. (In a folder
+    a bench wrote: one without a bench's record is refused as a whole, bench.check_out_dir.)"""
     out = tmp_path / "out"
     mine = out / "runs" / "seq" / "sgbm"
     mine.mkdir(parents=True)
     (mine / "notes.txt").write_text("mine")
+    (out / bench.PENDING_RECORD).write_text(json.dumps(bench._pending_record(set())))  # a bench's folder
     config = BenchConfig(out_dir=out, methods=("sgbm",), synth=(), data=(stereo_sequence.root,), frames=2)
     with pytest.raises(OutputError) as err:
         run_bench(config)

@@ -331,9 +331,10 @@ def test_bad_net_scale_is_a_one_line_error(tiny_checkpoint, stereo_sequence, tmp
         "run", str(stereo_sequence.left), str(stereo_sequence.right), "-o", str(out),
         "--method", "tcstereo", "--weights", str(tiny_checkpoint[0]), "--net-scale", "zero", "--quiet",
     ])
-    assert result.exit_code == 1
-    assert result.output.strip() == "Error: --net-scale: expected 'auto' or a factor > 0, got 'zero'"
-    assert not out.exists()  # the method is built before the output folder is made
+    assert result.exit_code == 2  # a bad option value, found when the option is parsed
+    assert result.output.strip() == ("Error: Invalid value for '--net-scale': expected 'auto' or a factor > 0, "
+                                     "got 'zero' (see 'cli run --help')")  # CliRunner names the program 'cli'
+    assert not out.exists()
 
 
 def test_run_reports_the_network_size(tiny_checkpoint, stereo_sequence, tmp_path):

@@ -14,7 +14,7 @@ import click
 from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
 from tcstereo_cli.bench import PENDING_RECORD
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option
+from tcstereo_cli.cli.options import MAX_FRAMES, FiniteFloatRange, NonEmptyPath, device_option, quiet_option
 from tcstereo_cli.wording import inflect, plural
 
 
@@ -79,15 +79,16 @@ def _refuse_unused_options(ctx: click.Context, methods: tuple[str, ...] | None, 
 
 
 @click.command("bench")
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Output folder: results.json, results.md, plots/, runs/, data/ (cached sequences).")
+@click.option("-o", "--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), required=True,
+              help="Output folder: results.json, results.md, plots/, runs/, data/ (cached sequences). New, empty, "
+                   "or one a bench wrote (its results.json): a folder of other files is refused.")
 @click.option("--quick", is_flag=True, help="Small run for checks: 160x120, 6 frames, small GEMMs (minutes on 2 cores).")
 @click.option("--methods", default=None, callback=_parse_methods,
               help=f"Comma-separated subset of {','.join(_METHOD_KEYS)} (default: all).")
-@click.option("--data", "data", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+@click.option("--data", "data", multiple=True, type=NonEmptyPath(file_okay=False, path_type=Path),
               help="Extra sequence folder (left/ right/, calib.json, poses_tum.txt, disp/ occ/ ground truth); repeatable.")
 @click.option("--no-synth", is_flag=True, help="Skip the synthetic easy/hard sequences (only --data).")
-@click.option("--frames", type=click.IntRange(min=1), default=None,
+@click.option("--frames", type=click.IntRange(1, MAX_FRAMES), default=None,
               help="Frames per sequence (default 20, quick 6; --data sequences use their first N).")
 @click.option("--size", default=None, callback=_parse_size,
               help="Size of the synthetic sequences, WIDTHxHEIGHT (default 640x480, quick 160x120).")
@@ -96,9 +97,9 @@ def _refuse_unused_options(ctx: click.Context, methods: tuple[str, ...] | None, 
               help="Arithmetic precision of the networks.")
 @click.option("--compile", "compile_", is_flag=True,
               help="torch.compile the networks (the compilation falls in the warm-up frame).")
-@click.option("--weights", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+@click.option("--weights", type=NonEmptyPath(exists=True, dir_okay=False, path_type=Path), default=None,
               help="TC-Stereo checkpoint (default: the shipped weights).")
-@click.option("--raft-weights", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+@click.option("--raft-weights", type=NonEmptyPath(exists=True, dir_okay=False, path_type=Path), default=None,
               help="raft_baseline checkpoint (default: shipped, else an untrained initialisation, speed only).")
 @click.option("--timeout", "timeout_s", type=FiniteFloatRange(min=1), default=None,
               help="Limit per method and sequence, seconds.")

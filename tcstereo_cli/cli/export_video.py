@@ -17,7 +17,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.cli.options import (
+    FiniteFloatRange, NonEmptyPath, QuotedGlobCommand, progress_reporter, quiet_option, refuse_an_input_as_output,
+)
 from tcstereo_cli.cli.outputs import (
     finished_frame_files, frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
 )
@@ -252,6 +254,27 @@ def _paired_ground_truth(folder: Path, numbers: Mapping[int, int]) -> dict[int, 
     return paired
 
 
+def _refuse_a_file(disp_dir: Path) -> None:
+    """Refuse a ``DISP_DIR`` that is a file (a video, one map) in one line, naming the folder it lies
+    in as the one to give only when that folder holds disparity files (a video's folder may hold none).
+
+    Raises:
+        InputError: ``f/video.mp4: a file, where a folder of disparity files is needed``, with ``(such as
+            f)`` when ``f`` holds some.
+    """
+    from tcstereo_cli.evaluation import frame_files
+
+    if not disp_dir.is_file():
+        return
+    try:
+        beside = bool(frame_files(disp_dir.parent))
+    except InputError:  # the folder's files do not make frames either (two of one number, ...)
+        beside = False
+    such_as = f" (such as {disp_dir.parent})" if beside else ""
+    raise InputError(f"{disp_dir}: a file, where a folder of disparity files (.png, .npy, .pfm, numbered by "
+                     f"frame) or a tcstereo run folder is needed{such_as}")
+
+
 def _check_output(out_path: Path, run: Path | None, inputs: list[Path], overwrite: bool) -> None:
     """Refuse an ``-o`` that is not ``.mp4``, is one of ``inputs``, is or lies in what the run
     recorded (:func:`~tcstereo_cli.cli.outputs.refuse_a_run_path_as_output`; its own preview video
@@ -279,12 +302,12 @@ def _warn_of_empty_maps(video: VideoResult, folder: Path, files: Mapping[int, Pa
               f"({inflect(len(empty), 'frame')} {frame_list(empty)}, the first {files[empty[0]]})")
 
 
-@click.command("export-video")
-@click.argument("disp_dir", type=click.Path(path_type=Path))
-@click.option("--left", "left_path", default=None,
+@click.command("export-video", cls=QuotedGlobCommand)
+@click.argument("disp_dir", type=NonEmptyPath(path_type=Path))
+@click.option("--left", "left_path", type=NonEmptyPath(readable=False), default=None,
               help="Left frames (video, folder or glob) shown beside the disparity "
               "(default for a `tcstereo run` folder: its left input).")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("-o", "--out", "out_path", type=NonEmptyPath(dir_okay=False, path_type=Path), required=True,
               help="Output .mp4 file. It may not be an input, nor a file, frame folder or input of the run shown "
                    "(its own disparity.mp4 may be replaced, with --overwrite).")
 @click.option("--overwrite", is_flag=True, help="Replace OUT when it exists.")
@@ -296,9 +319,9 @@ def _warn_of_empty_maps(video: VideoResult, folder: Path, files: Mapping[int, Pa
               help="Frame rate (default: that of the left frames shown, as the run's own video has it, over "
                    "the run's --stride; without them, that of the frame times a run recorded; else 10).")
 @click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
-              help="side: left | disparity; stack: left above disparity; disp: disparity only "
-              "(default: side with --left, else disp).")
-@click.option("--gt", "gt_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="side: left | disparity; stack: left above disparity; disp: disparity only, which takes "
+              "no --left (default: side with --left, else disp).")
+@click.option("--gt", "gt_dir", type=NonEmptyPath(file_okay=False, path_type=Path), default=None,
               help="Ground-truth disparity folder, or a `tcstereo synth` sequence (its disp/): adds an error "
                    "panel (|pred - gt|, log colour scale) with its legend.")
 @quiet_option
@@ -323,6 +346,10 @@ def command(
     from tcstereo_cli.run_folder import VIDEO_FILE, FolderLock, record_run_video, run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
+    if left_path is not None and layout == "disp":  # an option that would do nothing, as --layout side without --left
+        raise click.UsageError(f"--left {left_path} shows frames beside the disparity, and --layout disp shows the "
+                               "disparity only: give one of them")
+    _refuse_a_file(disp_dir)
     run = run_folder_of(disp_dir)  # a run's disp/ too: its record pairs the maps with the frames they were made from
     folder = disp_dir if run is None else run / "disp"
     settings = read_run_settings(run) if run is not None else None

@@ -16,7 +16,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
-from tcstereo_cli.cli.options import FiniteFloatRange, progress_reporter, quiet_option, refuse_an_input_as_output
+from tcstereo_cli.cli.options import (
+    FiniteFloatRange, NonEmptyPath, progress_reporter, quiet_option, refuse_an_input_as_output,
+)
 from tcstereo_cli.cli.outputs import (
     finished_frame_files, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
 )
@@ -262,6 +264,20 @@ def _refuse_an_output_name(out_path: Path) -> None:
         raise click.BadParameter(f"{out_path}: the fused cloud is a PLY file; name it .ply", param_hint="-o")
 
 
+def _refuse_what_is_no_cloud(files: list[Path]) -> None:
+    """Read each of ``files`` as a cloud (:func:`~tcstereo_cli.io.disparity.read_ply`), so that the
+    first that is none is refused for what it is (``f/video.mp4: not a PLY file ...``); called where
+    fewer clouds are given than ``--min-frames`` asks, whose refusal would otherwise come first.
+
+    Raises:
+        InputError: as ``read_ply``.
+    """
+    from tcstereo_cli.io.disparity import read_ply
+
+    for path in files:
+        read_ply(path)
+
+
 def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, int]:
     """``(the fusion of the clouds in files, how many points they hold)``, with a progress bar."""
     from tcstereo_cli.cloud_fusion import VoxelFusion
@@ -310,8 +326,8 @@ def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
 
 
 @click.command("fuse")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.argument("inputs", nargs=-1, required=True, type=NonEmptyPath(path_type=Path))
+@click.option("-o", "--out", "out_path", type=NonEmptyPath(dir_okay=False, path_type=Path), required=True,
               help="Output .ply file (its folder is created when missing). It may not be one of the clouds, nor a "
                    "file, a frame folder or an input of a run being fused.")
 @click.option("--voxel", type=FiniteFloatRange(min=0, min_open=True), default=0.02, show_default=True,
@@ -341,6 +357,7 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
     refuse_a_run_path_as_output(out_path, clouds.runs, "fused.ply")
     refuse_an_existing_output(out_path, overwrite)
     if min_frames > len(clouds.files):
+        _refuse_what_is_no_cloud(clouds.files)  # a file that is no cloud is what is wrong, not how many there are
         raise InputError(f"--min-frames {min_frames} but only {plural(len(clouds.files), 'point cloud')} given")
     check_writable(out_path)
     fusion, n_in = _fuse(clouds.files, voxel, quiet)

@@ -31,11 +31,97 @@ class FiniteFloatRange(click.FloatRange):
             self.fail(f"{value} is not a finite number.", param, ctx)
         return number
 
+
+class NonEmptyPath(click.Path):
+    """A :class:`click.Path` that refuses an empty value (``-o ''``): it names no file, and the
+    functions that take it read it as the current folder (``Path('')`` is ``.``), where a run, a
+    sequence or a bench would be written, or a calibration looked for. The current folder is
+    given as ``.``."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, (str, bytes)) and not value:
+            hint = "; the current folder is ." if not self.file_okay else ""
+            self.fail(f"empty path{hint}", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+#: the largest seed of ``tcstereo synth`` and ``tcstereo train``: what ``torch.manual_seed`` takes
+#: (an unsigned 64-bit number; training seeds torch with it, numpy's SeedSequence takes any size)
+MAX_SEED = 2**64 - 1
+#: frames of a generated or benchmarked sequence at the most: frame files are numbered with six
+#: digits (``000000.png`` to ``999999.png``); a sequence's poses for all its frames are made up front
+MAX_FRAMES = 1_000_000
+#: refinement iterations at the most (``--iters``): the paper runs 5, the RAFT-Stereo baseline 32;
+#: each costs a network step, so a number far above those is a typo, not a setting
+MAX_ITERS = 100
+
+
+def seed_type() -> click.IntRange:
+    """The type of a ``--seed``: a whole number from 0 to :data:`MAX_SEED`."""
+    return click.IntRange(0, MAX_SEED)
+
+
+def check_preset(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--preset``: a registered model preset (:func:`~tcstereo_cli.model.registry.available_presets`),
+    or None when not given."""
+    if value is None:
+        return None
+    from tcstereo_cli.model.registry import available_presets
+
+    names = list(available_presets())
+    if value not in names:
+        raise click.BadParameter(f"unknown preset {value!r}; choose from {', '.join(names)}")
+    return value
+
+
+def _expanded_patterns(args: Iterable[str]) -> tuple[list[str], list[str]]:
+    """``(patterns, files)``: the patterns the shell seems to have expanded into ``args`` (two or more
+    existing files of one folder, suffix and name prefix before the first digit: ``seq/left/000000.png
+    seq/left/000001.png`` -> ``seq/left/*.png``), in the order they come, and those files."""
+    groups: dict[tuple[Path, str, str], list[str]] = {}
+    for arg in args:
+        path = Path(arg)
+        if arg.startswith("-") or not path.is_file():
+            continue
+        stem = path.name[: len(path.name) - len(path.suffix)]
+        prefix = stem[: next((i for i, c in enumerate(stem) if c.isdigit()), len(stem))]
+        groups.setdefault((path.parent, prefix, path.suffix), []).append(arg)
+    expanded = {key: files for key, files in groups.items() if len(files) >= 2}
+    return ([str(parent / f"{prefix}*{suffix}") for parent, prefix, suffix in expanded],
+            [f for files in expanded.values() for f in files])
+
+
+class QuotedGlobCommand(click.Command):
+    """A command taking frame inputs whose error for extra arguments says, when they are the files of
+    an unquoted glob the shell expanded (``tcstereo run seq/left/*.png seq/right/*.png``), to quote
+    the pattern: click's own ``Got unexpected extra arguments (...)`` lists every file, and no more."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        given = list(args)
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as err:
+            patterns, files = _expanded_patterns(given)
+            if not patterns or not err.message.startswith("Got unexpected extra argument"):
+                raise
+            shown = ", ".join(files[:2]) + (", ..." if len(files) > 2 else "")
+            quoted = " ".join(f'"{p}"' for p in patterns)
+            raise click.UsageError(f"Got unexpected extra arguments: the shell expanded an unquoted pattern into "
+                                   f"its files ({shown}); quote the pattern, as in {quoted}", ctx) from None
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = [
+    "MAX_FRAMES",
+    "MAX_ITERS",
+    "MAX_SEED",
     "POSES_AUTO",
     "FiniteFloatRange",
+    "NonEmptyPath",
+    "QuotedGlobCommand",
+    "check_preset",
+    "seed_type",
     "calibration_options",
     "check_one_calibration",
     "device_option",
@@ -92,7 +178,7 @@ def calibration_options(f: F) -> F:
     f = click.option(
         "--calib",
         "calib_path",
-        type=click.Path(path_type=Path),
+        type=NonEmptyPath(path_type=Path),
         default=None,
         help="Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / "
         "calib_cam_to_cam.txt, Middlebury calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of "
@@ -195,6 +281,7 @@ def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | Non
                 "--poses",
                 "poses_path",
                 metavar="FILE|auto",
+                type=NonEmptyPath(readable=False),
                 default=None,
                 callback=_pose_path_or_auto,
                 help="Camera-to-world poses of the left camera (TUM, KITTI, EuRoC .csv or TartanAir "
@@ -205,7 +292,7 @@ def pose_options(f: F | None = None, *, auto: bool = False, file_help: str | Non
         return click.option(
             "--poses",
             "poses_path",
-            type=click.Path(dir_okay=False, path_type=Path),
+            type=NonEmptyPath(dir_okay=False, path_type=Path),
             default=None,
             help=file_help or "Camera-to-world poses of the left camera (TUM, KITTI, EuRoC .csv or TartanAir "
             "pose_left.txt; one per frame, or TUM / EuRoC at another rate, matched by time).",

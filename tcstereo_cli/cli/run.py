@@ -14,9 +14,13 @@ import click
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.outputs import warn
 from tcstereo_cli.cli.options import (
+    MAX_ITERS,
     POSES_AUTO,
     FiniteFloatRange,
+    NonEmptyPath,
+    QuotedGlobCommand,
     calibration_options,
+    check_preset,
     device_option,
     pose_options,
     progress_reporter,
@@ -59,6 +63,36 @@ def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> i
     return step
 
 
+#: the largest ``--block-size``: OpenCV's SGBM keeps its costs in 16 bits (``CostType`` is
+#: ``short``) and starts every one at ``P2 = 32 * 3 * block**2``; from 19 (P2 34,656, above 32,767)
+#: P2 wraps round and no pixel finds a match (every map empty, with OpenCV 5.1), at 17 it is 27,744.
+#: OpenCV's documentation has the block odd and "normally" 3 to 11. 17 is also within the smallest
+#: frames a run takes (16 px high: OpenCV repeats the border rows), so no block is wider than a frame.
+MAX_BLOCK_SIZE = 17
+
+
+def _check_block_size(ctx: click.Context, param: click.Parameter, value: int | None) -> int | None:
+    """``--block-size``: odd (its range, 1 to :data:`MAX_BLOCK_SIZE`, is the option's type)."""
+    if value is not None and value % 2 == 0:
+        raise click.BadParameter(f"expected an odd number (the window is centred on a pixel), got {value}")
+    return value
+
+
+def _check_net_scale(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--net-scale``: ``auto`` or a factor above 0, checked as the method checks it (passed on as
+    given, as before)."""
+    if value is None:
+        return None
+    from tcstereo_cli.errors import InputError
+    from tcstereo_cli.methods.tcstereo import _check_net_scale as method_check
+
+    try:
+        method_check(value)
+    except InputError as err:
+        raise click.BadParameter(str(err).removeprefix("--net-scale: ")) from None
+    return value
+
+
 def _check_method(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     if value is None:
         return None
@@ -70,10 +104,10 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
     return value
 
 
-@click.command("run")
-@click.argument("left")
-@click.argument("right", required=False)
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
+@click.command("run", cls=QuotedGlobCommand)
+@click.argument("left", type=NonEmptyPath(readable=False))
+@click.argument("right", type=NonEmptyPath(readable=False), required=False)
+@click.option("-o", "--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), default=Path("out"),
               show_default=True, help="Output folder.")
 @click.option("--stereo-layout", type=click.Choice(STEREO_LAYOUTS), default="pair", show_default=True,
               help="pair: LEFT and RIGHT are the two views; sbs: each frame of LEFT holds both, side by side "
@@ -117,21 +151,24 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
               help="Colour map of the preview video (default: turbo; a --resume that writes no frame keeps "
                    "the video there, of any colour map, unless this names another).")
 @click.option("--fill", is_flag=True, help="sgbm: fill invalid pixels from the background side of each row.")
-@click.option("--block-size", type=click.IntRange(min=1), default=None,
-              help="sgbm: side of the matched window, odd pixels (default 5).")
+@click.option("--block-size", type=click.IntRange(1, MAX_BLOCK_SIZE), default=None, callback=_check_block_size,
+              help=f"sgbm: side of the matched window, odd pixels (default 5; OpenCV's 16-bit costs overflow "
+                   f"above {MAX_BLOCK_SIZE}).")
 @device_option
-@click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--weights", type=NonEmptyPath(dir_okay=False, path_type=Path), default=None,
               help="tcstereo: checkpoint file (default: the shipped weights).")
-@click.option("--preset", default=None, help="tcstereo: model preset name (default: the weights' own; "
+@click.option("--preset", default=None, callback=check_preset,
+              help="tcstereo: model preset name (default: the weights' own; "
               "official for the authors' checkpoints, which record none).")
-@click.option("--iters", type=click.IntRange(min=1), default=None, help="tcstereo: refinement iterations (default 5).")
+@click.option("--iters", type=click.IntRange(1, MAX_ITERS), default=None,
+              help="tcstereo: refinement iterations (default 5).")
 @click.option("--single-frame", is_flag=True, help="tcstereo: no temporal state (each frame on its own).")
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default=None,
               help="tcstereo: arithmetic precision (default auto).")
 @click.option("--compile", "compile_", is_flag=True,
               help="tcstereo: torch.compile the network (needs a C++ compiler; the first frame "
                    "compiles for about a minute, later frames run faster).")
-@click.option("--net-scale", default=None, metavar="auto|FACTOR",
+@click.option("--net-scale", default=None, metavar="auto|FACTOR", callback=_check_net_scale,
               help="tcstereo: resize factor of the frames the network sees; the disparity comes back at "
                    "the frame size (default auto: towards the width the preset works best at, 640 px "
                    "for fast, by 0.5x to 2x and to at most 960 px; presets without one run at the frames' size).")
@@ -203,6 +240,8 @@ def command(
     from tcstereo_cli.run_folder import read_run_json
     from tcstereo_cli.run_report import fallback_summary
 
+    if no_video and colormap is not None:  # as --ply-step without --ply: an option that would do nothing
+        raise click.UsageError(f"--colormap {colormap} is for the preview video; --no-video writes none")
     calib, calib_source, calib_facts = resolve_calibration(
         calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics, frames=left
     )

@@ -10,7 +10,7 @@ import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.outputs import warn
-from tcstereo_cli.cli.options import FiniteFloatRange
+from tcstereo_cli.cli.options import MAX_FRAMES, FiniteFloatRange, NonEmptyPath, seed_type
 from tcstereo_cli.wording import plural
 
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
@@ -27,10 +27,12 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
 
 
 @click.command("synth")
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--frames", type=click.IntRange(min=1), default=60, show_default=True, help="Number of frames.")
+@click.argument("out", type=NonEmptyPath(file_okay=False, path_type=Path))
+@click.option("--frames", type=click.IntRange(1, MAX_FRAMES), default=60, show_default=True,
+              help="Number of frames (files are numbered with six digits).")
 @click.option("--size", "size", default="640x480", show_default=True, callback=_parse_size, help="Image size WIDTHxHEIGHT.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed (same seed, same files).")
+@click.option("--seed", type=seed_type(), default=0, show_default=True,
+              help="Random seed (same seed, same files).")
 @click.option("--preset", type=click.Choice(["easy", "hard"]), default="easy", show_default=True,
               help="easy: slow, static scene, no sensor effects; hard: fast, moving objects, sensor effects.")
 @click.option("--baseline", type=FiniteFloatRange(min=0.001, max=10.0), default=0.2, show_default=True,
@@ -41,7 +43,7 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
 @click.option("--dynamic/--static", default=None, help="Force independently moving objects on/off (default: the preset's).")
 @click.option("--no-video", is_flag=True, help="Do not write left.mp4 / right.mp4.")
 @click.option("--device", default="cpu", show_default=True, help="Torch device of the renderer (cpu, cuda, cuda:1, ...).")
-@click.option("--quiet", "-q", is_flag=True, help="No progress output.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress output (the summary line stays).")
 @handle_errors
 def command(
     out: Path, frames: int, size: tuple[int, int], seed: int, preset: str, baseline: float, fov: float, fps: float,
@@ -97,9 +99,8 @@ def command(
         seq = write_sequence(out, config, video=not no_video, progress=progress, warn=say)
     finally:
         end_counter()  # an error or an interrupt is said on a line of its own
-    if not quiet:
-        c = seq.calibration
-        click.echo(
-            f"wrote {plural(frames, 'frame')} {width}x{height} to {out} in {time.perf_counter() - start:.1f} s "
-            f"(fx={c.fx:.2f} px, baseline={c.baseline_m:g} m, {seq.scene.num_objects} objects, preset {preset})"
-        )
+    c = seq.calibration  # the summary, as every command prints its own under -q
+    click.echo(
+        f"wrote {plural(frames, 'frame')} {width}x{height} to {out} in {time.perf_counter() - start:.1f} s "
+        f"(fx={c.fx:.2f} px, baseline={c.baseline_m:g} m, {seq.scene.num_objects} objects, preset {preset})"
+    )

@@ -18,7 +18,9 @@ from typing import Any
 import click
 
 from tcstereo_cli.cli.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, handle_errors
-from tcstereo_cli.cli.options import FiniteFloatRange, device_option, quiet_option, rate_text
+from tcstereo_cli.cli.options import (
+    MAX_ITERS, FiniteFloatRange, NonEmptyPath, check_preset, device_option, quiet_option, rate_text, seed_type,
+)
 from tcstereo_cli.cli.outputs import warn
 
 # click parameter name -> TrainConfig field
@@ -57,15 +59,6 @@ def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, 
     return h, w
 
 
-def _preset(ctx: click.Context, param: click.Parameter, value: str) -> str:
-    from tcstereo_cli.model.registry import available_presets
-
-    names = list(available_presets())
-    if value not in names:
-        raise click.BadParameter(f"unknown preset {value!r}; choose from {', '.join(names)}")
-    return value
-
-
 def _val_presets(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
     items = [v.strip() for v in value.split(",") if v.strip()]
     if items == ["none"]:
@@ -87,14 +80,14 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
 
 
 @click.command("train")
-@click.option("--preset", default="fast", show_default=True, callback=_preset,
+@click.option("--preset", default="fast", show_default=True, callback=check_preset,
               help="Model preset (fast, official, raft_baseline, ablations).")
 @click.option("--data", default="synth", show_default=True, callback=_data,
               help="Comma-separated sources with optional weights: synth[:W], pool:DIR[:W] (pre-rendered clips, see tcstereo_cli.train.pool), DIR[:W] (our sequence "
                    "folders), tartanair:DIR[:W].")
 @click.option("--steps", type=click.IntRange(min=1), default=None,
               help="Optimiser steps in total (required for a new run).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+@click.option("--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), required=True,
               help="Run folder: checkpoints, logs, curves, final weights.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @device_option
@@ -105,17 +98,19 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
                    "more than 32x32); stored frames must be at least this large.")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=2e-4, show_default=True,
               help="Peak learning rate of the one-cycle schedule.")
-@click.option("--iters", type=click.IntRange(min=1), default=None, help="Refinement iterations (default: the preset's).")
+@click.option("--iters", type=click.IntRange(1, MAX_ITERS), default=None,
+              help="Refinement iterations (default: the preset's).")
 @click.option("--val-every", type=click.IntRange(min=0), default=500, show_default=True,
               help="Validate every K steps (0: only at the end).")
 @click.option("--ckpt-every", type=click.IntRange(min=0), default=250, show_default=True,
               help="Checkpoint every K steps (0: only on stop and at the end).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the initialisation and the data stream.")
+@click.option("--seed", type=seed_type(), default=0, show_default=True,
+              help="Seed of the initialisation and the data stream (the range of tcstereo synth's).")
 @click.option("--synth-preset", type=click.Choice(["easy", "hard", "mix"]), default="mix", show_default=True,
               help="Generator preset of synthetic clips.")
 @click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
               help="auto: bf16 on CPUs with fast bf16 and on CUDA where supported, else fp16 (CUDA) / fp32.")
-@click.option("--init", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--init", "init_weights", type=NonEmptyPath(exists=True, dir_okay=False), default=None,
               help="Start from these weights (fine-tuning).")
 @click.option("--ema", type=FiniteFloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
               help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
