@@ -612,3 +612,19 @@ def test_export_refuses_a_run_none_of_whose_finished_frames_has_its_file(stereo_
     result = _export(run, "-o", tmp_path / "v.mp4", "-q")
     assert result.exit_code == 1
     assert f"Error: {run / 'disp'}: none of the 2 frames the run finished has its disparity file here" in result.output
+
+
+def test_export_video_refuses_another_run_s_own_video(stereo_sequence, tmp_path):
+    """``export-video A -o B/disparity.mp4 --overwrite`` replaced B's own video with A's frames while
+    B's run.json still recorded B's, and B's lock was not taken."""
+    seq = stereo_sequence
+    a = _sgbm_run(seq.left, seq.right, tmp_path / "A", "--end", "2")
+    b = _sgbm_run(seq.left, seq.right, tmp_path / "B")
+    before, record = (b / "disparity.mp4").read_bytes(), (b / "run.json").read_bytes()
+    result = _export(a, "-o", b / "disparity.mp4", "--overwrite", "-q")
+    assert result.exit_code == 2
+    assert result.output.splitlines()[-1] == (f"Error: Invalid value for -o: {b / 'disparity.mp4'} is the disparity.mp4 "
+                                              f"of the run {b}; write the result elsewhere (such as {b / 'export.mp4'}) "
+                                              "(see 'cli export-video --help')")
+    assert (b / "disparity.mp4").read_bytes() == before and (b / "run.json").read_bytes() == record
+    assert _export(b, "-o", b / "disparity.mp4", "--overwrite", "-q").exit_code == 0  # B's own, rendered from B

@@ -17,7 +17,7 @@ from typing import Any
 import click
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, run_folder_of
+from tcstereo_cli.run_folder import RUN_FILES, RUN_SUBFOLDERS, runs_holding
 from tcstereo_cli.run_report import read_run_frames_done, read_run_settings
 from tcstereo_cli.wording import inflect, plural
 
@@ -91,19 +91,21 @@ def run_paths(run_dir: Path) -> list[tuple[Path, str]]:
 def refuse_a_run_path_as_output(out_path: Path, runs: Iterable[Path], elsewhere: str,
                                 may_replace: Iterable[str] = ()) -> None:
     """Raise a usage error when ``-o`` is, or lies in, what a run recorded (:func:`run_paths`): of
-    ``runs`` (those the command reads), and of the run whose frame folder would hold it.
+    ``runs`` (those the command reads), and of each run whose folder would hold it
+    (:func:`~tcstereo_cli.run_folder.runs_holding`: its own files, its frame folders).
 
     Args:
         out_path: the ``-o`` given.
         runs: the runs the command reads.
         elsewhere: a file name the message suggests in the run's folder instead (``fused.ply``).
-        may_replace: names of a run's files that ``-o`` may be (export-video's ``disparity.mp4``).
+        may_replace: names of a run's files that ``-o`` may be, of the runs the command reads only
+            (export-video's ``disparity.mp4`` of the run it renders, not another run's).
     """
-    holder = next((r for folder in out_path.parents
-                   if (r := run_folder_of(folder, RUN_SUBFOLDERS, itself=False)) is not None), None)
+    read = list(runs)
+    shown = {r.resolve() for r in read}
     target = out_path.resolve()
-    for run_dir in dict.fromkeys([*runs, *([holder] if holder is not None else [])]):
-        allowed = {(run_dir / name).resolve() for name in may_replace}
+    for run_dir in dict.fromkeys([*read, *runs_holding(out_path)]):
+        allowed = {(run_dir / name).resolve() for name in may_replace} if run_dir.resolve() in shown else set()
         for path, what in run_paths(run_dir):
             real = path.resolve()
             if real not in allowed and (target == real or real in target.parents):
