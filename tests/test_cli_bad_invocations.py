@@ -333,3 +333,16 @@ def test_fuse_says_a_file_is_no_cloud_before_it_counts_them(name: str, data: byt
     assert res.exit_code == 1, res.output
     assert _error_line(res) == f"Error: {path}: not a PLY file (no 'ply' ... 'end_header' header)"
     assert not (tmp_path / "c.ply").exists()
+
+
+def test_the_python_api_refuses_a_block_the_cli_refuses():
+    """``create_method("sgbm", block_size=19)`` ran: OpenCV's 16-bit costs wrap above 17, and every map came out
+    empty (9461 raised a C-int overflow). The limit is the method's; the option's range is read from it."""
+    from tcstereo_cli.errors import InputError
+    from tcstereo_cli.methods.registry import create_method
+    from tcstereo_cli.methods.sgbm import MAX_BLOCK_SIZE
+
+    assert MAX_BLOCK_SIZE == 17 and create_method("sgbm", block_size=17).block_size == 17
+    for bad in (19, 9461):
+        with pytest.raises(InputError, match=f"block_size must be odd, 1 to 17 .*got {bad}$"):
+            create_method("sgbm", block_size=bad)

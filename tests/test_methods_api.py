@@ -64,7 +64,8 @@ def test_empty_frames_and_bad_images_are_input_errors(who, tcstereo):
 def test_sgbm_refuses_narrow_frames_and_takes_no_state():
     left, right = _pair(32, 16)
     _refused(lambda: SGBMMethod().step(left, right, None), "SGBMMethod.step: images must be wider than 16 px, got 16")
-    _refused(lambda: SGBMMethod(block_size=4), "SGBMMethod: block_size must be odd and >= 1, got 4")
+    _refused(lambda: SGBMMethod(block_size=4),
+             "SGBMMethod: block_size must be odd, 1 to 17 (OpenCV's 16-bit costs overflow above), got 4")
 
 
 def test_tcstereo_network_size_of_empty_frames(tcstereo):

@@ -30,6 +30,7 @@ from tcstereo_cli.cli.options import (
 )
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
+from tcstereo_cli.methods.sgbm import MAX_BLOCK_SIZE
 from tcstereo_cli.wording import plural
 from tcstereo_cli.viz import COLORMAPS
 
@@ -61,14 +62,6 @@ def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> i
     if step < 1:
         raise click.BadParameter(f"expected auto or a whole number of at least 1, got {value!r}")
     return step
-
-
-#: the largest ``--block-size``: OpenCV's SGBM keeps its costs in 16 bits (``CostType`` is
-#: ``short``) and starts every one at ``P2 = 32 * 3 * block**2``; from 19 (P2 34,656, above 32,767)
-#: P2 wraps round and no pixel finds a match (every map empty, with OpenCV 5.1), at 17 it is 27,744.
-#: OpenCV's documentation has the block odd and "normally" 3 to 11. 17 is also within the smallest
-#: frames a run takes (16 px high: OpenCV repeats the border rows), so no block is wider than a frame.
-MAX_BLOCK_SIZE = 17
 
 
 def _check_block_size(ctx: click.Context, param: click.Parameter, value: int | None) -> int | None:

@@ -23,14 +23,13 @@ import math
 import threading
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.methods.registry import MethodOutput, check_option, check_pose_has_calib, check_stereo_images
 
-__all__ = ["DEFAULT_MAX_DISP", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+__all__ = ["DEFAULT_MAX_DISP", "MAX_BLOCK_SIZE", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
 
 DEFAULT_MAX_DISP = 128.0  # pixels of the images matched
 
@@ -81,13 +80,21 @@ def fill_invalid_rows(disparity: np.ndarray) -> np.ndarray:
     return np.where(valid, d, fill).astype(np.float32)
 
 
+#: the largest ``block_size`` (``--block-size``): OpenCV's SGBM keeps its costs in 16 bits (``CostType`` is
+#: ``short``) and starts every one at ``P2 = 32 * 3 * block**2``; from 19 (P2 34,656, above 32,767)
+#: P2 wraps round and no pixel finds a match (every map empty, with OpenCV 5.1), at 17 it is 27,744.
+#: OpenCV's documentation has the block odd and "normally" 3 to 11. 17 is also within the smallest
+#: frames a run takes (16 px high: OpenCV repeats the border rows), so no block is wider than a frame.
+MAX_BLOCK_SIZE = 17
+
+
 class SGBMMethod:
     """OpenCV StereoSGBM, one frame at a time (no temporal state).
 
     Args:
         max_disp: largest disparity searched, pixels of the images given to
             :meth:`step` (rounded up to a multiple of 16; capped below the width).
-        block_size: matching block size (odd, >= 1).
+        block_size: matching block size (odd, 1 to :data:`MAX_BLOCK_SIZE`).
         fill: fill invalid pixels with :func:`fill_invalid_rows`.
     """
 
@@ -97,8 +104,9 @@ class SGBMMethod:
     def __init__(self, max_disp: float = DEFAULT_MAX_DISP, block_size: int = 5, fill: bool = False) -> None:
         if not max_disp > 0:
             raise InputError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
-        if block_size < 1 or block_size % 2 == 0:
-            raise InputError(f"SGBMMethod: block_size must be odd and >= 1, got {block_size}")
+        if not 1 <= block_size <= MAX_BLOCK_SIZE or block_size % 2 == 0:
+            raise InputError(f"SGBMMethod: block_size must be odd, 1 to {MAX_BLOCK_SIZE} (OpenCV's 16-bit costs "
+                             f"overflow above), got {block_size}")
         self.max_disp = float(max_disp)
         self.block_size = int(block_size)
         self.fill = bool(fill)
@@ -107,6 +115,8 @@ class SGBMMethod:
         self._local = threading.local()
 
     def _matcher(self, num_disparities: int) -> Any:
+        import cv2  # here, not at import: the commands read this module's limits, and start without OpenCV
+
         matchers: dict[int, Any] = self._local.__dict__.setdefault("matchers", {})
         m = matchers.get(num_disparities)
         if m is None:
@@ -193,6 +203,8 @@ class SGBMMethod:
         return MethodOutput(disparity=disp, info=info), None
 
     def describe(self) -> dict[str, Any]:
+        import cv2
+
         bs = self.block_size
         return {
             "name": self.name,
