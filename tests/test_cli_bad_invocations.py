@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -346,3 +347,24 @@ def test_the_python_api_refuses_a_block_the_cli_refuses():
     for bad in (19, 9461):
         with pytest.raises(InputError, match=f"block_size must be odd, 1 to 17 .*got {bad}$"):
             create_method("sgbm", block_size=bad)
+
+
+def test_info_weights_and_val_frames_and_a_file_given_as_frames(tmp_path):
+    """``info --weights ''`` looked for weights at '.', ``train --val-frames 99999999999999999999`` gave a
+    traceback from np.linspace, and a video given as a frame folder was told to use its folder, which holds none."""
+    from tcstereo_cli.errors import InputError
+    from tcstereo_cli.io.disparity import list_frame_files
+
+    result = CliRunner().invoke(cli, ["info", "--weights", ""])
+    assert result.exit_code == 2 and "empty path" in result.output
+    result = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "t"), "--steps", "1",
+                                      "--val-frames", "99999999999999999999"])
+    assert result.exit_code == 2 and "--val-frames" in result.output and not (tmp_path / "t").exists()
+    video = tmp_path / "f" / "video.mp4"
+    video.parent.mkdir()
+    video.write_bytes(b"x")
+    with pytest.raises(InputError, match=f"^{re.escape(str(video))}: a file, where a folder of frame files is needed$"):
+        list_frame_files(video)
+    (tmp_path / "f" / "000000.png").write_bytes(b"x")
+    with pytest.raises(InputError, match=re.escape(f"is needed (such as {video.parent})")):
+        list_frame_files(video)

@@ -14,6 +14,7 @@ from typing import Any
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
+from tcstereo_cli.cli.options import NonEmptyPath
 from tcstereo_cli.errors import CheckpointError
 from tcstereo_cli.wording import plural
 
@@ -160,7 +161,7 @@ def _refuse_mismatched_weights(w: dict[str, Any] | None, shipped: bool = True) -
 
 
 @click.command("info")
-@click.option("--weights", "weights_path", type=click.Path(path_type=Path), default=None,
+@click.option("--weights", "weights_path", type=NonEmptyPath(path_type=Path), default=None,
               help="Describe this weights file (our checkpoint format, e.g. RUN/model_fp16.pt) "
                    "in place of the shipped ones.")
 @click.option("--json", "as_json", is_flag=True, help="Print the information as JSON.")

@@ -608,6 +608,14 @@ def no_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".n
             f"{inflect(len(unnumbered), 'has', 'have')} none; rename the maps by the frames they are of")
 
 
+def _holds_frame_files(folder: Path, suffixes: Sequence[str]) -> bool:
+    """Whether ``folder`` holds frame files :func:`list_frame_files` would list (for a hint)."""
+    try:
+        return bool(list_frame_files(folder, suffixes))
+    except InputError:
+        return False
+
+
 def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".npy", ".pfm")) -> dict[int, Path]:
     """Map frame index -> file for a prediction / ground-truth folder.
 
@@ -622,7 +630,8 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     """
     d = Path(directory)
     if d.is_file():
-        raise InputError(f"{d}: a file, where a folder of frame files is needed (such as {d.parent})")
+        hint = f" (such as {d.parent})" if _holds_frame_files(d.parent, suffixes) else ""
+        raise InputError(f"{d}: a file, where a folder of frame files is needed{hint}")
     if not d.is_dir():
         raise InputError(f"{d}: folder not found")
     wanted = {s.lower() for s in suffixes}
