@@ -3,14 +3,17 @@
 results table of the project (eval, bench) shares.
 
 :func:`write_report` writes them all or none; :func:`summary_tables` gives the summary as tables
-of formatted strings, and :func:`result_notes` the notes under them, for ``report.md``, ``metrics.json``
-and the terminal.
+of formatted strings, for ``report.md`` and the terminal (the notes under them are the result's own,
+``result.notes``). :func:`check_report_dir` decides whether a folder may take a report: one that
+holds no file of the names eval writes, or an earlier evaluation's (its ``metrics.json`` says
+``"tool": "tcstereo eval"``, :func:`is_eval_record`), which a new one replaces.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -19,14 +22,23 @@ import numpy as np
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.evaluation import HOLE_RULE, EvalResult
 from tcstereo_cli.io.atomic import atomic_files
+from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import plural
 
-__all__ = ["ACCURACY_COLUMNS", "SELF_COLUMNS", "TEMPORAL_COLUMNS", "format_cell", "markdown_table", "result_document",
-           "result_notes", "summary_tables", "write_report"]
+__all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "SELF_COLUMNS", "TEMPORAL_COLUMNS", "check_report_dir",
+           "format_cell", "is_eval_record", "markdown_table", "summary_tables", "write_report"]
 
-#: a reference whose steps add up to at most this (metres) does not move; with an SE3 ATE at most this, nor the estimate
-_STILL_M = 1e-6
+#: what ``metrics.json`` says it is (its ``"tool"``), so that a later evaluation knows the report as one
+EVAL_TOOL = "tcstereo eval"
+#: the keys of :meth:`~tcstereo_cli.evaluation.EvalResult.to_dict`: a ``metrics.json`` of exactly these,
+#: without ``"tool"``, is an evaluation's written before ``metrics.json`` said ``"tool"``
+_RESULT_KEYS = frozenset({"inputs", "summary", "trajectory", "frames", "pairs", "self_consistency_pairs",
+                          "histogram", "notes"})
+#: what :func:`_plot_files` can write
+_PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")
+#: every name an evaluation writes into its folder
+EVAL_FILES = ("metrics.json", "report.md", *_PLOTS)
 
 
 def format_cell(v: Any, digits: int = 3) -> str:
@@ -76,7 +88,7 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
         rows = []
         for name in ("ate_se3", "ate_sim3"):
             a = tr.get(name)
-            if a is None and name in tr:  # undefined: a trajectory that does not move (result_notes says which)
+            if a is None and name in tr:  # undefined: a trajectory that does not move (a note says which)
                 rows.append([f"ATE {name[4:].upper()} (m)", "– (undefined: see the note)"])
             elif a:
                 rows.append([f"ATE {name[4:].upper()} (m)", f"rmse {format_cell(a['rmse'], 4)}, mean {format_cell(a['mean'], 4)}, "
@@ -89,39 +101,6 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
             rows.append(["pairs", f"{tr['pairs']}, paired by nearest timestamp"])
         tables.append(("Trajectory", ["metric", "value"], rows))
     return tables
-
-
-def _sim3_note(trajectory: dict[str, Any] | None) -> str | None:
-    """Why a trajectory section's Sim3 ATE is undefined (``"ate_sim3": None``: the camera centres of
-    the reference or of the estimate all coincide, :func:`~tcstereo_cli.trajectory_metrics.centres_coincide`),
-    or None where it is defined. Which trajectory stands still is told by the reference's summed steps
-    (RPE distance) and, against a still reference, by the SE3 ATE (0 when the estimate stands still too)."""
-    if not trajectory or "ate_sim3" not in trajectory or trajectory["ate_sim3"] is not None:
-        return None
-    distance = (trajectory.get("rpe") or {}).get("distance_m")
-    se3 = (trajectory.get("ate_se3") or {}).get("max")
-    ref_still = isinstance(distance, (int, float)) and distance <= _STILL_M
-    if ref_still and isinstance(se3, (int, float)) and se3 <= _STILL_M:
-        which = "of both trajectories"
-    elif ref_still:
-        which = "of the reference"
-    elif isinstance(distance, (int, float)):
-        which = "of the estimate"
-    else:
-        which = "of the estimate or of the reference"
-    return (f"trajectory: ATE Sim3 is undefined, as the camera centres {which} all coincide (a camera that turns in "
-            "place or stands still): no scale relates a point to a path (ATE SE3 still applies)")
-
-
-def result_notes(result: EvalResult) -> list[str]:
-    """The notes of ``result`` and those of its summary: why its Sim3 ATE is undefined, if it is."""
-    note = _sim3_note(result.trajectory)
-    return [*result.notes, *([note] if note is not None and note not in result.notes else [])]
-
-
-def result_document(result: EvalResult) -> dict[str, Any]:
-    """``result`` JSON-ready (``metrics.json``, ``tcstereo eval --json``), its notes those of :func:`result_notes`."""
-    return {**result.to_dict(), "notes": result_notes(result)}
 
 
 def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
@@ -191,7 +170,7 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
               "temporal metrics are means over all valid pixels of all consecutive pairs.", "", HOLE_RULE, ""]
     for title, header, rows in summary_tables(result):
         lines += [f"## {title}", ""] + markdown_table(header, rows)
-    notes = result_notes(result)
+    notes = result.notes
     for note in notes:
         lines.append(f"> {note}")
     if notes:
@@ -213,32 +192,95 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
     return "\n".join(lines)
 
 
-_PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")  # what _plot_files can write
+def is_eval_record(path: Path) -> bool:
+    """Whether the file at ``path`` is the ``metrics.json`` of a ``tcstereo eval``: a JSON object that
+    says ``"tool": "tcstereo eval"`` (:data:`EVAL_TOOL`), or, from before it said so, one whose keys are
+    exactly those of :meth:`~tcstereo_cli.evaluation.EvalResult.to_dict`."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # ValueError: UnicodeDecodeError, JSONDecodeError
+        return False
+    return isinstance(doc, dict) and (doc.get("tool") == EVAL_TOOL or set(doc) == _RESULT_KEYS)
+
+
+def _frame_images(out: Path) -> list[str]:
+    """The names of the images in ``out`` that a frame folder holds (:data:`IMAGE_SUFFIXES`, the
+    stem ending in a frame number: ``000012.png``, ``000012_10.png``), sorted; eval's plots aside."""
+    return sorted(p.name for p in out.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
+                  and p.stem[-1:].isdigit() and p.name not in _PLOTS)
+
+
+def check_report_dir(out: Path) -> None:
+    """Refuse ``out`` unless an evaluation may write its report there (called before anything is
+    computed, and again by :func:`write_report`): a folder not there yet, or one holding none of
+    :data:`EVAL_FILES` but those of an earlier evaluation, known by its ``metrics.json``
+    (:func:`is_eval_record`), which the new one replaces as a rerun of ``tcstereo bench`` replaces
+    its results. Other files in the folder are left alone. A ``report.md`` or ``metrics.json`` of
+    the user's, a tcstereo run's folder (its ``report.md``) and a folder of images numbered as frames
+    (two or more, :func:`_frame_images`: a run of that folder would read the plots as frames) are refused.
+
+    Raises:
+        OutputError: ``ex: holds metrics.json, report.md, which tcstereo eval did not write (its
+            metrics.json does not say "tool": "tcstereo eval"); move them, or choose another -o``;
+            a file at ``out``; a run's folder; a folder of images numbered as frames.
+    """
+    if os.path.lexists(out) and not out.is_dir():
+        raise OutputError(f"{out}: output path exists and is not a folder")
+    if not out.is_dir():
+        return
+    if (out / RUN_JSON).is_file():
+        raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
+                          f"choose another -o (such as {out / 'eval'})")
+    frames = _frame_images(out)
+    if len(frames) >= 2:  # a sequence's frames, not one figure named fig1.png
+        shown = ", ".join(frames[:2]) + (", ..." if len(frames) > 2 else "")
+        raise OutputError(f"{out} holds images numbered as frames ({shown}): the report's PNG plots would be "
+                          "read as frames among them; choose another -o")
+    held = [name for name in EVAL_FILES if os.path.lexists(out / name)]
+    if not held or is_eval_record(out / "metrics.json"):
+        return
+    why = (f"its metrics.json does not say \"tool\": \"{EVAL_TOOL}\"" if os.path.lexists(out / "metrics.json")
+           else "no metrics.json")
+    raise OutputError(f"{out}: holds {', '.join(held)}, which tcstereo eval did not write ({why}); move them, "
+                      "or choose another -o")
+
+
+def _missing_folders(out: Path) -> list[Path]:
+    """``out`` and the folders above it that do not exist yet, innermost first: those writing into
+    ``out`` makes."""
+    return [folder for folder in [out, *out.parents] if not os.path.lexists(folder)]
 
 
 def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
-    """Write ``metrics.json``, ``report.md`` and the PNG plots into ``out_dir``, all or none
-    (:func:`~tcstereo_cli.io.atomic.atomic_files`: a full disk leaves an earlier report whole).
+    """Write ``metrics.json`` (``{"tool": "tcstereo eval", **result.to_dict()}``), ``report.md`` and
+    the PNG plots into ``out_dir``, all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`: a full
+    disk leaves an earlier report whole, and removes the folders this call made, left empty).
 
     Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
-    (with pairs), ``error_hist.png`` (with ground truth); those this result has none of are
-    removed, so the folder holds one evaluation. A run's folder is refused (its report.md).
+    (with pairs), ``error_hist.png`` (with ground truth); those of an earlier evaluation this result
+    has none of are removed, so the folder holds one evaluation. A folder holding files of those
+    names that no evaluation wrote is refused (:func:`check_report_dir`), and so is a run's folder.
 
     Returns:
         the written paths.
     Raises:
-        OutputError: the folder or a file cannot be written.
+        OutputError: the folder may not take a report, or it or a file cannot be written.
     """
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: output path exists and is not a folder")
-    if (out / RUN_JSON).is_file():
-        raise OutputError(f"{out} holds a tcstereo run, whose report.md the evaluation's would replace; "
-                          f"choose another -o (such as {out / 'eval'})")
+    check_report_dir(out)
     plots = _plot_files(result, out)
-    metrics = json.dumps(result_document(result), indent=2, ensure_ascii=False) + "\n"
+    metrics = json.dumps({"tool": EVAL_TOOL, **result.to_dict()}, indent=2, ensure_ascii=False) + "\n"
     report = _report_markdown(result, list(plots))
-    written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
+    made = _missing_folders(out)
+    try:
+        written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
+    except BaseException:
+        for folder in made:  # nothing was written: the folders made for it go too (only when left empty)
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
     for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not
         if out / name not in plots and (out / name).is_file():
             (out / name).unlink()

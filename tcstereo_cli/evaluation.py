@@ -50,7 +50,7 @@ import numpy as np
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.pose import check_pose, make_pose
+from tcstereo_cli.geometry.pose import make_pose
 from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.calib import CalibrationFacts
@@ -82,7 +82,7 @@ from tcstereo_cli.run_report import (
     read_run_settings,
     unfinished_run_note,
 )
-from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, relative_pose_error
+from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, centres_coincide, relative_pose_error
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["EvalResult", "check_prediction_path", "evaluate", "frame_files"]
@@ -155,7 +155,8 @@ class EvalResult:
             or ``None``. Trajectories of different length, or of the same length whose timestamps
             disagree (by more than a pose interval), are paired by time (TUM / EuRoC timestamps; a note says how),
             unless as many poses are on clocks of other rates, which pairing by time would pair several to one
-            (a note says so).
+            (a note says so). ``"ate_sim3"`` is None where the camera centres of either trajectory all
+            coincide (a camera turning in place): no scale fits, and a note says which.
         histogram: ``{"edges", "counts", "overflow"}`` of ``|d - g|`` over all valid pixels, or ``None``.
         inputs: the paths and settings used (``flow_unused``: why a flow folder given or found was
             not used, its ``flow`` then None).
@@ -522,12 +523,18 @@ def _run_rectification(settings: dict[str, Any] | None) -> tuple[StereoCalibrati
 
 
 def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, str]:
-    """The poses given, with where they came from; given as an array or a Trajectory, each is checked
-    to be rigid as a pose file's are (:func:`~tcstereo_cli.geometry.pose.check_pose`)."""
+    """The poses given, with where they came from. Given as an array or a Trajectory, each is rigid
+    as a pose file's are (:class:`Trajectory` checks that); a pose it keeps as a frame without one
+    (NaN throughout) is refused here, as eval scores every frame it pairs with a pose.
+
+    Raises:
+        InputError: ``<array> pose 3: pose contains NaN or infinite values``; a pose file's errors.
+    """
     if isinstance(poses, (Trajectory, np.ndarray)):
         traj, name = (poses, "<Trajectory>") if isinstance(poses, Trajectory) else (Trajectory(poses), "<array>")
-        for k, T in enumerate(traj.T_world_cam):
-            check_pose(T, f"{name} pose {k}")
+        missing = np.flatnonzero(np.isnan(traj.T_world_cam).all(axis=(1, 2)))
+        if missing.size:
+            raise InputError(f"{name} pose {missing[0]}: pose contains NaN or infinite values")
         return traj, name
     return read_poses(poses, pose_format), str(poses)  # type: ignore[arg-type]
 
@@ -1029,7 +1036,8 @@ def _other_rates_note(est: Trajectory, est_name: str, ref: Trajectory, ref_name:
 
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,
                         run: tuple[list[int], int] | None = None) -> tuple[dict[str, Any], list[str]]:
-    """ATE and RPE of ``est`` against ``ref``, and notes on how their poses were paired. ``run``:
+    """ATE and RPE of ``est`` against ``ref``, and notes on how their poses were paired and on a Sim3
+    ATE left undefined (:func:`_sim3_undefined_note`: ``"ate_sim3": None``). ``run``:
     the frames of the ``tcstereo run`` whose poses ``est`` are (:func:`_run_frames`); a reference
     with one pose per input frame is then cut to those frames. Poses are paired by index, or by
     time (:func:`_associate`) when the lengths differ or both carry times that disagree, but not
@@ -1063,12 +1071,23 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
         raise InputError(f"trajectory: {what}; need at least 2")
     out: dict[str, Any] = {"est": est_name, "ref": ref_name, "pairs": len(est), "associated_by_time": associated}
     out["ate_se3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "se3")
-    try:
-        out["ate_sim3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "sim3")
-    except ValueError:  # a static estimate: no scale to fit
+    still = [name for name, T in (("reference", ref), ("estimate", est)) if centres_coincide(T.T_world_cam)]
+    if still:  # no scale relates a point to a path (against a still reference the fit shrinks the estimate to it)
         out["ate_sim3"] = None
+        notes.append(_sim3_undefined_note(still))
+    else:
+        out["ate_sim3"] = absolute_trajectory_error(est.T_world_cam, ref.T_world_cam, "sim3")
     out["rpe"] = relative_pose_error(est.T_world_cam, ref.T_world_cam)
     return out, notes
+
+
+def _sim3_undefined_note(still: list[str]) -> str:
+    """The note that the Sim3 ATE is undefined as the camera centres of the trajectories ``still``
+    (``"reference"``, ``"estimate"`` or both) all coincide
+    (:func:`~tcstereo_cli.trajectory_metrics.centres_coincide`)."""
+    which = "both trajectories" if len(still) == 2 else f"the {still[0]}"
+    return (f"trajectory: ATE Sim3 is undefined, as the camera centres of {which} all coincide (a camera that turns in "
+            "place or stands still): no scale relates a point to a path (ATE SE3 still applies)")
 
 
 @dataclass

@@ -36,7 +36,11 @@ def test_eval_writes_report_with_expected_values(tmp_path: Path) -> None:
     # a report among the predictions or the ground truth would be read as one of them next time
     for folder in (pred, seq / "disp", seq / "occ"):
         res = run(pred, "--gt", seq, "-o", folder)
-        assert res.exit_code == 2 and "is one of the inputs; write the result elsewhere" in res.output, folder
+        if folder.name == "occ":  # numbered PNGs: refused as such before anything is computed
+            assert res.exit_code == 1 and res.output.startswith(f"Error: {folder} holds images numbered as frames "
+                                                                "(000000.png, 000001.png, ...)"), res.output
+        else:
+            assert res.exit_code == 2 and "is one of the inputs; write the result elsewhere" in res.output, folder
         assert not (folder / "metrics.json").exists()
 
 

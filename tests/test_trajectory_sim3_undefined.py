@@ -98,3 +98,36 @@ def test_eval_shows_the_undefined_sim3_row_and_says_why(tmp_path: Path, est: np.
     assert doc["trajectory"]["ate_sim3"] is None and doc["notes"][-1] == _note(which)
     shown = CliRunner().invoke(cli, args).output
     assert "– (undefined: see the note)" in shown and f"note: {_note(which)}" in shown
+
+
+@pytest.mark.parametrize(("est", "ref", "which"), [(MOVING, STILL, "reference"), (STILL, MOVING, "estimate"),
+                                                   (STILL, STILL, "both trajectories")],
+                         ids=["still reference", "still estimate", "both still"])
+def test_evaluate_itself_notes_why_the_sim3_ate_is_undefined(tmp_path: Path, est: np.ndarray, ref: np.ndarray,
+                                                             which: str) -> None:
+    """The note was added by the report and the CLI only: evaluate() from Python had no word of it."""
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for k in range(3):
+        np.save(pred / f"{k:06d}.npy", np.ones((4, 6), np.float32))
+    result = evaluate(pred, est_poses=Trajectory(est), ref_poses=Trajectory(ref))
+    note = _note(which).replace("of the both", "of both")
+    assert result.trajectory is not None and result.trajectory["ate_sim3"] is None
+    assert result.notes[-1] == note and result.to_dict()["notes"][-1] == note
+    assert note.count("ATE Sim3 is undefined") == 1 and sum("Sim3" in n for n in result.notes) == 1
+
+
+def test_a_pose_without_numbers_given_to_evaluate_is_refused_naming_it(tmp_path: Path) -> None:
+    """A Trajectory keeps a NaN pose as a frame without one; eval scores every pose it pairs."""
+    from tcstereo_cli.errors import InputError
+
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for k in range(3):
+        np.save(pred / f"{k:06d}.npy", np.ones((4, 6), np.float32))
+    holed = MOVING.copy()
+    holed[4] = np.nan
+    with pytest.raises(InputError, match=r"^<array> pose 4: pose contains NaN or infinite values$"):
+        evaluate(pred, est_poses=holed, ref_poses=MOVING)
+    with pytest.raises(InputError, match=r"^<Trajectory> pose 4: pose contains NaN or infinite values$"):
+        evaluate(pred, est_poses=MOVING, ref_poses=Trajectory(holed))

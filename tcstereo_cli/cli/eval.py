@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 import click
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import (
     FiniteFloatRange,
+    NonEmptyPath,
     calibration_options,
     check_one_calibration,
     pose_options,
@@ -21,7 +23,11 @@ from tcstereo_cli.cli.options import (
 if TYPE_CHECKING:
     from tcstereo_cli.evaluation import EvalResult
 
-_PATH = click.Path(path_type=Path)
+_PATH = NonEmptyPath(path_type=Path)  # '' names no folder: Path('') would be the current one
+
+#: the ASCII spellings of what the tables and notes write otherwise (|Δd| as |dd|, ReLU(Δe) as
+#: ReLU(de), the dash of no value as -), for a terminal or file whose encoding lacks them
+_ASCII_SPELLINGS = str.maketrans({"Δ": "d", "–": "-", "—": "-", "→": "->", "×": "x", "≥": ">=", "≤": "<="})
 
 
 #: eval's --poses help: how a plain folder and a run folder pair poses with frames
@@ -36,7 +42,15 @@ _POSES_HELP = (
 )
 
 
-@click.command("eval")
+class _EvalCommand(click.Command):
+    """eval's command: its help, which spells |Δd| and ReLU(Δe), written in what stdout can encode
+    (:func:`for_stream`), as the tables are."""
+
+    def get_help(self, ctx: click.Context) -> str:
+        return for_stream(super().get_help(ctx), sys.stdout)
+
+
+@click.command("eval", cls=_EvalCommand)
 @click.argument("pred", type=_PATH)
 @click.option("--gt", type=_PATH, help="Ground truth: a sequence folder (uses disp/, occ/, flow/, calib.json, poses_tum.txt), "
               "a KITTI training folder (disp_occ_0/; occluded: not in disp_noc_0/), a Middlebury / ETH3D scene folder "
@@ -52,7 +66,10 @@ _POSES_HELP = (
               help="Ignore ground truth at or above this disparity (px); default: none, every pixel with ground truth "
               "counts. --max-disp 192 reproduces the reference's scoring (TC-Stereo's evaluation counts only ground truth "
               "below 192 px).")
-@click.option("-o", "--output", "report_dir", type=_PATH, default=None, help="Write metrics.json, report.md and plots here.")
+@click.option("-o", "--out", "--output", "report_dir", type=NonEmptyPath(file_okay=False, path_type=Path), default=None,
+              metavar="REPORT_DIR", help="Write metrics.json, report.md and plots into this folder (made when missing). "
+              "An earlier evaluation's there are replaced; a folder holding a report.md or metrics.json that eval did "
+              "not write, a run's folder or frame folder, an input, or a folder of numbered images is refused.")
 @click.option("--est-poses", type=_PATH, help="Estimated trajectory to score (default with --ref-poses: PRED/poses_tum.txt).")
 @click.option("--ref-poses", type=_PATH, help="Reference trajectory for ATE / RPE.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON instead of tables.")
@@ -83,8 +100,11 @@ def command(
     consistency |Δd| and ReLU(Δe) of consecutive frames. Without --gt but with
     --poses and a calibration: the self-consistency |Δd| of the predictions.
     With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
+
+    The tables (or --json) go to stdout, the notes on the result to stderr
+    (--json holds them in its "notes").
     """
-    from tcstereo_cli.eval_report import result_document, write_report
+    from tcstereo_cli.eval_report import write_report
     from tcstereo_cli.evaluation import check_prediction_path, evaluate
 
     check_prediction_path(pred)  # a file given as PRED (its calib.json) is said before what the options lack
@@ -98,6 +118,8 @@ def command(
         raise click.UsageError("nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses")
     if pose_format is not None and poses_path is None and est_poses is None:
         raise click.UsageError("--pose-format needs --poses or --est-poses")
+    if report_dir is not None:
+        _check_report_dir(report_dir, pred)  # before anything is computed
     result = evaluate(
         pred, gt=gt, occ_dir=occ_dir, poses=poses_path, calib=calib, max_disp=max_disp,
         flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
@@ -107,35 +129,76 @@ def command(
         refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
     written = write_report(result, report_dir) if report_dir is not None else []
 
-    if as_json:
-        click.echo(json.dumps(result_document(result), indent=2, ensure_ascii=False))
+    if as_json:  # the notes are in the document: nothing on stderr, so that 2>&1 stays JSON
+        click.echo(json.dumps(result.to_dict(), indent=2, ensure_ascii=ascii_only(sys.stdout)))
         return
     _print_tables(result)
     if written:
-        click.echo(f"report written to {report_dir} ({', '.join(p.name for p in written)})")
+        click.echo(for_stream(f"report written to {report_dir} ({', '.join(p.name for p in written)})", sys.stdout))
 
 
+def _check_report_dir(report_dir: Path, pred: Path) -> None:
+    """Refuse an ``-o`` that is, or lies in, what a run recorded (its frame folders, its files, its
+    inputs: :func:`~tcstereo_cli.cli.outputs.refuse_a_run_path_as_output`, as ``export-video`` and
+    ``fuse`` refuse it), of the run ``pred`` is or of a run ``-o`` lies in, and a folder that may not
+    take a report (:func:`~tcstereo_cli.eval_report.check_report_dir`: files eval did not write)."""
+    from tcstereo_cli.cli.outputs import refuse_a_run_path_as_output
+    from tcstereo_cli.eval_report import EVAL_FILES, check_report_dir
+    from tcstereo_cli.run_folder import run_folder_of, runs_holding
+
+    read = run_folder_of(pred)
+    runs = [*([read] if read is not None else []), *runs_holding(report_dir / EVAL_FILES[0])]
+    refuse_a_run_path_as_output(report_dir, runs, "eval")
+    check_report_dir(report_dir)
+
+
+def ascii_only(stream: TextIO) -> bool:
+    """Whether text for ``stream`` is to be written in ASCII: its encoding is not a UTF one
+    (``PYTHONIOENCODING=cp1252``, a Windows console); rich's own test (``Console.options.ascii_only``),
+    by which its tables draw ASCII borders and ``run``'s progress bars ASCII bars."""
+    return not (getattr(stream, "encoding", None) or "utf-8").lower().startswith("utf")
+
+
+def for_stream(text: str, stream: TextIO) -> str:
+    """``text`` as ``stream`` can write it: itself where its encoding is a UTF one, else with the
+    ASCII spellings of the tables' signs (:data:`_ASCII_SPELLINGS`: ``|dd|``, ``ReLU(de)``) and any
+    other character the encoding lacks (in a path) as ``?``."""
+    if not ascii_only(stream):
+        return text
+    text = text.translate(_ASCII_SPELLINGS)
+    encoding = getattr(stream, "encoding", None) or "ascii"
+    try:
+        return text.encode(encoding, errors="replace").decode(encoding)
+    except LookupError:  # an encoding Python does not know
+        return text.encode("ascii", errors="replace").decode("ascii")
 
 
 def _print_tables(result: EvalResult) -> None:
-    """Print the frames evaluated, the summary tables and the notes to the terminal."""
+    """Print the frames evaluated and the summary tables to stdout, and the notes to stderr, in
+    what each can encode (:func:`for_stream`)."""
     from rich.console import Console
     from rich.table import Table
 
-    from tcstereo_cli.eval_report import result_notes, summary_tables
+    from tcstereo_cli.eval_report import summary_tables
     from tcstereo_cli.wording import plural
 
     console = Console()
     if not console.is_terminal:  # a log or a pipe: do not squeeze the columns into 80, as bench does
         console = Console(width=200)
-    console.print(f"{plural(result.summary.get('n_frames', 0), 'frame')} evaluated in {result.inputs['pred']}")
+
+    def out(text: str) -> str:
+        return for_stream(text, console.file)
+
+    console.print(out(f"{plural(result.summary.get('n_frames', 0), 'frame')} evaluated in {result.inputs['pred']}"))
     for title, header, rows in summary_tables(result):
-        table = Table(title=title, title_justify="left")
+        table = Table(title=out(title), title_justify="left")
         for i, h in enumerate(header):
             text_column = (i == 0 and h in ("region", "metric")) or len(header) == 2
-            table.add_column(h, justify="left" if text_column else "right")
+            table.add_column(out(h), justify="left" if text_column else "right")
         for row in rows:
-            table.add_row(*row)
+            table.add_row(*map(out, row))
         console.print(table)
-    for note in result_notes(result):
-        console.print(f"[dim]note: {note}[/dim]", soft_wrap=True)  # one line each, in a log or a pipe
+    errors = Console(stderr=True)
+    for note in result.notes:  # one line each, in a log or a pipe; a path's [x] is no markup
+        errors.print(for_stream(f"note: {note}", errors.file), style="dim", soft_wrap=True, markup=False,
+                     highlight=False)
