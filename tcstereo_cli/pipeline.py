@@ -1038,9 +1038,10 @@ def run_sequence(
             if changed is not None:
                 raise InputError(changed)
             has_calib = calib is not None  # as _frame_files: depth and clouds need the calibration
+            wanted = set(indices)  # not the list: a test per record made resuming 100,000 frames quadratic (49 s)
             for rec in records:
                 i = int(rec["index"])
-                if i in indices and frame_is_whole(config.out_dir, i, config.formats, size, config.depth and has_calib,
+                if i in wanted and frame_is_whole(config.out_dir, i, config.formats, size, config.depth and has_calib,
                                                    config.ply and has_calib, config.rgb):
                     per_frame[i] = rec
         rows_before = (previous or {}).get("row_check")  # a resumed run's, kept with its warnings
