@@ -73,8 +73,9 @@ def main() -> None:
             extra = [a.format(seq=seq, max_disp=max_disp) for a in MODES[mode]]
             if args.weights is not None and "tcstereo" in extra:
                 extra += ["--weights", str(args.weights)]
+            again = ["--overwrite"] if (out / "run.json").exists() else []  # a rerun measures afresh
             tcstereo("run", str(seq / "left"), str(seq / "right"), "--calib", str(seq / "calib.json"),
-                     "--format", "npy", "--no-video", "-q", "-o", str(out), *extra)
+                     "--format", "npy", "--no-video", "-q", "-o", str(out), *again, *extra)
             report = out / "eval"
             tcstereo("eval", str(out), "--gt", str(seq), "-o", str(report), "--json")
             m = json.loads((report / "metrics.json").read_text())["summary"]
