@@ -33,6 +33,7 @@ validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
 from __future__ import annotations
 
 import inspect
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +44,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
-from tcstereo_cli.io.text_number import text_number
+from tcstereo_cli.io.text_number import DECIMAL, text_number
 
 __all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "ned_to_camera_pose", "read_poses",
            "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
@@ -57,6 +58,8 @@ _TARTANAIR_FILES = ("pose_left.txt", "pose_right.txt")
 _NED_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 #: numbers on a line of EuRoC / ASL ground truth (state_groundtruth_estimate0/data.csv)
 _EUROC_COLUMNS = 17
+#: a line of decimal numbers as :func:`~tcstereo_cli.io.text_number.text_number` reads each, one space apart
+_DECIMAL_LINE = re.compile(f"(?:{DECIMAL.pattern})(?: (?:{DECIMAL.pattern}))*", DECIMAL.flags)
 _QUAT_NORM_TOL = 1e-2  # files with 4-5 decimals give |q| a few 1e-5 off 1; far off means garbage
 #: |R^T R - I| a KITTI matrix may have: printed with 4 decimals it is up to a few 1e-4 off (then
 #: made orthonormal); far off means garbage
@@ -239,9 +242,75 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
             raise InputError(f"{err} ({_guessed_euroc_hint(p)})") from None
     if fmt not in _COUNTS:
         raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc', 'tartanair' or None, got {fmt!r}")
+    lines = _data_lines(p)
+    if fmt in ("tum", "kitti"):
+        fast = _read_at_once(p, lines, fmt)
+        if fast is not None:
+            return fast
+    return _read_lines(p, lines, fmt)
+
+
+def _read_at_once(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) -> Trajectory | None:
+    """:func:`_read_lines` for TUM and KITTI, all lines at once: the numbers parsed together, the
+    quaternions converted together and the poses screened together; a pose the screen does not
+    pass goes through the line-by-line code, which decides (and names its line). None when a line
+    does not hold ``count`` numbers, all finite: :func:`_read_lines` then says which, as before."""
+    count = _COUNTS[fmt]
+    if any(len(tokens) != count for _, tokens in lines):
+        return None
+    flat = [tok for _, tokens in lines for tok in tokens]
+    if not all(map(_DECIMAL_LINE.fullmatch, map(" ".join, (tokens for _, tokens in lines)))):
+        return None
+    v = np.array(list(map(float, flat)), dtype=np.float64).reshape(len(lines), count)  # text_number's floats
+    if not np.isfinite(v).all():
+        return None
+    n = len(lines)
+    T = np.zeros((n, 4, 4))
+    T[:, 3, 3] = 1.0
+    if fmt == "tum":
+        from scipy.spatial.transform import Rotation
+
+        q = v[:, 4:8]
+        norm = np.sqrt(np.einsum("ni,ni->n", q, q))
+        # a margin on the screen: the line-by-line norm may differ from this one in its last bit
+        doubtful = np.abs(norm - 1.0) > _QUAT_NORM_TOL * (1 - 1e-6)
+        T[:, :3, :3] = Rotation.from_quat(np.where(doubtful[:, None], [0.0, 0.0, 0.0, 1.0], q)).as_matrix()
+        T[:, :3, 3] = v[:, 1:4]
+        tol_screen = _POSE_TOL / 2
+    else:
+        T[:, :3] = v.reshape(n, 3, 4)
+        doubtful = np.zeros(n, dtype=bool)
+        tol_screen = _ORTHONORMAL_TOL / 2  # taken as written: nearer than this, no check_pose can refuse it
+    R = T[:, :3, :3]
+    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    doubtful |= ~((ortho <= tol_screen) & (np.linalg.det(R) > 0))
+    for k in np.flatnonzero(doubtful):  # in line order: the first that fails is the old first error
+        lineno = lines[k][0]
+        T[k] = _line_pose(v[k], f"{p} line {lineno}", fmt)
+    linenos = [lineno for lineno, _ in lines]
+    return Trajectory(T, _in_time_order(list(v[:, 0]), linenos, p) if fmt == "tum" else None)
+
+
+def _line_pose(v: np.ndarray, where: str, fmt: PoseFormat) -> np.ndarray:
+    """The ``[4, 4]`` pose of one line's numbers ``v`` (checked; errors name ``where``)."""
+    if fmt == "tum":
+        T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
+    elif fmt == "tartanair":
+        T = ned_to_camera_pose(v[:3], v[3:7], where)
+    else:
+        T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
+        check_pose(T, where, tol=_MATRIX_TOL)
+        if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > _ORTHONORMAL_TOL:  # printed with few decimals
+            T[:3, :3] = nearest_rotation(T[:3, :3])
+    check_pose(T, where)
+    return T
+
+
+def _read_lines(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) -> Trajectory:
+    """The poses of a TUM, KITTI or TartanAir file's ``lines``, one line at a time."""
     count = _COUNTS[fmt]
     poses, stamps, linenos = [], [], []
-    for lineno, tokens in _data_lines(p):
+    for lineno, tokens in lines:
         where = f"{p} line {lineno}"
         linenos.append(lineno)
         if len(tokens) != count:
@@ -249,17 +318,8 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
             raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{hint}")
         v = _numbers(tokens, where)
         if fmt == "tum":
-            T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
             stamps.append(v[0])
-        elif fmt == "tartanair":
-            T = ned_to_camera_pose(v[:3], v[3:7], where)
-        else:
-            T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
-            check_pose(T, where, tol=_MATRIX_TOL)
-            if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > _ORTHONORMAL_TOL:  # printed with few decimals
-                T[:3, :3] = nearest_rotation(T[:3, :3])
-        check_pose(T, where)
-        poses.append(T)
+        poses.append(_line_pose(v, where, fmt))
     return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p) if fmt == "tum" else None)
 
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["text_number"]
+__all__ = ["DECIMAL", "text_number"]
 
 #: a decimal number as C's ``strtod`` and numpy's text writers spell it, or nan / inf (which the
 #: callers refuse with their own, clearer message)
-_DECIMAL = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)", re.ASCII | re.IGNORECASE)
+DECIMAL = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)", re.ASCII | re.IGNORECASE)
 
 
 def text_number(token: str) -> float:
@@ -26,6 +26,6 @@ def text_number(token: str) -> float:
     Raises:
         ValueError: anything else (``1_0``, ``0x10``, non-ASCII digits, inner or outer spaces).
     """
-    if _DECIMAL.fullmatch(token) is None:
+    if DECIMAL.fullmatch(token) is None:
         raise ValueError(f"not a decimal number: {token!r}")
     return float(token)
