@@ -298,3 +298,21 @@ def test_overwrite_warns_of_the_files_it_leaves_beside_the_new_run(stereo_sequen
                 "report), which the new run's files do not match")
     assert expected in said and expected in _record(out)["warnings"]
     assert (out / "scene.ply").read_bytes() == b"fused from the earlier run"
+
+
+def test_an_output_folder_named_through_a_link_and_dot_dot_is_not_taken_for_removed(tmp_path):
+    """``-o dd/lnk/../out2``, ``lnk`` a link to ``elsewhere/d``: the kernel makes ``elsewhere/out2``,
+    while the folder check looked at ``dd/out2`` (the path normalised as text) and stopped the run:
+    'the output folder ... was removed while the run wrote into it'."""
+    from tcstereo_cli.io.atomic import atomic_write, kept_folder
+
+    (tmp_path / "elsewhere" / "d").mkdir(parents=True)
+    (tmp_path / "dd").mkdir()
+    (tmp_path / "dd" / "lnk").symlink_to(tmp_path / "elsewhere" / "d")
+    out = tmp_path / "dd" / "lnk" / ".." / "out2"
+    out.mkdir()
+    with kept_folder(out, "the run"):
+        with atomic_write(out / "disp" / "000000.txt", "w") as f:
+            f.write("x")
+    assert (tmp_path / "elsewhere" / "out2" / "disp" / "000000.txt").read_text() == "x"
+    assert not (tmp_path / "dd" / "out2").exists()

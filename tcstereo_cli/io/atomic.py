@@ -72,7 +72,10 @@ class _Kept:
     (ext4 and tmpfs give a freed inode's number to the next file made)."""
 
     def __init__(self, folder: Path, writer: str, identity: tuple[int, int] | None = None) -> None:
-        self.root = os.path.abspath(folder)
+        self.root = os.path.abspath(folder)  # for holds(): targets' paths are normalised alike
+        # what check() looks at: the path as given, made absolute but not normalised, as the kernel
+        # follows it (``lnk/../out`` is the ``out`` beside the folder the link names, not ``./out``)
+        self.path = os.path.join(os.getcwd(), os.fspath(folder))
         self.shown = str(folder)  # as the caller named it, for the message
         self.fd: int | None = None
         try:
@@ -95,7 +98,7 @@ class _Kept:
     def check(self) -> None:
         """Raise :class:`OutputError` when the folder is no longer the one kept."""
         try:
-            found = os.stat(self.root)
+            found = os.stat(self.path)
         except OSError:
             found = None
         if found is not None and stat.S_ISDIR(found.st_mode) and (found.st_dev, found.st_ino) == self.identity:
@@ -176,7 +179,7 @@ def _make_folder(target: Path) -> None:
         else:  # below the innermost kept folder, one level at a time: a kept folder gone is never made
             inner = kept[-1].root
             below = Path(os.path.abspath(target.parent)).relative_to(inner).parts
-            folder = Path(inner)
+            folder = Path(kept[-1].path)  # as the kernel follows it (:attr:`_Kept.path`)
             for part in below:
                 folder = folder / part
                 folder.mkdir(exist_ok=True)
