@@ -228,3 +228,26 @@ def test_the_info_keys_of_each_method_are_documented(method):
         out, _ = m.step(left, right, None, None, None)
         doc = " ".join((type(m).step.__doc__ or "").split())
         assert out.info and all(f"``{key}``" in doc for key in out.info), (type(m).__name__, out.info)
+
+
+def test_a_state_names_its_network_with_a_number_no_other_process_gives_its_first_network():
+    """Network numbers were counted 1, 2, ... per process, so a state saved with torch.save by one
+    process passed the check of another process's first network, whatever its preset; and a deep
+    copy of a method kept the number of the network it was copied from."""
+    import copy
+
+    from tcstereo_cli.model.config import ModelConfig
+    from tcstereo_cli.model.predictor import Predictor
+    from tcstereo_cli.model.tcstereo import TCStereo
+
+    script = ("from tcstereo_cli.model.predictor import Predictor; from tcstereo_cli.model.tcstereo import TCStereo; "
+              "from tcstereo_cli.model.config import ModelConfig; "
+              "print(Predictor(TCStereo(ModelConfig()), precision='fp32', device='cpu').network_id[0])")
+    import subprocess
+    import sys
+
+    firsts = {subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.strip()
+              for _ in range(2)}
+    assert len(firsts) == 2  # each process numbers its first network otherwise
+    p = Predictor(TCStereo(ModelConfig()), precision="fp32", device="cpu")
+    assert copy.deepcopy(p).network_id != p.network_id and Predictor(p.model).network_id == p.network_id

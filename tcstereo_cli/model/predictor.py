@@ -61,8 +61,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import itertools
 import math
+import secrets
 import warnings
 import weakref
 from collections.abc import Iterable, Iterator
@@ -95,16 +95,16 @@ PRECISIONS = ("auto", "fp32", "bf16", "fp16")
 #: the device types the network runs on (:func:`resolve_device`; ``"auto"`` picks one of them)
 DEVICE_TYPES = ("cpu", "cuda")
 _AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
-#: a number for each network (model object) a predictor was made over, 1, 2, ... in this process,
-#: never reused (:attr:`Predictor.network_id`)
+#: a random 63-bit number for each network (model object) a predictor was made over
+#: (:attr:`Predictor.network_id`): random, not counted, so that a state saved by one process
+#: (``torch.save``) is not taken for another process's network that got the same count
 _MODEL_IDS: weakref.WeakKeyDictionary[nn.Module, int] = weakref.WeakKeyDictionary()
-_NEXT_MODEL_ID = itertools.count(1)
 
 
 def _model_id(model: nn.Module) -> int:
     """The number of ``model`` in :data:`_MODEL_IDS`, given it on first use."""
     found = _MODEL_IDS.get(model)
-    return found if found is not None else _MODEL_IDS.setdefault(model, next(_NEXT_MODEL_ID))
+    return found if found is not None else _MODEL_IDS.setdefault(model, secrets.randbits(63))
 
 
 @dataclass(frozen=True)
@@ -369,11 +369,8 @@ class Predictor:
         compile: compile the network's parts with ``torch.compile`` (see the module);
             inference only.
 
-    Attributes:
-        network_id: what identifies this predictor's network in the states it returns
-            (:attr:`StreamState.network`): ``(number of the model object, divis_by)``, the number
-            unique in the process, so a state is only taken by a predictor over the same model
-            (object, not a copy) padding to the same multiple.
+    A state is only taken by a predictor over the same model object (not a copy, not the same
+    weights loaded again, not another process's) padding to the same multiple (:attr:`network_id`).
     """
 
     def __init__(
@@ -409,7 +406,13 @@ class Predictor:
         self.compile = bool(compile)
         if self.compile:
             compile_parts(self.model)
-        self.network_id = (_model_id(self.model), self.divis_by)
+
+    @property
+    def network_id(self) -> tuple[int, int]:
+        """What identifies this predictor's network in the states it returns (:attr:`StreamState.network`):
+        ``(number of the model object, divis_by)``; a copy of the model (``copy.deepcopy``, also of the
+        method or predictor) is another network."""
+        return (_model_id(self.model), self.divis_by)
 
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable settings."""
