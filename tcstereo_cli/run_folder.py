@@ -333,7 +333,8 @@ class FirstFrameCleanup:
 
     def frame_finished(self) -> None:
         """A frame is written and recorded: from now on the run keeps its files, and its record."""
-        self.files += self.frame
+        if not self.finished:  # the first frame's files: taken back only if none finishes; later ones never
+            self.files += self.frame
         self.frame = []
         self.finished = True
 

@@ -316,3 +316,15 @@ def test_an_output_folder_named_through_a_link_and_dot_dot_is_not_taken_for_remo
             f.write("x")
     assert (tmp_path / "elsewhere" / "out2" / "disp" / "000000.txt").read_text() == "x"
     assert not (tmp_path / "dd" / "out2").exists()
+
+
+def test_the_cleanup_keeps_no_path_of_the_frames_after_the_first(tmp_path):
+    """Every finished frame's paths were appended to a list only a run stopped before its first frame
+    reads: 120,000 Path objects (2 KB a frame) for 20,000 frames of six files."""
+    from tcstereo_cli.run_folder import FirstFrameCleanup
+
+    cleanup = FirstFrameCleanup(tmp_path, created=False)
+    for i in range(100):
+        cleanup.wrote(*(tmp_path / f"sub{k}" / f"{i:06d}.x" for k in range(6)))
+        cleanup.frame_finished()
+    assert len(cleanup.files) == 6 and cleanup.frame == []
