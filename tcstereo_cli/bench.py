@@ -1327,7 +1327,7 @@ def check_out_dir(out: Path) -> None:
         raise OutputError(f"{out}: output path exists and is not a folder")
     if not out.is_dir() or _read_record(out) is not None or _read_record(out, PENDING_RECORD) is not None:
         return
-    held = sorted(p.name for p in out.iterdir())
+    held = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))  # .DS_Store, .gitkeep: no one's
     if not held:
         return
     ours = [n for n in held if n in BENCH_OUTPUTS]

@@ -268,3 +268,14 @@ def test_a_worker_dies_with_a_bench_killed_outright() -> None:
     if not gone:
         os.kill(worker, signal.SIGKILL)  # the orphan this test made
     assert gone
+
+
+def test_a_folder_holding_only_hidden_files_is_taken_as_empty(tmp_path):
+    """``.DS_Store`` alone made bench refuse the folder as one holding files it did not write."""
+    from tcstereo_cli.bench import check_out_dir
+
+    (tmp_path / ".DS_Store").write_bytes(b"")
+    check_out_dir(tmp_path)  # no refusal
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match="holds notes.txt, which tcstereo bench did not write"):
+        check_out_dir(tmp_path)

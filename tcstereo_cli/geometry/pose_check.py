@@ -15,8 +15,9 @@ the images' and no other reading of the file (world-to-camera, ``w x y z``) fits
 better (:meth:`PoseFileCheck._fitting`): a misread file's motion can come close to the images'
 by chance (``w x y z`` quaternions keep each step's length and turn, and swing its direction and
 axis by angles that depend on the world's axes), but rarely as close as the reading that is its
-true motion. The check stops when two pairs agree in a row (one pair can agree by chance, as
-such a swing grows and shrinks as the camera turns). When two pairs in a row disagree, it says
+true motion. The check stops when two pairs agree with no disagreement between them (one pair can
+agree by chance, as such a swing grows and shrinks as the camera turns; a misfit between them,
+below, is no disagreement). When two pairs in a row disagree, it says
 so, naming the reading that agrees with the images, if one does; once a pair has agreed, a
 later one counts against the file only where another reading fits better (the file is this
 recording's, so a plain misfit is the estimate's error or the file's noise). Pairs the images
