@@ -62,7 +62,22 @@ def test_kitti_same_poses(tmp_path: Path, decimals: int | None) -> None:
 def test_sample_data_same_poses() -> None:
     _same(SAMPLE / "poses_tum.txt", "tum")
     _same(SAMPLE / "poses_kitti.txt", "kitti")
-    assert np.array_equal(read_poses(SAMPLE / "poses_tum.txt").T_world_cam, _line_by_line(SAMPLE / "poses_tum.txt", "tum").T_world_cam)
+
+
+def test_clean_files_take_the_fast_path_and_only_doubted_lines_go_line_by_line(tmp_path, monkeypatch) -> None:
+    """The comparisons above hold trivially if the fast path always falls back: a clean full-precision
+    file goes through no line-by-line pose at all, and a 4-decimal TUM file only through those the
+    screen doubts (its quaternions off unit length beyond the screen's margin are none here)."""
+    from tcstereo_cli.io import poses
+
+    calls = []
+    line_pose = poses._line_pose
+    monkeypatch.setattr(poses, "_line_pose", lambda *a: calls.append(1) or line_pose(*a))
+    monkeypatch.setattr(poses, "_read_lines", lambda *a: pytest.fail("the line-by-line reader was used"))
+    rng = np.random.default_rng(5)
+    for path, fmt in ((_tum(tmp_path, rng, 500, None), "tum"), (_kitti(tmp_path, rng, 500, None), "kitti")):
+        assert read_poses(path, fmt).T_world_cam.shape == (500, 4, 4)
+    assert calls == []
 
 
 _TUM_LINE = "1.0 0 0 0 0 0 0 1"
