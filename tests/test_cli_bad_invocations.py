@@ -368,3 +368,9 @@ def test_info_weights_and_val_frames_and_a_file_given_as_frames(tmp_path):
     (tmp_path / "f" / "000000.png").write_bytes(b"x")
     with pytest.raises(InputError, match=re.escape(f"is needed (such as {video.parent})")):
         list_frame_files(video)
+    run = tmp_path / "run"
+    (run / "disp").mkdir(parents=True)
+    (run / "disp" / "000000.png").write_bytes(b"x")
+    (run / "disparity.mp4").write_bytes(b"x")
+    with pytest.raises(InputError, match=re.escape(f"is needed (such as {run})")):  # a run's own video
+        list_frame_files(run / "disparity.mp4")

@@ -630,7 +630,9 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     """
     d = Path(directory)
     if d.is_file():
-        hint = f" (such as {d.parent})" if _holds_frame_files(d.parent, suffixes) else ""
+        # its folder, when that holds frames or is a run's (export-video and eval take a run folder)
+        hint = (f" (such as {d.parent})" if _holds_frame_files(d.parent, suffixes)
+                or _holds_frame_files(d.parent / "disp", suffixes) else "")
         raise InputError(f"{d}: a file, where a folder of frame files is needed{hint}")
     if not d.is_dir():
         raise InputError(f"{d}: folder not found")
