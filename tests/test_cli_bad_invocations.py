@@ -320,6 +320,12 @@ def test_export_video_of_a_file_suggests_only_a_folder_of_maps(tmp_path: Path) -
     disp = _disp_folder(tmp_path / "disp")
     res = _invoke("export-video", str(disp / "000000.npy"), "-o", str(tmp_path / "v.mp4"))
     assert res.exit_code == 1 and _error_line(res).endswith(f"is needed (such as {disp})"), res.output
+    run = tmp_path / "run"  # a run's own video: the run is what export-video takes
+    (run / "disp").mkdir(parents=True)
+    (run / "run.json").write_text('{"tool": "tcstereo"}')
+    (run / "disparity.mp4").write_bytes(b"\0" * 64)
+    res = _invoke("export-video", str(run / "disparity.mp4"), "-o", str(tmp_path / "v.mp4"))
+    assert res.exit_code == 1 and _error_line(res).endswith(f"is needed (such as {run})"), res.output
 
 
 # ----------------------------------------------------------------------------- fuse

@@ -260,16 +260,18 @@ def _refuse_a_file(disp_dir: Path) -> None:
 
     Raises:
         InputError: ``f/video.mp4: a file, where a folder of disparity files is needed``, with ``(such as
-            f)`` when ``f`` holds some.
+            f)`` when ``f`` holds some or is a run folder (``RUN/disparity.mp4``).
     """
     from tcstereo_cli.evaluation import frame_files
 
     if not disp_dir.is_file():
         return
+    from tcstereo_cli.run_folder import run_folder_of
+
     try:
-        beside = bool(frame_files(disp_dir.parent))
+        beside = bool(frame_files(disp_dir.parent)) or run_folder_of(disp_dir.parent) is not None  # a run's file
     except InputError:  # the folder's files do not make frames either (two of one number, ...)
-        beside = False
+        beside = run_folder_of(disp_dir.parent) is not None
     such_as = f" (such as {disp_dir.parent})" if beside else ""
     raise InputError(f"{disp_dir}: a file, where a folder of disparity files (.png, .npy, .pfm, numbered by "
                      f"frame) or a tcstereo run folder is needed{such_as}")
