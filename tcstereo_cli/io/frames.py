@@ -1163,7 +1163,8 @@ def pair_by_number(left: ImageFilesSource, right: ImageFilesSource) -> tuple[Fra
     return _kept_pairs(left, right, keep_l, keep_r, f"with their number (e.g. {alone})")
 
 
-def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) -> SampleRange | None:
+def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None, stop: int | None = None
+                       ) -> SampleRange | None:
     """Give the sources (the views of one rig, before pairing or cutting) one range of 16-bit samples.
 
     Args:
@@ -1173,6 +1174,8 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
             :data:`AUTO_BIT_DEPTHS` that holds the largest sample of the sources' first frames used,
             or, when all their samples fit in 8 bits (under :data:`_SCENE_PEAK`), of the first frames
             after them that hold one above (:func:`_scene_peak`).
+        stop: the frames after the first used that may decide end before this index (a run's
+            ``--end``: frames it does not process are not read for it); None: the sources' ends.
     Returns:
         The shared range; None when no source holds 16-bit frames.
     Raises:
@@ -1192,7 +1195,7 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     auto = bits is None
     if bits is None:
         if peak < _SCENE_PEAK:
-            reference, peak = _scene_peak([s for s, _ in high], reference, peak)
+            reference, peak = _scene_peak([s for s, _ in high], reference, peak, stop)
         bits = next(b for b in AUTO_BIT_DEPTHS if peak < 1 << b)
     elif bits not in BIT_DEPTHS:
         raise ValueError(f"share_sample_range: bits must be one of {BIT_DEPTHS}, got {bits}")
@@ -1205,12 +1208,13 @@ def share_sample_range(sources: Sequence[FrameSource], bits: int | None = None) 
     return shared
 
 
-def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tuple[str, int]:
+def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int, stop: int | None = None
+                ) -> tuple[str, int]:
     """The frame that shows the samples' depth, and its largest sample, for sources of 16-bit frames
     whose first frames used hold no sample above 8 bits (the brightest, ``reference``, peaks at
     ``peak``, under :data:`_SCENE_PEAK`): the first frame after them, of any source (the brightest of
     those of one index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
-    :data:`_SCENE_FRAMES` of each. ``(reference, peak)`` when none of those is: a stream of 8-bit
+    :data:`_SCENE_FRAMES` of each, before ``stop``. ``(reference, peak)`` when none of those is: a stream of 8-bit
     data, or one dark to its end (a night scene), keeps the 8 bits its first frame gives, and one
     whose scene comes later is clipped and warned about as before (``--bit-depth`` sets the depth; a
     refusal here also refused runs and exports that set it). A frame that cannot be read (a damaged
@@ -1222,7 +1226,9 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int) -> tu
     probes = [SampleRange() for _ in sources]  # 16 bits: nothing is clipped, each frame's largest sample is kept
     for source, probe in zip(sources, probes):
         source.samples = probe
-    streams = [source.iter_frames(source.first + 1, source.first + 1 + _SCENE_FRAMES) for source in sources]
+    ends = [source.first + 1 + _SCENE_FRAMES if stop is None else min(stop, source.first + 1 + _SCENE_FRAMES)
+            for source in sources]
+    streams = [source.iter_frames(source.first + 1, end) for source, end in zip(sources, ends)]
     try:
         for step in zip_longest(*streams):
             shown = [(probe.peak, source.where(got[0])) for source, probe, got in zip(sources, probes, step)
@@ -1329,7 +1335,7 @@ def open_stereo(
         opened = (rosbag.open_bag_topic(left, topics) if bag else _open_source(left, side_px),)
     if len(opened) == 1:
         opened[0].use_from(start)
-        share_sample_range(opened, bit_depth)
+        share_sample_range(opened, bit_depth, end)
         views = HalfFrameSource(opened[0], layout, "left"), HalfFrameSource(opened[0], layout, "right")
     else:
         if by_time:
@@ -1340,7 +1346,7 @@ def open_stereo(
             views = opened[0], opened[1]
         for view in views:  # the paired views' frame start: another frame of an input that lost some
             view.use_from(start)
-        share_sample_range(opened, bit_depth)
+        share_sample_range(opened, bit_depth, end)
     check_stereo_pair(*views, end=end)
     return _same_channels(*views)
 
