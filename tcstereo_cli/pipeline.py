@@ -141,7 +141,7 @@ import math
 import platform
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -845,11 +845,13 @@ def _kept_video(config: RunConfig, record: dict[str, Any] | None) -> VideoResult
     return VideoResult(config.out_dir / VIDEO_FILE, frames, float(span[0]), float(span[1]))
 
 
-def _left_beside_warnings(out_dir: Path) -> list[str]:
+def _left_beside_warnings(out_dir: Path, inputs: Sequence[str | Path | None]) -> list[str]:
     """What to say when ``--overwrite`` removed the earlier run in ``out_dir`` and other files stay
-    there (:func:`~tcstereo_cli.run_folder.others_left`): one made from that run (``tcstereo fuse RUN
-    -o RUN/scene.ply``, an exported video, an eval report) no longer matches the run now written."""
-    names = others_left(out_dir)
+    there (:func:`~tcstereo_cli.run_folder.others_left`, less the run's ``inputs``, which may lie in
+    its folder): one made from that run (``tcstereo fuse RUN -o RUN/scene.ply``, an exported video, an
+    eval report) no longer matches the run now written."""
+    given = {Path(item).resolve() for item in inputs if item is not None and str(item) != "-"}
+    names = [name for name in others_left(out_dir) if (out_dir / name).resolve() not in given]
     if not names:
         return []
     shown = ", ".join(names[:6]) + (", ..." if len(names) > 6 else "")
@@ -979,7 +981,7 @@ def run_sequence(
         left_beside: list[str] = []
         if earlier:
             remove_earlier_run(config.out_dir, earlier)
-            left_beside = _left_beside_warnings(config.out_dir)
+            left_beside = _left_beside_warnings(config.out_dir, inputs)
         for path in temporaries(config.out_dir) if config.resume else ():
             path.unlink(missing_ok=True)
 

@@ -328,3 +328,18 @@ def test_the_cleanup_keeps_no_path_of_the_frames_after_the_first(tmp_path):
         cleanup.wrote(*(tmp_path / f"sub{k}" / f"{i:06d}.x" for k in range(6)))
         cleanup.frame_finished()
     assert len(cleanup.files) == 6 and cleanup.frame == []
+
+
+def test_the_overwrite_warning_leaves_out_the_run_s_own_inputs(stereo_sequence, tmp_path):
+    """A run of ``left right`` into ``-o .`` then ``--overwrite`` warned of 'left, right' as files
+    left beside the new run: they are its inputs."""
+    import shutil
+
+    seq, out = stereo_sequence, tmp_path / "d"
+    out.mkdir()
+    shutil.copytree(seq.left, out / "left")
+    shutil.copytree(seq.right, out / "right")
+    run_sequence(_config(seq, out, left=out / "left", right=out / "right"))
+    said: list[str] = []
+    run_sequence(_config(seq, out, left=out / "left", right=out / "right", overwrite=True), warn=said.append)
+    assert not [w for w in said if "--overwrite removed" in w]
