@@ -10,6 +10,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -224,3 +225,17 @@ def test_one_numbered_figure_does_not_make_a_folder_of_frames(tmp_path):
     (tmp_path / "fig2.png").write_bytes(b"")
     with pytest.raises(OutputError, match="holds images numbered as frames"):
         check_report_dir(tmp_path)
+
+
+def test_an_input_given_as_out_is_refused_before_anything_is_computed(tmp_path, monkeypatch):
+    """``eval PRED --gt GT -o GT`` computed the whole evaluation, then refused GT as an input."""
+    from tcstereo_cli import evaluation
+
+    (tmp_path / "pred").mkdir()
+    (tmp_path / "gt" / "disp").mkdir(parents=True)
+    for k in range(2):
+        np.save(tmp_path / "pred" / f"{k:06d}.npy", np.ones((4, 8), np.float32))
+        np.save(tmp_path / "gt" / "disp" / f"{k:06d}.npy", np.ones((4, 8), np.float32))
+    monkeypatch.setattr(evaluation, "evaluate", lambda *a, **k: pytest.fail("evaluate ran"))
+    res = CliRunner().invoke(cli, ["eval", str(tmp_path / "pred"), "--gt", str(tmp_path / "gt"), "-o", str(tmp_path / "gt")])
+    assert res.exit_code == 2 and "input" in res.output, res.output

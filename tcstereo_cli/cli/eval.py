@@ -120,11 +120,12 @@ def command(
         raise click.UsageError("--pose-format needs --poses or --est-poses")
     if report_dir is not None:
         _check_report_dir(report_dir, pred)  # before anything is computed
+        refuse_an_input_as_output(report_dir, [Path(f) for f in (pred, gt, occ_dir, flow_dir) if f is not None])
     result = evaluate(
         pred, gt=gt, occ_dir=occ_dir, poses=poses_path, calib=calib, max_disp=max_disp,
         flow_dir=flow_dir, pose_format=pose_format, est_poses=est_poses, ref_poses=ref_poses,
     )
-    if report_dir is not None:  # a report among the predictions or the ground truth would be read as one of them
+    if report_dir is not None:  # and the inputs evaluate found (a dataset's noc/, flow_valid/...) as one of them
         folders = [pred, gt, flow_dir, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "noc", "oov", "flow", "flow_valid"))]
         refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
     written = write_report(result, report_dir) if report_dir is not None else []
