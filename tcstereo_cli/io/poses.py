@@ -85,12 +85,17 @@ def _check_rigid(T: np.ndarray, where: str) -> None:
     finite = np.isfinite(T).all(axis=(1, 2))
     missing = np.isnan(T).all(axis=(1, 2))
     Tf = np.where(finite[:, None, None], T, np.eye(4))  # the screen's numbers stay finite
-    R = Tf[:, :3, :3]
-    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2), initial=0.0)
     last = np.abs(Tf[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1, initial=0.0)
-    passed = finite & (ortho <= _POSE_TOL / 2) & (last <= _POSE_TOL / 2) & (np.linalg.det(R) > 0)
+    passed = finite & _rotations_pass(Tf[:, :3, :3], _POSE_TOL / 2) & (last <= _POSE_TOL / 2)
     for k in np.flatnonzero(~passed & ~missing):
         check_pose(T[k], f"{where}[{k}]")
+
+
+def _rotations_pass(R: np.ndarray, tol: float) -> np.ndarray:
+    """``[N]`` bool: which of the ``[N, 3, 3]`` finite matrices ``R`` are rotations within ``tol``
+    (``max |R^T R - I| <= tol``, determinant positive): the screen before the per-pose check."""
+    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    return (ortho <= tol) & (np.linalg.det(R) > 0)
 
 
 @dataclass(frozen=True)
@@ -281,9 +286,7 @@ def _read_at_once(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) 
         T[:, :3] = v.reshape(n, 3, 4)
         doubtful = np.zeros(n, dtype=bool)
         tol_screen = _ORTHONORMAL_TOL / 2  # taken as written: nearer than this, no check_pose can refuse it
-    R = T[:, :3, :3]
-    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2), initial=0.0)
-    doubtful |= ~((ortho <= tol_screen) & (np.linalg.det(R) > 0))
+    doubtful |= ~_rotations_pass(T[:, :3, :3], tol_screen)
     for k in np.flatnonzero(doubtful):  # in line order: the first that fails is the old first error
         lineno = lines[k][0]
         T[k] = _line_pose(v[k], f"{p} line {lineno}", fmt)
