@@ -728,7 +728,6 @@ def build_sources(
                 from tcstereo_cli.train.pool import PoolSource
 
                 source = PoolSource(spec.path, frames, crop, aug)
-                sizes += [(int(s["left"].shape[-2]), int(s["left"].shape[-1])) for s in source.shards]
             elif spec.kind == "tartanair":
                 source = TartanAirSource(spec.path, frames, aug)
             elif spec.kind == "folder":

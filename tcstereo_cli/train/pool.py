@@ -111,8 +111,9 @@ class PoolSource(ClipSource):
         self.frames = frames
         self.shards = [torch.load(f, weights_only=True, mmap=True) for f in files]
         sizes = {(int(shard["left"].shape[-2]), int(shard["left"].shape[-1])) for shard in self.shards}
-        for size in sorted(sizes):
-            check_crop_fits(root, size, crop, sorted(sizes))  # the hint fits every shard
+        self.frame_sizes = tuple(sorted(sizes))
+        for size in self.frame_sizes:
+            check_crop_fits(root, size, crop, self.frame_sizes)  # the hint fits every shard
         spatial = sizes != {tuple(crop)}
         self.augment = replace(augment or AugmentConfig(), spatial=spatial, crop=tuple(crop) if spatial else None)
         for file, shard in zip(files, self.shards):
