@@ -513,10 +513,11 @@ def frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: t
     """Whether a frame that ``run.json`` records as finished has every file its settings call for
     (:func:`frame_files`), each whole (a file damaged or removed since, outside the run, makes the
     frame redone, so that ``--resume`` gives the files an uninterrupted run gives): its disparity in
-    each of ``formats`` and, with ``depth``, its depth ``.npy`` decoding to the run's ``size_hw``
-    ``(H, W)``, its depth ``.png`` and, with ``rgb``, its left frame decoding as PNGs of that size
-    (the frame a 3-channel one), and with ``ply`` a cloud whose file holds as many bytes as its
-    header announces."""
+    each of ``formats`` and, with ``depth``, its depth ``.npy`` of the run's ``size_hw`` ``(H, W)``
+    and as long as its header says, its depth ``.png`` and, with ``rgb``, its left frame as PNGs of
+    that size (the frame a 3-channel one) that end as a whole PNG does, and with ``ply`` a cloud
+    whose file holds as many bytes as its header announces: the depth, left-frame and cloud files
+    are checked by their headers and lengths, not decoded, so that a resume's start stays cheap."""
     size = tuple(size_hw)
     for fmt in formats:
         try:
@@ -534,22 +535,40 @@ def frame_is_whole(out_dir: Path, index: int, formats: Sequence[str], size_hw: t
 
 
 def _npy_shape(path: Path) -> tuple[int, ...] | None:
-    """The shape of the array in the ``.npy`` file ``path`` (read whole); None when it cannot be read."""
+    """The shape of the array in the ``.npy`` file ``path``, from its header, mapped rather than read
+    (a file shorter than its header says does not map); None when it cannot be read."""
     try:
-        return tuple(np.load(path, allow_pickle=False).shape)
+        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
     except (OSError, ValueError, EOFError):
         return None
 
 
-def _png_shape(path: Path) -> tuple[int, ...] | None:
-    """The shape of the image the PNG file ``path`` decodes to (``(H, W)``, ``(H, W, 3)``); None when
-    it does not decode (missing, empty, cut short)."""
-    import cv2
+#: a PNG file's first 8 bytes, and its last 12: the empty IEND chunk and that chunk's CRC
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+#: the channels of each PNG colour type (IHDR): grey, RGB, palette, grey and alpha, RGBA
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
 
-    if not path.is_file():
+
+def _png_shape(path: Path) -> tuple[int, ...] | None:
+    """The shape of the image the PNG file ``path`` holds (``(H, W)``, ``(H, W, 3)``), from its header,
+    when the file ends with the chunk every whole PNG ends with (its header and end alone are read:
+    decoding each frame's files made a resume's start grow with the run); None when it is missing,
+    empty, cut short or no PNG."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(26)
+            f.seek(max(0, os.fstat(f.fileno()).st_size - len(_PNG_END)))
+            tail = f.read()
+    except OSError:
         return None
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    return None if image is None else tuple(image.shape)
+    if len(head) < 26 or not head.startswith(_PNG_SIGNATURE) or head[12:16] != b"IHDR" or tail != _PNG_END:
+        return None
+    w, h = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    channels = _PNG_CHANNELS.get(head[25])
+    if channels is None:
+        return None
+    return (h, w) if channels == 1 else (h, w, channels)
 
 
 #: the bytes of each PLY property type :func:`~tcstereo_cli.io.disparity.write_ply` writes, or may

@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -343,3 +344,21 @@ def test_the_overwrite_warning_leaves_out_the_run_s_own_inputs(stereo_sequence, 
     said: list[str] = []
     run_sequence(_config(seq, out, left=out / "left", right=out / "right", overwrite=True), warn=said.append)
     assert not [w for w in said if "--overwrite removed" in w]
+
+
+def test_depth_and_left_frame_pngs_are_checked_by_header_and_end_not_decoded(tmp_path, monkeypatch):
+    """frame_is_whole decoded every recorded frame's depth and left-frame PNGs at a resume's start."""
+    import cv2
+
+    from tcstereo_cli import run_folder
+
+    img = np.zeros((6, 9, 3), np.uint8)
+    assert cv2.imwrite(str(tmp_path / "a.png"), img)
+    whole = (tmp_path / "a.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(whole[:-3])
+    monkeypatch.setattr(cv2, "imread", lambda *a: pytest.fail("decoded"))
+    assert run_folder._png_shape(tmp_path / "a.png") == (6, 9, 3)
+    assert run_folder._png_shape(tmp_path / "cut.png") is None
+    np.save(tmp_path / "d.npy", np.zeros((6, 9), np.float32))
+    (tmp_path / "dcut.npy").write_bytes((tmp_path / "d.npy").read_bytes()[:-8])
+    assert run_folder._npy_shape(tmp_path / "d.npy") == (6, 9) and run_folder._npy_shape(tmp_path / "dcut.npy") is None
