@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import torch
 
-from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
+from test_methods_api import _pair, _refused  # a textured pair; a one-line InputError, exactly
 
 TINY = dict(hidden_dims=(16, 16, 16), encoder_dims=(16, 16, 16), feature_dim=32, motion_dim=16,
             grad_context_dim=8, completion_dim=8)
@@ -50,15 +50,6 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
     return path
 
 
-def _pair(h: int = 32, w: int = 48) -> tuple[np.ndarray, np.ndarray]:
-    left = np.random.default_rng(0).integers(0, 256, size=(h, w, 3), dtype=np.uint8)
-    return left, np.roll(left, -3, axis=1)
-
-
-def _refused(call, message: str) -> None:
-    with pytest.raises(InputError) as err:
-        call()
-    assert str(err.value) == message
 
 
 # -- 1. a pose needs a calibration -------------------------------------------------------------------

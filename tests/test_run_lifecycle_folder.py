@@ -19,22 +19,9 @@ from tcstereo_cli import pipeline, run_folder
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry import visual_odometry
-from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.io.poses import read_poses
-from tcstereo_cli.pipeline import RunConfig, run_sequence
-
-
-def _config(seq, out: Path, **kw: Any) -> RunConfig:
-    base = dict(left=seq.left, right=seq.right, out_dir=out, calib=read_calibration(seq.calib), method="sgbm",
-                max_disp=16, video=False)
-    base.update(kw)
-    return RunConfig(**base)
-
-
-def _tree(folder: Path) -> dict[str, bytes]:
-    """Every file under ``folder`` but run.json and report.md (they record times), by relative name."""
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file() and p.name not in ("run.json", "report.md")}
+from tcstereo_cli.pipeline import run_sequence
+from test_run_lifecycle import _config, _tree  # the same run settings and folder listing
 
 
 def _record(out: Path) -> dict[str, Any]:
