@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 from tcstereo_cli.errors import InputError
 
 __all__ = [
+    "POSE_TOL",
     "check_pose",
     "invert_pose",
     "make_pose",
@@ -179,7 +180,11 @@ def nearest_rotation(R: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
-def check_pose(T: np.ndarray, where: str, tol: float = 1e-4) -> None:
+#: how far from rigid a pose :func:`check_pose` takes: ``max |R^T R - I|`` and the last row's error
+POSE_TOL = 1e-4
+
+
+def check_pose(T: np.ndarray, where: str, tol: float = POSE_TOL) -> None:
     """Raise :class:`InputError` unless ``T`` is a finite proper rigid transform.
 
     Checks: shape ``[4, 4]``; all entries finite; last row ``[0, 0, 0, 1]``;

@@ -32,7 +32,6 @@ validated with :func:`tcstereo_cli.geometry.pose.check_pose`.
 
 from __future__ import annotations
 
-import inspect
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,7 +41,7 @@ from typing import Literal
 import numpy as np
 
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.geometry.pose import check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
+from tcstereo_cli.geometry.pose import POSE_TOL, check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.text_number import DECIMAL, text_number
 
@@ -68,9 +67,6 @@ _MATRIX_TOL = 1e-3
 #: and the compat vector's outputs change by 0.07 px if they are made orthonormal); one farther
 #: off (4 decimals: some 1e-5 to 1e-4) is replaced by the nearest rotation
 _ORTHONORMAL_TOL = 1e-5
-#: the tolerance of :func:`~tcstereo_cli.geometry.pose.check_pose` (its default), which
-#: :class:`Trajectory` checks its poses with
-_POSE_TOL = float(inspect.signature(check_pose).parameters["tol"].default)
 
 
 def _check_rigid(T: np.ndarray, where: str) -> None:
@@ -86,7 +82,7 @@ def _check_rigid(T: np.ndarray, where: str) -> None:
     missing = np.isnan(T).all(axis=(1, 2))
     Tf = np.where(finite[:, None, None], T, np.eye(4))  # the screen's numbers stay finite
     last = np.abs(Tf[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1, initial=0.0)
-    passed = finite & _rotations_pass(Tf[:, :3, :3], _POSE_TOL / 2) & (last <= _POSE_TOL / 2)
+    passed = finite & _rotations_pass(Tf[:, :3, :3], POSE_TOL / 2) & (last <= POSE_TOL / 2)
     for k in np.flatnonzero(~passed & ~missing):
         check_pose(T[k], f"{where}[{k}]")
 
@@ -281,7 +277,7 @@ def _read_at_once(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) 
         doubtful = np.abs(norm - 1.0) > _QUAT_NORM_TOL * (1 - 1e-6)
         T[:, :3, :3] = Rotation.from_quat(np.where(doubtful[:, None], [0.0, 0.0, 0.0, 1.0], q)).as_matrix()
         T[:, :3, 3] = v[:, 1:4]
-        tol_screen = _POSE_TOL / 2
+        tol_screen = POSE_TOL / 2
     else:
         T[:, :3] = v.reshape(n, 3, 4)
         doubtful = np.zeros(n, dtype=bool)
