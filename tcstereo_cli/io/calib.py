@@ -3,8 +3,10 @@
 Formats, detected automatically by :func:`read_calibration`:
 
 * **JSON / YAML** mapping ``{fx, fy, cx, cy, baseline}`` (baseline in metres;
-  the key ``baseline_m`` is accepted too). This is what ``tcstereo synth``
-  writes (:func:`write_calibration_json`).
+  the key ``baseline_m`` is accepted too), with ``image_width`` and ``image_height`` where it
+  is for frames of a given size. This is what ``tcstereo synth`` writes
+  (:func:`write_calibration_json`). YAML numbers are read as YAML 1.2's core schema reads them
+  (:func:`_read_numbers_as_yaml12`: ``0150`` is 150; ``1_000`` is no number).
 * **KITTI odometry** ``calib.txt`` (and KITTI 2012 stereo ``calib/NNNNNN.txt``): rows
   ``P0 .. P3`` of 12 numbers each (row-major 3x4 projection matrices), with or without
   ``P0:`` labels. The grey cameras are ``P0`` (left) and ``P1``, the colour ones ``P2`` and
@@ -13,7 +15,8 @@ Formats, detected automatically by :func:`read_calibration`:
   no skew, the right camera on the left one's x axis; so must the two of each format below.
 * **KITTI raw** ``calib_cam_to_cam.txt``: ``P_rect_02`` (left colour camera) and
   ``P_rect_03`` (right), or ``P_rect_00`` and ``P_rect_01`` (grey);
-  ``baseline = -(P3[0,3] - P2[0,3]) / P2[0,0]``.
+  ``baseline = -(P3[0,3] - P2[0,3]) / P2[0,0]``; the frame size is the left camera's
+  ``S_rect_02`` (or ``S_rect_00``).
 
 Which KITTI pair: the one whose folders the frames are in (``frames``; :func:`kitti_pair`:
 ``image_2``/``image_3``, ``colored_0``/``colored_1`` and ``image_02``/``image_03`` are the
@@ -21,12 +24,15 @@ colour cameras, ``image_0``/``image_1`` and ``image_00``/``image_01`` the grey o
 such a folder the odometry file gives the grey pair and the raw file the colour one.
 * **OpenCV** ``FileStorage`` (YAML or XML, as ``cv::FileStorage`` writes it after
   ``cv2.stereoRectify``): the rectified projections ``P1`` and ``P2`` (baseline as for
-  KITTI), else the reprojection matrix ``Q`` (``fx = fy = Q[2,3]``, ``cx = -Q[0,3]``,
-  ``cy = -Q[1,3]``, ``baseline = 1 / Q[3,2]``). The baseline is in the units of the
-  translation the rig was calibrated with. A file with only the unrectified ``K1 D1 K2 D2 R
-  T`` (as ``cv2.stereoCalibrate`` gives it; ``M1``/``M2`` for ``K1``/``K2`` as OpenCV's
-  stereo sample writes them, the calibration size as ``image_width``/``image_height`` or
-  ``image_size``/``imageSize``) is a :class:`~tcstereo_cli.geometry.rectify.StereoRig`:
+  KITTI), else the reprojection matrix ``Q``, cv2.stereoRectify's or ROS image_geometry's (which
+  may have fx != fy; :func:`_calib_from_q`): divided by ``Q[0,0]``, ``fx = Q[2,3]``,
+  ``fy = fx / Q[1,1]``, ``cx = -Q[0,3]``, ``cy = -Q[1,3] / Q[1,1]``, ``baseline = 1 / Q[3,2]``.
+  The baseline is in the units of the translation the rig was calibrated with. The frame size
+  the file is for is ``image_width``/``image_height`` or ``image_size``/``imageSize``, read by one
+  rule for the rectification and the rig (:func:`_opencv_image_size`). A file with only the
+  unrectified ``K1 D1 K2 D2 R T`` (as ``cv2.stereoCalibrate`` gives it; ``M1``/``M2`` for
+  ``K1``/``K2`` as OpenCV's stereo sample writes them; a ``K`` with skew is refused, as OpenCV's
+  rectification ignores it: :func:`_refuse_skew`) is a :class:`~tcstereo_cli.geometry.rectify.StereoRig`:
   :func:`read_calibration_or_rig` returns it, for ``tcstereo run`` to rectify the frames
   with; :func:`read_calibration` refuses it. So is a rectification whose two principal
   points differ (disparity 0 not at infinity; ``cv2.CALIB_ZERO_DISPARITY`` avoids it).
@@ -267,9 +273,7 @@ def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path,
         raise InputError(f"{path}: {pair} put the right camera {abs(off_axis['y']):.3g} m along y and "
                          f"{abs(baseline):.3g} m along x from the left one (P[1,3] {P_left[1, 3]:g} and {P_right[1, 3]:g}): the stereo rig is "
                          "vertical; tcstereo needs a left-right rig")
-    if baseline < 0:
-        raise InputError(f"{path}: the projection matrices give a baseline of {baseline:.6g} m: the right camera lies "
-                         "to the left of the left one (the right one's P[0,3] is -fx * baseline); are the two swapped?")
+    _refuse_swapped(path, baseline, "the projection matrices give", "the right one's P[0,3] is -fx * baseline")
     for row, (axis, offset) in enumerate(off_axis.items(), start=1):
         if abs(offset) > _OFF_AXIS_TOL * baseline:
             share = f"{100 * abs(offset) / baseline:.3g} % of the baseline" if baseline > 0 else f"{abs(offset):.3g}"
@@ -277,6 +281,18 @@ def _calib_from_projections(P_left: np.ndarray, P_right: np.ndarray, path: Path,
                              f"right camera lies {share} along {axis} off the left one's x axis (a rectified pair's lies "
                              f"on it, within {100 * _OFF_AXIS_TOL:g} %): {_NOT_RECTIFIED}")
     return _make(path, fx=fx, fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], baseline_m=baseline)
+
+
+def _refuse_swapped(path: Path, baseline: float, source: str, relation: str) -> None:
+    """Refuse a rectified calibration whose baseline, as ``source`` gives it (``the projection matrices
+    give``, ``Q gives``) by ``relation``, is negative: the right camera lies to the left of the left one.
+
+    Raises:
+        InputError: naming the file and the baseline, and asking whether the two are swapped.
+    """
+    if baseline < 0:
+        raise InputError(f"{path}: {source} a baseline of {baseline:.6g} m: the right camera lies to the left of "
+                         f"the left one ({relation}); are the two swapped?")
 
 
 def _make(path: Path, **values: float) -> StereoCalibration:
@@ -343,14 +359,47 @@ def _number_list(values: Any, count: int) -> list[float] | None:
     return [float(v) for v in values]
 
 
-#: YAML 1.2 floats: PyYAML follows YAML 1.1, where ``1e-5`` and ``2e-1`` (no dot) are strings
-_YAML12_FLOAT = re.compile(r"^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$")
+#: YAML 1.2 (core schema) integers: decimal, a leading zero no octal (``0150`` is 150), ``0o`` octal, ``0x``
+#: hex, no underscores. PyYAML follows YAML 1.1, where ``0150`` is octal 104, ``1_000`` is 1000, ``1:30`` is 90.
+_YAML12_INT = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+#: YAML 1.2 (core schema) floats, no underscores: PyYAML follows YAML 1.1, where ``1e-5`` and ``2e-1`` (no
+#: dot) are strings and ``1_0.5`` is 10.5
+_YAML12_FLOAT = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+                           r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+_YAML_INT_TAG, _YAML_FLOAT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
 #: OpenCV 3 / 4's FileStorage header, which no YAML parser takes (OpenCV 5 writes ``%YAML 1.2``)
 _OPENCV_YAML_HEADER = re.compile(r"\A\s*%YAML:1\.\d+[^\n]*\n")
 
 
+def _yaml12_int(loader: Any, node: Any) -> int:
+    """The constructor of a YAML integer as YAML 1.2's core schema reads it (:data:`_YAML12_INT`):
+    ``0150`` is 150, ``0o150`` 104, ``0x96`` 150. An explicitly tagged ``!!int`` of another spelling
+    (``!!int 1_000``) is a YAML error, as the number's writer may have meant something else."""
+    import yaml
+
+    text = loader.construct_scalar(node)
+    if not _YAML12_INT.match(text):
+        raise yaml.constructor.ConstructorError(None, None, f"{text!r} is not a YAML 1.2 integer", node.start_mark)
+    if text.startswith(("0o", "0x")):
+        return int(text[2:], 8 if text[1] == "o" else 16)
+    return int(text, 10)
+
+
+def _read_numbers_as_yaml12(loader: type) -> None:
+    """Make the PyYAML loader class ``loader`` tell and read numbers as YAML 1.2's core schema does
+    (:data:`_YAML12_INT`, :data:`_YAML12_FLOAT`), in place of PyYAML's YAML 1.1 rules: a token that is
+    neither (``1_000``, ``0b11``, ``1:30``) is a string, which the readers refuse as no number."""
+    resolvers = {first: [(tag, rx) for tag, rx in found if tag not in (_YAML_INT_TAG, _YAML_FLOAT_TAG)]
+                 for first, found in loader.yaml_implicit_resolvers.items()}  # type: ignore[attr-defined]
+    loader.yaml_implicit_resolvers = resolvers  # type: ignore[attr-defined]
+    loader.add_implicit_resolver(_YAML_INT_TAG, _YAML12_INT, list("-+0123456789"))  # type: ignore[attr-defined]
+    loader.add_implicit_resolver(_YAML_FLOAT_TAG, _YAML12_FLOAT, list("-+0123456789."))  # type: ignore[attr-defined]
+    loader.add_constructor(_YAML_INT_TAG, _yaml12_int)  # type: ignore[attr-defined]
+
+
 def _load_yaml(text: str, path: Path) -> Any:
-    """``yaml.safe_load`` of a calibration file, numbers read as YAML 1.2 reads them, an OpenCV
+    """``yaml.safe_load`` of a calibration file, numbers read as YAML 1.2 reads them
+    (:func:`_read_numbers_as_yaml12`: ``0150`` is 150, not YAML 1.1's octal 104), an OpenCV
     ``%YAML:1.0`` header skipped; a syntax error names the file and line, a key given twice in one
     mapping (which PyYAML takes, the last winning) both its lines (:func:`_given_twice`)."""
     import yaml
@@ -370,7 +419,7 @@ def _load_yaml(text: str, path: Path) -> Any:
                     continue  # an unhashable key, which the constructor refuses below
             return super().construct_mapping(node, deep)
 
-    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
+    _read_numbers_as_yaml12(Loader)
     try:
         return yaml.load(_OPENCV_YAML_HEADER.sub("", text, count=1), Loader=Loader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as err:
@@ -444,28 +493,61 @@ def _read_opencv(storage: Any, path: Path) -> StereoCalibration | StereoRig:
             got = "not a matrix" if mat is None else "x".join(map(str, mat.shape))
             raise InputError(f"{path}: {name} must be a {shape[0]}x{shape[1]} matrix, got {got}")
         mats[name] = mat.astype(np.float64)
-    rig = None if mats else _opencv_rig(storage, path)
+    size = _opencv_image_size(storage, path)  # refused here when malformed, whichever is read
+    rig = None if mats else _opencv_rig(storage, path, size)
     if not all(np.isfinite(m).all() for m in mats.values()):
         raise InputError(f"{path}: OpenCV calibration holds non-finite numbers")
     if "P1" in mats and "P2" in mats:
         return _calib_from_projections(mats["P1"], mats["P2"], path, ("P1", "P2"))
     if "Q" in mats:
-        Q = mats["Q"]
-        if Q[0, 0] == 0 or not np.isclose(Q[1, 1], Q[0, 0]):
-            raise InputError(f"{path}: Q[0,0] and Q[1,1] must be equal and non-zero (cv2.stereoRectify's Q, up to "
-                             f"scale), got {Q[0, 0]:g} and {Q[1, 1]:g}")
-        Q = Q / Q[0, 0]  # Q is defined up to scale (ROS's image_geometry scales it by fy * Tx)
-        if Q[3, 2] == 0:
-            raise InputError(f"{path}: Q[3,2] is 0: no baseline")
-        if abs(Q[3, 3]) > 1e-9:
-            raise _principal_points_differ(path, -Q[0, 3], -Q[0, 3] + Q[3, 3] / Q[3, 2])
-        return _make(path, fx=Q[2, 3], fy=Q[2, 3], cx=-Q[0, 3], cy=-Q[1, 3], baseline_m=1.0 / Q[3, 2])
+        return _calib_from_q(mats["Q"], path)
     if rig is not None:
         return rig
     raise InputError(
         f"{path}: OpenCV calibration needs P1 and P2, or Q, from cv2.stereoRectify, or the unrectified "
         f"K1 D1 K2 D2 R T of cv2.stereoCalibrate; found {', '.join(names) or 'nothing'}{_rig_lacks(names)}"
     )
+
+
+def _calib_from_q(Q: np.ndarray, path: Path) -> StereoCalibration:
+    """The rectified calibration of a reprojection matrix ``Q`` (``[X Y Z W] = Q [u v d 1]``, up to
+    scale): cv2.stereoRectify's or ROS image_geometry's.
+
+    The left camera projects ``u = fx X / Z + cx``, ``v = fy Y / Z + cy``; the right one, ``B`` to
+    its right, ``u' = fx (X - B) / Z + cx'``, so ``d = u - u' = fx B / Z + (cx - cx')``, and with
+    ``W = (d - (cx - cx')) / (fx B)``: ``Z W = 1``, ``X W = (u - cx) / fx``, ``Y W = (v - cy) / fy``.
+    Times ``fx``, that is OpenCV's ``Q`` (which has fx = fy)::
+
+        [1  0      0     -cx        ]
+        [0  fx/fy  0     -cy fx/fy  ]
+        [0  0      0      fx        ]
+        [0  0      1/B   -(cx-cx')/B]
+
+    ROS image_geometry (``StereoCameraModel::updateQ``) builds it times ``-fx fy B`` (its ``Tx`` is
+    ``-B``): ``Q00 = fy Tx``, ``Q03 = -fy cx Tx``, ``Q11 = fx Tx``, ``Q13 = -fx cy Tx``,
+    ``Q23 = fx fy Tx``, ``Q32 = -fy``, ``Q33 = fy (cx - cx')``. Divided by ``Q00``, either reads
+    ``fx = Q23``, ``fy = fx / Q11``, ``cx = -Q03``, ``cy = -Q13 / Q11``, ``B = 1 / Q32``, and the
+    right principal point ``cx' = cx + Q33 / Q32``.
+
+    Raises:
+        InputError: ``Q[0,0]`` zero, ``Q[1,1]`` of the other sign (no ``fx / fy``), ``Q[3,2]`` zero (no
+            baseline), principal points that differ (:func:`_principal_points_differ`), a negative
+            baseline (:func:`_refuse_swapped`), a camera beyond any (:func:`_make`).
+    """
+    if Q[0, 0] == 0:
+        raise InputError(f"{path}: Q[0,0] is 0, where cv2.stereoRectify's Q has 1 and ROS image_geometry's fy * Tx")
+    Q = Q / Q[0, 0]
+    if Q[1, 1] <= 0:
+        raise InputError(f"{path}: Q[1,1] / Q[0,0] is {Q[1, 1]:g}, where a Q's is fx / fy, positive (1 in "
+                         "cv2.stereoRectify's Q)")
+    if Q[3, 2] == 0:
+        raise InputError(f"{path}: Q[3,2] is 0: no baseline")
+    if abs(Q[3, 3]) > 1e-9:
+        raise _principal_points_differ(path, -Q[0, 3], -Q[0, 3] + Q[3, 3] / Q[3, 2])
+    baseline = 1.0 / Q[3, 2]
+    _refuse_swapped(path, baseline, "Q gives", "Q[3,2] / Q[0,0] is 1 / baseline")
+    fx = Q[2, 3]
+    return _make(path, fx=fx, fy=fx / Q[1, 1], cx=-Q[0, 3], cy=-Q[1, 3] / Q[1, 1], baseline_m=baseline)
 
 
 def _rig_missing(names: Collection[str]) -> list[str]:
@@ -496,39 +578,101 @@ def _rig_node(storage: Any, key: str) -> tuple[str, Any] | None:
     return None
 
 
-def _opencv_rig(storage: Any, path: Path) -> StereoRig | None:
-    """The unrectified rig of an open OpenCV file (:data:`_OPENCV_RIG`), or None when it holds
-    none of it; a partial one is an error naming what is missing."""
+def _opencv_rig(storage: Any, path: Path, size: tuple[int, int] | None) -> StereoRig | None:
+    """The unrectified rig of an open OpenCV file (:data:`_OPENCV_RIG`), calibrated at ``size``
+    ``(width, height)`` (:func:`_opencv_image_size`), or None when it holds none of it; a partial
+    one is an error naming what is missing."""
     found: dict[str, np.ndarray] = {}
+    named: dict[str, str] = {}
     for key in _OPENCV_RIG:
         entry = _rig_node(storage, key)
         if entry is not None:
             mat = _node_matrix(entry[1])
             if mat is None:
                 raise InputError(f"{path}: {entry[0]} must be a matrix")
-            found[key] = mat.astype(np.float64)
+            found[key], named[key] = mat.astype(np.float64), entry[0]
     if not {"R", "T"} <= set(found):
         return None
     missing = _rig_missing(found)
     if missing:
         raise InputError(f"{path}: an unrectified calibration (R, T) needs {' '.join(_OPENCV_RIG)}; missing {' '.join(missing)}")
-    size = None
-    w, h = storage.getNode("image_width"), storage.getNode("image_height")
-    if not (w.isNone() or h.isNone()):
-        size = (int(w.real()), int(h.real()))
-    else:
-        for alias in ("image_size", "imageSize"):
-            node = storage.getNode(alias)
-            if not node.isNone():
-                values = [node.at(i).real() for i in range(node.size())] if node.isSeq() else node.mat()
-                flat = np.asarray(values, dtype=np.float64).reshape(-1)
-                if flat.size != 2:
-                    raise InputError(f"{path}: {alias} must hold 2 numbers (width, height)")
-                size = (int(flat[0]), int(flat[1]))
-                break
     node = storage.getNode("distortion_model")
     lens = "pinhole" if node.isNone() else _lens_model(node.string() if node.isString() else node.real(), str(path))
-    return _rig(path, found["K1"], found["D1"], found["K2"], found["D2"], found["R"], found["T"], size, lens)
+    return _rig(path, found["K1"], found["D1"], found["K2"], found["D2"], found["R"], found["T"], size, lens,
+                (named["K1"], named["K2"]))
+
+
+#: the two entries an OpenCV file states its frame size with (OpenCV's calibration sample), else one of the
+#: pairs after them (``cv::FileStorage`` of a ``cv::Size``: a list, or a 1x2 / 2x1 matrix), width first
+_OPENCV_SIZE_ENTRIES = ("image_width", "image_height")
+_OPENCV_SIZE_PAIRS = ("image_size", "imageSize")
+
+
+def _node_number(node: Any) -> float | None:
+    """The number an OpenCV ``FileNode`` holds, or None when it is no number."""
+    return node.real() if node.isInt() or node.isReal() else None
+
+
+def _node_numbers(node: Any) -> list[float | None]:
+    """The numbers an OpenCV ``FileNode`` holds: one of a number, each of a list (None for an entry
+    that is no number), all of a matrix; ``[None]`` for anything else (a string, a mapping)."""
+    if node.isSeq():
+        return [_node_number(node.at(i)) for i in range(node.size())]
+    mat = None if node.isInt() or node.isReal() else _node_matrix(node)
+    return [_node_number(node)] if mat is None else [float(v) for v in mat.reshape(-1)]
+
+
+def _as_number(value: Any) -> float:
+    """``value`` as a float: an int or float (not a bool), or decimal ASCII text (:func:`text_number`);
+    NaN for anything else."""
+    if isinstance(value, str):
+        try:
+            return text_number(value)
+        except ValueError:
+            return math.nan
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+
+
+def _size_from_numbers(path: Path, what: str, values: list[Any]) -> tuple[int, int]:
+    """``(width, height)`` of the frame size ``what`` of a calibration file states as ``values``:
+    two whole positive numbers (:func:`_as_number`).
+
+    Raises:
+        InputError: naming the file and ``what``: not two numbers, or not whole and positive.
+    """
+    numbers = [_as_number(value) for value in values]
+    if len(numbers) != 2 or not all(math.isfinite(v) for v in numbers):
+        shown = ", ".join(f"{v:g}" if isinstance(v, (int, float)) else "a non-number" if v is None else repr(v)
+                          for v in values)
+        raise InputError(f"{path}: {what} must hold 2 numbers (width, height), got {shown or 'none'}")
+    w, h = numbers
+    if not (w > 0 and h > 0 and w.is_integer() and h.is_integer()):
+        raise InputError(f"{path}: {what} must be whole positive numbers of pixels (width, height), got {w:g} "
+                         f"and {h:g}")
+    return int(w), int(h)
+
+
+def _opencv_image_size(storage: Any, path: Path) -> tuple[int, int] | None:
+    """``(width, height)`` of the frames an open OpenCV file says it was made for, or None where it
+    says nothing of it: ``image_width`` and ``image_height``, else ``image_size`` or ``imageSize``
+    (:data:`_OPENCV_SIZE_ENTRIES`). The one rule for an unrectified rig's size (:func:`_opencv_rig`)
+    and a rectification's (:func:`_stated_size`): the same keys, the same checks.
+
+    Raises:
+        InputError: one of ``image_width``, ``image_height`` without the other; a size that is not two
+            whole positive numbers (:func:`_size_from_numbers`).
+    """
+    w, h = (storage.getNode(name) for name in _OPENCV_SIZE_ENTRIES)
+    if w.isNone() != h.isNone():
+        given, lacking = _OPENCV_SIZE_ENTRIES if h.isNone() else _OPENCV_SIZE_ENTRIES[::-1]
+        raise InputError(f"{path}: {given} without {lacking}; give both, or neither")
+    if not w.isNone():
+        return _size_from_numbers(path, " and ".join(_OPENCV_SIZE_ENTRIES), [*_node_numbers(w), *_node_numbers(h)])
+    for name in _OPENCV_SIZE_PAIRS:
+        node = storage.getNode(name)
+        if not node.isNone():
+            return _size_from_numbers(path, name, _node_numbers(node))
+    return None
 
 
 
@@ -661,12 +805,42 @@ def _same_cameras(path: Path, size1: tuple[int, int] | None, size2: tuple[int, i
 
 
 def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndarray, R: np.ndarray,
-         T: np.ndarray, size: tuple[int, int] | None, lens_model: str) -> StereoRig:
-    """:class:`StereoRig`, its complaints prefixed with the file they came from."""
+         T: np.ndarray, size: tuple[int, int] | None, lens_model: str,
+         names: tuple[str, str] = ("K1", "K2")) -> StereoRig:
+    """:class:`StereoRig`, its complaints prefixed with the file they came from; a ``K`` with skew
+    refused (:func:`_refuse_skew`), naming it by ``names`` (as the file does: ``M1``, ``K1``)."""
     try:
-        return StereoRig(K1, D1, K2, D2, R, T, image_size=size, lens_model=lens_model)
+        rig = StereoRig(K1, D1, K2, D2, R, T, image_size=size, lens_model=lens_model)
     except InputError as err:
         raise InputError(f"{path}: {str(err).removeprefix('stereo rig: ')}") from None
+    for K, name in zip((rig.K1, rig.K2), names):
+        _refuse_skew(path, K, name)
+    return rig
+
+
+#: How large the skew ``K[0,1]`` of an unrectified rig's camera may be, relative to its fx, to be taken
+#: for 0: rectification (cv2.initUndistortRectifyMap, cv2.stereoRectify) ignores it, which shifts each
+#: pixel along x by skew * (y - cy) / fy; at 1e-6 * fx that is under 0.01 px (fx ~ fy) in frames of up to
+#: 10^4 rows, where a zero's rounding (-1.2e-13) lies. OpenCV's calibration never estimates a skew, but other
+#: tools (MATLAB with EstimateSkew, a hand-written K) may give one: 8 px put the audit's median depth error
+#: at 5.4 % for 1.8 %.
+_RIG_SKEW_TOL = 1e-6
+
+
+def _refuse_skew(path: Path, K: np.ndarray, name: str) -> None:
+    """Refuse an unrectified camera's ``K`` (named ``name``) whose skew ``K[0,1]`` is not 0 (within
+    :data:`_RIG_SKEW_TOL` of its fx), which the rectification would silently ignore.
+
+    Raises:
+        InputError: naming the file, the matrix and the skew, as a rectified ``P`` with skew is
+            (:func:`_calib_from_projections`).
+    """
+    skew, fx = float(K[0, 1]), float(K[0, 0])
+    if abs(skew) > _RIG_SKEW_TOL * fx:
+        raise InputError(f"{path}: {name} has skew (K[0,1]) {skew:g} where OpenCV's camera model has 0 (within "
+                         f"{_RIG_SKEW_TOL:g} * fx): its rectification ignores the skew and would misalign the views; "
+                         "calibrate with the skew fixed at 0 (cv2.stereoCalibrate does), or rectify the frames "
+                         "yourself and give the rectified calibration (P1 and P2)")
 
 
 def _sensor_pose(data: Any, path: Path) -> np.ndarray:
@@ -897,7 +1071,7 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> tuple[StereoCalibra
     t_rect = np.array([d[0] / P_r[0, 0], d[1] / P_r[1, 1], d[2]])
     R_rel = right["R"].T @ left["R"]
     rig = _rig(path, left["K"], left["D"], right["K"], right["D"], R_rel, right["R"].T @ t_rect, left["size"],
-               left["lens"])
+               left["lens"], (f"{info_topics[0]}'s K", f"{info_topics[1]}'s K"))
     return rig, CalibrationFacts()
 
 
@@ -1011,9 +1185,9 @@ def _calibration(contents: _Contents, frames: str | Path | None) -> StereoCalibr
         return _read_opencv(contents.storage(), p)
     if kind == "middlebury":
         return _read_middlebury(text, p)
-    pair = kitti_pair(frames)
     if kind == "kitti_raw":
-        return _read_kitti_raw(text, p, 2 if pair is None else pair)
+        return _read_kitti_raw(text, p, _kitti_raw_left(frames))
+    pair = kitti_pair(frames)
     return _read_kitti_odometry(text, p, 0 if pair is None else pair)
 
 
@@ -1108,33 +1282,39 @@ def _camera_info_notes(data: dict) -> list[str]:
             "the rig as an OpenCV file (K1 D1 K2 D2 R T) or a Kalibr camchain, and tcstereo run rectifies them"]
 
 
-def _stated_size(contents: _Contents) -> tuple[int, int] | None:
-    """:func:`stated_image_size` of a file read."""
+def _kitti_raw_left(frames: str | Path | None) -> int:
+    """The left camera of the pair a KITTI raw ``calib_cam_to_cam.txt`` is read for: the pair whose
+    folder holds ``frames`` (:func:`kitti_pair`), else the colour one (2)."""
+    pair = kitti_pair(frames)
+    return 2 if pair is None else pair
+
+
+def _stated_size(contents: _Contents, frames: str | Path | None = None) -> tuple[int, int] | None:
+    """:func:`stated_image_size` of a file read, for the KITTI pair of ``frames``."""
     kind = contents.kind
-    pair: list[Any] = []
+    if kind == "opencv":
+        try:
+            size = _opencv_image_size(contents.storage(), contents.path)
+        except InputError:
+            return None  # the reader refuses it (:func:`_read_opencv`)
+        return None if size is None else (size[1], size[0])
+    values: list[Any] = []
     if kind == "middlebury":
         labels = _labelled_lines(contents.text)
-        pair = [labels.get("width", (0, ""))[1], labels.get("height", (0, ""))[1]]
+        values = [labels.get("width", (0, ""))[1], labels.get("height", (0, ""))[1]]
     elif kind == "kitti_raw":
-        pair = _labelled_lines(contents.text).get("S_rect_02", (0, ""))[1].split()
+        values = _labelled_lines(contents.text).get(f"S_rect_0{_kitti_raw_left(frames)}", (0, ""))[1].split()
     elif kind in ("json", "yaml"):
         try:
             data = contents.mapping()
         except InputError:
             return None
-        pair = [data.get("image_width"), data.get("image_height")] if isinstance(data, dict) else []
-    elif kind == "opencv":
-        try:
-            storage = contents.storage()
-        except InputError:
-            return None
-        pair = [storage.getNode(n).real() if storage.getNode(n).isReal() or storage.getNode(n).isInt() else None
-                for n in ("image_width", "image_height")]
+        values = [data.get("image_width"), data.get("image_height")] if isinstance(data, dict) else []
     try:
-        w, h = (float(v) for v in pair)
-    except (TypeError, ValueError):
-        return None
-    return (int(h), int(w)) if w > 0 and h > 0 and w.is_integer() and h.is_integer() else None
+        w, h = _size_from_numbers(contents.path, "the frame size", values)
+    except InputError:
+        return None  # unstated, or unreadable: these formats' readers do not read it
+    return h, w
 
 
 def _doffs(contents: _Contents) -> float:
@@ -1144,9 +1324,9 @@ def _doffs(contents: _Contents) -> float:
     return _middlebury_scalar(_labelled_lines(contents.text, contents.path), "doffs", contents.path)
 
 
-def _facts(contents: _Contents) -> CalibrationFacts:
-    """The :class:`CalibrationFacts` of a file read."""
-    return CalibrationFacts(_doffs(contents), _stated_size(contents), tuple(_rig_notes(contents)))
+def _facts(contents: _Contents, frames: str | Path | None = None) -> CalibrationFacts:
+    """The :class:`CalibrationFacts` of a file read, for the KITTI pair of ``frames``."""
+    return CalibrationFacts(_doffs(contents), _stated_size(contents, frames), tuple(_rig_notes(contents)))
 
 
 def read_calibration_or_rig(
@@ -1187,13 +1367,14 @@ def read_calibration_file(
     if found is not None:
         return found
     with _Contents(p) as contents:
-        return _calibration(contents, frames), _facts(contents)
+        return _calibration(contents, frames), _facts(contents, frames)
 
 
-def calibration_facts(path: str | Path) -> CalibrationFacts:
+def calibration_facts(path: str | Path, frames: str | Path | None = None) -> CalibrationFacts:
     """The :class:`CalibrationFacts` of a calibration file whose calibration the caller holds already,
     the file read once; none for a path that is not a file of text (a bag, whose facts
-    :func:`read_calibration_file` gives with its calibration; a ``mav0`` folder).
+    :func:`read_calibration_file` gives with its calibration; a ``mav0`` folder). ``frames``: the
+    left view's frames, whose KITTI folder picks the pair of a KITTI file (:func:`stated_image_size`).
 
     Raises:
         InputError: as :func:`read_calibration_file` for the facts.
@@ -1204,7 +1385,7 @@ def calibration_facts(path: str | Path) -> CalibrationFacts:
     if not p.is_file() or is_bag(p):
         return CalibrationFacts()
     with _Contents(p) as contents:
-        return _facts(contents)
+        return _facts(contents, frames)
 
 
 def rectified_and_rig_notes(path: str | Path) -> list[str]:
@@ -1228,17 +1409,20 @@ def rectified_and_rig_notes(path: str | Path) -> list[str]:
         return [named_note(p, note) for note in _rig_notes(contents)]
 
 
-def stated_image_size(path: str | Path) -> tuple[int, int] | None:
+def stated_image_size(path: str | Path, frames: str | Path | None = None) -> tuple[int, int] | None:
     """``(H, W)`` of the frames a rectified calibration file says it was made for, or None when it
-    says nothing of it: Middlebury ``width=`` / ``height=``, KITTI raw ``S_rect_02``, and the
-    ``image_width`` / ``image_height`` of ROS camera_info and OpenCV files. (A rig's own size is
-    read with it: :class:`StereoRig`.) Unreadable entries read as None: the reader of the
-    calibration itself reports what is wrong with the file."""
+    says nothing of it: Middlebury ``width=`` / ``height=``; KITTI raw ``S_rect_0N`` of the pair
+    read (``S_rect_00`` for the grey pair of frames under ``image_00``, else ``S_rect_02``:
+    :func:`kitti_pair` of ``frames``); the ``image_width`` / ``image_height`` of ROS camera_info and
+    our own JSON / YAML files; of OpenCV files ``image_width`` / ``image_height`` or ``image_size`` /
+    ``imageSize``, read as a rig's own size is (:func:`_opencv_image_size`). Unreadable entries read
+    as None: the reader of the calibration itself reports what is wrong with the file (of an OpenCV
+    file, :func:`read_calibration` refuses a malformed size)."""
     p = Path(path)
     if not p.is_file() or p.suffix.lower() in (".bag", ".db3", ".mcap"):
         return None
     with _Contents(p) as contents:
-        return _stated_size(contents)
+        return _stated_size(contents, frames)
 
 
 def read_calibration(path: str | Path, frames: str | Path | None = None) -> StereoCalibration:
