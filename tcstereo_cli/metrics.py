@@ -24,8 +24,11 @@ reference's ``temporal_consistency_eval`` branch, SPEC section 9):
    (``z = B fx / max(d, 1e-3)``), moved into camera ``t`` and turned back into
    a disparity *value* ``B fx / z`` -- still on the ``t+1`` pixel grid;
 2. for every pixel ``p`` of frame ``t`` its position in frame ``t+1`` is
-   found: ``p + flow(p)`` with ground-truth flow, else by the static-scene
-   projection of ``p`` with the ground-truth disparity of ``t`` and the poses;
+   found: ``p + flow(p)`` with ground-truth flow (pixels hidden in ``t+1`` left
+   out by the flow's validity mask), else by the static-scene projection of
+   ``p`` with the ground-truth disparity of ``t`` and the poses (pixels hidden in
+   ``t+1`` left out by a z-buffer test against the ground truth of ``t+1`` when
+   it is given, else kept);
 3. the map of step 1 is sampled there bilinearly, giving ``d~(t+1)``.
 
 Then ``|Δd| = |d~(t+1) - d(t)|`` and ``Δe = |d~(t+1) - g(t)| - |d(t) - g(t)|``,
@@ -45,7 +48,7 @@ All rates are percentages in ``[0, 100]``; a quantity with no valid pixel is NaN
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Literal
 
 import numpy as np
@@ -71,6 +74,9 @@ _MIN_DISP = 1e-3
 # Bilinear taps whose weight is at most this do not contribute (so a position on
 # the last row/column, or one off an integer by rounding noise, still counts).
 _TAP_EPS = 1e-6
+# Visibility test of the static-scene projection (:func:`_hidden_in_next`): a surface of frame t+1 hides
+# a projected point only where its disparity exceeds the point's by more than this fraction.
+_VIS_REL_TOL = 1e-2
 
 
 def _check_map(name: str, a: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
@@ -208,6 +214,41 @@ def depth_edges(gt: np.ndarray, jump: float = 1.0, radius: int = 3) -> np.ndarra
     return edge & ok
 
 
+def _bilinear_taps(
+    shape: tuple[int, int], xy: np.ndarray
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The four bilinear taps of sub-pixel positions in an image of ``shape`` (pixel centres at integers).
+
+    Args:
+        shape: ``(H, W)`` of the image.
+        xy: ``[..., 2]`` float64 positions ``(x, y)``, px; a non-finite position gets taps outside the image.
+    Yields:
+        ``(row [...] int64, col [...] int64, weight [...] float64, inside [...] bool)`` per tap: its
+        indices clipped into the image (safe to index with; meaningful only where ``inside``), its
+        bilinear weight, and whether it lies in the image.
+    """
+    h, w = shape
+    finite = np.isfinite(xy[..., 0]) & np.isfinite(xy[..., 1])
+    x = np.where(finite, xy[..., 0], -10.0)
+    y = np.where(finite, xy[..., 1], -10.0)
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    ax = x - x0
+    ay = y - y0
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    for dx, dy, wt in (
+        (0, 0, (1 - ax) * (1 - ay)),
+        (1, 0, ax * (1 - ay)),
+        (0, 1, (1 - ax) * ay),
+        (1, 1, ax * ay),
+    ):
+        xi = x0 + dx
+        yi = y0 + dy
+        inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+        yield np.clip(yi, 0, h - 1), np.clip(xi, 0, w - 1), wt, inside
+
+
 def bilinear_sample(
     image: np.ndarray,
     valid: np.ndarray,
@@ -234,37 +275,18 @@ def bilinear_sample(
     xy = np.asarray(xy, dtype=np.float64)
     if xy.ndim < 1 or xy.shape[-1] != 2:
         raise ValueError(f"bilinear_sample xy: expected shape [..., 2], got {list(xy.shape)}")
-    h, w = image.shape
     x, y = xy[..., 0], xy[..., 1]
     ok = np.isfinite(x) & np.isfinite(y)
-    x = np.where(ok, x, -10.0)
-    y = np.where(ok, y, -10.0)
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    ax = x - x0
-    ay = y - y0
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
     values = np.zeros(x.shape, dtype=np.float64)
     total = np.zeros(x.shape, dtype=np.float64)
     img = image.astype(np.float64)
-    for dx, dy, wt in (
-        (0, 0, (1 - ax) * (1 - ay)),
-        (1, 0, ax * (1 - ay)),
-        (0, 1, (1 - ax) * ay),
-        (1, 1, ax * ay),
-    ):
-        xi = x0 + dx
-        yi = y0 + dy
+    for yi, xi, wt, inside in _bilinear_taps(image.shape, xy):
         used = wt > _TAP_EPS
-        inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-        xc = np.clip(xi, 0, w - 1)
-        yc = np.clip(yi, 0, h - 1)
-        tap_ok = inside & valid[yc, xc]
+        tap_ok = inside & valid[yi, xi]
         ok &= ~used | tap_ok
         take = used & tap_ok
         wt = np.where(take, wt, 0.0)
-        values += wt * np.where(take, img[yc, xc], 0.0)  # 0 * NaN of a skipped tap would spoil the sum
+        values += wt * np.where(take, img[yi, xi], 0.0)  # 0 * NaN of a skipped tap would spoil the sum
         total += wt
     values = np.where(ok, values / np.where(total > 0, total, 1.0), 0.0)
     return values, ok
@@ -273,6 +295,50 @@ def bilinear_sample(
 def _pixel_grid(h: int, w: int) -> np.ndarray:
     x, y = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     return np.stack([x, y], axis=-1)
+
+
+def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.ndarray) -> np.ndarray:
+    """Points hidden in frame ``t+1``: a z-buffer test of projected points against ``t+1``'s ground truth.
+
+    The rule is the generator's for ``flow_valid`` (:func:`tcstereo_cli.synth.renderer.visibility`):
+    a point is hidden only where a surface *nearer* than it, beyond a tolerance, covers its position
+    in the other camera (one-sided: a surface there no nearer than the point is the point's own). The
+    generator casts an exact ray at that position, and its tolerance (``2e-4`` relative + 0.1 mm)
+    absorbs float32 rounding only; here the surface is read off a map sampled on the pixel grid, so:
+
+    * the tolerance is 1 % of the point's disparity. Bilinear sampling is exact on a plane, slanted
+      or not (disparity is affine in the image there), but errs on curved surfaces and at creases
+      (room corners, box edges): visible points that 0 % would drop were off by a median 0.3 %
+      (90th percentile 0.6-4 %) on generated ``easy``/``hard`` sequences, against their flow masks;
+      an occluder is nearer by far more;
+    * at a depth edge the taps straddle two surfaces and the sample blends them; the position is
+      taken to lie on the nearer surface only when the sample is nearer to the nearest tap's disparity
+      than to the point's own, i.e. the edge is put halfway between the pixel centres (the ground truth
+      comes from each pixel's centre ray, so that is where it lies on average). Dropping every blend
+      instead would drop the visible background beside each occluder, which the flow path keeps.
+
+    Measured on generated 240x180 and 320x240 sequences (``easy``, ``hard``), static pixels: it
+    disagrees with the flow masks on at most 0.3 % of the pixels counted each way (visible ones
+    dropped, hidden ones kept), mostly within a pixel of a depth edge, and ground truth scored as the
+    prediction gets the |Δd| of the flow path to within 0.01 px.
+
+    Args:
+        gt_disp_next: ``[H, W]`` ground-truth disparity of frame ``t+1``, px (invalid as in
+            :func:`valid_disparity`).
+        xy: ``[..., 2]`` positions of the points in frame ``t+1``, px (non-finite: not in view).
+        disp_in_next: ``[...]`` the points' own disparity in camera ``t+1``, ``B fx / z``, px.
+    Returns:
+        ``[...]`` bool, ``True`` = hidden. A point whose position is out of view, or has a tap
+        without ground truth, cannot be tested and is not hidden.
+    """
+    g = gt_disp_next.astype(np.float64)
+    surface, known = bilinear_sample(g, valid_disparity(g), xy)
+    nearest = np.full(known.shape, -np.inf)
+    for yi, xi, wt, inside in _bilinear_taps(g.shape, xy):
+        nearest = np.where((wt > _TAP_EPS) & inside, np.maximum(nearest, g[yi, xi]), nearest)
+    gap = surface - disp_in_next
+    with np.errstate(invalid="ignore"):
+        return known & (gap > _VIS_REL_TOL * disp_in_next) & (gap > 0.5 * (nearest - disp_in_next))
 
 
 def align_next_to_current(
@@ -285,6 +351,7 @@ def align_next_to_current(
     flow_valid: np.ndarray | None = None,
     max_disp: float | None = None,
     lift_holes: bool = True,
+    gt_disp_next: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bring the disparity of frame ``t+1`` onto the pixels and into the camera of frame ``t``.
 
@@ -295,6 +362,14 @@ def align_next_to_current(
     Positions: ``p + flow_t_to_next(p)`` when flow is given (follows moving
     objects), else the static-scene projection of ``p`` with ``gt_disp_t``
     (depth ``B fx / g``, moved by ``T_next_t``, projected with ``K``).
+
+    Pixels of ``t`` hidden in ``t+1``: with flow, its validity mask drops them (as the reference's
+    does). The projection cannot see them by itself: a hidden pixel is compared with whatever surface
+    covers its position in ``t+1``. Given ``gt_disp_next``, the projection drops them by a z-buffer
+    test (:func:`_hidden_in_next`: the ground truth of ``t+1`` there is nearer than the projected
+    point by more than 1 %, the edge of an occluder put halfway between pixel centres), and so agrees
+    with the flow path on static scenes; without it, hidden pixels are kept (the behaviour before
+    ``gt_disp_next`` existed).
 
     As in the reference, every ``t+1`` pixel is lifted, a hole (0, NaN, negative) as the
     smallest disparity ``1e-3``: a prediction that leaves a pixel out is scored, not excused
@@ -311,15 +386,18 @@ def align_next_to_current(
         flow_valid: optional ``[H, W]`` bool, ``True`` where the flow is valid.
         max_disp: optional exclusive upper bound on valid ``gt_disp_t``, px.
         lift_holes: lift holes of ``pred_next`` as ``1e-3`` (the reference), or leave them out.
+        gt_disp_next: optional ``[H, W]`` ground-truth disparity of frame ``t+1``, px (0 = none),
+            for the visibility test of the projection; unused (but shape-checked) with flow.
     Returns:
         ``(aligned [H, W] float32 px, valid [H, W] bool)``; ``aligned`` is 0 where not valid.
         Valid: the position is in view with every contributing tap in front of camera
-        ``t``, the flow valid when given, and ``gt_disp_t`` valid when given.
+        ``t``, the flow valid when given, ``gt_disp_t`` valid when given, and, projecting with
+        ``gt_disp_next``, the point not hidden in ``t+1``.
     Raises:
         ValueError: bad shapes, or neither ``gt_disp_t`` nor ``flow_t_to_next`` given.
     """
     aligned, ok, _ = _align(pred_next, T_world_cam_t, T_world_cam_next, calib, gt_disp_t, flow_t_to_next,
-                            flow_valid, max_disp, lift_holes)
+                            flow_valid, max_disp, lift_holes, gt_disp_next=gt_disp_next)
     return aligned, ok
 
 
@@ -334,6 +412,7 @@ def _align(
     max_disp: float | None = None,
     lift_holes: bool = True,
     with_held: bool = False,
+    gt_disp_next: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`align_next_to_current`, and with ``with_held`` the aligned pixels whose every contributing
     tap is a prediction of frame ``t+1``, not a hole lifted as ``1e-3`` (bool ``[H, W]``; else None)."""
@@ -357,6 +436,8 @@ def _align(
 
     # 2. Where each pixel of frame t lies in frame t+1.
     target_ok = np.ones(shape, dtype=bool)
+    if gt_disp_next is not None:
+        gt_disp_next = _check_map("align_next_to_current gt_disp_next", gt_disp_next, shape)
     if gt_disp_t is not None:
         g = _check_map("align_next_to_current gt_disp_t", gt_disp_t, shape).astype(np.float64)
         target_ok &= valid_disparity(g, max_disp)
@@ -372,6 +453,9 @@ def _align(
         pts_next = transform_points(relative_pose(T_t, T_n), unproject(z_t, K))
         xy, z_next = project(pts_next, K)
         target_ok &= z_next > 0
+        if gt_disp_next is not None:
+            with np.errstate(divide="ignore"):
+                target_ok &= ~_hidden_in_next(gt_disp_next, xy, fb / z_next)
     else:
         raise ValueError("align_next_to_current: give gt_disp_t (static-scene projection) or flow_t_to_next")
 
@@ -408,12 +492,17 @@ def temporal_metrics(
     flow_valid: np.ndarray | None = None,
     occ: np.ndarray | None = None,
     max_disp: float | None = None,
+    gt_disp_next: np.ndarray | None = None,
 ) -> dict[str, dict[str, float]]:
     """Temporal consistency of the predictions of frames ``t`` and ``t+1`` (paper's ``|Δd|`` and ``ReLU(Δe)``),
     as the reference computes them (SPEC section 9).
 
     Every pixel of ``t`` with valid ground truth (and valid flow) whose match lies in view
     counts; a hole in either prediction is disparity 0, as the accuracy metrics score it.
+    Without flow, give ``gt_disp_next`` so that pixels hidden in ``t+1`` are left out as the
+    flow's mask leaves them out (:func:`align_next_to_current`); without it they are compared
+    with the surface that hides them (ground truth scored as the prediction then shows |Δd| at
+    every occluder's edge).
 
     Args:
         pred_t, pred_next: ``[H, W]`` predicted disparity of ``t`` and ``t+1``, px.
@@ -424,6 +513,8 @@ def temporal_metrics(
             validity ``[H, W]`` bool; without flow the static-scene projection is used.
         occ: optional ``[H, W]`` bool, ``True`` = occluded pixel of frame ``t``.
         max_disp: optional exclusive upper bound on valid ground truth, px.
+        gt_disp_next: optional ``[H, W]`` ground-truth disparity of ``t+1``, px (0 = invalid): the
+            visibility test of the static-scene projection; unused with flow.
     Returns:
         ``{"all": stats}`` plus ``{"occ": stats}`` when ``occ`` is given, with
         ``stats = {"abs_dd" (px), "abs_dd_gt1", "abs_dd_gt3" (%), "relu_de" (px),
@@ -438,6 +529,7 @@ def temporal_metrics(
     aligned, valid, held_next = _align(
         pred_next, T_world_cam_t, T_world_cam_next, calib,
         gt_disp_t=gt_t, flow_t_to_next=flow_t_to_next, flow_valid=flow_valid, max_disp=max_disp, with_held=True,
+        gt_disp_next=gt_disp_next,
     )
     assert held_next is not None
     held = held_next & valid_disparity(pred_t)
