@@ -1,8 +1,20 @@
 """Sensor effects applied to rendered views: gain/bias/gamma, blur, noise, JPEG.
 
-The two views get different effects (a real rig's cameras differ): a shared
-part plus a per-view part that is larger on the right. Ground truth is not
-touched by any effect.
+The two views get different effects (a real rig's cameras differ), drawn once per
+sequence (or training clip) by :func:`sample_effects`, with ``s`` the preset's strength
+and ``U(a, b)`` a uniform draw:
+
+* shared by both views: a gain factor ``exp(U(-0.2, 0.2) s)``, a gamma factor
+  ``exp(U(-0.15, 0.15) s)``, and whether JPEG is applied (probability ``0.5 s``);
+* per view, from a range twice as wide on the right view as on the left (scale
+  ``k`` = 1 right, 0.5 left): a further gain factor ``exp(U(-0.1, 0.1) s k)``, a bias
+  ``U(-8, 8) s k`` grey levels and a further gamma factor ``exp(U(-0.1, 0.1) s k)``;
+* per view, drawn independently from the *same* range for both views (not
+  stronger on the right): blur ``sigma = max(0, U(-0.3, 1.0) s)`` px (none at or below
+  0.05), noise ``sigma = U(0, 4) s`` grey levels (the noise drawn afresh every frame)
+  and, when JPEG is applied, its quality, an integer in 40..94.
+
+Ground truth is not touched by any effect.
 """
 
 from __future__ import annotations

@@ -17,7 +17,10 @@ class Preset:
         name: preset name.
         motion: camera path style.
         dynamic: whether some objects move independently.
-        effects: sensor-effect strength, 0 (off) .. 1 (strong); the right view gets more.
+        effects: sensor-effect strength, 0 (off) .. 1 (strong): it scales the effects' ranges
+            (all but the JPEG quality's) and the chance of JPEG (:mod:`tcstereo_cli.synth.effects`).
+            The right view's own gain, bias and gamma deviations are drawn from a range twice
+            the left's; its blur, noise and JPEG quality from the same range as the left's.
         objects: inclusive range of the number of scene objects.
     """
 
