@@ -37,9 +37,11 @@ from tcstereo_cli.io.atomic import atomic_dump, atomic_write
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = [
+    "DEPTH_FILES",
     "DISPARITY_FORMATS",
     "KITTI_PNG_MAX",
     "check_regular",
+    "depth_folder_refusal",
     "disparity_of",
     "file_kind",
     "frame_number",
@@ -56,6 +58,8 @@ __all__ = [
     "read_pfm",
     "read_ply",
     "read_regular",
+    "refuse_a_depth_folder",
+    "sequence_disparity_folder",
     "write_depth",
     "write_disparity",
     "write_disparity_png",
@@ -457,6 +461,8 @@ def write_disparity(stem: str | Path, disp: np.ndarray, formats: Sequence[str] =
 
 
 MAX_DEPTH_PNG_M = 65.535  # the farthest depth a uint16 millimetre PNG holds
+#: what a run's depth files hold (:func:`write_depth`), as messages and the report say it
+DEPTH_FILES = ".npy metres, .png millimetres"
 
 
 def write_depth(stem: str | Path, depth_m: np.ndarray) -> list[Path]:
@@ -608,6 +614,52 @@ def no_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", ".n
             f"{inflect(len(unnumbered), 'has', 'have')} none; rename the maps by the frames they are of")
 
 
+def sequence_disparity_folder(root: str | Path) -> Path | None:
+    """The ground-truth disparity folder of a sequence root, as eval takes ``--gt``: the ``disp/``
+    of a `tcstereo synth` sequence (and of any folder laid out as one); None for a folder without one."""
+    disp = Path(root) / "disp"
+    return disp if disp.is_dir() else None
+
+
+def _as_named(folder: Path, real: Path) -> Path:
+    """``real`` (a resolved folder above ``folder``) as the user wrote it, ``folder``'s parent, when
+    that is it; else ``real``."""
+    return folder.parent if folder.parent.resolve() == real else real
+
+
+def depth_folder_refusal(folder: str | Path) -> str | None:
+    """What to say of ``folder`` when it holds depth maps, which read as disparity would be taken for
+    pixels: the ``depth/`` folder of a ``tcstereo run`` (its record, run.json, beside it:
+    :func:`~tcstereo_cli.run_folder.run_folder_of`; the run's depth, :data:`DEPTH_FILES`, with
+    ``--depth``) or of a sequence root (:func:`sequence_disparity_folder`: a `tcstereo synth`
+    sequence's ``.npy`` metres beside its ``disp/``), links followed; one line naming what it holds
+    and the disparity folder beside it. None for another folder."""
+    from tcstereo_cli.run_folder import run_folder_of  # run_folder reads disparity with this module
+
+    d = Path(folder)
+    run = run_folder_of(d, ("depth",), itself=False)
+    if run is not None:
+        return (f"{d}: the depth maps of the run {run} ({DEPTH_FILES}), not disparity; "
+                f"its disparity maps are in {run / 'disp'} (or give the run folder {run})")
+    real = d.resolve()
+    if real.name != "depth" or sequence_disparity_folder(real.parent) is None:
+        return None
+    root = _as_named(d, real.parent)
+    return (f"{d}: the depth maps (metres) of the sequence {root}, not disparity; its disparity maps are in "
+            f"{root / 'disp'}")
+
+
+def refuse_a_depth_folder(folder: str | Path) -> None:
+    """Refuse a folder of depth maps where disparity maps are read (:func:`depth_folder_refusal`).
+
+    Raises:
+        InputError: ``run/depth: the depth maps of the run run (.npy metres, .png millimetres), not
+            disparity; its disparity maps are in run/disp (or give the run folder run)``.
+    """
+    if (said := depth_folder_refusal(folder)) is not None:
+        raise InputError(said)
+
+
 def _holds_frame_files(folder: Path, suffixes: Sequence[str]) -> bool:
     """Whether ``folder`` holds frame files :func:`list_frame_files` would list (for a hint)."""
     try:
@@ -625,8 +677,10 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
     Returns:
         ``{index: path}`` in increasing index order.
     Raises:
-        InputError: the folder does not exist or is a file; two files of one suffix take the
-            same index (``000012_10.png`` and ``000012_11.png``, ``7.png`` and ``frame_7.png``).
+        InputError: the folder does not exist or is a file; it holds the depth maps of a run or a
+            sequence (:func:`refuse_a_depth_folder`: export-video and eval would draw and score
+            metres as pixels); two files of one suffix take the same index (``000012_10.png`` and
+            ``000012_11.png``, ``7.png`` and ``frame_7.png``).
     """
     d = Path(directory)
     if d.is_file():
@@ -636,6 +690,7 @@ def list_frame_files(directory: str | Path, suffixes: Sequence[str] = (".png", "
         raise InputError(f"{d}: a file, where a folder of frame files is needed{hint}")
     if not d.is_dir():
         raise InputError(f"{d}: folder not found")
+    refuse_a_depth_folder(d)
     wanted = {s.lower() for s in suffixes}
     rank = {s: _PREFERENCE.index(s) if s in _PREFERENCE else len(_PREFERENCE) for s in wanted}
     best: dict[int, Path] = {}
