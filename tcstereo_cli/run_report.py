@@ -15,12 +15,14 @@ import functools
 import json
 import statistics
 from collections.abc import Callable
+from datetime import datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.disparity import DEPTH_FILES
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["REPORT_MD", "RUN_TOOL", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
@@ -159,12 +161,70 @@ def _wh(size: list[int] | None) -> str:
     return "-" if not size else f"{size[1]}x{size[0]}"
 
 
+#: hex digits of a sha256 the report shows
+_SHA_SHOWN = 12
+
+
+def _duration(seconds: float) -> str:
+    """A time the report gives: ``"16.8 ms"`` under a second, else ``"1.7 s"``."""
+    return f"{seconds * 1000.0:.1f} ms" if seconds < 1.0 else f"{seconds:.1f} s"
+
+
+def _wall_seconds(timing: dict[str, Any]) -> int | None:
+    """Seconds from a run's ``started`` to its ``finished`` (run.json ``timing``, ISO times to the
+    second); None when either is missing or no such time."""
+    try:
+        return round((datetime.fromisoformat(timing["finished"]) - datetime.fromisoformat(timing["started"]))
+                     .total_seconds())
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _speed_lines(doc: dict[str, Any], frames: list[dict[str, Any]]) -> list[str]:
+    """The report's speed: the method's time per frame (per_frame ``ms``: the stereo method alone), and
+    the run's wall time, start to finish, when its run.json records both (``timing``)."""
+    ms = [float(f["ms"]) for f in frames]
+    median = statistics.median(ms)
+    lines = [f"Method time per frame (the stereo method alone; reading the frames, writing the files and the "
+             f"video are not counted): median {median:.1f} ms ({1000.0 / median:.2f} frames/s), 90th percentile "
+             f"{float(np.percentile(ms, 90)):.1f} ms, {_duration(sum(ms) / 1000.0)} in all."]
+    wall = _wall_seconds(doc.get("timing") or {})
+    if wall is not None:
+        took = "under 1 s" if wall == 0 else f"{wall} s ({len(frames) / wall:.2f} frames/s)"
+        lines.append(f"Wall time of the run: {took} from its start to its finish (run.json timing, to the second; "
+                     "a run resumed with --resume counts from its first start).")
+    return lines
+
+
+def _video_row(video: Any) -> list[tuple[str, str]]:
+    """The report's row on the run's preview video (run.json ``video``: its file, colour map, range and
+    frames); none without one."""
+    if not isinstance(video, dict):
+        return []
+    from tcstereo_cli.viz import format_range
+
+    said = [f"`{video.get('path')}`"]
+    if video.get("colormap"):
+        said.append(f"{video['colormap']} colour map")
+    span = video.get("range")
+    if isinstance(span, list) and len(span) == 2 and all(isinstance(v, (int, float)) for v in span):
+        said.append(f"range {format_range(float(span[0]), float(span[1]))} px")
+    if isinstance(video.get("frames"), int):
+        said.append(plural(video["frames"], "frame"))
+    if video.get("by"):
+        said.append(f"by {video['by']}")
+    return [("video", ", ".join(said))]
+
+
 def _method_line(method: dict[str, Any]) -> str:
     desc = method.get("description") or {}
     parts = [str(method.get("name"))]
     weights = desc.get("weights") or {}
     if weights:
-        parts.append(f"{weights.get('preset')} weights {str(weights.get('sha256', ''))[:12]}")
+        sha = weights.get("sha256")
+        named = " ".join(str(p) for p in (weights.get("preset"), "weights") if p)
+        # the hash of the tensors the file records (describe_weights), a prefix to tell weights apart
+        parts.append(named + (f" (tensors' sha256 {str(sha)[:_SHA_SHOWN]}…)" if sha else ""))
     if desc.get("iters") is not None:
         parts.append(plural(int(desc["iters"]), "iteration"))
     if desc.get("precision"):
@@ -272,17 +332,14 @@ def render_run_report(doc: dict[str, Any]) -> str:
         ("method", _method_line(s["method"])),
         ("poses", _poses_line(doc)),
         ("started / finished", f"{doc['timing'].get('started')} / {doc['timing'].get('finished') or '-'}"),
+        *_video_row(doc.get("video")),
     ]
     lines = [f"# tcstereo run, {len(frames)} of {plural(fr['count'], 'frame')}", "", "| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in rows]
     if doc.get("warnings"):
         lines += ["", "## Warnings", "", *(f"- {w}" for w in doc["warnings"])]
     if frames:
-        ms = [float(f["ms"]) for f in frames]
-        median = statistics.median(ms)
-        lines += ["", "## Speed", "",
-                  f"Method time per frame: median {median:.1f} ms ({1000.0 / median:.2f} frames/s), "
-                  f"90th percentile {float(np.percentile(ms, 90)):.1f} ms, {sum(ms) / 1000.0:.1f} s in all."]
+        lines += ["", "## Speed", "", *_speed_lines(doc, frames)]
         pose_ms = [float(f["pose_ms"]) for f in frames[1:] if "pose_ms" in f]
         if pose_ms:
             lines.append(f"Pose estimate per frame: median {statistics.median(pose_ms):.1f} ms.")
@@ -304,7 +361,7 @@ def render_run_report(doc: dict[str, Any]) -> str:
     outputs = s["outputs"]
     files = [f"`disp/` ({', '.join(outputs['formats'])})"]
     if outputs.get("depth"):
-        files.append("`depth/` (.npy metres, .png millimetres)")
+        files.append(f"`depth/` ({DEPTH_FILES})")
     if outputs.get("rgb"):
         files.append("`rgb/` (the processed left frames)")
     if outputs.get("ply"):

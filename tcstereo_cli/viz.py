@@ -18,6 +18,7 @@ black through blue, red, magenta, green, cyan and yellow to white).
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -40,7 +41,9 @@ __all__ = [
     "error_bar",
     "error_map",
     "figure_png",
+    "format_range",
     "format_value",
+    "format_values",
     "robust_range",
     "valid_disparity",
 ]
@@ -106,6 +109,11 @@ def valid_disparity(disp: np.ndarray) -> np.ndarray:
     """The valid pixels of a disparity map (finite and ``> 0``), bool, of its shape."""
     d = np.asarray(disp)
     return np.isfinite(d) & (d > 0)
+
+
+def _span(vmin: float, vmax: float) -> float:
+    """``vmax - vmin``, halved first so that numpy's floats do not overflow (inf past the largest float)."""
+    return 2.0 * (0.5 * float(vmax) - 0.5 * float(vmin))
 
 
 def _fraction(values: np.ndarray | float, vmin: float, vmax: float) -> np.ndarray:
@@ -219,17 +227,64 @@ class ColourScale:
     label: str = "disp [px]"
 
 
-def format_value(value: float, decimals: int) -> str:
-    """``value`` with ``decimals`` digits after the point (``"12.5"``), or in ``%g`` form from a
-    magnitude of a million (``"-1e+308"``), which would otherwise take hundreds of digits."""
+def format_value(value: float, decimals: int, significant: int = 6) -> str:
+    """``value`` with ``decimals`` digits after the point (``"12.5"``), or from a magnitude of a
+    million, which would otherwise take hundreds of digits, in ``%g`` form with ``significant``
+    digits (``"-1e+308"``; ``"1000000.2"`` with 8)."""
     if abs(value) < _FIXED_POINT_BELOW:
         return f"{value:.{decimals}f}"
-    return f"{value:g}"
+    return f"{value:.{significant}g}"
 
 
-def _format_tick(v: float, span: float) -> str:
-    """A colour bar's tick value, with as many decimals as a range of ``span`` needs."""
-    return format_value(v, 0 if span >= 20 else 1 if span >= 2 else 2)
+#: the most digits :func:`format_values` gives a label, after the point or in all: a float holds 17
+_MOST_DIGITS = 17
+
+
+def _digits_below_one(step: float) -> int:
+    """Decimals that tell apart values ``step`` apart (``10 ** -decimals <= step``): 0 from a step of
+    1, 1 from 0.1, 3 for 0.002; 0 for a step that is not a finite positive number."""
+    if not (math.isfinite(step) and step > 0):
+        return 0
+    return max(0, math.ceil(-math.log10(step) - 1e-9))  # a hair under, so that 0.1 needs 1, not 2
+
+
+def _significant_digits(values: Sequence[float], step: float) -> int:
+    """Significant digits that tell apart values ``step`` apart, of the magnitude of the largest of
+    ``values``: 8 for 1000000.2 beside 1000000.4 (a step of 0.2), 1 for -1e308 beside -6e307."""
+    top = max((abs(v) for v in values), default=0.0)
+    if top == 0 or not math.isfinite(top):
+        return 1
+    step_exp = math.floor(math.log10(step)) if math.isfinite(step) and step > 0 else math.floor(math.log10(top))
+    return int(np.clip(math.floor(math.log10(top)) - step_exp + 1, 1, _MOST_DIGITS))
+
+
+def format_values(values: Sequence[float], step: float, min_decimals: int = 0) -> list[str]:
+    """Labels of ``values`` (a colour bar's ticks, the two ends of a range) that lie ``step`` or more
+    apart, written by one rule: with the decimals the step needs (``0.000, 0.002, 0.004`` for ticks
+    0.002 apart; at least ``min_decimals``), from a magnitude of a million with the significant
+    digits it needs (``1000000, 1000000.2``; ``-1e+308``) (:func:`format_value`). Where rounding
+    still writes two values alike, a digit more is given until they differ, or a float holds no more.
+    ``-0`` is written ``0``."""
+    decimals = max(min_decimals, _digits_below_one(step))
+    significant = _significant_digits(values, step)
+    while True:
+        labels = [format_value(float(v), decimals, significant) for v in values]
+        labels = [text.lstrip("-") if float(text) == 0 else text for text in labels]
+        distinct = len(set(labels)) == len(set(float(v) for v in values))
+        if distinct or (decimals >= _MOST_DIGITS and significant >= _MOST_DIGITS):
+            return labels
+        decimals, significant = min(decimals + 1, _MOST_DIGITS), min(significant + 1, _MOST_DIGITS)
+
+
+#: a range's ends are written to a tenth of its span (:func:`format_range`)
+_RANGE_PARTS = 10
+
+
+def format_range(vmin: float, vmax: float) -> str:
+    """``"vmin..vmax"`` as the commands and reports say a colour range (``"2.6..47.4"``,
+    ``"0.000..0.010"``, ``"1000000..1000001"``): :func:`format_values` to a tenth of the span, with
+    at least one decimal."""
+    return "..".join(format_values([vmin, vmax], _span(vmin, vmax) / _RANGE_PARTS, min_decimals=1))
 
 
 @dataclass(frozen=True)
@@ -285,9 +340,9 @@ def _colour_bar_cached(height: int, vmin: float, vmax: float, cmap: str, label: 
     lay = _bar_layout(height)
     n_ticks = int(np.clip(lay.strip_h // (3 * lay.text_h), 2, 6))
     fractions = np.linspace(0.0, 1.0, n_ticks)
-    span = 2.0 * (0.5 * vmax - 0.5 * vmin)  # inf past the largest float: ticks then in %g form
+    step = _span(vmin, vmax) / (n_ticks - 1)  # inf past the largest float: ticks then in %g form
     values = (1.0 - fractions) * vmin + fractions * vmax  # no overflow, unlike vmin + f * (vmax - vmin)
-    ticks = [(float(f), _format_tick(float(v), span)) for f, v in zip(fractions, values)]
+    ticks = list(zip(fractions.tolist(), format_values(values.tolist(), step)))
     colours = colormap_lut(cmap)[_lut_entries(np.linspace(1.0, 0.0, lay.strip_h))]
     return _draw_bar(height, label, colours, ticks)
 
