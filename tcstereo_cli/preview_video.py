@@ -26,8 +26,8 @@ from tcstereo_cli.viz import (
 )
 from tcstereo_cli.wording import plural
 
-__all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "rate_of_times", "render_disparity_video",
-           "source_fps"]
+__all__ = ["DEFAULT_FPS", "ProgressCallback", "VideoResult", "index_stride", "preview_fps", "rate_of_times",
+           "render_disparity_video", "source_fps"]
 
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(phase, done, total)``; phase is ``"replay"``, ``"frames"`` or ``"video"``."""
@@ -54,14 +54,31 @@ def source_fps(source: FrameSource, stride: int) -> float:
     return rate_of_times(source.timestamps, stride)
 
 
-def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -> float:
+def _times_rate(times: Sequence[float] | np.ndarray | None, stride: int) -> float | None:
     """Frames per second of every ``stride``-th of frames at increasing ``times`` (seconds), from
-    their median interval; :data:`DEFAULT_FPS` for fewer than two times."""
+    their median interval; None for fewer than two times, or times that do not increase."""
     if times is not None and len(times) > 1:
         dt = float(np.median(np.diff(np.asarray(times, dtype=np.float64))))
         if dt > 0:
             return 1.0 / (dt * stride)
-    return DEFAULT_FPS
+    return None
+
+
+def rate_of_times(times: Sequence[float] | np.ndarray | None, stride: int = 1) -> float:
+    """Frames per second of every ``stride``-th of frames at increasing ``times`` (seconds), from
+    their median interval; :data:`DEFAULT_FPS` for fewer than two times."""
+    rate = _times_rate(times, stride)
+    return DEFAULT_FPS if rate is None else rate
+
+
+def preview_fps(left: FrameSource | None, stride: int, recorded_times: Sequence[float] | None) -> float:
+    """The frame rate of a preview video when none is asked for (``export-video`` without
+    ``--fps``): that of every ``stride``-th frame of the ``left`` frames shown, from their own times
+    (a video's, or those in its files' names); without such times (numbered images, or no
+    ``left``), that of ``recorded_times`` (seconds, increasing: the times a run recorded of the
+    frames shown, already every ``stride``-th); else :data:`DEFAULT_FPS`."""
+    own = _times_rate(left.timestamps, stride) if left is not None else None
+    return own if own is not None else rate_of_times(recorded_times)
 
 
 def index_stride(indices: Sequence[int]) -> int:

@@ -24,7 +24,8 @@ from tcstereo_cli.cli.outputs import (
     finished_frame_files, frame_list, refuse_a_run_path_as_output, refuse_an_existing_output, warn,
 )
 from tcstereo_cli.errors import InputError
-from tcstereo_cli.viz import COLORMAPS, format_value
+from tcstereo_cli.io.video import MAX_FPS, MIN_FPS
+from tcstereo_cli.viz import COLORMAPS, format_range
 from tcstereo_cli.wording import inflect, plural
 
 if TYPE_CHECKING:
@@ -225,8 +226,11 @@ def _open_left_of_run_frames(
 
 def _ground_truth_folder(gt_dir: Path) -> Path:
     """The folder of ground-truth maps ``--gt`` names: a sequence's ``disp/`` (a `tcstereo synth`
-    folder, as eval takes it), else ``gt_dir`` itself."""
-    return gt_dir / "disp" if (gt_dir / "disp").is_dir() else gt_dir
+    folder, as eval takes it: :func:`~tcstereo_cli.io.disparity.sequence_disparity_folder`), else
+    ``gt_dir`` itself."""
+    from tcstereo_cli.io.disparity import sequence_disparity_folder
+
+    return sequence_disparity_folder(gt_dir) or gt_dir
 
 
 def _paired_ground_truth(folder: Path, numbers: Mapping[int, int]) -> dict[int, Path]:
@@ -317,12 +321,14 @@ def _warn_of_empty_maps(video: VideoResult, folder: Path, files: Mapping[int, Pa
               help=f"Colour map (default: that of a run's own disparity.mp4, else {_DEFAULT_COLORMAP}).")
 @click.option("--range", "value_range", default=None, callback=_parse_range,
               help="Fixed colour range MIN,MAX in pixels (default: 1st-99th percentile of the whole sequence).")
-@click.option("--fps", type=FiniteFloatRange(min=0, min_open=True), default=None,
-              help="Frame rate (default: that of the left frames shown, as the run's own video has it, over "
-                   "the run's --stride; without them, that of the frame times a run recorded; else 10).")
+@click.option("--fps", type=FiniteFloatRange(min=MIN_FPS, max=MAX_FPS, max_open=True), default=None,
+              help="Frame rate (default: that of the left frames shown, from their own times (a video's, "
+                   "time-named images') over the run's --stride, as the run's own video has it; without such "
+                   "times, that of the frame times a run recorded; else 10).")
 @click.option("--layout", type=click.Choice(["side", "stack", "disp"]), default=None,
               help="side: left | disparity; stack: left above disparity; disp: disparity only, which takes "
-              "no --left (default: side with --left, else disp).")
+              "no --left (default: side with --left, or for a `tcstereo run` folder whose left input still "
+              "exists, beside that input; else disp).")
 @click.option("--gt", "gt_dir", type=NonEmptyPath(file_okay=False, path_type=Path), default=None,
               help="Ground-truth disparity folder, or a `tcstereo synth` sequence (its disp/): adds an error "
                    "panel (|pred - gt|, log colour scale) with its legend.")
@@ -344,7 +350,7 @@ def command(
     folder or its disp/) as a video with one colour range for all frames and a colour bar."""
     from tcstereo_cli.evaluation import frame_files
     from tcstereo_cli.io.disparity import no_frame_files
-    from tcstereo_cli.preview_video import index_stride, rate_of_times, render_disparity_video, source_fps
+    from tcstereo_cli.preview_video import index_stride, preview_fps, render_disparity_video
     from tcstereo_cli.run_folder import VIDEO_FILE, FolderLock, record_run_video, run_folder_of
     from tcstereo_cli.run_report import read_run_frame_times, read_run_settings
 
@@ -391,11 +397,10 @@ def command(
     gt_files = _paired_ground_truth(_ground_truth_folder(gt_dir), numbers) if gt_dir is not None else None
     inputs = [*files.values(), *(gt_files or {}).values(), *([Path(left_path)] if left_path is not None else [])]
     _check_output(out_path, run, inputs, overwrite)
-    if fps is None and left is not None:  # the frames shown are every stride-th: the run's, or the files' step
+    if fps is None:  # the left frames' own times, else those a run recorded, else DEFAULT_FPS
+        # the frames shown are every stride-th: the run's, or the files' step
         stride = int(settings.get("frames", {}).get("stride", 1)) if settings is not None else index_stride(list(files))
-        fps = source_fps(left, stride)
-    elif fps is None:  # a run's frames without its inputs: the times it recorded, else DEFAULT_FPS
-        fps = rate_of_times(sorted(read_run_frame_times(run).values()) if run is not None else None)
+        fps = preview_fps(left, stride, sorted(read_run_frame_times(run).values()) if run is not None else None)
     own = run is not None and out_path.resolve() == (run / VIDEO_FILE).resolve()  # the run's preview video
     with FolderLock(run) if own else contextlib.nullcontext(), progress_reporter(quiet) as progress:
         video = render_disparity_video(
@@ -414,5 +419,5 @@ def command(
             record_run_video(run, {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
                                    "colormap": colormap, "layout": layout, "by": "export-video"})
     _warn_of_empty_maps(video, folder, files, value_range is not None)
-    click.echo(f"{video.path}: {plural(video.n_frames, 'frame')}, range {format_value(video.vmin, 1)}.."
-               f"{format_value(video.vmax, 1)} px, {colormap}")
+    click.echo(f"{video.path}: {plural(video.n_frames, 'frame')}, range {format_range(video.vmin, video.vmax)} px, "
+               f"{colormap}")

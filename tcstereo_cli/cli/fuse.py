@@ -342,8 +342,10 @@ def _check_points_left(fusion: VoxelFusion, n_files: int) -> None:
 def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: int, overwrite: bool,
             quiet: bool) -> None:
     """Fuse point clouds in one world frame into OUT: the per-frame clouds of a `tcstereo run`
-    folder made with --ply --ply-frame world, folders of .ply files, or .ply files. Each voxel
-    reached by --min-frames clouds becomes one point, at the mean position with the mean colour.
+    folder made with --ply --ply-frame world, folders of .ply files, or .ply files, each a binary
+    little-endian PLY (as tcstereo run --ply writes them; ASCII and big-endian PLY are refused).
+    Each voxel reached by --min-frames clouds becomes one point, at the mean position with the
+    mean colour.
 
     The clouds hold no camera positions, so fuse has no depth limit: the far points of tiny
     disparities (kilometres away in KITTI-like SGBM clouds) shift with each camera position

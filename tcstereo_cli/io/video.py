@@ -35,8 +35,8 @@ from tcstereo_cli.errors import InputError, OutputError, TcstereoError
 from tcstereo_cli.io.atomic import atomic_path
 from tcstereo_cli.io.disparity import check_regular
 
-__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_exit", "ffmpeg_failure", "probe_video",
-           "read_video_frames"]
+__all__ = ["MAX_FPS", "MIN_FPS", "VIDEO_SUFFIXES", "VideoInfo", "VideoWriter", "ffmpeg_exe", "ffmpeg_exit",
+           "ffmpeg_failure", "probe_video", "read_video_frames"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".ts", ".webm")
 
@@ -430,6 +430,15 @@ class _Encoder:
             self._log = None
 
 
+#: the slowest frame rate a video is written at when one is asked for (``export-video --fps``): a
+#: frame each 1000 s; ffmpeg's MP4 muxer fails from about 1e-5 fps
+MIN_FPS = 0.001
+#: the frame rates a video is written at when one is asked for lie below this: ffmpeg gives a rate
+#: of whole thousands as ``1k fps``, which :func:`probe_video` reads back as 0 fps, and a preview
+#: shown faster than a thousand frames a second is a typo (``--fps 1e9`` wrote a "1001k fps" file)
+MAX_FPS = 1000.0
+
+
 class VideoWriter:
     """Write RGB uint8 frames to an mp4 file (H.264, yuv420p), atomically.
 
@@ -440,8 +449,9 @@ class VideoWriter:
     as they are and encoded as yuv444p instead (H.264 High 4:4:4, which fewer
     players show, but which reads back at the frames' size). Nothing appears at ``path`` until :meth:`close` (or the
     end of the ``with`` block) succeeds; on an exception the partial file is
-    removed. A writer given no frames writes no file. What ffmpeg logs is shown
-    nowhere: a failure is an :class:`OutputError` naming its reason.
+    removed. A writer given no frames writes no file. The file's index (``moov``) comes before
+    its frames (``mdat``), so that it plays on the web while it downloads. What ffmpeg logs is
+    shown nowhere: a failure is an :class:`OutputError` naming its reason.
 
     Example:
         >>> with VideoWriter(out_dir / "disparity.mp4", fps=10) as vw:  # doctest: +SKIP
@@ -484,8 +494,9 @@ class VideoWriter:
             self._abort(exc_type, exc, tb)
 
     def _command(self, tmp: Path, h: int, w: int) -> list[str]:
-        """ffmpeg's command line: the options ``imageio_ffmpeg.write_frames`` gives (so the bytes
-        are those it wrote), its log tagged with levels, and the temporary as an absolute path
+        """ffmpeg's command line: the options ``imageio_ffmpeg.write_frames`` gives, ``-movflags
+        +faststart`` (the index, ``moov``, before the frames, ``mdat``, so that a browser plays the
+        file while it downloads), its log tagged with levels, and the temporary as an absolute path
         (:func:`_ffmpeg_path`: ``-o -out`` was taken for an option)."""
         odd = bool(h % 2 or w % 2)
         pix_fmt = "yuv444p" if odd and self.exact_size else "yuv420p"
@@ -493,7 +504,8 @@ class VideoWriter:
         fps = Fraction(self.fps).limit_denominator()
         return [ffmpeg_exe(), "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w + self._pad[1]}x{h + self._pad[0]}",
                 "-pix_fmt", "rgb24", "-r", str(fps), "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", pix_fmt,
-                "-crf", str(int((1 - self.quality / 10.0) * 51)), "-loglevel", "level+warning", _ffmpeg_path(tmp)]
+                "-crf", str(int((1 - self.quality / 10.0) * 51)), "-movflags", "+faststart",
+                "-loglevel", "level+warning", _ffmpeg_path(tmp)]
 
     def _start(self, h: int, w: int) -> None:
         ffmpeg_exe()
