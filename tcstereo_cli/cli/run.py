@@ -32,7 +32,7 @@ from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
 from tcstereo_cli.methods.sgbm import MAX_BLOCK_SIZE
 from tcstereo_cli.wording import plural
-from tcstereo_cli.viz import COLORMAPS
+from tcstereo_cli.viz import COLORMAPS, format_range
 
 
 def _parse_topics(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, ...] | None:
@@ -329,7 +329,7 @@ def command(
         click.echo(f"fallbacks: {fell}")
     if result.video is not None:
         kept = ", kept: it shows every frame" if result.video_kept else ""
-        click.echo(f"video:     {result.video.path} (range {result.video.vmin:.1f}..{result.video.vmax:.1f} px{kept})")
+        click.echo(f"video:     {result.video.path} (range {format_range(result.video.vmin, result.video.vmax)} px{kept})")
     unchanged = " (unchanged: the run was complete)" if result.unchanged else ""
     click.echo(f"run.json:  {result.run_json}{unchanged}")
     click.echo(f"report:    {result.report}{unchanged}")
