@@ -60,13 +60,25 @@ times) refuses an input replaced since, naming the first frame file modified sin
 (a run recorded without it is not compared on it). Finished frames are not written
 again, if each of their files is whole (:func:`~tcstereo_cli.run_folder.frame_is_whole`: the disparity
 in every format, depth, cloud and left frame the settings call for): a frame that lost one since is
-redone. For a *temporal* method the state at the resume point depends on every
-earlier frame, so the method is **replayed from the first frame** without
-writing anything: this is exact for a deterministic method (the resumed
-outputs are the files an uninterrupted run writes) at the cost of one method
-step per finished frame. Storing the state instead would need every method to
-serialise its (possibly GPU) state exactly; the replay needs nothing. A
-per-frame method (``temporal = False``, e.g. SGBM) skips the finished frames.
+redone. For a *temporal* method the state after a frame depends on every earlier frame, so the run
+saves what its frame loop carries from frame to frame as its *resume point*, ``.resume_state.pt``
+(:mod:`~tcstereo_cli.resume_point`): the method's state (through its ``save_state``, the network's
+tensors), with ``--poses auto`` the trajectory and the previous frame's images and disparity, the
+pose file's check and its verdict, the largest disparity written to PNG. It is saved after a rewrite
+of ``run.json`` (so that its frame is on record) at most every 10 s and for under 2 % of the run's time
+(:class:`~tcstereo_cli.resume_point.ResumePointSaves`), and whenever the run stops (Ctrl-C, SIGTERM, an
+error), of the last frame it finished; a run that completes removes it, and so does ``--overwrite``. A
+resume whose point fits the run (of its settings, the same tcstereo and format version, after a frame
+on record whose frames before it are all whole: :meth:`~tcstereo_cli.resume_point.ResumePoint.fits`)
+restores it, binding the network's state to the network built now (its ``load_state``, which checks
+the weights' hash and options the state records) only then, and goes on at the frame after it,
+replaying only the frames recorded after it: the resumed outputs are the files an uninterrupted run
+writes. Without one (none saved yet, a frame before it redone, a method that cannot save its state)
+the method is **replayed from the first frame** without writing anything, which is exact for a
+deterministic method at the cost of one method step per finished frame; a point that is damaged, of
+another version or of other settings is said so to ``warn`` (not recorded in ``run.json``: the run's
+files do not depend on it). A per-frame method (``temporal = False``, e.g. SGBM) skips the finished
+frames.
 
 Poses estimated online (``auto_poses=True``, ``--poses auto``): for every
 frame after the first, :class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`
@@ -88,9 +100,9 @@ itself (``"info": {"fallback": true, "temporal": false, ...}``, temporal methods
 at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically; TUM
 timestamps are the frames' own: a video's index / frame rate, the times in the names
 of images named by time or a bag's stamps, else index / 10). The estimate needs every
-earlier disparity, so with auto poses *every* method, temporal or not, is
-replayed from the first frame on resume; the resumed trajectory and outputs are
-those of an uninterrupted run.
+earlier disparity, so with auto poses *every* method, temporal or not, goes on from the resume
+point (which holds the trajectory and the previous frame) or, without one, is replayed from the
+first frame on resume; the resumed trajectory and outputs are those of an uninterrupted run.
 
 Without ``resume`` the run needs an ``out_dir`` that holds none of the names above. A
 folder that holds an earlier run (its ``run.json``, which says ``"tool": "tcstereo"``) is refused
@@ -141,7 +153,7 @@ import math
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -174,10 +186,13 @@ from tcstereo_cli.methods.registry import StereoMethod, create_method, get_metho
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
+from tcstereo_cli.resume_point import (
+    FrameMark, ResumePoint, ResumePointSaves, read_resume_point, record_sha256, remove_resume_point, settings_sha256,
+)
 from tcstereo_cli.run_folder import (
-    RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file, first_difference,
-    frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json, remove_earlier_run,
-    temporaries, utc_now,
+    RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file,
+    first_difference, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json,
+    remove_earlier_run, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -883,6 +898,79 @@ def _frame_info(info: dict[str, Any], restarted: bool) -> dict[str, Any]:
     return {**found, "temporal": False, "fallback": True} if restarted else found
 
 
+def _saves_its_state(method: StereoMethod) -> bool:
+    """Whether a resume point can hold what ``method`` carries from frame to frame: a per-frame
+    method carries nothing, a temporal one needs ``save_state`` and ``load_state``
+    (:class:`~tcstereo_cli.methods.registry.StereoMethod`)."""
+    return not getattr(method, "temporal", True) or (hasattr(method, "save_state") and hasattr(method, "load_state"))
+
+
+def _frame_mark(index: int, position: int, record: dict[str, Any], state: Any, online: OnlinePoses | None,
+                pose_check: PoseFileCheck | None, dropped: dict[str, Any] | None,
+                png_peak: tuple[float, int]) -> FrameMark:
+    """What the frame loop carries after input frame ``index`` (at ``position`` among the run's frames,
+    recorded as ``record``), held without a copy until a resume point is saved of it."""
+    return FrameMark(frame=index, position=position, record_sha256=record_sha256(record), state=state,
+                     online=None if online is None else online.mark(),
+                     pose_check=None if pose_check is None else pose_check.to_dict(), dropped=dropped,
+                     png_peak=png_peak)
+
+
+def _resume_point(mark: FrameMark, method: StereoMethod, online: OnlinePoses | None,
+                  settings_digest: str) -> ResumePoint:
+    """The resume point of the frame of ``mark``, of a run of settings ``settings_digest``
+    (:func:`~tcstereo_cli.resume_point.settings_sha256`): the method's state as its ``save_state``
+    gives it (none for a per-frame method), ``online`` (the run's, whose mark ``mark`` holds) as it
+    stood then."""
+    temporal = getattr(method, "temporal", True)
+    return ResumePoint(frame=mark.frame, position=mark.position, settings_sha256=settings_digest,
+                       record_sha256=mark.record_sha256,
+                       method=method.save_state(mark.state) if temporal else None,  # type: ignore[attr-defined]
+                       online=None if online is None or mark.online is None else online.to_dict(mark.online),
+                       pose_check=mark.pose_check, dropped=mark.dropped, png_peak=mark.png_peak)
+
+
+@dataclass(frozen=True)
+class _Restored:
+    """The frame loop's state as a resume point restored it: the point, the method's state, the online
+    poses (``--poses auto``) and the pose file's check (None where the run has none)."""
+
+    point: ResumePoint
+    state: Any
+    online: OnlinePoses | None
+    pose_check: PoseFileCheck | None
+
+
+def _restored(path: Path, settings_digests: Collection[str], method: StereoMethod, calib: StereoCalibration | None,
+              online_used: bool, check_used: bool, dropped: dict[str, Any] | None, indices: list[int],
+              per_frame: dict[int, dict[str, Any]], warn: Callable[[str], None] | None) -> _Restored | None:
+    """The loop's state from the resume point at ``path`` when it continues this run: of its settings
+    (one of ``settings_digests``, :func:`~tcstereo_cli.resume_point.settings_sha256` of the settings
+    on record and of this call's, which ``--resume`` found the same), after a frame on record whose
+    frames before are all whole (:meth:`~tcstereo_cli.resume_point.ResumePoint.fits`), with the pose
+    file's fate (``dropped``, as the run's record says) decided alike. Only then is the method's state
+    bound to ``method``'s network (its ``load_state``, which checks the network the state records).
+    None otherwise: the run replays from its first frame. A file that is no point of this run
+    (damaged, cut short, of another version or other settings, a state the method refuses) is said so
+    to ``warn``; a point that a frame lost before it makes stale, or none at all, is not worth a word."""
+    point, why = read_resume_point(path)
+    if point is not None and point.settings_sha256 not in settings_digests:
+        point, why = None, "it was saved by a run of other settings"
+    if point is not None and point.fits(indices, per_frame) and point.dropped == dropped:
+        try:
+            temporal = getattr(method, "temporal", True)
+            state = method.load_state(point.method) if temporal else method.init_state()  # type: ignore[attr-defined]
+            online = OnlinePoses.from_dict(calib, point.online) if online_used and calib is not None else None
+            check = PoseFileCheck.from_dict(calib, point.pose_check) if check_used and calib is not None else None
+            return _Restored(point, state, online, check)
+        except ValueError as err:  # InputError too: a state the method refuses
+            why = str(err)
+    if why and warn is not None:
+        warn(f"the resume point {path} is not used ({why}): the finished frames are replayed from frame "
+             f"{indices[0]} to rebuild the state the run carries")
+    return None
+
+
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
     d = np.asarray(disp)
     if d.shape != size_hw:
@@ -908,7 +996,8 @@ def run_sequence(
             (:func:`~tcstereo_cli.geometry.row_check.row_warnings`) before the method sees it, with a pose
             file's doubts as they arise, and with frames clipped by the range of 16-bit samples and
             frames without any valid disparity (:func:`empty_frame_warnings`) after the last; the
-            warnings are also recorded in ``run.json["warnings"]``.
+            warnings are also recorded in ``run.json["warnings"]``, but for that of a resume point a
+            ``--resume`` cannot use (damaged, of another version or other settings), said as it starts.
     Returns:
         :class:`RunResult`.
     Raises:
@@ -1107,8 +1196,12 @@ def run_sequence(
             turn = rect is not None and online is not None
             cloud_world = invert_pose(make_pose(rect.R1, np.zeros(3))) if turn else np.eye(4)
         temporal = bool(getattr(method, "temporal", True))
-        # auto poses need every earlier disparity, so every method then replays from the first frame
+        # auto poses need every earlier disparity, so every method then replays from the first frame, or
+        # goes on from the resume point that saved what the loop carries (the method's state, the poses')
         replay_all = temporal or online is not None
+        points = ResumePointSaves(config.out_dir / RESUME_POINT) if replay_all and _saves_its_state(method) else None
+        settings_digest = settings_sha256(settings)
+        mark: FrameMark | None = None  # what the loop carried after the last frame it finished
         written: list[int] = []
         replayed = 0
         pose_files: tuple[Path, Path] | None = None
@@ -1118,8 +1211,17 @@ def run_sequence(
                 # replaying methods start at the first frame (rebuilding their state); others at the first missing one
                 first = indices[0] if replay_all else todo[0]
                 state = method.init_state()
+                restored = None if points is None or previous is None else _restored(
+                    config.out_dir / RESUME_POINT, {settings_sha256(previous["settings"]), settings_digest}, method,
+                    calib, online is not None, pose_check is not None, dropped, indices, per_frame, warn)
+                if restored is not None:  # the frames up to its frame are neither run nor replayed
+                    state, online, pose_check = restored.state, restored.online, restored.pose_check
+                    png_peak, points.saved = restored.point.png_peak, restored.point.frame  # type: ignore[union-attr]
+                    after = restored.point.position + 1
+                    first = indices[after] if after < len(indices) else stop
+                to_replay = sum(1 for k in per_frame if k >= first) if replay_all else 0
                 pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
-                for (i, img_l), (_, img_r) in pairs:
+                for position, ((i, img_l), (_, img_r)) in enumerate(pairs, (first - indices[0]) // config.stride):
                     if not replay_all and i in per_frame:
                         continue
                     views = (img_l, img_r)
@@ -1170,8 +1272,10 @@ def run_sequence(
                         pose_check.remember(i, img_l, img_r, disp, pose)
                     if i in per_frame:  # replayed only to rebuild the state
                         replayed += 1
+                        if points is not None:
+                            mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak)
                         if progress is not None:
-                            progress("replay", replayed, len(per_frame))
+                            progress("replay", replayed, to_replay)
                         continue
                     if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
                         _remove_stale_video(config, doc, warn)
@@ -1201,7 +1305,11 @@ def run_sequence(
                     written.append(i)
                     cleanup.frame_finished()
                     writing = None
-                    updates.frame_done(doc, per_frame)
+                    if points is not None:
+                        mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak)
+                    # a resume point names a frame run.json records: saved (when due) only as the record is rewritten
+                    if updates.frame_done(doc, per_frame) and points is not None and mark is not None and points.due():
+                        points.save(_resume_point(mark, method, online, settings_digest))
                     if progress is not None:
                         progress("frames", len(per_frame), len(indices))
                 if online is not None:
@@ -1252,6 +1360,7 @@ def run_sequence(
                 updates.record(doc, per_frame)
                 report = write_run_report(config.out_dir, doc)
                 updates.write(doc, per_frame)  # within the try: stopped here, the record says what is done
+                remove_resume_point(config.out_dir / RESUME_POINT)  # complete: nothing is left to resume
         except BaseException as err:
             if unchanged:  # nothing was written: the complete run's record stays right
                 raise
@@ -1270,6 +1379,11 @@ def run_sequence(
                 updates.write(doc, per_frame)
             except OutputError:
                 pass  # the original fault (e.g. a full disk) matters more
+            if points is not None and mark is not None and points.saved != mark.frame:
+                try:  # the state after the last frame finished (and now on record), for --resume to go on from
+                    points.save(_resume_point(mark, method, online, settings_digest))
+                except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
+                    pass
             try:
                 if (config.out_dir / REPORT_MD).is_file():  # one written now, or the earlier run's: it said complete
                     write_run_report(config.out_dir, doc)

@@ -30,7 +30,8 @@ from tcstereo_cli.io.atomic import atomic_write, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_report
 
-__all__ = ["POSE_FILES", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup", "FolderLock",
+__all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
+           "FolderLock",
            "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
            "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of", "run_record",
            "runs_holding", "temporaries", "utc_now"]
@@ -42,6 +43,10 @@ RUN_SUBFOLDERS = ("disp", "depth", "ply", "rgb")
 #: the trajectory a ``--poses auto`` run writes
 POSE_FILES = ("poses_tum.txt", "poses_kitti.txt")
 RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, *POSE_FILES)
+#: the resume point of an unfinished run (:mod:`~tcstereo_cli.resume_point`): hidden, and the run's only
+#: beside its ``run.json`` (a folder holding it alone holds no run, so it is none of :data:`RUN_FILES`,
+#: which a new run refuses to start among); ``--overwrite`` removes it with the earlier run's files
+RESUME_POINT = ".resume_state.pt"
 
 
 class FolderLock:
@@ -140,10 +145,10 @@ def run_record(path: Path) -> tuple[dict[str, Any] | None, str]:
 
 def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
     """The files of the run whose record (``out_dir/run.json``) is ``doc``: what its settings had it
-    write, for the frames it was to run, and the temporaries a killed run left, each once (a record
-    may name a file twice: a format listed twice, a pose file named as another of its files); other
-    files stay, and so do names a record edited by hand gives outside :data:`RUN_FILES` and the
-    formats a run writes.
+    write, for the frames it was to run, its :data:`RESUME_POINT`, and the temporaries a killed run
+    left, each once (a record may name a file twice: a format listed twice, a pose file named as
+    another of its files); other files stay, and so do names a record edited by hand gives outside
+    :data:`RUN_FILES` and the formats a run writes.
 
     Raises:
         OutputError: the record does not say what its run wrote (its settings cannot be read): no
@@ -159,7 +164,7 @@ def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
         if (doc["settings"].get("poses") or {}).get("source") == "auto":  # written before the record names them
             named += list(POSE_FILES)
         files = [RUN_JSON, REPORT_MD, *([VIDEO_FILE] if doc.get("video") or _wrote_a_video(doc) else []),
-                 *(name for name in named if name in RUN_FILES)]
+                 *(name for name in named if name in RUN_FILES), RESUME_POINT]
         found = [out_dir / name for name in files if (out_dir / name).is_file()]
         found += [path for i in indices for path in frame_files(out_dir, i, formats, bool(outputs.get("depth")),
                                                                 bool(outputs.get("ply")), bool(outputs.get("rgb")))
@@ -312,6 +317,9 @@ class FirstFrameCleanup:
     files of the frame it did not finish). Nothing at all is removed when ``out_dir`` is no longer
     the folder it was on entry (removed, or replaced by another run's: its files are not this
     run's). Used as a context manager around the run, inside its :class:`FolderLock`; exceptions pass on.
+    The run's :data:`RESUME_POINT` is never among the files taken back: it is saved only after a frame
+    is finished and recorded, and names that frame, whose files stay (those of the frame being written
+    when the run stops are not in it).
     """
 
     def __init__(self, out_dir: Path, created: bool, keep: bool = False) -> None:
@@ -477,10 +485,13 @@ class RunJsonUpdates:
         self.last = time.perf_counter()
         self.cost = self.last - start
 
-    def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Rewrite the file if a rewrite is due."""
+    def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> bool:
+        """Rewrite the file if a rewrite is due; returns whether it did (the frames of ``per_frame``
+        are then on record, which a resume point saved next may name)."""
         if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
             self.write(doc, per_frame)
+            return True
+        return False
 
 
 def frame_files(out_dir: Path, index: int, formats: Sequence[str], depth: bool = False, ply: bool = False,

@@ -6,19 +6,22 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, VisualOdometry
+from tcstereo_cli.geometry.visual_odometry import OnlineTrajectory, TrajectoryMark, VisualOdometry
 from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, clock_rates, select_poses, time_tolerance
+from tcstereo_cli.resume_point import saved_array
 from tcstereo_cli.wording import plural
 
-__all__ = ["OnlinePoses", "direct_pose_warnings", "frame_poses", "match_poses", "pose_time_warnings"]
+__all__ = ["OnlinePoses", "OnlinePosesMark", "direct_pose_warnings", "frame_poses", "match_poses",
+           "pose_time_warnings"]
 
 
 def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
@@ -154,12 +157,25 @@ def pose_time_warnings(traj: Trajectory | None, frames: FrameSource,
             "file of this recording?"]
 
 
+@dataclass(frozen=True)
+class OnlinePosesMark:
+    """Where an :class:`OnlinePoses` stood after a frame (:meth:`OnlinePoses.mark`), taken without a
+    copy: its trajectory's :class:`~tcstereo_cli.geometry.visual_odometry.TrajectoryMark`, the frame it
+    observed last (``(left [H, W, 3] uint8, right, disparity [H, W] float32)``, arrays never changed in
+    place) and how many frames' direct-alignment context it held (that dict only grows)."""
+
+    trajectory: TrajectoryMark
+    previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    direct: int
+
+
 class OnlinePoses:
     """``--poses auto`` inside the frame loop: one visual-odometry estimate per frame, chained.
 
     Call :meth:`pose` before the method's step of a frame and :meth:`observe`
     with the method's disparity after it; the next :meth:`pose` measures the
-    motion from that frame.
+    motion from that frame. What it carries from frame to frame (the trajectory, the frame observed
+    last) is saved with :meth:`to_dict` and made again with :meth:`from_dict` (a run's resume point).
     """
 
     def __init__(self, calib: StereoCalibration) -> None:
@@ -200,6 +216,48 @@ class OnlinePoses:
         """The processed ``[H, W, 3]`` uint8 left and right images and ``[H, W]`` float32 disparity
         of the frame just run."""
         self._prev = (left, right, disparity)
+
+    def mark(self) -> OnlinePosesMark:
+        """Where this stands now, for :meth:`to_dict` later (a frame after, which changed it)."""
+        return OnlinePosesMark(self.trajectory.mark(), self._prev, len(self._direct_context))
+
+    def to_dict(self, mark: OnlinePosesMark | None = None) -> dict[str, Any]:
+        """What this carries to the next frame, as it stood at ``mark`` (default: now), as plain
+        values: ``{"trajectory": OnlineTrajectory.to_dict(), "previous": {"left": [H, W, 3] uint8,
+        "right": [H, W, 3] uint8, "disparity": [H, W] float32} or None, "direct_context": {frame:
+        {"frame_size", "disparity_valid"}}}``. The estimator holds only its options, which the run's
+        settings record."""
+        at = self.mark() if mark is None else mark
+        previous = None if at.previous is None else dict(zip(("left", "right", "disparity"), at.previous))
+        return {"trajectory": self.trajectory.to_dict(at.trajectory), "previous": previous,
+                "direct_context": dict(list(self._direct_context.items())[: at.direct])}
+
+    @classmethod
+    def from_dict(cls, calib: StereoCalibration, data: dict[str, Any]) -> "OnlinePoses":
+        """The online poses :meth:`to_dict` gave (its arrays as arrays or tensors), estimating with
+        ``calib`` (the processed frames' calibration, as the run that saved them).
+
+        Raises:
+            ValueError: ``data`` is not what :meth:`to_dict` gives.
+        """
+        try:
+            trajectory, previous, context = data["trajectory"], data["previous"], data["direct_context"]
+        except (KeyError, TypeError):
+            raise ValueError("online poses: not a saved state") from None
+        if not isinstance(trajectory, dict) or not isinstance(context, dict) or \
+                (previous is not None and not isinstance(previous, dict)):
+            raise ValueError("online poses: not a saved state")
+        poses = cls(calib)
+        poses.trajectory = OnlineTrajectory.from_dict(trajectory)
+        if previous is not None:
+            left = saved_array(previous.get("left"), np.uint8, (None, None, 3), "online.previous.left")
+            right = saved_array(previous.get("right"), np.uint8, left.shape, "online.previous.right")
+            disp = saved_array(previous.get("disparity"), np.float32, left.shape[:2], "online.previous.disparity")
+            poses._prev = (left, right, disp)
+        if not all(type(k) is int and isinstance(v, dict) for k, v in context.items()):
+            raise ValueError("online poses: direct_context must map frames to dicts")
+        poses._direct_context = {k: dict(v) for k, v in context.items()}
+        return poses
 
     def fallbacks(self) -> list[dict[str, Any]]:
         """The failed estimates so far, JSON-ready, without the redundant ``"ok": false``."""

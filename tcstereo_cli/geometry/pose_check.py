@@ -38,6 +38,7 @@ from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import (invert_pose, make_pose, matrix_to_quat, quat_to_matrix, relative_pose,
                                         rotation_angle_deg)
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
+from tcstereo_cli.resume_point import saved_array
 
 __all__ = ["PoseFileCheck", "READINGS"]
 
@@ -70,7 +71,9 @@ class PoseFileCheck:
     """Checks a pose file's first frames against the images (module docstring).
 
     For each processed frame, in order: :meth:`check` before it runs, :meth:`remember` once its
-    disparity is known; until :meth:`check` returns a warning or :attr:`done` is True.
+    disparity is known; until :meth:`check` returns a warning or :attr:`done` is True. What it
+    carries from pair to pair is saved with :meth:`to_dict` and made again with :meth:`from_dict`
+    (a run's resume point).
 
     Args:
         calib: calibration of the processed images.
@@ -134,6 +137,56 @@ class PoseFileCheck:
         """Keep frame ``index`` (its images, ``[H, W]`` disparity and file pose) for the next pair."""
         if not self.done:
             self._prev = (left, right, disparity, np.asarray(T_world_cam, np.float64), index)
+
+    def to_dict(self) -> dict[str, object]:
+        """What the check carries to the next pair, as plain values (the arrays by reference: they are
+        never changed in place): ``{"max_pairs", "done", "pairs", "agreed": int, "agreed_once":
+        bool, "previous": {"left": [H, W, 3] uint8, "right", "disparity": [H, W] float32, "pose":
+        [4, 4] float64, "index": int} or None, "disagreements": [{"frame", "next": int, "motion",
+        "seen": [4, 4] float64, "fitting": [str]}]}``; :meth:`from_dict` makes the check again."""
+        previous = None if self._prev is None else dict(zip(("left", "right", "disparity", "pose", "index"),
+                                                            self._prev))
+        disagreements = [{"frame": a, "next": b, "motion": motion, "seen": seen, "fitting": list(fitting)}
+                         for a, b, motion, seen, fitting in self._disagreements]
+        return {"max_pairs": self.max_pairs, "done": self.done, "pairs": self._pairs, "agreed": self._agreed,
+                "agreed_once": self._agreed_once, "previous": previous, "disagreements": disagreements}
+
+    @classmethod
+    def from_dict(cls, calib: StereoCalibration, data: dict[str, object]) -> "PoseFileCheck":
+        """The check :meth:`to_dict` gave (its arrays as arrays or tensors), of frames of ``calib``.
+
+        Raises:
+            ValueError: ``data`` is not what :meth:`to_dict` gives.
+        """
+        try:
+            counts = [data["max_pairs"], data["pairs"], data["agreed"]]
+            flags = [data["done"], data["agreed_once"]]
+            previous, disagreements = data["previous"], data["disagreements"]
+        except (KeyError, TypeError):
+            raise ValueError("pose check: not a saved state") from None
+        if not all(type(v) is int and v >= 0 for v in counts) or not all(type(v) is bool for v in flags):
+            raise ValueError("pose check: its counts or flags are of another type")
+        if not isinstance(disagreements, list) or not all(isinstance(d, dict) for d in disagreements) or \
+                (previous is not None and not isinstance(previous, dict)):
+            raise ValueError("pose check: not a saved state")
+        check = cls(calib, max_pairs=counts[0])
+        check.done, check._agreed_once = flags
+        check._pairs, check._agreed = counts[1], counts[2]
+        try:
+            if previous is not None:
+                left = saved_array(previous["left"], np.uint8, (None, None, 3), "pose_check.previous.left")
+                check._prev = (left, saved_array(previous["right"], np.uint8, left.shape, "pose_check.previous.right"),
+                               saved_array(previous["disparity"], np.float32, left.shape[:2],
+                                           "pose_check.previous.disparity"),
+                               saved_array(previous["pose"], np.float64, (4, 4), "pose_check.previous.pose"),
+                               int(previous["index"]))
+            check._disagreements = [
+                (int(d["frame"]), int(d["next"]), saved_array(d["motion"], np.float64, (4, 4), "pose_check.motion"),
+                 saved_array(d["seen"], np.float64, (4, 4), "pose_check.seen"), [str(r) for r in d["fitting"]])
+                for d in disagreements]
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"pose check: {err} is missing or of another type") from None
+        return check
 
     @staticmethod
     def _score(motion: np.ndarray, seen: np.ndarray) -> float:

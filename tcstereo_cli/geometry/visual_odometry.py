@@ -45,7 +45,9 @@ camera frame to the current camera frame, see ``geometry/pose.py``):
 :class:`VisualOdometry` holds only its configuration: ``estimate`` is a pure
 function of its arguments, so one instance can serve several streams.
 :class:`OnlineTrajectory` is the small stateful part that chains the relative
-motions into camera-to-world poses ``T_world_cam``.
+motions into camera-to-world poses ``T_world_cam``; :meth:`OnlineTrajectory.to_dict` and
+:meth:`OnlineTrajectory.from_dict` save and restore it exactly (a run's resume point), as it stands
+or as it stood at a :class:`TrajectoryMark`.
 
 Conventions: pixels and camera frame as in ``geometry/camera.py`` (``x`` right,
 ``y`` down, ``z`` forward, pixel centres at integers, metres); disparity in
@@ -66,10 +68,12 @@ from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, rotation_angle_deg
 from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+from tcstereo_cli.resume_point import saved_array
 
 __all__ = [
     "OnlineTrajectory",
     "PoseEstimate",
+    "TrajectoryMark",
     "VOConfig",
     "VisualOdometry",
     "backproject",
@@ -645,6 +649,20 @@ def _implausible(T_cur_prev: np.ndarray, calib: StereoCalibration, cfg: VOConfig
     return ""
 
 
+@dataclass(frozen=True)
+class TrajectoryMark:
+    """Where an :class:`OnlineTrajectory` stood after a frame (:meth:`OnlineTrajectory.mark`), taken
+    without a copy: the lengths of its lists, which only grow until :meth:`OnlineTrajectory.reset`,
+    and its last accepted motion (``[4, 4]`` float64 ``T_prev_cur``, replaced, never changed in
+    place) and failures in a row; :meth:`OnlineTrajectory.to_dict` gives the trajectory as it stood."""
+
+    poses: int
+    failures: int
+    direct_frames: int
+    step: np.ndarray | None
+    failed_in_row: int
+
+
 @dataclass
 class OnlineTrajectory:
     """Chains frame-to-frame motions into camera-to-world poses ``T_world_cam``.
@@ -731,6 +749,54 @@ class OnlineTrajectory:
         self.poses.append(written)
         self.frame_indices.append(index)
         return None if pose is None else pose.copy()
+
+    def mark(self) -> TrajectoryMark:
+        """Where the trajectory stands now, for :meth:`to_dict` later (valid until :meth:`reset`)."""
+        return TrajectoryMark(len(self.poses), len(self.failures), len(self.direct_frames), self._step,
+                              self._failed_in_row)
+
+    def to_dict(self, mark: TrajectoryMark | None = None) -> dict[str, object]:
+        """The trajectory as it stood at ``mark`` (default: now) as plain values, for a resume point
+        (:mod:`~tcstereo_cli.resume_point`): ``{"max_extrapolated": int, "poses": [N, 4, 4] float64,
+        "frame_indices": [N] int64, "failures": [dict, ...], "direct_frames": [dict, ...], "step":
+        [4, 4] float64 or None, "failed_in_row": int}``; :meth:`from_dict` makes it again.
+
+        Raises:
+            ValueError: a mark taken before a :meth:`reset` (the lists are shorter than it says).
+        """
+        at = self.mark() if mark is None else mark
+        if at.poses > len(self.poses) or at.failures > len(self.failures) or at.direct_frames > len(self.direct_frames):
+            raise ValueError("OnlineTrajectory.to_dict: the mark is of a trajectory reset since")
+        poses = np.stack(self.poses[: at.poses]) if at.poses else np.zeros((0, 4, 4))
+        return {"max_extrapolated": self.max_extrapolated, "poses": poses,
+                "frame_indices": np.asarray(self.frame_indices[: at.poses], dtype=np.int64),
+                "failures": [dict(f) for f in self.failures[: at.failures]],
+                "direct_frames": [dict(f) for f in self.direct_frames[: at.direct_frames]],
+                "step": at.step, "failed_in_row": at.failed_in_row}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> "OnlineTrajectory":
+        """The trajectory :meth:`to_dict` gave (its arrays as arrays or tensors).
+
+        Raises:
+            ValueError: ``data`` is not what :meth:`to_dict` gives.
+        """
+        try:
+            poses = saved_array(data["poses"], np.float64, (None, 4, 4), "trajectory.poses")
+            indices = saved_array(data["frame_indices"], np.int64, (len(poses),), "trajectory.frame_indices")
+            step = None if data["step"] is None else saved_array(data["step"], np.float64, (4, 4), "trajectory.step")
+            lists = [data["failures"], data["direct_frames"]]
+            counts = [data["max_extrapolated"], data["failed_in_row"]]
+        except KeyError as err:
+            raise ValueError(f"trajectory: {err} is missing") from None
+        if not all(isinstance(v, list) and all(isinstance(f, dict) for f in v) for v in lists):
+            raise ValueError("trajectory: failures and direct_frames must be lists of dicts")
+        if not all(type(v) is int and v >= 0 for v in counts):
+            raise ValueError("trajectory: max_extrapolated and failed_in_row must be whole numbers >= 0")
+        return cls(max_extrapolated=counts[0], poses=[np.array(T) for T in poses],
+                   frame_indices=[int(i) for i in indices], failures=[dict(f) for f in lists[0]],
+                   direct_frames=[dict(f) for f in lists[1]], _step=None if step is None else np.array(step),
+                   _failed_in_row=counts[1])
 
     def as_array(self) -> np.ndarray:
         """All poses so far, ``[N, 4, 4]`` float64 ``T_world_cam``."""

@@ -70,13 +70,26 @@ class StereoMethod(Protocol):
     Attributes:
         name: the registry name (``"sgbm"``, ``"tcstereo"``).
         temporal: ``True`` when the state carries information from one frame
-            to the next (the pipeline then replays earlier frames on
-            ``--resume``); ``False`` for per-frame methods. A method without
-            this attribute is treated as temporal.
+            to the next (on ``--resume`` the pipeline then continues from the state its
+            resume point saved, or else replays the earlier frames); ``False`` for per-frame
+            methods, whose state is never saved (a resume starts them at :meth:`init_state`).
+            A method without this attribute is treated as temporal.
 
     Optional: ``network_size(size_hw) -> (H, W)``, the size a method resizes frames of
     ``size_hw`` to before matching (``tcstereo``'s ``--net-scale``); the pipeline records it
     in ``run.json`` and the run summary. A method without it matches at the frame size.
+
+    Optional, for temporal methods: ``save_state(state) -> dict`` and ``load_state(data) -> state``,
+    the state as plain values and back, for the run's resume point
+    (:mod:`~tcstereo_cli.resume_point`): ``save_state`` gives torch tensors, numbers, strings,
+    None and lists, tuples and dicts of them (the file is read with ``torch.load(weights_only=True)``,
+    which loads nothing else; a numpy array is saved as a tensor and given back as one), and
+    ``load_state`` makes from them a state this method object takes, in this process or another,
+    raising :class:`~tcstereo_cli.errors.InputError` for data of another network or that is no
+    saved state (the pipeline then replays). The pipeline calls ``load_state`` only once
+    ``--resume`` found the run's settings (method options, weights' hash) those the state was
+    saved with. A temporal method without them is replayed on every resume
+    (:meth:`TCStereoMethod.save_state <tcstereo_cli.methods.tcstereo.TCStereoMethod.save_state>`).
     """
 
     name: str

@@ -22,7 +22,10 @@ warp. :meth:`TCStereoMethod.step` takes the calibration as a :class:`StereoCalib
 ``io.calib.read_calibration`` returns) and the pose as a ``[4, 4]`` rigid motion
 (:func:`~tcstereo_cli.geometry.pose.check_pose`); a ``state`` of None starts a new stream, as
 :meth:`TCStereoMethod.init_state` does, and a state is only taken by the method (its network)
-that made it.
+that made it. :meth:`TCStereoMethod.save_state` and :meth:`TCStereoMethod.load_state` carry a state
+to another method object of the same network, in this process or another (a resumed run's, from its
+resume point): ``load_state`` takes it only when the weights' hash, preset, net scale and predictor
+settings it records are the method's own.
 
 Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
 (with the calibration scaled to match) and its disparity is resized back to the frame
@@ -291,6 +294,42 @@ class TCStereoMethod:
 
     def init_state(self) -> Any:
         return self.predictor.init_state()
+
+    def _network_facts(self) -> dict[str, Any]:
+        """What a saved state records of the network that made it, and :meth:`load_state` compares:
+        the weights' hash and preset, the network scale and the predictor's settings."""
+        return {"weights_sha256": self.weights_info.get("sha256"), "preset": self.weights_info.get("preset"),
+                "net_scale": self.net_scale, **self.predictor.describe()}
+
+    def save_state(self, state: Any) -> dict[str, Any]:
+        """``state`` (a :class:`~tcstereo_cli.model.predictor.StreamState` of this method) as plain
+        values, for a resume point: ``{"network": what identifies this network (its weights'
+        sha256, preset, net scale and predictor settings), "stream": StreamState.to_dict()}``."""
+        return {"network": self._network_facts(), "stream": state.to_dict()}
+
+    def load_state(self, data: dict[str, Any]) -> Any:
+        """The state :meth:`save_state` gave (in this or another process), bound to this method's
+        network (:meth:`~tcstereo_cli.model.predictor.Predictor.bind_state`) when the network it
+        records is this one: the same weights (sha256), preset, net scale and predictor settings.
+
+        Raises:
+            InputError: a state of another network (``"tcstereo: the saved state is of another
+                network (its iters is 2, this one's 1)"``), or not one :meth:`save_state` gave.
+        """
+        from tcstereo_cli.model.predictor import StreamState
+
+        recorded, facts = data.get("network") if isinstance(data, dict) else None, self._network_facts()
+        if not isinstance(recorded, dict):
+            raise InputError("tcstereo: not a saved state (it records no network)")
+        for key, value in facts.items():
+            if recorded.get(key) != value:
+                raise InputError(f"tcstereo: the saved state is of another network (its {key} is "
+                                 f"{recorded.get(key)!r}, this one's {value!r})")
+        try:
+            stream = StreamState.from_dict(data["stream"])
+        except (KeyError, ValueError) as err:
+            raise InputError(f"tcstereo: not a saved state ({err})") from None
+        return self.predictor.bind_state(stream)
 
     def network_size(self, size_hw: tuple[int, int]) -> tuple[int, int]:
         """``(H, W)`` of what the network sees for frames of ``size_hw`` (see ``net_scale``).

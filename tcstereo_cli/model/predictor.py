@@ -140,6 +140,74 @@ class StreamState:
     image_size: tuple[int, int] | None = None
     network: tuple[int, int] | None = None
 
+    def to_dict(self) -> dict[str, Any]:
+        """This state as plain values, for ``torch.save`` (read back with ``weights_only=True``):
+        ``{"frame_index": int, "disp_q": [B, 1, h, w] float32, "net_list": [[B, C_l, h_l, w_l]
+        float32, ...], "fmap1": [B, C, h, w] float32, "T_world_cam": [B, 4, 4] float64,
+        "fallbacks": int, "image_size": [H, W], "network": [number, divis_by]}`` (None where the
+        state holds none). Each tensor is a compact copy on the CPU in its own memory format (a
+        channels_last state stays channels_last, as the network made it): a view saved as it is
+        takes the storage it lies in along (``fmap1`` is half of the features of both views)."""
+        def cpu(t: Tensor | None) -> Tensor | None:
+            return None if t is None else t.detach().to("cpu").clone(memory_format=torch.preserve_format)
+
+        return {
+            "frame_index": self.frame_index,
+            "disp_q": cpu(self.disp_q),
+            "net_list": None if self.net_list is None else [cpu(t) for t in self.net_list],
+            "fmap1": cpu(self.fmap1),
+            "T_world_cam": cpu(self.T_world_cam),
+            "fallbacks": self.fallbacks,
+            "image_size": None if self.image_size is None else list(self.image_size),
+            "network": None if self.network is None else list(self.network),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "StreamState":
+        """The state :meth:`to_dict` gave (tensors on the CPU). Its ``network`` stays the one
+        recorded: the number of the network of the process that saved it, which no predictor of
+        another process has, so that :meth:`Predictor.step` refuses the state until
+        :meth:`Predictor.bind_state` makes it a state of a predictor proved to run that network.
+
+        Raises:
+            ValueError: ``data`` is not what :meth:`to_dict` gives (a key missing, a value of
+                another type, a tensor of another rank or dtype).
+        """
+        def tensor(value: Any, name: str, dim: int, dtype: torch.dtype) -> Tensor | None:
+            if value is None:
+                return None
+            if not isinstance(value, Tensor) or value.dim() != dim or value.dtype != dtype:
+                raise ValueError(f"StreamState.from_dict: {name} must be a {dim}-d {dtype} tensor or None")
+            return value
+
+        def pair(value: Any, name: str) -> tuple[int, int] | None:
+            if value is None:
+                return None
+            if not (isinstance(value, (list, tuple)) and len(value) == 2 and all(type(v) is int for v in value)):
+                raise ValueError(f"StreamState.from_dict: {name} must be two whole numbers or None")
+            return (value[0], value[1])
+
+        try:
+            net_list = data["net_list"]
+            if net_list is not None and not isinstance(net_list, (list, tuple)):
+                raise ValueError("StreamState.from_dict: net_list must be a list of tensors or None")
+            counts = (data["frame_index"], data["fallbacks"])
+            if not all(type(v) is int and v >= 0 for v in counts):
+                raise ValueError("StreamState.from_dict: frame_index and fallbacks must be whole numbers >= 0")
+            return cls(
+                frame_index=counts[0],
+                disp_q=tensor(data["disp_q"], "disp_q", 4, torch.float32),
+                net_list=None if net_list is None else tuple(
+                    tensor(t, f"net_list[{k}]", 4, torch.float32) for k, t in enumerate(net_list)),
+                fmap1=tensor(data["fmap1"], "fmap1", 4, torch.float32),
+                T_world_cam=tensor(data["T_world_cam"], "T_world_cam", 3, torch.float64),
+                fallbacks=counts[1],
+                image_size=pair(data["image_size"], "image_size"),
+                network=pair(data["network"], "network"),
+            )
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"StreamState.from_dict: not a saved state ({type(err).__name__} {err})") from None
+
 
 @dataclass
 class Prediction:
@@ -430,6 +498,44 @@ class Predictor:
     def init_state(self) -> StreamState:
         """State of a stream that has seen no frame."""
         return StreamState()
+
+    def bind_state(self, state: StreamState) -> StreamState:
+        """``state``, saved from a predictor over this same network (:meth:`StreamState.to_dict`, in
+        this or another process), as a state of this predictor: its tensors on :attr:`device` and its
+        ``network`` this predictor's :attr:`network_id`, so that :meth:`step` takes it.
+
+        Binding is the caller's word that the state came from this network: the same weights,
+        preset and settings (:meth:`~tcstereo_cli.methods.tcstereo.TCStereoMethod.load_state`
+        checks what the state records of them first, and ``tcstereo run --resume`` the run's
+        settings before that). What the state itself says is checked here: that it was made
+        padding to this predictor's multiple, and that its hidden states and features have this
+        network's levels and channels.
+
+        Raises:
+            InputError: a state made with another padding multiple, or whose tensors do not fit
+                this network.
+        """
+        if state.network is not None and state.network[1] != self.divis_by:
+            raise InputError(f"bind_state: the state was made padding to a multiple of {state.network[1]}, this "
+                             f"predictor pads to {self.divis_by}")
+        config = getattr(self.model, "config", None)
+        if config is not None and state.net_list is not None:
+            levels = [int(t.shape[1]) for t in state.net_list]
+            if levels != list(config.hidden_dims):
+                raise InputError(f"bind_state: the state's hidden states have {levels} channels, this network's "
+                                 f"{list(config.hidden_dims)}")
+        if config is not None and state.fmap1 is not None and int(state.fmap1.shape[1]) != config.feature_dim:
+            raise InputError(f"bind_state: the state's features have {int(state.fmap1.shape[1])} channels, this "
+                             f"network's {config.feature_dim}")
+
+        def here(t: Tensor | None) -> Tensor | None:
+            return None if t is None else t.to(self.device)
+
+        return dataclasses.replace(
+            state, disp_q=here(state.disp_q), fmap1=here(state.fmap1), T_world_cam=here(state.T_world_cam),
+            net_list=None if state.net_list is None else tuple(here(t) for t in state.net_list),
+            network=None if state.network is None else self.network_id,
+        )
 
     # ------------------------------------------------------------------ helpers
 
