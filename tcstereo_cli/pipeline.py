@@ -1385,7 +1385,9 @@ def run_sequence(
                 except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
                     pass
             try:
-                if (config.out_dir / REPORT_MD).is_file():  # one written now, or the earlier run's: it said complete
+                # the record stays once it holds a frame (and an earlier run's report said complete): the
+                # report says what is done and why the run stopped
+                if per_frame or (config.out_dir / REPORT_MD).is_file():
                     write_run_report(config.out_dir, doc)
             except OutputError:
                 pass

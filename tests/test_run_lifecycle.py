@@ -377,3 +377,15 @@ def test_ctrl_c_while_a_command_reads_its_options_is_interrupted_and_130(monkeyp
     monkeypatch.setattr(main.importlib, "import_module", lambda name: types.SimpleNamespace(command=nap))
     result = CliRunner().invoke(cli, ["nap", "--x", "1"])
     assert result.exit_code == 130 and result.output == "interrupted\n"
+
+
+def test_a_run_stopped_after_a_frame_writes_a_report_saying_it_is_incomplete(stereo_sequence, tmp_path, monkeypatch):
+    seq, out = stereo_sequence, tmp_path / "o"
+    _failing_sgbm_step(monkeypatch, KeyboardInterrupt(), at=2)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out))
+    report = (out / "report.md").read_text()
+    assert "| complete | no (interrupted) |" in report and report.startswith("# tcstereo run, 2 of 4 frames")
+    monkeypatch.undo()
+    run_sequence(_config(seq, out, resume=True))
+    assert "| complete | yes |" in (out / "report.md").read_text()
