@@ -2,7 +2,11 @@
 :class:`~tcstereo_cli.evaluation.EvalResult`; and the cell format and Markdown table writer that every
 results table of the project (eval, bench) shares.
 
-:func:`write_report` writes them all or none; :func:`summary_tables` gives the summary as tables
+:func:`write_report` writes them all or none, ``metrics.json`` streamed to disk a row at a time
+(:func:`metrics_json_chunks`); ``report.md`` lists every frame of a run of at most
+:data:`REPORT_FRAMES_MAX` frames and summarises longer ones (percentiles, the worst frames), and the
+per-frame plots of a series longer than :data:`PLOT_BINS` show it binned (:func:`bin_series`).
+:func:`summary_tables` gives the summary as tables
 of formatted strings, for ``report.md`` and the terminal (the notes under them are the result's own,
 ``result.notes``). :func:`check_report_dir` decides whether a folder may take a report: one that
 holds no file of the names eval writes, or an earlier evaluation's (its ``metrics.json`` says
@@ -14,6 +18,8 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +27,15 @@ import numpy as np
 
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.evaluation import HOLE_RULE, EvalResult
-from tcstereo_cli.io.atomic import atomic_files
+from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
+from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import plural
 
-__all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "SELF_COLUMNS", "TEMPORAL_COLUMNS", "check_report_dir",
-           "format_cell", "is_eval_record", "markdown_table", "summary_tables", "write_report"]
+__all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "PLOT_BINS", "REPORT_FRAMES_MAX", "SELF_COLUMNS",
+           "TEMPORAL_COLUMNS", "SeriesBins", "bin_series", "check_report_dir", "format_cell", "is_eval_record",
+           "json_chunks", "markdown_table", "metrics_json_chunks", "summary_tables", "write_report"]
 
 #: what ``metrics.json`` says it is (its ``"tool"``), so that a later evaluation knows the report as one
 EVAL_TOOL = "tcstereo eval"
@@ -39,6 +47,22 @@ _RESULT_KEYS = frozenset({"inputs", "summary", "trajectory", "frames", "pairs", 
 _PLOTS = ("per_frame_epe.png", "per_frame_temporal.png", "error_hist.png")
 #: every name an evaluation writes into its folder
 EVAL_FILES = ("metrics.json", "report.md", *_PLOTS)
+#: how ``metrics.json`` opens as eval writes it (:func:`metrics_json_chunks`): its ``"tool"`` first
+_RECORD_OPENING = ('{\n  "tool": ' + json.dumps(EVAL_TOOL) + ",").encode()
+#: the keys of ``metrics.json`` that hold a row per frame or pair, converted and written one row at a time
+_ROW_KEYS = frozenset({"frames", "pairs", "self_consistency_pairs"})
+#: report.md lists every frame of a run of at most this many frames (a table one reads through); a
+#: longer run gets a summary instead (percentiles over the frames, the worst frames), metrics.json
+#: holding every frame's row (5,000 frames made a table of 5,040 lines that no one reads)
+REPORT_FRAMES_MAX = 100
+#: how many frames the summary of a long run lists as the worst, by EPE and by |Δd|
+WORST_FRAMES = 10
+#: the percentiles over the frames that the summary of a long run gives (0 and 100: the least and greatest)
+FRAME_PERCENTILES = (0, 50, 90, 99, 100)
+#: a per-frame plot draws each point of a series of at most this many (about 3 px apart across the
+#: plot's width); a longer series is drawn as this many runs of consecutive points, each its median
+#: in a band from its least to its greatest value (at thousands of frames the points made a solid band)
+PLOT_BINS = 200
 
 
 def format_cell(v: Any, digits: int = 3) -> str:
@@ -103,8 +127,85 @@ def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[s
     return tables
 
 
+@dataclass(frozen=True)
+class SeriesBins:
+    """A series cut into runs of consecutive points (:func:`bin_series`), one entry per run.
+
+    Attributes:
+        x: the middle of the run's x range (its first and last x).
+        median, low, high: the median, least and greatest of the run's finite y; NaN for a run without one.
+        size: the most points a run holds.
+    """
+
+    x: np.ndarray
+    median: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    size: int
+
+
+def _run_stats(values: np.ndarray) -> tuple[float, float, float]:
+    """``(median, least, greatest)`` of the finite ``values``; NaN for each when none is."""
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return math.nan, math.nan, math.nan
+    return float(np.median(v)), float(v.min()), float(v.max())
+
+
+def bin_series(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray, bins: int) -> SeriesBins:
+    """The series ``y`` over ``x`` (x in order) cut into ``bins`` runs of consecutive points as equal in
+    length as can be (``np.array_split``: the first ones a point longer), or a run per point where it
+    has fewer; each run's x is the middle of its x range, with the median, least and greatest of its
+    finite y (NaN, a frame without a valid pixel, left out).
+
+    Example:
+        >>> b = bin_series([0, 1, 2, 3, 4], [5.0, 1.0, 2.0, 9.0, 4.0], 2)
+        >>> b.x.tolist(), b.median.tolist(), b.low.tolist(), b.high.tolist(), b.size
+        ([1.0, 3.5], [2.0, 6.5], [1.0, 4.0], [5.0, 9.0], 3)
+
+    Raises:
+        ValueError: ``bins`` below 1, or ``x`` and ``y`` not of one length.
+    """
+    if bins < 1:
+        raise ValueError(f"bin_series: bins must be at least 1, got {bins}")
+    xs, ys = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if xs.ndim != 1 or xs.shape != ys.shape:
+        raise ValueError(f"bin_series: x and y must be 1-D of one length, got {xs.shape} and {ys.shape}")
+    runs = np.array_split(np.arange(xs.size), min(bins, xs.size)) if xs.size else []
+    stats = np.array([_run_stats(ys[r]) for r in runs], dtype=np.float64).reshape(-1, 3)
+    middles = np.array([(xs[r[0]] + xs[r[-1]]) / 2 for r in runs], dtype=np.float64)
+    return SeriesBins(middles, stats[:, 0], stats[:, 1], stats[:, 2], max((len(r) for r in runs), default=0))
+
+
+def _plot_series(ax: Any, x: np.ndarray, y: np.ndarray, label: str, **style: Any) -> int | None:
+    """Draw ``y`` over ``x`` on ``ax``: each point, marked, for a series of at most :data:`PLOT_BINS`;
+    a longer one as the medians of :func:`bin_series` (:data:`PLOT_BINS` runs), in a band of the
+    line's colour from each run's least to its greatest value. Returns the most points a run holds
+    where binned, else None."""
+    if len(x) <= PLOT_BINS:
+        ax.plot(x, y, marker=".", label=label, **style)
+        return None
+    b = bin_series(x, y, PLOT_BINS)
+    (line,) = ax.plot(b.x, b.median, label=label, **style)
+    ax.fill_between(b.x, b.low, b.high, color=line.get_color(), alpha=0.25, linewidth=0)
+    return b.size
+
+
+def _values(rows: Sequence[Mapping[str, Any]], key: str, region: str | None = "all") -> np.ndarray:
+    """``row[region][key]`` (``row[key]`` with no region) of each row of a result's frames or pairs, as floats."""
+    return np.array([(row if region is None else row[region])[key] for row in rows], dtype=np.float64)
+
+
+def _binned_title(title: str, runs: Sequence[int | None], unit: str) -> str:
+    """A per-frame plot's title, saying how its binned series are drawn (``runs``: what
+    :func:`_plot_series` returned for each), with the longest run."""
+    longest = max((r for r in runs if r is not None), default=None)
+    return title if longest is None else f"{title}\n(median of runs of up to {longest} {unit}; band: their min to max)"
+
+
 def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
-    """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory)."""
+    """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory); a series
+    longer than :data:`PLOT_BINS` is drawn binned (:func:`_plot_series`)."""
     from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
     from matplotlib.ticker import MaxNLocator
 
@@ -127,21 +228,23 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
     if result.frames:
         fig = Figure(figsize=(7, 3.5))
         ax = fig.add_subplot()
-        idx = [f["frame"] for f in result.frames]
-        for region in ("all", "noc", "occ"):
-            if region in result.frames[0]:
-                ax.plot(idx, [f[region]["epe"] for f in result.frames], marker=".", label=region)
-        per_frame_axes(ax, "frame", "EPE (px)", "End-point error per frame")
+        idx = _values(result.frames, "frame", None)
+        runs = [_plot_series(ax, idx, _values(result.frames, "epe", region), region)
+                for region in ("all", "noc", "occ") if region in result.frames[0]]
+        per_frame_axes(ax, "frame", "EPE (px)", _binned_title("End-point error per frame", runs, "frames"))
         save(fig, "per_frame_epe.png")
     if result.pairs or result.self_pairs:
         fig = Figure(figsize=(7, 3.5))
         ax = fig.add_subplot()
+        runs = []
         if result.pairs:
-            ax.plot([p["frame"] for p in result.pairs], [p["all"]["abs_dd"] for p in result.pairs], marker=".", label="|Δd| (GT alignment)")
-            ax.plot([p["frame"] for p in result.pairs], [p["all"]["relu_de"] for p in result.pairs], marker=".", label="ReLU(Δe)")
+            at = _values(result.pairs, "frame", None)
+            runs.append(_plot_series(ax, at, _values(result.pairs, "abs_dd"), "|Δd| (GT alignment)"))
+            runs.append(_plot_series(ax, at, _values(result.pairs, "relu_de"), "ReLU(Δe)"))
         if result.self_pairs:
-            ax.plot([p["frame"] for p in result.self_pairs], [p["abs_dd"] for p in result.self_pairs], marker=".", ls="--", label="|Δd| self-consistency")
-        per_frame_axes(ax, "frame t (pair t, t+1)", "px", "Temporal consistency per frame pair")
+            runs.append(_plot_series(ax, _values(result.self_pairs, "frame", None), _values(result.self_pairs, "abs_dd", None),
+                                     "|Δd| self-consistency", ls="--"))
+        per_frame_axes(ax, "frame t (pair t, t+1)", "px", _binned_title("Temporal consistency per frame pair", runs, "pairs"))
         save(fig, "per_frame_temporal.png")
     if result.histogram is not None:
         edges = np.asarray(result.histogram["edges"])
@@ -157,6 +260,82 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
         ax.grid(alpha=0.3)
         save(fig, "error_hist.png")
     return written
+
+
+def _frame_header(temporal: bool) -> list[str]:
+    """The header of report.md's rows of frames (:func:`_frame_row`)."""
+    return ["frame", "EPE", ">1px %", ">3px %", "D1 %"] + (["|Δd|", "ReLU(Δe)"] if temporal else [])
+
+
+def _frame_row(frame: Mapping[str, Any], pair: Mapping[str, Any] | None, temporal: bool) -> list[str]:
+    """A frame's row in report.md: its accuracy over all pixels and, with ``temporal``, the |Δd| and
+    ReLU(Δe) of its pair to the next frame (``–`` without one)."""
+    a = frame["all"]
+    row = [str(frame["frame"]), format_cell(a["epe"]), format_cell(a["bad1"], 2), format_cell(a["bad3"], 2),
+           format_cell(a["d1"], 2)]
+    if temporal:
+        row += [format_cell(pair["all"]["abs_dd"]), format_cell(pair["all"]["relu_de"])] if pair else ["–", "–"]
+    return row
+
+
+def _percentile_name(q: float) -> str:
+    """A column of :data:`FRAME_PERCENTILES`: ``min``, ``median``, ``max`` or ``p90``."""
+    return {0: "min", 50: "median", 100: "max"}.get(q, f"p{q:g}")
+
+
+def _spread_table(result: EvalResult) -> tuple[list[str], list[list[str]]]:
+    """``(header, rows)``: the :data:`FRAME_PERCENTILES` over the frames of each per-frame metric
+    (over all pixels), and over the pairs of |Δd| and ReLU(Δe), of those with a value."""
+    groups = ((result.frames, "frame", [("EPE (px)", "epe", 3), (">1px %", "bad1", 2), (">3px %", "bad3", 2),
+                                        ("D1 %", "d1", 2)]),
+              (result.pairs, "pair", [("|Δd| (px)", "abs_dd", 3), ("ReLU(Δe) (px)", "relu_de", 3)]))
+    rows = []
+    for entries, what, metrics in groups:
+        for name, key, digits in metrics if entries else ():
+            v = _values(entries, key)
+            v = v[np.isfinite(v)]
+            qs = np.percentile(v, FRAME_PERCENTILES) if v.size else [math.nan] * len(FRAME_PERCENTILES)
+            rows.append([name, plural(v.size, what), *(format_cell(q, digits) for q in qs)])
+    return ["metric", "of", *map(_percentile_name, FRAME_PERCENTILES)], rows
+
+
+def _worst(rows: Sequence[Mapping[str, Any]], key: str) -> list[Mapping[str, Any]]:
+    """The :data:`WORST_FRAMES` rows of highest ``row["all"][key]``, highest first (in their order
+    where equal), of those with a value."""
+    v = _values(rows, key)
+    order = np.argsort(-v, kind="stable")  # NaN last
+    return [rows[i] for i in order[:WORST_FRAMES] if math.isfinite(v[i])]
+
+
+def _per_frame_summary(result: EvalResult) -> list[str]:
+    """report.md's part on the frames of a run too long to list (more than :data:`REPORT_FRAMES_MAX`):
+    where their rows are, the spread of their metrics and the worst frames, by EPE and by |Δd|."""
+    pairs = {p["frame"]: p for p in result.pairs}
+    temporal = bool(pairs)
+    header = _frame_header(temporal)
+    where = '"frames" (the accuracy of each, by region)' + (' and "pairs" (the |Δd| and ReLU(Δe) of each frame and '
+                                                           'the next)' if temporal else "")
+    lines = ["## Per frame (all pixels)", "",
+             f"{len(result.frames)} frames: more than report.md lists (it lists every frame of a run of at most "
+             f"{REPORT_FRAMES_MAX}). Every frame's metrics are in metrics.json: {where}. Below: their spread over the "
+             "frames, and the frames that score worst.", "", "### Spread over the frames", ""]
+    lines += markdown_table(*_spread_table(result))
+    worst = _worst(result.frames, "epe")
+    lines += [f"### The {plural(len(worst), 'frame')} of highest EPE", ""]
+    lines += markdown_table(header, [_frame_row(f, pairs.get(f["frame"]), temporal) for f in worst])
+    if temporal:
+        frames = {f["frame"]: f for f in result.frames}
+        worst = _worst(result.pairs, "abs_dd")
+        lines += [f"### The {plural(len(worst), 'frame')} of highest |Δd| (from the frame to the next)", ""]
+        lines += markdown_table(header, [_frame_row(frames[p["frame"]], p, temporal) for p in worst])
+    return lines
+
+
+def _per_frame_table(result: EvalResult) -> list[str]:
+    """report.md's table of every frame, for a run of at most :data:`REPORT_FRAMES_MAX` frames."""
+    pairs = {p["frame"]: p for p in result.pairs}
+    rows = [_frame_row(f, pairs.get(f["frame"]), bool(pairs)) for f in result.frames]
+    return ["## Per frame (all pixels)", ""] + markdown_table(_frame_header(bool(pairs)), rows)
 
 
 def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
@@ -177,26 +356,53 @@ def _report_markdown(result: EvalResult, plots: list[Path]) -> str:
         lines.append("")
     if plots:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
-    if result.frames:
-        temporal = {p["frame"]: p for p in result.pairs}
-        header = ["frame", "EPE", ">1px %", ">3px %", "D1 %"] + (["|Δd|", "ReLU(Δe)"] if temporal else [])
-        rows = []
-        for f in result.frames:
-            a = f["all"]
-            row = [str(f["frame"]), format_cell(a["epe"]), format_cell(a["bad1"], 2), format_cell(a["bad3"], 2), format_cell(a["d1"], 2)]
-            if temporal:
-                p = temporal.get(f["frame"])
-                row += [format_cell(p["all"]["abs_dd"]), format_cell(p["all"]["relu_de"])] if p else ["–", "–"]
-            rows.append(row)
-        lines += ["## Per frame (all pixels)", ""] + markdown_table(header, rows)
+    if len(result.frames) > REPORT_FRAMES_MAX:
+        lines += _per_frame_summary(result)
+    elif result.frames:
+        lines += _per_frame_table(result)
     return "\n".join(lines)
+
+
+def _json_text(value: Any, level: int, ensure_ascii: bool) -> str:
+    """``value`` (JSON-ready) as ``json.dumps(indent=2)`` writes it nested ``level`` deep in a
+    document: each line after its first indented by ``2 * level`` spaces more (JSON text breaks
+    lines only between elements: a string's newline is written ``\\n``)."""
+    return json.dumps(value, indent=2, ensure_ascii=ensure_ascii).replace("\n", "\n" + "  " * level)
+
+
+def json_chunks(doc: Mapping[str, Any], ensure_ascii: bool = False) -> Iterator[str]:
+    """``json.dumps(jsonable(doc), indent=2, ensure_ascii=ensure_ascii)`` in pieces, without making
+    it, or the JSON-ready copy of ``doc``, whole: the lists of a row per frame or pair (the keys
+    :data:`_ROW_KEYS`) are made JSON-ready and encoded a row at a time, the other values each at once."""
+    yield "{"
+    for i, (key, value) in enumerate(doc.items()):
+        yield ("," if i else "") + "\n  " + _json_text(str(key), 1, ensure_ascii) + ": "
+        if key in _ROW_KEYS and value:
+            for j, row in enumerate(value):
+                yield ("[" if j == 0 else ",") + "\n    " + _json_text(jsonable(row), 2, ensure_ascii)
+            yield "\n  ]"
+        else:
+            yield _json_text(jsonable(value), 1, ensure_ascii)
+    yield "\n}" if doc else "}"
+
+
+def metrics_json_chunks(result: EvalResult) -> Iterator[str]:
+    """The text of ``metrics.json`` in pieces (:func:`json_chunks`): once joined, exactly
+    ``json.dumps({"tool": EVAL_TOOL, **result.to_dict()}, indent=2, ensure_ascii=False) + "\\n"``."""
+    yield from json_chunks({"tool": EVAL_TOOL, **result.sections()})
+    yield "\n"
 
 
 def is_eval_record(path: Path) -> bool:
     """Whether the file at ``path`` is the ``metrics.json`` of a ``tcstereo eval``: a JSON object that
     says ``"tool": "tcstereo eval"`` (:data:`EVAL_TOOL`), or, from before it said so, one whose keys are
-    exactly those of :meth:`~tcstereo_cli.evaluation.EvalResult.to_dict`."""
+    exactly those of :meth:`~tcstereo_cli.evaluation.EvalResult.to_dict`. One that opens as eval
+    writes it (:data:`_RECORD_OPENING`) is known by its first line, read alone: a long run's
+    metrics.json (30 MB at 20,000 frames) is not parsed whole to be replaced."""
     try:
+        with open(path, "rb") as f:
+            if f.read(len(_RECORD_OPENING)) == _RECORD_OPENING:
+                return True
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):  # ValueError: UnicodeDecodeError, JSONDecodeError
         return False
@@ -251,15 +457,36 @@ def _missing_folders(out: Path) -> list[Path]:
     return [folder for folder in [out, *out.parents] if not os.path.lexists(folder)]
 
 
-def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
-    """Write ``metrics.json`` (``{"tool": "tcstereo eval", **result.to_dict()}``), ``report.md`` and
-    the PNG plots into ``out_dir``, all or none (:func:`~tcstereo_cli.io.atomic.atomic_files`: a full
-    disk leaves an earlier report whole, and removes the folders this call made, left empty).
+def _write_files(metrics: Path, result: EvalResult, others: Mapping[Path, bytes]) -> list[Path]:
+    """Write ``metrics.json`` at ``metrics``, streamed (:func:`metrics_json_chunks`), and ``others``,
+    as one: the metrics go to their temporary (:func:`~tcstereo_cli.io.atomic.atomic_write`) and to
+    disk first, then the others are written as one (:func:`~tcstereo_cli.io.atomic.atomic_files`),
+    and only then the metrics are renamed onto ``metrics``: a fault writing any file (a full disk)
+    leaves every file as it was. (What atomic_files cannot take, a file written as it is made, leaves
+    one window: an interrupt that lands while it renames the others, which it holds until they are
+    renamed, then leaves the earlier metrics.json beside them.) Returns the paths, ``metrics`` first."""
+    with atomic_write(metrics, "w") as f:
+        f.writelines(metrics_json_chunks(result))
+        f.flush()
+        os.fsync(f.fileno())  # now, not after the others are renamed: the rename of the metrics follows theirs at once
+        written = atomic_files(others)
+    return [metrics, *written]
 
-    Plots: ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png``
-    (with pairs), ``error_hist.png`` (with ground truth); those of an earlier evaluation this result
-    has none of are removed, so the folder holds one evaluation. A folder holding files of those
-    names that no evaluation wrote is refused (:func:`check_report_dir`), and so is a run's folder.
+
+def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
+    """Write ``metrics.json`` (``{"tool": "tcstereo eval", **result.to_dict()}``, streamed to disk a row
+    at a time: :func:`metrics_json_chunks`), ``report.md`` and the PNG plots into ``out_dir``, all or
+    none (:func:`_write_files`: a full disk leaves an earlier report whole, and removes the folders
+    this call made, left empty).
+
+    ``report.md`` lists every frame of a run of at most :data:`REPORT_FRAMES_MAX` frames; of a longer
+    one it gives the percentiles of the per-frame metrics and the :data:`WORST_FRAMES` frames of highest
+    EPE and of highest |Δd|, and says that metrics.json holds every frame. Plots:
+    ``per_frame_epe.png`` (with ground truth), ``per_frame_temporal.png`` (with pairs), a series of more
+    than :data:`PLOT_BINS` points binned (:func:`bin_series`), and ``error_hist.png`` (with ground
+    truth); those of an earlier evaluation this result has none of are removed, so the folder holds
+    one evaluation. A folder holding files of those names that no evaluation wrote is refused
+    (:func:`check_report_dir`), and so is a run's folder.
 
     Returns:
         the written paths.
@@ -269,11 +496,10 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     check_report_dir(out)
     plots = _plot_files(result, out)
-    metrics = json.dumps({"tool": EVAL_TOOL, **result.to_dict()}, indent=2, ensure_ascii=False) + "\n"
     report = _report_markdown(result, list(plots))
     made = _missing_folders(out)
     try:
-        written = atomic_files({out / "metrics.json": metrics.encode(), out / "report.md": report.encode(), **plots})
+        written = _write_files(out / "metrics.json", result, {out / "report.md": report.encode(), **plots})
     except BaseException:
         for folder in made:  # nothing was written: the folders made for it go too (only when left empty)
             try:

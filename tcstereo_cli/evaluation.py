@@ -172,20 +172,23 @@ class EvalResult:
     inputs: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
+    def sections(self) -> dict[str, Any]:
+        """The document :meth:`to_dict` makes JSON-ready, in its key order, with the values as held
+        (paths, numpy scalars and NaN as they are), for a writer that converts it a part at a time."""
+        return {
+            "inputs": self.inputs,
+            "summary": self.summary,
+            "trajectory": self.trajectory,
+            "frames": self.frames,
+            "pairs": self.pairs,
+            "self_consistency_pairs": self.self_pairs,
+            "histogram": self.histogram,
+            "notes": self.notes,
+        }
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (NaN -> ``None``)."""
-        return jsonable(
-            {
-                "inputs": self.inputs,
-                "summary": self.summary,
-                "trajectory": self.trajectory,
-                "frames": self.frames,
-                "pairs": self.pairs,
-                "self_consistency_pairs": self.self_pairs,
-                "histogram": self.histogram,
-                "notes": self.notes,
-            }
-        )
+        return jsonable(self.sections())
 
 
 # ----------------------------------------------------------------------------- inputs

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
@@ -131,11 +130,22 @@ def command(
     written = write_report(result, report_dir) if report_dir is not None else []
 
     if as_json:  # the notes are in the document: nothing on stderr, so that 2>&1 stays JSON
-        click.echo(json.dumps(result.to_dict(), indent=2, ensure_ascii=ascii_only(sys.stdout)))
+        _print_json(result)
         return
     _print_tables(result)
     if written:
         click.echo(for_stream(f"report written to {report_dir} ({', '.join(p.name for p in written)})", sys.stdout))
+
+
+def _print_json(result: EvalResult) -> None:
+    """Print ``result.to_dict()`` as JSON (indented, ASCII where stdout is not UTF:
+    :func:`ascii_only`) to stdout, a row of frames or pairs at a time
+    (:func:`~tcstereo_cli.eval_report.json_chunks`), as one ``json.dumps`` of it would print."""
+    from tcstereo_cli.eval_report import json_chunks
+
+    for chunk in json_chunks(result.sections(), ensure_ascii=ascii_only(sys.stdout)):
+        click.echo(chunk, nl=False)
+    click.echo()
 
 
 def _check_report_dir(report_dir: Path, pred: Path) -> None:
