@@ -27,7 +27,7 @@ Per frame it computes :func:`tcstereo_cli.metrics.region_metrics` (all /
 non-occluded / occluded pixels); per consecutive pair of frames, with poses and
 calibration, :func:`tcstereo_cli.metrics.temporal_metrics` (aligned with the
 ground-truth flow when the pair is adjacent and a flow file exists, else by
-static-scene projection) and :func:`tcstereo_cli.metrics.self_consistency`.
+static-scene projection with a z-buffer test against frame t+1's ground truth) and :func:`tcstereo_cli.metrics.self_consistency`.
 The pooling rule is that of :func:`tcstereo_cli.metrics.aggregate`. Only two
 frames are held in memory at a time. The poses are checked against the ground truth of the
 first pairs (:class:`_PosesAgainstTruth`: a note when they do not fit it, naming the reading of the
@@ -1466,6 +1466,7 @@ def _pair_metrics(
         t = temporal_metrics(
             prev.pred, cur.pred, prev.gt, T_t, T_n, inp.calib,
             flow_t_to_next=flow, flow_valid=flow_valid, occ=prev.occ, max_disp=max_disp,
+            gt_disp_next=cur.gt,  # without flow: the pixels of t hidden in t+1 are left out, as the flow's mask does
         )
         result.pairs.append({"frame": prev.index, "next": cur.index,
                              "alignment": "flow" if flow is not None else "projection", **t})
