@@ -62,9 +62,9 @@ def test_a_resume_with_changed_options_names_them_and_every_option_that_may_chan
     res = _train("--out", str(finished_run), "--resume", "--val-presets", "easy", "--batch", "2")
     assert res.output == (f"Error: --resume: --batch 2, but the run was trained with 1; --val-presets easy, but the "
                           f"run was trained with none; {FREE}\n")
-    # --device and --quiet may be given anew: what stops this resume is only that the run is complete
+    # --device and --quiet may be given anew: the run is complete, so nothing is done (exit 0)
     res = _train("--out", str(finished_run), "--resume", "--device", "cpu", "--quiet")
-    assert res.exit_code == 1 and "the training run is complete (step 2 of 2)" in res.output
+    assert res.exit_code == 0 and "the training run is complete (step 2 of 2); nothing was done" in res.output
     res = _train("--out", str(finished_run), "--resume", "--crop", "32x32")
     assert res.exit_code == 2 and "Error: --crop 32x32 leaves 1x1 at" in res.output and "Traceback" not in res.output
 

@@ -171,8 +171,8 @@ def test_exported_weights_carry_preset_recipe_steps_and_hash(tmp_path: Path, seq
         train(_config(seq_dir), tmp_path / "empty", resume=True, quiet=True)
     # resuming the finished run changes nothing: not its weights, not the recipe that made them
     before = {p: p.read_bytes() for p in (out / "model_fp16.json", out / "model_fp16.pt")}
-    with pytest.raises(InputError, match=r"the training run is complete \(step 4 of 4\); --resume --steps N"):
-        train(_config(seq_dir, ema=0.5), out, resume=True, quiet=True, command="tcstereo train --resume")
+    again = train(_config(seq_dir, ema=0.5), out, resume=True, quiet=True, command="tcstereo train --resume")
+    assert again.unchanged and again.step == 4 and again.weights == result.weights
     # --steps below the finished step said "complete (step 4 of 2)"
     with pytest.raises(InputError, match=rf"^{out}: the run is at step 4, past --steps 2; --steps must be larger "
                                          r"than 4 to continue it$"):

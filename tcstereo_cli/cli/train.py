@@ -3,7 +3,8 @@
 Parses options into a :class:`tcstereo_cli.train.loop.TrainConfig`, calls
 :func:`tcstereo_cli.train.loop.train` and prints a summary. With ``--resume`` the run's
 saved settings are used; only ``--steps``, ``--val-every``, ``--ckpt-every``,
-``--device`` and ``--quiet`` may be given anew.
+``--device`` and ``--quiet`` may be given anew; a finished run resumed at its own
+``--steps`` writes nothing and exits 0, saying so in one line.
 """
 
 from __future__ import annotations
@@ -166,6 +167,10 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         # under torchrun rank 0 reports for all ranks
         if result.interrupted:
             raise click.exceptions.Exit(stopped_code)
+        return
+    if result.unchanged:  # as tcstereo run --resume of a complete run: nothing written, exit 0
+        click.echo(f"{out_dir}: the training run is complete (step {result.step} of {config.steps}); nothing was "
+                   "done (--resume --steps N continues it to step N)")
         return
     speed = result.steps_per_s
     pace = rate_text(speed, "steps") or "-"

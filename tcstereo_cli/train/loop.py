@@ -21,7 +21,8 @@ Output folder ``OUT``:
   SIGTERM and at the end; ``--resume`` continues from it exactly (the data stream is a
   pure function of the step, see :class:`~tcstereo_cli.train.data.ClipStream`); a data
   file that turns out bad when a batch is made (unreadable, no valid ground truth, ...)
-  also writes it, for the last completed step, before the one-line error;
+  also writes it, for the last completed step, before the one-line error; resuming a
+  finished run at its own ``steps`` writes nothing at all (``TrainResult.unchanged``);
 * ``train.csv``, ``val.csv`` and ``log.jsonl`` -- one record per step / validation,
   appended as training goes (on resume, records past the checkpoint are dropped); a
   step record splits its time into ``data_s`` (making the batch) and ``compute_s``;
@@ -657,6 +658,9 @@ class TrainResult:
         weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``, and with
             ``ema`` the same under ``ema_`` keys), empty when interrupted or not rank 0.
         model: the trained network (unwrapped).
+        unchanged: a resume of a finished run at its own ``steps``: nothing was done and no
+            file was written; ``weights``, ``last_train`` and ``last_val`` are those the run
+            finished with (its ``summary.json``), ``model`` holds its trained weights.
     """
 
     step: int
@@ -666,19 +670,32 @@ class TrainResult:
     last_val: dict[str, float] | None
     weights: dict[str, Path]
     model: nn.Module
+    unchanged: bool = False
 
 
-def _finished_at(out: Path) -> int | None:
-    """The step at which the run in ``out`` finished and exported its weights (its
-    ``summary.json`` says so), or None: never finished, or stopped early."""
+def _finished_summary(out: Path) -> dict[str, Any] | None:
+    """The ``summary.json`` of the run in ``out`` when it says the run finished and exported
+    its weights (at its ``step``), or None: never finished, or stopped early."""
     try:
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(summary, dict) or summary.get("interrupted") is not False:
         return None
-    step = summary.get("step")
-    return step if isinstance(step, int) else None
+    return summary if isinstance(summary.get("step"), int) else None
+
+
+def _unchanged_result(summary: dict[str, Any], model: nn.Module) -> TrainResult:
+    """What :func:`train` returns for a finished run resumed at its own ``steps``: what it
+    finished with, nothing done."""
+    last_val = summary.get("last_val")
+    return TrainResult(
+        step=summary["step"], interrupted=False, steps_per_s=0.0,
+        last_train=dict(summary.get("last_train") or {}),
+        last_val=dict(last_val) if isinstance(last_val, dict) else None,
+        weights={k: Path(v) for k, v in (summary.get("weights") or {}).items()},
+        model=model, unchanged=True,
+    )
 
 
 def _recorded_commands(out: Path, saved: dict[str, Any]) -> tuple[str | None, list[str | None]]:
@@ -795,7 +812,8 @@ def train(
         config: the run's settings. On resume they must equal the saved ones except
             :data:`RESUMABLE_OVERRIDES`.
         out_dir: run folder (created). A folder holding a run needs ``resume=True``.
-        resume: continue from ``OUT/checkpoints/last.pt``.
+        resume: continue from ``OUT/checkpoints/last.pt``. A finished run resumed at its own
+            ``steps`` writes nothing and returns at once (``TrainResult.unchanged``).
         device: ``auto``, ``cpu``, ``cuda`` (DDP ranks use ``cuda:LOCAL_RANK``).
         quiet: no progress bar.
         command: the command line, stored as the recipe.
@@ -834,16 +852,18 @@ def train(
                                  f"resume it on {trained_on} (torchrun --nproc_per_node {trained_on}): each process's "
                                  "clips, and the batch, depend on their number")
             at = int(saved["step"])
-            finished = _finished_at(out) == at
+            summary = _finished_summary(out)
+            finished = summary is not None and summary["step"] == at
             if config.steps < at:  # a run cannot go back: its weights are those of step `at`
                 end = "" if finished else f", or --steps {at} to end it there and export its weights"
                 raise InputError(f"{out}: the run is at step {at}, past --steps {config.steps}; --steps must be "
                                  f"larger than {at} to continue it{end}")
             if config.steps == at and finished:
-                # nothing to do: its weights and recipe stay as they are (an interrupted run resumed at its
-                # own step, by contrast, ends its schedule there and exports)
-                raise InputError(f"{out}: the training run is complete (step {at} of {config.steps}); "
-                                 "--resume --steps N continues it to step N")
+                # nothing to do and nothing written: its weights, logs and recipe stay as they are (an
+                # interrupted run resumed at its own step, by contrast, ends its schedule there and exports)
+                done = TCStereo(config.model_config_object())
+                done.load_state_dict(saved["model"])
+                return _unchanged_result(summary, done)
         elif _state_path(out).exists():
             raise OutputError(f"{out}: already holds a training run; pass --resume to continue it "
                               "or choose another --out")
