@@ -12,6 +12,11 @@ poses_tum.txt), else a generated one in the work folder: a textured
 fronto-parallel plane at 1 m seen by a rig sliding 2 px per frame
 (calibration fx = fy = 0.8 W, baseline 0.1 m, exact poses), written once and reused.
 
+Work folder (the generated sequence and both runs' outputs): ``--work DIR``, kept
+(a sequence generated there before is reused); by default a new temporary folder
+(``tcstereo_memory_flat_*``), removed when the script ends, also on an error or
+Ctrl-C; ``--keep`` keeps it instead and prints where it is.
+
 Examples::
 
     python scripts/memory_flat.py                          # sgbm (or tcstereo when weights are shipped), 640x480
@@ -26,6 +31,7 @@ video is encoded by an ffmpeg child of the run, whose memory is not counted
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -109,12 +115,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short", type=int, default=30, help="frames of the short run")
     p.add_argument("--long", type=int, default=300, help="frames of the long run")
     p.add_argument("--tolerance", type=float, default=0.10, help="allowed relative growth of the peak")
-    p.add_argument("--work", type=Path, default=None, help="work folder (default: a new temporary folder)")
+    p.add_argument("--work", type=Path, default=None,
+                   help="work folder, kept (default: a new temporary folder, removed at the end)")
+    p.add_argument("--keep", action="store_true", help="keep the default temporary work folder and print where it is")
     p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     if not 1 <= args.short < args.long:
         p.error(f"need 1 <= --short < --long, got {args.short} and {args.long}")
-    work = args.work or Path(tempfile.mkdtemp(prefix="tcstereo_memory_flat_"))
+    if args.keep and args.work is not None:
+        p.error("--keep does nothing with --work (a --work folder is always kept)")
+    with contextlib.ExitStack() as stack:
+        if args.work is not None:
+            work = args.work
+        elif args.keep:
+            work = Path(tempfile.mkdtemp(prefix="tcstereo_memory_flat_"))
+            print(f"work folder (kept): {work}")
+        else:  # removed however the script ends: done, an error, Ctrl-C
+            work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tcstereo_memory_flat_")))
+        return _compare(args, work, extra)
+
+
+def _compare(args: argparse.Namespace, work: Path, extra: list[str]) -> int:
+    """The two runs in ``work`` and their figures; the exit status (1: the peak grows)."""
     if args.source is not None:
         source = args.source
     else:
