@@ -164,7 +164,7 @@ def test_world_point_clouds_of_a_rectified_run_are_in_the_world_of_the_pose_file
             assert abs(np.median(world[:, 2]) - z0) < 0.025  # measured 1.982-2.006 m (sgbm's bias)
             assert np.array_equal(rec[["r", "g", "b"]], clouds[k][["r", "g", "b"]])
     result = _run(tmp_path, tmp_path / "none", "--calib", tmp_path / "raw.yml", "--ply", "--ply-frame", "world")
-    assert result.exit_code == 1 and "--ply-frame world needs poses; pass --poses FILE or --poses auto" in result.output
+    assert result.exit_code == 2 and "--ply-frame world needs poses; pass --poses FILE or --poses auto" in result.output
 
 
 def test_unrectified_calibration_errors_are_one_line(tmp_path: Path) -> None:

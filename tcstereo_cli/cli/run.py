@@ -97,6 +97,29 @@ def _check_method(ctx: click.Context, param: click.Parameter, value: str | None)
     return value
 
 
+def _refuse_options_that_do_nothing_together(
+    no_video: bool, colormap: str | None, resume: bool, overwrite: bool, ply: bool, ply_frame: str,
+    ply_step: int | None, poses_path: Path | str | None,
+) -> None:
+    """Refuse, as a usage error (exit 2) before any input is read, options that contradict each
+    other or would do nothing together. The pipeline refuses the same combinations of a
+    :class:`~tcstereo_cli.pipeline.RunConfig`, in the same words, for callers of the library.
+
+    Raises:
+        click.UsageError: the first such combination.
+    """
+    if no_video and colormap is not None:
+        raise click.UsageError(f"--colormap {colormap} is for the preview video; --no-video writes none")
+    if resume and overwrite:
+        raise click.UsageError("--resume continues the run in -o and --overwrite replaces it; pass one of them")
+    if ply_frame != "camera" and not ply:
+        raise click.UsageError(f"--ply-frame {ply_frame} is for point clouds; pass --ply as well")
+    if ply_step is not None and not ply:
+        raise click.UsageError(f"--ply-step {ply_step} is for point clouds; pass --ply as well")
+    if ply and ply_frame == "world" and poses_path is None:
+        raise click.UsageError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
+
+
 @click.command("run", cls=QuotedGlobCommand)
 @click.argument("left", type=NonEmptyPath(readable=False))
 @click.argument("right", type=NonEmptyPath(readable=False), required=False)
@@ -233,8 +256,8 @@ def command(
     from tcstereo_cli.run_folder import read_run_json
     from tcstereo_cli.run_report import fallback_summary
 
-    if no_video and colormap is not None:  # as --ply-step without --ply: an option that would do nothing
-        raise click.UsageError(f"--colormap {colormap} is for the preview video; --no-video writes none")
+    _refuse_options_that_do_nothing_together(no_video, colormap, resume, overwrite, ply, ply_frame, ply_step,
+                                             poses_path)
     calib, calib_source, calib_facts = resolve_calibration(
         calib_path, fx, fy, cx, cy, baseline, allow_rig=True, topics=topics, frames=left
     )
