@@ -329,7 +329,11 @@ def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.n
         disp_in_next: ``[...]`` the points' own disparity in camera ``t+1``, ``B fx / z``, px.
     Returns:
         ``[...]`` bool, ``True`` = hidden. A point whose position is out of view, or has a tap
-        without ground truth, cannot be tested and is not hidden.
+        without ground truth, cannot be tested and is not hidden. Where the test would hide more
+        than half of the points it can test, the poses do not fit the ground truth (a camera moved
+        the wrong way puts every point off its surface: occlusion hides a minority), and no point is
+        hidden: the misalignment is then scored, as the flow path scores it, and eval's pose check
+        says the poses do not fit.
     """
     g = gt_disp_next.astype(np.float64)
     surface, known = bilinear_sample(g, valid_disparity(g), xy)
@@ -338,7 +342,10 @@ def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.n
         nearest = np.where((wt > _TAP_EPS) & inside, np.maximum(nearest, g[yi, xi]), nearest)
     gap = surface - disp_in_next
     with np.errstate(invalid="ignore"):
-        return known & (gap > _VIS_REL_TOL * disp_in_next) & (gap > 0.5 * (nearest - disp_in_next))
+        hidden = known & (gap > _VIS_REL_TOL * disp_in_next) & (gap > 0.5 * (nearest - disp_in_next))
+    if 2 * int(hidden.sum()) > int(known.sum()):  # most of the view "behind" t+1's surface: the poses
+        return np.zeros_like(hidden)  # do not fit the ground truth, and misalignment is no occlusion
+    return hidden
 
 
 def align_next_to_current(

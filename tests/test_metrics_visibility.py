@@ -183,3 +183,19 @@ def test_generated_sequence_projection_agrees_with_flow() -> None:
     assert abs(n["n_valid"] - f["n_valid"]) < 0.01 * f["n_valid"]  # the same pixels, but for ~0.3 %
     assert o["abs_dd"] > f["abs_dd"] + WORSE_PX
     assert o["abs_dd_gt3"] > n["abs_dd_gt3"] + 1.0
+
+
+def test_poses_that_do_not_fit_the_ground_truth_hide_nothing() -> None:
+    """A camera read as moving back 0.5 m where the ground truth shows it still (a plane at 3 px in
+    both frames): every pixel of t lands behind t+1's surface (2.913 px against 3), which a z-buffer test
+    would take for occlusion of the whole view. Misalignment is no occlusion: nothing is hidden, and the
+    pair's |Δd| is that of the poses, t+1's plane converted into camera t (50 / (16.67 - 0.5) = 3.093 px
+    against 3), as the flow path would score it."""
+    gt = np.full((H, W), D_BG)
+    back = sideways(0.0)
+    back[2, 3] = -0.5  # camera t+1 0.5 m behind camera t: Z 16.67 -> 17.17 m, d 3 -> 2.913 px
+    _, v_old = align_next_to_current(gt, I4, back, CALIB, gt_disp_t=gt)
+    aligned, v_new = align_next_to_current(gt, I4, back, CALIB, gt_disp_t=gt, gt_disp_next=gt)
+    assert v_old.sum() > 0.5 * H * W
+    np.testing.assert_array_equal(v_new, v_old)
+    assert float(np.median(np.abs(aligned[v_new] - D_BG))) == pytest.approx(FB / (FB / D_BG - 0.5) - D_BG, abs=1e-4)
