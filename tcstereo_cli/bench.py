@@ -1176,9 +1176,11 @@ def _draw_temporal(ax: Any, rows: list[dict[str, Any]], name: str) -> None:
     """Sequence ``name``'s panel of ``temporal_dd.png``: per-pair |Δd|, one curve per method."""
     from matplotlib.ticker import MaxNLocator
 
+    from tcstereo_cli.eval_report import pair_axis_label  # one label for a plot over pairs, as eval's
+
     for label, frames, dd in _temporal_curves(rows):
         ax.plot(frames, dd, marker=".", label=label)
-    ax.set_xlabel("frame t (pair t, t+1)")
+    ax.set_xlabel(pair_axis_label(p for r in rows if r["status"] == "ok" for p in r.get("per_pair") or ()))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("|Δd| (px)")
     ax.set_title(f"Temporal consistency: {name}")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,7 @@ from tcstereo_cli.wording import plural
 
 __all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "PLOT_BINS", "REPORT_FRAMES_MAX", "SELF_COLUMNS",
            "TEMPORAL_COLUMNS", "SeriesBins", "bin_series", "check_report_dir", "format_cell", "is_eval_record",
-           "json_chunks", "markdown_table", "metrics_json_chunks", "summary_tables", "write_report"]
+           "json_chunks", "markdown_table", "metrics_json_chunks", "pair_axis_label", "summary_tables", "write_report"]
 
 #: what ``metrics.json`` says it is (its ``"tool"``), so that a later evaluation knows the report as one
 EVAL_TOOL = "tcstereo eval"
@@ -203,6 +203,17 @@ def _binned_title(title: str, runs: Sequence[int | None], unit: str) -> str:
     return title if longest is None else f"{title}\n(median of runs of up to {longest} {unit}; band: their min to max)"
 
 
+def pair_axis_label(pairs: Iterable[Mapping[str, Any]]) -> str:
+    """The x-axis label of a plot over frame pairs (rows with ``"frame"`` and ``"next"``: eval's
+    pairs and self-consistency pairs, bench's per-pair rows), each drawn at its first frame t: ``"frame
+    t (pair t, t+3)"`` when every pair is k frames apart (a run's ``--stride 3``), ``"frame t (pair t
+    and the next frame scored)"`` when they are not all as far apart (or there is none)."""
+    steps = {int(p["next"]) - int(p["frame"]) for p in pairs}
+    if len(steps) == 1:
+        return f"frame t (pair t, t+{steps.pop()})"
+    return "frame t (pair t and the next frame scored)"
+
+
 def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
     """The PNG plots this result has, as ``{path in out: bytes}`` (rendered in memory); a series
     longer than :data:`PLOT_BINS` is drawn binned (:func:`_plot_series`)."""
@@ -244,7 +255,8 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
         if result.self_pairs:
             runs.append(_plot_series(ax, _values(result.self_pairs, "frame", None), _values(result.self_pairs, "abs_dd", None),
                                      "|Δd| self-consistency", ls="--"))
-        per_frame_axes(ax, "frame t (pair t, t+1)", "px", _binned_title("Temporal consistency per frame pair", runs, "pairs"))
+        per_frame_axes(ax, pair_axis_label([*result.pairs, *result.self_pairs]), "px",
+                       _binned_title("Temporal consistency per frame pair", runs, "pairs"))
         save(fig, "per_frame_temporal.png")
     if result.histogram is not None:
         edges = np.asarray(result.histogram["edges"])

@@ -7,7 +7,9 @@ see :func:`tcstereo_cli.io.disparity.list_frame_files`):
   maps, or a ``tcstereo run`` output folder or its ``disp/`` (its ``disp/`` is used, its
   ``poses_tum.txt`` as the estimated trajectory when a reference is given, and only
   the frames its run.json says it ran are scored: ``--start/--end/--stride``);
-  every scored ground-truth frame needs a prediction. A run's frame is scored against
+  every scored ground-truth frame needs a prediction. Without poses given or a sequence's, a run's
+  are those of the pose file it was given (run.json ``settings.poses``), unless it changed since
+  (its sha256) or is gone. A run's frame is scored against
   the ground-truth file named as its left input file (run.json ``per_frame`` ``input``:
   KITTI's ``000001_10.png`` for the input ``000001_10.png``, not the ``000001_11.png``
   its frame number cannot tell apart) when the ground truth carries such names; else
@@ -43,7 +45,7 @@ import re
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -55,8 +57,8 @@ from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.calib import CalibrationFacts
 from tcstereo_cli.io.disparity import (
-    DISPARITY_FORMATS, disparity_of, file_kind, frame_number, list_frame_files, no_frame_files, read_disparity,
-    read_npy, read_stored_disparity,
+    DISPARITY_FORMATS, depth_folder_refusal, disparity_of, file_kind, frame_number, list_frame_files, no_frame_files,
+    read_disparity, read_npy, read_stored_disparity, sequence_disparity_folder,
 )
 from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
@@ -226,6 +228,9 @@ class _Inputs:
     #: what ``calib_file`` says beside the calibration, read with it (its disparity offset, the frame
     #: size it is for, what to warn); None where the calibration was not read from it
     calib_facts: CalibrationFacts | None = None
+    #: what eval says of poses taken from the pose file the run recorded (:func:`_run_pose_file`);
+    #: None where the poses were given, a sequence's, or none
+    poses_note: str | None = None
 
 
 def _by_truth_frame(files: dict[int, Path] | None, truth: dict[int, int], flow: bool = False) -> dict[int, Path] | None:
@@ -296,12 +301,38 @@ def _frame_label(inp: _Inputs, idx: int, pred: Path | None = None, gt: Path | No
     return f"frame {idx} ({files})" if files else f"frame {idx}"
 
 
-def _frames_left_out(input_index: dict[int, int], frames: list[int]) -> bool:
-    """Whether the left inputs' frame numbers of a run's ``frames`` (sorted) step otherwise than the
-    frames do: frames left out when two views were paired, not a numbering from 6 or 1 and
-    not the run's ``--stride``."""
-    numbers = [input_index.get(i, i) for i in frames]
-    return any(n1 - n0 != i1 - i0 for (i0, n0), (i1, n1) in zip(zip(frames, numbers), zip(frames[1:], numbers[1:])))
+def _first_skip(input_index: dict[int, int], frames: list[int]) -> tuple[int, int] | None:
+    """The first two successive frames of a run's ``frames`` (sorted) whose left inputs' frame numbers
+    step otherwise than the frames do: frames left out when two views were paired, or numbers the
+    input folders skip, not a numbering from 6 or 1 and not the run's ``--stride``; None when none do."""
+    number = {i: input_index.get(i, i) for i in frames}
+    return next(((i0, i1) for i0, i1 in zip(frames, frames[1:]) if number[i1] - number[i0] != i1 - i0), None)
+
+
+def _views_kept_whole(settings: dict[str, Any] | None) -> bool:
+    """Whether a run made a frame of every image file of both views (run.json ``settings.inputs``:
+    each view's ``frames`` is its fingerprint's ``files``), so that pairing its views left none out;
+    False when a view was cut to the frames the other has, and where the record does not say
+    (no fingerprint, or a video's or a bag's, which counts no files)."""
+    inputs = (settings or {}).get("inputs") or {}
+    views = [inputs.get(name) for name in ("left", "right")]
+    return all(isinstance(v, dict) and isinstance(v.get("fingerprint"), dict)
+               and isinstance(v["fingerprint"].get("files"), int) and v["fingerprint"]["files"] == v.get("frames")
+               for v in views)
+
+
+def _frames_left_out(inp: _Inputs, frames: list[int]) -> str | None:
+    """Why the left inputs of a run's ``frames`` (sorted) are not numbered as the frames step
+    (:func:`_first_skip`): its views were paired leaving input frames out, or, where pairing kept
+    every file (:func:`_views_kept_whole`), the input folders skip frame numbers, the first gap
+    named; None when they are so numbered."""
+    skip = _first_skip(inp.input_index, frames)
+    if skip is None:
+        return None
+    if not _views_kept_whole(inp.run_settings):
+        return "the run paired its views leaving input frames out"
+    a, b = (inp.input_names.get(i) or f"input frame {inp.input_index.get(i, i)}" for i in skip)
+    return f"the input folders skip frame numbers, the first gap between {a} and {b}"
 
 
 def _name_pairing_note(inp: _Inputs, gt_files: dict[int, Path], truth: dict[int, int], frames: list[int],
@@ -361,8 +392,9 @@ def frame_files(folder: str | Path, suffixes: Sequence[str] = (".png", ".npy", "
 
 
 def check_prediction_path(pred: Path) -> None:
-    """Refuse a ``PRED`` that is no folder: a file (a disparity map, whose folder is meant; a
-    calibration or pose file), or nothing.
+    """Refuse a ``PRED`` that is no folder: a file (a disparity map, whose folder is meant; a depth
+    map of a run's or a sequence's ``depth/``, refused as that folder is,
+    :func:`~tcstereo_cli.io.disparity.depth_folder_refusal`; a calibration or pose file), or nothing.
 
     Raises:
         InputError: e.g. ``"seq/calib.json: a file; PRED must be a folder of disparity maps ... or a tcstereo
@@ -372,6 +404,8 @@ def check_prediction_path(pred: Path) -> None:
         return
     what = "PRED must be a folder of disparity maps numbered by frame (.png, .npy, .pfm) or a tcstereo run folder"
     if pred.is_file() and pred.suffix.lower() in {"." + f for f in DISPARITY_FORMATS}:
+        if (depth := depth_folder_refusal(pred.parent)) is not None:  # a depth map: refused as its folder is
+            raise InputError(depth)
         raise InputError(f"{pred}: a file; {what} (such as {pred.parent}, which holds it)")
     if pred.exists() or pred.is_symlink():
         raise InputError(f"{pred}: {_not_a_file(pred) or 'a file'}; {what}")
@@ -542,6 +576,37 @@ def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, 
     return read_poses(poses, pose_format), str(poses)  # type: ignore[arg-type]
 
 
+class _RunPoseFile(NamedTuple):
+    """The pose file a run was given (run.json ``settings.poses``), as :func:`_run_pose_file` finds it."""
+
+    path: Path  #: as recorded (resolved when the run was made)
+    format: str | None  #: as the run read it (None: detected)
+    unusable: str | None  #: why eval does not take it (gone, changed since), None where it does
+    checked: bool  #: whether run.json records its contents' sha256, which the file's matches
+
+
+def _run_pose_file(settings: dict[str, Any] | None) -> _RunPoseFile | None:
+    """The pose file a run was given (run.json ``settings.poses``: its ``path``, ``format`` and the
+    ``sha256`` of its contents), which eval takes when given no poses, as it takes the run's calibration,
+    where it is the file the run read: its contents' sha256 is the one recorded (or none was recorded).
+    Where not, :attr:`_RunPoseFile.unusable` says why (gone, changed since). None for a run given no
+    pose file (``--poses auto``, none) and another folder."""
+    poses = (settings or {}).get("poses")
+    path = poses.get("path") if isinstance(poses, dict) else None
+    if not isinstance(path, str):
+        return None
+    assert isinstance(poses, dict)
+    fmt = poses.get("format") if isinstance(poses.get("format"), str) else None
+    recorded = poses.get("sha256") if isinstance(poses.get("sha256"), str) else None
+    unusable = None
+    if not Path(path).is_file():
+        unusable = f"the run used {path}, which is gone"
+    elif recorded is not None and file_sha256(path) != recorded:
+        unusable = (f"the run used {path}, which has changed since, its sha256 not the one run.json settings.poses "
+                    "records; give it to use it as it is now")
+    return _RunPoseFile(Path(path), fmt, unusable, recorded is not None)
+
+
 def _resolve(
     pred_dir: str | Path,
     gt: str | Path | None,
@@ -572,8 +637,8 @@ def _resolve(
             raise _ground_truth_file_error(gt_path)
         if not gt_path.is_dir():
             raise InputError(f"{gt_path}: ground-truth folder not found")
-        if (gt_path / "disp").is_dir():  # a sequence root
-            gt_dir = gt_path / "disp"
+        if (seq_disp := sequence_disparity_folder(gt_path)) is not None:  # a sequence root
+            gt_dir = seq_disp
             if occ is None:  # both of a sequence's masks of pixels the right view does not see
                 occ, oov = _existing(gt_path / "occ"), _existing(gt_path / "oov")
             flow = flow if flow is not None else _existing(gt_path / "flow")
@@ -594,13 +659,19 @@ def _resolve(
             raise InputError(f"{d}: {name} folder not found")
     flow_valid = _existing(flow.parent / "flow_valid") if flow is not None else None
 
-    traj = poses_src = None
+    run_settings = read_run_settings(pred_root)
+    traj = poses_src = poses_note = None
     if poses is not None:
         traj, poses_src = _load_poses(poses, pose_format)
     elif auto_poses is not None:
         traj, poses_src = _load_poses(auto_poses, None)
+    elif (recorded := _run_pose_file(run_settings)) is not None and recorded.unusable is None:
+        traj, poses_src = _load_poses(recorded.path, recorded.format)  # the run's, as its calibration is taken
+        checked = ("unchanged since, by the sha256 it records" if recorded.checked
+                   else "which records no sha256 of it: whether it changed since is not known")
+        poses_note = (f"the poses are {recorded.path}, the pose file the run used (run.json settings.poses, {checked}); "
+                      "pass --poses FILE for others")
 
-    run_settings = read_run_settings(pred_root)
     # a run's left input: its KITTI folder picks a KITTI file's camera pair, as it did for the run
     frames = (((run_settings or {}).get("inputs") or {}).get("left") or {}).get("path")
     cal = calib_src = calib_facts = None
@@ -646,7 +717,7 @@ def _resolve(
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
                    traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file,
-                   calib_facts)
+                   calib_facts, poses_note)
 
 
 def _mask_values(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -1171,9 +1242,10 @@ def _flow_use(inp: _Inputs, pairs: list[dict[str, Any]], flow_files: dict[int, P
     if apart:
         frames = (inp.run_settings or {}).get("frames")
         stride = frames.get("stride") if isinstance(frames, dict) else None
+        frames_of = sorted({i for p in pairs for i in (p["frame"], p["next"])})
+        left_out = _frames_left_out(inp, frames_of) if truth and inp.input_index else None
         why = (f"the run's --stride {stride}" if isinstance(stride, int) and stride > 1
-               else "the run paired its views leaving input frames out" if truth and inp.input_index
-               else "frames left out between them")
+               else left_out or "frames left out between them")
         if len(apart) == len(pairs):
             notes.append(f"the scored frames are not consecutive ({why}): the flow in {inp.flow_dir}, from each frame "
                          "to the next, is not used; each pair is aligned with the ground-truth disparity and the poses")
@@ -1201,13 +1273,17 @@ def _flow_use(inp: _Inputs, pairs: list[dict[str, Any]], flow_files: dict[int, P
 def _temporal_skipped_note(inp: _Inputs) -> str:
     """Why the temporal metrics were skipped, naming what is missing (poses, a calibration) and what
     to pass: ``--gt`` a sequence folder, whose poses and calibration are taken, or ``--poses`` (a
-    run's own estimate, ``RUN/poses_tum.txt``, where it has one) and ``--calib``."""
+    run's own estimate, ``RUN/poses_tum.txt``, where it has one; the pose file the run used, where it
+    was not taken: :func:`_run_pose_file`) and ``--calib``."""
     missing = [what for what, absent in (("poses", inp.poses is None), ("a calibration", inp.calib is None)) if absent]
     held = "" if len(missing) == 2 else (f" (the calibration is {inp.calib_src})" if inp.poses is None
                                          else f" (the poses are {inp.poses_src})")
     own = inp.pred_root / "poses_tum.txt" if inp.pred_root is not None else None
+    recorded = _run_pose_file(inp.run_settings) if inp.poses is None else None
     given = []
-    if inp.poses is None:
+    if recorded is not None and recorded.unusable is not None:  # the run's pose file, not taken
+        given.append(f"--poses FILE ({recorded.unusable})")
+    elif inp.poses is None:
         given.append("--poses FILE" + (f" (such as {own}, the run's estimated poses)" if own and own.is_file() else ""))
     if inp.calib is None:
         given.append("--calib FILE")
@@ -1239,7 +1315,10 @@ def evaluate(
         occ_dir: folder of occlusion PNGs (255 = occluded), by frame index; files named ``mask0nocc*``
             as Middlebury / ETH3D mean them (:func:`_read_occlusion`); a scene folder: its mask0nocc.png.
         poses: ``T_world_cam`` of the left camera, one per frame by index (file,
-            :class:`Trajectory` or ``[N, 4, 4]`` array).
+            :class:`Trajectory` or ``[N, 4, 4]`` array). ``None``: a sequence root's (``gt``), else
+            those of the pose file a run folder was given, as its run.json records it, where that is
+            unchanged (:func:`_run_pose_file`; a note names it, and the temporal metrics skipped
+            note says why it was not taken).
         calib: calibration file or :class:`StereoCalibration`.
         max_disp: exclusive upper bound on valid ground truth, px.
         flow_dir: folder of ground-truth flow ``.npy`` ``[H, W, 2]`` from frame ``t`` to ``t+1``, named
@@ -1301,6 +1380,8 @@ def evaluate(
         if not gt_files:
             raise InputError(_no_ground_truth(inp.gt_dir))
     temporal_ok = inp.poses is not None and inp.calib is not None
+    if temporal_ok and inp.poses_note is not None:
+        result.notes.append(inp.poses_note)
     if temporal_ok and (note := _dropped_pose_file_note(inp)) is not None:
         result.notes.append(note)
     if gt_files is None and not temporal_ok and est_poses is None:
@@ -1322,10 +1403,10 @@ def evaluate(
             gt_files = _by_truth_frame(numbered, truth) or {}
             if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0], pred_files)) is not None:
                 result.notes.append(note)
-            if inp.input_index and _frames_left_out(inp.input_index, [i for i in run[0] if i in pred_files]):
-                result.notes.append("the run paired its views leaving input frames out: each of its frames is scored "
-                                    "against the ground truth of its left input frame (run.json per_frame "
-                                    "left_input_index)")
+            left_out = _frames_left_out(inp, [i for i in run[0] if i in pred_files]) if inp.input_index else None
+            if left_out is not None:
+                result.notes.append(f"{left_out}: each of the run's frames is scored against the ground truth of its "
+                                    "left input frame (run.json per_frame left_input_index)")
             skipped -= len(gt_files)
             if skipped:
                 result.notes.append(f"{plural(skipped, 'ground-truth frame')} outside the run's frames ignored")
