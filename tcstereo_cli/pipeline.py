@@ -47,11 +47,16 @@ and taking back nothing more there.
 
 Resume (``resume=True``): the settings recorded in ``run.json`` must match the
 new ones (inputs, frame range, scale, calibration, poses, method, options,
-output formats), else :class:`InputError` naming the first setting that differs (with both values
-where they are short); a method option spelled otherwise but resolved alike
-(given at its default, or ``--device cpu`` where ``auto`` chose the CPU: the method's description
-records each resolved value) is the same, and so are the disparity formats in another order
-(``npy,png`` continues a ``png,npy`` run, whose record keeps its order). ``settings.outputs.video``
+output formats), else :class:`InputError` naming every option that differs as it is typed, with both
+values where they are short (``--resume: OUT/run.json was made with other options: --block-size 5
+then 7, --depth (off then, on now); ...``: :func:`_option_differences`, :data:`_SETTING_OPTIONS`); an
+option spelled otherwise but resolved alike is the same (:func:`_as_recorded`): ``max_disp`` given at
+the default it takes anyway, a method option given at its default (``--iters 5``), or at what ``auto``
+chose (``--device cpu`` where ``auto`` chose the CPU: the method's description records each resolved
+value), ``--net-scale`` at a factor that gives the run's frames the network input ``auto`` gave them
+(``settings.method.network_size``), the disparity formats in another order (``npy,png`` continues a
+``png,npy`` run). The resumed run keeps the settings as the run it continues records them (its options
+as its first run gave them), so that a complete run resumed so writes nothing. ``settings.outputs.video``
 records whether a video was asked for (by this call or the run it continues); a resume may change it.
 The inputs' files must be those the run started on:
 ``settings.inputs.<view>.fingerprint`` (:func:`input_fingerprint`: a video's or bag's size and
@@ -109,7 +114,8 @@ folder that holds an earlier run (its ``run.json``, which says ``"tool": "tcster
 unless ``overwrite``, which first removes that run's outputs (the files its record says it wrote, and
 the video and pose files its settings say it may have written before recording them:
 ``settings.outputs.video``, ``--poses auto``; nothing else; a record that does not say is refused), and
-warns of the other files it leaves there (a cloud ``tcstereo fuse`` made of the earlier run no longer
+warns of the other files it leaves there, in its frame folders too (the first six named, all counted:
+:func:`~tcstereo_cli.run_folder.others_left`; a cloud ``tcstereo fuse`` made of the earlier run no longer
 matches); a folder that holds
 those names without a run (a dataset's ground truth ``disp/``, another tool's ``run.json``) is refused, so a run never
 writes over a dataset or mixes its frames with another run's; so is a folder that is, or lies in, another
@@ -182,7 +188,7 @@ from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import ffmpeg_exe
-from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
+from tcstereo_cli.methods.registry import StereoMethod, available_methods, create_method, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
@@ -190,9 +196,9 @@ from tcstereo_cli.resume_point import (
     FrameMark, ResumePoint, ResumePointSaves, read_resume_point, record_sha256, remove_resume_point, settings_sha256,
 )
 from tcstereo_cli.run_folder import (
-    RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, disp_file,
-    first_difference, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json,
-    remove_earlier_run, temporaries, utc_now,
+    RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, differences,
+    disp_file, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json,
+    remove_earlier_run, setting_at, temporaries, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -644,7 +650,7 @@ def _changed_input(view: FrameSource, recorded: Any) -> str:
 
 def _content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
                      run_json: Path) -> str | None:
-    """The ``--resume`` refusal for ``diff`` (:func:`~tcstereo_cli.run_folder.first_difference`) in one
+    """The ``--resume`` refusal for ``diff`` (the first of :func:`~tcstereo_cli.run_folder.differences`) in one
     of :data:`_CONTENT_SETTINGS`: an input whose files changed since ``run_json`` was made; None for another."""
     if diff == "poses.sha256":
         return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
@@ -657,60 +663,84 @@ def _content_message(diff: str, settings: dict[str, Any], previous: dict[str, An
     return None
 
 
-def _values_of(dotted: str, old: dict[str, Any], new: dict[str, Any]) -> str:
-    """``": 'a' then, 'b' now"`` for the setting ``dotted`` of two runs' settings, when both are
-    short single values (a path, a number, a name) or short lists of them (``outputs.formats``:
-    ``": ['png', 'npy'] then, ['pfm'] now"``); ``""`` otherwise."""
-    def at(settings: Any) -> Any:
-        for part in dotted.split("."):
-            settings = settings.get(part, _UNSAID) if isinstance(settings, dict) else _UNSAID
-        return settings
-
-    def single(value: Any) -> bool:
-        return isinstance(value, (str, int, float, bool)) or value is None
-
-    was, now = at(old), at(new)
-    short = [single(v) or isinstance(v, list) and all(single(x) for x in v) for v in (was, now)]
-    if not all(short) or any(len(repr(v)) > 160 for v in (was, now)):
-        return ""
-    return f": {was!r} then, {now!r} now"
+_UNSAID = object()  # an entry the settings (a method's description) do not record
 
 
-_UNSAID = object()  # an option a method's description does not record
+def _max_disp_of(method: str, max_disp: float | None) -> float | None:
+    """The largest disparity, pixels of the input frames, that a run of ``method`` searches given
+    ``max_disp`` (``--max-disp``, None when not given): ``max_disp``, else :data:`DEFAULT_MAX_DISP` for
+    a method that takes one (SGBM); None for a method that takes none (or is no longer registered)."""
+    if max_disp is not None:
+        return max_disp
+    takes = method in available_methods() and "max_disp" in get_method_entry(method).options
+    return DEFAULT_MAX_DISP if takes else None
 
 
-def _resolved_options(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-    """The method's options of ``new`` settings (``method.options``), each that ``old`` spells
-    otherwise but resolves alike taken as ``old`` spells it: the option left out or given at its
-    default (``--iters 5``), or ``auto`` and what it chose (``--device cpu``), where the method's
-    description (``method.description``, what each option resolved to) records it under its name
-    (the preset under its weights') with the same value in both."""
-    was, now = old.get("method") or {}, new.get("method") or {}
-    before, options = was.get("options") or {}, dict(now.get("options") or {})
+def _described(method: Any, key: str) -> Any:
+    """What the description of a run's method (``settings.method``, its ``description``: what each
+    option resolved to) records for its option ``key``, under the option's name (the preset: under
+    its weights'), or :data:`_UNSAID`."""
+    described = method.get("description") if isinstance(method, dict) else None
+    described = described if isinstance(described, dict) else {}
+    if key == "preset" and isinstance(described.get("weights"), dict):
+        described = described["weights"]
+    return described.get(key, _UNSAID)
 
-    def said(settings: dict[str, Any], key: str) -> Any:
-        """What the description records ``key`` resolved to (the preset: the weights' own), or a
-        marker that matches nothing when it does not."""
-        described = settings.get("description") or {}
-        if key == "preset" and isinstance(described.get("weights"), dict):
-            described = described["weights"]
-        return described.get(key, _UNSAID)
 
-    for key in [*options, *(k for k in before if k not in options)]:
-        if before.get(key) != options.get(key) and said(was, key) is not _UNSAID and said(was, key) == said(now, key):
+def _resolved(method: Any, key: str) -> Any:
+    """What the option ``key`` of a run's method (``settings.method``) resolved to: for ``net_scale``,
+    the network input it makes of the run's frames (``network_size``: ``auto`` and the factor it chose
+    give one network input, and one disparity); for the others what the description records
+    (:func:`_described`); :data:`_UNSAID` where the record does not say."""
+    if key == "net_scale":
+        size = method.get("network_size") if isinstance(method, dict) else None
+        return _UNSAID if size is None else size
+    return _described(method, key)
+
+
+def _as_recorded(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """The settings of a ``--resume`` (``new``) as the run it continues records them (``old``): each
+    entry that ``new`` spells otherwise but that resolves alike is taken as ``old`` spells it, so that
+    the record keeps the options as its first run gave them (and a complete run resumed so is left as
+    it is). Alike: ``max_disp`` left out and given at the method's default (:func:`_max_disp_of`); a
+    method option left out, given at its default (``--iters 5``) or at what ``auto`` chose (``--device
+    cpu``), where what it resolved to (:func:`_resolved`) is recorded and the same in both, the
+    description's entry of it (``net_scale``, which it records as given) then taken as ``old``'s too;
+    the disparity formats in another order (``npy,png`` is the ``png,npy`` recorded). ``outputs.video``
+    becomes whether a video was asked for by this call or by the run it continues."""
+    settings = copy.deepcopy(new)
+    was, now = old.get("method"), settings.get("method")
+    if isinstance(was, dict) and isinstance(now, dict) and was.get("name") == now.get("name"):
+        name = str(now.get("name"))
+        if "max_disp" in old and _max_disp_of(name, old["max_disp"]) == _max_disp_of(name, settings.get("max_disp")):
+            settings["max_disp"] = old["max_disp"]
+        before, options = was.get("options") or {}, now.get("options")
+        described_then, described_now = was.get("description"), now.get("description")
+        for key in [*options, *(k for k in before if k not in options)] if isinstance(options, dict) else []:
+            if before.get(key) == options.get(key) or _resolved(was, key) is _UNSAID \
+                    or _resolved(was, key) != _resolved(now, key):
+                continue
             if key in before:
-                options[key] = before[key]
+                options[key] = copy.deepcopy(before[key])
             else:
                 del options[key]
-    return options
+            if isinstance(described_then, dict) and isinstance(described_now, dict) and key in described_then \
+                    and key in described_now:
+                described_now[key] = copy.deepcopy(described_then[key])
+    was, now = old.get("outputs"), settings.get("outputs")
+    if isinstance(was, dict) and isinstance(now, dict):
+        if _same_formats(was.get("formats"), now.get("formats")):  # a set: png,npy is npy,png
+            now["formats"] = copy.deepcopy(was["formats"])
+        if "video" in now:  # asked for now or by the run continued, which --overwrite then knows may be there
+            now["video"] = now["video"] is True or was.get("video") is True
+    return settings
 
 
 def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-    """``new`` settings as a ``--resume`` compares them with the ``old`` ones: without the entries of
-    :data:`_CONTENT_SETTINGS` that ``old`` (a run recorded before they were) lacks, with the
-    method's options that resolve as ``old``'s spelled as there (:func:`_resolved_options`), the
-    disparity formats taken as a set (``npy,png`` is the ``png,npy`` recorded, in the recorded
-    order), and ``outputs.video`` as ``old`` records it (a resume may change ``--no-video``)."""
+    """The settings of a ``--resume`` as :func:`_as_recorded` gives them (``new``), as ``--resume``
+    compares them with the ``old`` ones: without the entries of :data:`_CONTENT_SETTINGS` that ``old``
+    (a run recorded before they were) lacks, and with ``outputs.video`` as ``old`` records it (a resume
+    may change ``--no-video``)."""
     comparable = copy.deepcopy(new)
     for dotted in _CONTENT_SETTINGS:
         *parents, key = dotted.split(".")
@@ -720,17 +750,12 @@ def _comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, 
             now = now.get(part) if isinstance(now, dict) else None
         if isinstance(now, dict) and key in now and not (isinstance(was, dict) and key in was):
             del now[key]
-    if isinstance(comparable.get("method"), dict):
-        comparable["method"]["options"] = _resolved_options(old, new)
     was, now = old.get("outputs"), comparable.get("outputs")
-    if isinstance(was, dict) and isinstance(now, dict):
-        if _same_formats(was.get("formats"), now.get("formats")):  # a set: png,npy is npy,png
-            now["formats"] = copy.deepcopy(was["formats"])
-        if "video" in now:  # a resume may render the video or not (--no-video): not a setting it must match
-            if "video" in was:
-                now["video"] = was["video"]
-            else:
-                del now["video"]
+    if isinstance(was, dict) and isinstance(now, dict) and "video" in now:
+        if "video" in was:
+            now["video"] = was["video"]
+        else:
+            del now["video"]
     return comparable
 
 
@@ -741,6 +766,112 @@ def _same_formats(old: Any, new: Any) -> bool:
         and set(old) == set(new)
 
 
+#: The option (or argument) of ``tcstereo run`` that each setting comes from, as the ``--resume``
+#: refusal names it (:func:`_option_differences`), by the setting's dotted name or the nearest entry
+#: above it; ``method.options.KEY`` is the method's ``--KEY`` (``block_size``: ``--block-size``, as
+#: :func:`~tcstereo_cli.methods.registry.create_method` names them). None: a setting made of others
+#: (the frame count of ``--start``, ``--end`` and ``--stride``; the processed size and calibration, of
+#: ``--scale``; what the method's options resolved to) or an input's content, named (by its dotted name)
+#: only where no option differs.
+_SETTING_OPTIONS: dict[str, str | None] = {
+    "inputs.left.path": "LEFT", "inputs.left.frames": "LEFT's frame count", "inputs.left.size": "LEFT's frame size",
+    "inputs.right.path": "RIGHT", "inputs.right.frames": "RIGHT's frame count",
+    "inputs.right.size": "RIGHT's frame size", "inputs.stereo_layout": "--stereo-layout", "inputs.bag": "--topics",
+    "inputs.both_views_from": "LEFT", "inputs.bit_depth": "--bit-depth",
+    "frames.start": "--start", "frames.end": "--end", "frames.stride": "--stride", "scale": "--scale",
+    "calibration_input": "--calib", "calibration_source": "--calib", "poses": "--poses", "poses.path": "--poses",
+    "poses.format": "--pose-format", "max_disp": "--max-disp", "method.name": "--method",
+    "outputs.formats": "--format", "outputs.depth": "--depth", "outputs.ply": "--ply",
+    "outputs.ply_frame": "--ply-frame", "outputs.rgb": "--rgb", "outputs.ply_step": "--ply-step",
+    "inputs.left.fingerprint": None, "inputs.right.fingerprint": None, "poses.sha256": None, "frames.count": None,
+    "size": None, "calibration": None, "rectification": None, "method.options.max_disp": None,
+    "method.description": None, "method.temporal": None, "method.network_size": None,
+}
+#: settings recorded only with another (the clouds' pixel step, None without ``--ply``): named only where
+#: that one is the same, as it is what differs
+_SETTING_WITH = {"outputs.ply_step": "outputs.ply"}
+
+
+def _option_of(dotted: str) -> tuple[str | None, bool]:
+    """``(option, exact)``: the option the setting ``dotted`` comes from (:data:`_SETTING_OPTIONS`; the
+    dotted name itself for one it does not know), and whether the setting is the option's value itself
+    (``outputs.depth``), not an entry within what the option gave (``method.description.weights.sha256``)."""
+    parts = dotted.split(".")
+    for n in range(len(parts), 0, -1):
+        key = ".".join(parts[:n])
+        if key in _SETTING_OPTIONS:
+            return _SETTING_OPTIONS[key], n == len(parts)
+    if len(parts) >= 3 and parts[:2] == ["method", "options"]:
+        return "--" + parts[2].replace("_", "-"), len(parts) == 3
+    return dotted, True
+
+
+def _shown(settings: dict[str, Any], dotted: str) -> Any:
+    """The value of the setting ``dotted`` as the option's user reads it: ``max_disp`` left out as
+    the default it resolves to (:func:`_max_disp_of`), a method option left out as the method's
+    description records it (the default 5 of ``--block-size``), else as recorded (an entry recorded
+    since that the settings lack as :func:`~tcstereo_cli.run_folder.setting_at` reads it);
+    :data:`_UNSAID` where they do not say."""
+    value = setting_at(settings, dotted, _UNSAID)
+    method = settings.get("method")
+    if dotted == "max_disp" and value is None and isinstance(method, dict):
+        return _max_disp_of(str(method.get("name")), None)
+    if dotted.startswith("method.options.") and value is _UNSAID:
+        return _described(method, dotted.removeprefix("method.options."))
+    return value
+
+
+def _short(value: Any) -> bool:
+    """Whether a message gives ``value``: a single value (a path, a number, a name) or a list of them
+    (``outputs.formats``), when short."""
+    def single(item: Any) -> bool:
+        return isinstance(item, (str, int, float, bool)) or item is None
+
+    return (single(value) or isinstance(value, list) and all(single(v) for v in value)) and len(repr(value)) <= 160
+
+
+def _value_text(value: Any) -> str:
+    """A setting's value as typed: ``on``/``off`` for a flag, ``128`` for 128.0, ``png,npy`` for a list."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, list):
+        return ",".join(_value_text(v) for v in value)
+    return "none" if value is None else str(value)
+
+
+def _option_differences(old: dict[str, Any], new: dict[str, Any], diffs: Sequence[str]) -> list[str]:
+    """The options that the settings ``diffs`` (dotted names, :func:`~tcstereo_cli.run_folder.differences`)
+    of a run's ``old`` and a ``--resume``'s ``new`` settings come from, each once, in the settings' order,
+    as typed (:func:`_option_of`), with both values where short (:func:`_short`): ``--depth (off then,
+    on now)``, ``--block-size 5 then 7``, ``--calib``; the settings made of others are named only where
+    none of them is an option (``method.description.opencv 4.9.0 then 5.1.0``)."""
+    named: dict[str, str] = {}
+    others: list[str] = []
+    for dotted in diffs:
+        option, exact = _option_of(dotted)
+        if dotted in _SETTING_WITH and _SETTING_WITH[dotted] in diffs:
+            continue
+        if option is None:
+            others.append(dotted)
+        elif option not in named:
+            named[option] = _difference_text(option, _shown(old, dotted), _shown(new, dotted), exact)
+    if not named:
+        named = {dotted: _difference_text(dotted, _shown(old, dotted), _shown(new, dotted), True) for dotted in others}
+    return list(named.values())
+
+
+def _difference_text(option: str, was: Any, now: Any, exact: bool) -> str:
+    """``option`` with its values ``was`` (the run's) and ``now`` (the resume's) where ``exact`` (they are
+    the option's own) and both short: ``--depth (off then, on now)``, ``--end 4 then 2``."""
+    if not exact or not (_short(was) and _short(now)):
+        return option
+    if isinstance(was, bool) and isinstance(now, bool):
+        return f"{option} ({_value_text(was)} then, {_value_text(now)} now)"
+    return f"{option} {_value_text(was)} then {_value_text(now)}"
+
+
 def _method_options(config: RunConfig) -> dict[str, Any]:
     """The method's options with ``max_disp`` converted to processed pixels (the default of
     :data:`~tcstereo_cli.methods.sgbm.DEFAULT_MAX_DISP` input pixels too, when ``scale`` is not 1)."""
@@ -749,7 +880,7 @@ def _method_options(config: RunConfig) -> dict[str, Any]:
     if config.max_disp is not None and not takes:
         raise InputError(f"--max-disp is not used by method {config.method!r}")
     if config.max_disp is not None or (takes and config.scale != 1):
-        options["max_disp"] = (DEFAULT_MAX_DISP if config.max_disp is None else config.max_disp) * config.scale
+        options["max_disp"] = _max_disp_of(config.method, config.max_disp) * config.scale  # type: ignore[operator]
     return options
 
 
@@ -862,9 +993,10 @@ def _kept_video(config: RunConfig, record: dict[str, Any] | None) -> VideoResult
 
 def _left_beside_warnings(out_dir: Path, inputs: Sequence[str | Path | None]) -> list[str]:
     """What to say when ``--overwrite`` removed the earlier run in ``out_dir`` and other files stay
-    there (:func:`~tcstereo_cli.run_folder.others_left`, less the run's ``inputs``, which may lie in
-    its folder): one made from that run (``tcstereo fuse RUN -o RUN/scene.ply``, an exported video, an
-    eval report) no longer matches the run now written."""
+    there or in its frame folders (:func:`~tcstereo_cli.run_folder.others_left`, less the run's
+    ``inputs``, which may lie in its folder), the first six named and all counted, so that a folder of
+    thousands says it in one line: one made from that run (``tcstereo fuse RUN -o RUN/scene.ply``, an
+    exported video, an eval report) no longer matches the run now written."""
     given = {Path(item).resolve() for item in inputs if item is not None and str(item) != "-"}
     names = [name for name in others_left(out_dir) if (out_dir / name).resolve() not in given]
     if not names:
@@ -1097,27 +1229,22 @@ def run_sequence(
                         "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None,
                         "video": config.video},
         }
-        run_json = config.out_dir / RUN_JSON
-        previous = read_run_json(run_json) if config.resume else None
-        recorded_outputs = (previous or {}).get("settings", {}).get("outputs")
-        if isinstance(recorded_outputs, dict):
-            # the formats in the order the run recorded them (npy,png resumes png,npy); the video asked
-            # for by it or by the run it continues, which --overwrite then knows may be there unrecorded
-            if _same_formats(recorded_outputs.get("formats"), settings["outputs"]["formats"]):
-                settings["outputs"]["formats"] = list(recorded_outputs["formats"])
-            settings["outputs"]["video"] = config.video or recorded_outputs.get("video") is True
         settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
         settings["method"]["temporal"] = bool(getattr(method, "temporal", True))  # report.md reads it
         settings["method"]["network_size"] = None if network_size is None else list(network_size)
+        run_json = config.out_dir / RUN_JSON
+        previous = read_run_json(run_json) if config.resume else None
+        if previous is not None:  # what resolves as the run's record is kept as it spells it
+            settings = _as_recorded(previous["settings"], settings)
 
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
-            diff = first_difference(previous["settings"], _comparable_settings(previous["settings"], settings))
-            changed = None if diff is None else _content_message(diff, settings, previous["settings"], raw_views,
-                                                                 run_json)
-            if diff is not None and changed is None:
-                raise InputError(f"--resume: {run_json} was made with different settings ({diff} differs"
-                                 f"{_values_of(diff, previous['settings'], settings)}); {_FRESH}")
+            diffs = differences(previous["settings"], _comparable_settings(previous["settings"], settings))
+            changed = _content_message(diffs[0], settings, previous["settings"], raw_views, run_json) if diffs else None
+            if diffs and changed is None:
+                raise InputError(f"--resume: {run_json} was made with other options: "
+                                 f"{', '.join(_option_differences(previous['settings'], settings, diffs))}; give the "
+                                 f"same options, or {_FRESH}")
             records = previous.get("per_frame", [])
             for rec in records:  # frames that are other files say more than the inputs' fingerprints
                 i = int(rec["index"])
@@ -1178,8 +1305,9 @@ def run_sequence(
         need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
         # a resume that writes no frame keeps the earlier video on record (export-video's too): it shows them all
         kept = _kept_video(config, doc["video"]) if config.video and not todo else None
-        # a complete run resumed with nothing to do: every file is right as it is, and none is written (a
-        # record of settings spelled otherwise, or recorded before some existed, is written anew as before)
+        # a complete run resumed with nothing to do: every file is right as it is, and none is written (the
+        # settings are as recorded, options spelled otherwise but resolved alike too; a record made before
+        # some settings existed is written anew, with them)
         unchanged = (previous is not None and previous.get("complete") is True and not todo and not need_poses
                      and (kept is not None or not config.video) and doc["video"] == previous.get("video")
                      and json.loads(json.dumps(settings)) == previous["settings"]

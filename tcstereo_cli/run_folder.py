@@ -5,7 +5,7 @@
 run out while one writes, :class:`RunJsonUpdates` rewrites the run's record as frames finish,
 :class:`FirstFrameCleanup` takes back what a stopped run wrote that its record does not hold (the
 frame it was writing; before its first frame, everything), and
-:func:`read_run_json`, :func:`first_difference` and :func:`frame_is_whole` are what
+:func:`read_run_json`, :func:`differences` and :func:`frame_is_whole` are what
 ``--resume`` checks an earlier run with. :func:`runs_holding` names the runs a path lies in.
 :func:`run_record` tells a run's ``run.json`` (its ``"tool"`` is :data:`RUN_TOOL`) from another
 tool's file of that name, which is no earlier run.
@@ -32,9 +32,9 @@ from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_rep
 
 __all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
            "FolderLock",
-           "RunJsonUpdates", "claim_out_dir", "disp_file", "first_difference", "frame_is_whole", "frame_stem",
-           "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of", "run_record",
-           "runs_holding", "temporaries", "utc_now"]
+           "RunJsonUpdates", "claim_out_dir", "differences", "disp_file", "first_difference", "frame_is_whole",
+           "frame_stem", "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of",
+           "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
 
 #: the preview video's name in the run's folder
 VIDEO_FILE = "disparity.mp4"
@@ -186,13 +186,19 @@ def _wrote_a_video(doc: dict[str, Any]) -> bool:
 
 
 def others_left(out_dir: Path) -> list[str]:
-    """The names in ``out_dir`` that are none of a run's (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`,
-    hidden names, temporaries): what ``--overwrite`` leaves beside the new run (a ``fuse`` cloud of
-    the earlier run, an exported video, notes), sorted."""
+    """The names in ``out_dir`` and in its run's frame folders (:data:`RUN_SUBFOLDERS`, as
+    ``disp/extra.txt``) that are none of a run's (:data:`RUN_FILES`, :data:`RUN_SUBFOLDERS`, hidden
+    names, temporaries): what ``--overwrite`` leaves beside the new run once it removed the earlier
+    run's files (a ``fuse`` cloud of the earlier run, an exported video, notes, a frame its record does
+    not name), sorted."""
     if not out_dir.is_dir():
         return []
     ours = {*RUN_FILES, *RUN_SUBFOLDERS}
-    return sorted(p.name for p in out_dir.iterdir() if p.name not in ours and not p.name.startswith("."))
+    names = [p.name for p in out_dir.iterdir() if p.name not in ours and not p.name.startswith(".")]
+    for sub in RUN_SUBFOLDERS:
+        if (out_dir / sub).is_dir():
+            names += [f"{sub}/{p.name}" for p in (out_dir / sub).iterdir() if not p.name.startswith(".")]
+    return sorted(names)
 
 
 def remove_earlier_run(out_dir: Path, files: Sequence[Path]) -> None:
@@ -406,17 +412,34 @@ _ADDED_SETTINGS = {"outputs.ply_frame": "camera", "outputs.rgb": False, "outputs
                    "inputs.bit_depth": None}
 
 
-def first_difference(old: Any, new: Any, prefix: str = "") -> str | None:
-    """Dotted name of the first differing entry of two JSON values (settings), or ``None``; an
+def differences(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """Dotted names of the differing entries of two JSON values (settings), in the order ``new``'s are
+    built (then those only ``old`` has), each at its deepest (``outputs.depth``, not ``outputs``); an
     entry of :data:`_ADDED_SETTINGS` that ``old`` lacks counts as its value there."""
     if isinstance(old, dict) and isinstance(new, dict):
-        for key in [*new, *(k for k in old if k not in new)]:  # in the order the settings are built
+        found: list[str] = []
+        for key in [*new, *(k for k in old if k not in new)]:
             before = old[key] if key in old else _ADDED_SETTINGS.get(f"{prefix}{key}")
-            diff = first_difference(before, new.get(key), f"{prefix}{key}.")
-            if diff is not None:
-                return diff
-        return None
-    return None if old == new else prefix.rstrip(".") or "settings"
+            found += differences(before, new.get(key), f"{prefix}{key}.")
+        return found
+    return [] if old == new else [prefix.rstrip(".") or "settings"]
+
+
+def first_difference(old: Any, new: Any) -> str | None:
+    """The first of :func:`differences`, or ``None`` when the two are the same."""
+    found = differences(old, new)
+    return found[0] if found else None
+
+
+def setting_at(settings: Any, dotted: str, missing: Any = None) -> Any:
+    """The entry ``dotted`` (``"outputs.formats"``) of ``settings`` as :func:`differences` reads it: one
+    of :data:`_ADDED_SETTINGS` that they lack as its value there, another absent one as ``missing``."""
+    value = settings
+    for part in dotted.split("."):
+        if not (isinstance(value, dict) and part in value):
+            return _ADDED_SETTINGS.get(dotted, missing)
+        value = value[part]
+    return value
 
 
 def utc_now() -> str:

@@ -346,7 +346,7 @@ def test_interrupt_exits_130_and_resume_completes_the_same_outputs(stereo_sequen
     assert result.output.endswith(f"{out / 'run.json'} records the frames done; the same command with --resume goes "
                                   "on from there\ninterrupted\n")
     assert json.loads((out / "run.json").read_text())["complete"] is False
-    assert not (out / "report.md").exists()  # written once the run is complete
+    assert "| complete | no (interrupted) |" in (out / "report.md").read_text()  # until the run is complete
     monkeypatch.setattr(sgbm.SGBMMethod, "step", real_step)
     result = _run(*_base(seq, out, "--format", "png,npy", "--resume"))
     assert result.exit_code == 0, result.output
@@ -357,7 +357,7 @@ def test_interrupt_exits_130_and_resume_completes_the_same_outputs(stereo_sequen
             assert (out / p.relative_to(ref)).read_bytes() == p.read_bytes(), p.name
     # resuming with other options is refused with one line
     result = _run(*_base(seq, out, "--format", "png", "--resume"))
-    _assert_one_line_error(result, "different settings", "outputs.formats")
+    _assert_one_line_error(result, "was made with other options: --format png,npy then png; give the same options")
 
 
 def test_output_folder_refusing_files_is_reported(stereo_sequence, tmp_path, monkeypatch):

@@ -402,7 +402,7 @@ def test_twelve_bit_frames_in_16_bit_files_run_as_their_8_bit_originals(stereo_s
     # the recorded depth is a setting: --resume with the same inputs takes the run, another depth does not
     again = _config(seq, tmp_path / "twelve", left=views["left"], right=views["right"], formats=("npy",), resume=True)
     assert run_sequence(again).written == []
-    with pytest.raises(InputError, match="inputs.bit_depth differs"):
+    with pytest.raises(InputError, match="other options: --bit-depth 12 then 16; "):
         run_sequence(dataclasses.replace(again, bit_depth=16))
 
 
@@ -635,9 +635,9 @@ def test_resume_refuses_other_settings(stereo_sequence, tmp_path):
     with pytest.raises(InputError, match="nothing to resume"):
         run_sequence(_config(stereo_sequence, out, resume=True))
     run_sequence(_config(stereo_sequence, out))
-    with pytest.raises(InputError, match=r"different settings \(max_disp differs: 16 then, 32 now\)"):
+    with pytest.raises(InputError, match=r"other options: --max-disp 16 then 32; give the same options"):
         run_sequence(_config(stereo_sequence, out, max_disp=32, resume=True))
-    with pytest.raises(InputError, match=r"different settings \(frames.stride differs: 1 then, 2 now\)"):
+    with pytest.raises(InputError, match=r"other options: --stride 1 then 2; give the same options"):
         run_sequence(_config(stereo_sequence, out, stride=2, resume=True))
     good = json.loads((out / "run.json").read_text())
     for edit in ({"timing": None}, {"per_frame": [{"ms": 1.0}]}, {"per_frame": {"0": {}}}, {"settings": []}):
@@ -758,7 +758,7 @@ def test_resume_takes_a_run_recorded_before_later_settings_existed(stereo_sequen
         del doc["settings"]["outputs"][key]
     (out / "run.json").write_text(json.dumps(doc))
     assert run_sequence(_config(stereo_sequence, out, resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(outputs.rgb differs: False then, True now\)"):
+    with pytest.raises(InputError, match=r"other options: --rgb \(off then, on now\); give the same options"):
         run_sequence(_config(stereo_sequence, out, rgb=True, resume=True))
 
 

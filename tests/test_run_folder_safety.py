@@ -254,15 +254,15 @@ def test_resume_takes_options_given_at_what_the_run_resolved_them_to(stereo_sequ
                                 resume=True)).written == [3]
     assert run_sequence(_config(seq, out, method="resolving", max_disp=None, method_options={"device": "auto"},
                                 resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(method\.options\.device differs: 'auto' then, 'gpu' now\); use --overwrite "
-                                         r"for a fresh run, or another -o$"):
+    with pytest.raises(InputError, match=r"other options: --device cpu then gpu; give the same options, or use "
+                                         r"--overwrite for a fresh run, or another -o$"):
         run_sequence(_config(seq, out, method="resolving", max_disp=None, method_options={"device": "gpu"},
                              resume=True))
     # SGBM: the default block size given, or another
     sgbm_out = tmp_path / "sgbm"
     run_sequence(_config(seq, sgbm_out))
     assert run_sequence(_config(seq, sgbm_out, method_options={"block_size": 5}, resume=True)).written == []
-    with pytest.raises(InputError, match=r"different settings \(method\.options\.block_size differs"):
+    with pytest.raises(InputError, match=r"other options: --block-size 5 then 7; give the same options"):
         run_sequence(_config(seq, sgbm_out, method_options={"block_size": 7}, resume=True))
 
 
@@ -320,6 +320,6 @@ def test_resume_takes_the_preset_the_weights_have(stereo_sequence, tmp_path, mon
     (out / "disp" / "000003.png").unlink()
     assert run_sequence(_config(seq, out, method="preset", max_disp=None, method_options={"preset": "fast"},
                                 resume=True)).written == [3]
-    with pytest.raises(InputError, match=r"method\.options\.preset differs"):
+    with pytest.raises(InputError, match=r"other options: --preset fast then official; give the same options"):
         run_sequence(_config(seq, out, method="preset", max_disp=None, method_options={"preset": "official"},
                              resume=True))

@@ -265,9 +265,8 @@ def test_resume_takes_the_formats_in_another_order_and_names_other_ones(stereo_s
     assert _record(out)["settings"]["outputs"]["formats"] == ["png", "npy"]
     with pytest.raises(InputError) as caught:
         run_sequence(_config(seq, out, formats=("pfm", "png"), resume=True))
-    assert str(caught.value) == (f"--resume: {out / 'run.json'} was made with different settings (outputs.formats "
-                                 "differs: ['png', 'npy'] then, ['pfm', 'png'] now); use --overwrite for a fresh run, "
-                                 "or another -o")
+    assert str(caught.value) == (f"--resume: {out / 'run.json'} was made with other options: --format png,npy then "
+                                 "pfm,png; give the same options, or use --overwrite for a fresh run, or another -o")
 
 
 # ---------------------------------------------------------------- files made from the earlier run (10)
