@@ -374,3 +374,22 @@ def test_an_online_trajectory_is_saved_as_it_stood_at_its_mark():
     # a failure goes on at constant velocity from the step restored
     assert now.update(failed, 3) is None and traj.update(failed, 3) is None
     assert np.array_equal(now.poses[-1], traj.poses[-1]) and now.poses[-1][0, 3] == pytest.approx(0.3)
+
+
+def test_a_state_is_taken_by_a_network_whose_net_scale_resolves_alike(tiny_weights):
+    """``auto`` and the factor it chose (1 here: the tiny preset has no width of its own) make one network
+    input: a state saved by one is taken by the other, with the same result; another input size is not."""
+    calib = StereoCalibration(40.0, 40.0, 23.5, 15.5, 0.2)
+    frames = _frames(3)
+    first = create(weights=tiny_weights, iters=1, precision="fp32", device="cpu", net_scale=1)
+    alike = create(weights=tiny_weights, iters=1, precision="fp32", device="cpu", net_scale="auto")
+    state = first.init_state()
+    for left, right, T in frames[:2]:
+        _, state = first.step(left, right, state, calib, T)
+    left, right, T = frames[2]
+    want, _ = first.step(left, right, state, calib, T)
+    got, _ = alike.step(left, right, alike.load_state(first.save_state(state)), calib, T)
+    assert got.info["temporal"] is True and np.array_equal(got.disparity, want.disparity)
+    larger = create(weights=tiny_weights, iters=1, precision="fp32", device="cpu", net_scale=2)
+    with pytest.raises(InputError, match=r"differs from this stream's .*; start a new stream"):
+        larger.step(left, right, larger.load_state(first.save_state(state)), calib, T)

@@ -24,8 +24,8 @@ warp. :meth:`TCStereoMethod.step` takes the calibration as a :class:`StereoCalib
 :meth:`TCStereoMethod.init_state` does, and a state is only taken by the method (its network)
 that made it. :meth:`TCStereoMethod.save_state` and :meth:`TCStereoMethod.load_state` carry a state
 to another method object of the same network, in this process or another (a resumed run's, from its
-resume point): ``load_state`` takes it only when the weights' hash, preset, net scale and predictor
-settings it records are the method's own.
+resume point): ``load_state`` takes it only when the weights' hash, preset and predictor settings it
+records are the method's own (a network scale that gives other frames sizes is refused by the step).
 
 Network scale (``--net-scale``): the network sees the frames resized by a factor ``s``
 (with the calibration scaled to match) and its disparity is resized back to the frame
@@ -297,20 +297,23 @@ class TCStereoMethod:
 
     def _network_facts(self) -> dict[str, Any]:
         """What a saved state records of the network that made it, and :meth:`load_state` compares:
-        the weights' hash and preset, the network scale and the predictor's settings."""
+        the weights' hash and preset and the predictor's settings. Not the network scale as given:
+        ``auto`` and the factor it chose make one network input, which the state itself records
+        (``StreamState.image_size``; :meth:`~tcstereo_cli.model.predictor.Predictor.step` refuses a
+        state of another input size)."""
         return {"weights_sha256": self.weights_info.get("sha256"), "preset": self.weights_info.get("preset"),
-                "net_scale": self.net_scale, **self.predictor.describe()}
+                **self.predictor.describe()}
 
     def save_state(self, state: Any) -> dict[str, Any]:
         """``state`` (a :class:`~tcstereo_cli.model.predictor.StreamState` of this method) as plain
         values, for a resume point: ``{"network": what identifies this network (its weights'
-        sha256, preset, net scale and predictor settings), "stream": StreamState.to_dict()}``."""
+        sha256, preset and predictor settings), "stream": StreamState.to_dict()}``."""
         return {"network": self._network_facts(), "stream": state.to_dict()}
 
     def load_state(self, data: dict[str, Any]) -> Any:
         """The state :meth:`save_state` gave (in this or another process), bound to this method's
         network (:meth:`~tcstereo_cli.model.predictor.Predictor.bind_state`) when the network it
-        records is this one: the same weights (sha256), preset, net scale and predictor settings.
+        records is this one: the same weights (sha256), preset and predictor settings.
 
         Raises:
             InputError: a state of another network (``"tcstereo: the saved state is of another
