@@ -391,5 +391,6 @@ def test_a_state_is_taken_by_a_network_whose_net_scale_resolves_alike(tiny_weigh
     got, _ = alike.step(left, right, alike.load_state(first.save_state(state)), calib, T)
     assert got.info["temporal"] is True and np.array_equal(got.disparity, want.disparity)
     larger = create(weights=tiny_weights, iters=1, precision="fp32", device="cpu", net_scale=2)
-    with pytest.raises(InputError, match=r"differs from this stream's .*; start a new stream"):
+    with pytest.raises(InputError, match=r"^tcstereo: frames of 48x32 \(the network sees 96x64\) after frames the network saw at 48x32; start a new "
+                                         r"stream"):
         larger.step(left, right, larger.load_state(first.save_state(state)), calib, T)
