@@ -527,12 +527,33 @@ def _calibration_facts(config: RunConfig) -> CalibrationFacts:
     return calibration_facts(config.calib_source)
 
 
+def conflicting_options(resume: bool, overwrite: bool, ply: bool, ply_frame: str, ply_step: int | None,
+                        has_poses: bool) -> str | None:
+    """What to say of the first of a run's options that contradict each other or would do nothing
+    (``--resume`` with ``--overwrite``; ``--ply-frame world`` or ``--ply-step`` without ``--ply``; world
+    clouds without poses), in one line; None when none do. ``tcstereo run`` refuses it as a usage error
+    before reading any input, :func:`run_sequence` as an :class:`InputError`."""
+    if resume and overwrite:
+        return "--resume continues the run in -o and --overwrite replaces it; pass one of them"
+    if ply_frame != "camera" and not ply:
+        return f"--ply-frame {ply_frame} is for point clouds; pass --ply as well"
+    if ply_step is not None and not ply:
+        return f"--ply-step {ply_step} is for point clouds; pass --ply as well"
+    if ply and ply_frame == "world" and not has_poses:
+        return "--ply-frame world needs poses; pass --poses FILE or --poses auto"
+    return None
+
+
 def _check_config(config: RunConfig, facts: CalibrationFacts) -> None:
     """Refuse options that contradict each other or the calibration (``facts``, its file's)."""
     if config.video:  # found missing or too old before any frame is run, not when the video is written
         ffmpeg_exe()
-    if config.resume and config.overwrite:
-        raise InputError("--resume continues the run in -o and --overwrite replaces it; pass one of them")
+    if config.ply_frame not in PLY_FRAMES:
+        raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
+    conflict = conflicting_options(config.resume, config.overwrite, config.ply, config.ply_frame, config.ply_step,
+                                   config.trajectory is not None or config.auto_poses)
+    if conflict is not None:
+        raise InputError(conflict)
     if config.start < 0:
         raise InputError(f"--start must be >= 0, got {config.start}")
     if config.stride < 1:
@@ -555,16 +576,8 @@ def _check_config(config: RunConfig, facts: CalibrationFacts) -> None:
         flag = "--poses auto" if config.auto_poses else "--depth" if config.depth else "--ply"
         bag = f" (the bag's camera_info: --calib {config.left})" if is_bag(config.left) else ""
         raise InputError(f"{flag} needs a calibration; pass --calib{bag} or --fx/--fy/--cx/--cy/--baseline")
-    if config.ply_frame not in PLY_FRAMES:
-        raise InputError(f"--ply-frame: expected one of {', '.join(PLY_FRAMES)}, got {config.ply_frame!r}")
-    if config.ply_frame != "camera" and not config.ply:
-        raise InputError(f"--ply-frame {config.ply_frame} is for point clouds; pass --ply as well")
-    if config.ply_step is not None and not config.ply:
-        raise InputError(f"--ply-step {config.ply_step} is for point clouds; pass --ply as well")
     if config.ply_step is not None and config.ply_step < 1:
         raise ValueError(f"RunConfig.ply_step must be at least 1, got {config.ply_step}")
-    if config.ply and config.ply_frame == "world" and config.trajectory is None and not config.auto_poses:
-        raise InputError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
     offset = facts.disparity_offset
     needs_depth = [flag for flag, used in (("--depth", config.depth), ("--ply", config.ply),
                                            ("--poses", config.trajectory is not None or config.auto_poses)) if used]

@@ -102,22 +102,20 @@ def _refuse_options_that_do_nothing_together(
     ply_step: int | None, poses_path: Path | str | None,
 ) -> None:
     """Refuse, as a usage error (exit 2) before any input is read, options that contradict each
-    other or would do nothing together. The pipeline refuses the same combinations of a
-    :class:`~tcstereo_cli.pipeline.RunConfig`, in the same words, for callers of the library.
+    other or would do nothing together: ``--colormap`` with ``--no-video``, and those
+    :func:`~tcstereo_cli.pipeline.conflicting_options` names (which the pipeline refuses for
+    callers of the library).
 
     Raises:
         click.UsageError: the first such combination.
     """
+    from tcstereo_cli.pipeline import conflicting_options
+
     if no_video and colormap is not None:
         raise click.UsageError(f"--colormap {colormap} is for the preview video; --no-video writes none")
-    if resume and overwrite:
-        raise click.UsageError("--resume continues the run in -o and --overwrite replaces it; pass one of them")
-    if ply_frame != "camera" and not ply:
-        raise click.UsageError(f"--ply-frame {ply_frame} is for point clouds; pass --ply as well")
-    if ply_step is not None and not ply:
-        raise click.UsageError(f"--ply-step {ply_step} is for point clouds; pass --ply as well")
-    if ply and ply_frame == "world" and poses_path is None:
-        raise click.UsageError("--ply-frame world needs poses; pass --poses FILE or --poses auto")
+    conflict = conflicting_options(resume, overwrite, ply, ply_frame, ply_step, poses_path is not None)
+    if conflict is not None:
+        raise click.UsageError(conflict)
 
 
 @click.command("run", cls=QuotedGlobCommand)
