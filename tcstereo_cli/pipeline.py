@@ -524,7 +524,7 @@ def _calibration_facts(config: RunConfig) -> CalibrationFacts:
         return config.calib_facts
     if config.calib_source is None or config.calib_source == "flags":
         return CalibrationFacts()
-    return calibration_facts(config.calib_source)
+    return calibration_facts(config.calib_source, config.left)  # the frames' KITTI folder picks the pair
 
 
 def conflicting_options(resume: bool, overwrite: bool, ply: bool, ply_frame: str, ply_step: int | None,

@@ -236,3 +236,16 @@ def test_a_q_with_a_negative_baseline_is_refused_as_the_p1_p2_of_one_are(tmp_pat
     assert str(err.value) == (f"{p_path}: the projection matrices give a baseline of -0.2345 m: the right camera lies "
                               "to the left of the left one (the right one's P[0,3] is -fx * baseline); are the two "
                               "swapped?")
+
+
+def test_a_library_run_without_facts_reads_the_grey_pair_s_size_from_its_frames_folder(tmp_path):
+    """A RunConfig given a calibration file but no facts: the pipeline reads them with the frames, whose
+    KITTI folder (image_00) picks the grey pair's S_rect_00, as tcstereo run does."""
+    import types
+
+    from tcstereo_cli.pipeline import _calibration_facts
+
+    path = _write(tmp_path, "calib_cam_to_cam.txt", KITTI_RAW)
+    config = types.SimpleNamespace(calib_facts=None, calib_source=str(path),
+                                   left="2011_09_26_drive_0001_sync/image_00/data")
+    assert _calibration_facts(config).image_size == (480, 640)
