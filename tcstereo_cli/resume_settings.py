@@ -1,0 +1,308 @@
+"""What ``tcstereo run --resume`` compares between a run's record and the settings it is resumed
+with: the inputs' fingerprints (:func:`input_fingerprint`: an input replaced since is refused), the
+settings as the record spells them where they resolve alike (:func:`as_recorded`: ``--iters 5``,
+``--max-disp 128``, ``--net-scale 2`` where ``auto`` gave that network input, ``--format npy,png``
+for ``png,npy``), and the one-line refusal naming every option that differs as typed
+(:func:`option_differences`), or the input that changed (:func:`content_message`).
+:func:`~tcstereo_cli.pipeline.run_sequence` uses them; the settings' layout is run.json's
+(:mod:`~tcstereo_cli.run_folder`).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from tcstereo_cli.io.frames import FrameSource
+from tcstereo_cli.methods.registry import available_methods, get_method_entry
+from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
+from tcstereo_cli.run_folder import setting_at
+
+__all__ = ["FRESH", "as_recorded", "comparable_settings", "content_message", "input_fingerprint", "max_disp_of",
+           "option_differences"]
+
+
+#: what a ``--resume`` refused for a changed input or other settings suggests instead
+FRESH = "use --overwrite for a fresh run, or another -o"
+#: settings recorded since a run first was, which say what an input holds (``--resume`` refuses a
+#: changed file) or what the method is (``method.temporal``: whether its frames use the frame
+#: before): ``--resume`` compares each with a run that recorded it, and takes a run recorded without it
+_CONTENT_SETTINGS = ("poses.sha256", "inputs.left.fingerprint", "inputs.right.fingerprint", "method.temporal")
+
+
+def _input_files(view: FrameSource) -> list[Path]:
+    """The files the frames of ``view`` are read from, under what it is made of (rectified, paired,
+    a half of combined frames): an image sequence's frame files, else its video or bag file (a ROS 2
+    bag folder's files)."""
+    while isinstance(getattr(view, "inner", None), FrameSource):
+        view = view.inner  # type: ignore[attr-defined]
+    files = getattr(view, "files", None)
+    if files is not None:
+        return list(files)
+    path = Path(view.path)
+    return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+
+
+def _stat(path: Path) -> tuple[int, int]:
+    """``(size, mtime_ns)`` of ``path``, ``(-1, -1)`` when it cannot be read (a broken link: reading
+    the frame names it)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return -1, -1
+    return st.st_size, st.st_mtime_ns
+
+
+def input_fingerprint(view: FrameSource) -> dict[str, Any]:
+    """``settings.inputs.<view>.fingerprint``: what the files of ``view`` (:func:`_input_files`) are
+    now, cheaply (no byte is read), so that ``--resume`` refuses an input replaced since its run
+    started. One file (a video, a bag): ``{"size", "mtime_ns"}``; several (an image sequence):
+    ``{"files", "sha256", "newest_ns"}``, the sha256 of every file's ``(name, size, mtime_ns)`` and
+    the latest of their modification times (a file modified later is one that changed)."""
+    files = _input_files(view)
+    stats = [_stat(f) for f in files]
+    if len(files) == 1:
+        return {"size": stats[0][0], "mtime_ns": stats[0][1]}
+    digest = hashlib.sha256()
+    for f, (size, mtime) in zip(files, stats):
+        digest.update(f"{f.name}\0{size}\0{mtime}\n".encode("utf-8", "surrogateescape"))
+    return {"files": len(files), "sha256": digest.hexdigest(), "newest_ns": max(m for _, m in stats)}
+
+
+def _changed_input(view: FrameSource, recorded: Any) -> str:
+    """What changed in the files of ``view`` since its ``recorded`` fingerprint (:func:`input_fingerprint`):
+    the first frame file modified since, when one was."""
+    newest = recorded.get("newest_ns") if isinstance(recorded, dict) else None
+    if isinstance(newest, int):
+        later = next((f for f in _input_files(view) if _stat(f)[1] > newest), None)
+        if later is not None:
+            return f"{later.name} was modified since"
+        return "its frame files' names, sizes or modification times differ"
+    return "its size or modification time differs"
+
+
+def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
+                     run_json: Path) -> str | None:
+    """The ``--resume`` refusal for ``diff`` (the first of :func:`~tcstereo_cli.run_folder.differences`) in one
+    of :data:`_CONTENT_SETTINGS`: an input whose files changed since ``run_json`` was made; None for another."""
+    if diff == "poses.sha256":
+        return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
+                f"contents' sha256 differs); {FRESH}")
+    for view, name in zip(views, ("left", "right")):
+        if diff.startswith(f"inputs.{name}.fingerprint"):
+            what = _changed_input(view, previous["inputs"][name]["fingerprint"])
+            return (f"--resume: the input {settings['inputs'][name]['path']} changed since {run_json} was made "
+                    f"({what}); {FRESH}")
+    return None
+
+
+_UNSAID = object()  # an entry the settings (a method's description) do not record
+
+
+def max_disp_of(method: str, max_disp: float | None) -> float | None:
+    """The largest disparity, pixels of the input frames, that a run of ``method`` searches given
+    ``max_disp`` (``--max-disp``, None when not given): ``max_disp``, else :data:`DEFAULT_MAX_DISP` for
+    a method that takes one (SGBM); None for a method that takes none (or is no longer registered)."""
+    if max_disp is not None:
+        return max_disp
+    takes = method in available_methods() and "max_disp" in get_method_entry(method).options
+    return DEFAULT_MAX_DISP if takes else None
+
+
+def _described(method: Any, key: str) -> Any:
+    """What the description of a run's method (``settings.method``, its ``description``: what each
+    option resolved to) records for its option ``key``, under the option's name (the preset: under
+    its weights'), or :data:`_UNSAID`."""
+    described = method.get("description") if isinstance(method, dict) else None
+    described = described if isinstance(described, dict) else {}
+    if key == "preset" and isinstance(described.get("weights"), dict):
+        described = described["weights"]
+    return described.get(key, _UNSAID)
+
+
+def _resolved(method: Any, key: str) -> Any:
+    """What the option ``key`` of a run's method (``settings.method``) resolved to: for ``net_scale``,
+    the network input it makes of the run's frames (``network_size``: ``auto`` and the factor it chose
+    give one network input, and one disparity); for the others what the description records
+    (:func:`_described`); :data:`_UNSAID` where the record does not say."""
+    if key == "net_scale":
+        size = method.get("network_size") if isinstance(method, dict) else None
+        return _UNSAID if size is None else size
+    return _described(method, key)
+
+
+def as_recorded(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """The settings of a ``--resume`` (``new``) as the run it continues records them (``old``): each
+    entry that ``new`` spells otherwise but that resolves alike is taken as ``old`` spells it, so that
+    the record keeps the options as its first run gave them (and a complete run resumed so is left as
+    it is). Alike: ``max_disp`` left out and given at the method's default (:func:`max_disp_of`); a
+    method option left out, given at its default (``--iters 5``) or at what ``auto`` chose (``--device
+    cpu``), where what it resolved to (:func:`_resolved`) is recorded and the same in both, the
+    description's entry of it (``net_scale``, which it records as given) then taken as ``old``'s too;
+    the disparity formats in another order (``npy,png`` is the ``png,npy`` recorded). ``outputs.video``
+    becomes whether a video was asked for by this call or by the run it continues."""
+    settings = copy.deepcopy(new)
+    was, now = old.get("method"), settings.get("method")
+    if isinstance(was, dict) and isinstance(now, dict) and was.get("name") == now.get("name"):
+        name = str(now.get("name"))
+        if "max_disp" in old and max_disp_of(name, old["max_disp"]) == max_disp_of(name, settings.get("max_disp")):
+            settings["max_disp"] = old["max_disp"]
+        before, options = was.get("options") or {}, now.get("options")
+        described_then, described_now = was.get("description"), now.get("description")
+        for key in [*options, *(k for k in before if k not in options)] if isinstance(options, dict) else []:
+            if before.get(key) == options.get(key) or _resolved(was, key) is _UNSAID \
+                    or _resolved(was, key) != _resolved(now, key):
+                continue
+            if key in before:
+                options[key] = copy.deepcopy(before[key])
+            else:
+                del options[key]
+            if isinstance(described_then, dict) and isinstance(described_now, dict) and key in described_then \
+                    and key in described_now:
+                described_now[key] = copy.deepcopy(described_then[key])
+    was, now = old.get("outputs"), settings.get("outputs")
+    if isinstance(was, dict) and isinstance(now, dict):
+        if _same_formats(was.get("formats"), now.get("formats")):  # a set: png,npy is npy,png
+            now["formats"] = copy.deepcopy(was["formats"])
+        if "video" in now:  # asked for now or by the run continued, which --overwrite then knows may be there
+            now["video"] = now["video"] is True or was.get("video") is True
+    return settings
+
+
+def comparable_settings(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """The settings of a ``--resume`` as :func:`as_recorded` gives them (``new``), as ``--resume``
+    compares them with the ``old`` ones: without the entries of :data:`_CONTENT_SETTINGS` that ``old``
+    (a run recorded before they were) lacks, and with ``outputs.video`` as ``old`` records it (a resume
+    may change ``--no-video``)."""
+    comparable = copy.deepcopy(new)
+    for dotted in _CONTENT_SETTINGS:
+        *parents, key = dotted.split(".")
+        was, now = old, comparable
+        for part in parents:
+            was = was.get(part) if isinstance(was, dict) else None
+            now = now.get(part) if isinstance(now, dict) else None
+        if isinstance(now, dict) and key in now and not (isinstance(was, dict) and key in was):
+            del now[key]
+    was, now = old.get("outputs"), comparable.get("outputs")
+    if isinstance(was, dict) and isinstance(now, dict) and "video" in now:
+        if "video" in was:
+            now["video"] = was["video"]
+        else:
+            del now["video"]
+    return comparable
+
+
+def _same_formats(old: Any, new: Any) -> bool:
+    """Whether two recorded ``outputs.formats`` lists name the same formats, in any order (each
+    format is written once, whatever the order: :class:`RunConfig` drops one given twice)."""
+    return isinstance(old, list) and isinstance(new, list) and all(isinstance(f, str) for f in [*old, *new]) \
+        and set(old) == set(new)
+
+
+#: The option (or argument) of ``tcstereo run`` that each setting comes from, as the ``--resume``
+#: refusal names it (:func:`option_differences`), by the setting's dotted name or the nearest entry
+#: above it; ``method.options.KEY`` is the method's ``--KEY`` (``block_size``: ``--block-size``, as
+#: :func:`~tcstereo_cli.methods.registry.create_method` names them). None: a setting made of others
+#: (the frame count of ``--start``, ``--end`` and ``--stride``; the processed size and calibration, of
+#: ``--scale``; what the method's options resolved to) or an input's content, named (by its dotted name)
+#: only where no option differs.
+_SETTING_OPTIONS: dict[str, str | None] = {
+    "inputs.left.path": "LEFT", "inputs.left.frames": "LEFT's frame count", "inputs.left.size": "LEFT's frame size",
+    "inputs.right.path": "RIGHT", "inputs.right.frames": "RIGHT's frame count",
+    "inputs.right.size": "RIGHT's frame size", "inputs.stereo_layout": "--stereo-layout", "inputs.bag": "--topics",
+    "inputs.both_views_from": "LEFT", "inputs.bit_depth": "--bit-depth",
+    "frames.start": "--start", "frames.end": "--end", "frames.stride": "--stride", "scale": "--scale",
+    "calibration_input": "--calib", "calibration_source": "--calib", "poses": "--poses", "poses.path": "--poses",
+    "poses.format": "--pose-format", "max_disp": "--max-disp", "method.name": "--method",
+    "outputs.formats": "--format", "outputs.depth": "--depth", "outputs.ply": "--ply",
+    "outputs.ply_frame": "--ply-frame", "outputs.rgb": "--rgb", "outputs.ply_step": "--ply-step",
+    "inputs.left.fingerprint": None, "inputs.right.fingerprint": None, "poses.sha256": None, "frames.count": None,
+    "size": None, "calibration": None, "rectification": None, "method.options.max_disp": None,
+    "method.description": None, "method.temporal": None, "method.network_size": None,
+}
+#: settings recorded only with another (the clouds' pixel step, None without ``--ply``): named only where
+#: that one is the same, as it is what differs
+_SETTING_WITH = {"outputs.ply_step": "outputs.ply"}
+
+
+def _option_of(dotted: str) -> tuple[str | None, bool]:
+    """``(option, exact)``: the option the setting ``dotted`` comes from (:data:`_SETTING_OPTIONS`; the
+    dotted name itself for one it does not know), and whether the setting is the option's value itself
+    (``outputs.depth``), not an entry within what the option gave (``method.description.weights.sha256``)."""
+    parts = dotted.split(".")
+    for n in range(len(parts), 0, -1):
+        key = ".".join(parts[:n])
+        if key in _SETTING_OPTIONS:
+            return _SETTING_OPTIONS[key], n == len(parts)
+    if len(parts) >= 3 and parts[:2] == ["method", "options"]:
+        return "--" + parts[2].replace("_", "-"), len(parts) == 3
+    return dotted, True
+
+
+def _shown(settings: dict[str, Any], dotted: str) -> Any:
+    """The value of the setting ``dotted`` as the option's user reads it: ``max_disp`` left out as
+    the default it resolves to (:func:`max_disp_of`), a method option left out as the method's
+    description records it (the default 5 of ``--block-size``), else as recorded (an entry recorded
+    since that the settings lack as :func:`~tcstereo_cli.run_folder.setting_at` reads it);
+    :data:`_UNSAID` where they do not say."""
+    value = setting_at(settings, dotted, _UNSAID)
+    method = settings.get("method")
+    if dotted == "max_disp" and value is None and isinstance(method, dict):
+        return max_disp_of(str(method.get("name")), None)
+    if dotted.startswith("method.options.") and value is _UNSAID:
+        return _described(method, dotted.removeprefix("method.options."))
+    return value
+
+
+def _short(value: Any) -> bool:
+    """Whether a message gives ``value``: a single value (a path, a number, a name) or a list of them
+    (``outputs.formats``), when short."""
+    def single(item: Any) -> bool:
+        return isinstance(item, (str, int, float, bool)) or item is None
+
+    return (single(value) or isinstance(value, list) and all(single(v) for v in value)) and len(repr(value)) <= 160
+
+
+def _value_text(value: Any) -> str:
+    """A setting's value as typed: ``on``/``off`` for a flag, ``128`` for 128.0, ``png,npy`` for a list."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, list):
+        return ",".join(_value_text(v) for v in value)
+    return "none" if value is None else str(value)
+
+
+def option_differences(old: dict[str, Any], new: dict[str, Any], diffs: Sequence[str]) -> list[str]:
+    """The options that the settings ``diffs`` (dotted names, :func:`~tcstereo_cli.run_folder.differences`)
+    of a run's ``old`` and a ``--resume``'s ``new`` settings come from, each once, in the settings' order,
+    as typed (:func:`_option_of`), with both values where short (:func:`_short`): ``--depth (off then,
+    on now)``, ``--block-size 5 then 7``, ``--calib``; the settings made of others are named only where
+    none of them is an option (``method.description.opencv 4.9.0 then 5.1.0``)."""
+    named: dict[str, str] = {}
+    others: list[str] = []
+    for dotted in diffs:
+        option, exact = _option_of(dotted)
+        if dotted in _SETTING_WITH and _SETTING_WITH[dotted] in diffs:
+            continue
+        if option is None:
+            others.append(dotted)
+        elif option not in named:
+            named[option] = _difference_text(option, _shown(old, dotted), _shown(new, dotted), exact)
+    if not named:
+        named = {dotted: _difference_text(dotted, _shown(old, dotted), _shown(new, dotted), True) for dotted in others}
+    return list(named.values())
+
+
+def _difference_text(option: str, was: Any, now: Any, exact: bool) -> str:
+    """``option`` with its values ``was`` (the run's) and ``now`` (the resume's) where ``exact`` (they are
+    the option's own) and both short: ``--depth (off then, on now)``, ``--end 4 then 2``."""
+    if not exact or not (_short(was) and _short(now)):
+        return option
+    if isinstance(was, bool) and isinstance(now, bool):
+        return f"{option} ({_value_text(was)} then, {_value_text(now)} now)"
+    return f"{option} {_value_text(was)} then {_value_text(now)}"
