@@ -10,6 +10,7 @@ import copy
 import dataclasses
 import functools
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -163,7 +164,7 @@ def test_a_run_killed_outright_resumes_from_the_point_it_saved_as_it_went(posed,
     run_sequence(_config(seq, ref, **kw, **net))
     monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0))
     monkeypatch.setattr(pipeline, "ResumePointSaves", functools.partial(ResumePointSaves, min_interval_s=0.0,
-                                                                        max_share=1.0))
+                                                                        max_share=math.inf))
 
     def copy_at(phase: str, done: int, total: int) -> None:
         if phase == "frames" and done == 3:
