@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from test_method_tcstereo import TINY_CONFIG  # the tiny network
+from test_resume_point import tiny_weights  # noqa: F401 - the fixture: a checkpoint of the tiny network
 from test_resume_complete import _state  # every file's bytes, mtime and mode
 from test_run_lifecycle import _config, _net_method  # the run settings; a TC-Stereo over a stand-in predictor
 from tcstereo_cli.cli.main import cli
@@ -24,21 +24,6 @@ from tcstereo_cli.pipeline import run_sequence
 from tcstereo_cli.run_folder import others_left
 
 _FRESH = "give the same options, or use --overwrite for a fresh run, or another -o"
-
-
-@pytest.fixture(scope="module")
-def tiny_weights(tmp_path_factory) -> Path:
-    """A checkpoint of ours of the tiny network, randomly initialised (as test_resume_point's)."""
-    import torch
-
-    from tcstereo_cli.model.config import ModelConfig
-    from tcstereo_cli.model.tcstereo import TCStereo
-    from tcstereo_cli.model.weights import save_checkpoint
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    save_checkpoint(path, TCStereo(ModelConfig(**TINY_CONFIG)), preset="tiny-test")
-    return path
 
 
 def _settings(out: Path) -> dict[str, Any]:
