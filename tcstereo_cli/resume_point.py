@@ -21,6 +21,7 @@ and dicts of them, never a class: a file in an output folder is not trusted to r
     settings_sha256             sha256 of the run's settings as run.json records them (settings_sha256())
     frame, position             the input frame the state is after, and its place among the run's frames
     record_sha256               sha256 of that frame's run.json record, its timing left out (record_sha256())
+    content_sha256              sha256 of every other entry, tensors' bytes included (content_sha256())
     method                      the method's save_state(state) (StereoMethod); None for a per-frame method
     online                      OnlinePoses.to_dict() with --poses auto, else None
     pose_check                  PoseFileCheck.to_dict() with a pose file being checked, else None
@@ -54,12 +55,12 @@ from tcstereo_cli.io.atomic import atomic_dump
 if TYPE_CHECKING:
     from tcstereo_cli.run_poses import OnlinePosesMark
 
-__all__ = ["FORMAT", "VERSION", "FrameMark", "ResumePoint", "ResumePointSaves", "read_resume_point",
+__all__ = ["FORMAT", "VERSION", "FrameMark", "ResumePoint", "ResumePointSaves", "content_sha256", "read_resume_point",
            "record_sha256", "remove_resume_point", "save_resume_point", "saved_array", "settings_sha256"]
 
 #: what a resume point's ``"format"`` says, and the version of its layout this code reads and writes
 FORMAT = "tcstereo-resume-point"
-VERSION = 1
+VERSION = 2
 #: the entries of a frame's run.json record that are its timing, which a replay or a resume does not repeat
 _TIMING = ("ms", "pose_ms")
 
@@ -114,6 +115,41 @@ def _saveable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return type(value)(_saveable(item) for item in value)
     return value
+
+
+def _feed(digest: Any, value: Any) -> None:
+    """Feed ``value`` (a resume point's dict as :meth:`ResumePoint.to_dict` makes it or ``torch.load``
+    reads it back) into the hash ``digest``, canonically: a tensor by its dtype, shape and bytes in
+    order (whatever its memory format), a dict by its entries in the order of their keys' ``repr``, a
+    list or tuple item by item, anything else by its type and ``repr`` (exact for floats)."""
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        t = value.detach().cpu().contiguous()
+        digest.update(f"T{t.dtype}{list(t.shape)}:".encode())
+        digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    elif isinstance(value, dict):
+        digest.update(b"{")
+        for key, item in sorted(value.items(), key=lambda entry: repr(entry[0])):
+            _feed(digest, key)
+            _feed(digest, item)
+        digest.update(b"}")
+    elif isinstance(value, (list, tuple)):
+        digest.update(b"[")
+        for item in value:
+            _feed(digest, item)
+        digest.update(b"]")
+    else:
+        digest.update(repr((type(value).__name__, value)).encode("utf-8", "surrogateescape"))
+
+
+def content_sha256(data: dict[str, Any]) -> str:
+    """The checksum a resume point's file records of its contents (``content_sha256``), over every
+    other entry (:func:`_feed`): ``torch.load`` checks no checksum of a file's tensors, so without it a
+    byte damaged on disk would be restored as part of the state, and every later frame differ."""
+    digest = hashlib.sha256()
+    _feed(digest, {key: value for key, value in data.items() if key != "content_sha256"})
+    return digest.hexdigest()
 
 
 def _count(value: Any, name: str) -> int:
@@ -176,13 +212,15 @@ class ResumePoint:
     png_peak: tuple[float, int]
 
     def to_dict(self) -> dict[str, Any]:
-        """What the file holds (numpy arrays as tensors)."""
-        return _saveable({
+        """What the file holds (numpy arrays as tensors), with the checksum of it (:func:`content_sha256`)."""
+        data = _saveable({
             "format": FORMAT, "version": VERSION, "tcstereo": __version__,
             "settings_sha256": self.settings_sha256, "frame": self.frame, "position": self.position,
             "record_sha256": self.record_sha256, "method": self.method, "online": self.online,
             "pose_check": self.pose_check, "dropped": self.dropped, "png_peak": [self.png_peak[0], self.png_peak[1]],
         })
+        data["content_sha256"] = content_sha256(data)
+        return data
 
     @classmethod
     def from_dict(cls, data: Any) -> "ResumePoint":
@@ -198,6 +236,8 @@ class ResumePoint:
             raise ValueError(f"it is of format version {data.get('version')!r}; this tcstereo reads {VERSION}")
         if data.get("tcstereo") != __version__:
             raise ValueError(f"tcstereo {data.get('tcstereo')} saved it; this is tcstereo {__version__}")
+        if data.get("content_sha256") != content_sha256(data):
+            raise ValueError("its contents do not match the checksum it records: damaged")
         digests = data.get("settings_sha256"), data.get("record_sha256")
         if not all(isinstance(d, str) for d in digests):
             raise ValueError("its digests are not strings")
@@ -238,7 +278,8 @@ def save_resume_point(path: Path, point: ResumePoint) -> None:
 def read_resume_point(path: Path) -> tuple[ResumePoint | None, str]:
     """The resume point saved at ``path``: ``(point, "")``; ``(None, "")`` when there is none;
     ``(None, why)`` when the file is no point this tcstereo reads (cut short, damaged, of another
-    format version or tcstereo version), ``why`` saying so in a few words."""
+    format version or tcstereo version, contents that do not match their checksum), ``why`` saying so
+    in a few words."""
     if not path.is_file():
         return None, ""
     import torch

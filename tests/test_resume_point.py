@@ -226,8 +226,23 @@ def _of_version_99(path: Path) -> None:
     torch.save({**data, "version": 99}, path)
 
 
-@pytest.mark.parametrize(("damage", "why"), [(_cut, "it cannot be read: cut short or damaged)"),
-                                             (_of_version_99, "it is of format version 99; this tcstereo reads 1)")])
+def _bit_flipped(path: Path) -> None:
+    """One bit of the network state's disparity flipped where it lies in the file, which torch.load
+    takes as it is (it checks no checksum of the tensors it reads)."""
+    raw = bytearray(path.read_bytes())
+    tensor = torch.load(path, weights_only=True)["method"]["stream"]["disp_q"]
+    at = bytes(raw).find(tensor.numpy().tobytes())
+    assert at > 0
+    raw[at + 3] ^= 1
+    path.write_bytes(bytes(raw))
+    assert not torch.equal(torch.load(path, weights_only=True)["method"]["stream"]["disp_q"], tensor)
+
+
+@pytest.mark.parametrize(("damage", "why"), [
+    (_cut, "it cannot be read: cut short or damaged)"),
+    (_of_version_99, "it is of format version 99; this tcstereo reads 2)"),
+    (_bit_flipped, "its contents do not match the checksum it records: damaged)"),
+])
 def test_a_damaged_resume_point_is_said_and_the_run_replays_to_the_same_files(posed, tiny_weights, tmp_path,
                                                                               monkeypatch, damage, why):
     seq, kw = posed
@@ -395,3 +410,28 @@ def test_a_state_is_taken_by_a_network_whose_net_scale_resolves_alike(tiny_weigh
     with pytest.raises(InputError, match=r"^tcstereo: frames of 48x32 \(the network sees 96x64\) after frames the network saw at 48x32; start a new "
                                          r"stream"):
         larger.step(left, right, larger.load_state(first.save_state(state)), calib, T)
+
+
+def test_a_resume_that_replays_saves_points_as_it_goes(posed, tiny_weights, tmp_path, monkeypatch):
+    """A resume without a point replays the finished frames; killed outright during that replay (the
+    folder copied then), it leaves a point of a replayed frame, so the next resume replays no more."""
+    seq, kw = posed
+    net = _net(tiny_weights)
+    ref, out, killed = tmp_path / "ref", tmp_path / "out", tmp_path / "killed"
+    run_sequence(_config(seq, ref, **kw, **net))
+    _interrupted(_config(seq, out, **kw, **net), monkeypatch, 4)  # frames 0-3 done
+    (out / RESUME_POINT).unlink()
+    monkeypatch.undo()
+    monkeypatch.setattr(pipeline, "ResumePointSaves", functools.partial(ResumePointSaves, min_interval_s=0.0,
+                                                                        max_share=math.inf))
+
+    def copy_at(phase: str, done: int, total: int) -> None:
+        if phase == "replay" and done == 3:  # frames 0-2 replayed
+            shutil.copytree(out, killed)
+
+    run_sequence(_config(seq, out, resume=True, **kw, **net), progress=copy_at)
+    assert read_resume_point(killed / RESUME_POINT)[0].frame == 2
+    calls = _steps(monkeypatch)
+    run_sequence(_config(seq, killed, resume=True, **kw, **net))
+    assert len(calls) == 3  # frame 3 replayed, 4 and 5 run
+    _same_run(killed, ref)
