@@ -1132,8 +1132,10 @@ def run_sequence(
                         pose_check.remember(i, img_l, img_r, disp, pose)
                     if i in per_frame:  # replayed only to rebuild the state
                         replayed += 1
-                        if points is not None:
+                        if points is not None:  # a frame on record: its point spares a later resume the replay
                             mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak)
+                            if points.due():
+                                points.save(_resume_point(mark, method, online, settings_digest))
                         if progress is not None:
                             progress("replay", replayed, to_replay)
                         continue
