@@ -162,7 +162,8 @@ def test_a_run_killed_outright_resumes_from_the_point_it_saved_as_it_went(posed,
     net = _net(tiny_weights)
     ref, out, killed = tmp_path / "ref", tmp_path / "out", tmp_path / "killed"
     run_sequence(_config(seq, ref, **kw, **net))
-    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0))
+    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0,
+                                                                      max_share=math.inf))
     monkeypatch.setattr(pipeline, "ResumePointSaves", functools.partial(ResumePointSaves, min_interval_s=0.0,
                                                                         max_share=math.inf))
 
@@ -187,7 +188,8 @@ def test_a_lost_frame_after_the_point_is_redone_from_it_and_one_before_it_replay
     ref, out, early = tmp_path / "ref", tmp_path / "out", tmp_path / "early"
     run_sequence(_config(seq, ref, **kw, **net))
     # the record rewritten after every frame, the point saved after frame 0 only; killed after frame 3
-    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0))
+    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0,
+                                                                      max_share=math.inf))
     monkeypatch.setattr(ResumePointSaves, "due", lambda self: self.saved is None)
 
     def copy_at(phase: str, done: int, total: int) -> None:
