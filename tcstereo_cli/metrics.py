@@ -297,7 +297,8 @@ def _pixel_grid(h: int, w: int) -> np.ndarray:
     return np.stack([x, y], axis=-1)
 
 
-def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.ndarray) -> np.ndarray:
+def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.ndarray,
+                    testable: np.ndarray) -> np.ndarray:
     """Points hidden in frame ``t+1``: a z-buffer test of projected points against ``t+1``'s ground truth.
 
     The rule is the generator's for ``flow_valid`` (:func:`tcstereo_cli.synth.renderer.visibility`):
@@ -327,6 +328,10 @@ def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.n
             :func:`valid_disparity`).
         xy: ``[..., 2]`` positions of the points in frame ``t+1``, px (non-finite: not in view).
         disp_in_next: ``[...]`` the points' own disparity in camera ``t+1``, ``B fx / z``, px.
+        testable: ``[...]`` bool, the points scored (ground truth of ``t`` valid and within
+            ``max_disp``, in front of camera ``t+1``): only these are tested and counted in the
+            majority rule below (a pixel without ground truth, projected at a made-up depth, would
+            land behind whatever surface is there and tip the rule).
     Returns:
         ``[...]`` bool, ``True`` = hidden. A point whose position is out of view, or has a tap
         without ground truth, cannot be tested and is not hidden. Where the test would hide more
@@ -337,6 +342,7 @@ def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.n
     """
     g = gt_disp_next.astype(np.float64)
     surface, known = bilinear_sample(g, valid_disparity(g), xy)
+    known &= testable
     nearest = np.full(known.shape, -np.inf)
     for yi, xi, wt, inside in _bilinear_taps(g.shape, xy):
         nearest = np.where((wt > _TAP_EPS) & inside, np.maximum(nearest, g[yi, xi]), nearest)
@@ -462,7 +468,7 @@ def _align(
         target_ok &= z_next > 0
         if gt_disp_next is not None:
             with np.errstate(divide="ignore"):
-                target_ok &= ~_hidden_in_next(gt_disp_next, xy, fb / z_next)
+                target_ok &= ~_hidden_in_next(gt_disp_next, xy, fb / z_next, target_ok)
     else:
         raise ValueError("align_next_to_current: give gt_disp_t (static-scene projection) or flow_t_to_next")
 

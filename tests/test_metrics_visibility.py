@@ -199,3 +199,18 @@ def test_poses_that_do_not_fit_the_ground_truth_hide_nothing() -> None:
     assert v_old.sum() > 0.5 * H * W
     np.testing.assert_array_equal(v_new, v_old)
     assert float(np.median(np.abs(aligned[v_new] - D_BG))) == pytest.approx(FB / (FB / D_BG - 0.5) - D_BG, abs=1e-4)
+
+
+@pytest.mark.parametrize("unscored", ["invalid", "beyond max_disp"])
+def test_pixels_without_scored_ground_truth_do_not_switch_the_test_off(unscored: str) -> None:
+    """The box scene of tx = 0.15 with 60 % of frame t's pixels (columns 0-12 and 30-47 but the box rows'
+    hidden columns) without ground truth, or beyond --max-disp: they are not scored, so they count in
+    neither side of the majority rule, and the 24 hidden pixels are still dropped, as with dense truth."""
+    gt_t, gt_next = box_scene(0), box_scene(3)
+    gt_t[:, :13] = gt_t[:, 30:] = 0.0 if unscored == "invalid" else 250.0
+    max_disp = 192.0
+    _, v_old = align_next_to_current(gt_next, I4, sideways(0.15), CALIB, gt_disp_t=gt_t, max_disp=max_disp)
+    _, v_new = align_next_to_current(gt_next, I4, sideways(0.15), CALIB, gt_disp_t=gt_t, max_disp=max_disp,
+                                     gt_disp_next=gt_next)
+    assert (~v_old).sum() > 0.6 * H * W  # the unscored pixels, and those falling out of view
+    np.testing.assert_array_equal(v_old & ~v_new, hidden_by_hand([14, 15]))
