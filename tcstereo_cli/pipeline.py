@@ -771,27 +771,28 @@ def _saves_its_state(method: StereoMethod) -> bool:
 
 def _frame_mark(index: int, position: int, record: dict[str, Any], state: Any, online: OnlinePoses | None,
                 pose_check: PoseFileCheck | None, dropped: dict[str, Any] | None,
-                png_peak: tuple[float, int]) -> FrameMark:
+                png_peak: tuple[float, int], samples: SampleRange | None) -> FrameMark:
     """What the frame loop carries after input frame ``index`` (at ``position`` among the run's frames,
     recorded as ``record``), held without a copy until a resume point is saved of it."""
     return FrameMark(frame=index, position=position, record_sha256=record_sha256(record), state=state,
                      online=None if online is None else online.mark(),
                      pose_check=None if pose_check is None else pose_check.to_dict(), dropped=dropped,
-                     png_peak=png_peak)
+                     png_peak=png_peak, samples=None if samples is None else samples.mark())
 
 
 def _resume_point(mark: FrameMark, method: StereoMethod, online: OnlinePoses | None,
-                  settings_digest: str) -> ResumePoint:
+                  settings_digest: str, samples: SampleRange | None) -> ResumePoint:
     """The resume point of the frame of ``mark``, of a run of settings ``settings_digest``
     (:func:`~tcstereo_cli.resume_point.settings_sha256`): the method's state as its ``save_state``
     gives it (none for a per-frame method), ``online`` (the run's, whose mark ``mark`` holds) as it
-    stood then."""
+    stood then, and the 16-bit ``samples`` range's images clipped by then."""
     temporal = getattr(method, "temporal", True)
     return ResumePoint(frame=mark.frame, position=mark.position, settings_sha256=settings_digest,
                        record_sha256=mark.record_sha256,
                        method=method.save_state(mark.state) if temporal else None,  # type: ignore[attr-defined]
                        online=None if online is None or mark.online is None else online.to_dict(mark.online),
-                       pose_check=mark.pose_check, dropped=mark.dropped, png_peak=mark.png_peak)
+                       pose_check=mark.pose_check, dropped=mark.dropped, png_peak=mark.png_peak,
+                       samples=None if samples is None or mark.samples is None else samples.seen_at(mark.samples))
 
 
 @dataclass(frozen=True)
@@ -807,7 +808,8 @@ class _Restored:
 
 def _restored(path: Path, settings_digests: Collection[str], method: StereoMethod, calib: StereoCalibration | None,
               online_used: bool, check_used: bool, dropped: dict[str, Any] | None, indices: list[int],
-              per_frame: dict[int, dict[str, Any]], warn: Callable[[str], None] | None) -> _Restored | None:
+              per_frame: dict[int, dict[str, Any]], warn: Callable[[str], None] | None,
+              samples: SampleRange | None) -> _Restored | None:
     """The loop's state from the resume point at ``path`` when it continues this run: of its settings
     (one of ``settings_digests``, :func:`~tcstereo_cli.resume_point.settings_sha256` of the settings
     on record and of this call's, which ``--resume`` found the same), after a frame on record whose
@@ -826,6 +828,8 @@ def _restored(path: Path, settings_digests: Collection[str], method: StereoMetho
             state = method.load_state(point.method) if temporal else method.init_state()  # type: ignore[attr-defined]
             online = OnlinePoses.from_dict(calib, point.online) if online_used and calib is not None else None
             check = PoseFileCheck.from_dict(calib, point.pose_check) if check_used and calib is not None else None
+            if samples is not None and point.samples is not None:  # last: nothing after it can fail
+                samples.add_seen(point.samples)  # the frames before the point are not read again
             return _Restored(point, state, online, check)
         except ValueError as err:  # InputError too: a state the method refuses
             why = str(err)
@@ -1073,7 +1077,7 @@ def run_sequence(
                 state = method.init_state()
                 restored = None if points is None or previous is None else _restored(
                     config.out_dir / RESUME_POINT, {settings_sha256(previous["settings"]), settings_digest}, method,
-                    calib, online is not None, pose_check is not None, dropped, indices, per_frame, warn)
+                    calib, online is not None, pose_check is not None, dropped, indices, per_frame, warn, samples)
                 if restored is not None:  # the frames up to its frame are neither run nor replayed
                     state, online, pose_check = restored.state, restored.online, restored.pose_check
                     png_peak, points.saved = restored.point.png_peak, restored.point.frame  # type: ignore[union-attr]
@@ -1133,9 +1137,10 @@ def run_sequence(
                     if i in per_frame:  # replayed only to rebuild the state
                         replayed += 1
                         if points is not None:  # a frame on record: its point spares a later resume the replay
-                            mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak)
+                            mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak,
+                                                   samples)
                             if points.due():
-                                points.save(_resume_point(mark, method, online, settings_digest))
+                                points.save(_resume_point(mark, method, online, settings_digest, samples))
                         if progress is not None:
                             progress("replay", replayed, to_replay)
                         continue
@@ -1168,10 +1173,11 @@ def run_sequence(
                     cleanup.frame_finished()
                     writing = None
                     if points is not None:
-                        mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak)
+                        mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak,
+                                                   samples)
                     # a resume point names a frame run.json records: saved (when due) only as the record is rewritten
                     if updates.frame_done(doc, per_frame) and points is not None and mark is not None and points.due():
-                        points.save(_resume_point(mark, method, online, settings_digest))
+                        points.save(_resume_point(mark, method, online, settings_digest, samples))
                     if progress is not None:
                         progress("frames", len(per_frame), len(indices))
                 if online is not None:
@@ -1243,7 +1249,7 @@ def run_sequence(
                 pass  # the original fault (e.g. a full disk) matters more
             if points is not None and mark is not None and points.saved != mark.frame:
                 try:  # the state after the last frame finished (and now on record), for --resume to go on from
-                    points.save(_resume_point(mark, method, online, settings_digest))
+                    points.save(_resume_point(mark, method, online, settings_digest, samples))
                 except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
                     pass
             try:

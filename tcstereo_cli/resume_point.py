@@ -27,6 +27,7 @@ and dicts of them, never a class: a file in an output folder is not trusted to r
     pose_check                  PoseFileCheck.to_dict() with a pose file being checked, else None
     dropped                     run.json's "poses" record once the pose file was found wrong, else None
     png_peak                    [the largest disparity written to PNG so far, its frame]
+    samples                     SampleRange.seen_at() of 16-bit frames (images clipped so far), else None
 
 numpy arrays are saved as tensors; the objects' ``from_dict`` take them back with :func:`saved_array`.
 
@@ -183,6 +184,8 @@ class FrameMark:
             after it, or None.
         dropped: run.json's ``poses`` record of a pose file found wrong by then, or None.
         png_peak: ``(largest disparity written to PNG up to it, its frame)``.
+        samples: :meth:`SampleRange.mark() <tcstereo_cli.io.frames.SampleRange.mark>` after it (16-bit
+            frames), or None.
     """
 
     frame: int
@@ -193,6 +196,7 @@ class FrameMark:
     pose_check: dict[str, Any] | None
     dropped: dict[str, Any] | None
     png_peak: tuple[float, int]
+    samples: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -210,6 +214,7 @@ class ResumePoint:
     pose_check: dict[str, Any] | None
     dropped: dict[str, Any] | None
     png_peak: tuple[float, int]
+    samples: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """What the file holds (numpy arrays as tensors), with the checksum of it (:func:`content_sha256`)."""
@@ -218,6 +223,7 @@ class ResumePoint:
             "settings_sha256": self.settings_sha256, "frame": self.frame, "position": self.position,
             "record_sha256": self.record_sha256, "method": self.method, "online": self.online,
             "pose_check": self.pose_check, "dropped": self.dropped, "png_peak": [self.png_peak[0], self.png_peak[1]],
+            "samples": self.samples,
         })
         data["content_sha256"] = content_sha256(data)
         return data
@@ -248,7 +254,7 @@ class ResumePoint:
         return cls(frame=_count(data.get("frame"), "its frame"), position=_count(data.get("position"), "its position"),
                    settings_sha256=digests[0], record_sha256=digests[1], method=_entry(data, "method"),
                    online=_entry(data, "online"), pose_check=_entry(data, "pose_check"),
-                   dropped=_entry(data, "dropped"), png_peak=(peak[0], peak[1]))
+                   dropped=_entry(data, "dropped"), png_peak=(peak[0], peak[1]), samples=_entry(data, "samples"))
 
     def fits(self, indices: list[int], per_frame: dict[int, dict[str, Any]]) -> bool:
         """Whether this point (of the run's settings: compare :attr:`settings_sha256` first) is the

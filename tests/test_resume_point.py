@@ -437,3 +437,35 @@ def test_a_resume_that_replays_saves_points_as_it_goes(posed, tiny_weights, tmp_
     run_sequence(_config(seq, killed, resume=True, **kw, **net))
     assert len(calls) == 3  # frame 3 replayed, 4 and 5 run
     _same_run(killed, ref)
+
+
+def test_a_resume_from_a_point_keeps_the_count_of_clipped_16_bit_images(make_sequence, tmp_path, monkeypatch):
+    """12-bit frames stored in 16 bits, one sample of left frame 1 above the range: the run warns at its
+    end of the image set to white. Resumed from a point after frame 3, the frames before it are not read
+    again, and the point's count of clipped images keeps the warning that of an uninterrupted run."""
+    import cv2
+
+    seq = make_sequence(tmp_path / "seq", n_frames=6, height=96, width=128, disparity=10)
+    views = {}
+    for view in ("left", "right"):
+        views[view] = tmp_path / f"{view}16"
+        views[view].mkdir()
+        for f in sorted(getattr(seq, view).glob("*.png")):
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16
+            if f.name == "000001.png" and view == "left":
+                img[0, 0] = 40000
+            assert cv2.imwrite(str(views[view] / f.name), img)
+    kw = dict(left=views["left"], right=views["right"], auto_poses=True, formats=("npy",))
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    run_sequence(_config(seq, ref, **kw))
+    clipped = [w for w in json.loads((ref / "run.json").read_text())["warnings"] if "set to white" in w]
+    assert len(clipped) == 1 and clipped[0].startswith("1 image, the first ")
+    _interrupted(_config(seq, out, **kw), monkeypatch, 4, method="sgbm")
+    assert read_resume_point(out / RESUME_POINT)[0].samples["clipped"] == [clipped[0].split("the first ")[1]
+                                                                              .split(", holds")[0]]
+    monkeypatch.undo()
+    calls = _steps(monkeypatch, "sgbm")
+    run_sequence(_config(seq, out, resume=True, **kw))
+    assert len(calls) == 2  # frames 4 and 5: nothing before the point was read again
+    assert json.loads((out / "run.json").read_text())["warnings"] == \
+        json.loads((ref / "run.json").read_text())["warnings"]

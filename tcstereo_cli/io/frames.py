@@ -147,7 +147,7 @@ class SampleRange:
     peak: int = -1
     first_clipped: str = ""
     reference: str = ""
-    _clipped: set[str] = field(default_factory=set, init=False, repr=False)
+    _clipped: dict[str, None] = field(default_factory=dict, init=False, repr=False)  # in the order first seen
 
     @property
     def white(self) -> int:
@@ -159,6 +159,30 @@ class SampleRange:
         is read (a run reads its left frames again for the preview video)."""
         return len(self._clipped)
 
+    def mark(self) -> tuple[int, int]:
+        """Where the count stands now, without a copy: ``(peak, images clipped so far)`` (they only grow),
+        for :meth:`seen_at` later (a run's resume point)."""
+        return self.peak, len(self._clipped)
+
+    def seen_at(self, mark: tuple[int, int]) -> dict[str, object]:
+        """What had been seen at ``mark`` (:meth:`mark`): ``{"peak": int, "clipped": [image names, in the
+        order first seen]}``, for :meth:`add_seen` in a run that goes on without reading those frames."""
+        return {"peak": mark[0], "clipped": list(self._clipped)[: mark[1]]}
+
+    def add_seen(self, seen: dict[str, object]) -> None:
+        """Count what :meth:`seen_at` gave as seen before what this range has seen itself (a resumed run
+        does not read again the frames before its resume point).
+
+        Raises:
+            ValueError: ``seen`` is not what :meth:`seen_at` gives.
+        """
+        peak, names = seen.get("peak"), seen.get("clipped")
+        if type(peak) is not int or not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ValueError("samples: not what SampleRange.seen_at gives")
+        self.peak = max(self.peak, peak)
+        self._clipped = {**dict.fromkeys(names), **self._clipped}
+        self.first_clipped = next(iter(self._clipped), "")
+
     def to_uint8(self, img: np.ndarray, where: str) -> np.ndarray:
         """``img`` (uint16, any shape) as uint8, ``round(v * 255 / white)``; ``where`` names the
         image, one name per image (clipped images are counted by it)."""
@@ -166,7 +190,7 @@ class SampleRange:
         self.peak = max(self.peak, top)
         white = self.white
         if top > white:
-            self._clipped.add(where)
+            self._clipped[where] = None
             self.first_clipped = self.first_clipped or where
             img = np.minimum(img, white)
         return ((img.astype(np.uint32) * 255 + white // 2) // white).astype(np.uint8)
