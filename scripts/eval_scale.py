@@ -100,12 +100,20 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--frames", type=int, nargs="+", default=[1000, 5000, 20000], help="the N to measure")
     p.add_argument("--size", type=parse_size, default=(32, 24), help="frame size, WIDTHxHEIGHT")
-    p.add_argument("--work", type=Path, default=None, help="work folder (default: a new temporary folder)")
+    p.add_argument("--work", type=Path, default=None, help="work folder, kept and reused (default: a temporary folder, removed at the end)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     if any(n < 2 for n in args.frames):
         p.error("--frames: every N must be at least 2 (temporal metrics need a pair)")
-    work = args.work or Path(tempfile.mkdtemp(prefix="tcstereo_eval_scale_"))
+    if args.work is not None:
+        return _measure(args, args.work)
+    with tempfile.TemporaryDirectory(prefix="tcstereo_eval_scale_") as tmp:  # removed on Ctrl-C and errors too
+        return _measure(args, Path(tmp))
+
+
+def _measure(args: argparse.Namespace, work: Path) -> int:
+    """Measure every N of ``args.frames`` with the sequences in ``work``, print the rows (and write them
+    to ``args.json``)."""
     w, h = args.size
     rows = []
     print(f"{'':8} {'new -o':>22} {'same -o again':>22}")

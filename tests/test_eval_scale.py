@@ -278,3 +278,12 @@ def test_eval_scale_writes_a_sequence_eval_reads_and_reports_its_figures(tmp_pat
     assert capsys.readouterr().out.splitlines()[2].split()[0] == "3"
     assert os.path.getsize(tmp_path / "w" / "report-8x6-3" / "metrics.json") / 2**20 == pytest.approx(
         row["again"]["metrics_json_mib"], abs=0.005)
+
+
+def test_the_scale_script_removes_its_temporary_work_folder(tmp_path, monkeypatch, capsys):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert eval_scale.main(["--frames", "2", "--size", "16x12"]) == 0
+    assert "       2 " in capsys.readouterr().out
+    assert list(tmp_path.iterdir()) == []
