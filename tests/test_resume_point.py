@@ -35,6 +35,7 @@ from tcstereo_cli.resume_point import (ResumePoint, ResumePointSaves, read_resum
 from tcstereo_cli.run_folder import RESUME_POINT, RunJsonUpdates, claim_out_dir
 from tcstereo_cli.pipeline import run_sequence
 from test_method_tcstereo import TINY_CONFIG, _frames  # the tiny network, and frames for it
+from test_pipeline import _twelve_bit_views  # 12-bit frames in 16-bit files, left frame 3 clipped
 from test_run_lifecycle import _config, _tree  # the same run settings and folder listing
 
 _STEPS = {"tcstereo": TCStereoMethod.step, "sgbm": sgbm.SGBMMethod.step}
@@ -88,6 +89,12 @@ def _interrupted(config, monkeypatch, stop_at: int, method: str = "tcstereo") ->
     _steps(monkeypatch, method, stop_at)
     with pytest.raises(KeyboardInterrupt):
         run_sequence(config)
+
+
+def _rewrite_run_json_every_frame(monkeypatch) -> None:
+    """run.json rewritten after every frame, whatever the disk's speed (a point names a recorded frame)."""
+    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0,
+                                                                      max_share=math.inf))
 
 
 @pytest.fixture
@@ -162,8 +169,7 @@ def test_a_run_killed_outright_resumes_from_the_point_it_saved_as_it_went(posed,
     net = _net(tiny_weights)
     ref, out, killed = tmp_path / "ref", tmp_path / "out", tmp_path / "killed"
     run_sequence(_config(seq, ref, **kw, **net))
-    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0,
-                                                                      max_share=math.inf))
+    _rewrite_run_json_every_frame(monkeypatch)
     monkeypatch.setattr(pipeline, "ResumePointSaves", functools.partial(ResumePointSaves, min_interval_s=0.0,
                                                                         max_share=math.inf))
 
@@ -188,8 +194,7 @@ def test_a_lost_frame_after_the_point_is_redone_from_it_and_one_before_it_replay
     ref, out, early = tmp_path / "ref", tmp_path / "out", tmp_path / "early"
     run_sequence(_config(seq, ref, **kw, **net))
     # the record rewritten after every frame, the point saved after frame 0 only; killed after frame 3
-    monkeypatch.setattr(pipeline, "RunJsonUpdates", functools.partial(RunJsonUpdates, min_interval_s=0.0,
-                                                                      max_share=math.inf))
+    _rewrite_run_json_every_frame(monkeypatch)
     monkeypatch.setattr(ResumePointSaves, "due", lambda self: self.saved is None)
 
     def copy_at(phase: str, done: int, total: int) -> None:
@@ -440,21 +445,11 @@ def test_a_resume_that_replays_saves_points_as_it_goes(posed, tiny_weights, tmp_
 
 
 def test_a_resume_from_a_point_keeps_the_count_of_clipped_16_bit_images(make_sequence, tmp_path, monkeypatch):
-    """12-bit frames stored in 16 bits, one sample of left frame 1 above the range: the run warns at its
+    """12-bit frames stored in 16 bits, one sample of left frame 3 above the range: the run warns at its
     end of the image set to white. Resumed from a point after frame 3, the frames before it are not read
     again, and the point's count of clipped images keeps the warning that of an uninterrupted run."""
-    import cv2
-
     seq = make_sequence(tmp_path / "seq", n_frames=6, height=96, width=128, disparity=10)
-    views = {}
-    for view in ("left", "right"):
-        views[view] = tmp_path / f"{view}16"
-        views[view].mkdir()
-        for f in sorted(getattr(seq, view).glob("*.png")):
-            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED).astype(np.uint16) * 16
-            if f.name == "000001.png" and view == "left":
-                img[0, 0] = 40000
-            assert cv2.imwrite(str(views[view] / f.name), img)
+    views = _twelve_bit_views(seq, tmp_path)
     kw = dict(left=views["left"], right=views["right"], auto_poses=True, formats=("npy",))
     ref, out = tmp_path / "ref", tmp_path / "out"
     run_sequence(_config(seq, ref, **kw))
