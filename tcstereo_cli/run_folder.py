@@ -32,7 +32,7 @@ from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_rep
 
 __all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
            "FolderLock",
-           "RunJsonUpdates", "claim_out_dir", "differences", "disp_file", "first_difference", "frame_is_whole",
+           "RunJsonUpdates", "claim_out_dir", "differences", "disp_file", "frame_is_whole",
            "frame_stem", "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of",
            "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
 
@@ -423,12 +423,6 @@ def differences(old: Any, new: Any, prefix: str = "") -> list[str]:
             found += differences(before, new.get(key), f"{prefix}{key}.")
         return found
     return [] if old == new else [prefix.rstrip(".") or "settings"]
-
-
-def first_difference(old: Any, new: Any) -> str | None:
-    """The first of :func:`differences`, or ``None`` when the two are the same."""
-    found = differences(old, new)
-    return found[0] if found else None
 
 
 def setting_at(settings: Any, dotted: str, missing: Any = None) -> Any:
