@@ -595,7 +595,7 @@ def frame_number(path: str | Path) -> int | None:
     """The frame a file's name gives: the integer its stem ends with (``000012.png`` -> 12,
     ``frame_7.npy`` -> 7), or the leading one of KITTI 2012 / 2015 names (``000012_10.png`` ->
     12, its first image); None for a name without one."""
-    stem = Path(path).stem
+    stem = (path if isinstance(path, Path) else Path(path)).stem
     m = _KITTI_STEM.match(stem) or _TRAILING_INT.search(stem)
     return None if m is None else int(m.group(1))
 

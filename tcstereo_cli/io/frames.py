@@ -45,6 +45,7 @@ from __future__ import annotations
 import contextlib
 import glob as globlib
 import math
+import os
 import re
 from abc import ABC, abstractmethod
 from collections import Counter
@@ -538,6 +539,17 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
 _TRAILING_DIGITS = re.compile(r"\d+$")
 
 
+def _is_time(stem: str) -> bool:
+    """Whether a file name (without its suffix) is a time, as :func:`timestamps_from_names` reads
+    one alone (``timestamps_from_names([f]) is not None``), without its arrays."""
+    try:
+        if "." in stem:
+            return math.isfinite(float(stem))
+        return stem.isdigit() and int(stem) >= _EPOCH_MIN
+    except ValueError:
+        return False
+
+
 def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
     """Two of ``files`` that hold one frame, and what they share (``frame number 2``, ``name a``);
     None when no two do. Two files of one folder hold one frame when their names are the same but
@@ -548,10 +560,12 @@ def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
     (:func:`timestamps_from_names`: ``1.5``, ``1.05`` are two times). The two images of a KITTI pair
     (``000002_10.png``, ``000002_11.png``) are two frames: their names differ past the frame number;
     so are files of two folders a glob matched."""
-    seen: dict[tuple[Path, str], Path] = {}
+    seen: dict[tuple[str, str], Path] = {}
     for f in files:
-        timed = timestamps_from_names([f]) is not None  # one file at a time: a time saved twice is no longer in order
-        key = (f.parent, f.stem if timed else _TRAILING_DIGITS.sub(lambda m: str(int(m.group())), f.stem))
+        parent, name = os.path.split(str(f))  # not f.parent and f.stem: a folder may hold 100,000 files
+        stem = os.path.splitext(name)[0]  # of an image file, whose name ends with its suffix
+        timed = _is_time(stem)  # one file at a time: a time saved twice is no longer in order
+        key = (parent, stem if timed else _TRAILING_DIGITS.sub(lambda m: str(int(m.group())), stem))
         if key in seen:
             number = None if timed else frame_number(f)
             return seen[key], f, f"name {f.stem}" if number is None else f"frame number {number}"
@@ -1413,6 +1427,28 @@ def _is_image(p: Path) -> bool:
     return p.is_file() or not p.is_dir() and (p.is_symlink() or p.exists())
 
 
+def _folder_files(folder: Path) -> tuple[list[Path], list[Path]]:
+    """The images (:func:`_is_image`) and the other files, hidden ones left out, of ``folder``, each
+    naturally sorted (:func:`_natural`): one listing, whose entries say what they are without a look-up
+    by name of each file (:func:`os.scandir`: a folder of 100,000 frames is not stat-ed 300,000 times).
+
+    Raises:
+        InputError: an image that is no regular file, as :func:`_image_files`.
+    """
+    images: list[Path] = []
+    others: list[Path] = []
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            if entry.name.startswith("."):
+                continue
+            image = os.path.splitext(entry.name)[1].lower() in IMAGE_SUFFIXES
+            if entry.is_file():  # a regular file, or a link to one
+                (images if image else others).append(folder / entry.name)
+            elif image and not entry.is_dir():
+                check_regular(folder / entry.name, "image file")  # a FIFO, a device, a broken link: refused
+    return _natural(images), _natural(others)
+
+
 def _image_files(paths: list[Path]) -> list[Path]:
     """The images of ``paths`` (:func:`_is_image`), naturally sorted.
 
@@ -1431,7 +1467,32 @@ def _not_images(paths: list[Path]) -> list[Path]:
     return _natural([p for p in paths if p.is_file() and not p.name.startswith(".") and not _is_image(p)])
 
 
+#: a file name that is a prefix and a number: ``000012``, ``frame_12``, ``left12``
+_PREFIX_NUMBER = re.compile(r"(\D*)(\d+)")
+
+
+def _numbered_order(names: list[str]) -> list[int] | None:
+    """The natural order (indices) of file names that are one prefix and a number, of one suffix
+    (``000012.png``, ``frame_12.png``: the usual frame folder), by their numbers; None for other names.
+    natsort's order of such names is the same (its keys of them are their numbers; a tie, ``2.png``
+    and ``02.png``, which :class:`ImageFilesSource` refuses, is put by the name here), and takes seconds
+    for 100,000 of them."""
+    split = [os.path.splitext(name) for name in names]
+    if len(names) < 2 or len({suffix for _, suffix in split}) != 1:
+        return None
+    parts = [_PREFIX_NUMBER.fullmatch(stem) for stem, _ in split]
+    if not all(parts) or len({m.group(1) for m in parts}) != 1:  # type: ignore[union-attr]
+        return None
+    keys = [(int(m.group(2)), m.group(2)) for m in parts]  # type: ignore[union-attr]
+    return sorted(range(len(names)), key=keys.__getitem__)
+
+
 def _natural(paths: list[Path]) -> list[Path]:
+    """``paths`` in natural order (``2.png`` before ``10.png``): natsort's path order, or for the
+    numbered files of one folder :func:`_numbered_order`."""
+    split = [os.path.split(str(p)) for p in paths]
+    if len({folder for folder, _ in split}) == 1 and (order := _numbered_order([n for _, n in split])) is not None:
+        return [paths[k] for k in order]
     import natsort
 
     return natsort.natsorted(paths, key=str, alg=natsort.ns.PATH)
@@ -1477,11 +1538,10 @@ def _open_source(path: str | Path, side_px: int = IMAGE_SIDE_PX) -> FrameSource:
         raise InputError(f"{p}: no such file or folder" if kind == "missing" else
                          f"{p}: is {kind}, not a file or folder")
     if p.is_dir():
-        children = list(p.iterdir())
-        files = _image_files(children)
+        files, others = _folder_files(p)
         if not files:
             raise InputError(f"{p}: folder contains no images ({' '.join(IMAGE_SUFFIXES)}){_images_below_hint(p)}")
-        return ImageFilesSource(p, files, _not_images(children), side_px)
+        return ImageFilesSource(p, files, others, side_px)
     suffix = p.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
         return VideoFileSource(p)
