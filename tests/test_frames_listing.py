@@ -80,6 +80,16 @@ def test_a_fifo_among_the_frames_is_refused_by_name(tmp_path):
     assert str(err.value) == f"{tmp_path / '000001.png'}: is a FIFO, not an image file"
 
 
+def test_a_looping_link_among_the_frames_is_refused_by_name(tmp_path):
+    """``os.scandir``'s entry raises for a looping link where a look-up by name says what it is."""
+    ok, png = cv2.imencode(".png", np.zeros((4, 6, 3), np.uint8))
+    (tmp_path / "000000.png").write_bytes(png.tobytes())
+    (tmp_path / "000001.png").symlink_to("000001.png")
+    with pytest.raises(InputError) as err:
+        open_frames(tmp_path)
+    assert str(err.value) == f"{tmp_path / '000001.png'}: is a looping symbolic link (to 000001.png), not an image file"
+
+
 def test_one_frame_twice_reads_times_one_name_at_a_time():
     """``_is_time`` is what ``timestamps_from_names`` says of one name."""
     for stem in ("1305031102.175304", "1403636579763555584", "000012", "12", "99999999", "100000000", "1.5",

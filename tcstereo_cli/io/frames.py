@@ -1442,9 +1442,13 @@ def _folder_files(folder: Path) -> tuple[list[Path], list[Path]]:
             if entry.name.startswith("."):
                 continue
             image = os.path.splitext(entry.name)[1].lower() in IMAGE_SUFFIXES
-            if entry.is_file():  # a regular file, or a link to one
+            try:
+                kind = "file" if entry.is_file() else "folder" if entry.is_dir() else "other"  # links followed
+            except OSError:  # a looping link, one into a folder that cannot be searched
+                kind = "other"
+            if kind == "file":  # a regular file, or a link to one
                 (images if image else others).append(folder / entry.name)
-            elif image and not entry.is_dir():
+            elif image and kind == "other":
                 check_regular(folder / entry.name, "image file")  # a FIFO, a device, a broken link: refused
     return _natural(images), _natural(others)
 
