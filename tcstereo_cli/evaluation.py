@@ -9,7 +9,8 @@ see :func:`tcstereo_cli.io.disparity.list_frame_files`):
   the frames its run.json says it ran are scored: ``--start/--end/--stride``);
   every scored ground-truth frame needs a prediction. Without poses given or a sequence's, a run's
   are those of the pose file it was given (run.json ``settings.poses``), unless it changed since
-  (its sha256) or is gone. A run's frame is scored against
+  (its sha256) or is gone, with ground truth or without (the self-consistency); a ``--poses auto``
+  run's own estimate only when given (:func:`nothing_to_evaluate`). A run's frame is scored against
   the ground-truth file named as its left input file (run.json ``per_frame`` ``input``:
   KITTI's ``000001_10.png`` for the input ``000001_10.png``, not the ``000001_11.png``
   its frame number cannot tell apart) when the ground truth carries such names; else
@@ -87,7 +88,11 @@ from tcstereo_cli.run_report import (
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, centres_coincide, relative_pose_error
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["EvalResult", "check_prediction_path", "evaluate", "frame_files"]
+__all__ = ["EvalResult", "check_prediction_path", "evaluate", "frame_files", "nothing_to_evaluate"]
+
+#: what ``tcstereo eval`` says when given nothing to score the predictions against
+#: (:func:`nothing_to_evaluate`)
+NOTHING_TO_EVALUATE = "nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses"
 
 #: error histogram bin edges, px (errors beyond the last edge are counted in ``overflow``)
 HIST_EDGES = np.linspace(0.0, 20.0, 81)
@@ -607,6 +612,52 @@ def _run_pose_file(settings: dict[str, Any] | None) -> _RunPoseFile | None:
     return _RunPoseFile(Path(path), fmt, unusable, recorded is not None)
 
 
+def _run_root(pred: Path) -> Path | None:
+    """The ``tcstereo run`` folder that ``pred`` is, or whose ``disp/`` it is (a run's own ``disp/`` is
+    scored as the run: its record says which frames it holds); ``pred`` itself where it holds a
+    ``disp/``; None for a plain folder of predictions."""
+    root = run_folder_of(pred)
+    if root is None and (pred / "disp").is_dir():
+        root = pred
+    return root
+
+
+def _run_poses_not_taken(root: Path | None, settings: dict[str, Any] | None) -> str | None:
+    """Why eval, given no poses, takes none from the run in ``root`` (its run.json ``settings``): the
+    pose file it was given is gone or changed since (:func:`_run_pose_file`), it estimated its own
+    (``--poses auto``, which eval takes only when given: they were estimated from the predictions
+    it scores), or it was given none. None where it takes the run's pose file, and for a folder that
+    is no run."""
+    if root is None or settings is None:
+        return None
+    recorded = _run_pose_file(settings)
+    if recorded is not None:
+        return recorded.unusable
+    poses = settings.get("poses")
+    if isinstance(poses, dict) and poses.get("source") == "auto":
+        own = root / "poses_tum.txt"
+        if not own.is_file():
+            return f"the run in {root} estimated its poses (--poses auto) and wrote no poses_tum.txt"
+        return (f"the run in {root} estimated its poses (--poses auto) from these same predictions, which eval does "
+                f"not take unasked: give --poses {own} for their self-consistency under that estimate")
+    return f"the run in {root} was given no pose file: its run.json settings.poses records none"
+
+
+def nothing_to_evaluate(pred: str | Path) -> str | None:
+    """What ``tcstereo eval PRED`` given neither ground truth, nor poses, nor a reference trajectory
+    says (:data:`NOTHING_TO_EVALUATE`, and for a run why it takes no poses of it:
+    :func:`_run_poses_not_taken`); None where ``PRED`` is a run whose pose file eval takes
+    (:func:`_run_pose_file`: its run.json ``settings.poses``, unchanged since by its sha256), which
+    with the run's calibration gives the self-consistency of the predictions."""
+    root = _run_root(Path(pred))
+    settings = read_run_settings(root)
+    recorded = _run_pose_file(settings)
+    if recorded is not None and recorded.unusable is None:
+        return None
+    why = _run_poses_not_taken(root, settings)
+    return NOTHING_TO_EVALUATE + (f" ({why})" if why is not None else "")
+
+
 def _resolve(
     pred_dir: str | Path,
     gt: str | Path | None,
@@ -618,9 +669,7 @@ def _resolve(
 ) -> _Inputs:
     pred = Path(pred_dir)
     check_prediction_path(pred)
-    pred_root = run_folder_of(pred)  # a run's own disp/ is scored as the run: its record says which frames it holds
-    if pred_root is None and (pred / "disp").is_dir():
-        pred_root = pred
+    pred_root = _run_root(pred)
     if pred_root is not None:
         pred = pred_root / "disp"
 
@@ -1385,8 +1434,9 @@ def evaluate(
     if temporal_ok and (note := _dropped_pose_file_note(inp)) is not None:
         result.notes.append(note)
     if gt_files is None and not temporal_ok and est_poses is None:
+        why = _run_poses_not_taken(inp.pred_root, inp.run_settings) if inp.poses is None else None
         raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
-                         "or trajectories (--est-poses, --ref-poses)")
+                         "or trajectories (--est-poses, --ref-poses)" + (f" ({why})" if why is not None else ""))
     if poses is not None and inp.poses is not None and run is None:  # no run.json: no frame times to match by
         _check_one_pose_per_frame(inp.poses, inp.poses_src, inp.pred_dir, pred_files, gt_files)
 

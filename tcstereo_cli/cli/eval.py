@@ -37,7 +37,10 @@ _POSES_HELP = (
     "file of another length is refused. Files are taken as the left camera's as written: KITTI odometry ground "
     "truth (poses/NN.txt) is camera 0's (grey, image_0/), about 6 cm from colour camera 2 (image_2/). "
     "With --gt, the poses are checked against the ground truth of the first frame pairs: a note says when "
-    "they do not fit it (a file written world-to-camera, other axes), and which reading of the file does."
+    "they do not fit it (a file written world-to-camera, other axes), and which reading of the file does. "
+    "Default, for a tcstereo run folder: the pose file the run was given (run.json settings.poses), while its "
+    "sha256 is the one recorded, unless --gt is a sequence folder with poses of its own; a --poses auto run's "
+    "estimate (RUN/poses_tum.txt), made from the predictions scored, only when given."
 )
 
 
@@ -96,15 +99,17 @@ def command(
 
     With --gt: EPE, >1px, >3px and D1 per frame and overall (all, non-occluded
     and occluded pixels), and with poses and calibration the temporal
-    consistency |Δd| and ReLU(Δe) of consecutive frames. Without --gt but with
-    --poses and a calibration: the self-consistency |Δd| of the predictions.
-    With --ref-poses: trajectory errors (ATE, RPE) of --est-poses.
+    consistency |Δd| and ReLU(Δe) of consecutive frames. Without --gt: the
+    self-consistency |Δd| of the predictions, given --poses and a calibration;
+    for a run given a pose file (tcstereo run --poses FILE), that file (while
+    unchanged) and the run's calibration serve without them. With --ref-poses:
+    trajectory errors (ATE, RPE) of --est-poses.
 
     The tables (or --json) go to stdout, the notes on the result to stderr
     (--json holds them in its "notes").
     """
     from tcstereo_cli.eval_report import write_report
-    from tcstereo_cli.evaluation import check_prediction_path, evaluate
+    from tcstereo_cli.evaluation import check_prediction_path, evaluate, nothing_to_evaluate
 
     check_prediction_path(pred)  # a file given as PRED (its calib.json) is said before what the options lack
     # a file is passed on as a path so that error messages can name it
@@ -112,9 +117,10 @@ def command(
     calib = calib_path if calib_path is not None else resolve_calibration(None, fx, fy, cx, cy, baseline)[0]
     if est_poses is not None and ref_poses is None:
         raise click.UsageError("--est-poses needs --ref-poses, the reference trajectory to score it against")
-    # poses without a calibration are refused by evaluate, unless PRED is a run that rectified its frames
-    if gt is None and poses_path is None and ref_poses is None:
-        raise click.UsageError("nothing to evaluate: give --gt, or --poses with a calibration, or --ref-poses")
+    # poses without a calibration are refused by evaluate, unless PRED is a run that rectified its frames;
+    # without any, a run's are the pose file it was given, where it is unchanged (as with --gt)
+    if gt is None and poses_path is None and ref_poses is None and (nothing := nothing_to_evaluate(pred)) is not None:
+        raise click.UsageError(nothing)
     if pose_format is not None and poses_path is None and est_poses is None:
         raise click.UsageError("--pose-format needs --poses or --est-poses")
     if report_dir is not None:
