@@ -29,7 +29,10 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   ``fy = fx / Q[1,1]``, ``cx = -Q[0,3]``, ``cy = -Q[1,3] / Q[1,1]``, ``baseline = 1 / Q[3,2]``.
   The baseline is in the units of the translation the rig was calibrated with. The frame size
   the file is for is ``image_width``/``image_height`` or ``image_size``/``imageSize``, read by one
-  rule for the rectification and the rig (:func:`_opencv_image_size`). A file with only the
+  rule for the rectification and the rig (:func:`_opencv_image_size`). An integer written with a
+  leading zero is decimal, as YAML 1.2 and the other formats read it (``image_width: 0300`` is 300,
+  where OpenCV's FileStorage reads octal 192: :func:`_decimal_integers`), with a warning
+  (:func:`rectified_and_rig_notes`). A file with only the
   unrectified ``K1 D1 K2 D2 R T`` (as ``cv2.stereoCalibrate`` gives it; ``M1``/``M2`` for
   ``K1``/``K2`` as OpenCV's stereo sample writes them; a ``K`` with skew is refused, as OpenCV's
   rectification ignores it: :func:`_refuse_skew`) is a :class:`~tcstereo_cli.geometry.rectify.StereoRig`:
@@ -448,9 +451,101 @@ def _node_matrix(node: Any) -> np.ndarray | None:
         return None
 
 
+#: an integer written with a leading zero (``0300``, ``-08``): decimal to YAML 1.2 (:func:`_yaml12_int`) and to
+#: the readers of the other formats, octal to OpenCV's FileStorage (``0300`` is 192; ``08`` does not parse)
+_LEADING_ZERO_INT = re.compile(r"[-+]?0[0-9]+")
+#: what holds no number in an OpenCV YAML file: quoted strings, comments
+_YAML_NO_NUMBER = re.compile(r"\"(?:[^\"\\]|\\.)*\"?|'(?:[^']|'')*'?|(?<!\S)#[^\n]*")
+#: what holds no number in an OpenCV XML file: comments, tags (their attributes), quoted strings
+_XML_NO_NUMBER = re.compile(r"<!--.*?(?:-->|\Z)|<[^>]*>?|\"[^\"]*\"?", re.DOTALL)
+
+
+def _yaml_plain_scalar(masked: str, start: int, end: int) -> bool:
+    """Whether ``masked[start:end]`` is a whole plain scalar of an OpenCV YAML text (its strings and
+    comments blanked): a mapping's value (after ``key:`` and a space), a flow sequence's or mapping's
+    entry (after ``[``, ``{`` or ``,``) or a block sequence's (after ``- ``), ending the line or the
+    entry; not part of a longer scalar (``1.0300``, ``Mon 05 09:03``), a key or a directive."""
+    after = end
+    while after < len(masked) and masked[after] in " \t":
+        after += 1
+    if after < len(masked) and masked[after] not in "\r\n,]}":
+        return False
+    before = start - 1
+    while before >= 0 and masked[before] in " \t\r\n":
+        before -= 1
+    spaced = before < start - 1
+    mark = masked[before] if before >= 0 else ""
+    if mark in (",", "[", "{"):
+        return True
+    if mark == "-":  # a block sequence's "- ", not a sign
+        return spaced and (before == 0 or masked[before - 1] in " \t\r\n")
+    return mark == ":" and spaced
+
+
+def _leading_zero_integers(text: str) -> list[tuple[int, int]]:
+    """The spans of the integers an OpenCV file's ``text`` (YAML or XML) writes with a leading zero
+    (:data:`_LEADING_ZERO_INT`), as OpenCV's parser takes them: whole scalars, outside quoted strings,
+    comments and XML tags (``"0300"``, ``cam_0300`` and ``0300.5`` are none)."""
+    xml = text.lstrip().startswith("<")
+    masked = list(text)
+    for found in (_XML_NO_NUMBER if xml else _YAML_NO_NUMBER).finditer(text):
+        for k in range(*found.span()):
+            if masked[k] != "\n":
+                masked[k] = " "
+    blanked = "".join(masked)
+    spans = []
+    for found in _LEADING_ZERO_INT.finditer(blanked):
+        start, end = found.span()
+        if xml:
+            whole = (start == 0 or blanked[start - 1].isspace()) and (end == len(blanked) or blanked[end].isspace())
+        else:
+            whole = _yaml_plain_scalar(blanked, start, end)
+        if whole:
+            spans.append((start, end))
+    return spans
+
+
+def _decimal_integers(text: str) -> str:
+    """An OpenCV file's ``text`` with its integers written with a leading zero (:func:`_leading_zero_integers`)
+    written without it (``0300`` as ``300``, ``-08`` as ``-8``), for OpenCV's FileStorage to read them as
+    decimal, as YAML 1.2 and the readers of the other formats do, not as octal (``0300`` is 192 to it,
+    ``08`` a parse error). Lines are kept: OpenCV's errors name the file's own."""
+    parts, last = [], 0
+    for start, end in _leading_zero_integers(text):
+        token = text[start:end]
+        sign = token[0] if token[0] in "+-" else ""
+        parts += [text[last:start], sign + str(int(token.lstrip("+-"), 10))]
+        last = end
+    return "".join(parts) + text[last:]
+
+
+def _leading_zero_note(text: str) -> str | None:
+    """A warning for an OpenCV file that writes integers with a leading zero that OpenCV's FileStorage
+    reads otherwise than as decimal (``0300``: octal 192; ``08``: no number), naming the first one's
+    line; None where it writes none (``07`` is 7 either way). Without the file's name
+    (:func:`named_note`)."""
+    differ = []
+    for start, end in _leading_zero_integers(text):
+        digits = text[start:end].lstrip("+-")
+        octal = int(digits, 8) if set(digits) <= set("01234567") else None
+        if octal != int(digits, 10):
+            differ.append((text.count("\n", 0, start) + 1, text[start:end], int(digits, 10), octal))
+    if not differ:
+        return None
+    line, token, decimal, octal = differ[0]
+    sign = token[0] if token[0] in "+-" else ""
+    opencv = f"reads octal {sign}{octal}" if octal is not None else "takes it for octal and cannot read it"
+    more = f", and {plural(len(differ) - 1, 'other')} after it" if len(differ) > 1 else ""
+    return (f"writes the integer {token} with a leading zero (line {line}{more}): it is read as decimal "
+            f"{sign}{decimal}, where OpenCV's FileStorage {opencv}; write {sign}{decimal} for OpenCV to read the file "
+            "as tcstereo does")
+
+
 def _parse_opencv(text: str, path: Path) -> Any:
     """The ``cv2.FileStorage`` of an OpenCV file's ``text`` (parsed from memory: the file is not
-    opened again); the caller releases it.
+    opened again); the caller releases it. Integers written with a leading zero are read as decimal
+    (:func:`_decimal_integers`: ``image_width: 0300`` is 300, not OpenCV's octal 192), as our own YAML
+    files' are (:func:`_read_numbers_as_yaml12`); :func:`rectified_and_rig_notes` warns of them.
 
     Raises:
         InputError: the text does not parse, naming the line where OpenCV says one.
@@ -458,7 +553,7 @@ def _parse_opencv(text: str, path: Path) -> Any:
     import cv2
 
     try:
-        storage = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+        storage = cv2.FileStorage(_decimal_integers(text), cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except (cv2.error, SystemError) as err:  # the binding wraps the parser's cv2.error in a SystemError
         said = str(err.__cause__ or err.__context__ or err)
         found = re.search(r"\((\d+)\): ([^'\n]+)", said)
@@ -1200,10 +1295,12 @@ def named_note(path: str | Path, note: str) -> str:
 
 def _rig_notes(contents: _Contents) -> list[str]:
     """:func:`rectified_and_rig_notes` of a file read, without the file's name (:func:`named_note`):
-    an OpenCV file's (:func:`_opencv_notes`), a ROS camera_info's (:func:`_camera_info_notes`)."""
+    an OpenCV file's (:func:`_leading_zero_note`, :func:`_opencv_notes`), a ROS camera_info's
+    (:func:`_camera_info_notes`)."""
     try:
         if contents.kind == "opencv":
-            return _opencv_notes(contents.storage())
+            zeros = _leading_zero_note(contents.text)
+            return [*([zeros] if zeros is not None else []), *_opencv_notes(contents.storage())]
         if contents.kind in ("json", "yaml"):
             data = contents.mapping()
             return _camera_info_notes(data) if isinstance(data, dict) else []
@@ -1399,7 +1496,9 @@ def rectified_and_rig_notes(path: str | Path) -> list[str]:
     * an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients and that names no
       ``distortion_model``: read as pinhole ``k1 k2 p1 p2``, not as a fisheye's ``k1 k2 k3 k4``;
     * a ROS camera_info YAML with lens distortion or a rectification rotation: read through its
-      ``projection_matrix``, right only for rectified (``image_rect``) frames.
+      ``projection_matrix``, right only for rectified (``image_rect``) frames;
+    * an OpenCV file that writes an integer with a leading zero (``image_width: 0300``): read as
+      decimal (300), where OpenCV's FileStorage reads octal (192) (:func:`_leading_zero_note`).
 
     Each names the file by ``path`` (:func:`named_note`). Empty for any other file."""
     p = Path(path)
