@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_write, is_temporary
+from tcstereo_cli.io.atomic import atomic_write, folder_emptied, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_report
 
@@ -371,10 +371,10 @@ class FirstFrameCleanup:
                 pass
 
 
-def _identity(folder: Path) -> tuple[int, int] | None:
-    """``(st_dev, st_ino)`` of ``folder``; None when it cannot be read."""
+def _identity(path: Path) -> tuple[int, int] | None:
+    """``(st_dev, st_ino)`` of ``path`` (a folder, a file); None when it cannot be read."""
     try:
-        found = os.stat(folder)
+        found = os.stat(path)
     except OSError:
         return None
     return found.st_dev, found.st_ino
@@ -487,6 +487,7 @@ class RunJsonUpdates:
         self.path, self.min_interval_s, self.max_share = path, min_interval_s, max_share
         self.last = -math.inf
         self.cost = 0.0
+        self.written: tuple[int, int] | None = None  # (st_dev, st_ino) of the file as last written
 
     @staticmethod
     def record(doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
@@ -495,16 +496,34 @@ class RunJsonUpdates:
         doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
 
     def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` and rewrite the file now."""
+        """Put ``per_frame`` into ``doc`` and rewrite the file now.
+
+        Raises:
+            OutputError: the file as last written is gone or replaced: the folder was emptied (``rm -rf
+                OUT`` that could not remove the folders the run kept filling), which
+                :func:`~tcstereo_cli.io.atomic.folder_emptied` says, and no later write goes there;
+                the file cannot be written.
+        """
+        if self.written is not None and _identity(self.path) != self.written:
+            folder_emptied(self.path, f"its {self.path.name} is gone")
         self.record(doc, per_frame)
         start = time.perf_counter()
         _write_run_json(self.path, doc)
         self.last = time.perf_counter()
         self.cost = self.last - start
+        self.written = _identity(self.path)
 
     def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> bool:
         """Rewrite the file if a rewrite is due; returns whether it did (the frames of ``per_frame``
-        are then on record, which a resume point saved next may name)."""
+        are then on record, which a resume point saved next may name). Whether the file as last written
+        is still there is checked after every frame (one ``stat``), due or not: the folder emptied, no
+        frame is written into it after the one that found it out.
+
+        Raises:
+            OutputError: as :meth:`write`.
+        """
+        if self.written is not None and _identity(self.path) != self.written:
+            folder_emptied(self.path, f"its {self.path.name} is gone")
         if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
             self.write(doc, per_frame)
             return True

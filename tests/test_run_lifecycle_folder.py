@@ -90,6 +90,27 @@ def test_tcstereo_run_says_in_one_line_that_its_folder_was_removed(stereo_sequen
     assert not out.exists()
 
 
+def _empty(out: Path) -> None:
+    """What ``rm -rf OUT`` does before it fails on a folder the run keeps filling: every file goes, the
+    folders stay."""
+    for f in out.rglob("*"):
+        if f.is_file():
+            f.unlink()
+
+
+def test_a_run_whose_folder_is_emptied_stops_and_writes_nothing_more(stereo_sequence, tmp_path, monkeypatch):
+    """``rm -rf OUT`` that removed the files but not the folders, which the run kept writing into: the run
+    said complete, its run.json written anew with every frame, most of their files gone."""
+    seq, out = stereo_sequence, tmp_path / "o"
+    _at_frame(monkeypatch, "write_disparity", 2, lambda: _empty(out))
+    result = CliRunner().invoke(cli, ["run", str(seq.left), str(seq.right), "-o", str(out), "--method", "sgbm",
+                                      "--max-disp", "16", "--no-video", "-q"])
+    assert result.exit_code == 1
+    assert result.output == (f"Error: the output folder {out} was emptied while the run wrote into it (its run.json "
+                             "is gone); the run stopped, and writes nothing more there\n")
+    assert sorted(str(f.relative_to(out)) for f in out.rglob("*") if f.is_file()) == ["disp/000002.png"]
+
+
 # ---------------------------------------------------------------- stopped in the last record (2)
 
 

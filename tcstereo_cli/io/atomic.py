@@ -85,6 +85,8 @@ class _Kept:
             found = os.stat(folder)
         self.identity = (found.st_dev, found.st_ino) if identity is None else identity
         self.writer = writer
+        #: why the folder is no longer the writer's though it still stands (:func:`folder_emptied`)
+        self.lost: str | None = None
 
     def close(self) -> None:
         if self.fd is not None:
@@ -97,6 +99,8 @@ class _Kept:
 
     def check(self) -> None:
         """Raise :class:`OutputError` when the folder is no longer the one kept."""
+        if self.lost is not None:
+            raise OutputError(self.lost)
         try:
             found = os.stat(self.path)
         except OSError:
@@ -158,6 +162,24 @@ def check_kept_folders(target: str | os.PathLike[str]) -> None:
     remove files, under it."""
     for kept in _kept_holding(Path(target)):
         kept.check()
+
+
+def folder_emptied(target: str | os.PathLike[str], gone: str) -> None:
+    """Say that the kept folders (:func:`kept_folder`) that ``target`` lies in were emptied: ``gone``
+    (``"its run.json is gone"``), a file their writer wrote there, was removed or replaced by another
+    process. ``rm -rf OUT`` while a run writes into it removes the files first and can fail to remove
+    the folders, which the run keeps filling, so that the folder stays the one kept. From now on every
+    write of this module into them raises, as for a folder removed.
+
+    Raises:
+        OutputError: ``the output folder OUT was emptied while the run wrote into it (its run.json is
+            gone); the run stopped, and writes nothing more there``.
+    """
+    for kept in _kept_holding(Path(target)):
+        kept.lost = (f"the output folder {kept.shown} was emptied while {kept.writer} wrote into it ({gone}); "
+                     f"{kept.writer} stopped, and writes nothing more there")
+    check_kept_folders(target)
+    raise OutputError(f"{target}: {gone}")  # in no kept folder: said as it is
 
 
 def _make_folder(target: Path) -> None:
