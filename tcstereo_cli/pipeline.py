@@ -73,17 +73,21 @@ pose file's check and its verdict, the largest disparity written to PNG. It is s
 of ``run.json`` (so that its frame is on record) at most every 10 s and for under 2 % of the run's time
 (:class:`~tcstereo_cli.resume_point.ResumePointSaves`), and whenever the run stops (Ctrl-C, SIGTERM, an
 error), of the last frame it finished; a run that completes removes it, and so does ``--overwrite``. A
-resume whose point fits the run (of its settings, the same tcstereo and format version, after a frame
-on record whose frames before it are all whole: :meth:`~tcstereo_cli.resume_point.ResumePoint.fits`)
-restores it, binding the network's state to the network built now (its ``load_state``, which checks
-the weights' hash and options the state records) only then, and goes on at the frame after it,
+save that fails as the run goes (a full disk, no permission) does not stop the run: it is warned of once
+(in ``run.json``'s warnings too), no save is tried again until the run stops, and the file keeps the
+point it held (written atomically). A resume whose point fits the run (of its settings, the same
+tcstereo and format version, after a frame on record whose frames before it are all whole:
+:meth:`~tcstereo_cli.resume_point.ResumePoint.fits`) restores it, binding the network's state to the
+network built now (its ``load_state``, which checks the weights' hash and options the state records,
+then the state's shapes and values) only then, and goes on at the frame after it,
 replaying only the frames recorded after it: the resumed outputs are the files an uninterrupted run
 writes. Without one (none saved yet, a frame before it redone, a method that cannot save its state)
 the method is **replayed from the first frame** without writing anything, which is exact for a
 deterministic method at the cost of one method step per finished frame; a point that is damaged, of
-another version or of other settings is said so to ``warn`` (not recorded in ``run.json``: the run's
-files do not depend on it). A per-frame method (``temporal = False``, e.g. SGBM) skips the finished
-frames.
+another version or of other settings, or whose contents do not restore (a network state of other
+shapes than the network makes on the run's frames, NaN values: a file made by hand) is said so to
+``warn`` (not recorded in ``run.json``: the run's files do not depend on it). A per-frame method
+(``temporal = False``, e.g. SGBM) skips the finished frames.
 
 Poses estimated online (``auto_poses=True``, ``--poses auto``): for every
 frame after the first, :class:`~tcstereo_cli.geometry.visual_odometry.VisualOdometry`
@@ -158,7 +162,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -193,7 +197,7 @@ from tcstereo_cli.resume_point import (
     FrameMark, ResumePoint, ResumePointSaves, read_resume_point, record_sha256, remove_resume_point, settings_sha256,
 )
 from tcstereo_cli.resume_settings import (
-    FRESH, as_recorded, comparable_settings, content_message, input_fingerprint, max_disp_of, option_differences,
+    FRESH, as_recorded, changed_input_message, comparable_settings, input_fingerprint, max_disp_of, option_differences,
 )
 from tcstereo_cli.run_folder import (
     RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, differences,
@@ -809,16 +813,20 @@ class _Restored:
 def _restored(path: Path, settings_digests: Collection[str], method: StereoMethod, calib: StereoCalibration | None,
               online_used: bool, check_used: bool, dropped: dict[str, Any] | None, indices: list[int],
               per_frame: dict[int, dict[str, Any]], warn: Callable[[str], None] | None,
-              samples: SampleRange | None) -> _Restored | None:
+              samples: SampleRange | None, network_size: tuple[int, int] | None = None) -> _Restored | None:
     """The loop's state from the resume point at ``path`` when it continues this run: of its settings
     (one of ``settings_digests``, :func:`~tcstereo_cli.resume_point.settings_sha256` of the settings
     on record and of this call's, which ``--resume`` found the same), after a frame on record whose
     frames before are all whole (:meth:`~tcstereo_cli.resume_point.ResumePoint.fits`), with the pose
     file's fate (``dropped``, as the run's record says) decided alike. Only then is the method's state
-    bound to ``method``'s network (its ``load_state``, which checks the network the state records).
+    bound to ``method``'s network (its ``load_state``, which checks the network the state records and,
+    for the network, its tensors' shapes and values), and a state of a network that saw images of
+    another size than ``network_size`` (``StreamState.image_size``; the run's network input) refused.
     None otherwise: the run replays from its first frame. A file that is no point of this run
-    (damaged, cut short, of another version or other settings, a state the method refuses) is said so
-    to ``warn``; a point that a frame lost before it makes stale, or none at all, is not worth a word."""
+    (damaged, cut short, of another version or other settings, a state the method refuses, contents that
+    fail to restore in any other way: the TypeError, KeyError, IndexError, OverflowError or torch's
+    RuntimeError of values a hand-made file holds) is said so to ``warn``; a point that a frame lost before it makes stale, or none
+    at all, is not worth a word. KeyboardInterrupt and SystemExit pass."""
     point, why = read_resume_point(path)
     if point is not None and point.settings_sha256 not in settings_digests:
         point, why = None, "it was saved by a run of other settings"
@@ -826,6 +834,10 @@ def _restored(path: Path, settings_digests: Collection[str], method: StereoMetho
         try:
             temporal = getattr(method, "temporal", True)
             state = method.load_state(point.method) if temporal else method.init_state()  # type: ignore[attr-defined]
+            seen = getattr(state, "image_size", None)  # the network's input on the frames before (StreamState)
+            if network_size is not None and seen is not None and tuple(seen) != tuple(network_size):
+                raise InputError(f"its state is of a network that saw {seen[1]}x{seen[0]} images; this run's sees "
+                                 f"{network_size[1]}x{network_size[0]}")
             online = OnlinePoses.from_dict(calib, point.online) if online_used and calib is not None else None
             check = PoseFileCheck.from_dict(calib, point.pose_check) if check_used and calib is not None else None
             if samples is not None and point.samples is not None:  # last: nothing after it can fail
@@ -833,10 +845,29 @@ def _restored(path: Path, settings_digests: Collection[str], method: StereoMetho
             return _Restored(point, state, online, check)
         except ValueError as err:  # InputError too: a state the method refuses
             why = str(err)
+        except Exception as err:  # noqa: BLE001 - whatever restoring odd values raised: the replay is exact
+            why = f"it cannot be restored: {type(err).__name__}: {' '.join(str(err).split())}"
     if why and warn is not None:
         warn(f"the resume point {path} is not used ({why}): the finished frames are replayed from frame "
              f"{indices[0]} to rebuild the state the run carries")
     return None
+
+
+def _save_point(points: ResumePointSaves, point: ResumePoint, doc: dict[str, Any],
+                warn: Callable[[str], None] | None) -> None:
+    """Save ``point`` as the run goes (:meth:`~tcstereo_cli.resume_point.ResumePointSaves.try_save`). A
+    save that fails (a full disk, no permission) does not stop the run, as a frame's files would: the
+    point only spares a ``--resume`` the replay. It is said once (``warn`` and run.json's warnings), and
+    no save is tried again as the run goes (one is when it stops); the file keeps the point it held.
+
+    Raises:
+        OutputError: the output folder was removed or replaced meanwhile.
+    """
+    fault = points.try_save(point)
+    if fault is not None:
+        _say(doc, warn, [f"the resume point was not saved ({fault}); the run goes on without saving one again: a "
+                         "--resume after it stops goes on from the last point saved, if any, or replays the "
+                         "finished frames"])
 
 
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
@@ -976,7 +1007,9 @@ def run_sequence(
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
             diffs = differences(previous["settings"], comparable_settings(previous["settings"], settings))
-            changed = content_message(diffs[0], settings, previous["settings"], raw_views, run_json) if diffs else None
+            # an input that changed is named as one wherever its difference lies (a frame added to a folder
+            # differs in the frame count, and the frame range, before the folder's fingerprint)
+            changed = changed_input_message(diffs, settings, previous["settings"], raw_views, run_json)
             if diffs and changed is None:
                 raise InputError(f"--resume: {run_json} was made with other options: "
                                  f"{', '.join(option_differences(previous['settings'], settings, diffs))}; give the "
@@ -1077,10 +1110,15 @@ def run_sequence(
                 state = method.init_state()
                 restored = None if points is None or previous is None else _restored(
                     config.out_dir / RESUME_POINT, {settings_sha256(previous["settings"]), settings_digest}, method,
-                    calib, online is not None, pose_check is not None, dropped, indices, per_frame, warn, samples)
+                    calib, online is not None, pose_check is not None, dropped, indices, per_frame, warn, samples,
+                    network_size)
                 if restored is not None:  # the frames up to its frame are neither run nor replayed
                     state, online, pose_check = restored.state, restored.online, restored.pose_check
                     png_peak, points.saved = restored.point.png_peak, restored.point.frame  # type: ignore[union-attr]
+                    # what the loop carries after the point's frame, as after a frame run: a pose file dropped
+                    # at the next frame makes it anew (its record and the pose file's fate change)
+                    mark = _frame_mark(restored.point.frame, restored.point.position, per_frame[restored.point.frame],
+                                       state, online, pose_check, dropped, png_peak, samples)
                     after = restored.point.position + 1
                     first = indices[after] if after < len(indices) else stop
                 to_replay = sum(1 for k in per_frame if k >= first) if replay_all else 0
@@ -1113,6 +1151,13 @@ def run_sequence(
                             if k >= int(dropped["dropped_from"]):  # without the file's poses, as a resume takes them
                                 record.pop("pose_doubted", None)
                                 record["pose_dropped"] = True
+                        if points is not None and mark is not None:
+                            # the point of the frame before, saved when the run stops in this frame, as run.json
+                            # records it then: its record rewritten, the file dropped, the check done (a --resume
+                            # knows the drop from run.json and checks no more); the one in the file is stale
+                            mark = replace(mark, record_sha256=record_sha256(per_frame[mark.frame]), dropped=dropped,
+                                           pose_check=pose_check.to_dict())
+                            points.saved = None
                     # without the file's poses once it is found wrong; while it is in doubt, from a fresh
                     # state (nothing warped by the doubted motion) but with its pose, which the next frame
                     # warps from if the check then clears the file (pose 0 alone wrong: frame 2 temporal)
@@ -1140,7 +1185,8 @@ def run_sequence(
                             mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak,
                                                    samples)
                             if points.due():
-                                points.save(_resume_point(mark, method, online, settings_digest, samples))
+                                _save_point(points, _resume_point(mark, method, online, settings_digest, samples),
+                                            doc, warn)
                         if progress is not None:
                             progress("replay", replayed, to_replay)
                         continue
@@ -1177,7 +1223,7 @@ def run_sequence(
                                                    samples)
                     # a resume point names a frame run.json records: saved (when due) only as the record is rewritten
                     if updates.frame_done(doc, per_frame) and points is not None and mark is not None and points.due():
-                        points.save(_resume_point(mark, method, online, settings_digest, samples))
+                        _save_point(points, _resume_point(mark, method, online, settings_digest, samples), doc, warn)
                     if progress is not None:
                         progress("frames", len(per_frame), len(indices))
                 if online is not None:

@@ -51,7 +51,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tcstereo_cli import __version__
-from tcstereo_cli.io.atomic import atomic_dump
+from tcstereo_cli.errors import OutputError
+from tcstereo_cli.io.atomic import atomic_dump, check_kept_folders
 
 if TYPE_CHECKING:
     from tcstereo_cli.run_poses import OnlinePosesMark
@@ -284,8 +285,8 @@ def save_resume_point(path: Path, point: ResumePoint) -> None:
 def read_resume_point(path: Path) -> tuple[ResumePoint | None, str]:
     """The resume point saved at ``path``: ``(point, "")``; ``(None, "")`` when there is none;
     ``(None, why)`` when the file is no point this tcstereo reads (cut short, damaged, of another
-    format version or tcstereo version, contents that do not match their checksum), ``why`` saying so
-    in a few words."""
+    format version or tcstereo version, contents that do not match their checksum or that cannot be
+    read, such as a sparse tensor), ``why`` saying so in a few words."""
     if not path.is_file():
         return None, ""
     import torch
@@ -299,6 +300,8 @@ def read_resume_point(path: Path) -> tuple[ResumePoint | None, str]:
         return ResumePoint.from_dict(data), ""
     except ValueError as err:
         return None, str(err)
+    except Exception as err:  # noqa: BLE001 - torch's on odd tensors (a sparse one has no bytes to checksum)
+        return None, f"its contents cannot be read ({type(err).__name__}: {' '.join(str(err).split())})"
 
 
 def remove_resume_point(path: Path) -> None:
@@ -325,8 +328,14 @@ class ResumePointSaves:
     tens of ms; one every 10 s costs 0.7 % at most, and a run killed outright (SIGKILL, a power cut)
     replays at most the 10 s before it. Ctrl-C, SIGTERM and errors save the point at once (:meth:`save`).
 
+    A point only spares a ``--resume`` the replay, so a save that fails as the run goes (a full disk, no
+    permission: :meth:`try_save`) does not stop the run: the run says so once, and saves no more as it
+    goes (:meth:`due` is False from then on; a run that stops still tries once, quietly). The file keeps
+    the point it held, whole (written atomically), which a ``--resume`` goes on from.
+
     Attributes:
         saved: the frame of the point in the file, when this run saved it or resumed from it; None.
+        failed: the fault of the save that failed as the run went (:meth:`try_save`); None.
     """
 
     def __init__(self, path: Path, min_interval_s: float = 10.0, max_share: float = 0.02) -> None:
@@ -334,10 +343,12 @@ class ResumePointSaves:
         self.last = time.perf_counter()
         self.cost = 0.0
         self.saved: int | None = None
+        self.failed: OutputError | None = None
 
     def due(self) -> bool:
-        """Whether a save is due now."""
-        return time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share)
+        """Whether a save is due now: never after one failed (:attr:`failed`)."""
+        return self.failed is None and \
+            time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share)
 
     def save(self, point: ResumePoint) -> None:
         """Save ``point`` now (:func:`save_resume_point`), timing it for :meth:`due`.
@@ -350,3 +361,19 @@ class ResumePointSaves:
         self.last = time.perf_counter()
         self.cost = self.last - start
         self.saved = point.frame
+
+    def try_save(self, point: ResumePoint) -> OutputError | None:
+        """Save ``point`` as the run goes (:meth:`save`); the fault when the file cannot be written (a
+        full disk, no permission), which stops the saving (:attr:`failed`), else None. The file keeps
+        the point it held.
+
+        Raises:
+            OutputError: the run's output folder was removed or replaced meanwhile (what stops the run).
+        """
+        try:
+            self.save(point)
+        except OutputError as err:
+            check_kept_folders(self.path)  # the folder gone is no save's fault: the run stops on it
+            self.failed = err
+            return err
+        return None

@@ -3,7 +3,8 @@ with: the inputs' fingerprints (:func:`input_fingerprint`: an input replaced sin
 settings as the record spells them where they resolve alike (:func:`as_recorded`: ``--iters 5``,
 ``--max-disp 128``, ``--net-scale 2`` where ``auto`` gave that network input, ``--format npy,png``
 for ``png,npy``), and the one-line refusal naming every option that differs as typed
-(:func:`option_differences`), or the input that changed (:func:`content_message`).
+(:func:`option_differences`), or the input that changed (:func:`changed_input_message`), wherever its
+difference lies among those found.
 :func:`~tcstereo_cli.pipeline.run_sequence` uses them; the settings' layout is run.json's
 (:mod:`~tcstereo_cli.run_folder`).
 """
@@ -21,8 +22,8 @@ from tcstereo_cli.methods.registry import available_methods, get_method_entry
 from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.run_folder import setting_at
 
-__all__ = ["FRESH", "as_recorded", "comparable_settings", "content_message", "input_fingerprint", "max_disp_of",
-           "option_differences"]
+__all__ = ["FRESH", "as_recorded", "changed_input_message", "comparable_settings", "content_message",
+           "input_fingerprint", "max_disp_of", "option_differences"]
 
 
 #: what a ``--resume`` refused for a changed input or other settings suggests instead
@@ -86,7 +87,7 @@ def _changed_input(view: FrameSource, recorded: Any) -> str:
 
 def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
                      run_json: Path) -> str | None:
-    """The ``--resume`` refusal for ``diff`` (the first of :func:`~tcstereo_cli.run_folder.differences`) in one
+    """The ``--resume`` refusal for ``diff`` (one of :func:`~tcstereo_cli.run_folder.differences`) in one
     of :data:`_CONTENT_SETTINGS`: an input whose files changed since ``run_json`` was made; None for another."""
     if diff == "poses.sha256":
         return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
@@ -96,6 +97,29 @@ def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any
             what = _changed_input(view, previous["inputs"][name]["fingerprint"])
             return (f"--resume: the input {settings['inputs'][name]['path']} changed since {run_json} was made "
                     f"({what}); {FRESH}")
+    return None
+
+
+#: the setting that names the file of each content setting (:data:`_CONTENT_SETTINGS`) that is one's
+_CONTENT_PATHS = {"poses.sha256": "poses.path", "inputs.left.fingerprint": "inputs.left.path",
+                  "inputs.right.fingerprint": "inputs.right.path"}
+
+
+def changed_input_message(diffs: Sequence[str], settings: dict[str, Any], previous: dict[str, Any],
+                          views: tuple[FrameSource, ...], run_json: Path) -> str | None:
+    """The ``--resume`` refusal of an input (a view's files, the pose file) that changed since ``run_json``
+    was made, wherever its difference lies among ``diffs`` (:func:`~tcstereo_cli.run_folder.differences` of
+    ``previous`` and ``settings``, which may list what follows from it first: a frame folder with a
+    frame added differs in ``inputs.left.frames``, ``inputs.right.frames`` and ``frames.end`` before its
+    fingerprint): :func:`content_message` of the first such difference. None when no input changed: an input given by another path (its ``path`` differs too)
+    is another option (:func:`option_differences` names it), not a file that changed."""
+    for diff in diffs:
+        owner = next((key for key in _CONTENT_PATHS if diff == key or diff.startswith(key + ".")), None)
+        if owner is None or _CONTENT_PATHS[owner] in diffs:
+            continue
+        message = content_message(diff, settings, previous, views, run_json)
+        if message is not None:
+            return message
     return None
 
 

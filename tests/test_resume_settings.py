@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from test_resume_point import tiny_weights  # noqa: F401 - the fixture: a checkpoint of the tiny network
+import test_resume_point
 from test_resume_complete import _state  # every file's bytes, mtime and mode
 from test_run_lifecycle import _config, _net_method  # the run settings; a TC-Stereo over a stand-in predictor
 from tcstereo_cli.cli.main import cli
@@ -22,6 +22,8 @@ from tcstereo_cli.methods import registry
 from tcstereo_cli.methods.registry import MethodOutput, register_method
 from tcstereo_cli.pipeline import run_sequence
 from tcstereo_cli.run_folder import others_left
+
+tiny_weights = test_resume_point.tiny_weights  # the fixture: a checkpoint of the tiny network
 
 _FRESH = "give the same options, or use --overwrite for a fresh run, or another -o"
 

@@ -499,6 +499,31 @@ class Predictor:
         """State of a stream that has seen no frame."""
         return StreamState()
 
+    def state_shapes(self, image_size: tuple[int, int], batch: int) -> dict[str, tuple[int, ...]] | None:
+        """The shapes of the tensors of a state this predictor's network makes on ``batch`` images of
+        ``image_size`` ``(H, W)`` (unpadded, :attr:`StreamState.image_size`): the one rule of them, which
+        :meth:`bind_state` checks a saved state against. The images are padded to a multiple of
+        :attr:`divis_by` (``(H_pad, W_pad)``, :class:`InputPadder`), the features are at
+        ``1 / 2**n_downsample`` of that (``(h, w)``) and GRU level ``k`` at ``1 / 2**k`` of those::
+
+            disp_q        [B, 1, h, w]
+            fmap1         [B, feature_dim, h, w]
+            net_list[k]   [B, hidden_dims[k], h / 2**k, w / 2**k]
+            T_world_cam   [B, 4, 4]
+
+        (as :meth:`step` makes them: ``tests/test_resume_robustness.py`` runs states through it).
+        None for a network that does not say its configuration (``model.config``)."""
+        config = getattr(self.model, "config", None)
+        if config is None:
+            return None
+        padded_h, padded_w = InputPadder(image_size, self.divis_by).padded_size
+        h, w = padded_h // config.factor, padded_w // config.factor
+        shapes: dict[str, tuple[int, ...]] = {"disp_q": (batch, 1, h, w), "fmap1": (batch, config.feature_dim, h, w)}
+        for k, channels in enumerate(config.hidden_dims):
+            shapes[f"net_list[{k}]"] = (batch, channels, h // 2**k, w // 2**k)
+        shapes["T_world_cam"] = (batch, 4, 4)
+        return shapes
+
     def bind_state(self, state: StreamState) -> StreamState:
         """``state``, saved from a predictor over this same network (:meth:`StreamState.to_dict`, in
         this or another process), as a state of this predictor: its tensors on :attr:`device` and its
@@ -507,17 +532,35 @@ class Predictor:
         Binding is the caller's word that the state came from this network: the same weights,
         preset and settings (:meth:`~tcstereo_cli.methods.tcstereo.TCStereoMethod.load_state`
         checks what the state records of them first, and ``tcstereo run --resume`` the run's
-        settings before that). What the state itself says is checked here: that it was made
-        padding to this predictor's multiple, and that its hidden states and features have this
-        network's levels and channels.
+        settings before that). What the state itself says is checked here, so that a state that
+        does not fit (a file made by hand, with a checksum to match) is refused now, not at the next
+        frame: that it was made padding to this predictor's multiple; that it holds a disparity,
+        hidden states and features with its image size, or none of them (a stream before its first
+        frame); that every tensor has the shape this network makes on images of that size
+        (:meth:`state_shapes`: its levels, channels and feature grid) and one batch size; that every
+        value is finite, the disparity ``>= 0`` (the network clamps it so) and the pose a rigid motion.
 
         Raises:
             InputError: a state made with another padding multiple, or whose tensors do not fit
-                this network.
+                this network or hold NaN, infinite or negative values; the message names the tensor.
         """
         if state.network is not None and state.network[1] != self.divis_by:
             raise InputError(f"bind_state: the state was made padding to a multiple of {state.network[1]}, this "
                              f"predictor pads to {self.divis_by}")
+        tensors: dict[str, Tensor] = {name: t for name, t in (("disp_q", state.disp_q), ("fmap1", state.fmap1),
+                                                             ("T_world_cam", state.T_world_cam)) if t is not None}
+        tensors.update({f"net_list[{k}]": t for k, t in enumerate(state.net_list or ())})
+        stream = (state.disp_q, state.net_list, state.fmap1)
+        if state.image_size is None:
+            if tensors or state.net_list is not None:
+                raise InputError(f"bind_state: the state holds {', '.join(tensors) or 'net_list'} but no image size; "
+                                 "a stream before its first frame holds no tensors")
+        elif any(t is None for t in stream):
+            missing = [name for name, t in zip(("disp_q", "net_list", "fmap1"), stream) if t is None]
+            raise InputError(f"bind_state: the state of {state.image_size[1]}x{state.image_size[0]} images holds no "
+                             f"{' and no '.join(missing)}")
+        elif min(state.image_size) < 1:
+            raise InputError(f"bind_state: the state's image size {state.image_size[1]}x{state.image_size[0]} is empty")
         config = getattr(self.model, "config", None)
         if config is not None and state.net_list is not None:
             levels = [int(t.shape[1]) for t in state.net_list]
@@ -527,6 +570,26 @@ class Predictor:
         if config is not None and state.fmap1 is not None and int(state.fmap1.shape[1]) != config.feature_dim:
             raise InputError(f"bind_state: the state's features have {int(state.fmap1.shape[1])} channels, this "
                              f"network's {config.feature_dim}")
+        if state.disp_q is not None and state.image_size is not None:  # else it holds no tensor (refused above)
+            batches = {name: int(t.shape[0]) for name, t in tensors.items()}
+            batch = batches["disp_q"]
+            if batch < 1 or any(b != batch for b in batches.values()):
+                raise InputError("bind_state: the state's tensors are of other batch sizes ("
+                                 + ", ".join(f"{name} {b}" for name, b in batches.items()) + ")")
+            shapes = self.state_shapes(state.image_size, batch)
+            for name, t in tensors.items():
+                want = None if shapes is None else shapes[name]
+                if want is not None and tuple(t.shape) != want:
+                    h, w = state.image_size
+                    raise InputError(f"bind_state: the state's {name} is {list(t.shape)}; this network makes "
+                                     f"{list(want)} on {w}x{h} images, {batch} at a time")
+                if not bool(torch.isfinite(t).all()):
+                    raise InputError(f"bind_state: the state's {name} holds NaN or infinite values")
+            if bool((state.disp_q < 0).any()):
+                raise InputError(f"bind_state: the state's disp_q holds negative disparities (down to "
+                                 f"{float(state.disp_q.min()):g}); the network makes none")
+            for i, T in enumerate(() if state.T_world_cam is None else state.T_world_cam.detach().cpu().numpy()):
+                check_pose(T, "bind_state: the state's T_world_cam" + ("" if batch == 1 else f"[{i}]"))
 
         def here(t: Tensor | None) -> Tensor | None:
             return None if t is None else t.to(self.device)
