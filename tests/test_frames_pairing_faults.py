@@ -244,19 +244,20 @@ def test_a_last_frame_that_does_not_decode_keeps_the_end_it_is_offered(tmp_path)
 
 
 def test_a_header_that_counts_a_frame_too_many_by_its_rounding_keeps_the_end_hint(tmp_path):
-    """A 4-frame 240 fps .avi lasts 0.0167 s, which ffmpeg gives as 0.02 s: 4.8 frames, announced
+    """A 4-frame 240 fps .mp4 lasts 0.0167 s, which ffmpeg gives as 0.02 s: 4.8 frames, announced
     as 5. That is the header's rounding (1/100 s, a frame at 240 fps), no lost frame: --end is
-    offered as before and pairs the frames."""
-    def avi(path: Path, n: int) -> Path:
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 240, (64, 48))
+    offered as before and pairs the frames. (An .avi announces the count its RIFF header states,
+    unrounded: tests/test_video_avi_header.py.)"""
+    def mp4(path: Path, n: int) -> Path:
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 240, (64, 48))
         if not writer.isOpened():
-            pytest.skip("OpenCV cannot write MJPG .avi files here")
+            pytest.skip("OpenCV cannot write mp4v .mp4 files here")
         for k in range(n):
             writer.write(np.full((48, 64, 3), 40 * k, np.uint8))
         writer.release()
         return path
 
-    left, right = avi(tmp_path / "L.avi", 4), avi(tmp_path / "R.avi", 6)
+    left, right = mp4(tmp_path / "L.mp4", 4), mp4(tmp_path / "R.mp4", 6)
     with pytest.raises(InputError, match=rf"^left {re.escape(str(left))} has 4 frames but right "
                                          rf"{re.escape(str(right))} has 6 \(--end 4 uses the frames both have\); "
                                          r"left .* decoded 4 of the 5 "):

@@ -8,7 +8,9 @@
   time (a video is never loaded whole); :mod:`tcstereo_cli.io.frames` builds
   its video :class:`FrameSource` on them. Both read an AVI by its index
   (:data:`_INPUT_PARAMS`), so that each frame has the time the index gives it: read in file
-  order, ffmpeg steps over a damaged chunk and times the frames after it one frame early.
+  order, ffmpeg steps over a damaged chunk and times the frames after it one frame early. The
+  frames an AVI announces are the count its header states (:func:`_avi_header_frames`), which a
+  cut file keeps where ffmpeg's duration of it is a guess.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import functools
 import os
 import re
 import signal
+import struct
 import subprocess
 import tempfile
 import threading
@@ -57,10 +60,13 @@ class VideoInfo:
         size: ``(H, W)`` of the frames as stored: a display rotation the file asks for (a
             phone held upright) is not applied, as a camera's calibration describes the
             stored pixels.
-        announced_frames: ``round(duration * fps)`` from the container header, or ``None``
-            when it gives no duration or holds other streams (audio), whose duration may be
-            the longer one. ffmpeg gives the duration to 1/100 s, so an undamaged file may
-            announce up to :attr:`count_slack` frames more than it holds (a 240 fps one does).
+        announced_frames: the frame count an AVI's own header states (:func:`_avi_header_frames`),
+            else ``round(duration * fps)`` from the container header; ``None`` when it gives
+            neither, or holds other streams (audio), whose duration may be the longer one. ffmpeg
+            gives the duration to 1/100 s, so an undamaged file other than an AVI may announce up
+            to :attr:`count_slack` frames more than it holds (a 240 fps mp4 does); an AVI's
+            count is exact (:attr:`header_count`), and stays whole when the file is cut (ffmpeg's
+            duration of a cut AVI, which lost its index, is guessed from the file's size).
         start_s: the container's start time, seconds (frame ``i`` is at ``start_s + i / fps``).
         rotation_deg: the display rotation the file asks for, degrees (0: none).
         decode_errors: the first distinct errors ffmpeg reported while decoding (a damaged
@@ -75,6 +81,8 @@ class VideoInfo:
             such frame leaves a gap in :attr:`times`, or was among the last); fewer than
             :attr:`announced_frames` when the file lost some (an AVI damaged without its index, whose
             frames after the loss are timed one frame early).
+        header_count: whether :attr:`announced_frames` is the frame count an AVI's header states,
+            not one read from a rounded duration.
     """
 
     n_frames: int
@@ -88,6 +96,7 @@ class VideoInfo:
     sizes: tuple[tuple[int, int], ...] = ()
     pix_fmt: str = ""
     demuxed_frames: int | None = None
+    header_count: bool = False
 
     @property
     def wide(self) -> bool:
@@ -103,8 +112,11 @@ class VideoInfo:
     def count_slack(self) -> int:
         """How many frames :attr:`announced_frames` may count beyond the frames of an undamaged
         file: the duration it is read from is rounded to 1/100 s, ``0.005 * fps`` frames either
-        way, so 0 up to 99 fps, 1 from 100 fps (a 4-frame 240 fps file lasts 0.0167 s, given as
-        0.02 s: 4.8 frames, announced as 5)."""
+        way, so 0 up to 99 fps, 1 from 100 fps (a 4-frame 240 fps mp4 lasts 0.0167 s, given as
+        0.02 s: 4.8 frames, announced as 5). 0 for an AVI's header count (:attr:`header_count`),
+        which is not rounded."""
+        if self.header_count:
+            return 0
         return int(0.005 * self.fps + 0.5) if self.fps > 0 else 0
 
 
@@ -247,9 +259,74 @@ def _scan(path: Path) -> _Scan:
     )
 
 
+#: bytes read from the start of an AVI for its header (:func:`_avi_header_frames`): the main and
+#: stream headers, with the room writers keep in them for an OpenDML index, take a few KB
+_AVI_HEAD_BYTES = 64 * 1024
+
+
+def _riff_chunks(data: bytes, start: int, stop: int) -> Iterator[tuple[bytes, int, int]]:
+    """The chunks of a RIFF list held in ``data[start:stop]``: ``(id, first byte, end)`` of each
+    one's data (a ``LIST``'s data starts with its type). The walk stops at a chunk that does not
+    fit whole, after yielding it with its end past ``stop`` (a caller doubts it, or stops there)."""
+    at = start
+    while at + 8 <= stop:
+        fourcc, size = data[at:at + 4], struct.unpack_from("<I", data, at + 4)[0]
+        end = at + 8 + size
+        yield fourcc, at + 8, end
+        if end > stop:
+            return
+        at = end + (size & 1)  # chunks are padded to an even length
+
+
+def _avi_header_frames(path: Path) -> int | None:
+    """The frame count the header of an AVI file (a RIFF ``AVI `` form) states, read from its first
+    :data:`_AVI_HEAD_BYTES`: the length (``dwLength``) of its first video stream's header (``strh``
+    of type ``vids``), which an OpenDML file (over 1 GB) keeps for the whole file where the main
+    header's ``dwTotalFrames`` (``avih``) counts only its first RIFF chunk's frames. A cut file
+    keeps it: ffmpeg, without the index written last, guesses the duration from the file's size.
+
+    ``None`` for a file that is no AVI, and for any doubt about its header: one cut short or whose
+    chunks overrun it, no main or video stream header, a length of 0 (a writer that never came back
+    to fill it in) or below the main header's count, no frame rate, or an OpenDML count (``dmlh``)
+    that differs from the length.
+    """
+    try:
+        with path.open("rb") as f:
+            head = f.read(_AVI_HEAD_BYTES)
+    except OSError:
+        return None
+    if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
+        return None
+    hdrl = next(((a, e) for fourcc, a, e in _riff_chunks(head, 12, len(head))
+                 if fourcc == b"LIST" and head[a:a + 4] == b"hdrl"), None)
+    if hdrl is None or hdrl[1] > len(head):
+        return None
+    first_riff = length = rate = dml = None
+    for fourcc, a, e in _riff_chunks(head, hdrl[0] + 4, hdrl[1]):
+        if e > hdrl[1]:
+            return None  # a chunk overruns the header list
+        kind = head[a:a + 4] if fourcc == b"LIST" else b""
+        if fourcc == b"avih" and e - a >= 56 and first_riff is None:
+            first_riff = struct.unpack_from("<I", head, a + 16)[0]
+        elif kind == b"strl" and length is None:
+            strh = next(((sa, se) for sub, sa, se in _riff_chunks(head, a + 4, e) if sub == b"strh"), None)
+            if strh is None or strh[1] > e or strh[1] - strh[0] < 48:
+                return None
+            if head[strh[0]:strh[0] + 4] == b"vids":
+                scale, rate, _start, length = struct.unpack_from("<4I", head, strh[0] + 20)
+                rate = rate if scale > 0 else 0
+        elif kind == b"odml":
+            dmlh = next(((sa, se) for sub, sa, se in _riff_chunks(head, a + 4, e) if sub == b"dmlh"), None)
+            if dmlh is not None and dmlh[1] <= e and dmlh[1] - dmlh[0] >= 4:
+                dml = struct.unpack_from("<I", head, dmlh[0])[0]
+    if first_riff is None or not length or not rate or length < first_riff or dml not in (None, 0, length):
+        return None
+    return length
+
+
 def probe_video(path: str | Path) -> VideoInfo:
     """Frame count, rate, size and the rest of :class:`VideoInfo` of a video (decodes it once
-    to count frames exactly).
+    to count frames exactly; an AVI's announced frames are its header's count).
 
     Raises:
         InputError: missing or unreadable file, one that is no regular file (a FIFO, a device), or
@@ -262,14 +339,17 @@ def probe_video(path: str | Path) -> VideoInfo:
     fps = float(meta.get("fps") or 0.0)
     w, h = meta["size"]
     duration = meta.get("duration")
-    announced = int(round(float(duration) * fps)) if duration and fps > 0 and not scan.other_streams else None
+    announced = None if scan.other_streams else _avi_header_frames(p)
+    from_header = announced is not None
+    if announced is None and duration and fps > 0 and not scan.other_streams:
+        announced = int(round(float(duration) * fps))
     if scan.n_frames <= 0:
         raise InputError(f"{p}: video contains no frames")
     rotation = scan.rotation_deg % 360.0
     return VideoInfo(n_frames=scan.n_frames, fps=fps, size=(int(h), int(w)), announced_frames=announced,
                      start_s=scan.start_s, rotation_deg=0.0 if rotation in (0.0, 360.0) else rotation,
                      decode_errors=scan.errors, times=scan.times, sizes=scan.sizes, pix_fmt=scan.pix_fmt,
-                     demuxed_frames=scan.packets)
+                     demuxed_frames=scan.packets, header_count=from_header)
 
 
 def read_video_frames(path: str | Path, wide: bool = False) -> Iterator[np.ndarray]:
