@@ -3,8 +3,8 @@ with: the inputs' fingerprints (:func:`input_fingerprint`: an input replaced sin
 settings as the record spells them where they resolve alike (:func:`as_recorded`: ``--iters 5``,
 ``--max-disp 128``, ``--net-scale 2`` where ``auto`` gave that network input, ``--format npy,png``
 for ``png,npy``), and the one-line refusal naming every option that differs as typed
-(:func:`option_differences`), or the input that changed (:func:`changed_input_message`), wherever its
-difference lies among those found.
+(:func:`option_differences`), or the input that changed (:func:`changed_input_message`: a view's
+files, the pose file, the calibration file), wherever its difference lies among those found.
 :func:`~tcstereo_cli.pipeline.run_sequence` uses them; the settings' layout is run.json's
 (:mod:`~tcstereo_cli.run_folder`).
 """
@@ -85,10 +85,47 @@ def _changed_input(view: FrameSource, recorded: Any) -> str:
     return "its size or modification time differs"
 
 
+#: what the entries of a calibration (``settings.calibration_input``) are called, with their unit, in a
+#: refusal (:func:`_calibration_changes`); another entry (a rig's ``K1``, ``T``) by its own name
+_CALIBRATION_ENTRIES = {"fx": ("fx", " px"), "fy": ("fy", " px"), "cx": ("cx", " px"), "cy": ("cy", " px"),
+                        "baseline_m": ("baseline", " m")}
+
+
+def _calibration_changes(diffs: Sequence[str], settings: dict[str, Any], previous: dict[str, Any]) -> str:
+    """What differs between the calibration a run read from its file (``previous``) and the one it gives
+    now (``settings``), by the entries ``diffs`` names: ``baseline 0.2 then 0.5 m``; the entries whose
+    values are not short (a rig's matrices) by name (``K1, T differ``), the first few of many."""
+    pairs: list[str] = []
+    names: list[str] = []
+    for dotted in diffs:
+        if not dotted.startswith("calibration_input."):
+            continue
+        key = dotted.removeprefix("calibration_input.")
+        name, unit = _CALIBRATION_ENTRIES.get(key, (key, ""))
+        was, now = _shown(previous, dotted), _shown(settings, dotted)
+        if _short(was) and _short(now) and was is not None and now is not None:
+            pairs.append(f"{name} {_value_text(was)} then {_value_text(now)}{unit}")
+        else:
+            names.append(name)
+    if len(names) > 4:
+        names = [*names[:4], "..."]
+    if names:
+        pairs.append(f"{', '.join(names)} {'differs' if len(names) == 1 else 'differ'}")
+    return "; ".join(pairs) or "the calibration it gives differs"
+
+
 def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
-                     run_json: Path) -> str | None:
-    """The ``--resume`` refusal for ``diff`` (one of :func:`~tcstereo_cli.run_folder.differences`) in one
-    of :data:`_CONTENT_SETTINGS`: an input whose files changed since ``run_json`` was made; None for another."""
+                     run_json: Path, diffs: Sequence[str] = ()) -> str | None:
+    """The ``--resume`` refusal for ``diff`` (one of :func:`~tcstereo_cli.run_folder.differences`, which are
+    ``diffs``) in one of :data:`_CONTENT_SETTINGS`, or in the calibration read from a file
+    (``calibration_input``): an input whose files changed since ``run_json`` was made; None for another
+    (a calibration given as ``--fx ... --baseline`` flags is an option)."""
+    if diff == "calibration_input" or diff.startswith("calibration_input."):
+        source = settings.get("calibration_source")
+        if not isinstance(source, str) or source == "flags" or source != previous.get("calibration_source"):
+            return None
+        return (f"--resume: the calibration file {source} changed since {run_json} was made "
+                f"({_calibration_changes(diffs or [diff], settings, previous)}); {FRESH}")
     if diff == "poses.sha256":
         return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
                 f"contents' sha256 differs); {FRESH}")
@@ -100,9 +137,14 @@ def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any
     return None
 
 
-#: the setting that names the file of each content setting (:data:`_CONTENT_SETTINGS`) that is one's
-_CONTENT_PATHS = {"poses.sha256": "poses.path", "inputs.left.fingerprint": "inputs.left.path",
-                  "inputs.right.fingerprint": "inputs.right.path"}
+#: the settings that say which file each content setting (:data:`_CONTENT_SETTINGS`, and the
+#: calibration read from a file) is of: where one differs, the content is another file's (or, for the
+#: calibration, may be another camera pair of the file, which LEFT's folder or the bag's topics pick),
+#: not a file that changed
+_CONTENT_PATHS = {"poses.sha256": ("poses.path",), "inputs.left.fingerprint": ("inputs.left.path",),
+                  "inputs.right.fingerprint": ("inputs.right.path",),
+                  "calibration_input": ("calibration_source", "inputs.left.path", "inputs.both_views_from",
+                                        "inputs.bag")}
 
 
 def changed_input_message(diffs: Sequence[str], settings: dict[str, Any], previous: dict[str, Any],
@@ -111,13 +153,18 @@ def changed_input_message(diffs: Sequence[str], settings: dict[str, Any], previo
     was made, wherever its difference lies among ``diffs`` (:func:`~tcstereo_cli.run_folder.differences` of
     ``previous`` and ``settings``, which may list what follows from it first: a frame folder with a
     frame added differs in ``inputs.left.frames``, ``inputs.right.frames`` and ``frames.end`` before its
-    fingerprint): :func:`content_message` of the first such difference. None when no input changed: an input given by another path (its ``path`` differs too)
-    is another option (:func:`option_differences` names it), not a file that changed."""
+    fingerprint): :func:`content_message` of the first such difference. None when no input changed: an input
+    given by another path (its ``path`` differs too; a calibration file: ``calibration_source``, or LEFT or
+    the topics that pick its camera pair) is another option (:func:`option_differences` names it), not a
+    file that changed; so is a calibration given as flags."""
+    def differs(setting: str) -> bool:
+        return any(d == setting or d.startswith(setting + ".") for d in diffs)
+
     for diff in diffs:
         owner = next((key for key in _CONTENT_PATHS if diff == key or diff.startswith(key + ".")), None)
-        if owner is None or _CONTENT_PATHS[owner] in diffs:
+        if owner is None or any(differs(path) for path in _CONTENT_PATHS[owner]):
             continue
-        message = content_message(diff, settings, previous, views, run_json)
+        message = content_message(diff, settings, previous, views, run_json, diffs)
         if message is not None:
             return message
     return None
@@ -277,7 +324,10 @@ def _shown(settings: dict[str, Any], dotted: str) -> Any:
     if dotted == "max_disp" and value is None and isinstance(method, dict):
         return max_disp_of(str(method.get("name")), None)
     if dotted.startswith("method.options.") and value is _UNSAID:
-        return _described(method, dotted.removeprefix("method.options."))
+        described = _described(method, dotted.removeprefix("method.options."))
+        if isinstance(described, dict) and isinstance(described.get("path"), str):
+            return described["path"]  # a file the method took by default (the shipped weights), by its path
+        return described
     return value
 
 
@@ -291,11 +341,13 @@ def _short(value: Any) -> bool:
 
 
 def _value_text(value: Any) -> str:
-    """A setting's value as typed: ``on``/``off`` for a flag, ``128`` for 128.0, ``png,npy`` for a list."""
+    """A setting's value as typed: ``on``/``off`` for a flag, ``128`` for 128.0 (a number in full where
+    six digits would not give it: ``45.70073621574767``, which typed again is the same), ``png,npy`` for
+    a list."""
     if isinstance(value, bool):
         return "on" if value else "off"
     if isinstance(value, float):
-        return f"{value:g}"
+        return f"{value:g}" if float(f"{value:g}") == value else repr(value)
     if isinstance(value, list):
         return ",".join(_value_text(v) for v in value)
     return "none" if value is None else str(value)
@@ -305,15 +357,27 @@ def option_differences(old: dict[str, Any], new: dict[str, Any], diffs: Sequence
     """The options that the settings ``diffs`` (dotted names, :func:`~tcstereo_cli.run_folder.differences`)
     of a run's ``old`` and a ``--resume``'s ``new`` settings come from, each once, in the settings' order,
     as typed (:func:`_option_of`), with both values where short (:func:`_short`): ``--depth (off then,
-    on now)``, ``--block-size 5 then 7``, ``--calib``; the settings made of others are named only where
-    none of them is an option (``method.description.opencv 4.9.0 then 5.1.0``)."""
+    on now)``, ``--block-size 5 then 7``, ``--poses /data/poses.txt then none``; ``--poses`` and the
+    calibration as the whole of what was given (:func:`_given_text`: ``--calib /data/a.json then
+    /data/b.json``, ``--baseline 0.2 then 0.5``, ``--fx 50 --fy 50 --cx 31.5 --cy 23.5 --baseline 0.1 then
+    --calib /data/calib.json``), a pose file's ``--pose-format`` only beside another one; the settings made
+    of others (and what a file given alike holds) are named only where none of them is an option
+    (``method.description.opencv 4.9.0 then 5.1.0``)."""
     named: dict[str, str] = {}
     others: list[str] = []
     for dotted in diffs:
         option, exact = _option_of(dotted)
         if dotted in _SETTING_WITH and _SETTING_WITH[dotted] in diffs:
             continue
-        if option is None:
+        if dotted == "poses.format" and _UNSAID in (_shown(old, dotted), _shown(new, dotted)):
+            continue  # a pose file's format beside --poses auto (or poses of no file): --poses says it
+        if option in _GIVEN_AS_A_WHOLE and option not in named:
+            text = _given_text(option, old, new)
+            if text is None:  # given alike: what differs is what the file holds, or follows from it
+                others.append(dotted)
+                continue
+            named[option] = text
+        elif option is None:
             others.append(dotted)
         elif option not in named:
             named[option] = _difference_text(option, _shown(old, dotted), _shown(new, dotted), exact)
@@ -330,3 +394,62 @@ def _difference_text(option: str, was: Any, now: Any, exact: bool) -> str:
     if isinstance(was, bool) and isinstance(now, bool):
         return f"{option} ({_value_text(was)} then, {_value_text(now)} now)"
     return f"{option} {_value_text(was)} then {_value_text(now)}"
+
+
+#: the options whose settings a refusal gives as what was given in all (:func:`_given_text`)
+_GIVEN_AS_A_WHOLE = ("--poses", "--calib")
+#: the calibration flags of ``tcstereo run``, by the entry of the calibration each gives
+_CALIBRATION_FLAGS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "baseline_m": "--baseline"}
+
+
+def _poses_given(settings: dict[str, Any]) -> Any:
+    """``--poses`` as a run's ``settings`` record it: None (not given), ``auto``, or the pose file's
+    path; :data:`_UNSAID` for poses of no file (a trajectory handed to :func:`run_sequence`)."""
+    poses = settings.get("poses")
+    if poses is None:
+        return None
+    if isinstance(poses, dict) and poses.get("source") == "auto":
+        return "auto"
+    path = poses.get("path") if isinstance(poses, dict) else None
+    return path if isinstance(path, str) else _UNSAID
+
+
+def _calibration_given(settings: dict[str, Any]) -> str:
+    """The calibration of a run's ``settings`` as given: ``--calib FILE``, the five flags with their
+    values (``--fx 50 --fy 50 --cx 31.5 --cy 23.5 --baseline 0.1``), or ``no calibration``."""
+    source = settings.get("calibration_source")
+    if source is None:
+        return "no calibration"
+    values = settings.get("calibration_input")
+    if source == "flags" and isinstance(values, dict) and all(isinstance(values.get(k), (int, float))
+                                                                 for k in _CALIBRATION_FLAGS):
+        return " ".join(f"{flag} {_value_text(float(values[k]))}" for k, flag in _CALIBRATION_FLAGS.items())
+    if source == "flags":
+        return " ".join(_CALIBRATION_FLAGS.values())
+    return f"--calib {source}" if _short(source) else "--calib"
+
+
+def _given_text(option: str, old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    """``option`` (of :data:`_GIVEN_AS_A_WHOLE`) as a run (``old``) and its ``--resume`` (``new``) gave it,
+    for the refusal: ``--poses /data/poses.txt then none``, ``--poses auto then /data/poses.txt``;
+    ``--calib /data/a.json then none``, each calibration flag that differs (``--baseline 0.2 then
+    0.5``), the flags then a file (``--fx 50 ... --baseline 0.1 then --calib /data/calib.json``) or the
+    other way; None where it was given alike (the same file: what differs is what it holds, or what
+    LEFT's folder picks of it)."""
+    if option == "--poses":
+        was, now = _poses_given(old), _poses_given(new)
+        if was == now and was is not _UNSAID:
+            return None
+        return _difference_text(option, was, now, True)
+    was, now = old.get("calibration_source"), new.get("calibration_source")
+    if was == now == "flags":
+        before, after = old.get("calibration_input"), new.get("calibration_input")
+        before, after = (v if isinstance(v, dict) else {} for v in (before, after))
+        texts = [_difference_text(flag, before.get(k), after.get(k), True) for k, flag in _CALIBRATION_FLAGS.items()
+                 if before.get(k) != after.get(k)]
+        return ", ".join(texts) or option
+    if was == now:
+        return None
+    if "flags" not in (was, now):
+        return _difference_text(option, was, now, True)
+    return f"{_calibration_given(old)} then {_calibration_given(new)}"
