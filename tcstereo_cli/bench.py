@@ -14,8 +14,10 @@ What is measured, and how:
   when present, else a seeded random initialisation, reported as
   ``untrained``: its accuracy means nothing, its speed does); OpenCV SGBM with
   holes filled. A ``--weights`` or ``--raft-weights`` file that its methods cannot load
-  (corrupt, truncated, a folder, a FIFO, tensors of another architecture) is refused before
-  anything is generated or run (:func:`check_weights`); a method without weights (none given,
+  (corrupt, truncated, a folder, a FIFO, tensors of another architecture), or that holds
+  another network than its rows name (:data:`ROW_NETWORKS`: TC-Stereo with every component
+  on, the baseline with every one off), is refused before anything is generated or run
+  (:func:`check_weights`); a method without weights (none given,
   none shipped) is *skipped* with the reason; one that fails is reported as *failed* with the
   error line.
 * **Isolation.** Each (method, sequence) runs in a fresh child process
@@ -75,7 +77,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -87,6 +89,9 @@ from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.run_folder import utc_now
 from tcstereo_cli.wording import inflect, plural
 
+if TYPE_CHECKING:
+    from tcstereo_cli.model.config import ModelConfig
+
 __all__ = [
     "BENCH_OUTPUTS",
     "BenchConfig",
@@ -95,6 +100,7 @@ __all__ = [
     "METHOD_KEYS",
     "MethodSpec",
     "PENDING_RECORD",
+    "ROW_NETWORKS",
     "SYNTH_SEEDS",
     "check_out_dir",
     "check_weights",
@@ -117,6 +123,13 @@ WARMUP_FRAMES = 2
 FLOP_FRAME = 1
 #: seed of the untrained raft_baseline initialisation
 UNTRAINED_SEED = 0
+#: the method switches of :class:`~tcstereo_cli.model.config.ModelConfig`, in its order
+SWITCHES: tuple[str, ...] = ("temporal", "state_fusion", "tdc", "dual_space")
+#: checkpoint option -> whether the network its rows name has every one of :data:`SWITCHES` on
+#: (``--weights``: TC-Stereo, e.g. ``official``, ``fast``) or every one off (``--raft-weights``: the
+#: RAFT-Stereo-style baseline, ``raft_baseline`` and the paper's settings A and B); the width of
+#: the layers is the checkpoint's, as ``fast`` is TC-Stereo narrowed
+ROW_NETWORKS: dict[str, bool] = {"--weights": True, "--raft-weights": False}
 DEFAULT_SIZE = (640, 480)
 DEFAULT_FRAMES = 20
 QUICK_SIZE = (160, 120)
@@ -494,29 +507,72 @@ def _given_checkpoints(config: BenchConfig) -> list[tuple[str, Path]]:
     return given
 
 
+def _presets_with(on: bool) -> list[str]:
+    """The registered presets whose :data:`SWITCHES` are all ``on`` (True) or all off (False)."""
+    from tcstereo_cli.model.registry import PRESETS
+
+    return [name for name, p in PRESETS.items() if all(getattr(p.config, s) is on for s in SWITCHES)]
+
+
+def _listed(names: Sequence[str]) -> str:
+    """``"a"``, ``"a and b"``, ``"a, b and c"``."""
+    return " and ".join(filter(None, (", ".join(names[:-1]), names[-1])))
+
+
+def _network_mismatch(option: str, preset: str | None, model_config: ModelConfig) -> str | None:
+    """Why the network a checkpoint given as ``option`` loads into (``preset``: the one it records,
+    or for a file not in our format the one it is read as; ``model_config``: the network's) is not
+    the one the option's rows name (:data:`ROW_NETWORKS`), or ``None`` when it is: ``preset 'fast'
+    has temporal, state_fusion, tdc and dual_space on; --raft-weights needs ...``."""
+    on = ROW_NETWORKS[option]
+    wrong = [s for s in SWITCHES if bool(getattr(model_config, s)) is not on]
+    if not wrong:
+        return None
+    state = "on" if on else "off"
+    what = "a TC-Stereo network" if on else "the RAFT-Stereo-style baseline"
+    every = len(wrong) == len(SWITCHES)  # the other option's network
+    switches = f"all four {state}" if every else f"with {_listed(SWITCHES)} all {state}"
+    line = (f"preset {preset!r} has {_listed(wrong)} {'off' if on else 'on'}; {option} needs {what}, {switches} "
+            f"(presets {', '.join(_presets_with(on))})")
+    return (line + f": give this file as {next(o for o in ROW_NETWORKS if o != option)}") if every else line
+
+
 def check_weights(config: BenchConfig) -> None:
-    """Refuse a checkpoint file given in ``config`` that its methods cannot load, before anything is
-    generated or run (:func:`run_bench` calls it first).
+    """Refuse a checkpoint file given in ``config`` that its methods cannot load, or that holds
+    another network than their rows name, before anything is generated or run (:func:`run_bench`
+    calls it first).
 
     Each of :func:`_given_checkpoints` is loaded as ``tcstereo run`` loads its weights before it
     makes a folder: the method is built (:func:`~tcstereo_cli.methods.registry.create_method`,
     whose loader starts with :func:`~tcstereo_cli.model.weights.check_checkpoint_file`), here on the
-    CPU in fp32, so that the check takes no accelerator memory from the runs measured after it.
+    CPU in fp32, so that the check takes no accelerator memory from the runs measured after it. The
+    network built must then be the one the option's rows are labelled with (:data:`ROW_NETWORKS`):
+    the rows "TC-Stereo (...)" of ``--weights`` claim every TC-Stereo component, the rows
+    "RAFT-Stereo baseline (N=...)" of ``--raft-weights`` none (:func:`_network_mismatch`), so that a
+    table never shows one network's accuracy and speed under the other's name.
 
     Raises:
         CheckpointError: the option, the file and what is wrong, in one line: ``--weights w.pt: is
             a FIFO, not a checkpoint file``, ``--weights w.pt: not a PyTorch checkpoint (.pt /
-            .pth)``, ``--raft-weights r.pt: checkpoint does not fit the model (...)``.
+            .pth)``, ``--raft-weights r.pt: checkpoint does not fit the model (...)``,
+            ``--raft-weights r.pt: preset 'fast' has temporal, state_fusion, tdc and dual_space
+            on; --raft-weights needs the RAFT-Stereo-style baseline, all four off (presets
+            raft_baseline, ablation_A, ablation_B): give this file as --weights``.
     """
     from tcstereo_cli.methods.registry import create_method
+    from tcstereo_cli.methods.tcstereo import TCStereoMethod
 
     for option, path in _given_checkpoints(config):
         try:
-            create_method("tcstereo", weights=path, device="cpu", precision="fp32")
+            method = create_method("tcstereo", weights=path, device="cpu", precision="fp32")
         except CheckpointError as err:  # the file's fault (another, e.g. no adapter, passes on as it is)
             why = str(err)  # the loaders' messages start with the file: "w.pt: is a FIFO, ..."
             line = f"{option} {why}" if why.startswith(f"{path}:") else f"{option} {path}: {why}"
             raise CheckpointError(line) from None
+        assert isinstance(method, TCStereoMethod)
+        mismatch = _network_mismatch(option, method.weights_info.get("preset"), method.predictor.model.config)
+        if mismatch is not None:
+            raise CheckpointError(f"{option} {path}: {mismatch}")
 
 
 def _tcstereo_weights_problem(weights: Path | None) -> str | None:
@@ -575,7 +631,8 @@ def _with_untrained_raft(config: BenchConfig, specs: list[MethodSpec]) -> list[M
 def plan_methods(config: BenchConfig) -> list[MethodSpec]:
     """The requested methods, in :data:`METHOD_KEYS` order, each with its options or the reason it is
     skipped (no weights given and none shipped). The checkpoint files ``config`` gives are taken as
-    loadable: :func:`check_weights` refuses one that is not, and :func:`run_bench` calls it first.
+    loadable and holding the network each row's label names: :func:`check_weights` refuses one that
+    is not, and :func:`run_bench` calls it first.
     Nothing is written: the baseline without weights given or shipped loads the untrained checkpoint
     :func:`_with_untrained_raft` builds once the bench has passed its checks."""
     net_common: dict[str, Any] = {}
@@ -973,7 +1030,8 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
         :class:`BenchResult` (also written to ``OUT/results.json`` etc. by :func:`write_outputs`).
     Raises:
         InputError: bad settings or ``--data`` folders.
-        CheckpointError: a checkpoint file given that its methods cannot load (:func:`check_weights`).
+        CheckpointError: a checkpoint file given that its methods cannot load, or that holds another
+            network than their rows name (:func:`check_weights`).
         OutputError: ``OUT`` holds files no bench wrote (:func:`check_out_dir`), or a run folder in it
             does (:func:`_check_run_folders`).
     """
@@ -983,7 +1041,7 @@ def run_bench(config: BenchConfig, progress: Progress | None = None, command: li
 
     started = utc_now()
     # every refusal comes before anything is generated or written (generating takes minutes at 640x480)
-    check_weights(config)  # a --weights file no method can load: refused before OUT is made
+    check_weights(config)  # a --weights file no method can load, or of another network: refused before OUT is made
     device = str(resolve_device(config.device))
     check_out_dir(config.out_dir)  # a folder of the user's, a dataset's
     planned_seqs = plan_sequences(config)  # the --data folders checked, nothing generated

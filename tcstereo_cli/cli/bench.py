@@ -98,9 +98,11 @@ def _refuse_unused_options(ctx: click.Context, methods: tuple[str, ...] | None, 
 @click.option("--compile", "compile_", is_flag=True,
               help="torch.compile the networks (the compilation falls in the warm-up frame).")
 @click.option("--weights", type=NonEmptyPath(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="TC-Stereo checkpoint (default: the shipped weights).")
+              help="TC-Stereo checkpoint, every component on: official, fast, ablation_G/H (default: the shipped "
+                   "weights).")
 @click.option("--raft-weights", type=NonEmptyPath(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="raft_baseline checkpoint (default: shipped, else an untrained initialisation, speed only).")
+              help="Baseline checkpoint, every component off: raft_baseline, ablation_A/B (default: shipped, else "
+                   "an untrained initialisation, speed only).")
 @click.option("--timeout", "timeout_s", type=FiniteFloatRange(min=1), default=None,
               help="Limit per method and sequence, seconds.")
 @quiet_option
@@ -130,7 +132,8 @@ def command(
     single frame), raft-n5 / raft-n32 (the all-off RAFT-Stereo-style baseline at
     5 and 32 iterations), sgbm (OpenCV, holes filled). Each runs in its own
     process; methods without weights are reported as skipped, and a --weights or
-    --raft-weights file that cannot be loaded is refused before anything runs.
+    --raft-weights file that cannot be loaded, or that holds the other network
+    (or a partial ablation), is refused before anything runs.
     """
     from rich.console import Console
 
