@@ -377,4 +377,5 @@ def test_a_folder_with_a_weight_that_is_no_number_and_a_resume_at_its_own_step_a
     train(_config(seq_dir_u, steps=3), out, quiet=True, stop=flag, on_step=on_step)
     res = CliRunner().invoke(cli, ["train", "--out", str(out), "--resume", "--steps", "1", "-q"])
     assert res.exit_code == 0, res.output
-    assert res.output.splitlines()[0].startswith("step 1/1  (") and res.output.splitlines()[0].endswith("loss -")
+    loss = json.loads((out / "summary.json").read_text())["last_train"]["loss"]  # that of step 1, the run's last
+    assert res.output.splitlines()[0] == f"step 1/1  (no step trained now)  loss {loss:.4f}"

@@ -9,6 +9,7 @@ saved settings are used; only ``--steps``, ``--val-every``, ``--ckpt-every``,
 
 from __future__ import annotations
 
+import math
 import os
 import shlex
 import signal
@@ -70,6 +71,23 @@ def _val_presets(ctx: click.Context, param: click.Parameter, value: str) -> tupl
     return tuple(dict.fromkeys(items))
 
 
+def _val_frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    """``--val-frames``: 2 or more. Validation scores the temporal mode, and its ``|Δd|`` (``abs_dd``
+    in val.csv and curves.png) compares each frame with the next: one frame would leave it
+    undefined (it came out as ``nan``), and its EPE would be that of the first frame alone, which
+    starts from no earlier frame."""
+    if value < 2:
+        raise click.BadParameter(f"a validation clip needs at least 2 frames (2 to 64): its |Δd| (abs_dd) compares "
+                                 f"each frame with the next; got {value}")
+    return value
+
+
+def _metric(name: str, value: float) -> str:
+    """A validation figure as the summary prints it: ``easy/epe 6.474``, ``-`` for one that is
+    not a number (``abs_dd`` of one-frame clips, which a run made through the library may have)."""
+    return f"{name} {value:.3f}" if math.isfinite(value) else f"{name} -"
+
+
 def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
     from tcstereo_cli.train.data import parse_data_spec
 
@@ -117,8 +135,8 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
               help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
-@click.option("--val-frames", type=click.IntRange(min=1, max=64), default=4, show_default=True,
-              help="Frames per validation clip (1 to 64).")
+@click.option("--val-frames", type=click.IntRange(min=1, max=64), default=4, show_default=True, callback=_val_frames,
+              help="Frames per validation clip (2 to 64: |Δd| compares each frame with the next).")
 @click.option("--val-size", default="256x320", show_default=True, callback=_size,
               help="Validation size HxW, height x width, as --crop.")
 @click.option("--val-presets", default="easy,hard", show_default=True, callback=_val_presets,
@@ -132,7 +150,8 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     Writes OUT/checkpoints/last.pt (every --ckpt-every steps and on Ctrl-C), train.csv,
     val.csv, log.jsonl, curves.png, and at the end model.pt and model_fp16.pt (the fp16
     copy, with its preset, recipe, step count and sha256, is the one to ship); with --ema
-    the moving average's own three files in OUT/ema/.
+    the moving average's own three files in OUT/ema/; and when each session ends,
+    summary.json (its step, speed, last losses and validation, the weights).
     """
     from dataclasses import replace
 
@@ -172,12 +191,12 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
         click.echo(f"{out_dir}: the training run is complete (step {result.step} of {config.steps}); nothing was "
                    "done (--resume --steps N continues it to step N)")
         return
-    speed = result.steps_per_s
-    pace = rate_text(speed, "steps") or "-"
-    loss = result.last_train.get("loss")  # none when no step ran (a run resumed at its own step)
+    # no pace when no step ran (a stopped run resumed at its own step, which exports): the loss is its last step's
+    pace = rate_text(result.steps_per_s, "steps") or "no step trained now"
+    loss = result.last_train.get("loss")  # none when its log holds no step
     click.echo(f"step {result.step}/{config.steps}  ({pace})  loss {'-' if loss is None else f'{loss:.4f}'}")
     if result.last_val:
-        click.echo("validation: " + "  ".join(f"{k} {v:.3f}" for k, v in result.last_val.items()))
+        click.echo("validation: " + "  ".join(_metric(k, v) for k, v in result.last_val.items()))
     if result.interrupted:
         click.echo(f"stopped; checkpoint {out_dir / 'checkpoints' / 'last.pt'}; continue with --resume", err=True)
         raise click.exceptions.Exit(stopped_code)

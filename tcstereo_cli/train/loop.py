@@ -33,7 +33,12 @@ Output folder ``OUT``:
   recipe, step count and sha256; the fp16 copy is the one to ship;
 * ``ema/`` -- with ``ema > 0``, the same three files for the moving average of the
   weights (:mod:`tcstereo_cli.train.ema`), which validation also scores (``ema/...``
-  columns of ``val.csv``).
+  columns of ``val.csv``);
+* ``summary.json`` -- at the end of every session (stopped or finished): the step, whether
+  it stopped early, ``steps_per_s`` and ``session_train_s`` of the session, the last
+  training record and validation, the exported weights; a session that trains no step
+  keeps the figures of the one that trained up to its step (or, when no summary says them,
+  the whole run's) and records the run's last step.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ import random
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -56,7 +62,7 @@ import torch
 from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write
+from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, check_writable
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -334,6 +340,27 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def _make_run_folder(out: Path) -> None:
+    """Create the run folder ``out`` and the folders missing above it (rank 0, before anything is
+    written there), so that a fault of the folder is said of the folder, not of the first file.
+
+    Raises:
+        OutputError: ``cannot write afile/run: afile is a file, not a folder`` for a file where a
+            folder of the path should be (as every atomic write says it:
+            :func:`~tcstereo_cli.io.atomic.check_writable`), ``cannot write OUT: it is a file, not a
+            folder`` for ``out`` itself, ``cannot create output folder roi/sub: Permission denied``
+            (as ``tcstereo run`` says it of its ``-o``) for any other fault.
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        if out.exists() and not out.is_dir():
+            raise OutputError(f"cannot write {out}: it is a file, not a folder") from None
+        if any(p.exists() and not p.is_dir() for p in out.parents):
+            check_writable(out)  # raises, naming the file in the way
+        raise OutputError(f"cannot create output folder {out}: {err.strerror or err}") from None
+
+
 #: what a run writes before its first checkpoint: a folder holding these alone (a run stopped before it
 #: saved one) is trained into afresh
 _RUN_START_FILES = ("config.json", "train.csv", "log.jsonl")
@@ -521,12 +548,49 @@ def training_predictor(
     return predictor
 
 
-def _data_parallel(model: nn.Module, device: torch.device) -> nn.Module:
-    """``model`` in DistributedDataParallel, on ``device`` (its process's); some modules serve
-    only ablation settings (e.g. the plain mask head), hence ``find_unused_parameters``."""
+def _leaves_parameters_unused(config: ModelConfig, iters: int) -> bool:
+    """Whether a training step of the network ``config`` at ``iters`` refinement iterations leaves
+    some of its parameters without a gradient, which DistributedDataParallel must then be told
+    (``find_unused_parameters``, at the price of a search of the autograd graph every step; told so
+    of a network that uses them all, torch warns on every rank that it found none).
+
+    Two parts can be left out, the same in every frame of a clip:
+
+    * dual-space refinement's hidden-state updater (``state_updater``) at a single iteration: the
+      state it makes feeds the next iteration's GRU, and the last one's is returned detached;
+    * the context heads of the levels past the GRUs' (``n_gru_layers`` below 3): the net heads
+      serve those levels only through TDC's completion, the input heads only through dual-space
+      refinement's context, so a network without both leaves some (with neither, ``layer5`` too).
+
+    No preset at its own iterations leaves any (the mask head without dual-space is used too):
+    ``fast`` (2 GRU levels) has both components, the others 3 GRU levels.
+    """
+    if config.dual_space and iters == 1:
+        return True
+    return config.n_gru_layers < 3 and not (config.tdc and config.dual_space)
+
+
+def _data_parallel(model: nn.Module, device: torch.device, find_unused: bool) -> nn.Module:
+    """``model`` in DistributedDataParallel, on ``device`` (its process's); ``find_unused``:
+    a step leaves parameters without a gradient (:func:`_leaves_parameters_unused`)."""
     return torch.nn.parallel.DistributedDataParallel(
-        model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+        model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=find_unused
     )
+
+
+#: what torch says when the learning rate is scheduled after a step whose update was skipped: the
+#: gradient scaler skips the first steps of an fp16 run (and a non-finite gradient any step) by design,
+#: while the one-cycle schedule goes on with the step count
+_SKIPPED_UPDATE_WARNING = r"Detected call of `lr_scheduler\.step\(\)` before `optimizer\.step\(\)`"
+
+
+def _schedule_step(scheduler: torch.optim.lr_scheduler.LRScheduler) -> None:
+    """Advance the learning-rate schedule by one step, whether or not the step updated the
+    weights, without torch's warning about an optimiser step that did not run
+    (:data:`_SKIPPED_UPDATE_WARNING`); any other warning is let through."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_SKIPPED_UPDATE_WARNING, category=UserWarning)
+        scheduler.step()
 
 
 def _batch_or_fault(stream: ClipStream, step: int) -> tuple[Batch | None, str | None]:
@@ -653,8 +717,11 @@ class TrainResult:
     Attributes:
         step: completed optimiser steps (in total, over all sessions).
         interrupted: stopped early by a stop request (a checkpoint was written).
-        steps_per_s: training steps per second of this session (validation excluded).
-        last_train: the last training record. last_val: the last validation, or None.
+        steps_per_s: training steps per second of this session (validation excluded); 0.0 for
+            a session that trained no step.
+        last_train: the last training record: that of the run's last step, from ``train.csv``,
+            for a session that trained none (a stopped run resumed at its own ``steps``, which
+            only exports). last_val: the last validation, or None.
         weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``, and with
             ``ema`` the same under ``ema_`` keys), empty when interrupted or not rank 0.
         model: the trained network (unwrapped).
@@ -683,6 +750,39 @@ def _finished_summary(out: Path) -> dict[str, Any] | None:
     if not isinstance(summary, dict) or summary.get("interrupted") is not False:
         return None
     return summary if isinstance(summary.get("step"), int) else None
+
+
+def _last_record(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """The last of the training records ``rows`` (``train.csv``'s, read back as text, or as made)
+    as :func:`train` makes one: numbers (``step`` a whole one), the fields it left empty left out;
+    ``{}`` when there is none."""
+    record: dict[str, float] = {}
+    for name, value in (rows[-1] if rows else {}).items():
+        if name in _TRAIN_FIELDS and value not in ("", None):
+            with contextlib.suppress(TypeError, ValueError):
+                record[name] = int(float(value)) if name == "step" else float(value)
+    return record
+
+
+def _earlier_figures(out: Path, step: int, rows: list[dict[str, Any]]) -> dict[str, float]:
+    """``steps_per_s`` and ``session_train_s`` for the ``summary.json`` of a session that trained
+    no step (a stopped run resumed at its own step, which only exports its weights): those of the
+    ``summary.json`` it replaces when that one ended at this ``step`` (the session that trained up
+    to it, or one that kept its figures so), else those of the whole run, from its training
+    records ``rows`` (``data_s + compute_s`` of each step)."""
+    try:
+        earlier = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        earlier = None
+    if isinstance(earlier, dict) and earlier.get("step") == step:
+        kept = [earlier.get(k) for k in ("steps_per_s", "session_train_s")]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in kept):
+            return {"steps_per_s": float(kept[0]), "session_train_s": float(kept[1])}
+    seconds = 0.0
+    for row in rows:
+        with contextlib.suppress(TypeError, ValueError):
+            seconds += float(row.get("data_s") or 0.0) + float(row.get("compute_s") or 0.0)
+    return {"steps_per_s": len(rows) / seconds if seconds else 0.0, "session_train_s": seconds}
 
 
 def _unchanged_result(summary: dict[str, Any], model: nn.Module) -> TrainResult:
@@ -917,8 +1017,11 @@ def train(
         specs = parse_data_spec(config.data)
         sources = build_sources(specs, config.frames, config.crop, config.synth_preset, dev,
                                 norm_factor=coarsest_norm_factor(model.config), network=config.preset)
-    predictor = training_predictor(model, iters, precision, dev,
-                                   wrap=functools.partial(_data_parallel, device=dev) if dist.enabled else None)
+    with reported_once(dist, dev):  # once every rank passed its checks: a refused run leaves no folder behind
+        if dist.is_main:
+            _make_run_folder(out)
+    wrap = functools.partial(_data_parallel, device=dev, find_unused=_leaves_parameters_unused(model.config, iters))
+    predictor = training_predictor(model, iters, precision, dev, wrap=wrap if dist.enabled else None)
     net: nn.Module = predictor.model
     if dist.is_main and warn is not None:
         for source in sources:
@@ -1000,7 +1103,7 @@ def train(
                 train_step(net, predictor, batch, optimizer, scaler, loss_config, config.grad_clip, dist.enabled),
                 dist, dev,
             )
-            scheduler.step()
+            _schedule_step(scheduler)
             if ema is not None:
                 ema.update(model)
             step += 1
@@ -1051,9 +1154,12 @@ def train(
     elif dist.is_main and logs is not None:
         plot_curves(logs.train_rows, logs.val_rows, out / "curves.png")
     barrier(dist)
+    figures = {"steps_per_s": steps_here / train_time if train_time else 0.0, "session_train_s": train_time}
+    if not steps_here and logs is not None:  # a session that only exported: the run's last step is the record
+        record = _last_record(logs.train_rows)
+        figures = _earlier_figures(out, step, logs.train_rows)
     if dist.is_main:
-        summary = {"step": step, "interrupted": interrupted, "steps_per_s": steps_here / train_time if train_time else 0.0,
-                   "session_train_s": train_time, "last_train": record, "last_val": last_val,
+        summary = {"step": step, "interrupted": interrupted, **figures, "last_train": record, "last_val": last_val,
                    "weights": {k: str(v) for k, v in weights.items()}}
         with atomic_write(out / "summary.json", "w") as f:
             json.dump(summary, f, indent=2, default=float)
