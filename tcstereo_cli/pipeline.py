@@ -185,7 +185,9 @@ from tcstereo_cli.io.disparity import (
     DISPARITY_FORMATS, kitti_png_clip_warning, write_depth, write_disparity, write_ply, write_png,
 )
 from tcstereo_cli.io.file_hash import file_sha256
-from tcstereo_cli.io.frames import FrameSource, SampleRange, holds_both_views, open_stereo, rectified_source
+from tcstereo_cli.io.frames import (
+    FrameSource, SampleRange, holds_both_views, mixed_pair_warnings, open_stereo, rectified_source,
+)
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory
 from tcstereo_cli.io.rosbag import bag_views, is_bag
@@ -202,7 +204,7 @@ from tcstereo_cli.resume_settings import (
 from tcstereo_cli.run_folder import (
     RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, differences,
     disp_file, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json,
-    remove_earlier_run, temporaries, utc_now,
+    remove_earlier_run, temporaries, time_before, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -387,13 +389,22 @@ def software_versions() -> dict[str, str | None]:
 
 def sample_warnings(samples: SampleRange | None, after: bool = False) -> list[str]:
     """What to say about how 16-bit frames are scaled: before the run, a depth under 16 bits that
-    the first frame used chose (or the first after it that shows the scene, when it is black); ``after`` it, the images that held samples above the range (each
-    counted once, though the preview video reads the left frames again)."""
+    the first frame used chose (or the first after it that shows the scene, when it is black), or 16 bits
+    chosen so for a frame whose samples all fit in 14 (a 14-bit camera's, which ``auto`` does not
+    tell from a dim 16-bit frame: ``--bit-depth 14`` is suggested); ``after`` it, the images that held
+    samples above the range (each counted once, though the preview video reads the left frames again)."""
     if samples is None:
         return []
     if not after:
-        if not samples.auto or samples.bits == 16:
+        if not samples.auto:
             return []
+        if samples.bits == 16:  # auto does not pick 14 bits: a dim 16-bit frame would pass for 14-bit data
+            if samples.peak >= 1 << 14:
+                return []
+            return [f"the 16-bit frames' largest sample in {samples.reference}, the frame that set their range, is "
+                    f"{samples.peak}, which fits in 14 bits: taken as 16-bit data (65535 is white), they come out "
+                    "4 times darker than as 14-bit data; if the camera stores 14-bit samples, rerun with --bit-depth "
+                    "14 (--bit-depth auto picks 8, 10, 12 or 16 bits)"]
         return [f"the 16-bit frames' largest sample in {samples.reference}, the frame that set their range, is "
                 f"{samples.peak}: "
                 f"taken as {samples.bits}-bit data, {samples.white} is white (--bit-depth 16 keeps the full range)"]
@@ -1069,7 +1080,7 @@ def run_sequence(
             before = (previous or {}).get("poses") or {}
             doc["poses"] = {"source": "auto", "files": before.get("files"), "fallbacks": before.get("fallbacks", []),
                             "direct": before.get("direct", [])}
-        updates = RunJsonUpdates(run_json)
+        updates = RunJsonUpdates(run_json, before=time_before(previous))  # with the time the run ran before
         todo = [i for i in indices if i not in per_frame]
         need_poses = online is not None and not doc["poses"]["files"]  # a resumed run had not written them yet
         # a resume that writes no frame keeps the earlier video on record (export-video's too): it shows them all
@@ -1253,6 +1264,7 @@ def run_sequence(
                 doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
                                "colormap": config.colormap or "turbo"}
             after = sample_warnings(samples, after=True)
+            after += mixed_pair_warnings(raw_views[0])  # pairs of a grey and a colour frame the first one did not show
             clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
             after += [clipped] if clipped is not None else []
             if online is not None:

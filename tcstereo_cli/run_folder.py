@@ -483,17 +483,40 @@ class RunJsonUpdates:
     killed outright loses their records, and ``--resume`` does them again.
     """
 
-    def __init__(self, path: Path, min_interval_s: float = 2.0, max_share: float = 0.1) -> None:
+    def __init__(self, path: Path, min_interval_s: float = 2.0, max_share: float = 0.1,
+                 before: tuple[float, int] | None = (0.0, 0)) -> None:
         self.path, self.min_interval_s, self.max_share = path, min_interval_s, max_share
         self.last = -math.inf
         self.cost = 0.0
         self.written: tuple[int, int] | None = None  # (st_dev, st_ino) of the file as last written
+        self.before = before
+        self.began = time.monotonic()
+        self.ended: float | None = None  # when the record first said the run finished
 
-    @staticmethod
-    def record(doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` (``frames_done`` and ``per_frame``, in frame order)."""
+    def _stamp(self, doc: dict[str, Any]) -> None:
+        """Put the seconds the run has run so far, summed over its starts, into ``doc["timing"]``
+        (``running_s``) with its starts (``starts``): :attr:`before` is ``(seconds, starts)`` of the
+        starts before this one, ``(0.0, 0)`` for a new run (:func:`time_before`), so that a resumed run's
+        report leaves out the time it stood stopped; None (a record made before ``running_s`` was)
+        records neither. The time stops when the record first says the run finished, so that the report
+        rendered then and the last rewrite give one time."""
+        if self.before is None:
+            return
+        if doc["timing"].get("finished") is None:
+            self.ended = None
+        elif self.ended is None:
+            self.ended = time.monotonic()
+        seconds, starts = self.before
+        now = self.ended if self.ended is not None else time.monotonic()
+        doc["timing"]["running_s"] = round(seconds + now - self.began, 3)
+        doc["timing"]["starts"] = starts + 1
+
+    def record(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` (``frames_done`` and ``per_frame``, in frame order), and the
+        time run so far (:meth:`_stamp`)."""
         doc["frames_done"] = sorted(per_frame)
         doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
+        self._stamp(doc)
 
     def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
         """Put ``per_frame`` into ``doc`` and rewrite the file now.
@@ -524,10 +547,27 @@ class RunJsonUpdates:
         """
         if self.written is not None and _identity(self.path) != self.written:
             folder_emptied(self.path, f"its {self.path.name} is gone")
+        self._stamp(doc)
         if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
             self.write(doc, per_frame)
             return True
         return False
+
+
+def time_before(previous: dict[str, Any] | None) -> tuple[float, int] | None:
+    """``(seconds, starts)`` the run a ``--resume`` continues ran (its run.json ``timing``: ``running_s``,
+    ``starts``; :meth:`RunJsonUpdates._stamp`), ``(0.0, 0)`` for a new run (``previous`` None); None for a
+    record that does not say (a run recorded before ``running_s`` was, or one edited by hand)."""
+    if previous is None:
+        return 0.0, 0
+    timing = previous.get("timing")
+    seconds = timing.get("running_s") if isinstance(timing, dict) else None
+    starts = timing.get("starts", 1) if isinstance(timing, dict) else None
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds) or seconds < 0:
+        return None
+    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
+        return None
+    return float(seconds), starts
 
 
 def frame_files(out_dir: Path, index: int, formats: Sequence[str], depth: bool = False, ply: bool = False,

@@ -180,14 +180,38 @@ def _wall_seconds(timing: dict[str, Any]) -> int | None:
         return None
 
 
+def _running(timing: dict[str, Any]) -> tuple[float, int] | None:
+    """``(seconds, starts)``: the time a finished run ran, summed over its starts (run.json ``timing``
+    ``running_s`` and ``starts``, which a ``--resume`` adds to); None for a run not finished, or one
+    recorded without them (before they were, or resumed from such a record)."""
+    seconds, starts = timing.get("running_s"), timing.get("starts", 1)
+    if not timing.get("finished") or isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+        return None
+    if not np.isfinite(seconds) or seconds < 0 or isinstance(starts, bool) or not isinstance(starts, int):
+        return None
+    return float(seconds), max(1, starts)
+
+
 def _speed_lines(doc: dict[str, Any], frames: list[dict[str, Any]]) -> list[str]:
     """The report's speed: the method's time per frame (per_frame ``ms``: the stereo method alone), and
-    the run's wall time, start to finish, when its run.json records both (``timing``)."""
+    the run's wall time when its run.json records both (``timing``): the time it ran, summed over its
+    starts (:func:`_running`), or for a record without it, from its start to its finish."""
     ms = [float(f["ms"]) for f in frames]
     median = statistics.median(ms)
     lines = [f"Method time per frame (the stereo method alone; reading the frames, writing the files and the "
              f"video are not counted): median {median:.1f} ms ({1000.0 / median:.2f} frames/s), 90th percentile "
              f"{float(np.percentile(ms, 90)):.1f} ms, {_duration(sum(ms) / 1000.0)} in all."]
+    running = _running(doc.get("timing") or {})
+    if running is not None:
+        seconds, starts = running
+        took = "under 0.1 s" if seconds < 0.05 else f"{seconds:.1f} s ({len(frames) / seconds:.2f} frames/s)"
+        if starts == 1:
+            lines.append(f"Wall time of the run: {took} from its start to its finish (run.json timing running_s).")
+        else:
+            lines.append(f"Wall time of the run: {took} in its {starts} starts (it was resumed with --resume), the "
+                         "time it ran in each summed, not the time it stood stopped between them (run.json timing "
+                         "running_s).")
+        return lines
     wall = _wall_seconds(doc.get("timing") or {})
     if wall is not None:
         took = "under 1 s" if wall == 0 else f"{wall} s ({len(frames) / wall:.2f} frames/s)"
@@ -305,6 +329,21 @@ def _poses_line(doc: dict[str, Any]) -> str:
     return f"{poses.get('path')} ({poses.get('format')}, {plural(poses.get('count'), 'pose')}){unused}"
 
 
+def _images_beside_pairs(inputs: dict[str, Any], view: str) -> str | None:
+    """``"8 images, 7"``: how many image files the folder (or glob) of ``view`` holds, and how many of
+    them pair with the other view's, when pairing left some out (``settings.inputs.<view>.frames``
+    counts the view's frames as paired, which ``--resume`` and eval compare; its ``fingerprint`` counts
+    its image files); None when every file pairs, or the record does not count them (a video, a
+    bag, one image, a run recorded without a fingerprint)."""
+    entry = inputs.get(view)
+    fingerprint = entry.get("fingerprint") if isinstance(entry, dict) else None
+    files = fingerprint.get("files") if isinstance(fingerprint, dict) else None
+    frames = entry.get("frames") if isinstance(entry, dict) else None
+    if inputs.get("bag") or not all(isinstance(n, int) and not isinstance(n, bool) for n in (files, frames)):
+        return None
+    return None if files == frames else f"{plural(files, 'image')}, {frames}"
+
+
 def render_run_report(doc: dict[str, Any]) -> str:
     """The Markdown report of a run document (``run.json``, see :mod:`tcstereo_cli.pipeline`)."""
     s = doc["settings"]
@@ -317,10 +356,15 @@ def render_run_report(doc: dict[str, Any]) -> str:
     calib = s.get("calibration")
     state = "yes" if doc.get("complete") else f"no ({doc.get('error') or 'in progress'})"
     bits = inputs.get("bit_depth")  # of 16-bit frames; None for 8-bit ones
+    if layout == "pair" and (images := _images_beside_pairs(inputs, "right")) is not None:
+        right += f" ({images} paired with the left view's)"
+    images = _images_beside_pairs(inputs, "left") if layout == "pair" else None
     rows = [
         ("complete", state),
-        ("left", f"{inputs['left']['path']} ({plural(inputs['left']['frames'], 'frame')}, "
-                 f"{_wh(inputs['left']['size'])})"),
+        ("left", f"{inputs['left']['path']} ("
+                 + (plural(inputs['left']['frames'], 'frame') if images is None else
+                    f"{images} paired with the right view's")
+                 + f", {_wh(inputs['left']['size'])})"),
         ("right", right),
         ("frames", f"{fr['count']} (from {fr['start']} to before {fr['end']}, every {fr['stride']})"),
         *([] if bits is None else [("samples", f"16-bit, read as {bits}-bit ({(1 << bits) - 1} is white)")]),
