@@ -527,14 +527,23 @@ class RunJsonUpdates:
                 :func:`~tcstereo_cli.io.atomic.folder_emptied` says, and no later write goes there;
                 the file cannot be written.
         """
+        self._check_still_there()
+        self._rewrite(doc, per_frame)
+
+    def _check_still_there(self) -> None:
+        """Raise (:func:`~tcstereo_cli.io.atomic.folder_emptied`) when the file as last written is gone
+        or replaced (one ``stat``)."""
         if self.written is not None and _identity(self.path) != self.written:
             folder_emptied(self.path, f"its {self.path.name} is gone")
+
+    def _rewrite(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file, timing it for :meth:`frame_done`."""
         self.record(doc, per_frame)
         start = time.perf_counter()
         _write_run_json(self.path, doc)
         self.last = time.perf_counter()
         self.cost = self.last - start
-        self.written = _identity(self.path)
+        self.written = _identity(self.path)  # a new file (written atomically): its own inode
 
     def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> bool:
         """Rewrite the file if a rewrite is due; returns whether it did (the frames of ``per_frame``
@@ -545,11 +554,9 @@ class RunJsonUpdates:
         Raises:
             OutputError: as :meth:`write`.
         """
-        if self.written is not None and _identity(self.path) != self.written:
-            folder_emptied(self.path, f"its {self.path.name} is gone")
-        self._stamp(doc)
+        self._check_still_there()
         if time.perf_counter() - self.last >= max(self.min_interval_s, self.cost / self.max_share):
-            self.write(doc, per_frame)
+            self._rewrite(doc, per_frame)
             return True
         return False
 
