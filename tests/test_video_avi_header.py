@@ -1,6 +1,6 @@
 """The frame count an AVI announces is the one its own header states.
 
-A cut AVI (a recording stopped by a full card) loses its index, written last, and ffmpeg then guesses
+A finished AVI cut short afterwards (a partial copy or download) loses its index, written last, and ffmpeg then guesses
 its duration from the file's size: an 8-frame file cut to 60 % "announced" 5 frames, so the loss was
 understated in the warning (``decoded 4 of the 5 frames its header announces``) and a file short by
 more than the truncation rule allows was read. The count now comes from the RIFF header (the first

@@ -10,7 +10,8 @@
   (:data:`_INPUT_PARAMS`), so that each frame has the time the index gives it: read in file
   order, ffmpeg steps over a damaged chunk and times the frames after it one frame early. The
   frames an AVI announces are the count its header states (:func:`_avi_header_frames`), which a
-  cut file keeps where ffmpeg's duration of it is a guess.
+  finished file cut short afterwards (a partial copy) keeps where ffmpeg's duration of it is a guess (a
+  recording stopped before its writer closed it has no count in its header: its duration is used).
 """
 
 from __future__ import annotations
@@ -283,7 +284,9 @@ def _avi_header_frames(path: Path) -> int | None:
     :data:`_AVI_HEAD_BYTES`: the length (``dwLength``) of its first video stream's header (``strh``
     of type ``vids``), which an OpenDML file (over 1 GB) keeps for the whole file where the main
     header's ``dwTotalFrames`` (``avih``) counts only its first RIFF chunk's frames. A cut file
-    keeps it: ffmpeg, without the index written last, guesses the duration from the file's size.
+    keeps it (a finished file cut short afterwards, a partial copy): ffmpeg, without the index written
+    last, guesses the duration from the file's size. A writer fills the counts in as it closes the file,
+    so a recording stopped before that has 0 there, and gets ``None``.
 
     ``None`` for a file that is no AVI, and for any doubt about its header: one cut short or whose
     chunks overrun it, no main or video stream header, a length of 0 (a writer that never came back
