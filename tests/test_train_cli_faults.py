@@ -49,16 +49,17 @@ def seq_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ----------------------------------------------------------------------------- 1. one-frame validation clips
 
 
-def test_validation_clips_of_one_frame_are_a_usage_error(tmp_path: Path) -> None:
+@pytest.mark.parametrize("frames", ["1", "0"])
+def test_validation_clips_of_one_frame_are_a_usage_error(tmp_path: Path, frames: str) -> None:
     """``--val-frames 1`` trained and printed ``easy/abs_dd nan`` (|Δd| needs two frames), and
-    val.csv held ``nan``."""
+    val.csv held ``nan``; ``--val-frames 0`` is said alike (it was "not in the range 1<=x<=64")."""
     out = tmp_path / "tf1b"
-    res = _cli("train", *SMALL[:-3], "--steps", "1", "--val-size", "32x64", "--val-clips", "1", "--val-frames", "1",
+    res = _cli("train", *SMALL[:-3], "--steps", "1", "--val-size", "32x64", "--val-clips", "1", "--val-frames", frames,
                "--val-presets", "easy", "--out", str(out), "-q")
     assert res.exit_code == 2, res.output
     assert res.output.splitlines()[-1] == (
         "Error: Invalid value for '--val-frames': a validation clip needs at least 2 frames (2 to 64): its |Δd| "
-        "(abs_dd) compares each frame with the next; got 1 (see 'cli train --help')")
+        f"(abs_dd) compares each frame with the next; got {frames} (see 'cli train --help')")
     assert not out.exists()
     assert "(2 to 64: |Δd| compares each frame with the next)" in " ".join(_cli("train", "--help").output.split())
 

@@ -135,7 +135,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
               help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
-@click.option("--val-frames", type=click.IntRange(min=1, max=64), default=4, show_default=True, callback=_val_frames,
+@click.option("--val-frames", type=click.IntRange(max=64), default=4, show_default=True, callback=_val_frames,
               help="Frames per validation clip (2 to 64: |Δd| compares each frame with the next).")
 @click.option("--val-size", default="256x320", show_default=True, callback=_size,
               help="Validation size HxW, height x width, as --crop.")
