@@ -180,16 +180,15 @@ def _wall_seconds(timing: dict[str, Any]) -> int | None:
         return None
 
 
-def _running(timing: dict[str, Any]) -> tuple[float, int] | None:
+def _running(doc: dict[str, Any]) -> tuple[float, int] | None:
     """``(seconds, starts)``: the time a finished run ran, summed over its starts (run.json ``timing``
-    ``running_s`` and ``starts``, which a ``--resume`` adds to); None for a run not finished, or one
-    recorded without them (before they were, or resumed from such a record)."""
-    seconds, starts = timing.get("running_s"), timing.get("starts", 1)
-    if not timing.get("finished") or isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
-        return None
-    if not np.isfinite(seconds) or seconds < 0 or isinstance(starts, bool) or not isinstance(starts, int):
-        return None
-    return float(seconds), max(1, starts)
+    ``running_s`` and ``starts``, which a ``--resume`` adds to, read by the one rule of
+    :func:`~tcstereo_cli.run_folder.time_before`); None for a run not finished, or one recorded
+    without them (before they were, or resumed from such a record)."""
+    from tcstereo_cli.run_folder import time_before
+
+    timing = doc.get("timing") if isinstance(doc.get("timing"), dict) else {}
+    return time_before(doc) if timing.get("finished") else None
 
 
 def _speed_lines(doc: dict[str, Any], frames: list[dict[str, Any]]) -> list[str]:
@@ -201,7 +200,7 @@ def _speed_lines(doc: dict[str, Any], frames: list[dict[str, Any]]) -> list[str]
     lines = [f"Method time per frame (the stereo method alone; reading the frames, writing the files and the "
              f"video are not counted): median {median:.1f} ms ({1000.0 / median:.2f} frames/s), 90th percentile "
              f"{float(np.percentile(ms, 90)):.1f} ms, {_duration(sum(ms) / 1000.0)} in all."]
-    running = _running(doc.get("timing") or {})
+    running = _running(doc)
     if running is not None:
         seconds, starts = running
         took = "under 0.1 s" if seconds < 0.05 else f"{seconds:.1f} s ({len(frames) / seconds:.2f} frames/s)"
