@@ -15,8 +15,13 @@ Sources (:func:`parse_data_spec` reads them from ``--data``):
 
 Folder sources draw a random sequence (weighted by its number of clips) and a random
 start, and get the full stereo augmentation (:mod:`tcstereo_cli.train.augment`).
-Sequences shorter than ``T`` are left out, with a note (:attr:`ClipSource.notes`); a
-source left without any is refused.
+Sequences shorter than ``T`` are left out, with a note (:attr:`ClipSource.notes`), and so
+are folders of our layout that hold some of ``left/ right/ disp/ calib.json`` but not all
+(the note names what the first lacks; ``disp/`` alone, as a ``tcstereo run`` folder holds it,
+is no part of a sequence); a source left without any is refused, naming them. A
+TartanAir trajectory without one of its files (``pose_left.txt`` included) is refused. A
+sequence whose ``calib.json`` looks wrong (a baseline over 5 m, ...) gets a note of its own
+(:func:`tcstereo_cli.calibration_fit.calibration_warnings`, as ``run`` and ``eval`` warn).
 
 The crop: ``synth`` renders its clips at the crop size; every source of stored frames
 (``pool``, our layout, TartanAir) is refused when it starts if its frames are smaller
@@ -41,12 +46,14 @@ below it (:data:`VALIDATION_SEED_BASE`), so they are never trained on.
 from __future__ import annotations
 
 import math
+import os
 import re
 import struct
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -56,6 +63,9 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.poses import read_tartanair_poses
 from tcstereo_cli.train.augment import AugmentConfig, augment_clip
 from tcstereo_cli.wording import inflect, plural
+
+if TYPE_CHECKING:
+    from tcstereo_cli.geometry.camera import StereoCalibration
 
 __all__ = [
     "SIZE_MULTIPLE",
@@ -388,6 +398,7 @@ class _Sequence:
     depth: bool  # files hold depth (TartanAir), not disparity
     size: tuple[int, int] | None = None  # (H, W) of every frame; None: that of the clip's first left image
     numbers: list[int] | None = None  # frame numbers of the file names (TartanAir), quoted in errors
+    notes: tuple[str, ...] = ()  # what a user should know about it (its calibration), said if it is kept
 
     def frame(self, i: int) -> str:
         """How errors name frame ``i``: its file-name number (``000012``) where known, else ``i``."""
@@ -414,23 +425,43 @@ class _FolderSource(ClipSource):
 
     Sequences shorter than ``frames`` are left out, with a note; the frames of those kept
     must be at least ``augment.crop`` (:func:`check_crop_fits`, on the first left image; the
-    hint of a refusal fits every sequence kept).
+    hint of a refusal fits every sequence kept). The notes of the sequences kept
+    (:attr:`_Sequence.notes`) are the source's too, after those of what was left out.
+
+    Args:
+        partial: the folders of our layout left out for holding only part of a sequence, with
+            the parts each lacks (:func:`_partial_folders`), said in the first note or in the refusal.
 
     Raises:
         InputError: no sequence of ``frames`` frames; :class:`CropDoesNotFit`: a sequence
             smaller than the crop.
     """
 
-    def __init__(self, name: str, sequences: list[_Sequence], frames: int, augment: AugmentConfig) -> None:
+    def __init__(
+        self,
+        name: str,
+        sequences: list[_Sequence],
+        frames: int,
+        augment: AugmentConfig,
+        partial: Sequence[tuple[Path, tuple[str, ...]]] = (),
+    ) -> None:
         self.name = name
         self.frames = frames
         self.augment = augment
         self.sequences = [s for s in sequences if len(s.left) >= frames]
         if not self.sequences:
             longest = max(sequences, key=lambda s: len(s.left))
+            also = f"; besides, {_partial_phrase(partial)}" if partial else ""
             raise InputError(f"{name}: no sequence has at least {frames} frames (--frames); the longest of its "
-                             f"{len(sequences)}, {longest.folder}, has {len(longest.left)}")
-        self.notes = _short_sequence_notes(name, sequences, frames)
+                             f"{len(sequences)}, {longest.folder}, has {len(longest.left)}{also}")
+        partial_note = (
+            (f"{name}: {len(partial)} of {plural(len(partial) + len(sequences), 'folder')} with part of a sequence "
+             f"({' '.join(_OUR_PARTS)}) {inflect(len(partial), 'lacks', 'lack')} the rest and "
+             f"{inflect(len(partial), 'is', 'are')} left out, the first {_lacking(*partial[0])}",)
+            if partial else ()
+        )
+        self.notes = (*partial_note, *_short_sequence_notes(name, sequences, frames),
+                      *(note for seq in self.sequences for note in seq.notes))
         if augment.spatial and augment.crop is not None:
             sizes = [seq.size or _image_size(seq.left[0]) for seq in self.sequences]
             self.frame_sizes = tuple(dict.fromkeys(sizes))
@@ -499,18 +530,83 @@ def _read_depth_as_disparity(path: Path, K: np.ndarray, baseline_m: float) -> np
     """Disparity ``[H, W]`` float32 from a depth ``.npy`` (metres); invalid depth -> 0."""
     from tcstereo_cli.geometry.camera import StereoCalibration, disparity_from_depth
 
-    try:
-        depth = np.load(path, allow_pickle=False).astype(np.float64)
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: cannot read depth .npy ({err})") from None
+    depth = _read_depth(path).astype(np.float64)
     if depth.ndim != 2:
         raise InputError(f"{path}: depth must be [H, W], got shape {list(depth.shape)}")
     calib = StereoCalibration(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(baseline_m))
     return disparity_from_depth(depth, calib)
 
 
+#: the parts of a sequence folder in our layout (a name ending in ``/`` is a folder)
+_OUR_PARTS = ("left/", "right/", "disp/", "calib.json")
+#: ... and of a TartanAir trajectory folder
+_TARTANAIR_PARTS = ("image_left/", "image_right/", "depth_left/", "pose_left.txt")
+
+
 def _is_our_sequence(d: Path) -> bool:
-    return (d / "left").is_dir() and (d / "right").is_dir() and (d / "disp").is_dir() and (d / "calib.json").is_file()
+    return all((d / part).is_dir() if part.endswith("/") else (d / part).is_file() for part in _OUR_PARTS)
+
+
+def _folders_holding(root: Path, parts: Sequence[str]) -> dict[Path, tuple[str, ...]]:
+    """``{folder: the parts it holds, in the order of parts}`` of ``root`` and every folder below
+    it that holds at least one of ``parts`` (names; one ending in ``/`` is a folder, a link to one
+    included), in sorted order. Links to folders are not descended into, as ``Path.rglob`` does not."""
+    found: dict[Path, tuple[str, ...]] = {}
+    for top, dirs, files in os.walk(root):
+        names = {f"{d}/" for d in dirs} | set(files)
+        held = tuple(part for part in parts if part in names)
+        if held:
+            found[Path(top)] = held
+    return dict(sorted(found.items()))
+
+
+#: what a folder of ``tcstereo run`` holds of :data:`_OUR_PARTS` (beside its run.json): alone it is no
+#: part of a sequence
+_RUN_OUTPUT_PARTS = ("disp/",)
+
+
+def _partial_folders(
+    root: Path, parts: Sequence[str], not_alone: Sequence[str] = ()
+) -> tuple[list[Path], list[tuple[Path, tuple[str, ...]]]]:
+    """The folders of ``root`` (itself or below it) that hold all of ``parts``, and those that hold
+    some but not all, each with the parts it lacks (:func:`_folders_holding`); a folder holding
+    only parts of ``not_alone`` is neither."""
+    whole, partial = [], []
+    for d, held in _folders_holding(root, parts).items():
+        if len(held) == len(parts):
+            whole.append(d)
+        elif not set(held) <= set(not_alone):
+            partial.append((d, tuple(p for p in parts if p not in held)))
+    return whole, partial
+
+
+def _lacking(folder: Path, lacks: Sequence[str]) -> str:
+    """``DIR (no calib.json)``, ``DIR (no right/ or calib.json)``: a folder of :func:`_partial_folders`."""
+    return f"{folder} ({_no(lacks)})"
+
+
+def _no(lacks: Sequence[str]) -> str:
+    """``no calib.json``, ``no right/ or calib.json``, ``no left/, right/ or disp/``."""
+    return f"no {lacks[0] if len(lacks) == 1 else ', '.join(lacks[:-1]) + ' or ' + lacks[-1]}"
+
+
+def _partial_phrase(partial: Sequence[tuple[Path, tuple[str, ...]]]) -> str:
+    """``DIR holds part of a sequence (no calib.json)`` for one folder of :func:`_partial_folders`,
+    ``2 folders hold part of a sequence, the first DIR (no right/ or calib.json)`` for more."""
+    d, lacks = partial[0]
+    if len(partial) == 1:
+        return f"{d} holds part of a sequence ({_no(lacks)})"
+    return f"{len(partial)} folders hold part of a sequence, the first {_lacking(d, lacks)}"
+
+
+def _calibration_notes(calib_file: Path, calib: StereoCalibration, size: tuple[int, int]) -> tuple[str, ...]:
+    """The note on ``calib``, read from ``calib_file``, for frames of ``size`` ``(H, W)``: what
+    :func:`~tcstereo_cli.calibration_fit.calibration_warnings` finds wrong with it (a baseline over
+    5 m, ...), as ``run`` and ``eval`` warn it, in one line naming the file; none when nothing is."""
+    from tcstereo_cli.calibration_fit import calibration_warnings
+
+    found = calibration_warnings(calib, size)
+    return (f"{calib_file}: {'; '.join(found)}",) if found else ()
 
 
 def _read_our_sequence(d: Path) -> _Sequence:
@@ -549,23 +645,32 @@ def _read_our_sequence(d: Path) -> _Sequence:
         raise InputError(
             f"{d}: {n} left, {len(right)} right, {len(disp)} disparity files and {len(traj)} poses; they must match"
         )
+    notes = _calibration_notes(d / "calib.json", calib, _image_size(left[0])) if left else ()
     return _Sequence(
         d, left, right, disp, calib.K.astype(np.float64), float(calib.baseline_m),
-        traj.T_world_cam, depth=False,
+        traj.T_world_cam, depth=False, notes=notes,
     )
 
 
 class SequenceFolderSource(_FolderSource):
-    """Sequence folders in our layout: ``root`` itself, or every sequence folder below it."""
+    """Sequence folders in our layout: ``root`` itself, or every sequence folder below it.
+
+    A folder that holds some of ``left/ right/ disp/ calib.json`` but not all is left out, with
+    a note naming how many and the first, with what it lacks; when no whole sequence folder is
+    found, the refusal names them so. A folder holding ``disp/`` alone is what ``tcstereo run``
+    writes, and is passed over in silence. A ``calib.json`` that looks wrong gets a note of its own.
+    """
 
     def __init__(self, root: Path, frames: int, augment: AugmentConfig) -> None:
         root = Path(root)
         if not root.is_dir():
             raise InputError(f"{root}: training data folder not found")
-        dirs = [root] if _is_our_sequence(root) else sorted(p.parent for p in root.rglob("calib.json") if _is_our_sequence(p.parent))
+        dirs, partial = ([root], []) if _is_our_sequence(root) else _partial_folders(root, _OUR_PARTS,
+                                                                                     _RUN_OUTPUT_PARTS)
         if not dirs:
-            raise InputError(f"{root}: no sequence folder (left/ right/ disp/ calib.json) found")
-        super().__init__(str(root), [_read_our_sequence(d) for d in dirs], frames, augment)
+            raise InputError(f"{root}: no sequence folder ({' '.join(_OUR_PARTS)}) found"
+                             + (f"; {_partial_phrase(partial)}" if partial else ""))
+        super().__init__(str(root), [_read_our_sequence(d) for d in dirs], frames, augment, partial)
 
 
 def _numbered_files(d: Path, suffix: str) -> dict[int, Path]:
@@ -605,11 +710,29 @@ def _image_size(path: Path) -> tuple[int, int]:
 
 
 def _npy_shape(path: Path) -> tuple[int, ...]:
-    """Shape of the array in a ``.npy`` file, from its header (the data is memory-mapped, not read)."""
+    """Shape of the array in a depth ``.npy`` file, from its header (the data is memory-mapped, not
+    read); a file that cannot be mapped so is read by :func:`_read_depth`, which says why.
+
+    Raises:
+        InputError: not a ``.npy`` file of numbers (:func:`~tcstereo_cli.io.disparity.read_npy`).
+    """
     try:
         return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: cannot read depth .npy ({err})") from None
+    except (OSError, ValueError):
+        return _read_depth(path).shape
+
+
+def _read_depth(path: Path) -> np.ndarray:
+    """The depth array of a TartanAir ``.npy`` file, read as the sequence folders' disparity is
+    (:func:`~tcstereo_cli.io.disparity.read_npy`: ``PATH: not a depth array (not a NumPy .npy file)``
+    for a file of another kind).
+
+    Raises:
+        InputError: a missing or unreadable file, or one that holds no array of numbers.
+    """
+    from tcstereo_cli.io.disparity import read_npy
+
+    return read_npy(path, "depth")
 
 
 _TARTANAIR_VIEWS = (  # folder, file-name suffix, what errors call it
@@ -664,17 +787,19 @@ def _read_tartanair_trajectory(d: Path) -> _Sequence:
 
 
 class TartanAirSource(_FolderSource):
-    """Every TartanAir trajectory folder (one holding ``pose_left.txt``) below ``root``.
+    """Every TartanAir trajectory folder (one holding any of ``image_left/ image_right/
+    depth_left/ pose_left.txt``) below ``root``, ``root`` included.
 
     Disparity is ``fx·B / depth = 80 / depth``; intrinsics and baseline are the
     dataset's fixed ones (:data:`TARTANAIR_K`), which hold for 640x480 frames only, so
     frames of another size are refused, not rescaled (:func:`_read_tartanair_trajectory`
     checks each trajectory's files and first frame now, the other frames when drawn).
     Trajectories whose path contains one of ``exclude`` (default: the reference's test
-    split) are skipped.
+    split) are skipped; when they are all that is found, the refusal says so and names them.
 
     Raises:
-        InputError: ``root`` missing or without trajectories, or a malformed trajectory.
+        InputError: ``root`` missing or without trajectories, only trajectories of ``exclude``,
+            a trajectory without ``pose_left.txt`` (names the file), or a malformed trajectory.
     """
 
     def __init__(
@@ -687,16 +812,35 @@ class TartanAirSource(_FolderSource):
         root = Path(root)
         if not root.is_dir():
             raise InputError(f"{root}: TartanAir folder not found")
-        seqs = []
-        for pose_file in sorted(root.rglob("pose_left.txt")):
-            d = pose_file.parent
+        seqs, excluded = [], []
+        for d, held in _folders_holding(root, _TARTANAIR_PARTS).items():
             rel = f"/{d.resolve().as_posix().lower()}/"
             if any(f"/{k.lower().strip('/')}/" in rel for k in exclude):
+                excluded.append(d)
                 continue
+            if "pose_left.txt" not in held:  # a missing file is refused naming it, as a missing frame is
+                raise InputError(f"{d / 'pose_left.txt'}: missing (the TartanAir trajectory {d} holds "
+                                 f"{' '.join(held)}; training on it needs its poses)")
             seqs.append(_read_tartanair_trajectory(d))
+        if not seqs and excluded:
+            raise InputError(_all_excluded(root, excluded, tuple(exclude) == TARTANAIR_TEST_KEYWORDS))
         if not seqs:
-            raise InputError(f"{root}: no TartanAir trajectory (image_left/ image_right/ depth_left/ pose_left.txt) found")
+            raise InputError(f"{root}: no TartanAir trajectory ({' '.join(_TARTANAIR_PARTS)}) found")
         super().__init__(f"tartanair:{root}", seqs, frames, augment)
+
+
+def _all_excluded(root: Path, excluded: Sequence[Path], test_split: bool) -> str:
+    """The refusal of a TartanAir folder whose trajectories are all left out as ``excluded``:
+    how many, and which (up to 5, below ``root``); ``test_split``: ``exclude`` is the reference's
+    test split (:data:`TARTANAIR_TEST_KEYWORDS`)."""
+    why = (f"the reference's {len(TARTANAIR_TEST_KEYWORDS)} test trajectories, which training leaves out"
+           if test_split else "the trajectories excluded from training")
+    if len(excluded) == 1:
+        return f"{root}: no TartanAir trajectory to train on: the one found, {excluded[0]}, is one of {why}"
+    names = [d.relative_to(root).as_posix() for d in excluded[:5]]
+    more = f" and {len(excluded) - 5} more" if len(excluded) > 5 else ""
+    listed = f"{', '.join(names)}{more}" if more else f"{', '.join(names[:-1])} and {names[-1]}"
+    return f"{root}: no TartanAir trajectory to train on: the {len(excluded)} found ({listed}) are among {why}"
 
 
 def build_sources(

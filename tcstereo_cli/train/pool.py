@@ -27,11 +27,15 @@ Render a pool::
 from __future__ import annotations
 
 import argparse
+import pickle
+import re
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.synth.clips import ground_truth_valid
@@ -39,8 +43,9 @@ from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import (
     TRAIN_SEED_MIN, Batch, ClipSource, _augment_batch, _normalise_batch, check_crop_fits,
 )
+from tcstereo_cli.wording import plural
 
-__all__ = ["PoolSource", "render_pool"]
+__all__ = ["SHARD_SHAPES", "PoolSource", "load_shard", "render_pool"]
 
 
 def shard_seed(seed: int, index: int) -> int:
@@ -89,6 +94,70 @@ def render_pool(
     return paths
 
 
+#: what :meth:`PoolSource.sample` reads of a shard, with the shape each must have (``N`` clips of
+#: ``T`` frames of ``H x W``; ``valid`` is recomputed from ``disp``, ``meta`` is not read)
+SHARD_SHAPES = {
+    "left": "[N, T, 3, H, W]", "right": "[N, T, 3, H, W]", "disp": "[N, T, 1, H, W]",
+    "T_world_cam": "[N, T, 4, 4]", "K": "[N, 3, 3]", "baseline": "[N]",
+}
+
+
+def _not_a_shard(path: Path, why: str) -> InputError:
+    """``PATH: not a pool shard (why)``."""
+    return InputError(f"{path}: not a pool shard ({why})")
+
+
+def load_shard(path: Path) -> dict[str, Tensor]:
+    """The shard ``path``, memory-mapped, once it is known to be one: a ``torch.save`` zip archive
+    holding the tensors of :data:`SHARD_SHAPES` with shapes that agree.
+
+    Raises:
+        InputError: ``PATH: not a pool shard (...)`` naming what is wrong: unreadable, another
+            kind of file, cut short, holding objects other than tensors and plain values, or
+            lacking a tensor, or one of another shape.
+    """
+    try:
+        with path.open("rb") as f:
+            head = f.read(4)
+    except OSError as err:
+        raise _not_a_shard(path, f"cannot read it: {err.strerror or err}") from None
+    if head != b"PK\x03\x04":  # what torch.save writes (render_pool's shards): a zip archive
+        raise _not_a_shard(path, "not a zip archive, as torch.save writes them")
+    if not zipfile.is_zipfile(path):
+        raise _not_a_shard(path, "cut short: its zip archive has no end record; was it copied only in part?")
+    try:
+        shard = torch.load(path, weights_only=True, mmap=True)
+    except pickle.UnpicklingError:
+        raise _not_a_shard(path, "it holds objects other than tensors and plain values, or a damaged record of them") from None
+    except Exception as err:  # noqa: BLE001 - any fault of the archive's content means a bad file
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise _not_a_shard(path, f"cannot load it: {first}") from None
+    if not isinstance(shard, dict):
+        raise _not_a_shard(path, f"it holds a {type(shard).__name__}, not a dict of clips")
+    lacks = [key for key in SHARD_SHAPES if key not in shard]
+    if len(lacks) == len(SHARD_SHAPES):
+        held = ", ".join(repr(k) for k in list(shard)[:5]) + (", ..." if len(shard) > 5 else "")
+        raise _not_a_shard(path, f"its keys are {held}; a shard's are {', '.join(SHARD_SHAPES)}" if held else
+                           f"an empty dict; a shard's keys are {', '.join(SHARD_SHAPES)}")
+    if lacks:
+        raise _not_a_shard(path, f"it has no {', '.join(lacks)}; a shard holds {', '.join(SHARD_SHAPES)}")
+    for key in SHARD_SHAPES:
+        if not isinstance(shard[key], Tensor) or shard[key].dtype == torch.bool or shard[key].is_complex():
+            what = shard[key].dtype if isinstance(shard[key], Tensor) else type(shard[key]).__name__
+            raise _not_a_shard(path, f"its {key} is {what}, not a tensor of real numbers")
+    left = shard["left"]
+    if left.ndim != 5 or left.shape[2] != 3 or 0 in left.shape:
+        raise _not_a_shard(path, f"its left is {list(left.shape)}, not {SHARD_SHAPES['left']}")
+    n, t, _, h, w = left.shape
+    dims = {"N": n, "T": t, "H": h, "W": w}
+    for key, pattern in SHARD_SHAPES.items():
+        want = [dims[d] if d in dims else int(d) for d in re.findall(r"\w+", pattern)]
+        if list(shard[key].shape) != want:
+            raise _not_a_shard(path, f"its {key} is {list(shard[key].shape)}; with its left {list(left.shape)} "
+                                     f"it must be {want} ({pattern})")
+    return shard
+
+
 class PoolSource(ClipSource):
     """Random clips of ``frames`` consecutive frames from a rendered pool, augmented when drawn.
 
@@ -99,6 +168,10 @@ class PoolSource(ClipSource):
             already jittered); larger clips also get the random rescale and crop; a pool
             with smaller clips is refused (:func:`~tcstereo_cli.train.data.check_crop_fits`).
         augment: augmentation settings.
+
+    Raises:
+        InputError: no shards; a file that is no shard (:func:`load_shard`, naming it); clips
+            shorter than ``frames``. When drawn: a shard written over in place since it was loaded.
     """
 
     def __init__(
@@ -109,7 +182,9 @@ class PoolSource(ClipSource):
             raise InputError(f"{root}: no pool shards (pool-XXXX.pt); render them with python -m tcstereo_cli.train.pool")
         self.name = f"pool:{root}"
         self.frames = frames
-        self.shards = [torch.load(f, weights_only=True, mmap=True) for f in files]
+        self.files = files
+        self.shards = [load_shard(f) for f in files]
+        self._stats = [(st.st_ino, st.st_size, st.st_mtime_ns) for st in (f.stat() for f in files)]
         sizes = {(int(shard["left"].shape[-2]), int(shard["left"].shape[-1])) for shard in self.shards}
         self.frame_sizes = tuple(sorted(sizes))
         for size in self.frame_sizes:
@@ -124,6 +199,20 @@ class PoolSource(ClipSource):
     def __len__(self) -> int:
         return len(self.index)
 
+    def _check_unchanged(self, s: int) -> None:
+        """Refuse to read shard ``s`` when its file was written over in place since it was loaded:
+        its data is memory-mapped, and reading a mapped file cut short kills the process (SIGBUS).
+        A shard replaced by another file (as :func:`render_pool` writes, by renaming) or removed
+        is still read as it was loaded: the mapping keeps the file it was made of."""
+        path, (ino, size, mtime) = self.files[s], self._stats[s]
+        try:
+            st = path.stat()
+        except OSError:
+            return
+        if st.st_ino == ino and (st.st_size, st.st_mtime_ns) != (size, mtime):
+            raise InputError(f"{path}: the pool shard was written over since training started "
+                             f"({plural(size, 'byte')}, now {plural(st.st_size, 'byte')}); its clips cannot be read")
+
     def sample(self, n: int, rng: np.random.Generator) -> Batch:
         picks = rng.integers(0, len(self.index), size=n)
         clips = []
@@ -132,6 +221,7 @@ class PoolSource(ClipSource):
             shard = self.shards[s]
             t0 = int(rng.integers(0, shard["left"].shape[1] - self.frames + 1))
             window = slice(t0, t0 + self.frames)
+            self._check_unchanged(s)
             clips.append({
                 "left": shard["left"][i, window],
                 "right": shard["right"][i, window],
@@ -145,17 +235,71 @@ class PoolSource(ClipSource):
         return _augment_batch(_normalise_batch(batch), rng, self.augment)
 
 
-def _main() -> None:
-    parser = argparse.ArgumentParser(description="Render a pool of synthetic training clips.")
-    parser.add_argument("out", type=Path)
-    parser.add_argument("--shards", type=int, default=150)
-    parser.add_argument("--clips", type=int, default=4)
-    parser.add_argument("--frames", type=int, default=3)
-    parser.add_argument("--size", default="256x320", help="HxW")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    h, w = (int(v) for v in args.size.lower().split("x"))
-    render_pool(args.out, args.shards, args.clips, args.frames, (h, w), args.seed)
+#: the frame sizes the generator renders, per axis (those of ``tcstereo synth --size``)
+SIZE_RANGE = (8, 8192)
+
+
+def _size_arg(text: str) -> tuple[int, int]:
+    """``--size``: ``HxW`` (height x width, as ``tcstereo train --crop``) as ``(H, W)``."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if m is None:
+        raise argparse.ArgumentTypeError(f"expected HxW (height x width), e.g. 256x320, got {text!r}")
+    h, w = int(m.group(1)), int(m.group(2))
+    low, high = SIZE_RANGE
+    if not (low <= h <= high and low <= w <= high):
+        raise argparse.ArgumentTypeError(f"height and width must be in {low}..{high}, got {h}x{w} (HxW)")
+    return h, w
+
+
+def _count_arg(text: str) -> int:
+    """A count of at least 1 (``--shards``, ``--clips``, ``--frames``)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
+    return n
+
+
+def _seed_arg(text: str) -> int:
+    """``--seed``: a whole number of at least 0 (a negative one would reach the validation seeds)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {n}")
+    return n
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The options of ``python -m tcstereo_cli.train.pool``; a bad value is one line of its usage
+    error (exit status 2)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m tcstereo_cli.train.pool",
+        description="Render a pool of synthetic training clips (pool-XXXX.pt shards; shards already there are "
+                    "kept), for tcstereo train --data pool:OUT.",
+    )
+    parser.add_argument("out", type=Path, help="the pool folder (made if missing)")
+    parser.add_argument("--shards", type=_count_arg, default=150, metavar="N",
+                        help="number of shards (default: %(default)s)")
+    parser.add_argument("--clips", type=_count_arg, default=4, metavar="N",
+                        help="clips per shard (default: %(default)s)")
+    parser.add_argument("--frames", type=_count_arg, default=3, metavar="T",
+                        help="frames per clip (default: %(default)s)")
+    parser.add_argument("--size", type=_size_arg, default=(256, 320), metavar="HxW",
+                        help="frame size, height x width as tcstereo train --crop takes it (tcstereo synth --size "
+                             f"is width x height), each in {SIZE_RANGE[0]}..{SIZE_RANGE[1]} (default: 256x320)")
+    parser.add_argument("--seed", type=_seed_arg, default=0,
+                        help="pool seed: shard k is rendered from generator seed 2**31 + seed * 100000 + k "
+                             "(default: %(default)s)")
+    return parser
+
+
+def _main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_args(argv)
+    render_pool(args.out, args.shards, args.clips, args.frames, args.size, args.seed)
 
 
 if __name__ == "__main__":
