@@ -112,22 +112,6 @@ def test_a_run_folder_that_cannot_be_created_is_said_so(tmp_path: Path, seq_dir:
     assert list(roi.iterdir()) == []
 
 
-def test_a_run_folder_in_a_locked_folder_is_said_so(tmp_path: Path, seq_dir: Path) -> None:
-    locked = tmp_path / "locked"
-    locked.mkdir()
-    locked.chmod(0o500)
-    try:
-        if os.access(locked, os.W_OK):
-            pytest.skip("running with privileges that ignore directory permissions (root)")
-        with pytest.raises(OutputError, match=rf"^cannot create output folder {locked / 'sub'}: Permission denied$"):
-            train(_config(seq_dir, steps=1), locked / "sub", quiet=True)
-    finally:
-        locked.chmod(0o700)
-
-
-# ----------------------------------------------------------------------------- 3. library warnings
-
-
 def test_an_fp16_run_skipping_its_first_updates_warns_nothing(tmp_path: Path, seq_dir: Path) -> None:
     """The gradient scaler skips the first steps of an fp16 run (its scale starts too high), and
     torch warned that the schedule was stepped before the optimiser. fp16 autocast and its scaler

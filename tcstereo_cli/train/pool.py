@@ -30,6 +30,7 @@ import argparse
 import pickle
 import re
 import zipfile
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -251,26 +252,19 @@ def _size_arg(text: str) -> tuple[int, int]:
     return h, w
 
 
-def _count_arg(text: str) -> int:
-    """A count of at least 1 (``--shards``, ``--clips``, ``--frames``)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
-    return n
+def _whole_arg(minimum: int) -> Callable[[str], int]:
+    """The argparse type of a whole number of at least ``minimum``: 1 for a count (``--shards``,
+    ``--clips``, ``--frames``), 0 for ``--seed`` (a negative one would reach the validation seeds)."""
+    def whole(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if n < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {n}")
+        return n
 
-
-def _seed_arg(text: str) -> int:
-    """``--seed``: a whole number of at least 0 (a negative one would reach the validation seeds)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be at least 0, got {n}")
-    return n
+    return whole
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -282,16 +276,16 @@ def _parser() -> argparse.ArgumentParser:
                     "kept), for tcstereo train --data pool:OUT.",
     )
     parser.add_argument("out", type=Path, help="the pool folder (made if missing)")
-    parser.add_argument("--shards", type=_count_arg, default=150, metavar="N",
+    parser.add_argument("--shards", type=_whole_arg(1), default=150, metavar="N",
                         help="number of shards (default: %(default)s)")
-    parser.add_argument("--clips", type=_count_arg, default=4, metavar="N",
+    parser.add_argument("--clips", type=_whole_arg(1), default=4, metavar="N",
                         help="clips per shard (default: %(default)s)")
-    parser.add_argument("--frames", type=_count_arg, default=3, metavar="T",
+    parser.add_argument("--frames", type=_whole_arg(1), default=3, metavar="T",
                         help="frames per clip (default: %(default)s)")
     parser.add_argument("--size", type=_size_arg, default=(256, 320), metavar="HxW",
                         help="frame size, height x width as tcstereo train --crop takes it (tcstereo synth --size "
                              f"is width x height), each in {SIZE_RANGE[0]}..{SIZE_RANGE[1]} (default: 256x320)")
-    parser.add_argument("--seed", type=_seed_arg, default=0,
+    parser.add_argument("--seed", type=_whole_arg(0), default=0,
                         help="pool seed: shard k is rendered from generator seed 2**31 + seed * 100000 + k "
                              "(default: %(default)s)")
     return parser
