@@ -186,7 +186,7 @@ from tcstereo_cli.io.disparity import (
 )
 from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import (
-    FrameSource, SampleRange, holds_both_views, mixed_pair_warnings, open_stereo, rectified_source,
+    FrameSource, MixedPairs, SampleRange, holds_both_views, iter_pairs, open_stereo, rectified_source,
 )
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory
@@ -1110,6 +1110,7 @@ def run_sequence(
         points = ResumePointSaves(config.out_dir / RESUME_POINT) if replay_all and _saves_its_state(method) else None
         settings_digest = settings_sha256(settings)
         mark: FrameMark | None = None  # what the loop carried after the last frame it finished
+        mixed = MixedPairs(*raw_views)  # the pairs of a grey and a colour frame read as two grey ones
         written: list[int] = []
         replayed = 0
         pose_files: tuple[Path, Path] | None = None
@@ -1133,8 +1134,8 @@ def run_sequence(
                     after = restored.point.position + 1
                     first = indices[after] if after < len(indices) else stop
                 to_replay = sum(1 for k in per_frame if k >= first) if replay_all else 0
-                pairs = zip(left.iter_frames(first, stop, config.stride), right.iter_frames(first, stop, config.stride))
-                for position, ((i, img_l), (_, img_r)) in enumerate(pairs, (first - indices[0]) // config.stride):
+                pairs = iter_pairs(left, right, first, stop, config.stride, mixed)  # each pair matched alike
+                for position, (i, img_l, img_r) in enumerate(pairs, (first - indices[0]) // config.stride):
                     if not replay_all and i in per_frame:
                         continue
                     views = (img_l, img_r)
@@ -1264,7 +1265,7 @@ def run_sequence(
                 doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
                                "colormap": config.colormap or "turbo"}
             after = sample_warnings(samples, after=True)
-            after += mixed_pair_warnings(raw_views[0])  # pairs of a grey and a colour frame the first one did not show
+            after += mixed.warnings()  # pairs of a grey and a colour frame the first one did not show
             clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
             after += [clipped] if clipped is not None else []
             if online is not None:

@@ -1,6 +1,6 @@
 """A grey frame beside a colour one is decided per pair, not from the first frame alone: every pair
 of frames is matched alike (two colour or two grey frames), however the frames of each view are stored,
-through :func:`~tcstereo_cli.io.frames.open_stereo` (the Python API) as through ``tcstereo run``, with
+through :func:`~tcstereo_cli.io.frames.iter_pairs` (the Python API) as through ``tcstereo run``, with
 one warning on the pairs the first frame used did not show."""
 
 from __future__ import annotations
@@ -15,15 +15,9 @@ import pytest
 from PIL import Image
 
 from tcstereo_cli.io import frames as frames_module
-from tcstereo_cli.io.frames import _stored_channels, open_stereo
+from tcstereo_cli.io.frames import open_stereo
 from tcstereo_cli.io.calib import read_calibration
 from tcstereo_cli.pipeline import RunConfig, run_sequence
-
-
-def mixed_pair_warnings(view) -> list[str]:
-    """:func:`~tcstereo_cli.io.frames.mixed_pair_warnings` (looked up when called: the checks before it
-    say what the frames were before it was)."""
-    return frames_module.mixed_pair_warnings(view)
 
 
 def _luma(rgb: np.ndarray) -> np.ndarray:
@@ -50,9 +44,16 @@ def _copy(seq, root: Path, suffix: str = ".png") -> dict[str, Path]:
     return views
 
 
-def _pairs(left, right) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The frames of both views as the README's Python API reads them: the two iterators in step."""
-    return [(a, b) for (_, a), (_, b) in zip(left.iter_frames(), right.iter_frames())]
+def _pairs(left, right, mixed=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The frames of both views as the README's Python API reads them (:func:`iter_pairs`)."""
+    return [(a, b) for _, a, b in frames_module.iter_pairs(left, right, mixed=mixed)]
+
+
+def _mixed_warnings(left, right) -> list[str]:
+    """The warning on the mixed pairs, once every pair was read."""
+    mixed = frames_module.MixedPairs(left, right)
+    _pairs(left, right, mixed)
+    return mixed.warnings()
 
 
 def test_a_first_frame_stored_grey_does_not_leave_the_later_colour_pairs_mixed(stereo_sequence, tmp_path):
@@ -62,16 +63,18 @@ def test_a_first_frame_stored_grey_does_not_leave_the_later_colour_pairs_mixed(s
     _store_grey(views["left"] / "000000.png")
     left, right = open_stereo(views["left"], views["right"])
     assert any("both views are read as grey, the right one's luma" in w for w in right.warnings)
-    pairs = _pairs(left, right)
+    mixed = frames_module.MixedPairs(left, right)
+    pairs = _pairs(left, right, mixed)
     assert len(pairs) == 4 and all(_grey(a) and _grey(b) for a, b in pairs)
     colour = cv2.cvtColor(cv2.imread(str(views["left"] / "000002.png")), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(pairs[2][0], _luma(colour))  # the colour frame's own luma
-    (said,) = mixed_pair_warnings(left)
+    (said,) = mixed.warnings()
     assert said.startswith(f"3 pairs of frames of left {views['left']} and right {views['right']} mix a colour "
                            "frame with a grey one, which the first frame used does not show: the first is frame 1, "
                            f"{views['left'] / '000001.png'} (colour) beside {views['right'] / '000001.png'} "
                            "(read as grey); the left frame of each is read as its luma")
-    assert mixed_pair_warnings(right) == [said]  # either view says it, once
+    _pairs(left, right, mixed)  # read again (a replay): each pair counted once
+    assert mixed.warnings() == [said]
 
 
 def test_one_frame_stored_grey_inside_a_colour_view_has_its_partner_read_as_luma(stereo_sequence, tmp_path):
@@ -86,8 +89,7 @@ def test_one_frame_stored_grey_inside_a_colour_view_has_its_partner_read_as_luma
         assert _grey(a) == _grey(b) == (k == 2), k
     stored = cv2.cvtColor(cv2.imread(str(views["right"] / "000002.png")), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(pairs[2][1], _luma(stored))
-    _pairs(left, right)  # read again (as the preview video reads the left frames): still one pair
-    assert mixed_pair_warnings(left) == [
+    assert _mixed_warnings(left, right) == [
         f"1 pair of frames of left {views['left']} and right {views['right']} mixes a colour frame with a grey one, "
         f"which the first frame used does not show: the first is frame 2, {views['right'] / '000002.png'} (colour) "
         f"beside {views['left'] / '000002.png'} (grey); the right frame of it is read as its luma in all three "
@@ -135,25 +137,14 @@ def test_a_colour_file_of_a_grey_scene_is_a_colour_frame(stereo_sequence, tmp_pa
     left, right = open_stereo(views["left"], views["right"])
     pairs = _pairs(left, right)
     assert _grey(pairs[1][0]) and not _grey(pairs[1][1])
-    assert mixed_pair_warnings(left) == []
-
-
-def test_the_halves_of_one_frame_and_videos_are_read_as_they_were(stereo_sequence, tmp_path):
-    """Views cut from one frame are stored alike: they are not read as a pair of two sources."""
-    both = tmp_path / "sbs"
-    both.mkdir()
-    for f in sorted(stereo_sequence.left.glob("*.png")):
-        pair = [cv2.imread(str(f)), cv2.imread(str(stereo_sequence.right / f.name))]
-        assert cv2.imwrite(str(both / f.name), np.hstack(pair))
-    left, right = open_stereo(both, layout="sbs")
-    assert getattr(left, "pairing", None) is None and getattr(right, "pairing", None) is None
+    assert _mixed_warnings(left, right) == []
 
 
 @pytest.mark.parametrize("kind", ["tif", "jpg", "palette"])
 def test_each_frame_of_a_pair_is_decoded_once(stereo_sequence, tmp_path, monkeypatch, kind):
-    """The other view's frame is known grey or colour before this view yields its own: from the file's
-    header where it says (a JPEG's, a TIFF's), else by decoding it early, kept for its view to yield (a
-    palette PNG, whose header does not say how OpenCV decodes it): in step, each file is decoded once."""
+    """Which frame of a pair is grey is read off the two frames as they are decoded, nothing more:
+    in step, each file is decoded once, whatever its format (a palette PNG's header does not say how
+    OpenCV decodes it)."""
     suffix = ".png" if kind == "palette" else f".{kind}"
     views = _copy(stereo_sequence, tmp_path, suffix)
     if kind == "palette":
@@ -173,41 +164,6 @@ def test_each_frame_of_a_pair_is_decoded_once(stereo_sequence, tmp_path, monkeyp
     pairs = _pairs(left, right)
     assert _grey(pairs[2][0]) and _grey(pairs[2][1]) and not _grey(pairs[1][1])
     assert sorted(decoded) == sorted(f"{view}/{k:06d}{suffix}" for k in range(4) for view in ("left", "right"))
-    if kind == "palette":
-        stored = cv2.cvtColor(cv2.imread(str(views["right"] / "000001.png")), cv2.COLOR_BGR2RGB)
-        np.testing.assert_array_equal(pairs[1][1], stored)  # the frame decoded ahead is the one yielded
-
-
-def test_a_header_says_the_channels_that_decoding_gives(tmp_path):
-    """The channels read off a header (a PNG's colour type, the mode Pillow reads off others) are those
-    OpenCV decodes; a header that does not say beyond doubt (a palette, grey with alpha, bilevel) says
-    nothing, and the frame is decoded to know."""
-    rng = np.random.default_rng(3)
-    rgb = rng.integers(0, 256, (8, 8, 3), dtype=np.uint8)
-    grey = rgb[..., 0]
-    unsure = ("LA.png", "P.png", "LA.tif", "P.tif", "1.tif", "P.bmp")
-    images = {"L.png": Image.fromarray(grey), "RGB.png": Image.fromarray(rgb),
-              "RGBA.png": Image.fromarray(np.dstack([rgb, grey])),
-              "I16.png": Image.fromarray(grey.astype(np.uint16) * 200), "L.jpg": Image.fromarray(grey),
-              "RGB.jpg": Image.fromarray(rgb), "CMYK.jpg": Image.fromarray(rgb).convert("CMYK"),
-              "L.tif": Image.fromarray(grey), "I16.tif": Image.fromarray(grey.astype(np.uint16) * 200),
-              "RGB.tif": Image.fromarray(rgb), "RGBA.tif": Image.fromarray(np.dstack([rgb, grey])),
-              "L.bmp": Image.fromarray(grey), "RGB.bmp": Image.fromarray(rgb), "L.pgm": Image.fromarray(grey),
-              "RGB.ppm": Image.fromarray(rgb), "RGB.webp": Image.fromarray(rgb),
-              **{name: Image.fromarray(rgb).convert("P") for name in ("P.png", "P.tif", "P.bmp")},
-              **{name: Image.fromarray(np.dstack([grey, grey]), "LA") for name in ("LA.png", "LA.tif")},
-              "1.tif": Image.fromarray(grey).convert("1")}
-    for name, img in images.items():
-        img.save(tmp_path / name)
-        said = frames_module._header_channels(tmp_path / name)
-        decoded = _stored_channels(cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED))
-        assert said in (None, decoded), name
-        assert (said is None) == (name in unsure), name
-    assert cv2.imwrite(str(tmp_path / "RGB16.tif"), (rgb.astype(np.uint16) * 200))  # as cameras write them
-    assert frames_module._header_channels(tmp_path / "RGB16.tif") == 3
-    (tmp_path / "short.png").write_bytes(b"\x89PNG\r\n")
-    assert frames_module._header_channels(tmp_path / "short.png") is None
-    assert frames_module._header_channels(tmp_path / "none.png") is None
 
 
 def test_a_grey_camera_throughout_keeps_its_one_warning(stereo_sequence, tmp_path):
@@ -218,4 +174,4 @@ def test_a_grey_camera_throughout_keeps_its_one_warning(stereo_sequence, tmp_pat
     shutil.rmtree(views["right"])
     left, right = open_stereo(views["left"], stereo_sequence.right)
     assert all(_grey(a) and _grey(b) for a, b in _pairs(left, right))
-    assert len(right.warnings) == 1 and mixed_pair_warnings(left) == []
+    assert len(right.warnings) == 1 and _mixed_warnings(left, right) == []

@@ -20,8 +20,8 @@ also gives the size every frame must have, and a JPEG's EXIF orientation. When o
 grey and the other colour there, the colour one is read as grey (:class:`GreySource`), as matching a
 grey view against a colour one degrades the disparity; and any later pair of frames that still mixes
 a grey frame with a colour one (a frame stored otherwise than its view's first) has its colour frame
-read as its luma, pair by pair (:class:`_ChannelPairing`: what each file stores decides, as its header
-or its decoding says, so a colour camera's frame of a grey scene stays a colour frame).
+read as its luma, pair by pair, by :func:`iter_pairs` (what each file stores decides, as its decoding
+says, so a colour camera's frame of a grey scene stays a colour frame).
 
 Image folders (and glob matches) are ordered by natural sort (``2.png`` before
 ``10.png``); hidden files (names starting with ``.``) are skipped, other files that are not
@@ -81,6 +81,7 @@ __all__ = [
     "AUTO_BIT_DEPTHS",
     "BIT_DEPTHS",
     "MappedSource",
+    "MixedPairs",
     "SampleRange",
     "SubsetSource",
     "VideoFileSource",
@@ -88,7 +89,7 @@ __all__ = [
     "dropped_frames",
     "holds_both_views",
     "is_asl_folder",
-    "mixed_pair_warnings",
+    "iter_pairs",
     "open_frames",
     "open_stereo",
     "pair_by_number",
@@ -399,42 +400,6 @@ def _stored_channels(img: np.ndarray) -> int:
     return 1 if img.ndim == 2 or img.shape[2] <= 2 else 3
 
 
-#: PNG colour types whose channels OpenCV decodes alike whatever its version: grey (0) to one channel,
-#: RGB (2) and RGBA (6) to three and four; a palette (3) and grey with alpha (4) it decodes to colour
-_PNG_CHANNELS = {0: 1, 2: 3, 6: 3}
-#: the modes Pillow reads off other headers (a JPEG's, a TIFF's, a BMP's, a WebP's, a PGM's) whose channels
-#: OpenCV decodes alike: one grey sample of 8 or 16 bits, or colour with or without alpha; not a palette,
-#: grey with alpha, bilevel or 32-bit samples, which it decodes otherwise from format to format
-_PILLOW_CHANNELS = {"L": 1, "I;16": 1, "I;16B": 1, "I;16L": 1, "RGB": 3, "RGBA": 3, "YCbCr": 3, "CMYK": 3}
-
-
-def _header_channels(path: Path) -> int | None:
-    """What :func:`_stored_channels` gives for image file ``path``, from its header alone (a few bytes
-    read, nothing decoded), for the headers that say it beyond doubt: a PNG of colour type grey, RGB or
-    RGBA (:data:`_PNG_CHANNELS`), another file of a mode of :data:`_PILLOW_CHANNELS` (a JPEG of one
-    component or three, a TIFF, BMP or PGM of grey or colour samples); None for other files (the frame
-    is decoded to know), or one that cannot be read (its decoding says why)."""
-    import warnings
-
-    try:
-        with open(path, "rb") as f:
-            head = f.read(26)
-    except OSError:
-        return None
-    if head[:8] == b"\x89PNG\r\n\x1a\n":
-        return _PNG_CHANNELS.get(head[25]) if head[12:16] == b"IHDR" and len(head) == 26 else None
-    from PIL import Image
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # a large image (DecompressionBombWarning): only its header is read
-            with Image.open(path) as img:
-                mode = img.mode
-    except Exception:  # noqa: BLE001 - a file Pillow cannot read: its decoding decides
-        return None
-    return _PILLOW_CHANNELS.get(mode)
-
-
 class FrameSource(ABC):
     """A finite sequence of RGB frames, read lazily.
 
@@ -449,11 +414,6 @@ class FrameSource(ABC):
     path: Path
     samples: SampleRange | None = None
     first: int = 0
-    #: the pair of views this one is read in (:func:`open_stereo`), which reads the colour frame of a
-    #: pair whose other frame is grey as its luma; None for a source read alone
-    pairing: _ChannelPairing | None = None
-    #: its view in :attr:`pairing`: ``"left"`` or ``"right"``
-    pair_side: str = ""
 
     @abstractmethod
     def __len__(self) -> int:
@@ -480,8 +440,7 @@ class FrameSource(ABC):
     def iter_frames(self, start: int = 0, stop: int | None = None, stride: int = 1) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(i, frame)`` for ``i`` in ``range(start, min(stop, len), stride)``.
 
-        ``frame`` is ``[H, W, 3]`` uint8 RGB; for a view :func:`open_stereo` paired (:attr:`pairing`), a
-        colour frame whose partner in the other view is grey is its luma in all three channels.
+        ``frame`` is ``[H, W, 3]`` uint8 RGB (both views of a pair, in step: :func:`iter_pairs`).
 
         Raises:
             ValueError: negative ``start`` or non-positive ``stride``.
@@ -491,8 +450,7 @@ class FrameSource(ABC):
             raise ValueError(f"iter_frames: need start >= 0 and stride >= 1, got start={start}, stride={stride}")
         n = len(self)
         stop = n if stop is None else min(stop, n)
-        frames = self._frames(start, stop, stride)
-        return frames if self.pairing is None else self.pairing.frames(self.pair_side, frames)
+        return self._frames(start, stop, stride)
 
     @property
     def announced_frames(self) -> int | None:
@@ -520,9 +478,10 @@ class FrameSource(ABC):
 
     def frame_channels(self, i: int) -> int | None:
         """Colour channels of frame ``i`` as stored (or as read, for a view read as grey), alpha not
-        counted: 1 (grey) or 3 (colour); None when not known. Those of the first frame used
-        (:meth:`stored_channels`) for sources whose frames are all stored alike (a video's pixel format,
-        a bag topic's first message); an image sequence says each file's (:meth:`ImageFilesSource.frame_channels`)."""
+        counted, once it was read: 1 (grey) or 3 (colour); None when not known. Those of the first frame
+        used (:meth:`stored_channels`) for sources whose frames are all stored alike (a video's pixel
+        format, a bag topic's first message); an image sequence says each file's
+        (:meth:`ImageFilesSource.frame_channels`)."""
         return self.stored_channels()
 
     @property
@@ -721,8 +680,6 @@ class ImageFilesSource(_StoredFrames):
         self._orientation: tuple[int, int] | None = None  # (frame, its EXIF Orientation)
         self._numbers: list[int] | None | int = -1
         self._channels: dict[int, int] = {}  # the stored channels of the frames decoded last, by index
-        # a frame decoded before the stream came to it (:meth:`frame_channels`): (index, range, RGB)
-        self._held: tuple[int, SampleRange | None, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self.files)
@@ -751,20 +708,9 @@ class ImageFilesSource(_StoredFrames):
         return self._reference().channels
 
     def frame_channels(self, i: int) -> int | None:
-        """The channels of frame ``i``'s file as :func:`_stored_channels` gives them when it is decoded:
-        known once it was decoded (the last :data:`_CHANNELS_KEPT` frames), else from its header where
-        that says (:func:`_header_channels`: a PNG, a JPEG), else by decoding it, the frame then kept
-        for the stream to yield when it comes to it (the other view of a pair asks before this one
-        reads the frame: it is decoded once)."""
-        if i in self._channels:
-            return self._channels[i]
-        found = _header_channels(self.files[i])
-        if found is not None:
-            return found
-        with _opencv_errors_only():
-            frame = self._read(i)
-        self._held = (i, self.samples, frame)
-        return self._channels[i]
+        """The channels of frame ``i``'s file as :func:`_stored_channels` gave them when it was decoded
+        (one of the last :data:`_CHANNELS_KEPT` frames); None for a frame not read."""
+        return self._channels.get(i)
 
     def _read(self, i: int) -> np.ndarray:
         """Frame ``i`` decoded (:func:`read_rgb`, its size checked against the first frame used's), its
@@ -825,12 +771,7 @@ class ImageFilesSource(_StoredFrames):
     def _frames(self, start: int, stop: int, stride: int) -> Iterator[tuple[int, np.ndarray]]:
         with _opencv_errors_only():  # once for the stream, not per image (OpenCV's level is process-wide)
             for i in range(start, stop, stride):
-                held = self._held
-                if held is not None and held[0] == i and held[1] is self.samples:  # decoded ahead, once
-                    self._held = None
-                    yield i, held[2]
-                else:
-                    yield i, self._read(i)
+                yield i, self._read(i)
 
 
 #: a frame more than this many usual intervals after the one before follows a gap in the times
@@ -1137,48 +1078,26 @@ class GreySource(MappedSource):
         return 1
 
 
-class _ChannelPairing:
-    """Which frame of each pair of two views is read as its luma (:func:`_luma`, as :class:`GreySource`
-    reads a view): the colour one of a pair whose other frame is grey (stored grey, or read as grey:
-    :meth:`FrameSource.frame_channels`), decided per pair as the views are read
-    (:meth:`FrameSource.iter_frames` of views it pairs, :func:`open_stereo`), so that every pair is
-    matched alike, as two colour or two grey frames. The first frame used has already decided which
-    view, if either, is read as grey (:func:`_same_channels`, with its warning); the pairs that mix a
-    grey frame with a colour one all the same (a camera that stored one frame grey, one that stored
-    its first frame grey and the others in colour) are counted, each once however often it is read,
-    for one warning after (:meth:`warnings`).
+class MixedPairs:
+    """The pairs of two views whose colour frame :func:`iter_pairs` read as its luma beside a grey one,
+    which the first frame used did not show (a camera that stored one frame grey, one that stored its
+    first frame grey and the others in colour: :func:`_same_channels` decided from the first alone),
+    each counted once however often it is read, for one warning after (:meth:`warnings`).
 
     Args:
-        left, right: the two views, paired, as :func:`_same_channels` gives them.
+        left, right: the two views read.
     """
 
     def __init__(self, left: FrameSource, right: FrameSource) -> None:
         self.left, self.right = left, right
-        self._last: tuple[int, str | None] | None = None  # the pair asked last (both views ask in turn)
         self._read: dict[str, set[int]] = {}  # by view, the frames read as luma
         self._first: tuple[int, str] | None = None  # the first of them, and its view
 
-    def luma_side(self, i: int) -> str | None:
-        """The view (``"left"``, ``"right"``) whose frame of pair ``i`` is read as its luma: the colour
-        one beside a grey one; None when both are read as they are (alike, or their channels not known)."""
-        if self._last is not None and self._last[0] == i:
-            return self._last[1]
-        channels = (self.left.frame_channels(i), self.right.frame_channels(i))
-        side = None if None in channels or channels[0] == channels[1] else "left" if channels[0] == 3 else "right"
-        self._last = (i, side)
-        if side is not None:
-            self._read.setdefault(side, set()).add(i)
-            if self._first is None or i < self._first[0]:
-                self._first = (i, side)
-        return side
-
-    def frames(self, side: str, frames: Iterator[tuple[int, np.ndarray]]) -> Iterator[tuple[int, np.ndarray]]:
-        """The frames of the view ``side`` (as its source yields them), read as luma where :meth:`luma_side` says."""
-        try:
-            for i, frame in frames:
-                yield i, _luma(frame) if self.luma_side(i) == side else frame
-        finally:
-            frames.close()  # type: ignore[attr-defined]
+    def add(self, i: int, side: str) -> None:
+        """Frame ``i`` of view ``side`` (``"left"``, ``"right"``) was read as its luma."""
+        self._read.setdefault(side, set()).add(i)
+        if self._first is None or i < self._first[0]:
+            self._first = (i, side)
 
     def warnings(self) -> list[str]:
         """One warning on the pairs read whose colour frame was read as its luma, with how many of
@@ -1202,14 +1121,24 @@ class _ChannelPairing:
                 "matched against a colour one gives worse disparity"]
 
 
-def mixed_pair_warnings(view: FrameSource) -> list[str]:
-    """What to say, once the frames were read, of the pairs whose colour frame was read as its luma
-    beside a grey one though the first frame used did not read the view as grey
-    (:meth:`_ChannelPairing.warnings`): ``view`` is either view :func:`open_stereo` gave, or a source
-    made of it (rectified); empty for a view read otherwise."""
-    while view.pairing is None and isinstance(getattr(view, "inner", None), FrameSource):
-        view = view.inner  # type: ignore[attr-defined]
-    return [] if view.pairing is None else view.pairing.warnings()
+def iter_pairs(left: FrameSource, right: FrameSource, start: int = 0, stop: int | None = None, stride: int = 1,
+               mixed: MixedPairs | None = None) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """``(i, left frame, right frame)`` of the two views read in step (:meth:`FrameSource.iter_frames`),
+    each pair matched alike: the colour frame of a pair whose other frame is stored grey (or read as
+    grey, :class:`GreySource`) is its luma in all three channels (:func:`_luma`), decided once both are
+    decoded, by what each file stores (:meth:`FrameSource.frame_channels`: a colour camera's frame of a
+    grey scene, three equal channels, stays a colour frame). The first frame used has already decided
+    which view, if either, is read as grey (:func:`open_stereo`); the pairs that still mix are added to
+    ``mixed`` for its warning."""
+    pairs = zip(left.iter_frames(start, stop, stride), right.iter_frames(start, stop, stride))
+    for (i, frame_l), (_, frame_r) in pairs:
+        channels = left.frame_channels(i), right.frame_channels(i)
+        if None not in channels and channels[0] != channels[1]:
+            side = "left" if channels[0] == 3 else "right"
+            frame_l, frame_r = (_luma(frame_l), frame_r) if side == "left" else (frame_l, _luma(frame_r))
+            if mixed is not None:
+                mixed.add(i, side)
+        yield i, frame_l, frame_r
 
 
 def rectified_source(inner: FrameSource, rect: "Rectification", view: str) -> MappedSource:
@@ -1482,9 +1411,8 @@ def open_stereo(
 ) -> tuple[FrameSource, FrameSource]:
     """Open the two views, checked to match (:func:`check_stereo_pair`), with one range of
     16-bit samples (:func:`share_sample_range`), read off frame ``start`` of the views; a colour
-    view beside a grey one is read as grey (:func:`_same_channels`), and so is each colour frame of
-    a later pair whose other frame is grey (:class:`_ChannelPairing`): the views' frames, read in step
-    (``zip(left.iter_frames(), right.iter_frames())``, as ``tcstereo run`` reads them), are matched alike.
+    view beside a grey one is read as grey (:func:`_same_channels`); read them with :func:`iter_pairs`,
+    as ``tcstereo run`` does, and each colour frame of a later pair whose other frame is grey is too.
 
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
@@ -1560,7 +1488,7 @@ def open_stereo(
             view.use_from(start)
         share_sample_range(opened, bit_depth, end)
     check_stereo_pair(*views, end=end)
-    return _same_channels(*views) if len(opened) == 2 else views  # the halves of one frame are stored alike
+    return _same_channels(*views)
 
 
 def _pair_inside_hint(folder: Path) -> str:
@@ -1580,9 +1508,8 @@ def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, 
     """The two views, the colour one read as grey (:class:`GreySource`, with a warning naming
     both) when the other is stored grey in the first frame used: matched against a grey view, a colour
     one's three channels give worse disparity than its luma. The views themselves when their channels
-    agree there or are not known. Either way the views are then read as one pair
-    (:class:`_ChannelPairing`, :attr:`FrameSource.pairing`): a later pair whose frames are stored
-    otherwise, one grey and one colour, has its colour frame read as its luma too."""
+    agree there or are not known. A later pair whose frames are stored otherwise, one grey and one
+    colour, has its colour frame read as its luma too when the views are read by :func:`iter_pairs`."""
     channels = left.stored_channels(), right.stored_channels()
     if None not in channels and channels[0] != channels[1]:
         kinds = ["grey" if c == 1 else "colour" for c in channels]
@@ -1591,8 +1518,6 @@ def _same_channels(left: FrameSource, right: FrameSource) -> tuple[FrameSource, 
                 f"as grey, the {'left' if kinds[0] == 'colour' else 'right'} one's luma in all three channels, as a "
                 "grey view matched against a colour one gives worse disparity")
         left, right = (left, GreySource(right, note)) if channels[0] == 1 else (GreySource(left, note), right)
-    pairing = _ChannelPairing(left, right)
-    left.pairing, left.pair_side, right.pairing, right.pair_side = pairing, "left", pairing, "right"
     return left, right
 
 
