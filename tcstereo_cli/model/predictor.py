@@ -333,12 +333,13 @@ def _check(name: str, x: Any, shape: tuple[int | None, ...]) -> None:
         raise InputError(f"{name}: expected a tensor of shape {want}, got {got}")
 
 
-def _check_poses(T_world_cam: Tensor) -> None:
+def _check_poses(T_world_cam: Tensor, name: str = "step: T_world_cam") -> None:
     """Each ``[4, 4]`` pose of ``T_world_cam [B, 4, 4]`` is a rigid motion
-    (:func:`~tcstereo_cli.geometry.pose.check_pose`); raises :class:`InputError` naming the item."""
+    (:func:`~tcstereo_cli.geometry.pose.check_pose`); raises :class:`InputError` naming the item
+    (``name``, with ``[i]`` in a batch)."""
     poses = T_world_cam.detach().to("cpu", torch.float64).numpy()
     for i, T in enumerate(poses):
-        check_pose(T, "step: T_world_cam" if len(poses) == 1 else f"step: T_world_cam[{i}]")
+        check_pose(T, name if len(poses) == 1 else f"{name}[{i}]")
 
 
 def _items(x: Any, idx: Tensor) -> Any:
@@ -588,8 +589,8 @@ class Predictor:
             if bool((state.disp_q < 0).any()):
                 raise InputError(f"bind_state: the state's disp_q holds negative disparities (down to "
                                  f"{float(state.disp_q.min()):g}); the network makes none")
-            for i, T in enumerate(() if state.T_world_cam is None else state.T_world_cam.detach().cpu().numpy()):
-                check_pose(T, "bind_state: the state's T_world_cam" + ("" if batch == 1 else f"[{i}]"))
+            if state.T_world_cam is not None:
+                _check_poses(state.T_world_cam, "bind_state: the state's T_world_cam")
 
         def here(t: Tensor | None) -> Tensor | None:
             return None if t is None else t.to(self.device)
