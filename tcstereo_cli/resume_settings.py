@@ -432,7 +432,7 @@ def _calibration_given(settings: dict[str, Any]) -> str:
 def _given_text(option: str, old: dict[str, Any], new: dict[str, Any]) -> str | None:
     """``option`` (of :data:`_GIVEN_AS_A_WHOLE`) as a run (``old``) and its ``--resume`` (``new``) gave it,
     for the refusal: ``--poses /data/poses.txt then none``, ``--poses auto then /data/poses.txt``;
-    ``--calib /data/a.json then none``, each calibration flag that differs (``--baseline 0.2 then
+    ``--calib /data/a.json then no calibration``, each calibration flag that differs (``--baseline 0.2 then
     0.5``), the flags then a file (``--fx 50 ... --baseline 0.1 then --calib /data/calib.json``) or the
     other way; None where it was given alike (the same file: what differs is what it holds, or what
     LEFT's folder picks of it)."""
@@ -450,6 +450,6 @@ def _given_text(option: str, old: dict[str, Any], new: dict[str, Any]) -> str | 
         return ", ".join(texts) or option
     if was == now:
         return None
-    if "flags" not in (was, now):
+    if "flags" not in (was, now) and None not in (was, now):  # two files
         return _difference_text(option, was, now, True)
-    return f"{_calibration_given(old)} then {_calibration_given(new)}"
+    return f"{_calibration_given(old)} then {_calibration_given(new)}"  # "no calibration" on a side without one

@@ -132,13 +132,13 @@ def test_a_calibration_given_on_one_side_only_is_named_with_both_values(stereo_s
     calib = seq.calib.resolve()
     assert _run(seq, out, "--calib", str(seq.calib)).exit_code == 0
     assert _refusal(_run(seq, out, "--resume")) == (
-        f"--resume: {out / 'run.json'} was made with other options: --calib {calib} then none; {_OPTIONS}")
+        f"--resume: {out / 'run.json'} was made with other options: --calib {calib} then no calibration; {_OPTIONS}")
     assert _refusal(_run(seq, out, "--resume", *_flags(seq))) == (
         f"--resume: {out / 'run.json'} was made with other options: --calib {calib} then --fx 50 --fy 50 --cx 31.5 "
         f"--cy 23.5 --baseline 0.1; {_OPTIONS}")
     assert _run(seq, out, "--overwrite").exit_code == 0  # no calibration
     assert _refusal(_run(seq, out, "--resume", "--calib", str(seq.calib))) == (
-        f"--resume: {out / 'run.json'} was made with other options: --calib none then {calib}; {_OPTIONS}")
+        f"--resume: {out / 'run.json'} was made with other options: no calibration then --calib {calib}; {_OPTIONS}")
     assert _refusal(_run(seq, out, "--resume", *_flags(seq))) == (
         f"--resume: {out / 'run.json'} was made with other options: no calibration then --fx 50 --fy 50 --cx 31.5 "
         f"--cy 23.5 --baseline 0.1; {_OPTIONS}")
