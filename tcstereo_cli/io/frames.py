@@ -1537,8 +1537,8 @@ def _folder_files(folder: Path) -> tuple[list[Path], list[Path]]:
     Raises:
         InputError: an image that is no regular file, as :func:`_image_files`.
     """
-    images: list[Path] = []
-    others: list[Path] = []
+    images: list[str] = []
+    others: list[str] = []
     with os.scandir(folder) as entries:
         for entry in entries:
             if entry.name.startswith("."):
@@ -1549,10 +1549,15 @@ def _folder_files(folder: Path) -> tuple[list[Path], list[Path]]:
             except OSError:  # a looping link, one into a folder that cannot be searched
                 kind = "other"
             if kind == "file":  # a regular file, or a link to one
-                (images if image else others).append(folder / entry.name)
+                (images if image else others).append(entry.name)
             elif image and kind == "other":
                 check_regular(folder / entry.name, "image file")  # a FIFO, a device, a broken link: refused
-    return _natural(images), _natural(others)
+
+    def ordered(names: list[str]) -> list[Path]:  # the names are of one folder: ordered before they are paths
+        order = _numbered_order(names)
+        return [folder / names[k] for k in order] if order is not None else _natural([folder / n for n in names])
+
+    return ordered(images), ordered(others)
 
 
 def _image_files(paths: list[Path]) -> list[Path]:
