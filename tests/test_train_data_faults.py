@@ -9,7 +9,6 @@ import os
 import re
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -185,9 +184,7 @@ def test_no_whole_sequence_folder_names_the_folders_that_hold_part_of_one(tmp_pa
 def test_the_cli_warns_of_partial_folders_and_implausible_baselines(tmp_path: Path, monkeypatch) -> None:
     """The notes reach the user as the short-sequence one does: one warning line each when
     training starts, and training goes on with the rest."""
-    from tcstereo_cli.cli.main import cli
-    from tcstereo_cli.train import loop
-    from test_train_loop import TINY_MODEL
+    from test_train_user_faults import train_tiny_from_cli
 
     data = tmp_path / "data"
     _fake_sequence(data / "a", 3)
@@ -195,12 +192,7 @@ def test_the_cli_warns_of_partial_folders_and_implausible_baselines(tmp_path: Pa
     (data / "a" / "calib.json").write_text(json.dumps({**calib, "baseline": 5000}))
     _fake_sequence(data / "b", 3)
     (data / "b" / "calib.json").unlink()
-    real_train = loop.train
-    monkeypatch.setattr(loop, "train", lambda config, *a, **kw: real_train(replace(config, model_config=TINY_MODEL),
-                                                                          *a, **kw))
-    res = CliRunner().invoke(cli, ["train", "--data", str(data), "--steps", "1", "--out", str(tmp_path / "o"),
-                                   "--batch", "1", "--frames", "2", "--crop", "32x64", "--iters", "1",
-                                   "--precision", "fp32", "--val-presets", "none", "-q"])
+    res = train_tiny_from_cli(data, tmp_path / "o", monkeypatch)
     assert res.exit_code == 0, res.output
     lines = res.output.splitlines()
     assert lines[0] == (f"warning: {data}: 1 of 2 folders with part of a sequence (left/ right/ disp/ calib.json) "

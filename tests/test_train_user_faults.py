@@ -9,6 +9,7 @@ import os
 import signal
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -301,20 +302,25 @@ def test_a_misspelled_source_kind_is_named_with_the_known_ones(tmp_path: Path) -
 # ----------------------------------------------------------------------------- 9. sequences left out
 
 
-def test_the_cli_names_the_sequences_left_out_for_being_shorter_than_frames(tmp_path: Path, monkeypatch) -> None:
-    """One warning line when training starts: how many sequences are too short, and the first."""
+def train_tiny_from_cli(data: Path, out: Path, monkeypatch) -> Any:
+    """``tcstereo train --data DATA`` for one step of the tiny test network (click's result)."""
     from tcstereo_cli.cli.main import cli
     from test_train_loop import TINY_MODEL
 
-    data = tmp_path / "data"
-    _fake_sequence(data / "a", 3)
-    _fake_sequence(data / "b", 1)
     real_train = loop.train
     monkeypatch.setattr(loop, "train", lambda config, *a, **kw: real_train(replace(config, model_config=TINY_MODEL),
                                                                           *a, **kw))
-    res = CliRunner().invoke(cli, ["train", "--data", str(data), "--steps", "1", "--out", str(tmp_path / "o"),
-                                   "--batch", "1", "--frames", "2", "--crop", "32x64", "--iters", "1",
-                                   "--precision", "fp32", "--val-presets", "none", "-q"])
+    return CliRunner().invoke(cli, ["train", "--data", str(data), "--steps", "1", "--out", str(out), "--batch", "1",
+                                    "--frames", "2", "--crop", "32x64", "--iters", "1", "--precision", "fp32",
+                                    "--val-presets", "none", "-q"])
+
+
+def test_the_cli_names_the_sequences_left_out_for_being_shorter_than_frames(tmp_path: Path, monkeypatch) -> None:
+    """One warning line when training starts: how many sequences are too short, and the first."""
+    data = tmp_path / "data"
+    _fake_sequence(data / "a", 3)
+    _fake_sequence(data / "b", 1)
+    res = train_tiny_from_cli(data, tmp_path / "o", monkeypatch)
     assert res.exit_code == 0, res.output
     note = (f"warning: {data}: 1 of 2 sequences has fewer than 2 frames (--frames) and is left out, "
             f"the first {data / 'b'} (1 frame)")
