@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from test_frames_pairing_faults import _one_error_line  # the one Error: line of a failed CLI run
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io import video
@@ -47,14 +48,6 @@ def _cut(path: Path, out: Path, fraction: float) -> Path:
     data = path.read_bytes()
     out.write_bytes(data[:int(len(data) * fraction)])
     return out
-
-
-def _one_error_line(result) -> str:
-    """The one ``Error:`` line of a CLI run that failed with exit 1 and no traceback."""
-    assert result.exit_code == 1, result.output
-    assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
-    (line,) = [ln for ln in result.output.splitlines() if ln.startswith("Error")]
-    return line
 
 
 # --- real files ------------------------------------------------------------------------------
