@@ -12,6 +12,7 @@ import functools
 import json
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -245,6 +246,25 @@ def _bit_flipped(path: Path) -> None:
     assert not torch.equal(torch.load(path, weights_only=True)["method"]["stream"]["disp_q"], tensor)
 
 
+def replayed_after_spoiling(posed, weights: Path, ref: Path, out: Path, monkeypatch,
+                            spoil: Callable[[Path], None]) -> str:
+    """The one warning of a ``--resume`` whose point ``spoil`` changed: the run of ``posed`` with the
+    tiny network is run whole into ``ref``, and into ``out`` stopped after frame 2, its point spoiled,
+    then resumed, replaying frames 0-2 (checked)."""
+    seq, kw = posed
+    net = _net(weights)
+    run_sequence(_config(seq, ref, **kw, **net))
+    _interrupted(_config(seq, out, **kw, **net), monkeypatch, 3)
+    spoil(out / RESUME_POINT)
+    heard: list[str] = []
+    calls = _steps(monkeypatch)
+    run_sequence(_config(seq, out, resume=True, **kw, **net), warn=heard.append)
+    assert len(calls) == 6  # frames 0-2 replayed
+    said = [w for w in heard if "resume point" in w]
+    assert len(said) == 1
+    return said[0]
+
+
 @pytest.mark.parametrize(("damage", "why"), [
     (_cut, "it cannot be read: cut short or damaged)"),
     (_of_version_99, "it is of format version 99; this tcstereo reads 2)"),
@@ -252,19 +272,10 @@ def _bit_flipped(path: Path) -> None:
 ])
 def test_a_damaged_resume_point_is_said_and_the_run_replays_to_the_same_files(posed, tiny_weights, tmp_path,
                                                                               monkeypatch, damage, why):
-    seq, kw = posed
-    net = _net(tiny_weights)
     ref, out = tmp_path / "ref", tmp_path / "out"
-    run_sequence(_config(seq, ref, **kw, **net))
-    _interrupted(_config(seq, out, **kw, **net), monkeypatch, 3)
-    damage(out / RESUME_POINT)
-    heard: list[str] = []
-    calls = _steps(monkeypatch)
-    run_sequence(_config(seq, out, resume=True, **kw, **net), warn=heard.append)
-    assert len(calls) == 6  # frames 0-2 replayed
-    said = [w for w in heard if "resume point" in w]
-    assert len(said) == 1 and said[0].startswith(f"the resume point {out / RESUME_POINT} is not used ({why}")
-    assert said[0].endswith("the finished frames are replayed from frame 0 to rebuild the state the run carries")
+    said = replayed_after_spoiling(posed, tiny_weights, ref, out, monkeypatch, damage)
+    assert said.startswith(f"the resume point {out / RESUME_POINT} is not used ({why}")
+    assert said.endswith("the finished frames are replayed from frame 0 to rebuild the state the run carries")
     assert not any("resume point" in w for w in json.loads((out / "run.json").read_text())["warnings"])
     _same_run(out, ref)
 

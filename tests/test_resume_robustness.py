@@ -174,20 +174,15 @@ def test_a_crafted_point_that_does_not_fit_is_said_and_the_run_replays_to_the_sa
     the first frame after it (the network's ValueError), the state of other images with an InputError at
     each --resume, the NaN state was used, and the pose check's frame at infinity raised an OverflowError
     through ``_restored``."""
-    seq, kw = posed
-    net = _net(tiny_weights)
     ref, out = tmp_path / "ref", tmp_path / "out"
-    run_sequence(_config(seq, ref, **kw, **net))
-    _interrupted(_config(seq, out, **kw, **net), monkeypatch, 3)
-    _rewrite_point(out / RESUME_POINT, functools.partial(change, weights=tiny_weights))
-    assert read_resume_point(out / RESUME_POINT)[1] == ""  # it passes the checksum
-    heard: list[str] = []
-    calls = _steps(monkeypatch)
-    run_sequence(_config(seq, out, resume=True, **kw, **net), warn=heard.append)
-    assert len(calls) == 6  # frames 0-2 replayed
-    said = [w for w in heard if "resume point" in w]
-    assert len(said) == 1 and said[0].startswith(f"the resume point {out / RESUME_POINT} is not used (")
-    assert why in said[0] and said[0].endswith("replayed from frame 0 to rebuild the state the run carries")
+
+    def craft(path: Path) -> None:
+        _rewrite_point(path, functools.partial(change, weights=tiny_weights))
+        assert read_resume_point(path)[1] == ""  # it passes the checksum
+
+    said = _point.replayed_after_spoiling(posed, tiny_weights, ref, out, monkeypatch, craft)
+    assert said.startswith(f"the resume point {out / RESUME_POINT} is not used (")
+    assert why in said and said.endswith("replayed from frame 0 to rebuild the state the run carries")
     _same_run(out, ref)
 
 
