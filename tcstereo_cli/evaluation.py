@@ -651,11 +651,10 @@ def nothing_to_evaluate(pred: str | Path) -> str | None:
     with the run's calibration gives the self-consistency of the predictions."""
     root = _run_root(Path(pred))
     settings = read_run_settings(root)
-    recorded = _run_pose_file(settings)
-    if recorded is not None and recorded.unusable is None:
-        return None
-    why = _run_poses_not_taken(root, settings)
-    return NOTHING_TO_EVALUATE + (f" ({why})" if why is not None else "")
+    if root is None or settings is None:  # no run: nothing of it to take
+        return NOTHING_TO_EVALUATE
+    why = _run_poses_not_taken(root, settings)  # None: its pose file is taken (read and hashed once here)
+    return None if why is None else f"{NOTHING_TO_EVALUATE} ({why})"
 
 
 def _resolve(
