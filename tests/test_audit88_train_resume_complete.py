@@ -26,7 +26,7 @@ def finished_run(tmp_path: Path) -> Path:
     that every file a run writes is there)."""
     _fake_sequence(tmp_path / "seq", 4)
     out = tmp_path / "run"
-    train(_config(tmp_path / "seq", steps=2, ema=0.5, val_presets=("easy",), val_clips=1, val_frames=1,
+    train(_config(tmp_path / "seq", steps=2, ema=0.5, val_presets=("easy",), val_clips=1, val_frames=2,
                   val_size=(32, 64)), out, quiet=True)
     return out
 
@@ -56,7 +56,7 @@ def test_a_finished_run_resumed_at_its_own_steps_exits_0_and_writes_nothing(fini
 def test_the_library_reports_the_finished_run_unchanged(finished_run: Path) -> None:
     before = _files(finished_run)
     saved = json.loads((finished_run / "summary.json").read_text())
-    cfg = _config(finished_run.parent / "seq", steps=2, ema=0.5, val_presets=("easy",), val_clips=1, val_frames=1,
+    cfg = _config(finished_run.parent / "seq", steps=2, ema=0.5, val_presets=("easy",), val_clips=1, val_frames=2,
                   val_size=(32, 64))
     result = train(cfg, finished_run, resume=True, quiet=True)
     assert result.unchanged and not result.interrupted and result.step == 2 and result.steps_per_s == 0.0

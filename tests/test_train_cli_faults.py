@@ -23,7 +23,7 @@ import tcstereo_cli
 from test_train_data import _fake_sequence
 from test_train_loop import TINY_MODEL, _config
 from tcstereo_cli.cli.main import cli
-from tcstereo_cli.errors import OutputError
+from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.train import loop
 from tcstereo_cli.train.loop import StopFlag, TrainResult, load_run_config, train
 
@@ -62,6 +62,26 @@ def test_validation_clips_of_one_frame_are_a_usage_error(tmp_path: Path, frames:
         f"(abs_dd) compares each frame with the next; got {frames} (see 'cli train --help')")
     assert not out.exists()
     assert "(2 to 64: |Δd| compares each frame with the next)" in " ".join(_cli("train", "--help").output.split())
+
+
+@pytest.mark.parametrize("frames", [1, 0])
+def test_the_library_refuses_validation_clips_of_one_frame_as_the_cli_does(tmp_path: Path, frames: int) -> None:
+    """``TrainConfig(val_frames=1)`` was taken: the run trained and its ``abs_dd`` was ``nan``."""
+    with pytest.raises(ValueError) as err:
+        _config(tmp_path, val_frames=frames, val_presets=("easy",))
+    assert str(err.value) == ("TrainConfig: val_frames: a validation clip needs at least 2 frames (2 to 64): its "
+                              f"|Δd| (abs_dd) compares each frame with the next; got {frames}")
+
+
+def test_resuming_a_run_saved_with_one_frame_clips_is_one_line(tmp_path: Path) -> None:
+    """A run an older version made with ``val_frames=1`` is refused by name, not by traceback."""
+    state = tmp_path / "run" / "checkpoints" / "last.pt"
+    state.parent.mkdir(parents=True)
+    config = _config(tmp_path, val_frames=2).to_dict() | {"val_frames": 1}
+    torch.save({"format": loop.STATE_FORMAT, "version": loop.STATE_VERSION, "config": config}, state)
+    with pytest.raises(InputError, match=r"last\.pt: bad saved config \(TrainConfig: val_frames: a "
+                                                      r"validation clip needs at least 2 frames"):
+        loop.load_run_config(tmp_path / "run")
 
 
 def test_a_validation_figure_that_is_no_number_is_printed_as_a_dash(tmp_path: Path, monkeypatch) -> None:

@@ -186,7 +186,7 @@ def test_validation_of_a_checkpointed_step_survives_a_kill_right_after_the_check
         tmp_path: Path, seq_dir_u: Path, monkeypatch) -> None:
     out = tmp_path / "run"
     cfg = _config(seq_dir_u, steps=2, val_every=1, ckpt_every=1, val_presets=("easy",), val_clips=1,
-                  val_frames=1, val_size=(32, 64))
+                  val_frames=2, val_size=(32, 64))
     real = loop.atomic_dump
 
     def dump_then_die(path, write, *a, **kw):

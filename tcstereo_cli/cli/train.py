@@ -72,13 +72,12 @@ def _val_presets(ctx: click.Context, param: click.Parameter, value: str) -> tupl
 
 
 def _val_frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
-    """``--val-frames``: 2 or more. Validation scores the temporal mode, and its ``|Δd|`` (``abs_dd``
-    in val.csv and curves.png) compares each frame with the next: one frame would leave it
-    undefined (it came out as ``nan``), and its EPE would be that of the first frame alone, which
-    starts from no earlier frame."""
+    """``--val-frames``: 2 or more (:func:`~tcstereo_cli.train.loop.val_frames_refusal`), a usage
+    error before anything is made."""
     if value < 2:
-        raise click.BadParameter(f"a validation clip needs at least 2 frames (2 to 64): its |Δd| (abs_dd) compares "
-                                 f"each frame with the next; got {value}")
+        from tcstereo_cli.train.loop import val_frames_refusal
+
+        raise click.BadParameter(val_frames_refusal(value))
     return value
 
 

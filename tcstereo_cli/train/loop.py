@@ -109,6 +109,15 @@ _TRAIN_FIELDS = ("step", "time_s", "lr", "loss", "cv", "dc", "dsr", "gdp", "gsr"
 # ----------------------------------------------------------------------------- configuration
 
 
+def val_frames_refusal(frames: int) -> str:
+    """Why ``frames`` (below 2) cannot be a validation clip's length. Validation scores the
+    temporal mode, and its ``|Δd|`` (``abs_dd`` in val.csv and curves.png) compares each frame
+    with the next: one frame would leave it undefined (it came out as ``nan``), and its EPE would
+    be that of the first frame alone, which starts from no earlier frame."""
+    return (f"a validation clip needs at least 2 frames (2 to 64): its |Δd| (abs_dd) compares each frame "
+            f"with the next; got {frames}")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that determines a training run (saved with it; the recipe).
@@ -166,9 +175,11 @@ class TrainConfig:
         for name in ("crop", "val_size", "val_presets"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         for name, lo in (("steps", 1), ("batch", 1), ("frames", 1), ("val_every", 0), ("ckpt_every", 0),
-                         ("val_clips", 1), ("val_frames", 1)):
+                         ("val_clips", 1)):
             if int(getattr(self, name)) < lo:
                 raise ValueError(f"TrainConfig: {name} must be >= {lo}, got {getattr(self, name)}")
+        if self.val_frames < 2:
+            raise ValueError(f"TrainConfig: val_frames: {val_frames_refusal(self.val_frames)}")
         factor = coarsest_norm_factor(self.model_config_object())
         for name in ("crop", "val_size"):
             # the rule the hint of a source too small for the crop applies too (CropDoesNotFit)
