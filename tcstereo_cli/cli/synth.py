@@ -26,20 +26,6 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
     return w, h
 
 
-def _refuse_a_file_above(out: Path) -> None:
-    """Before any frame is rendered: a file where a folder of ``out``'s path should be is said as
-    every write says it (``cannot write afile/seq: afile is a file, not a folder``), not as the
-    folder it stopped (``cannot write afile/seq: File exists``).
-
-    Raises:
-        OutputError: a file stands in the way (:func:`~tcstereo_cli.io.atomic.check_writable`).
-    """
-    from tcstereo_cli.io.atomic import check_writable
-
-    if any(p.exists() and not p.is_dir() for p in out.parents):
-        check_writable(out)
-
-
 @click.command("synth")
 @click.argument("out", type=NonEmptyPath(file_okay=False, path_type=Path))
 @click.option("--frames", type=click.IntRange(1, MAX_FRAMES), default=60, show_default=True,
@@ -74,6 +60,7 @@ def command(
     interrupted or failed run leaves no part of one in OUT; a hidden
     .OUT.tmp-XXXXXXXX folder that a killed run left (kill -9) may be deleted.
     """
+    from tcstereo_cli.io.atomic import refuse_a_file_in_the_way
     from tcstereo_cli.synth.sequence import SequenceConfig, check_render_device, holds_files, write_sequence
 
     try:
@@ -82,7 +69,7 @@ def command(
         raise click.BadParameter(str(err), param_hint="--device") from None
     if out.exists() and not out.is_dir():
         raise click.BadParameter(f"{out} exists and is not a folder", param_hint="OUT")
-    _refuse_a_file_above(out)
+    refuse_a_file_in_the_way(out)  # said before any frame is rendered, as every write says it
     if out.is_dir() and holds_files(out):  # frames of two sequences must not mix (a killed run's temporaries may)
         raise click.BadParameter(f"{out} is not empty; a sequence needs a new or empty folder", param_hint="OUT")
     width, height = size

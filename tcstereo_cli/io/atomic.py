@@ -208,10 +208,21 @@ def _make_folder(target: Path) -> None:
     except OSError as err:
         for folder_kept in kept:  # removed in the meantime: say so, not "No such file or directory"
             folder_kept.check()
-        blocker = next((p for p in reversed(target.parents) if p.exists() and not p.is_dir()), None)
-        if blocker is not None:
-            raise OutputError(f"cannot write {target}: {blocker} is a file, not a folder") from err
+        refuse_a_file_in_the_way(target)
         raise cannot_write(target, err) from err
+
+
+def refuse_a_file_in_the_way(target: Path) -> None:
+    """Say a file that stands where a folder of ``target``'s path should be as every write says
+    it, before the work whose output would need the folder.
+
+    Raises:
+        OutputError: ``cannot write afile/seq/x.png: afile is a file, not a folder`` (the outermost
+            such file); nothing when every existing folder of the path is one.
+    """
+    blocker = next((p for p in reversed(target.parents) if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise OutputError(f"cannot write {target}: {blocker} is a file, not a folder")
 
 
 def _temporary(target: Path, suffix: str | None) -> Path:

@@ -62,7 +62,7 @@ import torch
 from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, check_writable
+from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, refuse_a_file_in_the_way
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -358,7 +358,7 @@ def _make_run_folder(out: Path) -> None:
     Raises:
         OutputError: ``cannot write afile/run: afile is a file, not a folder`` for a file where a
             folder of the path should be (as every atomic write says it:
-            :func:`~tcstereo_cli.io.atomic.check_writable`), ``cannot write OUT: it is a file, not a
+            :func:`~tcstereo_cli.io.atomic.refuse_a_file_in_the_way`), ``cannot write OUT: it is a file, not a
             folder`` for ``out`` itself, ``cannot create output folder roi/sub: Permission denied``
             (as ``tcstereo run`` says it of its ``-o``) for any other fault.
     """
@@ -367,8 +367,7 @@ def _make_run_folder(out: Path) -> None:
     except OSError as err:
         if out.exists() and not out.is_dir():
             raise OutputError(f"cannot write {out}: it is a file, not a folder") from None
-        if any(p.exists() and not p.is_dir() for p in out.parents):
-            check_writable(out)  # raises, naming the file in the way
+        refuse_a_file_in_the_way(out)
         raise OutputError(f"cannot create output folder {out}: {err.strerror or err}") from None
 
 
