@@ -527,24 +527,15 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
     1e14, milliseconds from 1e11, else seconds. Smaller integers (``000012.png``) are frame
     numbers. Every name must be a time of the same kind, and no two the same.
     """
-    stems = [f.stem for f in files]
-    if not stems:
+    times = [_name_time(f.stem) for f in files]
+    if not times or None in times or len({kind for kind, _ in times}) != 1:
         return None
-    try:
-        if all("." in s for s in stems):
-            values = np.array([float(s) for s in stems], dtype=np.float64)
-        elif all(s.isdigit() for s in stems):
-            ints = [int(s) for s in stems]
-            smallest = min(ints)
-            if smallest < _EPOCH_MIN:
-                return None
-            divisor = next(d for lo, d in _EPOCH_UNITS if smallest >= lo)
-            values = np.array([v / divisor for v in ints], dtype=np.float64)
-        else:
-            return None
-    except ValueError:
-        return None
-    if not np.isfinite(values).all() or len(np.unique(values)) != len(values):
+    numbers = [number for _, number in times]
+    if times[0][0] == "integer":
+        divisor = next(d for lo, d in _EPOCH_UNITS if min(numbers) >= lo)
+        numbers = [v / divisor for v in numbers]
+    values = np.array(numbers, dtype=np.float64)
+    if len(np.unique(values)) != len(values):
         return None
     return values
 
@@ -552,15 +543,24 @@ def timestamps_from_names(files: list[Path]) -> np.ndarray | None:
 _TRAILING_DIGITS = re.compile(r"\d+$")
 
 
-def _is_time(stem: str) -> bool:
-    """Whether a file name (without its suffix) is a time, as :func:`timestamps_from_names` reads
-    one alone (``timestamps_from_names([f]) is not None``), without its arrays."""
+def _name_time(stem: str) -> tuple[str, int | float] | None:
+    """A file name (without its suffix) read as a time, as :func:`timestamps_from_names` reads each
+    name: ``("decimal", seconds)`` for a finite decimal number, ``("integer", n)`` for an integer of
+    at least 1e8 (its unit follows from the smallest of all names), or ``None``."""
     try:
         if "." in stem:
-            return math.isfinite(float(stem))
-        return stem.isdigit() and int(stem) >= _EPOCH_MIN
-    except ValueError:
-        return False
+            seconds = float(stem)
+            return ("decimal", seconds) if math.isfinite(seconds) else None
+        if stem.isdigit() and int(stem) >= _EPOCH_MIN:
+            return "integer", int(stem)
+    except ValueError:  # not a number after all ("1.2.3", a digit int() does not read)
+        pass
+    return None
+
+
+def _is_time(stem: str) -> bool:
+    """Whether a file name (without its suffix) is a time (:func:`_name_time`)."""
+    return _name_time(stem) is not None
 
 
 def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
