@@ -86,6 +86,7 @@ from tcstereo_cli.errors import CheckpointError, InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write, is_temporary
 from tcstereo_cli.io.disparity import list_frame_files, read_disparity
 from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.model.config import SWITCHES
 from tcstereo_cli.run_folder import utc_now
 from tcstereo_cli.wording import inflect, plural
 
@@ -123,9 +124,8 @@ WARMUP_FRAMES = 2
 FLOP_FRAME = 1
 #: seed of the untrained raft_baseline initialisation
 UNTRAINED_SEED = 0
-#: the method switches of :class:`~tcstereo_cli.model.config.ModelConfig`, in its order
-SWITCHES: tuple[str, ...] = ("temporal", "state_fusion", "tdc", "dual_space")
-#: checkpoint option -> whether the network its rows name has every one of :data:`SWITCHES` on
+#: checkpoint option -> whether the network its rows name has every one of the method switches on
+#: (:data:`~tcstereo_cli.model.config.SWITCHES`)
 #: (``--weights``: TC-Stereo, e.g. ``official``, ``fast``) or every one off (``--raft-weights``: the
 #: RAFT-Stereo-style baseline, ``raft_baseline`` and the paper's settings A and B); the width of
 #: the layers is the checkpoint's, as ``fast`` is TC-Stereo narrowed
@@ -508,7 +508,8 @@ def _given_checkpoints(config: BenchConfig) -> list[tuple[str, Path]]:
 
 
 def _presets_with(on: bool) -> list[str]:
-    """The registered presets whose :data:`SWITCHES` are all ``on`` (True) or all off (False)."""
+    """The registered presets whose method switches (:data:`~tcstereo_cli.model.config.SWITCHES`)
+    are all ``on`` (True) or all off (False)."""
     from tcstereo_cli.model.registry import PRESETS
 
     return [name for name, p in PRESETS.items() if all(getattr(p.config, s) is on for s in SWITCHES)]

@@ -1,8 +1,11 @@
 """ModelConfig validation, derived quantities and dict round trip."""
 
+from dataclasses import fields
+
 import pytest
 
-from tcstereo_cli.model.config import ModelConfig
+from tcstereo_cli.model.config import SWITCHES, ModelConfig
+from tcstereo_cli.model.registry import PRESETS
 
 
 def test_official_defaults_and_derived_values():
@@ -13,6 +16,13 @@ def test_official_defaults_and_derived_values():
     assert cfg.corr_channels == 4 * 9
     assert cfg.wta_threshold == 0.3
     assert (cfg.temporal, cfg.state_fusion, cfg.tdc, cfg.dual_space) == (True, True, True, True)
+
+
+def test_the_switches_are_the_configs_flags_in_its_order_and_the_baseline_has_them_off():
+    """``SWITCHES`` names what the registry turns off for the baseline and what bench checks."""
+    assert SWITCHES == tuple(f.name for f in fields(ModelConfig) if f.type in ("bool", bool))
+    assert not any(getattr(PRESETS["raft_baseline"].config, s) for s in SWITCHES)
+    assert all(getattr(PRESETS["official"].config, s) for s in SWITCHES)
 
 
 def test_two_levels_repeat_the_coarsest_context_dim():

@@ -30,6 +30,11 @@ from typing import Any
 __all__ = ["ModelConfig"]
 
 
+#: the method switches of :class:`ModelConfig`, in its order (see the module docstring): all on
+#: is TC-Stereo, all off the RAFT-Stereo-style baseline
+SWITCHES: tuple[str, ...] = ("temporal", "state_fusion", "tdc", "dual_space")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Architecture and method switches.

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from tcstereo_cli.model.config import ModelConfig
+from tcstereo_cli.model.config import SWITCHES, ModelConfig
 
 __all__ = ["Preset", "PRESETS", "get_preset", "get_config", "available_presets"]
 
@@ -60,7 +60,7 @@ _FAST = ModelConfig(
     refine_dim=32,
     iters=5,
 )
-_OFF = dict(temporal=False, state_fusion=False, tdc=False, dual_space=False)
+_OFF = dict.fromkeys(SWITCHES, False)
 
 
 def _ablation(letter: str, iters: int, clip: int, what: str, **switches: bool) -> Preset:
