@@ -303,3 +303,36 @@ def test_the_pool_renderer_help_says_hxw_and_the_defaults(monkeypatch, capsys) -
     for said in ("--size HxW", "height x width", "(default: 256x320)", "(default: 150)", "(default: 4)",
                  "(default: 3)", "(default: 0)"):
         assert said in text, said
+
+
+@pytest.mark.parametrize("where", ["afile", "afile/pool"])
+def test_the_pool_renderer_says_a_file_in_the_way_in_one_line(tmp_path: Path, capsys, where: str) -> None:
+    """A pool folder given as an existing file, or under one, ended in a FileExistsError or
+    NotADirectoryError traceback."""
+    from tcstereo_cli.train import pool
+
+    (tmp_path / "afile").write_text("mine")
+    out = tmp_path / where
+    assert pool._main([str(out), "--shards", "1", "--clips", "1", "--frames", "1", "--size", "8x8"]) == 1
+    said = "it is a file, not a folder" if where == "afile" else f"{tmp_path / 'afile'} is a file, not a folder"
+    assert capsys.readouterr().err == f"python -m tcstereo_cli.train.pool: error: cannot write {out}: {said}\n"
+    assert (tmp_path / "afile").read_text() == "mine"
+
+
+def test_an_interrupted_pool_render_keeps_its_shards_and_says_so(tmp_path: Path, monkeypatch, capsys) -> None:
+    from tcstereo_cli.synth import clips
+    from tcstereo_cli.train import pool
+
+    real, made = clips.make_clip_batch, []
+
+    def second_is_interrupted(*args, **kwargs):
+        if made:
+            raise KeyboardInterrupt
+        made.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(clips, "make_clip_batch", second_is_interrupted)
+    assert pool._main([str(tmp_path / "p"), "--shards", "2", "--clips", "1", "--frames", "1", "--size", "8x8"]) == 130
+    assert capsys.readouterr().err.endswith("interrupted; the shards written are kept, and the same command "
+                                            "renders the rest\n")
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["pool-0000.pt"]

@@ -212,6 +212,27 @@ def _make_folder(target: Path) -> None:
         raise cannot_write(target, err) from err
 
 
+def make_output_folder(out: Path) -> None:
+    """Create the output folder ``out`` and the folders missing above it, before anything is
+    written there, so that a fault of the folder is said of the folder, not of the first file
+    (``tcstereo train --out``, the pool renderer's folder).
+
+    Raises:
+        OutputError: ``cannot write afile/run: afile is a file, not a folder`` for a file where a
+            folder of the path should be (as every atomic write says it:
+            :func:`refuse_a_file_in_the_way`), ``cannot write OUT: it is a file, not a folder`` for
+            ``out`` itself, ``cannot create output folder roi/sub: Permission denied`` (as
+            ``tcstereo run`` says it of its ``-o``) for any other fault.
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        if out.exists() and not out.is_dir():
+            raise OutputError(f"cannot write {out}: it is a file, not a folder") from None
+        refuse_a_file_in_the_way(out)
+        raise OutputError(f"cannot create output folder {out}: {err.strerror or err}") from None
+
+
 def refuse_a_file_in_the_way(target: Path) -> None:
     """Say a file that stands where a folder of ``target``'s path should be as every write says
     it, before the work whose output would need the folder.

@@ -62,7 +62,7 @@ import torch
 from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, refuse_a_file_in_the_way
+from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, make_output_folder
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -349,26 +349,6 @@ def _set_rng_state(state: dict[str, Any]) -> None:
     random.setstate((py[0], tuple(py[1]), py[2]))
     if "cuda" in state and torch.cuda.is_available() and len(state["cuda"]) == torch.cuda.device_count():
         torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def _make_run_folder(out: Path) -> None:
-    """Create the run folder ``out`` and the folders missing above it (rank 0, before anything is
-    written there), so that a fault of the folder is said of the folder, not of the first file.
-
-    Raises:
-        OutputError: ``cannot write afile/run: afile is a file, not a folder`` for a file where a
-            folder of the path should be (as every atomic write says it:
-            :func:`~tcstereo_cli.io.atomic.refuse_a_file_in_the_way`), ``cannot write OUT: it is a file, not a
-            folder`` for ``out`` itself, ``cannot create output folder roi/sub: Permission denied``
-            (as ``tcstereo run`` says it of its ``-o``) for any other fault.
-    """
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        if out.exists() and not out.is_dir():
-            raise OutputError(f"cannot write {out}: it is a file, not a folder") from None
-        refuse_a_file_in_the_way(out)
-        raise OutputError(f"cannot create output folder {out}: {err.strerror or err}") from None
 
 
 #: what a run writes before its first checkpoint: a folder holding these alone (a run stopped before it
@@ -1029,7 +1009,7 @@ def train(
                                 norm_factor=coarsest_norm_factor(model.config), network=config.preset)
     with reported_once(dist, dev):  # once every rank passed its checks: a refused run leaves no folder behind
         if dist.is_main:
-            _make_run_folder(out)
+            make_output_folder(out)
     wrap = functools.partial(_data_parallel, device=dev, find_unused=_leaves_parameters_unused(model.config, iters))
     predictor = training_predictor(model, iters, precision, dev, wrap=wrap if dist.enabled else None)
     net: nn.Module = predictor.model

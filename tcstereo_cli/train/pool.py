@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import pickle
 import re
+import sys
 import zipfile
 from collections.abc import Callable
 from dataclasses import replace
@@ -38,7 +39,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from tcstereo_cli.errors import InputError
+from tcstereo_cli.errors import InputError, TcstereoError
 from tcstereo_cli.synth.clips import ground_truth_valid
 from tcstereo_cli.train.augment import AugmentConfig
 from tcstereo_cli.train.data import (
@@ -67,11 +68,15 @@ def render_pool(
 
     Returns:
         The shard paths, in order.
+
+    Raises:
+        OutputError: ``out_dir`` cannot be made (a file in the way,
+            :func:`~tcstereo_cli.io.atomic.make_output_folder`) or a shard cannot be written.
     """
-    from tcstereo_cli.io.atomic import atomic_dump
+    from tcstereo_cli.io.atomic import atomic_dump, make_output_folder
     from tcstereo_cli.synth.clips import make_clip_batch
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out_dir)
     paths = []
     for k in range(shards):
         path = out_dir / f"pool-{k:04d}.pt"
@@ -291,10 +296,22 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _main(argv: list[str] | None = None) -> None:
-    args = _parser().parse_args(argv)
-    render_pool(args.out, args.shards, args.clips, args.frames, args.size, args.seed)
+def _main(argv: list[str] | None = None) -> int:
+    """The pool renderer's command line; its exit status (1: a fault said in one line, 130:
+    interrupted, the shards written so far kept)."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        render_pool(args.out, args.shards, args.clips, args.frames, args.size, args.seed)
+    except TcstereoError as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted; the shards written are kept, and the same command renders the rest",
+              file=sys.stderr)
+        return 130
+    return 0
 
 
 if __name__ == "__main__":
-    _main()
+    raise SystemExit(_main())
