@@ -34,7 +34,8 @@ static-scene projection with a z-buffer test against frame t+1's ground truth) a
 The pooling rule is that of :func:`tcstereo_cli.metrics.aggregate`. Only two
 frames are held in memory at a time. The poses are checked against the ground truth of the
 first pairs (:class:`_PosesAgainstTruth`: a note when they do not fit it, naming the reading of the
-file that does), and a run that dropped the same pose file is named (:func:`_dropped_pose_file_note`).
+file that does), a note says when they leave (almost) no pixel of frame t in view in frame t+1 (:class:`_InView`:
+poses in millimetres read as metres), and a run that dropped the same pose file is named (:func:`_dropped_pose_file_note`).
 
 :func:`tcstereo_cli.eval_report.write_report` writes ``metrics.json``, ``report.md`` and PNG plots, all or none.
 """
@@ -42,6 +43,8 @@ file that does), and a run that dropped the same pose file is named (:func:`_dro
 from __future__ import annotations
 
 import math
+import numbers
+import os
 import re
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
@@ -53,7 +56,7 @@ import numpy as np
 from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.pose import make_pose
+from tcstereo_cli.geometry.pose import make_pose, relative_pose
 from tcstereo_cli.geometry.pose_check import READINGS
 from tcstereo_cli.geometry.rectify import rectified_poses
 from tcstereo_cli.io.calib import CalibrationFacts
@@ -69,6 +72,7 @@ from tcstereo_cli.metrics import (
     aggregate,
     disparity_metrics,
     ground_truth_consistency,
+    pixels_in_view,
     region_metrics,
     self_consistency,
     temporal_metrics,
@@ -98,6 +102,8 @@ NOTHING_TO_EVALUATE = "nothing to evaluate: give --gt, or --poses with a calibra
 HIST_EDGES = np.linspace(0.0, 20.0, 81)
 
 PoseInput = str | Path | Trajectory | np.ndarray
+#: what :func:`evaluate` takes for poses: a :data:`PoseInput`, or a list of 4x4 arrays (:func:`_pose_argument`)
+PoseArgument = PoseInput | Sequence[np.ndarray]
 CalibInput = str | Path | StereoCalibration
 
 #: a Middlebury / ETH3D scene folder's left-view ground truth, preferred first: ETH3D's and
@@ -136,6 +142,14 @@ POSE_CHECK_PAIRS = 3
 #: poses written world-to-camera give 0.9 to 2.1 px, TartanAir's NED poses taken as a camera's 0.4
 #: to 1.3 px (quaternions read in the wrong order: 0.07 to 0.27 px, whose harm to the metrics is as small)
 GT_CONSISTENT_PX = 0.1
+#: the share of the pixels of frame t that the temporal metrics (or the self-consistency) could count
+#: below which the poses are said to leave (almost) none of them in view in frame t+1 (:class:`_InView`).
+#: Consecutive frames share most of their view (the 160x120 sequence above counts 90 % of its pixels),
+#: while poses in millimetres read as metres move the camera a thousand times too far, leaving none
+IN_VIEW_MIN_SHARE = 0.01
+#: :class:`_InView` projects one pixel in ``IN_VIEW_STRIDE`` x ``IN_VIEW_STRIDE``: 40 ms a 640x480 pair
+#: in full, against 137 ms for its self-consistency
+IN_VIEW_STRIDE = 4
 #: how eval scores a pixel without a prediction, stated once in report.md
 HOLE_RULE = ("Holes: a pixel without a prediction (0, negative or non-finite) is scored as disparity 0, with its full "
              "error, in the accuracy and the temporal metrics (their density is the share of pixels with a "
@@ -1046,6 +1060,63 @@ class _PosesAgainstTruth:
                 f"much as the predictions; {hint}")
 
 
+@dataclass
+class _InView:
+    """How many pixels of frame t the poses keep in view in frame t+1, over the pairs
+    (:func:`~tcstereo_cli.metrics.pixels_in_view`, on a grid of one pixel in :data:`IN_VIEW_STRIDE`
+    squared): of those with ground truth, else of those with a prediction. Poses in other units (millimetres read as metres) or of another sequence move the
+    camera so far that none is, and the metrics aligned with them are NaN as if nothing were valid."""
+
+    kept: int = 0  #: sampled pixels of frame t in view in frame t+1, over the pairs
+    could: int = 0  #: sampled pixels of frame t with a disparity (ground truth, else prediction), over the pairs
+    truth: bool = False  #: whether they are the pixels with ground truth
+    medians: list[float] = field(default_factory=list)  #: frame t's median disparity per pair, px
+    steps: list[float] = field(default_factory=list)  #: the camera's move per pair, in the poses' units
+
+    def add(self, inp: _Inputs, prev: _Frame, T_t: np.ndarray, T_n: np.ndarray, max_disp: float | None) -> None:
+        """Count the pair from ``prev`` (its ground truth, else its prediction) with the poses ``T_t``
+        and ``T_n`` (``[4, 4]`` camera-to-world)."""
+        assert inp.calib is not None
+        disp = prev.gt if prev.gt is not None else prev.pred
+        valid = valid_disparity(disp, max_disp)
+        if not valid.any():
+            return
+        # every IN_VIEW_STRIDE-th pixel of every IN_VIEW_STRIDE-th row, the calibration, disparities and
+        # bound divided alike (pixel x is x / s there): a share, at 1/16 of the projection's time
+        s, c = IN_VIEW_STRIDE, inp.calib
+        grid = StereoCalibration(c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.baseline_m)
+        sampled = disp[::s, ::s] / s
+        bound = None if max_disp is None else max_disp / s
+        self.kept += int(np.count_nonzero(pixels_in_view(sampled, T_t, T_n, grid, bound)))
+        self.could += int(np.count_nonzero(valid_disparity(sampled, bound)))
+        self.truth = prev.gt is not None
+        self.medians.append(float(np.median(disp[valid])))
+        self.steps.append(float(np.linalg.norm(relative_pose(T_t, T_n)[:3, 3])))
+
+    def note(self, inp: _Inputs, result: EvalResult) -> str | None:
+        """What eval says when the poses keep fewer than :data:`IN_VIEW_MIN_SHARE` of the pixels in view,
+        with what the metrics of ``result`` counted, the camera's median step and the scene's median
+        depth, and the likely cause; None otherwise (or where no pixel had a disparity)."""
+        if not self.could or self.kept >= IN_VIEW_MIN_SHARE * self.could:
+            return None
+        assert inp.calib is not None
+        n_self = sum(int(p["n_valid"]) for p in result.self_pairs)
+        if result.pairs:
+            counted = (f"the temporal metrics count {sum(int(p['all']['n_valid']) for p in result.pairs)} pixels, "
+                       f"the self-consistency {n_self}")
+        else:
+            counted = f"the self-consistency counts {plural(n_self, 'pixel')}"
+        share = "" if not self.kept else f" ({100.0 * self.kept / self.could:.2g} %)"
+        depth = inp.calib.fx * inp.calib.baseline_m / float(np.median(self.medians))
+        return (f"the poses {inp.poses_src} leave {'almost no' if self.kept else 'no'} pixel of frame t in view in "
+                f"frame t+1: projected with them, {self.kept} of the {self.could} sampled pixels "
+                f"{'with ground truth' if self.truth else 'with a prediction'}{share} in "
+                f"{plural(len(self.steps), 'pair')} land in front of camera t+1 and within its frame ({counted}); "
+                f"the camera moves a median {float(np.median(self.steps)):.3g} (the poses' units) from frame to frame, "
+                f"the scene is a median {depth:.3g} m away (fx * baseline / disparity): are the poses in millimetres "
+                "(or another unit) rather than metres, or of another sequence?")
+
+
 def _dropped_pose_file_note(inp: _Inputs) -> str | None:
     """What eval says when PRED is a run that stopped using this same pose file (its contents' sha256
     as run.json ``settings.poses`` records it) as contradicting the images (run.json
@@ -1318,6 +1389,57 @@ def _flow_use(inp: _Inputs, pairs: list[dict[str, Any]], flow_files: dict[int, P
     return notes, (notes[0] if notes and not flowed else None)
 
 
+def _check_path_argument(name: str, value: object, optional: bool = True) -> None:
+    """Refuse a value of :func:`evaluate`'s folder parameter ``name`` that is no path (``str`` or
+    ``os.PathLike``; ``None`` where ``optional``), which would fail deep inside as a TypeError.
+
+    Raises:
+        InputError: e.g. ``"gt: expected a folder path, got dict"``.
+    """
+    if (value is not None or not optional) and not isinstance(value, (str, os.PathLike)):
+        raise InputError(f"{name}: expected a folder path, got {type(value).__name__}")
+
+
+def _pose_argument(name: str, value: PoseArgument | None) -> PoseInput | None:
+    """:func:`evaluate`'s pose parameter ``name`` (``poses``, ``est_poses``, ``ref_poses``) as
+    :func:`_load_poses` takes it: a path or a :class:`Trajectory` as given, an array or a list of
+    ``4x4`` arrays as one ``[N, 4, 4]`` float64 array; ``None`` as given.
+
+    Raises:
+        InputError: another type (``"poses: expected a pose file path, a Trajectory or an [N, 4, 4] array
+            of T_world_cam poses, got dict"``), or an array of another shape or of no numbers.
+    """
+    if value is None or isinstance(value, (str, Trajectory)):
+        return value
+    if isinstance(value, os.PathLike):
+        return Path(value)
+    what = "a pose file path, a Trajectory or an [N, 4, 4] array of T_world_cam poses"
+    if not isinstance(value, (np.ndarray, list, tuple)):
+        raise InputError(f"{name}: expected {what}, got {type(value).__name__}")
+    try:
+        T = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {what}, got {type(value).__name__}, which is no array of numbers") from None
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise InputError(f"{name}: expected {what}, got {type(value).__name__} of shape {list(T.shape)}")
+    return T
+
+
+def _check_calib_argument(calib: object) -> None:
+    """Refuse a ``calib`` of :func:`evaluate` that is neither a path nor a :class:`StereoCalibration`
+    (a dict of its values is told how to make one).
+
+    Raises:
+        InputError: e.g. ``"calib: expected a calibration file path or a StereoCalibration, got dict ..."``.
+    """
+    if calib is None or isinstance(calib, (str, os.PathLike, StereoCalibration)):
+        return
+    hint = (" (make one of its values: StereoCalibration(fx=..., fy=..., cx=..., cy=..., baseline_m=...))"
+            if isinstance(calib, dict) else "")
+    raise InputError(f"calib: expected a calibration file path or a StereoCalibration, "
+                     f"got {type(calib).__name__}{hint}")
+
+
 def _temporal_skipped_note(inp: _Inputs) -> str:
     """Why the temporal metrics were skipped, naming what is missing (poses, a calibration) and what
     to pass: ``--gt`` a sequence folder, whose poses and calibration are taken, or ``--poses`` (a
@@ -1346,13 +1468,13 @@ def evaluate(
     pred_dir: str | Path,
     gt: str | Path | None = None,
     occ_dir: str | Path | None = None,
-    poses: PoseInput | None = None,
+    poses: PoseArgument | None = None,
     calib: CalibInput | None = None,
     max_disp: float | None = None,
     flow_dir: str | Path | None = None,
     pose_format: str | None = None,
-    est_poses: PoseInput | None = None,
-    ref_poses: PoseInput | None = None,
+    est_poses: PoseArgument | None = None,
+    ref_poses: PoseArgument | None = None,
 ) -> EvalResult:
     """Evaluate predicted disparity maps (see the module docstring for the inputs).
 
@@ -1362,27 +1484,34 @@ def evaluate(
             self-consistency / trajectory only.
         occ_dir: folder of occlusion PNGs (255 = occluded), by frame index; files named ``mask0nocc*``
             as Middlebury / ETH3D mean them (:func:`_read_occlusion`); a scene folder: its mask0nocc.png.
-        poses: ``T_world_cam`` of the left camera, one per frame by index (file,
-            :class:`Trajectory` or ``[N, 4, 4]`` array). ``None``: a sequence root's (``gt``), else
+        poses: ``T_world_cam`` of the left camera, one per frame by index (file, :class:`Trajectory`,
+            ``[N, 4, 4]`` array or list of ``4x4`` arrays). ``None``: a sequence root's (``gt``), else
             those of the pose file a run folder was given, as its run.json records it, where that is
             unchanged (:func:`_run_pose_file`; a note names it, and the temporal metrics skipped
             note says why it was not taken).
         calib: calibration file or :class:`StereoCalibration`.
-        max_disp: exclusive upper bound on valid ground truth, px.
+        max_disp: exclusive upper bound on valid ground truth, px (a positive number).
         flow_dir: folder of ground-truth flow ``.npy`` ``[H, W, 2]`` from frame ``t`` to ``t+1``, named
             by ``t`` or as TartanAir's (:func:`_flow_files`); a sibling ``flow_valid/`` folder of PNG masks
             is used when present (a note says when not). Where no pair could use it (frames not
             consecutive), ``inputs["flow"]`` is None and ``inputs["flow_unused"]`` says why.
         pose_format: ``"tum"`` / ``"kitti"`` for ``poses`` and ``est_poses`` (``None``: detect).
-        est_poses, ref_poses: trajectories to compare (ATE, RPE). With only
+        est_poses, ref_poses: trajectories to compare (ATE, RPE), given as ``poses``. With only
             ``ref_poses``, ``PRED/poses_tum.txt`` of a run folder is the estimate.
     Returns:
         :class:`EvalResult`.
     Raises:
-        InputError: missing folders or files, a ground-truth frame without a
-            prediction, mismatched shapes (naming both files), too few poses,
-            poses without calibration, or nothing to evaluate.
+        InputError: an argument of another type than the above (naming it), missing folders or files,
+            a ground-truth frame without a prediction, mismatched shapes (naming both files), too few
+            poses, poses without calibration, or nothing to evaluate.
     """
+    for name, value in (("pred_dir", pred_dir), ("gt", gt), ("occ_dir", occ_dir), ("flow_dir", flow_dir)):
+        _check_path_argument(name, value, optional=name != "pred_dir")
+    poses, est_poses, ref_poses = (_pose_argument(name, value) for name, value in
+                                   (("poses", poses), ("est_poses", est_poses), ("ref_poses", ref_poses)))
+    _check_calib_argument(calib)
+    if max_disp is not None and (isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Real)):
+        raise InputError(f"max_disp: expected a number of pixels, got {type(max_disp).__name__} {max_disp!r}")
     if max_disp is not None and not max_disp > 0:
         raise ValueError(f"evaluate: max_disp must be positive, got {max_disp}")
     inp = _resolve(pred_dir, gt, occ_dir, flow_dir, poses, pose_format, calib)
@@ -1498,6 +1627,7 @@ def evaluate(
     negative_truth: list[tuple[int, Path, int]] = []  # (frame, ground-truth file, its negative pixels)
     no_disparity = _NonDisparity()
     truth_check = _PosesAgainstTruth()
+    in_view = _InView()
     prev: _Frame | None = None
     for idx in indices:
         ppath = pred_files[idx]
@@ -1524,7 +1654,7 @@ def evaluate(
         no_disparity.count(idx, ppath, stored, valid)
         cur = _Frame(idx, pred, g, occ, ppath)
         if prev is not None and temporal_ok:
-            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp, truth_check)
+            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp, truth_check, in_view)
         prev = cur
 
     if (note := no_disparity.note(inp, gt_files is not None)) is not None:
@@ -1537,6 +1667,8 @@ def evaluate(
                             "not scored, as a disparity is positive (x_left - x_right): negate a map stored with the "
                             "other sign to score it (a dataset's -1 for no ground truth is rightly left out)")
     if (note := truth_check.note(inp)) is not None:
+        result.notes.append(note)
+    if (note := in_view.note(inp, result)) is not None:
         result.notes.append(note)
     summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
     if result.frames:
@@ -1577,9 +1709,11 @@ def _pair_metrics(
     fvalid_files: dict[int, Path] | None,
     max_disp: float | None,
     truth_check: _PosesAgainstTruth,
+    in_view: _InView,
 ) -> None:
-    """Temporal metrics (with ground truth) and self-consistency of the pair ``prev -> cur``, and the
-    check of the poses against its ground truth (``truth_check``, aligned as its temporal metrics are)."""
+    """Temporal metrics (with ground truth) and self-consistency of the pair ``prev -> cur``, the
+    check of the poses against its ground truth (``truth_check``, aligned as its temporal metrics are),
+    and the count of the pixels they leave in view (``in_view``)."""
     assert inp.poses is not None and inp.calib is not None
     if prev.pred.shape != cur.pred.shape:
         raise InputError(f"frames {prev.index} and {cur.index}: predictions {prev.pred_path} and {cur.pred_path} "
@@ -1603,3 +1737,4 @@ def _pair_metrics(
         truth_check.add(inp, prev, cur, flow, flow_valid, max_disp)
     s = self_consistency(prev.pred, cur.pred, T_t, T_n, inp.calib, max_disp=max_disp)
     result.self_pairs.append({"frame": prev.index, "next": cur.index, **s})
+    in_view.add(inp, prev, T_t, T_n, max_disp)

@@ -63,6 +63,7 @@ __all__ = [
     "depth_edges",
     "disparity_metrics",
     "ground_truth_consistency",
+    "pixels_in_view",
     "region_metrics",
     "self_consistency",
     "temporal_metrics",
@@ -354,6 +355,61 @@ def _hidden_in_next(gt_disp_next: np.ndarray, xy: np.ndarray, disp_in_next: np.n
     return hidden
 
 
+def _project_to_next(disp_t: np.ndarray, valid: np.ndarray, T_t: np.ndarray, T_n: np.ndarray,
+                     calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """The static-scene projection of the pixels of frame ``t`` into frame ``t+1``.
+
+    Args:
+        disp_t: ``[H, W]`` disparity of frame ``t``, px (depth ``B fx / d``).
+        valid: ``[H, W]`` bool, the pixels of ``disp_t`` to project (the others at depth ``B fx``).
+        T_t, T_n: ``[4, 4]`` camera-to-world poses of frames ``t`` and ``t+1``.
+        calib: intrinsics and baseline.
+    Returns:
+        ``(xy [H, W, 2] px in frame t+1, NaN behind its camera; z [H, W] depth in camera t+1, m)``.
+    """
+    z_t = calib.fx * calib.baseline_m / np.where(valid, disp_t, 1.0)
+    pts_next = transform_points(relative_pose(T_t, T_n), unproject(z_t, calib.K))
+    return project(pts_next, calib.K)
+
+
+def pixels_in_view(
+    disp_t: np.ndarray,
+    T_world_cam_t: np.ndarray,
+    T_world_cam_next: np.ndarray,
+    calib: StereoCalibration,
+    max_disp: float | None = None,
+) -> np.ndarray:
+    """The pixels of frame ``t`` that the poses keep in view in frame ``t+1``: those with a disparity
+    whose static-scene projection (as :func:`align_next_to_current` projects them) lies in front of
+    camera ``t+1`` and within its pixel centres (``0 <= x <= W - 1``, ``0 <= y <= H - 1``), whether
+    seen there or hidden. Poses in other units than the baseline (millimetres for metres) or of
+    another sequence leave none.
+
+    Args:
+        disp_t: ``[H, W]`` disparity of frame ``t`` (ground truth or prediction), px.
+        T_world_cam_t, T_world_cam_next: ``[4, 4]`` camera-to-world poses of the left camera.
+        calib: intrinsics and baseline.
+        max_disp: optional exclusive upper bound on valid ``disp_t``, px.
+    Returns:
+        ``[H, W]`` bool, ``False`` where ``disp_t`` is invalid (:func:`valid_disparity`).
+
+    Example:
+        >>> c = StereoCalibration(10.0, 10.0, 1.0, 0.5, 0.1)  # d = 1 px: 1 m away
+        >>> T_next = np.eye(4); T_next[0, 3] = 0.1  # the camera 0.1 m right: the scene 1 px left
+        >>> pixels_in_view(np.ones((2, 3)), np.eye(4), T_next, c).astype(int).tolist()
+        [[0, 1, 1], [0, 1, 1]]
+    """
+    d = _check_map("pixels_in_view disp_t", disp_t).astype(np.float64)
+    T_t = _check_pose("pixels_in_view T_world_cam_t", T_world_cam_t)
+    T_n = _check_pose("pixels_in_view T_world_cam_next", T_world_cam_next)
+    valid = valid_disparity(d, max_disp)
+    xy, z = _project_to_next(d, valid, T_t, T_n, calib)
+    h, w = d.shape
+    with np.errstate(invalid="ignore"):
+        inside = (xy[..., 0] >= 0) & (xy[..., 0] <= w - 1) & (xy[..., 1] >= 0) & (xy[..., 1] <= h - 1)
+    return valid & (z > 0) & inside
+
+
 def align_next_to_current(
     pred_next: np.ndarray,
     T_world_cam_t: np.ndarray,
@@ -462,9 +518,7 @@ def _align(
         if flow_valid is not None:
             target_ok &= _check_map("align_next_to_current flow_valid", flow_valid, shape).astype(bool)
     elif gt_disp_t is not None:
-        z_t = fb / np.where(target_ok, g, 1.0)
-        pts_next = transform_points(relative_pose(T_t, T_n), unproject(z_t, K))
-        xy, z_next = project(pts_next, K)
+        xy, z_next = _project_to_next(g, target_ok, T_t, T_n, calib)
         target_ok &= z_next > 0
         if gt_disp_next is not None:
             with np.errstate(divide="ignore"):
@@ -628,6 +682,28 @@ def ground_truth_consistency(
             "n_valid": int(dd.size)}
 
 
+def _check_stats(stats: Sequence[Mapping[str, float]]) -> None:
+    """Refuse entries :func:`aggregate` cannot pool: a mapping of regions (what :func:`region_metrics`
+    and :func:`temporal_metrics` return, whose pooling would find no ``n_valid`` and give NaN as if no
+    pixel were valid), or another mapping without ``n_valid``.
+
+    Raises:
+        ValueError: e.g. ``"aggregate: entry 0 holds region dicts ('all', 'noc', 'occ'), as region_metrics
+            and temporal_metrics return; pass one region's, e.g. aggregate([f['all'] for f in frames])"``.
+    """
+    for i, s in enumerate(stats):
+        if not isinstance(s, Mapping):
+            raise ValueError(f"aggregate: entry {i} is a {type(s).__name__}, not a dict of statistics")
+        regions = tuple(k for k, v in s.items() if isinstance(v, Mapping))
+        if regions:
+            raise ValueError(f"aggregate: entry {i} holds region dicts {regions}, as region_metrics and "
+                             f"temporal_metrics return; pass one region's, e.g. "
+                             f"aggregate([f[{regions[0]!r}] for f in frames])")
+        if "n_valid" not in s:
+            raise ValueError(f"aggregate: entry {i} has no 'n_valid' (its keys: {', '.join(map(str, s))}); pass "
+                             "dicts as disparity_metrics, temporal_metrics (one region) or self_consistency return")
+
+
 def aggregate(
     stats: Sequence[Mapping[str, float]],
     kind: Literal["disparity", "temporal"] = "disparity",
@@ -643,13 +719,19 @@ def aggregate(
 
     Args:
         stats: dicts as returned by :func:`disparity_metrics` (one region),
-            :func:`temporal_metrics` (one region) or :func:`self_consistency`.
+            :func:`temporal_metrics` (one region) or :func:`self_consistency`, each with its
+            ``n_valid``; the region dicts of :func:`region_metrics` and :func:`temporal_metrics`
+            (``{"all": {...}, ...}``) are refused: pass one region's, ``[f["all"] for f in frames]``.
     Returns:
         a dict with the same keys, plus ``n_frames``; NaN where nothing was valid.
+    Raises:
+        ValueError: an unknown ``kind``; an entry of region dicts, or without ``n_valid``.
     """
     if kind not in ("disparity", "temporal"):
         raise ValueError(f"aggregate: kind must be 'disparity' or 'temporal', got {kind!r}")
-    used = [s for s in stats if int(s.get("n_valid", 0)) > 0]
+    stats = list(stats)  # read twice below
+    _check_stats(stats)
+    used = [s for s in stats if int(s["n_valid"]) > 0]
     keys: list[str] = []
     for s in stats:
         keys.extend(k for k in s if k != "n_valid" and k not in keys)
