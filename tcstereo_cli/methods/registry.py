@@ -36,11 +36,14 @@ __all__ = [
     "available_methods",
     "check_option",
     "check_pose_has_calib",
+    "check_state",
+    "check_step_inputs",
     "check_stereo_images",
     "create_method",
     "default_method",
     "get_method_entry",
     "method_available",
+    "pose_matrix",
     "register_method",
 ]
 
@@ -116,7 +119,8 @@ class StereoMethod(Protocol):
             T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left
                 camera at this frame, or ``None`` without poses. A pose needs ``calib``
                 (:func:`check_pose_has_calib`): without one it is refused, as ``tcstereo run``
-                refuses poses without ``--calib``.
+                refuses poses without ``--calib``. Every method checks these arguments alike, those
+                it does not use too (:func:`check_step_inputs`).
         Returns:
             ``(output, new_state)``; ``output.disparity`` is ``[H, W]`` float32.
         Raises:
@@ -175,6 +179,72 @@ def check_pose_has_calib(calib: StereoCalibration | None, T_world_cam: Any, who:
     """
     if T_world_cam is not None and calib is None:
         raise InputError(f"{who}: a pose (T_world_cam) needs a calibration (calib); pass one, or no pose")
+
+
+def check_state(state: Any, state_type: type | None, who: str) -> None:
+    """Raise :class:`InputError` (prefixed ``who``) unless ``state`` is one a method of
+    :meth:`StereoMethod.step` takes: ``None`` (a new stream) or, for a method whose states are
+    values of ``state_type`` (``StreamState`` for ``tcstereo``), one of those; a method whose
+    state is always ``None`` (``sgbm``) passes ``state_type=None``.
+
+    Raises:
+        InputError: ``"tcstereo: state must be what init_state() or step() returned, or None; got str"``.
+    """
+    if state is None or (state_type is not None and isinstance(state, state_type)):
+        return
+    raise InputError(f"{who}: state must be what init_state() or step() returned, or None; got {type(state).__name__}")
+
+
+def pose_matrix(T_world_cam: Any, who: str) -> np.ndarray:
+    """``T_world_cam`` as a ``[4, 4]`` float64 array, checked to be a rigid motion
+    (:func:`~tcstereo_cli.geometry.pose.check_pose`, as a pose file's are).
+
+    Raises:
+        InputError: ``"tcstereo: T_world_cam must be [4, 4], got [3, 4]"``; not numbers; not rigid
+            (``"tcstereo: T_world_cam: pose contains NaN or infinite values"``).
+    """
+    from tcstereo_cli.geometry.pose import check_pose  # here: it imports scipy, which the commands start without
+
+    try:
+        T = np.asarray(T_world_cam, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{who}: T_world_cam must be a [4, 4] array of numbers, got "
+                         f"{type(T_world_cam).__name__}") from None
+    if T.shape != (4, 4):
+        raise InputError(f"{who}: T_world_cam must be [4, 4], got {list(T.shape)}")
+    check_pose(T, f"{who}: T_world_cam")
+    return T
+
+
+def check_step_inputs(left: Any, right: Any, state: Any, calib: Any, T_world_cam: Any, who: str,
+                      state_type: type | None = None) -> np.ndarray | None:
+    """The checks of the arguments of :meth:`StereoMethod.step` that every method makes, those it does
+    not use too, so that a method refuses what another refuses, in the same words (prefixed ``who``):
+    the images (:func:`check_stereo_images`), the state (:func:`check_state`), a ``calib`` that is
+    no :class:`StereoCalibration`, a pose that is not a ``[4, 4]`` rigid motion (:func:`pose_matrix`)
+    and a pose without a calibration (:func:`check_pose_has_calib`), in that order.
+
+    Args:
+        left, right: the frames given to ``step``.
+        state: the state given to ``step``.
+        calib: a :class:`StereoCalibration` or None.
+        T_world_cam: a ``[4, 4]`` camera-to-world pose or None.
+        who: the message prefix (``"tcstereo"``, ``"SGBMMethod.step"``).
+        state_type: the type of the method's states, None for a method whose state is always None.
+    Returns:
+        the pose as a ``[4, 4]`` float64 array, or None without one.
+    Raises:
+        InputError: ``"SGBMMethod.step: calib must be a StereoCalibration (as read_calibration returns) or
+            None, got dict"``, and the messages of the checks above.
+    """
+    check_stereo_images(left, right, who)
+    check_state(state, state_type, who)
+    if calib is not None and not isinstance(calib, StereoCalibration):
+        raise InputError(f"{who}: calib must be a StereoCalibration (as read_calibration returns) or None, "
+                         f"got {type(calib).__name__}")
+    T = None if T_world_cam is None else pose_matrix(T_world_cam, who)
+    check_pose_has_calib(calib, T, who)
+    return T
 
 
 Factory = Callable[..., StereoMethod]

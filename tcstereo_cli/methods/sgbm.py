@@ -27,7 +27,7 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput, check_option, check_pose_has_calib, check_stereo_images
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_step_inputs
 
 __all__ = ["DEFAULT_MAX_DISP", "MAX_BLOCK_SIZE", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
 
@@ -93,22 +93,29 @@ class SGBMMethod:
 
     Args:
         max_disp: largest disparity searched, pixels of the images given to
-            :meth:`step` (rounded up to a multiple of 16; capped below the width).
-        block_size: matching block size (odd, 1 to :data:`MAX_BLOCK_SIZE`).
-        fill: fill invalid pixels with :func:`fill_invalid_rows`.
+            :meth:`step` (rounded up to a multiple of 16; capped below the width); None: 128.
+        block_size: matching block size (a whole number, odd, 1 to :data:`MAX_BLOCK_SIZE`); None: 5.
+        fill: fill invalid pixels with :func:`fill_invalid_rows` (True or False).
+
+    Raises:
+        InputError: an option of the wrong type or value, one line naming it
+            (``"SGBMMethod: block_size must be a whole number >= 1, got 5.5"``).
     """
 
     name = "sgbm"
     temporal = False
 
-    def __init__(self, max_disp: float = DEFAULT_MAX_DISP, block_size: int = 5, fill: bool = False) -> None:
-        if not max_disp > 0:
-            raise InputError(f"SGBMMethod: max_disp must be positive, got {max_disp}")
-        if not 1 <= block_size <= MAX_BLOCK_SIZE or block_size % 2 == 0:
+    def __init__(self, max_disp: float | None = DEFAULT_MAX_DISP, block_size: int | None = 5,
+                 fill: bool = False) -> None:
+        for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
+                                  ("fill", fill, "flag")):
+            check_option("SGBMMethod", name, value, kind)  # 5.5 became block 5, "false" a fill, inf an OverflowError
+        block_size = 5 if block_size is None else int(block_size)
+        if block_size > MAX_BLOCK_SIZE or block_size % 2 == 0:
             raise InputError(f"SGBMMethod: block_size must be odd, 1 to {MAX_BLOCK_SIZE} (OpenCV's 16-bit costs "
                              f"overflow above), got {block_size}")
-        self.max_disp = float(max_disp)
-        self.block_size = int(block_size)
+        self.max_disp = DEFAULT_MAX_DISP if max_disp is None else float(max_disp)
+        self.block_size = block_size
         self.fill = bool(fill)
         # OpenCV's matcher keeps its work buffers: one per thread, so that threads sharing this
         # method (as streams may) do not overwrite each other's (wrong maps, silently)
@@ -176,20 +183,22 @@ class SGBMMethod:
 
         Args:
             left, right: ``[H, W, 3]`` uint8 RGB, same size, wider than :data:`MIN_DISPARITIES`.
-            state, calib, T_world_cam: unused (SGBM is per frame), save for the rule of every
-                method (:func:`~tcstereo_cli.methods.registry.check_pose_has_calib`): a pose without
-                a calibration is refused, as by ``tcstereo``, so that a caller's code behaves the
-                same with either method. The pose itself is not checked, as it is not used.
+            state, calib, T_world_cam: unused (SGBM is per frame), but checked as ``tcstereo`` checks
+                them (:func:`~tcstereo_cli.methods.registry.check_step_inputs`), so that a caller's code
+                behaves the same with either method: ``state`` None (what :meth:`init_state` and
+                ``step`` return), ``calib`` a :class:`StereoCalibration` or None, ``T_world_cam`` a
+                ``[4, 4]`` rigid motion or None, and a pose only with a calibration.
         Returns:
             ``(MethodOutput(disparity [H, W] float32, info), None)``; info holds
             ``valid_fraction`` (the fraction of pixels with a match, before filling) and
             ``num_disparities`` (the disparities searched, :func:`num_disparities_for`).
         Raises:
-            InputError: images :func:`check_stereo_images` refuses, or too narrow ones; a pose
-                without a calibration.
+            InputError: images :func:`~tcstereo_cli.methods.registry.check_stereo_images` refuses, or
+                too narrow ones; a state, calibration or pose
+                :func:`~tcstereo_cli.methods.registry.check_step_inputs` refuses
+                (``"SGBMMethod.step: T_world_cam must be [4, 4], got [3, 4]"``).
         """
-        check_stereo_images(left, right, "SGBMMethod.step")
-        check_pose_has_calib(calib, T_world_cam, "SGBMMethod.step")
+        check_step_inputs(left, right, state, calib, T_world_cam, "SGBMMethod.step")
         if left.shape[1] <= MIN_DISPARITIES:  # OpenCV asserts, or crashes the process, on narrower ones
             raise InputError(f"SGBMMethod.step: images must be wider than {MIN_DISPARITIES} px, got {left.shape[1]}")
         n = num_disparities_for(self.max_disp, left.shape[1])
@@ -226,15 +235,10 @@ def create(max_disp: float | None = None, block_size: int | None = None, fill: b
     """Registry factory: ``None`` options take the defaults (128 px, block 5).
 
     Raises:
-        InputError: an option of the wrong type or value.
+        InputError: an option of the wrong type (named by the registry's name, ``"sgbm: max_disp must
+            be a number > 0, got '64'"``) or value (:class:`SGBMMethod`'s checks: an even block).
     """
     for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
                               ("fill", fill, "flag")):
         check_option("sgbm", name, value, kind)
-    if block_size is not None and (block_size < 1 or block_size % 2 == 0):
-        raise InputError(f"--block-size must be odd and >= 1, got {block_size}")
-    return SGBMMethod(
-        max_disp=DEFAULT_MAX_DISP if max_disp is None else max_disp,
-        block_size=5 if block_size is None else block_size,
-        fill=fill,
-    )
+    return SGBMMethod(max_disp=max_disp, block_size=block_size, fill=fill)

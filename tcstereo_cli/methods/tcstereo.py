@@ -20,7 +20,8 @@ A frame without a pose runs in single-frame mode; a pose without a calibration i
 (:class:`InputError`, as ``tcstereo run`` refuses poses without ``--calib``): it cannot be used to
 warp. :meth:`TCStereoMethod.step` takes the calibration as a :class:`StereoCalibration` (what
 ``io.calib.read_calibration`` returns) and the pose as a ``[4, 4]`` rigid motion
-(:func:`~tcstereo_cli.geometry.pose.check_pose`); a ``state`` of None starts a new stream, as
+(:func:`~tcstereo_cli.geometry.pose.check_pose`), checked as ``sgbm`` checks them
+(:func:`~tcstereo_cli.methods.registry.check_step_inputs`); a ``state`` of None starts a new stream, as
 :meth:`TCStereoMethod.init_state` does, and a state is only taken by the method (its network)
 that made it. :meth:`TCStereoMethod.save_state` and :meth:`TCStereoMethod.load_state` carry a state
 to another method object of the same network, in this process or another (a resumed run's, from its
@@ -58,9 +59,8 @@ import numpy as np
 
 from tcstereo_cli.errors import CheckpointError, InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.geometry.pose import check_pose
 from tcstereo_cli.io.file_hash import file_sha256
-from tcstereo_cli.methods.registry import MethodOutput, check_option, check_pose_has_calib, check_stereo_images
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_state, check_step_inputs
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_disparity, resize_image, scaled_size
 
 __all__ = [
@@ -108,24 +108,6 @@ def network_scale(net_scale: float | str, width: int, net_width: int | None) -> 
     if net_width is None:
         return 1.0
     return min(max(net_width / width, AUTO_MIN_SCALE), AUTO_MAX_SCALE, AUTO_MAX_WIDTH * net_width / width)
-
-
-def _pose_matrix(T_world_cam: Any) -> np.ndarray:
-    """``T_world_cam`` as a ``[4, 4]`` float64 array, checked to be a rigid motion
-    (:func:`~tcstereo_cli.geometry.pose.check_pose`, as a pose file's are).
-
-    Raises:
-        InputError: ``"tcstereo: T_world_cam must be [4, 4], got [3, 4]"``; not numbers; not rigid.
-    """
-    try:
-        T = np.asarray(T_world_cam, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"tcstereo: T_world_cam must be a [4, 4] array of numbers, got "
-                         f"{type(T_world_cam).__name__}") from None
-    if T.shape != (4, 4):
-        raise InputError(f"tcstereo: T_world_cam must be [4, 4], got {list(T.shape)}")
-    check_pose(T, "tcstereo: T_world_cam")
-    return T
 
 
 def _check_net_scale(net_scale: float | str) -> float | str:
@@ -305,9 +287,20 @@ class TCStereoMethod:
                 **self.predictor.describe()}
 
     def save_state(self, state: Any) -> dict[str, Any]:
-        """``state`` (a :class:`~tcstereo_cli.model.predictor.StreamState` of this method) as plain
-        values, for a resume point: ``{"network": what identifies this network (its weights'
-        sha256, preset and predictor settings), "stream": StreamState.to_dict()}``."""
+        """``state`` (a :class:`~tcstereo_cli.model.predictor.StreamState` of this method, or None: a
+        new stream, saved as :meth:`init_state`, which :meth:`load_state` gives back and :meth:`step`
+        takes as it takes None) as plain values, for a resume point: ``{"network": what identifies
+        this network (its weights' sha256, preset and predictor settings), "stream":
+        StreamState.to_dict()}``.
+
+        Raises:
+            InputError: a state :meth:`step` refuses for not being a state
+                (:func:`~tcstereo_cli.methods.registry.check_state`).
+        """
+        from tcstereo_cli.model.predictor import StreamState
+
+        check_state(state, StreamState, "tcstereo")
+        state = self.init_state() if state is None else state
         return {"network": self._network_facts(), "stream": state.to_dict()}
 
     def load_state(self, data: dict[str, Any]) -> Any:
@@ -397,21 +390,15 @@ class TCStereoMethod:
 
         from tcstereo_cli.model.predictor import StreamState
 
-        check_stereo_images(left, right, "tcstereo")
+        T = check_step_inputs(left, right, state, calib, T_world_cam, "tcstereo", StreamState)
         state = self.init_state() if state is None else state
-        if not isinstance(state, StreamState):
-            raise InputError(f"tcstereo: state must be what init_state() or step() returned, or None; "
-                             f"got {type(state).__name__}")
-        if calib is not None and not isinstance(calib, StereoCalibration):
-            raise InputError(f"tcstereo: calib must be a StereoCalibration (as read_calibration returns) or None, "
-                             f"got {type(calib).__name__}")
-        T = None if T_world_cam is None else _pose_matrix(T_world_cam)
-        check_pose_has_calib(calib, T, "tcstereo")
         if state.network is not None and state.network != self.predictor.network_id:
             raise InputError("tcstereo: state is from another network; start a new stream with init_state()")
 
         def to_tensor(img: np.ndarray) -> torch.Tensor:
-            return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
+            # converted to float32 in numpy, the one copy the tensor needs: a new, writable array, so
+            # that torch does not warn of a read-only frame (one the caller locked, a memory map)
+            return torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32)).permute(2, 0, 1)[None]
 
         size = left.shape[:2]
         net_size = self.network_size(size)

@@ -368,14 +368,17 @@ def _merge_items(full: Any, part: Any, idx: Tensor) -> Any:
 
 
 def _check_pixels(name: str, x: Tensor) -> None:
-    """``x`` holds RGB values in ``[0, 255]``: raise for NaN, inf or values outside, warn for a
-    float image no brighter than 1 (one scaled to ``[0, 1]`` reads as black here)."""
+    """``x`` holds RGB values in ``[0, 255]``: raise for a bool image (a mask: its 0/1 read as black),
+    NaN, inf or values outside, warn for an image no brighter than 1 (one scaled to ``[0, 1]``, or
+    an integer one of 0/1, reads as black here)."""
+    if x.dtype == torch.bool:
+        raise InputError(f"{name}: the image is a bool tensor (a mask?); step takes RGB in [0, 255]")
     lo, hi = (float(v) for v in torch.aminmax(x.detach()))
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise InputError(f"{name}: the image holds NaN or infinite values")
     if lo < 0 or hi > 255:
         raise InputError(f"{name}: RGB values must be in [0, 255], got {lo:g}..{hi:g}")
-    if x.is_floating_point() and 0 < hi <= 1:
+    if 0 < hi <= 1:
         warnings.warn(f"{name}: the image's values are at most {hi:g}; step takes RGB in [0, 255], not [0, 1]",
                       stacklevel=3)
 
@@ -614,15 +617,13 @@ class Predictor:
 
     def _temporal_input(
         self, state: StreamState, K: Tensor | None, baseline: Tensor | None, T_world_cam: Tensor | None,
-        padder: InputPadder, batch: int,
+        padder: InputPadder,
     ) -> Any:
         if not self.uses_past or T_world_cam is None or state.T_world_cam is None or state.disp_q is None:
             return None
-        assert K is not None and baseline is not None  # step refuses a pose without them
+        assert K is not None and baseline is not None  # step refuses a pose without them, checks their shapes
         from tcstereo_cli.model.tcstereo import TemporalInput
 
-        _check("K", K, (batch, 3, 3))
-        _check("baseline", baseline, (batch,))
         K_pad = K.to(self.device, torch.float32).clone()
         left, top = padder.shift
         K_pad[:, 0, 2] += left
@@ -653,12 +654,14 @@ class Predictor:
         """Predict one frame of a stream.
 
         Args:
-            left, right: ``[B, 3, H, W]`` float RGB in ``[0, 255]`` (unpadded).
+            left, right: ``[B, 3, H, W]`` RGB in ``[0, 255]`` (unpadded), a float or integer tensor
+                (not bool; an image no brighter than 1 is warned of, as one scaled to ``[0, 1]``).
             state: the state a predictor over this network returned for the previous frame, or
                 :meth:`init_state` or ``None`` (a new stream).
-            K: ``[B, 3, 3]`` intrinsics of these (unpadded) images, pixels; needed with a pose.
-            baseline: ``[B]`` stereo baseline, metres; needed with a pose (a pose without both is
-                refused on every frame, the first of a stream too).
+            K: ``[B, 3, 3]`` tensor, intrinsics of these (unpadded) images, pixels; needed with a pose.
+            baseline: ``[B]`` tensor, stereo baseline, metres; needed with a pose (a pose without
+                both is refused on every frame, the first of a stream too, and so are a ``K`` or
+                ``baseline`` given of another type or shape, with a pose or without).
             T_world_cam: ``[B, 4, 4]`` camera-to-world pose of the left camera (any float
                 dtype; used in float64; each a rigid motion), or ``None`` (single-frame mode for
                 this frame, and the next frame cannot use this one).
@@ -669,7 +672,8 @@ class Predictor:
             than ``min_coverage`` fall back, each on its own (:attr:`Prediction.item_fell_back`).
 
         Raises:
-            InputError: bad shapes, values outside ``[0, 255]`` (or NaN), a pose that is not a
+            InputError: bad shapes (of ``K`` and ``baseline`` too, whenever given), bool images,
+                values outside ``[0, 255]`` (or NaN), a pose that is not a
                 rigid motion (NaN, a scaled rotation, ...) or comes without ``K`` and ``baseline``,
                 a ``state`` that is no :class:`StreamState` or one of another network,
                 or an image size different from the stream's.
@@ -689,6 +693,10 @@ class Predictor:
             raise InputError(
                 f"step: image size {(h, w)} differs from this stream's {state.image_size}; start a new stream"
             )
+        if K is not None:  # on every frame, not only when a warp uses them
+            _check("K", K, (b, 3, 3))
+        if baseline is not None:
+            _check("baseline", baseline, (b,))
         if T_world_cam is not None:
             _check("T_world_cam", T_world_cam, (b, 4, 4))
             _check_poses(T_world_cam)
@@ -696,7 +704,7 @@ class Predictor:
                 raise InputError("step: a pose needs K and baseline (pass them, or no pose)")
         padder = InputPadder(left.shape, self.divis_by)
         left_p, right_p = padder.pad(self._image(left), self._image(right))
-        temporal = self._temporal_input(state, K, baseline, T_world_cam, padder, b)
+        temporal = self._temporal_input(state, K, baseline, T_world_cam, padder)
 
         if grad and self.compile:
             raise ValueError("step: a compiled predictor is for inference; build one with compile=False to train")
