@@ -18,7 +18,7 @@ from tcstereo_cli.io.frames import FrameSource
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory, clock_rates, select_poses, time_tolerance
 from tcstereo_cli.resume_point import saved_array
-from tcstereo_cli.wording import plural
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["OnlinePoses", "OnlinePosesMark", "direct_pose_warnings", "frame_poses", "match_poses",
            "pose_time_warnings"]
@@ -29,19 +29,49 @@ def _spans_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(a.min() <= b.max() and b.min() <= a.max())
 
 
+def _processed_frames(indices: Sequence[int] | np.ndarray, n: int, what: str, frames: str) -> np.ndarray:
+    """``[M]`` int64 ``indices``, checked to be frames processed of ``n`` input frames (``frames``
+    names them): each one of them (0 to ``n - 1``), increasing, each once, as the rows of
+    :func:`match_poses` are matched to them in order. ``what`` names the argument in a message.
+
+    Raises:
+        ValueError: ``indices`` is not ``[M]``.
+        InputError: an index that is no frame, or one not after the one before, naming it.
+    """
+    used = np.asarray(indices, dtype=np.int64)
+    if used.ndim != 1:
+        raise ValueError(f"{what} must be [M] frame indices, got shape {list(used.shape)}")
+    outside = used[(used < 0) | (used >= n)]
+    if outside.size:
+        listed = ", ".join(str(int(i)) for i in outside[:5]) + (", ..." if outside.size > 5 else "")
+        raise InputError(f"{what} hold {listed}: not {inflect(outside.size, 'a frame', 'frames')} of {frames}, "
+                         f"whose {plural(n, 'frame')} are 0 to {n - 1}")
+    back = np.flatnonzero(np.diff(used) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise InputError(f"{what} must increase, each frame once: entry {k} ({int(used[k])}) is not after entry "
+                         f"{k - 1} ({int(used[k - 1])})")
+    return used
+
+
 def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices: Sequence[int]) -> np.ndarray | None:
     """``[N, 4, 4]`` pose of the input frames of ``left`` (index = frame index) from the poses of
     ``traj`` (read from ``where``) by :func:`match_poses`, or ``None`` without. Only the rows of
-    ``indices`` (the frames the run processes) are needed; the others are NaN, except where the
-    file has one pose per input frame matched by index (rule 1 of :func:`match_poses`), which fills
-    every row.
+    ``indices`` (``[M]`` increasing: the frames the run processes) are needed; the others are NaN,
+    except where the file has one pose per input frame matched by index (rule 1 of
+    :func:`match_poses`), which fills every row. The array is a new one, never ``traj``'s own.
 
     Raises:
-        InputError: the poses cannot be matched to the frames.
+        TypeError: ``left`` is not a :class:`~tcstereo_cli.io.frames.FrameSource` (a path, say).
+        InputError: an index that is no frame of ``left``, or not after the one before; the poses
+            cannot be matched to the frames.
     """
+    if not isinstance(left, FrameSource):
+        raise TypeError(f"frame_poses: left must be a FrameSource (what tcstereo_cli.io.frames.open_frames or "
+                        f"open_stereo gives), got {type(left).__name__} {left!r:.80}")
     if traj is None:
         return None
-    used = np.asarray(indices, dtype=np.int64)
+    used = _processed_frames(indices, len(left), "frame_poses: indices", str(left.path))
     times = None if left.timestamps is None else left.timestamps[used]
     recorded = np.array([left.input_index(int(i)) for i in used])  # the frames' own numbers or positions
     max_dt = None if left.timestamps is None or traj.timestamps is None else \
@@ -52,11 +82,11 @@ def frame_poses(traj: Trajectory | None, where: str, left: FrameSource, indices:
 def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, times: np.ndarray | None = None,
                 recorded: Sequence[int] | np.ndarray | None = None, where: str = "poses",
                 frames: str = "the input", max_dt: float | None = None) -> np.ndarray:
-    """``[n, 4, 4]`` pose of ``n`` input frames, of which those of ``used`` (``[M]`` sorted indices)
-    were processed, from ``traj``. The rows of ``used`` always hold their poses; the other rows are
-    NaN (no pose), except under rule 1 taken by index, which returns every pose of the file, one a
-    frame, processed or not. The one rule of ``tcstereo run`` and ``tcstereo eval`` (of a run
-    folder), in order:
+    """``[n, 4, 4]`` pose of ``n`` input frames, of which those of ``used`` (``[M]`` indices,
+    increasing) were processed, from ``traj``: a new array, never ``traj``'s own. The rows of ``used``
+    always hold their poses; the other rows are NaN (no pose), except under rule 1 taken by index,
+    which returns every pose of the file, one a frame, processed or not. The one rule of ``tcstereo
+    run`` and ``tcstereo eval`` (of a run folder), in order:
 
     1. exactly one pose per input frame: pose ``i`` belongs to frame ``i``, unless both carry times
        that overlap and some processed frame's time is farther than the tolerance of rule 2 from
@@ -75,14 +105,15 @@ def match_poses(traj: Trajectory, n: int, used: Sequence[int] | np.ndarray, time
        gives them in order, and one pose for each frame up to the last processed pose ``i`` to frame ``i``.
 
     Raises:
-        InputError: none of these fits (``where`` names the poses, ``frames`` the input).
+        InputError: none of these fits (``where`` names the poses, ``frames`` the input); an index of
+            ``used`` that is no frame, or not after the one before.
     """
-    used = np.asarray(used, dtype=np.int64)
+    used = _processed_frames(used, n, "match_poses: used", frames)
     ft, pt = times, traj.timestamps
     by_time = (len(traj) == n and _index_times_disagree(traj, used, ft, max_dt) is not None
                and (ft is None or pt is None or clock_rates(ft, pt, used) is None))
     if len(traj) == n and not by_time:
-        return traj.T_world_cam
+        return traj.T_world_cam.copy()  # the caller's to change: the Trajectory's poses stay as checked
     poses = np.full((n, 4, 4), np.nan)
     if ft is not None and pt is not None and len(ft) and len(pt) > 1 and _spans_overlap(ft, pt):
         tol = time_tolerance(ft, pt) if max_dt is None else max_dt

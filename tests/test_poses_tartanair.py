@@ -71,6 +71,7 @@ def test_tartanair_poses_belong_to_frames_by_index(tmp_path: Path) -> None:
 
 def test_seven_numbers_in_a_file_of_another_name_name_tartanair(tmp_path: Path) -> None:
     p = _pose_file(tmp_path, "traj.txt")
+    (tmp_path / "image_left").mkdir()  # beside a TartanAir trajectory's images: it could be TartanAir's
     hint = (r"; 7 numbers is TartanAir's layout \(tx ty tz qx qy qz qw, the body's pose in NED, one per frame\): "
             r"--pose-format tartanair reads it$")
     with pytest.raises(InputError, match=r"traj\.txt line 1: expected 8 numbers \(TUM\) or 12 \(KITTI\), got 7" + hint):

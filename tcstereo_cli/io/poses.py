@@ -44,6 +44,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import POSE_TOL, check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
 from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.text_number import DECIMAL, text_number
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "ned_to_camera_pose", "read_poses",
            "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
@@ -79,12 +80,18 @@ def _check_rigid(T: np.ndarray, where: str) -> None:
         InputError: the first pose that is not rigid, naming its index.
     """
     finite = np.isfinite(T).all(axis=(1, 2))
-    missing = np.isnan(T).all(axis=(1, 2))
+    missing = _without_pose(T)
     Tf = np.where(finite[:, None, None], T, np.eye(4))  # the screen's numbers stay finite
     last = np.abs(Tf[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1, initial=0.0)
     passed = finite & _rotations_pass(Tf[:, :3, :3], POSE_TOL / 2) & (last <= POSE_TOL / 2)
     for k in np.flatnonzero(~passed & ~missing):
         check_pose(T[k], f"{where}[{k}]")
+
+
+def _without_pose(T: np.ndarray) -> np.ndarray:
+    """``[N]`` bool: which of the poses ``T [N, 4, 4]`` are NaN throughout, marking frames without a
+    pose (:class:`Trajectory`)."""
+    return np.isnan(T).all(axis=(1, 2))
 
 
 def _rotations_pass(R: np.ndarray, tol: float) -> np.ndarray:
@@ -173,17 +180,28 @@ def _count_format(count: int, path: Path) -> PoseFormat | None:
     return fmt  # type: ignore[return-value]
 
 
-def _count_hint(count: int, first: bool = True) -> str:
-    """A hint for a line of ``count`` numbers that is not the expected format's: EuRoC ground
-    truth's 17 columns (timestamp, p xyz, q wxyz, velocities, biases) name ``--pose-format euroc``;
-    on the ``first`` pose line, TartanAir's 7 (on a later one they are more likely a number lost)
-    name ``--pose-format tartanair``."""
+def _maybe_tartanair(path: Path) -> bool:
+    """Whether ``path`` could be TartanAir's pose file: named as one (:data:`_TARTANAIR_FILES`) or
+    beside a TartanAir trajectory's ``image_left/`` folder."""
+    return path.name in _TARTANAIR_FILES or (path.parent / "image_left").is_dir()
+
+
+def _count_hint(count: int, path: Path, first: bool = True) -> str:
+    """A hint for a line of ``count`` numbers of ``path`` that is not the expected format's: EuRoC
+    ground truth's 17 columns (timestamp, p xyz, q wxyz, velocities, biases) name ``--pose-format
+    euroc``; 7 on the ``first`` pose line (on a later one they are more likely a number lost) name
+    ``--pose-format tartanair`` where the file could be TartanAir's (:func:`_maybe_tartanair`: that
+    format reads the 7 as the body's pose in NED axes), else say that they are a TUM line without its
+    time (the same ``tx ty tz qx qy qz qw``, in the camera's axes)."""
     if count == _EUROC_COLUMNS:
         return (f"; {count} numbers is EuRoC ground truth's layout (timestamp, p xyz, q wxyz, velocities, biases): "
                 "--pose-format euroc reads it")
     if count == _COUNTS["tartanair"] and first:
-        return (f"; {count} numbers is TartanAir's layout (tx ty tz qx qy qz qw, the body's pose in NED, one per "
-                "frame): --pose-format tartanair reads it")
+        if _maybe_tartanair(path):
+            return (f"; {count} numbers is TartanAir's layout (tx ty tz qx qy qz qw, the body's pose in NED, one per "
+                    "frame): --pose-format tartanair reads it")
+        return (f"; {count} numbers is a TUM line without its time (TUM: timestamp tx ty tz qx qy qz qw): each line "
+                "needs its pose's time in seconds first")
     return ""
 
 
@@ -194,14 +212,15 @@ def detect_pose_format(path: str | Path) -> PoseFormat:
 
     Raises:
         InputError: another count, naming the line (and ``--pose-format euroc`` for EuRoC's 17
-            columns, ``--pose-format tartanair`` for TartanAir's 7 in a file of another name).
+            columns; for 7, ``--pose-format tartanair`` in a file beside TartanAir's ``image_left/``,
+            else that a TUM line needs its time).
     """
     p = Path(path)
     lineno, tokens = _data_lines(p)[0]
     fmt = _suffix_format(p) or _count_format(len(tokens), p)
     if fmt is None:
         raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}"
-                         f"{_count_hint(len(tokens))}")
+                         f"{_count_hint(len(tokens), p)}")
     return fmt
 
 
@@ -313,7 +332,7 @@ def _read_lines(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) ->
         where = f"{p} line {lineno}"
         linenos.append(lineno)
         if len(tokens) != count:
-            hint = _count_hint(len(tokens), first=len(linenos) == 1)
+            hint = _count_hint(len(tokens), p, first=len(linenos) == 1)
             raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{hint}")
         v = _numbers(tokens, where)
         if fmt == "tum":
@@ -441,21 +460,60 @@ def _fmt(x: float) -> str:
     return "%.17g" % x
 
 
+def _posed_frames(path: str | Path, traj: Trajectory) -> np.ndarray:
+    """``[N]`` bool: which frames of ``traj`` have a pose (are not NaN throughout), for writing
+    ``path``.
+
+    Raises:
+        InputError: none has (a pose file without poses is not read back), naming ``path``.
+    """
+    posed = ~_without_pose(traj.T_world_cam)
+    if not posed.any():
+        what = "the trajectory is empty" if len(traj) == 0 else \
+            f"none of the trajectory's {plural(len(traj), 'frame')} has one (NaN throughout)"
+        raise InputError(f"{path}: no pose to write: {what}")
+    return posed
+
+
 def write_tum(path: str | Path, traj: Trajectory) -> None:
     """Write ``timestamp tx ty tz qx qy qz qw`` lines atomically, full float64 precision.
 
-    A trajectory without timestamps gets the frame index as its timestamp.
+    A trajectory without timestamps gets the frame index as its timestamp. A TUM file lists poses
+    by time, so frames without a pose (NaN throughout, :class:`Trajectory`) are left out: each line
+    is a frame's that has one, at that frame's time (or index).
+
+    Args:
+        path: the file to write.
+        traj: ``[N, 4, 4]`` poses and ``[N]`` timestamps (seconds) or None.
+    Raises:
+        InputError: no frame has a pose; nothing is written.
     """
+    posed = _posed_frames(path, traj)
     stamps = traj.timestamps if traj.timestamps is not None else np.arange(len(traj), dtype=np.float64)
     with atomic_write(path, "w") as f:
         f.write("# timestamp tx ty tz qx qy qz qw  (T_world_cam)\n")
-        for t, T in zip(stamps, traj.T_world_cam):
+        for t, T in zip(stamps[posed], traj.T_world_cam[posed]):
             values = [t, *T[:3, 3], *matrix_to_quat(T[:3, :3])]
             f.write(" ".join(_fmt(x) for x in values) + "\n")
 
 
 def write_kitti(path: str | Path, traj: Trajectory) -> None:
-    """Write the row-major 3x4 block of each ``T_world_cam``, one line per frame, atomically."""
+    """Write the row-major 3x4 block of each ``T_world_cam``, one line per frame, atomically.
+
+    Args:
+        path: the file to write.
+        traj: ``[N, 4, 4]`` poses, every frame's (its timestamps are not written).
+    Raises:
+        InputError: a frame without a pose (NaN throughout, :class:`Trajectory`), naming the first:
+            a KITTI file has no times, so its line ``k`` is frame ``k``'s and none can be left out
+            (:func:`write_tum` can); nothing is written.
+    """
+    posed = _posed_frames(path, traj)
+    if not posed.all():
+        missing = np.flatnonzero(~posed)
+        raise InputError(f"{path}: frame {int(missing[0])} has no pose (NaN throughout; {len(missing)} of "
+                         f"{plural(len(traj), 'frame')} {inflect(len(missing), 'has', 'have')} none), and a KITTI "
+                         "file holds one pose a line for every frame: a TUM file (write_tum) leaves such frames out")
     with atomic_write(path, "w") as f:
         for T in traj.T_world_cam:
             f.write(" ".join(_fmt(x) for x in T[:3].reshape(-1)) + "\n")
