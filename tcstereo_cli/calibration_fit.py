@@ -3,10 +3,14 @@ is scaled to these (:func:`calibration_for_size`), and what looks wrong, such as
 millimetres or a principal point far from the frames' centre, is said (:func:`calibration_warnings`).
 ``tcstereo run`` and ``tcstereo eval`` both check their calibration so, with what the file says
 beside the calibration read with it (:func:`read_rectified_calibration` for a command that takes
-no unrectified rig)."""
+no unrectified rig). :func:`calibration_for_frames` does all three for a library caller: the file's
+calibration for the frames it is used with, and what ``tcstereo run`` warns of it
+(:func:`~tcstereo_cli.io.calib.read_calibration` returns it as written, right only for frames of the
+size it was made for)."""
 
 from __future__ import annotations
 
+from numbers import Integral
 from pathlib import Path
 
 from tcstereo_cli.errors import InputError
@@ -17,8 +21,8 @@ from tcstereo_cli.io.calib import (
 )
 
 __all__ = [
-    "PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_size", "calibration_warnings",
-    "read_rectified_calibration",
+    "PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_frames", "calibration_for_size",
+    "calibration_warnings", "read_rectified_calibration",
 ]
 
 
@@ -101,3 +105,47 @@ def read_rectified_calibration(
         read_calibration(path, frames)  # raises: its refusal of an unrectified rig
         raise AssertionError(f"{path}: read_calibration took an unrectified rig")  # pragma: no cover
     return calib, facts
+
+
+def calibration_for_frames(
+    path: str | Path, size_hw: tuple[int, int], frames: str | Path | None = None
+) -> tuple[StereoCalibration, list[str]]:
+    """The rectified calibration of the file ``path`` for frames of ``size_hw`` ``(H, W)``, and what
+    to warn of it, as ``tcstereo run --calib path`` takes it: read (:func:`read_rectified_calibration`),
+    scaled to these frames when the file says it is for frames of another size of the same aspect
+    ratio (:func:`calibration_for_size`), and checked (:func:`calibration_warnings`: a baseline in
+    millimetres, a principal point far from the frames' centre). A Middlebury file's ``doffs``, which
+    ``tcstereo run`` refuses with depth, point clouds and poses, is warned of: depth is
+    ``fx * baseline / (d + doffs)``, which :class:`StereoCalibration` does not hold. Each warning is one
+    line naming the file by ``path``.
+
+    Args:
+        path: the calibration file, in any format :func:`~tcstereo_cli.io.calib.read_calibration` reads.
+        size_hw: ``(H, W)`` of the frames as read (``open_stereo(...)[0].size``); frames you resize
+            yourself take the result's :meth:`~tcstereo_cli.geometry.camera.StereoCalibration.scaled`.
+        frames: the left view's frames, whose KITTI folder picks the camera pair of a KITTI file.
+    Returns:
+        ``(calibration, warnings)``: the calibration for the frames (the file's own where it states no
+        frame size or these frames'), and the warnings, empty when nothing looks wrong.
+    Raises:
+        ValueError: ``size_hw`` is not two positive integers.
+        InputError: as :func:`read_rectified_calibration`; a file made for frames of another aspect
+            ratio (:func:`calibration_for_size`).
+
+    Example::
+
+        left, right = open_stereo("seq/left", "seq/right")
+        calib, notes = calibration_for_frames("seq/calib.json", left.size, frames="seq/left")
+    """
+    if len(size_hw) != 2 or not all(isinstance(v, Integral) and v > 0 for v in size_hw):
+        raise ValueError(f"calibration_for_frames: size_hw must be the frames' (H, W), two positive integers, "
+                         f"got {size_hw!r}")
+    size = (int(size_hw[0]), int(size_hw[1]))
+    calib, facts = read_rectified_calibration(path, frames)
+    fitted, notes = calibration_for_size(calib, str(path), size, facts)
+    notes += [f"{path}: {text}" for text in calibration_warnings(fitted, size)]
+    if facts.disparity_offset:
+        notes.append(f"{path}: Middlebury doffs {facts.disparity_offset:g} px: depth is fx * baseline / (d + doffs), "
+                     "which depth_from_disparity, point clouds and a method given poses get wrong with this "
+                     "calibration; the disparity alone comes out right")
+    return fitted, notes

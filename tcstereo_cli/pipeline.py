@@ -245,8 +245,12 @@ class RunConfig:
             size it was made for, notes), as read with it
             (:func:`~tcstereo_cli.io.calib.read_calibration_file`, so that the run reads the file
             once); None: the run reads them from ``calib_source``.
-        trajectory: poses (``T_world_cam``) read from ``poses_path``, or ``None``.
-        poses_path, pose_format: the pose file and its format, for run.json.
+        trajectory: poses (``T_world_cam``) read from ``poses_path``
+            (:func:`~tcstereo_cli.io.poses.read_poses`, as ``tcstereo run --poses FILE`` reads them), or
+            ``None``: the poses the run uses.
+        poses_path, pose_format: the pose file ``trajectory`` was read from and its format, recorded in
+            run.json (``settings.poses``, whose ``sha256`` a ``resume`` checks); the run does not read
+            the file, so a ``poses_path`` without ``trajectory`` is refused (it would run single-frame).
         auto_poses: estimate the poses online from the stream (``--poses auto``);
             needs ``calib``, excludes ``trajectory``.
         method: registry name (default ``sgbm``, which needs no weights; ``tcstereo run`` takes
@@ -310,6 +314,10 @@ class RunConfig:
             value = getattr(self, name)
             if isinstance(value, str):
                 setattr(self, name, Path(value))
+        if self.poses_path is not None and self.trajectory is None:
+            raise ValueError(f"RunConfig.poses_path {self.poses_path} is only recorded in run.json, and trajectory is "
+                             f"None: the run would use no poses; pass trajectory=read_poses({str(self.poses_path)!r}) "
+                             "too (tcstereo_cli.io.poses.read_poses)")
         self.formats = tuple(dict.fromkeys(self.formats))  # a format given twice is written once
 
 

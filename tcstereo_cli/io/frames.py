@@ -1414,6 +1414,13 @@ def open_stereo(
     view beside a grey one is read as grey (:func:`_same_channels`); read them with :func:`iter_pairs`,
     as ``tcstereo run`` does, and each colour frame of a later pair whose other frame is grey is too.
 
+    ``start``, ``end`` and ``scale`` say which frames a run will use and how it will resize them, for
+    the checks and the sample range only: the views returned hold every frame of the views as paired
+    (``len``), at the size they are read (``size``). ``iter_pairs(left, right, start, stop, stride)``
+    reads the frames of ``range(start, stop, stride)``, indexed so; resizing them, and the calibration
+    with them (:meth:`~tcstereo_cli.geometry.camera.StereoCalibration.scaled`), is the caller's, as
+    :func:`~tcstereo_cli.pipeline.run_sequence` does (:func:`~tcstereo_cli.resize.resize_image`).
+
     Args:
         left, right: with ``layout="pair"``, the two sources (see :func:`open_frames`);
             with ``sbs`` or ``tb``, ``left`` holds both views and ``right`` must be None.
@@ -1424,15 +1431,20 @@ def open_stereo(
             so are two videos when either has a gap in its frame times (a dropped frame). Two image
             folders named by frame number whose numbers part are paired by number (:func:`pair_by_number`).
         layout: one of :data:`STEREO_LAYOUTS`.
-        end: the frames used stop before this index (see :func:`check_stereo_pair`).
+        end: the index the frames a run uses stop before (``--end``; None: the views' ends): views
+            of different length are accepted when both hold the frames before it
+            (:func:`check_stereo_pair`), and the automatic bit depth of 16-bit frames looks at no
+            frame from it on (:func:`share_sample_range`). No frame is left out.
         topics: the bag's topics of the views (``(left, right)``, or one with ``sbs``/``tb``);
             None: the bag's image topics.
         bit_depth: the depth of 16-bit samples (``--bit-depth``); None: read off frame ``start``.
-        start: the first frame used (``--start``, counted in the views as paired), which stands for
-            all (:meth:`FrameSource.use_from`): its size, its largest sample, its EXIF orientation.
-        scale: what the frames are resized by before they are processed (``--scale``): image files
-            are read up to :func:`read_side_px` of it a side (larger than :data:`IMAGE_SIDE_PX` for a
-            ``scale`` below 1, which brings them within it).
+        start: the first frame a run uses (``--start``, counted in the views as paired), which stands
+            for all (:meth:`FrameSource.use_from`): its size, its largest sample, its EXIF orientation,
+            its colour channels. No frame before it is left out.
+        scale: the factor a run resizes the frames by (``--scale``), which only sets how large an
+            image file may be: up to :func:`read_side_px` of it a side (larger than
+            :data:`IMAGE_SIDE_PX` for a ``scale`` below 1, which brings them within it). No frame is
+            resized.
     Returns:
         ``(left view, right view)``.
     Raises:
