@@ -259,6 +259,9 @@ def test_webp_and_netpbm_images_are_read_and_other_files_are_named(tmp_path):
     assert src.warnings == [f"{tmp_path}: 2 files that are not images (.png .jpg .jpeg .bmp .tif .tiff .webp .ppm "
                             ".pgm .pnm .pbm) are left out, e.g. Thumbs.db"]
     assert open_frames(str(tmp_path / "*.p?m")).warnings == []
+    (tmp_path / "Thumbs.db").unlink()  # one file: "1 file that is not images (...) is left out", not "are"
+    assert open_frames(tmp_path).warnings == [f"{tmp_path}: 1 file that is not images (.png .jpg .jpeg .bmp .tif "
+                                              ".tiff .webp .ppm .pgm .pnm .pbm) is left out, e.g. notes.txt"]
 
 
 def test_a_multi_page_tiff_is_refused(tmp_path):

@@ -61,7 +61,12 @@ def test_validation_clips_of_one_frame_are_a_usage_error(tmp_path: Path, frames:
         "Error: Invalid value for '--val-frames': a validation clip needs at least 2 frames (2 to 64): its |Δd| "
         f"(abs_dd) compares each frame with the next; got {frames} (see 'cli train --help')")
     assert not out.exists()
-    assert "(2 to 64: |Δd| compares each frame with the next)" in " ".join(_cli("train", "--help").output.split())
+    helped = " ".join(_cli("train", "--help").output.split())
+    assert "(2 to 64: |Δd| compares each frame with the next). [default: 4]" in helped  # was "[default: 4; x<=64]"
+    res = _cli("train", *SMALL[:-3], "--steps", "1", "--val-frames", "65", "--out", str(out), "-q")
+    assert res.exit_code == 2 and res.output.splitlines()[-1] == (
+        "Error: Invalid value for '--val-frames': a validation clip has at most 64 frames, got 65 (see 'cli train "
+        "--help')") and not out.exists()
 
 
 @pytest.mark.parametrize("frames", [1, 0])

@@ -71,13 +71,20 @@ def _val_presets(ctx: click.Context, param: click.Parameter, value: str) -> tupl
     return tuple(dict.fromkeys(items))
 
 
+#: the longest validation clip ``--val-frames`` takes
+MAX_VAL_FRAMES = 64
+
+
 def _val_frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
-    """``--val-frames``: 2 or more (:func:`~tcstereo_cli.train.loop.val_frames_refusal`), a usage
-    error before anything is made."""
+    """``--val-frames``: 2 (:func:`~tcstereo_cli.train.loop.val_frames_refusal`) to
+    :data:`MAX_VAL_FRAMES`, a usage error before anything is made. Checked here rather than by a
+    ``click.IntRange``, whose help would show ``x<=64`` without the lower bound's reason."""
     if value < 2:
         from tcstereo_cli.train.loop import val_frames_refusal
 
         raise click.BadParameter(val_frames_refusal(value))
+    if value > MAX_VAL_FRAMES:
+        raise click.BadParameter(f"a validation clip has at most {MAX_VAL_FRAMES} frames, got {value}")
     return value
 
 
@@ -134,7 +141,7 @@ def _data(ctx: click.Context, param: click.Parameter, value: str) -> str:
               help="Also keep a moving average of the weights with this decay (e.g. 0.999), exported to OUT/ema/.")
 @click.option("--val-clips", type=click.IntRange(min=1), default=2, show_default=True,
               help="Held-out generated clips per validation preset.")
-@click.option("--val-frames", type=click.IntRange(max=64), default=4, show_default=True, callback=_val_frames,
+@click.option("--val-frames", type=int, default=4, show_default=True, callback=_val_frames,
               help="Frames per validation clip (2 to 64: |Δd| compares each frame with the next).")
 @click.option("--val-size", default="256x320", show_default=True, callback=_size,
               help="Validation size HxW, height x width, as --crop.")

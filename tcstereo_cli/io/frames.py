@@ -753,7 +753,8 @@ class ImageFilesSource(_StoredFrames):
         found = []
         if self.skipped:
             found.append(f"{self.path}: {plural(len(self.skipped), 'file')} that {inflect(len(self.skipped), 'is', 'are')} not images "
-                         f"({' '.join(IMAGE_SUFFIXES)}) are left out, e.g. {self.skipped[0].name}")
+                         f"({' '.join(IMAGE_SUFFIXES)}) {inflect(len(self.skipped), 'is', 'are')} left out, "
+                         f"e.g. {self.skipped[0].name}")
         if self._orientation is None or self._orientation[0] != self.first:  # not read for this frame yet
             self._orientation = (self.first, _exif_orientation(self.files[self.first]) or 1)
         turn = self._orientation[1]
