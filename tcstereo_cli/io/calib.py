@@ -84,8 +84,9 @@ value the formats' parsers would take differently, a value beyond any camera:
 :class:`~tcstereo_cli.geometry.camera.StereoCalibration`) raise :class:`InputError` naming the
 file and, where there is one, the line (both lines of a key given twice). Files of a dataset that
 hold no stereo calibration say what they are: one camera's ASL / EuRoC ``sensor.yaml`` names the
-``mav0`` folder to pass, a Sintel ``.cam`` (binary) the flags its intrinsics give; another binary
-file lists the formats read.
+``mav0`` folder to pass, a Sintel ``.cam`` (binary) the flags its intrinsics give, a TUM or KITTI pose
+file (a camera trajectory: :func:`_refuse_trajectory`) ``--poses``; another binary file lists the
+formats read.
 """
 
 from __future__ import annotations
@@ -323,6 +324,7 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
             for n, line in enumerate(text.splitlines(), start=1)
             if line.strip() and not line.lstrip().startswith("#")
         ]
+        _refuse_trajectory(data, path)
         if len(data) < left + 2:
             raise InputError(f"{path}: KITTI calibration needs rows {' and '.join(names)}, "
                              f"found {plural(len(data), 'row')}")
@@ -331,6 +333,48 @@ def _read_kitti_odometry(text: str, path: Path, left: int = 0) -> StereoCalibrat
             if f"P{i}" in names:
                 rows[f"P{i}"], where[f"P{i}"] = row.reshape(3, 4), lineno
     return _calib_from_projections(rows[names[0]], rows[names[1]], path, names, (where[names[0]], where[names[1]]))
+
+
+#: how far from orthonormal (``max |R^T R - I|``) the left 3x3 of a row of 12 numbers may be to be taken
+#: for a KITTI pose's rotation: loose, as pose files print few decimals; a projection's ``K`` is far off
+#: (a rotation would be fx = fy = 1 px)
+_POSE_ROTATION_TOL = 1e-2
+
+
+def _row_numbers(line: str) -> list[float] | None:
+    """The numbers of a line of unlabelled rows, or None where a token is no number."""
+    try:
+        return [text_number(token) for token in line.split()]
+    except ValueError:
+        return None
+
+
+def _refuse_trajectory(data: list[tuple[int, str]], path: Path) -> None:
+    """Refuse unlabelled rows (``data``: ``(line number, line)``) that are a camera trajectory, as
+    :mod:`tcstereo_cli.io.poses` reads one, rather than a KITTI calibration's ``P0 .. P3``: lines of 8
+    numbers each (TUM's ``timestamp tx ty tz qx qy qz qw``), or a first line of 12 whose left 3x3 is a
+    rotation (KITTI poses' ``[R | t]``, where a projection's is its ``K``, a rotation only at fx = fy =
+    1 px). Told here, before the rows are read as projections, whose refusals (a row of 8 numbers, two
+    cameras' ``cy`` that differ) would name a ``P0`` the file does not hold.
+
+    Raises:
+        InputError: naming the trajectory's format and ``--poses``, which reads it.
+    """
+    first = _row_numbers(data[0][1]) if data else None
+    if first is None:
+        return
+    lines = plural(len(data), "line")
+    if len(first) == 8 and all(len(line.split()) == 8 for _, line in data):
+        layout = f"a TUM pose file: {lines} of 8 numbers, timestamp tx ty tz qx qy qz qw"
+    elif len(first) == 12 and np.isfinite(first).all():
+        R = np.array(first).reshape(3, 4)[:, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > _POSE_ROTATION_TOL or np.linalg.det(R) <= 0:
+            return
+        layout = (f"a KITTI pose file: {lines} of 12 numbers, each a camera pose [R | t], where a KITTI calibration's "
+                  "rows P0 .. P3 are projections K [I | t]")
+    else:
+        return
+    raise InputError(f"{path}: a camera trajectory ({layout}), not a stereo calibration; pose files go to --poses")
 
 
 def _read_kitti_raw(text: str, path: Path, left: int = 2) -> StereoCalibration:

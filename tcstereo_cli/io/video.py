@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import errno
 import functools
@@ -188,17 +189,70 @@ def _open_reader(path: Path, wide: bool = False) -> tuple[Any, dict[str, Any]]:
         meta = next(gen)
     except (OSError, RuntimeError, StopIteration) as err:
         gen.close()
-        raise InputError(f"{path}: {_unreadable(err)}") from None
+        raise InputError(f"{path}: {_unreadable(err, path)}") from None
     return gen, meta
 
 
-def _unreadable(err: BaseException) -> str:
-    """Why ffmpeg could not open a video, from imageio-ffmpeg's error (ffmpeg's log follows its
-    first line): the file holds no video stream (an audio file), or that first line."""
-    kinds = re.findall(r"^\s*Stream #\d+:\d+\S*: (\w+):", str(err), flags=re.MULTILINE)
+def _unreadable(err: BaseException, path: Path) -> str:
+    """Why ffmpeg could not open the video ``path``, from imageio-ffmpeg's error (ffmpeg's log follows
+    its first line): the file holds no video stream (an audio file), is no video file at all
+    (:func:`_not_a_video`), or that first line (for an MP4 without its index, ``moov``, imageio-ffmpeg's
+    explanation that the recording was interrupted)."""
+    log = str(err)
+    kinds = re.findall(r"^\s*Stream #\d+:\d+\S*: (\w+):", log, flags=re.MULTILINE)
     if kinds and "Video" not in kinds:
         return f"the file holds no video stream, only {' and '.join(dict.fromkeys(k.lower() for k in kinds))}"
+    holds = _not_a_video(path, "moov atom not found" in log or path.suffix.lower() in _MP4_SUFFIXES)
+    if holds is not None:
+        return f"cannot read video: not a video file ({holds})"
     return f"cannot read video ({_one_line(err)})"
+
+
+#: bytes read from the start of a file ffmpeg cannot open, to tell what it holds (:func:`_not_a_video`)
+_HEAD_BYTES = 512
+#: the names of ISO-BMFF (MP4) and QuickTime files; ``.m4v`` is also ffmpeg's raw MPEG-4 video, which has no boxes
+_MP4_SUFFIXES = (".mp4", ".mov")
+#: the boxes an ISO-BMFF file (MP4, ``ftyp`` first) or a QuickTime one (older files start with another
+#: top-level atom) can begin with
+_BMFF_FIRST_BOXES = frozenset((b"ftyp", b"styp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid"))
+
+
+def _not_a_video(path: Path, as_mp4: bool) -> str | None:
+    """What a file ffmpeg cannot open holds instead of a video, told from its first
+    :data:`_HEAD_BYTES`: text (``it holds text, beginning ...``), or, for a file named or taken as an
+    MP4 / QuickTime file (``as_mp4``: :data:`_MP4_SUFFIXES`, or ffmpeg found no ``moov`` in it), bytes
+    that are no box of one (:data:`_BMFF_FIRST_BOXES`). None for a file that may be a damaged video:
+    an MP4 that starts with its ``ftyp`` box and lacks its index is a recording cut off before the
+    index was written, which imageio-ffmpeg explains."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(_HEAD_BYTES)
+    except OSError:
+        return None
+    text = _text_start(head)
+    if text is not None:
+        return f"it holds text, beginning {text!r}" if text else "it holds only blank text"
+    if not as_mp4:
+        return None
+    size = struct.unpack(">I", head[:4])[0] if len(head) >= 8 else None
+    if size is not None and head[4:8] in _BMFF_FIRST_BOXES and (size in (0, 1) or size >= 8):
+        return None
+    if not head.strip(b"\0"):
+        return f"its first {len(head)} bytes are zero, where an MP4 starts with its ftyp box"
+    return "no MP4 / QuickTime box at its start, where an MP4 starts with its ftyp box"
+
+
+def _text_start(head: bytes) -> str | None:
+    """The first line of ``head`` (at most 40 characters; ``""`` where it is blank) where it is text:
+    UTF-8 (a character cut at its end aside) of printable characters and white space; else None."""
+    try:
+        text = codecs.getincrementaldecoder("utf-8-sig")().decode(head, final=False)
+    except UnicodeDecodeError:
+        return None
+    if not text or not all(c.isprintable() or c in "\t\n\r\f\v" for c in text):
+        return None
+    lines = text.strip().splitlines()
+    return lines[0].strip()[:40] if lines else ""
 
 
 @dataclass(frozen=True)
