@@ -31,7 +31,7 @@ from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.run_report import RUN_JSON
-from tcstereo_cli.wording import plural
+from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "PLOT_BINS", "REPORT_FRAMES_MAX", "SELF_COLUMNS",
            "TEMPORAL_COLUMNS", "SeriesBins", "bin_series", "check_report_dir", "format_cell", "is_eval_record",
@@ -459,8 +459,8 @@ def check_report_dir(out: Path) -> None:
         return
     why = (f"its metrics.json does not say \"tool\": \"{EVAL_TOOL}\"" if os.path.lexists(out / "metrics.json")
            else "no metrics.json")
-    raise OutputError(f"{out}: holds {', '.join(held)}, which tcstereo eval did not write ({why}); move them, "
-                      "or choose another -o")
+    raise OutputError(f"{out}: holds {', '.join(held)}, which tcstereo eval did not write ({why}); move "
+                      f"{inflect(len(held), 'it', 'them')}, or choose another -o")
 
 
 def _missing_folders(out: Path) -> list[Path]:

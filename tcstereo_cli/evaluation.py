@@ -224,6 +224,8 @@ class _Inputs:
     oov_dir: Path | None  # a sequence's out-of-view mask, occluded with occ_dir's
     flow_dir: Path | None
     flow_valid_dir: Path | None
+    #: as read (a rectified run's turned into its rectified camera's); a run's matched to its frames
+    #: by :func:`evaluate` once the first frame's sizes are checked (:func:`_poses_of_run_frames`)
     poses: Trajectory | None
     poses_src: str | None
     calib: StereoCalibration | None
@@ -761,25 +763,63 @@ def _resolve(
     if offset:
         raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
                          "which the temporal metrics here would get wrong; evaluate without poses")
-    run = _run_frames(run_settings)
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
-    if traj is not None and run is not None:  # matched to the frames as the run did (match_poses)
-        done = read_run_frames_done(pred_root)  # an unfinished run recorded no time for the frames it did not do
-        used = [i for i in run[0] if done is None or i in done] or run[0]
-        recorded = [input_index.get(i, i) for i in used]
-        times = read_run_frame_times(pred_root)
-        ft = np.array([times[i] for i in used]) if all(i in times for i in used) else None
-        stride = int(run_settings["frames"]["stride"]) if run_settings else 1
-        max_dt = None  # one input frame's interval (the times are every stride-th frame's), or the poses'
-        if ft is not None and len(ft) > 1 and traj.timestamps is not None:
-            max_dt = max(float(np.median(np.diff(ft))) / stride, time_tolerance(traj.timestamps) or 0.0)
-        left = ((run_settings or {}).get("inputs") or {}).get("left") or {}
-        traj = Trajectory(match_poses(traj, run[1], used, ft, recorded, str(poses_src),
-                                      f"the run in {pred_root} ({left.get('path', 'its input')})", max_dt))
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
                    traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file,
                    calib_facts, poses_note)
+
+
+def _poses_of_run_frames(inp: _Inputs, run: tuple[list[int], int]) -> Trajectory:
+    """The poses of :attr:`_Inputs.poses` matched to the frames of the run in :attr:`_Inputs.pred_root`
+    as the run matched them (:func:`~tcstereo_cli.run_poses.match_poses`): by its frames' times
+    (run.json per_frame), their left inputs' frame numbers, or one a frame. ``run``: what it ran
+    (:func:`_run_frames`), its frames those it finished. Called once the predictions and the ground
+    truth are known to be of one size (:func:`_check_first_pair_size`): ground truth of another
+    sequence is said as such, not as its pose file failing to fit the run.
+
+    Raises:
+        InputError: poses that fit none of match_poses' rules, naming the file and the run.
+    """
+    assert inp.poses is not None and inp.pred_root is not None
+    used = run[0]
+    recorded = [inp.input_index.get(i, i) for i in used]
+    times = read_run_frame_times(inp.pred_root)
+    ft = np.array([times[i] for i in used]) if all(i in times for i in used) else None
+    stride = int(inp.run_settings["frames"]["stride"]) if inp.run_settings else 1
+    max_dt = None  # one input frame's interval (the times are every stride-th frame's), or the poses'
+    if ft is not None and len(ft) > 1 and inp.poses.timestamps is not None:
+        max_dt = max(float(np.median(np.diff(ft))) / stride, time_tolerance(inp.poses.timestamps) or 0.0)
+    left = ((inp.run_settings or {}).get("inputs") or {}).get("left") or {}
+    return Trajectory(match_poses(inp.poses, run[1], used, ft, recorded, str(inp.poses_src),
+                                  f"the run in {inp.pred_root} ({left.get('path', 'its input')})", max_dt))
+
+
+def _check_first_pair_size(inp: _Inputs, idx: int, pred_path: Path, gt_path: Path) -> None:
+    """Refuse a prediction and its ground truth of different frame sizes by the first frame scored
+    (``idx``, its files read once more), before anything else is fitted to either: the calibration to
+    the predictions' size, a pose file to the run's frames. Ground truth of another sequence (or a run
+    at another ``--scale``) is then said as such, naming both files, not as the pose file or
+    calibration it comes with failing to fit.
+
+    Raises:
+        InputError: e.g. ``"frame 0 (prediction out/disp/000000.png, ground truth seq/disp/000000.npy):
+            the prediction is 320x240, the ground truth 160x120"``; a file that cannot be read.
+    """
+    try:
+        _check_same_size(_read_map(pred_path).shape, _read_map(gt_path).shape)
+    except InputError as err:  # named by the files paired, as the frame loop names them
+        raise InputError(f"{_frame_label(inp, idx, pred_path, gt_path)}: {err}") from None
+
+
+def _check_same_size(pred_hw: tuple[int, ...], gt_hw: tuple[int, ...]) -> None:
+    """Refuse a prediction ``[H, W]`` and its ground truth of different sizes (the caller names the files).
+
+    Raises:
+        InputError: ``"the prediction is 320x240, the ground truth 160x120"``.
+    """
+    if pred_hw != gt_hw:
+        raise InputError(f"the prediction is {pred_hw[1]}x{pred_hw[0]}, the ground truth {gt_hw[1]}x{gt_hw[0]}")
 
 
 def _mask_values(path: Path, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -970,8 +1010,7 @@ def _score_frame(inp: _Inputs, idx: int, number: int, pred: np.ndarray, gpath: P
     with np.errstate(invalid="ignore"):
         negative = int(np.count_nonzero(stored < 0))
     g = disparity_of(stored)
-    if g.shape != pred.shape:
-        raise InputError(f"the prediction is {pred.shape[1]}x{pred.shape[0]}, the ground truth {g.shape[1]}x{g.shape[0]}")
+    _check_same_size(pred.shape, g.shape)
     occ, noc = _frame_occlusion(inp, idx, number, g, occ_files, noc_files)
     out_of_view = _frame_mask(oov_files, idx, number, g.shape, "out-of-view", inp.oov_dir)
     if occ is not None and out_of_view is not None:
@@ -1536,13 +1575,6 @@ def evaluate(
     pred_files = frame_files(inp.pred_dir)
     if not pred_files:
         raise InputError(no_frame_files(inp.pred_dir))
-    if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
-        # a file's calibration, whatever its name, for frames of the predictions' size
-        size = _read_map(pred_files[min(pred_files)]).shape
-        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size, inp.calib_facts)
-        inp = replace(inp, calib=fitted)
-        result.notes += fit + calibration_warnings(fitted, size)
-        result.inputs["calibration"] = inp.calib.to_dict()
     done = read_run_frames_done(inp.pred_root) if run is not None and inp.pred_root is not None else None
     if done is not None:  # a run's frames are those it finished: a file written after its last record may be partial
         if (note := unfinished_run_note(inp.pred_root, "only those are scored")) is not None:
@@ -1556,18 +1588,9 @@ def evaluate(
         _check_ground_truth_format(inp.gt_dir, gt_files)
         if not gt_files:
             raise InputError(_no_ground_truth(inp.gt_dir))
-    temporal_ok = inp.poses is not None and inp.calib is not None
-    if temporal_ok and inp.poses_note is not None:
-        result.notes.append(inp.poses_note)
-    if temporal_ok and (note := _dropped_pose_file_note(inp)) is not None:
-        result.notes.append(note)
-    if gt_files is None and not temporal_ok and est_poses is None:
-        why = _run_poses_not_taken(inp.pred_root, inp.run_settings) if inp.poses is None else None
-        raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
-                         "or trajectories (--est-poses, --ref-poses)" + (f" ({why})" if why is not None else ""))
-    if poses is not None and inp.poses is not None and run is None:  # no run.json: no frame times to match by
-        _check_one_pose_per_frame(inp.poses, inp.poses_src, inp.pred_dir, pred_files, gt_files)
 
+    # the frames paired with their ground truth, and the first pair checked for size, before the
+    # calibration and the poses are fitted to them: ground truth of another sequence is said as such
     truth: dict[int, int] = {}  # a run's {frame: the frame number of its ground truth}
     if gt_files is not None:
         if run is not None:  # a run of part of the sequence answers for its own frames only
@@ -1588,6 +1611,8 @@ def evaluate(
             skipped -= len(gt_files)
             if skipped:
                 result.notes.append(f"{plural(skipped, 'ground-truth frame')} outside the run's frames ignored")
+        if (first := next((i for i in gt_files if i in pred_files), None)) is not None:
+            _check_first_pair_size(inp, first, pred_files[first], gt_files[first])
         for idx, gpath in gt_files.items():
             if idx not in pred_files:
                 raise InputError(f"{_frame_label(inp, idx)}: no prediction in {inp.pred_dir} for ground truth {gpath}")
@@ -1598,6 +1623,26 @@ def evaluate(
             result.notes.append(f"{plural(len(extra), 'prediction')} without ground truth ignored, the first: {first}")
     else:
         indices = list(pred_files)
+    if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
+        # a file's calibration, whatever its name, for frames of the predictions' size
+        size = _read_map(pred_files[min(pred_files)]).shape
+        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size, inp.calib_facts)
+        inp = replace(inp, calib=fitted)
+        result.notes += fit + calibration_warnings(fitted, size)
+        result.inputs["calibration"] = inp.calib.to_dict()
+    temporal_ok = inp.poses is not None and inp.calib is not None
+    if temporal_ok and inp.poses_note is not None:
+        result.notes.append(inp.poses_note)
+    if temporal_ok and (note := _dropped_pose_file_note(inp)) is not None:
+        result.notes.append(note)
+    if gt_files is None and not temporal_ok and est_poses is None:
+        why = _run_poses_not_taken(inp.pred_root, inp.run_settings) if inp.poses is None else None
+        raise InputError("nothing to evaluate: give ground truth (--gt), or poses and calibration (--poses, --calib), "
+                         "or trajectories (--est-poses, --ref-poses)" + (f" ({why})" if why is not None else ""))
+    if poses is not None and inp.poses is not None and run is None:  # no run.json: no frame times to match by
+        _check_one_pose_per_frame(inp.poses, inp.poses_src, inp.pred_dir, pred_files, gt_files)
+    if inp.poses is not None and run is not None:  # matched to the frames as the run did
+        inp = replace(inp, poses=_poses_of_run_frames(inp, run))
     occ_files = noc_files = None
     if gt_files is not None and inp.occ_scene is not None:
         occ_files = {0: inp.occ_scene}

@@ -55,7 +55,7 @@ def test_files_eval_did_not_write_are_refused_before_anything_is_computed(tmp_pa
     (ex / "error_hist.png").write_bytes(b"mine")  # a plot's name alone
     res = run(pred, "--gt", seq, "-o", ex)
     assert res.exit_code == 1 and res.output == (f"Error: {ex}: holds error_hist.png, which tcstereo eval did not "
-                                                 "write (no metrics.json); move them, or choose another -o\n")
+                                                 "write (no metrics.json); move it, or choose another -o\n")
     assert (ex / "error_hist.png").read_bytes() == b"mine"
 
 

@@ -29,6 +29,13 @@ _PATH = NonEmptyPath(path_type=Path)  # '' names no folder: Path('') would be th
 _ASCII_SPELLINGS = str.maketrans({"Δ": "d", "–": "-", "—": "-", "→": "->", "×": "x", "≥": ">=", "≤": "<="})
 
 
+#: eval's --calib help after the files every command reads: what it does with an unrectified rig, and its default
+_CALIB_RIG_HELP = (
+    "An unrectified rig (K1 D1 K2 D2 R T, a Kalibr camchain, an ASL/EuRoC mav0 folder) is refused: the predictions "
+    "are of the rectified view. Default: a --gt sequence's calib.json, else the calibration a run folder's run.json "
+    "records (of a run that rectified its frames, the rectified one)."
+)
+
 #: eval's --poses help: how a plain folder and a run folder pair poses with frames
 _POSES_HELP = (
     "Camera-to-world poses (T_world_cam) of the left camera, translations in metres: TUM, KITTI, EuRoC .csv or TartanAir pose_left.txt. "
@@ -58,7 +65,7 @@ class _EvalCommand(click.Command):
               "a KITTI training folder (disp_occ_0/; occluded: not in disp_noc_0/), a Middlebury / ETH3D scene folder "
               "(one frame: disp0GT.pfm or disp0.pfm, split by mask0nocc.png) or a disparity folder.")
 @pose_options(file_help=_POSES_HELP)
-@calibration_options
+@calibration_options(rig_help=_CALIB_RIG_HELP)
 @click.option("--occ", "occ_dir", type=_PATH, help="Occlusion masks (PNG, 255 = occluded), by frame index; "
               "mask0nocc*.png as Middlebury / ETH3D mean them (255 = non-occluded, 128 = occluded).")
 @click.option("--flow", "flow_dir", type=_PATH, help="Ground-truth flow t->t+1 (.npy [H, W, 2], named 000012.npy or "

@@ -168,26 +168,37 @@ def quiet_option(f: F) -> F:
     return click.option("--quiet", "-q", is_flag=True, help="No progress bar.")(f)
 
 
-def calibration_options(f: F) -> F:
-    """``--calib FILE`` or all five of ``--fx --fy --cx --cy --baseline``."""
-    f = click.option("--baseline", type=float, default=None, help="Stereo baseline, metres (with --fx ...).")(f)
-    f = click.option("--cy", type=float, default=None, help="Principal point y, pixels (with --fx ...).")(f)
-    f = click.option("--cx", type=float, default=None, help="Principal point x, pixels (with --fx ...).")(f)
-    f = click.option("--fy", type=float, default=None, help="Focal length y, pixels (with --fx ...).")(f)
-    f = click.option("--fx", type=float, default=None, help="Focal length x, pixels; needs --fy --cx --cy --baseline.")(f)
-    f = click.option(
-        "--calib",
-        "calib_path",
-        type=NonEmptyPath(path_type=Path),
-        default=None,
-        help="Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / "
-        "calib_cam_to_cam.txt, Middlebury calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of "
-        "cv2.stereoRectify, or the right camera's ROS camera_info YAML. tcstereo run also takes "
-        "the unrectified K1 D1 K2 D2 R T of cv2.stereoCalibrate, a Kalibr camchain or an ASL/EuRoC "
-        "mav0 folder (cam0/, cam1/ sensor.yaml), pinhole or fisheye (equidistant) lenses, and "
-        "rectifies the frames; and a ROS bag, from the camera_info topics beside its image topics.",
-    )(f)
-    return f
+#: the calibration files every command's --calib reads: the rectified pair's
+CALIB_FILE_HELP = (
+    "Calibration file: JSON/YAML {fx, fy, cx, cy, baseline}, KITTI calib.txt / calib_cam_to_cam.txt, Middlebury "
+    "calib.txt, OpenCV YAML/XML with P1 and P2 (or Q) of cv2.stereoRectify, or the right camera's ROS camera_info YAML."
+)
+#: what tcstereo run's --calib takes beside them
+_RUN_RIG_HELP = (
+    "tcstereo run also takes the unrectified K1 D1 K2 D2 R T of cv2.stereoCalibrate, a Kalibr camchain or an "
+    "ASL/EuRoC mav0 folder (cam0/, cam1/ sensor.yaml), pinhole or fisheye (equidistant) lenses, and rectifies the "
+    "frames; and a ROS bag, from the camera_info topics beside its image topics."
+)
+
+
+def calibration_options(f: F | None = None, *, rig_help: str = _RUN_RIG_HELP) -> Any:
+    """``--calib FILE`` or all five of ``--fx --fy --cx --cy --baseline``.
+
+    Use as ``@calibration_options``, or ``@calibration_options(rig_help=...)`` for a command that
+    says in its own words what it does with an unrectified rig: the text after :data:`CALIB_FILE_HELP`
+    in the help of ``--calib``.
+    """
+
+    def decorate(f: F) -> F:
+        f = click.option("--baseline", type=float, default=None, help="Stereo baseline, metres (with --fx ...).")(f)
+        f = click.option("--cy", type=float, default=None, help="Principal point y, pixels (with --fx ...).")(f)
+        f = click.option("--cx", type=float, default=None, help="Principal point x, pixels (with --fx ...).")(f)
+        f = click.option("--fy", type=float, default=None, help="Focal length y, pixels (with --fx ...).")(f)
+        f = click.option("--fx", type=float, default=None, help="Focal length x, pixels; needs --fy --cx --cy --baseline.")(f)
+        return click.option("--calib", "calib_path", type=NonEmptyPath(path_type=Path), default=None,
+                            help=f"{CALIB_FILE_HELP} {rig_help}")(f)
+
+    return decorate if f is None else decorate(f)
 
 
 def check_one_calibration(calib_path: Path | None, *flags: float | None) -> None:
