@@ -62,7 +62,14 @@ The inputs' files must be those the run started on:
 ``settings.inputs.<view>.fingerprint`` (:func:`~tcstereo_cli.resume_settings.input_fingerprint`: a video's or bag's size and
 modification time, an image sequence's digest of its frame files' names, sizes and modification
 times) refuses an input replaced since, naming the first frame file modified since where one was
-(a run recorded without it is not compared on it). Finished frames are not written
+(a run recorded without it is not compared on it). But a run that stops on a frame not done whose file it
+cannot read (one that does not decode: the fault names it) records that frame's files as they are then,
+``"unread_frame": {"frame", "left": {"file", "size", "mtime_ns"}, "right": ...}``
+(:func:`~tcstereo_cli.resume_settings.unread_frame`), and its error says to repair or replace the file
+and resume: the method saw neither view of that frame, so a ``--resume`` takes those files changed where
+nothing else did (:func:`~tcstereo_cli.resume_settings.repaired_frame`: with their size and modification
+time then in place of their own, the fingerprint is the one on record), records the fingerprint now and
+says so to ``warn``. Finished frames are not written
 again, if each of their files is whole (:func:`~tcstereo_cli.run_folder.frame_is_whole`: the disparity
 in every format, depth, cloud and left frame the settings call for): a frame that lost one since is
 redone. For a *temporal* method the state after a frame depends on every earlier frame, so the run
@@ -161,7 +168,7 @@ import math
 import platform
 import statistics
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
@@ -200,6 +207,7 @@ from tcstereo_cli.resume_point import (
 )
 from tcstereo_cli.resume_settings import (
     FRESH, as_recorded, changed_input_message, comparable_settings, input_fingerprint, max_disp_of, option_differences,
+    repaired_frame, unread_frame,
 )
 from tcstereo_cli.run_folder import (
     RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, differences,
@@ -889,6 +897,23 @@ def _save_point(points: ResumePointSaves, point: ResumePoint, doc: dict[str, Any
                          "finished frames"])
 
 
+def _noting_unread(pairs: Iterator[tuple[int, np.ndarray, np.ndarray]], frames: range,
+                   unread: dict[str, Any]) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """The ``pairs`` of the input ``frames`` (:func:`~tcstereo_cli.io.frames.iter_pairs`, in their order),
+    noting in ``unread`` the frame being read and the fault (``{"frame": i, "fault": err}``) when reading
+    it raises :class:`InputError` (a file that cannot be decoded): a frame the method never saw, whose
+    files a ``--resume`` may take repaired (:func:`~tcstereo_cli.resume_settings.unread_frame`)."""
+    for i in frames:
+        try:
+            pair = next(pairs)
+        except StopIteration:
+            return
+        except InputError as err:
+            unread.update(frame=i, fault=err)
+            raise
+        yield pair
+
+
 def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: int) -> np.ndarray:
     d = np.asarray(disp)
     if d.shape != size_hw:
@@ -1026,9 +1051,12 @@ def run_sequence(
         per_frame: dict[int, dict[str, Any]] = {}
         if previous is not None:
             diffs = differences(previous["settings"], comparable_settings(previous["settings"], settings))
+            # the file of the frame the run stopped on, unread, repaired since: no finished frame used it
+            diffs, repaired = repaired_frame(diffs, previous, raw_views, run_json)
             # an input that changed is named as one wherever its difference lies (a frame added to a folder
             # differs in the frame count, and the frame range, before the folder's fingerprint)
-            changed = changed_input_message(diffs, settings, previous["settings"], raw_views, run_json)
+            changed = changed_input_message(diffs, settings, previous["settings"], raw_views, run_json,
+                                            previous.get("unread_frame"))
             if diffs and changed is None:
                 raise InputError(f"--resume: {run_json} was made with other options: "
                                  f"{', '.join(option_differences(previous['settings'], settings, diffs))}; give the "
@@ -1043,6 +1071,8 @@ def run_sequence(
                                      f"changed; {FRESH}")
             if changed is not None:
                 raise InputError(changed)
+            if repaired is not None and warn is not None:  # not recorded: the run's files do not depend on it
+                warn(repaired)
             has_calib = calib is not None  # as _frame_files: depth and clouds need the calibration
             wanted = set(indices)  # not the list: a test per record made resuming 100,000 frames quadratic (49 s)
             for rec in records:
@@ -1123,6 +1153,7 @@ def run_sequence(
         replayed = 0
         pose_files: tuple[Path, Path] | None = None
         writing: int | None = None  # the frame whose files are being written
+        unread: dict[str, Any] = {}  # the frame whose files could not be read, and the fault (_noting_unread)
         try:
             if todo or need_poses:
                 # replaying methods start at the first frame (rebuilding their state); others at the first missing one
@@ -1143,6 +1174,7 @@ def run_sequence(
                     first = indices[after] if after < len(indices) else stop
                 to_replay = sum(1 for k in per_frame if k >= first) if replay_all else 0
                 pairs = iter_pairs(left, right, first, stop, config.stride, mixed)  # each pair matched alike
+                pairs = _noting_unread(pairs, range(first, stop, config.stride), unread)
                 for position, (i, img_l, img_r) in enumerate(pairs, (first - indices[0]) // config.stride):
                     if not replay_all and i in per_frame:
                         continue
@@ -1308,8 +1340,18 @@ def run_sequence(
                     if str(gone) == str(err):
                         raise
                     raise gone from err
+            stopped: InputError | None = None
+            if unread.get("fault") is err and unread["frame"] not in per_frame and (per_frame or config.resume):
+                # a frame not done that could not be read, with the record kept: its files as they are now, so
+                # that a --resume takes them repaired or replaced (resume_settings.repaired_frame)
+                unread_files = unread_frame(raw_views, unread["frame"], str(err))
+                if unread_files is not None:
+                    doc["unread_frame"] = unread_files
+                    stopped = InputError(f"{err}; repair or replace the file, then the same command with --resume "
+                                         f"goes on from frame {unread['frame']}")
             doc["complete"], doc["timing"]["finished"] = False, None
-            doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(err).__name__}: {err}".split())
+            fault = stopped or err
+            doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(fault).__name__}: {fault}".split())
             try:
                 updates.write(doc, per_frame)
             except OutputError:
@@ -1326,6 +1368,8 @@ def run_sequence(
                     write_run_report(config.out_dir, doc)
             except OutputError:
                 pass
+            if stopped is not None:
+                raise stopped from err
             raise
         return RunResult(
             out_dir=config.out_dir,

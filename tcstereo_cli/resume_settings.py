@@ -4,7 +4,9 @@ settings as the record spells them where they resolve alike (:func:`as_recorded`
 ``--max-disp 128``, ``--net-scale 2`` where ``auto`` gave that network input, ``--format npy,png``
 for ``png,npy``), and the one-line refusal naming every option that differs as typed
 (:func:`option_differences`), or the input that changed (:func:`changed_input_message`: a view's
-files, the pose file, the calibration file), wherever its difference lies among those found.
+files, the pose file, the calibration file), wherever its difference lies among those found; but the
+file of the frame a run stopped on, unread (:func:`unread_frame`), may be repaired or replaced since
+(:func:`repaired_frame`).
 :func:`~tcstereo_cli.pipeline.run_sequence` uses them; the settings' layout is run.json's
 (:mod:`~tcstereo_cli.run_folder`).
 """
@@ -23,7 +25,7 @@ from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
 from tcstereo_cli.run_folder import setting_at
 
 __all__ = ["FRESH", "as_recorded", "changed_input_message", "comparable_settings", "content_message",
-           "input_fingerprint", "max_disp_of", "option_differences"]
+           "input_fingerprint", "max_disp_of", "option_differences", "repaired_frame", "unread_frame"]
 
 
 #: what a ``--resume`` refused for a changed input or other settings suggests instead
@@ -34,15 +36,22 @@ FRESH = "use --overwrite for a fresh run, or another -o"
 _CONTENT_SETTINGS = ("poses.sha256", "inputs.left.fingerprint", "inputs.right.fingerprint", "method.temporal")
 
 
-def _input_files(view: FrameSource) -> list[Path]:
-    """The files the frames of ``view`` are read from, under what it is made of (rectified, paired,
-    a half of combined frames): an image sequence's frame files, else its video or bag file (a ROS 2
-    bag folder's files)."""
+def _image_files(view: FrameSource) -> list[Path] | None:
+    """The image files the frames of ``view`` are read from, one a frame, under what it is made of
+    (rectified, paired, a half of combined frames); None for a video or a bag, whose every frame is
+    read from its one file (a ROS 2 bag folder's files)."""
     while isinstance(getattr(view, "inner", None), FrameSource):
         view = view.inner  # type: ignore[attr-defined]
     files = getattr(view, "files", None)
+    return None if files is None else list(files)
+
+
+def _input_files(view: FrameSource) -> list[Path]:
+    """The files the frames of ``view`` are read from: an image sequence's frame files
+    (:func:`_image_files`), else its video or bag file (a ROS 2 bag folder's files)."""
+    files = _image_files(view)
     if files is not None:
-        return list(files)
+        return files
     path = Path(view.path)
     return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
 
@@ -57,14 +66,19 @@ def _stat(path: Path) -> tuple[int, int]:
     return st.st_size, st.st_mtime_ns
 
 
-def input_fingerprint(view: FrameSource) -> dict[str, Any]:
+def input_fingerprint(view: FrameSource, stand_in: dict[str, Any] | None = None) -> dict[str, Any]:
     """``settings.inputs.<view>.fingerprint``: what the files of ``view`` (:func:`_input_files`) are
     now, cheaply (no byte is read), so that ``--resume`` refuses an input replaced since its run
     started. One file (a video, a bag): ``{"size", "mtime_ns"}``; several (an image sequence):
     ``{"files", "sha256", "newest_ns"}``, the sha256 of every file's ``(name, size, mtime_ns)`` and
-    the latest of their modification times (a file modified later is one that changed)."""
+    the latest of their modification times (a file modified later is one that changed). ``stand_in``
+    (``{"file", "size", "mtime_ns"}``, a view's entry of :func:`unread_frame`): the size and
+    modification time taken for the file of that name in place of its own (:func:`repaired_frame`)."""
     files = _input_files(view)
     stats = [_stat(f) for f in files]
+    if stand_in is not None:
+        stats = [(stand_in["size"], stand_in["mtime_ns"]) if f.name == stand_in["file"] else stat
+                 for f, stat in zip(files, stats)]
     if len(files) == 1:
         return {"size": stats[0][0], "mtime_ns": stats[0][1]}
     digest = hashlib.sha256()
@@ -73,16 +87,87 @@ def input_fingerprint(view: FrameSource) -> dict[str, Any]:
     return {"files": len(files), "sha256": digest.hexdigest(), "newest_ns": max(m for _, m in stats)}
 
 
-def _changed_input(view: FrameSource, recorded: Any) -> str:
+def _changed_input(view: FrameSource, recorded: Any, unread_file: str | None = None) -> str:
     """What changed in the files of ``view`` since its ``recorded`` fingerprint (:func:`input_fingerprint`):
-    the first frame file modified since, when one was."""
+    the first frame file modified since, when one was; the file named ``unread_file`` (of the frame the run
+    stopped on unread, which may be repaired since: :func:`repaired_frame`) only where no other was."""
     newest = recorded.get("newest_ns") if isinstance(recorded, dict) else None
     if isinstance(newest, int):
-        later = next((f for f in _input_files(view) if _stat(f)[1] > newest), None)
-        if later is not None:
-            return f"{later.name} was modified since"
+        later = sorted((f for f in _input_files(view) if _stat(f)[1] > newest), key=lambda f: f.name == unread_file)
+        if later:
+            return f"{later[0].name} was modified since"
         return "its frame files' names, sizes or modification times differ"
     return "its size or modification time differs"
+
+
+def _within(dotted: str, setting: str) -> bool:
+    """Whether the setting ``dotted`` (a difference, :func:`~tcstereo_cli.run_folder.differences`) is
+    ``setting`` or an entry within it."""
+    return dotted == setting or dotted.startswith(setting + ".")
+
+
+def unread_frame(views: tuple[FrameSource, ...], frame: int, fault: str) -> dict[str, Any] | None:
+    """run.json's ``unread_frame`` of a run that stopped reading input ``frame``, one no finished frame is,
+    on ``fault`` (the message of the :class:`~tcstereo_cli.errors.InputError`: ``left/000003.png: cannot
+    decode image (frame 3): ...``): for each view of image files (:func:`_image_files`) the file that
+    ``fault`` names, else its file of ``frame``, with its size and modification time now: ``{"frame": 3,
+    "left": {"file": "000003.png", "size": 3000, "mtime_ns": ...}, "right": {...}}``. The method saw
+    neither view of the frame, so a ``--resume`` takes those files repaired or replaced
+    (:func:`repaired_frame`). None where ``fault`` names no file of an image view (a video's or a bag's
+    fault: every frame is read from its one file)."""
+    record: dict[str, Any] = {"frame": frame}
+    named = False  # whether the fault is of a file of a view
+    for view, name in zip(views, ("left", "right")):
+        files = _image_files(view)
+        if files is None or len(files) < 2:  # one file: its fingerprint is of the file every frame is read from
+            continue
+        faulty = next((f for f in files if fault.startswith(f"{f}: ")), None)
+        file = faulty or next((f for f in files if f.name == view.name(frame)), None)
+        named = named or faulty is not None
+        if file is not None:
+            size, mtime = _stat(file)
+            record[name] = {"file": file.name, "size": size, "mtime_ns": mtime}
+    return record if named else None
+
+
+def _unread_entry(unread: Any, name: str) -> dict[str, Any] | None:
+    """View ``name``'s entry (``left``, ``right``) of a run.json's ``unread_frame`` (:func:`unread_frame`),
+    ``{"file", "size", "mtime_ns"}``; None where it has none (or one edited by hand)."""
+    entry = unread.get(name) if isinstance(unread, dict) else None
+    if isinstance(entry, dict) and isinstance(entry.get("file"), str) \
+            and all(type(entry.get(k)) is int for k in ("size", "mtime_ns")):
+        return entry
+    return None
+
+
+def repaired_frame(diffs: Sequence[str], previous: dict[str, Any], views: tuple[FrameSource, ...],
+                   run_json: Path) -> tuple[list[str], str | None]:
+    """``diffs`` (:func:`~tcstereo_cli.run_folder.differences` of a ``--resume``) less those of a view's
+    fingerprint (:func:`input_fingerprint`) that the file of the frame its run stopped on, unread, explains:
+    with that file's size and modification time then (``previous``, the run's ``run_json``, records them as
+    ``unread_frame``: :func:`unread_frame`) in place of its own, the fingerprint now is the one on record,
+    so only that file changed. No finished frame used it (a frame the record lists as done is no such
+    frame), so the run goes on with the file repaired or replaced. Also the note that says so, None where
+    no file was taken: any other change is still refused."""
+    unread = previous.get("unread_frame")
+    done = {rec["index"] for rec in previous.get("per_frame", [])}  # read_run_json checked them
+    if not isinstance(unread, dict) or unread.get("frame") in done:
+        return list(diffs), None
+    kept, taken = list(diffs), []
+    for view, name in zip(views, ("left", "right")):
+        entry, files, setting = _unread_entry(unread, name), _image_files(view), f"inputs.{name}.fingerprint"
+        if entry is None or files is None or not any(_within(d, setting) for d in kept):
+            continue
+        if input_fingerprint(view, entry) == setting_at(previous["settings"], setting):
+            kept = [d for d in kept if not _within(d, setting)]
+            taken += [str(f) for f in files if f.name == entry["file"]]
+    if not taken:
+        return kept, None
+    taken = list(dict.fromkeys(taken))  # both views' halves of one file of combined frames: named once
+    them, are = ("it", "it is") if len(taken) == 1 else ("them", "they are")
+    return kept, (f"--resume: {' and '.join(taken)} changed since {run_json} was made; the run stopped on frame "
+                  f"{unread['frame']}, which it could not read, so no finished frame used {them}: frame "
+                  f"{unread['frame']} is read from {them} as {are} now")
 
 
 #: what the entries of a calibration (``settings.calibration_input``) are called, with their unit, in a
@@ -115,11 +200,12 @@ def _calibration_changes(diffs: Sequence[str], settings: dict[str, Any], previou
 
 
 def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any], views: tuple[FrameSource, ...],
-                     run_json: Path, diffs: Sequence[str] = ()) -> str | None:
+                     run_json: Path, diffs: Sequence[str] = (), unread: Any = None) -> str | None:
     """The ``--resume`` refusal for ``diff`` (one of :func:`~tcstereo_cli.run_folder.differences`, which are
     ``diffs``) in one of :data:`_CONTENT_SETTINGS`, or in the calibration read from a file
-    (``calibration_input``): an input whose files changed since ``run_json`` was made; None for another
-    (a calibration given as ``--fx ... --baseline`` flags is an option)."""
+    (``calibration_input``): an input whose files changed since ``run_json`` was made (naming the file of
+    the frame the run stopped on unread, ``unread``: its ``unread_frame``, only where no other changed);
+    None for another (a calibration given as ``--fx ... --baseline`` flags is an option)."""
     if diff == "calibration_input" or diff.startswith("calibration_input."):
         source = settings.get("calibration_source")
         if not isinstance(source, str) or source == "flags" or source != previous.get("calibration_source"):
@@ -130,8 +216,10 @@ def content_message(diff: str, settings: dict[str, Any], previous: dict[str, Any
         return (f"--resume: the pose file {settings['poses']['path']} changed since {run_json} was made (its "
                 f"contents' sha256 differs); {FRESH}")
     for view, name in zip(views, ("left", "right")):
-        if diff.startswith(f"inputs.{name}.fingerprint"):
-            what = _changed_input(view, previous["inputs"][name]["fingerprint"])
+        if _within(diff, f"inputs.{name}.fingerprint"):
+            entry = _unread_entry(unread, name)
+            what = _changed_input(view, previous["inputs"][name]["fingerprint"],
+                                  None if entry is None else entry["file"])
             return (f"--resume: the input {settings['inputs'][name]['path']} changed since {run_json} was made "
                     f"({what}); {FRESH}")
     return None
@@ -148,7 +236,7 @@ _CONTENT_PATHS = {"poses.sha256": ("poses.path",), "inputs.left.fingerprint": ("
 
 
 def changed_input_message(diffs: Sequence[str], settings: dict[str, Any], previous: dict[str, Any],
-                          views: tuple[FrameSource, ...], run_json: Path) -> str | None:
+                          views: tuple[FrameSource, ...], run_json: Path, unread: Any = None) -> str | None:
     """The ``--resume`` refusal of an input (a view's files, the pose file) that changed since ``run_json``
     was made, wherever its difference lies among ``diffs`` (:func:`~tcstereo_cli.run_folder.differences` of
     ``previous`` and ``settings``, which may list what follows from it first: a frame folder with a
@@ -156,15 +244,13 @@ def changed_input_message(diffs: Sequence[str], settings: dict[str, Any], previo
     fingerprint): :func:`content_message` of the first such difference. None when no input changed: an input
     given by another path (its ``path`` differs too; a calibration file: ``calibration_source``, or LEFT or
     the topics that pick its camera pair) is another option (:func:`option_differences` names it), not a
-    file that changed; so is a calibration given as flags."""
-    def differs(setting: str) -> bool:
-        return any(d == setting or d.startswith(setting + ".") for d in diffs)
-
+    file that changed; so is a calibration given as flags. ``unread``: the run's ``unread_frame``
+    (:func:`content_message`)."""
     for diff in diffs:
-        owner = next((key for key in _CONTENT_PATHS if diff == key or diff.startswith(key + ".")), None)
-        if owner is None or any(differs(path) for path in _CONTENT_PATHS[owner]):
+        owner = next((key for key in _CONTENT_PATHS if _within(diff, key)), None)
+        if owner is None or any(_within(d, path) for path in _CONTENT_PATHS[owner] for d in diffs):
             continue
-        message = content_message(diff, settings, previous, views, run_json, diffs)
+        message = content_message(diff, settings, previous, views, run_json, diffs, unread)
         if message is not None:
             return message
     return None
