@@ -17,6 +17,7 @@ stored tensors and is checked on load.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import pickle
@@ -29,7 +30,7 @@ import torch
 from torch import Tensor
 
 from tcstereo_cli.errors import CheckpointError, InputError
-from tcstereo_cli.io.atomic import atomic_dump, atomic_write
+from tcstereo_cli.io.atomic import atomic_dump, atomic_files, make_output_folder
 from tcstereo_cli.io.disparity import check_regular
 from tcstereo_cli.model.config import ModelConfig
 
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "KEY_MAP",
+    "RELEASE_FILES",
     "check_checkpoint_file",
     "official_to_ours",
     "ours_to_official",
@@ -55,6 +57,8 @@ FORMAT_NAME = "tcstereo-checkpoint"
 FORMAT_VERSION = 1
 #: ``format`` of a training state (``RUN/checkpoints/last.pt``, :mod:`tcstereo_cli.train.loop`): not weights
 TRAIN_STATE_FORMAT = "tcstereo-train-state"
+#: the files :func:`export_weights` writes into its folder: fp32 weights, fp16 weights, the fp16 file's record
+RELEASE_FILES = ("model.pt", "model_fp16.pt", "model_fp16.json")
 
 #: Official name prefix -> our name prefix (applied on dot boundaries, longest first).
 KEY_MAP: dict[str, str] = {
@@ -238,14 +242,8 @@ def state_dict_sha256(state: dict[str, Tensor]) -> str:
     return h.hexdigest()
 
 
-def save_checkpoint(
-    path: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any] | None = None, half: bool = False
-) -> str:
-    """Write our checkpoint format (see module docstring); returns the sha256.
-
-    Args:
-        half: store floating tensors as float16 (loaded back as float32).
-    """
+def _checkpoint(model: "TCStereo", preset: str, extra: dict[str, Any] | None, half: bool) -> tuple[dict[str, Any], str]:
+    """The object :func:`save_checkpoint` stores for ``model`` (see the module docstring), and its sha256."""
     state = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu().clone())
              for k, v in model.state_dict().items()}
     digest = state_dict_sha256(state)
@@ -258,6 +256,18 @@ def save_checkpoint(
         "sha256": digest,
         "extra": dict(extra or {}),
     }
+    return obj, digest
+
+
+def save_checkpoint(
+    path: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any] | None = None, half: bool = False
+) -> str:
+    """Write our checkpoint format (see module docstring); returns the sha256.
+
+    Args:
+        half: store floating tensors as float16 (loaded back as float32).
+    """
+    obj, digest = _checkpoint(model, preset, extra, half)
     atomic_dump(path, lambda f: torch.save(obj, f))  # creates the folder; no half-written file
     return digest
 
@@ -265,31 +275,39 @@ def save_checkpoint(
 def export_weights(
     out_dir: str | Path, model: "TCStereo", preset: str, extra: dict[str, Any]
 ) -> tuple[dict[str, Path], str]:
-    """Write the release files of ``model`` into ``out_dir`` (created if missing).
+    """Write the release files of ``model`` (:data:`RELEASE_FILES`) into ``out_dir`` (created if missing).
 
     ``model.pt`` (fp32), ``model_fp16.pt`` (the copy to ship) and ``model_fp16.json``
-    (``{"file", "preset", "steps", "sha256", "bytes", **extra}``), each written atomically.
+    (``{"file", "preset", "steps", "sha256", "bytes", **extra}``), written as one
+    (:func:`~tcstereo_cli.io.atomic.atomic_files`): a fault or Ctrl-C while writing leaves the three
+    as they were, so that a folder never holds the fp32 weights of one model beside the fp16 of
+    another. Whether files there may be replaced is the caller's to decide (``tcstereo train`` writes
+    into its own run folder; :mod:`tcstereo_cli.train.average` asks for ``--overwrite``).
     The model is copied into the default memory format first (a ``channels_last``
     1x1 kernel has no unit stride).
 
     Returns:
         ``({"model": path, "model_fp16": path}, sha256 of the fp16 tensors)``.
+    Raises:
+        OutputError: ``out_dir`` is, or lies in, a file
+            (:func:`~tcstereo_cli.io.atomic.make_output_folder`), or a file cannot be written.
     """
     from tcstereo_cli.model.tcstereo import TCStereo
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out)
     export = TCStereo(model.config)
     export.load_state_dict({k: v.detach().cpu().clone(memory_format=torch.contiguous_format)
                             for k, v in model.state_dict().items()})
-    full, half = out / "model.pt", out / "model_fp16.pt"
-    save_checkpoint(full, export, preset, extra)
-    digest = save_checkpoint(half, export, preset, extra, half=True)
+    full, half, record = (out / name for name in RELEASE_FILES)
+    full_bytes, half_bytes = io.BytesIO(), io.BytesIO()
+    torch.save(_checkpoint(export, preset, extra, half=False)[0], full_bytes)
+    half_obj, digest = _checkpoint(export, preset, extra, half=True)
+    torch.save(half_obj, half_bytes)
     meta = {"file": half.name, "preset": preset, "steps": extra.get("steps"), "sha256": digest,
-            "bytes": half.stat().st_size, **extra}
-    with atomic_write(out / "model_fp16.json", "w") as f:
-        json.dump(meta, f, indent=2)
-        f.write("\n")
+            "bytes": half_bytes.getbuffer().nbytes, **extra}
+    atomic_files({full: full_bytes.getvalue(), half: half_bytes.getvalue(),
+                  record: (json.dumps(meta, indent=2) + "\n").encode()})
     return {"model": full, "model_fp16": half}, digest
 
 

@@ -16,14 +16,20 @@ The result is written like a training run's release files
 ``total_steps`` is the largest of the sources' counts: the sources are meant to share
 their history (later stages of one run), so their steps are not added.
 
+The release files in ``OUT_DIR`` are never replaced without being asked for: a folder that
+holds any of them (a training run's, an earlier average's) needs ``--overwrite``, and one whose
+files would replace an input checkpoint (``OUT_DIR`` = the folder of ``A.pt``, named
+``model.pt``, or a link to it) is refused even with it. Both are said before any checkpoint is read.
+
 Average two checkpoints::
 
-    python -m tcstereo_cli.train.average OUT_DIR A.pt B.pt [--weights 0.5,0.5]
+    python -m tcstereo_cli.train.average OUT_DIR A.pt B.pt [--weights 0.5,0.5] [--overwrite]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -33,9 +39,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from tcstereo_cli.errors import CheckpointError, TcstereoError
+from tcstereo_cli.errors import CheckpointError, OutputError, TcstereoError
 
-__all__ = ["average_state_dicts", "average_checkpoints"]
+__all__ = ["average_state_dicts", "average_checkpoints", "check_average_output"]
 
 
 def average_state_dicts(states: Sequence[dict[str, Tensor]], weights: Sequence[float]) -> dict[str, Tensor]:
@@ -70,22 +76,66 @@ def average_state_dicts(states: Sequence[dict[str, Tensor]], weights: Sequence[f
     return out
 
 
+def _name_written(path: Path) -> Path:
+    """``path`` with its folder's links and ``..`` resolved but not its own name: the name that a
+    rename onto ``path`` replaces."""
+    return path.parent.resolve() / path.name
+
+
+def check_average_output(out_dir: str | Path, paths: Sequence[str | Path], overwrite: bool) -> None:
+    """Make sure the release files of an average may be written into ``out_dir``, before any
+    checkpoint is read: ``out_dir`` is no file and lies in none, none of its release files
+    (:data:`~tcstereo_cli.model.weights.RELEASE_FILES`) would replace one of the checkpoints at
+    ``paths`` (through a link or ``..`` too: the average would destroy what it is made of, so
+    ``overwrite`` does not allow it), and it holds none of them unless ``overwrite``.
+
+    Raises:
+        OutputError: ``cannot write afile/model.pt: afile is a file, not a folder``
+            (:func:`~tcstereo_cli.io.atomic.refuse_a_file_in_the_way`); ``runs/a/model.pt would
+            replace the input checkpoint runs/a/model.pt; write the average to another folder``;
+            ``runs/a holds model.pt, model_fp16.pt; pass --overwrite to replace them, or choose
+            another folder``.
+    """
+    from tcstereo_cli.io.atomic import refuse_a_file_in_the_way
+    from tcstereo_cli.model.weights import RELEASE_FILES
+
+    out = Path(out_dir)
+    targets = [out / name for name in RELEASE_FILES]
+    refuse_a_file_in_the_way(targets[0])  # out itself, or a folder above it
+    # an atomic write replaces the name itself (a link there, not the file it names): an input is
+    # replaced when its name, or the file its links name, is the name written
+    inputs = {where: p for p in paths for where in (Path(p).resolve(), _name_written(Path(p)))}
+    for target in targets:
+        if _name_written(target) in inputs:
+            raise OutputError(f"{target} would replace the input checkpoint {inputs[_name_written(target)]}; "
+                              "write the average to another folder")
+    held = [target.name for target in targets if os.path.lexists(target)]
+    if held and not overwrite:
+        raise OutputError(f"{out} holds {', '.join(held)}; pass --overwrite to replace "
+                          f"{'it' if len(held) == 1 else 'them'}, or choose another folder")
+
+
 def average_checkpoints(
     paths: Sequence[str | Path], out_dir: str | Path, weights: Sequence[float] | None = None,
-    command: str | None = None,
+    command: str | None = None, overwrite: bool = False,
 ) -> dict[str, Any]:
     """Average our checkpoints at ``paths`` and write the release files to ``out_dir``.
 
     Args:
         weights: one per path (default: equal).
         command: the command line to record as the recipe.
+        overwrite: replace the release files ``out_dir`` holds (never an input checkpoint:
+            :func:`check_average_output`).
     Returns:
         ``{"files": {"model", "model_fp16"}, "sha256": fp16 state hash, "extra": ...}``.
     Raises:
         CheckpointError: unreadable checkpoint, different presets or model configs.
+        OutputError: ``out_dir`` refused (:func:`check_average_output`, checked before anything
+            is read) or not writable.
     """
     from tcstereo_cli.model.weights import export_weights, load_checkpoint, recorded_steps
 
+    check_average_output(out_dir, paths, overwrite)
     if weights is None:
         weights = [1.0 / len(paths)] * len(paths)
     loaded = [load_checkpoint(p) for p in paths]
@@ -114,9 +164,12 @@ def average_checkpoints(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Average tcstereo checkpoints into one (a model soup).")
-    parser.add_argument("out", type=Path, help="output folder (model.pt, model_fp16.pt, model_fp16.json)")
+    parser.add_argument("out", type=Path, metavar="OUT",
+                        help="output folder (model.pt, model_fp16.pt, model_fp16.json; replaced only with --overwrite)")
     parser.add_argument("checkpoints", nargs="+", type=Path)
     parser.add_argument("--weights", default=None, help="comma-separated, one per checkpoint, summing to 1")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the weights files OUT holds (never an input checkpoint)")
     args = parser.parse_args(argv)
     try:
         weights = [float(w) for w in args.weights.split(",")] if args.weights else None
@@ -126,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv_used = list(sys.argv[1:] if argv is None else argv)
     command = shlex.join(["python", "-m", "tcstereo_cli.train.average", *argv_used])
     try:
-        result = average_checkpoints(args.checkpoints, args.out, weights, command)
+        result = average_checkpoints(args.checkpoints, args.out, weights, command, overwrite=args.overwrite)
     except TcstereoError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
