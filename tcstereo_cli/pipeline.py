@@ -1347,7 +1347,8 @@ def run_sequence(
                 unread_files = unread_frame(raw_views, unread["frame"], str(err))
                 if unread_files is not None:
                     doc["unread_frame"] = unread_files
-                    stopped = InputError(f"{err}; repair or replace the file, then the same command with --resume "
+                    resume = "--resume in place of --overwrite" if config.overwrite else "--resume"
+                    stopped = InputError(f"{err}; repair or replace the file, then the same command with {resume} "
                                          f"goes on from frame {unread['frame']}")
             doc["complete"], doc["timing"]["finished"] = False, None
             fault = stopped or err

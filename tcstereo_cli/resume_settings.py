@@ -151,7 +151,7 @@ def repaired_frame(diffs: Sequence[str], previous: dict[str, Any], views: tuple[
     no file was taken: any other change is still refused."""
     unread = previous.get("unread_frame")
     done = {rec["index"] for rec in previous.get("per_frame", [])}  # read_run_json checked them
-    if not isinstance(unread, dict) or unread.get("frame") in done:
+    if not isinstance(unread, dict) or type(unread.get("frame")) is not int or unread["frame"] in done:  # edited by hand
         return list(diffs), None
     kept, taken = list(diffs), []
     for view, name in zip(views, ("left", "right")):

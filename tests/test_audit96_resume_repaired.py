@@ -133,3 +133,16 @@ def test_a_finished_frame_that_no_longer_decodes_is_no_frame_to_repair(make_sequ
     assert "--resume" not in str(caught.value)
     doc = json.loads((out / "run.json").read_text())
     assert doc["frames_done"] == [0, 1, 2, 3] and "unread_frame" not in doc
+
+
+def test_a_run_made_with_overwrite_is_told_to_resume_in_its_place(make_sequence, tmp_path):
+    """'the same command with --resume' was a dead end for a command with --overwrite: the two are
+    refused together; the hint says to give --resume in place of --overwrite, and that command goes on."""
+    seq, whole = _sequence(make_sequence, tmp_path)
+    out = tmp_path / "out"
+    stopped = _refusal(_run(seq, out, "--overwrite"))
+    assert stopped.endswith("; repair or replace the file, then the same command with --resume in place of "
+                            "--overwrite goes on from frame 3"), stopped
+    (seq.left / "000003.png").write_bytes(whole)
+    resumed = _run(seq, out, "--resume")
+    assert resumed.exit_code == 0 and "6 frames, 3 written now with sgbm" in resumed.output, resumed.output
