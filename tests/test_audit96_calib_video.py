@@ -57,6 +57,8 @@ def test_a_pose_file_given_as_calibration_is_named_a_camera_trajectory(tmp_path:
     calib.write_text(f"{P0}\n{P1}\n{P0}\n{P1}\n")
     c = read_calibration(calib)
     assert (c.fx, c.cx, c.cy, c.baseline_m) == (114.25, 79.5, 59.5, pytest.approx(0.2))
+    calib.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 -0.5 0 1 0 0 0 0 1 0\n")  # K = I: a rotation, yet projections
+    assert read_calibration(calib).baseline_m == pytest.approx(0.5)
 
 
 def _boxes(data: bytes) -> list[tuple[bytes, bytes]]:

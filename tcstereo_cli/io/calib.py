@@ -349,12 +349,24 @@ def _row_numbers(line: str) -> list[float] | None:
         return None
 
 
+def _same_left_blocks(data: list[tuple[int, str]]) -> bool:
+    """Whether every unlabelled row of 12 numbers of ``data`` has the same left 3x3 block, as the
+    projections ``K [I | t]`` of a rectified rig's cameras do (a projection with ``K = I`` is a
+    rotation too), where the poses of a turning camera differ."""
+    rows = [_row_numbers(line) for _, line in data]
+    if any(r is None or len(r) != 12 for r in rows):
+        return False
+    blocks = np.array(rows, dtype=np.float64).reshape(-1, 3, 4)[:, :, :3]
+    return bool(np.allclose(blocks, blocks[0], rtol=0.0, atol=1e-9))
+
+
 def _refuse_trajectory(data: list[tuple[int, str]], path: Path) -> None:
     """Refuse unlabelled rows (``data``: ``(line number, line)``) that are a camera trajectory, as
     :mod:`tcstereo_cli.io.poses` reads one, rather than a KITTI calibration's ``P0 .. P3``: lines of 8
     numbers each (TUM's ``timestamp tx ty tz qx qy qz qw``), or a first line of 12 whose left 3x3 is a
     rotation (KITTI poses' ``[R | t]``, where a projection's is its ``K``, a rotation only at fx = fy =
-    1 px). Told here, before the rows are read as projections, whose refusals (a row of 8 numbers, two
+    1 px) in more than the 4 rows of a calibration, or in rows whose 3x3 blocks differ
+    (:func:`_same_left_blocks`: a projection with ``K = I`` still reads). Told here, before the rows are read as projections, whose refusals (a row of 8 numbers, two
     cameras' ``cy`` that differ) would name a ``P0`` the file does not hold.
 
     Raises:
@@ -369,6 +381,8 @@ def _refuse_trajectory(data: list[tuple[int, str]], path: Path) -> None:
     elif len(first) == 12 and np.isfinite(first).all():
         R = np.array(first).reshape(3, 4)[:, :3]
         if np.abs(R.T @ R - np.eye(3)).max() > _POSE_ROTATION_TOL or np.linalg.det(R) <= 0:
+            return
+        if len(data) <= 4 and _same_left_blocks(data):  # P0 .. P3 of one camera K: read as projections
             return
         layout = (f"a KITTI pose file: {lines} of 12 numbers, each a camera pose [R | t], where a KITTI calibration's "
                   "rows P0 .. P3 are projections K [I | t]")
