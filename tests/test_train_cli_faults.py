@@ -74,6 +74,7 @@ def test_the_library_refuses_validation_clips_of_one_frame_as_the_cli_does(tmp_p
     """``TrainConfig(val_frames=1)`` was taken: the run trained and its ``abs_dd`` was ``nan``."""
     with pytest.raises(ValueError) as err:
         _config(tmp_path, val_frames=frames, val_presets=("easy",))
+    assert _config(tmp_path, val_frames=frames).val_frames == frames  # no validation: the length is never used
     assert str(err.value) == ("TrainConfig: val_frames: a validation clip needs at least 2 frames (2 to 64): its "
                               f"|Δd| (abs_dd) compares each frame with the next; got {frames}")
 
@@ -82,7 +83,7 @@ def test_resuming_a_run_saved_with_one_frame_clips_is_one_line(tmp_path: Path) -
     """A run an older version made with ``val_frames=1`` is refused by name, not by traceback."""
     state = tmp_path / "run" / "checkpoints" / "last.pt"
     state.parent.mkdir(parents=True)
-    config = _config(tmp_path, val_frames=2).to_dict() | {"val_frames": 1}
+    config = _config(tmp_path, val_frames=2, val_presets=("easy",)).to_dict() | {"val_frames": 1}
     torch.save({"format": loop.STATE_FORMAT, "version": loop.STATE_VERSION, "config": config}, state)
     with pytest.raises(InputError, match=r"last\.pt: bad saved config \(TrainConfig: val_frames: a "
                                                       r"validation clip needs at least 2 frames"):
@@ -90,7 +91,7 @@ def test_resuming_a_run_saved_with_one_frame_clips_is_one_line(tmp_path: Path) -
 
 
 def test_a_validation_figure_that_is_no_number_is_printed_as_a_dash(tmp_path: Path, monkeypatch) -> None:
-    """A run the library made with one-frame clips (``TrainConfig`` takes them) printed ``nan``."""
+    """A figure that is no number (a validation with no pixel scored) printed ``nan``."""
     result = TrainResult(step=1, interrupted=False, steps_per_s=1.0, last_train={"loss": 0.5},
                          last_val={"easy/epe": 6.4741, "easy/abs_dd": float("nan")}, weights={}, model=None)
     monkeypatch.setattr(loop, "train", lambda *a, **kw: result)

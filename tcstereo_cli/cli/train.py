@@ -90,7 +90,7 @@ def _val_frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
 
 def _metric(name: str, value: float) -> str:
     """A validation figure as the summary prints it: ``easy/epe 6.474``, ``-`` for one that is
-    not a number (``abs_dd`` of one-frame clips, which a run made through the library may have)."""
+    not a number (no pixel scored)."""
     return f"{name} {value:.3f}" if math.isfinite(value) else f"{name} -"
 
 

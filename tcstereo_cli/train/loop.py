@@ -178,7 +178,7 @@ class TrainConfig:
                          ("val_clips", 1)):
             if int(getattr(self, name)) < lo:
                 raise ValueError(f"TrainConfig: {name} must be >= {lo}, got {getattr(self, name)}")
-        if self.val_frames < 2:
+        if self.val_presets and int(self.val_frames) < 2:  # without validation it is never used
             raise ValueError(f"TrainConfig: val_frames: {val_frames_refusal(self.val_frames)}")
         factor = coarsest_norm_factor(self.model_config_object())
         for name in ("crop", "val_size"):
