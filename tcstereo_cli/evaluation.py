@@ -67,7 +67,9 @@ from tcstereo_cli.io.disparity import (
 from tcstereo_cli.io.file_hash import file_sha256
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.io.poses import Trajectory, clock_rates, read_poses, select_poses, time_tolerance
+from tcstereo_cli.io.poses import (
+    Trajectory, clock_rates, frames_without_pose, read_poses, select_poses, time_tolerance,
+)
 from tcstereo_cli.metrics import (
     aggregate,
     disparity_metrics,
@@ -590,7 +592,7 @@ def _load_poses(poses: PoseInput, pose_format: str | None) -> tuple[Trajectory, 
     """
     if isinstance(poses, (Trajectory, np.ndarray)):
         traj, name = (poses, "<Trajectory>") if isinstance(poses, Trajectory) else (Trajectory(poses), "<array>")
-        missing = np.flatnonzero(np.isnan(traj.T_world_cam).all(axis=(1, 2)))
+        missing = np.flatnonzero(frames_without_pose(traj.T_world_cam))
         if missing.size:
             raise InputError(f"{name} pose {missing[0]}: pose contains NaN or infinite values")
         return traj, name
@@ -1117,19 +1119,19 @@ class _InView:
         and ``T_n`` (``[4, 4]`` camera-to-world)."""
         assert inp.calib is not None
         disp = prev.gt if prev.gt is not None else prev.pred
-        valid = valid_disparity(disp, max_disp)
-        if not valid.any():
-            return
         # every IN_VIEW_STRIDE-th pixel of every IN_VIEW_STRIDE-th row, the calibration, disparities and
         # bound divided alike (pixel x is x / s there): a share, at 1/16 of the projection's time
         s, c = IN_VIEW_STRIDE, inp.calib
         grid = StereoCalibration(c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.baseline_m)
         sampled = disp[::s, ::s] / s
         bound = None if max_disp is None else max_disp / s
+        valid = valid_disparity(sampled, bound)
+        if not valid.any():
+            return
         self.kept += int(np.count_nonzero(pixels_in_view(sampled, T_t, T_n, grid, bound)))
-        self.could += int(np.count_nonzero(valid_disparity(sampled, bound)))
+        self.could += int(np.count_nonzero(valid))
         self.truth = prev.gt is not None
-        self.medians.append(float(np.median(disp[valid])))
+        self.medians.append(float(np.median(sampled[valid])) * s)
         self.steps.append(float(np.linalg.norm(relative_pose(T_t, T_n)[:3, 3])))
 
     def note(self, inp: _Inputs, result: EvalResult) -> str | None:

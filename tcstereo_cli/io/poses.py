@@ -46,8 +46,8 @@ from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.text_number import DECIMAL, text_number
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "ned_to_camera_pose", "read_poses",
-           "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
+__all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "frames_without_pose", "ned_to_camera_pose",
+           "read_poses", "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
 
 PoseFormat = Literal["tum", "kitti", "euroc", "tartanair"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12, "tartanair": 7}
@@ -80,7 +80,7 @@ def _check_rigid(T: np.ndarray, where: str) -> None:
         InputError: the first pose that is not rigid, naming its index.
     """
     finite = np.isfinite(T).all(axis=(1, 2))
-    missing = _without_pose(T)
+    missing = frames_without_pose(T)
     Tf = np.where(finite[:, None, None], T, np.eye(4))  # the screen's numbers stay finite
     last = np.abs(Tf[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1, initial=0.0)
     passed = finite & _rotations_pass(Tf[:, :3, :3], POSE_TOL / 2) & (last <= POSE_TOL / 2)
@@ -88,7 +88,7 @@ def _check_rigid(T: np.ndarray, where: str) -> None:
         check_pose(T[k], f"{where}[{k}]")
 
 
-def _without_pose(T: np.ndarray) -> np.ndarray:
+def frames_without_pose(T: np.ndarray) -> np.ndarray:
     """``[N]`` bool: which of the poses ``T [N, 4, 4]`` are NaN throughout, marking frames without a
     pose (:class:`Trajectory`)."""
     return np.isnan(T).all(axis=(1, 2))
@@ -467,7 +467,7 @@ def _posed_frames(path: str | Path, traj: Trajectory) -> np.ndarray:
     Raises:
         InputError: none has (a pose file without poses is not read back), naming ``path``.
     """
-    posed = ~_without_pose(traj.T_world_cam)
+    posed = ~frames_without_pose(traj.T_world_cam)
     if not posed.any():
         what = "the trajectory is empty" if len(traj) == 0 else \
             f"none of the trajectory's {plural(len(traj), 'frame')} has one (NaN throughout)"
