@@ -119,8 +119,9 @@ class StereoMethod(Protocol):
             T_world_cam: ``[4, 4]`` float64 camera-to-world pose of the left
                 camera at this frame, or ``None`` without poses. A pose needs ``calib``
                 (:func:`check_pose_has_calib`): without one it is refused, as ``tcstereo run``
-                refuses poses without ``--calib``. Every method checks these arguments alike, those
-                it does not use too (:func:`check_step_inputs`).
+                refuses poses without ``--calib``. The built-in methods check these arguments alike,
+                those they do not use too (:func:`check_step_inputs`, which a registered method
+                should call so that it behaves the same).
         Returns:
             ``(output, new_state)``; ``output.disparity`` is ``[H, W]`` float32.
         Raises:
