@@ -114,7 +114,8 @@ def unread_frame(views: tuple[FrameSource, ...], frame: int, fault: str) -> dict
     "left": {"file": "000003.png", "size": 3000, "mtime_ns": ...}, "right": {...}}``. The method saw
     neither view of the frame, so a ``--resume`` takes those files repaired or replaced
     (:func:`repaired_frame`). None where ``fault`` names no file of an image view (a video's or a bag's
-    fault: every frame is read from its one file)."""
+    fault: every frame is read from its one file), or where a file of the frame is gone (removed while
+    the run went: the fingerprint on record holds the stat it had then, which is not known)."""
     record: dict[str, Any] = {"frame": frame}
     named = False  # whether the fault is of a file of a view
     for view, name in zip(views, ("left", "right")):
@@ -126,6 +127,8 @@ def unread_frame(views: tuple[FrameSource, ...], frame: int, fault: str) -> dict
         named = named or faulty is not None
         if file is not None:
             size, mtime = _stat(file)
+            if size < 0:  # gone since the run started (removed): its stat then is not known, nor a stand-in
+                return None
             record[name] = {"file": file.name, "size": size, "mtime_ns": mtime}
     return record if named else None
 

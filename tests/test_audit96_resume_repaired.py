@@ -146,3 +146,21 @@ def test_a_run_made_with_overwrite_is_told_to_resume_in_its_place(make_sequence,
     (seq.left / "000003.png").write_bytes(whole)
     resumed = _run(seq, out, "--resume")
     assert resumed.exit_code == 0 and "6 frames, 3 written now with sgbm" in resumed.output, resumed.output
+
+
+def test_a_frame_removed_while_the_run_went_gets_no_repair_hint(make_sequence, tmp_path):
+    """A frame file deleted during the run is 'not found'; its stat when the run started, which the
+    fingerprint on record holds, is not known, so no stand-in could explain it: the hint to repair and
+    resume was a dead end (the resume was refused). Such a stop says only what happened."""
+    seq, whole = _sequence(make_sequence, tmp_path)
+    (seq.left / "000003.png").write_bytes(whole)  # whole at the start
+    out = tmp_path / "out"
+
+    def remove_frame_3(stage: str, done: int, total: int) -> None:
+        if stage == "frames" and done == 2:
+            (seq.left / "000003.png").unlink()
+
+    with pytest.raises(InputError) as caught:
+        run_sequence(_config(seq, out, formats=("npy",)), progress=remove_frame_3)
+    assert "000003.png" in str(caught.value) and "repair or replace" not in str(caught.value), str(caught.value)
+    assert "unread_frame" not in json.loads((out / "run.json").read_text())
