@@ -217,7 +217,7 @@ from tcstereo_cli.run_folder import (
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
 )
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, disparity_stats
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["PLY_FRAMES", "RunConfig", "RunResult", "empty_frame_warnings", "input_fingerprint", "ply_grid_step",
@@ -1320,13 +1320,11 @@ def run_sequence(
             if unchanged:  # the earlier run's report and record stay, its finishing time and versions too
                 report = config.out_dir / REPORT_MD
             else:
-                # the report first, then the record that says the run is complete: a run stopped in
-                # between is recorded as incomplete, and --resume writes the report
+                # the record that says the run is complete and its report, as one set: a fault (a full
+                # disk) leaves both as they were, saying the run is incomplete, and --resume writes them
                 doc["complete"] = True
                 doc["timing"]["finished"] = utc_now()
-                updates.record(doc, per_frame)
-                report = write_run_report(config.out_dir, doc)
-                updates.write(doc, per_frame)  # within the try: stopped here, the record says what is done
+                report = updates.write(doc, per_frame, report=True)  # within the try: stopped, both say what is done
                 remove_resume_point(config.out_dir / RESUME_POINT)  # complete: nothing is left to resume
         except BaseException as err:
             if unchanged:  # nothing was written: the complete run's record stays right
@@ -1353,22 +1351,22 @@ def run_sequence(
             doc["complete"], doc["timing"]["finished"] = False, None
             fault = stopped or err
             doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(fault).__name__}: {fault}".split())
-            try:
-                updates.write(doc, per_frame)
-            except OutputError:
-                pass  # the original fault (e.g. a full disk) matters more
+            # the record stays once it holds a frame (and an earlier run's report said complete): the
+            # report says what is done and why the run stopped, written with the record as one set (a
+            # fault leaves both as they were); that failing, the record alone, smaller, keeps the frames
+            # done for --resume (the report is then the one before the run, never one saying it is complete)
+            with_report = bool(per_frame) or (config.out_dir / REPORT_MD).is_file()
+            for report_too in dict.fromkeys((with_report, False)):
+                try:
+                    updates.write(doc, per_frame, report=report_too)
+                    break
+                except OutputError:
+                    pass  # the original fault (e.g. a full disk) matters more
             if points is not None and mark is not None and points.saved != mark.frame:
                 try:  # the state after the last frame finished (and now on record), for --resume to go on from
                     points.save(_resume_point(mark, method, online, settings_digest, samples))
                 except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
                     pass
-            try:
-                # the record stays once it holds a frame (and an earlier run's report said complete): the
-                # report says what is done and why the run stopped
-                if per_frame or (config.out_dir / REPORT_MD).is_file():
-                    write_run_report(config.out_dir, doc)
-            except OutputError:
-                pass
             if stopped is not None:
                 raise stopped from err
             raise

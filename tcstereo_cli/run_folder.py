@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_write, folder_emptied, is_temporary
+from tcstereo_cli.io.atomic import atomic_files, atomic_write, folder_emptied, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report, write_run_report
 
 __all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
            "FolderLock",
@@ -448,6 +448,22 @@ def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
         f.write("\n")
 
 
+def _write_run_json_and_report(path: Path, doc: dict[str, Any]) -> Path:
+    """Write the record ``path`` (run.json) and the report beside it (report.md) as one set
+    (:func:`~tcstereo_cli.io.atomic.atomic_files`: both or neither, each keeping the permissions of
+    the file it replaces), so that a fault (a full disk) never leaves a report that says the run is
+    complete beside a record that does not, or the other way round; returns the report's path.
+
+    Raises:
+        OutputError: either cannot be written; both are then as they were.
+    """
+    doc["timing"]["updated"] = utc_now()
+    report = path.parent / REPORT_MD
+    record = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    atomic_files({path: record.encode("utf-8"), report: render_run_report(doc).encode("utf-8")})
+    return report
+
+
 def record_run_video(run_dir: Path, video: dict[str, Any]) -> None:
     """Record ``video`` (run.json's ``video`` entry: ``{"path", "frames", "range", "colormap", ...}``)
     as the preview video of the run in ``run_dir``, and rewrite its report when it has one.
@@ -518,8 +534,10 @@ class RunJsonUpdates:
         doc["per_frame"] = [per_frame[k] for k in doc["frames_done"]]
         self._stamp(doc)
 
-    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` and rewrite the file now.
+    def write(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]], report: bool = False) -> Path | None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file now; with ``report``, the report beside
+        it (report.md) too, both as one set (:func:`_write_run_json_and_report`: a fault leaves both as
+        they were), returning the report's path (else None).
 
         Raises:
             OutputError: the file as last written is gone or replaced: the folder was emptied (``rm -rf
@@ -528,7 +546,7 @@ class RunJsonUpdates:
                 the file cannot be written.
         """
         self._check_still_there()
-        self._rewrite(doc, per_frame)
+        return self._rewrite(doc, per_frame, report)
 
     def _check_still_there(self) -> None:
         """Raise (:func:`~tcstereo_cli.io.atomic.folder_emptied`) when the file as last written is gone
@@ -536,14 +554,21 @@ class RunJsonUpdates:
         if self.written is not None and _identity(self.path) != self.written:
             folder_emptied(self.path, f"its {self.path.name} is gone")
 
-    def _rewrite(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
-        """Put ``per_frame`` into ``doc`` and rewrite the file, timing it for :meth:`frame_done`."""
+    def _rewrite(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]],
+                 report: bool = False) -> Path | None:
+        """Put ``per_frame`` into ``doc`` and rewrite the file (with ``report``, and the report, as
+        :meth:`write`), timing it for :meth:`frame_done`."""
         self.record(doc, per_frame)
         start = time.perf_counter()
-        _write_run_json(self.path, doc)
+        written = None
+        if report:
+            written = _write_run_json_and_report(self.path, doc)
+        else:
+            _write_run_json(self.path, doc)
         self.last = time.perf_counter()
         self.cost = self.last - start
         self.written = _identity(self.path)  # a new file (written atomically): its own inode
+        return written
 
     def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> bool:
         """Rewrite the file if a rewrite is due; returns whether it did (the frames of ``per_frame``

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tcstereo_cli import pipeline
+from tcstereo_cli import pipeline, run_folder
 from tcstereo_cli.cli.main import cli
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.calib import read_calibration
@@ -124,10 +124,10 @@ def test_an_overwrite_lists_each_file_of_the_earlier_run_once(stereo_sequence, t
 def test_the_record_says_complete_only_once_the_report_is_written(stereo_sequence, tmp_path, monkeypatch):
     seq, out = stereo_sequence, tmp_path / "o"
 
-    def full_disk(out_dir, doc):
-        raise OutputError(f"cannot write {out_dir / 'report.md'}: No space left on device")
+    def full_disk(path, doc):  # the record and the report, written as one set
+        raise OutputError(f"cannot write {path.parent / 'report.md'}: No space left on device")
 
-    monkeypatch.setattr(pipeline, "write_run_report", full_disk)
+    monkeypatch.setattr(run_folder, "_write_run_json_and_report", full_disk)
     with pytest.raises(OutputError, match="report.md: No space left on device"):
         run_sequence(_config(seq, out))
     doc = json.loads((out / "run.json").read_text())

@@ -119,16 +119,16 @@ def test_ctrl_c_in_the_last_record_rewrite_records_every_frame_and_the_video(ste
     """The last run.json rewrite was outside the run's try: stopped there, the record stayed the first
     one (no frame done, no video) while report.md said complete, and --resume redid every frame."""
     seq, out = stereo_sequence, tmp_path / "o"
-    real = run_folder._write_run_json
+    real = run_folder._write_run_json_and_report
     hit: list[bool] = []
 
-    def write(path: Path, doc: dict[str, Any]) -> None:
-        if doc["complete"] is True and not hit:  # the final rewrite, once report.md says complete
+    def write(path: Path, doc: dict[str, Any]) -> Any:
+        if doc["complete"] is True and not hit:  # the final write of the record with report.md
             hit.append(True)
             raise KeyboardInterrupt
-        real(path, doc)
+        return real(path, doc)
 
-    monkeypatch.setattr(run_folder, "_write_run_json", write)
+    monkeypatch.setattr(run_folder, "_write_run_json_and_report", write)
     with pytest.raises(KeyboardInterrupt):
         run_sequence(_config(seq, out, video=True))
     assert hit
