@@ -59,7 +59,9 @@ class FolderLock:
         OutputError: another process holds the folder.
     """
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, holder: str = "tcstereo run", option: str = "-o") -> None:
+        """Lock ``folder``; ``holder`` and ``option`` word the refusal for the command that locks it
+        (``tcstereo train`` names ``--out``)."""
         self.fd: int | None = None
         #: ``(st_dev, st_ino)`` of the folder locked (where there is no lock, of the folder now), so that a
         #: run can tell it from a folder made anew at its path (:func:`~tcstereo_cli.io.atomic.kept_folder`)
@@ -76,8 +78,8 @@ class FolderLock:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             self.close()
-            raise OutputError(f"{folder} is in use by another tcstereo run; wait for it to finish, "
-                              "or choose another -o") from None
+            raise OutputError(f"{folder} is in use by another {holder}; wait for it to finish, "
+                              f"or choose another {option}") from None
 
     def close(self) -> None:
         if self.fd is not None:

@@ -62,7 +62,8 @@ import torch
 from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
-from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, make_output_folder
+from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, is_temporary, make_output_folder
+from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -360,13 +361,20 @@ def _not_a_run_start(out_dir: Path) -> list[str]:
     """The names in ``out_dir`` (sorted) that a run stopped before its first checkpoint does not
     leave: a new run would write over a user's files there (``val.csv`` deleted, ``train.csv``
     rewritten), the data folder given as ``--out``, or a finished run whose ``checkpoints/`` was
-    deleted (its ``model.pt`` replaced). Hidden files and an empty ``checkpoints/`` are left alone."""
+    deleted (its ``model.pt`` replaced). Hidden files and a ``checkpoints/`` holding nothing but the
+    temporaries of a checkpoint a killed run was writing (:func:`~tcstereo_cli.io.atomic.is_temporary`)
+    are left alone."""
     if not out_dir.is_dir():
         return []
     state = _state_path(out_dir).parent
     return sorted(p.name for p in out_dir.iterdir()
                   if not p.name.startswith(".") and p.name not in _RUN_START_FILES
-                  and not (p == state and p.is_dir() and not any(p.iterdir())))
+                  and not (p == state and p.is_dir() and all(is_temporary(c.name) for c in p.iterdir())))
+
+
+def _holds_a_run(out_dir: Path) -> OutputError:
+    """The refusal of a fresh run into ``out_dir``, which holds a training state."""
+    return OutputError(f"{out_dir}: already holds a training run; pass --resume to continue it or choose another --out")
 
 
 def _state_path(out_dir: Path) -> Path:
@@ -920,6 +928,24 @@ def train(
             is saved first, and the message says so).
         OutputError: an existing run without ``resume``; unwritable output.
     """
+    with contextlib.ExitStack() as held:  # the lock on the run folder, released however train ends
+        return _train(config, out_dir, resume, device, quiet, command, stop, on_step, warn, held)
+
+
+def _train(
+    config: TrainConfig,
+    out_dir: str | Path,
+    resume: bool,
+    device: str | torch.device,
+    quiet: bool,
+    command: str | None,
+    stop: StopFlag | None,
+    on_step: Callable[[int, dict[str, float]], None] | None,
+    warn: Callable[[str], None] | None,
+    held: contextlib.ExitStack,
+) -> TrainResult:
+    """:func:`train`; rank 0 enters the :class:`~tcstereo_cli.run_folder.FolderLock` of the run
+    folder into ``held``, before anything is read or written there."""
     from tcstereo_cli.model.predictor import resolve_device, resolve_precision
     from tcstereo_cli.model.tcstereo import TCStereo
 
@@ -932,6 +958,11 @@ def train(
     # the checks of the settings, the state and the data: every rank makes them, and when one
     # fails every rank stops with it, reported once (by rank 0), before the first collective of DDP
     with reported_once(dist, dev):
+        # another tcstereo train (or run) writing the folder, a --resume of it included, is refused
+        # before anything is read there; a folder yet to be made is locked once made (below)
+        locked = dist.is_main and out.is_dir()
+        if locked:
+            held.enter_context(FolderLock(out, "tcstereo train or run", "--out"))
         saved = None
         if resume:
             saved = _read_state(out)
@@ -955,8 +986,7 @@ def train(
                 done.load_state_dict(saved["model"])
                 return _unchanged_result(summary, done)
         elif _state_path(out).exists():
-            raise OutputError(f"{out}: already holds a training run; pass --resume to continue it "
-                              "or choose another --out")
+            raise _holds_a_run(out)
         elif (other := _not_a_run_start(out)):
             raise OutputError(f"{out}: holds {', '.join(other[:3])}{', ...' if len(other) > 3 else ''} and no "
                               f"training state ({_state_path(out).relative_to(out)}); a run would write over "
@@ -1010,6 +1040,10 @@ def train(
     with reported_once(dist, dev):  # once every rank passed its checks: a refused run leaves no folder behind
         if dist.is_main:
             make_output_folder(out)
+            if not locked:
+                held.enter_context(FolderLock(out, "tcstereo train or run", "--out"))
+                if _state_path(out).exists():  # another train made the folder and ran after the checks above
+                    raise _holds_a_run(out)
     wrap = functools.partial(_data_parallel, device=dev, find_unused=_leaves_parameters_unused(model.config, iters))
     predictor = training_predictor(model, iters, precision, dev, wrap=wrap if dist.enabled else None)
     net: nn.Module = predictor.model
