@@ -13,6 +13,7 @@ tool's file of that name, which is no earlier run.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -53,10 +54,10 @@ class FolderLock:
     """An exclusive ``flock`` on a folder, so that two runs cannot write into one at once (a second
     ``--resume`` or ``--overwrite`` of a run still going would mix their frames). The kernel
     drops it when the process ends, however it ends; no lock file is left. Where ``fcntl`` is
-    missing (Windows) there is no lock.
+    missing (Windows), or the file system takes no locks (``ENOLCK``, ``EOPNOTSUPP``), there is no lock.
 
     Raises:
-        OutputError: another process holds the folder.
+        OutputError: another process holds the folder; the folder cannot be opened.
     """
 
     def __init__(self, folder: Path, holder: str = "tcstereo run", option: str = "-o") -> None:
@@ -71,12 +72,18 @@ class FolderLock:
         except ImportError:
             self.identity = _identity(folder)
             return
-        self.fd = os.open(folder, os.O_RDONLY)
+        try:
+            self.fd = os.open(folder, os.O_RDONLY)
+        except OSError as err:
+            raise OutputError(f"cannot open the folder {folder}: {err.strerror or err}") from None
         found = os.fstat(self.fd)
         self.identity = (found.st_dev, found.st_ino)
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except OSError as err:
+            if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):  # a file system without locks: none, as on Windows
+                self.close()
+                return
             self.close()
             raise OutputError(f"{folder} is in use by another {holder}; wait for it to finish, "
                               f"or choose another {option}") from None
@@ -462,7 +469,9 @@ def _write_run_json_and_report(path: Path, doc: dict[str, Any]) -> Path:
     doc["timing"]["updated"] = utc_now()
     report = path.parent / REPORT_MD
     record = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    atomic_files({path: record.encode("utf-8"), report: render_run_report(doc).encode("utf-8")})
+    # the report renamed first: a kill between the two renames leaves a record that does not yet say
+    # the run is complete, which --resume completes (never a complete record beside an old report)
+    atomic_files({report: render_run_report(doc).encode("utf-8"), path: record.encode("utf-8")})
     return report
 
 
@@ -563,14 +572,27 @@ class RunJsonUpdates:
         self.record(doc, per_frame)
         start = time.perf_counter()
         written = None
-        if report:
-            written = _write_run_json_and_report(self.path, doc)
-        else:
-            _write_run_json(self.path, doc)
+        try:
+            if report:
+                written = _write_run_json_and_report(self.path, doc)
+            else:
+                _write_run_json(self.path, doc)
+        except BaseException:
+            if self._holds(doc):  # a Ctrl-C that atomic_files held until its renames were done: written
+                self.written = _identity(self.path)
+            raise
         self.last = time.perf_counter()
         self.cost = self.last - start
         self.written = _identity(self.path)  # a new file (written atomically): its own inode
         return written
+
+    def _holds(self, doc: dict[str, Any]) -> bool:
+        """Whether the file holds ``doc`` as a rewrite writes it (a rewrite interrupted after its
+        rename, so that the next one does not take the new file for a stranger's)."""
+        try:
+            return self.path.read_bytes() == (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
+        except (OSError, ValueError):
+            return False
 
     def frame_done(self, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> bool:
         """Rewrite the file if a rewrite is due; returns whether it did (the frames of ``per_frame``

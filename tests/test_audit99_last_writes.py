@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tcstereo_cli import pipeline
+from tcstereo_cli import pipeline, run_folder
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.io import atomic
 from tcstereo_cli.pipeline import run_sequence
@@ -107,3 +107,57 @@ def test_the_set_keeps_the_permissions_of_the_record_and_report_it_replaces(ster
     assert json.loads(path.read_text())["frames_done"] == [0, 1, 2, 3]
     assert updates.write(doc, {}) is None and json.loads(path.read_text())["frames_done"] == []
     assert stat.S_IMODE(path.stat().st_mode) == 0o640  # the per-frame rewrites keep them as before
+
+
+def test_the_report_is_renamed_before_the_record(stereo_sequence, tmp_path, monkeypatch):
+    """A kill between the set's two renames must leave a record that does not yet say complete (which
+    --resume completes), never a complete record beside the report before it: report.md goes first."""
+    seq, out = stereo_sequence, tmp_path / "o"
+    order: list[str] = []
+    real = atomic.os.replace
+
+    def replace(src, dst, *args, **kwargs):
+        order.append(Path(dst).name)
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    run_sequence(_config(seq, out))
+    assert order[-2:] == ["report.md", "run.json"]
+
+
+def test_a_ctrl_c_held_through_the_renames_is_an_interruption_not_an_emptied_folder(stereo_sequence, tmp_path,
+                                                                                     monkeypatch):
+    """atomic_files holds a Ctrl-C until its renames are done, then raises it: the run took its own new
+    run.json for a stranger's ('folder emptied'), recorded no interruption and kept no resume point."""
+    seq, out = stereo_sequence, tmp_path / "o"
+    real, hit = run_folder._write_run_json_and_report, []
+
+    def write_then_ctrl_c(path, doc):
+        written = real(path, doc)
+        if doc["complete"] is True and not hit:
+            hit.append(True)
+            raise KeyboardInterrupt
+        return written
+
+    monkeypatch.setattr(run_folder, "_write_run_json_and_report", write_then_ctrl_c)
+    emptied: list[str] = []
+    real_emptied = run_folder.folder_emptied
+    monkeypatch.setattr(run_folder, "folder_emptied", lambda *a: emptied.append(str(a[-1])) or real_emptied(*a))
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(_config(seq, out))
+    assert hit and emptied == []
+    doc = json.loads((out / "run.json").read_text())
+    assert (doc["complete"], doc["error"]) == (False, "interrupted")
+    assert "| complete | no (interrupted) |" in (out / "report.md").read_text()
+
+
+def test_a_file_system_without_locks_runs_unlocked(tmp_path, monkeypatch):
+    """flock's ENOLCK (a file system that takes no locks) was said as 'in use by another tcstereo run'."""
+    import fcntl
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    with run_folder.FolderLock(tmp_path) as lock:
+        assert lock.identity is not None and lock.fd is None

@@ -1044,6 +1044,9 @@ def _train(
                 held.enter_context(FolderLock(out, "tcstereo train or run", "--out"))
                 if _state_path(out).exists():  # another train made the folder and ran after the checks above
                     raise _holds_a_run(out)
+                if (other := _not_a_run_start(out)):  # or another command wrote into it meanwhile
+                    raise OutputError(f"{out}: holds {', '.join(other)}, written since the checks above; "
+                                      "choose an empty or new --out")
     wrap = functools.partial(_data_parallel, device=dev, find_unused=_leaves_parameters_unused(model.config, iters))
     predictor = training_predictor(model, iters, precision, dev, wrap=wrap if dist.enabled else None)
     net: nn.Module = predictor.model
