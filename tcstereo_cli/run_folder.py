@@ -29,7 +29,7 @@ import numpy as np
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write, folder_emptied, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report, write_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report
 
 __all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
            "FolderLock",
@@ -493,9 +493,10 @@ def record_run_video(run_dir: Path, video: dict[str, Any]) -> None:
         raise OutputError(f"{run_dir / VIDEO_FILE} was written, but {why or 'its run.json has no timing'}: the video "
                           "is not recorded as the run's")
     doc["video"] = video
-    _write_run_json(path, doc)
-    if (run_dir / REPORT_MD).is_file():
-        write_run_report(run_dir, doc)
+    if (run_dir / REPORT_MD).is_file():  # both or neither: a full disk never leaves the report behind the record
+        _write_run_json_and_report(path, doc)
+    else:
+        _write_run_json(path, doc)
 
 
 class RunJsonUpdates:

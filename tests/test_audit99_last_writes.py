@@ -161,3 +161,28 @@ def test_a_file_system_without_locks_runs_unlocked(tmp_path, monkeypatch):
     monkeypatch.setattr(fcntl, "flock", no_locks)
     with run_folder.FolderLock(tmp_path) as lock:
         assert lock.identity is not None and lock.fd is None
+
+
+def test_the_video_export_records_the_run_s_video_in_record_and_report_as_one(stereo_sequence, tmp_path,
+                                                                               monkeypatch):
+    """export-video's record of a run's own disparity.mp4 wrote run.json, then report.md: a full disk in
+    between left the video in the record but not in the report. Now both or neither."""
+    seq, out = stereo_sequence, tmp_path / "o"
+    run_sequence(_config(seq, out))
+    before = ((out / "run.json").read_bytes(), (out / "report.md").read_bytes())
+    real = atomic._create
+
+    def create(tmp: Path) -> int:
+        if tmp.name.startswith(".report.tmp-"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(tmp)
+
+    video = {"path": "disparity.mp4", "frames": 4, "range": [0.0, 16.0], "colormap": "turbo"}
+    monkeypatch.setattr(atomic, "_create", create)
+    with pytest.raises(OutputError, match=r"report\.md: No space left on device"):
+        run_folder.record_run_video(out, video)
+    assert ((out / "run.json").read_bytes(), (out / "report.md").read_bytes()) == before
+    monkeypatch.undo()
+    run_folder.record_run_video(out, video)
+    assert json.loads((out / "run.json").read_text())["video"] == video
+    assert (out / "report.md").read_bytes() != before[1]
