@@ -22,7 +22,7 @@ from tcstereo_cli.io.calib import (
 
 __all__ = [
     "PLAUSIBLE_BASELINE_M", "SHORTEST_BASELINE_M", "calibration_for_frames", "calibration_for_size",
-    "calibration_warnings", "read_rectified_calibration",
+    "calibration_warnings", "doffs_fault", "read_rectified_calibration",
 ]
 
 
@@ -107,6 +107,14 @@ def read_rectified_calibration(
     return calib, facts
 
 
+def doffs_fault(source: str | Path, offset: float, harmed: str) -> str:
+    """What a Middlebury file's disparity offset does to ``harmed`` (what the caller would compute
+    from depth): ``"calib.txt: Middlebury doffs 124.3 px: depth is fx * baseline / (d + doffs), which
+    --depth here would get wrong; ..."``, one wording for ``tcstereo run``, ``tcstereo eval`` and
+    :func:`calibration_for_frames`."""
+    return f"{source}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), which {harmed}"
+
+
 def calibration_for_frames(
     path: str | Path, size_hw: tuple[int, int], frames: str | Path | None = None
 ) -> tuple[StereoCalibration, list[str]]:
@@ -145,7 +153,6 @@ def calibration_for_frames(
     fitted, notes = calibration_for_size(calib, str(path), size, facts)
     notes += [f"{path}: {text}" for text in calibration_warnings(fitted, size)]
     if facts.disparity_offset:
-        notes.append(f"{path}: Middlebury doffs {facts.disparity_offset:g} px: depth is fx * baseline / (d + doffs), "
-                     "which depth_from_disparity, point clouds and a method given poses get wrong with this "
-                     "calibration; the disparity alone comes out right")
+        notes.append(doffs_fault(path, facts.disparity_offset, "depth_from_disparity, point clouds and a method given "
+                                 "poses get wrong with this calibration; the disparity alone comes out right"))
     return fitted, notes

@@ -53,7 +53,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, read_rectified_calibration
+from tcstereo_cli.calibration_fit import (
+    calibration_for_size, calibration_warnings, doffs_fault, read_rectified_calibration,
+)
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.pose import make_pose, relative_pose
@@ -763,8 +765,8 @@ def _resolve(
         raise InputError(f"poses {poses_src} given without a calibration: add --calib FILE")
     offset = calib_facts.disparity_offset if traj is not None and calib_facts is not None else 0.0
     if offset:
-        raise InputError(f"{calib_src}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
-                         "which the temporal metrics here would get wrong; evaluate without poses")
+        raise InputError(doffs_fault(calib_src, offset,
+                                     "the temporal metrics here would get wrong; evaluate without poses"))
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
     return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,

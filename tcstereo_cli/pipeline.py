@@ -185,7 +185,7 @@ from tcstereo_cli.geometry.rectify import StereoRig, coverage_warnings, rectify_
 from tcstereo_cli.geometry.row_check import RowCheck, measure_rows, row_warnings
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
-from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings
+from tcstereo_cli.calibration_fit import calibration_for_size, calibration_warnings, doffs_fault
 from tcstereo_cli.io.atomic import check_kept_folders, kept_folder
 from tcstereo_cli.io.calib import CalibrationFacts, calibration_facts, named_note
 from tcstereo_cli.io.disparity import (
@@ -613,9 +613,8 @@ def _check_config(config: RunConfig, facts: CalibrationFacts) -> None:
     needs_depth = [flag for flag, used in (("--depth", config.depth), ("--ply", config.ply),
                                            ("--poses", config.trajectory is not None or config.auto_poses)) if used]
     if offset and needs_depth:
-        raise InputError(f"{config.calib_source}: Middlebury doffs {offset:g} px: depth is fx * baseline / (d + doffs), "
-                         f"which {', '.join(needs_depth)} here would get wrong; the disparity alone comes out right "
-                         "without them")
+        raise InputError(doffs_fault(config.calib_source, offset, f"{', '.join(needs_depth)} here would get wrong; "
+                                     "the disparity alone comes out right without them"))
 
 
 def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
