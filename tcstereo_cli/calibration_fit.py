@@ -61,9 +61,9 @@ def calibration_for_size(
     calib: StereoCalibration, source: str | None, size_hw: tuple[int, int], facts: CalibrationFacts | None = None
 ) -> tuple[StereoCalibration, list[str]]:
     """``calib`` for frames of ``size_hw`` ``(H, W)``, with what to warn: a calibration file that
-    says it is for frames of another size (:func:`~tcstereo_cli.io.calib.stated_image_size`) of
+    says it is for frames of another size (:attr:`~tcstereo_cli.io.calib.CalibrationFacts.image_size`) of
     the same aspect ratio is scaled to these, as a rig's is; an OpenCV file that also holds the
-    unrectified rig is named (:func:`~tcstereo_cli.io.calib.rectified_and_rig_notes`), the notes
+    unrectified rig is named (:attr:`~tcstereo_cli.io.calib.CalibrationFacts.notes`), the notes
     naming the file by ``source`` (:func:`~tcstereo_cli.io.calib.named_note`). ``facts``:
     those of the file ``source``, read with the calibration
     (:func:`~tcstereo_cli.io.calib.read_calibration_file`); without them the file is read for them,

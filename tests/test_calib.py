@@ -9,7 +9,7 @@ import pytest
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.io.calib import (
-    disparity_offset, kitti_pair, read_calibration, read_middlebury_doffs, write_calibration_json,
+    calibration_facts, kitti_pair, named_note, read_calibration, write_calibration_json,
 )
 
 P0 = "7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 0.000000000000e+00 0 7.188560000000e+02 1.852157000000e+02 0 0 0 1 0"
@@ -129,14 +129,22 @@ def test_middlebury_baseline_mm_and_doffs(tmp_path):
     c = read_calibration(p)
     assert (c.fx, c.fy, c.cx, c.cy) == (3997.684, 3997.684, 1176.728, 1011.728)
     assert c.baseline_m == pytest.approx(0.193001, rel=1e-12)
-    assert read_middlebury_doffs(p) == 131.111
+    assert calibration_facts(p).disparity_offset == 131.111
+
+
+def _offset(path) -> float:
+    """The disparity offset tcstereo run reads of ``path`` (:func:`calibration_facts`)."""
+    return calibration_facts(path).disparity_offset
 
 
 def test_disparity_offset_is_middlebury_doffs_and_zero_elsewhere(tmp_path):
-    assert disparity_offset(_write(tmp_path, "calib.txt", MIDDLEBURY)) == 131.111
-    assert disparity_offset(_write(tmp_path, "zero.txt", MIDDLEBURY.replace("doffs=131.111", "doffs=0"))) == 0.0
-    assert disparity_offset(_write(tmp_path, "c.json", json.dumps({"fx": 1, "fy": 1, "cx": 0, "cy": 0, "baseline": 1}))) == 0.0
-    assert disparity_offset(tmp_path / "missing.txt") == 0.0 and disparity_offset("flags") == 0.0
+    assert _offset(_write(tmp_path, "calib.txt", MIDDLEBURY)) == 131.111
+    assert _offset(_write(tmp_path, "zero.txt", MIDDLEBURY.replace("doffs=131.111", "doffs=0"))) == 0.0
+    assert _offset(_write(tmp_path, "c.json", json.dumps({"fx": 1, "fy": 1, "cx": 0, "cy": 0, "baseline": 1}))) == 0.0
+    assert _offset(tmp_path / "missing.txt") == 0.0 and _offset("flags") == 0.0
+    without = _write(tmp_path, "none.txt", MIDDLEBURY.replace("doffs=131.111\n", ""))
+    with pytest.raises(InputError, match=r"none\.txt: Middlebury calibration has no doffs= line"):
+        _offset(without)
 
 
 def test_middlebury_malformed_matrix_names_line(tmp_path):
@@ -480,12 +488,10 @@ def test_asl_folder_gives_the_rig_from_the_cameras_body_poses(tmp_path):
 
 
 def test_stated_image_size_reads_the_size_each_format_states(tmp_path):
-    from tcstereo_cli.io.calib import stated_image_size
-
     P = "1 0 2 0 0 1 2 0 0 0 1 0"
     (tmp_path / "raw.txt").write_text(f"S_rect_02: 3.200000e+02 2.400000e+02\nP_rect_02: {P}\nP_rect_03: {P}\n")
     (tmp_path / "ros.yaml").write_text("image_width: 640\nimage_height: 480\nprojection_matrix: {data: [1]}\n")
-    (tmp_path / "mb.txt").write_text("cam0=[1 0 2; 0 1 2; 0 0 1]\nbaseline=100\nwidth=1500\nheight=1000\n")
+    (tmp_path / "mb.txt").write_text("cam0=[1 0 2; 0 1 2; 0 0 1]\ndoffs=0\nbaseline=100\nwidth=1500\nheight=1000\n")
     import cv2
 
     fs = cv2.FileStorage(str(tmp_path / "cv.yml"), cv2.FILE_STORAGE_WRITE)
@@ -494,9 +500,10 @@ def test_stated_image_size_reads_the_size_each_format_states(tmp_path):
     fs.write("P1", np.eye(3, 4))
     fs.release()
     (tmp_path / "plain.json").write_text('{"fx": 1, "fy": 1, "cx": 1, "cy": 1, "baseline": 0.1}')
-    assert [stated_image_size(tmp_path / n) for n in ("raw.txt", "ros.yaml", "mb.txt", "cv.yml", "plain.json")] == [
+    names = ("raw.txt", "ros.yaml", "mb.txt", "cv.yml", "plain.json")
+    assert [calibration_facts(tmp_path / n).image_size for n in names] == [
         (240, 320), (480, 640), (1000, 1500), (720, 1280), None]
-    assert stated_image_size(tmp_path / "missing.txt") is None
+    assert calibration_facts(tmp_path / "missing.txt").image_size is None
 
 
 def test_files_as_real_tools_write_them(tmp_path):
@@ -549,8 +556,6 @@ def test_an_opencv_file_with_the_rig_and_its_rectification_is_named(tmp_path):
     rectification, which is wrong for raw frames, so the run warns."""
     import cv2
 
-    from tcstereo_cli.io.calib import rectified_and_rig_notes
-
     K = np.array([[114.25, 0, 79.5], [0, 114.25, 59.5], [0, 0, 1]])
     P1 = np.hstack([K, np.zeros((3, 1))])
     P2 = np.hstack([K, [[-22.85], [0], [0]]])
@@ -563,9 +568,10 @@ def test_an_opencv_file_with_the_rig_and_its_rectification_is_named(tmp_path):
             fs.write(name, value)
         fs.release()
     assert read_calibration(both) == read_calibration(rectified)  # the same calibration, read from P1 P2
-    (note,) = rectified_and_rig_notes(both)
-    assert note.startswith(f"{both} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2)")
-    assert rectified_and_rig_notes(rectified) == [] and rectified_and_rig_notes(tmp_path / "none.yml") == []
+    (note,) = calibration_facts(both).notes
+    assert named_note(both, note).startswith(
+        f"{both} holds the unrectified rig (K1 D1 K2 D2 R T) and its rectification (P1 P2)")
+    assert calibration_facts(rectified).notes == () and calibration_facts(tmp_path / "none.yml").notes == ()
 
 
 def test_a_kitti_file_short_of_rows_counts_them_in_the_singular(tmp_path):
@@ -574,13 +580,10 @@ def test_a_kitti_file_short_of_rows_counts_them_in_the_singular(tmp_path):
 
 
 def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
-    """One read gives the calibration and the facts that disparity_offset, stated_image_size and
-    rectified_and_rig_notes read on their own: a Middlebury file's doffs and size, an OpenCV file's
-    size and its note on holding the rig too (without the file's name, which named_note adds as
-    rectified_and_rig_notes gives it), nothing for a plain JSON."""
-    from tcstereo_cli.io.calib import (
-        CalibrationFacts, named_note, read_calibration_file, rectified_and_rig_notes, stated_image_size,
-    )
+    """One read gives the calibration and the facts that read_calibration and calibration_facts read
+    on their own: a Middlebury file's doffs and size, an OpenCV file's size and its note on holding
+    the rig too (without the file's name, which named_note adds), nothing for a plain JSON."""
+    from tcstereo_cli.io.calib import CalibrationFacts, read_calibration_file
 
     K, D, R, T, P1, P2, _ = _rectified_rig()
     both = _file_storage(tmp_path / "both.yml", K1=K, D1=D, K2=K, D2=D, R=R, T=T, P1=P1, P2=P2, image_width=640,
@@ -590,8 +593,7 @@ def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
     for path in (middlebury, both, plain):
         calib, facts = read_calibration_file(path)
         assert calib == read_calibration(path)
-        assert (facts.disparity_offset, facts.image_size) == (disparity_offset(path), stated_image_size(path))
-        assert [named_note(path, note) for note in facts.notes] == rectified_and_rig_notes(path)
+        assert facts == calibration_facts(path)
     assert read_calibration_file(middlebury)[1].disparity_offset == 131.111
     assert read_calibration_file(both)[1].image_size == (480, 640) and len(read_calibration_file(both)[1].notes) == 1
     assert read_calibration_file(both)[1].notes[0].startswith("holds the unrectified rig (K1 D1 K2 D2 R T)")
@@ -601,7 +603,7 @@ def test_read_calibration_file_gives_what_the_readers_one_by_one_give(tmp_path):
 def _notes(path) -> tuple[str, ...]:
     """The warnings ``tcstereo run`` prints on how ``path`` is read (its CalibrationFacts' notes,
     each naming the file as the run names it: named_note)."""
-    from tcstereo_cli.io.calib import named_note, read_calibration_file
+    from tcstereo_cli.io.calib import read_calibration_file
 
     return tuple(named_note(path, note) for note in read_calibration_file(path)[1].notes)
 
@@ -729,7 +731,7 @@ def test_keys_repeated_by_design_are_still_read(tmp_path):
     nested = _write(tmp_path, "nested.json", '{"fx": 700, "fy": 700, "cx": 320, "cy": 240, "baseline": 0.12, '
                                              '"lens": {"fx": 1, "cx": 2}}')
     assert read_calibration(nested) == StereoCalibration(700.0, 700.0, 320.0, 240.0, 0.12)
-    assert read_middlebury_doffs(_write(tmp_path, "calib.txt", _MB)) == 0.0
+    assert calibration_facts(_write(tmp_path, "calib.txt", _MB)).disparity_offset == 0.0
 
 
 @pytest.mark.parametrize(("name", "text", "message"), [
@@ -748,3 +750,14 @@ def test_a_calibration_beyond_any_camera_is_refused_naming_the_value(tmp_path, n
     with pytest.raises(InputError) as err:
         read_calibration(path)
     assert str(err.value).startswith(f"{path}: {message}") and "\n" not in str(err.value)
+
+
+def test_a_file_s_facts_have_one_reader():
+    """The disparity offset, stated frame size and notes of a file are read by calibration_facts (and
+    read_calibration_file) alone: no reader of one fact that could read it otherwise than a run does
+    (one gave 0 for a file it could not read, where a run refuses it)."""
+    import tcstereo_cli.io.calib as calib
+
+    separate = ("disparity_offset", "read_middlebury_doffs", "stated_image_size", "rectified_and_rig_notes")
+    assert [name for name in separate if hasattr(calib, name)] == []
+    assert not set(separate) & set(calib.__all__)

@@ -13,7 +13,7 @@ from tcstereo_cli.calibration_fit import calibration_for_size
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.calib import (
-    read_calibration, read_calibration_file, read_calibration_or_rig, stated_image_size,
+    calibration_facts, read_calibration, read_calibration_file, read_calibration_or_rig,
 )
 from test_calib import _file_storage, _rectified_rig, _write
 
@@ -47,7 +47,7 @@ def test_an_opencv_rectification_stating_its_size_as_image_size_is_scaled_to_the
     cx (175.5 + 0.5) * 320 / 352 - 0.5 = 159.5, cy (131.5 + 0.5) * 240 / 264 - 0.5 = 119.5."""
     path = _rectification(tmp_path, "rect.yml", size_entries, matrices)
     calib, facts = read_calibration_file(path)
-    assert facts.image_size == stated_image_size(path) == (264, 352)
+    assert facts.image_size == calibration_facts(path).image_size == (264, 352)
     scaled, notes = calibration_for_size(calib, str(path), (240, 320), facts)
     assert notes == [f"{path}: {SCALED}"]
     assert scaled.fx == pytest.approx(251.14969233879847, rel=1e-12)
@@ -138,7 +138,7 @@ def test_yaml_integers_tagged_in_another_spelling_and_sizes_with_a_leading_zero(
                                          r"integer\)$"):
         read_calibration(path)
     sized = _write(tmp_path, "sized.yaml", OURS.format(cx=150) + "image_width: 0640\nimage_height: 0480\n")
-    assert stated_image_size(sized) == (480, 640)  # YAML 1.1: 416 (octal) and no number
+    assert calibration_facts(sized).image_size == (480, 640)  # YAML 1.1: 416 (octal) and no number
 
 
 KITTI_RAW = """calib_time: 09-Jan-2012 13:57:47
@@ -166,9 +166,9 @@ def test_kitti_raw_grey_pair_states_its_size_by_s_rect_00(tmp_path):
     assert notes == [f"{path}: the calibration is for 640x480 frames; it is scaled to these 320x240 ones"]
     assert (scaled.fx, scaled.fy, scaled.cx, scaled.cy) == pytest.approx((300.25, 310.75, 150.3, 110.7), abs=1e-9)
     assert scaled.baseline_m == pytest.approx(0.2345, rel=1e-12)
-    assert stated_image_size(path, frames=grey) == (480, 640)
+    assert calibration_facts(path, frames=grey).image_size == (480, 640)
     for frames in (None, "2011_09_26_drive_0001_sync/image_02/data"):
-        assert stated_image_size(path, frames=frames) == (240, 320)
+        assert calibration_facts(path, frames=frames).image_size == (240, 320)
         assert read_calibration_file(path, frames=frames)[1].image_size == (240, 320)
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from tcstereo_cli.calibration_fit import calibration_for_size
 from tcstereo_cli.io.calib import (
-    read_calibration, read_calibration_file, read_calibration_or_rig, rectified_and_rig_notes, stated_image_size,
+    calibration_facts, named_note, read_calibration, read_calibration_file, read_calibration_or_rig,
 )
 from test_calib import _write
 
@@ -55,14 +55,14 @@ def test_an_opencv_file_s_leading_zero_integers_are_read_as_decimal(tmp_path, na
     matrices' integers: fx 0250 read as 168). Strings (quoted, ``cam_0300``) and comments are left
     alone: the note counts the 7 integers that are numbers (0300 0200 and 0250 0250 0250 0250 -030)."""
     path = _write(tmp_path, name, text)
-    assert stated_image_size(path) == (200, 300)
+    assert calibration_facts(path).image_size == (200, 300)
     calib, facts = read_calibration_file(path)
     assert facts.image_size == (200, 300)
     assert (calib.fx, calib.fy, calib.cx, calib.cy) == (250.0, 250.0, 149.5, 99.5)
     assert calib.baseline_m == pytest.approx(0.12, rel=1e-12)
     assert read_calibration(path) == calib
     note = f"{path} {_NOTE.format(line=line)}"
-    assert rectified_and_rig_notes(path) == [note]
+    assert [named_note(path, n) for n in calibration_facts(path).notes] == [note]
     assert calibration_for_size(calib, str(path), (200, 300), facts) == (calib, [note])  # not scaled
 
 
@@ -70,14 +70,14 @@ def test_a_leading_zero_integer_opencv_cannot_read_is_read_as_decimal(tmp_path):
     """``08`` is no octal number: OpenCV's parser refused the whole file ("Incorrect indentation");
     ``07`` is 7 either way, and not warned about."""
     path = _write(tmp_path, "rect.yml", _YAML.replace("0300", "0308").replace("0200", "07"))
-    assert stated_image_size(path) == (7, 308)
+    assert calibration_facts(path).image_size == (7, 308)
     assert read_calibration_or_rig(path).fx == 250.0
-    notes = rectified_and_rig_notes(path)
+    notes = [named_note(path, n) for n in calibration_facts(path).notes]
     assert notes[0] == (f"{path} writes the integer 0308 with a leading zero (line 4, and 5 others after it): it is "
                         "read as decimal 308, where OpenCV's FileStorage takes it for octal and cannot read it; write "
                         "308 for OpenCV to read the file as tcstereo does")
     # a file without such integers has no note
     plain = _write(tmp_path, "plain.yml", _YAML.replace("0300", "300").replace("0200", "200").replace("0250", "250")
                    .replace("-030", "-30"))
-    assert rectified_and_rig_notes(plain) == []
+    assert calibration_facts(plain).notes == ()
     assert read_calibration(plain) == read_calibration(path)

@@ -32,7 +32,7 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   rule for the rectification and the rig (:func:`_opencv_image_size`). An integer written with a
   leading zero is decimal, as YAML 1.2 and the other formats read it (``image_width: 0300`` is 300,
   where OpenCV's FileStorage reads octal 192: :func:`_decimal_integers`), with a warning
-  (:func:`rectified_and_rig_notes`). A file with only the
+  (:attr:`CalibrationFacts.notes`). A file with only the
   unrectified ``K1 D1 K2 D2 R T`` (as ``cv2.stereoCalibrate`` gives it; ``M1``/``M2`` for
   ``K1``/``K2`` as OpenCV's stereo sample writes them; a ``K`` with skew is refused, as OpenCV's
   rectification ignores it: :func:`_refuse_skew`) is a :class:`~tcstereo_cli.geometry.rectify.StereoRig`:
@@ -44,7 +44,7 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
   ``cv2.fisheye.stereoCalibrate``, which a four-coefficient ``D`` alone cannot tell apart (a rig
   with four each and no model is warned about). A file with ``P1 P2`` (or ``Q``) beside the
   rig, or beside ``R T`` or ``R1 R2`` (OpenCV's stereo sample's ``extrinsics.yml``), is read as
-  the rectification, with a warning (:func:`rectified_and_rig_notes`); the sample's
+  the rectification, with a warning (:attr:`CalibrationFacts.notes`); the sample's
   ``intrinsics.yml`` alone is refused, naming the ``R T`` it lacks.
 * **Kalibr** camchain YAML (``cam0``, ``cam1`` with ``T_cn_cnm1``; pinhole cameras, ``radtan``
   distortion, which is OpenCV's ``k1 k2 p1 p2``, or ``equidistant``, which is OpenCV's fisheye
@@ -70,14 +70,14 @@ such a folder the odometry file gives the grey pair and the raw file the colour 
 * **Middlebury** ``calib.txt``: ``cam0=[fx 0 cx; 0 fy cy; 0 0 1]``, ``cam1=...``,
   ``doffs=...``, ``baseline=...`` in millimetres (converted to metres).
   Middlebury disparities are offset: ``depth = fx * baseline / (d + doffs)``.
-  :class:`StereoCalibration` has no ``doffs``; :func:`disparity_offset` tells a file that
-  declares one, and ``tcstereo run`` refuses the outputs that need depth with it.
+  :class:`StereoCalibration` has no ``doffs``; :attr:`CalibrationFacts.disparity_offset` tells a
+  file that declares one, and ``tcstereo run`` refuses the outputs that need depth with it.
 
 :func:`read_calibration_file` reads a file once for ``tcstereo run``: the calibration and what
 else the file says (:class:`CalibrationFacts`: its disparity offset, the frame size it was made
-for, what to warn about how it is read), which :func:`disparity_offset`,
-:func:`stated_image_size` and :func:`rectified_and_rig_notes` give one by one. Its notes name no
-file: whoever shows them names it (:func:`named_note`), by the path it chooses.
+for, what to warn about how it is read); :func:`calibration_facts` reads those facts alone, of a
+file whose calibration the caller holds. Its notes name no file: whoever shows them names it
+(:func:`named_note`), by the path it chooses.
 
 Faults (missing file, unreadable text, missing key, malformed number, a key given twice, whose
 value the formats' parsers would take differently, a value beyond any camera:
@@ -107,13 +107,13 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
 from tcstereo_cli.geometry.rectify import StereoRig
 from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.rosbag import is_bag
 from tcstereo_cli.io.text_number import text_number
 from tcstereo_cli.wording import plural
 
 __all__ = [
-    "CalibrationFacts", "asl_sensor_pose", "calibration_facts", "disparity_offset", "kitti_pair", "read_calibration",
-    "named_note", "read_calibration_file", "read_calibration_or_rig", "read_middlebury_doffs",
-    "rectified_and_rig_notes", "stated_image_size", "write_calibration_json",
+    "CalibrationFacts", "asl_sensor_pose", "calibration_facts", "kitti_pair", "named_note", "read_calibration",
+    "read_calibration_file", "read_calibration_or_rig", "write_calibration_json",
 ]
 
 _KITTI_RAW_LEFT, _KITTI_RAW_RIGHT = "P_rect_02", "P_rect_03"
@@ -603,7 +603,7 @@ def _parse_opencv(text: str, path: Path) -> Any:
     """The ``cv2.FileStorage`` of an OpenCV file's ``text`` (parsed from memory: the file is not
     opened again); the caller releases it. Integers written with a leading zero are read as decimal
     (:func:`_decimal_integers`: ``image_width: 0300`` is 300, not OpenCV's octal 192), as our own YAML
-    files' are (:func:`_read_numbers_as_yaml12`); :func:`rectified_and_rig_notes` warns of them.
+    files' are (:func:`_read_numbers_as_yaml12`); :func:`_leading_zero_note` warns of them.
 
     Raises:
         InputError: the text does not parse, naming the line where OpenCV says one.
@@ -975,8 +975,8 @@ def _rig(path: Path, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndar
 #: for 0: rectification (cv2.initUndistortRectifyMap, cv2.stereoRectify) ignores it, which shifts each
 #: pixel along x by skew * (y - cy) / fy; at 1e-6 * fx that is under 0.01 px (fx ~ fy) in frames of up to
 #: 10^4 rows, where a zero's rounding (-1.2e-13) lies. OpenCV's calibration never estimates a skew, but other
-#: tools (MATLAB with EstimateSkew, a hand-written K) may give one: 8 px put the audit's median depth error
-#: at 5.4 % for 1.8 %.
+#: tools (MATLAB with EstimateSkew, a hand-written K) may give one: a skew of 8 px, ignored, raised a
+#: measured sequence's median depth error from 1.8 % to 5.4 %.
 _RIG_SKEW_TOL = 1e-6
 
 
@@ -1231,7 +1231,7 @@ def _read_bag(path: Path, topics: tuple[str, ...] | None) -> tuple[StereoCalibra
 def _rectified_info_size(path: Path, info_topics: list[str], left: tuple[int, int],
                          right: tuple[int, int]) -> tuple[int, int] | None:
     """``(H, W)`` of the frames the camera_info of a bag's rectified views states (``width``,
-    ``height``, given ``(W, H)``: ``left``, ``right``), as :func:`stated_image_size` reads a
+    ``height``, given ``(W, H)``: ``left``, ``right``), as :func:`_stated_size` reads a
     camera_info YAML's; None where neither states one (0, unset).
 
     Raises:
@@ -1264,11 +1264,11 @@ class CalibrationFacts:
 
     Attributes:
         disparity_offset: the disparity offset it declares (a Middlebury ``doffs``), 0 for the others
-            (:func:`disparity_offset`).
+            (:func:`_doffs`).
         image_size: ``(H, W)`` of the frames a rectified calibration says it was made for, or None
-            (:func:`stated_image_size`; a bag's, its camera_info's ``width`` and ``height``:
+            (:func:`_stated_size`; a bag's, its camera_info's ``width`` and ``height``:
             :func:`_read_bag`).
-        notes: what to warn about how it is read (:func:`rectified_and_rig_notes`), each worded to
+        notes: what to warn about how it is read (:func:`_rig_notes`), each worded to
             follow the file's name, which it leaves out (``holds the unrectified rig ...``): whoever
             shows one names the file (:func:`named_note`).
     """
@@ -1320,8 +1320,6 @@ def _read_container(path: Path, topics: tuple[str, ...] | None
                     ) -> tuple[StereoCalibration | StereoRig, CalibrationFacts] | None:
     """The calibration of a ROS bag or an ASL ``mav0`` folder, and its :class:`CalibrationFacts` (a
     bag's: :func:`_read_bag`; none of a ``mav0`` folder); None for any other path (a file of text)."""
-    from tcstereo_cli.io.rosbag import is_bag
-
     if is_bag(path):
         return _read_bag(path, topics)
     if path.is_dir() and (path / "cam0" / "sensor.yaml").is_file():
@@ -1352,9 +1350,22 @@ def named_note(path: str | Path, note: str) -> str:
 
 
 def _rig_notes(contents: _Contents) -> list[str]:
-    """:func:`rectified_and_rig_notes` of a file read, without the file's name (:func:`named_note`):
-    an OpenCV file's (:func:`_leading_zero_note`, :func:`_opencv_notes`), a ROS camera_info's
-    (:func:`_camera_info_notes`)."""
+    """Warnings on how a calibration file read is interpreted where that may not be what it was saved
+    for, without the file's name (:func:`named_note`); empty for any other file:
+
+    * an OpenCV file that holds its rectification (``P1 P2`` or ``Q``) beside the unrectified rig
+      (``K1 D1 K2 D2 R T``), as people save everything ``cv2.stereoCalibrate`` and
+      ``cv2.stereoRectify`` return, or beside part of it (``R T``, ``R1 R2``, as OpenCV's stereo
+      sample writes ``extrinsics.yml``): it is read as a rectified calibration, right only for
+      frames already rectified; an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients and
+      that names no ``distortion_model``: read as pinhole ``k1 k2 p1 p2``, not as a fisheye's
+      ``k1 k2 k3 k4`` (:func:`_opencv_notes`);
+    * an OpenCV file that writes an integer with a leading zero (``image_width: 0300``): read as
+      decimal (300), where OpenCV's FileStorage reads octal (192) (:func:`_leading_zero_note`);
+    * a ROS camera_info YAML with lens distortion or a rectification rotation: read through its
+      ``projection_matrix``, right only for rectified (``image_rect``) frames
+      (:func:`_camera_info_notes`).
+    """
     try:
         if contents.kind == "opencv":
             zeros = _leading_zero_note(contents.text)
@@ -1445,7 +1456,14 @@ def _kitti_raw_left(frames: str | Path | None) -> int:
 
 
 def _stated_size(contents: _Contents, frames: str | Path | None = None) -> tuple[int, int] | None:
-    """:func:`stated_image_size` of a file read, for the KITTI pair of ``frames``."""
+    """``(H, W)`` of the frames a rectified calibration file read says it was made for, or None when
+    it says nothing of it: Middlebury ``width=`` / ``height=``; KITTI raw ``S_rect_0N`` of the pair
+    read (``S_rect_00`` for the grey pair of frames under ``image_00``, else ``S_rect_02``:
+    :func:`kitti_pair` of ``frames``); the ``image_width`` / ``image_height`` of ROS camera_info and
+    our own JSON / YAML files; of OpenCV files ``image_width`` / ``image_height`` or ``image_size`` /
+    ``imageSize``, read as a rig's own size is (:func:`_opencv_image_size`). Unreadable entries read
+    as None: the reader of the calibration itself reports what is wrong with the file (of an OpenCV
+    file, :func:`read_calibration` refuses a malformed size)."""
     kind = contents.kind
     if kind == "opencv":
         try:
@@ -1473,7 +1491,14 @@ def _stated_size(contents: _Contents, frames: str | Path | None = None) -> tuple
 
 
 def _doffs(contents: _Contents) -> float:
-    """:func:`disparity_offset` of a file read: a Middlebury file's ``doffs``, 0 for the others."""
+    """The disparity offset a file read declares: a Middlebury ``calib.txt``'s ``doffs`` (the
+    x-difference of the principal points, pixels: depth is ``fx * baseline / (d + doffs)``, which
+    the caller applies); 0 for every other file, whose rectified views share their principal point
+    (readers refuse those that do not).
+
+    Raises:
+        InputError: a Middlebury file's ``doffs`` is missing or malformed, naming the file and line.
+    """
     if contents.kind != "middlebury":
         return 0.0
     return _middlebury_scalar(_labelled_lines(contents.text, contents.path), "doffs", contents.path)
@@ -1515,7 +1540,7 @@ def read_calibration_file(
 
     Raises:
         InputError: as :func:`read_calibration_or_rig`, and a Middlebury file whose ``doffs`` is
-            missing or malformed (:func:`read_middlebury_doffs`).
+            missing or malformed (:func:`_doffs`).
     """
     p = Path(path)
     found = _read_container(p, topics)
@@ -1529,57 +1554,16 @@ def calibration_facts(path: str | Path, frames: str | Path | None = None) -> Cal
     """The :class:`CalibrationFacts` of a calibration file whose calibration the caller holds already,
     the file read once; none for a path that is not a file of text (a bag, whose facts
     :func:`read_calibration_file` gives with its calibration; a ``mav0`` folder). ``frames``: the
-    left view's frames, whose KITTI folder picks the pair of a KITTI file (:func:`stated_image_size`).
+    left view's frames, whose KITTI folder picks the pair of a KITTI file (:func:`_stated_size`).
 
     Raises:
         InputError: as :func:`read_calibration_file` for the facts.
     """
-    from tcstereo_cli.io.rosbag import is_bag
-
     p = Path(path)
     if not p.is_file() or is_bag(p):
         return CalibrationFacts()
     with _Contents(p) as contents:
         return _facts(contents, frames)
-
-
-def rectified_and_rig_notes(path: str | Path) -> list[str]:
-    """Warnings on how a calibration file is read where that may not be what it was saved for:
-
-    * an OpenCV file that holds its rectification (``P1 P2`` or ``Q``) beside the unrectified rig
-      (``K1 D1 K2 D2 R T``), as people save everything ``cv2.stereoCalibrate`` and
-      ``cv2.stereoRectify`` return, or beside part of it (``R T``, ``R1 R2``, as OpenCV's stereo
-      sample writes ``extrinsics.yml``): it is read as a rectified calibration, right only for
-      frames already rectified;
-    * an OpenCV rig whose ``D1`` and ``D2`` hold four coefficients and that names no
-      ``distortion_model``: read as pinhole ``k1 k2 p1 p2``, not as a fisheye's ``k1 k2 k3 k4``;
-    * a ROS camera_info YAML with lens distortion or a rectification rotation: read through its
-      ``projection_matrix``, right only for rectified (``image_rect``) frames;
-    * an OpenCV file that writes an integer with a leading zero (``image_width: 0300``): read as
-      decimal (300), where OpenCV's FileStorage reads octal (192) (:func:`_leading_zero_note`).
-
-    Each names the file by ``path`` (:func:`named_note`). Empty for any other file."""
-    p = Path(path)
-    if not p.is_file():
-        return []
-    with _Contents(p) as contents:
-        return [named_note(p, note) for note in _rig_notes(contents)]
-
-
-def stated_image_size(path: str | Path, frames: str | Path | None = None) -> tuple[int, int] | None:
-    """``(H, W)`` of the frames a rectified calibration file says it was made for, or None when it
-    says nothing of it: Middlebury ``width=`` / ``height=``; KITTI raw ``S_rect_0N`` of the pair
-    read (``S_rect_00`` for the grey pair of frames under ``image_00``, else ``S_rect_02``:
-    :func:`kitti_pair` of ``frames``); the ``image_width`` / ``image_height`` of ROS camera_info and
-    our own JSON / YAML files; of OpenCV files ``image_width`` / ``image_height`` or ``image_size`` /
-    ``imageSize``, read as a rig's own size is (:func:`_opencv_image_size`). Unreadable entries read
-    as None: the reader of the calibration itself reports what is wrong with the file (of an OpenCV
-    file, :func:`read_calibration` refuses a malformed size)."""
-    p = Path(path)
-    if not p.is_file() or p.suffix.lower() in (".bag", ".db3", ".mcap"):
-        return None
-    with _Contents(p) as contents:
-        return _stated_size(contents, frames)
 
 
 def read_calibration(path: str | Path, frames: str | Path | None = None) -> StereoCalibration:
@@ -1604,30 +1588,6 @@ def read_calibration(path: str | Path, frames: str | Path | None = None) -> Ster
             "settings.calibration)"
         )
     return calib
-
-
-def read_middlebury_doffs(path: str | Path) -> float:
-    """The ``doffs`` (x-difference of the principal points, pixels) of a Middlebury ``calib.txt``.
-
-    Middlebury depth is ``fx * baseline / (d + doffs)``; the caller applies it.
-    """
-    p = Path(path)
-    return _middlebury_scalar(_labelled_lines(_read_text(p), p), "doffs", p)
-
-
-def disparity_offset(path: str | Path) -> float:
-    """The disparity offset a calibration file declares: a Middlebury ``calib.txt``'s ``doffs``
-    (:func:`read_middlebury_doffs`); 0 for every other file, whose rectified views share their
-    principal point (readers refuse those that do not)."""
-    p = Path(path)
-    if not p.is_file() or p.stat().st_size > 65536:  # a calib.txt is a few lines; a bag is not read here
-        return 0.0
-    try:
-        contents = _Contents(p)
-    except InputError:
-        return 0.0
-    with contents:
-        return _doffs(contents)
 
 
 def write_calibration_json(path: str | Path, calib: StereoCalibration) -> None:

@@ -89,6 +89,7 @@ __all__ = [
     "dropped_frames",
     "holds_both_views",
     "is_asl_folder",
+    "is_glob",
     "iter_pairs",
     "open_frames",
     "open_stereo",
@@ -109,7 +110,6 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".p
 _MULTI_IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".webp")
 #: how the two views reach us: two sources, or one with both views side by side / top and bottom
 STEREO_LAYOUTS = ("pair", "sbs", "tb")
-_GLOB_CHARS = set("*?[")
 #: the two views as datasets keep them inside one folder, ``(left, right, which pair)``, in the order a
 #: folder given as LEFT alone names them: KITTI odometry / 2012 / 2015, KITTI 2012's colour, KITTI raw
 #: (``..._sync``), TartanAir (``Pnnn``), Middlebury / ETH3D (one scene), ours (``tcstereo synth``)
@@ -577,7 +577,7 @@ def _one_frame_twice(files: list[Path]) -> tuple[Path, Path, str] | None:
     for f in files:
         parent, name = os.path.split(str(f))  # not f.parent and f.stem: a folder may hold 100,000 files
         stem = os.path.splitext(name)[0]  # of an image file, whose name ends with its suffix
-        timed = _is_time(stem)  # one file at a time: a time saved twice is no longer in order
+        timed = _is_time(stem)  # each name on its own: timestamps_from_names reads none where a time is saved twice
         key = (parent, stem if timed else _TRAILING_DIGITS.sub(lambda m: str(int(m.group())), stem))
         if key in seen:
             number = None if timed else frame_number(f)
@@ -1356,8 +1356,9 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int, stop:
     those of one index), whose largest sample is :data:`_SCENE_PEAK` or more, among the next
     :data:`_SCENE_FRAMES` of each, before ``stop``. ``(reference, peak)`` when none of those is: a stream of 8-bit
     data, or one dark to its end (a night scene), keeps the 8 bits its first frame gives, and one
-    whose scene comes later is clipped and warned about as before (``--bit-depth`` sets the depth; a
-    refusal here also refused runs and exports that set it). A frame that cannot be read (a damaged
+    whose scene comes later has its brighter samples clipped to white and counted for a warning
+    (:attr:`SampleRange.clipped`); ``--bit-depth`` sets such a stream's depth, so the look refuses
+    no stream. A frame that cannot be read (a damaged
     file, another size) ends the look: the frames read so far decide, and the frame is refused
     when a run comes to it (one that ends before it is not). The frames are read through a full
     16-bit range, each source's :attr:`~FrameSource.samples` meanwhile (restored after).
@@ -1384,6 +1385,12 @@ def _scene_peak(sources: Sequence[FrameSource], reference: str, peak: int, stop:
         for source, samples in zip(sources, kept):
             source.samples = samples
     return reference, peak
+
+
+def is_glob(text: str | Path) -> bool:
+    """Whether ``text`` is written as a glob pattern (it holds ``*``, ``?`` or ``[``), which
+    :func:`open_frames` expands where no file or folder has that name."""
+    return any(c in str(text) for c in "*?[")
 
 
 def is_asl_folder(path: str | Path) -> bool:
@@ -1472,7 +1479,7 @@ def open_stereo(
                   _open_source(Path(left) / "cam1" / "data", side_px))
     elif layout == "pair":
         if right is None:
-            if not Path(left).exists() and not any(c in str(left) for c in "*?["):
+            if not Path(left).exists() and not is_glob(left):
                 raise InputError(f"{left}: no such file or folder")
             raise InputError(f"{left}: no RIGHT view given{_pair_inside_hint(Path(left))}")
         if Path(left).resolve() == Path(right).resolve():
@@ -1651,7 +1658,7 @@ def _open_source(path: str | Path, side_px: int = IMAGE_SIDE_PX) -> FrameSource:
     sample range not chosen); images are read up to ``side_px`` a side."""
     text = str(path)
     p = Path(path)
-    if not p.exists() and _GLOB_CHARS & set(text):
+    if not p.exists() and is_glob(text):
         matches = [Path(m) for m in globlib.glob(text, recursive=True)]
         files = _image_files(matches)
         if not files:
