@@ -8,27 +8,36 @@
 * ``KeyboardInterrupt`` -> ``interrupted`` on stderr and exit 130 (128 + SIGINT),
   without click's ``Aborted!`` or a traceback; SIGTERM (``kill``, ``timeout``, a job
   scheduler) is taken as Ctrl-C, so a command records where it stopped before it exits
-  (143, 128 + SIGTERM);
+  (143, 128 + SIGTERM, said ``terminated``);
 * ``BrokenPipeError`` of stdout (its reader went away, as in ``tcstereo eval ... | head``)
   -> exit 141 (128 + SIGPIPE) without a message, as command-line tools do; of another
   pipe -> an error line like any ``OSError``.
+
+Once a command's outcome is decided -- its callback returned or raised, or the first signal
+interrupted it -- a further Ctrl-C or SIGTERM changes nothing: a second Ctrl-C does not cut
+the clean-up of the first short, and one that comes while the process exits prints no
+traceback (from torch's atexit hooks) and leaves the exit status that of the work. In the
+``tcstereo`` process itself (:func:`program_signals`) both signals are then ignored up to its
+end; under click's test runner the handlers are put back when the command returns.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import select
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
 import click
 
 from tcstereo_cli.errors import TcstereoError
 
-__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "handle_errors", "interrupted", "one_line"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "handle_errors", "interrupted", "one_line",
+           "program_signals"]
 
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
@@ -41,11 +50,78 @@ def one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _set_handlers(handler: Any, signums: tuple[int, ...] = _SIGNALS) -> dict[int, Any] | None:
+    """Handle ``signums`` (SIGINT and SIGTERM) with ``handler``; returns the handlers it replaced,
+    or None off the main thread, where Python sets no handler (signals are then left alone)."""
+    try:
+        return {signum: signal.signal(signum, handler) for signum in signums}
+    except ValueError:
+        return None
+
+
+class _Interrupts:
+    """The SIGINT / SIGTERM handler of a command: the first signal interrupts it (a
+    ``KeyboardInterrupt``; SIGTERM is taken as Ctrl-C); once its outcome is decided (that
+    signal, :meth:`decide`, or an interrupt being handled already, as train's second Ctrl-C)
+    later ones do nothing."""
+
+    def __init__(self, program: bool) -> None:
+        #: the tcstereo process itself (:func:`program_signals`): a decided outcome ignores both
+        #: signals up to the exit (SIG_IGN, which holds through all of the interpreter's shutdown)
+        self.program = program
+        #: the signal that interrupted the command (``signal.SIGINT`` / ``SIGTERM``), None if none did
+        self.signum: int | None = None
+        self.decided = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if not self.decided and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+            self.signum = signum
+            self.decide()
+            raise KeyboardInterrupt
+        self.decide()
+
+    def decide(self) -> None:
+        """The command is done, or ending: from now on SIGINT and SIGTERM change nothing."""
+        self.decided = True
+        if self.program:
+            _set_handlers(signal.SIG_IGN)
+
+    def stopped(self) -> click.exceptions.Exit:
+        """Say ``interrupted`` (``terminated`` for a SIGTERM) on stderr; returns the exit (130, 143) to raise."""
+        self.decide()
+        terminated = self.signum == signal.SIGTERM
+        click.echo("terminated" if terminated else "interrupted", err=True)
+        return click.exceptions.Exit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
+
+
+#: the handler of the tcstereo process (:func:`program_signals`), None outside it (click's test runner)
+_program: _Interrupts | None = None
+
+
+@contextlib.contextmanager
+def program_signals() -> Iterator[None]:
+    """Run the block as the ``tcstereo`` process itself (its entry point, never click's test
+    runner, which runs commands in its caller's process): SIGINT and SIGTERM interrupt the
+    command once, and are ignored once its outcome is decided, up to the process's end; they
+    are not put back. One that the process was started ignoring (a background job of a
+    script) stays ignored."""
+    global _program
+    _program = _Interrupts(program=True)
+    _set_handlers(_program, tuple(s for s in _SIGNALS if signal.getsignal(s) != signal.SIG_IGN))
+    try:
+        yield
+    finally:
+        _program.decide()
+
+
 def interrupted() -> click.exceptions.Exit:
-    """Say ``interrupted`` on stderr; returns the exit (130) to raise, as :func:`handle_errors` does
-    for Ctrl-C (for the moments before a command's own handler is in place)."""
-    click.echo("interrupted", err=True)
-    return click.exceptions.Exit(EXIT_INTERRUPTED)
+    """Say ``interrupted`` (``terminated`` for a SIGTERM) on stderr; returns the exit (130, 143)
+    to raise, as :func:`handle_errors` does for Ctrl-C (for the moments before a command's own
+    handler is in place)."""
+    return (_program or _Interrupts(program=False)).stopped()
 
 
 def _stdout_is_broken() -> bool:
@@ -71,21 +147,18 @@ def handle_errors(f: F) -> F:
 
     @functools.wraps(f)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        terminated: list[int] = []
-
-        def on_term(signum: int, frame: Any) -> None:
-            terminated.append(signum)
-            raise KeyboardInterrupt
-
+        if _program is not None:  # the process's own handler is in place
+            interrupts, previous = _program, None
+        else:
+            interrupts = _Interrupts(program=False)
+            previous = _set_handlers(interrupts)
         try:
-            previous = signal.signal(signal.SIGTERM, on_term)
-        except ValueError:  # not the main thread: leave signals alone
-            previous = None
-        try:
-            return f(*args, **kwargs)
+            try:
+                return f(*args, **kwargs)
+            finally:
+                interrupts.decide()  # done or ending: what is said below is said whatever comes now
         except KeyboardInterrupt:
-            click.echo("terminated" if terminated else "interrupted", err=True)
-            raise click.exceptions.Exit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
+            raise interrupts.stopped() from None
         except TcstereoError as err:
             raise click.ClickException(one_line(str(err))) from None
         except OSError as err:
@@ -99,6 +172,7 @@ def handle_errors(f: F) -> F:
             raise click.ClickException(one_line(f"{where}{err.strerror or err}")) from None
         finally:
             if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+                for signum, handler in previous.items():
+                    signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
     return wrapper  # type: ignore[return-value]

@@ -7,12 +7,13 @@ commands start quickly without importing torch.
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 import click
 
 from tcstereo_cli import __version__
 from tcstereo_cli.allocator import keep_freed_memory
-from tcstereo_cli.cli.errors import interrupted, one_line
+from tcstereo_cli.cli.errors import interrupted, one_line, program_signals
 
 # command name -> "module:attribute" of a click.Command
 COMMANDS: dict[str, str] = {
@@ -38,8 +39,16 @@ class LazyGroup(click.Group):
     usage errors (a bad option value, a missing argument) are one line naming ``--help``.
     Ctrl-C while a command is loaded or its options are read (before its own
     :func:`~tcstereo_cli.cli.errors.handle_errors` is in place; importing torch takes a
-    while) ends as it does later: ``interrupted`` and exit 130, not click's ``Aborted!``
-    and 1."""
+    while) ends as it does later: ``interrupted`` and exit 130 (``terminated`` and 143 for a
+    SIGTERM to the program), not click's ``Aborted!`` and 1."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        """Run as the ``tcstereo`` program: the console script and ``python -m tcstereo_cli`` call
+        the group, click's test runner calls :meth:`main` in its own process. A Ctrl-C or SIGTERM
+        interrupts the command once; after its outcome is decided, up to the process's exit, it
+        changes nothing (:func:`~tcstereo_cli.cli.errors.program_signals`)."""
+        with program_signals():
+            return self.main(*args, **kwargs)
 
     def invoke(self, ctx: click.Context) -> object:
         try:
