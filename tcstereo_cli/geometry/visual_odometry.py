@@ -67,7 +67,7 @@ import numpy as np
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity
 from tcstereo_cli.geometry.direct_alignment import DirectConfig, align_direct
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, rotation_angle_deg
-from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+from tcstereo_cli.io.poses import Trajectory, write_pose_files
 from tcstereo_cli.resume_point import saved_array
 
 __all__ = [
@@ -823,10 +823,11 @@ class OnlineTrajectory:
         timestamps: np.ndarray | None = None,
         to_camera: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> tuple[Path, Path]:
-        """Write ``out_dir/poses_tum.txt`` and ``out_dir/poses_kitti.txt``.
+        """Write ``out_dir/poses_tum.txt`` and ``out_dir/poses_kitti.txt`` as one set
+        (:func:`~tcstereo_cli.io.poses.write_pose_files`: a refusal, such as a frame without a
+        pose, which only the KITTI file refuses, or a fault leaves neither written).
 
-        TUM timestamps are those of :meth:`as_trajectory`. Files are written by
-        ``io/poses.py`` (atomic writes).
+        TUM timestamps are those of :meth:`as_trajectory`.
         Args:
             to_camera: maps the ``[N, 4, 4]`` poses before they are written (the rectified
                 camera's poses to the physical camera's: ``Rectification.camera_poses``), or None.
@@ -838,6 +839,4 @@ class OnlineTrajectory:
         traj = self.as_trajectory(fps, timestamps)
         if to_camera is not None:
             traj = Trajectory(to_camera(traj.T_world_cam), traj.timestamps)
-        write_tum(tum, traj)
-        write_kitti(kitti, traj)
-        return tum, kitti
+        return write_pose_files(tum, kitti, traj)

@@ -42,12 +42,13 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.pose import POSE_TOL, check_pose, make_pose, matrix_to_quat, nearest_rotation, quat_to_matrix
-from tcstereo_cli.io.atomic import atomic_write
+from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.text_number import DECIMAL, text_number
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "frames_without_pose", "ned_to_camera_pose",
-           "read_poses", "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_tum"]
+           "read_poses", "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_pose_files",
+           "write_tum"]
 
 PoseFormat = Literal["tum", "kitti", "euroc", "tartanair"]
 _COUNTS: dict[str, int] = {"tum": 8, "kitti": 12, "tartanair": 7}
@@ -488,13 +489,9 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
     Raises:
         InputError: no frame has a pose; nothing is written.
     """
-    posed = _posed_frames(path, traj)
-    stamps = traj.timestamps if traj.timestamps is not None else np.arange(len(traj), dtype=np.float64)
+    text = _tum_text(path, traj)
     with atomic_write(path, "w") as f:
-        f.write("# timestamp tx ty tz qx qy qz qw  (T_world_cam)\n")
-        for t, T in zip(stamps[posed], traj.T_world_cam[posed]):
-            values = [t, *T[:3, 3], *matrix_to_quat(T[:3, :3])]
-            f.write(" ".join(_fmt(x) for x in values) + "\n")
+        f.write(text)
 
 
 def write_kitti(path: str | Path, traj: Trajectory) -> None:
@@ -508,15 +505,57 @@ def write_kitti(path: str | Path, traj: Trajectory) -> None:
             a KITTI file has no times, so its line ``k`` is frame ``k``'s and none can be left out
             (:func:`write_tum` can); nothing is written.
     """
+    text = _kitti_text(path, traj)
+    with atomic_write(path, "w") as f:
+        f.write(text)
+
+
+def write_pose_files(tum_path: str | Path, kitti_path: str | Path, traj: Trajectory) -> tuple[Path, Path]:
+    """Write ``traj`` as a TUM file (:func:`write_tum`) and a KITTI file (:func:`write_kitti`) as one
+    set (:func:`~tcstereo_cli.io.atomic.atomic_files`): both are made, and either refused, before
+    either is written, so that a refusal (a frame without a pose, which only the KITTI file refuses)
+    or a fault (a full disk) leaves neither written, and never a new TUM file beside an older KITTI
+    one, or beside none.
+
+    Returns:
+        ``(tum_path, kitti_path)``.
+    Raises:
+        InputError: as :func:`write_tum` or :func:`write_kitti`; nothing is written.
+        OutputError: either cannot be written; both are then as they were.
+    """
+    tum, kitti = Path(tum_path), Path(kitti_path)
+    atomic_files({tum: _tum_text(tum, traj).encode("utf-8"), kitti: _kitti_text(kitti, traj).encode("utf-8")})
+    return tum, kitti
+
+
+def _tum_text(path: str | Path, traj: Trajectory) -> str:
+    """The text of the TUM file ``path`` of ``traj`` (:func:`write_tum`).
+
+    Raises:
+        InputError: no frame has a pose.
+    """
+    posed = _posed_frames(path, traj)
+    stamps = traj.timestamps if traj.timestamps is not None else np.arange(len(traj), dtype=np.float64)
+    lines = ["# timestamp tx ty tz qx qy qz qw  (T_world_cam)\n"]
+    for t, T in zip(stamps[posed], traj.T_world_cam[posed]):
+        values = [t, *T[:3, 3], *matrix_to_quat(T[:3, :3])]
+        lines.append(" ".join(_fmt(x) for x in values) + "\n")
+    return "".join(lines)
+
+
+def _kitti_text(path: str | Path, traj: Trajectory) -> str:
+    """The text of the KITTI file ``path`` of ``traj`` (:func:`write_kitti`).
+
+    Raises:
+        InputError: a frame without a pose, naming the first.
+    """
     posed = _posed_frames(path, traj)
     if not posed.all():
         missing = np.flatnonzero(~posed)
         raise InputError(f"{path}: frame {int(missing[0])} has no pose (NaN throughout; {len(missing)} of "
                          f"{plural(len(traj), 'frame')} {inflect(len(missing), 'has', 'have')} none), and a KITTI "
                          "file holds one pose a line for every frame: a TUM file (write_tum) leaves such frames out")
-    with atomic_write(path, "w") as f:
-        for T in traj.T_world_cam:
-            f.write(" ".join(_fmt(x) for x in T[:3].reshape(-1)) + "\n")
+    return "".join(" ".join(_fmt(x) for x in T[:3].reshape(-1)) + "\n" for T in traj.T_world_cam)
 
 
 def time_tolerance(*times: np.ndarray) -> float | None:
