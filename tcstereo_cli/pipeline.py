@@ -33,7 +33,12 @@ Robustness: every file is written atomically, and ``run.json`` is rewritten
 :class:`~tcstereo_cli.run_folder.RunJsonUpdates`), and on an error or Ctrl-C, wherever it lands (in the
 last rewrite of the record too: the frames, the video and the interruption are recorded, and a
 ``report.md`` there is rewritten to say the run is incomplete); it becomes ``true`` only after
-the video and ``report.md``. An interrupted run therefore leaves whole files only and says how far it got.
+the video and ``report.md``. A ``report.md`` that stands beside the record (a ``--resume``'s) is rewritten
+with it, as one set, as the run starts and as its files change (an earlier video removed, the pose files
+written), so that a report never says the run is complete, or lists a file, where its record does not (a
+killed run's included); a report that cannot be rendered on the error path leaves the record alone to say
+why the run stopped, with a warning that says so. An interrupted run therefore leaves whole files only
+and says how far it got.
 The files of the frame it was writing, which its record does not list, are taken back (no frame is left
 half written, ``disp/`` without ``depth/``); a run (not a ``--resume``) that ends before it finished a
 frame takes back the rest of what it wrote too (its ``run.json``, the subfolders and the ``out_dir`` it
@@ -113,9 +118,9 @@ fallback is recorded in ``run.json`` (``"poses": {"source": "auto",
 itself (``"info": {"fallback": true, "temporal": false, ...}``, temporal methods), with
 ``"pose_restart": true`` saying why; the time of each estimate is the per-frame
 ``"pose_ms"``, and the trajectory (one pose per processed frame) is written
-at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically; TUM
-timestamps are the frames' own: a video's index / frame rate, the times in the names
-of images named by time or a bag's stamps, else index / 10). The estimate needs every
+at the end to ``poses_tum.txt`` and ``poses_kitti.txt`` (atomically, as one set: neither is written
+when either is refused; TUM timestamps are the frames' own: a video's index / frame rate, the times in
+the names of images named by time or a bag's stamps, else index / 10). The estimate needs every
 earlier disparity, so with auto poses *every* method, temporal or not, goes on from the resume
 point (which holds the trajectory and the previous frame) or, without one, is replayed from the
 first frame on resume; the resumed trajectory and outputs are those of an uninterrupted run.
@@ -210,9 +215,9 @@ from tcstereo_cli.resume_settings import (
     repaired_frame, unread_frame,
 )
 from tcstereo_cli.run_folder import (
-    RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, RunJsonUpdates, claim_out_dir, differences,
-    disp_file, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir, read_run_json,
-    remove_earlier_run, temporaries, time_before, utc_now,
+    RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, ReportNotRendered, RunJsonUpdates,
+    claim_out_dir, differences, disp_file, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir,
+    read_run_json, remove_earlier_run, temporaries, time_before, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -769,6 +774,15 @@ def _left_beside_warnings(out_dir: Path, inputs: Sequence[str | Path | None]) ->
             "video, an eval report), which the new run's files do not match"]
 
 
+def _rewrite_record(updates: RunJsonUpdates, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]]) -> None:
+    """Rewrite the run's record now (``updates.write``), and with it, as one set, the ``report.md``
+    beside it where there is one: at the run's start and when the run's files change (an earlier
+    video removed, the pose files written), so that a report never says other than its record (a
+    ``--resume`` of a complete run said complete beside a record saying incomplete until the run's
+    end, and a killed one kept it so)."""
+    updates.write(doc, per_frame, report=(updates.path.parent / REPORT_MD).is_file())
+
+
 def _remove_stale_video(config: RunConfig, doc: dict[str, Any], warn: Callable[[str], None] | None) -> None:
     """Remove the earlier video of a resumed run (``doc["video"]``), as the frame about to be written
     makes it stale; without ``config.video`` (``--no-video``) no new one replaces it, and a warning says so."""
@@ -1003,7 +1017,9 @@ def run_sequence(
     # checks first that it is the folder locked, not one removed or made anew meanwhile, and no write makes
     # it again); the cleanup takes back what the run wrote that its record does not hold when it ends:
     # the frame it was writing, and before it finished a frame everything (a --resume keeps the record)
-    with FolderLock(config.out_dir) as lock, kept_folder(config.out_dir, identity=lock.identity), \
+    # (the lock names this run as the folder's holder, so that a command refused says what holds it)
+    with FolderLock(config.out_dir, "tcstereo command", command="tcstereo run") as lock, \
+            kept_folder(config.out_dir, identity=lock.identity), \
             FirstFrameCleanup(config.out_dir, created, keep=config.resume) as cleanup:
         # Claimed again now that no other run can write here: a run started with this one may have
         # taken the folder (and finished) while the method was built.
@@ -1131,7 +1147,7 @@ def run_sequence(
                      and (config.out_dir / REPORT_MD).is_file())
         if not unchanged:
             cleanup.wrote(run_json)
-            updates.write(doc, per_frame)
+            _rewrite_record(updates, doc, per_frame)  # a resumed run's report says no more that it is complete
 
         # The poses' world for point clouds: that of the pose files. The method's poses are the
         # (rectified) camera's in that world, except auto poses of a rectified run, whose world is the
@@ -1243,7 +1259,7 @@ def run_sequence(
                         continue
                     if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
                         _remove_stale_video(config, doc, warn)
-                        updates.write(doc, per_frame)
+                        _rewrite_record(updates, doc, per_frame)
                     # the files of a frame not recorded go when the run stops (before its first frame,
                     # with the run's record): no frame is left half written
                     writing = i
@@ -1285,7 +1301,7 @@ def run_sequence(
                         to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
                     )
                     doc["poses"]["files"] = [p.name for p in pose_files]
-                    updates.write(doc, per_frame)
+                    _rewrite_record(updates, doc, per_frame)
             elif online is not None:
                 tum, kitti = doc["poses"]["files"]
                 pose_files = (config.out_dir / tum, config.out_dir / kitti)
@@ -1359,6 +1375,9 @@ def run_sequence(
                 try:
                     updates.write(doc, per_frame, report=report_too)
                     break
+                except ReportNotRendered as unrendered:  # the record alone then, saying so
+                    if not isinstance(err, ReportNotRendered):  # else the fault that stopped the run says it
+                        _say(doc, warn, [f"{unrendered}; {RUN_JSON} alone records why the run stopped"])
                 except OutputError:
                     pass  # the original fault (e.g. a full disk) matters more
             if points is not None and mark is not None and points.saved != mark.frame:

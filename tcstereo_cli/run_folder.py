@@ -2,9 +2,9 @@
 
 :func:`claim_out_dir` decides whether a run may start in a folder (and what an
 ``--overwrite`` removes, with :func:`remove_earlier_run`), :class:`FolderLock` keeps a second
-run out while one writes, :class:`RunJsonUpdates` rewrites the run's record as frames finish,
-:class:`FirstFrameCleanup` takes back what a stopped run wrote that its record does not hold (the
-frame it was writing; before its first frame, everything), and
+run out while one writes (naming what holds the folder when it refuses one), :class:`RunJsonUpdates`
+rewrites the run's record as frames finish, :class:`FirstFrameCleanup` takes back what a stopped run
+wrote that its record does not hold (the frame it was writing; before its first frame, everything), and
 :func:`read_run_json`, :func:`differences` and :func:`frame_is_whole` are what
 ``--resume`` checks an earlier run with. :func:`runs_holding` names the runs a path lies in.
 :func:`run_record` tells a run's ``run.json`` (its ``"tool"`` is :data:`RUN_TOOL`) from another
@@ -29,13 +29,13 @@ import numpy as np
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write, folder_emptied, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
+from tcstereo_cli.io.frames import is_glob
 from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report
 
-__all__ = ["POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE", "FirstFrameCleanup",
-           "FolderLock",
-           "RunJsonUpdates", "claim_out_dir", "differences", "disp_file", "frame_is_whole",
-           "frame_stem", "others_left", "prepare_out_dir", "read_run_json", "remove_earlier_run", "run_folder_of",
-           "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
+__all__ = ["HOLDER_ATTRIBUTE", "POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE",
+           "FirstFrameCleanup", "FolderLock", "ReportNotRendered", "RunJsonUpdates", "claim_out_dir", "differences",
+           "disp_file", "frame_is_whole", "frame_stem", "others_left", "prepare_out_dir", "read_run_json",
+           "remove_earlier_run", "run_folder_of", "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
 
 #: the preview video's name in the run's folder
 VIDEO_FILE = "disparity.mp4"
@@ -50,23 +50,38 @@ RUN_FILES = (RUN_JSON, REPORT_MD, VIDEO_FILE, *POSE_FILES)
 RESUME_POINT = ".resume_state.pt"
 
 
+#: the extended attribute of a folder a :class:`FolderLock` holds that names the command holding it
+HOLDER_ATTRIBUTE = "user.tcstereo.holder"
+
+
 class FolderLock:
     """An exclusive ``flock`` on a folder, so that two runs cannot write into one at once (a second
     ``--resume`` or ``--overwrite`` of a run still going would mix their frames). The kernel
     drops it when the process ends, however it ends; no lock file is left. Where ``fcntl`` is
     missing (Windows), or the file system takes no locks (``ENOLCK``, ``EOPNOTSUPP``), there is no lock.
 
+    While it holds the folder, the command that took it is recorded in the folder's extended
+    attribute :data:`HOLDER_ATTRIBUTE` (removed again before the lock is let go; a process killed
+    outright leaves it, and the next lock on the folder replaces or removes it), so that a command
+    refused names what holds the folder: ``runs/a is in use by another tcstereo train`` to a
+    ``tcstereo run``, not ``... another tcstereo run``. Where it cannot be read (a holder that records
+    none, a file system without extended attributes, a platform without them) the refusal says
+    ``holder``.
+
     Raises:
         OutputError: another process holds the folder; the folder cannot be opened.
     """
 
-    def __init__(self, folder: Path, holder: str = "tcstereo run", option: str = "-o") -> None:
-        """Lock ``folder``; ``holder`` and ``option`` word the refusal for the command that locks it
-        (``tcstereo train`` names ``--out``)."""
+    def __init__(self, folder: Path, holder: str = "tcstereo run", option: str = "-o",
+                 command: str | None = None) -> None:
+        """Lock ``folder`` for ``command`` (``"tcstereo run"``; None: a holder that does not say); a
+        refusal names the holder the folder records, or else ``holder``, and ``option``, the option
+        that names the folder (``tcstereo train`` names ``--out``)."""
         self.fd: int | None = None
         #: ``(st_dev, st_ino)`` of the folder locked (where there is no lock, of the folder now), so that a
         #: run can tell it from a folder made anew at its path (:func:`~tcstereo_cli.io.atomic.kept_folder`)
         self.identity: tuple[int, int] | None = None
+        self.recorded = False  # whether this lock named its command in the folder
         try:
             import fcntl
         except ImportError:
@@ -84,12 +99,31 @@ class FolderLock:
             if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):  # a file system without locks: none, as on Windows
                 self.close()
                 return
+            held_by = _recorded_holder(self.fd) or holder
             self.close()
-            raise OutputError(f"{folder} is in use by another {holder}; wait for it to finish, "
+            raise OutputError(f"{folder} is in use by another {held_by}; wait for it to finish, "
                               f"or choose another {option}") from None
+        self._record(command)
+
+    def _record(self, command: str | None) -> None:
+        """Name ``command`` as the folder's holder (:data:`HOLDER_ATTRIBUTE`), or, for None, remove a
+        name a holder killed outright left there; best effort (the name only words a refusal)."""
+        if self.fd is None:
+            return
+        try:
+            if command is not None:
+                os.setxattr(self.fd, HOLDER_ATTRIBUTE, command.encode("utf-8"))
+                self.recorded = True
+            else:
+                os.removexattr(self.fd, HOLDER_ATTRIBUTE)
+        except (AttributeError, OSError):  # none recorded, no extended attributes here (or on this platform)
+            pass
 
     def close(self) -> None:
         if self.fd is not None:
+            if self.recorded:  # before the lock is let go: the next holder's name is its own
+                self._record(None)
+                self.recorded = False
             os.close(self.fd)
             self.fd = None
 
@@ -98,6 +132,16 @@ class FolderLock:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _recorded_holder(fd: int) -> str | None:
+    """The command the folder open as ``fd`` records as its holder (:class:`FolderLock`), when it
+    records one that reads as a name (one line of printable text, a short one); None otherwise."""
+    try:
+        name = os.getxattr(fd, HOLDER_ATTRIBUTE).decode("utf-8")
+    except (AttributeError, OSError, UnicodeDecodeError):
+        return None
+    return name if name and name.isprintable() and len(name) <= 64 else None
 
 
 def prepare_out_dir(out_dir: Path) -> bool:
@@ -283,7 +327,7 @@ def claim_out_dir(out: Path, inputs: Sequence[Path | str | None], resume: bool, 
     for item in inputs:
         if item is None or str(item) == "-":
             continue
-        folder = Path(item) if Path(item).is_dir() else Path(item).parent if any(c in str(item) for c in "*?[") else None
+        folder = Path(item) if Path(item).is_dir() else Path(item).parent if is_glob(item) else None
         if folder is not None and folder.is_dir() and folder.resolve() == out.resolve():  # a folder, a glob's folder
             raise OutputError(f"-o {out} is the input folder {folder}: the run's files would lie among its frames; "
                               "choose another -o")
@@ -457,6 +501,11 @@ def _write_run_json(path: Path, doc: dict[str, Any]) -> None:
         f.write("\n")
 
 
+class ReportNotRendered(OutputError):
+    """``report.md`` cannot be rendered from the run's record (:func:`~tcstereo_cli.run_report.render_run_report`
+    raised on it); nothing was written."""
+
+
 def _write_run_json_and_report(path: Path, doc: dict[str, Any]) -> Path:
     """Write the record ``path`` (run.json) and the report beside it (report.md) as one set
     (:func:`~tcstereo_cli.io.atomic.atomic_files`: both or neither, each keeping the permissions of
@@ -464,14 +513,19 @@ def _write_run_json_and_report(path: Path, doc: dict[str, Any]) -> Path:
     complete beside a record that does not, or the other way round; returns the report's path.
 
     Raises:
+        ReportNotRendered: the report cannot be rendered from ``doc``; nothing is written.
         OutputError: either cannot be written; both are then as they were.
     """
     doc["timing"]["updated"] = utc_now()
     report = path.parent / REPORT_MD
     record = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    try:
+        text = render_run_report(doc)
+    except Exception as err:  # noqa: BLE001 - whatever the renderer met in the record: said in one line
+        raise ReportNotRendered(" ".join(f"cannot render {report}: {type(err).__name__}: {err}".split())) from err
     # the report renamed first: a kill between the two renames leaves a record that does not yet say
     # the run is complete, which --resume completes (never a complete record beside an old report)
-    atomic_files({report: render_run_report(doc).encode("utf-8"), path: record.encode("utf-8")})
+    atomic_files({report: text.encode("utf-8"), path: record.encode("utf-8")})
     return report
 
 

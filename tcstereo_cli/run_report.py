@@ -2,7 +2,9 @@
 reader of a run folder's recorded settings for the commands that take run folders.
 
 The report is rendered from the run's ``run.json`` document (:func:`render_run_report`)
-once the run is complete, so a resumed run's report covers every frame. Per-frame disparity
+once the run is complete, so a resumed run's report covers every frame; and with the record, as one
+set, wherever a report already stands beside it (a ``--resume``'s start, a run that stops), so that
+the two say the same of the run. Per-frame disparity
 statistics (:func:`disparity_stats`) are recorded in ``run.json`` as each frame is
 written; the report sums them up and lists the frames that ran without a temporal
 state when temporal mode was asked for.

@@ -407,7 +407,7 @@ def test_a_video_exported_as_the_run_s_own_is_recorded_so_overwrite_and_resume_r
     assert result.exit_code == 0, result.output
     assert not preview.exists() and f"removed the earlier {preview} of 2 frames" in result.output
     # a folder a run holds is refused, before anything is rendered
-    with FolderLock(run):
+    with FolderLock(run, command="tcstereo run"):  # as a run holds it
         result = _export(run, "-o", preview, "--overwrite", "-q")
     assert result.exit_code == 1 and f"{run} is in use by another tcstereo run" in result.output
 

@@ -903,7 +903,7 @@ def test_a_folder_another_run_is_writing_into_is_refused(stereo_sequence, tmp_pa
     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     try:
         for how in ({"resume": True}, {"overwrite": True, "end": 2}):
-            with pytest.raises(OutputError, match=r"o is in use by another tcstereo run; wait for it to finish"):
+            with pytest.raises(OutputError, match=r"o is in use by another tcstereo command; wait for it to finish"):
                 run_sequence(_config(seq, out, **how))
         assert {p.name: p.read_bytes() for p in (out / "disp").iterdir()} == before
     finally:
