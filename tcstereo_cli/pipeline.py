@@ -640,14 +640,14 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
 
 
 def _method_options(config: RunConfig) -> dict[str, Any]:
-    """The method's options with ``max_disp`` converted to processed pixels (the default of
-    :data:`~tcstereo_cli.methods.sgbm.DEFAULT_MAX_DISP` input pixels too, when ``scale`` is not 1)."""
+    """The method's options with ``max_disp`` converted to processed pixels (the default the method
+    declares, :func:`~tcstereo_cli.resume_settings.max_disp_of`, too when ``scale`` is not 1)."""
     options = dict(config.method_options)
-    takes = "max_disp" in get_method_entry(config.method).options
-    if config.max_disp is not None and not takes:
+    if config.max_disp is not None and "max_disp" not in get_method_entry(config.method).options:
         raise InputError(f"--max-disp is not used by method {config.method!r}")
-    if config.max_disp is not None or (takes and config.scale != 1):
-        options["max_disp"] = max_disp_of(config.method, config.max_disp) * config.scale  # type: ignore[operator]
+    max_disp = max_disp_of(config.method, config.max_disp)
+    if max_disp is not None and (config.max_disp is not None or config.scale != 1):
+        options["max_disp"] = max_disp * config.scale
     return options
 
 

@@ -20,8 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from tcstereo_cli.io.frames import FrameSource
-from tcstereo_cli.methods.registry import available_methods, get_method_entry
-from tcstereo_cli.methods.sgbm import DEFAULT_MAX_DISP
+from tcstereo_cli.methods.registry import default_max_disp
 from tcstereo_cli.run_folder import setting_at
 
 __all__ = ["FRESH", "as_recorded", "changed_input_message", "comparable_settings", "content_message",
@@ -264,12 +263,10 @@ _UNSAID = object()  # an entry the settings (a method's description) do not reco
 
 def max_disp_of(method: str, max_disp: float | None) -> float | None:
     """The largest disparity, pixels of the input frames, that a run of ``method`` searches given
-    ``max_disp`` (``--max-disp``, None when not given): ``max_disp``, else :data:`DEFAULT_MAX_DISP` for
-    a method that takes one (SGBM); None for a method that takes none (or is no longer registered)."""
-    if max_disp is not None:
-        return max_disp
-    takes = method in available_methods() and "max_disp" in get_method_entry(method).options
-    return DEFAULT_MAX_DISP if takes else None
+    ``max_disp`` (``--max-disp``, None when not given): ``max_disp``, else the default the method's
+    registration declares (:func:`~tcstereo_cli.methods.registry.default_max_disp`, SGBM's 128); None for
+    a method that declares none (it takes no ``max_disp``, or does not say) or is no longer registered."""
+    return max_disp if max_disp is not None else default_max_disp(method)
 
 
 def _described(method: Any, key: str) -> Any:

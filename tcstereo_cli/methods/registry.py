@@ -10,7 +10,7 @@ a ``"module:attribute"`` string that is imported only when the method is
 created, so e.g. torch is imported only when ``--method tcstereo`` is used::
 
     register_method("sgbm", "tcstereo_cli.methods.sgbm:create", "OpenCV semi-global matching",
-                    options=("max_disp", "fill"))
+                    options=("max_disp", "fill"), default_max_disp=128.0)
     method = create_method("sgbm", max_disp=64)
     state = method.init_state()
     out, state = method.step(left, right, state, calib, None)
@@ -40,6 +40,7 @@ __all__ = [
     "check_step_inputs",
     "check_stereo_images",
     "create_method",
+    "default_max_disp",
     "default_method",
     "get_method_entry",
     "method_available",
@@ -262,12 +263,31 @@ class MethodEntry:
         help: one-line description for ``--help`` and ``tcstereo info``.
         options: names of the keyword options the factory accepts; others are
             refused with a one-line message.
+        default_max_disp: for a method that takes the option ``max_disp``, the largest disparity it
+            searches without one, pixels of the frames it is given (its factory's default): a run scales
+            it with ``--scale`` and compares it on ``--resume`` (``sgbm``: 128). None: the method takes no
+            ``max_disp``, or does not say what it searches without one (a run then passes it only when
+            ``--max-disp`` is given).
+
+    Raises:
+        ValueError: ``default_max_disp`` not a number > 0, or given for a method without the option.
     """
 
     name: str
     factory: Factory | str
     help: str
     options: tuple[str, ...] = ()
+    default_max_disp: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.default_max_disp is None:
+            return
+        if "max_disp" not in self.options:
+            raise ValueError(f"method {self.name!r}: default_max_disp is given, but max_disp is not one of its options")
+        try:
+            check_option(f"method {self.name!r}", "default_max_disp", self.default_max_disp, "positive")
+        except InputError as err:  # the registering code's fault, as a name registered twice is
+            raise ValueError(str(err)) from None
 
     def load_factory(self) -> Factory:
         """The factory callable (imports its module if given as a string).
@@ -297,6 +317,7 @@ def register_method(
     help: str,
     options: tuple[str, ...] | list[str] = (),
     replace: bool = False,
+    default_max_disp: float | None = None,
 ) -> None:
     """Register a method under ``name``.
 
@@ -306,12 +327,15 @@ def register_method(
         help: one-line description.
         options: keyword options the factory accepts.
         replace: allow replacing an existing entry (tests, plug-ins).
+        default_max_disp: what a method taking ``max_disp`` searches without one
+            (:attr:`MethodEntry.default_max_disp`).
     Raises:
-        ValueError: ``name`` is already registered and ``replace`` is false.
+        ValueError: ``name`` is already registered and ``replace`` is false; a ``default_max_disp``
+            :class:`MethodEntry` refuses.
     """
     if name in _REGISTRY and not replace:
         raise ValueError(f"register_method: method {name!r} is already registered")
-    _REGISTRY[name] = MethodEntry(name, factory, help, tuple(options))
+    _REGISTRY[name] = MethodEntry(name, factory, help, tuple(options), default_max_disp)
 
 
 def available_methods() -> dict[str, str]:
@@ -329,6 +353,14 @@ def get_method_entry(name: str) -> MethodEntry:
         return _REGISTRY[name]
     except KeyError:
         raise InputError(f"unknown method {name!r}; available: {', '.join(sorted(_REGISTRY))}") from None
+
+
+def default_max_disp(name: str) -> float | None:
+    """The largest disparity method ``name`` searches when given no ``max_disp``, pixels of the frames it
+    is given (:attr:`MethodEntry.default_max_disp`); None for a method that takes none or does not say,
+    or one not registered (a run.json's method since removed)."""
+    entry = _REGISTRY.get(name)
+    return None if entry is None else entry.default_max_disp
 
 
 def method_available(name: str) -> bool:
@@ -376,6 +408,7 @@ register_method(
     "tcstereo_cli.methods.sgbm:create",
     "OpenCV semi-global block matching (classical, CPU, per frame)",
     options=("max_disp", "fill", "block_size"),
+    default_max_disp=128.0,
 )
 register_method(
     "tcstereo",

@@ -1,6 +1,6 @@
 """``--method sgbm``: OpenCV semi-global block matching as a :class:`StereoMethod`.
 
-Defaults follow the usual OpenCV recipe for colour images:
+Defaults follow the usual OpenCV recipe for colour images (:func:`matcher_parameters` holds them):
 
 * ``numDisparities`` = ``max_disp`` rounded up to a multiple of 16 (OpenCV's
   requirement), ``minDisparity`` = 0;
@@ -27,11 +27,14 @@ import numpy as np
 
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.methods.registry import MethodOutput, check_option, check_step_inputs
+from tcstereo_cli.methods.registry import MethodOutput, check_option, check_step_inputs, default_max_disp
 
-__all__ = ["DEFAULT_MAX_DISP", "MAX_BLOCK_SIZE", "MIN_DISPARITIES", "SGBMMethod", "create", "fill_invalid_rows", "num_disparities_for"]
+__all__ = ["DEFAULT_MAX_DISP", "MAX_BLOCK_SIZE", "MIN_DISPARITIES", "SGBMMethod", "check_block_size", "create",
+           "fill_invalid_rows", "matcher_parameters", "num_disparities_for"]
 
-DEFAULT_MAX_DISP = 128.0  # pixels of the images matched
+#: the largest disparity searched without ``max_disp``, pixels of the images matched: the default that the
+#: registration of ``sgbm`` declares (:func:`~tcstereo_cli.methods.registry.default_max_disp`)
+DEFAULT_MAX_DISP: float = float(default_max_disp("sgbm"))  # type: ignore[arg-type]
 
 
 #: the fewest disparities OpenCV's SGBM searches (``numDisparities`` is a positive multiple of 16)
@@ -88,6 +91,51 @@ def fill_invalid_rows(disparity: np.ndarray) -> np.ndarray:
 MAX_BLOCK_SIZE = 17
 
 
+def check_block_size(block_size: int, who: str) -> None:
+    """Refuse a ``block_size`` (a whole number) that OpenCV's SGBM cannot match with: an even one (the
+    window is centred on a pixel) or one outside 1 to :data:`MAX_BLOCK_SIZE`. ``who`` names the block in
+    the message (``"SGBMMethod: block_size"``; ``"--block-size"``, whose check strips it as click names it).
+
+    Raises:
+        InputError: ``"SGBMMethod: block_size must be odd, 1 to 17 (OpenCV's 16-bit costs overflow above),
+            got 4"``.
+    """
+    if not 1 <= block_size <= MAX_BLOCK_SIZE or block_size % 2 == 0:
+        raise InputError(f"{who} must be odd, 1 to {MAX_BLOCK_SIZE} (OpenCV's 16-bit costs overflow above), "
+                         f"got {block_size}")
+
+
+def matcher_parameters(block_size: int) -> tuple[tuple[str, str | None, int | str], ...]:
+    """The one table of OpenCV's ``StereoSGBM_create`` parameters but ``numDisparities`` (which follows
+    the frames' width, :func:`num_disparities_for`), for blocks of ``block_size``: rows of ``(OpenCV
+    keyword, the name SGBMMethod.describe records it under, value)``, ``mode`` by its name
+    (``"SGBM_3WAY"`` is ``cv2.STEREO_SGBM_MODE_SGBM_3WAY``). The matcher is made with every row and the
+    description (run.json's, which ``--resume`` compares) records every named one, in this order;
+    ``minDisparity`` and ``preFilterCap`` are named None: runs have never recorded them, and recording
+    them now would refuse the ``--resume`` of every earlier run."""
+    bs = block_size
+    return (
+        ("blockSize", "block_size", bs),
+        ("P1", "P1", 8 * 3 * bs * bs),
+        ("P2", "P2", 32 * 3 * bs * bs),
+        ("mode", "mode", "SGBM_3WAY"),
+        ("uniquenessRatio", "uniqueness_ratio", 10),
+        ("speckleWindowSize", "speckle_window", 100),
+        ("speckleRange", "speckle_range", 2),
+        ("disp12MaxDiff", "disp12_max_diff", 1),
+        ("minDisparity", None, 0),
+        ("preFilterCap", None, 63),
+    )
+
+
+def _check_options(who: str, max_disp: Any, block_size: Any, fill: Any) -> None:
+    """Refuse an option of the wrong type (:func:`~tcstereo_cli.methods.registry.check_option`), named by
+    ``who``: 5.5 became block 5, ``"false"`` a fill, inf an OverflowError."""
+    for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
+                              ("fill", fill, "flag")):
+        check_option(who, name, value, kind)
+
+
 class SGBMMethod:
     """OpenCV StereoSGBM, one frame at a time (no temporal state).
 
@@ -107,13 +155,9 @@ class SGBMMethod:
 
     def __init__(self, max_disp: float | None = DEFAULT_MAX_DISP, block_size: int | None = 5,
                  fill: bool = False) -> None:
-        for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
-                                  ("fill", fill, "flag")):
-            check_option("SGBMMethod", name, value, kind)  # 5.5 became block 5, "false" a fill, inf an OverflowError
+        _check_options("SGBMMethod", max_disp, block_size, fill)
         block_size = 5 if block_size is None else int(block_size)
-        if block_size > MAX_BLOCK_SIZE or block_size % 2 == 0:
-            raise InputError(f"SGBMMethod: block_size must be odd, 1 to {MAX_BLOCK_SIZE} (OpenCV's 16-bit costs "
-                             f"overflow above), got {block_size}")
+        check_block_size(block_size, "SGBMMethod: block_size")
         self.max_disp = DEFAULT_MAX_DISP if max_disp is None else float(max_disp)
         self.block_size = block_size
         self.fill = bool(fill)
@@ -127,20 +171,9 @@ class SGBMMethod:
         matchers: dict[int, Any] = self._local.__dict__.setdefault("matchers", {})
         m = matchers.get(num_disparities)
         if m is None:
-            bs = self.block_size
-            m = cv2.StereoSGBM_create(
-                minDisparity=0,
-                numDisparities=num_disparities,
-                blockSize=bs,
-                P1=8 * 3 * bs * bs,
-                P2=32 * 3 * bs * bs,
-                disp12MaxDiff=1,
-                preFilterCap=63,
-                uniquenessRatio=10,
-                speckleWindowSize=100,
-                speckleRange=2,
-                mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
-            )
+            params = {keyword: value for keyword, _, value in matcher_parameters(self.block_size)}
+            params["mode"] = getattr(cv2, f"STEREO_SGBM_MODE_{params['mode']}")
+            m = cv2.StereoSGBM_create(numDisparities=num_disparities, **params)
             matchers[num_disparities] = m
         return m
 
@@ -212,23 +245,12 @@ class SGBMMethod:
         return MethodOutput(disparity=disp, info=info), None
 
     def describe(self) -> dict[str, Any]:
+        """What run.json records of this method (and ``--resume`` compares): its name, OpenCV's version,
+        ``max_disp``, the named rows of :func:`matcher_parameters` and ``fill``."""
         import cv2
 
-        bs = self.block_size
-        return {
-            "name": self.name,
-            "opencv": cv2.__version__,
-            "max_disp": self.max_disp,
-            "block_size": bs,
-            "P1": 8 * 3 * bs * bs,
-            "P2": 32 * 3 * bs * bs,
-            "mode": "SGBM_3WAY",
-            "uniqueness_ratio": 10,
-            "speckle_window": 100,
-            "speckle_range": 2,
-            "disp12_max_diff": 1,
-            "fill": self.fill,
-        }
+        recorded = {name: value for _, name, value in matcher_parameters(self.block_size) if name is not None}
+        return {"name": self.name, "opencv": cv2.__version__, "max_disp": self.max_disp, **recorded, "fill": self.fill}
 
 
 def create(max_disp: float | None = None, block_size: int | None = None, fill: bool = False) -> SGBMMethod:
@@ -238,7 +260,5 @@ def create(max_disp: float | None = None, block_size: int | None = None, fill: b
         InputError: an option of the wrong type (named by the registry's name, ``"sgbm: max_disp must
             be a number > 0, got '64'"``) or value (:class:`SGBMMethod`'s checks: an even block).
     """
-    for name, value, kind in (("max_disp", max_disp, "positive"), ("block_size", block_size, "count"),
-                              ("fill", fill, "flag")):
-        check_option("sgbm", name, value, kind)
+    _check_options("sgbm", max_disp, block_size, fill)
     return SGBMMethod(max_disp=max_disp, block_size=block_size, fill=fill)
