@@ -98,13 +98,17 @@ __all__ = [
     "BenchConfig",
     "BenchResult",
     "BenchSequence",
+    "METHOD_HELP",
     "METHOD_KEYS",
     "MethodSpec",
     "PENDING_RECORD",
+    "RAFT_METHODS",
     "ROW_NETWORKS",
     "SYNTH_SEEDS",
+    "TC_METHODS",
     "check_out_dir",
     "check_weights",
+    "max_disp_for",
     "plan_methods",
     "plan_sequences",
     "prepare_sequences",
@@ -117,8 +121,20 @@ __all__ = [
 
 #: held-out synthetic sequences: preset -> seed (never used for training)
 SYNTH_SEEDS: dict[str, int] = {"easy": 9001, "hard": 9002}
+#: method key -> what it runs (``tcstereo bench --help`` lists them so), in table order
+METHOD_HELP: dict[str, str] = {
+    "tcstereo": "temporal, true poses",
+    "tcstereo-single": "same weights, single frame",
+    "raft-n5": "the all-off RAFT-Stereo-style baseline at 5 iterations",
+    "raft-n32": "the same at 32 iterations",
+    "sgbm": "OpenCV, holes filled",
+}
 #: method keys in table order
-METHOD_KEYS: tuple[str, ...] = ("tcstereo", "tcstereo-single", "raft-n5", "raft-n32", "sgbm")
+METHOD_KEYS: tuple[str, ...] = tuple(METHOD_HELP)
+#: the methods of TC-Stereo's network (``--weights``)
+TC_METHODS: frozenset[str] = frozenset({"tcstereo", "tcstereo-single"})
+#: the methods of the RAFT-Stereo-style baseline (``--raft-weights``)
+RAFT_METHODS: frozenset[str] = frozenset({"raft-n5", "raft-n32"})
 WARMUP_FRAMES = 2
 #: the frame whose FLOP are counted (index 1: the first with a temporal state)
 FLOP_FRAME = 1
@@ -255,7 +271,7 @@ class MethodSpec:
         key: entry of :data:`METHOD_KEYS`.
         label: what the tables call it.
         method: registry name (``tcstereo`` / ``sgbm``).
-        options: registry options (``sgbm``'s ``max_disp`` is set per sequence).
+        options: registry options (a ``max_disp`` is set per sequence: :func:`max_disp_for`).
         uses_poses: the run gets the sequence's poses.
         network: a torch network (FLOP are counted, the GEMM yardstick applies).
         skip: why it is not run, or ``None``.
@@ -469,16 +485,23 @@ def prepare_sequences(config: BenchConfig, progress: Progress | None = None,
     return ready
 
 
-def sgbm_max_disp(seq: BenchSequence) -> float:
-    """SGBM's search range for ``seq``, pixels: 1.1 x the largest ground-truth disparity of its
-    used frames (the range a user sets for the rig), else ``128 * width / 640`` without
-    ground truth; at least 16."""
+def max_disp_for(seq: BenchSequence, method: str) -> float | None:
+    """The ``max_disp`` bench gives the registry's ``method`` on ``seq``, pixels: None for a method that
+    declares no search range (:func:`~tcstereo_cli.methods.registry.default_max_disp`: it takes no
+    ``max_disp``); else 1.1 x the largest ground-truth disparity of its used frames (the range a user
+    sets for the rig), or without ground truth its default scaled from 640 px to the width (``128 *
+    width / 640`` for ``sgbm``); at least 16."""
+    from tcstereo_cli.methods.registry import default_max_disp
+
+    default = default_max_disp(method)
+    if default is None:
+        return None
     if seq.gt is not None:
         files = list_frame_files(seq.gt / "disp")
         peak = max((float(np.max(read_disparity(f))) for i, f in files.items() if i < seq.frames), default=0.0)
         if peak > 0:
             return float(max(16.0, math.ceil(1.1 * peak)))
-    return float(max(16.0, 128.0 * seq.size[0] / 640.0))
+    return float(max(16.0, default * seq.size[0] / 640.0))
 
 
 # ----------------------------------------------------------------------------- methods
@@ -500,9 +523,9 @@ def _given_checkpoints(config: BenchConfig) -> list[tuple[str, Path]]:
     """The checkpoint files ``config`` gives that a requested method loads, each with its option:
     ``("--weights", path)`` for the TC-Stereo methods, ``("--raft-weights", path)`` for the baseline."""
     given = []
-    if config.weights is not None and {"tcstereo", "tcstereo-single"} & set(config.methods):
+    if config.weights is not None and TC_METHODS & set(config.methods):
         given.append(("--weights", Path(config.weights)))
-    if config.raft_weights is not None and {"raft-n5", "raft-n32"} & set(config.methods):
+    if config.raft_weights is not None and RAFT_METHODS & set(config.methods):
         given.append(("--raft-weights", Path(config.raft_weights)))
     return given
 
@@ -645,7 +668,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
         net_common["compile"] = True
     specs: list[MethodSpec] = []
     tc_problem = None
-    if {"tcstereo", "tcstereo-single"} & set(config.methods):
+    if TC_METHODS & set(config.methods):
         tc_problem = _tcstereo_weights_problem(config.weights)
     tc_opts = dict(net_common)
     if config.weights is not None:
@@ -653,7 +676,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
 
     raft_path: Path | None = None
     raft_notes: tuple[str, ...] = ()
-    if {"raft-n5", "raft-n32"} & set(config.methods):
+    if RAFT_METHODS & set(config.methods):
         raft_path = config.raft_weights or _shipped_raft_weights()
         if raft_path is None:
             raft_path = _untrained_raft_path(config.out_dir)
@@ -666,7 +689,7 @@ def plan_methods(config: BenchConfig) -> list[MethodSpec]:
         elif key == "tcstereo-single":
             specs.append(MethodSpec(key, "TC-Stereo (single-frame)", "tcstereo", {**tc_opts, "single_frame": True},
                                     network=True, skip=tc_problem))
-        elif key in ("raft-n5", "raft-n32"):
+        elif key in RAFT_METHODS:
             iters = short if key == "raft-n5" else long_
             opts = {**net_common, "iters": iters, "single_frame": True}
             if raft_path is not None:
@@ -956,8 +979,9 @@ def _measure(config: BenchConfig, spec: MethodSpec, seq: BenchSequence, row: dic
 
     run_dir.mkdir(parents=True)
     options = dict(spec.options)
-    if spec.method == "sgbm":
-        options["max_disp"] = sgbm_max_disp(seq)
+    max_disp = max_disp_for(seq, spec.method)
+    if max_disp is not None:
+        options["max_disp"] = max_disp
     job = {
         "method": spec.method, "options": jsonable(options), "network": spec.network,
         "left": str(seq.left), "right": str(seq.right), "frames": seq.frames,

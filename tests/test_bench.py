@@ -23,11 +23,11 @@ from tcstereo_cli.bench import (
     BenchSequence,
     _add_efficiency,
     _median_ms,
+    max_disp_for,
     plan_methods,
     prepare_sequences,
     result_notes,
     run_bench,
-    sgbm_max_disp,
     summary_tables,
 )
 from tcstereo_cli.cli.main import cli
@@ -136,8 +136,9 @@ def test_median_after_warmup() -> None:
 
 def test_sgbm_range_without_ground_truth_scales_with_width(tmp_path: Path) -> None:
     seq = BenchSequence("x", tmp_path, tmp_path, tmp_path, 3, (1280, 720), None, None, None, "data")
-    assert sgbm_max_disp(seq) == 256.0
-    assert sgbm_max_disp(BenchSequence("y", tmp_path, tmp_path, tmp_path, 3, (64, 48), None, None, None, "data")) == 16.0
+    assert max_disp_for(seq, "sgbm") == 256.0
+    assert max_disp_for(BenchSequence("y", tmp_path, tmp_path, tmp_path, 3, (64, 48), None, None, None, "data"),
+                        "sgbm") == 16.0
 
 
 def test_config_validation(tmp_path: Path) -> None:

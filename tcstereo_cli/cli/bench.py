@@ -11,8 +11,8 @@ from pathlib import Path
 
 import click
 
-from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS  # no torch at import time
-from tcstereo_cli.bench import PENDING_RECORD
+from tcstereo_cli.bench import METHOD_HELP, PENDING_RECORD, RAFT_METHODS, TC_METHODS  # no torch at import time
+from tcstereo_cli.bench import METHOD_KEYS as _METHOD_KEYS
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import MAX_FRAMES, FiniteFloatRange, NonEmptyPath, device_option, quiet_option
 from tcstereo_cli.wording import inflect, plural
@@ -41,10 +41,8 @@ def _parse_size(ctx: click.Context, param: click.Parameter, value: str | None) -
     return int(m.group(1)), int(m.group(2))
 
 
-#: methods each option acts on (an option given without any of them does nothing)
-_TC_METHODS = frozenset({"tcstereo", "tcstereo-single"})
-_RAFT_METHODS = frozenset({"raft-n5", "raft-n32"})
-_NETWORK_METHODS = _TC_METHODS | _RAFT_METHODS
+#: methods the network options act on (an option given without any of them does nothing)
+_NETWORK_METHODS = TC_METHODS | RAFT_METHODS
 #: where an option the user gave comes from
 _GIVEN = (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)
 
@@ -54,9 +52,9 @@ def _unused_reason(flag: str, methods: frozenset[str], no_synth: bool) -> str | 
     listed = ",".join(m for m in _METHOD_KEYS if m in methods)
     if flag == "--size" and no_synth:
         return "--size sets the synthetic sequences, and --no-synth runs none (--data sequences keep their size)"
-    if flag == "--weights" and not methods & _TC_METHODS:
+    if flag == "--weights" and not methods & TC_METHODS:
         return f"--weights is TC-Stereo's checkpoint; --methods {listed} runs no TC-Stereo method"
-    if flag == "--raft-weights" and not methods & _RAFT_METHODS:
+    if flag == "--raft-weights" and not methods & RAFT_METHODS:
         return f"--raft-weights is the baseline's checkpoint; --methods {listed} runs no raft method"
     if flag in ("--device", "--precision", "--compile") and not methods & _NETWORK_METHODS:
         return f"{flag} applies to the networks; --methods {listed} runs none"
@@ -78,7 +76,18 @@ def _refuse_unused_options(ctx: click.Context, methods: tuple[str, ...] | None, 
             raise click.UsageError(reason)
 
 
-@click.command("bench")
+#: the command's --help: what it measures, the methods (:data:`~tcstereo_cli.bench.METHOD_HELP`) and how they run
+_HELP = f"""Measure accuracy, temporal consistency, speed, memory and compute efficiency
+    of every method on the same held-out sequences.
+
+    Methods: {", ".join(f"{key} ({what})" for key, what in METHOD_HELP.items())}. Each runs in its own
+    process; methods without weights are reported as skipped, and a --weights or
+    --raft-weights file that cannot be loaded, or that holds the other network
+    (or a partial ablation), is refused before anything runs.
+    """
+
+
+@click.command("bench", help=_HELP)
 @click.option("-o", "--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), required=True,
               help="Output folder: results.json, results.md, plots/, runs/, data/ (cached sequences). New, empty, "
                    "or one a bench wrote (its results.json): a folder of other files is refused.")
@@ -125,16 +134,7 @@ def command(
     timeout_s: float | None,
     quiet: bool,
 ) -> None:
-    """Measure accuracy, temporal consistency, speed, memory and compute efficiency
-    of every method on the same held-out sequences.
-
-    Methods: tcstereo (temporal, true poses), tcstereo-single (same weights,
-    single frame), raft-n5 / raft-n32 (the all-off RAFT-Stereo-style baseline at
-    5 and 32 iterations), sgbm (OpenCV, holes filled). Each runs in its own
-    process; methods without weights are reported as skipped, and a --weights or
-    --raft-weights file that cannot be loaded, or that holds the other network
-    (or a partial ablation), is refused before anything runs.
-    """
+    """``tcstereo bench`` (its help: :data:`_HELP`): run :func:`~tcstereo_cli.bench.run_bench`, print the tables."""
     from rich.console import Console
 
     from tcstereo_cli.bench import BenchConfig, run_bench
