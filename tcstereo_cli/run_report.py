@@ -23,13 +23,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from tcstereo_cli.io.atomic import atomic_write
 from tcstereo_cli.io.disparity import DEPTH_FILES
 from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["REPORT_MD", "RUN_TOOL", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
            "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "read_run_video_colormap", "render_run_report",
-           "unfinished_run_note", "write_run_report"]
+           "unfinished_run_note"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -421,10 +420,3 @@ def render_run_report(doc: dict[str, Any]) -> str:
     lines += ["", "## Outputs", "", ", ".join(files) + ".", ""]
     return "\n".join(lines)
 
-
-def write_run_report(out_dir: str | Path, doc: dict[str, Any]) -> Path:
-    """Write ``out_dir/report.md`` (atomically) and return its path."""
-    path = Path(out_dir) / REPORT_MD
-    with atomic_write(path, "w") as f:
-        f.write(render_run_report(doc))
-    return path
