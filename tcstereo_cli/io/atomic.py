@@ -523,13 +523,15 @@ def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]
       second one that lands in the very instructions that hold the first, within microseconds of
       it, is the one exception Python gives no way to defer: it leaves the targets renamed so far
       new and removes the other temporaries.)
-    * A rename that fails of itself (``OSError``: a folder made at a target meanwhile; the
-      targets are checked for folders before anything is written) leaves the targets renamed
-      before it new and the others old, and removes the temporaries left: it raises
-      :class:`OutputError` naming the target.
+    * A rename that fails of itself (``OSError``: a folder made at a target meanwhile, an I/O
+      error; the targets are checked for folders before anything is written) puts the targets
+      renamed before it back as they were, from hard links to their old files made before the
+      renames (a target that did not exist is removed again), removes the temporaries left and
+      raises :class:`OutputError` naming the target. Where a file system makes no hard links, a
+      target renamed before the fault stays new.
     * A process killed outright (SIGKILL, a power cut) during the renames leaves those done new
-      and the others old, with the hidden temporaries of the others (:func:`is_temporary`), which
-      no folder listing that skips hidden files shows.
+      and the others old, with the hidden temporaries of the others and the hidden links to the
+      old files (:func:`is_temporary`), which no folder listing that skips hidden files shows.
 
     Returns:
         the paths, in the order given.
@@ -554,7 +556,16 @@ def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]
             except OSError as err:
                 raise cannot_write(target, err) from err
             _set_permissions(tmp, target, own=True)
-        _rename_all(staged)  # in the try: interrupted before its renames begin, the temporaries go
+        old: dict[Path, Path | None] = {}  # target -> a hard link to the file it held (None: none made)
+        try:
+            for target in targets:
+                if os.path.lexists(target):
+                    old[target] = _linked(target)
+            _rename_all(staged, old)  # in the try: interrupted before its renames begin, the temporaries go
+        finally:
+            for link in old.values():
+                if link is not None:
+                    _remove_quietly(link)
     except BaseException:
         for tmp, _ in staged:  # those renamed are gone already
             _remove_quietly(tmp)
@@ -564,10 +575,24 @@ def atomic_files(contents: Mapping[str | os.PathLike[str], bytes]) -> list[Path]
     return targets
 
 
-def _rename_all(staged: list[tuple[Path, Path]]) -> None:
+def _linked(target: Path) -> Path | None:
+    """A hidden hard link beside ``target`` (named as :func:`_temporary` names them) to the file it
+    names (a symbolic link itself, not the file it names), which keeps that file while a rename
+    replaces ``target``; None where none can be made (a file system without hard links)."""
+    link = _temporary(target, None)
+    try:
+        os.link(target, link, follow_symlinks=False)
+    except (OSError, NotImplementedError):
+        return None
+    return link
+
+
+def _rename_all(staged: list[tuple[Path, Path]], old: Mapping[Path, Path | None]) -> None:
     """Rename each temporary of ``staged`` onto its target, finishing the renames whatever
     interrupts them (:func:`atomic_files`): an exception that is not an ``OSError`` of a rename
-    is held, the renames go on (a temporary that is gone was renamed), and it is raised at the end."""
+    is held, the renames go on (a temporary that is gone was renamed), and it is raised at the end.
+    A rename that fails puts the targets renamed before it back (``old``: the hard link to the file
+    a target held, :func:`_linked`; a target absent from it held none, and is removed again)."""
     held: BaseException | None = None
     pending = list(staged)
     while pending:
@@ -580,6 +605,14 @@ def _rename_all(staged: list[tuple[Path, Path]]) -> None:
                     except OSError as err:
                         for rest, _ in pending:
                             _remove_quietly(rest)
+                        for _, done in staged[: len(staged) - len(pending)]:  # as they were, where they can be
+                            try:
+                                if done not in old:
+                                    done.unlink()
+                                elif (link := old[done]) is not None:
+                                    os.replace(link, done)
+                            except OSError:
+                                pass
                         raise cannot_write(target, err) from err
                 pending.pop(0)
         except OutputError:
