@@ -42,6 +42,7 @@ poses in millimetres read as metres), and a run that dropped the same pose file 
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import os
@@ -610,6 +611,25 @@ class _RunPoseFile(NamedTuple):
     checked: bool  #: whether run.json records its contents' sha256, which the file's matches
 
 
+def _pose_file_sha256(path: str | Path) -> str:
+    """The sha256 of a pose file's contents (:func:`file_sha256`), hashed once per version of the
+    file (its device, inode, size and modification and change times) however often one eval asks:
+    ``tcstereo eval RUN`` asks for that of the run's pose file up front (:func:`nothing_to_evaluate`),
+    to take it (:func:`_resolve`) and to name a run that dropped it (:func:`_dropped_pose_file_note`),
+    and a long recording's pose file is long to read. Any write to the file changes its change time,
+    so a file changed since is hashed anew."""
+    found = os.stat(path)
+    return _hashed(str(Path(path).resolve()), found.st_dev, found.st_ino, found.st_size, found.st_mtime_ns,
+                   found.st_ctime_ns)
+
+
+@functools.lru_cache(maxsize=4)
+def _hashed(path: str, device: int, inode: int, size: int, mtime_ns: int, ctime_ns: int) -> str:
+    """:func:`file_sha256` of ``path``, cached by the version of the file (the other arguments:
+    :func:`_pose_file_sha256`)."""
+    return file_sha256(path)
+
+
 def _run_pose_file(settings: dict[str, Any] | None) -> _RunPoseFile | None:
     """The pose file a run was given (run.json ``settings.poses``: its ``path``, ``format`` and the
     ``sha256`` of its contents), which eval takes when given no poses, as it takes the run's calibration,
@@ -626,7 +646,7 @@ def _run_pose_file(settings: dict[str, Any] | None) -> _RunPoseFile | None:
     unusable = None
     if not Path(path).is_file():
         unusable = f"the run used {path}, which is gone"
-    elif recorded is not None and file_sha256(path) != recorded:
+    elif recorded is not None and _pose_file_sha256(path) != recorded:
         unusable = (f"the run used {path}, which has changed since, its sha256 not the one run.json settings.poses "
                     "records; give it to use it as it is now")
     return _RunPoseFile(Path(path), fmt, unusable, recorded is not None)
@@ -673,7 +693,7 @@ def nothing_to_evaluate(pred: str | Path) -> str | None:
     settings = read_run_settings(root)
     if root is None or settings is None:  # no run: nothing of it to take
         return NOTHING_TO_EVALUATE
-    why = _run_poses_not_taken(root, settings)  # None: its pose file is taken (read and hashed once here)
+    why = _run_poses_not_taken(root, settings)  # None: its pose file is taken
     return None if why is None else f"{NOTHING_TO_EVALUATE} ({why})"
 
 
@@ -1168,7 +1188,7 @@ def _dropped_pose_file_note(inp: _Inputs) -> str | None:
     path = Path(inp.poses_src) if inp.poses_src is not None else None
     if inp.pred_root is None or not isinstance(recorded, str) or path is None or not path.is_file():
         return None
-    if file_sha256(path) != recorded:
+    if _pose_file_sha256(path) != recorded:
         return None
     poses = (run_record(inp.pred_root / RUN_JSON)[0] or {}).get("poses")
     dropped = poses.get("dropped_from") if isinstance(poses, dict) else None
