@@ -145,6 +145,8 @@ def _with_poses(run: Path, to: Path, poses: dict, start: int | None = None) -> P
 
 _WORLDS = "clouds of two worlds cannot be fused (runs of one pose file share its world; a --poses auto run's is " \
           "its own first frame)"
+_NO_SHARED_FRAME = ("clouds of two worlds cannot be fused, and no input frame that both runs ran places one in the other "
+                    "(--poses auto runs of one input fuse when their frames overlap)")
 
 
 def test_fuse_refuses_runs_whose_clouds_are_in_different_worlds(stereo_sequence, tmp_path: Path) -> None:
@@ -177,12 +179,14 @@ def test_fuse_refuses_runs_whose_clouds_are_in_different_worlds(stereo_sequence,
                             f"000000000000...), and the world of {head} is {said_file}",
     }
     for inputs, message in refusals.items():
+        # two --poses auto runs of one input that share no frame (test_fuse_auto_runs: those that do fuse)
+        worlds = _NO_SHARED_FRAME if inputs == (auto_head, auto_tail) else _WORLDS
         result, _ = _run("fuse", *inputs, "-o", tmp_path / "x.ply", "--min-frames", 1, "-q")
-        assert _error_line(result) == f"Error: {message}; {_WORLDS}", inputs
+        assert _error_line(result) == f"Error: {message}; {worlds}", inputs
         # a file of a run is held to it as the run is, and named by it
         result, _ = _run("fuse", inputs[0], inputs[1] / "ply" / "000003.ply", "-o", tmp_path / "x.ply",
                          "--min-frames", 1, "-q")
-        assert _error_line(result) == f"Error: {message}; {_WORLDS}", inputs
+        assert _error_line(result) == f"Error: {message}; {worlds}", inputs
     assert not (tmp_path / "x.ply").exists()
     moved = tmp_path / "moved_poses.txt"
     shutil.copy(seq.poses_tum, moved)  # the same poses at another path: the same world

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import click
+import numpy as np
 
 from tcstereo_cli.cli.errors import handle_errors
 from tcstereo_cli.cli.options import (
@@ -24,7 +25,7 @@ from tcstereo_cli.cli.outputs import (
 )
 from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.disparity import file_kind
-from tcstereo_cli.run_folder import frame_stem, run_folder_of
+from tcstereo_cli.run_folder import POSE_FILES, frame_stem, run_folder_of
 from tcstereo_cli.run_report import (
     read_run_input_indices, read_run_left_inputs, read_run_settings, unfinished_run_note,
 )
@@ -35,10 +36,13 @@ if TYPE_CHECKING:
 
 
 class _Clouds(NamedTuple):
-    """The clouds to fuse, and the ``tcstereo run`` folders they belong to (each once)."""
+    """The clouds to fuse, the ``tcstereo run`` folders they belong to (each once), and the rigid
+    transforms ``[4, 4]`` that move the clouds of another world into the first run's (those of a
+    ``--poses auto`` run placed beside another: :func:`_placement`), by cloud."""
 
     files: list[Path]
     runs: list[Path]
+    moves: dict[Path, np.ndarray]
 
 
 def _refuse_camera_run(run_dir: Path, named: Path) -> None:
@@ -110,6 +114,11 @@ class _World(NamedTuple):
     key: tuple[Any, ...]
     said: str
 
+    @property
+    def auto(self) -> bool:
+        """Whether it is a ``--poses auto`` run's: the camera of its own first frame."""
+        return self.key[0] == "auto"
+
 
 def _world_of(run_dir: Path) -> _World:
     """The world of the clouds of the run at ``run_dir`` (its ``settings.poses``): with ``--poses
@@ -128,16 +137,86 @@ def _world_of(run_dir: Path) -> _World:
                   f"that of the pose file {poses.get('path')}" + (f" (sha256 {sha[:12]}...)" if sha else ""))
 
 
-def _refuse_another_world(run_dir: Path, first: Path) -> None:
-    """Raise an :class:`InputError` naming both runs when the clouds of the run at ``run_dir`` are
-    in another world than those of the run ``first`` (:func:`_world_of`): fused, the same surface
-    would lie in two places."""
+def _input_frames(run_dir: Path) -> list[int]:
+    """The left input frames of the frames of the run at ``run_dir`` (``settings.frames``), in order.
+
+    Raises:
+        InputError: a run record without them.
+    """
+    frames = (read_run_settings(run_dir) or {}).get("frames") or {}
+    try:
+        indices = range(int(frames["start"]), int(frames["end"]), int(frames["stride"]))
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{run_dir / 'run.json'}: unreadable run record") from None
+    left_of = read_run_input_indices(run_dir)
+    return [left_of.get(i, i) for i in indices]
+
+
+def _estimated_pose(run_dir: Path, frame: int) -> np.ndarray:
+    """``T_world_cam [4, 4]`` of input frame ``frame`` as the ``--poses auto`` run at ``run_dir``
+    estimated it: a row of its ``poses_tum.txt`` (one a frame of ``settings.frames``, in order, the
+    physical left camera's in the world its clouds are in).
+
+    Raises:
+        InputError: no such file (the run stopped before it wrote its poses), or one that does not
+            hold a pose for each of the run's frames.
+    """
+    from tcstereo_cli.io.poses import read_poses
+
+    path = run_dir / POSE_FILES[0]
+    frames = _input_frames(run_dir)
+    if not path.is_file():
+        raise InputError(f"{run_dir}: no {path.name}, the poses it estimated, which place its clouds beside another "
+                         "run's (a --poses auto run writes them when it finishes: the same command with --resume "
+                         "finishes it)")
+    poses = read_poses(path, "tum").T_world_cam
+    if len(poses) != len(frames):
+        raise InputError(f"{path}: {plural(len(poses), 'pose')} for the run's {plural(len(frames), 'frame')}: not "
+                         "the poses the run estimated")
+    return poses[frames.index(frame)]
+
+
+class _Placed(NamedTuple):
+    """How the clouds of a run come into the first run's world (:func:`_placement`)."""
+
+    move: np.ndarray  #: ``[4, 4]``: the rigid transform from the run's world into the first's
+    frame: int  #: the input frame whose estimated poses placed it
+    beside: Path  #: the run that estimated that frame's pose too
+
+
+def _placement(run_dir: Path, placed: dict[Path, tuple[Path, _Placed | None]]) -> _Placed | None:
+    """Where the clouds of the run at ``run_dir`` go among those of the runs ``placed`` (``{resolved:
+    (as named, how it was placed or None)}``, the first run first): None where its world is the first
+    run's (:func:`_world_of`), else how they are moved into it. So is a ``--poses auto`` run beside
+    another of one input, whose worlds are each its own first frame: both estimated the pose of an
+    input frame both ran (the first such, with the first of the placed runs that ran one), ``T_a`` and
+    ``T_b``, so ``T_a @ inv(T_b)`` moves its world into the other's.
+
+    Raises:
+        InputError: naming both runs, when its world is not the first's and no such frame places it:
+            fused, the same surface would lie in two places.
+    """
+    from tcstereo_cli.geometry.pose import invert_pose
+
+    first = next(iter(placed.values()))[0]
     world, first_world = _world_of(run_dir), _world_of(first)
     if world.key == first_world.key:
-        return
-    why = f"{world.said}, and the world of {first} is {first_world.said}"
+        return None
+    if world.auto and first_world.auto and world.key[1] == first_world.key[1]:  # one input, other first frames
+        own = set(_input_frames(run_dir))
+        for other, how in placed.values():
+            shared = sorted(own.intersection(_input_frames(other))) if _world_of(other).auto else []
+            if shared:
+                into = _estimated_pose(other, shared[0]) @ invert_pose(_estimated_pose(run_dir, shared[0]))
+                return _Placed(into if how is None else how.move @ into, shared[0], other)
+        raise InputError(f"{run_dir}: the world of its clouds is {world.said}, and the world of {first} is "
+                         f"{first_world.said}; clouds of two worlds cannot be fused, and no input frame that both "
+                         "runs ran places one in the other (--poses auto runs of one input fuse when their frames "
+                         "overlap)")
     if world.said == first_world.said:  # one input, one first frame, but its files changed between the runs
         why = f"{world.said}, as is that of {first}, but their inputs' files differ (settings.inputs fingerprint)"
+    else:
+        why = f"{world.said}, and the world of {first} is {first_world.said}"
     raise InputError(f"{run_dir}: the world of its clouds is {why}; clouds of two worlds cannot be fused (runs of "
                      "one pose file share its world; a --poses auto run's is its own first frame)")
 
@@ -182,40 +261,57 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
     * a cloud reached twice (the same file given twice, or a folder and a file in it; compared as
       files, so a link or a hard link is the file it names);
     * one input frame from two runs (:func:`_input_identity` and the frame's left input index:
-      runs of one input whose frames overlap, ``--start 0`` and ``--start 3``);
-    * runs whose clouds are in two worlds (:func:`_refuse_another_world`).
+      runs of one input whose frames overlap, ``--start 0`` and ``--start 3``), but for two
+      ``--poses auto`` runs, whose shared frames are what places one world in the other: the later
+      run's clouds of those are left out, with a warning;
+    * runs whose clouds are in two worlds (:func:`_placement`; a ``--poses auto`` run beside another
+      of one input is moved into its world, with a warning).
 
     Each of the first two would count as two clouds for ``--min-frames`` and weigh twice in the
     averages; the third would put one surface in two places."""
     files: list[Path] = []
     given_by: dict[tuple[int, int], tuple[int, Path]] = {}  # cloud identity -> (the input that named it first, as)
     frame_of: dict[tuple[str, int], tuple[Path, Path]] = {}  # (input, left input frame) -> (run, cloud)
-    runs: dict[Path, Path] = {}  # resolved -> as named
-    inputs_of: dict[Path, tuple[str, dict[int, int]]] = {}  # resolved run -> (its input, {frame: left input frame})
+    placed: dict[Path, tuple[Path, _Placed | None]] = {}  # resolved run -> (as named, how it was placed)
+    #: resolved run -> (its input, {frame: left input frame}, whether it estimated its poses)
+    inputs_of: dict[Path, tuple[str, dict[int, int], bool]] = {}
+    left_out: dict[Path, tuple[list[int], dict[Path, None]]] = {}  # run -> (its input frames left out, held by)
+    run_of: dict[Path, Path] = {}  # a cloud to fuse -> its run, for those of a run
 
     def check_run(run_dir: Path, named: Path) -> None:
-        if run_dir.resolve() not in runs:
+        if run_dir.resolve() not in placed:
             _refuse_camera_run(run_dir, named)
-            if runs:
-                _refuse_another_world(run_dir, next(iter(runs.values())))
-            runs[run_dir.resolve()] = run_dir
+            how = _placement(run_dir, placed) if placed else None
+            placed[run_dir.resolve()] = (run_dir, how)
+            if how is not None:
+                first = next(iter(placed.values()))[0]
+                warn(f"{run_dir}: its clouds, in the world of its own first frame (--poses auto), are moved into that "
+                     f"of {first} by the poses it and {how.beside} estimated for input frame {how.frame}")
             if (note := unfinished_run_note(run_dir, "the clouds of those are fused")) is not None:
                 warn(note)
 
-    def check_frame(run_dir: Path, frame: int, path: Path) -> None:
+    def check_frame(run_dir: Path, frame: int, path: Path) -> bool:
+        """Whether the cloud ``path`` of ``frame`` of the run is fused (not when an earlier --poses
+        auto run holds its input frame); raises for one input frame from two other runs."""
         if run_dir.resolve() not in inputs_of:  # read once a run: a long run's record is large
             inputs_of[run_dir.resolve()] = (_input_identity(read_run_settings(run_dir) or {}),
-                                            read_run_input_indices(run_dir))
-        identity, left_of = inputs_of[run_dir.resolve()]
+                                            read_run_input_indices(run_dir), _world_of(run_dir).auto)
+        identity, left_of, auto = inputs_of[run_dir.resolve()]
         left = left_of.get(frame, frame)
         key = (identity, left)
         if key in frame_of and frame_of[key][0].resolve() != run_dir.resolve():
             other, other_path = frame_of[key]
+            if auto and inputs_of[other.resolve()][2]:  # the frames that place the one in the other's world
+                frames, holders = left_out.setdefault(run_dir, ([], {}))
+                frames.append(left)
+                holders[other] = None
+                return False
             name = read_run_left_inputs(run_dir).get(frame)
             raise InputError(f"{path}: input frame {left}{f' ({name})' if name else ''} is in both {other} "
                              f"({other_path.name}) and {run_dir}; each input frame can be fused only once: leave "
                              "one run out, or fuse runs of other frames (--start, --end, --stride)")
         frame_of[key] = (run_dir, path)
+        return True
 
     for k, item in enumerate(inputs):
         found: dict[Path, tuple[Path, int | None] | None] = {}  # cloud -> (its run, frame) or None
@@ -252,10 +348,19 @@ def _cloud_files(inputs: tuple[Path, ...]) -> _Clouds:
             given_by[key] = (k, path)
             if of_run is not None:
                 check_run(of_run[0], path)
-                if of_run[1] is not None:
-                    check_frame(of_run[0], of_run[1], path)
-        files += found
-    return _Clouds(files, list(runs.values()))
+                if of_run[1] is not None and not check_frame(of_run[0], of_run[1], path):
+                    continue
+                run_of[path] = of_run[0]
+            files.append(path)
+    for run_dir, (frames, holders) in left_out.items():
+        n = len(frames)
+        said = (f"{inflect(n, 'input frame')} {', '.join(map(str, frames))}" if n <= 4
+                else f"{n} input frames from {min(frames)} to {max(frames)}")
+        warn(f"{run_dir}: its {inflect(n, 'cloud')} of {said} {inflect(n, 'is', 'are')} left out: "
+             f"{', '.join(map(str, holders))} {inflect(len(holders), 'holds', 'hold')} {inflect(n, 'it', 'them')} "
+             "too, and each input frame is fused once")
+    moves = {path: how.move for path, run_dir in run_of.items() if (how := placed[run_dir.resolve()][1]) is not None}
+    return _Clouds(files, [named for named, _ in placed.values()], moves)
 
 
 def _refuse_an_output_name(out_path: Path) -> None:
@@ -278,9 +383,11 @@ def _refuse_what_is_no_cloud(files: list[Path]) -> None:
         read_ply(path)
 
 
-def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, int]:
-    """``(the fusion of the clouds in files, how many points they hold)``, with a progress bar."""
+def _fuse(files: list[Path], moves: dict[Path, np.ndarray], voxel: float, quiet: bool) -> tuple[VoxelFusion, int]:
+    """``(the fusion of the clouds in files, how many points they hold)``, with a progress bar; the
+    clouds in ``moves`` moved by its rigid transform first (:attr:`_Clouds.moves`)."""
     from tcstereo_cli.cloud_fusion import VoxelFusion
+    from tcstereo_cli.geometry.pose import transform_points
     from tcstereo_cli.io.disparity import read_ply
 
     fusion = VoxelFusion(voxel)
@@ -288,6 +395,8 @@ def _fuse(files: list[Path], voxel: float, quiet: bool) -> tuple[VoxelFusion, in
     with progress_reporter(quiet) as progress:
         for k, path in enumerate(files, start=1):
             points, colors = read_ply(path)
+            if path in moves:
+                points = transform_points(moves[path], points)
             try:
                 fusion.add(points, colors)
             except ValueError as err:
@@ -362,7 +471,7 @@ def command(inputs: tuple[Path, ...], out_path: Path, voxel: float, min_frames: 
         _refuse_what_is_no_cloud(clouds.files)  # a file that is no cloud is what is wrong, not how many there are
         raise InputError(f"--min-frames {min_frames} but only {plural(len(clouds.files), 'point cloud')} given")
     check_writable(out_path)
-    fusion, n_in = _fuse(clouds.files, voxel, quiet)
+    fusion, n_in = _fuse(clouds.files, clouds.moves, voxel, quiet)
     _check_points_left(fusion, len(clouds.files))
     fused = fusion.result(min_frames)
     if len(fused.points) == 0:
