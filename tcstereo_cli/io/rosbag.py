@@ -24,7 +24,7 @@ import itertools
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -204,6 +204,77 @@ def _image_layout(msg: Any, where: str) -> tuple[str, int, int, int, int, int]:
     return enc, h, w, step, depth, channels
 
 
+#: what begins a PNG file, and the type and CRC of its last chunk (IEND): a PNG without them is cut short
+_PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
+#: the JPEG markers of a frame header (SOF0 to SOF15 but DHT, JPG and DAC), which holds the image's size
+_JPEG_FRAMES = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+class _Compressed(NamedTuple):
+    """What the header of a CompressedImage's data says without decoding them (:func:`_compressed_layout`)."""
+
+    kind: str  #: ``"PNG"`` or ``"JPEG"``
+    size_hw: tuple[int, int] | None  #: ``(H, W)`` from the PNG's IHDR or the JPEG's frame header; None: cut short
+    whole: bool  #: whether the data end where the image does (a PNG's IEND chunk, a JPEG's EOI after its scan)
+
+
+def _jpeg_layout(data: bytes) -> _Compressed:
+    """:class:`_Compressed` of a JPEG file's bytes: its segments walked to the frame header (the size)
+    and the first scan, after which only its end marker (EOI) holds ``FF D9`` (the scan's bytes stuff
+    every ``FF``)."""
+    size, at = None, 2
+    while at + 4 <= len(data) and data[at] == 0xFF:
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill bytes
+            at += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # markers without a length
+            at += 2
+            continue
+        length = int.from_bytes(data[at + 2: at + 4], "big")
+        if marker in _JPEG_FRAMES and at + 9 <= len(data):
+            size = (int.from_bytes(data[at + 5: at + 7], "big"), int.from_bytes(data[at + 7: at + 9], "big"))
+        if marker == 0xDA:  # the first scan: the image's end marker follows it
+            return _Compressed("JPEG", size, data.find(b"\xff\xd9", at + 2 + length) >= 0)
+        at += 2 + length
+    return _Compressed("JPEG", size, False)
+
+
+def _compressed_layout(data: bytes) -> _Compressed | None:
+    """What the header of a CompressedImage's ``data`` says (:class:`_Compressed`), for PNG and JPEG
+    (what image_transport's ``compressed`` writes, known by their signatures); None for data of
+    another kind (which only decoding them tells)."""
+    if data.startswith(_PNG_SIGNATURE):
+        size = (int.from_bytes(data[20:24], "big"), int.from_bytes(data[16:20], "big")) if len(data) >= 24 else None
+        return _Compressed("PNG", size, data.rfind(_PNG_END) > 8)
+    if data.startswith(b"\xff\xd8\xff"):
+        return _jpeg_layout(data)
+    return None
+
+
+def _check_compressed(msg: Any, where: str, i: int, first: _Compressed | None) -> None:
+    """Refuse message ``i`` of a topic of compressed images (named ``where``) that could not be decoded
+    or is not of the first message's size, as far as its data's header tells without decoding them
+    (:func:`_compressed_layout`): data that are none, data neither PNG nor JPEG where the first
+    message's are, an image cut short, another size than the first's. ``first``: the first message's
+    (decoded), None where its header does not tell all of that (neither PNG nor JPEG), whose later
+    messages decoding alone checks."""
+    data = np.asarray(msg.data, dtype=np.uint8).tobytes()
+    cannot = f"{where}: cannot decode the compressed image ({msg.format!r})"
+    if not data:
+        raise InputError(f"{cannot}: it holds no data")
+    if first is None:
+        return
+    found = _compressed_layout(data)
+    if found is None:
+        raise InputError(f"{cannot}: its data begin {data[:8].hex(' ')}, as neither a PNG nor a JPEG file does "
+                         f"(the first message's are {first.kind})")
+    if found.size_hw is None or not found.whole:
+        raise InputError(f"{cannot}: its {found.kind} data ({len(data)} bytes) end before the image does (cut short)")
+    if first.size_hw is not None:
+        _same_size(where, i, found.size_hw, first.size_hw)
+
+
 def _same_size(where: str, i: int, size_hw: tuple[int, int], first_hw: tuple[int, int]) -> None:
     """Refuse message ``i`` of a topic (named ``where``) whose image is not of the first's ``(H, W)``."""
     if size_hw != first_hw:
@@ -238,9 +309,11 @@ class BagTopicSource(FrameSource):
     """The frames of one image topic of a bag, in recorded order, read lazily.
 
     Opening reads the topic once (header stamps, the first image's size), every message
-    deserialised, and the fields of each raw ``Image`` checked (:func:`_image_layout`: the encoding
-    and size, which must be the first's), so that these faults are found before any frame is used
-    (a compressed image's size and data are known only when it is decoded, as its frame is read).
+    deserialised, the first decoded, and the fields of each raw ``Image`` checked (:func:`_image_layout`:
+    the encoding and size, which must be the first's), and of each ``CompressedImage`` what its data's
+    header tells without decoding them (:func:`_check_compressed`: data there, PNG or JPEG where the
+    first's are, not cut short, of the first's size), so that these faults are found before any frame
+    is used (what only decoding finds, such as damaged pixel data, is found as its frame is read).
     The messages' header stamps must increase. A topic whose stamps are all 0 (:attr:`unstamped`:
     its driver left them unset) is timed by the bag's record times, which must increase, with a
     warning; so is the other view of the pair (:func:`bag_view_sources`).
@@ -256,7 +329,8 @@ class BagTopicSource(FrameSource):
         InputError: a topic the bag does not hold (the message lists the image topics it does),
             a topic of another message type, no messages, stamps that do not increase, a message
             the bag cannot give or that does not deserialise (:func:`_reading`), an image encoding
-            not read, an image that does not fit its data or whose size is not the first's.
+            not read, an image that does not fit its data or whose size is not the first's, a
+            compressed image that cannot be decoded as far as its header tells (:func:`_check_compressed`).
     """
 
     def __init__(self, path: str | Path, topic: str) -> None:
@@ -273,6 +347,7 @@ class BagTopicSource(FrameSource):
                 raise InputError(f"{self.path}: topic {topic} holds {self.msgtype}, not images")
             stamps, recorded, first, probe = [], [], None, SampleRange()
             raw_images = not self.msgtype.endswith("CompressedImage")
+            first_compressed: _Compressed | None = None  # what the first compressed image's header said
             for i, t_ns, raw, msgtype in _topic_messages(reader, conns, self.name):
                 msg = _deserialize(reader, raw, msgtype, self.name(i))
                 stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
@@ -280,9 +355,14 @@ class BagTopicSource(FrameSource):
                 if first is None:
                     first = _decode(msg, self.msgtype, self.name(0), probe)
                     self._channels = _channels(msg, self.msgtype)
+                    if not raw_images:  # what the header of one that decodes says, where it tells it all
+                        found = _compressed_layout(np.asarray(msg.data, dtype=np.uint8).tobytes())
+                        first_compressed = found if found and found.size_hw and found.whole else None
                 elif raw_images:
                     _, h, w, *_ = _image_layout(msg, self.name(i))
                     _same_size(self.name(i), i, (h, w), first.shape[:2])
+                else:
+                    _check_compressed(msg, self.name(i), i, first_compressed)
         finally:
             reader.close()
         if first is None:
