@@ -1558,7 +1558,8 @@ def evaluate(
             by ``t`` or as TartanAir's (:func:`_flow_files`); a sibling ``flow_valid/`` folder of PNG masks
             is used when present (a note says when not). Where no pair could use it (frames not
             consecutive), ``inputs["flow"]`` is None and ``inputs["flow_unused"]`` says why.
-        pose_format: ``"tum"`` / ``"kitti"`` for ``poses`` and ``est_poses`` (``None``: detect).
+        pose_format: the format of ``poses`` and ``est_poses`` (one of :data:`~tcstereo_cli.io.poses.PoseFormat`;
+            ``None``: detect); not of a run's own ``poses_tum.txt``, taken when ``est_poses`` is not given.
         est_poses, ref_poses: trajectories to compare (ATE, RPE), given as ``poses``. With only
             ``ref_poses``, ``PRED/poses_tum.txt`` of a run folder is the estimate.
     Returns:
@@ -1764,7 +1765,8 @@ def evaluate(
         )
     result.summary = summary
     if est_poses is not None and ref_poses is not None:
-        result.trajectory, notes = _trajectory_section(est_poses, ref_poses, pose_format, run)
+        # the run's own poses_tum.txt is TUM, whatever format --poses is in
+        result.trajectory, notes = _trajectory_section(est_poses, ref_poses, None if run_poses else pose_format, run)
         result.notes += notes
     return result
 
