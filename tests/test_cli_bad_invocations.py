@@ -77,7 +77,7 @@ def test_run_bounds_block_size_where_opencv_s_costs_hold_it(tmp_path: Path, ster
     base = ["run", str(s.left), str(s.right), "--calib", str(s.calib), "--method", "sgbm", "--no-video", "-q"]
     for value, said in (("9461", "9461 is not in the range 1<=x<=17."), ("19", "19 is not in the range 1<=x<=17."),
                         ("255", "255 is not in the range 1<=x<=17."),
-                        ("4", "expected an odd number (the window is centred on a pixel), got 4")):
+                        ("4", "must be odd, 1 to 17 (OpenCV's 16-bit costs overflow above), got 4")):
         out = tmp_path / f"b{value}"
         res = _invoke(*base, "-o", str(out), "--block-size", value)
         assert res.exit_code == 2, (value, res.output)

@@ -293,7 +293,7 @@ def test_network_option_with_sgbm_is_refused(stereo_sequence, tmp_path):
 
 def test_sgbm_block_size_is_an_option_and_must_be_odd(stereo_sequence, tmp_path):
     _assert_one_line_error(_run(*_base(stereo_sequence, tmp_path / "a", "--block-size", "4")),  # a value: exit 2
-                           "Invalid value for '--block-size': expected an odd number", "got 4", code=2)
+                           "Invalid value for '--block-size': must be odd, 1 to 17", "got 4", code=2)
     assert not (tmp_path / "a").exists()
     result = _run(*_base(stereo_sequence, tmp_path / "b", "--block-size", "7", "--no-video"))
     assert result.exit_code == 0, result.output

@@ -30,7 +30,7 @@ from tcstereo_cli.cli.options import (
 )
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS
 from tcstereo_cli.io.frames import BIT_DEPTHS, STEREO_LAYOUTS
-from tcstereo_cli.methods.sgbm import MAX_BLOCK_SIZE
+from tcstereo_cli.methods.sgbm import MAX_BLOCK_SIZE, check_block_size
 from tcstereo_cli.wording import plural
 from tcstereo_cli.viz import COLORMAPS, format_range
 
@@ -65,15 +65,22 @@ def _parse_ply_step(ctx: click.Context, param: click.Parameter, value: str) -> i
 
 
 def _check_block_size(ctx: click.Context, param: click.Parameter, value: int | None) -> int | None:
-    """``--block-size``: odd (its range, 1 to :data:`MAX_BLOCK_SIZE`, is the option's type)."""
-    if value is not None and value % 2 == 0:
-        raise click.BadParameter(f"expected an odd number (the window is centred on a pixel), got {value}")
+    """``--block-size``: checked as the method checks it (:func:`~tcstereo_cli.methods.sgbm.check_block_size`;
+    its range, 1 to :data:`MAX_BLOCK_SIZE`, is the option's type too, for --help)."""
+    if value is None:
+        return None
+    from tcstereo_cli.errors import InputError
+
+    try:
+        check_block_size(value, "--block-size")
+    except InputError as err:
+        raise click.BadParameter(str(err).removeprefix("--block-size ")) from None
     return value
 
 
 def _check_net_scale(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
-    """``--net-scale``: ``auto`` or a factor above 0, checked as the method checks it (passed on as
-    given, as before)."""
+    """``--net-scale``: ``auto`` or a factor above 0, checked as the method checks it, and passed on as
+    given."""
     if value is None:
         return None
     from tcstereo_cli.errors import InputError
