@@ -1,5 +1,5 @@
 """read_poses reads TUM and KITTI files all at once: the same poses, bit for bit, and the same
-errors as reading them line by line (poses._read_lines, the code every line went through before)."""
+errors as reading them line by line (poses._read_lines, the line-by-line reader)."""
 
 from __future__ import annotations
 

@@ -46,13 +46,13 @@ from tcstereo_cli.io.atomic import atomic_files, atomic_write
 from tcstereo_cli.io.text_number import DECIMAL, text_number
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "frames_without_pose", "ned_to_camera_pose",
-           "read_poses", "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti", "write_pose_files",
-           "write_tum"]
+__all__ = ["POSE_FORMATS", "ClockRates", "Trajectory", "clock_rates", "detect_pose_format", "frames_without_pose",
+           "ned_to_camera_pose", "read_poses", "read_tartanair_poses", "select_poses", "time_tolerance", "write_kitti",
+           "write_pose_files", "write_tum"]
 
+#: a pose file format's name, as ``--pose-format`` and ``read_poses(fmt=...)`` take it: the names of
+#: :data:`_FORMATS`, spelt out for type checkers (tests/test_pose_formats_table.py checks they agree)
 PoseFormat = Literal["tum", "kitti", "euroc", "tartanair"]
-_COUNTS: dict[str, int] = {"tum": 8, "kitti": 12, "tartanair": 7}
-_NAMES: dict[str, str] = {"tum": "TUM", "kitti": "KITTI", "tartanair": "TartanAir"}
 #: the names of TartanAir's pose files: a file of 7 numbers a line is read as TartanAir's when named so
 _TARTANAIR_FILES = ("pose_left.txt", "pose_right.txt")
 #: camera axes in NED body axes: camera x = body y (right), y = body z (down), z = body x (forward)
@@ -69,6 +69,48 @@ _MATRIX_TOL = 1e-3
 #: and the compat vector's outputs change by 0.07 px if they are made orthonormal); one farther
 #: off (4 decimals: some 1e-5 to 1e-4) is replaced by the nearest rotation
 _ORTHONORMAL_TOL = 1e-5
+
+
+@dataclass(frozen=True)
+class _FileFormat:
+    """One pose file format: what tells it and how its lines are read (:data:`_FORMATS`).
+
+    Attributes:
+        name: its :data:`PoseFormat` name.
+        title: its name in messages (``"TUM"``).
+        numbers: the numbers on each line, which tell the format (:func:`_count_format`); None for
+            EuRoC, whose comma-separated lines hold more columns than are read (:func:`_read_euroc`).
+        named: the names a file needs for its ``numbers`` a line to tell this format, or None for
+            any name (TartanAir's: 7 numbers is also a TUM line without its time).
+        suffix: the file name suffix that tells the format, or None.
+        timed: whether each line starts with its pose's time (TUM: seconds; EuRoC: integer
+            nanoseconds), by which poses can be matched to frames; else line ``k`` is frame ``k``'s.
+        at_once: whether :func:`read_poses` parses all its lines at once (:func:`_read_at_once`).
+    """
+
+    name: PoseFormat
+    title: str
+    numbers: int | None
+    timed: bool
+    named: tuple[str, ...] | None = None
+    suffix: str | None = None
+    at_once: bool = False
+
+
+#: every pose file format, by name; messages list them in this order
+_FORMATS: dict[str, _FileFormat] = {f.name: f for f in (
+    _FileFormat("tum", "TUM", numbers=8, timed=True, at_once=True),
+    _FileFormat("kitti", "KITTI", numbers=12, timed=False, at_once=True),
+    _FileFormat("euroc", "EuRoC", numbers=None, timed=True, suffix=".csv"),
+    _FileFormat("tartanair", "TartanAir", numbers=7, timed=False, named=_TARTANAIR_FILES),
+)}
+#: the names of the pose file formats (``--pose-format``'s choices)
+POSE_FORMATS: tuple[PoseFormat, ...] = tuple(f.name for f in _FORMATS.values())
+
+
+def _listed(words: Sequence[str]) -> str:
+    """``words`` as a message lists them: ``"a"``, ``"a or b"``, ``"a, b or c"``."""
+    return " or ".join(filter(None, (", ".join(words[:-1]), words[-1])))
 
 
 def _check_rigid(T: np.ndarray, where: str) -> None:
@@ -114,7 +156,7 @@ class Trajectory:
 
     Attributes:
         T_world_cam: ``[N, 4, 4]`` float64 camera-to-world poses.
-        timestamps: ``[N]`` float64 seconds, or ``None`` (KITTI files have none).
+        timestamps: ``[N]`` float64 seconds, or ``None`` (KITTI and TartanAir files have none).
     Raises:
         ValueError: arrays of the wrong shape.
         InputError: a pose that is not a rigid motion (``"Trajectory: T_world_cam[3]: rotation is not
@@ -168,17 +210,18 @@ def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
 
 
 def _suffix_format(path: Path) -> PoseFormat | None:
-    """The format a file's name says: ``"euroc"`` for a ``.csv``, else None (told by its lines)."""
-    return "euroc" if path.suffix.lower() == ".csv" else None
+    """The format a file's name says (:attr:`_FileFormat.suffix`: ``"euroc"`` for a ``.csv``), else
+    None (told by its lines)."""
+    return next((f.name for f in _FORMATS.values() if f.suffix == path.suffix.lower()), None)
 
 
 def _count_format(count: int, path: Path) -> PoseFormat | None:
-    """The format whose lines hold ``count`` numbers (``"tum"``: 8, ``"kitti"``: 12, ``"tartanair"``:
-    7 in a file named as TartanAir's, :data:`_TARTANAIR_FILES`), or None."""
-    fmt = next((f for f, n in _COUNTS.items() if n == count), None)
-    if fmt == "tartanair" and path.name not in _TARTANAIR_FILES:
+    """The format whose lines hold ``count`` numbers (:attr:`_FileFormat.numbers`: TUM 8, KITTI 12,
+    TartanAir 7 in a file named as TartanAir's, :data:`_TARTANAIR_FILES`), or None."""
+    spec = next((f for f in _FORMATS.values() if f.numbers == count), None)
+    if spec is None or (spec.named is not None and path.name not in spec.named):
         return None  # 7 numbers is also a TUM line without its time: not NED poses by count alone
-    return fmt  # type: ignore[return-value]
+    return spec.name
 
 
 def _maybe_tartanair(path: Path) -> bool:
@@ -197,7 +240,7 @@ def _count_hint(count: int, path: Path, first: bool = True) -> str:
     if count == _EUROC_COLUMNS:
         return (f"; {count} numbers is EuRoC ground truth's layout (timestamp, p xyz, q wxyz, velocities, biases): "
                 "--pose-format euroc reads it")
-    if count == _COUNTS["tartanair"] and first:
+    if count == _FORMATS["tartanair"].numbers and first:
         if _maybe_tartanair(path):
             return (f"; {count} numbers is TartanAir's layout (tx ty tz qx qy qz qw, the body's pose in NED, one per "
                     "frame): --pose-format tartanair reads it")
@@ -220,20 +263,21 @@ def detect_pose_format(path: str | Path) -> PoseFormat:
     lineno, tokens = _data_lines(p)[0]
     fmt = _suffix_format(p) or _count_format(len(tokens), p)
     if fmt is None:
-        raise InputError(f"{p} line {lineno}: expected 8 numbers (TUM) or 12 (KITTI), got {len(tokens)}"
-                         f"{_count_hint(len(tokens), p)}")
+        first, *rest = (f for f in _FORMATS.values() if f.numbers is not None and f.named is None)
+        expected = _listed([f"{first.numbers} numbers ({first.title})", *(f"{f.numbers} ({f.title})" for f in rest)])
+        raise InputError(f"{p} line {lineno}: expected {expected}, got {len(tokens)}{_count_hint(len(tokens), p)}")
     return fmt
 
 
-def _guessed_euroc_hint(path: Path) -> str:
-    """What to say when a file taken for EuRoC by its name (``.csv``) cannot be read as EuRoC:
-    that the format was guessed, and the option for what its first pose line looks like."""
+def _guessed_format_hint(path: Path, guessed: PoseFormat) -> str:
+    """What to say when a file taken for the ``guessed`` format by its name (EuRoC's ``.csv``) cannot
+    be read so: that the format was guessed, and the option for what its first pose line looks like."""
     looks = _count_format(len(_data_lines(path)[0][1]), path)
     if looks is not None:
-        return (f"the format was guessed from the name {path.suffix}; its lines hold {_COUNTS[looks]} numbers, "
-                f"as {_NAMES[looks]}'s: --pose-format {looks} reads it so")
-    return (f"the format was guessed from the name {path.suffix}; --pose-format tum, kitti or tartanair reads "
-            "another format")
+        return (f"the format was guessed from the name {path.suffix}; its lines hold {_FORMATS[looks].numbers} "
+                f"numbers, as {_FORMATS[looks].title}'s: --pose-format {looks} reads it so")
+    others = _listed([name for name in _FORMATS if name != guessed])
+    return f"the format was guessed from the name {path.suffix}; --pose-format {others} reads another format"
 
 
 def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
@@ -254,17 +298,17 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
     guessed = fmt is None and _suffix_format(p) is not None
     if fmt is None:
         fmt = detect_pose_format(p)
+    if fmt not in _FORMATS:
+        raise ValueError(f"read_poses: fmt must be {_listed([*map(repr, _FORMATS), 'None'])}, got {fmt!r}")
     if fmt == "euroc":
         try:
             return _read_euroc(p)
         except InputError as err:
             if not guessed or "--pose-format" in str(err):  # given so, or already saying what to pass
                 raise
-            raise InputError(f"{err} ({_guessed_euroc_hint(p)})") from None
-    if fmt not in _COUNTS:
-        raise ValueError(f"read_poses: fmt must be 'tum', 'kitti', 'euroc', 'tartanair' or None, got {fmt!r}")
+            raise InputError(f"{err} ({_guessed_format_hint(p, fmt)})") from None
     lines = _data_lines(p)
-    if fmt in ("tum", "kitti"):
+    if _FORMATS[fmt].at_once:
         fast = _read_at_once(p, lines, fmt)
         if fast is not None:
             return fast
@@ -272,11 +316,17 @@ def read_poses(path: str | Path, fmt: PoseFormat | None = None) -> Trajectory:
 
 
 def _read_at_once(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) -> Trajectory | None:
-    """:func:`_read_lines` for TUM and KITTI, all lines at once: the numbers parsed together, the
-    quaternions converted together and the poses screened together; a pose the screen does not
-    pass goes through the line-by-line code, which decides (and names its line). None when a line
-    does not hold ``count`` numbers, all finite: :func:`_read_lines` then says which, as before."""
-    count = _COUNTS[fmt]
+    """:func:`_read_lines` for TUM and KITTI (:attr:`_FileFormat.at_once`), all lines at once: the
+    numbers parsed together, the quaternions converted together and the poses screened together; a
+    pose the screen does not pass goes through :func:`_line_pose`, which decides (and names its
+    line). None when a line does not hold the format's count of numbers, all finite:
+    :func:`_read_lines` then reads the file and names the line.
+
+    Raises:
+        ValueError: ``fmt`` has no code here.
+    """
+    spec = _FORMATS[fmt]
+    count = spec.numbers
     if any(len(tokens) != count for _, tokens in lines):
         return None
     flat = [tok for _, tokens in lines for tok in tokens]
@@ -298,48 +348,59 @@ def _read_at_once(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) 
         T[:, :3, :3] = Rotation.from_quat(np.where(doubtful[:, None], [0.0, 0.0, 0.0, 1.0], q)).as_matrix()
         T[:, :3, 3] = v[:, 1:4]
         tol_screen = POSE_TOL / 2
-    else:
+    elif fmt == "kitti":
         T[:, :3] = v.reshape(n, 3, 4)
         doubtful = np.zeros(n, dtype=bool)
         tol_screen = _ORTHONORMAL_TOL / 2  # taken as written: nearer than this, no check_pose can refuse it
+    else:
+        raise ValueError(f"_read_at_once: no code to read {spec.title} poses at once")
     doubtful |= ~_rotations_pass(T[:, :3, :3], tol_screen)
-    for k in np.flatnonzero(doubtful):  # in line order: the first that fails is the old first error
+    for k in np.flatnonzero(doubtful):  # in line order, so the error is that of the first line that fails
         lineno = lines[k][0]
         T[k] = _line_pose(v[k], f"{p} line {lineno}", fmt)
     linenos = [lineno for lineno, _ in lines]
-    return Trajectory(T, _in_time_order(list(v[:, 0]), linenos, p) if fmt == "tum" else None)
+    return Trajectory(T, _in_time_order(list(v[:, 0]), linenos, p) if spec.timed else None)
 
 
 def _line_pose(v: np.ndarray, where: str, fmt: PoseFormat) -> np.ndarray:
-    """The ``[4, 4]`` pose of one line's numbers ``v`` (checked; errors name ``where``)."""
+    """The ``[4, 4]`` pose of one line's numbers ``v`` of a ``fmt`` file (checked; errors name ``where``).
+
+    Raises:
+        InputError: the numbers are no pose (a quaternion far from unit length, a matrix far from a
+            rotation), naming ``where``.
+        ValueError: ``fmt`` has no lines of numbers read here (EuRoC's are read by :func:`_read_euroc`).
+    """
     if fmt == "tum":
         T = make_pose(_rotation(v[4:8], where, "qx qy qz qw"), v[1:4])
     elif fmt == "tartanair":
         T = ned_to_camera_pose(v[:3], v[3:7], where)
-    else:
+    elif fmt == "kitti":
         T = np.vstack([v.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
         check_pose(T, where, tol=_MATRIX_TOL)
         if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > _ORTHONORMAL_TOL:  # printed with few decimals
             T[:3, :3] = nearest_rotation(T[:3, :3])
+    else:
+        raise ValueError(f"_line_pose: no code to read a pose from a line of a {fmt!r} file")
     check_pose(T, where)
     return T
 
 
 def _read_lines(p: Path, lines: list[tuple[int, list[str]]], fmt: PoseFormat) -> Trajectory:
-    """The poses of a TUM, KITTI or TartanAir file's ``lines``, one line at a time."""
-    count = _COUNTS[fmt]
+    """The poses of a TUM, KITTI or TartanAir file's ``lines``, one line at a time; with the times
+    of a format whose lines start with one (:attr:`_FileFormat.timed`)."""
+    spec = _FORMATS[fmt]
     poses, stamps, linenos = [], [], []
     for lineno, tokens in lines:
         where = f"{p} line {lineno}"
         linenos.append(lineno)
-        if len(tokens) != count:
+        if len(tokens) != spec.numbers:
             hint = _count_hint(len(tokens), p, first=len(linenos) == 1)
-            raise InputError(f"{where}: expected {count} numbers ({_NAMES[fmt]}), got {len(tokens)}{hint}")
+            raise InputError(f"{where}: expected {spec.numbers} numbers ({spec.title}), got {len(tokens)}{hint}")
         v = _numbers(tokens, where)
-        if fmt == "tum":
+        if spec.timed:
             stamps.append(v[0])
         poses.append(_line_pose(v, where, fmt))
-    return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p) if fmt == "tum" else None)
+    return Trajectory(np.stack(poses), _in_time_order(stamps, linenos, p) if spec.timed else None)
 
 
 def ned_to_camera_pose(t_xyz: np.ndarray, q_xyzw: np.ndarray, where: str = "TartanAir pose") -> np.ndarray:
@@ -636,8 +697,9 @@ def select_poses(
     Returns:
         :class:`Trajectory` of length ``n_frames`` (timestamps: those of the chosen poses).
     Raises:
-        InputError: fewer poses than frames; timestamps needed but absent;
-            a frame farther than ``max_dt`` from every pose.
+        InputError: fewer poses than frames; timestamps needed but absent (a TUM or EuRoC file's
+            poses carry them, a KITTI or TartanAir file's do not); a frame farther than ``max_dt``
+            from every pose.
     """
     if frame_timestamps is None:
         if len(traj) < n_frames:
@@ -648,7 +710,8 @@ def select_poses(
     if ft.shape != (n_frames,):
         raise ValueError(f"select_poses: frame_timestamps must be [{n_frames}], got {list(ft.shape)}")
     if traj.timestamps is None:
-        raise InputError(f"{where}: matching poses to frames by time needs timestamps (TUM poses); these have none")
+        timed = _listed([f.title for f in _FORMATS.values() if f.timed])
+        raise InputError(f"{where}: matching poses to frames by time needs timestamps ({timed} poses); these have none")
     order = np.argsort(traj.timestamps, kind="stable")
     sorted_ts = traj.timestamps[order]
     # the nearest pose is one of the two sorted neighbours of each frame time
