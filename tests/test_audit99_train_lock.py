@@ -31,8 +31,8 @@ def seq_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_train_into_a_folder_in_use_is_refused_and_runs_once_it_is_free(tmp_path: Path, seq_dir: Path) -> None:
     out = tmp_path / "run"
     out.mkdir()
-    with FolderLock(out):  # as another tcstereo train (or run) writing it holds it
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train or run; wait for it to finish, or choose another --out$"):
+    with FolderLock(out, command="tcstereo train"):  # as another tcstereo train writing it holds it
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train; wait for it to finish, or choose another --out$"):
             train(_config(seq_dir, steps=2), out, quiet=True)
         assert _snapshot(out) == {}
     done = train(_config(seq_dir, steps=2), out, quiet=True)
@@ -44,8 +44,8 @@ def test_resume_of_a_run_in_use_is_refused_and_nothing_changes(tmp_path: Path, s
     first = train(_config(seq_dir, steps=2, ckpt_every=1), out, quiet=True)
     assert first.step == 2
     before = _snapshot(out)
-    with FolderLock(out):
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train or run; wait"):
+    with FolderLock(out, command="tcstereo train"):
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train; wait"):
             train(_config(seq_dir, steps=4, ckpt_every=1), out, resume=True, quiet=True)
         assert _snapshot(out) == before
     resumed = train(_config(seq_dir, steps=4, ckpt_every=1), out, resume=True, quiet=True)

@@ -93,7 +93,8 @@ def test_resuming_a_run_saved_with_one_frame_clips_is_one_line(tmp_path: Path) -
 def test_a_validation_figure_that_is_no_number_is_printed_as_a_dash(tmp_path: Path, monkeypatch) -> None:
     """A figure that is no number (a validation with no pixel scored) printed ``nan``."""
     result = TrainResult(step=1, interrupted=False, steps_per_s=1.0, last_train={"loss": 0.5},
-                         last_val={"easy/epe": 6.4741, "easy/abs_dd": float("nan")}, weights={}, model=None)
+                         last_val={"easy/epe": 6.4741, "easy/abs_dd": float("nan")}, weights={}, model=None,
+                         config=loop.TrainConfig(steps=1))
     monkeypatch.setattr(loop, "train", lambda *a, **kw: result)
     res = _cli("train", *SMALL, "--steps", "1", "--out", str(tmp_path / "o"))
     assert res.exit_code == 0, res.output

@@ -226,9 +226,9 @@ def test_a_training_state_given_as_weights_is_refused_in_one_line(tmp_path: Path
 # ----------------------------------------------------------------------------- 7. rank 0 output, SIGTERM
 
 
-def _fake_result(interrupted: bool) -> TrainResult:
+def _fake_result(interrupted: bool, config: loop.TrainConfig) -> TrainResult:
     return TrainResult(step=1, interrupted=interrupted, steps_per_s=1.0, last_train={"loss": 0.5},
-                       last_val=None, weights={}, model=None)
+                       last_val=None, weights={}, model=None, config=config)
 
 
 def _cli_args(tmp_path: Path) -> list[str]:
@@ -238,7 +238,7 @@ def _cli_args(tmp_path: Path) -> list[str]:
 def test_under_torchrun_only_rank_0_prints_the_summary(tmp_path: Path, monkeypatch) -> None:
     from tcstereo_cli.cli.main import cli
 
-    monkeypatch.setattr(loop, "train", lambda *a, **kw: _fake_result(False))
+    monkeypatch.setattr(loop, "train", lambda config, *a, **kw: _fake_result(False, config))
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("RANK", "1")
     res = CliRunner().invoke(cli, _cli_args(tmp_path))
@@ -274,11 +274,11 @@ def test_under_torchrun_only_rank_0_prints_an_error_every_rank_stops_with(tmp_pa
 def test_a_stopped_train_exits_like_the_rest_of_the_cli(tmp_path: Path, monkeypatch, signum, code) -> None:
     from tcstereo_cli.cli.main import cli
 
-    def fake_train(*a, stop: StopFlag, **kw) -> TrainResult:
+    def fake_train(config: loop.TrainConfig, *a, stop: StopFlag, **kw) -> TrainResult:
         with loop._stop_on_signals(stop):
             os.kill(os.getpid(), signum)
         assert stop.requested
-        return _fake_result(True)
+        return _fake_result(True, config)
 
     monkeypatch.setattr(loop, "train", fake_train)
     res = CliRunner().invoke(cli, _cli_args(tmp_path))

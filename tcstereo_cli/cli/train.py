@@ -2,9 +2,9 @@
 
 Parses options into a :class:`tcstereo_cli.train.loop.TrainConfig`, calls
 :func:`tcstereo_cli.train.loop.train` and prints a summary. With ``--resume`` the run's
-saved settings are used; only ``--steps``, ``--val-every``, ``--ckpt-every``,
-``--device`` and ``--quiet`` may be given anew; a finished run resumed at its own
-``--steps`` writes nothing and exits 0, saying so in one line.
+saved settings are used (read by ``train`` once it holds the folder's lock); only ``--steps``,
+``--val-every``, ``--ckpt-every``, ``--device`` and ``--quiet`` may be given anew; a finished
+run resumed at its own ``--steps`` writes nothing and exits 0, saying so in one line.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import os
 import shlex
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -162,30 +163,41 @@ def command(ctx: click.Context, out_dir: Path, resume: bool, device: str | None,
     from dataclasses import replace
 
     from tcstereo_cli.train.distributed import ReportedByRankZero, shutdown_distributed
-    from tcstereo_cli.train.loop import StopFlag, TrainConfig, load_run_config, train
+    from tcstereo_cli.train.loop import StopFlag, TrainConfig, train
 
     values = {_FIELDS[k]: v for k, v in options.items()}
     if values["init_weights"] is not None:
         values["init_weights"] = str(Path(values["init_weights"]).resolve())
+    wanted: TrainConfig | Callable[[TrainConfig], TrainConfig]
     if resume:
-        saved = load_run_config(out_dir)
         given = {_FIELDS[k]: values[_FIELDS[k]] for k in options
                  if ctx.get_parameter_source(k) == click.core.ParameterSource.COMMANDLINE}
+
+        def resumed(saved: TrainConfig) -> TrainConfig:
+            """The saved run's settings with the options given anew: train reads them once it holds
+            --out's lock, so that a run still writing the folder is refused before its state is read."""
+            try:
+                return replace(saved, **given)
+            except ValueError as err:
+                raise _usage_error(err) from None
+        wanted = resumed
     elif values["steps"] is None:
         raise click.UsageError("--steps is required for a new run")
-    try:
-        config = replace(saved, **given) if resume else TrainConfig(**values)
-    except ValueError as err:
-        raise _usage_error(err) from None
+    else:
+        try:
+            wanted = TrainConfig(**values)
+        except ValueError as err:
+            raise _usage_error(err) from None
     command_line = "tcstereo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     stop = StopFlag()
     try:
-        result = train(config, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
+        result = train(wanted, out_dir, resume=resume, device=device or "auto", quiet=quiet, command=command_line,
                        stop=stop, warn=warn)
     except ReportedByRankZero:
         raise click.exceptions.Exit(1) from None  # under torchrun rank 0 prints the line for every rank
     finally:
         shutdown_distributed()  # under torchrun: leave the process group, however training ended
+    config = result.config
     # exit as the rest of the CLI does: 143 (128 + SIGTERM) for kill / timeout, 130 for Ctrl-C
     stopped_code = EXIT_TERMINATED if stop.signum == signal.SIGTERM else EXIT_INTERRUPTED
     if int(os.environ.get("WORLD_SIZE", "1")) > 1 and int(os.environ.get("RANK", "0")) != 0:

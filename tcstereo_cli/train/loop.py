@@ -63,7 +63,7 @@ from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, is_temporary, make_output_folder
-from tcstereo_cli.run_folder import FolderLock
+from tcstereo_cli.run_folder import FolderLock, temporaries
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -305,19 +305,41 @@ class StopFlag:
 
 @contextlib.contextmanager
 def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
-    """First SIGINT / SIGTERM sets ``flag``; a second SIGINT raises ``KeyboardInterrupt``."""
+    """First SIGINT / SIGTERM sets ``flag``; a second SIGINT raises ``KeyboardInterrupt``; later ones
+    are ignored."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
+    aborted = False
+
     def handler(signum: int, frame: Any) -> None:
+        nonlocal aborted
+        if aborted:  # the abort is under way: one more Ctrl-C does not cut its clean-up short
+            return
         if flag.requested and signum == signal.SIGINT:
+            aborted = True
             raise KeyboardInterrupt
         if flag.signum is None:
             flag.signum = signum
         flag.request()
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def _ignoring_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM ignored in the block (a stopped run writing its last small files), the
+    handlers put back after it; off the main thread, where Python sets none, signals are left alone."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
@@ -395,12 +417,47 @@ def _read_state(out_dir: Path) -> dict[str, Any]:
 
 
 def load_run_config(out_dir: str | Path) -> TrainConfig:
-    """The :class:`TrainConfig` saved in a run folder's training state (for ``--resume``)."""
-    obj = _read_state(Path(out_dir))
+    """The :class:`TrainConfig` saved in a run folder's training state (for ``--resume``). It reads
+    the folder without its lock: :func:`train` given a function of the saved settings reads them
+    itself, once it holds the folder (as ``tcstereo train --resume`` does)."""
+    return _saved_config(_read_state(Path(out_dir)), Path(out_dir))
+
+
+def _saved_config(state: dict[str, Any], out_dir: Path) -> TrainConfig:
+    """The :class:`TrainConfig` of the training ``state`` read from ``out_dir`` (:func:`_read_state`).
+
+    Raises:
+        InputError: ``OUT/checkpoints/last.pt: bad saved config (...)``.
+    """
     try:
-        return TrainConfig.from_dict(obj["config"])
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{_state_path(Path(out_dir))}: bad saved config ({err})") from None
+        return TrainConfig.from_dict(state["config"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f"{_state_path(out_dir)}: bad saved config ({err})") from None
+
+
+def _train_folders(out_dir: Path) -> tuple[Path, ...]:
+    """The folders a training run writes into: ``out_dir``, its ``checkpoints/`` and ``ema/``."""
+    return out_dir, _state_path(out_dir).parent, out_dir / "ema"
+
+
+def _remove_temporaries(out_dir: Path, lock: FolderLock, warn: Callable[[str], None] | None) -> None:
+    """Remove the hidden temporaries (:func:`~tcstereo_cli.io.atomic.is_temporary`) that a run killed
+    mid-write (SIGKILL, the OOM killer, a power cut) left in the run folder ``out_dir``
+    (:func:`_train_folders`), whose ``lock`` this process holds: no other run writes there, so they
+    are certainly stale. Where the file system took no lock (``lock.fd`` None), another run may be
+    writing them: they stay, and ``warn`` says so in one line."""
+    found = [p for folder in _train_folders(out_dir) for p in temporaries(folder)]  # (and in disp/... of each: none)
+    if not found:
+        return
+    if lock.fd is None:
+        if warn is not None:
+            shown = ", ".join(str(p.relative_to(out_dir)) for p in found[:3]) + (", ..." if len(found) > 3 else "")
+            warn(f"{out_dir} holds hidden temporaries that a killed run may have left ({shown}); this file system "
+                 "takes no locks, so whether another run still writes them cannot be told: they are left as they "
+                 "are (delete them once no tcstereo train writes there)")
+        return
+    for path in found:
+        path.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------- logs
@@ -723,6 +780,8 @@ class TrainResult:
         weights: paths of the exported weights (``model.pt``, ``model_fp16.pt``, and with
             ``ema`` the same under ``ema_`` keys), empty when interrupted or not rank 0.
         model: the trained network (unwrapped).
+        config: the run's settings: on resume, the saved ones with the :data:`RESUMABLE_OVERRIDES`
+            given anew.
         unchanged: a resume of a finished run at its own ``steps``: nothing was done and no
             file was written; ``weights``, ``last_train`` and ``last_val`` are those the run
             finished with (its ``summary.json``), ``model`` holds its trained weights.
@@ -735,6 +794,7 @@ class TrainResult:
     last_val: dict[str, float] | None
     weights: dict[str, Path]
     model: nn.Module
+    config: TrainConfig
     unchanged: bool = False
 
 
@@ -783,16 +843,16 @@ def _earlier_figures(out: Path, step: int, rows: list[dict[str, Any]]) -> dict[s
     return {"steps_per_s": len(rows) / seconds if seconds else 0.0, "session_train_s": seconds}
 
 
-def _unchanged_result(summary: dict[str, Any], model: nn.Module) -> TrainResult:
-    """What :func:`train` returns for a finished run resumed at its own ``steps``: what it
-    finished with, nothing done."""
+def _unchanged_result(summary: dict[str, Any], model: nn.Module, config: TrainConfig) -> TrainResult:
+    """What :func:`train` returns for a finished run resumed at its own ``steps`` (its settings
+    ``config``): what it finished with, nothing done."""
     last_val = summary.get("last_val")
     return TrainResult(
         step=summary["step"], interrupted=False, steps_per_s=0.0,
         last_train=dict(summary.get("last_train") or {}),
         last_val=dict(last_val) if isinstance(last_val, dict) else None,
         weights={k: Path(v) for k, v in (summary.get("weights") or {}).items()},
-        model=model, unchanged=True,
+        model=model, config=config, unchanged=True,
     )
 
 
@@ -894,7 +954,7 @@ def _export_weights(model: nn.Module, config: TrainConfig, out_dir: Path, step: 
 
 
 def train(
-    config: TrainConfig,
+    config: TrainConfig | Callable[[TrainConfig], TrainConfig],
     out_dir: str | Path,
     resume: bool = False,
     device: str | torch.device = "auto",
@@ -908,8 +968,15 @@ def train(
 
     Args:
         config: the run's settings. On resume they must equal the saved ones except
-            :data:`RESUMABLE_OVERRIDES`.
-        out_dir: run folder (created). A folder holding a run needs ``resume=True``.
+            :data:`RESUMABLE_OVERRIDES`; or, on resume only, a function that makes them from the
+            saved ones, called once the run folder is locked, before anything else is read there
+            (``tcstereo train --resume`` applies the options given anew: reading the saved
+            settings first, with :func:`load_run_config`, would read a state that another run
+            still writing the folder may replace).
+        out_dir: run folder (created). A folder holding a run needs ``resume=True``. While it
+            runs, rank 0 holds the folder's :class:`~tcstereo_cli.run_folder.FolderLock` (taken
+            before any rank reads the folder); once the run's checks pass, it removes the hidden
+            temporaries a run killed mid-write left there.
         resume: continue from ``OUT/checkpoints/last.pt``. A finished run resumed at its own
             ``steps`` writes nothing and returns at once (``TrainResult.unchanged``).
         device: ``auto``, ``cpu``, ``cuda`` (DDP ranks use ``cuda:LOCAL_RANK``).
@@ -919,21 +986,24 @@ def train(
         on_step: called after every step with ``(steps_done, record)``; under DDP the
             record's loss parts are the mean over the ranks.
         warn: called (on rank 0) with each note about the data, e.g. the sequences left out
-            for being shorter than ``frames``.
+            for being shorter than ``frames``, and about temporaries of a killed run left in
+            ``out_dir`` because a file system without locks cannot tell them stale.
     Returns:
         :class:`TrainResult`.
     Raises:
         InputError: resume without a state, or with changed settings; bad data folders;
             a bad data file met when a batch is made (the state of the last completed step
             is saved first, and the message says so).
-        OutputError: an existing run without ``resume``; unwritable output.
+        OutputError: an existing run without ``resume``; unwritable output; the folder is in use
+            by another run (``OUT is in use by another tcstereo train or run; ...``).
+        TypeError: a function for ``config`` without ``resume``.
     """
-    with contextlib.ExitStack() as held:  # the lock on the run folder, released however train ends
+    with contextlib.ExitStack() as held:  # the run folder's lock and the signal handlers, let go however train ends
         return _train(config, out_dir, resume, device, quiet, command, stop, on_step, warn, held)
 
 
 def _train(
-    config: TrainConfig,
+    wanted: TrainConfig | Callable[[TrainConfig], TrainConfig],
     out_dir: str | Path,
     resume: bool,
     device: str | torch.device,
@@ -945,28 +1015,32 @@ def _train(
     held: contextlib.ExitStack,
 ) -> TrainResult:
     """:func:`train`; rank 0 enters the :class:`~tcstereo_cli.run_folder.FolderLock` of the run
-    folder into ``held``, before anything is read or written there."""
+    folder into ``held``, before any rank reads or writes anything there."""
     from tcstereo_cli.model.predictor import resolve_device, resolve_precision
     from tcstereo_cli.model.tcstereo import TCStereo
 
+    if callable(wanted) and not resume:
+        raise TypeError("train: a new run needs its TrainConfig (a function of the saved settings is for resume)")
     out = Path(out_dir)
     base_device = resolve_device(device)
     dist = init_distributed(base_device)
     dev = process_device(base_device, dist)
     if dev.type == "cuda":
         torch.cuda.set_device(dev)
+    # another tcstereo train (or run) writing the folder, a --resume of it included, is refused
+    # before any rank reads anything there; a folder yet to be made is locked once made (below)
+    lock: FolderLock | None = None
+    with reported_once(dist, dev):
+        if dist.is_main and out.is_dir():
+            lock = held.enter_context(FolderLock(out, option="--out", command="tcstereo train"))
     # the checks of the settings, the state and the data: every rank makes them, and when one
     # fails every rank stops with it, reported once (by rank 0), before the first collective of DDP
     with reported_once(dist, dev):
-        # another tcstereo train (or run) writing the folder, a --resume of it included, is refused
-        # before anything is read there; a folder yet to be made is locked once made (below)
-        locked = dist.is_main and out.is_dir()
-        if locked:
-            held.enter_context(FolderLock(out, "tcstereo train or run", "--out"))
         saved = None
         if resume:
             saved = _read_state(out)
-            config = _check_resume(TrainConfig.from_dict(saved["config"]), config)
+            recorded = _saved_config(saved, out)
+            config = _check_resume(recorded, wanted(recorded) if callable(wanted) else wanted)
             trained_on = int(saved.get("world_size", dist.world_size))  # states before it was recorded: not checked
             if trained_on != dist.world_size:
                 raise InputError(f"{out}: the run trained on {trained_on} process(es) and this is {dist.world_size}; "
@@ -984,7 +1058,7 @@ def _train(
                 # interrupted run resumed at its own step, by contrast, ends its schedule there and exports)
                 done = TCStereo(config.model_config_object())
                 done.load_state_dict(saved["model"])
-                return _unchanged_result(summary, done)
+                return _unchanged_result(summary, done, config)
         elif _state_path(out).exists():
             raise _holds_a_run(out)
         elif (other := _not_a_run_start(out)):
@@ -993,7 +1067,7 @@ def _train(
                               "them: choose an empty or new --out")
         else:
             # folders stored absolute, so that --resume works from any working directory
-            config = replace(config, data=resolve_data_spec(config.data))
+            config = replace(wanted, data=resolve_data_spec(wanted.data))
         # the recipe: the command that made the run; the commands that resumed it beside it
         resumed_with: list[str | None] = []
         if saved is not None:
@@ -1040,13 +1114,14 @@ def _train(
     with reported_once(dist, dev):  # once every rank passed its checks: a refused run leaves no folder behind
         if dist.is_main:
             make_output_folder(out)
-            if not locked:
-                held.enter_context(FolderLock(out, "tcstereo train or run", "--out"))
+            if lock is None:
+                lock = held.enter_context(FolderLock(out, option="--out", command="tcstereo train"))
                 if _state_path(out).exists():  # another train made the folder and ran after the checks above
                     raise _holds_a_run(out)
                 if (other := _not_a_run_start(out)):  # or another command wrote into it meanwhile
                     raise OutputError(f"{out}: holds {', '.join(other)}, written since the checks above; "
                                       "choose an empty or new --out")
+            _remove_temporaries(out, lock, warn)
     wrap = functools.partial(_data_parallel, device=dev, find_unused=_leaves_parameters_unused(model.config, iters))
     predictor = training_predictor(model, iters, precision, dev, wrap=wrap if dist.enabled else None)
     net: nn.Module = predictor.model
@@ -1107,7 +1182,9 @@ def _train(
     bar = _progress(dist.is_main and not quiet, config.steps, start)
     interrupted = False
     step = start
-    with _stop_on_signals(flag), (bar if bar is not None else contextlib.nullcontext()):
+    signals = held.enter_context(contextlib.ExitStack())  # the loop's handler, then what follows it
+    signals.enter_context(_stop_on_signals(flag))
+    with bar if bar is not None else contextlib.nullcontext():
         # The batch of the coming step is made at the end of the step before it (after its
         # on_step), so that its fault flag travels in the same all-reduce as the stop flag; only
         # the first batch of a session needs a reduction of its own. Making a batch leaves the
@@ -1166,6 +1243,9 @@ def _train(
             if stopping and step < config.steps:
                 interrupted = True
                 break
+    signals.close()
+    if interrupted:  # its checkpoint is saved: curves.png and summary.json are written, whatever Ctrl-C comes
+        signals.enter_context(_ignoring_signals())
     weights: dict[str, Path] = {}
     if not interrupted:
         if config.val_presets and (not logs or not logs.val_rows or int(float(logs.val_rows[-1]["step"])) != step):
@@ -1194,5 +1274,5 @@ def _train(
     return TrainResult(
         step=step, interrupted=interrupted,
         steps_per_s=steps_here / train_time if train_time else 0.0,
-        last_train=record, last_val=last_val, weights=weights, model=model,
+        last_train=record, last_val=last_val, weights=weights, model=model, config=config,
     )
