@@ -2,8 +2,8 @@
 :class:`~tcstereo_cli.evaluation.EvalResult`; and the cell format and Markdown table writer that every
 results table of the project (eval, bench) shares.
 
-:func:`write_report` writes them all or none, ``metrics.json`` streamed to disk a row at a time
-(:func:`metrics_json_chunks`); ``report.md`` lists every frame of a run of at most
+:func:`write_report` writes them as one set, holding the folder's lock, ``metrics.json`` made a row
+at a time (:func:`metrics_json_chunks`); ``report.md`` lists every frame of a run of at most
 :data:`REPORT_FRAMES_MAX` frames and summarises longer ones (percentiles, the worst frames), and the
 per-frame plots of a series longer than :data:`PLOT_BINS` show it binned (:func:`bin_series`).
 :func:`summary_tables` gives the summary as tables
@@ -15,10 +15,11 @@ holds no file of the names eval writes, or an earlier evaluation's (its ``metric
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,9 +28,10 @@ import numpy as np
 
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.evaluation import HOLE_RULE, EvalResult
-from tcstereo_cli.io.atomic import atomic_files, atomic_write
+from tcstereo_cli.io.atomic import atomic_files, is_temporary, kept_folder, make_output_folder
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
+from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import inflect, plural
 
@@ -469,27 +471,79 @@ def _missing_folders(out: Path) -> list[Path]:
     return [folder for folder in [out, *out.parents] if not os.path.lexists(folder)]
 
 
-def _write_files(metrics: Path, result: EvalResult, others: Mapping[Path, bytes]) -> list[Path]:
-    """Write ``metrics.json`` at ``metrics``, streamed (:func:`metrics_json_chunks`), and ``others``,
-    as one: the metrics go to their temporary (:func:`~tcstereo_cli.io.atomic.atomic_write`) and to
-    disk first, then the others are written as one (:func:`~tcstereo_cli.io.atomic.atomic_files`),
-    and only then the metrics are renamed onto ``metrics``: a fault writing any file (a full disk)
-    leaves every file as it was. (What atomic_files cannot take, a file written as it is made, leaves
-    one window: an interrupt that lands while it renames the others, which it holds until they are
-    renamed, then leaves the earlier metrics.json beside them.) Returns the paths, ``metrics`` first."""
-    with atomic_write(metrics, "w") as f:
-        f.writelines(metrics_json_chunks(result))
-        f.flush()
-        os.fsync(f.fileno())  # now, not after the others are renamed: the rename of the metrics follows theirs at once
-        written = atomic_files(others)
-    return [metrics, *written]
+def _metrics_json(result: EvalResult) -> bytes:
+    """The bytes of ``metrics.json``, encoded a piece at a time (:func:`metrics_json_chunks`): the
+    result is never made JSON-ready whole, and the file's bytes are held once."""
+    buffer = io.BytesIO()
+    for chunk in metrics_json_chunks(result):
+        buffer.write(chunk.encode("utf-8"))
+    return buffer.getvalue()
 
 
-def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
-    """Write ``metrics.json`` (``{"tool": "tcstereo eval", **result.to_dict()}``, streamed to disk a row
-    at a time: :func:`metrics_json_chunks`), ``report.md`` and the PNG plots into ``out_dir``, all or
-    none (:func:`_write_files`: a full disk leaves an earlier report whole, and removes the folders
-    this call made, left empty).
+def _own_temporaries(out: Path) -> list[Path]:
+    """The hidden temporaries of eval's own files (:data:`EVAL_FILES`) in the folder ``out``, as
+    atomic writes name them (``.report.tmp-0123abcd.md``, :func:`~tcstereo_cli.io.atomic.is_temporary`):
+    what an evaluation killed while writing its report (SIGKILL, a power cut) left; sorted. Those of
+    other names are not eval's: another command may be writing them."""
+    def own(name: str) -> bool:
+        return is_temporary(name) and any(name.startswith(f".{Path(f).stem}.tmp-") and name.endswith(Path(f).suffix)
+                                          for f in EVAL_FILES)
+
+    return sorted(p for p in out.iterdir() if own(p.name) and p.is_file())
+
+
+def _remove_own_temporaries(out: Path, lock: FolderLock, warn: Callable[[str], None] | None) -> None:
+    """Remove :func:`_own_temporaries` of ``out``, whose ``lock`` this process holds: no other
+    evaluation writes there, so they are certainly stale. Where the file system took no lock
+    (``lock.fd`` None), another evaluation may be writing them: they stay, and ``warn`` says so."""
+    found = _own_temporaries(out)
+    if found and lock.fd is None:
+        if warn is not None:
+            shown = ", ".join(p.name for p in found[:3]) + (", ..." if len(found) > 3 else "")
+            warn(f"{out} holds hidden temporaries that an evaluation killed while writing its report may have left "
+                 f"({shown}); this file system takes no locks, so whether another evaluation still writes them "
+                 "cannot be told: they are left as they are (delete them once no tcstereo eval writes there)")
+        return
+    for path in found:
+        path.unlink(missing_ok=True)
+
+
+def _write_files(out: Path, contents: Mapping[Path, bytes]) -> list[Path]:
+    """Write ``contents`` (``metrics.json``, ``report.md``, the plots, in ``out``) as one set
+    (:func:`~tcstereo_cli.io.atomic.atomic_files`: a fault writing any, or an interruption before the
+    renames, leaves every file as it was; one during them is held until all are renamed), then
+    remove the plots of an earlier evaluation that this one has none of, once the new report is in
+    place (also when an interruption held through the renames is raised), so that the folder holds
+    one evaluation. Returns the paths, in the order of ``contents``."""
+    report = out / "report.md"
+    stale = [out / name for name in _PLOTS if out / name not in contents and (out / name).is_file()]
+    try:
+        return atomic_files(contents)
+    finally:
+        if stale and _holds(report, contents[report]):
+            for path in stale:
+                path.unlink(missing_ok=True)
+
+
+def _holds(path: Path, data: bytes) -> bool:
+    """Whether the file at ``path`` holds ``data``."""
+    try:
+        return path.read_bytes() == data
+    except OSError:
+        return False
+
+
+def write_report(result: EvalResult, out_dir: str | Path, warn: Callable[[str], None] | None = None) -> list[Path]:
+    """Write ``metrics.json`` (``{"tool": "tcstereo eval", **result.to_dict()}``, made a row at a
+    time: :func:`metrics_json_chunks`), ``report.md`` and the PNG plots into ``out_dir``, as one set
+    (:func:`_write_files`: a full disk, or a Ctrl-C or SIGTERM at any moment, leaves all the earlier
+    files or all the new ones; a failed write removes the folders this call made, left empty).
+
+    While it writes, it holds the folder's :class:`~tcstereo_cli.run_folder.FolderLock` (another
+    evaluation writing there, or a run or train, is refused, naming it: ``OUT is in use by another
+    tcstereo eval; ...``), and first removes the temporaries of its own files that an evaluation
+    killed outright (SIGKILL) left there (:func:`_own_temporaries`). ``warn`` is called with one
+    line about those left where the file system takes no locks.
 
     ``report.md`` lists every frame of a run of at most :data:`REPORT_FRAMES_MAX` frames; of a longer
     one it gives the percentiles of the per-frame metrics and the :data:`WORST_FRAMES` frames of highest
@@ -503,23 +557,26 @@ def write_report(result: EvalResult, out_dir: str | Path) -> list[Path]:
     Returns:
         the written paths.
     Raises:
-        OutputError: the folder may not take a report, or it or a file cannot be written.
+        OutputError: the folder may not take a report, is in use, or it or a file cannot be written.
     """
     out = Path(out_dir)
     check_report_dir(out)
     plots = _plot_files(result, out)
     report = _report_markdown(result, list(plots))
+    contents = {out / "metrics.json": _metrics_json(result), out / "report.md": report.encode(), **plots}
     made = _missing_folders(out)
     try:
-        written = _write_files(out / "metrics.json", result, {out / "report.md": report.encode(), **plots})
+        make_output_folder(out)
+        with FolderLock(out, command="tcstereo eval") as lock, \
+                kept_folder(out, "the evaluation", identity=lock.identity):
+            check_report_dir(out)  # again, now that no other evaluation writes there
+            _remove_own_temporaries(out, lock, warn)
+            written = _write_files(out, contents)
     except BaseException:
-        for folder in made:  # nothing was written: the folders made for it go too (only when left empty)
+        for folder in made:  # the folders made for the report go too, when left empty (nothing was written)
             try:
                 folder.rmdir()
             except OSError:
                 break
         raise
-    for name in _PLOTS:  # a plot an earlier evaluation into this folder made and this one does not
-        if out / name not in plots and (out / name).is_file():
-            (out / name).unlink()
     return written

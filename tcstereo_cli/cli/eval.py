@@ -140,7 +140,8 @@ def command(
     if report_dir is not None:  # and the inputs evaluate found (a dataset's noc/, flow_valid/...) as one of them
         folders = [pred, gt, flow_dir, *(result.inputs.get(k) for k in ("pred", "gt", "occ", "noc", "oov", "flow", "flow_valid"))]
         refuse_an_input_as_output(report_dir, [Path(f) for f in folders if f is not None])
-    written = write_report(result, report_dir) if report_dir is not None else []
+    # a line on what the report folder holds that eval cannot tell stale is one of the notes (--json holds it)
+    written = write_report(result, report_dir, warn=result.notes.append) if report_dir is not None else []
 
     if as_json:  # the notes are in the document: nothing on stderr, so that 2>&1 stays JSON
         _print_json(result)
