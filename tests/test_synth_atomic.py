@@ -50,10 +50,10 @@ def test_an_interrupted_run_leaves_nothing_in_out(tmp_path: Path, existing: bool
 
 
 def test_a_fault_names_out_and_removes_the_hidden_folder(tmp_path: Path, monkeypatch) -> None:
-    def full(path, traj):
-        raise OutputError(f"cannot write {path}: No space left on device")
+    def full(tum, kitti, traj):
+        raise OutputError(f"cannot write {kitti}: No space left on device")
 
-    monkeypatch.setattr("tcstereo_cli.io.poses.write_kitti", full)
+    monkeypatch.setattr("tcstereo_cli.io.poses.write_pose_files", full)
     out = tmp_path / "seq"
     with pytest.raises(OutputError) as caught:
         write_sequence(out, CONFIG, video=False)
@@ -106,7 +106,7 @@ def test_a_fault_while_moving_into_the_current_folder_leaves_it_as_it_was(tmp_pa
 
 def test_a_killed_run_s_hidden_folder_blocks_no_rerun(tmp_path: Path) -> None:
     """What a SIGKILL leaves: the hidden folder beside OUT (or, where OUT could not be replaced,
-    in it); the command still writes OUT."""
+    in it); the command still writes OUT (and removes it: tests/test_synth_leftovers.py)."""
     beside = tmp_path / ".seq.tmp-0123abcd"
     (beside / "left").mkdir(parents=True)
     (beside / "left" / "000000.png").write_bytes(b"partial")
@@ -114,7 +114,7 @@ def test_a_killed_run_s_hidden_folder_blocks_no_rerun(tmp_path: Path) -> None:
     args = ["--frames", "2", "--size", "32x24", "--no-video", "--quiet"]
     res = CliRunner().invoke(cli, ["synth", str(tmp_path / "seq"), *args])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "seq" / "calib.json").is_file() and (beside / "left" / "000000.png").is_file()
+    assert (tmp_path / "seq" / "calib.json").is_file()
 
     other = tmp_path / "other"
     (other / ".other.tmp-89abcdef").mkdir(parents=True)

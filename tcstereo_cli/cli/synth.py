@@ -58,7 +58,8 @@ def command(
     OUT is new or empty. The sequence is written into a hidden folder
     beside OUT (.OUT.tmp-XXXXXXXX) and moved onto OUT when complete, so an
     interrupted or failed run leaves no part of one in OUT; a hidden
-    .OUT.tmp-XXXXXXXX folder that a killed run left (kill -9) may be deleted.
+    .OUT.tmp-XXXXXXXX folder that a killed run left (kill -9) is removed by
+    the next synth into OUT.
     """
     from tcstereo_cli.io.atomic import refuse_a_file_in_the_way
     from tcstereo_cli.synth.sequence import SequenceConfig, check_render_device, holds_files, write_sequence

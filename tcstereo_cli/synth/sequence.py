@@ -11,8 +11,9 @@ Layout written by :func:`write_sequence` (see ``docs/architecture.md``)::
 
 Everything is a function of the :class:`SequenceConfig`: the same config gives
 the same bytes (on the same device type). The sequence is written into a hidden
-folder beside ``SEQ`` (``.SEQ.tmp-XXXXXXXX``) and moved onto ``SEQ`` when
-complete, so ``SEQ`` is never a part of one.
+folder beside ``SEQ`` (``.SEQ.tmp-XXXXXXXX``, locked while it is written) and moved
+onto ``SEQ`` when complete, so ``SEQ`` is never a part of one; such a folder that a
+run killed outright left is removed by the next run into ``SEQ``.
 """
 
 from __future__ import annotations
@@ -30,14 +31,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tcstereo_cli.errors import OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration
-from tcstereo_cli.io.atomic import cannot_write
+from tcstereo_cli.io.atomic import cannot_write, is_temporary
+from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.synth.effects import ViewEffects, apply_effects, sample_effects
 from tcstereo_cli.synth.presets import Preset, get_preset
 from tcstereo_cli.synth.scene import SceneBatch, SceneSpec, sample_scene
 from tcstereo_cli.synth.stereo import render_stereo, scene_flow
 from tcstereo_cli.synth.textures import texture_bank
 from tcstereo_cli.synth.trajectory import sample_trajectory
+from tcstereo_cli.wording import inflect
 
 __all__ = ["SequenceConfig", "SequenceFrame", "SyntheticSequence", "check_render_device", "focal_from_fov", "holds_files",
            "write_sequence"]
@@ -225,8 +229,6 @@ def _mask_png(mask: np.ndarray) -> np.ndarray:
 def holds_files(folder: str | Path) -> bool:
     """Whether ``folder`` (an existing folder) holds anything but the hidden temporaries of
     writes that were killed (:func:`tcstereo_cli.io.atomic.is_temporary`), which may be deleted."""
-    from tcstereo_cli.io.atomic import is_temporary
-
     return any(not is_temporary(p.name) for p in Path(folder).iterdir())
 
 
@@ -239,29 +241,95 @@ def _current_folder() -> Path | None:
         return None
 
 
+def _stages(target: Path) -> list[Path]:
+    """The hidden staging folders (``.NAME.tmp-XXXXXXXX``, :func:`_staged_folder`) of the sequence
+    folder ``target`` beside it and in it, sorted: a live run's, or those runs killed outright left."""
+    prefix = f".{target.name}.tmp-"
+    found: list[Path] = []
+    for home in [target.parent, *([target] if target.is_dir() else [])]:
+        try:
+            found += [p for p in home.iterdir() if p.name.startswith(prefix) and is_temporary(p.name)
+                      and p.is_dir() and not p.is_symlink()]
+        except OSError:  # not there yet, or not to be listed (a parent writable only): nothing to take back
+            pass
+    return sorted(found)
+
+
+def _remove_stale_stages(target: Path, out: Path, warn: Callable[[str], None] | None) -> None:
+    """Remove the staging folders of ``target`` (:func:`_stages`) that runs killed outright (SIGKILL,
+    the OOM killer, a power cut) left: a live run holds its own folder's
+    :class:`~tcstereo_cli.run_folder.FolderLock` (:func:`_lock_stage`), which the kernel dropped when
+    a run was killed, so each whose lock this process takes is certainly stale, and goes while it is
+    held; one another run holds stays. Where the file system takes no locks none can be told stale:
+    they stay, and ``warn`` says so in one line (``out``, as the user named it)."""
+    unknown: list[Path] = []
+    for stage in _stages(target):
+        try:
+            lock = FolderLock(stage, option="OUT", command="tcstereo synth")
+        except OutputError:  # a live run's (or one that cannot be opened)
+            continue
+        with lock:
+            if lock.fd is None:
+                unknown.append(stage)
+            else:
+                shutil.rmtree(stage, ignore_errors=True)
+    if unknown and warn is not None:
+        n = len(unknown)
+        warn(f"{', '.join(map(str, unknown))}: hidden {inflect(n, 'folder')} of {out} that a killed tcstereo synth may "
+             f"have left; this file system takes no locks, so whether a synth still writes {inflect(n, 'it', 'them')} "
+             f"cannot be told: left as {inflect(n, 'it is', 'they are')} (delete {inflect(n, 'it', 'them')} once no "
+             f"synth writes {out})")
+
+
+def _lock_stage(stage: Path, out: Path) -> FolderLock:
+    """The :class:`~tcstereo_cli.run_folder.FolderLock` of the staging folder ``stage`` this run
+    just made, held while it writes there, so that another run into ``out`` does not take the folder
+    for a killed run's (:func:`_remove_stale_stages`). Another run that took it so in the instant
+    before the lock (and removes it) makes this one stop.
+
+    Raises:
+        OutputError: ``OUT is being written by another tcstereo synth; ...``.
+    """
+    in_use = OutputError(f"{out} is being written by another tcstereo synth; wait for it to finish, or choose "
+                         "another OUT")
+    try:
+        lock = FolderLock(stage, option="OUT", command="tcstereo synth")
+    except OutputError:
+        raise in_use from None
+    try:
+        found = os.stat(stage)
+    except OSError:
+        found = None
+    if found is None or (found.st_dev, found.st_ino) != lock.identity:  # removed before it was locked
+        lock.close()
+        raise in_use
+    return lock
+
+
 @contextmanager
-def _staged_folder(out: Path) -> Iterator[Path]:
+def _staged_folder(out: Path, warn: Callable[[str], None] | None = None) -> Iterator[Path]:
     """A hidden temporary folder beside ``out`` (``.NAME.tmp-XXXXXXXX``, on its file system) to
     write a sequence into: moved onto ``out`` when the block ends, deleted when it raises (Ctrl-C,
     SIGTERM, a fault), so ``out`` is a whole sequence or as it was. A SIGKILL leaves the hidden
-    folder, which blocks nothing and may be deleted.
+    folder, which blocks nothing: the next run into ``out`` removes it (:func:`_remove_stale_stages`;
+    ``warn`` says in one line what it cannot tell stale, where the file system takes no locks).
 
     ``out`` may exist empty, and is then replaced (keeping its permissions); where a rename
     cannot replace it (a mount point, the current folder, a parent this process cannot write,
-    the temporaries of killed runs in it) the hidden folder is made inside it and its entries
+    the temporaries of killed writes in it) the hidden folder is made inside it and its entries
     are moved up at the end. Faults name ``out``, not the hidden folder.
 
     Raises:
-        OutputError: ``out`` is a file, or a folder holding files; a folder cannot be made or moved.
+        OutputError: ``out`` is a file, or a folder holding files; a folder cannot be made or moved;
+            another run into ``out`` took this one's hidden folder as it was made (:func:`_lock_stage`).
     """
-    from tcstereo_cli.errors import OutputError
-
     target = Path(os.path.realpath(out))  # a link to a folder: the sequence goes where it points
     exists = target.is_dir()
     if target.exists() and not exists:
         raise OutputError(f"cannot write {out}: it is a file, not a folder")
     if exists and holds_files(target):
         raise OutputError(f"cannot write {out}: the folder is not empty; a sequence needs a new or empty folder")
+    _remove_stale_stages(target, out, warn)
     inside = exists and (os.path.ismount(target) or target == _current_folder()
                          or not os.access(target.parent, os.W_OK) or any(target.iterdir()))
     home = target if inside else target.parent
@@ -273,6 +341,7 @@ def _staged_folder(out: Path) -> Iterator[Path]:
             os.chmod(stage, stat.S_IMODE(target.stat().st_mode))
     except OSError as err:
         raise cannot_write(out, err) from None
+    lock = _lock_stage(stage, out)  # held until the sequence is moved onto out, or the folder deleted
     moved: list[Path] = []  # entries already moved up into out (the inside case)
     try:
         yield stage
@@ -292,6 +361,8 @@ def _staged_folder(out: Path) -> Iterator[Path]:
         if isinstance(err, OSError):
             raise cannot_write(out, err) from None
         raise
+    finally:
+        lock.close()
 
 
 def write_sequence(
@@ -305,7 +376,8 @@ def write_sequence(
 ) -> SyntheticSequence:
     """Render ``config`` and write the sequence layout under ``out_dir``: into a hidden folder
     beside it, moved onto ``out_dir`` once complete and deleted on an error or an interruption
-    (:func:`_staged_folder`), so ``out_dir`` holds a whole sequence or nothing new.
+    (:func:`_staged_folder`), so ``out_dir`` holds a whole sequence or nothing new; the hidden
+    folders of ``out_dir`` that runs killed outright left are removed first.
 
     Args:
         out_dir: target folder: new (created), or empty.
@@ -314,7 +386,8 @@ def write_sequence(
         save_depth: write ``depth/*.npy`` (``False`` only to save space, e.g. for shipped samples).
         save_flow: write ``flow/*.npy`` (``flow_valid/`` is always written).
         progress: called as ``progress(frames_done, frames_total)``.
-        warn: called with what the user should know: a disparity beyond what ``disp/*.png`` holds.
+        warn: called with what the user should know: a disparity beyond what ``disp/*.png`` holds,
+            a hidden folder of ``out_dir`` that a killed run may have left but no lock tells stale.
     Returns:
         the :class:`SyntheticSequence` (calibration, poses, scene).
     Raises:
@@ -323,7 +396,7 @@ def write_sequence(
     from tcstereo_cli.io.disparity import kitti_png_clip_warning
 
     out = Path(out_dir)
-    with _staged_folder(out) as stage:
+    with _staged_folder(out, warn) as stage:
         seq, peak, peak_frame = _write_into(stage, config, video, save_depth, save_flow, progress)
     clipped = kitti_png_clip_warning(peak, peak_frame, out / "disp")
     if clipped is not None and warn is not None:
@@ -339,7 +412,7 @@ def _write_into(
     frame of that."""
     from tcstereo_cli.io.calib import write_calibration_json
     from tcstereo_cli.io.disparity import write_disparity, write_npy, write_png
-    from tcstereo_cli.io.poses import Trajectory, write_kitti, write_tum
+    from tcstereo_cli.io.poses import Trajectory, write_pose_files
     from tcstereo_cli.io.video import VideoWriter
 
     seq = SyntheticSequence(config)
@@ -377,6 +450,5 @@ def _write_into(
         raise
     write_calibration_json(out / "calib.json", seq.calibration)
     traj = Trajectory(seq.T_world_cam, seq.timestamps)
-    write_tum(out / "poses_tum.txt", traj)
-    write_kitti(out / "poses_kitti.txt", traj)
+    write_pose_files(out / "poses_tum.txt", out / "poses_kitti.txt", traj)
     return seq, peak, peak_frame
