@@ -72,7 +72,7 @@ class FolderLock:
         OutputError: another process holds the folder; the folder cannot be opened.
     """
 
-    def __init__(self, folder: Path, holder: str = "tcstereo run", option: str = "-o",
+    def __init__(self, folder: Path, holder: str = "tcstereo command", option: str = "-o",
                  command: str | None = None) -> None:
         """Lock ``folder`` for ``command`` (``"tcstereo run"``; None: a holder that does not say); a
         refusal names the holder the folder records, or else ``holder``, and ``option``, the option

@@ -42,7 +42,7 @@ def test_a_run_into_a_folder_a_train_holds_names_the_train(stereo_sequence, tmp_
     seq, out = stereo_sequence, tmp_path / "runs"
     out.mkdir()
     _needs_attributes(out)
-    with FolderLock(out, "tcstereo train or run", "--out", command="tcstereo train"):  # as tcstereo train takes it
+    with FolderLock(out, option="--out", command="tcstereo train"):  # as tcstereo train takes it
         result = _run_cli(seq, out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
     assert result.output.splitlines()[-1] == (f"Error: {out} is in use by another tcstereo train; wait for it to "
@@ -89,7 +89,7 @@ def test_a_holder_that_cannot_be_read_is_said_neutrally(stereo_sequence, tmp_pat
 
     for name in ("getxattr", "setxattr", "removexattr"):
         monkeypatch.setattr(os, name, no_attributes, raising=False)
-    with FolderLock(out, "tcstereo train or run", "--out", command="tcstereo train"):
+    with FolderLock(out, option="--out", command="tcstereo train"):
         with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo command; wait for it to "
                                               r"finish, or choose another -o$"):
             run_sequence(_config(seq, out))
