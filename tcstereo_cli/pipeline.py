@@ -186,7 +186,7 @@ from tcstereo_cli import __version__
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.geometry.camera import StereoCalibration, depth_from_disparity, unproject
 from tcstereo_cli.geometry.pose import invert_pose, make_pose, transform_points
-from tcstereo_cli.geometry.rectify import StereoRig, coverage_warnings, rectify_rig
+from tcstereo_cli.geometry.rectify import Rectification, StereoRig, coverage_warnings, rectify_rig
 from tcstereo_cli.geometry.row_check import RowCheck, measure_rows, row_warnings
 from tcstereo_cli.geometry.pose_check import PoseFileCheck
 from tcstereo_cli.geometry.visual_odometry import VisualOdometry
@@ -204,7 +204,7 @@ from tcstereo_cli.io.json_values import jsonable
 from tcstereo_cli.io.poses import Trajectory
 from tcstereo_cli.io.rosbag import bag_views, is_bag
 from tcstereo_cli.io.video import ffmpeg_exe
-from tcstereo_cli.methods.registry import StereoMethod, create_method, get_method_entry
+from tcstereo_cli.methods.registry import StereoMethod, create_method
 from tcstereo_cli.preview_video import ProgressCallback, VideoResult, render_disparity_video, source_fps
 from tcstereo_cli.resize import FRAME_SIDE_PX, resize_image, scaled_size
 from tcstereo_cli.resume_point import (
@@ -472,6 +472,36 @@ def _rig_size_notes(rig: StereoRig, size_hw: tuple[int, int]) -> list[str]:
     return [f"the calibration is for {cw}x{ch} frames; it is scaled to these {w}x{h} ones"]
 
 
+def _input_calibration(config: RunConfig, facts: CalibrationFacts, size_hw: tuple[int, int]
+                       ) -> tuple[Rectification | None, StereoCalibration | None, list[str]]:
+    """The calibration of the input frames, of ``size_hw`` ``(H, W)`` before ``--scale``:
+    ``(rectification, calibration, notes)``. A rig (:class:`~tcstereo_cli.geometry.rectify.StereoRig`)
+    is rectified for them, and the calibration is the rectified one; a calibration of rectified views
+    is fitted to them (:func:`~tcstereo_cli.calibration_fit.calibration_for_size`: one for frames of
+    another size is scaled), without a rectification; no calibration gives ``(None, None, [])``.
+    ``notes``: what to warn of, naming the calibration file (``config.calib_source``): the rig's file,
+    scaling and coverage, or the fit's.
+
+    Raises:
+        InputError: a rig that cannot be rectified for these frames (swapped cameras, another aspect
+            ratio), or a calibration file of frames of another aspect ratio, naming the file.
+    """
+    rect = None
+    size_notes: list[str] = []
+    if isinstance(config.calib, StereoRig):
+        try:
+            rect = rectify_rig(config.calib, size_hw)
+        except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
+            raise InputError(_from_file(config.calib_source, str(err))) from None
+        rig_notes = (*_rig_size_notes(config.calib, size_hw), *coverage_warnings(rect))
+        size_notes = [*_rig_file_notes(config.calib_source, facts),
+                      *(_from_file(config.calib_source, text) for text in rig_notes)]
+    calib_in = config.calib if rect is None else rect.calibration
+    if rect is None and calib_in is not None:
+        calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, size_hw, facts)
+    return rect, calib_in, size_notes
+
+
 def _row_check(index: int, left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
     """run.json's ``row_check`` of input frame ``index`` (its ``[H, W, 3]`` views as the method sees
     them, or as read where ``--scale`` enlarges them, in whose pixels the offsets then are):
@@ -639,12 +669,54 @@ def _pose_settings(config: RunConfig, from_file: bool) -> dict[str, Any] | None:
 
 
 
+def _source_settings(source: FrameSource) -> dict[str, Any]:
+    """run.json's ``settings.inputs.left`` or ``.right``: the view's path, frame count, size and
+    fingerprint (:func:`~tcstereo_cli.resume_settings.input_fingerprint`)."""
+    return {"path": str(Path(source.path).resolve()), "frames": len(source), "size": list(source.size),
+            "fingerprint": input_fingerprint(source)}
+
+
+def _run_settings(config: RunConfig, left: FrameSource, right: FrameSource, bag: dict[str, list[Any]] | None,
+                  both_views: bool, samples: SampleRange | None, stop: int, indices: list[int], size: tuple[int, int],
+                  calib: StereoCalibration | None, rect: Rectification | None, has_poses: bool,
+                  options: dict[str, Any], method: StereoMethod, network_size: tuple[int, int] | None) -> dict[str, Any]:
+    """run.json's ``settings`` of this call, which a ``--resume`` compares with those on record: the
+    views (``left``, ``right``, read from a ``bag``, or both from ``config.left`` where ``both_views``;
+    16-bit ``samples``), the frames (``indices``, up to ``stop``), the processed ``size``, the
+    calibration (``calib``, as scaled; ``rect``, a rig's rectification), the poses (a pose file where
+    ``has_poses``), the method (its ``options``, its description, whether it is temporal, its
+    ``network_size``) and the outputs."""
+    settings: dict[str, Any] = {
+        "inputs": {"left": _source_settings(left), "right": _source_settings(right),
+                   "stereo_layout": config.stereo_layout, "bag": bag,
+                   "both_views_from": str(Path(config.left).resolve()) if both_views else None,
+                   "bit_depth": None if samples is None else samples.bits},
+        "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
+        "scale": config.scale,
+        "size": list(size),
+        "calibration": None if calib is None else calib.to_dict(),
+        "calibration_input": None if config.calib is None else config.calib.to_dict(),
+        "calibration_source": jsonable(config.calib_source, resolve_paths=True),
+        "rectification": None if rect is None else rect.to_dict(),
+        "poses": _pose_settings(config, has_poses),
+        "max_disp": config.max_disp,
+        "method": {"name": config.method, "options": jsonable(options, resolve_paths=True)},
+        "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
+                    "ply_frame": config.ply_frame, "rgb": config.rgb,
+                    "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None,
+                    "video": config.video},
+    }
+    settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
+    settings["method"]["temporal"] = bool(getattr(method, "temporal", True))  # report.md reads it
+    settings["method"]["network_size"] = None if network_size is None else list(network_size)
+    return settings
+
+
 def _method_options(config: RunConfig) -> dict[str, Any]:
     """The method's options with ``max_disp`` converted to processed pixels (the default the method
     declares, :func:`~tcstereo_cli.resume_settings.max_disp_of`, too when ``scale`` is not 1)."""
     options = dict(config.method_options)
-    if config.max_disp is not None and "max_disp" not in get_method_entry(config.method).options:
-        raise InputError(f"--max-disp is not used by method {config.method!r}")
+    # given to a method that takes none, create_method refuses it as every option the method does not take
     max_disp = max_disp_of(config.method, config.max_disp)
     if max_disp is not None and (config.max_disp is not None or config.scale != 1):
         options["max_disp"] = max_disp * config.scale
@@ -731,6 +803,61 @@ def _drop_pose_file(doubt: str, first: int, world_clouds: bool) -> dict[str, Any
             "warning": f"{doubt} The file's poses are not used from frame {first} on: they would warp the "
                        f"previous frame by the wrong motion, so these frames run single-frame, as without "
                        f"poses{clouds}"}
+
+
+def _record_drop(doc: dict[str, Any], per_frame: dict[int, dict[str, Any]], dropped: dict[str, Any],
+                 warn: Callable[[str], None] | None) -> None:
+    """Record in run.json (``doc``) that the pose file is not used from ``dropped["dropped_from"]`` on
+    (``dropped``, :func:`_drop_pose_file`, becomes its ``poses``), say its warning, and mark the frames
+    on record from then on (``per_frame``: those the check doubted) ``pose_dropped``, as a ``--resume``
+    takes them: without the file's poses."""
+    doc["poses"] = dropped
+    _say(doc, warn, [dropped["warning"]])
+    for k, record in per_frame.items():
+        if k >= int(dropped["dropped_from"]):
+            record.pop("pose_doubted", None)
+            record["pose_dropped"] = True
+
+
+def _pose_file_use(index: int, record: dict[str, Any], dropped: dict[str, Any] | None,
+                   pose_check: PoseFileCheck | None, temporal: bool) -> tuple[bool, bool]:
+    """How input frame ``index`` (``record``, its run.json record, or ``{}``) takes the pose file's pose:
+    ``(pose_dropped, pose_doubted)``. Dropped: without it, once the file is found wrong (``dropped``,
+    :func:`_drop_pose_file`) or where its record says so. Doubted (a ``temporal`` method only: a
+    per-frame one has no state to lose): while the check is in doubt (``pose_check.doubted_from``),
+    from a fresh state (nothing warped by the doubted motion) but with its pose, which the next frame
+    warps from if the check then clears the file (pose 0 alone wrong: frame 2 temporal)."""
+    pose_dropped = (dropped is not None and index >= int(dropped["dropped_from"])
+                    or bool(record.get("pose_dropped")))
+    pose_doubted = temporal and not pose_dropped and (
+        pose_check is not None and pose_check.doubted_from is not None
+        or bool(record.get("pose_doubted")))
+    return pose_dropped, pose_doubted
+
+
+def _new_record(out_dir: Path, settings: dict[str, Any], previous: dict[str, Any] | None,
+                row_check: dict[str, Any] | None, warnings: list[str]) -> dict[str, Any]:
+    """run.json as the run into ``out_dir`` starts (``"complete": false``), of ``settings``, with the
+    ``warnings`` said so far. A resumed run's (``previous``, the record it continues) keeps its start
+    time, its ``row_check`` (else measured on the first frame processed) and its video while that shows
+    the frames on record (:func:`_earlier_video`)."""
+    return {
+        "tool": RUN_TOOL,
+        "complete": False,
+        "settings": settings,
+        "row_check": row_check,
+        "versions": software_versions(),
+        "timing": {
+            "started": (previous or {}).get("timing", {}).get("started") or utc_now(),
+            "updated": None,
+            "finished": None,
+        },
+        "frames_done": [],  # both filled by RunJsonUpdates.write
+        "per_frame": [],
+        "video": _earlier_video(out_dir, previous),
+        "error": None,
+        "warnings": warnings,
+    }
 
 
 def _earlier_video(out_dir: Path, previous: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -893,21 +1020,150 @@ def _restored(path: Path, settings_digests: Collection[str], method: StereoMetho
     return None
 
 
-def _save_point(points: ResumePointSaves, point: ResumePoint, doc: dict[str, Any],
-                warn: Callable[[str], None] | None) -> None:
-    """Save ``point`` as the run goes (:meth:`~tcstereo_cli.resume_point.ResumePointSaves.try_save`). A
-    save that fails (a full disk, no permission) does not stop the run, as a frame's files would: the
-    point only spares a ``--resume`` the replay. It is said once (``warn`` and run.json's warnings), and
-    no save is tried again as the run goes (one is when it stops); the file keeps the point it held.
+def _save_resume_point(points: ResumePointSaves, mark: FrameMark, method: StereoMethod, online: OnlinePoses | None,
+                       settings_digest: str, samples: SampleRange | None, doc: dict[str, Any],
+                       warn: Callable[[str], None] | None, *, at_stop: bool = False) -> None:
+    """Save the resume point of the frame of ``mark`` (:func:`_resume_point`) into ``points``' file.
+
+    As the run goes, only when a save is due (:meth:`~tcstereo_cli.resume_point.ResumePointSaves.due`).
+    A save that fails then (a full disk, no permission) does not stop the run, as a frame's files would:
+    the point only spares a ``--resume`` the replay. It is said once (``warn`` and run.json's warnings),
+    and no save is tried again as the run goes; the file keeps the point it held.
+
+    When the run stops (``at_stop``), at once unless the file holds that frame's point already, and
+    quietly: the fault that stopped the run matters more than one saving the point.
 
     Raises:
-        OutputError: the output folder was removed or replaced meanwhile.
+        OutputError: as the run goes, the output folder was removed or replaced meanwhile.
     """
-    fault = points.try_save(point)
+    if at_stop:
+        if points.saved != mark.frame:
+            try:
+                points.save(_resume_point(mark, method, online, settings_digest, samples))
+            except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
+                pass
+        return
+    if not points.due():
+        return
+    fault = points.try_save(_resume_point(mark, method, online, settings_digest, samples))
     if fault is not None:
         _say(doc, warn, [f"the resume point was not saved ({fault}); the run goes on without saving one again: a "
                          "--resume after it stops goes on from the last point saved, if any, or replays the "
                          "finished frames"])
+
+
+def _record_frame(doc: dict[str, Any], per_frame: dict[int, dict[str, Any]], index: int,
+                  raw_views: tuple[FrameSource, FrameSource], frame_times: np.ndarray | None,
+                  online: OnlinePoses | None, *, ms: float, info: dict[str, Any], disp: np.ndarray, restarted: bool,
+                  pose_dropped: bool, pose_doubted: bool, pose_ms: float, pose_restart: bool) -> None:
+    """Record input frame ``index``, just written, in ``per_frame`` (its run.json record: its input
+    files as ``raw_views`` name them, the method's time ``ms`` and ``info`` (:func:`_frame_info`, with
+    ``restarted``), the statistics of ``disp``, and how its pose was used), and with ``online`` poses
+    (``--poses auto``, whose estimate took ``pose_ms`` and failed where ``pose_restart``) the run's
+    fallbacks and direct frames in ``doc`` (:func:`_note_online_poses`)."""
+    per_frame[index] = record = {"index": index, "input": [v.name(index) for v in raw_views], "ms": round(ms, 3),
+                                 "info": _frame_info(info, restarted), "disparity": disparity_stats(disp)}
+    if pose_dropped:  # the pose file contradicts the images: this frame ran without its pose
+        record["pose_dropped"] = True
+    elif pose_doubted:  # the file's motion to this frame disagreed: it ran from a fresh state
+        record["pose_doubted"] = True
+    if frame_times is not None:  # for poses matched by time, in eval as here
+        record["t"] = round(float(frame_times[index]), 6)
+    if (source_index := raw_views[0].input_index(index)) != index:  # views paired, frames left out
+        record["left_input_index"] = source_index  # eval numbers ground truth by it
+    if online is not None:
+        record["pose_ms"] = round(pose_ms, 3)
+        if pose_restart:  # the estimate failed: this frame ran from a fresh state
+            record["pose_restart"] = True
+        _note_online_poses(doc, online)
+
+
+def _note_online_poses(doc: dict[str, Any], online: OnlinePoses) -> None:
+    """Record in run.json's ``poses`` (``doc``) the frames whose pose estimate failed (``fallbacks``) and
+    those the direct alignment rescued (``direct``), as ``online`` holds them now."""
+    doc["poses"]["fallbacks"] = online.fallbacks()
+    doc["poses"]["direct"] = online.direct_frames()
+
+
+def _record_stop(err: BaseException, config: RunConfig, doc: dict[str, Any], per_frame: dict[int, dict[str, Any]],
+                 updates: RunJsonUpdates, raw_views: tuple[FrameSource, FrameSource], unread: dict[str, Any],
+                 warn: Callable[[str], None] | None) -> InputError | None:
+    """Record in run.json (``doc``, with the frames done, ``per_frame``) that the run stopped on ``err``:
+    ``"complete": false``, its ``error`` (``"interrupted"`` for Ctrl-C), and for a frame not done whose
+    files could not be read (``unread``, :func:`_noting_unread`) those files as they are now
+    (``"unread_frame"``), so that a ``--resume`` takes them repaired or replaced. Written with its
+    report as one set where the record holds a frame or a report stands beside it, else, or where the
+    report cannot be rendered (said to ``warn``), the record alone; a record that cannot be written
+    stays as it was: the fault that stopped the run matters more.
+
+    Returns:
+        the :class:`InputError` to raise in place of ``err``, which says to repair the unread file and
+        resume; None: ``err`` stands.
+    """
+    stopped: InputError | None = None
+    if unread.get("fault") is err and unread["frame"] not in per_frame and (per_frame or config.resume):
+        # a frame not done that could not be read, with the record kept: its files as they are now, so
+        # that a --resume takes them repaired or replaced (resume_settings.repaired_frame)
+        unread_files = unread_frame(raw_views, unread["frame"], str(err))
+        if unread_files is not None:
+            doc["unread_frame"] = unread_files
+            resume = "--resume in place of --overwrite" if config.overwrite else "--resume"
+            stopped = InputError(f"{err}; repair or replace the file, then the same command with {resume} "
+                                 f"goes on from frame {unread['frame']}")
+    doc["complete"], doc["timing"]["finished"] = False, None
+    fault = stopped or err
+    doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(fault).__name__}: {fault}".split())
+    # the record stays once it holds a frame (and an earlier run's report said complete): the
+    # report says what is done and why the run stopped, written with the record as one set (a
+    # fault leaves both as they were); that failing, the record alone, smaller, keeps the frames
+    # done for --resume (the report is then the one before the run, never one saying it is complete)
+    with_report = bool(per_frame) or (config.out_dir / REPORT_MD).is_file()
+    for report_too in dict.fromkeys((with_report, False)):
+        try:
+            updates.write(doc, per_frame, report=report_too)
+            break
+        except ReportNotRendered as unrendered:  # the record alone then, saying so
+            if not isinstance(err, ReportNotRendered):  # else the fault that stopped the run says it
+                _say(doc, warn, [f"{unrendered}; {RUN_JSON} alone records why the run stopped"])
+        except OutputError:
+            pass  # the original fault (e.g. a full disk) matters more
+    return stopped
+
+
+def _render_video(config: RunConfig, doc: dict[str, Any], left: FrameSource, indices: list[int],
+                  progress: ProgressCallback | None) -> VideoResult:
+    """Render the run's preview video (``disparity.mp4``: ``left``'s frames beside the disparities of
+    ``indices`` as written, in one colour range) and record it as run.json's ``video`` (``doc``)."""
+    files = {i: disp_file(config.out_dir, i, config.formats) for i in indices}
+    video = render_disparity_video(
+        files,
+        config.out_dir / VIDEO_FILE,
+        fps=source_fps(left, config.stride),
+        left=left,
+        colormap=config.colormap or "turbo",
+        layout="side",
+        progress=progress,
+    )
+    doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
+                    "colormap": config.colormap or "turbo"}
+    return video
+
+
+def _closing_warnings(config: RunConfig, samples: SampleRange | None, mixed: MixedPairs, png_peak: tuple[float, int],
+                      direct: list[dict[str, Any]] | None, indices: list[int],
+                      per_frame: dict[int, dict[str, Any]]) -> list[str]:
+    """What to say once the frames are done: 16-bit ``samples`` clipped (:func:`sample_warnings`), pairs
+    of a grey and a colour frame (``mixed``), disparities past what a KITTI PNG holds (``png_peak``),
+    the frames the direct alignment rescued (``direct``, with ``--poses auto``; None without), and
+    frames without any valid disparity (:func:`empty_frame_warnings`)."""
+    after = sample_warnings(samples, after=True)
+    after += mixed.warnings()  # pairs of a grey and a colour frame the first one did not show
+    clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
+    after += [clipped] if clipped is not None else []
+    if direct is not None:
+        after += direct_pose_warnings(direct, len(indices))
+    after += empty_frame_warnings(indices, per_frame)
+    return after
 
 
 def _noting_unread(pairs: Iterator[tuple[int, np.ndarray, np.ndarray]], frames: range,
@@ -933,6 +1189,57 @@ def _checked_disparity(disp: Any, size_hw: tuple[int, int], method: str, index: 
         raise ValueError(f"method {method!r} returned disparity of shape {list(d.shape)} for frame {index}, expected {list(size_hw)}")
     d = d.astype(np.float32, copy=False)
     return np.where(np.isfinite(d) & (d > 0), d, np.float32(0))
+
+
+def _check_resume(previous: dict[str, Any], settings: dict[str, Any], raw_views: tuple[FrameSource, FrameSource],
+                  run_json: Path, warn: Callable[[str], None] | None) -> None:
+    """Refuse a ``--resume`` that does not continue ``previous`` (the record at ``run_json``): settings
+    other than this call's ``settings`` (as recorded), or inputs that changed since, by their
+    fingerprints or by a frame on record now read from other files (``raw_views``, the views before
+    rectification, name them). The file of the frame the run stopped on, unread, repaired since is
+    taken, and said to ``warn``.
+
+    Raises:
+        InputError: the options that differ, or the input that changed.
+    """
+    diffs = differences(previous["settings"], comparable_settings(previous["settings"], settings))
+    # the file of the frame the run stopped on, unread, repaired since: no finished frame used it
+    diffs, repaired = repaired_frame(diffs, previous, raw_views, run_json)
+    # an input that changed is named as one wherever its difference lies (a frame added to a folder
+    # differs in the frame count, and the frame range, before the folder's fingerprint)
+    changed = changed_input_message(diffs, settings, previous["settings"], raw_views, run_json,
+                                    previous.get("unread_frame"))
+    if diffs and changed is None:
+        raise InputError(f"--resume: {run_json} was made with other options: "
+                         f"{', '.join(option_differences(previous['settings'], settings, diffs))}; give the "
+                         f"same options, or {FRESH}")
+    for rec in previous.get("per_frame", []):  # frames that are other files say more than the inputs' fingerprints
+        i = int(rec["index"])
+        now = [v.name(i) for v in raw_views] if i < len(raw_views[0]) else None
+        if "input" in rec and rec["input"] != now:  # the same count of frames, but other files
+            raise InputError(f"--resume: frame {i} of {run_json} was made from {' and '.join(rec['input'])}, "
+                             f"which the inputs now give as {' and '.join(now or ['nothing'])}: they "
+                             f"changed; {FRESH}")
+    if changed is not None:
+        raise InputError(changed)
+    if repaired is not None and warn is not None:  # not recorded: the run's files do not depend on it
+        warn(repaired)
+
+
+def _frames_that_stand(config: RunConfig, records: list[dict[str, Any]], indices: list[int], size: tuple[int, int],
+                       has_calib: bool) -> dict[int, dict[str, Any]]:
+    """The frames on record (``records``, the resumed run's ``per_frame``) that a ``--resume`` keeps,
+    by input frame: those among this run's ``indices`` whose files are all there and whole
+    (:func:`~tcstereo_cli.run_folder.frame_is_whole`, at the processed ``size``; depth and clouds only
+    with a calibration, ``has_calib``, as :func:`_frame_files`). The others are run again."""
+    wanted = set(indices)  # each record found in constant time, not by a search of the list: resumes stay linear
+    standing: dict[int, dict[str, Any]] = {}
+    for rec in records:
+        i = int(rec["index"])
+        if i in wanted and frame_is_whole(config.out_dir, i, config.formats, size, config.depth and has_calib,
+                                           config.ply and has_calib, config.rgb):
+            standing[i] = rec
+    return standing
 
 
 def run_sequence(
@@ -971,19 +1278,7 @@ def run_sequence(
     container = config.right is None and holds_both_views(config.left)  # views paired by time from LEFT
     raw_views = left, right  # frame names of the inputs, before rectification
     frame_times = left.timestamps  # [N] seconds, or None
-    rect = None
-    size_notes: list[str] = []
-    if isinstance(config.calib, StereoRig):
-        try:
-            rect = rectify_rig(config.calib, left.size)
-        except InputError as err:  # the rig's faults (swapped cameras, another aspect ratio) name its file
-            raise InputError(_from_file(config.calib_source, str(err))) from None
-        rig_notes = (*_rig_size_notes(config.calib, left.size), *coverage_warnings(rect))
-        size_notes = [*_rig_file_notes(config.calib_source, facts),
-                      *(_from_file(config.calib_source, text) for text in rig_notes)]
-    calib_in = config.calib if rect is None else rect.calibration
-    if rect is None and calib_in is not None:
-        calib_in, size_notes = calibration_for_size(calib_in, config.calib_source, left.size, facts)
+    rect, calib_in, size_notes = _input_calibration(config, facts, left.size)
     if rect is not None:
         left, right = rectified_source(left, rect, "left"), rectified_source(right, rect, "right")
     n_input = min(len(left), len(right))
@@ -1018,7 +1313,7 @@ def run_sequence(
     # it again); the cleanup takes back what the run wrote that its record does not hold when it ends:
     # the frame it was writing, and before it finished a frame everything (a --resume keeps the record)
     # (the lock names this run as the folder's holder, so that a command refused says what holds it)
-    with FolderLock(config.out_dir, "tcstereo command", command="tcstereo run") as lock, \
+    with FolderLock(config.out_dir, command="tcstereo run") as lock, \
             kept_folder(config.out_dir, identity=lock.identity), \
             FirstFrameCleanup(config.out_dir, created, keep=config.resume) as cleanup:
         # Claimed again now that no other run can write here: a run started with this one may have
@@ -1031,92 +1326,23 @@ def run_sequence(
             left_beside = _left_beside_warnings(config.out_dir, inputs)
         for path in temporaries(config.out_dir) if config.resume else ():
             path.unlink(missing_ok=True)
-
-        def source(s: FrameSource) -> dict[str, Any]:
-            return {"path": str(Path(s.path).resolve()), "frames": len(s), "size": list(s.size),
-                    "fingerprint": input_fingerprint(s)}
-
-        settings: dict[str, Any] = {
-            "inputs": {"left": source(left), "right": source(right), "stereo_layout": config.stereo_layout, "bag": bag,
-                       "both_views_from": str(Path(config.left).resolve()) if container else None,
-                       "bit_depth": None if samples is None else samples.bits},
-            "frames": {"start": config.start, "end": stop, "stride": config.stride, "count": len(indices)},
-            "scale": config.scale,
-            "size": list(size),
-            "calibration": None if calib is None else calib.to_dict(),
-            "calibration_input": None if config.calib is None else config.calib.to_dict(),
-            "calibration_source": jsonable(config.calib_source, resolve_paths=True),
-            "rectification": None if rect is None else rect.to_dict(),
-            "poses": _pose_settings(config, poses is not None),
-            "max_disp": config.max_disp,
-            "method": {"name": config.method, "options": jsonable(options, resolve_paths=True)},
-            "outputs": {"formats": list(config.formats), "depth": config.depth, "ply": config.ply,
-                        "ply_frame": config.ply_frame, "rgb": config.rgb,
-                        "ply_step": ply_grid_step(size, config.ply_step) if config.ply else None,
-                        "video": config.video},
-        }
-        settings["method"]["description"] = jsonable(method.describe(), resolve_paths=True)
-        settings["method"]["temporal"] = bool(getattr(method, "temporal", True))  # report.md reads it
-        settings["method"]["network_size"] = None if network_size is None else list(network_size)
+        settings = _run_settings(config, left, right, bag, container, samples, stop, indices, size, calib, rect,
+                                 poses is not None, options, method, network_size)
         run_json = config.out_dir / RUN_JSON
         previous = read_run_json(run_json) if config.resume else None
         if previous is not None:  # what resolves as the run's record is kept as it spells it
             settings = as_recorded(previous["settings"], settings)
 
-        per_frame: dict[int, dict[str, Any]] = {}
+        per_frame: dict[int, dict[str, Any]] = {}  # the frames on record, by input frame
         if previous is not None:
-            diffs = differences(previous["settings"], comparable_settings(previous["settings"], settings))
-            # the file of the frame the run stopped on, unread, repaired since: no finished frame used it
-            diffs, repaired = repaired_frame(diffs, previous, raw_views, run_json)
-            # an input that changed is named as one wherever its difference lies (a frame added to a folder
-            # differs in the frame count, and the frame range, before the folder's fingerprint)
-            changed = changed_input_message(diffs, settings, previous["settings"], raw_views, run_json,
-                                            previous.get("unread_frame"))
-            if diffs and changed is None:
-                raise InputError(f"--resume: {run_json} was made with other options: "
-                                 f"{', '.join(option_differences(previous['settings'], settings, diffs))}; give the "
-                                 f"same options, or {FRESH}")
-            records = previous.get("per_frame", [])
-            for rec in records:  # frames that are other files say more than the inputs' fingerprints
-                i = int(rec["index"])
-                now = [v.name(i) for v in raw_views] if i < len(left) else None
-                if "input" in rec and rec["input"] != now:  # the same count of frames, but other files
-                    raise InputError(f"--resume: frame {i} of {run_json} was made from {' and '.join(rec['input'])}, "
-                                     f"which the inputs now give as {' and '.join(now or ['nothing'])}: they "
-                                     f"changed; {FRESH}")
-            if changed is not None:
-                raise InputError(changed)
-            if repaired is not None and warn is not None:  # not recorded: the run's files do not depend on it
-                warn(repaired)
-            has_calib = calib is not None  # as _frame_files: depth and clouds need the calibration
-            wanted = set(indices)  # not the list: a test per record made resuming 100,000 frames quadratic (49 s)
-            for rec in records:
-                i = int(rec["index"])
-                if i in wanted and frame_is_whole(config.out_dir, i, config.formats, size, config.depth and has_calib,
-                                                   config.ply and has_calib, config.rgb):
-                    per_frame[i] = rec
+            _check_resume(previous, settings, raw_views, run_json, warn)
+            per_frame = _frames_that_stand(config, previous.get("per_frame", []), indices, size, calib is not None)
         rows_before = (previous or {}).get("row_check")  # a resumed run's, kept with its warnings
-        doc: dict[str, Any] = {
-            "tool": RUN_TOOL,
-            "complete": False,
-            "settings": settings,
-            "row_check": rows_before,  # else measured on the first frame processed
-            "versions": software_versions(),
-            "timing": {
-                "started": (previous or {}).get("timing", {}).get("started") or utc_now(),
-                "updated": None,
-                "finished": None,
-            },
-            "frames_done": [],  # both filled by RunJsonUpdates.write
-            "per_frame": [],
-            "video": _earlier_video(config.out_dir, previous),  # kept while it shows the frames on record
-            "error": None,
-            "warnings": [*dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
-                         *pose_time_warnings(config.trajectory, left, indices),
-                         *_calibration_warnings(config, calib_in, in_size),
-                         *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
-                         *_row_check_warnings(rows_before, rect is not None), *left_beside],
-        }
+        doc = _new_record(config.out_dir, settings, previous, rows_before, [
+            *dict.fromkeys([*left.warnings, *right.warnings]), *size_notes, *sample_warnings(samples),
+            *pose_time_warnings(config.trajectory, left, indices), *_calibration_warnings(config, calib_in, in_size),
+            *_search_warnings(method, config, size), *_pose_use_warnings(method, config),
+            *_row_check_warnings(rows_before, rect is not None), *left_beside])
         for message in doc["warnings"] if warn is not None else ():
             warn(message)
         online = OnlinePoses(calib) if config.auto_poses and calib is not None else None
@@ -1212,12 +1438,7 @@ def run_sequence(
                     doubt = None if pose_check is None or pose is None else pose_check.check(i, img_l, img_r, pose)
                     if doubt is not None:
                         dropped = _drop_pose_file(doubt, int(pose_check.doubted_from), cloud_world is not None)
-                        doc["poses"] = dropped
-                        _say(doc, warn, [dropped["warning"]])
-                        for k, record in per_frame.items():  # the frames before, from the first that disagreed:
-                            if k >= int(dropped["dropped_from"]):  # without the file's poses, as a resume takes them
-                                record.pop("pose_doubted", None)
-                                record["pose_dropped"] = True
+                        _record_drop(doc, per_frame, dropped, warn)
                         if points is not None and mark is not None:
                             # the point of the frame before, saved when the run stops in this frame, as run.json
                             # records it then: its record rewritten, the file dropped, the check done (a --resume
@@ -1225,14 +1446,7 @@ def run_sequence(
                             mark = replace(mark, record_sha256=record_sha256(per_frame[mark.frame]), dropped=dropped,
                                            pose_check=pose_check.to_dict())
                             points.saved = None
-                    # without the file's poses once it is found wrong; while it is in doubt, from a fresh
-                    # state (nothing warped by the doubted motion) but with its pose, which the next frame
-                    # warps from if the check then clears the file (pose 0 alone wrong: frame 2 temporal)
-                    pose_dropped = (dropped is not None and i >= int(dropped["dropped_from"])
-                                    or bool(per_frame.get(i, {}).get("pose_dropped")))
-                    pose_doubted = temporal and not pose_dropped and (  # a per-frame method has no state to lose
-                        pose_check is not None and pose_check.doubted_from is not None
-                        or bool(per_frame.get(i, {}).get("pose_doubted")))
+                    pose_dropped, pose_doubted = _pose_file_use(i, per_frame.get(i, {}), dropped, pose_check, temporal)
                     if pose_dropped or pose_doubted:  # single-frame: a fresh state
                         state = method.init_state()
                     t0 = time.perf_counter()
@@ -1246,56 +1460,38 @@ def run_sequence(
                         online.observe(img_l, img_r, disp)
                     if pose_check is not None and pose is not None:
                         pose_check.remember(i, img_l, img_r, disp, pose)
-                    if i in per_frame:  # replayed only to rebuild the state
+                    replaying = i in per_frame  # a frame on record, run only to rebuild the state
+                    if replaying:
                         replayed += 1
-                        if points is not None:  # a frame on record: its point spares a later resume the replay
-                            mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak,
-                                                   samples)
-                            if points.due():
-                                _save_point(points, _resume_point(mark, method, online, settings_digest, samples),
-                                            doc, warn)
-                        if progress is not None:
-                            progress("replay", replayed, to_replay)
-                        continue
-                    if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
-                        _remove_stale_video(config, doc, warn)
-                        _rewrite_record(updates, doc, per_frame)
-                    # the files of a frame not recorded go when the run stops (before its first frame,
-                    # with the run's record): no frame is left half written
-                    writing = i
-                    cleanup.wrote(*_frame_files(config, calib, i))
-                    _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
-                    per_frame[i] = {"index": i, "input": [v.name(i) for v in raw_views], "ms": round(ms, 3),
-                                    "info": _frame_info(out.info, (restart or pose_dropped or pose_doubted) and temporal),
-                                    "disparity": disparity_stats(disp)}
-                    if pose_dropped:  # the pose file contradicts the images: this frame ran without its pose
-                        per_frame[i]["pose_dropped"] = True
-                    elif pose_doubted:  # the file's motion to this frame disagreed: it ran from a fresh state
-                        per_frame[i]["pose_doubted"] = True
-                    if frame_times is not None:  # for poses matched by time, in eval as here
-                        per_frame[i]["t"] = round(float(frame_times[i]), 6)
-                    if (source_index := raw_views[0].input_index(i)) != i:  # views paired, frames left out
-                        per_frame[i]["left_input_index"] = source_index  # eval numbers ground truth by it
-                    if online is not None:
-                        per_frame[i]["pose_ms"] = round(pose_ms, 3)
-                        if restart:  # the estimate failed: this frame ran from a fresh state
-                            per_frame[i]["pose_restart"] = True
-                        doc["poses"]["fallbacks"] = online.fallbacks()
-                        doc["poses"]["direct"] = online.direct_frames()
-                    written.append(i)
-                    cleanup.frame_finished()
-                    writing = None
-                    if points is not None:
+                    else:
+                        if doc["video"] is not None:  # a resumed run's earlier video no longer shows every frame
+                            _remove_stale_video(config, doc, warn)
+                            _rewrite_record(updates, doc, per_frame)
+                        # the files of a frame not recorded go when the run stops (before its first frame,
+                        # with the run's record): no frame is left half written
+                        writing = i
+                        cleanup.wrote(*_frame_files(config, calib, i))
+                        _write_frame(config, calib, i, disp, img_l, None if cloud_world is None else cloud_world @ pose)
+                        _record_frame(doc, per_frame, i, raw_views, frame_times, online, ms=ms, info=out.info,
+                                      disp=disp, restarted=(restart or pose_dropped or pose_doubted) and temporal,
+                                      pose_dropped=pose_dropped, pose_doubted=pose_doubted, pose_ms=pose_ms,
+                                      pose_restart=restart)
+                        written.append(i)
+                        cleanup.frame_finished()
+                        writing = None
+                    if points is not None:  # its point spares a later resume the frames up to it
                         mark = _frame_mark(i, position, per_frame[i], state, online, pose_check, dropped, png_peak,
-                                                   samples)
-                    # a resume point names a frame run.json records: saved (when due) only as the record is rewritten
-                    if updates.frame_done(doc, per_frame) and points is not None and mark is not None and points.due():
-                        _save_point(points, _resume_point(mark, method, online, settings_digest, samples), doc, warn)
-                    if progress is not None:
+                                           samples)
+                    # a resume point names a frame run.json records: saved (when due) as a replay goes, and as
+                    # the record is rewritten
+                    if (replaying or updates.frame_done(doc, per_frame)) and points is not None and mark is not None:
+                        _save_resume_point(points, mark, method, online, settings_digest, samples, doc, warn)
+                    if progress is not None and replaying:
+                        progress("replay", replayed, to_replay)
+                    elif progress is not None:
                         progress("frames", len(per_frame), len(indices))
                 if online is not None:
-                    doc["poses"]["fallbacks"] = online.fallbacks()
-                    doc["poses"]["direct"] = online.direct_frames()
+                    _note_online_poses(doc, online)
                     pose_files = online.trajectory.write(
                         config.out_dir, fps=source_fps(left, 1), timestamps=left.timestamps,
                         to_camera=None if rect is None else rect.camera_poses,  # the physical camera's poses
@@ -1307,26 +1503,9 @@ def run_sequence(
                 pose_files = (config.out_dir / tum, config.out_dir / kitti)
             video = kept
             if config.video and kept is None:
-                files = {i: disp_file(config.out_dir, i, config.formats) for i in indices}
-                video = render_disparity_video(
-                    files,
-                    config.out_dir / VIDEO_FILE,
-                    fps=source_fps(left, config.stride),
-                    left=left,
-                    colormap=config.colormap or "turbo",
-                    layout="side",
-                    progress=progress,
-                )
-                doc["video"] = {"path": VIDEO_FILE, "frames": video.n_frames, "range": [video.vmin, video.vmax],
-                               "colormap": config.colormap or "turbo"}
-            after = sample_warnings(samples, after=True)
-            after += mixed.warnings()  # pairs of a grey and a colour frame the first one did not show
-            clipped = kitti_png_clip_warning(*png_peak, config.out_dir / "disp")
-            after += [clipped] if clipped is not None else []
-            if online is not None:
-                after += direct_pose_warnings(doc["poses"]["direct"], len(indices))
-            after += empty_frame_warnings(indices, per_frame)
-            _say(doc, warn, after)
+                video = _render_video(config, doc, left, indices, progress)
+            direct = doc["poses"]["direct"] if online is not None else None
+            _say(doc, warn, _closing_warnings(config, samples, mixed, png_peak, direct, indices, per_frame))
             if previous is not None and not (written or replayed or (config.video and kept is None)):
                 # no frame was read now (by the method, or a video rendered): what the run said reading them stands
                 earlier = previous.get("warnings")
@@ -1353,38 +1532,10 @@ def run_sequence(
                     if str(gone) == str(err):
                         raise
                     raise gone from err
-            stopped: InputError | None = None
-            if unread.get("fault") is err and unread["frame"] not in per_frame and (per_frame or config.resume):
-                # a frame not done that could not be read, with the record kept: its files as they are now, so
-                # that a --resume takes them repaired or replaced (resume_settings.repaired_frame)
-                unread_files = unread_frame(raw_views, unread["frame"], str(err))
-                if unread_files is not None:
-                    doc["unread_frame"] = unread_files
-                    resume = "--resume in place of --overwrite" if config.overwrite else "--resume"
-                    stopped = InputError(f"{err}; repair or replace the file, then the same command with {resume} "
-                                         f"goes on from frame {unread['frame']}")
-            doc["complete"], doc["timing"]["finished"] = False, None
-            fault = stopped or err
-            doc["error"] = "interrupted" if isinstance(err, KeyboardInterrupt) else " ".join(f"{type(fault).__name__}: {fault}".split())
-            # the record stays once it holds a frame (and an earlier run's report said complete): the
-            # report says what is done and why the run stopped, written with the record as one set (a
-            # fault leaves both as they were); that failing, the record alone, smaller, keeps the frames
-            # done for --resume (the report is then the one before the run, never one saying it is complete)
-            with_report = bool(per_frame) or (config.out_dir / REPORT_MD).is_file()
-            for report_too in dict.fromkeys((with_report, False)):
-                try:
-                    updates.write(doc, per_frame, report=report_too)
-                    break
-                except ReportNotRendered as unrendered:  # the record alone then, saying so
-                    if not isinstance(err, ReportNotRendered):  # else the fault that stopped the run says it
-                        _say(doc, warn, [f"{unrendered}; {RUN_JSON} alone records why the run stopped"])
-                except OutputError:
-                    pass  # the original fault (e.g. a full disk) matters more
-            if points is not None and mark is not None and points.saved != mark.frame:
-                try:  # the state after the last frame finished (and now on record), for --resume to go on from
-                    points.save(_resume_point(mark, method, online, settings_digest, samples))
-                except Exception:  # noqa: BLE001 - the original fault (a full disk, a GPU lost) matters more
-                    pass
+            stopped = _record_stop(err, config, doc, per_frame, updates, raw_views, unread, warn)
+            # the state after the last frame finished (and now on record), for --resume to go on from
+            if points is not None and mark is not None:
+                _save_resume_point(points, mark, method, online, settings_digest, samples, doc, warn, at_stop=True)
             if stopped is not None:
                 raise stopped from err
             raise

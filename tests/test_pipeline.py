@@ -541,7 +541,7 @@ def test_a_library_fault_in_a_step_names_the_frame(stereo_sequence, tmp_path, co
 
 
 def test_max_disp_is_refused_by_a_method_without_it(stereo_sequence, tmp_path, counting):
-    with pytest.raises(InputError, match="--max-disp is not used by method 'counting'"):
+    with pytest.raises(InputError, match=r"^method 'counting' does not take --max-disp \(it takes: --interrupt-at\)$"):
         run_sequence(_config(stereo_sequence, tmp_path / "o", method="counting", max_disp=32))
 
 

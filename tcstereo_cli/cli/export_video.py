@@ -402,7 +402,7 @@ def command(
         stride = int(settings.get("frames", {}).get("stride", 1)) if settings is not None else index_stride(list(files))
         fps = preview_fps(left, stride, sorted(read_run_frame_times(run).values()) if run is not None else None)
     own = run is not None and out_path.resolve() == (run / VIDEO_FILE).resolve()  # the run's preview video
-    lock = FolderLock(run, "tcstereo command", command="tcstereo export-video") if own else contextlib.nullcontext()
+    lock = FolderLock(run, command="tcstereo export-video") if own else contextlib.nullcontext()
     with lock, progress_reporter(quiet) as progress:
         video = render_disparity_video(
             files,
