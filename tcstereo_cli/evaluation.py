@@ -558,16 +558,24 @@ def _no_ground_truth(folder: Path) -> str:
     return f"{folder}: no ground-truth disparity files: it holds {held}; eval reads {GT_LAYOUTS}"
 
 
-def _run_frames(settings: dict[str, Any] | None) -> tuple[list[int], int] | None:
-    """What a ``tcstereo run`` folder's run.json settings say it ran: ``(frame indices, frames of
-    the input)``, the indices ``range(start, end, stride)`` of ``settings.frames``; None for a
+class _RunFrames(NamedTuple):
+    """What a ``tcstereo run`` ran, as its run.json settings record it (:func:`_run_frames`)."""
+
+    #: the indices of the frames it ran, ``range(start, end, stride)`` of ``settings.frames``; in
+    #: :func:`evaluate`, once its predictions are listed, those it finished (run.json frames_done)
+    frames: list[int]
+    input_frames: int  #: how many frames its left input has (``settings.inputs.left.frames``)
+
+
+def _run_frames(settings: dict[str, Any] | None) -> _RunFrames | None:
+    """What a ``tcstereo run`` folder's run.json settings say it ran (:class:`_RunFrames`); None for a
     folder without such a record."""
     if settings is None:
         return None
     try:
         frames = settings["frames"]
         indices = list(range(int(frames["start"]), int(frames["end"]), int(frames["stride"])))
-        return indices, int(settings["inputs"]["left"]["frames"])
+        return _RunFrames(frames=indices, input_frames=int(settings["inputs"]["left"]["frames"]))
     except (ValueError, KeyError, TypeError):
         return None
 
@@ -706,6 +714,24 @@ def _resolve(
     pose_format: str | None,
     calib: CalibInput | None,
 ) -> _Inputs:
+    """What :func:`evaluate` is given, found and read: the predictions (a run folder's ``disp/``, with
+    its run.json settings, input frame numbers and names), what ``gt`` is (a sequence, whose occlusion,
+    out-of-view and flow folders, calibration and poses are taken where not given; a Middlebury / ETH3D
+    scene, with its mask0nocc.png; a KITTI training folder, with its non-occluded ground truth; a
+    folder of disparity maps), the flow validity masks beside the flow, the poses (given, a
+    sequence's, or the pose file the run used: :func:`_run_pose_file`) and the calibration (given, a
+    sequence's, or the run's), a rectified run's poses turned into its rectified camera's.
+
+    Returns:
+        :class:`_Inputs`, its calibration not yet fitted to the predictions' size nor a run's poses
+        matched to its frames: :func:`evaluate` does both once the first frame's sizes are checked.
+    Raises:
+        InputError: a prediction path eval does not read (:func:`check_prediction_path`); ``gt`` a
+            file, not found, or a scene's images whose ground truth is elsewhere; an occlusion or flow
+            folder not found; poses or a calibration that cannot be read (a run's recorded one
+            included); poses given without a calibration; poses with a calibration whose disparity
+            offset is not 0.
+    """
     pred = Path(pred_dir)
     check_prediction_path(pred)
     pred_root = _run_root(pred)
@@ -789,12 +815,16 @@ def _resolve(
                                      "the temporal metrics here would get wrong; evaluate without poses"))
     input_index = read_run_input_indices(pred_root) if pred_root is not None else {}
     input_names = read_run_left_inputs(pred_root) if pred_root is not None else {}
-    return _Inputs(pred, pred_root, run_settings, gt_dir, occ, oov if occ is not None else None, flow, flow_valid,
-                   traj, poses_src, cal, calib_src, input_index, input_names, gt_scene, occ_scene, noc_dir, calib_file,
-                   calib_facts, poses_note)
+    return _Inputs(
+        pred_dir=pred, pred_root=pred_root, run_settings=run_settings, gt_dir=gt_dir, occ_dir=occ,
+        oov_dir=oov if occ is not None else None, flow_dir=flow, flow_valid_dir=flow_valid, poses=traj,
+        poses_src=poses_src, calib=cal, calib_src=calib_src, input_index=input_index, input_names=input_names,
+        gt_scene=gt_scene, occ_scene=occ_scene, noc_dir=noc_dir, calib_file=calib_file, calib_facts=calib_facts,
+        poses_note=poses_note,
+    )
 
 
-def _poses_of_run_frames(inp: _Inputs, run: tuple[list[int], int]) -> Trajectory:
+def _poses_of_run_frames(inp: _Inputs, run: _RunFrames) -> Trajectory:
     """The poses of :attr:`_Inputs.poses` matched to the frames of the run in :attr:`_Inputs.pred_root`
     as the run matched them (:func:`~tcstereo_cli.run_poses.match_poses`): by its frames' times
     (run.json per_frame), their left inputs' frame numbers, or one a frame. ``run``: what it ran
@@ -806,7 +836,7 @@ def _poses_of_run_frames(inp: _Inputs, run: tuple[list[int], int]) -> Trajectory
         InputError: poses that fit none of match_poses' rules, naming the file and the run.
     """
     assert inp.poses is not None and inp.pred_root is not None
-    used = run[0]
+    used = run.frames
     recorded = [inp.input_index.get(i, i) for i in used]
     times = read_run_frame_times(inp.pred_root)
     ft = np.array([times[i] for i in used]) if all(i in times for i in used) else None
@@ -815,7 +845,7 @@ def _poses_of_run_frames(inp: _Inputs, run: tuple[list[int], int]) -> Trajectory
     if ft is not None and len(ft) > 1 and inp.poses.timestamps is not None:
         max_dt = max(float(np.median(np.diff(ft))) / stride, time_tolerance(inp.poses.timestamps) or 0.0)
     left = ((inp.run_settings or {}).get("inputs") or {}).get("left") or {}
-    return Trajectory(match_poses(inp.poses, run[1], used, ft, recorded, str(inp.poses_src),
+    return Trajectory(match_poses(inp.poses, run.input_frames, used, ft, recorded, str(inp.poses_src),
                                   f"the run in {inp.pred_root} ({left.get('path', 'its input')})", max_dt))
 
 
@@ -1291,7 +1321,7 @@ def _other_rates_note(est: Trajectory, est_name: str, ref: Trajectory, ref_name:
 
 
 def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str | None,
-                        run: tuple[list[int], int] | None = None) -> tuple[dict[str, Any], list[str]]:
+                        run: _RunFrames | None = None) -> tuple[dict[str, Any], list[str]]:
     """ATE and RPE of ``est`` against ``ref``, and notes on how their poses were paired and on a Sim3
     ATE left undefined (:func:`_sim3_undefined_note`: ``"ate_sim3": None``). ``run``:
     the frames of the ``tcstereo run`` whose poses ``est`` are (:func:`_run_frames`); a reference
@@ -1300,11 +1330,11 @@ def _trajectory_section(est_src: PoseInput, ref_src: PoseInput, pose_format: str
     when as many poses are on clocks of other rates (:func:`_other_rates_note`)."""
     est, est_name = _load_poses(est_src, pose_format)
     ref, ref_name = _load_poses(ref_src, None)
-    cut = run is not None and len(ref) == run[1] and len(est) == len(run[0]) != len(ref)
+    cut = run is not None and len(ref) == run.input_frames and len(est) == len(run.frames) != len(ref)
     if cut:  # the run's frames are the reference's by index: paired so, whatever their clocks
         assert run is not None
-        ts = None if ref.timestamps is None else ref.timestamps[run[0]]
-        ref = Trajectory(ref.T_world_cam[run[0]], ts)
+        ts = None if ref.timestamps is None else ref.timestamps[run.frames]
+        ref = Trajectory(ref.T_world_cam[run.frames], ts)
     disagree = not cut and _times_disagree(est, ref)
     notes = []
     if disagree and not _times_overlap(est, ref):
@@ -1527,6 +1557,300 @@ def _temporal_skipped_note(inp: _Inputs) -> str:
     return f"temporal metrics skipped: they need {' and '.join(missing)}{held}: pass {to_pass}"
 
 
+def _check_max_disp_argument(max_disp: object) -> None:
+    """Refuse a ``max_disp`` of :func:`evaluate` that is no number of pixels, or not positive.
+
+    Raises:
+        InputError: no number (a bool is none), e.g. ``"max_disp: expected a number of pixels, got str '4'"``.
+        ValueError: a number that is not positive.
+    """
+    if max_disp is None:
+        return
+    if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Real):
+        raise InputError(f"max_disp: expected a number of pixels, got {type(max_disp).__name__} {max_disp!r}")
+    if not max_disp > 0:
+        raise ValueError(f"evaluate: max_disp must be positive, got {max_disp}")
+
+
+def _trajectory_estimate(inp: _Inputs, est_poses: PoseInput | None, ref_poses: PoseInput | None,
+                         pose_format: str | None) -> tuple[PoseInput | None, str | None]:
+    """The estimated trajectory the trajectory metrics compare with ``ref_poses``, and the format to
+    read it in: ``est_poses`` as given, in ``pose_format``; given only ``ref_poses``, a run folder's
+    own ``poses_tum.txt``, which is TUM whatever format ``pose_format`` says. ``(None, pose_format)``
+    given neither.
+
+    Raises:
+        InputError: a run without a ``poses_tum.txt`` given only ``ref_poses``; one of the two
+            trajectories without the other.
+    """
+    run_poses = ref_poses is not None and est_poses is None and inp.pred_root is not None
+    if run_poses:
+        assert inp.pred_root is not None
+        est_poses = _existing(inp.pred_root / "poses_tum.txt")
+    if run_poses and est_poses is None:
+        raise InputError(f"trajectory metrics need the estimated poses: {inp.pred_root} has no poses_tum.txt (written by "
+                         "tcstereo run --poses auto); give them with --est-poses")
+    if (est_poses is None) != (ref_poses is None):
+        raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
+    return est_poses, None if run_poses else pose_format
+
+
+def _finished_predictions(inp: _Inputs, run: _RunFrames | None,
+                          notes: list[str]) -> tuple[dict[int, Path], _RunFrames | None]:
+    """The predictions to score, ``{frame: file}`` of :attr:`_Inputs.pred_dir`, and ``run`` (what the run
+    in :attr:`_Inputs.pred_root` ran, None for another folder) with its frames those it finished: a run's
+    frames are those its run.json frames_done records, as a file written after its last record may be
+    partial. Appends to ``notes`` what :func:`unfinished_run_note` says of a run that did not finish.
+
+    Raises:
+        InputError: a folder without prediction files; a run that finished no frame.
+    """
+    pred_files = frame_files(inp.pred_dir)
+    if not pred_files:
+        raise InputError(no_frame_files(inp.pred_dir))
+    done = read_run_frames_done(inp.pred_root) if run is not None and inp.pred_root is not None else None
+    if done is None:
+        return pred_files, run
+    assert run is not None and inp.pred_root is not None
+    if (note := unfinished_run_note(inp.pred_root, "only those are scored")) is not None:
+        notes.append(note)
+    pred_files = {i: f for i, f in pred_files.items() if i in done}
+    run = run._replace(frames=[i for i in run.frames if i in done])
+    if not pred_files:
+        raise InputError(f"{inp.pred_root}: the run finished no frame (run.json frames_done is empty)")
+    return pred_files, run
+
+
+def _checked_ground_truth_files(inp: _Inputs) -> dict[int, Path] | None:
+    """:func:`_ground_truth_files`, refused where eval does not read them (:func:`_check_ground_truth_format`)
+    or there are none; None without ground truth.
+
+    Raises:
+        InputError: PNG ground truth eval does not read; a ground-truth folder without a usable file
+            (:func:`_no_ground_truth` says what it holds).
+    """
+    gt_files = _ground_truth_files(inp)
+    if gt_files is not None:
+        assert inp.gt_dir is not None
+        _check_ground_truth_format(inp.gt_dir, gt_files)
+        if not gt_files:
+            raise InputError(_no_ground_truth(inp.gt_dir))
+    return gt_files
+
+
+def _pair_run_with_ground_truth(inp: _Inputs, numbered: dict[int, Path], frames: list[int],
+                                pred_files: dict[int, Path],
+                                notes: list[str]) -> tuple[dict[int, Path], dict[int, int]]:
+    """The ground truth of a run's ``frames`` (those it finished), by name or by number
+    (:func:`_truth_frames`): ``({run frame: its ground-truth file}, {run frame: the frame number of its
+    ground truth})``; ``numbered``: the ground-truth files by their own frame numbers
+    (:func:`_ground_truth_files`), of which those of no frame of the run are left out. Appends to
+    ``notes`` how pairing by name moved a frame (:func:`_name_pairing_note`), why the left inputs are
+    not numbered as the frames step (:func:`_frames_left_out`) and how many ground-truth frames were
+    left out.
+
+    Raises:
+        InputError: ground truth paired by name of which none is named as the run's left inputs.
+    """
+    truth, by_name = _truth_frames(inp, numbered, frames, pred_files)
+    if by_name and not truth:
+        first = inp.input_names[min(i for i in frames if i in inp.input_names)]
+        raise InputError(f"{inp.gt_dir}: no ground truth is named as the run's left inputs (the first "
+                         f"{first}; the ground truth's first {next(iter(numbered.values())).name}): none of "
+                         "its frames has ground truth to be scored against")
+    gt_files = _by_truth_frame(numbered, truth) or {}
+    if by_name and (note := _name_pairing_note(inp, numbered, truth, frames, pred_files)) is not None:
+        notes.append(note)
+    left_out = _frames_left_out(inp, [i for i in frames if i in pred_files]) if inp.input_index else None
+    if left_out is not None:
+        notes.append(f"{left_out}: each of the run's frames is scored against the ground truth of its "
+                     "left input frame (run.json per_frame left_input_index)")
+    if skipped := len(numbered) - len(gt_files):
+        notes.append(f"{plural(skipped, 'ground-truth frame')} outside the run's frames ignored")
+    return gt_files, truth
+
+
+def _check_ground_truth_pairs(inp: _Inputs, gt_files: dict[int, Path], pred_files: dict[int, Path],
+                              notes: list[str]) -> None:
+    """Check the predictions against the ground truth each frame is scored against (``gt_files``,
+    ``{frame: file}``): the sizes of the first pair (:func:`_check_first_pair_size`) and a prediction
+    for every ground-truth frame. Appends to ``notes`` how many predictions without ground truth are
+    ignored, naming the first.
+
+    Raises:
+        InputError: a first pair of different sizes; a ground-truth frame without a prediction.
+    """
+    if (first := next((i for i in gt_files if i in pred_files), None)) is not None:
+        _check_first_pair_size(inp, first, pred_files[first], gt_files[first])
+    for idx, gpath in gt_files.items():
+        if idx not in pred_files:
+            raise InputError(f"{_frame_label(inp, idx)}: no prediction in {inp.pred_dir} for ground truth {gpath}")
+    extra = sorted(set(pred_files) - set(gt_files))
+    if extra:
+        first_extra = _frame_label(inp, extra[0], pred_files[extra[0]])
+        notes.append(f"{plural(len(extra), 'prediction')} without ground truth ignored, the first: {first_extra}")
+
+
+def _fit_calibration(inp: _Inputs, pred_files: dict[int, Path], result: EvalResult) -> _Inputs:
+    """``inp`` with a calibration read from a file (:attr:`_Inputs.calib_file`), whatever its name,
+    fitted to the size of the predictions (:func:`calibration_for_size`), ``result`` told: its notes
+    how it was fitted and what to warn of (:func:`calibration_warnings`), its ``inputs["calibration"]``
+    the fitted one. ``inp`` as it is for a calibration of no file, or none.
+
+    Raises:
+        InputError: a calibration for frames of another aspect ratio; a first prediction that cannot be read.
+    """
+    if inp.calib is None or inp.calib_file is None or not inp.calib_file.is_file():
+        return inp
+    size = _read_map(pred_files[min(pred_files)]).shape
+    fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size, inp.calib_facts)
+    result.notes += fit + calibration_warnings(fitted, size)
+    result.inputs["calibration"] = fitted.to_dict()
+    return replace(inp, calib=fitted)
+
+
+class _FrameFiles(NamedTuple):
+    """The masks and the flow of the frames scored, ``{frame: file}`` each (:func:`_mask_and_flow_files`);
+    None where there are none."""
+
+    occ: dict[int, Path] | None  #: occlusion masks (a scene's mask0nocc.png as frame 0's)
+    noc: dict[int, Path] | None  #: KITTI's non-occluded ground truth, where there are no occlusion masks
+    oov: dict[int, Path] | None  #: a sequence's out-of-view masks, with its occlusion masks
+    flow: dict[int, Path] | None  #: the ground-truth flow from each frame to the next (:func:`_flow_files`)
+    flow_valid: dict[int, Path] | None  #: the flow's validity masks
+
+
+def _mask_and_flow_files(inp: _Inputs, scored: bool, flow_given: bool,
+                         truth: dict[int, int] | None) -> _FrameFiles:
+    """The mask and flow files of ``inp``'s folders (:class:`_FrameFiles`), the masks only where there
+    is ground truth (``scored``); ``truth``: a run's ``{frame: the frame number of its ground truth}``
+    (:func:`_truth_frames`), by which the files are numbered and which renumbers them by the run's
+    frames (:func:`_by_truth_frame`); None for another folder.
+
+    Raises:
+        InputError: a flow folder given (``flow_given``) that holds no flow (:func:`_no_flow_files`).
+    """
+    occ_files = noc_files = None
+    if scored and inp.occ_scene is not None:
+        occ_files = {0: inp.occ_scene}
+    elif scored and inp.occ_dir is not None:
+        occ_files = frame_files(inp.occ_dir, (".png",))
+    elif scored and inp.noc_dir is not None:
+        noc_files = frame_files(inp.noc_dir)
+    oov_files = frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
+    flow_files = _flow_files(inp.flow_dir) if inp.flow_dir is not None else None
+    if flow_given and not flow_files:
+        assert inp.flow_dir is not None
+        raise InputError(_no_flow_files(inp.flow_dir))
+    fvalid_files = frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
+    if truth is None:
+        return _FrameFiles(occ=occ_files, noc=noc_files, oov=oov_files, flow=flow_files, flow_valid=fvalid_files)
+    return _FrameFiles(occ=_by_truth_frame(occ_files, truth), noc=_by_truth_frame(noc_files, truth),
+                       oov=_by_truth_frame(oov_files, truth), flow=_by_truth_frame(flow_files, truth, flow=True),
+                       flow_valid=_by_truth_frame(fvalid_files, truth))
+
+
+def _score_frames(result: EvalResult, inp: _Inputs, indices: list[int], pred_files: dict[int, Path],
+                  gt_files: dict[int, Path] | None, truth: dict[int, int], files: _FrameFiles, temporal_ok: bool,
+                  max_disp: float | None) -> dict[str, Any]:
+    """Read and score the frames ``indices`` in order, two held in memory at a time: each frame's
+    accuracy against its ground truth (``gt_files``; None: none) into ``result.frames``, and with
+    poses and a calibration (``temporal_ok``) each pair of successive frames' temporal metrics and
+    self-consistency (:func:`_pair_metrics`) into ``result.pairs`` and ``result.self_pairs``; then
+    the notes on what was met on the way into ``result.notes``: prediction values that are no
+    disparity (:class:`_NonDisparity`), negative ground truth (:func:`_negative_truth_note`), poses
+    that do not fit the ground truth (:class:`_PosesAgainstTruth`) or keep no pixel in view
+    (:class:`_InView`). ``truth``: a run's frames' ground-truth frame numbers (:func:`_truth_frames`),
+    by which its masks are named; ``files``: the masks and the flow.
+
+    Returns:
+        The histogram of ``|d - g|`` over the valid ground-truth pixels, as :attr:`EvalResult.histogram`.
+    Raises:
+        InputError: a file that cannot be read, is missing or is of another size, naming the frame and
+            its files; successive predictions of different sizes; too few poses.
+    """
+    hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
+    overflow = 0
+    negative_truth: list[tuple[int, Path, int]] = []  # (frame, ground-truth file, its negative pixels)
+    no_disparity = _NonDisparity()
+    truth_check = _PosesAgainstTruth()
+    in_view = _InView()
+    prev: _Frame | None = None
+    for idx in indices:
+        ppath = pred_files[idx]
+        g = occ = valid = None
+        if gt_files is None:
+            stored = _read_map(ppath, stored=True)
+            pred = disparity_of(stored)
+        else:
+            gpath = gt_files[idx]
+            try:
+                stored = _read_map(ppath, stored=True)
+                pred = disparity_of(stored)
+                g, occ, regions, negative = _score_frame(inp, idx, truth.get(idx, idx), pred, gpath, files.occ,
+                                                         files.noc, files.oov, max_disp)
+            except InputError as err:  # named by the files paired, which a run's frame number does not tell
+                raise InputError(f"{_frame_label(inp, idx, ppath, gpath)}: {err}") from None
+            result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
+            valid = valid_disparity(g, max_disp)
+            if negative:
+                negative_truth.append((idx, gpath, negative))
+            err = np.abs(pred[valid].astype(np.float64) - g[valid])
+            hist += np.histogram(err, bins=HIST_EDGES)[0]
+            overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
+        no_disparity.count(idx, ppath, stored, valid)
+        cur = _Frame(idx, pred, g, occ, ppath)
+        if prev is not None and temporal_ok:
+            _pair_metrics(result, prev, cur, inp, files.flow, files.flow_valid, max_disp, truth_check, in_view)
+        prev = cur
+
+    for note in (no_disparity.note(inp, gt_files is not None), _negative_truth_note(inp, negative_truth),
+                 truth_check.note(inp), in_view.note(inp, result)):
+        if note is not None:
+            result.notes.append(note)
+    return {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
+
+
+def _negative_truth_note(inp: _Inputs, negative_truth: list[tuple[int, Path, int]]) -> str | None:
+    """What eval says of negative ground-truth values, which it does not score: ``negative_truth``,
+    ``(frame, ground-truth file, how many of its pixels are negative)`` of each frame holding some,
+    the first named; None where there are none."""
+    if not negative_truth:
+        return None
+    n = sum(k for _, _, k in negative_truth)
+    idx, gpath, _ = negative_truth[0]
+    return (f"{plural(n, 'ground-truth pixel')} in {plural(len(negative_truth), 'frame')} "
+            f"{inflect(n, 'is', 'are')} negative, the first in {_frame_label(inp, idx, gt=gpath)}: "
+            "not scored, as a disparity is positive (x_left - x_right): negate a map stored with the "
+            "other sign to score it (a dataset's -1 for no ground truth is rightly left out)")
+
+
+def _summary(result: EvalResult, n_frames: int, max_disp: float | None, occ_files: dict[int, Path] | None,
+             occ_dir: Path | None) -> dict[str, Any]:
+    """The pooled metrics of ``result``'s frames and pairs (:attr:`EvalResult.summary`, with
+    ``"n_frames"``: how many were evaluated, ``n_frames``), by :func:`~tcstereo_cli.metrics.aggregate`.
+    Appends to ``result.notes`` when no ground-truth pixel was valid and when the occlusion masks
+    (``occ_files``, of ``occ_dir``) leave most pixels occluded (:func:`_mostly_occluded_note`)."""
+    summary: dict[str, Any] = {"n_frames": n_frames, "accuracy": None, "temporal": None, "self_consistency": None}
+    if result.frames:
+        regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
+        summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
+        if summary["accuracy"]["all"]["n_valid"] == 0:
+            limit = "" if max_disp is None else f" or at least --max-disp {max_disp:g}"
+            result.notes.append(f"no frame has a valid ground-truth pixel (0, negative or non-finite{limit} everywhere): "
+                                "nothing was scored")
+        if (note := _mostly_occluded_note(summary["accuracy"], occ_files, occ_dir)) is not None:
+            result.notes.append(note)
+    if result.pairs:
+        regions = [r for r in ("all", "occ") if r in result.pairs[0]]
+        summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}
+    if result.self_pairs:
+        summary["self_consistency"] = aggregate(
+            [{k: v for k, v in p.items() if k not in ("frame", "next")} for p in result.self_pairs], "temporal"
+        )
+    return summary
+
+
 def evaluate(
     pred_dir: str | Path,
     gt: str | Path | None = None,
@@ -1574,10 +1898,7 @@ def evaluate(
     poses, est_poses, ref_poses = (_pose_argument(name, value) for name, value in
                                    (("poses", poses), ("est_poses", est_poses), ("ref_poses", ref_poses)))
     _check_calib_argument(calib)
-    if max_disp is not None and (isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Real)):
-        raise InputError(f"max_disp: expected a number of pixels, got {type(max_disp).__name__} {max_disp!r}")
-    if max_disp is not None and not max_disp > 0:
-        raise ValueError(f"evaluate: max_disp must be positive, got {max_disp}")
+    _check_max_disp_argument(max_disp)
     inp = _resolve(pred_dir, gt, occ_dir, flow_dir, poses, pose_format, calib)
     result = EvalResult()
     result.inputs = {
@@ -1586,75 +1907,20 @@ def evaluate(
         "flow_valid": inp.flow_valid_dir, "flow_unused": None, "poses": inp.poses_src, "calib": inp.calib_src,
         "calibration": inp.calib.to_dict() if inp.calib is not None else None, "max_disp": max_disp,
     }
-
-    run = _run_frames(inp.run_settings)
-    run_poses = ref_poses is not None and est_poses is None and inp.pred_root is not None
-    if run_poses:
-        est_poses = _existing(inp.pred_root / "poses_tum.txt")
-    if run_poses and est_poses is None:
-        raise InputError(f"trajectory metrics need the estimated poses: {inp.pred_root} has no poses_tum.txt (written by "
-                         "tcstereo run --poses auto); give them with --est-poses")
-    if (est_poses is None) != (ref_poses is None):
-        raise InputError("trajectory metrics need both the estimated and the reference poses (--est-poses and --ref-poses)")
-
-    pred_files = frame_files(inp.pred_dir)
-    if not pred_files:
-        raise InputError(no_frame_files(inp.pred_dir))
-    done = read_run_frames_done(inp.pred_root) if run is not None and inp.pred_root is not None else None
-    if done is not None:  # a run's frames are those it finished: a file written after its last record may be partial
-        if (note := unfinished_run_note(inp.pred_root, "only those are scored")) is not None:
-            result.notes.append(note)
-        pred_files = {i: f for i, f in pred_files.items() if i in done}
-        run = ([i for i in run[0] if i in done], run[1])
-        if not pred_files:
-            raise InputError(f"{inp.pred_root}: the run finished no frame (run.json frames_done is empty)")
-    gt_files = _ground_truth_files(inp)
-    if gt_files is not None:
-        _check_ground_truth_format(inp.gt_dir, gt_files)
-        if not gt_files:
-            raise InputError(_no_ground_truth(inp.gt_dir))
+    est_poses, est_format = _trajectory_estimate(inp, est_poses, ref_poses, pose_format)
+    pred_files, run = _finished_predictions(inp, _run_frames(inp.run_settings), result.notes)
+    gt_files = _checked_ground_truth_files(inp)
 
     # the frames paired with their ground truth, and the first pair checked for size, before the
     # calibration and the poses are fitted to them: ground truth of another sequence is said as such
     truth: dict[int, int] = {}  # a run's {frame: the frame number of its ground truth}
     if gt_files is not None:
         if run is not None:  # a run of part of the sequence answers for its own frames only
-            numbered, skipped = gt_files, len(gt_files)
-            truth, by_name = _truth_frames(inp, numbered, run[0], pred_files)
-            if by_name and not truth:
-                first = inp.input_names[min(i for i in run[0] if i in inp.input_names)]
-                raise InputError(f"{inp.gt_dir}: no ground truth is named as the run's left inputs (the first "
-                                 f"{first}; the ground truth's first {next(iter(numbered.values())).name}): none of "
-                                 "its frames has ground truth to be scored against")
-            gt_files = _by_truth_frame(numbered, truth) or {}
-            if by_name and (note := _name_pairing_note(inp, numbered, truth, run[0], pred_files)) is not None:
-                result.notes.append(note)
-            left_out = _frames_left_out(inp, [i for i in run[0] if i in pred_files]) if inp.input_index else None
-            if left_out is not None:
-                result.notes.append(f"{left_out}: each of the run's frames is scored against the ground truth of its "
-                                    "left input frame (run.json per_frame left_input_index)")
-            skipped -= len(gt_files)
-            if skipped:
-                result.notes.append(f"{plural(skipped, 'ground-truth frame')} outside the run's frames ignored")
-        if (first := next((i for i in gt_files if i in pred_files), None)) is not None:
-            _check_first_pair_size(inp, first, pred_files[first], gt_files[first])
-        for idx, gpath in gt_files.items():
-            if idx not in pred_files:
-                raise InputError(f"{_frame_label(inp, idx)}: no prediction in {inp.pred_dir} for ground truth {gpath}")
-        indices = list(gt_files)
-        extra = sorted(set(pred_files) - set(gt_files))
-        if extra:
-            first = _frame_label(inp, extra[0], pred_files[extra[0]])
-            result.notes.append(f"{plural(len(extra), 'prediction')} without ground truth ignored, the first: {first}")
-    else:
-        indices = list(pred_files)
-    if inp.calib is not None and inp.calib_file is not None and inp.calib_file.is_file():
-        # a file's calibration, whatever its name, for frames of the predictions' size
-        size = _read_map(pred_files[min(pred_files)]).shape
-        fitted, fit = calibration_for_size(inp.calib, str(inp.calib_file), size, inp.calib_facts)
-        inp = replace(inp, calib=fitted)
-        result.notes += fit + calibration_warnings(fitted, size)
-        result.inputs["calibration"] = inp.calib.to_dict()
+            gt_files, truth = _pair_run_with_ground_truth(inp, gt_files, run.frames, pred_files, result.notes)
+        _check_ground_truth_pairs(inp, gt_files, pred_files, result.notes)
+    indices = list(gt_files) if gt_files is not None else list(pred_files)
+    inp = _fit_calibration(inp, pred_files, result)
+
     temporal_ok = inp.poses is not None and inp.calib is not None
     if temporal_ok and inp.poses_note is not None:
         result.notes.append(inp.poses_note)
@@ -1668,105 +1934,25 @@ def evaluate(
         _check_one_pose_per_frame(inp.poses, inp.poses_src, inp.pred_dir, pred_files, gt_files)
     if inp.poses is not None and run is not None:  # matched to the frames as the run did
         inp = replace(inp, poses=_poses_of_run_frames(inp, run))
-    occ_files = noc_files = None
-    if gt_files is not None and inp.occ_scene is not None:
-        occ_files = {0: inp.occ_scene}
-    elif gt_files is not None and inp.occ_dir is not None:
-        occ_files = frame_files(inp.occ_dir, (".png",))
-    elif gt_files is not None and inp.noc_dir is not None:
-        noc_files = frame_files(inp.noc_dir)
-    oov_files = frame_files(inp.oov_dir, (".png",)) if inp.oov_dir is not None and occ_files is not None else None
-    flow_files = _flow_files(inp.flow_dir) if inp.flow_dir is not None else None
-    if flow_dir is not None and not flow_files:
-        raise InputError(_no_flow_files(inp.flow_dir))
-    fvalid_files = frame_files(inp.flow_valid_dir, (".png",)) if inp.flow_valid_dir is not None else None
-    if run is not None:  # numbered as the ground truth
-        if not truth:
-            truth = _truth_frames(inp, None, run[0])[0]
-        occ_files, noc_files, oov_files, fvalid_files = (
-            _by_truth_frame(f, truth) for f in (occ_files, noc_files, oov_files, fvalid_files))
-        flow_files = _by_truth_frame(flow_files, truth, flow=True)
+    if run is not None and not truth:  # not paired with ground truth: by its left inputs' frame numbers
+        truth = _truth_frames(inp, None, run.frames)[0]
+    files = _mask_and_flow_files(inp, gt_files is not None, flow_dir is not None, truth if run is not None else None)
 
     if not temporal_ok:
         result.notes.append(_temporal_skipped_note(inp))
     elif len(indices) < 2:
         result.notes.append("temporal metrics skipped: they need at least two frames")
-
-    hist = np.zeros(len(HIST_EDGES) - 1, dtype=np.int64)
-    overflow = 0
-    negative_truth: list[tuple[int, Path, int]] = []  # (frame, ground-truth file, its negative pixels)
-    no_disparity = _NonDisparity()
-    truth_check = _PosesAgainstTruth()
-    in_view = _InView()
-    prev: _Frame | None = None
-    for idx in indices:
-        ppath = pred_files[idx]
-        g = occ = valid = None
-        if gt_files is None:
-            stored = _read_map(ppath, stored=True)
-            pred = disparity_of(stored)
-        else:
-            gpath = gt_files[idx]
-            try:
-                stored = _read_map(ppath, stored=True)
-                pred = disparity_of(stored)
-                g, occ, regions, negative = _score_frame(inp, idx, truth.get(idx, idx), pred, gpath, occ_files,
-                                                         noc_files, oov_files, max_disp)
-            except InputError as err:  # named by the files paired, which a run's frame number does not tell
-                raise InputError(f"{_frame_label(inp, idx, ppath, gpath)}: {err}") from None
-            result.frames.append({"frame": idx, "pred": ppath, "gt": gpath, **regions})
-            valid = valid_disparity(g, max_disp)
-            if negative:
-                negative_truth.append((idx, gpath, negative))
-            err = np.abs(pred[valid].astype(np.float64) - g[valid])
-            hist += np.histogram(err, bins=HIST_EDGES)[0]
-            overflow += int(np.count_nonzero(err > HIST_EDGES[-1]))
-        no_disparity.count(idx, ppath, stored, valid)
-        cur = _Frame(idx, pred, g, occ, ppath)
-        if prev is not None and temporal_ok:
-            _pair_metrics(result, prev, cur, inp, flow_files, fvalid_files, max_disp, truth_check, in_view)
-        prev = cur
-
-    if (note := no_disparity.note(inp, gt_files is not None)) is not None:
-        result.notes.append(note)
-    if negative_truth:
-        n = sum(k for _, _, k in negative_truth)
-        idx, gpath, _ = negative_truth[0]
-        result.notes.append(f"{plural(n, 'ground-truth pixel')} in {plural(len(negative_truth), 'frame')} "
-                            f"{inflect(n, 'is', 'are')} negative, the first in {_frame_label(inp, idx, gt=gpath)}: "
-                            "not scored, as a disparity is positive (x_left - x_right): negate a map stored with the "
-                            "other sign to score it (a dataset's -1 for no ground truth is rightly left out)")
-    if (note := truth_check.note(inp)) is not None:
-        result.notes.append(note)
-    if (note := in_view.note(inp, result)) is not None:
-        result.notes.append(note)
-    summary: dict[str, Any] = {"n_frames": len(indices), "accuracy": None, "temporal": None, "self_consistency": None}
+    histogram = _score_frames(result, inp, indices, pred_files, gt_files, truth, files, temporal_ok, max_disp)
+    result.summary = _summary(result, len(indices), max_disp, files.occ, inp.occ_dir)
     if result.frames:
-        regions = [r for r in ("all", "noc", "occ") if r in result.frames[0]]
-        summary["accuracy"] = {r: aggregate([f[r] for f in result.frames], "disparity") for r in regions}
-        if summary["accuracy"]["all"]["n_valid"] == 0:
-            limit = "" if max_disp is None else f" or at least --max-disp {max_disp:g}"
-            result.notes.append(f"no frame has a valid ground-truth pixel (0, negative or non-finite{limit} everywhere): "
-                                "nothing was scored")
-        result.histogram = {"edges": HIST_EDGES.tolist(), "counts": hist.tolist(), "overflow": overflow}
-        if (note := _mostly_occluded_note(summary["accuracy"], occ_files, inp.occ_dir)) is not None:
-            result.notes.append(note)
-    notes, unused = _flow_use(inp, result.pairs, flow_files, fvalid_files, truth,
+        result.histogram = histogram
+    notes, unused = _flow_use(inp, result.pairs, files.flow, files.flow_valid, truth,
                               lambda i: _frame_label(inp, i, pred_files[i], gt_files[i] if gt_files else None))
     result.notes += notes
     if unused is not None:  # named as the reason, not as an input the metrics used
         result.inputs.update(flow=None, flow_valid=None, flow_unused=unused)
-    if result.pairs:
-        regions = [r for r in ("all", "occ") if r in result.pairs[0]]
-        summary["temporal"] = {r: aggregate([p[r] for p in result.pairs], "temporal") for r in regions}
-    if result.self_pairs:
-        summary["self_consistency"] = aggregate(
-            [{k: v for k, v in p.items() if k not in ("frame", "next")} for p in result.self_pairs], "temporal"
-        )
-    result.summary = summary
     if est_poses is not None and ref_poses is not None:
-        # the run's own poses_tum.txt is TUM, whatever format --poses is in
-        result.trajectory, notes = _trajectory_section(est_poses, ref_poses, None if run_poses else pose_format, run)
+        result.trajectory, notes = _trajectory_section(est_poses, ref_poses, est_format, run)
         result.notes += notes
     return result
 
