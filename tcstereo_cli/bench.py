@@ -25,8 +25,9 @@ What is measured, and how:
   calls :func:`tcstereo_cli.pipeline.run_sequence`, so peak memories do not
   mix and every method pays its own start-up.
 * **Accuracy and temporal consistency**: :func:`tcstereo_cli.evaluation.evaluate`
-  of the written disparity folder against the ground truth (EPE, >1px, >3px,
-  D1 over all / occluded pixels; |Δd| and ReLU(Δe) over all / occluded pixels).
+  of the written disparity folder against the ground truth: the metrics of
+  :func:`tcstereo_cli.eval_report.accuracy_per_frame` (EPE, >1px, >3px, D1) and
+  :func:`~tcstereo_cli.eval_report.temporal_per_pair` (|Δd|, ReLU(Δe)) over all / occluded pixels.
 * **Speed**: the pipeline's per-frame method time; ``ms_per_frame`` is the
   median over the frames after :data:`WARMUP_FRAMES` warm-up frames (all
   frames when there are no more than that), ``fps = 1000 / ms_per_frame``.
@@ -870,20 +871,18 @@ def _pick(stats: dict[str, Any] | None, keys: Sequence[str]) -> dict[str, Any] |
 
 def _evaluation(run_dir: Path, seq: BenchSequence) -> tuple[dict[str, Any] | None, dict[str, Any] | None, list[dict[str, Any]], list[str]]:
     """``(accuracy, temporal, per_pair, notes)`` of a run folder against ``seq``'s ground truth."""
+    from tcstereo_cli.eval_report import accuracy_per_frame, temporal_per_pair  # the metrics every results table shows
     from tcstereo_cli.evaluation import evaluate
 
     if seq.gt is None:
         return None, None, [], ["no ground truth: accuracy and temporal metrics skipped"]
     ev = evaluate(run_dir, gt=seq.gt)
     s = ev.summary
-    acc = None
-    if s.get("accuracy"):
-        acc = {r: _pick(v, ("epe", "bad1", "bad3", "d1")) for r, v in s["accuracy"].items()}
-    temp = None
-    if s.get("temporal"):
-        temp = {r: _pick(v, ("abs_dd", "relu_de")) for r, v in s["temporal"].items()}
-    pairs = [{"frame": p["frame"], "next": p["next"], "abs_dd": p["all"]["abs_dd"], "relu_de": p["all"]["relu_de"],
-              **({"abs_dd_occ": p["occ"]["abs_dd"], "relu_de_occ": p["occ"]["relu_de"]} if "occ" in p else {})}
+    acc_keys, temp_keys = [m.key for m in accuracy_per_frame()], [m.key for m in temporal_per_pair()]
+    acc = {r: _pick(v, acc_keys) for r, v in s["accuracy"].items()} if s.get("accuracy") else None
+    temp = {r: _pick(v, temp_keys) for r, v in s["temporal"].items()} if s.get("temporal") else None
+    pairs = [{"frame": p["frame"], "next": p["next"], **{k: p["all"][k] for k in temp_keys},
+              **({f"{k}_occ": p["occ"][k] for k in temp_keys} if "occ" in p else {})}
              for p in ev.pairs]
     return acc, temp, pairs, [_bench_note(note, seq) for note in ev.notes]
 
@@ -1148,20 +1147,17 @@ def summary_tables(result: BenchResult | dict[str, Any]) -> list[tuple[str, list
     Table 1: accuracy (all / occluded pixels) and temporal consistency; table 2:
     speed, peak memory and compute efficiency.
     """
-    from tcstereo_cli.eval_report import format_cell  # one cell format for every results table
+    # one cell format and one list of metrics for every results table
+    from tcstereo_cli.eval_report import accuracy_per_frame, format_cell, temporal_per_pair
 
     doc = result.to_dict() if isinstance(result, BenchResult) else result
     rows = doc["results"]
-    acc_header = ["method", "sequence", "EPE", ">1px %", ">3px %", "D1 %", "EPE occ", ">1px occ", ">3px occ", "D1 occ",
-                  "|Δd|", "ReLU(Δe)", "|Δd| occ", "ReLU(Δe) occ", "status"]
-    acc_rows = []
-    for r in rows:
-        cells = [r["label"], r["sequence"]]
-        for region in ("all", "occ"):
-            cells += [format_cell(_metric(r, "accuracy", region, k), 3 if k == "epe" else 2) for k in ("epe", "bad1", "bad3", "d1")]
-        for region in ("all", "occ"):
-            cells += [format_cell(_metric(r, "temporal", region, k)) for k in ("abs_dd", "relu_de")]
-        acc_rows.append([*cells, _status_cell(r)])
+    columns = [(section, region, m) for section, metrics in (("accuracy", accuracy_per_frame()), ("temporal", temporal_per_pair()))
+               for region in ("all", "occ") for m in metrics]
+    acc_header = ["method", "sequence", *(m.label if region == "all" else f"{m.name} {region}" for _, region, m in columns),
+                  "status"]
+    acc_rows = [[r["label"], r["sequence"], *(format_cell(_metric(r, section, region, m.key), m.digits)
+                                              for section, region, m in columns), _status_cell(r)] for r in rows]
     perf_header = ["method", "sequence", "ms/frame", "frames/s", "peak RSS MiB", "CUDA peak MiB", "GFLOP/frame",
                    "achieved GFLOP/s", "rate used", "efficiency %"]
     perf_rows = []

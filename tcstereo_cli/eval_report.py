@@ -1,6 +1,7 @@
 """``report.md``, ``metrics.json`` and the PNG plots of ``tcstereo eval``, rendered from an
-:class:`~tcstereo_cli.evaluation.EvalResult`; and the cell format and Markdown table writer that every
-results table of the project (eval, bench) shares.
+:class:`~tcstereo_cli.evaluation.EvalResult`; and the cell format, Markdown table writer and list of
+metrics (:data:`ACCURACY_METRICS`, :data:`TEMPORAL_METRICS`: which, in what order, headed and
+formatted how) that every results table of the project (eval, bench) shares.
 
 :func:`write_report` writes them as one set, holding the folder's lock, ``metrics.json`` made a row
 at a time (:func:`metrics_json_chunks`); ``report.md`` lists every frame of a run of at most
@@ -35,9 +36,10 @@ from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import inflect, plural
 
-__all__ = ["ACCURACY_COLUMNS", "EVAL_FILES", "EVAL_TOOL", "PLOT_BINS", "REPORT_FRAMES_MAX", "SELF_COLUMNS",
-           "TEMPORAL_COLUMNS", "SeriesBins", "bin_series", "check_report_dir", "format_cell", "is_eval_record",
-           "json_chunks", "markdown_table", "metrics_json_chunks", "pair_axis_label", "summary_tables", "write_report"]
+__all__ = ["ACCURACY_METRICS", "EVAL_FILES", "EVAL_TOOL", "PLOT_BINS", "REPORT_FRAMES_MAX", "TEMPORAL_METRICS",
+           "Metric", "SeriesBins", "accuracy_per_frame", "bin_series", "check_report_dir", "format_cell",
+           "is_eval_record", "json_chunks", "markdown_table", "metrics_json_chunks", "pair_axis_label",
+           "summary_tables", "temporal_per_pair", "write_report"]
 
 #: what ``metrics.json`` says it is (its ``"tool"``), so that a later evaluation knows the report as one
 EVAL_TOOL = "tcstereo eval"
@@ -87,28 +89,99 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
     return [line(header), "|" + "|".join("---" for _ in header) + "|", *(line(r) for r in rows), ""]
 
 
-# (key, column header); units are in the table titles
-ACCURACY_COLUMNS = (("epe", "EPE"), ("bad1", ">1px"), ("bad3", ">3px"), ("d1", "D1"), ("density", "density"), ("n_valid", "pixels"))
-TEMPORAL_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"),
-                    ("relu_de", "ReLU(Δe)"), ("de_gt1", "Δe>1px"), ("de_gt3", "Δe>3px"), ("density", "density"),
-                    ("n_valid", "pixels"))
-SELF_COLUMNS = (("abs_dd", "|Δd|"), ("abs_dd_gt1", "|Δd|>1px"), ("abs_dd_gt3", "|Δd|>3px"), ("n_valid", "pixels"))
+@dataclass(frozen=True)
+class Metric:
+    """A metric as the results tables show it: an entry of :data:`ACCURACY_METRICS` or
+    :data:`TEMPORAL_METRICS`, the lists that every table's columns follow (eval's summary and
+    report.md's frames, bench's table and the metrics its results.json keeps): a metric that
+    :mod:`tcstereo_cli.metrics` computes is shown once it has an entry there.
+
+    Attributes:
+        key: its key in the stats of a frame, a pair or a summary's region
+            (:func:`~tcstereo_cli.metrics.disparity_metrics`, :func:`~tcstereo_cli.metrics.temporal_metrics`).
+        name: its column header where the table's title gives the units (eval's summary tables): ``">1px"``.
+        rate: a rate in % (else a length in px).
+        per_frame: whether the tables of frames and pairs show it (report.md's rows of frames and their
+            spread, bench's table, and bench's results.json keeps it); else eval's summary tables alone.
+        self_consistency: whether the self-consistency summary has it (a temporal metric of the
+            predictions alone, :func:`~tcstereo_cli.metrics.self_consistency`).
+    """
+
+    key: str
+    name: str
+    rate: bool
+    per_frame: bool = True
+    self_consistency: bool = False
+
+    @property
+    def digits(self) -> int:
+        """The decimals of its cells in the tables of frames and pairs and bench's: 2 of a rate, 3 of
+        a length (eval's summary tables give 3 of each, :func:`format_cell`)."""
+        return 2 if self.rate else 3
+
+    @property
+    def label(self) -> str:
+        """Its column header in the tables of frames and bench's: the name, with ``%`` after a rate's (``">1px %"``)."""
+        return f"{self.name} %" if self.rate else self.name
+
+    @property
+    def spread_label(self) -> str:
+        """Its row in report.md's spread over the frames: the name and its unit (``"EPE (px)"``, ``">1px %"``)."""
+        return self.label if self.rate else f"{self.name} (px)"
+
+
+#: the accuracy metrics against ground truth (:func:`~tcstereo_cli.metrics.disparity_metrics`), in column order
+ACCURACY_METRICS = (
+    Metric("epe", "EPE", rate=False),
+    Metric("bad1", ">1px", rate=True),
+    Metric("bad3", ">3px", rate=True),
+    Metric("d1", "D1", rate=True),
+)
+#: the temporal-consistency metrics of consecutive frames (:func:`~tcstereo_cli.metrics.temporal_metrics`),
+#: in column order
+TEMPORAL_METRICS = (
+    Metric("abs_dd", "|Δd|", rate=False, self_consistency=True),
+    Metric("abs_dd_gt1", "|Δd|>1px", rate=True, per_frame=False, self_consistency=True),
+    Metric("abs_dd_gt3", "|Δd|>3px", rate=True, per_frame=False, self_consistency=True),
+    Metric("relu_de", "ReLU(Δe)", rate=False),
+    Metric("de_gt1", "Δe>1px", rate=True, per_frame=False),
+    Metric("de_gt3", "Δe>3px", rate=True, per_frame=False),
+)
+#: the counts after the metrics in eval's summary tables, ``(key, column header)``
+_DENSITY, _PIXELS = ("density", "density"), ("n_valid", "pixels")
+
+
+def accuracy_per_frame() -> list[Metric]:
+    """The :data:`ACCURACY_METRICS` that the tables of frames show (``per_frame``): report.md's rows
+    of frames and their spread, bench's table and its results.json."""
+    return [m for m in ACCURACY_METRICS if m.per_frame]
+
+
+def temporal_per_pair() -> list[Metric]:
+    """The :data:`TEMPORAL_METRICS` that the tables of frames and pairs show (``per_frame``), of the
+    pair of a frame and the next: report.md's rows of frames and their spread, bench's table and its
+    results.json."""
+    return [m for m in TEMPORAL_METRICS if m.per_frame]
 
 
 def summary_tables(result: EvalResult) -> list[tuple[str, list[str], list[list[str]]]]:
     """The summary as ``(title, header, rows)`` tables of formatted strings (for report.md and the CLI)."""
     tables = []
     s = result.summary
+    # (key, column header) of each table; units are in the titles
+    accuracy = [*((m.key, m.name) for m in ACCURACY_METRICS), _DENSITY, _PIXELS]
+    temporal = [*((m.key, m.name) for m in TEMPORAL_METRICS), _DENSITY, _PIXELS]
+    self_consistency = [*((m.key, m.name) for m in TEMPORAL_METRICS if m.self_consistency), _PIXELS]
     if s.get("accuracy"):
-        rows = [[region] + [format_cell(stats[k]) for k, _ in ACCURACY_COLUMNS] for region, stats in s["accuracy"].items()]
-        tables.append(("Accuracy (EPE in px, rates in %)", ["region"] + [h for _, h in ACCURACY_COLUMNS], rows))
+        rows = [[region] + [format_cell(stats[k]) for k, _ in accuracy] for region, stats in s["accuracy"].items()]
+        tables.append(("Accuracy (EPE in px, rates in %)", ["region"] + [h for _, h in accuracy], rows))
     if s.get("temporal"):
-        rows = [[region] + [format_cell(stats[k]) for k, _ in TEMPORAL_COLUMNS] for region, stats in s["temporal"].items()]
-        tables.append(("Temporal consistency, aligned with ground truth (px, rates in %)", ["region"] + [h for _, h in TEMPORAL_COLUMNS], rows))
+        rows = [[region] + [format_cell(stats[k]) for k, _ in temporal] for region, stats in s["temporal"].items()]
+        tables.append(("Temporal consistency, aligned with ground truth (px, rates in %)", ["region"] + [h for _, h in temporal], rows))
     if s.get("self_consistency"):
         sc = s["self_consistency"]
-        tables.append(("Self-consistency, aligned with the prediction (px, rates in %)", [h for _, h in SELF_COLUMNS],
-                       [[format_cell(sc[k]) for k, _ in SELF_COLUMNS]]))
+        tables.append(("Self-consistency, aligned with the prediction (px, rates in %)", [h for _, h in self_consistency],
+                       [[format_cell(sc[k]) for k, _ in self_consistency]]))
     tr = result.trajectory
     if tr:
         rows = []
@@ -278,17 +351,15 @@ def _plot_files(result: EvalResult, out: Path) -> dict[Path, bytes]:
 
 def _frame_header(temporal: bool) -> list[str]:
     """The header of report.md's rows of frames (:func:`_frame_row`)."""
-    return ["frame", "EPE", ">1px %", ">3px %", "D1 %"] + (["|Δd|", "ReLU(Δe)"] if temporal else [])
+    return ["frame", *(m.label for m in accuracy_per_frame()), *(m.label for m in temporal_per_pair() if temporal)]
 
 
 def _frame_row(frame: Mapping[str, Any], pair: Mapping[str, Any] | None, temporal: bool) -> list[str]:
-    """A frame's row in report.md: its accuracy over all pixels and, with ``temporal``, the |Δd| and
-    ReLU(Δe) of its pair to the next frame (``–`` without one)."""
-    a = frame["all"]
-    row = [str(frame["frame"]), format_cell(a["epe"]), format_cell(a["bad1"], 2), format_cell(a["bad3"], 2),
-           format_cell(a["d1"], 2)]
+    """A frame's row in report.md: its :func:`accuracy_per_frame` over all pixels and, with
+    ``temporal``, the :func:`temporal_per_pair` of its pair to the next frame (``–`` without one)."""
+    row = [str(frame["frame"]), *(format_cell(frame["all"][m.key], m.digits) for m in accuracy_per_frame())]
     if temporal:
-        row += [format_cell(pair["all"]["abs_dd"]), format_cell(pair["all"]["relu_de"])] if pair else ["–", "–"]
+        row += [format_cell(pair["all"][m.key], m.digits) if pair else "–" for m in temporal_per_pair()]
     return row
 
 
@@ -298,18 +369,17 @@ def _percentile_name(q: float) -> str:
 
 
 def _spread_table(result: EvalResult) -> tuple[list[str], list[list[str]]]:
-    """``(header, rows)``: the :data:`FRAME_PERCENTILES` over the frames of each per-frame metric
-    (over all pixels), and over the pairs of |Δd| and ReLU(Δe), of those with a value."""
-    groups = ((result.frames, "frame", [("EPE (px)", "epe", 3), (">1px %", "bad1", 2), (">3px %", "bad3", 2),
-                                        ("D1 %", "d1", 2)]),
-              (result.pairs, "pair", [("|Δd| (px)", "abs_dd", 3), ("ReLU(Δe) (px)", "relu_de", 3)]))
+    """``(header, rows)``: the :data:`FRAME_PERCENTILES` over the frames of each of
+    :func:`accuracy_per_frame` (over all pixels), and over the pairs of each of :func:`temporal_per_pair`,
+    of those with a value."""
+    groups = ((result.frames, "frame", accuracy_per_frame()), (result.pairs, "pair", temporal_per_pair()))
     rows = []
     for entries, what, metrics in groups:
-        for name, key, digits in metrics if entries else ():
-            v = _values(entries, key)
+        for m in metrics if entries else ():
+            v = _values(entries, m.key)
             v = v[np.isfinite(v)]
             qs = np.percentile(v, FRAME_PERCENTILES) if v.size else [math.nan] * len(FRAME_PERCENTILES)
-            rows.append([name, plural(v.size, what), *(format_cell(q, digits) for q in qs)])
+            rows.append([m.spread_label, plural(v.size, what), *(format_cell(q, m.digits) for q in qs)])
     return ["metric", "of", *map(_percentile_name, FRAME_PERCENTILES)], rows
 
 
@@ -327,7 +397,8 @@ def _per_frame_summary(result: EvalResult) -> list[str]:
     pairs = {p["frame"]: p for p in result.pairs}
     temporal = bool(pairs)
     header = _frame_header(temporal)
-    where = '"frames" (the accuracy of each, by region)' + (' and "pairs" (the |Δd| and ReLU(Δe) of each frame and '
+    pair_metrics = " and ".join(m.name for m in temporal_per_pair())
+    where = '"frames" (the accuracy of each, by region)' + (f' and "pairs" (the {pair_metrics} of each frame and '
                                                            'the next)' if temporal else "")
     lines = ["## Per frame (all pixels)", "",
              f"{len(result.frames)} frames: more than report.md lists (it lists every frame of a run of at most "
