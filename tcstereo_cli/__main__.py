@@ -1,4 +1,4 @@
-from tcstereo_cli.cli.main import cli
+from tcstereo_cli.cli.main import main
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -174,3 +174,29 @@ def test_in_process_a_signal_while_an_interrupt_from_elsewhere_is_handled_is_ign
 
     res = CliRunner().invoke(command, [])
     assert res.exit_code == EXIT_INTERRUPTED and res.output.strip() == "interrupted" and cleaned == ["yes"]
+
+
+def test_a_sigterm_while_an_interrupted_command_stops_ends_it_at_once(tmp_path):
+    """Once interrupted, both signals were ignored to the end: a clean-up that hung (a stalled file
+    system) could be stopped by nothing but kill -9. A SIGTERM while the command stops (or a third
+    Ctrl-C) now ends the process by the signal's default action."""
+    done = _tcstereo(tmp_path / "work", "SIGINT@echo=rendered 1/,SIGTERM@cleanup", "synth", "seq", "--frames", "2",
+                     "--size", "64x48", "--no-video")
+    assert done.returncode == -signal.SIGTERM, (done.returncode, done.stderr)
+    assert done.stderr.rstrip().endswith("stopped at once, its clean-up cut short"), done.stderr
+
+
+def test_cli_called_in_a_process_of_its_own_leaves_its_signal_handlers_alone() -> None:
+    """cli() called from a script or a notebook set SIGINT and SIGTERM to be ignored for the rest of
+    that process (and the programs it starts): only the tcstereo program (main) takes them over."""
+    from tcstereo_cli.cli.main import cli
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with pytest.raises(SystemExit) as ended:
+            cli(["info"])
+        assert ended.value.code == 0
+        assert {s: signal.getsignal(s) for s in before} == before
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)

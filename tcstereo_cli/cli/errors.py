@@ -13,12 +13,14 @@
   -> exit 141 (128 + SIGPIPE) without a message, as command-line tools do; of another
   pipe -> an error line like any ``OSError``.
 
-Once a command's outcome is decided -- its callback returned or raised, or the first signal
-interrupted it -- a further Ctrl-C or SIGTERM changes nothing: a second Ctrl-C does not cut
-the clean-up of the first short, and one that comes while the process exits prints no
-traceback (from torch's atexit hooks) and leaves the exit status that of the work. In the
-``tcstereo`` process itself (:func:`program_signals`) both signals are then ignored up to its
-end; under click's test runner the handlers are put back when the command returns.
+While a command stops after the first signal, a second Ctrl-C is ignored, so that a double
+press does not cut its clean-up short; a third, or a SIGTERM, ends the ``tcstereo`` process at
+once (a clean-up that hangs can be stopped). Once its outcome is decided -- its callback
+returned or raised -- a further Ctrl-C or SIGTERM changes nothing: one that comes while the
+process exits prints no traceback (from torch's atexit hooks) and leaves the exit status that
+of the work. In the ``tcstereo`` process itself (:func:`program_signals`, entered by
+:func:`tcstereo_cli.cli.main.main`) both signals are then ignored up to its end; under click's
+test runner the handlers are put back when the command returns.
 """
 
 from __future__ import annotations
@@ -64,9 +66,12 @@ def _set_handlers(handler: Any, signums: tuple[int, ...] = _SIGNALS) -> dict[int
 
 class _Interrupts:
     """The SIGINT / SIGTERM handler of a command: the first signal interrupts it (a
-    ``KeyboardInterrupt``; SIGTERM is taken as Ctrl-C); once its outcome is decided (that
-    signal, :meth:`decide`, or an interrupt being handled already, as train's second Ctrl-C)
-    later ones do nothing."""
+    ``KeyboardInterrupt``; SIGTERM is taken as Ctrl-C). While it stops (that interrupt, or one
+    being handled already, as train's second Ctrl-C, unwinds through the clean-up) a second
+    Ctrl-C is ignored, so that a double press does not cut the clean-up short; in the program
+    itself a third Ctrl-C, or a SIGTERM, ends it at once, by the signal's own default action
+    (a clean-up that hangs, on a stalled file system, can still be stopped without ``kill -9``).
+    Once its outcome is decided (:meth:`decide`) later ones do nothing."""
 
     def __init__(self, program: bool) -> None:
         #: the tcstereo process itself (:func:`program_signals`): a decided outcome ignores both
@@ -75,16 +80,23 @@ class _Interrupts:
         #: the signal that interrupted the command (``signal.SIGINT`` / ``SIGTERM``), None if none did
         self.signum: int | None = None
         self.decided = False
+        self._ignored = 0  # Ctrl-Cs ignored while the command stops
 
     def __call__(self, signum: int, frame: Any) -> None:
-        if not self.decided and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+        if self.decided:
+            return
+        if self.signum is None and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
             self.signum = signum
-            self.decide()
             raise KeyboardInterrupt
-        self.decide()
+        if self.program and (signum != signal.SIGINT or self._ignored >= 1):
+            os.write(2, b"stopped at once, its clean-up cut short\n")
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        self._ignored += 1
 
     def decide(self) -> None:
-        """The command is done, or ending: from now on SIGINT and SIGTERM change nothing."""
+        """The command's outcome is decided (it returned, or has raised what ends it): from now on
+        SIGINT and SIGTERM change nothing."""
         self.decided = True
         if self.program:
             _set_handlers(signal.SIG_IGN)

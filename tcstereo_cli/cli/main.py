@@ -7,7 +7,6 @@ commands start quickly without importing torch.
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 import click
 
@@ -42,14 +41,6 @@ class LazyGroup(click.Group):
     while) ends as it does later: ``interrupted`` and exit 130 (``terminated`` and 143 for a
     SIGTERM to the program), not click's ``Aborted!`` and 1."""
 
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        """Run as the ``tcstereo`` program: the console script and ``python -m tcstereo_cli`` call
-        the group, click's test runner calls :meth:`main` in its own process. A Ctrl-C or SIGTERM
-        interrupts the command once; after its outcome is decided, up to the process's exit, it
-        changes nothing (:func:`~tcstereo_cli.cli.errors.program_signals`)."""
-        with program_signals():
-            return self.main(*args, **kwargs)
-
     def invoke(self, ctx: click.Context) -> object:
         try:
             return super().invoke(ctx)
@@ -78,3 +69,12 @@ class LazyGroup(click.Group):
 def cli() -> None:
     """Temporally consistent disparity and depth from rectified stereo video."""
     keep_freed_memory()  # every frame reuses the memory the last one freed (glibc; TCSTEREO_MALLOC=system: off)
+
+
+def main() -> None:
+    """The ``tcstereo`` program (the console script and ``python -m tcstereo_cli``): :func:`cli` run
+    as the process itself, whose SIGINT and SIGTERM it handles up to its exit
+    (:func:`~tcstereo_cli.cli.errors.program_signals`); a caller of :func:`cli` in its own process
+    keeps its signal handlers."""
+    with program_signals():
+        cli()
