@@ -12,6 +12,7 @@ from test_train_loop import _config
 from tcstereo_cli.errors import OutputError
 from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.train.loop import train
+from test_run_lock_holder import holder_said  # the holder a refusal names on this file system
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="no folder lock without fcntl")
 
@@ -32,7 +33,7 @@ def test_train_into_a_folder_in_use_is_refused_and_runs_once_it_is_free(tmp_path
     out = tmp_path / "run"
     out.mkdir()
     with FolderLock(out, command="tcstereo train"):  # as another tcstereo train writing it holds it
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train; wait for it to finish, or choose another --out$"):
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another {holder_said(out, 'tcstereo train')}; wait for it to finish, or choose another --out$"):
             train(_config(seq_dir, steps=2), out, quiet=True)
         assert _snapshot(out) == {}
     done = train(_config(seq_dir, steps=2), out, quiet=True)
@@ -45,7 +46,7 @@ def test_resume_of_a_run_in_use_is_refused_and_nothing_changes(tmp_path: Path, s
     assert first.step == 2
     before = _snapshot(out)
     with FolderLock(out, command="tcstereo train"):
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train; wait"):
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another {holder_said(out, 'tcstereo train')}; wait"):
             train(_config(seq_dir, steps=4, ckpt_every=1), out, resume=True, quiet=True)
         assert _snapshot(out) == before
     resumed = train(_config(seq_dir, steps=4, ckpt_every=1), out, resume=True, quiet=True)

@@ -13,6 +13,7 @@ from tcstereo_cli.cli.main import cli
 from tcstereo_cli.io.disparity import write_disparity
 from tcstereo_cli.io.video import probe_video, read_video_frames
 from tcstereo_cli.viz import _ERROR_COLOURS, INVALID_RGB, colormap_lut
+from test_run_lock_holder import holder_said  # the holder a refusal names on this file system
 
 
 @pytest.fixture
@@ -409,7 +410,7 @@ def test_a_video_exported_as_the_run_s_own_is_recorded_so_overwrite_and_resume_r
     # a folder a run holds is refused, before anything is rendered
     with FolderLock(run, command="tcstereo run"):  # as a run holds it
         result = _export(run, "-o", preview, "--overwrite", "-q")
-    assert result.exit_code == 1 and f"{run} is in use by another tcstereo run" in result.output
+    assert result.exit_code == 1 and f"{run} is in use by another {holder_said(run, 'tcstereo run')}" in result.output
 
 
 def test_export_with_a_range_past_the_largest_float(disp_dir, tmp_path):

@@ -21,6 +21,7 @@ from tcstereo_cli.evaluation import EvalResult, evaluate
 from tcstereo_cli.io import atomic
 from tcstereo_cli.run_folder import FolderLock
 from test_evaluation import make_sequence
+from test_run_lock_holder import holder_said  # the holder a refusal names on this file system
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="no folder lock without fcntl")
 
@@ -113,7 +114,7 @@ def test_a_folder_another_evaluation_writes_is_refused_in_one_line(tmp_path: Pat
     (out / OWN_LEFTOVERS[0]).write_bytes(b"the other evaluation's, being written")
     before = _files(out)
     with FolderLock(out, command="tcstereo eval"):  # as another tcstereo eval writing its report there holds it
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo eval; wait for it "
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another {holder_said(out, 'tcstereo eval')}; wait for it "
                                               r"to finish, or choose another -o$"):
             write_report(second, out)
     assert _files(out) == before

@@ -23,13 +23,22 @@ from test_run_lifecycle import _config
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="no folder lock without fcntl")
 
 
-def _needs_attributes(folder: Path) -> None:
-    """Skip where the file system of ``folder`` keeps no user extended attributes (the holder's name
-    is not recorded there: the refusal says the neutral wording, tested below)."""
+def holder_said(folder: Path, command: str) -> str:
+    """The holder a refusal names for the existing ``folder`` that ``command`` locked: ``command``
+    where its file system keeps user extended attributes, else the neutral ``tcstereo command``
+    (macOS, NFSv3, an older tmpfs: the name cannot be recorded)."""
     try:
         os.setxattr(folder, "user.tcstereo.probe", b"1")
         os.removexattr(folder, "user.tcstereo.probe")
     except (AttributeError, OSError):
+        return "tcstereo command"
+    return command
+
+
+def _needs_attributes(folder: Path) -> None:
+    """Skip where the file system of ``folder`` keeps no user extended attributes (the holder's name
+    is not recorded there: the refusal says the neutral wording, tested below)."""
+    if holder_said(folder, "x") != "x":
         pytest.skip("no user extended attributes here")
 
 

@@ -19,6 +19,7 @@ from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.run_folder import FolderLock
 from tcstereo_cli.train import loop
 from tcstereo_cli.train.loop import train
+from test_run_lock_holder import holder_said  # the holder a refusal names on this file system
 
 pytestmark = [pytest.mark.skipif(sys.platform == "win32", reason="no folder lock without fcntl"),
               pytest.mark.usefixtures("one_torch_thread")]
@@ -77,7 +78,7 @@ def test_a_cli_resume_of_a_folder_in_use_reads_nothing_and_says_the_lock_s_line(
     state.write_bytes(b"PK\x03\x04 half of a checkpoint being written")  # as the other run rewrites it
     before = _snapshot(out)
     read = _reads(monkeypatch)
-    lock_line = f"Error: {out} is in use by another tcstereo train; wait for it to finish, or choose another --out\n"
+    lock_line = f"Error: {out} is in use by another {holder_said(out, 'tcstereo train')}; wait for it to finish, or choose another --out\n"
     with FolderLock(out, command="tcstereo train"):  # as another tcstereo train still writing it holds it
         res = CliRunner().invoke(cli, ["train", "--out", str(out), "--resume", "-q"])
         assert (res.exit_code, res.output) == (1, lock_line)
@@ -97,7 +98,7 @@ def test_a_library_resume_given_a_function_of_the_settings_calls_it_only_under_t
         return replace(saved, steps=3)
 
     with FolderLock(out, command="tcstereo train"):
-        with pytest.raises(OutputError, match=rf"^{out} is in use by another tcstereo train; wait"):
+        with pytest.raises(OutputError, match=rf"^{out} is in use by another {holder_said(out, 'tcstereo train')}; wait"):
             train(settings, out, resume=True, quiet=True)
     assert read == [] and asked == []
     done = train(settings, out, resume=True, quiet=True)
