@@ -32,7 +32,7 @@ from tcstereo_cli.evaluation import HOLE_RULE, EvalResult
 from tcstereo_cli.io.atomic import atomic_files, is_temporary, kept_folder, make_output_folder
 from tcstereo_cli.io.frames import IMAGE_SUFFIXES
 from tcstereo_cli.io.json_values import jsonable
-from tcstereo_cli.run_folder import FolderLock
+from tcstereo_cli.run_folder import FolderLock, remove_stale_temporaries
 from tcstereo_cli.run_report import RUN_JSON
 from tcstereo_cli.wording import inflect, plural
 
@@ -563,22 +563,6 @@ def _own_temporaries(out: Path) -> list[Path]:
     return sorted(p for p in out.iterdir() if own(p.name) and p.is_file())
 
 
-def _remove_own_temporaries(out: Path, lock: FolderLock, warn: Callable[[str], None] | None) -> None:
-    """Remove :func:`_own_temporaries` of ``out``, whose ``lock`` this process holds: no other
-    evaluation writes there, so they are certainly stale. Where the file system took no lock
-    (``lock.fd`` None), another evaluation may be writing them: they stay, and ``warn`` says so."""
-    found = _own_temporaries(out)
-    if found and lock.fd is None:
-        if warn is not None:
-            shown = ", ".join(p.name for p in found[:3]) + (", ..." if len(found) > 3 else "")
-            warn(f"{out} holds hidden temporaries that an evaluation killed while writing its report may have left "
-                 f"({shown}); this file system takes no locks, so whether another evaluation still writes them "
-                 "cannot be told: they are left as they are (delete them once no tcstereo eval writes there)")
-        return
-    for path in found:
-        path.unlink(missing_ok=True)
-
-
 def _write_files(out: Path, contents: Mapping[Path, bytes]) -> list[Path]:
     """Write ``contents`` (``metrics.json``, ``report.md``, the plots, in ``out``) as one set
     (:func:`~tcstereo_cli.io.atomic.atomic_files`: a fault writing any, or an interruption before the
@@ -636,15 +620,19 @@ def write_report(result: EvalResult, out_dir: str | Path, warn: Callable[[str], 
     report = _report_markdown(result, list(plots))
     contents = {out / "metrics.json": _metrics_json(result), out / "report.md": report.encode(), **plots}
     made = _missing_folders(out)
+    locked = False
     try:
         make_output_folder(out)
         with FolderLock(out, command="tcstereo eval") as lock, \
                 kept_folder(out, "the evaluation", identity=lock.identity):
+            locked = True
             check_report_dir(out)  # again, now that no other evaluation writes there
-            _remove_own_temporaries(out, lock, warn)
+            remove_stale_temporaries(out, _own_temporaries(out), lock, warn, "tcstereo eval")
             written = _write_files(out, contents)
     except BaseException:
-        for folder in made:  # the folders made for the report go too, when left empty (nothing was written)
+        # the folders made for the report go too, when left empty (nothing was written); not a folder that
+        # another evaluation made meanwhile and holds (the lock refused this one)
+        for folder in made if locked or not out.is_dir() else ():
             try:
                 folder.rmdir()
             except OSError:

@@ -217,7 +217,7 @@ from tcstereo_cli.resume_settings import (
 from tcstereo_cli.run_folder import (
     RESUME_POINT, RUN_TOOL, VIDEO_FILE, FirstFrameCleanup, FolderLock, ReportNotRendered, RunJsonUpdates,
     claim_out_dir, differences, disp_file, frame_files, frame_is_whole, frame_stem, others_left, prepare_out_dir,
-    read_run_json, remove_earlier_run, temporaries, time_before, utc_now,
+    read_run_json, remove_earlier_run, remove_stale_temporaries, temporaries, time_before, utc_now,
 )
 from tcstereo_cli.run_poses import (
     OnlinePoses, direct_pose_warnings, frame_poses, pose_time_warnings,
@@ -1324,8 +1324,9 @@ def run_sequence(
         if earlier:
             remove_earlier_run(config.out_dir, earlier)
             left_beside = _left_beside_warnings(config.out_dir, inputs)
-        for path in temporaries(config.out_dir) if config.resume else ():
-            path.unlink(missing_ok=True)
+        if config.resume:
+            remove_stale_temporaries(config.out_dir, temporaries(config.out_dir), lock, left_beside.append,
+                                     "tcstereo run")
         settings = _run_settings(config, left, right, bag, container, samples, stop, indices, size, calib, rect,
                                  poses is not None, options, method, network_size)
         run_json = config.out_dir / RUN_JSON

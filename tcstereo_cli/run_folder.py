@@ -19,7 +19,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,7 @@ from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_re
 __all__ = ["HOLDER_ATTRIBUTE", "POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE",
            "FirstFrameCleanup", "FolderLock", "ReportNotRendered", "RunJsonUpdates", "claim_out_dir", "differences",
            "disp_file", "frame_is_whole", "frame_stem", "others_left", "prepare_out_dir", "read_run_json",
-           "remove_earlier_run", "run_folder_of", "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
+           "remove_earlier_run", "remove_stale_temporaries", "run_folder_of", "run_record", "runs_holding", "setting_at", "temporaries", "utc_now"]
 
 #: the preview video's name in the run's folder
 VIDEO_FILE = "disparity.mp4"
@@ -272,6 +272,26 @@ def temporaries(out_dir: Path) -> list[Path]:
     ``out_dir`` and its run's subfolders: what a run killed mid-write (SIGKILL, a power cut) left."""
     folders = [out_dir, *(out_dir / sub for sub in RUN_SUBFOLDERS)]
     return sorted(p for d in folders if d.is_dir() for p in d.iterdir() if p.is_file() and is_temporary(p.name))
+
+
+def remove_stale_temporaries(folder: Path, found: Sequence[Path], lock: FolderLock,
+                             warn: Callable[[str], None] | None, writer: str) -> None:
+    """Remove ``found``, hidden temporaries of atomic writes in or under ``folder`` (:func:`temporaries`),
+    whose ``lock`` this process holds: no other ``writer`` (``"tcstereo train"``) writes there, so they
+    are what one killed outright (SIGKILL, the OOM killer, a power cut) left. Where the file system
+    took no lock (``lock.fd`` None) another may be writing them: they stay, and ``warn`` says so in
+    one line."""
+    if not found:
+        return
+    if lock.fd is None:
+        if warn is not None:
+            shown = ", ".join(str(p.relative_to(folder)) for p in found[:3]) + (", ..." if len(found) > 3 else "")
+            warn(f"{folder} holds hidden temporaries that a killed {writer} may have left ({shown}); this file system "
+                 f"takes no locks, so whether another {writer} still writes them cannot be told: they are left as "
+                 f"they are (delete them once no {writer} writes there)")
+        return
+    for path in found:
+        path.unlink(missing_ok=True)
 
 
 def run_folder_of(folder: Path, names: Collection[str] = ("disp",), itself: bool = True) -> Path | None:

@@ -131,11 +131,38 @@ def test_without_a_lock_the_temporaries_stay_and_a_note_says_so(tmp_path: Path, 
     out = tmp_path / "report"
     out.mkdir()
     (out / OWN_LEFTOVERS[1]).write_bytes(b"cut short")
-    note = (f"{out} holds hidden temporaries that an evaluation killed while writing its report may have left "
-            f"({OWN_LEFTOVERS[1]}); this file system takes no locks, so whether another evaluation still writes "
-            "them cannot be told: they are left as they are (delete them once no tcstereo eval writes there)")
+    note = (f"{out} holds hidden temporaries that a killed tcstereo eval may have left ({OWN_LEFTOVERS[1]}); this "
+            "file system takes no locks, so whether another tcstereo eval still writes them cannot be told: they are "
+            "left as they are (delete them once no tcstereo eval writes there)")
     res = CliRunner().invoke(cli, ["eval", str(pred), "--gt", str(seq), "-o", str(out), "--json"])
     assert res.exit_code == 0 and res.stderr == ""
     assert json.loads(res.stdout)["notes"][-1] == note and (out / OWN_LEFTOVERS[1]).exists()
     res = CliRunner().invoke(cli, ["eval", str(pred), "--gt", str(seq), "-o", str(out)])
     assert res.exit_code == 0 and f"note: {note}" in res.stderr.splitlines()
+
+
+def test_an_eval_the_lock_refuses_leaves_the_folder_the_holder_just_made(two_results, tmp_path: Path,
+                                                                         monkeypatch) -> None:
+    """Another eval made the new -o folder and locked it in the instant before this one's own
+    make: this one, refused by the lock, removed the (still empty) folder the other was about to
+    write into."""
+    from tcstereo_cli import eval_report
+
+    first, _ = two_results
+    out = tmp_path / "new" / "report"
+    real_make = eval_report.make_output_folder
+    held: list[FolderLock] = []
+
+    def made_and_locked_by_another(folder: Path) -> None:
+        real_make(folder)
+        held.append(FolderLock(folder, command="tcstereo eval"))  # the other eval, now holding it
+        real_make(folder)
+
+    monkeypatch.setattr(eval_report, "make_output_folder", made_and_locked_by_another)
+    try:
+        with pytest.raises(OutputError, match="is in use by another"):
+            write_report(first, out)
+        assert out.is_dir()
+    finally:
+        for lock in held:
+            lock.close()

@@ -739,6 +739,31 @@ def test_overwrite_removes_what_the_earlier_run_wrote_and_resume_its_temporaries
     assert not list(out.glob(".*.tmp-*")) and not list((out / "disp").glob(".*.tmp-*"))
 
 
+def test_a_resume_without_locks_leaves_the_temporaries_and_says_so(stereo_sequence, tmp_path, monkeypatch):
+    """On a file system that takes no locks another run may be writing the hidden temporaries: a
+    --resume removed them all the same (train, eval and synth leave them there, and say so)."""
+    import errno
+    import fcntl
+
+    out = tmp_path / "out"
+    run_sequence(_config(stereo_sequence, out, end=3))
+    (out / "disp" / "000002.png").unlink()  # a frame for the resume to do again
+    left = out / "disp" / ".000001.tmp-abcdef01.png"
+    left.write_bytes(b"maybe another run's")
+
+    def no_locks(fd: int, op: int) -> None:
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    said: list[str] = []
+    run_sequence(_config(stereo_sequence, out, end=3, resume=True), warn=said.append)
+    assert left.read_bytes() == b"maybe another run's"
+    line = (f"{out} holds hidden temporaries that a killed tcstereo run may have left (disp/{left.name}); this file "
+            "system takes no locks, so whether another tcstereo run still writes them cannot be told: they are left "
+            "as they are (delete them once no tcstereo run writes there)")
+    assert line in said and line in json.loads((out / "run.json").read_text())["warnings"]
+
+
 def test_overwrite_refuses_to_delete_its_own_input(stereo_sequence, tmp_path):
     seq = stereo_sequence
     out = tmp_path / "out"

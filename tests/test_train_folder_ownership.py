@@ -173,7 +173,7 @@ def test_without_a_lock_the_temporaries_stay_and_a_line_says_so(stopped_run: Pat
     said: list[str] = []
     done = train(_config(seq_dir, steps=3, ckpt_every=1), stopped_run, resume=True, quiet=True, warn=said.append)
     assert done.step == 3 and all(p.exists() for p in leftovers)
-    assert said == [f"{stopped_run} holds hidden temporaries that a killed run may have left (.curves.tmp-89abcdef.png, "
-                    ".model.tmp-0123abcd.pt, checkpoints/.last.tmp-a7683a99.pt, ...); this file system takes no locks, "
-                    "so whether another run still writes them cannot be told: they are left as they are (delete them "
-                    "once no tcstereo train writes there)"]
+    assert said == [f"{stopped_run} holds hidden temporaries that a killed tcstereo train may have left "
+                    "(.curves.tmp-89abcdef.png, .model.tmp-0123abcd.pt, checkpoints/.last.tmp-a7683a99.pt, ...); this "
+                    "file system takes no locks, so whether another tcstereo train still writes them cannot be told: "
+                    "they are left as they are (delete them once no tcstereo train writes there)"]

@@ -63,7 +63,7 @@ from torch import nn
 
 from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_dump, atomic_save, atomic_write, is_temporary, make_output_folder
-from tcstereo_cli.run_folder import FolderLock, temporaries
+from tcstereo_cli.run_folder import FolderLock, remove_stale_temporaries, temporaries
 from tcstereo_cli.train.data import (
     Batch, ClipStream, build_sources, make_validation_clips, parse_data_spec, resolve_data_spec, size_refusal,
 )
@@ -441,23 +441,11 @@ def _train_folders(out_dir: Path) -> tuple[Path, ...]:
 
 
 def _remove_temporaries(out_dir: Path, lock: FolderLock, warn: Callable[[str], None] | None) -> None:
-    """Remove the hidden temporaries (:func:`~tcstereo_cli.io.atomic.is_temporary`) that a run killed
-    mid-write (SIGKILL, the OOM killer, a power cut) left in the run folder ``out_dir``
-    (:func:`_train_folders`), whose ``lock`` this process holds: no other run writes there, so they
-    are certainly stale. Where the file system took no lock (``lock.fd`` None), another run may be
-    writing them: they stay, and ``warn`` says so in one line."""
+    """Remove the hidden temporaries that a run killed mid-write left in the run folder ``out_dir``
+    (:func:`_train_folders`), whose ``lock`` this process holds
+    (:func:`~tcstereo_cli.run_folder.remove_stale_temporaries`)."""
     found = [p for folder in _train_folders(out_dir) for p in temporaries(folder)]  # (and in disp/... of each: none)
-    if not found:
-        return
-    if lock.fd is None:
-        if warn is not None:
-            shown = ", ".join(str(p.relative_to(out_dir)) for p in found[:3]) + (", ..." if len(found) > 3 else "")
-            warn(f"{out_dir} holds hidden temporaries that a killed run may have left ({shown}); this file system "
-                 "takes no locks, so whether another run still writes them cannot be told: they are left as they "
-                 "are (delete them once no tcstereo train writes there)")
-        return
-    for path in found:
-        path.unlink(missing_ok=True)
+    remove_stale_temporaries(out_dir, found, lock, warn, "tcstereo train")
 
 
 # ----------------------------------------------------------------------------- logs
@@ -995,7 +983,7 @@ def train(
             a bad data file met when a batch is made (the state of the last completed step
             is saved first, and the message says so).
         OutputError: an existing run without ``resume``; unwritable output; the folder is in use
-            by another run (``OUT is in use by another tcstereo train or run; ...``).
+            by another command, naming it (``OUT is in use by another tcstereo train; ...``).
         TypeError: a function for ``config`` without ``resume``.
     """
     with contextlib.ExitStack() as held:  # the run folder's lock and the signal handlers, let go however train ends
