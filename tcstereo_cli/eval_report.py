@@ -620,19 +620,22 @@ def write_report(result: EvalResult, out_dir: str | Path, warn: Callable[[str], 
     report = _report_markdown(result, list(plots))
     contents = {out / "metrics.json": _metrics_json(result), out / "report.md": report.encode(), **plots}
     made = _missing_folders(out)
-    locked = False
+    refused = False  # by another evaluation that holds the folder (which it may have just made)
     try:
         make_output_folder(out)
-        with FolderLock(out, command="tcstereo eval") as lock, \
-                kept_folder(out, "the evaluation", identity=lock.identity):
-            locked = True
+        try:
+            lock = FolderLock(out, command="tcstereo eval")
+        except OutputError:
+            refused = out.is_dir()
+            raise
+        with lock, kept_folder(out, "the evaluation", identity=lock.identity):
             check_report_dir(out)  # again, now that no other evaluation writes there
             remove_stale_temporaries(out, _own_temporaries(out), lock, warn, "tcstereo eval")
             written = _write_files(out, contents)
     except BaseException:
         # the folders made for the report go too, when left empty (nothing was written); not a folder that
         # another evaluation made meanwhile and holds (the lock refused this one)
-        for folder in made if locked or not out.is_dir() else ():
+        for folder in made if not refused else ():
             try:
                 folder.rmdir()
             except OSError:

@@ -166,3 +166,17 @@ def test_an_eval_the_lock_refuses_leaves_the_folder_the_holder_just_made(two_res
     finally:
         for lock in held:
             lock.close()
+
+
+def test_an_eval_interrupted_before_it_holds_its_new_folder_removes_it(two_results, tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    """A Ctrl-C between making the new -o folder and holding it left the folders eval made."""
+    from tcstereo_cli import eval_report
+
+    def interrupted(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(eval_report, "FolderLock", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_report(two_results[0], tmp_path / "new" / "report")
+    assert not (tmp_path / "new").exists()

@@ -200,3 +200,19 @@ def test_cli_called_in_a_process_of_its_own_leaves_its_signal_handlers_alone() -
     finally:
         for s, handler in before.items():
             signal.signal(s, handler)
+
+
+def test_main_in_a_process_of_its_own_leaves_no_handler_of_its_program_behind() -> None:
+    """main() called by a launcher or a notebook left its decided handler in place, which every later
+    in-process cli() call then took as its own (already decided, so never interrupted)."""
+    from tcstereo_cli.cli import errors
+    from tcstereo_cli.cli.main import main
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with pytest.raises(SystemExit) as ended:
+            main(["info"], "tcstereo")
+        assert ended.value.code == 0 and errors._program is None
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)

@@ -74,3 +74,18 @@ def test_a_third_ctrl_c_while_the_abort_unwinds_is_ignored(caller_handler: list[
         except KeyboardInterrupt:
             pytest.fail("a Ctrl-C after the one that aborted raised again")
     assert caller_handler == []
+
+
+def test_a_ctrl_c_the_process_was_started_ignoring_stays_ignored_by_the_loop() -> None:
+    """A train started in the background of a script (SIGINT ignored) stopped on the Ctrl-C meant
+    for the script's foreground step."""
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        flag = StopFlag()
+        with _stop_on_signals(flag):
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            assert not flag.requested
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -89,7 +89,10 @@ class _Interrupts:
             self.signum = signum
             raise KeyboardInterrupt
         if self.program and (signum != signal.SIGINT or self._ignored >= 1):
-            os.write(2, b"stopped at once, its clean-up cut short\n")
+            try:  # on a line of its own, and the cursor a progress bar hid shown again
+                os.write(2, (b"\x1b[?25h" if os.isatty(2) else b"") + b"\nstopped at once, its clean-up cut short\n")
+            except OSError:
+                pass
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
         self._ignored += 1
@@ -126,7 +129,8 @@ def program_signals() -> Iterator[None]:
     try:
         yield
     finally:
-        _program.decide()
+        _program.decide()  # both ignored to the exit
+        _program = None
 
 
 def interrupted() -> click.exceptions.Exit:

@@ -71,10 +71,11 @@ def cli() -> None:
     keep_freed_memory()  # every frame reuses the memory the last one freed (glibc; TCSTEREO_MALLOC=system: off)
 
 
-def main() -> None:
+def main(args: list[str] | None = None, prog_name: str | None = None) -> None:
     """The ``tcstereo`` program (the console script and ``python -m tcstereo_cli``): :func:`cli` run
     as the process itself, whose SIGINT and SIGTERM it handles up to its exit
     (:func:`~tcstereo_cli.cli.errors.program_signals`); a caller of :func:`cli` in its own process
-    keeps its signal handlers."""
+    keeps its signal handlers. ``args`` and ``prog_name``: as :meth:`click.Command.main` takes them (a
+    launcher that patches the library first calls ``main(sys.argv[1:], "tcstereo")``)."""
     with program_signals():
-        cli()
+        cli(args=args, prog_name=prog_name)

@@ -324,7 +324,9 @@ def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
             flag.signum = signum
         flag.request()
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a signal the process was started ignoring (a background job of a script) stays ignored
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(s) != signal.SIG_IGN}
     try:
         yield
     finally:
