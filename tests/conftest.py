@@ -36,6 +36,7 @@ Compat data (``../shared/compat`` relative to the repo root, SPEC section 7):
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -185,3 +186,18 @@ def one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def ctrl_c_as_from_a_terminal() -> Iterator[None]:
+    """SIGINT handled as Python handles it from a terminal (``KeyboardInterrupt``) for the whole
+    suite, however it was started: a suite run in the background of a script (CI under nohup, a
+    job with ``&``) starts with SIGINT ignored, which tcstereo keeps ignored, as a background job
+    should; the tests that send themselves a Ctrl-C need it delivered."""
+    old = signal.getsignal(signal.SIGINT)
+    if old == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
