@@ -304,13 +304,25 @@ class StopFlag:
 
 
 @contextlib.contextmanager
-def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
-    """First SIGINT / SIGTERM sets ``flag``; a second SIGINT raises ``KeyboardInterrupt``; later ones
-    are ignored."""
+def _signals_handled_by(handler: Any) -> Iterator[None]:
+    """SIGINT and SIGTERM handled by ``handler`` (a function, or ``signal.SIG_IGN``) in the block,
+    the handlers put back after it. A signal the process was started ignoring (a background job of
+    a script) stays ignored; off the main thread, where Python sets none, signals are left alone."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(s) != signal.SIG_IGN}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
+
+def _stop_on_signals(flag: StopFlag) -> contextlib.AbstractContextManager[None]:
+    """First SIGINT / SIGTERM sets ``flag``; a second SIGINT raises ``KeyboardInterrupt``; later ones
+    are ignored."""
     aborted = False
 
     def handler(signum: int, frame: Any) -> None:
@@ -324,29 +336,7 @@ def _stop_on_signals(flag: StopFlag) -> Iterator[None]:
             flag.signum = signum
         flag.request()
 
-    # a signal the process was started ignoring (a background job of a script) stays ignored
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
-           if signal.getsignal(s) != signal.SIG_IGN}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-@contextlib.contextmanager
-def _ignoring_signals() -> Iterator[None]:
-    """SIGINT and SIGTERM ignored in the block (a stopped run writing its last small files), the
-    handlers put back after it; off the main thread, where Python sets none, signals are left alone."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    return _signals_handled_by(handler)
 
 
 # ----------------------------------------------------------------------------- state files
@@ -1235,7 +1225,7 @@ def _train(
                 break
     signals.close()
     if interrupted:  # its checkpoint is saved: curves.png and summary.json are written, whatever Ctrl-C comes
-        signals.enter_context(_ignoring_signals())
+        signals.enter_context(_signals_handled_by(signal.SIG_IGN))
     weights: dict[str, Path] = {}
     if not interrupted:
         if config.val_presets and (not logs or not logs.val_rows or int(float(logs.val_rows[-1]["step"])) != step):
