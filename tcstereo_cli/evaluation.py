@@ -92,6 +92,7 @@ from tcstereo_cli.run_report import (
     read_run_input_indices,
     read_run_left_inputs,
     read_run_settings,
+    run_frame_indices,
     unfinished_run_note,
 )
 from tcstereo_cli.trajectory_metrics import absolute_trajectory_error, centres_coincide, relative_pose_error
@@ -573,9 +574,8 @@ def _run_frames(settings: dict[str, Any] | None) -> _RunFrames | None:
     if settings is None:
         return None
     try:
-        frames = settings["frames"]
-        indices = list(range(int(frames["start"]), int(frames["end"]), int(frames["stride"])))
-        return _RunFrames(frames=indices, input_frames=int(settings["inputs"]["left"]["frames"]))
+        return _RunFrames(frames=list(run_frame_indices(settings)),
+                          input_frames=int(settings["inputs"]["left"]["frames"]))
     except (ValueError, KeyError, TypeError):
         return None
 

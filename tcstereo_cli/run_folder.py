@@ -30,7 +30,7 @@ from tcstereo_cli.errors import InputError, OutputError
 from tcstereo_cli.io.atomic import atomic_files, atomic_write, folder_emptied, is_temporary
 from tcstereo_cli.io.disparity import DISPARITY_FORMATS, read_disparity
 from tcstereo_cli.io.frames import is_glob
-from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report
+from tcstereo_cli.run_report import REPORT_MD, RUN_JSON, RUN_TOOL, render_run_report, run_frame_indices
 
 __all__ = ["HOLDER_ATTRIBUTE", "POSE_FILES", "RESUME_POINT", "RUN_FILES", "RUN_SUBFOLDERS", "RUN_TOOL", "VIDEO_FILE",
            "FirstFrameCleanup", "FolderLock", "ReportNotRendered", "RunJsonUpdates", "claim_out_dir", "differences",
@@ -208,8 +208,7 @@ def _earlier_outputs(out_dir: Path, doc: dict[str, Any]) -> list[Path]:
             file is taken by its name alone, as it may be a dataset's.
     """
     try:
-        fr, outputs = doc["settings"]["frames"], doc["settings"]["outputs"]
-        indices = range(int(fr["start"]), int(fr["end"]), int(fr["stride"]))
+        indices, outputs = run_frame_indices(doc["settings"]), doc["settings"]["outputs"]
         formats = [str(f) for f in outputs["formats"]]
         if not formats or any(f not in DISPARITY_FORMATS for f in formats):
             raise ValueError(f"formats {formats}")

@@ -28,7 +28,7 @@ from tcstereo_cli.wording import inflect, plural
 
 __all__ = ["REPORT_MD", "RUN_TOOL", "disparity_stats", "fallback_summary", "read_run_frame_times", "read_run_frames_done",
            "read_run_input_indices", "read_run_left_inputs", "read_run_settings", "read_run_video_colormap", "render_run_report",
-           "unfinished_run_note"]
+           "run_frame_indices", "unfinished_run_note"]
 
 REPORT_MD = "report.md"
 RUN_JSON = "run.json"  # the record of a run, in its folder
@@ -111,6 +111,17 @@ def _per_frame_field(run_dir: Path, key: str, kind: Callable[[Any], T]) -> dict[
         return {int(r["index"]): kind(r[key]) for r in records if isinstance(r, dict) and key in r}
     except (ValueError, KeyError, TypeError):
         return {}
+
+
+def run_frame_indices(settings: dict[str, Any]) -> range:
+    """The frame indices a ``tcstereo run`` was to run, from its run.json ``settings``
+    (``frames``: ``start``, ``end``, ``stride``).
+
+    Raises:
+        KeyError, TypeError, ValueError: settings that do not say them.
+    """
+    frames = settings["frames"]
+    return range(int(frames["start"]), int(frames["end"]), int(frames["stride"]))
 
 
 def read_run_input_indices(run_dir: Path) -> dict[int, int]:

@@ -27,7 +27,7 @@ from tcstereo_cli.errors import InputError
 from tcstereo_cli.io.disparity import file_kind
 from tcstereo_cli.run_folder import POSE_FILES, frame_stem, run_folder_of
 from tcstereo_cli.run_report import (
-    read_run_input_indices, read_run_left_inputs, read_run_settings, unfinished_run_note,
+    read_run_input_indices, read_run_left_inputs, read_run_settings, run_frame_indices, unfinished_run_note,
 )
 from tcstereo_cli.wording import inflect, plural
 
@@ -143,9 +143,8 @@ def _input_frames(run_dir: Path) -> list[int]:
     Raises:
         InputError: a run record without them.
     """
-    frames = (read_run_settings(run_dir) or {}).get("frames") or {}
     try:
-        indices = range(int(frames["start"]), int(frames["end"]), int(frames["stride"]))
+        indices = run_frame_indices(read_run_settings(run_dir) or {})
     except (KeyError, TypeError, ValueError):
         raise InputError(f"{run_dir / 'run.json'}: unreadable run record") from None
     left_of = read_run_input_indices(run_dir)
